@@ -1,0 +1,5 @@
+import sys
+
+from gisslip.cli import main
+
+sys.exit(main())

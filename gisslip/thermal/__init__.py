@@ -1,0 +1,1 @@
+"""Mars surface thermal model and thermal-inertia fitting (see issue 3)."""

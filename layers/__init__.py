@@ -1,0 +1,1 @@
+"""Layer plugins (entry-point group ``gisslip.layers``)."""
