@@ -1,0 +1,207 @@
+"""The fitted mixture of experts as a handful of numbers and one formula.
+
+:class:`ClosedForm` is what a per-cell kernel (numpy, numba, GPU) needs to reproduce
+:meth:`gisslip.slip.MixtureOfExperts.predict_dist` exactly; the estimator itself evaluates
+through :func:`evaluate`, so there is one definition of the numbers.
+
+The formula, for a cell with signed slope ``x`` (degrees) and thermal inertia ``I``
+(J m^-2 K^-1 s^-1/2), experts ``k = 0 .. K-1``, coefficients ``c[k, j]`` (percent)::
+
+    s      = x / slope_scale_deg                          # scaled slope
+    mu_k   = sum_j c[k, j] * s**j                         # expert mean, percent (Horner)
+    z      = (I - ti_mean) / ti_scale                     # standardised TI
+    eta_k  = gate_weights[k, 0] * z + gate_weights[k, 1]
+    pi_k   = exp(eta_k - max_j eta_j) / sum_l exp(eta_l - max_j eta_j)
+    m      = sum_k pi_k * mu_k                            # mixture mean (unclipped)
+    mean   = clip(m, -100, 100)                           # what predict() returns
+    var    = sum_k pi_k * (sigma_k**2 + (mu_k - m)**2)    # mixture variance, percent^2
+    std    = sqrt(var)
+    P(slip > L) = sum_k pi_k * Phi((mu_k - L) / sigma_k)  # Phi: standard normal CDF
+    expert = argmax_k pi_k                                # first index on ties
+
+With one expert ``pi_0 = 1`` and ``I`` is not used (it may be NaN).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+from scipy.special import ndtr
+
+__all__ = ["ClosedForm", "Prediction", "evaluate"]
+
+SLIP_BOUNDS_PCT = (-100.0, 100.0)
+
+
+class Prediction(NamedTuple):
+    """Per-point outputs of the mixture (arrays broadcast from slope and TI)."""
+
+    mean: np.ndarray
+    """Mixture mean slip clipped to [-100, 100], percent."""
+    std: np.ndarray
+    """Mixture standard deviation, percent (of the unclipped Gaussian mixture)."""
+    p_exceed: np.ndarray | None
+    """P(slip > limit), or None when no limit was given."""
+    expert: np.ndarray
+    """Index of the expert with the largest gate probability (int8)."""
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class ClosedForm:
+    """Parameters of a fitted :class:`~gisslip.slip.MixtureOfExperts` (see the module doc).
+
+    Attributes
+    ----------
+    slope_scale_deg : float
+        Slope that maps to ``s = 1`` (the model's ``slope_max_deg``), degrees.
+    coefficients : ndarray, shape (K, M + 1)
+        Expert polynomial coefficients in ascending powers of ``s``, percent.
+    sigmas : ndarray, shape (K,)
+        Expert noise standard deviations, percent.
+    gate_weights : ndarray, shape (K, 2)
+        Gate weights ``[w_z, bias]`` applied to ``[z, 1]`` (eq. 7 on standardised TI).
+    ti_mean, ti_scale : float
+        TI standardisation, J m^-2 K^-1 s^-1/2: ``z = (ti - ti_mean) / ti_scale``.
+    slope_range_deg : tuple of float
+        Smallest and largest slope of the real training rows (no synthetic points), degrees.
+    ti_range : tuple of float or None
+        Smallest and largest TI of the real training rows; None for a slope-only model.
+    constraint_range_deg : tuple of float
+        Slope interval on which the experts are constrained non-decreasing, degrees.
+    slip_bounds_pct : tuple of float
+        Bounds the mean is clipped to, percent.
+    """
+
+    slope_scale_deg: float
+    coefficients: np.ndarray
+    sigmas: np.ndarray
+    gate_weights: np.ndarray
+    ti_mean: float
+    ti_scale: float
+    slope_range_deg: tuple[float, float]
+    ti_range: tuple[float, float] | None
+    constraint_range_deg: tuple[float, float]
+    slip_bounds_pct: tuple[float, float] = SLIP_BOUNDS_PCT
+    version: int = field(default=1)
+
+    def __post_init__(self) -> None:
+        for name in ("coefficients", "sigmas", "gate_weights"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+
+    @property
+    def n_experts(self) -> int:
+        """Number of experts K."""
+        return int(self.coefficients.shape[0])
+
+    @property
+    def degree(self) -> int:
+        """Polynomial degree M."""
+        return int(self.coefficients.shape[1] - 1)
+
+    def evaluate(self, slope_deg, ti=None, limit_pct=None) -> Prediction:
+        """Evaluate the formula; see :func:`evaluate`."""
+        return evaluate(self, slope_deg, ti, limit_pct)
+
+    def to_dict(self) -> dict:
+        """Plain JSON-ready dict (lists for arrays)."""
+        return {
+            "version": self.version,
+            "slope_scale_deg": self.slope_scale_deg,
+            "coefficients": self.coefficients.tolist(),
+            "sigmas": self.sigmas.tolist(),
+            "gate_weights": self.gate_weights.tolist(),
+            "ti_mean": self.ti_mean,
+            "ti_scale": self.ti_scale,
+            "slope_range_deg": list(self.slope_range_deg),
+            "ti_range": None if self.ti_range is None else list(self.ti_range),
+            "constraint_range_deg": list(self.constraint_range_deg),
+            "slip_bounds_pct": list(self.slip_bounds_pct),
+        }
+
+
+def expert_means(cf: ClosedForm, slope_deg: np.ndarray) -> list[np.ndarray]:
+    """Expert means ``mu_k`` (percent) at ``slope_deg`` by Horner's rule, one array per expert."""
+    s = np.asarray(slope_deg, dtype=float) / cf.slope_scale_deg
+    out = []
+    for c in cf.coefficients:
+        acc = np.full(s.shape, c[-1])
+        for cj in c[-2::-1]:
+            acc *= s
+            acc += cj
+        out.append(acc)
+    return out
+
+
+def gate_probabilities(cf: ClosedForm, ti, shape: tuple[int, ...] | None = None) -> list[np.ndarray]:
+    """Gate probabilities ``pi_k`` (one array per expert), numerically stable softmax."""
+    if cf.n_experts == 1:
+        base = np.ones(() if shape is None else shape)
+        return [base]
+    z = (np.asarray(ti, dtype=float) - cf.ti_mean) / cf.ti_scale
+    eta = [w[0] * z + w[1] for w in cf.gate_weights]
+    top = eta[0].copy()
+    for e in eta[1:]:
+        np.maximum(top, e, out=top)
+    ex = [np.exp(e - top) for e in eta]
+    tot = ex[0].copy()
+    for e in ex[1:]:
+        tot += e
+    return [e / tot for e in ex]
+
+
+def evaluate(cf: ClosedForm, slope_deg, ti=None, limit_pct=None) -> Prediction:
+    """Mean, std, exceedance probability and most likely expert for every point.
+
+    Parameters
+    ----------
+    cf : ClosedForm
+        The model parameters.
+    slope_deg : array_like
+        Signed slope along the drive, degrees (uphill positive).
+    ti : array_like, optional
+        Thermal inertia, J m^-2 K^-1 s^-1/2; required with more than one expert; broadcast
+        against ``slope_deg``.
+    limit_pct : float or array_like, optional
+        Slip limit for ``P(slip > limit)``, percent.
+
+    Returns
+    -------
+    Prediction
+        Arrays of the broadcast shape of the inputs.
+    """
+    slope = np.asarray(slope_deg, dtype=float)
+    if cf.n_experts > 1:
+        if ti is None:
+            raise ValueError("ti is required with more than one expert")
+        slope, tib = np.broadcast_arrays(slope, np.asarray(ti, dtype=float))
+    else:
+        tib = None
+    mus = expert_means(cf, slope)
+    pis = gate_probabilities(cf, tib, slope.shape)
+    m = pis[0] * mus[0]
+    for p, mu in zip(pis[1:], mus[1:]):
+        m = m + p * mu
+    var = np.zeros(slope.shape)
+    for p, mu, sg in zip(pis, mus, cf.sigmas):
+        var += p * (sg * sg + (mu - m) ** 2)
+    std = np.sqrt(var)
+    p_exc = None
+    if limit_pct is not None:
+        lim = np.asarray(limit_pct, dtype=float)
+        p_exc = np.zeros(np.broadcast_shapes(slope.shape, lim.shape))
+        for p, mu, sg in zip(pis, mus, cf.sigmas):
+            p_exc = p_exc + p * ndtr((mu - lim) / sg)
+    if cf.n_experts == 1:
+        expert = np.zeros(slope.shape, dtype=np.int8)
+    else:
+        expert = np.argmax(np.stack(pis, axis=-1), axis=-1).astype(np.int8)
+    mean = np.clip(m, *cf.slip_bounds_pct)
+    return Prediction(mean, std, p_exc, expert)

@@ -1,0 +1,758 @@
+"""Mixture of experts for slip in sand, gated on thermal inertia (paper section IV-B).
+
+Model (eqs. 6-8): ``p(y | x, I) = sum_k pi_k(I) N(y; phi(s) beta_k, sigma_k^2)`` with a softmax
+gate linear in ``[z, 1]`` (``z`` = standardised TI) and polynomial experts in the scaled
+slope ``s = slope_deg / slope_max_deg``. Fitted by EM (eqs. 9-11) on a penalised likelihood;
+see ``docs/slip.md`` for the conventions and :class:`MixtureOfExperts` for the API.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+import os
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gisslip._atomic import write_text_atomic
+from gisslip.errors import FitError, FitWarning, InputError, SchemaError
+from gisslip.slip._qp import MonotoneRidgeQP, slope_basis
+from gisslip.slip.closed_form import ClosedForm, Prediction, evaluate
+
+__all__ = ["MixtureOfExperts", "FORMAT_NAME", "FORMAT_VERSION"]
+
+FORMAT_NAME = "gisslip.slip.MixtureOfExperts"
+FORMAT_VERSION = 1
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+def _as_1d(name: str, value: Any) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("expected numbers", source=name) from None
+    if arr.ndim != 1:
+        arr = arr.reshape(-1) if arr.ndim == 0 else arr
+    if arr.ndim != 1:
+        raise InputError(f"expected a 1-D array, got shape {arr.shape}", source=name)
+    return arr
+
+
+def _first_bad(mask: np.ndarray) -> str:
+    idx = np.flatnonzero(mask)
+    more = f" (and {idx.size - 1} more)" if idx.size > 1 else ""
+    return f"at index {idx[0]}{more}"
+
+
+@dataclass
+class _Run:
+    """State of one EM run (one initialisation)."""
+
+    beta: np.ndarray      # (K, M+1)
+    sigma: np.ndarray     # (K,)
+    gate: np.ndarray      # (K, 2)
+    history: list         # penalised objective after each M-step
+    converged: bool = False
+    failed: bool = False
+
+
+class MixtureOfExperts:
+    """Mixture of polynomial slip-vs-slope experts with a softmax gate on thermal inertia.
+
+    Parameters
+    ----------
+    n_experts : int, default 2
+        Number of experts K. ``n_experts=1`` is the paper's slope-only single expert (TI is
+        then not needed and ignored).
+    degree : int, default 5
+        Polynomial degree M of each expert in the scaled slope ``s = slope_deg/slope_max_deg``.
+    ridge : float, default 1.0
+        Ridge lambda of each expert's weighted least squares
+        ``sum_t w_t h_tk (y_t - phi(s_t) beta)^2 + ridge * beta' D beta`` (slip in percent,
+        ``w`` the sample weights, ``h`` the EM responsibilities). ``D`` is the identity
+        without its intercept entry unless ``penalize_intercept``.
+    monotone : bool, default True
+        Constrain every expert's slip to be non-decreasing in slope on
+        ``[-slope_max_deg, slope_max_deg]`` (derivative >= 0 at ``n_grid`` points).
+    slope_max_deg : float, default 18.0
+        Slope scale and constraint half-range, degrees (the paper's x_max for Curiosity).
+    penalize_intercept : bool, default False
+        Include the intercept (slip at zero slope) in the ridge penalty. The paper's
+        eq. 11 penalises all of beta; the default leaves the level free so that it is not
+        pulled toward 0 % slip.
+    n_init : int, default 4
+        EM initialisations: the first splits the rows at TI quantiles (the median for two
+        experts), the others split at random TI quantiles or draw random soft
+        responsibilities. The run with the highest penalised objective is kept.
+    init_iter : int or None, default 10
+        EM iterations each initialisation runs before the best one is continued to
+        convergence ("short EM" initialisation). ``None`` runs every initialisation to
+        convergence.
+    max_iter : int, default 300
+        Cap on EM iterations of the kept run.
+    tol : float, default 1e-6
+        Convergence: stop when the penalised objective rises by less than
+        ``tol * sum(sample_weight)`` in one iteration.
+    sigma_min : float, default 0.5
+        Floor on every expert's noise standard deviation, percent; keeps the likelihood
+        bounded when an expert would collapse onto a few points.
+    gate_l2 : float, default 0.01
+        L2 penalty ``gate_l2/2 * ||V||^2`` on the gate weights (applied to standardised
+        TI); keeps them finite when the two classes are separable in TI.
+    n_grid : int, default 201
+        Points of the monotonicity grid on ``[-slope_max_deg, slope_max_deg]`` (>= 201).
+    random_state : int or None, default 0
+        Seed of the random initialisations; a fixed seed gives identical refits.
+
+    Attributes
+    ----------
+    coefficients_ : ndarray, shape (K, M+1)
+        Expert coefficients, ascending powers of ``s``, percent.
+    sigmas_ : ndarray, shape (K,)
+        Expert noise standard deviations, percent.
+    gate_weights_ : ndarray, shape (K, 2)
+        Gate weights on ``[z, 1]``, ``z = (ti - ti_mean_) / ti_scale_``.
+    ti_mean_, ti_scale_ : float
+        TI standardisation (weighted mean and std of the training TI).
+    ti_threshold_ : float
+        With two experts, the TI where both gates equal 0.5; NaN otherwise.
+    objective_ : float
+        Penalised log-likelihood (the quantity EM maximises) at the fit.
+    log_likelihood_ : float
+        Weighted log-likelihood of the training rows (no penalty).
+    history_ : ndarray
+        Penalised objective after each EM iteration of the kept run (non-decreasing).
+    n_iter_ : int
+        EM iterations of the kept run.
+    converged_ : bool
+        Whether the kept run met ``tol`` before ``max_iter``.
+    init_objectives_ : ndarray
+        Penalised objective each initialisation reached.
+    slope_range_deg_, ti_range_ : tuple
+        Ranges of the training data (``ti_range_`` None without TI).
+
+    Notes
+    -----
+    Experts are ordered by their gate weight on TI, ascending: expert 0 takes the lowest TI
+    (loose sand, in the paper's data). See ``docs/slip.md`` for the EM objective.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> ti = rng.uniform(20, 150, 200)
+    >>> slope = rng.uniform(0, 15, 200)
+    >>> slip = np.where(ti < 70, 10 + 4 * slope, 2 + 1 * slope) + rng.normal(0, 3, 200)
+    >>> m = MixtureOfExperts(n_experts=2).fit(slope, slip, ti)
+    >>> 60 < m.ti_threshold_ < 80
+    True
+    """
+
+    def __init__(
+        self,
+        n_experts: int = 2,
+        degree: int = 5,
+        ridge: float = 1.0,
+        monotone: bool = True,
+        slope_max_deg: float = 18.0,
+        *,
+        penalize_intercept: bool = False,
+        n_init: int = 4,
+        init_iter: int | None = 10,
+        max_iter: int = 300,
+        tol: float = 1e-6,
+        sigma_min: float = 0.5,
+        gate_l2: float = 0.01,
+        n_grid: int = 201,
+        random_state: int | None = 0,
+    ) -> None:
+        self.n_experts = n_experts
+        self.degree = degree
+        self.ridge = ridge
+        self.monotone = monotone
+        self.slope_max_deg = slope_max_deg
+        self.penalize_intercept = penalize_intercept
+        self.n_init = n_init
+        self.init_iter = init_iter
+        self.max_iter = max_iter
+        self.tol = tol
+        self.sigma_min = sigma_min
+        self.gate_l2 = gate_l2
+        self.n_grid = n_grid
+        self.random_state = random_state
+
+    # ------------------------------------------------------------------ sklearn protocol
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        sig = inspect.signature(cls.__init__)
+        return [p for p in sig.parameters if p != "self"]
+
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
+        """Hyper-parameters as a dict (scikit-learn protocol)."""
+        return {name: getattr(self, name) for name in self._param_names()}
+
+    def set_params(self, **params: Any) -> MixtureOfExperts:
+        """Set hyper-parameters; unknown names raise :class:`~gisslip.errors.InputError`."""
+        valid = set(self._param_names())
+        for key, value in params.items():
+            if key not in valid:
+                raise InputError(f"unknown parameter; expected one of {sorted(valid)}", source=key)
+            setattr(self, key, value)
+        return self
+
+    def __repr__(self) -> str:
+        defaults = {k: v.default for k, v in inspect.signature(type(self).__init__).parameters.items()
+                    if k != "self"}
+        changed = [f"{k}={v!r}" for k, v in self.get_params().items() if defaults.get(k) != v]
+        return f"{type(self).__name__}({', '.join(changed)})"
+
+    @property
+    def n_parameters(self) -> int:
+        """Free parameters: K(M+1) coefficients, K sigmas, 2(K-1) gate weights (for BIC)."""
+        k, m = int(self.n_experts), int(self.degree)
+        return k * (m + 1) + k + 2 * (k - 1)
+
+    # ------------------------------------------------------------------ validation
+    def _check_params(self) -> None:
+        def need(cond: bool, name: str, what: str) -> None:
+            if not cond:
+                raise InputError(f"expected {what}, got {getattr(self, name)!r}", source=name)
+
+        need(isinstance(self.n_experts, (int, np.integer)) and self.n_experts >= 1, "n_experts", "an integer >= 1")
+        need(isinstance(self.degree, (int, np.integer)) and self.degree >= 1, "degree", "an integer >= 1")
+        need(np.isfinite(self.ridge) and self.ridge >= 0, "ridge", "a finite number >= 0")
+        need(np.isfinite(self.slope_max_deg) and 0 < self.slope_max_deg <= 90, "slope_max_deg", "degrees in (0, 90]")
+        need(isinstance(self.n_init, (int, np.integer)) and self.n_init >= 1, "n_init", "an integer >= 1")
+        need(self.init_iter is None or (isinstance(self.init_iter, (int, np.integer)) and self.init_iter >= 1),
+             "init_iter", "None or an integer >= 1")
+        need(isinstance(self.max_iter, (int, np.integer)) and self.max_iter >= 1, "max_iter", "an integer >= 1")
+        need(np.isfinite(self.tol) and self.tol > 0, "tol", "a number > 0")
+        need(np.isfinite(self.sigma_min) and self.sigma_min > 0, "sigma_min", "percent > 0")
+        need(np.isfinite(self.gate_l2) and self.gate_l2 > 0, "gate_l2", "a number > 0")
+        need(isinstance(self.n_grid, (int, np.integer)) and self.n_grid >= 201, "n_grid", "an integer >= 201")
+
+    def _check_data(self, slope_deg, slip_pct, ti, sample_weight):
+        x = _as_1d("slope_deg", slope_deg)
+        y = _as_1d("slip_pct", slip_pct)
+        n = x.size
+        if y.size != n:
+            raise InputError(f"expected {n} values like slope_deg, got {y.size}", source="slip_pct")
+        for name, arr in (("slope_deg", x), ("slip_pct", y)):
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                raise InputError(f"expected finite values, found NaN or inf {_first_bad(bad)}", source=name)
+        bad = (y < -100) | (y > 100)
+        if bad.any():
+            raise InputError(f"expected slip in [-100, 100] percent, found {y[bad][0]:g} {_first_bad(bad)}",
+                             source="slip_pct")
+        if sample_weight is None:
+            w = np.ones(n)
+        else:
+            w = _as_1d("sample_weight", sample_weight)
+            if w.size != n:
+                raise InputError(f"expected {n} weights, got {w.size}", source="sample_weight")
+            bad = ~np.isfinite(w) | (w < 0)
+            if bad.any():
+                raise InputError(f"expected finite weights >= 0 {_first_bad(bad)}", source="sample_weight")
+        n_used = int(np.count_nonzero(w > 0))
+        if n_used < self.n_parameters:
+            raise InputError(f"{n_used} rows with positive weight, fewer than the model's "
+                             f"{self.n_parameters} parameters (n_experts={self.n_experts}, "
+                             f"degree={self.degree})", source="slip_pct")
+        k = int(self.n_experts)
+        if k > 1:
+            if ti is None:
+                raise InputError(f"thermal inertia is required with n_experts={k}", source="ti")
+            t = _as_1d("ti", ti)
+            if t.size != n:
+                raise InputError(f"expected {n} values like slope_deg, got {t.size}", source="ti")
+            bad = ~np.isfinite(t)
+            if bad.any():
+                raise InputError(f"expected finite J m^-2 K^-1 s^-1/2, found NaN or inf {_first_bad(bad)}",
+                                 source="ti")
+            used = t[w > 0]
+            if np.ptp(used) == 0:
+                raise InputError(f"all thermal inertia values equal ({used[0]:g}); two or more experts "
+                                 "need TI that varies", source="ti")
+        else:
+            t = None if ti is None else _as_1d("ti", ti)
+            if t is not None and t.size != n:
+                raise InputError(f"expected {n} values like slope_deg, got {t.size}", source="ti")
+        return x, y, t, w
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, slope_deg, slip_pct, ti=None, sample_weight=None) -> MixtureOfExperts:
+        """Fit by EM (single expert: one QP).
+
+        Parameters
+        ----------
+        slope_deg : array_like, shape (n,)
+            Signed slope of each drive, degrees (uphill positive).
+        slip_pct : array_like, shape (n,)
+            Measured slip, percent in [-100, 100].
+        ti : array_like, shape (n,), optional
+            Thermal inertia, J m^-2 K^-1 s^-1/2. Required when ``n_experts > 1``.
+        sample_weight : array_like, shape (n,), optional
+            Non-negative row weights (e.g. the resampling weights); an integer weight is
+            the same as repeating the row.
+
+        Returns
+        -------
+        MixtureOfExperts
+            ``self``, fitted.
+
+        Raises
+        ------
+        InputError
+            Bad hyper-parameters or data (NaN, slip outside [-100, 100], fewer rows than
+            parameters, constant TI with two or more experts).
+        FitError
+            No initialisation produced a usable fit.
+        """
+        self._check_params()
+        x, y, t, w = self._check_data(slope_deg, slip_pct, ti, sample_weight)
+        self._closed_form = None
+        keep = w > 0
+        x, y, w = x[keep], y[keep], w[keep]
+        t = None if t is None else t[keep]
+        k, m = int(self.n_experts), int(self.degree)
+        smax = float(self.slope_max_deg)
+        if np.any(np.abs(x) > smax):
+            warnings.warn(f"{int(np.sum(np.abs(x) > smax))} slopes outside +/-{smax:g} deg, where the "
+                          "monotone constraint does not apply", FitWarning, stacklevel=2)
+        s = x / smax
+        phi = slope_basis(s, m)
+        wsum = float(w.sum())
+        d = np.ones(m + 1)
+        if not self.penalize_intercept:
+            d[0] = 0.0
+        self._pen_diag = d
+        self._n_pen = int(np.count_nonzero(d))
+
+        if t is not None:
+            tmean = float(np.average(t, weights=w))
+            tscale = float(np.sqrt(np.average((t - tmean) ** 2, weights=w)))
+            if not tscale > 0:
+                tscale = 1.0
+        else:
+            tmean, tscale = 0.0, 1.0
+        qps = [MonotoneRidgeQP(m, int(self.n_grid), bool(self.monotone)) for _ in range(k)]
+        if k == 1:
+            h = np.ones((x.size, 1))
+            run = _Run(np.zeros((1, m + 1)), np.ones(1), np.zeros((1, 2)), [])
+            self._m_experts(run, phi, y, w, h, qps)
+            obj = self._objective(run, phi, y, w, None)[0]
+            run.history = [obj]
+            run.converged = True
+            runs, best = [run], run
+        else:
+            z = (t - tmean) / tscale
+            rng = np.random.default_rng(self.random_state)
+            runs = []
+            budget = self.max_iter if self.init_iter is None else min(self.init_iter, self.max_iter)
+            for r in range(int(self.n_init)):
+                h0 = self._initial_responsibilities(r, z, rng)
+                run = _Run(np.zeros((k, m + 1)), np.ones(k), np.zeros((k, 2)), [])
+                try:
+                    self._m_step(run, phi, y, z, w, h0, qps)
+                    self._em(run, phi, y, z, w, qps, budget, wsum)
+                except (FitError, np.linalg.LinAlgError, FloatingPointError):
+                    run.failed = True
+                runs.append(run)
+            ok = [r for r in runs if not r.failed and np.isfinite(r.history[-1])]
+            if not ok:
+                raise FitError(f"EM failed from all {self.n_init} initialisations; try a larger ridge "
+                               "or sigma_min, or fewer experts")
+            best = max(ok, key=lambda r: r.history[-1])
+            if not best.converged and len(best.history) < self.max_iter:
+                self._em(best, phi, y, z, w, qps, self.max_iter - len(best.history), wsum)
+            self._order_experts(best)
+        self._set_fitted(best, runs, phi, y, t, w, x, tmean, tscale, wsum)
+        return self
+
+    def _initial_responsibilities(self, r: int, z: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        k, n = int(self.n_experts), z.size
+        if r == 0 or r % 2 == 1:
+            # Hard split of the rows by TI: at quantiles (1/K, ..., (K-1)/K) for the first
+            # initialisation, at random quantiles in [0.1, 0.9] for the others.
+            qs = np.arange(1, k) / k if r == 0 else np.sort(rng.uniform(0.1, 0.9, k - 1))
+            cuts = np.quantile(z, qs)
+            label = np.searchsorted(cuts, z, side="right")
+            h = np.zeros((n, k))
+            h[np.arange(n), label] = 1.0
+            # A split that leaves a group empty (many tied TI) falls back to soft noise.
+            if np.any(h.sum(0) == 0):
+                h = rng.dirichlet(np.ones(k), size=n)
+            return h
+        return rng.dirichlet(np.ones(k), size=n)
+
+    def _gate_logits(self, gate: np.ndarray, z: np.ndarray) -> np.ndarray:
+        return z[:, None] * gate[:, 0] + gate[:, 1]
+
+    def _objective(self, run: _Run, phi, y, w, z):
+        """Penalised objective, weighted log-likelihood, responsibilities (n, K)."""
+        mu = phi @ run.beta.T
+        resid = (y[:, None] - mu) / run.sigma
+        logn = -0.5 * _LOG_2PI - np.log(run.sigma) - 0.5 * resid * resid
+        if z is not None:
+            eta = self._gate_logits(run.gate, z)
+            eta -= eta.max(axis=1, keepdims=True)
+            logpi = eta - np.log(np.exp(eta).sum(axis=1, keepdims=True))
+            joint = logn + logpi
+        else:
+            joint = logn
+        top = joint.max(axis=1, keepdims=True)
+        ll_t = top[:, 0] + np.log(np.exp(joint - top).sum(axis=1))
+        h = np.exp(joint - ll_t[:, None])
+        ll = float(w @ ll_t)
+        return ll + self._log_prior(run), ll, h
+
+    def _log_prior(self, run: _Run) -> float:
+        # Conjugate Gaussian prior beta_k ~ N(0, sigma_k^2 / ridge) on the penalised
+        # coefficients (this is what makes `ridge` the plain ridge lambda of the weighted
+        # least squares), and N(0, 1/gate_l2) on the gate weights; constants dropped.
+        lp = 0.0
+        if self.ridge > 0:
+            for b, sg in zip(run.beta, run.sigma):
+                lp -= self.ridge * float(b @ (self._pen_diag * b)) / (2 * sg * sg) + self._n_pen * math.log(sg)
+        if self.n_experts > 1:
+            lp -= 0.5 * self.gate_l2 * float(np.sum(run.gate * run.gate))
+        return lp
+
+    def _m_experts(self, run: _Run, phi, y, w, h, qps) -> None:
+        pen = self.ridge * self._pen_diag
+        n_pen = self._n_pen if self.ridge > 0 else 0
+        floor2 = float(self.sigma_min) ** 2
+        for kk, qp in enumerate(qps):
+            u = w * h[:, kk]
+            pu = phi * u[:, None]
+            g = pu.T @ phi
+            g.flat[:: g.shape[0] + 1] += pen
+            sol = qp.solve(g, pu.T @ y)
+            beta = sol.beta
+            res = y - phi @ beta
+            # Closed-form sigma of the penalised M-step, clamped at the floor (the objective is
+            # unimodal in sigma^2, so the clamp is the constrained maximum).
+            nk = float(u.sum()) + n_pen
+            ss = float(u @ (res * res)) + self.ridge * float(beta @ (self._pen_diag * beta))
+            var = ss / nk if nk > 0 else floor2
+            run.beta[kk] = beta
+            run.sigma[kk] = math.sqrt(max(var, floor2))
+
+    def _m_gate(self, run: _Run, z, w, h) -> None:
+        """Weighted multinomial logistic regression (eq. 10) by damped Newton, warm started.
+
+        Maximises ``sum_t w_t sum_k h_tk log pi_k(z_t) - gate_l2/2 ||V||^2``, a strictly
+        concave problem; each accepted step increases it, which is all EM's monotonicity needs.
+        """
+        k = int(self.n_experts)
+        lam = float(self.gate_l2)
+        xz = np.stack([z, np.ones_like(z)], axis=1)           # (n, 2)
+        wh = w[:, None] * h                                    # (n, K)
+        xx = (xz[:, :, None] * xz[:, None, :]).reshape(-1, 4)  # (n, 4): products x_a x_b
+        gtol = 1e-9 * float(w.sum())
+        eye = np.eye(k)
+        diag = np.arange(2 * k)
+
+        def value(v: np.ndarray):
+            eta = xz @ v.T
+            top = eta.max(axis=1, keepdims=True)
+            lse = top[:, 0] + np.log(np.exp(eta - top).sum(axis=1))
+            f = float(np.sum(wh * eta) - w @ lse) - 0.5 * lam * float(np.sum(v * v))
+            return f, np.exp(eta - lse[:, None])
+
+        v = run.gate.copy()
+        f, pi = value(v)
+        for _ in range(50):
+            grad = (wh - w[:, None] * pi).T @ xz - lam * v     # (K, 2), ascent direction
+            if float(np.max(np.abs(grad))) <= gtol:
+                break
+            wpi = w[:, None] * pi
+            cov = (wpi[:, :, None] * eye - wpi[:, :, None] * pi[:, None, :]).reshape(-1, k * k)
+            # Negative Hessian: sum_t cov_t[k, l] x_t[a] x_t[b], laid out as (k, a, l, b).
+            hess = (cov.T @ xx).reshape(k, k, 2, 2).transpose(0, 2, 1, 3).reshape(2 * k, 2 * k)
+            hess[diag, diag] += lam
+            step = np.linalg.solve(hess, grad.reshape(-1)).reshape(k, 2)
+            t = 1.0
+            while True:
+                f_new, pi_new = value(v + t * step)
+                if f_new >= f or t < 1e-10:
+                    break
+                t *= 0.5
+            if f_new < f:
+                break
+            done = f_new - f <= 1e-15 * max(1.0, abs(f))
+            v, f, pi = v + t * step, f_new, pi_new
+            if done:
+                break
+        run.gate = v
+
+    def _m_step(self, run: _Run, phi, y, z, w, h, qps) -> None:
+        self._m_gate(run, z, w, h)
+        self._m_experts(run, phi, y, w, h, qps)
+
+    def _em(self, run: _Run, phi, y, z, w, qps, n_iter: int, wsum: float) -> None:
+        obj, _, h = self._objective(run, phi, y, w, z)
+        if not run.history:
+            run.history.append(obj)
+        for _ in range(n_iter):
+            self._m_step(run, phi, y, z, w, h, qps)
+            new, _, h = self._objective(run, phi, y, w, z)
+            run.history.append(new)
+            if not np.isfinite(new):
+                run.failed = True
+                return
+            if new - obj < self.tol * wsum:
+                run.converged = True
+                return
+            obj = new
+
+    def _order_experts(self, run: _Run) -> None:
+        order = np.lexsort((-run.gate[:, 1], run.gate[:, 0]))
+        run.beta, run.sigma, run.gate = run.beta[order], run.sigma[order], run.gate[order]
+
+    def _set_fitted(self, best: _Run, runs, phi, y, t, w, x, tmean, tscale, wsum) -> None:
+        k = int(self.n_experts)
+        self.coefficients_ = best.beta.copy()
+        self.sigmas_ = best.sigma.copy()
+        self.gate_weights_ = best.gate.copy()
+        self.ti_mean_ = tmean
+        self.ti_scale_ = tscale
+        self.history_ = np.asarray(best.history, dtype=float)
+        self.n_iter_ = max(len(best.history) - 1, 1)
+        self.converged_ = bool(best.converged)
+        self.init_objectives_ = np.asarray([r.history[-1] if r.history and not r.failed else -np.inf
+                                            for r in runs])
+        self.slope_scale_deg_ = float(self.slope_max_deg)
+        self.slope_range_deg_ = (float(x.min()), float(x.max()))
+        self.ti_range_ = None if t is None else (float(t.min()), float(t.max()))
+        z = None if k == 1 else (t - tmean) / tscale
+        self.objective_, self.log_likelihood_, _ = self._objective(best, phi, y, w, z)
+        self.n_train_ = int(x.size)
+        self.weight_sum_ = wsum
+        self.ti_threshold_ = self._threshold()
+        if not self.converged_:
+            warnings.warn(f"EM stopped at max_iter={self.max_iter} before reaching tol={self.tol:g}",
+                          FitWarning, stacklevel=3)
+
+    def _threshold(self) -> float:
+        if int(self.n_experts) != 2:
+            return float("nan")
+        (a0, b0), (a1, b1) = self.gate_weights_
+        if a0 == a1:
+            return float("nan")
+        return float(self.ti_mean_ + self.ti_scale_ * (b1 - b0) / (a0 - a1))
+
+    # ------------------------------------------------------------------ prediction
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "coefficients_"):
+            raise FitError(f"{type(self).__name__} is not fitted; call fit() or load() first")
+
+    def closed_form(self) -> ClosedForm:
+        """The fitted parameters and the exact prediction formula as a frozen value.
+
+        See :mod:`gisslip.slip.closed_form` for the formula; ``predict``, ``predict_dist``,
+        ``prob_exceeds`` and ``gate_probabilities`` all evaluate it.
+        """
+        self._check_fitted()
+        cf = getattr(self, "_closed_form", None)
+        if cf is None:
+            smax = float(self.slope_scale_deg_)
+            cf = ClosedForm(
+                slope_scale_deg=smax,
+                coefficients=self.coefficients_,
+                sigmas=self.sigmas_,
+                gate_weights=self.gate_weights_,
+                ti_mean=float(self.ti_mean_),
+                ti_scale=float(self.ti_scale_),
+                slope_range_deg=tuple(self.slope_range_deg_),
+                ti_range=None if self.ti_range_ is None else tuple(self.ti_range_),
+                constraint_range_deg=(-smax, smax),
+            )
+            self._closed_form = cf
+        return cf
+
+    def _ti_arg(self, ti):
+        if int(self.n_experts) > 1 and ti is None:
+            raise InputError(f"thermal inertia is required with n_experts={self.n_experts}", source="ti")
+        return ti
+
+    def _evaluate(self, slope_deg, ti, limit_pct=None) -> Prediction:
+        return evaluate(self.closed_form(), slope_deg, self._ti_arg(ti), limit_pct)
+
+    def predict(self, slope_deg, ti=None) -> np.ndarray:
+        """Mixture mean slip, percent, clipped to [-100, 100].
+
+        Parameters
+        ----------
+        slope_deg : array_like
+            Signed slope, degrees (uphill positive).
+        ti : array_like, optional
+            Thermal inertia, J m^-2 K^-1 s^-1/2, broadcast against ``slope_deg``; required
+            with more than one expert.
+        """
+        return self._evaluate(slope_deg, ti).mean
+
+    def predict_dist(self, slope_deg, ti=None) -> tuple[np.ndarray, np.ndarray]:
+        """Mean (clipped to [-100, 100]) and standard deviation of the mixture, percent."""
+        p = self._evaluate(slope_deg, ti)
+        return p.mean, p.std
+
+    def prob_exceeds(self, limit_pct, slope_deg, ti=None) -> np.ndarray:
+        """Probability that slip exceeds ``limit_pct`` (percent) under the Gaussian mixture."""
+        return self._evaluate(slope_deg, ti, limit_pct).p_exceed
+
+    def most_likely_expert(self, slope_deg, ti=None) -> np.ndarray:
+        """Index of the expert with the largest gate probability (int8)."""
+        return self._evaluate(slope_deg, ti).expert
+
+    def expert_means(self, slope_deg) -> np.ndarray:
+        """Each expert's mean slip (unclipped), percent; shape ``slope_deg.shape + (K,)``."""
+        from gisslip.slip.closed_form import expert_means
+
+        return np.stack(expert_means(self.closed_form(), slope_deg), axis=-1)
+
+    def gate_probabilities(self, ti) -> np.ndarray:
+        """Gate probabilities ``pi_k(ti)``, shape ``ti.shape + (K,)`` (rows sum to 1)."""
+        from gisslip.slip.closed_form import gate_probabilities
+
+        cf = self.closed_form()
+        ti = np.asarray(ti, dtype=float)
+        return np.stack(gate_probabilities(cf, ti, ti.shape), axis=-1)
+
+    def responsibilities(self, slope_deg, slip_pct, ti=None) -> np.ndarray:
+        """Posterior expert probabilities given the measured slip (eq. 9), shape (n, K)."""
+        self._check_fitted()
+        x = _as_1d("slope_deg", slope_deg)
+        y = _as_1d("slip_pct", slip_pct)
+        z = None
+        if int(self.n_experts) > 1:
+            z = (_as_1d("ti", self._ti_arg(ti)) - self.ti_mean_) / self.ti_scale_
+        run = _Run(self.coefficients_, self.sigmas_, self.gate_weights_, [])
+        self._pen_diag = self._penalty_diag()
+        self._n_pen = int(np.count_nonzero(self._pen_diag))
+        return self._objective(run, slope_basis(x / self.slope_scale_deg_, int(self.degree)), y,
+                               np.ones(x.size), z)[2]
+
+    def log_likelihood(self, slope_deg, slip_pct, ti=None, sample_weight=None) -> float:
+        """Weighted log-likelihood of rows under the fitted mixture (no penalty), nats."""
+        self._check_fitted()
+        x = _as_1d("slope_deg", slope_deg)
+        y = _as_1d("slip_pct", slip_pct)
+        w = np.ones(x.size) if sample_weight is None else _as_1d("sample_weight", sample_weight)
+        z = None
+        if int(self.n_experts) > 1:
+            z = (_as_1d("ti", self._ti_arg(ti)) - self.ti_mean_) / self.ti_scale_
+        run = _Run(self.coefficients_, self.sigmas_, self.gate_weights_, [])
+        self._pen_diag = self._penalty_diag()
+        self._n_pen = int(np.count_nonzero(self._pen_diag))
+        return self._objective(run, slope_basis(x / self.slope_scale_deg_, int(self.degree)), y, w, z)[1]
+
+    def bic(self, slope_deg, slip_pct, ti=None, sample_weight=None) -> float:
+        """Bayesian information criterion ``-2 logL + p ln n`` on the given rows.
+
+        With weights, they are rescaled to sum to the number of rows ``n`` first, so a
+        weighting changes the balance between rows but not the effective sample size.
+        """
+        x = _as_1d("slope_deg", slope_deg)
+        w = None
+        if sample_weight is not None:
+            w = _as_1d("sample_weight", sample_weight)
+            w = w * (x.size / w.sum())
+        ll = self.log_likelihood(slope_deg, slip_pct, ti, w)
+        return float(-2.0 * ll + self.n_parameters * math.log(x.size))
+
+    def _penalty_diag(self) -> np.ndarray:
+        d = np.ones(int(self.degree) + 1)
+        if not self.penalize_intercept:
+            d[0] = 0.0
+        return d
+
+    # ------------------------------------------------------------------ persistence
+    def to_dict(self) -> dict:
+        """Versioned JSON-ready description of the fitted model."""
+        self._check_fitted()
+        from gisslip import __version__
+
+        return {
+            "format": FORMAT_NAME,
+            "format_version": FORMAT_VERSION,
+            "gisslip_version": __version__,
+            "params": {k: (v.item() if isinstance(v, np.generic) else v) for k, v in self.get_params().items()},
+            "fitted": {
+                "coefficients": self.coefficients_.tolist(),
+                "sigmas": self.sigmas_.tolist(),
+                "gate_weights": self.gate_weights_.tolist(),
+                "ti_mean": self.ti_mean_,
+                "ti_scale": self.ti_scale_,
+                "ti_threshold": None if math.isnan(self.ti_threshold_) else self.ti_threshold_,
+                "objective": self.objective_,
+                "log_likelihood": self.log_likelihood_,
+                "history": self.history_.tolist(),
+                "n_iter": self.n_iter_,
+                "converged": self.converged_,
+                "init_objectives": [None if not np.isfinite(v) else float(v) for v in self.init_objectives_],
+                "slope_range_deg": list(self.slope_range_deg_),
+                "ti_range": None if self.ti_range_ is None else list(self.ti_range_),
+                "n_train": self.n_train_,
+                "weight_sum": self.weight_sum_,
+            },
+            "closed_form": self.closed_form().to_dict(),
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the fitted model as versioned JSON (atomically; no pickle)."""
+        write_text_atomic(path, json.dumps(self.to_dict(), indent=1) + "\n")
+
+    @classmethod
+    def from_dict(cls, doc: dict, *, source: object = "model") -> MixtureOfExperts:
+        """Rebuild a fitted model from :meth:`to_dict` output."""
+        if not isinstance(doc, dict) or doc.get("format") != FORMAT_NAME:
+            raise SchemaError(f"expected a {FORMAT_NAME} document", source=source, field="format")
+        if doc.get("format_version") != FORMAT_VERSION:
+            raise SchemaError(f"expected format_version {FORMAT_VERSION}, found {doc.get('format_version')!r}",
+                              source=source, field="format_version")
+        try:
+            model = cls(**doc["params"])
+            f = doc["fitted"]
+            model.coefficients_ = np.asarray(f["coefficients"], dtype=float)
+            model.sigmas_ = np.asarray(f["sigmas"], dtype=float)
+            model.gate_weights_ = np.asarray(f["gate_weights"], dtype=float)
+            model.ti_mean_ = float(f["ti_mean"])
+            model.ti_scale_ = float(f["ti_scale"])
+            model.objective_ = float(f["objective"])
+            model.log_likelihood_ = float(f["log_likelihood"])
+            model.history_ = np.asarray(f["history"], dtype=float)
+            model.n_iter_ = int(f["n_iter"])
+            model.converged_ = bool(f["converged"])
+            model.init_objectives_ = np.asarray([-np.inf if v is None else v for v in f["init_objectives"]])
+            model.slope_range_deg_ = tuple(float(v) for v in f["slope_range_deg"])
+            model.ti_range_ = None if f["ti_range"] is None else tuple(float(v) for v in f["ti_range"])
+            model.n_train_ = int(f["n_train"])
+            model.weight_sum_ = float(f["weight_sum"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SchemaError(f"malformed model document ({exc})", source=source, field="fitted") from None
+        k, m = int(model.n_experts), int(model.degree)
+        if model.coefficients_.shape != (k, m + 1) or model.sigmas_.shape != (k,) \
+                or model.gate_weights_.shape != (k, 2):
+            raise SchemaError("array shapes do not match n_experts and degree", source=source, field="fitted")
+        model.slope_scale_deg_ = float(model.slope_max_deg)
+        model.ti_threshold_ = model._threshold()
+        model._closed_form = None
+        return model
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> MixtureOfExperts:
+        """Read a model written by :meth:`save`."""
+        try:
+            with open(path, encoding="utf-8") as fh:
+                doc = json.load(fh)
+        except OSError as exc:
+            raise InputError(f"cannot read model file ({exc.strerror})", source=path) from None
+        except json.JSONDecodeError as exc:
+            raise SchemaError(f"not JSON ({exc.msg} at line {exc.lineno})", source=path) from None
+        return cls.from_dict(doc, source=path)
