@@ -7,6 +7,10 @@ never changes) and later solves only ``update`` the numbers and warm start.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,6 +61,29 @@ def derivative_matrix(grid: np.ndarray, degree: int) -> np.ndarray:
     for j in range(1, degree + 1):
         a[:, j] = j * grid ** (j - 1)
     return a
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence C-level stdout: OSQP prints "Polishing not needed" even with verbose=False."""
+    try:
+        fd = sys.stdout.fileno() if hasattr(sys.stdout, "fileno") else 1
+    except (OSError, ValueError):
+        fd = 1
+    try:
+        sys.stdout.flush()
+        saved = os.dup(fd)
+    except (OSError, ValueError):
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+        os.close(devnull)
 
 
 @dataclass(frozen=True)
@@ -165,7 +192,8 @@ class MonotoneRidgeQP:
             self._solver.update(q=q, Px=p_data)
         # OSQP's multiplier of an active lower bound is negative.
         self._solver.warm_start(x=beta0, y=-mu0 / scale)
-        res = self._solver.solve()
+        with _quiet_stdout():
+            res = self._solver.solve()
         self.n_osqp_solves += 1
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
             raise FitError(f"OSQP did not solve the monotone expert QP: {res.info.status}")

@@ -1,0 +1,394 @@
+"""The paper's Table II (and Figs. 7-8) from a training table, plus model selection over K.
+
+:func:`table2` computes, :func:`table2_report` computes and writes::
+
+    DIR/table2.md                       the table, thresholds, model selection, conventions
+    DIR/table2.json                     {"rmse": {MODEL: {MODE: {"best_fit", "cv"}}},
+                                         "thresholds": {MODEL: {MODE: t}}, ...}
+    DIR/models/MODEL_MODE.json          every best-fit model (MixtureOfExperts.save)
+    DIR/fig7_slip_vs_slope.png          slip vs slope coloured by TI (THEMIS, GTS)
+    DIR/fig8_experts.png                expert curves, 2-sigma bands, samples by expert
+
+MODE is ``no_resampling`` or ``resampling``; MODEL is a name like ``single``,
+``two_expert_gts``, ``three_expert_themis`` (see :func:`parse_model`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+
+from gisslip._atomic import atomic_path, write_text_atomic
+from gisslip.errors import InputError
+from gisslip.progress import bar
+from gisslip.slip.cv import best_fit, clone, loso_predictions, weighted_rmse
+from gisslip.slip.data import resample_weights, site_labels, validate_training_table
+from gisslip.slip.model import MixtureOfExperts
+
+__all__ = ["ModelSpec", "parse_model", "DEFAULT_MODELS", "MODES", "Table2", "table2", "table2_report"]
+
+Mode = Literal["no_resampling", "resampling"]
+MODES: tuple[Mode, Mode] = ("no_resampling", "resampling")
+DEFAULT_MODELS = ("single", "two_expert_themis", "two_expert_gts")
+_WORDS = {"one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7, "eight": 8, "nine": 9}
+_INSTRUMENTS = {"gts": "ti_gts", "themis": "ti_themis"}
+_LABELS = {"single": "Single Expert (Slope Only)"}
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """One row of Table II: a name, the number of experts and the TI column used."""
+
+    name: str
+    n_experts: int
+    ti_column: str | None
+
+    @property
+    def label(self) -> str:
+        if self.name in _LABELS:
+            return _LABELS[self.name]
+        word = {v: k for k, v in _WORDS.items()}.get(self.n_experts, str(self.n_experts))
+        inst = (self.ti_column or "").replace("ti_", "").upper()
+        return f"{word.capitalize()}-Expert {inst}"
+
+
+def parse_model(name: str) -> ModelSpec:
+    """``single`` or ``<K>_expert_<gts|themis>`` with K a word (``two``) or a digit (``2``).
+
+    Examples
+    --------
+    >>> parse_model("two_expert_gts")
+    ModelSpec(name='two_expert_gts', n_experts=2, ti_column='ti_gts')
+    >>> parse_model("3_expert_themis").n_experts
+    3
+    """
+    if name == "single":
+        return ModelSpec("single", 1, None)
+    parts = name.split("_")
+    if len(parts) == 3 and parts[1] == "expert" and parts[2] in _INSTRUMENTS:
+        k = _WORDS.get(parts[0]) or (int(parts[0]) if parts[0].isdigit() else None)
+        if k:
+            return ModelSpec(name, k, _INSTRUMENTS[parts[2]])
+    raise InputError("expected 'single' or '<K>_expert_<gts|themis>' (e.g. 'two_expert_gts')",
+                     source="models", field=name)
+
+
+@dataclass
+class Table2:
+    """The numbers of the report.
+
+    Attributes
+    ----------
+    rmse : dict
+        ``rmse[model][mode] = {"best_fit": x, "cv": x}``, percent points.
+    thresholds : dict
+        ``thresholds[model][mode]``: learned TI threshold of a two-expert model (None else).
+    models : dict
+        ``models[(model, mode)]``: the best-fit :class:`MixtureOfExperts`.
+    model_selection : dict or None
+        CV RMSE and BIC over ``n_experts = 1..max_experts`` per TI source and mode.
+    info : dict
+        Rows, sites, conventions, timings.
+    files : dict
+        Written files by role (empty until :func:`table2_report`).
+    """
+
+    rmse: dict
+    thresholds: dict
+    models: dict
+    model_selection: dict | None
+    specs: tuple
+    info: dict
+    cv_predictions: dict = field(default_factory=dict)
+    files: dict = field(default_factory=dict)
+
+    def to_json_dict(self) -> dict:
+        out = {"rmse": self.rmse, "thresholds": self.thresholds}
+        if self.model_selection is not None:
+            out["model_selection"] = self.model_selection
+        out["info"] = self.info
+        return out
+
+    def markdown(self) -> str:
+        f = lambda v: "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.1f}"  # noqa: E731
+        lines = [
+            "# Table II: slip prediction RMSE (percent points)",
+            "",
+            "| Model | No resampling: Best-fit | No resampling: CV | Resampling: Best-fit | Resampling: CV |",
+            "| --- | ---: | ---: | ---: | ---: |",
+        ]
+        for spec in self.specs:
+            r = self.rmse[spec.name]
+            lines.append(f"| {spec.label} | {f(r['no_resampling']['best_fit'])} | {f(r['no_resampling']['cv'])} "
+                         f"| {f(r['resampling']['best_fit'])} | {f(r['resampling']['cv'])} |")
+        lines += ["", "## Learned TI thresholds (J m^-2 K^-1 s^-1/2)", "",
+                  "| Model | No resampling | Resampling |", "| --- | ---: | ---: |"]
+        for spec in self.specs:
+            t = self.thresholds[spec.name]
+            if spec.n_experts == 2:
+                lines.append(f"| {spec.label} | {f(t['no_resampling'])} | {f(t['resampling'])} |")
+        if self.model_selection:
+            lines += ["", "## Model selection over the number of experts", "",
+                      "CV: leave-one-site-out RMSE (percent points); BIC on the real rows of the best fit.", "",
+                      "| TI | Mode | K | CV RMSE | BIC |", "| --- | --- | ---: | ---: | ---: |"]
+            for col, modes in self.model_selection["scores"].items():
+                for mode, ks in modes.items():
+                    for k, sc in ks.items():
+                        lines.append(f"| {col} | {mode} | {k} | {f(sc['cv'])} | {f(sc['bic'])} |")
+            lines += [""] + [f"- best K by {crit}: " + ", ".join(
+                f"{col}/{mode}: {k}" for col, modes in self.model_selection[f"best_by_{crit}"].items()
+                for mode, k in modes.items()) for crit in ("cv", "bic")]
+        i = self.info
+        lines += ["", "## Conventions", "",
+                  f"- {i['n_rows']} rows from {i['n_sites']} sites; four synthetic constraint points "
+                  f"(+/-100 % at +/-{i['slope_max_deg']:g} deg, at each instrument's min and max TI) "
+                  "in every training set, never scored.",
+                  "- RMSE = sqrt(sum w (y - yhat)^2 / sum w) over the real rows; w = 1 without "
+                  "resampling, w = n_max / n_site with it (every site the same total weight).",
+                  "- CV: leave one site out; the left-out sites' predictions are pooled into one RMSE.",
+                  f"- Experts: degree {i['degree']} in s = slope/{i['slope_max_deg']:g} deg, ridge "
+                  f"{i['ridge']:g} (intercept {'penalised' if i['penalize_intercept'] else 'not penalised'}), "
+                  f"{'monotone' if i['monotone'] else 'unconstrained'}.", ""]
+        return "\n".join(lines)
+
+
+def _ti(table: pd.DataFrame, spec: ModelSpec) -> np.ndarray | None:
+    return None if spec.ti_column is None else table[spec.ti_column].to_numpy(float)
+
+
+def table2(table: pd.DataFrame, *, models=DEFAULT_MODELS, estimator: MixtureOfExperts | None = None,
+           max_experts: int | None = 3, constraint_points: bool = True, show_progress: bool = True,
+           source: object = "training table") -> Table2:
+    """Compute Table II (best-fit and leave-one-site-out RMSE, with and without resampling).
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        Training table (validated here; see :mod:`gisslip.slip.data`).
+    models : sequence of str or ModelSpec
+        Rows of the table (default: single, two-expert THEMIS, two-expert GTS).
+    estimator : MixtureOfExperts, optional
+        Hyper-parameters shared by every model (``n_experts`` is set per model);
+        defaults to the paper's (degree 5, ridge 1, monotone, 18 deg).
+    max_experts : int or None, default 3
+        Model selection over ``n_experts = 1..max_experts`` for both TI sources and both
+        modes (CV RMSE and BIC); None or 0 skips it.
+    constraint_points : bool, default True
+        Add the paper's synthetic points to every training set.
+    show_progress : bool, default True
+        Progress bar over the fits (interactive terminals only).
+
+    Returns
+    -------
+    Table2
+    """
+    started = time.perf_counter()
+    table = validate_training_table(table, source=source)
+    specs = tuple(s if isinstance(s, ModelSpec) else parse_model(s) for s in models)
+    if not specs:
+        raise InputError("expected at least one model", source="models")
+    base = estimator if estimator is not None else MixtureOfExperts()
+    x = table["slope_deg"].to_numpy(float)
+    y = table["slip_pct"].to_numpy(float)
+    site = site_labels(table)
+    n_sites = int(np.unique(site).size)
+    if n_sites < 2:
+        raise InputError(f"leave-one-site-out needs at least two sites, found {n_sites}", source=source,
+                         field="site")
+    weights = {"no_resampling": np.ones(x.size), "resampling": resample_weights(site)}
+
+    jobs: list[tuple[int, str | None]] = [(s.n_experts, s.ti_column) for s in specs]
+    if max_experts:
+        jobs += [(k, col) for col in ("ti_gts", "ti_themis") for k in range(1, int(max_experts) + 1)]
+    # A single expert ignores TI: one job whatever the column.
+    jobs = list(dict.fromkeys((k, None if k == 1 else col) for k, col in jobs))
+    results: dict = {}
+    with bar(desc="Table II fits", total=len(jobs) * len(MODES) * (n_sites + 1), unit="fit") as pbar:
+        for k, col in jobs:
+            t = None if col is None else table[col].to_numpy(float)
+            model = clone(base).set_params(n_experts=k)
+            for mode in MODES:
+                w = weights[mode]
+                fit = best_fit(model, x, y, t, w, constraint_points=constraint_points)
+                pbar.update(1)
+                pred = loso_predictions(model, x, y, t, site, w, constraint_points=constraint_points,
+                                        show_progress=False)
+                pbar.update(n_sites)
+                results[(k, col, mode)] = (fit, weighted_rmse(y, pred, w), pred)
+
+    rmse, thresholds, fitted, cvpred = {}, {}, {}, {}
+    for spec in specs:
+        col = None if spec.n_experts == 1 else spec.ti_column
+        rmse[spec.name], thresholds[spec.name] = {}, {}
+        for mode in MODES:
+            fit, cv, pred = results[(spec.n_experts, col, mode)]
+            rmse[spec.name][mode] = {"best_fit": fit.rmse, "cv": cv}
+            thr = fit.model.ti_threshold_
+            thresholds[spec.name][mode] = None if math.isnan(thr) else float(thr)
+            fitted[(spec.name, mode)] = fit.model
+            cvpred[(spec.name, mode)] = pred
+
+    selection = None
+    if max_experts:
+        scores: dict = {}
+        best_cv: dict = {}
+        best_bic: dict = {}
+        for col in ("ti_gts", "ti_themis"):
+            t = table[col].to_numpy(float)
+            scores[col], best_cv[col], best_bic[col] = {}, {}, {}
+            for mode in MODES:
+                per_k = {}
+                for k in range(1, int(max_experts) + 1):
+                    fit, cv, _ = results[(k, None if k == 1 else col, mode)]
+                    w = None if mode == "no_resampling" else weights[mode]
+                    per_k[str(k)] = {"cv": cv, "bic": fit.model.bic(x, y, t if k > 1 else None, w)}
+                scores[col][mode] = per_k
+                best_cv[col][mode] = int(min(per_k, key=lambda kk: per_k[kk]["cv"]))
+                best_bic[col][mode] = int(min(per_k, key=lambda kk: per_k[kk]["bic"]))
+        selection = {"scores": scores, "best_by_cv": best_cv, "best_by_bic": best_bic,
+                     "bic_convention": "-2 logL + p ln n on the real rows of the best fit; with resampling the "
+                                       "weights are rescaled to sum to n"}
+    info = {
+        "n_rows": int(x.size), "n_sites": n_sites,
+        "sites": {str(s): int(c) for s, c in zip(*np.unique(site, return_counts=True))},
+        "slope_max_deg": float(base.slope_max_deg), "degree": int(base.degree), "ridge": float(base.ridge),
+        "monotone": bool(base.monotone), "penalize_intercept": bool(base.penalize_intercept),
+        "constraint_points": bool(constraint_points),
+        "rmse_convention": "sqrt(sum w r^2 / sum w) over real rows; w = 1 (no_resampling) or n_max/n_site "
+                           "(resampling); CV pools the left-out sites' predictions",
+        "units": {"rmse": "percent points", "thresholds": "J m^-2 K^-1 s^-1/2"},
+        "seconds": round(time.perf_counter() - started, 3),
+    }
+    return Table2(rmse, thresholds, fitted, selection, specs, info, cvpred)
+
+
+# ---------------------------------------------------------------------------- figures
+def _figure(nrows: int, ncols: int = 1, size=(7.0, 7.5)):
+    # The object API with an Agg canvas: no pyplot global state, no display needed.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    return fig, axes
+
+
+def _save(fig, path: Path) -> Path:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120)
+    return path
+
+
+def plot_fig7(table: pd.DataFrame, result: Table2, path: Path, mode: Mode = "resampling") -> Path:
+    """Slip vs slope coloured by TI, THEMIS (top) and GTS (bottom), with model curves."""
+    fig, axes = _figure(2, 1)
+    x = table["slope_deg"].to_numpy(float)
+    y = table["slip_pct"].to_numpy(float)
+    smax = float(result.info["slope_max_deg"])
+    grid = np.linspace(min(-2.0, x.min()), smax, 200)
+    single = result.models.get(("single", mode))
+    for ax, col, inst in ((axes[0, 0], "ti_themis", "THEMIS"), (axes[1, 0], "ti_gts", "GTS")):
+        sc = ax.scatter(x, y, c=table[col].to_numpy(float), cmap="viridis", s=18, edgecolors="none")
+        fig.colorbar(sc, ax=ax, label=f"TI {inst} (J m$^{{-2}}$ K$^{{-1}}$ s$^{{-1/2}}$)")
+        for spec in result.specs:
+            if spec.ti_column == col and spec.n_experts >= 2:
+                model = result.models[(spec.name, mode)]
+                means = model.expert_means(grid)
+                for kk in range(means.shape[1]):
+                    ax.plot(grid, np.clip(means[:, kk], -100, 100), lw=1.8,
+                            label=f"{spec.label} expert {kk}")
+        if single is not None:
+            ax.plot(grid, single.predict(grid), color="k", lw=1.5, label="single expert")
+        ax.set_xlim(grid[0], smax)
+        ax.set_ylim(-20, 100)
+        ax.set_xlabel("slope (deg)")
+        ax.set_ylabel("slip (%)")
+        ax.set_title(f"Slip vs slope, coloured by {inst} TI ({mode.replace('_', ' ')} models)")
+        ax.legend(fontsize=7, loc="upper left")
+    return _save(fig, path)
+
+
+def plot_fig8(table: pd.DataFrame, result: Table2, path: Path, model_name: str = "two_expert_gts",
+              mode: Mode = "resampling") -> Path | None:
+    """Expert curves with 2-sigma bands; samples coloured by most likely expert, sized by weight."""
+    if (model_name, mode) not in result.models:
+        candidates = [n for (n, m) in result.models if m == mode and result.models[(n, m)].n_experts >= 2]
+        if not candidates:
+            return None
+        model_name = candidates[0]
+    model = result.models[(model_name, mode)]
+    spec = next(s for s in result.specs if s.name == model_name)
+    x = table["slope_deg"].to_numpy(float)
+    y = table["slip_pct"].to_numpy(float)
+    t = table[spec.ti_column].to_numpy(float)
+    w = resample_weights(site_labels(table)) if mode == "resampling" else np.ones(x.size)
+    expert = np.argmax(model.responsibilities(x, y, t), axis=1)
+    smax = float(result.info["slope_max_deg"])
+    grid = np.linspace(min(-2.0, x.min()), smax, 200)
+    fig, axes = _figure(1, 1, size=(7.0, 4.8))
+    ax = axes[0, 0]
+    colors = ["tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple"]
+    means = model.expert_means(grid)
+    for kk in range(model.n_experts):
+        c = colors[kk % len(colors)]
+        mu, sg = means[:, kk], model.sigmas_[kk]
+        ax.plot(grid, mu, color=c, lw=2, label=f"expert {kk} (sigma {sg:.1f} %)")
+        ax.fill_between(grid, mu - 2 * sg, mu + 2 * sg, color=c, alpha=0.15)
+        sel = expert == kk
+        ax.scatter(x[sel], y[sel], s=12 * w[sel] / w.mean(), color=c, alpha=0.6, edgecolors="none")
+    single = result.models.get(("single", mode))
+    if single is not None:
+        ax.plot(grid, single.predict(grid), color="k", lw=1.5, label="single expert mean")
+    thr = model.ti_threshold_
+    title = f"{spec.label}, {mode.replace('_', ' ')}"
+    if not math.isnan(thr):
+        title += f"; TI threshold {thr:.0f}"
+    ax.set_title(title)
+    ax.set_xlim(grid[0], smax)
+    ax.set_ylim(-40, 100)
+    ax.set_xlabel("slope (deg)")
+    ax.set_ylabel("slip (%)")
+    ax.legend(fontsize=8, loc="upper left")
+    return _save(fig, path)
+
+
+def table2_report(table: pd.DataFrame, out_dir: str | os.PathLike[str], *, models=DEFAULT_MODELS,
+                  estimator: MixtureOfExperts | None = None, max_experts: int | None = 3,
+                  constraint_points: bool = True, plots: bool = True, show_progress: bool = True,
+                  source: object = "training table") -> Table2:
+    """Compute Table II (see :func:`table2`) and write it into ``out_dir``.
+
+    Writes ``table2.md``, ``table2.json``, ``models/<model>_<mode>.json`` and, with
+    ``plots``, ``fig7_slip_vs_slope.png`` and ``fig8_experts.png``; every file atomically.
+    Returns the :class:`Table2`, whose ``files`` maps roles to paths.
+    """
+    out = Path(out_dir)
+    result = table2(table, models=models, estimator=estimator, max_experts=max_experts,
+                    constraint_points=constraint_points, show_progress=show_progress, source=source)
+    table = validate_training_table(table, source=source)
+    files: dict = {}
+    for (name, mode), model in result.models.items():
+        path = out / "models" / f"{name}_{mode}.json"
+        model.save(path)
+        files[f"model:{name}:{mode}"] = path
+    if plots:
+        started = time.perf_counter()
+        files["fig7"] = plot_fig7(table, result, out / "fig7_slip_vs_slope.png")
+        fig8 = plot_fig8(table, result, out / "fig8_experts.png")
+        if fig8 is not None:
+            files["fig8"] = fig8
+        result.info["plot_seconds"] = round(time.perf_counter() - started, 3)
+    files["table2.md"] = write_text_atomic(out / "table2.md", result.markdown())
+    files["table2.json"] = write_text_atomic(out / "table2.json",
+                                             json.dumps(result.to_json_dict(), indent=2) + "\n")
+    result.files = files
+    return result
