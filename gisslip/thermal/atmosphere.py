@@ -1,0 +1,172 @@
+"""The Mars atmosphere as KRC models it: pressure, dust opacities, sunlight and IR.
+
+Small broadcasting functions; the settings are those of KRC v4 (Kieffer 2013, JGR Planets
+118, 451) as described in ``reference/krc/README.md``:
+
+* Dust opacity ``tau`` is the visible opacity referenced to 546 Pa (KRC's TAUD); the local
+  zenith opacity is ``tau * P / 546``.
+* Sunlight: one uniform layer of dust, delta-Eddington two-stream (Joseph, Wiscombe &
+  Weinman 1976 on the Eddington approximation of Shettle & Weinman 1970) over a Lambert
+  surface, single-scattering albedo 0.9, asymmetry 0.5.
+* Thermal IR: one grey layer with zenith opacity ``(0.11 + 0.25 tau) P / 546`` and
+  absorptivity ``1 - exp(-2 tau_IR)`` (KRC's hemispheric factor is exactly 2 in the code
+  that made the reference curves, README section 5).
+
+Examples
+--------
+>>> round(float(ir_absorptivity(ir_zenith_opacity(0.3, 741.0))), 3)
+0.395
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "REFERENCE_PRESSURE_PA",
+    "DEFAULT_SCALE_HEIGHT_M",
+    "pressure_from_elevation",
+    "local_visible_opacity",
+    "ir_zenith_opacity",
+    "ir_absorptivity",
+    "delta_eddington",
+]
+
+#: Global annual-mean surface pressure at 0 km (KRC PTOTAL), Pa; ``tau`` refers to it.
+REFERENCE_PRESSURE_PA = 546.0
+#: Scale height of the elevation-to-pressure model, m: H = R T / (M g) with T = 200 K
+#: (KRC's first-season TATM), M = 43.5 g/mol, g = 3.727 m s^-2.
+DEFAULT_SCALE_HEIGHT_M = 8.3144598 * 200.0 / (0.0435 * 3.727)
+
+
+def pressure_from_elevation(elevation_m: ArrayLike, *, p0_pa: float = REFERENCE_PRESSURE_PA,
+                            scale_height_m: float = DEFAULT_SCALE_HEIGHT_M) -> NDArray:
+    """Annual-mean surface pressure at an elevation above the Mars datum, Pa.
+
+    ``P = p0 exp(-z / H)``: KRC's annual-mean 546 Pa at 0 km and a 10.26 km scale height
+    (200 K atmosphere). KRC itself also follows the Viking-Lander seasonal pressure curve
+    (468-604 Pa at 0 km); pass ``pressure_pa`` where the local pressure is known (REMS
+    measures it), which is better than any elevation model.
+
+    Examples
+    --------
+    >>> round(float(pressure_from_elevation(-4500.0)))
+    846
+    """
+    return p0_pa * np.exp(-np.asarray(elevation_m, dtype=float) / scale_height_m)
+
+
+def local_visible_opacity(tau: ArrayLike, pressure_pa: ArrayLike,
+                          p_ref_pa: float = REFERENCE_PRESSURE_PA) -> NDArray:
+    """Local zenith visible dust opacity: ``tau`` (referenced to ``p_ref_pa``) times P / p_ref."""
+    return np.asarray(tau, dtype=float) * np.asarray(pressure_pa, dtype=float) / p_ref_pa
+
+
+def ir_zenith_opacity(tau: ArrayLike, pressure_pa: ArrayLike, *, gas_opacity: float = 0.11,
+                      dust_ir_ratio: float = 0.25, p_ref_pa: float = REFERENCE_PRESSURE_PA) -> NDArray:
+    """Zenith thermal-IR opacity, KRC's ``(CABR + TAUD TAURAT) P / PTOTAL``.
+
+    Parameters
+    ----------
+    tau : array_like
+        Visible dust opacity referenced to ``p_ref_pa``.
+    pressure_pa : array_like
+        Local surface pressure, Pa.
+    gas_opacity : float, default 0.11
+        IR opacity of the dust-free gas at ``p_ref_pa`` (CABR).
+    dust_ir_ratio : float, default 0.25
+        Ratio of dust IR to visible opacity (TAURAT).
+    """
+    return ((gas_opacity + np.asarray(tau, dtype=float) * dust_ir_ratio)
+            * np.asarray(pressure_pa, dtype=float) / p_ref_pa)
+
+
+def ir_absorptivity(tau_ir_zenith: ArrayLike, factor: float = 2.0) -> NDArray:
+    """IR absorptivity (= emissivity) of the one-layer atmosphere, ``1 - exp(-factor tau_IR)``.
+
+    ``factor = 2`` is what KRC v2.4-v4.0 actually use (README section 5).
+    """
+    return 1.0 - np.exp(-factor * np.asarray(tau_ir_zenith, dtype=float))
+
+
+def delta_eddington(mu0: ArrayLike, tau_vis: ArrayLike, surface_albedo: ArrayLike, *,
+                    ssa: float = 0.9, asymmetry: float = 0.5) -> tuple[NDArray, NDArray, NDArray]:
+    """Delta-Eddington two-stream sunlight through one dust layer over a Lambert surface.
+
+    Parameters
+    ----------
+    mu0 : array_like
+        Cosine of the solar zenith angle (> 0 where the Sun is up; <= 0 gives zeros).
+    tau_vis : array_like
+        Local zenith visible opacity of the layer (not yet delta-scaled).
+    surface_albedo : array_like
+        Lambert albedo of the ground below.
+    ssa : float, default 0.9
+        Single-scattering albedo of the dust (KRC DUSTA).
+    asymmetry : float, default 0.5
+        Henyey-Greenstein asymmetry parameter g (KRC ARC2).
+
+    Returns
+    -------
+    direct, diffuse, absorbed : ndarray
+        Per unit solar flux normal to the beam at the top of the atmosphere: the direct beam
+        reaching the ground per unit beam area, ``exp(-tau'/mu0)`` (it includes the
+        forward-scattered aureole, as KRC's); the diffuse downward flux on a horizontal
+        surface at the ground; the flux absorbed by the atmosphere (horizontal surface).
+
+    Notes
+    -----
+    Delta scaling: ``f = g^2``, ``tau' = (1 - w f) tau``, ``w' = (1 - f) w / (1 - w f)``,
+    ``g' = (g - f)/(1 - f)``. The Eddington two-stream equations (Meador & Weaver 1980,
+    coefficients gamma_1..4) are solved in closed form with ``F_down(0) = 0`` at the top and
+    ``F_up = A (F_down + mu0 direct)`` at the ground. ``mu0`` exactly at the resonance
+    ``1/lambda`` is nudged by 1e-6 to avoid 0/0.
+    """
+    mu0 = np.asarray(mu0, dtype=float)
+    tau = np.asarray(tau_vis, dtype=float)
+    alb = np.asarray(surface_albedo, dtype=float)
+    mu0, tau, alb = np.broadcast_arrays(mu0, tau, alb)
+    up = mu0 > 0.0
+    mu = np.where(up, mu0, 1.0)
+
+    f = asymmetry**2
+    tau_p = (1.0 - ssa * f) * tau
+    w = (1.0 - f) * ssa / (1.0 - ssa * f)
+    g = (asymmetry - f) / (1.0 - f)
+    g1 = (7.0 - w * (4.0 + 3.0 * g)) / 4.0
+    g2 = -(1.0 - w * (4.0 - 3.0 * g)) / 4.0
+    g3 = (2.0 - 3.0 * g * mu) / 4.0
+    g4 = 1.0 - g3
+    lam = np.sqrt(g1 * g1 - g2 * g2)
+    mu = np.where(np.abs(mu * lam - 1.0) < 1e-6, mu + 1e-6, mu)
+    g3 = (2.0 - 3.0 * g * mu) / 4.0
+    g4 = 1.0 - g3
+    # Particular solution F_up,down = Z_up,down exp(-t / mu0) for unit normal flux.
+    det = 1.0 / mu**2 - lam**2
+    z_up = w * (g3 * (1.0 / mu - g1) - g2 * g4) / det
+    z_dn = -w * (g4 * (g1 + 1.0 / mu) + g2 * g3) / det
+    # Homogeneous solutions: eigenvectors (g2, g1 -+ lam) for exp(+-lam t); written with
+    # exp(lam (t - tau)) for the growing one so nothing overflows.
+    e_tau = np.exp(-lam * tau_p)
+    ex = np.exp(-tau_p / mu)
+    # Unknowns C1 (growing, referenced at t = tau) and C2 (decaying, at t = 0):
+    # F_up(t) = C1 g2 e^{lam(t-tau)} + C2 g2 e^{-lam t} + z_up e^{-t/mu}
+    # F_dn(t) = C1 (g1-lam) e^{lam(t-tau)} + C2 (g1+lam) e^{-lam t} + z_dn e^{-t/mu}
+    # Top: F_dn(0) = 0.  Bottom: F_up(tau) = A (F_dn(tau) + mu ex).
+    a11 = (g1 - lam) * e_tau
+    a12 = g1 + lam
+    b1 = -z_dn
+    a21 = g2 - alb * (g1 - lam)
+    a22 = (g2 - alb * (g1 + lam)) * e_tau
+    b2 = alb * (z_dn * ex + mu * ex) - z_up * ex
+    den = a11 * a22 - a12 * a21
+    c1 = (b1 * a22 - a12 * b2) / den
+    c2 = (a11 * b2 - a21 * b1) / den
+    f_dn_bot = c1 * (g1 - lam) + c2 * (g1 + lam) * e_tau + z_dn * ex
+    f_up_top = c1 * g2 * e_tau + c2 * g2 + z_up
+    direct = ex
+    absorbed = mu - f_up_top - (1.0 - alb) * (f_dn_bot + mu * ex)
+    zero = np.zeros_like(mu)
+    return (np.where(up, direct, zero), np.where(up, np.maximum(f_dn_bot, 0.0), zero),
+            np.where(up, np.maximum(absorbed, 0.0), zero))

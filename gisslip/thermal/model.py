@@ -1,0 +1,703 @@
+"""Periodic diurnal surface temperature: 1-D conduction with a KRC-like surface and atmosphere.
+
+The physics is the paper's eqs. 1-4 with KRC's surface and atmosphere (Kieffer 2013):
+
+* Ground: a homogeneous half-space of thermal inertia ``ti`` (J m^-2 K^-1 s^-1/2). Written
+  in depths scaled by the diurnal skin depth ``delta = sqrt(k P / (pi rho c))`` the heat
+  equation is ``dT/dt = (pi/P) d2T/dx2`` (eq. 4), the same for every TI, and TI enters
+  only the surface balance. So one layer grid (KRC's: first layer 0.18 delta thick, each
+  next 1.2 times thicker) and one tridiagonal matrix serve every case in a batch.
+* Surface (eq. 2, KRC form): ``(1 - A) S_direct + (1 - A) S_diffuse + eps f_sky beta sigma
+  Ta^4 + G - eps f_sky sigma Ts^4 = 0`` with ``G = I sqrt(pi/P) (T_1 - Ts) / x_1`` the
+  conductive flux from the centre of the first layer (a zero-heat-capacity skin, as KRC).
+* Atmosphere: one grey IR layer whose temperature Ta follows
+  ``(c_p P/g) dTa/dt = Q_atm + beta sigma (eps Ts^4 - 2 Ta^4)`` (explicit Euler, as KRC),
+  sunlight from the delta-Eddington two-stream of :mod:`gisslip.thermal.atmosphere`.
+* Time: a theta scheme (Crank-Nicolson by default) with the surface balance solved exactly
+  (scalar Newton) at the end of each step; sunlight at the middle of the step; the stored
+  value is the state at the end of the step, so the curve sampled at ``24 (n+1)/N`` hours is
+  the state after step n (KRC's convention).
+
+Spin-up to the periodic state (stated convergence test)
+-------------------------------------------------------
+Each case starts isothermal at the radiative-equilibrium temperature of its sol-mean
+fluxes. After every sol two corrections act on the two slow modes a plain time march would
+take hundreds of sols to settle (the column mean and the atmosphere):
+
+1. every layer's sol-mean is set to the sol-mean surface temperature (the periodic state of
+   an insulated column has the same mean at every depth; with a geothermal flux the means
+   follow the linear gradient ``q/k``). This is KRC's "reset the lower layers to the mean
+   surface temperature", applied every sol;
+2. a Newton step on the energy left over from the sol: the column's heat gain and the
+   atmosphere's, divided by their radiative derivatives, shift the column and Ta together.
+
+A case is **converged** when, over the sol just computed, every layer changed by less than
+``tol_k`` from midnight to midnight, and both corrections above are below ``tol_k``; that sol
+is the output. Cases are independent and run in parallel (numba ``prange``); each stops as
+soon as it converges.
+
+Examples
+--------
+>>> import numpy as np
+>>> t = diurnal_temperature([100.0, 1000.0], 0.25, lat_deg=-4.6, ls_deg=150.0,
+...                         hours=[5.5, 13.0], tau=0.5, pressure_pa=750.0)
+>>> t.shape
+(2, 2)
+>>> bool(t[0, 0] < t[1, 0] and t[0, 1] > t[1, 1])
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gisslip.errors import InputError
+from gisslip.thermal import atmosphere as _atm
+from gisslip.thermal import orbit as _orbit
+
+__all__ = [
+    "SIGMA",
+    "AtmosphereConfig",
+    "ThermalConfig",
+    "LayerGrid",
+    "DiurnalSolution",
+    "layer_grid",
+    "solve_diurnal",
+    "diurnal_temperature",
+]
+
+#: Stefan-Boltzmann constant, W m^-2 K^-4 (the value KRC uses).
+SIGMA = 5.670367e-8
+
+
+@dataclass(frozen=True)
+class AtmosphereConfig:
+    """Atmosphere and Sun settings; the defaults are KRC's (``reference/krc/README.md``).
+
+    Parameters
+    ----------
+    solar_constant_wm2 : float, default 1368
+        Solar flux at 1 AU (KRC SOLCON), W m^-2; the flux at Mars is this / r^2.
+    dust_ssa : float, default 0.9
+        Dust single-scattering albedo in the visible (DUSTA).
+    dust_asymmetry : float, default 0.5
+        Henyey-Greenstein asymmetry g of the dust (ARC2).
+    ir_gas_opacity : float, default 0.11
+        Zenith IR opacity of the dust-free atmosphere at ``reference_pressure_pa`` (CABR).
+    ir_dust_ratio : float, default 0.25
+        Dust IR / visible opacity ratio (TAURAT).
+    ir_opacity_factor : float, default 2.0
+        Effective hemispheric / zenith IR opacity. 2 is what the KRC code actually uses
+        (README section 5); the JGR paper's formula would give 1.57-1.67 at Gale.
+    reference_pressure_pa : float, default 546
+        Pressure to which ``tau`` and the IR opacities refer (PTOTAL), Pa.
+    atm_cp : float, default 735.9
+        Specific heat of the atmosphere (AtmCp), J kg^-1 K^-1.
+    gravity : float, default 3.727
+        Surface gravity, m s^-2; the atmosphere's heat capacity is ``atm_cp P / gravity``.
+    sun_up_min_cos : float, default 0.001
+        The Sun is up when cos(zenith) > max(this, tau_local / 700) (KRC, no twilight).
+    """
+
+    solar_constant_wm2: float = 1368.0
+    dust_ssa: float = 0.9
+    dust_asymmetry: float = 0.5
+    ir_gas_opacity: float = 0.11
+    ir_dust_ratio: float = 0.25
+    ir_opacity_factor: float = 2.0
+    reference_pressure_pa: float = _atm.REFERENCE_PRESSURE_PA
+    atm_cp: float = 735.9
+    gravity: float = 3.727
+    sun_up_min_cos: float = 0.001
+
+
+@dataclass(frozen=True)
+class ThermalConfig:
+    """Numerics of the diurnal model, and the atmosphere settings.
+
+    Parameters
+    ----------
+    period_s : float, default 88775.244
+        Length of the sol, s (KRC's reference runs used 88776 s).
+    steps_per_sol : int, default 384
+        Time steps per sol (KRC N2 = 384, i.e. 231 s).
+    scheme : {"crank-nicolson", "implicit"}, default "crank-nicolson"
+        Time scheme of the conduction (theta = 0.5 or 1); the surface balance is always
+        solved at the end of the step.
+    first_layer_skin : float, default 0.18
+        Thickness of the first layer in diurnal skin depths (KRC FLAY).
+    layer_growth : float, default 1.2
+        Thickness ratio of successive layers (KRC RLAY).
+    bottom_skin : float, default 8.0
+        Layers are added until the bottom is at least this many skin depths deep. The
+        diurnal wave is down by exp(-8) = 3e-4 there, so a deeper insulated bottom does not
+        change the periodic state (KRC goes to 40 skin depths because it carries seasons).
+    geothermal_flux_wm2 : float, default 0.0
+        Heat flow into the bottom of the column, W m^-2 (0 = insulating bottom).
+    tol_k : float, default 0.01
+        Convergence tolerance of the periodic state, K (see the module notes).
+    max_sols : int, default 60
+        Most sols run per case; a case that has not converged by then is flagged.
+    atmosphere : AtmosphereConfig
+        Sun and atmosphere settings.
+    """
+
+    period_s: float = _orbit.SOL_S
+    steps_per_sol: int = 384
+    scheme: Literal["crank-nicolson", "implicit"] = "crank-nicolson"
+    first_layer_skin: float = 0.18
+    layer_growth: float = 1.2
+    bottom_skin: float = 8.0
+    geothermal_flux_wm2: float = 0.0
+    tol_k: float = 0.01
+    max_sols: int = 60
+    atmosphere: AtmosphereConfig = field(default_factory=AtmosphereConfig)
+
+    def __post_init__(self) -> None:
+        if self.scheme not in ("crank-nicolson", "implicit"):
+            raise InputError(f"expected 'crank-nicolson' or 'implicit', found {self.scheme!r}",
+                             source="ThermalConfig", field="scheme")
+        for name in ("period_s", "first_layer_skin", "bottom_skin", "tol_k"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"expected a positive number, found {getattr(self, name)!r}",
+                                 source="ThermalConfig", field=name)
+        if not self.layer_growth >= 1.0:
+            raise InputError(f"expected >= 1, found {self.layer_growth!r}", source="ThermalConfig",
+                             field="layer_growth")
+        if int(self.steps_per_sol) < 24 or int(self.max_sols) < 2:
+            raise InputError("expected steps_per_sol >= 24 and max_sols >= 2",
+                             source="ThermalConfig", field="steps_per_sol")
+
+    @property
+    def theta(self) -> float:
+        return 0.5 if self.scheme == "crank-nicolson" else 1.0
+
+    def content_hash(self) -> str:
+        """A stable hash of every setting (used to key cached lookup tables)."""
+        text = json.dumps(dataclasses.asdict(self), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class LayerGrid:
+    """Layers in units of the diurnal skin depth: thicknesses, centre depths, bottom depth."""
+
+    thickness: NDArray
+    centre: NDArray
+
+    @property
+    def bottom(self) -> float:
+        return float(self.thickness.sum())
+
+    @property
+    def n_layers(self) -> int:
+        return int(self.thickness.size)
+
+
+def layer_grid(config: ThermalConfig) -> LayerGrid:
+    """The geometric layer grid of ``config`` in skin depths (TI-independent)."""
+    h = [config.first_layer_skin]
+    while sum(h) < config.bottom_skin:
+        h.append(h[-1] * config.layer_growth)
+    thick = np.asarray(h, dtype=float)
+    centre = np.cumsum(thick) - 0.5 * thick
+    return LayerGrid(thickness=thick, centre=centre)
+
+
+@dataclass(frozen=True)
+class DiurnalSolution:
+    """The converged final sol of every case of a batch (arrays broadcast to ``shape``).
+
+    Attributes
+    ----------
+    hours : ndarray (n_steps,)
+        LTST at the end of each step, hours (``24 (n+1) / n_steps``; the last is 24 = 0).
+    ts_k, ta_k : ndarray (..., n_steps)
+        Surface kinetic temperature and atmosphere temperature at the end of each step, K.
+    solar_surface_wm2 : ndarray (..., n_steps)
+        Sunlight reaching a horizontal surface (direct + diffuse) at mid-step, W m^-2.
+    absorbed_solar_wm2 : ndarray (..., n_steps)
+        Sunlight absorbed by the (possibly sloped) surface at mid-step, W m^-2.
+    down_ir_wm2 : ndarray (..., n_steps)
+        Downwelling IR from the atmosphere at the start of each step, beta sigma Ta^4, W m^-2.
+    net_surface_flux_wm2 : ndarray (...)
+        Sol-mean net radiative flux into the surface (absorbed solar + absorbed IR - emitted),
+        W m^-2; about 0 when converged with an insulating bottom (minus the geothermal flux).
+    n_sols : ndarray of int (...)
+        Sols run, including the output sol.
+    converged : ndarray of bool (...)
+        The convergence test of the module notes passed.
+    """
+
+    hours: NDArray
+    ts_k: NDArray
+    ta_k: NDArray
+    solar_surface_wm2: NDArray
+    absorbed_solar_wm2: NDArray
+    down_ir_wm2: NDArray
+    net_surface_flux_wm2: NDArray
+    n_sols: NDArray
+    converged: NDArray
+
+
+# ----------------------------------------------------------------------------------------
+# The compiled kernel. One case per prange iteration; each case marches its own sols.
+
+
+@numba.njit(cache=True, fastmath=False, parallel=True)
+def _march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, xc, f_elim,
+           inv_den, c_theta, c_expl, dt, period, tol, max_sols, ts_out, ta_out, dir_out,
+           net_out, nsol_out, conv_out):
+    n_case = surf_k.shape[0]
+    n_step = q_sol.shape[1]
+    n_lay = h.shape[0]
+    for ic in numba.prange(n_case):
+        K = surf_k[ic]
+        E = emis_sky[ic]
+        eps = emis[ic]
+        bt = beta[ic]
+        cap = atm_cap[ic]
+        qg = q_geo_nd[ic]
+        grad = qg * period / np.pi  # periodic mean dT/dx, K per skin depth
+        # Start: radiative equilibrium of the sol-mean fluxes (surface and atmosphere).
+        qs_mean = 0.0
+        qa_mean = 0.0
+        for n in range(n_step):
+            qs_mean += q_sol[ic, n]
+            qa_mean += q_atm[ic, n]
+        qs_mean /= n_step
+        qa_mean /= n_step
+        t4 = (qs_mean + E * qa_mean / (2.0 * 5.670367e-8)) / (E * (1.0 - 0.5 * bt * eps))
+        t0 = t4 ** 0.25
+        if bt > 1e-9:
+            ta = ((qa_mean / (bt * 5.670367e-8) + eps * t4) / 2.0) ** 0.25
+        else:
+            ta = t0 * (eps / 2.0) ** 0.25
+        T = np.empty(n_lay)
+        T_start = np.empty(n_lay)
+        m = np.empty(n_lay)
+        e = np.empty(n_lay)
+        r = np.empty(n_lay)
+        for i in range(n_lay):
+            T[i] = t0
+        ts = t0
+        converged = False
+        n_done = 0
+        for sol in range(max_sols):
+            for i in range(n_lay):
+                T_start[i] = T[i]
+                m[i] = 0.0
+            ta_start = ta
+            ms = 0.0
+            ts3 = 0.0
+            ta3 = 0.0
+            net = 0.0
+            for n in range(n_step):
+                # Right-hand side: explicit part of the theta scheme.
+                for i in range(n_lay):
+                    up = ts if i == 0 else T[i - 1]
+                    lap = (up - T[i]) / d[i]
+                    if i < n_lay - 1:
+                        lap += (T[i + 1] - T[i]) / d[i + 1]
+                    r[i] = h[i] * T[i] + c_expl * lap
+                r[n_lay - 1] += qg * dt
+                # Bottom-up elimination with the shared coefficients: T_i = e_i + f_i T_{i-1}.
+                e[n_lay - 1] = r[n_lay - 1] * inv_den[n_lay - 1]
+                for i in range(n_lay - 2, -1, -1):
+                    e[i] = (r[i] + c_theta / d[i + 1] * e[i + 1]) * inv_den[i]
+                # Surface balance at the end of the step, Newton on the scalar Ts.
+                down = E * bt * ta ** 4
+                rhs = q_sol[ic, n] + down + K * e[0]
+                kk = K * (1.0 - f_elim[0])
+                x = ts
+                for _ in range(20):
+                    x3 = x * x * x
+                    phi = rhs - kk * x - E * x3 * x
+                    dx = phi / (kk + 4.0 * E * x3)
+                    x += dx
+                    if abs(dx) < 1e-7:
+                        break
+                ts_new = x
+                T[0] = e[0] + f_elim[0] * ts_new
+                for i in range(1, n_lay):
+                    T[i] = e[i] + f_elim[i] * T[i - 1]
+                net += q_sol[ic, n] + down - E * ts_new ** 4
+                # Atmosphere: explicit Euler with the new surface and the old Ta.
+                if bt > 1e-9:
+                    ta_new = ta + dt / cap * (q_atm[ic, n] + bt * 5.670367e-8
+                                              * (eps * ts_new ** 4 - 2.0 * ta ** 4))
+                else:
+                    ta_new = ta
+                ts_out[ic, n] = ts_new
+                ta_out[ic, n] = ta_new
+                dir_out[ic, n] = bt * 5.670367e-8 * ta ** 4
+                ts = ts_new
+                ta = ta_new
+                ms += ts
+                ts3 += ts * ts * ts
+                ta3 += ta * ta * ta
+                for i in range(n_lay):
+                    m[i] += T[i]
+            n_done = sol + 1
+            ms /= n_step
+            ts3 /= n_step
+            ta3 /= n_step
+            # Periodicity residuals of the sol just computed.
+            dmax = abs(ta - ta_start)
+            gain = 0.0
+            for i in range(n_lay):
+                m[i] /= n_step
+                dmax = max(dmax, abs(T[i] - T_start[i]))
+                gain += h[i] * (T[i] - T_start[i])
+            # Energy Newton: column heat gain (in W m^-2, via the scaling I sqrt(P/pi)
+            # = K d_0 P / pi) and atmosphere heat gain, against their radiative derivatives.
+            fg = gain * K * d[0] / np.pi
+            fa = cap * (ta - ta_start) / period
+            j11 = -4.0 * E * ts3
+            j12 = 4.0 * E * bt * ta3
+            j21 = 4.0 * bt * 5.670367e-8 * eps * ts3
+            j22 = -8.0 * bt * 5.670367e-8 * ta3
+            if bt > 1e-9:
+                det = j11 * j22 - j12 * j21
+                dts = -(j22 * fg - j12 * fa) / det
+                dta = -(-j21 * fg + j11 * fa) / det
+            else:
+                dts = -fg / j11
+                dta = 0.0
+            corr = max(abs(dts), abs(dta))
+            for i in range(n_lay):
+                # Periodic means: Ts mean at the surface plus the geothermal gradient.
+                target = ms + dts + grad * xc[i]
+                corr = max(corr, abs(target - m[i]))
+            net_out[ic] = net / n_step
+            if dmax < tol and corr < tol:
+                converged = True
+                break
+            if sol == max_sols - 1:
+                break
+            for i in range(n_lay):
+                T[i] += ms + dts + grad * xc[i] - m[i]
+            ts += dts
+            ta += dta
+        nsol_out[ic] = n_done
+        conv_out[ic] = converged
+
+
+
+
+# ----------------------------------------------------------------------------------------
+# Input checks and the driver.
+
+
+def _as_float(name: str, value: ArrayLike) -> NDArray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"expected numbers, found {value!r}", source=name) from exc
+    return arr
+
+
+def _check_range(name: str, arr: NDArray, lo: float, hi: float, *, lo_open: bool = False,
+                 hi_open: bool = False, what: str = "") -> None:
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"expected finite {what or 'values'}, found NaN or inf", source=name)
+    bad = (arr <= lo if lo_open else arr < lo) | (arr >= hi if hi_open else arr > hi)
+    if np.any(bad):
+        first = arr[bad].flat[0]
+        lo_b = "(" if lo_open else "["
+        hi_b = ")" if hi_open else "]"
+        raise InputError(f"expected {what + ' ' if what else ''}in {lo_b}{lo:g}, {hi:g}{hi_b}, "
+                         f"found {first:g}", source=name)
+
+
+def check_hours(hours: ArrayLike, name: str = "hours") -> NDArray:
+    """Validate local true solar times (hours in [0, 24]) and return them as floats."""
+    h = _as_float(name, hours)
+    _check_range(name, h, 0.0, 24.0, what="LTST hours")
+    return h
+
+
+def check_ls(ls_deg: ArrayLike, name: str = "ls_deg") -> NDArray:
+    """Validate Ls (finite, degrees in [0, 360])."""
+    ls = _as_float(name, ls_deg)
+    _check_range(name, ls, 0.0, 360.0, what="Ls degrees")
+    return ls
+
+
+def site_pressure(pressure_pa: ArrayLike | None, elevation_m: ArrayLike | None) -> NDArray:
+    """Local surface pressure from ``pressure_pa`` or, failing that, ``elevation_m``.
+
+    Exactly one must be given; ``elevation_m`` goes through
+    :func:`gisslip.thermal.atmosphere.pressure_from_elevation`.
+    """
+    if pressure_pa is not None and elevation_m is not None:
+        raise InputError("give pressure_pa or elevation_m, not both", source="pressure_pa")
+    if pressure_pa is None and elevation_m is None:
+        raise InputError("expected the local surface pressure (pressure_pa) or the elevation "
+                         "(elevation_m); found neither", source="pressure_pa")
+    if pressure_pa is not None:
+        p = _as_float("pressure_pa", pressure_pa)
+        _check_range("pressure_pa", p, 0.0, 2.0e5, what="Pa")
+        return p
+    z = _as_float("elevation_m", elevation_m)
+    _check_range("elevation_m", z, -12_000.0, 30_000.0, what="m")
+    return _atm.pressure_from_elevation(z)
+
+
+def insolation(albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike, tau: ArrayLike,
+               pressure_pa: ArrayLike, hours: ArrayLike, slope_deg: ArrayLike = 0.0,
+               slope_azimuth_deg: ArrayLike = 0.0, sun_dist_au: ArrayLike | None = None,
+               subsolar_lat_deg: ArrayLike | None = None,
+               atmosphere: AtmosphereConfig | None = None) -> dict[str, NDArray]:
+    """Sunlight at the surface and in the atmosphere at the given LTST hours.
+
+    Parameters are as for :func:`diurnal_temperature`; ``hours`` is the last axis of every
+    output, everything else broadcasts.
+
+    Returns
+    -------
+    dict of ndarray, W m^-2
+        ``surface`` (direct + diffuse on a horizontal surface), ``direct`` (direct beam on
+        a horizontal surface), ``diffuse``, ``absorbed`` (absorbed by the possibly sloped
+        surface), ``atmosphere`` (absorbed by the atmosphere), ``top`` (at the top of the
+        atmosphere, horizontal).
+    """
+    atm = atmosphere or AtmosphereConfig()
+    ls = np.asarray(ls_deg, dtype=float)
+    dist = _orbit.sun_distance_au(ls) if sun_dist_au is None else np.asarray(sun_dist_au, float)
+    dec = _orbit.subsolar_latitude_deg(ls) if subsolar_lat_deg is None else np.asarray(subsolar_lat_deg, float)
+    ex = lambda a: np.asarray(a, dtype=float)[..., None]  # noqa: E731 - add the hours axis
+    hours = np.asarray(hours, dtype=float)
+    cos_z, cos_i = _orbit.cos_incidence(ex(lat_deg), ex(dec), hours, ex(slope_deg),
+                                        ex(slope_azimuth_deg))
+    tau_loc = ex(tau) * ex(pressure_pa) / atm.reference_pressure_pa
+    up = cos_z > np.maximum(atm.sun_up_min_cos, tau_loc / 700.0)
+    mu = np.where(up, cos_z, 0.0)
+    alb = ex(albedo)
+    direct, diffuse, absorbed_atm = _atm.delta_eddington(mu, tau_loc, alb, ssa=atm.dust_ssa,
+                                                         asymmetry=atm.dust_asymmetry)
+    s0 = atm.solar_constant_wm2 / ex(dist) ** 2
+    direct_h = s0 * mu * direct
+    diff = s0 * diffuse
+    sky = (1.0 + np.cos(np.radians(ex(slope_deg)))) / 2.0
+    direct_s = s0 * direct * np.where(up, np.maximum(cos_i, 0.0), 0.0)
+    diffuse_s = sky * diff + (1.0 - sky) * alb * (direct_h + diff)
+    return {
+        "surface": direct_h + diff,
+        "direct": direct_h,
+        "diffuse": diff,
+        "absorbed": (1.0 - alb) * (direct_s + diffuse_s),
+        "atmosphere": s0 * absorbed_atm,
+        "top": s0 * mu,
+    }
+
+
+def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike,
+                  tau: ArrayLike = 0.5, pressure_pa: ArrayLike | None = None,
+                  elevation_m: ArrayLike | None = None, emissivity: ArrayLike = 1.0,
+                  slope_deg: ArrayLike = 0.0, slope_azimuth_deg: ArrayLike = 0.0,
+                  sun_dist_au: ArrayLike | None = None, subsolar_lat_deg: ArrayLike | None = None,
+                  config: ThermalConfig | None = None) -> DiurnalSolution:
+    """Run the model to its periodic state for every case of a broadcast batch.
+
+    Parameters are those of :func:`diurnal_temperature` (without ``hours``); all of them
+    broadcast against each other. Returns the whole final sol at the model's own steps.
+    """
+    cfg = config or ThermalConfig()
+    atm = cfg.atmosphere
+    ti_a = _as_float("ti", ti)
+    _check_range("ti", ti_a, 0.0, 1.0e5, lo_open=True, what="thermal inertia (J m-2 K-1 s-1/2)")
+    alb_a = _as_float("albedo", albedo)
+    _check_range("albedo", alb_a, 0.0, 1.0, what="albedo")
+    eps_a = _as_float("emissivity", emissivity)
+    _check_range("emissivity", eps_a, 0.0, 1.0, lo_open=True, what="emissivity")
+    lat_a = _as_float("lat_deg", lat_deg)
+    _check_range("lat_deg", lat_a, -90.0, 90.0, what="latitude degrees")
+    ls_a = check_ls(ls_deg)
+    tau_a = _as_float("tau", tau)
+    _check_range("tau", tau_a, 0.0, 20.0, what="dust opacity")
+    p_a = site_pressure(pressure_pa, elevation_m)
+    slope_a = _as_float("slope_deg", slope_deg)
+    _check_range("slope_deg", slope_a, 0.0, 90.0, hi_open=True, what="slope degrees")
+    az_a = _as_float("slope_azimuth_deg", slope_azimuth_deg)
+    _check_range("slope_azimuth_deg", az_a, -360.0, 360.0, what="degrees")
+    extra = []
+    if sun_dist_au is not None:
+        dist_a = _as_float("sun_dist_au", sun_dist_au)
+        _check_range("sun_dist_au", dist_a, 0.1, 10.0, what="AU")
+        extra.append(dist_a)
+    if subsolar_lat_deg is not None:
+        dec_a = _as_float("subsolar_lat_deg", subsolar_lat_deg)
+        _check_range("subsolar_lat_deg", dec_a, -90.0, 90.0, what="degrees")
+        extra.append(dec_a)
+    arrays = np.broadcast_arrays(ti_a, alb_a, eps_a, lat_a, ls_a, tau_a, p_a, slope_a, az_a, *extra)
+    shape = arrays[0].shape
+    flat = [a.ravel() for a in arrays]
+    ti_f, alb_f, eps_f, lat_f, ls_f, tau_f, p_f, slope_f, az_f = flat[:9]
+    k = 9
+    dist_f = dec_f = None
+    if sun_dist_au is not None:
+        dist_f = flat[k]
+        k += 1
+    if subsolar_lat_deg is not None:
+        dec_f = flat[k]
+
+    n_step = int(cfg.steps_per_sol)
+    period = float(cfg.period_s)
+    dt = period / n_step
+    mid_hours = 24.0 * (np.arange(n_step) + 0.5) / n_step
+    # Sunlight does not depend on TI or emissivity: compute it once per distinct geometry.
+    geo = np.column_stack([alb_f, lat_f, ls_f, tau_f, p_f, slope_f, az_f,
+                           dist_f if dist_f is not None else np.full_like(alb_f, np.nan),
+                           dec_f if dec_f is not None else np.full_like(alb_f, np.nan)])
+    uniq, inverse = np.unique(geo, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    sun = insolation(uniq[:, 0], lat_deg=uniq[:, 1], ls_deg=uniq[:, 2], tau=uniq[:, 3],
+                     pressure_pa=uniq[:, 4], hours=mid_hours, slope_deg=uniq[:, 5],
+                     slope_azimuth_deg=uniq[:, 6],
+                     sun_dist_au=None if dist_f is None else uniq[:, 7],
+                     subsolar_lat_deg=None if dec_f is None else uniq[:, 8], atmosphere=atm)
+    q_sol = np.ascontiguousarray(sun["absorbed"][inverse])
+    q_atm = np.ascontiguousarray(sun["atmosphere"][inverse])
+
+    sky = (1.0 + np.cos(np.radians(slope_f))) / 2.0
+    tau_ir = _atm.ir_zenith_opacity(tau_f, p_f, gas_opacity=atm.ir_gas_opacity,
+                                    dust_ir_ratio=atm.ir_dust_ratio, p_ref_pa=atm.reference_pressure_pa)
+    beta = _atm.ir_absorptivity(tau_ir, atm.ir_opacity_factor)
+    atm_cap = atm.atm_cp * p_f / atm.gravity
+
+    grid = layer_grid(cfg)
+    h = grid.thickness
+    d = np.empty_like(h)
+    d[0] = grid.centre[0]
+    d[1:] = np.diff(grid.centre)
+    theta = cfg.theta
+    c = np.pi * dt / period
+    ct = c * theta
+    # Shared tridiagonal factors (bottom-up elimination), identical for every TI.
+    n_lay = h.size
+    f_elim = np.empty(n_lay)
+    inv_den = np.empty(n_lay)
+    for i in range(n_lay - 1, -1, -1):
+        b = h[i] + ct / d[i] + (ct / d[i + 1] if i < n_lay - 1 else 0.0)
+        den = b - (ct / d[i + 1]) * f_elim[i + 1] if i < n_lay - 1 else b
+        inv_den[i] = 1.0 / den
+        f_elim[i] = (ct / d[i]) * inv_den[i]
+    scale = np.sqrt(np.pi / period)
+    surf_k = ti_f * scale / d[0]
+    q_geo_nd = np.full(ti_f.shape, cfg.geothermal_flux_wm2) * scale / ti_f
+
+    n = ti_f.size
+    ts_out = np.empty((n, n_step))
+    ta_out = np.empty((n, n_step))
+    dir_out = np.empty((n, n_step))
+    net_out = np.empty(n)
+    nsol_out = np.empty(n, dtype=np.int64)
+    conv_out = np.empty(n, dtype=np.bool_)
+    _march(surf_k, eps_f * sky * SIGMA, eps_f, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d,
+           grid.centre, f_elim, inv_den, ct, c * (1.0 - theta), dt, period, float(cfg.tol_k),
+           int(cfg.max_sols), ts_out, ta_out, dir_out, net_out, nsol_out, conv_out)
+    surface = np.ascontiguousarray(sun["surface"][inverse])
+    return DiurnalSolution(
+        hours=24.0 * (np.arange(n_step) + 1.0) / n_step,
+        ts_k=ts_out.reshape(shape + (n_step,)),
+        ta_k=ta_out.reshape(shape + (n_step,)),
+        solar_surface_wm2=surface.reshape(shape + (n_step,)),
+        absorbed_solar_wm2=q_sol.reshape(shape + (n_step,)),
+        down_ir_wm2=dir_out.reshape(shape + (n_step,)),
+        net_surface_flux_wm2=net_out.reshape(shape),
+        n_sols=nsol_out.reshape(shape),
+        converged=conv_out.reshape(shape),
+    )
+
+
+def periodic_interp_weights(step_hours_n: int, hours: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """Indices and weights to sample a curve stored at ``24 (k+1)/n`` hours at ``hours``."""
+    n = int(step_hours_n)
+    pos = np.asarray(hours, dtype=float) / 24.0 * n - 1.0  # fractional index into the store
+    lo = np.floor(pos).astype(np.int64)
+    w = pos - lo
+    return np.mod(lo, n), np.mod(lo + 1, n), w
+
+
+def sample_curves(curves: NDArray, hours: ArrayLike) -> NDArray:
+    """Linear, periodic interpolation of model curves (last axis = steps) at LTST ``hours``."""
+    lo, hi, w = periodic_interp_weights(curves.shape[-1], np.asarray(hours, dtype=float))
+    return curves[..., lo] * (1.0 - w) + curves[..., hi] * w
+
+
+def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike,
+                        hours: ArrayLike, tau: ArrayLike = 0.5, pressure_pa: ArrayLike | None = None,
+                        elevation_m: ArrayLike | None = None, emissivity: ArrayLike = 1.0,
+                        slope_deg: ArrayLike = 0.0, slope_azimuth_deg: ArrayLike = 0.0,
+                        sun_dist_au: ArrayLike | None = None,
+                        subsolar_lat_deg: ArrayLike | None = None,
+                        config: ThermalConfig | None = None) -> NDArray:
+    """Periodic diurnal surface kinetic temperature, K.
+
+    Parameters
+    ----------
+    ti : array_like
+        Thermal inertia, J m^-2 K^-1 s^-1/2 (> 0).
+    albedo : array_like
+        Lambert (bolometric solar) albedo in [0, 1].
+    lat_deg : array_like
+        Latitude, deg.
+    ls_deg : array_like
+        Season, areocentric solar longitude in [0, 360], deg. The Sun is held at this Ls
+        for the whole spin-up (a fixed-Ls periodic state, KRC's ``fixedls`` reference).
+    hours : array_like, 1-D
+        Local true solar times in [0, 24] at which to return temperatures, hours.
+    tau : array_like, default 0.5
+        Visible dust opacity referenced to 546 Pa (KRC TAUD); local opacity is tau P / 546.
+    pressure_pa, elevation_m : array_like, optional
+        Local surface pressure (Pa), or the elevation (m) from which it is estimated with
+        :func:`gisslip.thermal.atmosphere.pressure_from_elevation`. Exactly one is needed.
+    emissivity : array_like, default 1.0
+        Surface IR emissivity in (0, 1].
+    slope_deg, slope_azimuth_deg : array_like, default 0
+        Surface slope and the direction it faces (deg clockwise from north).
+    sun_dist_au, subsolar_lat_deg : array_like, optional
+        Override the Sun's distance (AU) and declination (deg) computed from ``ls_deg``
+        (e.g. to use exactly KRC's values).
+    config : ThermalConfig, optional
+        Numerics and atmosphere settings (defaults: KRC's).
+
+    Returns
+    -------
+    ndarray, shape ``broadcast(ti, albedo, ...) + (len(hours),)``
+        Surface kinetic temperature, K.
+
+    Raises
+    ------
+    gisslip.errors.InputError
+        Negative or zero TI, albedo outside [0, 1], hours outside [0, 24], non-finite or
+        out-of-range Ls, missing pressure and elevation, and similar.
+
+    See Also
+    --------
+    solve_diurnal : the whole final sol with fluxes and convergence diagnostics.
+    """
+    h = check_hours(hours)
+    if h.ndim != 1:
+        raise InputError(f"expected a 1-D array of LTST hours, found shape {h.shape}", source="hours")
+    sol = solve_diurnal(ti, albedo, lat_deg=lat_deg, ls_deg=ls_deg, tau=tau, pressure_pa=pressure_pa,
+                        elevation_m=elevation_m, emissivity=emissivity, slope_deg=slope_deg,
+                        slope_azimuth_deg=slope_azimuth_deg, sun_dist_au=sun_dist_au,
+                        subsolar_lat_deg=subsolar_lat_deg, config=config)
+    if not np.all(sol.converged):
+        import warnings
+
+        from gisslip.errors import FitWarning
+        warnings.warn(f"{int(np.sum(~sol.converged))} of {sol.converged.size} cases did not reach "
+                      f"the periodic state within {(config or ThermalConfig()).max_sols} sols",
+                      FitWarning, stacklevel=2)
+    return sample_curves(sol.ts_k, h)
