@@ -35,6 +35,7 @@ __all__ = [
     "to_lonlat",
     "from_lonlat",
     "geodesic_length_m",
+    "geodesic_lengths_m",
 ]
 
 #: Radius of the IAU 2015 Mars sphere, in metres.
@@ -184,24 +185,43 @@ def from_lonlat(lon: Any, lat: Any, crs: Any) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(x), np.asarray(y)
 
 
-def geodesic_length_m(lon_deg: Any, lat_deg: Any, z_m: Any | None = None) -> float:
-    """Length of a polyline on the Mars sphere, in metres (great-circle segments).
+def _haversine_m(lon1, lat1, lon2, lat2):
+    lon1, lat1, lon2, lat2 = (np.radians(v) for v in (lon1, lat1, lon2, lat2))
+    a = np.sin((lat2 - lat1) / 2) ** 2 + np.cos(lat1) * np.cos(lat2) * np.sin((lon2 - lon1) / 2) ** 2
+    return 2 * MARS_RADIUS_M * np.arcsin(np.sqrt(np.clip(a, 0.0, 1.0)))
 
-    With ``z_m`` the vertical change is added per segment (slope distance), as a rover's
-    odometry counts it.
+
+def geodesic_length_m(lon_deg: Any, lat_deg: Any, z_m: Any | None = None) -> float:
+    """Length of one polyline on the Mars sphere, in metres (great-circle segments).
+
+    With ``z_m`` the vertical change is added per segment (slope distance).
 
     Examples
     --------
     >>> round(geodesic_length_m([0, 1], [0, 0]))  # one degree of the equator
     59275
     """
-    lon = np.radians(np.asarray(lon_deg, float))
-    lat = np.radians(np.asarray(lat_deg, float))
+    lon, lat = np.asarray(lon_deg, float), np.asarray(lat_deg, float)
     if lon.size < 2:
         return 0.0
-    dlat, dlon = np.diff(lat), np.diff(lon)
-    a = np.sin(dlat / 2) ** 2 + np.cos(lat[:-1]) * np.cos(lat[1:]) * np.sin(dlon / 2) ** 2
-    horizontal = 2 * MARS_RADIUS_M * np.arcsin(np.sqrt(np.clip(a, 0.0, 1.0)))
+    horizontal = _haversine_m(lon[:-1], lat[:-1], lon[1:], lat[1:])
     if z_m is None:
         return float(horizontal.sum())
     return float(np.hypot(horizontal, np.diff(np.asarray(z_m, float))).sum())
+
+
+def geodesic_lengths_m(geometries: Any, crs: Any) -> np.ndarray:
+    """Great-circle length on the Mars sphere of each (multi)line, metres.
+
+    Broadcasts over an array of shapely geometries in any Mars CRS; segments between the
+    parts of a MultiLineString are not counted.
+    """
+    import shapely
+
+    geoms = np.asarray(geometries, dtype=object)
+    parts, owner = shapely.get_parts(geoms, return_index=True)
+    coords, vertex_part = shapely.get_coordinates(parts, return_index=True)
+    lon, lat = to_lonlat(coords[:, 0], coords[:, 1], crs) if not CRS.from_user_input(crs).is_geographic else coords.T
+    same = vertex_part[1:] == vertex_part[:-1]
+    seg = _haversine_m(lon[:-1], lat[:-1], lon[1:], lat[1:])[same]
+    return np.bincount(owner[vertex_part[:-1][same]], weights=seg, minlength=geoms.size)

@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 import rasterio
-from rasterio.windows import Window, from_bounds
 from scipy.ndimage import map_coordinates
 
 from gisslip.crs import ensure_mars, same_crs
 from gisslip.errors import CRSError, InputError
+from gisslip.windows import window_for_bounds
 
 __all__ = ["cast_rays", "open_ground"]
 
@@ -41,18 +41,11 @@ def open_ground(ground: Any):
 
 
 def _read_window(ds, xmin, ymin, xmax, ymax):
-    raw = from_bounds(xmin, ymin, xmax, ymax, transform=ds.transform)
-    col0, row0 = math.floor(raw.col_off), math.floor(raw.row_off)
-    win = Window(col0, row0, math.ceil(raw.col_off + raw.width) - col0, math.ceil(raw.row_off + raw.height) - row0)
-    win = win.intersection(Window(0, 0, ds.width, ds.height)) if _overlaps(win, ds) else None
-    if win is None or win.width <= 0 or win.height <= 0:
+    win = window_for_bounds(ds.transform, ds.width, ds.height, (xmin, ymin, xmax, ymax))
+    if win is None:
         return None, None
     arr = ds.read(1, window=win, masked=True).astype(np.float64).filled(np.nan)
     return arr, ds.window_transform(win)
-
-
-def _overlaps(win: Window, ds) -> bool:
-    return win.col_off < ds.width and win.row_off < ds.height and win.col_off + win.width > 0 and win.row_off + win.height > 0
 
 
 def cast_rays(ground: Any, sensors: np.ndarray, directions: np.ndarray, *, max_range_m: float,
@@ -118,7 +111,7 @@ def _cast_chunk(ds, S, d, step, n_steps, max_range_m, first_index):
     if arr is None:
         terrain = np.full(px.shape[:-1], np.nan)
     else:
-        col, row = ~transform * (px[..., 0], px[..., 1])
+        col, row = ~transform @ (px[..., 0], px[..., 1])
         terrain = map_coordinates(arr, [row.ravel() - 0.5, col.ravel() - 0.5], order=1, mode="constant",
                                   cval=np.nan).reshape(px.shape[:-1])
     valid = np.isfinite(terrain)

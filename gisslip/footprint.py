@@ -18,7 +18,9 @@ Both functions return footprints in the pose's CRS; areas are planimetric (map) 
 from __future__ import annotations
 
 import dataclasses
+import os
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -217,16 +219,43 @@ def footprint_ellipse(x: Any, y: Any, z: Any, yaw_deg: Any, pitch_deg: Any = 0.0
     )
 
 
-def _ellipse_rings(e: FootprintEllipse, n_vertices: int) -> np.ndarray:
-    """Closed rings (N, n_vertices + 1, 2) of the ellipses."""
-    phi = np.linspace(0.0, 2 * np.pi, n_vertices, endpoint=False)
-    az = np.radians(e.orientation_deg.ravel())[:, None]
-    major = np.stack([np.sin(az), np.cos(az)], -1)  # (N, 1, 2) unit vector of the major axis
-    minor = np.stack([np.cos(az), -np.sin(az)], -1)
-    ring = (np.stack([e.centre_x.ravel(), e.centre_y.ravel()], -1)[:, None, :]
-            + e.semi_major_m.ravel()[:, None, None] * np.cos(phi)[None, :, None] * major
-            + e.semi_minor_m.ravel()[:, None, None] * np.sin(phi)[None, :, None] * minor)
-    return np.concatenate([ring, ring[:, :1]], axis=1)
+def _ellipse_rings(e: FootprintEllipse, n_vertices: int, rows: slice = slice(None)) -> np.ndarray:
+    """Closed rings (N, n_vertices + 1, 2) of the ellipses (``rows`` of them)."""
+    phi = np.linspace(0.0, 2 * np.pi, n_vertices + 1)
+    phi[-1] = 0.0  # close the ring exactly
+    az = np.radians(e.orientation_deg.ravel()[rows])[:, None]
+    sin_az, cos_az = np.sin(az), np.cos(az)
+    a_cos = e.semi_major_m.ravel()[rows][:, None] * np.cos(phi)
+    b_sin = e.semi_minor_m.ravel()[rows][:, None] * np.sin(phi)
+    rings = np.empty((az.shape[0], n_vertices + 1, 2))
+    # major axis unit vector (sin az, cos az), minor axis (cos az, -sin az), in (E, N)
+    rings[..., 0] = e.centre_x.ravel()[rows][:, None] + a_cos * sin_az + b_sin * cos_az
+    rings[..., 1] = e.centre_y.ravel()[rows][:, None] + a_cos * cos_az - b_sin * sin_az
+    return rings
+
+
+def _in_chunks(func, n: int, chunk: int = 8192) -> list:
+    """``func(slice)`` over row chunks, on threads: numpy and GEOS release the GIL, and
+    chunk-sized temporaries stay in cache instead of faulting in fresh pages."""
+    slices = [slice(i, min(i + chunk, n)) for i in range(0, n, chunk)]
+    if len(slices) <= 1:
+        return [func(sl) for sl in slices]
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        return list(pool.map(func, slices))
+
+
+def _ellipse_polygons(e: FootprintEllipse, sensor_xy: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ellipse polygons and each one's farthest horizontal reach from its sensor (m)."""
+    def work(rows: slice):
+        rings = _ellipse_rings(e, n_vertices, rows)
+        reach = np.hypot(rings[..., 0] - sensor_xy[rows, None, 0], rings[..., 1] - sensor_xy[rows, None, 1]).max(-1)
+        rings[~e.bounded.ravel()[rows]] = 0.0  # unbounded conics: replaced by the clipped cone later
+        return shapely.polygons(rings), np.where(np.isfinite(reach), reach, np.inf)
+
+    parts = _in_chunks(work, len(sensor_xy))
+    if not parts:
+        return np.empty(0, object), np.empty(0)
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
 def _edge_rays(B, U, V, mount: GTSMount, n_rays: int) -> np.ndarray:
@@ -339,14 +368,15 @@ def gts_footprints(poses, mount: GTSMount | None = None, ground: Any = None, *,
     out = poses.drop(columns="geometry").copy() if hasattr(poses, "geometry") else poses.copy()
     if ground is None:
         e = footprint_ellipse(cols["x"], cols["y"], cols["z"], cols["yaw_deg"], cols["pitch_deg"], cols["roll_deg"], mount)
-        rings = _ellipse_rings(e, n_vertices)
-        clipped = ~e.bounded
+        geoms, reach = _ellipse_polygons(e, S[:, :2], n_vertices)
+        # an ellipse that runs past max_range_m (a cone grazing the horizon) is cut there too
+        clipped = ~e.bounded | ~(reach <= max_range_m)
         if clipped.any():
-            rings[clipped] = _plane_clipped_rings(S[clipped], B[clipped], U[clipped], V[clipped], origin[clipped, 2],
-                                                  mount, n_vertices, max_range_m)
-        geoms = shapely.polygons(rings)
-        extra = {"centre_x": e.centre_x, "centre_y": e.centre_y, "semi_major_m": e.semi_major_m,
-                 "semi_minor_m": e.semi_minor_m, "orientation_deg": e.orientation_deg}
+            geoms[clipped] = shapely.polygons(_plane_clipped_rings(
+                S[clipped], B[clipped], U[clipped], V[clipped], origin[clipped, 2], mount, n_vertices, max_range_m))
+        exact = np.where(clipped, np.nan, 1.0)
+        extra = {"centre_x": e.centre_x * exact, "centre_y": e.centre_y * exact, "semi_major_m": e.semi_major_m * exact,
+                 "semi_minor_m": e.semi_minor_m * exact, "orientation_deg": e.orientation_deg * exact}
     else:
         from gisslip.dtmcast import cast_rays
 

@@ -1,0 +1,265 @@
+"""Scenes: a set of layers in one Mars CRS, and the spatial queries a planner asks of them.
+
+A scene folder holds a ``scene.toml`` manifest naming each layer, its plugin and file::
+
+    [scene]
+    name = "Gale sample"
+    # crs = "..."            # optional: WKT or authority; default the first raster's CRS
+
+    [layers.dtm]
+    plugin = "hirise_dtm"
+    path = "dtm.tif"
+
+    [layers.traverse]
+    plugin = "traverse"
+    path = "traverse.geojson"
+
+Rasters must share the scene CRS (warping a DTM is a decision for the user, with gdalwarp);
+vector layers in another Mars CRS are reprojected into it. Earth CRSs are refused.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+from pyproj import CRS
+
+from gisslip.crs import ensure_mars, same_crs
+from gisslip.errors import CRSError, InputError, SchemaError
+from gisslip.layer import Layer, LayerKind, RasterLayer, VectorLayer, get_plugin
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover
+    import tomli as tomllib  # type: ignore[no-redef]
+
+__all__ = ["Scene", "MANIFEST_NAME"]
+
+MANIFEST_NAME = "scene.toml"
+
+
+class Scene:
+    """Layers in one Mars CRS, with spatial queries.
+
+    Build one with :meth:`open` (a folder with ``scene.toml``, or the manifest itself) or
+    :meth:`from_layers`. Layers are looked up by name (``scene["dtm"]``) or by plugin
+    (:meth:`first`).
+    """
+
+    def __init__(self, layers: Mapping[str, Layer], crs: Any, *, name: str = "scene", root: Path | None = None):
+        self.crs: CRS = ensure_mars(crs, source=f"scene {name!r}")
+        self.name = name
+        self.root = root
+        self._layers: dict[str, Layer] = {}
+        for layer_name, layer in layers.items():
+            self._layers[layer_name] = self._in_scene_crs(layer_name, layer)
+
+    def _in_scene_crs(self, name: str, layer: Layer) -> Layer:
+        if layer.kind is LayerKind.TABLE or layer.crs is None or same_crs(layer.crs, self.crs):
+            return layer
+        if isinstance(layer, RasterLayer):
+            raise CRSError(f"raster CRS {layer.crs.name!r} differs from the scene CRS {self.crs.name!r}; "
+                           "rasters of a scene must share one grid CRS (warp it with gdalwarp first)",
+                           source=layer.path, field="crs")
+        assert isinstance(layer, VectorLayer)
+        return layer.to_crs(self.crs)
+
+    # --- construction -------------------------------------------------------------------
+    @classmethod
+    def open(cls, path: str | os.PathLike[str]) -> Scene:
+        """Open a scene from a folder holding ``scene.toml``, or from a manifest file."""
+        path = Path(path)
+        manifest = path / MANIFEST_NAME if path.is_dir() else path
+        if not manifest.exists():
+            raise InputError(f"no scene manifest ({MANIFEST_NAME}) found", source=manifest)
+        try:
+            doc = tomllib.loads(manifest.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"malformed TOML ({exc})", source=manifest) from None
+        entries = doc.get("layers")
+        if not isinstance(entries, dict) or not entries:
+            raise SchemaError("expected a [layers.NAME] table for each layer", source=manifest, field="layers")
+        root = manifest.parent
+        layers: dict[str, Layer] = {}
+        for layer_name, entry in entries.items():
+            for key in ("plugin", "path"):
+                if key not in entry:
+                    raise SchemaError(f"layer {layer_name!r} needs {key!r}", source=manifest, field=f"layers.{layer_name}.{key}")
+            options = {k: v for k, v in entry.items() if k not in ("plugin", "path")}
+            layers[layer_name] = get_plugin(entry["plugin"]).open(root / entry["path"], name=layer_name, **options)
+        meta = doc.get("scene", {})
+        crs = meta.get("crs") or _default_crs(layers)
+        return cls(layers, crs, name=meta.get("name", root.name), root=root)
+
+    @classmethod
+    def from_layers(cls, layers: Mapping[str, Layer] | Iterable[Layer], crs: Any = None, *, name: str = "scene") -> Scene:
+        """A scene of already-open layers (a mapping by name, or layers named by ``.name``)."""
+        mapping = dict(layers) if isinstance(layers, Mapping) else {layer.name: layer for layer in layers}
+        return cls(mapping, crs if crs is not None else _default_crs(mapping), name=name)
+
+    # --- access -------------------------------------------------------------------------
+    def __getitem__(self, name: str) -> Layer:
+        try:
+            return self._layers[name]
+        except KeyError:
+            raise InputError(f"no layer named {name!r}; layers: {', '.join(self._layers)}", source=f"scene {self.name!r}") from None
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._layers
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._layers)
+
+    def __len__(self) -> int:
+        return len(self._layers)
+
+    @property
+    def layers(self) -> dict[str, Layer]:
+        return dict(self._layers)
+
+    def first(self, plugin: str, *, required: bool = True) -> Layer | None:
+        """The first layer of a plugin kind (e.g. ``"hirise_dtm"``)."""
+        for layer in self._layers.values():
+            if layer.plugin == plugin:
+                return layer
+        if required:
+            raise InputError(f"no {plugin!r} layer in the scene; layers: {self.describe_layers()}", source=f"scene {self.name!r}")
+        return None
+
+    def describe_layers(self) -> str:
+        return ", ".join(f"{n} ({layer.plugin})" for n, layer in self._layers.items())
+
+    def _layer(self, layer: str | Layer) -> Layer:
+        return self[layer] if isinstance(layer, str) else layer
+
+    # --- queries ------------------------------------------------------------------------
+    def values_at(self, layer: str | Layer, points: Any, *, band: int = 1) -> np.ndarray:
+        """Raster values under points (shapely Points, a GeoDataFrame or an (N, 2) array, scene CRS)."""
+        lyr = self._layer(layer)
+        if not isinstance(lyr, RasterLayer):
+            raise InputError("values_at needs a raster layer", source=lyr.name)
+        return lyr.sample(points, band=band)
+
+    def zonal_stats(self, layer: str | Layer, polygons: Any,
+                    stats: Sequence[str] = ("mean", "std", "min", "max", "count")):
+        """Statistics of a raster layer over each polygon (a DataFrame, one row per polygon)."""
+        return self._layer(layer).zonal(polygons, stats)
+
+    def features_within(self, layer: str | Layer, geometry: Any, distance: float = 0.0):
+        """Features of a vector layer intersecting ``geometry`` buffered by ``distance`` metres."""
+        lyr = self._layer(layer)
+        if not isinstance(lyr, VectorLayer) or lyr.kind is LayerKind.TABLE:
+            raise InputError("features_within needs a vector layer", source=lyr.name)
+        return lyr.within(geometry, distance)
+
+    def footprints_near(self, point: Any, distance: float, layer: str | None = None):
+        """GTS footprints within ``distance`` metres of a point."""
+        lyr = self[layer] if layer else self.first("gts_footprints")
+        return self.features_within(lyr, shapely.Point(point) if not isinstance(point, shapely.Geometry) else point, distance)
+
+    def drives_inside(self, polygon: Any, layer: str | None = None):
+        """Drives intersecting a polygon."""
+        return self.features_within(self[layer] if layer else self.first("drives"), polygon)
+
+    def nearest(self, source: Any, target: str | Layer, *, same: str | None = None,
+                max_distance: float | None = None, target_columns: Sequence[str] | None = None):
+        """For each feature of ``source``, the nearest feature of ``target``.
+
+        Parameters
+        ----------
+        source : layer name, Layer or GeoDataFrame
+        target : layer name or Layer
+        same : str, optional
+            A column both share; a match must have the same value (e.g. ``"terrain_class"``).
+        max_distance : float, optional
+            Metres; farther features do not match.
+        target_columns : sequence of str, optional
+            Target columns to carry over (prefixed ``nearest_``); the target's id column
+            is always carried.
+
+        Returns
+        -------
+        geopandas.GeoDataFrame
+            ``source`` rows with ``nearest_<id>``, the carried columns and ``nearest_distance_m``
+            (NaN and missing where nothing matched).
+        """
+        import geopandas as gpd
+        import pandas as pd
+
+        src = self._vector_frame(source)
+        tgt_layer = self._layer(target)
+        tgt = self._vector_frame(tgt_layer)
+        id_col = getattr(tgt_layer, "id_column", None) or "index"
+        tgt = tgt.reset_index(names="index") if id_col == "index" else tgt
+        carry = [id_col, *[c for c in (target_columns or ()) if c != id_col]]
+        for frame, label in ((src, "source"), (tgt, "target")):
+            if same is not None and same not in frame.columns:
+                raise SchemaError(f"{label} has no column {same!r} to match on", source=label, field=same)
+        src = src.reset_index(drop=True)
+        result = pd.DataFrame(index=src.index, columns=[f"nearest_{c}" for c in carry] + ["nearest_distance_m"])
+        result["nearest_distance_m"] = np.nan
+        groups = [(None, src, tgt)] if same is None else [
+            (value, src[src[same] == value], tgt[tgt[same] == value]) for value in pd.unique(src[same])]
+        for _, s, t in groups:
+            if len(s) == 0 or len(t) == 0:
+                continue
+            joined = gpd.sjoin_nearest(s[["geometry"]], t[[*carry, "geometry"]], how="left",
+                                       max_distance=max_distance, distance_col="nearest_distance_m")
+            joined = joined[~joined.index.duplicated(keep="first")]
+            for c in carry:
+                result.loc[joined.index, f"nearest_{c}"] = joined[c].values
+            result.loc[joined.index, "nearest_distance_m"] = joined["nearest_distance_m"].values
+        result["nearest_distance_m"] = result["nearest_distance_m"].astype(float)
+        return gpd.GeoDataFrame(pd.concat([src.drop(columns="geometry"), result], axis=1), geometry=src.geometry,
+                                crs=self.crs)
+
+    def _vector_frame(self, source: Any):
+        if isinstance(source, (str, Layer)):
+            lyr = self._layer(source)
+            if not isinstance(lyr, VectorLayer) or lyr.kind is LayerKind.TABLE:
+                raise InputError("expected a vector layer", source=lyr.name)
+            return lyr.data
+        crs = ensure_mars(getattr(source, "crs", None), source="features")
+        return source if same_crs(crs, self.crs) else source.to_crs(self.crs)
+
+    def info(self) -> dict[str, Any]:
+        """A JSON-ready summary of the scene and each layer."""
+        return {"name": self.name, "crs": self.crs.name, "root": str(self.root) if self.root else None,
+                "layers": {n: layer.info() for n, layer in self._layers.items()}}
+
+    def __repr__(self) -> str:
+        return f"<Scene {self.name!r}: {len(self)} layers in {self.crs.name!r}>"
+
+
+def _default_crs(layers: Mapping[str, Layer]) -> CRS:
+    for kind in (LayerKind.RASTER, LayerKind.VECTOR):
+        for layer in layers.values():
+            if layer.kind is kind and layer.crs is not None:
+                return layer.crs
+    raise CRSError("no layer with a CRS to take the scene CRS from", source="scene")
+
+
+def write_manifest(path: str | os.PathLike[str], layers: Mapping[str, Mapping[str, Any]], *,
+                   name: str = "scene", crs_wkt: str | None = None) -> Path:
+    """Write a ``scene.toml`` atomically (``layers``: name -> {plugin, path, ...})."""
+    from gisslip._atomic import write_text_atomic
+
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+    lines = ["[scene]", f"name = {value(name)}"]
+    if crs_wkt:
+        lines.append(f"crs = {value(crs_wkt)}")
+    for layer_name, entry in layers.items():
+        lines += ["", f"[layers.{layer_name}]"] + [f"{k} = {value(v)}" for k, v in entry.items()]
+    path = Path(path)
+    return write_text_atomic(path / MANIFEST_NAME if path.is_dir() else path, "\n".join(lines) + "\n")

@@ -1,0 +1,78 @@
+"""Raster layer plugins: HiRISE DTM and ortho image, THEMIS TI, terrain classes, slip risk."""
+
+from __future__ import annotations
+
+from gisslip.layer import Category, RasterLayer, Style
+
+__all__ = ["HiRISEDTM", "HiRISEOrtho", "THEMISTI", "TerrainClasses", "SlipRisk", "TERRAIN_CLASSES", "SAND"]
+
+#: Terrain classes, modelled on the six SPOC-G classes of the paper's Fig. 3.
+TERRAIN_CLASSES = (
+    Category(1, "sand", "#e8c15a"),
+    Category(2, "smooth regolith", "#c98d5b"),
+    Category(3, "rough regolith", "#9c6b4a"),
+    Category(4, "small rocks", "#7f7f7f"),
+    Category(5, "bedrock", "#5a4f66"),
+    Category(6, "big rocks", "#2f2f2f"),
+)
+#: Class value of sand.
+SAND = 1
+
+
+class HiRISEDTM(RasterLayer):
+    """A HiRISE-like digital terrain model: elevation in metres (GeoTIFF, or PDS3 .IMG via GDAL)."""
+
+    description = "Digital terrain model (elevation, m)"
+    units = "m"
+    valid_range = (-9000.0, 22000.0)  # Mars: Hellas floor to Olympus Mons summit
+    dtype_kinds = "f"
+    name_patterns = ("dtm", "dteec", "dteed", "dem")
+    default_style = Style(label="Elevation (m)", colormap="gist_earth")
+
+
+class HiRISEOrtho(RasterLayer):
+    """An orthorectified image on the DTM grid: 8-bit or reflectance, 1 or 3 bands."""
+
+    description = "Orthorectified image"
+    units = "DN"
+    valid_range = (0.0, 255.0)
+    band_count = (1, 3)
+    name_patterns = ("ortho", "esp_", "psp_", "irb", "red")
+    default_style = Style(label="Ortho image", colormap="gray", vmin=0.0, vmax=255.0)
+
+
+class THEMISTI(RasterLayer):
+    """A thermal inertia raster (THEMIS from orbit, or one made from GTS fits)."""
+
+    description = "Thermal inertia (J m-2 K-1 s-1/2)"
+    units = "J m-2 K-1 s-1/2"
+    valid_range = (5.0, 5000.0)
+    dtype_kinds = "f"
+    name_patterns = ("themis", "_ti", "ti_", "thermal_inertia")
+    default_style = Style(label="Thermal inertia (J m-2 K-1 s-1/2)", colormap="viridis", vmin=15.0, vmax=800.0, log=True)
+
+
+class TerrainClasses(RasterLayer):
+    """A terrain-class raster (integers; see :data:`TERRAIN_CLASSES`; 0 or nodata = unknown)."""
+
+    description = "Terrain classes"
+    units = "class"
+    valid_range = (0.0, 255.0)
+    dtype_kinds = "iu"
+    name_patterns = ("class", "terrain")
+    default_style = Style(label="Terrain class", categories=TERRAIN_CLASSES)
+
+    def class_labels(self) -> dict[int, str]:
+        return {c.value: c.label for c in self.style.categories}
+
+
+class SlipRisk(RasterLayer):
+    """A slip-risk map written by :mod:`gisslip.riskmap` (one band per output, described in the file)."""
+
+    description = "Slip risk (expected slip, std, P(exceed), expert, flags)"
+    units = "%"
+    valid_range = None
+    dtype_kinds = "f"
+    band_count = tuple(range(1, 64))
+    name_patterns = ("risk",)
+    default_style = Style(label="Expected slip (%)", colormap="inferno", vmin=0.0, vmax=100.0)

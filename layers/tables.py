@@ -1,0 +1,165 @@
+"""Table-like layer plugins: rover poses (waypoints), drives, GTS footprints, GTS series.
+
+Schemas (canonical column names; CSV or GeoPackage). A CSV carries no CRS: the manifest's
+``crs`` applies, else the plugin's implied CRS (MSL waypoint tables: ``IAU_2015:49910``).
+
+Poses (``poses``), one row per rover pose, point geometry at (x, y):
+    ``pose_id`` int (made when absent), ``sol`` int, ``site`` int, ``drive`` int,
+    ``x``, ``y`` m (MSL ``easting``, ``northing``), ``z`` m (MSL ``elev_geoid``),
+    ``yaw_deg`` (MSL ``yaw``, clockwise from north), ``pitch_deg`` (``pitch``),
+    ``roll_deg`` (``roll``); MSL's ``RMC``, ``lon``, ``lat``, ``tilt``, ``dist_m``,
+    ``dist_total_m``, ``drive_type`` are kept when present.
+
+Drives (``drives``), one row per VO-measured drive, LineString geometry start -> end
+(a CSV gives ``x_start, y_start, x_end, y_end``):
+    ``drive_id``, ``site`` str (site name), ``sol`` int, ``slope_deg`` float (rover tilt
+    along the drive, uphill positive), ``slip_pct`` float in [-100, 100],
+    ``length_m`` float >= 0, ``heading_deg``; optional ``wheels_on_sand`` int 0-6,
+    ``terrain_class`` int.
+
+GTS footprints (``gts_footprints``), Polygon geometry:
+    ``footprint_id``, ``sol`` int; optional ``pose_id``, ``ltst_start_h``, ``ltst_end_h``,
+    ``terrain_class`` and the fit: ``ti``, ``albedo``, ``ti_low``, ``ti_high``, ``rms_k``.
+
+GTS series (``gts_series``), a CSV of samples, no geometry:
+    ``footprint_id``, ``ltst_h`` (local true solar time, hours), ``brightness_temp_k``,
+    and the quality columns of :mod:`gisslip.thermal.gts`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from gisslip.crs import DEFAULT_PROJECTED
+from gisslip.layer import Style, TableLayer, VectorLayer, check_finite, check_range
+from gisslip.errors import SchemaError
+
+__all__ = ["Poses", "Drives", "GTSFootprints", "GTSSeries", "MSL_POSE_COLUMNS"]
+
+#: MSL waypoint column -> gisslip pose column.
+MSL_POSE_COLUMNS = {"easting": "x", "northing": "y", "elev_geoid": "z", "yaw": "yaw_deg", "pitch": "pitch_deg",
+                    "roll": "roll_deg"}
+
+
+def _rename_lower(frame, mapping):
+    lower = {c: c.lower() for c in frame.columns if c != "geometry"}
+    frame = frame.rename(columns=lower)
+    return frame.rename(columns={k: v for k, v in mapping.items() if k in frame.columns and v not in frame.columns})
+
+
+class Poses(VectorLayer):
+    """Rover poses (MSL waypoint tables or point layers)."""
+
+    description = "Rover poses (waypoints)"
+    implied_crs = DEFAULT_PROJECTED
+    geometry_types = ("Point",)
+    id_column = "pose_id"
+    required_columns = {"x": "fi", "y": "fi", "z": "fi", "yaw_deg": "fi", "pitch_deg": "fi", "roll_deg": "fi"}
+    default_style = Style(label="Rover poses", color="#00e5ff", line_width=1.0)
+
+    @classmethod
+    def sniff(cls, path: Path) -> bool:
+        return any(k in path.name.lower() for k in ("pose", "waypoint", "localization"))
+
+    def geometry_from_table(self, frame):
+        import geopandas as gpd
+
+        frame = _rename_lower(frame, MSL_POSE_COLUMNS)
+        for col in ("x", "y"):
+            if col not in frame.columns:
+                raise SchemaError("missing column; a pose CSV needs easting/northing (or x/y)", source=self.path, field=col)
+        check_finite(frame, ["x", "y"], self.path)
+        return gpd.GeoDataFrame(frame, geometry=shapely.points(frame["x"].to_numpy(float), frame["y"].to_numpy(float)))
+
+    def normalise(self, frame):
+        frame = _rename_lower(frame, MSL_POSE_COLUMNS)
+        if "x" not in frame.columns and len(frame):
+            frame["x"], frame["y"] = shapely.get_x(frame.geometry.values), shapely.get_y(frame.geometry.values)
+        for col in ("pitch_deg", "roll_deg"):
+            if col not in frame.columns:
+                frame[col] = 0.0
+        if "pose_id" not in frame.columns:
+            frame["pose_id"] = np.arange(len(frame))
+        return frame
+
+    def _check_values(self, frame) -> None:
+        check_finite(frame, ["x", "y", "z", "yaw_deg", "pitch_deg", "roll_deg"], self.path)
+        check_range(frame, "pitch_deg", -90, 90, self.path, "deg")
+        check_range(frame, "roll_deg", -90, 90, self.path, "deg")
+        check_range(frame, "sol", 0, 100_000, self.path)
+
+
+class Drives(VectorLayer):
+    """Drives with their measured slope and slip (one VO measurement each)."""
+
+    description = "Drives (slope, slip)"
+    implied_crs = DEFAULT_PROJECTED
+    geometry_types = ("LineString", "Point")
+    id_column = "drive_id"
+    required_columns = {"drive_id": "", "site": "", "sol": "iu", "slope_deg": "f", "slip_pct": "fi", "length_m": "fi",
+                        "heading_deg": "fi"}
+    default_style = Style(label="Slip (%)", attribute="slip_pct", colormap="RdYlBu_r", vmin=0.0, vmax=100.0,
+                          line_width=4.0)
+
+    @classmethod
+    def sniff(cls, path: Path) -> bool:
+        return "drive" in path.name.lower()
+
+    def geometry_from_table(self, frame):
+        import geopandas as gpd
+
+        cols = ["x_start", "y_start", "x_end", "y_end"]
+        missing = [c for c in cols if c not in frame.columns]
+        if missing:
+            raise SchemaError(f"missing column; a drives CSV needs {cols}", source=self.path, field=missing[0])
+        check_finite(frame, cols, self.path)
+        xy = frame[cols].to_numpy(float).reshape(-1, 2, 2)
+        return gpd.GeoDataFrame(frame, geometry=shapely.linestrings(xy))
+
+    def _check_values(self, frame) -> None:
+        check_finite(frame, ["slope_deg", "slip_pct", "length_m", "heading_deg"], self.path)
+        check_range(frame, "slip_pct", -100, 100, self.path, "%")
+        check_range(frame, "slope_deg", -90, 90, self.path, "deg")
+        check_range(frame, "length_m", 0, 1e5, self.path, "m")
+        check_range(frame, "wheels_on_sand", 0, 6, self.path)
+
+
+class GTSFootprints(VectorLayer):
+    """GTS footprints, with the fitted TI and albedo once :mod:`gisslip.thermal` has run."""
+
+    description = "GTS footprints"
+    implied_crs = DEFAULT_PROJECTED
+    geometry_types = ("Polygon", "MultiPolygon")
+    id_column = "footprint_id"
+    required_columns = {"footprint_id": "", "sol": "iu"}
+    units = "J m-2 K-1 s-1/2"
+    valid_range = (5.0, 5000.0)
+    default_style = Style(label="GTS thermal inertia (J m-2 K-1 s-1/2)", attribute="ti", colormap="viridis",
+                          vmin=15.0, vmax=800.0, log=True, line_width=1.5, opacity=0.6)
+
+    @classmethod
+    def sniff(cls, path: Path) -> bool:
+        return "footprint" in path.name.lower()
+
+    def _check_values(self, frame) -> None:
+        check_range(frame, "albedo", 0, 1, self.path)
+
+
+class GTSSeries(TableLayer):
+    """GTS brightness-temperature samples per footprint (see :mod:`gisslip.thermal.gts`)."""
+
+    description = "GTS temperature series"
+    units = "K"
+    valid_range = (100.0, 350.0)
+    required_columns = {"footprint_id": "", "ltst_h": "f", "brightness_temp_k": "f"}
+    default_style = Style(label="GTS brightness temperature (K)", colormap="magma", vmin=150.0, vmax=300.0)
+
+    @classmethod
+    def sniff(cls, path: Path) -> bool:
+        return path.suffix.lower() == ".csv" and "series" in path.name.lower()
+
+    def _check_values(self, frame) -> None:
+        check_range(frame, "ltst_h", 0, 24, self.path, "h")
