@@ -1,0 +1,413 @@
+"""Fit thermal inertia and albedo to binned surface temperatures, vectorised over footprints.
+
+The fit (paper section IV-A, after Hamilton et al. 2014) minimises the weighted squared
+difference between the binned temperatures in the pre-dawn and mid-day windows and the
+model, with TI and albedo free:
+
+1. chi^2 on the whole lookup-table grid for every footprint at once, as two matrix products
+   (``sum w T^2 - 2 (w T) M^T + w (M^2)^T``), in chunks of footprints;
+2. sub-grid minimum from a quadratic fitted to the 3 x 3 grid neighbourhood of the best node
+   (in log TI and albedo);
+3. a confidence interval on TI from the profile of the misfit: chi^2 minimised over albedo
+   at every grid TI, and the TIs where it rises ``delta`` above the minimum, ``delta`` the
+   chi^2 quantile of ``ci_level`` with one degree of freedom, times the reduced chi^2 when
+   that exceeds 1 (so scatter beyond the stated uncertainties widens the interval).
+
+Checks: fewer than 3 bins cannot be fitted (``FitError`` for one footprint, NaN and a flag
+when many); fewer than ``min_bins``, only one window, a best fit on the edge of the table
+grid, or a confidence interval open at the table's end give a :class:`FitWarning` and a flag.
+
+Examples
+--------
+>>> import numpy as np
+>>> from gisslip.thermal import diurnal_temperature
+>>> h = np.array([4.5, 5.0, 5.5, 11.5, 12.0, 12.5, 13.0, 13.5])
+>>> kw = dict(lat_deg=-4.6, ls_deg=150.0, tau=0.5, pressure_pa=750.0)
+>>> t = diurnal_temperature(300.0, 0.2, hours=h, **kw)
+>>> fit = fit_ti(h, t, grid=TableGrid(n_ti=40, n_albedo=16), cache_dir=False, **kw)
+>>> bool(abs(fit.ti / 300 - 1) < 0.03 and abs(fit.albedo - 0.2) < 0.01)
+True
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.stats import chi2 as _chi2
+
+from gisslip.errors import FitError, FitWarning, InputError
+from gisslip.thermal.model import ThermalConfig, check_hours
+from gisslip.thermal.table import LookupTable, SiteConditions, TableGrid, build_table
+
+__all__ = ["DEFAULT_WINDOWS", "TIFit", "fit_ti", "fit_table", "check_temperatures"]
+
+#: Default fit windows, LTST hours: pre-dawn 04:00-06:00 and mid-day 11:00-14:00.
+DEFAULT_WINDOWS: tuple[tuple[float, float], ...] = ((4.0, 6.0), (11.0, 14.0))
+
+_T_MIN_K, _T_MAX_K = 100.0, 350.0
+
+# Least-squares quadratic on the 3x3 stencil: rows a + b u + c v + d u^2 + e uv + f v^2.
+_U, _V = np.meshgrid([-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0], indexing="ij")
+_QUAD_PINV = np.linalg.pinv(np.column_stack([np.ones(9), _U.ravel(), _V.ravel(), _U.ravel() ** 2,
+                                             _U.ravel() * _V.ravel(), _V.ravel() ** 2]))
+
+
+@dataclass(frozen=True)
+class TIFit:
+    """Result of a TI and albedo fit (scalars for one footprint, arrays for many).
+
+    Attributes
+    ----------
+    ti, albedo : float or ndarray
+        Best fit; TI in J m^-2 K^-1 s^-1/2.
+    ti_low, ti_high : float or ndarray
+        Confidence interval on TI from the misfit profile (level ``ci_level``).
+    rms_k : float or ndarray
+        RMS of the residuals in the bins used, K.
+    n_bins : int or ndarray
+        Bins used; ``n_windows`` of them in how many distinct windows.
+    chi2 : float or ndarray
+        Weighted misfit at the best fit.
+    flags : str or ndarray of str
+        Comma-separated: ``too_few_bins``, ``few_bins``, ``one_window``, ``ti_at_edge``,
+        ``albedo_at_edge``, ``ci_open_low``, ``ci_open_high``; empty when clean.
+    windows : tuple
+        The LTST windows used.
+    ci_level : float
+    """
+
+    ti: float | NDArray
+    albedo: float | NDArray
+    ti_low: float | NDArray
+    ti_high: float | NDArray
+    rms_k: float | NDArray
+    n_bins: int | NDArray
+    n_windows: int | NDArray
+    chi2: float | NDArray
+    flags: str | NDArray
+    windows: tuple = field(default=DEFAULT_WINDOWS)
+    ci_level: float = 0.68
+
+    @property
+    def ok(self) -> bool | NDArray:
+        """True where no flag was raised."""
+        f = np.asarray(self.flags)
+        out = f == ""
+        return bool(out) if out.ndim == 0 else out
+
+
+def check_temperatures(temps_k: ArrayLike, name: str = "temps_k", *, allow_nan: bool = False) -> NDArray:
+    """Validate surface temperatures in K (finite unless ``allow_nan``, within 100-350 K)."""
+    try:
+        t = np.asarray(temps_k, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"expected temperatures in K, found {temps_k!r}", source=name) from exc
+    if not allow_nan and np.any(np.isnan(t)):
+        raise InputError("expected finite temperatures in K, found NaN", source=name)
+    fin = t[np.isfinite(t)]
+    if np.any(np.isinf(t)):
+        raise InputError("expected finite temperatures in K, found inf", source=name)
+    bad = fin[(fin < _T_MIN_K) | (fin > _T_MAX_K)]
+    if bad.size:
+        raise InputError(f"expected surface temperatures in K within {_T_MIN_K:g}-{_T_MAX_K:g} "
+                         f"(was Celsius given?), found {bad[0]:g}", source=name)
+    return t
+
+
+def _window_index(hours: NDArray, windows) -> NDArray:
+    """Index of the window each hour falls in, -1 outside every window."""
+    idx = np.full(hours.shape, -1, dtype=np.int64)
+    if windows is None:
+        return np.zeros(hours.shape, dtype=np.int64)
+    for k, (lo, hi) in enumerate(windows):
+        if not (0 <= lo < hi <= 24):
+            raise InputError(f"expected windows as (start, end) LTST hours with 0 <= start < end <= 24, "
+                             f"found {(lo, hi)}", source="windows")
+        idx = np.where((idx < 0) & (hours >= lo) & (hours <= hi), k, idx)
+    return idx
+
+
+def fit_table(table: LookupTable, hours: ArrayLike, temps_k: ArrayLike, sigma_k: ArrayLike | None = None,
+              *, windows=DEFAULT_WINDOWS, min_bins: int = 4, ci_level: float = 0.68,
+              chunk: int = 2048, warn: bool = True) -> TIFit:
+    """Fit TI and albedo for many footprints sharing one lookup table.
+
+    Parameters
+    ----------
+    table : LookupTable
+        Curves for the footprints' site conditions.
+    hours : array_like (n_bins,)
+        LTST of the bins, hours, shared by all footprints.
+    temps_k : array_like (n_bins,) or (n_footprints, n_bins)
+        Binned temperatures, K; NaN = no data in that bin.
+    sigma_k : array_like, optional
+        1-sigma uncertainty of each bin, K (broadcast to ``temps_k``); default 1 K
+        everywhere, and the interval is then scaled by the residual scatter.
+    windows : sequence of (start, end) or None
+        LTST windows of the bins to use; None uses every bin.
+    min_bins : int, default 4
+        Fewer bins than this gives the ``few_bins`` flag (fewer than 3: no fit).
+    ci_level : float, default 0.68
+        Confidence level of ``ti_low``/``ti_high``.
+    chunk : int
+        Footprints per matrix product (memory: chunk x n_ti x n_albedo doubles).
+    warn : bool
+        Emit one :class:`FitWarning` summarising the flags.
+
+    Returns
+    -------
+    TIFit
+        Arrays of length n_footprints (scalars when ``temps_k`` is 1-D).
+    """
+    h = check_hours(hours)
+    if h.ndim != 1:
+        raise InputError(f"expected 1-D bin hours, found shape {h.shape}", source="hours")
+    t = check_temperatures(temps_k, allow_nan=True)
+    single = t.ndim == 1
+    t2 = np.atleast_2d(t)
+    if t2.shape[-1] != h.size or t2.ndim != 2:
+        raise InputError(f"expected temps_k of shape (n_footprints, {h.size}), found {t.shape}",
+                         source="temps_k")
+    if sigma_k is None:
+        s2 = np.ones_like(t2)
+    else:
+        s2 = np.broadcast_to(np.asarray(sigma_k, dtype=float), t2.shape)
+        if np.any(~(s2[np.isfinite(t2)] > 0)):
+            raise InputError("expected positive uncertainties in K", source="sigma_k")
+    win = _window_index(h, windows)
+    use = np.isfinite(t2) & (win >= 0)[None, :]
+    w = np.where(use, 1.0 / np.where(use, s2, 1.0) ** 2, 0.0)
+    tt = np.where(use, t2, 0.0)
+    n_used = use.sum(axis=1)
+    n_win = np.zeros(t2.shape[0], dtype=np.int64)
+    for k in range(int(win.max()) + 1 if win.size else 0):
+        n_win += np.any(use & (win == k)[None, :], axis=1)
+
+    model = table.sample(h)  # (I, J, B)
+    n_i, n_j, _ = model.shape
+    m2 = model.reshape(n_i * n_j, -1)
+    n_f = t2.shape[0]
+    ti_out = np.full(n_f, np.nan)
+    alb_out = np.full(n_f, np.nan)
+    lo_out = np.full(n_f, np.nan)
+    hi_out = np.full(n_f, np.nan)
+    rms_out = np.full(n_f, np.nan)
+    chi_out = np.full(n_f, np.nan)
+    flags: list[list[str]] = [[] for _ in range(n_f)]
+    log_ti = np.log(table.ti)
+    dlog = log_ti[1] - log_ti[0]
+    alb = table.albedo
+    dalb = alb[1] - alb[0]
+    delta = float(_chi2.ppf(ci_level, 1))
+    fit_ok = n_used >= 3
+    for f in np.flatnonzero(~fit_ok):
+        flags[f].append("too_few_bins")
+    for s in range(0, n_f, chunk):
+        sl = slice(s, min(n_f, s + chunk))
+        okc = fit_ok[sl]
+        if not okc.any():
+            continue
+        wc, tc = w[sl], tt[sl]
+        chi = (np.sum(wc * tc * tc, axis=1)[:, None] - 2.0 * (wc * tc) @ m2.T
+               + wc @ (m2 * m2).T).reshape(-1, n_i, n_j)
+        np.maximum(chi, 0.0, out=chi)
+        flat = chi.reshape(chi.shape[0], -1)
+        best = np.argmin(flat, axis=1)
+        i0, j0 = np.divmod(best, n_j)
+        ic = np.clip(i0, 1, n_i - 2)
+        jc = np.clip(j0, 1, n_j - 2)
+        rows = np.arange(chi.shape[0])
+        stencil = np.stack([chi[rows, ic + du, jc + dv] for du in (-1, 0, 1) for dv in (-1, 0, 1)], axis=1)
+        a, b, c, d, e, ff = (stencil @ _QUAD_PINV.T).T
+        det = 4.0 * d * ff - e * e
+        good = (d > 0) & (det > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.where(good, (-2.0 * ff * b + e * c) / det, 0.0)
+            v = np.where(good, (-2.0 * d * c + e * b) / det, 0.0)
+        # Fall back to the grid node where the quadratic is not a bowl or jumps too far.
+        far = (np.abs(u) > 1.0) | (np.abs(v) > 1.0)
+        u = np.where(far, (i0 - ic).astype(float), u)
+        v = np.where(far, (j0 - jc).astype(float), v)
+        chi_min = np.where(good & ~far, a + b * u + c * v + d * u * u + e * u * v + ff * v * v,
+                           flat[rows, best])
+        chi_min = np.clip(chi_min, 0.0, flat[rows, best])
+        ti_c = np.exp(log_ti[ic] + u * dlog)
+        alb_c = alb[jc] + v * dalb
+        # Residual RMS with the curve interpolated (bilinear in log TI, albedo) at the fit.
+        fi = np.clip(ic + u, 0, n_i - 1 - 1e-9)
+        fj = np.clip(jc + v, 0, n_j - 1 - 1e-9)
+        ia, ja = np.floor(fi).astype(int), np.floor(fj).astype(int)
+        wi, wj = (fi - ia)[:, None], (fj - ja)[:, None]
+        mfit = ((1 - wi) * (1 - wj) * model[ia, ja] + wi * (1 - wj) * model[ia + 1, ja]
+                + (1 - wi) * wj * model[ia, ja + 1] + wi * wj * model[ia + 1, ja + 1])
+        usec = use[sl]
+        res = np.where(usec, t2[sl] - mfit, 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rms = np.sqrt(np.sum(res * res, axis=1) / n_used[sl])
+        # Profile confidence interval on TI.
+        # The profile at each grid TI, minimised over albedo with a parabola through the
+        # three nodes around the best one (the raw grid minimum sits too high).
+        jb = np.clip(np.argmin(chi, axis=2), 1, n_j - 2)
+        c_m = np.take_along_axis(chi, (jb - 1)[..., None], axis=2)[..., 0]
+        c_0 = np.take_along_axis(chi, jb[..., None], axis=2)[..., 0]
+        c_p = np.take_along_axis(chi, (jb + 1)[..., None], axis=2)[..., 0]
+        curv = c_p - 2.0 * c_0 + c_m
+        with np.errstate(invalid="ignore", divide="ignore"):
+            prof = np.where(curv > 0, c_0 - (c_p - c_m) ** 2 / (8.0 * curv), c_0)
+        prof = np.minimum(np.maximum(prof, 0.0), chi.min(axis=2))  # (F, I)
+        dof = np.maximum(n_used[sl] - 2, 1)
+        scale = np.maximum(1.0, chi_min / dof)
+        thr = (chi_min + delta * scale)[:, None]
+        above = prof > thr
+        idx = np.arange(n_i)[None, :]
+        left = np.max(np.where(above & (idx < i0[:, None]), idx, -1), axis=1)
+        right = np.min(np.where(above & (idx > i0[:, None]), idx, n_i), axis=1)
+        thr1 = thr[:, 0]
+
+        def cross(k_out, k_in):
+            p_out = prof[rows, k_out]
+            p_in = prof[rows, k_in]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                frac = np.clip((thr1 - p_in) / (p_out - p_in), 0.0, 1.0)
+            return np.exp(log_ti[k_in] + frac * (log_ti[k_out] - log_ti[k_in]))
+
+        open_lo = left < 0
+        open_hi = right >= n_i
+        lo = np.where(open_lo, table.ti[0], cross(np.maximum(left, 0), np.maximum(left, 0) + 1))
+        hi = np.where(open_hi, table.ti[-1], cross(np.minimum(right, n_i - 1), np.minimum(right, n_i - 1) - 1))
+        # Inside the 3x3 stencil the quadratic's own profile is better than interpolating
+        # between grid TIs: chi2(u) = chi_min + (d - e^2 / 4f) (u - u*)^2.
+        with np.errstate(invalid="ignore", divide="ignore"):
+            d_eff = d - e * e / (4.0 * ff)
+            half = np.sqrt(delta * scale / d_eff)
+        inner = good & ~far & (d_eff > 0) & (half <= 1.0)
+        lo = np.where(inner, np.exp(log_ti[ic] + (u - half) * dlog), lo)
+        hi = np.where(inner, np.exp(log_ti[ic] + (u + half) * dlog), hi)
+        lo = np.minimum(lo, ti_c)
+        hi = np.maximum(hi, ti_c)
+        for k, f in enumerate(range(sl.start, sl.stop)):
+            if not okc[k]:
+                continue
+            ti_out[f], alb_out[f], lo_out[f], hi_out[f] = ti_c[k], alb_c[k], lo[k], hi[k]
+            rms_out[f], chi_out[f] = rms[k], chi_min[k]
+            if i0[k] in (0, n_i - 1):
+                flags[f].append("ti_at_edge")
+            if j0[k] in (0, n_j - 1):
+                flags[f].append("albedo_at_edge")
+            if open_lo[k]:
+                flags[f].append("ci_open_low")
+            if open_hi[k]:
+                flags[f].append("ci_open_high")
+    for f in range(n_f):
+        if fit_ok[f] and n_used[f] < min_bins:
+            flags[f].insert(0, "few_bins")
+        if fit_ok[f] and windows is not None and len(windows) > 1 and n_win[f] < 2:
+            flags[f].insert(0, "one_window")
+    flag_arr = np.array([",".join(x) for x in flags], dtype=object)
+    if warn and n_f:
+        counts: dict[str, int] = {}
+        for x in flags:
+            for name in x:
+                counts[name] = counts.get(name, 0) + 1
+        if counts:
+            what = ", ".join(f"{k}: {v}" for k, v in sorted(counts.items()))
+            warnings.warn(f"TI fit of {n_f} footprint(s) raised flags ({what}); read those values "
+                          "with care (TIFit.flags)", FitWarning, stacklevel=2)
+    out = TIFit(ti=ti_out, albedo=alb_out, ti_low=lo_out, ti_high=hi_out, rms_k=rms_out,
+                n_bins=n_used, n_windows=n_win, chi2=chi_out, flags=flag_arr,
+                windows=tuple(windows) if windows is not None else (), ci_level=ci_level)
+    if single:
+        out = TIFit(ti=float(ti_out[0]), albedo=float(alb_out[0]), ti_low=float(lo_out[0]),
+                    ti_high=float(hi_out[0]), rms_k=float(rms_out[0]), n_bins=int(n_used[0]),
+                    n_windows=int(n_win[0]), chi2=float(chi_out[0]), flags=str(flag_arr[0]),
+                    windows=out.windows, ci_level=ci_level)
+    return out
+
+
+def fit_ti(hours: ArrayLike, temps_k: ArrayLike, *, lat_deg: float, ls_deg: float, tau: float = 0.5,
+           pressure_pa: float | None = None, elevation_m: float | None = None,
+           emissivity: float = 1.0, slope_deg: float = 0.0, slope_azimuth_deg: float = 0.0,
+           sigma_k: ArrayLike | None = None, windows=DEFAULT_WINDOWS, min_bins: int = 4,
+           ci_level: float = 0.68, sun_dist_au: float | None = None,
+           subsolar_lat_deg: float | None = None, table: LookupTable | None = None,
+           grid: TableGrid | None = None, config: ThermalConfig | None = None,
+           cache_dir=None) -> TIFit:
+    """Fit thermal inertia and albedo to binned surface temperatures.
+
+    Parameters
+    ----------
+    hours : array_like (n_bins,)
+        LTST of the binned samples, hours in [0, 24].
+    temps_k : array_like (n_bins,) or (n_footprints, n_bins)
+        Binned temperatures, K (brightness temperatures are compared with the model's
+        kinetic temperature; with emissivity near 1 they agree to well under 1 K). 1-D
+        input must be finite; 2-D input may hold NaN for empty bins.
+    lat_deg, ls_deg, tau, pressure_pa, elevation_m, emissivity, slope_deg, slope_azimuth_deg
+        Site conditions, as for :func:`~gisslip.thermal.model.diurnal_temperature`.
+    sigma_k : array_like, optional
+        Bin uncertainties, K.
+    windows : sequence of (start, end) LTST hours, or None
+        Bins used; default pre-dawn 04:00-06:00 and mid-day 11:00-14:00.
+    min_bins : int, default 4
+        Fewer bins gives a warning; fewer than 3 is a :class:`~gisslip.errors.FitError`.
+    ci_level : float, default 0.68
+        Confidence level of the TI interval.
+    sun_dist_au, subsolar_lat_deg : float, optional
+        Sun overrides (see ``diurnal_temperature``).
+    table : LookupTable, optional
+        A prebuilt table (then the site arguments are not used to build one).
+    grid : TableGrid, optional
+        Grid of the table to build.
+    config : ThermalConfig, optional
+    cache_dir : path, False or None
+        Table cache (see :mod:`gisslip.thermal.table`).
+
+    Returns
+    -------
+    TIFit
+        ``.ti``, ``.albedo``, ``.ti_low``, ``.ti_high``, ``.rms_k`` (+ ``n_bins``, ``flags``).
+
+    Raises
+    ------
+    gisslip.errors.InputError
+        NaN temperatures (1-D), temperatures outside 100-350 K, hours outside 0-24, bad Ls.
+    gisslip.errors.FitError
+        Fewer than 3 bins in the windows (single footprint).
+
+    Warns
+    -----
+    gisslip.errors.FitWarning
+        One window only, fewer than ``min_bins`` bins, a fit at the table edge, an open
+        confidence interval.
+    """
+    h = check_hours(hours)
+    t = check_temperatures(temps_k, allow_nan=np.ndim(temps_k) > 1)
+    if table is None:
+        site = SiteConditions(lat_deg=lat_deg, ls_deg=ls_deg, tau=tau, pressure_pa=pressure_pa,
+                              elevation_m=elevation_m, emissivity=emissivity, slope_deg=slope_deg,
+                              slope_azimuth_deg=slope_azimuth_deg, sun_dist_au=sun_dist_au,
+                              subsolar_lat_deg=subsolar_lat_deg)
+        table = build_table(site, grid=grid, config=config, cache_dir=cache_dir)
+    if t.ndim == 1:
+        if t.shape != h.shape:
+            raise InputError(f"expected temps_k with the shape of hours {h.shape}, found {t.shape}",
+                             source="temps_k")
+        n_in = int(np.sum(_window_index(h, windows) >= 0))
+        if n_in < 3:
+            raise FitError(f"fit_ti: {n_in} bin(s) inside the windows {windows}; at least 3 are "
+                           "needed to fit TI and albedo")
+    res = fit_table(table, h, t, sigma_k, windows=windows, min_bins=min_bins, ci_level=ci_level,
+                    warn=t.ndim > 1)
+    if t.ndim == 1 and res.flags:
+        text = {"few_bins": f"only {res.n_bins} bins (fewer than {min_bins})",
+                "one_window": "all bins in one window (TI and albedo are then poorly separated)",
+                "ti_at_edge": f"TI at the edge of the table ({table.ti[0]:g}-{table.ti[-1]:g})",
+                "albedo_at_edge": f"albedo at the edge of the table ({table.albedo[0]:g}-{table.albedo[-1]:g})",
+                "ci_open_low": "TI interval open at the table's lowest TI",
+                "ci_open_high": "TI interval open at the table's highest TI"}
+        msgs = [text.get(f, f) for f in str(res.flags).split(",")]
+        warnings.warn(f"fit_ti: TI {res.ti:.0f}: " + "; ".join(msgs), FitWarning, stacklevel=2)
+    return res
