@@ -29,7 +29,7 @@ def atomic_path(target: str | os.PathLike[str], suffix: str | None = None) -> It
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, name = tempfile.mkstemp(
-        prefix=f".{target.name}.", suffix=suffix if suffix is not None else target.suffix + ".part",
+        prefix=f".{target.name}.", suffix=suffix if suffix is not None else ".part" + target.suffix,  # GDAL wants the real extension
         dir=target.parent,
     )
     os.close(fd)

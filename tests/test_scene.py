@@ -1,0 +1,109 @@
+import geopandas as gpd
+import numpy as np
+import pytest
+import shapely
+from rasterio.transform import from_origin
+
+from gisslip import Scene
+from gisslip.crs import DEFAULT_PROJECTED, same_crs
+from gisslip.errors import CRSError, InputError, PluginError, SchemaError
+from gisslip.raster_io import write_raster
+from gisslip.scene import write_manifest
+from gisslip.testing import SCENE_CRS, plane_dtm
+from gisslip.vector_io import write_vector
+
+
+@pytest.fixture()
+def scene_dir(tmp_path):
+    plane_dtm(tmp_path / "dtm.tif", size=200, res=1.0, dzdx=0.05)
+    classes = np.ones((200, 200), np.uint8)
+    classes[:, 100:] = 5  # east half bedrock
+    write_raster(tmp_path / "classes.tif", classes, transform=from_origin(-100, 100, 1, 1), crs=SCENE_CRS,
+                 nodata=0, plugin="terrain_classes")
+    fp = gpd.GeoDataFrame({"footprint_id": [10, 11, 12], "sol": [1, 2, 3], "terrain_class": [1, 5, 1],
+                           "ti": [80.0, 400.0, 150.0]},
+                          geometry=[shapely.Point(-50, 0).buffer(5), shapely.Point(40, 0).buffer(5),
+                                    shapely.Point(-20, 60).buffer(5)], crs=SCENE_CRS)
+    write_vector(fp, tmp_path / "footprints.gpkg", layer="gts_footprints")
+    # drives given in another Mars CRS: the scene reprojects vectors
+    from gisslip.crs import from_lonlat, to_lonlat
+
+    lon, lat = to_lonlat([-45.0, 35.0, 0.0], [5.0, 5.0, 80.0], SCENE_CRS)
+    x, y = from_lonlat(lon, lat, DEFAULT_PROJECTED)
+    drives = gpd.GeoDataFrame({"drive_id": ["a", "b", "c"], "site": ["s1", "s2", "s3"], "sol": [1, 2, 3],
+                               "slope_deg": [3.0, 5.0, 1.0], "slip_pct": [40.0, 5.0, 10.0], "length_m": [1.0] * 3,
+                               "heading_deg": [90.0] * 3, "terrain_class": [1, 1, 5]},
+                              geometry=[shapely.LineString([(xi, yi), (xi + 1, yi)]) for xi, yi in zip(x, y)],
+                              crs=DEFAULT_PROJECTED)
+    write_vector(drives, tmp_path / "drives.gpkg", layer="drives")
+    write_manifest(tmp_path, {"dtm": {"plugin": "hirise_dtm", "path": "dtm.tif"},
+                              "classes": {"plugin": "terrain_classes", "path": "classes.tif"},
+                              "footprints": {"plugin": "gts_footprints", "path": "footprints.gpkg"},
+                              "drives": {"plugin": "drives", "path": "drives.gpkg"}}, name="test scene")
+    return tmp_path
+
+
+def test_scene_opens_from_a_manifest_in_one_crs(scene_dir):
+    scene = Scene.open(scene_dir)
+    assert scene.name == "test scene" and len(scene) == 4
+    assert same_crs(scene.crs, SCENE_CRS)
+    assert same_crs(scene["drives"].crs, SCENE_CRS)  # reprojected from IAU_2015:49910
+    x0 = shapely.get_x(shapely.get_point(scene["drives"].data.geometry.values, 0))
+    np.testing.assert_allclose(x0, [-45.0, 35.0, 0.0], atol=1e-6)
+
+
+def test_values_at_points(scene_dir):
+    scene = Scene.open(scene_dir)
+    z = scene.values_at("dtm", [shapely.Point(10.5, 3.5), shapely.Point(-20.5, 0.5)])
+    np.testing.assert_allclose(z, [-4500 + 0.05 * 10.5, -4500 - 0.05 * 20.5], atol=1e-3)
+    assert scene.values_at("classes", np.array([[-10.0, 0.0], [10.0, 0.0]])).tolist() == [1.0, 5.0]
+
+
+def test_zonal_stats_over_footprints(scene_dir):
+    scene = Scene.open(scene_dir)
+    stats = scene.zonal_stats("classes", scene["footprints"].data, stats=("min", "max", "count"))
+    assert stats["min"].tolist() == [1.0, 5.0, 1.0]
+    assert (stats["count"] > 70).all()
+
+
+def test_footprints_near_a_point_and_drives_inside_a_polygon(scene_dir):
+    scene = Scene.open(scene_dir)
+    near = scene.footprints_near((-45.0, 0.0), distance=2.0)
+    assert near["footprint_id"].tolist() == [10]
+    inside = scene.drives_inside(shapely.box(-100, -100, 0, 100))
+    assert sorted(inside["drive_id"]) == ["a", "c"]
+
+
+def test_nearest_same_class_footprint_to_each_drive(scene_dir):
+    scene = Scene.open(scene_dir)
+    any_class = scene.nearest("drives", "footprints", target_columns=["ti"])
+    assert any_class["nearest_footprint_id"].tolist() == [10, 11, 12]
+    same = scene.nearest("drives", "footprints", same="terrain_class", target_columns=["ti"])
+    # drive b (sand) skips the bedrock footprint 11 next to it; drive c (bedrock) finds 11
+    assert same["nearest_footprint_id"].tolist() == [10, 12, 11]
+    assert same["nearest_ti"].tolist() == [80.0, 150.0, 400.0]
+    d_b = shapely.distance(scene["drives"].data.geometry.iloc[1], scene["footprints"].data.geometry.iloc[2])
+    assert same["nearest_distance_m"].iloc[1] == pytest.approx(d_b)
+    capped = scene.nearest("drives", "footprints", same="terrain_class", max_distance=10.0)
+    assert capped["nearest_distance_m"].isna().tolist() == [False, True, True]
+
+
+def test_rasters_in_different_crs_are_refused(scene_dir):
+    from gisslip.crs import local_equirectangular
+
+    plane_dtm(scene_dir / "other.tif", size=50, crs=local_equirectangular(137.0, -4.0))
+    text = (scene_dir / "scene.toml").read_text() + '\n[layers.other]\nplugin = "hirise_dtm"\npath = "other.tif"\n'
+    (scene_dir / "scene.toml").write_text(text)
+    with pytest.raises(CRSError, match="other.tif: field 'crs': raster CRS .* differs from the scene CRS"):
+        Scene.open(scene_dir)
+
+
+def test_manifest_with_unknown_plugin_or_missing_keys(scene_dir):
+    (scene_dir / "scene.toml").write_text('[layers.x]\nplugin = "lidar"\npath = "dtm.tif"\n')
+    with pytest.raises(PluginError, match="lidar"):
+        Scene.open(scene_dir)
+    (scene_dir / "scene.toml").write_text('[layers.x]\npath = "dtm.tif"\n')
+    with pytest.raises(SchemaError, match="layers.x.plugin"):
+        Scene.open(scene_dir)
+    with pytest.raises(InputError, match="no scene manifest"):
+        Scene.open(scene_dir / "missing")
