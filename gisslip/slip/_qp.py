@@ -29,7 +29,7 @@ __all__ = ["MonotoneRidgeQP", "QPSolution", "derivative_matrix", "slope_basis", 
 #: polished KKT system unsolved often enough here for OSQP to reject the polish.
 OSQP_SETTINGS: dict = dict(
     eps_abs=1e-9, eps_rel=1e-9, eps_prim_inf=1e-10, eps_dual_inf=1e-10,
-    polish=True, polish_refine_iter=20, max_iter=200_000, verbose=False, warm_starting=True,
+    polishing=True, polish_refine_iter=20, max_iter=200_000, verbose=False, warm_starting=True,
 )
 
 
@@ -193,7 +193,7 @@ class MonotoneRidgeQP:
         # OSQP's multiplier of an active lower bound is negative.
         self._solver.warm_start(x=beta0, y=-mu0 / scale)
         with _quiet_stdout():
-            res = self._solver.solve()
+            res = self._solver.solve(raise_error=False)
         self.n_osqp_solves += 1
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
             raise FitError(f"OSQP did not solve the monotone expert QP: {res.info.status}")

@@ -7,7 +7,9 @@ through :func:`evaluate`, so there is one definition of the numbers.
 The formula, for a cell with signed slope ``x`` (degrees) and thermal inertia ``I``
 (J m^-2 K^-1 s^-1/2), experts ``k = 0 .. K-1``, coefficients ``c[k, j]`` (percent)::
 
-    s      = x / slope_scale_deg                          # scaled slope
+    s      = clip(x / slope_scale_deg, -1, 1)             # scaled slope; beyond the
+                                                          # constraint range the curve is
+                                                          # held at its end value
     mu_k   = sum_j c[k, j] * s**j                         # expert mean, percent (Horner)
     z      = (I - ti_mean) / ti_scale                     # standardised TI
     eta_k  = gate_weights[k, 0] * z + gate_weights[k, 1]
@@ -129,7 +131,9 @@ class ClosedForm:
 
 def expert_means(cf: ClosedForm, slope_deg: np.ndarray) -> list[np.ndarray]:
     """Expert means ``mu_k`` (percent) at ``slope_deg`` by Horner's rule, one array per expert."""
-    s = np.asarray(slope_deg, dtype=float) / cf.slope_scale_deg
+    # Clamped to the constraint range: outside it a degree-M polynomial is unconstrained and
+    # can turn back; held at the end values the experts stay monotone for every slope.
+    s = np.clip(np.asarray(slope_deg, dtype=float) / cf.slope_scale_deg, -1.0, 1.0)
     out = []
     for c in cf.coefficients:
         acc = np.full(s.shape, c[-1])
@@ -147,13 +151,13 @@ def gate_probabilities(cf: ClosedForm, ti, shape: tuple[int, ...] | None = None)
         return [base]
     z = (np.asarray(ti, dtype=float) - cf.ti_mean) / cf.ti_scale
     eta = [w[0] * z + w[1] for w in cf.gate_weights]
-    top = eta[0].copy()
+    top = eta[0]
     for e in eta[1:]:
-        np.maximum(top, e, out=top)
+        top = np.maximum(top, e)
     ex = [np.exp(e - top) for e in eta]
-    tot = ex[0].copy()
+    tot = ex[0]
     for e in ex[1:]:
-        tot += e
+        tot = tot + e
     return [e / tot for e in ex]
 
 

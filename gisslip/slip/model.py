@@ -71,10 +71,13 @@ class MixtureOfExperts:
     degree : int, default 5
         Polynomial degree M of each expert in the scaled slope ``s = slope_deg/slope_max_deg``.
     ridge : float, default 1.0
-        Ridge lambda of each expert's weighted least squares
-        ``sum_t w_t h_tk (y_t - phi(s_t) beta)^2 + ridge * beta' D beta`` (slip in percent,
-        ``w`` the sample weights, ``h`` the EM responsibilities). ``D`` is the identity
-        without its intercept entry unless ``penalize_intercept``.
+        Ridge lambda (eq. 11): the penalty ``ridge/2 * sum_k beta_k' D beta_k / s_y^2`` is
+        subtracted from the log-likelihood, i.e. a ridge on the coefficients of the
+        standardised slip (``s_y^2`` = weighted variance of the training slip, so the
+        penalty does not depend on the slip unit). In least-squares terms expert k's
+        M-step is ``min sum_t w_t h_tk (y_t - phi(s_t) beta)^2 + ridge * (sigma_k/s_y)^2 *
+        beta' D beta``. ``D`` is the identity without its intercept entry unless
+        ``penalize_intercept``.
     monotone : bool, default True
         Constrain every expert's slip to be non-decreasing in slope on
         ``[-slope_max_deg, slope_max_deg]`` (derivative >= 0 at ``n_grid`` points).
@@ -135,10 +138,22 @@ class MixtureOfExperts:
     slope_range_deg_, ti_range_ : tuple
         Ranges of the training data (``ti_range_`` None without TI).
 
+    slip_var_ : float
+        ``s_y^2``, the weighted variance of the training slip, percent^2.
+
     Notes
     -----
+    EM maximises the penalised objective ::
+
+        F = sum_t w_t log sum_k pi_k(z_t) N(y_t; phi(s_t) beta_k, sigma_k^2)
+            - ridge/2 * sum_k beta_k' D beta_k / s_y^2 - gate_l2/2 * ||V||^2
+
+    E-step: responsibilities with the gate prior (eq. 9). M-step as conditional
+    maximisations (ECM): the gate by Newton (eq. 10), each expert's beta given its sigma
+    (a monotone ridge QP by OSQP), then sigma given beta (weighted residual variance,
+    floored at ``sigma_min``); each step increases F, so ``history_`` never decreases.
     Experts are ordered by their gate weight on TI, ascending: expert 0 takes the lowest TI
-    (loose sand, in the paper's data). See ``docs/slip.md`` for the EM objective.
+    (loose sand, in the paper's data). See ``docs/slip.md``.
 
     Examples
     --------
@@ -331,7 +346,9 @@ class MixtureOfExperts:
         if not self.penalize_intercept:
             d[0] = 0.0
         self._pen_diag = d
-        self._n_pen = int(np.count_nonzero(d))
+        ymean = float(np.average(y, weights=w))
+        self.slip_var_ = max(float(np.average((y - ymean) ** 2, weights=w)), float(self.sigma_min) ** 2)
+        sig0 = math.sqrt(self.slip_var_)
 
         if t is not None:
             tmean = float(np.average(t, weights=w))
@@ -343,7 +360,7 @@ class MixtureOfExperts:
         qps = [MonotoneRidgeQP(m, int(self.n_grid), bool(self.monotone)) for _ in range(k)]
         if k == 1:
             h = np.ones((x.size, 1))
-            run = _Run(np.zeros((1, m + 1)), np.ones(1), np.zeros((1, 2)), [])
+            run = _Run(np.zeros((1, m + 1)), np.full(1, sig0), np.zeros((1, 2)), [])
             self._m_experts(run, phi, y, w, h, qps)
             obj = self._objective(run, phi, y, w, None)[0]
             run.history = [obj]
@@ -356,7 +373,7 @@ class MixtureOfExperts:
             budget = self.max_iter if self.init_iter is None else min(self.init_iter, self.max_iter)
             for r in range(int(self.n_init)):
                 h0 = self._initial_responsibilities(r, z, rng)
-                run = _Run(np.zeros((k, m + 1)), np.ones(k), np.zeros((k, 2)), [])
+                run = _Run(np.zeros((k, m + 1)), np.full(k, sig0), np.zeros((k, 2)), [])
                 try:
                     self._m_step(run, phi, y, z, w, h0, qps)
                     self._em(run, phi, y, z, w, qps, budget, wsum)
@@ -393,7 +410,7 @@ class MixtureOfExperts:
     def _gate_logits(self, gate: np.ndarray, z: np.ndarray) -> np.ndarray:
         return z[:, None] * gate[:, 0] + gate[:, 1]
 
-    def _objective(self, run: _Run, phi, y, w, z):
+    def _objective(self, run: _Run, phi, y, w, z, prior: bool = True):
         """Penalised objective, weighted log-likelihood, responsibilities (n, K)."""
         mu = phi @ run.beta.T
         resid = (y[:, None] - mu) / run.sigma
@@ -409,38 +426,33 @@ class MixtureOfExperts:
         ll_t = top[:, 0] + np.log(np.exp(joint - top).sum(axis=1))
         h = np.exp(joint - ll_t[:, None])
         ll = float(w @ ll_t)
-        return ll + self._log_prior(run), ll, h
+        return (ll + self._log_prior(run) if prior else ll), ll, h
 
     def _log_prior(self, run: _Run) -> float:
-        # Conjugate Gaussian prior beta_k ~ N(0, sigma_k^2 / ridge) on the penalised
-        # coefficients (this is what makes `ridge` the plain ridge lambda of the weighted
-        # least squares), and N(0, 1/gate_l2) on the gate weights; constants dropped.
+        # Ridge on the coefficients of the standardised slip (slip / s_y) and an L2 on the
+        # gate weights, both in log-likelihood units; see the class notes.
         lp = 0.0
         if self.ridge > 0:
-            for b, sg in zip(run.beta, run.sigma):
-                lp -= self.ridge * float(b @ (self._pen_diag * b)) / (2 * sg * sg) + self._n_pen * math.log(sg)
+            lp -= 0.5 * self.ridge * float(np.sum(run.beta * run.beta * self._pen_diag)) / self.slip_var_
         if self.n_experts > 1:
             lp -= 0.5 * self.gate_l2 * float(np.sum(run.gate * run.gate))
         return lp
 
     def _m_experts(self, run: _Run, phi, y, w, h, qps) -> None:
-        pen = self.ridge * self._pen_diag
-        n_pen = self._n_pen if self.ridge > 0 else 0
+        """Conditional maximisation of each expert: beta given sigma (a QP), then sigma given beta."""
         floor2 = float(self.sigma_min) ** 2
         for kk, qp in enumerate(qps):
             u = w * h[:, kk]
             pu = phi * u[:, None]
             g = pu.T @ phi
-            g.flat[:: g.shape[0] + 1] += pen
-            sol = qp.solve(g, pu.T @ y)
-            beta = sol.beta
+            # Least-squares form of the penalty at the current sigma_k: ridge * sigma_k^2 / s_y^2.
+            g.flat[:: g.shape[0] + 1] += self.ridge * self._pen_diag * (run.sigma[kk] ** 2 / self.slip_var_)
+            beta = qp.solve(g, pu.T @ y).beta
             res = y - phi @ beta
-            # Closed-form sigma of the penalised M-step, clamped at the floor (the objective is
-            # unimodal in sigma^2, so the clamp is the constrained maximum).
-            nk = float(u.sum()) + n_pen
-            ss = float(u @ (res * res)) + self.ridge * float(beta @ (self._pen_diag * beta))
-            var = ss / nk if nk > 0 else floor2
+            nk = float(u.sum())
+            var = float(u @ (res * res)) / nk if nk > 0 else floor2
             run.beta[kk] = beta
+            # The objective is unimodal in sigma^2, so the clamp is the constrained maximum.
             run.sigma[kk] = math.sqrt(max(var, floor2))
 
     def _m_gate(self, run: _Run, z, w, h) -> None:
@@ -633,10 +645,8 @@ class MixtureOfExperts:
         if int(self.n_experts) > 1:
             z = (_as_1d("ti", self._ti_arg(ti)) - self.ti_mean_) / self.ti_scale_
         run = _Run(self.coefficients_, self.sigmas_, self.gate_weights_, [])
-        self._pen_diag = self._penalty_diag()
-        self._n_pen = int(np.count_nonzero(self._pen_diag))
         return self._objective(run, slope_basis(x / self.slope_scale_deg_, int(self.degree)), y,
-                               np.ones(x.size), z)[2]
+                               np.ones(x.size), z, prior=False)[2]
 
     def log_likelihood(self, slope_deg, slip_pct, ti=None, sample_weight=None) -> float:
         """Weighted log-likelihood of rows under the fitted mixture (no penalty), nats."""
@@ -648,9 +658,8 @@ class MixtureOfExperts:
         if int(self.n_experts) > 1:
             z = (_as_1d("ti", self._ti_arg(ti)) - self.ti_mean_) / self.ti_scale_
         run = _Run(self.coefficients_, self.sigmas_, self.gate_weights_, [])
-        self._pen_diag = self._penalty_diag()
-        self._n_pen = int(np.count_nonzero(self._pen_diag))
-        return self._objective(run, slope_basis(x / self.slope_scale_deg_, int(self.degree)), y, w, z)[1]
+        return self._objective(run, slope_basis(x / self.slope_scale_deg_, int(self.degree)), y, w, z,
+                               prior=False)[1]
 
     def bic(self, slope_deg, slip_pct, ti=None, sample_weight=None) -> float:
         """Bayesian information criterion ``-2 logL + p ln n`` on the given rows.
@@ -699,6 +708,7 @@ class MixtureOfExperts:
                 "slope_range_deg": list(self.slope_range_deg_),
                 "ti_range": None if self.ti_range_ is None else list(self.ti_range_),
                 "n_train": self.n_train_,
+                "slip_var": self.slip_var_,
                 "weight_sum": self.weight_sum_,
             },
             "closed_form": self.closed_form().to_dict(),
@@ -733,6 +743,7 @@ class MixtureOfExperts:
             model.slope_range_deg_ = tuple(float(v) for v in f["slope_range_deg"])
             model.ti_range_ = None if f["ti_range"] is None else tuple(float(v) for v in f["ti_range"])
             model.n_train_ = int(f["n_train"])
+            model.slip_var_ = float(f["slip_var"])
             model.weight_sum_ = float(f["weight_sum"])
         except (KeyError, TypeError, ValueError) as exc:
             raise SchemaError(f"malformed model document ({exc})", source=source, field="fitted") from None
