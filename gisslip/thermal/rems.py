@@ -1,0 +1,163 @@
+"""TI and albedo per sol from the REMS daily ground-temperature maximum and minimum.
+
+The REMS team's daily summary (``data/rems_daily/REMS_daily_weather.csv``) gives, per sol,
+the GTS ground temperature maximum (near mid-day) and minimum (pre-dawn), Ls and the mean
+pressure. Each sol therefore gives two equations in two unknowns: the model's diurnal
+**maximum** and **minimum** (the extremes of the periodic curve, whatever their times;
+about 12:30-13:00 and 05:30-06:00 LTST at Gale) must equal the measured ones. They are
+solved for (TI, albedo) by a damped Newton iteration in (log TI, albedo), all sols at once
+(each iteration is one batched model run of 3 x n_sols cases: the point and two finite
+differences).
+
+CSV quirks handled: newest sol first, ``--`` and empty cells, Ls inside text such as
+``"Mars  Month 6 - LS 163°"``, temperatures in whole degrees Celsius.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pandas as pd
+
+from gisslip.errors import InputError, SchemaError
+from gisslip.thermal.model import ThermalConfig, solve_diurnal
+from gisslip.thermal.orbit import GALE_LAT_DEG, ls_from_msl_sol
+
+__all__ = ["TABLE_I_SOLS", "read_rems_daily", "fit_extremes", "fit_rems_daily"]
+
+#: Sols of the paper's Table I (slip in sand sites).
+TABLE_I_SOLS = (528, 606, 672, 683, 709, 747, 923, 978, 983)
+
+_COLS = {"sol": "sol_number", "tmax": "max_ground_temp(°C)", "tmin": "min_ground_temp(°C)",
+         "p": "mean_pressure(Pa)", "ls": "mars_date_time"}
+
+
+def read_rems_daily(path: str | os.PathLike[str]) -> pd.DataFrame:
+    """Read the REMS daily summary into ``sol, ls_deg, t_max_k, t_min_k, pressure_pa`` (sorted by sol).
+
+    Rows missing any of the four values are dropped (``attrs["dropped"]`` counts them).
+
+    Raises
+    ------
+    gisslip.errors.SchemaError
+        A missing column or an unparseable Ls.
+    """
+    try:
+        raw = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except (OSError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the CSV ({exc})", source=path) from exc
+    for col in _COLS.values():
+        if col not in raw.columns:
+            raise SchemaError(f"missing column (has {list(raw.columns)})", source=path, field=col)
+    num = lambda c: pd.to_numeric(raw[c].str.strip().replace({"--": "", "": None}), errors="coerce")  # noqa: E731
+    ls = raw[_COLS["ls"]].str.extract(r"LS\s*([0-9]+(?:\.[0-9]+)?)", expand=False)
+    if ls.isna().all():
+        raise SchemaError("expected Ls as in 'Mars  Month 6 - LS 163°'", source=path, field=_COLS["ls"])
+    df = pd.DataFrame({"sol": num(_COLS["sol"]), "ls_deg": pd.to_numeric(ls, errors="coerce"),
+                       "t_max_k": num(_COLS["tmax"]) + 273.15, "t_min_k": num(_COLS["tmin"]) + 273.15,
+                       "pressure_pa": num(_COLS["p"])})
+    ok = df.notna().all(axis=1)
+    # A maximum below the minimum, or values outside what GTS reports, are bad rows too.
+    ok &= (df.t_max_k > df.t_min_k) & df.t_min_k.between(100, 350) & df.t_max_k.between(100, 350)
+    ok &= df.pressure_pa.between(100, 2000) & df.ls_deg.between(0, 360)
+    out = df.loc[ok].sort_values("sol", kind="stable").drop_duplicates("sol").reset_index(drop=True)
+    out["sol"] = out["sol"].astype(int)
+    out.attrs["dropped"] = int((~ok).sum())
+    return out
+
+
+def fit_extremes(t_max_k, t_min_k, *, lat_deg, ls_deg, pressure_pa, tau=0.5, emissivity=1.0,
+                 ti_bounds=(15.0, 3000.0), albedo_bounds=(0.02, 0.6), tol_k: float = 0.05,
+                 max_iter: int = 15, config: ThermalConfig | None = None) -> pd.DataFrame:
+    """Solve for (TI, albedo) so the model's diurnal max and min equal the given ones.
+
+    Parameters
+    ----------
+    t_max_k, t_min_k : array_like
+        Daily maximum and minimum surface temperature, K (one per case).
+    lat_deg, ls_deg, pressure_pa, tau, emissivity : array_like
+        Site conditions (broadcast), see :func:`~gisslip.thermal.model.diurnal_temperature`.
+    ti_bounds, albedo_bounds : (float, float)
+        Search box; a solution pinned at a bound is flagged ``at_bound``.
+    tol_k : float, default 0.05
+        Converged when both extremes match to this, K.
+    max_iter : int, default 15
+
+    Returns
+    -------
+    DataFrame
+        ``ti, albedo, model_t_max_k, model_t_min_k, converged, fit_flags``.
+    """
+    tmax = np.asarray(t_max_k, dtype=float)
+    tmin = np.asarray(t_min_k, dtype=float)
+    n = np.broadcast(tmax, tmin).size
+    b = lambda v: np.broadcast_to(np.asarray(v, dtype=float), (n,))  # noqa: E731
+    tmax, tmin = b(tmax), b(tmin)
+    site = dict(lat_deg=b(lat_deg), ls_deg=b(ls_deg), pressure_pa=b(pressure_pa), tau=b(tau),
+                emissivity=b(emissivity))
+    lu_lo, lu_hi = np.log(ti_bounds[0]), np.log(ti_bounds[1])
+    u = np.full(n, np.log(300.0))
+    a = np.full(n, 0.22)
+    du, da = 0.03, 0.005
+    conv = np.zeros(n, dtype=bool)
+    mx = np.full(n, np.nan)
+    mn = np.full(n, np.nan)
+    act = np.arange(n)  # only cases not yet converged are run again
+    for it in range(max_iter + 1):
+        m = act.size
+        sub = {k: np.tile(v[act], 3) for k, v in site.items()}
+        ua, aa = u[act], a[act]
+        sol = solve_diurnal(np.exp(np.r_[ua, ua + du, ua]), np.r_[aa, aa, aa + da], config=config, **sub)
+        hi_, lo_ = sol.ts_k.max(axis=-1), sol.ts_k.min(axis=-1)
+        mx[act], mn[act] = hi_[:m], lo_[:m]
+        r1, r2 = hi_[:m] - tmax[act], lo_[:m] - tmin[act]
+        done = (np.abs(r1) < tol_k) & (np.abs(r2) < tol_k)
+        conv[act] = done
+        if done.all() or it == max_iter:
+            break
+        j11 = (hi_[m:2 * m] - hi_[:m]) / du
+        j21 = (lo_[m:2 * m] - lo_[:m]) / du
+        j12 = (hi_[2 * m:] - hi_[:m]) / da
+        j22 = (lo_[2 * m:] - lo_[:m]) / da
+        det = j11 * j22 - j12 * j21
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step_u = -(j22 * r1 - j12 * r2) / det
+            step_a = -(-j21 * r1 + j11 * r2) / det
+        bad = ~np.isfinite(step_u) | ~np.isfinite(step_a)
+        step_u = np.where(bad, 0.0, np.clip(step_u, -0.7, 0.7))
+        step_a = np.where(bad, 0.0, np.clip(step_a, -0.1, 0.1))
+        new_u = np.clip(ua + step_u, lu_lo, lu_hi)
+        new_a = np.clip(aa + step_a, albedo_bounds[0], albedo_bounds[1])
+        # A case pinned at the box that cannot move further is given up (flagged at_bound).
+        stuck = (np.abs(new_u - ua) < 1e-6) & (np.abs(new_a - aa) < 1e-6)
+        u[act], a[act] = new_u, new_a
+        act = act[~done & ~stuck]
+        if act.size == 0:
+            break
+    at_bound = (np.isclose(u, lu_lo) | np.isclose(u, lu_hi) | np.isclose(a, albedo_bounds[0])
+                | np.isclose(a, albedo_bounds[1]))
+    flags = np.where(at_bound, "at_bound", "")
+    flags = np.where(~conv & at_bound, "at_bound,not_converged", np.where(~conv, "not_converged", flags))
+    return pd.DataFrame({"ti": np.exp(u), "albedo": a, "model_t_max_k": mx, "model_t_min_k": mn,
+                         "converged": conv, "fit_flags": flags})
+
+
+def fit_rems_daily(daily: pd.DataFrame, *, lat_deg: float = GALE_LAT_DEG, tau: float = 0.5,
+                   emissivity: float = 1.0, config: ThermalConfig | None = None) -> pd.DataFrame:
+    """TI and albedo for every sol of :func:`read_rems_daily` output (one batched solve).
+
+    Ls is recomputed from the sol number (:func:`~gisslip.thermal.orbit.ls_from_msl_sol` at
+    12:00 LMST; the CSV's integer Ls is kept as ``ls_rems_deg``); the pressure is the sol's
+    measured mean pressure; ``tau`` (referenced to 546 Pa) and ``emissivity`` are fixed.
+    """
+    if daily.empty:
+        raise InputError("no sol with a max, min, Ls and pressure", source="daily")
+    # The CSV's Ls is a truncated integer; the sol number gives it to 0.01 deg.
+    ls = ls_from_msl_sol(daily["sol"].to_numpy(float), 12.0)
+    fit = fit_extremes(daily["t_max_k"].to_numpy(), daily["t_min_k"].to_numpy(), lat_deg=lat_deg,
+                       ls_deg=ls, pressure_pa=daily["pressure_pa"].to_numpy(),
+                       tau=tau, emissivity=emissivity, config=config)
+    out = daily.reset_index(drop=True).rename(columns={"ls_deg": "ls_rems_deg"})
+    out.insert(2, "ls_deg", ls)
+    return pd.concat([out, fit], axis=1)
