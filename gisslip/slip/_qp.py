@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import osqp
-import scipy.linalg as sla
 import scipy.sparse as sp
 from scipy.optimize import nnls
 
@@ -168,16 +167,20 @@ class MonotoneRidgeQP:
         except np.linalg.LinAlgError:
             raise FitError("expert normal equations are singular: increase `ridge` or check that "
                            "the slopes are not all equal") from None
-        c = sla.solve_triangular(chol, r, lower=True)
-        beta = sla.solve_triangular(chol.T, c, lower=False)
+        beta = np.linalg.solve(g, r)
         n_grid = self.grid.size
         if not self.monotone or float(np.min(self.A @ beta)) >= 0.0:
             return QPSolution(beta, np.zeros(n_grid), "unconstrained", 0)
 
         # Dual of the QP: min_{mu >= 0} || L^-1 (A' mu + r) ||^2, beta = G^-1 (A' mu + r).
-        b = sla.solve_triangular(chol, self.A.T, lower=True)
+        # The explicit inverse of the (M+1)-square factor keeps every product a tiny matmul:
+        # triangular solves with 201 right-hand sides go through threaded BLAS and cost 10-100x
+        # more on a busy machine. This is only the warm start; OSQP gives the answer.
+        linv = np.linalg.inv(chol)
+        c = linv @ r
+        b = linv @ self.A.T
         mu0, _ = nnls(b, -c, maxiter=50 * n_grid)
-        beta0 = sla.solve_triangular(chol.T, b @ mu0 + c, lower=False)
+        beta0 = linv.T @ (b @ mu0 + c)
 
         # OSQP works on the problem scaled to O(1) entries; the scale drops out of the solution
         # and multiplies the multipliers.
