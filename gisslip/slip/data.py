@@ -22,12 +22,14 @@ as different sites visited on different sols: give them distinct ``site`` labels
 from __future__ import annotations
 
 import os
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-import pandas as pd
 
 from gisslip.errors import InputError, SchemaError
+
+if TYPE_CHECKING:  # pandas is imported where a table is handled, so gisslip.slip stays light
+    import pandas as pd
 
 __all__ = [
     "REQUIRED_COLUMNS", "TI_COLUMNS", "validate_training_table", "read_training_table",
@@ -40,7 +42,7 @@ NUMERIC_COLUMNS = ("sol", "slope_deg", "slip_pct", "ti_gts", "ti_themis")
 TI_COLUMNS = ("ti_gts", "ti_themis")
 
 
-def _rows(mask: np.ndarray, index: pd.Index) -> str:
+def _rows(mask: np.ndarray, index) -> str:
     bad = list(index[np.asarray(mask)])
     more = f" and {len(bad) - 1} more" if len(bad) > 1 else ""
     return f"row {bad[0]!r}{more}"
@@ -72,6 +74,8 @@ def validate_training_table(table: pd.DataFrame, *, source: object = "training t
         An empty table, NaN in a required column, slip outside [-100, 100], negative TI,
         a missing or empty site label, or a site with no rows.
     """
+    import pandas as pd
+
     if not isinstance(table, pd.DataFrame):
         raise SchemaError(f"expected a pandas DataFrame, got {type(table).__name__}", source=source)
     missing = [c for c in REQUIRED_COLUMNS if c not in table.columns]
@@ -122,6 +126,8 @@ def validate_training_table(table: pd.DataFrame, *, source: object = "training t
 
 def read_training_table(path: str | os.PathLike[str], *, sites: list | None = None) -> pd.DataFrame:
     """Read a CSV training table and validate it (see :func:`validate_training_table`)."""
+    import pandas as pd
+
     try:
         table = pd.read_csv(path)
     except FileNotFoundError:

@@ -685,12 +685,16 @@ class MixtureOfExperts:
     def to_dict(self) -> dict:
         """Versioned JSON-ready description of the fitted model."""
         self._check_fitted()
-        from gisslip import __version__
+        try:
+            from importlib.metadata import version
 
+            gisslip_version = version("gisslip")
+        except Exception:  # noqa: BLE001 - running from a source tree without metadata
+            gisslip_version = None
         return {
             "format": FORMAT_NAME,
             "format_version": FORMAT_VERSION,
-            "gisslip_version": __version__,
+            "gisslip_version": gisslip_version,
             "params": {k: (v.item() if isinstance(v, np.generic) else v) for k, v in self.get_params().items()},
             "fitted": {
                 "coefficients": self.coefficients_.tolist(),
