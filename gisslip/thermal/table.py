@@ -80,6 +80,15 @@ class SiteConditions:
     subsolar_lat_deg: float | None = None
 
     def __post_init__(self) -> None:
+        # Plain floats, so equal sites hash (and name their cache file) identically.
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if v is not None:
+                try:
+                    object.__setattr__(self, f.name, float(v))
+                except (TypeError, ValueError) as exc:
+                    raise InputError(f"expected a number, found {v!r}", source="SiteConditions",
+                                     field=f.name) from exc
         check_ls(self.ls_deg)
         site_pressure(self.pressure_pa, self.elevation_m)
 
