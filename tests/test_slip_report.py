@@ -152,7 +152,7 @@ def test_table2_reproduces_the_paper_ordering(report):
             assert rmse["two_expert_themis"][mode][metric] < rmse["single"][mode][metric]
         # As in the paper: GTS separates the sands better than THEMIS in cross validation.
         assert rmse["two_expert_gts"][mode]["cv"] < rmse["two_expert_themis"][mode]["cv"]
-        assert rmse[mode == "x" or "single"][mode]["best_fit"] < rmse["single"][mode]["cv"]
+        assert rmse["single"][mode]["best_fit"] < rmse["single"][mode]["cv"]  # CV is harder, as in the paper
     thr = report[0].thresholds
     assert abs(thr["two_expert_gts"]["resampling"] - THRESHOLD) / THRESHOLD < 0.15
     assert thr["single"] == {"no_resampling": None, "resampling": None}
