@@ -1,0 +1,1022 @@
+"""The viser viewer: one server, the scene's layers drawn from the layer plugin interface.
+
+See ``docs/viewer.md`` for what a planner sees and does. The whole scene (terrain, layers,
+GUI) is shared by every connected browser: a second client sees the same scene and the
+same controls, and a client closing its tab changes nothing for the others. Camera moves
+(3D / map view buttons) apply to the client that pressed them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import html
+import inspect
+import io
+import ipaddress
+import math
+import os
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+
+from gisslip.errors import InputError
+from gisslip.layer import LayerKind, RasterLayer, Style, VectorLayer
+
+from gisslip.viewer.drape import (
+    NO_DATA_RGB, TI_UNITS, Drape, describe_value, grid_values, legend_html, raster_drapes, units_of,
+)
+from gisslip.viewer.glb import ColouredMesh, rgba8_to_linear16, srgb8_to_linear16
+from gisslip.viewer.terrain import DEFAULT_TRIANGLE_BUDGET, TerrainGrid, directional_slope_deg, hillshade
+from gisslip.viewer.vectors import VectorGeometry, label_points, vector_geometry
+
+__all__ = ["Viewer", "is_loopback", "ELEVATION_UNITS"]
+
+#: Units of the raster the terrain is built from (the first raster layer in these units).
+ELEVATION_UNITS = "m"
+LIVE_SLIP = "model: expected slip (live)"
+LIVE_STD = "model: slip std (live)"
+LIVE_PEXC = "model: P(slip > limit) (live)"
+NONE_DRAPE = "none (relief only)"
+GREY_BASE = "grey relief"
+SLIP_STYLE = Style(label="Expected slip (%)", colormap="inferno", vmin=0.0, vmax=100.0)
+STD_STYLE = Style(label="Slip std (%)", colormap="viridis", vmin=0.0, vmax=40.0)
+
+
+def _pexc_style(limit: float) -> Style:
+    return Style(label=f"P(slip > {limit:g} %)", colormap="RdYlGn_r", vmin=0.0, vmax=1.0)
+
+
+def is_loopback(host: str) -> bool:
+    """True for ``localhost`` and loopback addresses (the only hosts served without a warning)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+class _Latest:
+    """Run a job only for the newest request of its kind (slider drags queue many updates)."""
+
+    def __init__(self) -> None:
+        self._gen: dict[str, int] = {}
+        self._gen_lock = threading.Lock()
+        self._work_lock = threading.RLock()
+
+    def __call__(self, key: str, job: Callable[[], None]) -> None:
+        with self._gen_lock:
+            gen = self._gen[key] = self._gen.get(key, 0) + 1
+        with self._work_lock:
+            with self._gen_lock:
+                if self._gen[key] != gen:
+                    return
+            job()
+
+
+class _Gui:
+    """The GUI handles (attributes set while building; tests drive them through viser's API)."""
+
+
+class Viewer:
+    """A browser viewer of a scene (and a run's outputs), served by viser.
+
+    Parameters
+    ----------
+    scene : gisslip.Scene
+        The layers to show. The terrain is the first raster layer in metres
+        (:data:`ELEVATION_UNITS`); every other raster can be draped on it; vector layers are
+        drawn by geometry type; table layers feed the click plots.
+    run : gisslip.run.Run or path, optional
+        A run folder: its layers (fitted footprints, matched drives, risk maps) are added to
+        the scene, and its default model is used unless ``model`` is given.
+    host : str
+        Interface to bind; loopback by default (the viewer has no authentication).
+    port : int
+        TCP port; 0 picks a free one (read it back from :attr:`url`).
+    model : MixtureOfExperts, optional
+        Fitted slip model for the live risk drapes and click predictions.
+    triangle_budget : int
+        Most triangles the terrain mesh may have; a larger DTM is decimated (block average)
+        by the smallest integer step that fits.
+    slip_limit_pct : float
+        Initial slip limit for P(slip > limit), percent.
+
+    Examples
+    --------
+    >>> v = Viewer(Scene.open("sample_data")).start()   # doctest: +SKIP
+    >>> print(v.url); v.serve_forever()                  # doctest: +SKIP
+    """
+
+    def __init__(self, scene: Any, *, run: Any = None, host: str = "127.0.0.1", port: int = 0, model: Any = None,
+                 triangle_budget: int = DEFAULT_TRIANGLE_BUDGET, slip_limit_pct: float = 30.0) -> None:
+        from gisslip.scene import Scene
+
+        if run is not None and not hasattr(run, "run_layers"):
+            from gisslip.run import Run
+
+            run = Run.open(run)
+        self.run = run
+        if run is not None:
+            layers = dict(scene.layers)
+            layers.update(run.run_layers())
+            scene = Scene.from_layers(layers, scene.crs, name=scene.name)
+            if model is None and run.models:
+                try:
+                    model = run.model()
+                except Exception as exc:  # a run without a usable model still shows its layers
+                    self._note(f"run model not loaded: {exc}")
+        self.scene = scene
+        self.model = model
+        self.host = host
+        self._port = int(port)
+        self.triangle_budget = int(triangle_budget)
+        self.server: Any = None
+        self.gui = _Gui()
+        self.nodes: dict[str, Any] = {}
+        self.timings: dict[str, float] = {}
+        self.notes: list[str] = getattr(self, "notes", [])
+        self.slip_limit_pct = float(slip_limit_pct)
+        self.heading_deg: float | None = None
+        self.exaggeration = 1.0
+        self.shading = True
+        self.drape_key = NONE_DRAPE
+        self.base_key = GREY_BASE
+        self.drape_opacity = 1.0
+        self.sol: int | None = None
+        self.click_mode = "Query"
+        self.waypoints: list[tuple[float, float]] = []
+        self.last_query: dict[str, Any] | None = None
+        self.last_route: dict[str, Any] | None = None
+        self._latest = _Latest()
+        self._lock = threading.RLock()
+        self._stopped = threading.Event()
+        self._layer_opacity: dict[str, float] = {}
+        self._layer_visible: dict[str, bool] = {}
+        self._vector_meshes: dict[str, tuple[ColouredMesh, np.ndarray]] = {}
+
+    def _note(self, text: str) -> None:
+        if not hasattr(self, "notes"):
+            self.notes = []
+        self.notes.append(text)
+
+    # ------------------------------------------------------------------ preparation
+    def _find_layers(self) -> None:
+        rasters = {n: lyr for n, lyr in self.scene.layers.items() if lyr.kind is LayerKind.RASTER}
+        elevation = [n for n, lyr in rasters.items() if lyr.units == ELEVATION_UNITS and lyr.count == 1]
+        if not elevation:
+            raise InputError(f"the viewer needs an elevation raster (a raster layer in {ELEVATION_UNITS!r}); "
+                             f"layers: {self.scene.describe_layers()}", source=f"scene {self.scene.name!r}")
+        self.dtm_name = elevation[0]
+        self.dtm: RasterLayer = rasters[self.dtm_name]  # type: ignore[assignment]
+        self.rasters: dict[str, RasterLayer] = rasters  # type: ignore[assignment]
+        ti = [n for n, lyr in rasters.items() if lyr.units == TI_UNITS and lyr.count == 1]
+        self.ti_name = ti[0] if ti else None
+        self.vectors: dict[str, VectorLayer] = {
+            n: lyr for n, lyr in self.scene.layers.items() if lyr.kind is LayerKind.VECTOR}  # type: ignore[misc]
+        self.tables = {n: lyr for n, lyr in self.scene.layers.items() if lyr.kind is LayerKind.TABLE}
+
+    def _prepare(self) -> None:
+        t0 = time.perf_counter()
+        self._find_layers()
+        grid = TerrainGrid.from_layer(self.dtm, self.triangle_budget)
+        self.grid = grid
+        self._xy = grid.vertex_xy()
+        self._faces = grid.faces()
+        self.mesh = ColouredMesh(grid.vertices(), self._faces)
+        gx, gy = grid.gradient()
+        self._gradient = (gx, gy)
+        self._shade = (0.4 + 0.6 * hillshade(gx, gy)).astype(np.float32).ravel()
+        self.timings["terrain_s"] = time.perf_counter() - t0
+        cell = min(grid.cell)
+        self.drapes: dict[str, Drape] = {}
+        for name, layer in self.rasters.items():
+            for d in raster_drapes(name, layer, self._xy, cell):
+                self.drapes[d.key] = d
+        self.live = None
+        if self.model is not None:
+            try:
+                from gisslip.viewer.risk import LiveRisk
+
+                ti = None
+                if int(getattr(self.model, "n_experts", 1)) > 1:
+                    if self.ti_name is None:
+                        raise InputError(f"no thermal inertia raster (units {TI_UNITS!r}) for the model's gate",
+                                         source=f"scene {self.scene.name!r}")
+                    ti = self.drapes[self.ti_name].values()
+                self.live = LiveRisk(self.model, self._gradient, ti)
+            except Exception as exc:
+                self._note(f"live risk unavailable: {exc}")
+        if self.live is not None:
+            live = self.live
+            self.drapes[LIVE_PEXC] = Drape(LIVE_PEXC, _pexc_style(self.slip_limit_pct), None,
+                                           lambda: live.p_exceed(self.slip_limit_pct), live=True)
+            self.drapes[LIVE_SLIP] = Drape(LIVE_SLIP, SLIP_STYLE, None, lambda: live.mean, live=True)
+            self.drapes[LIVE_STD] = Drape(LIVE_STD, STD_STYLE, None, lambda: live.std, live=True)
+        elif self.model is None:
+            self._note("no slip model: open a run (--run) or pass model= for live risk and predictions")
+        # default drape: the first raster layer that is not the terrain itself
+        others = [d.key for d in self.drapes.values() if d.layer not in (None, self.dtm_name)]
+        self.drape_key = others[0] if others else self.dtm_name
+        self.timings["drapes_s"] = time.perf_counter() - t0
+        sols = []
+        for layer in self.vectors.values():
+            if "sol" in layer.data.columns and len(layer.data):
+                s = np.asarray(layer.data["sol"], float)
+                s = s[np.isfinite(s)]
+                if s.size:
+                    sols += [s.min(), s.max()]
+        self.sol_range = (int(min(sols)), int(max(sols))) if sols else None
+        self.sol = self.sol_range[1] if self.sol_range else None
+        self.timings["prepare_s"] = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ colours
+    def _drape_rgba(self, key: str) -> np.ndarray | None:
+        d = self.drapes.get(key)
+        return None if d is None else d.rgba()
+
+    def terrain_colors(self) -> np.ndarray:
+        """(N, 4) uint8 sRGB vertex colours: drape over base, times relief shading."""
+        n = self.grid.n_vertices
+        base = self._drape_rgba(self.base_key) if self.base_key != GREY_BASE else None
+        rgb = np.empty((n, 3), np.float32)
+        rgb[:] = NO_DATA_RGB
+        if base is not None:
+            ok = base[:, 3] > 0
+            rgb[ok] = base[ok, :3]
+        drape = self._drape_rgba(self.drape_key) if self.drape_key != NONE_DRAPE else None
+        if drape is not None:
+            a = (drape[:, 3:4].astype(np.float32) * (self.drape_opacity / 255.0))
+            rgb *= 1.0 - a
+            rgb += a * drape[:, :3]
+        if self.shading:
+            rgb *= self._shade[:, None]
+        out = np.empty((n, 4), np.uint8)
+        np.clip(rgb, 0, 255, out=rgb)
+        out[:, :3] = rgb
+        out[:, 3] = 255
+        return out
+
+    def recolour(self) -> float:
+        """Recompute the terrain colours and send them; returns the seconds it took."""
+        t0 = time.perf_counter()
+        with self._lock:
+            rgba = self.terrain_colors()
+            col = np.empty((len(rgba), 4), np.uint16)
+            col[:, :3] = srgb8_to_linear16(rgba[:, :3])
+            col[:, 3] = 65535
+            glb = self.mesh.glb(col)
+            self._terrain_rgba = rgba
+            if self.server is not None:
+                self._send_terrain(glb)
+            self._update_legend()
+        dt = time.perf_counter() - t0
+        self.timings["last_recolour_s"] = dt
+        return dt
+
+    def _send_terrain(self, glb: bytes) -> None:
+        handle = self.nodes.get("terrain")
+        if handle is not None:
+            handle.glb_data = glb
+        else:
+            self.nodes["terrain"] = self.server.scene.add_glb(
+                "/terrain", glb, scale=(1.0, 1.0, self.exaggeration), cast_shadow=False, receive_shadow=False)
+
+    # ------------------------------------------------------------------ server
+    @property
+    def url(self) -> str:
+        if self.server is None:
+            raise RuntimeError("the viewer is not started; call start() first")
+        host = self.server.get_host()
+        shown = f"[{host}]" if ":" in host else host
+        return f"http://{shown}:{self.server.get_port()}/"
+
+    def start(self) -> Viewer:
+        """Prepare the scene, start the server, build the GUI and send every node; returns self."""
+        import viser
+
+        t0 = time.perf_counter()
+        self._prepare()
+        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner; the CLI prints the URL
+            server = viser.ViserServer(host=self.host, port=self._port, verbose=False)
+        self.server = server
+        server.gui.configure_theme(show_share_button=False, control_width="medium",
+                                   titlebar_content=None)
+        server.scene.set_up_direction("+z")
+        try:
+            self._setup_camera()
+            self._build_gui()
+            self._send_scene()
+            server.flush()
+        except BaseException:
+            self.stop()
+            raise
+        self.timings["start_s"] = time.perf_counter() - t0
+        return self
+
+    def stop(self) -> None:
+        """Stop the server (idempotent); the port is free when this returns."""
+        server, self.server = self.server, None
+        self._stopped.set()
+        if server is not None:
+            with contextlib.redirect_stdout(io.StringIO()):
+                server.stop()
+
+    def serve_forever(self) -> None:
+        """Serve until Ctrl-C (or :meth:`stop` from another thread), then stop."""
+        if self.server is None:
+            self.start()
+        try:
+            while not self._stopped.wait(0.5):
+                pass
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.stop()
+
+    def __enter__(self) -> Viewer:
+        return self.start() if self.server is None else self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+    def save_html(self, path: str | os.PathLike[str]) -> Path:
+        """Write the current 3D scene as one standalone HTML file (opens offline, no server).
+
+        The file holds viser's client and the scene's nodes as they are now (terrain with
+        its current drape, layers, labels, scale bar); the GUI panel is not included.
+        """
+        from gisslip._atomic import write_text_atomic
+
+        if self.server is None:
+            raise RuntimeError("the viewer is not started; call start() first")
+        with self._lock:
+            self.server.flush()
+            text = self.server.get_scene_serializer().as_html()
+        return write_text_atomic(path, text)
+
+    # ------------------------------------------------------------------ camera
+    def _setup_camera(self) -> None:
+        xmin, ymin, xmax, ymax = self.grid.extent
+        size = max(xmax - xmin, ymax - ymin, 1.0)
+        cam = self.server.initial_camera
+        cam.far = size * 20
+        cam.near = max(0.05, size / 20000)
+        pos, look = self._view_3d()
+        cam.look_at = look
+        cam.position = pos
+        cam.up = (0.0, 0.0, 1.0)
+
+    def _view_3d(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        xmin, ymin, xmax, ymax = self.grid.extent
+        size = max(xmax - xmin, ymax - ymin, 1.0)
+        zc = float(np.mean(self.grid.z_range)) * self.exaggeration
+        return (0.0, -0.85 * size, zc + 0.6 * size), (0.0, 0.0, zc)
+
+    def _view_map(self, fov: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        xmin, ymin, xmax, ymax = self.grid.extent
+        half = 0.5 * max(ymax - ymin, (xmax - xmin) * 0.75, 1.0) * 1.08
+        zmax = self.grid.z_range[1] * self.exaggeration
+        h = half / math.tan(max(fov, 0.2) / 2) + zmax
+        # a hair south of straight down, so the orbit controls keep north at the top
+        return (0.0, -1e-4 * h, h), (0.0, 0.0, 0.0)
+
+    def set_view(self, view: str, client: Any = None) -> None:
+        """Point a client's camera (all clients when None) at the 3D view or the map view."""
+        clients = [client] if client is not None else list(self.server.get_clients().values())
+        for c in clients:
+            cam = c.camera
+            xmin, ymin, xmax, ymax = self.grid.extent
+            cam.far = max(xmax - xmin, ymax - ymin, 1.0) * 20
+            with c.atomic():
+                if view == "map":
+                    pos, look = self._view_map(cam.fov)
+                else:
+                    pos, look = self._view_3d()
+                cam.up_direction = (0.0, 0.0, 1.0)
+                cam.look_at = look
+                cam.position = pos
+                cam.look_at = look
+
+    # ------------------------------------------------------------------ scene nodes
+    def _send_scene(self) -> None:
+        scene = self.server.scene
+        scene.world_axes.visible = False
+        self.recolour()
+        for name, layer in self.vectors.items():
+            self.nodes[f"layer:{name}"] = scene.add_frame(f"/layers/{name}", show_axes=False)
+            self._layer_visible.setdefault(name, True)
+            self._layer_opacity.setdefault(name, float(layer.style.opacity))
+            self._draw_vector(name)
+        self._draw_overlay()
+        scene.on_click()(self._on_scene_click)
+
+    def _layer_frame(self, name: str):
+        layer = self.vectors[name]
+        frame = layer.data
+        if self.sol is not None and "sol" in frame.columns:
+            sol = np.asarray(frame["sol"], float)
+            frame = frame[~(sol > self.sol)]
+        return frame
+
+    def _draw_vector(self, name: str) -> None:
+        layer = self.vectors[name]
+        scene = self.server.scene
+        frame = self._layer_frame(name)
+        geom: VectorGeometry = vector_geometry(frame, layer.style, self.grid, layer.valid_range)
+        e = (1.0, 1.0, self.exaggeration)
+        prefix = f"/layers/{name}"
+        for part in ("points", "lines", "fill"):
+            old = self.nodes.pop(f"{name}:{part}", None)
+            if old is not None:
+                old.remove()
+        if len(geom.tri_vertices):
+            n = len(geom.tri_vertices)
+            mesh = ColouredMesh(geom.tri_vertices, np.arange(n, dtype=np.uint32).reshape(-1, 3))
+            col = rgba8_to_linear16(geom.tri_colors)
+            self._vector_meshes[name] = (mesh, col)
+            self.nodes[f"{name}:fill"] = scene.add_glb(f"{prefix}/fill", mesh.glb(col, self._layer_opacity[name]),
+                                                       scale=e, cast_shadow=False, receive_shadow=False)
+        if len(geom.segments):
+            self.nodes[f"{name}:lines"] = scene.add_line_segments(
+                f"{prefix}/lines", geom.segments, geom.segment_colors, thickness=float(layer.style.line_width),
+                thickness_units="screen", scale=e)
+        if len(geom.points):
+            self.nodes[f"{name}:points"] = scene.add_point_cloud(
+                f"{prefix}/points", geom.points, geom.point_colors, point_size=float(geom.point_size),
+                point_shape="circle", precision="float32", scale=e)
+        self._draw_labels(name, frame)
+        self.timings[f"layer_{name}_features"] = float(len(frame))
+
+    def _draw_labels(self, name: str, frame: Any) -> None:
+        for key in [k for k in self.nodes if k.startswith(f"{name}:label")]:
+            self.nodes.pop(key).remove()
+        for i, (text, x, y) in enumerate(label_points(frame)):
+            lx, ly = self.grid.to_local(x, y)
+            z = float(self.grid.drape_z(np.array([x]), np.array([y]), 3.0)[0]) * self.exaggeration
+            self.nodes[f"{name}:label{i}"] = self.server.scene.add_label(
+                f"/layers/{name}/label{i}", text, position=(float(lx), float(ly), z), font_screen_scale=0.9,
+                anchor="bottom-center")
+            self.nodes[f"{name}:label{i}"]._gisslip_xyz = (float(lx), float(ly), z / self.exaggeration)
+
+    def _draw_overlay(self) -> None:
+        """North arrow and scale bar at the south-west corner, above the terrain."""
+        scene = self.server.scene
+        xmin, ymin, xmax, ymax = self.grid.extent
+        width = xmax - xmin
+        target = width / 5
+        mag = 10 ** math.floor(math.log10(max(target, 1e-6)))
+        bar = max(m * mag for m in (1, 2, 5) if m * mag <= target) if target >= mag else mag
+        self.scale_bar_m = float(bar)
+        zmax = self.grid.z_range[1]
+        self._overlay_z = zmax + 1.0
+        x0, y0 = xmin + 0.05 * width, ymin + 0.06 * (ymax - ymin)
+        tick = 0.02 * width
+        seg = np.array([[[x0, y0, 0], [x0 + bar, y0, 0]], [[x0, y0 - tick, 0], [x0, y0 + tick, 0]],
+                        [[x0 + bar, y0 - tick, 0], [x0 + bar, y0 + tick, 0]],
+                        [[x0 + bar / 2, y0 - tick / 2, 0], [x0 + bar / 2, y0 + tick / 2, 0]]], np.float32)
+        ax, ay, alen = x0, y0 + 0.08 * (ymax - ymin), 0.1 * (ymax - ymin)
+        arrow = np.array([[[ax, ay, 0], [ax, ay + alen, 0]],
+                          [[ax, ay + alen, 0], [ax - alen * 0.25, ay + alen * 0.7, 0]],
+                          [[ax, ay + alen, 0], [ax + alen * 0.25, ay + alen * 0.7, 0]]], np.float32)
+        frame = scene.add_frame("/overlay", show_axes=False, position=(0, 0, self._overlay_z * self.exaggeration))
+        self.nodes["overlay"] = frame
+        white = np.full(seg.shape, 255, np.uint8)
+        self.nodes["overlay:scale"] = scene.add_line_segments("/overlay/scale", seg, white, thickness=4.0, thickness_units="screen")
+        self.nodes["overlay:north"] = scene.add_line_segments("/overlay/north", arrow,
+                                                              np.full(arrow.shape, 255, np.uint8), thickness=4.0, thickness_units="screen")
+        unit = f"{bar:g} m" if bar < 1000 else f"{bar / 1000:g} km"
+        self.nodes["overlay:scale_label"] = scene.add_label(
+            "/overlay/scale_label", unit, position=(x0 + bar / 2, y0 + 2 * tick, 0), font_screen_scale=1.0,
+            anchor="bottom-center")
+        self.nodes["overlay:north_label"] = scene.add_label(
+            "/overlay/north_label", "N", position=(ax, ay + alen * 1.15, 0), font_screen_scale=1.2,
+            anchor="bottom-center")
+
+    def _overlay_visible(self, visible: bool) -> None:
+        node = self.nodes.get("overlay")
+        if node is not None:
+            node.visible = visible
+
+    def _apply_exaggeration(self) -> None:
+        e = float(self.exaggeration)
+        for key, node in list(self.nodes.items()):
+            if key == "terrain" or key.endswith((":points", ":lines", ":fill")) or key.startswith("path:") \
+                    or key == "click:marker":
+                node.scale = (1.0, 1.0, e)
+            elif ":label" in key:
+                lx, ly, z = node._gisslip_xyz
+                node.position = (lx, ly, z * e)
+        if "overlay" in self.nodes:
+            self.nodes["overlay"].position = (0.0, 0.0, self._overlay_z * e)
+
+    # ------------------------------------------------------------------ GUI
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        g = self.gui
+        with gui.add_folder("View"):
+            g.view = gui.add_button_group("Camera", ("3D view", "Map view"))
+            g.view.on_click(lambda ev: self.set_view("map" if ev.target.value == "Map view" else "3d", ev.client))
+            g.exaggeration = gui.add_slider("Vertical exaggeration", 1.0, 10.0, 0.5, 1.0)
+            g.exaggeration.on_update(lambda _: self._set("exaggeration", float(g.exaggeration.value),
+                                                         self._apply_exaggeration))
+            g.shading = gui.add_checkbox("Relief shading", True)
+            g.shading.on_update(lambda _: self._set("shading", bool(g.shading.value), self.recolour))
+            g.mesh_info = gui.add_markdown(self._mesh_info())
+        with gui.add_folder("Terrain drape"):
+            options = [NONE_DRAPE, *self.drapes]
+            g.drape = gui.add_dropdown("Active raster", options, initial_value=self.drape_key)
+            g.drape.on_update(lambda _: self._set("drape_key", g.drape.value, self.recolour))
+            g.drape_opacity = gui.add_slider("Drape opacity", 0.0, 1.0, 0.05, 1.0)
+            g.drape_opacity.on_update(lambda _: self._set("drape_opacity", float(g.drape_opacity.value),
+                                                          self.recolour))
+            g.base = gui.add_dropdown("Under the drape", [GREY_BASE, *[k for k, d in self.drapes.items()
+                                                                      if not d.live]],
+                                      initial_value=GREY_BASE)
+            g.base.on_update(lambda _: self._set("base_key", g.base.value, self.recolour))
+            g.legend = gui.add_html(self._legend())
+        with gui.add_folder("Layers"):
+            g.layer_visible = {}
+            g.layer_opacity = {}
+            for name, layer in self.vectors.items():
+                cb = gui.add_checkbox(f"{name}", True, hint=layer.style.label)
+                cb.on_update(lambda ev, n=name: self.set_layer_visible(n, bool(ev.target.value)))
+                g.layer_visible[name] = cb
+                types = set(layer.data.geometry.geom_type.dropna().unique()) if len(layer.data) else set()
+                if types & {"Polygon", "MultiPolygon"}:
+                    sl = gui.add_slider(f"{name} opacity", 0.0, 1.0, 0.05, float(layer.style.opacity))
+                    sl.on_update(lambda ev, n=name: self.set_layer_opacity(n, float(ev.target.value)))
+                    g.layer_opacity[name] = sl
+            g.layer_legends = gui.add_html(self._vector_legends())
+        with gui.add_folder("Model"):
+            g.slip_limit = gui.add_slider("Slip limit (%)", 0.0, 100.0, 1.0, float(self.slip_limit_pct))
+            g.slip_limit.on_update(lambda _: self.set_slip_limit(float(g.slip_limit.value)))
+            g.worst_heading = gui.add_checkbox("Worst heading", True, hint="slope straight up the gradient")
+            g.heading = gui.add_slider("Heading (deg from N)", 0, 359, 1, 0, disabled=True)
+            g.worst_heading.on_update(lambda _: self._heading_changed())
+            g.heading.on_update(lambda _: self._heading_changed())
+            if self.sol_range is not None:
+                lo, hi = self.sol_range
+                g.sol = gui.add_slider("Up to sol", lo, max(hi, lo + 1), 1, hi)
+                g.sol.on_update(lambda _: self.set_sol(int(g.sol.value)))
+            else:
+                g.sol = None
+            g.model_info = gui.add_markdown(self._model_info())
+        with gui.add_folder("Click"):
+            g.click_mode = gui.add_dropdown("Click does", ("Query", "Add waypoint"), initial_value="Query")
+            g.click_mode.on_update(lambda _: setattr(self, "click_mode", g.click_mode.value))
+            g.info = gui.add_markdown("Click the terrain for the values under it.")
+            g.plot = gui.add_image(np.full((8, 8, 3), 255, np.uint8), label="Footprint TI fit", visible=False)
+            g.route_button = gui.add_button("Route risk of the path")
+            g.route_button.on_click(lambda _: self.route_summary())
+            g.clear_path = gui.add_button("Clear path")
+            g.clear_path.on_click(lambda _: self.clear_path())
+            g.route = gui.add_markdown("Switch *Click does* to *Add waypoint* and click the terrain to draw a path.")
+        with gui.add_folder("Export", expand_by_default=False):
+            default = (Path(self.run.root) if self.run is not None else Path.cwd()) / "gisslip_scene.html"
+            g.save_path = gui.add_text("HTML file", str(default))
+            g.save = gui.add_button("Save standalone HTML")
+            g.save.on_click(lambda _: self._save_from_gui())
+            g.save_info = gui.add_markdown("")
+        if self.notes:
+            g.notes = gui.add_markdown("\n".join(f"- {html.escape(n)}" for n in self.notes))
+
+    def _set(self, attr: str, value: Any, then: Callable[[], Any]) -> None:
+        setattr(self, attr, value)
+        self._latest(attr, then)
+
+    def _mesh_info(self) -> str:
+        g = self.grid
+        dx, dy = g.cell
+        return (f"Terrain: {g.shape[1]} x {g.shape[0]} vertices, {len(self._faces):,} triangles "
+                f"(budget {self.triangle_budget:,}; DTM {g.source_shape[1]} x {g.source_shape[0]}, "
+                f"step {g.step}, {dx:.2g} m cells).")
+
+    def _legend(self) -> str:
+        parts = []
+        for key, role in ((self.drape_key, "drape"), (self.base_key, "under")):
+            d = self.drapes.get(key)
+            if d is None:
+                continue
+            layer = self.scene.layers.get(d.layer) if d.layer else None
+            units = units_of(d.style, getattr(layer, "units", ""))
+            parts.append(legend_html(d.style, d.valid_range, title=f"{d.style.label if d.style else key}",
+                                     units=units if d.style is None or not d.style.label.endswith(")") else units))
+        if not parts:
+            parts.append("<div style='font-size:0.8em'>relief shading only</div>")
+        return "<hr style='margin:2px 0'>".join(parts)
+
+    def _vector_legends(self) -> str:
+        out = []
+        for name, layer in self.vectors.items():
+            st = layer.style
+            if st.attribute and st.attribute in layer.data.columns:
+                out.append(legend_html(st, layer.valid_range, title=f"{name}: {st.label}",
+                                       units=units_of(st, layer.units)))
+            else:
+                out.append(legend_html(st.replace(colormap=None, categories=()), title=f"{name}: {st.label}"))
+        return "".join(out)
+
+    def _update_legend(self) -> None:
+        if hasattr(self.gui, "legend"):
+            self.gui.legend.content = self._legend()
+
+    def _model_info(self) -> str:
+        if self.model is None:
+            return "No slip model loaded."
+        cf = self.model.closed_form()
+        thr = getattr(self.model, "ti_threshold_", float("nan"))
+        txt = f"Model: {cf.n_experts} expert(s), degree {cf.degree}"
+        if np.isfinite(thr):
+            txt += f", TI threshold {thr:.0f} {TI_UNITS}"
+        if self.live is None:
+            txt += ". Live risk drapes unavailable (see notes)."
+        return txt + "."
+
+    # ------------------------------------------------------------------ control actions
+    def set_layer_visible(self, name: str, visible: bool) -> None:
+        self._layer_visible[name] = visible
+        node = self.nodes.get(f"layer:{name}")
+        if node is not None:
+            node.visible = visible
+
+    def set_layer_opacity(self, name: str, opacity: float) -> None:
+        self._layer_opacity[name] = opacity
+        entry = self._vector_meshes.get(name)
+        node = self.nodes.get(f"{name}:fill")
+        if entry is not None and node is not None:
+            mesh, col = entry
+            node.glb_data = mesh.glb(col, opacity)
+
+    def set_slip_limit(self, limit_pct: float) -> float:
+        """Set the slip limit; recolours the terrain when a P(exceed) drape is shown. Returns seconds."""
+        self.slip_limit_pct = float(limit_pct)
+        if LIVE_PEXC in self.drapes:
+            self.drapes[LIVE_PEXC].style = _pexc_style(self.slip_limit_pct)
+        if LIVE_PEXC in (self.drape_key, self.base_key):
+            box: list[float] = []
+            self._latest("slip_limit", lambda: box.append(self.recolour()))
+            return box[0] if box else 0.0
+        self._update_legend()
+        return 0.0
+
+    def _heading_changed(self) -> None:
+        worst = bool(self.gui.worst_heading.value)
+        self.gui.heading.disabled = worst
+        self.set_heading(None if worst else float(self.gui.heading.value))
+
+    def set_heading(self, heading_deg: float | None) -> None:
+        """Heading for the heading-aware slope (degrees clockwise from north; None: worst heading)."""
+        self.heading_deg = heading_deg
+
+        def job() -> None:
+            if self.live is not None:
+                self.live.set_heading(heading_deg)
+                if self.drapes[self.drape_key].live if self.drape_key in self.drapes else False:
+                    self.recolour()
+
+        self._latest("heading", job)
+
+    def set_sol(self, sol: int) -> None:
+        """Show the features of layers with a ``sol`` column up to ``sol``."""
+        self.sol = int(sol)
+
+        def job() -> None:
+            for name, layer in self.vectors.items():
+                if "sol" in layer.data.columns:
+                    self._draw_vector(name)
+
+        self._latest("sol", job)
+
+    def _save_from_gui(self) -> None:
+        try:
+            path = self.save_html(self.gui.save_path.value)
+            self.gui.save_info.content = f"Saved `{path}` ({path.stat().st_size / 1e6:.1f} MB)."
+        except Exception as exc:
+            self.gui.save_info.content = f"Not saved: {html.escape(str(exc))}"
+
+    # ------------------------------------------------------------------ clicks
+    def _on_scene_click(self, event: Any) -> None:
+        hit = self.grid.intersect(event.ray_origin, event.ray_direction, self.exaggeration)
+        if hit is None:
+            self.gui.info.content = "No terrain under the click."
+            return
+        x, y = self.grid.to_scene(hit[0], hit[1])
+        self.handle_click(float(x), float(y))
+
+    def handle_click(self, x: float, y: float) -> dict[str, Any] | None:
+        """What a click at scene-CRS (x, y) does in the current click mode."""
+        if self.click_mode == "Add waypoint":
+            self.add_waypoint(x, y)
+            return None
+        q = self.query(x, y)
+        self.gui.info.content = self._query_markdown(q)
+        self._mark(x, y)
+        self._footprint_plot(q)
+        return q
+
+    def _mark(self, x: float, y: float) -> None:
+        lx, ly = self.grid.to_local(x, y)
+        z = float(self.grid.drape_z(np.array([x]), np.array([y]), 0.5)[0])
+        size = max(1.0, 2.0 * min(self.grid.cell))
+        old = self.nodes.pop("click:marker", None)
+        if old is not None:
+            old.remove()
+        self.nodes["click:marker"] = self.server.scene.add_point_cloud(
+            "/click/marker", np.array([[lx, ly, z]], np.float32), np.array([[255, 0, 255]], np.uint8),
+            point_size=size, point_shape="diamond", precision="float32", scale=(1.0, 1.0, self.exaggeration))
+
+    def _slope_at(self, x: float, y: float) -> tuple[float, float, float]:
+        """(dz/dx, dz/dy, cell) at full DTM resolution (central differences on a 3x3 window)."""
+        from rasterio.windows import Window
+
+        dtm = self.dtm
+        inv = ~dtm.transform
+        c, r = inv @ (x, y)
+        c, r = int(math.floor(c)), int(math.floor(r))
+        h, w = dtm.shape
+        c0, r0 = max(0, min(w - 3, c - 1)), max(0, min(h - 3, r - 1))
+        if w < 3 or h < 3:
+            gx, gy = self._gradient
+            return float("nan"), float("nan"), float("nan")
+        z = dtm.read(Window(c0, r0, 3, 3), band=1)
+        ax, ey = dtm.transform.a, dtm.transform.e
+        gx = (z[1, 2] - z[1, 0]) / (2 * ax)
+        gy = (z[0, 1] - z[2, 1]) / (2 * -ey)
+        return float(gx), float(gy), float(min(dtm.res))
+
+    def query(self, x: float, y: float) -> dict[str, Any]:
+        """Everything the viewer knows at a scene-CRS point (what the click panel shows).
+
+        Returns
+        -------
+        dict
+            ``x, y`` (scene CRS, m), ``lon, lat`` (deg), ``elevation_m``, ``slope_deg``
+            (magnitude), ``aspect_deg`` (downhill direction, clockwise from north),
+            ``heading_deg`` and ``slope_along_deg`` (the slope the model uses: along the
+            heading, or the magnitude for the worst heading), ``rasters`` (name -> value,
+            text), and with a model ``slip_mean_pct``, ``slip_std_pct``, ``p_exceed``,
+            ``gates``; ``features`` (layer -> list of attribute dicts) under or near the point.
+        """
+        from gisslip.crs import to_lonlat
+
+        q: dict[str, Any] = {"x": x, "y": y}
+        lon, lat = to_lonlat(np.array([x]), np.array([y]), self.scene.crs)
+        q["lon"], q["lat"] = float(lon[0]), float(lat[0])
+        pt = np.array([[x, y]])
+        q["elevation_m"] = float(self.dtm.sample(pt)[0])
+        gx, gy, _ = self._slope_at(x, y)
+        q["slope_deg"] = float(np.degrees(np.arctan(math.hypot(gx, gy)))) if np.isfinite(gx) else float("nan")
+        q["aspect_deg"] = float(np.degrees(np.arctan2(-gx, -gy)) % 360) if np.isfinite(gx) else float("nan")
+        q["heading_deg"] = self.heading_deg
+        q["slope_along_deg"] = float(directional_slope_deg(np.array(gx), np.array(gy), self.heading_deg))
+        rasters: dict[str, tuple[float, str]] = {}
+        for key, d in self.drapes.items():
+            if d.live or d.layer is None:
+                continue
+            layer = self.rasters[d.layer]
+            if d.band is None:  # RGB
+                vals = [float(layer.sample(pt, band=b)[0]) for b in range(1, layer.count + 1)]
+                rasters[key] = (float("nan"), "RGB " + ", ".join("-" if not np.isfinite(v) else f"{v:.0f}"
+                                                                  for v in vals))
+                continue
+            v = float(layer.sample(pt, band=d.band)[0])
+            rasters[key] = (v, describe_value(d.style, v, layer.units if layer.units not in ("class",) else ""))
+        q["rasters"] = rasters
+        ti = rasters.get(self.ti_name, (float("nan"), ""))[0] if self.ti_name else float("nan")
+        q["ti"] = ti
+        if self.model is not None:
+            try:
+                n_exp = int(getattr(self.model, "n_experts", 1))
+                ti_arg = np.array([ti]) if n_exp > 1 else None
+                mean, std = self.model.predict_dist(np.array([q["slope_along_deg"]]), ti_arg)
+                q["slip_mean_pct"], q["slip_std_pct"] = float(mean[0]), float(std[0])
+                q["p_exceed"] = float(self.model.prob_exceeds(self.slip_limit_pct, np.array([q["slope_along_deg"]]),
+                                                              ti_arg)[0])
+                q["gates"] = [float(g) for g in self.model.gate_probabilities(np.array([ti]) if n_exp > 1
+                                                                              else np.array([0.0]))[0]]
+            except Exception as exc:
+                q["model_error"] = str(exc)
+        feats: dict[str, list[dict[str, Any]]] = {}
+        near = max(2.0, 3 * min(self.grid.cell))
+        for name, layer in self.vectors.items():
+            if not self._layer_visible.get(name, True):
+                continue
+            frame = self._layer_frame(name)
+            if len(frame) == 0:
+                continue
+            geoms = np.asarray(frame.geometry.values, dtype=object)
+            p = shapely.Point(x, y)
+            is_poly = np.isin(shapely.get_type_id(geoms), (3, 6))
+            hit = np.flatnonzero(is_poly & shapely.contains_xy(geoms, x, y))
+            if hit.size == 0:
+                d = shapely.distance(geoms, p)
+                order = np.argsort(d)
+                hit = order[:1][d[order[:1]] <= near] if len(order) else order
+            rows = []
+            for i in hit[:5]:
+                row = frame.iloc[int(i)]
+                rows.append({k: row[k] for k in frame.columns if k != "geometry"})
+            if rows:
+                feats[name] = rows
+        q["features"] = feats
+        self.last_query = q
+        return q
+
+    def _query_markdown(self, q: dict[str, Any]) -> str:
+        def f(v: Any, fmt: str = ".2f") -> str:
+            return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, fmt)
+
+        heading = "worst" if q["heading_deg"] is None else f"{q['heading_deg']:.0f} deg"
+        lines = [f"**lon, lat** {q['lon']:.6f}, {q['lat']:.6f} deg  ",
+                 f"**x, y** {q['x']:.1f}, {q['y']:.1f} m  ",
+                 f"**elevation** {f(q['elevation_m'])} m  ",
+                 f"**slope** {f(q['slope_deg'], '.1f')} deg, facing {f(q['aspect_deg'], '.0f')} deg; "
+                 f"along heading ({heading}) {f(q['slope_along_deg'], '.1f')} deg  "]
+        for key, (_, text) in q["rasters"].items():
+            if key == self.dtm_name:
+                continue
+            lines.append(f"**{html.escape(key)}** {html.escape(text)}  ")
+        if "slip_mean_pct" in q:
+            lines.append(f"**predicted slip** {q['slip_mean_pct']:.1f} +/- {q['slip_std_pct']:.1f} %  ")
+            lines.append(f"**P(slip > {self.slip_limit_pct:g} %)** {q['p_exceed']:.2f}  ")
+            lines.append("**gate probabilities** " + ", ".join(f"expert {k}: {g:.2f}" for k, g in enumerate(q["gates"]))
+                         + "  ")
+        elif "model_error" in q:
+            lines.append(f"no prediction: {html.escape(q['model_error'])}  ")
+        else:
+            lines.append("no slip model loaded  ")
+        for name, rows in q["features"].items():
+            for row in rows[:3]:
+                shown = ", ".join(f"{k} {_short(v)}" for k, v in list(row.items())[:8])
+                lines.append(f"**{html.escape(name)}** {html.escape(shown)}  ")
+        return "\n".join(lines)
+
+    def _footprint_plot(self, q: dict[str, Any]) -> None:
+        """Show the TI fit plot of a clicked polygon feature that has a series in a table layer."""
+        for name, rows in q["features"].items():
+            layer = self.vectors[name]
+            idc = layer.id_column
+            if not idc or not rows or idc not in rows[0]:
+                continue
+            types = set(layer.data.geometry.geom_type.dropna().unique())
+            if not types & {"Polygon", "MultiPolygon"}:
+                continue
+            for tname, table in self.tables.items():
+                if idc not in table.data.columns:
+                    continue
+                fid = rows[0][idc]
+                series = table.data[table.data[idc] == fid]
+                if len(series) == 0:
+                    continue
+                from gisslip.viewer.plots import footprint_fit_image
+
+                self.gui.plot.visible = True
+                img, kind = footprint_fit_image(rows[0], series, lat_deg=q["lat"], elevation_m=q["elevation_m"])
+                self.gui.plot.image = img
+                self.gui.plot.label = f"{name} {fid}: TI fit ({kind})"
+                q["plot"] = {"layer": name, "id": fid, "table": tname, "kind": kind, "shape": img.shape}
+                return
+        self.gui.plot.visible = False
+
+    # ------------------------------------------------------------------ path and route risk
+    def add_waypoint(self, x: float, y: float) -> None:
+        self.waypoints.append((float(x), float(y)))
+        self._draw_path()
+        self.gui.route.content = f"{len(self.waypoints)} waypoint(s); press *Route risk of the path*."
+
+    def clear_path(self) -> None:
+        self.waypoints.clear()
+        self.last_route = None
+        self._draw_path()
+        self.gui.route.content = "Path cleared."
+
+    def _draw_path(self) -> None:
+        for key in ("path:line", "path:points"):
+            old = self.nodes.pop(key, None)
+            if old is not None:
+                old.remove()
+        if not self.waypoints:
+            return
+        xy = np.array(self.waypoints)
+        lx, ly = self.grid.to_local(xy[:, 0], xy[:, 1])
+        z = self.grid.drape_z(xy[:, 0], xy[:, 1], 0.6)
+        pts = np.column_stack([lx, ly, z]).astype(np.float32)
+        e = (1.0, 1.0, self.exaggeration)
+        self.nodes["path:points"] = self.server.scene.add_point_cloud(
+            "/path/points", pts, np.array([255, 255, 0], np.uint8), point_size=max(1.0, 2 * min(self.grid.cell)),
+            point_shape="circle", precision="float32", scale=e)
+        if len(xy) >= 2:
+            line = shapely.segmentize(shapely.LineString(xy), min(self.grid.cell))
+            c = shapely.get_coordinates(line)
+            clx, cly = self.grid.to_local(c[:, 0], c[:, 1])
+            cz = self.grid.drape_z(c[:, 0], c[:, 1], 0.5)
+            p = np.column_stack([clx, cly, cz]).astype(np.float32)
+            seg = np.stack([p[:-1], p[1:]], axis=1)
+            self.nodes["path:line"] = self.server.scene.add_line_segments(
+                "/path/line", seg, np.array([255, 255, 0], np.uint8), thickness=3.0, thickness_units="screen", scale=e)
+
+    def route_summary(self) -> dict[str, Any] | None:
+        """Route risk of the drawn path: :func:`gisslip.route.route_risk` when present, else a
+        viewer estimate along the path (stated as such in the panel)."""
+        if len(self.waypoints) < 2:
+            self.gui.route.content = "Draw at least two waypoints first."
+            return None
+        line = shapely.LineString(self.waypoints)
+        result: dict[str, Any]
+        try:
+            result = self._route_risk_api(line)
+        except ImportError as exc:
+            result = self._route_estimate(line)
+            result["source"] = f"viewer estimate (gisslip.route not available: {exc})"
+        except Exception as exc:
+            result = self._route_estimate(line)
+            result["source"] = f"viewer estimate (gisslip.route.route_risk failed: {type(exc).__name__}: {exc})"
+        self.last_route = result
+        self.gui.route.content = _route_markdown(result)
+        return result
+
+    def _route_risk_api(self, line: Any) -> dict[str, Any]:
+        from gisslip.route import route_risk  # another issue's module: used when it is there
+
+        params = inspect.signature(route_risk).parameters
+        kwargs: dict[str, Any] = {}
+        for name, value in (("model", self.model), ("limit_pct", self.slip_limit_pct),
+                            ("slip_limit_pct", self.slip_limit_pct), ("scene", self.scene)):
+            if name in params:
+                kwargs[name] = value
+        first = next(iter(params))
+        if first == "scene":
+            kwargs.pop("scene", None)
+            out = route_risk(self.scene, line, **kwargs)
+        else:
+            out = route_risk(line, **kwargs)
+        summary = _as_summary(out)
+        summary["source"] = "gisslip.route.route_risk"
+        return summary
+
+    def _route_estimate(self, line: Any) -> dict[str, Any]:
+        step = min(self.grid.cell) if min(self.dtm.res) > min(self.grid.cell) else min(self.dtm.res)
+        dense = shapely.segmentize(line, max(step, 0.5))
+        c = shapely.get_coordinates(dense)
+        mid = 0.5 * (c[:-1] + c[1:])
+        d = np.diff(c, axis=0)
+        seg_len = np.hypot(d[:, 0], d[:, 1])
+        heading = np.degrees(np.arctan2(d[:, 0], d[:, 1])) % 360
+        z = self.dtm.sample(c)
+        slope = np.degrees(np.arctan2(np.diff(z), np.where(seg_len > 0, seg_len, np.nan)))
+        out: dict[str, Any] = {"length_m": float(seg_len.sum()), "n_samples": int(len(mid)),
+                               "max_slope_deg": float(np.nanmax(slope)) if np.isfinite(slope).any() else float("nan"),
+                               "limit_pct": self.slip_limit_pct}
+        if self.model is not None:
+            n_exp = int(getattr(self.model, "n_experts", 1))
+            ti = self.rasters[self.ti_name].sample(mid) if (self.ti_name and n_exp > 1) else None
+            ok = np.isfinite(slope) & (np.isfinite(ti) if ti is not None else True)
+            if ok.any():
+                mean, std = self.model.predict_dist(slope[ok], ti[ok] if ti is not None else None)
+                p = self.model.prob_exceeds(self.slip_limit_pct, slope[ok], ti[ok] if ti is not None else None)
+                w = seg_len[ok]
+                out.update(mean_slip_pct=float(np.average(mean, weights=w)), max_slip_pct=float(mean.max()),
+                           max_p_exceed=float(p.max()), length_over_limit_m=float(w[mean > self.slip_limit_pct].sum()),
+                           expected_length_over_limit_m=float((w * p).sum()), covered_m=float(w.sum()))
+            out["heading_deg_mean"] = float(np.average(heading, weights=np.maximum(seg_len, 1e-9)))
+        return out
+
+
+def _short(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    s = str(v)
+    return s if len(s) <= 24 else s[:21] + "..."
+
+
+def _as_summary(out: Any) -> dict[str, Any]:
+    """A flat dict from whatever route_risk returns (dict, dataclass, named tuple, Series)."""
+    import dataclasses
+
+    if isinstance(out, dict):
+        d = dict(out)
+    elif dataclasses.is_dataclass(out):
+        d = {f.name: getattr(out, f.name) for f in dataclasses.fields(out)}
+    elif hasattr(out, "_asdict"):
+        d = dict(out._asdict())
+    elif hasattr(out, "to_dict"):
+        d = dict(out.to_dict())
+    else:
+        d = {"result": out}
+    return {k: v for k, v in d.items() if np.isscalar(v) or isinstance(v, (str, type(None)))}
+
+
+def _route_markdown(r: dict[str, Any]) -> str:
+    lines = ["**Route risk**  "]
+    for k, v in r.items():
+        if k == "source":
+            continue
+        lines.append(f"{html.escape(k.replace('_', ' '))}: {_short(v)}  ")
+    lines.append(f"*{html.escape(str(r.get('source', '')))}*")
+    return "\n".join(lines)
