@@ -91,7 +91,7 @@ class MixtureOfExperts:
         EM initialisations: the first splits the rows at TI quantiles (the median for two
         experts), the others split at random TI quantiles or draw random soft
         responsibilities. The run with the highest penalised objective is kept.
-    init_iter : int or None, default 10
+    init_iter : int or None, default 5
         EM iterations each initialisation runs before the best one is continued to
         convergence ("short EM" initialisation). ``None`` runs every initialisation to
         convergence.
@@ -177,7 +177,7 @@ class MixtureOfExperts:
         *,
         penalize_intercept: bool = False,
         n_init: int = 4,
-        init_iter: int | None = 10,
+        init_iter: int | None = 5,
         max_iter: int = 300,
         tol: float = 1e-6,
         sigma_min: float = 0.5,
