@@ -132,7 +132,7 @@ def _window_index(hours: NDArray, windows) -> NDArray:
 
 def fit_table(table: LookupTable, hours: ArrayLike, temps_k: ArrayLike, sigma_k: ArrayLike | None = None,
               *, windows=DEFAULT_WINDOWS, min_bins: int = 4, ci_level: float = 0.68,
-              chunk: int = 2048, warn: bool = True) -> TIFit:
+              chunk: int = 512, warn: bool = True) -> TIFit:
     """Fit TI and albedo for many footprints sharing one lookup table.
 
     Parameters
@@ -186,9 +186,14 @@ def fit_table(table: LookupTable, hours: ArrayLike, temps_k: ArrayLike, sigma_k:
     for k in range(int(win.max()) + 1 if win.size else 0):
         n_win += np.any(use & (win == k)[None, :], axis=1)
 
+    # Only bins some footprint uses enter the matrix products.
+    cols = np.flatnonzero(use.any(axis=0))
+    if cols.size < h.size:
+        h, t2, use, w, tt = h[cols], t2[:, cols], use[:, cols], w[:, cols], tt[:, cols]
     model = table.sample(h)  # (I, J, B)
     n_i, n_j, _ = model.shape
     m2 = model.reshape(n_i * n_j, -1)
+    rhs_t = np.ascontiguousarray(np.concatenate([-2.0 * m2, m2 * m2], axis=1).T)  # (2B, I*J)
     n_f = t2.shape[0]
     ti_out = np.full(n_f, np.nan)
     alb_out = np.full(n_f, np.nan)
@@ -211,16 +216,22 @@ def fit_table(table: LookupTable, hours: ArrayLike, temps_k: ArrayLike, sigma_k:
         if not okc.any():
             continue
         wc, tc = w[sl], tt[sl]
-        chi = (np.sum(wc * tc * tc, axis=1)[:, None] - 2.0 * (wc * tc) @ m2.T
-               + wc @ (m2 * m2).T).reshape(-1, n_i, n_j)
-        np.maximum(chi, 0.0, out=chi)
-        flat = chi.reshape(chi.shape[0], -1)
-        best = np.argmin(flat, axis=1)
-        i0, j0 = np.divmod(best, n_j)
+        # chi2 = sum w T^2 - 2 (w T) M^T + w (M^2)^T as one matrix product.
+        chi = (np.concatenate([wc * tc, wc], axis=1) @ rhs_t).reshape(-1, n_i, n_j)
+        # The constant sum w T^2 per footprint changes no argmin: it is added only to the
+        # few values read below, not to the whole grid.
+        s0 = np.sum(wc * tc * tc, axis=1)
+        rows = np.arange(chi.shape[0])
+        # Best albedo at every grid TI (one pass), then the best TI from those.
+        jr = np.argmin(chi, axis=2)
+        c_min = np.take_along_axis(chi, jr[..., None], axis=2)[..., 0] + s0[:, None]
+        i0 = np.argmin(c_min, axis=1)
+        j0 = jr[rows, i0]
         ic = np.clip(i0, 1, n_i - 2)
         jc = np.clip(j0, 1, n_j - 2)
-        rows = np.arange(chi.shape[0])
-        stencil = np.stack([chi[rows, ic + du, jc + dv] for du in (-1, 0, 1) for dv in (-1, 0, 1)], axis=1)
+        stencil = np.stack([chi[rows, ic + du, jc + dv] for du in (-1, 0, 1) for dv in (-1, 0, 1)],
+                           axis=1) + s0[:, None]
+        grid_min = c_min[rows, i0]
         a, b, c, d, e, ff = (stencil @ _QUAD_PINV.T).T
         det = 4.0 * d * ff - e * e
         good = (d > 0) & (det > 0)
@@ -232,8 +243,8 @@ def fit_table(table: LookupTable, hours: ArrayLike, temps_k: ArrayLike, sigma_k:
         u = np.where(far, (i0 - ic).astype(float), u)
         v = np.where(far, (j0 - jc).astype(float), v)
         chi_min = np.where(good & ~far, a + b * u + c * v + d * u * u + e * u * v + ff * v * v,
-                           flat[rows, best])
-        chi_min = np.clip(chi_min, 0.0, flat[rows, best])
+                           grid_min)
+        chi_min = np.clip(chi_min, 0.0, grid_min)
         ti_c = np.exp(log_ti[ic] + u * dlog)
         alb_c = alb[jc] + v * dalb
         # Residual RMS with the curve interpolated (bilinear in log TI, albedo) at the fit.
@@ -250,14 +261,14 @@ def fit_table(table: LookupTable, hours: ArrayLike, temps_k: ArrayLike, sigma_k:
         # Profile confidence interval on TI.
         # The profile at each grid TI, minimised over albedo with a parabola through the
         # three nodes around the best one (the raw grid minimum sits too high).
-        jb = np.clip(np.argmin(chi, axis=2), 1, n_j - 2)
-        c_m = np.take_along_axis(chi, (jb - 1)[..., None], axis=2)[..., 0]
-        c_0 = np.take_along_axis(chi, jb[..., None], axis=2)[..., 0]
-        c_p = np.take_along_axis(chi, (jb + 1)[..., None], axis=2)[..., 0]
+        jb = np.clip(jr, 1, n_j - 2)
+        c_m = np.take_along_axis(chi, (jb - 1)[..., None], axis=2)[..., 0] + s0[:, None]
+        c_0 = np.take_along_axis(chi, jb[..., None], axis=2)[..., 0] + s0[:, None]
+        c_p = np.take_along_axis(chi, (jb + 1)[..., None], axis=2)[..., 0] + s0[:, None]
         curv = c_p - 2.0 * c_0 + c_m
         with np.errstate(invalid="ignore", divide="ignore"):
             prof = np.where(curv > 0, c_0 - (c_p - c_m) ** 2 / (8.0 * curv), c_0)
-        prof = np.minimum(np.maximum(prof, 0.0), chi.min(axis=2))  # (F, I)
+        prof = np.minimum(np.maximum(prof, 0.0), np.maximum(c_min, 0.0))  # (F, I)
         dof = np.maximum(n_used[sl] - 2, 1)
         scale = np.maximum(1.0, chi_min / dof)
         thr = (chi_min + delta * scale)[:, None]
