@@ -560,11 +560,16 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
                            dec_f if dec_f is not None else np.full_like(alb_f, np.nan)])
     uniq, inverse = np.unique(geo, axis=0, return_inverse=True)
     inverse = inverse.ravel()
-    sun = insolation(uniq[:, 0], lat_deg=uniq[:, 1], ls_deg=uniq[:, 2], tau=uniq[:, 3],
-                     pressure_pa=uniq[:, 4], hours=mid_hours, slope_deg=uniq[:, 5],
-                     slope_azimuth_deg=uniq[:, 6],
-                     sun_dist_au=None if dist_f is None else uniq[:, 7],
-                     subsolar_lat_deg=None if dec_f is None else uniq[:, 8], atmosphere=atm)
+    # In chunks of geometries: the two-stream keeps ~30 temporaries of (chunk, n_steps).
+    parts = []
+    for s0 in range(0, uniq.shape[0], 500):
+        u = uniq[s0:s0 + 500]
+        parts.append(insolation(u[:, 0], lat_deg=u[:, 1], ls_deg=u[:, 2], tau=u[:, 3],
+                                pressure_pa=u[:, 4], hours=mid_hours, slope_deg=u[:, 5],
+                                slope_azimuth_deg=u[:, 6],
+                                sun_dist_au=None if dist_f is None else u[:, 7],
+                                subsolar_lat_deg=None if dec_f is None else u[:, 8], atmosphere=atm))
+    sun = {k: np.concatenate([p[k] for p in parts]) for k in ("absorbed", "atmosphere", "surface")}
     q_sol = np.ascontiguousarray(sun["absorbed"][inverse])
     q_atm = np.ascontiguousarray(sun["atmosphere"][inverse])
 
