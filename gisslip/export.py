@@ -1,0 +1,1472 @@
+"""Export a run or a scene for GIS tools: one GeoPackage, GeoTIFF/COG rasters, GeoJSON for web maps.
+
+The GeoPackage (:func:`export_run`, :func:`export_scene`, :func:`export_layers`) holds
+
+* every vector layer as a feature table (geometry column ``geom``), every table layer
+  (no geometry) as an attributes table, plus extra tables such as the ``sites`` summary;
+* every raster band as its own tiled gridded coverage (the GeoPackage 2D gridded coverage
+  extension; a coverage is single band, so a 5-band risk map is 5 tables): floating point
+  bands as Float32 TIFF tiles, ``uint8``/``uint16`` bands as 16-bit PNG tiles, nodata in
+  ``gpkg_2d_gridded_coverage_ancillary.data_null``, units in its ``uom``, overviews as
+  lower zoom levels;
+* the Mars CRS as WKT2 in ``gpkg_spatial_ref_sys.definition_12_063`` (the ``gpkg_crs_wkt``
+  extension, ``CRS_WKT_EXTENSION=YES``) beside the WKT1 ``definition``; the IAU authority
+  code may not survive, the definition does (compare with :func:`gisslip.crs.same_crs`);
+* a default QGIS style per table in ``layer_styles`` (QML and SLD made from each layer's
+  :class:`~gisslip.layer.Style`);
+* run metadata (gisslip version, model parameters, inputs and their SHA-256) in
+  ``gpkg_metadata`` / ``gpkg_metadata_reference`` (the GeoPackage metadata extension), as
+  JSON: one ``geopackage``-scope record and one ``table``-scope record per table.
+
+Table names are the layer names (as in ``scene.toml`` and ``run.json``) made SQL-safe
+(lower case, ``[a-z0-9_]``); a raster of several bands gives ``<layer>_<band description>``
+tables. See ``docs/export.md``.
+
+Only the layer protocol is used (``kind``, ``style``, ``units``, ``valid_range``, ``crs``,
+``read``/``data``, ``sample``, ``transform``, ``nodata``, ``descriptions``): no layer kind
+is special-cased.
+
+Writes are atomic: each file is built in a hidden temporary beside its target, named
+``.<target name>.<random>.<pid>.part<suffix>``, fsynced and renamed over the target. A
+failure (or Ctrl-C / SIGTERM in the CLI) removes the temporary; a SIGKILL cannot, so every
+export first removes the temporaries of its target left by processes that no longer run.
+An earlier file is never touched until the rename.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime as _dt
+import glob as _glob
+import hashlib
+import json
+import math
+import os
+import re
+import sqlite3
+import time
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gisslip._atomic import atomic_path
+from gisslip.crs import GEOGRAPHIC, ensure_mars
+from gisslip.errors import GisslipError, InputError
+from gisslip.layer import Layer, LayerKind, Style
+
+__all__ = [
+    "export_run",
+    "export_scene",
+    "export_layers",
+    "export_rasters",
+    "export_geojson",
+    "sites_summary",
+    "vector_qml",
+    "raster_qml",
+    "vector_sld",
+    "raster_sld",
+    "table_name",
+    "clean_stale_temporaries",
+    "sha256_file",
+    "ExportResult",
+    "ExportedTable",
+    "DEFAULT_GPKG_NAME",
+    "LAYER_STYLES_TABLE",
+    "SITES_TABLE",
+    "TRAINING_TABLE",
+    "RUN_METADATA_URI",
+    "TABLE_METADATA_URI",
+    "TILE_SIZE",
+]
+
+#: Name of the run GeoPackage inside a run folder (``gisslip export RUN_DIR`` without ``-o``).
+DEFAULT_GPKG_NAME = "gisslip_run.gpkg"
+#: The table QGIS reads default styles from.
+LAYER_STYLES_TABLE = "layer_styles"
+#: Per-site summary of the drives / training table.
+SITES_TABLE = "sites"
+#: The slip-model training table, when the run recorded one.
+TRAINING_TABLE = "training_table"
+#: ``md_standard_uri`` of the run record and of the per-table records in ``gpkg_metadata``.
+RUN_METADATA_URI = "urn:gisslip:metadata:run:1"
+TABLE_METADATA_URI = "urn:gisslip:metadata:table:1"
+#: Tile size of the gridded coverages, pixels.
+TILE_SIZE = 256
+#: QGIS version written into QML documents (the format is read by QGIS 3.x).
+QGIS_VERSION = "3.34.0-Prizren"
+_GEOMETRY_COLUMN = "geom"
+_RESERVED = ("gpkg_", "rtree_", "sqlite_")
+_N_CLASSES = 8
+_STALE_AGE_S = 24 * 3600.0
+
+
+# ----------------------------------------------------------------------------------------
+# Results
+# ----------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class ExportedTable:
+    """One table of an exported GeoPackage.
+
+    Attributes
+    ----------
+    name : str
+        Table name in the GeoPackage.
+    layer : str
+        Source layer (or extra table) name.
+    data_type : str
+        ``gpkg_contents.data_type``: ``"features"``, ``"attributes"`` or ``"2d-gridded-coverage"``.
+    band : int or None
+        Raster band (1-based) of a coverage.
+    rows : int
+        Features or rows; for a coverage, raster rows x columns.
+    """
+
+    name: str
+    layer: str
+    data_type: str
+    band: int | None = None
+    rows: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class ExportResult:
+    """What an export wrote: the GeoPackage, its tables, side files and the time taken (s)."""
+
+    path: Path
+    tables: tuple[ExportedTable, ...]
+    seconds: float
+    files: tuple[Path, ...] = ()
+
+    def table(self, name: str) -> ExportedTable:
+        for t in self.tables:
+            if t.name == name:
+                return t
+        raise KeyError(name)
+
+    @property
+    def names(self) -> list[str]:
+        return [t.name for t in self.tables]
+
+
+# ----------------------------------------------------------------------------------------
+# Atomic files and stale temporaries
+# ----------------------------------------------------------------------------------------
+def _temp_pattern(target: Path) -> re.Pattern[str]:
+    return re.compile(rf"^\.{re.escape(target.name)}\.[A-Za-z0-9_]+\.(\d+)\.part{re.escape(target.suffix)}")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale_temporaries(target: str | os.PathLike[str]) -> list[Path]:
+    """Remove temporaries of ``target`` left by exports that were killed; return them.
+
+    A temporary is ``.<target name>.<random>.<pid>.part<suffix>`` (and the side files SQLite
+    and GDAL keep beside it, such as ``-journal``). It is removed when its process no longer
+    runs, or when it is older than a day; a live export's temporary is left alone.
+    """
+    target = Path(target)
+    if not target.parent.is_dir():
+        return []
+    pattern = _temp_pattern(target)
+    removed = []
+    now = time.time()
+    for path in target.parent.glob(f".{_glob.escape(target.name)}.*"):
+        m = pattern.match(path.name)
+        if not m:
+            continue
+        pid = int(m.group(1))
+        try:
+            age = now - path.stat().st_mtime
+        except FileNotFoundError:
+            continue
+        if pid == os.getpid() or (_alive(pid) and age < _STALE_AGE_S):
+            continue
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()
+            removed.append(path)
+    return removed
+
+
+def _fsync_dir(folder: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+@contextlib.contextmanager
+def _atomic(target: str | os.PathLike[str]) -> Iterator[Path]:
+    """:func:`gisslip._atomic.atomic_path` with a recognisable, pid-tagged temporary name."""
+    target = Path(target)
+    clean_stale_temporaries(target)
+    with atomic_path(target, suffix=f".{os.getpid()}.part{target.suffix}") as tmp:
+        try:
+            yield tmp
+        finally:
+            for side in tmp.parent.glob(_glob.escape(tmp.name) + "?*"):  # -journal, .partial_tiles.db
+                with contextlib.suppress(FileNotFoundError):
+                    side.unlink()
+    _fsync_dir(target.parent)
+
+
+# ----------------------------------------------------------------------------------------
+# Table names
+# ----------------------------------------------------------------------------------------
+def _slug(text: str) -> str:
+    s = re.sub(r"[^a-z0-9]+", "_", str(text).lower()).strip("_")
+    return s
+
+
+def table_name(layer_name: str, band_description: str | None = None, band: int | None = None) -> str:
+    """The GeoPackage table name of a layer, or of one band of a multi-band raster.
+
+    Examples
+    --------
+    >>> table_name("Risk map", "Expected slip (%)")
+    'risk_map_expected_slip'
+    >>> table_name("risk", None, 3)
+    'risk_band3'
+    >>> table_name("3d")
+    't_3d'
+    """
+    base = _slug(layer_name) or "layer"
+    if band is not None or band_description:
+        suffix = _slug(band_description or "") or f"band{band}"
+        base = f"{base}_{suffix}"
+    if base[0].isdigit() or base.startswith(_RESERVED) or base == LAYER_STYLES_TABLE:
+        base = f"t_{base}"
+    return base
+
+
+@dataclasses.dataclass(frozen=True)
+class _Planned:
+    name: str
+    layer_name: str
+    layer: Any  # a Layer, or a DataFrame / GeoDataFrame for extra tables
+    band: int | None = None
+    style: Style | None = None
+
+
+def _plan(layers: Mapping[str, Layer], tables: Mapping[str, Any], names: Mapping[str, str]) -> list[_Planned]:
+    plan: list[_Planned] = []
+    for lname, layer in layers.items():
+        base = names.get(lname)
+        if layer.kind is LayerKind.RASTER:
+            count = int(layer.count)
+            desc = list(layer.descriptions) + [None] * count
+            for b in range(1, count + 1):
+                if count == 1:
+                    name = base or table_name(lname)
+                else:
+                    name = f"{base}_{_slug(desc[b - 1] or '') or f'band{b}'}" if base else table_name(lname, desc[b - 1], b)
+                plan.append(_Planned(name, lname, layer, b, layer.style))
+        else:
+            plan.append(_Planned(base or table_name(lname), lname, layer, None, layer.style))
+    for tname, frame in tables.items():
+        style = None
+        if isinstance(frame, tuple):
+            frame, style = frame
+        plan.append(_Planned(names.get(tname) or table_name(tname), tname, frame, None, style))
+    seen: dict[str, str] = {}
+    for p in plan:
+        if p.name in seen:
+            raise InputError(f"layers {seen[p.name]!r} and {p.layer_name!r} both map to table {p.name!r}; "
+                             "rename one, or give table_names", source="export")
+        seen[p.name] = p.layer_name
+    return plan
+
+
+# ----------------------------------------------------------------------------------------
+# Colours and styles (QML for QGIS, SLD 1.1)
+# ----------------------------------------------------------------------------------------
+def _rgba(style: Style, values: Any, valid_range=None) -> np.ndarray:
+    return style.colorize(np.asarray(values, float), valid_range=valid_range)
+
+
+def _hex(c: Sequence[int]) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*(int(v) for v in c[:3]))
+
+
+def _qcolor(c: Sequence[int], alpha: float | None = None) -> str:
+    a = int(c[3]) if alpha is None else int(round(255 * alpha))
+    return f"{int(c[0])},{int(c[1])},{int(c[2])},{a}"
+
+
+def _single_rgba(color: str) -> np.ndarray:
+    return Style(label="", color=color).colorize(np.array([0.0]))[0]
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.6g}"
+
+
+def _value_at(t: np.ndarray, lo: float, hi: float, log: bool) -> np.ndarray:
+    if log:
+        lo, hi = max(lo, 1e-12), max(hi, 1e-12)
+        return lo * (hi / lo) ** t
+    return lo + t * (hi - lo)
+
+
+def _graduated(style: Style, valid_range, data_range: tuple[float, float] | None, n: int = _N_CLASSES):
+    """Classes (lower, upper, label, rgba) spanning the style's range, the ends widened to the data."""
+    lo, hi = style.range(valid_range)
+    if not hi > lo:
+        hi = lo + 1.0
+    edges = _value_at(np.linspace(0.0, 1.0, n + 1), lo, hi, style.log)
+    mids = np.sqrt(edges[:-1] * edges[1:]) if style.log else (edges[:-1] + edges[1:]) / 2
+    colours = _rgba(style, mids, valid_range)
+    classes = []
+    for i in range(n):
+        lower, upper = float(edges[i]), float(edges[i + 1])
+        label = f"{_fmt(lower)} - {_fmt(upper)}"
+        if data_range is not None:
+            if i == 0 and np.isfinite(data_range[0]):
+                lower = min(lower, data_range[0])
+            if i == n - 1 and np.isfinite(data_range[1]):
+                upper = max(upper, data_range[1])
+        classes.append((lower, upper, label, colours[i]))
+    return classes
+
+
+def _ramp_stops(style: Style, valid_range, n: int = 11) -> list[tuple[float, np.ndarray]]:
+    lo, hi = style.range(valid_range)
+    t = np.linspace(0.0, 1.0, n)
+    return list(zip(t, _rgba(style, _value_at(t, lo, hi, style.log), valid_range)))
+
+
+def _opt(parent: ET.Element, name: str, value: Any) -> ET.Element:
+    return ET.SubElement(parent, "Option", name=name, type="QString", value=str(value))
+
+
+def _colorramp_el(parent: ET.Element, style: Style, valid_range) -> None:
+    stops = _ramp_stops(style, valid_range)
+    ramp = ET.SubElement(parent, "colorramp", name="[source]", type="gradient")
+    opts = ET.SubElement(ramp, "Option", type="Map")
+    _opt(opts, "color1", _qcolor(stops[0][1]))
+    _opt(opts, "color2", _qcolor(stops[-1][1]))
+    _opt(opts, "discrete", "0")
+    _opt(opts, "rampType", "gradient")
+    _opt(opts, "stops", ":".join(f"{t:.4f};{_qcolor(c)}" for t, c in stops[1:-1]))
+
+
+def _geometry_family(frame) -> str:
+    if not hasattr(frame, "geometry") or len(frame) == 0:
+        return "line"
+    types = set(frame.geometry.geom_type.dropna().unique())
+    if types and all("Polygon" in t for t in types):
+        return "fill"
+    if types and all("Point" in t for t in types):
+        return "marker"
+    return "line"
+
+
+def _symbol_el(parent: ET.Element, name: str, family: str, rgba: Sequence[int], style: Style) -> None:
+    sym = ET.SubElement(parent, "symbol", type=family, name=name, alpha=_fmt(style.opacity), clip_to_extent="1",
+                        force_rhr="0")
+    layer = ET.SubElement(sym, "layer", {"class": {"line": "SimpleLine", "fill": "SimpleFill",
+                                                  "marker": "SimpleMarker"}[family]},
+                          enabled="1", locked="0", opacity="1", mode="0", **{"pass": "0"})
+    opts = ET.SubElement(layer, "Option", type="Map")
+    colour = _qcolor(rgba, 1.0)
+    width = _fmt(style.line_width)
+    if family == "line":
+        for k, v in (("line_color", colour), ("line_style", "solid"), ("line_width", width),
+                     ("line_width_unit", "Pixel"), ("capstyle", "round"), ("joinstyle", "round")):
+            _opt(opts, k, v)
+    elif family == "fill":
+        for k, v in (("color", colour), ("style", "solid"), ("outline_color", colour), ("outline_style", "solid"),
+                     ("outline_width", width), ("outline_width_unit", "Pixel"), ("joinstyle", "round")):
+            _opt(opts, k, v)
+    else:
+        for k, v in (("name", "circle"), ("color", colour), ("outline_color", "35,35,35,255"),
+                     ("outline_style", "solid"), ("outline_width", "0.5"), ("outline_width_unit", "Pixel"),
+                     ("size", _fmt(max(4.0, 3.0 * style.line_width))), ("size_unit", "Pixel")):
+            _opt(opts, k, v)
+
+
+def _qgis_root() -> ET.Element:
+    return ET.Element("qgis", version=QGIS_VERSION, styleCategories="Symbology")
+
+
+def _qml_text(root: ET.Element) -> str:
+    ET.indent(root)
+    return "<!DOCTYPE qgis PUBLIC 'http://mrcc.com/qgis.dtd' 'SYSTEM'>\n" + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def _column_range(frame, column: str) -> tuple[float, float] | None:
+    if column is None or column not in getattr(frame, "columns", ()):
+        return None
+    with contextlib.suppress(TypeError, ValueError):
+        v = np.asarray(frame[column], dtype=float)
+        v = v[np.isfinite(v)]
+        if v.size:
+            return float(v.min()), float(v.max())
+    return None
+
+
+def _vector_mode(style: Style, frame) -> str:
+    attr = style.attribute
+    if attr is None or attr not in getattr(frame, "columns", ()):
+        return "single"
+    if style.categories:
+        return "categorized"
+    if style.colormap is not None and _column_range(frame, attr) is not None:
+        return "graduated"
+    return "single"
+
+
+def vector_qml(style: Style, frame, *, valid_range: tuple[float, float] | None = None) -> str:
+    """A QGIS QML style for a feature table drawn with ``style``.
+
+    An ``attribute`` with ``categories`` gives a categorised renderer, one with a
+    ``colormap`` a graduated one (equal steps, or logarithmic with ``log``; the outer classes
+    widened to the data so that every feature is drawn); otherwise a single symbol.
+    Colours come from :meth:`Style.colorize`, the same as the viewer's.
+    """
+    family = _geometry_family(frame)
+    mode = _vector_mode(style, frame)
+    root = _qgis_root()
+    attrs = {"forceraster": "0", "symbollevels": "0", "enableorderby": "0", "referencescale": "-1"}
+    symbols_parent: ET.Element
+    if mode == "single":
+        r = ET.SubElement(root, "renderer-v2", type="singleSymbol", **attrs)
+        symbols_parent = ET.SubElement(r, "symbols")
+        _symbol_el(symbols_parent, "0", family, _single_rgba(style.color), style)
+    elif mode == "categorized":
+        r = ET.SubElement(root, "renderer-v2", type="categorizedSymbol", attr=style.attribute, **attrs)
+        cats = ET.SubElement(r, "categories")
+        symbols_parent = ET.SubElement(r, "symbols")
+        for i, cat in enumerate(style.categories):
+            ET.SubElement(cats, "category", render="true", symbol=str(i), value=str(cat.value), label=cat.label)
+            _symbol_el(symbols_parent, str(i), family, _single_rgba(cat.color), style)
+        src = ET.SubElement(r, "source-symbol")
+        _symbol_el(src, "0", family, _single_rgba(style.color), style)
+    else:
+        r = ET.SubElement(root, "renderer-v2", type="graduatedSymbol", attr=style.attribute,
+                          graduatedMethod="GraduatedColor", **attrs)
+        ranges = ET.SubElement(r, "ranges")
+        symbols_parent = ET.SubElement(r, "symbols")
+        for i, (lo, hi, label, rgba) in enumerate(_graduated(style, valid_range, _column_range(frame, style.attribute))):
+            ET.SubElement(ranges, "range", render="true", symbol=str(i), lower=repr(lo), upper=repr(hi), label=label)
+            _symbol_el(symbols_parent, str(i), family, rgba, style)
+        src = ET.SubElement(r, "source-symbol")
+        _symbol_el(src, "0", family, _single_rgba(style.color), style)
+        _colorramp_el(r, style, valid_range)
+        ET.SubElement(r, "mode", name="log" if style.log else "equal")
+    ET.SubElement(root, "layerOpacity").text = "1"
+    ET.SubElement(root, "blendMode").text = "0"
+    ET.SubElement(root, "featureBlendMode").text = "0"
+    ET.SubElement(root, "layerGeometryType").text = {"marker": "0", "line": "1", "fill": "2"}[family]
+    return _qml_text(root)
+
+
+def raster_qml(style: Style, *, valid_range: tuple[float, float] | None = None, band: int = 1) -> str:
+    """A QGIS QML style for a single-band raster drawn with ``style``.
+
+    ``categories`` give a paletted renderer, a ``colormap`` a pseudocolour ramp over
+    ``style.range(valid_range)`` (log-spaced stops with ``log``), otherwise grey.
+    """
+    root = _qgis_root()
+    pipe = ET.SubElement(root, "pipe")
+    if style.categories:
+        r = ET.SubElement(pipe, "rasterrenderer", type="paletted", band=str(band), opacity=_fmt(style.opacity),
+                          alphaBand="-1", nodataColor="")
+        ET.SubElement(r, "rasterTransparency")
+        pal = ET.SubElement(r, "colorPalette")
+        for cat in style.categories:
+            c = _single_rgba(cat.color)
+            ET.SubElement(pal, "paletteEntry", value=str(cat.value), color=_hex(c), alpha="255", label=cat.label)
+    elif style.colormap is not None:
+        lo, hi = style.range(valid_range)
+        r = ET.SubElement(pipe, "rasterrenderer", type="singlebandpseudocolor", band=str(band),
+                          opacity=_fmt(style.opacity), alphaBand="-1", classificationMin=repr(lo),
+                          classificationMax=repr(hi), nodataColor="")
+        ET.SubElement(r, "rasterTransparency")
+        mm = ET.SubElement(r, "minMaxOrigin")
+        for k, v in (("limits", "None"), ("extent", "WholeRaster"), ("statAccuracy", "Estimated"),
+                     ("cumulativeCutLower", "0.02"), ("cumulativeCutUpper", "0.98"), ("stdDevFactor", "2")):
+            ET.SubElement(mm, k).text = v
+        shader = ET.SubElement(ET.SubElement(r, "rastershader"), "colorrampshader", colorRampType="INTERPOLATED",
+                               classificationMode="1", clip="0", minimumValue=repr(lo), maximumValue=repr(hi),
+                               labelPrecision="4")
+        _colorramp_el(shader, style, valid_range)
+        t = np.linspace(0.0, 1.0, 16)
+        values = _value_at(t, lo, hi, style.log)
+        for v, c in zip(values, _rgba(style, values, valid_range)):
+            ET.SubElement(shader, "item", alpha=str(int(c[3])), value=repr(float(v)), label=_fmt(float(v)), color=_hex(c))
+    else:
+        lo, hi = style.range(valid_range)
+        r = ET.SubElement(pipe, "rasterrenderer", type="singlebandgray", grayBand=str(band), gradient="BlackToWhite",
+                          opacity=_fmt(style.opacity), alphaBand="-1", nodataColor="")
+        ET.SubElement(r, "rasterTransparency")
+        ce = ET.SubElement(r, "contrastEnhancement")
+        ET.SubElement(ce, "minValue").text = repr(lo)
+        ET.SubElement(ce, "maxValue").text = repr(hi)
+        ET.SubElement(ce, "algorithm").text = "StretchToMinimumMaximum"
+    ET.SubElement(pipe, "brightnesscontrast", brightness="0", contrast="0", gamma="1")
+    ET.SubElement(pipe, "huesaturation", saturation="0", colorizeOn="0", colorizeRed="255", colorizeGreen="128",
+                  colorizeBlue="128", colorizeStrength="100", grayscaleMode="0", invertColors="0")
+    ET.SubElement(pipe, "rasterresampler", maxOversampling="2")
+    ET.SubElement(root, "blendMode").text = "0"
+    return _qml_text(root)
+
+
+_SLD_NS = {"": "http://www.opengis.net/sld", "ogc": "http://www.opengis.net/ogc", "se": "http://www.opengis.net/se",
+           "xlink": "http://www.w3.org/1999/xlink", "xsi": "http://www.w3.org/2001/XMLSchema-instance"}
+
+
+def _sld_root(name: str) -> tuple[ET.Element, ET.Element]:
+    root = ET.Element("StyledLayerDescriptor", {
+        "xmlns": _SLD_NS[""], "xmlns:ogc": _SLD_NS["ogc"], "xmlns:se": _SLD_NS["se"], "xmlns:xlink": _SLD_NS["xlink"],
+        "xmlns:xsi": _SLD_NS["xsi"], "version": "1.1.0",
+        "xsi:schemaLocation": "http://www.opengis.net/sld http://schemas.opengis.net/sld/1.1.0/StyledLayerDescriptor.xsd"})
+    nl = ET.SubElement(root, "NamedLayer")
+    ET.SubElement(nl, "se:Name").text = name
+    us = ET.SubElement(nl, "UserStyle")
+    ET.SubElement(us, "se:Name").text = name
+    return root, us
+
+
+def _sld_param(parent: ET.Element, name: str, value: Any) -> None:
+    ET.SubElement(parent, "se:SvgParameter", name=name).text = str(value)
+
+
+def _sld_symbolizer(rule: ET.Element, family: str, rgba: Sequence[int], style: Style) -> None:
+    colour = _hex(rgba)
+    if family == "line":
+        s = ET.SubElement(ET.SubElement(rule, "se:LineSymbolizer"), "se:Stroke")
+        _sld_param(s, "stroke", colour)
+        _sld_param(s, "stroke-width", _fmt(style.line_width))
+        _sld_param(s, "stroke-opacity", _fmt(style.opacity))
+    elif family == "fill":
+        ps = ET.SubElement(rule, "se:PolygonSymbolizer")
+        f = ET.SubElement(ps, "se:Fill")
+        _sld_param(f, "fill", colour)
+        _sld_param(f, "fill-opacity", _fmt(style.opacity))
+        s = ET.SubElement(ps, "se:Stroke")
+        _sld_param(s, "stroke", colour)
+        _sld_param(s, "stroke-width", _fmt(style.line_width))
+    else:
+        g = ET.SubElement(ET.SubElement(rule, "se:PointSymbolizer"), "se:Graphic")
+        m = ET.SubElement(g, "se:Mark")
+        ET.SubElement(m, "se:WellKnownName").text = "circle"
+        _sld_param(ET.SubElement(m, "se:Fill"), "fill", colour)
+        ET.SubElement(g, "se:Size").text = _fmt(max(4.0, 3.0 * style.line_width))
+
+
+def _sld_rule(fts: ET.Element, label: str) -> ET.Element:
+    rule = ET.SubElement(fts, "se:Rule")
+    ET.SubElement(rule, "se:Name").text = label
+    ET.SubElement(ET.SubElement(rule, "se:Description"), "se:Title").text = label
+    return rule
+
+
+def _sld_compare(parent: ET.Element, op: str, attr: str, value: Any) -> None:
+    c = ET.SubElement(parent, f"ogc:{op}")
+    ET.SubElement(c, "ogc:PropertyName").text = attr
+    ET.SubElement(c, "ogc:Literal").text = str(value)
+
+
+def _sld_text(root: ET.Element) -> str:
+    ET.indent(root)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def vector_sld(style: Style, frame, name: str, *, valid_range: tuple[float, float] | None = None) -> str:
+    """An SLD 1.1 document with the same rules as :func:`vector_qml`."""
+    family = _geometry_family(frame)
+    mode = _vector_mode(style, frame)
+    root, us = _sld_root(name)
+    fts = ET.SubElement(us, "se:FeatureTypeStyle")
+    if mode == "single":
+        _sld_symbolizer(_sld_rule(fts, style.label), family, _single_rgba(style.color), style)
+    elif mode == "categorized":
+        for cat in style.categories:
+            rule = _sld_rule(fts, cat.label)
+            _sld_compare(ET.SubElement(rule, "ogc:Filter"), "PropertyIsEqualTo", style.attribute, cat.value)
+            _sld_symbolizer(rule, family, _single_rgba(cat.color), style)
+    else:
+        for lo, hi, label, rgba in _graduated(style, valid_range, _column_range(frame, style.attribute)):
+            rule = _sld_rule(fts, label)
+            both = ET.SubElement(ET.SubElement(rule, "ogc:Filter"), "ogc:And")
+            _sld_compare(both, "PropertyIsGreaterThanOrEqualTo", style.attribute, repr(lo))
+            _sld_compare(both, "PropertyIsLessThanOrEqualTo", style.attribute, repr(hi))
+            _sld_symbolizer(rule, family, rgba, style)
+    return _sld_text(root)
+
+
+def raster_sld(style: Style, name: str, *, valid_range: tuple[float, float] | None = None) -> str:
+    """An SLD 1.1 raster symbolizer with the colours of :func:`raster_qml`."""
+    root, us = _sld_root(name)
+    rule = _sld_rule(ET.SubElement(us, "se:CoverageStyle"), style.label)
+    rs = ET.SubElement(rule, "se:RasterSymbolizer")
+    ET.SubElement(rs, "se:Opacity").text = _fmt(style.opacity)
+    cmap = ET.SubElement(rs, "se:ColorMap")
+    if style.categories:
+        cats = sorted(style.categories, key=lambda c: c.value)
+        cz = ET.SubElement(cmap, "se:Categorize", fallbackValue="#000000")
+        ET.SubElement(cz, "se:LookupValue").text = "Rasterdata"
+        for i, cat in enumerate(cats):
+            ET.SubElement(cz, "se:Value").text = _hex(_single_rgba(cat.color))
+            if i + 1 < len(cats):
+                ET.SubElement(cz, "se:Threshold").text = _fmt((cat.value + cats[i + 1].value) / 2)
+    else:
+        lo, hi = style.range(valid_range)
+        ip = ET.SubElement(cmap, "se:Interpolate", fallbackValue="#000000")
+        ET.SubElement(ip, "se:LookupValue").text = "Rasterdata"
+        if style.colormap is None:
+            points = [(lo, _single_rgba("#000000")), (hi, _single_rgba("#ffffff"))]
+        else:
+            values = _value_at(np.linspace(0.0, 1.0, 16), lo, hi, style.log)
+            points = list(zip(values, _rgba(style, values, valid_range)))
+        for v, c in points:
+            pt = ET.SubElement(ip, "se:InterpolationPoint")
+            ET.SubElement(pt, "se:Data").text = repr(float(v))
+            ET.SubElement(pt, "se:Value").text = _hex(c)
+    return _sld_text(root)
+
+
+# ----------------------------------------------------------------------------------------
+# Hashes and metadata
+# ----------------------------------------------------------------------------------------
+def sha256_file(path: str | os.PathLike[str], *, chunk: int = 1 << 20) -> str:
+    """Hex SHA-256 of a file, read in chunks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(chunk), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _inputs_record(inputs: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for key, path in inputs.items():
+        p = Path(path)
+        if p.is_file():
+            out[key] = {"path": str(p.resolve()), "bytes": p.stat().st_size, "sha256": sha256_file(p)}
+        elif p.is_dir():  # a multi-file source (a shapefile folder, say): hash each file
+            files = sorted(f for f in p.rglob("*") if f.is_file())
+            out[key] = {"path": str(p.resolve()), "files": {str(f.relative_to(p)): sha256_file(f) for f in files}}
+    return out
+
+
+def _software() -> dict[str, str]:
+    import pyogrio
+    import pyproj
+    import rasterio
+
+    from gisslip import __version__
+
+    return {"gisslip": __version__, "rasterio": rasterio.__version__, "gdal_raster": rasterio.__gdal_version__,
+            "pyogrio": pyogrio.__version__, "gdal_vector": pyogrio.__gdal_version_string__,
+            "pyproj": pyproj.__version__, "proj": pyproj.proj_version_str}
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.ndarray):
+        return _nan_to_none(obj.tolist())
+    return str(obj)
+
+
+def _nan_to_none(obj: Any) -> Any:
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {str(k): _nan_to_none(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_nan_to_none(v) for v in obj]
+    return obj
+
+
+def _dumps(obj: Any) -> str:
+    """Strict JSON (NaN and infinities become null)."""
+    return json.dumps(_nan_to_none(obj), indent=1, default=_json_default, allow_nan=False)
+
+
+# ----------------------------------------------------------------------------------------
+# Sites summary
+# ----------------------------------------------------------------------------------------
+def sites_summary(table, *, site: str = "site", locations=None):
+    """One row per site: counts, sols, slope and slip extremes, median TIs (the paper's Table I).
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        Drives or a training table with a ``site`` column; ``sol``, ``slope_deg`` (deg),
+        ``slip_pct`` (%), ``ti_gts``/``ti_themis`` (J m-2 K-1 s-1/2), ``length_m`` (m) and
+        ``*distance*`` (m) columns are summarised when present.
+    site : str
+        The grouping column.
+    locations : geopandas.GeoDataFrame, optional
+        Features with the same ``site`` column (the drives): each site gets the centroid of
+        its features' centroids as a Point, and the result is a GeoDataFrame.
+
+    Returns
+    -------
+    pandas.DataFrame or geopandas.GeoDataFrame
+        Columns ``site``, ``n_drives``, ``sol_first``, ``sol_last``, ``slope_deg_max``,
+        ``slope_deg_mean``, ``slip_pct_max``, ``slip_pct_mean``, ``ti_gts_median``,
+        ``ti_themis_median``, ``length_m_total``, ``<distance>_mean`` (those whose source
+        columns exist).
+    """
+    import pandas as pd
+
+    if site not in table.columns:
+        raise InputError(f"no {site!r} column to summarise sites by", source="sites summary", field=site)
+    frame = pd.DataFrame(table.drop(columns="geometry", errors="ignore"))
+    g = frame.groupby(site, sort=True)
+    out = pd.DataFrame({"n_drives": g.size()})
+    numeric = {c for c in frame.columns if c != site and np.asarray(frame[c]).dtype.kind in "fiu"}
+    if "sol" in numeric:
+        out["sol_first"] = g["sol"].min()
+        out["sol_last"] = g["sol"].max()
+    for col in ("slope_deg", "slip_pct"):
+        if col in numeric:
+            out[f"{col}_max"] = g[col].max()
+            out[f"{col}_mean"] = g[col].mean()
+    for col in ("ti_gts", "ti_themis"):
+        if col in numeric:
+            out[f"{col}_median"] = g[col].median()
+    if "length_m" in numeric:
+        out["length_m_total"] = g["length_m"].sum()
+    for col in sorted(c for c in numeric if "distance" in c):
+        out[f"{col}_mean"] = g[col].mean()
+    out = out.reset_index()
+    if locations is not None and site in getattr(locations, "columns", ()) and len(locations):
+        import geopandas as gpd
+        import shapely
+
+        cent = locations.geometry.centroid
+        xy = pd.DataFrame({site: locations[site].to_numpy(), "x": cent.x.to_numpy(), "y": cent.y.to_numpy()})
+        mean = xy.groupby(site)[["x", "y"]].mean()
+        xs = out[site].map(mean["x"]).to_numpy(float)
+        ys = out[site].map(mean["y"]).to_numpy(float)
+        geom = [shapely.Point(x, y) if np.isfinite(x) else None for x, y in zip(xs, ys)]
+        return gpd.GeoDataFrame(out, geometry=geom, crs=locations.crs)
+    return out
+
+
+#: Default style of the sites summary (magenta points).
+SITES_STYLE = Style(label="Sand sites", color="#ff3fb4", line_width=3.0)
+
+
+# ----------------------------------------------------------------------------------------
+# Vector tables
+# ----------------------------------------------------------------------------------------
+def _storable(frame):
+    """A copy safe to write: a plain index, no column clashing with the FID, geometry named ``geometry``."""
+    import geopandas as gpd
+
+    frame = frame.copy()
+    if frame.index.name is not None or not isinstance(frame.index, __import__("pandas").RangeIndex):
+        frame = frame.reset_index(drop=frame.index.name is None)
+    if "fid" in frame.columns:
+        frame = frame.rename(columns={"fid": "fid_source"})
+    if isinstance(frame, gpd.GeoDataFrame) and frame.geometry.name != "geometry":
+        frame = frame.rename_geometry("geometry")
+    return frame
+
+
+def _has_geometry(frame) -> bool:
+    import geopandas as gpd
+
+    return isinstance(frame, gpd.GeoDataFrame) and frame.geometry.name in frame.columns
+
+
+def _write_table(tmp: Path, frame, name: str, *, description: str, first: bool) -> str:
+    import pyogrio
+
+    frame = _storable(frame)
+    spatial = _has_geometry(frame)
+    if spatial and frame.crs is not None:
+        ensure_mars(frame.crs, source=name)
+    layer_options = {"IDENTIFIER": name, "DESCRIPTION": description, "FID": "fid"}
+    if spatial:
+        layer_options["GEOMETRY_NAME"] = _GEOMETRY_COLUMN
+    kwargs: dict[str, Any] = {"layer": name, "driver": "GPKG", "layer_options": layer_options}
+    if first:
+        kwargs["dataset_options"] = {"CRS_WKT_EXTENSION": "YES"}
+    if not spatial:
+        import pandas as pd
+
+        frame = pd.DataFrame(frame)
+    try:
+        pyogrio.write_dataframe(frame, tmp, **kwargs)
+    except Exception as exc:  # pyogrio raises its own error family
+        raise InputError(f"cannot write as a GeoPackage table ({exc})", source=name) from None
+    return "features" if spatial else "attributes"
+
+
+# ----------------------------------------------------------------------------------------
+# Gridded coverages
+# ----------------------------------------------------------------------------------------
+def _coverage_encoding(layer: Layer) -> tuple[str, str, float | None]:
+    """(numpy dtype, tile format, nodata) of a layer's bands in a GeoPackage coverage.
+
+    Unsigned integers up to 16 bits (terrain classes) are stored exactly as 16-bit PNG
+    tiles; everything else as Float32 TIFF tiles (GeoPackage coverages hold nothing wider).
+    A NaN nodata cannot be recorded (``data_null`` is an SQLite REAL, where NaN is NULL):
+    NaN cells stay NaN and the coverage has no nodata value.
+    """
+    dtype = np.dtype(layer.dtype)
+    nodata = layer.nodata
+    if dtype.kind in "ub" and dtype.itemsize <= 2 and (
+            nodata is None or (float(nodata).is_integer() and 0 <= float(nodata) <= 65535)):
+        return "uint16", "PNG", None if nodata is None else float(int(nodata))
+    if nodata is None or not math.isfinite(float(nodata)):
+        return "float32", "TIFF", None
+    nd = float(np.float32(nodata))
+    if not math.isfinite(nd):
+        nd = float(np.finfo(np.float32).min)
+    return "float32", "TIFF", nd
+
+
+def _strips(height: int, width: int, rows: int = TILE_SIZE, max_cols: int = 16 * TILE_SIZE):
+    from rasterio.windows import Window
+
+    for r0 in range(0, height, rows):
+        for c0 in range(0, width, max_cols):
+            yield Window(c0, r0, min(max_cols, width - c0), min(rows, height - r0))
+
+
+@dataclasses.dataclass
+class _Coverage:
+    table: str
+    layer: Any
+    band: int
+    dtype: str
+    nodata: float | None
+    vmin: float = math.inf
+    vmax: float = -math.inf
+    valid: int = 0
+    tile_stats: dict[tuple[int, int], tuple[float, float, float, float] | None] = dataclasses.field(default_factory=dict)
+
+    @property
+    def value_range(self) -> tuple[float, float] | None:
+        return (self.vmin, self.vmax) if self.valid else None
+
+
+def _set_nodata(ds, value: float) -> None:
+    # GDAL's GPKG driver records data_null when nodata is set after the geotransform and
+    # before any tile is written, but reports a failure that rasterio turns into a
+    # ValueError (GDAL 3.10). Whether it took is checked in SQL after the dataset closes.
+    with contextlib.suppress(ValueError):
+        ds.nodata = value
+
+
+def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar) -> None:
+    import rasterio
+
+    layer = cov.layer
+    height, width = layer.shape
+    fmt = "PNG" if cov.dtype == "uint16" else "TIFF"
+    options = {"RASTER_TABLE": cov.table, "TILE_FORMAT": fmt, "BLOCKSIZE": TILE_SIZE,
+               "GRID_CELL_ENCODING": "grid-value-is-area", "RASTER_IDENTIFIER": cov.table,
+               "RASTER_DESCRIPTION": _band_label(layer, cov.band)}
+    options["CRS_WKT_EXTENSION" if first else "APPEND_SUBDATASET"] = "YES"
+    crs = ensure_mars(layer.crs, source=layer.name)
+    with rasterio.open(tmp, "w", driver="GPKG", width=width, height=height, count=1, dtype=cov.dtype, crs=crs,
+                       transform=layer.transform, **options) as ds:
+        if cov.nodata is not None:
+            _set_nodata(ds, cov.nodata)
+        for win in _strips(height, width):
+            values = layer.read(win, band=cov.band)  # float64, NaN where nodata
+            missing = np.isnan(values)
+            if cov.nodata is not None:
+                values = np.where(missing, cov.nodata, values)
+            if cov.dtype == "uint16" and missing.any() and cov.nodata is None:
+                raise InputError("integer band has undefined cells but no nodata value", source=layer.name,
+                                 field=f"band {cov.band}")
+            out = values.astype(cov.dtype)
+            ds.write(out, 1, window=win)
+            _tile_stats(cov, out, ~missing, win)
+            bar.update(int(win.height) * int(win.width))
+
+
+def _tile_stats(cov: _Coverage, out: np.ndarray, valid: np.ndarray, win) -> None:
+    """Statistics of each full-resolution tile (valid cells only) and of the band."""
+    r0, c0 = int(win.row_off), int(win.col_off)
+    for tr in range(0, out.shape[0], TILE_SIZE):
+        for tc in range(0, out.shape[1], TILE_SIZE):
+            v = out[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
+            ok = valid[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
+            key = ((r0 + tr) // TILE_SIZE, (c0 + tc) // TILE_SIZE)
+            if not ok.any():
+                cov.tile_stats[key] = None
+                continue
+            x = v[ok].astype(np.float64)
+            cov.tile_stats[key] = (float(x.min()), float(x.max()), float(x.mean()), float(x.std()))
+            cov.vmin, cov.vmax = min(cov.vmin, float(x.min())), max(cov.vmax, float(x.max()))
+            cov.valid += int(x.size)
+
+
+def _band_label(layer: Layer, band: int) -> str:
+    desc = list(layer.descriptions) + [None] * band
+    text = desc[band - 1] or layer.description or layer.style.label
+    return str(text)
+
+
+def _fix_coverages(con: sqlite3.Connection, covs: Sequence[_Coverage]) -> None:
+    """Record units, names and per-tile statistics; check the nodata GDAL recorded."""
+    for cov in covs:
+        row = con.execute("SELECT data_null FROM gpkg_2d_gridded_coverage_ancillary WHERE tile_matrix_set_name = ?",
+                          (cov.table,)).fetchone()
+        if row is None:
+            raise GisslipError(f"GDAL wrote no gpkg_2d_gridded_coverage_ancillary row for {cov.table!r}")
+        recorded = row[0]
+        if cov.nodata is not None and (recorded is None or not np.isclose(recorded, cov.nodata, rtol=1e-6)):
+            raise GisslipError(f"GDAL did not record nodata {cov.nodata!r} for coverage {cov.table!r} "
+                               f"(found {recorded!r}); this GDAL version's GPKG driver is not supported")
+        layer = cov.layer
+        con.execute("UPDATE gpkg_2d_gridded_coverage_ancillary SET uom = ?, field_name = ?, quantity_definition = ? "
+                    "WHERE tile_matrix_set_name = ?",
+                    (layer.units or None, _band_label(layer, cov.band), layer.style.label, cov.table))
+        tms = con.execute("SELECT min_x, max_y FROM gpkg_tile_matrix_set WHERE table_name = ?", (cov.table,)).fetchone()
+        zoom, px, py = con.execute("SELECT zoom_level, pixel_x_size, pixel_y_size FROM gpkg_tile_matrix "
+                                   "WHERE table_name = ? ORDER BY zoom_level DESC LIMIT 1", (cov.table,)).fetchone()
+        t = layer.transform
+        col_shift = int(round((t.c - tms[0]) / px)) // TILE_SIZE
+        row_shift = int(round((tms[1] - t.f) / py)) // TILE_SIZE
+        q = f'SELECT id FROM "{cov.table}" WHERE zoom_level = ? AND tile_row = ? AND tile_column = ?'
+        for (tr, tc), stats in cov.tile_stats.items():
+            tile = con.execute(q, (zoom, tr + row_shift, tc + col_shift)).fetchone()
+            if tile is None:
+                continue
+            values = stats if stats is not None else (None, None, None, None)
+            con.execute("UPDATE gpkg_2d_gridded_tile_ancillary SET min = ?, max = ?, mean = ?, std_dev = ? "
+                        "WHERE tpudt_name = ? AND tpudt_id = ?", (*values, cov.table, tile[0]))
+
+
+def _overview_factors(height: int, width: int) -> list[int]:
+    factors, f = [], 2
+    while max(height, width) / f >= TILE_SIZE:
+        factors.append(f)
+        f *= 2
+    return factors
+
+
+def _build_overviews(tmp: Path, cov: _Coverage) -> None:
+    import rasterio
+    from rasterio.enums import Resampling
+
+    factors = _overview_factors(*cov.layer.shape)
+    if not factors:
+        return
+    categorical = bool(cov.layer.style.categories) or cov.dtype == "uint16"
+    with rasterio.open(f"GPKG:{tmp}:{cov.table}", "r+") as ds:
+        ds.build_overviews(factors, Resampling.nearest if categorical else Resampling.average)
+
+
+def _band_style(cov: _Coverage) -> tuple[Style, tuple[float, float] | None]:
+    """The layer's style for band 1; later bands keep the colormap, stretched over their own values."""
+    layer = cov.layer
+    style = layer.style
+    if cov.band == 1:
+        return style, layer.valid_range
+    rng = cov.value_range
+    return style.replace(label=_band_label(layer, cov.band), vmin=None, vmax=None,
+                         log=style.log and rng is not None and rng[0] > 0), rng
+
+
+# ----------------------------------------------------------------------------------------
+# layer_styles and gpkg_metadata
+# ----------------------------------------------------------------------------------------
+_LAYER_STYLES_DDL = f"""CREATE TABLE IF NOT EXISTS "{LAYER_STYLES_TABLE}" (
+  "id" INTEGER PRIMARY KEY AUTOINCREMENT NOT NULL,
+  "f_table_catalog" TEXT(256), "f_table_schema" TEXT(256), "f_table_name" TEXT(256),
+  "f_geometry_column" TEXT(256), "styleName" TEXT(30), "styleQML" TEXT, "styleSLD" TEXT,
+  "useAsDefault" BOOLEAN, "description" TEXT, "owner" TEXT(30), "ui" TEXT(30),
+  "update_time" DATETIME DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ','now')))"""
+
+_METADATA_DDL = (
+    """CREATE TABLE IF NOT EXISTS gpkg_metadata (
+  id INTEGER CONSTRAINT m_pk PRIMARY KEY ASC NOT NULL,
+  md_scope TEXT NOT NULL DEFAULT 'dataset', md_standard_uri TEXT NOT NULL,
+  mime_type TEXT NOT NULL DEFAULT 'text/xml', metadata TEXT NOT NULL DEFAULT '')""",
+    """CREATE TABLE IF NOT EXISTS gpkg_metadata_reference (
+  reference_scope TEXT NOT NULL, table_name TEXT, column_name TEXT, row_id_value INTEGER,
+  timestamp DATETIME NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ','now')),
+  md_file_id INTEGER NOT NULL, md_parent_id INTEGER,
+  CONSTRAINT crmr_mfi_fk FOREIGN KEY (md_file_id) REFERENCES gpkg_metadata(id),
+  CONSTRAINT crmr_mpi_fk FOREIGN KEY (md_parent_id) REFERENCES gpkg_metadata(id))""",
+)
+_METADATA_EXTENSION = "http://www.geopackage.org/spec121/#extension_metadata"
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+
+
+def _register_attributes(con: sqlite3.Connection, table: str, description: str, rows: int) -> None:
+    con.execute("DELETE FROM gpkg_contents WHERE table_name = ?", (table,))
+    con.execute("INSERT INTO gpkg_contents (table_name, data_type, identifier, description, last_change) "
+                "VALUES (?, 'attributes', ?, ?, ?)", (table, table, description, _now()))
+    if con.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'gpkg_ogr_contents'").fetchone():
+        con.execute("DELETE FROM gpkg_ogr_contents WHERE table_name = ?", (table,))
+        con.execute("INSERT INTO gpkg_ogr_contents (table_name, feature_count) VALUES (?, ?)", (table, rows))
+
+
+def _write_styles(con: sqlite3.Connection, rows: Sequence[dict[str, Any]]) -> None:
+    con.execute(_LAYER_STYLES_DDL)
+    for r in rows:
+        con.execute(f'DELETE FROM "{LAYER_STYLES_TABLE}" WHERE f_table_name = ? AND styleName = ?',
+                    (r["f_table_name"], r["styleName"]))
+        con.execute(f'INSERT INTO "{LAYER_STYLES_TABLE}" (f_table_catalog, f_table_schema, f_table_name, '
+                    "f_geometry_column, styleName, styleQML, styleSLD, useAsDefault, description, owner, ui, "
+                    "update_time) VALUES ('', '', :f_table_name, :f_geometry_column, :styleName, :styleQML, :styleSLD, "
+                    "1, :description, 'gisslip', NULL, :update_time)", {**r, "update_time": _now()})
+    count = con.execute(f'SELECT count(*) FROM "{LAYER_STYLES_TABLE}"').fetchone()[0]
+    _register_attributes(con, LAYER_STYLES_TABLE, "Default QGIS styles written by gisslip", count)
+
+
+def _write_metadata(con: sqlite3.Connection, run_record: dict[str, Any], table_records: Mapping[str, dict]) -> None:
+    for ddl in _METADATA_DDL:
+        con.execute(ddl)
+    for table in ("gpkg_metadata", "gpkg_metadata_reference"):
+        if not con.execute("SELECT 1 FROM gpkg_extensions WHERE table_name = ? AND extension_name = 'gpkg_metadata'",
+                           (table,)).fetchone():
+            con.execute("INSERT INTO gpkg_extensions (table_name, column_name, extension_name, definition, scope) "
+                        "VALUES (?, NULL, 'gpkg_metadata', ?, 'read-write')", (table, _METADATA_EXTENSION))
+    stamp = _now()
+    cur = con.execute("INSERT INTO gpkg_metadata (md_scope, md_standard_uri, mime_type, metadata) "
+                      "VALUES ('dataset', ?, 'application/json', ?)", (RUN_METADATA_URI, _dumps(run_record)))
+    run_id = cur.lastrowid
+    con.execute("INSERT INTO gpkg_metadata_reference (reference_scope, table_name, column_name, row_id_value, "
+                "timestamp, md_file_id, md_parent_id) VALUES ('geopackage', NULL, NULL, NULL, ?, ?, NULL)",
+                (stamp, run_id))
+    for table, record in table_records.items():
+        cur = con.execute("INSERT INTO gpkg_metadata (md_scope, md_standard_uri, mime_type, metadata) "
+                          "VALUES ('dataset', ?, 'application/json', ?)", (TABLE_METADATA_URI, _dumps(record)))
+        con.execute("INSERT INTO gpkg_metadata_reference (reference_scope, table_name, column_name, row_id_value, "
+                    "timestamp, md_file_id, md_parent_id) VALUES ('table', ?, NULL, NULL, ?, ?, ?)",
+                    (table, stamp, cur.lastrowid, run_id))
+
+
+@contextlib.contextmanager
+def _sqlite(path: Path) -> Iterator[sqlite3.Connection]:
+    con = sqlite3.connect(path)
+    try:
+        with con:
+            yield con
+    finally:
+        con.close()
+
+
+def _check_integrity(path: Path) -> None:
+    with _sqlite(path) as con:
+        result = con.execute("PRAGMA integrity_check").fetchall()
+        if result != [("ok",)]:
+            raise GisslipError(f"{path}: SQLite integrity check failed: {result[:5]}")
+        bad = con.execute("PRAGMA foreign_key_check").fetchall()
+        if bad:
+            raise GisslipError(f"{path}: foreign key check failed: {bad[:5]}")
+
+
+# ----------------------------------------------------------------------------------------
+# The GeoPackage
+# ----------------------------------------------------------------------------------------
+def _as_mapping(layers: Mapping[str, Layer] | Iterable[Layer]) -> dict[str, Layer]:
+    return dict(layers) if isinstance(layers, Mapping) else {layer.name: layer for layer in layers}
+
+
+def _layer_record(layer: Layer, style: Style | None) -> dict[str, Any]:
+    rec: dict[str, Any] = {}
+    with contextlib.suppress(Exception):
+        rec.update(layer.info())
+    rec["description"] = layer.description
+    rec["style"] = (style or layer.style).to_dict()
+    if layer.crs is not None:
+        rec["crs_wkt"] = layer.crs.to_wkt()
+    return rec
+
+
+def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str | os.PathLike[str], *,
+                  metadata: Mapping[str, Any] | None = None, tables: Mapping[str, Any] | None = None,
+                  table_names: Mapping[str, str] | None = None, inputs: Mapping[str, Any] | None = None,
+                  overviews: bool = True) -> ExportResult:
+    """Write layers (and extra tables) into one GeoPackage, atomically.
+
+    Parameters
+    ----------
+    layers : mapping of name to Layer, or iterable of Layer
+        Vector, table and raster layers; names become table names (:func:`table_name`).
+    out_path : path-like
+        The GeoPackage; an existing file is replaced as a whole (never edited in place).
+    metadata : mapping, optional
+        JSON-ready run metadata, stored in the ``geopackage``-scope ``gpkg_metadata`` record
+        beside ``gisslip_version``, ``software``, ``created_utc``, ``tables``, ``layers`` and
+        ``inputs``.
+    tables : mapping of name to DataFrame / GeoDataFrame (or ``(frame, Style)``), optional
+        Extra tables (the ``sites`` summary, the training table).
+    table_names : mapping, optional
+        Layer name -> table name overrides.
+    inputs : mapping of key to path, optional
+        Files to hash into the metadata (default: each layer's file).
+    overviews : bool
+        Build coverage overviews (lower zoom levels) so QGIS draws large rasters fast.
+
+    Returns
+    -------
+    ExportResult
+    """
+    from gisslip.progress import bar
+
+    t0 = time.perf_counter()
+    layers = _as_mapping(layers)
+    plan = _plan(layers, dict(tables or {}), dict(table_names or {}))
+    out_path = Path(out_path)
+    if out_path.suffix.lower() != ".gpkg":
+        raise InputError("expected a .gpkg file name for the GeoPackage", source=out_path)
+    if inputs is None:
+        inputs = {name: layer.path for name, layer in layers.items() if getattr(layer, "path", None) is not None}
+    inputs_record = _inputs_record(inputs)
+    exported: list[ExportedTable] = []
+    covs: list[_Coverage] = []
+    styles: list[dict[str, Any]] = []
+    table_records: dict[str, dict[str, Any]] = {}
+    total_cells = sum(int(np.prod(p.layer.shape)) for p in plan
+                      if isinstance(p.layer, Layer) and p.layer.kind is LayerKind.RASTER)
+    with _atomic(out_path) as tmp, bar(desc=f"export {out_path.name}", total=total_cells or None, unit="cell") as pbar:
+        first = True
+        for p in plan:
+            if isinstance(p.layer, Layer) and p.layer.kind is LayerKind.RASTER:
+                continue
+            frame = p.layer.data if isinstance(p.layer, Layer) else p.layer
+            description = p.layer.description if isinstance(p.layer, Layer) else p.layer_name
+            data_type = _write_table(tmp, frame, p.name, description=description, first=first)
+            first = False
+            exported.append(ExportedTable(p.name, p.layer_name, data_type, None, int(len(frame))))
+            style = p.style or (p.layer.style if isinstance(p.layer, Layer) else (SITES_STYLE if data_type == "features"
+                                                                                  else None))
+            valid_range = p.layer.valid_range if isinstance(p.layer, Layer) else None
+            if style is not None and data_type == "features":
+                styles.append({"f_table_name": p.name, "f_geometry_column": _GEOMETRY_COLUMN, "styleName": p.name,
+                               "styleQML": vector_qml(style, frame, valid_range=valid_range),
+                               "styleSLD": vector_sld(style, frame, p.name, valid_range=valid_range),
+                               "description": f"gisslip default style: {style.label}"})
+            table_records[p.name] = (_layer_record(p.layer, style) if isinstance(p.layer, Layer)
+                                     else {"name": p.layer_name, "kind": data_type,
+                                           "columns": [str(c) for c in frame.columns if c != "geometry"],
+                                           "style": style.to_dict() if style else None})
+            table_records[p.name]["table"] = exported[-1].to_dict()
+        for p in plan:
+            if not (isinstance(p.layer, Layer) and p.layer.kind is LayerKind.RASTER):
+                continue
+            dtype, _, nodata = _coverage_encoding(p.layer)
+            cov = _Coverage(p.name, p.layer, int(p.band), dtype, nodata)
+            _write_coverage(tmp, cov, first=first, bar=pbar)
+            first = False
+            covs.append(cov)
+            exported.append(ExportedTable(p.name, p.layer_name, "2d-gridded-coverage", cov.band,
+                                          int(np.prod(p.layer.shape))))
+        if covs:
+            with _sqlite(tmp) as con:
+                _fix_coverages(con, covs)
+            if overviews:
+                for cov in covs:
+                    _build_overviews(tmp, cov)
+        for cov in covs:
+            style, vr = _band_style(cov)
+            styles.append({"f_table_name": cov.table, "f_geometry_column": "", "styleName": cov.table,
+                           "styleQML": raster_qml(style, valid_range=vr),
+                           "styleSLD": raster_sld(style, cov.table, valid_range=vr),
+                           "description": f"gisslip default style: {style.label}"})
+            rec = _layer_record(cov.layer, style)
+            rec.update(band=cov.band, band_description=_band_label(cov.layer, cov.band), gpkg_dtype=cov.dtype,
+                       nodata=cov.nodata, value_range=cov.value_range, source_nodata=cov.layer.nodata,
+                       table=next(t.to_dict() for t in exported if t.name == cov.table))
+            table_records[cov.table] = rec
+        record = {"gisslip_version": _software()["gisslip"], "created_utc": _now(), "software": _software(),
+                  **dict(metadata or {}),
+                  "tables": [t.to_dict() for t in exported],
+                  "inputs": inputs_record}
+        with _sqlite(tmp) as con:
+            if styles:
+                _write_styles(con, styles)
+            _write_metadata(con, record, table_records)
+        _check_integrity(tmp)
+    return ExportResult(out_path, tuple(exported), time.perf_counter() - t0)
+
+
+def export_scene(scene, out_path: str | os.PathLike[str], *, metadata: Mapping[str, Any] | None = None,
+                 **kwargs: Any) -> ExportResult:
+    """Write every layer of a :class:`gisslip.Scene` into one GeoPackage (see :func:`export_layers`)."""
+    meta = {"scene": scene.info(), "crs_wkt": scene.crs.to_wkt(), **dict(metadata or {})}
+    return export_layers(scene.layers, out_path, metadata=meta, **kwargs)
+
+
+# ----------------------------------------------------------------------------------------
+# GeoTIFF / COG and GeoJSON
+# ----------------------------------------------------------------------------------------
+def _write_sidecar_qml(path: Path, text: str) -> Path:
+    qml = path.with_suffix(".qml")
+    with _atomic(qml) as tmp:
+        tmp.write_text(text)
+    return qml
+
+
+def export_rasters(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str | os.PathLike[str], *,
+                   cog: bool = True) -> list[Path]:
+    """Write each raster layer as a GeoTIFF (a Cloud Optimized GeoTIFF with ``cog``), with a QML beside it.
+
+    All bands of a layer stay in one file, with their descriptions, the layer's units, its
+    nodata and dtype, tiled 256 x 256 and deflate-compressed; a COG also gets overviews.
+    QGIS applies ``<name>.qml`` beside a raster automatically. Files are ``<table>.tif``
+    (:func:`table_name` of the layer name).
+    """
+    import rasterio
+    import rasterio.shutil
+
+    from gisslip.layer import LAYER_TAG
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    for name, layer in _as_mapping(layers).items():
+        if layer.kind is not LayerKind.RASTER:
+            continue
+        target = out_dir / f"{table_name(name)}.tif"
+        height, width = layer.shape
+        dtype = np.dtype(layer.dtype)
+        nodata = layer.nodata
+        profile = {"driver": "GTiff", "width": width, "height": height, "count": int(layer.count), "dtype": dtype,
+                   "crs": ensure_mars(layer.crs, source=name), "transform": layer.transform, "nodata": nodata,
+                   "tiled": True, "blockxsize": TILE_SIZE, "blockysize": TILE_SIZE, "compress": "deflate",
+                   "predictor": 3 if dtype.kind == "f" else 2, "bigtiff": "IF_SAFER"}
+        with _atomic(target) as tmp:
+            plain = tmp.with_name(tmp.name + ".tiled.tif") if cog else tmp
+            try:
+                with rasterio.open(plain, "w", **profile) as ds:
+                    for win in _strips(height, width):
+                        v = layer.read(win, band=None)
+                        if nodata is not None and math.isfinite(float(nodata)):
+                            v = np.where(np.isnan(v), nodata, v)
+                        ds.write(v.astype(dtype), window=win)
+                    for b, desc in enumerate(layer.descriptions, start=1):
+                        if desc:
+                            ds.set_band_description(b, desc)
+                        if layer.units:
+                            ds.set_band_unit(b, layer.units)
+                    ds.update_tags(**{LAYER_TAG: layer.plugin} if layer.plugin else {})
+                if cog:
+                    rasterio.shutil.copy(plain, tmp, driver="COG", compress="deflate",
+                                         predictor="yes", overviews="auto", blocksize=TILE_SIZE,
+                                         resampling="nearest" if (layer.style.categories or dtype.kind in "iu")
+                                         else "average", bigtiff="if_safer")
+            finally:
+                if cog:
+                    with contextlib.suppress(FileNotFoundError):
+                        plain.unlink()
+        written.append(target)
+        written.append(_write_sidecar_qml(target, raster_qml(layer.style, valid_range=layer.valid_range)))
+    return written
+
+
+def _geojson_crs_member() -> dict[str, Any]:
+    auth = GEOGRAPHIC.to_authority() or ("IAU_2015", "49900")
+    return {"type": "name", "properties": {"name": f"urn:ogc:def:crs:{auth[0]}::{auth[1]}"}}
+
+
+def _flat_coordinates(coords: Any) -> list[list]:
+    """The positions of a GeoJSON coordinates array, in order (the lists themselves, to extend)."""
+    if coords and isinstance(coords[0], (int, float)):
+        return [coords]
+    out: list[list] = []
+    for c in coords or []:
+        out.extend(_flat_coordinates(c))
+    return out
+
+
+def _enhanced_geojson(path: Path, frame, lonlat_frame, rasters: Mapping[str, Layer]) -> dict[str, Any]:
+    """MMGIS Enhanced GeoJSON: per-vertex properties (lon, lat, elevation, index, raster values)."""
+    import shapely
+
+    doc = json.loads(path.read_text())
+    has_z = bool(shapely.has_z(frame.geometry.values).any()) if len(frame) else False
+    names = ["longitude", "latitude"] + (["elevation"] if has_z else []) + ["index"]
+    xy = shapely.get_coordinates(frame.geometry.values)
+    extra = {}
+    for rname, raster in rasters.items():
+        with contextlib.suppress(Exception):
+            extra[table_name(rname)] = raster.sample(xy)
+    names += list(extra)
+    doc["coord_properties"] = names
+    doc["crs"] = _geojson_crs_member()
+    i = 0
+    for feature in doc["features"]:
+        positions = _flat_coordinates((feature.get("geometry") or {}).get("coordinates"))
+        feature.setdefault("properties", {})["coord_properties"] = names
+        for pos in positions:
+            if has_z and len(pos) < 3:
+                pos.append(None)
+            pos.append(i)
+            for values in extra.values():
+                v = float(values[i]) if i < len(values) else float("nan")
+                pos.append(round(v, 6) if math.isfinite(v) else None)
+            i += 1
+    if i != len(xy):
+        raise GisslipError(f"{path}: {i} GeoJSON positions for {len(xy)} vertices")
+    return doc
+
+
+def export_geojson(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str | os.PathLike[str], *,
+                   enhanced: bool = True, rasters: Mapping[str, Layer] | Iterable[Layer] | None = None,
+                   precision: int = 9) -> list[Path]:
+    """Write each vector layer as GeoJSON for web maps, in Mars lon/lat (``IAU_2015:49900``).
+
+    RFC 7946 GeoJSON is WGS 84 by definition, so these files are GeoJSON 2008 with an
+    explicit ``crs`` member naming the Mars geographic CRS (``urn:ogc:def:crs:IAU::49900``,
+    which GDAL and QGIS read back as Mars); coordinates are x = longitude east, y = latitude,
+    degrees, as MMGIS expects. With ``enhanced``, each line layer also gets
+    ``<table>.enhanced.geojson``, MMGIS's Enhanced GeoJSON: every position carries
+    ``coord_properties`` (longitude, latitude, elevation when the geometry has z, a running
+    vertex index, and the value of each raster in ``rasters`` under the vertex).
+    A ``<table>.qml`` sidecar carries the QGIS style.
+    """
+    import pyogrio
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rasters = _as_mapping(rasters or {})
+    written: list[Path] = []
+    for name, layer in _as_mapping(layers).items():
+        if layer.kind is not LayerKind.VECTOR:
+            continue
+        frame = _storable(layer.data)
+        ensure_mars(frame.crs, source=name)
+        lonlat = frame.to_crs(GEOGRAPHIC)
+        target = out_dir / f"{table_name(name)}.geojson"
+        with _atomic(target) as tmp:
+            pyogrio.write_dataframe(lonlat, tmp, driver="GeoJSON",
+                                    layer_options={"RFC7946": "NO", "COORDINATE_PRECISION": str(precision),
+                                                   "WRITE_NAME": "NO"})
+        written.append(target)
+        written.append(_write_sidecar_qml(target, vector_qml(layer.style, frame, valid_range=layer.valid_range)))
+        if enhanced and _geometry_family(frame) == "line":
+            enh = out_dir / f"{table_name(name)}.enhanced.geojson"
+            doc = _enhanced_geojson(target, frame, lonlat, rasters)
+            with _atomic(enh) as tmp:
+                tmp.write_text(json.dumps(doc, separators=(",", ":"), allow_nan=False))
+            written.append(enh)
+    return written
+
+
+# ----------------------------------------------------------------------------------------
+# Runs
+# ----------------------------------------------------------------------------------------
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None = None, *,
+               geotiff_dir: str | os.PathLike[str] | None = None, geojson_dir: str | os.PathLike[str] | None = None,
+               cog: bool = True, overviews: bool = True, record: bool = True) -> ExportResult:
+    """Export a run folder (as ``gisslip demo --out DIR`` writes it) into one GeoPackage.
+
+    Parameters
+    ----------
+    run_dir : path-like
+        The run folder (with ``run.json``); see :mod:`gisslip.run`.
+    out_path : path-like, optional
+        The GeoPackage; ``RUN_DIR/gisslip_run.gpkg`` by default.
+    geotiff_dir, geojson_dir : path-like, optional
+        Also write each raster as GeoTIFF/COG (:func:`export_rasters`) and each vector
+        layer as GeoJSON (:func:`export_geojson`) into these folders.
+    cog : bool
+        Cloud Optimized GeoTIFFs (else plain tiled GeoTIFFs).
+    overviews : bool
+        Build GeoPackage coverage overviews.
+    record : bool
+        Record the GeoPackage in ``run.json`` (``files.geopackage``) when it is inside the run folder.
+
+    Returns
+    -------
+    ExportResult
+        The tables of the GeoPackage, and in ``files`` the side outputs.
+
+    Notes
+    -----
+    Tables: every layer of :meth:`gisslip.run.Run.scene` (the input scene and the run's own
+    layers), ``training_table`` (when the run recorded ``files.training_table``) and
+    ``sites``, a per-site summary of the training table, or else of the first vector layer
+    with ``site`` and ``slip_pct`` columns, located at the centroid of that site's features.
+    """
+    import pandas as pd
+
+    from gisslip.run import RUN_INDEX, Run
+    from gisslip.run import record as record_run
+
+    t0 = time.perf_counter()
+    run = Run.open(run_dir)
+    out_path = Path(out_path) if out_path is not None else run.root / DEFAULT_GPKG_NAME
+    scene = run.scene()
+    layers = scene.layers
+    tables: dict[str, Any] = {}
+    sited = [layer for layer in layers.values() if layer.kind is LayerKind.VECTOR
+             and "site" in layer.data.columns and "slip_pct" in layer.data.columns]
+    locations = sited[0].data if sited else None
+    training = None
+    files = run.index.get("files", {})
+    if "training_table" in files and (run.root / files["training_table"]).exists():
+        try:
+            training = pd.read_csv(run.root / files["training_table"])
+        except Exception as exc:  # pandas raises many types for malformed CSV
+            raise InputError(f"cannot read the training table ({exc})", source=run.root / files["training_table"]) \
+                from None
+        tables[TRAINING_TABLE] = training
+    source = training if training is not None and "site" in training.columns else locations
+    if source is not None and "site" in source.columns:
+        tables[SITES_TABLE] = (sites_summary(source, locations=locations), SITES_STYLE)
+    inputs: dict[str, Any] = {f"run/{RUN_INDEX}": run.root / RUN_INDEX}
+    if run.scene_path is not None:
+        manifest = run.scene_path / "scene.toml" if run.scene_path.is_dir() else run.scene_path
+        inputs["scene/manifest"] = manifest
+    for name, layer in layers.items():
+        inputs[f"layer/{name}"] = layer.path
+    for name, path in run.models.items():
+        inputs[f"model/{name}"] = path
+    for key, rel in files.items():
+        p = run.root / rel
+        if p.resolve() != out_path.resolve():
+            inputs[f"file/{key}"] = p
+    models = {name: _read_json(path) for name, path in run.models.items()}
+    metadata = {"run": {"root": str(run.root.resolve()), "index": run.index},
+                "models": models, "default_model": run.index.get("default_model"),
+                "timings_s": run.index.get("timings_s", {})}
+    result = export_scene(scene, out_path, metadata=metadata, tables=tables, inputs=inputs, overviews=overviews)
+    side: list[Path] = []
+    if geotiff_dir is not None:
+        side += export_rasters(layers, geotiff_dir, cog=cog)
+    if geojson_dir is not None:
+        rasters = {n: lyr for n, lyr in layers.items() if lyr.kind is LayerKind.RASTER}
+        side += export_geojson(layers, geojson_dir, rasters=rasters)
+    if record:
+        with contextlib.suppress(ValueError):
+            rel = out_path.resolve().relative_to(run.root.resolve())
+            record_run(run.root, files={"geopackage": str(rel)},
+                       timings_s={"export": round(time.perf_counter() - t0, 3)})
+    return dataclasses.replace(result, files=tuple(side), seconds=time.perf_counter() - t0)
