@@ -361,43 +361,61 @@ class Viewer:
         return write_text_atomic(path, text)
 
     # ------------------------------------------------------------------ camera
-    def _setup_camera(self) -> None:
+    #: Vertical field of view of the map view, degrees: narrow, so the perspective camera
+    #: looking straight down is close to an orthographic map (little relief displacement).
+    MAP_FOV_DEG = 12.0
+    FOV_3D_DEG = 60.0
+
+    def _size(self) -> float:
         xmin, ymin, xmax, ymax = self.grid.extent
-        size = max(xmax - xmin, ymax - ymin, 1.0)
+        return max(xmax - xmin, ymax - ymin, 1.0)
+
+    def _setup_camera(self) -> None:
         cam = self.server.initial_camera
-        cam.far = size * 20
-        cam.near = max(0.05, size / 20000)
+        size = self._size()
+        cam.fov = math.radians(self.FOV_3D_DEG)
+        cam.near, cam.far = size / 1000, size * 20
         pos, look = self._view_3d()
         cam.look_at = look
         cam.position = pos
         cam.up = (0.0, 0.0, 1.0)
 
-    def _view_3d(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        xmin, ymin, xmax, ymax = self.grid.extent
-        size = max(xmax - xmin, ymax - ymin, 1.0)
-        zc = float(np.mean(self.grid.z_range)) * self.exaggeration
-        return (0.0, -0.85 * size, zc + 0.6 * size), (0.0, 0.0, zc)
+    def _panel_offset(self) -> float:
+        """East shift of the look-at point so the terrain is not under the control panel."""
+        xmin, _, xmax, _ = self.grid.extent
+        return 0.12 * (xmax - xmin)
 
-    def _view_map(self, fov: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    def _view_3d(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        size = self._size()
+        zc = float(np.mean(self.grid.z_range)) * self.exaggeration
+        dx = self._panel_offset()
+        return (dx, -0.95 * size, zc + 0.75 * size), (dx, 0.0, zc)
+
+    def _view_map(self) -> tuple[tuple[float, float, float], tuple[float, float, float], float]:
+        """(camera position, look-at, distance) of the map view: straight down, north up."""
         xmin, ymin, xmax, ymax = self.grid.extent
-        half = 0.5 * max(ymax - ymin, (xmax - xmin) * 0.75, 1.0) * 1.08
+        half = 0.5 * max(ymax - ymin, (xmax - xmin) * 0.8, 1.0) * 1.05
         zmax = self.grid.z_range[1] * self.exaggeration
-        h = half / math.tan(max(fov, 0.2) / 2) + zmax
+        dist = half / math.tan(math.radians(self.MAP_FOV_DEG) / 2)
+        dx = self._panel_offset()
         # a hair south of straight down, so the orbit controls keep north at the top
-        return (0.0, -1e-4 * h, h), (0.0, 0.0, 0.0)
+        return (dx, -1e-5 * dist, zmax + dist), (dx, 0.0, 0.0), dist
 
     def set_view(self, view: str, client: Any = None) -> None:
         """Point a client's camera (all clients when None) at the 3D view or the map view."""
         clients = [client] if client is not None else list(self.server.get_clients().values())
+        size = self._size()
         for c in clients:
             cam = c.camera
-            xmin, ymin, xmax, ymax = self.grid.extent
-            cam.far = max(xmax - xmin, ymax - ymin, 1.0) * 20
             with c.atomic():
                 if view == "map":
-                    pos, look = self._view_map(cam.fov)
+                    pos, look, dist = self._view_map()
+                    cam.fov = math.radians(self.MAP_FOV_DEG)
+                    cam.near, cam.far = dist * 0.3, dist * 3 + size
                 else:
                     pos, look = self._view_3d()
+                    cam.fov = math.radians(self.FOV_3D_DEG)
+                    cam.near, cam.far = size / 1000, size * 20
                 cam.up_direction = (0.0, 0.0, 1.0)
                 cam.look_at = look
                 cam.position = pos

@@ -1,0 +1,44 @@
+"""``gisslip view SCENE [--run DIR] [--host H] [--port N]``: the browser viewer."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+NAME = "view"
+HELP = "Serve a scene (and a run's outputs) in the browser viewer until interrupted."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scene", type=Path, help="scene folder (with scene.toml) or manifest; or a run folder")
+    parser.add_argument("--run", type=Path, default=None, metavar="DIR",
+                        help="run folder (gisslip demo --out DIR): adds its layers and its fitted model")
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="interface to bind (default 127.0.0.1; the viewer has no authentication)")
+    parser.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 picks a free one)")
+    parser.add_argument("--triangles", type=int, default=None, metavar="N",
+                        help="terrain triangle budget (default 1,000,000)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from gisslip.run import RUN_INDEX, Run
+    from gisslip.scene import Scene
+    from gisslip.viewer import DEFAULT_TRIANGLE_BUDGET, Viewer, is_loopback
+
+    run_dir = args.run
+    if run_dir is None and Path(args.scene, RUN_INDEX).exists():  # `gisslip view out/` works too
+        run_dir = args.scene
+    run_obj = Run.open(run_dir) if run_dir is not None else None
+    if run_obj is not None and run_dir == args.scene:
+        scene = run_obj.scene()
+    else:
+        scene = Scene.open(args.scene)
+    if not is_loopback(args.host):
+        print(f"gisslip: warning: serving on {args.host}: the viewer has no authentication; anyone who can "
+              f"reach this address and port can see the scene and use its controls", file=sys.stderr)
+    viewer = Viewer(scene, run=run_obj, host=args.host, port=args.port,
+                    triangle_budget=args.triangles or DEFAULT_TRIANGLE_BUDGET).start()
+    print(f"viewer: {viewer.url}", flush=True)
+    viewer.serve_forever()
+    return 0

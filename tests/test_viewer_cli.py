@@ -1,0 +1,65 @@
+"""``gisslip view``: one URL line on stdout, serves until interrupted, warns off loopback."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import urllib.request
+
+import pytest
+
+from gisslip.viewer._synthetic import make_scene
+
+pytestmark = pytest.mark.xdist_group("viewer")
+
+
+@pytest.fixture(scope="module")
+def scene_dir(tmp_path_factory):
+    return make_scene(tmp_path_factory.mktemp("viewer_cli_scene"), size=120)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_cli_prints_one_url_line_serves_and_stops_on_interrupt(scene_dir):
+    port = _free_port()
+    env = dict(os.environ, GISSLIP_PROGRESS="0")
+    proc = subprocess.Popen([sys.executable, "-m", "gisslip.cli", "view", str(scene_dir), "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        line = proc.stdout.readline().strip()
+        assert line == f"viewer: http://127.0.0.1:{port}/"
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as resp:
+            assert resp.status == 200 and b"<html" in resp.read(2000).lower()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+        assert proc.stdout.read().strip() == ""  # exactly one line on stdout
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", port))  # the port is free again
+
+
+def test_cli_warns_when_serving_beyond_loopback(scene_dir):
+    proc = subprocess.Popen([sys.executable, "-m", "gisslip.cli", "view", str(scene_dir), "--host", "0.0.0.0",
+                             "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline().strip()
+        assert line.startswith("viewer: http://0.0.0.0:")
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)
+        err = proc.stderr.read()
+        assert "no authentication" in err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
