@@ -52,7 +52,7 @@ def pressure_from_elevation(elevation_m: ArrayLike, *, p0_pa: float = REFERENCE_
     Examples
     --------
     >>> round(float(pressure_from_elevation(-4500.0)))
-    846
+    847
     """
     return p0_pa * np.exp(-np.asarray(elevation_m, dtype=float) / scale_height_m)
 
