@@ -48,6 +48,7 @@ __all__ = [
     "ENTRY_POINT_GROUP",
     "LAYER_TAG",
     "check_finite",
+    "cells_in_polygons",
     "check_range",
 ]
 
@@ -469,7 +470,7 @@ class RasterLayer(Layer):
         """
         import pandas as pd
 
-        known = {"mean", "std", "min", "max", "count", "sum", "median"}
+        known = {"mean", "std", "min", "max", "count", "sum", "median", "mode"}
         unknown = set(stats) - known
         if unknown:
             raise InputError(f"unknown statistics {sorted(unknown)}; expected some of {sorted(known)}", source="stats")
@@ -496,21 +497,54 @@ class RasterLayer(Layer):
                                     (cb[:, 0].min(), cb[:, 1].min(), cb[:, 2].max(), cb[:, 3].max()))
             if win is None:
                 continue
-            c0, r0 = win.col_off, win.row_off
             block = self.read(win, band=band)
-            t = self._transform
-            xs = t.c + (c0 + np.arange(win.width) + 0.5) * t.a
-            ys = t.f + (r0 + np.arange(win.height) + 0.5) * t.e
-            gx, gy = np.meshgrid(xs, ys)
-            ok = np.isfinite(block)
-            tree = shapely.STRtree(geoms[chunk])
-            cell_i, poly_j = tree.query(shapely.points(gx[ok], gy[ok]), predicate="within")
-            vals = block[ok][cell_i]
-            order_j = np.argsort(poly_j, kind="stable")
-            poly_j, vals = poly_j[order_j], vals[order_j]
+            poly_j, rows, cols = cells_in_polygons(self.dataset_window_transform(win), block.shape, geoms[chunk])
+            vals = block[rows, cols]
+            ok = np.isfinite(vals)
+            poly_j, vals = poly_j[ok], vals[ok]
             splits = np.flatnonzero(np.diff(poly_j)) + 1
             for j, v in zip(poly_j[np.r_[0, splits]] if len(poly_j) else [], np.split(vals, splits)):
                 yield int(chunk[j]), v
+
+    def dataset_window_transform(self, window) -> Any:
+        """The affine transform of a window of this raster."""
+        from rasterio.windows import transform as window_transform
+
+        return window_transform(window, self._transform)
+
+
+def cells_in_polygons(transform: Any, shape: tuple[int, int], polygons: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cells of a grid whose centres fall inside each polygon.
+
+    Parameters
+    ----------
+    transform : affine.Affine
+        North-up grid transform.
+    shape : (rows, cols)
+    polygons : array of shapely geometries
+
+    Returns
+    -------
+    polygon_index, row, col : ndarray of int
+        One entry per (polygon, cell) pair, sorted by polygon; overlapping polygons each
+        get their cells.
+    """
+    geoms = np.atleast_1d(np.asarray(polygons, dtype=object))
+    out = (np.empty(0, np.int64),) * 3
+    if geoms.size == 0:
+        return out
+    tree = shapely.STRtree(geoms)
+    b = shapely.bounds(geoms)
+    win = window_for_bounds(transform, shape[1], shape[0], (b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()))
+    if win is None:
+        return out
+    rows = win.row_off + np.arange(win.height)
+    cols = win.col_off + np.arange(win.width)
+    cc, rr = np.meshgrid(cols, rows)
+    x, y = transform @ (cc.ravel() + 0.5, rr.ravel() + 0.5)
+    cell_i, poly_j = tree.query(shapely.points(x, y), predicate="within")
+    order = np.argsort(poly_j, kind="stable")
+    return poly_j[order], rr.ravel()[cell_i[order]], cc.ravel()[cell_i[order]]
 
 
 def _reduce(values: np.ndarray, stat: str) -> float:
@@ -518,6 +552,9 @@ def _reduce(values: np.ndarray, stat: str) -> float:
         return float(values.size)
     if values.size == 0:
         return float("nan")
+    if stat == "mode":  # categorical rasters: the most common value (smallest on ties)
+        uniq, counts = np.unique(values, return_counts=True)
+        return float(uniq[np.argmax(counts)])
     return float({"mean": np.mean, "std": np.std, "min": np.min, "max": np.max, "sum": np.sum,
                   "median": np.median}[stat](values))
 
@@ -552,6 +589,17 @@ class VectorLayer(Layer):
                                   source=self.path, field="geometry")
         self._check_values(frame)
         self._data = frame
+
+    @classmethod
+    def from_frame(cls, frame, *, name: str = "layer", style: Style | None = None) -> VectorLayer:
+        """A layer of this kind around an in-memory GeoDataFrame (validated like a file)."""
+        layer = cls(Path(f"<memory:{name}>"), name=name, style=style)
+        frame = frame.set_crs(ensure_mars(frame.crs, source=name), allow_override=True)
+        frame = layer.normalise(frame)
+        _check_columns(frame, cls.required_columns, name)
+        layer._check_values(frame)
+        layer._data = frame
+        return layer
 
     def normalise(self, frame):
         """Map a file's own column names onto gisslip's schema (override in plugins)."""

@@ -85,6 +85,13 @@ class Poses(VectorLayer):
             frame["pose_id"] = np.arange(len(frame))
         return frame
 
+    def to_crs(self, crs):
+        clone = super().to_crs(crs)
+        data = clone._data.copy()
+        data["x"], data["y"] = shapely.get_x(data.geometry.values), shapely.get_y(data.geometry.values)
+        clone._data = data
+        return clone
+
     def _check_values(self, frame) -> None:
         check_finite(frame, ["x", "y", "z", "yaw_deg", "pitch_deg", "roll_deg"], self.path)
         check_range(frame, "pitch_deg", -90, 90, self.path, "deg")
@@ -159,7 +166,7 @@ class GTSSeries(TableLayer):
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
-        return path.suffix.lower() == ".csv" and "series" in path.name.lower()
+        return path.name.lower().endswith((".csv", ".csv.gz")) and "series" in path.name.lower()
 
     def _check_values(self, frame) -> None:
         check_range(frame, "ltst_h", 0, 24, self.path, "h")

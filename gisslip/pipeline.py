@@ -1,0 +1,293 @@
+"""The whole chain, step by step, into a run folder (``gisslip demo``).
+
+Steps (each a function of data in, data out; each recorded in ``run.json`` with its time):
+
+1. ``footprints``: GTS footprints cast from the poses onto the DTM;
+2. ``ti_fits``: GTS series filtered, low-passed, binned, and fitted for TI and albedo;
+3. ``match``: drives in sand matched to TI_GTS and TI_THEMIS -> the training table;
+4. ``slip_report``: the slip models and the paper's Table II;
+5. ``riskmaps``: slip-risk maps for the worst heading and four headings;
+6. ``export``: one GeoPackage of the whole run.
+
+A step whose inputs (content hash of the files and the settings) are unchanged since the
+last run and whose outputs exist is reused, not recomputed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from gisslip.errors import FitWarning, FootprintClippedWarning, InputError
+from gisslip.run import RUN_INDEX, _read_index, record
+from gisslip.scene import Scene
+
+__all__ = ["ChainConfig", "run_chain", "file_digest"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ChainConfig:
+    """Settings of the chain.
+
+    Parameters
+    ----------
+    match_distance_m : float
+        Farthest GTS footprint a drive may take its TI from, m.
+    headings_deg : tuple of float
+        Headings of the heading-aware risk maps (plus the worst heading), deg from north.
+    slip_limit_pct : float
+        Slip limit of the P(slip > limit) band, percent.
+    default_model : str
+        Model (``table2`` name and mode) used for the risk maps and the viewer.
+    riskmaps, export : bool
+        Run those steps (when their modules are installed).
+    fig2_examples : int
+        Footprints drawn as Fig. 2 plots.
+    fit_grid : (int, int)
+        Lookup-table size (TI values, albedo values) of the TI fits; 32 x 12 recovers TI
+        within 1 % (median) of the finest table at a sixth of the cost.
+    fit_ls_rounding_deg : float
+        Footprints whose Ls agree to this step share one lookup table (the thermal model is
+        evaluated at the rounded Ls; 1 deg of Ls moves a diurnal curve by well under 1 K).
+    """
+
+    match_distance_m: float = 100.0
+    headings_deg: tuple[float, ...] = (0.0, 90.0, 180.0, 270.0)
+    slip_limit_pct: float = 30.0
+    default_model: str = "two_expert_gts_resampling"
+    riskmaps: bool = True
+    export: bool = True
+    fig2_examples: int = 3
+    fit_grid: tuple[int, int] = (32, 12)
+    fit_ls_rounding_deg: float = 2.0
+
+
+def file_digest(paths: Any, extra: Any = None) -> str:
+    """SHA-256 over the bytes of files (sorted) and a JSON-able ``extra``."""
+    h = hashlib.sha256()
+    for p in sorted(Path(p) for p in paths):
+        h.update(str(p.name).encode())
+        with open(p, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+    h.update(json.dumps(extra, sort_keys=True, default=str).encode())
+    return h.hexdigest()[:32]
+
+
+class _Steps:
+    """Runs steps with timing, progress lines and reuse of unchanged work."""
+
+    def __init__(self, out: Path, log: Callable[[str], None]):
+        self.out, self.log = out, log
+        self.index = _read_index(out)
+        self.timings: dict[str, float] = {}
+
+    def run(self, name: str, key: str, outputs: list[Path], func: Callable[[], dict]) -> dict:
+        done = self.index.get("steps", {}).get(name, {})
+        if done.get("key") == key and all(p.exists() for p in outputs):
+            self.log(f"  {name:<12} reused (inputs unchanged)")
+            self.timings[name] = 0.0
+            return done.get("summary", {})
+        started = time.perf_counter()
+        summary = func() or {}
+        seconds = round(time.perf_counter() - started, 2)
+        self.timings[name] = seconds
+        steps = self.index.setdefault("steps", {})
+        steps[name] = {"key": key, "seconds": seconds, "summary": summary}
+        record(self.out, steps=steps, timings_s={name: seconds})
+        self.index = _read_index(self.out)
+        self.log(f"  {name:<12} {seconds:7.2f} s")
+        return summary
+
+
+def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfig = ChainConfig(),
+              log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run the chain on a scene into ``out_dir`` and return a summary (also in ``run.json``)."""
+    import geopandas as gpd
+
+    from gisslip.footprint import gts_footprints
+    from gisslip.match import match_drives
+    from gisslip.vector_io import write_csv, write_vector
+
+    scene_path = Path(scene_path).resolve()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    scene = Scene.open(scene_path)
+    record(out, scene=str(scene_path), default_model=config.default_model, config=dataclasses.asdict(config))
+    steps = _Steps(out, log)
+    dtm = scene.first("hirise_dtm")
+    obs = scene.first("gts_footprints")
+    series_layer = scene.first("gts_series")
+    layer_files = {n: scene[n].path for n in scene if scene[n].path is not None}
+    scene_key = file_digest(layer_files.values())
+
+    # 1. footprints from poses on the DTM (the observation table says which pose saw what)
+    fp_path = out / "footprints.gpkg"
+
+    def footprints_step():
+        poses = scene.first("poses").data
+        observed = obs.data.drop(columns="geometry")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", FootprintClippedWarning)
+            cast = gts_footprints(poses[poses["pose_id"].isin(observed["pose_id"])], ground=dtm)
+        cast = cast[["pose_id", "x", "y", "z", "yaw_deg", "pitch_deg", "roll_deg", "area_m2", "clipped", "sensor_x",
+                     "sensor_y", "sensor_z", "geometry"]]
+        merged = gpd.GeoDataFrame(observed.drop(columns=[c for c in ("area_m2", "clipped") if c in observed])
+                                  .merge(cast, on="pose_id", how="inner"), geometry="geometry", crs=scene.crs)
+        write_vector(merged, fp_path, layer="gts_footprints")
+        moved = float(np.max(merged.geometry.hausdorff_distance(obs.data.set_index("footprint_id")
+                                                                .loc[merged["footprint_id"]].geometry, align=False)))
+        return {"n": len(merged), "clipped": int(merged["clipped"].sum()), "median_area_m2": float(merged["area_m2"].median()),
+                "max_shift_vs_scene_m": round(moved, 3), "warnings": len(caught)}
+
+    fp_summary = steps.run("footprints", scene_key, [fp_path], footprints_step)
+
+    # 2. TI and albedo per footprint
+    fits_csv = out / "gts_fits.csv"
+    fits_gpkg = out / "footprints_ti.gpkg"
+
+    def fits_step():
+        from gisslip.thermal.gts import fit_footprints, plot_fit, prepare_bins
+        from gisslip.thermal.table import SiteConditions
+
+        footprints = gpd.read_file(fp_path)
+        binned = prepare_bins(series_layer.data)
+        from gisslip.thermal.gts import DEFAULT_SITE_ROUNDING
+        from gisslip.thermal.table import TableGrid
+
+        rounding = {**DEFAULT_SITE_ROUNDING, "ls_deg": config.fit_ls_rounding_deg}
+        with warnings.catch_warnings(record=True):
+            warnings.simplefilter("always", FitWarning)
+            fitted = fit_footprints(footprints, series_layer.data, binned=binned, site_rounding=rounding,
+                                    grid=TableGrid(n_ti=config.fit_grid[0], n_albedo=config.fit_grid[1]))
+        write_vector(fitted, fits_gpkg, layer="gts_footprints")
+        write_csv(fitted.drop(columns="geometry"), fits_csv)
+        figs = out / "figures"
+        ok = fitted[fitted["fit_flags"].fillna("") == ""]
+        examples = ok.sort_values("ti").iloc[np.linspace(0, len(ok) - 1, min(config.fig2_examples, len(ok))).astype(int)]
+        for _, row in examples.iterrows():
+            site = SiteConditions(lat_deg=float(row["lat_deg"]), ls_deg=float(row["ls_deg"]), tau=float(row["tau"]),
+                                  elevation_m=float(row["elevation_m"]))
+            fit = _scalar_fit(row)
+            plot_fit(binned[binned["footprint_id"] == row["footprint_id"]], fit, site, footprint_id=row["footprint_id"],
+                     title=f"GTS footprint {row['footprint_id']} (sol {row['sol']}): TI {row['ti']:.0f}",
+                     path=figs / f"fig2_footprint_{row['footprint_id']}.png")
+        truth = {}
+        if "ti_true" in fitted.columns:
+            err = np.abs(fitted["ti"] / fitted["ti_true"] - 1.0)
+            truth = {"within_15pct": float(np.mean(err <= 0.15)), "median_abs_rel_error": float(np.nanmedian(err))}
+        return {"n": len(fitted), "n_fitted": int(np.isfinite(fitted["ti"]).sum()),
+                "n_flagged": int((fitted["fit_flags"].fillna("") != "").sum()), "truth": truth,
+                "dropped_samples": {k: int(v) for k, v in binned.attrs.get("dropped", {}).items()}}
+
+    fits_summary = steps.run("ti_fits", file_digest([fp_path, series_layer.path], [config.fit_grid, config.fit_ls_rounding_deg]),
+                             [fits_gpkg, fits_csv], fits_step)
+    record(out, layers={"gts_footprints": {"plugin": "gts_footprints", "path": fits_gpkg.name}},
+           files={"gts_fits": fits_csv.name})
+
+    # 3. matching
+    table_path = out / "training_table.csv"
+    drives_path = out / "drives_matched.gpkg"
+
+    def match_step():
+        footprints = gpd.read_file(fits_gpkg)
+        result = match_drives(scene, footprints, max_distance_m=config.match_distance_m)
+        write_csv(result.table, table_path)
+        write_vector(result.drives, drives_path, layer="drives")
+        return {"n_rows": len(result.table), "n_sites": int(result.table["site"].nunique()),
+                "excluded_sites": result.excluded_sites.to_dict("records"), "filtered": result.filtered}
+
+    match_summary = steps.run("match", file_digest([fits_gpkg, scene.first("drives").path],
+                                                   config.match_distance_m), [table_path, drives_path], match_step)
+    record(out, layers={"drives": {"plugin": "drives", "path": drives_path.name}},
+           files={"training_table": table_path.name})
+
+    # 4. slip models and Table II
+    def report_step():
+        from gisslip.slip.report import table2_report
+
+        result = table2_report(pd.read_csv(table_path), out, show_progress=True)
+        return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(str(p) for p in result.files)}
+
+    report_summary = steps.run("slip_report", file_digest([table_path]), [out / "table2.json", out / "table2.md"],
+                               report_step)
+    models = {p.stem: f"models/{p.name}" for p in sorted((out / "models").glob("*.json"))}
+    record(out, models=models, files={"table2_md": "table2.md", "table2_json": "table2.json"})
+
+    summary: dict[str, Any] = {"footprints": fp_summary, "ti_fits": fits_summary, "match": match_summary,
+                               "table2": report_summary.get("table2", {})}
+
+    # 5. risk maps
+    if config.riskmaps and _has_module("gisslip.riskmap"):
+        summary["riskmaps"] = _riskmaps(scene, out, config, steps)
+    # 6. export
+    if config.export and _has_module("gisslip.export"):
+        gpkg = out / "gisslip_run.gpkg"
+
+        def export_step():
+            from gisslip.export import export_run
+
+            export_run(out, gpkg)
+            return {"path": str(gpkg), "bytes": gpkg.stat().st_size}
+
+        key = file_digest([p for p in out.glob("*") if p.suffix in (".gpkg", ".tif", ".csv", ".json") and
+                           p.name not in (gpkg.name, RUN_INDEX)])
+        summary["export"] = steps.run("export", key, [gpkg], export_step)
+        record(out, files={"geopackage": gpkg.name})
+    record(out, summary=summary)
+    summary["timings_s"] = steps.timings
+    return summary
+
+
+def _riskmaps(scene: Scene, out: Path, config: ChainConfig, steps: _Steps) -> dict:
+    from gisslip import riskmap
+
+    model_path = out / "models" / f"{config.default_model}.json"
+    dtm, ti, classes = scene.first("hirise_dtm"), scene.first("themis_ti"), scene.first("terrain_classes", required=False)
+    ti_column_model = config.default_model
+    if "themis" not in ti_column_model:
+        # a GTS-gated model needs TI on the GTS scale: the footprint fits, nearest same-class
+        ti_source = out / "footprints_ti.gpkg"
+    else:
+        ti_source = ti.path
+    written = {}
+    for heading in ("worst", *config.headings_deg):
+        name = "riskmap_worst.tif" if heading == "worst" else f"riskmap_h{int(heading):03d}.tif"
+        path = out / name
+
+        def step(heading=heading, path=path):
+            riskmap.render(model=model_path, dtm=dtm.path, ti=ti_source, classes=classes.path if classes else None,
+                           heading=heading, limit_pct=config.slip_limit_pct, out=path)
+            return {"path": str(path)}
+
+        key = file_digest([model_path, dtm.path, ti_source] + ([classes.path] if classes else []),
+                          [heading, config.slip_limit_pct])
+        steps.run(f"riskmap_{heading if heading == 'worst' else int(heading)}", key, [path], step)
+        layer_name = "slip_risk_worst" if heading == "worst" else f"slip_risk_h{int(heading):03d}"
+        written[layer_name] = {"plugin": "slip_risk", "path": name}
+    record(out, layers=written)
+    return {k: v["path"] for k, v in written.items()}
+
+
+def _scalar_fit(row: pd.Series):
+    """The TIFit of one fitted footprint row (the columns fit_footprints writes)."""
+    from gisslip.thermal.fit import TIFit
+
+    return TIFit(ti=float(row["ti"]), albedo=float(row["albedo"]), ti_low=float(row["ti_low"]),
+                 ti_high=float(row["ti_high"]), rms_k=float(row["rms_k"]), n_bins=int(row["n_bins"]),
+                 n_windows=int(row["n_windows"]), chi2=float("nan"), flags=str(row["fit_flags"] or ""))
+
+
+def _has_module(name: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(name) is not None
