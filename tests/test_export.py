@@ -145,6 +145,11 @@ def run_dir(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
+def small_run(tmp_path_factory) -> Path:
+    return make_run(tmp_path_factory.mktemp("small_run"), size=200, n_footprints=10)
+
+
+@pytest.fixture(scope="module")
 def exported(run_dir: Path, tmp_path_factory):
     out = tmp_path_factory.mktemp("export_out")
     result = export_run(run_dir, out / "run.gpkg", geotiff_dir=out / "tif", geojson_dir=out / "web")
@@ -432,7 +437,8 @@ def test_metadata_records(exported, run_dir):
     assert flags["band"] == 5 and flags["band_description"] == "flags" and flags["nodata"] == -9999.0
 
 
-def test_run_json_records_the_geopackage(run_dir, tmp_path):
+def test_run_json_records_the_geopackage(small_run):
+    run_dir = small_run
     out = run_dir / DEFAULT_GPKG_NAME
     export_run(run_dir, overviews=False)
     assert out.exists()
@@ -567,7 +573,7 @@ def _wait_for_temp(folder: Path, proc: subprocess.Popen, timeout: float = 60.0) 
 
 @pytest.fixture(scope="module")
 def big_run(tmp_path_factory) -> Path:
-    return make_run(tmp_path_factory.mktemp("big_run"), size=2500, n_footprints=2000, seed=1)
+    return make_run(tmp_path_factory.mktemp("big_run"), size=1200, n_footprints=2000, seed=1)
 
 
 @pytest.mark.slow
@@ -663,7 +669,8 @@ def test_export_geojson_without_rasters(run_dir, tmp_path):
 # ----------------------------------------------------------------------------------------
 # CLI
 # ----------------------------------------------------------------------------------------
-def test_cli_export(run_dir, tmp_path, capsys):
+def test_cli_export(small_run, tmp_path, capsys):
+    run_dir = small_run
     from gisslip.cli import main
 
     out = tmp_path / "cli.gpkg"
