@@ -1,0 +1,114 @@
+"""Benchmark the GeoPackage export: 100,000 GTS footprints and a 4096 x 4096 Float32 raster.
+
+Run ``python benchmarks/bench_export.py`` (``make bench``). The data are made in one process
+and exported in a fresh one, so the peak RSS (``getrusage``) is the export's own; tracemalloc
+gives the peak of Python/numpy allocations. Results are printed and written to
+``benchmarks/results/bench_export.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+N_FOOTPRINTS = 100_000
+RASTER_SIZE = 4096
+RESULTS = Path(__file__).resolve().parent / "results" / "bench_export.json"
+
+
+def make(folder: Path) -> None:
+    import geopandas as gpd
+    import numpy as np
+    import shapely
+    from rasterio.transform import from_origin
+
+    from gisslip.raster_io import write_raster
+    from gisslip.testing import SCENE_CRS
+    from gisslip.vector_io import write_vector
+
+    rng = np.random.default_rng(0)
+    n = N_FOOTPRINTS
+    cx, cy = rng.uniform(-2000, 2000, (2, n))
+    fp = gpd.GeoDataFrame({
+        "footprint_id": np.arange(n), "sol": rng.integers(0, 4000, n), "pose_id": np.arange(n),
+        "ltst_start_h": rng.uniform(5, 6, n), "ltst_end_h": rng.uniform(13, 14, n),
+        "terrain_class": rng.integers(1, 7, n), "ti": rng.uniform(20, 700, n), "albedo": rng.uniform(0.1, 0.3, n),
+        "ti_low": rng.uniform(10, 20, n), "ti_high": rng.uniform(700, 800, n), "rms_k": rng.uniform(0.2, 2, n)},
+        geometry=shapely.buffer(shapely.points(cx, cy), 5.6, quad_segs=8), crs=SCENE_CRS)
+    write_vector(fp, folder / "footprints.gpkg", layer="gts_footprints")
+    size = RASTER_SIZE
+    y, x = np.mgrid[0:size, 0:size].astype(np.float32)
+    dtm = (-4500 + 0.01 * x - 0.02 * y + 3 * np.sin(x / 50) * np.cos(y / 70)).astype(np.float32)
+    dtm[:100, :100] = -3.4e38
+    write_raster(folder / "dtm.tif", dtm, transform=from_origin(-size / 2, size / 2, 1.0, 1.0), crs=SCENE_CRS,
+                 nodata=-3.4e38, plugin="hirise_dtm")
+
+
+def export(folder: Path, what: str) -> dict:
+    from gisslip.export import export_layers
+    from gisslip.layer import get_plugin
+
+    layers = {}
+    if what in ("footprints", "both"):
+        layers["gts_footprints"] = get_plugin("gts_footprints").open(folder / "footprints.gpkg")
+    if what in ("raster", "both"):
+        layers["dtm"] = get_plugin("hirise_dtm").open(folder / "dtm.tif")
+    out = folder / f"bench_{what}.gpkg"
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    result = export_layers(layers, out)
+    seconds = time.perf_counter() - t0
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {"what": what, "seconds": round(seconds, 2), "tracemalloc_peak_mb": round(peak / 2**20, 1),
+            "peak_rss_mb": round(rss_kb / 1024, 1), "gpkg_mb": round(out.stat().st_size / 1e6, 1),
+            "tables": result.names}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--make", type=Path, help=argparse.SUPPRESS)
+    p.add_argument("--export", type=Path, help=argparse.SUPPRESS)
+    p.add_argument("--what", default="both", help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.make:
+        make(args.make)
+        return 0
+    if args.export:
+        print(json.dumps(export(args.export, args.what)))
+        return 0
+    env = dict(os.environ, GISSLIP_PROGRESS="0")
+    with tempfile.TemporaryDirectory(prefix="bench_export_") as tmp:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, __file__, "--make", tmp], check=True, env=env)
+        make_s = time.perf_counter() - t0
+        runs = []
+        for what in ("footprints", "raster", "both"):
+            out = subprocess.run([sys.executable, __file__, "--export", tmp, "--what", what], check=True, env=env,
+                                 capture_output=True, text=True)
+            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+            r = runs[-1]
+            print(f"export {what:<10} {r['seconds']:7.2f} s   peak RSS {r['peak_rss_mb']:7.1f} MB   "
+                  f"tracemalloc peak {r['tracemalloc_peak_mb']:7.1f} MB   GeoPackage {r['gpkg_mb']:6.1f} MB")
+    import platform
+
+    doc = {"benchmark": "bench_export", "n_footprints": N_FOOTPRINTS, "raster": [RASTER_SIZE, RASTER_SIZE, "float32"],
+           "overviews": True, "data_generation_s": round(make_s, 1), "runs": runs,
+           "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()}}
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(doc, indent=2) + "\n")
+    print(f"written {RESULTS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
