@@ -241,6 +241,15 @@ def build_sample(out_dir: str | os.PathLike[str], traverse_path: str | os.PathLi
     relief = 4.0 * _smooth_noise(rng, (nrow, ncol), 100.0) + 1.2 * _smooth_noise(rng, (nrow, ncol), 20.0) \
         + 0.35 * _smooth_noise(rng, (nrow, ncol), 4.0)
     dtm = dtm + fade * relief
+    # pass through the path's own elevations: the residual on path cells, spread to the
+    # neighbourhood from the nearest path cell and tapered with distance
+    z_sum = np.zeros((nrow, ncol))
+    z_n = np.zeros((nrow, ncol))
+    np.add.at(z_sum, (pr, pc), path_pts[:, 2])
+    np.add.at(z_n, (pr, pc), 1.0)
+    resid = np.where(path_mask, z_sum / np.maximum(z_n, 1) - dtm, 0.0)
+    _, (ir, ic) = ndimage.distance_transform_edt(~path_mask, return_indices=True)
+    dtm = dtm + resid[ir, ic] * np.exp(-0.5 * (dist_path / 20.0) ** 2)
     progress.update()
 
     # --- terrain classes ---------------------------------------------------------------------------
