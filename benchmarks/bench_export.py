@@ -1,8 +1,9 @@
 """Benchmark the GeoPackage export: 100,000 GTS footprints and a 4096 x 4096 Float32 raster.
 
 Run ``python benchmarks/bench_export.py`` (``make bench``). The data are made in one process
-and exported in a fresh one, so the peak RSS (``getrusage``) is the export's own; tracemalloc
-gives the peak of Python/numpy allocations. Results are printed and written to
+and exported in a fresh one, so the peak RSS (``getrusage``) is the export's own (the RSS after
+opening the layers is printed beside it); the tracemalloc peak of Python/numpy allocations
+comes from a second, untimed run, since tracemalloc slows allocation-heavy code several-fold. Results are printed and written to
 ``benchmarks/results/bench_export.json``.
 """
 
@@ -52,7 +53,7 @@ def make(folder: Path) -> None:
                  nodata=-3.4e38, plugin="hirise_dtm")
 
 
-def export(folder: Path, what: str) -> dict:
+def export(folder: Path, what: str, trace: bool) -> dict:
     from gisslip.export import export_layers
     from gisslip.layer import get_plugin
 
@@ -62,16 +63,21 @@ def export(folder: Path, what: str) -> dict:
     if what in ("raster", "both"):
         layers["dtm"] = get_plugin("hirise_dtm").open(folder / "dtm.tif")
     out = folder / f"bench_{what}.gpkg"
-    tracemalloc.start()
+    rss_before_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    if trace:  # tracemalloc slows allocation-heavy code several-fold: a separate run, not timed
+        tracemalloc.start()
     t0 = time.perf_counter()
     result = export_layers(layers, out)
     seconds = time.perf_counter() - t0
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return {"what": what, "seconds": round(seconds, 2), "tracemalloc_peak_mb": round(peak / 2**20, 1),
-            "peak_rss_mb": round(rss_kb / 1024, 1), "gpkg_mb": round(out.stat().st_size / 1e6, 1),
-            "tables": result.names}
+    doc = {"what": what, "gpkg_mb": round(out.stat().st_size / 1e6, 1), "tables": result.names}
+    if trace:
+        doc["tracemalloc_peak_mb"] = round(tracemalloc.get_traced_memory()[1] / 2**20, 1)
+        tracemalloc.stop()
+    else:
+        doc["seconds"] = round(seconds, 2)
+        doc["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+        doc["rss_after_opening_layers_mb"] = round(rss_before_kb / 1024, 1)
+    return doc
 
 
 def main() -> int:
@@ -79,12 +85,13 @@ def main() -> int:
     p.add_argument("--make", type=Path, help=argparse.SUPPRESS)
     p.add_argument("--export", type=Path, help=argparse.SUPPRESS)
     p.add_argument("--what", default="both", help=argparse.SUPPRESS)
+    p.add_argument("--trace", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.make:
         make(args.make)
         return 0
     if args.export:
-        print(json.dumps(export(args.export, args.what)))
+        print(json.dumps(export(args.export, args.what, args.trace)))
         return 0
     env = dict(os.environ, GISSLIP_PROGRESS="0")
     with tempfile.TemporaryDirectory(prefix="bench_export_") as tmp:
@@ -93,11 +100,14 @@ def main() -> int:
         make_s = time.perf_counter() - t0
         runs = []
         for what in ("footprints", "raster", "both"):
-            out = subprocess.run([sys.executable, __file__, "--export", tmp, "--what", what], check=True, env=env,
-                                 capture_output=True, text=True)
-            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
-            r = runs[-1]
-            print(f"export {what:<10} {r['seconds']:7.2f} s   peak RSS {r['peak_rss_mb']:7.1f} MB   "
+            r = {}
+            for extra in ([], ["--trace"]):
+                out = subprocess.run([sys.executable, __file__, "--export", tmp, "--what", what, *extra], check=True,
+                                     env=env, capture_output=True, text=True)
+                r.update(json.loads(out.stdout.strip().splitlines()[-1]))
+            runs.append(r)
+            print(f"export {what:<10} {r['seconds']:7.2f} s   peak RSS {r['peak_rss_mb']:7.1f} MB "
+                  f"(after opening the layers {r['rss_after_opening_layers_mb']:.1f} MB)   "
                   f"tracemalloc peak {r['tracemalloc_peak_mb']:7.1f} MB   GeoPackage {r['gpkg_mb']:6.1f} MB")
     import platform
 
