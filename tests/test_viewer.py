@@ -118,10 +118,10 @@ def test_start_sends_terrain_layers_and_hides_the_share_button(viewer):
 
 def test_slip_limit_recolours_the_pexceed_drape(viewer):
     viewer.gui.drape.value = LIVE_PEXC
-    before_rgba = viewer._terrain_rgba.copy()
+    before_rgba = viewer._terrain_colors.copy()
     before_glb = viewer.nodes["terrain"].glb_data
     viewer.gui.slip_limit.value = 5.0
-    after = viewer._terrain_rgba.copy()
+    after = viewer._terrain_colors.copy()
     assert viewer.nodes["terrain"].glb_data != before_glb
     assert (np.abs(after.astype(int) - before_rgba.astype(int)).sum(axis=1) > 0).mean() > 0.2
     assert "P(slip &gt; 5 %)" in viewer.gui.legend.content or "P(slip > 5 %)" in viewer.gui.legend.content
@@ -251,3 +251,18 @@ def test_stop_frees_the_port(scene_dir):
 def test_is_loopback():
     assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.4")
+
+
+def test_triangle_strip_draws_the_same_triangles_as_the_face_list(tmp_path):
+    from gisslip.layers.rasters import HiRISEDTM
+
+    grid = TerrainGrid.from_layer(HiRISEDTM.open(plane_dtm(tmp_path / "p.tif", size=7, dzdx=0.3)))
+    strip = grid.strip().astype(np.int64)
+    tris = []
+    for k in range(len(strip) - 2):
+        t = strip[k:k + 3] if k % 2 == 0 else strip[[k + 1, k, k + 2]]
+        if len(set(t.tolist())) == 3:
+            tris.append(tuple(t))
+    faces = [tuple(f) for f in grid.faces().astype(np.int64)]
+    rot = lambda t: min((t[i], t[(i + 1) % 3], t[(i + 2) % 3]) for i in range(3))  # same winding
+    assert sorted(map(rot, tris)) == sorted(map(rot, faces))

@@ -24,7 +24,7 @@ CHROMIUM = os.environ.get("GISSLIP_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-gpu",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
                  "--no-first-run"]
-VIEWPORT = {"width": 1200, "height": 800}
+VIEWPORT = {"width": 960, "height": 640}
 
 
 def _need_browser():
@@ -57,7 +57,7 @@ def browser(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def scene_dir(tmp_path_factory):
-    return make_scene(tmp_path_factory.mktemp("viewer_browser_scene"))
+    return make_scene(tmp_path_factory.mktemp("viewer_browser_scene"), size=160, res=2.5)
 
 
 @pytest.fixture(scope="module")

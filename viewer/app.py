@@ -188,10 +188,13 @@ class Viewer:
         self.grid = grid
         self._xy = grid.vertex_xy()
         self._faces = grid.faces()
-        self.mesh = ColouredMesh(grid.vertices(), self._faces)
+        strip = grid.strip()
+        self.mesh = (ColouredMesh(grid.vertices(), strip, strip=True) if strip is not None
+                     else ColouredMesh(grid.vertices(), self._faces))
         gx, gy = grid.gradient()
         self._gradient = (gx, gy)
-        self._shade = (0.4 + 0.6 * hillshade(gx, gy)).astype(np.float32).ravel()
+        # relief shading as a factor of 256 applied to linear colours (0.4 in shadow to 1 facing the sun)
+        self._shade = np.round((0.4 + 0.6 * hillshade(gx, gy)) * 256).astype(np.uint32).ravel()
         self.timings["terrain_s"] = time.perf_counter() - t0
         cell = min(grid.cell)
         self.drapes: dict[str, Drape] = {}
@@ -241,37 +244,46 @@ class Viewer:
         return None if d is None else d.rgba()
 
     def terrain_colors(self) -> np.ndarray:
-        """(N, 4) uint8 sRGB vertex colours: drape over base, times relief shading."""
+        """(N, 4) uint16 *linear* RGBA vertex colours: drape over base, times relief shading.
+
+        The drape's sRGB colours come from its style (:meth:`Style.colorize`); blending,
+        linearisation (a lookup table) and shading are integer passes, so a new slip limit
+        costs one P(exceed) pass, one colormap lookup and a few vectorised copies.
+        """
         n = self.grid.n_vertices
         base = self._drape_rgba(self.base_key) if self.base_key != GREY_BASE else None
-        rgb = np.empty((n, 3), np.float32)
+        rgb = np.empty((n, 3), np.uint8)
         rgb[:] = NO_DATA_RGB
         if base is not None:
             ok = base[:, 3] > 0
             rgb[ok] = base[ok, :3]
         drape = self._drape_rgba(self.drape_key) if self.drape_key != NONE_DRAPE else None
         if drape is not None:
-            a = (drape[:, 3:4].astype(np.float32) * (self.drape_opacity / 255.0))
-            rgb *= 1.0 - a
-            rgb += a * drape[:, :3]
+            alpha = drape[:, 3]
+            if self.drape_opacity >= 1.0 and np.all((alpha == 0) | (alpha == 255)):
+                ok = alpha == 255
+                if ok.all():
+                    rgb = drape[:, :3]
+                else:
+                    rgb[ok] = drape[ok, :3]
+            else:
+                a = alpha[:, None].astype(np.float32) * (self.drape_opacity / 255.0)
+                rgb = np.clip(rgb * (1.0 - a) + drape[:, :3] * a, 0, 255).astype(np.uint8)
+        out = np.empty((n, 4), np.uint16)
+        lin = srgb8_to_linear16(rgb)
         if self.shading:
-            rgb *= self._shade[:, None]
-        out = np.empty((n, 4), np.uint8)
-        np.clip(rgb, 0, 255, out=rgb)
-        out[:, :3] = rgb
-        out[:, 3] = 255
+            np.right_shift(lin.astype(np.uint32) * self._shade[:, None], 8, out=lin, casting="unsafe")
+        out[:, :3] = lin
+        out[:, 3] = 65535
         return out
 
     def recolour(self) -> float:
         """Recompute the terrain colours and send them; returns the seconds it took."""
         t0 = time.perf_counter()
         with self._lock:
-            rgba = self.terrain_colors()
-            col = np.empty((len(rgba), 4), np.uint16)
-            col[:, :3] = srgb8_to_linear16(rgba[:, :3])
-            col[:, 3] = 65535
+            col = self.terrain_colors()
             glb = self.mesh.glb(col)
-            self._terrain_rgba = rgba
+            self._terrain_colors = col
             if self.server is not None:
                 self._send_terrain(glb)
             self._update_legend()

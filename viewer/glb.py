@@ -44,7 +44,7 @@ class ColouredMesh:
     vertices : (N, 3) float array
         Positions (converted to float32).
     faces : (M, 3) int array
-        Triangles (uint32 indices).
+        Triangles (uint32 indices); with ``strip`` a flat triangle-strip index list.
     opacity : float
         Material opacity; below 1 the material blends (``alphaMode: BLEND``).
     double_sided : bool
@@ -52,11 +52,13 @@ class ColouredMesh:
     """
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, *, opacity: float = 1.0,
-                 double_sided: bool = True) -> None:
+                 double_sided: bool = True, strip: bool = False) -> None:
         pos = np.ascontiguousarray(vertices, dtype=np.float32).reshape(-1, 3)
         idx = np.ascontiguousarray(faces, dtype=np.uint32).reshape(-1)
         self.n_vertices = len(pos)
-        self.n_faces = len(idx) // 3
+        self._mode = 5 if strip else 4  # glTF TRIANGLE_STRIP or TRIANGLES
+        self.n_indices = len(idx)
+        self.n_faces = len(idx) - 2 if strip else len(idx) // 3
         self._opacity = float(opacity)
         self._double_sided = bool(double_sided)
         finite = pos[np.isfinite(pos).all(axis=1)]
@@ -71,7 +73,7 @@ class ColouredMesh:
         cached = self._header_cache.get(opacity)
         if cached is not None:
             return cached
-        n, m3 = self.n_vertices, self.n_faces * 3
+        n, m3 = self.n_vertices, self.n_indices
         pos_len, idx_len, col_len = n * 12, m3 * 4, n * 8
         material = {
             "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, opacity], "metallicFactor": 0.0,
@@ -87,7 +89,7 @@ class ColouredMesh:
             "scenes": [{"nodes": [0]}],
             "nodes": [{"mesh": 0}],
             "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "COLOR_0": 2}, "indices": 1,
-                                        "material": 0, "mode": 4}]}],
+                                        "material": 0, "mode": self._mode}]}],
             "materials": [material],
             "buffers": [{"byteLength": pos_len + idx_len + col_len}],
             "bufferViews": [

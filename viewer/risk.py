@@ -57,6 +57,8 @@ class LiveRisk:
         self.heading_deg = heading_deg
         self.slope_deg = directional_slope_deg(self.gx, self.gy, heading_deg)
         self.mus = expert_means(self.cf, self.slope_deg)
+        # mu_k / sigma_k, so a limit costs one subtraction and one ndtr per expert
+        self._scaled = [mu / sg for mu, sg in zip(self.mus, self.cf.sigmas)]
         pred = evaluate(self.cf, self.slope_deg, self.ti)
         valid = np.isfinite(self.slope_deg) & (np.isfinite(self.ti) if self.ti is not None else True)
         self.mean = np.where(valid, pred.mean, np.nan)
@@ -68,7 +70,11 @@ class LiveRisk:
         """P(slip > ``limit_pct``) at every vertex (NaN where TI or slope is missing)."""
         lim = float(limit_pct)
         p = np.zeros(self.gx.size)
-        for pi, mu, sg in zip(self.pis, self.mus, self.cf.sigmas):
-            p += pi * ndtr((mu - lim) * (1.0 / sg))
+        tmp = np.empty(self.gx.size)
+        for pi, a, sg in zip(self.pis, self._scaled, self.cf.sigmas):
+            np.subtract(a, lim / sg, out=tmp)
+            ndtr(tmp, out=tmp)
+            tmp *= pi
+            p += tmp
         p[~self._valid] = np.nan
         return p

@@ -160,6 +160,23 @@ class TerrainGrid:
         tri2 = np.stack([b.ravel(), d.ravel(), c.ravel()], axis=1)[keep]
         return np.concatenate([tri1, tri2], axis=0)
 
+    def strip(self) -> np.ndarray | None:
+        """The grid as one triangle strip (rows joined by degenerate triangles), uint32.
+
+        A third of the bytes of :meth:`faces` (2 indices a quad instead of 6), the same
+        triangles with the same winding. None when the grid has nodata (use :meth:`faces`).
+        """
+        nr, nc = self.shape
+        if nr < 2 or nc < 2 or not np.isfinite(self.z).all():
+            return None
+        idx = np.arange(nr * nc, dtype=np.uint32).reshape(nr, nc)
+        rows = np.empty((nr - 1, 2 * nc + 2), np.uint32)
+        rows[:, 0:2 * nc:2] = idx[:-1]  # a_i (upper row)
+        rows[:, 1:2 * nc:2] = idx[1:]  # b_i (lower row)
+        rows[:, 2 * nc] = idx[1:, -1]  # repeat the last index ...
+        rows[:, 2 * nc + 1] = np.r_[idx[1:-1, 0], idx[-1, 0]]  # ... and the next row's first
+        return rows.ravel()[:-2]
+
     def gradient(self) -> tuple[np.ndarray, np.ndarray]:
         """(dz/dx east, dz/dy north) on the grid, dimensionless (NaN where undefined)."""
         dx, dy = self.cell
