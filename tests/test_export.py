@@ -606,7 +606,8 @@ def test_killed_export_leaves_earlier_file_byte_identical(big_run, tmp_path, sig
         assert left == []
     else:  # SIGKILL cannot be handled: the hidden, pid-tagged temporary is left ...
         assert left and all(n.startswith(".run.gpkg.") and f".{proc.pid}.part" in n for n in left)
-        assert {t.name for t in temps} <= set(left)
+        main = {t.name for t in temps if t.name.endswith(".part.gpkg")}  # journals come and go
+        assert main <= set(left) and any(n.endswith(".part.gpkg") for n in left)
         # ... is never taken for the output, and the next export (or a clean) removes it
         removed = clean_stale_temporaries(out)
         assert sorted(p.name for p in removed) == left
