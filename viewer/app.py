@@ -126,11 +126,18 @@ class Viewer:
             layers = dict(scene.layers)
             layers.update(run.run_layers())
             scene = Scene.from_layers(layers, scene.crs, name=scene.name)
-            if model is None and run.models:
+        self.models: dict[str, Any] = {}
+        if model is not None:
+            self.models["model (given)"] = model
+        elif run is not None:
+            for name in run.models:
                 try:
-                    model = run.model()
+                    self.models[name] = run.model(name)
                 except Exception as exc:  # a run without a usable model still shows its layers
-                    self._note(f"run model not loaded: {exc}")
+                    self._note(f"run model {name!r} not loaded: {exc}")
+        self._default_model = (next(iter(self.models), None) if run is None or model is not None
+                               else run.index.get("default_model"))
+        self.model_name: str | None = None
         self.scene = scene
         self.model = model
         self.host = host
@@ -202,26 +209,11 @@ class Viewer:
             for d in raster_drapes(name, layer, self._xy, cell):
                 self.drapes[d.key] = d
         self.live = None
-        if self.model is not None:
-            try:
-                from gisslip.viewer.risk import LiveRisk
-
-                ti = None
-                if int(getattr(self.model, "n_experts", 1)) > 1:
-                    if self.ti_name is None:
-                        raise InputError(f"no thermal inertia raster (units {TI_UNITS!r}) for the model's gate",
-                                         source=f"scene {self.scene.name!r}")
-                    ti = self.drapes[self.ti_name].values()
-                self.live = LiveRisk(self.model, self._gradient, ti)
-            except Exception as exc:
-                self._note(f"live risk unavailable: {exc}")
-        if self.live is not None:
-            live = self.live
-            self.drapes[LIVE_PEXC] = Drape(LIVE_PEXC, _pexc_style(self.slip_limit_pct), None,
-                                           lambda: live.p_exceed(self.slip_limit_pct), live=True)
-            self.drapes[LIVE_SLIP] = Drape(LIVE_SLIP, SLIP_STYLE, None, lambda: live.mean, live=True)
-            self.drapes[LIVE_STD] = Drape(LIVE_STD, STD_STYLE, None, lambda: live.std, live=True)
-        elif self.model is None:
+        self.ti_names = [n for n, lyr in self.rasters.items() if lyr.units == TI_UNITS and lyr.count == 1]
+        if self.models:
+            name, ti_name = self._pair_model_and_ti()
+            self._use_model(name, ti_name)
+        else:
             self._note("no slip model: open a run (--run) or pass model= for live risk and predictions")
         # default drape: the first raster layer that is not the terrain itself
         others = [d.key for d in self.drapes.values() if d.layer not in (None, self.dtm_name)]
@@ -237,6 +229,70 @@ class Viewer:
         self.sol_range = (int(min(sols)), int(max(sols))) if sols else None
         self.sol = self.sol_range[1] if self.sol_range else None
         self.timings["prepare_s"] = time.perf_counter() - t0
+
+    def _pair_model_and_ti(self) -> tuple[str, str | None]:
+        """The (model, TI raster) pair whose TI values fall most inside the model's training TI
+        range (a gate fed TI on another scale than it learnt is meaningless); the run's default
+        model wins ties."""
+        best: tuple[float, int, str, str | None] | None = None
+        names = list(self.models)
+        for i, name in enumerate(names):
+            cf = self.models[name].closed_form()
+            prefer = 0 if name == self._default_model else 1
+            if cf.n_experts == 1 or cf.ti_range is None:
+                cand = (0.5, prefer, name, self.ti_names[0] if self.ti_names else None)
+            else:
+                lo, hi = cf.ti_range
+                pad = 0.1 * (hi - lo)
+                for ti_name in self.ti_names:
+                    v = self.drapes[ti_name].values()
+                    v = v[np.isfinite(v)]
+                    inside = float(np.mean((v >= lo - pad) & (v <= hi + pad))) if v.size else 0.0
+                    cand = (inside, prefer, name, ti_name)
+                    if best is None or (-cand[0], cand[1], names.index(cand[2])) < (-best[0], best[1],
+                                                                                    names.index(best[2])):
+                        best = cand
+                continue
+            if best is None or (-cand[0], cand[1], i) < (-best[0], best[1], names.index(best[2])):
+                best = cand
+        assert best is not None
+        return best[2], best[3]
+
+    def _use_model(self, name: str, ti_name: str | None) -> None:
+        """Make ``name`` the model of the live drapes and click predictions, gated on ``ti_name``."""
+        from gisslip.viewer.risk import LiveRisk
+
+        model = self.models[name]
+        self.model, self.model_name, self.ti_name = model, name, ti_name
+        self.live = None
+        try:
+            ti = None
+            if model.closed_form().n_experts > 1:
+                if ti_name is None:
+                    raise InputError(f"no thermal inertia raster (units {TI_UNITS!r}) for the model's gate",
+                                     source=f"scene {self.scene.name!r}")
+                ti = self.drapes[ti_name].values()
+            self.live = LiveRisk(model, self._gradient, ti)
+            if self.heading_deg is not None:
+                self.live.set_heading(self.heading_deg)
+        except Exception as exc:
+            self._note(f"live risk unavailable: {exc}")
+            for key in (LIVE_PEXC, LIVE_SLIP, LIVE_STD):
+                self.drapes.pop(key, None)
+            return
+        live = self.live
+        self.drapes[LIVE_PEXC] = Drape(LIVE_PEXC, _pexc_style(self.slip_limit_pct), None,
+                                       lambda: live.p_exceed(self.slip_limit_pct), live=True)
+        self.drapes[LIVE_SLIP] = Drape(LIVE_SLIP, SLIP_STYLE, None, lambda: live.mean, live=True)
+        self.drapes[LIVE_STD] = Drape(LIVE_STD, STD_STYLE, None, lambda: live.std, live=True)
+
+    def set_model(self, name: str | None = None, ti_name: str | None = None) -> None:
+        """Switch the slip model and/or the TI raster feeding its gate; recolours live drapes."""
+        self._use_model(name or self.model_name, ti_name if ti_name is not None else self.ti_name)
+        if hasattr(self.gui, "model_info"):
+            self.gui.model_info.content = self._model_info()
+        if any(k in (LIVE_PEXC, LIVE_SLIP, LIVE_STD) for k in (self.drape_key, self.base_key)):
+            self._latest("model", self.recolour)
 
     # ------------------------------------------------------------------ colours
     def _drape_rgba(self, key: str) -> np.ndarray | None:
@@ -584,6 +640,13 @@ class Viewer:
                     g.layer_opacity[name] = sl
             g.layer_legends = gui.add_html(self._vector_legends())
         with gui.add_folder("Model"):
+            if self.models:
+                g.model = gui.add_dropdown("Slip model", list(self.models), initial_value=self.model_name)
+                g.model.on_update(lambda _: self.set_model(g.model.value))
+                if self.ti_names:
+                    g.ti_source = gui.add_dropdown("TI for the gate", self.ti_names,
+                                                   initial_value=self.ti_name or self.ti_names[0])
+                    g.ti_source.on_update(lambda _: self.set_model(ti_name=g.ti_source.value))
             g.slip_limit = gui.add_slider("Slip limit (%)", 0.0, 100.0, 1.0, float(self.slip_limit_pct))
             g.slip_limit.on_update(lambda _: self.set_slip_limit(float(g.slip_limit.value)))
             g.worst_heading = gui.add_checkbox("Worst heading", True, hint="slope straight up the gradient")
@@ -661,9 +724,12 @@ class Viewer:
             return "No slip model loaded."
         cf = self.model.closed_form()
         thr = getattr(self.model, "ti_threshold_", float("nan"))
-        txt = f"Model: {cf.n_experts} expert(s), degree {cf.degree}"
-        if np.isfinite(thr):
+        txt = f"Model `{self.model_name}`: {cf.n_experts} expert(s), degree {cf.degree}"
+        if thr is not None and np.isfinite(thr):
             txt += f", TI threshold {thr:.0f} {TI_UNITS}"
+        if cf.ti_range is not None:
+            txt += f"; trained on TI {cf.ti_range[0]:.0f}-{cf.ti_range[1]:.0f}, gate fed `{self.ti_name}`"
+        txt += f"; slopes {cf.slope_range_deg[0]:.0f} to {cf.slope_range_deg[1]:.0f} deg"
         if self.live is None:
             txt += ". Live risk drapes unavailable (see notes)."
         return txt + "."
