@@ -1,0 +1,1245 @@
+"""Slip-risk maps: the fitted slip model applied to every cell of a DTM, block by block.
+
+For each cell the map holds the mixture's expected slip, its standard deviation, the
+probability that slip exceeds a limit, the most likely expert and a bit-mask of flags,
+for one heading, a set of headings, or the worst heading (see :mod:`gisslip.slope` for the
+rover-scale slope). Work runs on blocks of the DTM with the halo the slope window needs,
+so peak memory depends on the block size, never on the raster's; the same block function
+runs in this process or on a dask.distributed cluster and gives the same numbers.
+
+Inputs
+------
+- DTM: any GDAL raster in a projected Mars CRS (metres). The output grid, CRS and
+  geotransform are the DTM's.
+- Thermal inertia: a raster (THEMIS, or a TI mosaic) *resampled to the DTM grid by
+  bilinear interpolation* (GDAL's, through :func:`rasterio.warp.reproject`, per block,
+  from a source window padded by 2 source pixels so that block edges see the same
+  neighbours as a one-block run), or GTS footprint fits: each cell takes the TI of the
+  nearest footprint of the same terrain class within ``footprint_max_distance_m``
+  (distance to the footprint polygon, 0 inside it), else no TI.
+- Terrain classes (optional): a class raster (nearest-neighbour onto the DTM grid). The
+  slip model applies to sand (:data:`gisslip.layers.rasters.SAND`); other classes take a
+  model from ``class_models`` (e.g. a slope-only fit) or get no prediction and the flag
+  :data:`FLAG_CLASS_NOT_MODELLED`. Without a class raster every cell is taken as sand.
+
+Bands (float32, nodata NaN)
+---------------------------
+==  =================  ======  ===========================================================
+1   ``slip_mean``      %       expected slip (mixture mean clipped to [-100, 100])
+2   ``slip_std``       %       standard deviation of the mixture
+3   ``p_exceed``       1       P(slip > limit) under the Gaussian mixture
+4   ``expert``         index   most likely expert (largest gate probability)
+5   ``flags``          bits    sum of the flag bits below (never nodata)
+6   ``slope``          deg     signed slope along the heading, uphill positive
+7   ``heading``        deg     heading the slope is taken along (worst: the uphill azimuth)
+==  =================  ======  ===========================================================
+
+Flag bits
+---------
+====  ============================  ============================================================
+1     ``FLAG_DTM_NODATA``           the slope window holds DTM nodata or runs off the raster
+2     ``FLAG_SLOPE_OUT_OF_RANGE``   slope outside the model's training slope range
+4     ``FLAG_TI_OUT_OF_RANGE``      TI outside the model's training TI range
+8     ``FLAG_CLASS_NOT_MODELLED``   terrain class without a model (or class nodata)
+16    ``FLAG_TI_NODATA``            the model needs TI and the cell has none
+====  ============================  ============================================================
+
+With ``out_of_domain="flag"`` (default) a cell outside the training ranges still gets the
+model's value and its flag, so nothing is extrapolated silently; ``"nodata"`` blanks it.
+
+Files
+-----
+Blocks are written to a tiled (512 x 512), band-interleaved, ZSTD-compressed GeoTIFF
+beside the target; nearest-neighbour overviews are built in it (nearest keeps the expert
+and flag bands meaningful), and it is then copied to the target as a Cloud Optimized
+GeoTIFF with GDAL's COG driver (``cog=False`` keeps the tiled GeoTIFF instead). Writes are
+atomic. The file is tagged ``GISSLIP_LAYER=slip_risk`` with band descriptions, units and
+the run's settings in its metadata.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import os
+import time
+import warnings
+from collections.abc import Iterator, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any, Literal, Union
+
+import numba
+import numpy as np
+
+from gisslip._atomic import atomic_path
+from gisslip.crs import ensure_mars, same_crs
+from gisslip.errors import CRSError, GisslipWarning, InputError
+from gisslip.progress import bar
+from gisslip.slope import ROVER_LENGTH_M, SlopeMode, plane_gradient, window_half_cells
+from gisslip.windows import window_for_bounds
+
+__all__ = [
+    "render",
+    "predict_at",
+    "RiskMap",
+    "ModelTable",
+    "BANDS",
+    "FLAGS",
+    "FLAG_DTM_NODATA",
+    "FLAG_SLOPE_OUT_OF_RANGE",
+    "FLAG_TI_OUT_OF_RANGE",
+    "FLAG_CLASS_NOT_MODELLED",
+    "FLAG_TI_NODATA",
+    "DEFAULT_LIMIT_PCT",
+    "risk_kernel",
+    "describe_flags",
+]
+
+FLAG_DTM_NODATA = 1
+FLAG_SLOPE_OUT_OF_RANGE = 2
+FLAG_TI_OUT_OF_RANGE = 4
+FLAG_CLASS_NOT_MODELLED = 8
+FLAG_TI_NODATA = 16
+#: Flag name -> bit value.
+FLAGS = {
+    "dtm_nodata": FLAG_DTM_NODATA,
+    "slope_out_of_range": FLAG_SLOPE_OUT_OF_RANGE,
+    "ti_out_of_range": FLAG_TI_OUT_OF_RANGE,
+    "class_not_modelled": FLAG_CLASS_NOT_MODELLED,
+    "ti_nodata": FLAG_TI_NODATA,
+}
+_NO_PREDICTION = FLAG_DTM_NODATA | FLAG_CLASS_NOT_MODELLED | FLAG_TI_NODATA
+_OUT_OF_DOMAIN = FLAG_SLOPE_OUT_OF_RANGE | FLAG_TI_OUT_OF_RANGE
+
+#: (name, description, units) of each output band, in band order.
+BANDS = (
+    ("slip_mean", "Expected slip", "%"),
+    ("slip_std", "Slip standard deviation", "%"),
+    ("p_exceed", "P(slip > limit)", "1"),
+    ("expert", "Most likely expert", "index"),
+    ("flags", "Flags bit-mask (1 DTM nodata, 2 slope out of range, 4 TI out of range, "
+              "8 class not modelled, 16 TI nodata)", "bitmask"),
+    ("slope", "Signed slope along heading, uphill positive", "deg"),
+    ("heading", "Heading, clockwise from grid north", "deg"),
+)
+N_BANDS = len(BANDS)
+#: Default slip limit of P(slip > limit), percent.
+DEFAULT_LIMIT_PCT = 30.0
+#: Output tile size, cells; blocks are whole multiples of it so that no tile is written twice.
+TILE = 512
+#: GDAL block cache while rendering, MB: bounds the cache of dirty tiles and source blocks.
+GDAL_CACHE_MB = 128
+
+Heading = Union[float, Literal["worst"]]
+Scheduler = Union[Literal["local"], str, Any, None]
+
+
+def describe_flags(value: int) -> list[str]:
+    """Names of the flags set in a flag value.
+
+    Examples
+    --------
+    >>> describe_flags(FLAG_SLOPE_OUT_OF_RANGE | FLAG_TI_OUT_OF_RANGE)
+    ['slope_out_of_range', 'ti_out_of_range']
+    """
+    return [name for name, bit in FLAGS.items() if int(value) & bit]
+
+
+# --------------------------------------------------------------------------- models
+@dataclasses.dataclass(frozen=True, eq=False)
+class ModelTable:
+    """One or more fitted closed forms packed into arrays for the compiled kernel.
+
+    Model ``m`` has ``n_experts[m]`` experts with ``n_coef[m]`` coefficients each, padded
+    to the largest. ``lut[c]`` is the model of terrain class ``c`` (0-255), -1 for none.
+    ``ti_lo``/``ti_hi`` are -inf/inf for a slope-only model (TI is then neither needed nor
+    checked).
+    """
+
+    coef: np.ndarray
+    n_coef: np.ndarray
+    n_experts: np.ndarray
+    sigma: np.ndarray
+    gate: np.ndarray
+    ti_mean: np.ndarray
+    ti_scale: np.ndarray
+    slope_scale: np.ndarray
+    slope_lo: np.ndarray
+    slope_hi: np.ndarray
+    ti_lo: np.ndarray
+    ti_hi: np.ndarray
+    clip_lo: np.ndarray
+    clip_hi: np.ndarray
+    lut: np.ndarray
+    names: tuple[str, ...] = ()
+
+    @classmethod
+    def from_closed_forms(cls, forms: Sequence[Any], lut: np.ndarray | None = None,
+                          names: Sequence[str] = ()) -> ModelTable:
+        n = len(forms)
+        kmax = max(f.n_experts for f in forms)
+        jmax = max(f.degree + 1 for f in forms)
+        coef = np.zeros((n, kmax, jmax))
+        sigma = np.ones((n, kmax))
+        gate = np.zeros((n, kmax, 2))
+        for m, f in enumerate(forms):
+            coef[m, :f.n_experts, :f.degree + 1] = f.coefficients
+            sigma[m, :f.n_experts] = f.sigmas
+            gate[m, :f.n_experts] = f.gate_weights
+        ti_ranges = [f.ti_range if (f.ti_range is not None and f.n_experts > 1) else (-np.inf, np.inf) for f in forms]
+        return cls(
+            coef=coef,
+            n_coef=np.array([f.degree + 1 for f in forms], np.int64),
+            n_experts=np.array([f.n_experts for f in forms], np.int64),
+            sigma=sigma, gate=gate,
+            ti_mean=np.array([f.ti_mean for f in forms], float),
+            ti_scale=np.array([f.ti_scale for f in forms], float),
+            slope_scale=np.array([f.slope_scale_deg for f in forms], float),
+            slope_lo=np.array([f.slope_range_deg[0] for f in forms], float),
+            slope_hi=np.array([f.slope_range_deg[1] for f in forms], float),
+            ti_lo=np.array([r[0] for r in ti_ranges], float),
+            ti_hi=np.array([r[1] for r in ti_ranges], float),
+            clip_lo=np.array([f.slip_bounds_pct[0] for f in forms], float),
+            clip_hi=np.array([f.slip_bounds_pct[1] for f in forms], float),
+            lut=np.zeros(256, np.int64) if lut is None else np.asarray(lut, np.int64),
+            names=tuple(names),
+        )
+
+    @property
+    def needs_ti(self) -> bool:
+        """Whether any model uses TI (more than one expert)."""
+        return bool((self.n_experts > 1).any())
+
+    def arrays(self) -> tuple:
+        """The kernel's parameter tuple."""
+        return (self.coef, self.n_coef, self.n_experts, self.sigma, self.gate, self.ti_mean, self.ti_scale,
+                self.slope_scale, self.slope_lo, self.slope_hi, self.ti_lo, self.ti_hi, self.clip_lo, self.clip_hi)
+
+
+def _closed_form(model: Any, source: str):
+    """A ClosedForm from a MixtureOfExperts, a ClosedForm, or a model JSON path."""
+    from gisslip.slip import ClosedForm, MixtureOfExperts
+
+    if isinstance(model, ClosedForm):
+        return model
+    if isinstance(model, MixtureOfExperts):
+        return model.closed_form()
+    if isinstance(model, (str, os.PathLike)):
+        return MixtureOfExperts.load(model).closed_form()
+    if hasattr(model, "closed_form"):
+        return model.closed_form()
+    raise InputError(f"expected a MixtureOfExperts, a ClosedForm or a model JSON path, got {type(model).__name__}",
+                     source=source)
+
+
+def _is_monotone(model: Any) -> bool:
+    mono = getattr(model, "monotone", True)
+    return bool(mono)
+
+
+def model_table(model: Any, class_models: Mapping[int, Any] | None = None, *, classes: bool = False) -> ModelTable:
+    """Pack the sand model and the per-class models into a :class:`ModelTable`.
+
+    Parameters
+    ----------
+    model : MixtureOfExperts, ClosedForm or path
+        The sand model (class :data:`~gisslip.layers.rasters.SAND`; every cell without a
+        class raster).
+    class_models : mapping of int to model or None, optional
+        Models of other classes (None: explicitly not modelled).
+    classes : bool
+        Whether a class raster is in use (otherwise every cell takes ``model``).
+    """
+    from gisslip.layers.rasters import SAND
+
+    forms, names = [_closed_form(model, "model")], ["sand"]
+    lut = np.full(256, -1 if classes else 0, np.int64)
+    if classes:
+        lut[SAND] = 0
+    for value, m in (class_models or {}).items():
+        v = int(value)
+        if not 0 <= v <= 255:
+            raise InputError(f"expected class values 0-255, got {value!r}", source="class_models")
+        if m is None:
+            lut[v] = -1
+            continue
+        forms.append(_closed_form(m, f"class_models[{v}]"))
+        names.append(f"class {v}")
+        lut[v] = len(forms) - 1
+    return ModelTable.from_closed_forms(forms, lut, names)
+
+
+# --------------------------------------------------------------------------- kernel
+_SQRT1_2 = 0.7071067811865476
+
+
+@numba.njit(inline="always", nogil=True)
+def _ndtr(a):  # pragma: no cover - compiled
+    # the branch structure of scipy.special.ndtr (cephes), so tails keep their precision
+    x = a * _SQRT1_2
+    z = abs(x)
+    if z < _SQRT1_2:
+        return 0.5 + 0.5 * math.erf(x)
+    y = 0.5 * math.erfc(z)
+    return 1.0 - y if x > 0 else y
+
+
+@numba.njit(inline="always", nogil=True)
+def _horner(coef, m, k, nc, s):  # pragma: no cover - compiled
+    acc = coef[m, k, nc - 1]
+    for j in range(nc - 2, -1, -1):
+        acc *= s
+        acc += coef[m, k, j]
+    return acc
+
+
+@numba.njit(inline="always", nogil=True)
+def _cell(x, ti, mi, P, limit, strict, out, r, c):  # pragma: no cover - compiled
+    """One cell: the closed form of gisslip.slip.closed_form, in the same order of operations."""
+    coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, slo, shi, tlo, thi, clo, chi = P
+    nan = np.float32(np.nan)
+    flag = 0
+    if math.isnan(x):
+        flag = 1
+    elif mi < 0:
+        flag = 8
+    else:
+        K = n_exp[mi]
+        if K > 1 and math.isnan(ti):
+            flag = 16
+    if flag:
+        out[0, r, c] = nan
+        out[1, r, c] = nan
+        out[2, r, c] = nan
+        out[3, r, c] = nan
+        out[4, r, c] = flag
+        return
+    K = n_exp[mi]
+    if x < slo[mi] or x > shi[mi]:
+        flag |= 2
+    if K > 1 and (ti < tlo[mi] or ti > thi[mi]):
+        flag |= 4
+    out[4, r, c] = flag
+    if flag and strict:
+        out[0, r, c] = nan
+        out[1, r, c] = nan
+        out[2, r, c] = nan
+        out[3, r, c] = nan
+        return
+    nc = n_coef[mi]
+    s = x / sscale[mi]
+    if K == 1:
+        mu = _horner(coef, mi, 0, nc, s)
+        sg = sigma[mi, 0]
+        mean = 1.0 * mu
+        var = 0.0 + 1.0 * (sg * sg + (mu - mean) ** 2)
+        p = 0.0 + 1.0 * _ndtr((mu - limit) / sg)
+        expert = 0
+    else:
+        z = (ti - ti_mean[mi]) / ti_scale[mi]
+        top = gate[mi, 0, 0] * z + gate[mi, 0, 1]
+        for k in range(1, K):
+            e = gate[mi, k, 0] * z + gate[mi, k, 1]
+            if e > top:
+                top = e
+        tot = math.exp(gate[mi, 0, 0] * z + gate[mi, 0, 1] - top)
+        for k in range(1, K):
+            tot += math.exp(gate[mi, k, 0] * z + gate[mi, k, 1] - top)
+        mean = 0.0
+        best = -1.0
+        expert = 0
+        for k in range(K):
+            pk = math.exp(gate[mi, k, 0] * z + gate[mi, k, 1] - top) / tot
+            mu = _horner(coef, mi, k, nc, s)
+            mean = pk * mu if k == 0 else mean + pk * mu
+            if pk > best:
+                best = pk
+                expert = k
+        var = 0.0
+        p = 0.0
+        for k in range(K):
+            pk = math.exp(gate[mi, k, 0] * z + gate[mi, k, 1] - top) / tot
+            mu = _horner(coef, mi, k, nc, s)
+            sg = sigma[mi, k]
+            var += pk * (sg * sg + (mu - mean) ** 2)
+            p = p + pk * _ndtr((mu - limit) / sg)
+    out[0, r, c] = min(max(mean, clo[mi]), chi[mi])
+    out[1, r, c] = math.sqrt(var)
+    out[2, r, c] = p
+    out[3, r, c] = expert
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _risk_from_slope(slope, ti, cls, has_ti, has_cls, lut, P, limit, strict, out):  # pragma: no cover
+    rows, cols = slope.shape
+    for r in numba.prange(rows):
+        for c in range(cols):
+            mi = 0
+            if has_cls:
+                v = cls[r, c]
+                mi = lut[v] if 0 <= v < lut.shape[0] else -1
+            t = ti[r, c] if has_ti else np.nan
+            _cell(slope[r, c], t, mi, P, limit, strict, out, r, c)
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _risk_from_gradient(gx, gy, sin_h, cos_h, worst, tilt, ti, cls, has_ti, has_cls, lut, P, limit, strict,
+                        out):  # pragma: no cover - compiled
+    rows, cols = gx.shape
+    heading = math.degrees(math.atan2(sin_h, cos_h)) % 360.0
+    for r in numba.prange(rows):
+        for c in range(cols):
+            a = gx[r, c]
+            b = gy[r, c]
+            if worst:
+                x = math.degrees(math.atan(math.hypot(a, b)))
+                hd = math.degrees(math.atan2(a, b)) % 360.0
+            else:
+                along = a * sin_h + b * cos_h
+                if tilt:
+                    x = math.degrees(math.atan(math.hypot(a, b)))
+                    if along < 0:
+                        x = -x
+                    elif along == 0:
+                        x = 0.0
+                else:
+                    x = math.degrees(math.atan(along))
+                hd = heading
+            mi = 0
+            if has_cls:
+                v = cls[r, c]
+                mi = lut[v] if 0 <= v < lut.shape[0] else -1
+            t = ti[r, c] if has_ti else np.nan
+            out[5, r, c] = x
+            out[6, r, c] = hd
+            _cell(x, t, mi, P, limit, strict, out, r, c)
+
+
+def _dummy_2d(dtype) -> np.ndarray:
+    return np.zeros((1, 1), dtype)
+
+
+def risk_kernel(slope_deg: np.ndarray, ti: np.ndarray | None, table: ModelTable, *, limit_pct: float,
+                classes: np.ndarray | None = None, strict: bool = False, out: np.ndarray | None = None) -> np.ndarray:
+    """The fused per-cell kernel: slope and TI in, bands 1-5 out.
+
+    Parameters
+    ----------
+    slope_deg : ndarray, 2-D
+        Signed slope, degrees (NaN: no DTM).
+    ti : ndarray, 2-D, or None
+        Thermal inertia, J m^-2 K^-1 s^-1/2 (NaN: none). None for slope-only models.
+    table : ModelTable
+    limit_pct : float
+        Slip limit of ``P(slip > limit)``, percent.
+    classes : ndarray of int, 2-D, optional
+        Terrain class per cell (``table.lut`` picks the model).
+    strict : bool
+        Blank out-of-domain cells instead of flagging them only.
+    out : ndarray, float32, shape (>= 5, rows, cols), optional
+        Output buffer (bands in :data:`BANDS` order).
+
+    Returns
+    -------
+    ndarray, float32, shape (5 or more, rows, cols)
+    """
+    slope_deg = np.ascontiguousarray(slope_deg, dtype=np.float64)
+    if slope_deg.ndim != 2:
+        raise InputError(f"expected 2-D slopes, got shape {slope_deg.shape}", source="slope_deg")
+    if out is None:
+        out = np.empty((5, *slope_deg.shape), np.float32)
+    has_ti = ti is not None
+    tia = np.ascontiguousarray(ti, dtype=np.float64) if has_ti else _dummy_2d(np.float64)
+    has_cls = classes is not None
+    cla = np.ascontiguousarray(classes, dtype=np.int32) if has_cls else _dummy_2d(np.int32)
+    if table.needs_ti and not has_ti:
+        tia, has_ti = np.full(slope_deg.shape, np.nan), True
+    _risk_from_slope(slope_deg, tia, cla, has_ti, has_cls, table.lut, table.arrays(), float(limit_pct), bool(strict), out)
+    return out
+
+
+# --------------------------------------------------------------------------- inputs
+def _path_of(layer: Any, source: str) -> Path:
+    if layer is None:
+        raise InputError("expected a raster path or layer", source=source)
+    path = Path(getattr(layer, "path", layer))
+    if not path.exists():
+        raise InputError("file not found", source=path, field=source)
+    return path
+
+
+@dataclasses.dataclass(frozen=True)
+class _Grid:
+    """The DTM grid every output cell lives on."""
+
+    path: str
+    band: int
+    width: int
+    height: int
+    transform: Any
+    crs_wkt: str
+
+    @property
+    def res(self) -> tuple[float, float]:
+        return (abs(self.transform.a), abs(self.transform.e))
+
+
+@dataclasses.dataclass(frozen=True)
+class _RasterSource:
+    """A raster resampled onto the DTM grid (TI bilinear, classes nearest)."""
+
+    path: str
+    band: int
+    resampling: str
+    same_grid: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class _FootprintSource:
+    """GTS footprint fits: polygons (WKB), TI and terrain class per footprint."""
+
+    wkb: tuple[bytes, ...]
+    ti: np.ndarray
+    terrain_class: np.ndarray | None
+    max_distance_m: float
+    token: str
+
+
+def _open_grid(dtm: Any) -> _Grid:
+    import rasterio
+
+    path = _path_of(dtm, "dtm")
+    try:
+        with rasterio.open(path) as ds:
+            crs = ensure_mars(ds.crs.to_wkt() if ds.crs else None, source=path)
+            if not crs.is_projected:
+                raise CRSError("expected a projected Mars CRS in metres for a DTM, got a geographic one", source=path,
+                               field="crs")
+            if ds.transform.b != 0 or ds.transform.d != 0 or ds.transform.e >= 0:
+                raise InputError("expected a north-up DTM (no rotation); warp it first", source=path,
+                                 field="geotransform")
+            if np.dtype(ds.dtypes[0]).kind != "f":
+                raise InputError(f"expected float elevations, found {ds.dtypes[0]}", source=path, field="band 1")
+            return _Grid(str(path), 1, ds.width, ds.height, ds.transform, crs.to_wkt())
+    except rasterio.errors.RasterioIOError as exc:
+        raise InputError(f"cannot read as a raster ({exc})", source=path) from None
+
+
+def _raster_source(layer: Any, grid: _Grid, resampling: str, source: str) -> _RasterSource:
+    import rasterio
+
+    path = _path_of(layer, source)
+    try:
+        with rasterio.open(path) as ds:
+            crs = ensure_mars(ds.crs.to_wkt() if ds.crs else None, source=path)
+            same = (ds.width == grid.width and ds.height == grid.height
+                    and ds.transform.almost_equals(grid.transform) and same_crs(crs, grid.crs_wkt))
+    except rasterio.errors.RasterioIOError as exc:
+        raise InputError(f"cannot read as a raster ({exc})", source=path) from None
+    return _RasterSource(str(path), 1, resampling, bool(same))
+
+
+def _footprint_source(frame: Any, grid: _Grid, max_distance_m: float) -> _FootprintSource:
+    import hashlib
+
+    import shapely
+
+    data = getattr(frame, "data", frame)
+    for column in ("ti",):
+        if column not in data.columns:
+            from gisslip.errors import SchemaError
+
+            raise SchemaError("GTS footprints need a fitted 'ti' column", source="footprints", field=column)
+    crs = ensure_mars(getattr(data, "crs", None), source="footprints")
+    if not same_crs(crs, grid.crs_wkt):
+        data = data.to_crs(grid.crs_wkt)
+    ti = np.asarray(data["ti"], float)
+    keep = np.isfinite(ti) & ~shapely.is_missing(data.geometry.values) & ~shapely.is_empty(data.geometry.values)
+    data, ti = data[keep], ti[keep]
+    cls = np.asarray(data["terrain_class"], float) if "terrain_class" in data.columns else None
+    wkb = tuple(shapely.to_wkb(data.geometry.values))
+    digest = hashlib.sha1(b"".join(wkb) + ti.tobytes() + (b"" if cls is None else cls.tobytes())).hexdigest()
+    if not (np.isfinite(max_distance_m) and max_distance_m >= 0):
+        raise InputError(f"expected a distance >= 0 m, got {max_distance_m!r}", source="footprint_max_distance_m")
+    return _FootprintSource(wkb, ti, cls, float(max_distance_m), digest)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Job:
+    """Everything one block needs; picklable, so dask workers get the same inputs."""
+
+    grid: _Grid
+    half: int
+    ti: _RasterSource | _FootprintSource | None
+    classes: _RasterSource | None
+    table: ModelTable
+    headings: tuple
+    slope_mode: str
+    limit_pct: float
+    strict: bool
+    kernel_threads: int | None = None
+
+
+def _read_padded(ds, band: int, col: int, row: int, width: int, height: int, pad: int) -> np.ndarray:
+    """Window (col, row, width, height) grown by ``pad`` cells, NaN beyond the raster and for nodata."""
+    from rasterio.windows import Window
+
+    out = np.full((height + 2 * pad, width + 2 * pad), np.nan)
+    c0, r0 = max(col - pad, 0), max(row - pad, 0)
+    c1, r1 = min(col + width + pad, ds.width), min(row + height + pad, ds.height)
+    if c1 > c0 and r1 > r0:
+        data = ds.read(band, window=Window(c0, r0, c1 - c0, r1 - r0), masked=True)
+        out[r0 - (row - pad):r1 - (row - pad), c0 - (col - pad):c1 - (col - pad)] = np.ma.filled(
+            data.astype(np.float64), np.nan)
+    return out
+
+
+def _resample(src: _RasterSource, grid: _Grid, col: int, row: int, width: int, height: int) -> np.ndarray:
+    """Values of ``src`` on a window of the DTM grid (float64, NaN for none)."""
+    import rasterio
+    from rasterio.enums import Resampling
+    from rasterio.warp import reproject, transform_bounds
+    from rasterio.windows import Window
+    from rasterio.windows import transform as window_transform
+
+    with rasterio.open(src.path) as ds:
+        if src.same_grid:
+            return _read_padded(ds, src.band, col, row, width, height, 0)
+        dst_transform = window_transform(Window(col, row, width, height), grid.transform)
+        x0, y1 = dst_transform * (0, 0)
+        x1, y0 = dst_transform * (width, height)
+        bounds = transform_bounds(grid.crs_wkt, ds.crs, x0, y0, x1, y1, densify_pts=21)
+        # 2 source pixels of halo: bilinear needs the neighbours of the edge cells' centres
+        win = window_for_bounds(ds.transform, ds.width, ds.height, bounds, pad=2)
+        out = np.full((height, width), np.nan)
+        if win is None:
+            return out
+        data = np.ma.filled(ds.read(src.band, window=win, masked=True).astype(np.float64), np.nan)
+        reproject(data, out, src_transform=ds.window_transform(win), src_crs=ds.crs, src_nodata=np.nan,
+                  dst_transform=dst_transform, dst_crs=grid.crs_wkt, dst_nodata=np.nan,
+                  resampling=Resampling[src.resampling], init_dest_nodata=True)
+        return out
+
+
+_TREES: dict[str, Any] = {}
+
+
+def _footprint_trees(src: _FootprintSource) -> dict:
+    """STRtrees of the footprints per terrain class (None: all), cached per process."""
+    import shapely
+
+    trees = _TREES.get(src.token)
+    if trees is None:
+        geoms = shapely.from_wkb(np.array(src.wkb, dtype=object))
+        trees = {}
+        groups = [None] if src.terrain_class is None else np.unique(src.terrain_class[np.isfinite(src.terrain_class)])
+        for value in groups:
+            idx = np.arange(len(geoms)) if value is None else np.flatnonzero(src.terrain_class == value)
+            trees[value] = (shapely.STRtree(geoms[idx]), idx)
+        _TREES.clear()  # one source at a time: a worker keeps a bounded cache
+        _TREES[src.token] = trees
+    return trees
+
+
+def _footprint_ti(src: _FootprintSource, grid: _Grid, cls: np.ndarray | None, col: int, row: int,
+                  width: int, height: int) -> np.ndarray:
+    """TI of the nearest same-class footprint within the distance, per cell (NaN: none)."""
+    import shapely
+
+    out = np.full((height, width), np.nan)
+    if not src.wkb:
+        return out
+    t = grid.transform
+    xs = t.c + (col + np.arange(width) + 0.5) * t.a
+    ys = t.f + (row + np.arange(height) + 0.5) * t.e
+    for value, (tree, idx) in _footprint_trees(src).items():
+        # only cells near the footprints of this class can match: test the block first
+        bx0, by0, bx1, by1 = shapely.total_bounds(tree.geometries)
+        d = src.max_distance_m
+        if xs.max() < bx0 - d or xs.min() > bx1 + d or ys.max() < by0 - d or ys.min() > by1 + d:
+            continue
+        cand = np.ones((height, width), bool) if (value is None or cls is None) else (cls == int(value))
+        cand &= ((xs >= bx0 - d) & (xs <= bx1 + d))[None, :] & ((ys >= by0 - d) & (ys <= by1 + d))[:, None]
+        rr, cc = np.nonzero(cand)
+        if rr.size == 0:
+            continue
+        pts = shapely.points(xs[cc], ys[rr])
+        hit, tree_i = tree.query_nearest(pts, max_distance=d, all_matches=False)
+        out[rr[hit], cc[hit]] = src.ti[idx[tree_i]]
+    return out
+
+
+def _block_inputs(job: _Job, col: int, row: int, width: int, height: int):
+    """Gradient (gx, gy), TI and class of a block, from the DTM window with its halo."""
+    import rasterio
+
+    g = job.grid
+    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+        with rasterio.open(g.path) as ds:
+            z = _read_padded(ds, g.band, col, row, width, height, job.half)
+        gx, gy = plane_gradient(z, *g.res, job.half)
+        del z
+        cls = None
+        if job.classes is not None:
+            raw = _resample(job.classes, g, col, row, width, height)
+            cls = np.where(np.isfinite(raw), raw, -1).astype(np.int32)
+        ti = None
+        if isinstance(job.ti, _RasterSource):
+            ti = _resample(job.ti, g, col, row, width, height)
+        elif isinstance(job.ti, _FootprintSource):
+            ti = _footprint_ti(job.ti, g, cls, col, row, width, height)
+    return gx, gy, ti, cls
+
+
+def compute_block(job: _Job, window: tuple[int, int, int, int]) -> np.ndarray:
+    """All bands of one block for every heading of the job.
+
+    Parameters
+    ----------
+    job : _Job
+        The run's inputs (picklable).
+    window : (col_off, row_off, width, height)
+        Block of the DTM grid, cells.
+
+    Returns
+    -------
+    ndarray, float32, shape (n_headings, 7, height, width)
+    """
+    if job.kernel_threads:
+        before = numba.get_num_threads()
+        numba.set_num_threads(min(job.kernel_threads, numba.config.NUMBA_NUM_THREADS))
+        try:
+            return compute_block(dataclasses.replace(job, kernel_threads=None), window)
+        finally:
+            numba.set_num_threads(before)
+    col, row, width, height = window
+    gx, gy, ti, cls = _block_inputs(job, col, row, width, height)
+    out = np.empty((len(job.headings), N_BANDS, height, width), np.float32)
+    has_ti = ti is not None
+    if job.table.needs_ti and not has_ti:
+        ti, has_ti = np.full(gx.shape, np.nan), True
+    tia = ti if has_ti else _dummy_2d(np.float64)
+    cla = cls if cls is not None else _dummy_2d(np.int32)
+    params = job.table.arrays()
+    for k, heading in enumerate(job.headings):
+        worst = heading == "worst"
+        th = 0.0 if worst else math.radians(float(heading))
+        _risk_from_gradient(gx, gy, math.sin(th), math.cos(th), worst, job.slope_mode == "tilt", tia, cla, has_ti,
+                            cls is not None, job.table.lut, params, job.limit_pct, job.strict, out[k])
+    return out
+
+
+def _windows(grid: _Grid, block: int) -> list[tuple[int, int, int, int]]:
+    return [(c, r, min(block, grid.width - c), min(block, grid.height - r))
+            for r in range(0, grid.height, block) for c in range(0, grid.width, block)]
+
+
+# --------------------------------------------------------------------------- output
+_COMPRESS = {"zstd": {"compress": "zstd", "zstd_level": 1}, "deflate": {"compress": "deflate", "zlevel": 1},
+             "lzw": {"compress": "lzw"}}
+
+
+def _output_paths(output: Path, headings: Sequence[Any]) -> list[Path]:
+    if len(headings) == 1:
+        return [output]
+    names = []
+    for h in headings:
+        tag = "worst" if h == "worst" else f"h{float(h):05.1f}".replace(".", "p").replace("p0", "")
+        names.append(output.with_name(f"{output.stem}_{tag}{output.suffix}"))
+    return names
+
+
+class _Writer:
+    """Tiled, compressed GeoTIFFs (one per heading) written block by block, then COGs.
+
+    Use :meth:`open`, :meth:`write` per block, then :meth:`finish` (or :meth:`abort`):
+    nothing appears at a target path until its file is complete.
+    """
+
+    def __init__(self, targets: Sequence[Path], grid: _Grid, tags: Sequence[Mapping[str, str]], *,
+                 compress: str, cog: bool):
+        self.targets = [Path(t) for t in targets]
+        self.grid, self.tags, self.compress, self.cog = grid, tags, compress, cog
+        self.stack = contextlib.ExitStack()
+        self.flag_counts = np.zeros((len(targets), 32), np.int64)
+        self.datasets: list = []
+        self.tmp: list[Path] = []
+
+    def open(self) -> _Writer:
+        import uuid
+
+        import rasterio
+
+        g = self.grid
+        opts: dict[str, Any] = dict(_COMPRESS[self.compress], interleave="band", bigtiff="if_safer")
+        if g.width >= TILE and g.height >= TILE:
+            opts.update(tiled=True, blockxsize=TILE, blockysize=TILE)
+        try:
+            self.stack.enter_context(rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB))
+            for target, tags in zip(self.targets, self.tags):
+                if self.cog:
+                    # the block file is an intermediate beside the target; the COG copy is atomic
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex[:8]}.blocks.tif")
+                    self.stack.callback(tmp.unlink, missing_ok=True)
+                else:
+                    tmp = self.stack.enter_context(atomic_path(target))
+                self.tmp.append(tmp)
+                ds = rasterio.open(tmp, "w", driver="GTiff", width=g.width, height=g.height, count=N_BANDS,
+                                   dtype="float32", crs=g.crs_wkt, transform=g.transform, nodata=np.nan, **opts)
+                self.datasets.append(ds)
+                for i, (name, desc, unit) in enumerate(BANDS):
+                    ds.set_band_description(i + 1, desc)
+                    ds.set_band_unit(i + 1, unit)
+                    ds.update_tags(i + 1, NAME=name)
+                ds.update_tags(**tags)
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+        return self
+
+    def write(self, window: tuple[int, int, int, int], block: np.ndarray) -> None:
+        from rasterio.windows import Window
+
+        col, row, width, height = window
+        for k, ds in enumerate(self.datasets):
+            ds.write(block[k], window=Window(col, row, width, height))
+            self.flag_counts[k] += np.bincount(block[k, 4].astype(np.int64).ravel(), minlength=32)[:32]
+
+    def close_blocks(self) -> None:
+        for ds in self.datasets:
+            ds.close()
+        self.datasets = []
+
+    def finish(self) -> None:
+        """Close the block files, build overviews and convert to COG (atomically)."""
+        import rasterio
+        from rasterio.enums import Resampling
+        from rasterio.shutil import copy as rio_copy
+
+        self.close_blocks()
+        try:
+            if self.cog:
+                factors = _overview_factors(self.grid.width, self.grid.height)
+                level = {} if self.compress == "lzw" else {"level": 1}
+                for tmp, target in zip(self.tmp, self.targets):
+                    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB, COMPRESS_OVERVIEW=self.compress.upper(),
+                                      INTERLEAVE_OVERVIEW="BAND", GDAL_NUM_THREADS="ALL_CPUS"):
+                        if factors:
+                            # nearest: an average of expert indices or flag bits means nothing
+                            with rasterio.open(tmp, "r+") as ds:
+                                ds.build_overviews(factors, Resampling.nearest)
+                        with atomic_path(target) as cog_tmp:
+                            rio_copy(tmp, cog_tmp, driver="COG", compress=self.compress.upper(), blocksize=TILE,
+                                     overviews="FORCE_USE_EXISTING" if factors else "NONE",
+                                     num_threads="ALL_CPUS", bigtiff="IF_SAFER", **level)
+                    tmp.unlink(missing_ok=True)
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+        self.stack.close()
+
+    def abort(self, exc: BaseException) -> None:
+        for ds in self.datasets:
+            with contextlib.suppress(Exception):
+                ds.close()
+        self.datasets = []
+        self.stack.__exit__(type(exc), exc, exc.__traceback__)
+
+
+def _overview_factors(width: int, height: int) -> list[int]:
+    factors, f = [], 2
+    while max(width, height) / f >= TILE / 2 and min(width, height) / f >= 1:
+        factors.append(f)
+        f *= 2
+    return factors
+
+
+# --------------------------------------------------------------------------- render
+@dataclasses.dataclass(frozen=True)
+class RiskMap:
+    """What :func:`render` wrote.
+
+    Attributes
+    ----------
+    paths : dict
+        Heading (degrees, or ``"worst"``) -> output file.
+    n_cells : int
+        Cells of the DTM grid.
+    seconds : dict
+        Wall time of the block pass (read, slope, TI, kernel, tiled compressed write) and
+        of the COG conversion (overviews and copy), seconds.
+    flag_counts : dict
+        Heading -> {flag name: cells with that flag set, "predicted": cells with a value}.
+    settings : dict
+        The run's settings (also in each file's metadata).
+    """
+
+    paths: dict
+    n_cells: int
+    seconds: dict
+    flag_counts: dict
+    settings: dict
+
+    def summary(self) -> dict:
+        """A JSON-ready summary (paths as strings)."""
+        return {"paths": {str(k): str(v) for k, v in self.paths.items()}, "n_cells": self.n_cells,
+                "seconds": self.seconds, "flag_counts": {str(k): v for k, v in self.flag_counts.items()},
+                "settings": self.settings}
+
+
+def _headings(heading: Any) -> tuple:
+    items = [heading] if isinstance(heading, (str, int, float)) else list(heading)
+    if not items:
+        raise InputError("expected at least one heading", source="heading")
+    out = []
+    for h in items:
+        if isinstance(h, str) and h.strip().lower() == "worst":
+            out.append("worst")
+            continue
+        try:
+            value = float(h)
+        except (TypeError, ValueError):
+            raise InputError(f"expected a heading in degrees or 'worst', got {h!r}", source="heading") from None
+        if not np.isfinite(value):
+            raise InputError(f"expected a finite heading in degrees, got {h!r}", source="heading")
+        out.append(value % 360.0)
+    if len(set(out)) != len(out):
+        raise InputError(f"headings repeat: {items!r}", source="heading")
+    return tuple(out)
+
+
+def _prepare(model, dtm, ti, *, classes, class_models, heading, limit_pct, footprint_max_distance_m, ti_resampling,
+             slope_mode, out_of_domain, rover_length_m) -> _Job:
+    if not np.isfinite(limit_pct):
+        raise InputError(f"expected a finite slip limit in percent, got {limit_pct!r}", source="limit_pct")
+    if slope_mode not in ("pitch", "tilt"):
+        raise InputError(f"expected 'pitch' or 'tilt', got {slope_mode!r}", source="slope_mode")
+    if out_of_domain not in ("flag", "nodata"):
+        raise InputError(f"expected 'flag' or 'nodata', got {out_of_domain!r}", source="out_of_domain")
+    if ti_resampling not in ("bilinear", "nearest", "cubic"):
+        raise InputError(f"expected 'bilinear', 'nearest' or 'cubic', got {ti_resampling!r}", source="ti_resampling")
+    headings = _headings(heading)
+    grid = _open_grid(dtm)
+    table = model_table(model, class_models, classes=classes is not None)
+    if "worst" in headings and not _is_monotone(model):
+        warnings.warn("the worst heading is taken as straight uphill, which is the worst only for a model whose "
+                      "slip does not decrease with slope; this model was fitted with monotone=False",
+                      GisslipWarning, stacklevel=3)
+    cls_src = _raster_source(classes, grid, "nearest", "classes") if classes is not None else None
+    if ti is None:
+        ti_src = None
+        if table.needs_ti:
+            raise InputError("the model has more than one expert and needs thermal inertia; give a TI raster or "
+                             "GTS footprints", source="ti")
+    elif isinstance(ti, (str, os.PathLike)) and Path(ti).suffix.lower() in (".gpkg", ".geojson", ".fgb", ".shp"):
+        from gisslip.layer import get_plugin
+
+        ti_src = _footprint_source(get_plugin("gts_footprints").open(ti), grid, footprint_max_distance_m)
+    elif hasattr(ti, "geometry") or hasattr(getattr(ti, "data", None), "geometry"):
+        ti_src = _footprint_source(ti, grid, footprint_max_distance_m)
+    else:
+        ti_src = _raster_source(ti, grid, ti_resampling, "ti")
+    if isinstance(ti_src, _FootprintSource) and ti_src.terrain_class is not None and cls_src is None:
+        warnings.warn("footprint TI without a class raster: cells take the nearest footprint of any class",
+                      GisslipWarning, stacklevel=3)
+        ti_src = dataclasses.replace(ti_src, terrain_class=None, token=ti_src.token + "-any")
+    half = window_half_cells(min(grid.res), rover_length_m)
+    return _Job(grid, half, ti_src, cls_src, table, headings, slope_mode, float(limit_pct), out_of_domain == "nodata")
+
+
+@contextlib.contextmanager
+def _client(scheduler: Scheduler, n_workers: int | None) -> Iterator[tuple[Any, int | None]]:
+    """A dask client: ``"local"`` starts a LocalCluster (one thread per worker), a string is an
+    address, a ``distributed.Client`` is used as is. Yields (client, kernel threads per worker)."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:  # pragma: no cover - distributed is in the 'distributed' extra
+        raise InputError("dask.distributed is not installed; pip install 'gisslip[distributed]'",
+                         source="scheduler") from None
+    if isinstance(scheduler, Client):
+        yield scheduler, None
+        return
+    if scheduler == "local":
+        n = n_workers or os.cpu_count() or 1
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+                Client(cluster) as client:
+            yield client, 1  # one numba thread per single-threaded worker: no oversubscription
+        return
+    if isinstance(scheduler, str):
+        try:
+            client = Client(scheduler, timeout="10s")
+        except OSError as exc:
+            raise InputError(f"cannot reach the dask scheduler ({exc})", source="scheduler") from None
+        with client:
+            yield client, None
+        return
+    raise InputError(f"expected None, 'local', a scheduler address or a distributed.Client, got {scheduler!r}",
+                     source="scheduler")
+
+
+def _run_local(job: _Job, windows, writer: _Writer, pbar, threads: int | None) -> None:
+    if threads == 1:
+        job = dataclasses.replace(job, kernel_threads=1)
+        for w in windows:
+            writer.write(w, compute_block(job, w))
+            pbar.update(w[2] * w[3])
+        return
+    # The compressing write of block i overlaps the computation of block i + 1 (GDAL and the
+    # numba kernel release the GIL); at most two blocks are alive at once.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pending = None
+        for w in windows:
+            block = compute_block(job, w)
+            if pending is not None:
+                pending.result()
+            pending = pool.submit(writer.write, w, block)
+            pbar.update(w[2] * w[3])
+        if pending is not None:
+            pending.result()
+
+
+def _run_dask(job: _Job, windows, writer: _Writer, pbar, client, kernel_threads: int | None) -> None:
+    from distributed import as_completed
+
+    job = dataclasses.replace(job, kernel_threads=kernel_threads)
+    [job_future] = client.scatter([job], broadcast=True)
+    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    in_flight = 2 * n_workers  # bounded: memory stays flat however many blocks there are
+    todo = iter(windows)
+    by_key: dict[str, tuple] = {}
+    ac = as_completed()
+    for w in todo:
+        f = client.submit(compute_block, job_future, w, pure=False)
+        by_key[f.key] = w
+        ac.add(f)
+        if len(by_key) >= in_flight:
+            break
+    for f in ac:
+        w = by_key.pop(f.key)
+        block = f.result()
+        f.release()
+        writer.write(w, block)
+        del block
+        pbar.update(w[2] * w[3])
+        nxt = next(todo, None)
+        if nxt is not None:
+            g = client.submit(compute_block, job_future, nxt, pure=False)
+            by_key[g.key] = nxt
+            ac.add(g)
+
+
+def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] = "slip_risk.tif", *,
+           classes: Any = None, heading: Heading | Sequence[Heading] = "worst",
+           limit_pct: float = DEFAULT_LIMIT_PCT, class_models: Mapping[int, Any] | None = None,
+           footprint_max_distance_m: float = 10.0, ti_resampling: Literal["bilinear", "nearest", "cubic"] = "bilinear",
+           slope_mode: SlopeMode = "pitch", out_of_domain: Literal["flag", "nodata"] = "flag",
+           scheduler: Scheduler = None, n_workers: int | None = None, block_size: int = 1024, cog: bool = True,
+           compress: Literal["zstd", "deflate", "lzw"] = "zstd", threads: int | None = None,
+           rover_length_m: float = ROVER_LENGTH_M) -> RiskMap:
+    """Render a slip-risk map of every DTM cell (see the module doc for bands and flags).
+
+    Parameters
+    ----------
+    model : MixtureOfExperts, ClosedForm or path
+        The fitted sand slip model (a ``MixtureOfExperts`` JSON file written by ``save``).
+    dtm : path or RasterLayer
+        Elevations, metres, in a projected Mars CRS; the output grid.
+    ti : path, RasterLayer, GeoDataFrame or VectorLayer, optional
+        Thermal inertia (J m^-2 K^-1 s^-1/2): a raster, resampled to the DTM grid with
+        ``ti_resampling``; or GTS footprints with a ``ti`` column (and ``terrain_class``).
+        Needed unless every model is slope-only.
+    output : path
+        Output file (a COG). With several headings, one file per heading:
+        ``OUT_h90.tif``, ``OUT_worst.tif``, ... beside it.
+    classes : path or RasterLayer, optional
+        Terrain classes (nearest-neighbour onto the DTM grid).
+    heading : float, "worst" or sequence of them
+        Heading, degrees clockwise from grid north; ``"worst"``: straight uphill.
+    limit_pct : float
+        Slip limit of the ``p_exceed`` band, percent.
+    class_models : mapping of int to model or None, optional
+        Models for non-sand classes, e.g. ``{2: slope_only_fit, 5: None}``.
+    footprint_max_distance_m : float
+        Footprint TI: the farthest a cell may be from its footprint, metres.
+    ti_resampling : {"bilinear", "nearest", "cubic"}
+        GDAL resampling of a TI raster onto the DTM grid.
+    slope_mode : {"pitch", "tilt"}
+        See :func:`gisslip.slope.slope_along`.
+    out_of_domain : {"flag", "nodata"}
+        Out-of-training-range cells: value and flag, or flag only.
+    scheduler : None, "local", address or distributed.Client
+        None: this process. ``"local"``: a dask LocalCluster of ``n_workers`` single-thread
+        processes (default one per CPU). An address (``tcp://host:8786``): that cluster,
+        whose workers must read the same paths. Results equal the single-process run.
+    n_workers : int, optional
+        Workers of the ``"local"`` cluster.
+    block_size : int
+        Block side, cells (rounded up to a multiple of 512, the tile size).
+    cog : bool
+        Convert to a Cloud Optimized GeoTIFF with overviews (else keep the tiled GeoTIFF).
+    compress : {"zstd", "deflate", "lzw"}
+        Compression of the tiles.
+    threads : int, optional
+        Single-process run: 1 keeps it on one core (kernel and I/O in one thread);
+        default: every core for the kernel and a writer thread overlapping it.
+    rover_length_m : float
+        Side of the slope plane-fit window, metres (Curiosity: 3 m).
+
+    Returns
+    -------
+    RiskMap
+
+    Raises
+    ------
+    gisslip.errors.InputError, gisslip.errors.CRSError
+        Missing files, non-Mars or geographic DTM CRS, bad options.
+    """
+    if compress not in _COMPRESS:
+        raise InputError(f"expected one of {sorted(_COMPRESS)}, got {compress!r}", source="compress")
+    if not (isinstance(block_size, int) and block_size > 0):
+        raise InputError(f"expected a positive block size in cells, got {block_size!r}", source="block_size")
+    job = _prepare(model, dtm, ti, classes=classes, class_models=class_models, heading=heading, limit_pct=limit_pct,
+                   footprint_max_distance_m=footprint_max_distance_m, ti_resampling=ti_resampling,
+                   slope_mode=slope_mode, out_of_domain=out_of_domain, rover_length_m=rover_length_m)
+    block = TILE * max(1, math.ceil(block_size / TILE))
+    grid = job.grid
+    targets = _output_paths(Path(output), job.headings)
+    settings = {
+        "model": str(model) if isinstance(model, (str, os.PathLike)) else type(model).__name__,
+        "dtm": grid.path, "ti": _describe_ti(job.ti), "classes": None if job.classes is None else job.classes.path,
+        "limit_pct": job.limit_pct, "slope_mode": slope_mode, "out_of_domain": out_of_domain,
+        "slope_window_cells": 2 * job.half + 1, "slope_window_m": [(2 * job.half + 1) * r for r in grid.res],
+        "rover_length_m": rover_length_m, "ti_resampling": ti_resampling if isinstance(job.ti, _RasterSource) else None,
+        "class_models": {str(i): n for i, n in enumerate(job.table.names)},
+        "class_model_lut": {str(v): int(m) for v, m in enumerate(job.table.lut) if m >= 0 and job.classes is not None},
+        "flags": FLAGS, "scheduler": "process" if scheduler is None else str(scheduler)[:80],
+    }
+    tags = []
+    for h in job.headings:
+        tags.append({"GISSLIP_LAYER": "slip_risk", "GISSLIP_HEADING_DEG": str(h),
+                     "GISSLIP_SETTINGS": json.dumps(settings), "GISSLIP_FLAGS": json.dumps(FLAGS),
+                     "GISSLIP_BANDS": json.dumps([b[0] for b in BANDS])})
+    windows = _windows(grid, block)
+    t0 = time.perf_counter()
+    writer = _Writer(targets, grid, tags, compress=compress, cog=cog).open()
+    try:
+        with bar(desc="slip risk", total=grid.width * grid.height, unit="cell") as pbar:
+            if scheduler is None:
+                _run_local(job, windows, writer, pbar, threads)
+            else:
+                with _client(scheduler, n_workers) as (client, kthreads):
+                    _run_dask(job, windows, writer, pbar, client, kthreads)
+        writer.close_blocks()
+    except BaseException as exc:
+        writer.abort(exc)
+        raise
+    t1 = time.perf_counter()
+    writer.finish()
+    t2 = time.perf_counter()
+    counts = {}
+    for h, fc in zip(job.headings, writer.flag_counts):
+        d = {name: int(fc[[v for v in range(32) if v & bit]].sum()) for name, bit in FLAGS.items()}
+        d["predicted"] = int(sum(fc[v] for v in range(32) if not v & _NO_PREDICTION and (not job.strict or not v & _OUT_OF_DOMAIN)))
+        counts[h] = d
+    return RiskMap(dict(zip(job.headings, targets)), grid.width * grid.height,
+                   {"blocks": t1 - t0, "cog": t2 - t1, "total": t2 - t0}, counts, settings)
+
+
+def _describe_ti(src) -> Any:
+    if src is None:
+        return None
+    if isinstance(src, _RasterSource):
+        return src.path
+    return f"{len(src.wkb)} GTS footprints within {src.max_distance_m:g} m"
+
+
+# --------------------------------------------------------------------------- points
+def predict_at(model: Any, dtm: Any, ti: Any, points: Any, heading_deg: Any = "worst", *, classes: Any = None,
+               limit_pct: float = DEFAULT_LIMIT_PCT, class_models: Mapping[int, Any] | None = None,
+               footprint_max_distance_m: float = 10.0,
+               ti_resampling: Literal["bilinear", "nearest", "cubic"] = "bilinear", slope_mode: SlopeMode = "pitch",
+               out_of_domain: Literal["flag", "nodata"] = "flag", rover_length_m: float = ROVER_LENGTH_M):
+    """Slip prediction at points, equal to the map's value at the cell under each point.
+
+    Parameters
+    ----------
+    model, dtm, ti, classes, limit_pct, class_models, footprint_max_distance_m, ti_resampling, slope_mode,
+    out_of_domain, rover_length_m
+        As :func:`render`.
+    points : shapely Points, GeoSeries/GeoDataFrame or (N, 2) array
+        Locations in the DTM's CRS, metres.
+    heading_deg : float, "worst" or array_like
+        Heading per point (broadcast), degrees clockwise from north; ``"worst"``: uphill.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per point: ``x, y, heading_deg, slope_deg, ti, terrain_class,
+        slip_mean_pct, slip_std_pct, p_exceed, expert, flags`` (NaN where no prediction).
+    """
+    import pandas as pd
+
+    from gisslip.layer import _points_xy
+
+    job = _prepare(model, dtm, ti, classes=classes, class_models=class_models, heading="worst", limit_pct=limit_pct,
+                   footprint_max_distance_m=footprint_max_distance_m, ti_resampling=ti_resampling,
+                   slope_mode=slope_mode, out_of_domain=out_of_domain, rover_length_m=rover_length_m)
+    xy = _points_xy(points)
+    n = len(xy)
+    worst = isinstance(heading_deg, str)
+    if worst and heading_deg.lower() != "worst":
+        raise InputError(f"expected headings in degrees or 'worst', got {heading_deg!r}", source="heading_deg")
+    heads = np.zeros(n) if worst else np.broadcast_to(np.asarray(heading_deg, float), (n,)).copy()
+    gx, gy, tiv, clv = _inputs_at(job, xy)
+    if worst:
+        from gisslip.slope import worst_heading
+
+        heads, slope = worst_heading(gx, gy)
+    else:
+        from gisslip.slope import slope_along
+
+        slope = slope_along(gx, gy, heads, slope_mode)
+    out = risk_kernel(slope[None, :], None if tiv is None else tiv[None, :], job.table, limit_pct=job.limit_pct,
+                      classes=None if clv is None else clv[None, :], strict=job.strict)[:, 0, :]
+    return pd.DataFrame({
+        "x": xy[:, 0], "y": xy[:, 1], "heading_deg": heads, "slope_deg": slope,
+        "ti": np.full(n, np.nan) if tiv is None else tiv,
+        "terrain_class": np.full(n, -1) if clv is None else clv,
+        "slip_mean_pct": out[0].astype(float), "slip_std_pct": out[1].astype(float),
+        "p_exceed": out[2].astype(float), "expert": out[3].astype(float), "flags": out[4].astype(np.int64),
+    })
+
+
+def _inputs_at(job: _Job, xy: np.ndarray):
+    """Gradient, TI and class at the cells under points (NaN/-1 off the raster)."""
+    g = job.grid
+    n = len(xy)
+    gx, gy = np.full(n, np.nan), np.full(n, np.nan)
+    tiv = np.full(n, np.nan) if job.ti is not None else None
+    clv = np.full(n, -1, np.int32) if job.classes is not None else None
+    if n == 0:
+        return gx, gy, tiv, clv
+    cols, rows = ~g.transform * (xy[:, 0], xy[:, 1])
+    rows, cols = np.floor(rows).astype(np.int64), np.floor(cols).astype(np.int64)
+    inside = (rows >= 0) & (rows < g.height) & (cols >= 0) & (cols < g.width)
+    idx = np.flatnonzero(inside)
+    if idx.size == 0:
+        return gx, gy, tiv, clv
+    r0, r1, c0, c1 = rows[idx].min(), rows[idx].max(), cols[idx].min(), cols[idx].max()
+    # one window over compact points; a 1-cell window per point when they are scattered
+    groups = [idx] if (r1 - r0 + 1) * (c1 - c0 + 1) <= 4_000_000 else [np.array([i]) for i in idx]
+    for grp in groups:
+        rr, cc = rows[grp], cols[grp]
+        wc0, wr0 = int(cc.min()), int(rr.min())
+        w, h = int(cc.max()) - wc0 + 1, int(rr.max()) - wr0 + 1
+        bx, by, bt, bc = _block_inputs(job, wc0, wr0, w, h)
+        gx[grp], gy[grp] = bx[rr - wr0, cc - wc0], by[rr - wr0, cc - wc0]
+        if tiv is not None and bt is not None:
+            tiv[grp] = bt[rr - wr0, cc - wc0]
+        if clv is not None and bc is not None:
+            clv[grp] = bc[rr - wr0, cc - wc0]
+    return gx, gy, tiv, clv
