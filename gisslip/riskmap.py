@@ -609,8 +609,8 @@ def _resample(src: _RasterSource, grid: _Grid, col: int, row: int, width: int, h
         if src.same_grid:
             return _read_padded(ds, src.band, col, row, width, height, 0)
         dst_transform = window_transform(Window(col, row, width, height), grid.transform)
-        x0, y1 = dst_transform * (0, 0)
-        x1, y0 = dst_transform * (width, height)
+        x0, y1 = dst_transform @ (0, 0)
+        x1, y0 = dst_transform @ (width, height)
         bounds = transform_bounds(grid.crs_wkt, ds.crs, x0, y0, x1, y1, densify_pts=21)
         # 2 source pixels of halo: bilinear needs the neighbours of the edge cells' centres
         win = window_for_bounds(ds.transform, ds.width, ds.height, bounds, pad=2)
@@ -1223,7 +1223,7 @@ def _inputs_at(job: _Job, xy: np.ndarray):
     clv = np.full(n, -1, np.int32) if job.classes is not None else None
     if n == 0:
         return gx, gy, tiv, clv
-    cols, rows = ~g.transform * (xy[:, 0], xy[:, 1])
+    cols, rows = ~g.transform @ (xy[:, 0], xy[:, 1])
     rows, cols = np.floor(rows).astype(np.int64), np.floor(cols).astype(np.int64)
     inside = (rows >= 0) & (rows < g.height) & (cols >= 0) & (cols < g.width)
     idx = np.flatnonzero(inside)

@@ -1,0 +1,238 @@
+"""Slip-risk maps: hand-computed planes, headings, flags, block seams, dask, COG layout."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import rasterio
+from rasterio.transform import from_origin
+
+from gisslip import riskmap
+from gisslip.errors import CRSError, InputError
+from gisslip.raster_io import write_raster
+from gisslip.slip import MixtureOfExperts
+from gisslip.testing import SCENE_CRS, assert_raster_equal, plane_dtm
+
+DZDX, DZDY = 0.05, 0.10  # m/m: the plane rises east and (twice as fast) north
+SIZE = 600  # cells of 1 m
+TI_RES = 10.0  # m
+
+
+def _ti_field(x):
+    """The TI raster's truth: linear in x, 30 to 130 across the scene (bilinear is exact on it)."""
+    return 30.0 + 100.0 * (x + SIZE / 2) / SIZE
+
+
+@pytest.fixture(scope="module")
+def model() -> MixtureOfExperts:
+    rng = np.random.default_rng(0)
+    ti = rng.uniform(20, 150, 300)
+    slope = rng.uniform(-6, 16, 300)
+    slip = np.where(ti < 70, 10 + 4 * slope, 2 + 1 * slope) + rng.normal(0, 3, 300)
+    return MixtureOfExperts(n_experts=2, degree=3).fit(slope, np.clip(slip, -100, 100), ti)
+
+
+@pytest.fixture(scope="module")
+def slope_only() -> MixtureOfExperts:
+    rng = np.random.default_rng(1)
+    slope = rng.uniform(-6, 16, 200)
+    return MixtureOfExperts(n_experts=1, degree=2).fit(slope, 1 + 0.5 * slope + rng.normal(0, 1, 200))
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    d = tmp_path_factory.mktemp("risk")
+    plane_dtm(d / "dtm.tif", size=SIZE, z0=0.0, dzdx=DZDX, dzdy=DZDY)
+    n = int(SIZE / TI_RES)
+    x0, y0 = -SIZE / 2, SIZE / 2
+    tx = x0 + (np.arange(n) + 0.5) * TI_RES
+    ti = np.tile(_ti_field(tx), (n, 1)).astype(np.float32)
+    write_raster(d / "ti.tif", ti, transform=from_origin(x0, y0, TI_RES, TI_RES), crs=SCENE_CRS, nodata=-1.0,
+                 plugin="themis_ti")
+    return d
+
+
+def _cell_x(col):
+    return -SIZE / 2 + col + 0.5
+
+
+def _read(path):
+    with rasterio.open(path) as ds:
+        return ds.read()
+
+
+def test_plane_slope_and_slip_match_closed_form(model, scene, tmp_path):
+    out = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "r.tif", heading=0.0, limit_pct=20.0)
+    bands = _read(out.paths[0.0])
+    rows, cols = np.s_[10:-10], np.s_[10:-10]  # away from the TI raster's outer half-pixel
+    slope = np.degrees(np.arctan(DZDY))  # heading north: the pitch is atan(dz/dy)
+    np.testing.assert_allclose(bands[5][rows, cols], slope, atol=1e-4)
+    ti = np.broadcast_to(_ti_field(_cell_x(np.arange(SIZE)))[cols], bands[0][rows, cols].shape)
+    hand = model.closed_form().evaluate(np.full(ti.shape, slope), ti, 20.0)
+    np.testing.assert_allclose(bands[0][rows, cols], hand.mean, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(bands[1][rows, cols], hand.std, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(bands[2][rows, cols], hand.p_exceed, rtol=1e-4, atol=1e-6)
+    np.testing.assert_array_equal(bands[3][rows, cols], hand.expert)
+    assert (bands[4][rows, cols] == 0).all()
+    assert out.settings["slope_window_cells"] == 3
+
+
+def test_headings_rotate_the_slope(model, scene, tmp_path):
+    out = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "r.tif",
+                         heading=[0, 90, 180, 270, "worst"])
+    assert set(out.paths) == {0.0, 90.0, 180.0, 270.0, "worst"}
+    expect = {0.0: np.arctan(DZDY), 90.0: np.arctan(DZDX), 180.0: -np.arctan(DZDY), 270.0: -np.arctan(DZDX),
+              "worst": np.arctan(np.hypot(DZDX, DZDY))}
+    means = {}
+    for h, path in out.paths.items():
+        b = _read(path)
+        np.testing.assert_allclose(b[5, 300, 300], np.degrees(expect[h]), atol=1e-4)
+        means[h] = b[0, 300, 300]
+        if h == "worst":
+            np.testing.assert_allclose(b[6, 300, 300], np.degrees(np.arctan2(DZDX, DZDY)), atol=1e-3)
+        else:
+            assert b[6, 300, 300] == pytest.approx(h)
+    # monotone experts: uphill slips more than downhill, and the worst heading most of all
+    assert means["worst"] >= max(means[h] for h in (0.0, 90.0, 180.0, 270.0)) - 1e-4
+    assert means[0.0] > means[90.0] > means[270.0] > means[180.0]
+
+
+def test_flags_mark_nodata_ranges_and_classes(model, slope_only, tmp_path):
+    holes = np.zeros((SIZE, SIZE), bool)
+    holes[100, 100] = True
+    plane_dtm(tmp_path / "dtm.tif", size=SIZE, z0=0.0, dzdx=0.0, dzdy=0.5, holes=holes)  # 26.6 deg: too steep
+    plane_dtm(tmp_path / "flat.tif", size=SIZE, z0=0.0, dzdx=0.0, dzdy=0.02)
+    ti = np.full((SIZE, SIZE), 60.0, np.float32)
+    ti[:, :100] = 900.0  # far above the training TI
+    ti[:, 100:150] = -1.0  # nodata
+    tf = from_origin(-SIZE / 2, SIZE / 2, 1, 1)
+    write_raster(tmp_path / "ti.tif", ti, transform=tf, crs=SCENE_CRS, nodata=-1.0)
+    cls = np.ones((SIZE, SIZE), np.uint8)
+    cls[400:, :] = 5  # bedrock, no model
+    cls[400:, 300:] = 2  # smooth regolith, slope-only model
+    write_raster(tmp_path / "cls.tif", cls, transform=tf, crs=SCENE_CRS, nodata=0, plugin="terrain_classes")
+
+    steep = _read(riskmap.render(model, tmp_path / "dtm.tif", tmp_path / "ti.tif", tmp_path / "a.tif",
+                                 heading=0).paths[0.0])
+    f = steep[4].astype(int)
+    assert (f[99:102, 99:102] & riskmap.FLAG_DTM_NODATA).all() and np.isnan(steep[0, 100, 100])
+    assert (f[0, :] & riskmap.FLAG_DTM_NODATA).all() and (f[:, -1] & riskmap.FLAG_DTM_NODATA).all()
+    assert (f[200:300, 200:300] == riskmap.FLAG_SLOPE_OUT_OF_RANGE).all()
+    assert np.isfinite(steep[0, 200:300, 200:300]).all()  # flagged, not silently dropped or extrapolated
+    strict = _read(riskmap.render(model, tmp_path / "dtm.tif", tmp_path / "ti.tif", tmp_path / "s.tif", heading=0,
+                                  out_of_domain="nodata").paths[0.0])
+    assert np.isnan(strict[0, 200:300, 200:300]).all() and (strict[4, 200:300, 200:300] == 2).all()
+
+    flat = riskmap.render(model, tmp_path / "flat.tif", tmp_path / "ti.tif", tmp_path / "b.tif", heading=0,
+                          classes=tmp_path / "cls.tif", class_models={2: slope_only})
+    b = _read(flat.paths[0.0])
+    fb = b[4].astype(int)
+    assert (fb[10:390, 10:90] == riskmap.FLAG_TI_OUT_OF_RANGE).all()
+    assert (fb[10:390, 110:140] == riskmap.FLAG_TI_NODATA).all() and np.isnan(b[0, 10:390, 110:140]).all()
+    assert (fb[410:590, 160:290] == riskmap.FLAG_CLASS_NOT_MODELLED).all() and np.isnan(b[0, 410:590, 160:290]).all()
+    hand = slope_only.closed_form().evaluate(np.degrees(np.arctan(0.02)))
+    np.testing.assert_allclose(b[0, 410:590, 310:590], hand.mean, rtol=1e-5)
+    assert (fb[410:590, 310:590] == 0).all()
+    assert flat.flag_counts[0.0]["class_not_modelled"] == int((fb & 8 > 0).sum())
+    assert riskmap.describe_flags(6) == ["slope_out_of_range", "ti_out_of_range"]
+
+
+def test_block_seams_equal_a_one_block_run(model, scene, tmp_path):
+    small = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "small.tif", heading="worst",
+                           block_size=512, cog=False)
+    one = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "one.tif", heading="worst",
+                         block_size=1024, cog=False)
+    assert_raster_equal(small.paths["worst"], one.paths["worst"], rtol=1e-6, atol=1e-6)
+    a = _read(small.paths["worst"])
+    assert np.isfinite(a[0, 505:520, 505:520]).all()  # across the seam at cell 512
+
+
+def test_output_is_a_tiled_cog_with_overviews_and_metadata(model, tmp_path):
+    plane_dtm(tmp_path / "dtm.tif", size=1100, z0=0.0, dzdx=0.03)
+    out = riskmap.render(MixtureOfExperts(n_experts=1, degree=1).fit([0, 5, 10], [1, 5, 9]),
+                         tmp_path / "dtm.tif", None, tmp_path / "cog.tif", heading=90)
+    with rasterio.open(out.paths[90.0]) as ds:
+        assert ds.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG"
+        assert ds.profile["tiled"] and ds.block_shapes[0] == (512, 512)
+        assert ds.overviews(1) == [2, 4]
+        assert ds.count == len(riskmap.BANDS) and np.isnan(ds.nodata)
+        assert ds.descriptions[0] == "Expected slip" and ds.units[0] == "%" and ds.units[4] == "bitmask"
+        assert ds.tags()["GISSLIP_LAYER"] == "slip_risk" and ds.tags(5)["NAME"] == "flags"
+        with rasterio.open(tmp_path / "dtm.tif") as src:
+            assert ds.transform == src.transform and ds.crs == src.crs
+    assert not list(tmp_path.glob(".*"))  # no intermediate left behind
+    from gisslip.layer import open_layer
+
+    assert open_layer(out.paths[90.0]).plugin == "slip_risk"
+
+
+def test_predict_at_equals_the_map(model, scene, tmp_path):
+    out = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "r.tif", heading=90.0)
+    b = _read(out.paths[90.0])
+    pts = np.array([[-250.5, 200.5], [10.5, -3.5], [280.5, -280.5], [5000.0, 0.0]])
+    df = riskmap.predict_at(model, scene / "dtm.tif", scene / "ti.tif", pts, 90.0)
+    cols = (pts[:3, 0] + SIZE / 2).astype(int)
+    rows = (SIZE / 2 - pts[:3, 1]).astype(int)
+    np.testing.assert_allclose(df["slip_mean_pct"][:3], b[0, rows, cols], rtol=1e-6)
+    np.testing.assert_allclose(df["p_exceed"][:3], b[2, rows, cols], rtol=1e-5, atol=1e-7)
+    assert df["flags"][3] == riskmap.FLAG_DTM_NODATA and np.isnan(df["slip_mean_pct"][3])
+    worst = riskmap.predict_at(model, scene / "dtm.tif", scene / "ti.tif", pts[:1], "worst")
+    assert worst["slope_deg"][0] == pytest.approx(np.degrees(np.arctan(np.hypot(DZDX, DZDY))), abs=1e-4)
+
+
+def test_footprint_ti_takes_the_nearest_same_class_footprint(model, tmp_path):
+    import geopandas as gpd
+    import shapely
+
+    plane_dtm(tmp_path / "dtm.tif", size=200, z0=0.0, dzdy=0.05)
+    cls = np.ones((200, 200), np.uint8)
+    cls[:, 100:] = 2
+    tf = from_origin(-100, 100, 1, 1)
+    write_raster(tmp_path / "cls.tif", cls, transform=tf, crs=SCENE_CRS, nodata=0)
+    fp = gpd.GeoDataFrame({"footprint_id": [1, 2, 3], "ti": [40.0, 120.0, 90.0], "terrain_class": [1, 1, 2]},
+                          geometry=[shapely.Point(-50, 0).buffer(5), shapely.Point(-20, 0).buffer(5),
+                                    shapely.Point(-15, 0).buffer(5)], crs=SCENE_CRS)
+    out = riskmap.render(model, tmp_path / "dtm.tif", fp, tmp_path / "fp.tif", heading=0, classes=tmp_path / "cls.tif",
+                         class_models={2: model}, footprint_max_distance_m=8.0)
+    df = riskmap.predict_at(model, tmp_path / "dtm.tif", fp, [[-50.5, 0.5], [-38.5, 0.5], [-20.5, 0.5], [-60.5, 30.5],
+                                                              [10.5, 0.5]], 0.0, classes=tmp_path / "cls.tif",
+                            class_models={2: model}, footprint_max_distance_m=8.0)
+    np.testing.assert_array_equal(df["ti"][:3], [40.0, 40.0, 120.0])
+    assert np.isnan(df["ti"][3]) and df["flags"][3] == riskmap.FLAG_TI_NODATA  # 30 m from any footprint
+    # class 2 cells east of x = 0 are 15+ m from the class-2 footprint: no TI, not the nearer sand one
+    assert np.isnan(df["ti"][4])
+    b = _read(out.paths[0.0])
+    assert b[4, 99, 50] == 0 and b[4, 99, 50 + 60] == riskmap.FLAG_TI_NODATA
+
+
+def test_bad_inputs_raise_clear_errors(model, scene, tmp_path):
+    with pytest.raises(InputError, match="heading"):
+        riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "x.tif", heading="north-ish")
+    with pytest.raises(InputError, match="thermal inertia"):
+        riskmap.render(model, scene / "dtm.tif", None, tmp_path / "x.tif")
+    with rasterio.open(tmp_path / "earth.tif", "w", driver="GTiff", width=10, height=10, count=1, dtype="float32",
+                       crs="EPSG:32633", transform=from_origin(0, 10, 1, 1)) as ds:
+        ds.write(np.zeros((1, 10, 10), np.float32))
+    with pytest.raises(CRSError, match="not Mars"):
+        riskmap.render(model, tmp_path / "earth.tif", scene / "ti.tif", tmp_path / "x.tif")
+    with pytest.raises(InputError, match="not found"):
+        riskmap.render(model, tmp_path / "missing.tif", scene / "ti.tif", tmp_path / "x.tif")
+    assert not (tmp_path / "x.tif").exists()
+
+
+@pytest.fixture(scope="module")
+def dask_client():
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        yield client
+
+
+def test_dask_cluster_equals_the_single_process_run(model, scene, tmp_path, dask_client):
+    local = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "local.tif", heading=[45, "worst"],
+                           block_size=512, cog=False)
+    dist = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "dask.tif", heading=[45, "worst"],
+                          block_size=512, cog=False, scheduler=dask_client)
+    for h in (45.0, "worst"):
+        assert_raster_equal(local.paths[h], dist.paths[h], rtol=1e-6, atol=1e-6)
+    assert local.flag_counts == dist.flag_counts
