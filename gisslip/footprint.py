@@ -287,16 +287,13 @@ def _plane_clipped_rings(S, B, U, V, plane_z, mount: GTSMount, n_rays: int, max_
 
 def _pose_columns(poses) -> dict[str, np.ndarray]:
     cols = {}
-    if hasattr(poses, "geometry") and len(poses) and (poses.geom_type == "Point").all():
-        # point geometry is authoritative (it follows a reprojection; x/y columns may not)
-        cols["x"], cols["y"] = shapely.get_x(poses.geometry.values), shapely.get_y(poses.geometry.values)
     for name, default in (("x", None), ("y", None), ("z", None), ("yaw_deg", None), ("pitch_deg", 0.0), ("roll_deg", 0.0)):
-        if name in cols:
-            continue
         if name in poses:
             cols[name] = np.asarray(poses[name], float)
         elif default is not None:
             cols[name] = np.full(len(poses), default)
+        elif name in ("x", "y") and hasattr(poses, "geometry"):
+            cols[name] = np.asarray(shapely.get_x(poses.geometry.values) if name == "x" else shapely.get_y(poses.geometry.values))
         else:
             raise InputError(f"missing pose column {name!r}; expected x, y, z, yaw_deg (pitch_deg, roll_deg optional)",
                              source="poses", field=name)

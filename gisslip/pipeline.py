@@ -249,31 +249,34 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
 
 
 def _riskmaps(scene: Scene, out: Path, config: ChainConfig, steps: _Steps) -> dict:
+    """Risk maps: the THEMIS-gated model over the whole DTM (worst heading and each heading),
+    and the GTS-gated model near the GTS footprints (worst heading). The two TI scales differ
+    (orbital TI reads 400-480 where the GTS reads 20-150), so each model takes its own TI."""
+    import geopandas as gpd
+
     from gisslip import riskmap
 
-    model_path = out / "models" / f"{config.default_model}.json"
-    dtm, ti, classes = scene.first("hirise_dtm"), scene.first("themis_ti"), scene.first("terrain_classes", required=False)
-    ti_column_model = config.default_model
-    if "themis" not in ti_column_model:
-        # a GTS-gated model needs TI on the GTS scale: the footprint fits, nearest same-class
-        ti_source = out / "footprints_ti.gpkg"
-    else:
-        ti_source = ti.path
+    dtm, themis = scene.first("hirise_dtm"), scene.first("themis_ti")
+    classes = scene.first("terrain_classes", required=False)
+    fits = out / "footprints_ti.gpkg"
+    jobs = [(f"slip_risk_{'worst' if h == 'worst' else f'h{int(h):03d}'}", "two_expert_themis_resampling", themis.path, h)
+            for h in ("worst", *config.headings_deg)]
+    jobs.append(("slip_risk_gts_worst", config.default_model, fits, "worst"))
     written = {}
-    for heading in ("worst", *config.headings_deg):
-        name = "riskmap_worst.tif" if heading == "worst" else f"riskmap_h{int(heading):03d}.tif"
-        path = out / name
+    for layer_name, model_name, ti_source, heading in jobs:
+        model_path = out / "models" / f"{model_name}.json"
+        path = out / f"{layer_name.replace('slip_risk', 'riskmap')}.tif"
 
-        def step(heading=heading, path=path):
-            riskmap.render(model=model_path, dtm=dtm.path, ti=ti_source, classes=classes.path if classes else None,
-                           heading=heading, limit_pct=config.slip_limit_pct, out=path)
-            return {"path": str(path)}
+        def step(model_path=model_path, ti_source=ti_source, heading=heading, path=path):
+            ti = gpd.read_file(ti_source) if Path(ti_source).suffix == ".gpkg" else ti_source
+            riskmap.render(model_path, dtm.path, ti, output=path, classes=classes.path if classes else None,
+                           heading=heading, limit_pct=config.slip_limit_pct, footprint_max_distance_m=50.0)
+            return {"path": path.name, "model": model_path.stem}
 
         key = file_digest([model_path, dtm.path, ti_source] + ([classes.path] if classes else []),
                           [heading, config.slip_limit_pct])
-        steps.run(f"riskmap_{heading if heading == 'worst' else int(heading)}", key, [path], step)
-        layer_name = "slip_risk_worst" if heading == "worst" else f"slip_risk_h{int(heading):03d}"
-        written[layer_name] = {"plugin": "slip_risk", "path": name}
+        steps.run(layer_name.replace("slip_risk", "riskmap"), key, [path], step)
+        written[layer_name] = {"plugin": "slip_risk", "path": path.name}
     record(out, layers=written)
     return {k: v["path"] for k, v in written.items()}
 
