@@ -76,16 +76,21 @@ def _print_summary(summary: dict, out: Path, total_s: float) -> None:
 
 
 def _serve(scene: Path, out: Path, host: str, port: int) -> int:
-    import importlib.util
-
-    if importlib.util.find_spec("gisslip.viewer.app") is None and not hasattr(__import__("gisslip.viewer").viewer, "Viewer"):
-        print("viewer: not available in this build; use --no-viewer")
-        return 0
     from gisslip.run import Run
     from gisslip.viewer import Viewer
 
+    from gisslip.viewer.app import is_loopback
+
+    if not is_loopback(host):
+        print(f"gisslip: warning: serving the viewer on {host}: it has no authentication; anyone who can reach "
+              "this address can use it")
     run = Run.open(out)
     viewer = Viewer(run.scene(), run=run, host=host, port=port).start()
-    print(f"viewer: {viewer.url}")
-    viewer.serve_forever()
+    print(f"viewer: {viewer.url}", flush=True)
+    print("serving until Ctrl-C")
+    try:
+        viewer.serve_forever()
+    except KeyboardInterrupt:  # Ctrl-C is how a demo ends
+        viewer.stop()
+    print("viewer stopped")
     return 0
