@@ -297,8 +297,12 @@ def _horner(coef, m, k, nc, s):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always", nogil=True)
-def _cell(x, ti, mi, P, limit, strict, out, r, c):  # pragma: no cover - compiled
-    """One cell: the closed form of gisslip.slip.closed_form, in the same order of operations."""
+def _cell(x, ti, mi, P, limit, strict, out, r, c, mu_buf, pi_buf):  # pragma: no cover - compiled
+    """One cell: the closed form of gisslip.slip.closed_form, in the same order of operations.
+
+    ``mu_buf`` and ``pi_buf`` are per-row scratch (one slot per expert), so each expert's
+    mean and gate probability are computed once.
+    """
     coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, slo, shi, tlo, thi, clo, chi = P
     nan = np.float32(np.nan)
     flag = 0
@@ -306,10 +310,8 @@ def _cell(x, ti, mi, P, limit, strict, out, r, c):  # pragma: no cover - compile
         flag = 1
     elif mi < 0:
         flag = 8
-    else:
-        K = n_exp[mi]
-        if K > 1 and math.isnan(ti):
-            flag = 16
+    elif n_exp[mi] > 1 and math.isnan(ti):
+        flag = 16
     if flag:
         out[0, r, c] = nan
         out[1, r, c] = nan
@@ -330,42 +332,42 @@ def _cell(x, ti, mi, P, limit, strict, out, r, c):  # pragma: no cover - compile
         out[3, r, c] = nan
         return
     nc = n_coef[mi]
-    s = x / sscale[mi]
+    # beyond the constraint range the experts are held at their end values (closed_form doc)
+    s = min(max(x / sscale[mi], -1.0), 1.0)
+    for k in range(K):
+        mu_buf[k] = _horner(coef, mi, k, nc, s)
+    expert = 0
     if K == 1:
-        mu = _horner(coef, mi, 0, nc, s)
-        sg = sigma[mi, 0]
-        mean = 1.0 * mu
-        var = 0.0 + 1.0 * (sg * sg + (mu - mean) ** 2)
-        p = 0.0 + 1.0 * _ndtr((mu - limit) / sg)
-        expert = 0
+        pi_buf[0] = 1.0
     else:
         z = (ti - ti_mean[mi]) / ti_scale[mi]
         top = gate[mi, 0, 0] * z + gate[mi, 0, 1]
+        pi_buf[0] = top
         for k in range(1, K):
             e = gate[mi, k, 0] * z + gate[mi, k, 1]
+            pi_buf[k] = e
             if e > top:
                 top = e
-        tot = math.exp(gate[mi, 0, 0] * z + gate[mi, 0, 1] - top)
-        for k in range(1, K):
-            tot += math.exp(gate[mi, k, 0] * z + gate[mi, k, 1] - top)
-        mean = 0.0
+        tot = 0.0
+        for k in range(K):
+            pi_buf[k] = math.exp(pi_buf[k] - top)
+            tot = pi_buf[k] if k == 0 else tot + pi_buf[k]
         best = -1.0
-        expert = 0
         for k in range(K):
-            pk = math.exp(gate[mi, k, 0] * z + gate[mi, k, 1] - top) / tot
-            mu = _horner(coef, mi, k, nc, s)
-            mean = pk * mu if k == 0 else mean + pk * mu
-            if pk > best:
-                best = pk
+            pi_buf[k] = pi_buf[k] / tot
+            if pi_buf[k] > best:
+                best = pi_buf[k]
                 expert = k
-        var = 0.0
-        p = 0.0
-        for k in range(K):
-            pk = math.exp(gate[mi, k, 0] * z + gate[mi, k, 1] - top) / tot
-            mu = _horner(coef, mi, k, nc, s)
-            sg = sigma[mi, k]
-            var += pk * (sg * sg + (mu - mean) ** 2)
-            p = p + pk * _ndtr((mu - limit) / sg)
+    mean = pi_buf[0] * mu_buf[0]
+    for k in range(1, K):
+        mean = mean + pi_buf[k] * mu_buf[k]
+    var = 0.0
+    p = 0.0
+    for k in range(K):
+        sg = sigma[mi, k]
+        d = mu_buf[k] - mean
+        var += pi_buf[k] * (sg * sg + d * d)
+        p = p + pi_buf[k] * _ndtr((mu_buf[k] - limit) / sg)
     out[0, r, c] = min(max(mean, clo[mi]), chi[mi])
     out[1, r, c] = math.sqrt(var)
     out[2, r, c] = p
@@ -375,22 +377,28 @@ def _cell(x, ti, mi, P, limit, strict, out, r, c):  # pragma: no cover - compile
 @numba.njit(parallel=True, cache=True, nogil=True)
 def _risk_from_slope(slope, ti, cls, has_ti, has_cls, lut, P, limit, strict, out):  # pragma: no cover
     rows, cols = slope.shape
+    kmax = P[0].shape[1]
     for r in numba.prange(rows):
+        mu_buf = np.empty(kmax)
+        pi_buf = np.empty(kmax)
         for c in range(cols):
             mi = 0
             if has_cls:
                 v = cls[r, c]
                 mi = lut[v] if 0 <= v < lut.shape[0] else -1
             t = ti[r, c] if has_ti else np.nan
-            _cell(slope[r, c], t, mi, P, limit, strict, out, r, c)
+            _cell(slope[r, c], t, mi, P, limit, strict, out, r, c, mu_buf, pi_buf)
 
 
 @numba.njit(parallel=True, cache=True, nogil=True)
 def _risk_from_gradient(gx, gy, sin_h, cos_h, worst, tilt, ti, cls, has_ti, has_cls, lut, P, limit, strict,
                         out):  # pragma: no cover - compiled
     rows, cols = gx.shape
+    kmax = P[0].shape[1]
     heading = math.degrees(math.atan2(sin_h, cos_h)) % 360.0
     for r in numba.prange(rows):
+        mu_buf = np.empty(kmax)
+        pi_buf = np.empty(kmax)
         for c in range(cols):
             a = gx[r, c]
             b = gy[r, c]
@@ -415,7 +423,7 @@ def _risk_from_gradient(gx, gy, sin_h, cos_h, worst, tilt, ti, cls, has_ti, has_
             t = ti[r, c] if has_ti else np.nan
             out[5, r, c] = x
             out[6, r, c] = hd
-            _cell(x, t, mi, P, limit, strict, out, r, c)
+            _cell(x, t, mi, P, limit, strict, out, r, c, mu_buf, pi_buf)
 
 
 def _dummy_2d(dtype) -> np.ndarray:
@@ -961,7 +969,7 @@ def _client(scheduler: Scheduler, n_workers: int | None) -> Iterator[tuple[Any, 
         raise InputError("dask.distributed is not installed; pip install 'gisslip[distributed]'",
                          source="scheduler") from None
     if isinstance(scheduler, Client):
-        yield scheduler, None
+        yield scheduler, _worker_threads(scheduler)
         return
     if scheduler == "local":
         n = n_workers or os.cpu_count() or 1
@@ -975,10 +983,17 @@ def _client(scheduler: Scheduler, n_workers: int | None) -> Iterator[tuple[Any, 
         except OSError as exc:
             raise InputError(f"cannot reach the dask scheduler ({exc})", source="scheduler") from None
         with client:
-            yield client, None
+            yield client, _worker_threads(client)
         return
     raise InputError(f"expected None, 'local', a scheduler address or a distributed.Client, got {scheduler!r}",
                      source="scheduler")
+
+
+def _worker_threads(client) -> int | None:
+    """Threads of the smallest worker: the numba kernel uses that many, not every core."""
+    workers = client.scheduler_info().get("workers", {})
+    threads = [w.get("nthreads") for w in workers.values() if w.get("nthreads")]
+    return min(threads) if threads else None
 
 
 def _run_local(job: _Job, windows, writer: _Writer, pbar, threads: int | None) -> None:

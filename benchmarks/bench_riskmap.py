@@ -1,0 +1,307 @@
+"""Benchmark of gisslip.riskmap: per-cell kernel, end to end at 1e7 and 1e8 cells, dask speed-up.
+
+Run ``python benchmarks/bench_riskmap.py [--quick]``; results go to
+``benchmarks/results/bench_riskmap.json`` and a table is printed.
+
+1. Kernel: slope and TI in; mean, std, P(exceed), expert and flags out, on 1e7 cells held in
+   memory. gisslip's kernel (:func:`gisslip.riskmap.risk_kernel`) against a fused numba loop
+   of the same closed form written here (one two-expert model, no class lookup: the
+   "reference"), and the naive numpy closed form (:func:`gisslip.slip.closed_form.evaluate`).
+2. End to end: a synthetic DTM (sinusoid hills plus hashed noise, 1 m cells) written block by
+   block to a temporary tiled GeoTIFF (its generation is timed separately), a 20 m TI raster,
+   and :func:`gisslip.riskmap.render` for the worst heading: DTM read, slope, TI resampled,
+   kernel, all seven bands written tiled and compressed (the "block pass"), then COG
+   conversion with overviews. Each run is a fresh subprocess so its peak RSS
+   (``ru_maxrss``) is its own.
+3. dask: a LocalCluster of 2 single-thread workers against one single-thread process on the
+   1e8 case (block pass, ``cog=False``: the COG step is the same single step in both);
+   worker peak RSS from each worker's ``ru_maxrss``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results" / "bench_riskmap.json"
+
+
+def peak_rss_mib() -> float:
+    """This process's peak RSS (VmHWM), MiB. Unlike ``ru_maxrss``, VmHWM starts afresh at exec,
+    so a child does not inherit its parent's peak."""
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+# --------------------------------------------------------------------------- model
+def fit_model():
+    from gisslip.slip import MixtureOfExperts
+
+    rng = np.random.default_rng(0)
+    ti = rng.uniform(20, 600, 400)
+    slope = rng.uniform(-15, 20, 400)
+    slip = np.where(ti < 200, 10 + 3 * slope, 2 + 1 * slope) + rng.normal(0, 3, 400)
+    return MixtureOfExperts(n_experts=2, degree=5).fit(slope, np.clip(slip, -100, 100), ti)
+
+
+# --------------------------------------------------------------------------- reference
+@numba.njit(parallel=True, fastmath=False, nogil=True)
+def reference_kernel(slope, ti, coef, sigma, gate, ti_mean, ti_scale, sscale, srange, trange, limit,
+                     mean, std, pexc, expert, flags):  # pragma: no cover - compiled
+    """The closed form for one two-expert model, as plainly as a compiled loop can be."""
+    n = slope.size
+    nc = coef.shape[1]
+    for i in numba.prange(n):
+        x = slope[i]
+        t = ti[i]
+        f = 0
+        if x < srange[0] or x > srange[1]:
+            f |= 2
+        if t < trange[0] or t > trange[1]:
+            f |= 4
+        s = x / sscale
+        z = (t - ti_mean) / ti_scale
+        mu0 = coef[0, nc - 1]
+        mu1 = coef[1, nc - 1]
+        for j in range(nc - 2, -1, -1):
+            mu0 = mu0 * s + coef[0, j]
+            mu1 = mu1 * s + coef[1, j]
+        e0 = gate[0, 0] * z + gate[0, 1]
+        e1 = gate[1, 0] * z + gate[1, 1]
+        top = max(e0, e1)
+        x0 = np.exp(e0 - top)
+        x1 = np.exp(e1 - top)
+        tot = x0 + x1
+        p0 = x0 / tot
+        p1 = x1 / tot
+        m = p0 * mu0 + p1 * mu1
+        v = p0 * (sigma[0] ** 2 + (mu0 - m) ** 2) + p1 * (sigma[1] ** 2 + (mu1 - m) ** 2)
+        a0 = (mu0 - limit) / sigma[0]
+        a1 = (mu1 - limit) / sigma[1]
+        pe = p0 * 0.5 * math.erfc(-a0 * 0.7071067811865476) + p1 * 0.5 * math.erfc(-a1 * 0.7071067811865476)
+        mean[i] = min(max(m, -100.0), 100.0)
+        std[i] = np.sqrt(v)
+        pexc[i] = pe
+        expert[i] = 1 if p1 > p0 else 0
+        flags[i] = f
+
+
+def bench_kernel(n: int, repeats: int = 3) -> dict:
+    from gisslip.riskmap import model_table, risk_kernel
+    from gisslip.slip.closed_form import evaluate
+
+    cf = fit_model().closed_form()
+    rng = np.random.default_rng(1)
+    side = int(np.sqrt(n))
+    slope = rng.uniform(-20, 25, (side, side))
+    ti = rng.uniform(10, 700, (side, side))
+    n = side * side
+    table = model_table(cf)
+    out = np.empty((5, side, side), np.float32)
+    mean, std, pexc = (np.empty(n, np.float32) for _ in range(3))
+    expert, flags = np.empty(n, np.float32), np.empty(n, np.float32)
+    args = (slope.ravel(), ti.ravel(), cf.coefficients, cf.sigmas, cf.gate_weights, cf.ti_mean, cf.ti_scale,
+            cf.slope_scale_deg, np.array(cf.slope_range_deg), np.array(cf.ti_range), 30.0, mean, std, pexc, expert,
+            flags)
+
+    def best(f):
+        f()  # compile / warm
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            f()
+            times.append(time.perf_counter() - t)
+        return min(times)
+
+    t_ours = best(lambda: risk_kernel(slope, ti, table, limit_pct=30.0, out=out))
+    t_ref = best(lambda: reference_kernel(*args))
+    t_np = best(lambda: evaluate(cf, slope, ti, 30.0))
+    ref_np = evaluate(cf, slope, ti, 30.0)
+    diff = float(np.max(np.abs(out[0] - ref_np.mean.astype(np.float32))))
+    return {"cells": n, "threads": numba.get_num_threads(), "gisslip_cells_per_s": n / t_ours,
+            "reference_cells_per_s": n / t_ref, "numpy_cells_per_s": n / t_np, "ratio_vs_reference": t_ref / t_ours,
+            "max_abs_diff_mean_vs_numpy_pct": diff}
+
+
+# --------------------------------------------------------------------------- data
+def make_dtm(path: Path, width: int, height: int, block_rows: int = 512) -> float:
+    """Write the synthetic DTM block by block (never whole in memory); returns seconds."""
+    import rasterio
+    from rasterio.transform import from_origin
+    from rasterio.windows import Window
+
+    from gisslip.testing import SCENE_CRS
+
+    t = time.perf_counter()
+    x = np.arange(width) + 0.5
+    with rasterio.Env(GDAL_CACHEMAX=128), rasterio.open(
+            path, "w", driver="GTiff", width=width, height=height, count=1, dtype="float32", crs=SCENE_CRS,
+            transform=from_origin(0, height, 1.0, 1.0), nodata=-3.4e38, tiled=True, blockxsize=512, blockysize=512,
+            compress="zstd", zstd_level=1, bigtiff="if_safer") as ds:
+        for r0 in range(0, height, block_rows):
+            h = min(block_rows, height - r0)
+            y = (np.arange(r0, r0 + h) + 0.5)[:, None]
+            # dunes (60 m) on broad hills (700 m), plus deterministic per-cell noise of 2 cm
+            z = (3.0 * np.sin(x / 60.0) * np.cos(y / 45.0) + 40.0 * np.sin(x / 700.0 + y / 900.0)
+                 + 0.02 * np.sin(x * 12.9898 + y * 78.233))
+            ds.write(z.astype(np.float32)[None], window=Window(0, r0, width, h))
+    return time.perf_counter() - t
+
+
+def make_ti(path: Path, width: int, height: int, res: float = 20.0) -> None:
+    from rasterio.transform import from_origin
+
+    from gisslip.raster_io import write_raster
+    from gisslip.testing import SCENE_CRS
+
+    nx, ny = int(np.ceil(width / res)), int(np.ceil(height / res))
+    yy, xx = np.mgrid[0:ny, 0:nx]
+    ti = (250 + 200 * np.sin(xx / 23.0) * np.cos(yy / 31.0)).astype(np.float32)
+    write_raster(path, ti, transform=from_origin(0, height, res, res), crs=SCENE_CRS, nodata=-1.0)
+
+
+# --------------------------------------------------------------------------- child runs
+def child(args) -> None:
+    """One render in this (fresh) process; prints a JSON line."""
+    from gisslip import riskmap
+    from gisslip.slip import MixtureOfExperts
+
+    model = MixtureOfExperts.load(args.model)
+    kw = {"cog": not args.no_cog, "threads": args.threads}
+    if args.scheduler == "dask2":
+        import distributed
+
+        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                      dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+            # warm the workers (imports, numba cache) outside the timing, as a long-lived cluster would be
+            client.run(_warm_worker, str(args.model))
+            t = time.perf_counter()
+            r = riskmap.render(model, args.dtm, args.ti, args.out, heading="worst", scheduler=client, **kw)
+            wall = time.perf_counter() - t
+            worker_rss = client.run(peak_rss_mib)
+        worker_mib = list(worker_rss.values())
+    else:
+        # warm numba (cache load) outside the timing
+        _warm_worker(args.model)
+        t = time.perf_counter()
+        r = riskmap.render(model, args.dtm, args.ti, args.out, heading="worst", **kw)
+        wall = time.perf_counter() - t
+        worker_mib = []
+    print(json.dumps({"wall_s": wall, "blocks_s": r.seconds["blocks"], "cog_s": r.seconds["cog"],
+                      "cells": r.n_cells, "peak_rss_mib": peak_rss_mib(),
+                      "worker_peak_rss_mib": worker_mib, "out_bytes": os.path.getsize(args.out)}))
+
+
+def _warm_worker(model_path: str) -> None:
+    """Load the compiled kernels (numba cache) before timing, as a long-lived process would have."""
+    from gisslip import riskmap
+    from gisslip.slip import MixtureOfExperts
+
+    table = riskmap.model_table(MixtureOfExperts.load(model_path))
+    riskmap.risk_kernel(np.zeros((2, 2)), np.zeros((2, 2)) + 100, table, limit_pct=30.0)
+    g = np.zeros((2, 2))
+    out = np.empty((riskmap.N_BANDS, 2, 2), np.float32)
+    riskmap._risk_from_gradient(g, g, 0.0, 1.0, True, False, g + 100, np.zeros((1, 1), np.int32), True, False,
+                                table.lut, table.arrays(), 30.0, False, out)
+
+
+def run_child(model, dtm, ti, out, *, scheduler="process", threads=None, no_cog=False) -> dict:
+    cmd = [sys.executable, __file__, "--child", "--model", str(model), "--dtm", str(dtm), "--ti", str(ti),
+           "--out", str(out), "--scheduler", scheduler]
+    if threads:
+        cmd += ["--threads", str(threads)]
+    if no_cog:
+        cmd += ["--no-cog"]
+    env = dict(os.environ, GISSLIP_PROGRESS="0")
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+    if res.returncode != 0:
+        raise RuntimeError(res.stderr[-3000:])
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    p = argparse.ArgumentParser()
+    p.add_argument("--quick", action="store_true", help="1e6 and 1e7 cells only")
+    p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    for name in ("--model", "--dtm", "--ti", "--out", "--scheduler"):
+        p.add_argument(name)
+    p.add_argument("--threads", type=int)
+    p.add_argument("--no-cog", action="store_true")
+    args = p.parse_args()
+    if args.child:
+        child(args)
+        return 0
+
+    results: dict = {"machine": {"cpus": os.cpu_count(), "numba_threads": numba.get_num_threads()}}
+    print("kernel ...", flush=True)
+    results["kernel"] = k = bench_kernel(10_000_000)
+    sizes = {"1e7": (3200, 3125), "1e8": (10_000, 10_000)}
+    if args.quick:
+        sizes = {"1e6": (1000, 1000), "1e7": (3200, 3125)}
+    results["end_to_end"] = {}
+    with tempfile.TemporaryDirectory(prefix="bench_riskmap_") as tmp:
+        tmp = Path(tmp)
+        model_path = tmp / "model.json"
+        fit_model().save(model_path)
+        for label, (w, h) in sizes.items():
+            dtm, ti = tmp / f"dtm_{label}.tif", tmp / f"ti_{label}.tif"
+            print(f"generate {label} DTM ...", flush=True)
+            gen = make_dtm(dtm, w, h)
+            make_ti(ti, w, h)
+            print(f"render {label} ...", flush=True)
+            r = run_child(model_path, dtm, ti, tmp / f"risk_{label}.tif")
+            r["generate_dtm_s"] = gen
+            r["blocks_cells_per_s"] = r["cells"] / r["blocks_s"]
+            r["total_cells_per_s"] = r["cells"] / r["wall_s"]
+            results["end_to_end"][label] = r
+            last = label
+            (tmp / f"risk_{label}.tif").unlink()
+        label = last
+        dtm, ti = tmp / f"dtm_{label}.tif", tmp / f"ti_{label}.tif"
+        print(f"one core vs dask 2 workers on {label} ...", flush=True)
+        one = run_child(model_path, dtm, ti, tmp / "one.tif", threads=1, no_cog=True)
+        two = run_child(model_path, dtm, ti, tmp / "dask.tif", scheduler="dask2", no_cog=True)
+        results["dask"] = {"cells": one["cells"], "one_process_one_core_s": one["blocks_s"],
+                           "dask_2_workers_s": two["blocks_s"], "speedup": one["blocks_s"] / two["blocks_s"],
+                           "one_process_peak_rss_mib": one["peak_rss_mib"],
+                           "client_peak_rss_mib": two["peak_rss_mib"], "worker_peak_rss_mib": two["worker_peak_rss_mib"]}
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(results, indent=1) + "\n")
+
+    print()
+    print(f"kernel ({k['cells']:.0e} cells, {k['threads']} threads)")
+    print(f"  gisslip risk_kernel      {k['gisslip_cells_per_s'] / 1e6:8.1f} M cells/s")
+    print(f"  fused numba reference    {k['reference_cells_per_s'] / 1e6:8.1f} M cells/s")
+    print(f"  naive numpy closed form  {k['numpy_cells_per_s'] / 1e6:8.1f} M cells/s")
+    print(f"  ratio gisslip/reference  {k['ratio_vs_reference']:8.2f}   (goal >= 0.50)")
+    print(f"  max |mean - numpy|       {k['max_abs_diff_mean_vs_numpy_pct']:.2e} %")
+    print("end to end (worst heading, 7 bands)   block pass     with COG    peak RSS   DTM gen")
+    for label, r in results["end_to_end"].items():
+        print(f"  {label:4s} {r['cells']:>12,d} cells   {r['blocks_cells_per_s'] / 1e6:6.1f} M/s   "
+              f"{r['total_cells_per_s'] / 1e6:6.1f} M/s   {r['peak_rss_mib']:6.0f} MiB   {r['generate_dtm_s']:5.1f} s")
+    d = results["dask"]
+    print(f"dask ({d['cells']:,d} cells, block pass): one core {d['one_process_one_core_s']:.1f} s, "
+          f"2 workers {d['dask_2_workers_s']:.1f} s, speed-up {d['speedup']:.2f}x (goal >= 1.6); "
+          f"RSS client {d['client_peak_rss_mib']:.0f} MiB, workers "
+          + ", ".join(f"{v:.0f}" for v in d["worker_peak_rss_mib"]) + " MiB")
+    print(f"results: {RESULTS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
