@@ -266,3 +266,18 @@ def test_triangle_strip_draws_the_same_triangles_as_the_face_list(tmp_path):
     faces = [tuple(f) for f in grid.faces().astype(np.int64)]
     rot = lambda t: min((t[i], t[(i + 1) % 3], t[(i + 2) % 3]) for i in range(3))  # same winding
     assert sorted(map(rot, tris)) == sorted(map(rot, faces))
+
+
+def test_sample_scene_is_drawn_within_the_triangle_budget():
+    from pathlib import Path
+
+    sample = Path(__file__).resolve().parents[1] / "sample_data"
+    if not (sample / "scene.toml").exists():
+        pytest.skip("sample_data/ is not in this checkout")
+    with Viewer(Scene.open(sample), model=fit_model()) as v:
+        assert len(v._faces) <= v.triangle_budget and v.grid.n_vertices > 100_000
+        assert {"traverse", "poses", "drives", "gts_footprints"} <= set(v.vectors)
+        c = v.vectors["gts_footprints"].data.geometry.iloc[0].centroid
+        q = v.query(float(c.x), float(c.y))
+        assert np.isfinite(q["elevation_m"]) and "gts_footprints" in q["features"]
+        assert v.timings["start_s"] < 5
