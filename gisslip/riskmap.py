@@ -1196,14 +1196,20 @@ def predict_at(model: Any, dtm: Any, ti: Any, points: Any, heading_deg: Any = "w
         One row per point: ``x, y, heading_deg, slope_deg, ti, terrain_class,
         slip_mean_pct, slip_std_pct, p_exceed, expert, flags`` (NaN where no prediction).
     """
-    import pandas as pd
-
     from gisslip.layer import _points_xy
 
     job = _prepare(model, dtm, ti, classes=classes, class_models=class_models, heading="worst", limit_pct=limit_pct,
                    footprint_max_distance_m=footprint_max_distance_m, ti_resampling=ti_resampling,
                    slope_mode=slope_mode, out_of_domain=out_of_domain, rover_length_m=rover_length_m)
-    xy = _points_xy(points)
+    return _predict_job(job, _points_xy(points), heading_deg)
+
+
+def _predict_job(job: _Job, xy: np.ndarray, heading_deg: Any):
+    """predict_at on a prepared job: one DataFrame row per point."""
+    import pandas as pd
+
+    from gisslip.slope import slope_along, worst_heading
+
     n = len(xy)
     worst = isinstance(heading_deg, str)
     if worst and heading_deg.lower() != "worst":
@@ -1211,13 +1217,9 @@ def predict_at(model: Any, dtm: Any, ti: Any, points: Any, heading_deg: Any = "w
     heads = np.zeros(n) if worst else np.broadcast_to(np.asarray(heading_deg, float), (n,)).copy()
     gx, gy, tiv, clv = _inputs_at(job, xy)
     if worst:
-        from gisslip.slope import worst_heading
-
         heads, slope = worst_heading(gx, gy)
     else:
-        from gisslip.slope import slope_along
-
-        slope = slope_along(gx, gy, heads, slope_mode)
+        slope = slope_along(gx, gy, heads, job.slope_mode)
     out = risk_kernel(slope[None, :], None if tiv is None else tiv[None, :], job.table, limit_pct=job.limit_pct,
                       classes=None if clv is None else clv[None, :], strict=job.strict)[:, 0, :]
     return pd.DataFrame({
@@ -1229,8 +1231,13 @@ def predict_at(model: Any, dtm: Any, ti: Any, points: Any, heading_deg: Any = "w
     })
 
 
-def _inputs_at(job: _Job, xy: np.ndarray):
-    """Gradient, TI and class at the cells under points (NaN/-1 off the raster)."""
+def _inputs_at(job: _Job, xy: np.ndarray, block: int = 1024):
+    """Gradient, TI and class at the cells under points (NaN/-1 off the raster).
+
+    Points are grouped by the map block they fall in and each group's bounding window is
+    computed like a map block, so a value equals the map's at that cell and memory stays
+    bounded however the points are spread.
+    """
     g = job.grid
     n = len(xy)
     gx, gy = np.full(n, np.nan), np.full(n, np.nan)
@@ -1244,10 +1251,10 @@ def _inputs_at(job: _Job, xy: np.ndarray):
     idx = np.flatnonzero(inside)
     if idx.size == 0:
         return gx, gy, tiv, clv
-    r0, r1, c0, c1 = rows[idx].min(), rows[idx].max(), cols[idx].min(), cols[idx].max()
-    # one window over compact points; a 1-cell window per point when they are scattered
-    groups = [idx] if (r1 - r0 + 1) * (c1 - c0 + 1) <= 4_000_000 else [np.array([i]) for i in idx]
-    for grp in groups:
+    key = (rows[idx] // block) * (g.width // block + 1) + cols[idx] // block
+    order = np.argsort(key, kind="stable")
+    idx, key = idx[order], key[order]
+    for grp in np.split(idx, np.flatnonzero(np.diff(key)) + 1):
         rr, cc = rows[grp], cols[grp]
         wc0, wr0 = int(cc.min()), int(rr.min())
         w, h = int(cc.max()) - wc0 + 1, int(rr.max()) - wr0 + 1
