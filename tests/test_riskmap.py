@@ -236,3 +236,17 @@ def test_dask_cluster_equals_the_single_process_run(model, scene, tmp_path, dask
     for h in (45.0, "worst"):
         assert_raster_equal(local.paths[h], dist.paths[h], rtol=1e-6, atol=1e-6)
     assert local.flag_counts == dist.flag_counts
+
+
+def test_cli_riskmap_writes_every_heading_and_refuses_bad_input(model, scene, tmp_path, capsys):
+    from gisslip.cli import main
+
+    model.save(tmp_path / "model.json")
+    code = main(["riskmap", "--model", str(tmp_path / "model.json"), "--dtm", str(scene / "dtm.tif"), "--ti",
+                 str(scene / "ti.tif"), "--heading", "0,worst", "--limit", "25", "-o", str(tmp_path / "cli.tif")])
+    assert code == 0
+    assert (tmp_path / "cli_h000.tif").exists() and (tmp_path / "cli_worst.tif").exists()
+    assert "heading worst" in capsys.readouterr().out
+    code = main(["riskmap", "--model", str(tmp_path / "model.json"), "--dtm", str(tmp_path / "nope.tif"),
+                 "--ti", str(scene / "ti.tif"), "-o", str(tmp_path / "bad.tif")])
+    assert code == 1 and "nope.tif" in capsys.readouterr().err

@@ -86,3 +86,19 @@ def test_gts_lookahead_sees_the_return_leg_not_the_road_ahead(tmp_path):
     assert loop.footprints["covers_path"].any()
     with pytest.raises(InputError, match="waypoints"):
         route.gts_lookahead([(0, 0)], tmp_path / "flat.tif")
+
+
+def test_cli_route_plans_and_writes_a_geopackage(model, plane, tmp_path, capsys):
+    import json
+
+    import pyogrio
+
+    from gisslip.cli import main
+
+    model.save(tmp_path / "m.json")
+    out = tmp_path / "route.gpkg"
+    assert main(["route", "--model", str(tmp_path / "m.json"), "--dtm", str(plane), "--start", "0,-30", "--goal",
+                 "0,30", "--connectivity", "8", "--lookahead", "-o", str(out)]) == 0
+    assert {"route_segments", "route_path", "gts_lookahead"} <= {name for name, _ in pyogrio.list_layers(out)}
+    summary = json.loads(capsys.readouterr().out.split("route: ", 1)[1])
+    assert summary["n_segments"] > 0 and "gts_lookahead" in summary

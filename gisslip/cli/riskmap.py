@@ -1,0 +1,68 @@
+"""``gisslip riskmap``: a slip-risk map (COG) of every DTM cell, block by block."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+NAME = "riskmap"
+HELP = "render a slip-risk map (expected slip, std, P(exceed), expert, flags) of every DTM cell"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", required=True, help="fitted slip model JSON (MixtureOfExperts.save)")
+    p.add_argument("--dtm", required=True, help="DTM GeoTIFF (projected Mars CRS, metres); the output grid")
+    p.add_argument("--ti", help="TI raster (resampled bilinear to the DTM grid) or GTS footprints GPKG with 'ti'")
+    p.add_argument("--classes", help="terrain-class raster; the model applies to sand (class 1)")
+    p.add_argument("--class-model", action="append", default=[], metavar="CLASS=MODEL.json|none",
+                   help="model for a non-sand class (repeatable), e.g. 2=slope_only.json or 5=none")
+    p.add_argument("--heading", action="append", metavar="DEG|worst",
+                   help="heading, degrees clockwise from north, or 'worst' (repeatable or comma list; "
+                        "several write OUT_h90.tif, OUT_worst.tif ...); default worst")
+    p.add_argument("--limit", type=float, default=None, help="slip limit of P(slip > limit), percent (default 30)")
+    p.add_argument("--scheduler", help="'local' (dask LocalCluster) or a dask scheduler address; default this process")
+    p.add_argument("--workers", type=int, help="workers of --scheduler local (default one per CPU)")
+    p.add_argument("--slope-mode", choices=("pitch", "tilt"), default="pitch",
+                   help="signed slope along the heading: rover pitch (default) or signed tilt magnitude")
+    p.add_argument("--out-of-domain", choices=("flag", "nodata"), default="flag",
+                   help="cells outside the training ranges: value and flag (default) or flag only")
+    p.add_argument("--footprint-distance", type=float, default=10.0, help="footprint TI: farthest footprint, m")
+    p.add_argument("--block-size", type=int, default=1024, help="block side, cells (multiple of 512)")
+    p.add_argument("--no-cog", action="store_true", help="keep the tiled GeoTIFF (no COG conversion)")
+    p.add_argument("-o", "--output", required=True, help="output GeoTIFF (COG)")
+
+
+def _class_models(items):
+    from gisslip.errors import InputError
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip().isdigit():
+            raise InputError(f"expected CLASS=MODEL.json or CLASS=none, got {item!r}", source="--class-model")
+        out[int(key)] = None if value.strip().lower() == "none" else value.strip()
+    return out
+
+
+def parse_headings(values) -> list:
+    if not values:
+        return ["worst"]
+    return [h.strip() for v in values for h in v.split(",") if h.strip()]
+
+
+def run(args: argparse.Namespace) -> int:
+    from gisslip.riskmap import DEFAULT_LIMIT_PCT, render
+
+    headings = parse_headings(args.heading)
+    result = render(args.model, args.dtm, args.ti, args.output, classes=args.classes,
+                    heading=headings if len(headings) > 1 else headings[0],
+                    limit_pct=DEFAULT_LIMIT_PCT if args.limit is None else args.limit,
+                    class_models=_class_models(args.class_model), footprint_max_distance_m=args.footprint_distance,
+                    slope_mode=args.slope_mode, out_of_domain=args.out_of_domain, scheduler=args.scheduler,
+                    n_workers=args.workers, block_size=args.block_size, cog=not args.no_cog)
+    for heading, path in result.paths.items():
+        counts = result.flag_counts[heading]
+        print(f"riskmap: heading {heading}: {path} ({result.n_cells:,d} cells, {counts['predicted']:,d} predicted; "
+              + ", ".join(f"{k} {v:,d}" for k, v in counts.items() if k != "predicted" and v) + ")")
+    print("riskmap: " + json.dumps({"seconds": {k: round(v, 2) for k, v in result.seconds.items()}}))
+    return 0
