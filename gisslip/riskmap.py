@@ -404,7 +404,9 @@ def _risk_from_gradient(gx, gy, sin_h, cos_h, worst, tilt, ti, cls, has_ti, has_
             b = gy[r, c]
             if worst:
                 x = math.degrees(math.atan(math.hypot(a, b)))
-                hd = math.degrees(math.atan2(a, b)) % 360.0
+                hd = math.degrees(math.atan2(a, b))
+                if hd < 0.0:
+                    hd += 360.0
             else:
                 along = a * sin_h + b * cos_h
                 if tilt:
@@ -503,6 +505,7 @@ class _RasterSource:
     band: int
     resampling: str
     same_grid: bool
+    same_crs: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -545,9 +548,10 @@ def _raster_source(layer: Any, grid: _Grid, resampling: str, source: str) -> _Ra
             crs = ensure_mars(ds.crs.to_wkt() if ds.crs else None, source=path)
             same = (ds.width == grid.width and ds.height == grid.height
                     and ds.transform.almost_equals(grid.transform) and same_crs(crs, grid.crs_wkt))
+            same_crs_ = same_crs(crs, grid.crs_wkt)
     except rasterio.errors.RasterioIOError as exc:
         raise InputError(f"cannot read as a raster ({exc})", source=path) from None
-    return _RasterSource(str(path), 1, resampling, bool(same))
+    return _RasterSource(str(path), 1, resampling, bool(same), bool(same_crs_))
 
 
 def _footprint_source(frame: Any, grid: _Grid, max_distance_m: float) -> _FootprintSource:
@@ -605,8 +609,64 @@ def _read_padded(ds, band: int, col: int, row: int, width: int, height: int, pad
     return out
 
 
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _bilinear(src, u0, du, v0, dv, out):  # pragma: no cover - compiled
+    """GDAL's bilinear rule on axis-aligned grids: destination cell centres at source pixel
+    coordinates ``u = u0 + j du``, ``v = v0 + i dv`` (pixel-corner origin); the four
+    nearest source centres weigh by distance, NaN or off-raster neighbours drop out and the
+    weights renormalise; centres off the source raster or inside a nodata pixel get NaN."""
+    h, w = src.shape
+    rows, cols = out.shape
+    for i in numba.prange(rows):
+        v = v0 + i * dv
+        if v < 0.0 or v > h:
+            for j in range(cols):
+                out[i, j] = np.nan
+            continue
+        vv = v - 0.5
+        r0 = int(math.floor(vv))
+        fy = vv - r0
+        for j in range(cols):
+            u = u0 + j * du
+            if u < 0.0 or u > w:
+                out[i, j] = np.nan
+                continue
+            # as GDAL: a centre inside a nodata source pixel is nodata
+            rc = min(int(v), h - 1)
+            cc = min(int(u), w - 1)
+            if math.isnan(src[rc, cc]):
+                out[i, j] = np.nan
+                continue
+            uu = u - 0.5
+            c0 = int(math.floor(uu))
+            fx = uu - c0
+            acc = 0.0
+            wsum = 0.0
+            for di in range(2):
+                r = r0 + di
+                if r < 0 or r >= h:
+                    continue
+                wy = fy if di else 1.0 - fy
+                for dj in range(2):
+                    c = c0 + dj
+                    if c < 0 or c >= w:
+                        continue
+                    val = src[r, c]
+                    if math.isnan(val):
+                        continue
+                    wgt = wy * (fx if dj else 1.0 - fx)
+                    acc += wgt * val
+                    wsum += wgt
+            out[i, j] = acc / wsum if wsum > 0.0 else np.nan
+
+
 def _resample(src: _RasterSource, grid: _Grid, col: int, row: int, width: int, height: int) -> np.ndarray:
-    """Values of ``src`` on a window of the DTM grid (float64, NaN for none)."""
+    """Values of ``src`` on a window of the DTM grid (float64, NaN for none).
+
+    A bilinear TI raster in the DTM's CRS, north up, takes :func:`_bilinear` (the same rule
+    as GDAL's, tested against it, several times faster); anything else goes through
+    :func:`rasterio.warp.reproject`.
+    """
     import rasterio
     from rasterio.enums import Resampling
     from rasterio.warp import reproject, transform_bounds
@@ -626,6 +686,15 @@ def _resample(src: _RasterSource, grid: _Grid, col: int, row: int, width: int, h
         if win is None:
             return out
         data = np.ma.filled(ds.read(src.band, window=win, masked=True).astype(np.float64), np.nan)
+        st = ds.window_transform(win)
+        if src.resampling == "bilinear" and src.same_crs and st.b == 0 and st.d == 0:
+            # destination centre (col + 0.5, row + 0.5) in source pixel coordinates
+            u0 = (dst_transform.c + 0.5 * dst_transform.a - st.c) / st.a
+            v0 = (dst_transform.f + 0.5 * dst_transform.e - st.f) / st.e
+            _bilinear(np.ascontiguousarray(data), u0, dst_transform.a / st.a, v0, dst_transform.e / st.e, out)
+            # the window has 2 pixels of halo or ends at the raster's edge, so "off the window"
+            # in the kernel is "off the raster" (nodata), as in GDAL
+            return out
         reproject(data, out, src_transform=ds.window_transform(win), src_crs=ds.crs, src_nodata=np.nan,
                   dst_transform=dst_transform, dst_crs=grid.crs_wkt, dst_nodata=np.nan,
                   resampling=Resampling[src.resampling], init_dest_nodata=True)

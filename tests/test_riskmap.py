@@ -250,3 +250,24 @@ def test_cli_riskmap_writes_every_heading_and_refuses_bad_input(model, scene, tm
     code = main(["riskmap", "--model", str(tmp_path / "model.json"), "--dtm", str(tmp_path / "nope.tif"),
                  "--ti", str(scene / "ti.tif"), "-o", str(tmp_path / "bad.tif")])
     assert code == 1 and "nope.tif" in capsys.readouterr().err
+
+
+def test_ti_bilinear_on_the_dtm_grid_equals_gdal_reproject(tmp_path):
+    import dataclasses
+
+    rng = np.random.default_rng(0)
+    plane_dtm(tmp_path / "dtm.tif", size=700, z0=0.0, origin=(-333.3, 351.7))
+    ti = rng.uniform(30, 300, (40, 37)).astype(np.float32)
+    ti[5, 7] = -1.0
+    ti[20:22, 30] = -1.0
+    write_raster(tmp_path / "ti.tif", ti, transform=from_origin(-350, 360, 17.3, 17.9), crs=SCENE_CRS, nodata=-1.0)
+    grid = riskmap._open_grid(tmp_path / "dtm.tif")
+    src = riskmap._raster_source(tmp_path / "ti.tif", grid, "bilinear", "ti")
+    assert src.same_crs and not src.same_grid
+    for window in [(0, 0, 700, 700), (100, 250, 313, 97)]:
+        fast = riskmap._resample(src, grid, *window)
+        gdal = riskmap._resample(dataclasses.replace(src, same_crs=False), grid, *window)
+        np.testing.assert_array_equal(np.isnan(fast), np.isnan(gdal))
+        np.testing.assert_allclose(fast, gdal, rtol=1e-10, equal_nan=True)
+        if window[0] == 0:  # the whole grid: nodata pixels and the raster's edge both show
+            assert np.isnan(fast).sum() > 1000 and np.isfinite(fast).sum() > 400_000
