@@ -350,7 +350,8 @@ def _cell(x, ti, mi, P, limit, strict, out, r, c, mu_buf, pi_buf):  # pragma: no
                 top = e
         tot = 0.0
         for k in range(K):
-            pi_buf[k] = math.exp(pi_buf[k] - top)
+            # exp(0) is exactly 1: the leading expert needs no call
+            pi_buf[k] = 1.0 if pi_buf[k] == top else math.exp(pi_buf[k] - top)
             tot = pi_buf[k] if k == 0 else tot + pi_buf[k]
         best = -1.0
         for k in range(K):
@@ -599,13 +600,26 @@ def _read_padded(ds, band: int, col: int, row: int, width: int, height: int, pad
     """Window (col, row, width, height) grown by ``pad`` cells, NaN beyond the raster and for nodata."""
     from rasterio.windows import Window
 
+    from rasterio.enums import MaskFlags
+
     out = np.full((height + 2 * pad, width + 2 * pad), np.nan)
     c0, r0 = max(col - pad, 0), max(row - pad, 0)
     c1, r1 = min(col + width + pad, ds.width), min(row + height + pad, ds.height)
     if c1 > c0 and r1 > r0:
-        data = ds.read(band, window=Window(c0, r0, c1 - c0, r1 - r0), masked=True)
-        out[r0 - (row - pad):r1 - (row - pad), c0 - (col - pad):c1 - (col - pad)] = np.ma.filled(
-            data.astype(np.float64), np.nan)
+        win = Window(c0, r0, c1 - c0, r1 - r0)
+        dest = out[r0 - (row - pad):r1 - (row - pad), c0 - (col - pad):c1 - (col - pad)]
+        flags = ds.mask_flag_enums[band - 1]
+        if MaskFlags.per_dataset in flags or MaskFlags.alpha in flags:
+            # an explicit mask band: let GDAL apply it
+            dest[...] = np.ma.filled(ds.read(band, window=win, masked=True).astype(np.float64), np.nan)
+        else:
+            # the common case, a nodata value: cheaper than a masked read
+            data = ds.read(band, window=win)
+            dest[...] = data
+            nodata = ds.nodatavals[band - 1]
+            if nodata is not None and not np.isnan(nodata):
+                # compare in the band's type: a float32 -3.4e38 is not the double -3.4e38
+                dest[data == np.asarray(nodata).astype(data.dtype)] = np.nan
     return out
 
 
