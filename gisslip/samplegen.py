@@ -66,7 +66,7 @@ class SiteSpec:
 
 #: Table I of the paper, with the radius of each synthetic sand patch (m).
 TABLE_I = (
-    SiteSpec("Moosilauke Valley", 672, 4, 3.5, 79.7, 20, 451, 30.0),
+    SiteSpec("Moosilauke Valley", 672, 4, 3.5, 79.7, 20, 451, 36.0),
     SiteSpec("Hidden Valley", 709, 50, 7.4, 80.7, 31, 413, 70.0),
     SiteSpec("Logans Pass", 983, 4, 9.6, 75.2, 47, 438, 40.0),
     SiteSpec("Logans Pass", 978, 4, 8.2, 59.8, 51, 400, 40.0),
@@ -217,18 +217,26 @@ def build_sample(out_dir: str | os.PathLike[str], traverse_path: str | os.PathLi
     progress.update()
 
     # --- DTM: smooth through the path's elevations, noise away from it ---------------------------
-    from scipy.interpolate import griddata
+    # The regional surface: a plane fitted to the path's elevations, plus their residual
+    # as a Gaussian-weighted mean (150 m kernel) that fades to the quadratic away from the
+    # path, on a 20 m grid: smooth everywhere, no triangulation creases or Voronoi ridges,
+    # and no curvature extrapolated beyond the path.
+    from scipy.interpolate import RegularGridInterpolator
 
     coarse = 20.0
     cx = np.arange(x0, x1 + coarse, coarse)
     cy = np.arange(y0, y1 + coarse, coarse)
     CX, CY = np.meshgrid(cx, cy)
     sub = path_pts[:: max(1, int(10 / 0.5))]
-    base = griddata(sub[:, :2], sub[:, 2], (CX, CY), method="linear")
-    near = griddata(sub[:, :2], sub[:, 2], (CX, CY), method="nearest")
-    base = ndimage.gaussian_filter(np.where(np.isfinite(base), base, near), 1.0)
-    from scipy.interpolate import RegularGridInterpolator
+    def plane(x, y):
+        return np.stack([np.ones_like(x), (x - x0) / 1000.0, (y - y0) / 1000.0], -1)
 
+    coef, *_ = np.linalg.lstsq(plane(sub[:, 0], sub[:, 1]), sub[:, 2], rcond=None)
+    d2 = (CX.ravel()[:, None] - sub[None, :, 0]) ** 2 + (CY.ravel()[:, None] - sub[None, :, 1]) ** 2
+    w = np.exp(-0.5 * d2 / 150.0**2)
+    den = w.sum(1)
+    resid_path = sub[:, 2] - plane(sub[:, 0], sub[:, 1]) @ coef
+    base = (plane(CX.ravel(), CY.ravel()) @ coef + (w @ resid_path) / np.maximum(den, 0.2 * den.max())).reshape(CX.shape)
     interp = RegularGridInterpolator((cy, cx), base, bounds_error=False, fill_value=None)
     XX, YY = np.meshgrid(xs, ys)
     dtm = interp((YY, XX))
@@ -238,18 +246,20 @@ def build_sample(out_dir: str | os.PathLike[str], traverse_path: str | os.PathLi
     path_mask[pr, pc] = True
     dist_path = ndimage.distance_transform_edt(~path_mask) * res
     fade = 1.0 - np.exp(-0.5 * (dist_path / 15.0) ** 2)
-    relief = 4.0 * _smooth_noise(rng, (nrow, ncol), 100.0) + 1.2 * _smooth_noise(rng, (nrow, ncol), 20.0) \
-        + 0.35 * _smooth_noise(rng, (nrow, ncol), 4.0)
-    dtm = dtm + fade * relief
-    # pass through the path's own elevations: the residual on path cells, spread to the
-    # neighbourhood from the nearest path cell and tapered with distance
+    dtm = dtm + 4.0 * _smooth_noise(rng, (nrow, ncol), 100.0) + 1.2 * _smooth_noise(rng, (nrow, ncol), 20.0) \
+        + fade * 0.35 * _smooth_noise(rng, (nrow, ncol), 4.0)
+    # pass through the path's own elevations: the residual on path cells, spread as a local
+    # Gaussian-weighted mean (smooth everywhere, fading away from the path), coarse then fine
     z_sum = np.zeros((nrow, ncol))
     z_n = np.zeros((nrow, ncol))
     np.add.at(z_sum, (pr, pc), path_pts[:, 2])
     np.add.at(z_n, (pr, pc), 1.0)
-    resid = np.where(path_mask, z_sum / np.maximum(z_n, 1) - dtm, 0.0)
-    _, (ir, ic) = ndimage.distance_transform_edt(~path_mask, return_indices=True)
-    dtm = dtm + resid[ir, ic] * np.exp(-0.5 * (dist_path / 20.0) ** 2)
+    z_path = z_sum / np.maximum(z_n, 1)
+    for sigma_px in (15.0, 4.0, 1.5):
+        resid = np.where(path_mask, z_path - dtm, 0.0)
+        num = ndimage.gaussian_filter(resid, sigma_px)
+        den = ndimage.gaussian_filter(path_mask.astype(float), sigma_px)
+        dtm = dtm + num / np.maximum(den, 0.2 * den.max())
     progress.update()
 
     # --- terrain classes ---------------------------------------------------------------------------
@@ -430,8 +440,14 @@ def build_sample(out_dir: str | os.PathLike[str], traverse_path: str | os.PathLi
     # site's patch, B: the site's patch cells per unit sand TI), so t_s is one linear solve.
     for k, row in enumerate(site_rows[:-1]):
         idx, ok = matched_footprints(row)
-        if not ok.any():
-            continue
+        # the footprints a site's drives match must see sand of the site's own kind (loose or
+        # compact), else its calibration (and the demo's threshold) would be meaningless
+        loose = row["spec"].ti_gts < config.ti_threshold
+        kind = np.array([-1] + [int(r["spec"].ti_gts < config.ti_threshold) for r in site_rows])[patch_id[cr, cc2]]
+        same_kind = np.bincount(poly_i, weights=kind == int(loose), minlength=len(fp)) / np.maximum(counts, 1) > 0.9
+        if not ok.any() or not same_kind[idx[ok]].all():
+            raise InputError(f"site {row['spec'].key}: its drives match GTS footprints that do not see its own "
+                             "kind of sand; widen its patch", source="sample generator", field="patch_radius_m")
         in_patch = patch_id == k + 1
         others = site_ti.copy()
         others[k] = 0.0
