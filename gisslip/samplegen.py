@@ -454,7 +454,10 @@ def build_sample(out_dir: str | os.PathLike[str], traverse_path: str | os.PathLi
         a = zonal_mean(fine_ti(others))[idx[ok]].mean()
         b = zonal_mean(np.where(in_patch, unit, 0.0))[idx[ok]].mean()
         solved = (row["spec"].ti_gts - a) / b if b > 0.05 else row["spec"].ti_gts
-        site_ti[k] = float(np.clip(solved, 0.5 * row["spec"].ti_gts, 1.5 * row["spec"].ti_gts))
+        # stay on the site's own side of the threshold (its kind of sand decides its slip)
+        lo, hi = (0.5 * row["spec"].ti_gts, 0.9 * config.ti_threshold) if loose else \
+            (1.1 * config.ti_threshold, 1.5 * row["spec"].ti_gts)
+        site_ti[k] = float(np.clip(solved, lo, hi))
     ti_fine = fine_ti(site_ti)
     fp["ti_true"] = zonal_mean(ti_fine)
     fp["albedo_true"] = zonal_mean(albedo)
@@ -463,7 +466,7 @@ def build_sample(out_dir: str | os.PathLike[str], traverse_path: str | os.PathLi
     # --- slip of each site's drives from the true curves, with a site effect hitting Table I y_max --
     for k, row in enumerate(site_rows):
         spec = row["spec"]
-        loose = site_ti[k] < config.ti_threshold
+        loose = spec.ti_gts < config.ti_threshold  # Table I's side of the threshold
         curve = loose_slip_pct(row["slopes"]) if loose else compact_slip_pct(row["slopes"])
         raw = curve + row["noise"]
         effect = spec.slip_max_pct - raw.max()
