@@ -218,6 +218,46 @@ class Scene:
         return gpd.GeoDataFrame(pd.concat([src.drop(columns="geometry"), result], axis=1), geometry=src.geometry,
                                 crs=self.crs)
 
+    def predict_slip_at(self, model: Any, points: Any, heading_deg: Any = "worst", *, ti: Any = "themis_ti",
+                        limit_pct: float = 30.0):
+        """Predicted slip at points for a heading (``"worst"``: straight uphill).
+
+        Parameters
+        ----------
+        model : MixtureOfExperts or path to its JSON
+        points : shapely Points, GeoDataFrame or (N, 2) array, scene CRS
+        heading_deg : float, array_like or "worst"
+            Degrees clockwise from grid north.
+        ti : layer name, RasterLayer or GeoDataFrame of fitted GTS footprints
+            Thermal inertia on the model's own scale (THEMIS for a THEMIS-gated model).
+        limit_pct : float
+            Slip limit of ``p_exceed``, percent.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Per point: slope along the heading, TI, class, ``slip_mean_pct``,
+            ``slip_std_pct``, ``p_exceed``, ``expert`` and ``flags`` (see :mod:`gisslip.riskmap`).
+        """
+        from gisslip.riskmap import predict_at
+
+        return predict_at(model, self.first("hirise_dtm"), self._ti_source(ti), points, heading_deg,
+                          classes=self.first("terrain_classes", required=False), limit_pct=limit_pct)
+
+    def route_risk(self, model: Any, path: Any, *, ti: Any = "themis_ti", limit_pct: float = 30.0):
+        """Slip risk along a planned path (LineString or waypoints, scene CRS).
+
+        Returns the per-segment GeoDataFrame and the summary of :func:`gisslip.route.route_risk`
+        (maximum slip, P(any segment exceeds the limit), time factor).
+        """
+        from gisslip.route import route_risk
+
+        return route_risk(model, self.first("hirise_dtm"), self._ti_source(ti), path,
+                          classes=self.first("terrain_classes", required=False), limit_pct=limit_pct)
+
+    def _ti_source(self, ti: Any) -> Any:
+        return self[ti] if isinstance(ti, str) else ti
+
     def _vector_frame(self, source: Any):
         if isinstance(source, (str, Layer)):
             lyr = self._layer(source)

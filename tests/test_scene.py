@@ -107,3 +107,25 @@ def test_manifest_with_unknown_plugin_or_missing_keys(scene_dir):
         Scene.open(scene_dir)
     with pytest.raises(InputError, match="no scene manifest"):
         Scene.open(scene_dir / "missing")
+
+
+def test_predicted_slip_at_points_and_along_a_path_on_the_sample_scene():
+    from conftest import REPO
+
+    from gisslip.slip import MixtureOfExperts
+
+    scene = Scene.open(REPO / "sample_data")
+    drives = scene["drives"].data
+    sand = drives[drives["kind"] == "sand"]
+    mids = shapely.line_interpolate_point(sand.geometry.values, 0.5, normalized=True)
+    ti = scene.values_at("themis_ti", mids)
+    model = MixtureOfExperts(n_experts=2).fit(sand["slope_deg"], sand["slip_pct"], ti=ti)
+    pts = mids[:5]
+    pred = scene.predict_slip_at(model, pts, heading_deg=sand["heading_deg"].to_numpy()[:5])
+    assert len(pred) == 5 and np.isfinite(pred["slip_mean_pct"]).all()
+    mean, std = model.predict_dist(pred["slope_deg"].to_numpy(), ti=pred["ti"].to_numpy())
+    np.testing.assert_allclose(pred["slip_mean_pct"], mean, atol=1e-6)
+    path = shapely.LineString(shapely.get_coordinates(pts))
+    segments, summary = scene.route_risk(model, path)
+    assert summary["length_m"] == pytest.approx(path.length, rel=1e-6)
+    assert 0.0 <= summary["p_any_exceed"] <= 1.0 and len(segments) >= 4
