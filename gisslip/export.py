@@ -241,6 +241,8 @@ def table_name(layer_name: str, band_description: str | None = None, band: int |
     --------
     >>> table_name("Risk map", "Expected slip (%)")
     'risk_map_expected_slip'
+    >>> table_name("slip_risk", "Flags bit-mask (1 DTM nodata, 2 slope out of range)")
+    'slip_risk_flags_bit_mask'
     >>> table_name("risk", None, 3)
     'risk_band3'
     >>> table_name("3d")
@@ -248,7 +250,8 @@ def table_name(layer_name: str, band_description: str | None = None, band: int |
     """
     base = _slug(layer_name) or "layer"
     if band is not None or band_description:
-        suffix = _slug(band_description or "") or f"band{band}"
+        # the description's head names the band; a parenthetical (units, flag bits) would only lengthen it
+        suffix = _slug(re.split(r"[(:;]", band_description or "")[0]) or f"band{band}"
         base = f"{base}_{suffix}"
     if base[0].isdigit() or base.startswith(_RESERVED) or base == LAYER_STYLES_TABLE:
         base = f"t_{base}"
