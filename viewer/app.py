@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import html
-import inspect
 import io
 import ipaddress
 import math
@@ -1038,21 +1037,12 @@ class Viewer:
         return result
 
     def _route_risk_api(self, line: Any) -> dict[str, Any]:
-        from gisslip.route import route_risk  # another issue's module: used when it is there
-
-        params = inspect.signature(route_risk).parameters
-        kwargs: dict[str, Any] = {}
-        for name, value in (("model", self.model), ("limit_pct", self.slip_limit_pct),
-                            ("slip_limit_pct", self.slip_limit_pct), ("scene", self.scene)):
-            if name in params:
-                kwargs[name] = value
-        first = next(iter(params))
-        if first == "scene":
-            kwargs.pop("scene", None)
-            out = route_risk(self.scene, line, **kwargs)
-        else:
-            out = route_risk(line, **kwargs)
-        summary = _as_summary(out)
+        """The risk-map kernel along the path (:meth:`gisslip.Scene.route_risk`)."""
+        if self.model is None:
+            raise RuntimeError("no slip model loaded")
+        ti = self.rasters[self.ti_name] if self.ti_name else None
+        _, summary = self.scene.route_risk(self.model, line, ti=ti, limit_pct=self.slip_limit_pct)
+        summary = _as_summary(summary)
         summary["source"] = "gisslip.route.route_risk"
         return summary
 
