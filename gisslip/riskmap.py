@@ -785,7 +785,7 @@ def _block_inputs(job: _Job, col: int, row: int, width: int, height: int):
     return gx, gy, ti, cls
 
 
-def compute_block(job: _Job, window: tuple[int, int, int, int]) -> np.ndarray:
+def compute_block(job: _Job, window: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
     """All bands of one block for every heading of the job.
 
     Parameters
@@ -797,7 +797,9 @@ def compute_block(job: _Job, window: tuple[int, int, int, int]) -> np.ndarray:
 
     Returns
     -------
-    ndarray, float32, shape (n_headings, 7, height, width)
+    bands : ndarray, float32, shape (n_headings, 7, height, width)
+    flag_counts : ndarray, int64, shape (n_headings, 32)
+        Cells per flag value (counted here, so on a dask worker, not on the writing client).
     """
     if job.kernel_threads:
         before = numba.get_num_threads()
@@ -820,7 +822,9 @@ def compute_block(job: _Job, window: tuple[int, int, int, int]) -> np.ndarray:
         th = 0.0 if worst else math.radians(float(heading))
         _risk_from_gradient(gx, gy, math.sin(th), math.cos(th), worst, job.slope_mode == "tilt", tia, cla, has_ti,
                             cls is not None, job.table.lut, params, job.limit_pct, job.strict, out[k])
-    return out
+    counts = np.stack([np.bincount(out[k, 4].astype(np.uint8).ravel(), minlength=32)[:32]
+                       for k in range(len(job.headings))]).astype(np.int64)
+    return out, counts
 
 
 def _windows(grid: _Grid, block: int) -> list[tuple[int, int, int, int]]:
@@ -892,13 +896,14 @@ class _Writer:
             raise
         return self
 
-    def write(self, window: tuple[int, int, int, int], block: np.ndarray) -> None:
+    def write(self, window: tuple[int, int, int, int], result: tuple[np.ndarray, np.ndarray]) -> None:
         from rasterio.windows import Window
 
+        block, counts = result
         col, row, width, height = window
         for k, ds in enumerate(self.datasets):
             ds.write(block[k], window=Window(col, row, width, height))
-            self.flag_counts[k] += np.bincount(block[k, 4].astype(np.int64).ravel(), minlength=32)[:32]
+        self.flag_counts += counts
 
     def close_blocks(self) -> None:
         for ds in self.datasets:
