@@ -217,6 +217,8 @@ def test_waypoints_give_a_route_risk_summary(viewer):
         viewer.gui.route_button.value = True  # a button press through the handle runs on_click
         r = viewer.last_route
         assert r is not None and r["length_m"] > 300
+        assert r["source"] == "gisslip.route.route_risk"  # the risk-map kernel, not the fallback estimate
+        assert 0.0 <= r["p_any_exceed"] <= 1.0
         assert "Route risk" in viewer.gui.route.content
         viewer.gui.clear_path.value = True
         assert viewer.waypoints == [] and "path:line" not in viewer.nodes
