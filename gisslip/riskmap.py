@@ -50,10 +50,12 @@ model's value and its flag, so nothing is extrapolated silently; ``"nodata"`` bl
 Files
 -----
 Blocks are written to a tiled (512 x 512), band-interleaved, ZSTD-compressed GeoTIFF
-beside the target; nearest-neighbour overviews are built in it (nearest keeps the expert
-and flag bands meaningful), and it is then copied to the target as a Cloud Optimized
-GeoTIFF with GDAL's COG driver (``cog=False`` keeps the tiled GeoTIFF instead). Writes are
-atomic. The file is tagged ``GISSLIP_LAYER=slip_risk`` with band descriptions, units and
+beside the target, and each overview level (factors 2, 4, ... down to about 256 cells) is
+decimated from the same blocks into its own tiled GeoTIFF by nearest neighbour (the cell
+under each overview cell's centre: averaging expert indices or flag bits would mean
+nothing). GDAL's COG driver then copies the block file, with those levels as its
+overviews (through a VRT), to the target as a Cloud Optimized GeoTIFF (``cog=False``
+keeps the tiled GeoTIFF instead). Writes are atomic and the intermediates are removed. The file is tagged ``GISSLIP_LAYER=slip_risk`` with band descriptions, units and
 the run's settings in its metadata.
 """
 
@@ -851,7 +853,9 @@ class _Writer:
     """Tiled, compressed GeoTIFFs (one per heading) written block by block, then COGs.
 
     Use :meth:`open`, :meth:`write` per block, then :meth:`finish` (or :meth:`abort`):
-    nothing appears at a target path until its file is complete.
+    nothing appears at a target path until its file is complete. For a COG the overview
+    levels are decimated from each block as it is written (nearest: the cell under each
+    overview cell's centre), into one GeoTIFF per level, so the COG step only copies.
     """
 
     def __init__(self, targets: Sequence[Path], grid: _Grid, tags: Sequence[Mapping[str, str]], *,
@@ -861,36 +865,52 @@ class _Writer:
         self.stack = contextlib.ExitStack()
         self.flag_counts = np.zeros((len(targets), 32), np.int64)
         self.datasets: list = []
+        self.overviews: list[list] = []  # per target: datasets of each overview level
         self.tmp: list[Path] = []
+        self.factors = _overview_factors(grid.width, grid.height) if cog else []
+
+    def _create(self, path: Path, width: int, height: int, transform, tags: Mapping[str, str]):
+        import rasterio
+
+        opts: dict[str, Any] = dict(_COMPRESS[self.compress], interleave="band", bigtiff="if_safer")
+        if width >= TILE and height >= TILE:
+            opts.update(tiled=True, blockxsize=TILE, blockysize=TILE)
+        ds = rasterio.open(path, "w", driver="GTiff", width=width, height=height, count=N_BANDS, dtype="float32",
+                           crs=self.grid.crs_wkt, transform=transform, nodata=np.nan, **opts)
+        for i, (name, desc, unit) in enumerate(BANDS):
+            ds.set_band_description(i + 1, desc)
+            ds.set_band_unit(i + 1, unit)
+            ds.update_tags(i + 1, NAME=name)
+        ds.update_tags(**tags)
+        return ds
 
     def open(self) -> _Writer:
         import uuid
 
         import rasterio
+        from affine import Affine
 
         g = self.grid
-        opts: dict[str, Any] = dict(_COMPRESS[self.compress], interleave="band", bigtiff="if_safer")
-        if g.width >= TILE and g.height >= TILE:
-            opts.update(tiled=True, blockxsize=TILE, blockysize=TILE)
         try:
             self.stack.enter_context(rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB))
             for target, tags in zip(self.targets, self.tags):
                 if self.cog:
-                    # the block file is an intermediate beside the target; the COG copy is atomic
+                    # intermediates beside the target; the COG copy onto the target is atomic
                     target.parent.mkdir(parents=True, exist_ok=True)
-                    tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex[:8]}.blocks.tif")
+                    base = f".{target.name}.{uuid.uuid4().hex[:8]}"
+                    tmp = target.with_name(base + ".blocks.tif")
                     self.stack.callback(tmp.unlink, missing_ok=True)
                 else:
                     tmp = self.stack.enter_context(atomic_path(target))
                 self.tmp.append(tmp)
-                ds = rasterio.open(tmp, "w", driver="GTiff", width=g.width, height=g.height, count=N_BANDS,
-                                   dtype="float32", crs=g.crs_wkt, transform=g.transform, nodata=np.nan, **opts)
-                self.datasets.append(ds)
-                for i, (name, desc, unit) in enumerate(BANDS):
-                    ds.set_band_description(i + 1, desc)
-                    ds.set_band_unit(i + 1, unit)
-                    ds.update_tags(i + 1, NAME=name)
-                ds.update_tags(**tags)
+                self.datasets.append(self._create(tmp, g.width, g.height, g.transform, tags))
+                levels = []
+                for f in self.factors:
+                    path = target.with_name(base + f".ov{f}.tif")
+                    self.stack.callback(path.unlink, missing_ok=True)
+                    levels.append(self._create(path, -(-g.width // f), -(-g.height // f),
+                                               g.transform @ Affine.scale(f), tags))
+                self.overviews.append(levels)
         except BaseException as exc:
             self.abort(exc)
             raise
@@ -903,46 +923,58 @@ class _Writer:
         col, row, width, height = window
         for k, ds in enumerate(self.datasets):
             ds.write(block[k], window=Window(col, row, width, height))
+            for f, ov in zip(self.factors, self.overviews[k]):
+                # blocks start on multiples of every factor; the last, partial one clamps
+                ri = np.minimum(np.arange(-(-height // f)) * f + f // 2, height - 1)
+                ci = np.minimum(np.arange(-(-width // f)) * f + f // 2, width - 1)
+                ov.write(np.ascontiguousarray(block[k][:, ri][:, :, ci]),
+                         window=Window(col // f, row // f, len(ci), len(ri)))
         self.flag_counts += counts
 
     def close_blocks(self) -> None:
-        for ds in self.datasets:
+        for ds in self.datasets + [o for levels in self.overviews for o in levels]:
             ds.close()
-        self.datasets = []
+        self.datasets, self.overviews = [], []
 
     def finish(self) -> None:
-        """Close the block files, build overviews and convert to COG (atomically)."""
+        """Close the block files and copy each, with its overview files, to a COG (atomically)."""
+        import xml.etree.ElementTree as ET
+
         import rasterio
-        from rasterio.enums import Resampling
         from rasterio.shutil import copy as rio_copy
 
         self.close_blocks()
         try:
             if self.cog:
-                factors = _overview_factors(self.grid.width, self.grid.height)
                 level = {} if self.compress == "lzw" else {"level": 1}
                 for tmp, target in zip(self.tmp, self.targets):
-                    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB, COMPRESS_OVERVIEW=self.compress.upper(),
-                                      INTERLEAVE_OVERVIEW="BAND", GDAL_NUM_THREADS="ALL_CPUS"):
-                        if factors:
-                            # nearest: an average of expert indices or flag bits means nothing
-                            with rasterio.open(tmp, "r+") as ds:
-                                ds.build_overviews(factors, Resampling.nearest)
+                    vrt = tmp.with_name(tmp.name[:-len(".blocks.tif")] + ".vrt")
+                    self.stack.callback(vrt.unlink, missing_ok=True)
+                    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+                        # a VRT of the block file that lists the overview files as its overviews
+                        rio_copy(tmp, vrt, driver="VRT")
+                        tree = ET.parse(vrt)
+                        for band in tree.getroot().iter("VRTRasterBand"):
+                            for f in self.factors:
+                                ov = ET.SubElement(band, "Overview")
+                                src = ET.SubElement(ov, "SourceFilename", relativeToVRT="0")
+                                src.text = str(tmp.with_name(tmp.name[:-len(".blocks.tif")] + f".ov{f}.tif"))
+                                ET.SubElement(ov, "SourceBand").text = band.get("band")
+                        tree.write(vrt)
                         with atomic_path(target) as cog_tmp:
-                            rio_copy(tmp, cog_tmp, driver="COG", compress=self.compress.upper(), blocksize=TILE,
-                                     overviews="FORCE_USE_EXISTING" if factors else "NONE",
+                            rio_copy(vrt, cog_tmp, driver="COG", compress=self.compress.upper(), blocksize=TILE,
+                                     overviews="FORCE_USE_EXISTING" if self.factors else "NONE",
                                      num_threads="ALL_CPUS", bigtiff="IF_SAFER", **level)
-                    tmp.unlink(missing_ok=True)
         except BaseException as exc:
             self.abort(exc)
             raise
         self.stack.close()
 
     def abort(self, exc: BaseException) -> None:
-        for ds in self.datasets:
+        for ds in self.datasets + [o for levels in self.overviews for o in levels]:
             with contextlib.suppress(Exception):
                 ds.close()
-        self.datasets = []
+        self.datasets, self.overviews = [], []
         self.stack.__exit__(type(exc), exc, exc.__traceback__)
 
 
@@ -1208,8 +1240,10 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
     job = _prepare(model, dtm, ti, classes=classes, class_models=class_models, heading=heading, limit_pct=limit_pct,
                    footprint_max_distance_m=footprint_max_distance_m, ti_resampling=ti_resampling,
                    slope_mode=slope_mode, out_of_domain=out_of_domain, rover_length_m=rover_length_m)
-    block = TILE * max(1, math.ceil(block_size / TILE))
     grid = job.grid
+    # blocks are whole tiles, and start on multiples of every overview factor
+    step = max([TILE] + (_overview_factors(grid.width, grid.height) if cog else []))
+    block = step * max(1, math.ceil(block_size / step))
     targets = _output_paths(Path(output), job.headings)
     settings = {
         "model": str(model) if isinstance(model, (str, os.PathLike)) else type(model).__name__,

@@ -155,6 +155,10 @@ def test_output_is_a_tiled_cog_with_overviews_and_metadata(model, tmp_path):
         assert ds.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG"
         assert ds.profile["tiled"] and ds.block_shapes[0] == (512, 512)
         assert ds.overviews(1) == [2, 4]
+        full = ds.read(5)
+    with rasterio.open(out.paths[90.0], overview_level=0) as ov:  # nearest: the cell under each centre
+        np.testing.assert_array_equal(ov.read(5), full[1::2, 1::2])
+    with rasterio.open(out.paths[90.0]) as ds:
         assert ds.count == len(riskmap.BANDS) and np.isnan(ds.nodata)
         assert ds.descriptions[0] == "Expected slip" and ds.units[0] == "%" and ds.units[4] == "bitmask"
         assert ds.tags()["GISSLIP_LAYER"] == "slip_risk" and ds.tags(5)["NAME"] == "flags"
