@@ -10,12 +10,13 @@ Run ``python benchmarks/bench_riskmap.py [--quick]``; results go to
 2. End to end: a synthetic DTM (sinusoid hills plus hashed noise, 1 m cells) written block by
    block to a temporary tiled GeoTIFF (its generation is timed separately), a 20 m TI raster,
    and :func:`gisslip.riskmap.render` for the worst heading: DTM read, slope, TI resampled,
-   kernel, all seven bands written tiled and compressed (the "block pass"), then COG
-   conversion with overviews. Each run is a fresh subprocess so its peak RSS
-   (``ru_maxrss``) is its own.
+   kernel, all seven bands written tiled and compressed, overview levels decimated from the
+   same blocks (the "block pass"), then the COG copy. Each run is a fresh subprocess and its
+   peak RSS is its own ``VmHWM`` (``ru_maxrss`` would inherit the parent's peak across exec).
 3. dask: a LocalCluster of 2 single-thread workers against one single-thread process on the
    1e8 case (block pass, ``cog=False``: the COG step is the same single step in both);
-   worker peak RSS from each worker's ``ru_maxrss``.
+   worker peak RSS from each worker's ``VmHWM``. Note the machine: 2 cores shared with other
+   jobs, so parallel figures move with their load (the JSON records the load average).
 """
 
 from __future__ import annotations
@@ -247,7 +248,8 @@ def main() -> int:
         child(args)
         return 0
 
-    results: dict = {"machine": {"cpus": os.cpu_count(), "numba_threads": numba.get_num_threads()}}
+    results: dict = {"machine": {"cpus": os.cpu_count(), "numba_threads": numba.get_num_threads(),
+                                 "load_average_start": os.getloadavg()}}
     print("kernel ...", flush=True)
     results["kernel"] = k = bench_kernel(10_000_000)
     sizes = {"1e7": (3200, 3125), "1e8": (10_000, 10_000)}
@@ -280,6 +282,7 @@ def main() -> int:
                            "dask_2_workers_s": two["blocks_s"], "speedup": one["blocks_s"] / two["blocks_s"],
                            "one_process_peak_rss_mib": one["peak_rss_mib"],
                            "client_peak_rss_mib": two["peak_rss_mib"], "worker_peak_rss_mib": two["worker_peak_rss_mib"]}
+    results["machine"]["load_average_end"] = os.getloadavg()
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(results, indent=1) + "\n")
 
