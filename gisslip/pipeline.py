@@ -36,7 +36,7 @@ __all__ = ["ChainConfig", "run_chain", "file_digest"]
 
 @dataclasses.dataclass(frozen=True)
 class ChainConfig:
-    """Settings of the chain.
+    """Settings of the chain (the demo's defaults).
 
     Parameters
     ----------
@@ -220,6 +220,20 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
 
     report_summary = steps.run("slip_report", file_digest([table_path]), [out / "table2.json", out / "table2.md"],
                                report_step)
+    # beyond the paper: a slope-only model of the other terrain, so risk maps cover every class
+    other_model = out / "models" / "other_terrain_single.json"
+
+    def other_step():
+        from gisslip.match import SAND_CLASS
+        from gisslip.slip import MixtureOfExperts
+
+        drives = scene.first("drives").data
+        other = drives[drives["terrain_class"] != SAND_CLASS]
+        model = MixtureOfExperts(n_experts=1).fit(other["slope_deg"], other["slip_pct"])
+        model.save(other_model)
+        return {"n_drives": len(other), "sigma_pct": float(model.sigmas_[0])}
+
+    steps.run("other_terrain", file_digest([scene.first("drives").path]), [other_model], other_step)
     models = {p.stem: f"models/{p.name}" for p in sorted((out / "models").glob("*.json"))}
     record(out, models=models, files={"table2_md": "table2.md", "table2_json": "table2.json"})
 
@@ -249,34 +263,37 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
 
 
 def _riskmaps(scene: Scene, out: Path, config: ChainConfig, steps: _Steps) -> dict:
-    """Risk maps: the THEMIS-gated model over the whole DTM (worst heading and each heading),
-    and the GTS-gated model near the GTS footprints (worst heading). The two TI scales differ
-    (orbital TI reads 400-480 where the GTS reads 20-150), so each model takes its own TI."""
-    import geopandas as gpd
-
+    """Risk maps: the THEMIS-gated model over the whole DTM (worst heading and each heading,
+    in one pass over the DTM), and the GTS-gated model near the GTS footprints (worst
+    heading). The two TI scales differ (orbital TI reads 400-480 where the GTS reads
+    20-150), so each model takes its own TI."""
     from gisslip import riskmap
 
     dtm, themis = scene.first("hirise_dtm"), scene.first("themis_ti")
     classes = scene.first("terrain_classes", required=False)
-    fits = out / "footprints_ti.gpkg"
-    jobs = [(f"slip_risk_{'worst' if h == 'worst' else f'h{int(h):03d}'}", "two_expert_themis_resampling", themis.path, h)
-            for h in ("worst", *config.headings_deg)]
-    jobs.append(("slip_risk_gts_worst", config.default_model, fits, "worst"))
-    written = {}
-    for layer_name, model_name, ti_source, heading in jobs:
+    headings = ["worst", *config.headings_deg]
+    other = out / "models" / "other_terrain_single.json"
+    other_classes = {c.value: other for c in classes.style.categories if c.value != 1} if classes and other.exists() else None
+    jobs = [("riskmaps_themis", "two_expert_themis_resampling", themis.path, headings, out / "riskmap.tif"),
+            ("riskmap_gts", config.default_model, out / "footprints_ti.gpkg", ["worst"], out / "riskmap_gts_worst.tif")]
+    written: dict[str, dict] = {}
+    for step_name, model_name, ti_source, hs, output in jobs:
         model_path = out / "models" / f"{model_name}.json"
-        path = out / f"{layer_name.replace('slip_risk', 'riskmap')}.tif"
+        expected = riskmap._output_paths(output, hs)
 
-        def step(model_path=model_path, ti_source=ti_source, heading=heading, path=path):
-            ti = gpd.read_file(ti_source) if Path(ti_source).suffix == ".gpkg" else ti_source
-            riskmap.render(model_path, dtm.path, ti, output=path, classes=classes.path if classes else None,
-                           heading=heading, limit_pct=config.slip_limit_pct, footprint_max_distance_m=50.0)
-            return {"path": path.name, "model": model_path.stem}
+        def step(model_path=model_path, ti_source=ti_source, hs=hs, output=output):
+            result = riskmap.render(model_path, dtm.path, ti_source, output=output,
+                                    classes=classes.path if classes else None, heading=hs if len(hs) > 1 else hs[0],
+                                    limit_pct=config.slip_limit_pct, footprint_max_distance_m=50.0,
+                                    class_models=other_classes)
+            return {"model": model_path.stem, "seconds": result.seconds,
+                    "flag_counts": {str(k): v for k, v in result.flag_counts.items()}}
 
-        key = file_digest([model_path, dtm.path, ti_source] + ([classes.path] if classes else []),
-                          [heading, config.slip_limit_pct])
-        steps.run(layer_name.replace("slip_risk", "riskmap"), key, [path], step)
-        written[layer_name] = {"plugin": "slip_risk", "path": path.name}
+        key = file_digest([model_path, dtm.path, ti_source] + ([classes.path, other] if other_classes else []),
+                          [hs, config.slip_limit_pct])
+        steps.run(step_name, key, expected, step)
+        for path in expected:
+            written[path.stem.replace("riskmap", "slip_risk")] = {"plugin": "slip_risk", "path": path.name}
     record(out, layers=written)
     return {k: v["path"] for k, v in written.items()}
 
