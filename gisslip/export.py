@@ -984,6 +984,9 @@ def _build_overviews(tmp: Path, cov: _Coverage) -> None:
 def _band_style(cov: _Coverage) -> tuple[Style, tuple[float, float] | None]:
     """The layer's style for band 1; later bands keep the colormap, stretched over their own values."""
     layer = cov.layer
+    own = layer.band_style(cov.band)
+    if own is not None:
+        return own, (own.vmin, own.vmax) if own.vmin is not None and own.vmax is not None else layer.valid_range
     style = layer.style
     if cov.band == 1:
         return style, layer.valid_range

@@ -332,6 +332,7 @@ class RasterLayer(Layer):
                 self._dtype = np.dtype(ds.dtypes[0])
                 self._tags = ds.tags()
                 self._descriptions = ds.descriptions
+                self._band_units = ds.units
         except rasterio.errors.RasterioIOError as exc:
             raise InputError(f"cannot read as a raster ({exc})", source=self.path) from None
         if self._count not in self.band_count:
@@ -392,6 +393,18 @@ class RasterLayer(Layer):
     @property
     def descriptions(self) -> tuple[str | None, ...]:
         return tuple(self._descriptions)
+
+    def band_units(self, band: int) -> str:
+        """Units of one band: the file's own band unit, else the layer's :attr:`units`."""
+        own = self._band_units[band - 1] if band - 1 < len(self._band_units) else None
+        return own or self.units
+
+    def band_style(self, band: int) -> Style | None:
+        """The style of one band, when the plugin knows it (None: derive one from the data).
+
+        Band 1 of a single-band layer is :attr:`style`; multi-band plugins override this.
+        """
+        return self.style if band == 1 else None
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:

@@ -76,3 +76,23 @@ class SlipRisk(RasterLayer):
     band_count = tuple(range(1, 64))
     name_patterns = ("risk",)
     default_style = Style(label="Expected slip (%)", colormap="inferno", vmin=0.0, vmax=100.0)
+    #: Style of each band, by the head of its description (the band order is the writer's).
+    BAND_STYLES = {
+        "expected slip": default_style,
+        "slip standard deviation": Style(label="Slip std (%)", colormap="viridis", vmin=0.0, vmax=40.0),
+        "p(slip": Style(label="P(slip > limit)", colormap="RdYlGn_r", vmin=0.0, vmax=1.0),
+        "most likely expert": Style(label="Most likely expert", categories=(
+            Category(0, "expert 0 (low TI, loose)", "#d62728"), Category(1, "expert 1 (high TI, compact)", "#1f77b4"),
+            Category(2, "expert 2", "#2ca02c"), Category(3, "expert 3", "#9467bd"))),
+        "flags": Style(label="Flags (bit mask)", colormap="tab20", vmin=0.0, vmax=31.0),
+        "signed slope": Style(label="Slope along heading (deg, uphill +)", colormap="coolwarm", vmin=-20.0, vmax=20.0),
+        "heading": Style(label="Heading (deg from north)", colormap="twilight", vmin=0.0, vmax=360.0),
+    }
+
+    def band_style(self, band: int) -> Style | None:
+        """The style of one band (the colour range and units that band's values need)."""
+        desc = (self.descriptions[band - 1] or "").lower() if band - 1 < len(self.descriptions) else ""
+        for head, style in self.BAND_STYLES.items():
+            if desc.startswith(head):
+                return style
+        return None

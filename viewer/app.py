@@ -696,9 +696,9 @@ class Viewer:
             if d is None:
                 continue
             layer = self.scene.layers.get(d.layer) if d.layer else None
-            units = units_of(d.style, getattr(layer, "units", ""))
-            parts.append(legend_html(d.style, d.valid_range, title=f"{d.style.label if d.style else key}",
-                                     units=units if d.style is None or not d.style.label.endswith(")") else units))
+            layer_units = layer.band_units(d.band or 1) if hasattr(layer, "band_units") else getattr(layer, "units", "")
+            units = units_of(d.style, layer_units if layer_units not in ("1", "index", "bitmask") else "")
+            parts.append(legend_html(d.style, d.valid_range, title=f"{d.style.label if d.style else key}", units=units))
         if not parts:
             parts.append("<div style='font-size:0.8em'>relief shading only</div>")
         return "<hr style='margin:2px 0'>".join(parts)

@@ -143,14 +143,9 @@ def band_style(layer: RasterLayer, band: int, values: np.ndarray | None = None) 
     """The style of one band: the plugin's own ``band_style(band)`` when it has one, the
     layer style for band 1, else one derived from the band's data (a small set of integer
     values is categorical, anything else keeps the layer's colormap over the 2-98 % range)."""
-    own = getattr(layer, "band_style", None)
-    if callable(own):
-        try:
-            style = own(band)
-            if isinstance(style, Style):
-                return style
-        except Exception:  # a plugin's optional hook must not break the viewer
-            pass
+    own = layer.band_style(band)
+    if own is not None:
+        return own.replace(label=f"{layer.name}: {own.label}") if layer.count > 1 else own
     desc = layer.descriptions[band - 1] if band - 1 < len(layer.descriptions) else None
     if band == 1 and (layer.count == 1 or not desc):
         return layer.style
@@ -178,13 +173,15 @@ def raster_drapes(name: str, layer: RasterLayer, xy: np.ndarray, cell: float) ->
         drapes.append(Drape(key=f"{name} (RGB)", style=None, valid_range=None, layer=name,
                             compute=lambda: grid_values(layer, xy, cell, band=None)))
         return drapes
-    categorical = bool(layer.style.categories)
     for band in range(1, layer.count + 1):
         desc = layer.descriptions[band - 1] if band - 1 < len(layer.descriptions) else None
         key = name if layer.count == 1 else f"{name}: {desc or f'band {band}'}"
+        # categories (and bit masks) decimate by nearest cell: an average of classes means nothing
+        own = layer.band_style(band)
+        categorical = bool((own or layer.style).categories) or (desc or "").lower().startswith("flags")
         d = Drape(key=key, style=None, valid_range=layer.valid_range, layer=name, band=band,
-                  compute=(lambda b=band: grid_values(layer, xy, cell, band=b, categorical=categorical)))
-        if band == 1 and (layer.count == 1 or not desc) or callable(getattr(layer, "band_style", None)):
+                  compute=(lambda b=band, c=categorical: grid_values(layer, xy, cell, band=b, categorical=c)))
+        if layer.band_style(band) is not None or (band == 1 and (layer.count == 1 or not desc)):
             d.style = band_style(layer, band)
         else:
             d.style = band_style(layer, band, d.values())
