@@ -273,7 +273,8 @@ def _plan(layers: Mapping[str, Layer], tables: Mapping[str, Any], names: Mapping
         base = names.get(lname)
         if layer.kind is LayerKind.RASTER:
             count = int(layer.count)
-            desc = list(layer.descriptions) + [None] * count
+            # a band's short name (NAME tag) when it has one, else its description
+            desc = [layer.band_name(b) or d for b, d in enumerate(layer.descriptions, 1)] + [None] * count
             for b in range(1, count + 1):
                 if count == 1:
                     name = base or table_name(lname)

@@ -333,6 +333,8 @@ class RasterLayer(Layer):
                 self._tags = ds.tags()
                 self._descriptions = ds.descriptions
                 self._band_units = ds.units
+                # a short band name (GDAL keeps only descriptions): the NAME tag gisslip writes
+                self._band_names = tuple(ds.tags(i + 1).get("NAME") for i in range(ds.count))
         except rasterio.errors.RasterioIOError as exc:
             raise InputError(f"cannot read as a raster ({exc})", source=self.path) from None
         if self._count not in self.band_count:
@@ -393,6 +395,10 @@ class RasterLayer(Layer):
     @property
     def descriptions(self) -> tuple[str | None, ...]:
         return tuple(self._descriptions)
+
+    def band_name(self, band: int) -> str | None:
+        """A short identifier of one band (its ``NAME`` tag), when the file has one."""
+        return self._band_names[band - 1] if band - 1 < len(self._band_names) else None
 
     def band_units(self, band: int) -> str:
         """Units of one band: the file's own band unit, else the layer's :attr:`units`."""
