@@ -683,8 +683,6 @@ class TableLayer(VectorLayer):
     suffixes = (".csv",)
 
     def validate(self) -> None:
-        import pandas as pd
-
         frame = self.normalise(_read_csv(self.path))
         _check_columns(frame, self.required_columns, self.path)
         self._check_values(frame)

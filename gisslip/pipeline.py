@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from gisslip.errors import FitWarning, FootprintClippedWarning, InputError
+from gisslip.errors import FitWarning, FootprintClippedWarning
 from gisslip.run import RUN_INDEX, _read_index, record
 from gisslip.scene import Scene
 

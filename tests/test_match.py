@@ -7,7 +7,7 @@ import shapely
 from rasterio.transform import from_origin
 
 from gisslip import Scene
-from gisslip.match import match_drives, rover_rectangles, sand_drives
+from gisslip.match import match_drives, rover_rectangles
 from gisslip.raster_io import write_raster
 from gisslip.scene import write_manifest
 from gisslip.testing import SCENE_CRS, plane_dtm

@@ -27,7 +27,7 @@ from gisslip.errors import InputError
 from gisslip.layer import LayerKind, RasterLayer, Style, VectorLayer
 
 from gisslip.viewer.drape import (
-    NO_DATA_RGB, TI_UNITS, Drape, describe_value, grid_values, legend_html, raster_drapes, units_of,
+    NO_DATA_RGB, TI_UNITS, Drape, describe_value, legend_html, raster_drapes, units_of,
 )
 from gisslip.viewer.glb import ColouredMesh, rgba8_to_linear16, srgb8_to_linear16
 from gisslip.viewer.terrain import DEFAULT_TRIANGLE_BUDGET, TerrainGrid, directional_slope_deg, hillshade
