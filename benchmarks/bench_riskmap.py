@@ -13,8 +13,8 @@ Run ``python benchmarks/bench_riskmap.py [--quick]``; results go to
    kernel, all seven bands written tiled and compressed, overview levels decimated from the
    same blocks (the "block pass"), then the COG copy. Each run is a fresh subprocess and its
    peak RSS is its own ``VmHWM`` (``ru_maxrss`` would inherit the parent's peak across exec).
-3. dask: a LocalCluster of 2 single-thread workers against one single-thread process on the
-   1e8 case (block pass, ``cog=False``: the COG step is the same single step in both);
+3. dask: a LocalCluster of 2 single-thread workers (threads, as ``--scheduler local`` starts
+   it; and, for reference, worker processes) against one single-thread process on the 1e8 case (block pass, ``cog=False``: the COG step is the same single step in both);
    worker peak RSS from each worker's ``VmHWM``. Note the machine: 2 cores shared with other
    jobs, so parallel figures move with their load (the JSON records the load average).
 """
@@ -184,11 +184,12 @@ def child(args) -> None:
 
     model = MixtureOfExperts.load(args.model)
     kw = {"cog": not args.no_cog, "threads": args.threads}
-    if args.scheduler == "dask2":
+    if args.scheduler in ("dask2", "dask2proc"):
         import distributed
 
-        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                      dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        # dask2: what `--scheduler local` starts (worker threads); dask2proc: worker processes
+        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=args.scheduler == "dask2proc",
+                                      host="127.0.0.1", dashboard_address="127.0.0.1:0") as cluster, distributed.Client(cluster) as client:
             # warm the workers (imports, numba cache) outside the timing, as a long-lived cluster would be
             client.run(_warm_worker, str(args.model))
             t = time.perf_counter()
@@ -278,8 +279,11 @@ def main() -> int:
         print(f"one core vs dask 2 workers on {label} ...", flush=True)
         one = run_child(model_path, dtm, ti, tmp / "one.tif", threads=1, no_cog=True)
         two = run_child(model_path, dtm, ti, tmp / "dask.tif", scheduler="dask2", no_cog=True)
+        procs = run_child(model_path, dtm, ti, tmp / "daskp.tif", scheduler="dask2proc", no_cog=True)
         results["dask"] = {"cells": one["cells"], "one_process_one_core_s": one["blocks_s"],
                            "dask_2_workers_s": two["blocks_s"], "speedup": one["blocks_s"] / two["blocks_s"],
+                           "dask_2_worker_processes_s": procs["blocks_s"],
+                           "speedup_worker_processes": one["blocks_s"] / procs["blocks_s"],
                            "one_process_peak_rss_mib": one["peak_rss_mib"],
                            "client_peak_rss_mib": two["peak_rss_mib"], "worker_peak_rss_mib": two["worker_peak_rss_mib"]}
     results["machine"]["load_average_end"] = os.getloadavg()
@@ -299,9 +303,10 @@ def main() -> int:
               f"{r['total_cells_per_s'] / 1e6:6.1f} M/s   {r['peak_rss_mib']:6.0f} MiB   {r['generate_dtm_s']:5.1f} s")
     d = results["dask"]
     print(f"dask ({d['cells']:,d} cells, block pass): one core {d['one_process_one_core_s']:.1f} s, "
-          f"2 workers {d['dask_2_workers_s']:.1f} s, speed-up {d['speedup']:.2f}x (goal >= 1.6); "
-          f"RSS client {d['client_peak_rss_mib']:.0f} MiB, workers "
-          + ", ".join(f"{v:.0f}" for v in d["worker_peak_rss_mib"]) + " MiB")
+          f"LocalCluster 2 workers (--scheduler local: threads) {d['dask_2_workers_s']:.1f} s, "
+          f"speed-up {d['speedup']:.2f}x (goal >= 1.6); peak RSS {d['client_peak_rss_mib']:.0f} MiB")
+    print(f"  with 2 worker processes instead (as a remote cluster has): {d['dask_2_worker_processes_s']:.1f} s, "
+          f"speed-up {d['speedup_worker_processes']:.2f}x")
     print(f"results: {RESULTS}")
     return 0
 

@@ -66,6 +66,7 @@ import dataclasses
 import json
 import math
 import os
+import threading
 import time
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
@@ -676,6 +677,35 @@ def _bilinear(src, u0, du, v0, dv, out):  # pragma: no cover - compiled
             out[i, j] = acc / wsum if wsum > 0.0 else np.nan
 
 
+_READERS = threading.local()
+
+
+def _reader(path: str):
+    """An open dataset for reading ``path``, kept per thread across blocks (an open costs ~6 ms,
+    a few per block). Keyed by the file's size and modification time, so a file rewritten
+    between renders is opened afresh; :func:`_close_readers` ends a render's datasets."""
+    import rasterio
+
+    st = os.stat(path)
+    key = (path, st.st_size, st.st_mtime_ns)
+    cache = getattr(_READERS, "datasets", None)
+    if cache is None:
+        cache = _READERS.datasets = {}
+    ds = cache.get(key)
+    if ds is None or ds.closed:
+        for old in [k for k in cache if k[0] == path]:
+            cache.pop(old).close()
+        ds = cache[key] = rasterio.open(path)
+    return ds
+
+
+def _close_readers() -> None:
+    """Close the datasets this thread kept open for reading."""
+    for ds in getattr(_READERS, "datasets", {}).values():
+        ds.close()
+    _READERS.datasets = {}
+
+
 def _resample(src: _RasterSource, grid: _Grid, col: int, row: int, width: int, height: int) -> np.ndarray:
     """Values of ``src`` on a window of the DTM grid (float64, NaN for none).
 
@@ -683,38 +713,37 @@ def _resample(src: _RasterSource, grid: _Grid, col: int, row: int, width: int, h
     as GDAL's, tested against it, several times faster); anything else goes through
     :func:`rasterio.warp.reproject`.
     """
-    import rasterio
     from rasterio.enums import Resampling
     from rasterio.warp import reproject, transform_bounds
     from rasterio.windows import Window
     from rasterio.windows import transform as window_transform
 
-    with rasterio.open(src.path) as ds:
-        if src.same_grid:
-            return _read_padded(ds, src.band, col, row, width, height, 0)
-        dst_transform = window_transform(Window(col, row, width, height), grid.transform)
-        x0, y1 = dst_transform @ (0, 0)
-        x1, y0 = dst_transform @ (width, height)
-        bounds = transform_bounds(grid.crs_wkt, ds.crs, x0, y0, x1, y1, densify_pts=21)
-        # 2 source pixels of halo: bilinear needs the neighbours of the edge cells' centres
-        win = window_for_bounds(ds.transform, ds.width, ds.height, bounds, pad=2)
-        out = np.full((height, width), np.nan)
-        if win is None:
-            return out
-        data = np.ma.filled(ds.read(src.band, window=win, masked=True).astype(np.float64), np.nan)
-        st = ds.window_transform(win)
-        if src.resampling == "bilinear" and src.same_crs and st.b == 0 and st.d == 0:
-            # destination centre (col + 0.5, row + 0.5) in source pixel coordinates
-            u0 = (dst_transform.c + 0.5 * dst_transform.a - st.c) / st.a
-            v0 = (dst_transform.f + 0.5 * dst_transform.e - st.f) / st.e
-            _bilinear(np.ascontiguousarray(data), u0, dst_transform.a / st.a, v0, dst_transform.e / st.e, out)
-            # the window has 2 pixels of halo or ends at the raster's edge, so "off the window"
-            # in the kernel is "off the raster" (nodata), as in GDAL
-            return out
-        reproject(data, out, src_transform=ds.window_transform(win), src_crs=ds.crs, src_nodata=np.nan,
-                  dst_transform=dst_transform, dst_crs=grid.crs_wkt, dst_nodata=np.nan,
-                  resampling=Resampling[src.resampling], init_dest_nodata=True)
+    ds = _reader(src.path)  # stays open for the next block
+    if src.same_grid:
+        return _read_padded(ds, src.band, col, row, width, height, 0)
+    dst_transform = window_transform(Window(col, row, width, height), grid.transform)
+    x0, y1 = dst_transform @ (0, 0)
+    x1, y0 = dst_transform @ (width, height)
+    bounds = transform_bounds(grid.crs_wkt, ds.crs, x0, y0, x1, y1, densify_pts=21)
+    # 2 source pixels of halo: bilinear needs the neighbours of the edge cells' centres
+    win = window_for_bounds(ds.transform, ds.width, ds.height, bounds, pad=2)
+    out = np.full((height, width), np.nan)
+    if win is None:
         return out
+    data = np.ma.filled(ds.read(src.band, window=win, masked=True).astype(np.float64), np.nan)
+    st = ds.window_transform(win)
+    if src.resampling == "bilinear" and src.same_crs and st.b == 0 and st.d == 0:
+        # destination centre (col + 0.5, row + 0.5) in source pixel coordinates
+        u0 = (dst_transform.c + 0.5 * dst_transform.a - st.c) / st.a
+        v0 = (dst_transform.f + 0.5 * dst_transform.e - st.f) / st.e
+        _bilinear(np.ascontiguousarray(data), u0, dst_transform.a / st.a, v0, dst_transform.e / st.e, out)
+        # the window has 2 pixels of halo or ends at the raster's edge, so "off the window"
+        # in the kernel is "off the raster" (nodata), as in GDAL
+        return out
+    reproject(data, out, src_transform=ds.window_transform(win), src_crs=ds.crs, src_nodata=np.nan,
+              dst_transform=dst_transform, dst_crs=grid.crs_wkt, dst_nodata=np.nan,
+              resampling=Resampling[src.resampling], init_dest_nodata=True)
+    return out
 
 
 _TREES: dict[str, Any] = {}
@@ -771,8 +800,7 @@ def _block_inputs(job: _Job, col: int, row: int, width: int, height: int):
 
     g = job.grid
     with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
-        with rasterio.open(g.path) as ds:
-            z = _read_padded(ds, g.band, col, row, width, height, job.half)
+        z = _read_padded(_reader(g.path), g.band, col, row, width, height, job.half)
         gx, gy = plane_gradient(z, *g.res, job.half)
         del z
         cls = None
@@ -1081,8 +1109,14 @@ def _prepare(model, dtm, ti, *, classes, class_models, heading, limit_pct, footp
 
 @contextlib.contextmanager
 def _client(scheduler: Scheduler, n_workers: int | None) -> Iterator[tuple[Any, int | None]]:
-    """A dask client: ``"local"`` starts a LocalCluster (one thread per worker), a string is an
-    address, a ``distributed.Client`` is used as is. Yields (client, kernel threads per worker)."""
+    """A dask client: ``"local"`` starts a LocalCluster of single-thread workers in this
+    process, a string is an address, a ``distributed.Client`` is used as is. Yields (client,
+    kernel threads per worker).
+
+    On one machine the workers are threads: the kernel (numba, ``nogil``) and GDAL release the
+    GIL, so threads compute in parallel, and no 29 MB block is pickled between processes to
+    reach the writing client (with processes the copy costs a third of the gain on 2 cores).
+    A remote cluster (an address) has its own worker processes."""
     try:
         from distributed import Client, LocalCluster
     except ImportError:  # pragma: no cover - distributed is in the 'distributed' extra
@@ -1093,7 +1127,8 @@ def _client(scheduler: Scheduler, n_workers: int | None) -> Iterator[tuple[Any, 
         return
     if scheduler == "local":
         n = n_workers or os.cpu_count() or 1
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+        # the scheduler's HTTP endpoint would bind every interface on 8787: loopback, a free port
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=False, dashboard_address="127.0.0.1:0") as cluster, \
                 Client(cluster) as client:
             yield client, 1  # one numba thread per single-threaded worker: no oversubscription
         return
@@ -1274,6 +1309,8 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
     except BaseException as exc:
         writer.abort(exc)
         raise
+    finally:
+        _close_readers()
     t1 = time.perf_counter()
     writer.finish()
     t2 = time.perf_counter()
@@ -1376,14 +1413,17 @@ def _inputs_at(job: _Job, xy: np.ndarray, block: int = 1024):
     key = (rows[idx] // block) * (g.width // block + 1) + cols[idx] // block
     order = np.argsort(key, kind="stable")
     idx, key = idx[order], key[order]
-    for grp in np.split(idx, np.flatnonzero(np.diff(key)) + 1):
-        rr, cc = rows[grp], cols[grp]
-        wc0, wr0 = int(cc.min()), int(rr.min())
-        w, h = int(cc.max()) - wc0 + 1, int(rr.max()) - wr0 + 1
-        bx, by, bt, bc = _block_inputs(job, wc0, wr0, w, h)
-        gx[grp], gy[grp] = bx[rr - wr0, cc - wc0], by[rr - wr0, cc - wc0]
-        if tiv is not None and bt is not None:
-            tiv[grp] = bt[rr - wr0, cc - wc0]
-        if clv is not None and bc is not None:
-            clv[grp] = bc[rr - wr0, cc - wc0]
+    try:
+        for grp in np.split(idx, np.flatnonzero(np.diff(key)) + 1):
+            rr, cc = rows[grp], cols[grp]
+            wc0, wr0 = int(cc.min()), int(rr.min())
+            w, h = int(cc.max()) - wc0 + 1, int(rr.max()) - wr0 + 1
+            bx, by, bt, bc = _block_inputs(job, wc0, wr0, w, h)
+            gx[grp], gy[grp] = bx[rr - wr0, cc - wc0], by[rr - wr0, cc - wc0]
+            if tiv is not None and bt is not None:
+                tiv[grp] = bt[rr - wr0, cc - wc0]
+            if clv is not None and bc is not None:
+                clv[grp] = bc[rr - wr0, cc - wc0]
+    finally:
+        _close_readers()
     return gx, gy, tiv, clv

@@ -227,7 +227,7 @@ def test_bad_inputs_raise_clear_errors(model, scene, tmp_path):
 @pytest.fixture(scope="module")
 def dask_client():
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0") as cluster, \
             distributed.Client(cluster) as client:
         yield client
 
@@ -240,6 +240,16 @@ def test_dask_cluster_equals_the_single_process_run(model, scene, tmp_path, dask
     for h in (45.0, "worst"):
         assert_raster_equal(local.paths[h], dist.paths[h], rtol=1e-6, atol=1e-6)
     assert local.flag_counts == dist.flag_counts
+
+
+def test_scheduler_local_starts_a_cluster_whose_map_equals_the_single_process_run(model, scene, tmp_path):
+    pytest.importorskip("distributed")
+    local = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "local.tif", block_size=512,
+                           cog=False)
+    dist = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "dask.tif", block_size=512,
+                          cog=False, scheduler="local", n_workers=2)
+    assert_raster_equal(local.paths["worst"], dist.paths["worst"], rtol=1e-6, atol=1e-6)
+    assert dist.settings["scheduler"] == "local"
 
 
 def test_cli_riskmap_writes_every_heading_and_refuses_bad_input(model, scene, tmp_path, capsys):
