@@ -188,8 +188,10 @@ def child(args) -> None:
         import distributed
 
         # dask2: what `--scheduler local` starts (worker threads); dask2proc: worker processes
-        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=args.scheduler == "dask2proc",
-                                      host="127.0.0.1", dashboard_address="127.0.0.1:0") as cluster, distributed.Client(cluster) as client:
+        procs = args.scheduler == "dask2proc"  # threads talk in-process (inproc://); processes over loopback TCP
+        where = {"host": "127.0.0.1"} if procs else {}
+        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=procs, dashboard_address="127.0.0.1:0",
+                                      **where) as cluster, distributed.Client(cluster) as client:
             # warm the workers (imports, numba cache) outside the timing, as a long-lived cluster would be
             client.run(_warm_worker, str(args.model))
             t = time.perf_counter()
