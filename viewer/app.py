@@ -1017,8 +1017,8 @@ class Viewer:
                 "/path/line", seg, np.array([255, 255, 0], np.uint8), thickness=3.0, thickness_units="screen", scale=e)
 
     def route_summary(self) -> dict[str, Any] | None:
-        """Route risk of the drawn path: :func:`gisslip.route.route_risk` when present, else a
-        viewer estimate along the path (stated as such in the panel)."""
+        """Route risk of the drawn path, from the risk-map kernel (:meth:`gisslip.Scene.route_risk`);
+        without a model (or on an error) the panel says why, with the path's length."""
         if len(self.waypoints) < 2:
             self.gui.route.content = "Draw at least two waypoints first."
             return None
@@ -1026,12 +1026,8 @@ class Viewer:
         result: dict[str, Any]
         try:
             result = self._route_risk_api(line)
-        except ImportError as exc:
-            result = self._route_estimate(line)
-            result["source"] = f"viewer estimate (gisslip.route not available: {exc})"
-        except Exception as exc:
-            result = self._route_estimate(line)
-            result["source"] = f"viewer estimate (gisslip.route.route_risk failed: {type(exc).__name__}: {exc})"
+        except Exception as exc:  # shown to the user, not raised into the GUI thread
+            result = {"length_m": float(line.length), "source": f"no route risk: {type(exc).__name__}: {exc}"}
         self.last_route = result
         self.gui.route.content = _route_markdown(result)
         return result
@@ -1045,33 +1041,6 @@ class Viewer:
         summary = _as_summary(summary)
         summary["source"] = "gisslip.route.route_risk"
         return summary
-
-    def _route_estimate(self, line: Any) -> dict[str, Any]:
-        step = min(self.grid.cell) if min(self.dtm.res) > min(self.grid.cell) else min(self.dtm.res)
-        dense = shapely.segmentize(line, max(step, 0.5))
-        c = shapely.get_coordinates(dense)
-        mid = 0.5 * (c[:-1] + c[1:])
-        d = np.diff(c, axis=0)
-        seg_len = np.hypot(d[:, 0], d[:, 1])
-        heading = np.degrees(np.arctan2(d[:, 0], d[:, 1])) % 360
-        z = self.dtm.sample(c)
-        slope = np.degrees(np.arctan2(np.diff(z), np.where(seg_len > 0, seg_len, np.nan)))
-        out: dict[str, Any] = {"length_m": float(seg_len.sum()), "n_samples": int(len(mid)),
-                               "max_slope_deg": float(np.nanmax(slope)) if np.isfinite(slope).any() else float("nan"),
-                               "limit_pct": self.slip_limit_pct}
-        if self.model is not None:
-            n_exp = int(getattr(self.model, "n_experts", 1))
-            ti = self.rasters[self.ti_name].sample(mid) if (self.ti_name and n_exp > 1) else None
-            ok = np.isfinite(slope) & (np.isfinite(ti) if ti is not None else True)
-            if ok.any():
-                mean, std = self.model.predict_dist(slope[ok], ti[ok] if ti is not None else None)
-                p = self.model.prob_exceeds(self.slip_limit_pct, slope[ok], ti[ok] if ti is not None else None)
-                w = seg_len[ok]
-                out.update(mean_slip_pct=float(np.average(mean, weights=w)), max_slip_pct=float(mean.max()),
-                           max_p_exceed=float(p.max()), length_over_limit_m=float(w[mean > self.slip_limit_pct].sum()),
-                           expected_length_over_limit_m=float((w * p).sum()), covered_m=float(w.sum()))
-            out["heading_deg_mean"] = float(np.average(heading, weights=np.maximum(seg_len, 1e-9)))
-        return out
 
 
 def _short(v: Any) -> str:
