@@ -188,6 +188,15 @@ def test_click_fills_the_panel_with_the_elevation_under_it(viewer):
     assert "click:marker" in viewer.nodes
 
 
+def test_click_reads_the_slope_the_risk_map_uses(viewer):
+    b = viewer.dtm.bounds
+    x, y = b[0] + 0.37 * (b[2] - b[0]), b[1] + 0.61 * (b[3] - b[1])
+    q = viewer.query(x, y)
+    pred = viewer.scene.predict_slip_at(viewer.model, np.array([[x, y]]), "worst", ti=viewer.ti_name)
+    assert np.isfinite(q["slope_along_deg"])
+    assert q["slope_along_deg"] == pytest.approx(float(pred["slope_deg"].iloc[0]), abs=1e-6)
+
+
 def test_click_with_exaggeration_still_hits_the_same_point(viewer):
     viewer.gui.exaggeration.value = 4.0
     try:

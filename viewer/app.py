@@ -827,23 +827,22 @@ class Viewer:
             point_size=size, point_shape="diamond", precision="float32", scale=(1.0, 1.0, self.exaggeration))
 
     def _slope_at(self, x: float, y: float) -> tuple[float, float, float]:
-        """(dz/dx, dz/dy, cell) at full DTM resolution (central differences on a 3x3 window)."""
+        """(dz/dx, dz/dy, cell) at full DTM resolution: the risk map's own rover-scale plane fit
+        (:func:`gisslip.slope.plane_gradient`), so a click reads the slope the map used."""
         from rasterio.windows import Window
 
+        from gisslip.slope import plane_gradient, window_half_cells
+
         dtm = self.dtm
-        inv = ~dtm.transform
-        c, r = inv @ (x, y)
+        c, r = ~dtm.transform @ (x, y)
         c, r = int(math.floor(c)), int(math.floor(r))
+        half = window_half_cells(min(dtm.res))
         h, w = dtm.shape
-        c0, r0 = max(0, min(w - 3, c - 1)), max(0, min(h - 3, r - 1))
-        if w < 3 or h < 3:
-            gx, gy = self._gradient
+        if not (half <= c < w - half and half <= r < h - half):
             return float("nan"), float("nan"), float("nan")
-        z = dtm.read(Window(c0, r0, 3, 3), band=1)
-        ax, ey = dtm.transform.a, dtm.transform.e
-        gx = (z[1, 2] - z[1, 0]) / (2 * ax)
-        gy = (z[0, 1] - z[2, 1]) / (2 * -ey)
-        return float(gx), float(gy), float(min(dtm.res))
+        z = dtm.read(Window(c - half, r - half, 2 * half + 1, 2 * half + 1), band=1)
+        gx, gy = plane_gradient(z, dtm.res[0], dtm.res[1], half)
+        return float(gx[0, 0]), float(gy[0, 0]), float(min(dtm.res))
 
     def query(self, x: float, y: float) -> dict[str, Any]:
         """Everything the viewer knows at a scene-CRS point (what the click panel shows).
