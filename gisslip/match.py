@@ -25,7 +25,7 @@ from gisslip.errors import InputError, SchemaError
 from gisslip.layer import RasterLayer, get_plugin
 from gisslip.scene import Scene
 
-__all__ = ["MatchResult", "sand_drives", "footprint_classes", "rover_rectangles", "match_drives",
+__all__ = ["MatchResult", "sand_drives", "drive_midpoints", "footprint_classes", "rover_rectangles", "match_drives",
            "ROVER_LENGTH_M", "ROVER_WIDTH_M", "SAND_CLASS"]
 
 #: Curiosity's size (the paper, section V): 3 m long, 2.8 m wide.
@@ -79,6 +79,15 @@ def sand_drives(drives, *, sand_class: int = SAND_CLASS, min_wheels_on_sand: int
     return drives[keep].copy(), counts
 
 
+def drive_midpoints(drives) -> np.ndarray:
+    """The point halfway along each drive (a Point drive is its own midpoint)."""
+    geoms = np.asarray(drives.geometry.values, dtype=object)
+    lines = shapely.get_type_id(geoms) != 0
+    out = geoms.copy()
+    out[lines] = shapely.line_interpolate_point(geoms[lines], 0.5, normalized=True)
+    return out
+
+
 def footprint_classes(footprints, classes: RasterLayer) -> np.ndarray:
     """Mode terrain class under each footprint (0 where no class cell is covered)."""
     stats = classes.zonal(footprints.geometry.values, stats=("mode",))
@@ -127,8 +136,7 @@ def match_drives(scene: Scene, footprints, *, drives=None, themis: str | RasterL
         raise SchemaError(f"footprints have no fitted TI column {ti_column!r}; run the TI fit first",
                           source="footprints", field=ti_column)
     drives = drives.copy()
-    mids = shapely.line_interpolate_point(drives.geometry.values, 0.5, normalized=True) \
-        if (drives.geom_type != "Point").any() else drives.geometry.values
+    mids = drive_midpoints(drives)
     if "terrain_class" not in drives.columns:
         if classes_layer is None:
             raise InputError("drives have no terrain_class and the scene has no terrain_classes layer", source="drives")
@@ -142,8 +150,7 @@ def match_drives(scene: Scene, footprints, *, drives=None, themis: str | RasterL
     fps = fps[np.isfinite(fps[ti_column].to_numpy(float))]
 
     kept, filtered = sand_drives(drives, min_wheels_on_sand=min_wheels_on_sand, min_length_m=min_length_m)
-    kept_mids = shapely.line_interpolate_point(kept.geometry.values, 0.5, normalized=True) \
-        if (kept.geom_type != "Point").any() else kept.geometry.values
+    kept_mids = drive_midpoints(kept)
     fp_layer = get_plugin("gts_footprints").from_frame(fps, name="footprints")
     near = scene.nearest(kept, fp_layer, same="terrain_class", max_distance=max_distance_m, target_columns=[ti_column])
     kept = kept.reset_index(drop=True)

@@ -185,6 +185,7 @@ def build_sample(out_dir: str | os.PathLike[str], traverse_path: str | os.PathLi
 
     from gisslip.footprint import gts_footprints
     from gisslip.layer import cells_in_polygons
+    from gisslip.match import drive_midpoints
     from gisslip.raster_io import write_raster
     from gisslip.scene import write_manifest
     from gisslip.thermal.orbit import ls_from_msl_sol
@@ -486,7 +487,7 @@ def build_sample(out_dir: str | os.PathLike[str], traverse_path: str | os.PathLi
         add_drive(s_mid, r.uniform(0.5, 1.0), "", sol, slope, 0.8 * max(slope, 0) + r.normal(0, 2), 0, "other")
     drives = gpd.GeoDataFrame(drive_rows, geometry="geometry", crs=crs)
     drives.insert(0, "drive_id", np.arange(len(drives)))
-    mids = shapely.line_interpolate_point(drives.geometry.values, 0.5, normalized=True)
+    mids = drive_midpoints(drives)
     mr = ((y1 - shapely.get_y(mids)) / res).astype(int)
     mc = ((shapely.get_x(mids) - x0) / res).astype(int)
     drives["terrain_class"] = classes[mr, mc].astype(int)
@@ -509,7 +510,7 @@ def build_sample(out_dir: str | os.PathLike[str], traverse_path: str | os.PathLi
         for row in site_rows:
             spec = row["spec"]
             d = sand_drives[sand_drives["site"] == spec.key]
-            m = shapely.line_interpolate_point(d.geometry.values, 0.5, normalized=True)
+            m = drive_midpoints(d)
             ri = ((y1 - shapely.get_y(m)) / config.themis_res_m).astype(int)
             ci = ((shapely.get_x(m) - x0) / config.themis_res_m).astype(int)
             err = spec.ti_themis - themis[ri, ci].mean()
