@@ -10,7 +10,7 @@ Run ``python benchmarks/bench_riskmap.py [--quick]``; results go to
 2. End to end: a synthetic DTM (sinusoid hills plus hashed noise, 1 m cells) written block by
    block to a temporary tiled GeoTIFF (its generation is timed separately), a 20 m TI raster,
    and :func:`gisslip.riskmap.render` for the worst heading: DTM read, slope, TI resampled,
-   kernel, all seven bands written tiled and compressed, overview levels decimated from the
+   kernel, every band (the five of the spec) written tiled and compressed, overview levels decimated from the
    same blocks (the "block pass"), then the COG copy. Each run is a fresh subprocess and its
    peak RSS is its own ``VmHWM`` (``ru_maxrss`` would inherit the parent's peak across exec).
 3. dask: a LocalCluster of 2 single-thread workers (threads, as ``--scheduler local`` starts
@@ -219,7 +219,7 @@ def _warm_worker(model_path: str) -> None:
     table = riskmap.model_table(MixtureOfExperts.load(model_path))
     riskmap.risk_kernel(np.zeros((2, 2)), np.zeros((2, 2)) + 100, table, limit_pct=30.0)
     g = np.zeros((2, 2))
-    out = np.empty((riskmap.N_BANDS, 2, 2), np.float32)
+    out = np.empty((riskmap.N_BANDS, 2, 2), np.float32)  # the default bands (no slope bands)
     riskmap._risk_from_gradient(g, g, 0.0, 1.0, True, False, g + 100, np.zeros((1, 1), np.int32), True, False,
                                 table.lut, table.arrays(), 30.0, False, out)
 
@@ -299,7 +299,7 @@ def main() -> int:
     print(f"  naive numpy closed form  {k['numpy_cells_per_s'] / 1e6:8.1f} M cells/s")
     print(f"  ratio gisslip/reference  {k['ratio_vs_reference']:8.2f}   (goal >= 0.50)")
     print(f"  max |mean - numpy|       {k['max_abs_diff_mean_vs_numpy_pct']:.2e} %")
-    print("end to end (worst heading, 7 bands)   block pass     with COG    peak RSS   DTM gen")
+    print("end to end (worst heading, 5 bands)   block pass     with COG    peak RSS   DTM gen")
     for label, r in results["end_to_end"].items():
         print(f"  {label:4s} {r['cells']:>12,d} cells   {r['blocks_cells_per_s'] / 1e6:6.1f} M/s   "
               f"{r['total_cells_per_s'] / 1e6:6.1f} M/s   {r['peak_rss_mib']:6.0f} MiB   {r['generate_dtm_s']:5.1f} s")

@@ -290,7 +290,7 @@ def _riskmaps(scene: Scene, out: Path, config: ChainConfig, steps: _Steps) -> di
                     "flag_counts": {str(k): v for k, v in result.flag_counts.items()}}
 
         key = file_digest([model_path, dtm.path, ti_source] + ([classes.path, other] if other_classes else []),
-                          [hs, config.slip_limit_pct])
+                          [hs, config.slip_limit_pct, [b[0] for b in riskmap.BANDS]])
         steps.run(step_name, key, expected, step)
         for path in expected:
             written[path.stem.replace("riskmap", "slip_risk")] = {"plugin": "slip_risk", "path": path.name}

@@ -30,8 +30,8 @@ Bands (float32, nodata NaN)
 3   ``p_exceed``       1       P(slip > limit) under the Gaussian mixture
 4   ``expert``         index   most likely expert (largest gate probability)
 5   ``flags``          bits    sum of the flag bits below (never nodata)
-6   ``slope``          deg     signed slope along the heading, uphill positive
-7   ``heading``        deg     heading the slope is taken along (worst: the uphill azimuth)
+6   ``slope``          deg     signed slope along the heading, uphill positive (``slope_bands=True``)
+7   ``heading``        deg     heading the slope is taken along (worst: the uphill azimuth; ``slope_bands=True``)
 ==  =================  ======  ===========================================================
 
 Flag bits
@@ -125,10 +125,14 @@ BANDS = (
     ("expert", "Most likely expert", "index"),
     ("flags", "Flags bit-mask (1 DTM nodata, 2 slope out of range, 4 TI out of range, "
               "8 class not modelled, 16 TI nodata)", "bitmask"),
+)
+N_BANDS = len(BANDS)
+#: Bands 6 and 7, written with ``slope_bands=True``: the slope and heading each cell was
+#: evaluated at (a diagnostic; the slope is also :func:`gisslip.slope.slope_along` of the DTM).
+SLOPE_BANDS = (
     ("slope", "Signed slope along heading, uphill positive", "deg"),
     ("heading", "Heading, clockwise from grid north", "deg"),
 )
-N_BANDS = len(BANDS)
 #: Default slip limit of P(slip > limit), percent.
 DEFAULT_LIMIT_PCT = 30.0
 #: Output tile size, cells; blocks are whole multiples of it so that no tile is written twice.
@@ -279,7 +283,7 @@ def model_table(model: Any, class_models: Mapping[int, Any] | None = None, *, cl
 _SQRT1_2 = 0.7071067811865476
 
 
-@numba.njit(inline="always", nogil=True)
+@numba.njit(inline="always", nogil=True, error_model="numpy")
 def _ndtr(a):  # pragma: no cover - compiled
     # the branch structure of scipy.special.ndtr (cephes), so tails keep their precision
     x = a * _SQRT1_2
@@ -290,7 +294,7 @@ def _ndtr(a):  # pragma: no cover - compiled
     return 1.0 - y if x > 0 else y
 
 
-@numba.njit(inline="always", nogil=True)
+@numba.njit(inline="always", nogil=True, error_model="numpy")
 def _horner(coef, m, k, nc, s):  # pragma: no cover - compiled
     acc = coef[m, k, nc - 1]
     for j in range(nc - 2, -1, -1):
@@ -299,137 +303,166 @@ def _horner(coef, m, k, nc, s):  # pragma: no cover - compiled
     return acc
 
 
-@numba.njit(inline="always", nogil=True)
-def _cell(x, ti, mi, P, limit, strict, out, r, c, mu_buf, pi_buf):  # pragma: no cover - compiled
-    """One cell: the closed form of gisslip.slip.closed_form, in the same order of operations.
+@numba.njit(inline="always", nogil=True, error_model="numpy")
+def _risk_row(x, ti, cls, has_ti, has_cls, lut, P, limit, strict, out, r, mu_buf, pi_buf):  # pragma: no cover
+    """One row of cells: the closed form of gisslip.slip.closed_form, in the same order of operations.
 
-    ``mu_buf`` and ``pi_buf`` are per-row scratch (one slot per expert), so each expert's
-    mean and gate probability are computed once.
+    ``x``, ``ti``, ``cls`` are the row's slope (degrees), TI and class (``ti`` and ``cls``
+    are ignored without ``has_ti`` / ``has_cls``); ``out[:5, r]`` receives the bands.
+    ``mu_buf`` and ``pi_buf`` are scratch (one slot per expert) for models of more than two
+    experts.
     """
+    # unpacked once per row: unpacking the parameter arrays per cell costs a reference
+    # count per array per cell, a third of the kernel's time
     coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, slo, shi, tlo, thi, clo, chi = P
     nan = np.float32(np.nan)
-    flag = 0
-    if math.isnan(x):
-        flag = 1
-    elif mi < 0:
-        flag = 8
-    elif n_exp[mi] > 1 and math.isnan(ti):
-        flag = 16
-    if flag:
-        out[0, r, c] = nan
-        out[1, r, c] = nan
-        out[2, r, c] = nan
-        out[3, r, c] = nan
+    for c in range(x.shape[0]):
+        xc = x[c]
+        mi = 0
+        if has_cls:
+            v = cls[c]
+            mi = lut[v] if 0 <= v < lut.shape[0] else -1
+        t = ti[c] if has_ti else np.nan
+        flag = 0
+        if math.isnan(xc):
+            flag = 1
+        elif mi < 0:
+            flag = 8
+        elif n_exp[mi] > 1 and math.isnan(t):
+            flag = 16
+        if flag:
+            out[0, r, c] = nan
+            out[1, r, c] = nan
+            out[2, r, c] = nan
+            out[3, r, c] = nan
+            out[4, r, c] = flag
+            continue
+        K = n_exp[mi]
+        if xc < slo[mi] or xc > shi[mi]:
+            flag |= 2
+        if K > 1 and (t < tlo[mi] or t > thi[mi]):
+            flag |= 4
         out[4, r, c] = flag
-        return
-    K = n_exp[mi]
-    if x < slo[mi] or x > shi[mi]:
-        flag |= 2
-    if K > 1 and (ti < tlo[mi] or ti > thi[mi]):
-        flag |= 4
-    out[4, r, c] = flag
-    if flag and strict:
-        out[0, r, c] = nan
-        out[1, r, c] = nan
-        out[2, r, c] = nan
-        out[3, r, c] = nan
-        return
-    nc = n_coef[mi]
-    # beyond the constraint range the experts are held at their end values (closed_form doc)
-    s = min(max(x / sscale[mi], -1.0), 1.0)
-    for k in range(K):
-        mu_buf[k] = _horner(coef, mi, k, nc, s)
-    expert = 0
-    if K == 1:
-        pi_buf[0] = 1.0
-    else:
-        z = (ti - ti_mean[mi]) / ti_scale[mi]
-        top = gate[mi, 0, 0] * z + gate[mi, 0, 1]
-        pi_buf[0] = top
+        if flag and strict:
+            out[0, r, c] = nan
+            out[1, r, c] = nan
+            out[2, r, c] = nan
+            out[3, r, c] = nan
+            continue
+        nc = n_coef[mi]
+        # beyond the constraint range the experts are held at their end values (closed_form doc)
+        s = min(max(xc / sscale[mi], -1.0), 1.0)
+        if K == 2:
+            # the paper's two experts in registers: the general loop below, unrolled, with
+            # the same operations in the same order (so the same bits). Both exponentials
+            # rather than a branch on the larger: exp(0) is exactly 1, and a branch the data
+            # decides at random costs more than the call.
+            mu0 = _horner(coef, mi, 0, nc, s)
+            mu1 = _horner(coef, mi, 1, nc, s)
+            z = (t - ti_mean[mi]) / ti_scale[mi]
+            e0 = gate[mi, 0, 0] * z + gate[mi, 0, 1]
+            e1 = gate[mi, 1, 0] * z + gate[mi, 1, 1]
+            top = max(e0, e1)
+            p0 = math.exp(e0 - top)
+            p1 = math.exp(e1 - top)
+            tot = p0 + p1
+            p0 = p0 / tot
+            p1 = p1 / tot
+            mean = p0 * mu0 + p1 * mu1
+            s0 = sigma[mi, 0]
+            s1 = sigma[mi, 1]
+            d0 = mu0 - mean
+            d1 = mu1 - mean
+            out[0, r, c] = min(max(mean, clo[mi]), chi[mi])
+            out[1, r, c] = math.sqrt(p0 * (s0 * s0 + d0 * d0) + p1 * (s1 * s1 + d1 * d1))
+            out[2, r, c] = p0 * _ndtr((mu0 - limit) / s0) + p1 * _ndtr((mu1 - limit) / s1)
+            out[3, r, c] = 1 if p1 > p0 else 0
+            continue
+        for k in range(K):
+            mu_buf[k] = _horner(coef, mi, k, nc, s)
+        expert = 0
+        if K == 1:
+            pi_buf[0] = 1.0
+        else:
+            z = (t - ti_mean[mi]) / ti_scale[mi]
+            top = gate[mi, 0, 0] * z + gate[mi, 0, 1]
+            pi_buf[0] = top
+            for k in range(1, K):
+                e = gate[mi, k, 0] * z + gate[mi, k, 1]
+                pi_buf[k] = e
+                top = max(top, e)
+            tot = 0.0
+            for k in range(K):
+                pi_buf[k] = math.exp(pi_buf[k] - top)
+                tot = pi_buf[k] if k == 0 else tot + pi_buf[k]
+            best = -1.0
+            for k in range(K):
+                pi_buf[k] = pi_buf[k] / tot
+                if pi_buf[k] > best:
+                    best = pi_buf[k]
+                    expert = k
+        mean = pi_buf[0] * mu_buf[0]
         for k in range(1, K):
-            e = gate[mi, k, 0] * z + gate[mi, k, 1]
-            pi_buf[k] = e
-            if e > top:
-                top = e
-        tot = 0.0
+            mean = mean + pi_buf[k] * mu_buf[k]
+        var = 0.0
+        p = 0.0
         for k in range(K):
-            # exp(0) is exactly 1: the leading expert needs no call
-            pi_buf[k] = 1.0 if pi_buf[k] == top else math.exp(pi_buf[k] - top)
-            tot = pi_buf[k] if k == 0 else tot + pi_buf[k]
-        best = -1.0
-        for k in range(K):
-            pi_buf[k] = pi_buf[k] / tot
-            if pi_buf[k] > best:
-                best = pi_buf[k]
-                expert = k
-    mean = pi_buf[0] * mu_buf[0]
-    for k in range(1, K):
-        mean = mean + pi_buf[k] * mu_buf[k]
-    var = 0.0
-    p = 0.0
-    for k in range(K):
-        sg = sigma[mi, k]
-        d = mu_buf[k] - mean
-        var += pi_buf[k] * (sg * sg + d * d)
-        p = p + pi_buf[k] * _ndtr((mu_buf[k] - limit) / sg)
-    out[0, r, c] = min(max(mean, clo[mi]), chi[mi])
-    out[1, r, c] = math.sqrt(var)
-    out[2, r, c] = p
-    out[3, r, c] = expert
+            sg = sigma[mi, k]
+            d = mu_buf[k] - mean
+            var += pi_buf[k] * (sg * sg + d * d)
+            p = p + pi_buf[k] * _ndtr((mu_buf[k] - limit) / sg)
+        out[0, r, c] = min(max(mean, clo[mi]), chi[mi])
+        out[1, r, c] = math.sqrt(var)
+        out[2, r, c] = p
+        out[3, r, c] = expert
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
+@numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 def _risk_from_slope(slope, ti, cls, has_ti, has_cls, lut, P, limit, strict, out):  # pragma: no cover
-    rows, cols = slope.shape
+    rows = slope.shape[0]
     kmax = P[0].shape[1]
     for r in numba.prange(rows):
         mu_buf = np.empty(kmax)
         pi_buf = np.empty(kmax)
-        for c in range(cols):
-            mi = 0
-            if has_cls:
-                v = cls[r, c]
-                mi = lut[v] if 0 <= v < lut.shape[0] else -1
-            t = ti[r, c] if has_ti else np.nan
-            _cell(slope[r, c], t, mi, P, limit, strict, out, r, c, mu_buf, pi_buf)
+        # without TI or classes the (1, 1) placeholders stand in for every row
+        _risk_row(slope[r], ti[r % ti.shape[0]], cls[r % cls.shape[0]], has_ti, has_cls, lut, P, limit, strict, out,
+                  r, mu_buf, pi_buf)
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
+@numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 def _risk_from_gradient(gx, gy, sin_h, cos_h, worst, tilt, ti, cls, has_ti, has_cls, lut, P, limit, strict,
                         out):  # pragma: no cover - compiled
     rows, cols = gx.shape
     kmax = P[0].shape[1]
+    # out has 5 bands, or 7 with the slope and heading each cell was evaluated at
+    slope_bands = out.shape[0] > 5
     heading = math.degrees(math.atan2(sin_h, cos_h)) % 360.0
     for r in numba.prange(rows):
         mu_buf = np.empty(kmax)
         pi_buf = np.empty(kmax)
+        x = np.empty(cols)
         for c in range(cols):
             a = gx[r, c]
             b = gy[r, c]
             if worst:
-                x = math.degrees(math.atan(math.hypot(a, b)))
-                hd = math.degrees(math.atan2(a, b))
-                if hd < 0.0:
-                    hd += 360.0
+                x[c] = math.degrees(math.atan(math.hypot(a, b)))
             else:
                 along = a * sin_h + b * cos_h
                 if tilt:
-                    x = math.degrees(math.atan(math.hypot(a, b)))
-                    if along < 0:
-                        x = -x
-                    elif along == 0:
-                        x = 0.0
+                    sign = 1.0 if along > 0 else (-1.0 if along < 0 else 0.0)
+                    x[c] = sign * math.degrees(math.atan(math.hypot(a, b)))
                 else:
-                    x = math.degrees(math.atan(along))
-                hd = heading
-            mi = 0
-            if has_cls:
-                v = cls[r, c]
-                mi = lut[v] if 0 <= v < lut.shape[0] else -1
-            t = ti[r, c] if has_ti else np.nan
-            out[5, r, c] = x
-            out[6, r, c] = hd
-            _cell(x, t, mi, P, limit, strict, out, r, c, mu_buf, pi_buf)
+                    x[c] = math.degrees(math.atan(along))
+        if slope_bands:
+            for c in range(cols):
+                out[5, r, c] = x[c]
+                if worst:
+                    hd = math.degrees(math.atan2(gx[r, c], gy[r, c]))
+                    out[6, r, c] = hd + 360.0 if hd < 0.0 else hd
+                else:
+                    out[6, r, c] = heading
+        _risk_row(x, ti[r % ti.shape[0]], cls[r % cls.shape[0]], has_ti, has_cls, lut, P, limit, strict, out, r,
+                  mu_buf, pi_buf)
 
 
 def _dummy_2d(dtype) -> np.ndarray:
@@ -596,7 +629,13 @@ class _Job:
     slope_mode: str
     limit_pct: float
     strict: bool
+    slope_bands: bool = False
     kernel_threads: int | None = None
+
+    @property
+    def bands(self) -> tuple:
+        """(name, description, units) of each output band."""
+        return BANDS + SLOPE_BANDS if self.slope_bands else BANDS
 
 
 def _read_padded(ds, band: int, col: int, row: int, width: int, height: int, pad: int) -> np.ndarray:
@@ -827,7 +866,7 @@ def compute_block(job: _Job, window: tuple[int, int, int, int]) -> tuple[np.ndar
 
     Returns
     -------
-    bands : ndarray, float32, shape (n_headings, 7, height, width)
+    bands : ndarray, float32, shape (n_headings, len(job.bands), height, width)
     flag_counts : ndarray, int64, shape (n_headings, 32)
         Cells per flag value (counted here, so on a dask worker, not on the writing client).
     """
@@ -840,7 +879,7 @@ def compute_block(job: _Job, window: tuple[int, int, int, int]) -> tuple[np.ndar
             numba.set_num_threads(before)
     col, row, width, height = window
     gx, gy, ti, cls = _block_inputs(job, col, row, width, height)
-    out = np.empty((len(job.headings), N_BANDS, height, width), np.float32)
+    out = np.empty((len(job.headings), len(job.bands), height, width), np.float32)
     has_ti = ti is not None
     if job.table.needs_ti and not has_ti:
         ti, has_ti = np.full(gx.shape, np.nan), True
@@ -887,9 +926,9 @@ class _Writer:
     """
 
     def __init__(self, targets: Sequence[Path], grid: _Grid, tags: Sequence[Mapping[str, str]], *,
-                 compress: str, cog: bool):
+                 bands: Sequence[tuple[str, str, str]], compress: str, cog: bool):
         self.targets = [Path(t) for t in targets]
-        self.grid, self.tags, self.compress, self.cog = grid, tags, compress, cog
+        self.grid, self.tags, self.bands, self.compress, self.cog = grid, tags, tuple(bands), compress, cog
         self.stack = contextlib.ExitStack()
         self.flag_counts = np.zeros((len(targets), 32), np.int64)
         self.datasets: list = []
@@ -903,9 +942,9 @@ class _Writer:
         opts: dict[str, Any] = dict(_COMPRESS[self.compress], interleave="band", bigtiff="if_safer")
         if width >= TILE and height >= TILE:
             opts.update(tiled=True, blockxsize=TILE, blockysize=TILE)
-        ds = rasterio.open(path, "w", driver="GTiff", width=width, height=height, count=N_BANDS, dtype="float32",
-                           crs=self.grid.crs_wkt, transform=transform, nodata=np.nan, **opts)
-        for i, (name, desc, unit) in enumerate(BANDS):
+        ds = rasterio.open(path, "w", driver="GTiff", width=width, height=height, count=len(self.bands),
+                           dtype="float32", crs=self.grid.crs_wkt, transform=transform, nodata=np.nan, **opts)
+        for i, (name, desc, unit) in enumerate(self.bands):
             ds.set_band_description(i + 1, desc)
             ds.set_band_unit(i + 1, unit)
             ds.update_tags(i + 1, NAME=name)
@@ -1209,7 +1248,7 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
            slope_mode: SlopeMode = "pitch", out_of_domain: Literal["flag", "nodata"] = "flag",
            scheduler: Scheduler = None, n_workers: int | None = None, block_size: int = 1024, cog: bool = True,
            compress: Literal["zstd", "deflate", "lzw"] = "zstd", threads: int | None = None,
-           rover_length_m: float = ROVER_LENGTH_M) -> RiskMap:
+           rover_length_m: float = ROVER_LENGTH_M, slope_bands: bool = False) -> RiskMap:
     """Render a slip-risk map of every DTM cell (see the module doc for bands and flags).
 
     Parameters
@@ -1258,6 +1297,10 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
         default: every core for the kernel and a writer thread overlapping it.
     rover_length_m : float
         Side of the slope plane-fit window, metres (Curiosity: 3 m).
+    slope_bands : bool
+        Also write bands 6 and 7 (:data:`SLOPE_BANDS`): the signed slope and the heading
+        each cell was evaluated at. Off by default: two more float bands to compress cost
+        about a third of the block pass, and the slope is the DTM's (:mod:`gisslip.slope`).
 
     Returns
     -------
@@ -1275,6 +1318,7 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
     job = _prepare(model, dtm, ti, classes=classes, class_models=class_models, heading=heading, limit_pct=limit_pct,
                    footprint_max_distance_m=footprint_max_distance_m, ti_resampling=ti_resampling,
                    slope_mode=slope_mode, out_of_domain=out_of_domain, rover_length_m=rover_length_m)
+    job = dataclasses.replace(job, slope_bands=bool(slope_bands))
     grid = job.grid
     # blocks are whole tiles, and start on multiples of every overview factor
     step = max([TILE] + (_overview_factors(grid.width, grid.height) if cog else []))
@@ -1294,10 +1338,10 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
     for h in job.headings:
         tags.append({"GISSLIP_LAYER": "slip_risk", "GISSLIP_HEADING_DEG": str(h),
                      "GISSLIP_SETTINGS": json.dumps(settings), "GISSLIP_FLAGS": json.dumps(FLAGS),
-                     "GISSLIP_BANDS": json.dumps([b[0] for b in BANDS])})
+                     "GISSLIP_BANDS": json.dumps([b[0] for b in job.bands])})
     windows = _windows(grid, block)
     t0 = time.perf_counter()
-    writer = _Writer(targets, grid, tags, compress=compress, cog=cog).open()
+    writer = _Writer(targets, grid, tags, bands=job.bands, compress=compress, cog=cog).open()
     try:
         with bar(desc="slip risk", total=grid.width * grid.height, unit="cell") as pbar:
             if scheduler is None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import rasterio
@@ -62,7 +64,8 @@ def _read(path):
 
 
 def test_plane_slope_and_slip_match_closed_form(model, scene, tmp_path):
-    out = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "r.tif", heading=0.0, limit_pct=20.0)
+    out = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "r.tif", heading=0.0, limit_pct=20.0,
+                         slope_bands=True)
     bands = _read(out.paths[0.0])
     rows, cols = np.s_[10:-10], np.s_[10:-10]  # away from the TI raster's outer half-pixel
     slope = np.degrees(np.arctan(DZDY))  # heading north: the pitch is atan(dz/dy)
@@ -79,7 +82,7 @@ def test_plane_slope_and_slip_match_closed_form(model, scene, tmp_path):
 
 def test_headings_rotate_the_slope(model, scene, tmp_path):
     out = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "r.tif",
-                         heading=[0, 90, 180, 270, "worst"])
+                         heading=[0, 90, 180, 270, "worst"], slope_bands=True)
     assert set(out.paths) == {0.0, 90.0, 180.0, 270.0, "worst"}
     expect = {0.0: np.arctan(DZDY), 90.0: np.arctan(DZDX), 180.0: -np.arctan(DZDY), 270.0: -np.arctan(DZDX),
               "worst": np.arctan(np.hypot(DZDX, DZDY))}
@@ -168,6 +171,19 @@ def test_output_is_a_tiled_cog_with_overviews_and_metadata(model, tmp_path):
     from gisslip.layer import open_layer
 
     assert open_layer(out.paths[90.0]).plugin == "slip_risk"
+
+
+def test_slope_bands_are_opt_in_and_leave_the_other_bands_unchanged(model, scene, tmp_path):
+    plain = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "p.tif", heading=[30, "worst"])
+    extra = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "e.tif", heading=[30, "worst"],
+                           slope_bands=True)
+    for h in (30.0, "worst"):
+        with rasterio.open(plain.paths[h]) as a, rasterio.open(extra.paths[h]) as b:
+            assert a.count == 5 and b.count == 7
+            assert [a.tags(i)["NAME"] for i in range(1, 6)] == [n for n, _, _ in riskmap.BANDS]
+            assert b.tags(6)["NAME"] == "slope" and b.units[6] == "deg"
+            assert json.loads(a.tags()["GISSLIP_BANDS"])[-1] == "flags"
+            np.testing.assert_array_equal(a.read(), b.read(list(range(1, 6))))
 
 
 def test_predict_at_equals_the_map(model, scene, tmp_path):

@@ -305,8 +305,10 @@ def directional_slope_deg(gx: np.ndarray, gy: np.ndarray, heading_deg: float | N
     """Signed slope along a heading (clockwise from north), degrees, uphill positive.
 
     ``heading_deg=None`` is the worst heading: straight up the gradient (the slope magnitude).
+    The maths is :mod:`gisslip.slope`'s (the risk map's), in the viewer's heading convention.
     """
+    from gisslip.slope import slope_along, worst_heading
+
     if heading_deg is None:
-        return np.degrees(np.arctan(np.hypot(gx, gy)))
-    h = np.radians(heading_deg)
-    return np.degrees(np.arctan(gx * np.sin(h) + gy * np.cos(h)))
+        return worst_heading(gx, gy)[1]
+    return slope_along(gx, gy, heading_deg)

@@ -28,6 +28,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="cells outside the training ranges: value and flag (default) or flag only")
     p.add_argument("--footprint-distance", type=float, default=10.0, help="footprint TI: farthest footprint, m")
     p.add_argument("--block-size", type=int, default=1024, help="block side, cells (multiple of 512)")
+    p.add_argument("--slope-bands", action="store_true",
+                   help="also write the signed slope and heading of each cell (bands 6 and 7)")
     p.add_argument("--no-cog", action="store_true", help="keep the tiled GeoTIFF (no COG conversion)")
     p.add_argument("-o", "--output", required=True, help="output GeoTIFF (COG)")
 
@@ -59,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
                     limit_pct=DEFAULT_LIMIT_PCT if args.limit is None else args.limit,
                     class_models=_class_models(args.class_model), footprint_max_distance_m=args.footprint_distance,
                     slope_mode=args.slope_mode, out_of_domain=args.out_of_domain, scheduler=args.scheduler,
-                    n_workers=args.workers, block_size=args.block_size, cog=not args.no_cog)
+                    n_workers=args.workers, block_size=args.block_size, cog=not args.no_cog,
+                    slope_bands=args.slope_bands)
     for heading, path in result.paths.items():
         counts = result.flag_counts[heading]
         print(f"riskmap: heading {heading}: {path} ({result.n_cells:,d} cells, {counts['predicted']:,d} predicted; "
