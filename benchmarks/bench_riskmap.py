@@ -150,7 +150,7 @@ def make_dtm(path: Path, width: int, height: int, block_rows: int = 512) -> floa
 
     t = time.perf_counter()
     x = np.arange(width) + 0.5
-    with rasterio.Env(GDAL_CACHEMAX=128), rasterio.open(
+    with rasterio.Env(GDAL_CACHEMAX=128 * 2**20), rasterio.open(
             path, "w", driver="GTiff", width=width, height=height, count=1, dtype="float32", crs=SCENE_CRS,
             transform=from_origin(0, height, 1.0, 1.0), nodata=-3.4e38, tiled=True, blockxsize=512, blockysize=512,
             compress="zstd", zstd_level=1, bigtiff="if_safer") as ds:
@@ -222,6 +222,8 @@ def _warm_worker(model_path: str) -> None:
     out = np.empty((riskmap.N_BANDS, 2, 2), np.float32)  # the default bands (no slope bands)
     riskmap._risk_from_gradient(g, g, 0.0, 1.0, True, False, g + 100, np.zeros((1, 1), np.int32), True, False,
                                 table.lut, table.arrays(), 30.0, False, out)
+    riskmap.plane_gradient(np.zeros((4, 4)), 1.0, 1.0, 1)
+    riskmap._bilinear(np.zeros((2, 2)), 0.5, 1.0, 0.5, 1.0, np.empty((2, 2)))
 
 
 def run_child(model, dtm, ti, out, *, scheduler="process", threads=None, no_cog=False) -> dict:

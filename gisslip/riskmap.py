@@ -137,8 +137,10 @@ SLOPE_BANDS = (
 DEFAULT_LIMIT_PCT = 30.0
 #: Output tile size, cells; blocks are whole multiples of it so that no tile is written twice.
 TILE = 512
-#: GDAL block cache while rendering, MB: bounds the cache of dirty tiles and source blocks.
-GDAL_CACHE_MB = 128
+#: GDAL block cache while rendering, bytes: bounds the cache of dirty tiles and source blocks.
+#: (rasterio hands GDAL_CACHEMAX to GDALSetCacheMax64, which takes bytes, not GDAL's "MB
+#: below 100000" rule: ``GDAL_CACHEMAX=128`` would be a 128-byte cache.)
+GDAL_CACHE_BYTES = 128 * 2**20
 
 Heading = Union[float, Literal["worst"]]
 Scheduler = Union[Literal["local"], str, Any, None]
@@ -463,6 +465,14 @@ def _risk_from_gradient(gx, gy, sin_h, cos_h, worst, tilt, ti, cls, has_ti, has_
                     out[6, r, c] = heading
         _risk_row(x, ti[r % ti.shape[0]], cls[r % cls.shape[0]], has_ti, has_cls, lut, P, limit, strict, out, r,
                   mu_buf, pi_buf)
+
+
+@numba.njit(cache=True, nogil=True)
+def _count_flags(flags, counts):  # pragma: no cover - compiled
+    """Add the cells of each flag value (0-31) of a flags band to ``counts``."""
+    for r in range(flags.shape[0]):
+        for c in range(flags.shape[1]):
+            counts[int(flags[r, c])] += 1
 
 
 def _dummy_2d(dtype) -> np.ndarray:
@@ -838,7 +848,7 @@ def _block_inputs(job: _Job, col: int, row: int, width: int, height: int):
     import rasterio
 
     g = job.grid
-    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_BYTES):
         z = _read_padded(_reader(g.path), g.band, col, row, width, height, job.half)
         gx, gy = plane_gradient(z, *g.res, job.half)
         del z
@@ -891,8 +901,9 @@ def compute_block(job: _Job, window: tuple[int, int, int, int]) -> tuple[np.ndar
         th = 0.0 if worst else math.radians(float(heading))
         _risk_from_gradient(gx, gy, math.sin(th), math.cos(th), worst, job.slope_mode == "tilt", tia, cla, has_ti,
                             cls is not None, job.table.lut, params, job.limit_pct, job.strict, out[k])
-    counts = np.stack([np.bincount(out[k, 4].astype(np.uint8).ravel(), minlength=32)[:32]
-                       for k in range(len(job.headings))]).astype(np.int64)
+    counts = np.zeros((len(job.headings), 32), np.int64)
+    for k in range(len(job.headings)):
+        _count_flags(out[k, 4], counts[k])
     return out, counts
 
 
@@ -959,7 +970,7 @@ class _Writer:
 
         g = self.grid
         try:
-            self.stack.enter_context(rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB))
+            self.stack.enter_context(rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_BYTES))
             for target, tags in zip(self.targets, self.tags):
                 if self.cog:
                     # intermediates beside the target; the COG copy onto the target is atomic
@@ -1017,7 +1028,7 @@ class _Writer:
                 for tmp, target in zip(self.tmp, self.targets):
                     vrt = tmp.with_name(tmp.name[:-len(".blocks.tif")] + ".vrt")
                     self.stack.callback(vrt.unlink, missing_ok=True)
-                    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+                    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_BYTES):
                         # a VRT of the block file that lists the overview files as its overviews
                         rio_copy(tmp, vrt, driver="VRT")
                         tree = ET.parse(vrt)

@@ -85,17 +85,21 @@ def _plane_gradient(z, res_x, res_y, h, gx, gy):  # pragma: no cover - compiled
     dx = 1.0 / (n * sjj * res_x)
     dy = 1.0 / (n * sjj * res_y)
     for r in numba.prange(rows):
+        ax = np.zeros(cols)
+        ay = np.zeros(cols)
+        # window offsets outside, cells inside: the inner loop runs along a row, so it
+        # vectorises; each cell still sums its window in the same order
+        for i in range(-h, h + 1):
+            zr = z[r + h + i]
+            for j in range(-h, h + 1):
+                for c in range(cols):
+                    v = zr[c + h + j]
+                    ax[c] += j * v
+                    ay[c] += i * v
         for c in range(cols):
-            ax = 0.0
-            ay = 0.0
-            for i in range(-h, h + 1):
-                for j in range(-h, h + 1):
-                    v = z[r + h + i, c + h + j]
-                    ax += j * v
-                    ay += i * v
             # NaN anywhere in the window propagates: no slope without the whole rover footprint
-            gx[r, c] = ax * dx
-            gy[r, c] = -ay * dy  # rows run south, so north is -i
+            gx[r, c] = ax[c] * dx
+            gy[r, c] = -ay[c] * dy  # rows run south, so north is -i
 
 
 def plane_gradient(z: np.ndarray, res_x: float, res_y: float, half: int) -> tuple[np.ndarray, np.ndarray]:
