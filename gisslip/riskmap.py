@@ -648,15 +648,41 @@ class _Job:
         return BANDS + SLOPE_BANDS if self.slope_bands else BANDS
 
 
-def _read_padded(ds, band: int, col: int, row: int, width: int, height: int, pad: int) -> np.ndarray:
-    """Window (col, row, width, height) grown by ``pad`` cells, NaN beyond the raster and for nodata."""
+_SCRATCH = threading.local()
+
+
+def _scratch(name: str, shape: tuple[int, ...], dtype: Any = np.float64) -> np.ndarray:
+    """A work array of this thread, reused from block to block (contents undefined).
+
+    Fresh multi-megabyte arrays for every block cost page faults, which two threads of one
+    process take in turn: the block inputs ran no faster on 2 threads than on 1. One array
+    per name and thread, replaced when the shape changes, keeps memory bounded.
+    """
+    arrays = getattr(_SCRATCH, "arrays", None)
+    if arrays is None:
+        arrays = _SCRATCH.arrays = {}
+    a = arrays.get(name)
+    if a is None or a.shape != shape or a.dtype != np.dtype(dtype):
+        a = arrays[name] = np.empty(shape, dtype)
+    return a
+
+
+def _read_padded(ds, band: int, col: int, row: int, width: int, height: int, pad: int,
+                 scratch: str | None = None) -> np.ndarray:
+    """Window (col, row, width, height) grown by ``pad`` cells, NaN beyond the raster and for nodata.
+
+    With ``scratch``, the result is this thread's work array of that name (see :func:`_scratch`).
+    """
     from rasterio.windows import Window
 
     from rasterio.enums import MaskFlags
 
-    out = np.full((height + 2 * pad, width + 2 * pad), np.nan)
+    shape = (height + 2 * pad, width + 2 * pad)
+    out = np.empty(shape) if scratch is None else _scratch(scratch, shape)
     c0, r0 = max(col - pad, 0), max(row - pad, 0)
     c1, r1 = min(col + width + pad, ds.width), min(row + height + pad, ds.height)
+    if (c1 - c0, r1 - r0) != (shape[1], shape[0]):
+        out.fill(np.nan)  # part of the window is off the raster
     if c1 > c0 and r1 > r0:
         win = Window(c0, r0, c1 - c0, r1 - r0)
         dest = out[r0 - (row - pad):r1 - (row - pad), c0 - (col - pad):c1 - (col - pad)]
@@ -666,7 +692,8 @@ def _read_padded(ds, band: int, col: int, row: int, width: int, height: int, pad
             dest[...] = np.ma.filled(ds.read(band, window=win, masked=True).astype(np.float64), np.nan)
         else:
             # the common case, a nodata value: cheaper than a masked read
-            data = ds.read(band, window=win)
+            data = ds.read(band, window=win, out=None if scratch is None else
+                           _scratch(scratch + ".raw", (r1 - r0, c1 - c0), ds.dtypes[band - 1]))
             dest[...] = data
             nodata = ds.nodatavals[band - 1]
             if nodata is not None and not np.isnan(nodata):
@@ -755,8 +782,10 @@ def _close_readers() -> None:
     _READERS.datasets = {}
 
 
-def _resample(src: _RasterSource, grid: _Grid, col: int, row: int, width: int, height: int) -> np.ndarray:
-    """Values of ``src`` on a window of the DTM grid (float64, NaN for none).
+def _resample(src: _RasterSource, grid: _Grid, col: int, row: int, width: int, height: int,
+              scratch: str | None = None) -> np.ndarray:
+    """Values of ``src`` on a window of the DTM grid (float64, NaN for none); with ``scratch``,
+    into this thread's work array of that name (see :func:`_scratch`).
 
     A bilinear TI raster in the DTM's CRS, north up, takes :func:`_bilinear` (the same rule
     as GDAL's, tested against it, several times faster); anything else goes through
@@ -769,15 +798,17 @@ def _resample(src: _RasterSource, grid: _Grid, col: int, row: int, width: int, h
 
     ds = _reader(src.path)  # stays open for the next block
     if src.same_grid:
-        return _read_padded(ds, src.band, col, row, width, height, 0)
+        return _read_padded(ds, src.band, col, row, width, height, 0, scratch=scratch)
     dst_transform = window_transform(Window(col, row, width, height), grid.transform)
     x0, y1 = dst_transform @ (0, 0)
     x1, y0 = dst_transform @ (width, height)
     bounds = transform_bounds(grid.crs_wkt, ds.crs, x0, y0, x1, y1, densify_pts=21)
     # 2 source pixels of halo: bilinear needs the neighbours of the edge cells' centres
     win = window_for_bounds(ds.transform, ds.width, ds.height, bounds, pad=2)
-    out = np.full((height, width), np.nan)
+    # every cell is written below (the kernel and reproject's init_dest_nodata fill all)
+    out = np.empty((height, width)) if scratch is None else _scratch(scratch, (height, width))
     if win is None:
+        out.fill(np.nan)
         return out
     data = np.ma.filled(ds.read(src.band, window=win, masked=True).astype(np.float64), np.nan)
     st = ds.window_transform(win)
@@ -849,16 +880,16 @@ def _block_inputs(job: _Job, col: int, row: int, width: int, height: int):
 
     g = job.grid
     with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_BYTES):
-        z = _read_padded(_reader(g.path), g.band, col, row, width, height, job.half)
-        gx, gy = plane_gradient(z, *g.res, job.half)
-        del z
+        z = _read_padded(_reader(g.path), g.band, col, row, width, height, job.half, scratch="dtm")
+        gx, gy = plane_gradient(z, *g.res, job.half, out=(_scratch("gx", (height, width)),
+                                                          _scratch("gy", (height, width))))
         cls = None
         if job.classes is not None:
             raw = _resample(job.classes, g, col, row, width, height)
             cls = np.where(np.isfinite(raw), raw, -1).astype(np.int32)
         ti = None
         if isinstance(job.ti, _RasterSource):
-            ti = _resample(job.ti, g, col, row, width, height)
+            ti = _resample(job.ti, g, col, row, width, height, scratch="ti")
         elif isinstance(job.ti, _FootprintSource):
             ti = _footprint_ti(job.ti, g, cls, col, row, width, height)
     return gx, gy, ti, cls
@@ -1002,11 +1033,7 @@ class _Writer:
         for k, ds in enumerate(self.datasets):
             ds.write(block[k], window=Window(col, row, width, height))
             for f, ov in zip(self.factors, self.overviews[k]):
-                # blocks start on multiples of every factor; the last, partial one clamps
-                ri = np.minimum(np.arange(-(-height // f)) * f + f // 2, height - 1)
-                ci = np.minimum(np.arange(-(-width // f)) * f + f // 2, width - 1)
-                ov.write(np.ascontiguousarray(block[k][:, ri][:, :, ci]),
-                         window=Window(col // f, row // f, len(ci), len(ri)))
+                ov.write(_decimate(block[k], f), window=Window(col // f, row // f, -(-width // f), -(-height // f)))
         self.flag_counts += counts
 
     def close_blocks(self) -> None:
@@ -1054,6 +1081,20 @@ class _Writer:
                 ds.close()
         self.datasets, self.overviews = [], []
         self.stack.__exit__(type(exc), exc, exc.__traceback__)
+
+
+def _decimate(bands: np.ndarray, f: int) -> np.ndarray:
+    """Overview of a block by ``f``: the cell under each overview cell's centre (nearest).
+
+    Blocks start on multiples of every factor; in the last, partial one a centre beyond the
+    block takes its last row or column.
+    """
+    _, height, width = bands.shape
+    ri = np.minimum(np.arange(-(-height // f)) * f + f // 2, height - 1)
+    ci = np.minimum(np.arange(-(-width // f)) * f + f // 2, width - 1)
+    if ri[-1] == (len(ri) - 1) * f + f // 2 and ci[-1] == (len(ci) - 1) * f + f // 2:
+        return np.ascontiguousarray(bands[:, f // 2::f, f // 2::f])  # one strided copy
+    return bands[:, ri[:, None], ci[None, :]]
 
 
 def _overview_factors(width: int, height: int) -> list[int]:

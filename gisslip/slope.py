@@ -102,7 +102,8 @@ def _plane_gradient(z, res_x, res_y, h, gx, gy):  # pragma: no cover - compiled
             gy[r, c] = -ay[c] * dy  # rows run south, so north is -i
 
 
-def plane_gradient(z: np.ndarray, res_x: float, res_y: float, half: int) -> tuple[np.ndarray, np.ndarray]:
+def plane_gradient(z: np.ndarray, res_x: float, res_y: float, half: int,
+                   out: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Plane-fit gradient of the interior of a block that carries a ``half``-cell halo.
 
     Parameters
@@ -113,6 +114,8 @@ def plane_gradient(z: np.ndarray, res_x: float, res_y: float, half: int) -> tupl
         Cell size east and north, metres (positive).
     half : int
         Window half-width ``h`` in cells (see :func:`window_half_cells`).
+    out : (ndarray, ndarray), optional
+        Float64 C-contiguous arrays of shape (rows, cols) to write ``gx`` and ``gy`` into.
 
     Returns
     -------
@@ -124,7 +127,9 @@ def plane_gradient(z: np.ndarray, res_x: float, res_y: float, half: int) -> tupl
     if z.ndim != 2 or z.shape[0] <= 2 * half or z.shape[1] <= 2 * half:
         raise InputError(f"expected a 2-D block larger than its {half}-cell halo, got shape {z.shape}", source="z")
     shape = (z.shape[0] - 2 * half, z.shape[1] - 2 * half)
-    gx, gy = np.empty(shape), np.empty(shape)
+    gx, gy = (np.empty(shape), np.empty(shape)) if out is None else out
+    if gx.shape != shape or gy.shape != shape or gx.dtype != np.float64 or gy.dtype != np.float64:
+        raise InputError(f"expected float64 outputs of shape {shape}", source="out")
     _plane_gradient(z, float(res_x), float(res_y), int(half), gx, gy)
     return gx, gy
 
