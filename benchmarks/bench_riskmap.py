@@ -14,7 +14,9 @@ Run ``python benchmarks/bench_riskmap.py [--quick]``; results go to
    same blocks (the "block pass"), then the COG copy. Each run is a fresh subprocess and its
    peak RSS is its own ``VmHWM`` (``ru_maxrss`` would inherit the parent's peak across exec).
 3. dask: a LocalCluster of 2 single-thread workers (threads, as ``--scheduler local`` starts
-   it; and, for reference, worker processes) against one single-thread process on the 1e8 case (block pass, ``cog=False``: the COG step is the same single step in both);
+   it; and, for reference, worker processes) against one single-thread process on the 1e8 case
+   (block pass, ``cog=False``: the COG step is the same single step in both), alternated
+   ``--repeats`` times (default 3), the best of each;
    worker peak RSS from each worker's ``VmHWM``. Note the machine: 2 cores shared with other
    jobs, so parallel figures move with their load (the JSON records the load average).
 """
@@ -246,6 +248,7 @@ def main() -> int:
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     for name in ("--model", "--dtm", "--ti", "--out", "--scheduler"):
         p.add_argument(name)
+    p.add_argument("--repeats", type=int, default=3, help="runs of each dask comparison (best of them)")
     p.add_argument("--threads", type=int)
     p.add_argument("--no-cog", action="store_true")
     args = p.parse_args()
@@ -281,13 +284,20 @@ def main() -> int:
         label = last
         dtm, ti = tmp / f"dtm_{label}.tif", tmp / f"ti_{label}.tif"
         print(f"one core vs dask 2 workers on {label} ...", flush=True)
-        one = run_child(model_path, dtm, ti, tmp / "one.tif", threads=1, no_cog=True)
-        two = run_child(model_path, dtm, ti, tmp / "dask.tif", scheduler="dask2", no_cog=True)
-        procs = run_child(model_path, dtm, ti, tmp / "daskp.tif", scheduler="dask2proc", no_cog=True)
-        results["dask"] = {"cells": one["cells"], "one_process_one_core_s": one["blocks_s"],
+        # alternated and repeated, the best of each: the host's load moves single runs by 20 %
+        runs: dict[str, list[dict]] = {"one": [], "dask2": [], "dask2proc": []}
+        for _ in range(args.repeats):
+            runs["one"].append(run_child(model_path, dtm, ti, tmp / "one.tif", threads=1, no_cog=True))
+            runs["dask2"].append(run_child(model_path, dtm, ti, tmp / "dask.tif", scheduler="dask2", no_cog=True))
+            runs["dask2proc"].append(run_child(model_path, dtm, ti, tmp / "daskp.tif", scheduler="dask2proc",
+                                               no_cog=True))
+        one, two, procs = (min(runs[k], key=lambda r: r["blocks_s"]) for k in ("one", "dask2", "dask2proc"))
+        results["dask"] = {"cells": one["cells"], "repeats": args.repeats,
+                           "one_process_one_core_s": one["blocks_s"],
                            "dask_2_workers_s": two["blocks_s"], "speedup": one["blocks_s"] / two["blocks_s"],
                            "dask_2_worker_processes_s": procs["blocks_s"],
                            "speedup_worker_processes": one["blocks_s"] / procs["blocks_s"],
+                           "all_runs_s": {k: [r["blocks_s"] for r in v] for k, v in runs.items()},
                            "one_process_peak_rss_mib": one["peak_rss_mib"],
                            "client_peak_rss_mib": two["peak_rss_mib"], "worker_peak_rss_mib": two["worker_peak_rss_mib"]}
     results["machine"]["load_average_end"] = os.getloadavg()
@@ -306,7 +316,7 @@ def main() -> int:
         print(f"  {label:4s} {r['cells']:>12,d} cells   {r['blocks_cells_per_s'] / 1e6:6.1f} M/s   "
               f"{r['total_cells_per_s'] / 1e6:6.1f} M/s   {r['peak_rss_mib']:6.0f} MiB   {r['generate_dtm_s']:5.1f} s")
     d = results["dask"]
-    print(f"dask ({d['cells']:,d} cells, block pass): one core {d['one_process_one_core_s']:.1f} s, "
+    print(f"dask ({d['cells']:,d} cells, block pass, best of {d['repeats']}): one core {d['one_process_one_core_s']:.1f} s, "
           f"LocalCluster 2 workers (--scheduler local: threads) {d['dask_2_workers_s']:.1f} s, "
           f"speed-up {d['speedup']:.2f}x (goal >= 1.6); peak RSS {d['client_peak_rss_mib']:.0f} MiB")
     print(f"  with 2 worker processes instead (as a remote cluster has): {d['dask_2_worker_processes_s']:.1f} s, "

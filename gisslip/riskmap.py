@@ -667,6 +667,46 @@ def _scratch(name: str, shape: tuple[int, ...], dtype: Any = np.float64) -> np.n
     return a
 
 
+_FREE_BLOCKS: list[np.ndarray] = []
+_FREE_BLOCKS_LOCK = threading.Lock()
+#: Written block buffers kept for the next blocks of this process (bounded memory).
+MAX_FREE_BLOCKS = 2
+
+
+def _block_buffer(shape: tuple[int, ...]) -> np.ndarray:
+    """An output buffer for one block: a written one recycled (see :func:`_recycle_block`) or new.
+
+    A block's bands are ~20 MB per million cells; allocating them afresh for every block
+    costs page faults that threads of one process (the single-process writer and kernel,
+    dask's worker threads) take in turn.
+    """
+    with _FREE_BLOCKS_LOCK:
+        for i, a in enumerate(_FREE_BLOCKS):
+            if a.shape == shape:
+                return _FREE_BLOCKS.pop(i)
+    return np.empty(shape, np.float32)
+
+
+def _recycle_block(block: np.ndarray) -> None:
+    """Offer a block buffer, once written, to the next :func:`_block_buffer` of this process.
+
+    Only arrays that own writable memory qualify: a block received from a dask worker
+    process may be a read-only view of the message it came in.
+    """
+    if block.base is not None or not block.flags.writeable or not block.flags.c_contiguous:
+        return
+    with _FREE_BLOCKS_LOCK:
+        if len(_FREE_BLOCKS) < MAX_FREE_BLOCKS:
+            _FREE_BLOCKS.append(block)
+
+
+def _release_buffers() -> None:
+    """Free the recycled block buffers and this thread's work arrays (at the end of a render)."""
+    with _FREE_BLOCKS_LOCK:
+        _FREE_BLOCKS.clear()
+    _SCRATCH.arrays = {}
+
+
 def _read_padded(ds, band: int, col: int, row: int, width: int, height: int, pad: int,
                  scratch: str | None = None) -> np.ndarray:
     """Window (col, row, width, height) grown by ``pad`` cells, NaN beyond the raster and for nodata.
@@ -765,8 +805,11 @@ def _reader(path: str):
     st = os.stat(path)
     key = (path, st.st_size, st.st_mtime_ns)
     cache = getattr(_READERS, "datasets", None)
-    if cache is None:
+    if cache is None or _READERS.pid != os.getpid():
+        # a forked child must not read through its parent's handles: they share the file
+        # offset, and two processes seeking one descriptor read each other's tiles
         cache = _READERS.datasets = {}
+        _READERS.pid = os.getpid()
     ds = cache.get(key)
     if ds is None or ds.closed:
         for old in [k for k in cache if k[0] == path]:
@@ -920,7 +963,7 @@ def compute_block(job: _Job, window: tuple[int, int, int, int]) -> tuple[np.ndar
             numba.set_num_threads(before)
     col, row, width, height = window
     gx, gy, ti, cls = _block_inputs(job, col, row, width, height)
-    out = np.empty((len(job.headings), len(job.bands), height, width), np.float32)
+    out = _block_buffer((len(job.headings), len(job.bands), height, width))
     has_ti = ti is not None
     if job.table.needs_ti and not has_ti:
         ti, has_ti = np.full(gx.shape, np.nan), True
@@ -1035,6 +1078,7 @@ class _Writer:
             for f, ov in zip(self.factors, self.overviews[k]):
                 ov.write(_decimate(block[k], f), window=Window(col // f, row // f, -(-width // f), -(-height // f)))
         self.flag_counts += counts
+        _recycle_block(block)
 
     def close_blocks(self) -> None:
         for ds in self.datasets + [o for levels in self.overviews for o in levels]:
@@ -1407,6 +1451,7 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
         raise
     finally:
         _close_readers()
+        _release_buffers()
     t1 = time.perf_counter()
     writer.finish()
     t2 = time.perf_counter()
@@ -1522,4 +1567,5 @@ def _inputs_at(job: _Job, xy: np.ndarray, block: int = 1024):
                 clv[grp] = bc[rr - wr0, cc - wc0]
     finally:
         _close_readers()
+        _SCRATCH.arrays = {}
     return gx, gy, tiv, clv

@@ -301,3 +301,33 @@ def test_ti_bilinear_on_the_dtm_grid_equals_gdal_reproject(tmp_path):
         np.testing.assert_allclose(fast, gdal, rtol=1e-10, equal_nan=True)
         if window[0] == 0:  # the whole grid: nodata pixels and the raster's edge both show
             assert np.isnan(fast).sum() > 1000 and np.isfinite(fast).sum() > 400_000
+
+
+_FORK_SCRIPT = """
+import os, sys
+import numpy as np
+from gisslip import riskmap
+path = sys.argv[1]
+parent = riskmap._reader(path)
+expect = {w: parent.read(1, window=rasterio.windows.Window(*w)) for w in [(0, 0, 512, 512), (512, 512, 512, 512)]}
+pid = os.fork()
+mine = (0, 0, 512, 512) if pid else (512, 512, 512, 512)
+ok = all(np.array_equal(riskmap._reader(path).read(1, window=rasterio.windows.Window(*mine)), expect[mine])
+         for _ in range(30))
+if pid == 0:
+    os._exit(0 if ok and riskmap._reader(path) is not parent else 1)
+_, status = os.waitpid(pid, 0)
+print(ok, os.waitstatus_to_exitcode(status))
+"""
+
+
+def test_cached_readers_are_not_shared_with_a_forked_child(tmp_path):
+    import subprocess
+    import sys
+
+    z = np.random.default_rng(3).normal(size=(1024, 1024)).astype(np.float32)  # incompressible tiles
+    dtm = write_raster(tmp_path / "dtm.tif", z, transform=from_origin(0, 1024, 1, 1), crs=SCENE_CRS)
+    res = subprocess.run([sys.executable, "-c", "import rasterio.windows\n" + _FORK_SCRIPT, str(dtm)],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split() == ["True", "0"]
