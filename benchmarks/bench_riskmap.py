@@ -220,11 +220,10 @@ def _warm_worker(model_path: str) -> None:
 
     table = riskmap.model_table(MixtureOfExperts.load(model_path))
     riskmap.risk_kernel(np.zeros((2, 2)), np.zeros((2, 2)) + 100, table, limit_pct=30.0)
-    g = np.zeros((2, 2))
-    out = np.empty((riskmap.N_BANDS, 2, 2), np.float32)  # the default bands (no slope bands)
-    riskmap._risk_from_gradient(g, g, 0.0, 1.0, True, False, g + 100, np.zeros((1, 1), np.int32), True, False,
-                                table.lut, table.arrays(), 30.0, False, out)
-    riskmap.plane_gradient(np.zeros((4, 4)), 1.0, 1.0, 1)
+    out = np.empty((1, riskmap.N_BANDS, 2, 2), np.float32)  # the default bands (no slope bands)
+    riskmap._risk_from_dtm(np.zeros((4, 4), np.float32), 1, 1.0, 1.0, np.zeros(1), np.ones(1, bool), False,
+                           np.full((2, 2), 100.0), np.zeros((1, 1), np.int32), True, False, table.lut, table.arrays(),
+                           30.0, False, out)
     riskmap._bilinear(np.zeros((2, 2)), 0.5, 1.0, 0.5, 1.0, np.empty((2, 2)))
 
 

@@ -81,7 +81,8 @@ from gisslip._atomic import atomic_path
 from gisslip.crs import ensure_mars, same_crs
 from gisslip.errors import CRSError, GisslipWarning, InputError
 from gisslip.progress import bar
-from gisslip.slope import ROVER_LENGTH_M, SlopeMode, plane_gradient, window_half_cells
+from gisslip.slope import (ROVER_LENGTH_M, SlopeMode, _gradient_row, _window_scales, plane_gradient,
+                           window_half_cells)
 from gisslip.windows import window_for_bounds
 
 __all__ = [
@@ -431,40 +432,60 @@ def _risk_from_slope(slope, ti, cls, has_ti, has_cls, lut, P, limit, strict, out
                   r, mu_buf, pi_buf)
 
 
+@numba.njit(inline="always", nogil=True)
+def _slope_row(gx, gy, sin_h, cos_h, worst, tilt, x):  # pragma: no cover - compiled
+    """Signed slope (degrees) of one row along a heading, as :func:`gisslip.slope.slope_along`
+    and :func:`~gisslip.slope.worst_heading` compute it."""
+    for c in range(x.shape[0]):
+        a = gx[c]
+        b = gy[c]
+        if worst:
+            x[c] = math.degrees(math.atan(math.hypot(a, b)))
+        else:
+            along = a * sin_h + b * cos_h
+            if tilt:
+                sign = 1.0 if along > 0 else (-1.0 if along < 0 else 0.0)
+                x[c] = sign * math.degrees(math.atan(math.hypot(a, b)))
+            else:
+                x[c] = math.degrees(math.atan(along))
+
+
 @numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
-def _risk_from_gradient(gx, gy, sin_h, cos_h, worst, tilt, ti, cls, has_ti, has_cls, lut, P, limit, strict,
-                        out):  # pragma: no cover - compiled
-    rows, cols = gx.shape
+def _risk_from_dtm(z, h, res_x, res_y, heading_deg, worst, tilt, ti, cls, has_ti, has_cls, lut, P, limit, strict,
+                   out):  # pragma: no cover - compiled
+    """Every heading's bands of a block, from its DTM window with an ``h``-cell halo.
+
+    ``out`` has shape (headings, bands, rows, cols): 5 bands, or 7 with the slope and the
+    heading each cell was evaluated at. Each row's gradient is computed once, in registers
+    and row buffers, for all headings.
+    """
+    n_head, n_bands, rows, cols = out.shape
     kmax = P[0].shape[1]
-    # out has 5 bands, or 7 with the slope and heading each cell was evaluated at
-    slope_bands = out.shape[0] > 5
-    heading = math.degrees(math.atan2(sin_h, cos_h)) % 360.0
+    dx, dy = _window_scales(h, res_x, res_y)
     for r in numba.prange(rows):
         mu_buf = np.empty(kmax)
         pi_buf = np.empty(kmax)
+        gx = np.empty(cols)
+        gy = np.empty(cols)
         x = np.empty(cols)
-        for c in range(cols):
-            a = gx[r, c]
-            b = gy[r, c]
-            if worst:
-                x[c] = math.degrees(math.atan(math.hypot(a, b)))
-            else:
-                along = a * sin_h + b * cos_h
-                if tilt:
-                    sign = 1.0 if along > 0 else (-1.0 if along < 0 else 0.0)
-                    x[c] = sign * math.degrees(math.atan(math.hypot(a, b)))
-                else:
-                    x[c] = math.degrees(math.atan(along))
-        if slope_bands:
-            for c in range(cols):
-                out[5, r, c] = x[c]
-                if worst:
-                    hd = math.degrees(math.atan2(gx[r, c], gy[r, c]))
-                    out[6, r, c] = hd + 360.0 if hd < 0.0 else hd
-                else:
-                    out[6, r, c] = heading
-        _risk_row(x, ti[r % ti.shape[0]], cls[r % cls.shape[0]], has_ti, has_cls, lut, P, limit, strict, out, r,
-                  mu_buf, pi_buf)
+        _gradient_row(z, r, h, dx, dy, gx, gy)
+        # without TI or classes the (1, 1) placeholders stand in for every row
+        ti_row = ti[r % ti.shape[0]]
+        cls_row = cls[r % cls.shape[0]]
+        for k in range(n_head):
+            th = math.radians(heading_deg[k])
+            sin_h = 0.0 if worst[k] else math.sin(th)
+            cos_h = 1.0 if worst[k] else math.cos(th)
+            _slope_row(gx, gy, sin_h, cos_h, worst[k], tilt, x)
+            if n_bands > 5:
+                for c in range(cols):
+                    out[k, 5, r, c] = x[c]
+                    if worst[k]:
+                        hd = math.degrees(math.atan2(gx[c], gy[c]))
+                        out[k, 6, r, c] = hd + 360.0 if hd < 0.0 else hd
+                    else:
+                        out[k, 6, r, c] = heading_deg[k] % 360.0
+            _risk_row(x, ti_row, cls_row, has_ti, has_cls, lut, P, limit, strict, out[k], r, mu_buf, pi_buf)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -708,17 +729,18 @@ def _release_buffers() -> None:
 
 
 def _read_padded(ds, band: int, col: int, row: int, width: int, height: int, pad: int,
-                 scratch: str | None = None) -> np.ndarray:
+                 scratch: str | None = None, dtype: Any = np.float64) -> np.ndarray:
     """Window (col, row, width, height) grown by ``pad`` cells, NaN beyond the raster and for nodata.
 
     With ``scratch``, the result is this thread's work array of that name (see :func:`_scratch`).
+    ``dtype``: float64, or float32 for a float32 band read as it is.
     """
     from rasterio.windows import Window
 
     from rasterio.enums import MaskFlags
 
     shape = (height + 2 * pad, width + 2 * pad)
-    out = np.empty(shape) if scratch is None else _scratch(scratch, shape)
+    out = np.empty(shape, dtype) if scratch is None else _scratch(scratch, shape, dtype)
     c0, r0 = max(col - pad, 0), max(row - pad, 0)
     c1, r1 = min(col + width + pad, ds.width), min(row + height + pad, ds.height)
     if (c1 - c0, r1 - r0) != (shape[1], shape[0]):
@@ -729,12 +751,15 @@ def _read_padded(ds, band: int, col: int, row: int, width: int, height: int, pad
         flags = ds.mask_flag_enums[band - 1]
         if MaskFlags.per_dataset in flags or MaskFlags.alpha in flags:
             # an explicit mask band: let GDAL apply it
-            dest[...] = np.ma.filled(ds.read(band, window=win, masked=True).astype(np.float64), np.nan)
+            dest[...] = np.ma.filled(ds.read(band, window=win, masked=True).astype(dtype), np.nan)
         else:
             # the common case, a nodata value: cheaper than a masked read
-            data = ds.read(band, window=win, out=None if scratch is None else
-                           _scratch(scratch + ".raw", (r1 - r0, c1 - c0), ds.dtypes[band - 1]))
-            dest[...] = data
+            if dest.shape == out.shape and out.dtype == ds.dtypes[band - 1]:
+                data = ds.read(band, window=win, out=out)  # straight into the result
+            else:
+                data = ds.read(band, window=win, out=None if scratch is None else
+                               _scratch(scratch + ".raw", (r1 - r0, c1 - c0), ds.dtypes[band - 1]))
+                dest[...] = data
             nodata = ds.nodatavals[band - 1]
             if nodata is not None and not np.isnan(nodata):
                 # compare in the band's type: a float32 -3.4e38 is not the double -3.4e38
@@ -918,14 +943,23 @@ def _footprint_ti(src: _FootprintSource, grid: _Grid, cls: np.ndarray | None, co
 
 
 def _block_inputs(job: _Job, col: int, row: int, width: int, height: int):
-    """Gradient (gx, gy), TI and class of a block, from the DTM window with its halo."""
+    """DTM window with the slope window's halo, TI and class of a block.
+
+    Returns
+    -------
+    z : ndarray, shape (height + 2 half, width + 2 half)
+        Elevations (float32 for a float32 DTM, else float64), NaN for none.
+    ti : ndarray of float64 or None
+    cls : ndarray of int32 (-1: none) or None
+    """
     import rasterio
 
     g = job.grid
     with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_BYTES):
-        z = _read_padded(_reader(g.path), g.band, col, row, width, height, job.half, scratch="dtm")
-        gx, gy = plane_gradient(z, *g.res, job.half, out=(_scratch("gx", (height, width)),
-                                                          _scratch("gy", (height, width))))
+        ds = _reader(g.path)
+        # a float32 DTM stays float32 (half the memory; the slope sums are float64 anyway)
+        z = _read_padded(ds, g.band, col, row, width, height, job.half, scratch="dtm",
+                         dtype=np.float32 if ds.dtypes[g.band - 1] == "float32" else np.float64)
         cls = None
         if job.classes is not None:
             raw = _resample(job.classes, g, col, row, width, height)
@@ -935,7 +969,7 @@ def _block_inputs(job: _Job, col: int, row: int, width: int, height: int):
             ti = _resample(job.ti, g, col, row, width, height, scratch="ti")
         elif isinstance(job.ti, _FootprintSource):
             ti = _footprint_ti(job.ti, g, cls, col, row, width, height)
-    return gx, gy, ti, cls
+    return z, ti, cls
 
 
 def compute_block(job: _Job, window: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -962,19 +996,17 @@ def compute_block(job: _Job, window: tuple[int, int, int, int]) -> tuple[np.ndar
         finally:
             numba.set_num_threads(before)
     col, row, width, height = window
-    gx, gy, ti, cls = _block_inputs(job, col, row, width, height)
+    z, ti, cls = _block_inputs(job, col, row, width, height)
     out = _block_buffer((len(job.headings), len(job.bands), height, width))
     has_ti = ti is not None
     if job.table.needs_ti and not has_ti:
-        ti, has_ti = np.full(gx.shape, np.nan), True
+        ti, has_ti = np.full((height, width), np.nan), True
     tia = ti if has_ti else _dummy_2d(np.float64)
     cla = cls if cls is not None else _dummy_2d(np.int32)
-    params = job.table.arrays()
-    for k, heading in enumerate(job.headings):
-        worst = heading == "worst"
-        th = 0.0 if worst else math.radians(float(heading))
-        _risk_from_gradient(gx, gy, math.sin(th), math.cos(th), worst, job.slope_mode == "tilt", tia, cla, has_ti,
-                            cls is not None, job.table.lut, params, job.limit_pct, job.strict, out[k])
+    worst = np.array([h == "worst" for h in job.headings])
+    heading_deg = np.array([0.0 if h == "worst" else float(h) for h in job.headings])
+    _risk_from_dtm(z, job.half, *job.grid.res, heading_deg, worst, job.slope_mode == "tilt", tia, cla, has_ti,
+                   cls is not None, job.table.lut, job.table.arrays(), job.limit_pct, job.strict, out)
     counts = np.zeros((len(job.headings), 32), np.int64)
     for k in range(len(job.headings)):
         _count_flags(out[k, 4], counts[k])
@@ -1559,7 +1591,8 @@ def _inputs_at(job: _Job, xy: np.ndarray, block: int = 1024):
             rr, cc = rows[grp], cols[grp]
             wc0, wr0 = int(cc.min()), int(rr.min())
             w, h = int(cc.max()) - wc0 + 1, int(rr.max()) - wr0 + 1
-            bx, by, bt, bc = _block_inputs(job, wc0, wr0, w, h)
+            bz, bt, bc = _block_inputs(job, wc0, wr0, w, h)
+            bx, by = plane_gradient(bz, *g.res, job.half)
             gx[grp], gy[grp] = bx[rr - wr0, cc - wc0], by[rr - wr0, cc - wc0]
             if tiv is not None and bt is not None:
                 tiv[grp] = bt[rr - wr0, cc - wc0]

@@ -74,32 +74,45 @@ def window_half_cells(res_m: float, length_m: float = ROVER_LENGTH_M) -> int:
     return max(1, int(math.floor(length_m / 2.0 / res_m + 1e-9)))
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
-def _plane_gradient(z, res_x, res_y, h, gx, gy):  # pragma: no cover - compiled
-    rows, cols = gx.shape
+@numba.njit(inline="always", nogil=True)
+def _window_scales(h, res_x, res_y):  # pragma: no cover - compiled
+    """The plane fit's divisors: ``1 / (n sum j^2 res)`` east and north (n = 2h + 1)."""
     n = 2 * h + 1
     sjj = 0.0
     for j in range(-h, h + 1):
         sjj += j * j
     # the window sums over rows (or columns) n times, so each slope divides by n sum j^2
-    dx = 1.0 / (n * sjj * res_x)
-    dy = 1.0 / (n * sjj * res_y)
-    for r in numba.prange(rows):
-        ax = np.zeros(cols)
-        ay = np.zeros(cols)
-        # window offsets outside, cells inside: the inner loop runs along a row, so it
-        # vectorises; each cell still sums its window in the same order
-        for i in range(-h, h + 1):
-            zr = z[r + h + i]
-            for j in range(-h, h + 1):
-                for c in range(cols):
-                    v = zr[c + h + j]
-                    ax[c] += j * v
-                    ay[c] += i * v
-        for c in range(cols):
-            # NaN anywhere in the window propagates: no slope without the whole rover footprint
-            gx[r, c] = ax[c] * dx
-            gy[r, c] = -ay[c] * dy  # rows run south, so north is -i
+    return 1.0 / (n * sjj * res_x), 1.0 / (n * sjj * res_y)
+
+
+@numba.njit(inline="always", nogil=True)
+def _gradient_row(z, r, h, dx, dy, gx, gy):  # pragma: no cover - compiled
+    """Row ``r`` of the plane-fit gradient of a block with an ``h``-cell halo, into the 1-D
+    ``gx`` and ``gy`` (float64, used as the accumulators)."""
+    cols = gx.shape[0]
+    for c in range(cols):
+        gx[c] = 0.0
+        gy[c] = 0.0
+    # window offsets outside, cells inside: the inner loop runs along a row, so it
+    # vectorises; each cell still sums its window in the same order
+    for i in range(-h, h + 1):
+        zr = z[r + h + i]
+        for j in range(-h, h + 1):
+            for c in range(cols):
+                v = zr[c + h + j]
+                gx[c] += j * v
+                gy[c] += i * v
+    for c in range(cols):
+        # NaN anywhere in the window propagates: no slope without the whole rover footprint
+        gx[c] = gx[c] * dx
+        gy[c] = -gy[c] * dy  # rows run south, so north is -i
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _plane_gradient(z, res_x, res_y, h, gx, gy):  # pragma: no cover - compiled
+    dx, dy = _window_scales(h, res_x, res_y)
+    for r in numba.prange(gx.shape[0]):
+        _gradient_row(z, r, h, dx, dy, gx[r], gy[r])
 
 
 def plane_gradient(z: np.ndarray, res_x: float, res_y: float, half: int,
@@ -109,7 +122,8 @@ def plane_gradient(z: np.ndarray, res_x: float, res_y: float, half: int,
     Parameters
     ----------
     z : ndarray, shape (rows + 2 half, cols + 2 half)
-        Elevations, metres, NaN for nodata; north up (row 0 is the northernmost).
+        Elevations, metres, NaN for nodata; north up (row 0 is the northernmost). Float32
+        is used as it is (the sums are float64 either way, so the result is the same).
     res_x, res_y : float
         Cell size east and north, metres (positive).
     half : int
@@ -123,7 +137,7 @@ def plane_gradient(z: np.ndarray, res_x: float, res_y: float, half: int,
         ``dz/dx`` (east) and ``dz/dy`` (north) of the fitted plane, metres per metre; NaN
         where the window holds a NaN.
     """
-    z = np.ascontiguousarray(z, dtype=np.float64)
+    z = np.ascontiguousarray(z, dtype=z.dtype if getattr(z, "dtype", None) == np.float32 else np.float64)
     if z.ndim != 2 or z.shape[0] <= 2 * half or z.shape[1] <= 2 * half:
         raise InputError(f"expected a 2-D block larger than its {half}-cell halo, got shape {z.shape}", source="z")
     shape = (z.shape[0] - 2 * half, z.shape[1] - 2 * half)
