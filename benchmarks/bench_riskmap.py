@@ -1,7 +1,7 @@
 """Benchmark of gisslip.riskmap: per-cell kernel, end to end at 1e7 and 1e8 cells, dask speed-up.
 
 Run ``python benchmarks/bench_riskmap.py [--quick]``; results go to
-``benchmarks/results/bench_riskmap.json`` and a table is printed.
+``benchmarks/results/bench_riskmap.json`` (and a plot, ``bench_riskmap.png``) and a table is printed.
 
 1. Kernel: slope and TI in; mean, std, P(exceed), expert and flags out, on 1e7 cells held in
    memory. gisslip's kernel (:func:`gisslip.riskmap.risk_kernel`) against a fused numba loop
@@ -241,6 +241,45 @@ def run_child(model, dtm, ti, out, *, scheduler="process", threads=None, no_cog=
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
+def plot(results: dict, path: Path) -> None:
+    """The three comparisons as bar charts, each against its goal."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    k, e, d = results["kernel"], results["end_to_end"], results["dask"]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    ax = axes[0]
+    vals = [k["gisslip_cells_per_s"], k["reference_cells_per_s"], k["numpy_cells_per_s"]]
+    ax.bar(["gisslip kernel", "fused reference", "naive numpy"], [v / 1e6 for v in vals],
+           color=["tab:blue", "tab:gray", "tab:orange"])
+    ax.axhline(0.5 * vals[1] / 1e6, color="k", ls="--", lw=1, label="goal: 50 % of the reference")
+    ax.set(ylabel="M cells/s", title=f"per-cell kernel (ratio {k['ratio_vs_reference']:.2f})", ylim=(0, 1.3 * max(vals) / 1e6))
+    ax.legend(loc="upper right", fontsize=8)
+    ax = axes[1]
+    labels = list(e)
+    x = np.arange(len(labels))
+    ax.bar(x - 0.2, [e[lb]["blocks_cells_per_s"] / 1e6 for lb in labels], 0.4, label="block pass (tiled, compressed)")
+    ax.bar(x + 0.2, [e[lb]["total_cells_per_s"] / 1e6 for lb in labels], 0.4, label="with the COG copy")
+    ax.axhline(5.0, color="k", ls="--", lw=1, label="goal: 5 M cells/s")
+    for i, lb in enumerate(labels):
+        ax.annotate(f"{e[lb]['peak_rss_mib']:.0f} MiB", (i, 0.3), ha="center", fontsize=8, color="w")
+    ax.set(xticks=x, xticklabels=[f"{lb} cells" for lb in labels], ylabel="M cells/s", title="end to end (peak RSS in the bars)",
+           ylim=(0, 1.4 * max(e[lb]["blocks_cells_per_s"] for lb in labels) / 1e6))
+    ax.legend(loc="upper left", fontsize=8)
+    ax = axes[2]
+    secs = [d["one_process_one_core_s"], d["dask_2_workers_s"], d["dask_2_worker_processes_s"]]
+    ax.bar(["one core", "2 worker threads\n(--scheduler local)", "2 worker\nprocesses"], secs,
+           color=["tab:gray", "tab:blue", "tab:cyan"])
+    ax.axhline(secs[0] / 1.6, color="k", ls="--", lw=1, label="goal: 1.6x faster than one core")
+    ax.set(ylabel="s (block pass, 1e8 cells, best of runs)", title=f"dask: {d['speedup']:.2f}x", ylim=(0, 1.3 * max(secs)))
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true", help="1e6 and 1e7 cells only")
@@ -302,6 +341,7 @@ def main() -> int:
     results["machine"]["load_average_end"] = os.getloadavg()
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(results, indent=1) + "\n")
+    plot(results, RESULTS.with_suffix(".png"))
 
     print()
     print(f"kernel ({k['cells']:.0e} cells, {k['threads']} threads)")
@@ -320,7 +360,7 @@ def main() -> int:
           f"speed-up {d['speedup']:.2f}x (goal >= 1.6); peak RSS {d['client_peak_rss_mib']:.0f} MiB")
     print(f"  with 2 worker processes instead (as a remote cluster has): {d['dask_2_worker_processes_s']:.1f} s, "
           f"speed-up {d['speedup_worker_processes']:.2f}x")
-    print(f"results: {RESULTS}")
+    print(f"results: {RESULTS} (plot: {RESULTS.with_suffix('.png')})")
     return 0
 
 
