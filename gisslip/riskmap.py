@@ -450,6 +450,9 @@ def _slope_row(gx, gy, sin_h, cos_h, worst, tilt, x):  # pragma: no cover - comp
                 x[c] = math.degrees(math.atan(along))
 
 
+# cache=True: numba keys the cache on this file only; the inlined gisslip.slope row functions
+# are covered by the tests that compare the map with predict_at (plane_gradient), which a
+# stale cache after an edit of slope.py alone would fail
 @numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 def _risk_from_dtm(z, h, res_x, res_y, heading_deg, worst, tilt, ti, cls, has_ti, has_cls, lut, P, limit, strict,
                    out):  # pragma: no cover - compiled
@@ -717,8 +720,8 @@ def _recycle_block(block: np.ndarray) -> None:
     if block.base is not None or not block.flags.writeable or not block.flags.c_contiguous:
         return
     with _FREE_BLOCKS_LOCK:
-        if len(_FREE_BLOCKS) < MAX_FREE_BLOCKS:
-            _FREE_BLOCKS.append(block)
+        _FREE_BLOCKS.append(block)
+        del _FREE_BLOCKS[:-MAX_FREE_BLOCKS]  # the oldest go: an odd edge-block shape does not stay
 
 
 def _release_buffers() -> None:
@@ -830,7 +833,7 @@ def _reader(path: str):
     st = os.stat(path)
     key = (path, st.st_size, st.st_mtime_ns)
     cache = getattr(_READERS, "datasets", None)
-    if cache is None or _READERS.pid != os.getpid():
+    if cache is None or getattr(_READERS, "pid", None) != os.getpid():
         # a forked child must not read through its parent's handles: they share the file
         # offset, and two processes seeking one descriptor read each other's tiles
         cache = _READERS.datasets = {}
@@ -845,9 +848,11 @@ def _reader(path: str):
 
 def _close_readers() -> None:
     """Close the datasets this thread kept open for reading."""
-    for ds in getattr(_READERS, "datasets", {}).values():
-        ds.close()
+    if getattr(_READERS, "pid", None) == os.getpid():  # a forked child's are its parent's to close
+        for ds in getattr(_READERS, "datasets", {}).values():
+            ds.close()
     _READERS.datasets = {}
+    _READERS.pid = os.getpid()
 
 
 def _resample(src: _RasterSource, grid: _Grid, col: int, row: int, width: int, height: int,
@@ -1281,7 +1286,7 @@ def _client(scheduler: Scheduler, n_workers: int | None) -> Iterator[tuple[Any, 
     kernel threads per worker).
 
     On one machine the workers are threads: the kernel (numba, ``nogil``) and GDAL release the
-    GIL, so threads compute in parallel, and no 29 MB block is pickled between processes to
+    GIL, so threads compute in parallel, and no 20 MB block is pickled between processes to
     reach the writing client (with processes the copy costs a third of the gain on 2 cores).
     A remote cluster (an address) has its own worker processes."""
     try:

@@ -47,6 +47,7 @@ __all__ = [
     "gradient",
     "slope_along",
     "worst_heading",
+    "worst_slope",
     "heading_of",
 ]
 
@@ -213,5 +214,10 @@ def worst_heading(gx: Any, gy: Any) -> tuple[np.ndarray, np.ndarray]:
     slope_deg : ndarray
         ``atan(|g|)``, degrees (>= 0): the largest signed slope over all headings.
     """
-    gx, gy = np.asarray(gx, float), np.asarray(gy, float)
-    return heading_of(gx, gy), np.degrees(np.arctan(np.hypot(gx, gy)))
+    return heading_of(gx, gy), worst_slope(gx, gy)
+
+
+def worst_slope(gx: Any, gy: Any) -> np.ndarray:
+    """The slope straight uphill, ``atan(|g|)``, degrees (>= 0): the largest signed slope
+    over all headings (:func:`worst_heading` without the heading)."""
+    return np.degrees(np.arctan(np.hypot(np.asarray(gx, float), np.asarray(gy, float))))

@@ -181,7 +181,7 @@ def test_slope_bands_are_opt_in_and_leave_the_other_bands_unchanged(model, scene
         with rasterio.open(plain.paths[h]) as a, rasterio.open(extra.paths[h]) as b:
             assert a.count == 5 and b.count == 7
             assert [a.tags(i)["NAME"] for i in range(1, 6)] == [n for n, _, _ in riskmap.BANDS]
-            assert b.tags(6)["NAME"] == "slope" and b.units[6] == "deg"
+            assert b.tags(6)["NAME"] == "slope" and b.units[5] == "deg" and b.tags(7)["NAME"] == "heading"
             assert json.loads(a.tags()["GISSLIP_BANDS"])[-1] == "flags"
             np.testing.assert_array_equal(a.read(), b.read(list(range(1, 6))))
 
@@ -305,17 +305,21 @@ def test_ti_bilinear_on_the_dtm_grid_equals_gdal_reproject(tmp_path):
 
 _FORK_SCRIPT = """
 import os, sys
-import numpy as np
+import numpy as np, rasterio
+from rasterio.windows import Window
 from gisslip import riskmap
-path = sys.argv[1]
-parent = riskmap._reader(path)
-expect = {w: parent.read(1, window=rasterio.windows.Window(*w)) for w in [(0, 0, 512, 512), (512, 512, 512, 512)]}
+path, expected = sys.argv[1], np.load(sys.argv[2])
+riskmap._reader(path).read(1, window=Window(0, 0, 1, 1))  # the cached handle is open and has read
 pid = os.fork()
-mine = (0, 0, 512, 512) if pid else (512, 512, 512, 512)
-ok = all(np.array_equal(riskmap._reader(path).read(1, window=rasterio.windows.Window(*mine)), expect[mine])
-         for _ in range(30))
+ok = True
+with rasterio.Env(GDAL_CACHEMAX=1):  # bytes: no block cache, every read goes to the file
+    for r in list(range(0 if pid else 16, 1024, 32)) * 3:
+        try:
+            ok &= np.array_equal(riskmap._reader(path).read(1, window=Window(0, r, 1024, 16)), expected[r:r + 16])
+        except rasterio.errors.RasterioIOError:
+            ok = False
 if pid == 0:
-    os._exit(0 if ok and riskmap._reader(path) is not parent else 1)
+    os._exit(0 if ok else 1)
 _, status = os.waitpid(pid, 0)
 print(ok, os.waitstatus_to_exitcode(status))
 """
@@ -327,7 +331,49 @@ def test_cached_readers_are_not_shared_with_a_forked_child(tmp_path):
 
     z = np.random.default_rng(3).normal(size=(1024, 1024)).astype(np.float32)  # incompressible tiles
     dtm = write_raster(tmp_path / "dtm.tif", z, transform=from_origin(0, 1024, 1, 1), crs=SCENE_CRS)
-    res = subprocess.run([sys.executable, "-c", "import rasterio.windows\n" + _FORK_SCRIPT, str(dtm)],
+    np.save(tmp_path / "z.npy", z)
+    res = subprocess.run([sys.executable, "-c", _FORK_SCRIPT, str(dtm), str(tmp_path / "z.npy")],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert res.stdout.split() == ["True", "0"]
+    assert res.stdout.split() == ["True", "0"]  # parent and child each read their own rows intact
+
+
+def test_a_thread_that_closed_its_readers_first_can_still_read(scene):
+    import threading
+
+    errors = []
+
+    def work():
+        try:
+            riskmap._close_readers()  # as a render's finally does on a thread that never read
+            assert riskmap._reader(str(scene / "dtm.tif")).width == SIZE
+        except Exception as exc:  # noqa: BLE001 - reported to the test's thread
+            errors.append(exc)
+        finally:
+            riskmap._close_readers()
+
+    t = threading.Thread(target=work)
+    t.start()
+    t.join()
+    assert errors == []
+
+
+@pytest.mark.parametrize("n_experts", [1, 2, 3])
+def test_kernel_equals_the_closed_form_for_one_two_and_three_experts(n_experts):
+    # two experts take an unrolled path in the kernel, others the general loop: both must
+    # give ClosedForm.evaluate's numbers, out-of-range cells included
+    rng = np.random.default_rng(7)
+    ti = rng.uniform(20, 600, 600)
+    slope = rng.uniform(-15, 18, 600)  # within the monotone constraint's range
+    slip = np.where(ti < 150, 15 + 3 * slope, np.where(ti < 350, 8 + 1.5 * slope, 2 + 0.5 * slope))
+    model = MixtureOfExperts(n_experts=n_experts, degree=3).fit(
+        slope, np.clip(slip + rng.normal(0, 2, 600), -100, 100), ti if n_experts > 1 else None)
+    cf = model.closed_form()
+    s, t = rng.uniform(-25, 30, (40, 50)), rng.uniform(5, 800, (40, 50))
+    t_in = t if n_experts > 1 else None
+    out = riskmap.risk_kernel(s, t_in, riskmap.model_table(cf), limit_pct=20.0)
+    ref = cf.evaluate(s, t_in, 20.0)
+    for band, want in zip(out[:3], (ref.mean, ref.std, ref.p_exceed)):
+        np.testing.assert_array_max_ulp(band, want.astype(np.float32), maxulp=2)
+    np.testing.assert_array_equal(out[3], ref.expert)
+    assert (out[4] > 0).any()  # the inputs do reach outside the training ranges

@@ -307,8 +307,8 @@ def directional_slope_deg(gx: np.ndarray, gy: np.ndarray, heading_deg: float | N
     ``heading_deg=None`` is the worst heading: straight up the gradient (the slope magnitude).
     The maths is :mod:`gisslip.slope`'s (the risk map's), in the viewer's heading convention.
     """
-    from gisslip.slope import slope_along, worst_heading
+    from gisslip.slope import slope_along, worst_slope
 
     if heading_deg is None:
-        return worst_heading(gx, gy)[1]
+        return worst_slope(gx, gy)
     return slope_along(gx, gy, heading_deg)
