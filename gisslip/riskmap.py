@@ -712,11 +712,8 @@ def _block_buffer(shape: tuple[int, ...]) -> np.ndarray:
 
 
 def _recycle_block(block: np.ndarray) -> None:
-    """Offer a block buffer, once written, to the next :func:`_block_buffer` of this process.
-
-    Only arrays that own writable memory qualify: a block received from a dask worker
-    process may be a read-only view of the message it came in.
-    """
+    """Offer a block buffer, once written and referenced by nothing else, to the next
+    :func:`_block_buffer` of this process (only arrays that own writable memory qualify)."""
     if block.base is not None or not block.flags.writeable or not block.flags.c_contiguous:
         return
     with _FREE_BLOCKS_LOCK:
@@ -1115,7 +1112,6 @@ class _Writer:
             for f, ov in zip(self.factors, self.overviews[k]):
                 ov.write(_decimate(block[k], f), window=Window(col // f, row // f, -(-width // f), -(-height // f)))
         self.flag_counts += counts
-        _recycle_block(block)
 
     def close_blocks(self) -> None:
         for ds in self.datasets + [o for levels in self.overviews for o in levels]:
@@ -1324,10 +1320,14 @@ def _worker_threads(client) -> int | None:
 
 
 def _run_local(job: _Job, windows, writer: _Writer, pbar, threads: int | None) -> None:
+    def write(w, result):
+        writer.write(w, result)
+        _recycle_block(result[0])  # only here is a written block nobody else's (dask keeps its own)
+
     if threads == 1:
         job = dataclasses.replace(job, kernel_threads=1)
         for w in windows:
-            writer.write(w, compute_block(job, w))
+            write(w, compute_block(job, w))
             pbar.update(w[2] * w[3])
         return
     # The compressing write of block i overlaps the computation of block i + 1 (GDAL and the
@@ -1338,7 +1338,7 @@ def _run_local(job: _Job, windows, writer: _Writer, pbar, threads: int | None) -
             block = compute_block(job, w)
             if pending is not None:
                 pending.result()
-            pending = pool.submit(writer.write, w, block)
+            pending = pool.submit(write, w, block)
             pbar.update(w[2] * w[3])
         if pending is not None:
             pending.result()
