@@ -1344,22 +1344,40 @@ def _run_local(job: _Job, windows, writer: _Writer, pbar, threads: int | None) -
             pending.result()
 
 
+def _strips(windows, grid_width: int, n: int) -> list[list[tuple]]:
+    """The windows cut into ``n`` vertical strips (row-major within each)."""
+    strips: list[list[tuple]] = [[] for _ in range(n)]
+    for w in windows:
+        strips[min(w[0] * n // grid_width, n - 1)].append(w)
+    return [s for s in strips if s]
+
+
 def _run_dask(job: _Job, windows, writer: _Writer, pbar, client, kernel_threads: int | None) -> None:
+    import itertools
+
     from distributed import as_completed
 
     job = dataclasses.replace(job, kernel_threads=kernel_threads)
     [job_future] = client.scatter([job], broadcast=True)
-    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
-    in_flight = 2 * n_workers  # bounded: memory stays flat however many blocks there are
-    todo = iter(windows)
+    workers = sorted(client.scheduler_info().get("workers", {}))
+    in_flight = 2 * max(1, len(workers))  # bounded: memory stays flat however many blocks there are
+    # each worker takes a vertical strip, block after block, so the DTM tiles a block shares
+    # with its neighbour are already in that worker's cache; the strips are interleaved so
+    # every worker has work from the start (a loose hint: the scheduler may still balance)
+    strips = _strips(windows, job.grid.width, max(1, len(workers)))
+    order = [w for group in itertools.zip_longest(*strips) for w in group if w is not None]
+    home = {w: [workers[i]] for i, strip in enumerate(strips) for w in strip} if workers else {}
+    todo = iter(order)
     by_key: dict[str, tuple] = {}
     ac = as_completed()
-    for w in todo:
-        f = client.submit(compute_block, job_future, w, pure=False)
+
+    def submit(w):
+        f = client.submit(compute_block, job_future, w, pure=False, workers=home.get(w), allow_other_workers=True)
         by_key[f.key] = w
         ac.add(f)
-        if len(by_key) >= in_flight:
-            break
+
+    for w in itertools.islice(todo, in_flight):
+        submit(w)
     for f in ac:
         w = by_key.pop(f.key)
         block = f.result()
@@ -1369,9 +1387,7 @@ def _run_dask(job: _Job, windows, writer: _Writer, pbar, client, kernel_threads:
         pbar.update(w[2] * w[3])
         nxt = next(todo, None)
         if nxt is not None:
-            g = client.submit(compute_block, job_future, nxt, pure=False)
-            by_key[g.key] = nxt
-            ac.add(g)
+            submit(nxt)
 
 
 def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] = "slip_risk.tif", *,
