@@ -377,3 +377,12 @@ def test_kernel_equals_the_closed_form_for_one_two_and_three_experts(n_experts):
         np.testing.assert_array_max_ulp(band, want.astype(np.float32), maxulp=2)
     np.testing.assert_array_equal(out[3], ref.expert)
     assert (out[4] > 0).any()  # the inputs do reach outside the training ranges
+
+
+def test_dask_strips_split_the_blocks_by_column_and_keep_every_block_once():
+    grid = type("G", (), {"width": 5000, "height": 3000})()
+    windows = riskmap._windows(grid, 1024)
+    strips = riskmap._strips(windows, grid.width, 2)
+    assert sorted(w for s in strips for w in s) == sorted(windows)
+    assert max(w[0] for w in strips[0]) < min(w[0] for w in strips[1])  # left strip, right strip
+    assert riskmap._strips(windows, grid.width, 1) == [windows]
