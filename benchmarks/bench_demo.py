@@ -10,16 +10,16 @@ Run: ``.venv/bin/python benchmarks/bench_demo.py`` (writes benchmarks/results/be
 
 from __future__ import annotations
 
-import json
 import os
 import resource
 import tempfile
 import time
 from pathlib import Path
 
+from _common import write_results  # noqa: E402
+
 os.environ.setdefault("GISSLIP_PROGRESS", "0")
 REPO = Path(__file__).resolve().parents[1]
-RESULTS = REPO / "benchmarks" / "results"
 
 
 def main() -> dict:
@@ -38,8 +38,7 @@ def main() -> dict:
     result = {"cold_total_s": t_cold, "warm_total_s": t_warm, "cold_stages_s": cold["timings_s"],
               "warm_stages_s": warm["timings_s"], "peak_rss_mib": rss / 1024, "goal_total_s": 180.0,
               "cpu_count": os.cpu_count()}
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "bench_demo.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_results("bench_demo", result)
     print(f"whole chain, cold: {t_cold:6.1f} s   (goal <= 180 s; {t_cold / 180:.0%} of it)")
     for stage, s in cold["timings_s"].items():
         print(f"  {stage:<22} {s:7.2f} s")

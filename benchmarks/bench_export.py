@@ -20,20 +20,20 @@ import time
 import tracemalloc
 from pathlib import Path
 
+from _common import write_results  # noqa: E402
+
 N_FOOTPRINTS = 100_000
 RASTER_SIZE = 4096
-RESULTS = Path(__file__).resolve().parent / "results" / "bench_export.json"
 
 
 def make(folder: Path) -> None:
     import geopandas as gpd
     import numpy as np
     import shapely
-    from rasterio.transform import from_origin
-
     from gisslip.raster_io import write_raster
     from gisslip.testing import SCENE_CRS
     from gisslip.vector_io import write_vector
+    from rasterio.transform import from_origin
 
     rng = np.random.default_rng(0)
     n = N_FOOTPRINTS
@@ -114,9 +114,7 @@ def main() -> int:
     doc = {"benchmark": "bench_export", "n_footprints": N_FOOTPRINTS, "raster": [RASTER_SIZE, RASTER_SIZE, "float32"],
            "overviews": True, "data_generation_s": round(make_s, 1), "runs": runs,
            "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()}}
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"written {RESULTS}")
+    print(f"written {write_results('bench_export', doc)}")
     return 0
 
 

@@ -10,9 +10,7 @@ Run: ``.venv/bin/python benchmarks/bench_footprints.py`` (writes benchmarks/resu
 
 from __future__ import annotations
 
-import json
 import os
-import resource
 import tempfile
 import time
 import tracemalloc
@@ -28,7 +26,7 @@ os.environ.setdefault("GISSLIP_PROGRESS", "0")
 from gisslip import RoverPose, gts_footprint, gts_footprints  # noqa: E402
 from gisslip.testing import SCENE_CRS, plane_dtm  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parent / "results"
+from _common import peak_rss_mib, write_results  # noqa: E402
 
 
 def poses(n: int, extent: float, seed: int = 0) -> gpd.GeoDataFrame:
@@ -74,11 +72,10 @@ def main() -> dict:
         "loop_footprints_per_s": n_loop / t_loop,
         "vectorised_over_loop": (n_plane / t_vec) / (n_loop / t_loop),
         "dtm_footprints_per_s": n_dtm / t_dtm, "dtm_rays_per_s": n_dtm * 128 / t_dtm, "dtm_peak_mib": m_dtm,
-        "process_peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "process_peak_rss_mib": peak_rss_mib(),
         "goal_plane_footprints_per_s": 100_000, "cpu_count": os.cpu_count(),
     }
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "bench_footprints.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_results("bench_footprints", result)
     print(f"plane footprints (vectorised, {n_plane:,}): {result['plane_footprints_per_s']:>10,.0f} /s   "
           f"peak {m_vec:6.0f} MiB   (goal >= 100,000 /s)")
     print(f"plane footprints (one call per pose):   {result['loop_footprints_per_s']:>10,.0f} /s   "

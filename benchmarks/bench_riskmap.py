@@ -27,7 +27,6 @@ import argparse
 import json
 import math
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -37,18 +36,11 @@ from pathlib import Path
 import numba
 import numpy as np
 
+import _common  # noqa: E402 - benchmarks/ is the script's directory
+from _common import peak_rss_mib, write_results  # noqa: E402
+
 HERE = Path(__file__).resolve().parent
-RESULTS = HERE / "results" / "bench_riskmap.json"
-
-
-def peak_rss_mib() -> float:
-    """This process's peak RSS (VmHWM), MiB. Unlike ``ru_maxrss``, VmHWM starts afresh at exec,
-    so a child does not inherit its parent's peak."""
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+RESULTS = _common.RESULTS / "bench_riskmap.json"
 
 
 # --------------------------------------------------------------------------- model
@@ -145,10 +137,9 @@ def bench_kernel(n: int, repeats: int = 3) -> dict:
 def make_dtm(path: Path, width: int, height: int, block_rows: int = 512) -> float:
     """Write the synthetic DTM block by block (never whole in memory); returns seconds."""
     import rasterio
+    from gisslip.testing import SCENE_CRS
     from rasterio.transform import from_origin
     from rasterio.windows import Window
-
-    from gisslip.testing import SCENE_CRS
 
     t = time.perf_counter()
     x = np.arange(width) + 0.5
@@ -167,10 +158,9 @@ def make_dtm(path: Path, width: int, height: int, block_rows: int = 512) -> floa
 
 
 def make_ti(path: Path, width: int, height: int, res: float = 20.0) -> None:
-    from rasterio.transform import from_origin
-
     from gisslip.raster_io import write_raster
     from gisslip.testing import SCENE_CRS
+    from rasterio.transform import from_origin
 
     nx, ny = int(np.ceil(width / res)), int(np.ceil(height / res))
     yy, xx = np.mgrid[0:ny, 0:nx]
@@ -192,6 +182,9 @@ def child(args) -> None:
         # dask2: what `--scheduler local` starts (worker threads); dask2proc: worker processes
         procs = args.scheduler == "dask2proc"  # threads talk in-process (inproc://); processes over loopback TCP
         where = {"host": "127.0.0.1"} if procs else {}
+        import cloudpickle
+
+        cloudpickle.register_pickle_by_value(_common)  # worker processes need not find benchmarks/
         with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=procs, dashboard_address="127.0.0.1:0",
                                       **where) as cluster, distributed.Client(cluster) as client:
             # warm the workers (imports, numba cache) outside the timing, as a long-lived cluster would be
@@ -339,8 +332,7 @@ def main() -> int:
                            "one_process_peak_rss_mib": one["peak_rss_mib"],
                            "client_peak_rss_mib": two["peak_rss_mib"], "worker_peak_rss_mib": two["worker_peak_rss_mib"]}
     results["machine"]["load_average_end"] = os.getloadavg()
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(results, indent=1) + "\n")
+    write_results("bench_riskmap", results)
     plot(results, RESULTS.with_suffix(".png"))
 
     print()

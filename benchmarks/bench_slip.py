@@ -11,7 +11,6 @@ Run: ``.venv/bin/python benchmarks/bench_slip.py`` (writes benchmarks/results/be
 
 from __future__ import annotations
 
-import json
 import os
 import resource
 import statistics
@@ -25,11 +24,12 @@ os.environ.setdefault("GISSLIP_PROGRESS", "0")
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests"))
 
-from test_slip_synthetic import make_table  # noqa: E402
-
 from gisslip.slip import MixtureOfExperts  # noqa: E402
 from gisslip.slip.data import resample_weights, site_labels, with_constraint_points  # noqa: E402
 from gisslip.slip.report import plot_fig7, plot_fig8, table2  # noqa: E402
+from test_slip_synthetic import make_table  # noqa: E402
+
+from _common import write_results  # noqa: E402
 
 
 def timed(fn, repeat: int):
@@ -85,12 +85,7 @@ def main() -> int:
         "peak_rss_mib": rss, "cpus": os.cpu_count(), "load_1min": os.getloadavg()[0],
         "table2_rmse": res.rmse, "thresholds": res.thresholds,
     }
-    dest = HERE / "results" / "bench_slip.json"
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    from gisslip._atomic import write_text_atomic
-
-    write_text_atomic(dest, json.dumps(results, indent=2) + "\n")
-    print(f"wrote {dest}")
+    print(f"wrote {write_results('bench_slip', results)}")
     return 0
 
 

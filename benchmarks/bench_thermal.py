@@ -16,7 +16,6 @@ Run: ``.venv/bin/python benchmarks/bench_thermal.py`` (about a minute).
 
 from __future__ import annotations
 
-import json
 import os
 import resource
 import sys
@@ -26,14 +25,14 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-
 from gisslip._atomic import write_text_atomic
 from gisslip.thermal import diurnal_temperature
 from gisslip.thermal.fit import fit_table
 from gisslip.thermal.table import SiteConditions, build_table
 
+from _common import RESULTS, write_results  # noqa: E402 - benchmarks/ is the script's directory
+
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 KRC = ROOT.parent / "shared" / "reference" / "krc"
 SITE = dict(lat_deg=-4.6, ls_deg=150.0, tau=0.6, pressure_pa=800.0)
 
@@ -143,7 +142,7 @@ def main() -> int:
               f"({krc['seconds']:.2f} s for 720 cases)")
     result = {"curves": curves, "fits": fits, "krc": krc, "max_rss_mb": maxrss_mb,
               "cpus": os.cpu_count(), "python": sys.version.split()[0]}
-    write_text_atomic(RESULTS / "bench_thermal.json", json.dumps(result, indent=2))
+    write_results("bench_thermal", result)
     header = "what,per_second,loop_per_second,ratio,peak_traced_mb,loop_peak_traced_mb\n"
     lines = [f"\"{r['what']}\",{r['per_second']:.1f},{r['loop_per_second']:.1f},{r['ratio']:.2f},"
              f"{r['peak_traced_mb']:.2f},{r['loop_peak_traced_mb']:.2f}" for r in rows]

@@ -16,16 +16,15 @@ Prints a summary and writes ``benchmarks/results/bench_viewer.json``.
 
 from __future__ import annotations
 
-import json
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from _common import write_results  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "bench_viewer.json"
 
 
 def _receive_scene(url: str, timeout: float = 60.0) -> tuple[float, int]:
@@ -128,9 +127,7 @@ def main() -> int:
               f"P(exceed) + colours {rec['p_exceed_and_colorize_s'] * 1000:.0f} ms, GLB {rec['glb_bytes'] / 1e6:.0f} MB)")
     result = {"start": start, "recolour": rec,
               "ok": start["start_to_scene_s"] <= 5.0 and rec["recolour_1m_s"] <= 0.2}
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {RESULTS.relative_to(ROOT)}")
+    print(f"wrote {write_results('bench_viewer', result).relative_to(ROOT)}")
     return 0
 
 
