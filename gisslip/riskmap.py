@@ -306,6 +306,13 @@ def _horner(coef, m, k, nc, s):  # pragma: no cover - compiled
     return acc
 
 
+@numba.njit(inline="always", nogil=True)
+def _no_value(out, r, c):  # pragma: no cover - compiled
+    """Bands 1-4 of a cell without a prediction: NaN (the flags band says why)."""
+    for b in range(4):
+        out[b, r, c] = np.nan
+
+
 @numba.njit(inline="always", nogil=True, error_model="numpy")
 def _risk_row(x, ti, cls, has_ti, has_cls, lut, P, limit, strict, out, r, mu_buf, pi_buf):  # pragma: no cover
     """One row of cells: the closed form of gisslip.slip.closed_form, in the same order of operations.
@@ -318,7 +325,6 @@ def _risk_row(x, ti, cls, has_ti, has_cls, lut, P, limit, strict, out, r, mu_buf
     # unpacked once per row: unpacking the parameter arrays per cell costs a reference
     # count per array per cell, a third of the kernel's time
     coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, slo, shi, tlo, thi, clo, chi = P
-    nan = np.float32(np.nan)
     for c in range(x.shape[0]):
         xc = x[c]
         mi = 0
@@ -334,10 +340,7 @@ def _risk_row(x, ti, cls, has_ti, has_cls, lut, P, limit, strict, out, r, mu_buf
         elif n_exp[mi] > 1 and math.isnan(t):
             flag = 16
         if flag:
-            out[0, r, c] = nan
-            out[1, r, c] = nan
-            out[2, r, c] = nan
-            out[3, r, c] = nan
+            _no_value(out, r, c)
             out[4, r, c] = flag
             continue
         K = n_exp[mi]
@@ -347,10 +350,7 @@ def _risk_row(x, ti, cls, has_ti, has_cls, lut, P, limit, strict, out, r, mu_buf
             flag |= 4
         out[4, r, c] = flag
         if flag and strict:
-            out[0, r, c] = nan
-            out[1, r, c] = nan
-            out[2, r, c] = nan
-            out[3, r, c] = nan
+            _no_value(out, r, c)
             continue
         nc = n_coef[mi]
         # beyond the constraint range the experts are held at their end values (closed_form doc)
