@@ -53,10 +53,11 @@ from typing import Any
 
 import numpy as np
 
-from gisslip._atomic import atomic_path
+from gisslip._atomic import atomic_path, clean_stale_temporaries
 from gisslip.crs import GEOGRAPHIC, ensure_mars
 from gisslip.errors import GisslipError, InputError
 from gisslip.layer import Layer, LayerKind, Style
+from gisslip.overwrite import refuse_overwrite, same_file
 
 __all__ = [
     "export_run",
@@ -101,7 +102,6 @@ QGIS_VERSION = "3.34.0-Prizren"
 _GEOMETRY_COLUMN = "geom"
 _RESERVED = ("gpkg_", "rtree_", "sqlite_")
 _N_CLASSES = 8
-_STALE_AGE_S = 24 * 3600.0
 
 
 # ----------------------------------------------------------------------------------------
@@ -158,50 +158,6 @@ class ExportResult:
 # ----------------------------------------------------------------------------------------
 # Atomic files and stale temporaries
 # ----------------------------------------------------------------------------------------
-def _temp_pattern(target: Path) -> re.Pattern[str]:
-    return re.compile(rf"^\.{re.escape(target.name)}\.[A-Za-z0-9_]+\.(\d+)\.part{re.escape(target.suffix)}")
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def clean_stale_temporaries(target: str | os.PathLike[str]) -> list[Path]:
-    """Remove temporaries of ``target`` left by exports that were killed; return them.
-
-    A temporary is ``.<target name>.<random>.<pid>.part<suffix>`` (and the side files SQLite
-    and GDAL keep beside it, such as ``-journal``). It is removed when its process no longer
-    runs, or when it is older than a day; a live export's temporary is left alone.
-    """
-    target = Path(target)
-    if not target.parent.is_dir():
-        return []
-    pattern = _temp_pattern(target)
-    removed = []
-    now = time.time()
-    for path in target.parent.glob(f".{_glob.escape(target.name)}.*"):
-        m = pattern.match(path.name)
-        if not m:
-            continue
-        pid = int(m.group(1))
-        try:
-            age = now - path.stat().st_mtime
-        except FileNotFoundError:
-            continue
-        if pid == os.getpid() or (_alive(pid) and age < _STALE_AGE_S):
-            continue
-        with contextlib.suppress(FileNotFoundError):
-            path.unlink()
-            removed.append(path)
-    return removed
-
-
 def _fsync_dir(folder: Path) -> None:
     with contextlib.suppress(OSError):
         fd = os.open(folder, os.O_RDONLY)
@@ -213,10 +169,9 @@ def _fsync_dir(folder: Path) -> None:
 
 @contextlib.contextmanager
 def _atomic(target: str | os.PathLike[str]) -> Iterator[Path]:
-    """:func:`gisslip._atomic.atomic_path` with a recognisable, pid-tagged temporary name."""
+    """:func:`gisslip._atomic.atomic_path`, removing the side files SQLite and GDAL keep beside the temporary."""
     target = Path(target)
-    clean_stale_temporaries(target)
-    with atomic_path(target, suffix=f".{os.getpid()}.part{target.suffix}") as tmp:
+    with atomic_path(target) as tmp:
         try:
             yield tmp
         finally:
@@ -1145,6 +1100,9 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
     out_path = Path(out_path)
     if out_path.suffix.lower() != ".gpkg":
         raise InputError("expected a .gpkg file name for the GeoPackage", source=out_path)
+    layer_paths = {f"layer {name}": layer.path for name, layer in layers.items()
+                   if getattr(layer, "path", None) is not None}
+    refuse_overwrite([out_path], {**layer_paths, **dict(inputs or {})})
     if inputs is None:
         inputs = {name: layer.path for name, layer in layers.items() if getattr(layer, "path", None) is not None}
     inputs_record = _inputs_record(inputs)
@@ -1248,11 +1206,12 @@ def export_rasters(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
     from gisslip.layer import LAYER_TAG
 
     out_dir = Path(out_dir)
+    layers = _as_mapping(layers)
+    rasters = {name: layer for name, layer in layers.items() if layer.kind is LayerKind.RASTER}
+    _refuse_side_outputs(layers, [out_dir / f"{table_name(name)}{ext}" for name in rasters for ext in (".tif", ".qml")])
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
-    for name, layer in _as_mapping(layers).items():
-        if layer.kind is not LayerKind.RASTER:
-            continue
+    for name, layer in rasters.items():
         target = out_dir / f"{table_name(name)}.tif"
         height, width = layer.shape
         dtype = np.dtype(layer.dtype)
@@ -1288,6 +1247,10 @@ def export_rasters(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
         written.append(target)
         written.append(_write_sidecar_qml(target, raster_qml(layer.style, valid_range=layer.valid_range)))
     return written
+
+
+def _refuse_side_outputs(layers: Mapping[str, Layer], targets: Sequence[Path]) -> None:
+    refuse_overwrite(targets, {f"layer {name}": getattr(layer, "path", None) for name, layer in layers.items()})
 
 
 def _geojson_crs_member() -> dict[str, Any]:
@@ -1354,12 +1317,14 @@ def export_geojson(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
     import pyogrio
 
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    layers = _as_mapping(layers)
     rasters = _as_mapping(rasters or {})
+    vectors = {name: layer for name, layer in layers.items() if layer.kind is LayerKind.VECTOR}
+    _refuse_side_outputs({**layers, **rasters}, [out_dir / f"{table_name(name)}{ext}" for name in vectors
+                                                for ext in (".geojson", ".qml", ".enhanced.geojson")])
+    out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
-    for name, layer in _as_mapping(layers).items():
-        if layer.kind is not LayerKind.VECTOR:
-            continue
+    for name, layer in vectors.items():
         frame = _storable(layer.data)
         ensure_mars(frame.crs, source=name)
         lonlat = frame.to_crs(GEOGRAPHIC)
@@ -1458,7 +1423,7 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
         inputs[f"model/{name}"] = path
     for key, rel in files.items():
         p = run.root / rel
-        if p.resolve() != out_path.resolve():
+        if not (key == "geopackage" and same_file(p, out_path)):  # replacing its own earlier export is a rerun
             inputs[f"file/{key}"] = p
     models = {name: _read_json(path) for name, path in run.models.items()}
     metadata = {"run": {"root": str(run.root.resolve()), "index": run.index},

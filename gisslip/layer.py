@@ -32,6 +32,7 @@ from pyproj import CRS
 
 from gisslip.crs import ensure_mars
 from gisslip.errors import InputError, PluginError, SchemaError
+from gisslip.limits import CSV_TABLE_MAX, check_size
 from gisslip.windows import window_for_bounds
 
 __all__ = [
@@ -732,6 +733,7 @@ def check_range(frame, column: str, lo: float, hi: float, source: Any, units: st
 def _read_csv(path: Path):
     import pandas as pd
 
+    check_size(path, CSV_TABLE_MAX, "CSV table")
     try:
         return pd.read_csv(path)
     except Exception as exc:  # pandas raises many types for malformed CSV

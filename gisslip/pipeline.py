@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from gisslip.errors import FitWarning, FootprintClippedWarning
+from gisslip.overwrite import refuse_overwrite
 from gisslip.run import RUN_INDEX, _read_index, record
 from gisslip.scene import Scene
 
@@ -109,6 +110,11 @@ class _Steps:
         return summary
 
 
+#: Files the chain writes at the top of its run folder (the risk maps and the export check their own).
+CHAIN_FILES = ("run.json", "footprints.gpkg", "gts_fits.csv", "footprints_ti.gpkg", "training_table.csv",
+               "drives_matched.gpkg", "table2.json", "table2.md", "fig7_slip_vs_slope.png", "fig8_experts.png")
+
+
 def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfig = ChainConfig(),
               log: Callable[[str], None] = print) -> dict[str, Any]:
     """Run the chain on a scene into ``out_dir`` and return a summary (also in ``run.json``)."""
@@ -128,6 +134,7 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
     obs = scene.first("gts_footprints")
     series_layer = scene.first("gts_series")
     layer_files = {n: scene[n].path for n in scene if scene[n].path is not None}
+    refuse_overwrite([out / name for name in CHAIN_FILES], {f"scene layer {n}": p for n, p in layer_files.items()})
     scene_key = file_digest(layer_files.values())
 
     # 1. footprints from poses on the DTM (the observation table says which pose saw what)

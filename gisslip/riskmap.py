@@ -77,9 +77,11 @@ from typing import Any, Literal, Union
 import numba
 import numpy as np
 
-from gisslip._atomic import atomic_path
+from gisslip._atomic import atomic_path, clean_stale_temporaries, temporary_stem
 from gisslip.crs import ensure_mars, same_crs
 from gisslip.errors import CRSError, GisslipWarning, InputError
+from gisslip.net import LOOPBACK
+from gisslip.overwrite import refuse_overwrite
 from gisslip.progress import bar
 from gisslip.slope import (ROVER_LENGTH_M, SlopeMode, _gradient_row, _window_scales, plane_gradient,
                            window_half_cells)
@@ -1071,8 +1073,6 @@ class _Writer:
         return ds
 
     def open(self) -> _Writer:
-        import uuid
-
         import rasterio
         from affine import Affine
 
@@ -1081,9 +1081,11 @@ class _Writer:
             self.stack.enter_context(rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_BYTES))
             for target, tags in zip(self.targets, self.tags):
                 if self.cog:
-                    # intermediates beside the target; the COG copy onto the target is atomic
+                    # intermediates beside the target, named so that a later run removes what a
+                    # kill leaves (gisslip._atomic); the COG copy onto the target is atomic
                     target.parent.mkdir(parents=True, exist_ok=True)
-                    base = f".{target.name}.{uuid.uuid4().hex[:8]}"
+                    clean_stale_temporaries(target)
+                    base = temporary_stem(target).name
                     tmp = target.with_name(base + ".blocks.tif")
                     self.stack.callback(tmp.unlink, missing_ok=True)
                 else:
@@ -1295,8 +1297,9 @@ def _client(scheduler: Scheduler, n_workers: int | None) -> Iterator[tuple[Any, 
         return
     if scheduler == "local":
         n = n_workers or os.cpu_count() or 1
-        # the scheduler's HTTP endpoint would bind every interface on 8787: loopback, a free port
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=False, dashboard_address="127.0.0.1:0") as cluster, \
+        # scheduler, workers and their HTTP dashboards would bind every interface: loopback, free ports
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=False, host=LOOPBACK,
+                          dashboard_address=f"{LOOPBACK}:0", worker_dashboard_address=f"{LOOPBACK}:0") as cluster, \
                 Client(cluster) as client:
             yield client, 1  # one numba thread per single-threaded worker: no oversubscription
         return
@@ -1473,6 +1476,7 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
     step = max([TILE] + (_overview_factors(grid.width, grid.height) if cog else []))
     block = step * max(1, math.ceil(block_size / step))
     targets = _output_paths(Path(output), job.headings)
+    refuse_overwrite(targets, _input_paths(model, dtm, ti, classes, class_models))
     settings = {
         "model": str(model) if isinstance(model, (str, os.PathLike)) else type(model).__name__,
         "dtm": grid.path, "ti": _describe_ti(job.ti), "classes": None if job.classes is None else job.classes.path,
@@ -1515,6 +1519,13 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
         counts[h] = d
     return RiskMap(dict(zip(job.headings, targets)), grid.width * grid.height,
                    {"blocks": t1 - t0, "cog": t2 - t1, "total": t2 - t0}, counts, settings)
+
+
+def _input_paths(model: Any, dtm: Any, ti: Any, classes: Any, class_models: Mapping[int, Any] | None) -> dict:
+    """The files a render reads, by role (layers and frames by their ``path``, when they have one)."""
+    paths = {"model": model, "dtm": dtm, "ti": ti, "classes": classes}
+    paths.update({f"class {k} model": m for k, m in (class_models or {}).items()})
+    return {role: getattr(v, "path", v) for role, v in paths.items()}
 
 
 def _describe_ti(src) -> Any:

@@ -31,6 +31,7 @@ from typing import Any
 
 from gisslip._atomic import write_text_atomic
 from gisslip.errors import InputError
+from gisslip.limits import RUN_INDEX_MAX, read_text_capped
 from gisslip.layer import Layer, get_plugin
 from gisslip.scene import Scene
 
@@ -44,7 +45,7 @@ def _read_index(run_dir: Path) -> dict[str, Any]:
     if not path.exists():
         return {}
     try:
-        return json.loads(path.read_text())
+        return json.loads(read_text_capped(path, RUN_INDEX_MAX, "run index"))
     except ValueError as exc:
         raise InputError(f"malformed run index ({exc})", source=path) from None
 

@@ -41,6 +41,7 @@ from scipy import ndimage
 
 from gisslip.crs import DEFAULT_PROJECTED, from_lonlat, local_equirectangular, to_lonlat
 from gisslip.errors import InputError
+from gisslip.overwrite import refuse_overwrite
 from gisslip.progress import bar
 
 __all__ = ["SampleConfig", "SiteSpec", "TABLE_I", "build_sample", "loose_slip_pct", "compact_slip_pct"]
@@ -175,6 +176,11 @@ def _densify(coords: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
     return pts, s
 
 
+#: Files :func:`build_sample` writes into its folder.
+SAMPLE_FILES = ("dtm.tif", "ortho.tif", "terrain_classes.tif", "themis_ti.tif", "truth_ti.tif", "traverse.geojson",
+                "poses.csv", "gts_footprints.gpkg", "gts_series.csv.gz", "drives.gpkg", "truth.json", "scene.toml")
+
+
 def build_sample(out_dir: str | os.PathLike[str], traverse_path: str | os.PathLike[str], *,
                  config: SampleConfig = SampleConfig()) -> Path:
     """Build the sample scene into ``out_dir`` (deterministic for a given config).
@@ -193,6 +199,7 @@ def build_sample(out_dir: str | os.PathLike[str], traverse_path: str | os.PathLi
     from gisslip.vector_io import write_csv, write_vector
 
     out = Path(out_dir)
+    refuse_overwrite([out / name for name in SAMPLE_FILES], {"traverse": traverse_path})
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(config.seed)
     progress = bar(desc="sample scene", total=8, unit="step")

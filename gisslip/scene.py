@@ -31,6 +31,7 @@ from pyproj import CRS
 
 from gisslip.crs import ensure_mars, same_crs
 from gisslip.errors import CRSError, InputError, SchemaError
+from gisslip.limits import SCENE_MANIFEST_MAX, read_text_capped
 from gisslip.layer import Layer, LayerKind, RasterLayer, VectorLayer, get_plugin
 
 try:  # Python >= 3.11
@@ -78,7 +79,7 @@ class Scene:
         if not manifest.exists():
             raise InputError(f"no scene manifest ({MANIFEST_NAME}) found", source=manifest)
         try:
-            doc = tomllib.loads(manifest.read_text())
+            doc = tomllib.loads(read_text_capped(manifest, SCENE_MANIFEST_MAX, "scene manifest"))
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"malformed TOML ({exc})", source=manifest) from None
         entries = doc.get("layers")

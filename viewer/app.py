@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import html
 import io
-import ipaddress
 import math
 import os
 import threading
@@ -24,6 +23,7 @@ import numpy as np
 import shapely
 
 from gisslip.errors import InputError
+from gisslip.net import is_loopback, parse_port
 from gisslip.layer import LayerKind, RasterLayer, Style, VectorLayer
 
 from gisslip.viewer.drape import (
@@ -42,22 +42,14 @@ LIVE_STD = "model: slip std (live)"
 LIVE_PEXC = "model: P(slip > limit) (live)"
 NONE_DRAPE = "none (relief only)"
 GREY_BASE = "grey relief"
+#: File name of the standalone HTML the "Download standalone HTML" button sends to the browser.
+HTML_DOWNLOAD_NAME = "gisslip_scene.html"
 SLIP_STYLE = Style(label="Expected slip (%)", colormap="inferno", vmin=0.0, vmax=100.0)
 STD_STYLE = Style(label="Slip std (%)", colormap="viridis", vmin=0.0, vmax=40.0)
 
 
 def _pexc_style(limit: float) -> Style:
     return Style(label=f"P(slip > {limit:g} %)", colormap="RdYlGn_r", vmin=0.0, vmax=1.0)
-
-
-def is_loopback(host: str) -> bool:
-    """True for ``localhost`` and loopback addresses (the only hosts served without a warning)."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 class _Latest:
@@ -140,7 +132,9 @@ class Viewer:
         self.scene = scene
         self.model = model
         self.host = host
-        self._port = int(port)
+        self._port = parse_port(port, source="port")
+        #: Set by :meth:`start` when the server listens on another port than the one asked for.
+        self.port_note: str | None = None
         self.triangle_budget = int(triangle_budget)
         self.server: Any = None
         self.gui = _Gui()
@@ -365,13 +359,13 @@ class Viewer:
 
     def start(self) -> Viewer:
         """Prepare the scene, start the server, build the GUI and send every node; returns self."""
-        import viser
+        from gisslip.viewer.server import check_listening_port, start_server
 
         t0 = time.perf_counter()
         self._prepare()
-        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner; the CLI prints the URL
-            server = viser.ViserServer(host=self.host, port=self._port, verbose=False)
+        server = start_server(self.host, self._port)
         self.server = server
+        self.port_note = check_listening_port(self._port, server.get_port())
         server.gui.configure_theme(show_share_button=False, control_width="medium",
                                    titlebar_content=None)
         server.scene.set_up_direction("+z")
@@ -420,12 +414,15 @@ class Viewer:
         """
         from gisslip._atomic import write_text_atomic
 
+        return write_text_atomic(path, self.scene_html())
+
+    def scene_html(self) -> str:
+        """The current 3D scene as one standalone HTML document (see :meth:`save_html`)."""
         if self.server is None:
             raise RuntimeError("the viewer is not started; call start() first")
         with self._lock:
             self.server.flush()
-            text = self.server.get_scene_serializer().as_html()
-        return write_text_atomic(path, text)
+            return self.server.get_scene_serializer().as_html()
 
     # ------------------------------------------------------------------ camera
     #: Vertical field of view of the map view, degrees: narrow, so the perspective camera
@@ -670,10 +667,9 @@ class Viewer:
             g.clear_path.on_click(lambda _: self.clear_path())
             g.route = gui.add_markdown("Switch *Click does* to *Add waypoint* and click the terrain to draw a path.")
         with gui.add_folder("Export", expand_by_default=False):
-            default = (Path(self.run.root) if self.run is not None else Path.cwd()) / "gisslip_scene.html"
-            g.save_path = gui.add_text("HTML file", str(default))
-            g.save = gui.add_button("Save standalone HTML")
-            g.save.on_click(lambda _: self._save_from_gui())
+            # the file goes to the browser that asked, as a download: no client names a server path
+            g.save = gui.add_button("Download standalone HTML")
+            g.save.on_click(lambda ev: self._download_html(ev.client))
             g.save_info = gui.add_markdown("")
         if self.notes:
             g.notes = gui.add_markdown("\n".join(f"- {html.escape(n)}" for n in self.notes))
@@ -788,12 +784,10 @@ class Viewer:
 
         self._latest("sol", job)
 
-    def _save_from_gui(self) -> None:
-        try:
-            path = self.save_html(self.gui.save_path.value)
-            self.gui.save_info.content = f"Saved `{path}` ({path.stat().st_size / 1e6:.1f} MB)."
-        except Exception as exc:
-            self.gui.save_info.content = f"Not saved: {html.escape(str(exc))}"
+    def _download_html(self, client: Any) -> None:
+        content = self.scene_html().encode()
+        client.send_file_download(HTML_DOWNLOAD_NAME, content, save_immediately=True)
+        self.gui.save_info.content = f"Sent `{HTML_DOWNLOAD_NAME}` ({len(content) / 1e6:.1f} MB) to your browser."
 
     # ------------------------------------------------------------------ clicks
     def _on_scene_click(self, event: Any) -> None:

@@ -6,6 +6,8 @@ import argparse
 import time
 from pathlib import Path
 
+from gisslip.cli._viewer_server import add_server_arguments, announce, warn_if_exposed
+
 NAME = "demo"
 HELP = "run the whole chain on the sample scene (footprints, TI fits, matching, Table II, risk maps, export, viewer)"
 
@@ -19,8 +21,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", default=None, help="scene folder (default: the repository's sample_data/)")
     p.add_argument("--out", default="out", help="run folder to write (default: out)")
     p.add_argument("--no-viewer", action="store_true", help="do not serve the viewer at the end (headless use)")
-    p.add_argument("--host", default="127.0.0.1", help="viewer host (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=8080, help="viewer port (0: a free one)")
+    add_server_arguments(p)
     p.add_argument("--no-riskmaps", action="store_true", help="skip the risk maps")
     p.add_argument("--no-export", action="store_true", help="skip the GeoPackage export")
 
@@ -79,14 +80,10 @@ def _serve(scene: Path, out: Path, host: str, port: int) -> int:
     from gisslip.run import Run
     from gisslip.viewer import Viewer
 
-    from gisslip.viewer.app import is_loopback
-
-    if not is_loopback(host):
-        print(f"gisslip: warning: serving the viewer on {host}: it has no authentication; anyone who can reach "
-              "this address can use it")
+    warn_if_exposed(host)
     run = Run.open(out)
     viewer = Viewer(run.scene(), run=run, host=host, port=port).start()
-    print(f"viewer: {viewer.url}", flush=True)
+    announce(viewer)
     print("serving until Ctrl-C")
     try:
         viewer.serve_forever()

@@ -22,8 +22,10 @@ def run(args: argparse.Namespace) -> int:
 
     from gisslip.footprint import GTSMount, gts_footprints
     from gisslip.layer import get_plugin
+    from gisslip.overwrite import refuse_overwrite
     from gisslip.vector_io import write_vector
 
+    refuse_overwrite([args.output], {"POSES": args.poses, "--dtm": args.dtm})
     poses = get_plugin("poses").open(args.poses, crs=args.crs)
     mount = GTSMount.curiosity()
     if args.height is not None:

@@ -28,6 +28,7 @@ def run(args: argparse.Namespace) -> int:
 
     from gisslip._atomic import atomic_path, write_text_atomic
     from gisslip.errors import InputError
+    from gisslip.overwrite import refuse_overwrite
     from gisslip.thermal.orbit import GALE_LAT_DEG
     from gisslip.thermal.rems import TABLE_I_SOLS, fit_rems_daily, read_rems_daily
 
@@ -39,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
         table_path, plot_path = out, out.with_suffix(".png")
     else:
         table_path, plot_path = out / "rems_ti.csv", out / "rems_ti_vs_sol.png"
+    refuse_overwrite([table_path, plot_path], {"CSV": src})
     daily = read_rems_daily(src)
     res = fit_rems_daily(daily, lat_deg=GALE_LAT_DEG if args.lat is None else args.lat, tau=args.tau,
                          emissivity=args.emissivity)

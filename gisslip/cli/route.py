@@ -50,7 +50,9 @@ def _read_path(path: str):
     if p.suffix.lower() == ".csv":
         import pandas as pd
 
-        frame = pd.read_csv(p)
+        from gisslip.limits import CSV_TABLE_MAX, check_size
+
+        frame = pd.read_csv(check_size(p, CSV_TABLE_MAX, "path CSV"))
         for c in ("x", "y"):
             if c not in frame.columns:
                 raise SchemaError("expected x and y columns (metres, DTM CRS)", source=p, field=c)
@@ -69,10 +71,13 @@ def run(args: argparse.Namespace) -> int:
 
     from gisslip import route
     from gisslip.errors import InputError
+    from gisslip.overwrite import refuse_overwrite
     from gisslip.vector_io import write_vector
 
     if args.start and not args.goal:
         raise InputError("--start needs --goal", source="--goal")
+    refuse_overwrite([args.output], {"--model": args.model, "--dtm": args.dtm, "--ti": args.ti,
+                                     "--classes": args.classes, "--path": args.path})
     if args.path:
         path = _read_path(args.path)
         segments, summary = route.route_risk(args.model, args.dtm, args.ti, path, classes=args.classes,

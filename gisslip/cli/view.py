@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+
+from gisslip.cli._viewer_server import add_server_arguments, announce, warn_if_exposed
 
 NAME = "view"
 HELP = "Serve a scene (and a run's outputs) in the browser viewer until interrupted."
@@ -14,9 +15,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scene", type=Path, help="scene folder (with scene.toml) or manifest; or a run folder")
     parser.add_argument("--run", type=Path, default=None, metavar="DIR",
                         help="run folder (gisslip demo --out DIR): adds its layers and its fitted model")
-    parser.add_argument("--host", default="127.0.0.1",
-                        help="interface to bind (default 127.0.0.1; the viewer has no authentication)")
-    parser.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 picks a free one)")
+    add_server_arguments(parser)
     parser.add_argument("--triangles", type=int, default=None, metavar="N",
                         help="terrain triangle budget (default 1,000,000)")
 
@@ -24,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from gisslip.run import RUN_INDEX, Run
     from gisslip.scene import Scene
-    from gisslip.viewer import DEFAULT_TRIANGLE_BUDGET, Viewer, is_loopback
+    from gisslip.viewer import DEFAULT_TRIANGLE_BUDGET, Viewer
 
     run_dir = args.run
     if run_dir is None and Path(args.scene, RUN_INDEX).exists():  # `gisslip view out/` works too
@@ -34,11 +33,9 @@ def run(args: argparse.Namespace) -> int:
         scene = run_obj.scene()
     else:
         scene = Scene.open(args.scene)
-    if not is_loopback(args.host):
-        print(f"gisslip: warning: serving on {args.host}: the viewer has no authentication; anyone who can "
-              f"reach this address and port can see the scene and use its controls", file=sys.stderr)
+    warn_if_exposed(args.host)
     viewer = Viewer(scene, run=run_obj, host=args.host, port=args.port,
                     triangle_budget=args.triangles or DEFAULT_TRIANGLE_BUDGET).start()
-    print(f"viewer: {viewer.url}", flush=True)
+    announce(viewer)
     viewer.serve_forever()
     return 0

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from gisslip.errors import InputError, SchemaError
+from gisslip.limits import CSV_TABLE_MAX, check_size
 
 if TYPE_CHECKING:  # pandas is imported where a table is handled, so gisslip.slip stays light
     import pandas as pd
@@ -128,6 +129,7 @@ def read_training_table(path: str | os.PathLike[str], *, sites: list | None = No
     """Read a CSV training table and validate it (see :func:`validate_training_table`)."""
     import pandas as pd
 
+    check_size(path, CSV_TABLE_MAX, "training table CSV")
     try:
         table = pd.read_csv(path)
     except FileNotFoundError:

@@ -20,6 +20,7 @@ import numpy as np
 
 from gisslip._atomic import write_text_atomic
 from gisslip.errors import FitError, FitWarning, InputError, SchemaError
+from gisslip.limits import MODEL_JSON_MAX, read_text_capped
 from gisslip.slip._qp import MonotoneRidgeQP, slope_basis
 from gisslip.slip.closed_form import ClosedForm, Prediction, evaluate
 
@@ -764,8 +765,7 @@ class MixtureOfExperts:
     def load(cls, path: str | os.PathLike[str]) -> MixtureOfExperts:
         """Read a model written by :meth:`save`."""
         try:
-            with open(path, encoding="utf-8") as fh:
-                doc = json.load(fh)
+            doc = json.loads(read_text_capped(path, MODEL_JSON_MAX, "model JSON"))
         except OSError as exc:
             raise InputError(f"cannot read model file ({exc.strerror})", source=path) from None
         except json.JSONDecodeError as exc:

@@ -28,6 +28,7 @@ import pandas as pd
 
 from gisslip._atomic import atomic_path, write_text_atomic
 from gisslip.errors import InputError
+from gisslip.overwrite import refuse_overwrite
 from gisslip.progress import bar
 from gisslip.slip.cv import best_fit, clone, loso_predictions, weighted_rmse
 from gisslip.slip.data import resample_weights, site_labels, validate_training_table
@@ -361,6 +362,10 @@ def plot_fig8(table: pd.DataFrame, result: Table2, path: Path, model_name: str =
     return _save(fig, path)
 
 
+#: Files :func:`table2_report` writes in its folder, besides ``models/*.json``.
+REPORT_FILES = ("table2.md", "table2.json", "fig7_slip_vs_slope.png", "fig8_experts.png")
+
+
 def table2_report(table: pd.DataFrame, out_dir: str | os.PathLike[str], *, models=DEFAULT_MODELS,
                   estimator: MixtureOfExperts | None = None, max_experts: int | None = 3,
                   constraint_points: bool = True, plots: bool = True, show_progress: bool = True,
@@ -372,10 +377,13 @@ def table2_report(table: pd.DataFrame, out_dir: str | os.PathLike[str], *, model
     Returns the :class:`Table2`, whose ``files`` maps roles to paths.
     """
     out = Path(out_dir)
+    source_file = {"training table": source} if isinstance(source, (str, os.PathLike)) else {}
+    refuse_overwrite([out / name for name in REPORT_FILES], source_file)
     result = table2(table, models=models, estimator=estimator, max_experts=max_experts,
                     constraint_points=constraint_points, show_progress=show_progress, source=source)
     table = validate_training_table(table, source=source)
     files: dict = {}
+    refuse_overwrite([out / "models" / f"{name}_{mode}.json" for name, mode in result.models], source_file)
     for (name, mode), model in result.models.items():
         path = out / "models" / f"{name}_{mode}.json"
         model.save(path)

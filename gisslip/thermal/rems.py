@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from gisslip.errors import InputError, SchemaError
+from gisslip.limits import CSV_TABLE_MAX, check_size
 from gisslip.thermal.model import ThermalConfig, solve_diurnal
 from gisslip.thermal.orbit import GALE_LAT_DEG, ls_from_msl_sol
 
@@ -43,6 +44,7 @@ def read_rems_daily(path: str | os.PathLike[str]) -> pd.DataFrame:
     gisslip.errors.SchemaError
         A missing column or an unparseable Ls.
     """
+    check_size(path, CSV_TABLE_MAX, "REMS daily CSV")
     try:
         raw = pd.read_csv(path, dtype=str, keep_default_na=False)
     except (OSError, pd.errors.ParserError, UnicodeDecodeError) as exc:

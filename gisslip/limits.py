@@ -1,0 +1,66 @@
+"""Size caps of the user files gisslip reads whole into memory.
+
+A model JSON, a run index, a scene manifest or a CSV table bigger than its cap is refused
+with an :class:`~gisslip.errors.InputError` naming the file, its size and the cap, before a
+byte is read, instead of reading gigabytes (a wrong file, or a hostile one). Rasters and
+GeoPackages are read by window and have no cap.
+
+============================  ==========
+file                          cap
+============================  ==========
+model JSON                    16 MiB
+``run.json``                  16 MiB
+``scene.toml``                1 MiB
+CSV table (poses, drives,     1 GiB
+GTS series, REMS daily,
+training table, path)
+============================  ==========
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from gisslip.errors import InputError
+
+__all__ = ["MODEL_JSON_MAX", "RUN_INDEX_MAX", "SCENE_MANIFEST_MAX", "CSV_TABLE_MAX", "check_size", "read_text_capped"]
+
+MiB = 1 << 20
+MODEL_JSON_MAX = 16 * MiB
+RUN_INDEX_MAX = 16 * MiB
+SCENE_MANIFEST_MAX = 1 * MiB
+CSV_TABLE_MAX = 1024 * MiB
+
+
+def _human(n: int) -> str:
+    return f"{n / MiB:,.1f} MiB" if n >= MiB else f"{n:,d} bytes"
+
+
+def check_size(path: str | os.PathLike[str], limit: int, what: str) -> Path:
+    """Raise :class:`~gisslip.errors.InputError` if the file at ``path`` is larger than ``limit`` bytes.
+
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "m.json"; _ = p.write_text("{}" + " " * 100)
+    >>> check_size(p, 10, "model JSON")  # doctest: +IGNORE_EXCEPTION_DETAIL
+    Traceback (most recent call last):
+    gisslip.errors.InputError: .../m.json: expected a model JSON of at most 10 bytes, found 102 bytes
+    """
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+    except OSError:
+        return path  # a missing file is the reader's error, with its own words
+    if size > limit:
+        raise InputError(f"expected a {what} of at most {_human(limit)}, found {_human(size)}", source=path)
+    return path
+
+
+def read_text_capped(path: str | os.PathLike[str], limit: int, what: str) -> str:
+    """The UTF-8 text of a file no larger than ``limit`` bytes (see :func:`check_size`)."""
+    path = check_size(path, limit, what)
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"expected a UTF-8 text {what}, found bytes that are not text ({exc.reason} at byte "
+                         f"{exc.start})", source=path) from None

@@ -1,0 +1,129 @@
+"""The viser server behind the viewer, with what viser 1.1 leaves to its host application:
+an Origin check on every websocket handshake, and memory handed back when a client leaves.
+
+Why the handshake needs a check: a browser lets any web page open a websocket to
+``127.0.0.1``, and sends the page's own origin in the ``Origin`` header. Without a check, a
+page the user visits while the viewer runs could connect, read the scene and press its
+buttons (cross-site websocket hijacking). The viewer accepts a handshake whose ``Origin`` is
+the address the browser used to load the viewer itself (``Origin == "http://" + Host``),
+and only for host names that are this server's (loopback names, the ``--host`` given, an IP
+literal), which also refuses DNS-rebinding names. A handshake without ``Origin`` comes from
+a program, not a page (browsers always send it), and is accepted.
+
+viser offers no hook into its websocket handshake, so :func:`start_server` wraps
+``websockets.asyncio.server.serve`` for the moment viser's server thread calls it (viser
+waits until its socket is bound before returning, so the wrap is undone before any other
+code could use it); a lock keeps two viewers of one process from starting at once.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import http
+import io
+import ipaddress
+import threading
+from collections.abc import Callable, Iterator
+from typing import Any
+from urllib.parse import urlsplit
+
+from gisslip.net import loopback_names, parse_port, resolve_host
+
+__all__ = ["start_server", "origin_allowed", "release_freed_memory", "check_listening_port"]
+
+_START_LOCK = threading.Lock()  # one viser start at a time (see the module doc)
+
+
+def _hostname(netloc: str) -> str:
+    return (urlsplit(f"//{netloc}").hostname or "").lower()
+
+
+def origin_allowed(origin: str | None, host_header: str | None, server_host: str) -> bool:
+    """May a websocket handshake with these ``Origin`` and ``Host`` headers reach the viewer?
+
+    >>> origin_allowed("http://127.0.0.1:8080", "127.0.0.1:8080", "127.0.0.1")
+    True
+    >>> origin_allowed("http://evil.example", "127.0.0.1:8080", "127.0.0.1")
+    False
+    >>> origin_allowed("http://evil.example:8080", "evil.example:8080", "127.0.0.1")  # DNS rebinding
+    False
+    >>> origin_allowed(None, "127.0.0.1:8080", "127.0.0.1")  # a program, not a web page
+    True
+    """
+    if origin is None:
+        return True
+    if not host_header or origin.rstrip("/").lower() != f"http://{host_header}".lower():
+        return False
+    name = _hostname(host_header)
+    allowed = {_hostname(n) for n in loopback_names()} | {server_host.lower().strip("[]")}
+    if name in allowed:
+        return True
+    with contextlib.suppress(ValueError):
+        ipaddress.ip_address(name)
+        return True  # an address literal cannot be rebound to another site's name
+    return False
+
+
+def _gate(server_host: str, inner: Callable[..., Any] | None) -> Callable[..., Any]:
+    def process_request(connection: Any, request: Any) -> Any:
+        if request.headers.get("Upgrade", "").lower() == "websocket" and not origin_allowed(
+                request.headers.get("Origin"), request.headers.get("Host"), server_host):
+            return connection.respond(http.HTTPStatus.FORBIDDEN, "gisslip viewer: websocket Origin not allowed\n")
+        return inner(connection, request) if inner is not None else None
+    return process_request
+
+
+@contextlib.contextmanager
+def _origin_checked_serve(server_host: str) -> Iterator[None]:
+    import websockets.asyncio.server as ws_server
+
+    original = ws_server.serve
+
+    def serve(handler: Any, *args: Any, process_request: Any = None, **kwargs: Any) -> Any:
+        return original(handler, *args, process_request=_gate(server_host, process_request), **kwargs)
+
+    ws_server.serve = serve  # type: ignore[misc, assignment]
+    try:
+        yield
+    finally:
+        ws_server.serve = original  # type: ignore[misc]
+
+
+def start_server(host: str, port: int) -> Any:
+    """Start a ``viser.ViserServer`` on ``host``/``port`` that refuses foreign websocket origins.
+
+    ``port`` 0 picks a free port; a busy port makes viser take the next free one (read
+    ``get_port()``). Raises :class:`~gisslip.errors.InputError` for a port outside 0-65535
+    or a host that does not resolve, before anything starts.
+    """
+    import viser
+
+    port = parse_port(port)
+    resolve_host(host)
+    with _START_LOCK, _origin_checked_serve(host), contextlib.redirect_stdout(io.StringIO()):
+        server = viser.ViserServer(host=host, port=port, verbose=False)  # viser prints a banner otherwise
+    server.on_client_disconnect(lambda _client: release_freed_memory())
+    return server
+
+
+def release_freed_memory() -> None:
+    """Give the C heap's free pages back to the system (glibc ``malloc_trim``).
+
+    Each client is sent the whole scene (about 6 MB for the sample) in large buffers; glibc
+    keeps what they occupied once freed, so without this the server grows by about 10 MB per
+    connection that has come and gone. A no-op where the C library is not glibc.
+    """
+    name = ctypes.util.find_library("c")
+    if not name:
+        return
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(name).malloc_trim(0)
+
+
+def check_listening_port(requested: int, bound: int) -> str | None:
+    """A note when the server listens on another port than the one asked for (None if the same)."""
+    if requested in (0, bound):
+        return None
+    return f"port {requested} was not free; listening on {bound} instead"
