@@ -1298,7 +1298,7 @@ def _client(scheduler: Scheduler, n_workers: int | None) -> Iterator[tuple[Any, 
     if scheduler == "local":
         n = n_workers or os.cpu_count() or 1
         # scheduler, workers and their HTTP dashboards would bind every interface: loopback, free ports
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=False, host=LOOPBACK,
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=False,
                           dashboard_address=f"{LOOPBACK}:0", worker_dashboard_address=f"{LOOPBACK}:0") as cluster, \
                 Client(cluster) as client:
             yield client, 1  # one numba thread per single-threaded worker: no oversubscription

@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
+import gc
 import http
 import io
 import ipaddress
@@ -34,6 +35,7 @@ from gisslip.net import loopback_names, parse_port, resolve_host
 __all__ = ["start_server", "origin_allowed", "release_freed_memory", "check_listening_port"]
 
 _START_LOCK = threading.Lock()  # one viser start at a time (see the module doc)
+_M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter number
 
 
 def _hostname(netloc: str) -> str:
@@ -104,22 +106,49 @@ def start_server(host: str, port: int) -> Any:
     resolve_host(host)
     with _START_LOCK, _origin_checked_serve(host), contextlib.redirect_stdout(io.StringIO()):
         server = viser.ViserServer(host=host, port=port, verbose=False)  # viser prints a banner otherwise
-    server.on_client_disconnect(lambda _client: release_freed_memory())
+    _large_buffers_from_mmap()
+    server.on_client_disconnect(lambda _client: _release_soon())
     return server
 
 
+def _libc() -> Any:
+    name = ctypes.util.find_library("c")
+    return ctypes.CDLL(name) if name else None
+
+
+def _large_buffers_from_mmap(threshold: int = 1 << 20) -> None:
+    """Serve allocations of ``threshold`` bytes and more from their own memory maps (glibc).
+
+    Every client is sent the whole scene in buffers of megabytes. glibc's default threshold
+    grows after the first large free, so later buffers come from the heap, and the heap keeps
+    what they occupied: about 10 MB more per client that came and went, never given back.
+    Mapped buffers go back to the system as soon as they are freed. A no-op off glibc.
+    """
+    libc = _libc()
+    with contextlib.suppress(OSError, AttributeError):
+        if libc is not None:
+            libc.mallopt(_M_MMAP_THRESHOLD, threshold)
+
+
+def _release_soon(delay_s: float = 0.5) -> None:
+    # the callback runs while viser still holds the client's buffers: trim once they are freed
+    timer = threading.Timer(delay_s, release_freed_memory)
+    timer.daemon = True
+    timer.start()
+
+
 def release_freed_memory() -> None:
-    """Give the C heap's free pages back to the system (glibc ``malloc_trim``).
+    """Collect garbage, then give the C heap's free pages back to the system (glibc ``malloc_trim``).
 
     Each client is sent the whole scene (about 6 MB for the sample) in large buffers; glibc
     keeps what they occupied once freed, so without this the server grows by about 10 MB per
     connection that has come and gone. A no-op where the C library is not glibc.
     """
-    name = ctypes.util.find_library("c")
-    if not name:
-        return
+    gc.collect()  # a closed connection's buffers can sit in reference cycles (its exception's traceback)
+    libc = _libc()
     with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(name).malloc_trim(0)
+        if libc is not None:
+            libc.malloc_trim(0)
 
 
 def check_listening_port(requested: int, bound: int) -> str | None:
