@@ -269,6 +269,28 @@ def test_sigkilled_riskmap_leaves_the_old_output_and_the_next_run_cleans_up(larg
     assert _sha(out) != before
 
 
+@pytest.mark.slow
+def test_sigterm_during_a_riskmap_unwinds_and_leaves_nothing(large, small, tmp_path):
+    out = tmp_path / "risk.tif"
+    out.write_bytes(b"an earlier risk map" * 1000)
+    before = _sha(out)
+    proc = subprocess.Popen([sys.executable, "-m", "gisslip.cli", "riskmap", "--model", str(small / "model.json"),
+                             "--dtm", str(large / "dtm.tif"), "--ti", str(large / "ti.tif"), "-o", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, GISSLIP_PROGRESS="0"))
+    try:
+        _wait_for(lambda: _temps(tmp_path, ".blocks.tif"), proc, what="the block files")
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130 and "interrupted" in proc.stderr.read()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["risk.tif"] and _sha(out) == before
+
+
 def test_next_export_removes_what_a_killed_export_left(run_dir, tmp_path):
     from test_export import _KILL_SCRIPT
 

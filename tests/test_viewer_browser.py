@@ -213,3 +213,56 @@ def test_saved_html_opens_offline_and_shows_the_terrain(viewer, browser, tmp_pat
     finally:
         page.context.set_offline(False)
         page.close()
+
+
+def test_a_page_from_another_origin_cannot_open_the_viewer_websocket(viewer, browser, tmp_path):
+    """Cross-site websocket hijacking, tried in the browser: a page on another local origin
+    opens a websocket to the viewer. The handshake is refused; the viewer's own page connects."""
+    import http.server
+    import threading
+
+    import viser
+
+    (tmp_path / "evil.html").write_text("<html><body>evil</body></html>")
+    handler = lambda *a, **kw: http.server.SimpleHTTPRequestHandler(*a, directory=str(tmp_path), **kw)  # noqa: E731
+    evil = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    thread = threading.Thread(target=evil.serve_forever, daemon=True)
+    thread.start()
+    probe = """async ([url, proto]) => await new Promise(done => {
+        const ws = new WebSocket(url, [proto]);
+        ws.binaryType = "arraybuffer";
+        let bytes = 0;
+        ws.onmessage = (m) => { bytes += m.data.byteLength || m.data.length || 0; };
+        ws.onopen = () => setTimeout(() => { ws.close(); done({opened: true, bytes}); }, 1500);
+        ws.onerror = () => done({opened: false, bytes});
+    })"""
+    ws_url = viewer.url.replace("http://", "ws://")
+    proto = f"viser-v{viser.__version__}"
+    page = browser.new_page()
+    try:
+        page.goto(f"http://127.0.0.1:{evil.server_address[1]}/evil.html")
+        foreign = page.evaluate(probe, [ws_url, proto])
+        page.goto(viewer.url)
+        own = page.evaluate(probe, [ws_url, proto])
+    finally:
+        page.close()
+        evil.shutdown()
+        evil.server_close()
+    assert foreign == {"opened": False, "bytes": 0}
+    assert own["opened"] and own["bytes"] > 10_000
+
+
+def test_download_button_sends_the_standalone_html_to_the_browser(viewer, browser):
+    page = browser.new_page()
+    try:
+        page.goto(viewer.url)
+        _wait_for_terrain(page)
+        page.get_by_text("Export").first.click()
+        with page.expect_download(timeout=30_000) as info:
+            page.get_by_role("button", name="Download standalone HTML").click()
+        download = info.value
+        text = Path(download.path()).read_text()
+    finally:
+        page.close()
+    assert download.suggested_filename == "gisslip_scene.html"
+    assert text.lstrip().lower().startswith("<!doctype html") and len(text) > 100_000

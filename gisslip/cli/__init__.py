@@ -9,9 +9,12 @@ subcommand is adding a file. Exit codes: 0 success, 1 bad input or failed step (
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import pkgutil
+import signal
 import sys
+import threading
 import warnings
 from collections.abc import Sequence
 
@@ -58,14 +61,32 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     warnings.showwarning = _show_warning
+    with _sigterm_unwinds():
+        try:
+            return int(args._run(args) or EXIT_OK)
+        except GisslipError as exc:
+            print(f"gisslip: error: {exc}", file=sys.stderr)
+            return EXIT_ERROR
+        except KeyboardInterrupt:
+            print("gisslip: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+
+
+def _terminate(signum, frame):
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _sigterm_unwinds():
+    """SIGTERM unwinds like Ctrl-C, so every writer removes its temporaries on the way out."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        return int(args._run(args) or EXIT_OK)
-    except GisslipError as exc:
-        print(f"gisslip: error: {exc}", file=sys.stderr)
-        return EXIT_ERROR
-    except KeyboardInterrupt:
-        print("gisslip: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import signal
 from pathlib import Path
 
 NAME = "export"
@@ -22,10 +21,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-overviews", action="store_true", help="skip GeoPackage raster overviews (faster)")
 
 
-def _terminate(signum, frame):  # SIGTERM unwinds like Ctrl-C, so temporaries are removed
-    raise KeyboardInterrupt
-
-
 def run(args: argparse.Namespace) -> int:
     from gisslip.errors import InputError
     from gisslip.export import export_run
@@ -33,12 +28,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.output) if args.output else None
     if out is not None and out.suffix.lower() != ".gpkg":
         raise InputError("expected a .gpkg file name", source=out, field="-o")
-    previous = signal.signal(signal.SIGTERM, _terminate)
-    try:
-        result = export_run(args.run_dir, out, geotiff_dir=args.geotiff, geojson_dir=args.geojson,
-                            cog=not args.plain_geotiff, overviews=not args.no_overviews)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    result = export_run(args.run_dir, out, geotiff_dir=args.geotiff, geojson_dir=args.geojson,
+                        cog=not args.plain_geotiff, overviews=not args.no_overviews)
     print(f"export: {result.path} ({result.path.stat().st_size / 1e6:.1f} MB, {len(result.tables)} tables, "
           f"{result.seconds:.1f} s)")
     for t in result.tables:
