@@ -231,10 +231,11 @@ def test_a_page_from_another_origin_cannot_open_the_viewer_websocket(viewer, bro
     probe = """async ([url, proto]) => await new Promise(done => {
         const ws = new WebSocket(url, [proto]);
         ws.binaryType = "arraybuffer";
-        let bytes = 0;
-        ws.onmessage = (m) => { bytes += m.data.byteLength || m.data.length || 0; };
-        ws.onopen = () => setTimeout(() => { ws.close(); done({opened: true, bytes}); }, 1500);
-        ws.onerror = () => done({opened: false, bytes});
+        let opened = false;
+        ws.onopen = () => { opened = true; setTimeout(() => done({opened, bytes: 0}), 30000); };
+        ws.onmessage = (m) => { ws.close(); done({opened, bytes: m.data.byteLength || m.data.length || 0}); };
+        ws.onerror = () => done({opened, bytes: 0});
+        ws.onclose = () => done({opened, bytes: 0});
     })"""
     ws_url = viewer.url.replace("http://", "ws://")
     proto = f"viser-v{viser.__version__}"
