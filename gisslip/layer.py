@@ -19,6 +19,7 @@ import abc
 import dataclasses
 import enum
 import functools
+import gzip
 import json
 import os
 from collections.abc import Iterator, Sequence
@@ -749,23 +750,39 @@ def _read_vector(path: Path, layer: str | None = None):
     """
     import pyogrio
 
+    source = f"/vsigzip/{path}" if path.suffix.lower() == ".gz" else path  # GDAL reads gzip itself
     try:
-        frame = pyogrio.read_dataframe(path, layer=layer)
+        frame = pyogrio.read_dataframe(source, layer=layer)
     except Exception as exc:  # pyogrio raises DataSourceError and friends
         raise InputError(f"cannot read as a vector file ({exc})", source=path) from None
     declared = frame.crs
-    if path.suffix.lower() in (".geojson", ".json") and not _geojson_declares_crs(path):
+    if data_suffix(path) in (".geojson", ".json") and not _geojson_declares_crs(path):
         declared = None
     return frame, declared
 
 
+def data_suffix(path: Path) -> str:
+    """The suffix naming a file's format, under a ``.gz`` (``a.geojson.gz`` -> ``.geojson``).
+
+    >>> data_suffix(Path("MSL_traverse.geojson.gz")), data_suffix(Path("poses.CSV"))
+    ('.geojson', '.csv')
+    """
+    suffixes = [s.lower() for s in path.suffixes]
+    if len(suffixes) >= 2 and suffixes[-1] == ".gz":
+        return suffixes[-2]
+    return suffixes[-1] if suffixes else ""
+
+
 def _geojson_declares_crs(path: Path) -> bool:
-    with open(path, "rb") as fh:
+    opener = gzip.open if path.suffix.lower() == ".gz" else open
+    with opener(path, "rb") as fh:
         head = fh.read(1 << 16)
-    if b'"crs"' not in head:
-        return False
+        if b'"crs"' not in head:
+            return False
+        fh.seek(0)
+        body = fh.read()
     try:
-        return "crs" in json.loads(path.read_bytes())
+        return "crs" in json.loads(body)
     except ValueError:
         return True
 

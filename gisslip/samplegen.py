@@ -1,7 +1,7 @@
 """The sample scene: Curiosity's real path through the sols 500-1000 sand sites, with
 synthetic layers made around it by a seeded, deterministic generator.
 
-What is real: the traverse geometry and elevations (MMGIS traverse, ../shared), the site
+What is real: the traverse geometry and elevations (MMGIS traverse, sample_data/source/), the site
 names, sols, sample counts, maximum slopes and slips and TI of the paper's Table I.
 Everything else is made here (``sample_data/README.md`` says how), from one seed:
 

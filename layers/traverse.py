@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from gisslip.crs import GEOGRAPHIC, geodesic_lengths_m
-from gisslip.layer import Style, VectorLayer
+from gisslip.layer import Style, VectorLayer, data_suffix
 
 __all__ = ["Traverse"]
 
@@ -31,7 +31,7 @@ class Traverse(VectorLayer):
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
-        return path.suffix.lower() in (".geojson", ".json") and "travers" in path.name.lower()
+        return data_suffix(path) in (".geojson", ".json") and "travers" in path.name.lower()
 
     def normalise(self, frame):
         frame = frame.copy()

@@ -1,4 +1,4 @@
-"""Shared fixtures: the ../shared folder beside the checkout, and small synthetic layers."""
+"""Shared fixtures: the real Curiosity data in the repository, and small synthetic layers."""
 
 from __future__ import annotations
 
@@ -8,18 +8,14 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
+#: Real mission data shipped with the repository (sample_data/source/SOURCE.md).
+REAL_DATA = REPO / "sample_data" / "source"
+TRAVERSE = REAL_DATA / "MSL_traverse.geojson.gz"
+REMS_DAILY = REAL_DATA / "REMS_daily_weather.csv.gz"
 
 os.environ.setdefault("GISSLIP_PROGRESS", "0")
 
 
 @pytest.fixture(scope="session")
-def shared() -> Path:
-    if not SHARED.exists():
-        pytest.skip(f"{SHARED} (the project's shared data beside the checkout) is not present")
-    return SHARED
-
-
-@pytest.fixture(scope="session")
-def traverse_file(shared: Path) -> Path:
-    return shared / "data" / "msl_traverse" / "MSL_traverse.geojson"
+def traverse_file() -> Path:
+    return TRAVERSE

@@ -16,7 +16,7 @@ from gisslip.thermal import orbit
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 KRC = SHARED / "reference" / "krc"
-REMS = SHARED / "data" / "rems_daily" / "REMS_daily_weather.csv"
+REMS = Path(__file__).resolve().parents[1] / "sample_data" / "source" / "REMS_daily_weather.csv.gz"
 RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 needs_krc = pytest.mark.skipif(not (KRC / "krc_gale_cases.csv").is_file(),
                                reason=f"KRC reference data not found at {KRC}")

@@ -18,7 +18,7 @@ from gisslip.thermal.table import SiteConditions, TableGrid, build_table
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 KRC = SHARED / "reference" / "krc"
-REMS = SHARED / "data" / "rems_daily" / "REMS_daily_weather.csv"
+REMS = Path(__file__).resolve().parents[1] / "sample_data" / "source" / "REMS_daily_weather.csv.gz"
 needs_krc = pytest.mark.skipif(not (KRC / "krc_gale_cases.csv").is_file(),
                                reason=f"KRC reference data not found at {KRC}")
 needs_rems = pytest.mark.skipif(not REMS.is_file(), reason=f"REMS daily CSV not found at {REMS}")

@@ -11,8 +11,8 @@ HELP = "rebuild sample_data/ from Curiosity's real traverse with the seeded gene
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     repo = Path(__file__).resolve().parents[2]
-    p.add_argument("--traverse", default=str(repo.parent / "shared" / "data" / "msl_traverse" / "MSL_traverse.geojson"),
-                   help="MMGIS traverse GeoJSON (default: ../shared beside the checkout)")
+    p.add_argument("--traverse", default=str(repo / "sample_data" / "source" / "MSL_traverse.geojson.gz"),
+                   help="MMGIS traverse GeoJSON, gzip or not (default: Curiosity's, in sample_data/source/)")
     p.add_argument("-o", "--output", default=str(repo / "sample_data"), help="folder to write (default: sample_data/)")
     p.add_argument("--seed", type=int, help="generator seed (default: the sample's)")
 
