@@ -398,6 +398,15 @@ class RasterLayer(Layer):
     def descriptions(self) -> tuple[str | None, ...]:
         return tuple(self._descriptions)
 
+    def info(self) -> dict[str, Any]:
+        """The base summary plus the grid: size, resolution, data type, nodata and each band."""
+        h, w = self.shape
+        bands = [{"band": b, "name": self.band_name(b), "description": self.descriptions[b - 1]
+                  if b - 1 < len(self.descriptions) else None, "units": self.band_units(b)}
+                 for b in range(1, self.count + 1)]
+        return {**super().info(), "width": w, "height": h, "res": list(self.res), "dtype": str(self.dtype),
+                "nodata": self.nodata, "bands": bands}
+
     def band_name(self, band: int) -> str | None:
         """A short identifier of one band (its ``NAME`` tag), when the file has one."""
         return self._band_names[band - 1] if band - 1 < len(self._band_names) else None
@@ -645,6 +654,14 @@ class VectorLayer(Layer):
     @property
     def bounds(self) -> tuple[float, float, float, float]:
         return tuple(float(b) for b in self._data.total_bounds) if len(self._data) else (np.nan,) * 4
+
+    def info(self) -> dict[str, Any]:
+        """The base summary plus the features: their count, geometry types and fields."""
+        frame = self._data
+        geometry = frame.geometry.name if hasattr(frame, "geometry") and self.kind is not LayerKind.TABLE else None
+        fields = {str(c): str(t) for c, t in frame.dtypes.items() if c != geometry}
+        types = sorted(set(frame.geometry.geom_type.dropna())) if geometry else []
+        return {**super().info(), "count": int(len(frame)), "geometry_types": types, "fields": fields}
 
     def to_crs(self, crs: Any) -> VectorLayer:
         """A copy of this layer with its features in another Mars CRS."""

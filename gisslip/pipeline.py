@@ -32,7 +32,7 @@ from gisslip.overwrite import refuse_overwrite
 from gisslip.run import RUN_INDEX, _read_index, record
 from gisslip.scene import Scene
 
-__all__ = ["ChainConfig", "run_chain", "file_digest"]
+__all__ = ["ChainConfig", "run_chain", "file_digest", "other_class_models", "OTHER_TERRAIN_MODEL"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -228,7 +228,7 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
     report_summary = steps.run("slip_report", file_digest([table_path]), [out / "table2.json", out / "table2.md"],
                                report_step)
     # beyond the paper: a slope-only model of the other terrain, so risk maps cover every class
-    other_model = out / "models" / "other_terrain_single.json"
+    other_model = out / OTHER_TERRAIN_MODEL
 
     def other_step():
         from gisslip.match import SAND_CLASS
@@ -269,6 +269,22 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
     return summary
 
 
+#: The run's slope-only model of the terrain other than sand (beyond the paper).
+OTHER_TERRAIN_MODEL = "models/other_terrain_single.json"
+
+
+def other_class_models(classes: Any, model: Any) -> dict[int, Any] | None:
+    """``class_models`` of the run's risk maps: the other-terrain model for every class but sand.
+
+    None without a class layer or without the model (a path that does not exist).
+    """
+    from gisslip.match import SAND_CLASS
+
+    if classes is None or model is None or (isinstance(model, (str, Path)) and not Path(model).exists()):
+        return None
+    return {c.value: model for c in classes.style.categories if c.value != SAND_CLASS}
+
+
 def _riskmaps(scene: Scene, out: Path, config: ChainConfig, steps: _Steps) -> dict:
     """Risk maps: the THEMIS-gated model over the whole DTM (worst heading and each heading,
     in one pass over the DTM), and the GTS-gated model near the GTS footprints (worst
@@ -279,8 +295,8 @@ def _riskmaps(scene: Scene, out: Path, config: ChainConfig, steps: _Steps) -> di
     dtm, themis = scene.first("hirise_dtm"), scene.first("themis_ti")
     classes = scene.first("terrain_classes", required=False)
     headings = ["worst", *config.headings_deg]
-    other = out / "models" / "other_terrain_single.json"
-    other_classes = {c.value: other for c in classes.style.categories if c.value != 1} if classes and other.exists() else None
+    other = out / OTHER_TERRAIN_MODEL
+    other_classes = other_class_models(classes, other)
     jobs = [("riskmaps_themis", "two_expert_themis_resampling", themis.path, headings, out / "riskmap.tif"),
             ("riskmap_gts", config.default_model, out / "footprints_ti.gpkg", ["worst"], out / "riskmap_gts_worst.tif")]
     written: dict[str, dict] = {}

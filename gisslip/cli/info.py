@@ -31,7 +31,33 @@ def run(args: argparse.Namespace) -> int:
     if "crs" in info:
         print(f"scene {info['name']!r}  CRS: {info['crs']}")
     for name, li in info["layers"].items():
-        b = li["bounds"]
-        extent = "" if any(v != v for v in b) else f"  extent {b[2] - b[0]:.4g} x {b[3] - b[1]:.4g} {li['crs_units']}"
-        print(f"  {name:<16} {li['plugin']:<15} {li['kind']:<7} {li['units'] or '-':<18}{extent}  {li['path']}")
+        print(f"{name}: {li['plugin']} {li['kind']}, units {li['units'] or '-'}  ({li['path']})")
+        for label, text in _details(li):
+            print(f"    {label:<8} {text}")
     return 0
+
+
+def _number(v) -> str:
+    return "none" if v is None else f"{v:.6g}"
+
+
+def _details(li: dict) -> list[tuple[str, str]]:
+    rows = []
+    if li.get("crs"):
+        rows.append(("CRS", li["crs"]))
+    b = li["bounds"]
+    if not any(v != v for v in b):
+        u = li["crs_units"]
+        rows.append(("extent", f"{b[2] - b[0]:.6g} x {b[3] - b[1]:.6g} {u} (x {b[0]:.6g} to {b[2]:.6g}, "
+                               f"y {b[1]:.6g} to {b[3]:.6g})"))
+    if "width" in li:
+        rows.append(("size", f"{li['width']:,d} x {li['height']:,d} cells of {li['res'][0]:.6g} x "
+                             f"{li['res'][1]:.6g} {li['crs_units']}, {li['dtype']}, nodata {_number(li['nodata'])}"))
+        for band in li["bands"]:
+            label = band["description"] or band["name"] or "-"
+            rows.append((f"band {band['band']}", f"{label} [{band['units'] or '-'}]"))
+    if "count" in li:
+        kinds = ", ".join(li["geometry_types"]) or "no geometry"
+        rows.append(("features", f"{li['count']:,d} ({kinds})"))
+        rows.append(("fields", ", ".join(f"{k} ({v})" for k, v in li["fields"].items()) or "-"))
+    return rows

@@ -1,0 +1,143 @@
+"""What is at a point: every raster of a scene, the rover-scale slope, and the slip prediction.
+
+:func:`query_point` is what ``gisslip query`` prints; the slope is the risk map's own
+rover-scale plane fit (:mod:`gisslip.slope`), so a query reads the value the map used.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from gisslip.crs import ensure_mars, same_crs, to_lonlat, transformer
+from gisslip.errors import InputError
+from gisslip.layer import LayerKind, RasterLayer
+from gisslip.slope import ROVER_LENGTH_M, plane_gradient, window_half_cells, worst_heading
+
+__all__ = ["query_point", "slope_at", "default_ti_source"]
+
+
+def slope_at(dtm: RasterLayer, x: float, y: float, length_m: float = ROVER_LENGTH_M) -> dict[str, float]:
+    """The rover-scale plane-fit slope under a point (scene CRS): worst slope and its heading.
+
+    NaN where the fit window does not fit inside the DTM.
+    """
+    from rasterio.windows import Window
+
+    c, r = ~dtm.transform @ (x, y)
+    c, r = int(math.floor(c)), int(math.floor(r))
+    half = window_half_cells(min(dtm.res), length_m)
+    h, w = dtm.shape
+    if not (half <= c < w - half and half <= r < h - half):
+        return {"slope_deg": math.nan, "uphill_heading_deg": math.nan}
+    z = dtm.read(Window(c - half, r - half, 2 * half + 1, 2 * half + 1), band=1)
+    gx, gy = plane_gradient(z, dtm.res[0], dtm.res[1], half)
+    heading, slope = worst_heading(gx, gy)
+    return {"slope_deg": float(np.ravel(slope)[0]), "uphill_heading_deg": float(np.ravel(heading)[0])}
+
+
+def default_ti_source(scene: Any, model: Any) -> Any:
+    """The scene layer whose TI values fall most inside the model's training TI range.
+
+    A gate fed TI on another scale than it learnt is meaningless (THEMIS 400-480 against a
+    GTS-trained gate of 20-150), so the candidates (TI rasters and footprint layers with a
+    ``ti`` column) are ranked by the share of their values inside the range. None for a
+    slope-only model.
+    """
+    cf = model.closed_form()
+    if cf.n_experts == 1 or cf.ti_range is None:
+        return None
+    lo, hi = cf.ti_range
+    best, best_share = None, -1.0
+    for name, layer in scene.layers.items():
+        values = _ti_values(layer)
+        if values is None or not values.size:
+            continue
+        share = float(np.mean((values >= lo) & (values <= hi)))
+        if share > best_share:
+            best, best_share = name, share
+    return best
+
+
+def _ti_values(layer: Any) -> np.ndarray | None:
+    if layer.kind is LayerKind.RASTER and layer.plugin == "themis_ti":
+        h, w = layer.shape
+        v = layer.read(out_shape=(min(h, 256), min(w, 256)))
+    elif layer.kind is LayerKind.VECTOR and "ti" in layer.data.columns:
+        v = layer.data["ti"].to_numpy(float)
+    else:
+        return None
+    v = np.asarray(v, float).ravel()
+    return v[np.isfinite(v)]
+
+
+def _to_scene(scene: Any, x: float, y: float, crs: Any) -> tuple[float, float]:
+    if crs is None:
+        return x, y
+    src = ensure_mars(crs, source="--crs")
+    if same_crs(src, scene.crs):
+        return x, y
+    tx, ty = transformer(src, scene.crs).transform(x, y)
+    return float(tx), float(ty)
+
+
+def query_point(scene: Any, x: float, y: float, *, crs: Any = None, model: Any = None, ti: Any = None,
+                heading_deg: Any = "worst", limit_pct: float = 30.0,
+                class_models: Mapping[int, Any] | None = None) -> dict[str, Any]:
+    """Everything a scene (and a model) says at one point.
+
+    Parameters
+    ----------
+    scene : gisslip.Scene
+    x, y : float
+        The point, in ``crs`` (default the scene's CRS); any Mars CRS, lon/lat included.
+    model : MixtureOfExperts, optional
+        With a model: the predicted slip at the point (mean, std, P(slip > ``limit_pct``)).
+    ti : layer name, optional
+        TI source of the prediction (default :func:`default_ti_source`).
+    heading_deg : float or "worst"
+    class_models : mapping of int to model, optional
+        Models of the classes other than sand, as :func:`gisslip.riskmap.render` takes them.
+
+    Returns
+    -------
+    dict
+        ``x, y, lon, lat``, one entry per raster layer (its band-1 value), ``slope_deg`` and
+        ``uphill_heading_deg`` at the rover scale, and with a model ``prediction``.
+    """
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise InputError(f"expected finite coordinates, found {x}, {y}", source="--at")
+    sx, sy = _to_scene(scene, x, y, crs)
+    lon, lat = to_lonlat(sx, sy, scene.crs)
+    out: dict[str, Any] = {"x": sx, "y": sy, "lon": float(lon), "lat": float(lat), "crs": scene.crs.name,
+                           "layers": {}}
+    inside = False
+    for name, layer in scene.layers.items():
+        if isinstance(layer, RasterLayer) and layer.kind is LayerKind.RASTER:
+            xmin, ymin, xmax, ymax = layer.bounds
+            hit = xmin <= sx <= xmax and ymin <= sy <= ymax
+            inside |= hit
+            value = float(layer.sample(np.array([[sx, sy]]))[0]) if hit else math.nan
+            out["layers"][name] = {"value": value, "units": layer.units}
+    if not inside:
+        b = scene.first("hirise_dtm").bounds
+        raise InputError(f"the point ({sx:.1f}, {sy:.1f}) lies outside every raster of the scene (DTM extent "
+                         f"x {b[0]:.1f}..{b[2]:.1f}, y {b[1]:.1f}..{b[3]:.1f} m)", source="--at")
+    out.update(slope_at(scene.first("hirise_dtm"), sx, sy))
+    if model is not None:
+        ti = ti if ti is not None else default_ti_source(scene, model)
+        from gisslip.riskmap import predict_at
+
+        pred = predict_at(model, scene.first("hirise_dtm"), scene[ti] if isinstance(ti, str) else ti,
+                          np.array([[sx, sy]]), heading_deg, classes=scene.first("terrain_classes", required=False),
+                          limit_pct=limit_pct, class_models=class_models)
+        from gisslip.riskmap import describe_flags
+
+        row = {k: (v.item() if hasattr(v, "item") else v) for k, v in pred.iloc[0].to_dict().items()}
+        out["prediction"] = {"ti_source": ti, "limit_pct": limit_pct, **{k: v for k, v in row.items()
+                                                                         if k not in ("x", "y")},
+                             "flag_names": describe_flags(int(row["flags"]))}
+    return out
