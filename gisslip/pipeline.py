@@ -18,21 +18,23 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from gisslip.errors import FitWarning, FootprintClippedWarning
+from gisslip.errors import FitWarning, FootprintClippedWarning, InputError, SchemaError
 from gisslip.overwrite import refuse_overwrite
 from gisslip.run import RUN_INDEX, _read_index, record
-from gisslip.scene import Scene
+from gisslip.scene import MANIFEST_NAME, Scene
 
-__all__ = ["ChainConfig", "run_chain", "file_digest", "other_class_models", "OTHER_TERRAIN_MODEL"]
+__all__ = ["ChainConfig", "run_chain", "file_digest", "other_class_models", "site_conditions", "STEPS",
+           "OTHER_TERRAIN_MODEL"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,6 +61,19 @@ class ChainConfig:
     fit_ls_rounding_deg : float
         Footprints whose Ls agree to this step share one lookup table (the thermal model is
         evaluated at the rounded Ls; 1 deg of Ls moves a diurnal curve by well under 1 K).
+    tau : float
+        Visible dust opacity (referenced to 546 Pa) of footprints whose observation table
+        has no ``tau`` column.
+    pressure_pa : float or None
+        Surface pressure of footprints without ``pressure_pa``; None: from the DTM elevation
+        under each footprint (the thermal model's scale-height rule).
+    mission : str
+        Rover mission whose sol numbers the observations use, for Ls from the sol when the
+        observation table has no ``ls_deg`` (``"msl"``: Curiosity; ``"none"``: the table
+        must carry ``ls_deg``).
+
+    The ``[chain]`` table of a ``scene.toml`` sets any of these by name
+    (:meth:`from_mapping`); latitude always comes from the data (each footprint's centre).
     """
 
     match_distance_m: float = 100.0
@@ -70,6 +85,82 @@ class ChainConfig:
     fig2_examples: int = 3
     fit_grid: tuple[int, int] = (32, 12)
     fit_ls_rounding_deg: float = 2.0
+    tau: float = 0.5
+    pressure_pa: float | None = None
+    mission: str = "msl"
+
+    @classmethod
+    def from_mapping(cls, settings: Mapping[str, Any], *, source: object = "scene.toml") -> ChainConfig:
+        """Settings from a ``[chain]`` table; each value checked, naming the key at fault."""
+        known = {f.name: f for f in dataclasses.fields(cls)}
+        values: dict[str, Any] = {}
+        for key, value in settings.items():
+            if key not in known:
+                raise SchemaError(f"unknown setting; expected one of {', '.join(sorted(known))}", source=source,
+                                  field=f"chain.{key}")
+            values[key] = _setting(key, value, source)
+        return cls(**values)
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The settings as a ``[chain]`` table (``write_manifest(..., chain=...)``)."""
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
+
+
+#: Each setting's check: (kind, lower bound, upper bound, what a user reads in the error).
+_SETTING_RULES: dict[str, tuple[str, float, float, str]] = {
+    "match_distance_m": ("number", 0.0, math.inf, "a distance in metres > 0"),
+    "headings_deg": ("numbers", 0.0, 360.0, "a list of headings in [0, 360) degrees"),
+    "slip_limit_pct": ("number", 0.0, 100.0, "a slip limit in (0, 100] percent"),
+    "default_model": ("text", 0, 0, "a model name such as 'two_expert_gts_resampling'"),
+    "riskmaps": ("bool", 0, 0, "true or false"),
+    "export": ("bool", 0, 0, "true or false"),
+    "fig2_examples": ("count", 0, 1000, "a whole number of figures, 0 or more"),
+    "fit_grid": ("numbers", 2, 10_000, "two whole numbers [n_ti, n_albedo], each 2 or more"),
+    "fit_ls_rounding_deg": ("number", 0.0, 360.0, "an Ls step in degrees > 0"),
+    "tau": ("number", 0.0, 20.0, "a visible dust opacity > 0"),
+    "pressure_pa": ("number", 0.0, 1e5, "a surface pressure in pascals > 0"),
+    "mission": ("choice", 0, 0, "'msl' or 'none'"),
+}
+
+
+def _setting(key: str, value: Any, source: object) -> Any:
+    kind, lo, hi, words = _SETTING_RULES[key]
+
+    def bad() -> SchemaError:
+        return SchemaError(f"expected {words}, found {value!r}", source=source, field=f"chain.{key}")
+
+    def number(v: Any) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo < v <= hi:
+            raise bad()
+        return float(v)
+
+    if kind == "number":
+        return number(value)
+    if kind == "numbers":
+        if not isinstance(value, list) or not value:
+            raise bad()
+        if key == "fit_grid":
+            if len(value) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v >= lo for v in value):
+                raise bad()
+            return (int(value[0]), int(value[1]))
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and lo <= v < hi for v in value):
+            raise bad()
+        return tuple(float(v) for v in value)
+    if kind == "count":
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise bad()
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise bad()
+        return value
+    if kind == "choice":
+        if value not in ("msl", "none"):
+            raise bad()
+        return value
+    if not isinstance(value, str) or not value.strip():
+        raise bad()
+    return value
 
 
 def file_digest(paths: Any, extra: Any = None) -> str:
@@ -84,17 +175,62 @@ def file_digest(paths: Any, extra: Any = None) -> str:
     return h.hexdigest()[:32]
 
 
-class _Steps:
-    """Runs steps with timing, progress lines and reuse of unchanged work."""
+#: The steps of the chain, in order, as ``gisslip run --only/--from`` names them.
+STEPS = ("footprints", "ti_fits", "match", "slip_report", "riskmaps", "export")
+#: Internal steps (run.json keys) of each named step.
+_SUBSTEPS = {"slip_report": ("slip_report", "other_terrain"), "riskmaps": ("riskmaps_themis", "riskmap_gts")}
+_ORDER = [sub for n in STEPS for sub in _SUBSTEPS.get(n, (n,))]
 
-    def __init__(self, out: Path, log: Callable[[str], None]):
+
+class _ChainDone(Exception):
+    """Raised by the first step after the last one ``--only`` selected: the chain stops there."""
+
+    def __init__(self, timings: dict[str, float]):
+        super().__init__("chain done")
+        self.timings = timings
+
+
+def _selection(only: Sequence[str], from_step: str | None) -> tuple[set[str], set[str]]:
+    """(steps to force, steps to leave as they are) of internal names, from --only / --from."""
+    for name in [*only, *([from_step] if from_step else [])]:
+        if name not in STEPS:
+            raise InputError(f"unknown step {name!r}; the steps are {', '.join(STEPS)}", source="--only/--from")
+    if only and from_step:
+        raise InputError("give --only or --from, not both", source="--from")
+    named = set(only) if only else set(STEPS[STEPS.index(from_step):]) if from_step else set()
+    chosen = {sub for n in named for sub in _SUBSTEPS.get(n, (n,))}
+    if not only:
+        return chosen, set()
+    every = {sub for n in STEPS for sub in _SUBSTEPS.get(n, (n,))}
+    return chosen, every - chosen
+
+
+class _Steps:
+    """Runs steps with timing, progress lines and reuse of unchanged work.
+
+    ``force``: steps run even when their inputs are unchanged; ``keep``: steps not run at all
+    (their earlier outputs must exist).
+    """
+
+    def __init__(self, out: Path, log: Callable[[str], None], *, force: set[str] = frozenset(),
+                 keep: set[str] = frozenset()):
         self.out, self.log = out, log
+        self.force, self.keep = set(force), set(keep)
         self.index = _read_index(out)
         self.timings: dict[str, float] = {}
 
     def run(self, name: str, key: str, outputs: list[Path], func: Callable[[], dict]) -> dict:
         done = self.index.get("steps", {}).get(name, {})
-        if done.get("key") == key and all(p.exists() for p in outputs):
+        if self.keep and self.force and _ORDER.index(name) > max(_ORDER.index(s) for s in self.force):
+            raise _ChainDone(self.timings)
+        if name in self.keep:
+            missing = [p for p in outputs if not p.exists()]
+            if missing:
+                raise InputError(f"step {name!r} is left out by --only but has not run in this run folder "
+                                 f"({missing[0].name} is missing); run it too", source=self.out)
+            self.log(f"  {name:<12} kept (not selected)")
+            return done.get("summary", {})
+        if name not in self.force and done.get("key") == key and all(p.exists() for p in outputs):
             self.log(f"  {name:<12} reused (inputs unchanged)")
             self.timings[name] = 0.0
             return done.get("summary", {})
@@ -106,7 +242,7 @@ class _Steps:
         steps[name] = {"key": key, "seconds": seconds, "summary": summary}
         record(self.out, steps=steps, timings_s={name: seconds})
         self.index = _read_index(self.out)
-        self.log(f"  {name:<12} {seconds:7.2f} s")
+        self.log(f"  {name:<12} {seconds:7.2f} s  -> " + ", ".join(str(p) for p in outputs))
         return summary
 
 
@@ -115,9 +251,55 @@ CHAIN_FILES = ("run.json", "footprints.gpkg", "gts_fits.csv", "footprints_ti.gpk
                "drives_matched.gpkg", "table2.json", "table2.md", "fig7_slip_vs_slope.png", "fig8_experts.png")
 
 
-def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfig = ChainConfig(),
+def site_conditions(footprints: Any, dtm: Any, config: ChainConfig, *, source: object = "footprints") -> Any:
+    """Fill the thermal site columns a footprint's TI fit needs, from the data where the
+    observation table does not carry them.
+
+    ``lat_deg`` from each footprint's centre; ``ls_deg`` from its ``sol`` (the mission's
+    calendar, :attr:`ChainConfig.mission`); ``tau`` and ``pressure_pa`` from the settings;
+    ``elevation_m`` from the DTM under the centre (the fit turns it into a pressure).
+    """
+    from gisslip.crs import to_lonlat
+
+    out = footprints.copy()
+    centres = out.geometry.centroid
+    if "lat_deg" not in out.columns:
+        out["lat_deg"] = to_lonlat(centres.x.to_numpy(), centres.y.to_numpy(), out.crs)[1]
+    if "ls_deg" not in out.columns:
+        if config.mission != "msl" or "sol" not in out.columns:
+            raise SchemaError("expected an 'ls_deg' column (or 'sol' with chain.mission = 'msl')", source=source,
+                              field="ls_deg")
+        from gisslip.thermal.orbit import ls_from_msl_sol
+
+        out["ls_deg"] = ls_from_msl_sol(out["sol"].to_numpy(float))
+    if "tau" not in out.columns:
+        out["tau"] = config.tau
+    if "pressure_pa" not in out.columns and config.pressure_pa is not None:
+        out["pressure_pa"] = config.pressure_pa
+    if "elevation_m" not in out.columns and "pressure_pa" not in out.columns:
+        out["elevation_m"] = dtm.sample(np.column_stack([centres.x, centres.y]))
+    return out
+
+
+def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfig | None = None,
+              only: Sequence[str] = (), from_step: str | None = None,
               log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run the chain on a scene into ``out_dir`` and return a summary (also in ``run.json``)."""
+    """Run the chain on a scene into ``out_dir`` and return a summary (also in ``run.json``).
+
+    ``config`` None takes the scene's ``[chain]`` settings (:meth:`ChainConfig.from_mapping`).
+    ``only`` runs just those steps (of :data:`STEPS`; the earlier ones must have run before,
+    the later ones are left as they are; the summary then holds ``timings_s`` and
+    ``partial``) and ``from_step`` runs that step and every later one, whatever the step
+    cache says.
+    """
+    try:
+        return _run_chain(scene_path, out_dir, config=config, only=only, from_step=from_step, log=log)
+    except _ChainDone as done:
+        return {"timings_s": done.timings, "partial": True}
+
+
+def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfig | None,
+               only: Sequence[str], from_step: str | None, log: Callable[[str], None]) -> dict[str, Any]:
     import geopandas as gpd
 
     from gisslip.footprint import gts_footprints
@@ -126,16 +308,20 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
 
     scene_path = Path(scene_path).resolve()
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     scene = Scene.open(scene_path)
+    if config is None:
+        config = ChainConfig.from_mapping(scene.settings, source=scene_path / MANIFEST_NAME
+                                          if scene_path.is_dir() else scene_path)
+    force, keep = _selection(only, from_step)
+    layer_files = {n: scene[n].path for n in scene if scene[n].path is not None}
+    refuse_overwrite([out / name for name in CHAIN_FILES], {f"scene layer {n}": p for n, p in layer_files.items()})
+    out.mkdir(parents=True, exist_ok=True)
     record(out, scene=str(scene_path), default_model=config.default_model, config=dataclasses.asdict(config))
-    steps = _Steps(out, log)
+    steps = _Steps(out, log, force=force, keep=keep)
     dtm = scene.first("hirise_dtm")
     obs = scene.first("gts_footprints")
     series_layer = scene.first("gts_series")
-    layer_files = {n: scene[n].path for n in scene if scene[n].path is not None}
-    refuse_overwrite([out / name for name in CHAIN_FILES], {f"scene layer {n}": p for n, p in layer_files.items()})
-    scene_key = file_digest(layer_files.values())
+    scene_key = file_digest(layer_files.values(), [config.tau, config.pressure_pa, config.mission])
 
     # 1. footprints from poses on the DTM (the observation table says which pose saw what)
     fp_path = out / "footprints.gpkg"
@@ -150,6 +336,7 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
                      "sensor_y", "sensor_z", "geometry"]]
         merged = gpd.GeoDataFrame(observed.drop(columns=[c for c in ("area_m2", "clipped") if c in observed])
                                   .merge(cast, on="pose_id", how="inner"), geometry="geometry", crs=scene.crs)
+        merged = site_conditions(merged, dtm, config, source=obs.path)
         write_vector(merged, fp_path, layer="gts_footprints")
         moved = float(np.max(merged.geometry.hausdorff_distance(obs.data.set_index("footprint_id")
                                                                 .loc[merged["footprint_id"]].geometry, align=False)))

@@ -42,6 +42,8 @@ except ModuleNotFoundError:  # pragma: no cover
 __all__ = ["Scene", "MANIFEST_NAME"]
 
 MANIFEST_NAME = "scene.toml"
+#: The tables of a manifest: scene name and CRS, one table per layer, settings of ``gisslip run``.
+MANIFEST_TABLES = ("scene", "layers", "chain")
 
 
 class Scene:
@@ -52,10 +54,13 @@ class Scene:
     (:meth:`first`).
     """
 
-    def __init__(self, layers: Mapping[str, Layer], crs: Any, *, name: str = "scene", root: Path | None = None):
+    def __init__(self, layers: Mapping[str, Layer], crs: Any, *, name: str = "scene", root: Path | None = None,
+                 settings: Mapping[str, Any] | None = None):
         self.crs: CRS = ensure_mars(crs, source=f"scene {name!r}")
         self.name = name
         self.root = root
+        #: The manifest's ``[chain]`` table: settings of ``gisslip run`` (:class:`gisslip.pipeline.ChainConfig`).
+        self.settings: dict[str, Any] = dict(settings or {})
         self._layers: dict[str, Layer] = {}
         for layer_name, layer in layers.items():
             self._layers[layer_name] = self._in_scene_crs(layer_name, layer)
@@ -82,6 +87,13 @@ class Scene:
             doc = tomllib.loads(read_text_capped(manifest, SCENE_MANIFEST_MAX, "scene manifest"))
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"malformed TOML ({exc})", source=manifest) from None
+        unknown = sorted(set(doc) - set(MANIFEST_TABLES))
+        if unknown:
+            raise SchemaError(f"unknown table {unknown[0]!r}; expected {', '.join(MANIFEST_TABLES)}", source=manifest,
+                              field=unknown[0])
+        chain = doc.get("chain", {})
+        if not isinstance(chain, dict):
+            raise SchemaError("expected a [chain] table of settings", source=manifest, field="chain")
         entries = doc.get("layers")
         if not isinstance(entries, dict) or not entries:
             raise SchemaError("expected a [layers.NAME] table for each layer", source=manifest, field="layers")
@@ -95,7 +107,7 @@ class Scene:
             layers[layer_name] = get_plugin(entry["plugin"]).open(root / entry["path"], name=layer_name, **options)
         meta = doc.get("scene", {})
         crs = meta.get("crs") or _default_crs(layers)
-        return cls(layers, crs, name=meta.get("name", root.name), root=root)
+        return cls(layers, crs, name=meta.get("name", root.name), root=root, settings=chain)
 
     @classmethod
     def from_layers(cls, layers: Mapping[str, Layer] | Iterable[Layer], crs: Any = None, *, name: str = "scene") -> Scene:
@@ -286,8 +298,9 @@ def _default_crs(layers: Mapping[str, Layer]) -> CRS:
 
 
 def write_manifest(path: str | os.PathLike[str], layers: Mapping[str, Mapping[str, Any]], *,
-                   name: str = "scene", crs_wkt: str | None = None) -> Path:
-    """Write a ``scene.toml`` atomically (``layers``: name -> {plugin, path, ...})."""
+                   name: str = "scene", crs_wkt: str | None = None, chain: Mapping[str, Any] | None = None) -> Path:
+    """Write a ``scene.toml`` atomically (``layers``: name -> {plugin, path, ...}; ``chain``: the
+    ``[chain]`` settings of ``gisslip run``, scalars and lists of numbers)."""
     from gisslip._atomic import write_text_atomic
 
     def value(v: Any) -> str:
@@ -295,6 +308,8 @@ def write_manifest(path: str | os.PathLike[str], layers: Mapping[str, Mapping[st
             return "true" if v else "false"
         if isinstance(v, (int, float)):
             return repr(v)
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
         return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
 
     lines = ["[scene]", f"name = {value(name)}"]
@@ -302,5 +317,7 @@ def write_manifest(path: str | os.PathLike[str], layers: Mapping[str, Mapping[st
         lines.append(f"crs = {value(crs_wkt)}")
     for layer_name, entry in layers.items():
         lines += ["", f"[layers.{layer_name}]"] + [f"{k} = {value(v)}" for k, v in entry.items()]
+    if chain:
+        lines += ["", "[chain]"] + [f"{k} = {value(v)}" for k, v in chain.items() if v is not None]
     path = Path(path)
     return write_text_atomic(path / MANIFEST_NAME if path.is_dir() else path, "\n".join(lines) + "\n")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
@@ -32,16 +33,20 @@ def run(args: argparse.Namespace) -> int:
     scene = Path(args.scene) if args.scene else default_scene()
     started = time.perf_counter()
     print(f"gisslip demo: scene {scene} -> run folder {args.out}")
-    config = ChainConfig(riskmaps=not args.no_riskmaps, export=not args.no_export)
+    from gisslip.scene import Scene
+
+    settings = ChainConfig.from_mapping(Scene.open(scene).settings, source=scene)
+    config = dataclasses.replace(settings, riskmaps=settings.riskmaps and not args.no_riskmaps,
+                                 export=settings.export and not args.no_export)
     summary = run_chain(scene, args.out, config=config)
     total = time.perf_counter() - started
-    _print_summary(summary, Path(args.out), total)
+    print_summary(summary, Path(args.out), total)
     if args.no_viewer:
         return 0
     return _serve(scene, Path(args.out), args.host, args.port)
 
 
-def _print_summary(summary: dict, out: Path, total_s: float) -> None:
+def print_summary(summary: dict, out: Path, total_s: float) -> None:
     t2 = summary.get("table2", {})
     rmse, thresholds = t2.get("rmse", {}), t2.get("thresholds", {})
     fits = summary["ti_fits"]
@@ -64,7 +69,8 @@ def _print_summary(summary: dict, out: Path, total_s: float) -> None:
         if vals:
             print(f"  learned TI threshold, {model}: {vals} J m-2 K-1 s-1/2")
     print(f"\noutputs in {out}/:")
-    for name in ("training_table.csv", "table2.md", "table2.json", "models/", "footprints_ti.gpkg",
+    for name in ("footprints.gpkg", "gts_fits.csv", "training_table.csv", "table2.md", "table2.json", "models/",
+                 "footprints_ti.gpkg",
                  "drives_matched.gpkg", "fig7_slip_vs_slope.png", "fig8_experts.png", "figures/"):
         if (out / name).exists():
             print(f"  {out / name}")
