@@ -36,6 +36,7 @@ import shapely
 from gisslip.crs import DEFAULT_PROJECTED
 from gisslip.layer import Style, TableLayer, VectorLayer, check_finite, check_range
 from gisslip.errors import SchemaError
+from gisslip.solar_time import parse_ltst
 
 __all__ = ["Poses", "Drives", "GTSFootprints", "GTSSeries", "MSL_POSE_COLUMNS"]
 
@@ -167,6 +168,12 @@ class GTSSeries(TableLayer):
     @classmethod
     def sniff(cls, path: Path) -> bool:
         return path.name.lower().endswith((".csv", ".csv.gz")) and "series" in path.name.lower()
+
+    def normalise(self, frame):
+        if "ltst_h" not in frame.columns and "ltst" in frame.columns:  # the schema's text form, "HH:MM:SS"
+            frame = frame.copy()
+            frame["ltst_h"] = parse_ltst(frame["ltst"], self.path)
+        return frame
 
     def _check_values(self, frame) -> None:
         check_range(frame, "ltst_h", 0, 24, self.path, "h")

@@ -8,7 +8,7 @@ import pytest
 MODULES = ["gisslip.crs", "gisslip.pose", "gisslip.footprint", "gisslip.windows", "gisslip._atomic",
            "gisslip.export", "gisslip.layer", "gisslip.thermal.table", "gisslip.thermal.simulate",
            "gisslip.thermal.model", "gisslip.thermal.orbit", "gisslip.thermal.atmosphere",
-           "gisslip.overwrite", "gisslip.net", "gisslip.limits", "gisslip.viewer.server"]
+           "gisslip.overwrite", "gisslip.net", "gisslip.limits", "gisslip.solar_time", "gisslip.viewer.server"]
 
 
 @pytest.mark.parametrize("name", MODULES)

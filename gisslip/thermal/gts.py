@@ -45,6 +45,7 @@ import numpy as np
 import pandas as pd
 
 from gisslip.errors import FitWarning, SchemaError
+from gisslip.solar_time import parse_ltst
 from gisslip.progress import progress
 from gisslip.thermal.fit import DEFAULT_WINDOWS, TIFit, fit_table
 from gisslip.thermal.model import ThermalConfig, diurnal_temperature
@@ -74,17 +75,6 @@ DEFAULT_SITE_ROUNDING: Mapping[str, float] = {"lat_deg": 0.05, "ls_deg": 0.5, "t
                                               "slope_deg": 0.5, "slope_azimuth_deg": 5.0}
 
 
-def _parse_ltst(text: pd.Series, source: str) -> np.ndarray:
-    parts = text.astype(str).str.strip().str.split(":", expand=True)
-    try:
-        vals = parts.astype(float).to_numpy()
-    except ValueError as exc:
-        raise SchemaError(f"expected LTST as 'HH:MM:SS', found {text.iloc[0]!r}", source=source,
-                          field="ltst") from exc
-    h = vals[:, 0] + (vals[:, 1] / 60 if vals.shape[1] > 1 else 0) + (vals[:, 2] / 3600 if vals.shape[1] > 2 else 0)
-    return h
-
-
 def validate_series(series: pd.DataFrame, source: str = "series") -> pd.DataFrame:
     """Check a GTS series table against the schema; return a normalised copy.
 
@@ -105,7 +95,7 @@ def validate_series(series: pd.DataFrame, source: str = "series") -> pd.DataFram
     if "ltst_h" in series.columns:
         h = pd.to_numeric(series["ltst_h"], errors="coerce").to_numpy(float)
     elif "ltst" in series.columns:
-        h = _parse_ltst(series["ltst"], source)
+        h = parse_ltst(series["ltst"], source)
     else:
         raise SchemaError("missing LTST: give 'ltst_h' (hours) or 'ltst' ('HH:MM:SS')", source=source,
                           field="ltst_h")

@@ -1,0 +1,38 @@
+"""Local true solar time (LTST) as tables write it: hours, or ``"HH:MM:SS"`` text (REMS)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from gisslip.errors import SchemaError
+
+__all__ = ["parse_ltst"]
+
+
+def parse_ltst(text: Any, source: object = "series", field: str = "ltst") -> np.ndarray:
+    """Hours in [0, 24] from ``"HH:MM:SS"`` (or ``"HH:MM"``) strings.
+
+    >>> parse_ltst(["06:30:00", "13:15", "23:59:60"]).round(4).tolist()
+    [6.5, 13.25, 24.0]
+    """
+    import pandas as pd
+
+    values = pd.Series(np.asarray(text, dtype=object)).astype(str).str.strip()
+    parts = values.str.split(":", expand=True)
+    try:
+        numbers = parts.astype(float).to_numpy()
+    except ValueError:
+        bad = int(np.flatnonzero(~values.str.fullmatch(r"\d{1,2}:\d{2}(:\d{2}(\.\d*)?)?"))[0])
+        raise SchemaError(f"expected LTST as 'HH:MM:SS', found {values.iloc[bad]!r} in row {bad + 1}",
+                          source=source, field=field) from None
+    if numbers.shape[1] not in (2, 3):
+        raise SchemaError(f"expected LTST as 'HH:MM:SS', found {values.iloc[0]!r}", source=source, field=field)
+    seconds = np.nan_to_num(numbers[:, 2]) if numbers.shape[1] > 2 else 0.0  # "HH:MM" rows have none
+    hours = numbers[:, 0] + numbers[:, 1] / 60.0 + seconds / 3600.0
+    bad = np.flatnonzero(~np.isfinite(hours) | (hours < 0) | (hours > 24) | (numbers[:, 1] >= 60))
+    if bad.size:
+        raise SchemaError(f"expected LTST from 00:00:00 to 24:00:00, found {values.iloc[bad[0]]!r} in row "
+                          f"{bad[0] + 1}", source=source, field=field)
+    return hours
