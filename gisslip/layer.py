@@ -298,7 +298,10 @@ class RasterLayer(Layer):
     """
 
     kind = LayerKind.RASTER
-    suffixes = (".tif", ".tiff", ".img", ".lbl", ".vrt", ".jp2")
+    suffixes = (".tif", ".tiff", ".img", ".lbl", ".vrt", ".jp2", ".cub", ".xml")
+    #: GDAL drivers whose files a raster plugin claims (GeoTIFF/COG, PDS3, PDS4, ISIS cubes, ...).
+    drivers: ClassVar[tuple[str, ...]] = ("GTiff", "COG", "PDS", "PDS4", "ISIS3", "ISIS2", "VICAR", "VRT",
+                                           "JP2OpenJPEG")
     #: Numpy dtype kinds accepted for band values ("f" float, "u" unsigned, "i" signed).
     dtype_kinds: ClassVar[str] = "fiu"
     band_count: ClassVar[tuple[int, ...]] = (1,)
@@ -312,9 +315,11 @@ class RasterLayer(Layer):
         import rasterio
 
         try:
-            with rasterio.open(path) as ds:
-                tag = ds.tags().get(LAYER_TAG)
+            with rasterio.open(path) as ds:  # GDAL tells the format by content, not by name
+                tag, driver = ds.tags().get(LAYER_TAG), ds.driver
         except rasterio.errors.RasterioIOError:
+            return False
+        if driver not in cls.drivers:
             return False
         if tag is not None:
             return tag == cls.plugin
@@ -429,6 +434,27 @@ class RasterLayer(Layer):
         x0, y0 = self._transform @ (0, 0)
         x1, y1 = self._transform @ (w, h)
         return (min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
+
+    def warped(self, crs: Any, resampling: str | None = None) -> RasterLayer:
+        """This raster seen in another Mars CRS, through a warped view (:mod:`gisslip.raster_warp`).
+
+        ``resampling`` None: nearest for a categorical raster, bilinear otherwise. The
+        returned layer reads the warped VRT; :attr:`source_path` and :attr:`resampling` say
+        what it warps and how.
+        """
+        from gisslip.raster_warp import default_resampling, warped_vrt
+
+        how = resampling or default_resampling(bool(self.style.categories) or self._dtype.kind in "iu"
+                                               and self.units == "class")
+        vrt = warped_vrt(self.path, crs, how)
+        layer = type(self).open(vrt, name=self.name, style=self.style, **self.options)
+        layer.source_path, layer.resampling = self.path, how
+        return layer
+
+    #: The file a warped layer warps (None: the layer reads its own file).
+    source_path: Path | None = None
+    #: The resampling of a warped layer.
+    resampling: str | None = None
 
     # --- reading --------------------------------------------------------------------
     def dataset(self):

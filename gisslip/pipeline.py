@@ -313,15 +313,20 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
         config = ChainConfig.from_mapping(scene.settings, source=scene_path / MANIFEST_NAME
                                           if scene_path.is_dir() else scene_path)
     force, keep = _selection(only, from_step)
-    layer_files = {n: scene[n].path for n in scene if scene[n].path is not None}
+    layer_files = {n: getattr(scene[n], "source_path", None) or scene[n].path for n in scene
+                   if scene[n].path is not None}  # a warped raster's own file, not its view
     refuse_overwrite([out / name for name in CHAIN_FILES], {f"scene layer {n}": p for n, p in layer_files.items()})
     out.mkdir(parents=True, exist_ok=True)
-    record(out, scene=str(scene_path), default_model=config.default_model, config=dataclasses.asdict(config))
+    warped = {n: {"source": str(lyr.source_path), "view": str(lyr.path), "resampling": lyr.resampling}
+              for n, lyr in scene.layers.items() if getattr(lyr, "source_path", None) is not None}
+    record(out, scene=str(scene_path), default_model=config.default_model, config=dataclasses.asdict(config),
+           warped_layers=warped)
     steps = _Steps(out, log, force=force, keep=keep)
     dtm = scene.first("hirise_dtm")
     obs = scene.first("gts_footprints")
     series_layer = scene.first("gts_series")
-    scene_key = file_digest(layer_files.values(), [config.tau, config.pressure_pa, config.mission])
+    scene_key = file_digest(layer_files.values(), [config.tau, config.pressure_pa, config.mission,
+                                                   sorted((n, w["resampling"]) for n, w in warped.items())])
 
     # 1. footprints from poses on the DTM (the observation table says which pose saw what)
     fp_path = out / "footprints.gpkg"

@@ -69,9 +69,7 @@ class Scene:
         if layer.kind is LayerKind.TABLE or layer.crs is None or same_crs(layer.crs, self.crs):
             return layer
         if isinstance(layer, RasterLayer):
-            raise CRSError(f"raster CRS {layer.crs.name!r} differs from the scene CRS {self.crs.name!r}; "
-                           "rasters of a scene must share one grid CRS (warp it with gdalwarp first)",
-                           source=layer.path, field="crs")
+            return layer.warped(self.crs, layer.options.get("resampling"))
         assert isinstance(layer, VectorLayer)
         return layer.to_crs(self.crs)
 
@@ -290,6 +288,9 @@ class Scene:
 
 
 def _default_crs(layers: Mapping[str, Layer]) -> CRS:
+    for layer in layers.values():  # the DTM's grid is the output grid of the risk maps
+        if layer.plugin == "hirise_dtm" and layer.crs is not None:
+            return layer.crs
     for kind in (LayerKind.RASTER, LayerKind.VECTOR):
         for layer in layers.values():
             if layer.kind is kind and layer.crs is not None:

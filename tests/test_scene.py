@@ -88,14 +88,17 @@ def test_nearest_same_class_footprint_to_each_drive(scene_dir):
     assert capped["nearest_distance_m"].isna().tolist() == [False, True, True]
 
 
-def test_rasters_in_different_crs_are_refused(scene_dir):
+def test_rasters_in_another_mars_crs_are_read_through_a_warped_view(scene_dir):
+    """(This was a refusal; rasters in another Mars CRS are now warped: tests/test_warped_rasters.py.)"""
     from gisslip.crs import local_equirectangular
 
     plane_dtm(scene_dir / "other.tif", size=50, crs=local_equirectangular(137.0, -4.0))
     text = (scene_dir / "scene.toml").read_text() + '\n[layers.other]\nplugin = "hirise_dtm"\npath = "other.tif"\n'
     (scene_dir / "scene.toml").write_text(text)
-    with pytest.raises(CRSError, match="other.tif: field 'crs': raster CRS .* differs from the scene CRS"):
-        Scene.open(scene_dir)
+    scene = Scene.open(scene_dir)
+    other = scene["other"]
+    assert other.source_path == scene_dir / "other.tif" and other.resampling == "bilinear"
+    assert same_crs(other.crs, scene.crs) and other.path.suffix == ".vrt"
 
 
 def test_manifest_with_unknown_plugin_or_missing_keys(scene_dir):

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gisslip._atomic import atomic_path
+from gisslip.cache import default_cache_dir
 from gisslip.errors import InputError
 from gisslip.thermal.model import (
     ThermalConfig,
@@ -179,12 +180,6 @@ class LookupTable:
     def sample(self, hours: ArrayLike) -> NDArray:
         """Curves at LTST ``hours`` (periodic linear interpolation): (n_ti, n_albedo, n_hours), K."""
         return sample_curves(self.curves, np.asarray(hours, dtype=float))
-
-
-def default_cache_dir() -> Path:
-    """``$GISSLIP_CACHE`` if set, else ``~/.cache/gisslip``."""
-    env = os.environ.get("GISSLIP_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "gisslip"
 
 
 def _table_key(site: SiteConditions, grid: TableGrid, config: ThermalConfig) -> str:
