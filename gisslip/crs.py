@@ -34,6 +34,7 @@ __all__ = [
     "transformer",
     "to_lonlat",
     "from_lonlat",
+    "reproject_headings",
     "geodesic_length_m",
     "geodesic_lengths_m",
 ]
@@ -183,6 +184,36 @@ def from_lonlat(lon: Any, lat: Any, crs: Any) -> tuple[np.ndarray, np.ndarray]:
     """Project planetocentric longitude, latitude (degrees) into ``crs``."""
     x, y = transformer(GEOGRAPHIC, crs).transform(np.asarray(lon, float), np.asarray(lat, float))
     return np.asarray(x), np.asarray(y)
+
+
+def reproject_headings(x: Any, y: Any, heading_deg: Any, src: Any, dst: Any,
+                       step_m: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points and grid headings (clockwise from grid north) from one Mars CRS into another.
+
+    A heading is a direction on the ground, so it is carried as a short step along it: the
+    step's two ends are reprojected and the heading is re-measured from the target grid's
+    north. Grid north differs between projections, and an equirectangular grid with
+    another standard parallel stretches east-west, so headings change off the cardinal
+    directions; a step of a metre is exact to well under 1e-6 deg on a scene.
+
+    Returns
+    -------
+    x, y, heading_deg : ndarray
+        In ``dst``; headings in [0, 360).
+
+    Examples
+    --------
+    >>> x, y, h = reproject_headings([0.0], [0.0], [90.0], local_equirectangular(0, 0), DEFAULT_PROJECTED)
+    >>> float(h[0])
+    90.0
+    """
+    t = transformer(src, dst)
+    x, y, h = np.broadcast_arrays(*(np.asarray(v, float) for v in (x, y, heading_deg)))
+    rad = np.radians(h)
+    x2, y2 = t.transform(x, y)
+    xs, ys = t.transform(x + step_m * np.sin(rad), y + step_m * np.cos(rad))
+    heading = np.degrees(np.arctan2(np.asarray(xs) - x2, np.asarray(ys) - y2)) % 360.0
+    return np.asarray(x2), np.asarray(y2), np.round(heading, 9) % 360.0
 
 
 def _haversine_m(lon1, lat1, lon2, lat2):

@@ -18,6 +18,7 @@ Both functions return footprints in the pose's CRS; areas are planimetric (map) 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import warnings
 from concurrent.futures import ThreadPoolExecutor
@@ -26,7 +27,7 @@ from typing import Any
 import numpy as np
 import shapely
 
-from gisslip.errors import FootprintClippedWarning, InputError
+from gisslip.errors import CRSError, FootprintClippedWarning, InputError
 from gisslip.pose import RoverPose, body_to_map, validate_angles
 
 __all__ = [
@@ -297,7 +298,38 @@ def _pose_columns(poses) -> dict[str, np.ndarray]:
         else:
             raise InputError(f"missing pose column {name!r}; expected x, y, z, yaw_deg (pitch_deg, roll_deg optional)",
                              source="poses", field=name)
+    for name in ("x", "y", "z"):
+        validate_angles(cols[name], name, source="poses", unit="metres")
+    for name, limit in (("yaw_deg", None), ("pitch_deg", 90.0), ("roll_deg", 90.0)):
+        validate_angles(cols[name], name, source="poses", limit=limit)
     return cols
+
+
+def check_max_range(max_range_m: Any, source: str = "max_range_m") -> float:
+    """``max_range_m`` as a float, refusing NaN, infinity and values <= 0."""
+    try:
+        value = float(max_range_m)
+    except (TypeError, ValueError):
+        raise InputError(f"expected a range in metres, got {max_range_m!r}", source=source) from None
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"expected a finite range > 0 m, got {max_range_m!r}", source=source)
+    return value
+
+
+def _poses_in_ground_crs(cols: dict[str, np.ndarray], crs: Any, ground: Any) -> tuple[Any, dict[str, np.ndarray]]:
+    """Pose columns reprojected into the DTM's Mars CRS (positions and headings; z, pitch, roll kept)."""
+    from gisslip.crs import ensure_mars, reproject_headings, same_crs
+    from gisslip.dtmcast import open_ground
+
+    with open_ground(ground) as ds:
+        dtm_crs = ensure_mars(ds.crs, source=ds.name)
+    if same_crs(dtm_crs, crs):
+        return crs, cols
+    if not dtm_crs.is_projected:
+        raise CRSError(f"expected a projected Mars CRS (metres) for the DTM, got {dtm_crs.name!r}",
+                       source=getattr(ground, "path", ground), field="crs")
+    x, y, yaw = reproject_headings(cols["x"], cols["y"], cols["yaw_deg"], crs, dtm_crs)
+    return dtm_crs, {**cols, "x": x, "y": y, "yaw_deg": yaw}
 
 
 def gts_footprint(pose: RoverPose, mount: GTSMount | None = None, ground: Any = None, *,
@@ -311,7 +343,9 @@ def gts_footprint(pose: RoverPose, mount: GTSMount | None = None, ground: Any = 
         :meth:`GTSMount.curiosity` by default.
     ground : None, str, path or rasterio dataset, optional
         None: the horizontal plane through the pose (exact ellipse). A DTM: rays along the
-        cone's edge are marched onto it (see :func:`gisslip.dtm_footprints`).
+        cone's edge are marched onto it (see :func:`gisslip.dtm_footprints`). A DTM in
+        another Mars projected CRS than the poses is fine: positions and headings are
+        reprojected into the DTM's CRS, and the footprints are in it.
     max_range_m : float
         Ground range at which a cone reaching the horizon is cut (with a
         :class:`~gisslip.errors.FootprintClippedWarning`), metres.
@@ -356,8 +390,11 @@ def gts_footprints(poses, mount: GTSMount | None = None, ground: Any = None, *,
     from gisslip.crs import ensure_mars
 
     crs = ensure_mars(getattr(poses, "crs", None), source="poses")
+    check_max_range(max_range_m)
     mount = mount or GTSMount.curiosity()
     cols = _pose_columns(poses)
+    if ground is not None:  # rays are cast in the DTM's grid: bring the poses into its CRS
+        crs, cols = _poses_in_ground_crs(cols, crs, ground)
     origin, S, B, U, V = _cone_in_map(cols["x"], cols["y"], cols["z"], cols["yaw_deg"], cols["pitch_deg"],
                                       cols["roll_deg"], mount)
     if (B[:, 2] >= 0).any():
@@ -366,6 +403,7 @@ def gts_footprints(poses, mount: GTSMount | None = None, ground: Any = None, *,
                          f"(attitude tilts it {np.degrees(np.arcsin(B[i, 2])):.1f} deg up); no ground to see",
                          source="poses", field="pitch_deg/roll_deg")
     out = poses.drop(columns="geometry").copy() if hasattr(poses, "geometry") else poses.copy()
+    out = out.assign(**{k: cols[k] for k in ("x", "y", "yaw_deg") if k in out.columns})
     if ground is None:
         e = footprint_ellipse(cols["x"], cols["y"], cols["z"], cols["yaw_deg"], cols["pitch_deg"], cols["roll_deg"], mount)
         geoms, reach = _ellipse_polygons(e, S[:, :2], n_vertices)

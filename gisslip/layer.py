@@ -32,6 +32,7 @@ from pyproj import CRS
 
 from gisslip.crs import ensure_mars
 from gisslip.errors import InputError, PluginError, SchemaError
+from gisslip.geoinput import geometries_in, points_xy
 from gisslip.windows import window_for_bounds
 
 __all__ = [
@@ -267,27 +268,6 @@ class Layer(abc.ABC):
         return f"<{type(self).__name__} {self.name!r} ({self.plugin}, {self.kind.value}) {self.path}>"
 
 
-def _points_xy(points: Any) -> np.ndarray:
-    """(N, 2) coordinates from shapely points, a GeoSeries/GeoDataFrame or an (N, 2) array."""
-    if hasattr(points, "geometry"):
-        points = points.geometry.values
-    arr = np.asarray(points)
-    if arr.dtype == object or isinstance(points, shapely.Geometry):
-        return shapely.get_coordinates(np.atleast_1d(np.asarray(points, dtype=object)))
-    arr = np.asarray(arr, float)
-    if arr.ndim == 1 and arr.shape[0] == 2:
-        arr = arr[None, :]
-    if arr.ndim != 2 or arr.shape[1] < 2:
-        raise InputError(f"expected points as shapely Points or an (N, 2) array, got shape {arr.shape}", source="points")
-    return arr[:, :2]
-
-
-def _polygon_array(polygons: Any) -> np.ndarray:
-    if hasattr(polygons, "geometry"):
-        return np.asarray(polygons.geometry.values, dtype=object)
-    return np.atleast_1d(np.asarray(polygons, dtype=object))
-
-
 class RasterLayer(Layer):
     """A raster layer read through rasterio, one band by default.
 
@@ -452,7 +432,7 @@ class RasterLayer(Layer):
 
     def sample(self, points: Any, *, band: int = 1) -> np.ndarray:
         """Values of the cell under each point (NaN for nodata or outside the raster)."""
-        xy = _points_xy(points)
+        xy = points_xy(points, self._crs)
         out = np.full(len(xy), np.nan)
         if len(xy) == 0:
             return out
@@ -493,7 +473,7 @@ class RasterLayer(Layer):
         unknown = set(stats) - known
         if unknown:
             raise InputError(f"unknown statistics {sorted(unknown)}; expected some of {sorted(known)}", source="stats")
-        geoms = _polygon_array(polygons)
+        geoms = geometries_in(polygons, self._crs, source="polygons")
         n = len(geoms)
         result = {s: np.full(n, np.nan) for s in stats}
         if "count" in result:
@@ -656,14 +636,19 @@ class VectorLayer(Layer):
         """The features under each point: a GeoDataFrame with ``point_index`` per match."""
         import geopandas as gpd
 
-        xy = _points_xy(points)
+        xy = points_xy(points, self.crs)
         pts = gpd.GeoDataFrame({"point_index": np.arange(len(xy))}, geometry=shapely.points(xy), crs=self.crs)
         joined = gpd.sjoin(pts, self._data, how="inner", predicate="intersects")
         return self._data.loc[joined["index_right"].values].assign(point_index=joined["point_index"].values)
 
     def within(self, geometry: Any, distance: float = 0.0):
         """Features within ``distance`` metres of ``geometry`` (0: intersecting it)."""
-        geom = geometry.buffer(distance) if distance > 0 else geometry
+        if not (np.isfinite(distance) and distance >= 0):
+            raise InputError(f"expected a finite distance >= 0 m, got {distance!r}", source="distance")
+        geoms = geometries_in(geometry, self.crs, source="geometry")
+        if len(geoms) != 1 or shapely.is_missing(geoms[0]):
+            raise InputError(f"expected one geometry, got {len(geoms)}", source="geometry")
+        geom = geoms[0].buffer(distance) if distance > 0 else geoms[0]
         hits = self._data.sindex.query(geom, predicate="intersects")
         return self._data.iloc[np.sort(hits)]
 
@@ -671,7 +656,7 @@ class VectorLayer(Layer):
         """Per polygon: the number of features intersecting it (``count``)."""
         import pandas as pd
 
-        geoms = _polygon_array(polygons)
+        geoms = geometries_in(polygons, self.crs, source="polygons")
         poly_i, _ = self._data.sindex.query(geoms, predicate="intersects")
         return pd.DataFrame({"count": np.bincount(poly_i, minlength=len(geoms)).astype(float)})
 

@@ -57,13 +57,18 @@ def body_to_map(yaw_deg: Any, pitch_deg: Any = 0.0, roll_deg: Any = 0.0) -> np.n
     return np.round(_NED_TO_ENU @ ned, 15)
 
 
-def validate_angles(values: Any, name: str, *, source: object = "pose", limit: float | None = None) -> np.ndarray:
-    """Return ``values`` as a float array, refusing NaN/inf and values beyond ``limit``."""
+def validate_angles(values: Any, name: str, *, source: object = "pose", limit: float | None = None,
+                    unit: str = "degrees") -> np.ndarray:
+    """Return ``values`` as a float array, refusing NaN/inf and values beyond ``limit``.
+
+    Headings have no limit: a yaw of 720 or -90 deg is a full turn more or less, the same
+    heading as 0 or 270 (every rotation uses sin and cos of it).
+    """
     arr = np.asarray(values, float)
     bad = ~np.isfinite(arr)
     if bad.any():
         where = np.flatnonzero(bad.ravel())[:5].tolist()
-        raise InputError(f"expected finite degrees, found {arr.ravel()[where[0]]} at index {where}", source=source, field=name)
+        raise InputError(f"expected finite {unit}, found {arr.ravel()[where[0]]} at index {where}", source=source, field=name)
     if limit is not None and (np.abs(arr) > limit).any():
         i = int(np.flatnonzero((np.abs(arr) > limit).ravel())[0])
         raise InputError(f"expected |{name}| <= {limit:g} deg, found {arr.ravel()[i]:g} at index {i}", source=source, field=name)

@@ -1539,7 +1539,8 @@ def predict_at(model: Any, dtm: Any, ti: Any, points: Any, heading_deg: Any = "w
     out_of_domain, rover_length_m
         As :func:`render`.
     points : shapely Points, GeoSeries/GeoDataFrame or (N, 2) array
-        Locations in the DTM's CRS, metres.
+        Locations: a GeoSeries/GeoDataFrame in any Mars CRS (reprojected to the DTM's);
+        bare Points and arrays in the DTM's CRS, metres (see :mod:`gisslip.geoinput`).
     heading_deg : float, "worst" or array_like
         Heading per point (broadcast), degrees clockwise from north; ``"worst"``: uphill.
 
@@ -1549,12 +1550,12 @@ def predict_at(model: Any, dtm: Any, ti: Any, points: Any, heading_deg: Any = "w
         One row per point: ``x, y, heading_deg, slope_deg, ti, terrain_class,
         slip_mean_pct, slip_std_pct, p_exceed, expert, flags`` (NaN where no prediction).
     """
-    from gisslip.layer import _points_xy
+    from gisslip.geoinput import points_xy
 
     job = _prepare(model, dtm, ti, classes=classes, class_models=class_models, heading="worst", limit_pct=limit_pct,
                    footprint_max_distance_m=footprint_max_distance_m, ti_resampling=ti_resampling,
                    slope_mode=slope_mode, out_of_domain=out_of_domain, rover_length_m=rover_length_m)
-    return _predict_job(job, _points_xy(points), heading_deg)
+    return _predict_job(job, points_xy(points, job.grid.crs_wkt), heading_deg)
 
 
 def _predict_job(job: _Job, xy: np.ndarray, heading_deg: Any):

@@ -32,6 +32,7 @@ import numpy as np
 import shapely
 
 from gisslip.errors import GisslipWarning, InputError
+from gisslip.geoinput import geometries_in, points_xy
 from gisslip.riskmap import DEFAULT_LIMIT_PCT, _inputs_at, _predict_job, _prepare
 from gisslip.slope import ROVER_LENGTH_M, heading_of, slope_along
 
@@ -55,10 +56,14 @@ def time_factor(slip_pct: Any) -> np.ndarray:
         return np.where(s < 1.0, 1.0 / (1.0 - s), np.where(np.isnan(s), np.nan, np.inf))
 
 
-def _coords(path: Any) -> np.ndarray:
-    """(N, 2) vertices of a LineString, a GeoSeries/GeoDataFrame of one line, or waypoints."""
+def _coords(path: Any, crs: Any = None) -> np.ndarray:
+    """(N, 2) vertices of a LineString, a GeoSeries/GeoDataFrame of one line, or waypoints.
+
+    With ``crs``, a GeoSeries/GeoDataFrame in another Mars CRS is reprojected into it
+    (:mod:`gisslip.geoinput`); bare lines and waypoints are taken as in ``crs``.
+    """
     if hasattr(path, "geometry") and not isinstance(path, shapely.Geometry):
-        geoms = np.asarray(path.geometry.values, dtype=object)
+        geoms = geometries_in(path, crs, source="path") if crs is not None else np.asarray(path.geometry.values, dtype=object)
         if len(geoms) != 1:
             raise InputError(f"expected one path line, got {len(geoms)} features", source="path")
         path = geoms[0]
@@ -157,7 +162,8 @@ def route_risk(model: Any, dtm: Any, ti: Any, path: Any, classes: Any = None, li
     model, dtm, ti, classes, class_models, footprint_max_distance_m, slope_mode
         As :func:`gisslip.riskmap.render`.
     path : LineString, GeoSeries/GeoDataFrame of one line, or (N, 2) waypoints
-        The planned path in the DTM's CRS, metres, in driving order.
+        The planned path in driving order: a GeoSeries/GeoDataFrame in any Mars CRS
+        (reprojected to the DTM's), a bare line or waypoints in the DTM's CRS, metres.
     limit_pct : float
         Slip limit, percent.
     max_segment_m : float
@@ -177,7 +183,7 @@ def route_risk(model: Any, dtm: Any, ti: Any, path: Any, classes: Any = None, li
     job = _prepare(model, dtm, ti, classes=classes, class_models=class_models, heading="worst", limit_pct=limit_pct,
                    footprint_max_distance_m=footprint_max_distance_m, ti_resampling="bilinear",
                    slope_mode=slope_mode, out_of_domain="flag", rover_length_m=ROVER_LENGTH_M)
-    starts, ends, leg = path_segments(path, max_segment_m)
+    starts, ends, leg = path_segments(_coords(path, job.grid.crs_wkt), max_segment_m)
     seg = _segments_frame(job, starts, ends, leg)
     return seg, _summary(seg, limit_pct)
 
@@ -210,8 +216,8 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
     ----------
     model, dtm, ti, classes, limit_pct, class_models, footprint_max_distance_m
         As :func:`route_risk`.
-    start, goal : shapely Point or (x, y)
-        End points in the DTM's CRS, metres.
+    start, goal : shapely Point, (x, y) or a one-point GeoSeries
+        End points in the DTM's CRS, metres (a GeoSeries in any Mars CRS is reprojected).
     spacing_m : float, optional
         Node spacing, metres; default ``max(DTM cell, rover length)``. Raised (with a
         warning) when the region would need more than ``max_nodes`` nodes.
@@ -245,8 +251,7 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
                    out_of_domain="flag", rover_length_m=ROVER_LENGTH_M)
     if connectivity not in _OFFSETS:
         raise InputError(f"expected connectivity 8 or 16, got {connectivity!r}", source="connectivity")
-    a, b = (np.asarray(shapely.get_coordinates(p)[0] if isinstance(p, shapely.Geometry) else p, float)[:2]
-            for p in (start, goal))
+    a, b = (points_xy(p, job.grid.crs_wkt, source=name)[0] for p, name in ((start, "start"), (goal, "goal")))
     g = job.grid
     t = g.transform
     x0, x1 = t.c, t.c + g.width * t.a
@@ -344,8 +349,8 @@ def gts_lookahead(path: Any, dtm: Any, classes: Any = None, *, mount: Any = None
 
     Parameters
     ----------
-    path : LineString or (N, 2) waypoints
-        Planned path, DTM CRS, metres, in driving order.
+    path : LineString, (N, 2) waypoints or a GeoSeries/GeoDataFrame of one line
+        Planned path in driving order, DTM CRS, metres (a GeoSeries in any Mars CRS is reprojected).
     dtm : path or RasterLayer
         Elevations (pose z, pitch and roll from the rover-scale plane fit).
     classes : path or RasterLayer, optional
@@ -373,7 +378,7 @@ def gts_lookahead(path: Any, dtm: Any, classes: Any = None, *, mount: Any = None
     from gisslip.slope import plane_gradient, window_half_cells
 
     grid = _open_grid(dtm)
-    line = shapely.LineString(_coords(path))
+    line = shapely.LineString(_coords(path, grid.crs_wkt))
     if not (np.isfinite(pose_spacing_m) and pose_spacing_m > 0):
         raise InputError(f"expected a positive pose spacing in metres, got {pose_spacing_m!r}", source="pose_spacing_m")
     total = line.length

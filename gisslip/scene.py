@@ -31,6 +31,7 @@ from pyproj import CRS
 
 from gisslip.crs import ensure_mars, same_crs
 from gisslip.errors import CRSError, InputError, SchemaError
+from gisslip.geoinput import points_xy
 from gisslip.layer import Layer, LayerKind, RasterLayer, VectorLayer, get_plugin
 
 try:  # Python >= 3.11
@@ -139,7 +140,11 @@ class Scene:
 
     # --- queries ------------------------------------------------------------------------
     def values_at(self, layer: str | Layer, points: Any, *, band: int = 1) -> np.ndarray:
-        """Raster values under points (shapely Points, a GeoDataFrame or an (N, 2) array, scene CRS)."""
+        """Raster values under points (NaN for nodata or outside the raster).
+
+        ``points``: a GeoSeries/GeoDataFrame in any Mars CRS (reprojected), or shapely Points
+        or an (N, 2) array in the scene CRS (the rule of :mod:`gisslip.geoinput`).
+        """
         lyr = self._layer(layer)
         if not isinstance(lyr, RasterLayer):
             raise InputError("values_at needs a raster layer", source=lyr.name)
@@ -160,7 +165,9 @@ class Scene:
     def footprints_near(self, point: Any, distance: float, layer: str | None = None):
         """GTS footprints within ``distance`` metres of a point."""
         lyr = self[layer] if layer else self.first("gts_footprints")
-        return self.features_within(lyr, shapely.Point(point) if not isinstance(point, shapely.Geometry) else point, distance)
+        if not (isinstance(point, shapely.Geometry) or hasattr(point, "geometry")):
+            point = shapely.Point(points_xy(point, self.crs, source="point")[0])
+        return self.features_within(lyr, point, distance)
 
     def drives_inside(self, polygon: Any, layer: str | None = None):
         """Drives intersecting a polygon."""
@@ -225,7 +232,9 @@ class Scene:
         Parameters
         ----------
         model : MixtureOfExperts or path to its JSON
-        points : shapely Points, GeoDataFrame or (N, 2) array, scene CRS
+        points : shapely Points, GeoSeries/GeoDataFrame or (N, 2) array
+            A GeoSeries/GeoDataFrame in any Mars CRS is reprojected to the scene CRS; bare
+            Points and arrays are in the scene CRS.
         heading_deg : float, array_like or "worst"
             Degrees clockwise from grid north.
         ti : layer name, RasterLayer or GeoDataFrame of fitted GTS footprints
@@ -245,7 +254,7 @@ class Scene:
                           classes=self.first("terrain_classes", required=False), limit_pct=limit_pct)
 
     def route_risk(self, model: Any, path: Any, *, ti: Any = "themis_ti", limit_pct: float = 30.0):
-        """Slip risk along a planned path (LineString or waypoints, scene CRS).
+        """Slip risk along a planned path (LineString or waypoints in the scene CRS, or a GeoSeries in any Mars CRS).
 
         Returns the per-segment GeoDataFrame and the summary of :func:`gisslip.route.route_risk`
         (maximum slip, P(any segment exceeds the limit), time factor).
@@ -264,7 +273,12 @@ class Scene:
             if not isinstance(lyr, VectorLayer) or lyr.kind is LayerKind.TABLE:
                 raise InputError("expected a vector layer", source=lyr.name)
             return lyr.data
-        crs = ensure_mars(getattr(source, "crs", None), source="features")
+        if not hasattr(source, "geometry"):
+            raise InputError(f"expected a layer name, a Layer or a GeoDataFrame, got {type(source).__name__}",
+                             source="source")
+        if source.crs is None:  # the rule of gisslip.geoinput: no CRS means the scene's
+            return source.set_crs(self.crs)
+        crs = ensure_mars(source.crs, source="features")
         return source if same_crs(crs, self.crs) else source.to_crs(self.crs)
 
     def info(self) -> dict[str, Any]:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from gisslip.cli import _options as opt
+
 NAME = "footprints"
 HELP = "compute GTS footprint polygons for rover poses (MSL waypoint CSV or point layer)"
 
@@ -13,8 +15,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", required=True, help="output GeoPackage or GeoJSON")
     p.add_argument("--crs", help="CRS of a CSV's easting/northing (default IAU_2015:49910)")
     p.add_argument("--dtm", help="cast rays onto this DTM instead of the local horizontal plane")
-    p.add_argument("--max-range", type=float, default=100.0, help="ground range cut for cones reaching the horizon, m")
-    p.add_argument("--height", type=float, help="sensor height above ground, m (default Curiosity's 1.6)")
+    p.add_argument("--max-range", type=opt.finite_positive, default=100.0, help="ground range cut for cones reaching the horizon, m")
+    p.add_argument("--height", type=opt.finite_positive, help="sensor height above ground, m (default Curiosity's 1.6)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gisslip.cli import _options as opt
+
 NAME = "rems-ti"
 HELP = "Fit thermal inertia and albedo per sol from the REMS daily max/min ground temperature."
 
@@ -16,10 +18,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", required=True,
                         help="output folder (writes rems_ti.csv and rems_ti_vs_sol.png) or a .csv "
                              "path (the plot goes beside it with .png)")
-    parser.add_argument("--tau", type=float, default=0.5,
+    parser.add_argument("--tau", type=opt.finite_nonnegative, default=0.5,
                         help="visible dust opacity referenced to 546 Pa (default 0.5)")
-    parser.add_argument("--emissivity", type=float, default=1.0, help="surface emissivity (default 1.0)")
-    parser.add_argument("--lat", type=float, default=None, help="latitude, deg (default Gale, -4.59)")
+    parser.add_argument("--emissivity", type=opt.finite_positive, default=1.0, help="surface emissivity (default 1.0)")
+    parser.add_argument("--lat", type=opt.finite, default=None, help="latitude, deg (default Gale, -4.59)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from gisslip.cli import _options as opt
+
 NAME = "riskmap"
 HELP = "render a slip-risk map (expected slip, std, P(exceed), expert, flags) of every DTM cell"
 
@@ -16,18 +18,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--classes", help="terrain-class raster; the model applies to sand (class 1)")
     p.add_argument("--class-model", action="append", default=[], metavar="CLASS=MODEL.json|none",
                    help="model for a non-sand class (repeatable), e.g. 2=slope_only.json or 5=none")
-    p.add_argument("--heading", action="append", metavar="DEG|worst",
+    p.add_argument("--heading", action="append", type=opt.headings, metavar="DEG|worst",
                    help="heading, degrees clockwise from north, or 'worst' (repeatable or comma list; "
-                        "several write OUT_h90.tif, OUT_worst.tif ...); default worst")
-    p.add_argument("--limit", type=float, default=None, help="slip limit of P(slip > limit), percent (default 30)")
+                        "several write OUT_h90.tif, OUT_worst.tif ...); degrees in [0, 360); default worst")
+    p.add_argument("--limit", type=opt.slip_limit, default=None,
+                   help="slip limit of P(slip > limit), percent in (0, 100] (default 30)")
     p.add_argument("--scheduler", help="'local' (dask LocalCluster) or a dask scheduler address; default this process")
-    p.add_argument("--workers", type=int, help="workers of --scheduler local (default one per CPU)")
+    p.add_argument("--workers", type=opt.at_least_one, help="workers of --scheduler local (default one per CPU)")
     p.add_argument("--slope-mode", choices=("pitch", "tilt"), default="pitch",
                    help="signed slope along the heading: rover pitch (default) or signed tilt magnitude")
     p.add_argument("--out-of-domain", choices=("flag", "nodata"), default="flag",
                    help="cells outside the training ranges: value and flag (default) or flag only")
-    p.add_argument("--footprint-distance", type=float, default=10.0, help="footprint TI: farthest footprint, m")
-    p.add_argument("--block-size", type=int, default=1024, help="block side, cells (multiple of 512)")
+    p.add_argument("--footprint-distance", type=opt.finite_nonnegative, default=10.0, help="footprint TI: farthest footprint, m")
+    p.add_argument("--block-size", type=opt.at_least_one, default=1024, help="block side, cells (multiple of 512)")
     p.add_argument("--slope-bands", action="store_true",
                    help="also write the signed slope and heading of each cell (bands 6 and 7)")
     p.add_argument("--no-cog", action="store_true", help="keep the tiled GeoTIFF (no COG conversion)")
@@ -47,9 +50,10 @@ def _class_models(items):
 
 
 def parse_headings(values) -> list:
+    """The --heading values (lists from :func:`gisslip.cli._options.headings`, or text) as one list."""
     if not values:
         return ["worst"]
-    return [h.strip() for v in values for h in v.split(",") if h.strip()]
+    return [h for v in values for h in (opt.headings(v) if isinstance(v, str) else v)]
 
 
 def run(args: argparse.Namespace) -> int:

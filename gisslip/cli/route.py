@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from gisslip.cli import _options as opt
+
 NAME = "route"
 HELP = "slip risk along a path (--path) or the least-risk path (--start/--goal), with GTS look-ahead"
 
@@ -18,10 +20,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--path", help="planned path: a line (GPKG/GeoJSON, DTM CRS) or a CSV of x,y waypoints")
     g.add_argument("--start", metavar="X,Y", help="least-risk path from this point (needs --goal)")
     p.add_argument("--goal", metavar="X,Y", help="least-risk path to this point")
-    p.add_argument("--limit", type=float, default=30.0, help="slip limit, percent")
+    p.add_argument("--limit", type=opt.slip_limit, default=30.0, help="slip limit, percent in (0, 100]")
     p.add_argument("--connectivity", type=int, choices=(8, 16), default=16, help="least-risk grid neighbours")
-    p.add_argument("--spacing", type=float, help="least-risk grid spacing, m (default max(DTM cell, 3 m))")
-    p.add_argument("--risk-weight", type=float, default=0.0, help="extra cost per metre per unit P(exceed)")
+    p.add_argument("--spacing", type=opt.finite_positive, help="least-risk grid spacing, m (default max(DTM cell, 3 m))")
+    p.add_argument("--risk-weight", type=opt.finite_nonnegative, default=0.0, help="extra cost per metre per unit P(exceed)")
     p.add_argument("--lookahead", action="store_true", help="also compute the GTS footprints along the path")
     p.add_argument("-o", "--output", required=True, help="output GeoPackage (layers route_segments, route_path, "
                                                           "gts_lookahead)")

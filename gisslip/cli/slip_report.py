@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
+from gisslip.cli import _options as opt
 from gisslip.errors import InputError
 
 NAME = "slip-report"
@@ -18,9 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma-separated models: 'single' or '<K>_expert_<gts|themis>' (default: the paper's three)")
     parser.add_argument("--max-experts", type=int, default=3, metavar="K",
                         help="model selection over 1..K experts by CV and BIC (0 to skip; default 3)")
-    parser.add_argument("--degree", type=int, default=5, help="expert polynomial degree M (default 5)")
-    parser.add_argument("--ridge", type=float, default=1.0, help="ridge lambda (default 1.0)")
-    parser.add_argument("--slope-max", type=float, default=18.0, metavar="DEG",
+    parser.add_argument("--degree", type=opt.at_least_one, default=5, help="expert polynomial degree M (default 5)")
+    parser.add_argument("--ridge", type=opt.finite_nonnegative, default=1.0, help="ridge lambda (default 1.0)")
+    parser.add_argument("--slope-max", type=opt.finite_positive, default=18.0, metavar="DEG",
                         help="slope scale and monotone range, degrees (default 18)")
     parser.add_argument("--no-monotone", action="store_true", help="do not constrain slip to rise with slope")
     parser.add_argument("--no-constraint-points", action="store_true",
