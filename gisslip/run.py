@@ -30,9 +30,9 @@ from pathlib import Path
 from typing import Any
 
 from gisslip._atomic import write_text_atomic
-from gisslip.errors import InputError
+from gisslip.errors import InputError, SchemaError
 from gisslip.layer import Layer, get_plugin
-from gisslip.scene import Scene
+from gisslip.scene import Scene, check_layer_entry
 
 __all__ = ["Run", "RUN_INDEX", "record"]
 
@@ -44,9 +44,33 @@ def _read_index(run_dir: Path) -> dict[str, Any]:
     if not path.exists():
         return {}
     try:
-        return json.loads(path.read_text())
+        index = json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise InputError("expected a JSON run index, found binary (not UTF-8) content", source=path) from None
     except ValueError as exc:
         raise InputError(f"malformed run index ({exc})", source=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot read the run index ({exc.strerror})", source=path) from None
+    _check_index(index, path)
+    return index
+
+
+def _check_index(index: Any, path: Path) -> None:
+    """Refuse a run index whose entries have the wrong types (before any of them is used)."""
+    if not isinstance(index, dict):
+        raise SchemaError(f"expected a JSON object, found {type(index).__name__}", source=path)
+    for key in ("layers", "models", "files", "timings_s"):
+        if key in index and not isinstance(index[key], dict):
+            raise SchemaError(f"expected an object, found {type(index[key]).__name__}", source=path, field=key)
+    for name, entry in index.get("layers", {}).items():
+        check_layer_entry(entry, path, f"layers.{name}")
+    for key in ("models", "files"):
+        for name, rel in index.get(key, {}).items():
+            if not isinstance(rel, str) or not rel:
+                raise SchemaError(f"expected a relative path, found {rel!r}", source=path, field=f"{key}.{name}")
+    for key in ("scene", "default_model"):
+        if index.get(key) is not None and not isinstance(index[key], str):
+            raise SchemaError(f"expected text, found {index[key]!r}", source=path, field=key)
 
 
 def record(run_dir: str | os.PathLike[str], *, layers: dict[str, dict[str, Any]] | None = None,

@@ -78,22 +78,32 @@ class Scene:
         manifest = path / MANIFEST_NAME if path.is_dir() else path
         if not manifest.exists():
             raise InputError(f"no scene manifest ({MANIFEST_NAME}) found", source=manifest)
+        if manifest.is_dir():
+            raise InputError(f"expected a {MANIFEST_NAME} file, found a folder", source=manifest)
         try:
-            doc = tomllib.loads(manifest.read_text())
+            doc = tomllib.loads(manifest.read_text(encoding="utf-8"))
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"malformed TOML ({exc})", source=manifest) from None
+        except UnicodeDecodeError:
+            raise InputError("expected a TOML text file, found binary (not UTF-8) content", source=manifest) from None
+        except OSError as exc:
+            raise InputError(f"cannot read the manifest ({exc.strerror})", source=manifest) from None
         entries = doc.get("layers")
         if not isinstance(entries, dict) or not entries:
             raise SchemaError("expected a [layers.NAME] table for each layer", source=manifest, field="layers")
         root = manifest.parent
         layers: dict[str, Layer] = {}
         for layer_name, entry in entries.items():
-            for key in ("plugin", "path"):
-                if key not in entry:
-                    raise SchemaError(f"layer {layer_name!r} needs {key!r}", source=manifest, field=f"layers.{layer_name}.{key}")
+            check_layer_entry(entry, manifest, f"layers.{layer_name}")
             options = {k: v for k, v in entry.items() if k not in ("plugin", "path")}
             layers[layer_name] = get_plugin(entry["plugin"]).open(root / entry["path"], name=layer_name, **options)
         meta = doc.get("scene", {})
+        if not isinstance(meta, dict):
+            raise SchemaError(f"expected a [scene] table, found {type(meta).__name__}", source=manifest, field="scene")
+        for key in ("name", "crs"):
+            if key in meta and not isinstance(meta[key], str):
+                raise SchemaError(f"expected text, found {type(meta[key]).__name__}", source=manifest,
+                                  field=f"scene.{key}")
         crs = meta.get("crs") or _default_crs(layers)
         return cls(layers, crs, name=meta.get("name", root.name), root=root)
 
@@ -288,6 +298,18 @@ class Scene:
 
     def __repr__(self) -> str:
         return f"<Scene {self.name!r}: {len(self)} layers in {self.crs.name!r}>"
+
+
+def check_layer_entry(entry: Any, source: Path, field: str) -> None:
+    """A layer entry of ``scene.toml`` or ``run.json``: a table with text ``plugin`` and ``path``."""
+    if not isinstance(entry, dict):
+        raise SchemaError(f"expected a table with 'plugin' and 'path', found {type(entry).__name__}", source=source,
+                          field=field)
+    for key in ("plugin", "path"):
+        if key not in entry:
+            raise SchemaError("missing key; a layer needs 'plugin' and 'path'", source=source, field=f"{field}.{key}")
+        if not isinstance(entry[key], str) or not entry[key]:
+            raise SchemaError(f"expected text, found {entry[key]!r}", source=source, field=f"{field}.{key}")
 
 
 def _default_crs(layers: Mapping[str, Layer]) -> CRS:

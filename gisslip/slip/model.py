@@ -237,18 +237,30 @@ class MixtureOfExperts:
             if not cond:
                 raise InputError(f"expected {what}, got {getattr(self, name)!r}", source=name)
 
-        need(isinstance(self.n_experts, (int, np.integer)) and self.n_experts >= 1, "n_experts", "an integer >= 1")
-        need(isinstance(self.degree, (int, np.integer)) and self.degree >= 1, "degree", "an integer >= 1")
-        need(np.isfinite(self.ridge) and self.ridge >= 0, "ridge", "a finite number >= 0")
-        need(np.isfinite(self.slope_max_deg) and 0 < self.slope_max_deg <= 90, "slope_max_deg", "degrees in (0, 90]")
-        need(isinstance(self.n_init, (int, np.integer)) and self.n_init >= 1, "n_init", "an integer >= 1")
-        need(self.init_iter is None or (isinstance(self.init_iter, (int, np.integer)) and self.init_iter >= 1),
-             "init_iter", "None or an integer >= 1")
-        need(isinstance(self.max_iter, (int, np.integer)) and self.max_iter >= 1, "max_iter", "an integer >= 1")
-        need(np.isfinite(self.tol) and self.tol > 0, "tol", "a number > 0")
-        need(np.isfinite(self.sigma_min) and self.sigma_min > 0, "sigma_min", "percent > 0")
-        need(np.isfinite(self.gate_l2) and self.gate_l2 > 0, "gate_l2", "a number > 0")
-        need(isinstance(self.n_grid, (int, np.integer)) and self.n_grid >= 201, "n_grid", "an integer >= 201")
+        def whole(name: str, least: int) -> bool:
+            v = getattr(self, name)
+            return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= least
+
+        def number(name: str, lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False) -> bool:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not math.isfinite(v):
+                return False
+            return (v > lo if lo_open else v >= lo) and v <= hi
+
+        need(whole("n_experts", 1), "n_experts", "an integer >= 1")
+        need(whole("degree", 1), "degree", "an integer >= 1")
+        need(number("ridge", 0.0), "ridge", "a finite number >= 0")
+        need(isinstance(self.monotone, (bool, np.bool_)), "monotone", "true or false")
+        need(isinstance(self.penalize_intercept, (bool, np.bool_)), "penalize_intercept", "true or false")
+        need(number("slope_max_deg", 0.0, 90.0, lo_open=True), "slope_max_deg", "degrees in (0, 90]")
+        need(whole("n_init", 1), "n_init", "an integer >= 1")
+        need(self.init_iter is None or whole("init_iter", 1), "init_iter", "None or an integer >= 1")
+        need(whole("max_iter", 1), "max_iter", "an integer >= 1")
+        need(number("tol", 0.0, lo_open=True), "tol", "a number > 0")
+        need(number("sigma_min", 0.0, lo_open=True), "sigma_min", "percent > 0")
+        need(number("gate_l2", 0.0, lo_open=True), "gate_l2", "a number > 0")
+        need(whole("n_grid", 201), "n_grid", "an integer >= 201")
+        need(self.random_state is None or whole("random_state", 0), "random_state", "None or an integer >= 0")
 
     def _check_data(self, slope_deg, slip_pct, ti, sample_weight):
         x = _as_1d("slope_deg", slope_deg)
@@ -726,12 +738,25 @@ class MixtureOfExperts:
     def from_dict(cls, doc: dict, *, source: object = "model") -> MixtureOfExperts:
         """Rebuild a fitted model from :meth:`to_dict` output."""
         if not isinstance(doc, dict) or doc.get("format") != FORMAT_NAME:
-            raise SchemaError(f"expected a {FORMAT_NAME} document", source=source, field="format")
+            found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+            raise SchemaError(f"expected a {FORMAT_NAME} document, found {str(found)[:60]!r}", source=source,
+                              field="format")
         if doc.get("format_version") != FORMAT_VERSION:
             raise SchemaError(f"expected format_version {FORMAT_VERSION}, found {doc.get('format_version')!r}",
                               source=source, field="format_version")
+        for key in ("params", "fitted"):
+            if not isinstance(doc.get(key), dict):
+                raise SchemaError(f"expected an object, found {type(doc.get(key)).__name__}", source=source, field=key)
+        unknown = sorted(set(doc["params"]) - set(cls._param_names()))
+        if unknown:
+            raise SchemaError(f"unknown parameters {unknown}; expected some of {cls._param_names()}", source=source,
+                              field="params")
+        model = cls(**doc["params"])
         try:
-            model = cls(**doc["params"])
+            model._check_params()
+        except InputError as exc:
+            raise SchemaError(exc.reason, source=source, field=f"params.{exc.source}") from None
+        try:
             f = doc["fitted"]
             model.coefficients_ = np.asarray(f["coefficients"], dtype=float)
             model.sigmas_ = np.asarray(f["sigmas"], dtype=float)
@@ -749,16 +774,40 @@ class MixtureOfExperts:
             model.n_train_ = int(f["n_train"])
             model.slip_var_ = float(f["slip_var"])
             model.weight_sum_ = float(f["weight_sum"])
-        except (KeyError, TypeError, ValueError) as exc:
+        except KeyError as exc:
+            raise SchemaError("missing key", source=source, field=f"fitted.{exc.args[0]}") from None
+        except (TypeError, ValueError, OverflowError) as exc:
             raise SchemaError(f"malformed model document ({exc})", source=source, field="fitted") from None
-        k, m = int(model.n_experts), int(model.degree)
-        if model.coefficients_.shape != (k, m + 1) or model.sigmas_.shape != (k,) \
-                or model.gate_weights_.shape != (k, 2):
-            raise SchemaError("array shapes do not match n_experts and degree", source=source, field="fitted")
+        model._check_fitted_values(source)
         model.slope_scale_deg_ = float(model.slope_max_deg)
         model.ti_threshold_ = model._threshold()
         model._closed_form = None
         return model
+
+    def _check_fitted_values(self, source: object) -> None:
+        """Refuse fitted numbers that would predict nonsense: wrong shapes, NaN/inf, sigma <= 0."""
+        k, m = int(self.n_experts), int(self.degree)
+        shapes = {"coefficients": (self.coefficients_, (k, m + 1)), "sigmas": (self.sigmas_, (k,)),
+                  "gate_weights": (self.gate_weights_, (k, 2))}
+        for name, (arr, shape) in shapes.items():
+            if arr.shape != shape:
+                raise SchemaError(f"expected shape {shape} for n_experts={k}, degree={m}, found {arr.shape}",
+                                  source=source, field=f"fitted.{name}")
+        finite = {**{n: a for n, (a, _) in shapes.items()}, "ti_mean": self.ti_mean_, "ti_scale": self.ti_scale_,
+                  "slope_range_deg": self.slope_range_deg_, "ti_range": self.ti_range_ or (), "slip_var": self.slip_var_}
+        for name, value in finite.items():
+            arr = np.asarray(value, float)
+            if not np.isfinite(arr).all():
+                raise SchemaError(f"expected finite numbers, found {arr.ravel()[~np.isfinite(arr.ravel())][0]}",
+                                  source=source, field=f"fitted.{name}")
+        if (self.sigmas_ <= 0).any():
+            raise SchemaError(f"expected sigmas > 0 (percent), found {self.sigmas_.min():g}", source=source,
+                              field="fitted.sigmas")
+        if self.ti_scale_ <= 0:
+            raise SchemaError(f"expected ti_scale > 0, found {self.ti_scale_:g}", source=source, field="fitted.ti_scale")
+        for name, rng in (("slope_range_deg", self.slope_range_deg_), ("ti_range", self.ti_range_)):
+            if rng is not None and (len(rng) != 2 or rng[0] > rng[1]):
+                raise SchemaError(f"expected [low, high], found {list(rng)}", source=source, field=f"fitted.{name}")
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> MixtureOfExperts:
@@ -768,6 +817,8 @@ class MixtureOfExperts:
                 doc = json.load(fh)
         except OSError as exc:
             raise InputError(f"cannot read model file ({exc.strerror})", source=path) from None
+        except UnicodeDecodeError:
+            raise SchemaError("expected a JSON model file, found binary (not UTF-8) content", source=path) from None
         except json.JSONDecodeError as exc:
             raise SchemaError(f"not JSON ({exc.msg} at line {exc.lineno})", source=path) from None
         return cls.from_dict(doc, source=path)
