@@ -28,7 +28,7 @@ import numpy as np
 import shapely
 
 from gisslip.errors import CRSError, FootprintClippedWarning, InputError
-from gisslip.pose import RoverPose, body_to_map, validate_angles
+from gisslip.pose import YAW_LIMIT_DEG, RoverPose, body_to_map, validate_angles
 
 __all__ = [
     "GTSMount",
@@ -300,7 +300,7 @@ def _pose_columns(poses) -> dict[str, np.ndarray]:
                              source="poses", field=name)
     for name in ("x", "y", "z"):
         validate_angles(cols[name], name, source="poses", unit="metres")
-    for name, limit in (("yaw_deg", None), ("pitch_deg", 90.0), ("roll_deg", 90.0)):
+    for name, limit in (("yaw_deg", YAW_LIMIT_DEG), ("pitch_deg", 90.0), ("roll_deg", 90.0)):
         validate_angles(cols[name], name, source="poses", limit=limit)
     return cols
 
@@ -390,6 +390,9 @@ def gts_footprints(poses, mount: GTSMount | None = None, ground: Any = None, *,
     from gisslip.crs import ensure_mars
 
     crs = ensure_mars(getattr(poses, "crs", None), source="poses")
+    if not crs.is_projected:
+        raise CRSError(f"expected a projected Mars CRS in metres for poses, got the geographic {crs.name!r}",
+                       source="poses", field="crs")
     check_max_range(max_range_m)
     mount = mount or GTSMount.curiosity()
     cols = _pose_columns(poses)

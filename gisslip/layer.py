@@ -31,7 +31,7 @@ import shapely
 from pyproj import CRS
 
 from gisslip.crs import ensure_mars
-from gisslip.errors import InputError, PluginError, SchemaError
+from gisslip.errors import CRSError, InputError, PluginError, SchemaError
 from gisslip.geoinput import geometries_in, points_xy
 from gisslip.windows import window_for_bounds
 
@@ -51,6 +51,7 @@ __all__ = [
     "check_finite",
     "cells_in_polygons",
     "check_range",
+    "numeric_column",
 ]
 
 ENTRY_POINT_GROUP = "gisslip.layers"
@@ -571,13 +572,21 @@ class VectorLayer(Layer):
     geometry_types: ClassVar[tuple[str, ...]] = ()
     #: Column that identifies a feature (kept through queries and exports).
     id_column: ClassVar[str | None] = None
+    #: Fewest features a usable file holds (a pose table without poses is not input).
+    min_rows: ClassVar[int] = 0
 
     def validate(self) -> None:
         if self.path.suffix.lower() == ".csv":
-            frame, declared = self.geometry_from_table(_read_csv(self.path)), None
+            table = _read_csv(self.path)
+            if len(table) < self.min_rows:
+                raise InputError(f"no rows; expected at least {self.min_rows} feature(s)", source=self.path)
+            frame, declared = self.geometry_from_table(table), None
         else:
             frame, declared = _read_vector(self.path, self.options.get("layer"))
+        if len(frame) < self.min_rows:
+            raise InputError(f"no features; expected at least {self.min_rows}", source=self.path)
         crs = self._resolve_crs(declared)
+        _check_lonlat_extent(frame, crs, self.path)
         frame = frame.set_crs(crs, allow_override=True)
         frame = self.normalise(frame)
         _check_columns(frame, self.required_columns, self.path)
@@ -689,12 +698,32 @@ class TableLayer(VectorLayer):
         raise InputError("a table layer has no geometry for zonal statistics", source=self.name)
 
 
+def numeric_column(frame, column: str, source: Any) -> np.ndarray:
+    """A column as float64, refusing text that is not a number (``8143259.0x``, ``5OO``), naming the row.
+
+    Empty cells become NaN (the finite checks name them).
+    """
+    import pandas as pd
+
+    raw = frame[column]
+    if raw.dtype.kind in "fiub":
+        return np.asarray(raw, dtype=float)
+    values = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=float, na_value=np.nan)
+    text = raw.astype(str).str.strip()
+    bad = np.isnan(values) & raw.notna().to_numpy() & (text != "").to_numpy() & (text.str.lower() != "nan").to_numpy()
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise SchemaError(f"expected numbers, found {str(raw.iloc[row])[:40]!r} in row {row} ({int(bad.sum())} bad rows)",
+                          source=source, field=column)
+    return values
+
+
 def check_finite(frame, columns: Sequence[str], source: Any) -> None:
     """Refuse NaN or infinite values in numeric ``columns``, naming the first bad row."""
     for column in columns:
         if column not in frame.columns:
             continue
-        values = np.asarray(frame[column], dtype=float)
+        values = numeric_column(frame, column, source)
         bad = ~np.isfinite(values)
         if bad.any():
             row = int(np.flatnonzero(bad)[0])
@@ -706,7 +735,7 @@ def check_range(frame, column: str, lo: float, hi: float, source: Any, units: st
     """Refuse values of ``column`` outside [lo, hi], naming the first bad row."""
     if column not in frame.columns:
         return
-    values = np.asarray(frame[column], dtype=float)
+    values = numeric_column(frame, column, source)
     bad = (values < lo) | (values > hi)
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
@@ -740,6 +769,17 @@ def _read_vector(path: Path, layer: str | None = None):
     if path.suffix.lower() in (".geojson", ".json") and not _geojson_declares_crs(path):
         declared = None
     return frame, declared
+
+
+def _check_lonlat_extent(frame, crs: CRS, source: Path) -> None:
+    """Refuse coordinates in a geographic CRS that cannot be longitude/latitude (metres read as degrees)."""
+    if not crs.is_geographic or len(frame) == 0:
+        return
+    xmin, ymin, xmax, ymax = frame.total_bounds
+    if not (np.isfinite([xmin, ymin, xmax, ymax]).all() and -360 <= xmin <= xmax <= 360 and -90 <= ymin <= ymax <= 90):
+        raise CRSError(f"coordinates x {xmin:.6g} to {xmax:.6g}, y {ymin:.6g} to {ymax:.6g} cannot be lon/lat "
+                       f"degrees of {crs.name!r}; declare the file's projected CRS (a GeoJSON 'crs' member)",
+                       source=source, field="geometry")
 
 
 def _geojson_declares_crs(path: Path) -> bool:

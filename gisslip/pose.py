@@ -18,7 +18,12 @@ from pyproj import CRS
 from gisslip.crs import DEFAULT_PROJECTED, ensure_mars
 from gisslip.errors import InputError
 
-__all__ = ["RoverPose", "body_to_map", "validate_angles"]
+__all__ = ["RoverPose", "body_to_map", "validate_angles", "YAW_LIMIT_DEG"]
+
+#: Largest |yaw| accepted, degrees. Within it a yaw is taken modulo a full turn (720 is 0,
+#: -90 is 270), as unwrapped heading logs write it; beyond it the value is a sentinel or a
+#: unit mix-up (-1e6, radians x 1000), not a heading.
+YAW_LIMIT_DEG = 720.0
 
 # NED (north, east, down) to ENU (east, north, up).
 _NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -61,8 +66,8 @@ def validate_angles(values: Any, name: str, *, source: object = "pose", limit: f
                     unit: str = "degrees") -> np.ndarray:
     """Return ``values`` as a float array, refusing NaN/inf and values beyond ``limit``.
 
-    Headings have no limit: a yaw of 720 or -90 deg is a full turn more or less, the same
-    heading as 0 or 270 (every rotation uses sin and cos of it).
+    A yaw within :data:`YAW_LIMIT_DEG` is a heading modulo a full turn: 720 or -90 deg is
+    the same heading as 0 or 270 (every rotation uses its sine and cosine).
     """
     arr = np.asarray(values, float)
     bad = ~np.isfinite(arr)
@@ -86,7 +91,7 @@ class RoverPose:
     z : float
         Ground elevation under the rover origin, metres (areoid or sphere, as the DTM).
     yaw_deg : float
-        Heading, degrees clockwise from grid north.
+        Heading, degrees clockwise from grid north; any value within +/-720 (taken modulo 360).
     pitch_deg, roll_deg : float
         Nose-up pitch and right-side-down roll, degrees (|value| <= 90).
     crs : pyproj.CRS
@@ -112,7 +117,7 @@ class RoverPose:
             if not math.isfinite(value):
                 raise InputError(f"expected a finite coordinate in metres, got {value}", source="RoverPose", field=name)
             object.__setattr__(self, name, value)
-        for name, limit in (("yaw_deg", None), ("pitch_deg", 90.0), ("roll_deg", 90.0)):
+        for name, limit in (("yaw_deg", YAW_LIMIT_DEG), ("pitch_deg", 90.0), ("roll_deg", 90.0)):
             value = float(validate_angles(getattr(self, name), name, source="RoverPose", limit=limit))
             object.__setattr__(self, name, value)
         crs = ensure_mars(self.crs, source="RoverPose")

@@ -1267,6 +1267,10 @@ def _prepare(model, dtm, ti, *, classes, class_models, heading, limit_pct, footp
         ti_src = _footprint_source(ti, grid, footprint_max_distance_m)
     else:
         ti_src = _raster_source(ti, grid, ti_resampling, "ti")
+    if isinstance(ti_src, _RasterSource):
+        _check_ti_domain(_ti_preview(ti_src, grid), table, ti_src.path)
+    elif isinstance(ti_src, _FootprintSource):
+        _check_ti_domain(ti_src.ti, table, "footprints")
     if isinstance(ti_src, _FootprintSource) and ti_src.terrain_class is not None and cls_src is None:
         warnings.warn("footprint TI without a class raster: cells take the nearest footprint of any class",
                       GisslipWarning, stacklevel=3)
@@ -1499,6 +1503,8 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
                 with _client(scheduler, n_workers) as (client, kthreads):
                     _run_dask(job, windows, writer, pbar, client, kthreads)
         writer.close_blocks()
+        counts = {h: _flag_summary(fc, job.strict) for h, fc in zip(job.headings, writer.flag_counts)}
+        _require_predictions(counts, grid)  # a map without one predicted cell is not a result
     except BaseException as exc:
         writer.abort(exc)
         raise
@@ -1508,13 +1514,59 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
     t1 = time.perf_counter()
     writer.finish()
     t2 = time.perf_counter()
-    counts = {}
-    for h, fc in zip(job.headings, writer.flag_counts):
-        d = {name: int(fc[[v for v in range(32) if v & bit]].sum()) for name, bit in FLAGS.items()}
-        d["predicted"] = int(sum(fc[v] for v in range(32) if not v & _NO_PREDICTION and (not job.strict or not v & _OUT_OF_DOMAIN)))
-        counts[h] = d
     return RiskMap(dict(zip(job.headings, targets)), grid.width * grid.height,
                    {"blocks": t1 - t0, "cog": t2 - t1, "total": t2 - t0}, counts, settings)
+
+
+def _flag_summary(fc: np.ndarray, strict: bool) -> dict:
+    """Cells with each flag set, and ``predicted``: cells with a value, from a 32-bin flag histogram."""
+    d = {name: int(fc[[v for v in range(32) if v & bit]].sum()) for name, bit in FLAGS.items()}
+    d["predicted"] = int(sum(fc[v] for v in range(32) if not v & _NO_PREDICTION and (not strict or not v & _OUT_OF_DOMAIN)))
+    return d
+
+
+def _require_predictions(counts: Mapping[Any, dict], grid: _Grid) -> None:
+    """Refuse a map in which no cell got a prediction, naming why (the flag counts)."""
+    for heading, c in counts.items():
+        if c["predicted"] == 0:
+            reasons = ", ".join(f"{k} {v:,d}" for k, v in c.items() if k != "predicted" and v) or "none flagged"
+            raise InputError(f"no cell of the {grid.width} x {grid.height} grid has a predicted slip at heading "
+                             f"{heading} (cells flagged: {reasons}); nothing written", source=grid.path)
+
+
+def _check_ti_domain(values: Any, table: ModelTable, source: Any, *, max_outside: float = 0.5) -> None:
+    """Refuse TI values that lie outside the sand model's TI domain for most cells.
+
+    The usual cause is a scale mix-up: THEMIS TI (hundreds) given to a GTS-gated model
+    (tens to about 150), or the reverse. Slope-only models take any TI.
+    """
+    lo, hi = float(table.ti_lo[0]), float(table.ti_hi[0])
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0 or not (np.isfinite(lo) and np.isfinite(hi)):
+        return
+    outside = float(np.mean((v < lo) | (v > hi)))
+    if outside > max_outside:
+        raise InputError(f"{outside:.0%} of the TI values ({v.min():g} to {v.max():g}) lie outside the model's TI "
+                         f"domain [{lo:g}, {hi:g}] J m-2 K-1 s-1/2; is the TI on the model's scale "
+                         "(THEMIS vs GTS)?", source=source, field="ti")
+
+
+def _ti_preview(src: _RasterSource, grid: _Grid) -> np.ndarray:
+    """TI values over the DTM's extent, decimated to at most 1024 x 1024 (never the whole raster)."""
+    import rasterio
+    from rasterio.warp import transform_bounds
+
+    with rasterio.open(src.path) as ds:
+        g = grid.transform
+        bounds = (g.c, g.f + grid.height * g.e, g.c + grid.width * g.a, g.f)
+        if not src.same_crs:
+            bounds = transform_bounds(grid.crs_wkt, ds.crs, *bounds)
+        win = window_for_bounds(ds.transform, ds.width, ds.height, bounds)
+        if win is None:
+            return np.empty(0)
+        shape = (max(1, min(int(win.height), 1024)), max(1, min(int(win.width), 1024)))
+        return np.ma.filled(ds.read(src.band, window=win, out_shape=shape, masked=True).astype(float), np.nan)
 
 
 def _describe_ti(src) -> Any:

@@ -31,8 +31,8 @@ from typing import Any
 
 from gisslip._atomic import write_text_atomic
 from gisslip.errors import InputError, SchemaError
-from gisslip.layer import Layer, get_plugin
-from gisslip.scene import Scene, check_layer_entry
+from gisslip.layer import Layer
+from gisslip.scene import Scene, check_layer_entry, plugin_for
 
 __all__ = ["Run", "RUN_INDEX", "record"]
 
@@ -118,7 +118,8 @@ class Run:
         out: dict[str, Layer] = {}
         for name, entry in self.index.get("layers", {}).items():
             options = {k: v for k, v in entry.items() if k not in ("plugin", "path")}
-            out[name] = get_plugin(entry["plugin"]).open(self.root / entry["path"], name=name, **options)
+            out[name] = plugin_for(entry, self.root / RUN_INDEX, f"layers.{name}").open(
+                self.root / entry["path"], name=name, **options)
         return out
 
     def scene(self) -> Scene:

@@ -30,7 +30,7 @@ import shapely
 from pyproj import CRS
 
 from gisslip.crs import ensure_mars, same_crs
-from gisslip.errors import CRSError, InputError, SchemaError
+from gisslip.errors import CRSError, InputError, PluginError, SchemaError
 from gisslip.geoinput import points_xy
 from gisslip.layer import Layer, LayerKind, RasterLayer, VectorLayer, get_plugin
 
@@ -96,7 +96,8 @@ class Scene:
         for layer_name, entry in entries.items():
             check_layer_entry(entry, manifest, f"layers.{layer_name}")
             options = {k: v for k, v in entry.items() if k not in ("plugin", "path")}
-            layers[layer_name] = get_plugin(entry["plugin"]).open(root / entry["path"], name=layer_name, **options)
+            layers[layer_name] = plugin_for(entry, manifest, f"layers.{layer_name}").open(
+                root / entry["path"], name=layer_name, **options)
         meta = doc.get("scene", {})
         if not isinstance(meta, dict):
             raise SchemaError(f"expected a [scene] table, found {type(meta).__name__}", source=manifest, field="scene")
@@ -310,6 +311,14 @@ def check_layer_entry(entry: Any, source: Path, field: str) -> None:
             raise SchemaError("missing key; a layer needs 'plugin' and 'path'", source=source, field=f"{field}.{key}")
         if not isinstance(entry[key], str) or not entry[key]:
             raise SchemaError(f"expected text, found {entry[key]!r}", source=source, field=f"{field}.{key}")
+
+
+def plugin_for(entry: Mapping[str, Any], source: Path, field: str) -> type[Layer]:
+    """The plugin class a ``scene.toml`` or ``run.json`` layer entry names, or an error naming the file."""
+    try:
+        return get_plugin(entry["plugin"])
+    except PluginError as exc:
+        raise PluginError(f"{source}: field '{field}.plugin': {exc}") from None
 
 
 def _default_crs(layers: Mapping[str, Layer]) -> CRS:

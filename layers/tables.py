@@ -34,8 +34,9 @@ import numpy as np
 import shapely
 
 from gisslip.crs import DEFAULT_PROJECTED
+from gisslip.pose import YAW_LIMIT_DEG
 from gisslip.layer import Style, TableLayer, VectorLayer, check_finite, check_range
-from gisslip.errors import SchemaError
+from gisslip.errors import InputError, SchemaError
 
 __all__ = ["Poses", "Drives", "GTSFootprints", "GTSSeries", "MSL_POSE_COLUMNS"]
 
@@ -57,6 +58,7 @@ class Poses(VectorLayer):
     implied_crs = DEFAULT_PROJECTED
     geometry_types = ("Point",)
     id_column = "pose_id"
+    min_rows = 1
     required_columns = {"x": "fi", "y": "fi", "z": "fi", "yaw_deg": "fi", "pitch_deg": "fi", "roll_deg": "fi"}
     default_style = Style(label="Rover poses", color="#00e5ff", line_width=1.0)
 
@@ -94,9 +96,23 @@ class Poses(VectorLayer):
 
     def _check_values(self, frame) -> None:
         check_finite(frame, ["x", "y", "z", "yaw_deg", "pitch_deg", "roll_deg"], self.path)
+        check_range(frame, "yaw_deg", -YAW_LIMIT_DEG, YAW_LIMIT_DEG, self.path, "deg")
         check_range(frame, "pitch_deg", -90, 90, self.path, "deg")
         check_range(frame, "roll_deg", -90, 90, self.path, "deg")
         check_range(frame, "sol", 0, 100_000, self.path)
+        _check_unique_rows(frame, self.path)
+
+
+def _check_unique_rows(frame, source) -> None:
+    """Refuse a pose listed twice (the same pose_id, or the same row of values)."""
+    columns = [c for c in frame.columns if c not in ("geometry", "pose_id")]
+    for label, dup in (("pose_id", frame["pose_id"].duplicated(keep=False).to_numpy()),
+                       ("row", frame[columns].duplicated(keep=False).to_numpy())):
+        if dup.any():
+            rows = np.flatnonzero(dup)[:2].tolist()
+            raise InputError(f"duplicate {'pose_id' if label == 'pose_id' else 'rows'}: row {rows[1]} repeats row "
+                             f"{rows[0]} ({int(dup.sum())} rows involved); expected each pose once", source=source,
+                             field=label if label == "pose_id" else None)
 
 
 class Drives(VectorLayer):
@@ -106,6 +122,7 @@ class Drives(VectorLayer):
     implied_crs = DEFAULT_PROJECTED
     geometry_types = ("LineString", "Point")
     id_column = "drive_id"
+    min_rows = 1
     required_columns = {"drive_id": "", "site": "", "sol": "iu", "slope_deg": "f", "slip_pct": "fi", "length_m": "fi",
                         "heading_deg": "fi"}
     default_style = Style(label="Slip (%)", attribute="slip_pct", colormap="RdYlBu_r", vmin=0.0, vmax=100.0,
@@ -161,7 +178,7 @@ class GTSSeries(TableLayer):
     description = "GTS temperature series"
     units = "K"
     valid_range = (100.0, 350.0)
-    required_columns = {"footprint_id": "", "ltst_h": "f", "brightness_temp_k": "f"}
+    required_columns = {"footprint_id": "", "ltst_h": "fi", "brightness_temp_k": "fi"}
     default_style = Style(label="GTS brightness temperature (K)", colormap="magma", vmin=150.0, vmax=300.0)
 
     @classmethod

@@ -27,6 +27,7 @@ class Traverse(VectorLayer):
     implied_crs = GEOGRAPHIC
     geometry_types = ("LineString", "MultiLineString")
     id_column = "segment_index"
+    min_rows = 1
     default_style = Style(label="Traverse", color="#ffffff", line_width=3.0)
 
     @classmethod

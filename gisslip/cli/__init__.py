@@ -63,6 +63,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except GisslipError as exc:
         print(f"gisslip: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
+    except OSError as exc:  # the file system refused a read or write (a folder in the way, permissions)
+        where = exc.filename2 if getattr(exc, "filename2", None) else exc.filename
+        print(f"gisslip: error: {where}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_ERROR
     except KeyboardInterrupt:
         print("gisslip: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -17,7 +17,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ti", help="TI raster or GTS footprints GPKG with 'ti'")
     p.add_argument("--classes", help="terrain-class raster")
     g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--path", help="planned path: a line (GPKG/GeoJSON, DTM CRS) or a CSV of x,y waypoints")
+    g.add_argument("--path", help="planned path: a line (GPKG/GeoJSON in any Mars CRS, lon/lat included) "
+                                   "or a CSV of x,y waypoints (metres, DTM CRS)")
     g.add_argument("--start", metavar="X,Y", help="least-risk path from this point (needs --goal)")
     p.add_argument("--goal", metavar="X,Y", help="least-risk path to this point")
     p.add_argument("--limit", type=opt.slip_limit, default=30.0, help="slip limit, percent in (0, 100]")
@@ -32,19 +33,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _point(text: str, name: str):
     from gisslip.errors import InputError
 
+    import math
+
     try:
         x, y = (float(v) for v in text.split(","))
     except ValueError:
         raise InputError(f"expected X,Y in metres, got {text!r}", source=name) from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise InputError(f"expected finite X,Y in metres, got {text!r}", source=name)
     return (x, y)
 
 
 def _read_path(path: str):
+    """The planned path: a CSV of x, y waypoints (metres, DTM CRS), or a line layer in any Mars CRS.
+
+    A line file is read like a traverse: a GeoJSON without ``crs`` is Mars lon/lat, any other
+    Mars CRS is declared by the file; the first line is the path (reprojected to the DTM's CRS
+    by :func:`gisslip.route.route_risk`).
+    """
     from pathlib import Path
 
     import numpy as np
 
     from gisslip.errors import InputError, SchemaError
+    from gisslip.layer import get_plugin, numeric_column
 
     p = Path(path)
     if not p.exists():
@@ -52,18 +64,16 @@ def _read_path(path: str):
     if p.suffix.lower() == ".csv":
         import pandas as pd
 
-        frame = pd.read_csv(p)
+        try:
+            frame = pd.read_csv(p)
+        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+            raise InputError(f"cannot read as CSV ({exc})", source=p) from None
         for c in ("x", "y"):
             if c not in frame.columns:
                 raise SchemaError("expected x and y columns (metres, DTM CRS)", source=p, field=c)
-        return np.column_stack([frame["x"], frame["y"]])
-    import pyogrio
-
-    frame = pyogrio.read_dataframe(p)
-    lines = frame[frame.geometry.geom_type.isin(["LineString", "MultiLineString"])]
-    if len(lines) == 0:
-        raise SchemaError("expected a LineString feature", source=p, field="geometry")
-    return lines.geometry.values[0]
+        return np.column_stack([numeric_column(frame, "x", p), numeric_column(frame, "y", p)])
+    lines = get_plugin("traverse").open(p).data
+    return lines.geometry.iloc[:1]
 
 
 def run(args: argparse.Namespace) -> int:

@@ -42,6 +42,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("expected 0 or more", source="--max-experts")
     estimator = MixtureOfExperts(degree=args.degree, ridge=args.ridge, slope_max_deg=args.slope_max,
                                  monotone=not args.no_monotone, random_state=args.seed)
+    from pathlib import Path
+
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise InputError("expected a folder to write into, found a file", source=args.out, field="--out")
     table = read_training_table(args.table)
     result = table2_report(table, args.out, models=models, estimator=estimator,
                            max_experts=args.max_experts or None,

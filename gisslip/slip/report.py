@@ -217,10 +217,14 @@ def table2(table: pd.DataFrame, *, models=DEFAULT_MODELS, estimator: MixtureOfEx
             model = clone(base).set_params(n_experts=k)
             for mode in MODES:
                 w = weights[mode]
-                fit = best_fit(model, x, y, t, w, constraint_points=constraint_points)
-                pbar.update(1)
-                pred = loso_predictions(model, x, y, t, site, w, constraint_points=constraint_points,
-                                        show_progress=False)
+                try:
+                    fit = best_fit(model, x, y, t, w, constraint_points=constraint_points)
+                    pbar.update(1)
+                    pred = loso_predictions(model, x, y, t, site, w, constraint_points=constraint_points,
+                                            show_progress=False)
+                except InputError as exc:  # name the table and column, not the fit's own argument
+                    raise InputError(f"{exc.reason} (fitting {k} expert(s), {mode.replace('_', ' ')})",
+                                     source=source, field=col if exc.source == "ti" else exc.source) from None
                 pbar.update(n_sites)
                 results[(k, col, mode)] = (fit, weighted_rmse(y, pred, w), pred)
 

@@ -121,10 +121,13 @@ def validate_series(series: pd.DataFrame, source: str = "series") -> pd.DataFram
     df["sol"] = series["sol"].to_numpy() if "sol" in series.columns else 0
     bad = np.zeros(len(series), dtype=bool)
     if "confidence" in series.columns:
-        conf = pd.to_numeric(series["confidence"], errors="coerce")
-        if conf.isna().any():
-            raise SchemaError("expected an integer bitfield (0 = good)", source=source, field="confidence")
-        bad |= (conf.to_numpy().astype(np.int64) & 7) != 0
+        conf = pd.to_numeric(series["confidence"], errors="coerce").to_numpy(dtype=float, na_value=np.nan)
+        wrong = ~np.isfinite(conf) | (conf < 0) | (conf >= 2**31) | (conf != np.round(conf))
+        if wrong.any():
+            i = int(np.flatnonzero(wrong)[0])
+            raise SchemaError(f"expected an integer bitfield 0 to 2^31-1 (0 = good), found "
+                              f"{series['confidence'].iloc[i]!r} in row {i}", source=source, field="confidence")
+        bad |= (conf.astype(np.int64) & 7) != 0
     for col in _FLAG_BITS:
         if col in series.columns:
             v = series[col]

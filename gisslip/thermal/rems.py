@@ -45,8 +45,8 @@ def read_rems_daily(path: str | os.PathLike[str]) -> pd.DataFrame:
     """
     try:
         raw = pd.read_csv(path, dtype=str, keep_default_na=False)
-    except (OSError, pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the CSV ({exc})", source=path) from exc
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the CSV ({exc})", source=path) from None
     for col in _COLS.values():
         if col not in raw.columns:
             raise SchemaError(f"missing column (has {list(raw.columns)})", source=path, field=col)
@@ -57,10 +57,18 @@ def read_rems_daily(path: str | os.PathLike[str]) -> pd.DataFrame:
     df = pd.DataFrame({"sol": num(_COLS["sol"]), "ls_deg": pd.to_numeric(ls, errors="coerce"),
                        "t_max_k": num(_COLS["tmax"]) + 273.15, "t_min_k": num(_COLS["tmin"]) + 273.15,
                        "pressure_pa": num(_COLS["p"])})
-    ok = df.notna().all(axis=1)
     # A maximum below the minimum, or values outside what GTS reports, are bad rows too.
-    ok &= (df.t_max_k > df.t_min_k) & df.t_min_k.between(100, 350) & df.t_max_k.between(100, 350)
-    ok &= df.pressure_pa.between(100, 2000) & df.ls_deg.between(0, 360)
+    reasons = {"a missing value": ~df.notna().all(axis=1),
+               "a temperature outside 100-350 K or max <= min": ~((df.t_max_k > df.t_min_k)
+                                                                 & df.t_min_k.between(100, 350)
+                                                                 & df.t_max_k.between(100, 350)),
+               "a pressure outside 100-2000 Pa": ~df.pressure_pa.between(100, 2000),
+               "an Ls outside 0-360": ~df.ls_deg.between(0, 360)}
+    ok = ~np.logical_or.reduce([r.to_numpy() for r in reasons.values()]) if len(df) else np.ones(0, bool)
+    if not ok.any():
+        why = "; ".join(f"{int(r.sum())} with {name}" for name, r in reasons.items() if r.any())
+        raise InputError(f"no sol with a max, min, Ls and pressure: all {len(df)} rows dropped ({why or 'no rows'})",
+                         source=path)
     out = df.loc[ok].sort_values("sol", kind="stable").drop_duplicates("sol").reset_index(drop=True)
     out["sol"] = out["sol"].astype(int)
     out.attrs["dropped"] = int((~ok).sum())
