@@ -40,6 +40,7 @@ class InputError(GisslipError, ValueError):
     """
 
     def __init__(self, message: str, *, source: object = None, field: str | None = None):
+        message = " ".join(str(message).strip().splitlines())  # one line, whatever a library's text held
         self.source = None if source is None else str(source)
         self.field = field
         self.reason = message

@@ -122,9 +122,13 @@ def test_flags_mark_nodata_ranges_and_classes(model, slope_only, tmp_path):
     assert (f[0, :] & riskmap.FLAG_DTM_NODATA).all() and (f[:, -1] & riskmap.FLAG_DTM_NODATA).all()
     assert (f[200:300, 200:300] == riskmap.FLAG_SLOPE_OUT_OF_RANGE).all()
     assert np.isfinite(steep[0, 200:300, 200:300]).all()  # flagged, not silently dropped or extrapolated
-    strict = _read(riskmap.render(model, tmp_path / "dtm.tif", tmp_path / "ti.tif", tmp_path / "s.tif", heading=0,
+    with pytest.raises(InputError, match="no cell .* predicted .*slope_out_of_range 327,701"):  # strict: nothing left
+        riskmap.render(model, tmp_path / "dtm.tif", tmp_path / "ti.tif", tmp_path / "s.tif", heading=0,
+                       out_of_domain="nodata")
+    assert not (tmp_path / "s.tif").exists()
+    strict = _read(riskmap.render(model, tmp_path / "flat.tif", tmp_path / "ti.tif", tmp_path / "s.tif", heading=0,
                                   out_of_domain="nodata").paths[0.0])
-    assert np.isnan(strict[0, 200:300, 200:300]).all() and (strict[4, 200:300, 200:300] == 2).all()
+    assert np.isnan(strict[0, 10:390, 10:90]).all() and (strict[4, 10:390, 10:90] == 4).all()
 
     flat = riskmap.render(model, tmp_path / "flat.tif", tmp_path / "ti.tif", tmp_path / "b.tif", heading=0,
                           classes=tmp_path / "cls.tif", class_models={2: slope_only})

@@ -63,7 +63,8 @@ def read_rems_daily(path: str | os.PathLike[str]) -> pd.DataFrame:
                                                                  & df.t_min_k.between(100, 350)
                                                                  & df.t_max_k.between(100, 350)),
                "a pressure outside 100-2000 Pa": ~df.pressure_pa.between(100, 2000),
-               "an Ls outside 0-360": ~df.ls_deg.between(0, 360)}
+               "an Ls outside 0-360": ~df.ls_deg.between(0, 360),
+               "a sol that is not a whole number 0-100000": ~(df.sol.between(0, 100_000) & (df.sol == df.sol.round()))}
     ok = ~np.logical_or.reduce([r.to_numpy() for r in reasons.values()]) if len(df) else np.ones(0, bool)
     if not ok.any():
         why = "; ".join(f"{int(r.sum())} with {name}" for name, r in reasons.items() if r.any())
