@@ -297,6 +297,11 @@ CASES = [
          {"outdir.gpkg/keep": b"x"}),
     Case("footprints-dtm-earth", FOOT + ["--dtm", "{T}/dtm.tif"], ("dtm.tif", "not Mars"),
          {"dtm.tif": _raster(np.zeros((8, 8)), crs="EPSG:32633", transform=from_origin(5e5, 4e6, 1, 1))}),
+    Case("riskmap-output-onto-folder", RISK + ["-o", "{T}/risk.tif"], ("risk.tif", "directory"), {"risk.tif/keep": b"x"}),
+    Case("export-run-index-list", ["export", "{T}/r", "-o", "{T}/out.gpkg"], ("run.json", "JSON object", "list"),
+         {"r/run.json": b"[]"}),
+    Case("export-not-a-run", ["export", "{T}/r", "-o", "{T}/out.gpkg"], ("r", "not a gisslip run folder"),
+         {"r/x.txt": b""}),
     # --- scene.toml (gisslip info)
     Case("scene-binary-manifest", ["info", "{T}/scene.toml"], ("scene.toml", "binary"),
          {"scene.toml": pickle.dumps(list(range(50)))}),
@@ -468,3 +473,40 @@ def test_bad_input_gives_a_clear_error_and_leaves_the_inputs_untouched(case, bas
     after = _digests(_inputs(base, tmp_path))
     changed = [p for p, h in before.items() if after.get(p) != h]
     assert not changed, f"inputs changed: {changed}"
+
+
+# --------------------------------------------------------------------------- valid after all
+def test_a_yaw_of_a_full_turn_more_is_the_same_heading(base, tmp_path):
+    """Yaw is taken modulo 360 within +/-720 deg (unwrapped heading logs); beyond it is refused (above)."""
+    from gisslip.footprint import gts_footprints
+    from gisslip.layer import get_plugin
+    from gisslip.pose import RoverPose
+
+    poses = get_plugin("poses").open(base / "poses.csv").data.iloc[:5]
+    turned = poses.assign(yaw_deg=poses["yaw_deg"] + 360.0)
+    back = poses.assign(yaw_deg=poses["yaw_deg"] - 720.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref, a, b = (gts_footprints(p)["area_m2"].to_numpy() for p in (poses, turned, back))
+        shapes = [gts_footprints(p).geometry.values for p in (poses, turned)]
+    np.testing.assert_allclose(a, ref, rtol=1e-9)
+    np.testing.assert_allclose(b, ref, rtol=1e-9)
+    import shapely
+
+    assert shapely.equals_exact(shapes[0], shapes[1], tolerance=1e-6).all()
+    assert RoverPose(0, 0, 0, yaw_deg=720.0).heading_vector().tolist() == RoverPose(0, 0, 0, yaw_deg=0.0).heading_vector().tolist()
+    with pytest.raises(InputError, match="yaw_deg"):
+        RoverPose(0, 0, 0, yaw_deg=-1e6)
+    text = _pose_csv(base, "yaw", "720")  # the CSV reader takes it too
+    (tmp_path / "poses.csv").write_bytes(text)
+    assert get_plugin("poses").open(tmp_path / "poses.csv").data["yaw_deg"].iloc[0] == 720.0
+
+
+def test_gts_series_with_integer_temperatures_is_read(tmp_path):
+    from gisslip.layer import get_plugin
+    from gisslip.thermal.gts import validate_series
+
+    (tmp_path / "gts_series.csv").write_text("footprint_id,ltst_h,brightness_temp_k,confidence\n0,1,200,0\n0,2,205,0\n")
+    layer = get_plugin("gts_series").open(tmp_path / "gts_series.csv")
+    out = validate_series(layer.data, source="gts_series.csv")
+    assert out["brightness_temp_k"].tolist() == [200.0, 205.0] and out["ltst_h"].tolist() == [1.0, 2.0]
