@@ -1238,8 +1238,8 @@ def _headings(heading: Any) -> tuple:
 
 def _prepare(model, dtm, ti, *, classes, class_models, heading, limit_pct, footprint_max_distance_m, ti_resampling,
              slope_mode, out_of_domain, rover_length_m) -> _Job:
-    if not np.isfinite(limit_pct):
-        raise InputError(f"expected a finite slip limit in percent, got {limit_pct!r}", source="limit_pct")
+    if not (np.isfinite(limit_pct) and 0 < limit_pct <= 100):
+        raise InputError(f"expected a slip limit in percent in (0, 100], got {limit_pct!r}", source="limit_pct")
     if slope_mode not in ("pitch", "tilt"):
         raise InputError(f"expected 'pitch' or 'tilt', got {slope_mode!r}", source="slope_mode")
     if out_of_domain not in ("flag", "nodata"):
