@@ -13,8 +13,8 @@ Examples
 >>> import geopandas as gpd, shapely
 >>> from gisslip.crs import GEOGRAPHIC, local_equirectangular
 >>> crs = local_equirectangular(137.4, -4.6)
->>> pts = gpd.GeoSeries([shapely.Point(137.4, -4.6)], crs=GEOGRAPHIC)
->>> points_xy(pts, crs).round(6).tolist()      # the scene centre is (0, 0)
+>>> pts = gpd.GeoSeries([shapely.Point(137.4, 0.0)], crs=GEOGRAPHIC)
+>>> points_xy(pts, crs).round(6).tolist()      # lon/lat in, scene metres out
 [[0.0, 0.0]]
 >>> points_xy([[10.0, 20.0]], crs).tolist()    # an array: already in the scene CRS
 [[10.0, 20.0]]
@@ -35,7 +35,7 @@ __all__ = ["geometries_in", "points_xy"]
 
 def _declared_crs(obj: Any) -> Any:
     """The CRS a GeoSeries/GeoDataFrame declares (None for bare geometries and arrays)."""
-    return getattr(obj, "crs", None) if hasattr(obj, "geometry") or hasattr(obj, "geom_type") else None
+    return getattr(obj, "crs", None) if hasattr(obj, "geometry") and not isinstance(obj, shapely.Geometry) else None
 
 
 def geometries_in(geoms: Any, crs: Any, *, source: str = "geometries") -> np.ndarray:
@@ -60,7 +60,9 @@ def geometries_in(geoms: Any, crs: Any, *, source: str = "geometries") -> np.nda
     if same_crs(src, crs):
         return arr
     t = transformer(src, crs)
-    return shapely.transform(arr, lambda xy: np.column_stack(t.transform(xy[:, 0], xy[:, 1])))
+    # x, y reprojected; a z (elevation) is the same number in every Mars CRS and is kept
+    return shapely.transform(arr, lambda c: np.column_stack([*t.transform(c[:, 0], c[:, 1]), c[:, 2:]]),
+                             include_z=None)
 
 
 def points_xy(points: Any, crs: Any, *, source: str = "points") -> np.ndarray:
@@ -87,12 +89,13 @@ def points_xy(points: Any, crs: Any, *, source: str = "points") -> np.ndarray:
         except (TypeError, ValueError):
             raise InputError(f"expected points as shapely Points or an (N, 2) array of metres, "
                              f"got {type(points).__name__}", source=source) from None
+        if xy.size == 0:
+            return np.empty((0, 2))
         if xy.ndim == 1 and xy.shape[0] == 2:
             xy = xy[None, :]
-        if xy.ndim != 2 or (xy.size and xy.shape[1] < 2):
+        if xy.ndim != 2 or xy.shape[1] < 2:
             raise InputError(f"expected points as shapely Points or an (N, 2) array, got shape {xy.shape}",
                              source=source)
-        xy = xy.reshape(-1, xy.shape[1] if xy.ndim == 2 and xy.shape[1] else 2)
     xy = np.asarray(xy[:, :2], float)
     bad = ~np.isfinite(xy).all(axis=1)
     if bad.any():
