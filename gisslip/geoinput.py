@@ -51,7 +51,7 @@ def geometries_in(geoms: Any, crs: Any, *, source: str = "geometries") -> np.nda
     declared = _declared_crs(geoms)
     values = geoms.geometry.values if hasattr(geoms, "geometry") else geoms
     arr = np.atleast_1d(np.asarray(values, dtype=object))
-    if arr.ndim != 1 or not all(g is None or isinstance(g, shapely.Geometry) for g in arr):
+    if arr.ndim != 1 or not (shapely.is_geometry(arr) | shapely.is_missing(arr)).all():
         raise InputError(f"expected shapely geometries, a GeoSeries or a GeoDataFrame, got {type(geoms).__name__}",
                          source=source)
     if declared is None:

@@ -122,7 +122,6 @@ class Drives(VectorLayer):
     implied_crs = DEFAULT_PROJECTED
     geometry_types = ("LineString", "Point")
     id_column = "drive_id"
-    min_rows = 1
     required_columns = {"drive_id": "", "site": "", "sol": "iu", "slope_deg": "f", "slip_pct": "fi", "length_m": "fi",
                         "heading_deg": "fi"}
     default_style = Style(label="Slip (%)", attribute="slip_pct", colormap="RdYlBu_r", vmin=0.0, vmax=100.0,
