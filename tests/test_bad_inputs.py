@@ -55,6 +55,10 @@ def base(tmp_path_factory) -> Path:
     (d / "gts_series.csv").write_text("\n".join(series[:400]) + "\n")
     (d / "rems.csv").write_text(REMS_HEADER + "\n" + "\n".join(REMS_ROWS) + "\n")
     (d / "training.csv").write_text(_training_csv())
+    (d / "query_scene.toml").write_text(f"[layers.dtm]\nplugin = 'hirise_dtm'\npath = '{d}/dtm.tif'\n"
+                                        f"[layers.poses]\nplugin = 'poses'\npath = '{d}/poses.csv'\n"
+                                        f"[layers.gts_footprints]\nplugin = 'gts_footprints'\n"
+                                        f"path = '{d}/gts_footprints.gpkg'\n")
     (d / "run").mkdir()
     (d / "run" / "run.json").write_text(json.dumps({"scene": str(SAMPLE), "layers": {}, "models": {"m": "../gts_model.json"},
                                                     "default_model": "m"}))
@@ -265,6 +269,12 @@ CASES = [
     Case("classes-only-unknown", _riskmap(classes="{T}/cls.tif"), ("no cell", "predicted", "class"),
          {"cls.tif": _raster(np.full((SIZE, SIZE), 9), dtype=np.uint8, nodata=0)}),
     Case("ti-footprints-without-ti", _riskmap(ti="{B}/gts_footprints.gpkg"), ("footprints", "'ti'")),
+    Case("ti-footprints-truncated", _riskmap(ti="{T}/fp.gpkg"), ("fp.gpkg", "cannot read"),
+         {"fp.gpkg": lambda b: (b / "gts_footprints.gpkg").read_bytes()[:20000]}),
+    Case("classes-earth-crs", _riskmap(classes="{T}/cls.tif"), ("cls.tif", "not Mars"),
+         {"cls.tif": _raster(np.ones((8, 8)), crs="EPSG:3857", dtype=np.uint8, nodata=0,
+                             transform=from_origin(0, 0, 1, 1))}),
+    Case("class-model-missing-file", _riskmap(class_model="2=nothere.json"), ("nothere.json", "No such file")),
     # --- footprints: poses
     Case("pose-easting-typo", FOOT, ("poses.csv", "'x'", "numbers", "'8143259.0x'"),
          {"poses.csv": lambda b: _pose_csv(b, "easting", "8143259.0x")}, ),
@@ -302,6 +312,25 @@ CASES = [
          {"r/run.json": b"[]"}),
     Case("export-not-a-run", ["export", "{T}/r", "-o", "{T}/out.gpkg"], ("r", "not a gisslip run folder"),
          {"r/x.txt": b""}),
+    Case("footprints-poses-gpkg-earth", ["footprints", "{T}/poses.gpkg", "-o", "{T}/o.gpkg"], ("poses.gpkg", "not Mars"),
+         {"poses.gpkg": lambda b: _earth_poses_gpkg(b)}),
+    Case("footprints-poses-truncated-gpkg", ["footprints", "{T}/poses.gpkg", "-o", "{T}/o.gpkg"],
+         ("poses.gpkg", "cannot read"), {"poses.gpkg": lambda b: _earth_poses_gpkg(b)[:3000]}),
+    Case("rover-pose-earth-crs", lambda b, t: _rover_pose(crs="EPSG:32633"), ("RoverPose", "not Mars"), error=CRSError),
+    Case("rover-pose-nan-x", lambda b, t: _rover_pose(x=float("nan")), ("RoverPose", "'x'", "finite")),
+    Case("gts-footprints-lonlat-poses", lambda b, t: _lonlat_footprints(b), ("poses", "projected", "geographic"),
+         error=CRSError),
+    Case("values-at-nan-point", lambda b, t: _scene_query(b, "values_at", [[np.nan, 0.0]]), ("points", "finite", "nan")),
+    Case("values-at-vector-layer", lambda b, t: _scene_query(b, "values_at", [[0.0, 0.0]], layer="poses"),
+         ("poses", "raster")),
+    Case("values-at-bad-shape", lambda b, t: _scene_query(b, "values_at", np.zeros((3, 1))), ("points", "(3, 1)")),
+    Case("values-at-polygon", lambda b, t: _scene_query(b, "values_at", [__import__("shapely").box(0, 0, 1, 1)]),
+         ("points", "Point", "POLYGON")),
+    Case("features-within-negative-distance",
+         lambda b, t: _scene_query(b, "footprints_near", __import__("shapely").Point(0, 0), distance=-5.0),
+         ("distance", ">= 0", "-5")),
+    Case("zonal-unknown-stat", lambda b, t: _scene_query(b, "zonal_stats", [__import__("shapely").box(0, 0, 9, 9)],
+                                                         stats=("mean", "mean_of_means")), ("stats", "mean_of_means")),
     # --- scene.toml (gisslip info)
     Case("scene-binary-manifest", ["info", "{T}/scene.toml"], ("scene.toml", "binary"),
          {"scene.toml": pickle.dumps(list(range(50)))}),
@@ -374,6 +403,8 @@ CASES = [
     Case("rems-missing-column", ["rems-ti", "{T}/rems.csv", "-o", "{T}/out"], ("rems.csv", "sol_number", "missing"),
          {"rems.csv": b"a,b\n1,2\n"}),
     Case("rems-binary", ["rems-ti", "{T}/rems.csv", "-o", "{T}/out"], ("rems.csv",), {"rems.csv": bytes(range(256)) * 4}),
+    Case("rems-emissivity-zero", ["rems-ti", "{B}/rems.csv", "-o", "{T}/out", "--emissivity", "0"],
+         ("--emissivity", "> 0"), exit=2),
     Case("rems-tau-nan", ["rems-ti", "{B}/rems.csv", "-o", "{T}/out", "--tau", "nan"], ("--tau", "'nan'"), exit=2),
     # --- route
     Case("route-path-no-x", ["route", "--model", "{B}/gts_model.json", "--dtm", "{B}/dtm.tif", "--ti", "{B}/ti.tif",
@@ -384,6 +415,14 @@ CASES = [
     Case("route-path-earth", ["route", "--model", "{B}/gts_model.json", "--dtm", "{B}/dtm.tif", "--ti", "{B}/ti.tif",
                               "--path", "{T}/p.geojson", "-o", "{T}/r.gpkg"], ("p.geojson", "not Mars"),
          {"p.geojson": _geojson([[5e5, 4e6], [5e5 + 9, 4e6]], crs="urn:ogc:def:crs:EPSG::32633")}),
+    Case("route-path-metres-without-crs", ["route", "--model", "{B}/gts_model.json", "--dtm", "{B}/dtm.tif", "--ti",
+                                           "{B}/ti.tif", "--path", "{T}/p.geojson", "-o", "{T}/r.gpkg"],
+         ("p.geojson", "lon/lat"), {"p.geojson": _geojson([[-10.0, -10.0], [10.0, 12.0], [20, 300]])}),
+    Case("route-path-csv-text", ["route", "--model", "{B}/gts_model.json", "--dtm", "{B}/dtm.tif", "--ti", "{B}/ti.tif",
+                                 "--path", "{T}/p.csv", "-o", "{T}/r.gpkg"], ("p.csv", "'x'", "'ten'"),
+         {"p.csv": b"x,y\n0,0\nten,5\n"}),
+    Case("route-start-off-dtm", ["route", "--model", "{B}/gts_model.json", "--dtm", "{B}/dtm.tif", "--ti", "{B}/ti.tif",
+                                 "--start", "5000,5000", "--goal", "1,1", "-o", "{T}/r.gpkg"], ("start", "off the DTM")),
     Case("route-start-text", ["route", "--model", "{B}/gts_model.json", "--dtm", "{B}/dtm.tif", "--ti", "{B}/ti.tif",
                               "--start", "a,b", "--goal", "1,1", "-o", "{T}/r.gpkg"], ("--start", "X,Y", "'a,b'")),
     Case("route-start-without-goal", ["route", "--model", "{B}/gts_model.json", "--dtm", "{B}/dtm.tif",
@@ -399,9 +438,50 @@ CASES = [
          ("out.txt", "folder", "file"), {"out.txt": b"keep me"}),
     Case("slip-report-missing-columns", ["slip-report", "{T}/t.csv", "-o", "{T}/out"], ("t.csv", "slip_pct"),
          {"t.csv": b"site,sol,slope_deg\na,1,2\n"}),
+    Case("slip-report-ridge-negative", ["slip-report", "{B}/training.csv", "-o", "{T}/out", "--ridge", "-1"],
+         ("--ridge", ">= 0"), exit=2),
     Case("slip-report-degree-zero", ["slip-report", "{B}/training.csv", "-o", "{T}/out", "--degree", "0"],
          ("--degree", ">= 1"), exit=2),
 ]
+
+
+def _earth_poses_gpkg(b: Path) -> bytes:
+    import geopandas as gpd
+    import pandas as pd
+    import shapely
+
+    frame = pd.read_csv(b / "poses.csv").iloc[:5]
+    gdf = gpd.GeoDataFrame(frame, geometry=shapely.points(frame["easting"] / 20, frame["northing"] / 20), crs="EPSG:32633")
+    path = b.parent / "_earth_poses.gpkg"
+    gdf.to_file(path, driver="GPKG")
+    data = path.read_bytes()
+    path.unlink()
+    return data
+
+
+def _rover_pose(**kw):
+    from gisslip.pose import RoverPose
+
+    RoverPose(**{"x": 0.0, "y": 0.0, "z": 0.0, "yaw_deg": 0.0, **kw})
+
+
+def _lonlat_footprints(b: Path):
+    import geopandas as gpd
+    import shapely
+
+    from gisslip.footprint import gts_footprints
+
+    gts_footprints(gpd.GeoDataFrame({"x": [137.4], "y": [-4.6], "z": [0.0], "yaw_deg": [10.0]},
+                                    geometry=[shapely.Point(137.4, -4.6)], crs="IAU_2015:49900"))
+
+
+def _scene_query(b: Path, method: str, geoms, layer: str = "dtm", **kw):
+    from gisslip.scene import Scene
+
+    scene = Scene.open(b / "query_scene.toml")
+    if method == "footprints_near":
+        return scene.footprints_near(geoms, kw.pop("distance"))
+    return getattr(scene, method)(layer, geoms, **kw)
 
 
 def _run(t: Path):
