@@ -738,9 +738,11 @@ class MixtureOfExperts:
     def from_dict(cls, doc: dict, *, source: object = "model") -> MixtureOfExperts:
         """Rebuild a fitted model from :meth:`to_dict` output."""
         if not isinstance(doc, dict) or doc.get("format") != FORMAT_NAME:
-            found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
-            raise SchemaError(f"expected a {FORMAT_NAME} document, found {str(found)[:60]!r}", source=source,
-                              field="format")
+            if not isinstance(doc, dict):
+                found = f"a JSON {type(doc).__name__}"
+            else:
+                found = "no 'format' key" if "format" not in doc else repr(str(doc["format"])[:60])
+            raise SchemaError(f"expected a {FORMAT_NAME} document, found {found}", source=source, field="format")
         if doc.get("format_version") != FORMAT_VERSION:
             raise SchemaError(f"expected format_version {FORMAT_VERSION}, found {doc.get('format_version')!r}",
                               source=source, field="format_version")
