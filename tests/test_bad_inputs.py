@@ -221,6 +221,8 @@ CASES = [
     Case("model-is-a-folder", _riskmap(model="{T}/mdir"), ("mdir",), {"mdir/x": b""}),
     Case("model-load-api", lambda b, t: MixtureOfExperts.load(t / "m.json"), ("m.json", "sigmas"),
          {"m.json": _edit_model(fitted__sigmas=[0.0, 2.0])}, error=SchemaError),
+    Case("model-load-api-binary", lambda b, t: MixtureOfExperts.load(t / "m.json"), ("m.json", "binary"),
+         {"m.json": pickle.dumps(MixtureOfExperts())}, error=SchemaError),
     # --- riskmap options (usage errors, exit 2)
     Case("heading-400", _riskmap(heading="400"), ("--heading", "[0, 360)", "'400'"), exit=2),
     Case("heading-negative", _riskmap(heading="-10"), ("--heading", "[0, 360)", "'-10'"), exit=2),
@@ -355,6 +357,12 @@ CASES = [
          {"scene.toml": lambda b: (f"[layers.dtm]\nplugin = 'hirise_dtm'\npath = '{b}/dtm.tif'\n"
                                    f"[layers.ti]\nplugin = 'themis_ti'\npath = 'ti.tif'\n").encode(),
           "ti.tif": _raster(np.full((10, 10), 300.0), crs="IAU_2015:49910", transform=from_origin(0, 0, 100, 100))}),
+    Case("scene-open-api-binary", lambda b, t: __import__("gisslip").Scene.open(t / "scene.toml"), ("scene.toml", "binary"),
+         {"scene.toml": bytes(range(256))}, error=InputError),
+    Case("export-output-onto-folder", ["export", "{T}/r", "-o", "{T}/out.gpkg"], ("out.gpkg",),
+         {"out.gpkg/keep": b"x", "r/run.json": lambda b: json.dumps(
+             {"layers": {"dtm": {"plugin": "hirise_dtm", "path": str(b / "dtm.tif")}}}).encode()}),
+    Case("info-unknown-plugin", ["info", "{B}/dtm.tif", "--plugin", "lidar"], ("--plugin", "lidar", "hirise_dtm")),
     Case("info-earth-layer", ["info", "{T}/dtm.tif", "--plugin", "hirise_dtm"], ("dtm.tif", "not Mars"),
          {"dtm.tif": _raster(np.zeros((8, 8)), crs="EPSG:32633", transform=from_origin(5e5, 4e6, 1, 1))}),
     # --- run.json (Python API: gisslip.run.Run)

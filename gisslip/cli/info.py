@@ -24,6 +24,14 @@ def run(args: argparse.Namespace) -> int:
     if path.is_dir() or path.name == MANIFEST_NAME or path.suffix == ".toml":
         info = Scene.open(path).info()
     else:
+        from gisslip.errors import PluginError
+        from gisslip.layer import get_plugin
+
+        if args.plugin is not None:
+            try:
+                get_plugin(args.plugin)
+            except PluginError as exc:
+                raise PluginError(f"--plugin: {exc}") from None
         info = {"layers": {path.stem: open_layer(path, plugin=args.plugin).info()}}
     if args.json:
         print(json.dumps(info, indent=2, default=str))
