@@ -31,7 +31,8 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 import shapely
 
-from gisslip.errors import GisslipWarning, InputError
+from gisslip.crs import ensure_mars
+from gisslip.errors import CRSError, GisslipWarning, InputError
 from gisslip.geoinput import geometries_in, points_xy
 from gisslip.riskmap import DEFAULT_LIMIT_PCT, _inputs_at, _predict_job, _prepare
 from gisslip.slope import ROVER_LENGTH_M, heading_of, slope_along
@@ -60,9 +61,15 @@ def _coords(path: Any, crs: Any = None) -> np.ndarray:
     """(N, 2) vertices of a LineString, a GeoSeries/GeoDataFrame of one line, or waypoints.
 
     With ``crs``, a GeoSeries/GeoDataFrame in another Mars CRS is reprojected into it
-    (:mod:`gisslip.geoinput`); bare lines and waypoints are taken as in ``crs``.
+    (:mod:`gisslip.geoinput`); bare lines and waypoints are taken as in ``crs``. Without
+    one (:func:`path_segments`), a GeoSeries must be in a projected Mars CRS: lengths are metres.
     """
     if hasattr(path, "geometry") and not isinstance(path, shapely.Geometry):
+        if crs is None and path.crs is not None:
+            declared = ensure_mars(path.crs, source="path")
+            if not declared.is_projected:
+                raise CRSError(f"expected a projected Mars CRS (metres) for the path, got {declared.name!r}",
+                               source="path", field="crs")
         geoms = geometries_in(path, crs, source="path") if crs is not None else np.asarray(path.geometry.values, dtype=object)
         if len(geoms) != 1:
             raise InputError(f"expected one path line, got {len(geoms)} features", source="path")

@@ -333,6 +333,9 @@ CASES = [
          ("distance", ">= 0", "-5")),
     Case("zonal-unknown-stat", lambda b, t: _scene_query(b, "zonal_stats", [__import__("shapely").box(0, 0, 9, 9)],
                                                          stats=("mean", "mean_of_means")), ("stats", "mean_of_means")),
+    Case("path-segments-lonlat", lambda b, t: __import__("gisslip.route", fromlist=["x"]).path_segments(
+        __import__("geopandas").GeoSeries([__import__("shapely").LineString([(137, -4), (137.1, -4)])],
+                                          crs="IAU_2015:49900")), ("path", "projected", "metres"), error=CRSError),
     # --- scene.toml (gisslip info)
     Case("scene-binary-manifest", ["info", "{T}/scene.toml"], ("scene.toml", "binary"),
          {"scene.toml": pickle.dumps(list(range(50)))}),
