@@ -106,6 +106,9 @@ def valid(tmp_path_factory) -> dict:
                      "mean_pressure(Pa)\n" + "".join(f"Earth,Mars Month 6 - LS {150 + i}°,{500 + i},{-5 + i % 7},"
                                                      f"{-80 + i % 5},{870 + i}\n" for i in range(20))).encode(),
         "model.json": (d / "model.json").read_bytes(),
+        "training.csv": ("site,sol,slope_deg,slip_pct,ti_gts,ti_themis\n" + "".join(
+            f"s{i % 4},{500 + i},{i % 13 - 3}.5,{(i * 7) % 90 - 10}.25,{20 + i * 3}.0,{400 + i}.5\n"
+            for i in range(30))).encode(),
         "scene.toml": b'[scene]\nname = "fuzz"\n\n[layers.dtm]\nplugin = "hirise_dtm"\npath = "dtm.tif"\n\n'
                       b'[layers.poses]\nplugin = "poses"\npath = "poses_valid.csv"\ncrs = "IAU_2015:49910"\n',
         "run.json": json.dumps({"gisslip_version": "0", "layers": {"dtm": {"plugin": "hirise_dtm", "path": "dtm.tif"}},
@@ -134,6 +137,12 @@ def _rems(path):
     read_rems_daily(path)
 
 
+def _training(path):
+    from gisslip.slip.data import read_training_table
+
+    read_training_table(path)
+
+
 def _scene(path):
     from gisslip.scene import Scene
 
@@ -155,6 +164,7 @@ READERS = {
     "rems.csv": _rems,
     "traverse.geojson": _layer("traverse"),
     "model.json": MixtureOfExperts.load,
+    "training.csv": _training,
     "scene.toml": _scene,
     "run.json": _run,
 }
