@@ -18,6 +18,7 @@ from scipy.ndimage import map_coordinates
 
 from gisslip.crs import ensure_mars, same_crs
 from gisslip.errors import CRSError, InputError
+from gisslip.raster_io import unreadable_raster_errors
 from gisslip.windows import window_for_bounds
 
 __all__ = ["cast_rays", "open_ground"]
@@ -36,7 +37,7 @@ def open_ground(ground: Any):
     try:
         with rasterio.open(path) as ds:
             yield ds
-    except rasterio.errors.RasterioIOError as exc:
+    except unreadable_raster_errors() as exc:
         raise InputError(f"cannot open DTM ({exc})", source=path) from None
 
 

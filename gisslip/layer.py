@@ -290,10 +290,12 @@ class RasterLayer(Layer):
             return False
         import rasterio
 
+        from gisslip.raster_io import unreadable_raster_errors
+
         try:
             with rasterio.open(path) as ds:
                 tag = ds.tags().get(LAYER_TAG)
-        except rasterio.errors.RasterioIOError:
+        except unreadable_raster_errors():
             return False
         if tag is not None:
             return tag == cls.plugin
@@ -301,6 +303,8 @@ class RasterLayer(Layer):
 
     def validate(self) -> None:
         import rasterio
+
+        from gisslip.raster_io import unreadable_raster_errors
 
         try:
             with rasterio.open(self.path) as ds:
@@ -316,7 +320,7 @@ class RasterLayer(Layer):
                 self._band_units = ds.units
                 # a short band name (GDAL keeps only descriptions): the NAME tag gisslip writes
                 self._band_names = tuple(ds.tags(i + 1).get("NAME") for i in range(ds.count))
-        except rasterio.errors.RasterioIOError as exc:
+        except unreadable_raster_errors() as exc:
             raise InputError(f"cannot read as a raster ({exc})", source=self.path) from None
         if self._count not in self.band_count:
             raise SchemaError(f"expected {' or '.join(map(str, self.band_count))} band(s), found {self._count}",
@@ -422,13 +426,18 @@ class RasterLayer(Layer):
         """
         from rasterio.enums import Resampling
 
+        from gisslip.raster_io import unreadable_raster_errors
+
         indexes = band if band is not None else list(range(1, self._count + 1))
-        with self.dataset() as ds:
-            kw: dict[str, Any] = {"window": window, "masked": True}
-            if out_shape is not None:
-                kw["out_shape"] = (out_shape if band is not None else (self._count, *out_shape))
-                kw["resampling"] = Resampling[resampling]
-            arr = ds.read(indexes, **kw)
+        try:
+            with self.dataset() as ds:
+                kw: dict[str, Any] = {"window": window, "masked": True}
+                if out_shape is not None:
+                    kw["out_shape"] = (out_shape if band is not None else (self._count, *out_shape))
+                    kw["resampling"] = Resampling[resampling]
+                arr = ds.read(indexes, **kw)
+        except unreadable_raster_errors() as exc:  # a damaged block (a truncated file)
+            raise InputError(f"cannot read the raster's cells ({exc})", source=self.path, field=f"band {band}") from None
         return np.ma.filled(arr.astype(np.float64), np.nan)
 
     def sample(self, points: Any, *, band: int = 1) -> np.ndarray:

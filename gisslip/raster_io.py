@@ -12,10 +12,21 @@ import numpy as np
 from gisslip._atomic import atomic_path
 from gisslip.crs import ensure_mars
 
-__all__ = ["write_raster", "GTIFF_OPTIONS"]
+__all__ = ["write_raster", "GTIFF_OPTIONS", "unreadable_raster_errors"]
 
 #: Creation options for every GeoTIFF gisslip writes.
 GTIFF_OPTIONS = {"tiled": True, "blockxsize": 256, "blockysize": 256, "compress": "deflate", "predictor": 2}
+
+
+def unreadable_raster_errors() -> tuple[type[BaseException], ...]:
+    """What rasterio raises for a file it cannot read: I/O and GDAL errors, a malformed CRS, non-UTF-8 metadata.
+
+    Catch these (and only these) to turn a damaged raster into an :class:`~gisslip.errors.InputError`.
+    """
+    import rasterio
+    from rasterio._err import CPLE_BaseError
+
+    return (rasterio.errors.RasterioError, rasterio.errors.CRSError, CPLE_BaseError, UnicodeDecodeError)
 
 
 def write_raster(path: str | os.PathLike[str], data: np.ndarray, *, transform: Any, crs: Any,

@@ -81,6 +81,7 @@ from gisslip._atomic import atomic_path
 from gisslip.crs import ensure_mars, same_crs
 from gisslip.errors import CRSError, GisslipWarning, InputError
 from gisslip.progress import bar
+from gisslip.raster_io import unreadable_raster_errors
 from gisslip.slope import (ROVER_LENGTH_M, SlopeMode, _gradient_row, _window_scales, plane_gradient,
                            window_half_cells)
 from gisslip.windows import window_for_bounds
@@ -606,7 +607,7 @@ def _open_grid(dtm: Any) -> _Grid:
             if np.dtype(ds.dtypes[0]).kind != "f":
                 raise InputError(f"expected float elevations, found {ds.dtypes[0]}", source=path, field="band 1")
             return _Grid(str(path), 1, ds.width, ds.height, ds.transform, crs.to_wkt())
-    except rasterio.errors.RasterioIOError as exc:
+    except unreadable_raster_errors() as exc:
         raise InputError(f"cannot read as a raster ({exc})", source=path) from None
 
 
@@ -620,7 +621,7 @@ def _raster_source(layer: Any, grid: _Grid, resampling: str, source: str) -> _Ra
             same = (ds.width == grid.width and ds.height == grid.height
                     and ds.transform.almost_equals(grid.transform) and same_crs(crs, grid.crs_wkt))
             same_crs_ = same_crs(crs, grid.crs_wkt)
-    except rasterio.errors.RasterioIOError as exc:
+    except unreadable_raster_errors() as exc:
         raise InputError(f"cannot read as a raster ({exc})", source=path) from None
     return _RasterSource(str(path), 1, resampling, bool(same), bool(same_crs_))
 

@@ -115,6 +115,7 @@ def valid(tmp_path_factory) -> dict:
                                 "models": {"m": "model.json"}, "default_model": "m", "files": {"t": "x.csv"},
                                 "timings_s": {"a": 1.0}}).encode(),
     }
+    files["dtm.tif"] = (d / "dtm.tif").read_bytes()
     (d / "poses_valid.csv").write_bytes(files["poses.csv"])
     return {"dir": d, "files": files}
 
@@ -129,6 +130,12 @@ def _layer(plugin):
 
             validate_series(layer.data, source=str(path))
     return read
+
+
+def _raster(path):
+    from gisslip.layer import get_plugin
+
+    get_plugin("hirise_dtm").open(path).read()
 
 
 def _rems(path):
@@ -167,6 +174,7 @@ READERS = {
     "training.csv": _training,
     "scene.toml": _scene,
     "run.json": _run,
+    "dtm.tif": _raster,
 }
 
 
@@ -176,7 +184,7 @@ def test_mutated_files_read_or_raise_a_gisslip_error(name, valid):
     work = d / f"work_{Path(name).stem}"
     work.mkdir(exist_ok=True)
     for helper in ("dtm.tif", "model.json", "poses_valid.csv"):
-        if not (work / helper).exists():
+        if not (work / helper).exists() and helper != name:
             shutil.copy(d / helper, work / helper)
     target = work / name
     read = READERS[name]

@@ -52,12 +52,18 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     print(f"gisslip: warning: {message}", file=sys.stderr)
 
 
+def _show_unraisable(unraisable) -> None:
+    # e.g. rasterio's GDAL log callback failing to decode the bytes of a damaged file: one line, no traceback
+    print(f"gisslip: warning: {unraisable.exc_value}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the gisslip command line and return its exit code."""
     from gisslip.errors import GisslipError
 
     args = build_parser().parse_args(argv)
     warnings.showwarning = _show_warning
+    sys.unraisablehook = _show_unraisable
     try:
         return int(args._run(args) or EXIT_OK)
     except GisslipError as exc:
