@@ -1611,6 +1611,18 @@ def predict_at(model: Any, dtm: Any, ti: Any, points: Any, heading_deg: Any = "w
     return _predict_job(job, points_xy(points, job.grid.crs_wkt), heading_deg)
 
 
+def _point_headings(heading_deg: Any, n: int) -> np.ndarray:
+    """One finite heading per point (a scalar is broadcast), degrees."""
+    from gisslip.pose import validate_angles
+
+    try:
+        heads = np.broadcast_to(np.asarray(heading_deg, float), (n,)).copy()
+    except (TypeError, ValueError):
+        raise InputError(f"expected one heading in degrees or one per point ({n}), got {str(heading_deg)[:60]!r}",
+                         source="heading_deg") from None
+    return validate_angles(heads, "heading_deg", source="heading_deg")
+
+
 def _predict_job(job: _Job, xy: np.ndarray, heading_deg: Any):
     """predict_at on a prepared job: one DataFrame row per point."""
     import pandas as pd
@@ -1621,7 +1633,7 @@ def _predict_job(job: _Job, xy: np.ndarray, heading_deg: Any):
     worst = isinstance(heading_deg, str)
     if worst and heading_deg.lower() != "worst":
         raise InputError(f"expected headings in degrees or 'worst', got {heading_deg!r}", source="heading_deg")
-    heads = np.zeros(n) if worst else np.broadcast_to(np.asarray(heading_deg, float), (n,)).copy()
+    heads = np.zeros(n) if worst else _point_headings(heading_deg, n)
     gx, gy, tiv, clv = _inputs_at(job, xy)
     if worst:
         heads, slope = worst_heading(gx, gy)

@@ -336,6 +336,9 @@ CASES = [
     Case("path-segments-lonlat", lambda b, t: __import__("gisslip.route", fromlist=["x"]).path_segments(
         __import__("geopandas").GeoSeries([__import__("shapely").LineString([(137, -4), (137.1, -4)])],
                                           crs="IAU_2015:49900")), ("path", "projected", "metres"), error=CRSError),
+    Case("predict-at-nan-heading", lambda b, t: _predict(b, [0.0, float("nan")]), ("heading_deg", "finite", "nan")),
+    Case("predict-at-heading-count", lambda b, t: _predict(b, [0.0, 10.0, 20.0]), ("heading_deg", "one per point (2)")),
+    Case("predict-at-heading-text", lambda b, t: _predict(b, "uphill"), ("heading_deg", "'worst'", "'uphill'")),
     # --- scene.toml (gisslip info)
     Case("scene-binary-manifest", ["info", "{T}/scene.toml"], ("scene.toml", "binary"),
          {"scene.toml": pickle.dumps(list(range(50)))}),
@@ -493,6 +496,12 @@ def _scene_query(b: Path, method: str, geoms, layer: str = "dtm", **kw):
     if method == "footprints_near":
         return scene.footprints_near(geoms, kw.pop("distance"))
     return getattr(scene, method)(layer, geoms, **kw)
+
+
+def _predict(b: Path, heading):
+    from gisslip.riskmap import predict_at
+
+    predict_at(b / "gts_model.json", b / "dtm.tif", b / "ti.tif", [[0.0, 0.0], [5.0, 5.0]], heading)
 
 
 def _run(t: Path):
