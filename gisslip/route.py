@@ -211,6 +211,16 @@ _OFFSETS = {8: [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1
 _OFFSETS[16] = _OFFSETS[8] + [(-2, -1), (-2, 1), (2, -1), (2, 1), (-1, -2), (-1, 2), (1, -2), (1, 2)]
 
 
+def _check_options(**options: tuple) -> None:
+    """Each option (value, lower bound, bound excluded) is None or a finite number above its bound."""
+    for name, (value, lo, strict) in options.items():
+        if value is None:
+            continue
+        ok = isinstance(value, (int, float, np.number)) and math.isfinite(value) and (value > lo if strict else value >= lo)
+        if not ok:
+            raise InputError(f"expected a finite number {'>' if strict else '>='} {lo:g}, got {value!r}", source=name)
+
+
 def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classes: Any = None,
                     limit_pct: float = DEFAULT_LIMIT_PCT, *, spacing_m: float | None = None,
                     connectivity: Literal[8, 16] = 16, margin_m: float | None = None, max_nodes: int = 250_000,
@@ -258,6 +268,12 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
                    out_of_domain="flag", rover_length_m=ROVER_LENGTH_M)
     if connectivity not in _OFFSETS:
         raise InputError(f"expected connectivity 8 or 16, got {connectivity!r}", source="connectivity")
+    _check_options(spacing_m=(spacing_m, 0.0, True), margin_m=(margin_m, 0.0, False),
+                   risk_weight=(risk_weight, 0.0, False), unknown_time_factor=(unknown_time_factor, 0.0, True))
+    if max_p_exceed is not None and not (0.0 <= max_p_exceed <= 1.0):
+        raise InputError(f"expected a probability in [0, 1], got {max_p_exceed!r}", source="max_p_exceed")
+    if not (isinstance(max_nodes, int) and max_nodes >= 4):
+        raise InputError(f"expected a whole number >= 4, got {max_nodes!r}", source="max_nodes")
     a, b = (points_xy(p, job.grid.crs_wkt, source=name)[0] for p, name in ((start, "start"), (goal, "goal")))
     g = job.grid
     t = g.transform

@@ -339,6 +339,9 @@ CASES = [
     Case("predict-at-nan-heading", lambda b, t: _predict(b, [0.0, float("nan")]), ("heading_deg", "finite", "nan")),
     Case("predict-at-heading-count", lambda b, t: _predict(b, [0.0, 10.0, 20.0]), ("heading_deg", "one per point (2)")),
     Case("predict-at-heading-text", lambda b, t: _predict(b, "uphill"), ("heading_deg", "'worst'", "'uphill'")),
+    Case("least-risk-spacing-zero", lambda b, t: _least_risk(b, spacing_m=0.0), ("spacing_m", "> 0", "0.0")),
+    Case("least-risk-weight-nan", lambda b, t: _least_risk(b, risk_weight=float("nan")), ("risk_weight", "nan")),
+    Case("least-risk-p-above-one", lambda b, t: _least_risk(b, max_p_exceed=1.5), ("max_p_exceed", "[0, 1]")),
     # --- scene.toml (gisslip info)
     Case("scene-binary-manifest", ["info", "{T}/scene.toml"], ("scene.toml", "binary"),
          {"scene.toml": pickle.dumps(list(range(50)))}),
@@ -502,6 +505,12 @@ def _predict(b: Path, heading):
     from gisslip.riskmap import predict_at
 
     predict_at(b / "gts_model.json", b / "dtm.tif", b / "ti.tif", [[0.0, 0.0], [5.0, 5.0]], heading)
+
+
+def _least_risk(b: Path, **kw):
+    from gisslip.route import least_risk_path
+
+    least_risk_path(b / "gts_model.json", b / "dtm.tif", b / "ti.tif", (-10.0, -10.0), (10.0, 10.0), **kw)
 
 
 def _run(t: Path):
