@@ -32,7 +32,8 @@ import shapely
 from pyproj import CRS
 
 from gisslip.crs import ensure_mars
-from gisslip.errors import InputError, PluginError, SchemaError
+from gisslip.errors import CRSError, InputError, PluginError, SchemaError
+from gisslip.geoinput import geometries_in, points_xy
 from gisslip.limits import CSV_TABLE_MAX, check_size
 from gisslip.windows import window_for_bounds
 
@@ -52,6 +53,7 @@ __all__ = [
     "check_finite",
     "cells_in_polygons",
     "check_range",
+    "numeric_column",
 ]
 
 ENTRY_POINT_GROUP = "gisslip.layers"
@@ -269,27 +271,6 @@ class Layer(abc.ABC):
         return f"<{type(self).__name__} {self.name!r} ({self.plugin}, {self.kind.value}) {self.path}>"
 
 
-def _points_xy(points: Any) -> np.ndarray:
-    """(N, 2) coordinates from shapely points, a GeoSeries/GeoDataFrame or an (N, 2) array."""
-    if hasattr(points, "geometry"):
-        points = points.geometry.values
-    arr = np.asarray(points)
-    if arr.dtype == object or isinstance(points, shapely.Geometry):
-        return shapely.get_coordinates(np.atleast_1d(np.asarray(points, dtype=object)))
-    arr = np.asarray(arr, float)
-    if arr.ndim == 1 and arr.shape[0] == 2:
-        arr = arr[None, :]
-    if arr.ndim != 2 or arr.shape[1] < 2:
-        raise InputError(f"expected points as shapely Points or an (N, 2) array, got shape {arr.shape}", source="points")
-    return arr[:, :2]
-
-
-def _polygon_array(polygons: Any) -> np.ndarray:
-    if hasattr(polygons, "geometry"):
-        return np.asarray(polygons.geometry.values, dtype=object)
-    return np.atleast_1d(np.asarray(polygons, dtype=object))
-
-
 class RasterLayer(Layer):
     """A raster layer read through rasterio, one band by default.
 
@@ -314,10 +295,12 @@ class RasterLayer(Layer):
             return False
         import rasterio
 
+        from gisslip.raster_io import unreadable_raster_errors
+
         try:
             with rasterio.open(path) as ds:  # GDAL tells the format by content, not by name
                 tag, driver = ds.tags().get(LAYER_TAG), ds.driver
-        except rasterio.errors.RasterioIOError:
+        except unreadable_raster_errors():
             return False
         if driver not in cls.drivers:
             return False
@@ -327,6 +310,8 @@ class RasterLayer(Layer):
 
     def validate(self) -> None:
         import rasterio
+
+        from gisslip.raster_io import unreadable_raster_errors
 
         try:
             with rasterio.open(self.path) as ds:
@@ -342,7 +327,7 @@ class RasterLayer(Layer):
                 self._band_units = ds.units
                 # a short band name (GDAL keeps only descriptions): the NAME tag gisslip writes
                 self._band_names = tuple(ds.tags(i + 1).get("NAME") for i in range(ds.count))
-        except rasterio.errors.RasterioIOError as exc:
+        except unreadable_raster_errors() as exc:
             raise InputError(f"cannot read as a raster ({exc})", source=self.path) from None
         if self._count not in self.band_count:
             raise SchemaError(f"expected {' or '.join(map(str, self.band_count))} band(s), found {self._count}",
@@ -478,18 +463,23 @@ class RasterLayer(Layer):
         """
         from rasterio.enums import Resampling
 
+        from gisslip.raster_io import unreadable_raster_errors
+
         indexes = band if band is not None else list(range(1, self._count + 1))
-        with self.dataset() as ds:
-            kw: dict[str, Any] = {"window": window, "masked": True}
-            if out_shape is not None:
-                kw["out_shape"] = (out_shape if band is not None else (self._count, *out_shape))
-                kw["resampling"] = Resampling[resampling]
-            arr = ds.read(indexes, **kw)
+        try:
+            with self.dataset() as ds:
+                kw: dict[str, Any] = {"window": window, "masked": True}
+                if out_shape is not None:
+                    kw["out_shape"] = (out_shape if band is not None else (self._count, *out_shape))
+                    kw["resampling"] = Resampling[resampling]
+                arr = ds.read(indexes, **kw)
+        except unreadable_raster_errors() as exc:  # a damaged block (a truncated file)
+            raise InputError(f"cannot read the raster's cells ({exc})", source=self.path, field=f"band {band}") from None
         return np.ma.filled(arr.astype(np.float64), np.nan)
 
     def sample(self, points: Any, *, band: int = 1) -> np.ndarray:
         """Values of the cell under each point (NaN for nodata or outside the raster)."""
-        xy = _points_xy(points)
+        xy = points_xy(points, self._crs)
         out = np.full(len(xy), np.nan)
         if len(xy) == 0:
             return out
@@ -530,7 +520,7 @@ class RasterLayer(Layer):
         unknown = set(stats) - known
         if unknown:
             raise InputError(f"unknown statistics {sorted(unknown)}; expected some of {sorted(known)}", source="stats")
-        geoms = _polygon_array(polygons)
+        geoms = geometries_in(polygons, self._crs, source="polygons")
         n = len(geoms)
         result = {s: np.full(n, np.nan) for s in stats}
         if "count" in result:
@@ -628,13 +618,21 @@ class VectorLayer(Layer):
     geometry_types: ClassVar[tuple[str, ...]] = ()
     #: Column that identifies a feature (kept through queries and exports).
     id_column: ClassVar[str | None] = None
+    #: Fewest features a usable file holds (a pose table without poses is not input).
+    min_rows: ClassVar[int] = 0
 
     def validate(self) -> None:
         if self.path.suffix.lower() == ".csv":
-            frame, declared = self.geometry_from_table(_read_csv(self.path)), None
+            table = _read_csv(self.path)
+            if len(table) < self.min_rows:
+                raise InputError(f"no rows; expected at least {self.min_rows} feature(s)", source=self.path)
+            frame, declared = self.geometry_from_table(table), None
         else:
             frame, declared = _read_vector(self.path, self.options.get("layer"))
+        if len(frame) < self.min_rows:
+            raise InputError(f"no features; expected at least {self.min_rows}", source=self.path)
         crs = self._resolve_crs(declared)
+        _check_lonlat_extent(frame, crs, self.path)
         frame = frame.set_crs(crs, allow_override=True)
         frame = self.normalise(frame)
         _check_columns(frame, self.required_columns, self.path)
@@ -701,14 +699,19 @@ class VectorLayer(Layer):
         """The features under each point: a GeoDataFrame with ``point_index`` per match."""
         import geopandas as gpd
 
-        xy = _points_xy(points)
+        xy = points_xy(points, self.crs)
         pts = gpd.GeoDataFrame({"point_index": np.arange(len(xy))}, geometry=shapely.points(xy), crs=self.crs)
         joined = gpd.sjoin(pts, self._data, how="inner", predicate="intersects")
         return self._data.loc[joined["index_right"].values].assign(point_index=joined["point_index"].values)
 
     def within(self, geometry: Any, distance: float = 0.0):
         """Features within ``distance`` metres of ``geometry`` (0: intersecting it)."""
-        geom = geometry.buffer(distance) if distance > 0 else geometry
+        if not (np.isfinite(distance) and distance >= 0):
+            raise InputError(f"expected a finite distance >= 0 m, got {distance!r}", source="distance")
+        geoms = geometries_in(geometry, self.crs, source="geometry")
+        if len(geoms) != 1 or shapely.is_missing(geoms[0]):
+            raise InputError(f"expected one geometry, got {len(geoms)}", source="geometry")
+        geom = geoms[0].buffer(distance) if distance > 0 else geoms[0]
         hits = self._data.sindex.query(geom, predicate="intersects")
         return self._data.iloc[np.sort(hits)]
 
@@ -716,7 +719,7 @@ class VectorLayer(Layer):
         """Per polygon: the number of features intersecting it (``count``)."""
         import pandas as pd
 
-        geoms = _polygon_array(polygons)
+        geoms = geometries_in(polygons, self.crs, source="polygons")
         poly_i, _ = self._data.sindex.query(geoms, predicate="intersects")
         return pd.DataFrame({"count": np.bincount(poly_i, minlength=len(geoms)).astype(float)})
 
@@ -749,12 +752,32 @@ class TableLayer(VectorLayer):
         raise InputError("a table layer has no geometry for zonal statistics", source=self.name)
 
 
+def numeric_column(frame, column: str, source: Any) -> np.ndarray:
+    """A column as float64, refusing text that is not a number (``8143259.0x``, ``5OO``), naming the row.
+
+    Empty cells become NaN (the finite checks name them).
+    """
+    import pandas as pd
+
+    raw = frame[column]
+    if raw.dtype.kind in "fiub":
+        return np.asarray(raw, dtype=float)
+    values = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=float, na_value=np.nan)
+    text = raw.astype(str).str.strip()
+    bad = np.isnan(values) & raw.notna().to_numpy() & (text != "").to_numpy() & (text.str.lower() != "nan").to_numpy()
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise SchemaError(f"expected numbers, found {str(raw.iloc[row])[:40]!r} in row {row} ({int(bad.sum())} bad rows)",
+                          source=source, field=column)
+    return values
+
+
 def check_finite(frame, columns: Sequence[str], source: Any) -> None:
     """Refuse NaN or infinite values in numeric ``columns``, naming the first bad row."""
     for column in columns:
         if column not in frame.columns:
             continue
-        values = np.asarray(frame[column], dtype=float)
+        values = numeric_column(frame, column, source)
         bad = ~np.isfinite(values)
         if bad.any():
             row = int(np.flatnonzero(bad)[0])
@@ -766,7 +789,7 @@ def check_range(frame, column: str, lo: float, hi: float, source: Any, units: st
     """Refuse values of ``column`` outside [lo, hi], naming the first bad row."""
     if column not in frame.columns:
         return
-    values = np.asarray(frame[column], dtype=float)
+    values = numeric_column(frame, column, source)
     bad = (values < lo) | (values > hi)
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
@@ -814,6 +837,17 @@ def data_suffix(path: Path) -> str:
     if len(suffixes) >= 2 and suffixes[-1] == ".gz":
         return suffixes[-2]
     return suffixes[-1] if suffixes else ""
+
+
+def _check_lonlat_extent(frame, crs: CRS, source: Path) -> None:
+    """Refuse coordinates in a geographic CRS that cannot be longitude/latitude (metres read as degrees)."""
+    if not crs.is_geographic or len(frame) == 0:
+        return
+    xmin, ymin, xmax, ymax = frame.total_bounds
+    if not (np.isfinite([xmin, ymin, xmax, ymax]).all() and -360 <= xmin <= xmax <= 360 and -90 <= ymin <= ymax <= 90):
+        raise CRSError(f"coordinates x {xmin:.6g} to {xmax:.6g}, y {ymin:.6g} to {ymax:.6g} cannot be lon/lat "
+                       f"degrees of {crs.name!r}; declare the file's projected CRS (a GeoJSON 'crs' member)",
+                       source=source, field="geometry")
 
 
 def _geojson_declares_crs(path: Path) -> bool:

@@ -83,6 +83,7 @@ from gisslip.errors import CRSError, GisslipWarning, InputError
 from gisslip.net import LOOPBACK
 from gisslip.overwrite import refuse_overwrite
 from gisslip.progress import bar
+from gisslip.raster_io import unreadable_raster_errors
 from gisslip.slope import (ROVER_LENGTH_M, SlopeMode, _gradient_row, _window_scales, plane_gradient,
                            window_half_cells)
 from gisslip.windows import window_for_bounds
@@ -608,7 +609,7 @@ def _open_grid(dtm: Any) -> _Grid:
             if np.dtype(ds.dtypes[0]).kind != "f":
                 raise InputError(f"expected float elevations, found {ds.dtypes[0]}", source=path, field="band 1")
             return _Grid(str(path), 1, ds.width, ds.height, ds.transform, crs.to_wkt())
-    except rasterio.errors.RasterioIOError as exc:
+    except unreadable_raster_errors() as exc:
         raise InputError(f"cannot read as a raster ({exc})", source=path) from None
 
 
@@ -622,7 +623,7 @@ def _raster_source(layer: Any, grid: _Grid, resampling: str, source: str) -> _Ra
             same = (ds.width == grid.width and ds.height == grid.height
                     and ds.transform.almost_equals(grid.transform) and same_crs(crs, grid.crs_wkt))
             same_crs_ = same_crs(crs, grid.crs_wkt)
-    except rasterio.errors.RasterioIOError as exc:
+    except unreadable_raster_errors() as exc:
         raise InputError(f"cannot read as a raster ({exc})", source=path) from None
     return _RasterSource(str(path), 1, resampling, bool(same), bool(same_crs_))
 
@@ -1240,8 +1241,8 @@ def _headings(heading: Any) -> tuple:
 
 def _prepare(model, dtm, ti, *, classes, class_models, heading, limit_pct, footprint_max_distance_m, ti_resampling,
              slope_mode, out_of_domain, rover_length_m) -> _Job:
-    if not np.isfinite(limit_pct):
-        raise InputError(f"expected a finite slip limit in percent, got {limit_pct!r}", source="limit_pct")
+    if not (np.isfinite(limit_pct) and 0 < limit_pct <= 100):
+        raise InputError(f"expected a slip limit in percent in (0, 100], got {limit_pct!r}", source="limit_pct")
     if slope_mode not in ("pitch", "tilt"):
         raise InputError(f"expected 'pitch' or 'tilt', got {slope_mode!r}", source="slope_mode")
     if out_of_domain not in ("flag", "nodata"):
@@ -1269,6 +1270,10 @@ def _prepare(model, dtm, ti, *, classes, class_models, heading, limit_pct, footp
         ti_src = _footprint_source(ti, grid, footprint_max_distance_m)
     else:
         ti_src = _raster_source(ti, grid, ti_resampling, "ti")
+    if isinstance(ti_src, _RasterSource):
+        _check_ti_domain(_ti_preview(ti_src, grid), table, ti_src.path)
+    elif isinstance(ti_src, _FootprintSource):
+        _check_ti_domain(ti_src.ti, table, "footprints")
     if isinstance(ti_src, _FootprintSource) and ti_src.terrain_class is not None and cls_src is None:
         warnings.warn("footprint TI without a class raster: cells take the nearest footprint of any class",
                       GisslipWarning, stacklevel=3)
@@ -1503,6 +1508,8 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
                 with _client(scheduler, n_workers) as (client, kthreads):
                     _run_dask(job, windows, writer, pbar, client, kthreads)
         writer.close_blocks()
+        counts = {h: _flag_summary(fc, job.strict) for h, fc in zip(job.headings, writer.flag_counts)}
+        _require_predictions(counts, grid)  # a map without one predicted cell is not a result
     except BaseException as exc:
         writer.abort(exc)
         raise
@@ -1512,11 +1519,6 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
     t1 = time.perf_counter()
     writer.finish()
     t2 = time.perf_counter()
-    counts = {}
-    for h, fc in zip(job.headings, writer.flag_counts):
-        d = {name: int(fc[[v for v in range(32) if v & bit]].sum()) for name, bit in FLAGS.items()}
-        d["predicted"] = int(sum(fc[v] for v in range(32) if not v & _NO_PREDICTION and (not job.strict or not v & _OUT_OF_DOMAIN)))
-        counts[h] = d
     return RiskMap(dict(zip(job.headings, targets)), grid.width * grid.height,
                    {"blocks": t1 - t0, "cog": t2 - t1, "total": t2 - t0}, counts, settings)
 
@@ -1526,6 +1528,55 @@ def _input_paths(model: Any, dtm: Any, ti: Any, classes: Any, class_models: Mapp
     paths = {"model": model, "dtm": dtm, "ti": ti, "classes": classes}
     paths.update({f"class {k} model": m for k, m in (class_models or {}).items()})
     return {role: getattr(v, "path", v) for role, v in paths.items()}
+def _flag_summary(fc: np.ndarray, strict: bool) -> dict:
+    """Cells with each flag set, and ``predicted``: cells with a value, from a 32-bin flag histogram."""
+    d = {name: int(fc[[v for v in range(32) if v & bit]].sum()) for name, bit in FLAGS.items()}
+    d["predicted"] = int(sum(fc[v] for v in range(32) if not v & _NO_PREDICTION and (not strict or not v & _OUT_OF_DOMAIN)))
+    return d
+
+
+def _require_predictions(counts: Mapping[Any, dict], grid: _Grid) -> None:
+    """Refuse a map in which no cell got a prediction, naming why (the flag counts)."""
+    for heading, c in counts.items():
+        if c["predicted"] == 0:
+            reasons = ", ".join(f"{k} {v:,d}" for k, v in c.items() if k != "predicted" and v) or "none flagged"
+            raise InputError(f"no cell of the {grid.width} x {grid.height} grid has a predicted slip at heading "
+                             f"{heading} (cells flagged: {reasons}); nothing written", source=grid.path)
+
+
+def _check_ti_domain(values: Any, table: ModelTable, source: Any, *, max_outside: float = 0.5) -> None:
+    """Refuse TI values that lie outside the sand model's TI domain for most cells.
+
+    The usual cause is a scale mix-up: THEMIS TI (hundreds) given to a GTS-gated model
+    (tens to about 150), or the reverse. Slope-only models take any TI.
+    """
+    lo, hi = float(table.ti_lo[0]), float(table.ti_hi[0])
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0 or not (np.isfinite(lo) and np.isfinite(hi)):
+        return
+    outside = float(np.mean((v < lo) | (v > hi)))
+    if outside > max_outside:
+        raise InputError(f"{outside:.0%} of the TI values ({v.min():g} to {v.max():g}) lie outside the model's TI "
+                         f"domain [{lo:g}, {hi:g}] J m-2 K-1 s-1/2; is the TI on the model's scale "
+                         "(THEMIS vs GTS)?", source=source, field="ti")
+
+
+def _ti_preview(src: _RasterSource, grid: _Grid) -> np.ndarray:
+    """TI values over the DTM's extent, decimated to at most 1024 x 1024 (never the whole raster)."""
+    import rasterio
+    from rasterio.warp import transform_bounds
+
+    with rasterio.open(src.path) as ds:
+        g = grid.transform
+        bounds = (g.c, g.f + grid.height * g.e, g.c + grid.width * g.a, g.f)
+        if not src.same_crs:
+            bounds = transform_bounds(grid.crs_wkt, ds.crs, *bounds)
+        win = window_for_bounds(ds.transform, ds.width, ds.height, bounds)
+        if win is None:
+            return np.empty(0)
+        shape = (max(1, min(int(win.height), 1024)), max(1, min(int(win.width), 1024)))
+        return np.ma.filled(ds.read(src.band, window=win, out_shape=shape, masked=True).astype(float), np.nan)
 
 
 def _describe_ti(src) -> Any:
@@ -1550,7 +1601,8 @@ def predict_at(model: Any, dtm: Any, ti: Any, points: Any, heading_deg: Any = "w
     out_of_domain, rover_length_m
         As :func:`render`.
     points : shapely Points, GeoSeries/GeoDataFrame or (N, 2) array
-        Locations in the DTM's CRS, metres.
+        Locations: a GeoSeries/GeoDataFrame in any Mars CRS (reprojected to the DTM's);
+        bare Points and arrays in the DTM's CRS, metres (see :mod:`gisslip.geoinput`).
     heading_deg : float, "worst" or array_like
         Heading per point (broadcast), degrees clockwise from north; ``"worst"``: uphill.
 
@@ -1560,12 +1612,24 @@ def predict_at(model: Any, dtm: Any, ti: Any, points: Any, heading_deg: Any = "w
         One row per point: ``x, y, heading_deg, slope_deg, ti, terrain_class,
         slip_mean_pct, slip_std_pct, p_exceed, expert, flags`` (NaN where no prediction).
     """
-    from gisslip.layer import _points_xy
+    from gisslip.geoinput import points_xy
 
     job = _prepare(model, dtm, ti, classes=classes, class_models=class_models, heading="worst", limit_pct=limit_pct,
                    footprint_max_distance_m=footprint_max_distance_m, ti_resampling=ti_resampling,
                    slope_mode=slope_mode, out_of_domain=out_of_domain, rover_length_m=rover_length_m)
-    return _predict_job(job, _points_xy(points), heading_deg)
+    return _predict_job(job, points_xy(points, job.grid.crs_wkt), heading_deg)
+
+
+def _point_headings(heading_deg: Any, n: int) -> np.ndarray:
+    """One finite heading per point (a scalar is broadcast), degrees."""
+    from gisslip.pose import validate_angles
+
+    try:
+        heads = np.broadcast_to(np.asarray(heading_deg, float), (n,)).copy()
+    except (TypeError, ValueError):
+        raise InputError(f"expected one heading in degrees or one per point ({n}), got {str(heading_deg)[:60]!r}",
+                         source="heading_deg") from None
+    return validate_angles(heads, "heading_deg", source="heading_deg")
 
 
 def _predict_job(job: _Job, xy: np.ndarray, heading_deg: Any):
@@ -1578,7 +1642,7 @@ def _predict_job(job: _Job, xy: np.ndarray, heading_deg: Any):
     worst = isinstance(heading_deg, str)
     if worst and heading_deg.lower() != "worst":
         raise InputError(f"expected headings in degrees or 'worst', got {heading_deg!r}", source="heading_deg")
-    heads = np.zeros(n) if worst else np.broadcast_to(np.asarray(heading_deg, float), (n,)).copy()
+    heads = np.zeros(n) if worst else _point_headings(heading_deg, n)
     gx, gy, tiv, clv = _inputs_at(job, xy)
     if worst:
         heads, slope = worst_heading(gx, gy)

@@ -30,7 +30,8 @@ import shapely
 from pyproj import CRS
 
 from gisslip.crs import ensure_mars, same_crs
-from gisslip.errors import CRSError, InputError, SchemaError
+from gisslip.errors import CRSError, InputError, PluginError, SchemaError
+from gisslip.geoinput import points_xy
 from gisslip.limits import SCENE_MANIFEST_MAX, read_text_capped
 from gisslip.layer import Layer, LayerKind, RasterLayer, VectorLayer, get_plugin
 
@@ -81,10 +82,14 @@ class Scene:
         manifest = path / MANIFEST_NAME if path.is_dir() else path
         if not manifest.exists():
             raise InputError(f"no scene manifest ({MANIFEST_NAME}) found", source=manifest)
+        if manifest.is_dir():
+            raise InputError(f"expected a {MANIFEST_NAME} file, found a folder", source=manifest)
         try:
             doc = tomllib.loads(read_text_capped(manifest, SCENE_MANIFEST_MAX, "scene manifest"))
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"malformed TOML ({exc})", source=manifest) from None
+        except OSError as exc:
+            raise InputError(f"cannot read the manifest ({exc.strerror})", source=manifest) from None
         unknown = sorted(set(doc) - set(MANIFEST_TABLES))
         if unknown:
             raise SchemaError(f"unknown table {unknown[0]!r}; expected {', '.join(MANIFEST_TABLES)}", source=manifest,
@@ -98,12 +103,17 @@ class Scene:
         root = manifest.parent
         layers: dict[str, Layer] = {}
         for layer_name, entry in entries.items():
-            for key in ("plugin", "path"):
-                if key not in entry:
-                    raise SchemaError(f"layer {layer_name!r} needs {key!r}", source=manifest, field=f"layers.{layer_name}.{key}")
+            check_layer_entry(entry, manifest, f"layers.{layer_name}")
             options = {k: v for k, v in entry.items() if k not in ("plugin", "path")}
-            layers[layer_name] = get_plugin(entry["plugin"]).open(root / entry["path"], name=layer_name, **options)
+            layers[layer_name] = plugin_for(entry, manifest, f"layers.{layer_name}").open(
+                root / entry["path"], name=layer_name, **options)
         meta = doc.get("scene", {})
+        if not isinstance(meta, dict):
+            raise SchemaError(f"expected a [scene] table, found {type(meta).__name__}", source=manifest, field="scene")
+        for key in ("name", "crs"):
+            if key in meta and not isinstance(meta[key], str):
+                raise SchemaError(f"expected text, found {type(meta[key]).__name__}", source=manifest,
+                                  field=f"scene.{key}")
         crs = meta.get("crs") or _default_crs(layers)
         return cls(layers, crs, name=meta.get("name", root.name), root=root, settings=chain)
 
@@ -150,7 +160,11 @@ class Scene:
 
     # --- queries ------------------------------------------------------------------------
     def values_at(self, layer: str | Layer, points: Any, *, band: int = 1) -> np.ndarray:
-        """Raster values under points (shapely Points, a GeoDataFrame or an (N, 2) array, scene CRS)."""
+        """Raster values under points (NaN for nodata or outside the raster).
+
+        ``points``: a GeoSeries/GeoDataFrame in any Mars CRS (reprojected), or shapely Points
+        or an (N, 2) array in the scene CRS (the rule of :mod:`gisslip.geoinput`).
+        """
         lyr = self._layer(layer)
         if not isinstance(lyr, RasterLayer):
             raise InputError("values_at needs a raster layer", source=lyr.name)
@@ -171,7 +185,9 @@ class Scene:
     def footprints_near(self, point: Any, distance: float, layer: str | None = None):
         """GTS footprints within ``distance`` metres of a point."""
         lyr = self[layer] if layer else self.first("gts_footprints")
-        return self.features_within(lyr, shapely.Point(point) if not isinstance(point, shapely.Geometry) else point, distance)
+        if not (isinstance(point, shapely.Geometry) or hasattr(point, "geometry")):
+            point = shapely.Point(points_xy(point, self.crs, source="point")[0])
+        return self.features_within(lyr, point, distance)
 
     def drives_inside(self, polygon: Any, layer: str | None = None):
         """Drives intersecting a polygon."""
@@ -236,7 +252,9 @@ class Scene:
         Parameters
         ----------
         model : MixtureOfExperts or path to its JSON
-        points : shapely Points, GeoDataFrame or (N, 2) array, scene CRS
+        points : shapely Points, GeoSeries/GeoDataFrame or (N, 2) array
+            A GeoSeries/GeoDataFrame in any Mars CRS is reprojected to the scene CRS; bare
+            Points and arrays are in the scene CRS.
         heading_deg : float, array_like or "worst"
             Degrees clockwise from grid north.
         ti : layer name, RasterLayer or GeoDataFrame of fitted GTS footprints
@@ -256,7 +274,7 @@ class Scene:
                           classes=self.first("terrain_classes", required=False), limit_pct=limit_pct)
 
     def route_risk(self, model: Any, path: Any, *, ti: Any = "themis_ti", limit_pct: float = 30.0):
-        """Slip risk along a planned path (LineString or waypoints, scene CRS).
+        """Slip risk along a planned path (LineString or waypoints in the scene CRS, or a GeoSeries in any Mars CRS).
 
         Returns the per-segment GeoDataFrame and the summary of :func:`gisslip.route.route_risk`
         (maximum slip, P(any segment exceeds the limit), time factor).
@@ -275,7 +293,12 @@ class Scene:
             if not isinstance(lyr, VectorLayer) or lyr.kind is LayerKind.TABLE:
                 raise InputError("expected a vector layer", source=lyr.name)
             return lyr.data
-        crs = ensure_mars(getattr(source, "crs", None), source="features")
+        if not hasattr(source, "geometry"):
+            raise InputError(f"expected a layer name, a Layer or a GeoDataFrame, got {type(source).__name__}",
+                             source="source")
+        if source.crs is None:  # the rule of gisslip.geoinput: no CRS means the scene's
+            return source.set_crs(self.crs)
+        crs = ensure_mars(source.crs, source="features")
         return source if same_crs(crs, self.crs) else source.to_crs(self.crs)
 
     def info(self) -> dict[str, Any]:
@@ -285,6 +308,26 @@ class Scene:
 
     def __repr__(self) -> str:
         return f"<Scene {self.name!r}: {len(self)} layers in {self.crs.name!r}>"
+
+
+def check_layer_entry(entry: Any, source: Path, field: str) -> None:
+    """A layer entry of ``scene.toml`` or ``run.json``: a table with text ``plugin`` and ``path``."""
+    if not isinstance(entry, dict):
+        raise SchemaError(f"expected a table with 'plugin' and 'path', found {type(entry).__name__}", source=source,
+                          field=field)
+    for key in ("plugin", "path"):
+        if key not in entry:
+            raise SchemaError("missing key; a layer needs 'plugin' and 'path'", source=source, field=f"{field}.{key}")
+        if not isinstance(entry[key], str) or not entry[key]:
+            raise SchemaError(f"expected text, found {entry[key]!r}", source=source, field=f"{field}.{key}")
+
+
+def plugin_for(entry: Mapping[str, Any], source: Path, field: str) -> type[Layer]:
+    """The plugin class a ``scene.toml`` or ``run.json`` layer entry names, or an error naming the file."""
+    try:
+        return get_plugin(entry["plugin"])
+    except PluginError as exc:
+        raise PluginError(f"{source}: field '{field}.plugin': {exc}") from None
 
 
 def _default_crs(layers: Mapping[str, Layer]) -> CRS:

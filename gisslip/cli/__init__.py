@@ -55,17 +55,27 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     print(f"gisslip: warning: {message}", file=sys.stderr)
 
 
+def _show_unraisable(unraisable) -> None:
+    # e.g. rasterio's GDAL log callback failing to decode the bytes of a damaged file: one line, no traceback
+    print(f"gisslip: warning: {unraisable.exc_value}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the gisslip command line and return its exit code."""
     from gisslip.errors import GisslipError
 
     args = build_parser().parse_args(argv)
     warnings.showwarning = _show_warning
+    sys.unraisablehook = _show_unraisable
     with _sigterm_unwinds():
         try:
             return int(args._run(args) or EXIT_OK)
         except GisslipError as exc:
             print(f"gisslip: error: {exc}", file=sys.stderr)
+            return EXIT_ERROR
+        except OSError as exc:  # the file system refused a read or write (a folder in the way, permissions)
+            where = exc.filename2 if getattr(exc, "filename2", None) else exc.filename
+            print(f"gisslip: error: {where}: {exc.strerror or exc}", file=sys.stderr)
             return EXIT_ERROR
         except KeyboardInterrupt:
             print("gisslip: interrupted", file=sys.stderr)
