@@ -22,7 +22,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from gisslip.errors import InputError
+from gisslip.errors import InputError, SchemaError
 
 __all__ = ["MODEL_JSON_MAX", "RUN_INDEX_MAX", "SCENE_MANIFEST_MAX", "CSV_TABLE_MAX", "check_size", "read_text_capped"]
 
@@ -62,5 +62,5 @@ def read_text_capped(path: str | os.PathLike[str], limit: int, what: str) -> str
     try:
         return path.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:
-        raise InputError(f"expected a UTF-8 text {what}, found bytes that are not text ({exc.reason} at byte "
+        raise SchemaError(f"expected a UTF-8 text {what}, found binary (not UTF-8) content ({exc.reason} at byte "
                          f"{exc.start})", source=path) from None

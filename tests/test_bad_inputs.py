@@ -362,10 +362,11 @@ CASES = [
     Case("scene-name-number", ["info", "{T}/scene.toml"], ("scene.toml", "scene.name", "int"),
          {"scene.toml": lambda b: f"[scene]\nname = 5\n[layers.dtm]\nplugin = 'hirise_dtm'\npath = '{b}/dtm.tif'\n".encode()}),
     Case("scene-missing", ["info", "{T}/nowhere"], ("nowhere", "not found")),
-    Case("scene-raster-other-crs", ["info", "{T}/scene.toml"], ("ti.tif", "differs from the scene CRS"),
+    # (a raster in another Mars CRS is valid: it is warped, tests/test_warped_rasters.py)
+    Case("scene-raster-earth-crs", ["info", "{T}/scene.toml"], ("ti.tif", "not Mars"),
          {"scene.toml": lambda b: (f"[layers.dtm]\nplugin = 'hirise_dtm'\npath = '{b}/dtm.tif'\n"
                                    f"[layers.ti]\nplugin = 'themis_ti'\npath = 'ti.tif'\n").encode(),
-          "ti.tif": _raster(np.full((10, 10), 300.0), crs="IAU_2015:49910", transform=from_origin(0, 0, 100, 100))}),
+          "ti.tif": _raster(np.full((10, 10), 300.0), crs="EPSG:32633", transform=from_origin(0, 0, 100, 100))}),
     Case("scene-open-api-binary", lambda b, t: __import__("gisslip").Scene.open(t / "scene.toml"), ("scene.toml", "binary"),
          {"scene.toml": bytes(range(256))}, error=InputError),
     Case("export-output-onto-folder", ["export", "{T}/r", "-o", "{T}/out.gpkg"], ("out.gpkg",),
