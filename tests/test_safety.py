@@ -402,16 +402,15 @@ def test_two_hundred_clients_coming_and_going_hold_no_memory():
         time.sleep(0.5)
         after_first = _rss_mib(proc.pid)
         peak = after_first
-        for i in range(199):
+        for _ in range(199):
             cycle()
-            if i % 20 == 0:
-                peak = max(peak, _rss_mib(proc.pid))
-        time.sleep(1.0)
+            peak = max(peak, _rss_mib(proc.pid))
+        time.sleep(2.5)  # one pass of the viewer's memory janitor
         final = _rss_mib(proc.pid)
         print(f"viewer RSS: {after_first:.0f} MiB after the first client, peak {peak:.0f}, {final:.0f} after 200")
     finally:
         _stop(proc)
-    assert final - after_first <= 150, (after_first, peak, final)
+    assert final - after_first <= 150, (after_first, peak, final)  # what the clients held is freed
 
 
 @pytest.mark.parametrize("args, words", [

@@ -135,6 +135,7 @@ class Viewer:
         self._port = parse_port(port, source="port")
         #: Set by :meth:`start` when the server listens on another port than the one asked for.
         self.port_note: str | None = None
+        self._janitor: Any = None
         self.triangle_budget = int(triangle_budget)
         self.server: Any = None
         self.gui = _Gui()
@@ -359,13 +360,14 @@ class Viewer:
 
     def start(self) -> Viewer:
         """Prepare the scene, start the server, build the GUI and send every node; returns self."""
-        from gisslip.viewer.server import check_listening_port, start_server
+        from gisslip.viewer.server import MemoryJanitor, check_listening_port, start_server
 
         t0 = time.perf_counter()
         self._prepare()
         server = start_server(self.host, self._port)
         self.server = server
         self.port_note = check_listening_port(self._port, server.get_port())
+        self._janitor = MemoryJanitor().start()
         server.gui.configure_theme(show_share_button=False, control_width="medium",
                                    titlebar_content=None)
         server.scene.set_up_direction("+z")
@@ -384,6 +386,8 @@ class Viewer:
         """Stop the server (idempotent); the port is free when this returns."""
         server, self.server = self.server, None
         self._stopped.set()
+        if self._janitor is not None:
+            self._janitor.stop()
         if server is not None:
             with contextlib.redirect_stdout(io.StringIO()):
                 server.stop()

@@ -32,7 +32,7 @@ from urllib.parse import urlsplit
 
 from gisslip.net import loopback_names, parse_port, resolve_host
 
-__all__ = ["start_server", "origin_allowed", "release_freed_memory", "check_listening_port"]
+__all__ = ["start_server", "origin_allowed", "release_freed_memory", "check_listening_port", "MemoryJanitor"]
 
 _START_LOCK = threading.Lock()  # one viser start at a time (see the module doc)
 _M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter number
@@ -128,6 +128,32 @@ def _large_buffers_from_mmap(threshold: int = 1 << 20) -> None:
     with contextlib.suppress(OSError, AttributeError):
         if libc is not None:
             libc.mallopt(_M_MMAP_THRESHOLD, threshold)
+
+
+class MemoryJanitor:
+    """Frees, every ``interval_s``, what closed connections left behind (a daemon thread).
+
+    A connection that ends mid-send leaves its last buffer (megabytes) referenced from the
+    exception's traceback, a reference cycle that Python's collector reaches only rarely;
+    and program clients that never send a camera message do not fire viser's disconnect
+    callbacks. A collection and a heap trim every few seconds cost a few milliseconds.
+    """
+
+    def __init__(self, interval_s: float = 2.0):
+        self.interval_s = interval_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="gisslip-viewer-janitor", daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            release_freed_memory()
+
+    def start(self) -> MemoryJanitor:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
 
 
 def _release_soon(delay_s: float = 0.5) -> None:
