@@ -55,13 +55,14 @@ import json
 from dataclasses import dataclass, field
 from typing import Literal
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gisslip.errors import InputError
 from gisslip.thermal import atmosphere as _atm
 from gisslip.thermal import orbit as _orbit
+from gisslip.thermal.frost import FrostConfig, atmosphere_saturation_k
+from gisslip.thermal.kernel import march
 
 __all__ = [
     "SIGMA",
@@ -148,6 +149,8 @@ class ThermalConfig:
         Most sols run per case; a case that has not converged by then is flagged.
     atmosphere : AtmosphereConfig
         Sun and atmosphere settings.
+    frost : FrostConfig
+        CO2 frost on the ground (on by default; see :mod:`gisslip.thermal.frost`).
     """
 
     period_s: float = _orbit.SOL_S
@@ -160,6 +163,7 @@ class ThermalConfig:
     tol_k: float = 0.01
     max_sols: int = 60
     atmosphere: AtmosphereConfig = field(default_factory=AtmosphereConfig)
+    frost: FrostConfig = field(default_factory=FrostConfig)
 
     def __post_init__(self) -> None:
         if self.scheme not in ("crank-nicolson", "implicit"):
@@ -235,6 +239,10 @@ class DiurnalSolution:
         Sols run, including the output sol.
     converged : ndarray of bool (...)
         The convergence test of the module notes passed.
+    frost_kg_m2 : ndarray (..., n_steps) or None
+        CO2 frost on the ground at the end of each step, kg m^-2.
+    frost_point_k : ndarray (...) or None
+        The frost point used, K.
     """
 
     hours: NDArray
@@ -246,151 +254,16 @@ class DiurnalSolution:
     net_surface_flux_wm2: NDArray
     n_sols: NDArray
     converged: NDArray
+    frost_kg_m2: NDArray | None = None
+    frost_point_k: NDArray | None = None
 
-
-# ----------------------------------------------------------------------------------------
-# The compiled kernel. One case per prange iteration; each case marches its own sols.
-
-
-@numba.njit(cache=True, fastmath=False, parallel=True)
-def _march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, xc, f_elim,
-           inv_den, c_theta, c_expl, dt, period, tol, max_sols, ts_out, ta_out, dir_out,
-           net_out, nsol_out, conv_out):
-    n_case = surf_k.shape[0]
-    n_step = q_sol.shape[1]
-    n_lay = h.shape[0]
-    for ic in numba.prange(n_case):
-        K = surf_k[ic]
-        E = emis_sky[ic]
-        eps = emis[ic]
-        bt = beta[ic]
-        cap = atm_cap[ic]
-        qg = q_geo_nd[ic]
-        grad = qg * period / np.pi  # periodic mean dT/dx, K per skin depth
-        # Start: radiative equilibrium of the sol-mean fluxes (surface and atmosphere).
-        qs_mean = 0.0
-        qa_mean = 0.0
-        for n in range(n_step):
-            qs_mean += q_sol[ic, n]
-            qa_mean += q_atm[ic, n]
-        qs_mean /= n_step
-        qa_mean /= n_step
-        t4 = (qs_mean + E * qa_mean / (2.0 * 5.670367e-8)) / (E * (1.0 - 0.5 * bt * eps))
-        t0 = t4 ** 0.25
-        if bt > 1e-9:
-            ta = ((qa_mean / (bt * 5.670367e-8) + eps * t4) / 2.0) ** 0.25
-        else:
-            ta = t0 * (eps / 2.0) ** 0.25
-        T = np.empty(n_lay)
-        T_start = np.empty(n_lay)
-        m = np.empty(n_lay)
-        e = np.empty(n_lay)
-        r = np.empty(n_lay)
-        for i in range(n_lay):
-            T[i] = t0
-        ts = t0
-        converged = False
-        n_done = 0
-        for sol in range(max_sols):
-            for i in range(n_lay):
-                T_start[i] = T[i]
-                m[i] = 0.0
-            ta_start = ta
-            ms = 0.0
-            ts3 = 0.0
-            ta3 = 0.0
-            net = 0.0
-            for n in range(n_step):
-                # Right-hand side: explicit part of the theta scheme.
-                for i in range(n_lay):
-                    up = ts if i == 0 else T[i - 1]
-                    lap = (up - T[i]) / d[i]
-                    if i < n_lay - 1:
-                        lap += (T[i + 1] - T[i]) / d[i + 1]
-                    r[i] = h[i] * T[i] + c_expl * lap
-                r[n_lay - 1] += qg * dt
-                # Bottom-up elimination with the shared coefficients: T_i = e_i + f_i T_{i-1}.
-                e[n_lay - 1] = r[n_lay - 1] * inv_den[n_lay - 1]
-                for i in range(n_lay - 2, -1, -1):
-                    e[i] = (r[i] + c_theta / d[i + 1] * e[i + 1]) * inv_den[i]
-                # Surface balance at the end of the step, Newton on the scalar Ts.
-                down = E * bt * ta ** 4
-                rhs = q_sol[ic, n] + down + K * e[0]
-                kk = K * (1.0 - f_elim[0])
-                x = ts
-                for _ in range(20):
-                    x3 = x * x * x
-                    phi = rhs - kk * x - E * x3 * x
-                    dx = phi / (kk + 4.0 * E * x3)
-                    x += dx
-                    if abs(dx) < 1e-7:
-                        break
-                ts_new = x
-                T[0] = e[0] + f_elim[0] * ts_new
-                for i in range(1, n_lay):
-                    T[i] = e[i] + f_elim[i] * T[i - 1]
-                net += q_sol[ic, n] + down - E * ts_new ** 4
-                # Atmosphere: explicit Euler with the new surface and the old Ta.
-                if bt > 1e-9:
-                    ta_new = ta + dt / cap * (q_atm[ic, n] + bt * 5.670367e-8
-                                              * (eps * ts_new ** 4 - 2.0 * ta ** 4))
-                else:
-                    ta_new = ta
-                ts_out[ic, n] = ts_new
-                ta_out[ic, n] = ta_new
-                dir_out[ic, n] = bt * 5.670367e-8 * ta ** 4
-                ts = ts_new
-                ta = ta_new
-                ms += ts
-                ts3 += ts * ts * ts
-                ta3 += ta * ta * ta
-                for i in range(n_lay):
-                    m[i] += T[i]
-            n_done = sol + 1
-            ms /= n_step
-            ts3 /= n_step
-            ta3 /= n_step
-            # Periodicity residuals of the sol just computed.
-            dmax = abs(ta - ta_start)
-            gain = 0.0
-            for i in range(n_lay):
-                m[i] /= n_step
-                dmax = max(dmax, abs(T[i] - T_start[i]))
-                gain += h[i] * (T[i] - T_start[i])
-            # Energy Newton: column heat gain (in W m^-2, via the scaling I sqrt(P/pi)
-            # = K d_0 P / pi) and atmosphere heat gain, against their radiative derivatives.
-            fg = gain * K * d[0] / np.pi
-            fa = cap * (ta - ta_start) / period
-            j11 = -4.0 * E * ts3
-            j12 = 4.0 * E * bt * ta3
-            j21 = 4.0 * bt * 5.670367e-8 * eps * ts3
-            j22 = -8.0 * bt * 5.670367e-8 * ta3
-            if bt > 1e-9:
-                det = j11 * j22 - j12 * j21
-                dts = -(j22 * fg - j12 * fa) / det
-                dta = -(-j21 * fg + j11 * fa) / det
-            else:
-                dts = -fg / j11
-                dta = 0.0
-            corr = max(abs(dts), abs(dta))
-            for i in range(n_lay):
-                # Periodic means: Ts mean at the surface plus the geothermal gradient.
-                target = ms + dts + grad * xc[i]
-                corr = max(corr, abs(target - m[i]))
-            net_out[ic] = net / n_step
-            if dmax < tol and corr < tol:
-                converged = True
-                break
-            if sol == max_sols - 1:
-                break
-            for i in range(n_lay):
-                T[i] += ms + dts + grad * xc[i] - m[i]
-            ts += dts
-            ta += dta
-        nsol_out[ic] = n_done
-        conv_out[ic] = converged
-
-
+    @property
+    def frosted(self) -> NDArray:
+        """Cases whose output sol reaches the frost point (frost on the ground at any step)."""
+        if self.frost_kg_m2 is None or self.frost_point_k is None:
+            return np.zeros(self.converged.shape, dtype=bool)
+        at_point = self.ts_k <= self.frost_point_k[..., None] + 1e-9
+        return np.any(at_point | (self.frost_kg_m2 > 0.0), axis=-1)
 
 
 # ----------------------------------------------------------------------------------------
@@ -607,9 +480,17 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
     net_out = np.empty(n)
     nsol_out = np.empty(n, dtype=np.int64)
     conv_out = np.empty(n, dtype=np.bool_)
-    _march(surf_k, eps_f * sky * SIGMA, eps_f, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d,
-           grid.centre, f_elim, inv_den, ct, c * (1.0 - theta), dt, period, float(cfg.tol_k),
-           int(cfg.max_sols), ts_out, ta_out, dir_out, net_out, nsol_out, conv_out)
+    frost_out = np.empty((n, n_step))
+    fr = cfg.frost
+    t_frost = fr.point_k(p_f)
+    march(surf_k, eps_f * sky * SIGMA, eps_f, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d,
+          grid.centre, f_elim, inv_den, ct, c * (1.0 - theta), dt, period, float(cfg.tol_k),
+          int(cfg.max_sols), alb_f, t_frost, atmosphere_saturation_k(p_f), bool(fr.enabled),
+          alb_f if fr.albedo is None else np.full(n, float(fr.albedo)),
+          eps_f if fr.emissivity is None else np.full(n, float(fr.emissivity)),
+          float(fr.albedo_scale_kg_m2),
+          float(fr.latent_heat_j_kg), ts_out, ta_out, dir_out, net_out, nsol_out, conv_out,
+          frost_out)
     surface = np.ascontiguousarray(sun["surface"][inverse])
     return DiurnalSolution(
         hours=24.0 * (np.arange(n_step) + 1.0) / n_step,
@@ -621,6 +502,8 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
         net_surface_flux_wm2=net_out.reshape(shape),
         n_sols=nsol_out.reshape(shape),
         converged=conv_out.reshape(shape),
+        frost_kg_m2=frost_out.reshape(shape + (n_step,)),
+        frost_point_k=t_frost.reshape(shape),
     )
 
 

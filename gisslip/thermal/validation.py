@@ -17,7 +17,8 @@ import pandas as pd
 from gisslip.errors import InputError
 from gisslip.thermal.model import DiurnalSolution, ThermalConfig, solve_diurnal
 
-__all__ = ["KRC_WINDOWS", "KRCComparison", "load_krc", "krc_comparison", "write_krc_report"]
+__all__ = ["KRC_WINDOWS", "KRCComparison", "load_krc", "krc_comparison", "load_krc_frost",
+           "krc_frost_config", "krc_frost_comparison", "write_krc_report"]
 
 #: Windows of the per-time acceptance test, LTST hours.
 KRC_WINDOWS = ((4.0, 6.0), (11.0, 14.0))
@@ -41,13 +42,19 @@ def load_krc(krc_dir: str | os.PathLike[str], curves: str = "fixedls") -> tuple[
     ``curves="primary"``), checked to share the case order."""
     d = Path(krc_dir)
     name = "krc_gale_curves.csv" if curves == "primary" else f"krc_gale_curves_{curves}.csv"
-    if not (d / name).is_file():
-        raise InputError("KRC reference file not found", source=d / name)
-    cases = pd.read_csv(d / "krc_gale_cases.csv")
-    cur = pd.read_csv(d / name)
+    cases = pd.read_csv(_find(d, "krc_gale_cases.csv"))
+    cur = pd.read_csv(_find(d, name))
     if len(cur) != 96 * len(cases) or not (cur.case_id.to_numpy()[::96] == cases.case_id.to_numpy()).all():
         raise InputError("expected 96 rows per case in the case order of krc_gale_cases.csv", source=d / name)
     return cases, cur
+
+
+def _find(d: Path, name: str) -> Path:
+    """``d/name``, or its xz-compressed copy ``d/name.xz`` (as kept under tests/data/krc)."""
+    for p in (d / name, d / (name + ".xz")):
+        if p.is_file():
+            return p
+    raise InputError(f"KRC reference file not found (nor {name}.xz)", source=d / name)
 
 
 def _at_krc_hours(x: np.ndarray) -> np.ndarray:
@@ -57,11 +64,8 @@ def _at_krc_hours(x: np.ndarray) -> np.ndarray:
     return np.roll(x[..., every - 1::every], 1, axis=-1)
 
 
-def krc_comparison(krc_dir: str | os.PathLike[str], *, curves: str = "fixedls",
-                   config: ThermalConfig | None = None) -> KRCComparison:
-    """Run every KRC case with KRC's settings and compare with its curves."""
-    cases, cur = load_krc(krc_dir, curves)
-    cfg = config or replace(ThermalConfig(), period_s=88_776.0)
+def _compare(cases: pd.DataFrame, cur: pd.DataFrame, cfg: ThermalConfig) -> KRCComparison:
+    """Run ``cases`` with KRC's per-case pressure and Sun and compare with ``cur``'s Ts."""
     if cfg.steps_per_sol % 96:
         raise InputError("expected steps_per_sol a multiple of 96", source="config", field="steps_per_sol")
     sol = solve_diurnal(cases.ti.to_numpy(), cases.albedo.to_numpy(), lat_deg=cases.lat_deg.to_numpy(),
@@ -70,7 +74,10 @@ def krc_comparison(krc_dir: str | os.PathLike[str], *, curves: str = "fixedls",
                         slope_deg=cases.slope_deg.to_numpy(), slope_azimuth_deg=cases.slope_az_deg.to_numpy(),
                         sun_dist_au=cases.sun_dist_au.to_numpy(),
                         subsolar_lat_deg=cases.subsolar_lat_deg.to_numpy(), config=cfg)
-    model = _at_krc_hours(sol.ts_k)
+    return _tabulate(cases, cur, sol, _at_krc_hours(sol.ts_k))
+
+
+def _tabulate(cases: pd.DataFrame, cur: pd.DataFrame, sol: DiurnalSolution, model: np.ndarray) -> KRCComparison:
     ref = cur.ts_k.to_numpy().reshape(len(cases), 96)
     hours = cur.hour_ltst.to_numpy()[:96]
     diff = model - ref
@@ -80,6 +87,7 @@ def krc_comparison(krc_dir: str | os.PathLike[str], *, curves: str = "fixedls",
     out = cases[["case_id", "ls_deg", "ti", "albedo", "tau", "emissivity", "p_surf_pa"]].copy()
     out["rms_k"] = np.sqrt(np.mean(diff**2, axis=1))
     out["max_abs_k"] = np.abs(diff).max(axis=1)
+    out["window_rms_k"] = np.sqrt(np.mean(diff[:, win] ** 2, axis=1))
     out["window_max_abs_k"] = np.abs(diff[:, win]).max(axis=1)
     out["mean_k"] = diff.mean(axis=1)
     out["krc_min_k"] = ref.min(axis=1)
@@ -88,7 +96,70 @@ def krc_comparison(krc_dir: str | os.PathLike[str], *, curves: str = "fixedls",
     out["model_max_k"] = model.max(axis=1)
     out["n_sols"] = sol.n_sols
     out["converged"] = sol.converged
+    out["model_frosted"] = sol.frosted
     return KRCComparison(out, diff, hours, model, sol)
+
+
+def krc_comparison(krc_dir: str | os.PathLike[str], *, curves: str = "fixedls",
+                   config: ThermalConfig | None = None) -> KRCComparison:
+    """Run every KRC Gale case with KRC's settings and compare with its curves."""
+    cases, cur = load_krc(krc_dir, curves)
+    return _compare(cases, cur, config or replace(ThermalConfig(), period_s=88_776.0))
+
+
+def load_krc_frost(frost_dir: str | os.PathLike[str]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Per-case table and curves of KRC's frost set (``krc_frost_cases.csv``, ``krc_frost_curves.csv``)."""
+    d = Path(frost_dir)
+    found = {n: _find(d, n) for n in ("krc_frost_cases.csv", "krc_frost_curves.csv")}
+    cases = pd.read_csv(found["krc_frost_cases.csv"])
+    cur = pd.read_csv(found["krc_frost_curves.csv"])
+    if len(cur) != 96 * len(cases) or not (cur.case_id.to_numpy()[::96] == cases.case_id.to_numpy()).all():
+        raise InputError("expected 96 rows per case in the case order of krc_frost_cases.csv",
+                         source=found["krc_frost_curves.csv"])
+    return cases, cur
+
+
+def krc_frost_config(variant: str, base: ThermalConfig | None = None) -> ThermalConfig:
+    """KRC's frost settings of the frost set: 146 K fixed frost point, and the frost albedo
+    and emissivity of ``variant`` (``"soil"``: the soil's; ``"def"``: 0.65 and 0.95)."""
+    if variant not in ("soil", "def"):
+        raise InputError(f"expected 'soil' or 'def', found {variant!r}", source="variant")
+    cfg = base or replace(ThermalConfig(), period_s=88_776.0)
+    albedo, emis = (None, None) if variant == "soil" else (0.65, 0.95)
+    return replace(cfg, frost=replace(cfg.frost, enabled=True, frost_point_k=146.0, albedo=albedo,
+                                      emissivity=emis))
+
+
+def krc_frost_comparison(frost_dir: str | os.PathLike[str], *,
+                         config: ThermalConfig | None = None) -> KRCComparison:
+    """Run every case of KRC's frost set (both variants) and compare with its curves.
+
+    The per-case table adds KRC's ``frost_variant``, ``frost_at_start``, ``frost_all_sol``
+    and ``frost_albedo_all_sol`` (the season-long frost albedo KRC applies to bare ground
+    when a season begins frosted, which gisslip does not copy).
+    """
+    cases, cur = load_krc_frost(frost_dir)
+    parts = []
+    for variant in ("soil", "def"):
+        sel = (cases.frost_variant == variant).to_numpy()
+        c = cases[sel].reset_index(drop=True)
+        rows = np.repeat(sel, 96)
+        parts.append((sel, _compare(c, cur[rows].reset_index(drop=True), krc_frost_config(variant, config))))
+    n = len(cases)
+    diff = np.empty((n, 96))
+    model = np.empty((n, 96))
+    tables = []
+    for sel, comp in parts:
+        diff[sel] = comp.diff
+        model[sel] = comp.model
+        t = comp.cases.copy()
+        t.index = np.flatnonzero(sel)
+        tables.append(t)
+    out = pd.concat(tables).sort_index()
+    for col in ("frost_variant", "slope_deg", "frost_at_start", "frost_all_sol", "frost_albedo_all_sol",
+                "frost_kg_m2_max"):
+        out[col] = cases[col].to_numpy()
+    return KRCComparison(out, diff, parts[0][1].hours, model, parts[0][1].solution)
 
 
 def write_krc_report(comp: KRCComparison, out_dir: str | os.PathLike[str]) -> tuple[Path, Path]:

@@ -1,0 +1,102 @@
+"""CO2 frost settings and the frost point, as KRC defines them (``reference/krc/frost``).
+
+* Frost point of the ground: CO2's vapour-pressure law ``ln p = A - B / T`` (KRC SatPrA
+  27.9546, SatPrB 3182.48, p in Pa) at the local CO2 partial pressure ``(1 - 0.055) P``
+  (KRC's FANON = 0.055 is the non-condensing fraction). 146 K at 520 Pa; KRC's reference
+  runs held it at a fixed 146 K (TFROST, LVFT off), which :class:`FrostConfig` allows.
+* Saturation point of KRC's one-layer atmosphere: the same law one pressure scale height
+  up (``p / e``); it reproduces the ``t_atm_sat`` KRC reports to 0.05 K.
+
+Examples
+--------
+>>> round(float(frost_point_k(520.0)), 1)
+146.0
+>>> round(float(atmosphere_saturation_k(536.333)), 2)
+139.66
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gisslip.errors import InputError
+
+__all__ = ["FrostConfig", "frost_point_k", "atmosphere_saturation_k"]
+
+_SAT_A = 27.9546
+_SAT_B = 3182.48
+#: Non-condensing fraction of the Mars atmosphere (KRC FANON).
+NONCONDENSING_FRACTION = 0.055
+
+
+@dataclass(frozen=True)
+class FrostConfig:
+    """CO2 frost on the ground; the defaults are KRC's master-deck values.
+
+    Parameters
+    ----------
+    enabled : bool, default True
+        Hold the surface at the frost point while frost is present and account for the
+        latent heat. With False the ground can cool without limit (and polar night then
+        has no periodic state).
+    frost_point_k : float or None, default None
+        Fixed frost point, K (KRC TFROST with LVFT off, 146 K in its reference runs). None
+        takes it from the local pressure (:func:`frost_point_k`).
+    albedo : float or None, default 0.65
+        Albedo of thick frost (AFROST). Frost of mass M has ``a + (A - a) exp(-M / scale)``
+        with A the soil's albedo. None: the soil's albedo (frost then changes only the
+        temperature floor and adds latent heat).
+    emissivity : float or None, default 0.95
+        Emissivity of frost-covered ground (FEMIS); None: the soil's.
+    albedo_scale_kg_m2 : float, default 50
+        Frost mass over which the albedo goes from the soil's to ``albedo`` (FROEXT).
+    latent_heat_j_kg : float, default 589944
+        Latent heat of CO2 sublimation (CFROST).
+    """
+
+    enabled: bool = True
+    frost_point_k: float | None = None
+    albedo: float | None = 0.65
+    emissivity: float | None = 0.95
+    albedo_scale_kg_m2: float = 50.0
+    latent_heat_j_kg: float = 589_944.0
+
+    def __post_init__(self) -> None:
+        if self.frost_point_k is not None and not 50.0 <= self.frost_point_k <= 250.0:
+            raise InputError(f"expected a frost point in [50, 250] K, found {self.frost_point_k!r}",
+                             source="FrostConfig", field="frost_point_k")
+        if self.albedo is not None and not 0.0 <= self.albedo <= 1.0:
+            raise InputError(f"expected an albedo in [0, 1], found {self.albedo!r}",
+                             source="FrostConfig", field="albedo")
+        if self.emissivity is not None and not 0.0 < self.emissivity <= 1.0:
+            raise InputError(f"expected an emissivity in (0, 1], found {self.emissivity!r}",
+                             source="FrostConfig", field="emissivity")
+        for name in ("albedo_scale_kg_m2", "latent_heat_j_kg"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"expected a positive number, found {getattr(self, name)!r}",
+                                 source="FrostConfig", field=name)
+
+    def point_k(self, pressure_pa: ArrayLike) -> NDArray:
+        """The frost point used at local pressure ``pressure_pa``, K."""
+        p = np.asarray(pressure_pa, dtype=float)
+        if self.frost_point_k is not None:
+            return np.full(p.shape, float(self.frost_point_k))
+        return frost_point_k(p)
+
+
+def _co2_saturation_k(co2_pa: NDArray) -> NDArray:
+    return _SAT_B / (_SAT_A - np.log(np.maximum(co2_pa, 1e-3)))
+
+
+def frost_point_k(pressure_pa: ArrayLike) -> NDArray:
+    """CO2 frost point at the ground for total surface pressure ``pressure_pa``, K."""
+    return _co2_saturation_k((1.0 - NONCONDENSING_FRACTION) * np.asarray(pressure_pa, dtype=float))
+
+
+def atmosphere_saturation_k(pressure_pa: ArrayLike) -> NDArray:
+    """Saturation temperature of KRC's one-layer atmosphere over surface pressure ``pressure_pa``, K."""
+    return _co2_saturation_k((1.0 - NONCONDENSING_FRACTION) * np.asarray(pressure_pa, dtype=float)
+                             / np.e)

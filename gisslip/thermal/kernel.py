@@ -1,0 +1,215 @@
+"""The compiled time-stepping kernel of :mod:`gisslip.thermal.model` (numba, one case per thread).
+
+Each case marches its own sols until the periodic state of the model notes is reached.
+The physics is documented in :mod:`gisslip.thermal.model`; this module holds only the loop.
+
+CO2 frost (when ``frost_on``): the surface cannot fall below the frost point ``t_frost``.
+While frost is on the ground (or the bare-ground balance would go below the frost point)
+the surface is held at ``t_frost`` and the net surface energy condenses or sublimates frost
+at ``latent`` J/kg. Frost-covered ground absorbs sunlight with the albedo
+``a_f + (A - a_f) exp(-M / scale)`` and emits (and absorbs sky IR) with ``femis``. At the
+end of every sol an atmosphere colder than its saturation point ``t_sat`` snows the deficit
+onto the ground (KRC's rule). None of this touches a case that never reaches the frost point,
+so frost-free results are bit-for-bit those of the frost-free kernel.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+__all__ = ["march"]
+
+_SIGMA = 5.670367e-8
+# Frost-mass periodicity tolerance, kg m^-2 (0.001 is the precision KRC prints).
+_MASS_TOL = 1e-3
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _surface_newton(rhs, kk, E, x):
+    """Solve rhs - kk x - E x^4 = 0 for x (Newton from ``x``)."""
+    for _ in range(20):
+        x3 = x * x * x
+        phi = rhs - kk * x - E * x3 * x
+        dx = phi / (kk + 4.0 * E * x3)
+        x += dx
+        if abs(dx) < 1e-7:
+            break
+    return x
+
+
+@numba.njit(cache=True, fastmath=False, parallel=True)
+def march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, xc, f_elim,
+          inv_den, c_theta, c_expl, dt, period, tol, max_sols, albedo, t_frost, t_sat, frost_on,
+          frost_albedo, frost_emis, frost_scale, latent, ts_out, ta_out, dir_out, net_out,
+          nsol_out, conv_out, frost_out):
+    n_case = surf_k.shape[0]
+    n_step = q_sol.shape[1]
+    n_lay = h.shape[0]
+    for ic in numba.prange(n_case):
+        K = surf_k[ic]
+        E = emis_sky[ic]
+        eps = emis[ic]
+        fe = frost_emis[ic]
+        af = frost_albedo[ic]
+        E_f = fe * E / eps  # frost emission: femis x sky fraction x sigma
+        bt = beta[ic]
+        cap = atm_cap[ic]
+        qg = q_geo_nd[ic]
+        tf = t_frost[ic]
+        alb = albedo[ic]
+        bare_abs = 1.0 - alb
+        grad = qg * period / np.pi  # periodic mean dT/dx, K per skin depth
+        # Start: radiative equilibrium of the sol-mean fluxes (surface and atmosphere).
+        qs_mean = 0.0
+        qa_mean = 0.0
+        for n in range(n_step):
+            qs_mean += q_sol[ic, n]
+            qa_mean += q_atm[ic, n]
+        qs_mean /= n_step
+        qa_mean /= n_step
+        t4 = (qs_mean + E * qa_mean / (2.0 * _SIGMA)) / (E * (1.0 - 0.5 * bt * eps))
+        t0 = t4 ** 0.25
+        # No sunlight all sol (polar night) has a 0 K equilibrium: start at the frost point
+        # (or a cold floor without frost) so the march stays finite.
+        floor = tf if frost_on else 50.0
+        if not t0 > floor:
+            t0 = floor
+            t4 = t0 ** 4
+        if bt > 1e-9:
+            ta = ((qa_mean / (bt * _SIGMA) + eps * t4) / 2.0) ** 0.25
+        else:
+            ta = t0 * (eps / 2.0) ** 0.25
+        T = np.empty(n_lay)
+        T_start = np.empty(n_lay)
+        m = np.empty(n_lay)
+        e = np.empty(n_lay)
+        r = np.empty(n_lay)
+        for i in range(n_lay):
+            T[i] = t0
+        ts = t0
+        mass = 0.0
+        converged = False
+        n_done = 0
+        for sol in range(max_sols):
+            for i in range(n_lay):
+                T_start[i] = T[i]
+                m[i] = 0.0
+            ta_start = ta
+            mass_start = mass
+            ms = 0.0
+            ts3 = 0.0
+            ta3 = 0.0
+            net = 0.0
+            frost_steps = 0
+            for n in range(n_step):
+                # Right-hand side: explicit part of the theta scheme.
+                for i in range(n_lay):
+                    up = ts if i == 0 else T[i - 1]
+                    lap = (up - T[i]) / d[i]
+                    if i < n_lay - 1:
+                        lap += (T[i + 1] - T[i]) / d[i + 1]
+                    r[i] = h[i] * T[i] + c_expl * lap
+                r[n_lay - 1] += qg * dt
+                # Bottom-up elimination with the shared coefficients: T_i = e_i + f_i T_{i-1}.
+                e[n_lay - 1] = r[n_lay - 1] * inv_den[n_lay - 1]
+                for i in range(n_lay - 2, -1, -1):
+                    e[i] = (r[i] + c_theta / d[i + 1] * e[i + 1]) * inv_den[i]
+                kk = K * (1.0 - f_elim[0])
+                ta4 = ta ** 4
+                frosted = False
+                if frost_on and mass > 0.0:
+                    frosted = True
+                else:
+                    # Surface balance at the end of the step, Newton on the scalar Ts.
+                    down = E * bt * ta4
+                    ts_new = _surface_newton(q_sol[ic, n] + down + K * e[0], kk, E, ts)
+                    frosted = frost_on and ts_new < tf
+                if frosted:
+                    # Held at the frost point; the energy left over condenses or sublimates.
+                    a_eff = af + (alb - af) * np.exp(-mass / frost_scale)
+                    q_s = q_sol[ic, n] * (1.0 - a_eff) / bare_abs if bare_abs > 0.0 else 0.0
+                    down = E_f * bt * ta4
+                    out = E_f * tf ** 4
+                    q_net = q_s + down + K * e[0] - kk * tf - out
+                    mass = max(mass - q_net * dt / latent, 0.0)
+                    ts_new = tf
+                    eps_now = fe
+                    frost_steps += 1
+                    net += q_s + down - out
+                else:
+                    eps_now = eps
+                    net += q_sol[ic, n] + down - E * ts_new ** 4
+                T[0] = e[0] + f_elim[0] * ts_new
+                for i in range(1, n_lay):
+                    T[i] = e[i] + f_elim[i] * T[i - 1]
+                # Atmosphere: explicit Euler with the new surface and the old Ta.
+                if bt > 1e-9:
+                    ta_new = ta + dt / cap * (q_atm[ic, n] + bt * _SIGMA
+                                              * (eps_now * ts_new ** 4 - 2.0 * ta4))
+                else:
+                    ta_new = ta
+                ts_out[ic, n] = ts_new
+                ta_out[ic, n] = ta_new
+                dir_out[ic, n] = bt * _SIGMA * ta4
+                frost_out[ic, n] = mass
+                ts = ts_new
+                ta = ta_new
+                ms += ts
+                ts3 += ts * ts * ts
+                ta3 += ta * ta * ta
+                for i in range(n_lay):
+                    m[i] += T[i]
+            snow = frost_on and ta < t_sat[ic]
+            if snow:
+                # End-of-sol snowfall: the supersaturated atmosphere condenses onto the ground.
+                mass += (t_sat[ic] - ta) * cap / latent
+                ta = t_sat[ic]
+            n_done = sol + 1
+            ms /= n_step
+            ts3 /= n_step
+            ta3 /= n_step
+            # Periodicity residuals of the sol just computed.
+            dmax = abs(ta - ta_start)
+            gain = 0.0
+            for i in range(n_lay):
+                m[i] /= n_step
+                dmax = max(dmax, abs(T[i] - T_start[i]))
+                gain += h[i] * (T[i] - T_start[i])
+            dts = 0.0
+            dta = 0.0
+            if frost_steps == 0 and not snow:
+                # Energy Newton: column heat gain (in W m^-2, via the scaling I sqrt(P/pi)
+                # = K d_0 P / pi) and atmosphere heat gain, against their radiative derivatives.
+                fg = gain * K * d[0] / np.pi
+                fa = cap * (ta - ta_start) / period
+                j11 = -4.0 * E * ts3
+                j12 = 4.0 * E * bt * ta3
+                j21 = 4.0 * bt * _SIGMA * eps * ts3
+                j22 = -8.0 * bt * _SIGMA * ta3
+                if bt > 1e-9:
+                    det = j11 * j22 - j12 * j21
+                    dts = -(j22 * fg - j12 * fa) / det
+                    dta = -(-j21 * fg + j11 * fa) / det
+                else:
+                    dts = -fg / j11
+            # Frost that lasts all sol grows without end at a fixed season (no periodic mass);
+            # frost that comes and goes must return to the same midnight amount.
+            mass_ok = frost_steps == n_step or abs(mass - mass_start) < _MASS_TOL
+            corr = max(abs(dts), abs(dta))
+            for i in range(n_lay):
+                # Periodic means: Ts mean at the surface plus the geothermal gradient.
+                target = ms + dts + grad * xc[i]
+                corr = max(corr, abs(target - m[i]))
+            net_out[ic] = net / n_step
+            if dmax < tol and corr < tol and mass_ok:
+                converged = True
+                break
+            if sol == max_sols - 1:
+                break
+            for i in range(n_lay):
+                T[i] += ms + dts + grad * xc[i] - m[i]
+            ts += dts
+            ta += dta
+        nsol_out[ic] = n_done
+        conv_out[ic] = converged
