@@ -73,3 +73,8 @@ class FootprintClippedWarning(GisslipWarning):
 
 class FitWarning(GisslipWarning):
     """A fit produced a number that should be read with care (edge of table, few bins)."""
+
+
+class FrostWarning(FitWarning):
+    """A fit used data, or gave a best-fit curve, at the CO2 frost point: the temperature
+    there is set by frost, not by thermal inertia, so the TI is not a clean measurement."""

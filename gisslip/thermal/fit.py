@@ -16,6 +16,10 @@ model, with TI and albedo free:
 Checks: fewer than 3 bins cannot be fitted (``FitError`` for one footprint, NaN and a flag
 when many); fewer than ``min_bins``, only one window, a best fit on the edge of the table
 grid, or a confidence interval open at the table's end give a :class:`FitWarning` and a flag.
+A footprint whose used bins are within ``FROST_MARGIN_K`` of the CO2 frost point, or whose
+best-fit curve reaches it anywhere in the sol, gets the flag ``frost`` and a
+:class:`~gisslip.errors.FrostWarning`: there the temperature is set by frost, not by TI.
+Footprints that touch no frost get exactly the result they had before frost was modelled.
 
 Examples
 --------
@@ -38,7 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2 as _chi2
 
-from gisslip.errors import FitError, FitWarning, InputError
+from gisslip.errors import FitError, FitWarning, FrostWarning, InputError
 from gisslip.thermal.model import ThermalConfig, check_hours
 from gisslip.thermal.table import LookupTable, SiteConditions, TableGrid, build_table
 
@@ -48,6 +52,9 @@ __all__ = ["DEFAULT_WINDOWS", "TIFit", "fit_ti", "fit_table", "check_temperature
 DEFAULT_WINDOWS: tuple[tuple[float, float], ...] = ((4.0, 6.0), (11.0, 14.0))
 
 _T_MIN_K, _T_MAX_K = 100.0, 350.0
+#: A binned temperature this close to the frost point (K) counts as frosted data: the GTS
+#: bins are averages with ~1 K noise, so a bin at the frost point reads up to ~1 K above it.
+FROST_MARGIN_K = 1.0
 
 # Least-squares quadratic on the 3x3 stencil: rows a + b u + c v + d u^2 + e uv + f v^2.
 _U, _V = np.meshgrid([-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0], indexing="ij")
@@ -191,6 +198,8 @@ def fit_table(table: LookupTable, hours: ArrayLike, temps_k: ArrayLike, sigma_k:
     if cols.size < h.size:
         h, t2, use, w, tt = h[cols], t2[:, cols], use[:, cols], w[:, cols], tt[:, cols]
     model = table.sample(h)  # (I, J, B)
+    node_min = table.curves.min(axis=-1)  # (I, J): a node's coldest step
+    t_frost = table.frost_point_k
     n_i, n_j, _ = model.shape
     m2 = model.reshape(n_i * n_j, -1)
     rhs_t = np.ascontiguousarray(np.concatenate([-2.0 * m2, m2 * m2], axis=1).T)  # (2B, I*J)
@@ -255,6 +264,11 @@ def fit_table(table: LookupTable, hours: ArrayLike, temps_k: ArrayLike, sigma_k:
         mfit = ((1 - wi) * (1 - wj) * model[ia, ja] + wi * (1 - wj) * model[ia + 1, ja]
                 + (1 - wi) * wj * model[ia, ja + 1] + wi * wj * model[ia + 1, ja + 1])
         usec = use[sl]
+        # Frost: the data at (or near) the frost point, or the best-fit curve reaching it.
+        lowest_data = np.min(np.where(usec, t2[sl], np.inf), axis=1)
+        lowest_fit = np.minimum(np.minimum(node_min[ia, ja], node_min[ia + 1, ja]),
+                                np.minimum(node_min[ia, ja + 1], node_min[ia + 1, ja + 1]))
+        frosty = (lowest_data <= t_frost + FROST_MARGIN_K) | (lowest_fit <= t_frost + 1e-6)
         res = np.where(usec, t2[sl] - mfit, 0.0)
         with np.errstate(invalid="ignore", divide="ignore"):
             rms = np.sqrt(np.sum(res * res, axis=1) / n_used[sl])
@@ -304,6 +318,8 @@ def fit_table(table: LookupTable, hours: ArrayLike, temps_k: ArrayLike, sigma_k:
                 continue
             ti_out[f], alb_out[f], lo_out[f], hi_out[f] = ti_c[k], alb_c[k], lo[k], hi[k]
             rms_out[f], chi_out[f] = rms[k], chi_min[k]
+            if frosty[k]:
+                flags[f].append("frost")
             if i0[k] in (0, n_i - 1):
                 flags[f].append("ti_at_edge")
             if j0[k] in (0, n_j - 1):
@@ -323,6 +339,11 @@ def fit_table(table: LookupTable, hours: ArrayLike, temps_k: ArrayLike, sigma_k:
         for x in flags:
             for name in x:
                 counts[name] = counts.get(name, 0) + 1
+        if counts.get("frost"):
+            warnings.warn(f"TI fit: {counts['frost']} of {n_f} footprint(s) touch the CO2 frost point "
+                          f"({t_frost:.1f} K); their TI is not a clean measurement (flag 'frost')",
+                          FrostWarning, stacklevel=2)
+        counts.pop("frost", None)
         if counts:
             what = ", ".join(f"{k}: {v}" for k, v in sorted(counts.items()))
             warnings.warn(f"TI fit of {n_f} footprint(s) raised flags ({what}); read those values "
@@ -393,6 +414,8 @@ def fit_ti(hours: ArrayLike, temps_k: ArrayLike, *, lat_deg: float, ls_deg: floa
     gisslip.errors.FitWarning
         One window only, fewer than ``min_bins`` bins, a fit at the table edge, an open
         confidence interval.
+    gisslip.errors.FrostWarning
+        The data or the best-fit curve reach the CO2 frost point (flag ``frost``).
     """
     h = check_hours(hours)
     t = check_temperatures(temps_k, allow_nan=np.ndim(temps_k) > 1)
@@ -419,6 +442,13 @@ def fit_ti(hours: ArrayLike, temps_k: ArrayLike, *, lat_deg: float, ls_deg: floa
                 "albedo_at_edge": f"albedo at the edge of the table ({table.albedo[0]:g}-{table.albedo[-1]:g})",
                 "ci_open_low": "TI interval open at the table's lowest TI",
                 "ci_open_high": "TI interval open at the table's highest TI"}
-        msgs = [text.get(f, f) for f in str(res.flags).split(",")]
-        warnings.warn(f"fit_ti: TI {res.ti:.0f}: " + "; ".join(msgs), FitWarning, stacklevel=2)
+        names = str(res.flags).split(",")
+        if "frost" in names:
+            warnings.warn(f"fit_ti: TI {res.ti:.0f}: the data or the best-fit curve reach the CO2 frost "
+                          f"point ({table.frost_point_k:.1f} K), where frost, not TI, sets the "
+                          "temperature; this TI is not a clean measurement", FrostWarning, stacklevel=2)
+            names.remove("frost")
+        msgs = [text.get(f, f) for f in names]
+        if msgs:
+            warnings.warn(f"fit_ti: TI {res.ti:.0f}: " + "; ".join(msgs), FitWarning, stacklevel=2)
     return res

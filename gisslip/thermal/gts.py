@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from gisslip.errors import FitWarning, SchemaError
+from gisslip.errors import FitWarning, FrostWarning, SchemaError
 from gisslip.progress import progress
 from gisslip.thermal.fit import DEFAULT_WINDOWS, TIFit, fit_table
 from gisslip.thermal.model import ThermalConfig, diurnal_temperature
@@ -348,6 +348,10 @@ def fit_footprints(footprints: pd.DataFrame, series: pd.DataFrame, *, windows=DE
     out["n_bins"] = n_used
     out["n_windows"] = n_win
     out["fit_flags"] = flags
+    n_frost = int(sum("frost" in str(fl).split(",") for fl in flags))
+    if n_frost:
+        warnings.warn(f"{n_frost} of {len(flags)} footprint fits touch the CO2 frost point; their TI "
+                      "is not a clean measurement (flag 'frost' in 'fit_flags')", FrostWarning, stacklevel=2)
     n_flag = int(np.sum(flags != ""))
     if n_flag:
         kinds = sorted({f for fl in flags for f in str(fl).split(",") if f})

@@ -16,11 +16,13 @@ CSV quirks handled: newest sol first, ``--`` and empty cells, Ls inside text suc
 from __future__ import annotations
 
 import os
+import warnings
 
 import numpy as np
 import pandas as pd
 
-from gisslip.errors import InputError, SchemaError
+from gisslip.errors import FrostWarning, InputError, SchemaError
+from gisslip.thermal.fit import FROST_MARGIN_K
 from gisslip.thermal.model import ThermalConfig, solve_diurnal
 from gisslip.thermal.orbit import GALE_LAT_DEG, ls_from_msl_sol
 
@@ -139,6 +141,15 @@ def fit_extremes(t_max_k, t_min_k, *, lat_deg, ls_deg, pressure_pa, tau=0.5, emi
                 | np.isclose(a, albedo_bounds[1]))
     flags = np.where(at_bound, "at_bound", "")
     flags = np.where(~conv & at_bound, "at_bound,not_converged", np.where(~conv, "not_converged", flags))
+    # Frost: a measured minimum near the frost point, or a best-fit curve reaching it, is set
+    # by CO2 frost rather than by TI.
+    cfg = config or ThermalConfig()
+    t_frost = cfg.frost.point_k(site["pressure_pa"])
+    frosty = (tmin <= t_frost + FROST_MARGIN_K) | (mn <= t_frost + 1e-6)
+    flags = np.where(frosty, np.where(flags == "", "frost", "frost," + flags.astype(object)), flags)
+    if frosty.any():
+        warnings.warn(f"{int(frosty.sum())} of {n} daily fits touch the CO2 frost point; their TI is "
+                      "not a clean measurement (flag 'frost')", FrostWarning, stacklevel=2)
     return pd.DataFrame({"ti": np.exp(u), "albedo": a, "model_t_max_k": mx, "model_t_min_k": mn,
                          "converged": conv, "fit_flags": flags})
 

@@ -176,6 +176,11 @@ class LookupTable:
     def albedo(self) -> NDArray:
         return self.grid.albedo
 
+    @property
+    def frost_point_k(self) -> float:
+        """The CO2 frost point at the site's pressure, K (the model's, even with frost off)."""
+        return float(self.config.frost.point_k(self.site.pressure))
+
     def sample(self, hours: ArrayLike) -> NDArray:
         """Curves at LTST ``hours`` (periodic linear interpolation): (n_ti, n_albedo, n_hours), K."""
         return sample_curves(self.curves, np.asarray(hours, dtype=float))
