@@ -27,6 +27,8 @@ __all__ = [
     "REFERENCE_PRESSURE_PA",
     "DEFAULT_SCALE_HEIGHT_M",
     "pressure_from_elevation",
+    "viking_pressure_factor",
+    "seasonal_pressure",
     "local_visible_opacity",
     "ir_zenith_opacity",
     "ir_absorptivity",
@@ -45,9 +47,10 @@ def pressure_from_elevation(elevation_m: ArrayLike, *, p0_pa: float = REFERENCE_
     """Annual-mean surface pressure at an elevation above the Mars datum, Pa.
 
     ``P = p0 exp(-z / H)``: KRC's annual-mean 546 Pa at 0 km and a 10.26 km scale height
-    (200 K atmosphere). KRC itself also follows the Viking-Lander seasonal pressure curve
-    (468-604 Pa at 0 km); pass ``pressure_pa`` where the local pressure is known (REMS
-    measures it), which is better than any elevation model.
+    (200 K atmosphere). The model itself, given only an elevation, uses the seasonal
+    :func:`seasonal_pressure` (KRC's Viking-Lander curve, 468-619 Pa at 0 km); pass
+    ``pressure_pa`` where the local pressure is known (REMS measures it), which is better
+    than any elevation model.
 
     Examples
     --------
@@ -55,6 +58,60 @@ def pressure_from_elevation(elevation_m: ArrayLike, *, p0_pa: float = REFERENCE_
     847
     """
     return p0_pa * np.exp(-np.asarray(elevation_m, dtype=float) / scale_height_m)
+
+
+# The Viking-Lander seasonal pressure curves as 5-harmonic fits over the Mars year (Tillman
+# et al. 1993, JGR 98(E6), 10963): VL1 year 1, VL1 year 2, VL2; mean pressure (hPa), then the
+# amplitude (hPa) and phase (deg) of each harmonic. KRC (KPREF = 1) normalises each set by its
+# mean and averages the three; the year starts at Ls 330.24.
+_VL_MEAN_HPA = np.array([7.936, 7.942, 8.663])
+_VL_AMP_HPA = np.array([[0.661, 0.574, 0.113, 0.065, 0.014],
+                        [0.658, 0.557, 0.096, 0.056, 0.015],
+                        [0.798, 0.613, 0.114, 0.063, 0.018]])
+_VL_PHASE_DEG = np.array([[91.96, -129.23, -66.20, -4.04, 25.60],
+                          [91.37, -131.80, -75.58, -8.78, 24.22],
+                          [93.59, -131.37, -67.50, -17.19, 98.84]])
+_VL_LS0_DEG = 330.24
+
+
+def viking_pressure_factor(ls_deg: ArrayLike) -> NDArray:
+    """KRC's normalised, averaged Viking-Lander seasonal pressure curve (annual mean 1).
+
+    Multiply by 546 Pa for the pressure at 0 km; it ranges 0.86-1.13 over the year.
+
+    Examples
+    --------
+    >>> round(float(546.0 * viking_pressure_factor(150.0)), 1)  # KRC: 468.3 Pa
+    468.3
+    """
+    from gisslip.thermal.orbit import year_fraction_from_ls
+
+    amp = (_VL_AMP_HPA / _VL_MEAN_HPA[:, None]).mean(axis=0)
+    phase = np.radians(_VL_PHASE_DEG.mean(axis=0))
+    arg = 2.0 * np.pi * year_fraction_from_ls(ls_deg, _VL_LS0_DEG)
+    out = np.ones_like(arg)
+    for i in range(amp.size):
+        out = out + amp[i] * np.sin((i + 1) * arg + phase[i])
+    return out
+
+
+def seasonal_pressure(elevation_m: ArrayLike, ls_deg: ArrayLike, *,
+                      p0_pa: float = REFERENCE_PRESSURE_PA,
+                      scale_height_m: float = DEFAULT_SCALE_HEIGHT_M) -> NDArray:
+    """Surface pressure at an elevation and season, Pa: KRC's Viking-Lander curve scaled by
+    elevation, ``P = p0 f_VL(Ls) exp(-z / H)``.
+
+    This is what the model uses when no measured pressure is given. (KRC's own H follows the
+    previous season's atmosphere temperature, 7-11 km; the fixed 10.26 km here is its 200 K
+    first-season value.)
+
+    Examples
+    --------
+    >>> round(float(seasonal_pressure(-2000.0, 280.0)))
+    740
+    """
+    return (pressure_from_elevation(elevation_m, p0_pa=p0_pa, scale_height_m=scale_height_m)
+            * viking_pressure_factor(ls_deg))
 
 
 def local_visible_opacity(tau: ArrayLike, pressure_pa: ArrayLike,

@@ -305,11 +305,14 @@ def check_ls(ls_deg: ArrayLike, name: str = "ls_deg") -> NDArray:
     return ls
 
 
-def site_pressure(pressure_pa: ArrayLike | None, elevation_m: ArrayLike | None) -> NDArray:
+def site_pressure(pressure_pa: ArrayLike | None, elevation_m: ArrayLike | None,
+                  ls_deg: ArrayLike | None = None) -> NDArray:
     """Local surface pressure from ``pressure_pa`` or, failing that, ``elevation_m``.
 
-    Exactly one must be given; ``elevation_m`` goes through
-    :func:`gisslip.thermal.atmosphere.pressure_from_elevation`.
+    Exactly one must be given. ``elevation_m`` goes through
+    :func:`gisslip.thermal.atmosphere.seasonal_pressure` at ``ls_deg`` (KRC's Viking-Lander
+    seasonal cycle), or :func:`~gisslip.thermal.atmosphere.pressure_from_elevation` (the
+    annual mean) when no season is given.
     """
     if pressure_pa is not None and elevation_m is not None:
         raise InputError("give pressure_pa or elevation_m, not both", source="pressure_pa")
@@ -322,7 +325,9 @@ def site_pressure(pressure_pa: ArrayLike | None, elevation_m: ArrayLike | None) 
         return p
     z = _as_float("elevation_m", elevation_m)
     _check_range("elevation_m", z, -12_000.0, 30_000.0, what="m")
-    return _atm.pressure_from_elevation(z)
+    if ls_deg is None:
+        return _atm.pressure_from_elevation(z)
+    return _atm.seasonal_pressure(z, check_ls(ls_deg))
 
 
 def insolation(albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike, tau: ArrayLike,
@@ -397,7 +402,7 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
     ls_a = check_ls(ls_deg)
     tau_a = _as_float("tau", tau)
     _check_range("tau", tau_a, 0.0, 20.0, what="dust opacity")
-    p_a = site_pressure(pressure_pa, elevation_m)
+    p_a = site_pressure(pressure_pa, elevation_m, ls_a)
     slope_a = _as_float("slope_deg", slope_deg)
     _check_range("slope_deg", slope_a, 0.0, 90.0, hi_open=True, what="slope degrees")
     az_a = _as_float("slope_azimuth_deg", slope_azimuth_deg)
@@ -547,8 +552,9 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
     tau : array_like, default 0.5
         Visible dust opacity referenced to 546 Pa (KRC TAUD); local opacity is tau P / 546.
     pressure_pa, elevation_m : array_like, optional
-        Local surface pressure (Pa), or the elevation (m) from which it is estimated with
-        :func:`gisslip.thermal.atmosphere.pressure_from_elevation`. Exactly one is needed.
+        Local surface pressure (Pa), or the elevation (m) from which the seasonal pressure is
+        estimated with :func:`gisslip.thermal.atmosphere.seasonal_pressure` (KRC's
+        Viking-Lander curve at ``ls_deg``, scaled by elevation). Exactly one is needed.
     emissivity : array_like, default 1.0
         Surface IR emissivity in (0, 1].
     slope_deg, slope_azimuth_deg : array_like, default 0

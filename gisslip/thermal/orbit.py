@@ -38,6 +38,7 @@ __all__ = [
     "ltst_from_lmst",
     "subsolar_latitude_deg",
     "sun_distance_au",
+    "year_fraction_from_ls",
     "cos_incidence",
     "sunrise_sunset_ltst",
 ]
@@ -191,6 +192,24 @@ def sun_distance_au(ls_deg: ArrayLike, *, semi_major_au: float = SEMI_MAJOR_AU,
     """Mars-Sun distance from a Kepler ellipse, AU: r = a(1 - e^2) / (1 + e cos(Ls - Ls_p))."""
     nu = np.radians(np.asarray(ls_deg, dtype=float) - ls_perihelion_deg)
     return semi_major_au * (1.0 - eccentricity**2) / (1.0 + eccentricity * np.cos(nu))
+
+
+def year_fraction_from_ls(ls_deg: ArrayLike, ls0_deg: float = 0.0, *,
+                          eccentricity: float = ECCENTRICITY,
+                          ls_perihelion_deg: float = LS_PERIHELION_DEG) -> NDArray:
+    """Fraction of a Mars year from Ls ``ls0_deg`` to ``ls_deg`` (Kepler's equation), in [0, 1).
+
+    Examples
+    --------
+    >>> round(float(year_fraction_from_ls(180.0)), 3)  # northern spring + summer are long
+    0.556
+    """
+    def mean_anomaly(ls):
+        nu = np.radians(np.asarray(ls, dtype=float) - ls_perihelion_deg)
+        ecc = 2.0 * np.arctan(np.sqrt((1.0 - eccentricity) / (1.0 + eccentricity)) * np.tan(nu / 2.0))
+        return ecc - eccentricity * np.sin(ecc)
+
+    return np.mod((mean_anomaly(ls_deg) - mean_anomaly(ls0_deg)) / (2.0 * np.pi), 1.0)
 
 
 def cos_incidence(lat_deg: ArrayLike, dec_deg: ArrayLike, ltst_h: ArrayLike,

@@ -41,7 +41,7 @@ from gisslip.thermal.model import (
 
 __all__ = ["SiteConditions", "TableGrid", "LookupTable", "build_table", "default_cache_dir"]
 
-_TABLE_VERSION = 1
+_TABLE_VERSION = 2  # 2: frost, seasonal pressure from elevation
 
 
 @dataclass(frozen=True)
@@ -59,7 +59,8 @@ class SiteConditions:
     pressure_pa : float, optional
         Local surface pressure, Pa. Or give ``elevation_m``.
     elevation_m : float, optional
-        Elevation, m (pressure from the scale-height model).
+        Elevation, m (the seasonal pressure of
+        :func:`~gisslip.thermal.atmosphere.seasonal_pressure` at ``ls_deg``).
     emissivity : float, default 1.0
         Surface emissivity.
     slope_deg, slope_azimuth_deg : float, default 0
@@ -90,12 +91,12 @@ class SiteConditions:
                     raise InputError(f"expected a number, found {v!r}", source="SiteConditions",
                                      field=f.name) from exc
         check_ls(self.ls_deg)
-        site_pressure(self.pressure_pa, self.elevation_m)
+        site_pressure(self.pressure_pa, self.elevation_m, self.ls_deg)
 
     @property
     def pressure(self) -> float:
         """The local surface pressure used, Pa."""
-        return float(site_pressure(self.pressure_pa, self.elevation_m))
+        return float(site_pressure(self.pressure_pa, self.elevation_m, self.ls_deg))
 
     def model_kwargs(self) -> dict:
         """Keyword arguments for :func:`~gisslip.thermal.model.solve_diurnal`."""
