@@ -2,7 +2,7 @@
 
 * Frost point of the ground: CO2's vapour-pressure law ``ln p = A - B / T`` (KRC SatPrA
   27.9546, SatPrB 3182.48, p in Pa) at the local CO2 partial pressure ``(1 - 0.055) P``
-  (KRC's FANON = 0.055 is the non-condensing fraction). 146 K at 520 Pa; KRC's reference
+  (KRC's FANON = 0.055 is the non-condensing fraction). 146.3 K at 520 Pa; KRC's reference
   runs held it at a fixed 146 K (TFROST, LVFT off), which :class:`FrostConfig` allows.
 * Saturation point of KRC's one-layer atmosphere: the same law one pressure scale height
   up (``p / e``); it reproduces the ``t_atm_sat`` KRC reports to 0.05 K.
