@@ -10,7 +10,7 @@
 Examples
 --------
 >>> round(float(frost_point_k(520.0)), 1)
-146.0
+146.3
 >>> round(float(atmosphere_saturation_k(536.333)), 2)
 139.66
 """
