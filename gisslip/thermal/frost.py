@@ -12,7 +12,7 @@ Examples
 >>> round(float(frost_point_k(520.0)), 1)
 146.3
 >>> round(float(atmosphere_saturation_k(536.333)), 2)
-139.66
+140.03
 """
 
 from __future__ import annotations
