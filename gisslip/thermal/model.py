@@ -63,6 +63,7 @@ from gisslip.thermal import atmosphere as _atm
 from gisslip.thermal import orbit as _orbit
 from gisslip.thermal.frost import FrostConfig, atmosphere_saturation_k
 from gisslip.thermal.kernel import march
+from gisslip.thermal.seasons import seasonal_heat_flow
 
 __all__ = [
     "SIGMA",
@@ -151,6 +152,15 @@ class ThermalConfig:
         Sun and atmosphere settings.
     frost : FrostConfig
         CO2 frost on the ground (on by default; see :mod:`gisslip.thermal.frost`).
+    spinup : {"fixed-ls", "seasonal"}, default "fixed-ls"
+        ``"fixed-ls"``: the Sun held at the target Ls until the periodic state (KRC's
+        ``fixedls`` reference). ``"seasonal"``: the ground also carries the heat flow left by
+        the seasons before the target date, as KRC's normal run and the THEMIS TI products
+        (:mod:`gisslip.thermal.seasons`). The default stays fixed-Ls: it needs nothing about
+        the site's past (dust, frost) beyond the target sol, and earlier results keep their
+        values; use ``"seasonal"`` to compare with seasonal products at TI >~ 200.
+    seasonal_bottom_skin : float, default 40.5
+        Depth of the insulated bottom of the seasonal column, diurnal skin depths (KRC's).
     """
 
     period_s: float = _orbit.SOL_S
@@ -164,8 +174,13 @@ class ThermalConfig:
     max_sols: int = 60
     atmosphere: AtmosphereConfig = field(default_factory=AtmosphereConfig)
     frost: FrostConfig = field(default_factory=FrostConfig)
+    spinup: Literal["fixed-ls", "seasonal"] = "fixed-ls"
+    seasonal_bottom_skin: float = 40.5
 
     def __post_init__(self) -> None:
+        if self.spinup not in ("fixed-ls", "seasonal"):
+            raise InputError(f"expected 'fixed-ls' or 'seasonal', found {self.spinup!r}",
+                             source="ThermalConfig", field="spinup")
         if self.scheme not in ("crank-nicolson", "implicit"):
             raise InputError(f"expected 'crank-nicolson' or 'implicit', found {self.scheme!r}",
                              source="ThermalConfig", field="scheme")
@@ -383,13 +398,15 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
                   elevation_m: ArrayLike | None = None, emissivity: ArrayLike = 1.0,
                   slope_deg: ArrayLike = 0.0, slope_azimuth_deg: ArrayLike = 0.0,
                   sun_dist_au: ArrayLike | None = None, subsolar_lat_deg: ArrayLike | None = None,
-                  config: ThermalConfig | None = None) -> DiurnalSolution:
+                  config: ThermalConfig | None = None, seasonal: bool | None = None) -> DiurnalSolution:
     """Run the model to its periodic state for every case of a broadcast batch.
 
     Parameters are those of :func:`diurnal_temperature` (without ``hours``); all of them
     broadcast against each other. Returns the whole final sol at the model's own steps.
     """
     cfg = config or ThermalConfig()
+    if seasonal is not None:
+        cfg = dataclasses.replace(cfg, spinup="seasonal" if seasonal else "fixed-ls")
     atm = cfg.atmosphere
     ti_a = _as_float("ti", ti)
     _check_range("ti", ti_a, 0.0, 1.0e5, lo_open=True, what="thermal inertia (J m-2 K-1 s-1/2)")
@@ -476,7 +493,18 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
         f_elim[i] = (ct / d[i]) * inv_den[i]
     scale = np.sqrt(np.pi / period)
     surf_k = ti_f * scale / d[0]
-    q_geo_nd = np.full(ti_f.shape, cfg.geothermal_flux_wm2) * scale / ti_f
+    q_up = np.full(ti_f.shape, cfg.geothermal_flux_wm2)
+    fr = cfg.frost
+    t_frost = fr.point_k(p_f)
+    if cfg.spinup == "seasonal":
+        heat, _ = seasonal_heat_flow(
+            ti=ti_f, albedo=alb_f, emissivity=eps_f, lat_deg=lat_f, ls_deg=ls_f, tau=tau_f,
+            pressure_pa=p_f, slope_deg=slope_f, slope_azimuth_deg=az_f, sky=sky, t_frost=t_frost,
+            frost_on=fr.enabled, latent=fr.latent_heat_j_kg, atm=atm, period_s=period,
+            grid=layer_grid(dataclasses.replace(cfg, bottom_skin=cfg.seasonal_bottom_skin)),
+            insolation=insolation)
+        q_up = q_up + heat
+    q_geo_nd = q_up * scale / ti_f
 
     n = ti_f.size
     ts_out = np.empty((n, n_step))
@@ -486,8 +514,6 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
     nsol_out = np.empty(n, dtype=np.int64)
     conv_out = np.empty(n, dtype=np.bool_)
     frost_out = np.empty((n, n_step))
-    fr = cfg.frost
-    t_frost = fr.point_k(p_f)
     march(surf_k, eps_f * sky * SIGMA, eps_f, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d,
           grid.centre, f_elim, inv_den, ct, c * (1.0 - theta), dt, period, float(cfg.tol_k),
           int(cfg.max_sols), alb_f, t_frost, atmosphere_saturation_k(p_f), bool(fr.enabled),
