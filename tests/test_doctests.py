@@ -7,7 +7,8 @@ import pytest
 
 MODULES = ["gisslip.crs", "gisslip.pose", "gisslip.footprint", "gisslip.windows", "gisslip._atomic",
            "gisslip.export", "gisslip.layer", "gisslip.thermal.table", "gisslip.thermal.simulate",
-           "gisslip.thermal.model", "gisslip.thermal.orbit", "gisslip.thermal.atmosphere"]
+           "gisslip.thermal.model", "gisslip.thermal.orbit", "gisslip.thermal.atmosphere",
+           "gisslip.thermal.frost"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -15,11 +15,9 @@ from gisslip.thermal import atmosphere as atm
 from gisslip.thermal import orbit
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
-KRC = SHARED / "reference" / "krc"
+KRC = Path(__file__).resolve().parent / "data" / "krc"  # in the repository (SOURCE.md)
 REMS = SHARED / "data" / "rems_daily" / "REMS_daily_weather.csv"
 RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
-needs_krc = pytest.mark.skipif(not (KRC / "krc_gale_cases.csv").is_file(),
-                               reason=f"KRC reference data not found at {KRC}")
 needs_rems = pytest.mark.skipif(not REMS.is_file(), reason=f"REMS daily CSV not found at {REMS}")
 
 GALE = dict(lat_deg=-4.6, ls_deg=150.0, tau=0.5, pressure_pa=750.0)
@@ -47,9 +45,8 @@ def test_ls_from_sol_matches_rems_integer_ls_every_sol():
     assert diff.min() > -0.5 and diff.max() < 1.5
 
 
-@needs_krc
 def test_sun_distance_and_declination_match_krc_orbit_within_stated_tolerance():
-    c = pd.read_csv(KRC / "krc_gale_cases.csv").drop_duplicates("ls_deg")
+    c = pd.read_csv(KRC / "krc_gale_cases.csv.xz").drop_duplicates("ls_deg")
     # Kepler ellipse vs KRC's full orbit: 0.0005 AU and 0.02 deg.
     assert np.abs(orbit.sun_distance_au(c.ls_deg) - c.sun_dist_au).max() < 5e-4
     assert np.abs(orbit.subsolar_latitude_deg(c.ls_deg) - c.subsolar_lat_deg).max() < 0.02
@@ -76,18 +73,16 @@ def test_two_stream_conserves_energy_without_absorption():
     assert a == pytest.approx(0.0, abs=1e-5)
 
 
-@needs_krc
 def test_surface_solar_flux_matches_krc_every_case_and_time(krc):
     from gisslip.thermal.validation import _at_krc_hours
-    f = pd.read_csv(KRC / "krc_gale_atm_fluxes.csv")
+    f = pd.read_csv(KRC / "krc_gale_atm_fluxes.csv.xz")
     ref = f.down_solar_wm2.to_numpy().reshape(-1, 96)
     assert np.abs(_at_krc_hours(krc.solution.solar_surface_wm2) - ref).max() < 0.02  # W m-2
 
 
-@needs_krc
 def test_downwelling_ir_and_atmosphere_temperature_match_krc(krc):
     from gisslip.thermal.validation import _at_krc_hours
-    f = pd.read_csv(KRC / "krc_gale_atm_fluxes.csv")
+    f = pd.read_csv(KRC / "krc_gale_atm_fluxes.csv.xz")
     ir = f.down_ir_wm2.to_numpy().reshape(-1, 96)
     ta = f.tatm_k.to_numpy().reshape(-1, 96)
     d_ir = _at_krc_hours(krc.solution.down_ir_wm2) - ir
@@ -110,7 +105,6 @@ def test_ir_absorptivity_uses_twice_the_zenith_opacity():
 
 # --- KRC validation ------------------------------------------------------------------------
 
-@needs_krc
 def test_model_matches_krc_fixed_ls_curves_on_all_720_cases(krc):
     from gisslip.thermal.validation import write_krc_report
     cases = krc.cases
@@ -122,7 +116,6 @@ def test_model_matches_krc_fixed_ls_curves_on_all_720_cases(krc):
     assert cases.rms_k.max() < 0.6 and cases.window_max_abs_k.max() < 0.8
 
 
-@needs_krc
 def test_daily_extremes_match_krc_to_half_a_kelvin(krc):
     c = krc.cases
     assert (c.model_min_k - c.krc_min_k).abs().max() < 0.5
@@ -175,9 +168,10 @@ def test_ti_and_albedo_broadcast_and_hours_are_the_last_axis():
 
 
 def test_elevation_gives_the_documented_pressure():
+    # Without a measured pressure the model takes KRC's seasonal Viking-Lander curve (issue 17).
     a = diurnal_temperature(200.0, 0.2, lat_deg=-4.6, ls_deg=150.0, hours=[5.0], elevation_m=-4500.0)
     b = diurnal_temperature(200.0, 0.2, lat_deg=-4.6, ls_deg=150.0, hours=[5.0],
-                            pressure_pa=float(atm.pressure_from_elevation(-4500.0)))
+                            pressure_pa=float(atm.seasonal_pressure(-4500.0, 150.0)))
     assert a == pytest.approx(b)
 
 

@@ -17,10 +17,8 @@ from gisslip.thermal.simulate import simulate_gts_series
 from gisslip.thermal.table import SiteConditions, TableGrid, build_table
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
-KRC = SHARED / "reference" / "krc"
+KRC = Path(__file__).resolve().parent / "data" / "krc"  # in the repository (SOURCE.md)
 REMS = SHARED / "data" / "rems_daily" / "REMS_daily_weather.csv"
-needs_krc = pytest.mark.skipif(not (KRC / "krc_gale_cases.csv").is_file(),
-                               reason=f"KRC reference data not found at {KRC}")
 needs_rems = pytest.mark.skipif(not REMS.is_file(), reason=f"REMS daily CSV not found at {REMS}")
 
 GALE = dict(lat_deg=-4.6, ls_deg=150.0, tau=0.5, pressure_pa=750.0)
@@ -103,10 +101,9 @@ def test_hours_outside_the_sol_are_an_error(table):
         fit_ti(HOURS + 20.0, np.full(12, 200.0), table=table, **GALE)
 
 
-@needs_krc
 def test_ti_recovered_from_krc_curves_within_ten_percent(tmp_path):
-    cases = pd.read_csv(KRC / "krc_gale_cases.csv")
-    cur = pd.read_csv(KRC / "krc_gale_curves_fixedls.csv")
+    cases = pd.read_csv(KRC / "krc_gale_cases.csv.xz")
+    cur = pd.read_csv(KRC / "krc_gale_curves_fixedls.csv.xz")
     ts = cur.ts_k.to_numpy().reshape(-1, 96)
     hours = cur.hour_ltst.to_numpy()[:96]
     grid = TableGrid(ti_min=25.0, ti_max=2500.0, n_ti=48, albedo_min=0.05, albedo_max=0.5, n_albedo=19)

@@ -352,9 +352,10 @@ def fit_footprints(footprints: pd.DataFrame, series: pd.DataFrame, *, windows=DE
     if n_frost:
         warnings.warn(f"{n_frost} of {len(flags)} footprint fits touch the CO2 frost point; their TI "
                       "is not a clean measurement (flag 'frost' in 'fit_flags')", FrostWarning, stacklevel=2)
-    n_flag = int(np.sum(flags != ""))
+    other = [[f for f in str(fl).split(",") if f and f != "frost"] for fl in flags]
+    n_flag = sum(bool(x) for x in other)
     if n_flag:
-        kinds = sorted({f for fl in flags for f in str(fl).split(",") if f})
+        kinds = sorted({f for x in other for f in x})
         warnings.warn(f"{n_flag} of {len(flags)} footprint fits are flagged ({', '.join(kinds)}); "
                       "see the 'fit_flags' column", FitWarning, stacklevel=2)
     return out

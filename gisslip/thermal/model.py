@@ -559,7 +559,7 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
                         slope_deg: ArrayLike = 0.0, slope_azimuth_deg: ArrayLike = 0.0,
                         sun_dist_au: ArrayLike | None = None,
                         subsolar_lat_deg: ArrayLike | None = None,
-                        config: ThermalConfig | None = None) -> NDArray:
+                        config: ThermalConfig | None = None, seasonal: bool | None = None) -> NDArray:
     """Periodic diurnal surface kinetic temperature, K.
 
     Parameters
@@ -571,8 +571,9 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
     lat_deg : array_like
         Latitude, deg.
     ls_deg : array_like
-        Season, areocentric solar longitude in [0, 360], deg. The Sun is held at this Ls
-        for the whole spin-up (a fixed-Ls periodic state, KRC's ``fixedls`` reference).
+        Season, areocentric solar longitude in [0, 360], deg. By default the Sun is held at
+        this Ls for the whole spin-up (a fixed-Ls periodic state, KRC's ``fixedls``
+        reference); see ``seasonal``.
     hours : array_like, 1-D
         Local true solar times in [0, 24] at which to return temperatures, hours.
     tau : array_like, default 0.5
@@ -590,6 +591,10 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
         (e.g. to use exactly KRC's values).
     config : ThermalConfig, optional
         Numerics and atmosphere settings (defaults: KRC's).
+    seasonal : bool, optional
+        Override ``config.spinup``: True spins up through the seasons (the ground carries
+        the heat of earlier seasons, as KRC's normal run), False holds the Sun at ``ls_deg``.
+        The default (``config.spinup``, itself "fixed-ls" by default) is fixed-Ls.
 
     Returns
     -------
@@ -612,7 +617,7 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
     sol = solve_diurnal(ti, albedo, lat_deg=lat_deg, ls_deg=ls_deg, tau=tau, pressure_pa=pressure_pa,
                         elevation_m=elevation_m, emissivity=emissivity, slope_deg=slope_deg,
                         slope_azimuth_deg=slope_azimuth_deg, sun_dist_au=sun_dist_au,
-                        subsolar_lat_deg=subsolar_lat_deg, config=config)
+                        subsolar_lat_deg=subsolar_lat_deg, config=config, seasonal=seasonal)
     if not np.all(sol.converged):
         import warnings
 

@@ -28,13 +28,15 @@ KRC_WINDOWS = ((4.0, 6.0), (11.0, 14.0))
 class KRCComparison:
     """Model minus KRC for every case: ``cases`` (one row per case with ``rms_k``,
     ``max_abs_k``, ``window_max_abs_k``, ``mean_k``), ``diff`` (n_cases, 96) K, ``hours``
-    (96,), ``model`` (n_cases, 96) K, ``solution`` (the raw batch)."""
+    (96,), ``model`` (n_cases, 96) K, ``solution`` (the raw batch; for the frost set, the
+    soil variant's), ``frost_kg_m2`` (n_cases, 96), the model's frost at KRC's times."""
 
     cases: pd.DataFrame
     diff: np.ndarray
     hours: np.ndarray
     model: np.ndarray
     solution: DiurnalSolution
+    frost_kg_m2: np.ndarray | None = None
 
 
 def load_krc(krc_dir: str | os.PathLike[str], curves: str = "fixedls") -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -97,7 +99,7 @@ def _tabulate(cases: pd.DataFrame, cur: pd.DataFrame, sol: DiurnalSolution, mode
     out["n_sols"] = sol.n_sols
     out["converged"] = sol.converged
     out["model_frosted"] = sol.frosted
-    return KRCComparison(out, diff, hours, model, sol)
+    return KRCComparison(out, diff, hours, model, sol, _at_krc_hours(sol.frost_kg_m2))
 
 
 def krc_comparison(krc_dir: str | os.PathLike[str], *, curves: str = "fixedls",
@@ -148,10 +150,12 @@ def krc_frost_comparison(frost_dir: str | os.PathLike[str], *,
     n = len(cases)
     diff = np.empty((n, 96))
     model = np.empty((n, 96))
+    frost = np.empty((n, 96))
     tables = []
     for sel, comp in parts:
         diff[sel] = comp.diff
         model[sel] = comp.model
+        frost[sel] = comp.frost_kg_m2
         t = comp.cases.copy()
         t.index = np.flatnonzero(sel)
         tables.append(t)
@@ -159,18 +163,19 @@ def krc_frost_comparison(frost_dir: str | os.PathLike[str], *,
     for col in ("frost_variant", "slope_deg", "frost_at_start", "frost_all_sol", "frost_albedo_all_sol",
                 "frost_kg_m2_max"):
         out[col] = cases[col].to_numpy()
-    return KRCComparison(out, diff, parts[0][1].hours, model, parts[0][1].solution)
+    return KRCComparison(out, diff, parts[0][1].hours, model, parts[0][1].solution, frost)
 
 
-def write_krc_report(comp: KRCComparison, out_dir: str | os.PathLike[str]) -> tuple[Path, Path]:
-    """Write ``krc_comparison.csv`` (per case) and ``krc_comparison.png`` under ``out_dir``."""
+def write_krc_report(comp: KRCComparison, out_dir: str | os.PathLike[str], *, name: str = "krc_comparison",
+                     what: str = "Gale cases") -> tuple[Path, Path]:
+    """Write ``<name>.csv`` (per case) and ``<name>.png`` under ``out_dir``."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     from gisslip._atomic import atomic_path, write_text_atomic
 
     out = Path(out_dir)
-    csv = write_text_atomic(out / "krc_comparison.csv", comp.cases.to_csv(index=False, float_format="%.4f"))
+    csv = write_text_atomic(out / f"{name}.csv", comp.cases.to_csv(index=False, float_format="%.4f"))
     fig = Figure(figsize=(10, 4))
     FigureCanvasAgg(fig)
     ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
@@ -187,10 +192,10 @@ def write_krc_report(comp: KRCComparison, out_dir: str | os.PathLike[str]) -> tu
     ax2.axvline(2.0, color="k", lw=0.8, ls="--")
     ax2.set_xlabel("RMS difference per case (K)")
     ax2.set_ylabel("cases")
-    fig.suptitle(f"gisslip vs KRC, {len(comp.cases)} Gale cases: worst RMS {comp.cases.rms_k.max():.2f} K, "
+    fig.suptitle(f"gisslip vs KRC, {len(comp.cases)} {what}: worst RMS {comp.cases.rms_k.max():.2f} K, "
                  f"worst window |diff| {comp.cases.window_max_abs_k.max():.2f} K")
     fig.tight_layout()
-    png = out / "krc_comparison.png"
+    png = out / f"{name}.png"
     with atomic_path(png) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     return csv, png
