@@ -80,6 +80,9 @@ def march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, x
             ta = ((qa_mean / (bt * _SIGMA) + eps * t4) / 2.0) ** 0.25
         else:
             ta = t0 * (eps / 2.0) ** 0.25
+        c_lower = np.empty(n_lay)  # c_theta / d_{i+1}: the coupling to the layer below
+        for i in range(n_lay - 1):
+            c_lower[i] = c_theta / d[i + 1]
         T = np.empty(n_lay)
         T_start = np.empty(n_lay)
         m = np.empty(n_lay)
@@ -103,18 +106,18 @@ def march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, x
             net = 0.0
             frost_steps = 0
             for n in range(n_step):
-                # Right-hand side: explicit part of the theta scheme.
-                for i in range(n_lay):
-                    up = ts if i == 0 else T[i - 1]
-                    lap = (up - T[i]) / d[i]
-                    if i < n_lay - 1:
-                        lap += (T[i + 1] - T[i]) / d[i + 1]
-                    r[i] = h[i] * T[i] + c_expl * lap
-                r[n_lay - 1] += qg * dt
+                # Right-hand side: explicit part of the theta scheme. Each interface's
+                # gradient is computed once and used by the layers on both sides.
+                q_up = (ts - T[0]) / d[0]
+                for i in range(n_lay - 1):
+                    q_dn = (T[i] - T[i + 1]) / d[i + 1]
+                    r[i] = h[i] * T[i] + c_expl * (q_up - q_dn)
+                    q_up = q_dn
+                r[n_lay - 1] = h[n_lay - 1] * T[n_lay - 1] + c_expl * q_up + qg * dt
                 # Bottom-up elimination with the shared coefficients: T_i = e_i + f_i T_{i-1}.
                 e[n_lay - 1] = r[n_lay - 1] * inv_den[n_lay - 1]
                 for i in range(n_lay - 2, -1, -1):
-                    e[i] = (r[i] + c_theta / d[i + 1] * e[i + 1]) * inv_den[i]
+                    e[i] = (r[i] + c_lower[i] * e[i + 1]) * inv_den[i]
                 kk = K * (1.0 - f_elim[0])
                 ta4 = ta ** 4
                 frosted = False
