@@ -1,16 +1,23 @@
-"""Benchmark of the thermal model and the TI fit (issue 3).
+"""Benchmark of the thermal model and the TI fit (issues 3 and 17).
 
 Measures, each beside a per-case Python loop over the same code:
 
 * periodic diurnal curves per second: a batch of 1,000 (TI, albedo) cases, 96 output times,
-  every case converged (the model's own periodic-state test);
+  every case converged (the model's own periodic-state test), in fixed-Ls and in seasonal
+  mode (frost on, as by default), at Gale and at a frosted site (-60 deg, Ls 90);
 * TI fits per second after the lookup table is built: 10,000 footprints, 5-minute bins in
   the default windows;
 * peak memory of each (tracemalloc: Python/numpy allocations of the step; and the process's
   maximum resident set size).
 
-It also reruns the 720-case KRC comparison. Results: a table on stdout and
-``benchmarks/results/bench_thermal.json`` / ``.csv`` (plus ``krc_comparison.csv/.png``).
+Curves per second are given two ways: wall clock on the machine as it is (2 cores, shared
+with other jobs, so it varies with their load), and per core (one numba thread, CPU time),
+which the other jobs disturb much less. KRC as built from its public source: 68 curves/s
+(720 seasonal Gale cases in 10.65 s) and 77 curves/s fixed-Ls on this machine.
+
+It also reruns the KRC comparisons in tests/data/krc (720 fixed-Ls and 720 seasonal Gale
+cases, 288 frost cases). Results: a table on stdout and ``benchmarks/results/
+bench_thermal.json`` / ``.csv`` (plus ``krc_*comparison.csv/.png``).
 Run: ``.venv/bin/python benchmarks/bench_thermal.py`` (about a minute).
 """
 
@@ -33,8 +40,10 @@ from gisslip.thermal.table import SiteConditions, build_table
 from _common import RESULTS, write_results  # noqa: E402 - benchmarks/ is the script's directory
 
 ROOT = Path(__file__).resolve().parents[1]
-KRC = ROOT.parent / "shared" / "reference" / "krc"
+KRC = ROOT / "tests" / "data" / "krc"
 SITE = dict(lat_deg=-4.6, ls_deg=150.0, tau=0.6, pressure_pa=800.0)
+FROSTED = dict(lat_deg=-60.0, ls_deg=90.0, tau=0.3, pressure_pa=470.0)
+KRC_CURVES_PER_S = {"seasonal": 68.0, "fixed-ls": 77.0}
 
 
 def _timed(fn, repeat: int = 3) -> tuple[float, object, int]:
@@ -52,27 +61,50 @@ def _timed(fn, repeat: int = 3) -> tuple[float, object, int]:
     return best, out, peak
 
 
-def bench_curves(n: int = 1000, n_loop: int = 100) -> dict:
+def _per_core_seconds(fn, repeat: int = 3) -> float:
+    """Best CPU time of ``fn`` on one numba thread (what one core delivers)."""
+    import numba
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        best = np.inf
+        for _ in range(repeat):
+            t0 = time.process_time()
+            fn()
+            best = min(best, time.process_time() - t0)
+    finally:
+        numba.set_num_threads(threads)
+    return best
+
+
+def bench_curves(n: int = 1000, n_loop: int = 100, *, seasonal: bool = False, site: dict | None = None,
+                 label: str = "Gale") -> dict:
+    site = site or SITE
     rng = np.random.default_rng(0)
     ti = np.exp(rng.uniform(np.log(20.0), np.log(2500.0), n))
     alb = rng.uniform(0.1, 0.4, n)
     hours = np.arange(96) / 4.0
-    diurnal_temperature(ti[:2], alb[:2], hours=hours, **SITE)  # compile / load the kernel
+    kw = dict(site, seasonal=seasonal)
+    diurnal_temperature(ti[:2], alb[:2], hours=hours, **kw)  # compile / load the kernel
     from gisslip.thermal import solve_diurnal
-    conv = solve_diurnal(ti, alb, **SITE)
+    conv = solve_diurnal(ti, alb, **kw)
     assert conv.converged.all()
-    t_batch, curves, peak = _timed(lambda: diurnal_temperature(ti, alb, hours=hours, **SITE))
-    assert curves.shape == (n, 96)
+    t_batch, curves, peak = _timed(lambda: diurnal_temperature(ti, alb, hours=hours, **kw))
+    assert curves.shape == (n, 96) and np.isfinite(curves).all()
+    t_core = _per_core_seconds(lambda: diurnal_temperature(ti, alb, hours=hours, **kw))
 
     def loop():
-        return [diurnal_temperature(ti[i], alb[i], hours=hours, **SITE) for i in range(n_loop)]
+        return [diurnal_temperature(ti[i], alb[i], hours=hours, **kw) for i in range(n_loop)]
 
     t_loop, _, peak_loop = _timed(loop, repeat=1)
-    return {"what": "diurnal curves (batch 1000, 96 outputs, converged)", "n": n,
-            "seconds": t_batch, "per_second": n / t_batch, "loop_per_second": n_loop / t_loop,
+    mode = "seasonal" if seasonal else "fixed-ls"
+    return {"what": f"diurnal curves, {mode}, {label} (batch {n}, 96 outputs)", "n": n, "mode": mode,
+            "seconds": t_batch, "per_second": n / t_batch, "per_core_per_second": n / t_core,
+            "vs_krc": (n / t_batch) / KRC_CURVES_PER_S[mode], "loop_per_second": n_loop / t_loop,
             "ratio": (n / t_batch) / (n_loop / t_loop), "peak_traced_mb": peak / 1e6,
             "loop_peak_traced_mb": peak_loop / 1e6, "median_sols": float(np.median(conv.n_sols)),
-            "max_sols": int(conv.n_sols.max())}
+            "max_sols": int(conv.n_sols.max()), "frosted_fraction": float(np.mean(conv.frosted))}
 
 
 def bench_fits(n: int = 10_000, n_loop: int = 300) -> dict:
@@ -104,44 +136,79 @@ def bench_fits(n: int = 10_000, n_loop: int = 300) -> dict:
             "median_ti_error_pct": float(np.median(err) * 100), "bins": int(hours.size)}
 
 
-def bench_krc() -> dict | None:
-    if not (KRC / "krc_gale_cases.csv").is_file():
-        return None
-    from gisslip.thermal.validation import krc_comparison, write_krc_report
-    t0 = time.perf_counter()
-    comp = krc_comparison(KRC)
-    dt = time.perf_counter() - t0
-    write_krc_report(comp, RESULTS)
+def _krc_summary(what: str, comp, seconds: float) -> dict:
     c = comp.cases
     per_ti = c.groupby("ti").agg(rms_max=("rms_k", "max"), window_max=("window_max_abs_k", "max"),
                                  mean_offset=("mean_k", "mean"))
-    return {"what": "KRC fixed-Ls comparison, 720 cases", "seconds": dt,
+    return {"what": what, "seconds": seconds, "cases": len(c),
             "worst_rms_k": float(c.rms_k.max()), "worst_window_abs_k": float(c.window_max_abs_k.max()),
             "worst_abs_k": float(c.max_abs_k.max()), "median_rms_k": float(c.rms_k.median()),
             "per_ti": {f"{k:g}": {kk: round(float(vv), 3) for kk, vv in v.items()}
                        for k, v in per_ti.to_dict(orient="index").items()}}
 
 
+def bench_krc() -> list[dict]:
+    from dataclasses import replace
+
+    from gisslip.thermal import ThermalConfig
+    from gisslip.thermal.validation import (krc_comparison, krc_frost_comparison, plot_frost_example,
+                                            write_krc_report)
+    out = []
+    t0 = time.perf_counter()
+    comp = krc_comparison(KRC)
+    out.append(_krc_summary("KRC fixed-Ls comparison, 720 Gale cases", comp, time.perf_counter() - t0))
+    write_krc_report(comp, RESULTS)
+    cfg = replace(ThermalConfig(), period_s=88_776.0, spinup="seasonal")
+    t0 = time.perf_counter()
+    comp = krc_comparison(KRC, curves="primary", config=cfg)
+    out.append(_krc_summary("KRC seasonal comparison, 720 Gale cases (seasonal mode)", comp,
+                            time.perf_counter() - t0))
+    write_krc_report(comp, RESULTS, name="krc_seasonal_comparison", what="Gale cases, seasonal mode")
+    t0 = time.perf_counter()
+    comp = krc_frost_comparison(KRC / "frost")
+    dt = time.perf_counter() - t0
+    write_krc_report(comp, RESULTS, name="krc_frost_comparison", what="frost cases (both variants)")
+    plot_frost_example(KRC / "frost", RESULTS / "krc_frost_example.png")
+    c = comp.cases
+    for variant, sel in (("soil", c.frost_variant == "soil"),
+                         ("def, frost formed after the season start", (c.frost_variant == "def")
+                          & (c.frost_at_start == 0)),
+                         ("def, no season-long frost albedo", (c.frost_variant == "def")
+                          & (c.frost_albedo_all_sol == 0)),
+                         ("def, season-long frost albedo (KRC convention)", (c.frost_variant == "def")
+                          & (c.frost_albedo_all_sol == 1))):
+        s = c[sel]
+        out.append({"what": f"KRC frost comparison, {variant}", "seconds": dt, "cases": len(s),
+                    "worst_rms_k": float(s.rms_k.max()), "median_rms_k": float(s.rms_k.median()),
+                    "within_1p5_k": int((s.rms_k <= 1.5).sum()),
+                    "worst_window_abs_k": float(s.window_max_abs_k.max()),
+                    "worst_abs_k": float(s.max_abs_k.max())})
+    return out
+
+
 def main() -> int:
     os.environ.setdefault("GISSLIP_PROGRESS", "0")
-    curves = bench_curves()
+    curve_rows = [bench_curves(), bench_curves(seasonal=True),
+                  bench_curves(site=FROSTED, label="frosted -60 deg Ls 90"),
+                  bench_curves(seasonal=True, site=FROSTED, label="frosted -60 deg Ls 90")]
+    curves = curve_rows[0]
     fits = bench_fits()
     krc = bench_krc()
     maxrss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    rows = [curves, fits]
-    print(f"{'benchmark':52s} {'batch/s':>10s} {'loop/s':>9s} {'ratio':>7s} {'peak MB':>8s}")
+    rows = [*curve_rows, fits]
+    print(f"{'benchmark':62s} {'batch/s':>9s} {'/core/s':>8s} {'loop/s':>8s} {'ratio':>6s} {'peak MB':>8s}")
     for r in rows:
-        print(f"{r['what']:52s} {r['per_second']:10.0f} {r['loop_per_second']:9.0f} {r['ratio']:7.1f} "
-              f"{r['peak_traced_mb']:8.1f}")
+        print(f"{r['what']:62s} {r['per_second']:9.0f} {r.get('per_core_per_second', float('nan')):8.0f} "
+              f"{r['loop_per_second']:8.0f} {r['ratio']:6.1f} {r['peak_traced_mb']:8.1f}")
     print(f"process max RSS: {maxrss_mb:.0f} MB; sols to converge: median {curves['median_sols']:g}, "
           f"max {curves['max_sols']}; table build {fits['table_build_s']:.2f} s "
-          f"({fits['table_curves']} curves)")
-    if krc:
-        print(f"KRC: worst RMS {krc['worst_rms_k']:.2f} K, worst |diff| in 04-06/11-14 h "
-              f"{krc['worst_window_abs_k']:.2f} K, worst anywhere {krc['worst_abs_k']:.2f} K "
-              f"({krc['seconds']:.2f} s for 720 cases)")
-    result = {"curves": curves, "fits": fits, "krc": krc, "max_rss_mb": maxrss_mb,
-              "cpus": os.cpu_count(), "python": sys.version.split()[0]}
+          f"({fits['table_curves']} curves); load average {os.getloadavg()[0]:.1f}")
+    for k in krc:
+        extra = f", {k['within_1p5_k']}/{k['cases']} within 1.5 K" if "within_1p5_k" in k else ""
+        print(f"{k['what']}: worst RMS {k['worst_rms_k']:.2f} K, median {k['median_rms_k']:.3f} K, "
+              f"worst |diff| in 04-06/11-14 h {k['worst_window_abs_k']:.2f} K{extra} ({k['seconds']:.2f} s)")
+    result = {"curves": curves, "curves_all": curve_rows, "fits": fits, "krc": krc, "max_rss_mb": maxrss_mb,
+              "load_average": os.getloadavg()[0], "cpus": os.cpu_count(), "python": sys.version.split()[0]}
     write_results("bench_thermal", result)
     header = "what,per_second,loop_per_second,ratio,peak_traced_mb,loop_peak_traced_mb\n"
     lines = [f"\"{r['what']}\",{r['per_second']:.1f},{r['loop_per_second']:.1f},{r['ratio']:.2f},"

@@ -144,8 +144,10 @@ def march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, x
                     eps_now = eps
                     net += q_sol[ic, n] + down - E * ts_new ** 4
                 T[0] = e[0] + f_elim[0] * ts_new
+                m[0] += T[0]
                 for i in range(1, n_lay):
                     T[i] = e[i] + f_elim[i] * T[i - 1]
+                    m[i] += T[i]  # sol means of the layers
                 # Atmosphere: explicit Euler with the new surface and the old Ta.
                 if bt > 1e-9:
                     ta_new = ta + dt / cap * (q_atm[ic, n] + bt * _SIGMA
@@ -161,8 +163,6 @@ def march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, x
                 ms += ts
                 ts3 += ts * ts * ts
                 ta3 += ta * ta * ta
-                for i in range(n_lay):
-                    m[i] += T[i]
             snow = frost_on and ta < t_sat[ic]
             if snow:
                 # End-of-sol snowfall: the supersaturated atmosphere condenses onto the ground.

@@ -18,7 +18,7 @@ from gisslip.errors import InputError
 from gisslip.thermal.model import DiurnalSolution, ThermalConfig, solve_diurnal
 
 __all__ = ["KRC_WINDOWS", "KRCComparison", "load_krc", "krc_comparison", "load_krc_frost",
-           "krc_frost_config", "krc_frost_comparison", "write_krc_report"]
+           "krc_frost_config", "krc_frost_comparison", "write_krc_report", "plot_frost_example"]
 
 #: Windows of the per-time acceptance test, LTST hours.
 KRC_WINDOWS = ((4.0, 6.0), (11.0, 14.0))
@@ -199,3 +199,52 @@ def write_krc_report(comp: KRCComparison, out_dir: str | os.PathLike[str], *, na
     with atomic_path(png) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     return csv, png
+
+
+#: The frost set's example case (README section 6): KRC's two frost variants differ by 24 K by day.
+FROST_EXAMPLE = "fr_s45_ls090_ti0030_a0.15_tau0.30_s00az000_e1.00"
+
+
+def plot_frost_example(frost_dir: str | os.PathLike[str], png: str | os.PathLike[str], *,
+                       case: str = FROST_EXAMPLE) -> Path:
+    """Plot KRC and gisslip side by side for both frost variants of ``case`` (Ts and frost mass).
+
+    KRC's default variant gives bare ground the frost albedo for the whole season when the
+    season began frosted; gisslip uses the frost albedo only while frost is on the ground.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from gisslip._atomic import atomic_path
+
+    cases, cur = load_krc_frost(frost_dir)
+    amount = pd.read_csv(_find(Path(frost_dir), "krc_frost_amount.csv"))
+    fig = Figure(figsize=(10, 4))
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    for variant, colour in (("soil", "C0"), ("def", "C3")):
+        cid = f"{case}_af{variant}"
+        c = cases[cases.case_id == cid].reset_index(drop=True)
+        if c.empty:
+            raise InputError(f"case {cid} not in the frost set", source=frost_dir)
+        rows = cur[cur.case_id == cid].reset_index(drop=True)
+        comp = _compare(c, rows, krc_frost_config(variant))
+        label = "soil albedo/emissivity" if variant == "soil" else "frost albedo 0.65, emissivity 0.95"
+        ax1.plot(comp.hours, rows.ts_k, color=colour, lw=2.5, alpha=0.4, label=f"KRC, {label}")
+        ax1.plot(comp.hours, comp.model[0], color=colour, lw=1, label=f"gisslip, {label}")
+        m = amount[amount.case_id == cid].frost_kg_m2.to_numpy()
+        ax2.plot(comp.hours, m, color=colour, lw=2.5, alpha=0.4, label=f"KRC, {variant}")
+        ax2.plot(comp.hours, comp.frost_kg_m2[0], color=colour, lw=1, label=f"gisslip, {variant}")
+    ax1.axhline(146.0, color="k", lw=0.6, ls=":")
+    ax1.set_xlabel("LTST (h)")
+    ax1.set_ylabel("surface temperature (K)")
+    ax1.legend(fontsize=7)
+    ax2.set_xlabel("LTST (h)")
+    ax2.set_ylabel("CO2 frost (kg m$^{-2}$)")
+    ax2.legend(fontsize=7)
+    fig.suptitle(f"{case}: -45 deg, Ls 90, TI 30, albedo 0.15 (frost point 146 K)", fontsize=9)
+    fig.tight_layout()
+    out = Path(png)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    return out
