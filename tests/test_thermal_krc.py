@@ -283,3 +283,25 @@ def test_rems_fit_flags_sols_at_the_frost_point():
         out = fit_extremes([270.0, 200.0], [185.0, t_f + 0.3], lat_deg=[-4.6, -45.0], ls_deg=[150.0, 90.0],
                            pressure_pa=p, max_iter=4)
     assert "frost" not in out.fit_flags[0] and "frost" in out.fit_flags[1].split(",")
+
+
+def test_rems_ti_command_flags_frost_and_runs_seasonal(tmp_path, capsys):
+    from gisslip.cli import main
+
+    # Three sols in the REMS daily format: two ordinary ones and one whose minimum is at the
+    # frost point of its pressure (146.5 K at 536 Pa).
+    src = tmp_path / "rems.csv"
+    src.write_text(
+        "earth_date_time,mars_date_time,sol_number,max_ground_temp(°C),min_ground_temp(°C),"
+        "max_air_temp(°C),min_air_temp(°C),mean_pressure(Pa),sunrise,sunset,UV_Radiation,weather\n"
+        "Earth  2012-08-16 UTC,Mars  Month 6 - LS 155°,10,-2,-84,0,-75,739,05:30,17:22,4,Sunny\n"
+        "Earth  2012-08-17 UTC,Mars  Month 6 - LS 155°,11,-4,-83,0,-75,740,05:30,17:22,4,Sunny\n"
+        "Earth  2012-08-18 UTC,Mars  Month 6 - LS 156°,12,-30,-126.5,0,-75,536,05:30,17:22,4,Sunny\n",
+        encoding="utf-8")
+    assert main(["rems-ti", str(src), "-o", str(tmp_path / "out"), "--seasonal"]) == 0
+    out = capsys.readouterr()
+    assert "1 of them at the CO2 frost point" in out.out
+    assert "warning: 1 of 3 daily fits touch the CO2 frost point" in out.err  # the FrostWarning
+    res = pd.read_csv(tmp_path / "out" / "rems_ti.csv", keep_default_na=False)
+    flags = dict(zip(res.sol, res.fit_flags))
+    assert "frost" in flags[12].split(",") and "frost" not in flags[10] and "frost" not in flags[11]

@@ -20,6 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="visible dust opacity referenced to 546 Pa (default 0.5)")
     parser.add_argument("--emissivity", type=float, default=1.0, help="surface emissivity (default 1.0)")
     parser.add_argument("--lat", type=float, default=None, help="latitude, deg (default Gale, -4.59)")
+    parser.add_argument("--seasonal", action="store_true",
+                        help="spin the model up through the seasons (the ground remembers earlier "
+                             "seasons, as KRC's normal run) instead of at the sol's fixed Ls")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -28,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
 
     from gisslip._atomic import atomic_path, write_text_atomic
     from gisslip.errors import InputError
+    from gisslip.thermal.model import ThermalConfig
     from gisslip.thermal.orbit import GALE_LAT_DEG
     from gisslip.thermal.rems import TABLE_I_SOLS, fit_rems_daily, read_rems_daily
 
@@ -40,8 +44,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         table_path, plot_path = out / "rems_ti.csv", out / "rems_ti_vs_sol.png"
     daily = read_rems_daily(src)
+    config = ThermalConfig(spinup="seasonal") if args.seasonal else None
     res = fit_rems_daily(daily, lat_deg=GALE_LAT_DEG if args.lat is None else args.lat, tau=args.tau,
-                         emissivity=args.emissivity)
+                         emissivity=args.emissivity, config=config)
     write_text_atomic(table_path, res.to_csv(index=False, float_format="%.4f"))
 
     fig = Figure(figsize=(9, 4))
@@ -68,8 +73,9 @@ def run(args: argparse.Namespace) -> int:
     first = res[(res["sol"] >= 1) & (res["sol"] <= 100) & ok]
     med_100 = float(np.median(first["ti"])) if len(first) else float("nan")
     med_t1 = float(np.median(t1["ti"])) if len(t1) else float("nan")
-    print(f"sols fitted: {len(res)} ({int((~ok).sum())} flagged, {daily.attrs.get('dropped', 0)} rows "
-          f"without usable values)")
+    n_frost = int(res["fit_flags"].str.split(",").apply(lambda f: "frost" in f).sum())
+    print(f"sols fitted: {len(res)} ({int((~ok).sum())} flagged, {n_frost} of them at the CO2 frost point; "
+          f"{daily.attrs.get('dropped', 0)} rows without usable values)")
     print(f"median TI sols 1-100: {med_100:.0f} J m-2 K-1 s-1/2 over {len(first)} sols "
           "(Hamilton et al. 2014: 265-375)")
     print(f"median TI over the paper's Table I sols {', '.join(map(str, TABLE_I_SOLS))}: {med_t1:.0f} "
