@@ -180,6 +180,17 @@ def test_polar_night_and_day_give_finite_converged_temperatures(lat, ls, seasona
         assert np.allclose(sol.ts_k, t_frost) and np.all(sol.frost_kg_m2[:, -1] > sol.frost_kg_m2[:, 0])
 
 
+@pytest.mark.parametrize("seasonal_mode", [False, True])
+def test_every_latitude_and_season_is_finite_and_converged(seasonal_mode):
+    lat = np.arange(-90.0, 91.0, 15.0)[:, None, None]
+    ls = np.arange(0.0, 360.0, 30.0)[None, :, None]
+    sol = solve_diurnal(np.array([25.0, 400.0, 2500.0]), 0.2, lat_deg=lat, ls_deg=ls, tau=0.5,
+                        elevation_m=-2000.0, slope_deg=20.0, slope_azimuth_deg=180.0, seasonal=seasonal_mode)
+    assert sol.ts_k.shape == (13, 12, 3, 384)
+    assert np.isfinite(sol.ts_k).all() and sol.converged.all()
+    assert (sol.ts_k >= sol.frost_point_k[..., None] - 1e-9).all() and sol.ts_k.max() < 350.0
+
+
 def test_polar_day_without_frost_is_warmer_than_the_frost_point():
     sol = solve_diurnal(200.0, 0.25, lat_deg=89.0, ls_deg=90.0, tau=0.3, pressure_pa=600.0)
     assert sol.converged and not sol.frosted and sol.ts_k.min() > 200.0
