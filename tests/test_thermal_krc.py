@@ -316,3 +316,27 @@ def test_rems_ti_command_flags_frost_and_runs_seasonal(tmp_path, capsys):
     res = pd.read_csv(tmp_path / "out" / "rems_ti.csv", keep_default_na=False)
     flags = dict(zip(res.sol, res.fit_flags))
     assert "frost" in flags[12].split(",") and "frost" not in flags[10] and "frost" not in flags[11]
+
+
+def test_seasonal_lookup_tables_recover_ti_from_krc_seasonal_curves():
+    from gisslip.thermal import TableGrid
+    from gisslip.thermal.validation import load_krc
+
+    cases, cur = load_krc(KRC, "primary")
+    pick = cases[(cases.tau == 0.3) & (cases.emissivity == 1.0) & (cases.albedo == 0.25)
+                 & cases.ti.isin([450, 1000])]
+    grid = TableGrid(n_ti=40, n_albedo=16, albedo_min=0.05, albedo_max=0.5)
+    err = {"fixed-ls": [], "seasonal": []}
+    for _, c in pick.iterrows():
+        r = cur[cur.case_id == c.case_id]
+        for mode in err:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", FitWarning)
+                fit = fit_ti(r.hour_ltst.to_numpy(), r.ts_k.to_numpy(), lat_deg=c.lat_deg, ls_deg=c.ls_deg,
+                             tau=c.tau, pressure_pa=c.p_surf_pa, sun_dist_au=c.sun_dist_au,
+                             subsolar_lat_deg=c.subsolar_lat_deg, grid=grid, cache_dir=False,
+                             config=replace(KRC_SOL, spinup=mode))
+            err[mode].append(abs(fit.ti / c.ti - 1.0))
+    assert len(err["seasonal"]) == 10
+    # Measured: seasonal tables within 0.5 %, fixed-Ls tables up to 5.8 % off (the seasonal memory).
+    assert max(err["seasonal"]) < 0.015 < max(err["fixed-ls"])
