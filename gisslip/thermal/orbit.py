@@ -39,6 +39,9 @@ __all__ = [
     "subsolar_latitude_deg",
     "sun_distance_au",
     "year_fraction_from_ls",
+    "ls_from_year_fraction",
+    "mean_anomaly_from_ls",
+    "ls_from_mean_anomaly",
     "cos_incidence",
     "sunrise_sunset_ltst",
 ]
@@ -194,9 +197,26 @@ def sun_distance_au(ls_deg: ArrayLike, *, semi_major_au: float = SEMI_MAJOR_AU,
     return semi_major_au * (1.0 - eccentricity**2) / (1.0 + eccentricity * np.cos(nu))
 
 
-def year_fraction_from_ls(ls_deg: ArrayLike, ls0_deg: float = 0.0, *,
-                          eccentricity: float = ECCENTRICITY,
-                          ls_perihelion_deg: float = LS_PERIHELION_DEG) -> NDArray:
+def mean_anomaly_from_ls(ls_deg: ArrayLike, *, eccentricity: float = ECCENTRICITY,
+                         ls_perihelion_deg: float = LS_PERIHELION_DEG) -> NDArray:
+    """Mean anomaly (radians, from perihelion) at Ls, through Kepler's equation."""
+    nu = np.radians(np.asarray(ls_deg, dtype=float) - ls_perihelion_deg)
+    ecc = 2.0 * np.arctan(np.sqrt((1.0 - eccentricity) / (1.0 + eccentricity)) * np.tan(nu / 2.0))
+    return ecc - eccentricity * np.sin(ecc)
+
+
+def ls_from_mean_anomaly(mean_anomaly_rad: ArrayLike, *, eccentricity: float = ECCENTRICITY,
+                         ls_perihelion_deg: float = LS_PERIHELION_DEG) -> NDArray:
+    """Ls (deg, in [0, 360)) at a mean anomaly (radians): Kepler's equation by Newton."""
+    m = np.asarray(mean_anomaly_rad, dtype=float)
+    ecc = m.copy()
+    for _ in range(30):  # converges in a few steps for e = 0.09
+        ecc = ecc - (ecc - eccentricity * np.sin(ecc) - m) / (1.0 - eccentricity * np.cos(ecc))
+    nu = 2.0 * np.arctan(np.sqrt((1.0 + eccentricity) / (1.0 - eccentricity)) * np.tan(ecc / 2.0))
+    return np.mod(np.degrees(nu) + ls_perihelion_deg, 360.0)
+
+
+def year_fraction_from_ls(ls_deg: ArrayLike, ls0_deg: float = 0.0) -> NDArray:
     """Fraction of a Mars year from Ls ``ls0_deg`` to ``ls_deg`` (Kepler's equation), in [0, 1).
 
     Examples
@@ -204,12 +224,18 @@ def year_fraction_from_ls(ls_deg: ArrayLike, ls0_deg: float = 0.0, *,
     >>> round(float(year_fraction_from_ls(180.0)), 3)  # northern spring + summer are long
     0.556
     """
-    def mean_anomaly(ls):
-        nu = np.radians(np.asarray(ls, dtype=float) - ls_perihelion_deg)
-        ecc = 2.0 * np.arctan(np.sqrt((1.0 - eccentricity) / (1.0 + eccentricity)) * np.tan(nu / 2.0))
-        return ecc - eccentricity * np.sin(ecc)
+    return np.mod((mean_anomaly_from_ls(ls_deg) - mean_anomaly_from_ls(ls0_deg)) / (2.0 * np.pi), 1.0)
 
-    return np.mod((mean_anomaly(ls_deg) - mean_anomaly(ls0_deg)) / (2.0 * np.pi), 1.0)
+
+def ls_from_year_fraction(frac: ArrayLike, ls0_deg: ArrayLike = 0.0) -> NDArray:
+    """Ls reached a fraction ``frac`` of a Mars year after Ls ``ls0_deg``, deg.
+
+    Examples
+    --------
+    >>> round(float(ls_from_year_fraction(year_fraction_from_ls(250.0, 40.0), 40.0)), 6)
+    250.0
+    """
+    return ls_from_mean_anomaly(mean_anomaly_from_ls(ls0_deg) + 2.0 * np.pi * np.asarray(frac, dtype=float))
 
 
 def cos_incidence(lat_deg: ArrayLike, dec_deg: ArrayLike, ltst_h: ArrayLike,

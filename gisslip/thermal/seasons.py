@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from gisslip.thermal import atmosphere as _atm
 from gisslip.thermal import orbit as _orbit
 
-__all__ = ["FORCING_DATES_PER_YEAR", "ls_from_year_fraction", "seasonal_heat_flow"]
+__all__ = ["FORCING_DATES_PER_YEAR", "YEAR_SOLS", "seasonal_heat_flow"]
 
 #: Dates per Mars year at which the sol-mean forcing is computed (KRC: 40 seasons a year).
 FORCING_DATES_PER_YEAR = 40
@@ -45,29 +45,12 @@ _HOURS = (np.arange(32) + 0.5) * 24.0 / 32
 _SIGMA = 5.670367e-8
 
 
-def ls_from_year_fraction(frac: NDArray, ls0_deg: NDArray) -> NDArray:
-    """Ls reached a fraction ``frac`` of a Mars year after Ls ``ls0_deg`` (Kepler), deg."""
-    e = _orbit.ECCENTRICITY
-
-    def mean_anomaly(ls):
-        nu = np.radians(np.asarray(ls, dtype=float) - _orbit.LS_PERIHELION_DEG)
-        ecc = 2.0 * np.arctan(np.sqrt((1.0 - e) / (1.0 + e)) * np.tan(nu / 2.0))
-        return ecc - e * np.sin(ecc)
-
-    m = mean_anomaly(ls0_deg) + 2.0 * np.pi * np.asarray(frac, dtype=float)
-    ecc = m.copy()
-    for _ in range(30):  # Kepler's equation by Newton; converges in a few steps for e = 0.09
-        ecc = ecc - (ecc - e * np.sin(ecc) - m) / (1.0 - e * np.cos(ecc))
-    nu = 2.0 * np.arctan(np.sqrt((1.0 + e) / (1.0 - e)) * np.tan(ecc / 2.0))
-    return np.mod(np.degrees(nu) + _orbit.LS_PERIHELION_DEG, 360.0)
-
-
 def _forcing(alb, lat, ls_final, tau, p_final, slope, az, atm, insolation) -> tuple[NDArray, NDArray, NDArray]:
     """Sol-mean absorbed sunlight, atmosphere absorption and pressure at the forcing dates,
     each (n_case, n_dates); the last date is the target's."""
     n_d = FORCING_DATES_PER_YEAR
     frac = (np.arange(n_d) - (n_d - 1)) / n_d  # ... -1/40, 0 (years before the target)
-    ls_k = ls_from_year_fraction(frac[None, :], ls_final[:, None])
+    ls_k = _orbit.ls_from_year_fraction(frac[None, :], ls_final[:, None])
     p_k = p_final[:, None] * (_atm.viking_pressure_factor(ls_k)
                               / _atm.viking_pressure_factor(ls_final)[:, None])
     ex = lambda a: np.broadcast_to(a[:, None], ls_k.shape).ravel()  # noqa: E731
