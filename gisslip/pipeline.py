@@ -58,6 +58,8 @@ class ChainConfig:
     fit_ls_rounding_deg : float
         Footprints whose Ls agree to this step share one lookup table (the thermal model is
         evaluated at the rounded Ls; 1 deg of Ls moves a diurnal curve by well under 1 K).
+    thermal_spinup : {"fixed-ls", "seasonal"}
+        Spin-up of the thermal model behind the fits (``ThermalConfig.spinup``).
     """
 
     match_distance_m: float = 100.0
@@ -69,6 +71,7 @@ class ChainConfig:
     fig2_examples: int = 3
     fit_grid: tuple[int, int] = (32, 12)
     fit_ls_rounding_deg: float = 2.0
+    thermal_spinup: str = "fixed-ls"
 
 
 def file_digest(paths: Any, extra: Any = None) -> str:
@@ -162,13 +165,15 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
         footprints = gpd.read_file(fp_path)
         binned = prepare_bins(series_layer.data)
         from gisslip.thermal.gts import DEFAULT_SITE_ROUNDING
+        from gisslip.thermal.model import ThermalConfig
         from gisslip.thermal.table import TableGrid
 
         rounding = {**DEFAULT_SITE_ROUNDING, "ls_deg": config.fit_ls_rounding_deg}
         with warnings.catch_warnings(record=True):
             warnings.simplefilter("always", FitWarning)
             fitted = fit_footprints(footprints, series_layer.data, binned=binned, site_rounding=rounding,
-                                    grid=TableGrid(n_ti=config.fit_grid[0], n_albedo=config.fit_grid[1]))
+                                    grid=TableGrid(n_ti=config.fit_grid[0], n_albedo=config.fit_grid[1]),
+                                    config=ThermalConfig(spinup=config.thermal_spinup))
         write_vector(fitted, fits_gpkg, layer="gts_footprints")
         write_csv(fitted.drop(columns="geometry"), fits_csv)
         figs = out / "figures"
@@ -180,7 +185,8 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
             fit = _scalar_fit(row)
             plot_fit(binned[binned["footprint_id"] == row["footprint_id"]], fit, site, footprint_id=row["footprint_id"],
                      title=f"GTS footprint {row['footprint_id']} (sol {row['sol']}): TI {row['ti']:.0f}",
-                     path=figs / f"fig2_footprint_{row['footprint_id']}.png")
+                     path=figs / f"fig2_footprint_{row['footprint_id']}.png",
+                     config=ThermalConfig(spinup=config.thermal_spinup))
         truth = {}
         if "ti_true" in fitted.columns:
             err = np.abs(fitted["ti"] / fitted["ti_true"] - 1.0)
@@ -189,7 +195,9 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
                 "n_flagged": int((fitted["fit_flags"].fillna("") != "").sum()), "truth": truth,
                 "dropped_samples": {k: int(v) for k, v in binned.attrs.get("dropped", {}).items()}}
 
-    fits_summary = steps.run("ti_fits", file_digest([fp_path, series_layer.path], [config.fit_grid, config.fit_ls_rounding_deg]),
+    fits_summary = steps.run("ti_fits", file_digest([fp_path, series_layer.path],
+                                                         [config.fit_grid, config.fit_ls_rounding_deg,
+                                                          config.thermal_spinup]),
                              [fits_gpkg, fits_csv], fits_step)
     record(out, layers={"gts_footprints": {"plugin": "gts_footprints", "path": fits_gpkg.name}},
            files={"gts_fits": fits_csv.name})
