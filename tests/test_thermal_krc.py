@@ -17,6 +17,7 @@ import pytest
 from gisslip.errors import FitWarning, FrostWarning, InputError
 from gisslip.thermal import ThermalConfig, diurnal_temperature, fit_ti, solve_diurnal
 from gisslip.thermal import atmosphere as atm
+from gisslip.thermal import orbit
 from gisslip.thermal.frost import FrostConfig, atmosphere_saturation_k, frost_point_k
 from gisslip.thermal.validation import (
     _at_krc_hours,
@@ -175,7 +176,8 @@ def test_polar_night_and_day_give_finite_converged_temperatures(lat, ls, seasona
     assert np.isfinite(sol.ts_k).all() and sol.converged.all()
     t_frost = float(frost_point_k(atm.seasonal_pressure(0.0, ls)))
     assert sol.ts_k.min() >= t_frost - 1e-9
-    if atm.REFERENCE_PRESSURE_PA and np.sign(lat) * np.sign(np.sin(np.radians(ls))) < 0 and abs(lat) >= 70:
+    dec = float(orbit.subsolar_latitude_deg(ls))
+    if abs(lat) > 90.0 - abs(dec) and np.sign(lat) != np.sign(dec):
         # Polar night: held at the frost point all sol, frost growing.
         assert np.allclose(sol.ts_k, t_frost) and np.all(sol.frost_kg_m2[:, -1] > sol.frost_kg_m2[:, 0])
 
