@@ -71,6 +71,8 @@ class ChainConfig:
         Rover mission whose sol numbers the observations use, for Ls from the sol when the
         observation table has no ``ls_deg`` (``"msl"``: Curiosity; ``"none"``: the table
         must carry ``ls_deg``).
+    thermal_spinup : {"fixed-ls", "seasonal"}
+        Spin-up of the thermal model behind the fits (``ThermalConfig.spinup``).
 
     The ``[chain]`` table of a ``scene.toml`` sets any of these by name
     (:meth:`from_mapping`); latitude always comes from the data (each footprint's centre).
@@ -88,6 +90,7 @@ class ChainConfig:
     tau: float = 0.5
     pressure_pa: float | None = None
     mission: str = "msl"
+    thermal_spinup: str = "fixed-ls"
 
     @classmethod
     def from_mapping(cls, settings: Mapping[str, Any], *, source: object = "scene.toml") -> ChainConfig:
@@ -120,7 +123,9 @@ _SETTING_RULES: dict[str, tuple[str, float, float, str]] = {
     "tau": ("number", 0.0, 20.0, "a visible dust opacity > 0"),
     "pressure_pa": ("number", 0.0, 1e5, "a surface pressure in pascals > 0"),
     "mission": ("choice", 0, 0, "'msl' or 'none'"),
+    "thermal_spinup": ("choice", 0, 0, "'fixed-ls' or 'seasonal'"),
 }
+_CHOICES = {"mission": ("msl", "none"), "thermal_spinup": ("fixed-ls", "seasonal")}
 
 
 def _setting(key: str, value: Any, source: object) -> Any:
@@ -155,7 +160,7 @@ def _setting(key: str, value: Any, source: object) -> Any:
             raise bad()
         return value
     if kind == "choice":
-        if value not in ("msl", "none"):
+        if value not in _CHOICES[key]:
             raise bad()
         return value
     if not isinstance(value, str) or not value.strip():
@@ -361,13 +366,15 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
         footprints = gpd.read_file(fp_path)
         binned = prepare_bins(series_layer.data)
         from gisslip.thermal.gts import DEFAULT_SITE_ROUNDING
+        from gisslip.thermal.model import ThermalConfig
         from gisslip.thermal.table import TableGrid
 
         rounding = {**DEFAULT_SITE_ROUNDING, "ls_deg": config.fit_ls_rounding_deg}
         with warnings.catch_warnings(record=True):
             warnings.simplefilter("always", FitWarning)
             fitted = fit_footprints(footprints, series_layer.data, binned=binned, site_rounding=rounding,
-                                    grid=TableGrid(n_ti=config.fit_grid[0], n_albedo=config.fit_grid[1]))
+                                    grid=TableGrid(n_ti=config.fit_grid[0], n_albedo=config.fit_grid[1]),
+                                    config=ThermalConfig(spinup=config.thermal_spinup))
         write_vector(fitted, fits_gpkg, layer="gts_footprints")
         write_csv(fitted.drop(columns="geometry"), fits_csv)
         figs = out / "figures"
@@ -379,7 +386,8 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
             fit = _scalar_fit(row)
             plot_fit(binned[binned["footprint_id"] == row["footprint_id"]], fit, site, footprint_id=row["footprint_id"],
                      title=f"GTS footprint {row['footprint_id']} (sol {row['sol']}): TI {row['ti']:.0f}",
-                     path=figs / f"fig2_footprint_{row['footprint_id']}.png")
+                     path=figs / f"fig2_footprint_{row['footprint_id']}.png",
+                     config=ThermalConfig(spinup=config.thermal_spinup))
         truth = {}
         if "ti_true" in fitted.columns:
             err = np.abs(fitted["ti"] / fitted["ti_true"] - 1.0)
@@ -388,7 +396,9 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
                 "n_flagged": int((fitted["fit_flags"].fillna("") != "").sum()), "truth": truth,
                 "dropped_samples": {k: int(v) for k, v in binned.attrs.get("dropped", {}).items()}}
 
-    fits_summary = steps.run("ti_fits", file_digest([fp_path, series_layer.path], [config.fit_grid, config.fit_ls_rounding_deg]),
+    fits_summary = steps.run("ti_fits", file_digest([fp_path, series_layer.path],
+                                                         [config.fit_grid, config.fit_ls_rounding_deg,
+                                                          config.thermal_spinup]),
                              [fits_gpkg, fits_csv], fits_step)
     record(out, layers={"gts_footprints": {"plugin": "gts_footprints", "path": fits_gpkg.name}},
            files={"gts_fits": fits_csv.name})

@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from gisslip.errors import FitWarning, SchemaError
+from gisslip.errors import FitWarning, FrostWarning, SchemaError
 from gisslip.solar_time import parse_ltst
 from gisslip.progress import progress
 from gisslip.thermal.fit import DEFAULT_WINDOWS, TIFit, fit_table
@@ -341,9 +341,14 @@ def fit_footprints(footprints: pd.DataFrame, series: pd.DataFrame, *, windows=DE
     out["n_bins"] = n_used
     out["n_windows"] = n_win
     out["fit_flags"] = flags
-    n_flag = int(np.sum(flags != ""))
+    n_frost = int(sum("frost" in str(fl).split(",") for fl in flags))
+    if n_frost:
+        warnings.warn(f"{n_frost} of {len(flags)} footprint fits touch the CO2 frost point; their TI "
+                      "is not a clean measurement (flag 'frost' in 'fit_flags')", FrostWarning, stacklevel=2)
+    other = [[f for f in str(fl).split(",") if f and f != "frost"] for fl in flags]
+    n_flag = sum(bool(x) for x in other)
     if n_flag:
-        kinds = sorted({f for fl in flags for f in str(fl).split(",") if f})
+        kinds = sorted({f for x in other for f in x})
         warnings.warn(f"{n_flag} of {len(flags)} footprint fits are flagged ({', '.join(kinds)}); "
                       "see the 'fit_flags' column", FitWarning, stacklevel=2)
     return out

@@ -55,13 +55,15 @@ import json
 from dataclasses import dataclass, field
 from typing import Literal
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gisslip.errors import InputError
 from gisslip.thermal import atmosphere as _atm
 from gisslip.thermal import orbit as _orbit
+from gisslip.thermal.frost import FrostConfig, atmosphere_saturation_k
+from gisslip.thermal.kernel import march
+from gisslip.thermal.seasons import seasonal_heat_flow
 
 __all__ = [
     "SIGMA",
@@ -148,6 +150,17 @@ class ThermalConfig:
         Most sols run per case; a case that has not converged by then is flagged.
     atmosphere : AtmosphereConfig
         Sun and atmosphere settings.
+    frost : FrostConfig
+        CO2 frost on the ground (on by default; see :mod:`gisslip.thermal.frost`).
+    spinup : {"fixed-ls", "seasonal"}, default "fixed-ls"
+        ``"fixed-ls"``: the Sun held at the target Ls until the periodic state (KRC's
+        ``fixedls`` reference). ``"seasonal"``: the ground also carries the heat flow left by
+        the seasons before the target date, as KRC's normal run and the THEMIS TI products
+        (:mod:`gisslip.thermal.seasons`). The default stays fixed-Ls: it needs nothing about
+        the site's past (dust, frost) beyond the target sol, and earlier results keep their
+        values; use ``"seasonal"`` to compare with seasonal products at TI >~ 200.
+    seasonal_bottom_skin : float, default 40.5
+        Depth of the insulated bottom of the seasonal column, diurnal skin depths (KRC's).
     """
 
     period_s: float = _orbit.SOL_S
@@ -160,8 +173,14 @@ class ThermalConfig:
     tol_k: float = 0.01
     max_sols: int = 60
     atmosphere: AtmosphereConfig = field(default_factory=AtmosphereConfig)
+    frost: FrostConfig = field(default_factory=FrostConfig)
+    spinup: Literal["fixed-ls", "seasonal"] = "fixed-ls"
+    seasonal_bottom_skin: float = 40.5
 
     def __post_init__(self) -> None:
+        if self.spinup not in ("fixed-ls", "seasonal"):
+            raise InputError(f"expected 'fixed-ls' or 'seasonal', found {self.spinup!r}",
+                             source="ThermalConfig", field="spinup")
         if self.scheme not in ("crank-nicolson", "implicit"):
             raise InputError(f"expected 'crank-nicolson' or 'implicit', found {self.scheme!r}",
                              source="ThermalConfig", field="scheme")
@@ -235,6 +254,10 @@ class DiurnalSolution:
         Sols run, including the output sol.
     converged : ndarray of bool (...)
         The convergence test of the module notes passed.
+    frost_kg_m2 : ndarray (..., n_steps) or None
+        CO2 frost on the ground at the end of each step, kg m^-2.
+    frost_point_k : ndarray (...) or None
+        The frost point used, K.
     """
 
     hours: NDArray
@@ -246,151 +269,16 @@ class DiurnalSolution:
     net_surface_flux_wm2: NDArray
     n_sols: NDArray
     converged: NDArray
+    frost_kg_m2: NDArray | None = None
+    frost_point_k: NDArray | None = None
 
-
-# ----------------------------------------------------------------------------------------
-# The compiled kernel. One case per prange iteration; each case marches its own sols.
-
-
-@numba.njit(cache=True, fastmath=False, parallel=True)
-def _march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, xc, f_elim,
-           inv_den, c_theta, c_expl, dt, period, tol, max_sols, ts_out, ta_out, dir_out,
-           net_out, nsol_out, conv_out):
-    n_case = surf_k.shape[0]
-    n_step = q_sol.shape[1]
-    n_lay = h.shape[0]
-    for ic in numba.prange(n_case):
-        K = surf_k[ic]
-        E = emis_sky[ic]
-        eps = emis[ic]
-        bt = beta[ic]
-        cap = atm_cap[ic]
-        qg = q_geo_nd[ic]
-        grad = qg * period / np.pi  # periodic mean dT/dx, K per skin depth
-        # Start: radiative equilibrium of the sol-mean fluxes (surface and atmosphere).
-        qs_mean = 0.0
-        qa_mean = 0.0
-        for n in range(n_step):
-            qs_mean += q_sol[ic, n]
-            qa_mean += q_atm[ic, n]
-        qs_mean /= n_step
-        qa_mean /= n_step
-        t4 = (qs_mean + E * qa_mean / (2.0 * 5.670367e-8)) / (E * (1.0 - 0.5 * bt * eps))
-        t0 = t4 ** 0.25
-        if bt > 1e-9:
-            ta = ((qa_mean / (bt * 5.670367e-8) + eps * t4) / 2.0) ** 0.25
-        else:
-            ta = t0 * (eps / 2.0) ** 0.25
-        T = np.empty(n_lay)
-        T_start = np.empty(n_lay)
-        m = np.empty(n_lay)
-        e = np.empty(n_lay)
-        r = np.empty(n_lay)
-        for i in range(n_lay):
-            T[i] = t0
-        ts = t0
-        converged = False
-        n_done = 0
-        for sol in range(max_sols):
-            for i in range(n_lay):
-                T_start[i] = T[i]
-                m[i] = 0.0
-            ta_start = ta
-            ms = 0.0
-            ts3 = 0.0
-            ta3 = 0.0
-            net = 0.0
-            for n in range(n_step):
-                # Right-hand side: explicit part of the theta scheme.
-                for i in range(n_lay):
-                    up = ts if i == 0 else T[i - 1]
-                    lap = (up - T[i]) / d[i]
-                    if i < n_lay - 1:
-                        lap += (T[i + 1] - T[i]) / d[i + 1]
-                    r[i] = h[i] * T[i] + c_expl * lap
-                r[n_lay - 1] += qg * dt
-                # Bottom-up elimination with the shared coefficients: T_i = e_i + f_i T_{i-1}.
-                e[n_lay - 1] = r[n_lay - 1] * inv_den[n_lay - 1]
-                for i in range(n_lay - 2, -1, -1):
-                    e[i] = (r[i] + c_theta / d[i + 1] * e[i + 1]) * inv_den[i]
-                # Surface balance at the end of the step, Newton on the scalar Ts.
-                down = E * bt * ta ** 4
-                rhs = q_sol[ic, n] + down + K * e[0]
-                kk = K * (1.0 - f_elim[0])
-                x = ts
-                for _ in range(20):
-                    x3 = x * x * x
-                    phi = rhs - kk * x - E * x3 * x
-                    dx = phi / (kk + 4.0 * E * x3)
-                    x += dx
-                    if abs(dx) < 1e-7:
-                        break
-                ts_new = x
-                T[0] = e[0] + f_elim[0] * ts_new
-                for i in range(1, n_lay):
-                    T[i] = e[i] + f_elim[i] * T[i - 1]
-                net += q_sol[ic, n] + down - E * ts_new ** 4
-                # Atmosphere: explicit Euler with the new surface and the old Ta.
-                if bt > 1e-9:
-                    ta_new = ta + dt / cap * (q_atm[ic, n] + bt * 5.670367e-8
-                                              * (eps * ts_new ** 4 - 2.0 * ta ** 4))
-                else:
-                    ta_new = ta
-                ts_out[ic, n] = ts_new
-                ta_out[ic, n] = ta_new
-                dir_out[ic, n] = bt * 5.670367e-8 * ta ** 4
-                ts = ts_new
-                ta = ta_new
-                ms += ts
-                ts3 += ts * ts * ts
-                ta3 += ta * ta * ta
-                for i in range(n_lay):
-                    m[i] += T[i]
-            n_done = sol + 1
-            ms /= n_step
-            ts3 /= n_step
-            ta3 /= n_step
-            # Periodicity residuals of the sol just computed.
-            dmax = abs(ta - ta_start)
-            gain = 0.0
-            for i in range(n_lay):
-                m[i] /= n_step
-                dmax = max(dmax, abs(T[i] - T_start[i]))
-                gain += h[i] * (T[i] - T_start[i])
-            # Energy Newton: column heat gain (in W m^-2, via the scaling I sqrt(P/pi)
-            # = K d_0 P / pi) and atmosphere heat gain, against their radiative derivatives.
-            fg = gain * K * d[0] / np.pi
-            fa = cap * (ta - ta_start) / period
-            j11 = -4.0 * E * ts3
-            j12 = 4.0 * E * bt * ta3
-            j21 = 4.0 * bt * 5.670367e-8 * eps * ts3
-            j22 = -8.0 * bt * 5.670367e-8 * ta3
-            if bt > 1e-9:
-                det = j11 * j22 - j12 * j21
-                dts = -(j22 * fg - j12 * fa) / det
-                dta = -(-j21 * fg + j11 * fa) / det
-            else:
-                dts = -fg / j11
-                dta = 0.0
-            corr = max(abs(dts), abs(dta))
-            for i in range(n_lay):
-                # Periodic means: Ts mean at the surface plus the geothermal gradient.
-                target = ms + dts + grad * xc[i]
-                corr = max(corr, abs(target - m[i]))
-            net_out[ic] = net / n_step
-            if dmax < tol and corr < tol:
-                converged = True
-                break
-            if sol == max_sols - 1:
-                break
-            for i in range(n_lay):
-                T[i] += ms + dts + grad * xc[i] - m[i]
-            ts += dts
-            ta += dta
-        nsol_out[ic] = n_done
-        conv_out[ic] = converged
-
-
+    @property
+    def frosted(self) -> NDArray:
+        """Cases whose output sol reaches the frost point (frost on the ground at any step)."""
+        if self.frost_kg_m2 is None or self.frost_point_k is None:
+            return np.zeros(self.converged.shape, dtype=bool)
+        at_point = self.ts_k <= self.frost_point_k[..., None] + 1e-9
+        return np.any(at_point | (self.frost_kg_m2 > 0.0), axis=-1)
 
 
 # ----------------------------------------------------------------------------------------
@@ -432,11 +320,14 @@ def check_ls(ls_deg: ArrayLike, name: str = "ls_deg") -> NDArray:
     return ls
 
 
-def site_pressure(pressure_pa: ArrayLike | None, elevation_m: ArrayLike | None) -> NDArray:
+def site_pressure(pressure_pa: ArrayLike | None, elevation_m: ArrayLike | None,
+                  ls_deg: ArrayLike | None = None) -> NDArray:
     """Local surface pressure from ``pressure_pa`` or, failing that, ``elevation_m``.
 
-    Exactly one must be given; ``elevation_m`` goes through
-    :func:`gisslip.thermal.atmosphere.pressure_from_elevation`.
+    Exactly one must be given. ``elevation_m`` goes through
+    :func:`gisslip.thermal.atmosphere.seasonal_pressure` at ``ls_deg`` (KRC's Viking-Lander
+    seasonal cycle), or :func:`~gisslip.thermal.atmosphere.pressure_from_elevation` (the
+    annual mean) when no season is given.
     """
     if pressure_pa is not None and elevation_m is not None:
         raise InputError("give pressure_pa or elevation_m, not both", source="pressure_pa")
@@ -449,7 +340,9 @@ def site_pressure(pressure_pa: ArrayLike | None, elevation_m: ArrayLike | None) 
         return p
     z = _as_float("elevation_m", elevation_m)
     _check_range("elevation_m", z, -12_000.0, 30_000.0, what="m")
-    return _atm.pressure_from_elevation(z)
+    if ls_deg is None:
+        return _atm.pressure_from_elevation(z)
+    return _atm.seasonal_pressure(z, check_ls(ls_deg))
 
 
 def insolation(albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike, tau: ArrayLike,
@@ -505,13 +398,15 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
                   elevation_m: ArrayLike | None = None, emissivity: ArrayLike = 1.0,
                   slope_deg: ArrayLike = 0.0, slope_azimuth_deg: ArrayLike = 0.0,
                   sun_dist_au: ArrayLike | None = None, subsolar_lat_deg: ArrayLike | None = None,
-                  config: ThermalConfig | None = None) -> DiurnalSolution:
+                  config: ThermalConfig | None = None, seasonal: bool | None = None) -> DiurnalSolution:
     """Run the model to its periodic state for every case of a broadcast batch.
 
     Parameters are those of :func:`diurnal_temperature` (without ``hours``); all of them
     broadcast against each other. Returns the whole final sol at the model's own steps.
     """
     cfg = config or ThermalConfig()
+    if seasonal is not None:
+        cfg = dataclasses.replace(cfg, spinup="seasonal" if seasonal else "fixed-ls")
     atm = cfg.atmosphere
     ti_a = _as_float("ti", ti)
     _check_range("ti", ti_a, 0.0, 1.0e5, lo_open=True, what="thermal inertia (J m-2 K-1 s-1/2)")
@@ -524,7 +419,7 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
     ls_a = check_ls(ls_deg)
     tau_a = _as_float("tau", tau)
     _check_range("tau", tau_a, 0.0, 20.0, what="dust opacity")
-    p_a = site_pressure(pressure_pa, elevation_m)
+    p_a = site_pressure(pressure_pa, elevation_m, ls_a)
     slope_a = _as_float("slope_deg", slope_deg)
     _check_range("slope_deg", slope_a, 0.0, 90.0, hi_open=True, what="slope degrees")
     az_a = _as_float("slope_azimuth_deg", slope_azimuth_deg)
@@ -598,7 +493,18 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
         f_elim[i] = (ct / d[i]) * inv_den[i]
     scale = np.sqrt(np.pi / period)
     surf_k = ti_f * scale / d[0]
-    q_geo_nd = np.full(ti_f.shape, cfg.geothermal_flux_wm2) * scale / ti_f
+    q_up = np.full(ti_f.shape, cfg.geothermal_flux_wm2)
+    fr = cfg.frost
+    t_frost = fr.point_k(p_f)
+    if cfg.spinup == "seasonal":
+        heat, _ = seasonal_heat_flow(
+            ti=ti_f, albedo=alb_f, emissivity=eps_f, lat_deg=lat_f, ls_deg=ls_f, tau=tau_f,
+            pressure_pa=p_f, slope_deg=slope_f, slope_azimuth_deg=az_f, sky=sky, t_frost=t_frost,
+            frost_on=fr.enabled, latent=fr.latent_heat_j_kg, atm=atm, period_s=period,
+            grid=layer_grid(dataclasses.replace(cfg, bottom_skin=cfg.seasonal_bottom_skin)),
+            insolation=insolation)
+        q_up = q_up + heat
+    q_geo_nd = q_up * scale / ti_f
 
     n = ti_f.size
     ts_out = np.empty((n, n_step))
@@ -607,9 +513,15 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
     net_out = np.empty(n)
     nsol_out = np.empty(n, dtype=np.int64)
     conv_out = np.empty(n, dtype=np.bool_)
-    _march(surf_k, eps_f * sky * SIGMA, eps_f, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d,
-           grid.centre, f_elim, inv_den, ct, c * (1.0 - theta), dt, period, float(cfg.tol_k),
-           int(cfg.max_sols), ts_out, ta_out, dir_out, net_out, nsol_out, conv_out)
+    frost_out = np.empty((n, n_step))
+    march(surf_k, eps_f * sky * SIGMA, eps_f, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d,
+          grid.centre, f_elim, inv_den, ct, c * (1.0 - theta), dt, period, float(cfg.tol_k),
+          int(cfg.max_sols), alb_f, t_frost, atmosphere_saturation_k(p_f), bool(fr.enabled),
+          alb_f if fr.albedo is None else np.full(n, float(fr.albedo)),
+          eps_f if fr.emissivity is None else np.full(n, float(fr.emissivity)),
+          float(fr.albedo_scale_kg_m2),
+          float(fr.latent_heat_j_kg), ts_out, ta_out, dir_out, net_out, nsol_out, conv_out,
+          frost_out)
     surface = np.ascontiguousarray(sun["surface"][inverse])
     return DiurnalSolution(
         hours=24.0 * (np.arange(n_step) + 1.0) / n_step,
@@ -621,6 +533,8 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
         net_surface_flux_wm2=net_out.reshape(shape),
         n_sols=nsol_out.reshape(shape),
         converged=conv_out.reshape(shape),
+        frost_kg_m2=frost_out.reshape(shape + (n_step,)),
+        frost_point_k=t_frost.reshape(shape),
     )
 
 
@@ -645,7 +559,7 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
                         slope_deg: ArrayLike = 0.0, slope_azimuth_deg: ArrayLike = 0.0,
                         sun_dist_au: ArrayLike | None = None,
                         subsolar_lat_deg: ArrayLike | None = None,
-                        config: ThermalConfig | None = None) -> NDArray:
+                        config: ThermalConfig | None = None, seasonal: bool | None = None) -> NDArray:
     """Periodic diurnal surface kinetic temperature, K.
 
     Parameters
@@ -657,15 +571,17 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
     lat_deg : array_like
         Latitude, deg.
     ls_deg : array_like
-        Season, areocentric solar longitude in [0, 360], deg. The Sun is held at this Ls
-        for the whole spin-up (a fixed-Ls periodic state, KRC's ``fixedls`` reference).
+        Season, areocentric solar longitude in [0, 360], deg. By default the Sun is held at
+        this Ls for the whole spin-up (a fixed-Ls periodic state, KRC's ``fixedls``
+        reference); see ``seasonal``.
     hours : array_like, 1-D
         Local true solar times in [0, 24] at which to return temperatures, hours.
     tau : array_like, default 0.5
         Visible dust opacity referenced to 546 Pa (KRC TAUD); local opacity is tau P / 546.
     pressure_pa, elevation_m : array_like, optional
-        Local surface pressure (Pa), or the elevation (m) from which it is estimated with
-        :func:`gisslip.thermal.atmosphere.pressure_from_elevation`. Exactly one is needed.
+        Local surface pressure (Pa), or the elevation (m) from which the seasonal pressure is
+        estimated with :func:`gisslip.thermal.atmosphere.seasonal_pressure` (KRC's
+        Viking-Lander curve at ``ls_deg``, scaled by elevation). Exactly one is needed.
     emissivity : array_like, default 1.0
         Surface IR emissivity in (0, 1].
     slope_deg, slope_azimuth_deg : array_like, default 0
@@ -675,6 +591,10 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
         (e.g. to use exactly KRC's values).
     config : ThermalConfig, optional
         Numerics and atmosphere settings (defaults: KRC's).
+    seasonal : bool, optional
+        Override ``config.spinup``: True spins up through the seasons (the ground carries
+        the heat of earlier seasons, as KRC's normal run), False holds the Sun at ``ls_deg``.
+        The default (``config.spinup``, itself "fixed-ls" by default) is fixed-Ls.
 
     Returns
     -------
@@ -697,7 +617,7 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
     sol = solve_diurnal(ti, albedo, lat_deg=lat_deg, ls_deg=ls_deg, tau=tau, pressure_pa=pressure_pa,
                         elevation_m=elevation_m, emissivity=emissivity, slope_deg=slope_deg,
                         slope_azimuth_deg=slope_azimuth_deg, sun_dist_au=sun_dist_au,
-                        subsolar_lat_deg=subsolar_lat_deg, config=config)
+                        subsolar_lat_deg=subsolar_lat_deg, config=config, seasonal=seasonal)
     if not np.all(sol.converged):
         import warnings
 

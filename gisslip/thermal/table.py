@@ -42,7 +42,7 @@ from gisslip.thermal.model import (
 
 __all__ = ["SiteConditions", "TableGrid", "LookupTable", "build_table", "default_cache_dir"]
 
-_TABLE_VERSION = 1
+_TABLE_VERSION = 2  # 2: frost, seasonal pressure from elevation
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,8 @@ class SiteConditions:
     pressure_pa : float, optional
         Local surface pressure, Pa. Or give ``elevation_m``.
     elevation_m : float, optional
-        Elevation, m (pressure from the scale-height model).
+        Elevation, m (the seasonal pressure of
+        :func:`~gisslip.thermal.atmosphere.seasonal_pressure` at ``ls_deg``).
     emissivity : float, default 1.0
         Surface emissivity.
     slope_deg, slope_azimuth_deg : float, default 0
@@ -91,12 +92,12 @@ class SiteConditions:
                     raise InputError(f"expected a number, found {v!r}", source="SiteConditions",
                                      field=f.name) from exc
         check_ls(self.ls_deg)
-        site_pressure(self.pressure_pa, self.elevation_m)
+        site_pressure(self.pressure_pa, self.elevation_m, self.ls_deg)
 
     @property
     def pressure(self) -> float:
         """The local surface pressure used, Pa."""
-        return float(site_pressure(self.pressure_pa, self.elevation_m))
+        return float(site_pressure(self.pressure_pa, self.elevation_m, self.ls_deg))
 
     def model_kwargs(self) -> dict:
         """Keyword arguments for :func:`~gisslip.thermal.model.solve_diurnal`."""
@@ -176,6 +177,11 @@ class LookupTable:
     @property
     def albedo(self) -> NDArray:
         return self.grid.albedo
+
+    @property
+    def frost_point_k(self) -> float:
+        """The CO2 frost point at the site's pressure, K (the model's, even with frost off)."""
+        return float(self.config.frost.point_k(self.site.pressure))
 
     def sample(self, hours: ArrayLike) -> NDArray:
         """Curves at LTST ``hours`` (periodic linear interpolation): (n_ti, n_albedo, n_hours), K."""
