@@ -27,7 +27,7 @@ demo: $(STAMP)
 	$(VENV)/bin/gisslip demo --out $(OUT) $(DEMO_ARGS)
 
 test: $(STAMP) chromium
-	GISSLIP_REQUIRE_BROWSER=1 $(PY) -m pytest -q -n 2 --dist loadgroup $(PYTEST_ARGS)
+	GISSLIP_REQUIRE_BROWSER=1 GISSLIP_NO_SKIPS=1 $(PY) -m pytest -q -n 2 --dist loadgroup $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

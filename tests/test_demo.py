@@ -17,13 +17,8 @@ pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("demo")]
 
 
 @pytest.fixture(scope="module")
-def demo_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo") / "out"
-    env = {**os.environ, "GISSLIP_PROGRESS": "0", "GISSLIP_CACHE": str(out.parent / "cache")}
-    proc = subprocess.run([sys.executable, "-m", "gisslip.cli", "demo", "--no-viewer", "--out", str(out)],
-                          capture_output=True, text=True, env=env, timeout=900)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return out, proc.stdout
+def demo_run(sample_run):
+    return sample_run
 
 
 def test_demo_writes_the_stable_outputs(demo_run):

@@ -6,7 +6,7 @@ from rasterio.transform import from_origin
 
 from gisslip import Scene
 from gisslip.crs import DEFAULT_PROJECTED, same_crs
-from gisslip.errors import CRSError, InputError, PluginError, SchemaError
+from gisslip.errors import InputError, PluginError, SchemaError
 from gisslip.raster_io import write_raster
 from gisslip.scene import write_manifest
 from gisslip.testing import SCENE_CRS, plane_dtm
