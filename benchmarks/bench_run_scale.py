@@ -1,0 +1,96 @@
+"""Benchmark ``gisslip run`` at HiRISE scale (issue 16): a scene whose DTM has 10^8 cells.
+
+The scene is the sample's, with its DTM resampled (bilinear, GDAL) from 2 m to 0.25 m: 10,000 x
+12,400 = 1.24e8 cells, tiled and compressed. Every other layer is the sample's own (THEMIS at
+100 m, classes and ortho at 2 m: the chain reads them onto the DTM grid). The whole chain runs
+in a fresh process: footprints cast on the fine DTM, TI fits, matching, Table II, the risk maps
+(5 headings + the GTS map, each 1.24e8 cells) and the GeoPackage export of every layer.
+
+Goals: <= 30 minutes end to end, peak RSS <= 2 GiB (VmHWM of the process and its children).
+
+Run: ``.venv/bin/python benchmarks/bench_run_scale.py [--keep DIR]``
+(writes benchmarks/results/bench_run_scale.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from _common import write_results  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+FINE_RES_M = 0.25
+GOAL_S, GOAL_RSS_MIB = 1800.0, 2048.0
+
+
+def build_scene(folder: Path) -> int:
+    """The sample scene with a 0.25 m DTM; returns its cell count."""
+    import rasterio
+    from rasterio.enums import Resampling
+    from rasterio.shutil import copy as rio_copy
+    from rasterio.vrt import WarpedVRT
+
+    for p in (REPO / "sample_data").iterdir():
+        if p.is_file() and p.name != "dtm.tif":
+            os.symlink(p, folder / p.name)
+    with rasterio.open(REPO / "sample_data" / "dtm.tif") as ds:
+        scale = ds.res[0] / FINE_RES_M
+        width, height = int(ds.width * scale), int(ds.height * scale)
+        transform = ds.transform * ds.transform.scale(1 / scale, 1 / scale)
+        with WarpedVRT(ds, crs=ds.crs, transform=transform, width=width, height=height,
+                       resampling=Resampling.bilinear) as vrt:
+            rio_copy(vrt, folder / "dtm.tif", driver="GTiff", tiled=True, blockxsize=512, blockysize=512,
+                     compress="zstd", predictor=3, bigtiff="yes", num_threads="ALL_CPUS")
+        with rasterio.open(folder / "dtm.tif", "r+") as out:
+            out.update_tags(**ds.tags())
+    return width * height
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--keep", type=Path, help="build the scene and the run in this folder (kept)")
+    args = parser.parse_args()
+    root = args.keep or Path(tempfile.mkdtemp(prefix="gisslip_scale_"))
+    scene, out = root / "scene", root / "run"
+    shutil.rmtree(scene, ignore_errors=True)
+    shutil.rmtree(out, ignore_errors=True)
+    scene.mkdir(parents=True)
+    t0 = time.perf_counter()
+    cells = build_scene(scene)
+    t_build = time.perf_counter() - t0
+    env = {**os.environ, "GISSLIP_PROGRESS": "lines", "GISSLIP_CACHE": str(root / "cache")}
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "gisslip.cli", "run", str(scene), "-o", str(out)], env=env,
+                          capture_output=True, text=True)
+    t_run = time.perf_counter() - t0
+    rss_mib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    if proc.returncode != 0:
+        print(proc.stdout[-3000:], proc.stderr[-3000:])
+        raise SystemExit(f"gisslip run failed (exit {proc.returncode})")
+    steps = {ln.split()[0]: float(ln.split()[1]) for ln in proc.stdout.splitlines()
+             if ln.startswith("  ") and len(ln.split()) > 2 and ln.split()[2] == "s"}
+    result = {"dtm_cells": cells, "dtm_res_m": FINE_RES_M, "build_scene_s": t_build, "run_s": t_run,
+              "run_ratio_to_goal": t_run / GOAL_S, "steps_s": steps, "peak_rss_mib": rss_mib,
+              "rss_ratio_to_goal": rss_mib / GOAL_RSS_MIB, "goal_run_s": GOAL_S, "goal_rss_mib": GOAL_RSS_MIB,
+              "cpu_count": os.cpu_count()}
+    write_results("bench_run_scale", result)
+    print(f"scene: {cells:,d} DTM cells at {FINE_RES_M} m, built in {t_build:.0f} s")
+    print(f"gisslip run: {t_run:.0f} s ({t_run / GOAL_S:.0%} of the 30-minute goal), peak RSS {rss_mib:.0f} MiB "
+          f"({rss_mib / GOAL_RSS_MIB:.0%} of 2 GiB)")
+    for step, s in steps.items():
+        print(f"  {step:<16} {s:8.1f} s")
+    if args.keep is None:
+        shutil.rmtree(root, ignore_errors=True)
+    return result
+
+
+if __name__ == "__main__":
+    main()
