@@ -48,18 +48,12 @@ def test_cli_prints_one_url_line_serves_and_stops_on_interrupt(scene_dir):
         s.bind(("127.0.0.1", port))  # the port is free again
 
 
-def test_cli_warns_when_serving_beyond_loopback(scene_dir):
-    proc = subprocess.Popen([sys.executable, "-m", "gisslip.cli", "view", str(scene_dir), "--host", "0.0.0.0",
-                             "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        line = proc.stdout.readline().strip()
-        assert line.startswith("viewer: http://0.0.0.0:")
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=20)
-        err = proc.stderr.read()
-        assert "no authentication" in err
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+def test_cli_warns_when_serving_beyond_loopback(capsys):
+    """(Tested without binding 0.0.0.0: a test's servers listen on loopback only.)"""
+    from gisslip.cli._viewer_server import warn_if_exposed
 
+    warn_if_exposed("127.0.0.1")
+    assert capsys.readouterr().err == ""
+    warn_if_exposed("0.0.0.0")
+    err = capsys.readouterr().err
+    assert "0.0.0.0" in err and "no authentication" in err
