@@ -64,6 +64,10 @@ class ChainConfig:
     tau : float
         Visible dust opacity (referenced to 546 Pa) of footprints whose observation table
         has no ``tau`` column.
+    tau_table : str or None
+        A CSV of the dust opacity per sol (columns ``sol``, ``tau``; a path relative to the
+        scene folder): footprints without ``tau`` take it at their sol (linear between the
+        table's sols, the nearest end outside them) instead of the constant ``tau``.
     pressure_pa : float or None
         Surface pressure of footprints without ``pressure_pa``; None: from the DTM elevation
         under each footprint (the thermal model's scale-height rule).
@@ -88,6 +92,7 @@ class ChainConfig:
     fit_grid: tuple[int, int] = (32, 12)
     fit_ls_rounding_deg: float = 2.0
     tau: float = 0.5
+    tau_table: str | None = None
     pressure_pa: float | None = None
     mission: str = "msl"
     thermal_spinup: str = "fixed-ls"
@@ -121,6 +126,7 @@ _SETTING_RULES: dict[str, tuple[str, float, float, str]] = {
     "fit_grid": ("numbers", 2, 10_000, "two whole numbers [n_ti, n_albedo], each 2 or more"),
     "fit_ls_rounding_deg": ("number", 0.0, 360.0, "an Ls step in degrees > 0"),
     "tau": ("number", 0.0, 20.0, "a visible dust opacity > 0"),
+    "tau_table": ("text", 0, 0, "a CSV path (columns sol, tau)"),
     "pressure_pa": ("number", 0.0, 1e5, "a surface pressure in pascals > 0"),
     "mission": ("choice", 0, 0, "'msl' or 'none'"),
     "thermal_spinup": ("choice", 0, 0, "'fixed-ls' or 'seasonal'"),
@@ -278,12 +284,41 @@ def site_conditions(footprints: Any, dtm: Any, config: ChainConfig, *, source: o
 
         out["ls_deg"] = ls_from_msl_sol(out["sol"].to_numpy(float))
     if "tau" not in out.columns:
-        out["tau"] = config.tau
+        out["tau"] = _tau_at(out, config)
     if "pressure_pa" not in out.columns and config.pressure_pa is not None:
         out["pressure_pa"] = config.pressure_pa
     if "elevation_m" not in out.columns and "pressure_pa" not in out.columns:
         out["elevation_m"] = dtm.sample(np.column_stack([centres.x, centres.y]))
     return out
+
+
+def _tau_at(footprints: Any, config: ChainConfig) -> Any:
+    """Dust opacity per footprint: from ``config.tau_table`` at its sol, else the constant."""
+    if config.tau_table is None:
+        return config.tau
+    from gisslip.layer import check_finite, numeric_column
+    from gisslip.limits import CSV_TABLE_MAX, check_size
+
+    path = Path(config.tau_table)
+    if not path.is_file():
+        raise InputError("no such file", source=path, field="chain.tau_table")
+    try:
+        table = pd.read_csv(check_size(path, CSV_TABLE_MAX, "dust opacity table"))
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read as CSV ({exc})", source=path) from None
+    for column in ("sol", "tau"):
+        if column not in table.columns:
+            raise SchemaError("missing column; expected columns sol and tau", source=path, field=column)
+        table[column] = numeric_column(table, column, path)
+    check_finite(table, ["sol", "tau"], path)
+    if (table["tau"] <= 0).any():
+        row = int(np.flatnonzero(table["tau"].to_numpy() <= 0)[0])
+        raise SchemaError(f"expected a dust opacity > 0, found {table['tau'].iloc[row]} in row {row + 1}",
+                          source=path, field="tau")
+    if "sol" not in footprints.columns:
+        raise SchemaError("expected a 'sol' column to look up chain.tau_table", source="footprints", field="sol")
+    table = table.sort_values("sol")
+    return np.interp(footprints["sol"].to_numpy(float), table["sol"].to_numpy(float), table["tau"].to_numpy(float))
 
 
 def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfig | None = None,
@@ -317,6 +352,8 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
     if config is None:
         config = ChainConfig.from_mapping(scene.settings, source=scene_path / MANIFEST_NAME
                                           if scene_path.is_dir() else scene_path)
+    if config.tau_table is not None and scene.root is not None and not Path(config.tau_table).is_absolute():
+        config = dataclasses.replace(config, tau_table=str(scene.root / config.tau_table))
     force, keep = _selection(only, from_step)
     layer_files = {n: getattr(scene[n], "source_path", None) or scene[n].path for n in scene
                    if scene[n].path is not None}  # a warped raster's own file, not its view
@@ -330,7 +367,8 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
     dtm = scene.first("hirise_dtm")
     obs = scene.first("gts_footprints")
     series_layer = scene.first("gts_series")
-    scene_key = file_digest(layer_files.values(), [config.tau, config.pressure_pa, config.mission,
+    tau_files = [config.tau_table] if config.tau_table and Path(config.tau_table).is_file() else []
+    scene_key = file_digest([*layer_files.values(), *tau_files], [config.tau, config.pressure_pa, config.mission,
                                                    sorted((n, w["resampling"]) for n, w in warped.items())])
 
     # 1. footprints from poses on the DTM (the observation table says which pose saw what)

@@ -100,3 +100,18 @@ def test_site_conditions_come_from_the_data_when_the_table_lacks_them():
     assert (given["pressure_pa"] == 720.0).all() and "elevation_m" not in given
     with pytest.raises(SchemaError, match="ls_deg"):
         site_conditions(fp, scene.first("hirise_dtm"), ChainConfig(mission="none"))
+
+
+def test_dust_opacity_per_sol_from_a_table(tmp_path):
+    import geopandas as gpd
+
+    scene = Scene.open(SAMPLE)
+    fp = gpd.GeoDataFrame(scene["gts_footprints"].data[["footprint_id", "sol", "geometry"]].head(30),
+                          geometry="geometry", crs=scene.crs)
+    table = tmp_path / "tau.csv"
+    table.write_text("sol,tau\n400,0.4\n1200,1.2\n")
+    filled = site_conditions(fp, scene.first("hirise_dtm"), ChainConfig(tau_table=str(table)))
+    assert np.allclose(filled["tau"], 0.4 + 0.8 * (fp["sol"] - 400) / 800)  # linear between the table's sols
+    table.write_text("sol,tau\n400,0.4\n1200,-1\n")
+    with pytest.raises(SchemaError, match=r"tau.csv: field 'tau'.*-1.*row 2"):
+        site_conditions(fp, scene.first("hirise_dtm"), ChainConfig(tau_table=str(table)))
