@@ -41,7 +41,10 @@ def table2_markdown(run: Path) -> str:
 
 
 def threshold(model: str) -> Callable[[Path], str]:
-    return lambda run: f"{_table2(run)['thresholds'][model]['resampling']:.0f}"
+    def value(run: Path) -> str:
+        t = _table2(run)["thresholds"][model]["resampling"]
+        return "none" if t is None else f"{t:.0f}"  # a fit without a threshold says so
+    return value
 
 
 def n_drives(run: Path) -> str:
@@ -97,7 +100,9 @@ def main(argv: list[str] | None = None) -> int:
             stale += [f"{path.relative_to(REPO)}: {m.group('name')}" for m, n in
                       zip(MARKER.finditer(text), MARKER.finditer(new)) if m.group(0) != n.group(0)]
             if not args.check:
-                path.write_text(new)
+                from gisslip._atomic import write_text_atomic
+
+                write_text_atomic(path, new)
     if stale:
         print(("figures that differ from the run:\n  " if args.check else "rewrote:\n  ") + "\n  ".join(stale))
     return 1 if stale and args.check else 0

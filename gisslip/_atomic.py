@@ -43,19 +43,45 @@ def _temporary_pattern(target: Path) -> re.Pattern[str]:
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
-    except ProcessLookupError:
+    except (ProcessLookupError, OverflowError):  # no such process (or no such pid at all)
         return False
     except PermissionError:  # another user's process
         return True
     return True
 
 
+def _started(pid: int) -> float | None:
+    """When process ``pid`` started (epoch seconds; Linux ``/proc``), None where unknown."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        boot = next(float(ln.split()[1]) for ln in Path("/proc/stat").read_text().splitlines()
+                    if ln.startswith("btime"))
+        ticks = float(stat.rsplit(")", 1)[1].split()[19])  # field 22: start time, clock ticks after boot
+        return boot + ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
+
+
+def _writer_alive(pid: int, mtime: float) -> bool:
+    """Is the process that wrote a temporary last modified at ``mtime`` still running?
+
+    A pid is reused: a process (this one included, in a container that restarts its program
+    under the same pid) that started after the file was last written is not its writer.
+    """
+    if pid != os.getpid() and not _alive(pid):
+        return False
+    started = _started(pid)
+    return started is None or started <= mtime + 1.0
+
+
 def clean_stale_temporaries(target: str | os.PathLike[str]) -> list[Path]:
     """Remove the temporaries of ``target`` that killed writers left; return them.
 
     A temporary is ``.NAME.<random>.<pid>.<kind>`` (with the side files SQLite and GDAL keep
-    beside it, such as ``-journal``). It is removed when its process no longer runs, or when
-    it is older than :data:`STALE_AGE_S`; a live writer's temporary is left alone.
+    beside it, such as ``-journal``). It is removed when its process no longer runs (or its pid
+    now belongs to a process started after the file was written), or when it is older than
+    :data:`STALE_AGE_S`; a live writer's temporary is left alone. Writers on other hosts
+    sharing the folder are not seen: give each host its own output folder.
     """
     target = Path(target)
     if not target.parent.is_dir():
@@ -69,10 +95,10 @@ def clean_stale_temporaries(target: str | os.PathLike[str]) -> list[Path]:
             continue
         pid = int(m.group(1))
         try:
-            age = now - path.lstat().st_mtime
+            mtime = path.lstat().st_mtime
         except FileNotFoundError:
             continue
-        if pid == os.getpid() or (_alive(pid) and age < STALE_AGE_S):
+        if _writer_alive(pid, mtime) and now - mtime < STALE_AGE_S:
             continue
         with contextlib.suppress(FileNotFoundError):
             path.unlink()

@@ -57,7 +57,7 @@ from gisslip._atomic import atomic_path, clean_stale_temporaries
 from gisslip.crs import GEOGRAPHIC, ensure_mars
 from gisslip.errors import GisslipError, InputError
 from gisslip.layer import Layer, LayerKind, Style
-from gisslip.overwrite import refuse_overwrite, same_file
+from gisslip.overwrite import input_file, refuse_overwrite, same_file
 
 __all__ = [
     "export_run",
@@ -1100,7 +1100,7 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
     out_path = Path(out_path)
     if out_path.suffix.lower() != ".gpkg":
         raise InputError("expected a .gpkg file name for the GeoPackage", source=out_path)
-    layer_paths = {f"layer {name}": layer.path for name, layer in layers.items()
+    layer_paths = {f"layer {name}": input_file(layer) for name, layer in layers.items()
                    if getattr(layer, "path", None) is not None}
     refuse_overwrite([out_path], {**layer_paths, **dict(inputs or {})})
     if inputs is None:
@@ -1208,7 +1208,7 @@ def export_rasters(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
     out_dir = Path(out_dir)
     layers = _as_mapping(layers)
     rasters = {name: layer for name, layer in layers.items() if layer.kind is LayerKind.RASTER}
-    _refuse_side_outputs(layers, [out_dir / f"{table_name(name)}{ext}" for name in rasters for ext in (".tif", ".qml")])
+    _refuse_side_outputs(layers, _raster_targets(layers, out_dir))
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     for name, layer in rasters.items():
@@ -1249,8 +1249,18 @@ def export_rasters(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
     return written
 
 
+def _raster_targets(layers: Mapping[str, Layer], out_dir: Path) -> list[Path]:
+    return [out_dir / f"{table_name(n)}{ext}" for n, lyr in layers.items() if lyr.kind is LayerKind.RASTER
+            for ext in (".tif", ".qml")]
+
+
+def _geojson_targets(layers: Mapping[str, Layer], out_dir: Path) -> list[Path]:
+    return [out_dir / f"{table_name(n)}{ext}" for n, lyr in layers.items() if lyr.kind is LayerKind.VECTOR
+            for ext in (".geojson", ".qml", ".enhanced.geojson")]
+
+
 def _refuse_side_outputs(layers: Mapping[str, Layer], targets: Sequence[Path]) -> None:
-    refuse_overwrite(targets, {f"layer {name}": getattr(layer, "path", None) for name, layer in layers.items()})
+    refuse_overwrite(targets, {f"layer {name}": input_file(layer) for name, layer in layers.items()})
 
 
 def _geojson_crs_member() -> dict[str, Any]:
@@ -1320,8 +1330,7 @@ def export_geojson(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
     layers = _as_mapping(layers)
     rasters = _as_mapping(rasters or {})
     vectors = {name: layer for name, layer in layers.items() if layer.kind is LayerKind.VECTOR}
-    _refuse_side_outputs({**layers, **rasters}, [out_dir / f"{table_name(name)}{ext}" for name in vectors
-                                                for ext in (".geojson", ".qml", ".enhanced.geojson")])
+    _refuse_side_outputs({**layers, **rasters}, _geojson_targets(layers, out_dir))
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     for name, layer in vectors.items():
@@ -1418,7 +1427,7 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
         manifest = run.scene_path / "scene.toml" if run.scene_path.is_dir() else run.scene_path
         inputs["scene/manifest"] = manifest
     for name, layer in layers.items():
-        inputs[f"layer/{name}"] = layer.path
+        inputs[f"layer/{name}"] = input_file(layer)
     for name, path in run.models.items():
         inputs[f"model/{name}"] = path
     for key, rel in files.items():
@@ -1429,6 +1438,12 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
     metadata = {"run": {"root": str(run.root.resolve()), "index": run.index},
                 "models": models, "default_model": run.index.get("default_model"),
                 "timings_s": run.index.get("timings_s", {})}
+    # every target checked before anything is written (the side outputs too)
+    refuse_overwrite([out_path], inputs)
+    if geotiff_dir is not None:
+        _refuse_side_outputs(layers, _raster_targets(layers, Path(geotiff_dir)))
+    if geojson_dir is not None:
+        _refuse_side_outputs(layers, _geojson_targets(layers, Path(geojson_dir)))
     result = export_scene(scene, out_path, metadata=metadata, tables=tables, inputs=inputs, overviews=overviews)
     side: list[Path] = []
     if geotiff_dir is not None:

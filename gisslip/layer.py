@@ -431,7 +431,7 @@ class RasterLayer(Layer):
 
         how = resampling or default_resampling(bool(self.style.categories) or self._dtype.kind in "iu"
                                                and self.units == "class")
-        vrt = warped_vrt(self.path, crs, how)
+        vrt = warped_vrt(self.path, crs, how, src_crs=self.crs)
         layer = type(self).open(vrt, name=self.name, style=self.style, **self.options)
         layer.source_path, layer.resampling = self.path, how
         return layer

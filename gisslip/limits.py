@@ -57,10 +57,20 @@ def check_size(path: str | os.PathLike[str], limit: int, what: str) -> Path:
 
 
 def read_text_capped(path: str | os.PathLike[str], limit: int, what: str) -> str:
-    """The UTF-8 text of a file no larger than ``limit`` bytes (see :func:`check_size`)."""
+    """The UTF-8 text of a regular file no larger than ``limit`` bytes (see :func:`check_size`).
+
+    At most ``limit + 1`` bytes are read, so a file that grows, or a device or pipe that
+    reports no size, cannot make it read more.
+    """
     path = check_size(path, limit, what)
+    if path.exists() and not path.is_file():
+        raise InputError(f"expected a {what} file, found a folder, device or pipe", source=path)
+    with open(path, "rb") as fh:
+        data = fh.read(limit + 1)
+    if len(data) > limit:
+        raise InputError(f"expected a {what} of at most {_human(limit)}, found more", source=path)
     try:
-        return path.read_text(encoding="utf-8")
+        return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise SchemaError(f"expected a UTF-8 text {what}, found binary (not UTF-8) content ({exc.reason} at byte "
                          f"{exc.start})", source=path) from None

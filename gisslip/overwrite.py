@@ -14,13 +14,19 @@ from pathlib import Path
 
 from gisslip.errors import InputError
 
-__all__ = ["OverwriteError", "refuse_overwrite", "same_file"]
+__all__ = ["OverwriteError", "refuse_overwrite", "same_file", "input_file"]
 
 PathLike = str | os.PathLike[str]
 
 
 class OverwriteError(InputError):
     """An output path names one of the inputs (itself, through a link, or a hard link to it)."""
+
+
+def input_file(source: object) -> object:
+    """The user's file behind an input: a path as it is; a layer's file (a warped layer's
+    source, not its view in the cache); anything else unchanged (skipped by the check)."""
+    return getattr(source, "source_path", None) or getattr(source, "path", None) or source
 
 
 def _identity(path: Path) -> tuple[str, tuple[int, int] | None]:

@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from gisslip.errors import FitWarning, FootprintClippedWarning, InputError, SchemaError
-from gisslip.overwrite import refuse_overwrite
+from gisslip.overwrite import input_file, refuse_overwrite
 from gisslip.run import RUN_INDEX, _read_index, record
 from gisslip.scene import MANIFEST_NAME, Scene
 
@@ -119,7 +119,8 @@ _SETTING_RULES: dict[str, tuple[str, float, float, str]] = {
     "match_distance_m": ("number", 0.0, math.inf, "a distance in metres > 0"),
     "headings_deg": ("numbers", 0.0, 360.0, "a list of headings in [0, 360) degrees"),
     "slip_limit_pct": ("number", 0.0, 100.0, "a slip limit in (0, 100] percent"),
-    "default_model": ("text", 0, 0, "a model name such as 'two_expert_gts_resampling'"),
+    "default_model": ("text", 0, 0, "a model name such as 'two_expert_gts_resampling' (MODEL_resampling or "
+                                    "MODEL_no_resampling)"),
     "riskmaps": ("bool", 0, 0, "true or false"),
     "export": ("bool", 0, 0, "true or false"),
     "fig2_examples": ("count", 0, 1000, "a whole number of figures, 0 or more"),
@@ -151,7 +152,8 @@ def _setting(key: str, value: Any, source: object) -> Any:
         if not isinstance(value, list) or not value:
             raise bad()
         if key == "fit_grid":
-            if len(value) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v >= lo for v in value):
+            if len(value) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi
+                                          for v in value):
                 raise bad()
             return (int(value[0]), int(value[1]))
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and lo <= v < hi for v in value):
@@ -171,7 +173,23 @@ def _setting(key: str, value: Any, source: object) -> Any:
         return value
     if not isinstance(value, str) or not value.strip():
         raise bad()
+    if key == "default_model":
+        _check_model_name(value, bad)
     return value
+
+
+def _check_model_name(name: str, bad: Callable[[], SchemaError]) -> None:
+    """``<model>_<mode>``: a Table II model (``single``, ``two_expert_gts``, ...) and a mode."""
+    from gisslip.slip.report import MODES, parse_model
+
+    for mode in MODES:
+        if name.endswith("_" + mode) and not (mode == "resampling" and name.endswith("_no_resampling")):
+            try:
+                parse_model(name[: -len(mode) - 1])
+            except InputError:
+                raise bad() from None
+            return
+    raise bad()
 
 
 def file_digest(paths: Any, extra: Any = None) -> str:
@@ -311,6 +329,8 @@ def _tau_at(footprints: Any, config: ChainConfig) -> Any:
             raise SchemaError("missing column; expected columns sol and tau", source=path, field=column)
         table[column] = numeric_column(table, column, path)
     check_finite(table, ["sol", "tau"], path)
+    if table.empty:
+        raise SchemaError("expected at least one row (sol, tau), found none", source=path, field="sol")
     if (table["tau"] <= 0).any():
         row = int(np.flatnonzero(table["tau"].to_numpy() <= 0)[0])
         raise SchemaError(f"expected a dust opacity > 0, found {table['tau'].iloc[row]} in row {row + 1}",
@@ -355,7 +375,7 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
     if config.tau_table is not None and scene.root is not None and not Path(config.tau_table).is_absolute():
         config = dataclasses.replace(config, tau_table=str(scene.root / config.tau_table))
     force, keep = _selection(only, from_step)
-    layer_files = {n: getattr(scene[n], "source_path", None) or scene[n].path for n in scene
+    layer_files = {n: input_file(scene[n]) for n in scene
                    if scene[n].path is not None}  # a warped raster's own file, not its view
     refuse_overwrite([out / name for name in CHAIN_FILES], {f"scene layer {n}": p for n, p in layer_files.items()})
     out.mkdir(parents=True, exist_ok=True)

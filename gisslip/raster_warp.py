@@ -34,15 +34,17 @@ def default_resampling(categorical: bool) -> str:
     return "nearest" if categorical else "bilinear"
 
 
-def _key(source: Path, crs_wkt: str, resampling: str) -> str:
+def _key(source: Path, src_wkt: str, crs_wkt: str, resampling: str) -> str:
     st = source.stat()
-    text = "\n".join([os.path.realpath(source), str(st.st_size), str(st.st_mtime_ns), crs_wkt, resampling, "v1"])
+    text = "\n".join([os.path.realpath(source), str(st.st_size), str(st.st_mtime_ns), src_wkt, crs_wkt, resampling,
+                      "v2"])
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
-def warped_vrt(source: str | os.PathLike[str], crs: Any, resampling: str, *,
+def warped_vrt(source: str | os.PathLike[str], crs: Any, resampling: str, *, src_crs: Any,
                cache_dir: str | os.PathLike[str] | None = None) -> Path:
-    """The path of a warped VRT of ``source`` in ``crs`` (made once, then reused)."""
+    """The path of a warped VRT of ``source`` (in ``src_crs``: the layer's CRS, which a manifest
+    may give for a file that declares none) in ``crs`` (made once, then reused)."""
     import rasterio
     from rasterio.enums import Resampling
     from rasterio.shutil import copy as rio_copy
@@ -53,12 +55,12 @@ def warped_vrt(source: str | os.PathLike[str], crs: Any, resampling: str, *,
         raise InputError(f"expected a resampling of {', '.join(RESAMPLING)}, found {resampling!r}", source=source,
                          field="resampling")
     target = ensure_mars(crs, source=source)
-    wkt = target.to_wkt()
+    wkt, src_wkt = target.to_wkt(), ensure_mars(src_crs, source=source).to_wkt()
     folder = Path(cache_dir) if cache_dir is not None else default_cache_dir() / "warped"
-    path = folder / f"{source.stem}.{_key(source, wkt, resampling)}.vrt"
+    path = folder / f"{source.stem}.{_key(source, src_wkt, wkt, resampling)}.vrt"
     if path.exists():
         return path
-    with rasterio.open(source) as ds, WarpedVRT(ds, crs=wkt, resampling=Resampling[resampling]) as vrt:
+    with rasterio.open(source) as ds, WarpedVRT(ds, src_crs=src_wkt, crs=wkt, resampling=Resampling[resampling]) as vrt:
         tags = ds.tags()
         band_tags = [ds.tags(i + 1) for i in range(ds.count)]
         descriptions, units = ds.descriptions, ds.units

@@ -81,7 +81,7 @@ from gisslip._atomic import atomic_path, clean_stale_temporaries, temporary_stem
 from gisslip.crs import ensure_mars, same_crs
 from gisslip.errors import CRSError, GisslipWarning, InputError
 from gisslip.net import LOOPBACK
-from gisslip.overwrite import refuse_overwrite
+from gisslip.overwrite import input_file, refuse_overwrite
 from gisslip.progress import bar
 from gisslip.raster_io import unreadable_raster_errors
 from gisslip.slope import (ROVER_LENGTH_M, SlopeMode, _gradient_row, _window_scales, plane_gradient,
@@ -1035,6 +1035,9 @@ def _output_paths(output: Path, headings: Sequence[Any]) -> list[Path]:
     for h in headings:
         tag = "worst" if h == "worst" else f"h{float(h):05.1f}".replace(".", "p").replace("p0", "")
         names.append(output.with_name(f"{output.stem}_{tag}{output.suffix}"))
+    if len(set(names)) != len(names):  # file names carry headings to 0.1 deg
+        raise InputError(f"headings {list(headings)} name the same file; give headings at least 0.1 deg apart",
+                         source="heading")
     return names
 
 
@@ -1524,10 +1527,12 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
 
 
 def _input_paths(model: Any, dtm: Any, ti: Any, classes: Any, class_models: Mapping[int, Any] | None) -> dict:
-    """The files a render reads, by role (layers and frames by their ``path``, when they have one)."""
+    """The files a render reads, by role (layers by their file: :func:`gisslip.overwrite.input_file`)."""
     paths = {"model": model, "dtm": dtm, "ti": ti, "classes": classes}
     paths.update({f"class {k} model": m for k, m in (class_models or {}).items()})
-    return {role: getattr(v, "path", v) for role, v in paths.items()}
+    return {role: input_file(v) for role, v in paths.items()}
+
+
 def _flag_summary(fc: np.ndarray, strict: bool) -> dict:
     """Cells with each flag set, and ``predicted``: cells with a value, from a 32-bin flag histogram."""
     d = {name: int(fc[[v for v in range(32) if v & bit]].sum()) for name, bit in FLAGS.items()}

@@ -20,6 +20,7 @@ vector layers in another Mars CRS are reprojected into it. Earth CRSs are refuse
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -354,7 +355,7 @@ def write_manifest(path: str | os.PathLike[str], layers: Mapping[str, Mapping[st
             return repr(v)
         if isinstance(v, (list, tuple)):
             return "[" + ", ".join(value(x) for x in v) + "]"
-        return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return json.dumps(str(v), ensure_ascii=False)  # a TOML basic string: JSON's escapes are TOML's
 
     lines = ["[scene]", f"name = {value(name)}"]
     if crs_wkt:

@@ -20,15 +20,14 @@ def parse_ltst(text: Any, source: object = "series", field: str = "ltst") -> np.
     import pandas as pd
 
     values = pd.Series(np.asarray(text, dtype=object)).astype(str).str.strip()
-    parts = values.str.split(":", expand=True)
-    try:
-        numbers = parts.astype(float).to_numpy()
-    except ValueError:
-        bad = int(np.flatnonzero(~values.str.fullmatch(r"\d{1,2}:\d{2}(:\d{2}(\.\d*)?)?"))[0])
+    if values.empty:
+        return np.empty(0)
+    malformed = np.flatnonzero(~values.str.fullmatch(r"\d{1,2}:\d{2}(:\d{2}(\.\d*)?)?").to_numpy(bool))
+    if malformed.size:
+        bad = int(malformed[0])
         raise SchemaError(f"expected LTST as 'HH:MM:SS', found {values.iloc[bad]!r} in row {bad + 1}",
-                          source=source, field=field) from None
-    if numbers.shape[1] not in (2, 3):
-        raise SchemaError(f"expected LTST as 'HH:MM:SS', found {values.iloc[0]!r}", source=source, field=field)
+                          source=source, field=field)
+    numbers = values.str.split(":", expand=True).astype(float).to_numpy()
     seconds = np.nan_to_num(numbers[:, 2]) if numbers.shape[1] > 2 else 0.0  # "HH:MM" rows have none
     hours = numbers[:, 0] + numbers[:, 1] / 60.0 + seconds / 3600.0
     bad = np.flatnonzero(~np.isfinite(hours) | (hours < 0) | (hours > 24) | (numbers[:, 1] >= 60))

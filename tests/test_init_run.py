@@ -56,6 +56,31 @@ def test_init_refuses_a_missing_file_and_an_existing_manifest(user_scene, tmp_pa
     assert again.returncode == 1 and "--force" in again.stderr
 
 
+def test_a_failed_init_keeps_the_manifest_that_was_there(user_scene, tmp_path):
+    before = (user_scene / "scene.toml").read_bytes()
+    junk = tmp_path / "junk.tif"
+    junk.write_bytes(b"not a raster")
+    proc = gisslip("init", user_scene, "--dtm", junk, "--force")
+    assert proc.returncode == 1 and "junk.tif" in proc.stderr
+    assert (user_scene / "scene.toml").read_bytes() == before
+    own = gisslip("init", user_scene, "--dtm", user_scene / "scene.toml", "--force")
+    assert own.returncode == 1 and "destroy the input" in own.stderr
+    assert (user_scene / "scene.toml").read_bytes() == before
+
+
+@pytest.mark.parametrize("key, value, words", [
+    ("default_model", '"two_expert_gts"', "MODEL_resampling"),
+    ("fit_grid", "[100000, 12]", "two whole numbers"),
+    ("mission", '"mer"', "'msl' or 'none'"),
+])
+def test_settings_outside_their_rules_are_refused(key, value, words):
+    import tomllib
+
+    settings = tomllib.loads(f"{key} = {value}")
+    with pytest.raises(SchemaError, match=words):
+        ChainConfig.from_mapping(settings)
+
+
 def test_a_bad_setting_names_its_key(user_scene, tmp_path):
     text = (user_scene / "scene.toml").read_text().replace("slip_limit_pct = 30.0", "slip_limit_pct = 250.0")
     (tmp_path / "scene.toml").write_text(text)
@@ -112,6 +137,9 @@ def test_dust_opacity_per_sol_from_a_table(tmp_path):
     table.write_text("sol,tau\n400,0.4\n1200,1.2\n")
     filled = site_conditions(fp, scene.first("hirise_dtm"), ChainConfig(tau_table=str(table)))
     assert np.allclose(filled["tau"], 0.4 + 0.8 * (fp["sol"] - 400) / 800)  # linear between the table's sols
+    table.write_text("sol,tau\n")
+    with pytest.raises(SchemaError, match="at least one row"):
+        site_conditions(fp, scene.first("hirise_dtm"), ChainConfig(tau_table=str(table)))
     table.write_text("sol,tau\n400,0.4\n1200,-1\n")
     with pytest.raises(SchemaError, match=r"tau.csv: field 'tau'.*-1.*row 2"):
         site_conditions(fp, scene.first("hirise_dtm"), ChainConfig(tau_table=str(table)))

@@ -85,6 +85,8 @@ def test_query_cli_json_and_text(scene_dir, model_path):
     assert text.returncode == 0 and "predicted slip" in text.stdout and "slope" in text.stdout
     bad = gisslip("query", scene_dir, "--at", "10")
     assert bad.returncode == 2 and "expected X,Y" in bad.stderr
+    name = gisslip("query", scene_dir, f"--at={x},{y}", "--model", "two_expert_gts_resampling")
+    assert name.returncode == 1 and "needs a run folder" in name.stderr
 
 
 def test_info_lists_size_bands_and_fields(scene_dir):

@@ -48,3 +48,11 @@ def test_msl_waypoint_table_as_published(tmp_path):
     assert len(frame) == len(poses)
     assert np.allclose(frame["x"], poses["easting"]) and np.allclose(frame["yaw_deg"], poses["yaw"])
     assert {"dist_m", "dist_total_m", "drive_type", "RMC".lower()} <= {c.lower() for c in frame.columns}
+
+
+def test_an_empty_gts_series_with_ltst_text_is_read_as_empty_or_refused_clearly(tmp_path):
+    from gisslip.solar_time import parse_ltst
+
+    assert parse_ltst([]).shape == (0,)
+    with pytest.raises(SchemaError, match=r"'x' in row 2"):
+        parse_ltst(["06:00:00", "x"])

@@ -286,6 +286,19 @@ def test_sigterm_during_a_riskmap_unwinds_and_leaves_nothing(large, small, tmp_p
     assert sorted(p.name for p in tmp_path.iterdir()) == ["risk.tif"] and _sha(out) == before
 
 
+def test_stale_temporaries_of_an_impossible_pid_or_a_reused_pid_are_removed(tmp_path):
+    from gisslip._atomic import write_text_atomic
+
+    target = tmp_path / "map.json"
+    huge = tmp_path / ".map.json.abcd1234.99999999999.part.json"  # no such pid (beyond pid_t)
+    huge.write_text("x")
+    mine = tmp_path / f".map.json.efgh5678.{os.getpid()}.part.json"  # our pid, but older than this process
+    mine.write_text("x")
+    os.utime(mine, (1e9, 1e9))
+    write_text_atomic(target, "{}")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["map.json"]
+
+
 def test_next_export_removes_what_a_killed_export_left(run_dir, tmp_path):
     from test_export import _KILL_SCRIPT
 

@@ -161,3 +161,27 @@ def test_each_planetary_format_is_recognised_by_content_and_read(tmp_path, dtm_a
 
         tx, ty = transformer(layer.crs, scene_crs).transform(x0 + 500.0, y0 - 500.0)
         assert abs(tx - (x0 + 500.0)) < 1e-3 and abs(ty - (y0 - 500.0)) < 1e-3
+
+
+def test_a_warped_rasters_own_file_is_an_input_no_export_may_replace(lonlat_scene):
+    from gisslip.export import export_rasters
+    from gisslip.overwrite import OverwriteError
+
+    scene = Scene.open(lonlat_scene)
+    before = (lonlat_scene / "themis_ll.tif").read_bytes()
+    with pytest.raises(OverwriteError, match="themis_ll.tif"):
+        export_rasters({"themis_ll": scene["themis_ti"]}, lonlat_scene)
+    assert (lonlat_scene / "themis_ll.tif").read_bytes() == before
+
+
+def test_a_raster_without_a_crs_takes_the_manifests_crs_into_the_warp(lonlat_scene, tmp_path):
+    shutil.copy(lonlat_scene / "dtm.tif", tmp_path / "dtm.tif")
+    with rasterio.open(lonlat_scene / "themis_ll.tif") as src:
+        profile = {**src.profile, "crs": None}
+        with rasterio.open(tmp_path / "ti_nocrs.tif", "w", **profile) as dst:
+            dst.write(src.read())
+            dst.update_tags(**src.tags())
+    write_manifest(tmp_path, {"dtm": {"plugin": "hirise_dtm", "path": "dtm.tif"},
+                              "themis_ti": {"plugin": "themis_ti", "path": "ti_nocrs.tif", "crs": "IAU_2015:49900"}})
+    ti, ref = Scene.open(tmp_path)["themis_ti"], Scene.open(lonlat_scene)["themis_ti"]
+    assert np.allclose(ti.bounds, ref.bounds) and np.array_equal(ti.read(), ref.read(), equal_nan=True)

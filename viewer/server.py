@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
+import functools
 import gc
 import http
 import io
@@ -111,8 +112,9 @@ def start_server(host: str, port: int) -> Any:
     return server
 
 
+@functools.cache
 def _libc() -> Any:
-    name = ctypes.util.find_library("c")
+    name = ctypes.util.find_library("c")  # runs ldconfig: once per process
     return ctypes.CDLL(name) if name else None
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import os
 import pkgutil
 import signal
 import sys
@@ -72,6 +73,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return int(args._run(args) or EXIT_OK)
         except GisslipError as exc:
             print(f"gisslip: error: {exc}", file=sys.stderr)
+            return EXIT_ERROR
+        except BrokenPipeError:  # the reader of our output went away (`| head`): nothing more to say
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - so the interpreter's final flush is quiet
             return EXIT_ERROR
         except OSError as exc:  # the file system refused a read or write (a folder in the way, permissions)
             where = exc.filename2 if getattr(exc, "filename2", None) else exc.filename

@@ -46,6 +46,8 @@ def _manifest_path(path: Path, folder: Path) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from gisslip.errors import InputError
+    from gisslip.layer import get_plugin
+    from gisslip.overwrite import refuse_overwrite
     from gisslip.pipeline import ChainConfig
     from gisslip.scene import MANIFEST_NAME, Scene, write_manifest
 
@@ -53,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     manifest = folder / MANIFEST_NAME
     if manifest.exists() and not args.force:
         raise InputError("a scene manifest is already there; give --force to replace it", source=manifest)
-    entries = {}
+    entries, files = {}, []
     for option, (layer, plugin) in LAYER_OPTIONS.items():
         path = getattr(args, option)
         if path is None:
@@ -65,13 +67,15 @@ def run(args: argparse.Namespace) -> int:
         if option == "poses" and args.poses_crs:
             entry["crs"] = args.poses_crs
         entries[layer] = entry
+        files.append(path)
+    refuse_overwrite([manifest], {f"--{option}": getattr(args, option) for option in LAYER_OPTIONS})
+    # every file opened and checked by its plugin, in one scene, before anything is written
+    layers = {layer: get_plugin(entry["plugin"]).open(path, name=layer, crs=entry.get("crs"))
+              for (layer, entry), path in zip(entries.items(), files)}
+    Scene.from_layers(layers)  # one CRS: rasters in another Mars CRS warp, Earth CRSs are refused
     folder.mkdir(parents=True, exist_ok=True)
     write_manifest(folder, entries, name=args.name or folder.resolve().name, chain=ChainConfig().to_mapping())
-    try:
-        scene = Scene.open(folder)  # every file opened and validated by its plugin
-    except BaseException:
-        manifest.unlink(missing_ok=True)  # no manifest that does not open
-        raise
+    scene = Scene.open(folder)
     print(f"init: wrote {manifest} ({len(scene.layers)} layers, CRS {scene.crs.name})")
     for name, layer in scene.layers.items():
         print(f"  {name:<16} {layer.plugin:<16} {Path(layer.path).resolve()}")

@@ -45,6 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _open(args: argparse.Namespace):
+    from gisslip.errors import InputError
     from gisslip.pipeline import OTHER_TERRAIN_MODEL, other_class_models
     from gisslip.run import RUN_INDEX, Run
     from gisslip.scene import Scene
@@ -56,6 +57,8 @@ def _open(args: argparse.Namespace):
     model = class_models = None
     if args.model and Path(args.model).suffix.lower() == ".json":
         model = MixtureOfExperts.load(args.model)
+    elif args.model and run is None:
+        raise InputError(f"a model name ({args.model!r}) needs a run folder; give a model .json file", source="--model")
     elif run is not None:
         model = run.model(args.model)
         class_models = other_class_models(scene.first("terrain_classes", required=False),
