@@ -56,7 +56,8 @@ import numpy as np
 from gisslip._atomic import atomic_path
 from gisslip.crs import GEOGRAPHIC, ensure_mars
 from gisslip.errors import GisslipError, InputError
-from gisslip.layer import Layer, LayerKind, Style
+from gisslip.layer import Category, Layer, LayerKind, Style
+from gisslip.qgis_project import ProjectLayer, VectorJoin, project_qgz, project_xml, write_project_table
 
 __all__ = [
     "export_run",
@@ -97,11 +98,14 @@ TABLE_METADATA_URI = "urn:gisslip:metadata:table:1"
 #: Tile size of the gridded coverages, pixels.
 TILE_SIZE = 256
 #: QGIS version written into QML documents (the format is read by QGIS 3.x).
-QGIS_VERSION = "3.34.0-Prizren"
+QGIS_VERSION = "3.22.16-Białowieża"
+#: GeoPackage version written: 1.3 is read without a warning by GDAL 3.6 and QGIS 3.22 (1.4 is not).
+GPKG_VERSION = "1.3"
 _GEOMETRY_COLUMN = "geom"
 _RESERVED = ("gpkg_", "rtree_", "sqlite_")
 _N_CLASSES = 8
 _STALE_AGE_S = 24 * 3600.0
+_TILE_ID_BLOCK = 1 << 32
 
 
 # ----------------------------------------------------------------------------------------
@@ -339,13 +343,13 @@ def _graduated(style: Style, valid_range, data_range: tuple[float, float] | None
     classes = []
     for i in range(n):
         lower, upper = float(edges[i]), float(edges[i + 1])
-        label = f"{_fmt(lower)} - {_fmt(upper)}"
         if data_range is not None:
             if i == 0 and np.isfinite(data_range[0]):
                 lower = min(lower, data_range[0])
             if i == n - 1 and np.isfinite(data_range[1]):
                 upper = max(upper, data_range[1])
-        classes.append((lower, upper, label, colours[i]))
+        # the label names the class's true bounds, the widened ends included
+        classes.append((lower, upper, f"{_fmt(lower)} - {_fmt(upper)}", colours[i]))
     return classes
 
 
@@ -481,11 +485,19 @@ def vector_qml(style: Style, frame, *, valid_range: tuple[float, float] | None =
     return _qml_text(root)
 
 
-def raster_qml(style: Style, *, valid_range: tuple[float, float] | None = None, band: int = 1) -> str:
+#: Colormaps drawn as QGIS's single-band grey renderer (the ortho image).
+_GREY_COLORMAPS = ("gray", "grey", "Greys_r")
+
+
+def raster_qml(style: Style, *, valid_range: tuple[float, float] | None = None, band: int = 1,
+               data_range: tuple[float, float] | None = None) -> str:
     """A QGIS QML style for a single-band raster drawn with ``style``.
 
-    ``categories`` give a paletted renderer, a ``colormap`` a pseudocolour ramp over
-    ``style.range(valid_range)`` (log-spaced stops with ``log``), otherwise grey.
+    ``categories`` give a paletted renderer, a grey ``colormap`` the single-band grey
+    renderer, another ``colormap`` a pseudocolour ramp over ``style.range(valid_range)``
+    (log-spaced stops with ``log``), no colormap grey too. With ``data_range`` the ramp's
+    legend ends at the data's true minimum and maximum (the colours beyond the stretch are
+    those of its ends, as QGIS draws them).
     """
     root = _qgis_root()
     pipe = ET.SubElement(root, "pipe")
@@ -497,29 +509,25 @@ def raster_qml(style: Style, *, valid_range: tuple[float, float] | None = None, 
         for cat in style.categories:
             c = _single_rgba(cat.color)
             ET.SubElement(pal, "paletteEntry", value=str(cat.value), color=_hex(c), alpha="255", label=cat.label)
-    elif style.colormap is not None:
+    elif style.colormap is not None and style.colormap not in _GREY_COLORMAPS:
         lo, hi = style.range(valid_range)
         r = ET.SubElement(pipe, "rasterrenderer", type="singlebandpseudocolor", band=str(band),
                           opacity=_fmt(style.opacity), alphaBand="-1", classificationMin=repr(lo),
                           classificationMax=repr(hi), nodataColor="")
         ET.SubElement(r, "rasterTransparency")
-        mm = ET.SubElement(r, "minMaxOrigin")
-        for k, v in (("limits", "None"), ("extent", "WholeRaster"), ("statAccuracy", "Estimated"),
-                     ("cumulativeCutLower", "0.02"), ("cumulativeCutUpper", "0.98"), ("stdDevFactor", "2")):
-            ET.SubElement(mm, k).text = v
+        _min_max_origin(r)
         shader = ET.SubElement(ET.SubElement(r, "rastershader"), "colorrampshader", colorRampType="INTERPOLATED",
                                classificationMode="1", clip="0", minimumValue=repr(lo), maximumValue=repr(hi),
                                labelPrecision="4")
         _colorramp_el(shader, style, valid_range)
-        t = np.linspace(0.0, 1.0, 16)
-        values = _value_at(t, lo, hi, style.log)
-        for v, c in zip(values, _rgba(style, values, valid_range)):
-            ET.SubElement(shader, "item", alpha=str(int(c[3])), value=repr(float(v)), label=_fmt(float(v)), color=_hex(c))
+        for v, c, label in _ramp_items(style, valid_range, data_range):
+            ET.SubElement(shader, "item", alpha=str(int(c[3])), value=repr(float(v)), label=label, color=_hex(c))
     else:
         lo, hi = style.range(valid_range)
         r = ET.SubElement(pipe, "rasterrenderer", type="singlebandgray", grayBand=str(band), gradient="BlackToWhite",
                           opacity=_fmt(style.opacity), alphaBand="-1", nodataColor="")
         ET.SubElement(r, "rasterTransparency")
+        _min_max_origin(r)
         ce = ET.SubElement(r, "contrastEnhancement")
         ET.SubElement(ce, "minValue").text = repr(lo)
         ET.SubElement(ce, "maxValue").text = repr(hi)
@@ -530,6 +538,27 @@ def raster_qml(style: Style, *, valid_range: tuple[float, float] | None = None, 
     ET.SubElement(pipe, "rasterresampler", maxOversampling="2")
     ET.SubElement(root, "blendMode").text = "0"
     return _qml_text(root)
+
+
+def _min_max_origin(renderer: ET.Element) -> None:
+    # limits "None": the stored min/max are used as they are, not recomputed by QGIS
+    mm = ET.SubElement(renderer, "minMaxOrigin")
+    for k, v in (("limits", "None"), ("extent", "WholeRaster"), ("statAccuracy", "Estimated"),
+                 ("cumulativeCutLower", "0.02"), ("cumulativeCutUpper", "0.98"), ("stdDevFactor", "2")):
+        ET.SubElement(mm, k).text = v
+
+
+def _ramp_items(style: Style, valid_range, data_range, n: int = 16) -> list[tuple[float, np.ndarray, str]]:
+    """The colour ramp's items (value, rgba, label), extended to the data's true ends."""
+    lo, hi = style.range(valid_range)
+    values = _value_at(np.linspace(0.0, 1.0, n), lo, hi, style.log)
+    colours = _rgba(style, values, valid_range)
+    items = [(float(v), c, _fmt(float(v))) for v, c in zip(values, colours)]
+    if data_range is not None and np.isfinite(data_range[0]) and data_range[0] < lo:
+        items.insert(0, (float(data_range[0]), colours[0], f"{_fmt(data_range[0])} (min)"))
+    if data_range is not None and np.isfinite(data_range[1]) and data_range[1] > hi:
+        items.append((float(data_range[1]), colours[-1], f"{_fmt(data_range[1])} (max)"))
+    return items
 
 
 _SLD_NS = {"": "http://www.opengis.net/sld", "ogc": "http://www.opengis.net/ogc", "se": "http://www.opengis.net/se",
@@ -825,19 +854,44 @@ def _write_table(tmp: Path, frame, name: str, *, description: str, first: bool) 
 # ----------------------------------------------------------------------------------------
 # Gridded coverages
 # ----------------------------------------------------------------------------------------
-def _coverage_encoding(layer: Layer) -> tuple[str, str, float | None]:
-    """(numpy dtype, tile format, nodata) of a layer's bands in a GeoPackage coverage.
+#: Band units of integer quantities (stored as integer coverages whatever the source dtype).
+INTEGER_UNITS = ("index", "bitmask", "class")
+#: Nodata of an integer coverage made from a float band with undefined cells (NaN).
+_UINT16_NODATA = 65535.0
 
-    Unsigned integers up to 16 bits (terrain classes) are stored exactly as 16-bit PNG
-    tiles; everything else as Float32 TIFF tiles (GeoPackage coverages hold nothing wider).
-    A NaN nodata cannot be recorded (``data_null`` is an SQLite REAL, where NaN is NULL):
-    NaN cells stay NaN and the coverage has no nodata value.
+
+def _integer_band(layer: Layer, band: int) -> bool:
+    """An integer quantity: an unsigned source band, integer units, or a categorical band style."""
+    dtype = np.dtype(layer.dtype)
+    if dtype.kind in "ub" and dtype.itemsize <= 2:
+        return True
+    style = layer.band_style(band) if hasattr(layer, "band_style") else None
+    return _band_units(layer, band) in INTEGER_UNITS or bool(style is not None and style.categories)
+
+
+def _band_units(layer: Layer, band: int) -> str:
+    return layer.band_units(band) if hasattr(layer, "band_units") else (layer.units or "")
+
+
+def _coverage_encoding(layer: Layer, band: int = 1) -> tuple[str, str, float | None]:
+    """(numpy dtype, tile format, nodata) of one band of a layer in a GeoPackage coverage.
+
+    Integer quantities (unsigned bands up to 16 bits such as terrain classes, and bands of
+    integer units such as the risk map's expert index and flag bits, even when the source
+    stores them as float) are stored exactly as 16-bit PNG tiles, nodata 65535 for a float
+    source's NaN; everything else as Float32 TIFF tiles (GeoPackage coverages hold nothing
+    wider). A NaN nodata cannot be recorded (``data_null`` is an SQLite REAL, where NaN is
+    NULL): NaN cells stay NaN and the coverage has no nodata value.
     """
     dtype = np.dtype(layer.dtype)
     nodata = layer.nodata
-    if dtype.kind in "ub" and dtype.itemsize <= 2 and (
-            nodata is None or (float(nodata).is_integer() and 0 <= float(nodata) <= 65535)):
-        return "uint16", "PNG", None if nodata is None else float(int(nodata))
+    if _integer_band(layer, band):
+        if nodata is not None and math.isfinite(float(nodata)) and float(nodata).is_integer() \
+                and 0 <= float(nodata) <= 65535:
+            return "uint16", "PNG", float(int(nodata))
+        if dtype.kind == "f" or nodata is not None:
+            return "uint16", "PNG", _UINT16_NODATA
+        return "uint16", "PNG", None
     if nodata is None or not math.isfinite(float(nodata)):
         return "float32", "TIFF", None
     nd = float(np.float32(nodata))
@@ -854,6 +908,12 @@ def _strips(height: int, width: int, rows: int = TILE_SIZE, max_cols: int = 16 *
             yield Window(c0, r0, min(max_cols, width - c0), min(rows, height - r0))
 
 
+#: Cells sampled per coverage for the percentile stretch of its style.
+_STRETCH_SAMPLE = 400_000
+#: Percentiles of the valid cells a continuous raster style stretches over.
+STRETCH_PERCENTILES = (2.0, 98.0)
+
+
 @dataclasses.dataclass
 class _Coverage:
     table: str
@@ -865,10 +925,23 @@ class _Coverage:
     vmax: float = -math.inf
     valid: int = 0
     tile_stats: dict[tuple[int, int], tuple[float, float, float, float] | None] = dataclasses.field(default_factory=dict)
+    samples: list[np.ndarray] = dataclasses.field(default_factory=list)
+    counts: np.ndarray | None = None  # integer coverages: cells per value
+    styled: tuple[Style, tuple[float, float] | None] | None = None
 
     @property
     def value_range(self) -> tuple[float, float] | None:
         return (self.vmin, self.vmax) if self.valid else None
+
+    def percentiles(self, q: Sequence[float] = STRETCH_PERCENTILES) -> tuple[float, ...] | None:
+        """Percentiles of the valid cells (from a regular sample of them)."""
+        if not self.samples:
+            return None
+        values = np.concatenate(self.samples)
+        return tuple(float(v) for v in np.percentile(values, q)) if values.size else None
+
+    def values_present(self) -> list[int]:
+        return [] if self.counts is None else [int(v) for v in np.flatnonzero(self.counts)]
 
 
 def _set_nodata(ds, value: float) -> None:
@@ -877,6 +950,22 @@ def _set_nodata(ds, value: float) -> None:
     # ValueError (GDAL 3.10). Whether it took is checked in SQL after the dataset closes.
     with contextlib.suppress(ValueError):
         ds.nodata = value
+
+
+def _read_strip(src, band: int, win, nodata: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """(values, missing) of one strip, read raw (no float64 copy) unless the band has a mask band."""
+    from rasterio.enums import MaskFlags
+
+    flags = src.mask_flag_enums[band - 1]
+    if MaskFlags.per_dataset in flags or MaskFlags.alpha in flags or \
+            (MaskFlags.nodata not in flags and MaskFlags.all_valid not in flags):
+        arr = src.read(band, window=win, masked=True)
+        return np.ma.getdata(arr), np.ma.getmaskarray(arr)
+    values = src.read(band, window=win)
+    missing = np.isnan(values) if values.dtype.kind == "f" else np.zeros(values.shape, bool)
+    if nodata is not None and not math.isnan(float(nodata)):
+        missing |= values == np.asarray(nodata).astype(values.dtype)
+    return values, missing
 
 
 def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar) -> None:
@@ -888,24 +977,48 @@ def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar) -> None:
     options = {"RASTER_TABLE": cov.table, "TILE_FORMAT": fmt, "BLOCKSIZE": TILE_SIZE,
                "GRID_CELL_ENCODING": "grid-value-is-area", "RASTER_IDENTIFIER": cov.table,
                "RASTER_DESCRIPTION": _band_label(layer, cov.band)}
-    options["CRS_WKT_EXTENSION" if first else "APPEND_SUBDATASET"] = "YES"
+    if first:
+        options.update(CRS_WKT_EXTENSION="YES", VERSION=GPKG_VERSION)
+    else:
+        options["APPEND_SUBDATASET"] = "YES"
     crs = ensure_mars(layer.crs, source=layer.name)
-    with rasterio.open(tmp, "w", driver="GPKG", width=width, height=height, count=1, dtype=cov.dtype, crs=crs,
-                       transform=layer.transform, **options) as ds:
+    step = max(1, (height * width) // _STRETCH_SAMPLE)
+    if cov.dtype == "uint16":
+        cov.counts = np.zeros(65536, np.int64)
+    with layer.dataset() as src, rasterio.open(tmp, "w", driver="GPKG", width=width, height=height, count=1,
+                                               dtype=cov.dtype, crs=crs, transform=layer.transform, **options) as ds:
         if cov.nodata is not None:
             _set_nodata(ds, cov.nodata)
         for win in _strips(height, width):
-            values = layer.read(win, band=cov.band)  # float64, NaN where nodata
-            missing = np.isnan(values)
-            if cov.nodata is not None:
-                values = np.where(missing, cov.nodata, values)
-            if cov.dtype == "uint16" and missing.any() and cov.nodata is None:
-                raise InputError("integer band has undefined cells but no nodata value", source=layer.name,
-                                 field=f"band {cov.band}")
-            out = values.astype(cov.dtype)
+            values, missing = _read_strip(src, cov.band, win, layer.nodata)
+            out = _encode(values, missing, cov)
             ds.write(out, 1, window=win)
             _tile_stats(cov, out, ~missing, win)
+            valid = out[~missing]
+            cov.samples.append(valid[::step])
+            if cov.counts is not None:
+                cov.counts += np.bincount(valid, minlength=65536)
             bar.update(int(win.height) * int(win.width))
+
+
+def _encode(values: np.ndarray, missing: np.ndarray, cov: _Coverage) -> np.ndarray:
+    """One strip in the coverage's dtype, nodata where missing; integer bands must hold integers."""
+    if cov.dtype == "uint16":
+        if cov.nodata is None and missing.any():
+            raise InputError("integer band has undefined cells but no nodata value", source=cov.layer.name,
+                             field=f"band {cov.band}")
+        ok = values[~missing]
+        if ok.size and (ok.min() < 0 or ok.max() > 65534 or (values.dtype.kind == "f" and (ok != np.round(ok)).any())):
+            raise InputError(f"expected integers 0-65534 in an integer band, found {ok.min():g} to {ok.max():g}",
+                             source=cov.layer.name, field=f"band {cov.band}")
+        out = np.where(missing, 0, values).astype(np.uint16)
+        if cov.nodata is not None:
+            out[missing] = int(cov.nodata)
+        return out
+    out = values.astype(np.float32, copy=False)
+    if cov.nodata is not None and missing.any():
+        out = np.where(missing, np.float32(cov.nodata), out)
+    return out
 
 
 def _tile_stats(cov: _Coverage, out: np.ndarray, valid: np.ndarray, win) -> None:
@@ -943,9 +1056,10 @@ def _fix_coverages(con: sqlite3.Connection, covs: Sequence[_Coverage]) -> None:
             raise GisslipError(f"GDAL did not record nodata {cov.nodata!r} for coverage {cov.table!r} "
                                f"(found {recorded!r}); this GDAL version's GPKG driver is not supported")
         layer = cov.layer
+        style, _ = _band_style(cov)
         con.execute("UPDATE gpkg_2d_gridded_coverage_ancillary SET uom = ?, field_name = ?, quantity_definition = ? "
                     "WHERE tile_matrix_set_name = ?",
-                    (layer.units or None, _band_label(layer, cov.band), layer.style.label, cov.table))
+                    (_band_units(layer, cov.band) or None, _band_label(layer, cov.band), style.label, cov.table))
         tms = con.execute("SELECT min_x, max_y FROM gpkg_tile_matrix_set WHERE table_name = ?", (cov.table,)).fetchone()
         zoom, px, py = con.execute("SELECT zoom_level, pixel_x_size, pixel_y_size FROM gpkg_tile_matrix "
                                    "WHERE table_name = ? ORDER BY zoom_level DESC LIMIT 1", (cov.table,)).fetchone()
@@ -960,6 +1074,24 @@ def _fix_coverages(con: sqlite3.Connection, covs: Sequence[_Coverage]) -> None:
             values = stats if stats is not None else (None, None, None, None)
             con.execute("UPDATE gpkg_2d_gridded_tile_ancillary SET min = ?, max = ?, mean = ?, std_dev = ? "
                         "WHERE tpudt_name = ? AND tpudt_id = ?", (*values, cov.table, tile[0]))
+    _disjoint_tile_ids(con, covs)
+
+
+def _disjoint_tile_ids(con: sqlite3.Connection, covs: Sequence[_Coverage]) -> None:
+    """Give each coverage's tiles ids no other coverage uses.
+
+    GDAL 3.6 takes a coverage's min/max from ``gpkg_2d_gridded_tile_ancillary`` rows matched
+    by ``tpudt_id`` alone, not by ``tpudt_name``: with every tile table numbered from 1,
+    ``gdalinfo`` reported the DTM's maximum as the TI raster's. Overview tiles GDAL adds
+    later continue each table's own range.
+    """
+    for k, cov in enumerate(covs):
+        offset = k * _TILE_ID_BLOCK
+        if offset == 0:
+            continue
+        con.execute(f'UPDATE "{cov.table}" SET id = id + ?', (offset,))
+        con.execute("UPDATE gpkg_2d_gridded_tile_ancillary SET tpudt_id = tpudt_id + ? WHERE tpudt_name = ?",
+                    (offset, cov.table))
 
 
 def _overview_factors(height: int, width: int) -> list[int]:
@@ -983,17 +1115,71 @@ def _build_overviews(tmp: Path, cov: _Coverage) -> None:
 
 
 def _band_style(cov: _Coverage) -> tuple[Style, tuple[float, float] | None]:
-    """The layer's style for band 1; later bands keep the colormap, stretched over their own values."""
+    """The style a coverage is drawn with, and the value range its colours span.
+
+    The plugin's style of the band (the layer's style for band 1; later bands of a plugin
+    without band styles keep its colormap), then: an integer coverage keeps the categories
+    of the values it holds (a bit mask gets one class per combination of bits present,
+    named from the band description), a continuous one stretches over the 2nd-98th
+    percentiles of its valid cells (a fixed scale such as slip 0-100 % hides the variation
+    of a scene that reads 5-40 %; the DTM's -9000..22000 m was one flat colour).
+    """
+    if cov.styled is None:
+        cov.styled = _derive_band_style(cov)
+    return cov.styled
+
+
+def _derive_band_style(cov: _Coverage) -> tuple[Style, tuple[float, float] | None]:
     layer = cov.layer
-    own = layer.band_style(cov.band)
-    if own is not None:
-        return own, (own.vmin, own.vmax) if own.vmin is not None and own.vmax is not None else layer.valid_range
-    style = layer.style
-    if cov.band == 1:
+    own = layer.band_style(cov.band) if hasattr(layer, "band_style") else None
+    label = _band_label(layer, cov.band)
+    style = own if own is not None else (layer.style if cov.band == 1 else layer.style.replace(label=label))
+    if cov.dtype == "uint16":
+        present = cov.values_present()
+        known = {c.value: c for c in style.categories}
+        if _band_units(layer, cov.band) == "bitmask":
+            cats = _bit_categories(present, label)
+        elif known or not style.colormap:
+            cats = tuple(known.get(v) or Category(v, str(v), _palette_colour(i)) for i, v in enumerate(present))
+        else:
+            cats = ()
+        if cats:
+            return style.replace(categories=cats, colormap=None), cov.value_range
+    q = cov.percentiles()
+    if q is None or not q[1] > q[0]:
+        q = cov.value_range
+    if q is None:
         return style, layer.valid_range
-    rng = cov.value_range
-    return style.replace(label=_band_label(layer, cov.band), vmin=None, vmax=None,
-                         log=style.log and rng is not None and rng[0] > 0), rng
+    lo, hi = q
+    log = style.log and lo > 0
+    return style.replace(vmin=lo, vmax=hi, log=log), (lo, hi)
+
+
+_PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf",
+            "#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd", "#e6550d", "#31a354", "#756bb1")
+
+
+def _palette_colour(i: int) -> str:
+    return _PALETTE[i % len(_PALETTE)]
+
+
+def _bit_names(description: str) -> dict[int, str]:
+    """``{1: "DTM nodata", 2: "slope out of range", ...}`` from "Flags bit-mask (1 DTM nodata, 2 slope ...)"."""
+    inner = description[description.find("(") + 1:description.rfind(")")] if "(" in description else ""
+    return {int(m.group(1)): m.group(2).strip() for m in re.finditer(r"(\d+)\s+([^,;]+)", inner)}
+
+
+def _bit_categories(values: Sequence[int], description: str) -> tuple[Category, ...]:
+    """One class per flag value present, labelled with the bits it holds."""
+    names = _bit_names(description)
+    cats = []
+    for i, v in enumerate(values):
+        bits = [b for b in sorted(names) if v & b] if v else []
+        rest = v & ~sum(bits)
+        label = "0 no flag" if v == 0 else f"{v}: " + " + ".join([f"{b} {names[b]}" for b in bits] +
+                                                                  ([f"bits {rest}"] if rest else []))
+        cats.append(Category(v, label, "#f2f2f2" if v == 0 else _palette_colour(i)))
+    return tuple(cats)
 
 
 # ----------------------------------------------------------------------------------------
@@ -1108,6 +1294,95 @@ def _layer_record(layer: Layer, style: Style | None) -> dict[str, Any]:
     return rec
 
 
+# ----------------------------------------------------------------------------------------
+# The embedded QGIS project
+# ----------------------------------------------------------------------------------------
+#: Layer-tree groups of the project, top first (risk maps get a group each, after "Rover data").
+GROUP_ROVER, GROUP_TI, GROUP_BASE, GROUP_TABLES = "Rover data", "Thermal inertia", "Base maps", "Tables"
+_TI_UNITS = "J m-2 K-1 s-1/2"
+_FAMILY_GEOMETRY = {"marker": "Point", "line": "Line", "fill": "Polygon"}
+#: Columns a point layer is labelled with, the first present.
+_LABEL_COLUMNS = ("site", "name")
+
+
+def _vector_project_layer(p: _Planned, frame, data_type: str, qml: str | None) -> ProjectLayer:
+    units = p.layer.units if isinstance(p.layer, Layer) else ""
+    if data_type != "features":
+        return ProjectLayer(p.name, p.name, "vector", GROUP_TABLES, visible=False)
+    family = _geometry_family(frame)
+    label = next((c for c in _LABEL_COLUMNS if family == "marker" and c in frame.columns), None)
+    bounds = tuple(float(b) for b in frame.total_bounds) if len(frame) else None
+    return ProjectLayer(p.name, p.name, "vector", GROUP_TI if units == _TI_UNITS else GROUP_ROVER, qml,
+                        frame.crs.to_wkt() if frame.crs is not None else None, bounds, _FAMILY_GEOMETRY[family],
+                        label_field=label)
+
+
+def _raster_project_layer(cov: _Coverage, qml: str) -> ProjectLayer:
+    layer = cov.layer
+    if int(layer.count) > 1:
+        group = f"Risk map {layer.name}" if layer.plugin == "slip_risk" else layer.name
+    else:
+        group = GROUP_TI if _band_units(layer, cov.band) == _TI_UNITS else GROUP_BASE
+    return ProjectLayer(cov.table, cov.table, "raster", group, qml, layer.crs.to_wkt(), tuple(layer.bounds))
+
+
+def _joins(project: Sequence[ProjectLayer], plan: Sequence[_Planned]) -> dict[str, tuple[VectorJoin, ...]]:
+    """Join each table's ``<x>_<id>`` column to the table whose layer is identified by ``<id>``
+    (drives' ``gts_footprint_id`` to the footprints' ``footprint_id``)."""
+    columns, ids = {}, {}
+    for p in plan:
+        frame = p.layer.data if isinstance(p.layer, Layer) and p.layer.kind is not LayerKind.RASTER else p.layer
+        if isinstance(p.layer, Layer) and p.layer.kind is LayerKind.RASTER:
+            continue
+        columns[p.name] = [str(c) for c in frame.columns]
+        idc = getattr(p.layer, "id_column", None)
+        if idc and idc in columns[p.name]:
+            ids[p.name] = idc
+    out: dict[str, tuple[VectorJoin, ...]] = {}
+    for layer in project:
+        found = [VectorJoin(c, other, idc, f"{other}_") for c in columns.get(layer.table, ())
+                 for other, idc in ids.items() if other != layer.table and c != idc and c.endswith(f"_{idc}")]
+        if found:
+            out[layer.table] = tuple(found)
+    return out
+
+
+def _arranged(project: Sequence[ProjectLayer], plan: Sequence[_Planned]) -> tuple[list[ProjectLayer], list[str]]:
+    """Layers with their joins and visibility, and the group order (top first).
+
+    Shown at start: the vectors, the first risk map's first band, and the first raster of
+    each other group (a grey one, the ortho, preferred): stacked opaque rasters would only
+    hide each other.
+    """
+    joins = _joins(project, plan)
+    risk_groups = list(dict.fromkeys(lyr.group for lyr in project
+                                     if lyr.kind == "raster" and lyr.group not in (GROUP_TI, GROUP_BASE)))
+    shown: set[str] = set()
+    for group in [GROUP_TI, GROUP_BASE] + risk_groups[:1]:
+        rasters = [lyr for lyr in project if lyr.kind == "raster" and lyr.group == group]
+        grey = [lyr for lyr in rasters if lyr.qml and 'type="singlebandgray"' in lyr.qml]
+        if rasters:
+            shown.add((grey or rasters)[0].table)
+    out = [dataclasses.replace(lyr, joins=joins.get(lyr.table, ()),
+                               visible=lyr.visible if lyr.kind == "vector" else lyr.table in shown) for lyr in project]
+    return out, [GROUP_ROVER, *risk_groups, GROUP_TI, GROUP_BASE, GROUP_TABLES]
+
+
+def _write_project(con: sqlite3.Connection, project: Sequence[ProjectLayer], gpkg_name: str,
+                   plan: Sequence[_Planned]) -> None:
+    layers, order = _arranged(project, plan)
+    mapped = [lyr for lyr in layers if lyr.extent is not None and lyr.crs_wkt]
+    rasters = [lyr for lyr in mapped if lyr.kind == "raster"] or mapped
+    if not rasters:
+        return
+    crs_wkt = rasters[0].crs_wkt
+    same = [lyr.extent for lyr in mapped if lyr.crs_wkt == crs_wkt]
+    extent = (min(e[0] for e in same), min(e[1] for e in same), max(e[2] for e in same), max(e[3] for e in same))
+    qgs = project_xml(layers, gpkg_name, title=f"gisslip: {Path(gpkg_name).stem}", crs_wkt=crs_wkt, extent=extent,
+                      group_order=order)
+    write_project_table(con, project_qgz(qgs))
+
+
 def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str | os.PathLike[str], *,
                   metadata: Mapping[str, Any] | None = None, tables: Mapping[str, Any] | None = None,
                   table_names: Mapping[str, str] | None = None, inputs: Mapping[str, Any] | None = None,
@@ -1151,6 +1426,7 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
     exported: list[ExportedTable] = []
     covs: list[_Coverage] = []
     styles: list[dict[str, Any]] = []
+    project: list[ProjectLayer] = []
     table_records: dict[str, dict[str, Any]] = {}
     total_cells = sum(int(np.prod(p.layer.shape)) for p in plan
                       if isinstance(p.layer, Layer) and p.layer.kind is LayerKind.RASTER)
@@ -1167,11 +1443,14 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
             style = p.style or (p.layer.style if isinstance(p.layer, Layer) else (SITES_STYLE if data_type == "features"
                                                                                   else None))
             valid_range = p.layer.valid_range if isinstance(p.layer, Layer) else None
+            qml = None
             if style is not None and data_type == "features":
+                qml = vector_qml(style, frame, valid_range=valid_range)
                 styles.append({"f_table_name": p.name, "f_geometry_column": _GEOMETRY_COLUMN, "styleName": p.name,
-                               "styleQML": vector_qml(style, frame, valid_range=valid_range),
+                               "styleQML": qml,
                                "styleSLD": vector_sld(style, frame, p.name, valid_range=valid_range),
                                "description": f"gisslip default style: {style.label}"})
+            project.append(_vector_project_layer(p, frame, data_type, qml))
             table_records[p.name] = (_layer_record(p.layer, style) if isinstance(p.layer, Layer)
                                      else {"name": p.layer_name, "kind": data_type,
                                            "columns": [str(c) for c in frame.columns if c != "geometry"],
@@ -1180,7 +1459,7 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
         for p in plan:
             if not (isinstance(p.layer, Layer) and p.layer.kind is LayerKind.RASTER):
                 continue
-            dtype, _, nodata = _coverage_encoding(p.layer)
+            dtype, _, nodata = _coverage_encoding(p.layer, int(p.band))
             cov = _Coverage(p.name, p.layer, int(p.band), dtype, nodata)
             _write_coverage(tmp, cov, first=first, bar=pbar)
             first = False
@@ -1195,8 +1474,10 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
                     _build_overviews(tmp, cov)
         for cov in covs:
             style, vr = _band_style(cov)
+            qml = raster_qml(style, valid_range=vr, data_range=cov.value_range)
+            project.append(_raster_project_layer(cov, qml))
             styles.append({"f_table_name": cov.table, "f_geometry_column": "", "styleName": cov.table,
-                           "styleQML": raster_qml(style, valid_range=vr),
+                           "styleQML": qml,
                            "styleSLD": raster_sld(style, cov.table, valid_range=vr),
                            "description": f"gisslip default style: {style.label}"})
             rec = _layer_record(cov.layer, style)
@@ -1212,6 +1493,8 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
             if styles:
                 _write_styles(con, styles)
             _write_metadata(con, record, table_records)
+            if project:
+                _write_project(con, project, out_path.name, plan)
         _check_integrity(tmp)
     return ExportResult(out_path, tuple(exported), time.perf_counter() - t0)
 

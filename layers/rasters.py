@@ -90,9 +90,26 @@ class SlipRisk(RasterLayer):
     }
 
     def band_style(self, band: int) -> Style | None:
-        """The style of one band (the colour range and units that band's values need)."""
+        """The style of one band (the colour range and units that band's values need).
+
+        P(slip > limit) names the file's own limit (its ``GISSLIP_SETTINGS`` ``limit_pct``).
+        """
         desc = (self.descriptions[band - 1] or "").lower() if band - 1 < len(self.descriptions) else ""
         for head, style in self.BAND_STYLES.items():
             if desc.startswith(head):
+                limit = self.limit_pct
+                if head == "p(slip" and limit is not None:
+                    return style.replace(label=f"P(slip > {limit:g} %)")
                 return style
         return None
+
+    @property
+    def limit_pct(self) -> float | None:
+        """The slip limit of the P(slip > limit) band, percent (None when the file does not say)."""
+        import json
+
+        try:
+            limit = json.loads(self._tags.get("GISSLIP_SETTINGS", "{}")).get("limit_pct")
+        except ValueError:
+            return None
+        return float(limit) if isinstance(limit, (int, float)) else None
