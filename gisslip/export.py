@@ -821,16 +821,57 @@ def _storable(frame):
     return frame
 
 
+def _is_id_column(name: Any) -> bool:
+    name = str(name).lower()
+    return name == "id" or name.endswith("_id")
+
+
+def _integer_ids(frame):
+    """Id columns (``id``, ``*_id``) holding whole numbers as integers (nullable), so joins match.
+
+    A matched footprint id came out of matching as text ("5.0") or float (5.0, NaN where
+    unmatched) while the footprints' own id is an integer: a QGIS join matched nothing.
+    Ids that are not numbers (drive names, say) stay text.
+    """
+    import pandas as pd
+
+    for col in [c for c in frame.columns if c != "geometry" and _is_id_column(c)]:
+        values = frame[col]
+        if values.dtype.kind in "iu":
+            continue
+        numbers = pd.to_numeric(values, errors="coerce")
+        if int(numbers.isna().sum()) > int(values.isna().sum()):
+            continue  # some id is not a number
+        whole = numbers.dropna()
+        if len(whole) and not (whole == np.round(whole)).all():
+            continue
+        frame[col] = numbers.astype("Int64")
+    return frame
+
+
 def _has_geometry(frame) -> bool:
     import geopandas as gpd
 
     return isinstance(frame, gpd.GeoDataFrame) and frame.geometry.name in frame.columns
 
 
+def _with_lengths(layer: Layer):
+    """A layer's features; a path with a total length on the Mars sphere (the traverse's
+    ``total_length_m``) also gets ``cumulative_length_m`` and ``total_length_m`` columns
+    beside its per-segment ``length_m``: QGIS 3.22 cannot measure on a Mars ellipsoid
+    without an authority code, so the lengths are in the data."""
+    frame = layer.data
+    total = getattr(layer, "total_length_m", None)
+    if total is None or "length_m" not in frame.columns:
+        return frame
+    return frame.assign(cumulative_length_m=np.cumsum(frame["length_m"].to_numpy(float)),
+                        total_length_m=float(total))
+
+
 def _write_table(tmp: Path, frame, name: str, *, description: str, first: bool) -> str:
     import pyogrio
 
-    frame = _storable(frame)
+    frame = _integer_ids(_storable(frame))
     spatial = _has_geometry(frame)
     if spatial and frame.crs is not None:
         ensure_mars(frame.crs, source=name)
@@ -839,7 +880,7 @@ def _write_table(tmp: Path, frame, name: str, *, description: str, first: bool) 
         layer_options["GEOMETRY_NAME"] = _GEOMETRY_COLUMN
     kwargs: dict[str, Any] = {"layer": name, "driver": "GPKG", "layer_options": layer_options}
     if first:
-        kwargs["dataset_options"] = {"CRS_WKT_EXTENSION": "YES"}
+        kwargs["dataset_options"] = {"CRS_WKT_EXTENSION": "YES", "VERSION": GPKG_VERSION}
     if not spatial:
         import pandas as pd
 
@@ -1435,7 +1476,7 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
         for p in plan:
             if isinstance(p.layer, Layer) and p.layer.kind is LayerKind.RASTER:
                 continue
-            frame = p.layer.data if isinstance(p.layer, Layer) else p.layer
+            frame = _with_lengths(p.layer) if isinstance(p.layer, Layer) else p.layer
             description = p.layer.description if isinstance(p.layer, Layer) else p.layer_name
             data_type = _write_table(tmp, frame, p.name, description=description, first=first)
             first = False
@@ -1672,6 +1713,50 @@ def _read_json(path: Path) -> Any:
         return None
 
 
+#: Column of a completed layer: 1 for the features the run's own layer holds, 0 for the others.
+IN_RUN_COLUMN = "in_run_layer"
+
+
+def _completed_layers(scene_layers: Mapping[str, Layer], run_layers: Mapping[str, Layer]) -> dict[str, Layer]:
+    """The scene's layers with the run's layers over them; a run layer that keeps only some of
+    the scene's features (the matched sand drives of all drives) is completed with the
+    others, its own columns null there and :data:`IN_RUN_COLUMN` saying which is which."""
+    out = dict(scene_layers)
+    for name, layer in run_layers.items():
+        full = scene_layers.get(name)
+        merged = _complete(full, layer) if full is not None else None
+        out[name] = merged if merged is not None else layer
+    return out
+
+
+def _complete(full: Layer, part: Layer) -> Layer | None:
+    import pandas as pd
+
+    idc = getattr(part, "id_column", None)
+    if full.kind is not LayerKind.VECTOR or part.kind is not LayerKind.VECTOR or not idc:
+        return None
+    a, b = full.data, part.data
+    if idc not in a.columns or idc not in b.columns or len(b) >= len(a) or not b[idc].isin(a[idc]).all():
+        return None
+    if b.crs is not None and a.crs is not None and not a.crs.equals(b.crs):
+        a = a.to_crs(b.crs)
+    rest = a[~a[idc].isin(b[idc])]
+    merged = pd.concat([b.assign(**{IN_RUN_COLUMN: 1}), rest.assign(**{IN_RUN_COLUMN: 0})], ignore_index=True)
+    order = pd.Index(a[idc]).get_indexer(merged[idc])
+    merged = merged.iloc[np.argsort(order, kind="stable")].reset_index(drop=True)
+    merged = merged[[c for c in merged.columns if c != "geometry"] + ["geometry"]]
+    layer = type(part).from_frame(merged.set_geometry("geometry", crs=b.crs), name=part.name, style=part.style)
+    layer.path = part.path  # the run's file; the scene's is hashed beside it
+    return layer
+
+
+def _layer_paths(name: str, layer: Layer, base, run_layers: Mapping[str, Layer]) -> dict[str, Any]:
+    paths = {f"layer/{name}": layer.path}
+    if base is not None and name in run_layers and name in base.layers and base.layers[name].path != layer.path:
+        paths[f"layer/{name}/scene"] = base.layers[name].path
+    return paths
+
+
 def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None = None, *,
                geotiff_dir: str | os.PathLike[str] | None = None, geojson_dir: str | os.PathLike[str] | None = None,
                cog: bool = True, overviews: bool = True, record: bool = True) -> ExportResult:
@@ -1707,13 +1792,17 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
     """
     import pandas as pd
 
-    from gisslip.run import RUN_INDEX, Run
+    from gisslip.run import Run
     from gisslip.run import record as record_run
+    from gisslip.scene import Scene
 
     t0 = time.perf_counter()
     run = Run.open(run_dir)
     out_path = Path(out_path) if out_path is not None else run.root / DEFAULT_GPKG_NAME
-    scene = run.scene()
+    base = Scene.open(run.scene_path) if run.scene_path else None
+    run_layers = run.run_layers()
+    layers = _completed_layers(dict(base.layers) if base else {}, run_layers)
+    scene = Scene.from_layers(layers, base.crs if base else None, name=base.name if base else run.root.name)
     layers = scene.layers
     tables: dict[str, Any] = {}
     sited = [layer for layer in layers.values() if layer.kind is LayerKind.VECTOR
@@ -1731,12 +1820,15 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
     source = training if training is not None and "site" in training.columns else locations
     if source is not None and "site" in source.columns:
         tables[SITES_TABLE] = (sites_summary(source, locations=locations), SITES_STYLE)
-    inputs: dict[str, Any] = {f"run/{RUN_INDEX}": run.root / RUN_INDEX}
+    # run.json is not hashed: it is rewritten after the export (the export records itself in
+    # it), so a hash taken here could never match; its content at export time is embedded
+    inputs: dict[str, Any] = {}
     if run.scene_path is not None:
         manifest = run.scene_path / "scene.toml" if run.scene_path.is_dir() else run.scene_path
         inputs["scene/manifest"] = manifest
     for name, layer in layers.items():
-        inputs[f"layer/{name}"] = layer.path
+        for key, path in _layer_paths(name, layer, base, run_layers).items():
+            inputs[key] = path
     for name, path in run.models.items():
         inputs[f"model/{name}"] = path
     for key, rel in files.items():
