@@ -1614,9 +1614,12 @@ def export_rasters(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
     return written
 
 
+#: The ``crs`` member of the GeoJSON side outputs, as GDAL writes it (GDAL and QGIS read it back as Mars).
+GEOJSON_CRS_URN = "urn:ogc:def:crs:IAU::49900"
+
+
 def _geojson_crs_member() -> dict[str, Any]:
-    auth = GEOGRAPHIC.to_authority() or ("IAU_2015", "49900")
-    return {"type": "name", "properties": {"name": f"urn:ogc:def:crs:{auth[0]}::{auth[1]}"}}
+    return {"type": "name", "properties": {"name": GEOJSON_CRS_URN}}
 
 
 def _flat_coordinates(coords: Any) -> list[list]:
@@ -1629,36 +1632,57 @@ def _flat_coordinates(coords: Any) -> list[list]:
     return out
 
 
-def _enhanced_geojson(path: Path, frame, lonlat_frame, rasters: Mapping[str, Layer]) -> dict[str, Any]:
-    """MMGIS Enhanced GeoJSON: per-vertex properties (lon, lat, elevation, index, raster values)."""
+def _elevation_raster(rasters: Mapping[str, Layer]) -> str | None:
+    """The raster the vertices' elevation comes from when a line has no z: the first in metres."""
+    return next((n for n, r in rasters.items() if r.units == "m" and int(getattr(r, "count", 1)) == 1), None)
+
+
+def _enhanced_geojson(path: Path, frame, rasters: Mapping[str, Layer]) -> dict[str, Any] | None:
+    """MMGIS Enhanced GeoJSON: every position ``[lon, lat, elevation, index, raster values...]``.
+
+    The third element of a GeoJSON position is the elevation for every reader (GDAL, QGIS),
+    so it is always a true elevation: the geometry's z, or else the value of the elevation
+    raster (:func:`_elevation_raster`) under the vertex. Without either there is no honest
+    third element, and no enhanced file (None).
+    """
     import shapely
 
     doc = json.loads(path.read_text())
     has_z = bool(shapely.has_z(frame.geometry.values).any()) if len(frame) else False
-    names = ["longitude", "latitude"] + (["elevation"] if has_z else []) + ["index"]
-    xy = shapely.get_coordinates(frame.geometry.values)
+    xy = shapely.get_coordinates(frame.geometry.values, include_z=has_z)
     extra = {}
     for rname, raster in rasters.items():
         with contextlib.suppress(Exception):
-            extra[table_name(rname)] = raster.sample(xy)
-    names += list(extra)
+            extra[table_name(rname)] = raster.sample(xy[:, :2])
+    source = _elevation_raster(rasters)
+    if has_z:
+        elevation = xy[:, 2]
+    elif source is not None and table_name(source) in extra:
+        elevation = extra[table_name(source)]
+    else:
+        return None
+    names = ["longitude", "latitude", "elevation", "index", *extra]
     doc["coord_properties"] = names
-    doc["crs"] = _geojson_crs_member()
+    doc.setdefault("crs", _geojson_crs_member())  # the same member as the plain file's
     i = 0
     for feature in doc["features"]:
         positions = _flat_coordinates((feature.get("geometry") or {}).get("coordinates"))
         feature.setdefault("properties", {})["coord_properties"] = names
         for pos in positions:
-            if has_z and len(pos) < 3:
-                pos.append(None)
+            del pos[2:]
+            pos.append(_json_number(elevation[i] if i < len(elevation) else float("nan")))
             pos.append(i)
             for values in extra.values():
-                v = float(values[i]) if i < len(values) else float("nan")
-                pos.append(round(v, 6) if math.isfinite(v) else None)
+                pos.append(_json_number(values[i] if i < len(values) else float("nan")))
             i += 1
     if i != len(xy):
         raise GisslipError(f"{path}: {i} GeoJSON positions for {len(xy)} vertices")
     return doc
+
+
+def _json_number(v: float) -> float | None:
+    v = float(v)
+    return round(v, 6) if math.isfinite(v) else None
 
 
 def export_geojson(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str | os.PathLike[str], *,
@@ -1669,10 +1693,11 @@ def export_geojson(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
     RFC 7946 GeoJSON is WGS 84 by definition, so these files are GeoJSON 2008 with an
     explicit ``crs`` member naming the Mars geographic CRS (``urn:ogc:def:crs:IAU::49900``,
     which GDAL and QGIS read back as Mars); coordinates are x = longitude east, y = latitude,
-    degrees, as MMGIS expects. With ``enhanced``, each line layer also gets
-    ``<table>.enhanced.geojson``, MMGIS's Enhanced GeoJSON: every position carries
-    ``coord_properties`` (longitude, latitude, elevation when the geometry has z, a running
-    vertex index, and the value of each raster in ``rasters`` under the vertex).
+    degrees, as MMGIS expects, with z only where the layer has it. With ``enhanced``, each
+    line layer also gets ``<table>.enhanced.geojson``, MMGIS's Enhanced GeoJSON: every
+    position is ``[longitude, latitude, elevation, index, <raster values>...]`` (listed in
+    ``coord_properties``): the elevation is the geometry's z, or else the value of the first
+    raster in metres in ``rasters`` (the DTM); a line layer with neither gets no enhanced file.
     A ``<table>.qml`` sidecar carries the QGIS style.
     """
     import pyogrio
@@ -1684,7 +1709,7 @@ def export_geojson(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
     for name, layer in _as_mapping(layers).items():
         if layer.kind is not LayerKind.VECTOR:
             continue
-        frame = _storable(layer.data)
+        frame = _integer_ids(_storable(layer.data))
         ensure_mars(frame.crs, source=name)
         lonlat = frame.to_crs(GEOGRAPHIC)
         target = out_dir / f"{table_name(name)}.geojson"
@@ -1694,9 +1719,9 @@ def export_geojson(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
                                                    "WRITE_NAME": "NO"})
         written.append(target)
         written.append(_write_sidecar_qml(target, vector_qml(layer.style, frame, valid_range=layer.valid_range)))
-        if enhanced and _geometry_family(frame) == "line":
+        doc = _enhanced_geojson(target, frame, rasters) if enhanced and _geometry_family(frame) == "line" else None
+        if doc is not None:
             enh = out_dir / f"{table_name(name)}.enhanced.geojson"
-            doc = _enhanced_geojson(target, frame, lonlat, rasters)
             with _atomic(enh) as tmp:
                 tmp.write_text(json.dumps(doc, separators=(",", ":"), allow_nan=False))
             written.append(enh)
