@@ -1181,7 +1181,9 @@ def _derive_band_style(cov: _Coverage) -> tuple[Style, tuple[float, float] | Non
         if _band_units(layer, cov.band) == "bitmask":
             cats = _bit_categories(present, label)
         elif known or not style.colormap:
-            cats = tuple(known.get(v) or Category(v, str(v), _palette_colour(i)) for i, v in enumerate(present))
+            # the style's classes that occur, in legend order, then any other value the band holds
+            cats = tuple([c for c in style.categories if c.value in present] +
+                         [Category(v, str(v), _palette_colour(i)) for i, v in enumerate(present) if v not in known])
         else:
             cats = ()
         if cats:

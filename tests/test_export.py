@@ -51,6 +51,8 @@ from gisslip.vector_io import write_vector
 
 RISK_BANDS = ("expected_slip_pct", "slip_std_pct", "p_exceed", "expert", "flags")
 SITES = ("Moosilauke Valley", "Hidden Valley", "Logans Pass")
+#: Drives of the synthetic scene that the synthetic run's matching left out.
+N_LEFT_OUT = 10
 
 
 # ----------------------------------------------------------------------------------------
@@ -92,7 +94,8 @@ def make_run(root: Path, *, size: int = 600, n_footprints: int = 60, seed: int =
                                "themis_ti": {"plugin": "themis_ti", "path": "themis_ti.tif"},
                                "terrain_classes": {"plugin": "terrain_classes", "path": "classes.tif"},
                                "traverse": {"plugin": "traverse", "path": "traverse.geojson"},
-                               "poses": {"plugin": "poses", "path": "poses.gpkg"}}, name="synthetic Gale")
+                               "poses": {"plugin": "poses", "path": "poses.gpkg"},
+                               "drives": {"plugin": "drives", "path": "drives.gpkg"}}, name="synthetic Gale")
     # run outputs
     run_dir.mkdir(parents=True, exist_ok=True)
     cx, cy = rng.uniform(-half * 0.8, half * 0.8, (2, n_footprints))
@@ -117,7 +120,16 @@ def make_run(root: Path, *, size: int = 600, n_footprints: int = 60, seed: int =
         "ti_themis": rng.uniform(200, 400, n_drives), "nearest_footprint_id": rng.integers(0, n_footprints, n_drives),
         "nearest_distance_m": rng.uniform(0, 30, n_drives)},
         geometry=shapely.linestrings(np.stack([np.c_[x0, y0], np.c_[x0 + 3, y0 + 4]], axis=1)), crs=SCENE_CRS)
+    # matched footprint ids as matching makes them: float, NaN where no footprint was near
+    drives["gts_footprint_id"] = np.where(np.arange(n_drives) % 5 == 4, np.nan, drives["nearest_footprint_id"])
     write_vector(drives, run_dir / "drives_matched.gpkg", layer="drives")
+    # the scene's drives: the run's 30 and N_LEFT_OUT that matching left out (not in sand, say)
+    left = drives.iloc[:N_LEFT_OUT].assign(drive_id=np.arange(n_drives, n_drives + N_LEFT_OUT), terrain_class=3)
+    left = left.set_geometry(left.geometry.translate(1.0, 1.0))
+    base = pd.concat([drives, left], ignore_index=True)[["drive_id", "site", "sol", "slope_deg", "slip_pct", "length_m",
+                                                         "heading_deg", "wheels_on_sand", "terrain_class", "geometry"]]
+    write_vector(gpd.GeoDataFrame(base, geometry="geometry", crs=SCENE_CRS).iloc[::-1], scene_dir / "drives.gpkg",
+                 layer="drives")
     risk = np.stack([rng.uniform(0, 100, (size, size)), rng.uniform(0, 20, (size, size)), rng.uniform(0, 1, (size, size)),
                      rng.integers(0, 2, (size, size)), np.zeros((size, size))]).astype(np.float32)
     risk[:, :20, :20] = -9999.0
@@ -212,12 +224,44 @@ def test_vector_layers_round_trip(exported, run_dir):
     for name in ("traverse", "poses", "gts_footprints", "drives"):
         want = scene[name].data
         got = pyogrio.read_dataframe(exported.path, layer=name)
+        if name == "drives":  # the run's drives, among all the scene's (test_every_drive_is_exported)
+            got = got[got["in_run_layer"] == 1].sort_values("drive_id").drop(columns="in_run_layer")
+            want = want.sort_values("drive_id")
         assert same_crs(got.crs, want.crs), name
         assert same_crs(got.crs, SCENE_CRS), name
         _assert_frames_equal(got, want)
         assert shapely.equals_exact(got.geometry.values, want.geometry.values, tolerance=0).all(), name
         if name == "traverse":
             assert shapely.has_z(got.geometry.values).all()
+
+
+def test_every_drive_is_exported_with_nulls_where_not_matched(exported, run_dir):
+    got = pyogrio.read_dataframe(exported.path, layer="drives")
+    scene_drives = pyogrio.read_dataframe(run_dir.parent / "scene" / "drives.gpkg")
+    assert len(got) == len(scene_drives) == 30 + N_LEFT_OUT
+    assert list(got["drive_id"]) == list(scene_drives["drive_id"])  # the scene's order
+    left = got["in_run_layer"] == 0
+    assert int(left.sum()) == N_LEFT_OUT and set(got.loc[left, "drive_id"]) == set(range(30, 30 + N_LEFT_OUT))
+    for col in ("ti_gts", "ti_themis", "gts_footprint_id", "nearest_distance_m"):
+        assert got.loc[left, col].isna().all(), col
+        assert got.loc[~left, col].notna().any(), col
+    # the scene's own columns are there for every drive
+    assert got["slip_pct"].notna().all() and got["terrain_class"].notna().all()
+    assert (got.loc[left, "terrain_class"] == 3).all()
+
+
+def test_ids_are_integers_so_joins_match(exported):
+    with sqlite3.connect(exported.path) as con:
+        types = {(t, r[1]): r[2] for t in ("drives", "gts_footprints", "poses", TRAINING_TABLE)
+                 for r in con.execute(f'PRAGMA table_info("{t}")')}
+        keyed = con.execute("SELECT count(*) FROM drives WHERE gts_footprint_id IS NOT NULL").fetchone()[0]
+        joined = con.execute("SELECT count(*) FROM drives d JOIN gts_footprints f "
+                             "ON d.gts_footprint_id = f.footprint_id").fetchone()[0]
+        stored = {r[0] for r in con.execute("SELECT DISTINCT typeof(gts_footprint_id) FROM drives")}
+    ids = {k: v for k, v in types.items() if k[1] == "id" or k[1].endswith("_id")}
+    assert ids and set(ids.values()) == {"INTEGER"}, ids
+    assert stored == {"integer", "null"}
+    assert keyed == joined == 24  # every matched drive finds its footprint (6 of 30 unmatched)
 
 
 def test_drives_carry_matched_ti_and_distances(exported):
@@ -373,7 +417,13 @@ def test_layer_styles_table_is_valid(exported):
     for t in ("dtm", "themis_ti", "riskmap_expected_slip_pct", "riskmap_flags"):
         r = qml[t].find("pipe/rasterrenderer")
         assert r.get("type") == "singlebandpseudocolor", t
-        assert len(r.findall("rastershader/colorrampshader/item")) == 16
+        items = r.findall("rastershader/colorrampshader/item")
+        assert 16 <= len(items) <= 18, t
+        # the legend ends at the data's true range, beyond the percentile stretch
+        with _gpkg_raster(exported.path, t) as ds:
+            v = ds.read(1, masked=True).compressed()
+        assert float(items[0].get("value")) == pytest.approx(v.min(), rel=1e-6), t
+        assert float(items[-1].get("value")) == pytest.approx(v.max(), rel=1e-6), t
     assert qml["traverse"].find("renderer-v2").get("type") == "singleSymbol"
 
 
@@ -425,7 +475,10 @@ def test_metadata_records(exported, run_dir):
     assert doc["inputs"]["model/two_expert_gts"]["sha256"] == sha256_file(run_dir / "models" / "two_expert_gts.json")
     assert doc["inputs"]["file/training_table"]["sha256"] == hashlib.sha256(
         (run_dir / "training_table.csv").read_bytes()).hexdigest()
-    assert "run/run.json" in doc["inputs"] and "scene/manifest" in doc["inputs"]
+    # run.json is rewritten after the export (it records the export): embedded, not hashed
+    assert "run/run.json" not in doc["inputs"] and "scene/manifest" in doc["inputs"]
+    assert doc["run"]["index"]["layers"]["drives"]["path"] == "drives_matched.gpkg"
+    assert doc["inputs"]["layer/drives/scene"]["path"].endswith("drives.gpkg")
     table_refs = [r for r in refs if r[0] == "table"]
     assert {r[1] for r in table_refs} == {t.name for t in exported.tables}
     for scope, table, column, row, file_id, parent in table_refs:
@@ -484,7 +537,7 @@ def test_geojson_is_mars_lonlat_with_crs_member(exported, run_dir):
         assert doc["crs"]["properties"]["name"].endswith("::49900")
         got = pyogrio.read_dataframe(path)
         assert same_crs(got.crs, GEOGRAPHIC)
-        want = scene[name].data.to_crs(GEOGRAPHIC)
+        want = pyogrio.read_dataframe(exported.path, layer=name).to_crs(GEOGRAPHIC)  # what the GeoPackage holds
         assert len(got) == len(want)
         np.testing.assert_allclose(shapely.get_coordinates(got.geometry.values),
                                    shapely.get_coordinates(want.geometry.values), atol=1e-9)
@@ -661,10 +714,17 @@ def test_export_rasters_plain_geotiff(run_dir, tmp_path):
 
 def test_export_geojson_without_rasters(run_dir, tmp_path):
     layers = Run.open(run_dir).scene().layers
+    # 2D drives and no DTM: no elevation to put third in a position, so no enhanced file
     files = export_geojson({"drives": layers["drives"]}, tmp_path)
-    doc = json.loads((tmp_path / "drives.enhanced.geojson").read_text())
-    assert doc["coord_properties"] == ["longitude", "latitude", "index"]
-    assert sorted(p.name for p in files) == ["drives.enhanced.geojson", "drives.geojson", "drives.qml"]
+    assert sorted(p.name for p in files) == ["drives.geojson", "drives.qml"]
+    assert not shapely.has_z(pyogrio.read_dataframe(tmp_path / "drives.geojson").geometry.values).any()
+    # the traverse has z: its elevation is its own
+    export_geojson({"traverse": layers["traverse"]}, tmp_path)
+    doc = json.loads((tmp_path / "traverse.enhanced.geojson").read_text())
+    assert doc["coord_properties"] == ["longitude", "latitude", "elevation", "index"]
+    z = shapely.get_coordinates(layers["traverse"].data.geometry.values, include_z=True)[:, 2]
+    positions = [p for f in doc["features"] for p in f["geometry"]["coordinates"]]
+    np.testing.assert_allclose([p[2] for p in positions], z, atol=1e-6)
 
 
 # ----------------------------------------------------------------------------------------
