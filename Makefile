@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 OUT    ?= out
 PYTEST_ARGS ?=
 
-.PHONY: demo test venv chromium bench clean
+.PHONY: demo test venv chromium qgis bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,11 +23,21 @@ chromium:
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium >/dev/null; }
 
+# Debian's QGIS 3.22 and GDAL 3.6 (ogrinfo/gdalinfo, and validate_gpkg.py from python3-gdal)
+# for the export's client tests, when missing.
+qgis:
+	@{ command -v ogrinfo >/dev/null 2>&1 && command -v gdalinfo >/dev/null 2>&1 && \
+	   /usr/bin/python3 -c "import qgis.core, osgeo_utils.samples.validate_gpkg" >/dev/null 2>&1; } || { \
+	  echo "make: installing Debian's QGIS and GDAL for the export tests"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq \
+	    python3-qgis qgis-providers gdal-bin python3-gdal >/dev/null; }
+
 demo: $(STAMP)
 	$(VENV)/bin/gisslip demo --out $(OUT) $(DEMO_ARGS)
 
-test: $(STAMP) chromium
-	GISSLIP_REQUIRE_BROWSER=1 $(PY) -m pytest -q -n 2 --dist loadgroup $(PYTEST_ARGS)
+test: $(STAMP) chromium qgis
+	GISSLIP_REQUIRE_BROWSER=1 GISSLIP_REQUIRE_QGIS=1 $(PY) -m pytest -q -n 2 --dist loadgroup $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
