@@ -52,6 +52,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pyproj import CRS
 
 from gisslip._atomic import atomic_path
 from gisslip.crs import GEOGRAPHIC, ensure_mars
@@ -868,6 +869,17 @@ def _with_lengths(layer: Layer):
                         total_length_m=float(total))
 
 
+class _NoEpsgSearch(CRS):
+    """A CRS that does not look itself up in the EPSG registry.
+
+    pyogrio asks every layer's CRS for an EPSG code; for a Mars CRS, which has none, PROJ
+    searches its whole database first (0.2 s a layer, a fifth of a small export).
+    """
+
+    def to_epsg(self, min_confidence: int = 70) -> int | None:
+        return None
+
+
 def _write_table(tmp: Path, frame, name: str, *, description: str, first: bool) -> str:
     import pyogrio
 
@@ -885,6 +897,8 @@ def _write_table(tmp: Path, frame, name: str, *, description: str, first: bool) 
         import pandas as pd
 
         frame = pd.DataFrame(frame)
+    if spatial and frame.crs is not None:
+        frame = frame.set_crs(_NoEpsgSearch.from_user_input(frame.crs.to_wkt()), allow_override=True)
     try:
         pyogrio.write_dataframe(frame, tmp, **kwargs)
     except Exception as exc:  # pyogrio raises its own error family
@@ -969,6 +983,7 @@ class _Coverage:
     samples: list[np.ndarray] = dataclasses.field(default_factory=list)
     counts: np.ndarray | None = None  # integer coverages: cells per value
     styled: tuple[Style, tuple[float, float] | None] | None = None
+    missing: bool = False  # any nodata cell
 
     @property
     def value_range(self) -> tuple[float, float] | None:
@@ -1009,7 +1024,15 @@ def _read_strip(src, band: int, win, nodata: float | None) -> tuple[np.ndarray, 
     return values, missing
 
 
-def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar) -> None:
+def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar, overviews: bool = True) -> bool:
+    """Write one band as a coverage; return whether its overviews are still to build.
+
+    A coverage without nodata cells gets its overviews on the same open dataset (re-opening
+    a GeoPackage of dozens of tables costs more than building a small level); one with
+    nodata cells needs them built on a re-opened dataset (:func:`_build_overviews_reopened`),
+    since the writing dataset does not know its nodata (see :func:`_set_nodata`) and would
+    average it in.
+    """
     import rasterio
 
     layer = cov.layer
@@ -1039,7 +1062,12 @@ def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar) -> None:
             cov.samples.append(valid[::step])
             if cov.counts is not None:
                 cov.counts += np.bincount(valid, minlength=65536)
+            cov.missing = cov.missing or bool(missing.any())
             bar.update(int(win.height) * int(win.width))
+        if overviews and not (cov.missing and cov.nodata is not None):
+            _build_overviews(ds, cov)
+            return False
+    return overviews
 
 
 def _encode(values: np.ndarray, missing: np.ndarray, cov: _Coverage) -> np.ndarray:
@@ -1143,16 +1171,23 @@ def _overview_factors(height: int, width: int) -> list[int]:
     return factors
 
 
-def _build_overviews(tmp: Path, cov: _Coverage) -> None:
+def _build_overviews_reopened(tmp: Path, cov: _Coverage) -> None:
     import rasterio
+
+    with rasterio.open(f"GPKG:{tmp}:{cov.table}", "r+") as ds:
+        _build_overviews(ds, cov)
+
+
+def _build_overviews(ds, cov: _Coverage) -> None:
+    """Overviews (factors 2, 4, ... down to one tile) on the open coverage: nearest for integer
+    and categorical bands (an average of class values or flag bits means nothing), else average."""
     from rasterio.enums import Resampling
 
     factors = _overview_factors(*cov.layer.shape)
     if not factors:
         return
     categorical = bool(cov.layer.style.categories) or cov.dtype == "uint16"
-    with rasterio.open(f"GPKG:{tmp}:{cov.table}", "r+") as ds:
-        ds.build_overviews(factors, Resampling.nearest if categorical else Resampling.average)
+    ds.build_overviews(factors, Resampling.nearest if categorical else Resampling.average)
 
 
 def _band_style(cov: _Coverage) -> tuple[Style, tuple[float, float] | None]:
@@ -1468,6 +1503,7 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
     inputs_record = _inputs_record(inputs)
     exported: list[ExportedTable] = []
     covs: list[_Coverage] = []
+    pending: list[_Coverage] = []  # coverages whose overviews need the file re-opened
     styles: list[dict[str, Any]] = []
     project: list[ProjectLayer] = []
     table_records: dict[str, dict[str, Any]] = {}
@@ -1504,7 +1540,8 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
                 continue
             dtype, _, nodata = _coverage_encoding(p.layer, int(p.band))
             cov = _Coverage(p.name, p.layer, int(p.band), dtype, nodata)
-            _write_coverage(tmp, cov, first=first, bar=pbar)
+            if _write_coverage(tmp, cov, first=first, bar=pbar, overviews=overviews):
+                pending.append(cov)
             first = False
             covs.append(cov)
             exported.append(ExportedTable(p.name, p.layer_name, "2d-gridded-coverage", cov.band,
@@ -1512,9 +1549,8 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
         if covs:
             with _sqlite(tmp) as con:
                 _fix_coverages(con, covs)
-            if overviews:
-                for cov in covs:
-                    _build_overviews(tmp, cov)
+            for cov in pending:
+                _build_overviews_reopened(tmp, cov)
         for cov in covs:
             style, vr = _band_style(cov)
             qml = raster_qml(style, valid_range=vr, data_range=cov.value_range)
