@@ -48,6 +48,7 @@ import sqlite3
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -83,6 +84,7 @@ __all__ = [
     "RUN_METADATA_URI",
     "TABLE_METADATA_URI",
     "TILE_SIZE",
+    "OVERVIEW_MIN_SIZE",
 ]
 
 #: Name of the run GeoPackage inside a run folder (``gisslip export RUN_DIR`` without ``-o``).
@@ -98,6 +100,11 @@ RUN_METADATA_URI = "urn:gisslip:metadata:run:1"
 TABLE_METADATA_URI = "urn:gisslip:metadata:table:1"
 #: Tile size of the gridded coverages, pixels.
 TILE_SIZE = 256
+#: DEFLATE level of the 16-bit PNG tiles of integer coverages (class and flag maps compress
+#: well at any level; 1 is several times faster than GDAL's default 6).
+PNG_ZLEVEL = 1
+#: Rasters whose longer side exceeds this many cells get coverage overviews.
+OVERVIEW_MIN_SIZE = 2048
 #: QGIS version written into QML documents (the format is read by QGIS 3.x).
 QGIS_VERSION = "3.22.16-Białowieża"
 #: GeoPackage version written: 1.3 is read without a warning by GDAL 3.6 and QGIS 3.22 (1.4 is not).
@@ -1038,7 +1045,7 @@ def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar, overviews: b
     layer = cov.layer
     height, width = layer.shape
     fmt = "PNG" if cov.dtype == "uint16" else "TIFF"
-    options = {"RASTER_TABLE": cov.table, "TILE_FORMAT": fmt, "BLOCKSIZE": TILE_SIZE,
+    options = {"RASTER_TABLE": cov.table, "TILE_FORMAT": fmt, "BLOCKSIZE": TILE_SIZE, "ZLEVEL": PNG_ZLEVEL,
                "GRID_CELL_ENCODING": "grid-value-is-area", "RASTER_IDENTIFIER": cov.table,
                "RASTER_DESCRIPTION": _band_label(layer, cov.band)}
     if first:
@@ -1050,11 +1057,17 @@ def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar, overviews: b
     if cov.dtype == "uint16":
         cov.counts = np.zeros(65536, np.int64)
     with layer.dataset() as src, rasterio.open(tmp, "w", driver="GPKG", width=width, height=height, count=1,
-                                               dtype=cov.dtype, crs=crs, transform=layer.transform, **options) as ds:
+                                               dtype=cov.dtype, crs=crs, transform=layer.transform, **options) as ds, \
+            ThreadPoolExecutor(max_workers=1) as reader:
         if cov.nodata is not None:
             _set_nodata(ds, cov.nodata)
-        for win in _strips(height, width):
-            values, missing = _read_strip(src, cov.band, win, layer.nodata)
+        # the next strip is read (decompressed) in the background while GDAL encodes this one
+        strips = list(_strips(height, width))
+        ahead = reader.submit(_read_strip, src, cov.band, strips[0], layer.nodata)
+        for k, win in enumerate(strips):
+            values, missing = ahead.result()
+            if k + 1 < len(strips):
+                ahead = reader.submit(_read_strip, src, cov.band, strips[k + 1], layer.nodata)
             out = _encode(values, missing, cov)
             ds.write(out, 1, window=win)
             _tile_stats(cov, out, ~missing, win)
@@ -1464,7 +1477,7 @@ def _write_project(con: sqlite3.Connection, project: Sequence[ProjectLayer], gpk
 def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str | os.PathLike[str], *,
                   metadata: Mapping[str, Any] | None = None, tables: Mapping[str, Any] | None = None,
                   table_names: Mapping[str, str] | None = None, inputs: Mapping[str, Any] | None = None,
-                  overviews: bool = True) -> ExportResult:
+                  overviews: bool = True, overview_min_size: int = OVERVIEW_MIN_SIZE) -> ExportResult:
     """Write layers (and extra tables) into one GeoPackage, atomically.
 
     Parameters
@@ -1484,7 +1497,12 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
     inputs : mapping of key to path, optional
         Files to hash into the metadata (default: each layer's file).
     overviews : bool
-        Build coverage overviews (lower zoom levels) so QGIS draws large rasters fast.
+        Build coverage overviews (lower zoom levels) so QGIS draws large rasters fast: for
+        rasters whose longer side exceeds ``overview_min_size`` cells. Below that QGIS reads
+        the full-resolution tiles as fast as it would read overviews, and building them
+        would cost a third of the export.
+    overview_min_size : int
+        See ``overviews`` (0: every raster of more than one tile).
 
     Returns
     -------
@@ -1540,7 +1558,8 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
                 continue
             dtype, _, nodata = _coverage_encoding(p.layer, int(p.band))
             cov = _Coverage(p.name, p.layer, int(p.band), dtype, nodata)
-            if _write_coverage(tmp, cov, first=first, bar=pbar, overviews=overviews):
+            wanted = overviews and max(p.layer.shape) > overview_min_size
+            if _write_coverage(tmp, cov, first=first, bar=pbar, overviews=wanted):
                 pending.append(cov)
             first = False
             covs.append(cov)
@@ -1822,7 +1841,8 @@ def _layer_paths(name: str, layer: Layer, base, run_layers: Mapping[str, Layer])
 
 def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None = None, *,
                geotiff_dir: str | os.PathLike[str] | None = None, geojson_dir: str | os.PathLike[str] | None = None,
-               cog: bool = True, overviews: bool = True, record: bool = True) -> ExportResult:
+               cog: bool = True, overviews: bool = True, record: bool = True,
+               overview_min_size: int = OVERVIEW_MIN_SIZE) -> ExportResult:
     """Export a run folder (as ``gisslip demo --out DIR`` writes it) into one GeoPackage.
 
     Parameters
@@ -1837,7 +1857,8 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
     cog : bool
         Cloud Optimized GeoTIFFs (else plain tiled GeoTIFFs).
     overviews : bool
-        Build GeoPackage coverage overviews.
+        Build GeoPackage coverage overviews (rasters larger than ``overview_min_size``
+        cells on a side; see :func:`export_layers`).
     record : bool
         Record the GeoPackage in ``run.json`` (``files.geopackage``) when it is inside the run folder.
 
@@ -1902,7 +1923,8 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
     metadata = {"run": {"root": str(run.root.resolve()), "index": run.index},
                 "models": models, "default_model": run.index.get("default_model"),
                 "timings_s": run.index.get("timings_s", {})}
-    result = export_scene(scene, out_path, metadata=metadata, tables=tables, inputs=inputs, overviews=overviews)
+    result = export_scene(scene, out_path, metadata=metadata, tables=tables, inputs=inputs, overviews=overviews,
+                          overview_min_size=overview_min_size)
     side: list[Path] = []
     if geotiff_dir is not None:
         side += export_rasters(layers, geotiff_dir, cog=cog)

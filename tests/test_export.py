@@ -164,7 +164,9 @@ def small_run(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def exported(run_dir: Path, tmp_path_factory):
     out = tmp_path_factory.mktemp("export_out")
-    result = export_run(run_dir, out / "run.gpkg", geotiff_dir=out / "tif", geojson_dir=out / "web")
+    # overviews for every raster of more than one tile (by default only above OVERVIEW_MIN_SIZE)
+    result = export_run(run_dir, out / "run.gpkg", geotiff_dir=out / "tif", geojson_dir=out / "web",
+                        overview_min_size=0)
     return result
 
 
@@ -323,7 +325,11 @@ def test_tile_statistics_exclude_nodata(exported):
     assert 50 <= hi <= 600
 
 
-def test_overviews_built(exported):
+def test_overviews_built(exported, run_dir, tmp_path):
+    # by default only for rasters larger than OVERVIEW_MIN_SIZE cells on a side
+    export_layers({"dtm": Run.open(run_dir).scene()["dtm"]}, tmp_path / "small.gpkg")
+    with _gpkg_raster(tmp_path / "small.gpkg", "dtm") as ds:
+        assert ds.overviews(1) == []
     with _gpkg_raster(exported.path, "dtm") as ds:
         assert ds.overviews(1) == [2]
         small = ds.read(1, out_shape=(ds.height // 2, ds.width // 2), masked=True)
