@@ -1,10 +1,19 @@
-"""Benchmark the GeoPackage export: 100,000 GTS footprints and a 4096 x 4096 Float32 raster.
+"""Benchmark the GeoPackage export: the demo run's export, and a synthetic scaling case.
 
-Run ``python benchmarks/bench_export.py`` (``make bench``). The data are made in one process
-and exported in a fresh one, so the peak RSS (``getrusage``) is the export's own (the RSS after
-opening the layers is printed beside it); the tracemalloc peak of Python/numpy allocations
-comes from a second, untimed run, since tracemalloc slows allocation-heavy code several-fold. Results are printed and written to
-``benchmarks/results/bench_export.json``.
+1. The demo run (the target of issue 15: <= 5 s, or <= 20 % of the demo's total, whichever
+   is larger): ``gisslip demo --no-viewer`` makes a run folder (or ``--run DIR`` reuses one),
+   then its export (:func:`gisslip.export.export_run`, the same call the demo's export step
+   makes) runs ``--repeat`` times, each in a fresh process: wall time, CPU time and peak
+   RSS (VmHWM) of the export alone. The demo's total is the sum of its step timings in
+   ``run.json`` with the measured export in place of the recorded one. Baseline: the
+   export before issue 15, 14 s on a quiet machine (13.8 s measured here).
+2. Synthetic scaling: 100,000 GTS footprints and a 4096 x 4096 Float32 raster (which gets
+   overviews), exported in a fresh process; the tracemalloc peak comes from a second,
+   untimed run, since tracemalloc slows allocation-heavy code several-fold.
+
+Run ``python benchmarks/bench_export.py`` (``make bench``); ``--only demo`` or ``--only
+synthetic`` for one part. The machine's load average is recorded beside the figures (the
+machine is shared). Results are printed and written to ``benchmarks/results/bench_export.json``.
 """
 
 from __future__ import annotations
@@ -20,10 +29,12 @@ import time
 import tracemalloc
 from pathlib import Path
 
-from _common import write_results  # noqa: E402
+from _common import peak_rss_mib, write_results  # noqa: E402
 
 N_FOOTPRINTS = 100_000
 RASTER_SIZE = 4096
+#: The export of the demo run before issue 15 (quiet machine), seconds.
+BASELINE_DEMO_EXPORT_S = 13.8
 
 
 def make(folder: Path) -> None:
@@ -80,10 +91,66 @@ def export(folder: Path, what: str, trace: bool) -> dict:
     return doc
 
 
+def export_demo_run(run_dir: Path, out: Path) -> dict:
+    """One export of a run folder in this (fresh) process: wall, CPU, peak RSS."""
+    from gisslip.export import export_run
+
+    import geopandas  # noqa: F401  (imports are not the export's time)
+    import matplotlib  # noqa: F401
+    import rasterio  # noqa: F401
+
+    r0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
+    result = export_run(run_dir, out, record=False)
+    seconds = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_SELF)
+    return {"seconds": round(seconds, 2), "cpu_s": round(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime, 2),
+            "peak_rss_mib": round(peak_rss_mib(), 1), "tables": len(result.tables),
+            "gpkg_mb": round(out.stat().st_size / 1e6, 1), "load_avg_1min": round(os.getloadavg()[0], 2)}
+
+
+def bench_demo(run_dir: Path | None, repeat: int, env: dict) -> dict:
+    with tempfile.TemporaryDirectory(prefix="bench_export_demo_") as tmp:
+        made_s = None
+        if run_dir is None:
+            run_dir = Path(tmp) / "run"
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "gisslip.cli", "demo", "--no-viewer", "--out", str(run_dir)],
+                           check=True, env=env, capture_output=True)
+            made_s = round(time.perf_counter() - t0, 1)
+        runs = []
+        for _ in range(repeat):
+            out = subprocess.run([sys.executable, __file__, "--export-run", str(run_dir), "--out",
+                                  str(Path(tmp) / "bench.gpkg")], check=True, env=env, capture_output=True, text=True)
+            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        timings = json.loads((run_dir / "run.json").read_text()).get("timings_s", {})
+    best = min(runs, key=lambda r: r["seconds"])
+    median = sorted(r["seconds"] for r in runs)[len(runs) // 2]
+    others = sum(v for k, v in timings.items() if k != "export")
+    total = others + median
+    target = max(5.0, 0.2 * total)
+    doc = {"runs": runs, "export_s_median": median, "export_s_best": best["seconds"],
+           "export_cpu_s_median": sorted(r["cpu_s"] for r in runs)[len(runs) // 2],
+           "demo_steps_s": timings, "demo_total_s": round(total, 2), "export_share": round(median / total, 3),
+           "target_s": round(target, 2), "meets_target": median <= target,
+           "ratio_vs_baseline": round(median / BASELINE_DEMO_EXPORT_S, 3),
+           "baseline_s": BASELINE_DEMO_EXPORT_S, "demo_made_in_s": made_s}
+    print(f"demo export: median {median:.2f} s (best {best['seconds']:.2f} s, CPU {doc['export_cpu_s_median']:.2f} s, "
+          f"peak RSS {best['peak_rss_mib']:.0f} MiB) of a {total:.1f} s demo = {100 * median / total:.0f} %; "
+          f"target {target:.1f} s: {'met' if doc['meets_target'] else 'NOT met'}; "
+          f"{doc['ratio_vs_baseline']:.2f} x the {BASELINE_DEMO_EXPORT_S} s baseline "
+          f"(load average {', '.join(str(r['load_avg_1min']) for r in runs)})")
+    return doc
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--run", type=Path, help="reuse this demo run folder instead of making one")
+    p.add_argument("--repeat", type=int, default=3, help="exports of the demo run (median reported)")
+    p.add_argument("--only", choices=("demo", "synthetic"), help="run one part only")
     p.add_argument("--make", type=Path, help=argparse.SUPPRESS)
     p.add_argument("--export", type=Path, help=argparse.SUPPRESS)
+    p.add_argument("--export-run", type=Path, help=argparse.SUPPRESS)
+    p.add_argument("--out", type=Path, help=argparse.SUPPRESS)
     p.add_argument("--what", default="both", help=argparse.SUPPRESS)
     p.add_argument("--trace", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
@@ -93,7 +160,23 @@ def main() -> int:
     if args.export:
         print(json.dumps(export(args.export, args.what, args.trace)))
         return 0
+    if args.export_run:
+        print(json.dumps(export_demo_run(args.export_run, args.out)))
+        return 0
     env = dict(os.environ, GISSLIP_PROGRESS="0")
+    import platform
+
+    doc = {"benchmark": "bench_export",
+           "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()}}
+    if args.only in (None, "demo"):
+        doc["demo"] = bench_demo(args.run, args.repeat, env)
+    if args.only in (None, "synthetic"):
+        doc["synthetic"] = bench_synthetic(env)
+    print(f"written {write_results('bench_export', doc)}")
+    return 0
+
+
+def bench_synthetic(env: dict) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench_export_") as tmp:
         t0 = time.perf_counter()
         subprocess.run([sys.executable, __file__, "--make", tmp], check=True, env=env)
@@ -109,13 +192,8 @@ def main() -> int:
             print(f"export {what:<10} {r['seconds']:7.2f} s   peak RSS {r['peak_rss_mb']:7.1f} MB "
                   f"(after opening the layers {r['rss_after_opening_layers_mb']:.1f} MB)   "
                   f"tracemalloc peak {r['tracemalloc_peak_mb']:7.1f} MB   GeoPackage {r['gpkg_mb']:6.1f} MB")
-    import platform
-
-    doc = {"benchmark": "bench_export", "n_footprints": N_FOOTPRINTS, "raster": [RASTER_SIZE, RASTER_SIZE, "float32"],
-           "overviews": True, "data_generation_s": round(make_s, 1), "runs": runs,
-           "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()}}
-    print(f"written {write_results('bench_export', doc)}")
-    return 0
+    return {"n_footprints": N_FOOTPRINTS, "raster": [RASTER_SIZE, RASTER_SIZE, "float32"], "overviews": True,
+            "data_generation_s": round(make_s, 1), "runs": runs}
 
 
 if __name__ == "__main__":
