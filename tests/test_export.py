@@ -509,6 +509,12 @@ def test_run_json_records_the_geopackage(small_run):
         doc = json.loads(con.execute("SELECT metadata FROM gpkg_metadata WHERE md_standard_uri = ?",
                                      (RUN_METADATA_URI,)).fetchone()[0])
     assert "file/geopackage" not in doc["inputs"]
+    # every hash names the file as it is after the export (which rewrote run.json)
+    record(run_dir, summary={"after": "the export"})  # as the demo does after its export step
+    hashed = {k: v for k, v in doc["inputs"].items() if "sha256" in v}
+    assert len(hashed) >= 8
+    for key, entry in hashed.items():
+        assert sha256_file(entry["path"]) == entry["sha256"], key
     out.unlink()
 
 
