@@ -6,14 +6,21 @@ The GeoPackage (:func:`export_run`, :func:`export_scene`, :func:`export_layers`)
   (no geometry) as an attributes table, plus extra tables such as the ``sites`` summary;
 * every raster band as its own tiled gridded coverage (the GeoPackage 2D gridded coverage
   extension; a coverage is single band, so a 5-band risk map is 5 tables): floating point
-  bands as Float32 TIFF tiles, ``uint8``/``uint16`` bands as 16-bit PNG tiles, nodata in
-  ``gpkg_2d_gridded_coverage_ancillary.data_null``, units in its ``uom``, overviews as
-  lower zoom levels;
+  bands as Float32 TIFF tiles, integer quantities (``uint8``/``uint16`` bands, and bands in
+  integer units such as the risk map's expert index and flag bits) as 16-bit PNG tiles,
+  nodata in ``gpkg_2d_gridded_coverage_ancillary.data_null``, each band's own units in its
+  ``uom``, overviews as lower zoom levels for large rasters;
 * the Mars CRS as WKT2 in ``gpkg_spatial_ref_sys.definition_12_063`` (the ``gpkg_crs_wkt``
   extension, ``CRS_WKT_EXTENSION=YES``) beside the WKT1 ``definition``; the IAU authority
   code may not survive, the definition does (compare with :func:`gisslip.crs.same_crs`);
 * a default QGIS style per table in ``layer_styles`` (QML and SLD made from each layer's
-  :class:`~gisslip.layer.Style`);
+  :class:`~gisslip.layer.Style`; continuous rasters stretched over the data's 2nd-98th
+  percentiles, integer ones as labelled classes);
+* a QGIS project (``qgis_projects``, see :mod:`gisslip.qgis_project`) with every layer
+  styled in groups, for QGIS versions (before about 3.34) that ignore raster styles in
+  ``layer_styles``;
+* ids as integers in every table (joins match), and a run layer that keeps only some of
+  the scene's features (the matched drives) completed with the others;
 * run metadata (gisslip version, model parameters, inputs and their SHA-256) in
   ``gpkg_metadata`` / ``gpkg_metadata_reference`` (the GeoPackage metadata extension), as
   JSON: one ``geopackage``-scope record and one ``table``-scope record per table.
@@ -23,8 +30,10 @@ Table names are the layer names (as in ``scene.toml`` and ``run.json``) made SQL
 tables. See ``docs/export.md``.
 
 Only the layer protocol is used (``kind``, ``style``, ``units``, ``valid_range``, ``crs``,
-``read``/``data``, ``sample``, ``transform``, ``nodata``, ``descriptions``): no layer kind
-is special-cased.
+``read``/``data``, ``sample``, ``transform``, ``nodata``, ``descriptions``, and where a
+plugin has them ``band_style``, ``band_units``, ``id_column``): no layer kind is
+special-cased. The file is a GeoPackage 1.3, which GDAL 3.6 and QGIS 3.22 read without a
+warning.
 
 Writes are atomic: each file is built in a hidden temporary beside its target, named
 ``.<target name>.<random>.<pid>.part<suffix>``, fsynced and renamed over the target. A

@@ -245,7 +245,9 @@ def qgis_report(client_run, tmp_path_factory):
     shutil.copy(gpkg, moved)
     images = tmp_path_factory.mktemp("qgis_images")
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
-    env.update(QT_QPA_PLATFORM="offscreen", XDG_RUNTIME_DIR=str(images))
+    runtime = tmp_path_factory.mktemp("xdg_runtime")
+    runtime.chmod(0o700)  # as Qt wants it
+    env.update(QT_QPA_PLATFORM="offscreen", XDG_RUNTIME_DIR=str(runtime))
     proc = _run([SYSTEM_PYTHON, str(QGIS_SCRIPT), str(moved), str(images), *RENDERED], env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]  # and QGIS exited cleanly
     return json.loads(proc.stdout.strip().splitlines()[-1]), proc.stderr
