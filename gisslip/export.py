@@ -1067,29 +1067,36 @@ def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar, overviews: b
         cov.counts = np.zeros(65536, np.int64)
     with layer.dataset() as src, rasterio.open(tmp, "w", driver="GPKG", width=width, height=height, count=1,
                                                dtype=cov.dtype, crs=crs, transform=layer.transform, **options) as ds, \
-            ThreadPoolExecutor(max_workers=1) as reader:
+            ThreadPoolExecutor(max_workers=1) as worker:
         if cov.nodata is not None:
             _set_nodata(ds, cov.nodata)
-        # the next strip is read (decompressed) in the background while GDAL encodes this one
+        # one worker thread reads, encodes and summarises the next strip while GDAL compresses
+        # and stores this one (GDAL and numpy release the GIL); only the worker touches cov
         strips = list(_strips(height, width))
-        ahead = reader.submit(_read_strip, src, cov.band, strips[0], layer.nodata)
+        ahead = worker.submit(_prepare_strip, src, cov, strips[0], step)
         for k, win in enumerate(strips):
-            values, missing = ahead.result()
+            out = ahead.result()
             if k + 1 < len(strips):
-                ahead = reader.submit(_read_strip, src, cov.band, strips[k + 1], layer.nodata)
-            out = _encode(values, missing, cov)
+                ahead = worker.submit(_prepare_strip, src, cov, strips[k + 1], step)
             ds.write(out, 1, window=win)
-            _tile_stats(cov, out, ~missing, win)
-            valid = out[~missing]
-            cov.samples.append(valid[::step])
-            if cov.counts is not None:
-                cov.counts += np.bincount(valid, minlength=65536)
-            cov.missing = cov.missing or bool(missing.any())
             bar.update(int(win.height) * int(win.width))
         if overviews and not (cov.missing and cov.nodata is not None):
             _build_overviews(ds, cov)
             return False
     return overviews
+
+
+def _prepare_strip(src, cov: _Coverage, win, step: int) -> np.ndarray:
+    """One strip read, in the coverage's dtype, and added to the coverage's statistics."""
+    values, missing = _read_strip(src, cov.band, win, cov.layer.nodata)
+    out = _encode(values, missing, cov)
+    _tile_stats(cov, out, ~missing, win)
+    valid = out[~missing]
+    cov.samples.append(valid[::step])
+    if cov.counts is not None:
+        cov.counts += np.bincount(valid, minlength=65536)
+    cov.missing = cov.missing or bool(missing.any())
+    return out
 
 
 def _encode(values: np.ndarray, missing: np.ndarray, cov: _Coverage) -> np.ndarray:
