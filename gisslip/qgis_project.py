@@ -8,8 +8,8 @@ project carries every layer's style itself (the same QML documents as ``layer_st
 in groups, with vector joins and labels.
 
 Data sources are relative to the GeoPackage (``./run.gpkg|layername=drives``,
-``GPKG:./run.gpkg:dtm``), so the file can be moved or copied; QGIS resolves them against
-the folder of the GeoPackage that holds the project.
+``GPKG:./run.gpkg:dtm``), so the file can be moved or copied to another folder (keeping
+its name); QGIS resolves them against the folder of the GeoPackage that holds the project.
 """
 
 from __future__ import annotations
