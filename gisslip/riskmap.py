@@ -37,11 +37,12 @@ Bands (float32, nodata NaN)
 Flag bits
 ---------
 ====  ============================  ============================================================
-1     ``FLAG_DTM_NODATA``           the slope window holds DTM nodata or runs off the raster
+1     ``FLAG_DTM_NODATA``           the slope window holds DTM nodata (on the raster)
 2     ``FLAG_SLOPE_OUT_OF_RANGE``   slope outside the model's training slope range
 4     ``FLAG_TI_OUT_OF_RANGE``      TI outside the model's training TI range
 8     ``FLAG_CLASS_NOT_MODELLED``   terrain class without a model (or class nodata)
 16    ``FLAG_TI_NODATA``            the model needs TI and the cell has none
+32    ``FLAG_EDGE``                 the slope window runs off the raster (a border cell)
 ====  ============================  ============================================================
 
 With ``out_of_domain="flag"`` (default) a cell outside the training ranges still gets the
@@ -97,6 +98,7 @@ __all__ = [
     "FLAG_TI_OUT_OF_RANGE",
     "FLAG_CLASS_NOT_MODELLED",
     "FLAG_TI_NODATA",
+    "FLAG_EDGE",
     "DEFAULT_LIMIT_PCT",
     "risk_kernel",
     "describe_flags",
@@ -107,6 +109,9 @@ FLAG_SLOPE_OUT_OF_RANGE = 2
 FLAG_TI_OUT_OF_RANGE = 4
 FLAG_CLASS_NOT_MODELLED = 8
 FLAG_TI_NODATA = 16
+FLAG_EDGE = 32
+#: Distinct flag values (every combination of the bits).
+N_FLAG_VALUES = 64
 #: Flag name -> bit value.
 FLAGS = {
     "dtm_nodata": FLAG_DTM_NODATA,
@@ -114,8 +119,9 @@ FLAGS = {
     "ti_out_of_range": FLAG_TI_OUT_OF_RANGE,
     "class_not_modelled": FLAG_CLASS_NOT_MODELLED,
     "ti_nodata": FLAG_TI_NODATA,
+    "edge": FLAG_EDGE,
 }
-_NO_PREDICTION = FLAG_DTM_NODATA | FLAG_CLASS_NOT_MODELLED | FLAG_TI_NODATA
+_NO_PREDICTION = FLAG_DTM_NODATA | FLAG_CLASS_NOT_MODELLED | FLAG_TI_NODATA | FLAG_EDGE
 _OUT_OF_DOMAIN = FLAG_SLOPE_OUT_OF_RANGE | FLAG_TI_OUT_OF_RANGE
 
 #: (name, description, units) of each output band, in band order.
@@ -125,7 +131,7 @@ BANDS = (
     ("p_exceed", "P(slip > limit)", "1"),
     ("expert", "Most likely expert", "index"),
     ("flags", "Flags bit-mask (1 DTM nodata, 2 slope out of range, 4 TI out of range, "
-              "8 class not modelled, 16 TI nodata)", "bitmask"),
+              "8 class not modelled, 16 TI nodata, 32 edge of the raster)", "bitmask"),
 )
 N_BANDS = len(BANDS)
 #: Bands 6 and 7, written with ``slope_bands=True``: the slope and heading each cell was
@@ -493,7 +499,7 @@ def _risk_from_dtm(z, h, res_x, res_y, heading_deg, worst, tilt, ti, cls, has_ti
 
 @numba.njit(cache=True, nogil=True)
 def _count_flags(flags, counts):  # pragma: no cover - compiled
-    """Add the cells of each flag value (0-31) of a flags band to ``counts``."""
+    """Add the cells of each flag value (0-63) of a flags band to ``counts``."""
     for r in range(flags.shape[0]):
         for c in range(flags.shape[1]):
             counts[int(flags[r, c])] += 1
@@ -987,7 +993,7 @@ def compute_block(job: _Job, window: tuple[int, int, int, int]) -> tuple[np.ndar
     Returns
     -------
     bands : ndarray, float32, shape (n_headings, len(job.bands), height, width)
-    flag_counts : ndarray, int64, shape (n_headings, 32)
+    flag_counts : ndarray, int64, shape (n_headings, N_FLAG_VALUES)
         Cells per flag value (counted here, so on a dask worker, not on the writing client).
     """
     if job.kernel_threads:
@@ -1009,10 +1015,35 @@ def compute_block(job: _Job, window: tuple[int, int, int, int]) -> tuple[np.ndar
     heading_deg = np.array([0.0 if h == "worst" else float(h) for h in job.headings])
     _risk_from_dtm(z, job.half, *job.grid.res, heading_deg, worst, job.slope_mode == "tilt", tia, cla, has_ti,
                    cls is not None, job.table.lut, job.table.arrays(), job.limit_pct, job.strict, out)
-    counts = np.zeros((len(job.headings), 32), np.int64)
+    _flag_edges(out, z, job.half, window, (job.grid.height, job.grid.width))
+    counts = np.zeros((len(job.headings), N_FLAG_VALUES), np.int64)
     for k in range(len(job.headings)):
         _count_flags(out[k, 4], counts[k])
     return out, counts
+
+
+def _flag_edges(out: np.ndarray, z: np.ndarray, h: int, window: tuple[int, int, int, int],
+                shape: tuple[int, int]) -> None:
+    """Border cells, whose slope window runs off the raster, get :data:`FLAG_EDGE` instead of
+    :data:`FLAG_DTM_NODATA`, which they keep only where the window's part on the raster
+    holds DTM nodata. (The kernel sees NaN either way: the halo off the raster is NaN.)"""
+    col, row, width, height = window
+    rows, cols = np.arange(row, row + height), np.arange(col, col + width)
+    edge_r, edge_c = (rows < h) | (rows >= shape[0] - h), (cols < h) | (cols >= shape[1] - h)
+    if not (edge_r.any() or edge_c.any()):
+        return
+    edge = edge_r[:, None] | edge_c[None, :]
+    gr, gc = np.arange(row - h, row + height + h), np.arange(col - h, col + width + h)
+    on_raster = ((gr >= 0) & (gr < shape[0]))[:, None] & ((gc >= 0) & (gc < shape[1]))[None, :]
+    # nodata cells on the raster in each (2h+1)^2 window: a box sum over the padded block
+    s = np.zeros((z.shape[0] + 1, z.shape[1] + 1), np.int64)
+    s[1:, 1:] = np.cumsum(np.cumsum(np.isnan(z) & on_raster, axis=0), axis=1)
+    n = 2 * h + 1
+    nodata = (s[n:, n:] - s[:-n, n:] - s[n:, :-n] + s[:-n, :-n])[:height, :width] > 0
+    for k in range(out.shape[0]):
+        flags = out[k, 4]
+        hit = edge & ((flags.astype(np.int64) & FLAG_DTM_NODATA) > 0)
+        flags[hit] = np.where(nodata[hit], FLAG_DTM_NODATA | FLAG_EDGE, FLAG_EDGE)
 
 
 def _windows(grid: _Grid, block: int) -> list[tuple[int, int, int, int]]:
@@ -1049,7 +1080,7 @@ class _Writer:
         self.targets = [Path(t) for t in targets]
         self.grid, self.tags, self.bands, self.compress, self.cog = grid, tags, tuple(bands), compress, cog
         self.stack = contextlib.ExitStack()
-        self.flag_counts = np.zeros((len(targets), 32), np.int64)
+        self.flag_counts = np.zeros((len(targets), N_FLAG_VALUES), np.int64)
         self.datasets: list = []
         self.overviews: list[list] = []  # per target: datasets of each overview level
         self.tmp: list[Path] = []
@@ -1510,8 +1541,9 @@ def render(model: Any, dtm: Any, ti: Any = None, output: str | os.PathLike[str] 
     t2 = time.perf_counter()
     counts = {}
     for h, fc in zip(job.headings, writer.flag_counts):
-        d = {name: int(fc[[v for v in range(32) if v & bit]].sum()) for name, bit in FLAGS.items()}
-        d["predicted"] = int(sum(fc[v] for v in range(32) if not v & _NO_PREDICTION and (not job.strict or not v & _OUT_OF_DOMAIN)))
+        d = {name: int(fc[[v for v in range(N_FLAG_VALUES) if v & bit]].sum()) for name, bit in FLAGS.items()}
+        d["predicted"] = int(sum(fc[v] for v in range(N_FLAG_VALUES)
+                                 if not v & _NO_PREDICTION and (not job.strict or not v & _OUT_OF_DOMAIN)))
         counts[h] = d
     return RiskMap(dict(zip(job.headings, targets)), grid.width * grid.height,
                    {"blocks": t1 - t0, "cog": t2 - t1, "total": t2 - t0}, counts, settings)

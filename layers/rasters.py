@@ -84,7 +84,7 @@ class SlipRisk(RasterLayer):
         "most likely expert": Style(label="Most likely expert", categories=(
             Category(0, "expert 0 (low TI, loose)", "#d62728"), Category(1, "expert 1 (high TI, compact)", "#1f77b4"),
             Category(2, "expert 2", "#2ca02c"), Category(3, "expert 3", "#9467bd"))),
-        "flags": Style(label="Flags (bit mask)", colormap="tab20", vmin=0.0, vmax=31.0),
+        "flags": Style(label="Flags (bit mask)", colormap="tab20", vmin=0.0, vmax=63.0),
         "signed slope": Style(label="Slope along heading (deg, uphill +)", colormap="coolwarm", vmin=-20.0, vmax=20.0),
         "heading": Style(label="Heading (deg from north)", colormap="twilight", vmin=0.0, vmax=360.0),
     }

@@ -37,8 +37,9 @@ SYSTEM_PYTHON = "/usr/bin/python3"
 QGIS_SCRIPT = REPO / "tests" / "qgis" / "open_project.py"
 SIZE = 300
 LIMIT_PCT = 25.0
-#: Flag values the synthetic risk map holds (edge rows, slope out of range, slope + TI, TI nodata).
-FLAG_VALUES = (0, 1, 2, 6, 16)
+#: Flag values the synthetic risk map holds (a DTM hole, slope out of range, slope + TI, TI
+#: nodata, edge rows).
+FLAG_VALUES = (0, 1, 2, 6, 16, 32)
 
 
 def _need(what: str, ok: bool) -> None:
@@ -60,11 +61,12 @@ def write_risk_map(path: Path, size: int, seed: int = 1) -> dict[str, np.ndarray
     """A 5-band risk map as gisslip.riskmap writes it: NaN nodata, per-band NAME, description, units."""
     rng = np.random.default_rng(seed)
     flags = np.zeros((size, size), np.float32)
-    flags[:2, :] = 1
+    flags[:2, :] = FLAGS["edge"]
+    flags[150:155, 150:155] = FLAGS["dtm_nodata"]
     flags[40:80, 40:80] = 2
     flags[100:120, :] = 6
     flags[-30:, -30:] = 16
-    no_value = (flags.astype(int) & (FLAGS["dtm_nodata"] | FLAGS["ti_nodata"])) > 0
+    no_value = (flags.astype(int) & (FLAGS["dtm_nodata"] | FLAGS["ti_nodata"] | FLAGS["edge"])) > 0
     mean = rng.gamma(2.0, 6.0, (size, size)).astype(np.float32)
     bands = {"slip_mean": mean, "slip_std": (0.3 * mean + 1).astype(np.float32),
              "p_exceed": (mean / (mean.max() + 1)).astype(np.float32),
@@ -131,6 +133,7 @@ def test_flags_and_expert_are_labelled_classes(client_run):
     assert entries[1] == "1: 1 DTM nodata"
     assert entries[6] == "6: 2 slope out of range + 4 TI out of range"
     assert entries[16] == "16: 16 TI nodata"
+    assert entries[32] == "32: 32 edge of the raster"
     expert = qml["riskmap_expert"].find("pipe/rasterrenderer")
     assert expert.get("type") == "paletted"
     assert [e.get("value") for e in expert.findall("colorPalette/paletteEntry")] == ["0", "1"]

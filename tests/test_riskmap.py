@@ -119,7 +119,10 @@ def test_flags_mark_nodata_ranges_and_classes(model, slope_only, tmp_path):
                                  heading=0).paths[0.0])
     f = steep[4].astype(int)
     assert (f[99:102, 99:102] & riskmap.FLAG_DTM_NODATA).all() and np.isnan(steep[0, 100, 100])
-    assert (f[0, :] & riskmap.FLAG_DTM_NODATA).all() and (f[:, -1] & riskmap.FLAG_DTM_NODATA).all()
+    # border cells: the slope window runs off the raster, which is not DTM nodata
+    assert (f[0, :] & riskmap.FLAG_EDGE).all() and (f[:, -1] & riskmap.FLAG_EDGE).all()
+    assert (f[0, 200:300] == riskmap.FLAG_EDGE).all() and np.isnan(steep[0, 0, 200:300]).all()
+    assert not (f[riskmap_half(f):-riskmap_half(f), riskmap_half(f):-riskmap_half(f)] & riskmap.FLAG_EDGE).any()
     assert (f[200:300, 200:300] == riskmap.FLAG_SLOPE_OUT_OF_RANGE).all()
     assert np.isfinite(steep[0, 200:300, 200:300]).all()  # flagged, not silently dropped or extrapolated
     strict = _read(riskmap.render(model, tmp_path / "dtm.tif", tmp_path / "ti.tif", tmp_path / "s.tif", heading=0,
@@ -184,6 +187,27 @@ def test_slope_bands_are_opt_in_and_leave_the_other_bands_unchanged(model, scene
             assert b.tags(6)["NAME"] == "slope" and b.units[5] == "deg" and b.tags(7)["NAME"] == "heading"
             assert json.loads(a.tags()["GISSLIP_BANDS"])[-1] == "flags"
             np.testing.assert_array_equal(a.read(), b.read(list(range(1, 6))))
+
+
+def riskmap_half(flags: np.ndarray) -> int:
+    """The slope window's half width, from the rows the edge flag takes at the top."""
+    return int(np.argmin((flags[:, flags.shape[1] // 2] & riskmap.FLAG_EDGE) > 0))
+
+
+def test_edge_cells_next_to_nodata_keep_both_flags(model, tmp_path):
+    holes = np.zeros((SIZE, SIZE), bool)
+    holes[0, 200] = True  # nodata on the border
+    plane_dtm(tmp_path / "dtm.tif", size=SIZE, z0=0.0, dzdx=0.0, dzdy=0.02, holes=holes)
+    ti = np.full((SIZE, SIZE), 60.0, np.float32)
+    write_raster(tmp_path / "ti.tif", ti, transform=from_origin(-SIZE / 2, SIZE / 2, 1, 1), crs=SCENE_CRS)
+    f = _read(riskmap.render(model, tmp_path / "dtm.tif", tmp_path / "ti.tif", tmp_path / "e.tif",
+                             heading=0).paths[0.0])[4].astype(int)
+    h = riskmap_half(f)
+    assert h >= 1
+    both = riskmap.FLAG_EDGE | riskmap.FLAG_DTM_NODATA
+    assert (f[:h, 200 - h:201 + h] == both).all()  # windows on the raster reach the hole
+    assert (f[:h, 200 + h + 1:300] == riskmap.FLAG_EDGE).all()
+    assert f[h, 200] == riskmap.FLAG_DTM_NODATA and f[h + 1, 200] == 0  # inside: the hole alone, then nothing
 
 
 def test_predict_at_equals_the_map(model, scene, tmp_path):
