@@ -122,6 +122,10 @@ _GEOMETRY_COLUMN = "geom"
 _RESERVED = ("gpkg_", "rtree_", "sqlite_")
 _N_CLASSES = 8
 _STALE_AGE_S = 24 * 3600.0
+# Each coverage's tile ids start at its own multiple of 2^32: GDAL 3.6 takes a coverage's
+# min/max from gpkg_2d_gridded_tile_ancillary rows matched by tpudt_id alone, not by
+# tpudt_name, so with every tile table numbered from 1 gdalinfo reported the DTM's maximum
+# as the TI raster's. Overview tiles GDAL adds later continue each table's own range.
 _TILE_ID_BLOCK = 1 << 32
 
 
@@ -979,6 +983,13 @@ def _strips(height: int, width: int, rows: int = TILE_SIZE, max_cols: int = 16 *
             yield Window(c0, r0, min(max_cols, width - c0), min(rows, height - r0))
 
 
+#: Threads that read and encode strips of tiles while the main thread stores them (one:
+#: two workers' datasets decode the source tiles they share twice, and gained nothing).
+_WORKERS = 1
+#: GDAL threads decoding a source's compressed tiles (a strip spans several; 1.6x faster).
+_DECODE_THREADS = 2
+#: Rows of a strip: two tile rows, so a source tiled 512 x 512 (a risk map) is decoded once.
+_STRIP_ROWS = 2 * TILE_SIZE
 #: Cells sampled per coverage for the percentile stretch of its style.
 _STRETCH_SAMPLE = 400_000
 #: Percentiles of the valid cells a continuous raster style stretches over.
@@ -995,7 +1006,6 @@ class _Coverage:
     vmin: float = math.inf
     vmax: float = -math.inf
     valid: int = 0
-    tile_stats: dict[tuple[int, int], tuple[float, float, float, float] | None] = dataclasses.field(default_factory=dict)
     samples: list[np.ndarray] = dataclasses.field(default_factory=list)
     counts: np.ndarray | None = None  # integer coverages: cells per value
     styled: tuple[Style, tuple[float, float] | None] | None = None
@@ -1040,14 +1050,16 @@ def _read_strip(src, band: int, win, nodata: float | None) -> tuple[np.ndarray, 
     return values, missing
 
 
-def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar, overviews: bool = True) -> bool:
-    """Write one band as a coverage; return whether its overviews are still to build.
+def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar, id_offset: int = 0) -> None:
+    """Write one band as a coverage.
 
-    A coverage without nodata cells gets its overviews on the same open dataset (re-opening
-    a GeoPackage of dozens of tables costs more than building a small level); one with
-    nodata cells needs them built on a re-opened dataset (:func:`_build_overviews_reopened`),
-    since the writing dataset does not know its nodata (see :func:`_set_nodata`) and would
-    average it in.
+    GDAL's GPKG driver creates the table and its metadata (tile matrix set and matrices,
+    coverage ancillary, extensions, nodata); the full-resolution tiles are then encoded
+    here (TIFF or 16-bit PNG, with Pillow) and inserted in one transaction, with their
+    statistics from the valid cells. GDAL itself would build each tile through a GTiff or
+    PNG dataset in memory, at about 2 ms a tile, most of the export's time. A worker thread
+    reads, encodes and summarises the next strip of tiles while this one is stored. Tile ids
+    start at ``id_offset``, so that no two coverages share one (see ``_TILE_ID_BLOCK``).
     """
     import rasterio
 
@@ -1062,41 +1074,116 @@ def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar, overviews: b
     else:
         options["APPEND_SUBDATASET"] = "YES"
     crs = ensure_mars(layer.crs, source=layer.name)
+    with rasterio.open(tmp, "w", driver="GPKG", width=width, height=height, count=1, dtype=cov.dtype, crs=crs,
+                       transform=layer.transform, **options) as ds:
+        if cov.nodata is not None:
+            _set_nodata(ds, cov.nodata)
     step = max(1, (height * width) // _STRETCH_SAMPLE)
     if cov.dtype == "uint16":
         cov.counts = np.zeros(65536, np.int64)
-    with layer.dataset() as src, rasterio.open(tmp, "w", driver="GPKG", width=width, height=height, count=1,
-                                               dtype=cov.dtype, crs=crs, transform=layer.transform, **options) as ds, \
-            ThreadPoolExecutor(max_workers=1) as worker:
-        if cov.nodata is not None:
-            _set_nodata(ds, cov.nodata)
-        # one worker thread reads, encodes and summarises the next strip while GDAL compresses
-        # and stores this one (GDAL and numpy release the GIL); only the worker touches cov
-        strips = list(_strips(height, width))
-        ahead = worker.submit(_prepare_strip, src, cov, strips[0], step)
+    insert_tile = f'INSERT INTO "{cov.table}" (id, zoom_level, tile_column, tile_row, tile_data) VALUES (?, ?, ?, ?, ?)'
+    insert_stats = ("INSERT INTO gpkg_2d_gridded_tile_ancillary (tpudt_name, tpudt_id, scale, offset, min, max, mean, "
+                    "std_dev) VALUES (?, ?, 1.0, 0.0, ?, ?, ?, ?)")
+    with _sqlite(tmp) as con, ThreadPoolExecutor(max_workers=_WORKERS) as workers, contextlib.ExitStack() as stack:
+        zoom, row_shift, col_shift = _tile_grid(con, cov.table, layer.transform)
+        # each worker reads through its own dataset (a GDAL dataset is not for two threads),
+        # opened with GDAL's multi-threaded decoding of the source's compressed tiles
+        with rasterio.Env(GDAL_NUM_THREADS=str(_DECODE_THREADS)):
+            sources = [stack.enter_context(layer.dataset()) for _ in range(_WORKERS)]
+        next_id = id_offset + 1
+        strips = list(_strips(height, width, rows=_STRIP_ROWS))
+        ahead = [workers.submit(_prepare_strip, sources[k % _WORKERS], cov, win, step)
+                 for k, win in enumerate(strips[:_WORKERS])]
         for k, win in enumerate(strips):
-            out = ahead.result()
-            if k + 1 < len(strips):
-                ahead = worker.submit(_prepare_strip, src, cov, strips[k + 1], step)
-            ds.write(out, 1, window=win)
+            tiles = _merge_strip(cov, ahead.pop(0).result())
+            if k + _WORKERS < len(strips):
+                ahead.append(workers.submit(_prepare_strip, sources[(k + _WORKERS) % _WORKERS], cov,
+                                            strips[k + _WORKERS], step))
+            ids = range(next_id, next_id + len(tiles))
+            next_id += len(tiles)
+            con.executemany(insert_tile, [(i, zoom, tc + col_shift, tr + row_shift, blob)
+                                          for i, (tr, tc, blob, _) in zip(ids, tiles)])
+            con.executemany(insert_stats, [(cov.table, i, *stats) for i, (_, _, _, stats) in zip(ids, tiles)])
             bar.update(int(win.height) * int(win.width))
-        if overviews and not (cov.missing and cov.nodata is not None):
-            _build_overviews(ds, cov)
-            return False
-    return overviews
 
 
-def _prepare_strip(src, cov: _Coverage, win, step: int) -> np.ndarray:
-    """One strip read, in the coverage's dtype, and added to the coverage's statistics."""
+def _tile_grid(con: sqlite3.Connection, table: str, transform) -> tuple[int, int, int]:
+    """(full-resolution zoom level, tile row shift, tile column shift) of a coverage GDAL created."""
+    x0, y1 = con.execute("SELECT min_x, max_y FROM gpkg_tile_matrix_set WHERE table_name = ?", (table,)).fetchone()
+    zoom, px, py = con.execute("SELECT zoom_level, pixel_x_size, pixel_y_size FROM gpkg_tile_matrix "
+                               "WHERE table_name = ? ORDER BY zoom_level DESC LIMIT 1", (table,)).fetchone()
+    col, row = int(round((transform.c - x0) / px)), int(round((y1 - transform.f) / py))
+    if col % TILE_SIZE or row % TILE_SIZE:
+        raise GisslipError(f"GDAL's tile matrix of {table!r} is not aligned with the raster ({col}, {row} cells)")
+    return int(zoom), row // TILE_SIZE, col // TILE_SIZE
+
+
+@dataclasses.dataclass
+class _Strip:
+    """What a worker made of one strip: its encoded tiles and its share of the statistics."""
+
+    tiles: list[tuple[int, int, bytes, tuple[float, float, float, float]]]
+    sample: np.ndarray
+    counts: np.ndarray | None
+    missing: bool
+    vmin: float
+    vmax: float
+    valid: int
+
+
+def _prepare_strip(src, cov: _Coverage, win, step: int) -> _Strip:
+    """One strip read, in the coverage's dtype, summarised, and cut into encoded tiles
+    ``(tile row, tile column, blob, (min, max, mean, std))``; tiles without a valid cell are
+    left out, as GDAL does. Reads ``cov``, never writes it (workers run side by side)."""
     values, missing = _read_strip(src, cov.band, win, cov.layer.nodata)
     out = _encode(values, missing, cov)
-    _tile_stats(cov, out, ~missing, win)
     valid = out[~missing]
-    cov.samples.append(valid[::step])
+    counts = np.bincount(valid, minlength=65536) if cov.dtype == "uint16" else None
+    strip = _Strip([], valid[::step], counts, bool(missing.any()), math.inf, -math.inf, int(valid.size))
+    r0, c0 = int(win.row_off), int(win.col_off)
+    for tr in range(0, out.shape[0], TILE_SIZE):
+        for tc in range(0, out.shape[1], TILE_SIZE):
+            ok = ~missing[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
+            if not ok.any():
+                continue
+            block = out[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
+            x = block[ok].astype(np.float64)
+            stats = (float(x.min()), float(x.max()), float(x.mean()), float(x.std()))
+            strip.vmin, strip.vmax = min(strip.vmin, stats[0]), max(strip.vmax, stats[1])
+            strip.tiles.append(((r0 + tr) // TILE_SIZE, (c0 + tc) // TILE_SIZE, _tile_blob(block, cov), stats))
+    return strip
+
+
+def _merge_strip(cov: _Coverage, strip: _Strip) -> list:
+    """Add a strip's statistics to its coverage; return its tiles."""
+    cov.samples.append(strip.sample)
     if cov.counts is not None:
-        cov.counts += np.bincount(valid, minlength=65536)
-    cov.missing = cov.missing or bool(missing.any())
-    return out
+        cov.counts += strip.counts
+    cov.missing = cov.missing or strip.missing
+    cov.vmin, cov.vmax = min(cov.vmin, strip.vmin), max(cov.vmax, strip.vmax)
+    cov.valid += strip.valid
+    return strip.tiles
+
+
+def _tile_blob(block: np.ndarray, cov: _Coverage) -> bytes:
+    """A full 256 x 256 tile (an edge tile padded with nodata) as TIFF (Float32, uncompressed,
+    as the coverage extension allows) or 16-bit grey PNG."""
+    import io
+
+    from PIL import Image
+
+    if block.shape != (TILE_SIZE, TILE_SIZE):
+        fill = cov.nodata if cov.nodata is not None else (np.nan if cov.dtype == "float32" else 0)
+        full = np.full((TILE_SIZE, TILE_SIZE), fill, dtype=block.dtype)
+        full[:block.shape[0], :block.shape[1]] = block
+        block = full
+    buf = io.BytesIO()
+    if cov.dtype == "uint16":
+        Image.fromarray(np.ascontiguousarray(block, dtype=np.uint16)).save(buf, format="PNG",
+                                                                           compress_level=PNG_ZLEVEL)
+    else:
+        Image.fromarray(np.ascontiguousarray(block, dtype=np.float32), mode="F").save(buf, format="TIFF")
+    return buf.getvalue()
 
 
 def _encode(values: np.ndarray, missing: np.ndarray, cov: _Coverage) -> np.ndarray:
@@ -1119,23 +1206,6 @@ def _encode(values: np.ndarray, missing: np.ndarray, cov: _Coverage) -> np.ndarr
     return out
 
 
-def _tile_stats(cov: _Coverage, out: np.ndarray, valid: np.ndarray, win) -> None:
-    """Statistics of each full-resolution tile (valid cells only) and of the band."""
-    r0, c0 = int(win.row_off), int(win.col_off)
-    for tr in range(0, out.shape[0], TILE_SIZE):
-        for tc in range(0, out.shape[1], TILE_SIZE):
-            v = out[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
-            ok = valid[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
-            key = ((r0 + tr) // TILE_SIZE, (c0 + tc) // TILE_SIZE)
-            if not ok.any():
-                cov.tile_stats[key] = None
-                continue
-            x = v[ok].astype(np.float64)
-            cov.tile_stats[key] = (float(x.min()), float(x.max()), float(x.mean()), float(x.std()))
-            cov.vmin, cov.vmax = min(cov.vmin, float(x.min())), max(cov.vmax, float(x.max()))
-            cov.valid += int(x.size)
-
-
 def _band_label(layer: Layer, band: int) -> str:
     desc = list(layer.descriptions) + [None] * band
     text = desc[band - 1] or layer.description or layer.style.label
@@ -1143,7 +1213,7 @@ def _band_label(layer: Layer, band: int) -> str:
 
 
 def _fix_coverages(con: sqlite3.Connection, covs: Sequence[_Coverage]) -> None:
-    """Record units, names and per-tile statistics; check the nodata GDAL recorded."""
+    """Record each band's units, name and quantity; check the nodata GDAL recorded."""
     for cov in covs:
         row = con.execute("SELECT data_null FROM gpkg_2d_gridded_coverage_ancillary WHERE tile_matrix_set_name = ?",
                           (cov.table,)).fetchone()
@@ -1158,38 +1228,6 @@ def _fix_coverages(con: sqlite3.Connection, covs: Sequence[_Coverage]) -> None:
         con.execute("UPDATE gpkg_2d_gridded_coverage_ancillary SET uom = ?, field_name = ?, quantity_definition = ? "
                     "WHERE tile_matrix_set_name = ?",
                     (_band_units(layer, cov.band) or None, _band_label(layer, cov.band), style.label, cov.table))
-        tms = con.execute("SELECT min_x, max_y FROM gpkg_tile_matrix_set WHERE table_name = ?", (cov.table,)).fetchone()
-        zoom, px, py = con.execute("SELECT zoom_level, pixel_x_size, pixel_y_size FROM gpkg_tile_matrix "
-                                   "WHERE table_name = ? ORDER BY zoom_level DESC LIMIT 1", (cov.table,)).fetchone()
-        t = layer.transform
-        col_shift = int(round((t.c - tms[0]) / px)) // TILE_SIZE
-        row_shift = int(round((tms[1] - t.f) / py)) // TILE_SIZE
-        q = f'SELECT id FROM "{cov.table}" WHERE zoom_level = ? AND tile_row = ? AND tile_column = ?'
-        for (tr, tc), stats in cov.tile_stats.items():
-            tile = con.execute(q, (zoom, tr + row_shift, tc + col_shift)).fetchone()
-            if tile is None:
-                continue
-            values = stats if stats is not None else (None, None, None, None)
-            con.execute("UPDATE gpkg_2d_gridded_tile_ancillary SET min = ?, max = ?, mean = ?, std_dev = ? "
-                        "WHERE tpudt_name = ? AND tpudt_id = ?", (*values, cov.table, tile[0]))
-    _disjoint_tile_ids(con, covs)
-
-
-def _disjoint_tile_ids(con: sqlite3.Connection, covs: Sequence[_Coverage]) -> None:
-    """Give each coverage's tiles ids no other coverage uses.
-
-    GDAL 3.6 takes a coverage's min/max from ``gpkg_2d_gridded_tile_ancillary`` rows matched
-    by ``tpudt_id`` alone, not by ``tpudt_name``: with every tile table numbered from 1,
-    ``gdalinfo`` reported the DTM's maximum as the TI raster's. Overview tiles GDAL adds
-    later continue each table's own range.
-    """
-    for k, cov in enumerate(covs):
-        offset = k * _TILE_ID_BLOCK
-        if offset == 0:
-            continue
-        con.execute(f'UPDATE "{cov.table}" SET id = id + ?', (offset,))
-        con.execute("UPDATE gpkg_2d_gridded_tile_ancillary SET tpudt_id = tpudt_id + ? WHERE tpudt_name = ?",
-                    (offset, cov.table))
 
 
 def _overview_factors(height: int, width: int) -> list[int]:
@@ -1537,7 +1575,7 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
     inputs_record = _inputs_record(inputs)
     exported: list[ExportedTable] = []
     covs: list[_Coverage] = []
-    pending: list[_Coverage] = []  # coverages whose overviews need the file re-opened
+    pending: list[_Coverage] = []  # coverages to build overviews for, once every table is written
     styles: list[dict[str, Any]] = []
     project: list[ProjectLayer] = []
     table_records: dict[str, dict[str, Any]] = {}
@@ -1574,8 +1612,8 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
                 continue
             dtype, _, nodata = _coverage_encoding(p.layer, int(p.band))
             cov = _Coverage(p.name, p.layer, int(p.band), dtype, nodata)
-            wanted = overviews and max(p.layer.shape) > overview_min_size
-            if _write_coverage(tmp, cov, first=first, bar=pbar, overviews=wanted):
+            _write_coverage(tmp, cov, first=first, bar=pbar, id_offset=len(covs) * _TILE_ID_BLOCK)
+            if overviews and max(p.layer.shape) > overview_min_size:
                 pending.append(cov)
             first = False
             covs.append(cov)
