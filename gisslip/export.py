@@ -990,6 +990,8 @@ _WORKERS = 1
 _DECODE_THREADS = 2
 #: Rows of a strip: two tile rows, so a source tiled 512 x 512 (a risk map) is decoded once.
 _STRIP_ROWS = 2 * TILE_SIZE
+#: Fraction of cells equal to their left neighbour above which a Float32 tile is LZW-compressed.
+_LZW_MIN_RUNS = 0.5
 #: Cells sampled per coverage for the percentile stretch of its style.
 _STRETCH_SAMPLE = 400_000
 #: Percentiles of the valid cells a continuous raster style stretches over.
@@ -1182,7 +1184,14 @@ def _tile_blob(block: np.ndarray, cov: _Coverage) -> bytes:
         Image.fromarray(np.ascontiguousarray(block, dtype=np.uint16)).save(buf, format="PNG",
                                                                            compress_level=PNG_ZLEVEL)
     else:
-        Image.fromarray(np.ascontiguousarray(block, dtype=np.float32), mode="F").save(buf, format="TIFF")
+        block = np.ascontiguousarray(block, dtype=np.float32)
+        bits = block.view(np.uint32)  # NaN runs compare equal as bits
+        runs = np.count_nonzero(bits[:, 1:] == bits[:, :-1]) / bits[:, 1:].size
+        # LZW (the one compression the coverage extension allows) where it pays: tiles of
+        # nodata, constants or plateaus shrink 10-50x in about 1 ms; on varied floats it
+        # saves a third at best, at 4 ms a tile (what made GDAL's writing slow)
+        extra = {"compression": "tiff_lzw"} if runs >= _LZW_MIN_RUNS else {}
+        Image.fromarray(block, mode="F").save(buf, format="TIFF", **extra)
     return buf.getvalue()
 
 
