@@ -1011,7 +1011,6 @@ class _Coverage:
     samples: list[np.ndarray] = dataclasses.field(default_factory=list)
     counts: np.ndarray | None = None  # integer coverages: cells per value
     styled: tuple[Style, tuple[float, float] | None] | None = None
-    missing: bool = False  # any nodata cell
 
     @property
     def value_range(self) -> tuple[float, float] | None:
@@ -1127,7 +1126,6 @@ class _Strip:
     tiles: list[tuple[int, int, bytes, tuple[float, float, float, float]]]
     sample: np.ndarray
     counts: np.ndarray | None
-    missing: bool
     vmin: float
     vmax: float
     valid: int
@@ -1141,7 +1139,7 @@ def _prepare_strip(src, cov: _Coverage, win, step: int) -> _Strip:
     out = _encode(values, missing, cov)
     valid = out[~missing]
     counts = np.bincount(valid, minlength=65536) if cov.dtype == "uint16" else None
-    strip = _Strip([], valid[::step], counts, bool(missing.any()), math.inf, -math.inf, int(valid.size))
+    strip = _Strip([], valid[::step], counts, math.inf, -math.inf, int(valid.size))
     r0, c0 = int(win.row_off), int(win.col_off)
     for tr in range(0, out.shape[0], TILE_SIZE):
         for tc in range(0, out.shape[1], TILE_SIZE):
@@ -1149,8 +1147,8 @@ def _prepare_strip(src, cov: _Coverage, win, step: int) -> _Strip:
             if not ok.any():
                 continue
             block = out[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
-            x = block[ok].astype(np.float64)
-            stats = (float(x.min()), float(x.max()), float(x.mean()), float(x.std()))
+            x = block[ok]
+            stats = (float(x.min()), float(x.max()), float(x.mean(dtype=np.float64)), float(x.std(dtype=np.float64)))
             strip.vmin, strip.vmax = min(strip.vmin, stats[0]), max(strip.vmax, stats[1])
             strip.tiles.append(((r0 + tr) // TILE_SIZE, (c0 + tc) // TILE_SIZE, _tile_blob(block, cov), stats))
     return strip
@@ -1161,7 +1159,6 @@ def _merge_strip(cov: _Coverage, strip: _Strip) -> list:
     cov.samples.append(strip.sample)
     if cov.counts is not None:
         cov.counts += strip.counts
-    cov.missing = cov.missing or strip.missing
     cov.vmin, cov.vmax = min(cov.vmin, strip.vmin), max(cov.vmax, strip.vmax)
     cov.valid += strip.valid
     return strip.tiles
@@ -1247,23 +1244,19 @@ def _overview_factors(height: int, width: int) -> list[int]:
     return factors
 
 
-def _build_overviews_reopened(tmp: Path, cov: _Coverage) -> None:
+def _build_overviews(tmp: Path, cov: _Coverage) -> None:
+    """Overviews (factors 2, 4, ... down to one tile) of a written coverage, by GDAL: nearest
+    for integer and categorical bands (an average of class values or flag bits means
+    nothing), else average."""
     import rasterio
-
-    with rasterio.open(f"GPKG:{tmp}:{cov.table}", "r+") as ds:
-        _build_overviews(ds, cov)
-
-
-def _build_overviews(ds, cov: _Coverage) -> None:
-    """Overviews (factors 2, 4, ... down to one tile) on the open coverage: nearest for integer
-    and categorical bands (an average of class values or flag bits means nothing), else average."""
     from rasterio.enums import Resampling
 
     factors = _overview_factors(*cov.layer.shape)
     if not factors:
         return
     categorical = bool(cov.layer.style.categories) or cov.dtype == "uint16"
-    ds.build_overviews(factors, Resampling.nearest if categorical else Resampling.average)
+    with rasterio.open(f"GPKG:{tmp}:{cov.table}", "r+") as ds:
+        ds.build_overviews(factors, Resampling.nearest if categorical else Resampling.average)
 
 
 def _band_style(cov: _Coverage) -> tuple[Style, tuple[float, float] | None]:
@@ -1632,7 +1625,7 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
             with _sqlite(tmp) as con:
                 _fix_coverages(con, covs)
             for cov in pending:
-                _build_overviews_reopened(tmp, cov)
+                _build_overviews(tmp, cov)
         for cov in covs:
             style, vr = _band_style(cov)
             qml = raster_qml(style, valid_range=vr, data_range=cov.value_range)
