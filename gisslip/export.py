@@ -1085,7 +1085,8 @@ def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar, id_offset: i
     insert_tile = f'INSERT INTO "{cov.table}" (id, zoom_level, tile_column, tile_row, tile_data) VALUES (?, ?, ?, ?, ?)'
     insert_stats = ("INSERT INTO gpkg_2d_gridded_tile_ancillary (tpudt_name, tpudt_id, scale, offset, min, max, mean, "
                     "std_dev) VALUES (?, ?, 1.0, 0.0, ?, ?, ?, ?)")
-    with _sqlite(tmp) as con, ThreadPoolExecutor(max_workers=_WORKERS) as workers, contextlib.ExitStack() as stack:
+    # exits in reverse: the workers finish before their datasets close
+    with _sqlite(tmp) as con, contextlib.ExitStack() as stack, ThreadPoolExecutor(max_workers=_WORKERS) as workers:
         zoom, row_shift, col_shift = _tile_grid(con, cov.table, layer.transform)
         # each worker reads through its own dataset (a GDAL dataset is not for two threads),
         # opened with GDAL's multi-threaded decoding of the source's compressed tiles

@@ -139,6 +139,24 @@ def test_flags_and_expert_are_labelled_classes(client_run):
     assert [e.get("value") for e in expert.findall("colorPalette/paletteEntry")] == ["0", "1"]
 
 
+def test_a_fraction_in_an_integer_band_is_a_clear_error(tmp_path):
+    from gisslip.errors import InputError
+    from gisslip.export import export_layers
+    from gisslip.layer import get_plugin
+
+    bands = write_risk_map(tmp_path / "risk.tif", 600)
+    with rasterio.open(tmp_path / "risk.tif", "r+") as ds:
+        expert = bands["expert"].copy()
+        expert[500, 7] = 0.5  # in the second strip, read by the worker thread
+        ds.write(expert, 4)
+    layer = get_plugin("slip_risk").open(tmp_path / "risk.tif")
+    out = tmp_path / "risk.gpkg"
+    with pytest.raises(InputError, match="expected integers") as err:
+        export_layers({"risk": layer}, out)
+    assert "band 4" in str(err.value)
+    assert not out.exists() and [p.name for p in tmp_path.iterdir()] == ["risk.tif"]
+
+
 def test_continuous_styles_stretch_over_data_percentiles(client_run):
     gpkg, bands = client_run
     qml = _styles(gpkg)
