@@ -1724,8 +1724,29 @@ def export_rasters(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
                     with contextlib.suppress(FileNotFoundError):
                         plain.unlink()
         written.append(target)
-        written.append(_write_sidecar_qml(target, raster_qml(layer.style, valid_range=layer.valid_range)))
+        style, vr, data_range = _sidecar_style(layer)
+        written.append(_write_sidecar_qml(target, raster_qml(style, valid_range=vr, data_range=data_range)))
     return written
+
+
+def _sidecar_style(layer: Layer) -> tuple[Style, tuple[float, float] | None, tuple[float, float] | None]:
+    """Band 1's style for a GeoTIFF's QML, stretched like the coverages' (2nd-98th percentiles),
+    from a decimated read (the COG's overviews): (style, colour range, data range)."""
+    style = (layer.band_style(1) if hasattr(layer, "band_style") else None) or layer.style
+    if style.categories or style.colormap is None:
+        return style, layer.valid_range, None
+    h, w = layer.shape
+    scale = max(1, int(np.ceil(max(h, w) / 1024)))
+    v = layer.read(band=1, out_shape=(max(1, h // scale), max(1, w // scale)))
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return style, layer.valid_range, None
+    lo, hi = (float(x) for x in np.percentile(v, STRETCH_PERCENTILES))
+    if not hi > lo:
+        lo, hi = float(v.min()), float(v.max())
+    if not hi > lo:
+        return style, layer.valid_range, None
+    return style.replace(vmin=lo, vmax=hi, log=style.log and lo > 0), (lo, hi), (float(v.min()), float(v.max()))
 
 
 #: The ``crs`` member of the GeoJSON side outputs, as GDAL writes it (GDAL and QGIS read it back as Mars).

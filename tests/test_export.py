@@ -536,6 +536,12 @@ def test_cog_round_trip(exported, run_dir):
             np.testing.assert_array_equal(ds.read(), src.read())
         assert path.with_suffix(".qml").exists()
         ET.fromstring(path.with_suffix(".qml").read_text().split("\n", 1)[1])
+    # the DTM's QML stretches over its own few metres, not Mars' -9000..22000 m
+    shader = ET.fromstring(tif["dtm"].with_suffix(".qml").read_text().split("\n", 1)[1]).find(
+        "pipe/rasterrenderer/rastershader/colorrampshader")
+    z = scene["dtm"].read()
+    z = z[np.isfinite(z)]
+    assert z.min() <= float(shader.get("minimumValue")) < float(shader.get("maximumValue")) <= z.max()
     # the COG is recognised by its plugin again
     assert get_plugin("slip_risk").sniff(tif["riskmap"])
 
