@@ -6,14 +6,21 @@ The GeoPackage (:func:`export_run`, :func:`export_scene`, :func:`export_layers`)
   (no geometry) as an attributes table, plus extra tables such as the ``sites`` summary;
 * every raster band as its own tiled gridded coverage (the GeoPackage 2D gridded coverage
   extension; a coverage is single band, so a 5-band risk map is 5 tables): floating point
-  bands as Float32 TIFF tiles, ``uint8``/``uint16`` bands as 16-bit PNG tiles, nodata in
-  ``gpkg_2d_gridded_coverage_ancillary.data_null``, units in its ``uom``, overviews as
-  lower zoom levels;
+  bands as Float32 TIFF tiles, integer quantities (``uint8``/``uint16`` bands, and bands in
+  integer units such as the risk map's expert index and flag bits) as 16-bit PNG tiles,
+  nodata in ``gpkg_2d_gridded_coverage_ancillary.data_null``, each band's own units in its
+  ``uom``, overviews as lower zoom levels for large rasters;
 * the Mars CRS as WKT2 in ``gpkg_spatial_ref_sys.definition_12_063`` (the ``gpkg_crs_wkt``
   extension, ``CRS_WKT_EXTENSION=YES``) beside the WKT1 ``definition``; the IAU authority
   code may not survive, the definition does (compare with :func:`gisslip.crs.same_crs`);
 * a default QGIS style per table in ``layer_styles`` (QML and SLD made from each layer's
-  :class:`~gisslip.layer.Style`);
+  :class:`~gisslip.layer.Style`; continuous rasters stretched over the data's 2nd-98th
+  percentiles, integer ones as labelled classes);
+* a QGIS project (``qgis_projects``, see :mod:`gisslip.qgis_project`) with every layer
+  styled in groups, for QGIS versions (before about 3.34) that ignore raster styles in
+  ``layer_styles``;
+* ids as integers in every table (joins match), and a run layer that keeps only some of
+  the scene's features (the matched drives) completed with the others;
 * run metadata (gisslip version, model parameters, inputs and their SHA-256) in
   ``gpkg_metadata`` / ``gpkg_metadata_reference`` (the GeoPackage metadata extension), as
   JSON: one ``geopackage``-scope record and one ``table``-scope record per table.
@@ -23,8 +30,10 @@ Table names are the layer names (as in ``scene.toml`` and ``run.json``) made SQL
 tables. See ``docs/export.md``.
 
 Only the layer protocol is used (``kind``, ``style``, ``units``, ``valid_range``, ``crs``,
-``read``/``data``, ``sample``, ``transform``, ``nodata``, ``descriptions``): no layer kind
-is special-cased.
+``read``/``data``, ``sample``, ``transform``, ``nodata``, ``descriptions``, and where a
+plugin has them ``band_style``, ``band_units``, ``id_column``): no layer kind is
+special-cased. The file is a GeoPackage 1.3, which GDAL 3.6 and QGIS 3.22 read without a
+warning.
 
 Writes are atomic: each file is built in a hidden temporary beside its target, named
 ``.<target name>.<random>.<pid>.part<suffix>``, fsynced and renamed over the target. A
@@ -48,16 +57,19 @@ import sqlite3
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pyproj import CRS
 
 from gisslip._atomic import atomic_path, clean_stale_temporaries
 from gisslip.crs import GEOGRAPHIC, ensure_mars
 from gisslip.errors import GisslipError, InputError
-from gisslip.layer import Layer, LayerKind, Style
+from gisslip.layer import Category, Layer, LayerKind, Style
 from gisslip.overwrite import input_file, refuse_overwrite, same_file
+from gisslip.qgis_project import ProjectLayer, VectorJoin, project_qgz, project_xml, write_project_table
 
 __all__ = [
     "export_run",
@@ -82,6 +94,7 @@ __all__ = [
     "RUN_METADATA_URI",
     "TABLE_METADATA_URI",
     "TILE_SIZE",
+    "OVERVIEW_MIN_SIZE",
 ]
 
 #: Name of the run GeoPackage inside a run folder (``gisslip export RUN_DIR`` without ``-o``).
@@ -97,11 +110,23 @@ RUN_METADATA_URI = "urn:gisslip:metadata:run:1"
 TABLE_METADATA_URI = "urn:gisslip:metadata:table:1"
 #: Tile size of the gridded coverages, pixels.
 TILE_SIZE = 256
+#: DEFLATE level of the 16-bit PNG tiles of integer coverages (class and flag maps compress
+#: well at any level; 1 is several times faster than GDAL's default 6).
+PNG_ZLEVEL = 1
+#: Rasters whose longer side exceeds this many cells get coverage overviews.
+OVERVIEW_MIN_SIZE = 2048
 #: QGIS version written into QML documents (the format is read by QGIS 3.x).
-QGIS_VERSION = "3.34.0-Prizren"
+QGIS_VERSION = "3.22.16-Białowieża"
+#: GeoPackage version written: 1.3 is read without a warning by GDAL 3.6 and QGIS 3.22 (1.4 is not).
+GPKG_VERSION = "1.3"
 _GEOMETRY_COLUMN = "geom"
 _RESERVED = ("gpkg_", "rtree_", "sqlite_")
 _N_CLASSES = 8
+# Each coverage's tile ids start at its own multiple of 2^32: GDAL 3.6 takes a coverage's
+# min/max from gpkg_2d_gridded_tile_ancillary rows matched by tpudt_id alone, not by
+# tpudt_name, so with every tile table numbered from 1 gdalinfo reported the DTM's maximum
+# as the TI raster's. Overview tiles GDAL adds later continue each table's own range.
+_TILE_ID_BLOCK = 1 << 32
 
 
 # ----------------------------------------------------------------------------------------
@@ -294,13 +319,13 @@ def _graduated(style: Style, valid_range, data_range: tuple[float, float] | None
     classes = []
     for i in range(n):
         lower, upper = float(edges[i]), float(edges[i + 1])
-        label = f"{_fmt(lower)} - {_fmt(upper)}"
         if data_range is not None:
             if i == 0 and np.isfinite(data_range[0]):
                 lower = min(lower, data_range[0])
             if i == n - 1 and np.isfinite(data_range[1]):
                 upper = max(upper, data_range[1])
-        classes.append((lower, upper, label, colours[i]))
+        # the label names the class's true bounds, the widened ends included
+        classes.append((lower, upper, f"{_fmt(lower)} - {_fmt(upper)}", colours[i]))
     return classes
 
 
@@ -436,11 +461,19 @@ def vector_qml(style: Style, frame, *, valid_range: tuple[float, float] | None =
     return _qml_text(root)
 
 
-def raster_qml(style: Style, *, valid_range: tuple[float, float] | None = None, band: int = 1) -> str:
+#: Colormaps drawn as QGIS's single-band grey renderer (the ortho image).
+_GREY_COLORMAPS = ("gray", "grey", "Greys_r")
+
+
+def raster_qml(style: Style, *, valid_range: tuple[float, float] | None = None, band: int = 1,
+               data_range: tuple[float, float] | None = None) -> str:
     """A QGIS QML style for a single-band raster drawn with ``style``.
 
-    ``categories`` give a paletted renderer, a ``colormap`` a pseudocolour ramp over
-    ``style.range(valid_range)`` (log-spaced stops with ``log``), otherwise grey.
+    ``categories`` give a paletted renderer, a grey ``colormap`` the single-band grey
+    renderer, another ``colormap`` a pseudocolour ramp over ``style.range(valid_range)``
+    (log-spaced stops with ``log``), no colormap grey too. With ``data_range`` the ramp's
+    legend ends at the data's true minimum and maximum (the colours beyond the stretch are
+    those of its ends, as QGIS draws them).
     """
     root = _qgis_root()
     pipe = ET.SubElement(root, "pipe")
@@ -452,29 +485,25 @@ def raster_qml(style: Style, *, valid_range: tuple[float, float] | None = None, 
         for cat in style.categories:
             c = _single_rgba(cat.color)
             ET.SubElement(pal, "paletteEntry", value=str(cat.value), color=_hex(c), alpha="255", label=cat.label)
-    elif style.colormap is not None:
+    elif style.colormap is not None and style.colormap not in _GREY_COLORMAPS:
         lo, hi = style.range(valid_range)
         r = ET.SubElement(pipe, "rasterrenderer", type="singlebandpseudocolor", band=str(band),
                           opacity=_fmt(style.opacity), alphaBand="-1", classificationMin=repr(lo),
                           classificationMax=repr(hi), nodataColor="")
         ET.SubElement(r, "rasterTransparency")
-        mm = ET.SubElement(r, "minMaxOrigin")
-        for k, v in (("limits", "None"), ("extent", "WholeRaster"), ("statAccuracy", "Estimated"),
-                     ("cumulativeCutLower", "0.02"), ("cumulativeCutUpper", "0.98"), ("stdDevFactor", "2")):
-            ET.SubElement(mm, k).text = v
+        _min_max_origin(r)
         shader = ET.SubElement(ET.SubElement(r, "rastershader"), "colorrampshader", colorRampType="INTERPOLATED",
                                classificationMode="1", clip="0", minimumValue=repr(lo), maximumValue=repr(hi),
                                labelPrecision="4")
         _colorramp_el(shader, style, valid_range)
-        t = np.linspace(0.0, 1.0, 16)
-        values = _value_at(t, lo, hi, style.log)
-        for v, c in zip(values, _rgba(style, values, valid_range)):
-            ET.SubElement(shader, "item", alpha=str(int(c[3])), value=repr(float(v)), label=_fmt(float(v)), color=_hex(c))
+        for v, c, label in _ramp_items(style, valid_range, data_range):
+            ET.SubElement(shader, "item", alpha=str(int(c[3])), value=repr(float(v)), label=label, color=_hex(c))
     else:
         lo, hi = style.range(valid_range)
         r = ET.SubElement(pipe, "rasterrenderer", type="singlebandgray", grayBand=str(band), gradient="BlackToWhite",
                           opacity=_fmt(style.opacity), alphaBand="-1", nodataColor="")
         ET.SubElement(r, "rasterTransparency")
+        _min_max_origin(r)
         ce = ET.SubElement(r, "contrastEnhancement")
         ET.SubElement(ce, "minValue").text = repr(lo)
         ET.SubElement(ce, "maxValue").text = repr(hi)
@@ -485,6 +514,27 @@ def raster_qml(style: Style, *, valid_range: tuple[float, float] | None = None, 
     ET.SubElement(pipe, "rasterresampler", maxOversampling="2")
     ET.SubElement(root, "blendMode").text = "0"
     return _qml_text(root)
+
+
+def _min_max_origin(renderer: ET.Element) -> None:
+    # limits "None": the stored min/max are used as they are, not recomputed by QGIS
+    mm = ET.SubElement(renderer, "minMaxOrigin")
+    for k, v in (("limits", "None"), ("extent", "WholeRaster"), ("statAccuracy", "Estimated"),
+                 ("cumulativeCutLower", "0.02"), ("cumulativeCutUpper", "0.98"), ("stdDevFactor", "2")):
+        ET.SubElement(mm, k).text = v
+
+
+def _ramp_items(style: Style, valid_range, data_range, n: int = 16) -> list[tuple[float, np.ndarray, str]]:
+    """The colour ramp's items (value, rgba, label), extended to the data's true ends."""
+    lo, hi = style.range(valid_range)
+    values = _value_at(np.linspace(0.0, 1.0, n), lo, hi, style.log)
+    colours = _rgba(style, values, valid_range)
+    items = [(float(v), c, _fmt(float(v))) for v, c in zip(values, colours)]
+    if data_range is not None and np.isfinite(data_range[0]) and data_range[0] < lo:
+        items.insert(0, (float(data_range[0]), colours[0], f"{_fmt(data_range[0])} (min)"))
+    if data_range is not None and np.isfinite(data_range[1]) and data_range[1] > hi:
+        items.append((float(data_range[1]), colours[-1], f"{_fmt(data_range[1])} (max)"))
+    return items
 
 
 _SLD_NS = {"": "http://www.opengis.net/sld", "ogc": "http://www.opengis.net/ogc", "se": "http://www.opengis.net/se",
@@ -747,16 +797,68 @@ def _storable(frame):
     return frame
 
 
+def _is_id_column(name: Any) -> bool:
+    name = str(name).lower()
+    return name == "id" or name.endswith("_id")
+
+
+def _integer_ids(frame):
+    """Id columns (``id``, ``*_id``) holding whole numbers as integers (nullable), so joins match.
+
+    A matched footprint id came out of matching as text ("5.0") or float (5.0, NaN where
+    unmatched) while the footprints' own id is an integer: a QGIS join matched nothing.
+    Ids that are not numbers (drive names, say) stay text.
+    """
+    import pandas as pd
+
+    for col in [c for c in frame.columns if c != "geometry" and _is_id_column(c)]:
+        values = frame[col]
+        if values.dtype.kind in "iu":
+            continue
+        numbers = pd.to_numeric(values, errors="coerce")
+        if int(numbers.isna().sum()) > int(values.isna().sum()):
+            continue  # some id is not a number
+        whole = numbers.dropna()
+        if len(whole) and not (whole == np.round(whole)).all():
+            continue
+        frame[col] = numbers.astype("Int64")
+    return frame
+
+
 def _has_geometry(frame) -> bool:
     import geopandas as gpd
 
     return isinstance(frame, gpd.GeoDataFrame) and frame.geometry.name in frame.columns
 
 
+def _with_lengths(layer: Layer):
+    """A layer's features; a path with a total length on the Mars sphere (the traverse's
+    ``total_length_m``) also gets ``cumulative_length_m`` and ``total_length_m`` columns
+    beside its per-segment ``length_m``: QGIS 3.22 cannot measure on a Mars ellipsoid
+    without an authority code, so the lengths are in the data."""
+    frame = layer.data
+    total = getattr(layer, "total_length_m", None)
+    if total is None or "length_m" not in frame.columns:
+        return frame
+    return frame.assign(cumulative_length_m=np.cumsum(frame["length_m"].to_numpy(float)),
+                        total_length_m=float(total))
+
+
+class _NoEpsgSearch(CRS):
+    """A CRS that does not look itself up in the EPSG registry.
+
+    pyogrio asks every layer's CRS for an EPSG code; for a Mars CRS, which has none, PROJ
+    searches its whole database first (0.2 s a layer, a fifth of a small export).
+    """
+
+    def to_epsg(self, min_confidence: int = 70) -> int | None:
+        return None
+
+
 def _write_table(tmp: Path, frame, name: str, *, description: str, first: bool) -> str:
     import pyogrio
 
-    frame = _storable(frame)
+    frame = _integer_ids(_storable(frame))
     spatial = _has_geometry(frame)
     if spatial and frame.crs is not None:
         ensure_mars(frame.crs, source=name)
@@ -765,11 +867,13 @@ def _write_table(tmp: Path, frame, name: str, *, description: str, first: bool) 
         layer_options["GEOMETRY_NAME"] = _GEOMETRY_COLUMN
     kwargs: dict[str, Any] = {"layer": name, "driver": "GPKG", "layer_options": layer_options}
     if first:
-        kwargs["dataset_options"] = {"CRS_WKT_EXTENSION": "YES"}
+        kwargs["dataset_options"] = {"CRS_WKT_EXTENSION": "YES", "VERSION": GPKG_VERSION}
     if not spatial:
         import pandas as pd
 
         frame = pd.DataFrame(frame)
+    if spatial and frame.crs is not None:
+        frame = frame.set_crs(_NoEpsgSearch.from_user_input(frame.crs.to_wkt()), allow_override=True)
     try:
         pyogrio.write_dataframe(frame, tmp, **kwargs)
     except Exception as exc:  # pyogrio raises its own error family
@@ -780,19 +884,44 @@ def _write_table(tmp: Path, frame, name: str, *, description: str, first: bool) 
 # ----------------------------------------------------------------------------------------
 # Gridded coverages
 # ----------------------------------------------------------------------------------------
-def _coverage_encoding(layer: Layer) -> tuple[str, str, float | None]:
-    """(numpy dtype, tile format, nodata) of a layer's bands in a GeoPackage coverage.
+#: Band units of integer quantities (stored as integer coverages whatever the source dtype).
+INTEGER_UNITS = ("index", "bitmask", "class")
+#: Nodata of an integer coverage made from a float band with undefined cells (NaN).
+_UINT16_NODATA = 65535.0
 
-    Unsigned integers up to 16 bits (terrain classes) are stored exactly as 16-bit PNG
-    tiles; everything else as Float32 TIFF tiles (GeoPackage coverages hold nothing wider).
-    A NaN nodata cannot be recorded (``data_null`` is an SQLite REAL, where NaN is NULL):
-    NaN cells stay NaN and the coverage has no nodata value.
+
+def _integer_band(layer: Layer, band: int) -> bool:
+    """An integer quantity: an unsigned source band, integer units, or a categorical band style."""
+    dtype = np.dtype(layer.dtype)
+    if dtype.kind in "ub" and dtype.itemsize <= 2:
+        return True
+    style = layer.band_style(band) if hasattr(layer, "band_style") else None
+    return _band_units(layer, band) in INTEGER_UNITS or bool(style is not None and style.categories)
+
+
+def _band_units(layer: Layer, band: int) -> str:
+    return layer.band_units(band) if hasattr(layer, "band_units") else (layer.units or "")
+
+
+def _coverage_encoding(layer: Layer, band: int = 1) -> tuple[str, str, float | None]:
+    """(numpy dtype, tile format, nodata) of one band of a layer in a GeoPackage coverage.
+
+    Integer quantities (unsigned bands up to 16 bits such as terrain classes, and bands of
+    integer units such as the risk map's expert index and flag bits, even when the source
+    stores them as float) are stored exactly as 16-bit PNG tiles, nodata 65535 for a float
+    source's NaN; everything else as Float32 TIFF tiles (GeoPackage coverages hold nothing
+    wider). A NaN nodata cannot be recorded (``data_null`` is an SQLite REAL, where NaN is
+    NULL): NaN cells stay NaN and the coverage has no nodata value.
     """
     dtype = np.dtype(layer.dtype)
     nodata = layer.nodata
-    if dtype.kind in "ub" and dtype.itemsize <= 2 and (
-            nodata is None or (float(nodata).is_integer() and 0 <= float(nodata) <= 65535)):
-        return "uint16", "PNG", None if nodata is None else float(int(nodata))
+    if _integer_band(layer, band):
+        if nodata is not None and math.isfinite(float(nodata)) and float(nodata).is_integer() \
+                and 0 <= float(nodata) <= 65535:
+            return "uint16", "PNG", float(int(nodata))
+        if dtype.kind == "f" or nodata is not None:
+            return "uint16", "PNG", _UINT16_NODATA
+        return "uint16", "PNG", None
     if nodata is None or not math.isfinite(float(nodata)):
         return "float32", "TIFF", None
     nd = float(np.float32(nodata))
@@ -809,6 +938,21 @@ def _strips(height: int, width: int, rows: int = TILE_SIZE, max_cols: int = 16 *
             yield Window(c0, r0, min(max_cols, width - c0), min(rows, height - r0))
 
 
+#: Threads that read and encode strips of tiles while the main thread stores them (one:
+#: two workers' datasets decode the source tiles they share twice, and gained nothing).
+_WORKERS = 1
+#: GDAL threads decoding a source's compressed tiles (a strip spans several; 1.6x faster).
+_DECODE_THREADS = 2
+#: Rows of a strip: two tile rows, so a source tiled 512 x 512 (a risk map) is decoded once.
+_STRIP_ROWS = 2 * TILE_SIZE
+#: Fraction of cells equal to their left neighbour above which a Float32 tile is LZW-compressed.
+_LZW_MIN_RUNS = 0.5
+#: Cells sampled per coverage for the percentile stretch of its style.
+_STRETCH_SAMPLE = 400_000
+#: Percentiles of the valid cells a continuous raster style stretches over.
+STRETCH_PERCENTILES = (2.0, 98.0)
+
+
 @dataclasses.dataclass
 class _Coverage:
     table: str
@@ -819,11 +963,23 @@ class _Coverage:
     vmin: float = math.inf
     vmax: float = -math.inf
     valid: int = 0
-    tile_stats: dict[tuple[int, int], tuple[float, float, float, float] | None] = dataclasses.field(default_factory=dict)
+    samples: list[np.ndarray] = dataclasses.field(default_factory=list)
+    counts: np.ndarray | None = None  # integer coverages: cells per value
+    styled: tuple[Style, tuple[float, float] | None] | None = None
 
     @property
     def value_range(self) -> tuple[float, float] | None:
         return (self.vmin, self.vmax) if self.valid else None
+
+    def percentiles(self, q: Sequence[float] = STRETCH_PERCENTILES) -> tuple[float, ...] | None:
+        """Percentiles of the valid cells (from a regular sample of them)."""
+        if not self.samples:
+            return None
+        values = np.concatenate(self.samples)
+        return tuple(float(v) for v in np.percentile(values, q)) if values.size else None
+
+    def values_present(self) -> list[int]:
+        return [] if self.counts is None else [int(v) for v in np.flatnonzero(self.counts)]
 
 
 def _set_nodata(ds, value: float) -> None:
@@ -834,50 +990,182 @@ def _set_nodata(ds, value: float) -> None:
         ds.nodata = value
 
 
-def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar) -> None:
+def _read_strip(src, band: int, win, nodata: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """(values, missing) of one strip, read raw (no float64 copy) unless the band has a mask band."""
+    from rasterio.enums import MaskFlags
+
+    flags = src.mask_flag_enums[band - 1]
+    if MaskFlags.per_dataset in flags or MaskFlags.alpha in flags or \
+            (MaskFlags.nodata not in flags and MaskFlags.all_valid not in flags):
+        arr = src.read(band, window=win, masked=True)
+        return np.ma.getdata(arr), np.ma.getmaskarray(arr)
+    values = src.read(band, window=win)
+    missing = np.isnan(values) if values.dtype.kind == "f" else np.zeros(values.shape, bool)
+    if nodata is not None and not math.isnan(float(nodata)):
+        missing |= values == np.asarray(nodata).astype(values.dtype)
+    return values, missing
+
+
+def _write_coverage(tmp: Path, cov: _Coverage, *, first: bool, bar, id_offset: int = 0) -> None:
+    """Write one band as a coverage.
+
+    GDAL's GPKG driver creates the table and its metadata (tile matrix set and matrices,
+    coverage ancillary, extensions, nodata); the full-resolution tiles are then encoded
+    here (TIFF or 16-bit PNG, with Pillow) and inserted in one transaction, with their
+    statistics from the valid cells. GDAL itself would build each tile through a GTiff or
+    PNG dataset in memory, at about 2 ms a tile, most of the export's time. A worker thread
+    reads, encodes and summarises the next strip of tiles while this one is stored. Tile ids
+    start at ``id_offset``, so that no two coverages share one (see ``_TILE_ID_BLOCK``).
+    """
     import rasterio
 
     layer = cov.layer
     height, width = layer.shape
     fmt = "PNG" if cov.dtype == "uint16" else "TIFF"
-    options = {"RASTER_TABLE": cov.table, "TILE_FORMAT": fmt, "BLOCKSIZE": TILE_SIZE,
+    options = {"RASTER_TABLE": cov.table, "TILE_FORMAT": fmt, "BLOCKSIZE": TILE_SIZE, "ZLEVEL": PNG_ZLEVEL,
                "GRID_CELL_ENCODING": "grid-value-is-area", "RASTER_IDENTIFIER": cov.table,
                "RASTER_DESCRIPTION": _band_label(layer, cov.band)}
-    options["CRS_WKT_EXTENSION" if first else "APPEND_SUBDATASET"] = "YES"
+    if first:
+        options.update(CRS_WKT_EXTENSION="YES", VERSION=GPKG_VERSION)
+    else:
+        options["APPEND_SUBDATASET"] = "YES"
     crs = ensure_mars(layer.crs, source=layer.name)
     with rasterio.open(tmp, "w", driver="GPKG", width=width, height=height, count=1, dtype=cov.dtype, crs=crs,
                        transform=layer.transform, **options) as ds:
         if cov.nodata is not None:
             _set_nodata(ds, cov.nodata)
-        for win in _strips(height, width):
-            values = layer.read(win, band=cov.band)  # float64, NaN where nodata
-            missing = np.isnan(values)
-            if cov.nodata is not None:
-                values = np.where(missing, cov.nodata, values)
-            if cov.dtype == "uint16" and missing.any() and cov.nodata is None:
-                raise InputError("integer band has undefined cells but no nodata value", source=layer.name,
-                                 field=f"band {cov.band}")
-            out = values.astype(cov.dtype)
-            ds.write(out, 1, window=win)
-            _tile_stats(cov, out, ~missing, win)
+    step = max(1, (height * width) // _STRETCH_SAMPLE)
+    if cov.dtype == "uint16":
+        cov.counts = np.zeros(65536, np.int64)
+    insert_tile = f'INSERT INTO "{cov.table}" (id, zoom_level, tile_column, tile_row, tile_data) VALUES (?, ?, ?, ?, ?)'
+    insert_stats = ("INSERT INTO gpkg_2d_gridded_tile_ancillary (tpudt_name, tpudt_id, scale, offset, min, max, mean, "
+                    "std_dev) VALUES (?, ?, 1.0, 0.0, ?, ?, ?, ?)")
+    # exits in reverse: the workers finish before their datasets close
+    with _sqlite(tmp) as con, contextlib.ExitStack() as stack, ThreadPoolExecutor(max_workers=_WORKERS) as workers:
+        zoom, row_shift, col_shift = _tile_grid(con, cov.table, layer.transform)
+        # each worker reads through its own dataset (a GDAL dataset is not for two threads),
+        # opened with GDAL's multi-threaded decoding of the source's compressed tiles
+        with rasterio.Env(GDAL_NUM_THREADS=str(_DECODE_THREADS)):
+            sources = [stack.enter_context(layer.dataset()) for _ in range(_WORKERS)]
+        next_id = id_offset + 1
+        strips = list(_strips(height, width, rows=_STRIP_ROWS))
+        ahead = [workers.submit(_prepare_strip, sources[k % _WORKERS], cov, win, step)
+                 for k, win in enumerate(strips[:_WORKERS])]
+        for k, win in enumerate(strips):
+            tiles = _merge_strip(cov, ahead.pop(0).result())
+            if k + _WORKERS < len(strips):
+                ahead.append(workers.submit(_prepare_strip, sources[(k + _WORKERS) % _WORKERS], cov,
+                                            strips[k + _WORKERS], step))
+            ids = range(next_id, next_id + len(tiles))
+            next_id += len(tiles)
+            con.executemany(insert_tile, [(i, zoom, tc + col_shift, tr + row_shift, blob)
+                                          for i, (tr, tc, blob, _) in zip(ids, tiles)])
+            con.executemany(insert_stats, [(cov.table, i, *stats) for i, (_, _, _, stats) in zip(ids, tiles)])
             bar.update(int(win.height) * int(win.width))
 
 
-def _tile_stats(cov: _Coverage, out: np.ndarray, valid: np.ndarray, win) -> None:
-    """Statistics of each full-resolution tile (valid cells only) and of the band."""
+def _tile_grid(con: sqlite3.Connection, table: str, transform) -> tuple[int, int, int]:
+    """(full-resolution zoom level, tile row shift, tile column shift) of a coverage GDAL created."""
+    x0, y1 = con.execute("SELECT min_x, max_y FROM gpkg_tile_matrix_set WHERE table_name = ?", (table,)).fetchone()
+    zoom, px, py = con.execute("SELECT zoom_level, pixel_x_size, pixel_y_size FROM gpkg_tile_matrix "
+                               "WHERE table_name = ? ORDER BY zoom_level DESC LIMIT 1", (table,)).fetchone()
+    col, row = int(round((transform.c - x0) / px)), int(round((y1 - transform.f) / py))
+    if col % TILE_SIZE or row % TILE_SIZE:
+        raise GisslipError(f"GDAL's tile matrix of {table!r} is not aligned with the raster ({col}, {row} cells)")
+    return int(zoom), row // TILE_SIZE, col // TILE_SIZE
+
+
+@dataclasses.dataclass
+class _Strip:
+    """What a worker made of one strip: its encoded tiles and its share of the statistics."""
+
+    tiles: list[tuple[int, int, bytes, tuple[float, float, float, float]]]
+    sample: np.ndarray
+    counts: np.ndarray | None
+    vmin: float
+    vmax: float
+    valid: int
+
+
+def _prepare_strip(src, cov: _Coverage, win, step: int) -> _Strip:
+    """One strip read, in the coverage's dtype, summarised, and cut into encoded tiles
+    ``(tile row, tile column, blob, (min, max, mean, std))``; tiles without a valid cell are
+    left out, as GDAL does. Reads ``cov``, never writes it (workers run side by side)."""
+    values, missing = _read_strip(src, cov.band, win, cov.layer.nodata)
+    out = _encode(values, missing, cov)
+    valid = out[~missing]
+    counts = np.bincount(valid, minlength=65536) if cov.dtype == "uint16" else None
+    strip = _Strip([], valid[::step], counts, math.inf, -math.inf, int(valid.size))
     r0, c0 = int(win.row_off), int(win.col_off)
     for tr in range(0, out.shape[0], TILE_SIZE):
         for tc in range(0, out.shape[1], TILE_SIZE):
-            v = out[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
-            ok = valid[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
-            key = ((r0 + tr) // TILE_SIZE, (c0 + tc) // TILE_SIZE)
+            ok = ~missing[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
             if not ok.any():
-                cov.tile_stats[key] = None
                 continue
-            x = v[ok].astype(np.float64)
-            cov.tile_stats[key] = (float(x.min()), float(x.max()), float(x.mean()), float(x.std()))
-            cov.vmin, cov.vmax = min(cov.vmin, float(x.min())), max(cov.vmax, float(x.max()))
-            cov.valid += int(x.size)
+            block = out[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
+            x = block[ok]
+            stats = (float(x.min()), float(x.max()), float(x.mean(dtype=np.float64)), float(x.std(dtype=np.float64)))
+            strip.vmin, strip.vmax = min(strip.vmin, stats[0]), max(strip.vmax, stats[1])
+            strip.tiles.append(((r0 + tr) // TILE_SIZE, (c0 + tc) // TILE_SIZE, _tile_blob(block, cov), stats))
+    return strip
+
+
+def _merge_strip(cov: _Coverage, strip: _Strip) -> list:
+    """Add a strip's statistics to its coverage; return its tiles."""
+    cov.samples.append(strip.sample)
+    if cov.counts is not None:
+        cov.counts += strip.counts
+    cov.vmin, cov.vmax = min(cov.vmin, strip.vmin), max(cov.vmax, strip.vmax)
+    cov.valid += strip.valid
+    return strip.tiles
+
+
+def _tile_blob(block: np.ndarray, cov: _Coverage) -> bytes:
+    """A full 256 x 256 tile (an edge tile padded with nodata) as TIFF (Float32, uncompressed,
+    as the coverage extension allows) or 16-bit grey PNG."""
+    import io
+
+    from PIL import Image
+
+    if block.shape != (TILE_SIZE, TILE_SIZE):
+        fill = cov.nodata if cov.nodata is not None else (np.nan if cov.dtype == "float32" else 0)
+        full = np.full((TILE_SIZE, TILE_SIZE), fill, dtype=block.dtype)
+        full[:block.shape[0], :block.shape[1]] = block
+        block = full
+    buf = io.BytesIO()
+    if cov.dtype == "uint16":
+        Image.fromarray(np.ascontiguousarray(block, dtype=np.uint16)).save(buf, format="PNG",
+                                                                           compress_level=PNG_ZLEVEL)
+    else:
+        block = np.ascontiguousarray(block, dtype=np.float32)
+        bits = block.view(np.uint32)  # NaN runs compare equal as bits
+        runs = np.count_nonzero(bits[:, 1:] == bits[:, :-1]) / bits[:, 1:].size
+        # LZW (the one compression the coverage extension allows) where it pays: tiles of
+        # nodata, constants or plateaus shrink 10-50x in about 1 ms; on varied floats it
+        # saves a third at best, at 4 ms a tile (what made GDAL's writing slow)
+        extra = {"compression": "tiff_lzw"} if runs >= _LZW_MIN_RUNS else {}
+        Image.fromarray(block, mode="F").save(buf, format="TIFF", **extra)
+    return buf.getvalue()
+
+
+def _encode(values: np.ndarray, missing: np.ndarray, cov: _Coverage) -> np.ndarray:
+    """One strip in the coverage's dtype, nodata where missing; integer bands must hold integers."""
+    if cov.dtype == "uint16":
+        if cov.nodata is None and missing.any():
+            raise InputError("integer band has undefined cells but no nodata value", source=cov.layer.name,
+                             field=f"band {cov.band}")
+        ok = values[~missing]
+        if ok.size and (ok.min() < 0 or ok.max() > 65534 or (values.dtype.kind == "f" and (ok != np.round(ok)).any())):
+            raise InputError(f"expected integers 0-65534 in an integer band, found {ok.min():g} to {ok.max():g}",
+                             source=cov.layer.name, field=f"band {cov.band}")
+        out = np.where(missing, 0, values).astype(np.uint16)
+        if cov.nodata is not None:
+            out[missing] = int(cov.nodata)
+        return out
+    out = values.astype(np.float32, copy=False)
+    if cov.nodata is not None and missing.any():
+        out = np.where(missing, np.float32(cov.nodata), out)
+    return out
 
 
 def _band_label(layer: Layer, band: int) -> str:
@@ -887,7 +1175,7 @@ def _band_label(layer: Layer, band: int) -> str:
 
 
 def _fix_coverages(con: sqlite3.Connection, covs: Sequence[_Coverage]) -> None:
-    """Record units, names and per-tile statistics; check the nodata GDAL recorded."""
+    """Record each band's units, name and quantity; check the nodata GDAL recorded."""
     for cov in covs:
         row = con.execute("SELECT data_null FROM gpkg_2d_gridded_coverage_ancillary WHERE tile_matrix_set_name = ?",
                           (cov.table,)).fetchone()
@@ -898,23 +1186,10 @@ def _fix_coverages(con: sqlite3.Connection, covs: Sequence[_Coverage]) -> None:
             raise GisslipError(f"GDAL did not record nodata {cov.nodata!r} for coverage {cov.table!r} "
                                f"(found {recorded!r}); this GDAL version's GPKG driver is not supported")
         layer = cov.layer
+        style, _ = _band_style(cov)
         con.execute("UPDATE gpkg_2d_gridded_coverage_ancillary SET uom = ?, field_name = ?, quantity_definition = ? "
                     "WHERE tile_matrix_set_name = ?",
-                    (layer.units or None, _band_label(layer, cov.band), layer.style.label, cov.table))
-        tms = con.execute("SELECT min_x, max_y FROM gpkg_tile_matrix_set WHERE table_name = ?", (cov.table,)).fetchone()
-        zoom, px, py = con.execute("SELECT zoom_level, pixel_x_size, pixel_y_size FROM gpkg_tile_matrix "
-                                   "WHERE table_name = ? ORDER BY zoom_level DESC LIMIT 1", (cov.table,)).fetchone()
-        t = layer.transform
-        col_shift = int(round((t.c - tms[0]) / px)) // TILE_SIZE
-        row_shift = int(round((tms[1] - t.f) / py)) // TILE_SIZE
-        q = f'SELECT id FROM "{cov.table}" WHERE zoom_level = ? AND tile_row = ? AND tile_column = ?'
-        for (tr, tc), stats in cov.tile_stats.items():
-            tile = con.execute(q, (zoom, tr + row_shift, tc + col_shift)).fetchone()
-            if tile is None:
-                continue
-            values = stats if stats is not None else (None, None, None, None)
-            con.execute("UPDATE gpkg_2d_gridded_tile_ancillary SET min = ?, max = ?, mean = ?, std_dev = ? "
-                        "WHERE tpudt_name = ? AND tpudt_id = ?", (*values, cov.table, tile[0]))
+                    (_band_units(layer, cov.band) or None, _band_label(layer, cov.band), style.label, cov.table))
 
 
 def _overview_factors(height: int, width: int) -> list[int]:
@@ -926,6 +1201,9 @@ def _overview_factors(height: int, width: int) -> list[int]:
 
 
 def _build_overviews(tmp: Path, cov: _Coverage) -> None:
+    """Overviews (factors 2, 4, ... down to one tile) of a written coverage, by GDAL: nearest
+    for integer and categorical bands (an average of class values or flag bits means
+    nothing), else average."""
     import rasterio
     from rasterio.enums import Resampling
 
@@ -938,17 +1216,73 @@ def _build_overviews(tmp: Path, cov: _Coverage) -> None:
 
 
 def _band_style(cov: _Coverage) -> tuple[Style, tuple[float, float] | None]:
-    """The layer's style for band 1; later bands keep the colormap, stretched over their own values."""
+    """The style a coverage is drawn with, and the value range its colours span.
+
+    The plugin's style of the band (the layer's style for band 1; later bands of a plugin
+    without band styles keep its colormap), then: an integer coverage keeps the categories
+    of the values it holds (a bit mask gets one class per combination of bits present,
+    named from the band description), a continuous one stretches over the 2nd-98th
+    percentiles of its valid cells (a fixed scale such as slip 0-100 % hides the variation
+    of a scene that reads 5-40 %; the DTM's -9000..22000 m was one flat colour).
+    """
+    if cov.styled is None:
+        cov.styled = _derive_band_style(cov)
+    return cov.styled
+
+
+def _derive_band_style(cov: _Coverage) -> tuple[Style, tuple[float, float] | None]:
     layer = cov.layer
-    own = layer.band_style(cov.band)
-    if own is not None:
-        return own, (own.vmin, own.vmax) if own.vmin is not None and own.vmax is not None else layer.valid_range
-    style = layer.style
-    if cov.band == 1:
+    own = layer.band_style(cov.band) if hasattr(layer, "band_style") else None
+    label = _band_label(layer, cov.band)
+    style = own if own is not None else (layer.style if cov.band == 1 else layer.style.replace(label=label))
+    if cov.dtype == "uint16":
+        present = cov.values_present()
+        known = {c.value: c for c in style.categories}
+        if _band_units(layer, cov.band) == "bitmask":
+            cats = _bit_categories(present, label)
+        elif known or not style.colormap:
+            # the style's classes that occur, in legend order, then any other value the band holds
+            cats = tuple([c for c in style.categories if c.value in present] +
+                         [Category(v, str(v), _palette_colour(i)) for i, v in enumerate(present) if v not in known])
+        else:
+            cats = ()
+        if cats:
+            return style.replace(categories=cats, colormap=None), cov.value_range
+    q = cov.percentiles()
+    if q is None or not q[1] > q[0]:
+        q = cov.value_range
+    if q is None:
         return style, layer.valid_range
-    rng = cov.value_range
-    return style.replace(label=_band_label(layer, cov.band), vmin=None, vmax=None,
-                         log=style.log and rng is not None and rng[0] > 0), rng
+    lo, hi = q
+    log = style.log and lo > 0
+    return style.replace(vmin=lo, vmax=hi, log=log), (lo, hi)
+
+
+_PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf",
+            "#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd", "#e6550d", "#31a354", "#756bb1")
+
+
+def _palette_colour(i: int) -> str:
+    return _PALETTE[i % len(_PALETTE)]
+
+
+def _bit_names(description: str) -> dict[int, str]:
+    """``{1: "DTM nodata", 2: "slope out of range", ...}`` from "Flags bit-mask (1 DTM nodata, 2 slope ...)"."""
+    inner = description[description.find("(") + 1:description.rfind(")")] if "(" in description else ""
+    return {int(m.group(1)): m.group(2).strip() for m in re.finditer(r"(\d+)\s+([^,;]+)", inner)}
+
+
+def _bit_categories(values: Sequence[int], description: str) -> tuple[Category, ...]:
+    """One class per flag value present, labelled with the bits it holds."""
+    names = _bit_names(description)
+    cats = []
+    for i, v in enumerate(values):
+        bits = [b for b in sorted(names) if v & b] if v else []
+        rest = v & ~sum(bits)
+        label = "0 no flag" if v == 0 else f"{v}: " + " + ".join([f"{b} {names[b]}" for b in bits] +
+                                                                  ([f"bits {rest}"] if rest else []))
+        cats.append(Category(v, label, "#f2f2f2" if v == 0 else _palette_colour(i)))
+    return tuple(cats)
 
 
 # ----------------------------------------------------------------------------------------
@@ -1063,10 +1397,99 @@ def _layer_record(layer: Layer, style: Style | None) -> dict[str, Any]:
     return rec
 
 
+# ----------------------------------------------------------------------------------------
+# The embedded QGIS project
+# ----------------------------------------------------------------------------------------
+#: Layer-tree groups of the project, top first (risk maps get a group each, after "Rover data").
+GROUP_ROVER, GROUP_TI, GROUP_BASE, GROUP_TABLES = "Rover data", "Thermal inertia", "Base maps", "Tables"
+_TI_UNITS = "J m-2 K-1 s-1/2"
+_FAMILY_GEOMETRY = {"marker": "Point", "line": "Line", "fill": "Polygon"}
+#: Columns a point layer is labelled with, the first present.
+_LABEL_COLUMNS = ("site", "name")
+
+
+def _vector_project_layer(p: _Planned, frame, data_type: str, qml: str | None) -> ProjectLayer:
+    units = p.layer.units if isinstance(p.layer, Layer) else ""
+    if data_type != "features":
+        return ProjectLayer(p.name, p.name, "vector", GROUP_TABLES, visible=False)
+    family = _geometry_family(frame)
+    label = next((c for c in _LABEL_COLUMNS if family == "marker" and c in frame.columns), None)
+    bounds = tuple(float(b) for b in frame.total_bounds) if len(frame) else None
+    return ProjectLayer(p.name, p.name, "vector", GROUP_TI if units == _TI_UNITS else GROUP_ROVER, qml,
+                        frame.crs.to_wkt() if frame.crs is not None else None, bounds, _FAMILY_GEOMETRY[family],
+                        label_field=label)
+
+
+def _raster_project_layer(cov: _Coverage, qml: str) -> ProjectLayer:
+    layer = cov.layer
+    if int(layer.count) > 1:
+        group = f"Risk map {layer.name}" if layer.plugin == "slip_risk" else layer.name
+    else:
+        group = GROUP_TI if _band_units(layer, cov.band) == _TI_UNITS else GROUP_BASE
+    return ProjectLayer(cov.table, cov.table, "raster", group, qml, layer.crs.to_wkt(), tuple(layer.bounds))
+
+
+def _joins(project: Sequence[ProjectLayer], plan: Sequence[_Planned]) -> dict[str, tuple[VectorJoin, ...]]:
+    """Join each table's ``<x>_<id>`` column to the table whose layer is identified by ``<id>``
+    (drives' ``gts_footprint_id`` to the footprints' ``footprint_id``)."""
+    columns, ids = {}, {}
+    for p in plan:
+        frame = p.layer.data if isinstance(p.layer, Layer) and p.layer.kind is not LayerKind.RASTER else p.layer
+        if isinstance(p.layer, Layer) and p.layer.kind is LayerKind.RASTER:
+            continue
+        columns[p.name] = [str(c) for c in frame.columns]
+        idc = getattr(p.layer, "id_column", None)
+        if idc and idc in columns[p.name]:
+            ids[p.name] = idc
+    out: dict[str, tuple[VectorJoin, ...]] = {}
+    for layer in project:
+        found = [VectorJoin(c, other, idc, f"{other}_") for c in columns.get(layer.table, ())
+                 for other, idc in ids.items() if other != layer.table and c != idc and c.endswith(f"_{idc}")]
+        if found:
+            out[layer.table] = tuple(found)
+    return out
+
+
+def _arranged(project: Sequence[ProjectLayer], plan: Sequence[_Planned]) -> tuple[list[ProjectLayer], list[str]]:
+    """Layers with their joins and visibility, and the group order (top first).
+
+    Shown at start: the vectors, the first risk map's first band, and the first raster of
+    each other group (a grey one, the ortho, preferred): stacked opaque rasters would only
+    hide each other.
+    """
+    joins = _joins(project, plan)
+    risk_groups = list(dict.fromkeys(lyr.group for lyr in project
+                                     if lyr.kind == "raster" and lyr.group not in (GROUP_TI, GROUP_BASE)))
+    shown: set[str] = set()
+    for group in [GROUP_TI, GROUP_BASE] + risk_groups[:1]:
+        rasters = [lyr for lyr in project if lyr.kind == "raster" and lyr.group == group]
+        grey = [lyr for lyr in rasters if lyr.qml and 'type="singlebandgray"' in lyr.qml]
+        if rasters:
+            shown.add((grey or rasters)[0].table)
+    out = [dataclasses.replace(lyr, joins=joins.get(lyr.table, ()),
+                               visible=lyr.visible if lyr.kind == "vector" else lyr.table in shown) for lyr in project]
+    return out, [GROUP_ROVER, *risk_groups, GROUP_TI, GROUP_BASE, GROUP_TABLES]
+
+
+def _write_project(con: sqlite3.Connection, project: Sequence[ProjectLayer], gpkg_name: str,
+                   plan: Sequence[_Planned]) -> None:
+    layers, order = _arranged(project, plan)
+    mapped = [lyr for lyr in layers if lyr.extent is not None and lyr.crs_wkt]
+    rasters = [lyr for lyr in mapped if lyr.kind == "raster"] or mapped
+    if not rasters:
+        return
+    crs_wkt = rasters[0].crs_wkt
+    same = [lyr.extent for lyr in mapped if lyr.crs_wkt == crs_wkt]
+    extent = (min(e[0] for e in same), min(e[1] for e in same), max(e[2] for e in same), max(e[3] for e in same))
+    qgs = project_xml(layers, gpkg_name, title=f"gisslip: {Path(gpkg_name).stem}", crs_wkt=crs_wkt, extent=extent,
+                      group_order=order)
+    write_project_table(con, project_qgz(qgs))
+
+
 def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str | os.PathLike[str], *,
                   metadata: Mapping[str, Any] | None = None, tables: Mapping[str, Any] | None = None,
                   table_names: Mapping[str, str] | None = None, inputs: Mapping[str, Any] | None = None,
-                  overviews: bool = True) -> ExportResult:
+                  overviews: bool = True, overview_min_size: int = OVERVIEW_MIN_SIZE) -> ExportResult:
     """Write layers (and extra tables) into one GeoPackage, atomically.
 
     Parameters
@@ -1086,7 +1509,12 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
     inputs : mapping of key to path, optional
         Files to hash into the metadata (default: each layer's file).
     overviews : bool
-        Build coverage overviews (lower zoom levels) so QGIS draws large rasters fast.
+        Build coverage overviews (lower zoom levels) so QGIS draws large rasters fast: for
+        rasters whose longer side exceeds ``overview_min_size`` cells. Below that QGIS reads
+        the full-resolution tiles as fast as it would read overviews, and building them
+        would cost a third of the export.
+    overview_min_size : int
+        See ``overviews`` (0: every raster of more than one tile).
 
     Returns
     -------
@@ -1108,7 +1536,9 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
     inputs_record = _inputs_record(inputs)
     exported: list[ExportedTable] = []
     covs: list[_Coverage] = []
+    pending: list[_Coverage] = []  # coverages to build overviews for, once every table is written
     styles: list[dict[str, Any]] = []
+    project: list[ProjectLayer] = []
     table_records: dict[str, dict[str, Any]] = {}
     total_cells = sum(int(np.prod(p.layer.shape)) for p in plan
                       if isinstance(p.layer, Layer) and p.layer.kind is LayerKind.RASTER)
@@ -1117,7 +1547,7 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
         for p in plan:
             if isinstance(p.layer, Layer) and p.layer.kind is LayerKind.RASTER:
                 continue
-            frame = p.layer.data if isinstance(p.layer, Layer) else p.layer
+            frame = _with_lengths(p.layer) if isinstance(p.layer, Layer) else p.layer
             description = p.layer.description if isinstance(p.layer, Layer) else p.layer_name
             data_type = _write_table(tmp, frame, p.name, description=description, first=first)
             first = False
@@ -1125,11 +1555,14 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
             style = p.style or (p.layer.style if isinstance(p.layer, Layer) else (SITES_STYLE if data_type == "features"
                                                                                   else None))
             valid_range = p.layer.valid_range if isinstance(p.layer, Layer) else None
+            qml = None
             if style is not None and data_type == "features":
+                qml = vector_qml(style, frame, valid_range=valid_range)
                 styles.append({"f_table_name": p.name, "f_geometry_column": _GEOMETRY_COLUMN, "styleName": p.name,
-                               "styleQML": vector_qml(style, frame, valid_range=valid_range),
+                               "styleQML": qml,
                                "styleSLD": vector_sld(style, frame, p.name, valid_range=valid_range),
                                "description": f"gisslip default style: {style.label}"})
+            project.append(_vector_project_layer(p, frame, data_type, qml))
             table_records[p.name] = (_layer_record(p.layer, style) if isinstance(p.layer, Layer)
                                      else {"name": p.layer_name, "kind": data_type,
                                            "columns": [str(c) for c in frame.columns if c != "geometry"],
@@ -1138,9 +1571,11 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
         for p in plan:
             if not (isinstance(p.layer, Layer) and p.layer.kind is LayerKind.RASTER):
                 continue
-            dtype, _, nodata = _coverage_encoding(p.layer)
+            dtype, _, nodata = _coverage_encoding(p.layer, int(p.band))
             cov = _Coverage(p.name, p.layer, int(p.band), dtype, nodata)
-            _write_coverage(tmp, cov, first=first, bar=pbar)
+            _write_coverage(tmp, cov, first=first, bar=pbar, id_offset=len(covs) * _TILE_ID_BLOCK)
+            if overviews and max(p.layer.shape) > overview_min_size:
+                pending.append(cov)
             first = False
             covs.append(cov)
             exported.append(ExportedTable(p.name, p.layer_name, "2d-gridded-coverage", cov.band,
@@ -1148,13 +1583,14 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
         if covs:
             with _sqlite(tmp) as con:
                 _fix_coverages(con, covs)
-            if overviews:
-                for cov in covs:
-                    _build_overviews(tmp, cov)
+            for cov in pending:
+                _build_overviews(tmp, cov)
         for cov in covs:
             style, vr = _band_style(cov)
+            qml = raster_qml(style, valid_range=vr, data_range=cov.value_range)
+            project.append(_raster_project_layer(cov, qml))
             styles.append({"f_table_name": cov.table, "f_geometry_column": "", "styleName": cov.table,
-                           "styleQML": raster_qml(style, valid_range=vr),
+                           "styleQML": qml,
                            "styleSLD": raster_sld(style, cov.table, valid_range=vr),
                            "description": f"gisslip default style: {style.label}"})
             rec = _layer_record(cov.layer, style)
@@ -1170,6 +1606,8 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
             if styles:
                 _write_styles(con, styles)
             _write_metadata(con, record, table_records)
+            if project:
+                _write_project(con, project, out_path.name, plan)
         _check_integrity(tmp)
     return ExportResult(out_path, tuple(exported), time.perf_counter() - t0)
 
@@ -1245,7 +1683,8 @@ def export_rasters(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
                     with contextlib.suppress(FileNotFoundError):
                         plain.unlink()
         written.append(target)
-        written.append(_write_sidecar_qml(target, raster_qml(layer.style, valid_range=layer.valid_range)))
+        style, vr, data_range = _sidecar_style(layer)
+        written.append(_write_sidecar_qml(target, raster_qml(style, valid_range=vr, data_range=data_range)))
     return written
 
 
@@ -1261,11 +1700,32 @@ def _geojson_targets(layers: Mapping[str, Layer], out_dir: Path) -> list[Path]:
 
 def _refuse_side_outputs(layers: Mapping[str, Layer], targets: Sequence[Path]) -> None:
     refuse_overwrite(targets, {f"layer {name}": input_file(layer) for name, layer in layers.items()})
+def _sidecar_style(layer: Layer) -> tuple[Style, tuple[float, float] | None, tuple[float, float] | None]:
+    """Band 1's style for a GeoTIFF's QML, stretched like the coverages' (2nd-98th percentiles),
+    from a decimated read (the COG's overviews): (style, colour range, data range)."""
+    style = (layer.band_style(1) if hasattr(layer, "band_style") else None) or layer.style
+    if style.categories or style.colormap is None:
+        return style, layer.valid_range, None
+    h, w = layer.shape
+    scale = max(1, int(np.ceil(max(h, w) / 1024)))
+    v = layer.read(band=1, out_shape=(max(1, h // scale), max(1, w // scale)))
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return style, layer.valid_range, None
+    lo, hi = (float(x) for x in np.percentile(v, STRETCH_PERCENTILES))
+    if not hi > lo:
+        lo, hi = float(v.min()), float(v.max())
+    if not hi > lo:
+        return style, layer.valid_range, None
+    return style.replace(vmin=lo, vmax=hi, log=style.log and lo > 0), (lo, hi), (float(v.min()), float(v.max()))
+
+
+#: The ``crs`` member of the GeoJSON side outputs, as GDAL writes it (GDAL and QGIS read it back as Mars).
+GEOJSON_CRS_URN = "urn:ogc:def:crs:IAU::49900"
 
 
 def _geojson_crs_member() -> dict[str, Any]:
-    auth = GEOGRAPHIC.to_authority() or ("IAU_2015", "49900")
-    return {"type": "name", "properties": {"name": f"urn:ogc:def:crs:{auth[0]}::{auth[1]}"}}
+    return {"type": "name", "properties": {"name": GEOJSON_CRS_URN}}
 
 
 def _flat_coordinates(coords: Any) -> list[list]:
@@ -1278,36 +1738,57 @@ def _flat_coordinates(coords: Any) -> list[list]:
     return out
 
 
-def _enhanced_geojson(path: Path, frame, lonlat_frame, rasters: Mapping[str, Layer]) -> dict[str, Any]:
-    """MMGIS Enhanced GeoJSON: per-vertex properties (lon, lat, elevation, index, raster values)."""
+def _elevation_raster(rasters: Mapping[str, Layer]) -> str | None:
+    """The raster the vertices' elevation comes from when a line has no z: the first in metres."""
+    return next((n for n, r in rasters.items() if r.units == "m" and int(getattr(r, "count", 1)) == 1), None)
+
+
+def _enhanced_geojson(path: Path, frame, rasters: Mapping[str, Layer]) -> dict[str, Any] | None:
+    """MMGIS Enhanced GeoJSON: every position ``[lon, lat, elevation, index, raster values...]``.
+
+    The third element of a GeoJSON position is the elevation for every reader (GDAL, QGIS),
+    so it is always a true elevation: the geometry's z, or else the value of the elevation
+    raster (:func:`_elevation_raster`) under the vertex. Without either there is no honest
+    third element, and no enhanced file (None).
+    """
     import shapely
 
     doc = json.loads(path.read_text())
     has_z = bool(shapely.has_z(frame.geometry.values).any()) if len(frame) else False
-    names = ["longitude", "latitude"] + (["elevation"] if has_z else []) + ["index"]
-    xy = shapely.get_coordinates(frame.geometry.values)
+    xy = shapely.get_coordinates(frame.geometry.values, include_z=has_z)
     extra = {}
     for rname, raster in rasters.items():
         with contextlib.suppress(Exception):
-            extra[table_name(rname)] = raster.sample(xy)
-    names += list(extra)
+            extra[table_name(rname)] = raster.sample(xy[:, :2])
+    source = _elevation_raster(rasters)
+    if has_z:
+        elevation = xy[:, 2]
+    elif source is not None and table_name(source) in extra:
+        elevation = extra[table_name(source)]
+    else:
+        return None
+    names = ["longitude", "latitude", "elevation", "index", *extra]
     doc["coord_properties"] = names
-    doc["crs"] = _geojson_crs_member()
+    doc.setdefault("crs", _geojson_crs_member())  # the same member as the plain file's
     i = 0
     for feature in doc["features"]:
         positions = _flat_coordinates((feature.get("geometry") or {}).get("coordinates"))
         feature.setdefault("properties", {})["coord_properties"] = names
         for pos in positions:
-            if has_z and len(pos) < 3:
-                pos.append(None)
+            del pos[2:]
+            pos.append(_json_number(elevation[i] if i < len(elevation) else float("nan")))
             pos.append(i)
             for values in extra.values():
-                v = float(values[i]) if i < len(values) else float("nan")
-                pos.append(round(v, 6) if math.isfinite(v) else None)
+                pos.append(_json_number(values[i] if i < len(values) else float("nan")))
             i += 1
     if i != len(xy):
         raise GisslipError(f"{path}: {i} GeoJSON positions for {len(xy)} vertices")
     return doc
+
+
+def _json_number(v: float) -> float | None:
+    v = float(v)
+    return round(v, 6) if math.isfinite(v) else None
 
 
 def export_geojson(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str | os.PathLike[str], *,
@@ -1318,10 +1799,11 @@ def export_geojson(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
     RFC 7946 GeoJSON is WGS 84 by definition, so these files are GeoJSON 2008 with an
     explicit ``crs`` member naming the Mars geographic CRS (``urn:ogc:def:crs:IAU::49900``,
     which GDAL and QGIS read back as Mars); coordinates are x = longitude east, y = latitude,
-    degrees, as MMGIS expects. With ``enhanced``, each line layer also gets
-    ``<table>.enhanced.geojson``, MMGIS's Enhanced GeoJSON: every position carries
-    ``coord_properties`` (longitude, latitude, elevation when the geometry has z, a running
-    vertex index, and the value of each raster in ``rasters`` under the vertex).
+    degrees, as MMGIS expects, with z only where the layer has it. With ``enhanced``, each
+    line layer also gets ``<table>.enhanced.geojson``, MMGIS's Enhanced GeoJSON: every
+    position is ``[longitude, latitude, elevation, index, <raster values>...]`` (listed in
+    ``coord_properties``): the elevation is the geometry's z, or else the value of the first
+    raster in metres in ``rasters`` (the DTM); a line layer with neither gets no enhanced file.
     A ``<table>.qml`` sidecar carries the QGIS style.
     """
     import pyogrio
@@ -1334,7 +1816,7 @@ def export_geojson(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     for name, layer in vectors.items():
-        frame = _storable(layer.data)
+        frame = _integer_ids(_storable(layer.data))
         ensure_mars(frame.crs, source=name)
         lonlat = frame.to_crs(GEOGRAPHIC)
         target = out_dir / f"{table_name(name)}.geojson"
@@ -1344,9 +1826,9 @@ def export_geojson(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
                                                    "WRITE_NAME": "NO"})
         written.append(target)
         written.append(_write_sidecar_qml(target, vector_qml(layer.style, frame, valid_range=layer.valid_range)))
-        if enhanced and _geometry_family(frame) == "line":
+        doc = _enhanced_geojson(target, frame, rasters) if enhanced and _geometry_family(frame) == "line" else None
+        if doc is not None:
             enh = out_dir / f"{table_name(name)}.enhanced.geojson"
-            doc = _enhanced_geojson(target, frame, lonlat, rasters)
             with _atomic(enh) as tmp:
                 tmp.write_text(json.dumps(doc, separators=(",", ":"), allow_nan=False))
             written.append(enh)
@@ -1363,9 +1845,54 @@ def _read_json(path: Path) -> Any:
         return None
 
 
+#: Column of a completed layer: 1 for the features the run's own layer holds, 0 for the others.
+IN_RUN_COLUMN = "in_run_layer"
+
+
+def _completed_layers(scene_layers: Mapping[str, Layer], run_layers: Mapping[str, Layer]) -> dict[str, Layer]:
+    """The scene's layers with the run's layers over them; a run layer that keeps only some of
+    the scene's features (the matched sand drives of all drives) is completed with the
+    others, its own columns null there and :data:`IN_RUN_COLUMN` saying which is which."""
+    out = dict(scene_layers)
+    for name, layer in run_layers.items():
+        full = scene_layers.get(name)
+        merged = _complete(full, layer) if full is not None else None
+        out[name] = merged if merged is not None else layer
+    return out
+
+
+def _complete(full: Layer, part: Layer) -> Layer | None:
+    import pandas as pd
+
+    idc = getattr(part, "id_column", None)
+    if full.kind is not LayerKind.VECTOR or part.kind is not LayerKind.VECTOR or not idc:
+        return None
+    a, b = full.data, part.data
+    if idc not in a.columns or idc not in b.columns or len(b) >= len(a) or not b[idc].isin(a[idc]).all():
+        return None
+    if b.crs is not None and a.crs is not None and not a.crs.equals(b.crs):
+        a = a.to_crs(b.crs)
+    rest = a[~a[idc].isin(b[idc])]
+    merged = pd.concat([b.assign(**{IN_RUN_COLUMN: 1}), rest.assign(**{IN_RUN_COLUMN: 0})], ignore_index=True)
+    order = pd.Index(a[idc]).get_indexer(merged[idc])
+    merged = merged.iloc[np.argsort(order, kind="stable")].reset_index(drop=True)
+    merged = merged[[c for c in merged.columns if c != "geometry"] + ["geometry"]]
+    layer = type(part).from_frame(merged.set_geometry("geometry", crs=b.crs), name=part.name, style=part.style)
+    layer.path = part.path  # the run's file; the scene's is hashed beside it
+    return layer
+
+
+def _layer_paths(name: str, layer: Layer, base, run_layers: Mapping[str, Layer]) -> dict[str, Any]:
+    paths = {f"layer/{name}": input_file(layer)}
+    if base is not None and name in run_layers and name in base.layers and base.layers[name].path != layer.path:
+        paths[f"layer/{name}/scene"] = input_file(base.layers[name])
+    return paths
+
+
 def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None = None, *,
                geotiff_dir: str | os.PathLike[str] | None = None, geojson_dir: str | os.PathLike[str] | None = None,
-               cog: bool = True, overviews: bool = True, record: bool = True) -> ExportResult:
+               cog: bool = True, overviews: bool = True, record: bool = True,
+               overview_min_size: int = OVERVIEW_MIN_SIZE) -> ExportResult:
     """Export a run folder (as ``gisslip demo --out DIR`` writes it) into one GeoPackage.
 
     Parameters
@@ -1380,7 +1907,8 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
     cog : bool
         Cloud Optimized GeoTIFFs (else plain tiled GeoTIFFs).
     overviews : bool
-        Build GeoPackage coverage overviews.
+        Build GeoPackage coverage overviews (rasters larger than ``overview_min_size``
+        cells on a side; see :func:`export_layers`).
     record : bool
         Record the GeoPackage in ``run.json`` (``files.geopackage``) when it is inside the run folder.
 
@@ -1398,13 +1926,17 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
     """
     import pandas as pd
 
-    from gisslip.run import RUN_INDEX, Run
+    from gisslip.run import Run
     from gisslip.run import record as record_run
+    from gisslip.scene import Scene
 
     t0 = time.perf_counter()
     run = Run.open(run_dir)
     out_path = Path(out_path) if out_path is not None else run.root / DEFAULT_GPKG_NAME
-    scene = run.scene()
+    base = Scene.open(run.scene_path) if run.scene_path else None
+    run_layers = run.run_layers()
+    layers = _completed_layers(dict(base.layers) if base else {}, run_layers)
+    scene = Scene.from_layers(layers, base.crs if base else None, name=base.name if base else run.root.name)
     layers = scene.layers
     tables: dict[str, Any] = {}
     sited = [layer for layer in layers.values() if layer.kind is LayerKind.VECTOR
@@ -1422,12 +1954,15 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
     source = training if training is not None and "site" in training.columns else locations
     if source is not None and "site" in source.columns:
         tables[SITES_TABLE] = (sites_summary(source, locations=locations), SITES_STYLE)
-    inputs: dict[str, Any] = {f"run/{RUN_INDEX}": run.root / RUN_INDEX}
+    # run.json is not hashed: it is rewritten after the export (the export records itself in
+    # it), so a hash taken here could never match; its content at export time is embedded
+    inputs: dict[str, Any] = {}
     if run.scene_path is not None:
         manifest = run.scene_path / "scene.toml" if run.scene_path.is_dir() else run.scene_path
         inputs["scene/manifest"] = manifest
     for name, layer in layers.items():
-        inputs[f"layer/{name}"] = input_file(layer)
+        for key, path in _layer_paths(name, layer, base, run_layers).items():
+            inputs[key] = path
     for name, path in run.models.items():
         inputs[f"model/{name}"] = path
     for key, rel in files.items():
@@ -1444,7 +1979,8 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
         _refuse_side_outputs(layers, _raster_targets(layers, Path(geotiff_dir)))
     if geojson_dir is not None:
         _refuse_side_outputs(layers, _geojson_targets(layers, Path(geojson_dir)))
-    result = export_scene(scene, out_path, metadata=metadata, tables=tables, inputs=inputs, overviews=overviews)
+    result = export_scene(scene, out_path, metadata=metadata, tables=tables, inputs=inputs, overviews=overviews,
+                          overview_min_size=overview_min_size)
     side: list[Path] = []
     if geotiff_dir is not None:
         side += export_rasters(layers, geotiff_dir, cog=cog)

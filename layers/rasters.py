@@ -84,15 +84,32 @@ class SlipRisk(RasterLayer):
         "most likely expert": Style(label="Most likely expert", categories=(
             Category(0, "expert 0 (low TI, loose)", "#d62728"), Category(1, "expert 1 (high TI, compact)", "#1f77b4"),
             Category(2, "expert 2", "#2ca02c"), Category(3, "expert 3", "#9467bd"))),
-        "flags": Style(label="Flags (bit mask)", colormap="tab20", vmin=0.0, vmax=31.0),
+        "flags": Style(label="Flags (bit mask)", colormap="tab20", vmin=0.0, vmax=63.0),
         "signed slope": Style(label="Slope along heading (deg, uphill +)", colormap="coolwarm", vmin=-20.0, vmax=20.0),
         "heading": Style(label="Heading (deg from north)", colormap="twilight", vmin=0.0, vmax=360.0),
     }
 
     def band_style(self, band: int) -> Style | None:
-        """The style of one band (the colour range and units that band's values need)."""
+        """The style of one band (the colour range and units that band's values need).
+
+        P(slip > limit) names the file's own limit (its ``GISSLIP_SETTINGS`` ``limit_pct``).
+        """
         desc = (self.descriptions[band - 1] or "").lower() if band - 1 < len(self.descriptions) else ""
         for head, style in self.BAND_STYLES.items():
             if desc.startswith(head):
+                limit = self.limit_pct
+                if head == "p(slip" and limit is not None:
+                    return style.replace(label=f"P(slip > {limit:g} %)")
                 return style
         return None
+
+    @property
+    def limit_pct(self) -> float | None:
+        """The slip limit of the P(slip > limit) band, percent (None when the file does not say)."""
+        import json
+
+        try:
+            limit = json.loads(self._tags.get("GISSLIP_SETTINGS", "{}")).get("limit_pct")
+        except ValueError:
+            return None
+        return float(limit) if isinstance(limit, (int, float)) else None
