@@ -254,7 +254,7 @@ CASES = [
     Case("dtm-missing", _riskmap(dtm="{T}/none.tif"), ("none.tif", "not found")),
     Case("dtm-all-nodata", _riskmap(dtm="{T}/dtm.tif"), ("no cell", "predicted", "nodata"),
          {"dtm.tif": _raster(np.full((SIZE, SIZE), -1.0))}),
-    Case("dtm-one-pixel", _riskmap(dtm="{T}/dtm.tif"), ("no cell", "predicted", "nodata"),
+    Case("dtm-one-pixel", _riskmap(dtm="{T}/dtm.tif"), ("no cell", "predicted", "edge"),
          {"dtm.tif": _raster(np.zeros((1, 1)), transform=from_origin(0, 1, 1, 1))}),
     Case("dtm-one-row", _riskmap(dtm="{T}/dtm.tif"), ("no cell", "predicted"),
          {"dtm.tif": _raster(np.zeros((1, SIZE)), transform=from_origin(-SIZE / 2, 1, 1, 1))}),

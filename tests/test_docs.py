@@ -22,7 +22,9 @@ FENCE = re.compile(r"^```python(?P<info>[^\n]*)\n(?P<code>.*?)^```", re.S | re.M
 def _blocks():
     for path in DOCS:
         for i, m in enumerate(FENCE.finditer(path.read_text())):
-            if "signature" not in m.group("info"):  # ```python signature: a listing of signatures, not run
+            # ```python signature: a listing of signatures; ```python qgis-console: typed in QGIS's
+            # own Python console (tests/test_export_clients.py opens the project in real QGIS)
+            if not {"signature", "qgis-console"} & set(m.group("info").split()):
                 yield pytest.param(path, m.group("code"), id=f"{path.relative_to(REPO)}#{i + 1}")
 
 

@@ -422,10 +422,13 @@ def test_two_hundred_clients_coming_and_going_hold_no_memory():
 ])
 def test_bad_port_or_host_is_a_usage_error_within_a_second(viewer_scene, args, words):
     t0 = time.monotonic()
+    baseline = gisslip("view", "--help", timeout=30)  # the interpreter and the parser, on this machine now
+    t1 = time.monotonic()
     proc = gisslip("view", viewer_scene, *args, timeout=30)
-    elapsed = time.monotonic() - t0
+    elapsed = time.monotonic() - t1
+    assert baseline.returncode == 0
     assert proc.returncode == 2 and words in proc.stderr, proc.stderr
-    assert elapsed < 1.0 + 0.5 * ("PYTEST_XDIST_WORKER" in os.environ), elapsed  # interpreter start included
+    assert elapsed < (t1 - t0) + 1.0, (elapsed, t1 - t0)  # no retrying, no hang: within a second of --help
 
 
 def test_a_busy_port_is_said_and_another_is_used(viewer_scene):

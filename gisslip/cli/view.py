@@ -36,6 +36,9 @@ def run(args: argparse.Namespace) -> int:
     warn_if_exposed(args.host)
     viewer = Viewer(scene, run=run_obj, host=args.host, port=args.port,
                     triangle_budget=args.triangles or DEFAULT_TRIANGLE_BUDGET).start()
-    announce(viewer)
-    viewer.serve_forever()
+    try:
+        announce(viewer)
+        viewer.serve_forever()
+    except KeyboardInterrupt:  # Ctrl-C is how a viewer ends, even the moment after it starts
+        viewer.stop()
     return 0
