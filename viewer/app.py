@@ -30,6 +30,7 @@ from gisslip.viewer.drape import (
     NO_DATA_RGB, TI_UNITS, Drape, describe_value, legend_html, raster_drapes, units_of,
 )
 from gisslip.viewer.glb import ColouredMesh, rgba8_to_linear16, srgb8_to_linear16
+from gisslip.viewer.planner import CLICK_MODES, PlannerTools
 from gisslip.viewer.terrain import DEFAULT_TRIANGLE_BUDGET, TerrainGrid, directional_slope_deg, hillshade
 from gisslip.viewer.vectors import VectorGeometry, label_points, vector_geometry
 
@@ -74,7 +75,7 @@ class _Gui:
     """The GUI handles (attributes set while building; tests drive them through viser's API)."""
 
 
-class Viewer:
+class Viewer(PlannerTools):
     """A browser viewer of a scene (and a run's outputs), served by viser.
 
     Parameters
@@ -151,6 +152,13 @@ class Viewer:
         self.sol: int | None = None
         self.click_mode = "Query"
         self.waypoints: list[tuple[float, float]] = []
+        self.measure_points: list[tuple[float, float]] = []
+        self.last_measure: dict[str, Any] | None = None
+        self.plan_ends: dict[str, tuple[float, float]] = {}
+        self.last_plan: dict[str, Any] | None = None
+        self.last_segments: Any = None
+        self.path_error: str | None = None
+        self.sol_from: int | None = None
         self.last_query: dict[str, Any] | None = None
         self.last_route: dict[str, Any] | None = None
         self._latest = _Latest()
@@ -221,6 +229,7 @@ class Viewer:
                     sols += [s.min(), s.max()]
         self.sol_range = (int(min(sols)), int(max(sols))) if sols else None
         self.sol = self.sol_range[1] if self.sol_range else None
+        self.sol_from = self.sol_range[0] if self.sol_range else None
         self.timings["prepare_s"] = time.perf_counter() - t0
 
     def _pair_model_and_ti(self) -> tuple[str, str | None]:
@@ -499,12 +508,7 @@ class Viewer:
         scene.on_click()(self._on_scene_click)
 
     def _layer_frame(self, name: str):
-        layer = self.vectors[name]
-        frame = layer.data
-        if self.sol is not None and "sol" in frame.columns:
-            sol = np.asarray(frame["sol"], float)
-            frame = frame[~(sol > self.sol)]
-        return frame
+        return self._time_filter(self.vectors[name].data)
 
     def _draw_vector(self, name: str) -> None:
         layer = self.vectors[name]
@@ -651,21 +655,19 @@ class Viewer:
             g.heading.on_update(lambda _: self._heading_changed())
             if self.sol_range is not None:
                 lo, hi = self.sol_range
-                g.sol = gui.add_slider("Up to sol", lo, max(hi, lo + 1), 1, hi)
+                g.sol_from = gui.add_slider("From sol", lo, max(hi, lo + 1), 1, lo)
+                g.sol_from.on_update(lambda _: self.set_sol_range(int(g.sol_from.value), None))
+                g.sol = gui.add_slider("To sol", lo, max(hi, lo + 1), 1, hi)
                 g.sol.on_update(lambda _: self.set_sol(int(g.sol.value)))
             else:
-                g.sol = None
+                g.sol = g.sol_from = None
             g.model_info = gui.add_markdown(self._model_info())
         with gui.add_folder("Click"):
-            g.click_mode = gui.add_dropdown("Click does", ("Query", "Add waypoint"), initial_value="Query")
+            g.click_mode = gui.add_dropdown("Click does", CLICK_MODES, initial_value="Query")
             g.click_mode.on_update(lambda _: setattr(self, "click_mode", g.click_mode.value))
             g.info = gui.add_markdown("Click the terrain for the values under it.")
             g.plot = gui.add_image(np.full((8, 8, 3), 255, np.uint8), label="Footprint TI fit", visible=False)
-            g.route_button = gui.add_button("Route risk of the path")
-            g.route_button.on_click(lambda _: self.route_summary())
-            g.clear_path = gui.add_button("Clear path")
-            g.clear_path.on_click(lambda _: self.clear_path())
-            g.route = gui.add_markdown("Switch *Click does* to *Add waypoint* and click the terrain to draw a path.")
+        self._build_planner_gui(gui)
         with gui.add_folder("Export", expand_by_default=False):
             # the file goes to the browser that asked, as a download: no client names a server path
             g.save = gui.add_button("Download standalone HTML")
@@ -774,15 +776,8 @@ class Viewer:
         self._latest("heading", job)
 
     def set_sol(self, sol: int) -> None:
-        """Show the features of layers with a ``sol`` column up to ``sol``."""
-        self.sol = int(sol)
-
-        def job() -> None:
-            for name, layer in self.vectors.items():
-                if "sol" in layer.data.columns:
-                    self._draw_vector(name)
-
-        self._latest("sol", job)
+        """Show the features of layers with a ``sol`` column up to ``sol`` (from the range's start)."""
+        self.set_sol_range(None, sol)
 
     def _download_html(self, client: Any) -> None:
         content = self.scene_html().encode()
@@ -800,8 +795,13 @@ class Viewer:
 
     def handle_click(self, x: float, y: float) -> dict[str, Any] | None:
         """What a click at scene-CRS (x, y) does in the current click mode."""
-        if self.click_mode == "Add waypoint":
-            self.add_waypoint(x, y)
+        actions = {"Add waypoint": self.add_waypoint, "Measure": self.add_measure_point,
+                   "Move nearest waypoint": self.move_nearest_waypoint,
+                   "Delete nearest waypoint": self.delete_nearest_waypoint,
+                   "Pick start": lambda a, b: self.pick_end("start", a, b),
+                   "Pick goal": lambda a, b: self.pick_end("goal", a, b)}
+        if self.click_mode in actions:
+            actions[self.click_mode](x, y)
             return None
         q = self.query(x, y)
         self.gui.info.content = self._query_markdown(q)
@@ -913,6 +913,7 @@ class Viewer:
             if rows:
                 feats[name] = rows
         q["features"] = feats
+        q["times"] = self.feature_times(feats)
         self.last_query = q
         return q
 
@@ -939,6 +940,9 @@ class Viewer:
             lines.append(f"no prediction: {html.escape(q['model_error'])}  ")
         else:
             lines.append("no slip model loaded  ")
+        for t in q["times"][:4]:
+            lines.append(f"**{html.escape(t['layer'])} {html.escape(_short(t['id']))}** sol {t['sol']:.0f}, "
+                         f"Ls {t['ls_deg']:.1f} deg  ")
         for name, rows in q["features"].items():
             for row in rows[:3]:
                 shown = ", ".join(f"{k} {_short(v)}" for k, v in list(row.items())[:8])
@@ -981,6 +985,7 @@ class Viewer:
     def clear_path(self) -> None:
         self.waypoints.clear()
         self.last_route = None
+        self.last_segments = None
         self._draw_path()
         self.gui.route.content = "Path cleared."
 
@@ -1029,8 +1034,12 @@ class Viewer:
         """The risk-map kernel along the path (:meth:`gisslip.Scene.route_risk`)."""
         if self.model is None:
             raise RuntimeError("no slip model loaded")
+        from gisslip.route import route_risk
+
         ti = self.rasters[self.ti_name] if self.ti_name else None
-        _, summary = self.scene.route_risk(self.model, line, ti=ti, limit_pct=self.slip_limit_pct)
+        segments, summary = route_risk(self.model, self.dtm, ti, line, classes=self._classes_layer(),
+                                       limit_pct=self.slip_limit_pct)
+        self.last_segments = segments
         summary = _as_summary(summary)
         summary["source"] = "gisslip.route.route_risk"
         return summary

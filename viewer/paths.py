@@ -1,0 +1,131 @@
+"""Planned paths in and out of the viewer, as bytes (uploads from, and downloads to, a browser).
+
+A browser uploads a file's name and bytes; nothing here ever takes a server path from a
+client. The bytes are read from a private temporary folder under a fixed file name (only the
+suffix of the uploaded name is used), reprojected from any Mars CRS (lon/lat included) to the
+scene CRS; an Earth CRS is refused by :func:`gisslip.crs.ensure_mars`.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+
+from gisslip.crs import GEOGRAPHIC, ensure_mars, same_crs, transformer
+from gisslip.errors import InputError, SchemaError
+
+__all__ = ["PATH_FORMATS", "UPLOAD_MAX_BYTES", "read_path_bytes", "path_file_bytes"]
+
+#: Upload suffixes the viewer reads.
+PATH_FORMATS = (".geojson", ".json", ".gpkg", ".csv")
+#: Largest uploaded path file, bytes (a planned path is a few kilobytes).
+UPLOAD_MAX_BYTES = 16 * 1024 * 1024
+_DOWNLOAD_SUFFIX = {"GeoJSON": ".geojson", "GeoPackage": ".gpkg"}
+
+
+def _suffix(name: str) -> str:
+    suffix = Path(name).suffix.lower()
+    if suffix not in PATH_FORMATS:
+        raise InputError(f"unknown path format {suffix or '(none)'!r}; expected one of {list(PATH_FORMATS)}",
+                         source=name)
+    return suffix
+
+
+def _csv_path(name: str, content: bytes) -> tuple[np.ndarray, Any]:
+    """Waypoints of a CSV: ``lon, lat`` columns (Mars degrees) or ``x, y`` (scene CRS, metres)."""
+    import io
+
+    import pandas as pd
+
+    try:
+        frame = pd.read_csv(io.BytesIO(content))
+    except Exception as exc:  # pandas raises many types for malformed CSV
+        raise InputError(f"cannot read as CSV ({exc})", source=name) from None
+    cols = {c.lower().strip(): c for c in frame.columns}
+    for pair, crs in ((("lon", "lat"), GEOGRAPHIC), (("x", "y"), None)):
+        if all(c in cols for c in pair):
+            xy = frame[[cols[pair[0]], cols[pair[1]]]].to_numpy(float)
+            if not np.isfinite(xy).all():
+                raise SchemaError(f"expected numbers in every row, found blanks or text", source=name,
+                                  field=cols[pair[0]])
+            return xy, crs
+    raise SchemaError(f"expected columns lon, lat (degrees) or x, y (scene CRS, m); found {list(frame.columns)}",
+                      source=name, field="lon")
+
+
+def _vector_path(name: str, content: bytes, suffix: str) -> tuple[np.ndarray, Any]:
+    """Vertices of the first line of a GeoJSON/GeoPackage file (or its points, in order)."""
+    import pyogrio
+
+    with tempfile.TemporaryDirectory(prefix="gisslip-upload-") as tmp:
+        f = Path(tmp) / f"path{suffix}"
+        f.write_bytes(content)
+        try:
+            frame = pyogrio.read_dataframe(f)
+        except Exception as exc:  # pyogrio raises DataSourceError and friends
+            raise InputError(f"cannot read as a vector file ({exc})", source=name) from None
+    crs = frame.crs
+    if suffix in (".geojson", ".json") and not _geojson_declares_crs(content):
+        crs = GEOGRAPHIC  # RFC 7946 says WGS 84, but Mars GeoJSON (MMGIS) is Mars lon/lat
+    if crs is None:
+        raise InputError("the file declares no CRS", source=name, field="crs")
+    ensure_mars(crs, source=name)
+    geoms = frame.geometry.values
+    kinds = np.asarray(shapely.get_type_id(geoms))
+    lines = geoms[np.isin(kinds, (1, 5))]
+    if len(lines):
+        return shapely.get_coordinates(shapely.get_parts(lines[0]))[:, :2], crs
+    points = geoms[kinds == 0]
+    if len(points) >= 2:
+        return shapely.get_coordinates(points)[:, :2], crs
+    raise SchemaError("expected a LineString feature (or two or more points in driving order)", source=name,
+                      field="geometry")
+
+
+def _geojson_declares_crs(content: bytes) -> bool:
+    try:
+        return isinstance(json.loads(content), dict) and "crs" in json.loads(content)
+    except ValueError:
+        return False
+
+
+def read_path_bytes(name: str, content: bytes, scene_crs: Any) -> np.ndarray:
+    """(N, 2) waypoints in the scene CRS of an uploaded path file (``name`` gives the format).
+
+    Raises
+    ------
+    InputError
+        Unknown format, unreadable file, no line, no CRS, an Earth CRS (CRSError), or a file
+        over :data:`UPLOAD_MAX_BYTES`.
+    """
+    suffix = _suffix(name)
+    if len(content) > UPLOAD_MAX_BYTES:
+        raise InputError(f"file of {len(content):,} bytes; the viewer reads paths up to {UPLOAD_MAX_BYTES:,}",
+                         source=name)
+    xy, crs = _csv_path(name, content) if suffix == ".csv" else _vector_path(name, content, suffix)
+    if crs is not None and not same_crs(crs, scene_crs):
+        x, y = transformer(crs, scene_crs).transform(xy[:, 0], xy[:, 1])
+        xy = np.column_stack([x, y])
+    keep = np.r_[True, np.any(np.diff(xy, axis=0) != 0, axis=1)]
+    xy = xy[keep]
+    if len(xy) < 2 or not np.isfinite(xy).all():
+        raise SchemaError(f"expected a path of two or more distinct finite points, found {len(xy)}", source=name,
+                          field="geometry")
+    return xy
+
+
+def path_file_bytes(segments: Any, fmt: str, stem: str = "gisslip_path") -> tuple[str, bytes]:
+    """(file name, bytes) of a per-segment risk GeoDataFrame as GeoJSON or GeoPackage."""
+    from gisslip.vector_io import write_vector
+
+    if fmt not in _DOWNLOAD_SUFFIX:
+        raise InputError(f"unknown download format {fmt!r}; expected one of {list(_DOWNLOAD_SUFFIX)}", source="format")
+    name = stem + _DOWNLOAD_SUFFIX[fmt]
+    with tempfile.TemporaryDirectory(prefix="gisslip-download-") as tmp:
+        out = write_vector(segments, Path(tmp) / name, layer=stem)
+        return name, out.read_bytes()
