@@ -801,8 +801,7 @@ class Viewer(PlannerTools):
                    "Pick start": lambda a, b: self.pick_end("start", a, b),
                    "Pick goal": lambda a, b: self.pick_end("goal", a, b)}
         if self.click_mode in actions:
-            actions[self.click_mode](x, y)
-            return None
+            return actions[self.click_mode](x, y)
         q = self.query(x, y)
         self.gui.info.content = self._query_markdown(q)
         self._mark(x, y)

@@ -79,12 +79,23 @@ def _vector_path(name: str, content: bytes, suffix: str) -> tuple[np.ndarray, An
     kinds = np.asarray(shapely.get_type_id(geoms))
     lines = geoms[np.isin(kinds, (1, 5))]
     if len(lines):
-        return shapely.get_coordinates(shapely.get_parts(lines[0]))[:, :2], crs
+        return _chained(lines), crs
     points = geoms[kinds == 0]
     if len(points) >= 2:
         return shapely.get_coordinates(points)[:, :2], crs
     raise SchemaError("expected a LineString feature (or two or more points in driving order)", source=name,
                       field="geometry")
+
+
+def _chained(lines: np.ndarray) -> np.ndarray:
+    """Vertices of the first line, or of all lines when each starts where the one before ends
+    (a per-segment file, such as the viewer's own download, is one path)."""
+    parts = shapely.get_parts(lines)
+    coords = [shapely.get_coordinates(p)[:, :2] for p in parts]
+    joined = all(np.allclose(a[-1], b[0], atol=1e-6, rtol=0) for a, b in zip(coords[:-1], coords[1:]))
+    if not joined:
+        return coords[0]
+    return np.vstack([coords[0], *[c[1:] for c in coords[1:]]])
 
 
 def _geojson_declares_crs(content: bytes) -> bool:
