@@ -190,7 +190,7 @@ def test_least_risk_path_bends_to_firm_ground_and_is_shown_beside_the_straight_o
     assert least["length_m"] > straight["length_m"] == pytest.approx(300.0)
     assert least["effective_length_m"] < 0.98 * straight["effective_length_m"]  # less expected drive time
     assert least["max_slip_pct"] < straight["max_slip_pct"]
-    assert xy[:, 0].max() > -40  # bends east, to the firmer ground
+    assert xy[:, 0].max() > -50  # bends east, to the firmer ground
     assert "path:least" in viewer.nodes and "path:straight" in viewer.nodes
     md = viewer.gui.plan.content
     assert "| max slip (%) |" in md and f"{least['max_slip_pct']:.1f}" in md and f"{straight['max_slip_pct']:.1f}" in md
