@@ -267,3 +267,192 @@ def test_download_button_sends_the_standalone_html_to_the_browser(viewer, browse
         page.close()
     assert download.suggested_filename == "gisslip_scene.html"
     assert text.lstrip().lower().startswith("<!doctype html") and len(text) > 100_000
+
+
+# --- the planner's tools, through real clicks -------------------------------------------
+def _select(page, label, option):
+    """Pick ``option`` in the GUI dropdown labelled ``label`` (a Mantine select), by clicks."""
+    page.get_by_label(label).first.click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def _open_folder(page, name):
+    page.get_by_text(name, exact=True).first.click()
+
+
+def _map_client(page, viewer):
+    """Press *Map view* in ``page``; return its viser client once its camera looks straight down."""
+    _wait_for_terrain(page)
+    ids = set(viewer.server.get_clients())
+    page.get_by_role("button", name="Map view").click()
+    client = max(viewer.server.get_clients().values(), key=lambda c: c.client_id)
+    _wait(lambda: client.camera.position[2] > 1000 and abs(client.camera.look_at[2]) < 1e-6, what="map camera")
+    time.sleep(1.0)
+    assert client.client_id in ids
+    return client
+
+
+def _screen_xy(page, viewer, client, x, y):
+    """Page pixel where scene point (x, y) on the terrain is drawn by ``client``'s camera."""
+    cam = client.camera
+    lx, ly = viewer.grid.to_local(x, y)
+    z = (float(hill_z(x, y)) - viewer.grid.origin[2]) * viewer.exaggeration
+    pos, look = np.asarray(cam.position, float), np.asarray(cam.look_at, float)
+    fwd = (look - pos) / np.linalg.norm(look - pos)
+    right = np.cross(fwd, np.asarray(cam.up_direction, float))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    v = np.array([float(lx), float(ly), z]) - pos
+    depth = v @ fwd
+    box = page.locator("canvas").first.bounding_box()
+    t = np.tan(cam.fov / 2)
+    ndc_x = (v @ right) / (depth * t * box["width"] / box["height"])
+    ndc_y = (v @ up) / (depth * t)
+    return box["x"] + (ndc_x + 1) / 2 * box["width"], box["y"] + (1 - ndc_y) / 2 * box["height"]
+
+
+def _click_scene(page, viewer, client, x, y):
+    page.mouse.click(*_screen_xy(page, viewer, client, x, y))
+
+
+def test_measure_by_clicks_shows_the_sphere_length_and_the_profile(viewer, browser):
+    page = browser.new_page()
+    viewer.clear_measure()
+    try:
+        page.goto(viewer.url)
+        client = _map_client(page, viewer)
+        _select(page, "Click does", "Measure")
+        _wait(lambda: viewer.click_mode == "Measure", what="measure mode")
+        _open_folder(page, "Measure")
+        a, b = (-150.0, -60.0), (60.0, 40.0)
+        _click_scene(page, viewer, client, *a)
+        _wait(lambda: len(viewer.measure_points) == 1, what="first measure point")
+        _click_scene(page, viewer, client, *b)
+        _wait(lambda: viewer.last_measure is not None, timeout=30, what="profile")
+        got = np.array(viewer.measure_points)
+        assert np.abs(got - np.array([a, b])).max() < 4.0  # the clicks landed where aimed
+        m = viewer.last_measure
+        assert m["lengths"]["projected_m"] == pytest.approx(float(np.hypot(*(got[1] - got[0]))))
+        assert abs(m["lengths"]["sphere_m"] - m["lengths"]["projected_m"]) < 0.01 * m["lengths"]["projected_m"]
+        _wait(lambda: page.get_by_text("length on the Mars sphere").first.is_visible(), what="lengths in the panel")
+        _wait(lambda: page.locator("img").count() > 0 and any(
+            (page.locator("img").nth(i).bounding_box() or {"height": 0})["height"] > 150
+            for i in range(page.locator("img").count())), what="profile image in the panel")
+        assert m["profile"].slip_mean_pct.size > 50
+    finally:
+        viewer.gui.click_mode.value = "Query"
+        viewer.clear_measure()
+        page.close()
+
+
+def test_a_path_is_loaded_extended_by_a_click_and_downloaded_with_its_risk(viewer, browser, tmp_path):
+    import json
+
+    from gisslip.crs import to_lonlat
+
+    xy = np.array([[-160.0, -80.0], [-100.0, -20.0], [-40.0, 10.0]])
+    lon, lat = to_lonlat(xy[:, 0], xy[:, 1], viewer.scene.crs)
+    plan = tmp_path / "plan.geojson"
+    plan.write_text(json.dumps({"type": "FeatureCollection", "features": [{
+        "type": "Feature", "properties": {}, "geometry": {"type": "LineString",
+                                                          "coordinates": np.column_stack([lon, lat]).tolist()}}]}))
+    earth = tmp_path / "utm.geojson"
+    earth.write_text(json.dumps({"type": "FeatureCollection", "crs": {"type": "name", "properties": {
+        "name": "urn:ogc:def:crs:EPSG::32633"}}, "features": [{"type": "Feature", "properties": {},
+        "geometry": {"type": "LineString", "coordinates": [[500000, 0], [500100, 40]]}}]}))
+    viewer.clear_path()
+    page = browser.new_page()
+    try:
+        page.goto(viewer.url)
+        client = _map_client(page, viewer)
+        _open_folder(page, "Path")
+        with page.expect_file_chooser() as fc:
+            page.get_by_role("button", name="Load a path").click()
+        fc.value.set_files(str(earth))
+        _wait(lambda: page.get_by_text("Path not loaded", exact=False).count() > 0, what="refusal in the panel")
+        assert "not Mars" in viewer.path_error and viewer.waypoints == []
+        with page.expect_file_chooser() as fc:
+            page.get_by_role("button", name="Load a path").click()
+        fc.value.set_files(str(plan))
+        _wait(lambda: len(viewer.waypoints) == 3, what="loaded path")
+        assert np.allclose(viewer.waypoints, xy, atol=1e-6)
+        _select(page, "Click does", "Add waypoint")
+        _wait(lambda: viewer.click_mode == "Add waypoint", what="waypoint mode")
+        _click_scene(page, viewer, client, 20.0, 40.0)
+        _wait(lambda: len(viewer.waypoints) == 4, what="clicked waypoint")
+        assert np.hypot(viewer.waypoints[3][0] - 20.0, viewer.waypoints[3][1] - 40.0) < 4.0
+        with page.expect_download(timeout=60_000) as info:
+            page.get_by_role("button", name="Download the path").click()
+        download = info.value
+        gj = json.loads(Path(download.path()).read_text())
+    finally:
+        viewer.gui.click_mode.value = "Query"
+        page.close()
+    assert download.suggested_filename == "gisslip_path.geojson"
+    seg = viewer.last_segments
+    assert len(gj["features"]) == len(seg) > 50
+    props = gj["features"][0]["properties"]
+    assert {"slip_mean_pct", "slip_std_pct", "p_exceed", "time_factor"} <= set(props)
+    total = sum(f["properties"]["length_m"] for f in gj["features"])
+    assert total == pytest.approx(viewer.last_route["length_m"], rel=1e-6)
+    viewer.clear_path()
+
+
+def test_start_and_goal_picked_by_clicks_give_the_least_risk_path_beside_the_straight_one(viewer, browser):
+    viewer.last_plan = None
+    viewer.plan_ends.clear()
+    page = browser.new_page()
+    try:
+        page.goto(viewer.url)
+        client = _map_client(page, viewer)
+        _select(page, "Click does", "Pick start")
+        _wait(lambda: viewer.click_mode == "Pick start", what="start mode")
+        _click_scene(page, viewer, client, -170.0, -100.0)
+        _wait(lambda: "start" in viewer.plan_ends, what="start")
+        _select(page, "Click does", "Pick goal")
+        _wait(lambda: viewer.click_mode == "Pick goal", what="goal mode")
+        _click_scene(page, viewer, client, -110.0, 60.0)
+        _wait(lambda: "goal" in viewer.plan_ends, what="goal")
+        _open_folder(page, "Least-risk path")
+        page.get_by_role("button", name="Plan least-risk path").click()
+        _wait(lambda: viewer.last_plan is not None, timeout=60, what="least-risk path")
+        _wait(lambda: page.get_by_text("straight", exact=True).count() > 0, what="comparison table")
+        assert page.get_by_text("max slip (%)", exact=True).first.is_visible()
+        plan = viewer.last_plan
+        assert plan["least"]["length_m"] >= plan["straight"]["length_m"] - 1e-6
+        assert tuple(plan["least_xy"][0]) == viewer.plan_ends["start"]
+        assert "path:least" in viewer.nodes and "path:straight" in viewer.nodes
+    finally:
+        viewer.gui.click_mode.value = "Query"
+        page.close()
+
+
+def test_sol_range_sliders_and_a_click_on_a_footprint_show_its_sol_and_ls(viewer, browser):
+    lo, hi = viewer.sol_range
+    page = browser.new_page()
+    try:
+        page.goto(viewer.url)
+        client = _map_client(page, viewer)
+        for label, key, n in (("From sol", "ArrowRight", 2), ("To sol", "ArrowLeft", 3)):
+            sid = page.get_by_text(label, exact=True).first.get_attribute("for")
+            thumb = page.locator(f"[id='{sid}'] [role=slider]")
+            thumb.focus()
+            for _ in range(n):
+                thumb.press(key)
+        _wait(lambda: (viewer.sol_from, viewer.sol) == (lo + 2, hi - 3), what="sol range from the sliders")
+        drives = viewer.vectors["drives"].data
+        inside = int(drives["sol"].between(lo + 2, hi - 3).sum())
+        _wait(lambda: len(viewer.nodes["drives:points"].points) == inside, what="drives in the sol range")
+        fps = viewer.vectors["gts_footprints"].data
+        fp = fps[fps["sol"].between(lo + 2, hi - 3)].iloc[0]
+        c = fp.geometry.centroid
+        viewer.last_query = None
+        _click_scene(page, viewer, client, float(c.x), float(c.y))
+        _wait(lambda: viewer.last_query is not None, what="click on the footprint")
+        t = [t for t in viewer.last_query["times"] if t["layer"] == "gts_footprints"]
+        assert t and t[0]["id"] == fp["footprint_id"] and t[0]["sol"] == fp["sol"]
+        text = f"sol {fp['sol']:.0f}, Ls {t[0]['ls_deg']:.1f} deg"
+        _wait(lambda: page.get_by_text(text, exact=False).count() > 0, what="sol and Ls in the panel")
+    finally:
+        viewer.gui.sol_from.value, viewer.gui.sol.value = lo, hi
+        page.close()

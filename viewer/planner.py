@@ -188,7 +188,7 @@ class PlannerTools:
         self.plan_ends[which] = (float(x), float(y))
         self._points_node("path:plan_ends", np.array(list(self.plan_ends.values())), _COLOURS["ends"])
         have = ", ".join(f"{k} {v[0]:.1f}, {v[1]:.1f}" for k, v in self.plan_ends.items())
-        self.gui.plan.content = f"{have}; press *Least-risk path* when both are set."
+        self.gui.plan.content = f"{have}; press *Plan least-risk path* when both are set."
 
     def least_risk(self) -> dict[str, Any] | None:
         """The least-risk path between the picked start and goal beside the straight line,
@@ -292,11 +292,11 @@ class PlannerTools:
             g.route = gui.add_markdown("Switch *Click does* to *Add waypoint* and click the terrain to draw a path, "
                                        "or load one.")
         with gui.add_folder("Least-risk path", expand_by_default=False):
-            g.plan_button = gui.add_button("Least-risk path")
+            g.plan_button = gui.add_button("Plan least-risk path")
             g.plan_button.on_click(lambda _: self.least_risk())
             g.use_plan = gui.add_button("Use it as the path")
             g.use_plan.on_click(lambda _: self.use_least_risk())
-            g.plan = gui.add_markdown("Pick a start and a goal (*Click does*), then press *Least-risk path*.")
+            g.plan = gui.add_markdown("Pick a start and a goal (*Click does*), then press *Plan least-risk path*.")
 
 
 def _plan_markdown(least: dict[str, Any], straight: dict[str, Any]) -> str:
