@@ -210,6 +210,16 @@ def test_saved_html_opens_offline_and_shows_the_terrain(viewer, browser, tmp_pat
         page.goto(path.as_uri())
         _, (colours, fraction) = _wait_for_terrain(page, min_colours=200, min_fraction=0.2)
         assert colours >= 200
+        # the standalone file opens with the legend and the layer list
+        panel = page.locator("#gisslip-panel")
+        assert panel.is_visible()
+        text = panel.inner_text()
+        drape = viewer.drapes[viewer.drape_key]
+        assert drape.style.label in text and "Layers" in text
+        for name in viewer.vectors:
+            assert name in text, name
+        n = len(viewer.vectors["drives"].data)
+        assert f"drives: {viewer.vectors['drives'].style.label} ({n} features)" in text
     finally:
         page.context.set_offline(False)
         page.close()

@@ -419,7 +419,8 @@ class Viewer(PlannerTools):
         """Write the current 3D scene as one standalone HTML file (opens offline, no server).
 
         The file holds viser's client and the scene's nodes as they are now (terrain with
-        its current drape, layers, labels, scale bar); the GUI panel is not included.
+        its current drape, layers, labels, scale bar) and a fixed panel with the legend and
+        the layer list (:meth:`static_panel_html`); the interactive GUI is not included.
         """
         from gisslip._atomic import write_text_atomic
 
@@ -431,7 +432,27 @@ class Viewer(PlannerTools):
             raise RuntimeError("the viewer is not started; call start() first")
         with self._lock:
             self.server.flush()
-            return self.server.get_scene_serializer().as_html()
+            page = self.server.get_scene_serializer().as_html()
+        return _with_panel(page, self.static_panel_html())
+
+    def static_panel_html(self) -> str:
+        """The legend and the layer list as a fixed HTML panel (the standalone file has no GUI)."""
+        rows = []
+        for name, layer in self.vectors.items():
+            shown = self._layer_visible.get(name, True)
+            n = len(self._layer_frame(name))
+            rows.append(f"<li style='{'' if shown else 'color:#999;text-decoration:line-through'}'>"
+                        f"{html.escape(name)}: {html.escape(layer.style.label)} ({n} features"
+                        f"{'' if shown else ', hidden'})</li>")
+        sols = (f"<div>sols {self.sol_from} to {self.sol}</div>" if self.sol_range is not None else "")
+        return (f"<div id='gisslip-panel' style='position:fixed;top:8px;right:8px;width:280px;max-height:90vh;"
+                f"overflow:auto;background:rgba(255,255,255,0.92);color:#111;font:13px sans-serif;padding:8px;"
+                f"border-radius:6px;z-index:1000'><div style='font-weight:bold'>{html.escape(self.scene.name)}</div>"
+                f"<div style='margin:4px 0'><b>Terrain drape</b></div>{self._legend()}"
+                f"<div style='margin:6px 0 2px'><b>Layers</b></div><ul style='margin:0;padding-left:1.2em'>"
+                f"{''.join(rows)}</ul>{sols}<div style='margin-top:4px'>{self._vector_legends()}</div>"
+                f"<div style='color:#666;margin-top:4px'>DTM {html.escape(self.dtm_name)}; "
+                f"{html.escape(self._mesh_info())}</div></div>")
 
     # ------------------------------------------------------------------ camera
     #: Vertical field of view of the map view, degrees: narrow, so the perspective camera
@@ -1042,6 +1063,12 @@ class Viewer(PlannerTools):
         summary = _as_summary(summary)
         summary["source"] = "gisslip.route.route_risk"
         return summary
+
+
+def _with_panel(page: str, panel: str) -> str:
+    """``page`` with ``panel`` inserted at the end of its body (or appended)."""
+    at = page.lower().rfind("</body>")
+    return page[:at] + panel + page[at:] if at >= 0 else page + panel
 
 
 def _short(v: Any) -> str:
