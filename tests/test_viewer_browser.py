@@ -290,12 +290,13 @@ def _open_folder(page, name):
     page.get_by_text(name, exact=True).first.click()
 
 
-def _map_client(page, viewer):
-    """Press *Map view* in ``page``; return its viser client once its camera looks straight down."""
+def _map_client(page, viewer, client=None):
+    """Press *Map view* in ``page`` (whose viser client is ``client``, default the newest);
+    return the client once its camera looks straight down."""
     _wait_for_terrain(page)
     ids = set(viewer.server.get_clients())
     page.get_by_role("button", name="Map view").click()
-    client = max(viewer.server.get_clients().values(), key=lambda c: c.client_id)
+    client = client or max(viewer.server.get_clients().values(), key=lambda c: c.client_id)
     _wait(lambda: client.camera.position[2] > 1000 and abs(client.camera.look_at[2]) < 1e-6, what="map camera")
     time.sleep(1.0)
     assert client.client_id in ids
@@ -466,3 +467,68 @@ def test_sol_range_sliders_and_a_click_on_a_footprint_show_its_sol_and_ls(viewer
     finally:
         viewer.gui.sol_from.value, viewer.gui.sol.value = lo, hi
         page.close()
+
+
+# --- panel state per browser --------------------------------------------------------------
+@pytest.fixture(scope="module")
+def per_browser_viewer(scene_dir):
+    v = Viewer(Scene.open(scene_dir), model=fit_model(), per_browser=True).start()
+    yield v
+    v.stop()
+
+
+def test_each_browser_has_its_own_drape_sol_range_path_and_camera(per_browser_viewer, browser):
+    v = per_browser_viewer
+    a, b = browser.new_page(), browser.new_page()
+    try:
+        a.goto(v.url)
+        _wait_for_terrain(a)
+        _wait(lambda: len(v.sessions) == 1, what="first session")
+        sa = v.session_of(max(v.sessions))
+        b.goto(v.url)
+        before_b, _ = _wait_for_terrain(b)
+        _wait(lambda: len(v.sessions) == 2, what="second session")
+        sb = v.session_of(max(v.sessions))
+        default = sb.drape_key
+        # browser A: another drape, a narrower sol range, the map view and a clicked path
+        _select(a, "Active raster", "classes")
+        _wait(lambda: sa.drape_key == "classes", what="A's drape")
+        lo, hi = v.sol_range
+        sid = a.get_by_text("To sol", exact=True).first.get_attribute("for")
+        thumb = a.locator(f"[id='{sid}'] [role=slider]")
+        thumb.focus()
+        for _ in range(4):
+            thumb.press("ArrowLeft")
+        _wait(lambda: sa.sol == hi - 4, what="A's sol range")
+        client_a = _map_client(a, v, sa.client)
+        _select(a, "Click does", "Add waypoint")
+        _wait(lambda: sa.click_mode == "Add waypoint", what="A's click mode")
+        for x, y in ((-120.0, -50.0), (-40.0, 20.0)):
+            _click_scene(a, v, client_a, x, y)
+        _wait(lambda: len(sa.waypoints) == 2 and "path:line" in sa.nodes, what="A's path")
+        drives = v.vectors["drives"].data
+        assert len(sa.nodes["drives:points"].points) == int((drives["sol"] <= hi - 4).sum())
+        assert "path:line" in sa.nodes
+        # browser B kept its own state, and its pixels did not change
+        assert (sb.drape_key, sb.sol, sb.click_mode, sb.waypoints) == (default, hi, "Query", [])
+        assert len(sb.nodes["drives:points"].points) == len(drives) and "path:line" not in sb.nodes
+        client_b = next(c for cid, c in v.server.get_clients().items() if v.sessions.get(cid) is sb)
+        assert client_b.camera.position[2] < 1000 < client_a.camera.position[2]
+        assert b.get_by_label("Active raster").first.input_value() == default
+        assert a.get_by_label("Active raster").first.input_value() == "classes"
+        # a click in B fills B's panel only
+        page_b_box = b.locator("canvas").first.bounding_box()
+        b.mouse.click(page_b_box["x"] + page_b_box["width"] * 0.3, page_b_box["y"] + page_b_box["height"] * 0.6)
+        _wait(lambda: sb.last_query is not None, what="B's query")
+        assert sa.last_query is None and "lon, lat" in sb.gui.info.content
+        # A's standalone HTML is A's scene and legend
+        _open_folder(a, "Export")
+        with a.expect_download(timeout=60_000) as info:
+            a.get_by_role("button", name="Download standalone HTML").click()
+        text = Path(info.value.path()).read_text()
+        assert "gisslip-panel" in text and v.drapes["classes"].style.label in text
+        assert f"sols {lo} to {hi - 4}" in text
+    finally:
+        a.close()
+        b.close()
+    _wait(lambda: not v.sessions, what="sessions dropped when the tabs close")

@@ -31,6 +31,7 @@ from gisslip.viewer.drape import (
 )
 from gisslip.viewer.glb import ColouredMesh, rgba8_to_linear16, srgb8_to_linear16
 from gisslip.viewer.planner import CLICK_MODES, PlannerTools
+from gisslip.viewer.session import PER_SESSION, PerSession, Session, SessionBinding
 from gisslip.viewer.terrain import DEFAULT_TRIANGLE_BUDGET, TerrainGrid, directional_slope_deg, hillshade
 from gisslip.viewer.vectors import VectorGeometry, label_points, vector_geometry
 
@@ -98,6 +99,10 @@ class Viewer(PlannerTools):
         by the smallest integer step that fits.
     slip_limit_pct : float
         Initial slip limit for P(slip > limit), percent.
+    per_browser : bool
+        Give each connected browser its own panel and scene nodes (active drape, slip limit,
+        sol range, click mode, drawn path, measure, least-risk plan, layer visibility,
+        exaggeration; the camera is always per browser). Otherwise one GUI is shared by all.
 
     Examples
     --------
@@ -106,8 +111,14 @@ class Viewer(PlannerTools):
     """
 
     def __init__(self, scene: Any, *, run: Any = None, host: str = "127.0.0.1", port: int = 0, model: Any = None,
-                 triangle_budget: int = DEFAULT_TRIANGLE_BUDGET, slip_limit_pct: float = 30.0) -> None:
+                 triangle_budget: int = DEFAULT_TRIANGLE_BUDGET, slip_limit_pct: float = 30.0,
+                 per_browser: bool = False) -> None:
         from gisslip.scene import Scene
+
+        self._binding = SessionBinding(Session())
+        self.per_browser = bool(per_browser)
+        #: client id -> that browser's :class:`~gisslip.viewer.session.Session` (``per_browser``).
+        self.sessions: dict[int, Session] = {}
 
         if run is not None and not hasattr(run, "run_layers"):
             from gisslip.run import Run
@@ -294,7 +305,7 @@ class Viewer(PlannerTools):
         if hasattr(self.gui, "model_info"):
             self.gui.model_info.content = self._model_info()
         if any(k in (LIVE_PEXC, LIVE_SLIP, LIVE_STD) for k in (self.drape_key, self.base_key)):
-            self._latest("model", self.recolour)
+            self._latest(self._job_key + "model", self.recolour)
 
     # ------------------------------------------------------------------ colours
     def _drape_rgba(self, key: str) -> np.ndarray | None:
@@ -354,7 +365,7 @@ class Viewer(PlannerTools):
         if handle is not None:
             handle.glb_data = glb
         else:
-            self.nodes["terrain"] = self.server.scene.add_glb(
+            self.nodes["terrain"] = self._scene_api.add_glb(
                 "/terrain", glb, scale=(1.0, 1.0, self.exaggeration), cast_shadow=False, receive_shadow=False)
 
     # ------------------------------------------------------------------ server
@@ -380,14 +391,45 @@ class Viewer(PlannerTools):
         server.scene.set_up_direction("+z")
         try:
             self._setup_camera()
-            self._build_gui()
-            self._send_scene()
+            if self.per_browser:
+                server.on_client_connect(self._client_connected)
+                server.on_client_disconnect(self._client_disconnected)
+            else:
+                self._build_gui()
+                self._send_scene()
             server.flush()
         except BaseException:
             self.stop()
             raise
         self.timings["start_s"] = time.perf_counter() - t0
         return self
+
+    #: Session attributes a new browser starts from the shared session's values (view state;
+    #: GUI handles, nodes and results are its own from the start).
+    _INHERITED = ("drape_key", "base_key", "drape_opacity", "exaggeration", "shading", "sol", "sol_from",
+                  "click_mode", "slip_limit_pct", "_layer_opacity", "_layer_visible")
+
+    def _client_connected(self, client: Any) -> None:
+        """A new browser (``per_browser``): its own session, panel and scene nodes."""
+        session = Session(client.scene, client.gui, client)
+        session.copy_state(self._binding.shared, self._INHERITED)
+        for name, value in (("gui", _Gui()), ("nodes", {}), ("_vector_meshes", {}), ("waypoints", []),
+                            ("measure_points", []), ("plan_ends", {})):
+            setattr(session, name, value)
+        for name in PER_SESSION:
+            if not hasattr(session, name):
+                setattr(session, name, None)
+        self.sessions[client.client_id] = session
+        with self._binding.bound(session):
+            self._build_gui()
+            self._send_scene()
+
+    def _client_disconnected(self, client: Any) -> None:
+        self.sessions.pop(client.client_id, None)
+
+    def session_of(self, client: Any) -> Session:
+        """The session of a connected browser (a viser client or its id), ``per_browser`` only."""
+        return self.sessions[getattr(client, "client_id", client)]
 
     def stop(self) -> None:
         """Stop the server (idempotent); the port is free when this returns."""
@@ -426,14 +468,24 @@ class Viewer(PlannerTools):
 
         return write_text_atomic(path, self.scene_html())
 
-    def scene_html(self) -> str:
-        """The current 3D scene as one standalone HTML document (see :meth:`save_html`)."""
+    def scene_html(self, client: Any = None) -> str:
+        """The current 3D scene as one standalone HTML document (see :meth:`save_html`).
+
+        With ``per_browser``, the scene of ``client`` (default: the newest browser)."""
+        from gisslip.viewer.server import client_scene_html
+
         if self.server is None:
             raise RuntimeError("the viewer is not started; call start() first")
-        with self._lock:
+        session = self._binding.current()
+        if self.per_browser and session.client is None:
+            if client is None and not self.sessions:
+                raise RuntimeError("per_browser: no browser is connected, so there is no scene to save")
+            session = self.session_of(client) if client is not None else self.sessions[max(self.sessions)]
+        with self._lock, self._binding.bound(session):
             self.server.flush()
-            page = self.server.get_scene_serializer().as_html()
-        return _with_panel(page, self.static_panel_html())
+            page = (client_scene_html(self.server, session.client) if session.client is not None
+                    else self.server.get_scene_serializer().as_html())
+            return _with_panel(page, self.static_panel_html())
 
     def static_panel_html(self) -> str:
         """The legend and the layer list as a fixed HTML panel (the standalone file has no GUI)."""
@@ -516,9 +568,15 @@ class Viewer(PlannerTools):
                 cam.look_at = look
 
     # ------------------------------------------------------------------ scene nodes
+    @property
+    def _scene_api(self) -> Any:
+        """Where the current session draws: its client's scene, or the shared one."""
+        session = self._binding.current()
+        return session.scene if session.scene is not None else self.server.scene
+
     def _send_scene(self) -> None:
-        scene = self.server.scene
-        scene.world_axes.visible = False
+        scene = self._scene_api
+        self.server.scene.world_axes.visible = False
         self.recolour()
         for name, layer in self.vectors.items():
             self.nodes[f"layer:{name}"] = scene.add_frame(f"/layers/{name}", show_axes=False)
@@ -526,14 +584,18 @@ class Viewer(PlannerTools):
             self._layer_opacity.setdefault(name, float(layer.style.opacity))
             self._draw_vector(name)
         self._draw_overlay()
-        scene.on_click()(self._on_scene_click)
+        session = self._binding.current()
+        if session.client is not None:
+            self._binding.on_scene_click(session, self._on_scene_click)
+        else:
+            scene.on_click()(self._on_scene_click)
 
     def _layer_frame(self, name: str):
         return self._time_filter(self.vectors[name].data)
 
     def _draw_vector(self, name: str) -> None:
         layer = self.vectors[name]
-        scene = self.server.scene
+        scene = self._scene_api
         frame = self._layer_frame(name)
         geom: VectorGeometry = vector_geometry(frame, layer.style, self.grid, layer.valid_range)
         e = (1.0, 1.0, self.exaggeration)
@@ -566,14 +628,14 @@ class Viewer(PlannerTools):
         for i, (text, x, y) in enumerate(label_points(frame)):
             lx, ly = self.grid.to_local(x, y)
             z = float(self.grid.drape_z(np.array([x]), np.array([y]), 3.0)[0]) * self.exaggeration
-            self.nodes[f"{name}:label{i}"] = self.server.scene.add_label(
+            self.nodes[f"{name}:label{i}"] = self._scene_api.add_label(
                 f"/layers/{name}/label{i}", text, position=(float(lx), float(ly), z), font_screen_scale=0.9,
                 anchor="bottom-center")
             self.nodes[f"{name}:label{i}"]._gisslip_xyz = (float(lx), float(ly), z / self.exaggeration)
 
     def _draw_overlay(self) -> None:
         """North arrow and scale bar at the south-west corner, above the terrain."""
-        scene = self.server.scene
+        scene = self._scene_api
         xmin, ymin, xmax, ymax = self.grid.extent
         width = xmax - xmin
         target = width / 5
@@ -624,7 +686,8 @@ class Viewer(PlannerTools):
 
     # ------------------------------------------------------------------ GUI
     def _build_gui(self) -> None:
-        gui = self.server.gui
+        session = self._binding.current()
+        gui = self._binding.gui_api(session) if session.client is not None else self.server.gui
         g = self.gui
         with gui.add_folder("View"):
             g.view = gui.add_button_group("Camera", ("3D view", "Map view"))
@@ -697,9 +760,15 @@ class Viewer(PlannerTools):
         if self.notes:
             g.notes = gui.add_markdown("\n".join(f"- {html.escape(n)}" for n in self.notes))
 
+    @property
+    def _job_key(self) -> str:
+        """Prefix of the current session's latest-only job keys (one browser's slider drags
+        never cancel another's)."""
+        return f"{id(self._binding.current())}:"
+
     def _set(self, attr: str, value: Any, then: Callable[[], Any]) -> None:
         setattr(self, attr, value)
-        self._latest(attr, then)
+        self._latest(self._job_key + attr, then)
 
     def _mesh_info(self) -> str:
         g = self.grid
@@ -774,7 +843,7 @@ class Viewer(PlannerTools):
             self.drapes[LIVE_PEXC].style = _pexc_style(self.slip_limit_pct)
         if LIVE_PEXC in (self.drape_key, self.base_key):
             box: list[float] = []
-            self._latest("slip_limit", lambda: box.append(self.recolour()))
+            self._latest(self._job_key + "slip_limit", lambda: box.append(self.recolour()))
             return box[0] if box else 0.0
         self._update_legend()
         return 0.0
@@ -794,14 +863,14 @@ class Viewer(PlannerTools):
                 if self.drapes[self.drape_key].live if self.drape_key in self.drapes else False:
                     self.recolour()
 
-        self._latest("heading", job)
+        self._latest(self._job_key + "heading", job)
 
     def set_sol(self, sol: int) -> None:
         """Show the features of layers with a ``sol`` column up to ``sol`` (from the range's start)."""
         self.set_sol_range(None, sol)
 
     def _download_html(self, client: Any) -> None:
-        content = self.scene_html().encode()
+        content = self.scene_html(client if self.per_browser else None).encode()
         client.send_file_download(HTML_DOWNLOAD_NAME, content, save_immediately=True)
         self.gui.save_info.content = f"Sent `{HTML_DOWNLOAD_NAME}` ({len(content) / 1e6:.1f} MB) to your browser."
 
@@ -836,7 +905,7 @@ class Viewer(PlannerTools):
         old = self.nodes.pop("click:marker", None)
         if old is not None:
             old.remove()
-        self.nodes["click:marker"] = self.server.scene.add_point_cloud(
+        self.nodes["click:marker"] = self._scene_api.add_point_cloud(
             "/click/marker", np.array([[lx, ly, z]], np.float32), np.array([[255, 0, 255]], np.uint8),
             point_size=size, point_shape="diamond", precision="float32", scale=(1.0, 1.0, self.exaggeration))
 
@@ -1021,7 +1090,7 @@ class Viewer(PlannerTools):
         z = self.grid.drape_z(xy[:, 0], xy[:, 1], 0.6)
         pts = np.column_stack([lx, ly, z]).astype(np.float32)
         e = (1.0, 1.0, self.exaggeration)
-        self.nodes["path:points"] = self.server.scene.add_point_cloud(
+        self.nodes["path:points"] = self._scene_api.add_point_cloud(
             "/path/points", pts, np.array([255, 255, 0], np.uint8), point_size=max(1.0, 2 * min(self.grid.cell)),
             point_shape="circle", precision="float32", scale=e)
         if len(xy) >= 2:
@@ -1031,7 +1100,7 @@ class Viewer(PlannerTools):
             cz = self.grid.drape_z(c[:, 0], c[:, 1], 0.5)
             p = np.column_stack([clx, cly, cz]).astype(np.float32)
             seg = np.stack([p[:-1], p[1:]], axis=1)
-            self.nodes["path:line"] = self.server.scene.add_line_segments(
+            self.nodes["path:line"] = self._scene_api.add_line_segments(
                 "/path/line", seg, np.array([255, 255, 0], np.uint8), thickness=3.0, thickness_units="screen", scale=e)
 
     def route_summary(self) -> dict[str, Any] | None:
@@ -1063,6 +1132,10 @@ class Viewer(PlannerTools):
         summary = _as_summary(summary)
         summary["source"] = "gisslip.route.route_risk"
         return summary
+
+
+for _name in PER_SESSION:  # these attributes live in the current session (gisslip.viewer.session)
+    setattr(Viewer, _name, PerSession(_name))
 
 
 def _with_panel(page: str, panel: str) -> str:

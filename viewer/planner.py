@@ -52,7 +52,7 @@ class PlannerTools:
         lx, ly = self.grid.to_local(c[:, 0], c[:, 1])
         z = self.grid.drape_z(c[:, 0], c[:, 1], lift)
         p = np.column_stack([lx, ly, z]).astype(np.float32)
-        self.nodes[key] = self.server.scene.add_line_segments(
+        self.nodes[key] = self._scene_api.add_line_segments(
             f"/planner/{key.replace(':', '_')}", np.stack([p[:-1], p[1:]], axis=1), np.array(colour, np.uint8),
             thickness=3.0, thickness_units="screen", scale=(1.0, 1.0, self.exaggeration))
 
@@ -65,7 +65,7 @@ class PlannerTools:
         xy = np.asarray(xy, float).reshape(-1, 2)
         lx, ly = self.grid.to_local(xy[:, 0], xy[:, 1])
         z = self.grid.drape_z(xy[:, 0], xy[:, 1], 0.7)
-        self.nodes[key] = self.server.scene.add_point_cloud(
+        self.nodes[key] = self._scene_api.add_point_cloud(
             f"/planner/{key.replace(':', '_')}", np.column_stack([lx, ly, z]).astype(np.float32),
             np.array(colour, np.uint8), point_size=max(1.0, 2.5 * min(self.grid.cell)), point_shape="circle",
             precision="float32", scale=(1.0, 1.0, self.exaggeration))

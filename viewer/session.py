@@ -1,0 +1,124 @@
+"""Panel state per browser: a :class:`Session` holds one client's GUI handles, scene nodes and
+view state (active drape, sol range, click mode, drawn path, measure, least-risk plan, ...).
+
+The viewer keeps one shared session (the Python API, and every browser when the GUI is
+shared) and, with ``per_browser=True``, one session per connected client whose GUI and scene
+nodes are that client's own (``client.gui``, ``client.scene``). Viewer attributes named in
+:data:`PER_SESSION` read and write the *current* session: the one bound to the running
+thread by :meth:`SessionBinding.bound`, else the shared one. GUI and click callbacks of a
+client's session are wrapped so they run bound to it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import threading
+from collections.abc import Callable, Iterator
+from typing import Any
+
+__all__ = ["PER_SESSION", "Session", "SessionBinding", "PerSession"]
+
+#: Viewer attributes that belong to a session (a browser's own), not to the viewer.
+PER_SESSION = ("gui", "nodes", "drape_key", "base_key", "drape_opacity", "exaggeration", "shading", "sol",
+               "sol_from", "click_mode", "waypoints", "measure_points", "plan_ends", "last_query", "last_route",
+               "last_segments", "last_measure", "last_plan", "path_error", "slip_limit_pct", "_layer_opacity",
+               "_layer_visible", "_vector_meshes", "_terrain_colors")
+_CALLBACK_METHODS = ("on_update", "on_click", "on_upload")
+
+
+class Session:
+    """One browser's (or the shared) panel state; ``scene`` and ``gui_api`` are where it draws."""
+
+    def __init__(self, scene: Any = None, gui_api: Any = None, client: Any = None) -> None:
+        self.scene, self.gui_api, self.client = scene, gui_api, client
+
+    def copy_state(self, other: Session, names: tuple[str, ...]) -> None:
+        """Start from ``other``'s values of ``names`` (lists and dicts copied, not shared)."""
+        for name in names:
+            if hasattr(other, name):
+                v = getattr(other, name)
+                setattr(self, name, type(v)(v) if isinstance(v, (list, dict)) else v)
+
+
+class PerSession:
+    """A viewer attribute stored in the current session (see the module doc)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj: Any, owner: Any = None) -> Any:
+        if obj is None:
+            return self
+        try:
+            return getattr(obj._binding.current(), self.name)
+        except AttributeError:
+            raise AttributeError(self.name) from None
+
+    def __set__(self, obj: Any, value: Any) -> None:
+        setattr(obj._binding.current(), self.name, value)
+
+
+class SessionBinding:
+    """Which session the running thread works for."""
+
+    def __init__(self, shared: Session) -> None:
+        self.shared = shared
+        self._local = threading.local()
+
+    def current(self) -> Session:
+        return getattr(self._local, "session", None) or self.shared
+
+    @contextlib.contextmanager
+    def bound(self, session: Session) -> Iterator[Session]:
+        previous = getattr(self._local, "session", None)
+        self._local.session = session
+        try:
+            yield session
+        finally:
+            self._local.session = previous
+
+    def wrap(self, session: Session, func: Callable[..., Any]) -> Callable[..., Any]:
+        """``func`` run bound to ``session`` (for callbacks viser runs in its thread pool)."""
+
+        @functools.wraps(func)
+        def run(*args: Any, **kwargs: Any) -> Any:
+            with self.bound(session):
+                return func(*args, **kwargs)
+
+        return run
+
+    def gui_api(self, session: Session) -> Any:
+        """``session.gui_api`` whose new handles register callbacks bound to ``session``."""
+        return _BoundApi(session.gui_api, self, session)
+
+    def on_scene_click(self, session: Session, func: Callable[[Any], None]) -> None:
+        session.scene.on_click()(self.wrap(session, func))
+
+
+class _BoundApi:
+    """A viser GUI API proxy: ``add_*`` handles get callback registrars that bind the session."""
+
+    def __init__(self, api: Any, binding: SessionBinding, session: Session) -> None:
+        self._api, self._binding, self._session = api, binding, session
+
+    def __getattr__(self, name: str) -> Any:
+        attr = getattr(self._api, name)
+        if not name.startswith("add_") or name == "add_folder":
+            return attr
+
+        def add(*args: Any, **kwargs: Any) -> Any:
+            handle = attr(*args, **kwargs)
+            for method in _CALLBACK_METHODS:
+                register = getattr(handle, method, None)
+                if register is not None:
+                    setattr(handle, method, self._registrar(register))
+            return handle
+
+        return add
+
+    def _registrar(self, register: Callable[[Any], Any]) -> Callable[[Any], Any]:
+        def reg(func: Callable[..., Any]) -> Any:
+            return register(self._binding.wrap(self._session, func))
+
+        return reg
