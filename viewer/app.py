@@ -30,6 +30,7 @@ from gisslip.viewer.drape import (
     NO_DATA_RGB, TI_UNITS, Drape, describe_value, legend_html, raster_drapes, units_of,
 )
 from gisslip.viewer.glb import ColouredMesh, rgba8_to_linear16, srgb8_to_linear16
+from gisslip.viewer.lod import LOD_AUTO_CELLS, LevelOfDetail
 from gisslip.viewer.planner import CLICK_MODES, PlannerTools
 from gisslip.viewer.session import PER_SESSION, PerSession, Session, SessionBinding
 from gisslip.viewer.terrain import DEFAULT_TRIANGLE_BUDGET, TerrainGrid, directional_slope_deg, hillshade
@@ -76,7 +77,7 @@ class _Gui:
     """The GUI handles (attributes set while building; tests drive them through viser's API)."""
 
 
-class Viewer(PlannerTools):
+class Viewer(PlannerTools, LevelOfDetail):
     """A browser viewer of a scene (and a run's outputs), served by viser.
 
     Parameters
@@ -103,6 +104,12 @@ class Viewer(PlannerTools):
         Give each connected browser its own panel and scene nodes (active drape, slip limit,
         sol range, click mode, drawn path, measure, least-risk plan, layer visibility,
         exaggeration; the camera is always per browser). Otherwise one GUI is shared by all.
+    lod : bool, optional
+        Terrain by level of detail (tiles of a DTM pyramid, full resolution near the camera);
+        None: on for a DTM of more than :data:`~gisslip.viewer.lod.LOD_AUTO_CELLS` cells.
+    tile_cache : path, optional
+        Folder of the tile pyramid cache; default the run folder's ``viewer_tiles/``, else
+        ``~/.cache/gisslip/viewer_tiles``.
 
     Examples
     --------
@@ -112,13 +119,17 @@ class Viewer(PlannerTools):
 
     def __init__(self, scene: Any, *, run: Any = None, host: str = "127.0.0.1", port: int = 0, model: Any = None,
                  triangle_budget: int = DEFAULT_TRIANGLE_BUDGET, slip_limit_pct: float = 30.0,
-                 per_browser: bool = False) -> None:
+                 per_browser: bool = False, lod: bool | None = None,
+                 tile_cache: str | os.PathLike[str] | None = None) -> None:
         from gisslip.scene import Scene
 
         self._binding = SessionBinding(Session())
         self.per_browser = bool(per_browser)
         #: client id -> that browser's :class:`~gisslip.viewer.session.Session` (``per_browser``).
         self.sessions: dict[int, Session] = {}
+        self._lod_asked = lod
+        self.lod = False
+        self._tile_cache = Path(tile_cache) if tile_cache is not None else None
 
         if run is not None and not hasattr(run, "run_layers"):
             from gisslip.run import Run
@@ -205,6 +216,10 @@ class Viewer(PlannerTools):
         self._find_layers()
         grid = TerrainGrid.from_layer(self.dtm, self.triangle_budget)
         self.grid = grid
+        h, w = self.dtm.shape
+        self.lod = bool(self._lod_asked) if self._lod_asked is not None else h * w > LOD_AUTO_CELLS
+        if self.lod:
+            self._open_pyramid()
         self._xy = grid.vertex_xy()
         self._faces = grid.faces()
         strip = grid.strip()
@@ -308,25 +323,30 @@ class Viewer(PlannerTools):
             self._latest(self._job_key + "model", self.recolour)
 
     # ------------------------------------------------------------------ colours
-    def _drape_rgba(self, key: str) -> np.ndarray | None:
-        d = self.drapes.get(key)
-        return None if d is None else d.rgba()
+    def _drape_rgba(self, key: str, drapes: dict[str, Drape] | None = None) -> np.ndarray | None:
+        d = (self.drapes if drapes is None else drapes).get(key)
+        if d is None:
+            return None
+        if drapes is not None and key in self.drapes:  # a tile's drape: the whole terrain's colours
+            d.style, d.valid_range = self.drapes[key].style, self.drapes[key].valid_range
+        return d.rgba()
 
-    def terrain_colors(self) -> np.ndarray:
+    def terrain_colors(self, tile: Any = None) -> np.ndarray:
         """(N, 4) uint16 *linear* RGBA vertex colours: drape over base, times relief shading.
 
         The drape's sRGB colours come from its style (:meth:`Style.colorize`); blending,
         linearisation (a lookup table) and shading are integer passes, so a new slip limit
         costs one P(exceed) pass, one colormap lookup and a few vectorised copies.
         """
-        n = self.grid.n_vertices
-        base = self._drape_rgba(self.base_key) if self.base_key != GREY_BASE else None
+        drapes, shade = (None, self._shade) if tile is None else (tile.drapes, tile.shade)
+        n = self.grid.n_vertices if tile is None else tile.grid.n_vertices
+        base = self._drape_rgba(self.base_key, drapes) if self.base_key != GREY_BASE else None
         rgb = np.empty((n, 3), np.uint8)
         rgb[:] = NO_DATA_RGB
         if base is not None:
             ok = base[:, 3] > 0
             rgb[ok] = base[ok, :3]
-        drape = self._drape_rgba(self.drape_key) if self.drape_key != NONE_DRAPE else None
+        drape = self._drape_rgba(self.drape_key, drapes) if self.drape_key != NONE_DRAPE else None
         if drape is not None:
             alpha = drape[:, 3]
             if self.drape_opacity >= 1.0 and np.all((alpha == 0) | (alpha == 255)):
@@ -341,7 +361,7 @@ class Viewer(PlannerTools):
         out = np.empty((n, 4), np.uint16)
         lin = srgb8_to_linear16(rgb)
         if self.shading:
-            np.right_shift(lin.astype(np.uint32) * self._shade[:, None], 8, out=lin, casting="unsafe")
+            np.right_shift(lin.astype(np.uint32) * shade[:, None], 8, out=lin, casting="unsafe")
         out[:, :3] = lin
         out[:, 3] = 65535
         return out
@@ -349,6 +369,8 @@ class Viewer(PlannerTools):
     def recolour(self) -> float:
         """Recompute the terrain colours and send them; returns the seconds it took."""
         t0 = time.perf_counter()
+        if self.lod:
+            return self._recolour_tiles()
         with self._lock:
             col = self.terrain_colors()
             glb = self.mesh.glb(col)
@@ -397,6 +419,8 @@ class Viewer(PlannerTools):
             else:
                 self._build_gui()
                 self._send_scene()
+                if self.lod:
+                    server.on_client_connect(self._watch_camera)
             server.flush()
         except BaseException:
             self.stop()
@@ -423,6 +447,8 @@ class Viewer(PlannerTools):
         with self._binding.bound(session):
             self._build_gui()
             self._send_scene()
+            if self.lod:
+                self._watch_camera(client)
 
     def _client_disconnected(self, client: Any) -> None:
         self.sessions.pop(client.client_id, None)
@@ -578,6 +604,8 @@ class Viewer(PlannerTools):
         scene = self._scene_api
         self.server.scene.world_axes.visible = False
         self.recolour()
+        if self.lod:
+            self.update_lod(self._view_3d()[0])
         for name, layer in self.vectors.items():
             self.nodes[f"layer:{name}"] = scene.add_frame(f"/layers/{name}", show_axes=False)
             self._layer_visible.setdefault(name, True)
@@ -675,7 +703,7 @@ class Viewer(PlannerTools):
     def _apply_exaggeration(self) -> None:
         e = float(self.exaggeration)
         for key, node in list(self.nodes.items()):
-            if key == "terrain" or key.endswith((":points", ":lines", ":fill")) or key.startswith("path:") \
+            if key == "terrain" or key.endswith((":points", ":lines", ":fill")) or key.startswith(("path:", "tile:")) \
                     or key == "click:marker":
                 node.scale = (1.0, 1.0, e)
             elif ":label" in key:
@@ -773,6 +801,11 @@ class Viewer(PlannerTools):
     def _mesh_info(self) -> str:
         g = self.grid
         dx, dy = g.cell
+        if self.lod:
+            p = self.pyramid
+            return (f"Terrain by level of detail: DTM {g.source_shape[1]} x {g.source_shape[0]} at "
+                    f"{p.res:.2g} m, {p.levels + 1} levels of {p.tile}-cell tiles (coarsest {p.cell_m(p.levels):.3g} m), "
+                    f"full resolution near the camera.")
         return (f"Terrain: {g.shape[1]} x {g.shape[0]} vertices, {len(self._faces):,} triangles "
                 f"(budget {self.triangle_budget:,}; DTM {g.source_shape[1]} x {g.source_shape[0]}, "
                 f"step {g.step}, {dx:.2g} m cells).")

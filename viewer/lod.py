@@ -1,0 +1,145 @@
+"""The terrain by level of detail in the viewer (a :class:`gisslip.viewer.Viewer` mixin).
+
+With ``lod`` on, the terrain is the set of pyramid tiles :func:`~gisslip.viewer.tiles.select_tiles`
+picks for the camera, one GLB node per tile, each coloured by the same drape code as the
+single mesh (the tile's own drape samples, the whole terrain's styles, the tile's own live
+risk). A camera move re-selects; only new tiles are built and sent, tiles that left the
+set are removed. The overview grid (the triangle-budget mesh, not drawn) still serves clicks
+and drapes vector layers.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+
+from gisslip.viewer.drape import Drape, raster_drapes
+from gisslip.viewer.glb import ColouredMesh
+from gisslip.viewer.terrain import TerrainGrid, hillshade
+from gisslip.viewer.tiles import TilePyramid, default_cache_root, select_tiles
+
+__all__ = ["LevelOfDetail", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE"]
+
+#: With ``lod=None`` the level of detail is on for DTMs of more cells than this.
+LOD_AUTO_CELLS = 16_000_000
+#: Tiles kept prepared (mesh, drapes, live risk) in memory, most recently used.
+TILE_CACHE_SIZE = 160
+
+
+@dataclasses.dataclass
+class TileData:
+    """One prepared tile: its grid, mesh, relief shade and drapes (live ones on its own risk)."""
+
+    key: tuple[int, int, int]
+    grid: TerrainGrid
+    mesh: ColouredMesh
+    shade: np.ndarray
+    drapes: dict[str, Drape]
+    live: Any = None
+
+
+class LevelOfDetail:
+    """Tile pyramid, tile selection by camera and tile colouring (a Viewer mixin)."""
+
+    def _open_pyramid(self) -> None:
+        root = self._tile_cache or (self.run.root / "viewer_tiles" if self.run is not None else default_cache_root())
+        t0 = time.perf_counter()
+        self.pyramid = TilePyramid.open(self.dtm, root, self.grid.origin)
+        self.timings["pyramid_s"] = time.perf_counter() - t0
+        self._tiles: collections.OrderedDict[tuple[int, int, int], TileData] = collections.OrderedDict()
+
+    def _tile(self, key: tuple[int, int, int]) -> TileData:
+        """The prepared tile ``key`` (built on first use, kept in a small LRU cache)."""
+        with self._lock:
+            data = self._tiles.get(key)
+            if data is not None:
+                self._tiles.move_to_end(key)
+                return data
+        grid = self.pyramid.grid(*key)
+        faces = grid.strip()
+        mesh = ColouredMesh(grid.vertices(), faces, strip=True) if faces is not None \
+            else ColouredMesh(grid.vertices(), grid.faces())
+        gx, gy = grid.gradient()
+        shade = np.round((0.4 + 0.6 * hillshade(gx, gy)) * 256).astype(np.uint32).ravel()
+        xy = grid.vertex_xy()
+        drapes: dict[str, Drape] = {}
+        for name, layer in self.rasters.items():
+            for d in raster_drapes(name, layer, xy, min(grid.cell)):
+                drapes[d.key] = d
+        data = TileData(key, grid, mesh, shade, drapes)
+        self._tile_live(data, (gx, gy))
+        with self._lock:
+            self._tiles[key] = data
+            while len(self._tiles) > TILE_CACHE_SIZE:
+                self._tiles.popitem(last=False)
+        return data
+
+    def _tile_live(self, data: TileData, gradient: tuple[np.ndarray, np.ndarray]) -> None:
+        from gisslip.viewer.app import LIVE_PEXC, LIVE_SLIP, LIVE_STD
+        from gisslip.viewer.risk import LiveRisk
+
+        if self.live is None:
+            return
+        ti = data.drapes[self.ti_name].values() if self.live.ti is not None and self.ti_name else None
+        live = LiveRisk(self.model, gradient, ti)
+        live.set_heading(self.heading_deg)
+        data.live = live
+        data.drapes[LIVE_PEXC] = Drape(LIVE_PEXC, None, None, lambda: live.p_exceed(self.slip_limit_pct), live=True)
+        data.drapes[LIVE_SLIP] = Drape(LIVE_SLIP, None, None, lambda: live.mean, live=True)
+        data.drapes[LIVE_STD] = Drape(LIVE_STD, None, None, lambda: live.std, live=True)
+
+    def _tile_glb(self, data: TileData) -> bytes:
+        if data.live is not None and data.live.heading_deg != self.heading_deg:
+            data.live.set_heading(self.heading_deg)
+        return data.mesh.glb(self.terrain_colors(data))
+
+    # ------------------------------------------------------------------ selection
+    def visible_tiles(self) -> list[tuple[int, int, int]]:
+        """The tiles the current session shows (level, row, column)."""
+        return sorted(tuple(int(v) for v in k.split(":")[1:]) for k in self.nodes if k.startswith("tile:"))
+
+    def update_lod(self, camera_position: Any) -> dict[str, Any]:
+        """Show the tiles for a camera at ``camera_position`` (local frame); returns what changed."""
+        t0 = time.perf_counter()
+        want = select_tiles(self.pyramid, camera_position, exaggeration=self.exaggeration,
+                            z_local=float(np.mean(self.grid.z_range)))
+        have = set(self.visible_tiles())
+        added = [t for t in want if t not in have]
+        for t in sorted(added, key=lambda t: t[0]):  # finest (closest) first
+            name = "tile:" + ":".join(map(str, t))
+            glb = self._tile_glb(self._tile(t))
+            self.nodes[name] = self._scene_api.add_glb(f"/terrain_tiles/{name[5:].replace(':', '_')}", glb,
+                                                       scale=(1.0, 1.0, self.exaggeration), cast_shadow=False,
+                                                       receive_shadow=False)
+        for t in have - set(want):
+            node = self.nodes.pop("tile:" + ":".join(map(str, t)), None)
+            if node is not None:
+                node.remove()
+        dt = time.perf_counter() - t0
+        self.timings["last_lod_s"] = dt
+        return {"tiles": want, "added": added, "finest_level": min(t[0] for t in want), "seconds": dt}
+
+    def _recolour_tiles(self) -> float:
+        t0 = time.perf_counter()
+        with self._lock:
+            for t in self.visible_tiles():
+                self.nodes["tile:" + ":".join(map(str, t))].glb_data = self._tile_glb(self._tile(t))
+            self._update_legend()
+        dt = time.perf_counter() - t0
+        self.timings["last_recolour_s"] = dt
+        return dt
+
+    def _watch_camera(self, client: Any) -> None:
+        """Re-select tiles when ``client``'s camera moves (the newest move wins)."""
+        session = self._binding.current()
+
+        def moved(camera: Any) -> None:
+            with self._binding.bound(session):
+                pos = np.asarray(camera.position, float)
+                self._latest(self._job_key + "lod", lambda: self.update_lod(pos))
+
+        client.camera.on_update(moved)
