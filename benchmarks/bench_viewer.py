@@ -10,6 +10,15 @@
    ``Viewer.set_slip_limit`` (P(exceed) at every vertex from the model's closed form, colours
    through ``Style.colorize``, relief shading, the GLB with the cached geometry, the message
    queued), median of 7 limits. Goal <= 200 ms.
+3. ``lod``: terrain by level of detail on a 10,000 x 10,000 synthetic DTM at 1 m (10^8 cells,
+   written by a child process so its memory is not counted), with a coarse TI raster and the
+   synthetic two-expert model. ``pyramid_build_s``: the first start, building the tile
+   pyramid; ``first_view_s``: a start with the pyramid cached, to a websocket client having
+   received the scene replay (goal <= 3 s); ``move_full_res_s``: the camera moved to 60 m
+   above a point, the tiles re-selected, built and queued, the tile under the camera at full
+   resolution (goal <= 1 s, server side: selection, reads, meshes, colours, GLBs, messages);
+   ``recolour_visible_s``: the live P(exceed) drape on the visible tiles for a new slip limit,
+   median of 5 (goal <= 200 ms); ``peak_rss_mib`` of the process serving it (goal <= 2048).
 
 Prints a summary and writes ``benchmarks/results/bench_viewer.json``.
 """
@@ -117,6 +126,110 @@ def bench_recolour(tmp: Path) -> dict:
         viewer.stop()
 
 
+_BIG_DTM = """
+import sys
+import numpy as np
+import rasterio
+from rasterio.transform import from_origin
+from gisslip.testing import SCENE_CRS
+path, n, res = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+half = n * res / 2
+profile = dict(driver="GTiff", width=n, height=n, count=1, dtype="float32", crs=SCENE_CRS.to_wkt(),
+               transform=from_origin(-half, half, res, res), nodata=-3.4e38, tiled=True, blockxsize=512,
+               blockysize=512)
+xs = -half + (np.arange(n) + 0.5) * res
+with rasterio.open(path, "w", **profile) as ds:
+    for r0 in range(0, n, 512):
+        ys = half - (np.arange(r0, min(n, r0 + 512)) + 0.5) * res
+        X, Y = np.meshgrid(xs, ys)
+        z = (-4500 + 0.02 * X + 60 * np.sin(X / 700) * np.cos(Y / 900) + 1.5 * np.sin(X / 9) * np.sin(Y / 13))
+        ds.write(z.astype(np.float32)[None], window=((r0, r0 + len(ys)), (0, n)))
+"""
+
+
+def _big_scene(tmp: Path, n: int = 10_000, res: float = 1.0) -> Path:
+    import subprocess
+
+    import numpy as np
+    from rasterio.transform import from_origin
+
+    from gisslip.raster_io import write_raster
+    from gisslip.scene import write_manifest
+    from gisslip.testing import SCENE_CRS
+
+    folder = tmp / "scene_10k"
+    folder.mkdir()
+    subprocess.run([sys.executable, "-c", _BIG_DTM, str(folder / "dtm.tif"), str(n), str(res)], check=True)
+    half, tres = n * res / 2, 100.0
+    tn = int(n * res / tres)
+    x = -half + (np.arange(tn) + 0.5) * tres
+    ti = np.broadcast_to(40 + 300 * (x + half) / (2 * half), (tn, tn)).astype(np.float32)
+    write_raster(folder / "themis_ti.tif", ti, transform=from_origin(-half, half, tres, tres), crs=SCENE_CRS,
+                 nodata=-1.0, plugin="themis_ti")
+    write_manifest(folder, {"dtm": {"plugin": "hirise_dtm", "path": "dtm.tif"},
+                            "themis_ti": {"plugin": "themis_ti", "path": "themis_ti.tif"}}, name="synthetic 10k DTM")
+    return folder
+
+
+def _rss_mib() -> tuple[float, float]:
+    """(current, peak) resident memory of this process, MiB."""
+    import resource
+
+    with open("/proc/self/status") as fh:
+        now = next(int(line.split()[1]) for line in fh if line.startswith("VmRSS:"))
+    return now / 1024, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def bench_lod(tmp: Path) -> dict:
+    from gisslip.scene import Scene
+    from gisslip.viewer import Viewer
+    from gisslip.viewer._synthetic import fit_model
+    from gisslip.viewer.app import LIVE_PEXC
+
+    t0 = time.perf_counter()
+    folder = _big_scene(tmp)
+    t_write = time.perf_counter() - t0
+    cache, model = tmp / "tiles", fit_model()
+    t0 = time.perf_counter()
+    Viewer(Scene.open(folder), model=model, tile_cache=cache).start().stop()
+    t_build = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    viewer = Viewer(Scene.open(folder), model=model, tile_cache=cache).start()
+    try:
+        t_start = time.perf_counter() - t0
+        t_recv, nbytes = _receive_scene(viewer.url)
+        first_view = time.perf_counter() - t0
+        first_tiles = viewer.visible_tiles()
+        z = float(viewer.dtm.sample([[1234.0, -2345.0]])[0]) - viewer.grid.origin[2]
+        lx, ly = viewer.grid.to_local(1234.0, -2345.0)
+        move = viewer.update_lod((float(lx), float(ly), z + 60.0))
+        under = [t for t in move["tiles"] if _covers(viewer.pyramid, t, float(lx), float(ly))]
+        viewer.gui.drape.value = LIVE_PEXC
+        times = [viewer.set_slip_limit(float(limit)) for limit in (10, 20, 30, 40, 50)]
+        vertices = sum(viewer._tile(t).grid.n_vertices for t in viewer.visible_tiles())
+        rss, peak = _rss_mib()
+        return {"dtm_shape": list(viewer.dtm.shape), "dtm_cell_m": float(viewer.dtm.res[0]),
+                "write_dtm_s": round(t_write, 2), "pyramid_build_s": round(t_build, 2),
+                "pyramid_levels": viewer.pyramid.levels + 1, "start_s": round(t_start, 3),
+                "client_replay_s": round(t_recv, 3), "first_view_s": round(first_view, 3), "bytes_sent": nbytes,
+                "first_view_tiles": len(first_tiles), "first_view_finest_level": min(t[0] for t in first_tiles),
+                "move_full_res_s": round(move["seconds"], 3), "move_tiles_added": len(move["added"]),
+                "level_under_camera": under[0][0] if under else None,
+                "recolour_visible_s": round(statistics.median(times), 4),
+                "recolour_all_s": [round(t, 4) for t in times], "visible_tiles": len(viewer.visible_tiles()),
+                "visible_vertices": vertices, "rss_mib": round(rss), "peak_rss_mib": round(peak),
+                "timings": {k: round(v, 3) for k, v in viewer.timings.items() if k.endswith("_s")},
+                "goals": {"first_view_s": 3.0, "move_full_res_s": 1.0, "recolour_visible_s": 0.2,
+                          "peak_rss_mib": 2048}}
+    finally:
+        viewer.stop()
+
+
+def _covers(pyramid, tile, lx: float, ly: float) -> bool:
+    x0, y0, x1, y1 = pyramid.tile_bounds_local(*tile)
+    return x0 <= lx <= x1 and y0 <= ly <= y1
+
+
 def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench_viewer_") as tmp:
         start = bench_start(Path(tmp))
@@ -125,8 +238,18 @@ def main() -> int:
         rec = bench_recolour(Path(tmp))
         print(f"recolour for a new slip limit, 1M vertices: {rec['recolour_1m_s'] * 1000:.0f} ms (goal <= 200 ms; "
               f"P(exceed) + colours {rec['p_exceed_and_colorize_s'] * 1000:.0f} ms, GLB {rec['glb_bytes'] / 1e6:.0f} MB)")
-    result = {"start": start, "recolour": rec,
-              "ok": start["start_to_scene_s"] <= 5.0 and rec["recolour_1m_s"] <= 0.2}
+        lod = bench_lod(Path(tmp))
+        print(f"level of detail, {lod['dtm_shape'][1]:,} x {lod['dtm_shape'][0]:,} DTM at {lod['dtm_cell_m']:g} m: "
+              f"pyramid built in {lod['pyramid_build_s']:.1f} s (once); first view {lod['first_view_s']:.2f} s "
+              f"(goal <= 3 s, {lod['first_view_tiles']} tiles); camera moved: full-resolution tiles in "
+              f"{lod['move_full_res_s']:.2f} s (goal <= 1 s, level under the camera {lod['level_under_camera']}); "
+              f"recolour of {lod['visible_tiles']} visible tiles ({lod['visible_vertices']:,} vertices) "
+              f"{lod['recolour_visible_s'] * 1000:.0f} ms (goal <= 200 ms); peak RSS {lod['peak_rss_mib']} MiB "
+              f"(goal <= 2048)")
+    g = lod["goals"]
+    result = {"start": start, "recolour": rec, "lod": lod,
+              "ok": start["start_to_scene_s"] <= 5.0 and rec["recolour_1m_s"] <= 0.2
+              and all(lod[k] <= v for k, v in g.items()) and lod["level_under_camera"] == 0}
     print(f"wrote {write_results('bench_viewer', result).relative_to(ROOT)}")
     return 0
 
