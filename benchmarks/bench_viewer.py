@@ -15,8 +15,9 @@
    synthetic two-expert model. ``pyramid_build_s``: the first start, building the tile
    pyramid; ``first_view_s``: a start with the pyramid cached, to a websocket client having
    received the scene replay (goal <= 3 s); ``move_full_res_s``: the camera moved to 60 m
-   above a point, the tiles re-selected, built and queued, the tile under the camera at full
-   resolution (goal <= 1 s, server side: selection, reads, meshes, colours, GLBs, messages);
+   above a point, until the full-resolution tiles under it are built and queued (they go
+   first; goal <= 1 s, server side: selection, reads, meshes, colours, GLBs, messages), and
+   ``move_all_tiles_s`` until every re-selected tile is;
    ``recolour_visible_s``: the live P(exceed) drape on the visible tiles for a new slip limit,
    median of 5 (goal <= 200 ms); ``peak_rss_mib`` of the process serving it (goal <= 2048).
 
@@ -213,7 +214,8 @@ def bench_lod(tmp: Path) -> dict:
                 "pyramid_levels": viewer.pyramid.levels + 1, "start_s": round(t_start, 3),
                 "client_replay_s": round(t_recv, 3), "first_view_s": round(first_view, 3), "bytes_sent": nbytes,
                 "first_view_tiles": len(first_tiles), "first_view_finest_level": min(t[0] for t in first_tiles),
-                "move_full_res_s": round(move["seconds"], 3), "move_tiles_added": len(move["added"]),
+                "move_full_res_s": round(move["finest_seconds"], 3), "move_all_tiles_s": round(move["seconds"], 3),
+                "move_tiles_added": len(move["added"]),
                 "level_under_camera": under[0][0] if under else None,
                 "recolour_visible_s": round(statistics.median(times), 4),
                 "recolour_all_s": [round(t, 4) for t in times], "visible_tiles": len(viewer.visible_tiles()),

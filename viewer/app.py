@@ -110,6 +110,8 @@ class Viewer(PlannerTools, LevelOfDetail):
     tile_cache : path, optional
         Folder of the tile pyramid cache; default the run folder's ``viewer_tiles/``, else
         ``~/.cache/gisslip/viewer_tiles``.
+    lod_tiles : int
+        Most terrain tiles shown at once (128 x 128 cells each; 64 is about a million vertices).
 
     Examples
     --------
@@ -120,7 +122,7 @@ class Viewer(PlannerTools, LevelOfDetail):
     def __init__(self, scene: Any, *, run: Any = None, host: str = "127.0.0.1", port: int = 0, model: Any = None,
                  triangle_budget: int = DEFAULT_TRIANGLE_BUDGET, slip_limit_pct: float = 30.0,
                  per_browser: bool = False, lod: bool | None = None,
-                 tile_cache: str | os.PathLike[str] | None = None) -> None:
+                 tile_cache: str | os.PathLike[str] | None = None, lod_tiles: int = 64) -> None:
         from gisslip.scene import Scene
 
         self._binding = SessionBinding(Session())
@@ -130,6 +132,7 @@ class Viewer(PlannerTools, LevelOfDetail):
         self._lod_asked = lod
         self.lod = False
         self._tile_cache = Path(tile_cache) if tile_cache is not None else None
+        self.lod_tiles = int(lod_tiles)
 
         if run is not None and not hasattr(run, "run_layers"):
             from gisslip.run import Run
@@ -214,12 +217,10 @@ class Viewer(PlannerTools, LevelOfDetail):
     def _prepare(self) -> None:
         t0 = time.perf_counter()
         self._find_layers()
-        grid = TerrainGrid.from_layer(self.dtm, self.triangle_budget)
-        self.grid = grid
         h, w = self.dtm.shape
         self.lod = bool(self._lod_asked) if self._lod_asked is not None else h * w > LOD_AUTO_CELLS
-        if self.lod:
-            self._open_pyramid()
+        grid = self._open_pyramid() if self.lod else TerrainGrid.from_layer(self.dtm, self.triangle_budget)
+        self.grid = grid
         self._xy = grid.vertex_xy()
         self._faces = grid.faces()
         strip = grid.strip()

@@ -45,12 +45,14 @@ class TileData:
 class LevelOfDetail:
     """Tile pyramid, tile selection by camera and tile colouring (a Viewer mixin)."""
 
-    def _open_pyramid(self) -> None:
+    def _open_pyramid(self) -> TerrainGrid:
+        """Open (or build) the DTM's pyramid; return the overview grid read from it."""
         root = self._tile_cache or (self.run.root / "viewer_tiles" if self.run is not None else default_cache_root())
         t0 = time.perf_counter()
-        self.pyramid = TilePyramid.open(self.dtm, root, self.grid.origin)
+        self.pyramid = TilePyramid.open(self.dtm, root)
         self.timings["pyramid_s"] = time.perf_counter() - t0
         self._tiles: collections.OrderedDict[tuple[int, int, int], TileData] = collections.OrderedDict()
+        return self.pyramid.overview(self.triangle_budget)
 
     def _tile(self, key: tuple[int, int, int]) -> TileData:
         """The prepared tile ``key`` (built on first use, kept in a small LRU cache)."""
@@ -106,10 +108,14 @@ class LevelOfDetail:
         """Show the tiles for a camera at ``camera_position`` (local frame); returns what changed."""
         t0 = time.perf_counter()
         want = select_tiles(self.pyramid, camera_position, exaggeration=self.exaggeration,
-                            z_local=float(np.mean(self.grid.z_range)))
+                            z_local=float(np.mean(self.grid.z_range)), max_tiles=self.lod_tiles)
         have = set(self.visible_tiles())
-        added = [t for t in want if t not in have]
-        for t in sorted(added, key=lambda t: t[0]):  # finest (closest) first
+        added = sorted((t for t in want if t not in have), key=lambda t: t[0])  # finest (closest) first
+        finest = min(t[0] for t in want)
+        finest_s = 0.0
+        for t in added:
+            if t[0] > finest and not finest_s:
+                finest_s = time.perf_counter() - t0
             name = "tile:" + ":".join(map(str, t))
             glb = self._tile_glb(self._tile(t))
             self.nodes[name] = self._scene_api.add_glb(f"/terrain_tiles/{name[5:].replace(':', '_')}", glb,
@@ -121,7 +127,8 @@ class LevelOfDetail:
                 node.remove()
         dt = time.perf_counter() - t0
         self.timings["last_lod_s"] = dt
-        return {"tiles": want, "added": added, "finest_level": min(t[0] for t in want), "seconds": dt}
+        return {"tiles": want, "added": added, "finest_level": finest, "seconds": dt,
+                "finest_seconds": finest_s or dt}
 
     def _recolour_tiles(self) -> float:
         t0 = time.perf_counter()

@@ -5,7 +5,7 @@ Level 0 is the DTM itself (tiles read as windows of the GeoTIFF); level ``k`` av
 folder (the run folder's ``viewer_tiles/`` when the viewer has a run), memory-mapped when
 read. A tile is ``TILE`` cells square plus one shared edge row and column, so neighbours of
 one level meet without gaps; :func:`select_tiles` walks the quadtree from the coarsest level
-and splits a tile while the camera is closer than ``lod_factor`` times the tile's width, so
+and splits the tile that looks largest from the camera until a tile budget is spent, so
 tiles under a close camera are full resolution and distant ones coarser.
 
 Each tile is a :class:`~gisslip.viewer.terrain.TerrainGrid` in the viewer's local frame,
@@ -30,7 +30,7 @@ from gisslip.viewer.terrain import TerrainGrid
 __all__ = ["TILE", "TilePyramid", "select_tiles", "default_cache_root"]
 
 #: Cells per tile side (plus one shared edge).
-TILE = 256
+TILE = 128
 _STRIP_ROWS = 1024  # DTM rows read at a time while building (a multiple of 2**levels)
 
 
@@ -64,8 +64,10 @@ def _block_mean(z: np.ndarray) -> np.ndarray:
 class TilePyramid:
     """The DTM's levels (0 = the DTM) and their tiles; see the module doc."""
 
-    def __init__(self, dtm: Any, folder: Path, levels: int, tile: int, origin: tuple[float, float, float]) -> None:
-        self.dtm, self.folder, self.levels, self.tile, self.origin = dtm, folder, levels, tile, origin
+    def __init__(self, dtm: Any, folder: Path, levels: int, tile: int) -> None:
+        self.dtm, self.folder, self.levels, self.tile = dtm, folder, levels, tile
+        #: Scene-CRS (x, y) and elevation of the local frame's origin (set from the overview).
+        self.origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.shape0 = tuple(dtm.shape)
         self._arrays = {k: np.load(folder / f"level_{k}.npy", mmap_mode="r") for k in range(1, levels + 1)}
         t = dtm.transform
@@ -73,8 +75,7 @@ class TilePyramid:
 
     # --- building ----------------------------------------------------------------------
     @classmethod
-    def open(cls, dtm: Any, cache_root: str | os.PathLike[str], origin: tuple[float, float, float], *,
-             tile: int = TILE) -> TilePyramid:
+    def open(cls, dtm: Any, cache_root: str | os.PathLike[str], *, tile: int = TILE) -> TilePyramid:
         """The pyramid of ``dtm`` from its cache folder under ``cache_root``, built when missing."""
         t = dtm.transform
         if t.b != 0 or t.d != 0 or t.a <= 0 or t.e >= 0:
@@ -85,7 +86,7 @@ class TilePyramid:
         folder = Path(cache_root) / f"tiles-{cls._key(dtm, tile)}"
         if not (folder / "pyramid.json").exists():
             cls._build(dtm, folder, levels)
-        return cls(dtm, folder, levels, tile, origin)
+        return cls(dtm, folder, levels, tile)
 
     @staticmethod
     def _key(dtm: Any, tile: int) -> str:
@@ -124,6 +125,30 @@ class TilePyramid:
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
+
+    def overview(self, triangle_budget: int) -> TerrainGrid:
+        """The whole DTM from the finest cached level within ``triangle_budget`` (read from
+        the pyramid, not the GeoTIFF); sets :attr:`origin` as
+        :meth:`TerrainGrid.from_layer` does (DTM centre, median elevation)."""
+        fits = [k for k in range(1, self.levels + 1)
+                if 2 * (self.level_shape(k)[0] - 1) * (self.level_shape(k)[1] - 1) <= triangle_budget]
+        if not fits:
+            grid = TerrainGrid.from_layer(self.dtm, triangle_budget)
+        else:
+            k = fits[0]
+            z = np.asarray(self._arrays[k], dtype=np.float64)
+            c = self.cell_m(k)
+            x = self.x0 + (np.arange(z.shape[1]) + 0.5) * c
+            y = self.y0 - (np.arange(z.shape[0]) + 0.5) * c
+            finite = z[np.isfinite(z)]
+            if finite.size == 0:
+                from gisslip.errors import InputError
+
+                raise InputError("the DTM has no valid cells to draw", source=self.dtm.path)
+            origin = (float((x[0] + x[-1]) / 2), float((y[0] + y[-1]) / 2), float(np.median(finite)))
+            grid = TerrainGrid(x=x, y=y, z=z, origin=origin, step=2 ** k, source_shape=self.shape0)
+        self.origin = grid.origin
+        return grid
 
     # --- tiles -------------------------------------------------------------------------
     def level_shape(self, k: int) -> tuple[int, int]:
@@ -164,13 +189,14 @@ class TilePyramid:
         return TerrainGrid(x=x, y=y, z=z, origin=self.origin, step=2 ** k, source_shape=self.shape0)
 
 
-def select_tiles(pyramid: TilePyramid, camera_local: Any, *, exaggeration: float = 1.0, lod_factor: float = 1.5,
-                 max_tiles: int = 48, z_local: float = 0.0) -> list[tuple[int, int, int]]:
+def select_tiles(pyramid: TilePyramid, camera_local: Any, *, exaggeration: float = 1.0, lod_factor: float = 20.0,
+                 max_tiles: int = 64, z_local: float = 0.0) -> list[tuple[int, int, int]]:
     """Tiles (level, row, column) covering the DTM once, finer where the camera is close.
 
-    Starting from the coarsest level, the tile nearest the camera is split first while its
-    distance is under ``lod_factor`` times its width and the split keeps the count within
-    ``max_tiles``.
+    Starting from the coarsest level, the tile that looks largest from the camera (width over
+    distance) is split into its four children, again and again while the count stays within
+    ``max_tiles`` and the tile is closer than ``lod_factor`` times its width: a budget of
+    vertices (``max_tiles`` tiles) spent where the camera is, full resolution right under it.
     """
     cam = np.asarray(camera_local, float)
     top = pyramid.levels
@@ -181,7 +207,7 @@ def select_tiles(pyramid: TilePyramid, camera_local: Any, *, exaggeration: float
         x0, y0, x1, y1 = pyramid.tile_bounds_local(*t)
         dx = max(x0 - cam[0], 0.0, cam[0] - x1)
         dy = max(y0 - cam[1], 0.0, cam[1] - y1)
-        return math.sqrt(dx * dx + dy * dy + (cam[2] - z_local * exaggeration) ** 2)
+        return max(math.sqrt(dx * dx + dy * dy + (cam[2] - z_local * exaggeration) ** 2), 1e-6)
 
     def children(t: tuple[int, int, int]) -> list[tuple[int, int, int]]:
         k, i, j = t
@@ -189,15 +215,18 @@ def select_tiles(pyramid: TilePyramid, camera_local: Any, *, exaggeration: float
         return [(k - 1, a, b) for a in (2 * i, 2 * i + 1) for b in (2 * j, 2 * j + 1) if a < ci and b < cj]
 
     while True:
-        candidates = sorted((distance(t), t) for t in leaves if t[0] > 0)
-        split = None
-        for d, t in candidates:
+        best = None
+        for t in leaves:
+            if t[0] == 0:
+                continue
             width = pyramid.tile * pyramid.cell_m(t[0])
-            kids = children(t)
-            if d < lod_factor * width and len(leaves) - 1 + len(kids) <= max_tiles:
-                split = (t, kids)
-                break
-        if split is None:
+            d = distance(t)
+            if d < lod_factor * width and (best is None or width / d > best[0]):
+                best = (width / d, t)
+        if best is None:
             return sorted(leaves)
-        leaves.remove(split[0])
-        leaves.update(split[1])
+        kids = children(best[1])
+        if len(leaves) - 1 + len(kids) > max_tiles:
+            return sorted(leaves)
+        leaves.remove(best[1])
+        leaves.update(kids)

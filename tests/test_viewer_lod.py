@@ -1,0 +1,119 @@
+"""Terrain by level of detail: the tile pyramid, its cache, tile selection by camera, tile
+colours and live risk, clicks (a real viser server; no browser)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gisslip.scene import Scene
+from gisslip.viewer import Viewer
+from gisslip.viewer._synthetic import fit_model, hill_z, make_scene
+from gisslip.viewer.app import LIVE_PEXC
+from gisslip.viewer.tiles import TilePyramid, select_tiles
+
+pytestmark = pytest.mark.xdist_group("viewer")
+
+
+@pytest.fixture(scope="module")
+def scene_dir(tmp_path_factory):
+    return make_scene(tmp_path_factory.mktemp("lod_scene"), size=600, res=0.5, n_footprints=6)
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("lod_tiles")
+
+
+@pytest.fixture(scope="module")
+def viewer(scene_dir, cache):
+    v = Viewer(Scene.open(scene_dir), model=fit_model(), lod=True, tile_cache=cache, lod_tiles=16).start()
+    yield v
+    v.stop()
+
+
+def test_pyramid_levels_are_block_means_of_the_dtm_and_cached_once(viewer, scene_dir, cache):
+    p = viewer.pyramid
+    assert p.levels == 3 and p.folder.parent == cache  # 600 cells: 128-cell tiles up to level 3
+    z = viewer.dtm.read(band=1)
+    l1 = np.load(p.folder / "level_1.npy")
+    assert l1.shape == (300, 300)
+    np.testing.assert_allclose(l1, z.reshape(300, 2, 300, 2).mean(axis=(1, 3)), rtol=0, atol=1e-3)
+    l3 = np.load(p.folder / "level_3.npy")
+    assert l3.shape == (75, 75)
+    np.testing.assert_allclose(l3, z.reshape(75, 8, 75, 8).mean(axis=(1, 3)), rtol=0, atol=1e-3)
+    stamp = (p.folder / "pyramid.json").stat().st_mtime_ns
+    again = TilePyramid.open(viewer.dtm, cache)
+    assert again.folder == p.folder and (p.folder / "pyramid.json").stat().st_mtime_ns == stamp
+    assert [q.name for q in cache.iterdir()] == [p.folder.name]  # no temporary left
+
+
+def test_tiles_cover_the_dtm_once_full_resolution_under_a_close_camera(viewer):
+    p = viewer.pyramid
+    far = select_tiles(p, viewer._view_3d()[0], max_tiles=16)
+    lx, ly = viewer.grid.to_local(40.0, 30.0)
+    z = float(hill_z(40.0, 30.0)) - viewer.grid.origin[2]
+    near = select_tiles(p, (float(lx), float(ly), z + 20.0), max_tiles=16)
+    for tiles in (far, near):
+        cells = sum(min(p.tile, p.level_shape(k)[0] - 1 - i * p.tile) * min(p.tile, p.level_shape(k)[1] - 1 - j * p.tile)
+                    * 4 ** k for k, i, j in tiles)
+        assert abs(cells - 599 * 599) < 4 ** p.levels * 600  # the whole DTM, once (edges differ by < a cell row)
+        assert len(tiles) <= 16
+    under = [t for t in near if _covers(p, t, float(lx), float(ly))]
+    assert len(under) == 1 and under[0][0] == 0
+    # the 3D view looks north from the south: full resolution at the near (south) edge, coarser
+    # at the far (north) edge
+    north = [t for t in far if p.tile_bounds_local(*t)[3] >= viewer.grid.extent[3] - 1]
+    south = [t for t in far if p.tile_bounds_local(*t)[1] <= viewer.grid.extent[1] + 1]
+    assert min(k for k, _, _ in north) >= 1 and max(k for k, _, _ in south) == 0
+    g = p.grid(*under[0])
+    np.testing.assert_allclose(g.z, hill_z(*np.meshgrid(g.x, g.y)), atol=2e-3)  # DTM cells, float32
+
+
+def _covers(p, t, lx, ly):
+    x0, y0, x1, y1 = p.tile_bounds_local(*t)
+    return x0 <= lx <= x1 and y0 <= ly <= y1
+
+
+def test_camera_move_sends_new_tiles_and_removes_old_ones(viewer):
+    first = set(viewer.visible_tiles())
+    assert first and all(f"tile:{k}:{i}:{j}" in viewer.nodes for k, i, j in first)
+    lx, ly = viewer.grid.to_local(-100.0, 80.0)
+    out = viewer.update_lod((float(lx), float(ly), 30.0))
+    now = set(viewer.visible_tiles())
+    assert now == set(out["tiles"]) and now != first and out["finest_level"] == 0
+    assert not any(f"tile:{k}:{i}:{j}" in viewer.nodes for k, i, j in first - now)
+    viewer.update_lod(viewer._view_3d()[0])
+    assert set(viewer.visible_tiles()) == first
+
+
+def test_live_risk_recolours_every_visible_tile(viewer):
+    viewer.gui.drape.value = LIVE_PEXC
+    try:
+        before = {t: viewer.nodes["tile:" + ":".join(map(str, t))].glb_data for t in viewer.visible_tiles()}
+        viewer.gui.slip_limit.value = 5.0
+        after = {t: viewer.nodes["tile:" + ":".join(map(str, t))].glb_data for t in viewer.visible_tiles()}
+        assert before.keys() == after.keys() and all(before[t] != after[t] for t in before)
+        # the tile's own live risk matches the model at its vertices
+        t = viewer.visible_tiles()[0]
+        data = viewer._tile(t)
+        p = data.drapes[LIVE_PEXC].values()
+        ok = np.isfinite(p)
+        ti = data.drapes[viewer.ti_name].values()
+        ref = viewer.model.prob_exceeds(5.0, data.live.slope_deg[ok], ti[ok])
+        np.testing.assert_allclose(p[ok], ref, atol=1e-6)
+    finally:
+        viewer.gui.slip_limit.value = 30.0
+        viewer.gui.drape.value = "ortho"
+
+
+def test_clicks_and_the_panel_work_on_tiled_terrain(viewer):
+    q = viewer.query(37.0, 28.0)
+    assert q["elevation_m"] == pytest.approx(float(hill_z(37.0, 28.0)), abs=0.05)
+    assert "level of detail" in viewer.gui.mesh_info.content and "terrain" not in viewer.nodes
+
+
+def test_the_sample_sized_scene_stays_one_mesh(tmp_path):
+    small = make_scene(tmp_path / "s", size=100, res=2.0, n_footprints=3)
+    with Viewer(Scene.open(small)) as v:
+        assert not v.lod and "terrain" in v.nodes
