@@ -532,3 +532,44 @@ def test_each_browser_has_its_own_drape_sol_range_path_and_camera(per_browser_vi
         a.close()
         b.close()
     _wait(lambda: not v.sessions, what="sessions dropped when the tabs close")
+
+
+# --- terrain by level of detail -----------------------------------------------------------
+@pytest.fixture(scope="module")
+def lod_viewer(tmp_path_factory):
+    folder = make_scene(tmp_path_factory.mktemp("lod_browser_scene"), size=600, res=0.5, n_footprints=6)
+    v = Viewer(Scene.open(folder), model=fit_model(), lod=True, tile_cache=tmp_path_factory.mktemp("lod_cache"),
+               lod_tiles=16).start()
+    yield v
+    v.stop()
+
+
+def test_tiles_follow_the_camera_moved_by_the_map_button_and_the_mouse_wheel(lod_viewer, browser):
+    v = lod_viewer
+    page = browser.new_page()
+    try:
+        page.goto(v.url)
+        _, (colours, fraction) = _wait_for_terrain(page)
+        first = set(v.visible_tiles())
+        client = _map_client(page, v)
+        _wait(lambda: set(v.visible_tiles()) != first, what="tiles re-selected for the map view")
+        map_tiles = set(v.visible_tiles())
+        # the map view looks straight down on the middle: no tile is much nearer than another
+        assert max(k for k, _, _ in map_tiles) - min(k for k, _, _ in map_tiles) <= 1
+        box = page.locator("canvas").first.bounding_box()
+        page.mouse.move(box["x"] + box["width"] * 0.3, box["y"] + box["height"] * 0.5)
+        for _ in range(12):
+            page.mouse.wheel(0, -400)
+            time.sleep(0.15)
+        _wait(lambda: client.camera.position[2] < 0.5 * 1000, timeout=30, what="zoomed in")
+        _wait(lambda: any(k == 0 and _under(v, (k, i, j), client.camera.look_at) for k, i, j in v.visible_tiles()),
+              timeout=30, what="full-resolution tile under the camera")
+        _, (colours, fraction) = _wait_for_terrain(page, min_colours=100, min_fraction=0.25)
+        assert fraction > 0.25
+    finally:
+        page.close()
+
+
+def _under(v, tile, look_at):
+    x0, y0, x1, y1 = v.pyramid.tile_bounds_local(*tile)
+    return x0 <= look_at[0] <= x1 and y0 <= look_at[1] <= y1

@@ -584,7 +584,8 @@ class Viewer(PlannerTools, LevelOfDetail):
                 if view == "map":
                     pos, look, dist = self._view_map()
                     cam.fov = math.radians(self.MAP_FOV_DEG)
-                    cam.near, cam.far = dist * 0.3, dist * 3 + size
+                    # near plane as in 3D: zooming in on the map must not clip the terrain
+                    cam.near, cam.far = size / 1000, dist * 3 + size
                 else:
                     pos, look = self._view_3d()
                     cam.fov = math.radians(self.FOV_3D_DEG)
