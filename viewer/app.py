@@ -1,9 +1,12 @@
 """The viser viewer: one server, the scene's layers drawn from the layer plugin interface.
 
-See ``docs/viewer.md`` for what a planner sees and does. The whole scene (terrain, layers,
-GUI) is shared by every connected browser: a second client sees the same scene and the
-same controls, and a client closing its tab changes nothing for the others. Camera moves
-(3D / map view buttons) apply to the client that pressed them.
+See ``docs/viewer.md`` for what a planner sees and does. By default the whole scene
+(terrain, layers, GUI) is shared by every connected browser: a second client sees the same
+scene and the same controls, and a client closing its tab changes nothing for the others.
+With ``per_browser=True`` each browser has its own session (``gisslip.viewer.session``):
+its own panel and scene nodes. Camera moves (3D / map view buttons) apply to the client that
+pressed them. The planner's tools (measure, paths, least-risk paths, sol range) are in
+``gisslip.viewer.planner``, the terrain by level of detail in ``gisslip.viewer.lod``.
 """
 
 from __future__ import annotations

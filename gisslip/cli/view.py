@@ -18,6 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_server_arguments(parser)
     parser.add_argument("--triangles", type=int, default=None, metavar="N",
                         help="terrain triangle budget (default 1,000,000)")
+    parser.add_argument("--lod", choices=("auto", "on", "off"), default="auto",
+                        help="terrain by level of detail (tiles, full resolution near the camera); auto: on for a "
+                             "DTM of more than 16 million cells")
     parser.add_argument("--per-browser", action="store_true",
                         help="each browser gets its own panel (drape, sol range, drawn path, ...) instead of one "
                              "shared GUI")
@@ -39,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     warn_if_exposed(args.host)
     viewer = Viewer(scene, run=run_obj, host=args.host, port=args.port,
                     triangle_budget=args.triangles or DEFAULT_TRIANGLE_BUDGET,
-                    per_browser=args.per_browser).start()
+                    per_browser=args.per_browser, lod={"auto": None, "on": True, "off": False}[args.lod]).start()
     announce(viewer)
     viewer.serve_forever()
     return 0
