@@ -297,6 +297,8 @@ class Viewer(PlannerTools, LevelOfDetail):
         model = self.models[name]
         self.model, self.model_name, self.ti_name = model, name, ti_name
         self.live = None
+        if self.lod:
+            self._tiles.clear()  # their live risk is the old model's
         try:
             ti = None
             if model.closed_form().n_experts > 1:
@@ -824,7 +826,8 @@ class Viewer(PlannerTools, LevelOfDetail):
             layer = self.scene.layers.get(d.layer) if d.layer else None
             layer_units = layer.band_units(d.band or 1) if hasattr(layer, "band_units") else getattr(layer, "units", "")
             units = units_of(d.style, layer_units if layer_units not in ("1", "index", "bitmask") else "")
-            parts.append(legend_html(d.style, d.valid_range, title=f"{d.style.label if d.style else key}", units=units))
+            style = _pexc_style(self.slip_limit_pct) if key == LIVE_PEXC else d.style  # this session's limit
+            parts.append(legend_html(style, d.valid_range, title=f"{style.label if style else key}", units=units))
         if not parts:
             parts.append("<div style='font-size:0.8em'>relief shading only</div>")
         return "<hr style='margin:2px 0'>".join(parts)
