@@ -100,9 +100,10 @@ def _chained(lines: np.ndarray) -> np.ndarray:
 
 def _geojson_declares_crs(content: bytes) -> bool:
     try:
-        return isinstance(json.loads(content), dict) and "crs" in json.loads(content)
+        doc = json.loads(content)
     except ValueError:
         return False
+    return isinstance(doc, dict) and "crs" in doc
 
 
 def read_path_bytes(name: str, content: bytes, scene_crs: Any) -> np.ndarray:
