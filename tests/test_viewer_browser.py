@@ -536,9 +536,13 @@ def test_each_browser_has_its_own_drape_sol_range_path_and_camera(per_browser_vi
 
 # --- terrain by level of detail -----------------------------------------------------------
 @pytest.fixture(scope="module")
-def lod_viewer(tmp_path_factory):
-    folder = make_scene(tmp_path_factory.mktemp("lod_browser_scene"), size=600, res=0.5, n_footprints=6)
-    v = Viewer(Scene.open(folder), model=fit_model(), lod=True, tile_cache=tmp_path_factory.mktemp("lod_cache"),
+def lod_scene(tmp_path_factory):
+    return make_scene(tmp_path_factory.mktemp("lod_browser_scene"), size=600, res=0.5, n_footprints=6)
+
+
+@pytest.fixture(scope="module")
+def lod_viewer(lod_scene, tmp_path_factory):
+    v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=tmp_path_factory.mktemp("lod_cache"),
                lod_tiles=16).start()
     yield v
     v.stop()
@@ -573,3 +577,29 @@ def test_tiles_follow_the_camera_moved_by_the_map_button_and_the_mouse_wheel(lod
 def _under(v, tile, look_at):
     x0, y0, x1, y1 = v.pyramid.tile_bounds_local(*tile)
     return x0 <= look_at[0] <= x1 and y0 <= look_at[1] <= y1
+
+
+def test_with_a_panel_per_browser_each_browser_gets_the_tiles_of_its_own_camera(lod_scene, browser, tmp_path):
+    v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=tmp_path / "tiles", lod_tiles=16,
+               per_browser=True).start()
+    a, b = browser.new_page(), browser.new_page()
+    try:
+        a.goto(v.url)
+        _wait_for_terrain(a)
+        _wait(lambda: len(v.sessions) == 1, what="first session")
+        sa = v.session_of(max(v.sessions))
+        b.goto(v.url)
+        _wait_for_terrain(b)
+        _wait(lambda: len(v.sessions) == 2, what="second session")
+        sb = v.session_of(max(v.sessions))
+        tiles = lambda s: sorted(k for k in s.nodes if k.startswith("tile:"))  # noqa: E731
+        _wait(lambda: tiles(sa) and tiles(sb), what="tiles in both")
+        first_b = tiles(sb)
+        _map_client(a, v, sa.client)
+        _wait(lambda: tiles(sa) != first_b, what="A's tiles for its map view")
+        time.sleep(1.0)
+        assert tiles(sb) == first_b  # B's camera did not move: B keeps its tiles
+    finally:
+        a.close()
+        b.close()
+        v.stop()
