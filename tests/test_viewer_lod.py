@@ -117,3 +117,21 @@ def test_the_sample_sized_scene_stays_one_mesh(tmp_path):
     small = make_scene(tmp_path / "s", size=100, res=2.0, n_footprints=3)
     with Viewer(Scene.open(small)) as v:
         assert not v.lod and "terrain" in v.nodes
+
+
+def test_tiles_of_different_levels_meet_without_gaps_or_overlaps(viewer):
+    p = viewer.pyramid
+    lx, ly = viewer.grid.to_local(-120.0, 60.0)
+    tiles = select_tiles(p, (float(lx), float(ly), 15.0), max_tiles=16)
+    assert len({k for k, _, _ in tiles}) >= 3  # several levels side by side
+    # points a quarter cell off the level-0 vertex lines, up to where the coarsest level ends
+    last = (p.level_shape(p.levels)[0] - 1) * 2 ** p.levels
+    cols = np.arange(0, last) + 0.25
+    x = p.x0 + (cols + 0.5) * p.res - p.origin[0]
+    y = p.y0 - (cols + 0.5) * p.res - p.origin[1]
+    X, Y = np.meshgrid(x, y)
+    count = np.zeros(X.shape, int)
+    for t in tiles:
+        x0, y0, x1, y1 = p.tile_bounds_local(*t)
+        count += (X >= x0) & (X <= x1) & (Y >= y0) & (Y <= y1)
+    assert count.min() == 1 and count.max() == 1

@@ -162,15 +162,23 @@ class TilePyramid:
     def cell_m(self, k: int) -> float:
         return self.res * 2 ** k
 
+    def vertex_x(self, k: int, cols: np.ndarray) -> np.ndarray:
+        """Scene x of level-``k`` vertex columns: on the DTM's column ``c * 2**k`` (not the
+        block's centre), so tile edges of every level fall on the same lines and tiles of
+        different levels meet without gaps (a coarse tile is shifted by under half its cell)."""
+        return self.x0 + (np.asarray(cols) * 2 ** k + 0.5) * self.res
+
+    def vertex_y(self, k: int, rows: np.ndarray) -> np.ndarray:
+        return self.y0 - (np.asarray(rows) * 2 ** k + 0.5) * self.res
+
     def tile_bounds_local(self, k: int, i: int, j: int) -> tuple[float, float, float, float]:
         """Local (xmin, ymin, xmax, ymax) of a tile's vertices, metres."""
         h, w = self.level_shape(k)
-        c = self.cell_m(k)
         c0, c1 = j * self.tile, min((j + 1) * self.tile, w - 1)
         r0, r1 = i * self.tile, min((i + 1) * self.tile, h - 1)
         ox, oy = self.origin[0], self.origin[1]
-        return (self.x0 + (c0 + 0.5) * c - ox, self.y0 - (r1 + 0.5) * c - oy,
-                self.x0 + (c1 + 0.5) * c - ox, self.y0 - (r0 + 0.5) * c - oy)
+        return (float(self.vertex_x(k, c0)) - ox, float(self.vertex_y(k, r1)) - oy,
+                float(self.vertex_x(k, c1)) - ox, float(self.vertex_y(k, r0)) - oy)
 
     def grid(self, k: int, i: int, j: int) -> TerrainGrid:
         """Tile (level, row, column) as a grid in the viewer's local frame."""
@@ -183,9 +191,7 @@ class TilePyramid:
             z = self.dtm.read(Window(c0, r0, c1 - c0, r1 - r0), band=1)
         else:
             z = np.asarray(self._arrays[k][r0:r1, c0:c1], dtype=np.float64)
-        c = self.cell_m(k)
-        x = self.x0 + (np.arange(c0, c1) + 0.5) * c
-        y = self.y0 - (np.arange(r0, r1) + 0.5) * c
+        x, y = self.vertex_x(k, np.arange(c0, c1)), self.vertex_y(k, np.arange(r0, r1))
         return TerrainGrid(x=x, y=y, z=z, origin=self.origin, step=2 ** k, source_shape=self.shape0)
 
 
