@@ -135,3 +135,29 @@ def test_tiles_of_different_levels_meet_without_gaps_or_overlaps(viewer):
         x0, y0, x1, y1 = p.tile_bounds_local(*t)
         count += (X >= x0) & (X <= x1) & (Y >= y0) & (Y <= y1)
     assert count.min() == 1 and count.max() == 1
+
+
+def test_clicks_hit_the_drawn_tiles_and_layers_sit_on_the_full_resolution_dtm(viewer):
+    import viser
+
+    x, y = 37.0, 28.0
+    viewer.update_lod((*map(float, viewer.grid.to_local(x, y)), 25.0))  # full resolution there
+    lx, ly = viewer.grid.to_local(x, y)
+    target = np.array([lx, ly, float(hill_z(x, y)) - viewer.grid.origin[2]])
+    cam = target + np.array([-40.0, -60.0, 50.0])
+    d = (target - cam) / np.linalg.norm(target - cam)
+    event = viser.SceneClickEvent(client=None, client_id=0, ray_origin=tuple(cam), ray_direction=tuple(d),
+                                  screen_pos=(0.5, 0.5), modifier=None)
+    for entry in viewer.server.scene._scene_pointer_cb:
+        if entry.event_type == "click":
+            entry.callback(event)
+    q = viewer.last_query
+    assert abs(q["x"] - x) < 0.1 and abs(q["y"] - y) < 0.1  # the full-resolution tile, not the overview
+    z = viewer.surface.drape_z(np.array([x, -50.3]), np.array([y, 71.9]), 0.5)
+    np.testing.assert_allclose(z, hill_z([x, -50.3], [y, 71.9]) - viewer.grid.origin[2] + 0.5, atol=0.01)
+    pts = viewer.nodes["poses:points"].points
+    data = viewer.vectors["poses"].data
+    px, py = viewer.grid.to_local(data.geometry.x.to_numpy(), data.geometry.y.to_numpy())
+    i = int(np.argmin(np.hypot(pts[0, 0] - px, pts[0, 1] - py)))
+    assert abs(pts[0, 2] - (hill_z(data.geometry.x.iloc[i], data.geometry.y.iloc[i]) - viewer.grid.origin[2])) < 1.0
+    viewer.update_lod(viewer._view_3d()[0])

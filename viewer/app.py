@@ -632,7 +632,7 @@ class Viewer(PlannerTools, LevelOfDetail):
         layer = self.vectors[name]
         scene = self._scene_api
         frame = self._layer_frame(name)
-        geom: VectorGeometry = vector_geometry(frame, layer.style, self.grid, layer.valid_range)
+        geom: VectorGeometry = vector_geometry(frame, layer.style, self.surface, layer.valid_range)
         e = (1.0, 1.0, self.exaggeration)
         prefix = f"/layers/{name}"
         for part in ("points", "lines", "fill"):
@@ -662,7 +662,7 @@ class Viewer(PlannerTools, LevelOfDetail):
             self.nodes.pop(key).remove()
         for i, (text, x, y) in enumerate(label_points(frame)):
             lx, ly = self.grid.to_local(x, y)
-            z = float(self.grid.drape_z(np.array([x]), np.array([y]), 3.0)[0]) * self.exaggeration
+            z = float(self.surface.drape_z(np.array([x]), np.array([y]), 3.0)[0]) * self.exaggeration
             self.nodes[f"{name}:label{i}"] = self._scene_api.add_label(
                 f"/layers/{name}/label{i}", text, position=(float(lx), float(ly), z), font_screen_scale=0.9,
                 anchor="bottom-center")
@@ -921,6 +921,7 @@ class Viewer(PlannerTools, LevelOfDetail):
         if hit is None:
             self.gui.info.content = "No terrain under the click."
             return
+        hit = self.refine_hit(event.ray_origin, event.ray_direction, hit)
         x, y = self.grid.to_scene(hit[0], hit[1])
         self.handle_click(float(x), float(y))
 
@@ -941,7 +942,7 @@ class Viewer(PlannerTools, LevelOfDetail):
 
     def _mark(self, x: float, y: float) -> None:
         lx, ly = self.grid.to_local(x, y)
-        z = float(self.grid.drape_z(np.array([x]), np.array([y]), 0.5)[0])
+        z = float(self.surface.drape_z(np.array([x]), np.array([y]), 0.5)[0])
         size = max(1.0, 2.0 * min(self.grid.cell))
         old = self.nodes.pop("click:marker", None)
         if old is not None:
@@ -1128,17 +1129,17 @@ class Viewer(PlannerTools, LevelOfDetail):
             return
         xy = np.array(self.waypoints)
         lx, ly = self.grid.to_local(xy[:, 0], xy[:, 1])
-        z = self.grid.drape_z(xy[:, 0], xy[:, 1], 0.6)
+        z = self.surface.drape_z(xy[:, 0], xy[:, 1], 0.6)
         pts = np.column_stack([lx, ly, z]).astype(np.float32)
         e = (1.0, 1.0, self.exaggeration)
         self.nodes["path:points"] = self._scene_api.add_point_cloud(
             "/path/points", pts, np.array([255, 255, 0], np.uint8), point_size=max(1.0, 2 * min(self.grid.cell)),
             point_shape="circle", precision="float32", scale=e)
         if len(xy) >= 2:
-            line = shapely.segmentize(shapely.LineString(xy), min(self.grid.cell))
+            line = shapely.segmentize(shapely.LineString(xy), min(self.surface.cell))
             c = shapely.get_coordinates(line)
             clx, cly = self.grid.to_local(c[:, 0], c[:, 1])
-            cz = self.grid.drape_z(c[:, 0], c[:, 1], 0.5)
+            cz = self.surface.drape_z(c[:, 0], c[:, 1], 0.5)
             p = np.column_stack([clx, cly, cz]).astype(np.float32)
             seg = np.stack([p[:-1], p[1:]], axis=1)
             self.nodes["path:line"] = self._scene_api.add_line_segments(

@@ -22,7 +22,7 @@ from gisslip.viewer.glb import ColouredMesh
 from gisslip.viewer.terrain import TerrainGrid, hillshade
 from gisslip.viewer.tiles import TilePyramid, default_cache_root, select_tiles
 
-__all__ = ["LevelOfDetail", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE"]
+__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE"]
 
 #: With ``lod=None`` the level of detail is on for DTMs of more cells than this.
 LOD_AUTO_CELLS = 16_000_000
@@ -40,6 +40,28 @@ class TileData:
     shade: np.ndarray
     drapes: dict[str, Drape]
     live: Any = None
+
+
+class DtmSurface:
+    """The overview grid, but heights from the full-resolution DTM (bilinear), so layers and
+    paths drawn on full-resolution tiles sit on them rather than on the coarser overview."""
+
+    def __init__(self, grid: TerrainGrid, dtm: Any) -> None:
+        self.grid, self.dtm = grid, dtm
+        self.cell = tuple(float(r) for r in dtm.res)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.grid, name)
+
+    def drape_z(self, x: np.ndarray, y: np.ndarray, offset: float = 0.0) -> np.ndarray:
+        from gisslip.viewer.measure import bilinear_heights
+
+        x, y = np.atleast_1d(np.asarray(x, float)), np.atleast_1d(np.asarray(y, float))
+        if x.size == 0:
+            return np.zeros(0)
+        z = bilinear_heights(self.dtm, np.column_stack([x, y])) - self.grid.origin[2]
+        coarse = self.grid.drape_z(x, y, 0.0)
+        return np.where(np.isfinite(z), z, coarse) + offset
 
 
 class LevelOfDetail:
@@ -99,6 +121,23 @@ class LevelOfDetail:
             data.live.set_heading(self.heading_deg)
         return data.mesh.glb(self.terrain_colors(data))
 
+    @property
+    def surface(self) -> Any:
+        """What layers and paths are draped on: the overview grid, or with ``lod`` the
+        full-resolution heights (:class:`DtmSurface`)."""
+        return DtmSurface(self.grid, self.dtm) if self.lod else self.grid
+
+    def refine_hit(self, origin: Any, direction: Any, hit: np.ndarray) -> np.ndarray:
+        """A click's hit on the overview grid moved onto the finest visible tile under it
+        (the surface the browser draws)."""
+        if not self.lod:
+            return hit
+        under = [t for t in self.visible_tiles() if _contains(self.pyramid.tile_bounds_local(*t), hit)]
+        if not under:
+            return hit
+        finer = self._tile(min(under)).grid.intersect(origin, direction, self.exaggeration)
+        return finer if finer is not None else hit
+
     # ------------------------------------------------------------------ selection
     def visible_tiles(self) -> list[tuple[int, int, int]]:
         """The tiles the current session shows (level, row, column)."""
@@ -150,3 +189,7 @@ class LevelOfDetail:
                 self._latest(self._job_key + "lod", lambda: self.update_lod(pos))
 
         client.camera.on_update(moved)
+
+
+def _contains(bounds: tuple[float, float, float, float], p: np.ndarray) -> bool:
+    return bounds[0] <= p[0] <= bounds[2] and bounds[1] <= p[1] <= bounds[3]

@@ -16,7 +16,7 @@ import shapely
 
 from gisslip.crs import geodesic_length_m, to_lonlat
 
-__all__ = ["Profile", "path_lengths", "profile_along", "profile_image"]
+__all__ = ["Profile", "path_lengths", "profile_along", "profile_image", "bilinear_heights"]
 
 
 class Profile(NamedTuple):
@@ -57,7 +57,7 @@ def _densify(xy: np.ndarray, cell: float) -> np.ndarray:
 _BILINEAR_WINDOW_MAX = 16_000_000
 
 
-def _bilinear(dtm: Any, pts: np.ndarray) -> np.ndarray:
+def bilinear_heights(dtm: Any, pts: np.ndarray) -> np.ndarray:
     """DTM elevations at ``pts``, bilinear between cell centres (NaN off the DTM or at nodata),
     so the slope between samples one cell apart is not a staircase of cell values."""
     from rasterio.windows import Window
@@ -87,7 +87,7 @@ def profile_along(xy: np.ndarray, dtm: Any, crs: Any, *, model: Any = None, ti: 
     cell = float(min(dtm.res))
     pts = _densify(np.asarray(xy, float), cell)
     dist = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
-    z = _bilinear(dtm, pts)
+    z = bilinear_heights(dtm, pts)
     with np.errstate(invalid="ignore", divide="ignore"):
         slope = np.degrees(np.arctan(np.diff(z) / np.diff(dist)))
     empty = np.empty(0)

@@ -48,9 +48,9 @@ class PlannerTools:
             old.remove()
         if xy is None or len(xy) < 2:
             return
-        c = shapely.get_coordinates(shapely.segmentize(shapely.LineString(xy), min(self.grid.cell)))
+        c = shapely.get_coordinates(shapely.segmentize(shapely.LineString(xy), min(self.surface.cell)))
         lx, ly = self.grid.to_local(c[:, 0], c[:, 1])
-        z = self.grid.drape_z(c[:, 0], c[:, 1], lift)
+        z = self.surface.drape_z(c[:, 0], c[:, 1], lift)
         p = np.column_stack([lx, ly, z]).astype(np.float32)
         self.nodes[key] = self._scene_api.add_line_segments(
             f"/planner/{key.replace(':', '_')}", np.stack([p[:-1], p[1:]], axis=1), np.array(colour, np.uint8),
@@ -64,7 +64,7 @@ class PlannerTools:
             return
         xy = np.asarray(xy, float).reshape(-1, 2)
         lx, ly = self.grid.to_local(xy[:, 0], xy[:, 1])
-        z = self.grid.drape_z(xy[:, 0], xy[:, 1], 0.7)
+        z = self.surface.drape_z(xy[:, 0], xy[:, 1], 0.7)
         self.nodes[key] = self._scene_api.add_point_cloud(
             f"/planner/{key.replace(':', '_')}", np.column_stack([lx, ly, z]).astype(np.float32),
             np.array(colour, np.uint8), point_size=max(1.0, 2.5 * min(self.grid.cell)), point_shape="circle",
