@@ -63,3 +63,24 @@ def test_cli_warns_when_serving_beyond_loopback(scene_dir):
             proc.kill()
             proc.wait()
 
+
+
+def test_cli_per_browser_with_level_of_detail_builds_the_pyramid_in_the_cache_and_serves(scene_dir, tmp_path):
+    port = _free_port()
+    env = dict(os.environ, GISSLIP_PROGRESS="0", XDG_CACHE_HOME=str(tmp_path))
+    proc = subprocess.Popen([sys.executable, "-m", "gisslip.cli", "view", str(scene_dir), "--port", str(port),
+                             "--per-browser", "--lod", "on"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env)
+    try:
+        assert proc.stdout.readline().strip() == f"viewer: http://127.0.0.1:{port}/"
+        # built in the cache folder before the URL was printed (a browser's session and its
+        # tiles are tested in test_viewer_browser.py: viser waits for a browser's camera)
+        assert len(list((tmp_path / "gisslip" / "viewer_tiles").glob("tiles-*/pyramid.json"))) == 1
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as resp:
+            assert resp.status == 200
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
