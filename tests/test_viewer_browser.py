@@ -210,6 +210,16 @@ def test_saved_html_opens_offline_and_shows_the_terrain(viewer, browser, tmp_pat
         page.goto(path.as_uri())
         _, (colours, fraction) = _wait_for_terrain(page, min_colours=200, min_fraction=0.2)
         assert colours >= 200
+        # the standalone file opens with the legend and the layer list
+        panel = page.locator("#gisslip-panel")
+        assert panel.is_visible()
+        text = panel.inner_text()
+        drape = viewer.drapes[viewer.drape_key]
+        assert drape.style.label in text and "Layers" in text
+        for name in viewer.vectors:
+            assert name in text, name
+        n = len(viewer.vectors["drives"].data)
+        assert f"drives: {viewer.vectors['drives'].style.label} ({n} features)" in text
     finally:
         page.context.set_offline(False)
         page.close()
@@ -267,3 +277,329 @@ def test_download_button_sends_the_standalone_html_to_the_browser(viewer, browse
         page.close()
     assert download.suggested_filename == "gisslip_scene.html"
     assert text.lstrip().lower().startswith("<!doctype html") and len(text) > 100_000
+
+
+# --- the planner's tools, through real clicks -------------------------------------------
+def _select(page, label, option):
+    """Pick ``option`` in the GUI dropdown labelled ``label`` (a Mantine select), by clicks."""
+    page.get_by_label(label).first.click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def _open_folder(page, name):
+    page.get_by_text(name, exact=True).first.click()
+
+
+def _map_client(page, viewer, client=None):
+    """Press *Map view* in ``page`` (whose viser client is ``client``, default the newest);
+    return the client once its camera looks straight down."""
+    _wait_for_terrain(page)
+    ids = set(viewer.server.get_clients())
+    page.get_by_role("button", name="Map view").click()
+    client = client or max(viewer.server.get_clients().values(), key=lambda c: c.client_id)
+    _wait(lambda: client.camera.position[2] > 1000 and abs(client.camera.look_at[2]) < 1e-6, what="map camera")
+    time.sleep(1.0)
+    assert client.client_id in ids
+    return client
+
+
+def _screen_xy(page, viewer, client, x, y):
+    """Page pixel where scene point (x, y) on the terrain is drawn by ``client``'s camera."""
+    cam = client.camera
+    lx, ly = viewer.grid.to_local(x, y)
+    z = (float(hill_z(x, y)) - viewer.grid.origin[2]) * viewer.exaggeration
+    pos, look = np.asarray(cam.position, float), np.asarray(cam.look_at, float)
+    fwd = (look - pos) / np.linalg.norm(look - pos)
+    right = np.cross(fwd, np.asarray(cam.up_direction, float))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    v = np.array([float(lx), float(ly), z]) - pos
+    depth = v @ fwd
+    box = page.locator("canvas").first.bounding_box()
+    t = np.tan(cam.fov / 2)
+    ndc_x = (v @ right) / (depth * t * box["width"] / box["height"])
+    ndc_y = (v @ up) / (depth * t)
+    return box["x"] + (ndc_x + 1) / 2 * box["width"], box["y"] + (1 - ndc_y) / 2 * box["height"]
+
+
+def _click_scene(page, viewer, client, x, y):
+    page.mouse.click(*_screen_xy(page, viewer, client, x, y))
+
+
+def test_measure_by_clicks_shows_the_sphere_length_and_the_profile(viewer, browser):
+    page = browser.new_page()
+    viewer.clear_measure()
+    try:
+        page.goto(viewer.url)
+        client = _map_client(page, viewer)
+        _select(page, "Click does", "Measure")
+        _wait(lambda: viewer.click_mode == "Measure", what="measure mode")
+        _open_folder(page, "Measure")
+        a, b = (-150.0, -60.0), (60.0, 40.0)
+        _click_scene(page, viewer, client, *a)
+        _wait(lambda: len(viewer.measure_points) == 1, what="first measure point")
+        _click_scene(page, viewer, client, *b)
+        _wait(lambda: viewer.last_measure is not None, timeout=30, what="profile")
+        got = np.array(viewer.measure_points)
+        assert np.abs(got - np.array([a, b])).max() < 4.0  # the clicks landed where aimed
+        m = viewer.last_measure
+        assert m["lengths"]["projected_m"] == pytest.approx(float(np.hypot(*(got[1] - got[0]))))
+        assert abs(m["lengths"]["sphere_m"] - m["lengths"]["projected_m"]) < 0.01 * m["lengths"]["projected_m"]
+        _wait(lambda: page.get_by_text("length on the Mars sphere").first.is_visible(), what="lengths in the panel")
+        _wait(lambda: page.locator("img").count() > 0 and any(
+            (page.locator("img").nth(i).bounding_box() or {"height": 0})["height"] > 150
+            for i in range(page.locator("img").count())), what="profile image in the panel")
+        assert m["profile"].slip_mean_pct.size > 50
+    finally:
+        viewer.gui.click_mode.value = "Query"
+        viewer.clear_measure()
+        page.close()
+
+
+def test_a_path_is_loaded_extended_by_a_click_and_downloaded_with_its_risk(viewer, browser, tmp_path):
+    import json
+
+    from gisslip.crs import to_lonlat
+
+    xy = np.array([[-160.0, -80.0], [-100.0, -20.0], [-40.0, 10.0]])
+    lon, lat = to_lonlat(xy[:, 0], xy[:, 1], viewer.scene.crs)
+    plan = tmp_path / "plan.geojson"
+    plan.write_text(json.dumps({"type": "FeatureCollection", "features": [{
+        "type": "Feature", "properties": {}, "geometry": {"type": "LineString",
+                                                          "coordinates": np.column_stack([lon, lat]).tolist()}}]}))
+    earth = tmp_path / "utm.geojson"
+    earth.write_text(json.dumps({"type": "FeatureCollection", "crs": {"type": "name", "properties": {
+        "name": "urn:ogc:def:crs:EPSG::32633"}}, "features": [{"type": "Feature", "properties": {},
+        "geometry": {"type": "LineString", "coordinates": [[500000, 0], [500100, 40]]}}]}))
+    viewer.clear_path()
+    page = browser.new_page()
+    try:
+        page.goto(viewer.url)
+        client = _map_client(page, viewer)
+        _open_folder(page, "Path")
+        with page.expect_file_chooser() as fc:
+            page.get_by_role("button", name="Load a path").click()
+        fc.value.set_files(str(earth))
+        _wait(lambda: page.get_by_text("Path not loaded", exact=False).count() > 0, what="refusal in the panel")
+        assert "not Mars" in viewer.path_error and viewer.waypoints == []
+        with page.expect_file_chooser() as fc:
+            page.get_by_role("button", name="Load a path").click()
+        fc.value.set_files(str(plan))
+        _wait(lambda: len(viewer.waypoints) == 3, what="loaded path")
+        assert np.allclose(viewer.waypoints, xy, atol=1e-6)
+        _select(page, "Click does", "Add waypoint")
+        _wait(lambda: viewer.click_mode == "Add waypoint", what="waypoint mode")
+        _click_scene(page, viewer, client, 20.0, 40.0)
+        _wait(lambda: len(viewer.waypoints) == 4, what="clicked waypoint")
+        assert np.hypot(viewer.waypoints[3][0] - 20.0, viewer.waypoints[3][1] - 40.0) < 4.0
+        with page.expect_download(timeout=60_000) as info:
+            page.get_by_role("button", name="Download the path").click()
+        download = info.value
+        gj = json.loads(Path(download.path()).read_text())
+    finally:
+        viewer.gui.click_mode.value = "Query"
+        page.close()
+    assert download.suggested_filename == "gisslip_path.geojson"
+    seg = viewer.last_segments
+    assert len(gj["features"]) == len(seg) > 50
+    props = gj["features"][0]["properties"]
+    assert {"slip_mean_pct", "slip_std_pct", "p_exceed", "time_factor"} <= set(props)
+    total = sum(f["properties"]["length_m"] for f in gj["features"])
+    assert total == pytest.approx(viewer.last_route["length_m"], rel=1e-6)
+    viewer.clear_path()
+
+
+def test_start_and_goal_picked_by_clicks_give_the_least_risk_path_beside_the_straight_one(viewer, browser):
+    viewer.last_plan = None
+    viewer.plan_ends.clear()
+    page = browser.new_page()
+    try:
+        page.goto(viewer.url)
+        client = _map_client(page, viewer)
+        _select(page, "Click does", "Pick start")
+        _wait(lambda: viewer.click_mode == "Pick start", what="start mode")
+        _click_scene(page, viewer, client, -170.0, -100.0)
+        _wait(lambda: "start" in viewer.plan_ends, what="start")
+        _select(page, "Click does", "Pick goal")
+        _wait(lambda: viewer.click_mode == "Pick goal", what="goal mode")
+        _click_scene(page, viewer, client, -110.0, 60.0)
+        _wait(lambda: "goal" in viewer.plan_ends, what="goal")
+        _open_folder(page, "Least-risk path")
+        page.get_by_role("button", name="Plan least-risk path").click()
+        _wait(lambda: viewer.last_plan is not None, timeout=60, what="least-risk path")
+        _wait(lambda: page.get_by_text("straight", exact=True).count() > 0, what="comparison table")
+        assert page.get_by_text("max slip (%)", exact=True).first.is_visible()
+        plan = viewer.last_plan
+        assert plan["least"]["length_m"] >= plan["straight"]["length_m"] - 1e-6
+        assert tuple(plan["least_xy"][0]) == viewer.plan_ends["start"]
+        assert "path:least" in viewer.nodes and "path:straight" in viewer.nodes
+    finally:
+        viewer.gui.click_mode.value = "Query"
+        page.close()
+
+
+def test_sol_range_sliders_and_a_click_on_a_footprint_show_its_sol_and_ls(viewer, browser):
+    lo, hi = viewer.sol_range
+    page = browser.new_page()
+    try:
+        page.goto(viewer.url)
+        client = _map_client(page, viewer)
+        for label, key, n in (("From sol", "ArrowRight", 2), ("To sol", "ArrowLeft", 3)):
+            sid = page.get_by_text(label, exact=True).first.get_attribute("for")
+            thumb = page.locator(f"[id='{sid}'] [role=slider]")
+            thumb.focus()
+            for _ in range(n):
+                thumb.press(key)
+        _wait(lambda: (viewer.sol_from, viewer.sol) == (lo + 2, hi - 3), what="sol range from the sliders")
+        drives = viewer.vectors["drives"].data
+        inside = int(drives["sol"].between(lo + 2, hi - 3).sum())
+        _wait(lambda: len(viewer.nodes["drives:points"].points) == inside, what="drives in the sol range")
+        fps = viewer.vectors["gts_footprints"].data
+        fp = fps[fps["sol"].between(lo + 2, hi - 3)].iloc[0]
+        c = fp.geometry.centroid
+        viewer.last_query = None
+        _click_scene(page, viewer, client, float(c.x), float(c.y))
+        _wait(lambda: viewer.last_query is not None, what="click on the footprint")
+        t = [t for t in viewer.last_query["times"] if t["layer"] == "gts_footprints"]
+        assert t and t[0]["id"] == fp["footprint_id"] and t[0]["sol"] == fp["sol"]
+        text = f"sol {fp['sol']:.0f}, Ls {t[0]['ls_deg']:.1f} deg"
+        _wait(lambda: page.get_by_text(text, exact=False).count() > 0, what="sol and Ls in the panel")
+    finally:
+        viewer.gui.sol_from.value, viewer.gui.sol.value = lo, hi
+        page.close()
+
+
+# --- panel state per browser --------------------------------------------------------------
+@pytest.fixture(scope="module")
+def per_browser_viewer(scene_dir):
+    v = Viewer(Scene.open(scene_dir), model=fit_model(), per_browser=True).start()
+    yield v
+    v.stop()
+
+
+def test_each_browser_has_its_own_drape_sol_range_path_and_camera(per_browser_viewer, browser):
+    v = per_browser_viewer
+    a, b = browser.new_page(), browser.new_page()
+    try:
+        a.goto(v.url)
+        _wait_for_terrain(a)
+        _wait(lambda: len(v.sessions) == 1, what="first session")
+        sa = v.session_of(max(v.sessions))
+        b.goto(v.url)
+        before_b, _ = _wait_for_terrain(b)
+        _wait(lambda: len(v.sessions) == 2, what="second session")
+        sb = v.session_of(max(v.sessions))
+        default = sb.drape_key
+        # browser A: another drape, a narrower sol range, the map view and a clicked path
+        _select(a, "Active raster", "classes")
+        _wait(lambda: sa.drape_key == "classes", what="A's drape")
+        lo, hi = v.sol_range
+        sid = a.get_by_text("To sol", exact=True).first.get_attribute("for")
+        thumb = a.locator(f"[id='{sid}'] [role=slider]")
+        thumb.focus()
+        for _ in range(4):
+            thumb.press("ArrowLeft")
+        _wait(lambda: sa.sol == hi - 4, what="A's sol range")
+        client_a = _map_client(a, v, sa.client)
+        _select(a, "Click does", "Add waypoint")
+        _wait(lambda: sa.click_mode == "Add waypoint", what="A's click mode")
+        for x, y in ((-120.0, -50.0), (-40.0, 20.0)):
+            _click_scene(a, v, client_a, x, y)
+        _wait(lambda: len(sa.waypoints) == 2 and "path:line" in sa.nodes, what="A's path")
+        drives = v.vectors["drives"].data
+        assert len(sa.nodes["drives:points"].points) == int((drives["sol"] <= hi - 4).sum())
+        assert "path:line" in sa.nodes
+        # browser B kept its own state, and its pixels did not change
+        assert (sb.drape_key, sb.sol, sb.click_mode, sb.waypoints) == (default, hi, "Query", [])
+        assert len(sb.nodes["drives:points"].points) == len(drives) and "path:line" not in sb.nodes
+        client_b = next(c for cid, c in v.server.get_clients().items() if v.sessions.get(cid) is sb)
+        assert client_b.camera.position[2] < 1000 < client_a.camera.position[2]
+        assert b.get_by_label("Active raster").first.input_value() == default
+        assert a.get_by_label("Active raster").first.input_value() == "classes"
+        # a click in B fills B's panel only
+        page_b_box = b.locator("canvas").first.bounding_box()
+        b.mouse.click(page_b_box["x"] + page_b_box["width"] * 0.3, page_b_box["y"] + page_b_box["height"] * 0.6)
+        _wait(lambda: sb.last_query is not None, what="B's query")
+        assert sa.last_query is None and "lon, lat" in sb.gui.info.content
+        # A's standalone HTML is A's scene and legend
+        _open_folder(a, "Export")
+        with a.expect_download(timeout=60_000) as info:
+            a.get_by_role("button", name="Download standalone HTML").click()
+        text = Path(info.value.path()).read_text()
+        assert "gisslip-panel" in text and v.drapes["classes"].style.label in text
+        assert f"sols {lo} to {hi - 4}" in text
+    finally:
+        a.close()
+        b.close()
+    _wait(lambda: not v.sessions, what="sessions dropped when the tabs close")
+
+
+# --- terrain by level of detail -----------------------------------------------------------
+@pytest.fixture(scope="module")
+def lod_scene(tmp_path_factory):
+    return make_scene(tmp_path_factory.mktemp("lod_browser_scene"), size=600, res=0.5, n_footprints=6)
+
+
+@pytest.fixture(scope="module")
+def lod_viewer(lod_scene, tmp_path_factory):
+    v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=tmp_path_factory.mktemp("lod_cache"),
+               lod_tiles=16).start()
+    yield v
+    v.stop()
+
+
+def test_tiles_follow_the_camera_moved_by_the_map_button_and_the_mouse_wheel(lod_viewer, browser):
+    v = lod_viewer
+    page = browser.new_page()
+    try:
+        page.goto(v.url)
+        _, (colours, fraction) = _wait_for_terrain(page)
+        first = set(v.visible_tiles())
+        client = _map_client(page, v)
+        _wait(lambda: set(v.visible_tiles()) != first, what="tiles re-selected for the map view")
+        map_tiles = set(v.visible_tiles())
+        # the map view looks straight down on the middle: no tile is much nearer than another
+        assert max(k for k, _, _ in map_tiles) - min(k for k, _, _ in map_tiles) <= 1
+        box = page.locator("canvas").first.bounding_box()
+        page.mouse.move(box["x"] + box["width"] * 0.3, box["y"] + box["height"] * 0.5)
+        for _ in range(12):
+            page.mouse.wheel(0, -400)
+            time.sleep(0.15)
+        _wait(lambda: client.camera.position[2] < 0.5 * 1000, timeout=30, what="zoomed in")
+        _wait(lambda: any(k == 0 and _under(v, (k, i, j), client.camera.look_at) for k, i, j in v.visible_tiles()),
+              timeout=30, what="full-resolution tile under the camera")
+        _, (colours, fraction) = _wait_for_terrain(page, min_colours=100, min_fraction=0.25)
+        assert fraction > 0.25
+    finally:
+        page.close()
+
+
+def _under(v, tile, look_at):
+    x0, y0, x1, y1 = v.pyramid.tile_bounds_local(*tile)
+    return x0 <= look_at[0] <= x1 and y0 <= look_at[1] <= y1
+
+
+def test_with_a_panel_per_browser_each_browser_gets_the_tiles_of_its_own_camera(lod_scene, browser, tmp_path):
+    v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=tmp_path / "tiles", lod_tiles=16,
+               per_browser=True).start()
+    a, b = browser.new_page(), browser.new_page()
+    try:
+        a.goto(v.url)
+        _wait_for_terrain(a)
+        _wait(lambda: len(v.sessions) == 1, what="first session")
+        sa = v.session_of(max(v.sessions))
+        b.goto(v.url)
+        _wait_for_terrain(b)
+        _wait(lambda: len(v.sessions) == 2, what="second session")
+        sb = v.session_of(max(v.sessions))
+        tiles = lambda s: sorted(k for k in s.nodes if k.startswith("tile:"))  # noqa: E731
+        _wait(lambda: tiles(sa) and tiles(sb), what="tiles in both")
+        first_b = tiles(sb)
+        _map_client(a, v, sa.client)
+        _wait(lambda: tiles(sa) != first_b, what="A's tiles for its map view")
+        time.sleep(1.0)
+        assert tiles(sb) == first_b  # B's camera did not move: B keeps its tiles
+    finally:
+        a.close()
+        b.close()
+        v.stop()

@@ -1,9 +1,12 @@
 """The viser viewer: one server, the scene's layers drawn from the layer plugin interface.
 
-See ``docs/viewer.md`` for what a planner sees and does. The whole scene (terrain, layers,
-GUI) is shared by every connected browser: a second client sees the same scene and the
-same controls, and a client closing its tab changes nothing for the others. Camera moves
-(3D / map view buttons) apply to the client that pressed them.
+See ``docs/viewer.md`` for what a planner sees and does. By default the whole scene
+(terrain, layers, GUI) is shared by every connected browser: a second client sees the same
+scene and the same controls, and a client closing its tab changes nothing for the others.
+With ``per_browser=True`` each browser has its own session (``gisslip.viewer.session``):
+its own panel and scene nodes. Camera moves (3D / map view buttons) apply to the client that
+pressed them. The planner's tools (measure, paths, least-risk paths, sol range) are in
+``gisslip.viewer.planner``, the terrain by level of detail in ``gisslip.viewer.lod``.
 """
 
 from __future__ import annotations
@@ -30,6 +33,9 @@ from gisslip.viewer.drape import (
     NO_DATA_RGB, TI_UNITS, Drape, describe_value, legend_html, raster_drapes, units_of,
 )
 from gisslip.viewer.glb import ColouredMesh, rgba8_to_linear16, srgb8_to_linear16
+from gisslip.viewer.lod import LOD_AUTO_CELLS, LevelOfDetail
+from gisslip.viewer.planner import CLICK_MODES, PlannerTools
+from gisslip.viewer.session import PER_SESSION, PerSession, Session, SessionBinding
 from gisslip.viewer.terrain import DEFAULT_TRIANGLE_BUDGET, TerrainGrid, directional_slope_deg, hillshade
 from gisslip.viewer.vectors import VectorGeometry, label_points, vector_geometry
 
@@ -74,7 +80,7 @@ class _Gui:
     """The GUI handles (attributes set while building; tests drive them through viser's API)."""
 
 
-class Viewer:
+class Viewer(PlannerTools, LevelOfDetail):
     """A browser viewer of a scene (and a run's outputs), served by viser.
 
     Parameters
@@ -97,6 +103,18 @@ class Viewer:
         by the smallest integer step that fits.
     slip_limit_pct : float
         Initial slip limit for P(slip > limit), percent.
+    per_browser : bool
+        Give each connected browser its own panel and scene nodes (active drape, slip limit,
+        sol range, click mode, drawn path, measure, least-risk plan, layer visibility,
+        exaggeration; the camera is always per browser). Otherwise one GUI is shared by all.
+    lod : bool, optional
+        Terrain by level of detail (tiles of a DTM pyramid, full resolution near the camera);
+        None: on for a DTM of more than :data:`~gisslip.viewer.lod.LOD_AUTO_CELLS` cells.
+    tile_cache : path, optional
+        Folder of the tile pyramid cache; default the run folder's ``viewer_tiles/``, else
+        ``~/.cache/gisslip/viewer_tiles``.
+    lod_tiles : int
+        Most terrain tiles shown at once (128 x 128 cells each; 64 is about a million vertices).
 
     Examples
     --------
@@ -105,8 +123,19 @@ class Viewer:
     """
 
     def __init__(self, scene: Any, *, run: Any = None, host: str = "127.0.0.1", port: int = 0, model: Any = None,
-                 triangle_budget: int = DEFAULT_TRIANGLE_BUDGET, slip_limit_pct: float = 30.0) -> None:
+                 triangle_budget: int = DEFAULT_TRIANGLE_BUDGET, slip_limit_pct: float = 30.0,
+                 per_browser: bool = False, lod: bool | None = None,
+                 tile_cache: str | os.PathLike[str] | None = None, lod_tiles: int = 64) -> None:
         from gisslip.scene import Scene
+
+        self._binding = SessionBinding(Session())
+        self.per_browser = bool(per_browser)
+        #: client id -> that browser's :class:`~gisslip.viewer.session.Session` (``per_browser``).
+        self.sessions: dict[int, Session] = {}
+        self._lod_asked = lod
+        self.lod = False
+        self._tile_cache = Path(tile_cache) if tile_cache is not None else None
+        self.lod_tiles = int(lod_tiles)
 
         if run is not None and not hasattr(run, "run_layers"):
             from gisslip.run import Run
@@ -152,6 +181,13 @@ class Viewer:
         self.sol: int | None = None
         self.click_mode = "Query"
         self.waypoints: list[tuple[float, float]] = []
+        self.measure_points: list[tuple[float, float]] = []
+        self.last_measure: dict[str, Any] | None = None
+        self.plan_ends: dict[str, tuple[float, float]] = {}
+        self.last_plan: dict[str, Any] | None = None
+        self.last_segments: Any = None
+        self.path_error: str | None = None
+        self.sol_from: int | None = None
         self.last_query: dict[str, Any] | None = None
         self.last_route: dict[str, Any] | None = None
         self._latest = _Latest()
@@ -185,7 +221,9 @@ class Viewer:
     def _prepare(self) -> None:
         t0 = time.perf_counter()
         self._find_layers()
-        grid = TerrainGrid.from_layer(self.dtm, self.triangle_budget)
+        h, w = self.dtm.shape
+        self.lod = bool(self._lod_asked) if self._lod_asked is not None else h * w > LOD_AUTO_CELLS
+        grid = self._open_pyramid() if self.lod else TerrainGrid.from_layer(self.dtm, self.triangle_budget)
         self.grid = grid
         self._xy = grid.vertex_xy()
         self._faces = grid.faces()
@@ -222,6 +260,7 @@ class Viewer:
                     sols += [s.min(), s.max()]
         self.sol_range = (int(min(sols)), int(max(sols))) if sols else None
         self.sol = self.sol_range[1] if self.sol_range else None
+        self.sol_from = self.sol_range[0] if self.sol_range else None
         self.timings["prepare_s"] = time.perf_counter() - t0
 
     def _pair_model_and_ti(self) -> tuple[str, str | None]:
@@ -259,6 +298,8 @@ class Viewer:
         model = self.models[name]
         self.model, self.model_name, self.ti_name = model, name, ti_name
         self.live = None
+        if self.lod:
+            self._tiles.clear()  # their live risk is the old model's
         try:
             ti = None
             if model.closed_form().n_experts > 1:
@@ -286,28 +327,33 @@ class Viewer:
         if hasattr(self.gui, "model_info"):
             self.gui.model_info.content = self._model_info()
         if any(k in (LIVE_PEXC, LIVE_SLIP, LIVE_STD) for k in (self.drape_key, self.base_key)):
-            self._latest("model", self.recolour)
+            self._latest(self._job_key + "model", self.recolour)
 
     # ------------------------------------------------------------------ colours
-    def _drape_rgba(self, key: str) -> np.ndarray | None:
-        d = self.drapes.get(key)
-        return None if d is None else d.rgba()
+    def _drape_rgba(self, key: str, drapes: dict[str, Drape] | None = None) -> np.ndarray | None:
+        d = (self.drapes if drapes is None else drapes).get(key)
+        if d is None:
+            return None
+        if drapes is not None and key in self.drapes:  # a tile's drape: the whole terrain's colours
+            d.style, d.valid_range = self.drapes[key].style, self.drapes[key].valid_range
+        return d.rgba()
 
-    def terrain_colors(self) -> np.ndarray:
+    def terrain_colors(self, tile: Any = None) -> np.ndarray:
         """(N, 4) uint16 *linear* RGBA vertex colours: drape over base, times relief shading.
 
         The drape's sRGB colours come from its style (:meth:`Style.colorize`); blending,
         linearisation (a lookup table) and shading are integer passes, so a new slip limit
         costs one P(exceed) pass, one colormap lookup and a few vectorised copies.
         """
-        n = self.grid.n_vertices
-        base = self._drape_rgba(self.base_key) if self.base_key != GREY_BASE else None
+        drapes, shade = (None, self._shade) if tile is None else (tile.drapes, tile.shade)
+        n = self.grid.n_vertices if tile is None else tile.grid.n_vertices
+        base = self._drape_rgba(self.base_key, drapes) if self.base_key != GREY_BASE else None
         rgb = np.empty((n, 3), np.uint8)
         rgb[:] = NO_DATA_RGB
         if base is not None:
             ok = base[:, 3] > 0
             rgb[ok] = base[ok, :3]
-        drape = self._drape_rgba(self.drape_key) if self.drape_key != NONE_DRAPE else None
+        drape = self._drape_rgba(self.drape_key, drapes) if self.drape_key != NONE_DRAPE else None
         if drape is not None:
             alpha = drape[:, 3]
             if self.drape_opacity >= 1.0 and np.all((alpha == 0) | (alpha == 255)):
@@ -322,7 +368,7 @@ class Viewer:
         out = np.empty((n, 4), np.uint16)
         lin = srgb8_to_linear16(rgb)
         if self.shading:
-            np.right_shift(lin.astype(np.uint32) * self._shade[:, None], 8, out=lin, casting="unsafe")
+            np.right_shift(lin.astype(np.uint32) * shade[:, None], 8, out=lin, casting="unsafe")
         out[:, :3] = lin
         out[:, 3] = 65535
         return out
@@ -330,6 +376,8 @@ class Viewer:
     def recolour(self) -> float:
         """Recompute the terrain colours and send them; returns the seconds it took."""
         t0 = time.perf_counter()
+        if self.lod:
+            return self._recolour_tiles()
         with self._lock:
             col = self.terrain_colors()
             glb = self.mesh.glb(col)
@@ -346,7 +394,7 @@ class Viewer:
         if handle is not None:
             handle.glb_data = glb
         else:
-            self.nodes["terrain"] = self.server.scene.add_glb(
+            self.nodes["terrain"] = self._scene_api.add_glb(
                 "/terrain", glb, scale=(1.0, 1.0, self.exaggeration), cast_shadow=False, receive_shadow=False)
 
     # ------------------------------------------------------------------ server
@@ -373,14 +421,49 @@ class Viewer:
         server.scene.set_up_direction("+z")
         try:
             self._setup_camera()
-            self._build_gui()
-            self._send_scene()
+            if self.per_browser:
+                server.on_client_connect(self._client_connected)
+                server.on_client_disconnect(self._client_disconnected)
+            else:
+                self._build_gui()
+                self._send_scene()
+                if self.lod:
+                    server.on_client_connect(self._watch_camera)
             server.flush()
         except BaseException:
             self.stop()
             raise
         self.timings["start_s"] = time.perf_counter() - t0
         return self
+
+    #: Session attributes a new browser starts from the shared session's values (view state;
+    #: GUI handles, nodes and results are its own from the start).
+    _INHERITED = ("drape_key", "base_key", "drape_opacity", "exaggeration", "shading", "sol", "sol_from",
+                  "click_mode", "slip_limit_pct", "_layer_opacity", "_layer_visible")
+
+    def _client_connected(self, client: Any) -> None:
+        """A new browser (``per_browser``): its own session, panel and scene nodes."""
+        session = Session(client.scene, client.gui, client)
+        session.copy_state(self._binding.shared, self._INHERITED)
+        for name, value in (("gui", _Gui()), ("nodes", {}), ("_vector_meshes", {}), ("waypoints", []),
+                            ("measure_points", []), ("plan_ends", {})):
+            setattr(session, name, value)
+        for name in PER_SESSION:
+            if not hasattr(session, name):
+                setattr(session, name, None)
+        self.sessions[client.client_id] = session
+        with self._binding.bound(session):
+            self._build_gui()
+            self._send_scene()
+            if self.lod:
+                self._watch_camera(client)
+
+    def _client_disconnected(self, client: Any) -> None:
+        self.sessions.pop(client.client_id, None)
+
+    def session_of(self, client: Any) -> Session:
+        """The session of a connected browser (a viser client or its id), ``per_browser`` only."""
+        return self.sessions[getattr(client, "client_id", client)]
 
     def stop(self) -> None:
         """Stop the server (idempotent); the port is free when this returns."""
@@ -414,19 +497,50 @@ class Viewer:
         """Write the current 3D scene as one standalone HTML file (opens offline, no server).
 
         The file holds viser's client and the scene's nodes as they are now (terrain with
-        its current drape, layers, labels, scale bar); the GUI panel is not included.
+        its current drape, layers, labels, scale bar) and a fixed panel with the legend and
+        the layer list (:meth:`static_panel_html`); the interactive GUI is not included.
         """
         from gisslip._atomic import write_text_atomic
 
         return write_text_atomic(path, self.scene_html())
 
-    def scene_html(self) -> str:
-        """The current 3D scene as one standalone HTML document (see :meth:`save_html`)."""
+    def scene_html(self, client: Any = None) -> str:
+        """The current 3D scene as one standalone HTML document (see :meth:`save_html`).
+
+        With ``per_browser``, the scene of ``client`` (default: the newest browser)."""
+        from gisslip.viewer.server import client_scene_html
+
         if self.server is None:
             raise RuntimeError("the viewer is not started; call start() first")
-        with self._lock:
+        session = self._binding.current()
+        if self.per_browser and session.client is None:
+            if client is None and not self.sessions:
+                raise RuntimeError("per_browser: no browser is connected, so there is no scene to save")
+            session = self.session_of(client) if client is not None else self.sessions[max(self.sessions)]
+        with self._lock, self._binding.bound(session):
             self.server.flush()
-            return self.server.get_scene_serializer().as_html()
+            page = (client_scene_html(self.server, session.client) if session.client is not None
+                    else self.server.get_scene_serializer().as_html())
+            return _with_panel(page, self.static_panel_html())
+
+    def static_panel_html(self) -> str:
+        """The legend and the layer list as a fixed HTML panel (the standalone file has no GUI)."""
+        rows = []
+        for name, layer in self.vectors.items():
+            shown = self._layer_visible.get(name, True)
+            n = len(self._layer_frame(name))
+            rows.append(f"<li style='{'' if shown else 'color:#999;text-decoration:line-through'}'>"
+                        f"{html.escape(name)}: {html.escape(layer.style.label)} ({n} features"
+                        f"{'' if shown else ', hidden'})</li>")
+        sols = (f"<div>sols {self.sol_from} to {self.sol}</div>" if self.sol_range is not None else "")
+        return (f"<div id='gisslip-panel' style='position:fixed;top:8px;right:8px;width:280px;max-height:90vh;"
+                f"overflow:auto;background:rgba(255,255,255,0.92);color:#111;font:13px sans-serif;padding:8px;"
+                f"border-radius:6px;z-index:1000'><div style='font-weight:bold'>{html.escape(self.scene.name)}</div>"
+                f"<div style='margin:4px 0'><b>Terrain drape</b></div>{self._legend()}"
+                f"<div style='margin:6px 0 2px'><b>Layers</b></div><ul style='margin:0;padding-left:1.2em'>"
+                f"{''.join(rows)}</ul>{sols}<div style='margin-top:4px'>{self._vector_legends()}</div>"
+                f"<div style='color:#666;margin-top:4px'>DTM {html.escape(self.dtm_name)}; "
+                f"{html.escape(self._mesh_info())}</div></div>")
 
     # ------------------------------------------------------------------ camera
     #: Vertical field of view of the map view, degrees: narrow, so the perspective camera
@@ -479,7 +593,8 @@ class Viewer:
                 if view == "map":
                     pos, look, dist = self._view_map()
                     cam.fov = math.radians(self.MAP_FOV_DEG)
-                    cam.near, cam.far = dist * 0.3, dist * 3 + size
+                    # near plane as in 3D: zooming in on the map must not clip the terrain
+                    cam.near, cam.far = size / 1000, dist * 3 + size
                 else:
                     pos, look = self._view_3d()
                     cam.fov = math.radians(self.FOV_3D_DEG)
@@ -490,31 +605,38 @@ class Viewer:
                 cam.look_at = look
 
     # ------------------------------------------------------------------ scene nodes
+    @property
+    def _scene_api(self) -> Any:
+        """Where the current session draws: its client's scene, or the shared one."""
+        session = self._binding.current()
+        return session.scene if session.scene is not None else self.server.scene
+
     def _send_scene(self) -> None:
-        scene = self.server.scene
-        scene.world_axes.visible = False
+        scene = self._scene_api
+        self.server.scene.world_axes.visible = False
         self.recolour()
+        if self.lod:
+            self.update_lod(self._view_3d()[0])
         for name, layer in self.vectors.items():
             self.nodes[f"layer:{name}"] = scene.add_frame(f"/layers/{name}", show_axes=False)
             self._layer_visible.setdefault(name, True)
             self._layer_opacity.setdefault(name, float(layer.style.opacity))
             self._draw_vector(name)
         self._draw_overlay()
-        scene.on_click()(self._on_scene_click)
+        session = self._binding.current()
+        if session.client is not None:
+            self._binding.on_scene_click(session, self._on_scene_click)
+        else:
+            scene.on_click()(self._on_scene_click)
 
     def _layer_frame(self, name: str):
-        layer = self.vectors[name]
-        frame = layer.data
-        if self.sol is not None and "sol" in frame.columns:
-            sol = np.asarray(frame["sol"], float)
-            frame = frame[~(sol > self.sol)]
-        return frame
+        return self._time_filter(self.vectors[name].data)
 
     def _draw_vector(self, name: str) -> None:
         layer = self.vectors[name]
-        scene = self.server.scene
+        scene = self._scene_api
         frame = self._layer_frame(name)
-        geom: VectorGeometry = vector_geometry(frame, layer.style, self.grid, layer.valid_range)
+        geom: VectorGeometry = vector_geometry(frame, layer.style, self.surface, layer.valid_range)
         e = (1.0, 1.0, self.exaggeration)
         prefix = f"/layers/{name}"
         for part in ("points", "lines", "fill"):
@@ -544,15 +666,15 @@ class Viewer:
             self.nodes.pop(key).remove()
         for i, (text, x, y) in enumerate(label_points(frame)):
             lx, ly = self.grid.to_local(x, y)
-            z = float(self.grid.drape_z(np.array([x]), np.array([y]), 3.0)[0]) * self.exaggeration
-            self.nodes[f"{name}:label{i}"] = self.server.scene.add_label(
+            z = float(self.surface.drape_z(np.array([x]), np.array([y]), 3.0)[0]) * self.exaggeration
+            self.nodes[f"{name}:label{i}"] = self._scene_api.add_label(
                 f"/layers/{name}/label{i}", text, position=(float(lx), float(ly), z), font_screen_scale=0.9,
                 anchor="bottom-center")
             self.nodes[f"{name}:label{i}"]._gisslip_xyz = (float(lx), float(ly), z / self.exaggeration)
 
     def _draw_overlay(self) -> None:
         """North arrow and scale bar at the south-west corner, above the terrain."""
-        scene = self.server.scene
+        scene = self._scene_api
         xmin, ymin, xmax, ymax = self.grid.extent
         width = xmax - xmin
         target = width / 5
@@ -592,7 +714,7 @@ class Viewer:
     def _apply_exaggeration(self) -> None:
         e = float(self.exaggeration)
         for key, node in list(self.nodes.items()):
-            if key == "terrain" or key.endswith((":points", ":lines", ":fill")) or key.startswith("path:") \
+            if key == "terrain" or key.endswith((":points", ":lines", ":fill")) or key.startswith(("path:", "tile:")) \
                     or key == "click:marker":
                 node.scale = (1.0, 1.0, e)
             elif ":label" in key:
@@ -603,7 +725,8 @@ class Viewer:
 
     # ------------------------------------------------------------------ GUI
     def _build_gui(self) -> None:
-        gui = self.server.gui
+        session = self._binding.current()
+        gui = self._binding.gui_api(session) if session.client is not None else self.server.gui
         g = self.gui
         with gui.add_folder("View"):
             g.view = gui.add_button_group("Camera", ("3D view", "Map view"))
@@ -655,21 +778,19 @@ class Viewer:
             g.heading.on_update(lambda _: self._heading_changed())
             if self.sol_range is not None:
                 lo, hi = self.sol_range
-                g.sol = gui.add_slider("Up to sol", lo, max(hi, lo + 1), 1, hi)
+                g.sol_from = gui.add_slider("From sol", lo, max(hi, lo + 1), 1, lo)
+                g.sol_from.on_update(lambda _: self.set_sol_range(int(g.sol_from.value), None))
+                g.sol = gui.add_slider("To sol", lo, max(hi, lo + 1), 1, hi)
                 g.sol.on_update(lambda _: self.set_sol(int(g.sol.value)))
             else:
-                g.sol = None
+                g.sol = g.sol_from = None
             g.model_info = gui.add_markdown(self._model_info())
         with gui.add_folder("Click"):
-            g.click_mode = gui.add_dropdown("Click does", ("Query", "Add waypoint"), initial_value="Query")
+            g.click_mode = gui.add_dropdown("Click does", CLICK_MODES, initial_value="Query")
             g.click_mode.on_update(lambda _: setattr(self, "click_mode", g.click_mode.value))
             g.info = gui.add_markdown("Click the terrain for the values under it.")
             g.plot = gui.add_image(np.full((8, 8, 3), 255, np.uint8), label="Footprint TI fit", visible=False)
-            g.route_button = gui.add_button("Route risk of the path")
-            g.route_button.on_click(lambda _: self.route_summary())
-            g.clear_path = gui.add_button("Clear path")
-            g.clear_path.on_click(lambda _: self.clear_path())
-            g.route = gui.add_markdown("Switch *Click does* to *Add waypoint* and click the terrain to draw a path.")
+        self._build_planner_gui(gui)
         with gui.add_folder("Export", expand_by_default=False):
             # the file goes to the browser that asked, as a download: no client names a server path
             g.save = gui.add_button("Download standalone HTML")
@@ -678,13 +799,24 @@ class Viewer:
         if self.notes:
             g.notes = gui.add_markdown("\n".join(f"- {html.escape(n)}" for n in self.notes))
 
+    @property
+    def _job_key(self) -> str:
+        """Prefix of the current session's latest-only job keys (one browser's slider drags
+        never cancel another's)."""
+        return f"{id(self._binding.current())}:"
+
     def _set(self, attr: str, value: Any, then: Callable[[], Any]) -> None:
         setattr(self, attr, value)
-        self._latest(attr, then)
+        self._latest(self._job_key + attr, then)
 
     def _mesh_info(self) -> str:
         g = self.grid
         dx, dy = g.cell
+        if self.lod:
+            p = self.pyramid
+            return (f"Terrain by level of detail: DTM {g.source_shape[1]} x {g.source_shape[0]} at "
+                    f"{p.res:.2g} m, {p.levels + 1} levels of {p.tile}-cell tiles (coarsest {p.cell_m(p.levels):.3g} m), "
+                    f"full resolution near the camera.")
         return (f"Terrain: {g.shape[1]} x {g.shape[0]} vertices, {len(self._faces):,} triangles "
                 f"(budget {self.triangle_budget:,}; DTM {g.source_shape[1]} x {g.source_shape[0]}, "
                 f"step {g.step}, {dx:.2g} m cells).")
@@ -698,7 +830,8 @@ class Viewer:
             layer = self.scene.layers.get(d.layer) if d.layer else None
             layer_units = layer.band_units(d.band or 1) if hasattr(layer, "band_units") else getattr(layer, "units", "")
             units = units_of(d.style, layer_units if layer_units not in ("1", "index", "bitmask") else "")
-            parts.append(legend_html(d.style, d.valid_range, title=f"{d.style.label if d.style else key}", units=units))
+            style = _pexc_style(self.slip_limit_pct) if key == LIVE_PEXC else d.style  # this session's limit
+            parts.append(legend_html(style, d.valid_range, title=f"{style.label if style else key}", units=units))
         if not parts:
             parts.append("<div style='font-size:0.8em'>relief shading only</div>")
         return "<hr style='margin:2px 0'>".join(parts)
@@ -755,7 +888,7 @@ class Viewer:
             self.drapes[LIVE_PEXC].style = _pexc_style(self.slip_limit_pct)
         if LIVE_PEXC in (self.drape_key, self.base_key):
             box: list[float] = []
-            self._latest("slip_limit", lambda: box.append(self.recolour()))
+            self._latest(self._job_key + "slip_limit", lambda: box.append(self.recolour()))
             return box[0] if box else 0.0
         self._update_legend()
         return 0.0
@@ -775,21 +908,14 @@ class Viewer:
                 if self.drapes[self.drape_key].live if self.drape_key in self.drapes else False:
                     self.recolour()
 
-        self._latest("heading", job)
+        self._latest(self._job_key + "heading", job)
 
     def set_sol(self, sol: int) -> None:
-        """Show the features of layers with a ``sol`` column up to ``sol``."""
-        self.sol = int(sol)
-
-        def job() -> None:
-            for name, layer in self.vectors.items():
-                if "sol" in layer.data.columns:
-                    self._draw_vector(name)
-
-        self._latest("sol", job)
+        """Show the features of layers with a ``sol`` column up to ``sol`` (from the range's start)."""
+        self.set_sol_range(None, sol)
 
     def _download_html(self, client: Any) -> None:
-        content = self.scene_html().encode()
+        content = self.scene_html(client if self.per_browser else None).encode()
         client.send_file_download(HTML_DOWNLOAD_NAME, content, save_immediately=True)
         self.gui.save_info.content = f"Sent `{HTML_DOWNLOAD_NAME}` ({len(content) / 1e6:.1f} MB) to your browser."
 
@@ -799,14 +925,19 @@ class Viewer:
         if hit is None:
             self.gui.info.content = "No terrain under the click."
             return
+        hit = self.refine_hit(event.ray_origin, event.ray_direction, hit)
         x, y = self.grid.to_scene(hit[0], hit[1])
         self.handle_click(float(x), float(y))
 
     def handle_click(self, x: float, y: float) -> dict[str, Any] | None:
         """What a click at scene-CRS (x, y) does in the current click mode."""
-        if self.click_mode == "Add waypoint":
-            self.add_waypoint(x, y)
-            return None
+        actions = {"Add waypoint": self.add_waypoint, "Measure": self.add_measure_point,
+                   "Move nearest waypoint": self.move_nearest_waypoint,
+                   "Delete nearest waypoint": self.delete_nearest_waypoint,
+                   "Pick start": lambda a, b: self.pick_end("start", a, b),
+                   "Pick goal": lambda a, b: self.pick_end("goal", a, b)}
+        if self.click_mode in actions:
+            return actions[self.click_mode](x, y)
         q = self.query(x, y)
         self.gui.info.content = self._query_markdown(q)
         self._mark(x, y)
@@ -815,12 +946,12 @@ class Viewer:
 
     def _mark(self, x: float, y: float) -> None:
         lx, ly = self.grid.to_local(x, y)
-        z = float(self.grid.drape_z(np.array([x]), np.array([y]), 0.5)[0])
+        z = float(self.surface.drape_z(np.array([x]), np.array([y]), 0.5)[0])
         size = max(1.0, 2.0 * min(self.grid.cell))
         old = self.nodes.pop("click:marker", None)
         if old is not None:
             old.remove()
-        self.nodes["click:marker"] = self.server.scene.add_point_cloud(
+        self.nodes["click:marker"] = self._scene_api.add_point_cloud(
             "/click/marker", np.array([[lx, ly, z]], np.float32), np.array([[255, 0, 255]], np.uint8),
             point_size=size, point_shape="diamond", precision="float32", scale=(1.0, 1.0, self.exaggeration))
 
@@ -917,6 +1048,7 @@ class Viewer:
             if rows:
                 feats[name] = rows
         q["features"] = feats
+        q["times"] = self.feature_times(feats)
         self.last_query = q
         return q
 
@@ -943,6 +1075,9 @@ class Viewer:
             lines.append(f"no prediction: {html.escape(q['model_error'])}  ")
         else:
             lines.append("no slip model loaded  ")
+        for t in q["times"][:4]:
+            lines.append(f"**{html.escape(t['layer'])} {html.escape(_short(t['id']))}** sol {t['sol']:.0f}, "
+                         f"Ls {t['ls_deg']:.1f} deg  ")
         for name, rows in q["features"].items():
             for row in rows[:3]:
                 shown = ", ".join(f"{k} {_short(v)}" for k, v in list(row.items())[:8])
@@ -985,6 +1120,7 @@ class Viewer:
     def clear_path(self) -> None:
         self.waypoints.clear()
         self.last_route = None
+        self.last_segments = None
         self._draw_path()
         self.gui.route.content = "Path cleared."
 
@@ -997,20 +1133,20 @@ class Viewer:
             return
         xy = np.array(self.waypoints)
         lx, ly = self.grid.to_local(xy[:, 0], xy[:, 1])
-        z = self.grid.drape_z(xy[:, 0], xy[:, 1], 0.6)
+        z = self.surface.drape_z(xy[:, 0], xy[:, 1], 0.6)
         pts = np.column_stack([lx, ly, z]).astype(np.float32)
         e = (1.0, 1.0, self.exaggeration)
-        self.nodes["path:points"] = self.server.scene.add_point_cloud(
+        self.nodes["path:points"] = self._scene_api.add_point_cloud(
             "/path/points", pts, np.array([255, 255, 0], np.uint8), point_size=max(1.0, 2 * min(self.grid.cell)),
             point_shape="circle", precision="float32", scale=e)
         if len(xy) >= 2:
-            line = shapely.segmentize(shapely.LineString(xy), min(self.grid.cell))
+            line = shapely.segmentize(shapely.LineString(xy), min(self.surface.cell))
             c = shapely.get_coordinates(line)
             clx, cly = self.grid.to_local(c[:, 0], c[:, 1])
-            cz = self.grid.drape_z(c[:, 0], c[:, 1], 0.5)
+            cz = self.surface.drape_z(c[:, 0], c[:, 1], 0.5)
             p = np.column_stack([clx, cly, cz]).astype(np.float32)
             seg = np.stack([p[:-1], p[1:]], axis=1)
-            self.nodes["path:line"] = self.server.scene.add_line_segments(
+            self.nodes["path:line"] = self._scene_api.add_line_segments(
                 "/path/line", seg, np.array([255, 255, 0], np.uint8), thickness=3.0, thickness_units="screen", scale=e)
 
     def route_summary(self) -> dict[str, Any] | None:
@@ -1033,11 +1169,25 @@ class Viewer:
         """The risk-map kernel along the path (:meth:`gisslip.Scene.route_risk`)."""
         if self.model is None:
             raise RuntimeError("no slip model loaded")
+        from gisslip.route import route_risk
+
         ti = self.rasters[self.ti_name] if self.ti_name else None
-        _, summary = self.scene.route_risk(self.model, line, ti=ti, limit_pct=self.slip_limit_pct)
+        segments, summary = route_risk(self.model, self.dtm, ti, line, classes=self._classes_layer(),
+                                       limit_pct=self.slip_limit_pct)
+        self.last_segments = segments
         summary = _as_summary(summary)
         summary["source"] = "gisslip.route.route_risk"
         return summary
+
+
+for _name in PER_SESSION:  # these attributes live in the current session (gisslip.viewer.session)
+    setattr(Viewer, _name, PerSession(_name))
+
+
+def _with_panel(page: str, panel: str) -> str:
+    """``page`` with ``panel`` inserted at the end of its body (or appended)."""
+    at = page.lower().rfind("</body>")
+    return page[:at] + panel + page[at:] if at >= 0 else page + panel
 
 
 def _short(v: Any) -> str:

@@ -1,0 +1,195 @@
+"""The terrain by level of detail in the viewer (a :class:`gisslip.viewer.Viewer` mixin).
+
+With ``lod`` on, the terrain is the set of pyramid tiles :func:`~gisslip.viewer.tiles.select_tiles`
+picks for the camera, one GLB node per tile, each coloured by the same drape code as the
+single mesh (the tile's own drape samples, the whole terrain's styles, the tile's own live
+risk). A camera move re-selects; only new tiles are built and sent, tiles that left the
+set are removed. The overview grid (the triangle-budget mesh, not drawn) still serves clicks
+and drapes vector layers.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+
+from gisslip.viewer.drape import Drape, raster_drapes
+from gisslip.viewer.glb import ColouredMesh
+from gisslip.viewer.terrain import TerrainGrid, hillshade
+from gisslip.viewer.tiles import TilePyramid, default_cache_root, select_tiles
+
+__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE"]
+
+#: With ``lod=None`` the level of detail is on for DTMs of more cells than this.
+LOD_AUTO_CELLS = 16_000_000
+#: Tiles kept prepared (mesh, drapes, live risk) in memory, most recently used.
+TILE_CACHE_SIZE = 160
+
+
+@dataclasses.dataclass
+class TileData:
+    """One prepared tile: its grid, mesh, relief shade and drapes (live ones on its own risk)."""
+
+    key: tuple[int, int, int]
+    grid: TerrainGrid
+    mesh: ColouredMesh
+    shade: np.ndarray
+    drapes: dict[str, Drape]
+    live: Any = None
+
+
+class DtmSurface:
+    """The overview grid, but heights from the full-resolution DTM (bilinear), so layers and
+    paths drawn on full-resolution tiles sit on them rather than on the coarser overview."""
+
+    def __init__(self, grid: TerrainGrid, dtm: Any) -> None:
+        self.grid, self.dtm = grid, dtm
+        self.cell = tuple(float(r) for r in dtm.res)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.grid, name)
+
+    def drape_z(self, x: np.ndarray, y: np.ndarray, offset: float = 0.0) -> np.ndarray:
+        from gisslip.viewer.measure import bilinear_heights
+
+        x, y = np.atleast_1d(np.asarray(x, float)), np.atleast_1d(np.asarray(y, float))
+        if x.size == 0:
+            return np.zeros(0)
+        z = bilinear_heights(self.dtm, np.column_stack([x, y])) - self.grid.origin[2]
+        coarse = self.grid.drape_z(x, y, 0.0)
+        return np.where(np.isfinite(z), z, coarse) + offset
+
+
+class LevelOfDetail:
+    """Tile pyramid, tile selection by camera and tile colouring (a Viewer mixin)."""
+
+    def _open_pyramid(self) -> TerrainGrid:
+        """Open (or build) the DTM's pyramid; return the overview grid read from it."""
+        root = self._tile_cache or (self.run.root / "viewer_tiles" if self.run is not None else default_cache_root())
+        t0 = time.perf_counter()
+        self.pyramid = TilePyramid.open(self.dtm, root)
+        self.timings["pyramid_s"] = time.perf_counter() - t0
+        self._tiles: collections.OrderedDict[tuple[int, int, int], TileData] = collections.OrderedDict()
+        return self.pyramid.overview(self.triangle_budget)
+
+    def _tile(self, key: tuple[int, int, int]) -> TileData:
+        """The prepared tile ``key`` (built on first use, kept in a small LRU cache)."""
+        with self._lock:
+            data = self._tiles.get(key)
+            if data is not None:
+                self._tiles.move_to_end(key)
+                return data
+        grid = self.pyramid.grid(*key)
+        faces = grid.strip()
+        mesh = ColouredMesh(grid.vertices(), faces, strip=True) if faces is not None \
+            else ColouredMesh(grid.vertices(), grid.faces())
+        gx, gy = grid.gradient()
+        shade = np.round((0.4 + 0.6 * hillshade(gx, gy)) * 256).astype(np.uint32).ravel()
+        xy = grid.vertex_xy()
+        drapes: dict[str, Drape] = {}
+        for name, layer in self.rasters.items():
+            for d in raster_drapes(name, layer, xy, min(grid.cell)):
+                drapes[d.key] = d
+        data = TileData(key, grid, mesh, shade, drapes)
+        self._tile_live(data, (gx, gy))
+        with self._lock:
+            self._tiles[key] = data
+            while len(self._tiles) > TILE_CACHE_SIZE:
+                self._tiles.popitem(last=False)
+        return data
+
+    def _tile_live(self, data: TileData, gradient: tuple[np.ndarray, np.ndarray]) -> None:
+        from gisslip.viewer.app import LIVE_PEXC, LIVE_SLIP, LIVE_STD
+        from gisslip.viewer.risk import LiveRisk
+
+        if self.live is None:
+            return
+        ti = data.drapes[self.ti_name].values() if self.live.ti is not None and self.ti_name else None
+        live = LiveRisk(self.model, gradient, ti)
+        live.set_heading(self.heading_deg)
+        data.live = live
+        data.drapes[LIVE_PEXC] = Drape(LIVE_PEXC, None, None, lambda: live.p_exceed(self.slip_limit_pct), live=True)
+        data.drapes[LIVE_SLIP] = Drape(LIVE_SLIP, None, None, lambda: live.mean, live=True)
+        data.drapes[LIVE_STD] = Drape(LIVE_STD, None, None, lambda: live.std, live=True)
+
+    def _tile_glb(self, data: TileData) -> bytes:
+        if data.live is not None and data.live.heading_deg != self.heading_deg:
+            data.live.set_heading(self.heading_deg)
+        return data.mesh.glb(self.terrain_colors(data))
+
+    @property
+    def surface(self) -> Any:
+        """What layers and paths are draped on: the overview grid, or with ``lod`` the
+        full-resolution heights (:class:`DtmSurface`)."""
+        return DtmSurface(self.grid, self.dtm) if self.lod else self.grid
+
+    def refine_hit(self, origin: Any, direction: Any, hit: np.ndarray) -> np.ndarray:
+        """A click's hit on the overview grid moved onto the finest visible tile under it
+        (the surface the browser draws)."""
+        if not self.lod:
+            return hit
+        under = [t for t in self.visible_tiles() if _contains(self.pyramid.tile_bounds_local(*t), hit)]
+        if not under:
+            return hit
+        finer = self._tile(min(under)).grid.intersect(origin, direction, self.exaggeration)
+        return finer if finer is not None else hit
+
+    # ------------------------------------------------------------------ selection
+    def visible_tiles(self) -> list[tuple[int, int, int]]:
+        """The tiles the current session shows (level, row, column)."""
+        return sorted(tuple(int(v) for v in k.split(":")[1:]) for k in self.nodes if k.startswith("tile:"))
+
+    def update_lod(self, camera_position: Any) -> dict[str, Any]:
+        """Show the tiles for a camera at ``camera_position`` (local frame); returns what changed."""
+        t0 = time.perf_counter()
+        want = select_tiles(self.pyramid, camera_position, exaggeration=self.exaggeration,
+                            z_local=float(np.mean(self.grid.z_range)), max_tiles=self.lod_tiles)
+        have = set(self.visible_tiles())
+        added = sorted((t for t in want if t not in have), key=lambda t: t[0])  # finest (closest) first
+        finest = min(t[0] for t in want)
+        finest_s = 0.0
+        for t in added:
+            if t[0] > finest and not finest_s:
+                finest_s = time.perf_counter() - t0
+            name = "tile:" + ":".join(map(str, t))
+            glb = self._tile_glb(self._tile(t))
+            self.nodes[name] = self._scene_api.add_glb(f"/terrain_tiles/{name[5:].replace(':', '_')}", glb,
+                                                       scale=(1.0, 1.0, self.exaggeration), cast_shadow=False,
+                                                       receive_shadow=False)
+        for t in have - set(want):
+            node = self.nodes.pop("tile:" + ":".join(map(str, t)), None)
+            if node is not None:
+                node.remove()
+        dt = time.perf_counter() - t0
+        self.timings["last_lod_s"] = dt
+        return {"tiles": want, "added": added, "finest_level": finest, "seconds": dt,
+                "finest_seconds": finest_s or dt}
+
+    def _recolour_tiles(self) -> float:
+        t0 = time.perf_counter()
+        with self._lock:
+            for t in self.visible_tiles():
+                self.nodes["tile:" + ":".join(map(str, t))].glb_data = self._tile_glb(self._tile(t))
+            self._update_legend()
+        dt = time.perf_counter() - t0
+        self.timings["last_recolour_s"] = dt
+        return dt
+
+    def _watch_camera(self, client: Any) -> None:
+        """Re-select tiles when ``client``'s camera moves (the newest move wins)."""
+        session = self._binding.current()
+
+        def moved(camera: Any) -> None:
+            with self._binding.bound(session):
+                pos = np.asarray(camera.position, float)
+                self._latest(self._job_key + "lod", lambda: self.update_lod(pos))
+
+        client.camera.on_update(moved)
+
+
+def _contains(bounds: tuple[float, float, float, float], p: np.ndarray) -> bool:
+    return bounds[0] <= p[0] <= bounds[2] and bounds[1] <= p[1] <= bounds[3]
