@@ -51,6 +51,10 @@ class ChainConfig:
         Slip limit of the P(slip > limit) band, percent.
     default_model : str
         Model (``table2`` name and mode) used for the risk maps and the viewer.
+    models : tuple of str
+        The slip models of Table II: ``single`` or ``<K>_expert_<gts|themis>``. The THEMIS
+        risk maps use the first THEMIS-gated one (none: no THEMIS maps); ``default_model``
+        must be one of them.
     riskmaps, export : bool
         Run those steps (when their modules are installed).
     fig2_examples : int
@@ -86,6 +90,7 @@ class ChainConfig:
     headings_deg: tuple[float, ...] = (0.0, 90.0, 180.0, 270.0)
     slip_limit_pct: float = 30.0
     default_model: str = "two_expert_gts_resampling"
+    models: tuple[str, ...] = ("single", "two_expert_themis", "two_expert_gts")
     riskmaps: bool = True
     export: bool = True
     fig2_examples: int = 3
@@ -121,6 +126,7 @@ _SETTING_RULES: dict[str, tuple[str, float, float, str]] = {
     "slip_limit_pct": ("number", 0.0, 100.0, "a slip limit in (0, 100] percent"),
     "default_model": ("text", 0, 0, "a model name such as 'two_expert_gts_resampling' (MODEL_resampling or "
                                     "MODEL_no_resampling)"),
+    "models": ("names", 0, 0, "a list of Table II models, 'single' or '<K>_expert_<gts|themis>'"),
     "riskmaps": ("bool", 0, 0, "true or false"),
     "export": ("bool", 0, 0, "true or false"),
     "fig2_examples": ("count", 0, 1000, "a whole number of figures, 0 or more"),
@@ -159,6 +165,15 @@ def _setting(key: str, value: Any, source: object) -> Any:
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and lo <= v < hi for v in value):
             raise bad()
         return tuple(float(v) for v in value)
+    if kind == "names":
+        from gisslip.slip.report import parse_model
+
+        if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+            raise bad()
+        try:
+            return tuple(parse_model(v).name for v in value)
+        except InputError:
+            raise bad() from None
     if kind == "count":
         if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
             raise bad()
@@ -374,6 +389,10 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
                                           if scene_path.is_dir() else scene_path)
     if config.tau_table is not None and scene.root is not None and not Path(config.tau_table).is_absolute():
         config = dataclasses.replace(config, tau_table=str(scene.root / config.tau_table))
+    base_model = config.default_model.removesuffix("_no_resampling").removesuffix("_resampling")
+    if base_model not in config.models:
+        raise SchemaError(f"expected one of the chain's models {list(config.models)} (with _resampling or "
+                          f"_no_resampling), found {config.default_model!r}", source=scene_path, field="chain.default_model")
     force, keep = _selection(only, from_step)
     layer_files = {n: input_file(scene[n]) for n in scene
                    if scene[n].path is not None}  # a warped raster's own file, not its view
@@ -482,10 +501,14 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
     def report_step():
         from gisslip.slip.report import table2_report
 
-        result = table2_report(pd.read_csv(table_path), out, show_progress=True)
+        from gisslip.slip.report import parse_model
+
+        result = table2_report(pd.read_csv(table_path), out, models=[parse_model(m) for m in config.models],
+                               show_progress=True)
         return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(str(p) for p in result.files)}
 
-    report_summary = steps.run("slip_report", file_digest([table_path]), [out / "table2.json", out / "table2.md"],
+    report_summary = steps.run("slip_report", file_digest([table_path], list(config.models)),
+                               [out / "table2.json", out / "table2.md"],
                                report_step)
     # beyond the paper: a slope-only model of the other terrain, so risk maps cover every class
     other_model = out / OTHER_TERRAIN_MODEL
@@ -552,13 +575,16 @@ def _riskmaps(scene: Scene, out: Path, config: ChainConfig, steps: _Steps) -> di
     20-150), so each model takes its own TI."""
     from gisslip import riskmap
 
-    dtm, themis = scene.first("hirise_dtm"), scene.first("themis_ti")
+    dtm, themis = scene.first("hirise_dtm"), scene.first("themis_ti", required=False)
     classes = scene.first("terrain_classes", required=False)
     headings = ["worst", *config.headings_deg]
     other = out / OTHER_TERRAIN_MODEL
     other_classes = other_class_models(classes, other)
-    jobs = [("riskmaps_themis", "two_expert_themis_resampling", themis.path, headings, out / "riskmap.tif"),
-            ("riskmap_gts", config.default_model, out / "footprints_ti.gpkg", ["worst"], out / "riskmap_gts_worst.tif")]
+    themis_models = [m for m in config.models if m.endswith("_themis")]
+    jobs = [("riskmaps_themis", f"{themis_models[0]}_resampling", themis.path, headings, out / "riskmap.tif")]
+    jobs = jobs[:1] if themis_models and themis is not None else []
+    jobs.append(("riskmap_gts", config.default_model, out / "footprints_ti.gpkg", ["worst"],
+                 out / "riskmap_gts_worst.tif"))
     written: dict[str, dict] = {}
     for step_name, model_name, ti_source, hs, output in jobs:
         model_path = out / "models" / f"{model_name}.json"

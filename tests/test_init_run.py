@@ -72,6 +72,7 @@ def test_a_failed_init_keeps_the_manifest_that_was_there(user_scene, tmp_path):
     ("default_model", '"two_expert_gts"', "MODEL_resampling"),
     ("fit_grid", "[100000, 12]", "two whole numbers"),
     ("mission", '"mer"', "'msl' or 'none'"),
+    ("models", '["single", "two_expert_lidar"]', "Table II models"),
 ])
 def test_settings_outside_their_rules_are_refused(key, value, words):
     import tomllib
@@ -79,6 +80,14 @@ def test_settings_outside_their_rules_are_refused(key, value, words):
     settings = tomllib.loads(f"{key} = {value}")
     with pytest.raises(SchemaError, match=words):
         ChainConfig.from_mapping(settings)
+
+
+def test_the_default_model_must_be_one_of_the_chains_models(user_scene, tmp_path):
+    text = (user_scene / "scene.toml").read_text().replace(
+        'models = ["single", "two_expert_themis", "two_expert_gts"]', 'models = ["single", "two_expert_themis"]')
+    (tmp_path / "scene.toml").write_text(text)
+    proc = gisslip("run", tmp_path, "-o", tmp_path / "run")
+    assert proc.returncode == 1 and "chain.default_model" in proc.stderr and "two_expert_gts" in proc.stderr
 
 
 def test_a_bad_setting_names_its_key(user_scene, tmp_path):
