@@ -455,14 +455,20 @@ def test_sol_range_sliders_and_a_click_on_a_footprint_show_its_sol_and_ls(viewer
         inside = int(drives["sol"].between(lo + 2, hi - 3).sum())
         _wait(lambda: len(viewer.nodes["drives:points"].points) == inside, what="drives in the sol range")
         fps = viewer.vectors["gts_footprints"].data
-        fp = fps[fps["sol"].between(lo + 2, hi - 3)].iloc[0]
-        c = fp.geometry.centroid
-        viewer.last_query = None
-        _click_scene(page, viewer, client, float(c.x), float(c.y))
-        _wait(lambda: viewer.last_query is not None, what="click on the footprint")
-        t = [t for t in viewer.last_query["times"] if t["layer"] == "gts_footprints"]
-        assert t and t[0]["id"] == fp["footprint_id"] and t[0]["sol"] == fp["sol"]
-        text = f"sol {fp['sol']:.0f}, Ls {t[0]['ls_deg']:.1f} deg"
+        in_range = fps[fps["sol"].between(lo + 2, hi - 3)]
+        fp = in_range.loc[in_range.geometry.area.idxmax()]  # the widest target for a real click
+        c = fp.geometry.representative_point()
+        t = []
+        for _ in range(3):  # a loaded machine may still be moving the camera: click again
+            viewer.last_query = None
+            _click_scene(page, viewer, client, float(c.x), float(c.y))
+            _wait(lambda: viewer.last_query is not None, what="click on the footprint")
+            t = [t for t in viewer.last_query["times"] if t["layer"] == "gts_footprints"]
+            if t:
+                break
+        mine = [x for x in t if x["id"] == fp["footprint_id"]]  # footprints overlap: it is among those hit
+        assert mine and mine[0]["sol"] == fp["sol"]
+        text = f"sol {fp['sol']:.0f}, Ls {mine[0]['ls_deg']:.1f} deg"
         _wait(lambda: page.get_by_text(text, exact=False).count() > 0, what="sol and Ls in the panel")
     finally:
         viewer.gui.sol_from.value, viewer.gui.sol.value = lo, hi
