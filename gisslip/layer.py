@@ -34,7 +34,7 @@ from pyproj import CRS
 from gisslip.crs import ensure_mars
 from gisslip.errors import CRSError, InputError, PluginError, SchemaError
 from gisslip.geoinput import geometries_in, points_xy
-from gisslip.limits import CSV_TABLE_MAX, check_size
+from gisslip.limits import read_csv_capped
 from gisslip.windows import window_for_bounds
 
 __all__ = [
@@ -798,13 +798,7 @@ def check_range(frame, column: str, lo: float, hi: float, source: Any, units: st
 
 
 def _read_csv(path: Path):
-    import pandas as pd
-
-    check_size(path, CSV_TABLE_MAX, "CSV table")
-    try:
-        return pd.read_csv(path)
-    except Exception as exc:  # pandas raises many types for malformed CSV
-        raise InputError(f"cannot read as CSV ({exc})", source=path) from None
+    return read_csv_capped(path, "CSV table")
 
 
 def _read_vector(path: Path, layer: str | None = None):

@@ -19,12 +19,15 @@ training table, path)
 
 from __future__ import annotations
 
+import csv
 import os
 from pathlib import Path
+from typing import Any
 
 from gisslip.errors import InputError, SchemaError
 
-__all__ = ["MODEL_JSON_MAX", "RUN_INDEX_MAX", "SCENE_MANIFEST_MAX", "CSV_TABLE_MAX", "check_size", "read_text_capped"]
+__all__ = ["MODEL_JSON_MAX", "RUN_INDEX_MAX", "SCENE_MANIFEST_MAX", "CSV_TABLE_MAX", "check_size", "read_text_capped",
+           "read_csv_capped"]
 
 MiB = 1 << 20
 MODEL_JSON_MAX = 16 * MiB
@@ -74,3 +77,17 @@ def read_text_capped(path: str | os.PathLike[str], limit: int, what: str) -> str
     except UnicodeDecodeError as exc:
         raise SchemaError(f"expected a UTF-8 text {what}, found binary (not UTF-8) content ({exc.reason} at byte "
                          f"{exc.start})", source=path) from None
+
+
+def read_csv_capped(path: str | os.PathLike[str], what: str = "CSV table", **kwargs: Any) -> Any:
+    """A CSV table (pandas) no larger than :data:`CSV_TABLE_MAX`; a file pandas cannot parse is an
+    :class:`~gisslip.errors.InputError` naming it (``kwargs`` go to ``pandas.read_csv``)."""
+    import pandas as pd
+
+    path = check_size(path, CSV_TABLE_MAX, what)
+    try:
+        return pd.read_csv(path, **kwargs)
+    except FileNotFoundError:
+        raise InputError("no such file", source=path) from None
+    except (ValueError, OSError, EOFError, csv.Error) as exc:  # pandas' parse errors are ValueErrors;
+        raise InputError(f"cannot read as CSV ({exc})", source=path) from None  # a bad gzip an OSError

@@ -330,15 +330,12 @@ def _tau_at(footprints: Any, config: ChainConfig) -> Any:
     if config.tau_table is None:
         return config.tau
     from gisslip.layer import check_finite, numeric_column
-    from gisslip.limits import CSV_TABLE_MAX, check_size
+    from gisslip.limits import read_csv_capped
 
     path = Path(config.tau_table)
     if not path.is_file():
         raise InputError("no such file", source=path, field="chain.tau_table")
-    try:
-        table = pd.read_csv(check_size(path, CSV_TABLE_MAX, "dust opacity table"))
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read as CSV ({exc})", source=path) from None
+    table = read_csv_capped(path, "dust opacity table")
     for column in ("sol", "tau"):
         if column not in table.columns:
             raise SchemaError("missing column; expected columns sol and tau", source=path, field=column)

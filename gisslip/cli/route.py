@@ -62,14 +62,9 @@ def _read_path(path: str):
     if not p.exists():
         raise InputError("file not found", source=p)
     if p.suffix.lower() == ".csv":
-        import pandas as pd
+        from gisslip.limits import read_csv_capped
 
-        from gisslip.limits import CSV_TABLE_MAX, check_size
-
-        try:
-            frame = pd.read_csv(check_size(p, CSV_TABLE_MAX, "path CSV"))
-        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-            raise InputError(f"cannot read as CSV ({exc})", source=p) from None
+        frame = read_csv_capped(p, "path CSV")
         for c in ("x", "y"):
             if c not in frame.columns:
                 raise SchemaError("expected x and y columns (metres, DTM CRS)", source=p, field=c)
