@@ -15,7 +15,7 @@ import numpy as np
 from gisslip.crs import ensure_mars, same_crs, to_lonlat, transformer
 from gisslip.errors import InputError
 from gisslip.layer import LayerKind, RasterLayer
-from gisslip.slope import ROVER_LENGTH_M, plane_gradient, window_half_cells, worst_heading
+from gisslip.slope import ROVER_LENGTH_M, gradient_at, worst_heading
 
 __all__ = ["query_point", "slope_at", "default_ti_source"]
 
@@ -25,17 +25,10 @@ def slope_at(dtm: RasterLayer, x: float, y: float, length_m: float = ROVER_LENGT
 
     NaN where the fit window does not fit inside the DTM.
     """
-    from rasterio.windows import Window
-
-    c, r = ~dtm.transform @ (x, y)
-    c, r = int(math.floor(c)), int(math.floor(r))
-    half = window_half_cells(min(dtm.res), length_m)
-    h, w = dtm.shape
-    if not (half <= c < w - half and half <= r < h - half):
+    gx, gy = gradient_at(dtm, x, y, length_m)
+    if not math.isfinite(gx):
         return {"slope_deg": math.nan, "uphill_heading_deg": math.nan}
-    z = dtm.read(Window(c - half, r - half, 2 * half + 1, 2 * half + 1), band=1)
-    gx, gy = plane_gradient(z, dtm.res[0], dtm.res[1], half)
-    heading, slope = worst_heading(gx, gy)
+    heading, slope = worst_heading(np.array(gx), np.array(gy))
     return {"slope_deg": float(np.ravel(slope)[0]), "uphill_heading_deg": float(np.ravel(heading)[0])}
 
 

@@ -221,3 +221,22 @@ def worst_slope(gx: Any, gy: Any) -> np.ndarray:
     """The slope straight uphill, ``atan(|g|)``, degrees (>= 0): the largest signed slope
     over all headings (:func:`worst_heading` without the heading)."""
     return np.degrees(np.arctan(np.hypot(np.asarray(gx, float), np.asarray(gy, float))))
+
+
+def gradient_at(dtm: Any, x: float, y: float, length_m: float = ROVER_LENGTH_M) -> tuple[float, float]:
+    """(dz/dx, dz/dy) of the rover-scale plane fit under one point of a DTM layer (its CRS):
+    the risk map's own slope (:func:`plane_gradient`) at the cell under the point. NaN where
+    the fit window does not fit inside the DTM."""
+    import math
+
+    from rasterio.windows import Window
+
+    c, r = ~dtm.transform @ (x, y)
+    c, r = int(math.floor(c)), int(math.floor(r))
+    half = window_half_cells(min(dtm.res), length_m)
+    h, w = dtm.shape
+    if not (half <= c < w - half and half <= r < h - half):
+        return math.nan, math.nan
+    z = dtm.read(Window(c - half, r - half, 2 * half + 1, 2 * half + 1), band=1)
+    gx, gy = plane_gradient(z, dtm.res[0], dtm.res[1], half)
+    return float(gx[0, 0]), float(gy[0, 0])

@@ -36,6 +36,7 @@ from gisslip.viewer.glb import ColouredMesh, rgba8_to_linear16, srgb8_to_linear1
 from gisslip.viewer.lod import LOD_AUTO_CELLS, LevelOfDetail
 from gisslip.viewer.planner import CLICK_MODES, PlannerTools
 from gisslip.viewer.session import PER_SESSION, PerSession, Session, SessionBinding
+from gisslip.slope import gradient_at
 from gisslip.viewer.terrain import DEFAULT_TRIANGLE_BUDGET, TerrainGrid, directional_slope_deg, hillshade
 from gisslip.viewer.vectors import VectorGeometry, label_points, vector_geometry
 
@@ -955,24 +956,6 @@ class Viewer(PlannerTools, LevelOfDetail):
             "/click/marker", np.array([[lx, ly, z]], np.float32), np.array([[255, 0, 255]], np.uint8),
             point_size=size, point_shape="diamond", precision="float32", scale=(1.0, 1.0, self.exaggeration))
 
-    def _slope_at(self, x: float, y: float) -> tuple[float, float, float]:
-        """(dz/dx, dz/dy, cell) at full DTM resolution: the risk map's own rover-scale plane fit
-        (:func:`gisslip.slope.plane_gradient`), so a click reads the slope the map used."""
-        from rasterio.windows import Window
-
-        from gisslip.slope import plane_gradient, window_half_cells
-
-        dtm = self.dtm
-        c, r = ~dtm.transform @ (x, y)
-        c, r = int(math.floor(c)), int(math.floor(r))
-        half = window_half_cells(min(dtm.res))
-        h, w = dtm.shape
-        if not (half <= c < w - half and half <= r < h - half):
-            return float("nan"), float("nan"), float("nan")
-        z = dtm.read(Window(c - half, r - half, 2 * half + 1, 2 * half + 1), band=1)
-        gx, gy = plane_gradient(z, dtm.res[0], dtm.res[1], half)
-        return float(gx[0, 0]), float(gy[0, 0]), float(min(dtm.res))
-
     def query(self, x: float, y: float) -> dict[str, Any]:
         """Everything the viewer knows at a scene-CRS point (what the click panel shows).
 
@@ -993,7 +976,7 @@ class Viewer(PlannerTools, LevelOfDetail):
         q["lon"], q["lat"] = float(lon[0]), float(lat[0])
         pt = np.array([[x, y]])
         q["elevation_m"] = float(self.dtm.sample(pt)[0])
-        gx, gy, _ = self._slope_at(x, y)
+        gx, gy = gradient_at(self.dtm, x, y)  # the risk map's own rover-scale plane fit
         q["slope_deg"] = float(np.degrees(np.arctan(math.hypot(gx, gy)))) if np.isfinite(gx) else float("nan")
         q["aspect_deg"] = float(np.degrees(np.arctan2(-gx, -gy)) % 360) if np.isfinite(gx) else float("nan")
         q["heading_deg"] = self.heading_deg
