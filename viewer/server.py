@@ -109,7 +109,6 @@ def start_server(host: str, port: int) -> Any:
     with _START_LOCK, _origin_checked_serve(host), contextlib.redirect_stdout(io.StringIO()):
         server = viser.ViserServer(host=host, port=port, verbose=False)  # viser prints a banner otherwise
     _large_buffers_from_mmap()
-    server.on_client_disconnect(lambda _client: _release_soon())
     return server
 
 
@@ -157,13 +156,6 @@ class MemoryJanitor:
 
     def stop(self) -> None:
         self._stop.set()
-
-
-def _release_soon(delay_s: float = 0.5) -> None:
-    # the callback runs while viser still holds the client's buffers: trim once they are freed
-    timer = threading.Timer(delay_s, release_freed_memory)
-    timer.daemon = True
-    timer.start()
 
 
 def release_freed_memory() -> None:
