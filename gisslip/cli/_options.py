@@ -73,3 +73,42 @@ def headings(text: str) -> list:
     if not out:
         raise argparse.ArgumentTypeError(f"expected degrees in [0, 360) or 'worst', found {text!r}")
     return out
+
+
+def heading(text: str):
+    """One heading: degrees clockwise from north in [0, 360), or 'worst'."""
+    out = headings(text)
+    if len(out) != 1:
+        raise argparse.ArgumentTypeError(f"expected one heading in [0, 360) or 'worst', found {text!r}")
+    return out[0]
+
+
+def point(text: str) -> tuple[float, float]:
+    """``X,Y``: two finite numbers."""
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected X,Y (two numbers), found {text!r}")
+    x, y = (finite(v) for v in parts)
+    return x, y
+
+
+def port(text: str) -> int:
+    """A TCP port, 0-65535 (0: a free one)."""
+    from gisslip.errors import InputError
+    from gisslip.net import parse_port
+
+    try:
+        return parse_port(text)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(exc.reason) from None
+
+
+def host(text: str) -> str:
+    """A host name or address that resolves."""
+    from gisslip.errors import InputError
+    from gisslip.net import resolve_host
+
+    try:
+        return resolve_host(text)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(exc.reason) from None

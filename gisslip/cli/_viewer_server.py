@@ -6,31 +6,17 @@ import argparse
 import sys
 from typing import Any
 
-from gisslip.errors import InputError
-from gisslip.net import LOOPBACK, is_loopback, parse_port, resolve_host
+from gisslip.cli import _options as opt
+from gisslip.net import LOOPBACK, is_loopback
 
 DEFAULT_PORT = 8080
 
 
-def _port(text: str) -> int:
-    try:
-        return parse_port(text)
-    except InputError as exc:
-        raise argparse.ArgumentTypeError(exc.reason) from None
-
-
-def _host(text: str) -> str:
-    try:
-        return resolve_host(text)
-    except InputError as exc:
-        raise argparse.ArgumentTypeError(exc.reason) from None
-
-
 def add_server_arguments(parser: argparse.ArgumentParser) -> None:
     """``--host`` (resolved) and ``--port`` (0-65535) options: bad values are usage errors, exit 2."""
-    parser.add_argument("--host", type=_host, default=LOOPBACK,
+    parser.add_argument("--host", type=opt.host, default=LOOPBACK,
                         help=f"interface to bind (default {LOOPBACK}; the viewer has no authentication)")
-    parser.add_argument("--port", type=_port, default=DEFAULT_PORT,
+    parser.add_argument("--port", type=opt.port, default=DEFAULT_PORT,
                         help=f"TCP port, 0-65535 (default {DEFAULT_PORT}; 0 picks a free one)")
 
 

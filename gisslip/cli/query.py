@@ -7,40 +7,20 @@ import json
 import math
 from pathlib import Path
 
+from gisslip.cli import _options as opt
+
 NAME = "query"
 HELP = "what is at a point: DTM, rover-scale slope, TI, class, and the predicted slip with its std and P(exceed)"
 
 
-def _xy(text: str) -> tuple[float, float]:
-    try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Y (two numbers), found {text!r}") from None
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise argparse.ArgumentTypeError(f"expected finite X,Y, found {text!r}")
-    return x, y
-
-
-def _heading(text: str):
-    if text.strip().lower() == "worst":
-        return "worst"
-    try:
-        h = float(text)
-    except ValueError:
-        h = math.nan
-    if not 0.0 <= h < 360.0:
-        raise argparse.ArgumentTypeError(f"expected degrees in [0, 360) or 'worst', found {text!r}")
-    return h
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scene", help="scene folder (scene.toml) or a run folder (run.json: its layers and model)")
-    p.add_argument("--at", required=True, type=_xy, metavar="X,Y", help="the point, in --crs (default the scene CRS); write --at=X,Y when X is negative")
+    p.add_argument("--at", required=True, type=opt.point, metavar="X,Y", help="the point, in --crs (default the scene CRS); write --at=X,Y when X is negative")
     p.add_argument("--crs", help="CRS of --at, any Mars CRS (e.g. IAU_2015:49900 for lon,lat)")
     p.add_argument("--model", help="slip model: a JSON file, or a model name of the run (default the run's)")
     p.add_argument("--ti", help="TI layer of the prediction (default: the one that fits the model's TI range)")
-    p.add_argument("--heading", type=_heading, default="worst", help="degrees from north, or 'worst' (uphill)")
-    p.add_argument("--limit", type=float, default=30.0, help="slip limit of P(exceed), percent (default 30)")
+    p.add_argument("--heading", type=opt.heading, default="worst", help="degrees from north, or 'worst' (uphill)")
+    p.add_argument("--limit", type=opt.slip_limit, default=30.0, help="slip limit of P(exceed), percent (default 30)")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
