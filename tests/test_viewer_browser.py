@@ -483,18 +483,20 @@ def per_browser_viewer(scene_dir):
     v.stop()
 
 
+def _open_session(page, v, n: int):
+    """Load the per-browser viewer in ``page``, the ``n``-th browser: (its session, its first screenshot)."""
+    page.goto(v.url)
+    png, _ = _wait_for_terrain(page)
+    _wait(lambda: len(v.sessions) == n, what=f"session {n}")
+    return v.session_of(max(v.sessions)), png
+
+
 def test_each_browser_has_its_own_drape_sol_range_path_and_camera(per_browser_viewer, browser):
     v = per_browser_viewer
     a, b = browser.new_page(), browser.new_page()
     try:
-        a.goto(v.url)
-        _wait_for_terrain(a)
-        _wait(lambda: len(v.sessions) == 1, what="first session")
-        sa = v.session_of(max(v.sessions))
-        b.goto(v.url)
-        before_b, _ = _wait_for_terrain(b)
-        _wait(lambda: len(v.sessions) == 2, what="second session")
-        sb = v.session_of(max(v.sessions))
+        sa, _ = _open_session(a, v, 1)
+        sb, before_b = _open_session(b, v, 2)
         default = sb.drape_key
         # browser A: another drape, a narrower sol range, the map view and a clicked path
         _select(a, "Active raster", "classes")
@@ -590,14 +592,8 @@ def test_with_a_panel_per_browser_each_browser_gets_the_tiles_of_its_own_camera(
                per_browser=True).start()
     a, b = browser.new_page(), browser.new_page()
     try:
-        a.goto(v.url)
-        _wait_for_terrain(a)
-        _wait(lambda: len(v.sessions) == 1, what="first session")
-        sa = v.session_of(max(v.sessions))
-        b.goto(v.url)
-        _wait_for_terrain(b)
-        _wait(lambda: len(v.sessions) == 2, what="second session")
-        sb = v.session_of(max(v.sessions))
+        sa, _ = _open_session(a, v, 1)
+        sb, _ = _open_session(b, v, 2)
         tiles = lambda s: sorted(k for k in s.nodes if k.startswith("tile:"))  # noqa: E731
         _wait(lambda: tiles(sa) and tiles(sb), what="tiles in both")
         first_b = tiles(sb)
