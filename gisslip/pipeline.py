@@ -30,7 +30,7 @@ import pandas as pd
 
 from gisslip.errors import FitWarning, FootprintClippedWarning, InputError, SchemaError
 from gisslip.overwrite import input_file, refuse_overwrite
-from gisslip.run import RUN_INDEX, _read_index, record
+from gisslip.run import RUN_INDEX, read_index, record
 from gisslip.scene import MANIFEST_NAME, Scene
 
 __all__ = ["ChainConfig", "run_chain", "file_digest", "other_class_models", "site_conditions", "STEPS",
@@ -260,7 +260,7 @@ class _Steps:
                  keep: set[str] = frozenset()):
         self.out, self.log = out, log
         self.force, self.keep = set(force), set(keep)
-        self.index = _read_index(out)
+        self.index = read_index(out)
         self.timings: dict[str, float] = {}
 
     def run(self, name: str, key: str, outputs: list[Path], func: Callable[[], dict]) -> dict:
@@ -285,7 +285,7 @@ class _Steps:
         steps = self.index.setdefault("steps", {})
         steps[name] = {"key": key, "seconds": seconds, "summary": summary}
         record(self.out, steps=steps, timings_s={name: seconds})
-        self.index = _read_index(self.out)
+        self.index = read_index(self.out)
         self.log(f"  {name:<12} {seconds:7.2f} s  -> " + ", ".join(str(p) for p in outputs))
         return summary
 

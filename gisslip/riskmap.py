@@ -85,7 +85,7 @@ from gisslip.net import LOOPBACK
 from gisslip.overwrite import input_file, refuse_overwrite
 from gisslip.progress import bar
 from gisslip.raster_io import unreadable_raster_errors
-from gisslip.slope import (ROVER_LENGTH_M, SlopeMode, _gradient_row, _window_scales, plane_gradient,
+from gisslip.slope import (ROVER_LENGTH_M, SlopeMode, gradient_row, window_scales, plane_gradient,
                            window_half_cells)
 from gisslip.windows import window_for_bounds
 
@@ -473,14 +473,14 @@ def _risk_from_dtm(z, h, res_x, res_y, heading_deg, worst, tilt, ti, cls, has_ti
     """
     n_head, n_bands, rows, cols = out.shape
     kmax = P[0].shape[1]
-    dx, dy = _window_scales(h, res_x, res_y)
+    dx, dy = window_scales(h, res_x, res_y)
     for r in numba.prange(rows):
         mu_buf = np.empty(kmax)
         pi_buf = np.empty(kmax)
         gx = np.empty(cols)
         gy = np.empty(cols)
         x = np.empty(cols)
-        _gradient_row(z, r, h, dx, dy, gx, gy)
+        gradient_row(z, r, h, dx, dy, gx, gy)
         # without TI or classes the (1, 1) placeholders stand in for every row
         ti_row = ti[r % ti.shape[0]]
         cls_row = cls[r % cls.shape[0]]

@@ -40,7 +40,7 @@ __all__ = ["Run", "RUN_INDEX", "record"]
 RUN_INDEX = "run.json"
 
 
-def _read_index(run_dir: Path) -> dict[str, Any]:
+def read_index(run_dir: Path) -> dict[str, Any]:
     path = run_dir / RUN_INDEX
     if not path.exists():
         return {}
@@ -82,7 +82,7 @@ def record(run_dir: str | os.PathLike[str], *, layers: dict[str, dict[str, Any]]
     from gisslip import __version__
 
     run_dir = Path(run_dir)
-    index = _read_index(run_dir)
+    index = read_index(run_dir)
     index["gisslip_version"] = __version__
     for key, value in (("layers", layers), ("models", models), ("files", files), ("timings_s", timings_s)):
         if value:
@@ -105,7 +105,7 @@ class Run:
         if not (root / RUN_INDEX).exists():
             raise InputError(f"not a gisslip run folder (no {RUN_INDEX}); make one with `gisslip demo --out DIR`",
                              source=root)
-        return cls(root=root, index=_read_index(root))
+        return cls(root=root, index=read_index(root))
 
     @property
     def scene_path(self) -> Path | None:

@@ -76,7 +76,7 @@ def window_half_cells(res_m: float, length_m: float = ROVER_LENGTH_M) -> int:
 
 
 @numba.njit(inline="always", nogil=True)
-def _window_scales(h, res_x, res_y):  # pragma: no cover - compiled
+def window_scales(h, res_x, res_y):  # pragma: no cover - compiled
     """The plane fit's divisors: ``1 / (n sum j^2 res)`` east and north (n = 2h + 1)."""
     n = 2 * h + 1
     sjj = 0.0
@@ -87,7 +87,7 @@ def _window_scales(h, res_x, res_y):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always", nogil=True)
-def _gradient_row(z, r, h, dx, dy, gx, gy):  # pragma: no cover - compiled
+def gradient_row(z, r, h, dx, dy, gx, gy):  # pragma: no cover - compiled
     """Row ``r`` of the plane-fit gradient of a block with an ``h``-cell halo, into the 1-D
     ``gx`` and ``gy`` (float64, used as the accumulators)."""
     cols = gx.shape[0]
@@ -111,9 +111,9 @@ def _gradient_row(z, r, h, dx, dy, gx, gy):  # pragma: no cover - compiled
 
 @numba.njit(parallel=True, cache=True, nogil=True)
 def _plane_gradient(z, res_x, res_y, h, gx, gy):  # pragma: no cover - compiled
-    dx, dy = _window_scales(h, res_x, res_y)
+    dx, dy = window_scales(h, res_x, res_y)
     for r in numba.prange(gx.shape[0]):
-        _gradient_row(z, r, h, dx, dy, gx[r], gy[r])
+        gradient_row(z, r, h, dx, dy, gx[r], gy[r])
 
 
 def plane_gradient(z: np.ndarray, res_x: float, res_y: float, half: int,
