@@ -34,7 +34,9 @@ def main() -> dict:
         t0 = time.perf_counter()
         warm = run_chain(REPO / "sample_data", out, log=lambda s: None)
         t_warm = time.perf_counter() - t0
-    rss = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+    rss = max(
+        resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    )
     result = {"cold_total_s": t_cold, "warm_total_s": t_warm, "cold_stages_s": cold["timings_s"],
               "warm_stages_s": warm["timings_s"], "peak_rss_mib": rss / 1024, "goal_total_s": 180.0,
               "cpu_count": os.cpu_count()}

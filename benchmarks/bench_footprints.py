@@ -23,10 +23,10 @@ import shapely
 
 os.environ.setdefault("GISSLIP_PROGRESS", "0")
 
+from _common import peak_rss_mib, write_results  # noqa: E402
+
 from gisslip import RoverPose, gts_footprint, gts_footprints  # noqa: E402
 from gisslip.testing import SCENE_CRS, plane_dtm  # noqa: E402
-
-from _common import peak_rss_mib, write_results  # noqa: E402
 
 
 def poses(n: int, extent: float, seed: int = 0) -> gpd.GeoDataFrame:

@@ -24,12 +24,12 @@ os.environ.setdefault("GISSLIP_PROGRESS", "0")
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "tests"))
 
+from _common import write_results  # noqa: E402
+from test_slip_synthetic import make_table  # noqa: E402
+
 from gisslip.slip import MixtureOfExperts  # noqa: E402
 from gisslip.slip.data import resample_weights, site_labels, with_constraint_points  # noqa: E402
 from gisslip.slip.report import plot_fig7, plot_fig8, table2  # noqa: E402
-from test_slip_synthetic import make_table  # noqa: E402
-
-from _common import write_results  # noqa: E402
 
 
 def timed(fn, repeat: int):

@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         new = render(text, values)
         if new != text:
             stale += [f"{path.relative_to(REPO)}: {m.group('name')}" for m, n in
-                      zip(MARKER.finditer(text), MARKER.finditer(new)) if m.group(0) != n.group(0)]
+                      zip(MARKER.finditer(text), MARKER.finditer(new), strict=False) if m.group(0) != n.group(0)]
             if not args.check:
                 from gisslip._atomic import write_text_atomic
 

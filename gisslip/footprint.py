@@ -153,7 +153,9 @@ def _cone_in_map(x, y, z, yaw_deg, pitch_deg, roll_deg, mount: GTSMount):
     b, u, v = mount.axes_rover()
     origin = np.stack(np.broadcast_arrays(*(np.asarray(c, float) for c in (x, y, z))), -1)
     if not np.isfinite(origin).all():
-        raise InputError("expected finite pose coordinates (x, y, z in metres), found NaN or inf", source="pose", field="x/y/z")
+        raise InputError(
+            "expected finite pose coordinates (x, y, z in metres), found NaN or inf", source="pose", field="x/y/z"
+        )
     sensor = origin + rot @ mount.position_rover()
     return origin, sensor, rot @ b, rot @ u, rot @ v
 
@@ -288,13 +290,15 @@ def _plane_clipped_rings(S, B, U, V, plane_z, mount: GTSMount, n_rays: int, max_
 
 def _pose_columns(poses) -> dict[str, np.ndarray]:
     cols = {}
-    for name, default in (("x", None), ("y", None), ("z", None), ("yaw_deg", None), ("pitch_deg", 0.0), ("roll_deg", 0.0)):
+    defaults = (("x", None), ("y", None), ("z", None), ("yaw_deg", None), ("pitch_deg", 0.0), ("roll_deg", 0.0))
+    for name, default in defaults:
         if name in poses:
             cols[name] = np.asarray(poses[name], float)
         elif default is not None:
             cols[name] = np.full(len(poses), default)
         elif name in ("x", "y") and hasattr(poses, "geometry"):
-            cols[name] = np.asarray(shapely.get_x(poses.geometry.values) if name == "x" else shapely.get_y(poses.geometry.values))
+            get = shapely.get_x if name == "x" else shapely.get_y
+            cols[name] = np.asarray(get(poses.geometry.values))
         else:
             raise InputError(f"missing pose column {name!r}; expected x, y, z, yaw_deg (pitch_deg, roll_deg optional)",
                              source="poses", field=name)
@@ -408,7 +412,8 @@ def gts_footprints(poses, mount: GTSMount | None = None, ground: Any = None, *,
     out = poses.drop(columns="geometry").copy() if hasattr(poses, "geometry") else poses.copy()
     out = out.assign(**{k: cols[k] for k in ("x", "y", "yaw_deg") if k in out.columns})
     if ground is None:
-        e = footprint_ellipse(cols["x"], cols["y"], cols["z"], cols["yaw_deg"], cols["pitch_deg"], cols["roll_deg"], mount)
+        e = footprint_ellipse(cols["x"], cols["y"], cols["z"], cols["yaw_deg"], cols["pitch_deg"], cols["roll_deg"],
+                              mount)
         geoms, reach = _ellipse_polygons(e, S[:, :2], n_vertices)
         # an ellipse that runs past max_range_m (a cone grazing the horizon) is cut there too
         clipped = ~e.bounded | ~(reach <= max_range_m)
@@ -422,7 +427,8 @@ def gts_footprints(poses, mount: GTSMount | None = None, ground: Any = None, *,
         from gisslip.dtmcast import cast_rays
 
         # twice the rays: the cone edge maps non-uniformly onto the ground, sparse at the far end
-        pts, clipped = cast_rays(ground, S, _edge_rays(B, U, V, mount, 2 * n_vertices), max_range_m=max_range_m, crs=crs)
+        rays = _edge_rays(B, U, V, mount, 2 * n_vertices)
+        pts, clipped = cast_rays(ground, S, rays, max_range_m=max_range_m, crs=crs)
         geoms = shapely.make_valid(shapely.polygons(np.concatenate([pts, pts[:, :1]], axis=1)))
         extra = {}
     if clipped.any():

@@ -74,8 +74,11 @@ def sand_drives(drives, *, sand_class: int = SAND_CLASS, min_wheels_on_sand: int
     few_wheels = ~not_sand & (wheels < min_wheels_on_sand)
     short = ~not_sand & ~few_wheels & (length < min_length_m)
     keep = ~(not_sand | few_wheels | short)
-    counts = {"not_sand": int(not_sand.sum()), "fewer_than_%d_wheels_on_sand" % min_wheels_on_sand: int(few_wheels.sum()),
-              "shorter_than_%g_m" % min_length_m: int(short.sum())}
+    counts = {
+        "not_sand": int(not_sand.sum()),
+        f"fewer_than_{min_wheels_on_sand:d}_wheels_on_sand": int(few_wheels.sum()),
+        f"shorter_than_{min_length_m:g}_m": int(short.sum()),
+    }
     return drives[keep].copy(), counts
 
 
@@ -131,7 +134,10 @@ def match_drives(scene: Scene, footprints, *, drives=None, themis: str | RasterL
     """
     drives = scene.first("drives").data if drives is None else drives
     themis_layer = scene[themis] if isinstance(themis, str) else (themis or scene.first("themis_ti"))
-    classes_layer = scene[classes] if isinstance(classes, str) else (classes or scene.first("terrain_classes", required=False))
+    if isinstance(classes, str):
+        classes_layer = scene[classes]
+    else:
+        classes_layer = classes or scene.first("terrain_classes", required=False)
     if ti_column not in footprints.columns:
         raise SchemaError(f"footprints have no fitted TI column {ti_column!r}; run the TI fit first",
                           source="footprints", field=ti_column)
@@ -159,7 +165,8 @@ def match_drives(scene: Scene, footprints, *, drives=None, themis: str | RasterL
     kept["gts_distance_m"] = near["nearest_distance_m"].to_numpy(float)
     kept["ti_themis"] = themis_layer.sample(kept_mids)
     heading = kept["heading_deg"].to_numpy(float) if "heading_deg" in kept.columns else np.zeros(len(kept))
-    kept["ti_themis_rover"] = themis_layer.zonal(rover_rectangles(kept_mids, heading), stats=("mean",))["mean"].to_numpy()
+    rectangles = rover_rectangles(kept_mids, heading)
+    kept["ti_themis_rover"] = themis_layer.zonal(rectangles, stats=("mean",))["mean"].to_numpy()
     # a rover footprint smaller than a THEMIS pixel may hold no pixel centre: fall back to the pixel under it
     kept["ti_themis_rover"] = kept["ti_themis_rover"].fillna(kept["ti_themis"])
 

@@ -21,14 +21,15 @@ import json
 import math
 import time
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
 
 from gisslip.errors import FitWarning, FootprintClippedWarning, InputError, SchemaError
+from gisslip.layer import RasterLayer
 from gisslip.overwrite import input_file, refuse_overwrite
 from gisslip.run import RUN_INDEX, read_index, record
 from gisslip.scene import MANIFEST_NAME, Scene
@@ -100,7 +101,7 @@ class ChainConfig:
     tau_table: str | None = None
     pressure_pa: float | None = None
     mission: str = "msl"
-    thermal_spinup: str = "fixed-ls"
+    thermal_spinup: Literal["fixed-ls", "seasonal"] = "fixed-ls"
 
     @classmethod
     def from_mapping(cls, settings: Mapping[str, Any], *, source: object = "scene.toml") -> ChainConfig:
@@ -256,8 +257,8 @@ class _Steps:
     (their earlier outputs must exist).
     """
 
-    def __init__(self, out: Path, log: Callable[[str], None], *, force: set[str] = frozenset(),
-                 keep: set[str] = frozenset()):
+    def __init__(self, out: Path, log: Callable[[str], None], *, force: Collection[str] = frozenset(),
+                 keep: Collection[str] = frozenset()):
         self.out, self.log = out, log
         self.force, self.keep = set(force), set(keep)
         self.index = read_index(out)
@@ -370,16 +371,38 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
         return {"timings_s": done.timings, "partial": True}
 
 
+@dataclasses.dataclass
+class _Chain:
+    """What every step of one chain run reads: the scene, its layers, the settings and the step runner."""
+
+    scene: Scene
+    out: Path
+    config: ChainConfig
+    steps: _Steps
+    scene_key: str
+
+    def layer(self, kind: str) -> Any:
+        return self.scene.first(kind)
+
+
 def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfig | None,
                only: Sequence[str], from_step: str | None, log: Callable[[str], None]) -> dict[str, Any]:
-    import geopandas as gpd
+    chain = _start_chain(Path(scene_path).resolve(), Path(out_dir), config, _selection(only, from_step), log)
+    summary: dict[str, Any] = {"footprints": _footprints_step(chain), "ti_fits": _fits_step(chain),
+                               "match": _match_step(chain), "table2": _report_step(chain).get("table2", {})}
+    _other_terrain_step(chain)
+    if chain.config.riskmaps and _has_module("gisslip.riskmap"):
+        summary["riskmaps"] = _riskmaps(chain)
+    if chain.config.export and _has_module("gisslip.export"):
+        summary["export"] = _export_step(chain)
+    record(chain.out, summary=summary)
+    summary["timings_s"] = chain.steps.timings
+    return summary
 
-    from gisslip.footprint import gts_footprints
-    from gisslip.match import match_drives
-    from gisslip.vector_io import write_csv, write_vector
 
-    scene_path = Path(scene_path).resolve()
-    out = Path(out_dir)
+def _start_chain(scene_path: Path, out: Path, config: ChainConfig | None, selection: tuple[set[str], set[str]],
+                 log: Callable[[str], None]) -> _Chain:
+    """Open the scene, check the settings and the outputs, and record the run's inputs."""
     scene = Scene.open(scene_path)
     if config is None:
         config = ChainConfig.from_mapping(scene.settings, source=scene_path / MANIFEST_NAME
@@ -388,30 +411,39 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
         config = dataclasses.replace(config, tau_table=str(scene.root / config.tau_table))
     base_model = config.default_model.removesuffix("_no_resampling").removesuffix("_resampling")
     if base_model not in config.models:
-        raise SchemaError(f"expected one of the chain's models {list(config.models)} (with _resampling or "
-                          f"_no_resampling), found {config.default_model!r}", source=scene_path, field="chain.default_model")
-    force, keep = _selection(only, from_step)
+        raise SchemaError(
+            f"expected one of the chain's models {list(config.models)} (with _resampling or "
+            f"_no_resampling), found {config.default_model!r}",
+            source=scene_path,
+            field="chain.default_model",
+        )
     layer_files = {n: input_file(scene[n]) for n in scene
                    if scene[n].path is not None}  # a warped raster's own file, not its view
     refuse_overwrite([out / name for name in CHAIN_FILES], {f"scene layer {n}": p for n, p in layer_files.items()})
     out.mkdir(parents=True, exist_ok=True)
     warped = {n: {"source": str(lyr.source_path), "view": str(lyr.path), "resampling": lyr.resampling}
-              for n, lyr in scene.layers.items() if getattr(lyr, "source_path", None) is not None}
+              for n, lyr in scene.layers.items() if isinstance(lyr, RasterLayer) and lyr.source_path is not None}
     record(out, scene=str(scene_path), default_model=config.default_model, config=dataclasses.asdict(config),
            warped_layers=warped)
-    steps = _Steps(out, log, force=force, keep=keep)
-    dtm = scene.first("hirise_dtm")
-    obs = scene.first("gts_footprints")
-    series_layer = scene.first("gts_series")
+    force, keep = selection
     tau_files = [config.tau_table] if config.tau_table and Path(config.tau_table).is_file() else []
     scene_key = file_digest([*layer_files.values(), *tau_files], [config.tau, config.pressure_pa, config.mission,
                                                    sorted((n, w["resampling"]) for n, w in warped.items())])
+    return _Chain(scene, out, config, _Steps(out, log, force=force, keep=keep), scene_key)
 
-    # 1. footprints from poses on the DTM (the observation table says which pose saw what)
-    fp_path = out / "footprints.gpkg"
 
-    def footprints_step():
-        poses = scene.first("poses").data
+def _footprints_step(chain: _Chain) -> dict:
+    """1. Footprints from poses on the DTM (the observation table says which pose saw what)."""
+    fp_path = chain.out / "footprints.gpkg"
+
+    def run() -> dict:
+        import geopandas as gpd
+
+        from gisslip.footprint import gts_footprints
+        from gisslip.vector_io import write_vector
+
+        obs, dtm = chain.layer("gts_footprints"), chain.layer("hirise_dtm")
+        poses = chain.layer("poses").data
         observed = obs.data.drop(columns="geometry")
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", FootprintClippedWarning)
@@ -419,49 +451,42 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
         cast = cast[["pose_id", "x", "y", "z", "yaw_deg", "pitch_deg", "roll_deg", "area_m2", "clipped", "sensor_x",
                      "sensor_y", "sensor_z", "geometry"]]
         merged = gpd.GeoDataFrame(observed.drop(columns=[c for c in ("area_m2", "clipped") if c in observed])
-                                  .merge(cast, on="pose_id", how="inner"), geometry="geometry", crs=scene.crs)
-        merged = site_conditions(merged, dtm, config, source=obs.path)
+                                  .merge(cast, on="pose_id", how="inner"), geometry="geometry", crs=chain.scene.crs)
+        merged = site_conditions(merged, dtm, chain.config, source=obs.path)
         write_vector(merged, fp_path, layer="gts_footprints")
-        moved = float(np.max(merged.geometry.hausdorff_distance(obs.data.set_index("footprint_id")
-                                                                .loc[merged["footprint_id"]].geometry, align=False)))
-        return {"n": len(merged), "clipped": int(merged["clipped"].sum()), "median_area_m2": float(merged["area_m2"].median()),
+        scene_shapes = obs.data.set_index("footprint_id").loc[merged["footprint_id"]].geometry
+        moved = float(np.max(merged.geometry.hausdorff_distance(scene_shapes, align=False)))
+        return {"n": len(merged), "clipped": int(merged["clipped"].sum()),
+                "median_area_m2": float(merged["area_m2"].median()),
                 "max_shift_vs_scene_m": round(moved, 3), "warnings": len(caught)}
 
-    fp_summary = steps.run("footprints", scene_key, [fp_path], footprints_step)
+    return chain.steps.run("footprints", chain.scene_key, [fp_path], run)
 
-    # 2. TI and albedo per footprint
-    fits_csv = out / "gts_fits.csv"
-    fits_gpkg = out / "footprints_ti.gpkg"
 
-    def fits_step():
-        from gisslip.thermal.gts import fit_footprints, plot_fit, prepare_bins
-        from gisslip.thermal.table import SiteConditions
+def _fits_step(chain: _Chain) -> dict:
+    """2. TI and albedo per footprint, with the paper's Fig. 2 examples."""
+    fp_path, fits_csv, fits_gpkg = chain.out / "footprints.gpkg", chain.out / "gts_fits.csv", \
+        chain.out / "footprints_ti.gpkg"
+    config, series_layer = chain.config, chain.layer("gts_series")
 
-        footprints = gpd.read_file(fp_path)
-        binned = prepare_bins(series_layer.data)
-        from gisslip.thermal.gts import DEFAULT_SITE_ROUNDING
+    def run() -> dict:
+        import geopandas as gpd
+
+        from gisslip.thermal.gts import DEFAULT_SITE_ROUNDING, fit_footprints, prepare_bins
         from gisslip.thermal.model import ThermalConfig
         from gisslip.thermal.table import TableGrid
+        from gisslip.vector_io import write_csv, write_vector
 
+        binned = prepare_bins(series_layer.data)
         rounding = {**DEFAULT_SITE_ROUNDING, "ls_deg": config.fit_ls_rounding_deg}
         with warnings.catch_warnings(record=True):
             warnings.simplefilter("always", FitWarning)
-            fitted = fit_footprints(footprints, series_layer.data, binned=binned, site_rounding=rounding,
+            fitted = fit_footprints(gpd.read_file(fp_path), series_layer.data, binned=binned, site_rounding=rounding,
                                     grid=TableGrid(n_ti=config.fit_grid[0], n_albedo=config.fit_grid[1]),
                                     config=ThermalConfig(spinup=config.thermal_spinup))
         write_vector(fitted, fits_gpkg, layer="gts_footprints")
         write_csv(fitted.drop(columns="geometry"), fits_csv)
-        figs = out / "figures"
-        ok = fitted[fitted["fit_flags"].fillna("") == ""]
-        examples = ok.sort_values("ti").iloc[np.linspace(0, len(ok) - 1, min(config.fig2_examples, len(ok))).astype(int)]
-        for _, row in examples.iterrows():
-            site = SiteConditions(lat_deg=float(row["lat_deg"]), ls_deg=float(row["ls_deg"]), tau=float(row["tau"]),
-                                  elevation_m=float(row["elevation_m"]))
-            fit = _scalar_fit(row)
-            plot_fit(binned[binned["footprint_id"] == row["footprint_id"]], fit, site, footprint_id=row["footprint_id"],
-                     title=f"GTS footprint {row['footprint_id']} (sol {row['sol']}): TI {row['ti']:.0f}",
-                     path=figs / f"fig2_footprint_{row['footprint_id']}.png",
-                     config=ThermalConfig(spinup=config.thermal_spinup))
+        _plot_fit_examples(fitted, binned, chain.out / "figures", config)
         truth = {}
         if "ti_true" in fitted.columns:
             err = np.abs(fitted["ti"] / fitted["ti_true"] - 1.0)
@@ -470,82 +495,106 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
                 "n_flagged": int((fitted["fit_flags"].fillna("") != "").sum()), "truth": truth,
                 "dropped_samples": {k: int(v) for k, v in binned.attrs.get("dropped", {}).items()}}
 
-    fits_summary = steps.run("ti_fits", file_digest([fp_path, series_layer.path],
-                                                         [config.fit_grid, config.fit_ls_rounding_deg,
-                                                          config.thermal_spinup]),
-                             [fits_gpkg, fits_csv], fits_step)
-    record(out, layers={"gts_footprints": {"plugin": "gts_footprints", "path": fits_gpkg.name}},
+    key = file_digest([fp_path, series_layer.path], [config.fit_grid, config.fit_ls_rounding_deg,
+                                                     config.thermal_spinup])
+    summary = chain.steps.run("ti_fits", key, [fits_gpkg, fits_csv], run)
+    record(chain.out, layers={"gts_footprints": {"plugin": "gts_footprints", "path": fits_gpkg.name}},
            files={"gts_fits": fits_csv.name})
+    return summary
 
-    # 3. matching
-    table_path = out / "training_table.csv"
-    drives_path = out / "drives_matched.gpkg"
 
-    def match_step():
-        footprints = gpd.read_file(fits_gpkg)
-        result = match_drives(scene, footprints, max_distance_m=config.match_distance_m)
+def _plot_fit_examples(fitted: pd.DataFrame, binned: pd.DataFrame, figs: Path, config: ChainConfig) -> None:
+    """The paper's Fig. 2: a few clean fits spread over the TI range, each with its curve."""
+    from gisslip.thermal.gts import plot_fit
+    from gisslip.thermal.model import ThermalConfig
+    from gisslip.thermal.table import SiteConditions
+
+    ok = fitted[fitted["fit_flags"].fillna("") == ""]
+    picks = np.linspace(0, len(ok) - 1, min(config.fig2_examples, len(ok))).astype(int)
+    for _, row in ok.sort_values("ti").iloc[picks].iterrows():
+        site = SiteConditions(lat_deg=float(row["lat_deg"]), ls_deg=float(row["ls_deg"]), tau=float(row["tau"]),
+                              elevation_m=float(row["elevation_m"]))
+        plot_fit(binned[binned["footprint_id"] == row["footprint_id"]], _scalar_fit(row), site,
+                 footprint_id=row["footprint_id"],
+                 title=f"GTS footprint {row['footprint_id']} (sol {row['sol']}): TI {row['ti']:.0f}",
+                 path=figs / f"fig2_footprint_{row['footprint_id']}.png",
+                 config=ThermalConfig(spinup=config.thermal_spinup))
+
+
+def _match_step(chain: _Chain) -> dict:
+    """3. Drives matched to the fitted footprints: the training table."""
+    fits_gpkg = chain.out / "footprints_ti.gpkg"
+    table_path, drives_path = chain.out / "training_table.csv", chain.out / "drives_matched.gpkg"
+
+    def run() -> dict:
+        import geopandas as gpd
+
+        from gisslip.match import match_drives
+        from gisslip.vector_io import write_csv, write_vector
+
+        result = match_drives(chain.scene, gpd.read_file(fits_gpkg), max_distance_m=chain.config.match_distance_m)
         write_csv(result.table, table_path)
         write_vector(result.drives, drives_path, layer="drives")
         return {"n_rows": len(result.table), "n_sites": int(result.table["site"].nunique()),
                 "excluded_sites": result.excluded_sites.to_dict("records"), "filtered": result.filtered}
 
-    match_summary = steps.run("match", file_digest([fits_gpkg, scene.first("drives").path],
-                                                   config.match_distance_m), [table_path, drives_path], match_step)
-    record(out, layers={"drives": {"plugin": "drives", "path": drives_path.name}},
+    key = file_digest([fits_gpkg, chain.layer("drives").path], chain.config.match_distance_m)
+    summary = chain.steps.run("match", key, [table_path, drives_path], run)
+    record(chain.out, layers={"drives": {"plugin": "drives", "path": drives_path.name}},
            files={"training_table": table_path.name})
+    return summary
 
-    # 4. slip models and Table II
-    def report_step():
-        from gisslip.slip.report import table2_report
 
-        from gisslip.slip.report import parse_model
+def _report_step(chain: _Chain) -> dict:
+    """4. The slip models and the paper's Table II."""
+    out, table_path = chain.out, chain.out / "training_table.csv"
 
-        result = table2_report(pd.read_csv(table_path), out, models=[parse_model(m) for m in config.models],
+    def run() -> dict:
+        from gisslip.slip.report import parse_model, table2_report
+
+        result = table2_report(pd.read_csv(table_path), out, models=[parse_model(m) for m in chain.config.models],
                                show_progress=True)
         return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(str(p) for p in result.files)}
 
-    report_summary = steps.run("slip_report", file_digest([table_path], list(config.models)),
-                               [out / "table2.json", out / "table2.md"],
-                               report_step)
-    # beyond the paper: a slope-only model of the other terrain, so risk maps cover every class
-    other_model = out / OTHER_TERRAIN_MODEL
+    key = file_digest([table_path], list(chain.config.models))
+    return chain.steps.run("slip_report", key, [out / "table2.json", out / "table2.md"], run)
 
-    def other_step():
+
+def _other_terrain_step(chain: _Chain) -> None:
+    """Beyond the paper: a slope-only model of the other terrain, so risk maps cover every class."""
+    other_model = chain.out / OTHER_TERRAIN_MODEL
+    drives_layer = chain.layer("drives")
+
+    def run() -> dict:
         from gisslip.match import SAND_CLASS
         from gisslip.slip import MixtureOfExperts
 
-        drives = scene.first("drives").data
+        drives = drives_layer.data
         other = drives[drives["terrain_class"] != SAND_CLASS]
         model = MixtureOfExperts(n_experts=1).fit(other["slope_deg"], other["slip_pct"])
         model.save(other_model)
         return {"n_drives": len(other), "sigma_pct": float(model.sigmas_[0])}
 
-    steps.run("other_terrain", file_digest([scene.first("drives").path]), [other_model], other_step)
-    models = {p.stem: f"models/{p.name}" for p in sorted((out / "models").glob("*.json"))}
-    record(out, models=models, files={"table2_md": "table2.md", "table2_json": "table2.json"})
+    chain.steps.run("other_terrain", file_digest([drives_layer.path]), [other_model], run)
+    models = {p.stem: f"models/{p.name}" for p in sorted((chain.out / "models").glob("*.json"))}
+    record(chain.out, models=models, files={"table2_md": "table2.md", "table2_json": "table2.json"})
 
-    summary: dict[str, Any] = {"footprints": fp_summary, "ti_fits": fits_summary, "match": match_summary,
-                               "table2": report_summary.get("table2", {})}
 
-    # 5. risk maps
-    if config.riskmaps and _has_module("gisslip.riskmap"):
-        summary["riskmaps"] = _riskmaps(scene, out, config, steps)
-    # 6. export
-    if config.export and _has_module("gisslip.export"):
-        gpkg = out / "gisslip_run.gpkg"
+def _export_step(chain: _Chain) -> dict:
+    """6. The GeoPackage of the whole run."""
+    out = chain.out
+    gpkg = out / "gisslip_run.gpkg"
 
-        def export_step():
-            from gisslip.export import export_run
+    def run() -> dict:
+        from gisslip.export import export_run
 
-            export_run(out, gpkg)
-            return {"path": str(gpkg), "bytes": gpkg.stat().st_size}
+        export_run(out, gpkg)
+        return {"path": str(gpkg), "bytes": gpkg.stat().st_size}
 
-        key = file_digest([p for p in out.glob("*") if p.suffix in (".gpkg", ".tif", ".csv", ".json") and
-                           p.name not in (gpkg.name, RUN_INDEX)])
-        summary["export"] = steps.run("export", key, [gpkg], export_step)
-        record(out, files={"geopackage": gpkg.name})
-    record(out, summary=summary)
-    summary["timings_s"] = steps.timings
+    key = file_digest([p for p in out.glob("*") if p.suffix in (".gpkg", ".tif", ".csv", ".json") and
+                       p.name not in (gpkg.name, RUN_INDEX)])
+    summary = chain.steps.run("export", key, [gpkg], run)
+    record(out, files={"geopackage": gpkg.name})
     return summary
 
 
@@ -565,21 +614,24 @@ def other_class_models(classes: Any, model: Any) -> dict[int, Any] | None:
     return {c.value: model for c in classes.style.categories if c.value != SAND_CLASS}
 
 
-def _riskmaps(scene: Scene, out: Path, config: ChainConfig, steps: _Steps) -> dict:
+def _riskmaps(chain: _Chain) -> dict:
     """Risk maps: the THEMIS-gated model over the whole DTM (worst heading and each heading,
     in one pass over the DTM), and the GTS-gated model near the GTS footprints (worst
     heading). The two TI scales differ (orbital TI reads 400-480 where the GTS reads
     20-150), so each model takes its own TI."""
     from gisslip import riskmap
 
-    dtm, themis = scene.first("hirise_dtm"), scene.first("themis_ti", required=False)
-    classes = scene.first("terrain_classes", required=False)
+    out, config, steps = chain.out, chain.config, chain.steps
+    dtm, themis = chain.layer("hirise_dtm"), chain.scene.first("themis_ti", required=False)
+    classes = chain.scene.first("terrain_classes", required=False)
     headings = ["worst", *config.headings_deg]
     other = out / OTHER_TERRAIN_MODEL
     other_classes = other_class_models(classes, other)
     themis_models = [m for m in config.models if m.endswith("_themis")]
-    jobs = [("riskmaps_themis", f"{themis_models[0]}_resampling", themis.path, headings, out / "riskmap.tif")]
-    jobs = jobs[:1] if themis_models and themis is not None else []
+    jobs: list[tuple[str, str, Any, list, Path]] = []
+    if themis_models and themis is not None:
+        jobs.append(("riskmaps_themis", f"{themis_models[0]}_resampling", themis.path, headings,
+                     out / "riskmap.tif"))
     jobs.append(("riskmap_gts", config.default_model, out / "footprints_ti.gpkg", ["worst"],
                  out / "riskmap_gts_worst.tif"))
     written: dict[str, dict] = {}
@@ -595,7 +647,8 @@ def _riskmaps(scene: Scene, out: Path, config: ChainConfig, steps: _Steps) -> di
             return {"model": model_path.stem, "seconds": result.seconds,
                     "flag_counts": {str(k): v for k, v in result.flag_counts.items()}}
 
-        key = file_digest([model_path, dtm.path, ti_source] + ([classes.path, other] if other_classes else []),
+        class_files = [classes.path, other] if classes is not None and other_classes else []
+        key = file_digest([model_path, dtm.path, ti_source, *class_files],
                           [hs, config.slip_limit_pct, [b[0] for b in riskmap.BANDS]])
         steps.run(step_name, key, expected, step)
         for path in expected:

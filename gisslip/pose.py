@@ -73,10 +73,13 @@ def validate_angles(values: Any, name: str, *, source: object = "pose", limit: f
     bad = ~np.isfinite(arr)
     if bad.any():
         where = np.flatnonzero(bad.ravel())[:5].tolist()
-        raise InputError(f"expected finite {unit}, found {arr.ravel()[where[0]]} at index {where}", source=source, field=name)
+        raise InputError(
+            f"expected finite {unit}, found {arr.ravel()[where[0]]} at index {where}", source=source, field=name
+        )
     if limit is not None and (np.abs(arr) > limit).any():
         i = int(np.flatnonzero((np.abs(arr) > limit).ravel())[0])
-        raise InputError(f"expected |{name}| <= {limit:g} deg, found {arr.ravel()[i]:g} at index {i}", source=source, field=name)
+        raise InputError(f"expected |{name}| <= {limit:g} deg, found {arr.ravel()[i]:g} at index {i}",
+                         source=source, field=name)
     return arr
 
 
@@ -122,7 +125,8 @@ class RoverPose:
             object.__setattr__(self, name, value)
         crs = ensure_mars(self.crs, source="RoverPose")
         if not crs.is_projected:
-            raise InputError("expected a projected Mars CRS (metres), got a geographic one", source="RoverPose", field="crs")
+            raise InputError("expected a projected Mars CRS (metres), got a geographic one",
+                             source="RoverPose", field="crs")
         object.__setattr__(self, "crs", crs)
 
     def __eq__(self, other: object) -> bool:

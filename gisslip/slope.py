@@ -149,7 +149,9 @@ def plane_gradient(z: np.ndarray, res_x: float, res_y: float, half: int,
     return gx, gy
 
 
-def gradient(z: Any, res_m: float | tuple[float, float], length_m: float = ROVER_LENGTH_M) -> tuple[np.ndarray, np.ndarray]:
+def gradient(
+    z: Any, res_m: float | tuple[float, float], length_m: float = ROVER_LENGTH_M
+) -> tuple[np.ndarray, np.ndarray]:
     """Rover-scale plane-fit gradient of a whole (small) DTM array, same shape as ``z``.
 
     Cells within ``h`` of the edge have no complete window and get NaN. For rasters

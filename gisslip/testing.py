@@ -16,7 +16,9 @@ __all__ = ["assert_raster_equal", "plane_dtm", "SCENE_CRS"]
 SCENE_CRS = local_equirectangular(137.4, -4.7)
 
 
-def assert_raster_equal(a: str | os.PathLike[str], b: str | os.PathLike[str], *, rtol: float = 0.0, atol: float = 0.0) -> None:
+def assert_raster_equal(
+    a: str | os.PathLike[str], b: str | os.PathLike[str], *, rtol: float = 0.0, atol: float = 0.0
+) -> None:
     """Assert two raster files have the same grid, CRS (by definition), nodata and values."""
     import rasterio
 

@@ -15,7 +15,9 @@ __all__ = ["write_vector", "write_csv", "DRIVERS"]
 DRIVERS = {".gpkg": "GPKG", ".geojson": "GeoJSON", ".fgb": "FlatGeobuf"}
 
 
-def write_vector(frame, path: str | os.PathLike[str], layer: str | None = None, *, append_to_existing: bool = False) -> Path:
+def write_vector(
+    frame, path: str | os.PathLike[str], layer: str | None = None, *, append_to_existing: bool = False
+) -> Path:
     """Write a GeoDataFrame to GPKG/GeoJSON/FlatGeobuf atomically.
 
     With ``append_to_existing`` and a GeoPackage target, the other layers of an existing

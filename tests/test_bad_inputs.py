@@ -13,21 +13,21 @@ import json
 import pickle
 import shutil
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pytest
+from conftest import REPO
 from rasterio.transform import Affine, from_origin
 
 from gisslip.cli import main
-from gisslip.errors import CRSError, GisslipError, InputError, PluginError, SchemaError
+from gisslip.errors import CRSError, GisslipError, InputError, SchemaError
 from gisslip.raster_io import write_raster
 from gisslip.slip import MixtureOfExperts
 from gisslip.testing import SCENE_CRS, plane_dtm
-
-from conftest import REPO
 
 SAMPLE = REPO / "sample_data"
 SIZE = 60  # cells of 1 m: the synthetic DTM

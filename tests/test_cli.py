@@ -6,11 +6,10 @@ import sys
 import geopandas as gpd
 import pandas as pd
 import pytest
+from conftest import REPO
 
 from gisslip.cli import main
 from gisslip.crs import same_crs
-
-from conftest import REPO
 
 SAMPLE = REPO / "sample_data"
 
@@ -35,15 +34,15 @@ def test_footprints_for_the_sample_waypoints_are_written_as_a_geopackage(tmp_pat
     poses = pd.read_csv(SAMPLE / "poses.csv")
     assert len(fp) == len(poses)
     assert same_crs(fp.crs, "IAU_2015:49910")  # the waypoint table's own CRS
-    from gisslip import gts_footprints, open_layer
-
     import warnings
+
+    from gisslip import gts_footprints, open_layer
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         expected = gts_footprints(open_layer(SAMPLE / "poses.csv").data)
     assert fp["area_m2"].to_numpy() == pytest.approx(expected["area_m2"].to_numpy())
-    assert "footprints: %d written" % len(fp) in proc.stdout
+    assert f"footprints: {len(fp)} written" in proc.stdout
 
 
 def test_info_describes_the_sample_scene(capsys):

@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import shapely
+from conftest import REPO
 
 from gisslip import route as groute
 from gisslip.cli import main
@@ -21,8 +22,6 @@ from gisslip.footprint import gts_footprints
 from gisslip.riskmap import predict_at
 from gisslip.scene import Scene
 from gisslip.slip import MixtureOfExperts
-
-from conftest import REPO
 
 SAMPLE = REPO / "sample_data"
 MARS_CRSS = {"lonlat": GEOGRAPHIC, "iau49910": DEFAULT_PROJECTED,

@@ -8,10 +8,9 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import REPO
 
 from gisslip.run import Run
-
-from conftest import REPO
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("demo")]
 

@@ -66,11 +66,13 @@ def test_many_poses_broadcast_and_keep_attributes():
     assert len(fp) == n and (fp["sol"].to_numpy() == np.arange(n)).all()
     single = [gts_footprint(RoverPose(*row, crs=SCENE_CRS)) for row in
               poses[["x", "y", "z", "yaw_deg", "pitch_deg", "roll_deg"]].to_numpy()[:5]]
-    for a, b in zip(fp.geometry[:5], single):
+    for a, b in zip(fp.geometry[:5], single, strict=True):
         assert shapely.equals_exact(a, b, tolerance=1e-9)
     exact = ~fp["clipped"].to_numpy()
     assert exact.sum() > 0.8 * n
-    assert fp["area_m2"].to_numpy()[exact] == pytest.approx((np.pi * fp.semi_major_m * fp.semi_minor_m)[exact], rel=2e-3)
+    assert fp["area_m2"].to_numpy()[exact] == pytest.approx(
+        (np.pi * fp.semi_major_m * fp.semi_minor_m)[exact], rel=2e-3
+    )
     assert np.isnan(fp["semi_major_m"].to_numpy()[~exact]).all()
 
 
@@ -95,9 +97,17 @@ def test_cone_reaching_the_horizon_is_clipped_with_a_warning():
     pose = RoverPose(0, 0, 0, 0.0, pitch_deg=-12.0, crs=SCENE_CRS)
     with pytest.warns(FootprintClippedWarning, match="clipped"):
         poly = gts_footprint(pose, max_range_m=60.0)
-    reach = shapely.get_coordinates(poly) - gts_footprints(
-        gpd.GeoDataFrame({"x": [0.0], "y": [0.0], "z": [0.0], "yaw_deg": [0.0], "pitch_deg": [-12.0]},
-                         geometry=[shapely.Point(0, 0)], crs=SCENE_CRS), max_range_m=60.0)[["sensor_x", "sensor_y"]].to_numpy()
+    reach = (
+        shapely.get_coordinates(poly)
+        - gts_footprints(
+            gpd.GeoDataFrame(
+                {"x": [0.0], "y": [0.0], "z": [0.0], "yaw_deg": [0.0], "pitch_deg": [-12.0]},
+                geometry=[shapely.Point(0, 0)],
+                crs=SCENE_CRS,
+            ),
+            max_range_m=60.0,
+        )[["sensor_x", "sensor_y"]].to_numpy()
+    )
     assert np.hypot(*reach.T).max() == pytest.approx(60.0, rel=1e-9)
     assert poly.is_valid
 

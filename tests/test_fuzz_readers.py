@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -26,15 +27,17 @@ from gisslip.errors import GisslipError
 from gisslip.slip import MixtureOfExperts
 from gisslip.testing import plane_dtm
 
-from conftest import REPO
-
 SAMPLE = REPO / "sample_data"
 EXAMPLES = int(os.environ.get("GISSLIP_FUZZ_EXAMPLES", 300))
 MAX_SECONDS = 5.0
 # GISSLIP_FUZZ_RANDOM=1 explores new files on each run (for a longer hunt than the suite's)
-FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize=not os.environ.get("GISSLIP_FUZZ_RANDOM"), database=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture,
-                                       HealthCheck.data_too_large])
+FUZZ = settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    derandomize=not os.environ.get("GISSLIP_FUZZ_RANDOM"),
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture, HealthCheck.data_too_large],
+)
 
 TOKENS = [b"", b"nan", b"NaN", b"inf", b"-inf", b"1e400", b"-1e308", b"5OO", b"8143259.0x", b"0x1f", b"true",
           b"null", b"[]", b"{}", b'"', b",", b"\n", b"\x00", b"\xff\xfe", b"-0", b"1e30", b"9" * 40,
@@ -57,7 +60,8 @@ def mutated(draw, valid: bytes) -> bytes:
         elif op == "delete":
             del data[i:i + draw(st.integers(1, 64))]
         elif op == "insert":
-            data[i:i] = draw(st.sampled_from(TOKENS)) if draw(st.booleans()) else draw(st.binary(min_size=1, max_size=16))
+            token = st.sampled_from(TOKENS) if draw(st.booleans()) else st.binary(min_size=1, max_size=16)
+            data[i:i] = draw(token)
         elif op == "flip" and n:
             data[i] ^= 1 << draw(st.integers(0, 7))
         elif op == "truncate":

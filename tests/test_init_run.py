@@ -9,12 +9,11 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import REPO
 
 from gisslip.errors import SchemaError
 from gisslip.pipeline import ChainConfig, site_conditions
 from gisslip.scene import Scene
-
-from conftest import REPO
 
 SAMPLE = REPO / "sample_data"
 FILES = {"--dtm": "dtm.tif", "--ti": "themis_ti.tif", "--classes": "terrain_classes.tif", "--poses": "poses.csv",

@@ -4,6 +4,7 @@ import geopandas as gpd
 import numpy as np
 import pytest
 import shapely
+from conftest import REPO
 from rasterio.transform import from_origin
 
 from gisslip import Scene
@@ -12,8 +13,6 @@ from gisslip.raster_io import write_raster
 from gisslip.scene import write_manifest
 from gisslip.testing import SCENE_CRS, plane_dtm
 from gisslip.vector_io import write_vector
-
-from conftest import REPO
 
 
 @pytest.fixture()

@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import REPO
 
 import gisslip
 from gisslip.errors import SchemaError
 from gisslip.layer import get_plugin
-
-from conftest import REPO
 
 SAMPLE = REPO / "sample_data"
 

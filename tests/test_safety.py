@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO
 from rasterio.transform import from_origin
 
 from gisslip.errors import InputError
@@ -23,8 +24,6 @@ from gisslip.overwrite import OverwriteError
 from gisslip.raster_io import write_raster
 from gisslip.slip import MixtureOfExperts
 from gisslip.testing import SCENE_CRS, plane_dtm
-
-from conftest import REPO
 
 SAMPLE = REPO / "sample_data"
 

@@ -8,6 +8,7 @@ import shutil
 import numpy as np
 import pytest
 import rasterio
+from conftest import REPO
 from rasterio.enums import Resampling
 from rasterio.shutil import copy as rio_copy
 from rasterio.vrt import WarpedVRT
@@ -16,8 +17,6 @@ from gisslip.crs import GEOGRAPHIC
 from gisslip.errors import CRSError, InputError
 from gisslip.layer import open_layer
 from gisslip.scene import Scene, write_manifest
-
-from conftest import REPO
 
 SAMPLE = REPO / "sample_data"
 

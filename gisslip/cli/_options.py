@@ -14,7 +14,9 @@ def _number(text: str, kind: type = float):
     try:
         return kind(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a {'whole ' if kind is int else ''}number, found {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected a {'whole ' if kind is int else ''}number, found {text!r}"
+        ) from None
 
 
 def finite_positive(text: str) -> float:

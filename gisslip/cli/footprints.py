@@ -11,11 +11,14 @@ HELP = "compute GTS footprint polygons for rover poses (MSL waypoint CSV or poin
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("poses", help="poses file: MSL waypoint CSV (easting, northing, elev_geoid, yaw, pitch, roll) or GPKG")
+    p.add_argument(
+        "poses", help="poses file: MSL waypoint CSV (easting, northing, elev_geoid, yaw, pitch, roll) or GPKG"
+    )
     p.add_argument("-o", "--output", required=True, help="output GeoPackage or GeoJSON")
     p.add_argument("--crs", help="CRS of a CSV's easting/northing (default IAU_2015:49910)")
     p.add_argument("--dtm", help="cast rays onto this DTM instead of the local horizontal plane")
-    p.add_argument("--max-range", type=opt.finite_positive, default=100.0, help="ground range cut for cones reaching the horizon, m")
+    p.add_argument("--max-range", type=opt.finite_positive, default=100.0,
+                   help="ground range cut for cones reaching the horizon, m")
     p.add_argument("--height", type=opt.finite_positive, help="sensor height above ground, m (default Curiosity's 1.6)")
 
 

@@ -22,9 +22,13 @@ LAYER_OPTIONS = {
 }
 HELPS = {
     "dtm": "DTM raster, metres, projected Mars CRS (HiRISE DTM: GeoTIFF, PDS3 IMG, ISIS3 cube ...); required",
-    "ortho": "orthoimage raster", "ti": "orbital TI raster (THEMIS)", "classes": "terrain-class raster (1 = sand)",
-    "traverse": "traverse line layer (MMGIS GeoJSON or any line layer)", "poses": "rover poses (MSL waypoint CSV or points)",
-    "drives": "drives with slope_deg and slip_pct", "footprints": "GTS observation table: which pose saw what, when",
+    "ortho": "orthoimage raster",
+    "ti": "orbital TI raster (THEMIS)",
+    "classes": "terrain-class raster (1 = sand)",
+    "traverse": "traverse line layer (MMGIS GeoJSON or any line layer)",
+    "poses": "rover poses (MSL waypoint CSV or points)",
+    "drives": "drives with slope_deg and slip_pct",
+    "footprints": "GTS observation table: which pose saw what, when",
     "gts": "GTS brightness-temperature series (footprint_id, sol, ltst_h, brightness_temp_k)",
 }
 
@@ -71,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     refuse_overwrite([manifest], {f"--{option}": getattr(args, option) for option in LAYER_OPTIONS})
     # every file opened and checked by its plugin, in one scene, before anything is written
     layers = {layer: get_plugin(entry["plugin"]).open(path, name=layer, crs=entry.get("crs"))
-              for (layer, entry), path in zip(entries.items(), files)}
+              for (layer, entry), path in zip(entries.items(), files, strict=True)}
     Scene.from_layers(layers)  # one CRS: rasters in another Mars CRS warp, Earth CRSs are refused
     folder.mkdir(parents=True, exist_ok=True)
     write_manifest(folder, entries, name=args.name or folder.resolve().name, chain=ChainConfig().to_mapping())

@@ -14,7 +14,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from gisslip.pipeline import STEPS
 
     p.add_argument("scene", help="scene folder (with scene.toml, e.g. from `gisslip init`) or manifest")
-    p.add_argument("-o", "--out", required=True, metavar="RUN", help="run folder to write (steps reused when unchanged)")
+    p.add_argument(
+        "-o", "--out", required=True, metavar="RUN", help="run folder to write (steps reused when unchanged)"
+    )
     p.add_argument("--only", nargs="+", choices=STEPS, default=(), metavar="STEP",
                    help=f"run only these steps (the others must have run): {', '.join(STEPS)}")
     p.add_argument("--from", dest="from_step", choices=STEPS, metavar="STEP",

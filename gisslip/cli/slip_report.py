@@ -15,8 +15,11 @@ HELP = "Fit the slip models and write Table II (best-fit and leave-one-site-out 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("table", help="training table CSV (site, sol, slope_deg, slip_pct, ti_gts, ti_themis)")
     parser.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
-    parser.add_argument("--models", default="single,two_expert_themis,two_expert_gts",
-                        help="comma-separated models: 'single' or '<K>_expert_<gts|themis>' (default: the paper's three)")
+    parser.add_argument(
+        "--models",
+        default="single,two_expert_themis,two_expert_gts",
+        help="comma-separated models: 'single' or '<K>_expert_<gts|themis>' (default: the paper's three)",
+    )
     parser.add_argument("--max-experts", type=int, default=3, metavar="K",
                         help="model selection over 1..K experts by CV and BIC (0 to skip; default 3)")
     parser.add_argument("--degree", type=opt.at_least_one, default=5, help="expert polynomial degree M (default 5)")
