@@ -138,10 +138,11 @@ def _definition(crs: CRS) -> tuple:
     if crs.is_projected and crs.coordinate_operation is not None:
         op = crs.coordinate_operation
         params = (op.method_name.split(" (")[0].lower(),) + tuple(
-            sorted((p.name, round(p.value, 9)) for p in op.params)
+            sorted((p.name, round(float(p.value), 9)) for p in op.params)
         )
-    return (crs.is_projected, round(ell.semi_major_metre, 3), round(ell.semi_minor_metre, 3),
-            geod is not None and geod.prime_meridian.longitude, params)
+    axes = (round(ell.semi_major_metre, 3), round(ell.semi_minor_metre, 3)) if ell is not None else None
+    meridian = geod.prime_meridian if geod is not None else None
+    return (crs.is_projected, axes, meridian is not None and meridian.longitude, params)
 
 
 def require_same_crs(crs_by_name: dict[str, Any], *, context: str = "scene") -> CRS:

@@ -269,7 +269,7 @@ def _edge_rays(B, U, V, mount: GTSMount, n_rays: int) -> np.ndarray:
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
-def _clip_to_range(S, d, t, max_range_m: float) -> np.ndarray:
+def _clip_to_range(S, d, t, max_range_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Ground points of rays; rays that miss or land beyond range stop at ``max_range_m``."""
     horiz = np.linalg.norm(d[..., :2], axis=-1)
     reach = t * horiz

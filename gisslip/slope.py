@@ -165,7 +165,8 @@ def gradient(
     >>> round(float(gx[2, 2]), 6), round(float(gy[2, 2]), 6)
     (0.1, 0.2)
     """
-    rx, ry = (res_m, res_m) if np.isscalar(res_m) else res_m
+    res = np.atleast_1d(np.asarray(res_m, dtype=np.float64))  # one resolution, or (east, north)
+    rx, ry = float(res[0]), float(res[-1])
     h = window_half_cells(min(rx, ry), length_m)
     z = np.asarray(z, dtype=np.float64)
     padded = np.pad(z, h, mode="constant", constant_values=np.nan)

@@ -30,8 +30,9 @@ def parse_ltst(text: Any, source: object = "series", field: str = "ltst") -> np.
     numbers = values.str.split(":", expand=True).astype(float).to_numpy()
     seconds = np.nan_to_num(numbers[:, 2]) if numbers.shape[1] > 2 else 0.0  # "HH:MM" rows have none
     hours = numbers[:, 0] + numbers[:, 1] / 60.0 + seconds / 3600.0
-    bad = np.flatnonzero(~np.isfinite(hours) | (hours < 0) | (hours > 24) | (numbers[:, 1] >= 60))
-    if bad.size:
-        raise SchemaError(f"expected LTST from 00:00:00 to 24:00:00, found {values.iloc[bad[0]]!r} in row "
-                          f"{bad[0] + 1}", source=source, field=field)
+    out_of_range = np.flatnonzero(~np.isfinite(hours) | (hours < 0) | (hours > 24) | (numbers[:, 1] >= 60))
+    if out_of_range.size:
+        row = int(out_of_range[0])
+        raise SchemaError(f"expected LTST from 00:00:00 to 24:00:00, found {values.iloc[row]!r} in row "
+                          f"{row + 1}", source=source, field=field)
     return hours

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import shutil
 from pathlib import Path
+from typing import Any
 
 from gisslip._atomic import atomic_path
 from gisslip.crs import ensure_mars
@@ -31,7 +32,7 @@ def write_vector(
         raise InputError(f"unknown vector format; expected one of {sorted(DRIVERS)}", source=path)
     ensure_mars(frame.crs, source=layer or path.stem)
     with atomic_path(path) as tmp:
-        options = {}
+        options: dict[str, Any] = {}
         if append_to_existing and path.exists() and driver == "GPKG":
             shutil.copyfile(path, tmp)
             options["append"] = False
