@@ -141,7 +141,8 @@ def code_lines(source: str) -> int:
 
 
 def test_code_lines_counts_only_code():
-    source = '"""Doc\n\nstring."""\n\n# a comment\nx = 1  # trailing\n\ndef f():\n    """Doc."""\n    return (1,\n            2)\n'
+    source = ('"""Doc\n\nstring."""\n\n# a comment\nx = 1  # trailing\n\n'
+              'def f():\n    """Doc."""\n    return (1,\n            2)\n')
     assert code_lines(source) == 4
 
 
@@ -157,4 +158,4 @@ def test_module_and_function_sizes(module):
             header = lines[node.lineno - 1] + (lines[node.lineno - 2] if node.lineno > 1 else "")
             if length > MAX_FUNCTION_LINES and "#" not in header:  # the reason is a comment beside the def
                 long.append(f"{node.name} ({length} lines, line {node.lineno})")
-    assert not long, f"{module}: functions over {MAX_FUNCTION_LINES} lines without a comment beside the def saying why: {long}"
+    assert not long, f"{module}: over {MAX_FUNCTION_LINES} lines without a comment beside the def saying why: {long}"
