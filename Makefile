@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 OUT    ?= out
 PYTEST_ARGS ?=
 
-.PHONY: demo test venv chromium qgis bench clean
+.PHONY: demo test lint venv chromium qgis bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -36,7 +36,14 @@ qgis:
 demo: $(STAMP)
 	$(VENV)/bin/gisslip demo --out $(OUT) $(DEMO_ARGS)
 
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
+
+# lint and types first: a finding fails the run before the tests start
 test: $(STAMP) chromium qgis
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
 	GISSLIP_REQUIRE_BROWSER=1 GISSLIP_REQUIRE_QGIS=1 GISSLIP_NO_SKIPS=1 $(PY) -m pytest -q -n 2 --dist loadgroup $(PYTEST_ARGS)
 
 bench: $(STAMP)
