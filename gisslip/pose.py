@@ -1,6 +1,6 @@
 """Rover poses and the rover-to-map rotation.
 
-Conventions (DESIGN.md): the map frame is the CRS's easting, northing and elevation (ENU);
+Conventions (docs/architecture.md): the map frame is the CRS's easting, northing and elevation (ENU);
 the rover frame is x forward, y right, z down (the MSL convention); yaw is the heading
 clockwise from grid north, pitch is nose-up positive, roll is right-side-down positive,
 applied in the aerospace order yaw, then pitch, then roll.
