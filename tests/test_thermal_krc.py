@@ -116,8 +116,9 @@ def test_frost_soil_variant_matches_krc(frost):
     write_krc_report(frost, RESULTS, name="krc_frost_comparison", what="frost cases (both variants)")
     soil = c[c.frost_variant == "soil"]
     assert len(soil) == 144 and soil.converged.all()
-    # 143 of 144 within 1.5 K RMS; the one above (s45 Ls 60 TI 80 A 0.25) loses its night frost
-    # one 231-s step before KRC does, so one sample at 11:45 is 19 K off.
+    # 143 of 144 within 1.5 K RMS; the one above (s45 Ls 60 TI 80 A 0.25) has two periodic
+    # states and the default spin-up reaches the one whose frost is gone a step before KRC's
+    # (test_frost_periodic_state_depends_on_the_start below), so one sample at 11:45 is 19 K off.
     assert (soil.rms_k <= 1.5).sum() >= 143
     assert soil.rms_k.max() < 2.0
     assert soil.rms_k.median() < 0.05
@@ -135,6 +136,34 @@ def test_frost_default_variant_matches_krc_where_frost_forms_after_the_season_st
     assert (quirk.model_max_k - quirk.krc_max_k).median() > 5.0
     plain = d[d.frost_albedo_all_sol == 0]
     assert plain.rms_k.max() < 0.5
+
+
+def test_frost_periodic_state_depends_on_the_start(frost):
+    # KRC's rule (copied): the step in which the last frost sublimates stays at the frost point
+    # and the rest of that step's energy is lost. A case whose frost runs out near a step
+    # boundary then has two periodic states, one step apart in frost-out time. Which one a
+    # spin-up reaches depends on where it starts; KRC's own (80 extrapolated seasons) picks
+    # either. From the frost point gisslip reaches the other state of the same model.
+    cold = krc_frost_comparison(FROST, config=replace(KRC_SOL, max_sols=300,
+                                                      frost=replace(KRC_SOL.frost, start="frost-point")))
+    c, k = frost.cases, cold.cases
+    assert c.converged.all() and k.converged.all()
+    assert np.array_equal(frost.frost_kg_m2[~c.model_frosted], cold.frost_kg_m2[~c.model_frosted])
+    rms = dict(zip(c.case_id, zip(c.rms_k, k.rms_k, strict=True), strict=True))
+    s45, n50 = ("fr_s45_ls060_ti0080_a0.25_tau0.30_s00az000_e1.00_afsoil",
+                "fr_n50_ls300_ti0080_a0.15_tau0.30_s00az000_e1.00_afsoil")
+    assert rms[s45][0] > 1.5 and rms[s45][1] < 0.1  # KRC is in the state reached from the cold side
+    assert rms[n50][0] < 0.3 and rms[n50][1] > 1.5  # and here in the one reached from the warm side
+    i = int(np.flatnonzero(c.case_id == s45)[0])
+    noon = 46  # 11:30, the last KRC sample with frost before it runs out at 11:45
+    assert frost.frost_kg_m2[i, noon] < 0.115 < cold.frost_kg_m2[i, noon]
+    soil = (c.frost_variant == "soil").to_numpy()
+    assert (c.rms_k[soil] <= 1.5).sum() == (k.rms_k[soil] <= 1.5).sum() == 143
+
+
+def test_frost_config_rejects_an_unknown_start():
+    with pytest.raises(InputError, match="start"):
+        FrostConfig(start="warm")
 
 
 def test_surface_never_goes_below_the_frost_point_and_frost_agrees_with_krc(frost):

@@ -18,6 +18,7 @@ Examples
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -55,6 +56,15 @@ class FrostConfig:
         Frost mass over which the albedo goes from the soil's to ``albedo`` (FROEXT).
     latent_heat_j_kg : float, default 589944
         Latent heat of CO2 sublimation (CFROST).
+    start : {"equilibrium", "frost-point"}, default "equilibrium"
+        Where a fixed-Ls spin-up starts. ``"equilibrium"``: isothermal at the radiative
+        equilibrium of the sol-mean fluxes, with the sol-mean reset every sol.
+        ``"frost-point"``: isothermal at the frost point, and sols with frost march plainly
+        (no mean reset), so the periodic state is approached from the frosted side. The two
+        differ only where the periodic state is not unique: KRC's rule that the step in which
+        the last frost sublimates stays at the frost point (its leftover energy lost) can
+        leave two periodic states whose frost lasts one step longer or shorter
+        (docs/thermal.md, *Frost set*). Cases that never reach the frost point are the same.
     """
 
     enabled: bool = True
@@ -63,8 +73,12 @@ class FrostConfig:
     emissivity: float | None = 0.95
     albedo_scale_kg_m2: float = 50.0
     latent_heat_j_kg: float = 589_944.0
+    start: Literal["equilibrium", "frost-point"] = "equilibrium"
 
     def __post_init__(self) -> None:
+        if self.start not in ("equilibrium", "frost-point"):
+            raise InputError(f"expected 'equilibrium' or 'frost-point', found {self.start!r}",
+                             source="FrostConfig", field="start")
         if self.frost_point_k is not None and not 50.0 <= self.frost_point_k <= 250.0:
             raise InputError(f"expected a frost point in [50, 250] K, found {self.frost_point_k!r}",
                              source="FrostConfig", field="frost_point_k")

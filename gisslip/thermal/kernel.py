@@ -41,8 +41,8 @@ def _surface_newton(rhs, kk, E, x):
 @numba.njit(cache=True, fastmath=False, parallel=True)
 def march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, xc, f_elim,
           inv_den, c_theta, c_expl, dt, period, tol, max_sols, albedo, t_frost, t_sat, frost_on,
-          frost_albedo, frost_emis, frost_scale, latent, ts_out, ta_out, dir_out, net_out,
-          nsol_out, conv_out, frost_out):
+          frost_albedo, frost_emis, frost_scale, latent, cold_start, ts_out, ta_out, dir_out,
+          net_out, nsol_out, conv_out, frost_out):
     n_case = surf_k.shape[0]
     n_step = q_sol.shape[1]
     n_lay = h.shape[0]
@@ -73,7 +73,7 @@ def march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, x
         # No sunlight all sol (polar night) has a 0 K equilibrium: start at the frost point
         # (or a cold floor without frost) so the march stays finite.
         floor = tf if frost_on else 50.0
-        if not t0 > floor:
+        if not t0 > floor or (cold_start and frost_on):
             t0 = floor
             t4 = t0 ** 4
         if bt > 1e-9:
@@ -210,6 +210,8 @@ def march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, x
                 break
             if sol == max_sols - 1:
                 break
+            if cold_start and (frost_steps > 0 or snow):
+                continue  # a plain march from the frost point: no warm-side mean reset
             for i in range(n_lay):
                 T[i] += ms + dts + grad * xc[i] - m[i]
             ts += dts

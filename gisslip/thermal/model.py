@@ -520,7 +520,7 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
           alb_f if fr.albedo is None else np.full(n, float(fr.albedo)),
           eps_f if fr.emissivity is None else np.full(n, float(fr.emissivity)),
           float(fr.albedo_scale_kg_m2),
-          float(fr.latent_heat_j_kg), ts_out, ta_out, dir_out, net_out, nsol_out, conv_out,
+          float(fr.latent_heat_j_kg), fr.start == "frost-point", ts_out, ta_out, dir_out, net_out, nsol_out, conv_out,
           frost_out)
     surface = np.ascontiguousarray(sun["surface"][inverse])
     return DiurnalSolution(
