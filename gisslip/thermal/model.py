@@ -331,13 +331,13 @@ def site_pressure(pressure_pa: ArrayLike | None, elevation_m: ArrayLike | None,
     """
     if pressure_pa is not None and elevation_m is not None:
         raise InputError("give pressure_pa or elevation_m, not both", source="pressure_pa")
-    if pressure_pa is None and elevation_m is None:
-        raise InputError("expected the local surface pressure (pressure_pa) or the elevation "
-                         "(elevation_m); found neither", source="pressure_pa")
     if pressure_pa is not None:
         p = _as_float("pressure_pa", pressure_pa)
         _check_range("pressure_pa", p, 0.0, 2.0e5, what="Pa")
         return p
+    if elevation_m is None:
+        raise InputError("expected the local surface pressure (pressure_pa) or the elevation "
+                         "(elevation_m); found neither", source="pressure_pa")
     z = _as_float("elevation_m", elevation_m)
     _check_range("elevation_m", z, -12_000.0, 30_000.0, what="m")
     if ls_deg is None:
@@ -393,6 +393,168 @@ def insolation(albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike, tau:
     }
 
 
+@dataclass(frozen=True)
+class _Cases:
+    """The checked case arguments of a batch, broadcast and flattened (one entry per case)."""
+
+    shape: tuple[int, ...]
+    ti: NDArray
+    albedo: NDArray
+    emissivity: NDArray
+    lat: NDArray
+    ls: NDArray
+    tau: NDArray
+    pressure: NDArray
+    slope: NDArray
+    azimuth: NDArray
+    sun_dist: NDArray | None
+    subsolar_lat: NDArray | None
+
+
+def _checked(name: str, value: ArrayLike, lo: float, hi: float, what: str, **open_ends: bool) -> NDArray:
+    arr = _as_float(name, value)
+    _check_range(name, arr, lo, hi, what=what, **open_ends)
+    return arr
+
+
+def _check_cases(ti: ArrayLike, albedo: ArrayLike, emissivity: ArrayLike, lat_deg: ArrayLike,
+                 ls_deg: ArrayLike, tau: ArrayLike, pressure_pa: ArrayLike | None,
+                 elevation_m: ArrayLike | None, slope_deg: ArrayLike, slope_azimuth_deg: ArrayLike,
+                 sun_dist_au: ArrayLike | None, subsolar_lat_deg: ArrayLike | None) -> _Cases:
+    """Check every case argument of :func:`solve_diurnal` and broadcast them together."""
+    named = {
+        "ti": _checked("ti", ti, 0.0, 1.0e5, "thermal inertia (J m-2 K-1 s-1/2)", lo_open=True),
+        "albedo": _checked("albedo", albedo, 0.0, 1.0, "albedo"),
+        "emissivity": _checked("emissivity", emissivity, 0.0, 1.0, "emissivity", lo_open=True),
+        "lat": _checked("lat_deg", lat_deg, -90.0, 90.0, "latitude degrees"),
+        "ls": check_ls(ls_deg),
+    }
+    named["tau"] = _checked("tau", tau, 0.0, 20.0, "dust opacity")
+    named["pressure"] = site_pressure(pressure_pa, elevation_m, named["ls"])
+    named["slope"] = _checked("slope_deg", slope_deg, 0.0, 90.0, "slope degrees", hi_open=True)
+    named["azimuth"] = _checked("slope_azimuth_deg", slope_azimuth_deg, -360.0, 360.0, "degrees")
+    if sun_dist_au is not None:
+        named["sun_dist"] = _checked("sun_dist_au", sun_dist_au, 0.1, 10.0, "AU")
+    if subsolar_lat_deg is not None:
+        named["subsolar_lat"] = _checked("subsolar_lat_deg", subsolar_lat_deg, -90.0, 90.0, "degrees")
+    try:
+        arrays = np.broadcast_arrays(*named.values())
+    except ValueError as exc:
+        shapes = ", ".join(f"{k} {np.shape(v)}" for k, v in named.items() if np.ndim(v))
+        raise InputError(f"expected case arguments that broadcast together, found shapes {shapes}",
+                         source="solve_diurnal") from exc
+    flat = {k: a.ravel() for k, a in zip(named, arrays, strict=True)}
+    return _Cases(shape=arrays[0].shape, sun_dist=flat.pop("sun_dist", None),
+                  subsolar_lat=flat.pop("subsolar_lat", None), **flat)
+
+
+def _case_sunlight(cases: _Cases, hours: NDArray, atm: AtmosphereConfig) -> dict[str, NDArray]:
+    """Sunlight (``absorbed``, ``atmosphere``, ``surface``; (n_cases, n_steps)) at ``hours``.
+
+    Sunlight does not depend on TI or emissivity: it is computed once per distinct geometry,
+    in chunks of 500 (the two-stream keeps ~30 temporaries of (chunk, n_steps)).
+    """
+    nan = np.full_like(cases.albedo, np.nan)
+    geo = np.column_stack([cases.albedo, cases.lat, cases.ls, cases.tau, cases.pressure, cases.slope,
+                           cases.azimuth, nan if cases.sun_dist is None else cases.sun_dist,
+                           nan if cases.subsolar_lat is None else cases.subsolar_lat])
+    uniq, inverse = np.unique(geo, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    parts = []
+    for s0 in range(0, uniq.shape[0], 500):
+        u = uniq[s0:s0 + 500]
+        parts.append(insolation(u[:, 0], lat_deg=u[:, 1], ls_deg=u[:, 2], tau=u[:, 3],
+                                pressure_pa=u[:, 4], hours=hours, slope_deg=u[:, 5],
+                                slope_azimuth_deg=u[:, 6],
+                                sun_dist_au=None if cases.sun_dist is None else u[:, 7],
+                                subsolar_lat_deg=None if cases.subsolar_lat is None else u[:, 8],
+                                atmosphere=atm))
+    return {k: np.ascontiguousarray(np.concatenate([p[k] for p in parts])[inverse])
+            for k in ("absorbed", "atmosphere", "surface")}
+
+
+@dataclass(frozen=True)
+class _Conduction:
+    """The TI-independent conduction factors of one layer grid and time step."""
+
+    h: NDArray  # layer thicknesses, skin depths
+    d: NDArray  # distances between successive centres (d[0]: surface to the first centre)
+    centre: NDArray
+    f_elim: NDArray  # bottom-up elimination: T_i = e_i + f_i T_{i-1}
+    inv_den: NDArray
+    c_theta: float  # implicit and explicit weights of the theta scheme
+    c_expl: float
+
+
+def _conduction(grid: LayerGrid, dt: float, period: float, theta: float) -> _Conduction:
+    """Shared tridiagonal factors (bottom-up elimination), identical for every TI."""
+    h = grid.thickness
+    d = np.empty_like(h)
+    d[0] = grid.centre[0]
+    d[1:] = np.diff(grid.centre)
+    c = np.pi * dt / period
+    ct = c * theta
+    n_lay = h.size
+    f_elim = np.empty(n_lay)
+    inv_den = np.empty(n_lay)
+    for i in range(n_lay - 1, -1, -1):
+        b = h[i] + ct / d[i] + (ct / d[i + 1] if i < n_lay - 1 else 0.0)
+        den = b - (ct / d[i + 1]) * f_elim[i + 1] if i < n_lay - 1 else b
+        inv_den[i] = 1.0 / den
+        f_elim[i] = (ct / d[i]) * inv_den[i]
+    return _Conduction(h=h, d=d, centre=grid.centre, f_elim=f_elim, inv_den=inv_den, c_theta=ct,
+                       c_expl=c * (1.0 - theta))
+
+
+def _bottom_heat_flow(cases: _Cases, cfg: ThermalConfig, sky: NDArray, t_frost: NDArray) -> NDArray:
+    """Heat flow into the bottom of each diurnal column, W m^-2: the geothermal flux, plus in
+    seasonal mode the heat flow the seasons leave (:mod:`gisslip.thermal.seasons`)."""
+    q_up = np.full(cases.ti.shape, cfg.geothermal_flux_wm2)
+    if cfg.spinup != "seasonal":
+        return q_up
+    fr = cfg.frost
+    heat, _ = seasonal_heat_flow(
+        ti=cases.ti, albedo=cases.albedo, emissivity=cases.emissivity, lat_deg=cases.lat,
+        ls_deg=cases.ls, tau=cases.tau, pressure_pa=cases.pressure, slope_deg=cases.slope,
+        slope_azimuth_deg=cases.azimuth, sky=sky, t_frost=t_frost, frost_on=fr.enabled,
+        latent=fr.latent_heat_j_kg, atm=cfg.atmosphere, period_s=float(cfg.period_s),
+        grid=layer_grid(dataclasses.replace(cfg, bottom_skin=cfg.seasonal_bottom_skin)),
+        insolation=insolation)
+    return q_up + heat
+
+
+def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray]) -> dict[str, NDArray]:
+    """Run the compiled kernel on every case; the final sol's arrays (flat, one row per case)."""
+    atm, fr = cfg.atmosphere, cfg.frost
+    n_step = int(cfg.steps_per_sol)
+    period = float(cfg.period_s)
+    dt = period / n_step
+    p = cases.pressure
+    sky = (1.0 + np.cos(np.radians(cases.slope))) / 2.0
+    tau_ir = _atm.ir_zenith_opacity(cases.tau, p, gas_opacity=atm.ir_gas_opacity,
+                                    dust_ir_ratio=atm.ir_dust_ratio, p_ref_pa=atm.reference_pressure_pa)
+    beta = _atm.ir_absorptivity(tau_ir, atm.ir_opacity_factor)
+    cond = _conduction(layer_grid(cfg), dt, period, cfg.theta)
+    scale = np.sqrt(np.pi / period)
+    t_frost = fr.point_k(p)
+    q_geo_nd = _bottom_heat_flow(cases, cfg, sky, t_frost) * scale / cases.ti
+    n = cases.ti.size
+    eps = cases.emissivity
+    out = {"ts": np.empty((n, n_step)), "ta": np.empty((n, n_step)), "down_ir": np.empty((n, n_step)),
+           "net": np.empty(n), "n_sols": np.empty(n, dtype=np.int64), "converged": np.empty(n, dtype=np.bool_),
+           "frost": np.empty((n, n_step))}
+    march(cases.ti * scale / cond.d[0], eps * sky * SIGMA, eps, beta, atm.atm_cp * p / atm.gravity, q_geo_nd,
+          sun["absorbed"], sun["atmosphere"], cond.h, cond.d, cond.centre, cond.f_elim, cond.inv_den,
+          cond.c_theta, cond.c_expl, dt, period, float(cfg.tol_k), int(cfg.max_sols), cases.albedo, t_frost,
+          atmosphere_saturation_k(p), bool(fr.enabled),
+          cases.albedo if fr.albedo is None else np.full(n, float(fr.albedo)),
+          eps if fr.emissivity is None else np.full(n, float(fr.emissivity)),
+          float(fr.albedo_scale_kg_m2), float(fr.latent_heat_j_kg), fr.start == "frost-point",
+          out["ts"], out["ta"], out["down_ir"], out["net"], out["n_sols"], out["converged"], out["frost"])
+    out["t_frost"] = t_frost
+    return out
+
+
 def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike,
                   tau: ArrayLike = 0.5, pressure_pa: ArrayLike | None = None,
                   elevation_m: ArrayLike | None = None, emissivity: ArrayLike = 1.0,
@@ -407,134 +569,24 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
     cfg = config or ThermalConfig()
     if seasonal is not None:
         cfg = dataclasses.replace(cfg, spinup="seasonal" if seasonal else "fixed-ls")
-    atm = cfg.atmosphere
-    ti_a = _as_float("ti", ti)
-    _check_range("ti", ti_a, 0.0, 1.0e5, lo_open=True, what="thermal inertia (J m-2 K-1 s-1/2)")
-    alb_a = _as_float("albedo", albedo)
-    _check_range("albedo", alb_a, 0.0, 1.0, what="albedo")
-    eps_a = _as_float("emissivity", emissivity)
-    _check_range("emissivity", eps_a, 0.0, 1.0, lo_open=True, what="emissivity")
-    lat_a = _as_float("lat_deg", lat_deg)
-    _check_range("lat_deg", lat_a, -90.0, 90.0, what="latitude degrees")
-    ls_a = check_ls(ls_deg)
-    tau_a = _as_float("tau", tau)
-    _check_range("tau", tau_a, 0.0, 20.0, what="dust opacity")
-    p_a = site_pressure(pressure_pa, elevation_m, ls_a)
-    slope_a = _as_float("slope_deg", slope_deg)
-    _check_range("slope_deg", slope_a, 0.0, 90.0, hi_open=True, what="slope degrees")
-    az_a = _as_float("slope_azimuth_deg", slope_azimuth_deg)
-    _check_range("slope_azimuth_deg", az_a, -360.0, 360.0, what="degrees")
-    extra = []
-    if sun_dist_au is not None:
-        dist_a = _as_float("sun_dist_au", sun_dist_au)
-        _check_range("sun_dist_au", dist_a, 0.1, 10.0, what="AU")
-        extra.append(dist_a)
-    if subsolar_lat_deg is not None:
-        dec_a = _as_float("subsolar_lat_deg", subsolar_lat_deg)
-        _check_range("subsolar_lat_deg", dec_a, -90.0, 90.0, what="degrees")
-        extra.append(dec_a)
-    arrays = np.broadcast_arrays(ti_a, alb_a, eps_a, lat_a, ls_a, tau_a, p_a, slope_a, az_a, *extra)
-    shape = arrays[0].shape
-    flat = [a.ravel() for a in arrays]
-    ti_f, alb_f, eps_f, lat_f, ls_f, tau_f, p_f, slope_f, az_f = flat[:9]
-    k = 9
-    dist_f = dec_f = None
-    if sun_dist_au is not None:
-        dist_f = flat[k]
-        k += 1
-    if subsolar_lat_deg is not None:
-        dec_f = flat[k]
-
+    cases = _check_cases(ti, albedo, emissivity, lat_deg, ls_deg, tau, pressure_pa, elevation_m, slope_deg,
+                         slope_azimuth_deg, sun_dist_au, subsolar_lat_deg)
     n_step = int(cfg.steps_per_sol)
-    period = float(cfg.period_s)
-    dt = period / n_step
-    mid_hours = 24.0 * (np.arange(n_step) + 0.5) / n_step
-    # Sunlight does not depend on TI or emissivity: compute it once per distinct geometry.
-    geo = np.column_stack([alb_f, lat_f, ls_f, tau_f, p_f, slope_f, az_f,
-                           dist_f if dist_f is not None else np.full_like(alb_f, np.nan),
-                           dec_f if dec_f is not None else np.full_like(alb_f, np.nan)])
-    uniq, inverse = np.unique(geo, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
-    # In chunks of geometries: the two-stream keeps ~30 temporaries of (chunk, n_steps).
-    parts = []
-    for s0 in range(0, uniq.shape[0], 500):
-        u = uniq[s0:s0 + 500]
-        parts.append(insolation(u[:, 0], lat_deg=u[:, 1], ls_deg=u[:, 2], tau=u[:, 3],
-                                pressure_pa=u[:, 4], hours=mid_hours, slope_deg=u[:, 5],
-                                slope_azimuth_deg=u[:, 6],
-                                sun_dist_au=None if dist_f is None else u[:, 7],
-                                subsolar_lat_deg=None if dec_f is None else u[:, 8], atmosphere=atm))
-    sun = {k: np.concatenate([p[k] for p in parts]) for k in ("absorbed", "atmosphere", "surface")}
-    q_sol = np.ascontiguousarray(sun["absorbed"][inverse])
-    q_atm = np.ascontiguousarray(sun["atmosphere"][inverse])
-
-    sky = (1.0 + np.cos(np.radians(slope_f))) / 2.0
-    tau_ir = _atm.ir_zenith_opacity(tau_f, p_f, gas_opacity=atm.ir_gas_opacity,
-                                    dust_ir_ratio=atm.ir_dust_ratio, p_ref_pa=atm.reference_pressure_pa)
-    beta = _atm.ir_absorptivity(tau_ir, atm.ir_opacity_factor)
-    atm_cap = atm.atm_cp * p_f / atm.gravity
-
-    grid = layer_grid(cfg)
-    h = grid.thickness
-    d = np.empty_like(h)
-    d[0] = grid.centre[0]
-    d[1:] = np.diff(grid.centre)
-    theta = cfg.theta
-    c = np.pi * dt / period
-    ct = c * theta
-    # Shared tridiagonal factors (bottom-up elimination), identical for every TI.
-    n_lay = h.size
-    f_elim = np.empty(n_lay)
-    inv_den = np.empty(n_lay)
-    for i in range(n_lay - 1, -1, -1):
-        b = h[i] + ct / d[i] + (ct / d[i + 1] if i < n_lay - 1 else 0.0)
-        den = b - (ct / d[i + 1]) * f_elim[i + 1] if i < n_lay - 1 else b
-        inv_den[i] = 1.0 / den
-        f_elim[i] = (ct / d[i]) * inv_den[i]
-    scale = np.sqrt(np.pi / period)
-    surf_k = ti_f * scale / d[0]
-    q_up = np.full(ti_f.shape, cfg.geothermal_flux_wm2)
-    fr = cfg.frost
-    t_frost = fr.point_k(p_f)
-    if cfg.spinup == "seasonal":
-        heat, _ = seasonal_heat_flow(
-            ti=ti_f, albedo=alb_f, emissivity=eps_f, lat_deg=lat_f, ls_deg=ls_f, tau=tau_f,
-            pressure_pa=p_f, slope_deg=slope_f, slope_azimuth_deg=az_f, sky=sky, t_frost=t_frost,
-            frost_on=fr.enabled, latent=fr.latent_heat_j_kg, atm=atm, period_s=period,
-            grid=layer_grid(dataclasses.replace(cfg, bottom_skin=cfg.seasonal_bottom_skin)),
-            insolation=insolation)
-        q_up = q_up + heat
-    q_geo_nd = q_up * scale / ti_f
-
-    n = ti_f.size
-    ts_out = np.empty((n, n_step))
-    ta_out = np.empty((n, n_step))
-    dir_out = np.empty((n, n_step))
-    net_out = np.empty(n)
-    nsol_out = np.empty(n, dtype=np.int64)
-    conv_out = np.empty(n, dtype=np.bool_)
-    frost_out = np.empty((n, n_step))
-    march(surf_k, eps_f * sky * SIGMA, eps_f, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d,
-          grid.centre, f_elim, inv_den, ct, c * (1.0 - theta), dt, period, float(cfg.tol_k),
-          int(cfg.max_sols), alb_f, t_frost, atmosphere_saturation_k(p_f), bool(fr.enabled),
-          alb_f if fr.albedo is None else np.full(n, float(fr.albedo)),
-          eps_f if fr.emissivity is None else np.full(n, float(fr.emissivity)),
-          float(fr.albedo_scale_kg_m2),
-          float(fr.latent_heat_j_kg), fr.start == "frost-point", ts_out, ta_out, dir_out, net_out, nsol_out, conv_out,
-          frost_out)
-    surface = np.ascontiguousarray(sun["surface"][inverse])
+    sun = _case_sunlight(cases, 24.0 * (np.arange(n_step) + 0.5) / n_step, cfg.atmosphere)
+    out = _march_cases(cases, cfg, sun)
+    curve = cases.shape + (n_step,)
     return DiurnalSolution(
         hours=24.0 * (np.arange(n_step) + 1.0) / n_step,
-        ts_k=ts_out.reshape(shape + (n_step,)),
-        ta_k=ta_out.reshape(shape + (n_step,)),
-        solar_surface_wm2=surface.reshape(shape + (n_step,)),
-        absorbed_solar_wm2=q_sol.reshape(shape + (n_step,)),
-        down_ir_wm2=dir_out.reshape(shape + (n_step,)),
-        net_surface_flux_wm2=net_out.reshape(shape),
-        n_sols=nsol_out.reshape(shape),
-        converged=conv_out.reshape(shape),
-        frost_kg_m2=frost_out.reshape(shape + (n_step,)),
-        frost_point_k=t_frost.reshape(shape),
+        ts_k=out["ts"].reshape(curve),
+        ta_k=out["ta"].reshape(curve),
+        solar_surface_wm2=sun["surface"].reshape(curve),
+        absorbed_solar_wm2=sun["absorbed"].reshape(curve),
+        down_ir_wm2=out["down_ir"].reshape(curve),
+        net_surface_flux_wm2=out["net"].reshape(cases.shape),
+        n_sols=out["n_sols"].reshape(cases.shape),
+        converged=out["converged"].reshape(cases.shape),
+        frost_kg_m2=out["frost"].reshape(curve),
+        frost_point_k=out["t_frost"].reshape(cases.shape),
     )
 
 
