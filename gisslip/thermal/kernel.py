@@ -38,11 +38,52 @@ def _surface_newton(rhs, kk, E, x):
     return x
 
 
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _start_state(q_sol, q_atm, E, eps, bt, tf, frost_on, cold_start):
+    """Start temperatures (surface and column, atmosphere): the radiative equilibrium of the
+    sol-mean fluxes, or the frost point (``cold_start``, or no sunlight all sol)."""
+    n_step = q_sol.shape[0]
+    qs_mean = 0.0
+    qa_mean = 0.0
+    for n in range(n_step):
+        qs_mean += q_sol[n]
+        qa_mean += q_atm[n]
+    qs_mean /= n_step
+    qa_mean /= n_step
+    t4 = (qs_mean + E * qa_mean / (2.0 * _SIGMA)) / (E * (1.0 - 0.5 * bt * eps))
+    t0 = t4 ** 0.25
+    # No sunlight all sol (polar night) has a 0 K equilibrium: start at the frost point
+    # (or a cold floor without frost) so the march stays finite.
+    floor = tf if frost_on else 50.0
+    if not t0 > floor or (cold_start and frost_on):
+        t0 = floor
+        t4 = t0 ** 4
+    if bt > 1e-9:
+        ta = ((qa_mean / (bt * _SIGMA) + eps * t4) / 2.0) ** 0.25
+    else:
+        ta = t0 * (eps / 2.0) ** 0.25
+    return t0, ta
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _energy_newton(fg, fa, E, eps, bt, ts3, ta3):
+    """Shifts (dTs, dTa) that cancel the column's heat gain ``fg`` and the atmosphere's ``fa``
+    over a sol (W m^-2), against their radiative derivatives (sol means of Ts^3, Ta^3)."""
+    j11 = -4.0 * E * ts3
+    j12 = 4.0 * E * bt * ta3
+    j21 = 4.0 * bt * _SIGMA * eps * ts3
+    j22 = -8.0 * bt * _SIGMA * ta3
+    if bt > 1e-9:
+        det = j11 * j22 - j12 * j21
+        return -(j22 * fg - j12 * fa) / det, -(-j21 * fg + j11 * fa) / det
+    return -fg / j11, 0.0
+
+
 @numba.njit(cache=True, fastmath=False, parallel=True)
-def march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, xc, f_elim,
-          inv_den, c_theta, c_expl, dt, period, tol, max_sols, albedo, t_frost, t_sat, frost_on,
-          frost_albedo, frost_emis, frost_scale, latent, cold_start, ts_out, ta_out, dir_out,
-          net_out, nsol_out, conv_out, frost_out):
+def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-step state kept in locals
+        surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, xc, f_elim, inv_den, c_theta,
+        c_expl, dt, period, tol, max_sols, albedo, t_frost, t_sat, frost_on, frost_albedo, frost_emis,
+        frost_scale, latent, cold_start, ts_out, ta_out, dir_out, net_out, nsol_out, conv_out, frost_out):
     n_case = surf_k.shape[0]
     n_step = q_sol.shape[1]
     n_lay = h.shape[0]
@@ -60,26 +101,7 @@ def march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, x
         alb = albedo[ic]
         bare_abs = 1.0 - alb
         grad = qg * period / np.pi  # periodic mean dT/dx, K per skin depth
-        # Start: radiative equilibrium of the sol-mean fluxes (surface and atmosphere).
-        qs_mean = 0.0
-        qa_mean = 0.0
-        for n in range(n_step):
-            qs_mean += q_sol[ic, n]
-            qa_mean += q_atm[ic, n]
-        qs_mean /= n_step
-        qa_mean /= n_step
-        t4 = (qs_mean + E * qa_mean / (2.0 * _SIGMA)) / (E * (1.0 - 0.5 * bt * eps))
-        t0 = t4 ** 0.25
-        # No sunlight all sol (polar night) has a 0 K equilibrium: start at the frost point
-        # (or a cold floor without frost) so the march stays finite.
-        floor = tf if frost_on else 50.0
-        if not t0 > floor or (cold_start and frost_on):
-            t0 = floor
-            t4 = t0 ** 4
-        if bt > 1e-9:
-            ta = ((qa_mean / (bt * _SIGMA) + eps * t4) / 2.0) ** 0.25
-        else:
-            ta = t0 * (eps / 2.0) ** 0.25
+        t0, ta = _start_state(q_sol[ic], q_atm[ic], E, eps, bt, tf, frost_on, cold_start)
         c_lower = np.empty(n_lay)  # c_theta / d_{i+1}: the coupling to the layer below
         for i in range(n_lay - 1):
             c_lower[i] = c_theta / d[i + 1]
@@ -182,20 +204,9 @@ def march(surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, x
             dts = 0.0
             dta = 0.0
             if frost_steps == 0 and not snow:
-                # Energy Newton: column heat gain (in W m^-2, via the scaling I sqrt(P/pi)
-                # = K d_0 P / pi) and atmosphere heat gain, against their radiative derivatives.
-                fg = gain * K * d[0] / np.pi
-                fa = cap * (ta - ta_start) / period
-                j11 = -4.0 * E * ts3
-                j12 = 4.0 * E * bt * ta3
-                j21 = 4.0 * bt * _SIGMA * eps * ts3
-                j22 = -8.0 * bt * _SIGMA * ta3
-                if bt > 1e-9:
-                    det = j11 * j22 - j12 * j21
-                    dts = -(j22 * fg - j12 * fa) / det
-                    dta = -(-j21 * fg + j11 * fa) / det
-                else:
-                    dts = -fg / j11
+                # Column heat gain in W m^-2 (via the scaling I sqrt(P/pi) = K d_0 P / pi).
+                dts, dta = _energy_newton(gain * K * d[0] / np.pi, cap * (ta - ta_start) / period,
+                                          E, eps, bt, ts3, ta3)
             # Frost that lasts all sol grows without end at a fixed season (no periodic mass);
             # frost that comes and goes must return to the same midnight amount.
             mass_ok = frost_steps == n_step or abs(mass - mass_start) < _MASS_TOL
