@@ -137,6 +137,214 @@ def _window_index(hours: NDArray, windows) -> NDArray:
     return idx
 
 
+@dataclass(frozen=True)
+class _Bins:
+    """The binned data of a batch of footprints, reduced to the bins some footprint uses."""
+
+    hours: NDArray  # (B,)
+    temps: NDArray  # (F, B), NaN where empty
+    use: NDArray  # (F, B) bool: finite and inside a window
+    weight: NDArray  # (F, B): 1 / sigma^2 where used, else 0
+    n_used: NDArray  # (F,)
+    n_windows: NDArray  # (F,)
+    single: bool  # temps_k was 1-D
+
+
+def _fit_bins(hours: ArrayLike, temps_k: ArrayLike, sigma_k: ArrayLike | None, windows) -> _Bins:
+    """Check the bins of :func:`fit_table` and weight them (1 / sigma^2, 0 outside the windows)."""
+    h = check_hours(hours)
+    if h.ndim != 1:
+        raise InputError(f"expected 1-D bin hours, found shape {h.shape}", source="hours")
+    t = check_temperatures(temps_k, allow_nan=True)
+    t2 = np.atleast_2d(t)
+    if t2.shape[-1] != h.size or t2.ndim != 2:
+        raise InputError(f"expected temps_k of shape (n_footprints, {h.size}), found {t.shape}",
+                         source="temps_k")
+    if sigma_k is None:
+        s2 = np.ones_like(t2)
+    else:
+        s2 = np.broadcast_to(np.asarray(sigma_k, dtype=float), t2.shape)
+        if np.any(~(s2[np.isfinite(t2)] > 0)):
+            raise InputError("expected positive uncertainties in K", source="sigma_k")
+    win = _window_index(h, windows)
+    use = np.isfinite(t2) & (win >= 0)[None, :]
+    w = np.where(use, 1.0 / np.where(use, s2, 1.0) ** 2, 0.0)
+    n_win = np.zeros(t2.shape[0], dtype=np.int64)
+    for k in range(int(win.max()) + 1 if win.size else 0):
+        n_win += np.any(use & (win == k)[None, :], axis=1)
+    # Only bins some footprint uses enter the matrix products.
+    cols = np.flatnonzero(use.any(axis=0))
+    n_used = use.sum(axis=1)
+    if cols.size < h.size:
+        h, t2, use, w = h[cols], t2[:, cols], use[:, cols], w[:, cols]
+    return _Bins(hours=h, temps=t2, use=use, weight=w, n_used=n_used, n_windows=n_win, single=t.ndim == 1)
+
+
+@dataclass(frozen=True)
+class _Minimum:
+    """Best fit of each footprint of a chunk: grid node, sub-grid offset and quadratic."""
+
+    i0: NDArray  # best grid node (TI, albedo index)
+    j0: NDArray
+    ic: NDArray  # centre of the 3 x 3 stencil
+    jc: NDArray
+    u: NDArray  # offset from the centre in grid steps (log TI, albedo)
+    v: NDArray
+    chi_min: NDArray
+    d: NDArray  # the quadratic's u^2, uv and v^2 terms
+    e: NDArray
+    ff: NDArray
+    refined: NDArray  # the quadratic is a bowl whose minimum is inside the stencil
+
+
+def _minimum(chi: NDArray, s0: NDArray, c_min: NDArray, jr: NDArray) -> _Minimum:
+    """Refine the grid minimum with a quadratic on the 3 x 3 neighbourhood of the best node."""
+    n_i, n_j = chi.shape[1:]
+    rows = np.arange(chi.shape[0])
+    i0 = np.argmin(c_min, axis=1)
+    j0 = jr[rows, i0]
+    ic = np.clip(i0, 1, n_i - 2)
+    jc = np.clip(j0, 1, n_j - 2)
+    stencil = np.stack([chi[rows, ic + du, jc + dv] for du in (-1, 0, 1) for dv in (-1, 0, 1)],
+                       axis=1) + s0[:, None]
+    grid_min = c_min[rows, i0]
+    a, b, c, d, e, ff = (stencil @ _QUAD_PINV.T).T
+    det = 4.0 * d * ff - e * e
+    good = (d > 0) & (det > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.where(good, (-2.0 * ff * b + e * c) / det, 0.0)
+        v = np.where(good, (-2.0 * d * c + e * b) / det, 0.0)
+    # Fall back to the grid node where the quadratic is not a bowl or jumps too far.
+    far = (np.abs(u) > 1.0) | (np.abs(v) > 1.0)
+    u = np.where(far, (i0 - ic).astype(float), u)
+    v = np.where(far, (j0 - jc).astype(float), v)
+    chi_min = np.where(good & ~far, a + b * u + c * v + d * u * u + e * u * v + ff * v * v,
+                       grid_min)
+    chi_min = np.clip(chi_min, 0.0, grid_min)
+    return _Minimum(i0=i0, j0=j0, ic=ic, jc=jc, u=u, v=v, chi_min=chi_min, d=d, e=e, ff=ff,
+                    refined=good & ~far)
+
+
+def _fit_rms_and_frost(table: LookupTable, model: NDArray, node_min: NDArray, m: _Minimum, temps: NDArray,
+                       use: NDArray, n_used: NDArray) -> tuple[NDArray, NDArray]:
+    """Residual RMS with the curve interpolated (bilinear in log TI, albedo) at the fit, and
+    whether the data are at (or near) the frost point or the best-fit curve reaches it."""
+    n_i, n_j, _ = model.shape
+    fi = np.clip(m.ic + m.u, 0, n_i - 1 - 1e-9)
+    fj = np.clip(m.jc + m.v, 0, n_j - 1 - 1e-9)
+    ia, ja = np.floor(fi).astype(int), np.floor(fj).astype(int)
+    wi, wj = (fi - ia)[:, None], (fj - ja)[:, None]
+    mfit = ((1 - wi) * (1 - wj) * model[ia, ja] + wi * (1 - wj) * model[ia + 1, ja]
+            + (1 - wi) * wj * model[ia, ja + 1] + wi * wj * model[ia + 1, ja + 1])
+    lowest_data = np.min(np.where(use, temps, np.inf), axis=1)
+    lowest_fit = np.minimum(np.minimum(node_min[ia, ja], node_min[ia + 1, ja]),
+                            np.minimum(node_min[ia, ja + 1], node_min[ia + 1, ja + 1]))
+    frosty = (lowest_data <= table.frost_point_k + FROST_MARGIN_K) | (lowest_fit <= table.frost_point_k + 1e-6)
+    res = np.where(use, temps - mfit, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = np.sqrt(np.sum(res * res, axis=1) / n_used)
+    return rms, frosty
+
+
+def _ti_profile(chi: NDArray, s0: NDArray, jr: NDArray, c_min: NDArray) -> NDArray:
+    """The misfit at each grid TI, minimised over albedo with a parabola through the three
+    nodes around the best one (the raw grid minimum sits too high). (F, I)."""
+    n_j = chi.shape[2]
+    jb = np.clip(jr, 1, n_j - 2)
+    c_m = np.take_along_axis(chi, (jb - 1)[..., None], axis=2)[..., 0] + s0[:, None]
+    c_0 = np.take_along_axis(chi, jb[..., None], axis=2)[..., 0] + s0[:, None]
+    c_p = np.take_along_axis(chi, (jb + 1)[..., None], axis=2)[..., 0] + s0[:, None]
+    curv = c_p - 2.0 * c_0 + c_m
+    with np.errstate(invalid="ignore", divide="ignore"):
+        prof = np.where(curv > 0, c_0 - (c_p - c_m) ** 2 / (8.0 * curv), c_0)
+    return np.minimum(np.maximum(prof, 0.0), np.maximum(c_min, 0.0))
+
+
+def _ti_interval(table: LookupTable, prof: NDArray, m: _Minimum, n_used: NDArray,
+                 delta: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """TI interval where the profile rises ``delta`` (times max(1, reduced chi^2)) above the
+    minimum: (low, high, open at the low end, open at the high end)."""
+    n_i = prof.shape[1]
+    log_ti = np.log(table.ti)
+    dlog = log_ti[1] - log_ti[0]
+    rows = np.arange(prof.shape[0])
+    dof = np.maximum(n_used - 2, 1)
+    scale = np.maximum(1.0, m.chi_min / dof)
+    thr = (m.chi_min + delta * scale)[:, None]
+    above = prof > thr
+    idx = np.arange(n_i)[None, :]
+    left = np.max(np.where(above & (idx < m.i0[:, None]), idx, -1), axis=1)
+    right = np.min(np.where(above & (idx > m.i0[:, None]), idx, n_i), axis=1)
+    thr1 = thr[:, 0]
+
+    def cross(k_out, k_in):
+        p_out = prof[rows, k_out]
+        p_in = prof[rows, k_in]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            frac = np.clip((thr1 - p_in) / (p_out - p_in), 0.0, 1.0)
+        return np.exp(log_ti[k_in] + frac * (log_ti[k_out] - log_ti[k_in]))
+
+    open_lo = left < 0
+    open_hi = right >= n_i
+    lo = np.where(open_lo, table.ti[0], cross(np.maximum(left, 0), np.maximum(left, 0) + 1))
+    hi = np.where(open_hi, table.ti[-1], cross(np.minimum(right, n_i - 1), np.minimum(right, n_i - 1) - 1))
+    # Inside the 3x3 stencil the quadratic's own profile is better than interpolating
+    # between grid TIs: chi2(u) = chi_min + (d - e^2 / 4f) (u - u*)^2.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d_eff = m.d - m.e * m.e / (4.0 * m.ff)
+        half = np.sqrt(delta * scale / d_eff)
+    inner = m.refined & (d_eff > 0) & (half <= 1.0)
+    lo = np.where(inner, np.exp(log_ti[m.ic] + (m.u - half) * dlog), lo)
+    hi = np.where(inner, np.exp(log_ti[m.ic] + (m.u + half) * dlog), hi)
+    return lo, hi, open_lo, open_hi
+
+
+def _fit_chunk(table: LookupTable, model: NDArray, node_min: NDArray, rhs_t: NDArray, bins: _Bins, sl: slice,
+               delta: float) -> dict[str, NDArray]:
+    """Fit the footprints ``sl`` of ``bins``: best fit, RMS, frost, TI interval and edge flags."""
+    n_i, n_j, _ = model.shape
+    wc = bins.weight[sl]
+    tc = np.where(bins.use[sl], bins.temps[sl], 0.0)
+    # chi2 = sum w T^2 - 2 (w T) M^T + w (M^2)^T as one matrix product.
+    chi = (np.concatenate([wc * tc, wc], axis=1) @ rhs_t).reshape(-1, n_i, n_j)
+    # The constant sum w T^2 per footprint changes no argmin: it is added only to the
+    # few values read below, not to the whole grid.
+    s0 = np.sum(wc * tc * tc, axis=1)
+    # Best albedo at every grid TI (one pass), then the best TI from those.
+    jr = np.argmin(chi, axis=2)
+    c_min = np.take_along_axis(chi, jr[..., None], axis=2)[..., 0] + s0[:, None]
+    m = _minimum(chi, s0, c_min, jr)
+    log_ti = np.log(table.ti)
+    ti_c = np.exp(log_ti[m.ic] + m.u * (log_ti[1] - log_ti[0]))
+    alb_c = table.albedo[m.jc] + m.v * (table.albedo[1] - table.albedo[0])
+    rms, frosty = _fit_rms_and_frost(table, model, node_min, m, bins.temps[sl], bins.use[sl], bins.n_used[sl])
+    lo, hi, open_lo, open_hi = _ti_interval(table, _ti_profile(chi, s0, jr, c_min), m, bins.n_used[sl], delta)
+    return {"ti": ti_c, "albedo": alb_c, "ti_low": np.minimum(lo, ti_c), "ti_high": np.maximum(hi, ti_c),
+            "rms_k": rms, "chi2": m.chi_min, "frost": frosty, "ti_at_edge": np.isin(m.i0, (0, n_i - 1)),
+            "albedo_at_edge": np.isin(m.j0, (0, n_j - 1)), "ci_open_low": open_lo, "ci_open_high": open_hi}
+
+
+_CHUNK_FLAGS = ("frost", "ti_at_edge", "albedo_at_edge", "ci_open_low", "ci_open_high")
+
+
+def _warn_flags(flags: list[list[str]], t_frost: float) -> None:
+    """One FrostWarning for the frost flags and one FitWarning summarising the others."""
+    n_f = len(flags)
+    counts: dict[str, int] = {}
+    for x in flags:
+        for name in x:
+            counts[name] = counts.get(name, 0) + 1
+    if counts.get("frost"):
+        warnings.warn(f"TI fit: {counts['frost']} of {n_f} footprint(s) touch the CO2 frost point "
+                      f"({t_frost:.1f} K); their TI is not a clean measurement (flag 'frost')",
+                      FrostWarning, stacklevel=3)
+    counts.pop("frost", None)
+    if counts:
+        what = ", ".join(f"{k}: {v}" for k, v in sorted(counts.items()))
+        warnings.warn(f"TI fit of {n_f} footprint(s) raised flags ({what}); read those values "
+                      "with care (TIFit.flags)", FitWarning, stacklevel=3)
+
+
 def fit_table(table: LookupTable, hours: ArrayLike, temps_k: ArrayLike, sigma_k: ArrayLike | None = None,
               *, windows=DEFAULT_WINDOWS, min_bins: int = 4, ci_level: float = 0.68,
               chunk: int = 512, warn: bool = True) -> TIFit:
@@ -169,194 +377,47 @@ def fit_table(table: LookupTable, hours: ArrayLike, temps_k: ArrayLike, sigma_k:
     TIFit
         Arrays of length n_footprints (scalars when ``temps_k`` is 1-D).
     """
-    h = check_hours(hours)
-    if h.ndim != 1:
-        raise InputError(f"expected 1-D bin hours, found shape {h.shape}", source="hours")
-    t = check_temperatures(temps_k, allow_nan=True)
-    single = t.ndim == 1
-    t2 = np.atleast_2d(t)
-    if t2.shape[-1] != h.size or t2.ndim != 2:
-        raise InputError(f"expected temps_k of shape (n_footprints, {h.size}), found {t.shape}",
-                         source="temps_k")
-    if sigma_k is None:
-        s2 = np.ones_like(t2)
-    else:
-        s2 = np.broadcast_to(np.asarray(sigma_k, dtype=float), t2.shape)
-        if np.any(~(s2[np.isfinite(t2)] > 0)):
-            raise InputError("expected positive uncertainties in K", source="sigma_k")
-    win = _window_index(h, windows)
-    use = np.isfinite(t2) & (win >= 0)[None, :]
-    w = np.where(use, 1.0 / np.where(use, s2, 1.0) ** 2, 0.0)
-    tt = np.where(use, t2, 0.0)
-    n_used = use.sum(axis=1)
-    n_win = np.zeros(t2.shape[0], dtype=np.int64)
-    for k in range(int(win.max()) + 1 if win.size else 0):
-        n_win += np.any(use & (win == k)[None, :], axis=1)
-
-    # Only bins some footprint uses enter the matrix products.
-    cols = np.flatnonzero(use.any(axis=0))
-    if cols.size < h.size:
-        h, t2, use, w, tt = h[cols], t2[:, cols], use[:, cols], w[:, cols], tt[:, cols]
-    model = table.sample(h)  # (I, J, B)
+    bins = _fit_bins(hours, temps_k, sigma_k, windows)
+    model = table.sample(bins.hours)  # (I, J, B)
     node_min = table.curves.min(axis=-1)  # (I, J): a node's coldest step
-    t_frost = table.frost_point_k
-    n_i, n_j, _ = model.shape
-    m2 = model.reshape(n_i * n_j, -1)
+    m2 = model.reshape(model.shape[0] * model.shape[1], -1)
     rhs_t = np.ascontiguousarray(np.concatenate([-2.0 * m2, m2 * m2], axis=1).T)  # (2B, I*J)
-    n_f = t2.shape[0]
-    ti_out = np.full(n_f, np.nan)
-    alb_out = np.full(n_f, np.nan)
-    lo_out = np.full(n_f, np.nan)
-    hi_out = np.full(n_f, np.nan)
-    rms_out = np.full(n_f, np.nan)
-    chi_out = np.full(n_f, np.nan)
+    n_f = bins.temps.shape[0]
+    out = {k: np.full(n_f, np.nan) for k in ("ti", "albedo", "ti_low", "ti_high", "rms_k", "chi2")}
     flags: list[list[str]] = [[] for _ in range(n_f)]
-    log_ti = np.log(table.ti)
-    dlog = log_ti[1] - log_ti[0]
-    alb = table.albedo
-    dalb = alb[1] - alb[0]
     delta = float(_chi2.ppf(ci_level, 1))
-    fit_ok = n_used >= 3
-    for f in np.flatnonzero(~fit_ok):
+    fit_ok = bins.n_used >= 3
+    for f in np.flatnonzero(~fit_ok).tolist():
         flags[f].append("too_few_bins")
     for s in range(0, n_f, chunk):
         sl = slice(s, min(n_f, s + chunk))
         okc = fit_ok[sl]
         if not okc.any():
             continue
-        wc, tc = w[sl], tt[sl]
-        # chi2 = sum w T^2 - 2 (w T) M^T + w (M^2)^T as one matrix product.
-        chi = (np.concatenate([wc * tc, wc], axis=1) @ rhs_t).reshape(-1, n_i, n_j)
-        # The constant sum w T^2 per footprint changes no argmin: it is added only to the
-        # few values read below, not to the whole grid.
-        s0 = np.sum(wc * tc * tc, axis=1)
-        rows = np.arange(chi.shape[0])
-        # Best albedo at every grid TI (one pass), then the best TI from those.
-        jr = np.argmin(chi, axis=2)
-        c_min = np.take_along_axis(chi, jr[..., None], axis=2)[..., 0] + s0[:, None]
-        i0 = np.argmin(c_min, axis=1)
-        j0 = jr[rows, i0]
-        ic = np.clip(i0, 1, n_i - 2)
-        jc = np.clip(j0, 1, n_j - 2)
-        stencil = np.stack([chi[rows, ic + du, jc + dv] for du in (-1, 0, 1) for dv in (-1, 0, 1)],
-                           axis=1) + s0[:, None]
-        grid_min = c_min[rows, i0]
-        a, b, c, d, e, ff = (stencil @ _QUAD_PINV.T).T
-        det = 4.0 * d * ff - e * e
-        good = (d > 0) & (det > 0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.where(good, (-2.0 * ff * b + e * c) / det, 0.0)
-            v = np.where(good, (-2.0 * d * c + e * b) / det, 0.0)
-        # Fall back to the grid node where the quadratic is not a bowl or jumps too far.
-        far = (np.abs(u) > 1.0) | (np.abs(v) > 1.0)
-        u = np.where(far, (i0 - ic).astype(float), u)
-        v = np.where(far, (j0 - jc).astype(float), v)
-        chi_min = np.where(good & ~far, a + b * u + c * v + d * u * u + e * u * v + ff * v * v,
-                           grid_min)
-        chi_min = np.clip(chi_min, 0.0, grid_min)
-        ti_c = np.exp(log_ti[ic] + u * dlog)
-        alb_c = alb[jc] + v * dalb
-        # Residual RMS with the curve interpolated (bilinear in log TI, albedo) at the fit.
-        fi = np.clip(ic + u, 0, n_i - 1 - 1e-9)
-        fj = np.clip(jc + v, 0, n_j - 1 - 1e-9)
-        ia, ja = np.floor(fi).astype(int), np.floor(fj).astype(int)
-        wi, wj = (fi - ia)[:, None], (fj - ja)[:, None]
-        mfit = ((1 - wi) * (1 - wj) * model[ia, ja] + wi * (1 - wj) * model[ia + 1, ja]
-                + (1 - wi) * wj * model[ia, ja + 1] + wi * wj * model[ia + 1, ja + 1])
-        usec = use[sl]
-        # Frost: the data at (or near) the frost point, or the best-fit curve reaching it.
-        lowest_data = np.min(np.where(usec, t2[sl], np.inf), axis=1)
-        lowest_fit = np.minimum(np.minimum(node_min[ia, ja], node_min[ia + 1, ja]),
-                                np.minimum(node_min[ia, ja + 1], node_min[ia + 1, ja + 1]))
-        frosty = (lowest_data <= t_frost + FROST_MARGIN_K) | (lowest_fit <= t_frost + 1e-6)
-        res = np.where(usec, t2[sl] - mfit, 0.0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rms = np.sqrt(np.sum(res * res, axis=1) / n_used[sl])
-        # Profile confidence interval on TI.
-        # The profile at each grid TI, minimised over albedo with a parabola through the
-        # three nodes around the best one (the raw grid minimum sits too high).
-        jb = np.clip(jr, 1, n_j - 2)
-        c_m = np.take_along_axis(chi, (jb - 1)[..., None], axis=2)[..., 0] + s0[:, None]
-        c_0 = np.take_along_axis(chi, jb[..., None], axis=2)[..., 0] + s0[:, None]
-        c_p = np.take_along_axis(chi, (jb + 1)[..., None], axis=2)[..., 0] + s0[:, None]
-        curv = c_p - 2.0 * c_0 + c_m
-        with np.errstate(invalid="ignore", divide="ignore"):
-            prof = np.where(curv > 0, c_0 - (c_p - c_m) ** 2 / (8.0 * curv), c_0)
-        prof = np.minimum(np.maximum(prof, 0.0), np.maximum(c_min, 0.0))  # (F, I)
-        dof = np.maximum(n_used[sl] - 2, 1)
-        scale = np.maximum(1.0, chi_min / dof)
-        thr = (chi_min + delta * scale)[:, None]
-        above = prof > thr
-        idx = np.arange(n_i)[None, :]
-        left = np.max(np.where(above & (idx < i0[:, None]), idx, -1), axis=1)
-        right = np.min(np.where(above & (idx > i0[:, None]), idx, n_i), axis=1)
-        thr1 = thr[:, 0]
-
-        def cross(k_out, k_in):
-            p_out = prof[rows, k_out]
-            p_in = prof[rows, k_in]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                frac = np.clip((thr1 - p_in) / (p_out - p_in), 0.0, 1.0)
-            return np.exp(log_ti[k_in] + frac * (log_ti[k_out] - log_ti[k_in]))
-
-        open_lo = left < 0
-        open_hi = right >= n_i
-        lo = np.where(open_lo, table.ti[0], cross(np.maximum(left, 0), np.maximum(left, 0) + 1))
-        hi = np.where(open_hi, table.ti[-1], cross(np.minimum(right, n_i - 1), np.minimum(right, n_i - 1) - 1))
-        # Inside the 3x3 stencil the quadratic's own profile is better than interpolating
-        # between grid TIs: chi2(u) = chi_min + (d - e^2 / 4f) (u - u*)^2.
-        with np.errstate(invalid="ignore", divide="ignore"):
-            d_eff = d - e * e / (4.0 * ff)
-            half = np.sqrt(delta * scale / d_eff)
-        inner = good & ~far & (d_eff > 0) & (half <= 1.0)
-        lo = np.where(inner, np.exp(log_ti[ic] + (u - half) * dlog), lo)
-        hi = np.where(inner, np.exp(log_ti[ic] + (u + half) * dlog), hi)
-        lo = np.minimum(lo, ti_c)
-        hi = np.maximum(hi, ti_c)
+        res = _fit_chunk(table, model, node_min, rhs_t, bins, sl, delta)
         for k, f in enumerate(range(sl.start, sl.stop)):
             if not okc[k]:
                 continue
-            ti_out[f], alb_out[f], lo_out[f], hi_out[f] = ti_c[k], alb_c[k], lo[k], hi[k]
-            rms_out[f], chi_out[f] = rms[k], chi_min[k]
-            if frosty[k]:
-                flags[f].append("frost")
-            if i0[k] in (0, n_i - 1):
-                flags[f].append("ti_at_edge")
-            if j0[k] in (0, n_j - 1):
-                flags[f].append("albedo_at_edge")
-            if open_lo[k]:
-                flags[f].append("ci_open_low")
-            if open_hi[k]:
-                flags[f].append("ci_open_high")
+            for name in out:
+                out[name][f] = res[name][k]
+            flags[f] += [name for name in _CHUNK_FLAGS if res[name][k]]
     for f in range(n_f):
-        if fit_ok[f] and n_used[f] < min_bins:
+        if fit_ok[f] and bins.n_used[f] < min_bins:
             flags[f].insert(0, "few_bins")
-        if fit_ok[f] and windows is not None and len(windows) > 1 and n_win[f] < 2:
+        if fit_ok[f] and windows is not None and len(windows) > 1 and bins.n_windows[f] < 2:
             flags[f].insert(0, "one_window")
     flag_arr = np.array([",".join(x) for x in flags], dtype=object)
     if warn and n_f:
-        counts: dict[str, int] = {}
-        for x in flags:
-            for name in x:
-                counts[name] = counts.get(name, 0) + 1
-        if counts.get("frost"):
-            warnings.warn(f"TI fit: {counts['frost']} of {n_f} footprint(s) touch the CO2 frost point "
-                          f"({t_frost:.1f} K); their TI is not a clean measurement (flag 'frost')",
-                          FrostWarning, stacklevel=2)
-        counts.pop("frost", None)
-        if counts:
-            what = ", ".join(f"{k}: {v}" for k, v in sorted(counts.items()))
-            warnings.warn(f"TI fit of {n_f} footprint(s) raised flags ({what}); read those values "
-                          "with care (TIFit.flags)", FitWarning, stacklevel=2)
-    out = TIFit(ti=ti_out, albedo=alb_out, ti_low=lo_out, ti_high=hi_out, rms_k=rms_out,
-                n_bins=n_used, n_windows=n_win, chi2=chi_out, flags=flag_arr,
-                windows=tuple(windows) if windows is not None else (), ci_level=ci_level)
-    if single:
-        out = TIFit(ti=float(ti_out[0]), albedo=float(alb_out[0]), ti_low=float(lo_out[0]),
-                    ti_high=float(hi_out[0]), rms_k=float(rms_out[0]), n_bins=int(n_used[0]),
-                    n_windows=int(n_win[0]), chi2=float(chi_out[0]), flags=str(flag_arr[0]),
-                    windows=out.windows, ci_level=ci_level)
-    return out
+        _warn_flags(flags, table.frost_point_k)
+    win = tuple(windows) if windows is not None else ()
+    if bins.single:
+        return TIFit(ti=float(out["ti"][0]), albedo=float(out["albedo"][0]), ti_low=float(out["ti_low"][0]),
+                     ti_high=float(out["ti_high"][0]), rms_k=float(out["rms_k"][0]), n_bins=int(bins.n_used[0]),
+                     n_windows=int(bins.n_windows[0]), chi2=float(out["chi2"][0]), flags=str(flag_arr[0]),
+                     windows=win, ci_level=ci_level)
+    return TIFit(ti=out["ti"], albedo=out["albedo"], ti_low=out["ti_low"], ti_high=out["ti_high"],
+                 rms_k=out["rms_k"], n_bins=bins.n_used, n_windows=bins.n_windows, chi2=out["chi2"],
+                 flags=flag_arr, windows=win, ci_level=ci_level)
 
 
 def fit_ti(hours: ArrayLike, temps_k: ArrayLike, *, lat_deg: float, ls_deg: float, tau: float = 0.5,
@@ -436,19 +497,24 @@ def fit_ti(hours: ArrayLike, temps_k: ArrayLike, *, lat_deg: float, ls_deg: floa
     res = fit_table(table, h, t, sigma_k, windows=windows, min_bins=min_bins, ci_level=ci_level,
                     warn=t.ndim > 1)
     if t.ndim == 1 and res.flags:
-        text = {"few_bins": f"only {res.n_bins} bins (fewer than {min_bins})",
-                "one_window": "all bins in one window (TI and albedo are then poorly separated)",
-                "ti_at_edge": f"TI at the edge of the table ({table.ti[0]:g}-{table.ti[-1]:g})",
-                "albedo_at_edge": f"albedo at the edge of the table ({table.albedo[0]:g}-{table.albedo[-1]:g})",
-                "ci_open_low": "TI interval open at the table's lowest TI",
-                "ci_open_high": "TI interval open at the table's highest TI"}
-        names = str(res.flags).split(",")
-        if "frost" in names:
-            warnings.warn(f"fit_ti: TI {res.ti:.0f}: the data or the best-fit curve reach the CO2 frost "
-                          f"point ({table.frost_point_k:.1f} K), where frost, not TI, sets the "
-                          "temperature; this TI is not a clean measurement", FrostWarning, stacklevel=2)
-            names.remove("frost")
-        msgs = [text.get(f, f) for f in names]
-        if msgs:
-            warnings.warn(f"fit_ti: TI {res.ti:.0f}: " + "; ".join(msgs), FitWarning, stacklevel=2)
+        _warn_single(res, table, min_bins)
     return res
+
+
+def _warn_single(res: TIFit, table: LookupTable, min_bins: int) -> None:
+    """The flags of one footprint's fit, in words: a FrostWarning and a FitWarning."""
+    text = {"few_bins": f"only {res.n_bins} bins (fewer than {min_bins})",
+            "one_window": "all bins in one window (TI and albedo are then poorly separated)",
+            "ti_at_edge": f"TI at the edge of the table ({table.ti[0]:g}-{table.ti[-1]:g})",
+            "albedo_at_edge": f"albedo at the edge of the table ({table.albedo[0]:g}-{table.albedo[-1]:g})",
+            "ci_open_low": "TI interval open at the table's lowest TI",
+            "ci_open_high": "TI interval open at the table's highest TI"}
+    names = str(res.flags).split(",")
+    if "frost" in names:
+        warnings.warn(f"fit_ti: TI {res.ti:.0f}: the data or the best-fit curve reach the CO2 frost "
+                      f"point ({table.frost_point_k:.1f} K), where frost, not TI, sets the "
+                      "temperature; this TI is not a clean measurement", FrostWarning, stacklevel=3)
+        names.remove("frost")
+    msgs = [text.get(f, f) for f in names]
+    if msgs:
+        warnings.warn(f"fit_ti: TI {res.ti:.0f}: " + "; ".join(msgs), FitWarning, stacklevel=3)
