@@ -45,8 +45,8 @@ import numpy as np
 import pandas as pd
 
 from gisslip.errors import FitWarning, FrostWarning, SchemaError
-from gisslip.solar_time import parse_ltst
 from gisslip.progress import progress
+from gisslip.solar_time import parse_ltst
 from gisslip.thermal.fit import DEFAULT_WINDOWS, TIFit, fit_table
 from gisslip.thermal.model import ThermalConfig, diurnal_temperature
 from gisslip.thermal.table import SiteConditions, TableGrid, build_table
@@ -276,39 +276,8 @@ def fit_footprints(footprints: pd.DataFrame, series: pd.DataFrame, *, windows=DE
     """
     sites = _footprint_sites(footprints, "footprints")
     bins = prepare_bins(series, lowpass_s=lowpass_s, bin_minutes=bin_minutes) if binned is None else binned
-    n_bins_day = int(round(24 * 60 / bin_minutes))
-    centres = (np.arange(n_bins_day) + 0.5) * bin_minutes / 60.0
-    in_win = np.zeros(n_bins_day, dtype=bool)
-    for lo, hi in (windows or [(0.0, 24.0)]):
-        in_win |= (centres >= lo) & (centres <= hi)
-    cols = np.flatnonzero(in_win)
-    hours = centres[cols]
-    pos = {fid: i for i, fid in enumerate(sites["footprint_id"].tolist())}
-    row = bins["footprint_id"].map(pos)
-    unknown = row.isna()
-    if unknown.any():
-        warnings.warn(f"{int(bins.loc[unknown, 'footprint_id'].nunique())} footprint id(s) in the series "
-                      "are not in the footprints table and were ignored", FitWarning, stacklevel=2)
-    col_of_bin = np.full(n_bins_day, -1)
-    col_of_bin[cols] = np.arange(cols.size)
-    b = bins.loc[~unknown]
-    r = b["footprint_id"].map(pos).to_numpy(np.int64)
-    c = col_of_bin[np.clip(b["bin"].to_numpy(np.int64), 0, n_bins_day - 1)]
-    keep = c >= 0
-    temps = np.full((len(sites), cols.size), np.nan)
-    sig = np.full((len(sites), cols.size), np.nan)
-    temps[r[keep], c[keep]] = b["temp_k"].to_numpy()[keep]
-    sig[r[keep], c[keep]] = b["sigma_k"].to_numpy()[keep]
-
-    key_cols = ["lat_deg", "ls_deg", "tau", "pressure_pa" if "pressure_pa" in sites else "elevation_m",
-                "elevation_m", "emissivity", "slope_deg", "slope_azimuth_deg"]
-    key_cols = [k for k in dict.fromkeys(key_cols) if k in sites.columns]
-    keys = sites[key_cols].copy()
-    if site_rounding:
-        for k, step in site_rounding.items():
-            if k in keys.columns and step:
-                keys[k] = np.round(keys[k] / step) * step
-    groups = keys.fillna(-9999.0).groupby(key_cols, sort=False).indices
+    hours, temps, sig = _bin_matrix(sites, bins, windows, bin_minutes)
+    keys, groups = _site_groups(sites, site_rounding)
     res = {k: np.full(len(sites), np.nan) for k in ("ti", "albedo", "ti_low", "ti_high", "rms_k")}
     n_used = np.zeros(len(sites), dtype=np.int64)
     n_win = np.zeros(len(sites), dtype=np.int64)
@@ -319,15 +288,7 @@ def fit_footprints(footprints: pd.DataFrame, series: pd.DataFrame, *, windows=DE
         idx = idx[has_data[idx]]
         if idx.size == 0:
             continue
-        k = keys.iloc[idx[0]]
-        p = k.get("pressure_pa", np.nan)
-        site = SiteConditions(
-            lat_deg=float(k["lat_deg"]), ls_deg=float(k["ls_deg"]), tau=float(k["tau"]),
-            pressure_pa=float(p) if np.isfinite(p) else None,
-            elevation_m=None if np.isfinite(p) else float(k["elevation_m"]),
-            emissivity=float(k["emissivity"]), slope_deg=float(k["slope_deg"]),
-            slope_azimuth_deg=float(k["slope_azimuth_deg"]))
-        table = build_table(site, grid=grid, config=config, cache_dir=cache_dir)
+        table = build_table(_site_of(keys.iloc[idx[0]]), grid=grid, config=config, cache_dir=cache_dir)
         fit: TIFit = fit_table(table, hours, temps[idx], np.where(np.isfinite(sig[idx]), sig[idx], 1.5),
                                windows=windows, min_bins=min_bins, ci_level=ci_level, warn=False)
         for name in res:
@@ -341,17 +302,76 @@ def fit_footprints(footprints: pd.DataFrame, series: pd.DataFrame, *, windows=DE
     out["n_bins"] = n_used
     out["n_windows"] = n_win
     out["fit_flags"] = flags
+    _warn_footprint_flags(flags)
+    return out
+
+
+def _bin_matrix(sites: pd.DataFrame, bins: pd.DataFrame, windows,
+                bin_minutes: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The binned series as (footprint, bin) matrices over the bins inside the windows:
+    bin hours, temperatures and uncertainties (NaN where a footprint has no bin)."""
+    n_bins_day = int(round(24 * 60 / bin_minutes))
+    centres = (np.arange(n_bins_day) + 0.5) * bin_minutes / 60.0
+    in_win = np.zeros(n_bins_day, dtype=bool)
+    for lo, hi in (windows or [(0.0, 24.0)]):
+        in_win |= (centres >= lo) & (centres <= hi)
+    cols = np.flatnonzero(in_win)
+    pos = {fid: i for i, fid in enumerate(sites["footprint_id"].tolist())}
+    row = bins["footprint_id"].map(pos)
+    unknown = row.isna()
+    if unknown.any():
+        warnings.warn(f"{int(bins.loc[unknown, 'footprint_id'].nunique())} footprint id(s) in the series "
+                      "are not in the footprints table and were ignored", FitWarning, stacklevel=3)
+    col_of_bin = np.full(n_bins_day, -1)
+    col_of_bin[cols] = np.arange(cols.size)
+    b = bins.loc[~unknown]
+    r = b["footprint_id"].map(pos).to_numpy(np.int64)
+    c = col_of_bin[np.clip(b["bin"].to_numpy(np.int64), 0, n_bins_day - 1)]
+    keep = c >= 0
+    temps = np.full((len(sites), cols.size), np.nan)
+    sig = np.full((len(sites), cols.size), np.nan)
+    temps[r[keep], c[keep]] = b["temp_k"].to_numpy()[keep]
+    sig[r[keep], c[keep]] = b["sigma_k"].to_numpy()[keep]
+    return centres[cols], temps, sig
+
+
+def _site_groups(sites: pd.DataFrame,
+                 site_rounding: Mapping[str, float] | None) -> tuple[pd.DataFrame, dict]:
+    """Site conditions rounded by ``site_rounding``, and the footprints of each distinct site."""
+    key_cols = ["lat_deg", "ls_deg", "tau", "pressure_pa" if "pressure_pa" in sites else "elevation_m",
+                "elevation_m", "emissivity", "slope_deg", "slope_azimuth_deg"]
+    key_cols = [k for k in dict.fromkeys(key_cols) if k in sites.columns]
+    keys = sites[key_cols].copy()
+    if site_rounding:
+        for k, step in site_rounding.items():
+            if k in keys.columns and step:
+                keys[k] = np.round(keys[k] / step) * step
+    return keys, keys.fillna(-9999.0).groupby(key_cols, sort=False).indices
+
+
+def _site_of(k: pd.Series) -> SiteConditions:
+    """The lookup-table site of one row of :func:`_site_groups`' keys."""
+    p = k.get("pressure_pa", np.nan)
+    return SiteConditions(
+        lat_deg=float(k["lat_deg"]), ls_deg=float(k["ls_deg"]), tau=float(k["tau"]),
+        pressure_pa=float(p) if np.isfinite(p) else None,
+        elevation_m=None if np.isfinite(p) else float(k["elevation_m"]),
+        emissivity=float(k["emissivity"]), slope_deg=float(k["slope_deg"]),
+        slope_azimuth_deg=float(k["slope_azimuth_deg"]))
+
+
+def _warn_footprint_flags(flags: np.ndarray) -> None:
+    """One FrostWarning for the frosted footprints and one FitWarning for the other flags."""
     n_frost = int(sum("frost" in str(fl).split(",") for fl in flags))
     if n_frost:
         warnings.warn(f"{n_frost} of {len(flags)} footprint fits touch the CO2 frost point; their TI "
-                      "is not a clean measurement (flag 'frost' in 'fit_flags')", FrostWarning, stacklevel=2)
+                      "is not a clean measurement (flag 'frost' in 'fit_flags')", FrostWarning, stacklevel=3)
     other = [[f for f in str(fl).split(",") if f and f != "frost"] for fl in flags]
     n_flag = sum(bool(x) for x in other)
     if n_flag:
         kinds = sorted({f for x in other for f in x})
         warnings.warn(f"{n_flag} of {len(flags)} footprint fits are flagged ({', '.join(kinds)}); "
-                      "see the 'fit_flags' column", FitWarning, stacklevel=2)
-    return out
+                      "see the 'fit_flags' column", FitWarning, stacklevel=3)
 
 
 def plot_fit(binned: pd.DataFrame, fit: TIFit, site: SiteConditions, *, footprint_id=None,
