@@ -15,6 +15,8 @@ Submodules: :mod:`~gisslip.thermal.orbit` (season, Sun, local time),
 :mod:`~gisslip.thermal.model` (conduction and spin-up).
 """
 
+from gisslip.thermal.fit import TIFit, fit_ti
+from gisslip.thermal.gts import fit_footprints
 from gisslip.thermal.model import (
     AtmosphereConfig,
     DiurnalSolution,
@@ -22,8 +24,6 @@ from gisslip.thermal.model import (
     diurnal_temperature,
     solve_diurnal,
 )
-from gisslip.thermal.fit import TIFit, fit_ti
-from gisslip.thermal.gts import fit_footprints
 from gisslip.thermal.simulate import simulate_gts_series
 from gisslip.thermal.table import SiteConditions, TableGrid, build_table
 

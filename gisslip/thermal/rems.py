@@ -121,7 +121,9 @@ def fit_extremes(t_max_k, t_min_k, *, lat_deg, ls_deg, pressure_pa, tau=0.5, emi
         m = act.size
         sub = {k: np.tile(v[act], 3) for k, v in site.items()}
         ua, aa = u[act], a[act]
-        sol = solve_diurnal(np.exp(np.r_[ua, ua + du, ua]), np.r_[aa, aa, aa + da], config=config, **sub)
+        sol = solve_diurnal(np.exp(np.r_[ua, ua + du, ua]), np.r_[aa, aa, aa + da], config=config,
+                            lat_deg=sub["lat_deg"], ls_deg=sub["ls_deg"], pressure_pa=sub["pressure_pa"],
+                            tau=sub["tau"], emissivity=sub["emissivity"])
         hi_, lo_ = sol.ts_k.max(axis=-1), sol.ts_k.min(axis=-1)
         mx[act], mn[act] = hi_[:m], lo_[:m]
         r1, r2 = hi_[:m] - tmax[act], lo_[:m] - tmin[act]
@@ -129,17 +131,7 @@ def fit_extremes(t_max_k, t_min_k, *, lat_deg, ls_deg, pressure_pa, tau=0.5, emi
         conv[act] = done
         if done.all() or it == max_iter:
             break
-        j11 = (hi_[m:2 * m] - hi_[:m]) / du
-        j21 = (lo_[m:2 * m] - lo_[:m]) / du
-        j12 = (hi_[2 * m:] - hi_[:m]) / da
-        j22 = (lo_[2 * m:] - lo_[:m]) / da
-        det = j11 * j22 - j12 * j21
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step_u = -(j22 * r1 - j12 * r2) / det
-            step_a = -(-j21 * r1 + j11 * r2) / det
-        bad = ~np.isfinite(step_u) | ~np.isfinite(step_a)
-        step_u = np.where(bad, 0.0, np.clip(step_u, -0.7, 0.7))
-        step_a = np.where(bad, 0.0, np.clip(step_a, -0.1, 0.1))
+        step_u, step_a = _newton_step(hi_, lo_, r1, r2, du, da)
         new_u = np.clip(ua + step_u, lu_lo, lu_hi)
         new_a = np.clip(aa + step_a, albedo_bounds[0], albedo_bounds[1])
         # A case pinned at the box that cannot move further is given up (flagged at_bound).
@@ -150,19 +142,42 @@ def fit_extremes(t_max_k, t_min_k, *, lat_deg, ls_deg, pressure_pa, tau=0.5, emi
             break
     at_bound = (np.isclose(u, lu_lo) | np.isclose(u, lu_hi) | np.isclose(a, albedo_bounds[0])
                 | np.isclose(a, albedo_bounds[1]))
+    t_frost = (config or ThermalConfig()).frost.point_k(site["pressure_pa"])
+    flags = _extreme_flags(conv, at_bound, tmin, mn, t_frost)
+    return pd.DataFrame({"ti": np.exp(u), "albedo": a, "model_t_max_k": mx, "model_t_min_k": mn,
+                         "converged": conv, "fit_flags": flags})
+
+
+def _newton_step(hi_: np.ndarray, lo_: np.ndarray, r1: np.ndarray, r2: np.ndarray, du: float,
+                 da: float) -> tuple[np.ndarray, np.ndarray]:
+    """Damped Newton step in (log TI, albedo) from the extremes of the base, TI-shifted and
+    albedo-shifted runs (``hi_``, ``lo_`` hold the three, one after the other)."""
+    m = r1.size
+    j11 = (hi_[m:2 * m] - hi_[:m]) / du
+    j21 = (lo_[m:2 * m] - lo_[:m]) / du
+    j12 = (hi_[2 * m:] - hi_[:m]) / da
+    j22 = (lo_[2 * m:] - lo_[:m]) / da
+    det = j11 * j22 - j12 * j21
+    with np.errstate(divide="ignore", invalid="ignore"):
+        step_u = -(j22 * r1 - j12 * r2) / det
+        step_a = -(-j21 * r1 + j11 * r2) / det
+    bad = ~np.isfinite(step_u) | ~np.isfinite(step_a)
+    return (np.where(bad, 0.0, np.clip(step_u, -0.7, 0.7)), np.where(bad, 0.0, np.clip(step_a, -0.1, 0.1)))
+
+
+def _extreme_flags(conv: np.ndarray, at_bound: np.ndarray, tmin: np.ndarray, model_min: np.ndarray,
+                   t_frost: np.ndarray) -> np.ndarray:
+    """``at_bound``, ``not_converged`` and ``frost`` flags of each daily fit (FrostWarning if any)."""
     flags = np.where(at_bound, "at_bound", "")
     flags = np.where(~conv & at_bound, "at_bound,not_converged", np.where(~conv, "not_converged", flags))
     # Frost: a measured minimum near the frost point, or a best-fit curve reaching it, is set
     # by CO2 frost rather than by TI.
-    cfg = config or ThermalConfig()
-    t_frost = cfg.frost.point_k(site["pressure_pa"])
-    frosty = (tmin <= t_frost + FROST_MARGIN_K) | (mn <= t_frost + 1e-6)
+    frosty = (tmin <= t_frost + FROST_MARGIN_K) | (model_min <= t_frost + 1e-6)
     flags = np.where(frosty, np.where(flags == "", "frost", "frost," + flags.astype(object)), flags)
     if frosty.any():
-        warnings.warn(f"{int(frosty.sum())} of {n} daily fits touch the CO2 frost point; their TI is "
-                      "not a clean measurement (flag 'frost')", FrostWarning, stacklevel=2)
-    return pd.DataFrame({"ti": np.exp(u), "albedo": a, "model_t_max_k": mx, "model_t_min_k": mn,
-                         "converged": conv, "fit_flags": flags})
+        warnings.warn(f"{int(frosty.sum())} of {conv.size} daily fits touch the CO2 frost point; their TI is "
+                      "not a clean measurement (flag 'frost')", FrostWarning, stacklevel=3)
+    return flags
 
 
 def fit_rems_daily(daily: pd.DataFrame, *, lat_deg: float = GALE_LAT_DEG, tau: float = 0.5,

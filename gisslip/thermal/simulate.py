@@ -45,15 +45,13 @@ def format_ltst(hours: ArrayLike) -> np.ndarray:
 
 
 def simulate_gts_series(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike,
-                        tau: ArrayLike = 0.5, pressure_pa: ArrayLike | None = None,
-                        elevation_m: ArrayLike | None = None, emissivity: ArrayLike = 1.0,
-                        slope_deg: ArrayLike = 0.0, slope_azimuth_deg: ArrayLike = 0.0,
-                        rng: np.random.Generator, footprint_id: Sequence | None = None,
-                        sol: ArrayLike = 0, cadence_h: float = 1.0, block_s: float = 360.0,
-                        rate_hz: float = 1.0, start_offset_h: float = 0.0, noise_k: float = 0.5,
-                        uncertainty_k: float = 1.5, shadow_prob: float = 0.1,
-                        out_of_calibration_prob: float = 0.005, power_anomaly_prob: float = 0.03,
-                        config: ThermalConfig | None = None) -> pd.DataFrame:
+                        tau: ArrayLike = 0.5, pressure_pa: ArrayLike | None = None, elevation_m: ArrayLike | None = None,
+                        emissivity: ArrayLike = 1.0, slope_deg: ArrayLike = 0.0, slope_azimuth_deg: ArrayLike = 0.0,
+                        rng: np.random.Generator, footprint_id: Sequence | None = None, sol: ArrayLike = 0,
+                        cadence_h: float = 1.0, block_s: float = 360.0, rate_hz: float = 1.0,
+                        start_offset_h: float = 0.0, noise_k: float = 0.5, uncertainty_k: float = 1.5,
+                        shadow_prob: float = 0.1, out_of_calibration_prob: float = 0.005,
+                        power_anomaly_prob: float = 0.03, config: ThermalConfig | None = None) -> pd.DataFrame:
     """Synthesise GTS sample series for footprints of known TI and albedo.
 
     Parameters
@@ -99,29 +97,66 @@ def simulate_gts_series(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
         confidence, shadowed, out_of_calibration, power_anomaly, model_temp_k``; one row per
         sample, footprint by footprint, in time order.
     """
-    if not isinstance(rng, np.random.Generator):
-        raise InputError("expected a numpy.random.Generator (np.random.default_rng(seed))", source="rng")
-    for name, val in (("cadence_h", cadence_h), ("block_s", block_s), ("rate_hz", rate_hz)):
-        if not val > 0:
-            raise InputError(f"expected a positive number, found {val!r}", source=name)
-    period = (config or ThermalConfig()).period_s
-    sol_res = solve_diurnal(ti, albedo, lat_deg=lat_deg, ls_deg=ls_deg, tau=tau, pressure_pa=pressure_pa,
-                            elevation_m=elevation_m, emissivity=emissivity, slope_deg=slope_deg,
-                            slope_azimuth_deg=slope_azimuth_deg, config=config)
-    curves = sol_res.ts_k.reshape(-1, sol_res.ts_k.shape[-1])
+    _check_sampling(rng, cadence_h=cadence_h, block_s=block_s, rate_hz=rate_hz)
+    ts = solve_diurnal(ti, albedo, lat_deg=lat_deg, ls_deg=ls_deg, tau=tau, pressure_pa=pressure_pa,
+                       elevation_m=elevation_m, emissivity=emissivity, slope_deg=slope_deg,
+                       slope_azimuth_deg=slope_azimuth_deg, config=config).ts_k
+    curves = ts.reshape(-1, ts.shape[-1])
     n_fp = curves.shape[0]
+    ids = _footprint_ids(footprint_id, n_fp)
+    starts, n_per, hours = _sample_hours(start_offset_h, cadence_h, block_s, rate_hz,
+                                         (config or ThermalConfig()).period_s)
+    truth = sample_curves(curves, hours)  # (n_fp, n_samples)
+    temp, shadowed, outcal, power = _with_artefacts(truth, starts, n_per, rng, noise_k=noise_k,
+                                                    shadow_prob=shadow_prob, power_anomaly_prob=power_anomaly_prob,
+                                                    out_of_calibration_prob=out_of_calibration_prob)
+    n_s = hours.size
+    return pd.DataFrame({
+        "footprint_id": np.repeat(ids, n_s),
+        "sol": np.repeat(np.broadcast_to(np.asarray(sol), (n_fp,)), n_s),
+        "ltst_h": np.tile(hours, n_fp),
+        "ltst": np.tile(format_ltst(hours), n_fp),
+        "brightness_temp_k": temp.ravel(),
+        "uncertainty_k": (uncertainty_k * (1.0 + 0.5 * np.clip((250.0 - truth) / 80.0, 0.0, 1.0))).ravel(),
+        "confidence": (shadowed * BIT_SHADOW + outcal * BIT_CALIBRATION + power * BIT_POWER).ravel().astype(np.int64),
+        "shadowed": shadowed.ravel(),
+        "out_of_calibration": outcal.ravel(),
+        "power_anomaly": power.ravel(),
+        "model_temp_k": truth.ravel(),
+    })
+
+
+def _footprint_ids(footprint_id: Sequence | None, n_fp: int) -> np.ndarray:
     ids = np.arange(n_fp) if footprint_id is None else np.asarray(footprint_id)
     if ids.shape != (n_fp,):
         raise InputError(f"expected {n_fp} footprint ids, found {ids.shape}", source="footprint_id")
-    sols = np.broadcast_to(np.asarray(sol), (n_fp,))
+    return ids
 
+
+def _check_sampling(rng: np.random.Generator, **positive: float) -> None:
+    if not isinstance(rng, np.random.Generator):
+        raise InputError("expected a numpy.random.Generator (np.random.default_rng(seed))", source="rng")
+    for name, val in positive.items():
+        if not val > 0:
+            raise InputError(f"expected a positive number, found {val!r}", source=name)
+
+
+def _sample_hours(start_offset_h: float, cadence_h: float, block_s: float, rate_hz: float,
+                  period_s: float) -> tuple[np.ndarray, int, np.ndarray]:
+    """Block start hours, samples per block, and the LTST of every sample (blocks in order)."""
     starts = np.arange(start_offset_h, 24.0, cadence_h)
     n_per = int(round(block_s * rate_hz))
-    offs_h = np.arange(n_per) / rate_hz / (period / 24.0)  # Mars seconds to LTST hours
-    hours = np.mod((starts[:, None] + offs_h[None, :]).ravel(), 24.0)  # (n_blocks * n_per,)
-    n_blk = starts.size
-    truth = sample_curves(curves, hours)  # (n_fp, n_samples)
+    offs_h = np.arange(n_per) / rate_hz / (period_s / 24.0)  # Mars seconds to LTST hours
+    return starts, n_per, np.mod((starts[:, None] + offs_h[None, :]).ravel(), 24.0)
 
+
+def _with_artefacts(truth: np.ndarray, starts: np.ndarray, n_per: int, rng: np.random.Generator, *,
+                    noise_k: float, shadow_prob: float, power_anomaly_prob: float,
+                    out_of_calibration_prob: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Noisy samples of ``truth`` (footprint, sample) with rover shadow over daylight blocks,
+    power-supply anomalies per block and out-of-calibration samples; returns the
+    temperatures and the three artefact masks."""
+    n_fp, n_blk = truth.shape[0], starts.size
     temp = truth + rng.normal(0.0, noise_k, truth.shape)
     day = (starts >= 8.0) & (starts <= 17.0)
     shadow_blk = (rng.random((n_fp, n_blk)) < shadow_prob) & day[None, :]
@@ -136,21 +171,4 @@ def simulate_gts_series(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
                            + rng.normal(0.0, 2.0, truth.shape))
     outcal = rng.random(truth.shape) < out_of_calibration_prob
     temp = np.where(outcal, temp + rng.uniform(-60.0, 60.0, truth.shape), temp)
-    unc = uncertainty_k * (1.0 + 0.5 * np.clip((250.0 - truth) / 80.0, 0.0, 1.0))
-    conf = shadowed * BIT_SHADOW + outcal * BIT_CALIBRATION + power * BIT_POWER
-
-    n_s = hours.size
-    ltst = format_ltst(hours)
-    return pd.DataFrame({
-        "footprint_id": np.repeat(ids, n_s),
-        "sol": np.repeat(sols, n_s),
-        "ltst_h": np.tile(hours, n_fp),
-        "ltst": np.tile(ltst, n_fp),
-        "brightness_temp_k": temp.ravel(),
-        "uncertainty_k": unc.ravel(),
-        "confidence": conf.ravel().astype(np.int64),
-        "shadowed": shadowed.ravel(),
-        "out_of_calibration": outcal.ravel(),
-        "power_anomaly": power.ravel(),
-        "model_temp_k": truth.ravel(),
-    })
+    return temp, shadowed, outcal, power
