@@ -45,7 +45,8 @@ def format_ltst(hours: ArrayLike) -> np.ndarray:
 
 
 def simulate_gts_series(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike,
-                        tau: ArrayLike = 0.5, pressure_pa: ArrayLike | None = None, elevation_m: ArrayLike | None = None,
+                        tau: ArrayLike = 0.5, pressure_pa: ArrayLike | None = None,
+                        elevation_m: ArrayLike | None = None,
                         emissivity: ArrayLike = 1.0, slope_deg: ArrayLike = 0.0, slope_azimuth_deg: ArrayLike = 0.0,
                         rng: np.random.Generator, footprint_id: Sequence | None = None, sol: ArrayLike = 0,
                         cadence_h: float = 1.0, block_s: float = 360.0, rate_hz: float = 1.0,
@@ -68,12 +69,9 @@ def simulate_gts_series(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
         One id per footprint (default 0..n-1).
     sol : array_like of int, default 0
         Sol number written in the ``sol`` column (scalar or one per footprint).
-    cadence_h : float, default 1.0
-        Hours between the starts of sampling blocks.
-    block_s : float, default 360
-        Length of a block, s (GTS baseline: about 6 minutes).
-    rate_hz : float, default 1.0
-        Sampling rate within a block, Hz.
+    cadence_h, block_s, rate_hz : float, default 1.0, 360, 1.0
+        Hours between the starts of sampling blocks, length of a block (s; GTS baseline: about
+        6 minutes), and the sampling rate within a block (Hz).
     start_offset_h : float, default 0
         LTST of the first block start, hours.
     noise_k : float, default 0.5
