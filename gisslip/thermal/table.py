@@ -219,7 +219,7 @@ def build_table(site: SiteConditions, *, grid: TableGrid | None = None,
     key = _table_key(site, grid, config)
     path = None
     if cache_dir is not False:
-        folder = default_cache_dir() if cache_dir in (None, True) else Path(cache_dir)
+        folder = default_cache_dir() if cache_dir is None or cache_dir is True else Path(cache_dir)
         path = folder / "thermal_tables" / f"{key}.npz"
         if path.exists():
             try:

@@ -36,7 +36,7 @@ class KRCComparison:
     hours: np.ndarray
     model: np.ndarray
     solution: DiurnalSolution
-    frost_kg_m2: np.ndarray | None = None
+    frost_kg_m2: np.ndarray
 
 
 def load_krc(krc_dir: str | os.PathLike[str], curves: str = "fixedls") -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -99,7 +99,8 @@ def _tabulate(cases: pd.DataFrame, cur: pd.DataFrame, sol: DiurnalSolution, mode
     out["n_sols"] = sol.n_sols
     out["converged"] = sol.converged
     out["model_frosted"] = sol.frosted
-    return KRCComparison(out, diff, hours, model, sol, _at_krc_hours(sol.frost_kg_m2))
+    frost = np.zeros_like(sol.ts_k) if sol.frost_kg_m2 is None else sol.frost_kg_m2
+    return KRCComparison(out, diff, hours, model, sol, _at_krc_hours(frost))
 
 
 def krc_comparison(krc_dir: str | os.PathLike[str], *, curves: str = "fixedls",
