@@ -32,12 +32,12 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from _common import RESULTS, write_results  # benchmarks/ is on sys.path as the script's directory
+
 from gisslip._atomic import write_text_atomic
 from gisslip.thermal import diurnal_temperature
 from gisslip.thermal.fit import fit_table
 from gisslip.thermal.table import SiteConditions, build_table
-
-from _common import RESULTS, write_results  # noqa: E402 - benchmarks/ is the script's directory
 
 ROOT = Path(__file__).resolve().parents[1]
 KRC = ROOT / "tests" / "data" / "krc"
@@ -151,8 +151,7 @@ def bench_krc() -> list[dict]:
     from dataclasses import replace
 
     from gisslip.thermal import ThermalConfig
-    from gisslip.thermal.validation import (krc_comparison, krc_frost_comparison, plot_frost_example,
-                                            write_krc_report)
+    from gisslip.thermal.validation import krc_comparison, krc_frost_comparison, plot_frost_example, write_krc_report
     out = []
     t0 = time.perf_counter()
     comp = krc_comparison(KRC)

@@ -10,9 +10,8 @@ import pandas as pd
 import pytest
 
 from gisslip.errors import InputError
-from gisslip.thermal import ThermalConfig, diurnal_temperature, solve_diurnal
+from gisslip.thermal import ThermalConfig, diurnal_temperature, orbit, solve_diurnal
 from gisslip.thermal import atmosphere as atm
-from gisslip.thermal import orbit
 
 KRC = Path(__file__).resolve().parent / "data" / "krc"  # in the repository (SOURCE.md)
 REMS = Path(__file__).resolve().parents[1] / "sample_data" / "source" / "REMS_daily_weather.csv.gz"

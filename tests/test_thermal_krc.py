@@ -15,9 +15,8 @@ import pandas as pd
 import pytest
 
 from gisslip.errors import FitWarning, FrostWarning, InputError
-from gisslip.thermal import ThermalConfig, diurnal_temperature, fit_ti, solve_diurnal
+from gisslip.thermal import ThermalConfig, diurnal_temperature, fit_ti, orbit, solve_diurnal
 from gisslip.thermal import atmosphere as atm
-from gisslip.thermal import orbit
 from gisslip.thermal.frost import FrostConfig, atmosphere_saturation_k, frost_point_k
 from gisslip.thermal.validation import (
     _at_krc_hours,
@@ -312,7 +311,7 @@ def test_gts_pipeline_flags_the_frosted_footprint_only():
     series = pd.concat(parts, ignore_index=True)
     with pytest.warns(FrostWarning):
         out = fit_footprints(sites, series)
-    flags = dict(zip(out.footprint_id, out.fit_flags))
+    flags = dict(zip(out.footprint_id, out.fit_flags, strict=True))
     assert "frost" in str(flags[1]).split(",") and "frost" not in str(flags[2])
 
 
@@ -345,7 +344,7 @@ def test_rems_ti_command_flags_frost_and_runs_seasonal(tmp_path, capsys):
     assert "1 of them at the CO2 frost point" in out.out
     assert "warning: 1 of 3 daily fits touch the CO2 frost point" in out.err  # the FrostWarning
     res = pd.read_csv(tmp_path / "out" / "rems_ti.csv", keep_default_na=False)
-    flags = dict(zip(res.sol, res.fit_flags))
+    flags = dict(zip(res.sol, res.fit_flags, strict=True))
     assert "frost" in flags[12].split(",") and "frost" not in flags[10] and "frost" not in flags[11]
 
 
