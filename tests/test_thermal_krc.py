@@ -123,6 +123,18 @@ def test_frost_soil_variant_matches_krc(frost):
     assert soil.rms_k.median() < 0.05
 
 
+@pytest.mark.parametrize("name, which", [("krc_seasonal_comparison", "seasonal"), ("krc_frost_comparison", "frost")])
+def test_the_docs_tables_are_this_runs(name, which, request):
+    # docs/thermal.md quotes docs/results/<name>.csv (and its plots), copied from a run of
+    # benchmarks/bench_thermal.py: they must be what the model gives now (to the CSV's 4 decimals).
+    comp = request.getfixturevalue(which)
+    docs = pd.read_csv(Path(__file__).resolve().parents[1] / "docs" / "results" / f"{name}.csv")
+    now = comp.cases.reset_index(drop=True)
+    assert list(docs.case_id) == list(now.case_id)
+    for col in ("rms_k", "max_abs_k", "window_max_abs_k", "mean_k", "model_min_k", "model_max_k"):
+        assert np.abs(docs[col].to_numpy() - now[col].to_numpy()).max() <= 1.5e-4, col
+
+
 def test_frost_default_variant_matches_krc_where_frost_forms_after_the_season_starts(frost):
     c = frost.cases
     d = c[c.frost_variant == "def"]
