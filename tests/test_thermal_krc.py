@@ -15,9 +15,8 @@ import pandas as pd
 import pytest
 
 from gisslip.errors import FitWarning, FrostWarning, InputError
-from gisslip.thermal import ThermalConfig, diurnal_temperature, fit_ti, solve_diurnal
+from gisslip.thermal import ThermalConfig, diurnal_temperature, fit_ti, orbit, solve_diurnal
 from gisslip.thermal import atmosphere as atm
-from gisslip.thermal import orbit
 from gisslip.thermal.frost import FrostConfig, atmosphere_saturation_k, frost_point_k
 from gisslip.thermal.validation import (
     _at_krc_hours,
@@ -116,11 +115,24 @@ def test_frost_soil_variant_matches_krc(frost):
     write_krc_report(frost, RESULTS, name="krc_frost_comparison", what="frost cases (both variants)")
     soil = c[c.frost_variant == "soil"]
     assert len(soil) == 144 and soil.converged.all()
-    # 143 of 144 within 1.5 K RMS; the one above (s45 Ls 60 TI 80 A 0.25) loses its night frost
-    # one 231-s step before KRC does, so one sample at 11:45 is 19 K off.
+    # 143 of 144 within 1.5 K RMS; the one above (s45 Ls 60 TI 80 A 0.25) has two periodic
+    # states and the default spin-up reaches the one whose frost is gone a step before KRC's
+    # (test_frost_periodic_state_depends_on_the_start below), so one sample at 11:45 is 19 K off.
     assert (soil.rms_k <= 1.5).sum() >= 143
     assert soil.rms_k.max() < 2.0
     assert soil.rms_k.median() < 0.05
+
+
+@pytest.mark.parametrize("name, which", [("krc_seasonal_comparison", "seasonal"), ("krc_frost_comparison", "frost")])
+def test_the_docs_tables_are_this_runs(name, which, request):
+    # docs/thermal.md quotes docs/results/<name>.csv (and its plots), copied from a run of
+    # benchmarks/bench_thermal.py: they must be what the model gives now (to the CSV's 4 decimals).
+    comp = request.getfixturevalue(which)
+    docs = pd.read_csv(Path(__file__).resolve().parents[1] / "docs" / "results" / f"{name}.csv")
+    now = comp.cases.reset_index(drop=True)
+    assert list(docs.case_id) == list(now.case_id)
+    for col in ("rms_k", "max_abs_k", "window_max_abs_k", "mean_k", "model_min_k", "model_max_k"):
+        assert np.abs(docs[col].to_numpy() - now[col].to_numpy()).max() <= 1.5e-4, col
 
 
 def test_frost_default_variant_matches_krc_where_frost_forms_after_the_season_starts(frost):
@@ -135,6 +147,34 @@ def test_frost_default_variant_matches_krc_where_frost_forms_after_the_season_st
     assert (quirk.model_max_k - quirk.krc_max_k).median() > 5.0
     plain = d[d.frost_albedo_all_sol == 0]
     assert plain.rms_k.max() < 0.5
+
+
+def test_frost_periodic_state_depends_on_the_start(frost):
+    # KRC's rule (copied): the step in which the last frost sublimates stays at the frost point
+    # and the rest of that step's energy is lost. A case whose frost runs out near a step
+    # boundary then has two periodic states, one step apart in frost-out time. Which one a
+    # spin-up reaches depends on where it starts; KRC's own (80 extrapolated seasons) picks
+    # either. From the frost point gisslip reaches the other state of the same model.
+    cold = krc_frost_comparison(FROST, config=replace(KRC_SOL, max_sols=300,
+                                                      frost=replace(KRC_SOL.frost, start="frost-point")))
+    c, k = frost.cases, cold.cases
+    assert c.converged.all() and k.converged.all()
+    assert np.array_equal(frost.frost_kg_m2[~c.model_frosted], cold.frost_kg_m2[~c.model_frosted])
+    rms = dict(zip(c.case_id, zip(c.rms_k, k.rms_k, strict=True), strict=True))
+    s45, n50 = ("fr_s45_ls060_ti0080_a0.25_tau0.30_s00az000_e1.00_afsoil",
+                "fr_n50_ls300_ti0080_a0.15_tau0.30_s00az000_e1.00_afsoil")
+    assert rms[s45][0] > 1.5 and rms[s45][1] < 0.1  # KRC is in the state reached from the cold side
+    assert rms[n50][0] < 0.3 and rms[n50][1] > 1.5  # and here in the one reached from the warm side
+    i = int(np.flatnonzero(c.case_id == s45)[0])
+    noon = 46  # 11:30, the last KRC sample with frost before it runs out at 11:45
+    assert frost.frost_kg_m2[i, noon] < 0.115 < cold.frost_kg_m2[i, noon]
+    soil = (c.frost_variant == "soil").to_numpy()
+    assert (c.rms_k[soil] <= 1.5).sum() == (k.rms_k[soil] <= 1.5).sum() == 143
+
+
+def test_frost_config_rejects_an_unknown_start():
+    with pytest.raises(InputError, match="start"):
+        FrostConfig(start="warm")
 
 
 def test_surface_never_goes_below_the_frost_point_and_frost_agrees_with_krc(frost):
@@ -283,7 +323,7 @@ def test_gts_pipeline_flags_the_frosted_footprint_only():
     series = pd.concat(parts, ignore_index=True)
     with pytest.warns(FrostWarning):
         out = fit_footprints(sites, series)
-    flags = dict(zip(out.footprint_id, out.fit_flags))
+    flags = dict(zip(out.footprint_id, out.fit_flags, strict=True))
     assert "frost" in str(flags[1]).split(",") and "frost" not in str(flags[2])
 
 
@@ -316,7 +356,7 @@ def test_rems_ti_command_flags_frost_and_runs_seasonal(tmp_path, capsys):
     assert "1 of them at the CO2 frost point" in out.out
     assert "warning: 1 of 3 daily fits touch the CO2 frost point" in out.err  # the FrostWarning
     res = pd.read_csv(tmp_path / "out" / "rems_ti.csv", keep_default_na=False)
-    flags = dict(zip(res.sol, res.fit_flags))
+    flags = dict(zip(res.sol, res.fit_flags, strict=True))
     assert "frost" in flags[12].split(",") and "frost" not in flags[10] and "frost" not in flags[11]
 
 
