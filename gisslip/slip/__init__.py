@@ -10,8 +10,14 @@ See ``docs/slip.md`` for the model, its conventions and the report.
 
 from gisslip.slip.closed_form import ClosedForm, Prediction
 from gisslip.slip.cv import best_fit, leave_one_site_out, weighted_rmse
-from gisslip.slip.data import (constraint_points, read_training_table, resample_rows, resample_weights,
-                               validate_training_table, with_constraint_points)
+from gisslip.slip.data import (
+    constraint_points,
+    read_training_table,
+    resample_rows,
+    resample_weights,
+    validate_training_table,
+    with_constraint_points,
+)
 from gisslip.slip.model import MixtureOfExperts
 
 __all__ = [

@@ -19,6 +19,7 @@ import scipy.sparse as sp
 from scipy.optimize import nnls
 
 from gisslip.errors import FitError
+from gisslip.slip.values import ArrayValue
 
 __all__ = ["MonotoneRidgeQP", "QPSolution", "derivative_matrix", "slope_basis", "OSQP_SETTINGS"]
 
@@ -85,8 +86,8 @@ def _quiet_stdout() -> Iterator[None]:
         os.close(devnull)
 
 
-@dataclass(frozen=True)
-class QPSolution:
+@dataclass(frozen=True, eq=False)
+class QPSolution(ArrayValue):
     """The solution of one M-step QP.
 
     Attributes

@@ -32,6 +32,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy.special import ndtr
 
+from gisslip.slip.values import ArrayValue
+
 __all__ = ["ClosedForm", "Prediction", "evaluate"]
 
 SLIP_BOUNDS_PCT = (-100.0, 100.0)
@@ -56,8 +58,8 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
-@dataclass(frozen=True)
-class ClosedForm:
+@dataclass(frozen=True, eq=False)
+class ClosedForm(ArrayValue):
     """Parameters of a fitted :class:`~gisslip.slip.MixtureOfExperts` (see the module doc).
 
     Attributes
@@ -191,17 +193,17 @@ def evaluate(cf: ClosedForm, slope_deg, ti=None, limit_pct=None) -> Prediction:
     mus = expert_means(cf, slope)
     pis = gate_probabilities(cf, tib, slope.shape)
     m = pis[0] * mus[0]
-    for p, mu in zip(pis[1:], mus[1:]):
+    for p, mu in zip(pis[1:], mus[1:], strict=True):
         m = m + p * mu
     var = np.zeros(slope.shape)
-    for p, mu, sg in zip(pis, mus, cf.sigmas):
+    for p, mu, sg in zip(pis, mus, cf.sigmas, strict=True):
         var += p * (sg * sg + (mu - m) ** 2)
     std = np.sqrt(var)
     p_exc = None
     if limit_pct is not None:
         lim = np.asarray(limit_pct, dtype=float)
         p_exc = np.zeros(np.broadcast_shapes(slope.shape, lim.shape))
-        for p, mu, sg in zip(pis, mus, cf.sigmas):
+        for p, mu, sg in zip(pis, mus, cf.sigmas, strict=True):
             p_exc = p_exc + p * ndtr((mu - lim) / sg)
     if cf.n_experts == 1:
         expert = np.zeros(slope.shape, dtype=np.int8)

@@ -120,8 +120,8 @@ def validate_training_table(table: pd.DataFrame, *, source: object = "training t
         wanted += [str(s) for s in sites]
     absent = [s for s in dict.fromkeys(wanted) if s not in present]
     if absent:
-        raise InputError(f"site {absent[0]!r} has no rows" + (f" (and {len(absent) - 1} more)" if len(absent) > 1 else ""),
-                         source=source, field=key)
+        more = f" (and {len(absent) - 1} more)" if len(absent) > 1 else ""
+        raise InputError(f"site {absent[0]!r} has no rows{more}", source=source, field=key)
     return out
 
 
@@ -188,7 +188,7 @@ def resample_rows(table: pd.DataFrame, *, random_state: int | None = 0) -> pd.Da
     n_max = counts.max()
     rng = np.random.default_rng(random_state)
     parts = []
-    for lab, cnt in zip(uniq, counts):
+    for lab, cnt in zip(uniq, counts, strict=True):
         idx = np.flatnonzero(labels == lab)
         reps = [np.tile(idx, n_max // cnt)]
         extra = n_max % cnt

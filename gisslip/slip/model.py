@@ -14,20 +14,28 @@ import math
 import os
 import warnings
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from gisslip._atomic import write_text_atomic
-from gisslip.errors import FitError, FitWarning, InputError, SchemaError
+from gisslip.errors import FitError, FitWarning, GisslipWarning, InputError, SchemaError
 from gisslip.limits import MODEL_JSON_MAX, read_text_capped
 from gisslip.slip._qp import MonotoneRidgeQP, slope_basis
 from gisslip.slip.closed_form import ClosedForm, Prediction, evaluate
+from gisslip.slip.features import Features, check_dense_real, matrix_shape, split_features
+from gisslip.slip.persist import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    document_params,
+    fitted_attributes,
+    fitted_document,
+    gisslip_version,
+)
+from gisslip.slip.values import ArrayValue
 
 __all__ = ["MixtureOfExperts", "FORMAT_NAME", "FORMAT_VERSION"]
 
-FORMAT_NAME = "gisslip.slip.MixtureOfExperts"
-FORMAT_VERSION = 1
 _LOG_2PI = math.log(2.0 * math.pi)
 
 
@@ -49,8 +57,43 @@ def _first_bad(mask: np.ndarray) -> str:
     return f"at index {idx[0]}{more}"
 
 
-@dataclass
-class _Run:
+def _one_of(value: Any, alias: Any, name: str, alias_name: str) -> Any:
+    """An argument given by its scikit-learn name (``X``, ``y``) or by its gisslip keyword."""
+    if value is not None and alias is not None:
+        raise InputError(f"give {name} or {alias_name}, not both", source=alias_name)
+    if value is None and alias is None:
+        what = "the target y" if name == "y" else name
+        raise InputError(f"MixtureOfExperts requires {name} to be passed, but {what} is None", source=alias_name)
+    return alias if value is None else value
+
+
+def _target(y: Any) -> Any:
+    """The slips, with a column vector ``(n, 1)`` taken as ``n`` values (as scikit-learn does, warning)."""
+    check_dense_real(y, "y")
+    shape = matrix_shape(y)
+    if len(shape) == 2 and shape[1] == 1:
+        warnings.warn(f"y has shape {shape}; used as {shape[0]} slips (pass a 1-D array)", GisslipWarning,
+                      stacklevel=3)
+        return np.asarray(y).reshape(-1)
+    return y
+
+
+class _Problem(NamedTuple):
+    """The arrays of one fit, shared by every EM run."""
+
+    phi: np.ndarray       # (n, M+1) slope basis
+    y: np.ndarray
+    z: np.ndarray | None  # standardised TI (None for one expert)
+    w: np.ndarray
+    wsum: float
+    qps: list[MonotoneRidgeQP]
+    sigma0: float         # initial sigma: the slip's standard deviation
+    ti_mean: float
+    ti_scale: float
+
+
+@dataclass(eq=False)
+class _Run(ArrayValue):
     """State of one EM run (one initialisation)."""
 
     beta: np.ndarray      # (K, M+1)
@@ -168,6 +211,10 @@ class MixtureOfExperts:
     True
     """
 
+    # The closed form of the last fit, built on first use (a class default, not set in __init__,
+    # which sets only the hyper-parameters as scikit-learn requires).
+    _closed_form: ClosedForm | None = None
+
     def __init__(
         self,
         n_experts: int = 2,
@@ -240,13 +287,13 @@ class MixtureOfExperts:
 
         def whole(name: str, least: int) -> bool:
             v = getattr(self, name)
-            return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= least
+            return bool(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= least)
 
         def number(name: str, lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False) -> bool:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not math.isfinite(v):
                 return False
-            return (v > lo if lo_open else v >= lo) and v <= hi
+            return bool((v > lo if lo_open else v >= lo) and v <= hi)
 
         need(whole("n_experts", 1), "n_experts", "an integer >= 1")
         need(whole("degree", 1), "degree", "an integer >= 1")
@@ -313,20 +360,27 @@ class MixtureOfExperts:
         return x, y, t, w
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, slope_deg, slip_pct, ti=None, sample_weight=None) -> MixtureOfExperts:
+    def fit(self, X=None, y=None, ti=None, sample_weight=None, *, slope_deg=None,
+            slip_pct=None) -> MixtureOfExperts:
         """Fit by EM (single expert: one QP).
 
         Parameters
         ----------
-        slope_deg : array_like, shape (n,)
-            Signed slope of each drive, degrees (uphill positive).
-        slip_pct : array_like, shape (n,)
+        X : array_like, shape (n,), or (n, 2), or DataFrame
+            Signed slope of each drive, degrees (uphill positive), with ``ti`` given
+            separately; or, as scikit-learn passes it, slope and TI together: an ``(n, 2)``
+            array of ``[slope_deg, ti]`` or a DataFrame with ``slope_deg`` and ``ti``
+            columns (see :mod:`gisslip.slip.features`).
+        y : array_like, shape (n,)
             Measured slip, percent in [-100, 100].
         ti : array_like, shape (n,), optional
-            Thermal inertia, J m^-2 K^-1 s^-1/2. Required when ``n_experts > 1``.
+            Thermal inertia, J m^-2 K^-1 s^-1/2, when ``X`` is the slope alone. Required
+            (in one form or the other) when ``n_experts > 1``.
         sample_weight : array_like, shape (n,), optional
             Non-negative row weights (e.g. the resampling weights); an integer weight is
             the same as repeating the row.
+        slope_deg, slip_pct : array_like, optional
+            The keyword names of ``X`` (the slope) and ``y``.
 
         Returns
         -------
@@ -342,67 +396,97 @@ class MixtureOfExperts:
             No initialisation produced a usable fit.
         """
         self._check_params()
-        x, y, t, w = self._check_data(slope_deg, slip_pct, ti, sample_weight)
+        features = self._fit_features(_one_of(X, slope_deg, "X", "slope_deg"), ti)
+        y = _target(_one_of(y, slip_pct, "y", "slip_pct"))
+        x, y, t, w = self._check_data(features.slope_deg, y, features.ti, sample_weight)
         self._closed_form = None
         keep = w > 0
         x, y, w = x[keep], y[keep], w[keep]
         t = None if t is None else t[keep]
-        k, m = int(self.n_experts), int(self.degree)
+        self._warn_outside_constraint(x)
+        problem = self._problem(x, y, t, w)
+        runs, best = self._fit_single(problem) if int(self.n_experts) == 1 else self._fit_mixture(problem)
+        self._set_fitted(best, runs, problem, t, x)
+        self._set_feature_attributes(features)
+        return self
+
+    def _fit_features(self, X, ti) -> Features:
+        features = split_features(X, ti, int(self.n_experts))
+        shape = matrix_shape(X)
+        if ti is None and len(shape) == 2 and features.n_features is None:
+            if shape[1] == 0:
+                raise InputError(f"0 feature(s) (shape={shape}) while a minimum of 1 is required.", source="X")
+            raise InputError(f"expected X with 2 columns [slope_deg, ti], found {shape[1]}", source="X")
+        return features
+
+    def _set_feature_attributes(self, features: Features) -> None:
+        # scikit-learn's record of the input form; absent after a fit on separate arrays.
+        for name in ("n_features_in_", "feature_names_in_"):
+            self.__dict__.pop(name, None)
+        if features.n_features is not None:
+            self.n_features_in_ = features.n_features
+        if features.names is not None:
+            self.feature_names_in_ = np.asarray(features.names, dtype=object)
+
+    def _warn_outside_constraint(self, x: np.ndarray) -> None:
         smax = float(self.slope_max_deg)
-        if np.any(np.abs(x) > smax):
-            warnings.warn(f"{int(np.sum(np.abs(x) > smax))} slopes outside +/-{smax:g} deg, where the "
-                          "monotone constraint does not apply", FitWarning, stacklevel=2)
-        s = x / smax
-        phi = slope_basis(s, m)
-        wsum = float(w.sum())
-        d = np.ones(m + 1)
-        if not self.penalize_intercept:
-            d[0] = 0.0
-        self._pen_diag = d
+        outside = int(np.sum(np.abs(x) > smax))
+        if outside:
+            warnings.warn(f"{outside} slopes outside +/-{smax:g} deg, where the monotone constraint does "
+                          "not apply", FitWarning, stacklevel=3)
+
+    def _problem(self, x: np.ndarray, y: np.ndarray, t: np.ndarray | None, w: np.ndarray) -> _Problem:
+        """Basis, standardised TI, penalty and QPs of one fit; sets ``slip_var_``."""
+        k, m = int(self.n_experts), int(self.degree)
+        self._pen_diag = self._penalty_diag()
         ymean = float(np.average(y, weights=w))
         self.slip_var_ = max(float(np.average((y - ymean) ** 2, weights=w)), float(self.sigma_min) ** 2)
-        sig0 = math.sqrt(self.slip_var_)
-
+        tmean, tscale = 0.0, 1.0
         if t is not None:
             tmean = float(np.average(t, weights=w))
             tscale = float(np.sqrt(np.average((t - tmean) ** 2, weights=w)))
             if not tscale > 0:
                 tscale = 1.0
-        else:
-            tmean, tscale = 0.0, 1.0
+        z = None if k == 1 or t is None else (t - tmean) / tscale
         qps = [MonotoneRidgeQP(m, int(self.n_grid), bool(self.monotone)) for _ in range(k)]
-        if k == 1:
-            h = np.ones((x.size, 1))
-            run = _Run(np.zeros((1, m + 1)), np.full(1, sig0), np.zeros((1, 2)), [])
-            self._m_experts(run, phi, y, w, h, qps)
-            obj = self._objective(run, phi, y, w, None)[0]
-            run.history = [obj]
-            run.converged = True
-            runs, best = [run], run
-        else:
-            z = (t - tmean) / tscale
-            rng = np.random.default_rng(self.random_state)
-            runs = []
-            budget = self.max_iter if self.init_iter is None else min(self.init_iter, self.max_iter)
-            for r in range(int(self.n_init)):
-                h0 = self._initial_responsibilities(r, z, rng)
-                run = _Run(np.zeros((k, m + 1)), np.full(k, sig0), np.zeros((k, 2)), [])
-                try:
-                    self._m_step(run, phi, y, z, w, h0, qps)
-                    self._em(run, phi, y, z, w, qps, budget, wsum)
-                except (FitError, np.linalg.LinAlgError, FloatingPointError):
-                    run.failed = True
-                runs.append(run)
-            ok = [r for r in runs if not r.failed and np.isfinite(r.history[-1])]
-            if not ok:
-                raise FitError(f"EM failed from all {self.n_init} initialisations; try a larger ridge "
-                               "or sigma_min, or fewer experts")
-            best = max(ok, key=lambda r: r.history[-1])
-            if not best.converged and len(best.history) < self.max_iter:
-                self._em(best, phi, y, z, w, qps, self.max_iter - len(best.history), wsum)
-            self._order_experts(best)
-        self._set_fitted(best, runs, phi, y, t, w, x, tmean, tscale, wsum)
-        return self
+        return _Problem(slope_basis(x / float(self.slope_max_deg), m), y, z, w, float(w.sum()), qps,
+                        math.sqrt(self.slip_var_), tmean, tscale)
+
+    def _new_run(self, p: _Problem) -> _Run:
+        k, m = int(self.n_experts), int(self.degree)
+        return _Run(np.zeros((k, m + 1)), np.full(k, p.sigma0), np.zeros((k, 2)), [])
+
+    def _fit_single(self, p: _Problem) -> tuple[list[_Run], _Run]:
+        run = self._new_run(p)
+        self._m_experts(run, p.phi, p.y, p.w, np.ones((p.y.size, 1)), p.qps)
+        run.history = [self._objective(run, p.phi, p.y, p.w, None)[0]]
+        run.converged = True
+        return [run], run
+
+    def _fit_mixture(self, p: _Problem) -> tuple[list[_Run], _Run]:
+        """Short EM from every initialisation, then the best run continued to convergence."""
+        assert p.z is not None  # a mixture always has TI (checked with the data)
+        rng = np.random.default_rng(self.random_state)
+        budget = self.max_iter if self.init_iter is None else min(self.init_iter, self.max_iter)
+        runs = []
+        for r in range(int(self.n_init)):
+            h0 = self._initial_responsibilities(r, p.z, rng)
+            run = self._new_run(p)
+            try:
+                self._m_step(run, p.phi, p.y, p.z, p.w, h0, p.qps)
+                self._em(run, p.phi, p.y, p.z, p.w, p.qps, budget, p.wsum)
+            except (FitError, np.linalg.LinAlgError, FloatingPointError):
+                run.failed = True
+            runs.append(run)
+        ok = [r for r in runs if not r.failed and np.isfinite(r.history[-1])]
+        if not ok:
+            raise FitError(f"EM failed from all {self.n_init} initialisations; try a larger ridge "
+                           "or sigma_min, or fewer experts")
+        best = max(ok, key=lambda r: r.history[-1])
+        if not best.converged and len(best.history) < self.max_iter:
+            self._em(best, p.phi, p.y, p.z, p.w, p.qps, self.max_iter - len(best.history), p.wsum)
+        self._order_experts(best)
+        return runs, best
 
     def _initial_responsibilities(self, r: int, z: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         k, n = int(self.n_experts), z.size
@@ -540,13 +624,12 @@ class MixtureOfExperts:
         order = np.lexsort((-run.gate[:, 1], run.gate[:, 0]))
         run.beta, run.sigma, run.gate = run.beta[order], run.sigma[order], run.gate[order]
 
-    def _set_fitted(self, best: _Run, runs, phi, y, t, w, x, tmean, tscale, wsum) -> None:
-        k = int(self.n_experts)
+    def _set_fitted(self, best: _Run, runs: list[_Run], p: _Problem, t: np.ndarray | None, x: np.ndarray) -> None:
         self.coefficients_ = best.beta.copy()
         self.sigmas_ = best.sigma.copy()
         self.gate_weights_ = best.gate.copy()
-        self.ti_mean_ = tmean
-        self.ti_scale_ = tscale
+        self.ti_mean_ = p.ti_mean
+        self.ti_scale_ = p.ti_scale
         self.history_ = np.asarray(best.history, dtype=float)
         self.n_iter_ = max(len(best.history) - 1, 1)
         self.converged_ = bool(best.converged)
@@ -555,10 +638,9 @@ class MixtureOfExperts:
         self.slope_scale_deg_ = float(self.slope_max_deg)
         self.slope_range_deg_ = (float(x.min()), float(x.max()))
         self.ti_range_ = None if t is None else (float(t.min()), float(t.max()))
-        z = None if k == 1 else (t - tmean) / tscale
-        self.objective_, self.log_likelihood_, _ = self._objective(best, phi, y, w, z)
+        self.objective_, self.log_likelihood_, _ = self._objective(best, p.phi, p.y, p.w, p.z)
         self.n_train_ = int(x.size)
-        self.weight_sum_ = wsum
+        self.weight_sum_ = p.wsum
         self.ti_threshold_ = self._threshold()
         if not self.converged_:
             warnings.warn(f"EM stopped at max_iter={self.max_iter} before reaching tol={self.tol:g}",
@@ -584,7 +666,7 @@ class MixtureOfExperts:
         ``prob_exceeds`` and ``gate_probabilities`` all evaluate it.
         """
         self._check_fitted()
-        cf = getattr(self, "_closed_form", None)
+        cf = self._closed_form
         if cf is None:
             smax = float(self.slope_scale_deg_)
             cf = ClosedForm(
@@ -594,8 +676,8 @@ class MixtureOfExperts:
                 gate_weights=self.gate_weights_,
                 ti_mean=float(self.ti_mean_),
                 ti_scale=float(self.ti_scale_),
-                slope_range_deg=tuple(self.slope_range_deg_),
-                ti_range=None if self.ti_range_ is None else tuple(self.ti_range_),
+                slope_range_deg=(float(self.slope_range_deg_[0]), float(self.slope_range_deg_[1])),
+                ti_range=None if self.ti_range_ is None else (float(self.ti_range_[0]), float(self.ti_range_[1])),
                 constraint_range_deg=(-smax, smax),
             )
             self._closed_form = cf
@@ -606,21 +688,57 @@ class MixtureOfExperts:
             raise InputError(f"thermal inertia is required with n_experts={self.n_experts}", source="ti")
         return ti
 
-    def _evaluate(self, slope_deg, ti, limit_pct=None) -> Prediction:
-        return evaluate(self.closed_form(), slope_deg, self._ti_arg(ti), limit_pct)
+    def _evaluate(self, X, ti, limit_pct=None) -> Prediction:
+        cf = self.closed_form()
+        on_matrix = hasattr(self, "n_features_in_")
+        features = split_features(X, ti, int(self.n_experts), on_matrix)
+        found = features.n_features
+        if on_matrix and ti is None and found is None and len(matrix_shape(X)) == 2:
+            found = int(matrix_shape(X)[1])
+        if on_matrix and found is not None and found != self.n_features_in_:
+            raise InputError(f"X has {found} features, but {type(self).__name__} is expecting "
+                             f"{self.n_features_in_} features as input", source="X")
+        return evaluate(cf, features.slope_deg, self._ti_arg(features.ti), limit_pct)
 
-    def predict(self, slope_deg, ti=None) -> np.ndarray:
+    def predict(self, X=None, ti=None, *, slope_deg=None) -> np.ndarray:
         """Mixture mean slip, percent, clipped to [-100, 100].
 
         Parameters
         ----------
-        slope_deg : array_like
-            Signed slope, degrees (uphill positive).
+        X : array_like
+            Signed slope, degrees (uphill positive), any shape, with ``ti`` given
+            separately; or slope and TI together as in :meth:`fit` (an ``(n, 2)`` array or
+            a DataFrame with ``slope_deg`` and ``ti``).
         ti : array_like, optional
-            Thermal inertia, J m^-2 K^-1 s^-1/2, broadcast against ``slope_deg``; required
-            with more than one expert.
+            Thermal inertia, J m^-2 K^-1 s^-1/2, broadcast against the slope; required
+            with more than one expert unless ``X`` holds it.
+        slope_deg : array_like, optional
+            The keyword name of ``X`` (the slope).
         """
-        return self._evaluate(slope_deg, ti).mean
+        return self._evaluate(_one_of(X, slope_deg, "X", "slope_deg"), ti).mean
+
+    def score(self, X, y, ti=None, sample_weight=None) -> float:
+        """Coefficient of determination R^2 of :meth:`predict` on ``y`` (weighted, as scikit-learn's).
+
+        ``1 - sum w (y - yhat)^2 / sum w (y - ybar)^2`` with ``ybar`` the weighted mean slip;
+        1 for a perfect prediction, 0 for predicting the mean.
+        """
+        y_arr = _as_1d("y", _target(y))
+        yhat = np.asarray(self.predict(X, ti), dtype=float).reshape(-1)
+        if yhat.size != y_arr.size:
+            raise InputError(f"expected {yhat.size} slips like X, got {y_arr.size}", source="y")
+        w = np.ones(y_arr.size) if sample_weight is None else _as_1d("sample_weight", sample_weight)
+        resid = float(np.sum(w * (y_arr - yhat) ** 2))
+        total = float(np.sum(w * (y_arr - np.average(y_arr, weights=w)) ** 2))
+        if total == 0.0:
+            return 1.0 if resid == 0.0 else 0.0
+        return 1.0 - resid / total
+
+    def __sklearn_tags__(self) -> Any:
+        """scikit-learn's tags of this regressor (imports scikit-learn; see :mod:`gisslip.slip.sklearn_tags`)."""
+        from gisslip.slip.sklearn_tags import estimator_tags
+
+        return estimator_tags(self)
 
     def predict_dist(self, slope_deg, ti=None) -> tuple[np.ndarray, np.ndarray]:
         """Mean (clipped to [-100, 100]) and standard deviation of the mixture, percent."""
@@ -629,7 +747,9 @@ class MixtureOfExperts:
 
     def prob_exceeds(self, limit_pct, slope_deg, ti=None) -> np.ndarray:
         """Probability that slip exceeds ``limit_pct`` (percent) under the Gaussian mixture."""
-        return self._evaluate(slope_deg, ti, limit_pct).p_exceed
+        p_exceed = self._evaluate(slope_deg, ti, limit_pct).p_exceed
+        assert p_exceed is not None  # a limit was given
+        return p_exceed
 
     def most_likely_expert(self, slope_deg, ti=None) -> np.ndarray:
         """Index of the expert with the largest gate probability (int8)."""
@@ -696,38 +816,14 @@ class MixtureOfExperts:
 
     # ------------------------------------------------------------------ persistence
     def to_dict(self) -> dict:
-        """Versioned JSON-ready description of the fitted model."""
+        """Versioned JSON-ready description of the fitted model (see :mod:`gisslip.slip.persist`)."""
         self._check_fitted()
-        try:
-            from importlib.metadata import version
-
-            gisslip_version = version("gisslip")
-        except Exception:  # noqa: BLE001 - running from a source tree without metadata
-            gisslip_version = None
         return {
             "format": FORMAT_NAME,
             "format_version": FORMAT_VERSION,
-            "gisslip_version": gisslip_version,
+            "gisslip_version": gisslip_version(),
             "params": {k: (v.item() if isinstance(v, np.generic) else v) for k, v in self.get_params().items()},
-            "fitted": {
-                "coefficients": self.coefficients_.tolist(),
-                "sigmas": self.sigmas_.tolist(),
-                "gate_weights": self.gate_weights_.tolist(),
-                "ti_mean": self.ti_mean_,
-                "ti_scale": self.ti_scale_,
-                "ti_threshold": None if math.isnan(self.ti_threshold_) else self.ti_threshold_,
-                "objective": self.objective_,
-                "log_likelihood": self.log_likelihood_,
-                "history": self.history_.tolist(),
-                "n_iter": self.n_iter_,
-                "converged": self.converged_,
-                "init_objectives": [None if not np.isfinite(v) else float(v) for v in self.init_objectives_],
-                "slope_range_deg": list(self.slope_range_deg_),
-                "ti_range": None if self.ti_range_ is None else list(self.ti_range_),
-                "n_train": self.n_train_,
-                "slip_var": self.slip_var_,
-                "weight_sum": self.weight_sum_,
-            },
+            "fitted": fitted_document(self),
             "closed_form": self.closed_form().to_dict(),
         }
 
@@ -738,79 +834,18 @@ class MixtureOfExperts:
     @classmethod
     def from_dict(cls, doc: dict, *, source: object = "model") -> MixtureOfExperts:
         """Rebuild a fitted model from :meth:`to_dict` output."""
-        if not isinstance(doc, dict) or doc.get("format") != FORMAT_NAME:
-            if not isinstance(doc, dict):
-                found = f"a JSON {type(doc).__name__}"
-            else:
-                found = "no 'format' key" if "format" not in doc else repr(str(doc["format"])[:60])
-            raise SchemaError(f"expected a {FORMAT_NAME} document, found {found}", source=source, field="format")
-        if doc.get("format_version") != FORMAT_VERSION:
-            raise SchemaError(f"expected format_version {FORMAT_VERSION}, found {doc.get('format_version')!r}",
-                              source=source, field="format_version")
-        for key in ("params", "fitted"):
-            if not isinstance(doc.get(key), dict):
-                raise SchemaError(f"expected an object, found {type(doc.get(key)).__name__}", source=source, field=key)
-        unknown = sorted(set(doc["params"]) - set(cls._param_names()))
-        if unknown:
-            raise SchemaError(f"unknown parameters {unknown}; expected some of {cls._param_names()}", source=source,
-                              field="params")
-        model = cls(**doc["params"])
+        model = cls(**document_params(doc, cls._param_names(), source))
         try:
             model._check_params()
         except InputError as exc:
             raise SchemaError(exc.reason, source=source, field=f"params.{exc.source}") from None
-        try:
-            f = doc["fitted"]
-            model.coefficients_ = np.asarray(f["coefficients"], dtype=float)
-            model.sigmas_ = np.asarray(f["sigmas"], dtype=float)
-            model.gate_weights_ = np.asarray(f["gate_weights"], dtype=float)
-            model.ti_mean_ = float(f["ti_mean"])
-            model.ti_scale_ = float(f["ti_scale"])
-            model.objective_ = float(f["objective"])
-            model.log_likelihood_ = float(f["log_likelihood"])
-            model.history_ = np.asarray(f["history"], dtype=float)
-            model.n_iter_ = int(f["n_iter"])
-            model.converged_ = bool(f["converged"])
-            model.init_objectives_ = np.asarray([-np.inf if v is None else v for v in f["init_objectives"]])
-            model.slope_range_deg_ = tuple(float(v) for v in f["slope_range_deg"])
-            model.ti_range_ = None if f["ti_range"] is None else tuple(float(v) for v in f["ti_range"])
-            model.n_train_ = int(f["n_train"])
-            model.slip_var_ = float(f["slip_var"])
-            model.weight_sum_ = float(f["weight_sum"])
-        except KeyError as exc:
-            raise SchemaError("missing key", source=source, field=f"fitted.{exc.args[0]}") from None
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise SchemaError(f"malformed model document ({exc})", source=source, field="fitted") from None
-        model._check_fitted_values(source)
+        fitted = fitted_attributes(doc["fitted"], int(model.n_experts), int(model.degree), source)
+        for name, value in fitted.items():
+            setattr(model, name, value)
         model.slope_scale_deg_ = float(model.slope_max_deg)
         model.ti_threshold_ = model._threshold()
         model._closed_form = None
         return model
-
-    def _check_fitted_values(self, source: object) -> None:
-        """Refuse fitted numbers that would predict nonsense: wrong shapes, NaN/inf, sigma <= 0."""
-        k, m = int(self.n_experts), int(self.degree)
-        shapes = {"coefficients": (self.coefficients_, (k, m + 1)), "sigmas": (self.sigmas_, (k,)),
-                  "gate_weights": (self.gate_weights_, (k, 2))}
-        for name, (arr, shape) in shapes.items():
-            if arr.shape != shape:
-                raise SchemaError(f"expected shape {shape} for n_experts={k}, degree={m}, found {arr.shape}",
-                                  source=source, field=f"fitted.{name}")
-        finite = {**{n: a for n, (a, _) in shapes.items()}, "ti_mean": self.ti_mean_, "ti_scale": self.ti_scale_,
-                  "slope_range_deg": self.slope_range_deg_, "ti_range": self.ti_range_ or (), "slip_var": self.slip_var_}
-        for name, value in finite.items():
-            arr = np.asarray(value, float)
-            if not np.isfinite(arr).all():
-                raise SchemaError(f"expected finite numbers, found {arr.ravel()[~np.isfinite(arr.ravel())][0]}",
-                                  source=source, field=f"fitted.{name}")
-        if (self.sigmas_ <= 0).any():
-            raise SchemaError(f"expected sigmas > 0 (percent), found {self.sigmas_.min():g}", source=source,
-                              field="fitted.sigmas")
-        if self.ti_scale_ <= 0:
-            raise SchemaError(f"expected ti_scale > 0, found {self.ti_scale_:g}", source=source, field="fitted.ti_scale")
-        for name, rng in (("slope_range_deg", self.slope_range_deg_), ("ti_range", self.ti_range_)):
-            if rng is not None and (len(rng) != 2 or rng[0] > rng[1]):
-                raise SchemaError(f"expected [low, high], found {list(rng)}", source=source, field=f"fitted.{name}")
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> MixtureOfExperts:

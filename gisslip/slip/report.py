@@ -21,7 +21,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -30,9 +30,10 @@ from gisslip._atomic import atomic_path, write_text_atomic
 from gisslip.errors import InputError
 from gisslip.overwrite import refuse_overwrite
 from gisslip.progress import bar
-from gisslip.slip.cv import best_fit, clone, loso_predictions, weighted_rmse
+from gisslip.slip.cv import BestFit, best_fit, clone, loso_predictions, weighted_rmse
 from gisslip.slip.data import resample_weights, site_labels, validate_training_table
 from gisslip.slip.model import MixtureOfExperts
+from gisslip.slip.values import ArrayValue
 
 __all__ = ["ModelSpec", "parse_model", "DEFAULT_MODELS", "MODES", "Table2", "table2", "table2_report"]
 
@@ -82,8 +83,8 @@ def parse_model(name: str) -> ModelSpec:
                      source="models", field=name)
 
 
-@dataclass
-class Table2:
+@dataclass(eq=False)
+class Table2(ArrayValue):
     """The numbers of the report.
 
     Attributes
@@ -197,39 +198,91 @@ def table2(table: pd.DataFrame, *, models=DEFAULT_MODELS, estimator: MixtureOfEx
     if not specs:
         raise InputError("expected at least one model", source="models")
     base = estimator if estimator is not None else MixtureOfExperts()
-    x = table["slope_deg"].to_numpy(float)
-    y = table["slip_pct"].to_numpy(float)
-    site = site_labels(table)
-    n_sites = int(np.unique(site).size)
-    if n_sites < 2:
-        raise InputError(f"leave-one-site-out needs at least two sites, found {n_sites}", source=source,
-                         field="site")
-    weights = {"no_resampling": np.ones(x.size), "resampling": resample_weights(site)}
+    rows = _Rows.of(table, source)
+    results = _fit_all(rows, _jobs(specs, max_experts), base, constraint_points, source)
+    rmse, thresholds, fitted, cvpred = _table_rows(specs, results)
+    selection = _model_selection(rows, results, int(max_experts)) if max_experts else None
+    info = {
+        "n_rows": int(rows.x.size), "n_sites": rows.n_sites,
+        "sites": {str(s): int(c) for s, c in zip(*np.unique(rows.site, return_counts=True), strict=True)},
+        "slope_max_deg": float(base.slope_max_deg), "degree": int(base.degree), "ridge": float(base.ridge),
+        "monotone": bool(base.monotone), "penalize_intercept": bool(base.penalize_intercept),
+        "constraint_points": bool(constraint_points),
+        "rmse_convention": "sqrt(sum w r^2 / sum w) over real rows; w = 1 (no_resampling) or n_max/n_site "
+                           "(resampling); CV pools the left-out sites' predictions",
+        "units": {"rmse": "percent points", "thresholds": "J m^-2 K^-1 s^-1/2"},
+        "seconds": round(time.perf_counter() - started, 3),
+    }
+    return Table2(rmse, thresholds, fitted, selection, specs, info, cvpred)
 
+
+class _Rows(NamedTuple):
+    """The training table as the arrays every fit of the report shares."""
+
+    table: pd.DataFrame
+    x: np.ndarray
+    y: np.ndarray
+    site: np.ndarray
+    n_sites: int
+    weights: dict[str, np.ndarray]
+
+    @classmethod
+    def of(cls, table: pd.DataFrame, source: object) -> _Rows:
+        site = site_labels(table)
+        n_sites = int(np.unique(site).size)
+        if n_sites < 2:
+            raise InputError(f"leave-one-site-out needs at least two sites, found {n_sites}", source=source,
+                             field="site")
+        x = table["slope_deg"].to_numpy(float)
+        weights = {"no_resampling": np.ones(x.size), "resampling": resample_weights(site)}
+        return cls(table, x, table["slip_pct"].to_numpy(float), site, n_sites, weights)
+
+    def ti(self, col: str | None) -> np.ndarray | None:
+        return None if col is None else self.table[col].to_numpy(float)
+
+
+# (n_experts, TI column or None, mode) -> (best fit, CV RMSE, CV predictions)
+_Results = dict[tuple[int, str | None, str], tuple[BestFit, float, np.ndarray]]
+
+
+def _jobs(specs: tuple[ModelSpec, ...], max_experts: int | None) -> list[tuple[int, str | None]]:
+    """Distinct (n_experts, TI column) fits: the table's rows, then the model selection's."""
     jobs: list[tuple[int, str | None]] = [(s.n_experts, s.ti_column) for s in specs]
     if max_experts:
         jobs += [(k, col) for col in ("ti_gts", "ti_themis") for k in range(1, int(max_experts) + 1)]
     # A single expert ignores TI: one job whatever the column.
-    jobs = list(dict.fromkeys((k, None if k == 1 else col) for k, col in jobs))
-    results: dict = {}
-    with bar(desc="Table II fits", total=len(jobs) * len(MODES) * (n_sites + 1), unit="fit") as pbar:
+    return list(dict.fromkeys((k, None if k == 1 else col) for k, col in jobs))
+
+
+def _fit_all(rows: _Rows, jobs: list[tuple[int, str | None]], base: MixtureOfExperts, constraint_points: bool,
+             source: object) -> _Results:
+    """Best fit and leave-one-site-out predictions of every job in both modes."""
+    results: _Results = {}
+    with bar(desc="Table II fits", total=len(jobs) * len(MODES) * (rows.n_sites + 1), unit="fit") as pbar:
         for k, col in jobs:
-            t = None if col is None else table[col].to_numpy(float)
+            t = rows.ti(col)
             model = clone(base).set_params(n_experts=k)
             for mode in MODES:
-                w = weights[mode]
+                w = rows.weights[mode]
                 try:
-                    fit = best_fit(model, x, y, t, w, constraint_points=constraint_points)
+                    fit = best_fit(model, rows.x, rows.y, t, w, constraint_points=constraint_points)
                     pbar.update(1)
-                    pred = loso_predictions(model, x, y, t, site, w, constraint_points=constraint_points,
-                                            show_progress=False)
+                    pred = loso_predictions(model, rows.x, rows.y, t, rows.site, w,
+                                            constraint_points=constraint_points, show_progress=False)
                 except InputError as exc:  # name the table and column, not the fit's own argument
                     raise InputError(f"{exc.reason} (fitting {k} expert(s), {mode.replace('_', ' ')})",
                                      source=source, field=col if exc.source == "ti" else exc.source) from None
-                pbar.update(n_sites)
-                results[(k, col, mode)] = (fit, weighted_rmse(y, pred, w), pred)
+                pbar.update(rows.n_sites)
+                results[(k, col, mode)] = (fit, weighted_rmse(rows.y, pred, w), pred)
+    return results
 
-    rmse, thresholds, fitted, cvpred = {}, {}, {}, {}
+
+def _table_rows(specs: tuple[ModelSpec, ...], results: _Results) -> tuple[dict, dict, dict, dict]:
+    """RMSE, thresholds, best-fit models and CV predictions of the table's rows."""
+    rmse: dict = {}
+    thresholds: dict = {}
+    fitted: dict = {}
+    cvpred: dict = {}
     for spec in specs:
         col = None if spec.n_experts == 1 else spec.ti_column
         rmse[spec.name], thresholds[spec.name] = {}, {}
@@ -240,39 +293,29 @@ def table2(table: pd.DataFrame, *, models=DEFAULT_MODELS, estimator: MixtureOfEx
             thresholds[spec.name][mode] = None if math.isnan(thr) else float(thr)
             fitted[(spec.name, mode)] = fit.model
             cvpred[(spec.name, mode)] = pred
+    return rmse, thresholds, fitted, cvpred
 
-    selection = None
-    if max_experts:
-        scores: dict = {}
-        best_cv: dict = {}
-        best_bic: dict = {}
-        for col in ("ti_gts", "ti_themis"):
-            t = table[col].to_numpy(float)
-            scores[col], best_cv[col], best_bic[col] = {}, {}, {}
-            for mode in MODES:
-                per_k = {}
-                for k in range(1, int(max_experts) + 1):
-                    fit, cv, _ = results[(k, None if k == 1 else col, mode)]
-                    w = None if mode == "no_resampling" else weights[mode]
-                    per_k[str(k)] = {"cv": cv, "bic": fit.model.bic(x, y, t if k > 1 else None, w)}
-                scores[col][mode] = per_k
-                best_cv[col][mode] = int(min(per_k, key=lambda kk: per_k[kk]["cv"]))
-                best_bic[col][mode] = int(min(per_k, key=lambda kk: per_k[kk]["bic"]))
-        selection = {"scores": scores, "best_by_cv": best_cv, "best_by_bic": best_bic,
-                     "bic_convention": "-2 logL + p ln n on the real rows of the best fit; with resampling the "
-                                       "weights are rescaled to sum to n"}
-    info = {
-        "n_rows": int(x.size), "n_sites": n_sites,
-        "sites": {str(s): int(c) for s, c in zip(*np.unique(site, return_counts=True))},
-        "slope_max_deg": float(base.slope_max_deg), "degree": int(base.degree), "ridge": float(base.ridge),
-        "monotone": bool(base.monotone), "penalize_intercept": bool(base.penalize_intercept),
-        "constraint_points": bool(constraint_points),
-        "rmse_convention": "sqrt(sum w r^2 / sum w) over real rows; w = 1 (no_resampling) or n_max/n_site "
-                           "(resampling); CV pools the left-out sites' predictions",
-        "units": {"rmse": "percent points", "thresholds": "J m^-2 K^-1 s^-1/2"},
-        "seconds": round(time.perf_counter() - started, 3),
-    }
-    return Table2(rmse, thresholds, fitted, selection, specs, info, cvpred)
+
+def _model_selection(rows: _Rows, results: _Results, max_experts: int) -> dict:
+    """CV RMSE and BIC over ``n_experts = 1..max_experts`` per TI source and mode, and the best K of each."""
+    scores: dict = {}
+    best_cv: dict = {}
+    best_bic: dict = {}
+    for col in ("ti_gts", "ti_themis"):
+        t = rows.ti(col)
+        scores[col], best_cv[col], best_bic[col] = {}, {}, {}
+        for mode in MODES:
+            per_k = {}
+            for k in range(1, max_experts + 1):
+                fit, cv, _ = results[(k, None if k == 1 else col, mode)]
+                w = None if mode == "no_resampling" else rows.weights[mode]
+                per_k[str(k)] = {"cv": cv, "bic": fit.model.bic(rows.x, rows.y, t if k > 1 else None, w)}
+            scores[col][mode] = per_k
+            best_cv[col][mode] = int(min(per_k, key=lambda kk: per_k[kk]["cv"]))
+            best_bic[col][mode] = int(min(per_k, key=lambda kk: per_k[kk]["bic"]))
+    return {"scores": scores, "best_by_cv": best_cv, "best_by_bic": best_bic,
+            "bic_convention": "-2 logL + p ln n on the real rows of the best fit; with resampling the "
+                              "weights are rescaled to sum to n"}
 
 
 # ---------------------------------------------------------------------------- figures
