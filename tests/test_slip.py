@@ -221,9 +221,10 @@ def test_closed_form_by_hand_matches_predictions(two):
         eta = [w[0] * z + w[1] for w in cf.gate_weights]
         e = [math.exp(v - max(eta)) for v in eta]
         pis = [v / sum(e) for v in e]
-        m = sum(p * mu for p, mu in zip(pis, mus))
-        var = sum(p * (sg**2 + (mu - m) ** 2) for p, mu, sg in zip(pis, mus, cf.sigmas))
-        pe = sum(p * 0.5 * math.erfc((20.0 - mu) / (sg * math.sqrt(2))) for p, mu, sg in zip(pis, mus, cf.sigmas))
+        m = sum(p * mu for p, mu in zip(pis, mus, strict=True))
+        var = sum(p * (sg**2 + (mu - m) ** 2) for p, mu, sg in zip(pis, mus, cf.sigmas, strict=True))
+        pe = sum(p * 0.5 * math.erfc((20.0 - mu) / (sg * math.sqrt(2)))
+                 for p, mu, sg in zip(pis, mus, cf.sigmas, strict=True))
         out = cf.evaluate(x, ti, 20.0)
         assert out.mean == pytest.approx(min(max(m, -100), 100), rel=1e-12)
         assert out.std == pytest.approx(math.sqrt(var), rel=1e-12)

@@ -14,8 +14,15 @@ from gisslip.cli import main
 from gisslip.errors import InputError, SchemaError
 from gisslip.slip import MixtureOfExperts
 from gisslip.slip.cv import best_fit, leave_one_site_out, loso_predictions, weighted_rmse
-from gisslip.slip.data import (constraint_points, read_training_table, resample_rows, resample_weights,
-                               site_labels, validate_training_table, with_constraint_points)
+from gisslip.slip.data import (
+    constraint_points,
+    read_training_table,
+    resample_rows,
+    resample_weights,
+    site_labels,
+    validate_training_table,
+    with_constraint_points,
+)
 from gisslip.slip.report import parse_model, table2, table2_report
 
 sys.path.insert(0, str(Path(__file__).parent))  # the shared generator, whether or not tests/ is a package
