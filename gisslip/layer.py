@@ -54,6 +54,7 @@ __all__ = [
     "cells_in_polygons",
     "check_range",
     "numeric_column",
+    "caller_index",
 ]
 
 ENTRY_POINT_GROUP = "gisslip.layers"
@@ -528,7 +529,7 @@ class RasterLayer(Layer):
         for idx, values in self._cells_per_polygon(geoms, band):
             for s in stats:
                 result[s][idx] = _reduce(values, s)
-        return pd.DataFrame(result)
+        return pd.DataFrame(result, index=caller_index(polygons, n))
 
     def _cells_per_polygon(self, geoms: np.ndarray, band: int) -> Iterator[tuple[int, np.ndarray]]:
         """(polygon index, valid cell values) for each polygon, block by block."""
@@ -721,7 +722,8 @@ class VectorLayer(Layer):
 
         geoms = geometries_in(polygons, self.crs, source="polygons")
         poly_i, _ = self._data.sindex.query(geoms, predicate="intersects")
-        return pd.DataFrame({"count": np.bincount(poly_i, minlength=len(geoms)).astype(float)})
+        return pd.DataFrame({"count": np.bincount(poly_i, minlength=len(geoms)).astype(float)},
+                            index=caller_index(polygons, len(geoms)))
 
 
 class TableLayer(VectorLayer):
@@ -750,6 +752,15 @@ class TableLayer(VectorLayer):
 
     def zonal(self, polygons: Any, stats: Sequence[str] = ("count",)):
         raise InputError("a table layer has no geometry for zonal statistics", source=self.name)
+
+
+def caller_index(values: Any, n: int) -> Any:
+    """The pandas index of ``values`` (a GeoSeries, GeoDataFrame or Series) when it has ``n`` rows, else None.
+
+    A query's result rows keep it, so that they join back onto what the caller passed in.
+    """
+    index = getattr(values, "index", None) if hasattr(values, "iloc") else None
+    return index if index is not None and len(index) == n else None
 
 
 def numeric_column(frame, column: str, source: Any) -> np.ndarray:

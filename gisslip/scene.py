@@ -24,7 +24,7 @@ import json
 import os
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 import shapely
@@ -33,8 +33,8 @@ from pyproj import CRS
 from gisslip.crs import ensure_mars, same_crs
 from gisslip.errors import CRSError, InputError, PluginError, SchemaError
 from gisslip.geoinput import points_xy
+from gisslip.layer import Layer, LayerKind, RasterLayer, VectorLayer, caller_index, get_plugin
 from gisslip.limits import SCENE_MANIFEST_MAX, read_text_capped
-from gisslip.layer import Layer, LayerKind, RasterLayer, VectorLayer, get_plugin
 
 try:  # Python >= 3.11
     import tomllib
@@ -119,7 +119,8 @@ class Scene:
         return cls(layers, crs, name=meta.get("name", root.name), root=root, settings=chain)
 
     @classmethod
-    def from_layers(cls, layers: Mapping[str, Layer] | Iterable[Layer], crs: Any = None, *, name: str = "scene") -> Scene:
+    def from_layers(cls, layers: Mapping[str, Layer] | Iterable[Layer], crs: Any = None, *,
+                    name: str = "scene") -> Scene:
         """A scene of already-open layers (a mapping by name, or layers named by ``.name``)."""
         mapping = dict(layers) if isinstance(layers, Mapping) else {layer.name: layer for layer in layers}
         return cls(mapping, crs if crs is not None else _default_crs(mapping), name=name)
@@ -129,7 +130,8 @@ class Scene:
         try:
             return self._layers[name]
         except KeyError:
-            raise InputError(f"no layer named {name!r}; layers: {', '.join(self._layers)}", source=f"scene {self.name!r}") from None
+            raise InputError(f"no layer named {name!r}; layers: {', '.join(self._layers)}",
+                             source=f"scene {self.name!r}") from None
 
     def __contains__(self, name: object) -> bool:
         return name in self._layers
@@ -144,13 +146,20 @@ class Scene:
     def layers(self) -> dict[str, Layer]:
         return dict(self._layers)
 
+    @overload
+    def first(self, plugin: str, *, required: Literal[True] = ...) -> Layer: ...
+
+    @overload
+    def first(self, plugin: str, *, required: bool) -> Layer | None: ...
+
     def first(self, plugin: str, *, required: bool = True) -> Layer | None:
         """The first layer of a plugin kind (e.g. ``"hirise_dtm"``)."""
         for layer in self._layers.values():
             if layer.plugin == plugin:
                 return layer
         if required:
-            raise InputError(f"no {plugin!r} layer in the scene; layers: {self.describe_layers()}", source=f"scene {self.name!r}")
+            raise InputError(f"no {plugin!r} layer in the scene; layers: {self.describe_layers()}",
+                             source=f"scene {self.name!r}")
         return None
 
     def describe_layers(self) -> str:
@@ -173,7 +182,13 @@ class Scene:
 
     def zonal_stats(self, layer: str | Layer, polygons: Any,
                     stats: Sequence[str] = ("mean", "std", "min", "max", "count")):
-        """Statistics of a raster layer over each polygon (a DataFrame, one row per polygon)."""
+        """Statistics of a raster layer over each polygon: a DataFrame, one float column per statistic.
+
+        The rows keep the index of ``polygons`` (a GeoSeries or GeoDataFrame; positions
+        otherwise), so the result joins back onto them, filtered or not:
+        ``footprints.join(scene.zonal_stats("themis_ti", footprints[keep]))``. It carries no
+        geometry of its own, which would collide with the polygons' in such a join.
+        """
         return self._layer(layer).zonal(polygons, stats)
 
     def features_within(self, layer: str | Layer, geometry: Any, distance: float = 0.0):
@@ -213,8 +228,9 @@ class Scene:
         Returns
         -------
         geopandas.GeoDataFrame
-            ``source`` rows with ``nearest_<id>``, the carried columns and ``nearest_distance_m``
-            (NaN and missing where nothing matched).
+            ``source`` rows (its index kept) with ``nearest_<id>``, the carried columns and
+            ``nearest_distance_m``, each of the target column's dtype (a numeric column becomes
+            float where nothing matched, with NaN there).
         """
         import geopandas as gpd
         import pandas as pd
@@ -228,22 +244,17 @@ class Scene:
         for frame, label in ((src, "source"), (tgt, "target")):
             if same is not None and same not in frame.columns:
                 raise SchemaError(f"{label} has no column {same!r} to match on", source=label, field=same)
-        src = src.reset_index(drop=True)
-        result = pd.DataFrame(index=src.index, columns=[f"nearest_{c}" for c in carry] + ["nearest_distance_m"])
-        result["nearest_distance_m"] = np.nan
-        groups = [(None, src, tgt)] if same is None else [
-            (value, src[src[same] == value], tgt[tgt[same] == value]) for value in pd.unique(src[same])]
-        for _, s, t in groups:
-            if len(s) == 0 or len(t) == 0:
-                continue
-            joined = gpd.sjoin_nearest(s[["geometry"]], t[[*carry, "geometry"]], how="left",
-                                       max_distance=max_distance, distance_col="nearest_distance_m")
-            joined = joined[~joined.index.duplicated(keep="first")]
-            for c in carry:
-                result.loc[joined.index, f"nearest_{c}"] = joined[c].values
-            result.loc[joined.index, "nearest_distance_m"] = joined["nearest_distance_m"].values
-        result["nearest_distance_m"] = result["nearest_distance_m"].astype(float)
-        return gpd.GeoDataFrame(pd.concat([src.drop(columns="geometry"), result], axis=1), geometry=src.geometry,
+        rows = src.reset_index(drop=True)  # matched by position; the caller's index is put back below
+        groups = [(rows, tgt)] if same is None else [
+            (rows[rows[same] == value], tgt[tgt[same] == value]) for value in pd.unique(rows[same])]
+        pieces = [_nearest_rows(s, t, carry, max_distance) for s, t in groups if len(s) and len(t)]
+        # The target's own dtypes: numbers stay numbers (float where a row found no match).
+        found = pd.concat(pieces) if pieces else pd.DataFrame(tgt[carry].iloc[:0]).assign(
+            nearest_distance_m=pd.Series(dtype=float))
+        found = found.reindex(rows.index).rename(columns={c: f"nearest_{c}" for c in carry})
+        found["nearest_distance_m"] = found["nearest_distance_m"].astype(float)
+        found.index = src.index
+        return gpd.GeoDataFrame(pd.concat([src.drop(columns="geometry"), found], axis=1), geometry=src.geometry,
                                 crs=self.crs)
 
     def predict_slip_at(self, model: Any, points: Any, heading_deg: Any = "worst", *, ti: Any = "themis_ti",
@@ -265,14 +276,22 @@ class Scene:
 
         Returns
         -------
-        pandas.DataFrame
-            Per point: slope along the heading, TI, class, ``slip_mean_pct``,
-            ``slip_std_pct``, ``p_exceed``, ``expert`` and ``flags`` (see :mod:`gisslip.riskmap`).
+        geopandas.GeoDataFrame
+            Per point, with the index of ``points`` when it has one (GeoSeries/GeoDataFrame):
+            ``x``, ``y`` and a point geometry in the scene CRS, slope along the heading, TI,
+            class, ``slip_mean_pct``, ``slip_std_pct``, ``p_exceed``, ``expert`` and ``flags``
+            (see :mod:`gisslip.riskmap`).
         """
+        import geopandas as gpd
+
         from gisslip.riskmap import predict_at
 
-        return predict_at(model, self.first("hirise_dtm"), self._ti_source(ti), points, heading_deg,
+        pred = predict_at(model, self.first("hirise_dtm"), self._ti_source(ti), points, heading_deg,
                           classes=self.first("terrain_classes", required=False), limit_pct=limit_pct)
+        index = caller_index(points, len(pred))
+        if index is not None:
+            pred.index = index
+        return gpd.GeoDataFrame(pred, geometry=gpd.points_from_xy(pred["x"], pred["y"]), crs=self.crs)
 
     def route_risk(self, model: Any, path: Any, *, ti: Any = "themis_ti", limit_pct: float = 30.0):
         """Slip risk along a planned path (LineString or waypoints in the scene CRS, or a GeoSeries in any Mars CRS).
@@ -309,6 +328,17 @@ class Scene:
 
     def __repr__(self) -> str:
         return f"<Scene {self.name!r}: {len(self)} layers in {self.crs.name!r}>"
+
+
+def _nearest_rows(rows: Any, targets: Any, carry: list[str], max_distance: float | None) -> Any:
+    """The carried target columns and the distance of the nearest target of each row (by position)."""
+    import geopandas as gpd
+    import pandas as pd
+
+    joined = gpd.sjoin_nearest(rows[["geometry"]], targets[[*carry, "geometry"]], how="left",
+                               max_distance=max_distance, distance_col="nearest_distance_m")
+    joined = joined[~joined.index.duplicated(keep="first")]  # ties: the first target
+    return pd.DataFrame(joined[[*carry, "nearest_distance_m"]])
 
 
 def check_layer_entry(entry: Any, source: Path, field: str) -> None:

@@ -1,5 +1,6 @@
 import geopandas as gpd
 import numpy as np
+import pandas as pd
 import pytest
 import shapely
 from rasterio.transform import from_origin
@@ -33,7 +34,7 @@ def scene_dir(tmp_path):
     drives = gpd.GeoDataFrame({"drive_id": ["a", "b", "c"], "site": ["s1", "s2", "s3"], "sol": [1, 2, 3],
                                "slope_deg": [3.0, 5.0, 1.0], "slip_pct": [40.0, 5.0, 10.0], "length_m": [1.0] * 3,
                                "heading_deg": [90.0] * 3, "terrain_class": [1, 1, 5]},
-                              geometry=[shapely.LineString([(xi, yi), (xi + 1, yi)]) for xi, yi in zip(x, y)],
+                              geometry=[shapely.LineString([(xi, yi), (xi + 1, yi)]) for xi, yi in zip(x, y, strict=True)],
                               crs=DEFAULT_PROJECTED)
     write_vector(drives, tmp_path / "drives.gpkg", layer="drives")
     write_manifest(tmp_path, {"dtm": {"plugin": "hirise_dtm", "path": "dtm.tif"},
@@ -132,3 +133,62 @@ def test_predicted_slip_at_points_and_along_a_path_on_the_sample_scene():
     segments, summary = scene.route_risk(model, path)
     assert summary["length_m"] == pytest.approx(path.length, rel=1e-6)
     assert 0.0 <= summary["p_any_exceed"] <= 1.0 and len(segments) >= 4
+
+
+# ------------------------------------------------------------------ query results keep the caller's index and types
+def test_zonal_stats_keep_the_index_so_a_join_on_a_filtered_frame_matches(scene_dir):
+    scene = Scene.open(scene_dir)
+    fp = scene["footprints"].data.set_index(pd.Index([101, 205, 307], name="fid"))
+    keep = fp[fp["terrain_class"] == 1]  # rows 101 and 307
+    stats = scene.zonal_stats("classes", keep, stats=("min", "count"))
+    assert stats.index.tolist() == [101, 307] and stats.index.name == "fid"
+    joined = fp.join(stats)
+    assert joined["min"].notna().tolist() == [True, False, True]
+    assert joined.loc[[101, 307], "min"].tolist() == [1.0, 1.0]
+    assert stats.dtypes.map(lambda d: d.kind).tolist() == ["f", "f"]
+    # a plain list of polygons has no index: positions
+    assert scene.zonal_stats("classes", list(keep.geometry)).index.tolist() == [0, 1]
+    # the vector layers' zonal count keeps it too
+    assert scene["drives"].zonal(keep.geometry.buffer(20.0)).index.tolist() == [101, 307]
+
+
+def test_nearest_keeps_the_source_index_and_numeric_dtypes(scene_dir):
+    scene = Scene.open(scene_dir)
+    drives = scene["drives"].data.set_index(pd.Index(["d1", "d2", "d3"]))
+    near = scene.nearest(drives.iloc[[2, 0]], "footprints", same="terrain_class", target_columns=["ti", "sol"])
+    assert isinstance(near, gpd.GeoDataFrame) and near.index.tolist() == ["d3", "d1"]
+    assert near["nearest_footprint_id"].tolist() == [11, 10]
+    assert near["nearest_footprint_id"].dtype.kind == "i" and near["nearest_sol"].dtype.kind == "i"
+    assert near["nearest_ti"].dtype.kind == "f" and near["nearest_distance_m"].dtype.kind == "f"
+    assert drives.join(near[["nearest_ti"]])["nearest_ti"].tolist()[::2] == [80.0, 400.0]
+    capped = scene.nearest(drives, "footprints", same="terrain_class", max_distance=10.0)
+    # unmatched rows: NaN in a float column (not None in an object column)
+    assert capped["nearest_footprint_id"].dtype.kind == "f"
+    assert capped["nearest_footprint_id"].isna().tolist() == [False, True, True]
+    none = scene.nearest(drives.assign(terrain_class=9), "footprints", same="terrain_class")
+    assert none["nearest_footprint_id"].dtype.kind == "f" and none["nearest_distance_m"].isna().all()
+
+
+def test_predicted_slip_is_a_geodataframe_of_points_in_the_scene_crs():
+    from conftest import REPO
+
+    from gisslip.crs import DEFAULT_PROJECTED
+    from gisslip.slip import MixtureOfExperts
+
+    scene = Scene.open(REPO / "sample_data")
+    drives = scene["drives"].data
+    sand = drives[drives["kind"] == "sand"]
+    mids = gpd.GeoSeries(shapely.line_interpolate_point(sand.geometry.values, 0.5, normalized=True),
+                         index=sand.index, crs=scene.crs)
+    model = MixtureOfExperts(n_experts=1, degree=3).fit(sand["slope_deg"], sand["slip_pct"])
+    pts = mids.iloc[[4, 1, 3]]
+    pred = scene.predict_slip_at(model, pts.to_crs(DEFAULT_PROJECTED), heading_deg=90.0)
+    assert isinstance(pred, gpd.GeoDataFrame) and same_crs(pred.crs, scene.crs)
+    assert pred.index.tolist() == pts.index.tolist()
+    np.testing.assert_allclose(shapely.get_coordinates(pred.geometry.values), shapely.get_coordinates(pts.values),
+                               atol=1e-6)
+    np.testing.assert_allclose(pred["x"], shapely.get_x(pts.values), atol=1e-6)
+    assert pred["slip_mean_pct"].dtype.kind == "f" and np.isfinite(pred["slip_mean_pct"]).all()
+    bare = scene.predict_slip_at(model, shapely.get_coordinates(pts.values), heading_deg=90.0)
+    assert bare.index.tolist() == [0, 1, 2]
+    np.testing.assert_allclose(bare["slip_mean_pct"], pred["slip_mean_pct"], atol=1e-9)

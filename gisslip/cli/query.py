@@ -15,7 +15,8 @@ HELP = "what is at a point: DTM, rover-scale slope, TI, class, and the predicted
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scene", help="scene folder (scene.toml) or a run folder (run.json: its layers and model)")
-    p.add_argument("--at", required=True, type=opt.point, metavar="X,Y", help="the point, in --crs (default the scene CRS); write --at=X,Y when X is negative")
+    p.add_argument("--at", required=True, type=opt.point, metavar="X,Y",
+                   help="the point, in --crs (default the scene CRS); write --at=X,Y when X is negative")
     p.add_argument("--crs", help="CRS of --at, any Mars CRS (e.g. IAU_2015:49900 for lon,lat)")
     p.add_argument("--model", help="slip model: a JSON file, or a model name of the run (default the run's)")
     p.add_argument("--ti", help="TI layer of the prediction (default: the one that fits the model's TI range)")
