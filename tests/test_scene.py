@@ -34,7 +34,8 @@ def scene_dir(tmp_path):
     drives = gpd.GeoDataFrame({"drive_id": ["a", "b", "c"], "site": ["s1", "s2", "s3"], "sol": [1, 2, 3],
                                "slope_deg": [3.0, 5.0, 1.0], "slip_pct": [40.0, 5.0, 10.0], "length_m": [1.0] * 3,
                                "heading_deg": [90.0] * 3, "terrain_class": [1, 1, 5]},
-                              geometry=[shapely.LineString([(xi, yi), (xi + 1, yi)]) for xi, yi in zip(x, y, strict=True)],
+                              geometry=[shapely.LineString([(xi, yi), (xi + 1, yi)])
+                                        for xi, yi in zip(x, y, strict=True)],
                               crs=DEFAULT_PROJECTED)
     write_vector(drives, tmp_path / "drives.gpkg", layer="drives")
     write_manifest(tmp_path, {"dtm": {"plugin": "hirise_dtm", "path": "dtm.tif"},
