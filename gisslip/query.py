@@ -14,7 +14,8 @@ import numpy as np
 
 from gisslip.crs import ensure_mars, same_crs, to_lonlat, transformer
 from gisslip.errors import InputError
-from gisslip.layer import LayerKind, RasterLayer
+from gisslip.layer import LayerKind
+from gisslip.layer_raster import RasterLayer
 from gisslip.slope import ROVER_LENGTH_M, gradient_at, worst_heading
 
 __all__ = ["query_point", "slope_at", "default_ti_source"]

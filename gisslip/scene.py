@@ -33,7 +33,9 @@ from pyproj import CRS
 from gisslip.crs import ensure_mars, same_crs
 from gisslip.errors import CRSError, InputError, PluginError, SchemaError
 from gisslip.geoinput import points_xy
-from gisslip.layer import Layer, LayerKind, RasterLayer, VectorLayer, caller_index, get_plugin
+from gisslip.layer import Layer, LayerKind, caller_index, get_plugin
+from gisslip.layer_raster import RasterLayer
+from gisslip.layer_vector import VectorLayer
 from gisslip.limits import SCENE_MANIFEST_MAX, read_text_capped
 
 try:  # Python >= 3.11

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from gisslip.layer import Category, RasterLayer, Style
+from gisslip.layer import Category, Style
+from gisslip.layer_raster import RasterLayer
 
 __all__ = ["HiRISEDTM", "HiRISEOrtho", "THEMISTI", "TerrainClasses", "SlipRisk", "TERRAIN_CLASSES", "SAND"]
 
@@ -49,7 +50,8 @@ class THEMISTI(RasterLayer):
     valid_range = (5.0, 5000.0)
     dtype_kinds = "f"
     name_patterns = ("themis", "_ti", "ti_", "thermal_inertia")
-    default_style = Style(label="Thermal inertia (J m-2 K-1 s-1/2)", colormap="viridis", vmin=15.0, vmax=800.0, log=True)
+    default_style = Style(label="Thermal inertia (J m-2 K-1 s-1/2)", colormap="viridis", vmin=15.0, vmax=800.0,
+                          log=True)
 
 
 class TerrainClasses(RasterLayer):

@@ -34,10 +34,12 @@ import numpy as np
 import shapely
 
 from gisslip.crs import DEFAULT_PROJECTED
-from gisslip.pose import YAW_LIMIT_DEG
-from gisslip.layer import Style, TableLayer, VectorLayer, check_finite, check_range
 from gisslip.errors import InputError, SchemaError
+from gisslip.layer import Style
+from gisslip.layer_vector import TableLayer, VectorLayer
+from gisslip.pose import YAW_LIMIT_DEG
 from gisslip.solar_time import parse_ltst
+from gisslip.table_checks import check_finite, check_range
 
 __all__ = ["Poses", "Drives", "GTSFootprints", "GTSSeries", "MSL_POSE_COLUMNS"]
 
@@ -73,7 +75,8 @@ class Poses(VectorLayer):
         frame = _rename_lower(frame, MSL_POSE_COLUMNS)
         for col in ("x", "y"):
             if col not in frame.columns:
-                raise SchemaError("missing column; a pose CSV needs easting/northing (or x/y)", source=self.path, field=col)
+                raise SchemaError("missing column; a pose CSV needs easting/northing (or x/y)", source=self.path,
+                                  field=col)
         check_finite(frame, ["x", "y"], self.path)
         return gpd.GeoDataFrame(frame, geometry=shapely.points(frame["x"].to_numpy(float), frame["y"].to_numpy(float)))
 

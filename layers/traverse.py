@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from gisslip.crs import GEOGRAPHIC, geodesic_lengths_m
-from gisslip.layer import Style, VectorLayer, data_suffix
+from gisslip.layer import Style
+from gisslip.layer_vector import VectorLayer, data_suffix
 
 __all__ = ["Traverse"]
 

@@ -54,7 +54,8 @@ def test_real_traverse_lengths_match_the_files_own_total_on_the_mars_sphere(trav
 
 def test_geojson_with_an_explicit_earth_crs_is_refused(tmp_path):
     doc = {"type": "FeatureCollection", "crs": {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::4326"}},
-           "features": [{"type": "Feature", "properties": {}, "geometry": {"type": "LineString", "coordinates": [[0, 0], [1, 1]]}}]}
+           "features": [{"type": "Feature", "properties": {},
+                         "geometry": {"type": "LineString", "coordinates": [[0, 0], [1, 1]]}}]}
     path = tmp_path / "earth_traverse.geojson"
     path.write_text(json.dumps(doc))
     with pytest.raises(CRSError, match="earth_traverse.geojson.*not Mars"):
@@ -122,7 +123,8 @@ def test_pose_table_with_nan_yaw_names_row_and_column(tmp_path):
 def test_drives_csv_missing_a_column_is_a_schema_error(tmp_path):
     path = tmp_path / "drives.csv"
     pd.DataFrame({"drive_id": [1], "site": ["a"], "sol": [1], "slope_deg": [2.0], "length_m": [1.0],
-                  "heading_deg": [0.0], "x_start": [0.0], "y_start": [0.0], "x_end": [1.0], "y_end": [0.0]}).to_csv(path, index=False)
+                  "heading_deg": [0.0], "x_start": [0.0], "y_start": [0.0], "x_end": [1.0],
+                  "y_end": [0.0]}).to_csv(path, index=False)
     with pytest.raises(SchemaError, match="field 'slip_pct': missing column"):
         open_layer(path, plugin="drives")
 
@@ -144,3 +146,29 @@ def test_style_colorize_maps_range_and_categories():
     classes = get_plugin("terrain_classes").default_style
     sand = classes.colorize([1])[0]
     assert tuple(sand[:3]) == (0xE8, 0xC1, 0x5A)
+
+
+def test_the_layer_protocol_imports_neither_rasterio_nor_geopandas():
+    import subprocess
+    import sys
+
+    code = ("import sys, gisslip.layer as L\n"
+            "heavy = sorted(m for m in ('rasterio', 'geopandas', 'pyogrio', 'gisslip.scene', 'gisslip.layer_raster')"
+            " if m in sys.modules)\n"
+            "print(','.join(heavy) or 'none')\n"
+            "from gisslip.layer import RasterLayer, VectorLayer, TableLayer, check_finite, data_suffix\n"
+            "print(RasterLayer.__module__, VectorLayer.__module__, check_finite.__module__, 'rasterio' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    first, second = proc.stdout.split("\n")[:2]
+    assert first == "none"
+    # the concrete kinds are still importable from gisslip.layer, loaded when asked for
+    assert second == "gisslip.layer_raster gisslip.layer_vector gisslip.table_checks True"
+
+
+def test_unknown_names_of_the_layer_module_are_attribute_errors():
+    import gisslip.layer as layer_module
+
+    with pytest.raises(AttributeError, match="no attribute 'Rasterlayer'"):
+        layer_module.Rasterlayer  # noqa: B018 - the lookup is the test
+    assert {"RasterLayer", "VectorLayer", "TableLayer", "Layer"} <= set(dir(layer_module))

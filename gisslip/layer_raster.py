@@ -1,0 +1,359 @@
+"""Raster layers: a band of a GDAL raster read through rasterio, sampled and summarised.
+
+:class:`RasterLayer` is the kind every raster plugin derives from (:mod:`gisslip.layers.rasters`);
+the protocol it implements is :class:`gisslip.layer.Layer`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import shapely
+from pyproj import CRS
+
+from gisslip.errors import InputError, SchemaError
+from gisslip.geoinput import geometries_in, points_xy
+from gisslip.layer import LAYER_TAG, Layer, LayerKind, Style, caller_index
+from gisslip.windows import window_for_bounds
+
+__all__ = ["RasterLayer", "cells_in_polygons"]
+
+
+class RasterLayer(Layer):
+    """A raster layer read through rasterio, one band by default.
+
+    Rasters are opened lazily, inside ``with`` blocks; nothing reads the whole raster
+    unless asked (:meth:`read` without a window).
+    """
+
+    kind = LayerKind.RASTER
+    suffixes: ClassVar[tuple[str, ...]] = (".tif", ".tiff", ".img", ".lbl", ".vrt", ".jp2", ".cub", ".xml")
+    #: GDAL drivers whose files a raster plugin claims (GeoTIFF/COG, PDS3, PDS4, ISIS cubes, ...).
+    drivers: ClassVar[tuple[str, ...]] = ("GTiff", "COG", "PDS", "PDS4", "ISIS3", "ISIS2", "VICAR", "VRT",
+                                           "JP2OpenJPEG")
+    #: Numpy dtype kinds accepted for band values ("f" float, "u" unsigned, "i" signed).
+    dtype_kinds: ClassVar[str] = "fiu"
+    band_count: ClassVar[tuple[int, ...]] = (1,)
+    #: Lower-case substrings of a file name this plugin claims when a raster has no tag.
+    name_patterns: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def sniff(cls, path: Path) -> bool:
+        if path.suffix.lower() not in cls.suffixes:
+            return False
+        import rasterio
+
+        from gisslip.raster_io import unreadable_raster_errors
+
+        try:
+            with rasterio.open(path) as ds:  # GDAL tells the format by content, not by name
+                tag, driver = ds.tags().get(LAYER_TAG), ds.driver
+        except unreadable_raster_errors():
+            return False
+        if driver not in cls.drivers:
+            return False
+        if tag is not None:
+            return tag == cls.plugin
+        return any(p in path.name.lower() for p in cls.name_patterns)
+
+    def validate(self) -> None:
+        import rasterio
+
+        from gisslip.raster_io import unreadable_raster_errors
+
+        try:
+            with rasterio.open(self.path) as ds:
+                self._profile = dict(ds.profile)
+                self._crs = self._resolve_crs(ds.crs)
+                self._transform = ds.transform
+                self._shape = (ds.height, ds.width)
+                self._nodata = ds.nodata
+                self._count = ds.count
+                self._dtype = np.dtype(ds.dtypes[0])
+                self._tags = ds.tags()
+                self._descriptions = ds.descriptions
+                self._band_units = ds.units
+                # a short band name (GDAL keeps only descriptions): the NAME tag gisslip writes
+                self._band_names = tuple(ds.tags(i + 1).get("NAME") for i in range(ds.count))
+        except unreadable_raster_errors() as exc:
+            raise InputError(f"cannot read as a raster ({exc})", source=self.path) from None
+        if self._count not in self.band_count:
+            raise SchemaError(f"expected {' or '.join(map(str, self.band_count))} band(s), found {self._count}",
+                              source=self.path, field="bands")
+        if self._dtype.kind not in self.dtype_kinds:
+            raise SchemaError(f"expected a band type of kind {self.dtype_kinds!r}, found {self._dtype}",
+                              source=self.path, field="band 1")
+        if self._transform.b != 0 or self._transform.d != 0:
+            raise InputError("rotated rasters are not supported; warp to a north-up grid first",
+                             source=self.path, field="geotransform")
+        self._check_value_range()
+
+    def _check_value_range(self) -> None:
+        """Check values against :attr:`valid_range` on a decimated read (never the whole raster)."""
+        if self.valid_range is None:
+            return
+        h, w = self._shape
+        scale = max(1, int(np.ceil(max(h, w) / 1024)))
+        preview = self.read(band=1, out_shape=(max(1, h // scale), max(1, w // scale)))
+        finite = preview[np.isfinite(preview)]
+        if finite.size == 0:
+            raise InputError("no valid cells (every cell is nodata)", source=self.path, field="band 1")
+        lo, hi = self.valid_range
+        if finite.min() < lo or finite.max() > hi:
+            raise InputError(f"values {finite.min():g} to {finite.max():g} {self.units} fall outside the valid range "
+                             f"[{lo:g}, {hi:g}] {self.units}; is nodata set?", source=self.path, field="band 1")
+
+    # --- properties -----------------------------------------------------------------
+    @property
+    def crs(self) -> CRS:
+        return self._crs
+
+    @property
+    def transform(self):
+        return self._transform
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self._shape
+
+    @property
+    def nodata(self) -> float | None:
+        return self._nodata
+
+    @property
+    def count(self) -> int:
+        return self._count
+
+    @property
+    def dtype(self) -> np.dtype:
+        return self._dtype
+
+    @property
+    def res(self) -> tuple[float, float]:
+        return (abs(self._transform.a), abs(self._transform.e))
+
+    @property
+    def descriptions(self) -> tuple[str | None, ...]:
+        return tuple(self._descriptions)
+
+    def info(self) -> dict[str, Any]:
+        """The base summary plus the grid: size, resolution, data type, nodata and each band."""
+        h, w = self.shape
+        bands = [{"band": b, "name": self.band_name(b), "description": self.descriptions[b - 1]
+                  if b - 1 < len(self.descriptions) else None, "units": self.band_units(b)}
+                 for b in range(1, self.count + 1)]
+        return {**super().info(), "width": w, "height": h, "res": list(self.res), "dtype": str(self.dtype),
+                "nodata": self.nodata, "bands": bands}
+
+    def band_name(self, band: int) -> str | None:
+        """A short identifier of one band (its ``NAME`` tag), when the file has one."""
+        return self._band_names[band - 1] if band - 1 < len(self._band_names) else None
+
+    def band_units(self, band: int) -> str:
+        """Units of one band: the file's own band unit, else the layer's :attr:`units`."""
+        own = self._band_units[band - 1] if band - 1 < len(self._band_units) else None
+        return own or self.units
+
+    def band_style(self, band: int) -> Style | None:
+        """The style of one band, when the plugin knows it (None: derive one from the data).
+
+        Band 1 of a single-band layer is :attr:`style`; multi-band plugins override this.
+        """
+        return self.style if band == 1 else None
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        h, w = self._shape
+        x0, y0 = self._transform @ (0, 0)
+        x1, y1 = self._transform @ (w, h)
+        return (min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
+
+    def warped(self, crs: Any, resampling: str | None = None) -> RasterLayer:
+        """This raster seen in another Mars CRS, through a warped view (:mod:`gisslip.raster_warp`).
+
+        ``resampling`` None: nearest for a categorical raster, bilinear otherwise. The
+        returned layer reads the warped VRT; :attr:`source_path` and :attr:`resampling` say
+        what it warps and how.
+        """
+        from gisslip.raster_warp import default_resampling, warped_vrt
+
+        how = resampling or default_resampling(bool(self.style.categories) or self._dtype.kind in "iu"
+                                               and self.units == "class")
+        vrt = warped_vrt(self.path, crs, how, src_crs=self.crs)
+        layer = type(self).open(vrt, name=self.name, style=self.style, **self.options)
+        layer.source_path, layer.resampling = self.path, how
+        return layer
+
+    #: The file a warped layer warps (None: the layer reads its own file).
+    source_path: Path | None = None
+    #: The resampling of a warped layer.
+    resampling: str | None = None
+
+    # --- reading --------------------------------------------------------------------
+    def dataset(self):
+        """The open rasterio dataset, as a context manager: ``with layer.dataset() as ds:``."""
+        import rasterio
+
+        return rasterio.open(self.path)
+
+    def read(self, window: Any = None, *, band: int | None = 1, out_shape: tuple[int, int] | None = None,
+             resampling: str = "nearest") -> np.ndarray:
+        """Band values as float64 with NaN for nodata (``band=None``: all bands, first axis).
+
+        Parameters
+        ----------
+        window : rasterio.windows.Window, optional
+            The block to read; the whole raster when None.
+        out_shape : (rows, cols), optional
+            Decimated read (GDAL overviews when present), for previews.
+        resampling : str
+            rasterio resampling name used with ``out_shape``.
+        """
+        from rasterio.enums import Resampling
+
+        from gisslip.raster_io import unreadable_raster_errors
+
+        indexes = band if band is not None else list(range(1, self._count + 1))
+        try:
+            with self.dataset() as ds:
+                kw: dict[str, Any] = {"window": window, "masked": True}
+                if out_shape is not None:
+                    kw["out_shape"] = (out_shape if band is not None else (self._count, *out_shape))
+                    kw["resampling"] = Resampling[resampling]
+                arr = ds.read(indexes, **kw)
+        except unreadable_raster_errors() as exc:  # a damaged block (a truncated file)
+            raise InputError(f"cannot read the raster's cells ({exc})", source=self.path,
+                             field=f"band {band}") from None
+        return np.ma.filled(arr.astype(np.float64), np.nan)
+
+    def sample(self, points: Any, *, band: int = 1) -> np.ndarray:
+        """Values of the cell under each point (NaN for nodata or outside the raster)."""
+        xy = points_xy(points, self._crs)
+        out = np.full(len(xy), np.nan)
+        if len(xy) == 0:
+            return out
+        rows, cols = self._rowcol(xy)
+        inside = (rows >= 0) & (rows < self._shape[0]) & (cols >= 0) & (cols < self._shape[1])
+        if inside.any():
+            r0, r1, c0, c1 = rows[inside].min(), rows[inside].max(), cols[inside].min(), cols[inside].max()
+            if (r1 - r0 + 1) * (c1 - c0 + 1) <= 25_000_000:
+                from rasterio.windows import Window
+
+                block = self.read(Window(c0, r0, c1 - c0 + 1, r1 - r0 + 1), band=band)
+                out[inside] = block[rows[inside] - r0, cols[inside] - c0]
+            else:  # scattered points over a huge raster: let GDAL fetch each cell
+                with self.dataset() as ds:
+                    vals = np.array([v[0] for v in ds.sample(xy[inside], indexes=band, masked=True)], dtype=object)
+                out[inside] = [np.nan if v is np.ma.masked else float(v) for v in vals]
+        return out
+
+    def _rowcol(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cols, rows = ~self._transform @ (xy[:, 0], xy[:, 1])
+        return np.floor(rows).astype(np.int64), np.floor(cols).astype(np.int64)
+
+    def zonal(self, polygons: Any, stats: Sequence[str] = ("mean", "std", "min", "max", "count"), *,
+              band: int = 1):
+        """Statistics of the cells whose centres fall inside each polygon.
+
+        Cells are matched to polygons with a spatial index on cell centres, block by block,
+        so overlapping polygons (GTS footprints overlap) each get all of their cells.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per polygon, columns ``stats`` (NaN where a polygon covers no valid cell).
+        """
+        import pandas as pd
+
+        known = {"mean", "std", "min", "max", "count", "sum", "median", "mode"}
+        unknown = set(stats) - known
+        if unknown:
+            raise InputError(f"unknown statistics {sorted(unknown)}; expected some of {sorted(known)}", source="stats")
+        geoms = geometries_in(polygons, self._crs, source="polygons")
+        n = len(geoms)
+        result = {s: np.full(n, np.nan) for s in stats}
+        if "count" in result:
+            result["count"][:] = 0
+        for idx, values in self._cells_per_polygon(geoms, band):
+            for s in stats:
+                result[s][idx] = _reduce_cells(values, s)
+        return pd.DataFrame(result, index=caller_index(polygons, n))
+
+    def _cells_per_polygon(self, geoms: np.ndarray, band: int) -> Iterator[tuple[int, np.ndarray]]:
+        """(polygon index, valid cell values) for each polygon, block by block."""
+        valid = ~shapely.is_missing(geoms) & ~shapely.is_empty(geoms)
+        if not valid.any():
+            return
+        b = shapely.bounds(geoms[valid])
+        order = np.flatnonzero(valid)[np.lexsort(((b[:, 1] + b[:, 3]) / 2, (b[:, 0] + b[:, 2]) / 2))]
+        for chunk in np.array_split(order, max(1, len(order) // 256)):
+            cb = shapely.bounds(geoms[chunk])
+            win = window_for_bounds(self._transform, self._shape[1], self._shape[0],
+                                    (cb[:, 0].min(), cb[:, 1].min(), cb[:, 2].max(), cb[:, 3].max()))
+            if win is None:
+                continue
+            block = self.read(win, band=band)
+            poly_j, rows, cols = cells_in_polygons(self.dataset_window_transform(win), block.shape, geoms[chunk])
+            vals = block[rows, cols]
+            ok = np.isfinite(vals)
+            poly_j, vals = poly_j[ok], vals[ok]
+            if not len(poly_j):
+                continue
+            splits = np.flatnonzero(np.diff(poly_j)) + 1
+            for j, v in zip(poly_j[np.r_[0, splits]], np.split(vals, splits), strict=True):
+                yield int(chunk[j]), v
+
+    def dataset_window_transform(self, window) -> Any:
+        """The affine transform of a window of this raster."""
+        from rasterio.windows import transform as window_transform
+
+        return window_transform(window, self._transform)
+
+
+def cells_in_polygons(transform: Any, shape: tuple[int, int],
+                      polygons: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cells of a grid whose centres fall inside each polygon.
+
+    Parameters
+    ----------
+    transform : affine.Affine
+        North-up grid transform.
+    shape : (rows, cols)
+    polygons : array of shapely geometries
+
+    Returns
+    -------
+    polygon_index, row, col : ndarray of int
+        One entry per (polygon, cell) pair, sorted by polygon; overlapping polygons each
+        get their cells.
+    """
+    geoms = np.atleast_1d(np.asarray(polygons, dtype=object))
+    out = (np.empty(0, np.int64),) * 3
+    if geoms.size == 0:
+        return out
+    tree = shapely.STRtree(geoms)
+    b = shapely.bounds(geoms)
+    win = window_for_bounds(transform, shape[1], shape[0], (b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()))
+    if win is None:
+        return out
+    rows = win.row_off + np.arange(win.height)
+    cols = win.col_off + np.arange(win.width)
+    cc, rr = np.meshgrid(cols, rows)
+    x, y = transform @ (cc.ravel() + 0.5, rr.ravel() + 0.5)
+    cell_i, poly_j = tree.query(shapely.points(x, y), predicate="within")
+    order = np.argsort(poly_j, kind="stable")
+    return poly_j[order], rr.ravel()[cell_i[order]], cc.ravel()[cell_i[order]]
+
+
+def _reduce_cells(values: np.ndarray, stat: str) -> float:
+    if stat == "count":
+        return float(values.size)
+    if values.size == 0:
+        return float("nan")
+    if stat == "mode":  # categorical rasters: the most common value (smallest on ties)
+        uniq, counts = np.unique(values, return_counts=True)
+        return float(uniq[np.argmax(counts)])
+    return float(getattr(np, stat)(values))  # mean, std, min, max, sum, median: numpy's own (checked by zonal)
