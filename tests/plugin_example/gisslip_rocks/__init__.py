@@ -1,0 +1,1 @@
+"""An example gisslip layer plugin: rock abundance maps (docs/plugins.md)."""
