@@ -8,11 +8,10 @@ import pandas as pd
 import pytest
 import rasterio
 import shapely
+from conftest import REPO
 
 from gisslip import Scene
 from gisslip.samplegen import TABLE_I, compact_slip_pct, loose_slip_pct
-
-from conftest import REPO
 
 SAMPLE = REPO / "sample_data"
 
@@ -80,9 +79,9 @@ def test_slip_follows_the_true_curves_up_to_a_site_effect(scene):
 
 
 def test_rebuilding_the_sample_gives_the_same_data(tmp_path, traverse_file):
-    from gisslip.samplegen import build_sample
-
     import warnings
+
+    from gisslip.samplegen import build_sample
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -23,7 +23,9 @@ from gisslip.slip import ClosedForm, MixtureOfExperts
 from gisslip.slip._qp import QPSolution
 from gisslip.slip.data import site_labels, validate_training_table
 from gisslip.slip.report import Table2
-from gisslip.slip.sklearn_tags import EXPECTED_FAILED_CHECKS
+from gisslip.slip.sklearn_tags import expected_failed_checks
+
+EXPECTED_FAILED_CHECKS = expected_failed_checks()
 
 sys.path.insert(0, str(Path(__file__).parent))  # the shared generator, whether or not tests/ is a package
 from test_slip_synthetic import THRESHOLD, make_table  # noqa: E402
@@ -48,12 +50,12 @@ CHECKS = textwrap.dedent("""
     import json, warnings
     from sklearn.utils.estimator_checks import check_estimator
     from gisslip.slip import MixtureOfExperts
-    from gisslip.slip.sklearn_tags import EXPECTED_FAILED_CHECKS
+    from gisslip.slip.sklearn_tags import expected_failed_checks
     seen = {}
     def record(check_name, status, exception=None, **_):
         seen.setdefault(check_name, []).append([status, repr(exception)[:300]])
     warnings.simplefilter("ignore")
-    check_estimator(MixtureOfExperts(degree=2), expected_failed_checks=EXPECTED_FAILED_CHECKS,
+    check_estimator(MixtureOfExperts(degree=2), expected_failed_checks=expected_failed_checks(),
                     on_fail=None, on_skip=None, callback=record)
     print(json.dumps(seen))
 """)
