@@ -231,8 +231,9 @@ class Scene:
         -------
         geopandas.GeoDataFrame
             ``source`` rows (its index kept) with ``nearest_<id>``, the carried columns and
-            ``nearest_distance_m``, each of the target column's dtype (a numeric column becomes
-            float where nothing matched, with NaN there).
+            ``nearest_distance_m``, each of the target column's kind: integer and boolean
+            columns as pandas' nullable ``Int64``/``boolean`` (missing where nothing matched),
+            float columns and the distance with NaN there.
         """
         import geopandas as gpd
         import pandas as pd
@@ -253,7 +254,12 @@ class Scene:
         # The target's own dtypes: numbers stay numbers (float where a row found no match).
         found = pd.concat(pieces) if pieces else pd.DataFrame(tgt[carry].iloc[:0]).assign(
             nearest_distance_m=pd.Series(dtype=float))
-        found = found.reindex(rows.index).rename(columns={c: f"nearest_{c}" for c in carry})
+        found = found.reindex(rows.index)
+        for c in carry:  # integers and booleans stay so where a row found no match: pandas' nullable dtypes
+            kind = tgt[c].dtype.kind
+            if kind in "iub":
+                found[c] = found[c].astype("boolean" if kind == "b" else "Int64")
+        found = found.rename(columns={c: f"nearest_{c}" for c in carry})
         found["nearest_distance_m"] = found["nearest_distance_m"].astype(float)
         found.index = src.index
         return gpd.GeoDataFrame(pd.concat([src.drop(columns="geometry"), found], axis=1), geometry=src.geometry,

@@ -159,15 +159,16 @@ def test_nearest_keeps_the_source_index_and_numeric_dtypes(scene_dir):
     near = scene.nearest(drives.iloc[[2, 0]], "footprints", same="terrain_class", target_columns=["ti", "sol"])
     assert isinstance(near, gpd.GeoDataFrame) and near.index.tolist() == ["d3", "d1"]
     assert near["nearest_footprint_id"].tolist() == [11, 10]
-    assert near["nearest_footprint_id"].dtype.kind == "i" and near["nearest_sol"].dtype.kind == "i"
+    assert near["nearest_footprint_id"].dtype == "Int64" and near["nearest_sol"].dtype == "Int64"
     assert near["nearest_ti"].dtype.kind == "f" and near["nearest_distance_m"].dtype.kind == "f"
     assert drives.join(near[["nearest_ti"]])["nearest_ti"].tolist()[::2] == [80.0, 400.0]
     capped = scene.nearest(drives, "footprints", same="terrain_class", max_distance=10.0)
-    # unmatched rows: NaN in a float column (not None in an object column)
-    assert capped["nearest_footprint_id"].dtype.kind == "f"
+    # unmatched rows: missing in an integer column (not None in an object column)
+    assert capped["nearest_footprint_id"].dtype == "Int64"
     assert capped["nearest_footprint_id"].isna().tolist() == [False, True, True]
     none = scene.nearest(drives.assign(terrain_class=9), "footprints", same="terrain_class")
-    assert none["nearest_footprint_id"].dtype.kind == "f" and none["nearest_distance_m"].isna().all()
+    assert none["nearest_footprint_id"].dtype == "Int64" and none["nearest_distance_m"].isna().all()
+    assert pd.api.types.is_numeric_dtype(none["nearest_footprint_id"])
 
 
 def test_predicted_slip_is_a_geodataframe_of_points_in_the_scene_crs():
