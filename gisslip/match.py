@@ -16,13 +16,16 @@ The result is the training table of :mod:`gisslip.slip`.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any, cast
 
 import numpy as np
 import pandas as pd
 import shapely
 
 from gisslip.errors import InputError, SchemaError
-from gisslip.layer import RasterLayer, get_plugin
+from gisslip.layer import get_plugin
+from gisslip.layer_raster import RasterLayer
+from gisslip.layer_vector import VectorLayer
 from gisslip.scene import Scene
 
 __all__ = ["MatchResult", "sand_drives", "drive_midpoints", "footprint_classes", "rover_rectangles", "match_drives",
@@ -59,7 +62,7 @@ class MatchResult:
 
 
 def sand_drives(drives, *, sand_class: int = SAND_CLASS, min_wheels_on_sand: int = 4,
-                min_length_m: float = 0.5) -> tuple[object, dict]:
+                min_length_m: float = 0.5) -> tuple[Any, dict]:
     """The drives the paper keeps: sand, >= ``min_wheels_on_sand`` wheels on it, >= ``min_length_m`` long.
 
     Returns the kept drives and the count removed by each filter.
@@ -132,12 +135,12 @@ def match_drives(scene: Scene, footprints, *, drives=None, themis: str | RasterL
     min_wheels_on_sand, min_length_m
         The paper's filters.
     """
-    drives = scene.first("drives").data if drives is None else drives
-    themis_layer = scene[themis] if isinstance(themis, str) else (themis or scene.first("themis_ti"))
-    if isinstance(classes, str):
-        classes_layer = scene[classes]
-    else:
-        classes_layer = classes or scene.first("terrain_classes", required=False)
+    # the plugin kinds fix the layer classes: drives are vectors, THEMIS TI and classes rasters
+    drives = cast(VectorLayer, scene.first("drives")).data if drives is None else drives
+    themis_layer = cast(RasterLayer, scene[themis] if isinstance(themis, str) else
+                        (themis or scene.first("themis_ti")))
+    classes_layer = cast(RasterLayer | None, scene[classes] if isinstance(classes, str) else
+                         (classes or scene.first("terrain_classes", required=False)))
     if ti_column not in footprints.columns:
         raise SchemaError(f"footprints have no fitted TI column {ti_column!r}; run the TI fit first",
                           source="footprints", field=ti_column)
@@ -157,7 +160,7 @@ def match_drives(scene: Scene, footprints, *, drives=None, themis: str | RasterL
 
     kept, filtered = sand_drives(drives, min_wheels_on_sand=min_wheels_on_sand, min_length_m=min_length_m)
     kept_mids = drive_midpoints(kept)
-    fp_layer = get_plugin("gts_footprints").from_frame(fps, name="footprints")
+    fp_layer = cast(type[VectorLayer], get_plugin("gts_footprints")).from_frame(fps, name="footprints")
     near = scene.nearest(kept, fp_layer, same="terrain_class", max_distance=max_distance_m, target_columns=[ti_column])
     kept = kept.reset_index(drop=True)
     kept["ti_gts"] = near[f"nearest_{ti_column}"].to_numpy(float)

@@ -24,14 +24,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import dataclasses
+    from typing import cast
 
     from gisslip.footprint import GTSMount, gts_footprints
     from gisslip.layer import get_plugin
+    from gisslip.layer_vector import VectorLayer
     from gisslip.overwrite import refuse_overwrite
     from gisslip.vector_io import write_vector
 
     refuse_overwrite([args.output], {"POSES": args.poses, "--dtm": args.dtm})
-    poses = get_plugin("poses").open(args.poses, crs=args.crs)
+    poses = cast(VectorLayer, get_plugin("poses").open(args.poses, crs=args.crs))  # the poses plugin is a table
     mount = GTSMount.curiosity()
     if args.height is not None:
         mount = dataclasses.replace(mount, height_m=args.height)

@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     write_manifest(folder, entries, name=args.name or folder.resolve().name, chain=ChainConfig().to_mapping())
     scene = Scene.open(folder)
     print(f"init: wrote {manifest} ({len(scene.layers)} layers, CRS {scene.crs.name})")
-    for name, layer in scene.layers.items():
-        print(f"  {name:<16} {layer.plugin:<16} {Path(layer.path).resolve()}")
+    for layer_name, opened in scene.layers.items():
+        print(f"  {layer_name:<16} {opened.plugin:<16} {Path(str(opened.path)).resolve()}")
     print(f"next: gisslip run {folder} -o RUN_DIR")
     return 0
