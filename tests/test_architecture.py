@@ -23,10 +23,10 @@ PARTS = [
     ("thermal", r"gisslip\.thermal(\..*)?"),
     ("slip", r"gisslip\.slip(\..*)?"),
     ("base", r"gisslip\.(errors|crs|pose|_atomic|overwrite|limits|net|progress|windows|cache|geoinput|solar_time"
-             r"|layer)"),
-    ("io", r"gisslip\.(raster_io|raster_warp|vector_io|dtmcast|layer_kinds(\..*)?)"),
+             r"|layer|table_checks)"),
+    ("io", r"gisslip\.(raster_io|raster_warp|vector_io|dtmcast|layer_raster|layer_vector)"),
     ("geometry", r"gisslip\.(footprint|slope)"),
-    ("pipeline", r"gisslip\.(scene|match|riskmap|route|export|query|pipeline|samplegen|run|testing|qgis_project)"
+    ("pipeline", r"gisslip\.(scene|match|riskmap|route|export|query|pipeline|samplegen|samplegen_files|run|testing|qgis_project)"
                  r"(\..*)?"),
     ("root", r"gisslip"),
 ]
@@ -72,8 +72,14 @@ def _imports(module: str, path: Path) -> list[tuple[str, list[str], int]]:
     """(module imported, names taken from it, line) for every gisslip import, relative ones resolved."""
     tree = ast.parse(path.read_text())
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    # names for type checkers only load nothing at run time
+    typing_only = {id(n) for block in ast.walk(tree) if isinstance(block, ast.If)
+                   and ast.unparse(block.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")
+                   for stmt in block.body for n in ast.walk(stmt)}
     out = []
     for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue
         if isinstance(node, ast.Import):
             out += [(a.name, [], node.lineno) for a in node.names if a.name.startswith("gisslip")]
         elif isinstance(node, ast.ImportFrom):
