@@ -26,8 +26,8 @@ PARTS = [
              r"|layer|table_checks)"),
     ("io", r"gisslip\.(raster_io|raster_warp|vector_io|dtmcast|layer_raster|layer_vector)"),
     ("geometry", r"gisslip\.(footprint|slope)"),
-    ("pipeline", r"gisslip\.(scene|match|riskmap|route|export|query|pipeline|samplegen|samplegen_files|run|testing|qgis_project)"
-                 r"(\..*)?"),
+    ("pipeline", r"gisslip\.(scene|match|riskmap|route|export|query|pipeline|samplegen|samplegen_files|run|testing"
+                 r"|qgis_project)(\..*)?"),
     ("root", r"gisslip"),
 ]
 
