@@ -35,7 +35,7 @@ def model():
 
 @pytest.fixture(scope="module")
 def viewer(scene_dir, model):
-    v = Viewer(Scene.open(scene_dir), model=model).start()
+    v = Viewer(Scene.open(scene_dir), model=model, per_browser=False).start()  # one GUI, driven by the tests
     yield v
     v.stop()
 

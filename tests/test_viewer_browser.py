@@ -62,7 +62,7 @@ def scene_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def viewer(scene_dir):
-    v = Viewer(Scene.open(scene_dir), model=fit_model()).start()
+    v = Viewer(Scene.open(scene_dir), model=fit_model(), per_browser=False).start()  # one GUI shared by all
     yield v
     v.stop()
 
@@ -478,7 +478,7 @@ def test_sol_range_sliders_and_a_click_on_a_footprint_show_its_sol_and_ls(viewer
 # --- panel state per browser --------------------------------------------------------------
 @pytest.fixture(scope="module")
 def per_browser_viewer(scene_dir):
-    v = Viewer(Scene.open(scene_dir), model=fit_model(), per_browser=True).start()
+    v = Viewer(Scene.open(scene_dir), model=fit_model()).start()  # a panel per browser: the default
     yield v
     v.stop()
 
@@ -551,7 +551,7 @@ def lod_scene(tmp_path_factory):
 @pytest.fixture(scope="module")
 def lod_viewer(lod_scene, tmp_path_factory):
     v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=tmp_path_factory.mktemp("lod_cache"),
-               lod_tiles=16).start()
+               lod_tiles=16, per_browser=False).start()
     yield v
     v.stop()
 
@@ -588,8 +588,7 @@ def _under(v, tile, look_at):
 
 
 def test_with_a_panel_per_browser_each_browser_gets_the_tiles_of_its_own_camera(lod_scene, browser, tmp_path):
-    v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=tmp_path / "tiles", lod_tiles=16,
-               per_browser=True).start()
+    v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=tmp_path / "tiles", lod_tiles=16).start()
     a, b = browser.new_page(), browser.new_page()
     try:
         sa, _ = _open_session(a, v, 1)

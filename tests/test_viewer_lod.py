@@ -27,7 +27,8 @@ def cache(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def viewer(scene_dir, cache):
-    v = Viewer(Scene.open(scene_dir), model=fit_model(), lod=True, tile_cache=cache, lod_tiles=16).start()
+    v = Viewer(Scene.open(scene_dir), model=fit_model(), lod=True, tile_cache=cache, lod_tiles=16,
+               per_browser=False).start()
     yield v
     v.stop()
 

@@ -27,7 +27,7 @@ def viewer(tmp_path_factory):
     # without the class raster every cell is sand, which the model predicts (the hill included)
     full = Scene.open(make_scene(tmp_path_factory.mktemp("planner_scene"), size=160, res=2.5))
     scene = Scene.from_layers({k: v for k, v in full.layers.items() if k != "classes"}, full.crs, name="sand")
-    v = Viewer(scene, model=fit_model()).start()
+    v = Viewer(scene, model=fit_model(), per_browser=False).start()  # one GUI, driven by the tests
     yield v
     v.stop()
 

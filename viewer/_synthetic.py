@@ -85,7 +85,7 @@ def make_scene(folder: str | Path, *, size: int = 400, res: float = 1.0, n_footp
     idx = np.linspace(0, 39, n_footprints).astype(int)
     cx, cy = px[idx] + 6.0, py[idx] - 4.0
     ell = [shapely.affinity.rotate(shapely.affinity.scale(shapely.Point(a, b).buffer(1.0, 16), 7.0, 4.5), 30)
-           for a, b in zip(cx, cy)]
+           for a, b in zip(cx, cy, strict=True)]
     fp_ti = 40 + 300 * (cx + half) / (2 * half)
     fps = gpd.GeoDataFrame({"footprint_id": [f"fp{i:03d}" for i in range(n_footprints)], "sol": sols[idx],
                             "ti": fp_ti, "albedo": 0.22, "ti_low": fp_ti * 0.9, "ti_high": fp_ti * 1.1,

@@ -9,6 +9,7 @@ colours). Nothing here knows a layer kind by name: a raster's drape comes from i
 from __future__ import annotations
 
 import dataclasses
+import functools
 import html
 import math
 from collections.abc import Callable
@@ -18,10 +19,16 @@ import numpy as np
 
 from gisslip.layer import Category, RasterLayer, Style
 
-__all__ = ["Drape", "raster_drapes", "grid_values", "legend_html", "band_style", "TI_UNITS"]
+__all__ = ["Drape", "raster_drapes", "grid_values", "legend_html", "band_style", "TI_UNITS", "LIVE_SLIP", "LIVE_STD",
+           "LIVE_PEXC", "LIVE_DRAPES"]
 
 #: Units of thermal inertia in gisslip (DESIGN.md conventions); a raster in these units is a TI source.
 TI_UNITS = "J m-2 K-1 s-1/2"
+#: Menu labels of the live model drapes (recomputed for a new slip limit or heading).
+LIVE_SLIP = "model: expected slip (live)"
+LIVE_STD = "model: slip std (live)"
+LIVE_PEXC = "model: P(slip > limit) (live)"
+LIVE_DRAPES = (LIVE_PEXC, LIVE_SLIP, LIVE_STD)
 #: Colour of terrain with no drape value (nodata, or outside the draped raster), sRGB.
 NO_DATA_RGB = (150, 150, 150)
 _AUTO_CATEGORY_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
@@ -180,7 +187,7 @@ def raster_drapes(name: str, layer: RasterLayer, xy: np.ndarray, cell: float) ->
         own = layer.band_style(band)
         categorical = bool((own or layer.style).categories) or (desc or "").lower().startswith("flags")
         d = Drape(key=key, style=None, valid_range=layer.valid_range, layer=name, band=band,
-                  compute=(lambda b=band, c=categorical: grid_values(layer, xy, cell, band=b, categorical=c)))
+                  compute=functools.partial(grid_values, layer, xy, cell, band=band, categorical=categorical))
         if layer.band_style(band) is not None or (band == 1 and (layer.count == 1 or not desc)):
             d.style = band_style(layer, band)
         else:
@@ -231,7 +238,8 @@ def legend_html(style: Style | None, valid_range: tuple[float, float] | None = N
     mid = ticks[n // 2]
     unit = f" {esc(units)}" if units else ""
     scale = " (log scale)" if style.log else ""
-    return (head + f"<div style='height:0.9em;border:1px solid #555;background:linear-gradient(to right,{stops})'></div>"
+    ramp = f"<div style='height:0.9em;border:1px solid #555;background:linear-gradient(to right,{stops})'></div>"
+    return (head + ramp +
             "<div style='display:flex;justify-content:space-between'>"
             f"<span>{_fmt(lo)}</span><span>{_fmt(mid)}</span><span>{_fmt(hi)}{unit}</span></div>"
             f"<div style='color:#666'>range {_fmt(lo)} to {_fmt(hi)}{unit}{scale}; grey: no data</div></div>")

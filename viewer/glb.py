@@ -119,7 +119,7 @@ class ColouredMesh:
         if col.shape != (self.n_vertices, 4):
             raise ValueError(f"expected colours of shape ({self.n_vertices}, 4), got {col.shape}")
         return b"".join([self._header(self._opacity if opacity is None else float(opacity)),
-                         self._pos_bytes, self._idx_bytes, memoryview(col).cast("B")])
+                         self._pos_bytes, self._idx_bytes, col.data.cast("B")])
 
 
 def rgba8_to_linear16(rgba: np.ndarray) -> np.ndarray:

@@ -10,16 +10,17 @@ and drapes vector layers.
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import time
 from typing import Any
 
 import numpy as np
 
-from gisslip.viewer.drape import Drape, raster_drapes
+from gisslip.viewer.colours import relief_shade
+from gisslip.viewer.core import ViewerCore
+from gisslip.viewer.drape import LIVE_PEXC, LIVE_SLIP, LIVE_STD, Drape, raster_drapes
 from gisslip.viewer.glb import ColouredMesh
-from gisslip.viewer.terrain import TerrainGrid, hillshade
+from gisslip.viewer.terrain import TerrainGrid
 from gisslip.viewer.tiles import TilePyramid, default_cache_root, select_tiles
 
 __all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE"]
@@ -64,16 +65,16 @@ class DtmSurface:
         return np.where(np.isfinite(z), z, coarse) + offset
 
 
-class LevelOfDetail:
+class LevelOfDetail(ViewerCore):
     """Tile pyramid, tile selection by camera and tile colouring (a Viewer mixin)."""
 
     def _open_pyramid(self) -> TerrainGrid:
         """Open (or build) the DTM's pyramid; return the overview grid read from it."""
         root = self._tile_cache or (self.run.root / "viewer_tiles" if self.run is not None else default_cache_root())
         t0 = time.perf_counter()
-        self.pyramid = TilePyramid.open(self.dtm, root)
+        self._pyramid = TilePyramid.open(self.dtm, root)
         self.timings["pyramid_s"] = time.perf_counter() - t0
-        self._tiles: collections.OrderedDict[tuple[int, int, int], TileData] = collections.OrderedDict()
+        self._tiles.clear()
         return self.pyramid.overview(self.triangle_budget)
 
     def _tile(self, key: tuple[int, int, int]) -> TileData:
@@ -88,7 +89,7 @@ class LevelOfDetail:
         mesh = ColouredMesh(grid.vertices(), faces, strip=True) if faces is not None \
             else ColouredMesh(grid.vertices(), grid.faces())
         gx, gy = grid.gradient()
-        shade = np.round((0.4 + 0.6 * hillshade(gx, gy)) * 256).astype(np.uint32).ravel()
+        shade = relief_shade(gx, gy)
         xy = grid.vertex_xy()
         drapes: dict[str, Drape] = {}
         for name, layer in self.rasters.items():
@@ -103,7 +104,6 @@ class LevelOfDetail:
         return data
 
     def _tile_live(self, data: TileData, gradient: tuple[np.ndarray, np.ndarray]) -> None:
-        from gisslip.viewer.app import LIVE_PEXC, LIVE_SLIP, LIVE_STD
         from gisslip.viewer.risk import LiveRisk
 
         if self.live is None:
@@ -141,7 +141,7 @@ class LevelOfDetail:
     # ------------------------------------------------------------------ selection
     def visible_tiles(self) -> list[tuple[int, int, int]]:
         """The tiles the current session shows (level, row, column)."""
-        return sorted(tuple(int(v) for v in k.split(":")[1:]) for k in self.nodes if k.startswith("tile:"))
+        return sorted(_tile_of(k) for k in self.nodes if k.startswith("tile:"))
 
     def update_lod(self, camera_position: Any) -> dict[str, Any]:
         """Show the tiles for a camera at ``camera_position`` (local frame); returns what changed."""
@@ -189,6 +189,12 @@ class LevelOfDetail:
                 self._latest(self._job_key + "lod", lambda: self.update_lod(pos))
 
         client.camera.on_update(moved)
+
+
+def _tile_of(node_key: str) -> tuple[int, int, int]:
+    """(level, row, column) of a ``tile:k:i:j`` node key."""
+    _, k, i, j = node_key.split(":")
+    return int(k), int(i), int(j)
 
 
 def _contains(bounds: tuple[float, float, float, float], p: np.ndarray) -> bool:

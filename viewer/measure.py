@@ -15,6 +15,7 @@ import numpy as np
 import shapely
 
 from gisslip.crs import geodesic_length_m, to_lonlat
+from gisslip.errors import GisslipError
 
 __all__ = ["Profile", "path_lengths", "profile_along", "profile_image", "bilinear_heights"]
 
@@ -104,7 +105,7 @@ def profile_along(xy: np.ndarray, dtm: Any, crs: Any, *, model: Any = None, ti: 
             mid = np.cumsum(length) - length / 2
             slip = (mid, seg["slip_mean_pct"].to_numpy(float), seg["slip_std_pct"].to_numpy(float),
                     seg["slope_deg"].to_numpy(float))
-        except Exception as exc:  # shown in the panel, not raised into the GUI thread
+        except (GisslipError, ValueError) as exc:  # a path the model cannot predict on: shown in the panel
             note = f"no slip prediction: {type(exc).__name__}: {exc}"
     return Profile(dist, z, slope, *slip, lengths=path_lengths(pts, crs, z), note=note)
 

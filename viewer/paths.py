@@ -44,12 +44,15 @@ def _csv_path(name: str, content: bytes) -> tuple[np.ndarray, Any]:
 
     try:
         frame = pd.read_csv(io.BytesIO(content))
-    except Exception as exc:  # pandas raises many types for malformed CSV
+    except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:  # malformed, empty, not text
         raise InputError(f"cannot read as CSV ({exc})", source=name) from None
     cols = {c.lower().strip(): c for c in frame.columns}
     for pair, crs in ((("lon", "lat"), GEOGRAPHIC), (("x", "y"), None)):
         if all(c in cols for c in pair):
-            xy = frame[[cols[pair[0]], cols[pair[1]]]].to_numpy(float)
+            try:
+                xy = frame[[cols[pair[0]], cols[pair[1]]]].to_numpy(float)
+            except ValueError:
+                xy = np.array([[np.nan, np.nan]])
             if not np.isfinite(xy).all():
                 raise SchemaError("expected numbers in every row, found blanks or text", source=name,
                                   field=cols[pair[0]])
@@ -61,13 +64,14 @@ def _csv_path(name: str, content: bytes) -> tuple[np.ndarray, Any]:
 def _vector_path(name: str, content: bytes, suffix: str) -> tuple[np.ndarray, Any]:
     """Vertices of the first line of a GeoJSON/GeoPackage file (or its points, in order)."""
     import pyogrio
+    import pyogrio.errors
 
     with tempfile.TemporaryDirectory(prefix="gisslip-upload-") as tmp:
         f = Path(tmp) / f"path{suffix}"
         f.write_bytes(content)
         try:
             frame = pyogrio.read_dataframe(f)
-        except Exception as exc:  # pyogrio raises DataSourceError and friends
+        except (pyogrio.errors.DataSourceError, pyogrio.errors.DataLayerError, ValueError) as exc:  # not a vector file
             raise InputError(f"cannot read as a vector file ({exc})", source=name) from None
     crs = frame.crs
     if suffix in (".geojson", ".json") and not _geojson_declares_crs(content):
@@ -92,7 +96,7 @@ def _chained(lines: np.ndarray) -> np.ndarray:
     (a per-segment file, such as the viewer's own download, is one path)."""
     parts = shapely.get_parts(lines)
     coords = [shapely.get_coordinates(p)[:, :2] for p in parts]
-    joined = all(np.allclose(a[-1], b[0], atol=1e-6, rtol=0) for a, b in zip(coords[:-1], coords[1:]))
+    joined = all(np.allclose(a[-1], b[0], atol=1e-6, rtol=0) for a, b in zip(coords[:-1], coords[1:], strict=True))
     if not joined:
         return coords[0]
     return np.vstack([coords[0], *[c[1:] for c in coords[1:]]])

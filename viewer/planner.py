@@ -1,48 +1,38 @@
-"""The planner's tools of the viewer: measure and profile, paths in and out, least-risk paths,
-and the sol range with each feature's sol and Ls.
-
-:class:`PlannerTools` is mixed into :class:`gisslip.viewer.Viewer`; it draws with the
-viewer's grid and server and writes to its GUI handles (built by :meth:`_build_planner_gui`).
+"""The planner's tools (a part of :class:`gisslip.viewer.Viewer`): measure and profile, the
+drawn path (edited by clicks, loaded, downloaded) with its route risk, and least-risk paths.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import html
 from typing import Any
 
 import numpy as np
 import shapely
 
-from gisslip.errors import InputError
+from gisslip.errors import GisslipError, InputError
+from gisslip.viewer.clicks import short_text
+from gisslip.viewer.core import ViewerCore
 from gisslip.viewer.measure import profile_along, profile_image
-from gisslip.viewer.paths import PATH_FORMATS, path_file_bytes, read_path_bytes
+from gisslip.viewer.paths import path_file_bytes, read_path_bytes
 
-__all__ = ["PlannerTools", "CLICK_MODES", "TIME_COLUMN", "sol_and_ls"]
+__all__ = ["PlannerTools", "CLICK_MODES", "PATH_DOWNLOAD_FORMATS"]
 
 #: What a click on the terrain can do (the "Click does" dropdown).
 CLICK_MODES = ("Query", "Measure", "Add waypoint", "Move nearest waypoint", "Delete nearest waypoint",
                "Pick start", "Pick goal")
-#: The time column of a layer: features are shown when their sol is inside the sol range.
-TIME_COLUMN = "sol"
 PATH_DOWNLOAD_FORMATS = ("GeoJSON", "GeoPackage")
 #: Time factor of cells without a prediction when no least-risk route avoids them all.
 UNKNOWN_TIME_FACTOR = 3.0
 _COLOURS = {"measure": (0, 255, 255), "straight": (255, 160, 0), "least": (0, 200, 255), "ends": (255, 255, 255)}
 
 
-def sol_and_ls(sol: Any) -> tuple[float, float]:
-    """(sol, Ls in degrees) of a Curiosity mission sol (:func:`gisslip.thermal.orbit.ls_from_msl_sol`)."""
-    from gisslip.thermal.orbit import ls_from_msl_sol
-
-    s = float(sol)
-    return s, float(ls_from_msl_sol(s)) if np.isfinite(s) else float("nan")
-
-
-class PlannerTools:
+class PlannerTools(ViewerCore):
     """Measure, path editing and I/O, least-risk planning and the sol range (a Viewer mixin)."""
 
     # ------------------------------------------------------------------ drawing helpers
-    def _line_node(self, key: str, xy: np.ndarray, colour: tuple[int, int, int], lift: float = 0.5) -> None:
+    def _line_node(self, key: str, xy: np.ndarray | None, colour: tuple[int, int, int], lift: float = 0.5) -> None:
         old = self.nodes.pop(key, None)
         if old is not None:
             old.remove()
@@ -56,7 +46,7 @@ class PlannerTools:
             f"/planner/{key.replace(':', '_')}", np.stack([p[:-1], p[1:]], axis=1), np.array(colour, np.uint8),
             thickness=3.0, thickness_units="screen", scale=(1.0, 1.0, self.exaggeration))
 
-    def _points_node(self, key: str, xy: np.ndarray, colour: tuple[int, int, int]) -> None:
+    def _points_node(self, key: str, xy: np.ndarray | None, colour: tuple[int, int, int]) -> None:
         old = self.nodes.pop(key, None)
         if old is not None:
             old.remove()
@@ -150,7 +140,7 @@ class PlannerTools:
         A bad file leaves the path as it was and the panel says why; returns success."""
         try:
             xy = read_path_bytes(name, content, self.scene.crs)
-        except Exception as exc:  # shown in the panel, never raised into viser's thread
+        except GisslipError as exc:  # a bad file is refused in the panel (read_path_bytes names why)
             self.gui.route.content = f"**Path not loaded:** {html.escape(str(exc))}"
             self.path_error = str(exc)
             return False
@@ -215,7 +205,7 @@ class PlannerTools:
                         f"they were crossed at time factor {UNKNOWN_TIME_FACTOR:g}.*")
             _, straight = route_risk(self.model, self.dtm, ti, [a, b], classes=self._classes_layer(),
                                      limit_pct=self.slip_limit_pct)
-        except Exception as exc:  # shown in the panel
+        except GisslipError as exc:  # no route between the ends, ends off the DTM, ...: shown in the panel
             self.gui.plan.content = f"**No least-risk path:** {html.escape(str(exc))}"
             return None
         xy = shapely.get_coordinates(best.path)
@@ -233,70 +223,73 @@ class PlannerTools:
         self.waypoints[:] = [(float(a), float(b)) for a, b in self.last_plan["least_xy"]]
         self._path_edited("The least-risk path is now the path:")
 
-    # ------------------------------------------------------------------ time
-    def set_sol_range(self, lo: int | None, hi: int | None) -> None:
-        """Show features of layers with a sol column whose sol is within [lo, hi]."""
-        if lo is not None:
-            self.sol_from = int(lo)
-        if hi is not None:
-            self.sol = int(hi)
+    # ------------------------------------------------------------------ drawn path and its risk
+    def add_waypoint(self, x: float, y: float) -> None:
+        self.waypoints.append((float(x), float(y)))
+        self._draw_path()
+        self.gui.route.content = f"{len(self.waypoints)} waypoint(s); press *Route risk of the path*."
 
-        def job() -> None:
-            for name, layer in self.vectors.items():
-                if TIME_COLUMN in layer.data.columns:
-                    self._draw_vector(name)
+    def clear_path(self) -> None:
+        self.waypoints.clear()
+        self.last_route = None
+        self.last_segments = None
+        self._draw_path()
+        self.gui.route.content = "Path cleared."
 
-        self._latest("sol", job)
+    def _draw_path(self) -> None:
+        for key in ("path:line", "path:points"):
+            old = self.nodes.pop(key, None)
+            if old is not None:
+                old.remove()
+        if not self.waypoints:
+            return
+        xy = np.array(self.waypoints)
+        lx, ly = self.grid.to_local(xy[:, 0], xy[:, 1])
+        z = self.surface.drape_z(xy[:, 0], xy[:, 1], 0.6)
+        pts = np.column_stack([lx, ly, z]).astype(np.float32)
+        e = (1.0, 1.0, self.exaggeration)
+        self.nodes["path:points"] = self._scene_api.add_point_cloud(
+            "/path/points", pts, np.array([255, 255, 0], np.uint8), point_size=max(1.0, 2 * min(self.grid.cell)),
+            point_shape="circle", precision="float32", scale=e)
+        if len(xy) >= 2:
+            line = shapely.segmentize(shapely.LineString(xy), min(self.surface.cell))
+            c = shapely.get_coordinates(line)
+            clx, cly = self.grid.to_local(c[:, 0], c[:, 1])
+            cz = self.surface.drape_z(c[:, 0], c[:, 1], 0.5)
+            p = np.column_stack([clx, cly, cz]).astype(np.float32)
+            seg = np.stack([p[:-1], p[1:]], axis=1)
+            self.nodes["path:line"] = self._scene_api.add_line_segments(
+                "/path/line", seg, np.array([255, 255, 0], np.uint8), thickness=3.0, thickness_units="screen", scale=e)
 
-    def _time_filter(self, frame: Any) -> Any:
-        if TIME_COLUMN not in frame.columns:
-            return frame
-        sol = np.asarray(frame[TIME_COLUMN], float)
-        drop = np.zeros(len(frame), bool)
-        if self.sol is not None:
-            drop |= sol > self.sol
-        if self.sol_from is not None:
-            drop |= sol < self.sol_from
-        return frame[~drop]
+    def route_summary(self) -> dict[str, Any] | None:
+        """Route risk of the drawn path, from the risk-map kernel (:meth:`gisslip.Scene.route_risk`);
+        without a model (or on an error) the panel says why, with the path's length."""
+        if len(self.waypoints) < 2:
+            self.gui.route.content = "Draw at least two waypoints first."
+            return None
+        line = shapely.LineString(self.waypoints)
+        result: dict[str, Any]
+        try:
+            result = self._route_risk_api(line)
+        except GisslipError as exc:  # no model, a path off the DTM, ...: shown in the panel
+            result = {"length_m": float(line.length), "source": f"no route risk: {type(exc).__name__}: {exc}"}
+        self.last_route = result
+        self.gui.route.content = _route_markdown(result)
+        return result
 
-    @staticmethod
-    def feature_times(features: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
-        """Sol and Ls of every queried feature with a sol (Ls from the sol, Curiosity's calendar)."""
-        out = []
-        for layer, rows in features.items():
-            for row in rows:
-                if TIME_COLUMN in row:
-                    sol, ls = sol_and_ls(row[TIME_COLUMN])
-                    ident = next((row[k] for k in row if k.endswith("_id")), None)
-                    out.append({"layer": layer, "id": ident, "sol": sol, "ls_deg": ls})
-        return out
+    def _route_risk_api(self, line: Any) -> dict[str, Any]:
+        """The risk-map kernel along the path (:meth:`gisslip.Scene.route_risk`)."""
+        if self.model is None:
+            raise InputError("no slip model loaded", source="model")
+        from gisslip.route import route_risk
 
-    # ------------------------------------------------------------------ GUI
-    def _build_planner_gui(self, gui: Any) -> None:
-        g = self.gui
-        with gui.add_folder("Measure", expand_by_default=False):
-            g.measure = gui.add_markdown("Set *Click does* to *Measure* and click points on the terrain.")
-            g.profile = gui.add_image(np.full((8, 8, 3), 255, np.uint8), label="Profile", visible=False)
-            g.clear_measure = gui.add_button("Clear measure")
-            g.clear_measure.on_click(lambda _: self.clear_measure())
-        with gui.add_folder("Path", expand_by_default=False):
-            g.upload = gui.add_upload_button("Load a path", hint=f"{', '.join(PATH_FORMATS)}; any Mars CRS")
-            g.upload.on_upload(self._on_upload)
-            g.route_button = gui.add_button("Route risk of the path")
-            g.route_button.on_click(lambda _: self.route_summary())
-            g.clear_path = gui.add_button("Clear path")
-            g.clear_path.on_click(lambda _: self.clear_path())
-            g.path_format = gui.add_dropdown("Download as", PATH_DOWNLOAD_FORMATS, initial_value="GeoJSON")
-            g.download_path = gui.add_button("Download the path")
-            g.download_path.on_click(lambda ev: self.download_path(ev.client, g.path_format.value))
-            g.route = gui.add_markdown("Switch *Click does* to *Add waypoint* and click the terrain to draw a path, "
-                                       "or load one.")
-        with gui.add_folder("Least-risk path", expand_by_default=False):
-            g.plan_button = gui.add_button("Plan least-risk path")
-            g.plan_button.on_click(lambda _: self.least_risk())
-            g.use_plan = gui.add_button("Use it as the path")
-            g.use_plan.on_click(lambda _: self.use_least_risk())
-            g.plan = gui.add_markdown("Pick a start and a goal (*Click does*), then press *Plan least-risk path*.")
+        ti = self.rasters[self.ti_name] if self.ti_name else None
+        segments, summary = route_risk(self.model, self.dtm, ti, line, classes=self._classes_layer(),
+                                       limit_pct=self.slip_limit_pct)
+        self.last_segments = segments
+        summary = _as_summary(summary)
+        summary["source"] = "gisslip.route.route_risk"
+        return summary
 
 
 def _plan_markdown(least: dict[str, Any], straight: dict[str, Any]) -> str:
@@ -309,3 +302,27 @@ def _plan_markdown(least: dict[str, Any], straight: dict[str, Any]) -> str:
         out.append(f"| {label} | {format(least.get(key, -1), fmt)} | {format(straight.get(key, -1), fmt)} |")
     return "\n".join(out)
 
+
+def _as_summary(out: Any) -> dict[str, Any]:
+    """A flat dict from whatever route_risk returns (dict, dataclass, named tuple, Series)."""
+    if isinstance(out, dict):
+        d = dict(out)
+    elif dataclasses.is_dataclass(out):
+        d = {f.name: getattr(out, f.name) for f in dataclasses.fields(out)}
+    elif hasattr(out, "_asdict"):
+        d = dict(out._asdict())
+    elif hasattr(out, "to_dict"):
+        d = dict(out.to_dict())
+    else:
+        d = {"result": out}
+    return {k: v for k, v in d.items() if np.isscalar(v) or isinstance(v, (str, type(None)))}
+
+
+def _route_markdown(r: dict[str, Any]) -> str:
+    lines = ["**Route risk**  "]
+    for k, v in r.items():
+        if k == "source":
+            continue
+        lines.append(f"{html.escape(k.replace('_', ' '))}: {short_text(v)}  ")
+    lines.append(f"*{html.escape(str(r.get('source', '')))}*")
+    return "\n".join(lines)

@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from gisslip.errors import GisslipError
+
 __all__ = ["footprint_fit_image", "figure_to_array"]
 
 
@@ -88,7 +90,7 @@ def footprint_fit_image(row: Any, series: Any, *, lat_deg: float = float("nan"),
     kind = "thermal.plot_fit"
     try:
         fig = _thermal_plot(row, series, lat_deg, elevation_m)
-    except Exception as exc:  # missing module, columns or a failed model run: show the data anyway
+    except (ImportError, KeyError, ValueError, GisslipError) as exc:  # no module, columns or fit: the data alone
         fig = _fallback_plot(row, series, f"{type(exc).__name__}: {exc}")
         kind = "series only"
     fig.set_dpi(dpi)

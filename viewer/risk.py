@@ -14,7 +14,6 @@ import numpy as np
 from scipy.special import ndtr
 
 from gisslip.slip.closed_form import evaluate, expert_means, gate_probabilities
-
 from gisslip.viewer.terrain import directional_slope_deg
 
 __all__ = ["LiveRisk"]
@@ -41,7 +40,7 @@ class LiveRisk:
         if self.cf.n_experts > 1:
             if ti is None:
                 raise ValueError("a model with several experts needs TI at the vertices")
-            self.ti = np.asarray(ti, float).ravel()
+            self.ti: np.ndarray | None = np.asarray(ti, float).ravel()
             self.pis = gate_probabilities(self.cf, self.ti, (n,))
         else:
             self.ti = None
@@ -58,7 +57,7 @@ class LiveRisk:
         self.slope_deg = directional_slope_deg(self.gx, self.gy, heading_deg)
         self.mus = expert_means(self.cf, self.slope_deg)
         # mu_k / sigma_k, so a limit costs one subtraction and one ndtr per expert
-        self._scaled = [mu / sg for mu, sg in zip(self.mus, self.cf.sigmas)]
+        self._scaled = [mu / sg for mu, sg in zip(self.mus, self.cf.sigmas, strict=True)]
         pred = evaluate(self.cf, self.slope_deg, self.ti)
         valid = np.isfinite(self.slope_deg) & (np.isfinite(self.ti) if self.ti is not None else True)
         self.mean = np.where(valid, pred.mean, np.nan)
@@ -71,7 +70,7 @@ class LiveRisk:
         lim = float(limit_pct)
         p = np.zeros(self.gx.size)
         tmp = np.empty(self.gx.size)
-        for pi, a, sg in zip(self.pis, self._scaled, self.cf.sigmas):
+        for pi, a, sg in zip(self.pis, self._scaled, self.cf.sigmas, strict=True):
             np.subtract(a, lim / sg, out=tmp)
             ndtr(tmp, out=tmp)
             tmp *= pi

@@ -3,8 +3,8 @@ view state (active drape, sol range, click mode, drawn path, measure, least-risk
 
 The viewer keeps one shared session (the Python API, and every browser when the GUI is
 shared) and, with ``per_browser=True``, one session per connected client whose GUI and scene
-nodes are that client's own (``client.gui``, ``client.scene``). Viewer attributes named in
-:data:`PER_SESSION` read and write the *current* session: the one bound to the running
+nodes are that client's own (``client.gui``, ``client.scene``). Viewer attributes declared as
+:class:`PerSession` read and write the *current* session: the one bound to the running
 thread by :meth:`SessionBinding.bound`, else the shared one. GUI and click callbacks of a
 client's session are wrapped so they run bound to it.
 """
@@ -15,15 +15,11 @@ import contextlib
 import functools
 import threading
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import Any, Generic, TypeVar, overload
 
-__all__ = ["PER_SESSION", "Session", "SessionBinding", "PerSession"]
+__all__ = ["Session", "SessionBinding", "PerSession", "session_attributes"]
 
-#: Viewer attributes that belong to a session (a browser's own), not to the viewer.
-PER_SESSION = ("gui", "nodes", "drape_key", "base_key", "drape_opacity", "exaggeration", "shading", "sol",
-               "sol_from", "click_mode", "waypoints", "measure_points", "plan_ends", "last_query", "last_route",
-               "last_segments", "last_measure", "last_plan", "path_error", "slip_limit_pct", "_layer_opacity",
-               "_layer_visible", "_vector_meshes", "_terrain_colors")
+T = TypeVar("T")
 _CALLBACK_METHODS = ("on_update", "on_click", "on_upload")
 
 
@@ -41,11 +37,20 @@ class Session:
                 setattr(self, name, type(v)(v) if isinstance(v, (list, dict)) else v)
 
 
-class PerSession:
-    """A viewer attribute stored in the current session (see the module doc)."""
+class PerSession(Generic[T]):
+    """A viewer attribute stored in the current session (see the module doc); the owner
+    class has a ``_binding`` (:class:`SessionBinding`)."""
 
-    def __init__(self, name: str) -> None:
+    def __init__(self) -> None:
+        self.name = ""
+
+    def __set_name__(self, owner: type, name: str) -> None:
         self.name = name
+
+    @overload
+    def __get__(self, obj: None, owner: Any = None) -> PerSession[T]: ...
+    @overload
+    def __get__(self, obj: object, owner: Any = None) -> T: ...
 
     def __get__(self, obj: Any, owner: Any = None) -> Any:
         if obj is None:
@@ -55,8 +60,16 @@ class PerSession:
         except AttributeError:
             raise AttributeError(self.name) from None
 
-    def __set__(self, obj: Any, value: Any) -> None:
+    def __set__(self, obj: Any, value: Any) -> None:  # Any: mypy narrows a generic descriptor's T oddly
         setattr(obj._binding.current(), self.name, value)
+
+
+def session_attributes(cls: type) -> tuple[str, ...]:
+    """Names of the :class:`PerSession` attributes of ``cls`` and its bases."""
+    names: dict[str, None] = {}
+    for klass in reversed(cls.__mro__):
+        names.update((n, None) for n, v in vars(klass).items() if isinstance(v, PerSession))
+    return tuple(names)
 
 
 class SessionBinding:

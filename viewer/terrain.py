@@ -98,7 +98,7 @@ class TerrainGrid:
     # --- geometry -----------------------------------------------------------------------
     @property
     def shape(self) -> tuple[int, int]:
-        return self.z.shape  # type: ignore[return-value]
+        return self.z.shape
 
     @property
     def n_vertices(self) -> int:

@@ -162,13 +162,13 @@ class TilePyramid:
     def cell_m(self, k: int) -> float:
         return self.res * 2 ** k
 
-    def vertex_x(self, k: int, cols: np.ndarray) -> np.ndarray:
+    def vertex_x(self, k: int, cols: np.ndarray | int) -> np.ndarray:
         """Scene x of level-``k`` vertex columns: on the DTM's column ``c * 2**k`` (not the
         block's centre), so tile edges of every level fall on the same lines and tiles of
         different levels meet without gaps (a coarse tile is shifted by under half its cell)."""
         return self.x0 + (np.asarray(cols) * 2 ** k + 0.5) * self.res
 
-    def vertex_y(self, k: int, rows: np.ndarray) -> np.ndarray:
+    def vertex_y(self, k: int, rows: np.ndarray | int) -> np.ndarray:
         return self.y0 - (np.asarray(rows) * 2 ** k + 0.5) * self.res
 
     def tile_bounds_local(self, k: int, i: int, j: int) -> tuple[float, float, float, float]:

@@ -157,7 +157,8 @@ def label_points(frame: Any) -> list[tuple[str, float, float]]:
     from pandas.api.types import is_object_dtype, is_string_dtype
 
     for column in LABEL_COLUMNS:
-        if column in frame.columns and len(frame) and (is_string_dtype(frame[column]) or is_object_dtype(frame[column])):
+        text = column in frame.columns and (is_string_dtype(frame[column]) or is_object_dtype(frame[column]))
+        if text and len(frame):
             cent = shapely.centroid(np.asarray(frame.geometry.values, dtype=object))
             cx, cy = shapely.get_x(cent), shapely.get_y(cent)
             out = []

@@ -1,0 +1,70 @@
+"""Time in the viewer (a part of :class:`gisslip.viewer.Viewer`): the sol range of every layer
+with a time column, and each queried feature's sol and Ls.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from gisslip.viewer.core import ViewerCore
+
+__all__ = ["TimeRange", "TIME_COLUMN", "sol_and_ls"]
+
+#: The time column of a layer: features are shown when their sol is inside the sol range.
+TIME_COLUMN = "sol"
+
+
+def sol_and_ls(sol: Any) -> tuple[float, float]:
+    """(sol, Ls in degrees) of a Curiosity mission sol (:func:`gisslip.thermal.orbit.ls_from_msl_sol`)."""
+    from gisslip.thermal.orbit import ls_from_msl_sol
+
+    s = float(sol)
+    return s, float(ls_from_msl_sol(s)) if np.isfinite(s) else float("nan")
+
+
+class TimeRange(ViewerCore):
+    """The sol range and features' sol and Ls (a Viewer part)."""
+
+    def set_sol(self, sol: int) -> None:
+        """Show the features of layers with a ``sol`` column up to ``sol`` (from the range's start)."""
+        self.set_sol_range(None, sol)
+
+    def set_sol_range(self, lo: int | None, hi: int | None) -> None:
+        """Show features of layers with a sol column whose sol is within [lo, hi]."""
+        if lo is not None:
+            self.sol_from = int(lo)
+        if hi is not None:
+            self.sol = int(hi)
+
+        def job() -> None:
+            for name, layer in self.vectors.items():
+                if TIME_COLUMN in layer.data.columns:
+                    self._draw_vector(name)
+
+        self._latest("sol", job)
+
+    def _time_filter(self, frame: Any) -> Any:
+        if TIME_COLUMN not in frame.columns:
+            return frame
+        sol = np.asarray(frame[TIME_COLUMN], float)
+        drop = np.zeros(len(frame), bool)
+        if self.sol is not None:
+            drop |= sol > self.sol
+        if self.sol_from is not None:
+            drop |= sol < self.sol_from
+        return frame[~drop]
+
+    @staticmethod
+    def feature_times(features: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+        """Sol and Ls of every queried feature with a sol (Ls from the sol, Curiosity's calendar)."""
+        out = []
+        for layer, rows in features.items():
+            for row in rows:
+                if TIME_COLUMN in row:
+                    sol, ls = sol_and_ls(row[TIME_COLUMN])
+                    ident = next((row[k] for k in row if k.endswith("_id")), None)
+                    out.append({"layer": layer, "id": ident, "sol": sol, "ls_deg": ls})
+        return out
+
