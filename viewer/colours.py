@@ -52,16 +52,17 @@ class TerrainPalette:
 
     def __init__(self, nodata_rgb: tuple[int, int, int]) -> None:
         self.nodata_rgb = nodata_rgb
-        self._key: tuple[object, ...] | None = None
-        self._table = np.zeros(0, np.uint64)
-        self._bins = 0
+        # (ramp key, table, bins) as one tuple, so a thread never sees one ramp's table with another's key
+        self._last: tuple[tuple[object, ...], np.ndarray, int] | None = None
 
     def _ramp_table(self, style: Style, valid_range: tuple[float, float] | None) -> tuple[np.ndarray, int]:
         from matplotlib import colormaps
 
         key = (style.colormap, style.vmin, style.vmax, style.log, valid_range)
-        if key != self._key:
-            assert style.colormap is not None
+        last = self._last
+        if last is not None and last[0] == key:
+            return last[1], last[2]
+        if style.colormap is not None:
             n = int(colormaps[style.colormap].N)
             lo, hi = style.range(valid_range)
             centres = (np.arange(n) + 0.5) / n
@@ -77,8 +78,9 @@ class TerrainPalette:
             table = np.empty((n + 1, SHADES, 4), np.uint16)
             table[..., :3] = (lin[:, None, :] * factors[None, :, None]) >> 8
             table[..., 3] = 65535
-            self._table, self._bins, self._key = table.reshape(-1, 4).view(np.uint64).ravel(), n, key
-        return self._table, self._bins
+            self._last = (key, table.reshape(-1, 4).view(np.uint64).ravel(), n)
+            return self._last[1], n
+        raise ValueError(f"style {style.label!r} has no colour ramp")
 
     def ramp(self, values: np.ndarray, style: Style, valid_range: tuple[float, float] | None,
              shade: np.ndarray | None) -> np.ndarray:

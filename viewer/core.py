@@ -21,7 +21,8 @@ import numpy as np
 
 from gisslip.layer import RasterLayer, VectorLayer
 from gisslip.net import parse_port
-from gisslip.viewer.drape import Drape
+from gisslip.viewer.colours import TerrainPalette
+from gisslip.viewer.drape import NO_DATA_RGB, Drape
 from gisslip.viewer.glb import ColouredMesh
 from gisslip.viewer.session import PerSession, Session, SessionBinding
 from gisslip.viewer.terrain import TerrainGrid
@@ -207,6 +208,7 @@ class ViewerCore:
         self._faces = np.zeros((0, 3), np.uint32)
         self._gradient: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
         self._shade = np.zeros(0, np.uint32)
+        self._palette = TerrainPalette(NO_DATA_RGB)
         self.scale_bar_m = 0.0
         self._overlay_z = 0.0
         # level of detail

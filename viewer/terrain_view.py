@@ -52,7 +52,7 @@ class TerrainDrapes(ViewerCore):
     # ------------------------------------------------------------------ preparation
     def _find_layers(self) -> None:
         layers = self.scene.layers
-        rasters: dict[str, RasterLayer] = {n: lyr for n, lyr in layers.items() if isinstance(lyr, RasterLayer)}
+        rasters = {n: lyr for n, lyr in layers.items() if lyr.kind is LayerKind.RASTER and isinstance(lyr, RasterLayer)}
         elevation = [n for n, lyr in rasters.items() if lyr.units == ELEVATION_UNITS and lyr.count == 1]
         if not elevation:
             raise InputError(f"the viewer needs an elevation raster (a raster layer in {ELEVATION_UNITS!r}); "
@@ -62,7 +62,7 @@ class TerrainDrapes(ViewerCore):
         self.rasters = rasters
         self.ti_names = [n for n, lyr in rasters.items() if lyr.units == TI_UNITS and lyr.count == 1]
         self.ti_name = self.ti_names[0] if self.ti_names else None
-        self.vectors = {n: lyr for n, lyr in layers.items() if isinstance(lyr, VectorLayer)}
+        self.vectors = {n: lyr for n, lyr in layers.items() if lyr.kind is LayerKind.VECTOR and isinstance(lyr, VectorLayer)}
         self.tables = {n: lyr for n, lyr in layers.items() if lyr.kind is LayerKind.TABLE}
 
     def _prepare(self) -> None:
