@@ -13,6 +13,7 @@ import socket
 import numpy as np
 import pytest
 
+from gisslip.layer import Style
 from gisslip.scene import Scene
 from gisslip.testing import plane_dtm
 from gisslip.viewer import TerrainGrid, Viewer, is_loopback
@@ -292,3 +293,25 @@ def test_sample_scene_is_drawn_within_the_triangle_budget():
         q = v.query(float(c.x), float(c.y))
         assert np.isfinite(q["elevation_m"]) and "gts_footprints" in q["features"]
         assert v.timings["start_s"] < 5
+
+
+@pytest.mark.parametrize("style, valid_range", [
+    (Style(label="P", colormap="RdYlGn_r", vmin=0.0, vmax=1.0), None),
+    (Style(label="slip", colormap="inferno", vmin=0.0, vmax=100.0), None),
+    (Style(label="TI", colormap="viridis", log=True, vmin=20.0, vmax=800.0), None),
+    (Style(label="z", colormap="terrain"), (-4600.0, -4400.0)),
+])
+def test_ramp_colours_by_table_equal_the_style_colours_shaded(style, valid_range):
+    from gisslip.viewer.colours import TerrainPalette, relief_shade, shaded_colours
+    from gisslip.viewer.drape import NO_DATA_RGB
+
+    rng = np.random.default_rng(3)
+    lo, hi = style.range(valid_range)
+    v = rng.uniform(lo - 0.2 * (hi - lo), hi + 0.2 * (hi - lo), 20_000)
+    v[:6] = [np.nan, np.inf, -np.inf, lo, hi, 0.0]
+    shade = relief_shade(rng.normal(0, 0.3, v.size), rng.normal(0, 0.3, v.size))
+    rgba = style.colorize(v, valid_range=valid_range)
+    rgb = np.where(rgba[:, 3:] > 0, rgba[:, :3], np.array(NO_DATA_RGB, np.uint8)).astype(np.uint8)
+    palette = TerrainPalette(NO_DATA_RGB)
+    for s in (shade, None):
+        np.testing.assert_array_equal(palette.ramp(v, style, valid_range, s), shaded_colours(rgb, s))

@@ -542,6 +542,38 @@ def test_each_browser_has_its_own_drape_sol_range_path_and_camera(per_browser_vi
     _wait(lambda: not v.sessions, what="sessions dropped when the tabs close")
 
 
+def test_a_browser_that_leaves_frees_its_session(per_browser_viewer, browser):
+    import gc
+    import weakref
+
+    v = per_browser_viewer
+    _wait(lambda: not v.sessions, what="no browser left from earlier tests")
+    page = browser.new_page()
+    session, _ = _open_session(page, v, 1)
+    _select(page, "Active raster", "classes")
+    _wait(lambda: session.drape_key == "classes", what="the browser's drape")
+    ref, jobs = weakref.ref(session), f"{id(session)}:"
+    assert any(k.startswith(jobs) for k in v._latest.keys())
+    del session
+    page.close()
+    _wait(lambda: not v.sessions, what="the session dropped when the tab closes")
+    _wait(lambda: gc.collect() >= 0 and ref() is None, what="the session's panel, nodes and results freed")
+    assert not any(k.startswith(jobs) for k in v._latest.keys())
+    assert v.drape_key != "classes"  # the shared scene kept its own state
+
+
+def test_by_default_a_browser_first_shows_the_shared_scene_then_its_own(per_browser_viewer, browser):
+    v = per_browser_viewer
+    assert v.per_browser and "terrain" in v.nodes  # drawn once on the server: what a program client reads
+    page = browser.new_page()
+    try:
+        session, png = _open_session(page, v, len(v.sessions) + 1)
+        assert session.nodes["terrain"] is not v.nodes["terrain"]
+        assert set(v.nodes) <= set(session.nodes)  # every shared node has the browser's own in its place
+    finally:
+        page.close()
+
+
 # --- terrain by level of detail -----------------------------------------------------------
 @pytest.fixture(scope="module")
 def lod_scene(tmp_path_factory):

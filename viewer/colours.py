@@ -13,6 +13,7 @@ floored, ``t = 1`` in the last bin), so both ways give the same colours bit for 
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from gisslip.layer import Style
@@ -89,19 +90,31 @@ class TerrainPalette:
         style's :meth:`~Style.colorize` colours over grey."""
         table, n = self._ramp_table(style, valid_range)
         lo, hi = style.range(valid_range)
-        v = np.asarray(values, dtype=float)
+        v = np.ascontiguousarray(values, dtype=np.float64).ravel()
         if style.log:
             lo, hi = np.log10(max(lo, 1e-12)), np.log10(max(hi, 1e-12))
             with np.errstate(divide="ignore", invalid="ignore"):
-                v = np.log10(v)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            t = (v - lo) / (hi - lo if hi > lo else 1.0)
-        bad = ~np.isfinite(t)  # NaN, infinite, or not positive on a log ramp: no data
-        np.clip(t, 0.0, 1.0, out=t)
-        t *= n
-        t[bad] = n  # the no-data row
-        index = t.astype(np.int64)
-        index[(index == n) & ~bad] = n - 1  # t == 1 is the last bin, as in matplotlib
-        index *= SHADES
-        index += shade if shade is not None else SHADES - 1
-        return table[index].view(np.uint16).reshape(-1, 4)
+                lv = np.log10(v)  # NaN below zero: no data, as colorize
+            lv[v == 0] = lo - 1.0  # log10(0) = -inf: the ramp's start, as colorize
+            lv[~np.isfinite(v)] = np.nan
+            v = lv
+        out = np.empty(v.size, np.uint64)
+        no_shade = np.zeros(0, np.uint32)
+        _ramp_lookup(v, float(lo), float(hi), n, no_shade if shade is None else shade, table, out)
+        return out.view(np.uint16).reshape(-1, 4)
+
+
+@numba.njit(cache=True, nogil=True)
+def _ramp_lookup(values: np.ndarray, lo: float, hi: float, n: int, shade: np.ndarray, table: np.ndarray,
+                 out: np.ndarray) -> None:
+    """``out[i] = table[bin(values[i]) * SHADES + shade[i]]`` in one pass (the bin as matplotlib's)."""
+    span = hi - lo if hi > lo else 1.0
+    shaded = shade.size > 0
+    for i in range(values.size):
+        v = values[i]
+        if np.isfinite(v):
+            t = min(max((v - lo) / span, 0.0), 1.0)
+            k = min(int(t * n), n - 1)
+        else:
+            k = n  # the no-data row
+        out[i] = table[k * SHADES + (shade[i] if shaded else SHADES - 1)]

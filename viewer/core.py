@@ -56,6 +56,11 @@ class Latest:
                     return
             job()
 
+    def keys(self) -> list[str]:
+        """The job kinds seen so far."""
+        with self._gen_lock:
+            return list(self._gen)
+
     def forget(self, prefix: str) -> None:
         """Drop the counters of keys starting with ``prefix`` (a browser that left)."""
         with self._gen_lock:
