@@ -276,7 +276,9 @@ def test_triangle_strip_draws_the_same_triangles_as_the_face_list(tmp_path):
         if len(set(t.tolist())) == 3:
             tris.append(tuple(t))
     faces = [tuple(f) for f in grid.faces().astype(np.int64)]
-    rot = lambda t: min((t[i], t[(i + 1) % 3], t[(i + 2) % 3]) for i in range(3))  # same winding
+    def rot(t):  # the same triangle, the same winding
+        return min((t[i], t[(i + 1) % 3], t[(i + 2) % 3]) for i in range(3))
+
     assert sorted(map(rot, tris)) == sorted(map(rot, faces))
 
 

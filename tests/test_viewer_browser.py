@@ -550,8 +550,9 @@ def test_a_browser_that_leaves_frees_its_session(per_browser_viewer, browser):
     _wait(lambda: not v.sessions, what="no browser left from earlier tests")
     page = browser.new_page()
     session, _ = _open_session(page, v, 1)
+    sid = max(v.sessions)
     _select(page, "Active raster", "classes")
-    _wait(lambda: session.drape_key == "classes", what="the browser's drape")
+    _wait(lambda: v.sessions[sid].drape_key == "classes", what="the browser's drape")
     ref, jobs = weakref.ref(session), f"{id(session)}:"
     assert any(k.startswith(jobs) for k in v._latest.keys())
     del session

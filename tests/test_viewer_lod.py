@@ -56,8 +56,8 @@ def test_tiles_cover_the_dtm_once_full_resolution_under_a_close_camera(viewer):
     z = float(hill_z(40.0, 30.0)) - viewer.grid.origin[2]
     near = select_tiles(p, (float(lx), float(ly), z + 20.0), max_tiles=16)
     for tiles in (far, near):
-        cells = sum(min(p.tile, p.level_shape(k)[0] - 1 - i * p.tile) * min(p.tile, p.level_shape(k)[1] - 1 - j * p.tile)
-                    * 4 ** k for k, i, j in tiles)
+        cells = sum(min(p.tile, p.level_shape(k)[0] - 1 - i * p.tile)
+                    * min(p.tile, p.level_shape(k)[1] - 1 - j * p.tile) * 4 ** k for k, i, j in tiles)
         assert abs(cells - 599 * 599) < 4 ** p.levels * 600  # the whole DTM, once (edges differ by < a cell row)
         assert len(tiles) <= 16
     under = [t for t in near if _covers(p, t, float(lx), float(ly))]

@@ -4,7 +4,7 @@
 127.0.0.1; ``gisslip view SCENE`` is the command line. See ``docs/viewer.md``.
 """
 
-from gisslip.viewer.app import ELEVATION_UNITS, Viewer, is_loopback
-from gisslip.viewer.terrain import DEFAULT_TRIANGLE_BUDGET, TerrainGrid
+from .app import ELEVATION_UNITS, Viewer, is_loopback
+from .terrain import DEFAULT_TRIANGLE_BUDGET, TerrainGrid
 
 __all__ = ["Viewer", "TerrainGrid", "DEFAULT_TRIANGLE_BUDGET", "ELEVATION_UNITS", "is_loopback"]

@@ -26,7 +26,7 @@ def hill_z(x: Any, y: Any) -> np.ndarray:
     return Z0 + DZDX * x + DZDY * y + HILL_H * np.exp(-r2 / (2 * HILL_R ** 2))
 
 
-def make_scene(folder: str | Path, *, size: int = 400, res: float = 1.0, n_footprints: int = 24,
+def make_scene(folder: str | Path, *, size: int = 400, res: float = 1.0, n_footprints: int = 24,  # one layer after another: long, not deep
                seed: int = 0) -> Path:
     """Write the synthetic scene into ``folder`` (``scene.toml`` and its layers); return the folder."""
     import geopandas as gpd

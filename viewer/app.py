@@ -22,16 +22,17 @@ from typing import Any
 
 from gisslip.errors import GisslipError
 from gisslip.net import is_loopback
-from gisslip.viewer.clicks import ClicksQueries
-from gisslip.viewer.core import NOT_STARTED, Gui
-from gisslip.viewer.layers_view import LayersLegends
-from gisslip.viewer.lod import LevelOfDetail
-from gisslip.viewer.panel import Panel
-from gisslip.viewer.planner import PlannerTools
-from gisslip.viewer.session import Session, session_attributes
-from gisslip.viewer.terrain import DEFAULT_TRIANGLE_BUDGET
-from gisslip.viewer.terrain_view import ELEVATION_UNITS, LIVE_PEXC, LIVE_SLIP, LIVE_STD, TerrainDrapes
-from gisslip.viewer.timeline import TimeRange
+
+from .clicks import ClicksQueries
+from .core import NOT_STARTED, Gui
+from .layers_view import LayersLegends
+from .lod import LevelOfDetail
+from .panel import Panel
+from .planner import PlannerTools
+from .session import Session, session_attributes
+from .terrain import DEFAULT_TRIANGLE_BUDGET
+from .terrain_view import ELEVATION_UNITS, LIVE_PEXC, LIVE_SLIP, LIVE_STD, TerrainDrapes
+from .timeline import TimeRange
 
 __all__ = ["Viewer", "is_loopback", "ELEVATION_UNITS", "LIVE_PEXC", "LIVE_SLIP", "LIVE_STD", "HTML_DOWNLOAD_NAME"]
 
@@ -123,7 +124,7 @@ class Viewer(Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, Level
 
     def start(self) -> Viewer:
         """Prepare the scene, start the server, build the GUI and send every node; returns self."""
-        from gisslip.viewer.server import MemoryJanitor, check_listening_port, start_server
+        from .server import MemoryJanitor, check_listening_port, start_server
 
         t0 = time.perf_counter()
         self._prepare()
@@ -255,7 +256,7 @@ class Viewer(Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, Level
         """The current 3D scene as one standalone HTML document (see :meth:`save_html`).
 
         With ``per_browser``, the scene of ``client`` (default: the newest browser)."""
-        from gisslip.viewer.server import client_scene_html
+        from .server import client_scene_html
 
         if self.server is None:
             raise RuntimeError(NOT_STARTED)

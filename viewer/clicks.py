@@ -15,9 +15,10 @@ import shapely
 
 from gisslip.errors import GisslipError
 from gisslip.slope import gradient_at
-from gisslip.viewer.core import ViewerCore
-from gisslip.viewer.drape import describe_value
-from gisslip.viewer.terrain import directional_slope_deg
+
+from .core import ViewerCore
+from .drape import describe_value
+from .terrain import directional_slope_deg
 
 __all__ = ["ClicksQueries", "short_text"]
 
@@ -188,7 +189,7 @@ class ClicksQueries(ViewerCore):
                 series = table.data[table.data[idc] == fid]
                 if len(series) == 0:
                     continue
-                from gisslip.viewer.plots import footprint_fit_image
+                from .plots import footprint_fit_image
 
                 self.gui.plot.visible = True
                 img, kind = footprint_fit_image(rows[0], series, lat_deg=q["lat"], elevation_m=q["elevation_m"])

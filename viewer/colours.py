@@ -17,8 +17,9 @@ import numba
 import numpy as np
 
 from gisslip.layer import Style
-from gisslip.viewer.glb import srgb8_to_linear16
-from gisslip.viewer.terrain import hillshade
+
+from .glb import srgb8_to_linear16
+from .terrain import hillshade
 
 __all__ = ["relief_shade", "shaded_colours", "TerrainPalette", "is_ramp", "SHADES"]
 

@@ -21,16 +21,17 @@ import numpy as np
 
 from gisslip.layer import RasterLayer, VectorLayer
 from gisslip.net import parse_port
-from gisslip.viewer.colours import TerrainPalette
-from gisslip.viewer.drape import NO_DATA_RGB, Drape
-from gisslip.viewer.glb import ColouredMesh
-from gisslip.viewer.session import PerSession, Session, SessionBinding
-from gisslip.viewer.terrain import TerrainGrid
+
+from .colours import TerrainPalette
+from .drape import NO_DATA_RGB, Drape
+from .glb import ColouredMesh
+from .session import PerSession, Session, SessionBinding
+from .terrain import TerrainGrid
 
 if TYPE_CHECKING:
-    from gisslip.viewer.lod import TileData
-    from gisslip.viewer.risk import LiveRisk
-    from gisslip.viewer.tiles import TilePyramid
+    from .lod import TileData
+    from .risk import LiveRisk
+    from .tiles import TilePyramid
 
 __all__ = ["ViewerCore", "Gui", "Latest", "NONE_DRAPE", "GREY_BASE", "NOT_STARTED"]
 
@@ -189,7 +190,8 @@ class ViewerCore:
         self._latest = Latest()
         self._lock = threading.RLock()
         self._stopped = threading.Event()
-        # models (set by the viewer from its arguments)
+        # the run and the models (set by the viewer from its arguments)
+        self.run: Any = None
         self.models: dict[str, Any] = {}
         self.model: Any = None
         self.model_name: str | None = None
@@ -334,6 +336,13 @@ class ViewerCore:
         def _on_scene_click(self, event: Any) -> None: ...
         def _on_upload(self, event: Any) -> None: ...
         def clear_measure(self) -> None: ...
+        def add_waypoint(self, x: float, y: float) -> None: ...
+        def add_measure_point(self, x: float, y: float) -> dict[str, Any] | None: ...
+        def move_nearest_waypoint(self, x: float, y: float) -> None: ...
+        def delete_nearest_waypoint(self, x: float, y: float) -> None: ...
+        def pick_end(self, which: str, x: float, y: float) -> None: ...
+        @staticmethod
+        def feature_times(features: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]: ...
         def clear_path(self) -> None: ...
         def download_path(self, client: Any, fmt: str = "GeoJSON") -> tuple[str, bytes] | None: ...
         def least_risk(self) -> dict[str, Any] | None: ...

@@ -11,11 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from gisslip.viewer.core import ViewerCore
-from gisslip.viewer.drape import legend_html, units_of
-from gisslip.viewer.glb import ColouredMesh, rgba8_to_linear16
-from gisslip.viewer.terrain_view import LIVE_PEXC, pexc_style
-from gisslip.viewer.vectors import VectorGeometry, label_points, vector_geometry
+from .core import ViewerCore
+from .drape import legend_html, units_of
+from .glb import ColouredMesh, rgba8_to_linear16
+from .terrain_view import LIVE_PEXC, pexc_style
+from .vectors import VectorGeometry, label_points, vector_geometry
 
 __all__ = ["LayersLegends"]
 

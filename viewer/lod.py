@@ -16,12 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from gisslip.viewer.colours import relief_shade
-from gisslip.viewer.core import ViewerCore
-from gisslip.viewer.drape import LIVE_PEXC, LIVE_SLIP, LIVE_STD, Drape, raster_drapes
-from gisslip.viewer.glb import ColouredMesh
-from gisslip.viewer.terrain import TerrainGrid
-from gisslip.viewer.tiles import TilePyramid, default_cache_root, select_tiles
+from .colours import relief_shade
+from .core import ViewerCore
+from .drape import LIVE_PEXC, LIVE_SLIP, LIVE_STD, Drape, raster_drapes
+from .glb import ColouredMesh
+from .terrain import TerrainGrid
+from .tiles import TilePyramid, default_cache_root, select_tiles
 
 __all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE"]
 
@@ -55,7 +55,7 @@ class DtmSurface:
         return getattr(self.grid, name)
 
     def drape_z(self, x: np.ndarray, y: np.ndarray, offset: float = 0.0) -> np.ndarray:
-        from gisslip.viewer.measure import bilinear_heights
+        from .measure import bilinear_heights
 
         x, y = np.atleast_1d(np.asarray(x, float)), np.atleast_1d(np.asarray(y, float))
         if x.size == 0:
@@ -104,7 +104,7 @@ class LevelOfDetail(ViewerCore):
         return data
 
     def _tile_live(self, data: TileData, gradient: tuple[np.ndarray, np.ndarray]) -> None:
-        from gisslip.viewer.risk import LiveRisk
+        from .risk import LiveRisk
 
         if self.live is None:
             return

@@ -114,7 +114,7 @@ def profile_image(p: Profile, *, limit_pct: float | None = None, dpi: int = 80) 
     """Elevation, slope and predicted slip (mean and +/- 1 std band) against distance, as RGB."""
     from matplotlib.figure import Figure
 
-    from gisslip.viewer.plots import figure_to_array
+    from .plots import figure_to_array
 
     rows = 3 if p.slip_distance_m.size else 2
     fig = Figure(figsize=(6.0, 1.6 * rows + 0.6), dpi=dpi)

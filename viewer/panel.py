@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from gisslip.viewer.core import GREY_BASE, NONE_DRAPE, ViewerCore
-from gisslip.viewer.paths import PATH_FORMATS
-from gisslip.viewer.planner import CLICK_MODES, PATH_DOWNLOAD_FORMATS
+from .core import GREY_BASE, NONE_DRAPE, ViewerCore
+from .paths import PATH_FORMATS
+from .planner import CLICK_MODES, PATH_DOWNLOAD_FORMATS
 
 __all__ = ["Panel"]
 

@@ -12,10 +12,11 @@ import numpy as np
 import shapely
 
 from gisslip.errors import GisslipError, InputError
-from gisslip.viewer.clicks import short_text
-from gisslip.viewer.core import ViewerCore
-from gisslip.viewer.measure import profile_along, profile_image
-from gisslip.viewer.paths import path_file_bytes, read_path_bytes
+
+from .clicks import short_text
+from .core import ViewerCore
+from .measure import profile_along, profile_image
+from .paths import path_file_bytes, read_path_bytes
 
 __all__ = ["PlannerTools", "CLICK_MODES", "PATH_DOWNLOAD_FORMATS"]
 

@@ -14,7 +14,8 @@ import numpy as np
 from scipy.special import ndtr
 
 from gisslip.slip.closed_form import evaluate, expert_means, gate_probabilities
-from gisslip.viewer.terrain import directional_slope_deg
+
+from .terrain import directional_slope_deg
 
 __all__ = ["LiveRisk"]
 

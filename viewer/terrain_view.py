@@ -16,9 +16,10 @@ import numpy as np
 
 from gisslip.errors import GisslipError, InputError
 from gisslip.layer import LayerKind, RasterLayer, Style, VectorLayer
-from gisslip.viewer.colours import is_ramp, relief_shade, shaded_colours
-from gisslip.viewer.core import GREY_BASE, NONE_DRAPE, ViewerCore
-from gisslip.viewer.drape import (
+
+from .colours import is_ramp, relief_shade, shaded_colours
+from .core import GREY_BASE, NONE_DRAPE, ViewerCore
+from .drape import (
     LIVE_DRAPES,
     LIVE_PEXC,
     LIVE_SLIP,
@@ -28,9 +29,9 @@ from gisslip.viewer.drape import (
     Drape,
     raster_drapes,
 )
-from gisslip.viewer.glb import ColouredMesh
-from gisslip.viewer.lod import LOD_AUTO_CELLS
-from gisslip.viewer.terrain import TerrainGrid
+from .glb import ColouredMesh
+from .lod import LOD_AUTO_CELLS
+from .terrain import TerrainGrid
 
 __all__ = ["TerrainDrapes", "ELEVATION_UNITS", "LIVE_SLIP", "LIVE_STD", "LIVE_PEXC", "LIVE_DRAPES", "SLIP_STYLE",
            "STD_STYLE", "pexc_style"]
@@ -62,7 +63,8 @@ class TerrainDrapes(ViewerCore):
         self.rasters = rasters
         self.ti_names = [n for n, lyr in rasters.items() if lyr.units == TI_UNITS and lyr.count == 1]
         self.ti_name = self.ti_names[0] if self.ti_names else None
-        self.vectors = {n: lyr for n, lyr in layers.items() if lyr.kind is LayerKind.VECTOR and isinstance(lyr, VectorLayer)}
+        self.vectors = {n: lyr for n, lyr in layers.items()
+                        if lyr.kind is LayerKind.VECTOR and isinstance(lyr, VectorLayer)}
         self.tables = {n: lyr for n, lyr in layers.items() if lyr.kind is LayerKind.TABLE}
 
     def _prepare(self) -> None:
@@ -138,7 +140,7 @@ class TerrainDrapes(ViewerCore):
 
     def _use_model(self, name: str, ti_name: str | None) -> None:
         """Make ``name`` the model of the live drapes and click predictions, gated on ``ti_name``."""
-        from gisslip.viewer.risk import LiveRisk
+        from .risk import LiveRisk
 
         model = self.models[name]
         self.model, self.model_name, self.ti_name = model, name, ti_name

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from gisslip.viewer.terrain import TerrainGrid
+from .terrain import TerrainGrid
 
 __all__ = ["TILE", "TilePyramid", "select_tiles", "default_cache_root"]
 

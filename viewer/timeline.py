@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from gisslip.viewer.core import ViewerCore
+from .core import ViewerCore
 
 __all__ = ["TimeRange", "TIME_COLUMN", "sol_and_ls"]
 
