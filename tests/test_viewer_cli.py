@@ -78,3 +78,19 @@ def test_cli_per_browser_with_level_of_detail_builds_the_pyramid_in_the_cache_an
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+@pytest.mark.parametrize("flags, per_browser", [([], True), (["--per-browser"], True), (["--shared-gui"], False)])
+def test_a_panel_per_browser_is_the_default_and_shared_gui_shares_one(flags, per_browser):
+    from gisslip.cli import build_parser
+
+    args = build_parser().parse_args(["view", "scene", *flags])
+    assert args.per_browser is per_browser
+
+
+def test_shared_gui_and_per_browser_together_is_a_usage_error(capsys):
+    from gisslip.cli import build_parser
+
+    with pytest.raises(SystemExit) as info:
+        build_parser().parse_args(["view", "scene", "--shared-gui", "--per-browser"])
+    assert info.value.code == 2 and "not allowed with argument" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""``gisslip view SCENE [--run DIR] [--host H] [--port N]``: the browser viewer."""
+"""``gisslip view SCENE [--run DIR] [--host H] [--port N] [--shared-gui]``: the browser viewer."""
 
 from __future__ import annotations
 
@@ -21,9 +21,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lod", choices=("auto", "on", "off"), default="auto",
                         help="terrain by level of detail (tiles, full resolution near the camera); auto: on for a "
                              "DTM of more than 16 million cells")
-    parser.add_argument("--per-browser", action="store_true",
-                        help="each browser gets its own panel (drape, sol range, drawn path, ...) instead of one "
-                             "shared GUI")
+    panel = parser.add_mutually_exclusive_group()
+    panel.add_argument("--shared-gui", dest="per_browser", action="store_false",
+                       help="one panel and scene shared by every browser (a change in one is seen in all), instead "
+                            "of a panel per browser")
+    panel.add_argument("--per-browser", dest="per_browser", action="store_true",
+                       help="each browser its own panel: camera, drape, sol range, drawn path, ... (the default)")
+    parser.set_defaults(per_browser=True)
 
 
 def run(args: argparse.Namespace) -> int:
