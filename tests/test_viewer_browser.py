@@ -491,7 +491,7 @@ def _open_session(page, v, n: int):
     return v.session_of(max(v.sessions)), png
 
 
-def test_each_browser_has_its_own_drape_sol_range_path_and_camera(per_browser_viewer, browser):
+def test_each_browser_has_its_own_drape_sol_range_path_and_camera(per_browser_viewer, browser, tmp_path):
     v = per_browser_viewer
     a, b = browser.new_page(), browser.new_page()
     try:
@@ -536,10 +536,31 @@ def test_each_browser_has_its_own_drape_sol_range_path_and_camera(per_browser_vi
         text = Path(info.value.path()).read_text()
         assert "gisslip-panel" in text and v.drapes["classes"].style.label in text
         assert f"sols {lo} to {hi - 4}" in text
+        # ... and its 3D scene is A's: the classes drape in colour, not the shared grey ortho
+        mine, shared = tmp_path / "a.html", tmp_path / "shared.html"
+        mine.write_text(text)
+        shared.write_text(v.scene_html())
+        assert _colourful_fraction(browser, mine) > 0.2 > 0.05 > _colourful_fraction(browser, shared)
     finally:
         a.close()
         b.close()
     _wait(lambda: not v.sessions, what="sessions dropped when the tabs close")
+
+
+def _colourful_fraction(browser, html_file: Path) -> float:
+    """Fraction of the canvas of a standalone HTML file in strong colour (channels far apart)."""
+    import io
+
+    from PIL import Image
+
+    page = browser.new_page()
+    try:
+        page.goto(html_file.as_uri())
+        png, _ = _wait_for_terrain(page, min_colours=100, min_fraction=0.2)
+    finally:
+        page.close()
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    return float(((img.max(axis=2) - img.min(axis=2)) > 40).mean())
 
 
 def test_a_browser_that_leaves_frees_its_session(per_browser_viewer, browser):

@@ -20,6 +20,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from gisslip.errors import GisslipError
 from gisslip.net import is_loopback
 
@@ -162,8 +164,9 @@ class Viewer(Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, Level
         if self.lod:
             self.update_lod(self._view_3d()[0])
         for name, layer in self.vectors.items():
-            self.nodes[f"layer:{name}"] = scene.add_frame(f"/layers/{name}", show_axes=False)
             self._layer_visible.setdefault(name, True)
+            self.nodes[f"layer:{name}"] = scene.add_frame(f"/layers/{name}", show_axes=False,
+                                                          visible=self._layer_visible[name])
             self._layer_opacity.setdefault(name, float(layer.style.opacity))
             self._draw_vector(name)
         self._draw_overlay()
@@ -183,20 +186,28 @@ class Viewer(Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, Level
     def _client_connected(self, client: Any) -> None:
         """A new browser (``per_browser``): its own session, panel and scene nodes. Its nodes
         have the shared scene's names, so in that browser they take the shared ones' place."""
-        session = Session(client.scene, client.gui, client)
-        session.copy_state(self._binding.shared, self._INHERITED)
-        for name, value in (("gui", Gui()), ("nodes", {}), ("_vector_meshes", {}), ("waypoints", []),
-                            ("measure_points", []), ("plan_ends", {})):
-            setattr(session, name, value)
-        for name in session_attributes(type(self)):
-            if not hasattr(session, name):
-                setattr(session, name, None)
+        session = self._new_session(Session(client.scene, client.gui, client), self._binding.shared, self._INHERITED)
         self.sessions[client.client_id] = session
         with self._binding.bound(session):
             self._build_gui()
             self._send_scene()
             if self.lod:
                 self._watch_camera(client)
+
+    #: Session attributes that are always a session's own (its panel and what it drew).
+    _OWN = ("gui", "nodes", "_vector_meshes", "_terrain_colors")
+
+    def _new_session(self, session: Session, start_from: Session, names: tuple[str, ...]) -> Session:
+        """``session`` with ``start_from``'s values of ``names``, the rest fresh (empty or None)."""
+        session.copy_state(start_from, names)
+        for name, value in (("gui", Gui()), ("nodes", {}), ("_vector_meshes", {}), ("waypoints", []),
+                            ("measure_points", []), ("plan_ends", {})):
+            if name in self._OWN or name not in names:
+                setattr(session, name, value)
+        for name in session_attributes(type(self)):
+            if not hasattr(session, name):
+                setattr(session, name, None)
+        return session
 
     def _client_disconnected(self, client: Any) -> None:
         """A browser left: drop its session (its handles, nodes, results) and its job counters."""
@@ -253,23 +264,45 @@ class Viewer(Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, Level
         self.gui.save_info.content = f"Sent `{HTML_DOWNLOAD_NAME}` ({len(content) / 1e6:.1f} MB) to your browser."
 
     def scene_html(self, client: Any = None) -> str:
-        """The current 3D scene as one standalone HTML document (see :meth:`save_html`).
-
-        With ``per_browser``, the scene of ``client`` (default: the newest browser)."""
-        from .server import client_scene_html
-
+        """The current 3D scene as one standalone HTML document (see :meth:`save_html`): the
+        shared scene, or with ``client`` (``per_browser``) that browser's own."""
         if self.server is None:
             raise RuntimeError(NOT_STARTED)
         session = self._binding.current()
-        if self.per_browser and session.client is None:
-            if client is None and not self.sessions:
-                raise RuntimeError("per_browser: no browser is connected, so there is no scene to save")
-            session = self.session_of(client) if client is not None else self.sessions[max(self.sessions)]
+        if client is not None and self.per_browser:
+            session = self.session_of(client)
         with self._lock, self._binding.bound(session):
-            self.server.flush()
-            page = (client_scene_html(self.server, session.client) if session.client is not None
-                    else self.server.get_scene_serializer().as_html())
+            page = self._browser_scene_html(session) if session.client is not None else self.server.scene.as_html()
             return _with_panel(page, self.static_panel_html())
+
+    def _browser_scene_html(self, source: Session) -> str:
+        """One browser's scene as HTML. viser serialises only the shared scene (``as_html`` is
+        for ``server.scene`` alone, and a client's own messages are dropped once sent), so the
+        browser's scene is drawn again, from its session's state, on a short-lived second
+        server (loopback, a free port) whose scene is then serialised; viser's public API only."""
+        from .server import start_server
+
+        server = start_server("127.0.0.1", 0)
+        try:
+            server.scene.set_up_direction("+z")
+            server.scene.world_axes.visible = False
+            camera = source.client.camera
+            start = server.initial_camera
+            start.fov, start.near, start.far = camera.fov, camera.near, camera.far
+            start.position, start.look_at, start.up = camera.position, camera.look_at, camera.up_direction
+            state = tuple(n for n in session_attributes(type(self)) if n not in self._OWN)
+            copy = self._new_session(Session(server.scene, None, None), source, state)
+            with self._binding.bound(copy):
+                self._send_scene(clicks=False)
+                if self.lod:
+                    self.update_lod(np.asarray(camera.position, float))
+                self._draw_planner_nodes()
+                if self.last_query is not None:
+                    self._mark(self.last_query["x"], self.last_query["y"])
+            return str(server.scene.as_html())
+        finally:
+            with contextlib.redirect_stdout(io.StringIO()):
+                server.stop()
 
 
 def _with_panel(page: str, panel: str) -> str:

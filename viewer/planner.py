@@ -237,6 +237,20 @@ class PlannerTools(ViewerCore):
         self._draw_path()
         self.gui.route.content = "Path cleared."
 
+    def _draw_planner_nodes(self) -> None:
+        """Draw the session's path, measure and least-risk plan again (a scene drawn anew)."""
+        self._draw_path()
+        if self.measure_points:
+            xy = np.array(self.measure_points)
+            self._points_node("path:measure_points", xy, _COLOURS["measure"])
+            self._line_node("path:measure_line", xy, _COLOURS["measure"])
+        if self.plan_ends:
+            self._points_node("path:plan_ends", np.array(list(self.plan_ends.values())), _COLOURS["ends"])
+        if self.last_plan and set(self.plan_ends) == {"start", "goal"}:
+            self._line_node("path:least", self.last_plan["least_xy"], _COLOURS["least"], lift=0.8)
+            self._line_node("path:straight", np.array([self.plan_ends["start"], self.plan_ends["goal"]]),
+                            _COLOURS["straight"], lift=0.8)
+
     def _draw_path(self) -> None:
         for key in ("path:line", "path:points"):
             old = self.nodes.pop(key, None)

@@ -33,8 +33,7 @@ from urllib.parse import urlsplit
 
 from gisslip.net import loopback_names, parse_port, resolve_host
 
-__all__ = ["start_server", "origin_allowed", "release_freed_memory", "check_listening_port", "MemoryJanitor",
-           "client_scene_html"]
+__all__ = ["start_server", "origin_allowed", "release_freed_memory", "check_listening_port", "MemoryJanitor"]
 
 _START_LOCK = threading.Lock()  # one viser start at a time (see the module doc)
 _M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter number
@@ -177,17 +176,3 @@ def check_listening_port(requested: int, bound: int) -> str | None:
     if requested in (0, bound):
         return None
     return f"port {requested} was not free; listening on {bound} instead"
-
-
-def client_scene_html(server: Any, client: Any) -> str:
-    """Standalone HTML of what one browser sees: the shared scene, then that client's own
-    nodes (viser serializes only the shared scene, so the client's persistent messages,
-    which viser keeps per client for reconnects, are added to the same recording)."""
-    serializer = server.get_scene_serializer()
-    buffer = client._websock_connection.get_message_buffer()
-    with buffer.buffer_lock:
-        messages = list(buffer.message_from_id.values())
-    for message in messages:
-        if message.include_in_scene_serialization:
-            serializer._insert_message(message)
-    return serializer.as_html()
