@@ -1,15 +1,18 @@
 """Viewer benchmark: start -> full scene received by a client, and recolouring for a new slip limit.
 
 1. ``start_to_scene_s``: from ``Viewer(...).start()`` to a fresh websocket client (speaking
-   viser's protocol) having received the whole scene replay: terrain, drape, every layer, GUI.
+   viser's protocol) having received the whole scene replay: terrain, drape, every layer (the
+   shared scene a browser shows first; its own panel and scene follow once it sends its camera).
    The sample scene (``sample_data/``) with the run's model when present, else a synthetic
    scene of a similar size (2000 x 2000 DTM at 1 m, ortho, classes, TI, traverse, drives,
    footprints). Goal <= 5 s.
 2. ``recolour_1m_s``: a 1000 x 1000 DTM drawn at full resolution (1,000,000 vertices,
    1,996,002 triangles), the live P(slip > limit) drape shown; the time of
-   ``Viewer.set_slip_limit`` (P(exceed) at every vertex from the model's closed form, colours
-   through ``Style.colorize``, relief shading, the GLB with the cached geometry, the message
-   queued), median of 7 limits. Goal <= 200 ms.
+   ``Viewer.set_slip_limit`` (P(exceed) at every vertex from the model's closed form, the
+   colours: one look-up per vertex in a table of the style's colours times the relief shade,
+   the GLB with the cached geometry, the message queued), median of 7 limits. Goal <= 200 ms.
+   ``sample_recolour``: the same on the sample scene's terrain (the triangle-budget mesh).
+   Each with ``p_exceed_s`` and ``p_exceed_and_colours_s``, its parts.
 3. ``lod``: terrain by level of detail on a 10,000 x 10,000 synthetic DTM at 1 m (10^8 cells,
    written by a child process so its memory is not counted), with a coarse TI raster and the
    synthetic two-expert model. ``pyramid_build_s``: the first start, building the tile
@@ -26,6 +29,7 @@ Prints a summary and writes ``benchmarks/results/bench_viewer.json``.
 
 from __future__ import annotations
 
+import os
 import statistics
 import sys
 import tempfile
@@ -33,6 +37,8 @@ import time
 from pathlib import Path
 
 from _common import write_results  # noqa: E402
+
+from gisslip.errors import GisslipError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -75,7 +81,7 @@ def _scene_and_model(tmp: Path):
                     run = Run.open(run_dir)
                     scene = Scene.from_layers({**scene.layers, **run.run_layers()}, scene.crs, name=scene.name)
                     model = run.model()
-                except Exception as exc:  # a stale run folder: benchmark the scene alone
+                except (GisslipError, OSError, ValueError) as exc:  # a stale run folder: the scene alone
                     print(f"bench_viewer: run folder {run_dir} not used: {exc}", file=sys.stderr)
         return scene, model or fit_model(), "sample_data" + (" + out/" if model else "")
     folder = make_scene(tmp / "scene_2000", size=2000, res=1.0, n_footprints=200)
@@ -102,27 +108,52 @@ def bench_start(tmp: Path) -> dict:
         viewer.stop()
 
 
+def _recolour_times(viewer, limits=(10, 15, 20, 25, 30, 35, 40)) -> dict:
+    """Median time of ``set_slip_limit`` with the live P(exceed) drape shown (the shared scene),
+    and of its parts: P(exceed) alone, and the colours (P(exceed) included)."""
+    from gisslip.viewer.app import LIVE_PEXC
+
+    viewer.drape_key = LIVE_PEXC
+    viewer.recolour()
+    times, p_exceed, colours = [], [], []
+    for limit in limits:
+        times.append(viewer.set_slip_limit(float(limit)))
+        t0 = time.perf_counter()
+        viewer.drapes[LIVE_PEXC].values()
+        t1 = time.perf_counter()
+        viewer.terrain_colors()
+        p_exceed.append(t1 - t0)
+        colours.append(time.perf_counter() - t1)
+    return {"recolour_s": round(statistics.median(times), 4), "recolour_all_s": [round(t, 4) for t in times],
+            "p_exceed_s": round(statistics.median(p_exceed), 4),
+            "p_exceed_and_colours_s": round(statistics.median(colours), 4),
+            "glb_bytes": len(viewer.nodes["terrain"].glb_data)}
+
+
 def bench_recolour(tmp: Path) -> dict:
     from gisslip.scene import Scene
     from gisslip.viewer import Viewer
     from gisslip.viewer._synthetic import fit_model, make_scene
-    from gisslip.viewer.app import LIVE_PEXC
 
     folder = make_scene(tmp / "scene_1000", size=1000, res=1.0, n_footprints=50)
     viewer = Viewer(Scene.open(folder), model=fit_model(), triangle_budget=2_000_000).start()
     try:
         assert viewer.grid.n_vertices == 1_000_000, viewer.grid.n_vertices
-        viewer.gui.drape.value = LIVE_PEXC
-        times, compute = [], []
-        for limit in (10, 15, 20, 25, 30, 35, 40):
-            times.append(viewer.set_slip_limit(float(limit)))
-            t0 = time.perf_counter()
-            viewer.drapes[LIVE_PEXC].rgba()
-            compute.append(time.perf_counter() - t0)
+        out = _recolour_times(viewer)
         return {"vertices": viewer.grid.n_vertices, "triangles": int(len(viewer._faces)),
-                "recolour_1m_s": round(statistics.median(times), 4), "recolour_all_s": [round(t, 4) for t in times],
-                "p_exceed_and_colorize_s": round(statistics.median(compute), 4),
-                "glb_bytes": len(viewer.nodes["terrain"].glb_data), "goal_s": 0.2}
+                "recolour_1m_s": out.pop("recolour_s"), **out, "goal_s": 0.2}
+    finally:
+        viewer.stop()
+
+
+def bench_sample_recolour(tmp: Path) -> dict:
+    """The sample scene's terrain (the triangle-budget mesh) recoloured for a new slip limit."""
+    from gisslip.viewer import Viewer
+
+    scene, model, label = _scene_and_model(tmp)
+    viewer = Viewer(scene, model=model).start()
+    try:
+        return {"scene": label, "vertices": viewer.grid.n_vertices, **_recolour_times(viewer), "goal_s": 0.2}
     finally:
         viewer.stop()
 
@@ -205,7 +236,8 @@ def bench_lod(tmp: Path) -> dict:
         lx, ly = viewer.grid.to_local(1234.0, -2345.0)
         move = viewer.update_lod((float(lx), float(ly), z + 60.0))
         under = [t for t in move["tiles"] if _covers(viewer.pyramid, t, float(lx), float(ly))]
-        viewer.gui.drape.value = LIVE_PEXC
+        viewer.drape_key = LIVE_PEXC
+        viewer.recolour()
         times = [viewer.set_slip_limit(float(limit)) for limit in (10, 20, 30, 40, 50)]
         vertices = sum(viewer._tile(t).grid.n_vertices for t in viewer.visible_tiles())
         rss, peak = _rss_mib()
@@ -237,9 +269,14 @@ def main() -> int:
         start = bench_start(Path(tmp))
         print(f"start -> scene received: {start['start_to_scene_s']:.2f} s (goal <= 5 s; {start['scene']}, "
               f"{start['vertices']:,} vertices, {start['triangles']:,} triangles, {start['bytes_sent'] / 1e6:.1f} MB)")
+        sample = bench_sample_recolour(Path(tmp))
+        print(f"recolour for a new slip limit, {sample['scene']} ({sample['vertices']:,} vertices): "
+              f"{sample['recolour_s'] * 1000:.0f} ms (P(exceed) {sample['p_exceed_s'] * 1000:.0f} ms, "
+              f"with the colours {sample['p_exceed_and_colours_s'] * 1000:.0f} ms)")
         rec = bench_recolour(Path(tmp))
         print(f"recolour for a new slip limit, 1M vertices: {rec['recolour_1m_s'] * 1000:.0f} ms (goal <= 200 ms; "
-              f"P(exceed) + colours {rec['p_exceed_and_colorize_s'] * 1000:.0f} ms, GLB {rec['glb_bytes'] / 1e6:.0f} MB)")
+              f"P(exceed) {rec['p_exceed_s'] * 1000:.0f} ms, with the colours "
+              f"{rec['p_exceed_and_colours_s'] * 1000:.0f} ms, GLB {rec['glb_bytes'] / 1e6:.0f} MB)")
         lod = bench_lod(Path(tmp))
         print(f"level of detail, {lod['dtm_shape'][1]:,} x {lod['dtm_shape'][0]:,} DTM at {lod['dtm_cell_m']:g} m: "
               f"pyramid built in {lod['pyramid_build_s']:.1f} s (once); first view {lod['first_view_s']:.2f} s "
@@ -249,8 +286,9 @@ def main() -> int:
               f"{lod['recolour_visible_s'] * 1000:.0f} ms (goal <= 200 ms); peak RSS {lod['peak_rss_mib']} MiB "
               f"(goal <= 2048)")
     g = lod["goals"]
-    result = {"start": start, "recolour": rec, "lod": lod,
-              "ok": start["start_to_scene_s"] <= 5.0 and rec["recolour_1m_s"] <= 0.2
+    result = {"load_average_1_5_15": [round(x, 2) for x in os.getloadavg()], "start": start,
+              "sample_recolour": sample, "recolour": rec, "lod": lod,
+              "ok": start["start_to_scene_s"] <= 5.0 and rec["recolour_1m_s"] <= 0.2 and sample["recolour_s"] <= 0.2
               and all(lod[k] <= v for k, v in g.items()) and lod["level_under_camera"] == 0}
     print(f"wrote {write_results('bench_viewer', result).relative_to(ROOT)}")
     return 0

@@ -186,6 +186,7 @@ class Viewer(Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, Level
     def _client_connected(self, client: Any) -> None:
         """A new browser (``per_browser``): its own session, panel and scene nodes. Its nodes
         have the shared scene's names, so in that browser they take the shared ones' place."""
+        t0 = time.perf_counter()
         session = self._new_session(Session(client.scene, client.gui, client), self._binding.shared, self._INHERITED)
         self.sessions[client.client_id] = session
         with self._binding.bound(session):
@@ -193,6 +194,7 @@ class Viewer(Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, Level
             self._send_scene()
             if self.lod:
                 self._watch_camera(client)
+        self.timings["last_session_s"] = time.perf_counter() - t0
 
     #: Session attributes that are always a session's own (its panel and what it drew).
     _OWN = ("gui", "nodes", "_vector_meshes", "_terrain_colors")
