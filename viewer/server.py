@@ -26,6 +26,7 @@ import gc
 import http
 import io
 import ipaddress
+import os
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -33,10 +34,12 @@ from urllib.parse import urlsplit
 
 from gisslip.net import loopback_names, parse_port, resolve_host
 
-__all__ = ["start_server", "origin_allowed", "release_freed_memory", "check_listening_port", "MemoryJanitor"]
+__all__ = ["start_server", "origin_allowed", "release_freed_memory", "check_listening_port", "MemoryJanitor",
+           "resident_bytes"]
 
 _START_LOCK = threading.Lock()  # one viser start at a time (see the module doc)
 _M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter number
+_PAGE_BYTES = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
 
 
 def _hostname(netloc: str) -> str:
@@ -137,17 +140,26 @@ class MemoryJanitor:
     A connection that ends mid-send leaves its last buffer (megabytes) referenced from the
     exception's traceback, a reference cycle that Python's collector reaches only rarely;
     and program clients that never send a camera message do not fire viser's disconnect
-    callbacks. A collection and a heap trim every few seconds cost a few milliseconds.
+    callbacks. A full collection of the viewer's heap costs 0.1-0.6 s of CPU (and holds the
+    interpreter meanwhile), so the janitor collects only when the process has grown by
+    ``grow_mib`` since its last collection: a reading of ``/proc/self/statm`` when idle.
     """
 
-    def __init__(self, interval_s: float = 2.0):
+    def __init__(self, interval_s: float = 0.5, grow_mib: float = 24.0) -> None:
         self.interval_s = interval_s
+        self.grow_bytes = int(grow_mib * 2**20)
+        self.collections = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="gisslip-viewer-janitor", daemon=True)
 
     def _run(self) -> None:
+        release_freed_memory()
+        floor = resident_bytes()
         while not self._stop.wait(self.interval_s):
-            release_freed_memory()
+            if resident_bytes() - floor > self.grow_bytes:
+                release_freed_memory()
+                self.collections += 1
+                floor = resident_bytes()
 
     def start(self) -> MemoryJanitor:
         self._thread.start()
@@ -155,6 +167,15 @@ class MemoryJanitor:
 
     def stop(self) -> None:
         self._stop.set()
+
+
+def resident_bytes() -> int:
+    """This process's resident memory, bytes (0 where ``/proc`` is missing)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * _PAGE_BYTES
+    except (OSError, ValueError, IndexError):
+        return 0
 
 
 def release_freed_memory() -> None:
