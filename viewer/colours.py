@@ -13,7 +13,6 @@ floored, ``t = 1`` in the last bin), so both ways give the same colours bit for 
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from gisslip.layer import Style
@@ -99,23 +98,22 @@ class TerrainPalette:
             lv[v == 0] = lo - 1.0  # log10(0) = -inf: the ramp's start, as colorize
             lv[~np.isfinite(v)] = np.nan
             v = lv
-        out = np.empty(v.size, np.uint64)
-        no_shade = np.zeros(0, np.uint32)
-        _ramp_lookup(v, float(lo), float(hi), n, no_shade if shade is None else shade, table, out)
-        return out.view(np.uint16).reshape(-1, 4)
+        return _ramp_lookup(v, float(lo), float(hi), n, shade, table)
 
 
-@numba.njit(cache=True, nogil=True)
-def _ramp_lookup(values: np.ndarray, lo: float, hi: float, n: int, shade: np.ndarray, table: np.ndarray,
-                 out: np.ndarray) -> None:
-    """``out[i] = table[bin(values[i]) * SHADES + shade[i]]`` in one pass (the bin as matplotlib's)."""
+def _ramp_lookup(values: np.ndarray, lo: float, hi: float, n: int, shade: np.ndarray | None,
+                 table: np.ndarray) -> np.ndarray:
+    """``table[bin(values) * SHADES + shade]`` as (N, 4) uint16, the bin as matplotlib's (``t * n``
+    floored, ``t = 1`` in the last bin), the no-data row for non-finite values."""
     span = hi - lo if hi > lo else 1.0
-    shaded = shade.size > 0
-    for i in range(values.size):
-        v = values[i]
-        if np.isfinite(v):
-            t = min(max((v - lo) / span, 0.0), 1.0)
-            k = min(int(t * n), n - 1)
-        else:
-            k = n  # the no-data row
-        out[i] = table[k * SHADES + (shade[i] if shaded else SHADES - 1)]
+    t = np.subtract(values, lo)
+    t /= span
+    np.clip(t, 0.0, 1.0, out=t)
+    t *= n
+    bad = ~np.isfinite(values)
+    t[bad] = n  # the no-data row
+    index = t.astype(np.intp)
+    np.minimum(index, n - 1, out=index, where=~bad)
+    index *= SHADES
+    index += shade if shade is not None else SHADES - 1
+    return table.take(index).view(np.uint16).reshape(-1, 4)

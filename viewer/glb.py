@@ -113,13 +113,18 @@ class ColouredMesh:
         self._header_cache[opacity] = head
         return head
 
-    def glb(self, colors: np.ndarray, opacity: float | None = None) -> bytes:
-        """The GLB for per-vertex ``colors``: (N, 4) uint16 linear RGBA (see :func:`srgb8_to_linear16`)."""
+    def glb(self, colors: np.ndarray, opacity: float | None = None) -> bytearray:
+        """The GLB for per-vertex ``colors``: (N, 4) uint16 linear RGBA (see :func:`srgb8_to_linear16`).
+
+        A ``bytearray``, new each time: viser compares a new ``glb_data`` with the old one
+        (hashing the old bytes, then comparing them, geometry first) before it sends it, some
+        20 ms for a million vertices; a bytearray has no hash, so it is sent without that.
+        """
         col = np.ascontiguousarray(colors, dtype=np.uint16)
         if col.shape != (self.n_vertices, 4):
             raise ValueError(f"expected colours of shape ({self.n_vertices}, 4), got {col.shape}")
-        return b"".join([self._header(self._opacity if opacity is None else float(opacity)),
-                         self._pos_bytes, self._idx_bytes, col.data.cast("B")])
+        return bytearray().join([self._header(self._opacity if opacity is None else float(opacity)),
+                                 self._pos_bytes, self._idx_bytes, col.data.cast("B")])
 
 
 def rgba8_to_linear16(rgba: np.ndarray) -> np.ndarray:

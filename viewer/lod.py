@@ -116,7 +116,7 @@ class LevelOfDetail(ViewerCore):
         data.drapes[LIVE_SLIP] = Drape(LIVE_SLIP, None, None, lambda: live.mean, live=True)
         data.drapes[LIVE_STD] = Drape(LIVE_STD, None, None, lambda: live.std, live=True)
 
-    def _tile_glb(self, data: TileData) -> bytes:
+    def _tile_glb(self, data: TileData) -> bytearray:
         if data.live is not None and data.live.heading_deg != self.heading_deg:
             data.live.set_heading(self.heading_deg)
         return data.mesh.glb(self.terrain_colors(data))

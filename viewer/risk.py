@@ -48,6 +48,12 @@ class LiveRisk:
             self.pis = gate_probabilities(self.cf, None, (n,))
         self.heading_deg: float | None = None
         self._set = False
+        # per heading (set by set_heading): slope along it, expert means, mu/sigma, mean, std, validity
+        self.slope_deg = np.zeros(n)
+        self.mus: list[np.ndarray] = []
+        self._scaled: list[np.ndarray] = []
+        self.mean = self.std = np.zeros(n)
+        self._valid = np.zeros(n, bool)
         self.set_heading(None)
 
     def set_heading(self, heading_deg: float | None) -> None:

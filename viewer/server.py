@@ -153,7 +153,6 @@ class MemoryJanitor:
         self._thread = threading.Thread(target=self._run, name="gisslip-viewer-janitor", daemon=True)
 
     def _run(self) -> None:
-        release_freed_memory()
         floor = resident_bytes()
         while not self._stop.wait(self.interval_s):
             if resident_bytes() - floor > self.grow_bytes:

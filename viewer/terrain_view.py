@@ -228,7 +228,7 @@ class TerrainDrapes(ViewerCore):
         self.timings["last_recolour_s"] = dt
         return dt
 
-    def _send_terrain(self, glb: bytes) -> None:
+    def _send_terrain(self, glb: bytearray) -> None:
         handle = self.nodes.get("terrain")
         if handle is not None:
             handle.glb_data = glb
