@@ -143,6 +143,7 @@ class ViewerCore:
         _layer_opacity: dict[str, float]
         _layer_visible: dict[str, bool]
         _vector_meshes: dict[str, tuple[ColouredMesh, np.ndarray]]
+        _label_xyz: dict[str, tuple[float, float, float]]
         _terrain_colors: np.ndarray | None
     else:
         gui = PerSession()
@@ -168,6 +169,7 @@ class ViewerCore:
         _layer_opacity = PerSession()
         _layer_visible = PerSession()
         _vector_meshes = PerSession()
+        _label_xyz = PerSession()
         _terrain_colors = PerSession()
 
     def __init__(self, scene: Any, *, host: str, port: int, triangle_budget: int, slip_limit_pct: float,
@@ -246,6 +248,7 @@ class ViewerCore:
         self._layer_opacity = {}
         self._layer_visible = {}
         self._vector_meshes = {}
+        self._label_xyz = {}  # label node -> its position without exaggeration
         self._terrain_colors = None
 
     # ------------------------------------------------------------------ started state

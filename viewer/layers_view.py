@@ -58,13 +58,14 @@ class LayersLegends(ViewerCore):
     def _draw_labels(self, name: str, frame: Any) -> None:
         for key in [k for k in self.nodes if k.startswith(f"{name}:label")]:
             self.nodes.pop(key).remove()
+            self._label_xyz.pop(key, None)
         for i, (text, x, y) in enumerate(label_points(frame)):
             lx, ly = self.grid.to_local(x, y)
             z = float(self.surface.drape_z(np.array([x]), np.array([y]), 3.0)[0]) * self.exaggeration
             self.nodes[f"{name}:label{i}"] = self._scene_api.add_label(
                 f"/layers/{name}/label{i}", text, position=(float(lx), float(ly), z), font_screen_scale=0.9,
                 anchor="bottom-center")
-            self.nodes[f"{name}:label{i}"]._gisslip_xyz = (float(lx), float(ly), z / self.exaggeration)
+            self._label_xyz[f"{name}:label{i}"] = (float(lx), float(ly), z / self.exaggeration)
 
     def _draw_overlay(self) -> None:
         """North arrow and scale bar at the south-west corner, above the terrain."""
@@ -113,7 +114,7 @@ class LayersLegends(ViewerCore):
                     or key == "click:marker":
                 node.scale = (1.0, 1.0, e)
             elif ":label" in key:
-                lx, ly, z = node._gisslip_xyz
+                lx, ly, z = self._label_xyz[key]
                 node.position = (lx, ly, z * e)
         if "overlay" in self.nodes:
             self.nodes["overlay"].position = (0.0, 0.0, self._overlay_z * e)
