@@ -53,7 +53,7 @@ class Latest:
             gen = self._gen[key] = self._gen.get(key, 0) + 1
         with self._work_lock:
             with self._gen_lock:
-                if self._gen[key] != gen:
+                if self._gen.get(key) != gen:  # a newer request, or its browser left (forget)
                     return
             job()
 
