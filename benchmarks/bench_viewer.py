@@ -12,7 +12,9 @@
    colours: one look-up per vertex in a table of the style's colours times the relief shade,
    the GLB with the cached geometry, the message queued), median of 7 limits. Goal <= 200 ms.
    ``sample_recolour``: the same on the sample scene's terrain (the triangle-budget mesh).
-   Each with ``p_exceed_s`` and ``p_exceed_and_colours_s``, its parts.
+   Each with ``p_exceed_s`` and ``p_exceed_and_colours_s``, its parts, and a same-run baseline of
+   the colours: ``colours_by_table_s`` (now) against ``colours_by_colorize_s`` (``Style.colorize``
+   of every vertex, then linearised and shaded, as before the table).
 3. ``lod``: terrain by level of detail on a 10,000 x 10,000 synthetic DTM at 1 m (10^8 cells,
    written by a child process so its memory is not counted), with a coarse TI raster and the
    synthetic two-expert model. ``pyramid_build_s``: the first start, building the tile
@@ -112,21 +114,29 @@ def _recolour_times(viewer, limits=(10, 15, 20, 25, 30, 35, 40)) -> dict:
     """Median time of ``set_slip_limit`` with the live P(exceed) drape shown (the shared scene),
     and of its parts: P(exceed) alone, and the colours (P(exceed) included)."""
     from gisslip.viewer.app import LIVE_PEXC
+    from gisslip.viewer.colours import shaded_colours
 
     viewer.drape_key = LIVE_PEXC
     viewer.recolour()
-    times, p_exceed, colours = [], [], []
+    times, p_exceed, colours, before = [], [], [], []
+    drape = viewer.drapes[LIVE_PEXC]
     for limit in limits:
         times.append(viewer.set_slip_limit(float(limit)))
         t0 = time.perf_counter()
-        viewer.drapes[LIVE_PEXC].values()
+        values = drape.values()
         t1 = time.perf_counter()
         viewer.terrain_colors()
+        t2 = time.perf_counter()
+        # same-run baseline: the colours as before the table (colorize, then linearise and shade)
+        shaded_colours(drape.style.colorize(values)[:, :3], viewer._shade)
         p_exceed.append(t1 - t0)
-        colours.append(time.perf_counter() - t1)
+        colours.append(t2 - t1)
+        before.append(time.perf_counter() - t2)
     return {"recolour_s": round(statistics.median(times), 4), "recolour_all_s": [round(t, 4) for t in times],
             "p_exceed_s": round(statistics.median(p_exceed), 4),
             "p_exceed_and_colours_s": round(statistics.median(colours), 4),
+            "colours_by_table_s": round(statistics.median(colours) - statistics.median(p_exceed), 4),
+            "colours_by_colorize_s": round(statistics.median(before), 4),
             "glb_bytes": len(viewer.nodes["terrain"].glb_data)}
 
 
@@ -272,7 +282,8 @@ def main() -> int:
         sample = bench_sample_recolour(Path(tmp))
         print(f"recolour for a new slip limit, {sample['scene']} ({sample['vertices']:,} vertices): "
               f"{sample['recolour_s'] * 1000:.0f} ms (P(exceed) {sample['p_exceed_s'] * 1000:.0f} ms, "
-              f"with the colours {sample['p_exceed_and_colours_s'] * 1000:.0f} ms)")
+              f"with the colours {sample['p_exceed_and_colours_s'] * 1000:.0f} ms; same-run baseline of the "
+              f"colours by colorize {sample['colours_by_colorize_s'] * 1000:.0f} ms)")
         rec = bench_recolour(Path(tmp))
         print(f"recolour for a new slip limit, 1M vertices: {rec['recolour_1m_s'] * 1000:.0f} ms (goal <= 200 ms; "
               f"P(exceed) {rec['p_exceed_s'] * 1000:.0f} ms, with the colours "
