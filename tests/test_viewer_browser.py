@@ -62,7 +62,7 @@ def scene_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def viewer(scene_dir):
-    v = Viewer(Scene.open(scene_dir), model=fit_model()).start()
+    v = Viewer(Scene.open(scene_dir), model=fit_model(), per_browser=False).start()  # one GUI shared by all
     yield v
     v.stop()
 
@@ -478,7 +478,7 @@ def test_sol_range_sliders_and_a_click_on_a_footprint_show_its_sol_and_ls(viewer
 # --- panel state per browser --------------------------------------------------------------
 @pytest.fixture(scope="module")
 def per_browser_viewer(scene_dir):
-    v = Viewer(Scene.open(scene_dir), model=fit_model(), per_browser=True).start()
+    v = Viewer(Scene.open(scene_dir), model=fit_model()).start()  # a panel per browser: the default
     yield v
     v.stop()
 
@@ -491,7 +491,7 @@ def _open_session(page, v, n: int):
     return v.session_of(max(v.sessions)), png
 
 
-def test_each_browser_has_its_own_drape_sol_range_path_and_camera(per_browser_viewer, browser):
+def test_each_browser_has_its_own_drape_sol_range_path_and_camera(per_browser_viewer, browser, tmp_path):
     v = per_browser_viewer
     a, b = browser.new_page(), browser.new_page()
     try:
@@ -536,10 +536,64 @@ def test_each_browser_has_its_own_drape_sol_range_path_and_camera(per_browser_vi
         text = Path(info.value.path()).read_text()
         assert "gisslip-panel" in text and v.drapes["classes"].style.label in text
         assert f"sols {lo} to {hi - 4}" in text
+        # ... and its 3D scene is A's: the classes drape in colour, not the shared grey ortho
+        mine, shared = tmp_path / "a.html", tmp_path / "shared.html"
+        mine.write_text(text)
+        shared.write_text(v.scene_html())
+        assert _colourful_fraction(browser, mine) > 0.2 > 0.05 > _colourful_fraction(browser, shared)
     finally:
         a.close()
         b.close()
     _wait(lambda: not v.sessions, what="sessions dropped when the tabs close")
+
+
+def _colourful_fraction(browser, html_file: Path) -> float:
+    """Fraction of the canvas of a standalone HTML file in strong colour (channels far apart)."""
+    import io
+
+    from PIL import Image
+
+    page = browser.new_page()
+    try:
+        page.goto(html_file.as_uri())
+        png, _ = _wait_for_terrain(page, min_colours=100, min_fraction=0.2)
+    finally:
+        page.close()
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    return float(((img.max(axis=2) - img.min(axis=2)) > 40).mean())
+
+
+def test_a_browser_that_leaves_frees_its_session(per_browser_viewer, browser):
+    import gc
+    import weakref
+
+    v = per_browser_viewer
+    _wait(lambda: not v.sessions, what="no browser left from earlier tests")
+    page = browser.new_page()
+    session, _ = _open_session(page, v, 1)
+    sid = max(v.sessions)
+    _select(page, "Active raster", "classes")
+    _wait(lambda: v.sessions[sid].drape_key == "classes", what="the browser's drape")
+    ref, jobs = weakref.ref(session), f"{id(session)}:"
+    assert any(k.startswith(jobs) for k in v._latest.keys())
+    del session
+    page.close()
+    _wait(lambda: not v.sessions, what="the session dropped when the tab closes")
+    _wait(lambda: gc.collect() >= 0 and ref() is None, what="the session's panel, nodes and results freed")
+    assert not any(k.startswith(jobs) for k in v._latest.keys())
+    assert v.drape_key != "classes"  # the shared scene kept its own state
+
+
+def test_by_default_a_browser_first_shows_the_shared_scene_then_its_own(per_browser_viewer, browser):
+    v = per_browser_viewer
+    assert v.per_browser and "terrain" in v.nodes  # drawn once on the server: what a program client reads
+    page = browser.new_page()
+    try:
+        session, png = _open_session(page, v, len(v.sessions) + 1)
+        assert session.nodes["terrain"] is not v.nodes["terrain"]
+        assert set(v.nodes) <= set(session.nodes)  # every shared node has the browser's own in its place
+    finally:
+        page.close()
 
 
 # --- terrain by level of detail -----------------------------------------------------------
@@ -551,7 +605,7 @@ def lod_scene(tmp_path_factory):
 @pytest.fixture(scope="module")
 def lod_viewer(lod_scene, tmp_path_factory):
     v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=tmp_path_factory.mktemp("lod_cache"),
-               lod_tiles=16).start()
+               lod_tiles=16, per_browser=False).start()
     yield v
     v.stop()
 
@@ -588,8 +642,7 @@ def _under(v, tile, look_at):
 
 
 def test_with_a_panel_per_browser_each_browser_gets_the_tiles_of_its_own_camera(lod_scene, browser, tmp_path):
-    v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=tmp_path / "tiles", lod_tiles=16,
-               per_browser=True).start()
+    v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=tmp_path / "tiles", lod_tiles=16).start()
     a, b = browser.new_page(), browser.new_page()
     try:
         sa, _ = _open_session(a, v, 1)

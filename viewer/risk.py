@@ -15,7 +15,7 @@ from scipy.special import ndtr
 
 from gisslip.slip.closed_form import evaluate, expert_means, gate_probabilities
 
-from gisslip.viewer.terrain import directional_slope_deg
+from .terrain import directional_slope_deg
 
 __all__ = ["LiveRisk"]
 
@@ -41,13 +41,19 @@ class LiveRisk:
         if self.cf.n_experts > 1:
             if ti is None:
                 raise ValueError("a model with several experts needs TI at the vertices")
-            self.ti = np.asarray(ti, float).ravel()
+            self.ti: np.ndarray | None = np.asarray(ti, float).ravel()
             self.pis = gate_probabilities(self.cf, self.ti, (n,))
         else:
             self.ti = None
             self.pis = gate_probabilities(self.cf, None, (n,))
         self.heading_deg: float | None = None
         self._set = False
+        # per heading (set by set_heading): slope along it, expert means, mu/sigma, mean, std, validity
+        self.slope_deg = np.zeros(n)
+        self.mus: list[np.ndarray] = []
+        self._scaled: list[np.ndarray] = []
+        self.mean = self.std = np.zeros(n)
+        self._valid = np.zeros(n, bool)
         self.set_heading(None)
 
     def set_heading(self, heading_deg: float | None) -> None:
@@ -58,7 +64,7 @@ class LiveRisk:
         self.slope_deg = directional_slope_deg(self.gx, self.gy, heading_deg)
         self.mus = expert_means(self.cf, self.slope_deg)
         # mu_k / sigma_k, so a limit costs one subtraction and one ndtr per expert
-        self._scaled = [mu / sg for mu, sg in zip(self.mus, self.cf.sigmas)]
+        self._scaled = [mu / sg for mu, sg in zip(self.mus, self.cf.sigmas, strict=True)]
         pred = evaluate(self.cf, self.slope_deg, self.ti)
         valid = np.isfinite(self.slope_deg) & (np.isfinite(self.ti) if self.ti is not None else True)
         self.mean = np.where(valid, pred.mean, np.nan)
@@ -71,7 +77,7 @@ class LiveRisk:
         lim = float(limit_pct)
         p = np.zeros(self.gx.size)
         tmp = np.empty(self.gx.size)
-        for pi, a, sg in zip(self.pis, self._scaled, self.cf.sigmas):
+        for pi, a, sg in zip(self.pis, self._scaled, self.cf.sigmas, strict=True):
             np.subtract(a, lim / sg, out=tmp)
             ndtr(tmp, out=tmp)
             tmp *= pi

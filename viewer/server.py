@@ -26,6 +26,7 @@ import gc
 import http
 import io
 import ipaddress
+import os
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -34,10 +35,11 @@ from urllib.parse import urlsplit
 from gisslip.net import loopback_names, parse_port, resolve_host
 
 __all__ = ["start_server", "origin_allowed", "release_freed_memory", "check_listening_port", "MemoryJanitor",
-           "client_scene_html"]
+           "resident_bytes"]
 
 _START_LOCK = threading.Lock()  # one viser start at a time (see the module doc)
 _M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter number
+_PAGE_BYTES = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
 
 
 def _hostname(netloc: str) -> str:
@@ -138,17 +140,25 @@ class MemoryJanitor:
     A connection that ends mid-send leaves its last buffer (megabytes) referenced from the
     exception's traceback, a reference cycle that Python's collector reaches only rarely;
     and program clients that never send a camera message do not fire viser's disconnect
-    callbacks. A collection and a heap trim every few seconds cost a few milliseconds.
+    callbacks. A full collection of the viewer's heap costs 0.1-0.6 s of CPU (and holds the
+    interpreter meanwhile), so the janitor collects only when the process has grown by
+    ``grow_mib`` since its last collection: a reading of ``/proc/self/statm`` when idle.
     """
 
-    def __init__(self, interval_s: float = 2.0):
+    def __init__(self, interval_s: float = 0.5, grow_mib: float = 24.0) -> None:
         self.interval_s = interval_s
+        self.grow_bytes = int(grow_mib * 2**20)
+        self.collections = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="gisslip-viewer-janitor", daemon=True)
 
     def _run(self) -> None:
+        floor = resident_bytes()
         while not self._stop.wait(self.interval_s):
-            release_freed_memory()
+            if resident_bytes() - floor > self.grow_bytes:
+                release_freed_memory()
+                self.collections += 1
+                floor = resident_bytes()
 
     def start(self) -> MemoryJanitor:
         self._thread.start()
@@ -156,6 +166,15 @@ class MemoryJanitor:
 
     def stop(self) -> None:
         self._stop.set()
+
+
+def resident_bytes() -> int:
+    """This process's resident memory, bytes (0 where ``/proc`` is missing)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * _PAGE_BYTES
+    except (OSError, ValueError, IndexError):
+        return 0
 
 
 def release_freed_memory() -> None:
@@ -177,17 +196,3 @@ def check_listening_port(requested: int, bound: int) -> str | None:
     if requested in (0, bound):
         return None
     return f"port {requested} was not free; listening on {bound} instead"
-
-
-def client_scene_html(server: Any, client: Any) -> str:
-    """Standalone HTML of what one browser sees: the shared scene, then that client's own
-    nodes (viser serializes only the shared scene, so the client's persistent messages,
-    which viser keeps per client for reconnects, are added to the same recording)."""
-    serializer = server.get_scene_serializer()
-    buffer = client._websock_connection.get_message_buffer()
-    with buffer.buffer_lock:
-        messages = list(buffer.message_from_id.values())
-    for message in messages:
-        if message.include_in_scene_serialization:
-            serializer._insert_message(message)
-    return serializer.as_html()
