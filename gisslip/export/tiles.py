@@ -1,0 +1,270 @@
+"""The tiles of the coverages: read in strips, encoded, summarised and stored through one connection.
+
+GDAL would build each tile through a GTiff or PNG dataset in memory, at about 2 ms a tile,
+most of the export's time; here the full-resolution tiles are encoded with Pillow (Float32
+TIFF or 16-bit PNG) and inserted in SQL, with their statistics from the valid cells.
+
+Every strip of every coverage goes through one stream: worker threads read a strip of a
+raster (all its bands in one read, so a pixel-interleaved source is decoded once, not once
+a band), encode and summarise its tiles, while the main thread stores the strips before
+it in one transaction. Tables are created beforehand (:func:`gisslip.export.coverages.create_table`),
+so reading and encoding overlap the inserts from the first strip to the last.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import math
+import queue
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gisslip.errors import InputError
+from gisslip.export.coverages import Coverage, strips, tile_grid
+from gisslip.export.files import sqlite
+from gisslip.export.tables import PNG_ZLEVEL, TILE_SIZE
+from gisslip.layer import RasterLayer
+
+#: Threads that read and encode strips while the main thread stores them.
+WORKERS = 1
+#: Strips read and encoded ahead of the one being stored (bounds the memory held).
+LOOKAHEAD = 3
+#: GDAL threads decoding a source's compressed tiles (a strip spans several; 1.6x faster).
+DECODE_THREADS = 2
+#: Rows of a strip: two tile rows, so a source tiled 512 x 512 (a risk map) is decoded once.
+STRIP_ROWS = 2 * TILE_SIZE
+#: Fraction of cells equal to their left neighbour above which a Float32 tile is LZW-compressed.
+LZW_MIN_RUNS = 0.5
+
+Tile = tuple[int, int, bytes, tuple[float, float, float, float]]
+
+
+@dataclasses.dataclass
+class Strip:
+    """What a worker made of one strip of one band: its encoded tiles and its share of the statistics."""
+
+    tiles: list[Tile]
+    sample: np.ndarray
+    counts: np.ndarray | None
+    vmin: float
+    vmax: float
+    valid: int
+
+
+class Sources:
+    """Open datasets of the rasters, ``copies`` per raster so that each worker thread reads
+    through its own (a GDAL dataset is not for two threads). Opened in the calling thread
+    with GDAL's multi-threaded decoding, borrowed by the workers, closed together."""
+
+    def __init__(self, copies: int) -> None:
+        self._copies = copies
+        self._free: dict[int, queue.SimpleQueue[Any]] = {}
+        self._stack = contextlib.ExitStack()
+
+    def open(self, layer: RasterLayer) -> None:
+        import rasterio
+
+        if id(layer) in self._free:
+            return
+        self._free[id(layer)] = queue.SimpleQueue()
+        with rasterio.Env(GDAL_NUM_THREADS=str(DECODE_THREADS)):
+            for _ in range(self._copies):
+                self._free[id(layer)].put(self._stack.enter_context(layer.dataset()))
+
+    @contextlib.contextmanager
+    def borrow(self, layer: RasterLayer) -> Iterator[Any]:
+        ds = self._free[id(layer)].get()
+        try:
+            yield ds
+        finally:
+            self._free[id(layer)].put(ds)
+
+    def close(self) -> None:
+        self._stack.close()
+
+
+def read_bands(src: Any, bands: Sequence[int], win: Any, nodata: float | None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(values, missing) of each band of one strip, all bands in one read, raw (no float64
+    copy); a band with a mask band of its own gets its mask from a masked read."""
+    from rasterio.enums import MaskFlags
+
+    values = src.read(list(bands), window=win)
+    out = []
+    for k, band in enumerate(bands):
+        flags = src.mask_flag_enums[band - 1]
+        if MaskFlags.per_dataset in flags or MaskFlags.alpha in flags or \
+                (MaskFlags.nodata not in flags and MaskFlags.all_valid not in flags):
+            arr = src.read(band, window=win, masked=True)
+            out.append((np.ma.getdata(arr), np.ma.getmaskarray(arr)))
+            continue
+        v = values[k]
+        missing = np.isnan(v) if v.dtype.kind == "f" else np.zeros(v.shape, bool)
+        if nodata is not None and not math.isnan(float(nodata)):
+            missing |= v == np.asarray(nodata).astype(v.dtype)
+        out.append((v, missing))
+    return out
+
+
+def encode(values: np.ndarray, missing: np.ndarray, cov: Coverage) -> np.ndarray:
+    """One strip in the coverage's dtype, nodata where missing; integer bands must hold integers."""
+    if cov.dtype == "uint16":
+        if cov.nodata is None and missing.any():
+            raise InputError("integer band has undefined cells but no nodata value", source=cov.layer.name,
+                             field=f"band {cov.band}")
+        ok = values[~missing]
+        if ok.size and (ok.min() < 0 or ok.max() > 65534 or (values.dtype.kind == "f" and (ok != np.round(ok)).any())):
+            raise InputError(f"expected integers 0-65534 in an integer band, found {ok.min():g} to {ok.max():g}",
+                             source=cov.layer.name, field=f"band {cov.band}")
+        out = np.where(missing, 0, values).astype(np.uint16)
+        if cov.nodata is not None:
+            out[missing] = int(cov.nodata)
+        return out
+    out = values.astype(np.float32, copy=False)
+    if cov.nodata is not None and missing.any():
+        out = np.where(missing, np.float32(cov.nodata), out)
+    return out
+
+
+def tile_blob(block: np.ndarray, cov: Coverage) -> bytes:
+    """A full 256 x 256 tile (an edge tile padded with nodata) as TIFF (Float32, uncompressed,
+    as the coverage extension allows) or 16-bit grey PNG."""
+    from PIL import Image
+
+    if block.shape != (TILE_SIZE, TILE_SIZE):
+        fill = cov.nodata if cov.nodata is not None else (np.nan if cov.dtype == "float32" else 0)
+        full = np.full((TILE_SIZE, TILE_SIZE), fill, dtype=block.dtype)
+        full[:block.shape[0], :block.shape[1]] = block
+        block = full
+    buf = io.BytesIO()
+    if cov.dtype == "uint16":
+        Image.fromarray(np.ascontiguousarray(block, dtype=np.uint16)).save(buf, format="PNG",
+                                                                           compress_level=PNG_ZLEVEL)
+    else:
+        block = np.ascontiguousarray(block, dtype=np.float32)
+        bits = block.view(np.uint32)  # NaN runs compare equal as bits
+        runs = np.count_nonzero(bits[:, 1:] == bits[:, :-1]) / bits[:, 1:].size
+        # LZW (the one compression the coverage extension allows) where it pays: tiles of
+        # nodata, constants or plateaus shrink 10-50x in about 1 ms; on varied floats it
+        # saves a third at best, at 4 ms a tile (what made GDAL's writing slow)
+        extra = {"compression": "tiff_lzw"} if runs >= LZW_MIN_RUNS else {}
+        Image.fromarray(block, mode="F").save(buf, format="TIFF", **extra)
+    return buf.getvalue()
+
+
+def prepare_strip(values: np.ndarray, missing: np.ndarray, cov: Coverage, win: Any) -> Strip:
+    """One band's strip, in the coverage's dtype, summarised, and cut into encoded tiles
+    ``(tile row, tile column, blob, (min, max, mean, std))``; tiles without a valid cell are
+    left out, as GDAL does. Reads ``cov``, never writes it (workers run side by side)."""
+    out = encode(values, missing, cov)
+    valid = out[~missing]
+    counts = np.bincount(valid, minlength=65536) if cov.dtype == "uint16" else None
+    strip = Strip([], valid[::cov.sample_step], counts, math.inf, -math.inf, int(valid.size))
+    r0, c0 = int(win.row_off), int(win.col_off)
+    for tr in range(0, out.shape[0], TILE_SIZE):
+        for tc in range(0, out.shape[1], TILE_SIZE):
+            ok = ~missing[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
+            if not ok.any():
+                continue
+            block = out[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
+            x = block[ok]
+            stats = (float(x.min()), float(x.max()), float(x.mean(dtype=np.float64)), float(x.std(dtype=np.float64)))
+            strip.vmin, strip.vmax = min(strip.vmin, stats[0]), max(strip.vmax, stats[1])
+            strip.tiles.append(((r0 + tr) // TILE_SIZE, (c0 + tc) // TILE_SIZE, tile_blob(block, cov), stats))
+    return strip
+
+
+def merge_strip(cov: Coverage, strip: Strip) -> list[Tile]:
+    """Add a strip's statistics to its coverage; return its tiles."""
+    cov.samples.append(strip.sample)
+    if cov.counts is not None and strip.counts is not None:
+        cov.counts += strip.counts
+    cov.vmin, cov.vmax = min(cov.vmin, strip.vmin), max(cov.vmax, strip.vmax)
+    cov.valid += strip.valid
+    return strip.tiles
+
+
+@dataclasses.dataclass(frozen=True)
+class _Job:
+    """One strip of one raster, for all of its bands that become coverages."""
+
+    layer: RasterLayer
+    covs: tuple[Coverage, ...]
+    win: Any
+
+
+def _jobs(covs: Sequence[Coverage]) -> Iterator[_Job]:
+    """The strips of every raster, raster after raster, in the coverages' order."""
+    groups: dict[int, list[Coverage]] = {}
+    for cov in covs:
+        groups.setdefault(id(cov.layer), []).append(cov)
+    for group in groups.values():
+        layer = group[0].layer
+        for win in strips(*layer.shape, rows=STRIP_ROWS):
+            yield _Job(layer, tuple(group), win)
+
+
+def _run_job(sources: Sources, job: _Job) -> list[Strip]:
+    with sources.borrow(job.layer) as src:
+        bands = read_bands(src, [cov.band for cov in job.covs], job.win, job.layer.nodata)
+    return [prepare_strip(values, missing, cov, job.win)
+            for (values, missing), cov in zip(bands, job.covs, strict=True)]
+
+
+def _stream(covs: Sequence[Coverage], workers: int) -> Iterator[tuple[_Job, list[Strip]]]:
+    """Each job with its strips, in order, up to ``LOOKAHEAD`` jobs prepared ahead."""
+    sources = Sources(workers)
+    try:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            ahead: deque[tuple[_Job, Future[list[Strip]]]] = deque()
+            try:
+                for job in _jobs(covs):
+                    sources.open(job.layer)
+                    ahead.append((job, pool.submit(_run_job, sources, job)))
+                    if len(ahead) > LOOKAHEAD:
+                        done, fut = ahead.popleft()
+                        yield done, fut.result()
+                while ahead:
+                    done, fut = ahead.popleft()
+                    yield done, fut.result()
+            finally:
+                for _, fut in ahead:  # a failure: the strips not yet started are dropped
+                    fut.cancel()
+    finally:
+        sources.close()  # after the pool has joined its threads
+
+
+_INSERT_STATS = ("INSERT INTO gpkg_2d_gridded_tile_ancillary (tpudt_name, tpudt_id, scale, offset, min, max, mean, "
+                 "std_dev) VALUES (?, ?, 1.0, 0.0, ?, ?, ?, ?)")
+
+
+def write_tiles(tmp: Path, covs: Sequence[Coverage], *, progress: Callable[[int], Any] = lambda n: None,
+                workers: int = WORKERS) -> None:
+    """Store the full-resolution tiles of every coverage (whose tables exist) and gather
+    each coverage's statistics. Tile ids start at each coverage's ``first_tile_id``.
+    ``progress`` is called with the cells of each strip stored."""
+    for cov in covs:
+        if cov.dtype == "uint16":
+            cov.counts = np.zeros(65536, np.int64)
+    with sqlite(tmp) as con:
+        grids = {cov.table: tile_grid(con, cov) for cov in covs}
+        next_id = {cov.table: cov.first_tile_id for cov in covs}
+        for job, prepared in _stream(covs, workers):
+            for cov, strip in zip(job.covs, prepared, strict=True):
+                tiles = merge_strip(cov, strip)
+                zoom, row_shift, col_shift = grids[cov.table]
+                ids = range(next_id[cov.table], next_id[cov.table] + len(tiles))
+                next_id[cov.table] += len(tiles)
+                con.executemany(f'INSERT INTO "{cov.table}" (id, zoom_level, tile_column, tile_row, tile_data) '
+                                "VALUES (?, ?, ?, ?, ?)",
+                                [(i, zoom, tc + col_shift, tr + row_shift, blob)
+                                 for i, (tr, tc, blob, _) in zip(ids, tiles, strict=True)])
+                con.executemany(_INSERT_STATS, [(cov.table, i, *stats)
+                                                for i, (_, _, _, stats) in zip(ids, tiles, strict=True)])
+                progress(int(job.win.height) * int(job.win.width))
