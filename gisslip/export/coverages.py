@@ -30,6 +30,9 @@ _UINT16_NODATA = 65535.0
 STRETCH_SAMPLE = 400_000
 #: Percentiles of the valid cells a continuous raster style stretches over.
 STRETCH_PERCENTILES = (2.0, 98.0)
+#: GDAL configuration while it writes the temporary: no fsync at each of its commits (half
+#: of the time of an overview build), as :func:`gisslip.export.files.sqlite` does.
+GDAL_WRITE_OPTIONS = {"OGR_SQLITE_SYNCHRONOUS": "OFF"}
 
 
 def integer_band(layer: RasterLayer, band: int) -> bool:
@@ -159,8 +162,9 @@ def create_table(tmp: Path, cov: Coverage, *, first: bool) -> None:
     else:
         options["APPEND_SUBDATASET"] = "YES"
     crs = ensure_mars(layer.crs, source=layer.name)
-    with rasterio.open(tmp, "w", driver="GPKG", width=width, height=height, count=1, dtype=cov.dtype, crs=crs,
-                       transform=layer.transform, **options) as ds:
+    with rasterio.Env(**GDAL_WRITE_OPTIONS), \
+            rasterio.open(tmp, "w", driver="GPKG", width=width, height=height, count=1, dtype=cov.dtype, crs=crs,
+                          transform=layer.transform, **options) as ds:
         if cov.nodata is not None:
             _set_nodata(ds, cov.nodata)
 
@@ -221,6 +225,6 @@ def build_overviews(tmp: Path, cov: Coverage) -> None:
     if not factors:
         return
     categorical = bool(cov.layer.style.categories) or cov.dtype == "uint16"
-    with rasterio.open(f"GPKG:{tmp}:{cov.table}", "r+") as ds:
+    with rasterio.Env(**GDAL_WRITE_OPTIONS), rasterio.open(f"GPKG:{tmp}:{cov.table}", "r+") as ds:
         ds.build_overviews(factors, Resampling.nearest if categorical else Resampling.average)
 
