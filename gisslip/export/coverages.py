@@ -14,6 +14,7 @@ import math
 import sqlite3
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
@@ -32,7 +33,7 @@ STRETCH_SAMPLE = 400_000
 STRETCH_PERCENTILES = (2.0, 98.0)
 #: GDAL configuration while it writes the temporary: no fsync at each of its commits (half
 #: of the time of an overview build), as :func:`gisslip.export.files.sqlite` does.
-GDAL_WRITE_OPTIONS = {"OGR_SQLITE_SYNCHRONOUS": "OFF"}
+GDAL_WRITE_OPTIONS = MappingProxyType({"OGR_SQLITE_SYNCHRONOUS": "OFF"})
 
 
 def integer_band(layer: RasterLayer, band: int) -> bool:

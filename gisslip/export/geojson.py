@@ -8,7 +8,7 @@ import math
 import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from gisslip.crs import GEOGRAPHIC, ensure_mars
 from gisslip.errors import GisslipError
@@ -18,7 +18,7 @@ from gisslip.export.geotiff import write_sidecar_qml
 from gisslip.export.qml import vector_qml
 from gisslip.export.tables import as_mapping, table_name
 from gisslip.export.vectors import integer_ids, storable
-from gisslip.layer import Layer, LayerKind
+from gisslip.layer import Layer, LayerKind, VectorLayer
 
 #: The ``crs`` member of the GeoJSON side outputs, as GDAL writes it (GDAL and QGIS read it back as Mars).
 GEOJSON_CRS_URN = "urn:ogc:def:crs:IAU::49900"
@@ -58,7 +58,7 @@ def _enhanced_geojson(path: Path, frame, rasters: Mapping[str, Layer]) -> dict[s
     xy = shapely.get_coordinates(frame.geometry.values, include_z=has_z)
     extra = {}
     for rname, raster in rasters.items():
-        with contextlib.suppress(Exception):
+        with contextlib.suppress(GisslipError, OSError, ValueError):  # a raster it cannot sample is left out
             extra[table_name(rname)] = raster.sample(xy[:, :2])
     source = _elevation_raster(rasters)
     if has_z:
@@ -111,7 +111,7 @@ def export_geojson(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
     out_dir = Path(out_dir)
     layers = as_mapping(layers)
     rasters = as_mapping(rasters or {})
-    vectors = {name: layer for name, layer in layers.items() if layer.kind is LayerKind.VECTOR}
+    vectors = {name: cast(VectorLayer, layer) for name, layer in layers.items() if layer.kind is LayerKind.VECTOR}
     refuse_side_outputs({**layers, **rasters}, geojson_targets(layers, out_dir))
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []

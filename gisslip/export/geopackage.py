@@ -96,9 +96,10 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
     out_path = Path(out_path)
     if out_path.suffix.lower() != ".gpkg":
         raise InputError("expected a .gpkg file name for the GeoPackage", source=out_path)
-    layer_paths = {f"layer {name}": input_file(layer) for name, layer in layers.items()
-                   if getattr(layer, "path", None) is not None}
-    refuse_overwrite([out_path], {**layer_paths, **dict(inputs or {})})
+    guarded: dict[str, Any] = {f"layer {name}": input_file(layer) for name, layer in layers.items()
+                               if getattr(layer, "path", None) is not None}
+    guarded.update(inputs or {})
+    refuse_overwrite([out_path], guarded)
     if inputs is None:
         inputs = {name: layer.path for name, layer in layers.items() if getattr(layer, "path", None) is not None}
     hashes = inputs_record(inputs)

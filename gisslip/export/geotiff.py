@@ -7,6 +7,7 @@ import math
 import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -15,7 +16,7 @@ from gisslip.export.coverages import STRETCH_PERCENTILES, strips
 from gisslip.export.files import atomic, refuse_side_outputs
 from gisslip.export.qml import raster_qml
 from gisslip.export.tables import TILE_SIZE, as_mapping, table_name
-from gisslip.layer import Layer, LayerKind, Style
+from gisslip.layer import Layer, LayerKind, RasterLayer, Style
 
 
 def write_sidecar_qml(path: Path, text: str) -> Path:
@@ -41,7 +42,7 @@ def export_rasters(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
 
     out_dir = Path(out_dir)
     layers = as_mapping(layers)
-    rasters = {name: layer for name, layer in layers.items() if layer.kind is LayerKind.RASTER}
+    rasters = {name: cast(RasterLayer, layer) for name, layer in layers.items() if layer.kind is LayerKind.RASTER}
     refuse_side_outputs(layers, raster_targets(layers, out_dir))
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
@@ -89,7 +90,7 @@ def raster_targets(layers: Mapping[str, Layer], out_dir: Path) -> list[Path]:
             for ext in (".tif", ".qml")]
 
 
-def _sidecar_style(layer: Layer) -> tuple[Style, tuple[float, float] | None, tuple[float, float] | None]:
+def _sidecar_style(layer: RasterLayer) -> tuple[Style, tuple[float, float] | None, tuple[float, float] | None]:
     """Band 1's style for a GeoTIFF's QML, stretched like the coverages' (2nd-98th percentiles),
     from a decimated read (the COG's overviews): (style, colour range, data range)."""
     style = (layer.band_style(1) if hasattr(layer, "band_style") else None) or layer.style

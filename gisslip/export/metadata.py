@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from gisslip.errors import GisslipError
 from gisslip.export.tables import LAYER_STYLES_TABLE, RUN_METADATA_URI, TABLE_METADATA_URI
 from gisslip.layer import Layer, Style
 
@@ -150,7 +151,7 @@ def write_metadata(con: sqlite3.Connection, run_record: dict[str, Any], table_re
 
 def layer_record(layer: Layer, style: Style | None) -> dict[str, Any]:
     rec: dict[str, Any] = {}
-    with contextlib.suppress(Exception):
+    with contextlib.suppress(GisslipError, OSError, ValueError):  # a layer that cannot describe itself
         rec.update(layer.info())
     rec["description"] = layer.description
     rec["style"] = (style or layer.style).to_dict()

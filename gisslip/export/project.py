@@ -6,17 +6,19 @@ import dataclasses
 import sqlite3
 from collections.abc import Sequence
 from pathlib import Path
+from types import MappingProxyType
+from typing import cast
 
 from gisslip.export.colours import geometry_family
 from gisslip.export.coverages import Coverage, band_units
 from gisslip.export.tables import Planned
-from gisslip.layer import Layer, LayerKind
+from gisslip.layer import Layer, LayerKind, VectorLayer
 from gisslip.qgis_project import ProjectLayer, VectorJoin, project_qgz, project_xml, write_project_table
 
 #: Layer-tree groups of the project, top first (risk maps get a group each, after "Rover data").
 GROUP_ROVER, GROUP_TI, GROUP_BASE, GROUP_TABLES = "Rover data", "Thermal inertia", "Base maps", "Tables"
 _TI_UNITS = "J m-2 K-1 s-1/2"
-_FAMILY_GEOMETRY = {"marker": "Point", "line": "Line", "fill": "Polygon"}
+_FAMILY_GEOMETRY = MappingProxyType({"marker": "Point", "line": "Line", "fill": "Polygon"})
 #: Columns a point layer is labelled with, the first present.
 _LABEL_COLUMNS = ("site", "name")
 
@@ -27,7 +29,8 @@ def vector_project_layer(p: Planned, frame, data_type: str, qml: str | None) -> 
         return ProjectLayer(p.name, p.name, "vector", GROUP_TABLES, visible=False)
     family = geometry_family(frame)
     label = next((c for c in _LABEL_COLUMNS if family == "marker" and c in frame.columns), None)
-    bounds = tuple(float(b) for b in frame.total_bounds) if len(frame) else None
+    x0, y0, x1, y1 = (float(b) for b in frame.total_bounds)
+    bounds = (x0, y0, x1, y1) if len(frame) else None
     return ProjectLayer(p.name, p.name, "vector", GROUP_TI if units == _TI_UNITS else GROUP_ROVER, qml,
                         frame.crs.to_wkt() if frame.crs is not None else None, bounds, _FAMILY_GEOMETRY[family],
                         label_field=label)
@@ -39,7 +42,7 @@ def raster_project_layer(cov: Coverage, qml: str) -> ProjectLayer:
         group = f"Risk map {layer.name}" if layer.plugin == "slip_risk" else layer.name
     else:
         group = GROUP_TI if band_units(layer, cov.band) == _TI_UNITS else GROUP_BASE
-    return ProjectLayer(cov.table, cov.table, "raster", group, qml, layer.crs.to_wkt(), tuple(layer.bounds))
+    return ProjectLayer(cov.table, cov.table, "raster", group, qml, layer.crs.to_wkt(), layer.bounds)
 
 
 def _joins(project: Sequence[ProjectLayer], plan: Sequence[Planned]) -> dict[str, tuple[VectorJoin, ...]]:
@@ -47,9 +50,9 @@ def _joins(project: Sequence[ProjectLayer], plan: Sequence[Planned]) -> dict[str
     (drives' ``gts_footprint_id`` to the footprints' ``footprint_id``)."""
     columns, ids = {}, {}
     for p in plan:
-        frame = p.layer.data if isinstance(p.layer, Layer) and p.layer.kind is not LayerKind.RASTER else p.layer
         if isinstance(p.layer, Layer) and p.layer.kind is LayerKind.RASTER:
             continue
+        frame = cast(VectorLayer, p.layer).data if isinstance(p.layer, Layer) else p.layer
         columns[p.name] = [str(c) for c in frame.columns]
         idc = getattr(p.layer, "id_column", None)
         if idc and idc in columns[p.name]:
@@ -91,8 +94,8 @@ def write_project(con: sqlite3.Connection, project: Sequence[ProjectLayer], gpkg
     rasters = [lyr for lyr in mapped if lyr.kind == "raster"] or mapped
     if not rasters:
         return
-    crs_wkt = rasters[0].crs_wkt
-    same = [lyr.extent for lyr in mapped if lyr.crs_wkt == crs_wkt]
+    crs_wkt = str(rasters[0].crs_wkt)
+    same = [lyr.extent for lyr in mapped if lyr.crs_wkt == crs_wkt and lyr.extent is not None]
     extent = (min(e[0] for e in same), min(e[1] for e in same), max(e[2] for e in same), max(e[3] for e in same))
     qgs = project_xml(layers, gpkg_name, title=f"gisslip: {Path(gpkg_name).stem}", crs_wkt=crs_wkt, extent=extent,
                       group_order=order)

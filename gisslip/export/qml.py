@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from gisslip.export.colours import (
+    RGBA,
+    Range,
     column_range,
     fmt_number,
     geometry_family,
@@ -29,7 +30,7 @@ def _opt(parent: ET.Element, name: str, value: Any) -> ET.Element:
     return ET.SubElement(parent, "Option", name=name, type="QString", value=str(value))
 
 
-def _colorramp_el(parent: ET.Element, style: Style, valid_range) -> None:
+def _colorramp_el(parent: ET.Element, style: Style, valid_range: Range | None) -> None:
     stops = ramp_stops(style, valid_range)
     ramp = ET.SubElement(parent, "colorramp", name="[source]", type="gradient")
     opts = ET.SubElement(ramp, "Option", type="Map")
@@ -40,7 +41,7 @@ def _colorramp_el(parent: ET.Element, style: Style, valid_range) -> None:
     _opt(opts, "stops", ":".join(f"{t:.4f};{qcolor(c)}" for t, c in stops[1:-1]))
 
 
-def _symbol_el(parent: ET.Element, name: str, family: str, rgba: Sequence[int], style: Style) -> None:
+def _symbol_el(parent: ET.Element, name: str, family: str, rgba: RGBA, style: Style) -> None:
     sym = ET.SubElement(parent, "symbol", type=family, name=name, alpha=fmt_number(style.opacity), clip_to_extent="1",
                         force_rhr="0")
     layer = ET.SubElement(sym, "layer", {"class": {"line": "SimpleLine", "fill": "SimpleFill",
@@ -73,7 +74,7 @@ def _qml_text(root: ET.Element) -> str:
     return "<!DOCTYPE qgis PUBLIC 'http://mrcc.com/qgis.dtd' 'SYSTEM'>\n" + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def vector_qml(style: Style, frame, *, valid_range: tuple[float, float] | None = None) -> str:
+def vector_qml(style: Style, frame: Any, *, valid_range: tuple[float, float] | None = None) -> str:
     """A QGIS QML style for a feature table drawn with ``style``.
 
     An ``attribute`` with ``categories`` gives a categorised renderer, one with a
@@ -83,15 +84,16 @@ def vector_qml(style: Style, frame, *, valid_range: tuple[float, float] | None =
     """
     family = geometry_family(frame)
     mode = vector_mode(style, frame)
+    attr = str(style.attribute)  # used by the modes that have one
     root = _qgis_root()
     attrs = {"forceraster": "0", "symbollevels": "0", "enableorderby": "0", "referencescale": "-1"}
     symbols_parent: ET.Element
     if mode == "single":
-        r = ET.SubElement(root, "renderer-v2", type="singleSymbol", **attrs)
+        r = ET.SubElement(root, "renderer-v2", {"type": "singleSymbol", **attrs})
         symbols_parent = ET.SubElement(r, "symbols")
         _symbol_el(symbols_parent, "0", family, single_rgba(style.color), style)
     elif mode == "categorized":
-        r = ET.SubElement(root, "renderer-v2", type="categorizedSymbol", attr=style.attribute, **attrs)
+        r = ET.SubElement(root, "renderer-v2", {"type": "categorizedSymbol", "attr": attr, **attrs})
         cats = ET.SubElement(r, "categories")
         symbols_parent = ET.SubElement(r, "symbols")
         for i, cat in enumerate(style.categories):
@@ -100,8 +102,8 @@ def vector_qml(style: Style, frame, *, valid_range: tuple[float, float] | None =
         src = ET.SubElement(r, "source-symbol")
         _symbol_el(src, "0", family, single_rgba(style.color), style)
     else:
-        r = ET.SubElement(root, "renderer-v2", type="graduatedSymbol", attr=style.attribute,
-                          graduatedMethod="GraduatedColor", **attrs)
+        r = ET.SubElement(root, "renderer-v2", {"type": "graduatedSymbol", "attr": attr,
+                                                "graduatedMethod": "GraduatedColor", **attrs})
         ranges = ET.SubElement(r, "ranges")
         symbols_parent = ET.SubElement(r, "symbols")
         classes = graduated(style, valid_range, column_range(frame, style.attribute))

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
 from gisslip.export.colours import (
+    RGBA,
     column_range,
     fmt_number,
     geometry_family,
@@ -21,8 +22,8 @@ from gisslip.export.colours import (
 )
 from gisslip.layer import Style
 
-_SLD_NS = {"": "http://www.opengis.net/sld", "ogc": "http://www.opengis.net/ogc", "se": "http://www.opengis.net/se",
-           "xlink": "http://www.w3.org/1999/xlink", "xsi": "http://www.w3.org/2001/XMLSchema-instance"}
+_SLD_NS = MappingProxyType({"": "http://www.opengis.net/sld", "ogc": "http://www.opengis.net/ogc", "se": "http://www.opengis.net/se",
+           "xlink": "http://www.w3.org/1999/xlink", "xsi": "http://www.w3.org/2001/XMLSchema-instance"})
 
 
 def _sld_root(name: str) -> tuple[ET.Element, ET.Element]:
@@ -41,7 +42,7 @@ def _sld_param(parent: ET.Element, name: str, value: Any) -> None:
     ET.SubElement(parent, "se:SvgParameter", name=name).text = str(value)
 
 
-def _sld_symbolizer(rule: ET.Element, family: str, rgba: Sequence[int], style: Style) -> None:
+def _sld_symbolizer(rule: ET.Element, family: str, rgba: RGBA, style: Style) -> None:
     colour = hex_colour(rgba)
     if family == "line":
         s = ET.SubElement(ET.SubElement(rule, "se:LineSymbolizer"), "se:Stroke")
@@ -82,10 +83,11 @@ def _sld_text(root: ET.Element) -> str:
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def vector_sld(style: Style, frame, name: str, *, valid_range: tuple[float, float] | None = None) -> str:
+def vector_sld(style: Style, frame: Any, name: str, *, valid_range: tuple[float, float] | None = None) -> str:
     """An SLD 1.1 document with the same rules as :func:`vector_qml`."""
     family = geometry_family(frame)
     mode = vector_mode(style, frame)
+    attr = str(style.attribute)  # used by the modes that have one
     root, us = _sld_root(name)
     fts = ET.SubElement(us, "se:FeatureTypeStyle")
     if mode == "single":
@@ -93,14 +95,14 @@ def vector_sld(style: Style, frame, name: str, *, valid_range: tuple[float, floa
     elif mode == "categorized":
         for cat in style.categories:
             rule = _sld_rule(fts, cat.label)
-            _sld_compare(ET.SubElement(rule, "ogc:Filter"), "PropertyIsEqualTo", style.attribute, cat.value)
+            _sld_compare(ET.SubElement(rule, "ogc:Filter"), "PropertyIsEqualTo", attr, cat.value)
             _sld_symbolizer(rule, family, single_rgba(cat.color), style)
     else:
         for lo, hi, label, colour in graduated(style, valid_range, column_range(frame, style.attribute)):
             rule = _sld_rule(fts, label)
             both = ET.SubElement(ET.SubElement(rule, "ogc:Filter"), "ogc:And")
-            _sld_compare(both, "PropertyIsGreaterThanOrEqualTo", style.attribute, repr(lo))
-            _sld_compare(both, "PropertyIsLessThanOrEqualTo", style.attribute, repr(hi))
+            _sld_compare(both, "PropertyIsGreaterThanOrEqualTo", attr, repr(lo))
+            _sld_compare(both, "PropertyIsLessThanOrEqualTo", attr, repr(hi))
             _sld_symbolizer(rule, family, colour, style)
     return _sld_text(root)
 

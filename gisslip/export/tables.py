@@ -6,10 +6,10 @@ import dataclasses
 import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from gisslip.errors import InputError
-from gisslip.layer import Layer, LayerKind, Style
+from gisslip.layer import Layer, LayerKind, RasterLayer, Style
 
 #: Name of the run GeoPackage inside a run folder (``gisslip export RUN_DIR`` without ``-o``).
 DEFAULT_GPKG_NAME = "gisslip_run.gpkg"
@@ -130,13 +130,15 @@ class Planned:
 
 
 def plan_tables(layers: Mapping[str, Layer], tables: Mapping[str, Any], names: Mapping[str, str]) -> list[Planned]:
+    """The tables to write: one per vector or table layer, one per raster band, then the extra tables."""
     plan: list[Planned] = []
     for lname, layer in layers.items():
         base = names.get(lname)
         if layer.kind is LayerKind.RASTER:
-            count = int(layer.count)
+            raster = cast(RasterLayer, layer)
+            count = int(raster.count)
             # a band's short name (NAME tag) when it has one, else its description
-            desc = [layer.band_name(b) or d for b, d in enumerate(layer.descriptions, 1)] + [None] * count
+            desc = [raster.band_name(b) or d for b, d in enumerate(raster.descriptions, 1)] + [None] * count
             for b in range(1, count + 1):
                 if count == 1:
                     name = base or table_name(lname)

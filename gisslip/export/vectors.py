@@ -107,7 +107,7 @@ def write_table(tmp: Path, frame, name: str, *, description: str, first: bool) -
         frame = frame.set_crs(_NoEpsgSearch.from_user_input(frame.crs.to_wkt()), allow_override=True)
     try:
         pyogrio.write_dataframe(frame, tmp, **kwargs)
-    except Exception as exc:  # pyogrio raises its own error family
+    except (RuntimeError, ValueError) as exc:  # pyogrio's error family are RuntimeErrors; bad values ValueErrors
         raise InputError(f"cannot write as a GeoPackage table ({exc})", source=name) from None
     return "features" if spatial else "attributes"
 
