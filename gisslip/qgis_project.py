@@ -125,7 +125,7 @@ def _srs_fields(wkt: str) -> tuple[tuple[str, str], ...]:
 
 def _extent(parent: ET.Element, tag: str, extent: Sequence[float]) -> None:
     el = ET.SubElement(parent, tag)
-    for k, v in zip(("xmin", "ymin", "xmax", "ymax"), extent):
+    for k, v in zip(("xmin", "ymin", "xmax", "ymax"), extent, strict=True):
         ET.SubElement(el, k).text = repr(float(v))
 
 

@@ -130,8 +130,9 @@ def make_run(root: Path, *, size: int = 600, n_footprints: int = 60, seed: int =
                                                          "heading_deg", "wheels_on_sand", "terrain_class", "geometry"]]
     write_vector(gpd.GeoDataFrame(base, geometry="geometry", crs=SCENE_CRS).iloc[::-1], scene_dir / "drives.gpkg",
                  layer="drives")
-    risk = np.stack([rng.uniform(0, 100, (size, size)), rng.uniform(0, 20, (size, size)), rng.uniform(0, 1, (size, size)),
-                     rng.integers(0, 2, (size, size)), np.zeros((size, size))]).astype(np.float32)
+    risk = np.stack([rng.uniform(0, 100, (size, size)), rng.uniform(0, 20, (size, size)),
+                     rng.uniform(0, 1, (size, size)), rng.integers(0, 2, (size, size)),
+                     np.zeros((size, size))]).astype(np.float32)
     risk[:, :20, :20] = -9999.0
     risk[4, -100:, -100:] = 3.0
     write_raster(run_dir / "riskmap_worst.tif", risk, transform=tr, crs=SCENE_CRS, nodata=-9999.0, plugin="slip_risk",
@@ -140,7 +141,8 @@ def make_run(root: Path, *, size: int = 600, n_footprints: int = 60, seed: int =
                                                         "length_m", "nearest_distance_m"]].to_csv(
         run_dir / "training_table.csv", index=False)
     (run_dir / "models").mkdir(exist_ok=True)
-    model = {"n_experts": 2, "degree": 3, "ridge": 1e-3, "gate": {"threshold_ti": 217.5}, "coef": [[0, 1, 2], [0, 3, 4]]}
+    model = {"n_experts": 2, "degree": 3, "ridge": 1e-3, "gate": {"threshold_ti": 217.5},
+             "coef": [[0, 1, 2], [0, 3, 4]]}
     (run_dir / "models" / "two_expert_gts.json").write_text(json.dumps(model))
     record(run_dir, scene=str(scene_dir.resolve()),
            layers={"gts_footprints": {"plugin": "gts_footprints", "path": "footprints.gpkg"},
@@ -318,7 +320,8 @@ def test_coverages_are_float_tiff_and_uint16_png(exported):
 
 def test_tile_statistics_exclude_nodata(exported):
     with sqlite3.connect(exported.path) as con:
-        lo = con.execute("SELECT min(t.min) FROM gpkg_2d_gridded_tile_ancillary t WHERE tpudt_name = 'dtm'").fetchone()[0]
+        lo = con.execute("SELECT min(t.min) FROM gpkg_2d_gridded_tile_ancillary t "
+                         "WHERE tpudt_name = 'dtm'").fetchone()[0]
         hi = con.execute("SELECT max(t.max) FROM gpkg_2d_gridded_tile_ancillary t "
                          "WHERE tpudt_name = 'themis_ti'").fetchone()[0]
     assert -5000 < lo < -4000  # the DTM's nodata (-3.4e38) is not a minimum
@@ -487,7 +490,7 @@ def test_metadata_records(exported, run_dir):
     assert doc["inputs"]["layer/drives/scene"]["path"].endswith("drives.gpkg")
     table_refs = [r for r in refs if r[0] == "table"]
     assert {r[1] for r in table_refs} == {t.name for t in exported.tables}
-    for scope, table, column, row, file_id, parent in table_refs:
+    for _scope, table, column, row, file_id, parent in table_refs:
         assert table in tables and column is None and row is None
         assert parent == run_refs[0][4] and by_id[file_id][2] == TABLE_METADATA_URI
         rec = json.loads(by_id[file_id][4])
@@ -713,12 +716,47 @@ def test_float_raster_without_nodata_and_zero_tiles(tmp_path):
     write_raster(tmp_path / "risk2.tif", b, transform=tr, crs=SCENE_CRS, nodata=-1.0, plugin="slip_risk")
     layers = {n: get_plugin("slip_risk").open(tmp_path / f"{n}.tif") for n in ("risk", "risk2")}
     out = export_layers(layers, tmp_path / "r.gpkg").path
-    for name, want in (("risk", a), ("risk2", b)):
+    for name in ("risk", "risk2"):
         with _gpkg_raster(out, name) as ds:
             got = ds.read(1, masked=True)
             assert ds.nodata == layers[name].nodata
             np.testing.assert_array_equal(np.ma.filled(got.astype(float), np.nan),
                                           layers[name].read())
+
+
+def _stream_tiles(run_dir: Path, path: Path, workers: int) -> tuple[list, list]:
+    """The risk map's five coverages written by ``workers`` threads: (tiles, tile statistics)."""
+    from gisslip.export.coverages import create_table, new_coverage
+    from gisslip.export.tiles import write_tiles
+
+    layer = Run.open(run_dir).run_layers()["riskmap"]
+    covs = [new_coverage(f"b{band}", layer, band, band - 1) for band in range(1, layer.count + 1)]
+    for k, cov in enumerate(covs):
+        create_table(path, cov, first=k == 0)
+    cells: list[int] = []
+    write_tiles(path, covs, progress=cells.append, workers=workers)
+    assert sum(cells) == layer.count * layer.shape[0] * layer.shape[1]
+    with sqlite3.connect(path) as con:
+        tiles = [con.execute(f"SELECT id, zoom_level, tile_column, tile_row, tile_data FROM b{band} ORDER BY id")
+                 .fetchall() for band in range(1, layer.count + 1)]
+        stats = con.execute("SELECT tpudt_name, tpudt_id, min, max, mean, std_dev FROM gpkg_2d_gridded_tile_ancillary "
+                            "ORDER BY tpudt_id").fetchall()
+    return tiles, stats
+
+
+def test_tile_stream_is_the_same_with_several_workers(run_dir, tmp_path):
+    """Every band of a raster comes from one read of each strip, on whichever worker thread
+    reads it; the tiles and their statistics do not depend on how many there are."""
+    one = _stream_tiles(run_dir, tmp_path / "one.gpkg", workers=1)
+    three = _stream_tiles(run_dir, tmp_path / "three.gpkg", workers=3)
+    assert one == three
+    tiles, stats = one
+    assert [len(t) for t in tiles] == [9] * 5  # 600 x 600 cells: 3 x 3 tiles a band, none empty
+    assert [t[0][0] for t in tiles] == [k * 2**32 + 1 for k in range(5)]  # each coverage's own id range
+    with rasterio.open(run_dir / "riskmap_worst.tif") as src:
+        band1 = np.ma.masked_equal(src.read(1), -9999.0)
+    assert stats[0][:2] == ("b1", 1)
+    np.testing.assert_allclose(stats[0][2:4], [band1[:256, :256].min(), band1[:256, :256].max()])
 
 
 def test_export_rasters_plain_geotiff(run_dir, tmp_path):

@@ -20,16 +20,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rasterio
+from conftest import REPO
 from rasterio.transform import from_origin
+from test_export import make_run
 
 from gisslip.export import export_run
 from gisslip.qgis_project import PROJECTS_TABLE
 from gisslip.raster_io import write_raster
 from gisslip.riskmap import BANDS, FLAGS
 from gisslip.testing import SCENE_CRS
-
-from conftest import REPO
-from test_export import make_run
 
 pytestmark = pytest.mark.xdist_group("export_clients")
 
@@ -45,7 +44,8 @@ FLAG_VALUES = (0, 1, 2, 6, 16, 32)
 def _need(what: str, ok: bool) -> None:
     if ok:
         return
-    reason = f"{what} is not installed (make test installs Debian's python3-qgis, qgis-providers, gdal-bin, python3-gdal)"
+    reason = (f"{what} is not installed "
+              "(make test installs Debian's python3-qgis, qgis-providers, gdal-bin, python3-gdal)")
     if os.environ.get("GISSLIP_REQUIRE_QGIS") == "1":
         pytest.fail(f"GISSLIP_REQUIRE_QGIS=1 but {reason}")
     pytest.skip(reason)
@@ -235,8 +235,10 @@ def test_gdalinfo_stats_equal_numpy(client_run, tmp_path):
     copy = tmp_path / "stats.gpkg"  # gdalinfo -stats stores what it computes in the file
     shutil.copy(gpkg, copy)
     run_dir = gpkg.parent
-    cases = {"dtm": (run_dir.parent / "scene" / "dtm.tif", 1), "themis_ti": (run_dir.parent / "scene" / "themis_ti.tif", 1),
-             "riskmap_slip_mean": (run_dir / "riskmap_worst.tif", 1), "riskmap_flags": (run_dir / "riskmap_worst.tif", 5)}
+    scene = run_dir.parent / "scene"
+    cases = {"dtm": (scene / "dtm.tif", 1), "themis_ti": (scene / "themis_ti.tif", 1),
+             "riskmap_slip_mean": (run_dir / "riskmap_worst.tif", 1),
+             "riskmap_flags": (run_dir / "riskmap_worst.tif", 5)}
     for table, (source, band) in cases.items():
         proc = _run(["/usr/bin/gdalinfo", "-stats", "-json", f"GPKG:{copy}:{table}"])
         assert proc.returncode == 0, proc.stderr
@@ -330,7 +332,8 @@ def test_qgis_renders_the_intended_colours(qgis_report, client_run):
     for table in ("riskmap_flags", "terrain_classes"):
         palette = {_hex_rgb(c) for _, c in report["layers"][table]["legend"]}
         colours, counts = np.unique(_pixels(images[table]), axis=0, return_counts=True)
-        main = {tuple(int(x) for x in c) for c, n in zip(colours, counts) if n > 0.01 * counts.sum()}
+        main = {tuple(int(x) for x in c) for c, n in zip(colours, counts, strict=True)
+                if n > 0.01 * counts.sum()}
         assert main and main <= palette, (table, main, palette)
     # drives: graduated colours from the RdYlBu_r ramp, several classes drawn
     px = _pixels(images["drives"])

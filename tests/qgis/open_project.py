@@ -53,8 +53,8 @@ def _render(layers, extent, crs, path: Path, size=400):
 def main() -> int:
     gpkg, out_dir = Path(sys.argv[1]).resolve(), Path(sys.argv[2])
     out_dir.mkdir(parents=True, exist_ok=True)
-    from qgis.core import Qgis, QgsApplication, QgsMapLayerType, QgsProject
     from osgeo import gdal
+    from qgis.core import Qgis, QgsApplication, QgsMapLayerType, QgsProject
 
     messages = []
     app = QgsApplication([], False)
