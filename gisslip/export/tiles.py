@@ -61,22 +61,25 @@ class Strip:
 class Sources:
     """Open datasets of the rasters, ``copies`` per raster so that each worker thread reads
     through its own (a GDAL dataset is not for two threads). Opened in the calling thread
-    with GDAL's multi-threaded decoding, borrowed by the workers, closed together."""
+    with GDAL's multi-threaded decoding, borrowed by the workers, closed as soon as a
+    raster's last strip is done (so GDAL's block cache lets go of its decoded blocks)."""
 
     def __init__(self, copies: int) -> None:
         self._copies = copies
         self._free: dict[int, queue.SimpleQueue[Any]] = {}
-        self._stack = contextlib.ExitStack()
+        self._open: dict[int, list[Any]] = {}
 
     def open(self, layer: RasterLayer) -> None:
         import rasterio
 
-        if id(layer) in self._free:
+        if id(layer) in self._open:
             return
-        self._free[id(layer)] = queue.SimpleQueue()
+        self._free[id(layer)], self._open[id(layer)] = queue.SimpleQueue(), []
         with rasterio.Env(GDAL_NUM_THREADS=str(DECODE_THREADS)):
             for _ in range(self._copies):
-                self._free[id(layer)].put(self._stack.enter_context(layer.dataset()))
+                ds = layer.dataset()
+                self._open[id(layer)].append(ds)
+                self._free[id(layer)].put(ds)
 
     @contextlib.contextmanager
     def borrow(self, layer: RasterLayer) -> Iterator[Any]:
@@ -86,8 +89,12 @@ class Sources:
         finally:
             self._free[id(layer)].put(ds)
 
-    def close(self) -> None:
-        self._stack.close()
+    def close(self, layer: RasterLayer | None = None) -> None:
+        """Close one raster's datasets (no worker may be reading it), or every one."""
+        for key in [id(layer)] if layer is not None else list(self._open):
+            for ds in self._open.pop(key, []):
+                ds.close()
+            self._free.pop(key, None)
 
 
 def read_bands(src: Any, bands: Sequence[int], win: Any, nodata: float | None) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -197,6 +204,7 @@ class _Job:
     layer: RasterLayer
     covs: tuple[Coverage, ...]
     win: Any
+    last: bool  # the raster's last strip
 
 
 def _jobs(covs: Sequence[Coverage]) -> Iterator[_Job]:
@@ -206,8 +214,9 @@ def _jobs(covs: Sequence[Coverage]) -> Iterator[_Job]:
         groups.setdefault(id(cov.layer), []).append(cov)
     for group in groups.values():
         layer = group[0].layer
-        for win in strips(*layer.shape, rows=STRIP_ROWS):
-            yield _Job(layer, tuple(group), win)
+        windows = list(strips(*layer.shape, rows=STRIP_ROWS))
+        for k, win in enumerate(windows):
+            yield _Job(layer, tuple(group), win, k == len(windows) - 1)
 
 
 def _run_job(sources: Sources, job: _Job) -> list[Strip]:
@@ -215,6 +224,15 @@ def _run_job(sources: Sources, job: _Job) -> list[Strip]:
         bands = read_bands(src, [cov.band for cov in job.covs], job.win, job.layer.nodata)
     return [prepare_strip(values, missing, cov, job.win)
             for (values, missing), cov in zip(bands, job.covs, strict=True)]
+
+
+def _done(item: tuple[_Job, Future[list[Strip]]], sources: Sources) -> tuple[_Job, list[Strip]]:
+    """A job's strips, once its worker is done; after a raster's last strip, its datasets close."""
+    job, fut = item
+    prepared = fut.result()
+    if job.last:
+        sources.close(job.layer)
+    return job, prepared
 
 
 def _stream(covs: Sequence[Coverage], workers: int) -> Iterator[tuple[_Job, list[Strip]]]:
@@ -228,11 +246,9 @@ def _stream(covs: Sequence[Coverage], workers: int) -> Iterator[tuple[_Job, list
                     sources.open(job.layer)
                     ahead.append((job, pool.submit(_run_job, sources, job)))
                     if len(ahead) > LOOKAHEAD:
-                        done, fut = ahead.popleft()
-                        yield done, fut.result()
+                        yield _done(ahead.popleft(), sources)
                 while ahead:
-                    done, fut = ahead.popleft()
-                    yield done, fut.result()
+                    yield _done(ahead.popleft(), sources)
             finally:
                 for _, fut in ahead:  # a failure: the strips not yet started are dropped
                     fut.cancel()
