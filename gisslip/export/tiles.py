@@ -32,7 +32,8 @@ from gisslip.export.files import sqlite
 from gisslip.export.tables import PNG_ZLEVEL, TILE_SIZE
 from gisslip.layer import RasterLayer
 
-#: Threads that read and encode strips while the main thread stores them.
+#: Threads that read and encode strips while the main thread stores them (one: a second
+#: gained nothing on the demo on 2 cores, the tile encoding holding the GIL; tested with three).
 WORKERS = 1
 #: Strips read and encoded ahead of the one being stored (bounds the memory held).
 LOOKAHEAD = 3
