@@ -224,3 +224,17 @@ def test_value_classes_holding_arrays_compare_by_value(xy):
     t = Table2({}, {}, {}, None, (), {}, {("single", "resampling"): np.array([1.0, np.nan])})
     assert t == Table2({}, {}, {}, None, (), {}, {("single", "resampling"): np.array([1.0, np.nan])})
     assert t != Table2({}, {}, {}, None, (), {}, {("single", "resampling"): np.array([1.0, 2.0])})
+
+
+def test_named_tuples_of_arrays_compare_by_value():
+    from gisslip.slip.closed_form import Prediction
+    from gisslip.slip.data import with_constraint_points
+
+    a = with_constraint_points([1.0, 2.0], [3.0, 4.0], [50.0, 60.0])
+    assert a == with_constraint_points([1.0, 2.0], [3.0, 4.0], [50.0, 60.0]) and not (a != a)
+    assert a != with_constraint_points([1.0, 2.0], [3.0, 5.0], [50.0, 60.0])
+    p = Prediction(np.ones(2), np.ones(2), None, np.zeros(2, np.int8))
+    assert p == Prediction(np.ones(2), np.ones(2), None, np.zeros(2, np.int8))
+    assert p != Prediction(np.ones(2), np.ones(2), np.zeros(2), np.zeros(2, np.int8))
+    mean, std, _, _ = p  # still a tuple
+    assert mean.tolist() == [1.0, 1.0]

@@ -32,7 +32,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.special import ndtr
 
-from gisslip.slip.values import ArrayValue
+from gisslip.slip.values import ArrayValue, tuples_equal
 
 __all__ = ["ClosedForm", "Prediction", "evaluate"]
 
@@ -50,6 +50,12 @@ class Prediction(NamedTuple):
     """P(slip > limit), or None when no limit was given."""
     expert: np.ndarray
     """Index of the expert with the largest gate probability (int8)."""
+
+    def __eq__(self, other: object) -> bool:  # by value: a tuple's == would ask arrays for one truth value
+        return tuples_equal(self, other)
+
+    def __ne__(self, other: object) -> bool:  # tuple's own != would not use __eq__
+        return not tuples_equal(self, other)
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:

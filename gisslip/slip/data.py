@@ -28,6 +28,7 @@ import numpy as np
 
 from gisslip.errors import InputError, SchemaError
 from gisslip.limits import CSV_TABLE_MAX, check_size
+from gisslip.slip.values import tuples_equal
 
 if TYPE_CHECKING:  # pandas is imported where a table is handled, so gisslip.slip stays light
     import pandas as pd
@@ -207,6 +208,12 @@ class TrainingArrays(NamedTuple):
     sample_weight: np.ndarray
     synthetic: np.ndarray
     """True on the synthetic constraint points (train only, never score)."""
+
+    def __eq__(self, other: object) -> bool:  # by value: a tuple's == would ask arrays for one truth value
+        return tuples_equal(self, other)
+
+    def __ne__(self, other: object) -> bool:  # tuple's own != would not use __eq__
+        return not tuples_equal(self, other)
 
 
 def constraint_points(slope_max_deg: float = 18.0, ti_range: tuple[float, float] | None = None):

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ArrayValue", "values_equal"]
+__all__ = ["ArrayValue", "values_equal", "tuples_equal"]
 
 
 def _arrays_equal(a: np.ndarray, b: np.ndarray) -> bool:
@@ -46,6 +46,11 @@ def values_equal(a: Any, b: Any) -> bool:
     if a is b:
         return True
     return bool(a == b)
+
+
+def tuples_equal(a: tuple, b: object) -> bool:
+    """``==`` of two named tuples of the same type holding arrays (their ``__eq__``)."""
+    return type(b) is type(a) and values_equal(tuple(a), tuple(b))
 
 
 class ArrayValue:
