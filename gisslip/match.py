@@ -164,7 +164,7 @@ def match_drives(scene: Scene, footprints, *, drives=None, themis: str | RasterL
     near = scene.nearest(kept, fp_layer, same="terrain_class", max_distance=max_distance_m, target_columns=[ti_column])
     kept = kept.reset_index(drop=True)
     kept["ti_gts"] = near[f"nearest_{ti_column}"].to_numpy(float)
-    kept["gts_footprint_id"] = near["nearest_footprint_id"].to_numpy()
+    kept["gts_footprint_id"] = near["nearest_footprint_id"].array  # nullable Int64: ids stay integers
     kept["gts_distance_m"] = near["nearest_distance_m"].to_numpy(float)
     kept["ti_themis"] = themis_layer.sample(kept_mids)
     heading = kept["heading_deg"].to_numpy(float) if "heading_deg" in kept.columns else np.zeros(len(kept))
