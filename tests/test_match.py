@@ -55,6 +55,7 @@ def test_drives_take_the_nearest_same_class_footprint(small_scene):
     t = result.table.set_index("drive_id")
     # footprint 9 straddles sand/bedrock with bedrock the mode: drive 2 skips it for footprint 8
     assert t.loc[[0, 1, 2], "gts_footprint_id"].tolist() == [7, 8, 8]
+    assert t["gts_footprint_id"].dtype.kind in "iu"  # ids stay integers, so joins on them match
     assert t.loc[[0, 1, 2], "ti_gts"].tolist() == [40.0, 90.0, 90.0]
     d = shapely.distance(shapely.LineString([(-30, 0), (-29, 0)]), footprints.geometry.iloc[1])
     assert t.loc[2, "gts_distance_m"] == pytest.approx(d)
