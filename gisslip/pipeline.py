@@ -585,7 +585,7 @@ def _riskmaps(scene: Scene, out: Path, config: ChainConfig, steps: _Steps) -> di
     written: dict[str, dict] = {}
     for step_name, model_name, ti_source, hs, output in jobs:
         model_path = out / "models" / f"{model_name}.json"
-        expected = riskmap._output_paths(output, hs)
+        expected = riskmap.output_paths(output, hs)
 
         def step(model_path=model_path, ti_source=ti_source, hs=hs, output=output):
             result = riskmap.render(model_path, dtm.path, ti_source, output=output,

@@ -34,7 +34,16 @@ import shapely
 from gisslip.crs import ensure_mars
 from gisslip.errors import CRSError, GisslipWarning, InputError
 from gisslip.geoinput import geometries_in, points_xy
-from gisslip.riskmap import DEFAULT_LIMIT_PCT, _inputs_at, _predict_job, _prepare
+from gisslip.riskmap import (
+    DEFAULT_LIMIT_PCT,
+    Prediction,
+    inputs_at,
+    open_grid,
+    predict_job,
+    prepare,
+    read_padded,
+    risk_kernel,
+)
 from gisslip.slope import ROVER_LENGTH_M, heading_of, slope_along
 
 __all__ = ["route_risk", "least_risk_path", "gts_lookahead", "path_segments", "LeastRiskPath", "GTSLookahead",
@@ -70,7 +79,8 @@ def _coords(path: Any, crs: Any = None) -> np.ndarray:
             if not declared.is_projected:
                 raise CRSError(f"expected a projected Mars CRS (metres) for the path, got {declared.name!r}",
                                source="path", field="crs")
-        geoms = geometries_in(path, crs, source="path") if crs is not None else np.asarray(path.geometry.values, dtype=object)
+        geoms = (geometries_in(path, crs, source="path") if crs is not None
+                 else np.asarray(path.geometry.values, dtype=object))
         if len(geoms) != 1:
             raise InputError(f"expected one path line, got {len(geoms)} features", source="path")
         path = geoms[0]
@@ -149,7 +159,7 @@ def _segments_frame(job, starts: np.ndarray, ends: np.ndarray, leg: np.ndarray):
     d = ends - starts
     heading = heading_of(d[:, 0], d[:, 1])
     mid = (starts + ends) / 2.0
-    pred = _predict_job(job, mid, heading)
+    pred = predict_job(job, mid, heading)
     frame = pred.drop(columns=["x", "y"]).assign(
         segment=np.arange(len(starts)), leg=leg, length_m=np.hypot(d[:, 0], d[:, 1]),
         time_factor=time_factor(pred["slip_mean_pct"].to_numpy()))
@@ -187,9 +197,9 @@ def route_risk(model: Any, dtm: Any, ti: Any, path: Any, classes: Any = None, li
         ``effective_length_m`` (sum of length x time factor), ``mean_time_factor``, ``flags``
         (union) and the independence note.
     """
-    job = _prepare(model, dtm, ti, classes=classes, class_models=class_models, heading="worst", limit_pct=limit_pct,
-                   footprint_max_distance_m=footprint_max_distance_m, ti_resampling="bilinear",
-                   slope_mode=slope_mode, out_of_domain="flag", rover_length_m=ROVER_LENGTH_M)
+    job = prepare(model, dtm, ti, classes, Prediction(limit_pct=limit_pct, class_models=class_models,
+                                                      footprint_max_distance_m=footprint_max_distance_m,
+                                                      slope_mode=slope_mode))
     starts, ends, leg = path_segments(_coords(path, job.grid.crs_wkt), max_segment_m)
     seg = _segments_frame(job, starts, ends, leg)
     return seg, _summary(seg, limit_pct)
@@ -216,7 +226,8 @@ def _check_options(**options: tuple) -> None:
     for name, (value, lo, strict) in options.items():
         if value is None:
             continue
-        ok = isinstance(value, (int, float, np.number)) and math.isfinite(value) and (value > lo if strict else value >= lo)
+        ok = (isinstance(value, (int, float, np.number)) and math.isfinite(value)
+              and (value > lo if strict else value >= lo))
         if not ok:
             raise InputError(f"expected a finite number {'>' if strict else '>='} {lo:g}, got {value!r}", source=name)
 
@@ -263,9 +274,8 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
 
-    job = _prepare(model, dtm, ti, classes=classes, class_models=class_models, heading="worst", limit_pct=limit_pct,
-                   footprint_max_distance_m=footprint_max_distance_m, ti_resampling="bilinear", slope_mode="pitch",
-                   out_of_domain="flag", rover_length_m=ROVER_LENGTH_M)
+    job = prepare(model, dtm, ti, classes, Prediction(limit_pct=limit_pct, class_models=class_models,
+                                                      footprint_max_distance_m=footprint_max_distance_m))
     if connectivity not in _OFFSETS:
         raise InputError(f"expected connectivity 8 or 16, got {connectivity!r}", source="connectivity")
     _check_options(spacing_m=(spacing_m, 0.0, True), margin_m=(margin_m, 0.0, False),
@@ -297,8 +307,7 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
     ys = by1 - np.arange(ny) * spacing  # row 0 north, like the raster
     gxn, gyn = np.meshgrid(xs, ys)
     node_xy = np.column_stack([gxn.ravel(), gyn.ravel()])
-    gx, gy, tiv, clv = _inputs_at(job, node_xy)
-    from gisslip.riskmap import risk_kernel
+    gx, gy, tiv, clv = inputs_at(job, node_xy)
 
     n = nx * ny
     ids = np.arange(n).reshape(ny, nx)
@@ -397,10 +406,9 @@ def gts_lookahead(path: Any, dtm: Any, classes: Any = None, *, mount: Any = None
     import rasterio
 
     from gisslip.footprint import GTSMount, gts_footprints
-    from gisslip.riskmap import _open_grid, _read_padded
     from gisslip.slope import plane_gradient, window_half_cells
 
-    grid = _open_grid(dtm)
+    grid = open_grid(dtm)
     line = shapely.LineString(_coords(path, grid.crs_wkt))
     if not (np.isfinite(pose_spacing_m) and pose_spacing_m > 0):
         raise InputError(f"expected a positive pose spacing in metres, got {pose_spacing_m!r}", source="pose_spacing_m")
@@ -417,8 +425,8 @@ def gts_lookahead(path: Any, dtm: Any, classes: Any = None, *, mount: Any = None
     cols, rows = ~t @ (xy[:, 0], xy[:, 1])
     rows, cols = np.floor(rows).astype(int), np.floor(cols).astype(int)
     with rasterio.open(grid.path) as ds:
-        for k, (r, c) in enumerate(zip(rows, cols)):
-            win = _read_padded(ds, 1, int(c), int(r), 1, 1, half)
+        for k, (r, c) in enumerate(zip(rows, cols, strict=True)):
+            win = read_padded(ds, 1, int(c), int(r), 1, 1, half)
             z[k] = win[half, half]
             if np.isfinite(win).all():
                 gx, gy = plane_gradient(win, *grid.res, half)

@@ -271,7 +271,8 @@ def test_bad_inputs_raise_clear_errors(model, scene, tmp_path):
 @pytest.fixture(scope="module")
 def dask_client():
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0") as cluster, \
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address="127.0.0.1:0") as cluster, \
             distributed.Client(cluster) as client:
         yield client
 
@@ -319,12 +320,12 @@ def test_ti_bilinear_on_the_dtm_grid_equals_gdal_reproject(tmp_path):
     ti[5, 7] = -1.0
     ti[20:22, 30] = -1.0
     write_raster(tmp_path / "ti.tif", ti, transform=from_origin(-350, 360, 17.3, 17.9), crs=SCENE_CRS, nodata=-1.0)
-    grid = riskmap._open_grid(tmp_path / "dtm.tif")
-    src = riskmap._raster_source(tmp_path / "ti.tif", grid, "bilinear", "ti")
+    grid = riskmap.open_grid(tmp_path / "dtm.tif")
+    src = riskmap.raster_source(tmp_path / "ti.tif", grid, "bilinear", "ti")
     assert src.same_crs and not src.same_grid
     for window in [(0, 0, 700, 700), (100, 250, 313, 97)]:
-        fast = riskmap._resample(src, grid, *window)
-        gdal = riskmap._resample(dataclasses.replace(src, same_crs=False), grid, *window)
+        fast = riskmap.resample(src, grid, *window, riskmap.BlockState())
+        gdal = riskmap.resample(dataclasses.replace(src, same_crs=False), grid, *window, riskmap.BlockState())
         np.testing.assert_array_equal(np.isnan(fast), np.isnan(gdal))
         np.testing.assert_allclose(fast, gdal, rtol=1e-10, equal_nan=True)
         if window[0] == 0:  # the whole grid: nodata pixels and the raster's edge both show
@@ -337,13 +338,14 @@ import numpy as np, rasterio
 from rasterio.windows import Window
 from gisslip import riskmap
 path, expected = sys.argv[1], np.load(sys.argv[2])
-riskmap._reader(path).read(1, window=Window(0, 0, 1, 1))  # the cached handle is open and has read
+state = riskmap.BlockState()
+state.reader(path).read(1, window=Window(0, 0, 1, 1))  # the cached handle is open and has read
 pid = os.fork()
 ok = True
 with rasterio.Env(GDAL_CACHEMAX=1):  # bytes: no block cache, every read goes to the file
     for r in list(range(0 if pid else 16, 1024, 32)) * 3:
         try:
-            ok &= np.array_equal(riskmap._reader(path).read(1, window=Window(0, r, 1024, 16)), expected[r:r + 16])
+            ok &= np.array_equal(state.reader(path).read(1, window=Window(0, r, 1024, 16)), expected[r:r + 16])
         except rasterio.errors.RasterioIOError:
             ok = False
 if pid == 0:
@@ -370,15 +372,16 @@ def test_a_thread_that_closed_its_readers_first_can_still_read(scene):
     import threading
 
     errors = []
+    state = riskmap.BlockState()
 
     def work():
         try:
-            riskmap._close_readers()  # as a render's finally does on a thread that never read
-            assert riskmap._reader(str(scene / "dtm.tif")).width == SIZE
+            state.close()  # as a render's finally does on a thread that never read
+            assert state.reader(str(scene / "dtm.tif")).width == SIZE
         except Exception as exc:  # noqa: BLE001 - reported to the test's thread
             errors.append(exc)
         finally:
-            riskmap._close_readers()
+            state.close()
 
     t = threading.Thread(target=work)
     t.start()
@@ -401,7 +404,7 @@ def test_kernel_equals_the_closed_form_for_one_two_and_three_experts(n_experts):
     t_in = t if n_experts > 1 else None
     out = riskmap.risk_kernel(s, t_in, riskmap.model_table(cf), limit_pct=20.0)
     ref = cf.evaluate(s, t_in, 20.0)
-    for band, want in zip(out[:3], (ref.mean, ref.std, ref.p_exceed)):
+    for band, want in zip(out[:3], (ref.mean, ref.std, ref.p_exceed), strict=True):
         np.testing.assert_array_max_ulp(band, want.astype(np.float32), maxulp=2)
     np.testing.assert_array_equal(out[3], ref.expert)
     assert (out[4] > 0).any()  # the inputs do reach outside the training ranges
@@ -409,8 +412,8 @@ def test_kernel_equals_the_closed_form_for_one_two_and_three_experts(n_experts):
 
 def test_dask_strips_split_the_blocks_by_column_and_keep_every_block_once():
     grid = type("G", (), {"width": 5000, "height": 3000})()
-    windows = riskmap._windows(grid, 1024)
-    strips = riskmap._strips(windows, grid.width, 2)
+    windows = riskmap.block_windows(grid, 1024)
+    strips = riskmap.strips(windows, grid.width, 2)
     assert sorted(w for s in strips for w in s) == sorted(windows)
     assert max(w[0] for w in strips[0]) < min(w[0] for w in strips[1])  # left strip, right strip
-    assert riskmap._strips(windows, grid.width, 1) == [windows]
+    assert riskmap.strips(windows, grid.width, 1) == [windows]

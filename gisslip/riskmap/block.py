@@ -1,0 +1,121 @@
+"""One block of the map: its inputs read onto the grid with the slope window's halo, then every band."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numba
+import numpy as np
+
+from gisslip.riskmap.bands import FLAG_DTM_NODATA, FLAG_EDGE, GDAL_CACHE_BYTES, N_FLAG_VALUES
+from gisslip.riskmap.grid import Grid, read_padded
+from gisslip.riskmap.job import Job
+from gisslip.riskmap.kernel import count_flags, placeholder_2d, risk_from_dtm
+from gisslip.riskmap.state import BlockState
+from gisslip.riskmap.ti import FootprintSource, RasterSource, footprint_ti, resample
+
+#: A block of the grid: (col_off, row_off, width, height), cells.
+Window = tuple[int, int, int, int]
+
+def block_inputs(job: Job, state: BlockState, col: int, row: int, width: int,
+                 height: int) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """DTM window with the slope window's halo, TI and class of a block.
+
+    Returns
+    -------
+    z : ndarray, shape (height + 2 half, width + 2 half)
+        Elevations (float32 for a float32 DTM, else float64), NaN for none.
+    ti : ndarray of float64 or None
+    cls : ndarray of int32 (-1: none) or None
+    """
+    import rasterio
+
+    g = job.grid
+    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_BYTES):
+        ds = state.reader(g.path)
+        # a float32 DTM stays float32 (half the memory; the slope sums are float64 anyway)
+        z = read_padded(ds, g.band, col, row, width, height, job.half, state=state, scratch="dtm",
+                         dtype=np.float32 if ds.dtypes[g.band - 1] == "float32" else np.float64)
+        cls = None
+        if job.classes is not None:
+            raw = resample(job.classes, g, col, row, width, height, state)
+            cls = np.where(np.isfinite(raw), raw, -1).astype(np.int32)
+        ti = None
+        if isinstance(job.ti, RasterSource):
+            ti = resample(job.ti, g, col, row, width, height, state, scratch="ti")
+        elif isinstance(job.ti, FootprintSource):
+            ti = footprint_ti(job.ti, g, cls, col, row, width, height, state)
+    return z, ti, cls
+
+
+def compute_block(job: Job, state: BlockState, window: Window) -> tuple[np.ndarray, np.ndarray]:
+    """All bands of one block for every heading of the job.
+
+    Parameters
+    ----------
+    job : Job
+        The run's inputs (picklable).
+    state : BlockState
+        This process's readers and buffers.
+    window : (col_off, row_off, width, height)
+        Block of the DTM grid, cells.
+
+    Returns
+    -------
+    bands : ndarray, float32, shape (n_headings, len(job.bands), height, width)
+    flag_counts : ndarray, int64, shape (n_headings, N_FLAG_VALUES)
+        Cells per flag value (counted here, so on a dask worker, not on the writing client).
+    """
+    if job.kernel_threads:
+        before = numba.get_num_threads()
+        numba.set_num_threads(min(job.kernel_threads, numba.config.NUMBA_NUM_THREADS))
+        try:
+            return compute_block(dataclasses.replace(job, kernel_threads=None), state, window)
+        finally:
+            numba.set_num_threads(before)
+    col, row, width, height = window
+    z, ti, cls = block_inputs(job, state, col, row, width, height)
+    out = state.block_buffer((len(job.headings), len(job.bands), height, width))
+    has_ti = ti is not None
+    if job.table.needs_ti and not has_ti:
+        ti, has_ti = np.full((height, width), np.nan), True
+    tia = ti if has_ti else placeholder_2d(np.float64)
+    cla = cls if cls is not None else placeholder_2d(np.int32)
+    worst = np.array([h == "worst" for h in job.headings])
+    heading_deg = np.array([0.0 if h == "worst" else float(h) for h in job.headings])
+    risk_from_dtm(z, job.half, *job.grid.res, heading_deg, worst, job.slope_mode == "tilt", tia, cla, has_ti,
+                   cls is not None, job.table.lut, job.table.arrays(), job.limit_pct, job.strict, out)
+    flag_edges(out, z, job.half, window, (job.grid.height, job.grid.width))
+    counts = np.zeros((len(job.headings), N_FLAG_VALUES), np.int64)
+    for k in range(len(job.headings)):
+        count_flags(out[k, 4], counts[k])
+    return out, counts
+
+
+def flag_edges(out: np.ndarray, z: np.ndarray, h: int, window: Window, shape: tuple[int, int]) -> None:
+    """Border cells, whose slope window runs off the raster, get :data:`FLAG_EDGE` instead of
+    :data:`FLAG_DTM_NODATA`, which they keep only where the window's part on the raster
+    holds DTM nodata. (The kernel sees NaN either way: the halo off the raster is NaN.)"""
+    col, row, width, height = window
+    rows, cols = np.arange(row, row + height), np.arange(col, col + width)
+    edge_r, edge_c = (rows < h) | (rows >= shape[0] - h), (cols < h) | (cols >= shape[1] - h)
+    if not (edge_r.any() or edge_c.any()):
+        return
+    edge = edge_r[:, None] | edge_c[None, :]
+    gr, gc = np.arange(row - h, row + height + h), np.arange(col - h, col + width + h)
+    on_raster = ((gr >= 0) & (gr < shape[0]))[:, None] & ((gc >= 0) & (gc < shape[1]))[None, :]
+    # nodata cells on the raster in each (2h+1)^2 window: a box sum over the padded block
+    s = np.zeros((z.shape[0] + 1, z.shape[1] + 1), np.int64)
+    s[1:, 1:] = np.cumsum(np.cumsum(np.isnan(z) & on_raster, axis=0), axis=1)
+    n = 2 * h + 1
+    nodata = (s[n:, n:] - s[:-n, n:] - s[n:, :-n] + s[:-n, :-n])[:height, :width] > 0
+    for k in range(out.shape[0]):
+        flags = out[k, 4]
+        hit = edge & ((flags.astype(np.int64) & FLAG_DTM_NODATA) > 0)
+        flags[hit] = np.where(nodata[hit], FLAG_DTM_NODATA | FLAG_EDGE, FLAG_EDGE)
+
+
+def block_windows(grid: Grid, block: int) -> list[Window]:
+    """The blocks of the grid, row by row (edge blocks cut at the raster's edge)."""
+    return [(c, r, min(block, grid.width - c), min(block, grid.height - r))
+            for r in range(0, grid.height, block) for c in range(0, grid.width, block)]

@@ -1,0 +1,219 @@
+"""The public render: inputs checked, blocks computed where the options say, the files written."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from gisslip.errors import InputError
+from gisslip.overwrite import input_file, refuse_overwrite
+from gisslip.progress import bar
+from gisslip.riskmap.bands import FLAGS, N_FLAG_VALUES, NO_PREDICTION, OUT_OF_DOMAIN, TILE
+from gisslip.riskmap.block import block_windows
+from gisslip.riskmap.grid import Grid
+from gisslip.riskmap.job import Job, prepare
+from gisslip.riskmap.options import ModelLike, RasterLike, RenderKeywords, RenderOptions
+from gisslip.riskmap.schedule import dask_client, run_dask, run_local
+from gisslip.riskmap.state import BlockState
+from gisslip.riskmap.ti import RasterSource, describe_ti
+from gisslip.riskmap.writer import COMPRESS, BlockWriter, output_paths, overview_factors
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
+
+
+@dataclasses.dataclass(frozen=True)
+class RiskMap:
+    """What :func:`render` wrote.
+
+    Attributes
+    ----------
+    paths : dict
+        Heading (degrees, or ``"worst"``) -> output file.
+    n_cells : int
+        Cells of the DTM grid.
+    seconds : dict
+        Wall time of the block pass (read, slope, TI, kernel, tiled compressed write) and
+        of the COG conversion (overviews and copy), seconds.
+    flag_counts : dict
+        Heading -> {flag name: cells with that flag set, "predicted": cells with a value}.
+    settings : dict
+        The run's settings (also in each file's metadata).
+    """
+
+    paths: dict
+    n_cells: int
+    seconds: dict
+    flag_counts: dict
+    settings: dict
+
+    def summary(self) -> dict:
+        """A JSON-ready summary (paths as strings)."""
+        return {"paths": {str(k): str(v) for k, v in self.paths.items()}, "n_cells": self.n_cells,
+                "seconds": self.seconds, "flag_counts": {str(k): v for k, v in self.flag_counts.items()},
+                "settings": self.settings}
+
+
+def render(model: ModelLike, dtm: RasterLike, ti: Any = None, output: str | os.PathLike[str] = "slip_risk.tif", *,
+           classes: RasterLike | None = None, options: RenderOptions | None = None,
+           **keywords: Unpack[RenderKeywords]) -> RiskMap:
+    """Render a slip-risk map of every DTM cell (see :mod:`gisslip.riskmap` for bands and flags).
+
+    Parameters
+    ----------
+    model : MixtureOfExperts, ClosedForm or path
+        The fitted sand slip model (a ``MixtureOfExperts`` JSON file written by ``save``).
+    dtm : path or RasterLayer
+        Elevations, metres, in a projected Mars CRS; the output grid.
+    ti : path, RasterLayer, GeoDataFrame or VectorLayer, optional
+        Thermal inertia (J m^-2 K^-1 s^-1/2): a raster, resampled to the DTM grid with
+        ``ti_resampling``; or GTS footprints with a ``ti`` column (and ``terrain_class``).
+        Needed unless every model is slope-only.
+    output : path
+        Output file (a COG). With several headings, one file per heading:
+        ``OUT_h90.tif``, ``OUT_worst.tif``, ... beside it.
+    classes : path or RasterLayer, optional
+        Terrain classes (nearest-neighbour onto the DTM grid).
+    options : RenderOptions, optional
+        Every setting below at once; a keyword given as well replaces its field.
+    heading : float, "worst" or sequence of them
+        Heading, degrees clockwise from grid north; ``"worst"``: straight uphill.
+    limit_pct : float
+        Slip limit of the ``p_exceed`` band, percent.
+    class_models : mapping of int to model or None, optional
+        Models for non-sand classes, e.g. ``{2: slope_only_fit, 5: None}``.
+    footprint_max_distance_m : float
+        Footprint TI: the farthest a cell may be from its footprint, metres.
+    ti_resampling : {"bilinear", "nearest", "cubic"}
+        GDAL resampling of a TI raster onto the DTM grid.
+    slope_mode : {"pitch", "tilt"}
+        See :func:`gisslip.slope.slope_along`.
+    out_of_domain : {"flag", "nodata"}
+        Out-of-training-range cells: value and flag, or flag only.
+    rover_length_m : float
+        Side of the slope plane-fit window, metres (Curiosity: 3 m).
+    block_size : int
+        Block side, cells (rounded up to a multiple of 512, the tile size).
+    cog : bool
+        Write a Cloud Optimized GeoTIFF with overviews (else a tiled GeoTIFF without them).
+    compress : {"zstd", "deflate", "lzw"}
+        Compression of the tiles.
+    slope_bands : bool
+        Also write bands 6 and 7 (:data:`~gisslip.riskmap.SLOPE_BANDS`): the signed slope and
+        the heading each cell was evaluated at. Off by default: two more float bands to
+        compress cost about a third of the block pass, and the slope is the DTM's.
+    scheduler : None, "local", address or distributed.Client
+        None: this process. ``"local"``: a dask LocalCluster of ``n_workers`` single-thread
+        workers (default one per CPU). An address (``tcp://host:8786``): that cluster, whose
+        workers must read the same paths and write beside ``output``. Results equal the
+        single-process run.
+    n_workers : int, optional
+        Workers of the ``"local"`` cluster.
+    threads : int, optional
+        Single-process run: 1 keeps it on one core (kernel and I/O in one thread);
+        default: every core for the kernel and a writer thread overlapping it.
+
+    Returns
+    -------
+    RiskMap
+
+    Raises
+    ------
+    gisslip.errors.InputError, gisslip.errors.CRSError
+        Missing files, non-Mars or geographic DTM CRS, bad options.
+    """
+    opts = RenderOptions.of(options, **keywords)
+    layout = opts.layout
+    if layout.compress not in COMPRESS:
+        raise InputError(f"expected one of {sorted(COMPRESS)}, got {layout.compress!r}", source="compress")
+    if not (isinstance(layout.block_size, int) and layout.block_size > 0):
+        raise InputError(f"expected a positive block size in cells, got {layout.block_size!r}", source="block_size")
+    job = dataclasses.replace(prepare(model, dtm, ti, classes, opts.prediction), slope_bands=bool(layout.slope_bands))
+    targets = output_paths(Path(output), job.headings)
+    refuse_overwrite(targets, _input_paths(model, dtm, ti, classes, opts.prediction.class_models))
+    settings = _settings(model, job, opts)
+    tags = [{"GISSLIP_LAYER": "slip_risk", "GISSLIP_HEADING_DEG": str(h), "GISSLIP_SETTINGS": json.dumps(settings),
+             "GISSLIP_FLAGS": json.dumps(FLAGS), "GISSLIP_BANDS": json.dumps([b[0] for b in job.bands])}
+            for h in job.headings]
+    t0 = time.perf_counter()
+    writer = BlockWriter(targets, job.grid, tags, bands=job.bands, compress=layout.compress, cog=layout.cog).open()
+    counts = _block_pass(job, writer, opts)
+    t1 = time.perf_counter()
+    writer.finish()
+    t2 = time.perf_counter()
+    return RiskMap(dict(zip(job.headings, targets, strict=True)), job.grid.width * job.grid.height,
+                   {"blocks": t1 - t0, "cog": t2 - t1, "total": t2 - t0}, counts, settings)
+
+
+def _block_pass(job: Job, writer: BlockWriter, opts: RenderOptions) -> dict:
+    """Every block computed (here or on the cluster) and written; returns the flag counts per heading."""
+    grid, run = job.grid, opts.execution
+    # blocks are whole tiles, and start on multiples of every overview factor
+    step = max([TILE] + (overview_factors(grid.width, grid.height) if opts.layout.cog else []))
+    windows = block_windows(grid, step * max(1, math.ceil(opts.layout.block_size / step)))
+    state = BlockState()
+    try:
+        with bar(desc="slip risk", total=grid.width * grid.height, unit="cell") as pbar:
+            if run.scheduler is None:
+                run_local(job, state, windows, writer, pbar, run.threads)
+            else:
+                with dask_client(run.scheduler, run.n_workers) as (client, kthreads):
+                    run_dask(job, state, windows, writer, pbar, client, kthreads)
+        writer.close_blocks()
+        counts = {h: flag_summary(fc, job.strict) for h, fc in zip(job.headings, writer.flag_counts, strict=True)}
+        require_predictions(counts, grid)  # a map without one predicted cell is not a result
+    except BaseException as exc:
+        writer.abort(exc)
+        raise
+    finally:
+        state.close()
+    return counts
+
+
+def _settings(model: ModelLike, job: Job, opts: RenderOptions) -> dict:
+    """The run's settings, as each file's metadata records them."""
+    grid, p = job.grid, opts.prediction
+    scheduler = opts.execution.scheduler
+    return {
+        "model": str(model) if isinstance(model, (str, os.PathLike)) else type(model).__name__,
+        "dtm": grid.path, "ti": describe_ti(job.ti), "classes": None if job.classes is None else job.classes.path,
+        "limit_pct": job.limit_pct, "slope_mode": p.slope_mode, "out_of_domain": p.out_of_domain,
+        "slope_window_cells": 2 * job.half + 1, "slope_window_m": [(2 * job.half + 1) * r for r in grid.res],
+        "rover_length_m": p.rover_length_m,
+        "ti_resampling": p.ti_resampling if isinstance(job.ti, RasterSource) else None,
+        "class_models": {str(i): n for i, n in enumerate(job.table.names)},
+        "class_model_lut": {str(v): int(m) for v, m in enumerate(job.table.lut) if m >= 0 and job.classes is not None},
+        "flags": FLAGS, "scheduler": "process" if scheduler is None else str(scheduler)[:80],
+    }
+
+
+def _input_paths(model: Any, dtm: Any, ti: Any, classes: Any, class_models: Mapping[int, Any] | None) -> dict:
+    """The files a render reads, by role (layers by their file: :func:`gisslip.overwrite.input_file`)."""
+    paths = {"model": model, "dtm": dtm, "ti": ti, "classes": classes}
+    paths.update({f"class {k} model": m for k, m in (class_models or {}).items()})
+    return {role: input_file(v) for role, v in paths.items()}
+
+
+def flag_summary(fc: np.ndarray, strict: bool) -> dict:
+    """Cells with each flag set, and ``predicted``: cells with a value, from the flag-value histogram."""
+    d = {name: int(fc[[v for v in range(N_FLAG_VALUES) if v & bit]].sum()) for name, bit in FLAGS.items()}
+    d["predicted"] = int(sum(fc[v] for v in range(N_FLAG_VALUES)
+                             if not v & NO_PREDICTION and (not strict or not v & OUT_OF_DOMAIN)))
+    return d
+
+
+def require_predictions(counts: Mapping[Any, dict], grid: Grid) -> None:
+    """Refuse a map in which no cell got a prediction, naming why (the flag counts)."""
+    for heading, c in counts.items():
+        if c["predicted"] == 0:
+            reasons = ", ".join(f"{k} {v:,d}" for k, v in c.items() if k != "predicted" and v) or "none flagged"
+            raise InputError(f"no cell of the {grid.width} x {grid.height} grid has a predicted slip at heading "
+                             f"{heading} (cells flagged: {reasons}); nothing written", source=grid.path)

@@ -1,0 +1,141 @@
+"""Where the blocks run: this process (kernel and writer overlapped) or a dask cluster."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import itertools
+import os
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from gisslip.errors import InputError
+from gisslip.net import LOOPBACK
+from gisslip.riskmap.block import Window, compute_block
+from gisslip.riskmap.job import Job
+from gisslip.riskmap.options import Scheduler
+from gisslip.riskmap.state import BlockState
+from gisslip.riskmap.writer import BlockWriter
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: Scheduler, n_workers: int | None) -> Iterator[tuple[Any, int | None]]:
+    """A dask client: ``"local"`` starts a LocalCluster of single-thread workers in this
+    process, a string is an address, a ``distributed.Client`` is used as is. Yields (client,
+    kernel threads per worker).
+
+    On one machine the workers are threads: the kernel (numba, ``nogil``) and GDAL release the
+    GIL, so threads compute in parallel, and no 20 MB block is pickled between processes to
+    reach the writing client (with processes the copy costs a third of the gain on 2 cores).
+    A remote cluster (an address) has its own worker processes."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:  # pragma: no cover - distributed is in the 'distributed' extra
+        raise InputError("dask.distributed is not installed; pip install 'gisslip[distributed]'",
+                         source="scheduler") from None
+    if isinstance(scheduler, Client):
+        yield scheduler, _worker_threads(scheduler)
+        return
+    if scheduler == "local":
+        n = n_workers or os.cpu_count() or 1
+        # scheduler, workers and their HTTP dashboards would bind every interface: loopback, free ports
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=False,
+                          dashboard_address=f"{LOOPBACK}:0", worker_dashboard_address=f"{LOOPBACK}:0") as cluster, \
+                Client(cluster) as client:
+            yield client, 1  # one numba thread per single-threaded worker: no oversubscription
+        return
+    if isinstance(scheduler, str):
+        try:
+            client = Client(scheduler, timeout="10s")
+        except OSError as exc:
+            raise InputError(f"cannot reach the dask scheduler ({exc})", source="scheduler") from None
+        with client:
+            yield client, _worker_threads(client)
+        return
+    raise InputError(f"expected None, 'local', a scheduler address or a distributed.Client, got {scheduler!r}",
+                     source="scheduler")
+
+
+def _worker_threads(client: Any) -> int | None:
+    """Threads of the smallest worker: the numba kernel uses that many, not every core."""
+    workers = client.scheduler_info().get("workers", {})
+    threads = [w.get("nthreads") for w in workers.values() if w.get("nthreads")]
+    return min(threads) if threads else None
+
+
+def run_local(job: Job, state: BlockState, windows: Sequence[Window], writer: BlockWriter, pbar: Any,
+              threads: int | None) -> None:
+    """Every block in this process: one thread (``threads=1``), or the kernel on every core with
+    the write of each block overlapping the computation of the next."""
+    def write(w: Window, result: tuple[np.ndarray, np.ndarray]) -> None:
+        writer.write(w, result)
+        state.recycle_block(result[0])  # only here is a written block nobody else's (dask keeps its own)
+
+    if threads == 1:
+        job = dataclasses.replace(job, kernel_threads=1)
+        for w in windows:
+            write(w, compute_block(job, state, w))
+            pbar.update(w[2] * w[3])
+        return
+    # The compressing write of block i overlaps the computation of block i + 1 (GDAL and the
+    # numba kernel release the GIL); at most two blocks are alive at once.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pending = None
+        for w in windows:
+            block = compute_block(job, state, w)
+            if pending is not None:
+                pending.result()
+            pending = pool.submit(write, w, block)
+            pbar.update(w[2] * w[3])
+        if pending is not None:
+            pending.result()
+
+
+def strips(windows: Sequence[Window], grid_width: int, n: int) -> list[list[Window]]:
+    """The windows cut into ``n`` vertical strips (row-major within each)."""
+    out: list[list[Window]] = [[] for _ in range(n)]
+    for w in windows:
+        out[min(w[0] * n // grid_width, n - 1)].append(w)
+    return [s for s in out if s]
+
+
+def run_dask(job: Job, state: BlockState, windows: Sequence[Window], writer: BlockWriter, pbar: Any, client: Any,
+             kernel_threads: int | None) -> None:
+    """Every block on the cluster, at most two per worker in flight, written here as they come."""
+    from distributed import as_completed
+
+    job = dataclasses.replace(job, kernel_threads=kernel_threads)
+    [job_future, state_future] = client.scatter([job, state], broadcast=True)
+    workers = sorted(client.scheduler_info().get("workers", {}))
+    in_flight = 2 * max(1, len(workers))  # bounded: memory stays flat however many blocks there are
+    # each worker takes a vertical strip, block after block, so the DTM tiles a block shares
+    # with its neighbour are already in that worker's cache; the strips are interleaved so
+    # every worker has work from the start (a loose hint: the scheduler may still balance)
+    parts = strips(windows, job.grid.width, max(1, len(workers)))
+    order = [w for group in itertools.zip_longest(*parts) for w in group if w is not None]
+    home = {w: [workers[i]] for i, strip in enumerate(parts) for w in strip} if workers else {}
+    todo = iter(order)
+    by_key: dict[str, Window] = {}
+    ac = as_completed()
+
+    def submit(w: Window) -> None:
+        f = client.submit(compute_block, job_future, state_future, w, pure=False, workers=home.get(w),
+                          allow_other_workers=True)
+        by_key[f.key] = w
+        ac.add(f)
+
+    for w in itertools.islice(todo, in_flight):
+        submit(w)
+    for f in ac:
+        w = by_key.pop(f.key)
+        block = f.result()
+        f.release()
+        writer.write(w, block)
+        del block
+        pbar.update(w[2] * w[3])
+        nxt = next(todo, None)
+        if nxt is not None:
+            submit(nxt)

@@ -1,0 +1,266 @@
+"""Thermal inertia and terrain classes on the DTM grid: rasters resampled, GTS footprints looked up."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numba
+import numpy as np
+
+from gisslip.crs import ensure_mars, same_crs
+from gisslip.errors import InputError
+from gisslip.raster_io import unreadable_raster_errors
+from gisslip.riskmap.grid import Grid, path_of, read_padded
+from gisslip.riskmap.models import ModelTable
+from gisslip.riskmap.state import BlockState
+from gisslip.windows import window_for_bounds
+
+
+@dataclasses.dataclass(frozen=True)
+class RasterSource:
+    """A raster resampled onto the DTM grid (TI bilinear, classes nearest)."""
+
+    path: str
+    band: int
+    resampling: str
+    same_grid: bool
+    same_crs: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
+class FootprintSource:
+    """GTS footprint fits: polygons (WKB), TI and terrain class per footprint."""
+
+    wkb: tuple[bytes, ...]
+    ti: np.ndarray
+    terrain_class: np.ndarray | None
+    max_distance_m: float
+    token: str
+
+
+
+def raster_source(layer: Any, grid: Grid, resampling: str, source: str) -> RasterSource:
+    import rasterio
+
+    path = path_of(layer, source)
+    try:
+        with rasterio.open(path) as ds:
+            crs = ensure_mars(ds.crs.to_wkt() if ds.crs else None, source=path)
+            same = (ds.width == grid.width and ds.height == grid.height
+                    and ds.transform.almost_equals(grid.transform) and same_crs(crs, grid.crs_wkt))
+            same_crs_ = same_crs(crs, grid.crs_wkt)
+    except unreadable_raster_errors() as exc:
+        raise InputError(f"cannot read as a raster ({exc})", source=path) from None
+    return RasterSource(str(path), 1, resampling, bool(same), bool(same_crs_))
+
+
+def footprint_source(frame: Any, grid: Grid, max_distance_m: float) -> FootprintSource:
+    import hashlib
+
+    import shapely
+
+    data = getattr(frame, "data", frame)
+    for column in ("ti",):
+        if column not in data.columns:
+            from gisslip.errors import SchemaError
+
+            raise SchemaError("GTS footprints need a fitted 'ti' column", source="footprints", field=column)
+    crs = ensure_mars(getattr(data, "crs", None), source="footprints")
+    if not same_crs(crs, grid.crs_wkt):
+        data = data.to_crs(grid.crs_wkt)
+    ti = np.asarray(data["ti"], float)
+    keep = np.isfinite(ti) & ~shapely.is_missing(data.geometry.values) & ~shapely.is_empty(data.geometry.values)
+    data, ti = data[keep], ti[keep]
+    cls = np.asarray(data["terrain_class"], float) if "terrain_class" in data.columns else None
+    wkb = tuple(shapely.to_wkb(data.geometry.values))
+    digest = hashlib.sha1(b"".join(wkb) + ti.tobytes() + (b"" if cls is None else cls.tobytes())).hexdigest()
+    if not (np.isfinite(max_distance_m) and max_distance_m >= 0):
+        raise InputError(f"expected a distance >= 0 m, got {max_distance_m!r}", source="footprint_max_distance_m")
+    return FootprintSource(wkb, ti, cls, float(max_distance_m), digest)
+
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def bilinear(src, u0, du, v0, dv, out):  # pragma: no cover - compiled
+    """GDAL's bilinear rule on axis-aligned grids: destination cell centres at source pixel
+    coordinates ``u = u0 + j du``, ``v = v0 + i dv`` (pixel-corner origin); the four
+    nearest source centres weigh by distance, NaN or off-raster neighbours drop out and the
+    weights renormalise; centres off the source raster or inside a nodata pixel get NaN."""
+    h, w = src.shape
+    rows, cols = out.shape
+    for i in numba.prange(rows):
+        v = v0 + i * dv
+        if v < 0.0 or v > h:
+            for j in range(cols):
+                out[i, j] = np.nan
+            continue
+        vv = v - 0.5
+        r0 = int(math.floor(vv))
+        fy = vv - r0
+        for j in range(cols):
+            u = u0 + j * du
+            if u < 0.0 or u > w:
+                out[i, j] = np.nan
+                continue
+            # as GDAL: a centre inside a nodata source pixel is nodata
+            rc = min(int(v), h - 1)
+            cc = min(int(u), w - 1)
+            if math.isnan(src[rc, cc]):
+                out[i, j] = np.nan
+                continue
+            uu = u - 0.5
+            c0 = int(math.floor(uu))
+            fx = uu - c0
+            acc = 0.0
+            wsum = 0.0
+            for di in range(2):
+                r = r0 + di
+                if r < 0 or r >= h:
+                    continue
+                wy = fy if di else 1.0 - fy
+                for dj in range(2):
+                    c = c0 + dj
+                    if c < 0 or c >= w:
+                        continue
+                    val = src[r, c]
+                    if math.isnan(val):
+                        continue
+                    wgt = wy * (fx if dj else 1.0 - fx)
+                    acc += wgt * val
+                    wsum += wgt
+            out[i, j] = acc / wsum if wsum > 0.0 else np.nan
+
+
+
+def resample(src: RasterSource, grid: Grid, col: int, row: int, width: int, height: int,
+             state: BlockState, scratch: str | None = None) -> np.ndarray:
+    """Values of ``src`` on a window of the DTM grid (float64, NaN for none); with ``scratch``,
+    into this thread's work array of that name (:meth:`BlockState.scratch`).
+
+    A bilinear TI raster in the DTM's CRS, north up, takes :func:`bilinear` (the same rule
+    as GDAL's, tested against it, several times faster); anything else goes through
+    :func:`rasterio.warp.reproject`.
+    """
+    from rasterio.enums import Resampling
+    from rasterio.warp import reproject, transform_bounds
+    from rasterio.windows import Window
+    from rasterio.windows import transform as window_transform
+
+    ds = state.reader(src.path)  # stays open for the next block
+    if src.same_grid:
+        return read_padded(ds, src.band, col, row, width, height, 0, state=None if scratch is None else state,
+                           scratch=scratch or "")
+    dst_transform = window_transform(Window(col, row, width, height), grid.transform)
+    x0, y1 = dst_transform @ (0, 0)
+    x1, y0 = dst_transform @ (width, height)
+    bounds = transform_bounds(grid.crs_wkt, ds.crs, x0, y0, x1, y1, densify_pts=21)
+    # 2 source pixels of halo: bilinear needs the neighbours of the edge cells' centres
+    win = window_for_bounds(ds.transform, ds.width, ds.height, bounds, pad=2)
+    # every cell is written below (the kernel and reproject's init_dest_nodata fill all)
+    out = np.empty((height, width)) if scratch is None else state.scratch(scratch, (height, width))
+    if win is None:
+        out.fill(np.nan)
+        return out
+    data = np.ma.filled(ds.read(src.band, window=win, masked=True).astype(np.float64), np.nan)
+    st = ds.window_transform(win)
+    if src.resampling == "bilinear" and src.same_crs and st.b == 0 and st.d == 0:
+        # destination centre (col + 0.5, row + 0.5) in source pixel coordinates
+        u0 = (dst_transform.c + 0.5 * dst_transform.a - st.c) / st.a
+        v0 = (dst_transform.f + 0.5 * dst_transform.e - st.f) / st.e
+        bilinear(np.ascontiguousarray(data), u0, dst_transform.a / st.a, v0, dst_transform.e / st.e, out)
+        # the window has 2 pixels of halo or ends at the raster's edge, so "off the window"
+        # in the kernel is "off the raster" (nodata), as in GDAL
+        return out
+    reproject(data, out, src_transform=ds.window_transform(win), src_crs=ds.crs, src_nodata=np.nan,
+              dst_transform=dst_transform, dst_crs=grid.crs_wkt, dst_nodata=np.nan,
+              resampling=Resampling[src.resampling], init_dest_nodata=True)
+    return out
+
+
+def footprint_trees(src: FootprintSource) -> dict:
+    """STRtrees of the footprints per terrain class (None: all), with the footprint indices of each."""
+    import shapely
+
+    geoms = shapely.from_wkb(np.array(src.wkb, dtype=object))
+    trees = {}
+    groups = [None] if src.terrain_class is None else np.unique(src.terrain_class[np.isfinite(src.terrain_class)])
+    for value in groups:
+        idx = np.arange(len(geoms)) if value is None else np.flatnonzero(src.terrain_class == value)
+        trees[value] = (shapely.STRtree(geoms[idx]), idx)
+    return trees
+
+
+def footprint_ti(src: FootprintSource, grid: Grid, cls: np.ndarray | None, col: int, row: int,
+                 width: int, height: int, state: BlockState) -> np.ndarray:
+    """TI of the nearest same-class footprint within the distance, per cell (NaN: none); the
+    trees are built once per source and process (:meth:`BlockState.cached`)."""
+    import shapely
+
+    out = np.full((height, width), np.nan)
+    if not src.wkb:
+        return out
+    t = grid.transform
+    xs = t.c + (col + np.arange(width) + 0.5) * t.a
+    ys = t.f + (row + np.arange(height) + 0.5) * t.e
+    for value, (tree, idx) in state.cached("footprints:" + src.token, lambda: footprint_trees(src)).items():
+        # only cells near the footprints of this class can match: test the block first
+        bx0, by0, bx1, by1 = shapely.total_bounds(tree.geometries)
+        d = src.max_distance_m
+        if xs.max() < bx0 - d or xs.min() > bx1 + d or ys.max() < by0 - d or ys.min() > by1 + d:
+            continue
+        cand = np.ones((height, width), bool) if (value is None or cls is None) else (cls == int(value))
+        cand &= ((xs >= bx0 - d) & (xs <= bx1 + d))[None, :] & ((ys >= by0 - d) & (ys <= by1 + d))[:, None]
+        rr, cc = np.nonzero(cand)
+        if rr.size == 0:
+            continue
+        pts = shapely.points(xs[cc], ys[rr])
+        hit, tree_i = tree.query_nearest(pts, max_distance=d, all_matches=False)
+        out[rr[hit], cc[hit]] = src.ti[idx[tree_i]]
+    return out
+
+
+
+def check_ti_domain(values: Any, table: ModelTable, source: Any, *, max_outside: float = 0.5) -> None:
+    """Refuse TI values that lie outside the sand model's TI domain for most cells.
+
+    The usual cause is a scale mix-up: THEMIS TI (hundreds) given to a GTS-gated model
+    (tens to about 150), or the reverse. Slope-only models take any TI.
+    """
+    lo, hi = float(table.ti_lo[0]), float(table.ti_hi[0])
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0 or not (np.isfinite(lo) and np.isfinite(hi)):
+        return
+    outside = float(np.mean((v < lo) | (v > hi)))
+    if outside > max_outside:
+        raise InputError(f"{outside:.0%} of the TI values ({v.min():g} to {v.max():g}) lie outside the model's TI "
+                         f"domain [{lo:g}, {hi:g}] J m-2 K-1 s-1/2; is the TI on the model's scale "
+                         "(THEMIS vs GTS)?", source=source, field="ti")
+
+
+def ti_preview(src: RasterSource, grid: Grid) -> np.ndarray:
+    """TI values over the DTM's extent, decimated to at most 1024 x 1024 (never the whole raster)."""
+    import rasterio
+    from rasterio.warp import transform_bounds
+
+    with rasterio.open(src.path) as ds:
+        g = grid.transform
+        bounds = (g.c, g.f + grid.height * g.e, g.c + grid.width * g.a, g.f)
+        if not src.same_crs:
+            bounds = transform_bounds(grid.crs_wkt, ds.crs, *bounds)
+        win = window_for_bounds(ds.transform, ds.width, ds.height, bounds)
+        if win is None:
+            return np.empty(0)
+        shape = (max(1, min(int(win.height), 1024)), max(1, min(int(win.width), 1024)))
+        return np.ma.filled(ds.read(src.band, window=win, out_shape=shape, masked=True).astype(float), np.nan)
+
+
+def describe_ti(src: RasterSource | FootprintSource | None) -> str | None:
+    """The TI source as the settings record it."""
+    if src is None:
+        return None
+    if isinstance(src, RasterSource):
+        return src.path
+    return f"{len(src.wkb)} GTS footprints within {src.max_distance_m:g} m"
