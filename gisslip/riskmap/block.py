@@ -7,7 +7,7 @@ import dataclasses
 import numba
 import numpy as np
 
-from gisslip.riskmap.bands import FLAG_DTM_NODATA, FLAG_EDGE, GDAL_CACHE_BYTES, N_FLAG_VALUES
+from gisslip.riskmap.bands import FLAG_DTM_NODATA, FLAG_EDGE, GDAL_CACHE_BYTES, N_FLAG_VALUES, TILE
 from gisslip.riskmap.grid import Grid, read_padded
 from gisslip.riskmap.job import Job
 from gisslip.riskmap.kernel import count_flags, placeholder_2d, risk_from_dtm
@@ -115,7 +115,19 @@ def flag_edges(out: np.ndarray, z: np.ndarray, h: int, window: Window, shape: tu
         flags[hit] = np.where(nodata[hit], FLAG_DTM_NODATA | FLAG_EDGE, FLAG_EDGE)
 
 
-def block_windows(grid: Grid, block: int) -> list[Window]:
-    """The blocks of the grid, row by row (edge blocks cut at the raster's edge)."""
-    return [(c, r, min(block, grid.width - c), min(block, grid.height - r))
-            for r in range(0, grid.height, block) for c in range(0, grid.width, block)]
+def block_windows(grid: Grid, block: int, *, balance: int = 1) -> list[Window]:
+    """The blocks of the grid in file order: rows of one tile row (512 cells) each, about
+    ``block`` x ``block`` cells per block, so that every block's tiles follow the previous
+    block's in the file. With ``balance`` > 1 the blocks of a row are a multiple of it where
+    a block width near the target allows (so that as many workers take equal strips)."""
+    tiles_x = -(-grid.width // TILE)
+    target = max(1, round(max(block, TILE) ** 2 / TILE / TILE))
+    per_block = min(target, tiles_x)
+    if balance > 1:
+        # the block width nearest the target whose count of blocks per row is a multiple of `balance`
+        fits = [t for t in range(1, tiles_x + 1) if -(-tiles_x // t) % balance == 0]
+        if fits:
+            per_block = min(fits, key=lambda t: (abs(t - target), -t))
+    width = per_block * TILE
+    return [(c, r, min(width, grid.width - c), min(TILE, grid.height - r))
+            for r in range(0, grid.height, TILE) for c in range(0, grid.width, width)]

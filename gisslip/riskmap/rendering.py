@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
-import math
 import os
 import time
 from collections.abc import Mapping
@@ -16,15 +16,15 @@ import numpy as np
 from gisslip.errors import InputError
 from gisslip.overwrite import input_file, refuse_overwrite
 from gisslip.progress import bar
-from gisslip.riskmap.bands import FLAGS, N_FLAG_VALUES, NO_PREDICTION, OUT_OF_DOMAIN, TILE
+from gisslip.riskmap.bands import FLAGS, N_FLAG_VALUES, NO_PREDICTION, OUT_OF_DOMAIN
 from gisslip.riskmap.block import block_windows
 from gisslip.riskmap.grid import Grid
 from gisslip.riskmap.job import Job, prepare
 from gisslip.riskmap.options import ModelLike, RasterLike, RenderKeywords, RenderOptions
-from gisslip.riskmap.schedule import dask_client, run_dask, run_local
+from gisslip.riskmap.schedule import dask_client, run_dask, run_local, worker_count
 from gisslip.riskmap.state import BlockState
 from gisslip.riskmap.ti import RasterSource, describe_ti
-from gisslip.riskmap.writer import COMPRESS, BlockWriter, output_paths, overview_factors
+from gisslip.riskmap.writer import COMPRESS, BlockWriter, output_paths
 
 if TYPE_CHECKING:
     from typing_extensions import Unpack
@@ -144,7 +144,7 @@ def render(model: ModelLike, dtm: RasterLike, ti: Any = None, output: str | os.P
              "GISSLIP_FLAGS": json.dumps(FLAGS), "GISSLIP_BANDS": json.dumps([b[0] for b in job.bands])}
             for h in job.headings]
     t0 = time.perf_counter()
-    writer = BlockWriter(targets, job.grid, tags, bands=job.bands, compress=layout.compress, cog=layout.cog).open()
+    writer = BlockWriter(targets, job.grid, tags, bands=job.bands, compress=layout.compress, cog=layout.cog)
     counts = _block_pass(job, writer, opts)
     t1 = time.perf_counter()
     writer.finish()
@@ -156,16 +156,18 @@ def render(model: ModelLike, dtm: RasterLike, ti: Any = None, output: str | os.P
 def _block_pass(job: Job, writer: BlockWriter, opts: RenderOptions) -> dict:
     """Every block computed (here or on the cluster) and written; returns the flag counts per heading."""
     grid, run = job.grid, opts.execution
-    # blocks are whole tiles, and start on multiples of every overview factor
-    step = max([TILE] + (overview_factors(grid.width, grid.height) if opts.layout.cog else []))
-    windows = block_windows(grid, step * max(1, math.ceil(opts.layout.block_size / step)))
     state = BlockState()
     try:
-        with bar(desc="slip risk", total=grid.width * grid.height, unit="cell") as pbar:
-            if run.scheduler is None:
-                run_local(job, state, windows, writer, pbar, run.threads)
-            else:
-                with dask_client(run.scheduler, run.n_workers) as (client, kthreads):
+        with contextlib.ExitStack() as stack:
+            client, kthreads = (None, None) if run.scheduler is None else stack.enter_context(
+                dask_client(run.scheduler, run.n_workers))
+            # as many blocks per row as workers (or a multiple) where a block width allows
+            windows = block_windows(grid, opts.layout.block_size, balance=1 if client is None else worker_count(client))
+            writer.open(windows)
+            with bar(desc="slip risk", total=grid.width * grid.height, unit="cell") as pbar:
+                if client is None:
+                    run_local(job, state, windows, writer, pbar, run.threads)
+                else:
                     run_dask(job, state, windows, writer, pbar, client, kthreads)
         writer.close_blocks()
         counts = {h: flag_summary(fc, job.strict) for h, fc in zip(job.headings, writer.flag_counts, strict=True)}

@@ -8,6 +8,7 @@ import itertools
 import os
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,6 +16,7 @@ import numpy as np
 from gisslip.errors import InputError
 from gisslip.net import LOOPBACK
 from gisslip.riskmap.block import Window, compute_block
+from gisslip.riskmap.encode import EncodedBlock, StoredBlock, TileLayout, encode_block
 from gisslip.riskmap.job import Job
 from gisslip.riskmap.options import Scheduler
 from gisslip.riskmap.state import BlockState
@@ -69,10 +71,10 @@ def _worker_threads(client: Any) -> int | None:
 def run_local(job: Job, state: BlockState, windows: Sequence[Window], writer: BlockWriter, pbar: Any,
               threads: int | None) -> None:
     """Every block in this process: one thread (``threads=1``), or the kernel on every core with
-    the write of each block overlapping the computation of the next."""
+    the compressing write of each block overlapping the computation of the next."""
     def write(w: Window, result: tuple[np.ndarray, np.ndarray]) -> None:
         writer.write(w, result)
-        state.recycle_block(result[0])  # only here is a written block nobody else's (dask keeps its own)
+        state.recycle_block(result[0])  # encoded: the buffer is free for the next block
 
     if threads == 1:
         job = dataclasses.replace(job, kernel_threads=1)
@@ -80,8 +82,7 @@ def run_local(job: Job, state: BlockState, windows: Sequence[Window], writer: Bl
             write(w, compute_block(job, state, w))
             pbar.update(w[2] * w[3])
         return
-    # The compressing write of block i overlaps the computation of block i + 1 (GDAL and the
-    # numba kernel release the GIL); at most two blocks are alive at once.
+    # GDAL's compression and the numba kernel release the GIL; at most two blocks are alive at once
     with ThreadPoolExecutor(max_workers=1) as pool:
         pending = None
         for w in windows:
@@ -102,9 +103,27 @@ def strips(windows: Sequence[Window], grid_width: int, n: int) -> list[list[Wind
     return [s for s in out if s]
 
 
+def encode_on_worker(job: Job, state: BlockState, layout: TileLayout, window: Window, path: str,
+                     client_pid: int) -> EncodedBlock | StoredBlock:
+    """A dask task: compute and encode one block; in another process than the client, store it
+    in ``path`` (storage the client reads) and return only the record of it."""
+    block, counts = compute_block(job, state, window)
+    encoded = encode_block(block, counts, window, layout)
+    state.recycle_block(block)
+    if os.getpid() == client_pid:  # a worker thread of the client's process: hand it over as it is
+        return encoded
+    return encoded.store(Path(path))
+
+
+def worker_count(client: Any) -> int:
+    """Workers of the cluster (at least 1)."""
+    return max(1, len(client.scheduler_info().get("workers", {})))
+
+
 def run_dask(job: Job, state: BlockState, windows: Sequence[Window], writer: BlockWriter, pbar: Any, client: Any,
              kernel_threads: int | None) -> None:
-    """Every block on the cluster, at most two per worker in flight, written here as they come."""
+    """Every block on the cluster, at most two per worker in flight. Workers compress their blocks
+    and store them beside the target; this process only appends the stored tiles, in file order."""
     from distributed import as_completed
 
     job = dataclasses.replace(job, kernel_threads=kernel_threads)
@@ -112,18 +131,17 @@ def run_dask(job: Job, state: BlockState, windows: Sequence[Window], writer: Blo
     workers = sorted(client.scheduler_info().get("workers", {}))
     in_flight = 2 * max(1, len(workers))  # bounded: memory stays flat however many blocks there are
     # each worker takes a vertical strip, block after block, so the DTM tiles a block shares
-    # with its neighbour are already in that worker's cache; the strips are interleaved so
-    # every worker has work from the start (a loose hint: the scheduler may still balance)
-    parts = strips(windows, job.grid.width, max(1, len(workers)))
-    order = [w for group in itertools.zip_longest(*parts) for w in group if w is not None]
-    home = {w: [workers[i]] for i, strip in enumerate(parts) for w in strip} if workers else {}
-    todo = iter(order)
+    # with its neighbour are already in that worker's cache (a loose hint: the scheduler may
+    # still balance); blocks go out in file order, so few wait here for their turn
+    home = {w: [workers[i]] for i, strip in enumerate(strips(windows, job.grid.width, len(workers) or 1))
+            for w in strip} if workers else {}
+    todo = iter(windows)
     by_key: dict[str, Window] = {}
     ac = as_completed()
 
     def submit(w: Window) -> None:
-        f = client.submit(compute_block, job_future, state_future, w, pure=False, workers=home.get(w),
-                          allow_other_workers=True)
+        f = client.submit(encode_on_worker, job_future, state_future, writer.layout, w, str(writer.block_path(w)),
+                          os.getpid(), pure=False, workers=home.get(w), allow_other_workers=True)
         by_key[f.key] = w
         ac.add(f)
 
@@ -131,10 +149,10 @@ def run_dask(job: Job, state: BlockState, windows: Sequence[Window], writer: Blo
         submit(w)
     for f in ac:
         w = by_key.pop(f.key)
-        block = f.result()
+        result = f.result()
         f.release()
-        writer.write(w, block)
-        del block
+        writer.add(result.load() if isinstance(result, StoredBlock) else result)
+        del result
         pbar.update(w[2] * w[3])
         nxt = next(todo, None)
         if nxt is not None:

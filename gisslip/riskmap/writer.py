@@ -1,21 +1,52 @@
-"""The block writer: tiled, compressed GeoTIFFs written block by block, then Cloud Optimized GeoTIFFs."""
+"""The block writer: each block's compressed tiles appended in file order, then the COG's directories put in front.
+
+Per target (one per heading) the block pass appends every block's full-resolution tiles,
+framed as GDAL's COG layout frames them, to a data file beside the target, in row-major
+order (blocks arrive in any order and wait for their turn), and assembles each overview
+level tile row by tile row from the blocks' pieces (nearest: the cell under each overview
+cell's centre; averaging expert indices or flag bits would mean nothing) into a level file.
+At the end :meth:`BlockWriter.finish` builds the header (TIFF header, GDAL's ghost area,
+every IFD, the tile indices) and the overview data, smallest first, and puts them in front
+of the full-resolution data without copying it (``FALLOC_FL_INSERT_RANGE`` on Linux file
+systems that have it; elsewhere the data is copied once, as bytes). Nothing appears at a
+target until its file is complete; a kill leaves pid-tagged temporaries that the next
+write of the target removes (:mod:`gisslip._atomic`).
+"""
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
+import os
+import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from gisslip._atomic import atomic_path, clean_stale_temporaries, temporary_stem
 from gisslip.errors import InputError
-from gisslip.riskmap.bands import GDAL_CACHE_BYTES, N_FLAG_VALUES, TILE, Heading
+from gisslip.riskmap.bands import N_FLAG_VALUES, TILE, Heading
+from gisslip.riskmap.block import Window
+from gisslip.riskmap.encode import (
+    COMPRESS,
+    EncodedBlock,
+    Piece,
+    TileLayout,
+    check_layout,
+    creation_options,
+    encode_block,
+    overview_index,
+    tiles_across,
+)
 from gisslip.riskmap.grid import Grid
+from gisslip.riskmap.tiff import CLASSIC_LIMIT, Image, Tags, directories, encode_tiles, framed, read_tags
 
-COMPRESS = {"zstd": {"compress": "zstd", "zstd_level": 1}, "deflate": {"compress": "deflate", "zlevel": 1},
-             "lzw": {"compress": "lzw"}}
+__all__ = ["BlockWriter", "COMPRESS", "output_paths", "overview_factors", "prepend"]
+
+_FALLOC_FL_INSERT_RANGE = 0x20
 
 
 def output_paths(output: Path, headings: Sequence[Heading]) -> list[Path]:
@@ -32,145 +63,6 @@ def output_paths(output: Path, headings: Sequence[Heading]) -> list[Path]:
     return names
 
 
-class BlockWriter:
-    """Tiled, compressed GeoTIFFs (one per heading) written block by block, then COGs.
-
-    Use :meth:`open`, :meth:`write` per block, then :meth:`finish` (or :meth:`abort`):
-    nothing appears at a target path until its file is complete. For a COG the overview
-    levels are decimated from each block as it is written (nearest: the cell under each
-    overview cell's centre), into one GeoTIFF per level, so the COG step only copies.
-    """
-
-    def __init__(self, targets: Sequence[Path], grid: Grid, tags: Sequence[Mapping[str, str]], *,
-                 bands: Sequence[tuple[str, str, str]], compress: str, cog: bool):
-        self.targets = [Path(t) for t in targets]
-        self.grid, self.tags, self.bands, self.compress, self.cog = grid, tags, tuple(bands), compress, cog
-        self.stack = contextlib.ExitStack()
-        self.flag_counts = np.zeros((len(targets), N_FLAG_VALUES), np.int64)
-        self.datasets: list = []
-        self.overviews: list[list] = []  # per target: datasets of each overview level
-        self.tmp: list[Path] = []
-        self.factors = overview_factors(grid.width, grid.height) if cog else []
-
-    def _create(self, path: Path, width: int, height: int, transform, tags: Mapping[str, str]):
-        import rasterio
-
-        opts: dict[str, Any] = dict(COMPRESS[self.compress], interleave="band", bigtiff="if_safer")
-        if width >= TILE and height >= TILE:
-            opts.update(tiled=True, blockxsize=TILE, blockysize=TILE)
-        ds = rasterio.open(path, "w", driver="GTiff", width=width, height=height, count=len(self.bands),
-                           dtype="float32", crs=self.grid.crs_wkt, transform=transform, nodata=np.nan, **opts)
-        for i, (name, desc, unit) in enumerate(self.bands):
-            ds.set_band_description(i + 1, desc)
-            ds.set_band_unit(i + 1, unit)
-            ds.update_tags(i + 1, NAME=name)
-        ds.update_tags(**tags)
-        return ds
-
-    def open(self) -> BlockWriter:
-        import rasterio
-        from affine import Affine
-
-        g = self.grid
-        try:
-            self.stack.enter_context(rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_BYTES))
-            for target, tags in zip(self.targets, self.tags):
-                if self.cog:
-                    # intermediates beside the target, named so that a later run removes what a
-                    # kill leaves (gisslip._atomic); the COG copy onto the target is atomic
-                    target.parent.mkdir(parents=True, exist_ok=True)
-                    clean_stale_temporaries(target)
-                    base = temporary_stem(target).name
-                    tmp = target.with_name(base + ".blocks.tif")
-                    self.stack.callback(tmp.unlink, missing_ok=True)
-                else:
-                    tmp = self.stack.enter_context(atomic_path(target))
-                self.tmp.append(tmp)
-                self.datasets.append(self._create(tmp, g.width, g.height, g.transform, tags))
-                levels = []
-                for f in self.factors:
-                    path = target.with_name(base + f".ov{f}.tif")
-                    self.stack.callback(path.unlink, missing_ok=True)
-                    levels.append(self._create(path, -(-g.width // f), -(-g.height // f),
-                                               g.transform @ Affine.scale(f), tags))
-                self.overviews.append(levels)
-        except BaseException as exc:
-            self.abort(exc)
-            raise
-        return self
-
-    def write(self, window: tuple[int, int, int, int], result: tuple[np.ndarray, np.ndarray]) -> None:
-        from rasterio.windows import Window
-
-        block, counts = result
-        col, row, width, height = window
-        for k, ds in enumerate(self.datasets):
-            ds.write(block[k], window=Window(col, row, width, height))
-            for f, ov in zip(self.factors, self.overviews[k]):
-                ov.write(decimate(block[k], f), window=Window(col // f, row // f, -(-width // f), -(-height // f)))
-        self.flag_counts += counts
-
-    def close_blocks(self) -> None:
-        for ds in self.datasets + [o for levels in self.overviews for o in levels]:
-            ds.close()
-        self.datasets, self.overviews = [], []
-
-    def finish(self) -> None:
-        """Close the block files and copy each, with its overview files, to a COG (atomically)."""
-        import xml.etree.ElementTree as ET
-
-        import rasterio
-        from rasterio.shutil import copy as rio_copy
-
-        self.close_blocks()
-        try:
-            if self.cog:
-                level = {} if self.compress == "lzw" else {"level": 1}
-                for tmp, target in zip(self.tmp, self.targets):
-                    vrt = tmp.with_name(tmp.name[:-len(".blocks.tif")] + ".vrt")
-                    self.stack.callback(vrt.unlink, missing_ok=True)
-                    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_BYTES):
-                        # a VRT of the block file that lists the overview files as its overviews
-                        rio_copy(tmp, vrt, driver="VRT")
-                        tree = ET.parse(vrt)
-                        for band in tree.getroot().iter("VRTRasterBand"):
-                            for f in self.factors:
-                                ov = ET.SubElement(band, "Overview")
-                                src = ET.SubElement(ov, "SourceFilename", relativeToVRT="0")
-                                src.text = str(tmp.with_name(tmp.name[:-len(".blocks.tif")] + f".ov{f}.tif"))
-                                ET.SubElement(ov, "SourceBand").text = band.get("band")
-                        tree.write(vrt)
-                        with atomic_path(target) as cog_tmp:
-                            rio_copy(vrt, cog_tmp, driver="COG", compress=self.compress.upper(), blocksize=TILE,
-                                     overviews="FORCE_USE_EXISTING" if self.factors else "NONE",
-                                     num_threads="ALL_CPUS", bigtiff="IF_SAFER", **level)
-        except BaseException as exc:
-            self.abort(exc)
-            raise
-        self.stack.close()
-
-    def abort(self, exc: BaseException) -> None:
-        for ds in self.datasets + [o for levels in self.overviews for o in levels]:
-            with contextlib.suppress(Exception):
-                ds.close()
-        self.datasets, self.overviews = [], []
-        self.stack.__exit__(type(exc), exc, exc.__traceback__)
-
-
-def decimate(bands: np.ndarray, f: int) -> np.ndarray:
-    """Overview of a block by ``f``: the cell under each overview cell's centre (nearest).
-
-    Blocks start on multiples of every factor; in the last, partial one a centre beyond the
-    block takes its last row or column.
-    """
-    _, height, width = bands.shape
-    ri = np.minimum(np.arange(-(-height // f)) * f + f // 2, height - 1)
-    ci = np.minimum(np.arange(-(-width // f)) * f + f // 2, width - 1)
-    if ri[-1] == (len(ri) - 1) * f + f // 2 and ci[-1] == (len(ci) - 1) * f + f // 2:
-        return np.ascontiguousarray(bands[:, f // 2::f, f // 2::f])  # one strided copy
-    return bands[:, ri[:, None], ci[None, :]]
-
-
 def overview_factors(width: int, height: int) -> list[int]:
     """Overview factors 2, 4, ... down to about half a tile."""
     factors, f = [], 2
@@ -178,3 +70,270 @@ def overview_factors(width: int, height: int) -> list[int]:
         factors.append(f)
         f *= 2
     return factors
+
+
+class _Level:
+    """One overview level of one target: the tile row being filled, and the tiles written so far."""
+
+    def __init__(self, f: int, layout: TileLayout, n_bands: int, path: Path):
+        self.factor, self.path = f, path
+        self.height, self.width = layout.overview_shape(f)
+        self.rows_full = overview_index(layout.height, f)  # full-resolution row under each overview row
+        self.buffer = np.full((n_bands, min(TILE, self.height), self.width), np.nan, np.float32)
+        self.tile_row = 0
+        across, down = tiles_across(self.width), tiles_across(self.height)
+        self.offsets = np.zeros((n_bands, down, across), np.int64)
+        self.counts = np.zeros((n_bands, down, across), np.int64)
+        self.file: BinaryIO = open(path, "wb")  # noqa: SIM115 - closed by close()
+
+    def place(self, piece: Piece) -> None:
+        r0 = piece.row - TILE * self.tile_row
+        rows, cols = piece.data.shape[1:]
+        if r0 < 0 or r0 + rows > self.buffer.shape[1]:
+            raise RuntimeError(f"overview piece at row {piece.row} outside tile row {self.tile_row}")
+        self.buffer[:, r0:r0 + rows, piece.col:piece.col + cols] = piece.data
+
+    def flush_done(self, done_rows: int, creation: Mapping[str, Any]) -> None:
+        """Write every tile row whose cells all lie in the first ``done_rows`` full-resolution rows."""
+        while self.tile_row < self.offsets.shape[1]:
+            last = min(TILE * (self.tile_row + 1), self.height) - 1
+            if self.rows_full[last] >= done_rows:
+                return
+            rows = last + 1 - TILE * self.tile_row
+            for b, band in enumerate(encode_tiles(self.buffer[:, :rows], creation)):
+                for tx, tile in enumerate(band):
+                    self.offsets[b, self.tile_row, tx] = self.file.tell() + 4
+                    self.counts[b, self.tile_row, tx] = len(tile)
+                    self.file.write(framed(tile))
+            self.tile_row += 1
+
+    def close(self) -> None:
+        self.file.close()
+
+
+class _Target:
+    """The data file, tile index and overview levels of one output file."""
+
+    def __init__(self, target: Path, layout: TileLayout, n_bands: int, stack: contextlib.ExitStack):
+        target.parent.mkdir(parents=True, exist_ok=True)
+        clean_stale_temporaries(target)
+        base = temporary_stem(target)
+        self.target = target
+        self.data_path = base.with_name(base.name + ".blocks.tif")
+        stack.callback(self.data_path.unlink, missing_ok=True)
+        self.data: BinaryIO = open(self.data_path, "wb")  # noqa: SIM115 - closed by close()
+        across, down = tiles_across(layout.width), tiles_across(layout.height)
+        self.offsets = np.zeros((n_bands, down, across), np.int64)
+        self.counts = np.zeros((n_bands, down, across), np.int64)
+        self.levels = []
+        for f in layout.factors:
+            path = base.with_name(base.name + f".ov{f}.tiles")
+            stack.callback(path.unlink, missing_ok=True)
+            self.levels.append(_Level(f, layout, n_bands, path))
+
+    def append(self, window: Window, tiles: bytes, sizes: np.ndarray, pieces: Sequence[Piece]) -> None:
+        col, row = window[0] // TILE, window[1] // TILE
+        start = self.data.tell()
+        at = start + 4 + np.concatenate([[0], np.cumsum(sizes.ravel() + 8)[:-1]]).reshape(sizes.shape)
+        self.offsets[:, row, col:col + sizes.shape[1]] = at
+        self.counts[:, row, col:col + sizes.shape[1]] = sizes
+        self.data.write(tiles)
+        by_factor = {p.factor: p for p in pieces}
+        for level in self.levels:
+            if level.factor in by_factor:
+                level.place(by_factor[level.factor])
+
+    def close(self) -> None:
+        self.data.close()
+        for level in self.levels:
+            level.close()
+
+
+class BlockWriter:
+    """Cloud Optimized GeoTIFFs (one per heading) written block by block (see the module doc).
+
+    Use :meth:`open`, :meth:`write` (a computed block) or :meth:`add` (an encoded one) per
+    block, then :meth:`finish` (or :meth:`abort`). ``cog=False`` writes no overviews.
+    """
+
+    def __init__(self, targets: Sequence[Path], grid: Grid, tags: Sequence[Mapping[str, str]], *,
+                 bands: Sequence[tuple[str, str, str]], compress: str, cog: bool):
+        self.paths = [Path(t) for t in targets]
+        self.grid, self.tags, self.bands = grid, list(tags), tuple(bands)
+        factors = tuple(overview_factors(grid.width, grid.height)) if cog else ()
+        self.layout = TileLayout(grid.width, grid.height, factors, compress)
+        self.stack = contextlib.ExitStack()
+        self.flag_counts = np.zeros((len(self.paths), N_FLAG_VALUES), np.int64)
+        self.targets: list[_Target] = []
+        self._order: dict[Window, int] = {}
+        self._waiting: dict[int, EncodedBlock] = {}
+        self._next = 0
+        #: Where a dask worker stores a block (beside the first target; see :meth:`block_path`).
+        self.block_stem = temporary_stem(self.paths[0])
+
+    def open(self, windows: Sequence[Window]) -> BlockWriter:
+        """Create the data files; ``windows`` are the blocks in file order."""
+        check_layout(windows, self.layout)
+        self._order = {w: i for i, w in enumerate(windows)}
+        try:
+            for path in self.paths:
+                self.targets.append(_Target(path, self.layout, len(self.bands), self.stack))
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+        return self
+
+    def block_path(self, window: Window) -> Path:
+        """A file for one encoded block (removed when the client has appended it)."""
+        path = self.block_stem.with_name(f"{self.block_stem.name}.b{self._order[window]:06d}.tiles")
+        self.stack.callback(path.unlink, missing_ok=True)  # a failed run leaves none behind
+        return path
+
+    def write(self, window: Window, result: tuple[np.ndarray, np.ndarray]) -> None:
+        """Encode a computed block (bands, flag counts) here and append it."""
+        block, counts = result
+        self.add(encode_block(block, counts, window, self.layout))
+
+    def add(self, encoded: EncodedBlock) -> None:
+        """Append an encoded block once every block before it in file order is in."""
+        self._waiting[self._order[encoded.window]] = encoded
+        while self._next in self._waiting:
+            self._append(self._waiting.pop(self._next))
+            self._next += 1
+
+    def _append(self, enc: EncodedBlock) -> None:
+        col, row, width, height = enc.window
+        for k, t in enumerate(self.targets):
+            t.append(enc.window, enc.tiles[k], enc.sizes[k], enc.pieces[k])
+            if col + width == self.grid.width:  # the last block of its row
+                for level in t.levels:
+                    level.flush_done(row + height, creation_options(self.layout.compress))
+        self.flag_counts += enc.flag_counts
+
+    def close_blocks(self) -> None:
+        """Close the data files (every block must be in)."""
+        if self._waiting or self._next != len(self._order):
+            raise RuntimeError(f"{len(self._order) - self._next} blocks were not written")
+        for t in self.targets:
+            t.close()
+
+    def finish(self) -> None:
+        """Put each file's header and overviews in front of its data and move it onto its target."""
+        try:
+            template = self._template()
+            for t in self.targets:
+                header, overview_files, main_start = self._header(t, template)
+                with atomic_path(t.target) as part:
+                    os.replace(t.data_path, part)
+                    prepend(part, header, overview_files, main_start)
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+        self.stack.close()
+
+    def _template(self) -> list[Tags]:
+        """Each target's georeferencing and metadata tags, as GDAL writes them for this grid."""
+        from rasterio.io import MemoryFile
+
+        out = []
+        g = self.grid
+        for tags in self.tags:
+            with MemoryFile() as mem:
+                with mem.open(driver="GTiff", width=g.width, height=g.height, count=len(self.bands),
+                              dtype="float32", crs=g.crs_wkt, transform=g.transform, nodata=np.nan, tiled=True,
+                              blockxsize=TILE, blockysize=TILE, interleave="band", sparse_ok=True, bigtiff="no",
+                              **creation_options(self.layout.compress)) as ds:
+                    for i, (name, desc, unit) in enumerate(self.bands):
+                        ds.set_band_description(i + 1, desc)
+                        ds.set_band_unit(i + 1, unit)
+                        ds.update_tags(i + 1, NAME=name)
+                    ds.update_tags(**tags)
+                out.append(read_tags(mem.getbuffer()))
+        return out
+
+    def _header(self, t: _Target, templates: list[Tags]) -> tuple[bytes, list[tuple[Path, int]], int]:
+        """The directories of ``t``, the overview files with where each starts, and where the data starts."""
+        template = templates[self.targets.index(t)]
+        main_bytes = os.path.getsize(t.data_path)
+        sizes = [os.path.getsize(level.path) for level in t.levels]
+        block = _fs_block(t.data_path)
+        for bigtiff in (False, True):
+            images = [Image(self.grid.width, self.grid.height, t.offsets.ravel(), t.counts.ravel())]
+            images += [Image(lv.width, lv.height, lv.offsets.ravel(), lv.counts.ravel(), overview=True)
+                       for lv in t.levels]
+            head = len(directories(template, images, bigtiff))
+            starts, at = {}, head
+            for i in reversed(range(len(t.levels))):  # the smallest overview first
+                starts[i], at = at, at + sizes[i]
+            main_start = -(-at // block) * block  # whole file-system blocks: the data moves without a copy
+            if bigtiff or main_start + main_bytes <= CLASSIC_LIMIT:
+                break
+        images[0].offsets = t.offsets.ravel() + main_start
+        for i, lv in enumerate(t.levels):
+            images[i + 1].offsets = lv.offsets.ravel() + starts[i]
+        header = directories(template, images, bigtiff)
+        return header, [(t.levels[i].path, starts[i]) for i in starts], main_start
+
+    def abort(self, exc: BaseException) -> None:
+        for t in self.targets:
+            with contextlib.suppress(OSError):
+                t.close()
+        self.stack.__exit__(type(exc), exc, exc.__traceback__)
+
+
+def _fs_block(path: Path) -> int:
+    try:
+        return max(512, os.statvfs(path).f_bsize)
+    except (OSError, AttributeError):  # no statvfs (Windows)
+        return 4096
+
+
+def prepend(path: Path, header: bytes, parts: Sequence[tuple[Path, int]], data_start: int, *,
+            insert: bool = True) -> None:
+    """Put ``header`` at byte 0 of ``path``, each file of ``parts`` at its offset, zeros up to
+    ``data_start``, and the file's old content after it.
+
+    With ``insert`` (and a Linux file system that has ``FALLOC_FL_INSERT_RANGE``, e.g. ext4,
+    XFS) the old content is shifted by the file system without being read or copied;
+    otherwise it is copied once.
+    """
+    if not (insert and _insert_range(path, data_start)):
+        moved = path.with_name(path.name + ".data")
+        os.replace(path, moved)
+        try:
+            with open(moved, "rb") as src, open(path, "wb") as dst:
+                dst.truncate(data_start)
+                dst.seek(data_start)
+                shutil.copyfileobj(src, dst, 16 << 20)
+        finally:
+            moved.unlink(missing_ok=True)
+    with open(path, "r+b") as fh:
+        fh.write(header)
+        for part, at in sorted(parts, key=lambda p: p[1]):
+            fh.seek(at)
+            with open(part, "rb") as src:
+                shutil.copyfileobj(src, fh, 16 << 20)
+        end = fh.tell()
+        if end > data_start:
+            raise RuntimeError(f"header and overviews ({end} bytes) overrun the data at {data_start}")
+        fh.write(b"\x00" * (data_start - end))
+
+
+def _insert_range(path: Path, size: int) -> bool:
+    """Insert ``size`` zero bytes at the start of ``path`` in place; False where the system cannot."""
+    if size == 0:
+        return True
+    try:
+        fallocate = ctypes.CDLL(None, use_errno=True).fallocate
+    except (OSError, AttributeError):  # not Linux
+        return False
+    fallocate.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int64, ctypes.c_int64]
+    with open(path, "r+b") as fh:
+        if os.fstat(fh.fileno()).st_size == 0:
+            return False
+        if fallocate(fh.fileno(), _FALLOC_FL_INSERT_RANGE, 0, size) == 0:
+            return True
+    code = ctypes.get_errno()
+    if code in (errno.EOPNOTSUPP, errno.EINVAL, errno.ENOSYS, errno.EPERM, errno.ENODEV):
+        return False  # this file system cannot insert (or not at this size): copy instead
+    raise OSError(code, os.strerror(code), str(path))
