@@ -10,15 +10,17 @@ Run ``python benchmarks/bench_riskmap.py [--quick]``; results go to
 2. End to end: a synthetic DTM (sinusoid hills plus hashed noise, 1 m cells) written block by
    block to a temporary tiled GeoTIFF (its generation is timed separately), a 20 m TI raster,
    and :func:`gisslip.riskmap.render` for the worst heading: DTM read, slope, TI resampled,
-   kernel, every band (the five of the spec) written tiled and compressed, overview levels decimated from the
-   same blocks (the "block pass"), then the COG copy. Each run is a fresh subprocess and its
-   peak RSS is its own ``VmHWM`` (``ru_maxrss`` would inherit the parent's peak across exec).
-3. dask: a LocalCluster of 2 single-thread workers (threads, as ``--scheduler local`` starts
-   it; and, for reference, worker processes) against one single-thread process on the 1e8 case
-   (block pass, ``cog=False``: the COG step is the same single step in both), alternated
-   ``--repeats`` times (default 3), the best of each;
-   worker peak RSS from each worker's ``VmHWM``. Note the machine: 2 cores shared with other
-   jobs, so parallel figures move with their load (the JSON records the load average).
+   kernel, every band (the five of the spec) compressed into tiles laid out as the COG's, and
+   overview levels decimated from the same blocks (the "block pass"), then the COG's header
+   and overviews put in front of the data (the "cog" step; goal: >= 8 M cells/s with it at
+   1e8 cells). Each run is a fresh subprocess and its peak RSS is its own ``VmHWM``
+   (``ru_maxrss`` would inherit the parent's peak across exec).
+3. dask: a LocalCluster of 2 single-thread worker processes (as a remote cluster has: the
+   workers compress and store their blocks, the client appends them; goal >= 1.6x) and of 2
+   worker threads (as ``--scheduler local`` starts it) against one single-thread process, whole
+   renders of the 1e8 case (``cog=False``), alternated ``--repeats`` times (default 3), the best
+   of each; worker peak RSS from each worker's ``VmHWM``. Note the machine: 2 cores shared with
+   other jobs, so parallel figures move with their load (the JSON records the load average).
 """
 
 from __future__ import annotations
@@ -33,14 +35,16 @@ import tempfile
 import time
 from pathlib import Path
 
+import _common  # noqa: E402 - benchmarks/ is the script's directory
 import numba
 import numpy as np
-
-import _common  # noqa: E402 - benchmarks/ is the script's directory
 from _common import peak_rss_mib, write_results  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 RESULTS = _common.RESULTS / "bench_riskmap.json"
+#: Goals of issue 14: end to end with the final COG at 1e8 cells, and 2 worker processes against one.
+GOAL_TOTAL_CELLS_PER_S = 8e6
+GOAL_DASK_SPEEDUP = 1.6
 
 
 # --------------------------------------------------------------------------- model
@@ -137,9 +141,10 @@ def bench_kernel(n: int, repeats: int = 3) -> dict:
 def make_dtm(path: Path, width: int, height: int, block_rows: int = 512) -> float:
     """Write the synthetic DTM block by block (never whole in memory); returns seconds."""
     import rasterio
-    from gisslip.testing import SCENE_CRS
     from rasterio.transform import from_origin
     from rasterio.windows import Window
+
+    from gisslip.testing import SCENE_CRS
 
     t = time.perf_counter()
     x = np.arange(width) + 0.5
@@ -158,9 +163,10 @@ def make_dtm(path: Path, width: int, height: int, block_rows: int = 512) -> floa
 
 
 def make_ti(path: Path, width: int, height: int, res: float = 20.0) -> None:
+    from rasterio.transform import from_origin
+
     from gisslip.raster_io import write_raster
     from gisslip.testing import SCENE_CRS
-    from rasterio.transform import from_origin
 
     nx, ny = int(np.ceil(width / res)), int(np.ceil(height / res))
     yy, xx = np.mgrid[0:ny, 0:nx]
@@ -185,7 +191,8 @@ def child(args) -> None:
         import cloudpickle
 
         cloudpickle.register_pickle_by_value(_common)  # worker processes need not find benchmarks/
-        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=procs, dashboard_address="127.0.0.1:0",
+        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=procs,
+                                      dashboard_address="127.0.0.1:0",
                                       **where) as cluster, distributed.Client(cluster) as client:
             # warm the workers (imports, numba cache) outside the timing, as a long-lived cluster would be
             client.run(_warm_worker, str(args.model))
@@ -214,10 +221,10 @@ def _warm_worker(model_path: str) -> None:
     table = riskmap.model_table(MixtureOfExperts.load(model_path))
     riskmap.risk_kernel(np.zeros((2, 2)), np.zeros((2, 2)) + 100, table, limit_pct=30.0)
     out = np.empty((1, riskmap.N_BANDS, 2, 2), np.float32)  # the default bands (no slope bands)
-    riskmap._risk_from_dtm(np.zeros((4, 4), np.float32), 1, 1.0, 1.0, np.zeros(1), np.ones(1, bool), False,
-                           np.full((2, 2), 100.0), np.zeros((1, 1), np.int32), True, False, table.lut, table.arrays(),
-                           30.0, False, out)
-    riskmap._bilinear(np.zeros((2, 2)), 0.5, 1.0, 0.5, 1.0, np.empty((2, 2)))
+    riskmap.risk_from_dtm(np.zeros((4, 4), np.float32), 1, 1.0, 1.0, np.zeros(1), np.ones(1, bool), False,
+                          np.full((2, 2), 100.0), np.zeros((1, 1), np.int32), True, False, table.lut, table.arrays(),
+                          30.0, False, out)
+    riskmap.bilinear(np.zeros((2, 2)), 0.5, 1.0, 0.5, 1.0, np.empty((2, 2)))
 
 
 def run_child(model, dtm, ti, out, *, scheduler="process", threads=None, no_cog=False) -> dict:
@@ -248,25 +255,28 @@ def plot(results: dict, path: Path) -> None:
     ax.bar(["gisslip kernel", "fused reference", "naive numpy"], [v / 1e6 for v in vals],
            color=["tab:blue", "tab:gray", "tab:orange"])
     ax.axhline(0.5 * vals[1] / 1e6, color="k", ls="--", lw=1, label="goal: 50 % of the reference")
-    ax.set(ylabel="M cells/s", title=f"per-cell kernel (ratio {k['ratio_vs_reference']:.2f})", ylim=(0, 1.3 * max(vals) / 1e6))
+    ax.set(ylabel="M cells/s", title=f"per-cell kernel (ratio {k['ratio_vs_reference']:.2f})",
+           ylim=(0, 1.3 * max(vals) / 1e6))
     ax.legend(loc="upper right", fontsize=8)
     ax = axes[1]
     labels = list(e)
     x = np.arange(len(labels))
     ax.bar(x - 0.2, [e[lb]["blocks_cells_per_s"] / 1e6 for lb in labels], 0.4, label="block pass (tiled, compressed)")
-    ax.bar(x + 0.2, [e[lb]["total_cells_per_s"] / 1e6 for lb in labels], 0.4, label="with the COG copy")
-    ax.axhline(5.0, color="k", ls="--", lw=1, label="goal: 5 M cells/s")
+    ax.bar(x + 0.2, [e[lb]["total_cells_per_s"] / 1e6 for lb in labels], 0.4, label="with the final COG")
+    ax.axhline(GOAL_TOTAL_CELLS_PER_S / 1e6, color="k", ls="--", lw=1, label="goal: 8 M cells/s with the COG")
     for i, lb in enumerate(labels):
         ax.annotate(f"{e[lb]['peak_rss_mib']:.0f} MiB", (i, 0.3), ha="center", fontsize=8, color="w")
-    ax.set(xticks=x, xticklabels=[f"{lb} cells" for lb in labels], ylabel="M cells/s", title="end to end (peak RSS in the bars)",
+    ax.set(xticks=x, xticklabels=[f"{lb} cells" for lb in labels], ylabel="M cells/s",
+           title="end to end (peak RSS in the bars)",
            ylim=(0, 1.4 * max(e[lb]["blocks_cells_per_s"] for lb in labels) / 1e6))
     ax.legend(loc="upper left", fontsize=8)
     ax = axes[2]
     secs = [d["one_process_one_core_s"], d["dask_2_workers_s"], d["dask_2_worker_processes_s"]]
     ax.bar(["one core", "2 worker threads\n(--scheduler local)", "2 worker\nprocesses"], secs,
            color=["tab:gray", "tab:blue", "tab:cyan"])
-    ax.axhline(secs[0] / 1.6, color="k", ls="--", lw=1, label="goal: 1.6x faster than one core")
-    ax.set(ylabel="s (block pass, 1e8 cells, best of runs)", title=f"dask: {d['speedup']:.2f}x", ylim=(0, 1.3 * max(secs)))
+    ax.axhline(secs[0] / GOAL_DASK_SPEEDUP, color="k", ls="--", lw=1, label="goal: 1.6x faster than one core")
+    ax.set(ylabel="s (render, 1e8 cells, best of runs)", title=f"dask processes: {d['speedup_worker_processes']:.2f}x",
+           ylim=(0, 1.3 * max(secs)))
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -309,6 +319,9 @@ def main() -> int:
             r["generate_dtm_s"] = gen
             r["blocks_cells_per_s"] = r["cells"] / r["blocks_s"]
             r["total_cells_per_s"] = r["cells"] / r["wall_s"]
+            r["ratio_total_vs_goal"] = r["total_cells_per_s"] / GOAL_TOTAL_CELLS_PER_S
+            r["ratio_cog_step_vs_block_pass"] = r["cog_s"] / r["blocks_s"]
+            r["ratio_peak_rss_vs_1gib"] = r["peak_rss_mib"] / 1024
             results["end_to_end"][label] = r
             last = label
             (tmp / f"risk_{label}.tif").unlink()
@@ -322,15 +335,20 @@ def main() -> int:
             runs["dask2"].append(run_child(model_path, dtm, ti, tmp / "dask.tif", scheduler="dask2", no_cog=True))
             runs["dask2proc"].append(run_child(model_path, dtm, ti, tmp / "daskp.tif", scheduler="dask2proc",
                                                no_cog=True))
-        one, two, procs = (min(runs[k], key=lambda r: r["blocks_s"]) for k in ("one", "dask2", "dask2proc"))
+        # whole renders (block pass and the final file): the workers store their blocks, the client appends them
+        one, two, procs = (min(runs[k], key=lambda r: r["wall_s"]) for k in ("one", "dask2", "dask2proc"))
         results["dask"] = {"cells": one["cells"], "repeats": args.repeats,
-                           "one_process_one_core_s": one["blocks_s"],
-                           "dask_2_workers_s": two["blocks_s"], "speedup": one["blocks_s"] / two["blocks_s"],
-                           "dask_2_worker_processes_s": procs["blocks_s"],
-                           "speedup_worker_processes": one["blocks_s"] / procs["blocks_s"],
-                           "all_runs_s": {k: [r["blocks_s"] for r in v] for k, v in runs.items()},
+                           "one_process_one_core_s": one["wall_s"],
+                           "dask_2_workers_s": two["wall_s"], "speedup": one["wall_s"] / two["wall_s"],
+                           "dask_2_worker_processes_s": procs["wall_s"],
+                           "speedup_worker_processes": one["wall_s"] / procs["wall_s"],
+                           "goal_speedup_worker_processes": GOAL_DASK_SPEEDUP,
+                           "all_runs_s": {k: [r["wall_s"] for r in v] for k, v in runs.items()},
                            "one_process_peak_rss_mib": one["peak_rss_mib"],
-                           "client_peak_rss_mib": two["peak_rss_mib"], "worker_peak_rss_mib": two["worker_peak_rss_mib"]}
+                           "client_peak_rss_mib": two["peak_rss_mib"],
+                           "worker_peak_rss_mib": two["worker_peak_rss_mib"],
+                           "process_client_peak_rss_mib": procs["peak_rss_mib"],
+                           "process_worker_peak_rss_mib": procs["worker_peak_rss_mib"]}
     results["machine"]["load_average_end"] = os.getloadavg()
     write_results("bench_riskmap", results)
     plot(results, RESULTS.with_suffix(".png"))
@@ -342,16 +360,19 @@ def main() -> int:
     print(f"  naive numpy closed form  {k['numpy_cells_per_s'] / 1e6:8.1f} M cells/s")
     print(f"  ratio gisslip/reference  {k['ratio_vs_reference']:8.2f}   (goal >= 0.50)")
     print(f"  max |mean - numpy|       {k['max_abs_diff_mean_vs_numpy_pct']:.2e} %")
-    print("end to end (worst heading, 5 bands)   block pass     with COG    peak RSS   DTM gen")
+    print("end to end (worst heading, 5 bands)   block pass     with COG    vs goal   peak RSS   DTM gen")
     for label, r in results["end_to_end"].items():
         print(f"  {label:4s} {r['cells']:>12,d} cells   {r['blocks_cells_per_s'] / 1e6:6.1f} M/s   "
-              f"{r['total_cells_per_s'] / 1e6:6.1f} M/s   {r['peak_rss_mib']:6.0f} MiB   {r['generate_dtm_s']:5.1f} s")
+              f"{r['total_cells_per_s'] / 1e6:6.1f} M/s   {r['ratio_total_vs_goal']:6.2f}x  "
+              f"{r['peak_rss_mib']:6.0f} MiB"
+              f"   {r['generate_dtm_s']:5.1f} s")
     d = results["dask"]
-    print(f"dask ({d['cells']:,d} cells, block pass, best of {d['repeats']}): one core {d['one_process_one_core_s']:.1f} s, "
+    print(f"dask ({d['cells']:,d} cells, whole render, best of {d['repeats']}): "
+          f"one core {d['one_process_one_core_s']:.1f} s, "
           f"LocalCluster 2 workers (--scheduler local: threads) {d['dask_2_workers_s']:.1f} s, "
-          f"speed-up {d['speedup']:.2f}x (goal >= 1.6); peak RSS {d['client_peak_rss_mib']:.0f} MiB")
-    print(f"  with 2 worker processes instead (as a remote cluster has): {d['dask_2_worker_processes_s']:.1f} s, "
-          f"speed-up {d['speedup_worker_processes']:.2f}x")
+          f"speed-up {d['speedup']:.2f}x; peak RSS {d['client_peak_rss_mib']:.0f} MiB")
+    print(f"  with 2 worker processes (as a remote cluster has): {d['dask_2_worker_processes_s']:.1f} s, "
+          f"speed-up {d['speedup_worker_processes']:.2f}x (goal >= {GOAL_DASK_SPEEDUP})")
     print(f"results: {RESULTS} (plot: {RESULTS.with_suffix('.png')})")
     return 0
 
