@@ -24,6 +24,7 @@ risk map's value for that heading at the cell under the segment's midpoint.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from typing import Any, Literal, NamedTuple
@@ -36,6 +37,8 @@ from gisslip.errors import CRSError, GisslipWarning, InputError
 from gisslip.geoinput import geometries_in, points_xy
 from gisslip.riskmap import (
     DEFAULT_LIMIT_PCT,
+    Grid,
+    Job,
     Prediction,
     inputs_at,
     open_grid,
@@ -271,21 +274,74 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
     InputError
         End points off the DTM, or no passable path between them.
     """
-    from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
 
     job = prepare(model, dtm, ti, classes, Prediction(limit_pct=limit_pct, class_models=class_models,
                                                       footprint_max_distance_m=footprint_max_distance_m))
+    _check_path_options(connectivity, max_nodes, max_p_exceed, spacing_m=(spacing_m, 0.0, True),
+                        margin_m=(margin_m, 0.0, False), risk_weight=(risk_weight, 0.0, False),
+                        unknown_time_factor=(unknown_time_factor, 0.0, True))
+    a, b = (points_xy(p, job.grid.crs_wkt, source=name)[0] for p, name in ((start, "start"), (goal, "goal")))
+    nodes = _search_grid(job.grid, a, b, spacing_m, margin_m, max_nodes)
+    graph = _edge_graph(job, nodes, connectivity, limit_pct, risk_weight=risk_weight, max_p_exceed=max_p_exceed,
+                        unknown_time_factor=unknown_time_factor)
+    s_id, g_id = nodes.nearest(a), nodes.nearest(b)
+    costs, pred = dijkstra(graph, directed=True, indices=s_id, return_predecessors=True)
+    if not np.isfinite(costs[g_id]):
+        raise InputError("no passable path between start and goal on the grid (every route crosses impassable "
+                         "cells; raise max_p_exceed, set unknown_time_factor or widen margin_m)", source="goal")
+    chain = [g_id]
+    while chain[-1] != s_id:
+        chain.append(int(pred[chain[-1]]))
+    pts = np.vstack([a, nodes.xy[chain[::-1]], b])
+    keep = np.r_[True, np.any(np.diff(pts, axis=0) != 0, axis=1)]
+    line = shapely.LineString(pts[keep])
+    seg = _segments_frame(job, *path_segments(line, ROVER_LENGTH_M))
+    summary = _summary(seg, limit_pct)
+    summary.update({"grid_spacing_m": nodes.spacing, "grid_nodes": int(nodes.nx * nodes.ny),
+                    "connectivity": int(connectivity), "grid_cost_m": float(costs[g_id]),
+                    "straight_line_m": float(np.hypot(*(b - a)))})
+    return LeastRiskPath(line, seg, summary)
+
+
+def _check_path_options(connectivity: int, max_nodes: int, max_p_exceed: float | None, **bounded: tuple) -> None:
     if connectivity not in _OFFSETS:
         raise InputError(f"expected connectivity 8 or 16, got {connectivity!r}", source="connectivity")
-    _check_options(spacing_m=(spacing_m, 0.0, True), margin_m=(margin_m, 0.0, False),
-                   risk_weight=(risk_weight, 0.0, False), unknown_time_factor=(unknown_time_factor, 0.0, True))
+    _check_options(**bounded)
     if max_p_exceed is not None and not (0.0 <= max_p_exceed <= 1.0):
         raise InputError(f"expected a probability in [0, 1], got {max_p_exceed!r}", source="max_p_exceed")
     if not (isinstance(max_nodes, int) and max_nodes >= 4):
         raise InputError(f"expected a whole number >= 4, got {max_nodes!r}", source="max_nodes")
-    a, b = (points_xy(p, job.grid.crs_wkt, source=name)[0] for p, name in ((start, "start"), (goal, "goal")))
-    g = job.grid
+
+
+@dataclasses.dataclass(frozen=True)
+class _Nodes:
+    """The search grid: ``nx`` x ``ny`` nodes ``spacing`` apart from (x0, y1), row 0 north."""
+
+    x0: float
+    y1: float
+    spacing: float
+    nx: int
+    ny: int
+
+    @property
+    def xy(self) -> np.ndarray:
+        gx, gy = np.meshgrid(self.x0 + np.arange(self.nx) * self.spacing, self.y1 - np.arange(self.ny) * self.spacing)
+        return np.column_stack([gx.ravel(), gy.ravel()])
+
+    @property
+    def ids(self) -> np.ndarray:
+        return np.arange(self.nx * self.ny).reshape(self.ny, self.nx)
+
+    def nearest(self, p: np.ndarray) -> int:
+        j = int(np.clip(round((p[0] - self.x0) / self.spacing), 0, self.nx - 1))
+        i = int(np.clip(round((self.y1 - p[1]) / self.spacing), 0, self.ny - 1))
+        return i * self.nx + j
+
+
+def _search_grid(g: Grid, a: np.ndarray, b: np.ndarray, spacing_m: float | None, margin_m: float | None,
+                 max_nodes: int) -> _Nodes:
+    """The nodes around the start-goal box (grown by the margin, cut at the DTM), coarsened to ``max_nodes``."""
     t = g.transform
     x0, x1 = t.c, t.c + g.width * t.a
     y1, y0 = t.f, t.f + g.height * t.e
@@ -302,22 +358,23 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
         spacing *= math.sqrt(nx * ny / max_nodes)
         nx, ny = int((bx1 - bx0) // spacing) + 1, int((by1 - by0) // spacing) + 1
         warnings.warn(f"least-risk grid coarsened to {spacing:.1f} m spacing to stay within {max_nodes} nodes",
-                      GisslipWarning, stacklevel=2)
-    xs = bx0 + np.arange(nx) * spacing
-    ys = by1 - np.arange(ny) * spacing  # row 0 north, like the raster
-    gxn, gyn = np.meshgrid(xs, ys)
-    node_xy = np.column_stack([gxn.ravel(), gyn.ravel()])
-    gx, gy, tiv, clv = inputs_at(job, node_xy)
+                      GisslipWarning, stacklevel=3)
+    return _Nodes(bx0, by1, spacing, nx, ny)
 
-    n = nx * ny
-    ids = np.arange(n).reshape(ny, nx)
+
+def _edge_graph(job: Job, nodes: _Nodes, connectivity: int, limit_pct: float, *, risk_weight: float,
+                max_p_exceed: float | None, unknown_time_factor: float | None) -> Any:
+    """The directed graph of the node grid: each edge costs its length times the mean cost of its end
+    nodes, each predicted with the slope along the edge's direction."""
+    from scipy.sparse import csr_matrix
+
+    gx, gy, tiv, clv = inputs_at(job, nodes.xy)
+    ny, nx, ids = nodes.ny, nodes.nx, nodes.ids
     src_l, dst_l, cost_l = [], [], []
     for di, dj in _OFFSETS[connectivity]:
         theta = float(heading_of(dj, -di))  # row offsets run south
-        length = spacing * math.hypot(di, dj)
-        slope = slope_along(gx, gy, theta)
-        out = risk_kernel(slope[None, :], None if tiv is None else tiv[None, :], job.table, limit_pct=limit_pct,
-                          classes=None if clv is None else clv[None, :])[:, 0, :]
+        out = risk_kernel(slope_along(gx, gy, theta)[None, :], None if tiv is None else tiv[None, :], job.table,
+                          limit_pct=limit_pct, classes=None if clv is None else clv[None, :])[:, 0, :]
         tf = time_factor(out[0].astype(float))
         p = out[2].astype(float)
         unknown = ~np.isfinite(tf) & np.isnan(out[0])
@@ -331,35 +388,13 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
         c0, c1 = max(0, -dj), nx - max(0, dj)
         u = ids[r0:r1, c0:c1].ravel()
         v = ids[r0 + di:r1 + di, c0 + dj:c1 + dj].ravel()
-        c = length * 0.5 * (node_cost[u] + node_cost[v])
+        c = nodes.spacing * math.hypot(di, dj) * 0.5 * (node_cost[u] + node_cost[v])
         ok = np.isfinite(c)
         src_l.append(u[ok])
         dst_l.append(v[ok])
         cost_l.append(c[ok])
-    graph = csr_matrix((np.concatenate(cost_l), (np.concatenate(src_l), np.concatenate(dst_l))), shape=(n, n))
-
-    def nearest(p):
-        j = int(np.clip(round((p[0] - bx0) / spacing), 0, nx - 1))
-        i = int(np.clip(round((by1 - p[1]) / spacing), 0, ny - 1))
-        return int(ids[i, j])
-
-    s_id, g_id = nearest(a), nearest(b)
-    costs, pred = dijkstra(graph, directed=True, indices=s_id, return_predecessors=True)
-    if not np.isfinite(costs[g_id]):
-        raise InputError("no passable path between start and goal on the grid (every route crosses impassable "
-                         "cells; raise max_p_exceed, set unknown_time_factor or widen margin_m)", source="goal")
-    chain = [g_id]
-    while chain[-1] != s_id:
-        chain.append(int(pred[chain[-1]]))
-    pts = node_xy[chain[::-1]]
-    pts = np.vstack([a, pts, b])
-    keep = np.r_[True, np.any(np.diff(pts, axis=0) != 0, axis=1)]
-    line = shapely.LineString(pts[keep])
-    seg = _segments_frame(job, *path_segments(line, ROVER_LENGTH_M))
-    summary = _summary(seg, limit_pct)
-    summary.update({"grid_spacing_m": spacing, "grid_nodes": int(n), "connectivity": int(connectivity),
-                    "grid_cost_m": float(costs[g_id]), "straight_line_m": dist})
-    return LeastRiskPath(line, seg, summary)
+    n = nx * ny
+    return csr_matrix((np.concatenate(cost_l), (np.concatenate(src_l), np.concatenate(dst_l))), shape=(n, n))
 
 
 # --------------------------------------------------------------------------- look-ahead
@@ -402,16 +437,33 @@ def gts_lookahead(path: Any, dtm: Any, classes: Any = None, *, mount: Any = None
         ``summary``: ``n_poses``, ``sand_on_path_m``, ``sand_seen_before_m`` (path sand inside
         a footprint from an earlier pose), ``fraction_seen_before``, ``footprints_covering_path``.
     """
-    import geopandas as gpd
-    import rasterio
-
     from gisslip.footprint import GTSMount, gts_footprints
-    from gisslip.slope import plane_gradient, window_half_cells
 
     grid = open_grid(dtm)
     line = shapely.LineString(_coords(path, grid.crs_wkt))
     if not (np.isfinite(pose_spacing_m) and pose_spacing_m > 0):
         raise InputError(f"expected a positive pose spacing in metres, got {pose_spacing_m!r}", source="pose_spacing_m")
+    poses = _path_poses(line, grid, pose_spacing_m)
+    fp = gts_footprints(poses, mount or GTSMount.curiosity(), ground=grid.path if on_dtm else None,
+                        max_range_m=max_range_m)
+    covers = _path_coverage(fp, line, poses["station_m"].to_numpy())
+    samples, sand_m, seen_m = _sand_seen(fp, line, grid, classes)
+    summary = {"n_poses": int(len(fp)), "pose_spacing_m": float(pose_spacing_m), "path_length_m": float(line.length),
+               "sand_on_path_m": sand_m, "sand_seen_before_m": seen_m,
+               "fraction_seen_before": seen_m / sand_m if sand_m > 0 else float("nan"),
+               "footprints_covering_path": int(covers.sum()),
+               "median_footprint_area_m2": float(np.median(fp["area_m2"])) if len(fp) else float("nan")}
+    return GTSLookahead(fp, samples, summary)
+
+
+def _path_poses(line: Any, grid: Grid, pose_spacing_m: float) -> Any:
+    """Poses every ``pose_spacing_m`` along the path: yaw from the path, z, pitch and roll from the
+    rover-scale plane fit of the DTM under each."""
+    import geopandas as gpd
+    import rasterio
+
+    from gisslip.slope import plane_gradient, window_half_cells
+
     total = line.length
     stations = np.arange(0.0, total + 1e-9, pose_spacing_m)
     pts = shapely.line_interpolate_point(line, stations)
@@ -421,8 +473,7 @@ def gts_lookahead(path: Any, dtm: Any, classes: Any = None, *, mount: Any = None
     yaw = heading_of(ahead[:, 0] - behind[:, 0], ahead[:, 1] - behind[:, 1])
     half = window_half_cells(min(grid.res))
     z, gxa, gya = (np.full(len(xy), np.nan) for _ in range(3))
-    t = grid.transform
-    cols, rows = ~t @ (xy[:, 0], xy[:, 1])
+    cols, rows = ~grid.transform @ (xy[:, 0], xy[:, 1])
     rows, cols = np.floor(rows).astype(int), np.floor(cols).astype(int)
     with rasterio.open(grid.path) as ds:
         for k, (r, c) in enumerate(zip(rows, cols, strict=True)):
@@ -437,13 +488,14 @@ def gts_lookahead(path: Any, dtm: Any, classes: Any = None, *, mount: Any = None
     gxa, gya = np.nan_to_num(gxa), np.nan_to_num(gya)
     pitch = np.degrees(np.arctan(gxa * np.sin(th) + gya * np.cos(th)))  # nose up climbing
     roll = -np.degrees(np.arctan(gxa * np.cos(th) - gya * np.sin(th)))  # right side down positive
-    poses = gpd.GeoDataFrame({"pose_id": np.arange(len(xy)), "station_m": stations, "x": xy[:, 0], "y": xy[:, 1],
-                              "z": z, "yaw_deg": yaw, "pitch_deg": pitch, "roll_deg": roll},
-                             geometry=pts, crs=grid.crs_wkt)
-    fp = gts_footprints(poses, mount or GTSMount.curiosity(), ground=grid.path if on_dtm else None,
-                        max_range_m=max_range_m)
+    return gpd.GeoDataFrame({"pose_id": np.arange(len(xy)), "station_m": stations, "x": xy[:, 0], "y": xy[:, 1],
+                             "z": z, "yaw_deg": yaw, "pitch_deg": pitch, "roll_deg": roll},
+                            geometry=pts, crs=grid.crs_wkt)
 
-    # path coverage: the station interval of the path inside each footprint
+
+def _path_coverage(fp: Any, line: Any, stations: np.ndarray) -> np.ndarray:
+    """Add to each footprint the station interval of the path inside it (and how far ahead of its
+    pose that starts); returns which footprints cover the path."""
     inter = shapely.intersection(fp.geometry.values, line)
     covers = ~shapely.is_empty(inter)
     p_from, p_to = np.full(len(fp), np.nan), np.full(len(fp), np.nan)
@@ -454,23 +506,27 @@ def gts_lookahead(path: Any, dtm: Any, classes: Any = None, *, mount: Any = None
     fp["covers_path"] = covers
     fp["path_from_m"], fp["path_to_m"] = p_from, p_to
     fp["ahead_m"] = np.where(covers & (p_to > stations), np.maximum(p_from, stations) - stations, np.nan)
+    return covers
 
-    # sand cells inside each footprint
+
+def _sand_seen(fp: Any, line: Any, grid: Grid, classes: Any) -> tuple[Any, float, float]:
+    """Add the sand cells inside each footprint; the path's samples (every DTM cell) with whether each
+    is sand seen from a pose behind it, and the metres of sand and of sand seen before."""
+    import geopandas as gpd
+
     res = min(grid.res)
     cell_area = grid.res[0] * grid.res[1]
-    samples_st = np.arange(0.0, total + 1e-9, res)
+    samples_st = np.arange(0.0, line.length + 1e-9, res)
     sxy = shapely.get_coordinates(shapely.line_interpolate_point(line, samples_st))
     if classes is not None:
         from gisslip.layers.rasters import SAND
 
         fp["sand_cells"] = _sand_cells(classes, fp.geometry.values, SAND)
-        cls_layer = _class_values(classes, sxy)
-        sand = cls_layer == SAND
+        sand = _class_values(classes, sxy) == SAND
     else:
         fp["sand_cells"] = np.floor(fp["area_m2"].to_numpy() / cell_area).astype(int)
         sand = np.ones(len(sxy), bool)
     fp["sand_area_m2"] = fp["sand_cells"] * cell_area
-
     tree = shapely.STRtree(fp.geometry.values)
     s_i, f_i = tree.query(shapely.points(sxy), predicate="within")
     seen = np.zeros(len(sxy), bool)
@@ -478,14 +534,7 @@ def gts_lookahead(path: Any, dtm: Any, classes: Any = None, *, mount: Any = None
     seen[s_i[before]] = True
     samples = gpd.GeoDataFrame({"station_m": samples_st, "sand": sand, "seen_before": seen & sand},
                                geometry=shapely.points(sxy), crs=grid.crs_wkt)
-    sand_m = float(sand.sum() * res)
-    seen_m = float((seen & sand).sum() * res)
-    summary = {"n_poses": int(len(fp)), "pose_spacing_m": float(pose_spacing_m), "path_length_m": float(total),
-               "sand_on_path_m": sand_m, "sand_seen_before_m": seen_m,
-               "fraction_seen_before": seen_m / sand_m if sand_m > 0 else float("nan"),
-               "footprints_covering_path": int(covers.sum()),
-               "median_footprint_area_m2": float(np.median(fp["area_m2"])) if len(fp) else float("nan")}
-    return GTSLookahead(fp, samples, summary)
+    return samples, float(sand.sum() * res), float((seen & sand).sum() * res)
 
 
 def _class_values(classes: Any, xy: np.ndarray) -> np.ndarray:
