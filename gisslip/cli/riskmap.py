@@ -29,7 +29,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="signed slope along the heading: rover pitch (default) or signed tilt magnitude")
     p.add_argument("--out-of-domain", choices=("flag", "nodata"), default="flag",
                    help="cells outside the training ranges: value and flag (default) or flag only")
-    p.add_argument("--footprint-distance", type=opt.finite_nonnegative, default=10.0, help="footprint TI: farthest footprint, m")
+    p.add_argument("--footprint-distance", type=opt.finite_nonnegative, default=10.0,
+                   help="footprint TI: farthest footprint, m")
     p.add_argument("--block-size", type=opt.at_least_one, default=1024, help="block side, cells (multiple of 512)")
     p.add_argument("--slope-bands", action="store_true",
                    help="also write the signed slope and heading of each cell (bands 6 and 7)")

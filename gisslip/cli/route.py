@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 from gisslip.cli import _options as opt
 
@@ -23,17 +24,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--goal", metavar="X,Y", help="least-risk path to this point")
     p.add_argument("--limit", type=opt.slip_limit, default=30.0, help="slip limit, percent in (0, 100]")
     p.add_argument("--connectivity", type=int, choices=(8, 16), default=16, help="least-risk grid neighbours")
-    p.add_argument("--spacing", type=opt.finite_positive, help="least-risk grid spacing, m (default max(DTM cell, 3 m))")
-    p.add_argument("--risk-weight", type=opt.finite_nonnegative, default=0.0, help="extra cost per metre per unit P(exceed)")
+    p.add_argument("--spacing", type=opt.finite_positive,
+                   help="least-risk grid spacing, m (default max(DTM cell, 3 m))")
+    p.add_argument("--risk-weight", type=opt.finite_nonnegative, default=0.0,
+                   help="extra cost per metre per unit P(exceed)")
     p.add_argument("--lookahead", action="store_true", help="also compute the GTS footprints along the path")
     p.add_argument("-o", "--output", required=True, help="output GeoPackage (layers route_segments, route_path, "
                                                           "gts_lookahead)")
 
 
 def _point(text: str, name: str):
-    from gisslip.errors import InputError
-
     import math
+
+    from gisslip.errors import InputError
 
     try:
         x, y = (float(v) for v in text.split(","))
@@ -69,8 +72,8 @@ def _read_path(path: str):
             if c not in frame.columns:
                 raise SchemaError("expected x and y columns (metres, DTM CRS)", source=p, field=c)
         return np.column_stack([numeric_column(frame, "x", p), numeric_column(frame, "y", p)])
-    lines = get_plugin("traverse").open(p).data
-    return lines.geometry.iloc[:1]
+    layer: Any = get_plugin("traverse").open(p)  # the traverse plugin's vector layer (``.data``: a GeoDataFrame)
+    return layer.data.geometry.iloc[:1]
 
 
 def run(args: argparse.Namespace) -> int:

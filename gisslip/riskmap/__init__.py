@@ -50,14 +50,27 @@ model's value and its flag, so nothing is extrapolated silently; ``"nodata"`` bl
 
 Files
 -----
-Blocks are written to a tiled (512 x 512), band-interleaved, ZSTD-compressed GeoTIFF
-beside the target, and each overview level (factors 2, 4, ... down to about 256 cells) is
-decimated from the same blocks into its own tiled GeoTIFF by nearest neighbour (the cell
-under each overview cell's centre: averaging expert indices or flag bits would mean
-nothing). GDAL's COG driver then copies the block file, with those levels as its
-overviews (through a VRT), to the target as a Cloud Optimized GeoTIFF (``cog=False``
-keeps the tiled GeoTIFF instead). Writes are atomic and the intermediates are removed. The file is tagged ``GISSLIP_LAYER=slip_risk`` with band descriptions, units and
-the run's settings in its metadata.
+One Cloud Optimized GeoTIFF per heading, written in the block pass: tiles of 512 x 512,
+band-interleaved, ZSTD-compressed (by GDAL), in GDAL's COG layout (ghost area, every IFD
+before the data, overviews smallest first, then full resolution, each tile framed by its
+size and its last 4 bytes). Each overview level (factors 2, 4, ... down to about 256 cells)
+is decimated from the same blocks by nearest neighbour (the cell under each overview cell's
+centre: averaging expert indices or flag bits would mean nothing). At the end the header
+and the overviews are put in front of the full-resolution data without copying it
+(:mod:`gisslip.riskmap.writer`). ``cog=False`` writes the same layout without overviews.
+Writes are atomic and the intermediates are removed. The file is tagged
+``GISSLIP_LAYER=slip_risk`` with band descriptions, units and the run's settings in its
+metadata.
+
+Modules
+-------
+``bands`` (bands, flags), ``models`` (fitted models packed for the kernel), ``kernel`` (the
+compiled kernels), ``grid`` and ``ti`` (the DTM grid, windows read onto it, TI resampling and
+footprint lookup), ``job`` (inputs checked into one picklable job), ``block`` (one block's
+inputs and bands), ``state`` (what a render keeps from block to block in one process),
+``encode``, ``tiff`` and ``writer`` (tiles, COG directories, the block writer), ``schedule``
+(this process or dask), ``rendering`` (:func:`render`), ``points`` (:func:`predict_at`),
+``options`` (the settings).
 """
 
 from __future__ import annotations

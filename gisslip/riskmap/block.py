@@ -68,7 +68,8 @@ def compute_block(job: Job, state: BlockState, window: Window) -> tuple[np.ndarr
     """
     if job.kernel_threads:
         before = numba.get_num_threads()
-        numba.set_num_threads(min(job.kernel_threads, numba.config.NUMBA_NUM_THREADS))
+        most = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]  # numba.config sets it at import
+        numba.set_num_threads(min(job.kernel_threads, most))
         try:
             return compute_block(dataclasses.replace(job, kernel_threads=None), state, window)
         finally:

@@ -23,7 +23,7 @@ from gisslip.riskmap.ti import (
     raster_source,
     ti_preview,
 )
-from gisslip.slope import window_half_cells
+from gisslip.slope import SlopeMode, window_half_cells
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,7 +36,7 @@ class Job:
     classes: RasterSource | None
     table: ModelTable
     headings: tuple[Heading, ...]
-    slope_mode: str
+    slope_mode: SlopeMode
     limit_pct: float
     strict: bool
     slope_bands: bool = False

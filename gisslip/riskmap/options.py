@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any, Literal, TypedDict, Union
+from typing import TYPE_CHECKING, Any, Literal, TypedDict, TypeVar, Union
 
 from gisslip.errors import InputError
 from gisslip.riskmap.bands import DEFAULT_LIMIT_PCT, Heading
@@ -33,7 +33,28 @@ Compression = Literal["zstd", "deflate", "lzw"]
 
 @dataclasses.dataclass(frozen=True)
 class Prediction:
-    """What each cell's prediction depends on besides the inputs (see :func:`~gisslip.riskmap.render`)."""
+    """What each cell's prediction depends on besides the inputs.
+
+    Attributes
+    ----------
+    heading : float, "worst" or sequence of them
+        Heading, degrees clockwise from grid north; ``"worst"``: straight uphill. Several
+        headings write one file each (``OUT_h90.tif``, ``OUT_worst.tif``, ...).
+    limit_pct : float
+        Slip limit of the ``p_exceed`` band, percent.
+    class_models : mapping of int to model or None, optional
+        Models for non-sand classes, e.g. ``{2: slope_only_fit, 5: None}``.
+    footprint_max_distance_m : float
+        Footprint TI: the farthest a cell may be from its footprint, metres.
+    ti_resampling : {"bilinear", "nearest", "cubic"}
+        GDAL resampling of a TI raster onto the DTM grid.
+    slope_mode : {"pitch", "tilt"}
+        See :func:`gisslip.slope.slope_along`.
+    out_of_domain : {"flag", "nodata"}
+        Out-of-training-range cells: value and flag, or flag only.
+    rover_length_m : float
+        Side of the slope plane-fit window, metres (Curiosity: 3 m).
+    """
 
     heading: Heading | Sequence[Heading] = "worst"
     limit_pct: float = DEFAULT_LIMIT_PCT
@@ -47,7 +68,22 @@ class Prediction:
 
 @dataclasses.dataclass(frozen=True)
 class Layout:
-    """How the output file is cut and written."""
+    """How the output file is cut and written.
+
+    Attributes
+    ----------
+    block_size : int
+        Block size: about ``block_size`` x ``block_size`` cells per block (blocks are one
+        row of 512-cell tiles, as wide as that makes them).
+    cog : bool
+        A Cloud Optimized GeoTIFF with overviews (else the same tiled layout without them).
+    compress : {"zstd", "deflate", "lzw"}
+        Compression of the tiles.
+    slope_bands : bool
+        Also write bands 6 and 7 (:data:`~gisslip.riskmap.SLOPE_BANDS`): the signed slope and
+        the heading each cell was evaluated at. Off by default: two more float bands to
+        compress cost about a third of the block pass, and the slope is the DTM's.
+    """
 
     block_size: int = 1024
     cog: bool = True
@@ -57,7 +93,22 @@ class Layout:
 
 @dataclasses.dataclass(frozen=True)
 class Execution:
-    """Where the blocks are computed."""
+    """Where the blocks are computed.
+
+    Attributes
+    ----------
+    scheduler : None, "local", address or distributed.Client
+        None: this process. ``"local"``: a dask LocalCluster of ``n_workers`` single-thread
+        workers in this process (default one per CPU). An address (``tcp://host:8786``) or a
+        Client: that cluster, whose workers must read the same paths and write beside the
+        output (they store their encoded blocks there; this process appends them). Results
+        equal the single-process run.
+    n_workers : int, optional
+        Workers of the ``"local"`` cluster.
+    threads : int, optional
+        Single-process run: 1 keeps it on one core (kernel and I/O in one thread);
+        default: every core for the kernel and a writer thread overlapping it.
+    """
 
     scheduler: Scheduler = None
     n_workers: int | None = None
@@ -103,12 +154,17 @@ class RenderOptions:
     def of(cls, options: RenderOptions | None = None, **keywords: Any) -> RenderOptions:
         """``options`` (default: all defaults) with each keyword replacing its field."""
         base = options or cls()
-        parts = {"prediction": base.prediction, "layout": base.layout, "execution": base.execution}
-        for name, part in list(parts.items()):
-            fields = {f.name for f in dataclasses.fields(part)}
-            mine = {k: keywords.pop(k) for k in list(keywords) if k in fields}
-            if mine:
-                parts[name] = dataclasses.replace(part, **mine)
+        out = cls(_with(base.prediction, keywords), _with(base.layout, keywords), _with(base.execution, keywords))
         if keywords:
             raise InputError(f"unexpected render keywords {sorted(keywords)}", source="render")
-        return cls(**parts)
+        return out
+
+
+_Part = TypeVar("_Part", Prediction, Layout, Execution)
+
+
+def _with(part: _Part, keywords: dict[str, Any]) -> _Part:
+    """``part`` with the keywords that name its fields (taken out of ``keywords``)."""
+    names = {f.name for f in dataclasses.fields(part)}
+    mine = {k: keywords.pop(k) for k in list(keywords) if k in names}
+    return dataclasses.replace(part, **mine) if mine else part

@@ -83,43 +83,14 @@ def render(model: ModelLike, dtm: RasterLike, ti: Any = None, output: str | os.P
     classes : path or RasterLayer, optional
         Terrain classes (nearest-neighbour onto the DTM grid).
     options : RenderOptions, optional
-        Every setting below at once; a keyword given as well replaces its field.
-    heading : float, "worst" or sequence of them
-        Heading, degrees clockwise from grid north; ``"worst"``: straight uphill.
-    limit_pct : float
-        Slip limit of the ``p_exceed`` band, percent.
-    class_models : mapping of int to model or None, optional
-        Models for non-sand classes, e.g. ``{2: slope_only_fit, 5: None}``.
-    footprint_max_distance_m : float
-        Footprint TI: the farthest a cell may be from its footprint, metres.
-    ti_resampling : {"bilinear", "nearest", "cubic"}
-        GDAL resampling of a TI raster onto the DTM grid.
-    slope_mode : {"pitch", "tilt"}
-        See :func:`gisslip.slope.slope_along`.
-    out_of_domain : {"flag", "nodata"}
-        Out-of-training-range cells: value and flag, or flag only.
-    rover_length_m : float
-        Side of the slope plane-fit window, metres (Curiosity: 3 m).
-    block_size : int
-        Block side, cells (rounded up to a multiple of 512, the tile size).
-    cog : bool
-        Write a Cloud Optimized GeoTIFF with overviews (else a tiled GeoTIFF without them).
-    compress : {"zstd", "deflate", "lzw"}
-        Compression of the tiles.
-    slope_bands : bool
-        Also write bands 6 and 7 (:data:`~gisslip.riskmap.SLOPE_BANDS`): the signed slope and
-        the heading each cell was evaluated at. Off by default: two more float bands to
-        compress cost about a third of the block pass, and the slope is the DTM's.
-    scheduler : None, "local", address or distributed.Client
-        None: this process. ``"local"``: a dask LocalCluster of ``n_workers`` single-thread
-        workers (default one per CPU). An address (``tcp://host:8786``): that cluster, whose
-        workers must read the same paths and write beside ``output``. Results equal the
-        single-process run.
-    n_workers : int, optional
-        Workers of the ``"local"`` cluster.
-    threads : int, optional
-        Single-process run: 1 keeps it on one core (kernel and I/O in one thread);
-        default: every core for the kernel and a writer thread overlapping it.
+        Every setting at once (:class:`~gisslip.riskmap.options.Prediction`: ``heading``,
+        ``limit_pct``, ``class_models``, ``footprint_max_distance_m``, ``ti_resampling``,
+        ``slope_mode``, ``out_of_domain``, ``rover_length_m``;
+        :class:`~gisslip.riskmap.options.Layout`: ``block_size``, ``cog``, ``compress``,
+        ``slope_bands``; :class:`~gisslip.riskmap.options.Execution`: ``scheduler``,
+        ``n_workers``, ``threads``; each documented there).
+    **keywords
+        Any of those settings by name (``heading=90.0, cog=False``), replacing its field of ``options``.
 
     Returns
     -------
