@@ -417,3 +417,128 @@ def test_dask_strips_split_the_blocks_by_column_and_keep_every_block_once():
     assert sorted(w for s in strips for w in s) == sorted(windows)
     assert max(w[0] for w in strips[0]) < min(w[0] for w in strips[1])  # left strip, right strip
     assert riskmap.strips(windows, grid.width, 1) == [windows]
+
+
+# ----------------------------------------------------------------------------------------
+# The COG is laid out in the block pass; dask workers store their own blocks
+# ----------------------------------------------------------------------------------------
+def _cog_layout_errors(path) -> list[str]:
+    """GDAL's validate_cloud_optimized_geotiff rules, read with tifffile (an independent TIFF reader):
+    the main IFD first, the overviews' IFDs after it, every IFD before the data, overview data smallest
+    first and before the full resolution, tiles of each band in row-major order, each framed by its
+    size (uint32) before it and its last 4 bytes after it."""
+    import struct
+
+    import tifffile
+
+    errors = []
+    with tifffile.TiffFile(path) as tif, open(path, "rb") as fh:
+        pages = list(tif.pages)
+        ifds = [p.offset for p in pages]
+        if ifds != sorted(ifds) or pages[0].is_reduced or not all(p.is_reduced for p in pages[1:]):
+            errors.append(f"IFDs out of order: {ifds}")
+        first = [min(o for o in p.dataoffsets if o) for p in pages]
+        if min(first) < max(ifds):
+            errors.append("tile data before an IFD")
+        if first != sorted(first, reverse=True):
+            errors.append(f"data not smallest overview first, full resolution last: {first}")
+        for k, p in enumerate(pages):
+            per_band = np.reshape(p.dataoffsets, (p.samplesperpixel, -1))
+            if any((np.diff(b) <= 0).any() for b in per_band):
+                errors.append(f"image {k}: tiles of a band not in row-major order")
+            for off, n in zip(p.dataoffsets, p.databytecounts, strict=True):
+                fh.seek(off - 4)
+                framed = fh.read(n + 8)
+                if struct.unpack("<I", framed[:4])[0] != n or framed[-8:-4] != framed[-4:]:
+                    errors.append(f"image {k}: tile at {off} without its leader or trailer")
+                    break
+        fh.seek(0)
+        head = fh.read(200)
+    if b"GDAL_STRUCTURAL_METADATA_SIZE=" not in head or b"LAYOUT=IFDS_BEFORE_DATA" not in head:
+        errors.append("no ghost area")
+    return errors
+
+
+def test_the_cog_is_laid_out_as_gdal_validates_it(model, scene, tmp_path):
+    out = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "r.tif", heading=[45.0, "worst"],
+                         block_size=512, slope_bands=True)
+    for path in out.paths.values():
+        assert _cog_layout_errors(path) == []
+        with rasterio.open(path) as ds:
+            assert ds.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG" and ds.overviews(1) == [2]
+    # the same rules catch a file that breaks them: GDAL's own GeoTIFF (data before the IFDs)
+    with rasterio.open(out.paths["worst"]) as src:
+        profile = src.profile | {"driver": "GTiff"}
+        with rasterio.open(tmp_path / "plain.tif", "w", **profile) as dst:
+            dst.write(src.read())
+    assert _cog_layout_errors(tmp_path / "plain.tif") != []
+
+
+def test_gdal_validator_accepts_the_cog(model, scene, tmp_path):
+    """GDAL's own validate_cloud_optimized_geotiff.py (Debian's python3-gdal), with --full-check."""
+    import os
+    import shutil
+    import subprocess
+
+    system = shutil.which("python3", path="/usr/bin")
+    has = system and subprocess.run([system, "-c", "import osgeo_utils.samples.validate_cloud_optimized_geotiff"],
+                                    capture_output=True).returncode == 0
+    if not has:
+        if os.environ.get("GISSLIP_REQUIRE_QGIS") == "1":
+            pytest.fail("GISSLIP_REQUIRE_QGIS=1 but python3-gdal's validate_cloud_optimized_geotiff is missing")
+        pytest.skip("python3-gdal (validate_cloud_optimized_geotiff) not installed")
+    out = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "r.tif", heading="worst",
+                         compress="deflate")
+    proc = subprocess.run([system, "-m", "osgeo_utils.samples.validate_cloud_optimized_geotiff", "--full-check=yes",
+                           str(out.paths["worst"])], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "is a valid cloud optimized GeoTIFF" in proc.stdout, proc.stdout + proc.stderr
+
+
+def test_header_goes_in_front_of_the_data_with_or_without_insert_range(tmp_path):
+    from gisslip.riskmap.writer import prepend
+
+    rng = np.random.default_rng(5)
+    data, ov = rng.bytes(3 * 4096 + 17), rng.bytes(1000)
+    (tmp_path / "ov").write_bytes(ov)
+    files = []
+    for insert in (True, False):
+        path = tmp_path / f"f{insert}"
+        path.write_bytes(data)
+        prepend(path, b"HEADER", [(tmp_path / "ov", 100)], 8192, insert=insert)
+        files.append(path.read_bytes())
+    expected = b"HEADER" + b"\0" * 94 + ov + b"\0" * (8192 - 1100) + data
+    assert files[0] == expected and files[1] == expected
+    with pytest.raises(RuntimeError, match="overrun"):
+        prepend(tmp_path / "fTrue", b"H" * 9000, [], 8192)
+
+
+def test_every_compression_reads_back_the_same_bands(model, scene, tmp_path):
+    maps = {c: riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / f"{c}.tif", heading=0.0,
+                              compress=c, cog=False) for c in ("zstd", "deflate", "lzw")}
+    for c in ("deflate", "lzw"):
+        assert_raster_equal(maps["zstd"].paths[0.0], maps[c].paths[0.0], rtol=0, atol=0)
+
+
+def test_cluster_workers_store_their_blocks_and_return_only_a_record(model, scene, tmp_path, dask_client):
+    import pickle
+
+    from gisslip.riskmap.encode import StoredBlock, TileLayout, encode_block
+    from gisslip.riskmap.schedule import encode_on_worker
+
+    job = riskmap.prepare(model, scene / "dtm.tif", scene / "ti.tif")
+    layout = TileLayout(SIZE, SIZE, (2,), "zstd")
+    window = (0, 0, SIZE, 512)
+    path = tmp_path / "block.tiles"
+    result = dask_client.submit(encode_on_worker, job, riskmap.BlockState(), layout, window, str(path), -1,
+                                pure=False).result()
+    assert isinstance(result, StoredBlock) and len(pickle.dumps(result)) < 16_000  # the record, not the block
+    assert path.stat().st_size > 1_000_000  # the block's tiles and overview piece are in the file
+    here = encode_block(*riskmap.compute_block(job, riskmap.BlockState(), window), window, layout)
+    back = result.load()
+    assert not path.exists()  # appended: the client removes it
+    assert back.tiles == here.tiles
+    np.testing.assert_array_equal(back.pieces[0][0].data.view(np.uint32), here.pieces[0][0].data.view(np.uint32))
+    # a whole render on the cluster leaves no block file behind
+    riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "d.tif", block_size=512,
+                   scheduler=dask_client)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif"]

@@ -58,7 +58,8 @@ def test_least_risk_path_avoids_the_steep_band_and_knows_up_from_down(model, tmp
     write_raster(tmp_path / "dtm.tif", Z, transform=from_origin(-100, 100, 1, 1), crs=SCENE_CRS, nodata=-9999.0)
     rng = np.random.default_rng(2)
     slope = rng.uniform(-15, 18, 300)
-    steep = MixtureOfExperts(n_experts=1, degree=2).fit(slope, np.clip(5 + 4 * slope + rng.normal(0, 2, 300), -100, 100))
+    slip = np.clip(5 + 4 * slope + rng.normal(0, 2, 300), -100, 100)
+    steep = MixtureOfExperts(n_experts=1, degree=2).fit(slope, slip)
     best = route.least_risk_path(steep, tmp_path / "dtm.tif", None, (0, -40), (0, 40), connectivity=16,
                                  margin_m=45.0)
     straight, s_sum = route.route_risk(steep, tmp_path / "dtm.tif", None, [(0, -40), (0, 40)])
