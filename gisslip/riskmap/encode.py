@@ -53,7 +53,7 @@ class EncodedBlock:
     their compressed sizes, and the overview pieces."""
 
     window: Window
-    tiles: list[bytes]
+    tiles: list[bytes | memoryview]
     sizes: list[np.ndarray]  # per heading: int64 (bands, tiles across)
     pieces: list[list[Piece]]
     flag_counts: np.ndarray
@@ -87,10 +87,10 @@ class StoredBlock:
             data = fh.read()
         os.unlink(self.path)
         view, at = memoryview(data), 0
-        tiles: list[bytes] = []
+        tiles: list[bytes | memoryview] = []
         pieces: list[list[Piece]] = [[] for _ in self.tile_bytes]
         for k, n in enumerate(self.tile_bytes):
-            tiles.append(bytes(view[at:at + n]))
+            tiles.append(view[at:at + n])  # a view: the bytes are read once, and written once
             at += n
             for kk, f, row, col, shape in self.pieces:
                 if kk == k:
@@ -124,7 +124,8 @@ def decimate(bands: np.ndarray, window: Window, f: int, layout: TileLayout) -> P
 def encode_block(block: np.ndarray, flag_counts: np.ndarray, window: Window, layout: TileLayout) -> EncodedBlock:
     """Compress a computed block (``(headings, bands, rows <= 512, cols)``) and cut its overview pieces."""
     creation = COMPRESS[layout.compress]
-    tiles, sizes, pieces = [], [], []
+    tiles: list[bytes | memoryview] = []
+    sizes, pieces = [], []
     for k in range(block.shape[0]):
         per_band = encode_tiles(block[k], creation)
         tiles.append(b"".join(framed(t) for band in per_band for t in band))

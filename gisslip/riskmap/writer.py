@@ -131,7 +131,7 @@ class _Target:
             stack.callback(path.unlink, missing_ok=True)
             self.levels.append(_Level(f, layout, n_bands, path))
 
-    def append(self, window: Window, tiles: bytes, sizes: np.ndarray, pieces: Sequence[Piece]) -> None:
+    def append(self, window: Window, tiles: bytes | memoryview, sizes: np.ndarray, pieces: Sequence[Piece]) -> None:
         col, row = window[0] // TILE, window[1] // TILE
         start = self.data.tell()
         at = start + 4 + np.concatenate([[0], np.cumsum(sizes.ravel() + 8)[:-1]]).reshape(sizes.shape)
