@@ -221,13 +221,18 @@ def _warm_worker(model_path: str) -> None:
     table = riskmap.model_table(MixtureOfExperts.load(model_path))
     riskmap.risk_kernel(np.zeros((2, 2)), np.zeros((2, 2)) + 100, table, limit_pct=30.0)
     out = np.empty((1, riskmap.N_BANDS, 2, 2), np.float32)  # the default bands (no slope bands)
-    riskmap.risk_from_dtm(np.zeros((4, 4), np.float32), 1, 1.0, 1.0, np.zeros(1), np.ones(1, bool), False,
-                          np.full((2, 2), 100.0), np.zeros((1, 1), np.int32), True, False, table.lut, table.arrays(),
-                          30.0, False, out)
-    riskmap.bilinear(np.zeros((2, 2)), 0.5, 1.0, 0.5, 1.0, np.empty((2, 2)))
+    # a --baseline checkout (before issue 14) has the kernels under their old private names
+    risk_from_dtm = getattr(riskmap, "risk_from_dtm", None) or riskmap._risk_from_dtm
+    bilinear = getattr(riskmap, "bilinear", None) or riskmap._bilinear
+    risk_from_dtm(np.zeros((4, 4), np.float32), 1, 1.0, 1.0, np.zeros(1), np.ones(1, bool), False,
+                  np.full((2, 2), 100.0), np.zeros((1, 1), np.int32), True, False, table.lut, table.arrays(),
+                  30.0, False, out)
+    bilinear(np.zeros((2, 2)), 0.5, 1.0, 0.5, 1.0, np.empty((2, 2)))
 
 
-def run_child(model, dtm, ti, out, *, scheduler="process", threads=None, no_cog=False) -> dict:
+def run_child(model, dtm, ti, out, *, scheduler="process", threads=None, no_cog=False,
+              code: Path | None = None) -> dict:
+    """One render in a fresh process; ``code``: a checkout whose ``gisslip`` it imports instead."""
     cmd = [sys.executable, __file__, "--child", "--model", str(model), "--dtm", str(dtm), "--ti", str(ti),
            "--out", str(out), "--scheduler", scheduler]
     if threads:
@@ -235,6 +240,8 @@ def run_child(model, dtm, ti, out, *, scheduler="process", threads=None, no_cog=
     if no_cog:
         cmd += ["--no-cog"]
     env = dict(os.environ, GISSLIP_PROGRESS="0")
+    if code is not None:
+        env["PYTHONPATH"] = str(code)
     res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
     if res.returncode != 0:
         raise RuntimeError(res.stderr[-3000:])
@@ -283,6 +290,25 @@ def plot(results: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def _baseline_code(rev: str, tmp: Path) -> Path:
+    """The ``gisslip`` package of git revision ``rev``, extracted under ``tmp``."""
+    dest = tmp / "baseline"
+    dest.mkdir()
+    archive = subprocess.run(["git", "-C", str(HERE.parent), "archive", rev, "gisslip"], capture_output=True,
+                             check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    return dest
+
+
+def _baseline_runs(model_path: Path, dtm: Path, ti: Path, tmp: Path, code: Path, ours: dict, rev: str) -> dict:
+    """The baseline revision's end-to-end render and its one-core / 2-worker-process runs, beside ours."""
+    e2e = run_child(model_path, dtm, ti, tmp / "base.tif", code=code)
+    (tmp / "base.tif").unlink()
+    return {"revision": rev, "wall_s": e2e["wall_s"], "total_cells_per_s": e2e["cells"] / e2e["wall_s"],
+            "peak_rss_mib": e2e["peak_rss_mib"], "ratio_total_speed_ours_vs_baseline": e2e["wall_s"] / ours["wall_s"],
+            "ratio_peak_rss_ours_vs_baseline": ours["peak_rss_mib"] / e2e["peak_rss_mib"]}
+
+
 def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true", help="1e6 and 1e7 cells only")
@@ -292,6 +318,8 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=3, help="runs of each dask comparison (best of them)")
     p.add_argument("--threads", type=int)
     p.add_argument("--no-cog", action="store_true")
+    p.add_argument("--baseline", metavar="REV", help="also time the code of git revision REV on the largest case "
+                   "(e.g. 7e28806, before issue 14), in the same run, as the baseline of the ratios")
     args = p.parse_args()
     if args.child:
         child(args)
@@ -327,6 +355,11 @@ def main() -> int:
             (tmp / f"risk_{label}.tif").unlink()
         label = last
         dtm, ti = tmp / f"dtm_{label}.tif", tmp / f"ti_{label}.tif"
+        base = _baseline_code(args.baseline, tmp) if args.baseline else None
+        if base is not None:
+            print(f"baseline {args.baseline} on {label} ...", flush=True)
+            results["baseline"] = _baseline_runs(model_path, dtm, ti, tmp, base, results["end_to_end"][label],
+                                                 args.baseline)
         print(f"one core vs dask 2 workers on {label} ...", flush=True)
         # alternated and repeated, the best of each: the host's load moves single runs by 20 %
         runs: dict[str, list[dict]] = {"one": [], "dask2": [], "dask2proc": []}
@@ -373,6 +406,11 @@ def main() -> int:
           f"speed-up {d['speedup']:.2f}x; peak RSS {d['client_peak_rss_mib']:.0f} MiB")
     print(f"  with 2 worker processes (as a remote cluster has): {d['dask_2_worker_processes_s']:.1f} s, "
           f"speed-up {d['speedup_worker_processes']:.2f}x (goal >= {GOAL_DASK_SPEEDUP})")
+    if "baseline" in results:
+        b = results["baseline"]
+        print(f"baseline {b['revision']} end to end with COG: {b['total_cells_per_s'] / 1e6:.1f} M cells/s, "
+              f"{b['peak_rss_mib']:.0f} MiB; ours {b['ratio_total_speed_ours_vs_baseline']:.2f}x as fast, "
+              f"{b['ratio_peak_rss_ours_vs_baseline']:.2f}x the memory")
     print(f"results: {RESULTS} (plot: {RESULTS.with_suffix('.png')})")
     return 0
 
