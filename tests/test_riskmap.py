@@ -271,7 +271,8 @@ def test_bad_inputs_raise_clear_errors(model, scene, tmp_path):
 @pytest.fixture(scope="module")
 def dask_client():
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0") as cluster, \
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address="127.0.0.1:0") as cluster, \
             distributed.Client(cluster) as client:
         yield client
 
@@ -319,12 +320,12 @@ def test_ti_bilinear_on_the_dtm_grid_equals_gdal_reproject(tmp_path):
     ti[5, 7] = -1.0
     ti[20:22, 30] = -1.0
     write_raster(tmp_path / "ti.tif", ti, transform=from_origin(-350, 360, 17.3, 17.9), crs=SCENE_CRS, nodata=-1.0)
-    grid = riskmap._open_grid(tmp_path / "dtm.tif")
-    src = riskmap._raster_source(tmp_path / "ti.tif", grid, "bilinear", "ti")
+    grid = riskmap.open_grid(tmp_path / "dtm.tif")
+    src = riskmap.raster_source(tmp_path / "ti.tif", grid, "bilinear", "ti")
     assert src.same_crs and not src.same_grid
     for window in [(0, 0, 700, 700), (100, 250, 313, 97)]:
-        fast = riskmap._resample(src, grid, *window)
-        gdal = riskmap._resample(dataclasses.replace(src, same_crs=False), grid, *window)
+        fast = riskmap.resample(src, grid, *window, riskmap.BlockState())
+        gdal = riskmap.resample(dataclasses.replace(src, same_crs=False), grid, *window, riskmap.BlockState())
         np.testing.assert_array_equal(np.isnan(fast), np.isnan(gdal))
         np.testing.assert_allclose(fast, gdal, rtol=1e-10, equal_nan=True)
         if window[0] == 0:  # the whole grid: nodata pixels and the raster's edge both show
@@ -337,13 +338,14 @@ import numpy as np, rasterio
 from rasterio.windows import Window
 from gisslip import riskmap
 path, expected = sys.argv[1], np.load(sys.argv[2])
-riskmap._reader(path).read(1, window=Window(0, 0, 1, 1))  # the cached handle is open and has read
+state = riskmap.BlockState()
+state.reader(path).read(1, window=Window(0, 0, 1, 1))  # the cached handle is open and has read
 pid = os.fork()
 ok = True
 with rasterio.Env(GDAL_CACHEMAX=1):  # bytes: no block cache, every read goes to the file
     for r in list(range(0 if pid else 16, 1024, 32)) * 3:
         try:
-            ok &= np.array_equal(riskmap._reader(path).read(1, window=Window(0, r, 1024, 16)), expected[r:r + 16])
+            ok &= np.array_equal(state.reader(path).read(1, window=Window(0, r, 1024, 16)), expected[r:r + 16])
         except rasterio.errors.RasterioIOError:
             ok = False
 if pid == 0:
@@ -370,15 +372,16 @@ def test_a_thread_that_closed_its_readers_first_can_still_read(scene):
     import threading
 
     errors = []
+    state = riskmap.BlockState()
 
     def work():
         try:
-            riskmap._close_readers()  # as a render's finally does on a thread that never read
-            assert riskmap._reader(str(scene / "dtm.tif")).width == SIZE
+            state.close()  # as a render's finally does on a thread that never read
+            assert state.reader(str(scene / "dtm.tif")).width == SIZE
         except Exception as exc:  # noqa: BLE001 - reported to the test's thread
             errors.append(exc)
         finally:
-            riskmap._close_readers()
+            state.close()
 
     t = threading.Thread(target=work)
     t.start()
@@ -401,7 +404,7 @@ def test_kernel_equals_the_closed_form_for_one_two_and_three_experts(n_experts):
     t_in = t if n_experts > 1 else None
     out = riskmap.risk_kernel(s, t_in, riskmap.model_table(cf), limit_pct=20.0)
     ref = cf.evaluate(s, t_in, 20.0)
-    for band, want in zip(out[:3], (ref.mean, ref.std, ref.p_exceed)):
+    for band, want in zip(out[:3], (ref.mean, ref.std, ref.p_exceed), strict=True):
         np.testing.assert_array_max_ulp(band, want.astype(np.float32), maxulp=2)
     np.testing.assert_array_equal(out[3], ref.expert)
     assert (out[4] > 0).any()  # the inputs do reach outside the training ranges
@@ -409,8 +412,133 @@ def test_kernel_equals_the_closed_form_for_one_two_and_three_experts(n_experts):
 
 def test_dask_strips_split_the_blocks_by_column_and_keep_every_block_once():
     grid = type("G", (), {"width": 5000, "height": 3000})()
-    windows = riskmap._windows(grid, 1024)
-    strips = riskmap._strips(windows, grid.width, 2)
+    windows = riskmap.block_windows(grid, 1024)
+    strips = riskmap.strips(windows, grid.width, 2)
     assert sorted(w for s in strips for w in s) == sorted(windows)
     assert max(w[0] for w in strips[0]) < min(w[0] for w in strips[1])  # left strip, right strip
-    assert riskmap._strips(windows, grid.width, 1) == [windows]
+    assert riskmap.strips(windows, grid.width, 1) == [windows]
+
+
+# ----------------------------------------------------------------------------------------
+# The COG is laid out in the block pass; dask workers store their own blocks
+# ----------------------------------------------------------------------------------------
+def _cog_layout_errors(path) -> list[str]:
+    """GDAL's validate_cloud_optimized_geotiff rules, read with tifffile (an independent TIFF reader):
+    the main IFD first, the overviews' IFDs after it, every IFD before the data, overview data smallest
+    first and before the full resolution, tiles of each band in row-major order, each framed by its
+    size (uint32) before it and its last 4 bytes after it."""
+    import struct
+
+    import tifffile
+
+    errors = []
+    with tifffile.TiffFile(path) as tif, open(path, "rb") as fh:
+        pages = list(tif.pages)
+        ifds = [p.offset for p in pages]
+        if ifds != sorted(ifds) or pages[0].is_reduced or not all(p.is_reduced for p in pages[1:]):
+            errors.append(f"IFDs out of order: {ifds}")
+        first = [min(o for o in p.dataoffsets if o) for p in pages]
+        if min(first) < max(ifds):
+            errors.append("tile data before an IFD")
+        if first != sorted(first, reverse=True):
+            errors.append(f"data not smallest overview first, full resolution last: {first}")
+        for k, p in enumerate(pages):
+            per_band = np.reshape(p.dataoffsets, (p.samplesperpixel, -1))
+            if any((np.diff(b) <= 0).any() for b in per_band):
+                errors.append(f"image {k}: tiles of a band not in row-major order")
+            for off, n in zip(p.dataoffsets, p.databytecounts, strict=True):
+                fh.seek(off - 4)
+                framed = fh.read(n + 8)
+                if struct.unpack("<I", framed[:4])[0] != n or framed[-8:-4] != framed[-4:]:
+                    errors.append(f"image {k}: tile at {off} without its leader or trailer")
+                    break
+        fh.seek(0)
+        head = fh.read(200)
+    if b"GDAL_STRUCTURAL_METADATA_SIZE=" not in head or b"LAYOUT=IFDS_BEFORE_DATA" not in head:
+        errors.append("no ghost area")
+    return errors
+
+
+def test_the_cog_is_laid_out_as_gdal_validates_it(model, scene, tmp_path):
+    out = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "r.tif", heading=[45.0, "worst"],
+                         block_size=512, slope_bands=True)
+    for path in out.paths.values():
+        assert _cog_layout_errors(path) == []
+        with rasterio.open(path) as ds:
+            assert ds.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG" and ds.overviews(1) == [2]
+    # the same rules catch a file that breaks them: GDAL's own GeoTIFF (data before the IFDs)
+    with rasterio.open(out.paths["worst"]) as src:
+        profile = src.profile | {"driver": "GTiff"}
+        with rasterio.open(tmp_path / "plain.tif", "w", **profile) as dst:
+            dst.write(src.read())
+    assert _cog_layout_errors(tmp_path / "plain.tif") != []
+
+
+def test_gdal_validator_accepts_the_cog(model, scene, tmp_path):
+    """GDAL's own validate_cloud_optimized_geotiff.py (Debian's python3-gdal), with --full-check."""
+    import os
+    import shutil
+    import subprocess
+
+    system = shutil.which("python3", path="/usr/bin")
+    has = system and subprocess.run([system, "-c", "import osgeo_utils.samples.validate_cloud_optimized_geotiff"],
+                                    capture_output=True).returncode == 0
+    if not has:
+        if os.environ.get("GISSLIP_REQUIRE_QGIS") == "1":
+            pytest.fail("GISSLIP_REQUIRE_QGIS=1 but python3-gdal's validate_cloud_optimized_geotiff is missing")
+        pytest.skip("python3-gdal (validate_cloud_optimized_geotiff) not installed")
+    out = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "r.tif", heading="worst",
+                         compress="deflate")
+    proc = subprocess.run([system, "-m", "osgeo_utils.samples.validate_cloud_optimized_geotiff", "--full-check=yes",
+                           str(out.paths["worst"])], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "is a valid cloud optimized GeoTIFF" in proc.stdout, proc.stdout + proc.stderr
+
+
+def test_header_goes_in_front_of_the_data_with_or_without_insert_range(tmp_path):
+    from gisslip.riskmap.writer import prepend
+
+    rng = np.random.default_rng(5)
+    data, ov = rng.bytes(3 * 4096 + 17), rng.bytes(1000)
+    (tmp_path / "ov").write_bytes(ov)
+    files = []
+    for insert in (True, False):
+        path = tmp_path / f"f{insert}"
+        path.write_bytes(data)
+        prepend(path, b"HEADER", [(tmp_path / "ov", 100)], 8192, insert=insert)
+        files.append(path.read_bytes())
+    expected = b"HEADER" + b"\0" * 94 + ov + b"\0" * (8192 - 1100) + data
+    assert files[0] == expected and files[1] == expected
+    with pytest.raises(RuntimeError, match="overrun"):
+        prepend(tmp_path / "fTrue", b"H" * 9000, [], 8192)
+
+
+def test_every_compression_reads_back_the_same_bands(model, scene, tmp_path):
+    maps = {c: riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / f"{c}.tif", heading=0.0,
+                              compress=c, cog=False) for c in ("zstd", "deflate", "lzw")}
+    for c in ("deflate", "lzw"):
+        assert_raster_equal(maps["zstd"].paths[0.0], maps[c].paths[0.0], rtol=0, atol=0)
+
+
+def test_cluster_workers_store_their_blocks_and_return_only_a_record(model, scene, tmp_path, dask_client):
+    import pickle
+
+    from gisslip.riskmap.encode import StoredBlock, TileLayout, encode_block
+    from gisslip.riskmap.schedule import encode_on_worker
+
+    job = riskmap.prepare(model, scene / "dtm.tif", scene / "ti.tif")
+    layout = TileLayout(SIZE, SIZE, (2,), "zstd")
+    window = (0, 0, SIZE, 512)
+    path = tmp_path / "block.tiles"
+    result = dask_client.submit(encode_on_worker, job, riskmap.BlockState(), layout, window, str(path), -1,
+                                pure=False).result()
+    assert isinstance(result, StoredBlock) and len(pickle.dumps(result)) < 16_000  # the record, not the block
+    assert path.stat().st_size > 1_000_000  # the block's tiles and overview piece are in the file
+    here = encode_block(*riskmap.compute_block(job, riskmap.BlockState(), window), window, layout)
+    back = result.load()
+    assert not path.exists()  # appended: the client removes it
+    assert back.tiles == here.tiles
+    np.testing.assert_array_equal(back.pieces[0][0].data.view(np.uint32), here.pieces[0][0].data.view(np.uint32))
+    # a whole render on the cluster leaves no block file behind
+    riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "d.tif", block_size=512,
+                   scheduler=dask_client)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif"]
