@@ -41,8 +41,8 @@ class RiskMap:
     n_cells : int
         Cells of the DTM grid.
     seconds : dict
-        Wall time of the block pass (read, slope, TI, kernel, tiled compressed write) and
-        of the COG conversion (overviews and copy), seconds.
+        Wall time of the block pass (read, slope, TI, kernel, tiles compressed and laid out,
+        overviews) and of the COG step (header and overviews put in front of the data), seconds.
     flag_counts : dict
         Heading -> {flag name: cells with that flag set, "predicted": cells with a value}.
     settings : dict

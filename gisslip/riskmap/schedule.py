@@ -30,9 +30,9 @@ def dask_client(scheduler: Scheduler, n_workers: int | None) -> Iterator[tuple[A
     kernel threads per worker).
 
     On one machine the workers are threads: the kernel (numba, ``nogil``) and GDAL release the
-    GIL, so threads compute in parallel, and no 20 MB block is pickled between processes to
-    reach the writing client (with processes the copy costs a third of the gain on 2 cores).
-    A remote cluster (an address) has its own worker processes."""
+    GIL, so threads compute in parallel and hand their encoded blocks over in memory. A
+    remote cluster (an address) has its own worker processes, which store their encoded
+    blocks beside the output for this process to append (:func:`encode_on_worker`)."""
     try:
         from distributed import Client, LocalCluster
     except ImportError:  # pragma: no cover - distributed is in the 'distributed' extra

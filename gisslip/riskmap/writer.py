@@ -84,7 +84,7 @@ class _Level:
         across, down = tiles_across(self.width), tiles_across(self.height)
         self.offsets = np.zeros((n_bands, down, across), np.int64)
         self.counts = np.zeros((n_bands, down, across), np.int64)
-        self.file: BinaryIO = open(path, "wb")  # noqa: SIM115 - closed by close()
+        self.file: BinaryIO = open(path, "wb")  # closed by close()
 
     def place(self, piece: Piece) -> None:
         r0 = piece.row - TILE * self.tile_row
@@ -121,7 +121,7 @@ class _Target:
         self.target = target
         self.data_path = base.with_name(base.name + ".blocks.tif")
         stack.callback(self.data_path.unlink, missing_ok=True)
-        self.data: BinaryIO = open(self.data_path, "wb")  # noqa: SIM115 - closed by close()
+        self.data: BinaryIO = open(self.data_path, "wb")  # closed by close()
         across, down = tiles_across(layout.width), tiles_across(layout.height)
         self.offsets = np.zeros((n_bands, down, across), np.int64)
         self.counts = np.zeros((n_bands, down, across), np.int64)
