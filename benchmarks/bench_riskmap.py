@@ -294,9 +294,11 @@ def _baseline_code(rev: str, tmp: Path) -> Path:
     """The ``gisslip`` package of git revision ``rev``, extracted under ``tmp``."""
     dest = tmp / "baseline"
     dest.mkdir()
-    archive = subprocess.run(["git", "-C", str(HERE.parent), "archive", rev, "gisslip"], capture_output=True,
+    archive = subprocess.run(["git", "-C", str(HERE.parent), "archive", rev, "gisslip", "layers"], capture_output=True,
                              check=True).stdout
     subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    # installed, layers/ is gisslip.layers: put the revision's own there, or this checkout's would be found
+    (dest / "layers").rename(dest / "gisslip" / "layers")
     return dest
 
 

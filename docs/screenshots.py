@@ -23,7 +23,7 @@ def main(run_dir: str = "out") -> None:
     from playwright.sync_api import sync_playwright
 
     run = Run.open(run_dir)
-    viewer = Viewer(run.scene(), run=run, port=0).start()
+    viewer = Viewer(run.scene(), run=run, port=0, per_browser=False).start()  # one panel: the script drives it
     shots = HERE / "img"
     shots.mkdir(exist_ok=True)
     try:

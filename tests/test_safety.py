@@ -450,8 +450,11 @@ def test_no_gui_field_names_a_server_path(viewer_scene):
     from gisslip.scene import Scene
     from gisslip.viewer import Viewer
 
-    with Viewer(Scene.open(viewer_scene)) as v:
-        texts = [h for h in vars(v.gui).values() if type(h).__name__ == "GuiTextHandle"]
+    # the shared panel is built by the same code as each browser's own, and built at start
+    with Viewer(Scene.open(viewer_scene), per_browser=False) as v:
+        handles = vars(v.gui)
+        assert len(handles) > 10, sorted(handles)  # the panel is there: the check below is not vacuous
+        texts = [h for h in handles.values() if type(h).__name__ == "GuiTextHandle"]
         assert texts == []
         assert "save_path" not in vars(v.gui)
 
