@@ -465,8 +465,8 @@ def _footprints_step(chain: _Chain) -> dict:
 
 def _fits_step(chain: _Chain) -> dict:
     """2. TI and albedo per footprint, with the paper's Fig. 2 examples."""
-    fp_path, fits_csv, fits_gpkg = chain.out / "footprints.gpkg", chain.out / "gts_fits.csv", \
-        chain.out / "footprints_ti.gpkg"
+    fp_path = chain.out / "footprints.gpkg"
+    fits_csv, fits_gpkg = chain.out / "gts_fits.csv", chain.out / "footprints_ti.gpkg"
     config, series_layer = chain.config, chain.layer("gts_series")
 
     def run() -> dict:

@@ -117,7 +117,7 @@ def test_no_private_name_of_another_module(module):
         if target == module:
             continue
         taken += [f"line {line}: {target}.{n}" for n in names if n.startswith("_") and not n.startswith("__")
-                  and _target_module(target, n) == target]
+                  and (_target_module(target, n) == target or not _same_package(module, f"{target}.{n}"))]
         if target.rpartition(".")[2].startswith("_") and not _same_package(module, target):
             taken.append(f"line {line}: module {target}")
     assert not taken, f"{module} imports private names: " + "; ".join(taken)
