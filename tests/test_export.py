@@ -9,7 +9,6 @@ import signal
 import sqlite3
 import subprocess
 import sys
-import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -20,6 +19,7 @@ import pyogrio
 import pytest
 import rasterio
 import shapely
+from process_signals import signal_when
 from rasterio.transform import from_origin
 
 from gisslip.crs import GEOGRAPHIC, same_crs, to_lonlat
@@ -633,18 +633,6 @@ export_run(sys.argv[1], sys.argv[2], record=False)
 """
 
 
-def _wait_for_temp(folder: Path, proc: subprocess.Popen, timeout: float = 60.0) -> list[Path]:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        temps = [p for p in folder.iterdir() if ".part" in p.name]
-        if temps:
-            return temps
-        if proc.poll() is not None:
-            raise AssertionError(f"export finished before it could be killed: {proc.stderr.read()}")
-        time.sleep(0.005)
-    raise AssertionError("no temporary file appeared")
-
-
 @pytest.fixture(scope="module")
 def big_run(tmp_path_factory) -> Path:
     return make_run(tmp_path_factory.mktemp("big_run"), size=1200, n_footprints=2000, seed=1)
@@ -664,16 +652,14 @@ def test_killed_export_leaves_earlier_file_byte_identical(big_run, tmp_path, sig
         "signal.signal(signal.SIGTERM, _stop)\n" + _KILL_SCRIPT)
     env = dict(os.environ, GISSLIP_PROGRESS="0")
     proc = subprocess.Popen([sys.executable, "-c", script, str(big_run), str(out)], stderr=subprocess.PIPE, env=env)
-    try:
-        temps = _wait_for_temp(out_dir, proc)
-        time.sleep(0.3)  # well inside the export: tables are being written
-        assert proc.poll() is None, "export finished before the signal"
-        proc.send_signal(sig)
-        proc.wait(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    temps: list[Path] = []
+
+    def temporary_appeared() -> bool:
+        temps[:] = [p for p in out_dir.iterdir() if ".part" in p.name]
+        return bool(temps)
+
+    # 0.3 s more: well inside the export, tables are being written
+    signal_when(proc, temporary_appeared, sig, what="the export's temporary file", delay_s=0.3, timeout=60.0)
     assert _sha(out) == before
     left = sorted(p.name for p in out_dir.iterdir() if p != out)
     if sig == signal.SIGTERM:  # the process unwinds and removes its temporary

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import REPO
+from process_signals import signal_when
 from rasterio.transform import from_origin
 
 from gisslip.errors import InputError
@@ -214,31 +215,6 @@ def test_make_sample_refuses_to_write_over_its_traverse(tmp_path):
 # ----------------------------------------------------------------------------------------
 # 2. A SIGKILL at any moment: the old output intact, the next run leaves no temporaries
 # ----------------------------------------------------------------------------------------
-def _wait_for(pred, proc, timeout=120.0, what=""):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return
-        if proc.poll() is not None:
-            raise AssertionError(f"riskmap ended (exit {proc.returncode}) before {what}: {proc.stderr.read()}")
-        time.sleep(0.005)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
-def _signal_when(proc: subprocess.Popen, ready, sig: int, *, what: str, delay_s: float = 0.0) -> None:
-    """Send ``sig`` to ``proc`` once ``ready()`` holds (and ``delay_s`` more), wait for it to end."""
-    try:
-        _wait_for(ready, proc, what=what)
-        time.sleep(delay_s)
-        assert proc.poll() is None, f"the process finished before the signal ({what})"
-        proc.send_signal(sig)
-        proc.wait(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-
-
 def _temps(folder: Path, kind: str) -> bool:
     return any(p.name.startswith(".risk.tif.") and p.name.endswith(kind) for p in folder.iterdir())
 
@@ -258,7 +234,7 @@ def test_sigkilled_riskmap_leaves_the_old_output_and_the_next_run_cleans_up(larg
     proc = subprocess.Popen([sys.executable, "-m", "gisslip.cli", *map(str, args)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True, env=dict(os.environ, GISSLIP_PROGRESS="0"))
     kind = ".part.tif" if moment == "COG copy" else ".blocks.tif"
-    _signal_when(proc, lambda: _temps(out_dir, kind), signal.SIGKILL, what=f"the {moment}",
+    signal_when(proc, lambda: _temps(out_dir, kind), signal.SIGKILL, what=f"the {moment}",
                  delay_s=1.0 if moment == "block pass" else 0.0)
     left = _hidden(out_dir)
     assert left and all(f".{proc.pid}." in n for n in left), left  # the kill left its pid-tagged temporaries
@@ -280,7 +256,7 @@ def test_sigterm_during_a_riskmap_unwinds_and_leaves_nothing(large, small, tmp_p
                              "--dtm", str(large / "dtm.tif"), "--ti", str(large / "ti.tif"), "-o", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ, GISSLIP_PROGRESS="0"))
-    _signal_when(proc, lambda: _temps(tmp_path, ".blocks.tif"), signal.SIGTERM, what="the block files", delay_s=0.5)
+    signal_when(proc, lambda: _temps(tmp_path, ".blocks.tif"), signal.SIGTERM, what="the block files", delay_s=0.5)
     assert proc.returncode == 130 and "interrupted" in proc.stderr.read()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["risk.tif"] and _sha(out) == before
 
@@ -305,7 +281,7 @@ def test_next_export_removes_what_a_killed_export_left(run_dir, tmp_path):
     out.write_bytes(b"an earlier export" * 1000)
     proc = subprocess.Popen([sys.executable, "-c", _KILL_SCRIPT, str(run_dir), str(out)], stderr=subprocess.PIPE,
                             env=dict(os.environ, GISSLIP_PROGRESS="0"))
-    _signal_when(proc, lambda: any(p.name.endswith(".part.gpkg") for p in tmp_path.iterdir()), signal.SIGKILL,
+    signal_when(proc, lambda: any(p.name.endswith(".part.gpkg") for p in tmp_path.iterdir()), signal.SIGKILL,
                  what="the export's temporary")
     assert _hidden(tmp_path)
     again = gisslip("export", run_dir, "-o", out)
