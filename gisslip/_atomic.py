@@ -2,10 +2,10 @@
 that writing beside leaves when a process is killed.
 
 Every temporary of a target ``NAME`` is named ``.NAME.<random>.<pid>.<kind>`` (``kind`` is
-``part.tif``, ``blocks.tif``, ``ov4.tif``, ``vrt``, ...), in the target's folder. The pid
-tells a later writer of the same target whether the temporary is stale: its process no
-longer runs (or it is older than a day), so a SIGKILL leaves files that the next run to the
-same output removes.
+``part.tif``, ``part.gpkg``, ``blocks.tif``, ``ov4.tiles``, ``b000012.tiles``, ...), in the
+target's folder. The pid tells a later writer of the same target whether the temporary is
+stale: its process no longer runs (or it is older than a day), so a SIGKILL leaves files that
+the next run to the same output removes.
 """
 
 from __future__ import annotations
