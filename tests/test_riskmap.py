@@ -512,6 +512,28 @@ def test_header_goes_in_front_of_the_data_with_or_without_insert_range(tmp_path)
         prepend(tmp_path / "fTrue", b"H" * 9000, [], 8192)
 
 
+def test_gaps_between_regions_collapse_with_or_without_collapse_range(tmp_path):
+    from gisslip.riskmap.filespace import fs_block, squeeze
+
+    block = fs_block(tmp_path)
+    rng = np.random.default_rng(7)
+    starts, used = [0, 4 * block, 9 * block, 10 * block], [block + 5, 3 * block, 0, 2 * block - 1]
+    chunks = [rng.bytes(n) for n in used]
+    files = []
+    for in_place in (True, False):
+        path = tmp_path / f"g{in_place}"
+        with open(path, "wb") as fh:
+            for at, chunk in zip(starts, chunks, strict=True):
+                fh.seek(at)
+                fh.write(chunk)
+        new = squeeze(path, starts, used, in_place=in_place)
+        assert new.tolist() == [0, 2 * block, 5 * block, 5 * block]
+        files.append(path.read_bytes())
+    pad = b"\0" * (block - 5)
+    assert files[0] == files[1] == chunks[0] + pad + chunks[1] + chunks[3]
+    assert len(files[0]) == 7 * block - 1
+
+
 def test_every_compression_reads_back_the_same_bands(model, scene, tmp_path):
     maps = {c: riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / f"{c}.tif", heading=0.0,
                               compress=c, cog=False) for c in ("zstd", "deflate", "lzw")}
@@ -519,26 +541,39 @@ def test_every_compression_reads_back_the_same_bands(model, scene, tmp_path):
         assert_raster_equal(maps["zstd"].paths[0.0], maps[c].paths[0.0], rtol=0, atol=0)
 
 
-def test_cluster_workers_store_their_blocks_and_return_only_a_record(model, scene, tmp_path, dask_client):
+def test_cluster_workers_write_their_tiles_in_place_and_return_only_a_record(model, scene, tmp_path, dask_client):
     import pickle
 
-    from gisslip.riskmap.encode import StoredBlock, TileLayout, encode_block
+    from gisslip.riskmap.encode import Placement, StoredBlock, TileLayout, encode_block
     from gisslip.riskmap.schedule import encode_on_worker
 
     job = riskmap.prepare(model, scene / "dtm.tif", scene / "ti.tif")
     layout = TileLayout(SIZE, SIZE, (2,), "zstd")
     window = (0, 0, SIZE, 512)
-    path = tmp_path / "block.tiles"
-    result = dask_client.submit(encode_on_worker, job, riskmap.BlockState(), layout, window, str(path), -1,
-                                pure=False).result()
+    path, data = tmp_path / "block.tiles", tmp_path / "data.tif"
+    data.write_bytes(b"\xff" * 100)  # the client creates the data file; the region starts past its end
+    placement = Placement((str(data),), 8192, 4 << 20)
+    result = dask_client.submit(encode_on_worker, job, riskmap.BlockState(), layout, window, placement, str(path),
+                                -1, pure=False).result()
     assert isinstance(result, StoredBlock) and len(pickle.dumps(result)) < 16_000  # the record, not the block
-    assert path.stat().st_size > 1_000_000  # the block's tiles and overview piece are in the file
+    assert result.placed and result.tile_bytes == [0]
     here = encode_block(*riskmap.compute_block(job, riskmap.BlockState(), window), window, layout)
+    written = data.read_bytes()  # the worker wrote its tiles at their place, the rest untouched
+    assert written[:100] == b"\xff" * 100 and written[8192:] == here.tiles[0] and len(here.tiles[0]) > 100_000
+    assert path.stat().st_size == here.pieces[0][0].data.nbytes  # only the overview piece is in the block file
     back = result.load()
-    assert not path.exists()  # appended: the client removes it
-    assert back.tiles == here.tiles
+    assert not path.exists()  # read: the client removes it
     np.testing.assert_array_equal(back.pieces[0][0].data.view(np.uint32), here.pieces[0][0].data.view(np.uint32))
-    # a whole render on the cluster leaves no block file behind
+    with pytest.raises(RuntimeError, match="over its reserved"):
+        Placement((str(data),), 0, 10).write([b"x" * 11])
+    # a whole render on the cluster leaves no block file behind, with or without overviews
+    local = riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "here" / "l.tif", block_size=512)
+    for cog in (True, False):
+        riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "d.tif", block_size=512,
+                       scheduler=dask_client, cog=cog)
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif", "data.tif", "here"]
+        assert_raster_equal(local.paths["worst"], tmp_path / "d.tif", rtol=0, atol=0)
+    # the COG the cluster wrote (its blocks' regions squeezed together) keeps GDAL's layout rules
     riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "d.tif", block_size=512,
-                   scheduler=dask_client)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.tif"]
+                   scheduler=dask_client, heading=[45.0, "worst"])
+    assert _cog_layout_errors(tmp_path / "d_worst.tif") == [] and _cog_layout_errors(tmp_path / "d_h045.tif") == []

@@ -47,27 +47,61 @@ class Piece:
     data: np.ndarray  # float32, (bands, rows, cols)
 
 
+@dataclasses.dataclass(frozen=True)
+class Placement:
+    """The region reserved for one block's tiles in each target's data file (picklable): a
+    worker writes them there itself, so they never travel to the client."""
+
+    paths: tuple[str, ...]  # per heading
+    offset: int
+    capacity: int
+
+    def write(self, tiles: Sequence[bytes | memoryview]) -> None:
+        for path, data in zip(self.paths, tiles, strict=True):
+            if len(data) > self.capacity:
+                raise RuntimeError(f"block of {len(data)} bytes over its reserved {self.capacity} in {path}")
+            # the client created the data file; a link put in its place is not followed
+            fd = os.open(path, os.O_WRONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0))
+            try:
+                view, at = memoryview(data), 0
+                while at < len(view):
+                    at += os.pwrite(fd, view[at:], self.offset + at)
+            finally:
+                os.close(fd)
+
+
 @dataclasses.dataclass
 class EncodedBlock:
     """One block as the file stores it, per heading: framed tiles (band by band, west to east),
-    their compressed sizes, and the overview pieces."""
+    their compressed sizes, and the overview pieces. ``placed``: the tiles are already in their
+    reserved regions (:class:`Placement`) and ``tiles`` is empty."""
 
     window: Window
     tiles: list[bytes | memoryview]
     sizes: list[np.ndarray]  # per heading: int64 (bands, tiles across)
     pieces: list[list[Piece]]
     flag_counts: np.ndarray
+    placed: bool = False
+
+    def place(self, placement: Placement) -> EncodedBlock:
+        """Write the tiles into their reserved regions; the block that remains has none."""
+        placement.write(self.tiles)
+        return dataclasses.replace(self, tiles=[b""] * len(self.tiles), placed=True)
 
     def store(self, path: Path) -> StoredBlock:
         """Write the tiles and pieces to ``path``; the returned record is all that need travel."""
-        layout = []
+        layout: list[tuple[int, int, int, int, tuple[int, ...]]] = []
+        if not any(len(t) for t in self.tiles) and not any(self.pieces):  # all placed: no file
+            return StoredBlock(self.window, "", [0] * len(self.tiles), self.sizes, layout, self.flag_counts,
+                               self.placed)
         with open(path, "wb") as fh:
             for k, tiles in enumerate(self.tiles):
                 fh.write(tiles)
                 for p in self.pieces[k]:
                     fh.write(np.ascontiguousarray(p.data, np.float32).data)
                     layout.append((k, p.factor, p.row, p.col, p.data.shape))
-        return StoredBlock(self.window, str(path), [len(t) for t in self.tiles], self.sizes, layout, self.flag_counts)
+        return StoredBlock(self.window, str(path), [len(t) for t in self.tiles], self.sizes, layout, self.flag_counts,
+                           self.placed)
 
 
 @dataclasses.dataclass
@@ -80,12 +114,15 @@ class StoredBlock:
     sizes: list[np.ndarray]
     pieces: list[tuple[int, int, int, int, tuple[int, ...]]]  # (heading, factor, row, col, shape)
     flag_counts: np.ndarray
+    placed: bool = False
 
     def load(self) -> EncodedBlock:
         """Read the block back and remove its file."""
-        with open(self.path, "rb") as fh:
-            data = fh.read()
-        os.unlink(self.path)
+        data = b""
+        if self.path:
+            with open(self.path, "rb") as fh:
+                data = fh.read()
+            os.unlink(self.path)
         view, at = memoryview(data), 0
         tiles: list[bytes | memoryview] = []
         pieces: list[list[Piece]] = [[] for _ in self.tile_bytes]
@@ -97,7 +134,7 @@ class StoredBlock:
                     size = int(np.prod(shape)) * 4
                     pieces[k].append(Piece(f, row, col, np.frombuffer(view[at:at + size], np.float32).reshape(shape)))
                     at += size
-        return EncodedBlock(self.window, tiles, self.sizes, pieces, self.flag_counts)
+        return EncodedBlock(self.window, tiles, self.sizes, pieces, self.flag_counts, self.placed)
 
 
 def overview_index(n: int, f: int) -> np.ndarray:

@@ -134,7 +134,7 @@ def _block_pass(job: Job, writer: BlockWriter, opts: RenderOptions) -> dict:
                 dask_client(run.scheduler, run.n_workers))
             # as many blocks per row as workers (or a multiple) where a block width allows
             windows = block_windows(grid, opts.layout.block_size, balance=1 if client is None else worker_count(client))
-            writer.open(windows)
+            writer.open(windows, placed=client is not None)  # workers write their own tiles
             with bar(desc="slip risk", total=grid.width * grid.height, unit="cell") as pbar:
                 if client is None:
                     run_local(job, state, windows, writer, pbar, run.threads)

@@ -16,7 +16,7 @@ import numpy as np
 from gisslip.errors import InputError
 from gisslip.net import LOOPBACK
 from gisslip.riskmap.block import Window, compute_block
-from gisslip.riskmap.encode import EncodedBlock, StoredBlock, TileLayout, encode_block
+from gisslip.riskmap.encode import EncodedBlock, Placement, StoredBlock, TileLayout, encode_block
 from gisslip.riskmap.job import Job
 from gisslip.riskmap.options import Scheduler
 from gisslip.riskmap.state import BlockState
@@ -103,12 +103,13 @@ def strips(windows: Sequence[Window], grid_width: int, n: int) -> list[list[Wind
     return [s for s in out if s]
 
 
-def encode_on_worker(job: Job, state: BlockState, layout: TileLayout, window: Window, path: str,
-                     client_pid: int) -> EncodedBlock | StoredBlock:
-    """A dask task: compute and encode one block; in another process than the client, store it
-    in ``path`` (storage the client reads) and return only the record of it."""
+def encode_on_worker(job: Job, state: BlockState, layout: TileLayout, window: Window, placement: Placement,
+                     path: str, client_pid: int) -> EncodedBlock | StoredBlock:
+    """A dask task: compute and encode one block and write its tiles into their region of the
+    data files (storage the client reads); in another process than the client, store the
+    overview pieces (if any) in ``path`` and return only the record of the block."""
     block, counts = compute_block(job, state, window)
-    encoded = encode_block(block, counts, window, layout)
+    encoded = encode_block(block, counts, window, layout).place(placement)
     state.recycle_block(block)
     if os.getpid() == client_pid:  # a worker thread of the client's process: hand it over as it is
         return encoded
@@ -123,7 +124,8 @@ def worker_count(client: Any) -> int:
 def run_dask(job: Job, state: BlockState, windows: Sequence[Window], writer: BlockWriter, pbar: Any, client: Any,
              kernel_threads: int | None) -> None:
     """Every block on the cluster, at most two per worker in flight. Workers compress their blocks
-    and store them beside the target; this process only appends the stored tiles, in file order."""
+    and write the tiles into the regions the writer reserved for them (``writer.open(...,
+    placed=True)``); this process only records where they are, in file order."""
     from distributed import as_completed
 
     job = dataclasses.replace(job, kernel_threads=kernel_threads)
@@ -140,8 +142,9 @@ def run_dask(job: Job, state: BlockState, windows: Sequence[Window], writer: Blo
     ac = as_completed()
 
     def submit(w: Window) -> None:
-        f = client.submit(encode_on_worker, job_future, state_future, writer.layout, w, str(writer.block_path(w)),
-                          os.getpid(), pure=False, workers=home.get(w), allow_other_workers=True)
+        f = client.submit(encode_on_worker, job_future, state_future, writer.layout, w, writer.placement(w),
+                          str(writer.block_path(w)), os.getpid(), pure=False, workers=home.get(w),
+                          allow_other_workers=True)
         by_key[f.key] = w
         ac.add(f)
 

@@ -16,8 +16,6 @@ write of the target removes (:mod:`gisslip._atomic`).
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import errno
 import os
 import shutil
 from collections.abc import Mapping, Sequence
@@ -34,6 +32,7 @@ from gisslip.riskmap.encode import (
     COMPRESS,
     EncodedBlock,
     Piece,
+    Placement,
     TileLayout,
     check_layout,
     creation_options,
@@ -41,12 +40,11 @@ from gisslip.riskmap.encode import (
     overview_index,
     tiles_across,
 )
+from gisslip.riskmap.filespace import fs_block, insert_front, squeeze
 from gisslip.riskmap.grid import Grid
 from gisslip.riskmap.tiff import CLASSIC_LIMIT, Image, Tags, directories, encode_tiles, framed, read_tags
 
 __all__ = ["BlockWriter", "COMPRESS", "output_paths", "overview_factors", "prepend"]
-
-_FALLOC_FL_INSERT_RANGE = 0x20
 
 
 def output_paths(output: Path, headings: Sequence[Heading]) -> list[Path]:
@@ -125,23 +123,39 @@ class _Target:
         across, down = tiles_across(layout.width), tiles_across(layout.height)
         self.offsets = np.zeros((n_bands, down, across), np.int64)
         self.counts = np.zeros((n_bands, down, across), np.int64)
+        self.regions: list[tuple[int, int, int, int, int]] = []  # placed blocks: row, col, tiles, start, bytes
         self.levels = []
         for f in layout.factors:
             path = base.with_name(base.name + f".ov{f}.tiles")
             stack.callback(path.unlink, missing_ok=True)
             self.levels.append(_Level(f, layout, n_bands, path))
 
-    def append(self, window: Window, tiles: bytes | memoryview, sizes: np.ndarray, pieces: Sequence[Piece]) -> None:
+    def append(self, window: Window, tiles: bytes | memoryview, sizes: np.ndarray, pieces: Sequence[Piece],
+               region: int | None = None) -> None:
+        """Record a block's tiles (appended here, or already in the reserved ``region`` from that
+        offset) and place its overview pieces."""
         col, row = window[0] // TILE, window[1] // TILE
-        start = self.data.tell()
+        start = self.data.tell() if region is None else region
         at = start + 4 + np.concatenate([[0], np.cumsum(sizes.ravel() + 8)[:-1]]).reshape(sizes.shape)
         self.offsets[:, row, col:col + sizes.shape[1]] = at
         self.counts[:, row, col:col + sizes.shape[1]] = sizes
-        self.data.write(tiles)
+        if region is None:
+            self.data.write(tiles)
+        else:
+            self.regions.append((row, col, sizes.shape[1], region, int((sizes + 8).sum())))
         by_factor = {p.factor: p for p in pieces}
         for level in self.levels:
             if level.factor in by_factor:
                 level.place(by_factor[level.factor])
+
+    def squeeze(self) -> None:
+        """Close the gaps the reserved regions left, and move the tile offsets with the data."""
+        if not self.regions:
+            return
+        _, _, _, starts, used = zip(*self.regions, strict=True)
+        new = squeeze(self.data_path, starts, used)
+        for (row, col, n, start, _), to in zip(self.regions, new.tolist(), strict=True):
+            self.offsets[:, row, col:col + n] += to - start
 
     def close(self) -> None:
         self.data.close()
@@ -154,6 +168,9 @@ class BlockWriter:
 
     Use :meth:`open`, :meth:`write` (a computed block) or :meth:`add` (an encoded one) per
     block, then :meth:`finish` (or :meth:`abort`). ``cog=False`` writes no overviews.
+    ``open(windows, placed=True)`` reserves a region of the data files for each block
+    (:meth:`placement`), which whoever encodes the block writes itself, in any order; the
+    gaps left are collapsed out when the blocks are in (:mod:`~gisslip.riskmap.filespace`).
     """
 
     def __init__(self, targets: Sequence[Path], grid: Grid, tags: Sequence[Mapping[str, str]], *,
@@ -168,10 +185,11 @@ class BlockWriter:
         self._order: dict[Window, int] = {}
         self._waiting: dict[int, EncodedBlock] = {}
         self._next = 0
+        self._regions: np.ndarray | None = None  # placed: each block's reserved start, then the end
         #: Where a dask worker stores a block (beside the first target; see :meth:`block_path`).
         self.block_stem = temporary_stem(self.paths[0])
 
-    def open(self, windows: Sequence[Window]) -> BlockWriter:
+    def open(self, windows: Sequence[Window], *, placed: bool = False) -> BlockWriter:
         """Create the data files; ``windows`` are the blocks in file order."""
         check_layout(windows, self.layout)
         self._order = {w: i for i, w in enumerate(windows)}
@@ -181,7 +199,25 @@ class BlockWriter:
         except BaseException as exc:
             self.abort(exc)
             raise
+        if placed:
+            self._regions = self._reserve(windows)
         return self
+
+    def _reserve(self, windows: Sequence[Window]) -> np.ndarray:
+        """Room for each block's framed tiles however badly they compress (GDAL's codecs grow
+        data at most 1.5x, LZW's 12-bit codes), in whole file-system blocks."""
+        block = fs_block(self.targets[0].data_path)
+        need = np.array([tiles_across(w[2]) for w in windows], np.int64) * len(self.bands) * (2 * TILE * TILE * 4 + 64)
+        room = -(-need // block) * block
+        return np.concatenate([[0], np.cumsum(room)]).astype(np.int64)
+
+    def placement(self, window: Window) -> Placement:
+        """Where the block at ``window`` writes its tiles (``open(..., placed=True)``)."""
+        if self._regions is None:
+            raise RuntimeError("the writer was not opened with placed=True")
+        i = self._order[window]
+        return Placement(tuple(str(t.data_path) for t in self.targets), int(self._regions[i]),
+                         int(self._regions[i + 1] - self._regions[i]))
 
     def block_path(self, window: Window) -> Path:
         """A file for one encoded block (removed when the client has appended it)."""
@@ -203,8 +239,13 @@ class BlockWriter:
 
     def _append(self, enc: EncodedBlock) -> None:
         col, row, width, height = enc.window
+        region = None
+        if self._regions is not None:
+            if not enc.placed:  # encoded here: this process writes it into its region
+                enc = enc.place(self.placement(enc.window))
+            region = int(self._regions[self._order[enc.window]])
         for k, t in enumerate(self.targets):
-            t.append(enc.window, enc.tiles[k], enc.sizes[k], enc.pieces[k])
+            t.append(enc.window, enc.tiles[k], enc.sizes[k], enc.pieces[k], region)
             if col + width == self.grid.width:  # the last block of its row
                 for level in t.levels:
                     level.flush_done(row + height, creation_options(self.layout.compress))
@@ -216,6 +257,7 @@ class BlockWriter:
             raise RuntimeError(f"{len(self._order) - self._next} blocks were not written")
         for t in self.targets:
             t.close()
+            t.squeeze()
 
     def finish(self) -> None:
         """Put each file's header and overviews in front of its data and move it onto its target."""
@@ -256,7 +298,7 @@ class BlockWriter:
         template = templates[self.targets.index(t)]
         main_bytes = os.path.getsize(t.data_path)
         sizes = [os.path.getsize(level.path) for level in t.levels]
-        block = _fs_block(t.data_path)
+        block = fs_block(t.data_path)
         for bigtiff in (False, True):
             images = [Image(self.grid.width, self.grid.height, t.offsets.ravel(), t.counts.ravel())]
             images += [Image(lv.width, lv.height, lv.offsets.ravel(), lv.counts.ravel(), overview=True)
@@ -281,13 +323,6 @@ class BlockWriter:
         self.stack.__exit__(type(exc), exc, exc.__traceback__)
 
 
-def _fs_block(path: Path) -> int:
-    try:
-        return max(512, os.statvfs(path).f_bsize)
-    except (OSError, AttributeError):  # no statvfs (Windows)
-        return 4096
-
-
 def prepend(path: Path, header: bytes, parts: Sequence[tuple[Path, int]], data_start: int, *,
             insert: bool = True) -> None:
     """Put ``header`` at byte 0 of ``path``, each file of ``parts`` at its offset, zeros up to
@@ -297,16 +332,7 @@ def prepend(path: Path, header: bytes, parts: Sequence[tuple[Path, int]], data_s
     XFS) the old content is shifted by the file system without being read or copied;
     otherwise it is copied once.
     """
-    if not (insert and _insert_range(path, data_start)):
-        moved = path.with_name(path.name + ".data")
-        os.replace(path, moved)
-        try:
-            with open(moved, "rb") as src, open(path, "wb") as dst:
-                dst.truncate(data_start)
-                dst.seek(data_start)
-                shutil.copyfileobj(src, dst, 16 << 20)
-        finally:
-            moved.unlink(missing_ok=True)
+    insert_front(path, data_start, in_place=insert)
     with open(path, "r+b") as fh:
         fh.write(header)
         for part, at in sorted(parts, key=lambda p: p[1]):
@@ -317,23 +343,3 @@ def prepend(path: Path, header: bytes, parts: Sequence[tuple[Path, int]], data_s
         if end > data_start:
             raise RuntimeError(f"header and overviews ({end} bytes) overrun the data at {data_start}")
         fh.write(b"\x00" * (data_start - end))
-
-
-def _insert_range(path: Path, size: int) -> bool:
-    """Insert ``size`` zero bytes at the start of ``path`` in place; False where the system cannot."""
-    if size == 0:
-        return True
-    try:
-        fallocate = ctypes.CDLL(None, use_errno=True).fallocate
-    except (OSError, AttributeError):  # not Linux
-        return False
-    fallocate.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int64, ctypes.c_int64]
-    with open(path, "r+b") as fh:
-        if os.fstat(fh.fileno()).st_size == 0:
-            return False
-        if fallocate(fh.fileno(), _FALLOC_FL_INSERT_RANGE, 0, size) == 0:
-            return True
-    code = ctypes.get_errno()
-    if code in (errno.EOPNOTSUPP, errno.EINVAL, errno.ENOSYS, errno.EPERM, errno.ENODEV):
-        return False  # this file system cannot insert (or not at this size): copy instead
-    raise OSError(code, os.strerror(code), str(path))
