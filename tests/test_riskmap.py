@@ -512,6 +512,34 @@ def test_header_goes_in_front_of_the_data_with_or_without_insert_range(tmp_path)
         prepend(tmp_path / "fTrue", b"H" * 9000, [], 8192)
 
 
+def test_edge_flags_of_border_strips_match_a_cell_by_cell_reference():
+    from gisslip.riskmap.bands import FLAG_DTM_NODATA, FLAG_EDGE
+    from gisslip.riskmap.block import flag_edges
+
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        (H, W), h = rng.integers(3, 30, 2), int(rng.integers(1, 4))
+        r0, c0 = int(rng.integers(0, H)), int(rng.integers(0, W))
+        hh, ww = int(rng.integers(1, H - r0 + 1)), int(rng.integers(1, W - c0 + 1))
+        z = rng.normal(size=(hh + 2 * h, ww + 2 * h))
+        z[rng.random(z.shape) < 0.2] = np.nan
+        out = rng.integers(0, 64, size=(2, 5, hh, ww)).astype(np.float32)
+        want = out.copy()
+        for i in range(hh):  # the rule, one cell at a time
+            for j in range(ww):
+                r, c = r0 + i, c0 + j
+                if h <= r < H - h and h <= c < W - h:
+                    continue
+                rr, cc = np.arange(r - h, r + h + 1), np.arange(c - h, c + h + 1)
+                on = ((rr >= 0) & (rr < H))[:, None] & ((cc >= 0) & (cc < W))[None, :]
+                gap = bool((np.isnan(z[i:i + 2 * h + 1, j:j + 2 * h + 1]) & on).any())
+                for k in range(2):
+                    if int(want[k, 4, i, j]) & FLAG_DTM_NODATA:
+                        want[k, 4, i, j] = (FLAG_DTM_NODATA | FLAG_EDGE) if gap else FLAG_EDGE
+        flag_edges(out, z, h, (c0, r0, ww, hh), (int(H), int(W)))
+        np.testing.assert_array_equal(out, want)
+
+
 def test_gaps_between_regions_collapse_with_or_without_collapse_range(tmp_path):
     from gisslip.riskmap.filespace import fs_block, squeeze
 

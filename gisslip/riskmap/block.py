@@ -96,23 +96,41 @@ def compute_block(job: Job, state: BlockState, window: Window) -> tuple[np.ndarr
 def flag_edges(out: np.ndarray, z: np.ndarray, h: int, window: Window, shape: tuple[int, int]) -> None:
     """Border cells, whose slope window runs off the raster, get :data:`FLAG_EDGE` instead of
     :data:`FLAG_DTM_NODATA`, which they keep only where the window's part on the raster
-    holds DTM nodata. (The kernel sees NaN either way: the halo off the raster is NaN.)"""
+    holds DTM nodata. (The kernel sees NaN either way: the halo off the raster is NaN.)
+
+    Only the strips of border cells are looked at (a few cells wide): arrays the size of
+    the block would cost a block's worth of fresh pages for every block on the raster's edge.
+    """
     col, row, width, height = window
     rows, cols = np.arange(row, row + height), np.arange(col, col + width)
     edge_r, edge_c = (rows < h) | (rows >= shape[0] - h), (cols < h) | (cols >= shape[1] - h)
-    if not (edge_r.any() or edge_c.any()):
-        return
-    edge = edge_r[:, None] | edge_c[None, :]
-    gr, gc = np.arange(row - h, row + height + h), np.arange(col - h, col + width + h)
+    strips = [(rs, slice(0, width)) for rs in _runs(edge_r)] + [(slice(0, height), cs) for cs in _runs(edge_c)]
+    for rs, cs in strips:
+        _flag_strip(out, z, h, (col + cs.start, row + rs.start), rs, cs, shape)
+
+
+def _runs(mask: np.ndarray) -> list[slice]:
+    """The runs of True in a 1-D mask, as slices."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return [slice(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def _flag_strip(out: np.ndarray, z: np.ndarray, h: int, origin: tuple[int, int], rs: slice, cs: slice,
+                shape: tuple[int, int]) -> None:
+    """:func:`flag_edges` on the border cells ``rs`` x ``cs`` of the block (raster origin ``origin``)."""
+    n_r, n_c = rs.stop - rs.start, cs.stop - cs.start
+    zs = z[rs.start:rs.stop + 2 * h, cs.start:cs.stop + 2 * h]  # the strip with its halo
+    gr = np.arange(origin[1] - h, origin[1] + n_r + h)
+    gc = np.arange(origin[0] - h, origin[0] + n_c + h)
     on_raster = ((gr >= 0) & (gr < shape[0]))[:, None] & ((gc >= 0) & (gc < shape[1]))[None, :]
-    # nodata cells on the raster in each (2h+1)^2 window: a box sum over the padded block
-    s = np.zeros((z.shape[0] + 1, z.shape[1] + 1), np.int64)
-    s[1:, 1:] = np.cumsum(np.cumsum(np.isnan(z) & on_raster, axis=0), axis=1)
+    # nodata cells on the raster in each (2h+1)^2 window: a box sum over the padded strip
+    s = np.zeros((zs.shape[0] + 1, zs.shape[1] + 1), np.int64)
+    s[1:, 1:] = np.cumsum(np.cumsum(np.isnan(zs) & on_raster, axis=0), axis=1)
     n = 2 * h + 1
-    nodata = (s[n:, n:] - s[:-n, n:] - s[n:, :-n] + s[:-n, :-n])[:height, :width] > 0
+    nodata = (s[n:, n:] - s[:-n, n:] - s[n:, :-n] + s[:-n, :-n])[:n_r, :n_c] > 0
     for k in range(out.shape[0]):
-        flags = out[k, 4]
-        hit = edge & ((flags.astype(np.int64) & FLAG_DTM_NODATA) > 0)
+        flags = out[k, 4, rs, cs]
+        hit = (flags.astype(np.int64) & FLAG_DTM_NODATA) > 0
         flags[hit] = np.where(nodata[hit], FLAG_DTM_NODATA | FLAG_EDGE, FLAG_EDGE)
 
 

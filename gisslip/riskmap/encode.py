@@ -16,7 +16,7 @@ import numpy as np
 
 from gisslip.riskmap.bands import TILE
 from gisslip.riskmap.block import Window
-from gisslip.riskmap.tiff import encode_tiles, framed
+from gisslip.riskmap.tiff import encode_tiles, framed_run
 
 #: GDAL creation options of each tile compression.
 COMPRESS: dict[str, dict[str, Any]] = {"zstd": {"compress": "zstd", "zstd_level": 1},
@@ -165,7 +165,7 @@ def encode_block(block: np.ndarray, flag_counts: np.ndarray, window: Window, lay
     sizes, pieces = [], []
     for k in range(block.shape[0]):
         per_band = encode_tiles(block[k], creation)
-        tiles.append(b"".join(framed(t) for band in per_band for t in band))
+        tiles.append(framed_run(t for band in per_band for t in band))
         sizes.append(np.array([[len(t) for t in band] for band in per_band], np.int64))
         cut = (decimate(block[k], window, f, layout) for f in layout.factors)
         pieces.append([p for p in cut if p is not None])

@@ -48,15 +48,19 @@ class BlockState:
 
         Fresh multi-megabyte arrays for every block cost page faults, which two threads of one
         process take in turn: the block inputs ran no faster on 2 threads than on 1. One array
-        per name and thread, replaced when the shape changes, keeps memory bounded.
+        per name and thread, as large as the largest asked for, keeps memory bounded.
         """
         arrays = getattr(self._local, "arrays", None)
         if arrays is None:
             arrays = self._local.arrays = {}
-        a = arrays.get(name)
-        if a is None or a.shape != shape or a.dtype != np.dtype(dtype):
-            a = arrays[name] = np.empty(shape, dtype)
-        return a
+        dtype = np.dtype(dtype)
+        n = int(np.prod(shape))
+        flat = arrays.get(name)
+        # a view of one flat array that only ever grows: blocks of two widths (a row's last
+        # block is narrower) reuse it instead of replacing it twice a row
+        if flat is None or flat.dtype != dtype or flat.size < n:
+            flat = arrays[name] = np.empty(n, dtype)
+        return flat[:n].reshape(shape)
 
     def block_buffer(self, shape: tuple[int, ...]) -> np.ndarray:
         """An output buffer for one block: a written one recycled (see :meth:`recycle_block`) or new.

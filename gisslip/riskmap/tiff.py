@@ -1,11 +1,16 @@
-"""TIFF bytes: tiles encoded by GDAL, the tags of a GDAL-written template, and a COG's directories.
+"""TIFF bytes: compressed tiles, the tags of a GDAL-written template, and a COG's directories.
 
 The risk map's writer lays the Cloud Optimized GeoTIFF out itself (GDAL's COG layout: the
 ghost area, every IFD and tile index before the data, overviews smallest first, then the
 full resolution; each tile with a 4-byte size before it and its last 4 bytes repeated after
-it). GDAL still does what it does best: it compresses every tile (through an in-memory
-GeoTIFF, so the codecs are GDAL's own) and writes the georeferencing and metadata tags,
-which this module copies from a tiny template.
+it). ZSTD and DEFLATE tiles are compressed here, a tile at a time (the same zstd frame and
+zlib stream libtiff writes and reads); LZW tiles by GDAL through an in-memory GeoTIFF. The
+georeferencing and metadata tags GDAL writes are copied from a tiny template.
+
+Why not GDAL for every codec: its in-memory GeoTIFF allocates and frees a block cache of
+~25 MB per block, and on a dask worker (whose nanny sets ``MALLOC_TRIM_THRESHOLD_``, which
+turns off glibc's adaptive mmap threshold) every such buffer is a fresh mapping, faulted in
+page by page: the workers spent twice the system time of one process.
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import struct
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -61,17 +66,52 @@ def tag_array(tags: Tags, tag: int) -> np.ndarray:
 
 
 def encode_tiles(bands: np.ndarray, creation: Mapping[str, Any]) -> list[list[bytes]]:
-    """Compress one row of tiles of ``bands`` (float32, (n_bands, rows <= 512, cols)) with GDAL.
+    """Compress one row of tiles of ``bands`` (float32, (n_bands, rows <= 512, cols)).
 
     Returns, per band, the compressed tiles from west to east (a GeoTIFF's tiles are always
-    whole: the last column and a short last row are padded, as in the final file).
+    whole: the last column and a short last row are padded with zeros, as GDAL pads them).
     """
+    n_bands, rows, cols = bands.shape
+    if rows > TILE:
+        raise ValueError(f"expected one row of tiles, got {rows} rows")
+    compress = _tile_codec(creation)
+    if compress is None:
+        return _gdal_tiles(bands, creation)
+    tile = np.zeros((TILE, TILE), np.float32)  # whole tiles, little-endian as the TIFF header says
+    out = []
+    for b in range(n_bands):
+        row = []
+        for c in range(0, cols, TILE):
+            n = min(TILE, cols - c)
+            if n < TILE or rows < TILE:
+                tile[:] = 0.0
+            tile[:rows, :n] = bands[b, :, c:c + n]
+            row.append(compress(tile.data))
+        out.append(row)
+    return out
+
+
+def _tile_codec(creation: Mapping[str, Any]) -> Any:
+    """The tile compressor of GDAL creation options, or None where GDAL must encode."""
+    name = str(creation.get("compress", "")).lower()
+    if name == "zstd":
+        import zstandard
+
+        return zstandard.ZstdCompressor(level=int(creation.get("zstd_level", 9))).compress
+    if name == "deflate":
+        import zlib
+
+        level = int(creation.get("zlevel", 6))
+        return lambda data: zlib.compress(data, level)
+    return None
+
+
+def _gdal_tiles(bands: np.ndarray, creation: Mapping[str, Any]) -> list[list[bytes]]:
+    """The tiles as GDAL encodes them in an in-memory GeoTIFF."""
     from rasterio.errors import NotGeoreferencedWarning
     from rasterio.io import MemoryFile
 
     n_bands, rows, cols = bands.shape
-    if rows > TILE:
-        raise ValueError(f"expected one row of tiles, got {rows} rows")
     with MemoryFile() as mem, warnings.catch_warnings():
         warnings.simplefilter("ignore", NotGeoreferencedWarning)  # only the tiles are kept
         with mem.open(driver="GTiff", width=cols, height=rows, count=n_bands, dtype="float32", tiled=True,
@@ -84,6 +124,14 @@ def encode_tiles(bands: np.ndarray, creation: Mapping[str, Any]) -> list[list[by
         return [[bytes(data[o:o + c]) for o, c in zip(offsets[b * across:(b + 1) * across],
                                                       counts[b * across:(b + 1) * across], strict=True)]
                 for b in range(n_bands)]
+
+
+def framed_run(tiles: Iterable[bytes]) -> bytes:
+    """Tiles one after another as a COG stores them (:func:`framed`), in one allocation."""
+    parts: list[bytes] = []
+    for t in tiles:
+        parts += (struct.pack("<I", len(t)), t, t[-4:])
+    return b"".join(parts)
 
 
 def framed(tile: bytes) -> bytes:
