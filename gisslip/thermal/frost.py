@@ -73,11 +73,11 @@ class FrostConfig:
     emissivity: float | None = 0.95
     albedo_scale_kg_m2: float = 50.0
     latent_heat_j_kg: float = 589_944.0
-    start: Literal["equilibrium", "frost-point"] = "equilibrium"
+    start: Literal["equilibrium", "frost-point", "krc"] = "equilibrium"
 
     def __post_init__(self) -> None:
-        if self.start not in ("equilibrium", "frost-point"):
-            raise InputError(f"expected 'equilibrium' or 'frost-point', found {self.start!r}",
+        if self.start not in ("equilibrium", "frost-point", "krc"):
+            raise InputError(f"expected 'equilibrium', 'frost-point' or 'krc', found {self.start!r}",
                              source="FrostConfig", field="start")
         if self.frost_point_k is not None and not 50.0 <= self.frost_point_k <= 250.0:
             raise InputError(f"expected a frost point in [50, 250] K, found {self.frost_point_k!r}",

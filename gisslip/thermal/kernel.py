@@ -18,7 +18,15 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["march"]
+__all__ = ["march", "MODE_EQUILIBRIUM", "MODE_FROST_POINT", "MODE_SEASON"]
+
+#: Spin-up modes of :func:`march`: start at the radiative equilibrium with the sol-mean reset
+#: (the default); start at the frost point (frost sols marched plainly); continue plainly
+#: from ``state`` for exactly ``max_sols`` sols, storing the state at every midnight in
+#: ``mid_out`` (one season of KRC's fixed-Ls spin-up, ``FrostConfig(start="krc")``).
+MODE_EQUILIBRIUM = 0
+MODE_FROST_POINT = 1
+MODE_SEASON = 2
 
 _SIGMA = 5.670367e-8
 # Frost-mass periodicity tolerance, kg m^-2 (0.001 is the precision KRC prints).
@@ -79,11 +87,23 @@ def _energy_newton(fg, fa, E, eps, bt, ts3, ta3):
     return -fg / j11, 0.0
 
 
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _store_state(out, ic, k, T, ts, ta, mass):
+    """Store the layers, Ts, Ta and frost mass as ``out[ic, k, :]``."""
+    n_lay = T.shape[0]
+    for i in range(n_lay):
+        out[ic, k, i] = T[i]
+    out[ic, k, n_lay] = ts
+    out[ic, k, n_lay + 1] = ta
+    out[ic, k, n_lay + 2] = mass
+
+
 @numba.njit(cache=True, fastmath=False, parallel=True)
 def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-step state kept in locals
         surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, xc, f_elim, inv_den, c_theta,
         c_expl, dt, period, tol, max_sols, albedo, t_frost, t_sat, frost_on, frost_albedo, frost_emis,
-        frost_scale, latent, cold_start, ts_out, ta_out, dir_out, net_out, nsol_out, conv_out, frost_out):
+        frost_scale, latent, mode, state, ts_out, ta_out, dir_out, net_out, nsol_out, conv_out, frost_out,
+        mid_out):
     n_case = surf_k.shape[0]
     n_step = q_sol.shape[1]
     n_lay = h.shape[0]
@@ -101,6 +121,8 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
         alb = albedo[ic]
         bare_abs = 1.0 - alb
         grad = qg * period / np.pi  # periodic mean dT/dx, K per skin depth
+        cold_start = mode == MODE_FROST_POINT
+        plain = mode == MODE_SEASON  # from ``state``, no mean reset
         t0, ta = _start_state(q_sol[ic], q_atm[ic], E, eps, bt, tf, frost_on, cold_start)
         c_lower = np.empty(n_lay)  # c_theta / d_{i+1}: the coupling to the layer below
         for i in range(n_lay - 1):
@@ -114,6 +136,16 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
             T[i] = t0
         ts = t0
         mass = 0.0
+        if plain:
+            for i in range(n_lay):
+                T[i] = state[ic, i]
+            ts = state[ic, n_lay]
+            ta = state[ic, n_lay + 1]
+            mass = state[ic, n_lay + 2]
+            if frost_on and mass > 0.0:
+                ts = tf
+        if mode == MODE_SEASON:
+            _store_state(mid_out, ic, 0, T, ts, ta, mass)
         converged = False
         n_done = 0
         for sol in range(max_sols):
@@ -191,6 +223,8 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
                 mass += (t_sat[ic] - ta) * cap / latent
                 ta = t_sat[ic]
             n_done = sol + 1
+            if mode == MODE_SEASON:
+                _store_state(mid_out, ic, n_done, T, ts, ta, mass)
             ms /= n_step
             ts3 /= n_step
             ta3 /= n_step
@@ -216,16 +250,21 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
                 target = ms + dts + grad * xc[i]
                 corr = max(corr, abs(target - m[i]))
             net_out[ic] = net / n_step
-            if dmax < tol and corr < tol and mass_ok:
-                converged = True
+            converged = dmax < tol and corr < tol and mass_ok  # of the sol just computed
+            if converged and mode != MODE_SEASON:
                 break
             if sol == max_sols - 1:
                 break
-            if cold_start and (frost_steps > 0 or snow):
-                continue  # a plain march from the frost point: no warm-side mean reset
+            if plain or (cold_start and (frost_steps > 0 or snow)):
+                continue  # a plain march (from the frost point or a given state): no mean reset
             for i in range(n_lay):
                 T[i] += ms + dts + grad * xc[i] - m[i]
             ts += dts
             ta += dta
         nsol_out[ic] = n_done
         conv_out[ic] = converged
+        for i in range(n_lay):
+            state[ic, i] = T[i]
+        state[ic, n_lay] = ts
+        state[ic, n_lay + 1] = ta
+        state[ic, n_lay + 2] = mass

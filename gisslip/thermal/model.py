@@ -62,7 +62,7 @@ from gisslip.errors import InputError
 from gisslip.thermal import atmosphere as _atm
 from gisslip.thermal import orbit as _orbit
 from gisslip.thermal.frost import FrostConfig, atmosphere_saturation_k
-from gisslip.thermal.kernel import march
+from gisslip.thermal.kernel import MODE_EQUILIBRIUM, MODE_FROST_POINT, MODE_SEASON, march
 from gisslip.thermal.seasons import seasonal_heat_flow
 
 __all__ = [
@@ -191,6 +191,9 @@ class ThermalConfig:
         if not self.layer_growth >= 1.0:
             raise InputError(f"expected >= 1, found {self.layer_growth!r}", source="ThermalConfig",
                              field="layer_growth")
+        if self.spinup == "seasonal" and self.frost.start == "krc":
+            raise InputError("FrostConfig(start='krc') is KRC's fixed-Ls spin-up; it does not combine "
+                             "with spinup='seasonal'", source="ThermalConfig", field="spinup")
         if int(self.steps_per_sol) < 24 or int(self.max_sols) < 2:
             raise InputError("expected steps_per_sol >= 24 and max_sols >= 2",
                              source="ThermalConfig", field="steps_per_sol")
@@ -523,8 +526,15 @@ def _bottom_heat_flow(cases: _Cases, cfg: ThermalConfig, sky: NDArray, t_frost: 
     return q_up + heat
 
 
-def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray]) -> dict[str, NDArray]:
-    """Run the compiled kernel on every case; the final sol's arrays (flat, one row per case)."""
+def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mode: int | None = None,
+                 state: NDArray | None = None, mid: NDArray | None = None) -> dict[str, NDArray]:
+    """Run the compiled kernel on every case; the final sol's arrays (flat, one row per case).
+
+    ``mode`` is a :mod:`gisslip.thermal.kernel` spin-up mode (default: the config's start);
+    ``state`` (n_cases, n_layers + 3: layers, Ts, Ta, frost) is the start for the continuing
+    modes and holds the end state afterwards (``out["state"]``); ``mid`` receives the
+    midnight states of :data:`~gisslip.thermal.kernel.MODE_SEASON`.
+    """
     atm, fr = cfg.atmosphere, cfg.frost
     n_step = int(cfg.steps_per_sol)
     period = float(cfg.period_s)
@@ -540,6 +550,12 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray]) -> 
     q_geo_nd = _bottom_heat_flow(cases, cfg, sky, t_frost) * scale / cases.ti
     n = cases.ti.size
     eps = cases.emissivity
+    if mode is None:
+        mode = MODE_FROST_POINT if fr.start == "frost-point" else MODE_EQUILIBRIUM
+    if state is None:
+        state = np.zeros((n, cond.h.size + 3))
+    if mid is None:
+        mid = np.zeros((1, 1, 1))
     out = {"ts": np.empty((n, n_step)), "ta": np.empty((n, n_step)), "down_ir": np.empty((n, n_step)),
            "net": np.empty(n), "n_sols": np.empty(n, dtype=np.int64), "converged": np.empty(n, dtype=np.bool_),
            "frost": np.empty((n, n_step))}
@@ -549,10 +565,75 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray]) -> 
           atmosphere_saturation_k(p), bool(fr.enabled),
           cases.albedo if fr.albedo is None else np.full(n, float(fr.albedo)),
           eps if fr.emissivity is None else np.full(n, float(fr.emissivity)),
-          float(fr.albedo_scale_kg_m2), float(fr.latent_heat_j_kg), fr.start == "frost-point",
-          out["ts"], out["ta"], out["down_ir"], out["net"], out["n_sols"], out["converged"], out["frost"])
+          float(fr.albedo_scale_kg_m2), float(fr.latent_heat_j_kg), int(mode), state,
+          out["ts"], out["ta"], out["down_ir"], out["net"], out["n_sols"], out["converged"], out["frost"],
+          mid)
     out["t_frost"] = t_frost
+    out["state"] = state
     return out
+
+
+#: KRC's fixed-Ls spin-up (``frost/`` README section 2): N5 seasons of DELJUL days; after
+#: the first (up to N3 sols) each season runs 3 sols and extrapolates to its end.
+KRC_SEASONS = 80
+KRC_SEASON_DAYS = 17.174822
+KRC_FIRST_SEASON_SOLS = 15
+KRC_SEASON_SOLS = 3
+_YEAR_DAYS = 686.9957
+
+
+def krc_extrapolate(y: NDArray, x: float) -> NDArray:
+    """KRC's EPRED8 on the last three of ``y[..., k, :]`` (axis -2 the sols): the asymptotic
+    exponential ``y3 + d2 / (1/r - 1) (1 - r^x)`` with ``r = d2 / d1`` in (0, 1), else linear.
+
+    >>> float(krc_extrapolate(np.array([[4.0], [2.0], [1.0]]), 50.0)[0])
+    0.0
+    """
+    y1, y2, y3 = y[..., -3, :], y[..., -2, :], y[..., -1, :]
+    d1, d2 = y2 - y1, y3 - y2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(d1 != 0.0, d2 / np.where(d1 != 0.0, d1, 1.0), 1.0)
+        asym = (r > 0.0) & (r < 1.0)
+        step = np.where(asym, d2 / np.where(asym, 1.0 / r - 1.0, 1.0) * (1.0 - r ** x), x * d2)
+    return y3 + step
+
+
+def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[str, NDArray], dict[str, NDArray]]:
+    """KRC's fixed-Ls season loop (``FrostConfig(start="krc")``, KRC tseas8.f/tlats8.f).
+
+    The Sun stays at the target while the date, and with it the Viking-Lander pressure (the
+    atmosphere's mass, opacity and saturation point), runs through the 80 seasons of 17.17
+    days that end at the target date. The first season starts as the default spin-up (up to
+    15 sols); every later one marches 3 sols plainly from the state extrapolated from the
+    season before (KRC's EPRED8 on the layers, Ts, Ta and frost, to the season's end, layers
+    no colder than the frost point, Ta no colder than 20 K under saturation), and the last
+    season's third sol is the output, as KRC's. Returns the sunlight and kernel output."""
+    hours = 24.0 * (np.arange(n_step) + 0.5) / n_step
+    sols = KRC_SEASON_DAYS * 86400.0 / float(cfg.period_s)
+    vl_final = _atm.viking_pressure_factor(cases.ls)
+    state = None
+    for j in range(KRC_SEASONS):
+        years = -(KRC_SEASONS - 1 - j) * KRC_SEASON_DAYS / _YEAR_DAYS
+        ls_j = _orbit.ls_from_year_fraction(years, cases.ls)
+        c = dataclasses.replace(cases, pressure=cases.pressure * _atm.viking_pressure_factor(ls_j) / vl_final)
+        sun = _case_sunlight(c, hours, cfg.atmosphere)
+        if j == 0:
+            out = _march_cases(c, dataclasses.replace(cfg, max_sols=KRC_FIRST_SEASON_SOLS), sun,
+                               MODE_EQUILIBRIUM)
+            state = out["state"]
+        else:
+            mid = np.zeros((cases.ti.size, KRC_SEASON_SOLS + 1, state.shape[1]))
+            out = _march_cases(c, dataclasses.replace(cfg, max_sols=KRC_SEASON_SOLS), sun, MODE_SEASON, state, mid)
+            if j == KRC_SEASONS - 1:
+                break
+            state = krc_extrapolate(mid, sols - KRC_SEASON_SOLS)
+            n_lay = state.shape[1] - 3
+            if cfg.frost.enabled:
+                tf = cfg.frost.point_k(c.pressure)[:, None]
+                state[:, :n_lay + 1] = np.maximum(state[:, :n_lay + 1], tf)
+                state[:, n_lay + 1] = np.maximum(state[:, n_lay + 1], atmosphere_saturation_k(c.pressure) - 20.0)
+            state[:, n_lay + 2] = np.clip(state[:, n_lay + 2], 0.0, 9999.0)
+    return sun, out
 
 
 def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike,
@@ -572,8 +653,11 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
     cases = _check_cases(ti, albedo, emissivity, lat_deg, ls_deg, tau, pressure_pa, elevation_m, slope_deg,
                          slope_azimuth_deg, sun_dist_au, subsolar_lat_deg)
     n_step = int(cfg.steps_per_sol)
-    sun = _case_sunlight(cases, 24.0 * (np.arange(n_step) + 0.5) / n_step, cfg.atmosphere)
-    out = _march_cases(cases, cfg, sun)
+    if cfg.frost.start == "krc":
+        sun, out = _krc_spinup(cases, cfg, n_step)
+    else:
+        sun = _case_sunlight(cases, 24.0 * (np.arange(n_step) + 0.5) / n_step, cfg.atmosphere)
+        out = _march_cases(cases, cfg, sun)
     curve = cases.shape + (n_step,)
     return DiurnalSolution(
         hours=24.0 * (np.arange(n_step) + 1.0) / n_step,
