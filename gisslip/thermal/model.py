@@ -74,6 +74,8 @@ __all__ = [
     "layer_grid",
     "solve_diurnal",
     "diurnal_temperature",
+    "krc_season_pressure",
+    "krc_extrapolate",
 ]
 
 #: Stefan-Boltzmann constant, W m^-2 K^-4 (the value KRC uses).
@@ -586,8 +588,10 @@ def krc_extrapolate(y: NDArray, x: float) -> NDArray:
     """KRC's EPRED8 on the last three of ``y[..., k, :]`` (axis -2 the sols): the asymptotic
     exponential ``y3 + d2 / (1/r - 1) (1 - r^x)`` with ``r = d2 / d1`` in (0, 1), else linear.
 
-    >>> float(krc_extrapolate(np.array([[4.0], [2.0], [1.0]]), 50.0)[0])
+    >>> round(float(krc_extrapolate(np.array([[4.0], [2.0], [1.0]]), 50.0)[0]), 9)  # halving: to 0
     0.0
+    >>> float(krc_extrapolate(np.array([[1.0], [2.0], [4.0]]), 3.0)[0])  # growing: linear
+    10.0
     """
     y1, y2, y3 = y[..., -3, :], y[..., -2, :], y[..., -1, :]
     d1, d2 = y2 - y1, y3 - y2
@@ -596,6 +600,24 @@ def krc_extrapolate(y: NDArray, x: float) -> NDArray:
         asym = (r > 0.0) & (r < 1.0)
         step = np.where(asym, d2 / np.where(asym, 1.0 / r - 1.0, 1.0) * (1.0 - r ** x), x * d2)
     return y3 + step
+
+
+def krc_season_pressure(ls_deg: ArrayLike, pressure_pa: ArrayLike) -> NDArray:
+    """Local pressure in each season of KRC's fixed-Ls spin-up, Pa, shape (..., 80).
+
+    KRC holds the Sun at ``ls_deg`` but its date still advances 17.17 days a season (ending
+    at the target date), and with KPREF = 1 the pressure follows the Viking-Lander curve of
+    that date (tlats8.f, VLPRES); the last season has ``pressure_pa``. (At another elevation
+    KRC's scale height also follows the previous season's atmosphere; not copied.)
+
+    >>> p = krc_season_pressure(60.0, 569.396)  # frost set, -45 deg, 0 km, Ls 60
+    >>> round(float(p[-1]), 1), round(float(p[-20:].min()), 1), round(float(p.min()), 1)
+    (569.4, 553.8, 468.2)
+    """
+    ls = np.asarray(ls_deg, dtype=float)[..., None]
+    years = -(KRC_SEASONS - 1 - np.arange(KRC_SEASONS)) * KRC_SEASON_DAYS / _YEAR_DAYS
+    factor = _atm.viking_pressure_factor(_orbit.ls_from_year_fraction(years, ls))
+    return np.asarray(pressure_pa, dtype=float)[..., None] * factor / _atm.viking_pressure_factor(ls)
 
 
 def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[str, NDArray], dict[str, NDArray]]:
@@ -610,29 +632,26 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[st
     season's third sol is the output, as KRC's. Returns the sunlight and kernel output."""
     hours = 24.0 * (np.arange(n_step) + 0.5) / n_step
     sols = KRC_SEASON_DAYS * 86400.0 / float(cfg.period_s)
-    vl_final = _atm.viking_pressure_factor(cases.ls)
-    state = None
-    for j in range(KRC_SEASONS):
-        years = -(KRC_SEASONS - 1 - j) * KRC_SEASON_DAYS / _YEAR_DAYS
-        ls_j = _orbit.ls_from_year_fraction(years, cases.ls)
-        c = dataclasses.replace(cases, pressure=cases.pressure * _atm.viking_pressure_factor(ls_j) / vl_final)
-        sun = _case_sunlight(c, hours, cfg.atmosphere)
-        if j == 0:
-            out = _march_cases(c, dataclasses.replace(cfg, max_sols=KRC_FIRST_SEASON_SOLS), sun,
-                               MODE_EQUILIBRIUM)
-            state = out["state"]
-        else:
-            mid = np.zeros((cases.ti.size, KRC_SEASON_SOLS + 1, state.shape[1]))
-            out = _march_cases(c, dataclasses.replace(cfg, max_sols=KRC_SEASON_SOLS), sun, MODE_SEASON, state, mid)
-            if j == KRC_SEASONS - 1:
-                break
-            state = krc_extrapolate(mid, sols - KRC_SEASON_SOLS)
-            n_lay = state.shape[1] - 3
-            if cfg.frost.enabled:
-                tf = cfg.frost.point_k(c.pressure)[:, None]
-                state[:, :n_lay + 1] = np.maximum(state[:, :n_lay + 1], tf)
-                state[:, n_lay + 1] = np.maximum(state[:, n_lay + 1], atmosphere_saturation_k(c.pressure) - 20.0)
-            state[:, n_lay + 2] = np.clip(state[:, n_lay + 2], 0.0, 9999.0)
+    pressure = krc_season_pressure(cases.ls, cases.pressure)
+
+    def season(j: int) -> tuple[_Cases, dict[str, NDArray]]:
+        c = dataclasses.replace(cases, pressure=np.ascontiguousarray(pressure[:, j]))
+        return c, _case_sunlight(c, hours, cfg.atmosphere)
+
+    c, sun = season(0)
+    out = _march_cases(c, dataclasses.replace(cfg, max_sols=KRC_FIRST_SEASON_SOLS), sun, MODE_EQUILIBRIUM)
+    state = out["state"]
+    n_lay = state.shape[1] - 3
+    for j in range(1, KRC_SEASONS):
+        c, sun = season(j)
+        mid = np.zeros((cases.ti.size, KRC_SEASON_SOLS + 1, state.shape[1]))
+        out = _march_cases(c, dataclasses.replace(cfg, max_sols=KRC_SEASON_SOLS), sun, MODE_SEASON, state, mid)
+        state = krc_extrapolate(mid, sols - KRC_SEASON_SOLS)
+        if cfg.frost.enabled:
+            tf = cfg.frost.point_k(c.pressure)[:, None]
+            state[:, :n_lay + 1] = np.maximum(state[:, :n_lay + 1], tf)
+            state[:, n_lay + 1] = np.maximum(state[:, n_lay + 1], atmosphere_saturation_k(c.pressure) - 20.0)
+        state[:, n_lay + 2] = np.clip(state[:, n_lay + 2], 0.0, 9999.0)
     return sun, out
 
 
