@@ -18,6 +18,7 @@ from gisslip.errors import FitWarning, FrostWarning, InputError
 from gisslip.thermal import ThermalConfig, diurnal_temperature, fit_ti, orbit, solve_diurnal
 from gisslip.thermal import atmosphere as atm
 from gisslip.thermal.frost import FrostConfig, atmosphere_saturation_k, frost_point_k
+from gisslip.thermal.model import krc_season_pressure
 from gisslip.thermal.validation import (
     _at_krc_hours,
     krc_comparison,
@@ -170,6 +171,70 @@ def test_frost_periodic_state_depends_on_the_start(frost):
     assert frost.frost_kg_m2[i, noon] < 0.115 < cold.frost_kg_m2[i, noon]
     soil = (c.frost_variant == "soil").to_numpy()
     assert (c.rms_k[soil] <= 1.5).sum() == (k.rms_k[soil] <= 1.5).sum() == 143
+
+
+S45 = "fr_s45_ls060_ti0080_a0.25_tau0.30_s00az000_e1.00_afsoil"
+N50 = "fr_n50_ls300_ti0080_a0.15_tau0.30_s00az000_e1.00_afsoil"
+
+
+@pytest.fixture(scope="module")
+def frost_krc_path():
+    return krc_frost_comparison(FROST, config=replace(KRC_SOL, frost=replace(KRC_SOL.frost, start="krc")))
+
+
+def test_frost_krc_spinup_follows_krcs_season_loop(frost, frost_krc_path):
+    # FrostConfig(start="krc") runs KRC's own fixed-Ls path (tseas8.f, tlats8.f, epred8.f):
+    # 80 seasons of 17.17 days whose pressure follows the Viking-Lander curve of each
+    # season's date, 3 sols a season extrapolated to the season's end, the last season's third
+    # sol the output. It fits the frost set better than the default start, except for the one
+    # soil case, which it also leaves in the warm-side state (next test).
+    c, k = frost.cases, frost_krc_path.cases
+    soil = (k.frost_variant == "soil").to_numpy()
+    rms = dict(zip(k.case_id, k.rms_k, strict=True))
+    assert rms[N50] < 0.3 and rms[S45] > 1.5
+    others = soil & (k.case_id != S45).to_numpy()
+    assert k.rms_k[others].max() < 0.6 < 1.0 < c.rms_k[others].max()
+    assert k.rms_k[soil].mean() < c.rms_k[soil].mean()
+    assert (k.rms_k[soil] <= 1.5).sum() == 143 and k.rms_k[soil].median() < 0.05
+    later = k[(k.frost_variant == "def") & (k.frost_at_start == 0)]
+    assert later.rms_k.max() <= 1.5
+    assert frost_krc_path.model.min() >= 146.0 - 1e-9
+    # Like KRC's, the output sol is the third of a season whose pressure moved: frost-free
+    # cases are near, not at, the periodic state of the default spin-up.
+    free = ~c.model_frosted.to_numpy()
+    assert np.abs(c.rms_k[free].to_numpy() - k.rms_k[free].to_numpy()).max() < 0.2
+
+
+def test_frost_s45_case_flips_only_below_the_lowest_pressure_of_krcs_last_year():
+    # Along KRC's path the s45 Ls 60 case's pressure runs 468-619 Pa (KRC's VLPRES by date).
+    # gisslip's warm-side state at 11:30 holds 0.115 kg m-2 of frost or less and goes over
+    # to the cold side (frost into the 11:45 step) only below ~548 Pa, which the last Mars
+    # year of the path (after the 619 Pa maximum that ends the cold state) does not reach:
+    # its minimum is 553.8 Pa, where the warm state is 0.002 kg m-2 (0.14 % of the night's
+    # frost) short of the flip. KRC ends on the cold side, so its path crosses that margin.
+    p = krc_season_pressure(60.0, 569.396)
+    assert p[-1] == pytest.approx(569.396) and p.min() == pytest.approx(468.2, abs=0.1)
+    last_year = p[-40:]
+    after_max = last_year[int(last_year.argmax()) + 1:]
+    assert last_year.max() == pytest.approx(618.6, abs=0.1)
+    assert after_max.min() == pytest.approx(553.8, abs=0.1)
+    assert after_max[int(after_max.argmin()):].max() < 575.0  # and back up to 571 Pa only
+    cases, _ = load_krc_frost(FROST)
+    c = cases[cases.case_id == S45].iloc[0]
+    pressures = np.array([545.0, 553.8, 569.396])
+    sol = solve_diurnal(c.ti, c.albedo, lat_deg=c.lat_deg, ls_deg=c.ls_deg, tau=c.tau, pressure_pa=pressures,
+                        sun_dist_au=c.sun_dist_au, subsolar_lat_deg=c.subsolar_lat_deg,
+                        config=replace(KRC_SOL, frost=replace(KRC_SOL.frost, frost_point_k=146.0, albedo=None,
+                                                              emissivity=None)))
+    at_1130 = _at_krc_hours(sol.frost_kg_m2)[:, 46]
+    at_1145 = _at_krc_hours(sol.ts_k)[:, 47]
+    assert at_1145[0] == 146.0 and at_1145[1] > 160.0 and at_1145[2] > 160.0
+    assert 0.110 < at_1130[1] < 0.115 and at_1130[2] < at_1130[1]
+
+
+def test_krc_spinup_is_fixed_ls_only():
+    with pytest.raises(InputError, match="krc"):
+        ThermalConfig(spinup="seasonal", frost=FrostConfig(start="krc"))
 
 
 def test_frost_config_rejects_an_unknown_start():
