@@ -168,7 +168,22 @@ def bench_krc() -> list[dict]:
     dt = time.perf_counter() - t0
     write_krc_report(comp, RESULTS, name="krc_frost_comparison", what="frost cases (both variants)")
     plot_frost_example(KRC / "frost", RESULTS / "krc_frost_example.png")
+    out += _frost_rows(comp, dt, "KRC frost comparison")
+    # KRC's own fixed-Ls path (FrostConfig(start="krc")), side by side in docs/thermal.md.
+    cfg = replace(ThermalConfig(), period_s=88_776.0)
+    cfg = replace(cfg, frost=replace(cfg.frost, start="krc"))
+    t0 = time.perf_counter()
+    comp = krc_frost_comparison(KRC / "frost", config=cfg)
+    dt = time.perf_counter() - t0
+    write_krc_report(comp, RESULTS, name="krc_frost_comparison_krc_spinup", what="frost cases, KRC's fixed-Ls path")
+    out += _frost_rows(comp, dt, "KRC frost comparison, KRC's fixed-Ls path (start='krc')")
+    return out
+
+
+def _frost_rows(comp, dt: float, label: str) -> list[dict]:
+    """Summary rows of a frost-set comparison: the soil variant and the default variant's groups."""
     c = comp.cases
+    out = []
     for variant, sel in (("soil", c.frost_variant == "soil"),
                          ("def, frost formed after the season start", (c.frost_variant == "def")
                           & (c.frost_at_start == 0)),
@@ -177,7 +192,7 @@ def bench_krc() -> list[dict]:
                          ("def, season-long frost albedo (KRC convention)", (c.frost_variant == "def")
                           & (c.frost_albedo_all_sol == 1))):
         s = c[sel]
-        out.append({"what": f"KRC frost comparison, {variant}", "seconds": dt, "cases": len(s),
+        out.append({"what": f"{label}, {variant}", "seconds": dt, "cases": len(s),
                     "worst_rms_k": float(s.rms_k.max()), "median_rms_k": float(s.rms_k.median()),
                     "within_1p5_k": int((s.rms_k <= 1.5).sum()),
                     "worst_window_abs_k": float(s.window_max_abs_k.max()),

@@ -124,7 +124,8 @@ def test_frost_soil_variant_matches_krc(frost):
     assert soil.rms_k.median() < 0.05
 
 
-@pytest.mark.parametrize("name, which", [("krc_seasonal_comparison", "seasonal"), ("krc_frost_comparison", "frost")])
+@pytest.mark.parametrize("name, which", [("krc_seasonal_comparison", "seasonal"), ("krc_frost_comparison", "frost"),
+                                         ("krc_frost_comparison_krc_spinup", "frost_krc_path")])
 def test_the_docs_tables_are_this_runs(name, which, request):
     # docs/thermal.md quotes docs/results/<name>.csv (and its plots), copied from a run of
     # benchmarks/bench_thermal.py: they must be what the model gives now (to the CSV's 4 decimals).
@@ -151,11 +152,13 @@ def test_frost_default_variant_matches_krc_where_frost_forms_after_the_season_st
 
 
 def test_frost_periodic_state_depends_on_the_start(frost):
-    # KRC's rule (copied): the step in which the last frost sublimates stays at the frost point
-    # and the rest of that step's energy is lost. A case whose frost runs out near a step
-    # boundary then has two periodic states, one step apart in frost-out time. Which one a
-    # spin-up reaches depends on where it starts; KRC's own (80 extrapolated seasons) picks
-    # either. From the frost point gisslip reaches the other state of the same model.
+    # KRC's rule (copied; tday8.f, the frost branch: EFROST <= 0 resets to bare ground with
+    # Ts left at the frost point): the step in which the last frost sublimates stays at the
+    # frost point and the rest of that step's energy is lost. A case whose frost runs out near
+    # a step boundary then has two periodic states, one step apart in frost-out time. Which one
+    # a spin-up reaches depends on where it starts; KRC's own (80 extrapolated seasons, the
+    # pressure moving with the date) picks either. From the frost point gisslip reaches the
+    # other state of the same model.
     cold = krc_frost_comparison(FROST, config=replace(KRC_SOL, max_sols=300,
                                                       frost=replace(KRC_SOL.frost, start="frost-point")))
     c, k = frost.cases, cold.cases
@@ -188,6 +191,8 @@ def test_frost_krc_spinup_follows_krcs_season_loop(frost, frost_krc_path):
     # season's date, 3 sols a season extrapolated to the season's end, the last season's third
     # sol the output. It fits the frost set better than the default start, except for the one
     # soil case, which it also leaves in the warm-side state (next test).
+    write_krc_report(frost_krc_path, RESULTS, name="krc_frost_comparison_krc_spinup",
+                     what="frost cases, KRC's fixed-Ls path")
     c, k = frost.cases, frost_krc_path.cases
     soil = (k.frost_variant == "soil").to_numpy()
     rms = dict(zip(k.case_id, k.rms_k, strict=True))

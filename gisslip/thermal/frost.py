@@ -56,15 +56,19 @@ class FrostConfig:
         Frost mass over which the albedo goes from the soil's to ``albedo`` (FROEXT).
     latent_heat_j_kg : float, default 589944
         Latent heat of CO2 sublimation (CFROST).
-    start : {"equilibrium", "frost-point"}, default "equilibrium"
+    start : {"equilibrium", "frost-point", "krc"}, default "equilibrium"
         Where a fixed-Ls spin-up starts. ``"equilibrium"``: isothermal at the radiative
         equilibrium of the sol-mean fluxes, with the sol-mean reset every sol.
         ``"frost-point"``: isothermal at the frost point, and sols with frost march plainly
-        (no mean reset), so the periodic state is approached from the frosted side. The two
-        differ only where the periodic state is not unique: KRC's rule that the step in which
-        the last frost sublimates stays at the frost point (its leftover energy lost) can
-        leave two periodic states whose frost lasts one step longer or shorter
-        (docs/thermal.md, *Frost set*). Cases that never reach the frost point are the same.
+        (no mean reset), so the periodic state is approached from the frosted side.
+        ``"krc"``: KRC's own fixed-Ls path (80 seasons of 17.17 days whose pressure follows
+        the Viking-Lander curve of each season's date, 3 sols a season extrapolated to its
+        end; the output is the last season's third sol, so near but not at the periodic
+        state; fixed-Ls only). They differ only where the periodic state is not unique: KRC's
+        rule that the step in which the last frost sublimates stays at the frost point (its
+        leftover energy lost, KRC tday8.f) can leave two periodic states whose frost lasts
+        one step longer or shorter (docs/thermal.md, *Frost set*). Cases that never reach
+        the frost point are the same (with ``"krc"``: to within KRC's own convergence).
     """
 
     enabled: bool = True

@@ -34,7 +34,9 @@ take hundreds of sols to settle (the column mean and the atmosphere):
 A case is **converged** when, over the sol just computed, every layer changed by less than
 ``tol_k`` from midnight to midnight, and both corrections above are below ``tol_k``; that sol
 is the output. Cases are independent and run in parallel (numba ``prange``); each stops as
-soon as it converges.
+soon as it converges. (``FrostConfig(start="krc")`` instead follows KRC's own fixed-Ls
+season loop, :func:`krc_season_pressure`; it exists to compare with KRC where frost makes
+the periodic state ambiguous.)
 
 Examples
 --------
