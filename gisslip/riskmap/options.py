@@ -101,13 +101,13 @@ class Execution:
         None: this process. ``"local"``: a dask LocalCluster of ``n_workers`` single-thread
         workers in this process (default one per CPU). An address (``tcp://host:8786``) or a
         Client: that cluster, whose workers must read the same paths and write beside the
-        output (they store their encoded blocks there; this process appends them). Results
-        equal the single-process run.
+        output (they write their blocks' tiles into the output's data file there; this
+        process only records where they are). Results equal the single-process run.
     n_workers : int, optional
         Workers of the ``"local"`` cluster.
     threads : int, optional
-        Single-process run: 1 keeps it on one core (kernel and I/O in one thread);
-        default: every core for the kernel and a writer thread overlapping it.
+        Single-process run: blocks computed at once, each on one thread; 1 keeps it on one
+        core; default: numba's thread count (every core).
     """
 
     scheduler: Scheduler = None

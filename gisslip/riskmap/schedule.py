@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses
 import itertools
 import os
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+import numba
 
 from gisslip.errors import InputError
 from gisslip.net import LOOPBACK
@@ -70,29 +71,42 @@ def _worker_threads(client: Any) -> int | None:
 
 def run_local(job: Job, state: BlockState, windows: Sequence[Window], writer: BlockWriter, pbar: Any,
               threads: int | None) -> None:
-    """Every block in this process: one thread (``threads=1``), or the kernel on every core with
-    the compressing write of each block overlapping the computation of the next."""
-    def write(w: Window, result: tuple[np.ndarray, np.ndarray]) -> None:
-        writer.write(w, result)
-        state.recycle_block(result[0])  # encoded: the buffer is free for the next block
+    """Every block in this process: one after another (``threads=1``), or as many blocks at
+    once as ``threads`` (default: numba's thread count), each whole on one thread (inputs,
+    kernel and compression), appended in file order.
 
-    if threads == 1:
-        job = dataclasses.replace(job, kernel_threads=1)
+    Blocks side by side beat one block's kernel on every core: the inputs, the flags and the
+    compression of a block are serial, and a parallel kernel waits for its slowest thread.
+    """
+    one = dataclasses.replace(job, kernel_threads=1)
+
+    def encode(w: Window) -> EncodedBlock:
+        block, counts = compute_block(one, state, w)
+        encoded = encode_block(block, counts, w, writer.layout)
+        state.recycle_block(block)  # encoded: the buffer is free for the next block
+        return encoded
+
+    n = threads or numba.get_num_threads()
+    if n == 1:
         for w in windows:
-            write(w, compute_block(job, state, w))
+            writer.add(encode(w))
             pbar.update(w[2] * w[3])
         return
-    # GDAL's compression and the numba kernel release the GIL; at most two blocks are alive at once
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        pending = None
+    # the kernel (numba, nogil) and the codecs release the GIL; n + 1 blocks alive at most
+    with ThreadPoolExecutor(max_workers=n) as pool:
+        pending: collections.deque[tuple[Window, Future[EncodedBlock]]] = collections.deque()
         for w in windows:
-            block = compute_block(job, state, w)
-            if pending is not None:
-                pending.result()
-            pending = pool.submit(write, w, block)
-            pbar.update(w[2] * w[3])
-        if pending is not None:
-            pending.result()
+            pending.append((w, pool.submit(encode, w)))
+            if len(pending) > n:
+                _append_next(pending, writer, pbar)
+        while pending:
+            _append_next(pending, writer, pbar)
+
+
+def _append_next(pending: collections.deque, writer: BlockWriter, pbar: Any) -> None:
+    w, future = pending.popleft()
+    writer.add(future.result())
+    pbar.update(w[2] * w[3])
 
 
 def strips(windows: Sequence[Window], grid_width: int, n: int) -> list[list[Window]]:
