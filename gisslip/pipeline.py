@@ -209,8 +209,11 @@ def _check_model_name(name: str, bad: Callable[[], SchemaError]) -> None:
 
 
 def file_digest(paths: Any, extra: Any = None) -> str:
-    """SHA-256 over the bytes of files (sorted) and a JSON-able ``extra``."""
-    h = hashlib.sha256()
+    """SHA-256 over the bytes of files (sorted), a JSON-able ``extra`` and gisslip's version
+    (a step done by another release is done again, not taken from the run folder)."""
+    from gisslip import __version__
+
+    h = hashlib.sha256(__version__.encode())
     for p in sorted(Path(p) for p in paths):
         h.update(str(p.name).encode())
         with open(p, "rb") as fh:

@@ -557,6 +557,14 @@ def _colourful_fraction(browser, html_file: Path) -> float:
     try:
         page.goto(html_file.as_uri())
         png, _ = _wait_for_terrain(page, min_colours=100, min_fraction=0.2)
+        # the mesh can show before its colours do: measure the picture once it has settled
+        deadline = time.time() + 20.0
+        while time.time() < deadline:
+            time.sleep(0.5)
+            now = page.screenshot(clip=_canvas_region(page))
+            if now == png:
+                break
+            png = now
     finally:
         page.close()
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
