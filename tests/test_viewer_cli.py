@@ -27,18 +27,33 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+#: ``gisslip view`` in a child that dumps its threads' stacks on SIGABRT.
+VIEW = (sys.executable, "-X", "faulthandler", "-m", "gisslip.cli", "view")
+
+
+def _interrupt(proc: subprocess.Popen) -> int:
+    """Ctrl-C to ``proc`` and its exit code; if it has not exited within 60 s (a loaded machine
+    takes well under 1), its threads' stacks (faulthandler on SIGABRT) are the failure message."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        _, err = proc.communicate(timeout=20)
+        pytest.fail(f"gisslip view still running 60 s after SIGINT; its threads:\n{err[-6000:]}")
+
+
 def test_cli_prints_one_url_line_serves_and_stops_on_interrupt(scene_dir):
     port = _free_port()
     env = dict(os.environ, GISSLIP_PROGRESS="0")
-    proc = subprocess.Popen([sys.executable, "-m", "gisslip.cli", "view", str(scene_dir), "--port", str(port)],
+    proc = subprocess.Popen([*VIEW, str(scene_dir), "--port", str(port)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         line = proc.stdout.readline().strip()
         assert line == f"viewer: http://127.0.0.1:{port}/"
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as resp:
             assert resp.status == 200 and b"<html" in resp.read(2000).lower()
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=20) == 0
+        assert _interrupt(proc) == 0
         assert proc.stdout.read().strip() == ""  # exactly one line on stdout
     finally:
         if proc.poll() is None:
@@ -62,7 +77,7 @@ def test_cli_warns_when_serving_beyond_loopback(capsys):
 def test_cli_per_browser_with_level_of_detail_builds_the_pyramid_in_the_cache_and_serves(scene_dir, tmp_path):
     port = _free_port()
     env = dict(os.environ, GISSLIP_PROGRESS="0", XDG_CACHE_HOME=str(tmp_path))
-    proc = subprocess.Popen([sys.executable, "-m", "gisslip.cli", "view", str(scene_dir), "--port", str(port),
+    proc = subprocess.Popen([*VIEW, str(scene_dir), "--port", str(port),
                              "--per-browser", "--lod", "on"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env)
     try:
@@ -72,8 +87,7 @@ def test_cli_per_browser_with_level_of_detail_builds_the_pyramid_in_the_cache_an
         assert len(list((tmp_path / "gisslip" / "viewer_tiles").glob("tiles-*/pyramid.json"))) == 1
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as resp:
             assert resp.status == 200
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=20) == 0
+        assert _interrupt(proc) == 0
     finally:
         if proc.poll() is None:
             proc.kill()
