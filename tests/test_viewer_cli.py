@@ -63,6 +63,25 @@ def test_cli_prints_one_url_line_serves_and_stops_on_interrupt(scene_dir):
         s.bind(("127.0.0.1", port))  # the port is free again
 
 
+BLOCKED = {signal.SIGINT, signal.SIGTERM}
+
+
+def test_cli_stops_on_interrupt_even_when_its_parent_had_the_signal_blocked(scene_dir):
+    # A blocked signal mask is inherited across exec: a test process whose main thread had
+    # SIGINT blocked (left so by a library) made `gisslip view` ignore Ctrl-C for good.
+    port = _free_port()
+    proc = subprocess.Popen([*VIEW, str(scene_dir), "--port", str(port)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=dict(os.environ, GISSLIP_PROGRESS="0"),
+                            preexec_fn=lambda: signal.pthread_sigmask(signal.SIG_BLOCK, BLOCKED))
+    try:
+        assert proc.stdout.readline().strip() == f"viewer: http://127.0.0.1:{port}/"
+        assert _interrupt(proc) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 def test_cli_warns_when_serving_beyond_loopback(capsys):
     """(Tested without binding 0.0.0.0: a test's servers listen on loopback only.)"""
     from gisslip.cli._viewer_server import warn_if_exposed

@@ -86,6 +86,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_INTERRUPTED
 
 
+#: The signals every command unwinds on (as KeyboardInterrupt).
+_UNWINDING = {signal.SIGINT, signal.SIGTERM}
+
+
 def _terminate(signum, frame):
     raise KeyboardInterrupt
 
@@ -97,10 +101,16 @@ def _sigterm_unwinds():
         yield
         return
     previous = signal.signal(signal.SIGTERM, _terminate)
+    # A blocked mask is inherited: a parent that spawned us from a thread with SIGINT and
+    # SIGTERM blocked (multiprocessing's helpers block them) would make Ctrl-C and kill
+    # pend forever. Ours unblocked, for this command only.
+    mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, _UNWINDING) if hasattr(signal, "pthread_sigmask") else None
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 if __name__ == "__main__":  # pragma: no cover
