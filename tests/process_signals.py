@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import time
 from collections.abc import Callable
@@ -33,3 +34,11 @@ def signal_when(proc: subprocess.Popen, ready: Callable[[], object], sig: int, *
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def as_from_a_terminal() -> None:
+    """``preexec_fn`` of a child that must stop on Ctrl-C: SIGINT at its default, as a
+    terminal's foreground job has it. A suite run as a background job (``cmd &`` in a
+    script, ``nohup``) has SIGINT ignored, and an ignored signal stays ignored across exec
+    (Python then installs no KeyboardInterrupt handler), as POSIX asks of background jobs."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

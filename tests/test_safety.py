@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import REPO
-from process_signals import signal_when
+from process_signals import as_from_a_terminal, signal_when
 from rasterio.transform import from_origin
 
 from gisslip.errors import InputError
@@ -279,7 +279,11 @@ def test_next_export_removes_what_a_killed_export_left(run_dir, tmp_path):
 
     out = tmp_path / "run.gpkg"
     out.write_bytes(b"an earlier export" * 1000)
-    proc = subprocess.Popen([sys.executable, "-c", _KILL_SCRIPT, str(run_dir), str(out)], stderr=subprocess.PIPE,
+    # the small export can finish between seeing its temporary and the kill on a loaded
+    # machine: its final rename waits, so the kill always finds the temporary there
+    slow_rename = "import os, time\nrename = os.replace\nos.replace = lambda *a: (time.sleep(60), rename(*a))\n"
+    script = slow_rename + _KILL_SCRIPT
+    proc = subprocess.Popen([sys.executable, "-c", script, str(run_dir), str(out)], stderr=subprocess.PIPE,
                             env=dict(os.environ, GISSLIP_PROGRESS="0"))
     signal_when(proc, lambda: any(p.name.endswith(".part.gpkg") for p in tmp_path.iterdir()), signal.SIGKILL,
                  what="the export's temporary")
@@ -295,7 +299,7 @@ def test_next_export_removes_what_a_killed_export_left(run_dir, tmp_path):
 def _start_view(scene: Path, *extra: str) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen([sys.executable, "-m", "gisslip.cli", "view", str(scene), "--port", "0", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ, GISSLIP_PROGRESS="0"))
+                            env=dict(os.environ, GISSLIP_PROGRESS="0"), preexec_fn=as_from_a_terminal)
     line = proc.stdout.readline().strip()
     if not line.startswith("viewer: http://"):
         proc.kill()

@@ -8,8 +8,10 @@ import socket
 import subprocess
 import sys
 import urllib.request
+from pathlib import Path
 
 import pytest
+from process_signals import as_from_a_terminal
 
 from gisslip.viewer._synthetic import make_scene
 
@@ -27,6 +29,8 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+#: The environment's names when this module was imported (a hang reports what was added since).
+_START_ENV = frozenset(os.environ)
 #: ``gisslip view`` in a child that dumps its threads' stacks on SIGABRT.
 VIEW = (sys.executable, "-X", "faulthandler", "-m", "gisslip.cli", "view")
 
@@ -38,16 +42,19 @@ def _interrupt(proc: subprocess.Popen) -> int:
     try:
         return proc.wait(timeout=60)
     except subprocess.TimeoutExpired:
+        status = Path(f"/proc/{proc.pid}/status")
+        masks = [ln for ln in status.read_text().splitlines() if ln.startswith("Sig")] if status.exists() else []
         proc.send_signal(signal.SIGABRT)
         _, err = proc.communicate(timeout=20)
-        pytest.fail(f"gisslip view still running 60 s after SIGINT; its threads:\n{err[-6000:]}")
+        pytest.fail(f"gisslip view still running 60 s after SIGINT; signal masks {masks}; environment "
+                    f"{sorted(k for k in os.environ if k not in _START_ENV)}; its threads:\n{err[-6000:]}")
 
 
 def test_cli_prints_one_url_line_serves_and_stops_on_interrupt(scene_dir):
     port = _free_port()
     env = dict(os.environ, GISSLIP_PROGRESS="0")
-    proc = subprocess.Popen([*VIEW, str(scene_dir), "--port", str(port)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen([*VIEW, str(scene_dir), "--port", str(port)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, preexec_fn=as_from_a_terminal)
     try:
         line = proc.stdout.readline().strip()
         assert line == f"viewer: http://127.0.0.1:{port}/"
@@ -63,7 +70,9 @@ def test_cli_prints_one_url_line_serves_and_stops_on_interrupt(scene_dir):
         s.bind(("127.0.0.1", port))  # the port is free again
 
 
-BLOCKED = {signal.SIGINT, signal.SIGTERM}
+def _blocked_from_a_terminal() -> None:
+    as_from_a_terminal()
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
 
 
 def test_cli_stops_on_interrupt_even_when_its_parent_had_the_signal_blocked(scene_dir):
@@ -72,7 +81,7 @@ def test_cli_stops_on_interrupt_even_when_its_parent_had_the_signal_blocked(scen
     port = _free_port()
     proc = subprocess.Popen([*VIEW, str(scene_dir), "--port", str(port)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=dict(os.environ, GISSLIP_PROGRESS="0"),
-                            preexec_fn=lambda: signal.pthread_sigmask(signal.SIG_BLOCK, BLOCKED))
+                            preexec_fn=_blocked_from_a_terminal)
     try:
         assert proc.stdout.readline().strip() == f"viewer: http://127.0.0.1:{port}/"
         assert _interrupt(proc) == 0
@@ -98,7 +107,7 @@ def test_cli_per_browser_with_level_of_detail_builds_the_pyramid_in_the_cache_an
     env = dict(os.environ, GISSLIP_PROGRESS="0", XDG_CACHE_HOME=str(tmp_path))
     proc = subprocess.Popen([*VIEW, str(scene_dir), "--port", str(port),
                              "--per-browser", "--lod", "on"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env)
+                            text=True, env=env, preexec_fn=as_from_a_terminal)
     try:
         assert proc.stdout.readline().strip() == f"viewer: http://127.0.0.1:{port}/"
         # built in the cache folder before the URL was printed (a browser's session and its
