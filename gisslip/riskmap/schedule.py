@@ -79,24 +79,17 @@ def run_local(job: Job, state: BlockState, windows: Sequence[Window], writer: Bl
     compression of a block are serial, and a parallel kernel waits for its slowest thread.
     """
     one = dataclasses.replace(job, kernel_threads=1)
-
-    def encode(w: Window) -> EncodedBlock:
-        block, counts = compute_block(one, state, w)
-        encoded = encode_block(block, counts, w, writer.layout)
-        state.recycle_block(block)  # encoded: the buffer is free for the next block
-        return encoded
-
     n = threads or numba.get_num_threads()
     if n == 1:
         for w in windows:
-            writer.add(encode(w))
+            writer.add(compute_and_encode(one, state, writer.layout, w))
             pbar.update(w[2] * w[3])
         return
     # the kernel (numba, nogil) and the codecs release the GIL; n + 1 blocks alive at most
     with ThreadPoolExecutor(max_workers=n) as pool:
         pending: collections.deque[tuple[Window, Future[EncodedBlock]]] = collections.deque()
         for w in windows:
-            pending.append((w, pool.submit(encode, w)))
+            pending.append((w, pool.submit(compute_and_encode, one, state, writer.layout, w)))
             if len(pending) > n:
                 _append_next(pending, writer, pbar)
         while pending:
@@ -107,6 +100,14 @@ def _append_next(pending: collections.deque, writer: BlockWriter, pbar: Any) -> 
     w, future = pending.popleft()
     writer.add(future.result())
     pbar.update(w[2] * w[3])
+
+
+def compute_and_encode(job: Job, state: BlockState, layout: TileLayout, window: Window) -> EncodedBlock:
+    """One block computed and encoded; its buffer goes back to ``state`` for the next block."""
+    block, counts = compute_block(job, state, window)
+    encoded = encode_block(block, counts, window, layout)
+    state.recycle_block(block)
+    return encoded
 
 
 def strips(windows: Sequence[Window], grid_width: int, n: int) -> list[list[Window]]:
@@ -122,9 +123,7 @@ def encode_on_worker(job: Job, state: BlockState, layout: TileLayout, window: Wi
     """A dask task: compute and encode one block and write its tiles into their region of the
     data files (storage the client reads); in another process than the client, store the
     overview pieces (if any) in ``path`` and return only the record of the block."""
-    block, counts = compute_block(job, state, window)
-    encoded = encode_block(block, counts, window, layout).place(placement)
-    state.recycle_block(block)
+    encoded = compute_and_encode(job, state, layout, window).place(placement)
     if os.getpid() == client_pid:  # a worker thread of the client's process: hand it over as it is
         return encoded
     return encoded.store(Path(path))

@@ -36,7 +36,6 @@ from gisslip.riskmap.encode import (
     TileLayout,
     check_layout,
     creation_options,
-    encode_block,
     overview_index,
     tiles_across,
 )
@@ -166,8 +165,8 @@ class _Target:
 class BlockWriter:
     """Cloud Optimized GeoTIFFs (one per heading) written block by block (see the module doc).
 
-    Use :meth:`open`, :meth:`write` (a computed block) or :meth:`add` (an encoded one) per
-    block, then :meth:`finish` (or :meth:`abort`). ``cog=False`` writes no overviews.
+    Use :meth:`open`, :meth:`add` per encoded block, then :meth:`finish` (or :meth:`abort`).
+    ``cog=False`` writes no overviews.
     ``open(windows, placed=True)`` reserves a region of the data files for each block
     (:meth:`placement`), which whoever encodes the block writes itself, in any order; the
     gaps left are collapsed out when the blocks are in (:mod:`~gisslip.riskmap.filespace`).
@@ -224,11 +223,6 @@ class BlockWriter:
         path = self.block_stem.with_name(f"{self.block_stem.name}.b{self._order[window]:06d}.tiles")
         self.stack.callback(path.unlink, missing_ok=True)  # a failed run leaves none behind
         return path
-
-    def write(self, window: Window, result: tuple[np.ndarray, np.ndarray]) -> None:
-        """Encode a computed block (bands, flag counts) here and append it."""
-        block, counts = result
-        self.add(encode_block(block, counts, window, self.layout))
 
     def add(self, encoded: EncodedBlock) -> None:
         """Append an encoded block once every block before it in file order is in."""
