@@ -136,7 +136,7 @@ def framed_run(tiles: Iterable[bytes]) -> bytes:
 
 def framed(tile: bytes) -> bytes:
     """A tile as a COG stores it: its size (uint32) before it, its last 4 bytes again after it."""
-    return struct.pack("<I", len(tile)) + tile + tile[-4:]
+    return framed_run((tile,))
 
 
 @dataclasses.dataclass
