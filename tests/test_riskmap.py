@@ -253,6 +253,40 @@ def test_footprint_ti_takes_the_nearest_same_class_footprint(model, tmp_path):
     assert b[4, 99, 50] == 0 and b[4, 99, 50 + 60] == riskmap.FLAG_TI_NODATA
 
 
+def test_footprint_lookup_of_a_block_equals_a_query_of_every_cell():
+    """Only cells near a footprint are queried: the result must be a query of every cell."""
+    import geopandas as gpd
+    import shapely
+
+    from gisslip.riskmap.grid import Grid
+    from gisslip.riskmap.state import BlockState
+    from gisslip.riskmap.ti import footprint_source, footprint_ti
+
+    rng = np.random.default_rng(7)
+    n = 40
+    centres = rng.uniform(-90, 90, (n, 2))
+    geoms = [shapely.Point(x, y).buffer(r) for (x, y), r in zip(centres, rng.uniform(0.5, 4, n), strict=True)]
+    fp = gpd.GeoDataFrame({"ti": rng.uniform(30, 140, n), "terrain_class": rng.integers(1, 3, n).astype(float)},
+                          geometry=geoms, crs=SCENE_CRS)
+    tf = from_origin(-100, 100, 0.5, 0.5)
+    grid = Grid("dtm.tif", 1, 400, 400, tf, rasterio.crs.CRS.from_user_input(SCENE_CRS).to_wkt())
+    src = footprint_source(fp, grid, 6.0)
+    cls = rng.integers(1, 3, (150, 170)).astype(np.uint8)
+    col, row = 37, 101  # a block off the grid's origin, across footprints and empty land
+    got = footprint_ti(src, grid, cls, col, row, 170, 150, BlockState())
+    xs = tf.c + (col + np.arange(170) + 0.5) * tf.a
+    ys = tf.f + (row + np.arange(150) + 0.5) * tf.e
+    want = np.full((150, 170), np.nan)
+    for value in (1, 2):
+        idx = np.flatnonzero(fp["terrain_class"] == value)
+        tree = shapely.STRtree(fp.geometry.values[idx])
+        rr, cc = np.nonzero(cls == value)
+        hit, j = tree.query_nearest(shapely.points(xs[cc], ys[rr]), max_distance=6.0, all_matches=False)
+        want[rr[hit], cc[hit]] = fp["ti"].to_numpy()[idx[j]]
+    assert 0.05 < np.isfinite(want).mean() < 0.9  # the block has cells near footprints and cells far from all
+    np.testing.assert_array_equal(got, want)
+
+
 def test_bad_inputs_raise_clear_errors(model, scene, tmp_path):
     with pytest.raises(InputError, match="heading"):
         riskmap.render(model, scene / "dtm.tif", scene / "ti.tif", tmp_path / "x.tif", heading="north-ish")

@@ -20,7 +20,7 @@ import numpy as np
 
 from gisslip.crs import ensure_mars
 from gisslip.errors import GisslipError
-from gisslip.export.tables import GPKG_VERSION, PNG_ZLEVEL, TILE_ID_BLOCK, TILE_SIZE
+from gisslip.export.tables import GDAL_CACHE_BYTES, GPKG_VERSION, PNG_ZLEVEL, TILE_ID_BLOCK, TILE_SIZE
 from gisslip.layer import RasterLayer, Style
 
 #: Band units of integer quantities (stored as integer coverages whatever the source dtype).
@@ -32,8 +32,9 @@ STRETCH_SAMPLE = 400_000
 #: Percentiles of the valid cells a continuous raster style stretches over.
 STRETCH_PERCENTILES = (2.0, 98.0)
 #: GDAL configuration while it writes the temporary: no fsync at each of its commits (half
-#: of the time of an overview build), as :func:`gisslip.export.files.sqlite` does.
-GDAL_WRITE_OPTIONS = MappingProxyType({"OGR_SQLITE_SYNCHRONOUS": "OFF"})
+#: of the time of an overview build), as :func:`gisslip.export.files.sqlite` does, and a
+#: bounded block cache.
+GDAL_WRITE_OPTIONS = MappingProxyType({"OGR_SQLITE_SYNCHRONOUS": "OFF", "GDAL_CACHEMAX": GDAL_CACHE_BYTES})
 
 
 def integer_band(layer: RasterLayer, band: int) -> bool:

@@ -27,6 +27,10 @@ TILE_SIZE = 256
 #: DEFLATE level of the 16-bit PNG tiles of integer coverages (class and flag maps compress
 #: well at any level; 1 is several times faster than GDAL's default 6).
 PNG_ZLEVEL = 1
+#: GDAL's block cache while the export reads its rasters and builds overviews, bytes (GDAL's
+#: default, 5% of the memory, held a 1.2 GB cache of decoded source blocks on a 24 GiB
+#: machine; a strip needs a few tens of MB). Bytes, as rasterio hands it to GDALSetCacheMax64.
+GDAL_CACHE_BYTES = 128 * 2**20
 #: Rasters whose longer side exceeds this many cells get coverage overviews.
 OVERVIEW_MIN_SIZE = 2048
 #: QGIS version written into QML documents (the format is read by QGIS 3.x).

@@ -29,7 +29,7 @@ import numpy as np
 from gisslip.errors import InputError
 from gisslip.export.coverages import Coverage, strips, tile_grid
 from gisslip.export.files import sqlite
-from gisslip.export.tables import PNG_ZLEVEL, TILE_SIZE
+from gisslip.export.tables import GDAL_CACHE_BYTES, PNG_ZLEVEL, TILE_SIZE
 from gisslip.layer import RasterLayer
 
 #: Threads that read and encode strips while the main thread stores them (one: a second
@@ -173,7 +173,8 @@ def prepare_strip(values: np.ndarray, missing: np.ndarray, cov: Coverage, win: A
     out = encode(values, missing, cov)
     valid = out[~missing]
     counts = np.bincount(valid, minlength=65536) if cov.dtype == "uint16" else None
-    strip = Strip([], valid[::cov.sample_step], counts, math.inf, -math.inf, int(valid.size))
+    # a copy: a view would keep the whole strip of valid cells alive until the export ends
+    strip = Strip([], valid[::cov.sample_step].copy(), counts, math.inf, -math.inf, int(valid.size))
     r0, c0 = int(win.row_off), int(win.col_off)
     for tr in range(0, out.shape[0], TILE_SIZE):
         for tc in range(0, out.shape[1], TILE_SIZE):
@@ -269,7 +270,9 @@ def write_tiles(tmp: Path, covs: Sequence[Coverage], *, progress: Callable[[int]
     for cov in covs:
         if cov.dtype == "uint16":
             cov.counts = np.zeros(65536, np.int64)
-    with sqlite(tmp) as con:
+    import rasterio
+
+    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_BYTES), sqlite(tmp) as con:
         grids = {cov.table: tile_grid(con, cov) for cov in covs}
         next_id = {cov.table: cov.first_tile_id for cov in covs}
         for job, prepared in _stream(covs, workers):

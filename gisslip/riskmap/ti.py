@@ -180,7 +180,8 @@ def resample(src: RasterSource, grid: Grid, col: int, row: int, width: int, heig
 
 
 def footprint_trees(src: FootprintSource) -> dict:
-    """STRtrees of the footprints per terrain class (None: all), with the footprint indices of each."""
+    """STRtrees of the footprints per terrain class (None: all), with the footprint indices and
+    the bounds of each."""
     import shapely
 
     geoms = shapely.from_wkb(np.array(src.wkb, dtype=object))
@@ -188,14 +189,35 @@ def footprint_trees(src: FootprintSource) -> dict:
     groups = [None] if src.terrain_class is None else np.unique(src.terrain_class[np.isfinite(src.terrain_class)])
     for value in groups:
         idx = np.arange(len(geoms)) if value is None else np.flatnonzero(src.terrain_class == value)
-        trees[value] = (shapely.STRtree(geoms[idx]), idx)
+        trees[value] = (shapely.STRtree(geoms[idx]), idx, shapely.bounds(geoms[idx]))
     return trees
+
+
+def near_footprints_mask(bounds: np.ndarray, xs: np.ndarray, ys: np.ndarray, d: float) -> np.ndarray:
+    """Cells (centres ``xs`` ascending, ``ys`` descending) inside the bounding box, grown by
+    ``d``, of any of the footprints whose ``bounds`` (n x 4) are given: the only cells that
+    can lie within ``d`` of one. A loop over the footprints near one block, not over cells."""
+    mask = np.zeros((ys.size, xs.size), bool)
+    c0 = np.searchsorted(xs, bounds[:, 0] - d, side="left")
+    c1 = np.searchsorted(xs, bounds[:, 2] + d, side="right")
+    neg_ys = -ys  # ascending
+    r0 = np.searchsorted(neg_ys, -(bounds[:, 3] + d), side="left")
+    r1 = np.searchsorted(neg_ys, -(bounds[:, 1] - d), side="right")
+    for a, b, c, e in zip(r0, r1, c0, c1, strict=True):
+        mask[a:b, c:e] = True
+    return mask
 
 
 def footprint_ti(src: FootprintSource, grid: Grid, cls: np.ndarray | None, col: int, row: int,
                  width: int, height: int, state: BlockState) -> np.ndarray:
     """TI of the nearest same-class footprint within the distance, per cell (NaN: none); the
-    trees are built once per source and process (:meth:`BlockState.cached`)."""
+    trees are built once per source and process (:meth:`BlockState.cached`).
+
+    Only the cells within the grown bounding boxes of the footprints near the block are
+    queried (:func:`near_footprints_mask`): on a HiRISE-sized grid most cells of a
+    traverse's extent are far from every footprint, and a nearest-neighbour query per cell
+    made the GTS-gated map ten times slower than a THEMIS-gated one.
+    """
     import shapely
 
     out = np.full((height, width), np.nan)
@@ -204,14 +226,15 @@ def footprint_ti(src: FootprintSource, grid: Grid, cls: np.ndarray | None, col: 
     t = grid.transform
     xs = t.c + (col + np.arange(width) + 0.5) * t.a
     ys = t.f + (row + np.arange(height) + 0.5) * t.e
-    for value, (tree, idx) in state.cached("footprints:" + src.token, lambda: footprint_trees(src)).items():
-        # only cells near the footprints of this class can match: test the block first
-        bx0, by0, bx1, by1 = shapely.total_bounds(tree.geometries)
-        d = src.max_distance_m
-        if xs.max() < bx0 - d or xs.min() > bx1 + d or ys.max() < by0 - d or ys.min() > by1 + d:
+    d = src.max_distance_m
+    block = shapely.box(xs.min() - d, ys.min() - d, xs.max() + d, ys.max() + d)
+    for value, (tree, idx, bounds) in state.cached("footprints:" + src.token, lambda: footprint_trees(src)).items():
+        near = tree.query(block)  # footprints whose envelope reaches the block
+        if near.size == 0:
             continue
-        cand = np.ones((height, width), bool) if (value is None or cls is None) else (cls == int(value))
-        cand &= ((xs >= bx0 - d) & (xs <= bx1 + d))[None, :] & ((ys >= by0 - d) & (ys <= by1 + d))[:, None]
+        cand = near_footprints_mask(bounds[near], xs, ys, d)
+        if value is not None and cls is not None:
+            cand &= cls == int(value)
         rr, cc = np.nonzero(cand)
         if rr.size == 0:
             continue
