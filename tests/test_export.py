@@ -339,6 +339,59 @@ def test_overviews_built(exported, run_dir, tmp_path):
         assert -4600 < small.min() and small.max() < -4400
 
 
+def _block_means(a: np.ndarray, f: int) -> np.ndarray:
+    """Mean of the valid (non-NaN) cells of each f x f block, NaN where none (the raster's
+    last blocks partial)."""
+    h, w = -(-a.shape[0] // f), -(-a.shape[1] // f)
+    pad = np.full((h * f, w * f), np.nan)
+    pad[:a.shape[0], :a.shape[1]] = a
+    blocks = pad.reshape(h, f, w, f)
+    n = np.isfinite(blocks).sum(axis=(1, 3))
+    with np.errstate(invalid="ignore"):
+        return np.where(n > 0, np.nansum(blocks, axis=(1, 3)) / np.maximum(n, 1), np.nan)
+
+
+def test_overviews_written_with_the_tiles_are_block_means_and_centre_cells(tmp_path):
+    """Overview levels are built as the strips stream: over several strips of rows (f = 4:
+    1,024 rows), across column chunks (4,500 columns), with nodata and a partial last tile."""
+    from gisslip.layer import open_layer
+
+    rng = np.random.default_rng(3)
+    h, w = 1300, 4500
+    dtm = (-4500 + np.cumsum(rng.normal(0, 0.05, (h, w)), axis=1)).astype(np.float32)
+    dtm[rng.random((h, w)) < 0.2] = np.nan
+    dtm[:300, :700] = np.nan  # blocks and whole tiles of nodata
+    classes = rng.integers(1, 7, (h, w)).astype(np.uint8)
+    tf = from_origin(-2000.0, 1000.0, 1.0, 1.0)
+    write_raster(tmp_path / "dtm.tif", dtm, transform=tf, crs=SCENE_CRS, nodata=np.nan)
+    write_raster(tmp_path / "classes.tif", classes, transform=tf, crs=SCENE_CRS, nodata=0)
+    layers = {"dtm": open_layer(tmp_path / "dtm.tif", plugin="hirise_dtm"),
+              "classes": open_layer(tmp_path / "classes.tif", plugin="terrain_classes")}
+    out = tmp_path / "ov.gpkg"
+    export_layers(layers, out, overview_min_size=0)
+    with _gpkg_raster(out, "dtm") as ds:
+        assert ds.overviews(1) == [2, 4, 8, 16]
+        assert np.array_equal(ds.read(1, masked=True).filled(np.nan), dtm, equal_nan=True)
+    # each level as GDAL reads it (GDAL shows the last partial row or column of a level, or not)
+    for level, f in enumerate((2, 4, 8, 16)):
+        with rasterio.open(f"GPKG:{out}:dtm", overview_level=level) as ds:
+            got = ds.read(1, masked=True).filled(np.nan)
+        want = _block_means(dtm.astype(np.float64), f)[:got.shape[0], :got.shape[1]]
+        assert got.shape[0] >= h // f and got.shape[1] >= w // f
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-3)
+    for level, f in ((0, 2), (2, 8)):
+        with rasterio.open(f"GPKG:{out}:classes", overview_level=level) as ds:
+            got = ds.read(1)
+        ri = np.minimum(np.arange(got.shape[0]) * f + f // 2, h - 1)
+        ci = np.minimum(np.arange(got.shape[1]) * f + f // 2, w - 1)
+        np.testing.assert_array_equal(got, classes[ri[:, None], ci[None, :]])
+    with sqlite3.connect(out) as con:  # every overview tile has its statistics row, ids unique
+        n_tiles = con.execute("SELECT count(*) FROM dtm").fetchone()[0]
+        n_stats = con.execute("SELECT count(*) FROM gpkg_2d_gridded_tile_ancillary "
+                              "WHERE tpudt_name = 'dtm'").fetchone()[0]
+        assert n_tiles == n_stats > 6 * 18
+
+
 def test_crs_stored_as_wkt2_with_extension(exported):
     with sqlite3.connect(exported.path) as con:
         ext = con.execute("SELECT column_name FROM gpkg_extensions WHERE table_name = 'gpkg_spatial_ref_sys' "

@@ -1,9 +1,9 @@
-"""Raster bands as GeoPackage 2D gridded coverages: how each band is stored, its tables, overviews.
+"""Raster bands as GeoPackage 2D gridded coverages: how each band is stored, and its tables.
 
 A coverage is single band, so a raster of several bands gives one coverage per band.
 GDAL's GPKG driver creates each coverage's tables and metadata (tile matrix set and
-matrices, coverage ancillary, extensions, nodata); the tiles themselves are written by
-:mod:`gisslip.export.tiles`.
+matrices of every zoom level, coverage ancillary, extensions, nodata); the tiles of the
+full resolution and of the overview levels are written by :mod:`gisslip.export.tiles`.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import numpy as np
 
 from gisslip.crs import ensure_mars
 from gisslip.errors import GisslipError
+from gisslip.export.pyramid import overview_factors
 from gisslip.export.tables import GDAL_CACHE_BYTES, GPKG_VERSION, PNG_ZLEVEL, TILE_ID_BLOCK, TILE_SIZE
 from gisslip.layer import RasterLayer, Style
 
@@ -105,6 +106,12 @@ class Coverage:
     samples: list[np.ndarray] = dataclasses.field(default_factory=list)
     counts: np.ndarray | None = None  # integer coverages: cells per value
     styled: tuple[Style, tuple[float, float] | None] | None = None
+    overview_factors: tuple[int, ...] = ()  # overview levels written with the tiles (none: ())
+
+    @property
+    def categorical(self) -> bool:
+        """Overviews take the nearest cell (an average of class values or flag bits means nothing)."""
+        return bool(self.layer.style.categories) or self.dtype == "uint16"
 
     @property
     def value_range(self) -> tuple[float, float] | None:
@@ -131,10 +138,12 @@ class Coverage:
         return max(1, (height * width) // STRETCH_SAMPLE)
 
 
-def new_coverage(table: str, layer: RasterLayer, band: int, index: int) -> Coverage:
-    """A band's coverage, stored as :func:`coverage_encoding` says."""
+def new_coverage(table: str, layer: RasterLayer, band: int, index: int, *, overviews: bool = False) -> Coverage:
+    """A band's coverage, stored as :func:`coverage_encoding` says; with ``overviews``, with
+    its overview levels (factors 2, 4, ... down to one tile)."""
     dtype, _, nodata = coverage_encoding(layer, band)
-    return Coverage(table, layer, band, dtype, nodata, index)
+    factors = overview_factors(*layer.shape) if overviews else ()
+    return Coverage(table, layer, band, dtype, nodata, index, overview_factors=factors)
 
 
 def _set_nodata(ds, value: float) -> None:
@@ -206,27 +215,3 @@ def fix_coverages(con: sqlite3.Connection, covs: Sequence[Coverage], quantities:
                     "WHERE tile_matrix_set_name = ?",
                     (band_units(layer, cov.band) or None, band_label(layer, cov.band), quantities[cov.table],
                      cov.table))
-
-
-def _overview_factors(height: int, width: int) -> list[int]:
-    factors, f = [], 2
-    while max(height, width) / f >= TILE_SIZE:
-        factors.append(f)
-        f *= 2
-    return factors
-
-
-def build_overviews(tmp: Path, cov: Coverage) -> None:
-    """Overviews (factors 2, 4, ... down to one tile) of a written coverage, by GDAL: nearest
-    for integer and categorical bands (an average of class values or flag bits means
-    nothing), else average."""
-    import rasterio
-    from rasterio.enums import Resampling
-
-    factors = _overview_factors(*cov.layer.shape)
-    if not factors:
-        return
-    categorical = bool(cov.layer.style.categories) or cov.dtype == "uint16"
-    with rasterio.Env(**GDAL_WRITE_OPTIONS), rasterio.open(f"GPKG:{tmp}:{cov.table}", "r+") as ds:
-        ds.build_overviews(factors, Resampling.nearest if categorical else Resampling.average)
-

@@ -13,7 +13,7 @@ import numpy as np
 
 from gisslip.errors import InputError
 from gisslip.export.band_styles import coverage_style
-from gisslip.export.coverages import Coverage, band_label, build_overviews, create_table, fix_coverages, new_coverage
+from gisslip.export.coverages import Coverage, band_label, create_table, fix_coverages, new_coverage
 from gisslip.export.files import atomic, check_integrity, sqlite
 from gisslip.export.metadata import inputs_record, layer_record, software, utc_now, write_metadata, write_styles
 from gisslip.export.project import raster_project_layer, vector_project_layer, write_project
@@ -151,9 +151,11 @@ def _write_vector(tmp: Path, p: Planned, contents: _Contents, *, first: bool) ->
 def _write_coverages(tmp: Path, rasters: Sequence[Planned], contents: _Contents, *, first: bool,
                      min_size: int | None, progress: Callable[[int], Any]) -> None:
     """Every raster band as a coverage: all tables first, then the tiles of all of them in one
-    stream, then units and nodata checked, overviews (rasters larger than ``min_size`` on a
-    side; None: none), and each coverage's style, project layer and metadata record."""
-    covs = [new_coverage(p.name, cast(RasterLayer, p.layer), int(p.band or 1), k) for k, p in enumerate(rasters)]
+    stream with their overviews (rasters larger than ``min_size`` on a side; None: none),
+    then units and nodata checked, and each coverage's style, project layer and metadata record."""
+    covs = [new_coverage(p.name, cast(RasterLayer, p.layer), int(p.band or 1), k,
+                         overviews=min_size is not None and max(cast(RasterLayer, p.layer).shape) > min_size)
+            for k, p in enumerate(rasters)]
     if not covs:
         return
     for k, cov in enumerate(covs):
@@ -166,9 +168,6 @@ def _write_coverages(tmp: Path, rasters: Sequence[Planned], contents: _Contents,
         contents.exported.append(tables[cov.table])
     with sqlite(tmp) as con:
         fix_coverages(con, covs, {cov.table: coverage_style(cov)[0].label for cov in covs})
-    for cov in covs:
-        if min_size is not None and max(cov.layer.shape) > min_size:
-            build_overviews(tmp, cov)
     for cov in covs:
         _describe_coverage(cov, tables[cov.table], contents)
 

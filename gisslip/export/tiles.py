@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import io
 import math
 import queue
 from collections import deque
@@ -26,10 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from gisslip.errors import InputError
+from gisslip.errors import GisslipError, InputError
 from gisslip.export.coverages import Coverage, strips, tile_grid
 from gisslip.export.files import sqlite
-from gisslip.export.tables import GDAL_CACHE_BYTES, PNG_ZLEVEL, TILE_SIZE
+from gisslip.export.pyramid import Piece, Pyramid, reduce_strip
+from gisslip.export.tables import GDAL_CACHE_BYTES, TILE_SIZE
+from gisslip.export.tile_codec import Stats, encoded_tiles
 from gisslip.layer import RasterLayer
 
 #: Threads that read and encode strips while the main thread stores them (one: a second
@@ -41,15 +42,14 @@ LOOKAHEAD = 3
 DECODE_THREADS = 2
 #: Rows of a strip: two tile rows, so a source tiled 512 x 512 (a risk map) is decoded once.
 STRIP_ROWS = 2 * TILE_SIZE
-#: Fraction of cells equal to their left neighbour above which a Float32 tile is LZW-compressed.
-LZW_MIN_RUNS = 0.5
 
-Tile = tuple[int, int, bytes, tuple[float, float, float, float]]
+Tile = tuple[int, int, bytes, Stats]
 
 
 @dataclasses.dataclass
 class Strip:
-    """What a worker made of one strip of one band: its encoded tiles and its share of the statistics."""
+    """What a worker made of one strip of one band: its encoded tiles, its share of the
+    statistics and of the overview levels."""
 
     tiles: list[Tile]
     sample: np.ndarray
@@ -57,6 +57,7 @@ class Strip:
     vmin: float
     vmax: float
     valid: int
+    pieces: list[Piece] = dataclasses.field(default_factory=list)
 
 
 class Sources:
@@ -140,52 +141,24 @@ def encode(values: np.ndarray, missing: np.ndarray, cov: Coverage) -> np.ndarray
     return out
 
 
-def tile_blob(block: np.ndarray, cov: Coverage) -> bytes:
-    """A full 256 x 256 tile (an edge tile padded with nodata) as TIFF (Float32, uncompressed,
-    as the coverage extension allows) or 16-bit grey PNG."""
-    from PIL import Image
-
-    if block.shape != (TILE_SIZE, TILE_SIZE):
-        fill = cov.nodata if cov.nodata is not None else (np.nan if cov.dtype == "float32" else 0)
-        full = np.full((TILE_SIZE, TILE_SIZE), fill, dtype=block.dtype)
-        full[:block.shape[0], :block.shape[1]] = block
-        block = full
-    buf = io.BytesIO()
-    if cov.dtype == "uint16":
-        Image.fromarray(np.ascontiguousarray(block, dtype=np.uint16)).save(buf, format="PNG",
-                                                                           compress_level=PNG_ZLEVEL)
-    else:
-        block = np.ascontiguousarray(block, dtype=np.float32)
-        bits = block.view(np.uint32)  # NaN runs compare equal as bits
-        runs = np.count_nonzero(bits[:, 1:] == bits[:, :-1]) / bits[:, 1:].size
-        # LZW (the one compression the coverage extension allows) where it pays: tiles of
-        # nodata, constants or plateaus shrink 10-50x in about 1 ms; on varied floats it
-        # saves a third at best, at 4 ms a tile (what made GDAL's writing slow)
-        extra = {"compression": "tiff_lzw"} if runs >= LZW_MIN_RUNS else {}
-        Image.fromarray(block, mode="F").save(buf, format="TIFF", **extra)
-    return buf.getvalue()
-
-
 def prepare_strip(values: np.ndarray, missing: np.ndarray, cov: Coverage, win: Any) -> Strip:
-    """One band's strip, in the coverage's dtype, summarised, and cut into encoded tiles
-    ``(tile row, tile column, blob, (min, max, mean, std))``; tiles without a valid cell are
-    left out, as GDAL does. Reads ``cov``, never writes it (workers run side by side)."""
+    """One band's strip, in the coverage's dtype, summarised, cut into encoded tiles
+    ``(tile row, tile column, blob, (min, max, mean, std))`` and reduced for the coverage's
+    overview levels; tiles without a valid cell are left out, as GDAL does. Reads ``cov``,
+    never writes it (workers run side by side)."""
     out = encode(values, missing, cov)
     valid = out[~missing]
     counts = np.bincount(valid, minlength=65536) if cov.dtype == "uint16" else None
     # a copy: a view would keep the whole strip of valid cells alive until the export ends
     strip = Strip([], valid[::cov.sample_step].copy(), counts, math.inf, -math.inf, int(valid.size))
     r0, c0 = int(win.row_off), int(win.col_off)
-    for tr in range(0, out.shape[0], TILE_SIZE):
-        for tc in range(0, out.shape[1], TILE_SIZE):
-            ok = ~missing[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
-            if not ok.any():
-                continue
-            block = out[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
-            x = block[ok]
-            stats = (float(x.min()), float(x.max()), float(x.mean(dtype=np.float64)), float(x.std(dtype=np.float64)))
+    for tr, tc, block, stats in encoded_tiles(out, missing, cov.dtype, cov.nodata):
+        if stats[0] is not None:
             strip.vmin, strip.vmax = min(strip.vmin, stats[0]), max(strip.vmax, stats[1])
-            strip.tiles.append(((r0 + tr) // TILE_SIZE, (c0 + tc) // TILE_SIZE, tile_blob(block, cov), stats))
+        strip.tiles.append(((r0 + tr) // TILE_SIZE, (c0 + tc) // TILE_SIZE, block, stats))
+    if cov.overview_factors:
+        strip.pieces = reduce_strip(out, missing, r0, c0, cov.layer.shape, cov.overview_factors,
+                                    average=not cov.categorical)
     return strip
 
 
@@ -262,29 +235,51 @@ _INSERT_STATS = ("INSERT INTO gpkg_2d_gridded_tile_ancillary (tpudt_name, tpudt_
                  "std_dev) VALUES (?, ?, 1.0, 0.0, ?, ?, ?, ?)")
 
 
+def _pyramid(cov: Coverage) -> Pyramid:
+    return Pyramid(cov.layer.shape, cov.overview_factors, average=not cov.categorical, dtype=cov.dtype,
+                   nodata=cov.nodata)
+
+
+def _done_rows(job: _Job) -> int:
+    """Full-resolution rows of the job's raster stored once this job's strips are."""
+    win = job.win
+    row_end = int(win.row_off) + int(win.height)
+    return row_end if int(win.col_off) + int(win.width) >= job.layer.shape[1] else int(win.row_off)
+
+
 def write_tiles(tmp: Path, covs: Sequence[Coverage], *, progress: Callable[[int], Any] = lambda n: None,
                 workers: int = WORKERS) -> None:
-    """Store the full-resolution tiles of every coverage (whose tables exist) and gather
-    each coverage's statistics. Tile ids start at each coverage's ``first_tile_id``.
-    ``progress`` is called with the cells of each strip stored."""
+    """Store the full-resolution and overview tiles of every coverage (whose tables exist)
+    and gather each coverage's statistics. Tile ids start at each coverage's
+    ``first_tile_id``. ``progress`` is called with the cells of each strip stored."""
+    import rasterio
+
     for cov in covs:
         if cov.dtype == "uint16":
             cov.counts = np.zeros(65536, np.int64)
-    import rasterio
-
+    pyramids = {cov.table: _pyramid(cov) for cov in covs if cov.overview_factors}
     with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_BYTES), sqlite(tmp) as con:
         grids = {cov.table: tile_grid(con, cov) for cov in covs}
+        for table in pyramids:
+            if grids[table][1:] != (0, 0):
+                raise GisslipError(f"GDAL's tile matrix of {table!r} does not start at the raster's corner")
         next_id = {cov.table: cov.first_tile_id for cov in covs}
         for job, prepared in _stream(covs, workers):
             for cov, strip in zip(job.covs, prepared, strict=True):
                 tiles = merge_strip(cov, strip)
                 zoom, row_shift, col_shift = grids[cov.table]
-                ids = range(next_id[cov.table], next_id[cov.table] + len(tiles))
-                next_id[cov.table] += len(tiles)
-                con.executemany(f'INSERT INTO "{cov.table}" (id, zoom_level, tile_column, tile_row, tile_data) '
-                                "VALUES (?, ?, ?, ?, ?)",
-                                [(i, zoom, tc + col_shift, tr + row_shift, blob)
-                                 for i, (tr, tc, blob, _) in zip(ids, tiles, strict=True)])
-                con.executemany(_INSERT_STATS, [(cov.table, i, *stats)
-                                                for i, (_, _, _, stats) in zip(ids, tiles, strict=True)])
+                rows = [(zoom, tc + col_shift, tr + row_shift, blob, stats) for tr, tc, blob, stats in tiles]
+                if cov.table in pyramids:
+                    rows += [(zoom - 1 - k, tc, tr, blob, stats)
+                             for k, tr, tc, blob, stats in pyramids[cov.table].add(strip.pieces, _done_rows(job))]
+                first = next_id[cov.table]
+                next_id[cov.table] += len(rows)
+                _insert(con, cov.table, first, rows)
                 progress(int(job.win.height) * int(job.win.width))
+
+
+def _insert(con: Any, table: str, first_id: int, rows: Sequence[tuple[int, int, int, bytes, Stats]]) -> None:
+    """Tiles ``(zoom, column, row, blob, stats)`` with ids from ``first_id``, and their statistics."""
+    con.executemany(f'INSERT INTO "{table}" (id, zoom_level, tile_column, tile_row, tile_data) VALUES (?, ?, ?, ?, ?)',
+                    [(first_id + i, z, c, r, blob) for i, (z, c, r, blob, _) in enumerate(rows)])
+    con.executemany(_INSERT_STATS, [(table, first_id + i, *stats) for i, (*_, stats) in enumerate(rows)])
