@@ -6,7 +6,10 @@ The scene is the sample's, with its DTM resampled (bilinear, GDAL) from 2 m to 0
 in a fresh process: footprints cast on the fine DTM, TI fits, matching, Table II, the risk maps
 (5 headings + the GTS map, each 1.24e8 cells) and the GeoPackage export of every layer.
 
-Goals: <= 30 minutes end to end, peak RSS <= 2 GiB (VmHWM of the process and its children).
+Goals (issue 28): <= 5 minutes end to end on 2 cores, peak RSS <= 2 GiB (of the process and
+its children), the GeoPackage no larger than the run's COGs, the GTS-gated map >= 5 M cells/s.
+Each step's time and peak RSS come from the run's ``run.json`` (the run resets the peak before
+each step).
 
 Run: ``.venv/bin/python benchmarks/bench_run_scale.py [--keep DIR]``
 (writes benchmarks/results/bench_run_scale.json).
@@ -15,6 +18,7 @@ Run: ``.venv/bin/python benchmarks/bench_run_scale.py [--keep DIR]``
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import shutil
@@ -28,7 +32,7 @@ from _common import write_results  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 FINE_RES_M = 0.25
-GOAL_S, GOAL_RSS_MIB = 1800.0, 2048.0
+GOAL_S, GOAL_RSS_MIB, GOAL_GTS_CELLS_PER_S = 300.0, 2048.0, 5e6
 
 
 def build_scene(folder: Path) -> int:
@@ -75,18 +79,27 @@ def main() -> dict:
     if proc.returncode != 0:
         print(proc.stdout[-3000:], proc.stderr[-3000:])
         raise SystemExit(f"gisslip run failed (exit {proc.returncode})")
-    steps = {ln.split()[0]: float(ln.split()[1]) for ln in proc.stdout.splitlines()
-             if ln.startswith("  ") and len(ln.split()) > 2 and ln.split()[2] == "s"}
+    index = json.loads((out / "run.json").read_text())
+    steps = {name: {"seconds": st.get("seconds"), "peak_rss_mib": st.get("peak_rss_mib")}
+             for name, st in index.get("steps", {}).items()}
+    cog_bytes = sum(p.stat().st_size for p in out.glob("riskmap_*.tif"))
+    gpkg = out / "gisslip_run.gpkg"
+    gpkg_bytes = gpkg.stat().st_size if gpkg.exists() else 0
+    gts_s = (steps.get("riskmap_gts") or {}).get("seconds") or float("nan")
     result = {"dtm_cells": cells, "dtm_res_m": FINE_RES_M, "build_scene_s": t_build, "run_s": t_run,
-              "run_ratio_to_goal": t_run / GOAL_S, "steps_s": steps, "peak_rss_mib": rss_mib,
+              "run_ratio_to_goal": t_run / GOAL_S, "steps": steps, "peak_rss_mib": rss_mib,
               "rss_ratio_to_goal": rss_mib / GOAL_RSS_MIB, "goal_run_s": GOAL_S, "goal_rss_mib": GOAL_RSS_MIB,
-              "cpu_count": os.cpu_count()}
+              "gpkg_bytes": gpkg_bytes, "cog_bytes": cog_bytes, "gpkg_to_cog_ratio": gpkg_bytes / cog_bytes,
+              "gts_map_cells_per_s": cells / gts_s, "gts_map_ratio_to_goal": cells / gts_s / GOAL_GTS_CELLS_PER_S,
+              "load_average": os.getloadavg(), "cpu_count": os.cpu_count()}
     write_results("bench_run_scale", result)
     print(f"scene: {cells:,d} DTM cells at {FINE_RES_M} m, built in {t_build:.0f} s")
-    print(f"gisslip run: {t_run:.0f} s ({t_run / GOAL_S:.0%} of the 30-minute goal), peak RSS {rss_mib:.0f} MiB "
-          f"({rss_mib / GOAL_RSS_MIB:.0%} of 2 GiB)")
-    for step, s in steps.items():
-        print(f"  {step:<16} {s:8.1f} s")
+    print(f"gisslip run: {t_run:.0f} s ({t_run / GOAL_S:.0%} of the 5-minute goal), peak RSS {rss_mib:.0f} MiB "
+          f"({rss_mib / GOAL_RSS_MIB:.0%} of 2 GiB); GeoPackage {gpkg_bytes / 1e9:.2f} GB, "
+          f"COGs {cog_bytes / 1e9:.2f} GB; "
+          f"GTS-gated map {cells / gts_s / 1e6:.1f} M cells/s; load average {os.getloadavg()[0]:.1f}")
+    for step, st in steps.items():
+        print(f"  {step:<16} {st['seconds']:8.1f} s  {st['peak_rss_mib'] or float('nan'):8.0f} MiB")
     if args.keep is None:
         shutil.rmtree(root, ignore_errors=True)
     return result

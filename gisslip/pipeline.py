@@ -30,6 +30,7 @@ import pandas as pd
 
 from gisslip.errors import FitWarning, FootprintClippedWarning, InputError, SchemaError
 from gisslip.layer import RasterLayer
+from gisslip.memory import peak_rss_mib, reset_peak_rss
 from gisslip.overwrite import input_file, refuse_overwrite
 from gisslip.run import RUN_INDEX, read_index, record
 from gisslip.scene import MANIFEST_NAME, Scene
@@ -282,12 +283,14 @@ class _Steps:
             self.log(f"  {name:<12} reused (inputs unchanged)")
             self.timings[name] = 0.0
             return done.get("summary", {})
+        reset_peak_rss()
         started = time.perf_counter()
         summary = func() or {}
         seconds = round(time.perf_counter() - started, 2)
         self.timings[name] = seconds
         steps = self.index.setdefault("steps", {})
-        steps[name] = {"key": key, "seconds": seconds, "summary": summary}
+        # the process's own peak while the step ran (dask workers' memory is theirs)
+        steps[name] = {"key": key, "seconds": seconds, "peak_rss_mib": round(peak_rss_mib(), 1), "summary": summary}
         record(self.out, steps=steps, timings_s={name: seconds})
         self.index = read_index(self.out)
         self.log(f"  {name:<12} {seconds:7.2f} s  -> " + ", ".join(str(p) for p in outputs))
