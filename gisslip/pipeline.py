@@ -371,10 +371,13 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
     ``partial``) and ``from_step`` runs that step and every later one, whatever the step
     cache says.
     """
-    try:
-        return _run_chain(scene_path, out_dir, config=config, only=only, from_step=from_step, log=log)
-    except _ChainDone as done:
-        return {"timings_s": done.timings, "partial": True}
+    from gisslip.runlock import writer_lock
+
+    with writer_lock(out_dir):  # one writer per run folder; a second refuses, naming this one
+        try:
+            return _run_chain(scene_path, out_dir, config=config, only=only, from_step=from_step, log=log)
+        except _ChainDone as done:
+            return {"timings_s": done.timings, "partial": True}
 
 
 @dataclasses.dataclass

@@ -101,11 +101,14 @@ class Run:
 
     @classmethod
     def open(cls, run_dir: str | os.PathLike[str]) -> Run:
+        from gisslip.runlock import reader_lock
+
         root = Path(run_dir)
         if not (root / RUN_INDEX).exists():
             raise InputError(f"not a gisslip run folder (no {RUN_INDEX}); make one with `gisslip demo --out DIR`",
                              source=root)
-        return cls(root=root, index=read_index(root))
+        with reader_lock(root):  # waits while another process writes the run (its own steps pass)
+            return cls(root=root, index=read_index(root))
 
     @property
     def scene_path(self) -> Path | None:

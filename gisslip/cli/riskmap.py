@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+from pathlib import Path
 
 from gisslip.cli import _options as opt
 
@@ -58,6 +60,16 @@ def parse_headings(values) -> list:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gisslip.run import RUN_INDEX
+    from gisslip.runlock import writer_lock
+
+    out_dir = Path(args.output).parent
+    # a map written into a run folder is written by that folder's one writer
+    with writer_lock(out_dir) if (out_dir / RUN_INDEX).exists() else contextlib.nullcontext():
+        return _render(args)
+
+
+def _render(args: argparse.Namespace) -> int:
     from gisslip.riskmap import DEFAULT_LIMIT_PCT, render
 
     headings = parse_headings(args.heading)

@@ -106,11 +106,24 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
 
     Notes
     -----
+    The run folder's writer lock is held throughout (:func:`gisslip.runlock.writer_lock`):
+    an export while another process writes the folder refuses, naming it.
+
     Tables: every layer of :meth:`gisslip.run.Run.scene` (the input scene and the run's own
     layers), ``training_table`` (when the run recorded ``files.training_table``) and
     ``sites``, a per-site summary of the training table, or else of the first vector layer
     with ``site`` and ``slip_pct`` columns, located at the centroid of that site's features.
     """
+    from gisslip.runlock import writer_lock
+
+    with writer_lock(run_dir):  # a no-op inside the chain, which holds it
+        return _export_run(run_dir, out_path, geotiff_dir=geotiff_dir, geojson_dir=geojson_dir, cog=cog,
+                           overviews=overviews, record=record, overview_min_size=overview_min_size)
+
+
+def _export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None, *,
+                geotiff_dir: str | os.PathLike[str] | None, geojson_dir: str | os.PathLike[str] | None,
+                cog: bool, overviews: bool, record: bool, overview_min_size: int) -> ExportResult:
     from gisslip.run import Run
     from gisslip.run import record as record_run
     from gisslip.scene import Scene
