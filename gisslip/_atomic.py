@@ -11,6 +11,7 @@ the next run to the same output removes.
 from __future__ import annotations
 
 import contextlib
+import errno
 import glob as _glob
 import os
 import re
@@ -20,10 +21,51 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "write_text_atomic", "temporary_stem", "clean_stale_temporaries", "STALE_AGE_S"]
+from gisslip.errors import DiskFullError
+
+__all__ = ["atomic_path", "write_text_atomic", "temporary_stem", "clean_stale_temporaries", "STALE_AGE_S",
+           "is_disk_full", "reporting_disk_full"]
 
 #: A temporary whose process still runs is left alone unless it is older than this, seconds.
 STALE_AGE_S = 24 * 3600.0
+#: A file system with less room than this for a non-root writer, bytes, counts as full when a
+#: write into it failed (GDAL and SQLite say so in words of their own, or not at all).
+FULL_BELOW_BYTES = 1 << 20
+#: How GDAL, SQLite and libtiff say that the disk is full.
+_FULL_WORDS = ("no space left on device", "database or disk is full", "disk quota exceeded", "disk full")
+
+
+def is_disk_full(exc: BaseException, folder: str | os.PathLike[str]) -> bool:
+    """Did writing into ``folder`` fail because its file system is full? An ``ENOSPC`` or
+    ``EDQUOT`` anywhere in the exception's chain, a library's words for it, or (for the
+    libraries that say neither) less than :data:`FULL_BELOW_BYTES` left there now, before
+    the temporaries are removed."""
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        if any(w in str(e).lower() for w in _FULL_WORDS):
+            return True
+        e = e.__cause__ or e.__context__
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return False
+    return st.f_bavail * st.f_frsize < FULL_BELOW_BYTES
+
+
+@contextlib.contextmanager
+def reporting_disk_full(target: str | os.PathLike[str]) -> Iterator[None]:
+    """Turn a failure of the block that a full file system caused into one
+    :class:`gisslip.errors.DiskFullError` naming ``target``."""
+    try:
+        yield
+    except Exception as exc:
+        if isinstance(exc, DiskFullError) or not is_disk_full(exc, Path(target).parent):
+            raise
+        raise DiskFullError(target) from exc
 
 
 def temporary_stem(target: str | os.PathLike[str]) -> Path:
@@ -114,7 +156,8 @@ def atomic_path(target: str | os.PathLike[str], suffix: str | None = None) -> It
     system) and is removed if the block raises. An existing ``target`` is untouched until
     the rename, so a failure or a kill never leaves a half-written file in its place; what a
     kill leaves is removed by the next write of the same target
-    (:func:`clean_stale_temporaries`). ``suffix`` replaces ``.part<target suffix>``.
+    (:func:`clean_stale_temporaries`). ``suffix`` replaces ``.part<target suffix>``. A
+    failure that a full file system caused is :class:`gisslip.errors.DiskFullError`.
 
     Examples
     --------
@@ -129,16 +172,18 @@ def atomic_path(target: str | os.PathLike[str], suffix: str | None = None) -> It
     target.parent.mkdir(parents=True, exist_ok=True)
     clean_stale_temporaries(target)
     kind = suffix.lstrip(".") if suffix is not None else "part" + target.suffix  # GDAL wants the real extension
-    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".{os.getpid()}.{kind}", dir=target.parent)
+    with reporting_disk_full(target):  # no room for even an empty file (or no inode left)
+        fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".{os.getpid()}.{kind}", dir=target.parent)
     os.close(fd)
     tmp = Path(name)
     tmp.unlink()  # writers such as GDAL want to create the file themselves
     try:
-        yield tmp
-        if tmp.exists():
-            with open(tmp, "rb+") as fh:
-                os.fsync(fh.fileno())
-        os.replace(tmp, target)
+        with reporting_disk_full(target):
+            yield tmp
+            if tmp.exists():
+                with open(tmp, "rb+") as fh:
+                    os.fsync(fh.fileno())
+            os.replace(tmp, target)
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()

@@ -16,6 +16,7 @@ __all__ = [
     "SchemaError",
     "PluginError",
     "FitError",
+    "DiskFullError",
     "GisslipWarning",
     "FootprintClippedWarning",
     "FitWarning",
@@ -62,6 +63,22 @@ class PluginError(GisslipError, LookupError):
 
 class FitError(GisslipError, RuntimeError):
     """A fit or solve that could not produce a trustworthy answer."""
+
+
+class DiskFullError(GisslipError, OSError):
+    """The file system of an output filled up while it was written; the earlier output is
+    untouched and the temporaries are removed.
+
+    Parameters
+    ----------
+    target : str
+        The output being written.
+    """
+
+    def __init__(self, target: object):
+        self.target = str(target)
+        super().__init__(f"{self.target}: disk full (no space left on the file system) while writing it; "
+                         "the earlier file, if any, is unchanged: free some space and run again")
 
 
 class GisslipWarning(UserWarning):

@@ -22,8 +22,8 @@ PARTS = [
     ("layers", r"gisslip\.layers(\..*)?"),
     ("thermal", r"gisslip\.thermal(\..*)?"),
     ("slip", r"gisslip\.slip(\..*)?"),
-    ("base", r"gisslip\.(errors|crs|pose|_atomic|overwrite|limits|net|progress|memory|runlock|windows|cache|geoinput|solar_time"
-             r"|layer|table_checks)"),
+    ("base", r"gisslip\.(errors|crs|pose|_atomic|overwrite|limits|net|progress|memory|runlock|windows|cache|geoinput"
+             r"|solar_time|layer|table_checks)"),
     ("io", r"gisslip\.(raster_io|raster_warp|vector_io|dtmcast|layer_raster|layer_vector)"),
     ("geometry", r"gisslip\.(footprint|slope)"),
     ("pipeline", r"gisslip\.(scene|match|riskmap|route|export|query|pipeline|samplegen|samplegen_files|run|testing"

@@ -169,7 +169,11 @@ class PlannerTools(ViewerCore):
             from gisslip.crs import GEOGRAPHIC
 
             seg = seg.to_crs(GEOGRAPHIC)  # GeoJSON is lon/lat (on Mars, as MMGIS reads it)
-        name, content = path_file_bytes(seg, fmt)
+        try:
+            name, content = path_file_bytes(seg, fmt)
+        except (GisslipError, OSError) as exc:  # a full disk: say so; the viewer serves on
+            self.gui.route.content += f"  \nNo download: {exc}"
+            return None
         client.send_file_download(name, content, save_immediately=True)
         self.gui.route.content += f"  \nSent `{name}` ({len(seg)} segments, {len(content):,} bytes) to your browser."
         return name, content

@@ -25,6 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from gisslip._atomic import is_disk_full
+from gisslip.errors import DiskFullError
+
 from .terrain import TerrainGrid
 
 __all__ = ["TILE", "TilePyramid", "select_tiles", "default_cache_root"]
@@ -108,8 +111,7 @@ class TilePyramid:
             shapes = {}
             for k in range(1, levels + 1):
                 shapes[k] = (math.ceil(h / 2 ** k), math.ceil(w / 2 ** k))
-            out = {k: np.lib.format.open_memmap(tmp / f"level_{k}.npy", mode="w+", dtype=np.float32, shape=shapes[k])
-                   for k in shapes}
+            out = {k: _allocated_memmap(tmp / f"level_{k}.npy", shapes[k]) for k in shapes}
             step = max(_STRIP_ROWS, 2 ** levels)
             for r0 in range(0, h, step):
                 z = dtm.read(Window(0, r0, w, min(step, h - r0)), band=1).astype(np.float32)
@@ -122,8 +124,11 @@ class TilePyramid:
             del out
             (tmp / "pyramid.json").write_text(json.dumps({"levels": levels, "shape": [h, w], "source": str(dtm.path)}))
             os.replace(tmp, folder) if not folder.exists() else shutil.rmtree(tmp)
-        except BaseException:
+        except BaseException as exc:
+            full = isinstance(exc, Exception) and is_disk_full(exc, folder.parent)
             shutil.rmtree(tmp, ignore_errors=True)
+            if full:
+                raise DiskFullError(folder) from exc
             raise
 
     def overview(self, triangle_budget: int) -> TerrainGrid:
@@ -236,3 +241,16 @@ def select_tiles(pyramid: TilePyramid, camera_local: Any, *, exaggeration: float
             return sorted(leaves)
         leaves.remove(best[1])
         leaves.update(kids)
+
+
+def _allocated_memmap(path: Path, shape: tuple[int, int]) -> np.memmap:
+    """A float32 ``.npy`` memory map whose blocks are allocated on disk before it is written:
+    a sparse one on a full file system would kill the process with SIGBUS at the first
+    write to a page the disk has no room for; allocated, a full disk is an ``ENOSPC`` here."""
+    arr = np.lib.format.open_memmap(path, mode="w+", dtype=np.float32, shape=shape)
+    fd = os.open(path, os.O_RDWR)
+    try:
+        os.posix_fallocate(fd, 0, os.fstat(fd).st_size)
+    finally:
+        os.close(fd)
+    return arr

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from gisslip._atomic import reporting_disk_full
 from gisslip.errors import InputError
 from gisslip.overwrite import input_file, refuse_overwrite
 from gisslip.progress import bar
@@ -115,10 +116,12 @@ def render(model: ModelLike, dtm: RasterLike, ti: Any = None, output: str | os.P
              "GISSLIP_FLAGS": json.dumps(FLAGS), "GISSLIP_BANDS": json.dumps([b[0] for b in job.bands])}
             for h in job.headings]
     t0 = time.perf_counter()
-    writer = BlockWriter(targets, job.grid, tags, bands=job.bands, compress=layout.compress, cog=layout.cog)
-    counts = _block_pass(job, writer, opts)
-    t1 = time.perf_counter()
-    writer.finish()
+    named = str(targets[0]) + (f" (and {len(targets) - 1} more maps)" if len(targets) > 1 else "")
+    with reporting_disk_full(named):  # a full disk said in one line, naming the map
+        writer = BlockWriter(targets, job.grid, tags, bands=job.bands, compress=layout.compress, cog=layout.cog)
+        counts = _block_pass(job, writer, opts)
+        t1 = time.perf_counter()
+        writer.finish()
     t2 = time.perf_counter()
     return RiskMap(dict(zip(job.headings, targets, strict=True)), job.grid.width * job.grid.height,
                    {"blocks": t1 - t0, "cog": t2 - t1, "total": t2 - t0}, counts, settings)

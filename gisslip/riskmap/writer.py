@@ -257,9 +257,12 @@ class BlockWriter:
         """Put each file's header and overviews in front of its data and move it onto its target."""
         try:
             template = self._template()
-            for t in self.targets:
-                header, overview_files, main_start = self._header(t, template)
-                with atomic_path(t.target) as part:
+            # every file complete before any is renamed onto its target: a failure (a full
+            # disk) in the third map of five leaves all five earlier maps as they were
+            with contextlib.ExitStack() as renames:
+                for t in self.targets:
+                    header, overview_files, main_start = self._header(t, template)
+                    part = renames.enter_context(atomic_path(t.target))
                     os.replace(t.data_path, part)
                     prepend(part, header, overview_files, main_start)
         except BaseException as exc:
