@@ -14,6 +14,7 @@ from gisslip.errors import InputError
 from gisslip.raster_io import unreadable_raster_errors
 from gisslip.riskmap.grid import Grid, path_of, read_padded
 from gisslip.riskmap.models import ModelTable
+from gisslip.riskmap.nearest import nearest_within
 from gisslip.riskmap.state import BlockState
 from gisslip.windows import window_for_bounds
 
@@ -214,9 +215,9 @@ def footprint_ti(src: FootprintSource, grid: Grid, cls: np.ndarray | None, col: 
     trees are built once per source and process (:meth:`BlockState.cached`).
 
     Only the cells within the grown bounding boxes of the footprints near the block are
-    queried (:func:`near_footprints_mask`): on a HiRISE-sized grid most cells of a
-    traverse's extent are far from every footprint, and a nearest-neighbour query per cell
-    made the GTS-gated map ten times slower than a THEMIS-gated one.
+    candidates (:func:`near_footprints_mask`), and those are decided square by square
+    (:func:`gisslip.riskmap.nearest.nearest_within`): a nearest-neighbour query per cell
+    made the GTS-gated map of a HiRISE-sized grid ten times slower than a THEMIS-gated one.
     """
     import shapely
 
@@ -235,12 +236,8 @@ def footprint_ti(src: FootprintSource, grid: Grid, cls: np.ndarray | None, col: 
         cand = near_footprints_mask(bounds[near], xs, ys, d)
         if value is not None and cls is not None:
             cand &= cls == int(value)
-        rr, cc = np.nonzero(cand)
-        if rr.size == 0:
-            continue
-        pts = shapely.points(xs[cc], ys[rr])
-        hit, tree_i = tree.query_nearest(pts, max_distance=d, all_matches=False)
-        out[rr[hit], cc[hit]] = src.ti[idx[tree_i]]
+        rr, cc, tree_i = nearest_within(tree, xs, ys, cand, d)
+        out[rr, cc] = src.ti[idx[tree_i]]
     return out
 
 

@@ -1,0 +1,100 @@
+"""The nearest footprint within a distance of every cell of a block, decided square by square.
+
+A query per cell (an STRtree nearest-neighbour search, about 1 us) made the GTS-gated map
+of a HiRISE-sized grid ten times slower than a THEMIS-gated one, and footprints within
+50 m cover most of a traverse's scene. Most cells lie well inside one footprint's zone, so
+the block is cut into squares, coarse first: a square whose centre ``c`` has its nearest
+footprint ``F`` at ``d1``, and no other within ``d1 + 2r`` (``r``: from ``c`` to the
+square's farthest cell centre), has ``F`` nearest for every cell (any cell ``p``:
+``|pF| <= d1 + r < |pG|``), and within the distance ``d`` when ``d1 + r <= d``; a square
+with no footprint within ``d + r`` has none within ``d``. Such squares are filled at
+once; the others are split, down to a query per cell. With no tie inside a decided
+square, the result is the per-cell query's, cell for cell (tested against it).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+#: Square sides tried, in cells, coarse to fine; what they leave undecided is queried per cell.
+SQUARE_SIDES = (32, 8)
+
+
+def _squares(r0: np.ndarray, c0: np.ndarray, side: int, step: int, height: int,
+             width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Origins of the sub-squares of side ``step`` of squares of ``side`` at ``(r0, c0)``, inside the block."""
+    k = np.arange(0, side, step)
+    rr = (r0[:, None, None] + k[None, :, None]).repeat(k.size, axis=2).ravel()
+    cc = (c0[:, None, None] + k[None, None, :]).repeat(k.size, axis=1).ravel()
+    keep = (rr < height) & (cc < width)
+    return rr[keep], cc[keep]
+
+
+def _cells(r0: np.ndarray, r1: np.ndarray, c0: np.ndarray, c1: np.ndarray, side: int,
+           cand: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(rows, cols, square)`` of the candidate cells of squares of at most ``side``."""
+    k = np.arange(side)
+    rr = (r0[:, None, None] + k[None, :, None]) + np.zeros((1, 1, side), np.intp)
+    cc = (c0[:, None, None] + k[None, None, :]) + np.zeros((1, side, 1), np.intp)
+    sq = np.broadcast_to(np.arange(r0.size)[:, None, None], rr.shape)
+    inside = (rr < r1[:, None, None]) & (cc < c1[:, None, None])
+    rr, cc, sq = rr[inside], cc[inside], sq[inside]
+    keep = cand[rr, cc]
+    return rr[keep], cc[keep], sq[keep]
+
+
+def nearest_within(tree: Any, xs: np.ndarray, ys: np.ndarray, cand: np.ndarray,
+                   d: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(rows, cols, tree index)`` of the candidate cells (``cand``, a block mask) that have
+    a footprint of ``tree`` within ``d`` of their centre (``xs`` by column, ``ys`` by row),
+    with that nearest footprint."""
+    import shapely
+
+    height, width = cand.shape
+    counts = np.zeros((height + 1, width + 1), np.int64)  # summed-area table of the candidates
+    counts[1:, 1:] = cand.cumsum(0).cumsum(1)
+    out_r, out_c, out_j = [], [], []
+    side = SQUARE_SIDES[0]
+    r0, c0 = (a.ravel() for a in np.meshgrid(np.arange(0, height, side), np.arange(0, width, side), indexing="ij"))
+    dx = abs(xs[1] - xs[0]) if xs.size > 1 else 0.0
+    dy = abs(ys[1] - ys[0]) if ys.size > 1 else 0.0
+    for k, side in enumerate(SQUARE_SIDES):
+        r1, c1 = np.minimum(r0 + side, height), np.minimum(c0 + side, width)
+        has = (counts[r1, c1] - counts[r0, c1] - counts[r1, c0] + counts[r0, c0]) > 0
+        r0, c0, r1, c1 = r0[has], c0[has], r1[has], c1[has]
+        if r0.size == 0:
+            break
+        reach = np.hypot((c1 - c0 - 1) * dx / 2, (r1 - r0 - 1) * dy / 2)
+        centres = shapely.points(0.5 * (xs[c0] + xs[c1 - 1]), 0.5 * (ys[r0] + ys[r1 - 1]))
+        (qi, j), dist = tree.query_nearest(centres, max_distance=d + float(reach.max()), return_distance=True,
+                                           all_matches=False)
+        d1, nearest = np.full(r0.size, np.inf), np.full(r0.size, -1)
+        d1[qi], nearest[qi] = dist, j
+        empty = d1 - reach > d  # no footprint within d of any of its cells (or none found at all)
+        # footprints within d1 + 2r of each centre: the nearest alone decides the square
+        found = np.flatnonzero(np.isfinite(d1))
+        pairs = tree.query(centres[found], predicate="dwithin", distance=d1[found] + 2 * reach[found])
+        alone = np.zeros(r0.size, bool)
+        alone[found] = np.bincount(pairs[0], minlength=found.size) == 1
+        decided = alone & (d1 + reach <= d)
+        rr, cc, sq = _cells(r0[decided], r1[decided], c0[decided], c1[decided], side, cand)
+        out_r.append(rr)
+        out_c.append(cc)
+        out_j.append(nearest[decided][sq])
+        open_ = ~(decided | empty)
+        if k + 1 < len(SQUARE_SIDES):
+            r0, c0 = _squares(r0[open_], c0[open_], side, SQUARE_SIDES[k + 1], height, width)
+            continue
+        # what the squares left: a query per candidate cell
+        rr, cc, _ = _cells(r0[open_], r1[open_], c0[open_], c1[open_], side, cand)
+        if rr.size:
+            hit, jj = tree.query_nearest(shapely.points(xs[cc], ys[rr]), max_distance=d, all_matches=False)
+            out_r.append(rr[hit])
+            out_c.append(cc[hit])
+            out_j.append(jj)
+    if not out_r:
+        none = np.zeros(0, np.intp)
+        return none, none, none
+    return np.concatenate(out_r), np.concatenate(out_c), np.concatenate(out_j)
