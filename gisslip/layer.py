@@ -13,10 +13,10 @@ The viewer and the GeoPackage export use only this interface (``kind``, ``style`
 a layer kind.
 
 This module is the protocol alone and imports neither rasterio nor geopandas. The concrete
-kinds a plugin derives from live in :mod:`gisslip.layer_raster` (:class:`RasterLayer`) and
-:mod:`gisslip.layer_vector` (:class:`VectorLayer`, :class:`TableLayer`), the column checks
-in :mod:`gisslip.table_checks`; their names are importable from here too, loaded on first
-use (PEP 562).
+kinds a plugin derives from live in :mod:`gisslip.layer_raster` (``RasterLayer``) and
+:mod:`gisslip.layer_vector` (``VectorLayer``, ``TableLayer``), the column checks in
+:mod:`gisslip.table_checks`; import them from there. They import this module, never the
+other way round (``tests/test_architecture.py`` refuses import cycles).
 """
 
 from __future__ import annotations
@@ -24,12 +24,11 @@ from __future__ import annotations
 import abc
 import dataclasses
 import enum
-import importlib
 import os
 from collections.abc import Sequence
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 from pyproj import CRS
@@ -37,34 +36,21 @@ from pyproj import CRS
 from gisslip.crs import ensure_mars
 from gisslip.errors import InputError, PluginError
 
-if TYPE_CHECKING:  # the concrete kinds, for type checkers; at run time through __getattr__
-    from gisslip.layer_raster import RasterLayer, cells_in_polygons
-    from gisslip.layer_vector import TableLayer, VectorLayer, data_suffix
-    from gisslip.table_checks import check_finite, check_range, numeric_column
-
 __all__ = [
     "LayerKind",
     "Category",
     "Style",
     "Layer",
-    "RasterLayer",
-    "VectorLayer",
-    "TableLayer",
     "plugins",
     "get_plugin",
     "open_layer",
     "ENTRY_POINT_GROUP",
     "LAYER_TAG",
-    "check_finite",
-    "cells_in_polygons",
-    "check_range",
-    "numeric_column",
     "caller_index",
-    "data_suffix",
 ]
 
-#: Names defined by the concrete modules -> the module (loaded when first asked for).
-_CONCRETE = {
+#: Names this module once re-exported -> where they live (a lookup here says so; nothing is imported).
+_MOVED = {
     "RasterLayer": "gisslip.layer_raster",
     "cells_in_polygons": "gisslip.layer_raster",
     "VectorLayer": "gisslip.layer_vector",
@@ -77,14 +63,9 @@ _CONCRETE = {
 
 
 def __getattr__(name: str) -> Any:
-    module = _CONCRETE.get(name)
-    if module is None:
-        raise AttributeError(f"module 'gisslip.layer' has no attribute {name!r}")
-    return getattr(importlib.import_module(module), name)
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_CONCRETE))
+    where = _MOVED.get(name)
+    hint = f": import it from {where} (which imports this module, not the other way round)" if where else ""
+    raise AttributeError(f"module 'gisslip.layer' has no attribute {name!r}{hint}")
 
 
 ENTRY_POINT_GROUP = "gisslip.layers"

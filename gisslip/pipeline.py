@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from gisslip.errors import FitWarning, FootprintClippedWarning, InputError, SchemaError
-from gisslip.layer import RasterLayer
+from gisslip.layer_raster import RasterLayer
 from gisslip.overwrite import input_file, refuse_overwrite
 from gisslip.run import RUN_INDEX, read_index, record
 from gisslip.scene import MANIFEST_NAME, Scene
@@ -333,8 +333,8 @@ def _tau_at(footprints: Any, config: ChainConfig) -> Any:
     """Dust opacity per footprint: from ``config.tau_table`` at its sol, else the constant."""
     if config.tau_table is None:
         return config.tau
-    from gisslip.layer import check_finite, numeric_column
     from gisslip.limits import read_csv_capped
+    from gisslip.table_checks import check_finite, numeric_column
 
     path = Path(config.tau_table)
     if not path.is_file():

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import io
+import itertools
 import re
 import tokenize
 from pathlib import Path
@@ -68,14 +69,16 @@ def part_of(module: str) -> str:
     raise AssertionError(f"{module} belongs to no part of docs/architecture.md: add it to PARTS")
 
 
-def _imports(module: str, path: Path) -> list[tuple[str, list[str], int]]:
-    """(module imported, names taken from it, line) for every gisslip import, relative ones resolved."""
+def _imports(module: str, path: Path, *, typing_too: bool = False) -> list[tuple[str, list[str], int]]:
+    """(module imported, names taken from it, line) for every gisslip import, relative ones resolved;
+    those under ``if TYPE_CHECKING:`` only with ``typing_too``."""
     tree = ast.parse(path.read_text())
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     # names for type checkers only load nothing at run time
-    typing_only = {id(n) for block in ast.walk(tree) if isinstance(block, ast.If)
-                   and ast.unparse(block.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")
-                   for stmt in block.body for n in ast.walk(stmt)}
+    typing_only = set() if typing_too else {
+        id(n) for block in ast.walk(tree) if isinstance(block, ast.If)
+        and ast.unparse(block.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")
+        for stmt in block.body for n in ast.walk(stmt)}
     out = []
     for node in ast.walk(tree):
         if id(node) in typing_only:
@@ -108,6 +111,110 @@ def test_imports_follow_the_parts(module):
             if dep_part not in (part, "root") and dep_part not in MAY_IMPORT[part]:
                 wrong.append(f"line {line}: {dep} ({dep_part})")
     assert not wrong, f"{module} ({part}) may import only {sorted(MAY_IMPORT[part])}: " + "; ".join(wrong)
+
+
+def dependencies(module: str, path: Path) -> dict[str, int]:
+    """Every gisslip module ``module`` imports -> the first line: at the top, inside functions
+    (lazy), under ``if TYPE_CHECKING:`` (a type checker follows those), and the module names a
+    module hands to ``importlib.import_module`` (a PEP 562 re-export). Naming the package root
+    (``from gisslip import __version__``) loads nothing until asked, so it is no edge."""
+    deps: dict[str, int] = {}
+    for target, names, line in _imports(module, path, typing_too=True):
+        for dep in {_target_module(target, n) for n in names} or {target}:
+            if dep == "gisslip":
+                continue
+            dep = dep if dep in MODULES else dep.rpartition(".")[0]
+            if dep in MODULES and dep != module:
+                deps.setdefault(dep, line)
+    tree = ast.parse(path.read_text())
+    if any(isinstance(n, ast.Attribute) and n.attr == "import_module" for n in ast.walk(tree)):
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Constant) and node.value in MODULES and node.value != module:
+                deps.setdefault(node.value, node.lineno)
+    return deps
+
+
+def import_cycles(graph: dict[str, dict[str, int]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm, iterative),
+    each as one cycle through it: ``[a, b, ..., a]``."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    components = []
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, children = work[-1]
+            child = next(children, None)
+            if child is not None:
+                if child not in index:
+                    index[child] = low[child] = len(index)
+                    stack.append(child)
+                    on_stack.add(child)
+                    work.append((child, iter(sorted(graph.get(child, {})))))
+                elif child in on_stack:
+                    low[node] = min(low[node], index[child])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                component = []
+                while True:
+                    member = stack.pop()
+                    on_stack.discard(member)
+                    component.append(member)
+                    if member == node:
+                        break
+                if len(component) > 1:
+                    components.append(_a_cycle_through(set(component), graph))
+    return components
+
+
+def _a_cycle_through(component: set[str], graph: dict[str, dict[str, int]]) -> list[str]:
+    """A shortest path from the component's first module back to itself, inside the component."""
+    start = min(component)
+    paths = {start: [start]}
+    queue = [start]
+    while queue:
+        node = queue.pop(0)
+        for child in sorted(graph.get(node, {})):
+            if child == start:
+                return [*paths[node], start]
+            if child in component and child not in paths:
+                paths[child] = [*paths[node], child]
+                queue.append(child)
+    raise AssertionError(f"no cycle in {sorted(component)}")  # pragma: no cover - a component has one
+
+
+def test_import_cycles_are_found():
+    graph = {"a": {"b": 1}, "b": {"c": 2}, "c": {"a": 3, "d": 4}, "d": {}, "e": {"d": 5}, "f": {"g": 6}, "g": {"f": 7}}
+    assert import_cycles(graph) == [["a", "b", "c", "a"], ["f", "g", "f"]]
+    assert import_cycles({"a": {"b": 1}, "b": {}}) == []
+
+
+def test_lazy_typing_and_importlib_imports_are_dependencies(tmp_path):
+    path = tmp_path / "mod.py"
+    path.write_text("from typing import TYPE_CHECKING\nimport importlib\nif TYPE_CHECKING:\n"
+                    "    from gisslip.scene import Scene\n"
+                    "def f():\n    from gisslip import __version__, route\n"
+                    "    return importlib.import_module('gisslip.slope')\n")
+    assert dependencies("gisslip.crs", path) == {"gisslip.scene": 4, "gisslip.route": 6, "gisslip.slope": 7}
+
+
+def test_no_import_cycles():
+    """Arrows run one way, between any two modules: no module reaches itself through its imports,
+    lazy ones and those for type checkers included."""
+    graph = {module: dependencies(module, path) for module, path in MODULES.items()}
+    cycles = import_cycles(graph)
+    shown = ["; ".join(f"{a} imports {b} (line {graph[a][b]})" for a, b in itertools.pairwise(c)) for c in cycles]
+    assert not cycles, "import cycles: " + " | ".join(shown)
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))

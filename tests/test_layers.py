@@ -156,14 +156,27 @@ def test_the_layer_protocol_imports_neither_rasterio_nor_geopandas():
             "heavy = sorted(m for m in ('rasterio', 'geopandas', 'pyogrio', 'gisslip.scene', 'gisslip.layer_raster')"
             " if m in sys.modules)\n"
             "print(','.join(heavy) or 'none')\n"
-            "from gisslip.layer import RasterLayer, VectorLayer, TableLayer, check_finite, data_suffix\n"
-            "print(RasterLayer.__module__, VectorLayer.__module__, check_finite.__module__, 'rasterio' in sys.modules)")
+            "from gisslip.layer_raster import RasterLayer\n"
+            "print(RasterLayer.__module__, 'rasterio' in sys.modules)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     first, second = proc.stdout.split("\n")[:2]
     assert first == "none"
-    # the concrete kinds are still importable from gisslip.layer, loaded when asked for
-    assert second == "gisslip.layer_raster gisslip.layer_vector gisslip.table_checks True"
+    assert second == "gisslip.layer_raster True"
+
+
+@pytest.mark.parametrize(("name", "home"), [("RasterLayer", "gisslip.layer_raster"),
+                                            ("VectorLayer", "gisslip.layer_vector"),
+                                            ("check_finite", "gisslip.table_checks")])
+def test_the_concrete_kinds_are_named_where_they_live(name, home):
+    """gisslip.layer no longer re-exports them (that made an import cycle): a lookup says where they are."""
+    import importlib
+
+    import gisslip.layer as layer_module
+
+    with pytest.raises(AttributeError, match=f"no attribute '{name}': import it from {home}"):
+        getattr(layer_module, name)
+    assert getattr(importlib.import_module(home), name).__module__ == home
 
 
 def test_unknown_names_of_the_layer_module_are_attribute_errors():
@@ -171,4 +184,5 @@ def test_unknown_names_of_the_layer_module_are_attribute_errors():
 
     with pytest.raises(AttributeError, match="no attribute 'Rasterlayer'"):
         layer_module.Rasterlayer  # noqa: B018 - the lookup is the test
-    assert {"RasterLayer", "VectorLayer", "TableLayer", "Layer"} <= set(dir(layer_module))
+    assert {"Layer", "LayerKind", "Style", "open_layer"} <= set(dir(layer_module))
+    assert "RasterLayer" not in dir(layer_module)

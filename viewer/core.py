@@ -11,6 +11,7 @@ live in the current session: the browser a callback runs for, else the shared on
 from __future__ import annotations
 
 import collections
+import dataclasses
 import os
 import threading
 from collections.abc import Callable
@@ -19,7 +20,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from gisslip.layer import RasterLayer, VectorLayer
+from gisslip.layer_raster import RasterLayer
+from gisslip.layer_vector import VectorLayer
 from gisslip.net import parse_port
 
 from .colours import TerrainPalette
@@ -29,15 +31,26 @@ from .session import PerSession, Session, SessionBinding
 from .terrain import TerrainGrid
 
 if TYPE_CHECKING:
-    from .lod import TileData
     from .risk import LiveRisk
     from .tiles import TilePyramid
 
-__all__ = ["ViewerCore", "Gui", "Latest", "NONE_DRAPE", "GREY_BASE", "NOT_STARTED"]
+__all__ = ["ViewerCore", "TileData", "Gui", "Latest", "NONE_DRAPE", "GREY_BASE", "NOT_STARTED"]
 
 NONE_DRAPE = "none (relief only)"
 GREY_BASE = "grey relief"
 NOT_STARTED = "the viewer is not started; call start() first"
+
+
+@dataclasses.dataclass
+class TileData:
+    """One prepared tile: its grid, mesh, relief shade and drapes (live ones on its own risk)."""
+
+    key: tuple[int, int, int]
+    grid: TerrainGrid
+    mesh: ColouredMesh
+    shade: np.ndarray
+    drapes: dict[str, Drape]
+    live: Any = None
 
 
 class Latest:

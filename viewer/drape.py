@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from gisslip.layer import Category, RasterLayer, Style
+from gisslip.layer import Category, Style
+from gisslip.layer_raster import RasterLayer
 
 __all__ = ["Drape", "raster_drapes", "grid_values", "legend_html", "band_style", "TI_UNITS", "LIVE_SLIP", "LIVE_STD",
            "LIVE_PEXC", "LIVE_DRAPES"]

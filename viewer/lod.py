@@ -10,14 +10,13 @@ and drapes vector layers.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from typing import Any
 
 import numpy as np
 
 from .colours import relief_shade
-from .core import ViewerCore
+from .core import TileData, ViewerCore
 from .drape import LIVE_PEXC, LIVE_SLIP, LIVE_STD, Drape, raster_drapes
 from .glb import ColouredMesh
 from .terrain import TerrainGrid
@@ -29,18 +28,6 @@ __all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE"]
 LOD_AUTO_CELLS = 16_000_000
 #: Tiles kept prepared (mesh, drapes, live risk) in memory, most recently used.
 TILE_CACHE_SIZE = 160
-
-
-@dataclasses.dataclass
-class TileData:
-    """One prepared tile: its grid, mesh, relief shade and drapes (live ones on its own risk)."""
-
-    key: tuple[int, int, int]
-    grid: TerrainGrid
-    mesh: ColouredMesh
-    shade: np.ndarray
-    drapes: dict[str, Drape]
-    live: Any = None
 
 
 class DtmSurface:

@@ -15,7 +15,9 @@ from typing import Any
 import numpy as np
 
 from gisslip.errors import GisslipError, InputError
-from gisslip.layer import LayerKind, RasterLayer, Style, VectorLayer
+from gisslip.layer import LayerKind, Style
+from gisslip.layer_raster import RasterLayer
+from gisslip.layer_vector import VectorLayer
 
 from .colours import is_ramp, relief_shade, shaded_colours
 from .core import GREY_BASE, NONE_DRAPE, ViewerCore

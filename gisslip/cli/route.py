@@ -59,7 +59,8 @@ def _read_path(path: str):
     import numpy as np
 
     from gisslip.errors import InputError, SchemaError
-    from gisslip.layer import get_plugin, numeric_column
+    from gisslip.layer import get_plugin
+    from gisslip.table_checks import numeric_column
 
     p = Path(path)
     if not p.exists():

@@ -21,7 +21,8 @@ import numpy as np
 from gisslip.crs import ensure_mars
 from gisslip.errors import GisslipError
 from gisslip.export.tables import GPKG_VERSION, PNG_ZLEVEL, TILE_ID_BLOCK, TILE_SIZE
-from gisslip.layer import RasterLayer, Style
+from gisslip.layer import Style
+from gisslip.layer_raster import RasterLayer
 
 #: Band units of integer quantities (stored as integer coverages whatever the source dtype).
 INTEGER_UNITS = ("index", "bitmask", "class")

@@ -18,7 +18,8 @@ from gisslip.export.geotiff import write_sidecar_qml
 from gisslip.export.qml import vector_qml
 from gisslip.export.tables import as_mapping, table_name
 from gisslip.export.vectors import integer_ids, storable
-from gisslip.layer import Layer, LayerKind, VectorLayer
+from gisslip.layer import Layer, LayerKind
+from gisslip.layer_vector import VectorLayer
 
 #: The ``crs`` member of the GeoJSON side outputs, as GDAL writes it (GDAL and QGIS read it back as Mars).
 GEOJSON_CRS_URN = "urn:ogc:def:crs:IAU::49900"

@@ -31,7 +31,9 @@ from gisslip.export.tables import (
 )
 from gisslip.export.tiles import write_tiles
 from gisslip.export.vectors import with_lengths, write_table
-from gisslip.layer import Layer, LayerKind, RasterLayer, VectorLayer
+from gisslip.layer import Layer, LayerKind
+from gisslip.layer_raster import RasterLayer
+from gisslip.layer_vector import VectorLayer
 from gisslip.overwrite import input_file, refuse_overwrite
 from gisslip.qgis_project import ProjectLayer
 

@@ -16,7 +16,8 @@ from gisslip.export.coverages import STRETCH_PERCENTILES, strips
 from gisslip.export.files import atomic, refuse_side_outputs
 from gisslip.export.qml import raster_qml
 from gisslip.export.tables import TILE_SIZE, as_mapping, table_name
-from gisslip.layer import Layer, LayerKind, RasterLayer, Style
+from gisslip.layer import Layer, LayerKind, Style
+from gisslip.layer_raster import RasterLayer
 
 
 def write_sidecar_qml(path: Path, text: str) -> Path:

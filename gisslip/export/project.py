@@ -12,7 +12,8 @@ from typing import cast
 from gisslip.export.colours import geometry_family
 from gisslip.export.coverages import Coverage, band_units
 from gisslip.export.tables import Planned
-from gisslip.layer import Layer, LayerKind, VectorLayer
+from gisslip.layer import Layer, LayerKind
+from gisslip.layer_vector import VectorLayer
 from gisslip.qgis_project import ProjectLayer, VectorJoin, project_qgz, project_xml, write_project_table
 
 #: Layer-tree groups of the project, top first (risk maps get a group each, after "Rover data").

@@ -20,7 +20,8 @@ from gisslip.export.geopackage import export_scene
 from gisslip.export.geotiff import export_rasters, raster_targets
 from gisslip.export.sites import SITES_STYLE, sites_summary
 from gisslip.export.tables import DEFAULT_GPKG_NAME, OVERVIEW_MIN_SIZE, SITES_TABLE, TRAINING_TABLE, ExportResult
-from gisslip.layer import Layer, LayerKind, VectorLayer
+from gisslip.layer import Layer, LayerKind
+from gisslip.layer_vector import VectorLayer
 from gisslip.overwrite import input_file, refuse_overwrite, same_file
 
 

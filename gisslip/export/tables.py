@@ -9,7 +9,8 @@ from pathlib import Path
 from typing import Any, cast
 
 from gisslip.errors import InputError
-from gisslip.layer import Layer, LayerKind, RasterLayer, Style
+from gisslip.layer import Layer, LayerKind, Style
+from gisslip.layer_raster import RasterLayer
 
 #: Name of the run GeoPackage inside a run folder (``gisslip export RUN_DIR`` without ``-o``).
 DEFAULT_GPKG_NAME = "gisslip_run.gpkg"

@@ -30,7 +30,7 @@ from gisslip.errors import InputError
 from gisslip.export.coverages import Coverage, strips, tile_grid
 from gisslip.export.files import sqlite
 from gisslip.export.tables import PNG_ZLEVEL, TILE_SIZE
-from gisslip.layer import RasterLayer
+from gisslip.layer_raster import RasterLayer
 
 #: Threads that read and encode strips while the main thread stores them (one: a second
 #: gained nothing on the demo on 2 cores, the tile encoding holding the GIL; tested with three).

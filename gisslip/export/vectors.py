@@ -11,7 +11,7 @@ from pyproj import CRS
 from gisslip.crs import ensure_mars
 from gisslip.errors import InputError
 from gisslip.export.tables import GEOMETRY_COLUMN, GPKG_VERSION
-from gisslip.layer import VectorLayer
+from gisslip.layer_vector import VectorLayer
 
 
 def storable(frame):
