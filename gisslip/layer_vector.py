@@ -22,6 +22,7 @@ from gisslip.errors import CRSError, InputError, SchemaError
 from gisslip.geoinput import geometries_in, points_xy
 from gisslip.layer import Layer, LayerKind, Style, caller_index
 from gisslip.limits import read_csv_capped
+from gisslip.table_checks import numeric_column
 
 __all__ = ["VectorLayer", "TableLayer", "data_suffix"]
 
@@ -246,5 +247,7 @@ def _check_columns(frame, required: dict[str, str], source: Any) -> None:
             raise SchemaError(f"missing column; expected columns {sorted(required)}", source=source, field=column)
         kind = np.asarray(frame[column]).dtype.kind
         if kinds and kind not in kinds:
+            if kind == "O" and set(kinds) & set("fiu"):
+                numeric_column(frame, column, source)  # names the first cell that is no number, or too large
             raise SchemaError(f"expected a column of kind {kinds!r} (f float, i/u integer, b bool, O text), "
                               f"found dtype {frame[column].dtype}", source=source, field=column)

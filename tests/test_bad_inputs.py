@@ -68,8 +68,8 @@ def base(tmp_path_factory) -> Path:
 REMS_HEADER = ("earth_date_time,mars_date_time,sol_number,max_ground_temp(°C),min_ground_temp(°C),"
                "max_air_temp(°C),min_air_temp(°C),mean_pressure(Pa),wind_speed(m/h),humidity(%),sunrise,sunset,"
                "UV_Radiation,weather")
-REMS_ROWS = [f"Earth, 2014-01-0{i + 1} UTC,Mars, Month 6 - LS {150 + i}°,Sol {500 + i},{-5 + i},-80,-10,-70,880,--,--,"
-             "05:30,17:30,high,Sunny" for i in range(3)]
+REMS_ROWS = [f"Earth  2014-01-0{i + 1} UTC,Mars  Month 6 - LS {150 + i}°,{500 + i},{-5 + i},-80,-10,-70,880,--,--,"
+             "05:30,17:30,high,Sunny" for i in range(3)]  # the layout of sample_data/source/REMS_daily_weather.csv.gz
 
 
 def _training_csv(rows: int = 40, ti_equal: bool = False) -> str:
@@ -258,17 +258,22 @@ CASES = [
          {"dtm.tif": _raster(np.zeros((1, 1)), transform=from_origin(0, 1, 1, 1))}),
     Case("dtm-one-row", _riskmap(dtm="{T}/dtm.tif"), ("no cell", "predicted"),
          {"dtm.tif": _raster(np.zeros((1, SIZE)), transform=from_origin(-SIZE / 2, 1, 1, 1))}),
-    Case("ti-no-overlap", _riskmap(ti="{T}/ti.tif"), ("no cell", "predicted", "ti_nodata"),
+    # a TI that gives no cell a value is named, not the DTM (the message starts with the file at fault)
+    Case("ti-no-overlap", _riskmap(ti="{T}/ti.tif"), ("{T}/ti.tif: ", "misses the DTM", "no cell", "ti_nodata 3,364"),
          {"ti.tif": _raster(np.full((10, 10), 50.0), transform=from_origin(5000, 5000, 10, 10))}),
-    Case("ti-all-nan", _riskmap(ti="{T}/ti.tif"), ("no cell", "predicted", "ti_nodata"),
+    Case("ti-all-nan", _riskmap(ti="{T}/ti.tif"), ("{T}/ti.tif: ", "only nodata", "no cell", "ti_nodata 3,364"),
          {"ti.tif": _raster(np.full((10, 10), np.nan), nodata=None)}),
+    Case("ti-all-nodata", _riskmap(ti="{T}/ti.tif"), ("{T}/ti.tif: ", "only nodata", "no cell", "ti_nodata 3,364"),
+         {"ti.tif": _raster(np.full((10, 10), -1.0), nodata=-1.0)}),
+    Case("ti-footprints-far-away", _riskmap(ti="{T}/fp.gpkg", footprint_distance="1"),
+         ("GTS footprints within 1 m: ", "misses the DTM", "ti_nodata 3,364"), {"fp.gpkg": lambda b: _far_footprints(b)}),
     Case("ti-negative", _riskmap(ti="{T}/ti.tif"), ("ti.tif", "TI", "outside", "-40", "[20.0", "149.6"),
          {"ti.tif": _raster(np.full((10, 10), -40.0))}),
     Case("ti-themis-scale-for-gts-model", _riskmap(ti="{T}/ti.tif"), ("ti.tif", "400 to 480", "[20.0", "149.6", "domain", "THEMIS"),
          {"ti.tif": _raster(np.linspace(400, 480, 100).reshape(10, 10))}),
     Case("ti-earth-crs", _riskmap(ti="{T}/ti.tif"), ("ti.tif", "not Mars"),
          {"ti.tif": _raster(np.full((10, 10), 50.0), crs="EPSG:4326", transform=from_origin(0, 0, 1, 1))}),
-    Case("classes-only-unknown", _riskmap(classes="{T}/cls.tif"), ("no cell", "predicted", "class"),
+    Case("classes-only-unknown", _riskmap(classes="{T}/cls.tif"), ("{T}/cls.tif: ", "no cell", "predicted", "class"),
          {"cls.tif": _raster(np.full((SIZE, SIZE), 9), dtype=np.uint8, nodata=0)}),
     Case("ti-footprints-without-ti", _riskmap(ti="{B}/gts_footprints.gpkg"), ("footprints", "'ti'")),
     Case("ti-footprints-truncated", _riskmap(ti="{T}/fp.gpkg"), ("fp.gpkg", "cannot read"),
@@ -391,10 +396,26 @@ CASES = [
          {"gts_series.csv": _replace_in("gts_series.csv", ",0.0,", ",25,")}),
     Case("gts-missing-temperature", _api(_open("gts_series"), "gts_series.csv"), ("gts_series.csv", "brightness_temp_k", "missing"),
          {"gts_series.csv": b"footprint_id,ltst_h\n0,1.0\n"}),
-    Case("gts-temperature-text", _api(_open("gts_series"), "gts_series.csv"), ("gts_series.csv", "brightness_temp_k", "kind"),
+    Case("gts-temperature-text", _api(_open("gts_series"), "gts_series.csv"), ("gts_series.csv", "brightness_temp_k", "numbers", "'warm' in row 0"),
          {"gts_series.csv": b"footprint_id,ltst_h,brightness_temp_k\n0,1.0,warm\n"}),
     Case("gts-huge-confidence", lambda b, t: _validate_series(t, "1e30"), ("series.csv", "confidence", "'1e30'", "integer")),
     Case("gts-confidence-fraction", lambda b, t: _validate_series(t, "0.5"), ("series.csv", "confidence", "0.5")),
+    # values beyond a float: a 400-digit number made pandas raise OverflowError, 1e400 read as a silent infinity
+    Case("gts-uncertainty-400-digits", lambda b, t: _gts_chain(t), ("{T}/gts_series.csv: field 'uncertainty_k'",
+                                                                     "float's range", "(400 characters) in row 1"),
+         {"gts_series.csv": lambda b: _gts_csv(uncertainty_k="9" * 400)}),
+    Case("gts-confidence-400-digits", lambda b, t: _gts_chain(t), ("{T}/gts_series.csv: field 'confidence'",
+                                                                    "float's range", "in row 1"),
+         {"gts_series.csv": lambda b: _gts_csv(confidence="9" * 400)}),
+    Case("gts-temperature-400-digits", lambda b, t: _gts_chain(t), ("{T}/gts_series.csv: field 'brightness_temp_k'",
+                                                                     "float's range", "in row 1"),
+         {"gts_series.csv": lambda b: _gts_csv(brightness_temp_k="9" * 400)}),
+    Case("gts-temperature-1e400", lambda b, t: _gts_chain(t), ("{T}/gts_series.csv: field 'brightness_temp_k'",
+                                                                "finite", "inf in row 1"),
+         {"gts_series.csv": lambda b: _gts_csv(brightness_temp_k="1e400")}),
+    Case("gts-uncertainty-minus-1e999", lambda b, t: _gts_chain(t), ("{T}/gts_series.csv: field 'uncertainty_k'",
+                                                                      "finite", "-inf in row 1"),
+         {"gts_series.csv": lambda b: _gts_csv(uncertainty_k="-1e999")}),
     Case("gts-empty-file", _api(_open("gts_series"), "gts_series.csv"), ("gts_series.csv", "CSV"), {"gts_series.csv": b""}),
     # --- drives, traverse
     Case("drives-slip-150", _api(_open("drives"), "drives.csv"), ("drives.csv", "slip_pct", "[-100, 100]", "150"),
@@ -402,7 +423,7 @@ CASES = [
                         b"1,a,500,2.5,150,10,90,0,0,10,0\n"}),
     Case("drives-no-coordinates", _api(_open("drives"), "drives.csv"), ("drives.csv", "x_start", "missing"),
          {"drives.csv": b"drive_id,site,sol,slope_deg,slip_pct,length_m,heading_deg\n1,a,500,2.5,15,10,90\n"}),
-    Case("drives-slope-text", _api(_open("drives"), "drives.csv"), ("drives.csv", "slope_deg", "kind"),
+    Case("drives-slope-text", _api(_open("drives"), "drives.csv"), ("drives.csv", "slope_deg", "numbers", "'steep' in row 0"),
          {"drives.csv": b"drive_id,site,sol,slope_deg,slip_pct,length_m,heading_deg,x_start,y_start,x_end,y_end\n"
                         b"1,a,500,steep,15,10,90,0,0,10,0\n"}),
     Case("traverse-projected-coords-without-crs", _api(_open("traverse"), "t.geojson"),
@@ -416,8 +437,14 @@ CASES = [
     # --- REMS daily (gisslip rems-ti)
     Case("rems-empty-file", ["rems-ti", "{T}/rems.csv", "-o", "{T}/out"], ("rems.csv", "CSV"), {"rems.csv": b""}),
     Case("rems-impossible-temperatures", ["rems-ti", "{T}/rems.csv", "-o", "{T}/out"],
-         ("rems.csv", "no sol", "3 rows", "temperature"),
+         ("rems.csv: field 'min_ground_temp(°C)'", "no sol", "3 rows", "100-350 K", "'-500' in row 0"),
          {"rems.csv": (REMS_HEADER + "\n" + "\n".join(r.replace(",-80,", ",-500,") for r in REMS_ROWS) + "\n").encode()}),
+    Case("rems-max-below-min", ["rems-ti", "{T}/rems.csv", "-o", "{T}/out"],
+         ("rems.csv: field 'max_ground_temp(°C)'", "3 rows", "at or below min_ground_temp(°C)"),
+         {"rems.csv": (REMS_HEADER + "\n" + "\n".join(r.replace(",-80,", ",20,") for r in REMS_ROWS) + "\n").encode()}),
+    Case("rems-sol-text", ["rems-ti", "{T}/rems.csv", "-o", "{T}/out"],
+         ("rems.csv: field 'sol_number'", "no number in sol_number", "'Sol 500'"),
+         {"rems.csv": (REMS_HEADER + "\n" + "\n".join(r.replace(",50", ",Sol 50") for r in REMS_ROWS) + "\n").encode()}),
     Case("rems-missing-column", ["rems-ti", "{T}/rems.csv", "-o", "{T}/out"], ("rems.csv", "sol_number", "missing"),
          {"rems.csv": b"a,b\n1,2\n"}),
     Case("rems-binary", ["rems-ti", "{T}/rems.csv", "-o", "{T}/out"], ("rems.csv",), {"rems.csv": bytes(range(256)) * 4}),
@@ -477,6 +504,20 @@ def _earth_poses_gpkg(b: Path) -> bytes:
     return data
 
 
+def _far_footprints(b: Path) -> bytes:
+    """Fitted GTS footprints 5 km from the synthetic DTM."""
+    import geopandas as gpd
+    import shapely
+
+    gdf = gpd.GeoDataFrame({"footprint_id": [0, 1], "sol": [500, 501], "ti": [80.0, 90.0]}, geometry=[shapely.box(5000, 5000, 5002, 5002),
+                                                          shapely.box(5010, 5000, 5012, 5002)], crs=SCENE_CRS)
+    path = b.parent / "_far_footprints.gpkg"
+    gdf.to_file(path, driver="GPKG")
+    data = path.read_bytes()
+    path.unlink()
+    return data
+
+
 def _rover_pose(**kw):
     from gisslip.pose import RoverPose
 
@@ -520,6 +561,21 @@ def _run(t: Path):
     run = Run.open(t / "r")
     run.scene()
     run.model("m")
+
+
+def _gts_csv(**second_row: str) -> bytes:
+    """A two-sample GTS series whose second row has the given cells."""
+    cells = {"footprint_id": "0", "ltst_h": "2.0", "brightness_temp_k": "210", "uncertainty_k": "1", "confidence": "0"}
+    return (",".join(cells) + "\n0,1.0,200,1,0\n" + ",".join({**cells, **second_row}.values()) + "\n").encode()
+
+
+def _gts_chain(t: Path):
+    """The series read by its plugin and through the paper's chain (validate, filter, low-pass, bins)."""
+    from gisslip.layer import get_plugin
+    from gisslip.thermal.gts import prepare_bins
+
+    path = t / "gts_series.csv"
+    prepare_bins(get_plugin("gts_series").open(path).data, source=str(path))
 
 
 def _validate_series(t: Path, confidence: str):
@@ -578,7 +634,7 @@ def test_bad_input_gives_a_clear_error_and_leaves_the_inputs_untouched(case, bas
             assert len(lines) == 1 and "Traceback" not in err, err
             message = lines[0]
     assert "\n" not in message
-    for word in case.words:
+    for word in (_resolve(w, base, tmp_path) for w in case.words):
         assert word in message, f"{word!r} not in {message!r}"
     after = _digests(_inputs(base, tmp_path))
     changed = [p for p, h in before.items() if after.get(p) != h]
@@ -620,3 +676,14 @@ def test_gts_series_with_integer_temperatures_is_read(tmp_path):
     layer = get_plugin("gts_series").open(tmp_path / "gts_series.csv")
     out = validate_series(layer.data, source="gts_series.csv")
     assert out["brightness_temp_k"].tolist() == [200.0, 205.0] and out["ltst_h"].tolist() == [1.0, 2.0]
+
+
+def test_the_rems_rows_of_the_table_are_valid(base):
+    """The REMS cases above break one column each of rows that are valid as they stand."""
+    from gisslip.thermal.rems import read_rems_daily
+
+    daily = read_rems_daily(base / "rems.csv")
+    assert daily["sol"].tolist() == [500, 501, 502] and daily.attrs["dropped"] == 0
+    np.testing.assert_allclose(daily["t_max_k"], [268.15, 269.15, 270.15])
+    np.testing.assert_allclose(daily["ls_deg"], [150, 151, 152])
+

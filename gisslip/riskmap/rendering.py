@@ -7,7 +7,7 @@ import dataclasses
 import json
 import os
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -16,9 +16,17 @@ import numpy as np
 from gisslip.errors import InputError
 from gisslip.overwrite import input_file, refuse_overwrite
 from gisslip.progress import bar
-from gisslip.riskmap.bands import FLAGS, N_FLAG_VALUES, NO_PREDICTION, OUT_OF_DOMAIN
+from gisslip.riskmap.bands import (
+    FLAG_CLASS_NOT_MODELLED,
+    FLAG_DTM_NODATA,
+    FLAG_EDGE,
+    FLAG_TI_NODATA,
+    FLAGS,
+    N_FLAG_VALUES,
+    NO_PREDICTION,
+    OUT_OF_DOMAIN,
+)
 from gisslip.riskmap.block import block_windows
-from gisslip.riskmap.grid import Grid
 from gisslip.riskmap.job import Job, prepare
 from gisslip.riskmap.options import ModelLike, RasterLike, RenderKeywords, RenderOptions
 from gisslip.riskmap.schedule import dask_client, run_dask, run_local, worker_count
@@ -142,7 +150,7 @@ def _block_pass(job: Job, writer: BlockWriter, opts: RenderOptions) -> dict:
                     run_dask(job, state, windows, writer, pbar, client, kthreads)
         writer.close_blocks()
         counts = {h: flag_summary(fc, job.strict) for h, fc in zip(job.headings, writer.flag_counts, strict=True)}
-        require_predictions(counts, grid)  # a map without one predicted cell is not a result
+        require_predictions(counts, job, writer.flag_counts)  # a map without one predicted cell is not a result
     except BaseException as exc:
         writer.abort(exc)
         raise
@@ -183,10 +191,30 @@ def flag_summary(fc: np.ndarray, strict: bool) -> dict:
     return d
 
 
-def require_predictions(counts: Mapping[Any, dict], grid: Grid) -> None:
-    """Refuse a map in which no cell got a prediction, naming why (the flag counts)."""
-    for heading, c in counts.items():
+def require_predictions(counts: Mapping[Any, dict], job: Job, histograms: Sequence[np.ndarray]) -> None:
+    """Refuse a map in which no cell got a prediction, naming why (the flag counts) and the input
+    to blame: the TI source, or the classes raster, when it is what every cell with a DTM height
+    lacks (a TI raster that misses the DTM or holds only nodata), else the DTM.
+
+    ``histograms`` are the flag-value histograms, one per heading in the order of ``counts``.
+    """
+    grid = job.grid
+    for (heading, c), fc in zip(counts.items(), histograms, strict=True):
         if c["predicted"] == 0:
             reasons = ", ".join(f"{k} {v:,d}" for k, v in c.items() if k != "predicted" and v) or "none flagged"
-            raise InputError(f"no cell of the {grid.width} x {grid.height} grid has a predicted slip at heading "
-                             f"{heading} (cells flagged: {reasons}); nothing written", source=grid.path)
+            source, why = grid.path, ""
+            if job.ti is not None and _lacking_everywhere(fc, FLAG_TI_NODATA):
+                source = describe_ti(job.ti) or grid.path
+                why = "the TI has no value on any cell of the DTM (it misses the DTM or holds only nodata): "
+            elif job.classes is not None and _lacking_everywhere(fc, FLAG_CLASS_NOT_MODELLED):
+                source = job.classes.path
+                why = "no cell of the DTM has a terrain class a model was given for: "
+            raise InputError(f"{why}no cell of the {grid.width} x {grid.height} grid of {grid.path} has a predicted "
+                             f"slip at heading {heading} (cells flagged: {reasons}); nothing written", source=source)
+
+
+def _lacking_everywhere(fc: np.ndarray, flag: int) -> bool:
+    """Whether every cell with a DTM height (neither DTM nodata nor at the edge) has ``flag``, and one does."""
+    values = np.arange(len(fc))
+    with_height = (values & (FLAG_DTM_NODATA | FLAG_EDGE)) == 0
+    return bool(fc[with_height].sum() > 0 and fc[with_height & ((values & flag) != 0)].sum() == fc[with_height].sum())

@@ -44,9 +44,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from gisslip.errors import FitWarning, FrostWarning, SchemaError
+from gisslip.errors import FitWarning, FrostWarning, InputError, SchemaError
 from gisslip.progress import progress
 from gisslip.solar_time import parse_ltst
+from gisslip.table_checks import float_values, numeric_column
 from gisslip.thermal.fit import DEFAULT_WINDOWS, TIFit, fit_table
 from gisslip.thermal.model import ThermalConfig, diurnal_temperature
 from gisslip.thermal.table import SiteConditions, TableGrid, build_table
@@ -93,7 +94,7 @@ def validate_series(series: pd.DataFrame, source: str = "series") -> pd.DataFram
             raise SchemaError(f"missing required column (has {list(series.columns)})", source=source, field=col)
     df = pd.DataFrame({"footprint_id": series["footprint_id"].to_numpy()})
     if "ltst_h" in series.columns:
-        h = pd.to_numeric(series["ltst_h"], errors="coerce").to_numpy(float)
+        h = float_values(series["ltst_h"], "ltst_h", source)
     elif "ltst" in series.columns:
         h = parse_ltst(series["ltst"], source)
     else:
@@ -102,16 +103,16 @@ def validate_series(series: pd.DataFrame, source: str = "series") -> pd.DataFram
     if np.any(np.isfinite(h) & ((h < 0) | (h > 24))):
         raise SchemaError("expected LTST hours in [0, 24]", source=source, field="ltst_h")
     df["ltst_h"] = np.mod(h, 24.0)
-    t = pd.to_numeric(series["brightness_temp_k"], errors="coerce")
-    if t.isna().all() and len(t):
+    t = numeric_column(series, "brightness_temp_k", source)
+    if np.isnan(t).all() and len(t):
         raise SchemaError("expected numbers (K), found none", source=source, field="brightness_temp_k")
-    df["brightness_temp_k"] = t.to_numpy(float)
-    df["uncertainty_k"] = (pd.to_numeric(series["uncertainty_k"], errors="coerce").to_numpy(float)
+    df["brightness_temp_k"] = _no_infinity(t, "brightness_temp_k", source)
+    df["uncertainty_k"] = (_no_infinity(numeric_column(series, "uncertainty_k", source), "uncertainty_k", source)
                            if "uncertainty_k" in series.columns else 1.5)
     df["sol"] = series["sol"].to_numpy() if "sol" in series.columns else 0
     bad = np.zeros(len(series), dtype=bool)
     if "confidence" in series.columns:
-        conf = pd.to_numeric(series["confidence"], errors="coerce").to_numpy(dtype=float, na_value=np.nan)
+        conf = float_values(series["confidence"], "confidence", source)
         wrong = ~np.isfinite(conf) | (conf < 0) | (conf >= 2**31) | (conf != np.round(conf))
         if wrong.any():
             i = int(np.flatnonzero(wrong)[0])
@@ -129,6 +130,16 @@ def validate_series(series: pd.DataFrame, source: str = "series") -> pd.DataFram
             bad |= v.to_numpy(bool)
     df["bad_flag"] = bad
     return df
+
+
+def _no_infinity(values: np.ndarray, column: str, source: str) -> np.ndarray:
+    """Refuse infinite values (a CSV's ``1e400`` reads as one); empty cells stay NaN (missing)."""
+    bad = np.isinf(values)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise InputError(f"expected finite numbers or empty cells, found {values[row]} in row {row} "
+                         f"(a number beyond a float's range, |x| > 1.8e308, reads as inf)", source=source, field=column)
+    return values
 
 
 def filter_samples(series: pd.DataFrame, *, t_min_k: float = 100.0, t_max_k: float = 350.0,

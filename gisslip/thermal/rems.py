@@ -61,23 +61,36 @@ def read_rems_daily(path: str | os.PathLike[str]) -> pd.DataFrame:
     df = pd.DataFrame({"sol": num(_COLS["sol"]), "ls_deg": pd.to_numeric(ls, errors="coerce"),
                        "t_max_k": num(_COLS["tmax"]) + 273.15, "t_min_k": num(_COLS["tmin"]) + 273.15,
                        "pressure_pa": num(_COLS["p"])})
-    # A maximum below the minimum, or values outside what GTS reports, are bad rows too.
-    reasons = {"a missing value": ~df.notna().all(axis=1),
-               "a temperature outside 100-350 K or max <= min": ~((df.t_max_k > df.t_min_k)
-                                                                 & df.t_min_k.between(100, 350)
-                                                                 & df.t_max_k.between(100, 350)),
-               "a pressure outside 100-2000 Pa": ~df.pressure_pa.between(100, 2000),
-               "an Ls outside 0-360": ~df.ls_deg.between(0, 360),
-               "a sol that is not a whole number 0-100000": ~(df.sol.between(0, 100_000) & (df.sol == df.sol.round()))}
-    ok = ~np.logical_or.reduce([r.to_numpy() for r in reasons.values()]) if len(df) else np.ones(0, bool)
+    reasons = _bad_rows(df)
+    ok = ~np.logical_or.reduce([r for _, _, r in reasons]) if len(df) else np.ones(0, bool)
     if not ok.any():
-        why = "; ".join(f"{int(r.sum())} with {name}" for name, r in reasons.items() if r.any())
+        why = "; ".join(f"{int(r.sum())} with {what}, first {raw[col].iloc[int(np.argmax(r))].strip()!r} in row "
+                        f"{int(np.argmax(r))}" for what, col, r in reasons if r.any())
+        to_blame = {col for _, col, r in reasons if r.all()}
         raise InputError(f"no sol with a max, min, Ls and pressure: all {len(df)} rows dropped ({why or 'no rows'})",
-                         source=path)
+                         source=path, field=to_blame.pop() if len(to_blame) == 1 else None)
     out = df.loc[ok].sort_values("sol", kind="stable").drop_duplicates("sol").reset_index(drop=True)
     out["sol"] = out["sol"].astype(int)
     out.attrs["dropped"] = int((~ok).sum())
     return out
+
+
+def _bad_rows(df: pd.DataFrame) -> list[tuple[str, str, np.ndarray]]:
+    """(what is wrong, the CSV column at fault, which rows) for every reason a row is dropped:
+    a missing value, or one outside what GTS reports (a maximum at or below the minimum too)."""
+    tmax, tmin, p, ls, sol = _COLS["tmax"], _COLS["tmin"], _COLS["p"], _COLS["ls"], _COLS["sol"]
+    rows = []
+    for key, col in (("sol", sol), ("ls_deg", ls), ("t_max_k", tmax), ("t_min_k", tmin), ("pressure_pa", p)):
+        rows.append((f"no number in {col}", col, df[key].isna().to_numpy()))
+    for key, col in (("t_max_k", tmax), ("t_min_k", tmin)):
+        rows.append((f"{col} outside -173.15 to 76.85 \N{DEGREE SIGN}C (100-350 K)", col,
+                     (df[key].notna() & ~df[key].between(100, 350)).to_numpy()))
+    rows += [(f"{tmax} at or below {tmin}", tmax, (df.t_max_k <= df.t_min_k).to_numpy()),
+             (f"{p} outside 100-2000 Pa", p, (df.pressure_pa.notna() & ~df.pressure_pa.between(100, 2000)).to_numpy()),
+             (f"an Ls in {ls} outside 0-360", ls, (df.ls_deg.notna() & ~df.ls_deg.between(0, 360)).to_numpy()),
+             (f"{sol} not a whole number 0-100000", sol,
+              (df.sol.notna() & ~(df.sol.between(0, 100_000) & (df.sol == df.sol.round()))).to_numpy())]
+    return rows
 
 
 def fit_extremes(t_max_k, t_min_k, *, lat_deg, ls_deg, pressure_pa, tau=0.5, emissivity=1.0,
