@@ -7,7 +7,7 @@ import dataclasses
 import json
 import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -191,12 +191,12 @@ def flag_summary(fc: np.ndarray, strict: bool) -> dict:
     return d
 
 
-def require_predictions(counts: Mapping[Any, dict], job: Job, histograms: Sequence[np.ndarray]) -> None:
+def require_predictions(counts: Mapping[Any, dict], job: Job, histograms: np.ndarray) -> None:
     """Refuse a map in which no cell got a prediction, naming why (the flag counts) and the input
     to blame: the TI source, or the classes raster, when it is what every cell with a DTM height
     lacks (a TI raster that misses the DTM or holds only nodata), else the DTM.
 
-    ``histograms`` are the flag-value histograms, one per heading in the order of ``counts``.
+    ``histograms`` are the flag-value histograms, one row per heading in the order of ``counts``.
     """
     grid = job.grid
     for (heading, c), fc in zip(counts.items(), histograms, strict=True):
