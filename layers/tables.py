@@ -33,25 +33,31 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from gisslip.crs import DEFAULT_PROJECTED
+from gisslip.crs import DEFAULT_PROJECTED, GEOGRAPHIC
 from gisslip.errors import InputError, SchemaError
 from gisslip.layer import Style
-from gisslip.layer_vector import TableLayer, VectorLayer
+from gisslip.layer_vector import TableLayer, VectorLayer, data_suffix
 from gisslip.pose import YAW_LIMIT_DEG
 from gisslip.solar_time import parse_ltst
 from gisslip.table_checks import check_finite, check_range
 
+from .localizations import check_lonlat_agrees, is_places, rover_rows
+
 __all__ = ["Poses", "Drives", "GTSFootprints", "GTSSeries", "MSL_POSE_COLUMNS"]
 
-#: MSL waypoint column -> gisslip pose column.
-MSL_POSE_COLUMNS = {"easting": "x", "northing": "y", "elev_geoid": "z", "yaw": "yaw_deg", "pitch": "pitch_deg",
-                    "roll": "roll_deg"}
+#: MSL waypoint (MMGIS) and PLACES column -> gisslip pose column (the first present of each target).
+MSL_POSE_COLUMNS = {"easting": "x", "northing": "y", "elev_geoid": "z", "elevation": "z", "yaw": "yaw_deg",
+                    "pitch": "pitch_deg", "roll": "roll_deg"}
 
 
 def _rename_lower(frame, mapping):
     lower = {c: c.lower() for c in frame.columns if c != "geometry"}
     frame = frame.rename(columns=lower)
-    return frame.rename(columns={k: v for k, v in mapping.items() if k in frame.columns and v not in frame.columns})
+    rename: dict[str, str] = {}
+    for k, v in mapping.items():
+        if k in frame.columns and v not in frame.columns and v not in rename.values():
+            rename[k] = v
+    return frame.rename(columns=rename)
 
 
 class Poses(VectorLayer):
@@ -67,11 +73,19 @@ class Poses(VectorLayer):
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
-        return any(k in path.name.lower() for k in ("pose", "waypoint", "localization"))
+        return any(k in path.name.lower() for k in ("pose", "waypoint", "localization", "localized_", "best_interp"))
+
+    def _resolve_crs(self, declared):
+        if declared is None and data_suffix(self.path) in (".geojson", ".json"):
+            return GEOGRAPHIC  # MMGIS waypoints (and RFC 7946): lon/lat; normalise puts them on the map
+        return super()._resolve_crs(declared)
 
     def geometry_from_table(self, frame):
         import geopandas as gpd
 
+        frame = _rename_lower(frame, {})
+        if is_places(frame):  # PLACES: the ROVER rows are the poses
+            frame = rover_rows(frame, self.path)
         frame = _rename_lower(frame, MSL_POSE_COLUMNS)
         for col in ("x", "y"):
             if col not in frame.columns:
@@ -81,9 +95,15 @@ class Poses(VectorLayer):
         return gpd.GeoDataFrame(frame, geometry=shapely.points(frame["x"].to_numpy(float), frame["y"].to_numpy(float)))
 
     def normalise(self, frame):
-        frame = _rename_lower(frame, MSL_POSE_COLUMNS)
-        if "x" not in frame.columns and len(frame):
+        if frame.crs is not None and frame.crs.is_geographic:  # lon/lat points: into the poses' projected CRS
+            frame = frame.to_crs(super()._resolve_crs(None))
+        table = data_suffix(self.path) == ".csv"  # a CSV's x, y are its easting, northing; else the geometry's
+        frame = _rename_lower(frame, MSL_POSE_COLUMNS if table else
+                              {k: v for k, v in MSL_POSE_COLUMNS.items() if v not in ("x", "y")})
+        if not table or "x" not in frame.columns:
             frame["x"], frame["y"] = shapely.get_x(frame.geometry.values), shapely.get_y(frame.geometry.values)
+        if "z" not in frame.columns and len(frame) and shapely.has_z(frame.geometry.values).all():
+            frame["z"] = shapely.get_z(frame.geometry.values)
         for col in ("pitch_deg", "roll_deg"):
             if col not in frame.columns:
                 frame[col] = 0.0
@@ -100,6 +120,7 @@ class Poses(VectorLayer):
 
     def _check_values(self, frame) -> None:
         check_finite(frame, ["x", "y", "z", "yaw_deg", "pitch_deg", "roll_deg"], self.path)
+        check_lonlat_agrees(frame, frame.crs, self.path)
         check_range(frame, "yaw_deg", -YAW_LIMIT_DEG, YAW_LIMIT_DEG, self.path, "deg")
         check_range(frame, "pitch_deg", -90, 90, self.path, "deg")
         check_range(frame, "roll_deg", -90, 90, self.path, "deg")
