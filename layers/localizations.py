@@ -66,9 +66,10 @@ PLACES_COLUMNS = ("frame", "site", "drive", "pose", "landing_x", "landing_y", "l
                   "map_pixel_sample", "dem_pixel_line", "dem_pixel_sample", "roll", "pitch", "yaw", "quat_s",
                   "quat_v1", "quat_v2", "quat_v3", "sclk", "sol")
 
-#: Farthest a table's easting/northing may lie from its own lon/lat put into the poses' CRS, metres
-#: (PLACES and MMGIS give lon/lat to 1e-7 deg, 6 mm).
-LONLAT_TOLERANCE_M = 1.0
+#: Farthest a table's easting/northing may lie from its own lon/lat put into the poses' CRS, metres.
+#: PLACES and MMGIS give lon/lat to 1e-7 deg (6 mm); 50 m lets a table of 4 decimals (6 m) pass,
+#: while a wrong frame is off by kilometres (Mars 2020's standard parallel: 5 % of the easting).
+LONLAT_TOLERANCE_M = 50.0
 
 #: lon/lat column pairs a pose table may carry beside its easting/northing (MMGIS, PLACES).
 _LONLAT = (("lon", "lat"), ("longitude", "planetocentric_latitude"))

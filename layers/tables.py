@@ -8,7 +8,9 @@ Poses (``poses``), one row per rover pose, point geometry at (x, y):
     ``x``, ``y`` m (MSL ``easting``, ``northing``), ``z`` m (MSL ``elev_geoid``),
     ``yaw_deg`` (MSL ``yaw``, clockwise from north), ``pitch_deg`` (``pitch``),
     ``roll_deg`` (``roll``); MSL's ``RMC``, ``lon``, ``lat``, ``tilt``, ``dist_m``,
-    ``dist_total_m``, ``drive_type`` are kept when present.
+    ``dist_total_m``, ``drive_type`` are kept when present. MMGIS's waypoint GeoJSON (lon/lat
+    Points) and PLACES ``localized_interp.csv`` (its ROVER rows; ``elevation`` as z) are
+    read too: :mod:`gisslip.layers.localizations`.
 
 Drives (``drives``), one row per VO-measured drive, LineString geometry start -> end
 (a CSV gives ``x_start, y_start, x_end, y_end``):

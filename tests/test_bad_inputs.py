@@ -170,6 +170,7 @@ def _api(func: Callable, *names: str) -> Callable:
 
 RISK = ["riskmap", "--model", "{B}/gts_model.json", "--dtm", "{B}/dtm.tif", "--ti", "{B}/ti.tif"]
 FOOT = ["footprints", "{I}/poses.csv", "-o", "{T}/out.gpkg"]
+INIT_POSES = ["init", "{T}/scene", "--dtm", "{B}/dtm.tif", "--poses"]
 
 
 def _riskmap(**swap) -> list:
@@ -347,6 +348,24 @@ CASES = [
     Case("least-risk-spacing-zero", lambda b, t: _least_risk(b, spacing_m=0.0), ("spacing_m", "> 0", "0.0")),
     Case("least-risk-weight-nan", lambda b, t: _least_risk(b, risk_weight=float("nan")), ("risk_weight", "nan")),
     Case("least-risk-p-above-one", lambda b, t: _least_risk(b, max_p_exceed=1.5), ("max_p_exceed", "[0, 1]")),
+    # --- localizations as published (gisslip init --poses): PLACES localized_interp.csv, MMGIS waypoint GeoJSON
+    Case("places-no-easting", INIT_POSES + ["{T}/localized_interp.csv"], ("localized_interp.csv", "'x'", "easting"),
+         {"localized_interp.csv": lambda b: _places(b, lambda t: t.drop(columns=["easting"]))}),
+    Case("places-yaw-text", INIT_POSES + ["{T}/localized_interp.csv"],
+         ("localized_interp.csv: field 'yaw'", "numbers", "'north' in row 3"),
+         {"localized_interp.csv": lambda b: _places(b, lambda t: t.astype({"yaw": object}).assign(
+             yaw=lambda f: f["yaw"].where(f.index != 3, "north")))}),
+    Case("places-earth-coordinates", INIT_POSES + ["{T}/localized_interp.csv"],
+         ("localized_interp.csv: field 'easting'", "apart", "of Mars"),
+         {"localized_interp.csv": lambda b: _places(b, lambda t: t.assign(longitude=-118.17, planetocentric_latitude=34.2,
+                                                                         easting=392_000.0, northing=3_785_000.0))}),
+    Case("places-site-rows-only", INIT_POSES + ["{T}/localized_interp.csv"], ("localized_interp.csv: field 'frame'",
+                                                                            "no ROVER rows"),
+         {"localized_interp.csv": lambda b: _places(b, lambda t: t[t["frame"] == "SITE"])}),
+    Case("mmgis-earth-crs", INIT_POSES + ["{T}/MSL_waypoints.json"], ("MSL_waypoints.json", "not Mars", "WGS 84"),
+         {"MSL_waypoints.json": lambda b: _mmgis(b, crs="urn:ogc:def:crs:EPSG::4326")}),
+    Case("mmgis-no-yaw", INIT_POSES + ["{T}/MSL_waypoints.json"], ("MSL_waypoints.json", "'yaw_deg'", "missing"),
+         {"MSL_waypoints.json": lambda b: _mmgis(b, drop="yaw")}),
     # --- scene.toml (gisslip info)
     Case("scene-binary-manifest", ["info", "{T}/scene.toml"], ("scene.toml", "binary"),
          {"scene.toml": pickle.dumps(list(range(50)))}),
@@ -488,6 +507,26 @@ CASES = [
     Case("slip-report-degree-zero", ["slip-report", "{B}/training.csv", "-o", "{T}/out", "--degree", "0"],
          ("--degree", ">= 1"), exit=2),
 ]
+
+
+def _places(b: Path, edit: Callable) -> bytes:
+    """A PLACES localized_interp.csv of the sample's poses (tests/localization_files.py), edited."""
+    import pandas as pd
+    from localization_files import places_table
+
+    return edit(places_table(pd.read_csv(b / "poses.csv"))).to_csv(index=False, float_format="%.8f").encode()
+
+
+def _mmgis(b: Path, crs: str | None = None, drop: str | None = None) -> bytes:
+    """MMGIS's waypoint GeoJSON of the sample's poses, with a crs member or without a column."""
+    import pandas as pd
+    from localization_files import mmgis_waypoints
+
+    frame = pd.read_csv(b / "poses.csv")
+    doc = mmgis_waypoints(frame.drop(columns=[drop]) if drop else frame)
+    if crs:
+        doc["crs"] = {"type": "name", "properties": {"name": crs}}
+    return json.dumps(doc).encode()
 
 
 def _earth_poses_gpkg(b: Path) -> bytes:

@@ -97,7 +97,7 @@ def test_raster_in_an_earth_crs_is_refused(tmp_path):
 def test_msl_waypoint_table_becomes_poses(tmp_path):
     table = pd.DataFrame({"RMC": ["1_0", "1_2"], "site": [1, 1], "drive": [0, 2], "sol": [10, 10],
                           "easting": [8152630.0, 8152640.0], "northing": [-272000.0, -272010.0],
-                          "elev_geoid": [-4500.0, -4501.0], "lon": [137.44, 137.44], "lat": [-4.59, -4.59],
+                          "elev_geoid": [-4500.0, -4501.0], "lon": [137.5398, 137.53997], "lat": [-4.5888, -4.58897],
                           "roll": [1.0, 2.0], "pitch": [-1.0, 0.5], "yaw": [120.0, 130.0], "tilt": [1.4, 2.1]})
     path = tmp_path / "waypoints.csv"
     table.to_csv(path, index=False)

@@ -26,7 +26,7 @@ HELPS = {
     "ti": "orbital TI raster (THEMIS)",
     "classes": "terrain-class raster (1 = sand)",
     "traverse": "traverse line layer (MMGIS GeoJSON or any line layer)",
-    "poses": "rover poses (MSL waypoint CSV or points)",
+    "poses": "rover poses: MMGIS waypoints (CSV or GeoJSON), PLACES localized_interp.csv, or points",
     "drives": "drives with slope_deg and slip_pct",
     "footprints": "GTS observation table: which pose saw what, when",
     "gts": "GTS brightness-temperature series (footprint_id, sol, ltst_h, brightness_temp_k)",
