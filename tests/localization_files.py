@@ -45,9 +45,11 @@ def places_table(poses: pd.DataFrame) -> pd.DataFrame:
         "quat_s": np.round(quat[:, 3], 7), "quat_v1": np.round(quat[:, 0], 7), "quat_v2": np.round(quat[:, 1], 7),
         "quat_v3": np.round(quat[:, 2], 7), "sclk": 397_502_188.872 + poses["sol"] * 88_775.244, "sol": poses["sol"],
     })[columns]
-    first = ~poses["site"].duplicated().to_numpy()  # a SITE row where each site starts: its origin, no attitude
-    site = rover.loc[first].assign(frame="SITE", drive=-1, pose=-1, roll=np.nan, pitch=np.nan, yaw=np.nan,
-                                   quat_s=np.nan, quat_v1=np.nan, quat_v2=np.nan, quat_v3=np.nan)
+    # a SITE row where each site starts: its origin, attitude zero, the identity quaternion, sclk 0 and sol -1
+    # (the pattern of the rows quoted beside the header in public code)
+    first = ~poses["site"].duplicated().to_numpy()
+    site = rover.loc[first].assign(frame="SITE", drive=-1, pose=-1, roll=0.0, pitch=0.0, yaw=0.0, quat_s=1.0,
+                                   quat_v1=0.0, quat_v2=0.0, quat_v3=0.0, sclk=0, sol=-1)
     table = pd.concat([site, rover]).sort_index(kind="stable").reset_index(drop=True)
     return table
 

@@ -71,6 +71,22 @@ def test_mmgis_waypoint_geojson_gives_the_sample_poses(tmp_path, waypoints, refe
     assert np.abs(got["easting"] - got["x"]).max() < 0.01 and np.abs(got["northing"] - got["y"]).max() < 0.01
 
 
+def test_places_attitude_is_gisslip_yaw_pitch_roll(tmp_path, waypoints):
+    """The quaternion columns (scalar first) and yaw, pitch, roll are one rotation, rover frame to
+    north-east-down, which is gisslip.pose's: the headings mean the same in both."""
+    from scipy.spatial.transform import Rotation
+
+    from gisslip.pose import body_to_map
+
+    table = pd.read_csv(write_places(waypoints, tmp_path / "localized_interp.csv"))
+    rover = table[table["frame"] == "ROVER"]
+    ned = Rotation.from_quat(rover[["quat_v1", "quat_v2", "quat_v3", "quat_s"]].to_numpy()).as_matrix()
+    ned_to_enu = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    got = _poses(tmp_path / "localized_interp.csv")
+    np.testing.assert_allclose(body_to_map(got["yaw_deg"], got["pitch_deg"], got["roll_deg"]), ned_to_enu @ ned,
+                               atol=1e-6)
+
+
 def test_the_same_poses_from_places_and_mmgis(tmp_path, waypoints):
     a = _poses(write_places(waypoints, tmp_path / "localized_interp.csv"))
     b = _poses(write_mmgis(waypoints, tmp_path / "MSL_waypoints.json"))
