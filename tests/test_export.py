@@ -22,7 +22,7 @@ import shapely
 from process_signals import signal_when
 from rasterio.transform import from_origin
 
-from gisslip.crs import GEOGRAPHIC, same_crs, to_lonlat
+from gisslip.crs import DEFAULT_PROJECTED, GEOGRAPHIC, same_crs, to_lonlat
 from gisslip.errors import InputError
 from gisslip.export import (
     DEFAULT_GPKG_NAME,
@@ -562,9 +562,15 @@ def test_geojson_is_mars_lonlat_with_crs_member(exported, run_dir):
         assert len(got) == len(want)
         np.testing.assert_allclose(shapely.get_coordinates(got.geometry.values),
                                    shapely.get_coordinates(want.geometry.values), atol=1e-9)
-        # and the layer plugin opens it back as Mars
+        # and the layer plugin opens it back as Mars (poses into their projected CRS, x and y from the points)
         layer = get_plugin(scene[name].plugin).open(path)
-        assert same_crs(layer.crs, GEOGRAPHIC)
+        if name == "poses":
+            assert same_crs(layer.crs, DEFAULT_PROJECTED)
+            back = want.to_crs(DEFAULT_PROJECTED)
+            np.testing.assert_allclose(layer.data[["x", "y"]].to_numpy(), shapely.get_coordinates(back.geometry.values),
+                                       atol=1e-3)  # the GeoJSON's lon/lat digits: a millimetre
+        else:
+            assert same_crs(layer.crs, GEOGRAPHIC)
 
 
 def test_enhanced_geojson_for_lines(exported, run_dir):
