@@ -241,7 +241,7 @@ def _footprint_sites(footprints: pd.DataFrame, source: str) -> pd.DataFrame:
     for col in ("lat_deg", "ls_deg", "tau", "pressure_pa", "elevation_m", "emissivity", "slope_deg",
                 "slope_azimuth_deg"):
         if col in fp.columns:
-            v = pd.to_numeric(fp[col], errors="coerce").to_numpy(float)
+            v = float_values(fp[col], col, source)
             if col in ("lat_deg", "ls_deg") and np.any(~np.isfinite(v)):
                 raise SchemaError("expected finite degrees, found a missing value", source=source, field=col)
             out[col] = v
