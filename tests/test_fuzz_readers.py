@@ -119,6 +119,12 @@ def valid(tmp_path_factory) -> dict:
                                 "models": {"m": "model.json"}, "default_model": "m", "files": {"t": "x.csv"},
                                 "timings_s": {"a": 1.0}}).encode(),
     }
+    import pandas as pd
+    from localization_files import mmgis_waypoints, places_table
+
+    waypoints = pd.read_csv(SAMPLE / "poses.csv").iloc[:20]
+    files["localized_interp.csv"] = places_table(waypoints).to_csv(index=False, float_format="%.8f").encode()
+    files["MSL_waypoints.json"] = json.dumps(mmgis_waypoints(waypoints)).encode()
     files["dtm.tif"] = (d / "dtm.tif").read_bytes()
     (d / "poses_valid.csv").write_bytes(files["poses.csv"])
     return {"dir": d, "files": files}
@@ -170,6 +176,8 @@ def _run(path):
 
 READERS = {
     "poses.csv": _layer("poses"),
+    "localized_interp.csv": _layer("poses"),
+    "MSL_waypoints.json": _layer("poses"),
     "drives.csv": _layer("drives"),
     "gts_series.csv": _layer("gts_series"),
     "rems.csv": _rems,
