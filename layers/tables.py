@@ -52,8 +52,14 @@ MSL_POSE_COLUMNS = {"easting": "x", "northing": "y", "elev_geoid": "z", "elevati
                     "pitch": "pitch_deg", "roll": "roll_deg"}
 
 
-def _rename_lower(frame, mapping):
+def _rename_lower(frame, mapping, source=None):
     lower = {c: c.lower() for c in frame.columns if c != "geometry"}
+    seen: dict[str, str] = {}
+    for column, low in lower.items():
+        if low in seen:  # 'Yaw' and 'yaw': which is the yaw?
+            raise SchemaError(f"two columns {seen[low]!r} and {column!r} differ only in case; expected one",
+                              source=source, field=low)
+        seen[low] = column
     frame = frame.rename(columns=lower)
     rename: dict[str, str] = {}
     for k, v in mapping.items():
@@ -85,10 +91,10 @@ class Poses(VectorLayer):
     def geometry_from_table(self, frame):
         import geopandas as gpd
 
-        frame = _rename_lower(frame, {})
+        frame = _rename_lower(frame, {}, self.path)
         if is_places(frame):  # PLACES: the ROVER rows are the poses
             frame = rover_rows(frame, self.path)
-        frame = _rename_lower(frame, MSL_POSE_COLUMNS)
+        frame = _rename_lower(frame, MSL_POSE_COLUMNS, self.path)
         for col in ("x", "y"):
             if col not in frame.columns:
                 raise SchemaError("missing column; a pose CSV needs easting/northing (or x/y)", source=self.path,
@@ -101,7 +107,7 @@ class Poses(VectorLayer):
             frame = frame.to_crs(super()._resolve_crs(None))
         table = data_suffix(self.path) == ".csv"  # a CSV's x, y are its easting, northing; else the geometry's
         frame = _rename_lower(frame, MSL_POSE_COLUMNS if table else
-                              {k: v for k, v in MSL_POSE_COLUMNS.items() if v not in ("x", "y")})
+                              {k: v for k, v in MSL_POSE_COLUMNS.items() if v not in ("x", "y")}, self.path)
         if not table or "x" not in frame.columns:
             frame["x"], frame["y"] = shapely.get_x(frame.geometry.values), shapely.get_y(frame.geometry.values)
         if "z" not in frame.columns and len(frame) and shapely.has_z(frame.geometry.values).all():
@@ -133,8 +139,9 @@ class Poses(VectorLayer):
 def _check_unique_rows(frame, source) -> None:
     """Refuse a pose listed twice (the same pose_id, or the same row of values)."""
     columns = [c for c in frame.columns if c not in ("geometry", "pose_id")]
-    for label, dup in (("pose_id", frame["pose_id"].duplicated(keep=False).to_numpy()),
-                       ("row", frame[columns].duplicated(keep=False).to_numpy())):
+    values = frame[columns].astype({c: str for c in columns if frame[c].dtype == object})  # a GeoJSON list or dict
+    for label, dup in (("pose_id", frame["pose_id"].astype(str).duplicated(keep=False).to_numpy()),
+                       ("row", values.duplicated(keep=False).to_numpy())):
         if dup.any():
             rows = np.flatnonzero(dup)[:2].tolist()
             raise InputError(f"duplicate {'pose_id' if label == 'pose_id' else 'rows'}: row {rows[1]} repeats row "

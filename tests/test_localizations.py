@@ -225,3 +225,14 @@ def test_the_lonlat_check_uses_the_mars_sphere(waypoints):
     """The sample's own lon/lat and easting agree to millimetres on R = 3,396,190 m (the check's premise)."""
     e = np.radians(waypoints["lon"].to_numpy()) * R_MARS
     assert np.abs(e - waypoints["easting"].to_numpy()).max() < 0.01
+
+
+def test_two_columns_differing_only_in_case_are_refused(tmp_path, waypoints):
+    """A waypoint whose property is 'Yaw' beside the others' 'yaw' (found by the fuzzer) makes two columns."""
+    path = write_mmgis(waypoints.iloc[:5], tmp_path / "MSL_waypoints.json")
+    doc = json.loads(path.read_text())
+    doc["features"][0]["properties"]["Yaw"] = doc["features"][0]["properties"].pop("yaw")
+    path.write_text(json.dumps(doc))
+    with pytest.raises(SchemaError, match=r"MSL_waypoints.json: field 'yaw': two columns "
+                                          r"('yaw' and 'Yaw'|'Yaw' and 'yaw') differ only in case"):
+        _poses(path)
