@@ -8,7 +8,9 @@ Poses (``poses``), one row per rover pose, point geometry at (x, y):
     ``x``, ``y`` m (MSL ``easting``, ``northing``), ``z`` m (MSL ``elev_geoid``),
     ``yaw_deg`` (MSL ``yaw``, clockwise from north), ``pitch_deg`` (``pitch``),
     ``roll_deg`` (``roll``); MSL's ``RMC``, ``lon``, ``lat``, ``tilt``, ``dist_m``,
-    ``dist_total_m``, ``drive_type`` are kept when present.
+    ``dist_total_m``, ``drive_type`` are kept when present. MMGIS's waypoint GeoJSON (lon/lat
+    Points) and PLACES ``localized_interp.csv`` (its ROVER rows; ``elevation`` as z) are
+    read too: :mod:`gisslip.layers.localizations`.
 
 Drives (``drives``), one row per VO-measured drive, LineString geometry start -> end
 (a CSV gives ``x_start, y_start, x_end, y_end``):
@@ -33,25 +35,37 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from gisslip.crs import DEFAULT_PROJECTED
+from gisslip.crs import DEFAULT_PROJECTED, GEOGRAPHIC
 from gisslip.errors import InputError, SchemaError
 from gisslip.layer import Style
-from gisslip.layer_vector import TableLayer, VectorLayer
+from gisslip.layer_vector import TableLayer, VectorLayer, data_suffix
 from gisslip.pose import YAW_LIMIT_DEG
 from gisslip.solar_time import parse_ltst
 from gisslip.table_checks import check_finite, check_range
 
+from .localizations import check_lonlat_agrees, is_places, rover_rows
+
 __all__ = ["Poses", "Drives", "GTSFootprints", "GTSSeries", "MSL_POSE_COLUMNS"]
 
-#: MSL waypoint column -> gisslip pose column.
-MSL_POSE_COLUMNS = {"easting": "x", "northing": "y", "elev_geoid": "z", "yaw": "yaw_deg", "pitch": "pitch_deg",
-                    "roll": "roll_deg"}
+#: MSL waypoint (MMGIS) and PLACES column -> gisslip pose column (the first present of each target).
+MSL_POSE_COLUMNS = {"easting": "x", "northing": "y", "elev_geoid": "z", "elevation": "z", "yaw": "yaw_deg",
+                    "pitch": "pitch_deg", "roll": "roll_deg"}
 
 
-def _rename_lower(frame, mapping):
+def _rename_lower(frame, mapping, source=None):
     lower = {c: c.lower() for c in frame.columns if c != "geometry"}
+    seen: dict[str, str] = {}
+    for column, low in lower.items():
+        if low in seen:  # 'Yaw' and 'yaw': which is the yaw?
+            raise SchemaError(f"two columns {seen[low]!r} and {column!r} differ only in case; expected one",
+                              source=source, field=low)
+        seen[low] = column
     frame = frame.rename(columns=lower)
-    return frame.rename(columns={k: v for k, v in mapping.items() if k in frame.columns and v not in frame.columns})
+    rename: dict[str, str] = {}
+    for k, v in mapping.items():
+        if k in frame.columns and v not in frame.columns and v not in rename.values():
+            rename[k] = v
+    return frame.rename(columns=rename)
 
 
 class Poses(VectorLayer):
@@ -67,12 +81,20 @@ class Poses(VectorLayer):
 
     @classmethod
     def sniff(cls, path: Path) -> bool:
-        return any(k in path.name.lower() for k in ("pose", "waypoint", "localization"))
+        return any(k in path.name.lower() for k in ("pose", "waypoint", "localization", "localized_", "best_interp"))
+
+    def _resolve_crs(self, declared):
+        if declared is None and data_suffix(self.path) in (".geojson", ".json"):
+            return GEOGRAPHIC  # MMGIS waypoints (and RFC 7946): lon/lat; normalise puts them on the map
+        return super()._resolve_crs(declared)
 
     def geometry_from_table(self, frame):
         import geopandas as gpd
 
-        frame = _rename_lower(frame, MSL_POSE_COLUMNS)
+        frame = _rename_lower(frame, {}, self.path)
+        if is_places(frame):  # PLACES: the ROVER rows are the poses
+            frame = rover_rows(frame, self.path)
+        frame = _rename_lower(frame, MSL_POSE_COLUMNS, self.path)
         for col in ("x", "y"):
             if col not in frame.columns:
                 raise SchemaError("missing column; a pose CSV needs easting/northing (or x/y)", source=self.path,
@@ -81,9 +103,15 @@ class Poses(VectorLayer):
         return gpd.GeoDataFrame(frame, geometry=shapely.points(frame["x"].to_numpy(float), frame["y"].to_numpy(float)))
 
     def normalise(self, frame):
-        frame = _rename_lower(frame, MSL_POSE_COLUMNS)
-        if "x" not in frame.columns and len(frame):
+        if frame.crs is not None and frame.crs.is_geographic:  # lon/lat points: into the poses' projected CRS
+            frame = frame.to_crs(super()._resolve_crs(None))
+        table = data_suffix(self.path) == ".csv"  # a CSV's x, y are its easting, northing; else the geometry's
+        frame = _rename_lower(frame, MSL_POSE_COLUMNS if table else
+                              {k: v for k, v in MSL_POSE_COLUMNS.items() if v not in ("x", "y")}, self.path)
+        if not table or "x" not in frame.columns:
             frame["x"], frame["y"] = shapely.get_x(frame.geometry.values), shapely.get_y(frame.geometry.values)
+        if "z" not in frame.columns and len(frame) and shapely.has_z(frame.geometry.values).all():
+            frame["z"] = shapely.get_z(frame.geometry.values)
         for col in ("pitch_deg", "roll_deg"):
             if col not in frame.columns:
                 frame[col] = 0.0
@@ -100,6 +128,7 @@ class Poses(VectorLayer):
 
     def _check_values(self, frame) -> None:
         check_finite(frame, ["x", "y", "z", "yaw_deg", "pitch_deg", "roll_deg"], self.path)
+        check_lonlat_agrees(frame, frame.crs, self.path)
         check_range(frame, "yaw_deg", -YAW_LIMIT_DEG, YAW_LIMIT_DEG, self.path, "deg")
         check_range(frame, "pitch_deg", -90, 90, self.path, "deg")
         check_range(frame, "roll_deg", -90, 90, self.path, "deg")
@@ -110,8 +139,9 @@ class Poses(VectorLayer):
 def _check_unique_rows(frame, source) -> None:
     """Refuse a pose listed twice (the same pose_id, or the same row of values)."""
     columns = [c for c in frame.columns if c not in ("geometry", "pose_id")]
-    for label, dup in (("pose_id", frame["pose_id"].duplicated(keep=False).to_numpy()),
-                       ("row", frame[columns].duplicated(keep=False).to_numpy())):
+    values = frame[columns].astype({c: str for c in columns if frame[c].dtype == object})  # a GeoJSON list or dict
+    for label, dup in (("pose_id", frame["pose_id"].astype(str).duplicated(keep=False).to_numpy()),
+                       ("row", values.duplicated(keep=False).to_numpy())):
         if dup.any():
             rows = np.flatnonzero(dup)[:2].tolist()
             raise InputError(f"duplicate {'pose_id' if label == 'pose_id' else 'rows'}: row {rows[1]} repeats row "

@@ -31,7 +31,7 @@ from gisslip.export.files import sqlite
 from gisslip.export.pyramid import Piece, Pyramid, reduce_strip
 from gisslip.export.tables import GDAL_CACHE_BYTES, TILE_SIZE
 from gisslip.export.tile_codec import Stats, encoded_tiles
-from gisslip.layer import RasterLayer
+from gisslip.layer_raster import RasterLayer
 
 #: Threads that read and encode strips while the main thread stores them (one: a second
 #: gained nothing on the demo on 2 cores, the tile encoding holding the GIL; tested with three).
