@@ -64,6 +64,7 @@ class RasterLayer(Layer):
 
         from gisslip.raster_io import unreadable_raster_errors
 
+        self._view_pds3()
         try:
             with rasterio.open(self.path) as ds:
                 self._profile = dict(ds.profile)
@@ -76,20 +77,52 @@ class RasterLayer(Layer):
                 self._tags = ds.tags()
                 self._descriptions = ds.descriptions
                 self._band_units = ds.units
+                self._scales, self._offsets = tuple(ds.scales), tuple(ds.offsets)
                 # a short band name (GDAL keeps only descriptions): the NAME tag gisslip writes
                 self._band_names = tuple(ds.tags(i + 1).get("NAME") for i in range(ds.count))
         except unreadable_raster_errors() as exc:
-            raise InputError(f"cannot read as a raster ({exc})", source=self.path) from None
+            raise InputError(f"cannot read as a raster ({exc})", source=self.user_path) from None
+        self._adapt_to_file()
         if self._count not in self.band_count:
             raise SchemaError(f"expected {' or '.join(map(str, self.band_count))} band(s), found {self._count}",
-                              source=self.path, field="bands")
+                              source=self.user_path, field="bands")
         if self._dtype.kind not in self.dtype_kinds:
             raise SchemaError(f"expected a band type of kind {self.dtype_kinds!r}, found {self._dtype}",
-                              source=self.path, field="band 1")
+                              source=self.user_path, field="band 1")
         if self._transform.b != 0 or self._transform.d != 0:
             raise InputError("rotated rasters are not supported; warp to a north-up grid first",
-                             source=self.path, field="geotransform")
+                             source=self.user_path, field="geotransform")
         self._check_value_range()
+
+    def _view_pds3(self) -> None:
+        """Read a PDS3 label through its checked view (:func:`gisslip.pds3.pds3_view`): the label's grid,
+        nodata, scaling and band names, whatever GDAL's configuration; :attr:`source_path` keeps the label."""
+        import rasterio
+
+        from gisslip.pds3 import is_pds3, pds3_view
+        from gisslip.raster_io import unreadable_raster_errors
+
+        try:
+            with rasterio.open(self.path) as ds:
+                pds3 = is_pds3(ds)
+        except unreadable_raster_errors():
+            return  # validate reports it
+        if pds3:
+            self.source_path, self.path = self.path, pds3_view(self.path)
+
+    def _adapt_to_file(self) -> None:
+        """Hook for a plugin whose units or style follow the file (an ortho scaled to I/F); called
+        after the file's metadata is read, before its values are checked."""
+
+    @property
+    def user_path(self) -> Path:
+        """The file the user gave (a PDS3 label, or the raster a warped view warps), for messages."""
+        return self.source_path or self.path
+
+    @property
+    def scales_offsets(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Each band's GDAL scale and offset (value = stored * scale + offset; :meth:`read` applies them)."""
+        return self._scales, self._offsets
 
     def _check_value_range(self) -> None:
         """Check values against :attr:`valid_range` on a decimated read (never the whole raster)."""
@@ -100,11 +133,11 @@ class RasterLayer(Layer):
         preview = self.read(band=1, out_shape=(max(1, h // scale), max(1, w // scale)))
         finite = preview[np.isfinite(preview)]
         if finite.size == 0:
-            raise InputError("no valid cells (every cell is nodata)", source=self.path, field="band 1")
+            raise InputError("no valid cells (every cell is nodata)", source=self.user_path, field="band 1")
         lo, hi = self.valid_range
         if finite.min() < lo or finite.max() > hi:
             raise InputError(f"values {finite.min():g} to {finite.max():g} {self.units} fall outside the valid range "
-                             f"[{lo:g}, {hi:g}] {self.units}; is nodata set?", source=self.path, field="band 1")
+                             f"[{lo:g}, {hi:g}] {self.units}; is nodata set?", source=self.user_path, field="band 1")
 
     # --- properties -----------------------------------------------------------------
     @property
@@ -184,7 +217,7 @@ class RasterLayer(Layer):
                                                and self.units == "class")
         vrt = warped_vrt(self.path, crs, how, src_crs=self.crs)
         layer = type(self).open(vrt, name=self.name, style=self.style, **self.options)
-        layer.source_path, layer.resampling = self.path, how
+        layer.source_path, layer.resampling = self.user_path, how
         return layer
 
     #: The file a warped layer warps (None: the layer reads its own file).
@@ -225,9 +258,16 @@ class RasterLayer(Layer):
                     kw["resampling"] = Resampling[resampling]
                 arr = ds.read(indexes, **kw)
         except unreadable_raster_errors() as exc:  # a damaged block (a truncated file)
-            raise InputError(f"cannot read the raster's cells ({exc})", source=self.path,
+            raise InputError(f"cannot read the raster's cells ({exc})", source=self.user_path,
                              field=f"band {band}") from None
-        return np.ma.filled(arr.astype(np.float64), np.nan)
+        values = arr.astype(np.float64)
+        picked = [band] if band is not None else list(range(1, self._count + 1))
+        scale = np.array([self._scales[b - 1] for b in picked], np.float64)
+        offset = np.array([self._offsets[b - 1] for b in picked], np.float64)
+        if np.any(scale != 1.0) or np.any(offset != 0.0):  # GDAL's scale/offset: the physical value
+            shape = (-1, 1, 1) if band is None else ()
+            values = values * scale.reshape(shape) + offset.reshape(shape)
+        return np.ma.filled(values, np.nan)
 
     def sample(self, points: Any, *, band: int = 1) -> np.ndarray:
         """Values of the cell under each point (NaN for nodata or outside the raster)."""

@@ -37,7 +37,7 @@ def default_resampling(categorical: bool) -> str:
 def _key(source: Path, src_wkt: str, crs_wkt: str, resampling: str) -> str:
     st = source.stat()
     text = "\n".join([os.path.realpath(source), str(st.st_size), str(st.st_mtime_ns), src_wkt, crs_wkt, resampling,
-                      "v2"])
+                      "v3"])
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -64,6 +64,7 @@ def warped_vrt(source: str | os.PathLike[str], crs: Any, resampling: str, *, src
         tags = ds.tags()
         band_tags = [ds.tags(i + 1) for i in range(ds.count)]
         descriptions, units = ds.descriptions, ds.units
+        scales, offsets = ds.scales, ds.offsets
         with atomic_path(path) as tmp:
             rio_copy(vrt, tmp, driver="VRT")
             with rasterio.open(tmp, "r+") as out:  # keep what plugins read: layer tag, band names and units
@@ -74,4 +75,6 @@ def warped_vrt(source: str | os.PathLike[str], crs: Any, resampling: str, *, src
                         out.set_band_description(i + 1, descriptions[i])
                     if units[i]:
                         out.set_band_unit(i + 1, units[i])
+                if any(v != 1.0 for v in scales) or any(v != 0.0 for v in offsets):  # a scaled product (I/F)
+                    out.scales, out.offsets = scales, offsets
     return path

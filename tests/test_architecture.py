@@ -24,7 +24,7 @@ PARTS = [
     ("slip", r"gisslip\.slip(\..*)?"),
     ("base", r"gisslip\.(errors|crs|pose|_atomic|overwrite|limits|net|progress|windows|cache|geoinput|solar_time"
              r"|layer|table_checks)"),
-    ("io", r"gisslip\.(raster_io|raster_warp|vector_io|dtmcast|layer_raster|layer_vector)"),
+    ("io", r"gisslip\.(raster_io|raster_warp|vector_io|dtmcast|pds3|layer_raster|layer_vector)"),
     ("geometry", r"gisslip\.(footprint|slope)"),
     ("pipeline", r"gisslip\.(scene|match|riskmap|route|export|query|pipeline|samplegen|samplegen_files|run|testing"
                  r"|qgis_project)(\..*)?"),

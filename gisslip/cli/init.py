@@ -51,7 +51,7 @@ def _manifest_path(path: Path, folder: Path) -> str:
 def run(args: argparse.Namespace) -> int:
     from gisslip.errors import InputError
     from gisslip.layer import get_plugin
-    from gisslip.overwrite import refuse_overwrite
+    from gisslip.overwrite import input_file, refuse_overwrite
     from gisslip.pipeline import ChainConfig
     from gisslip.scene import MANIFEST_NAME, Scene, write_manifest
 
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     write_manifest(folder, entries, name=args.name or folder.resolve().name, chain=ChainConfig().to_mapping())
     scene = Scene.open(folder)
     print(f"init: wrote {manifest} ({len(scene.layers)} layers, CRS {scene.crs.name})")
-    for layer_name, opened in scene.layers.items():
-        print(f"  {layer_name:<16} {opened.plugin:<16} {Path(str(opened.path)).resolve()}")
+    for layer_name, opened in scene.layers.items():  # the user's file (a PDS3 label, not its view in the cache)
+        print(f"  {layer_name:<16} {opened.plugin:<16} {Path(str(input_file(opened))).resolve()}")
     print(f"next: gisslip run {folder} -o RUN_DIR")
     return 0
