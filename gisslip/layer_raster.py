@@ -114,6 +114,9 @@ class RasterLayer(Layer):
         """Hook for a plugin whose units or style follow the file (an ortho scaled to I/F); called
         after the file's metadata is read, before its values are checked."""
 
+    #: Units of :meth:`read` with ``scaled=True`` (None: the same as :attr:`units`).
+    scaled_units: str | None = None
+
     @property
     def user_path(self) -> Path:
         """The file the user gave (a PDS3 label, or the raster a warped view warps), for messages."""
@@ -178,6 +181,11 @@ class RasterLayer(Layer):
         bands = [{"band": b, "name": self.band_name(b), "description": self.descriptions[b - 1]
                   if b - 1 < len(self.descriptions) else None, "units": self.band_units(b)}
                  for b in range(1, self.count + 1)]
+        scales, offsets = self.scales_offsets
+        for b in bands:
+            i = int(b["band"]) - 1  # a scaled band: value = stored * scale + offset (read(scaled=True))
+            if (scales[i], offsets[i]) != (1.0, 0.0):
+                b.update(scale=scales[i], offset=offsets[i])
         return {**super().info(), "width": w, "height": h, "res": list(self.res), "dtype": str(self.dtype),
                 "nodata": self.nodata, "bands": bands}
 
@@ -233,7 +241,7 @@ class RasterLayer(Layer):
         return rasterio.open(self.path)
 
     def read(self, window: Any = None, *, band: int | None = 1, out_shape: tuple[int, int] | None = None,
-             resampling: str = "nearest") -> np.ndarray:
+             resampling: str = "nearest", scaled: bool = False) -> np.ndarray:
         """Band values as float64 with NaN for nodata (``band=None``: all bands, first axis).
 
         Parameters
@@ -244,6 +252,10 @@ class RasterLayer(Layer):
             Decimated read (GDAL overviews when present), for previews.
         resampling : str
             rasterio resampling name used with ``out_shape``.
+        scaled : bool
+            Apply each band's GDAL scale and offset (:attr:`scales_offsets`): the physical
+            value, such as the I/F of a HiRISE orthoimage's DN. False (the default): the
+            values as stored, in :attr:`dtype`'s range, as the exports write them.
         """
         from rasterio.enums import Resampling
 
@@ -264,7 +276,7 @@ class RasterLayer(Layer):
         picked = [band] if band is not None else list(range(1, self._count + 1))
         scale = np.array([self._scales[b - 1] for b in picked], np.float64)
         offset = np.array([self._offsets[b - 1] for b in picked], np.float64)
-        if np.any(scale != 1.0) or np.any(offset != 0.0):  # GDAL's scale/offset: the physical value
+        if scaled and (np.any(scale != 1.0) or np.any(offset != 0.0)):  # GDAL's scale/offset: the physical value
             shape = (-1, 1, 1) if band is None else ()
             values = values * scale.reshape(shape) + offset.reshape(shape)
         return np.ma.filled(values, np.nan)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from gisslip.layer import Category, Style
 from gisslip.layer_raster import RasterLayer
 
@@ -37,9 +35,11 @@ class HiRISEOrtho(RasterLayer):
     """An orthorectified image on the DTM grid: 8-bit or reflectance, 1 or 3 bands.
 
     A HiRISE orthoimage as published (a JPEG 2000 file with its detached PDS3 label) stores
-    DN with the label's scaling to I/F (``I/F = DN * SCALING_FACTOR + OFFSET``): its values
-    are read as I/F (``units`` "I/F"), ``CORE_NULL`` is nodata, and the bands are named by
-    the label's ``FILTER_NAME`` (:mod:`gisslip.pds3`).
+    DN with the label's scaling to I/F (``I/F = DN * SCALING_FACTOR + OFFSET``): ``read``
+    gives the DN as stored (what the viewer draws and the exports write), ``read(scaled=True)``
+    the I/F (:attr:`scaled_units` "I/F"); the scaling is the bands' GDAL scale and offset, so
+    GDAL readers of the layer's file apply it too. ``CORE_NULL`` is nodata, and the bands are
+    named by the label's ``FILTER_NAME`` (:mod:`gisslip.pds3`).
     """
 
     description = "Orthorectified image"
@@ -48,18 +48,11 @@ class HiRISEOrtho(RasterLayer):
     band_count = (1, 3)
     name_patterns = ("ortho", "esp_", "psp_", "irb", "red")
     default_style = Style(label="Ortho image", colormap="gray", vmin=0.0, vmax=255.0)
-    #: Values a scaled (I/F) orthoimage may hold: reflectance factor, dimensionless.
-    IF_RANGE = (0.0, 2.0)
 
     def _adapt_to_file(self) -> None:
         scales, offsets = self.scales_offsets
-        if all(s == 1.0 for s in scales) and all(o == 0.0 for o in offsets):
-            return  # DN as stored
-        self.units, self.valid_range = "I/F", self.IF_RANGE
-        if self.style == self.default_style:  # the valid DN range (1-255 of 8 bits, 1-1023 of 10) in I/F
-            top = float(np.iinfo(np.uint8).max) if self.dtype.itemsize == 1 else 1023.0
-            lo, hi = sorted(float(dn * scales[0] + offsets[0]) for dn in (1.0, top))
-            self.style = self.style.replace(label="I/F", vmin=lo, vmax=hi)
+        if any(s != 1.0 for s in scales) or any(o != 0.0 for o in offsets):
+            self.scaled_units = "I/F"  # HiRISE's RDR and ortho scaling (the labels' note): reflectance factor
 
 
 class THEMISTI(RasterLayer):

@@ -313,11 +313,12 @@ def test_the_red_orthoimage_reads_as_i_over_f_with_core_null_as_nodata(tmp_path)
         assert ds.driver == "PDS" and Path(ds.files[-1]).suffix == ".JP2"
     assert_mars_sphere(layer.crs, 3_394_839.8133163)
     scale, offset = 0.0001823385631070, 0.0778408302886730
-    i_over_f = layer.read()
+    i_over_f = layer.read(scaled=True)
     expected = np.where(dn[0] == 0, np.nan, dn[0] * scale + offset)
     assert np.array_equal(np.isnan(i_over_f), dn[0] == 0) and np.nanmax(np.abs(i_over_f - expected)) < 1e-15
-    assert layer.units == "I/F" and layer.band_units(1) == "I/F" and layer.nodata == 0.0
-    assert layer.style.vmin == pytest.approx(offset + scale) and layer.style.vmax == pytest.approx(offset + 255 * scale)
+    assert layer.scaled_units == "I/F" and layer.nodata == 0.0
+    assert np.array_equal(layer.read(), np.where(dn[0] == 0, np.nan, dn[0]), equal_nan=True)  # DN as stored
+    assert layer.info()["bands"][0]["scale"] == scale and layer.info()["bands"][0]["offset"] == offset
     assert layer.band_name(1) == "RED" and layer.descriptions == ("RED (700 nm)",)
     with rasterio.open(layer.path) as view:  # GDAL readers see the scaling and nodata as GDAL metadata
         assert view.scales == (pytest.approx(scale),) and view.offsets == (pytest.approx(offset),)
@@ -333,11 +334,12 @@ def test_the_irb_orthoimage_has_three_named_bands_in_i_over_f(tmp_path):
     assert [layer.band_name(b) for b in (1, 2, 3)] == ["NEAR-INFRARED", "RED", "BLUE-GREEN"]
     assert layer.descriptions == ("NEAR-INFRARED (900 nm)", "RED (700 nm)", "BLUE-GREEN (500 nm)")
     scale, offset = 0.0003672108630710, 0.0461536456823550
-    values = layer.read(band=None)
+    values = layer.read(band=None, scaled=True)
     assert values.shape == (3, 200, 120)
     expected = np.where(dn == 0, np.nan, dn * scale + offset)
     assert np.array_equal(np.isnan(values), dn == 0) and np.nanmax(np.abs(values - expected)) < 1e-15
-    assert np.allclose(layer.read(band=2), expected[1], equal_nan=True)
+    assert np.allclose(layer.read(band=2, scaled=True), expected[1], equal_nan=True)
+    assert np.array_equal(layer.read(band=3), np.where(dn[2] == 0, np.nan, dn[2]), equal_nan=True)
     assert layer.transform.to_gdal() == pytest.approx((-3955.009842076782, 1.0097038146737, 0.0,
                                                        1088362.7709482254, 0.0, -1.0097038146737))
 
@@ -376,7 +378,7 @@ def test_init_takes_a_published_dtm_and_its_orthoimage(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert str(dtm.resolve()) in proc.stdout and str(ortho.resolve()) in proc.stdout
     scene = Scene.open(tmp_path / "scene")
-    assert scene["ortho"].source_path.resolve() == ortho.resolve() and scene["ortho"].units == "I/F"
+    assert scene["ortho"].source_path.resolve() == ortho.resolve() and scene["ortho"].scaled_units == "I/F"
     assert scene["dtm"].source_path.resolve() == dtm.resolve()
     assert scene["dtm"].transform.c == pytest.approx(scene["ortho"].transform.c, abs=1e-6)  # one frame
     assert_mars_sphere(scene.crs, 3_394_839.8133163)
