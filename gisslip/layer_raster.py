@@ -178,14 +178,14 @@ class RasterLayer(Layer):
     def info(self) -> dict[str, Any]:
         """The base summary plus the grid: size, resolution, data type, nodata and each band."""
         h, w = self.shape
-        bands = [{"band": b, "name": self.band_name(b), "description": self.descriptions[b - 1]
-                  if b - 1 < len(self.descriptions) else None, "units": self.band_units(b)}
-                 for b in range(1, self.count + 1)]
         scales, offsets = self.scales_offsets
-        for b in bands:
-            i = int(b["band"]) - 1  # a scaled band: value = stored * scale + offset (read(scaled=True))
-            if (scales[i], offsets[i]) != (1.0, 0.0):
-                b.update(scale=scales[i], offset=offsets[i])
+        bands: list[dict[str, Any]] = [
+            {"band": b, "name": self.band_name(b), "description": self.descriptions[b - 1]
+             if b - 1 < len(self.descriptions) else None, "units": self.band_units(b),
+             # a scaled band: value = stored * scale + offset (read(scaled=True))
+             **({"scale": scales[b - 1], "offset": offsets[b - 1]} if (scales[b - 1], offsets[b - 1]) != (1.0, 0.0)
+                else {})}
+            for b in range(1, self.count + 1)]
         return {**super().info(), "width": w, "height": h, "res": list(self.res), "dtype": str(self.dtype),
                 "nodata": self.nodata, "bands": bands}
 

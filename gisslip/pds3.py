@@ -169,7 +169,8 @@ def _as_list(value: Any, n: int, *, source: object, field: str) -> tuple[str | N
 
 
 def _text(value: Any) -> str:
-    """A keyword value as text; a number with its unit as ``700 nm`` (GDAL gives ``{"value", "unit"}`` or ``700 <NM>``)."""
+    """A keyword value as text; a number with its unit as ``700 nm`` (GDAL gives ``{"value", "unit"}``
+    or ``"700 <NM>"``)."""
     if isinstance(value, dict):
         return f"{value.get('value')} {str(value.get('unit', '')).lower()}".strip()
     text = str(value)

@@ -431,8 +431,9 @@ def _start_chain(scene_path: Path, out: Path, config: ChainConfig | None, select
     force, keep = selection
     tau_files = [config.tau_table] if config.tau_table and Path(config.tau_table).is_file() else []
     views = [lyr.path for lyr in scene.layers.values() if getattr(lyr, "source_path", None) is not None]
-    scene_key = file_digest([*layer_files.values(), *views, *tau_files], [config.tau, config.pressure_pa, config.mission,
-                                                   sorted((n, w["resampling"]) for n, w in warped.items())])
+    scene_key = file_digest([*layer_files.values(), *views, *tau_files],
+                            [config.tau, config.pressure_pa, config.mission,
+                             sorted((n, w["resampling"]) for n, w in warped.items())])
     return _Chain(scene, out, config, _Steps(out, log, force=force, keep=keep), scene_key)
 
 
