@@ -178,12 +178,18 @@ def _text(value: Any) -> str:
     return f"{text[:unit.start()].strip()} {unit.group(1).lower()}" if unit else text
 
 
-def _check_radius(label: dict[str, Any], *, source: object) -> float:
+def _check_body(label: dict[str, Any], *, source: object) -> float:
+    """The target, the projection's centre and the sphere's radius (metres), checked."""
     target = str(label.get("TARGET_NAME", "MARS")).upper()
     if target != "MARS":
         raise CRSError(f"expected MARS, found {target!r} (gisslip works on Mars only)", source=source,
                        field="TARGET_NAME")
     proj = label["IMAGE_MAP_PROJECTION"]
+    for key, limit in (("CENTER_LATITUDE", 90.0), ("CENTER_LONGITUDE", 360.0)):  # GDAL would take 0
+        value, _ = _number(proj, key, source=source)
+        assert value is not None
+        if abs(value) > limit:
+            raise SchemaError(f"expected degrees within +/-{limit:g}, found {value:g}", source=source, field=key)
     radius, unit = _number(proj, "A_AXIS_RADIUS", source=source)
     assert radius is not None
     metres = _metres(radius, unit)
@@ -202,7 +208,7 @@ def read_pds3(ds: Any, *, source: object) -> PDS3Image:
     samples = _count(image, "LINE_SAMPLES", ds.width, source=source, what="samples a line")
     bands = _count(image, "BANDS", ds.count, source=source, what="bands")
     geotransform = label_geotransform(label, source=source)
-    radius = _check_radius(label, source=source)
+    radius = _check_body(label, source=source)
     scale, _ = _number(image, "SCALING_FACTOR", source=source, required=False, default=1.0)
     offset, _ = _number(image, "OFFSET", source=source, required=False, default=0.0)
     assert scale is not None and offset is not None

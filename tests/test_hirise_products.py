@@ -399,6 +399,9 @@ BAD_DTM = [
                                                        "B_AXIS_RADIUS", "6378.137 <KM>"),
                                            "C_AXIS_RADIUS", "6378.137 <KM>"), CRSError, "A_AXIS_RADIUS"),
     ("moon", lambda t: set_keyword(t, "TARGET_NAME", '"MOON"'), CRSError, "TARGET_NAME"),
+    ("no-centre-latitude", lambda t: drop_keyword(t, "CENTER_LATITUDE"), SchemaError, "CENTER_LATITUDE"),
+    ("centre-longitude-junk", lambda t: set_keyword(t, "CENTER_LONGITUDE", "EAST <DEG>"), SchemaError,
+     "CENTER_LONGITUDE"),
     ("too-few-lines-in-the-file", lambda t: set_keyword(set_keyword(t, "LINES", "900"), "FILE_RECORDS", "900"),
      SchemaError, r"\^IMAGE"),
 ]
@@ -446,3 +449,37 @@ def test_a_label_gdal_cannot_read_names_the_file(tmp_path):
     label.write_text("PDS_VERSION_ID = PDS3\r\nOBJECT = IMAGE\r\n  LINES = 'x'\r\nEND\r\n")
     with pytest.raises(InputError, match="DTEED_junk.LBL"):
         open_layer(label, plugin="hirise_dtm")
+
+
+def test_damaged_labels_open_or_fail_with_a_gisslip_error_naming_the_file(tmp_path):
+    """Forty labels, each with one line of the real keywords removed or its value replaced by junk:
+    each opens on the right grid or fails as a GisslipError naming the label, never another exception."""
+    from gisslip.errors import GisslipError
+
+    from gisslip.crs import same_crs
+
+    label = small_dtm_label(tmp_path, "DTEED_fuzz", 120, 80)
+    ref = open_layer(label, plugin="hirise_dtm")
+    text = label.read_text()
+    lines = text.splitlines(keepends=True)
+    keyed = [i for i, line in enumerate(lines) if re.match(r"\s*[A-Z_^]+\s*=", line)]
+    rng = np.random.default_rng(23)
+    junk = ['"', "(1, 2", "16#ZZ#", "-", "1e999", "<KM>", "= =", "END", '"A" "B"']
+    for trial in range(40):
+        i = int(rng.choice(keyed))
+        damaged = list(lines)
+        if trial % 2:
+            damaged[i] = ""
+        else:
+            key = damaged[i].split("=")[0]
+            damaged[i] = f"{key}= {junk[trial // 2 % len(junk)]}\r\n"
+        path = tmp_path / f"DTEED_fuzz_{trial}.LBL"
+        path.write_text("".join(damaged), newline="")
+        try:
+            layer = open_layer(path, plugin="hirise_dtm")
+            values = layer.read()
+        except GisslipError as exc:
+            assert path.name in str(exc) and "\n" not in str(exc), str(exc)
+        else:  # a line that did not matter: the same grid, sphere, projection and cells
+            assert layer.transform == ref.transform and same_crs(layer.crs, ref.crs), lines[i]
+            assert np.array_equal(values, ref.read(), equal_nan=True), lines[i]
