@@ -183,10 +183,11 @@ class RasterLayer(Layer):
             {"band": b, "name": self.band_name(b), "description": self.descriptions[b - 1]
              if b - 1 < len(self.descriptions) else None, "units": self.band_units(b),
              # a scaled band: value = stored * scale + offset (read(scaled=True))
-             **({"scale": scales[b - 1], "offset": offsets[b - 1]} if (scales[b - 1], offsets[b - 1]) != (1.0, 0.0)
-                else {})}
+             **({"scale": scales[b - 1], "offset": offsets[b - 1], "scaled_units": self.scaled_units}
+                if (scales[b - 1], offsets[b - 1]) != (1.0, 0.0) else {})}
             for b in range(1, self.count + 1)]
-        return {**super().info(), "width": w, "height": h, "res": list(self.res), "dtype": str(self.dtype),
+        view = {"path": str(self.user_path), "view": str(self.path)} if self.source_path is not None else {}
+        return {**super().info(), **view, "width": w, "height": h, "res": list(self.res), "dtype": str(self.dtype),
                 "nodata": self.nodata, "bands": bands}
 
     def band_name(self, band: int) -> str | None:

@@ -382,6 +382,9 @@ def test_init_takes_a_published_dtm_and_its_orthoimage(tmp_path):
     assert scene["dtm"].source_path.resolve() == dtm.resolve()
     assert scene["dtm"].transform.c == pytest.approx(scene["ortho"].transform.c, abs=1e-6)  # one frame
     assert_mars_sphere(scene.crs, 3_394_839.8133163)
+    info = gisslip("info", ortho, env_cache=tmp_path / "cache")
+    assert info.returncode == 0 and f"({ortho})" in info.stdout, info.stderr
+    assert "RED (700 nm) [DN; x 0.000182338563 + 0.0778408303 = I/F]" in info.stdout
 
 
 # ----------------------------------------------------------------------------------------

@@ -63,7 +63,9 @@ def _details(li: dict) -> list[tuple[str, str]]:
                              f"{li['res'][1]:.6g} {li['crs_units']}, {li['dtype']}, nodata {_number(li['nodata'])}"))
         for band in li["bands"]:
             label = band["description"] or band["name"] or "-"
-            rows.append((f"band {band['band']}", f"{label} [{band['units'] or '-'}]"))
+            scaled = (f"; x {band['scale']:.9g} + {band['offset']:.9g} = {band.get('scaled_units') or 'value'}"
+                      if "scale" in band else "")  # a scaled band (a HiRISE orthoimage's DN to I/F)
+            rows.append((f"band {band['band']}", f"{label} [{band['units'] or '-'}{scaled}]"))
     if "count" in li:
         kinds = ", ".join(li["geometry_types"]) or "no geometry"
         rows.append(("features", f"{li['count']:,d} ({kinds})"))
