@@ -457,9 +457,8 @@ def test_a_label_gdal_cannot_read_names_the_file(tmp_path):
 def test_damaged_labels_open_or_fail_with_a_gisslip_error_naming_the_file(tmp_path):
     """Forty labels, each with one line of the real keywords removed or its value replaced by junk:
     each opens on the right grid or fails as a GisslipError naming the label, never another exception."""
-    from gisslip.errors import GisslipError
-
     from gisslip.crs import same_crs
+    from gisslip.errors import GisslipError
 
     label = small_dtm_label(tmp_path, "DTEED_fuzz", 120, 80)
     ref = open_layer(label, plugin="hirise_dtm")
