@@ -6,6 +6,8 @@ the protocol it implements is :class:`gisslip.layer.Layer`.
 
 from __future__ import annotations
 
+import contextlib
+import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
@@ -241,6 +243,35 @@ class RasterLayer(Layer):
 
         return rasterio.open(self.path)
 
+    @contextlib.contextmanager
+    def _reading(self) -> Iterator[Any]:
+        """The dataset :meth:`read` reads through. A layer read through a view in the cache (a PDS3
+        label's, a warped raster's: immutable, content-addressed files) keeps one open dataset a
+        thread, so that reading window after window does not re-open, and re-decode, the product
+        each time (a JPEG 2000 orthoimage's tiles: 4.6x the time when strips re-open it); other
+        files are opened for each read, as :meth:`dataset` does."""
+        if self.source_path is None:
+            with self.dataset() as ds:
+                yield ds
+            return
+        import rasterio
+
+        readers = self.__dict__.setdefault("_readers", threading.local())
+        ds = getattr(readers, "ds", None)
+        if ds is None or ds.closed:
+            ds = readers.ds = rasterio.open(self.path)
+        try:
+            yield ds
+        except BaseException:
+            readers.ds = None  # a failed read: the next one opens afresh
+            ds.close()
+            raise
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state.pop("_readers", None)  # open datasets stay with their process
+        return state
+
     def read(self, window: Any = None, *, band: int | None = 1, out_shape: tuple[int, int] | None = None,
              resampling: str = "nearest", scaled: bool = False) -> np.ndarray:
         """Band values as float64 with NaN for nodata (``band=None``: all bands, first axis).
@@ -264,7 +295,7 @@ class RasterLayer(Layer):
 
         indexes = band if band is not None else list(range(1, self._count + 1))
         try:
-            with self.dataset() as ds:
+            with self._reading() as ds:
                 kw: dict[str, Any] = {"window": window, "masked": True}
                 if out_shape is not None:
                     kw["out_shape"] = (out_shape if band is not None else (self._count, *out_shape))

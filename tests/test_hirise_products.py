@@ -485,3 +485,25 @@ def test_damaged_labels_open_or_fail_with_a_gisslip_error_naming_the_file(tmp_pa
         else:  # a line that did not matter: the same grid, sphere, projection and cells
             assert layer.transform == ref.transform and same_crs(layer.crs, ref.crs), lines[i]
             assert np.array_equal(values, ref.read(), equal_nan=True), lines[i]
+
+
+def test_a_product_read_window_by_window_keeps_one_dataset_a_thread_and_still_pickles(tmp_path):
+    import pickle
+    import threading
+
+    from rasterio.windows import Window
+
+    label, dn = ortho_label(tmp_path, IRB, 256, 128)
+    layer = open_layer(label)
+    strips = [layer.read(Window(0, r, 128, 64), band=None) for r in range(0, 256, 64)]
+    assert np.array_equal(np.concatenate(strips, axis=1), np.where(dn == 0, np.nan, dn), equal_nan=True)
+    first = layer._readers.ds
+    assert not first.closed and layer.read(Window(0, 0, 8, 8)).shape == (8, 8) and layer._readers.ds is first
+    seen = []
+    worker = threading.Thread(target=lambda: seen.append((layer.read(Window(0, 0, 4, 4)), layer._readers.ds)))
+    worker.start()
+    worker.join()
+    assert seen[0][1] is not first and np.array_equal(seen[0][0], layer.read(Window(0, 0, 4, 4)), equal_nan=True)
+    again = pickle.loads(pickle.dumps(layer))  # open datasets stay behind
+    assert "_readers" not in again.__dict__
+    assert np.array_equal(again.read(band=None), layer.read(band=None), equal_nan=True)
