@@ -124,8 +124,10 @@ print(json.dumps({{"wall_s": round(time.perf_counter() - t, 2), "peak_rss_mib": 
 """
 
 
-def measure(code: str, cache: Path) -> dict[str, float]:
+def measure(code: str, cache: Path, gdal_cachemax: str | None = None) -> dict[str, float]:
     env = dict(os.environ, GISSLIP_PROGRESS="0", GISSLIP_CACHE=str(cache))
+    if gdal_cachemax:  # GDAL's block cache (5 % of the RAM by default) is part of the peak RSS
+        env["GDAL_CACHEMAX"] = gdal_cachemax
     proc = subprocess.run([sys.executable, "-W", "ignore", "-c", CHILD.format(bench=str(Path(__file__).parent),
                                                                                code=code)],
                           capture_output=True, text=True, env=env, timeout=3600)
@@ -138,6 +140,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dir", type=Path, help="work folder (kept; its files are reused when there)")
     ap.add_argument("--skip-gpkg", action="store_true", help="leave out the GeoPackage export")
+    ap.add_argument("--gdal-cachemax", help="GDAL_CACHEMAX of the measured processes (e.g. 256 MB); GDAL's default "
+                    "when not given")
     args = ap.parse_args()
     folder = args.dir or Path(tempfile.mkdtemp(prefix="bench_hirise_"))
     folder.mkdir(parents=True, exist_ok=True)
@@ -152,24 +156,25 @@ def main() -> None:
     results: dict[str, object] = {"dtm_cells": DTM_LINES * DTM_SAMPLES,
                                   "ortho_pixels": DTM_LINES * DTM_SAMPLES * SCALE * SCALE,
                                   "ortho_jp2_mib": round((folder / f"{RED}.JP2").stat().st_size / 2**20, 1),
+                                  "gdal_cachemax": args.gdal_cachemax or "GDAL default (5 % of RAM)",
                                   "load_average": os.getloadavg()}
     for form, ortho in (("jp2", jp2_label), ("img", raw_label)):
         scene = folder / f"scene_{form}"
         code = (f"from gisslip.cli import main\nassert main(['init', {str(scene)!r}, '--dtm', {str(dtm)!r}, "
                 f"'--ortho', {str(ortho)!r}, '--force']) == 0")
-        results[f"init_{form}"] = measure(code, folder / "cache")
+        results[f"init_{form}"] = measure(code, folder / "cache", args.gdal_cachemax)
         print(f"init ({form}): {results[f'init_{form}']}", flush=True)
         code = (f"from gisslip.scene import Scene\nfrom gisslip.export import export_rasters\n"
                 f"import shutil; shutil.rmtree({str(folder / 'tif')!r}, ignore_errors=True)\n"
                 f"export_rasters({{'ortho': Scene.open({str(scene)!r})['ortho']}}, {str(folder / 'tif')!r}, cog=False)")
-        results[f"export_geotiff_{form}"] = measure(code, folder / "cache")
+        results[f"export_geotiff_{form}"] = measure(code, folder / "cache", args.gdal_cachemax)
         print(f"export GeoTIFF ({form}): {results[f'export_geotiff_{form}']}", flush=True)
         if not args.skip_gpkg and form == "jp2":
             code = (f"from gisslip.scene import Scene\nfrom gisslip.export import export_layers\n"
                     f"s = Scene.open({str(scene)!r})\n"
                     f"export_layers({{'dtm': s['dtm'], 'ortho': s['ortho']}}, {str(folder / 'out.gpkg')!r}, "
                     f"overviews=False)")
-            results[f"export_gpkg_{form}"] = measure(code, folder / "cache")
+            results[f"export_gpkg_{form}"] = measure(code, folder / "cache", args.gdal_cachemax)
             print(f"export GeoPackage ({form}): {results[f'export_gpkg_{form}']}", flush=True)
     print(write_results("bench_hirise", results))
 
