@@ -507,3 +507,17 @@ def test_a_product_read_window_by_window_keeps_one_dataset_a_thread_and_still_pi
     again = pickle.loads(pickle.dumps(layer))  # open datasets stay behind
     assert "_readers" not in again.__dict__
     assert np.array_equal(again.read(band=None), layer.read(band=None), equal_nan=True)
+
+
+def test_a_changed_image_file_gets_a_new_view_never_the_stale_one(tmp_path):
+    import os
+
+    label, dn = ortho_label(tmp_path, RED, 64, 48)
+    before = open_layer(label)
+    write_jp2(tmp_path / f"{RED}.JP2", 255 - dn)
+    os.utime(tmp_path / f"{RED}.JP2", ns=(1, 1))  # whatever its time: the size, time and name make the key
+    after = open_layer(label)
+    assert after.path != before.path and after.source_path == before.source_path
+    assert np.array_equal(after.read(), np.where(dn[0] == 255, np.nan, 255.0 - dn[0]), equal_nan=True)
+    with rasterio.open(after.path) as view:
+        assert view.tags()["PDS3_FILES_KEY"] in after.path.name  # the view's bytes change with its files
