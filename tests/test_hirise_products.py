@@ -521,3 +521,19 @@ def test_a_changed_image_file_gets_a_new_view_never_the_stale_one(tmp_path):
     assert np.array_equal(after.read(), np.where(dn[0] == 255, np.nan, 255.0 - dn[0]), equal_nan=True)
     with rasterio.open(after.path) as view:
         assert view.tags()["PDS3_FILES_KEY"] in after.path.name  # the view's bytes change with its files
+
+
+def test_gdals_hirise_labels_open_as_layers_where_their_bodies_fit(tmp_path):
+    """pds_3177's IMAGE object is GDAL's small 8-bit one, which its body holds: it opens, on the DTM
+    label's grid and sphere. ESP_013951's JPEG 2000 is GDAL's 20 x 20 byte.tif: refused, naming LINES."""
+    path = open_real_label("pds_3177", tmp_path)
+    layer = open_layer(path, plugin="hirise_ortho")
+    sample, line, res = OFFSETS["pds_3177"]
+    assert layer.shape == (20, 15) and layer.transform.to_gdal() == pytest.approx(
+        (-(sample + 0.5) * res, res, 0.0, (line + 0.5) * res, 0.0, -res))
+    assert_mars_sphere(layer.crs, 3_396_036.0)
+    cells = np.tile(np.arange(256), 2)[:300].reshape(20, 15).astype(float)
+    assert layer.nodata == 0.0  # GDAL's PDS default for 8 bits (the label gives no CORE_NULL)
+    assert np.array_equal(layer.read(), np.where(cells == 0, np.nan, cells), equal_nan=True)
+    with pytest.raises(SchemaError, match="ESP_013951_1955_RED.LBL: field 'LINES': the label says 67,395"):
+        open_layer(open_real_label("ESP_013951_1955_RED", tmp_path), plugin="hirise_ortho")
