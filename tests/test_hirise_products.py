@@ -454,6 +454,8 @@ def test_a_label_gdal_cannot_read_names_the_file(tmp_path):
         open_layer(label, plugin="hirise_dtm")
 
 
+@pytest.mark.filterwarnings("ignore::rasterio.errors.NotGeoreferencedWarning")  # a label left without its grid
+@pytest.mark.filterwarnings("ignore:invalid value encountered in cast:RuntimeWarning")  # cells of a junk SAMPLE_TYPE
 def test_damaged_labels_open_or_fail_with_a_gisslip_error_naming_the_file(tmp_path):
     """Forty labels, each with one line of the real keywords removed or its value replaced by junk:
     each opens on the right grid or fails as a GisslipError naming the label, never another exception."""
