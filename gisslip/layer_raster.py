@@ -6,6 +6,8 @@ the protocol it implements is :class:`gisslip.layer.Layer`.
 
 from __future__ import annotations
 
+import contextlib
+import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
@@ -64,6 +66,7 @@ class RasterLayer(Layer):
 
         from gisslip.raster_io import unreadable_raster_errors
 
+        self._view_pds3()
         try:
             with rasterio.open(self.path) as ds:
                 self._profile = dict(ds.profile)
@@ -76,20 +79,55 @@ class RasterLayer(Layer):
                 self._tags = ds.tags()
                 self._descriptions = ds.descriptions
                 self._band_units = ds.units
+                self._scales, self._offsets = tuple(ds.scales), tuple(ds.offsets)
                 # a short band name (GDAL keeps only descriptions): the NAME tag gisslip writes
                 self._band_names = tuple(ds.tags(i + 1).get("NAME") for i in range(ds.count))
         except unreadable_raster_errors() as exc:
-            raise InputError(f"cannot read as a raster ({exc})", source=self.path) from None
+            raise InputError(f"cannot read as a raster ({exc})", source=self.user_path) from None
+        self._adapt_to_file()
         if self._count not in self.band_count:
             raise SchemaError(f"expected {' or '.join(map(str, self.band_count))} band(s), found {self._count}",
-                              source=self.path, field="bands")
+                              source=self.user_path, field="bands")
         if self._dtype.kind not in self.dtype_kinds:
             raise SchemaError(f"expected a band type of kind {self.dtype_kinds!r}, found {self._dtype}",
-                              source=self.path, field="band 1")
+                              source=self.user_path, field="band 1")
         if self._transform.b != 0 or self._transform.d != 0:
             raise InputError("rotated rasters are not supported; warp to a north-up grid first",
-                             source=self.path, field="geotransform")
+                             source=self.user_path, field="geotransform")
         self._check_value_range()
+
+    def _view_pds3(self) -> None:
+        """Read a PDS3 label through its checked view (:func:`gisslip.pds3.pds3_view`): the label's grid,
+        nodata, scaling and band names, whatever GDAL's configuration; :attr:`source_path` keeps the label."""
+        import rasterio
+
+        from gisslip.pds3 import is_pds3, pds3_view
+        from gisslip.raster_io import unreadable_raster_errors
+
+        try:
+            with rasterio.open(self.path) as ds:
+                pds3 = is_pds3(ds)
+        except unreadable_raster_errors():
+            return  # validate reports it
+        if pds3:
+            self.source_path, self.path = self.path, pds3_view(self.path)
+
+    def _adapt_to_file(self) -> None:
+        """Hook for a plugin whose units or style follow the file (an ortho scaled to I/F); called
+        after the file's metadata is read, before its values are checked."""
+
+    #: Units of :meth:`read` with ``scaled=True`` (None: the same as :attr:`units`).
+    scaled_units: str | None = None
+
+    @property
+    def user_path(self) -> Path:
+        """The file the user gave (a PDS3 label, or the raster a warped view warps), for messages."""
+        return self.source_path or self.path
+
+    @property
+    def scales_offsets(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Each band's GDAL scale and offset (value = stored * scale + offset; :meth:`read` applies them)."""
+        return self._scales, self._offsets
 
     def _check_value_range(self) -> None:
         """Check values against :attr:`valid_range` on a decimated read (never the whole raster)."""
@@ -100,11 +138,11 @@ class RasterLayer(Layer):
         preview = self.read(band=1, out_shape=(max(1, h // scale), max(1, w // scale)))
         finite = preview[np.isfinite(preview)]
         if finite.size == 0:
-            raise InputError("no valid cells (every cell is nodata)", source=self.path, field="band 1")
+            raise InputError("no valid cells (every cell is nodata)", source=self.user_path, field="band 1")
         lo, hi = self.valid_range
         if finite.min() < lo or finite.max() > hi:
             raise InputError(f"values {finite.min():g} to {finite.max():g} {self.units} fall outside the valid range "
-                             f"[{lo:g}, {hi:g}] {self.units}; is nodata set?", source=self.path, field="band 1")
+                             f"[{lo:g}, {hi:g}] {self.units}; is nodata set?", source=self.user_path, field="band 1")
 
     # --- properties -----------------------------------------------------------------
     @property
@@ -142,10 +180,16 @@ class RasterLayer(Layer):
     def info(self) -> dict[str, Any]:
         """The base summary plus the grid: size, resolution, data type, nodata and each band."""
         h, w = self.shape
-        bands = [{"band": b, "name": self.band_name(b), "description": self.descriptions[b - 1]
-                  if b - 1 < len(self.descriptions) else None, "units": self.band_units(b)}
-                 for b in range(1, self.count + 1)]
-        return {**super().info(), "width": w, "height": h, "res": list(self.res), "dtype": str(self.dtype),
+        scales, offsets = self.scales_offsets
+        bands: list[dict[str, Any]] = [
+            {"band": b, "name": self.band_name(b), "description": self.descriptions[b - 1]
+             if b - 1 < len(self.descriptions) else None, "units": self.band_units(b),
+             # a scaled band: value = stored * scale + offset (read(scaled=True))
+             **({"scale": scales[b - 1], "offset": offsets[b - 1], "scaled_units": self.scaled_units}
+                if (scales[b - 1], offsets[b - 1]) != (1.0, 0.0) else {})}
+            for b in range(1, self.count + 1)]
+        view = {"path": str(self.user_path), "view": str(self.path)} if self.source_path is not None else {}
+        return {**super().info(), **view, "width": w, "height": h, "res": list(self.res), "dtype": str(self.dtype),
                 "nodata": self.nodata, "bands": bands}
 
     def band_name(self, band: int) -> str | None:
@@ -184,7 +228,7 @@ class RasterLayer(Layer):
                                                and self.units == "class")
         vrt = warped_vrt(self.path, crs, how, src_crs=self.crs)
         layer = type(self).open(vrt, name=self.name, style=self.style, **self.options)
-        layer.source_path, layer.resampling = self.path, how
+        layer.source_path, layer.resampling = self.user_path, how
         return layer
 
     #: The file a warped layer warps (None: the layer reads its own file).
@@ -199,8 +243,37 @@ class RasterLayer(Layer):
 
         return rasterio.open(self.path)
 
+    @contextlib.contextmanager
+    def _reading(self) -> Iterator[Any]:
+        """The dataset :meth:`read` reads through. A layer read through a view in the cache (a PDS3
+        label's, a warped raster's: immutable, content-addressed files) keeps one open dataset a
+        thread, so that reading window after window does not re-open, and re-decode, the product
+        each time (a JPEG 2000 orthoimage's tiles: 4.6x the time when strips re-open it); other
+        files are opened for each read, as :meth:`dataset` does."""
+        if self.source_path is None:
+            with self.dataset() as ds:
+                yield ds
+            return
+        import rasterio
+
+        readers = self.__dict__.setdefault("_readers", threading.local())
+        ds = getattr(readers, "ds", None)
+        if ds is None or ds.closed:
+            ds = readers.ds = rasterio.open(self.path)
+        try:
+            yield ds
+        except BaseException:
+            readers.ds = None  # a failed read: the next one opens afresh
+            ds.close()
+            raise
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state.pop("_readers", None)  # open datasets stay with their process
+        return state
+
     def read(self, window: Any = None, *, band: int | None = 1, out_shape: tuple[int, int] | None = None,
-             resampling: str = "nearest") -> np.ndarray:
+             resampling: str = "nearest", scaled: bool = False) -> np.ndarray:
         """Band values as float64 with NaN for nodata (``band=None``: all bands, first axis).
 
         Parameters
@@ -211,6 +284,10 @@ class RasterLayer(Layer):
             Decimated read (GDAL overviews when present), for previews.
         resampling : str
             rasterio resampling name used with ``out_shape``.
+        scaled : bool
+            Apply each band's GDAL scale and offset (:attr:`scales_offsets`): the physical
+            value, such as the I/F of a HiRISE orthoimage's DN. False (the default): the
+            values as stored, in :attr:`dtype`'s range, as the exports write them.
         """
         from rasterio.enums import Resampling
 
@@ -218,16 +295,23 @@ class RasterLayer(Layer):
 
         indexes = band if band is not None else list(range(1, self._count + 1))
         try:
-            with self.dataset() as ds:
+            with self._reading() as ds:
                 kw: dict[str, Any] = {"window": window, "masked": True}
                 if out_shape is not None:
                     kw["out_shape"] = (out_shape if band is not None else (self._count, *out_shape))
                     kw["resampling"] = Resampling[resampling]
                 arr = ds.read(indexes, **kw)
         except unreadable_raster_errors() as exc:  # a damaged block (a truncated file)
-            raise InputError(f"cannot read the raster's cells ({exc})", source=self.path,
+            raise InputError(f"cannot read the raster's cells ({exc})", source=self.user_path,
                              field=f"band {band}") from None
-        return np.ma.filled(arr.astype(np.float64), np.nan)
+        values = arr.astype(np.float64)
+        picked = [band] if band is not None else list(range(1, self._count + 1))
+        scale = np.array([self._scales[b - 1] for b in picked], np.float64)
+        offset = np.array([self._offsets[b - 1] for b in picked], np.float64)
+        if scaled and (np.any(scale != 1.0) or np.any(offset != 0.0)):  # GDAL's scale/offset: the physical value
+            shape = (-1, 1, 1) if band is None else ()
+            values = values * scale.reshape(shape) + offset.reshape(shape)
+        return np.ma.filled(values, np.nan)
 
     def sample(self, points: Any, *, band: int = 1) -> np.ndarray:
         """Values of the cell under each point (NaN for nodata or outside the raster)."""

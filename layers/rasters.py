@@ -32,7 +32,15 @@ class HiRISEDTM(RasterLayer):
 
 
 class HiRISEOrtho(RasterLayer):
-    """An orthorectified image on the DTM grid: 8-bit or reflectance, 1 or 3 bands."""
+    """An orthorectified image on the DTM grid: 8-bit or reflectance, 1 or 3 bands.
+
+    A HiRISE orthoimage as published (a JPEG 2000 file with its detached PDS3 label) stores
+    DN with the label's scaling to I/F (``I/F = DN * SCALING_FACTOR + OFFSET``): ``read``
+    gives the DN as stored (what the viewer draws and the exports write), ``read(scaled=True)``
+    the I/F (:attr:`scaled_units` "I/F"); the scaling is the bands' GDAL scale and offset, so
+    GDAL readers of the layer's file apply it too. ``CORE_NULL`` is nodata, and the bands are
+    named by the label's ``FILTER_NAME`` (:mod:`gisslip.pds3`).
+    """
 
     description = "Orthorectified image"
     units = "DN"
@@ -40,6 +48,11 @@ class HiRISEOrtho(RasterLayer):
     band_count = (1, 3)
     name_patterns = ("ortho", "esp_", "psp_", "irb", "red")
     default_style = Style(label="Ortho image", colormap="gray", vmin=0.0, vmax=255.0)
+
+    def _adapt_to_file(self) -> None:
+        scales, offsets = self.scales_offsets
+        if any(s != 1.0 for s in scales) or any(o != 0.0 for o in offsets):
+            self.scaled_units = "I/F"  # HiRISE's RDR and ortho scaling (the labels' note): reflectance factor
 
 
 class THEMISTI(RasterLayer):
