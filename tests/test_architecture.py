@@ -23,11 +23,11 @@ PARTS = [
     ("thermal", r"gisslip\.thermal(\..*)?"),
     ("slip", r"gisslip\.slip(\..*)?"),
     ("base", r"gisslip\.(errors|crs|pose|_atomic|overwrite|limits|net|progress|windows|cache|geoinput|solar_time"
-             r"|layer|table_checks)"),
+             r"|layer|table_checks|pds_table)"),
     ("io", r"gisslip\.(raster_io|raster_warp|vector_io|dtmcast|layer_raster|layer_vector)"),
-    ("geometry", r"gisslip\.(footprint|slope)"),
+    ("geometry", r"gisslip\.(footprint|slope|rems_products)"),
     ("pipeline", r"gisslip\.(scene|match|riskmap|route|export|query|pipeline|samplegen|samplegen_files|run|testing"
-                 r"|qgis_project)(\..*)?"),
+                 r"|qgis_project|samplegen_rems)(\..*)?"),
     ("root", r"gisslip"),
 ]
 
