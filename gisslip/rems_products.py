@@ -54,6 +54,9 @@ GTS_FLAGS = ("asic_power_in_range", "recalibration_high_quality", "rover_still",
 #: s second, f fraction; other characters are literal.
 LMST_LAYOUT = "dddddMhh:mm:ss.fff"
 LTST_LAYOUT = "ddddd hh:mm:ss"
+#: Equatorial and polar radii of the IAU Mars ellipsoid (NAIF pck00010), metres: the
+#: ellipsoid whose normal is a TOPO frame's +Z.
+MARS_ELLIPSOID_M = (3_396_190.0, 3_376_200.0)
 _PRODUCT = re.compile(r"^(RME_\d+)(RMD|ADR)(\w*)$", re.I)
 
 
@@ -76,6 +79,20 @@ class LandingSite:
     lat_deg: float
     elevation_m: float
     source: str
+
+    def height_m(self, p: np.ndarray) -> np.ndarray:
+        """Heights of body-fixed points ``(..., 3)`` above the ellipsoid of the frame (IAU Mars:
+        3,396.19 x 3,376.20 km), metres (Bowring's iteration, to well under a millimetre)."""
+        a, b = MARS_ELLIPSOID_M
+        e2 = 1.0 - (b / a) ** 2
+        rho = np.hypot(p[..., 0], p[..., 1])
+        lat = np.arctan2(p[..., 2], rho * (1.0 - e2))
+        h = np.zeros_like(rho)
+        for _ in range(6):  # iterations, not rows: converges in three
+            n = a / np.sqrt(1.0 - e2 * np.sin(lat) ** 2)
+            h = rho / np.cos(lat) - n
+            lat = np.arctan2(p[..., 2], rho * (1.0 - e2 * n / (n + h)))
+        return h
 
     def axes(self) -> np.ndarray:
         """Rows: the frame's north, west and up unit vectors in body-fixed coordinates."""
@@ -292,7 +309,8 @@ def topo_to_crs(x_m: Any, y_m: Any, z_m: Any, crs: Any, site: LandingSite = LAND
 
     The body-fixed point is the site plus the offsets along the frame's axes; its
     planetocentric longitude and latitude are projected into ``crs``; its elevation is the
-    site's plus the change of radius (the areoid's slope over a traverse is ignored).
+    site's plus the change of height above the ellipsoid (the areoid's departure from the
+    ellipsoid over a traverse, metres over kilometres, is ignored).
 
     Examples
     --------
@@ -311,7 +329,8 @@ def topo_to_crs(x_m: Any, y_m: Any, z_m: Any, crs: Any, site: LandingSite = LAND
     lon = np.degrees(np.arctan2(p[..., 1], p[..., 0]))
     lat = np.degrees(np.arcsin(p[..., 2] / r))
     east, north = from_lonlat(lon, lat, crs)
-    return (np.asarray(east), np.asarray(north), site.elevation_m + (r - np.linalg.norm(origin)), lon, lat)
+    dz = site.height_m(p) - site.height_m(origin)
+    return np.asarray(east), np.asarray(north), site.elevation_m + dz, lon, lat
 
 
 def local_level_to_pose(lon_deg: Any, lat_deg: Any, yaw_deg: Any, crs: Any, step_m: float = 1.0) -> np.ndarray:
