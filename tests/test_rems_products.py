@@ -200,7 +200,7 @@ def test_values_read_by_eye_from_the_tab(products):
     assert math.isnan(t["BRIGHTNESS_TEMP"][0]) and t["BOOM1_LOCAL_AIR_TEMP"][0] == 216.31
     assert rmd.table.units["BRIGHTNESS_TEMP"] == "KELVIN" and rmd.table.units["PRESSURE"] == "PASCAL"
     g = adr.geometry
-    assert (g["ROVER_POSITION_X"][0], g["ROVER_POSITION_Y"][0], g["ROVER_POSITION_Z"][0]) == (-13017.88, 3761.51, 976.76)
+    assert [g[f"ROVER_POSITION_{a}"][0] for a in "XYZ"] == [-13017.88, 3761.51, 976.76]
     assert (g["ROVER_PITCH"][0], g["ROVER_YAW"][0], g["ROVER_ROLL"][0]) == (10.36, -167.69, -4.91)
     assert g["SOLAR_LONGITUDE_ANGLE"][:10].tolist() == [62.08, 62.09, 62.10, 62.11, 62.11, 62.12, 62.13, 62.13,
                                                         62.14, 62.15]  # 0.01 deg a second: an azimuth, not Ls
@@ -244,7 +244,8 @@ def test_series_filters_as_the_paper_and_keeps_both_uncertainties(products):
     shadow = series["no_shadow"] == 0
     assert shadow.any() and series.loc[shadow, "shadowed"].all()
     dropped = prepare_bins(series).attrs["dropped"]
-    assert dropped["flagged"] == int((series["power_anomaly"] | series["shadowed"] | series["out_of_calibration"]).sum())
+    flagged = series["power_anomaly"] | series["shadowed"] | series["out_of_calibration"]
+    assert dropped["flagged"] == int(flagged.sum())
     assert (series["footprint_id"] == poses["pose_id"].iloc[0]).all() and len(poses) == 1
 
 
