@@ -17,15 +17,15 @@ Examples
 --------
 >>> import tempfile, pathlib
 >>> d = pathlib.Path(tempfile.mkdtemp())
->>> _ = (d / "t.tab").write_bytes(b" 12, -3.50\\r\\n 7,-999.00\\r\\n")
+>>> _ = (d / "t.tab").write_bytes(b" 12, -3.50\\r\\n  7,-999.0\\r\\n")
 >>> _ = (d / "t.lbl").write_text('''PDS_VERSION_ID = PDS3
 ... RECORD_TYPE = FIXED_LENGTH
-... RECORD_BYTES = 13
+... RECORD_BYTES = 12
 ... FILE_RECORDS = 2
 ... ^TABLE = "t.tab"
 ... OBJECT = TABLE
 ...   ROWS = 2
-...   ROW_BYTES = 13
+...   ROW_BYTES = 12
 ...   COLUMNS = 2
 ...   OBJECT = COLUMN
 ...     NAME = N
@@ -37,7 +37,7 @@ Examples
 ...     NAME = T
 ...     DATA_TYPE = ASCII_REAL
 ...     START_BYTE = 5
-...     BYTES = 7
+...     BYTES = 6
 ...     UNIT = KELVIN
 ...     MISSING_CONSTANT = -999.00
 ...   END_OBJECT = COLUMN
@@ -58,12 +58,13 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 from gisslip.errors import InputError, SchemaError
 
 __all__ = ["FieldDef", "TableDef", "ProductLabel", "Table", "read_label", "read_table", "read_table_bytes",
-           "parse_numbers", "format_numbers", "write_table_bytes", "field_bytes", "LABEL_MAX_BYTES"]
+           "parse_numbers", "parse_fields", "format_numbers", "write_table_bytes", "field_bytes", "LABEL_MAX_BYTES"]
 
 #: Largest label (PDS3, PDS4 or format file) read, bytes: labels are kilobytes.
 LABEL_MAX_BYTES = 4 << 20
@@ -142,7 +143,7 @@ class Table:
     text has an inner layout, such as flags or times: see :func:`field_bytes`).
     """
 
-    columns: dict[str, np.ndarray]
+    columns: dict[str, np.ndarray | None]
     units: dict[str, str | None]
     descriptions: dict[str, str]
     source: str
@@ -154,9 +155,12 @@ class Table:
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:
-            return self.columns[name]
+            value = self.columns[name]
         except KeyError:
             raise SchemaError(f"no such field (has {list(self.columns)})", source=self.source, field=name) from None
+        if value is None:  # text decoded on first use
+            value = self.columns[name] = _text(self.records, self.definition.field(name), self.source, 0)
+        return value
 
     def raw(self, name: str) -> np.ndarray:
         """The ``(rows, length)`` bytes of field ``name``."""
@@ -167,7 +171,7 @@ class Table:
         """The columns as a pandas DataFrame (built on each call)."""
         import pandas as pd
 
-        return pd.DataFrame(self.columns)
+        return pd.DataFrame({name: self[name] for name in self.columns})
 
 
 # --------------------------------------------------------------------------- labels
@@ -479,6 +483,9 @@ _POW10 = 10.0 ** np.arange(23)
 # Byte classes of a decimal number: 0 digit, 1 blank, 2 point, 3 minus, 4 plus, 5 anything else.
 _CLASS = np.full(256, 5, np.uint8)
 _CLASS[48:58], _CLASS[32], _CLASS[46], _CLASS[45], _CLASS[43] = 0, 1, 2, 3, 4
+_IS_DIGIT = (_CLASS == 0).astype(np.uint8)
+_DIGIT = np.where(_CLASS == 0, np.arange(256) - 48, 0).astype(np.int64)
+_MUL = np.where(_CLASS == 0, 10, 1).astype(np.int64)
 # States: 0 leading blanks, 1 after the sign, 2 integer digits, 3 after the point, 4 trailing
 # blanks, 5 not a number. _NEXT[state, class] is the next state.
 _NEXT = np.array([[2, 0, 3, 1, 1, 5], [2, 5, 3, 5, 5, 5], [2, 4, 3, 5, 5, 5], [3, 4, 5, 5, 5, 5],
@@ -500,40 +507,98 @@ def parse_numbers(cols: np.ndarray, *, integer: bool = False) -> tuple[np.ndarra
     ok : ndarray of bool
         False where the bytes are not such a number (values there are NaN).
 
+    Notes
+    -----
+    One pass over the field's byte positions (a handful), every row at once, through a
+    small state machine (``_NEXT``); the mantissa is an integer, divided once by a power
+    of ten, so the value is the one ``float()`` gives. The field is copied to a contiguous
+    ``(rows, width)`` block first, so each byte position is read with a stride of ``width``.
+
     Examples
     --------
     >>> v, ok = parse_numbers(np.frombuffer(b" -3.50 12.5  1.2.3", np.uint8).reshape(3, 6))
     >>> v.tolist(), ok.tolist()
     ([-3.5, 12.5, nan], [True, True, False])
     """
-    return _parse_transposed(np.ascontiguousarray(np.asarray(cols, np.uint8).T), integer)
-
-
-def _parse_transposed(t: np.ndarray, integer: bool) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`parse_numbers` on the field's bytes as (width, rows): one pass over the byte
-    positions (a handful), every row at once, through the state machine of ``_NEXT``."""
-    rows = t.shape[1]
+    c = np.ascontiguousarray(cols, np.uint8)
+    rows = c.shape[0]
     state = np.zeros(rows, np.uint8)
     negative = np.zeros(rows, bool)
     mantissa = np.zeros(rows, np.int64)
-    n_digits = np.zeros(rows, np.int64)
-    frac = np.zeros(rows, np.int64)
-    for j in range(t.shape[0]):
-        b = t[j]
+    n_digits = np.zeros(rows, np.uint8)
+    frac = np.zeros(rows, np.uint8)
+    for j in range(c.shape[1]):
+        b = c[:, j]
         cls = _CLASS[b]
         state = _NEXT[state * 6 + cls]
-        digit = cls == 0
-        mantissa = np.where(digit, mantissa * 10 + b - 48, mantissa)
-        n_digits += digit
-        frac += digit & (state == 3)
+        mantissa *= _MUL[b]
+        mantissa += _DIGIT[b]
+        is_digit = _IS_DIGIT[b]
+        n_digits += is_digit
+        frac += is_digit & (state == 3)
         negative |= cls == 3
     ok = (state >= 2) & (state <= 4) & (n_digits > 0) & (n_digits <= 18)
     if integer:
-        ok &= frac == 0
-        ok &= ~(state == 3) & ~((t == 46).any(axis=0))
-    values = mantissa.astype(np.float64) / _POW10[np.clip(frac, 0, 22)]
-    values = np.where(negative, -values, values)
-    return np.where(ok, values, np.nan), ok
+        ok &= (frac == 0) & ~(c == 46).any(axis=1)
+    values = mantissa.astype(np.float64)
+    values /= _POW10[np.minimum(frac, 22)]
+    np.negative(values, out=values, where=negative)
+    values[~ok] = np.nan
+    return values, ok
+
+
+@numba.njit(cache=True, nogil=True)
+def _parse_fields(records, starts, widths, integer, values, ok):  # pragma: no cover - compiled
+    """:func:`parse_numbers` of several fields of every record, compiled: the same state
+    machine and the same exact integer-mantissa arithmetic. The records are read in file
+    order (row by row, the fields of a row together), so memory is read once, in sequence."""
+    pow10 = 10.0 ** np.arange(23)
+    for i in range(records.shape[0]):
+        for k in range(starts.size):
+            state, negative, mantissa, n_digits, frac, dots = 0, False, 0, 0, 0, 0
+            for j in range(starts[k], starts[k] + widths[k]):
+                b = records[i, j]
+                if 48 <= b <= 57:
+                    cls = 0
+                elif b == 32:
+                    cls = 1
+                elif b == 46:
+                    cls = 2
+                    dots += 1
+                elif b == 45:
+                    cls = 3
+                    negative = True
+                elif b == 43:
+                    cls = 4
+                else:
+                    cls = 5
+                state = _NEXT[state * 6 + cls]
+                if cls == 0:
+                    if n_digits < 18:
+                        mantissa = mantissa * 10 + (b - 48)
+                    n_digits += 1
+                    if state == 3:
+                        frac += 1
+            good = 2 <= state <= 4 and 0 < n_digits <= 18 and not (integer[k] and dots)
+            ok[k, i] = good
+            if good:
+                v = mantissa / pow10[min(frac, 22)]
+                values[k, i] = -v if negative else v
+            else:
+                values[k, i] = np.nan
+
+
+def parse_fields(records: np.ndarray, fields: Iterable[FieldDef]) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`parse_numbers` of numeric ``fields`` of a ``(rows, record_length)`` byte array,
+    compiled: ``values`` and ``ok`` of shape ``(len(fields), rows)``."""
+    fs = list(fields)
+    values = np.empty((len(fs), records.shape[0]), np.float64)
+    ok = np.empty((len(fs), records.shape[0]), np.bool_)
+    if fs:
+        _parse_fields(np.ascontiguousarray(records), np.array([f.location - 1 for f in fs], np.int64),
+                      np.array([f.length for f in fs], np.int64), np.array([f.kind == "integer" for f in fs]),
+                      values, ok)
+    return values, ok
 
 
 def format_numbers(values: Any, width: int, decimals: int = 0, *, zero_pad: bool = False) -> np.ndarray:
@@ -614,24 +679,30 @@ def _missing_mask(values: np.ndarray, cols: np.ndarray, f: FieldDef, extra: Iter
     return miss
 
 
-def _convert(records: np.ndarray, transposed: np.ndarray, f: FieldDef, source: str, first_row: int,
-             missing: Iterable[str]) -> np.ndarray:
+def _text(records: np.ndarray, f: FieldDef, source: str, first_row: int) -> np.ndarray:
     cols = field_bytes(records, f)
-    if f.kind == "string":
-        raw = np.ascontiguousarray(cols).view(f"S{f.length}").ravel()
-        if (cols > 126).any():
-            bad = int(np.flatnonzero((cols > 126).any(axis=1))[0])
-            raise SchemaError(f"expected ASCII text, found byte values above 126 in row {first_row + bad + 1}",
-                              source=source, field=f.name)
-        return np.strings.strip(raw.astype(f"U{f.length}"))
-    values, ok = _parse_transposed(transposed[f.location - 1:f.location - 1 + f.length], f.kind == "integer")
-    if not ok.all():
-        bad = int(np.flatnonzero(~ok)[0])
-        found = bytes(cols[bad]).decode("ascii", "replace")
-        raise SchemaError(f"expected an {f.data_type} of {f.length} bytes, found {found!r} in row "
-                          f"{first_row + bad + 1} (of {len(values)} read)", source=source, field=f.name)
-    values[_missing_mask(values, cols, f, missing)] = np.nan
-    return values
+    raw = np.ascontiguousarray(cols).view(f"S{f.length}").ravel()
+    if (cols > 126).any():
+        bad = int(np.flatnonzero((cols > 126).any(axis=1))[0])
+        raise SchemaError(f"expected ASCII text, found byte values above 126 in row {first_row + bad + 1}",
+                          source=source, field=f.name)
+    return np.strings.strip(raw.astype(f"U{f.length}"))
+
+
+def _numbers(records: np.ndarray, fs: list[FieldDef], source: str, first_row: int,
+             missing: Iterable[str]) -> dict[str, np.ndarray]:
+    values, ok = parse_fields(records, fs)
+    out = {}
+    for k, f in enumerate(fs):
+        if not ok[k].all():
+            bad = int(np.flatnonzero(~ok[k])[0])
+            found = bytes(field_bytes(records, f)[bad]).decode("ascii", "replace")
+            raise SchemaError(f"expected an {f.data_type} of {f.length} bytes, found {found!r} in row "
+                              f"{first_row + bad + 1} (of {len(records)} read)", source=source, field=f.name)
+        v = values[k]
+        v[_missing_mask(v, field_bytes(records, f), f, missing)] = np.nan
+        out[f.name] = v
+    return out
 
 
 def _check_layout(t: TableDef, source: str) -> None:
@@ -643,7 +714,7 @@ def _check_layout(t: TableDef, source: str) -> None:
 
 def read_table_bytes(data: bytes | memoryview | np.ndarray, t: TableDef, *, source: str = "table",
                      missing: Iterable[str] = (), fields: Iterable[str] | None = None,
-                     first_row: int = 0) -> Table:
+                     first_row: int = 0, eager_text: bool = True) -> Table:
     """Convert a table's bytes (exactly ``records x record_length``) by its definition ``t``.
 
     Parameters
@@ -654,6 +725,8 @@ def read_table_bytes(data: bytes | memoryview | np.ndarray, t: TableDef, *, sour
         Only these fields (default all).
     first_row : int
         Row number of the first record, for messages.
+    eager_text : bool
+        Decode the text fields now (default); if False, on first use (``table[name]``).
     """
     _check_layout(t, source)
     buf = np.frombuffer(data, np.uint8) if not isinstance(data, np.ndarray) else data.reshape(-1)
@@ -675,8 +748,9 @@ def read_table_bytes(data: bytes | memoryview | np.ndarray, t: TableDef, *, sour
     wanted = None if fields is None else set(fields)
     chosen = [f for f in t.fields if wanted is None or f.name in wanted]
     extra = tuple(missing)
-    transposed = np.ascontiguousarray(records.T)  # each byte position contiguous over the rows
-    columns = {f.name: _convert(records, transposed, f, source, first_row, extra) for f in chosen}
+    numbers = _numbers(records, [f for f in chosen if f.kind != "string"], source, first_row, extra)
+    texts = {f.name: _text(records, f, source, first_row) for f in chosen if f.kind == "string" and eager_text}
+    columns = {f.name: numbers[f.name] if f.name in numbers else texts.get(f.name) for f in chosen}
     return Table(columns=columns, units={f.name: f.unit for f in chosen},
                  descriptions={f.name: f.description for f in chosen}, source=source, definition=t,
                  records=records)

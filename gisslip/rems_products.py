@@ -171,7 +171,7 @@ def read_rmd(path: str | os.PathLike[str]) -> RemsRMD:
     _mission(label)
     t = label.table(0)
     data, source = read_raw(label, t)
-    table = read_table_bytes(data, t, source=source, missing=REMS_MISSING)
+    table = read_table_bytes(data, t, source=source, missing=REMS_MISSING, eager_text=False)
     for name in ("TIMESTAMP", "LMST", "LTST", "BRIGHTNESS_TEMP", "BRIGHTNESS_TEMP_LONG_TERM_UNCERTAINTY",
                  "BRIGHTNESS_TEMP_SHORT_TERM_UNCERTAINTY", "GTS_CONFIDENCE_LEVEL"):
         if name not in table.columns:
@@ -194,7 +194,7 @@ def read_adr(path: str | os.PathLike[str]) -> RemsADR:
     raw = [read_raw(label, t) for t in label.tables]
     corrections = read_table_bytes(raw[0][0], label.tables[0], source=raw[0][1], missing=REMS_MISSING)
     geometry = read_table_bytes(raw[1][0], label.tables[1], source=raw[1][1], missing=REMS_MISSING,
-                                first_row=label.tables[0].records)
+                                first_row=label.tables[0].records, eager_text=False)
     for name in ("TIMESTAMP", "ROVER_POSITION_X", "ROVER_POSITION_Y", "ROVER_POSITION_Z", "ROVER_VELOCITY",
                  "ROVER_YAW", "ROVER_PITCH", "ROVER_ROLL"):
         if name not in geometry.columns:
@@ -405,7 +405,7 @@ def adr_poses(adr: RemsADR, crs: Any, *, pos_tol_m: float = 0.05, att_tol_deg: f
     frame["seg"] = seg[still]
     for extra, col in (("mast_azimuth_deg", "MASTHEAD_AZIMUTH"), ("mast_elevation_deg", "MASTHEAD_ELEVATION"),
                        ("sun_azimuth_rover_deg", "SOLAR_LONGITUDE_ANGLE")):
-        frame[extra] = g.columns[col][still] if col in g.columns else np.nan
+        frame[extra] = g[col][still] if col in g.columns else np.nan
     sol, _ = _times(g, "LMST", LMST_LAYOUT)
     frame["sol"] = sol[still]
     grouped = frame.groupby("seg", sort=True)
@@ -442,8 +442,9 @@ def _pair_rows(rmd: RemsRMD, adr: RemsADR) -> np.ndarray:
             row = int(np.flatnonzero(b[idx] != a)[0]) if len(b) else 0
             raise InputError(f"RMD row {row + 1} (TIMESTAMP {a[row]:.0f}) has no ADR geometry row of the same "
                              f"time in {Path(adr.source).name}", source=rmd.source, field="TIMESTAMP")
-    if not np.array_equal(rmd.table["LMST"], adr.geometry["LMST"][idx]):
-        row = int(np.flatnonzero(rmd.table["LMST"] != adr.geometry["LMST"][idx])[0])
+    differ = (rmd.table.raw("LMST") != adr.geometry.raw("LMST")[idx]).any(axis=1)
+    if differ.any():
+        row = int(np.flatnonzero(differ)[0])
         raise InputError(f"row {row + 1}: the RMD and ADR disagree on LMST at the same TIMESTAMP",
                          source=rmd.source, field="LMST")
     return idx

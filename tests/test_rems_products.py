@@ -498,3 +498,28 @@ def test_fuzzed_tables_and_labels_read_or_raise_a_gisslip_error(templates, tmp_p
 
     for target, valid in originals.items():
         fuzz(target, valid)
+
+
+def test_the_compiled_field_parser_agrees_with_the_vectorised_one():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from gisslip.pds_table import FieldDef, parse_fields
+
+    alphabet = st.sampled_from(list(b"0123456789 -+.x9 "))
+
+    @settings(max_examples=300, derandomize=True, deadline=None, database=None)
+    @given(st.lists(st.lists(alphabet, min_size=8, max_size=8), min_size=1, max_size=40))
+    def run(rows):
+        cols = np.array(rows, np.uint8)
+        for integer in (False, True):
+            f = FieldDef("F", 1, 8, "ASCII_Integer" if integer else "ASCII_Real")
+            v1, ok1 = parse_numbers(cols, integer=integer)
+            v2, ok2 = parse_fields(cols, [f])
+            np.testing.assert_array_equal(ok1, ok2[0])
+            np.testing.assert_array_equal(v1, v2[0])
+            text = [bytes(r).decode() for r in rows]
+            for t, good, v in zip(text, ok1, v1, strict=True):
+                if good:
+                    assert v == float(t)
+    run()
