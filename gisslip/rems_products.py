@@ -583,8 +583,9 @@ def read_products(folder: str | os.PathLike[str], crs: Any, **options: Any) -> t
 
 
 def daily_extremes(rmds: Iterable[RemsRMD], *, unknown: Literal["bad", "good"] = "bad") -> Any:
-    """Per sol, the GTS maximum and minimum of the samples passing the paper's filter
-    (``sol, t_max_k, t_min_k``), for :func:`gisslip.thermal.rems.fit_extremes`-style fits."""
+    """Per sol (the LTST sol), the GTS maximum and minimum of the samples passing the paper's
+    filter and the median pressure: ``sol, t_max_k, t_min_k, n_samples, pressure_pa``, the
+    columns :func:`gisslip.thermal.rems.fit_rems_daily` takes (with ``ls_deg``)."""
     import pandas as pd
 
     rows = []
@@ -595,9 +596,11 @@ def daily_extremes(rmds: Iterable[RemsRMD], *, unknown: Literal["bad", "good"] =
         for name in ("asic_power_in_range", "recalibration_high_quality", "no_shadow"):
             ok &= (flags[name] == 1) | ((flags[name] < 0) & (unknown == "good"))
         sol, _ = _times(t, "LTST", LTST_LAYOUT)
-        rows.append(pd.DataFrame({"sol": sol[ok], "t": t["BRIGHTNESS_TEMP"][ok]}))
-    frame = pd.concat(rows, ignore_index=True) if rows else pd.DataFrame({"sol": [], "t": []})
-    agg = frame.groupby("sol").agg(t_max_k=("t", "max"), t_min_k=("t", "min"), n_samples=("t", "size"))
+        pressure = t["PRESSURE"] if "PRESSURE" in t.columns else np.full(len(t), np.nan)
+        rows.append(pd.DataFrame({"sol": sol[ok], "t": t["BRIGHTNESS_TEMP"][ok], "p": pressure[ok]}))
+    frame = pd.concat(rows, ignore_index=True) if rows else pd.DataFrame({"sol": [], "t": [], "p": []})
+    agg = frame.groupby("sol").agg(t_max_k=("t", "max"), t_min_k=("t", "min"), n_samples=("t", "size"),
+                                   pressure_pa=("p", "median"))
     return agg.reset_index()
 
 

@@ -145,7 +145,7 @@ def _relabel(text: str, old_id: str, new_id: str, sol: int, rows: int, old_rows:
     """A template label for another sol and row count: product id (and file names), sol, rows."""
     import re
 
-    text = text.replace(old_id, new_id)
+    text = text.replace(old_id, new_id).replace(old_id.lower(), new_id.lower())  # PDS4 logical_identifier
     text = re.sub(r"(PLANET_DAY_NUMBER\s*=\s*)\d+", rf"\g<1>{sol}", text)
     if rows != old_rows:
         extra = n_tables - 1

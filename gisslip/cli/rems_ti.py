@@ -14,7 +14,10 @@ HELP = "Fit thermal inertia and albedo per sol from the REMS daily max/min groun
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("csv", help="REMS daily summary CSV (REMS_daily_weather.csv)")
+    parser.add_argument("csv", metavar="SOURCE",
+                        help="REMS daily summary CSV (REMS_daily_weather.csv), or REMS RMD products: a folder "
+                             "(any depth) or one RMD label (.xml or .LBL); their daily GTS extremes are taken "
+                             "from the rows that pass the paper's filters")
     parser.add_argument("-o", "--output", required=True,
                         help="output folder (writes rems_ti.csv and rems_ti_vs_sol.png) or a .csv "
                              "path (the plot goes beside it with .png)")
@@ -39,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
     from gisslip.thermal.rems import TABLE_I_SOLS, fit_rems_daily, read_rems_daily
 
     src = Path(args.csv)
-    if not src.is_file():
+    products = src.is_dir() or src.suffix.lower() in (".xml", ".lbl")
+    if not (src.is_file() or src.is_dir()):
         raise InputError("no such file", source=src)
     out = Path(args.output)
     if out.suffix.lower() == ".csv":
@@ -47,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         table_path, plot_path = out / "rems_ti.csv", out / "rems_ti_vs_sol.png"
     refuse_overwrite([table_path, plot_path], {"CSV": src})
-    daily = read_rems_daily(src)
+    daily = _daily_from_products(src) if products else read_rems_daily(src)
     config = ThermalConfig(spinup="seasonal") if args.seasonal else None
     res = fit_rems_daily(daily, lat_deg=GALE_LAT_DEG if args.lat is None else args.lat, tau=args.tau,
                          emissivity=args.emissivity, config=config)
@@ -78,6 +82,8 @@ def run(args: argparse.Namespace) -> int:
     med_100 = float(np.median(first["ti"])) if len(first) else float("nan")
     med_t1 = float(np.median(t1["ti"])) if len(t1) else float("nan")
     n_frost = int(res["fit_flags"].str.split(",").apply(lambda f: "frost" in f).sum())
+    if products:
+        print(f"daily extremes from RMD products: {len(daily)} sols under {src}")
     print(f"sols fitted: {len(res)} ({int((~ok).sum())} flagged, {n_frost} of them at the CO2 frost point; "
           f"{daily.attrs.get('dropped', 0)} rows without usable values)")
     print(f"median TI sols 1-100: {med_100:.0f} J m-2 K-1 s-1/2 over {len(first)} sols "
@@ -86,3 +92,20 @@ def run(args: argparse.Namespace) -> int:
           f"over {len(t1)} sols")
     print(f"wrote {table_path} and {plot_path}")
     return 0
+
+
+def _daily_from_products(src: Path):
+    """``sol, ls_deg, t_max_k, t_min_k, pressure_pa`` from RMD products (a folder or a label)."""
+    from gisslip.errors import InputError
+    from gisslip.rems_products import daily_extremes, find_products, read_rmd
+    from gisslip.thermal.orbit import ls_from_msl_sol
+
+    labels = [rmd for rmd, _ in find_products(src)] if src.is_dir() else [src]
+    daily = daily_extremes(read_rmd(p) for p in labels)
+    daily = daily[(daily["n_samples"] > 0) & daily["pressure_pa"].notna()].reset_index(drop=True)
+    if daily.empty:
+        raise InputError(f"no sol with GTS samples that pass the filters (ASIC power, recalibration, shadow) and "
+                         f"a pressure in {len(labels)} RMD product(s)", source=src, field="GTS_CONFIDENCE_LEVEL")
+    daily["ls_deg"] = ls_from_msl_sol(daily["sol"].to_numpy(float))
+    daily.attrs["dropped"] = 0
+    return daily[["sol", "ls_deg", "t_max_k", "t_min_k", "pressure_pa"]]
