@@ -55,16 +55,18 @@ def read_year(folder: Path) -> dict:
     """Read every sol (tables only, then through to the GTS series), one at a time."""
     crs = local_equirectangular(137.4, -4.7)
     pairs = find_products(folder)
-    t_read = t_series = 0.0
+    t_read = t_series = cpu_read = cpu_series = 0.0
     nbytes = rows = samples = poses = 0
     for rmd_path, adr_path in pairs:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         rmd, adr = read_rmd(rmd_path), read_adr(adr_path)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         series, p = gts_series(rmd, adr, crs)
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.process_time()
         t_read += t1 - t0
         t_series += t2 - t0
+        cpu_read += c1 - c0
+        cpu_series += c2 - c0
         nbytes += rmd.table.records.nbytes + adr.geometry.records.nbytes + adr.corrections.records.nbytes
         rows += len(rmd.table)
         samples += len(series)
@@ -73,7 +75,10 @@ def read_year(folder: Path) -> dict:
     return {"sols": len(pairs), "rows": rows, "table_bytes": nbytes, "read_s": round(t_read, 2),
             "read_and_series_s": round(t_series, 2), "gts_samples": samples, "poses": poses,
             "mb_per_s_read": round(nbytes / 1e6 / t_read, 1),
-            "mb_per_s_read_and_series": round(nbytes / 1e6 / t_series, 1)}
+            "mb_per_s_read_and_series": round(nbytes / 1e6 / t_series, 1),
+            "cpu_s_read": round(cpu_read, 2), "cpu_s_read_and_series": round(cpu_series, 2),
+            "mb_per_cpu_s_read": round(nbytes / 1e6 / cpu_read, 1),
+            "mb_per_cpu_s_read_and_series": round(nbytes / 1e6 / cpu_series, 1)}
 
 
 def main() -> dict:
@@ -83,6 +88,7 @@ def main() -> dict:
     parser.add_argument("--keep", action="store_true", help="keep the products afterwards")
     args = parser.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="bench_rems_", dir=args.dir))
+    load_before = os.getloadavg()
     try:
         write_s, written = write_year(folder, args.sols)
         rss_after_write = peak_rss_mib()
@@ -97,7 +103,10 @@ def main() -> dict:
                    "ratio_read_to_goal": round(result["mb_per_s_read"] / GOAL_MB_S, 2),
                    "ratio_read_and_series_to_goal": round(result["mb_per_s_read_and_series"] / GOAL_MB_S, 2),
                    "ratio_rss_to_goal": round(rss / GOAL_RSS_MIB, 3),
-                   "note": "tables read from the page cache where they fit: the reader's speed, not the disk's"})
+                   "load_average_before": [round(x, 2) for x in load_before],
+                   "load_average_after": [round(x, 2) for x in os.getloadavg()], "cpus": os.cpu_count(),
+                   "note": "tables read from the page cache where they fit: the reader's speed, not the disk's; "
+                           "MB/s is wall time (shared machine), MB per CPU-second this process's own work"})
     path = write_results("bench_rems_products", result)
     for k, v in result.items():
         print(f"{k:32s} {v}")
