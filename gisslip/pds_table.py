@@ -64,7 +64,8 @@ import numpy as np
 from gisslip.errors import InputError, SchemaError
 
 __all__ = ["FieldDef", "TableDef", "ProductLabel", "Table", "read_label", "read_table", "read_table_bytes",
-           "parse_numbers", "parse_fields", "format_numbers", "write_table_bytes", "field_bytes", "LABEL_MAX_BYTES"]
+           "read_file_bytes", "read_raw", "parse_numbers", "parse_fields", "format_numbers", "write_table_bytes",
+           "field_bytes", "LABEL_MAX_BYTES"]
 
 #: Largest label (PDS3, PDS4 or format file) read, bytes: labels are kilobytes.
 LABEL_MAX_BYTES = 4 << 20
@@ -764,11 +765,9 @@ def _table_path(label: ProductLabel) -> Path:
     return found
 
 
-def read_raw(label: ProductLabel, t: TableDef) -> tuple[bytes, str]:
-    """The bytes of table ``t`` of ``label`` (a ``.gz`` table is decompressed) and its source name.
-
-    The table file must hold every table of its label and nothing more.
-    """
+def read_file_bytes(label: ProductLabel) -> tuple[bytes, str]:
+    """The whole table file of ``label`` (a ``.gz`` one decompressed) and its name; it must
+    hold every table of the label and nothing more."""
     path = _table_path(label)
     try:
         blob = gzip.decompress(path.read_bytes()) if path.suffix.lower() == ".gz" else path.read_bytes()
@@ -778,8 +777,18 @@ def read_raw(label: ProductLabel, t: TableDef) -> tuple[bytes, str]:
     if len(blob) != end:
         what = "shorter" if len(blob) < end else "longer"
         raise SchemaError(f"the file is {what} than its label says: expected {end} bytes, found {len(blob)}",
-                          source=path, field=t.name)
-    return blob[t.offset:t.offset + t.records * t.record_length], str(path)
+                          source=path, field=label.tables[-1].name)
+    return blob, str(path)
+
+
+def read_raw(label: ProductLabel, t: TableDef, blob: bytes | None = None) -> tuple[bytes, str]:
+    """The bytes of table ``t`` of ``label`` and the table file's name (``blob``: the file's
+    bytes if already read by :func:`read_file_bytes`)."""
+    if blob is None:
+        blob, source = read_file_bytes(label)
+    else:
+        source = str(_table_path(label))
+    return blob[t.offset:t.offset + t.records * t.record_length], source
 
 
 def read_table(label: str | os.PathLike[str] | ProductLabel, table: int | str = 0, *, missing: Iterable[str] = (),

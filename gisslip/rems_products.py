@@ -39,7 +39,7 @@ from typing import Any, Literal
 import numpy as np
 
 from gisslip.errors import InputError, SchemaError
-from gisslip.pds_table import ProductLabel, Table, read_label, read_raw, read_table_bytes
+from gisslip.pds_table import ProductLabel, Table, read_file_bytes, read_label, read_raw, read_table_bytes
 
 __all__ = ["LandingSite", "LANDING_SITES", "RemsRMD", "RemsADR", "GTS_FLAGS", "REMS_MISSING", "LMST_LAYOUT",
            "LTST_LAYOUT", "read_rmd", "read_adr", "parse_sol_time", "format_sol_time", "gts_flags", "topo_to_crs",
@@ -191,7 +191,8 @@ def read_adr(path: str | os.PathLike[str]) -> RemsADR:
     if len(label.tables) != 2:
         raise SchemaError(f"expected two tables (corrections, geometry), found {len(label.tables)}",
                           source=label.path, field="Table_Character")
-    raw = [read_raw(label, t) for t in label.tables]
+    blob, _ = read_file_bytes(label)
+    raw = [read_raw(label, t, blob) for t in label.tables]
     corrections = read_table_bytes(raw[0][0], label.tables[0], source=raw[0][1], missing=REMS_MISSING)
     geometry = read_table_bytes(raw[1][0], label.tables[1], source=raw[1][1], missing=REMS_MISSING,
                                 first_row=label.tables[0].records, eager_text=False)
