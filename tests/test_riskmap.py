@@ -331,6 +331,47 @@ def test_scheduler_local_starts_a_cluster_whose_map_equals_the_single_process_ru
     assert dist.settings["scheduler"] == "local"
 
 
+def test_a_worker_killed_during_a_render_leaves_the_map_bit_identical(slope_only, tmp_path):
+    """SIGKILL of one of two worker processes while the blocks are being written: the
+    scheduler recomputes the lost worker's blocks elsewhere, they are written again into
+    their reserved regions, and the map equals an undisturbed render byte for byte."""
+    import os
+    import signal
+    import threading
+    import time
+
+    distributed = pytest.importorskip("distributed")
+    plane_dtm(tmp_path / "dtm.tif", size=3072, z0=0.0, dzdx=DZDX, dzdy=DZDY)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        calm = riskmap.render(slope_only, tmp_path / "dtm.tif", None, tmp_path / "calm.tif", heading=[0, "worst"],
+                              block_size=512, cog=True, scheduler=client)
+        pids = client.run(os.getpid)
+        victim = sorted(pids.values())[0]
+        killed = threading.Event()
+
+        def kill_when_blocks_are_written() -> None:
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and not killed.is_set():
+                data = [q for q in tmp_path.glob(".hit_*.blocks.tif")]
+                if data and sum(q.stat().st_blocks for q in data) > 0:  # the first blocks in place
+                    os.kill(victim, signal.SIGKILL)
+                    killed.set()
+                    return
+                time.sleep(0.01)
+
+        killer = threading.Thread(target=kill_when_blocks_are_written, daemon=True)
+        killer.start()
+        hit = riskmap.render(slope_only, tmp_path / "dtm.tif", None, tmp_path / "hit.tif", heading=[0, "worst"],
+                             block_size=512, cog=True, scheduler=client)
+        killed.set()
+        killer.join()
+        assert victim not in client.run(os.getpid).values()  # the worker did die (its nanny made a new one)
+    for h in (0.0, "worst"):
+        assert calm.paths[h].read_bytes() == hit.paths[h].read_bytes()
+    assert not list(tmp_path.glob(".hit_*"))  # no temporary left
+
+
 def test_cli_riskmap_writes_every_heading_and_refuses_bad_input(model, scene, tmp_path, capsys):
     from gisslip.cli import main
 
