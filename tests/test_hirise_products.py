@@ -325,6 +325,12 @@ def test_the_red_orthoimage_reads_as_i_over_f_with_core_null_as_nodata(tmp_path)
         assert view.nodata == 0.0 and view.read(1)[0, 0] == 0
     assert layer.transform.to_gdal() == pytest.approx((-3955.009842076805, 0.25242595366842, 0.0,
                                                        1088362.7709482037, 0.0, -0.25242595366842))
+    from gisslip.export import export_rasters  # the GeoTIFF export keeps the DN and their scaling
+
+    tif = next(p for p in export_rasters({"ortho": layer}, tmp_path / "tif", cog=True) if p.suffix == ".tif")
+    with rasterio.open(tif) as out:
+        assert out.scales == (pytest.approx(scale),) and out.offsets == (pytest.approx(offset),)
+        assert np.array_equal(out.read(1), dn[0]) and out.nodata == 0.0
 
 
 def test_the_irb_orthoimage_has_three_named_bands_in_i_over_f(tmp_path):

@@ -71,6 +71,10 @@ def export_rasters(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
                         if layer.units:
                             ds.set_band_unit(b, layer.units)
                     ds.update_tags(**{LAYER_TAG: layer.plugin} if layer.plugin else {})
+                    scales, offsets = getattr(layer, "scales_offsets", ((), ()))
+                    if any((a, b) != (1.0, 0.0) for a, b in zip(scales, offsets, strict=True)):
+                        # values as stored (DN), with the source's scaling to physical units (I/F)
+                        ds.scales, ds.offsets = tuple(scales), tuple(offsets)
                 if cog:
                     rasterio.shutil.copy(plain, tmp, driver="COG", compress="deflate",
                                          predictor="yes", overviews="auto", blocksize=TILE_SIZE,
