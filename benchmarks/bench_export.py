@@ -115,10 +115,16 @@ def export_demo_run(run_dir: Path, out: Path, overview_min_size: int | None = No
 
 
 def _export_once(run_dir: Path, out: Path, env: dict, overview_min_size: int | None, src: Path | None) -> dict:
-    """One export in a fresh process; ``src``: with that checkout's ``gisslip`` on the path."""
-    env = dict(env, PYTHONPATH=str(src)) if src is not None else env
+    """One export in a fresh process; ``src``: by that checkout, through its own ``.venv``
+    (an editable install's finder comes before ``PYTHONPATH``) or else with its ``gisslip``
+    on the path."""
+    python = sys.executable
+    if src is not None and (Path(src) / ".venv" / "bin" / "python").exists():
+        python = str(Path(src) / ".venv" / "bin" / "python")
+    elif src is not None:
+        env = dict(env, PYTHONPATH=str(src))
     extra = [] if overview_min_size is None else ["--overview-min-size", str(overview_min_size)]
-    out_run = subprocess.run([sys.executable, __file__, "--export-run", str(run_dir), "--out", str(out), *extra],
+    out_run = subprocess.run([python, __file__, "--export-run", str(run_dir), "--out", str(out), *extra],
                              check=True, env=env, capture_output=True, text=True)
     return json.loads(out_run.stdout.strip().splitlines()[-1])
 
