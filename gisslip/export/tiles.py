@@ -257,21 +257,25 @@ def write_tiles(tmp: Path, covs: Sequence[Coverage], *, progress: Callable[[int]
     for cov in covs:
         if cov.dtype == "uint16":
             cov.counts = np.zeros(65536, np.int64)
-    pyramids = {cov.table: _pyramid(cov) for cov in covs if cov.overview_factors}
+    # a raster's levels live while its strips pass (each holds a tile row of sums per level)
+    pyramids: dict[str, Pyramid] = {}
     with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_BYTES), sqlite(tmp) as con:
         grids = {cov.table: tile_grid(con, cov) for cov in covs}
-        for table in pyramids:
-            if grids[table][1:] != (0, 0):
-                raise GisslipError(f"GDAL's tile matrix of {table!r} does not start at the raster's corner")
+        for cov in covs:
+            if cov.overview_factors and grids[cov.table][1:] != (0, 0):
+                raise GisslipError(f"GDAL's tile matrix of {cov.table!r} does not start at the raster's corner")
         next_id = {cov.table: cov.first_tile_id for cov in covs}
         for job, prepared in _stream(covs, workers):
             for cov, strip in zip(job.covs, prepared, strict=True):
                 tiles = merge_strip(cov, strip)
                 zoom, row_shift, col_shift = grids[cov.table]
                 rows = [(zoom, tc + col_shift, tr + row_shift, blob, stats) for tr, tc, blob, stats in tiles]
-                if cov.table in pyramids:
+                if cov.overview_factors:
+                    pyramid = pyramids.get(cov.table) or pyramids.setdefault(cov.table, _pyramid(cov))
                     rows += [(zoom - 1 - k, tc, tr, blob, stats)
-                             for k, tr, tc, blob, stats in pyramids[cov.table].add(strip.pieces, _done_rows(job))]
+                             for k, tr, tc, blob, stats in pyramid.add(strip.pieces, _done_rows(job))]
+                    if job.last:  # every level flushed: let go of its buffers
+                        del pyramids[cov.table]
                 first = next_id[cov.table]
                 next_id[cov.table] += len(rows)
                 _insert(con, cov.table, first, rows)
