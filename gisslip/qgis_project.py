@@ -23,12 +23,15 @@ import zipfile
 from collections.abc import Sequence
 
 __all__ = ["ProjectLayer", "VectorJoin", "project_xml", "project_qgz", "write_project_table", "PROJECTS_TABLE",
-           "DEFAULT_PROJECT_NAME", "project_uri"]
+           "DEFAULT_PROJECT_NAME", "LONLAT_PROJECT_NAME", "project_uri", "ellipsoid_acronym", "measure_ellipsoid"]
 
 #: QGIS's table of projects stored in a GeoPackage.
 PROJECTS_TABLE = "qgis_projects"
 #: Name of the project gisslip stores.
 DEFAULT_PROJECT_NAME = "gisslip"
+#: Name of the second project: the same layers on a Mars longitude/latitude canvas, where QGIS 3.22
+#: measures great-circle metres (see :func:`measure_ellipsoid`).
+LONLAT_PROJECT_NAME = "gisslip_lonlat"
 _PROJECTS_DDL = f"CREATE TABLE IF NOT EXISTS {PROJECTS_TABLE}(name TEXT PRIMARY KEY, metadata BLOB, content BLOB)"
 #: QGIS version the project declares (the oldest LTR it is tested with).
 QGIS_PROJECT_VERSION = "3.22.16-Białowieża"
@@ -108,6 +111,42 @@ def _srs(parent: ET.Element, wkt: str, cache: dict[str, tuple]) -> None:
         ET.SubElement(srs, tag).text = text
 
 
+def ellipsoid_acronym(wkt: str) -> str:
+    """The ellipsoid of a CRS as QGIS names one without an authority: ``PARAMETER:<a>:<b>`` in metres.
+
+    >>> from gisslip.crs import GEOGRAPHIC
+    >>> ellipsoid_acronym(GEOGRAPHIC.to_wkt())
+    'PARAMETER:3396190:3396190'
+    """
+    from pyproj import CRS
+
+    ell = CRS.from_wkt(wkt).ellipsoid
+    if ell is None:
+        return "NONE"
+    return f"PARAMETER:{ell.semi_major_metre:.15g}:{ell.semi_minor_metre:.15g}"
+
+
+def measure_ellipsoid(wkt: str) -> str:
+    """The measuring ellipsoid of a project whose canvas is in ``wkt``: the CRS's own (``PARAMETER:a:b``)
+    on a geographic canvas, ``NONE`` (planar metres of the map) on a projected one.
+
+    QGIS 3.22 (and later, as of 3.40) measures with a ``PARAMETER:a:b`` ellipsoid without
+    transforming the canvas coordinates to longitude and latitude (``QgsDistanceArea`` leaves its
+    transform's destination unset for a custom ellipsoid): map metres read as degrees, NaN or
+    thousands of kilometres per kilometre. The Mars spheres of PROJ's database (``IAU_2015:49900``,
+    ``ESRI:107971``) give NaN (inverse flattening 0 read as flattening 1/0). So a projected canvas
+    measures planar metres (a local equirectangular CRS is true to scale within 0.03 % over 10 km
+    of its standard parallel), and the longitude/latitude project measures great circles.
+
+    >>> from gisslip.crs import GEOGRAPHIC, DEFAULT_PROJECTED
+    >>> measure_ellipsoid(GEOGRAPHIC.to_wkt()), measure_ellipsoid(DEFAULT_PROJECTED.to_wkt())
+    ('PARAMETER:3396190:3396190', 'NONE')
+    """
+    from pyproj import CRS
+
+    return ellipsoid_acronym(wkt) if CRS.from_wkt(wkt).is_geographic else "NONE"
+
+
 def _srs_fields(wkt: str) -> tuple[tuple[str, str], ...]:
     import warnings
 
@@ -118,9 +157,10 @@ def _srs_fields(wkt: str) -> tuple[tuple[str, str], ...]:
         warnings.simplefilter("ignore", UserWarning)  # "you will lose information": QGIS reads the WKT first
         proj4 = crs.to_proj4() or ""
     # no authority code: a Mars CRS of a GeoPackage round trip rarely keeps one, and QGIS needs none
+    # (srsid 0: QGIS reads the WKT; the fields are those QGIS 3.22 writes for such a CRS)
     return (("wkt", crs.to_wkt()), ("proj4", proj4), ("srsid", "0"), ("srid", "0"), ("authid", ""),
             ("description", crs.name), ("projectionacronym", "longlat" if crs.is_geographic else "eqc"),
-            ("ellipsoidacronym", ""), ("geographicflag", "true" if crs.is_geographic else "false"))
+            ("ellipsoidacronym", ellipsoid_acronym(wkt)), ("geographicflag", "true" if crs.is_geographic else "false"))
 
 
 def _extent(parent: ET.Element, tag: str, extent: Sequence[float]) -> None:
@@ -205,7 +245,8 @@ def _groups(layers: Sequence[ProjectLayer]) -> dict[str, list[ProjectLayer]]:
 def project_xml(layers: Sequence[ProjectLayer], gpkg_name: str, *, title: str, crs_wkt: str,
                 extent: Sequence[float], group_order: Sequence[str] = ()) -> str:
     """The ``.qgs`` document: layers in groups (``group_order`` first, top of the tree), the map
-    canvas on ``extent`` in ``crs_wkt``, paths relative to the GeoPackage ``gpkg_name``."""
+    canvas on ``extent`` in ``crs_wkt`` (the project's CRS), paths relative to the GeoPackage
+    ``gpkg_name``, measures in metres with :func:`measure_ellipsoid`."""
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%S")
     root = ET.Element("qgis", version=QGIS_PROJECT_VERSION, projectname=title, saveUser="gisslip",
                       saveUserFull="gisslip", saveDateTime=stamp)
@@ -241,14 +282,20 @@ def project_xml(layers: Sequence[ProjectLayer], gpkg_name: str, *, title: str, c
     for name in names:
         for layer in groups[name]:
             ET.SubElement(order, "layer", id=layer.layer_id)
-    props = ET.SubElement(root, "properties")
-    paths = ET.SubElement(props, "Paths")
-    ET.SubElement(paths, "Absolute", type="bool").text = "false"
-    # planimetric measures: QGIS 3.22 with PROJ cannot measure on a Mars ellipsoid without an
-    # authority code (NaN); lengths on the Mars sphere are columns of the data instead
-    ET.SubElement(ET.SubElement(props, "Measure"), "Ellipsoid", type="QString").text = "NONE"
+    _properties(ET.SubElement(root, "properties"), crs_wkt)
     ET.indent(root)
     return "<!DOCTYPE qgis PUBLIC 'http://mrcc.com/qgis.dtd' 'SYSTEM'>\n" + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def _properties(props: ET.Element, crs_wkt: str) -> None:
+    paths = ET.SubElement(props, "Paths")
+    ET.SubElement(paths, "Absolute", type="bool").text = "false"
+    # QGIS 3.22 reads <projectCrs> only when this is set; without it the project CRS is empty
+    ET.SubElement(ET.SubElement(props, "SpatialRefSys"), "ProjectionsEnabled", type="int").text = "1"
+    ET.SubElement(ET.SubElement(props, "Measure"), "Ellipsoid", type="QString").text = measure_ellipsoid(crs_wkt)
+    units = ET.SubElement(props, "Measurement")
+    ET.SubElement(units, "DistanceUnits", type="QString").text = "meters"
+    ET.SubElement(units, "AreaUnits", type="QString").text = "m2"
 
 
 def project_qgz(qgs: str, name: str = DEFAULT_PROJECT_NAME) -> bytes:

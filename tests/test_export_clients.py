@@ -34,6 +34,7 @@ pytestmark = pytest.mark.xdist_group("export_clients")
 
 SYSTEM_PYTHON = "/usr/bin/python3"
 QGIS_SCRIPT = REPO / "tests" / "qgis" / "open_project.py"
+MEASURE_SCRIPT = REPO / "tests" / "qgis" / "measure_project.py"
 SIZE = 300
 LIMIT_PCT = 25.0
 #: Flag values the synthetic risk map holds (a DTM hole, slope out of range, slope + TI, TI
@@ -180,8 +181,11 @@ def test_project_table_holds_a_qgz_of_every_table(client_run):
 
     gpkg, _ = client_run
     with sqlite3.connect(gpkg) as con:
-        name, meta, content = con.execute(f"SELECT name, metadata, content FROM {PROJECTS_TABLE}").fetchone()
+        names = [r[0] for r in con.execute(f"SELECT name FROM {PROJECTS_TABLE} ORDER BY name")]
+        name, meta, content = con.execute(f"SELECT name, metadata, content FROM {PROJECTS_TABLE} "
+                                          "WHERE name = 'gisslip'").fetchone()
         tables = {r[0] for r in con.execute("SELECT table_name FROM gpkg_contents WHERE table_name != 'layer_styles'")}
+    assert names == ["gisslip", "gisslip_lonlat"]
     assert name == "gisslip" and "last_modified_time" in json.loads(meta)
     with zipfile.ZipFile(io.BytesIO(bytes.fromhex(content))) as zf:
         assert zf.namelist() == ["gisslip.qgs"]
@@ -259,6 +263,15 @@ def test_gdalinfo_stats_equal_numpy(client_run, tmp_path):
 RENDERED = ("riskmap_slip_mean", "riskmap_flags", "terrain_classes", "drives")
 
 
+def qgis_env(tmp_path_factory) -> dict[str, str]:
+    """The environment Debian's QGIS runs headless in: the system python3's own paths, offscreen Qt."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
+    runtime = tmp_path_factory.mktemp("xdg_runtime")
+    runtime.chmod(0o700)  # as Qt wants it
+    env.update(QT_QPA_PLATFORM="offscreen", XDG_RUNTIME_DIR=str(runtime))
+    return env
+
+
 @pytest.fixture(scope="module")
 def qgis_report(client_run, tmp_path_factory):
     _need("Debian's python3-qgis", _system_python_has("qgis.core"))
@@ -267,11 +280,7 @@ def qgis_report(client_run, tmp_path_factory):
     moved = tmp_path_factory.mktemp("moved folder") / gpkg.name
     shutil.copy(gpkg, moved)
     images = tmp_path_factory.mktemp("qgis_images")
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
-    runtime = tmp_path_factory.mktemp("xdg_runtime")
-    runtime.chmod(0o700)  # as Qt wants it
-    env.update(QT_QPA_PLATFORM="offscreen", XDG_RUNTIME_DIR=str(runtime))
-    proc = _run([SYSTEM_PYTHON, str(QGIS_SCRIPT), str(moved), str(images), *RENDERED], env=env)
+    proc = _run([SYSTEM_PYTHON, str(QGIS_SCRIPT), str(moved), str(images), *RENDERED], env=qgis_env(tmp_path_factory))
     assert proc.returncode == 0, proc.stderr[-3000:]  # and QGIS exited cleanly
     return json.loads(proc.stdout.strip().splitlines()[-1]), proc.stderr
 
@@ -338,3 +347,54 @@ def test_qgis_renders_the_intended_colours(qgis_report, client_run):
     # drives: graduated colours from the RdYlBu_r ramp, several classes drawn
     px = _pixels(images["drives"])
     assert len(np.unique(px, axis=0)) >= 3
+
+
+@pytest.fixture(scope="module")
+def qgis_measures(client_run, tmp_path_factory):
+    _need("Debian's python3-qgis", _system_python_has("qgis.core"))
+    gpkg, _ = client_run
+    proc = _run([SYSTEM_PYTHON, str(MEASURE_SCRIPT), str(gpkg), "gisslip", "gisslip_lonlat"],
+                env=qgis_env(tmp_path_factory))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])["projects"]
+
+
+def test_qgis_project_crs_is_the_scenes_and_takes_a_users_layer(qgis_measures):
+    main = qgis_measures["gisslip"]
+    assert main["read"] and main["crs_valid"] and not main["crs_geographic"]
+    assert main["same_crs_as_traverse"] and main["crs_proj"] == main["traverse_crs_proj"]
+    assert "+R=3396190" in main["crs_proj"] and "+lon_0=137.4" in main["crs_proj"]
+    # a user's layer in Mars longitude/latitude lands on the canvas where pyproj puts it
+    from gisslip.crs import from_lonlat
+
+    x, y = from_lonlat(137.4, -4.7, SCENE_CRS)
+    assert main["user_layer"]["valid"]
+    assert main["user_layer"]["x"] == pytest.approx(float(x), abs=1e-6)
+    assert main["user_layer"]["y"] == pytest.approx(float(y), abs=1e-6)
+    assert main["ellipsoid"] == "NONE" and main["distance_units"] == 0  # metres
+
+
+def test_qgis_measures_the_traverse_in_great_circle_metres_on_the_lonlat_project(qgis_measures):
+    lonlat = qgis_measures["gisslip_lonlat"]
+    assert lonlat["read"] and lonlat["crs_valid"] and lonlat["crs_geographic"]
+    assert lonlat["crs_proj"] == "+proj=longlat +R=3396190 +no_defs"
+    assert lonlat["ellipsoid"] == "PARAMETER:3396190:3396190"
+    assert lonlat["user_layer"] == {"valid": True, "x": pytest.approx(137.4), "y": pytest.approx(-4.7)}
+    stored = lonlat["stored_length_m"]
+    assert len(stored) == 11 and all(v > 10 for v in stored.values())
+    for seg, length in lonlat["lengths"].items():
+        assert length == pytest.approx(stored[seg], rel=1e-9), seg
+    # the scene's own canvas measures planar metres of its CRS, close to the great circles but not them
+    main = qgis_measures["gisslip"]
+    for seg, length in main["lengths"].items():
+        assert length == pytest.approx(stored[seg], rel=5e-3) and length != pytest.approx(stored[seg], rel=1e-4)
+
+
+def test_qgis_322_cannot_measure_a_custom_ellipsoid_from_a_projected_canvas(qgis_measures):
+    """Why the scene's project measures planar: ``PARAMETER:a:b`` on the projected canvas reads
+    map metres as degrees. When a QGIS measures this right, the project can take the sphere."""
+    main = qgis_measures["gisslip"]
+    stored = main["stored_length_m"]
+    wrong = [length for seg, length in main["lengths_parameter"].items()
+             if not length == pytest.approx(stored[seg], rel=1e-2)]
+    assert len(wrong) == len(stored)

@@ -9,11 +9,20 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import cast
 
+from gisslip.crs import transformer
 from gisslip.export.colours import geometry_family
 from gisslip.export.coverages import Coverage, band_units
 from gisslip.export.tables import Planned
 from gisslip.layer import Layer, LayerKind, VectorLayer
-from gisslip.qgis_project import ProjectLayer, VectorJoin, project_qgz, project_xml, write_project_table
+from gisslip.qgis_project import (
+    DEFAULT_PROJECT_NAME,
+    LONLAT_PROJECT_NAME,
+    ProjectLayer,
+    VectorJoin,
+    project_qgz,
+    project_xml,
+    write_project_table,
+)
 
 #: Layer-tree groups of the project, top first (risk maps get a group each, after "Rover data").
 GROUP_ROVER, GROUP_TI, GROUP_BASE, GROUP_TABLES = "Rover data", "Thermal inertia", "Base maps", "Tables"
@@ -97,7 +106,24 @@ def write_project(con: sqlite3.Connection, project: Sequence[ProjectLayer], gpkg
     crs_wkt = str(rasters[0].crs_wkt)
     same = [lyr.extent for lyr in mapped if lyr.crs_wkt == crs_wkt and lyr.extent is not None]
     extent = (min(e[0] for e in same), min(e[1] for e in same), max(e[2] for e in same), max(e[3] for e in same))
-    qgs = project_xml(layers, gpkg_name, title=f"gisslip: {Path(gpkg_name).stem}", crs_wkt=crs_wkt, extent=extent,
-                      group_order=order)
-    write_project_table(con, project_qgz(qgs))
+    title = f"gisslip: {Path(gpkg_name).stem}"
+    qgs = project_xml(layers, gpkg_name, title=title, crs_wkt=crs_wkt, extent=extent, group_order=order)
+    write_project_table(con, project_qgz(qgs, DEFAULT_PROJECT_NAME), DEFAULT_PROJECT_NAME)
+    # the same layers on the scene's longitude/latitude canvas: QGIS 3.22 measures great circles there only
+    lonlat = lonlat_wkt(crs_wkt)
+    if lonlat != crs_wkt:
+        box = transformer(crs_wkt, lonlat).transform_bounds(*extent, densify_pts=21)
+        qgs = project_xml(layers, gpkg_name, title=f"{title} (longitude, latitude)", crs_wkt=lonlat, extent=box,
+                          group_order=order)
+        write_project_table(con, project_qgz(qgs, LONLAT_PROJECT_NAME), LONLAT_PROJECT_NAME)
+
+
+def lonlat_wkt(crs_wkt: str) -> str:
+    """The geographic (longitude, latitude) CRS of a Mars CRS, as WKT (itself when geographic)."""
+    from pyproj import CRS
+
+    crs = CRS.from_wkt(crs_wkt)
+    if crs.is_geographic or crs.geodetic_crs is None:
+        return crs_wkt
+    return crs.geodetic_crs.to_wkt()
 
