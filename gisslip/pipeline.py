@@ -601,6 +601,10 @@ def _export_step(chain: _Chain) -> dict:
                        p.name not in (gpkg.name, RUN_INDEX)])
     summary = chain.steps.run("export", key, [gpkg], run)
     record(out, files={"geopackage": gpkg.name})
+    from gisslip.export.stac import STAC_DIR, write_stac
+
+    write_stac(out)  # the run's STAC catalog, of every product (not cached: it lists what the folder holds)
+    record(out, files={"stac_catalog": f"{STAC_DIR}/catalog.json"})
     return summary
 
 

@@ -19,6 +19,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also write each vector layer as GeoJSON in Mars lon/lat (IAU_2015:49900) here, "
                         "with MMGIS Enhanced GeoJSON for line layers")
     p.add_argument("--no-overviews", action="store_true", help="skip GeoPackage raster overviews (faster)")
+    p.add_argument("--stac", action="store_true",
+                   help="also write the run folder's STAC 1.0 catalog (RUN_DIR/stac/catalog.json, an item per product)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,4 +39,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {t.name:<32} {t.data_type:<20} {t.layer} ({extent})")
     for f in result.files:
         print(f"  -> {f}")
+    if args.stac:
+        from gisslip.export.stac import write_stac
+
+        print(f"stac: {write_stac(args.run_dir)}")
     return 0

@@ -161,6 +161,31 @@ def ls_from_msl_sol(sol: ArrayLike, lmst_h: ArrayLike = 12.0) -> NDArray:
     return ls_from_msd(msd)
 
 
+#: TT - UTC (s) from each UTC date on (leap seconds of 2012-07-01, 2015-07-01, 2017-01-01).
+_TT_MINUS_UTC = ((2456109.5, 67.184), (2457204.5, 68.184), (2457754.5, 69.184))
+
+
+def utc_jd_from_msl_sol(sol: ArrayLike, lmst_h: ArrayLike = 0.0) -> NDArray:
+    """Julian date (UTC) of a local mean solar time on a Curiosity (MSL) mission sol.
+
+    The inverse of the Mars Sol Date of :func:`ls_from_msl_sol`, with the leap seconds since
+    landing (sols before 2012-07-01 UTC read 67.184 s too).
+
+    Examples
+    --------
+    >>> import datetime as dt
+    >>> jd = float(utc_jd_from_msl_sol(0.0, 15.0 + 0.2 / 60))  # landing at about 15:00 LMST
+    >>> (dt.datetime(2000, 1, 1, 12) + dt.timedelta(days=jd - 2451545.0)).strftime("%Y-%m-%d %H:%M")
+    '2012-08-06 05:...'
+    """
+    msd = _MSL_SOL0_MIDNIGHT_MSD + np.asarray(sol, dtype=float) + np.asarray(lmst_h, dtype=float) / 24.0
+    jd_tt = msd * _MSD_RATIO + _MSD_JD0
+    starts = np.array([d for d, _ in _TT_MINUS_UTC])
+    offsets = np.array([o for _, o in _TT_MINUS_UTC])
+    offset = offsets[np.clip(np.searchsorted(starts, jd_tt, side="right") - 1, 0, len(offsets) - 1)]
+    return jd_tt - offset / 86400.0
+
+
 def equation_of_time_deg(msd: ArrayLike) -> NDArray:
     """Equation of time (true minus mean solar time) at a Mars Sol Date, deg of hour angle.
 
