@@ -149,3 +149,9 @@ class Run:
         if name not in models:
             raise InputError(f"no model {name!r} in the run; models: {sorted(models)}", source=self.root / RUN_INDEX)
         return MixtureOfExperts.load(models[name])
+
+    def _repr_html_(self) -> str:
+        """Jupyter's view: the steps and their times, the run's layers, its first risk map."""
+        from gisslip.notebook import run_html
+
+        return run_html(self)

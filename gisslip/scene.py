@@ -337,6 +337,12 @@ class Scene:
     def __repr__(self) -> str:
         return f"<Scene {self.name!r}: {len(self)} layers in {self.crs.name!r}>"
 
+    def _repr_html_(self) -> str:
+        """Jupyter's view: the layers with CRS and extent, a thumbnail of a map with its legend."""
+        from gisslip.notebook import scene_html
+
+        return scene_html(self)
+
 
 def _nearest_rows(rows: Any, targets: Any, carry: list[str], max_distance: float | None) -> Any:
     """The carried target columns and the distance of the nearest target of each row (by position)."""

@@ -27,7 +27,7 @@ PARTS = [
     ("io", r"gisslip\.(raster_io|raster_warp|vector_io|dtmcast|layer_raster|layer_vector)"),
     ("geometry", r"gisslip\.(footprint|slope)"),
     ("pipeline", r"gisslip\.(scene|match|riskmap|route|export|query|pipeline|samplegen|samplegen_files|run|testing"
-                 r"|qgis_project)(\..*)?"),
+                 r"|qgis_project|notebook)(\..*)?"),
     ("root", r"gisslip"),
 ]
 

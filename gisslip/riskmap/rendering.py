@@ -61,6 +61,12 @@ class RiskMap:
                 "seconds": self.seconds, "flag_counts": {str(k): v for k, v in self.flag_counts.items()},
                 "settings": self.settings}
 
+    def _repr_html_(self) -> str:
+        """Jupyter's view: the files, cells predicted, and the first map's thumbnail with its legend."""
+        from gisslip.notebook import riskmap_html
+
+        return riskmap_html(self)
+
 
 def render(model: ModelLike, dtm: RasterLike, ti: Any = None, output: str | os.PathLike[str] = "slip_risk.tif", *,
            classes: RasterLike | None = None, options: RenderOptions | None = None,
