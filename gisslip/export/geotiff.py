@@ -85,6 +85,13 @@ def export_rasters(layers: Mapping[str, Layer] | Iterable[Layer], out_dir: str |
     return written
 
 
+def write_layer_qml(layer: RasterLayer, target: Path | None = None) -> Path:
+    """Write the QML QGIS applies to a raster layer's file (``<file>.qml`` beside it, read by QGIS
+    as the layer's default style): band 1 styled as the GeoPackage's coverages are."""
+    style, vr, data_range = _sidecar_style(layer)
+    return write_sidecar_qml(target or Path(layer.path), raster_qml(style, valid_range=vr, data_range=data_range))
+
+
 def raster_targets(layers: Mapping[str, Layer], out_dir: Path) -> list[Path]:
     return [out_dir / f"{table_name(n)}{ext}" for n, lyr in layers.items() if lyr.kind is LayerKind.RASTER
             for ext in (".tif", ".qml")]
