@@ -33,8 +33,9 @@ def _env(tmp: Path) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
     runtime = tmp / "xdg"
     runtime.mkdir(mode=0o700, exist_ok=True)
+    # GDAL_PAM_ENABLED=NO: QGIS writes no .aux.xml statistics beside the repository's sample rasters
     env.update(QT_QPA_PLATFORM="offscreen", XDG_RUNTIME_DIR=str(runtime), GISSLIP_EXECUTABLE=str(GISSLIP),
-               GISSLIP_CACHE=str(tmp / "cache"))
+               GISSLIP_CACHE=str(tmp / "cache"), GDAL_PAM_ENABLED="NO")
     return env
 
 
