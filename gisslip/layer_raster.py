@@ -89,12 +89,34 @@ class RasterLayer(Layer):
         if self._transform.b != 0 or self._transform.d != 0:
             raise InputError("rotated rasters are not supported; warp to a north-up grid first",
                              source=self.path, field="geotransform")
-        self._check_value_range()
+        self.values_checked = False
+        if not self._view and self._shape[0] * self._shape[1] <= self.check_max_cells:
+            self.check_values()
 
-    def _check_value_range(self) -> None:
-        """Check values against :attr:`valid_range` on a decimated read (never the whole raster)."""
+    #: Rasters of more cells are not read when opened: a scene checks their values under it
+    #: (:meth:`check_values` on its view), so a mosaic tile is never read whole.
+    check_max_cells: ClassVar[int] = 2048 * 2048
+    #: False while the values are unchecked (a raster larger than :attr:`check_max_cells`, just opened).
+    values_checked: bool = False
+    #: A view file opened by :meth:`open_view` (checked by :meth:`warped`, naming its source).
+    _view: bool = False
+
+    def check_values(self) -> None:
+        """Check values against :attr:`valid_range` on a decimated read (never the whole raster):
+        some valid cell, none outside the range. Errors name the file the layer reads (a view's
+        source). Done when a raster is opened, or by the scene for larger ones."""
+        self.values_checked = True
         if self.valid_range is None:
             return
+        try:
+            self._check_value_range()
+        except InputError as exc:
+            if self.source_path is None:
+                raise
+            raise InputError(exc.reason, source=self.source_path, field=exc.field) from None
+
+    def _check_value_range(self) -> None:
+        assert self.valid_range is not None
         h, w = self._shape
         scale = max(1, int(np.ceil(max(h, w) / 1024)))
         preview = self.read(band=1, out_shape=(max(1, h // scale), max(1, w // scale)))
@@ -171,26 +193,46 @@ class RasterLayer(Layer):
         x1, y1 = self._transform @ (w, h)
         return (min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
 
-    def warped(self, crs: Any, resampling: str | None = None) -> RasterLayer:
+    def warped(self, crs: Any, resampling: str | None = None, *,
+               bounds: tuple[float, float, float, float] | None = None) -> RasterLayer:
         """This raster seen in another Mars CRS, through a warped view (:mod:`gisslip.raster_warp`).
 
-        ``resampling`` None: nearest for a categorical raster, bilinear otherwise. The
-        returned layer reads the warped VRT; :attr:`source_path` and :attr:`resampling` say
-        what it warps and how.
+        ``resampling`` None: nearest for a categorical raster, bilinear otherwise. ``bounds``
+        (in ``crs``): the view covers only these, snapped to whole cells (a scene passes its
+        DTM's extent; the CRS may then be the raster's own). The returned layer reads the VRT;
+        :attr:`source_path`, :attr:`resampling` and :attr:`clip_bounds` say what it shows and how.
+        Its values are checked (:meth:`check_values`) as any raster's, errors naming the source.
         """
         from gisslip.raster_warp import default_resampling, warped_vrt
 
         how = resampling or default_resampling(bool(self.style.categories) or self._dtype.kind in "iu"
                                                and self.units == "class")
-        vrt = warped_vrt(self.path, crs, how, src_crs=self.crs)
-        layer = type(self).open(vrt, name=self.name, style=self.style, **self.options)
-        layer.source_path, layer.resampling = self.path, how
+        vrt = warped_vrt(self.path, crs, how, src_crs=self.crs, bounds=bounds)  # a view of a view reads the first
+        layer = type(self).open_view(vrt, name=self.name, style=self.style, **self.options)
+        layer.source_path, layer.resampling, layer.clip_bounds = self.source_path or self.path, how, bounds
+        layer.check_values()
         return layer
+
+    @classmethod
+    def open_view(cls, path: Path, **kwargs: Any) -> RasterLayer:
+        """A layer on a view file (a VRT), its values left unchecked (:meth:`warped` checks them,
+        naming the source)."""
+        layer = cls(path, **kwargs)
+        layer._view = True
+        layer.validate()
+        return layer
+
+    def exceeds(self, bounds: tuple[float, float, float, float]) -> bool:
+        """True when this raster reaches more than a cell beyond ``bounds`` (in its CRS) on some side."""
+        (x0, y0, x1, y1), (rx, ry) = self.bounds, self.res
+        return x0 < bounds[0] - rx or y0 < bounds[1] - ry or x1 > bounds[2] + rx or y1 > bounds[3] + ry
 
     #: The file a warped layer warps (None: the layer reads its own file).
     source_path: Path | None = None
     #: The resampling of a warped layer.
     resampling: str | None = None
+    #: The extent a view is clipped to (None: the whole raster).
+    clip_bounds: tuple[float, float, float, float] | None = None
 
     # --- reading --------------------------------------------------------------------
     def dataset(self):

@@ -66,14 +66,31 @@ class Scene:
         #: The manifest's ``[chain]`` table: settings of ``gisslip run`` (:class:`gisslip.pipeline.ChainConfig`).
         self.settings: dict[str, Any] = dict(settings or {})
         self._layers: dict[str, Layer] = {}
+        dtm = next((n for n, layer in layers.items() if layer.plugin == "hirise_dtm"), None)
+        #: The scene's extent: its DTM's bounds (None without a DTM). Rasters reaching beyond
+        #: it are seen only under it (:meth:`RasterLayer.warped` with ``bounds``).
+        self.extent: tuple[float, float, float, float] | None = None
+        if dtm is not None:
+            self._layers[dtm] = self._in_scene_crs(dtm, layers[dtm])
+            self.extent = self._layers[dtm].bounds
         for layer_name, layer in layers.items():
-            self._layers[layer_name] = self._in_scene_crs(layer_name, layer)
+            if layer_name != dtm:
+                self._layers[layer_name] = self._in_scene_crs(layer_name, layer)
 
     def _in_scene_crs(self, name: str, layer: Layer) -> Layer:
-        if layer.kind is LayerKind.TABLE or layer.crs is None or same_crs(layer.crs, self.crs):
+        """A layer in the scene CRS: vectors reprojected; rasters in another CRS, or reaching
+        beyond the DTM, through a view of the part under the DTM; values checked."""
+        if layer.kind is LayerKind.TABLE or layer.crs is None:
             return layer
+        same = same_crs(layer.crs, self.crs)
         if isinstance(layer, RasterLayer):
-            return layer.warped(self.crs, layer.options.get("resampling"))
+            if not same or (self.extent is not None and layer.exceeds(self.extent)):
+                layer = layer.warped(self.crs, layer.options.get("resampling"), bounds=self.extent)
+            if not layer.values_checked:
+                layer.check_values()
+            return layer
+        if same:
+            return layer
         assert isinstance(layer, VectorLayer)
         return layer.to_crs(self.crs)
 

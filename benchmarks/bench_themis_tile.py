@@ -1,0 +1,151 @@
+"""Benchmark a THEMIS mosaic tile of the published size used in place (issue 23, item 4).
+
+The tile (``themis_tile.py``: 35,565 x 17,783 float32, LZW, 256 x 256 tiles, about 2.6 GB, Mars
+equirectangular; the sample's own THEMIS TI resampled into the part under the sample scene)
+is built once and cached (``benchmarks/results/cache/``, or ``--cache DIR``). Two scenes are
+made with ``gisslip init`` from the sample's files, one with the sample's ``themis_ti.tif``,
+one with the tile; then ``gisslip run`` of each (the whole chain, the GeoPackage export
+included), each in a fresh process, measured alone (wall time; peak RSS of that child from
+``os.wait4``). The exported GeoPackage of the tile's run is opened with GDAL: every raster
+coverage's extent is checked against the scene's (the DTM's) and its size recorded.
+
+Goals: ``init`` with the tile <= 5 s and <= 500 MiB; ``run`` with the tile <= 1.25 x the run
+with the sample's raster, peak RSS <= 1 GiB; every exported raster clipped to the scene.
+
+Run: ``.venv/bin/python benchmarks/bench_themis_tile.py [--keep DIR] [--cache DIR]``
+(writes benchmarks/results/bench_themis_tile.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from _common import RESULTS, write_results  # noqa: E402
+from themis_tile import cached_tile  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE = REPO / "sample_data"
+GOAL_INIT_S, GOAL_INIT_MIB = 5.0, 500.0
+GOAL_RUN_RATIO, GOAL_RUN_MIB = 1.25, 1024.0
+LAYER_FILES = {"dtm": "dtm.tif", "ortho": "ortho.tif", "classes": "terrain_classes.tif",
+               "traverse": "traverse.geojson", "poses": "poses.csv", "drives": "drives.gpkg",
+               "footprints": "gts_footprints.gpkg", "gts": "gts_series.csv.gz"}
+
+
+def child(args: list[str], env: dict[str, str]) -> tuple[float, float, str]:
+    """Run ``python -m gisslip.cli ARGS``: (seconds, peak RSS MiB of that child alone, stdout)."""
+    t0 = time.perf_counter()
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "gisslip.cli", *args], env=env, stdout=out, stderr=err,
+                                text=True)
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        seconds = time.perf_counter() - t0
+        out.seek(0), err.seek(0)
+        stdout, stderr = out.read(), err.read()
+    if proc.returncode != 0:
+        print(stdout[-3000:], stderr[-3000:])
+        raise SystemExit(f"gisslip {args[0]} failed (exit {proc.returncode})")
+    return seconds, usage.ru_maxrss / 1024, stdout
+
+
+def init_args(folder: Path, ti: Path) -> list[str]:
+    files = [a for option, name in LAYER_FILES.items() for a in (f"--{option}", str(SAMPLE / name))]
+    return ["init", str(folder), *files, "--ti", str(ti), "--poses-crs", "IAU_2015:49910"]
+
+
+def steps_of(stdout: str) -> dict[str, float]:
+    return {ln.split()[0]: float(ln.split()[1]) for ln in stdout.splitlines()
+            if ln.startswith("  ") and len(ln.split()) > 2 and ln.split()[2] == "s"}
+
+
+def coverages(gpkg: Path) -> dict[str, dict]:
+    """Each raster coverage of a GeoPackage, opened with GDAL: its bounds, size and bytes of tiles."""
+    import sqlite3
+
+    import rasterio
+
+    with sqlite3.connect(gpkg) as db:
+        names = [r[0] for r in db.execute("SELECT table_name FROM gpkg_contents WHERE data_type = "
+                                          "'2d-gridded-coverage' OR data_type = 'tiles'")]
+        sizes = {n: db.execute(f'SELECT COALESCE(SUM(LENGTH(tile_data)), 0) FROM "{n}"').fetchone()[0]
+                 for n in names}
+    out = {}
+    for name in names:
+        with rasterio.open(f"GPKG:{gpkg}:{name}") as ds:
+            out[name] = {"bounds": list(ds.bounds), "width": ds.width, "height": ds.height,
+                         "tile_bytes": int(sizes[name])}
+    return out
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--keep", type=Path, help="build the scenes and runs in this folder (kept)")
+    parser.add_argument("--cache", type=Path, default=RESULTS / "cache", help="where the tile is built and kept")
+    args = parser.parse_args()
+    t0 = time.perf_counter()
+    tile = cached_tile(args.cache)
+    t_tile = time.perf_counter() - t0
+    root = args.keep or Path(tempfile.mkdtemp(prefix="gisslip_themis_"))
+    env = {**os.environ, "GISSLIP_PROGRESS": "lines", "GISSLIP_CACHE": str(root / "cache")}
+    result: dict = {"tile": str(tile), "tile_bytes": tile.stat().st_size, "tile_ready_s": round(t_tile, 1)}
+    for label, ti in (("sample", SAMPLE / "themis_ti.tif"), ("tile", tile)):
+        scene, run = root / f"scene_{label}", root / f"run_{label}"
+        shutil.rmtree(scene, ignore_errors=True), shutil.rmtree(run, ignore_errors=True)
+        shutil.rmtree(root / "cache", ignore_errors=True)  # each init makes its views afresh
+        s, mib, _ = child(init_args(scene, ti), env)
+        result[f"init_{label}_s"], result[f"init_{label}_rss_mib"] = round(s, 2), round(mib, 1)
+        s, mib, stdout = child(["run", str(scene), "-o", str(run)], env)
+        result[f"run_{label}_s"], result[f"run_{label}_rss_mib"] = round(s, 2), round(mib, 1)
+        result[f"run_{label}_steps_s"] = steps_of(stdout)
+        gpkg = next(run.glob("*.gpkg"), None) if not (run / "gisslip_run.gpkg").exists() else run / "gisslip_run.gpkg"
+        if gpkg is not None:
+            result[f"export_{label}_bytes"] = gpkg.stat().st_size
+            result[f"export_{label}_coverages"] = coverages(gpkg)
+        table = run / "training_table.csv"
+        if table.exists():
+            import pandas as pd
+
+            frame = pd.read_csv(table)
+            result[f"run_{label}_ti_themis_mean"] = float(frame["ti_themis"].mean())
+        table2 = run / "table2.json"
+        if table2.exists():
+            result[f"run_{label}_table2"] = json.loads(table2.read_text())
+    with __import__("rasterio").open(SAMPLE / "dtm.tif") as ds:
+        scene_bounds = list(ds.bounds)
+    tile_cov = result.get("export_tile_coverages", {})
+    result.update({
+        "scene_bounds": scene_bounds,
+        "export_clipped_to_scene": bool(tile_cov) and all(
+            max(abs(a - b) for a, b in zip(c["bounds"], scene_bounds, strict=True)) < 100.0 for c in tile_cov.values()),
+        "init_ratio_to_goal_s": result["init_tile_s"] / GOAL_INIT_S,
+        "init_ratio_to_goal_rss": result["init_tile_rss_mib"] / GOAL_INIT_MIB,
+        "run_ratio_tile_to_sample": result["run_tile_s"] / result["run_sample_s"],
+        "run_ratio_to_goal": result["run_tile_s"] / result["run_sample_s"] / GOAL_RUN_RATIO,
+        "run_ratio_to_goal_rss": result["run_tile_rss_mib"] / GOAL_RUN_MIB,
+        "goals": {"init_s": GOAL_INIT_S, "init_rss_mib": GOAL_INIT_MIB, "run_ratio": GOAL_RUN_RATIO,
+                  "run_rss_mib": GOAL_RUN_MIB},
+        "cpu_count": os.cpu_count()})
+    write_results("bench_themis_tile", result)
+    print(f"tile: {tile} ({result['tile_bytes'] / 2**30:.2f} GiB, ready in {t_tile:.0f} s)")
+    for label in ("sample", "tile"):
+        print(f"{label:>6}: init {result[f'init_{label}_s']:.2f} s {result[f'init_{label}_rss_mib']:.0f} MiB; "
+              f"run {result[f'run_{label}_s']:.1f} s {result[f'run_{label}_rss_mib']:.0f} MiB; "
+              f"export {result.get(f'export_{label}_bytes', 0) / 2**20:.1f} MiB")
+    print(f"run with the tile / with the sample's raster: {result['run_ratio_tile_to_sample']:.2f} (goal <= 1.25); "
+          f"export clipped to the scene: {result['export_clipped_to_scene']}")
+    if args.keep is None:
+        shutil.rmtree(root, ignore_errors=True)
+    return result
+
+
+if __name__ == "__main__":
+    main()
