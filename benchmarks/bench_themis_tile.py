@@ -5,8 +5,9 @@ equirectangular; the sample's own THEMIS TI resampled into the part under the sa
 is built once and cached (``benchmarks/results/cache/``, or ``--cache DIR``). Two scenes are
 made with ``gisslip init`` from the sample's files, one with the sample's ``themis_ti.tif``,
 one with the tile; then ``gisslip run`` of each (the whole chain, the GeoPackage export
-included), each in a fresh process, measured alone (wall time; peak RSS of that child from
-``os.wait4``). The exported GeoPackage of the tile's run is opened with GDAL: every raster
+included), alternating, ``--repeats`` times (the first run of a machine also compiles the
+kernels: the best time of each counts), each in a fresh process, measured alone (wall time;
+peak RSS of that child from ``os.wait4``). The exported GeoPackage of the tile's run is opened with GDAL: every raster
 coverage's extent is checked against the scene's (the DTM's) and its size recorded.
 
 Goals: ``init`` with the tile <= 5 s and <= 500 MiB; ``run`` with the tile <= 1.25 x the run
@@ -90,6 +91,7 @@ def main() -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--keep", type=Path, help="build the scenes and runs in this folder (kept)")
     parser.add_argument("--cache", type=Path, default=RESULTS / "cache", help="where the tile is built and kept")
+    parser.add_argument("--repeats", type=int, default=2, help="runs of each scene, alternating (the best counts)")
     args = parser.parse_args()
     t0 = time.perf_counter()
     tile = cached_tile(args.cache)
@@ -98,27 +100,35 @@ def main() -> dict:
     env = {**os.environ, "GISSLIP_PROGRESS": "lines", "GISSLIP_CACHE": str(root / "cache")}
     result: dict = {"tile": str(tile), "tile_bytes": tile.stat().st_size, "tile_ready_s": round(t_tile, 1)}
     for label, ti in (("sample", SAMPLE / "themis_ti.tif"), ("tile", tile)):
-        scene, run = root / f"scene_{label}", root / f"run_{label}"
-        shutil.rmtree(scene, ignore_errors=True), shutil.rmtree(run, ignore_errors=True)
-        shutil.rmtree(root / "cache", ignore_errors=True)  # each init makes its views afresh
+        scene = root / f"scene_{label}"
+        shutil.rmtree(scene, ignore_errors=True)
+        shutil.rmtree(root / "cache", ignore_errors=True)  # the init makes its views afresh
         s, mib, _ = child(init_args(scene, ti), env)
         result[f"init_{label}_s"], result[f"init_{label}_rss_mib"] = round(s, 2), round(mib, 1)
-        s, mib, stdout = child(["run", str(scene), "-o", str(run)], env)
-        result[f"run_{label}_s"], result[f"run_{label}_rss_mib"] = round(s, 2), round(mib, 1)
-        result[f"run_{label}_steps_s"] = steps_of(stdout)
-        gpkg = next(run.glob("*.gpkg"), None) if not (run / "gisslip_run.gpkg").exists() else run / "gisslip_run.gpkg"
-        if gpkg is not None:
+    # runs alternate (sample, tile, sample, tile, ...): the best time of each, the highest peak
+    for repeat in range(args.repeats):
+        for label in ("sample", "tile"):
+            run = root / f"run_{label}"
+            shutil.rmtree(run, ignore_errors=True)
+            s, mib, stdout = child(["run", str(root / f"scene_{label}"), "-o", str(run)], env)
+            if repeat == 0 or s < result[f"run_{label}_s"]:
+                result[f"run_{label}_s"], result[f"run_{label}_steps_s"] = round(s, 2), steps_of(stdout)
+            result[f"run_{label}_rss_mib"] = max(round(mib, 1), result.get(f"run_{label}_rss_mib", 0.0))
+            result.setdefault(f"run_{label}_all_s", []).append(round(s, 2))
+    for label in ("sample", "tile"):
+        run = root / f"run_{label}"
+        gpkg = run / "gisslip_run.gpkg"
+        if gpkg.exists():
             result[f"export_{label}_bytes"] = gpkg.stat().st_size
             result[f"export_{label}_coverages"] = coverages(gpkg)
         table = run / "training_table.csv"
         if table.exists():
             import pandas as pd
 
-            frame = pd.read_csv(table)
-            result[f"run_{label}_ti_themis_mean"] = float(frame["ti_themis"].mean())
+            result[f"run_{label}_ti_themis_mean"] = float(pd.read_csv(table)["ti_themis"].mean())
         table2 = run / "table2.json"
         if table2.exists():
-            result[f"run_{label}_table2"] = json.loads(table2.read_text())
+            result[f"run_{label}_table2_rmse"] = json.loads(table2.read_text())["rmse"]
     with __import__("rasterio").open(SAMPLE / "dtm.tif") as ds:
         scene_bounds = list(ds.bounds)
     tile_cov = result.get("export_tile_coverages", {})

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from gisslip.errors import InputError
 
-__all__ = ["OverwriteError", "refuse_overwrite", "same_file", "input_file"]
+__all__ = ["OverwriteError", "refuse_overwrite", "same_file", "input_file", "key_file"]
 
 PathLike = str | os.PathLike[str]
 
@@ -27,6 +27,16 @@ def input_file(source: object) -> object:
     """The user's file behind an input: a path as it is; a layer's file (a warped layer's
     source, not its view in the cache); anything else unchanged (skipped by the check)."""
     return getattr(source, "source_path", None) or getattr(source, "path", None) or source
+
+
+def key_file(source: object) -> object:
+    """The file whose bytes stand for an input in a content key or a provenance hash: a layer
+    clipped to a scene (``clip_bounds`` set) is its view, a small VRT named by its source's
+    path, size and time and by the window, so a 2.6 GB mosaic tile is not read whole to key
+    the part under the scene; anything else is :func:`input_file`."""
+    if getattr(source, "clip_bounds", None) is not None:
+        return getattr(source, "path", source)
+    return input_file(source)
 
 
 def _identity(path: Path) -> tuple[str, tuple[int, int] | None]:

@@ -30,7 +30,7 @@ import pandas as pd
 
 from gisslip.errors import FitWarning, FootprintClippedWarning, InputError, SchemaError
 from gisslip.layer import RasterLayer
-from gisslip.overwrite import input_file, refuse_overwrite
+from gisslip.overwrite import input_file, key_file, refuse_overwrite
 from gisslip.run import RUN_INDEX, read_index, record
 from gisslip.scene import MANIFEST_NAME, Scene
 
@@ -430,7 +430,8 @@ def _start_chain(scene_path: Path, out: Path, config: ChainConfig | None, select
            warped_layers=warped)
     force, keep = selection
     tau_files = [config.tau_table] if config.tau_table and Path(config.tau_table).is_file() else []
-    scene_key = file_digest([*layer_files.values(), *tau_files], [config.tau, config.pressure_pa, config.mission,
+    key_files = [key_file(scene[n]) for n in layer_files]  # a clipped view, not the whole tile under it
+    scene_key = file_digest([*key_files, *tau_files], [config.tau, config.pressure_pa, config.mission,
                                                    sorted((n, w["resampling"]) for n, w in warped.items())])
     return _Chain(scene, out, config, _Steps(out, log, force=force, keep=keep), scene_key)
 

@@ -100,7 +100,7 @@ def clip_grid(ds: Any, crs_wkt: str, bounds: Bounds, *, src_wkt: str | None = No
         inside = (max(cols[0], 0), min(cols[1], ds.width)), (max(rows[0], 0), min(rows[1], ds.height))
         if inside[0][0] < inside[0][1] and inside[1][0] < inside[1][1]:
             cols, rows = inside
-        return t * Affine.translation(cols[0], rows[0]), cols[1] - cols[0], rows[1] - rows[0]
+        return t @ Affine.translation(cols[0], rows[0]), cols[1] - cols[0], rows[1] - rows[0]
     win = window_for_bounds(t, ds.width, ds.height, transform_bounds(crs_wkt, src_wkt, *bounds, densify_pts=21),
                             pad=1)
     part = (win.width, win.height, *window_bounds(win, t)) if win is not None else (ds.width, ds.height, *ds.bounds)

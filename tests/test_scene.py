@@ -92,9 +92,11 @@ def test_nearest_same_class_footprint_to_each_drive(scene_dir):
 
 def test_rasters_in_another_mars_crs_are_read_through_a_warped_view(scene_dir):
     """(This was a refusal; rasters in another Mars CRS are now warped: tests/test_warped_rasters.py.)"""
-    from gisslip.crs import local_equirectangular
+    from gisslip.crs import from_lonlat, local_equirectangular, to_lonlat
 
-    plane_dtm(scene_dir / "other.tif", size=50, crs=local_equirectangular(137.0, -4.0))
+    other_crs = local_equirectangular(137.0, -4.0)  # over the scene (a raster missing it is refused)
+    (x,), (y,) = from_lonlat(*to_lonlat([0.0], [0.0], SCENE_CRS), other_crs)
+    plane_dtm(scene_dir / "other.tif", size=50, crs=other_crs, origin=(x - 25.0, y + 25.0))
     text = (scene_dir / "scene.toml").read_text() + '\n[layers.other]\nplugin = "hirise_dtm"\npath = "other.tif"\n'
     (scene_dir / "scene.toml").write_text(text)
     scene = Scene.open(scene_dir)

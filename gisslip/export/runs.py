@@ -21,7 +21,7 @@ from gisslip.export.geotiff import export_rasters, raster_targets
 from gisslip.export.sites import SITES_STYLE, sites_summary
 from gisslip.export.tables import DEFAULT_GPKG_NAME, OVERVIEW_MIN_SIZE, SITES_TABLE, TRAINING_TABLE, ExportResult
 from gisslip.layer import Layer, LayerKind, VectorLayer
-from gisslip.overwrite import input_file, refuse_overwrite, same_file
+from gisslip.overwrite import key_file, refuse_overwrite, same_file
 
 
 def _read_json(path: Path) -> Any:
@@ -70,9 +70,9 @@ def _complete(full: Layer, part: Layer) -> Layer | None:
 
 
 def _layer_paths(name: str, layer: Layer, base, run_layers: Mapping[str, Layer]) -> dict[str, Any]:
-    paths = {f"layer/{name}": input_file(layer)}
+    paths = {f"layer/{name}": key_file(layer)}  # a clipped view's VRT: a mosaic tile is not hashed whole
     if base is not None and name in run_layers and name in base.layers and base.layers[name].path != layer.path:
-        paths[f"layer/{name}/scene"] = input_file(base.layers[name])
+        paths[f"layer/{name}/scene"] = key_file(base.layers[name])
     return paths
 
 
