@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 from _common import RESULTS, write_results  # noqa: E402
-from themis_tile import cached_tile  # noqa: E402
+from themis_tile import cached_cube, cached_tile  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "sample_data"
@@ -41,12 +41,19 @@ LAYER_FILES = {"dtm": "dtm.tif", "ortho": "ortho.tif", "classes": "terrain_class
                "footprints": "gts_footprints.gpkg", "gts": "gts_series.csv.gz"}
 
 
-def child(args: list[str], env: dict[str, str]) -> tuple[float, float, str]:
-    """Run ``python -m gisslip.cli ARGS``: (seconds, peak RSS MiB of that child alone, stdout)."""
+#: ``python -m gisslip.cli`` that, at exit, writes the bytes it read (``rchar`` of /proc/self/io) to stderr.
+CLI = ("import atexit, runpy, sys\n"
+       "atexit.register(lambda: sys.stderr.write('\\n' + open('/proc/self/io').read()))\n"
+       "sys.argv[0] = 'gisslip'\n"
+       "runpy.run_module('gisslip.cli', run_name='__main__', alter_sys=True)\n")
+
+
+def child(args: list[str], env: dict[str, str]) -> tuple[float, float, str, int]:
+    """Run ``gisslip ARGS`` in a fresh process: (seconds, peak RSS MiB of that child alone, stdout,
+    bytes it read through read()/pread(): every file, from disk or the page cache)."""
     t0 = time.perf_counter()
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "gisslip.cli", *args], env=env, stdout=out, stderr=err,
-                                text=True)
+        proc = subprocess.Popen([sys.executable, "-c", CLI, *args], env=env, stdout=out, stderr=err, text=True)
         _, status, usage = os.wait4(proc.pid, 0)
         proc.returncode = os.waitstatus_to_exitcode(status)
         seconds = time.perf_counter() - t0
@@ -55,7 +62,8 @@ def child(args: list[str], env: dict[str, str]) -> tuple[float, float, str]:
     if proc.returncode != 0:
         print(stdout[-3000:], stderr[-3000:])
         raise SystemExit(f"gisslip {args[0]} failed (exit {proc.returncode})")
-    return seconds, usage.ru_maxrss / 1024, stdout
+    read = next(int(ln.split()[1]) for ln in stderr.splitlines() if ln.startswith("rchar:"))
+    return seconds, usage.ru_maxrss / 1024, stdout, read
 
 
 def init_args(folder: Path, ti: Path) -> list[str]:
@@ -92,6 +100,7 @@ def main() -> dict:
     parser.add_argument("--keep", type=Path, help="build the scenes and runs in this folder (kept)")
     parser.add_argument("--cache", type=Path, default=RESULTS / "cache", help="where the tile is built and kept")
     parser.add_argument("--repeats", type=int, default=2, help="runs of each scene, alternating (the best counts)")
+    parser.add_argument("--cube", action="store_true", help="also init and run with the tile as an ISIS3 cube")
     args = parser.parse_args()
     t0 = time.perf_counter()
     tile = cached_tile(args.cache)
@@ -99,28 +108,37 @@ def main() -> dict:
     root = args.keep or Path(tempfile.mkdtemp(prefix="gisslip_themis_"))
     env = {**os.environ, "GISSLIP_PROGRESS": "lines", "GISSLIP_CACHE": str(root / "cache")}
     result: dict = {"tile": str(tile), "tile_bytes": tile.stat().st_size, "tile_ready_s": round(t_tile, 1)}
-    for label, ti in (("sample", SAMPLE / "themis_ti.tif"), ("tile", tile)):
+    sources = {"sample": SAMPLE / "themis_ti.tif", "tile": tile}
+    if args.cube:
+        t0 = time.perf_counter()
+        sources["cube"] = cached_cube(args.cache, tile)
+        result.update(cube=str(sources["cube"]), cube_bytes=sources["cube"].stat().st_size,
+                      cube_ready_s=round(time.perf_counter() - t0, 1))
+    for label, ti in sources.items():
         scene = root / f"scene_{label}"
         shutil.rmtree(scene, ignore_errors=True)
         shutil.rmtree(root / "cache", ignore_errors=True)  # the init makes its views afresh
-        s, mib, _ = child(init_args(scene, ti), env)
+        s, mib, _, read = child(init_args(scene, ti), env)
         result[f"init_{label}_s"], result[f"init_{label}_rss_mib"] = round(s, 2), round(mib, 1)
-    # runs alternate (sample, tile, sample, tile, ...): the best time of each, the highest peak
+        result[f"init_{label}_read_mib"] = round(read / 2**20, 1)
+    # runs alternate (sample, tile, [cube,] sample, ...): the best time of each, the highest peak
     for repeat in range(args.repeats):
-        for label in ("sample", "tile"):
+        for label in sources:
             run = root / f"run_{label}"
             shutil.rmtree(run, ignore_errors=True)
-            s, mib, stdout = child(["run", str(root / f"scene_{label}"), "-o", str(run)], env)
+            s, mib, stdout, read = child(["run", str(root / f"scene_{label}"), "-o", str(run)], env)
             if repeat == 0 or s < result[f"run_{label}_s"]:
                 result[f"run_{label}_s"], result[f"run_{label}_steps_s"] = round(s, 2), steps_of(stdout)
             result[f"run_{label}_rss_mib"] = max(round(mib, 1), result.get(f"run_{label}_rss_mib", 0.0))
+            result[f"run_{label}_read_mib"] = round(read / 2**20, 1)
             result.setdefault(f"run_{label}_all_s", []).append(round(s, 2))
-    for label in ("sample", "tile"):
+    for label in sources:
         run = root / f"run_{label}"
         gpkg = run / "gisslip_run.gpkg"
         if gpkg.exists():
             result[f"export_{label}_bytes"] = gpkg.stat().st_size
             result[f"export_{label}_coverages"] = coverages(gpkg)
+            result[f"export_{label}_s"] = result[f"run_{label}_steps_s"].get("export")
         table = run / "training_table.csv"
         if table.exists():
             import pandas as pd
@@ -131,11 +149,11 @@ def main() -> dict:
             result[f"run_{label}_table2_rmse"] = json.loads(table2.read_text())["rmse"]
     with __import__("rasterio").open(SAMPLE / "dtm.tif") as ds:
         scene_bounds = list(ds.bounds)
-    tile_cov = result.get("export_tile_coverages", {})
     result.update({
         "scene_bounds": scene_bounds,
-        "export_clipped_to_scene": bool(tile_cov) and all(
-            max(abs(a - b) for a, b in zip(c["bounds"], scene_bounds, strict=True)) < 100.0 for c in tile_cov.values()),
+        "export_clipped_to_scene": {label: bool(result.get(f"export_{label}_coverages")) and all(
+            max(abs(a - b) for a, b in zip(c["bounds"], scene_bounds, strict=True)) < 1e-6
+            for c in result[f"export_{label}_coverages"].values()) for label in sources},
         "init_ratio_to_goal_s": result["init_tile_s"] / GOAL_INIT_S,
         "init_ratio_to_goal_rss": result["init_tile_rss_mib"] / GOAL_INIT_MIB,
         "run_ratio_tile_to_sample": result["run_tile_s"] / result["run_sample_s"],
@@ -146,10 +164,11 @@ def main() -> dict:
         "cpu_count": os.cpu_count()})
     write_results("bench_themis_tile", result)
     print(f"tile: {tile} ({result['tile_bytes'] / 2**30:.2f} GiB, ready in {t_tile:.0f} s)")
-    for label in ("sample", "tile"):
-        print(f"{label:>6}: init {result[f'init_{label}_s']:.2f} s {result[f'init_{label}_rss_mib']:.0f} MiB; "
-              f"run {result[f'run_{label}_s']:.1f} s {result[f'run_{label}_rss_mib']:.0f} MiB; "
-              f"export {result.get(f'export_{label}_bytes', 0) / 2**20:.1f} MiB")
+    for label in sources:
+        print(f"{label:>6}: init {result[f'init_{label}_s']:.2f} s {result[f'init_{label}_rss_mib']:.0f} MiB "
+              f"(read {result[f'init_{label}_read_mib']:.0f} MiB); run {result[f'run_{label}_s']:.1f} s "
+              f"{result[f'run_{label}_rss_mib']:.0f} MiB (read {result[f'run_{label}_read_mib']:.0f} MiB); "
+              f"export {result.get(f'export_{label}_bytes', 0) / 2**20:.1f} MiB in {result.get(f'export_{label}_s')} s")
     print(f"run with the tile / with the sample's raster: {result['run_ratio_tile_to_sample']:.2f} (goal <= 1.25); "
           f"export clipped to the scene: {result['export_clipped_to_scene']}")
     if args.keep is None:

@@ -51,7 +51,7 @@ def _manifest_path(path: Path, folder: Path) -> str:
 def run(args: argparse.Namespace) -> int:
     from gisslip.errors import InputError
     from gisslip.layer import get_plugin
-    from gisslip.overwrite import refuse_overwrite
+    from gisslip.overwrite import input_file, refuse_overwrite
     from gisslip.pipeline import ChainConfig
     from gisslip.scene import MANIFEST_NAME, Scene, write_manifest
 
@@ -82,6 +82,6 @@ def run(args: argparse.Namespace) -> int:
     scene = Scene.open(folder)
     print(f"init: wrote {manifest} ({len(scene.layers)} layers, CRS {scene.crs.name})")
     for layer_name, opened in scene.layers.items():
-        print(f"  {layer_name:<16} {opened.plugin:<16} {Path(str(opened.path)).resolve()}")
+        print(f"  {layer_name:<16} {opened.plugin:<16} {Path(str(input_file(opened))).resolve()}")
     print(f"next: gisslip run {folder} -o RUN_DIR")
     return 0
