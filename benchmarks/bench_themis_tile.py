@@ -1,19 +1,22 @@
 """Benchmark a THEMIS mosaic tile of the published size used in place (issue 23, item 4).
 
 The tile (``themis_tile.py``: 35,565 x 17,783 float32, LZW, 256 x 256 tiles, about 2.6 GB, Mars
-equirectangular; the sample's own THEMIS TI resampled into the part under the sample scene)
-is built once and cached (``benchmarks/results/cache/``, or ``--cache DIR``). Two scenes are
-made with ``gisslip init`` from the sample's files, one with the sample's ``themis_ti.tif``,
-one with the tile; then ``gisslip run`` of each (the whole chain, the GeoPackage export
-included), alternating, ``--repeats`` times (the first run of a machine also compiles the
-kernels: the best time of each counts), each in a fresh process, measured alone (wall time;
-peak RSS of that child from ``os.wait4``). The exported GeoPackage of the tile's run is opened with GDAL: every raster
-coverage's extent is checked against the scene's (the DTM's) and its size recorded.
+equirectangular; under the sample scene, cells that warp back to the sample's own THEMIS TI)
+is built once and cached (``benchmarks/results/cache/``, or ``--cache DIR``); ``--cube`` adds
+the tile as an ISIS3 cube (the masters' format, raw, 2.4 GiB), cached too. Scenes are made
+with ``gisslip init`` from the sample's files, one with the sample's ``themis_ti.tif``, one
+with the tile (and one with the cube); then ``gisslip run`` of each (the whole chain, the
+GeoPackage export included), alternating, ``--repeats`` times (the first run on a machine
+also compiles the kernels: the best time of each counts), each in a fresh process measured
+alone: wall time, the child's own peak RSS (VmHWM) and the bytes it read (``rchar``: every
+file, PROJ's database included; a whole read of the tile would add 2.4 GiB). Every raster
+coverage of each exported GeoPackage is opened with GDAL and its extent compared with the
+scene's (the DTM's); its size is recorded.
 
 Goals: ``init`` with the tile <= 5 s and <= 500 MiB; ``run`` with the tile <= 1.25 x the run
 with the sample's raster, peak RSS <= 1 GiB; every exported raster clipped to the scene.
 
-Run: ``.venv/bin/python benchmarks/bench_themis_tile.py [--keep DIR] [--cache DIR]``
+Run: ``.venv/bin/python benchmarks/bench_themis_tile.py [--keep DIR] [--cache DIR] [--cube]``
 (writes benchmarks/results/bench_themis_tile.json).
 """
 
@@ -41,9 +44,12 @@ LAYER_FILES = {"dtm": "dtm.tif", "ortho": "ortho.tif", "classes": "terrain_class
                "footprints": "gts_footprints.gpkg", "gts": "gts_series.csv.gz"}
 
 
-#: ``python -m gisslip.cli`` that, at exit, writes the bytes it read (``rchar`` of /proc/self/io) to stderr.
+#: ``python -m gisslip.cli`` that, at exit, writes to stderr the bytes it read (``rchar`` of
+#: /proc/self/io) and its peak RSS (``VmHWM``: afresh at exec, where ``ru_maxrss`` keeps the
+#: forking parent's, and this parent's GDAL block cache is full from building the tile).
 CLI = ("import atexit, runpy, sys\n"
-       "atexit.register(lambda: sys.stderr.write('\\n' + open('/proc/self/io').read()))\n"
+       "atexit.register(lambda: sys.stderr.write('\\n' + open('/proc/self/io').read()"
+       " + open('/proc/self/status').read()))\n"
        "sys.argv[0] = 'gisslip'\n"
        "runpy.run_module('gisslip.cli', run_name='__main__', alter_sys=True)\n")
 
@@ -54,7 +60,7 @@ def child(args: list[str], env: dict[str, str]) -> tuple[float, float, str, int]
     t0 = time.perf_counter()
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         proc = subprocess.Popen([sys.executable, "-c", CLI, *args], env=env, stdout=out, stderr=err, text=True)
-        _, status, usage = os.wait4(proc.pid, 0)
+        _, status, _ = os.wait4(proc.pid, 0)
         proc.returncode = os.waitstatus_to_exitcode(status)
         seconds = time.perf_counter() - t0
         out.seek(0), err.seek(0)
@@ -63,7 +69,8 @@ def child(args: list[str], env: dict[str, str]) -> tuple[float, float, str, int]
         print(stdout[-3000:], stderr[-3000:])
         raise SystemExit(f"gisslip {args[0]} failed (exit {proc.returncode})")
     read = next(int(ln.split()[1]) for ln in stderr.splitlines() if ln.startswith("rchar:"))
-    return seconds, usage.ru_maxrss / 1024, stdout, read
+    peak_kib = next(int(ln.split()[1]) for ln in stderr.splitlines() if ln.startswith("VmHWM:"))
+    return seconds, peak_kib / 1024, stdout, read
 
 
 def init_args(folder: Path, ti: Path) -> list[str]:
