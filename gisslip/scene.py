@@ -70,12 +70,12 @@ class Scene:
         #: The scene's extent: its DTM's bounds (None without a DTM). Rasters reaching beyond
         #: it are seen only under it (:meth:`RasterLayer.warped` with ``bounds``).
         self.extent: tuple[float, float, float, float] | None = None
-        if dtm is not None:
-            self._layers[dtm] = self._in_scene_crs(dtm, layers[dtm])
-            self.extent = self._layers[dtm].bounds
-        for layer_name, layer in layers.items():
-            if layer_name != dtm:
-                self._layers[layer_name] = self._in_scene_crs(layer_name, layer)
+        dtm_view = None if dtm is None else self._in_scene_crs(dtm, layers[dtm])
+        if dtm_view is not None:
+            self.extent = dtm_view.bounds
+        for layer_name, layer in layers.items():  # in the given order
+            self._layers[layer_name] = (dtm_view if dtm_view is not None and layer_name == dtm
+                                        else self._in_scene_crs(layer_name, layer))
 
     def _in_scene_crs(self, name: str, layer: Layer) -> Layer:
         """A layer in the scene CRS: vectors reprojected; rasters in another CRS, or reaching

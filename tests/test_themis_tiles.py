@@ -114,11 +114,13 @@ def dtm(tmp_path, monkeypatch) -> Path:
 
 
 def open_scene(dtm: Path, tile: Path) -> Scene:
-    layers = {"dtm": get_plugin("hirise_dtm").open(dtm, name="dtm"),
-              "themis_ti": get_plugin("themis_ti").open(tile, name="themis_ti")}
+    layers = {"themis_ti": get_plugin("themis_ti").open(tile, name="themis_ti"),
+              "dtm": get_plugin("hirise_dtm").open(dtm, name="dtm")}
     with rasterio.open(tile) as ds:  # opening a tile reads none of its cells; a small raster is checked then
         assert layers["themis_ti"].values_checked is (ds.width * ds.height <= 2048 * 2048)
-    return Scene.from_layers(layers)
+    scene = Scene.from_layers(layers)
+    assert list(scene) == ["themis_ti", "dtm"]  # the DTM's extent is taken first, the order kept
+    return scene
 
 
 def points_in(scene: Scene, n: int = 200) -> np.ndarray:
