@@ -6,10 +6,11 @@ is built once and cached (``benchmarks/results/cache/``, or ``--cache DIR``); ``
 the tile as an ISIS3 cube (the masters' format, raw, 2.4 GiB), cached too. Scenes are made
 with ``gisslip init`` from the sample's files, one with the sample's ``themis_ti.tif``, one
 with the tile (and one with the cube); then ``gisslip run`` of each (the whole chain, the
-GeoPackage export included), alternating, ``--repeats`` times (the first run on a machine
-also compiles the kernels: the best time of each counts), each in a fresh process measured
-alone: wall time, the child's own peak RSS (VmHWM) and the bytes it read (``rchar``: every
-file, PROJ's database included; a whole read of the tile would add 2.4 GiB). Every raster
+GeoPackage export included), after one run not counted (it fills the cache of thermal
+lookup tables and compiles the kernels), alternating, ``--repeats`` times (the best time of
+each counts), each in a fresh process measured alone: wall time, the child's own peak RSS
+(VmHWM) and the bytes it read (``rchar``: every file, PROJ's database included; a whole read
+of the tile would add 2.4 GiB). Every raster
 coverage of each exported GeoPackage is opened with GDAL and its extent compared with the
 scene's (the DTM's); its size is recorded.
 
@@ -128,7 +129,11 @@ def main() -> dict:
         s, mib, _, read = child(init_args(scene, ti), env)
         result[f"init_{label}_s"], result[f"init_{label}_rss_mib"] = round(s, 2), round(mib, 1)
         result[f"init_{label}_read_mib"] = round(read / 2**20, 1)
-    # runs alternate (sample, tile, [cube,] sample, ...): the best time of each, the highest peak
+    # a first run, not counted, builds what every later run reuses (the thermal lookup tables
+    # in the cache, the compiled kernels); then runs alternate (sample, tile, [cube,] sample,
+    # ...): the best time of each, the highest peak
+    s, _, _, _ = child(["run", str(root / "scene_sample"), "-o", str(root / "run_warmup")], env)
+    result["run_warmup_s"] = round(s, 2)
     for repeat in range(args.repeats):
         for label in sources:
             run = root / f"run_{label}"
