@@ -42,6 +42,7 @@ from gisslip.errors import InputError
 from gisslip.overwrite import refuse_overwrite
 from gisslip.progress import bar
 from gisslip.samplegen_files import write_layers, write_raster_layer, write_sample_manifest, write_truth
+from gisslip.samplegen_products import write_sample_products
 
 __all__ = ["SampleConfig", "SiteSpec", "TABLE_I", "build_sample", "loose_slip_pct", "compact_slip_pct"]
 
@@ -227,6 +228,7 @@ def build_sample(out_dir: str | os.PathLike[str], traverse_path: str | os.PathLi
                    {"ortho": ortho, "classes": classes, "themis": themis, "ti_fine": ti_fine}, config.themis_res_m)
     write_truth(out, config, grid, sites, site_ti)
     write_sample_manifest(out)
+    write_sample_products(out)  # the sols again as REMS RMD and ADR products, under rems/
     progress.update()
     progress.close()
     return out
