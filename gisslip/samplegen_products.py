@@ -184,9 +184,9 @@ def write_sample_products(sample_dir: str | os.PathLike[str], templates_dir: str
     lsol, lsec = parse_sol_time(field_bytes(first, templates.rmd_label.table(0).field("LMST")), LMST_LAYOUT)
     anchor = (templates.first_timestamp, float(lsol[0]) * _DAY + float(lsec[0]))
     scene = Scene.open(sample)
-    poses, crs = scene["poses"].data, scene.crs
-    seen = scene["gts_footprints"].data[["footprint_id", "pose_id"]]
-    series = scene["gts_series"].data
+    layers: dict[str, Any] = {name: scene[name] for name in ("poses", "gts_footprints", "gts_series")}
+    poses, crs, series = layers["poses"].data, scene.crs, layers["gts_series"].data
+    seen = layers["gts_footprints"].data[["footprint_id", "pose_id"]]
     by_pose = dict(zip(seen["pose_id"], seen["footprint_id"], strict=True))
     groups = dict(tuple(series.groupby("footprint_id")))
     written, index = [], pd.Series(0, index=poses.index)

@@ -84,13 +84,16 @@ def test_products_read_back_as_the_samples_series_and_poses():
 
 
 def test_chain_from_the_products_gives_the_footprints_and_tis_of_the_csvs(tmp_path):
-    """Tolerances: the ADR writes positions to 0.01 m and angles to 0.01 deg (so poses agree
-    to 0.7 cm and 0.005 deg, and footprints cast from them to a few cm, more where a footprint
-    lies far out at a grazing view: the largest two, 700 and 1,100 m2, moved 7 and 8 cm when this was
-    written); the RMD's LTST has whole seconds (0.5 s); the chain takes Ls from the
-    unrounded sol and the elevation from the DTM under the footprint's centre (the CSVs carry
-    Ls to 0.01 deg and the footprint's mean elevation, < 1 m apart: < 0.1 Pa, under the fit's
-    2 Pa rounding). Measured: TIs within 0.15 %."""
+    """Tolerances: the ADR writes positions to 0.01 m and angles to 0.01 deg, so the poses
+    agree to 0.7 cm and 0.005 deg. The footprints cast from them agree to a few cm: the cast
+    answers steeply to the attitude where the view meets the DTM at a grazing angle (adding
+    0.004 deg to the CSV poses' pitch alone moves the footprints' centres by 7 mm in the
+    median, up to 4 cm, and one by 0.9 m); from the products they moved 8 mm in the median
+    and 8 cm at most when this was written. The RMD's LTST has whole seconds (0.5 s); the
+    chain takes Ls from the unrounded sol and the elevation from the DTM under the
+    footprint's centre (the CSVs carry Ls to 0.01 deg and the footprint's mean elevation,
+    < 1 m apart: < 0.1 Pa, under the fit's 2 Pa rounding). Measured: TIs within 0.15 %,
+    albedos within 0.0002."""
     import geopandas as gpd
 
     from gisslip.pipeline import ChainConfig, run_chain
