@@ -165,7 +165,8 @@ def _pose_rows(sol: int, series: Any, anchor: tuple[float, float]) -> dict[str, 
 def write_sample_products(sample_dir: str | os.PathLike[str], templates_dir: str | os.PathLike[str] | None = None
                           ) -> list[Path]:
     """Write the sample's sols as RMD and ADR products under ``sample_dir/rems`` (see the
-    module notes); returns the RMD PDS4 labels written, in sol order.
+    module notes); returns the RMD PDS4 labels written, in sol order. Products there that
+    this build did not write (an earlier build's, of other sols) are removed.
 
     ``templates_dir`` holds sol 4803's real labels and rows (default: the repository's
     ``tests/data/pds/rems``; :func:`gisslip.samplegen_rems.sample_templates`).
@@ -200,4 +201,14 @@ def write_sample_products(sample_dir: str | os.PathLike[str], templates_dir: str
         rmd_label, _ = write_products(folder, templates, day)
         _gzip_tables(folder, day.product_id)
         written.append(rmd_label)
+    _remove_stale(sample / SAMPLE_PRODUCTS_DIR, written)
     return written
+
+
+def _remove_stale(root: Path, written: list[Path]) -> None:
+    """Products of an earlier build that this one did not write (another seed's ids) go:
+    ``init --rems`` would read every product under the folder."""
+    keep = {p.stem.replace("RMD", kind) for p in written for kind in ("RMD", "ADR")}
+    for p in root.glob("SOL_*/SOL*/RME_*"):
+        if p.name.split(".")[0] not in keep:
+            p.unlink()

@@ -120,3 +120,20 @@ def test_chain_from_the_products_gives_the_footprints_and_tis_of_the_csvs(tmp_pa
     assert a["ti"].notna().all() and b["ti"].notna().all()
     assert np.abs(a["ti"] / b["ti"] - 1).max() < 0.005
     assert np.abs(a["albedo"] - b["albedo"]).max() < 0.002
+
+
+def test_products_rebuild_byte_identical_and_stale_ones_go(tmp_path):
+    from gisslip.samplegen_products import write_sample_products
+
+    for p in SAMPLE.iterdir():
+        if p.is_file():
+            (tmp_path / p.name).symlink_to(p)
+    stale = tmp_path / "rems" / "SOL_00000_00099" / "SOL00001" / "RME_000000001RMD00010000000_______P1.xml"
+    stale.parent.mkdir(parents=True)
+    stale.write_text("an earlier build's")
+    written = write_sample_products(tmp_path)
+    assert len(written) == 95 and not stale.exists()
+    mine = sorted(p.relative_to(tmp_path / "rems") for p in (tmp_path / "rems").rglob("*") if p.is_file())
+    theirs = sorted(p.relative_to(PRODUCTS) for p in PRODUCTS.rglob("*") if p.is_file())
+    assert mine == theirs and len(mine) == 95 * 6
+    assert all((tmp_path / "rems" / p).read_bytes() == (PRODUCTS / p).read_bytes() for p in mine)
