@@ -171,7 +171,6 @@ def write_sample_products(sample_dir: str | os.PathLike[str], templates_dir: str
     ``templates_dir`` holds sol 4803's real labels and rows (default: the repository's
     ``tests/data/pds/rems``; :func:`gisslip.samplegen_rems.sample_templates`).
     """
-    import pandas as pd
 
     from gisslip.pds_table import field_bytes
     from gisslip.rems_products import LMST_LAYOUT, parse_sol_time
@@ -190,8 +189,7 @@ def write_sample_products(sample_dir: str | os.PathLike[str], templates_dir: str
     seen = layers["gts_footprints"].data[["footprint_id", "pose_id"]]
     by_pose = dict(zip(seen["pose_id"], seen["footprint_id"], strict=True))
     groups = dict(tuple(series.groupby("footprint_id")))
-    written, index = [], pd.Series(0, index=poses.index)
-    index[:] = poses.groupby("sol").cumcount().to_numpy()
+    written, index = [], poses.groupby("sol").cumcount()  # a second pose on a sol: product ...0000001
     for i, pose in poses.sort_values(["sol", "pose_id"], kind="stable").iterrows():  # poses, not rows: ~100
         sol = int(pose["sol"])
         obs = groups.get(by_pose.get(pose["pose_id"], None), series.iloc[:0])
