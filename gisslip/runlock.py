@@ -9,7 +9,8 @@ run half rewritten.
 The lock is ``flock(2)`` on ``DIR/.gisslip.lock``: a killed holder's lock is released with
 its process, so a lock never goes stale, whatever the file still says. The file holds the
 holder's pid, its start time and its command, to name it to the next comer and to let the
-holder's own nested calls (the chain's export step) pass. ``flock`` does not reach across
+holder's own nested calls (the chain's export step) pass; a writer removes it as it leaves
+(and a folder it made and left empty), and a lock taken on a file so removed is dropped. ``flock`` does not reach across
 NFS hosts: give each host its own run folder.
 """
 
@@ -65,36 +66,55 @@ def _busy_message(run_dir: Path, who: dict[str, str] | None, action: str) -> str
             f"{action}")
 
 
+def _open_lock(path: Path, mode: int) -> int | None:
+    """A descriptor of the lock file (created for a writer; None: a reader finds none)."""
+    nofollow = getattr(os, "O_NOFOLLOW", 0)
+    if mode == fcntl.LOCK_EX:
+        return os.open(path, os.O_RDWR | os.O_CREAT | nofollow, 0o644)
+    try:
+        return os.open(path, os.O_RDONLY | nofollow)
+    except FileNotFoundError:
+        return None
+
+
+def _is_current(fd: int, path: Path) -> bool:
+    """Is the locked file still the one at ``path``? A leaving writer removes it, so a lock
+    taken on the removed file locks nothing."""
+    try:
+        st, now = os.fstat(fd), os.stat(path, follow_symlinks=False)
+    except FileNotFoundError:
+        return False
+    return (st.st_dev, st.st_ino) == (now.st_dev, now.st_ino)
+
+
 @contextlib.contextmanager
 def _locked(run_dir: Path, mode: int, wait_s: float, action: str) -> Iterator[int | None]:
     """Hold ``flock(mode)`` on the folder's lock file; yields its descriptor, or None when
     this process holds the writer lock already (a nested call) or, for a reader, when the
-    folder has no lock file (no writer ever ran: nothing is created in a folder only read)."""
+    folder has no lock file (no writer at work: nothing is created in a folder only read)."""
     path = run_dir / LOCK_NAME
-    nofollow = getattr(os, "O_NOFOLLOW", 0)
-    if mode == fcntl.LOCK_EX:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | nofollow, 0o644)
-    else:
-        try:
-            fd = os.open(path, os.O_RDONLY | nofollow)
-        except FileNotFoundError:
+    deadline = time.monotonic() + wait_s
+    while True:
+        fd = _open_lock(path, mode)
+        if fd is None:
             yield None
             return
+        try:
+            fcntl.flock(fd, mode | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            who = holder(run_dir)
+            if who is not None and who["id"] == _identity():
+                yield None  # the writer is this process: its own steps pass
+                return
+            if time.monotonic() >= deadline:
+                raise RunFolderBusy(f"{run_dir}: {_busy_message(run_dir, who, action)}") from None
+            time.sleep(POLL_S)
+            continue
+        if _is_current(fd, path):
+            break
+        os.close(fd)  # taken on a file its writer removed as it left: try the new one
     try:
-        deadline = time.monotonic() + wait_s
-        while True:
-            try:
-                fcntl.flock(fd, mode | fcntl.LOCK_NB)
-                break
-            except BlockingIOError:
-                who = holder(run_dir)
-                if who is not None and who["id"] == _identity():
-                    yield None  # the writer is this process: its own steps pass
-                    return
-                if time.monotonic() >= deadline:
-                    raise RunFolderBusy(f"{run_dir}: {_busy_message(run_dir, who, action)}") from None
-                time.sleep(POLL_S)
         yield fd
     finally:
         os.close(fd)  # releases the lock
@@ -113,17 +133,26 @@ def writer_lock(run_dir: str | os.PathLike[str], *, wait_s: float = 0.0) -> Iter
     folder, after waiting up to ``wait_s`` seconds for it.
     """
     run_dir = Path(run_dir)
-    with _locked(run_dir, fcntl.LOCK_EX, wait_s, "wait for it to finish (or stop it), then run again") as fd:
-        if fd is None:
-            yield
-            return
-        command = " ".join(["gisslip", *sys.argv[1:2]])
-        _note(fd, f"{_identity()}\n{time.strftime('%Y-%m-%dT%H:%M:%S')}\n{command}\n")
-        try:
-            yield
-        finally:
+    made = not run_dir.exists()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        with _locked(run_dir, fcntl.LOCK_EX, wait_s, "wait for it to finish (or stop it), then run again") as fd:
+            if fd is None:
+                yield
+                return
+            command = " ".join(["gisslip", *sys.argv[1:2]])
+            _note(fd, f"{_identity()}\n{time.strftime('%Y-%m-%dT%H:%M:%S')}\n{command}\n")
+            try:
+                yield
+            finally:
+                # removed while still held: the next writer's lock on the old file is refused
+                # by its check (_is_current), so no two ever hold one
+                with contextlib.suppress(OSError):
+                    (run_dir / LOCK_NAME).unlink()
+    finally:
+        if made:  # a writer that wrote nothing leaves no folder behind
             with contextlib.suppress(OSError):
-                _note(fd, "")  # the holder leaves; the file stays (removing it would race the next)
+                run_dir.rmdir()
 
 
 @contextlib.contextmanager
