@@ -91,15 +91,17 @@ def test_cli_stops_on_interrupt_even_when_its_parent_had_the_signal_blocked(scen
             proc.wait()
 
 
-def test_cli_warns_when_serving_beyond_loopback(capsys):
-    """(Tested without binding 0.0.0.0: a test's servers listen on loopback only.)"""
+def test_cli_warns_when_serving_beyond_loopback_without_a_token(capsys):
+    """(Serving off loopback, with and without a token, is tested in test_viewer_access.py.)"""
     from gisslip.cli._viewer_server import warn_if_exposed
 
     warn_if_exposed("127.0.0.1")
+    warn_if_exposed("0.0.0.0")  # a random token: no warning
+    warn_if_exposed("127.0.0.1", False)
     assert capsys.readouterr().err == ""
-    warn_if_exposed("0.0.0.0")
+    warn_if_exposed("0.0.0.0", False)
     err = capsys.readouterr().err
-    assert "0.0.0.0" in err and "no authentication" in err
+    assert "0.0.0.0" in err and "without a token" in err
 
 
 def test_cli_per_browser_with_level_of_detail_builds_the_pyramid_in_the_cache_and_serves(scene_dir, tmp_path):

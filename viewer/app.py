@@ -55,7 +55,7 @@ class Viewer(Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, Level
         A run folder: its layers (fitted footprints, matched drives, risk maps) are added to
         the scene, and its default model is used unless ``model`` is given.
     host : str
-        Interface to bind; loopback by default (the viewer has no authentication).
+        Interface to bind; loopback by default.
     port : int
         TCP port; 0 picks a free one (read it back from :attr:`url`).
     model : MixtureOfExperts, optional
@@ -78,6 +78,11 @@ class Viewer(Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, Level
         ``~/.cache/gisslip/viewer_tiles``.
     lod_tiles : int
         Most terrain tiles shown at once (128 x 128 cells each; 64 is about a million vertices).
+    token : str or bool, optional
+        The token every HTTP request and websocket must carry (:mod:`gisslip.viewer.access`;
+        :attr:`url` has it). None (default): a random one off loopback, none on loopback; a
+        string: that token; True: a random one on any host; False: none (anyone who can reach
+        the address is served).
 
     Examples
     --------
@@ -91,8 +96,11 @@ class Viewer(Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, Level
     def __init__(self, scene: Any, *, run: Any = None, host: str = "127.0.0.1", port: int = 0, model: Any = None,
                  triangle_budget: int = DEFAULT_TRIANGLE_BUDGET, slip_limit_pct: float = 30.0,
                  per_browser: bool = True, lod: bool | None = None,
-                 tile_cache: str | os.PathLike[str] | None = None, lod_tiles: int = 64) -> None:
+                 tile_cache: str | os.PathLike[str] | None = None, lod_tiles: int = 64,
+                 token: str | bool | None = None) -> None:
         from gisslip.scene import Scene
+
+        from .access import check_token, new_token
 
         if run is not None and not hasattr(run, "run_layers"):
             from gisslip.run import Run
@@ -104,6 +112,10 @@ class Viewer(Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, Level
                          per_browser=per_browser, lod=lod, tile_cache=tile_cache, lod_tiles=lod_tiles)
         self.run = run
         self.model = model
+        if isinstance(token, str):
+            self.token = check_token(token, source="token")
+        elif token or (token is None and not is_loopback(host)):
+            self.token = new_token()
         if model is not None:
             self.models["model (given)"] = model
         elif run is not None:
@@ -122,15 +134,26 @@ class Viewer(Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, Level
             raise RuntimeError(NOT_STARTED)
         host = self.server.get_host()
         shown = f"[{host}]" if ":" in host else host
-        return f"http://{shown}:{self.server.get_port()}/"
+        query = f"?token={self.token}" if self.token else ""
+        return f"http://{shown}:{self.server.get_port()}/{query}"
 
     def start(self) -> Viewer:
         """Prepare the scene, start the server, build the GUI and send every node; returns self."""
+        from .access import TokenGate
         from .server import MemoryJanitor, check_listening_port, start_server
 
         t0 = time.perf_counter()
         self._prepare()
-        server = start_server(self.host, self._port)
+        gate = TokenGate(self.token) if self.token else None
+        if gate is not None:
+            gate.install()  # the token out of websockets' log records
+        try:
+            server = start_server(self.host, self._port, gate)
+        except BaseException:
+            if gate is not None:
+                gate.uninstall()
+            raise
+        self._gate = gate
         self.server = server
         self.port_note = check_listening_port(self._port, server.get_port())
         self._janitor = MemoryJanitor().start()
@@ -231,6 +254,9 @@ class Viewer(Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, Level
         if server is not None:
             with contextlib.redirect_stdout(io.StringIO()):
                 server.stop()
+        if self._gate is not None:
+            self._gate.uninstall()
+            self._gate = None
 
     def serve_forever(self) -> None:
         """Serve until Ctrl-C (or :meth:`stop` from another thread), then stop."""

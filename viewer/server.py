@@ -1,5 +1,6 @@
 """The viser server behind the viewer, with what viser 1.1 leaves to its host application:
-an Origin check on every websocket handshake, and memory handed back when a client leaves.
+an Origin check on every websocket handshake, a token off loopback (``access``), and memory
+handed back when a client leaves.
 
 Why the handshake needs a check: a browser lets any web page open a websocket to
 ``127.0.0.1``, and sends the page's own origin in the ``Origin`` header. Without a check, a
@@ -9,6 +10,9 @@ the address the browser used to load the viewer itself (``Origin == "http://" + 
 and only for host names that are this server's (loopback names, the ``--host`` given, an IP
 literal), which also refuses DNS-rebinding names. A handshake without ``Origin`` comes from
 a program, not a page (browsers always send it), and is accepted.
+
+The same hook refuses, when the viewer has a token (off loopback), every HTTP request and
+websocket handshake that does not carry it (see :mod:`gisslip.viewer.access`).
 
 viser offers no hook into its websocket handshake, so :func:`start_server` wraps
 ``websockets.asyncio.server.serve`` for the moment viser's server thread calls it (viser
@@ -33,6 +37,8 @@ from typing import Any
 from urllib.parse import urlsplit
 
 from gisslip.net import loopback_names, parse_port, resolve_host
+
+from .access import TokenGate
 
 __all__ = ["start_server", "origin_allowed", "release_freed_memory", "check_listening_port", "MemoryJanitor",
            "resident_bytes"]
@@ -72,23 +78,30 @@ def origin_allowed(origin: str | None, host_header: str | None, server_host: str
     return False
 
 
-def _gate(server_host: str, inner: Callable[..., Any] | None) -> Callable[..., Any]:
+def _gate(server_host: str, inner: Callable[..., Any] | None, token: TokenGate | None) -> Callable[..., Any]:
     def process_request(connection: Any, request: Any) -> Any:
-        if request.headers.get("Upgrade", "").lower() == "websocket" and not origin_allowed(
-                request.headers.get("Origin"), request.headers.get("Host"), server_host):
+        websocket = request.headers.get("Upgrade", "").lower() == "websocket"
+        if websocket and not origin_allowed(request.headers.get("Origin"), request.headers.get("Host"), server_host):
             return connection.respond(http.HTTPStatus.FORBIDDEN, "gisslip viewer: websocket Origin not allowed\n")
-        return inner(connection, request) if inner is not None else None
+        port = connection.local_address[1]
+        where = token.presented(request.path, request.headers, port) if token is not None else None
+        if token is not None and where is None:
+            return token.refusal(connection, websocket)
+        response = inner(connection, request) if inner is not None else None
+        if token is not None and where == "query" and response is not None:
+            response.headers["Set-Cookie"] = token.set_cookie(port)  # the page's own requests carry it
+        return response
     return process_request
 
 
 @contextlib.contextmanager
-def _origin_checked_serve(server_host: str) -> Iterator[None]:
+def _origin_checked_serve(server_host: str, token: TokenGate | None) -> Iterator[None]:
     import websockets.asyncio.server as ws_server
 
     original = ws_server.serve
 
     def serve(handler: Any, *args: Any, process_request: Any = None, **kwargs: Any) -> Any:
-        return original(handler, *args, process_request=_gate(server_host, process_request), **kwargs)
+        return original(handler, *args, process_request=_gate(server_host, process_request, token), **kwargs)
 
     ws_server.serve = serve  # type: ignore[misc, assignment]
     try:
@@ -97,8 +110,10 @@ def _origin_checked_serve(server_host: str) -> Iterator[None]:
         ws_server.serve = original  # type: ignore[misc]
 
 
-def start_server(host: str, port: int) -> Any:
-    """Start a ``viser.ViserServer`` on ``host``/``port`` that refuses foreign websocket origins.
+def start_server(host: str, port: int, token: TokenGate | None = None) -> Any:
+    """Start a ``viser.ViserServer`` on ``host``/``port`` that refuses foreign websocket origins,
+    and with ``token`` every request (HTTP and websocket) that does not carry it
+    (:mod:`gisslip.viewer.access`).
 
     ``port`` 0 picks a free port; a busy port makes viser take the next free one (read
     ``get_port()``). Raises :class:`~gisslip.errors.InputError` for a port outside 0-65535
@@ -108,7 +123,7 @@ def start_server(host: str, port: int) -> Any:
 
     port = parse_port(port)
     resolve_host(host)
-    with _START_LOCK, _origin_checked_serve(host), contextlib.redirect_stdout(io.StringIO()):
+    with _START_LOCK, _origin_checked_serve(host, token), contextlib.redirect_stdout(io.StringIO()):
         server = viser.ViserServer(host=host, port=port, verbose=False)  # viser prints a banner otherwise
     _large_buffers_from_mmap()
     return server

@@ -7,7 +7,7 @@ import dataclasses
 import time
 from pathlib import Path
 
-from gisslip.cli._viewer_server import add_server_arguments, announce, warn_if_exposed
+from gisslip.cli._viewer_server import add_server_arguments, announce, server_token, warn_if_exposed
 
 NAME = "demo"
 HELP = "run the whole chain on the sample scene (footprints, TI fits, matching, Table II, risk maps, export, viewer)"
@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     print_summary(summary, Path(args.out), total)
     if args.no_viewer:
         return 0
-    return _serve(scene, Path(args.out), args.host, args.port)
+    return _serve(scene, Path(args.out), args.host, args.port, server_token(args))
 
 
 def print_summary(summary: dict, out: Path, total_s: float) -> None:
@@ -82,13 +82,13 @@ def print_summary(summary: dict, out: Path, total_s: float) -> None:
     print(f"\ndone in {total_s:.1f} s ({steps})")
 
 
-def _serve(scene: Path, out: Path, host: str, port: int) -> int:
+def _serve(scene: Path, out: Path, host: str, port: int, token: str | bool | None) -> int:
     from gisslip.run import Run
     from gisslip.viewer import Viewer
 
-    warn_if_exposed(host)
+    warn_if_exposed(host, token)
     run = Run.open(out)
-    viewer = Viewer(run.scene(), run=run, host=host, port=port).start()
+    viewer = Viewer(run.scene(), run=run, host=host, port=port, token=token).start()
     announce(viewer)
     print("serving until Ctrl-C")
     try:

@@ -1,11 +1,11 @@
-"""``gisslip view SCENE [--run DIR] [--host H] [--port N] [--shared-gui]``: the browser viewer."""
+"""``gisslip view SCENE [--run DIR] [--host H] [--port N] [--token T | --no-token] [--shared-gui]``: the viewer."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from gisslip.cli._viewer_server import add_server_arguments, announce, warn_if_exposed
+from gisslip.cli._viewer_server import add_server_arguments, announce, server_token, warn_if_exposed
 
 NAME = "view"
 HELP = "Serve a scene (and a run's outputs) in the browser viewer until interrupted."
@@ -43,8 +43,9 @@ def run(args: argparse.Namespace) -> int:
         scene = run_obj.scene()
     else:
         scene = Scene.open(args.scene)
-    warn_if_exposed(args.host)
-    viewer = Viewer(scene, run=run_obj, host=args.host, port=args.port,
+    token = server_token(args)
+    warn_if_exposed(args.host, token)
+    viewer = Viewer(scene, run=run_obj, host=args.host, port=args.port, token=token,
                     triangle_budget=args.triangles or DEFAULT_TRIANGLE_BUDGET,
                     per_browser=args.per_browser, lod={"auto": None, "on": True, "off": False}[args.lod]).start()
     try:
