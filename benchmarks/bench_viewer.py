@@ -25,16 +25,33 @@
    ``move_all_tiles_s`` until every re-selected tile is;
    ``recolour_visible_s``: the live P(exceed) drape on the visible tiles for a new slip limit,
    median of 5 (goal <= 200 ms); ``peak_rss_mib`` of the process serving it (goal <= 2048).
+4. ``browsers``: the same 10^8-cell scene with a panel per browser (the default), twenty headless
+   Chromium pages (``_browsers.py``, a child process; each page its own context) connected at
+   once: the first page alone, then the other nineteen together. ``first_view_s`` of each page,
+   from its navigation to the last of its own session's terrain tiles received on its websocket
+   (goal <= 5 s each); ``recolour_s``: the live P(exceed) drape of one session recoloured for a new
+   slip limit with all twenty connected, for several sessions (median and worst; goal <= 300 ms);
+   ``server_rss_mib``: the most resident memory of the serving process while they are connected,
+   sampled every 0.1 s (goal <= 4096), and ``rss_after_leave_mib`` once they all left against
+   ``rss_first_client_mib`` + 150 (the first client's alone). Figures also as ratios to the goals.
+
+``python bench_viewer.py [CASE ...]`` runs only the named cases (start, sample_recolour, recolour,
+lod, browsers) and keeps the other cases' figures of the JSON already written;
+``BENCH_VIEWER_KEEP=DIR`` keeps the 10^8-cell scene and its pyramid in DIR between runs.
 
 Prints a summary and writes ``benchmarks/results/bench_viewer.json``.
 """
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -222,19 +239,37 @@ def _rss_mib() -> tuple[float, float]:
     return now / 1024, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def bench_lod(tmp: Path) -> dict:
+class BigScene:
+    """The 10^8-cell scene and its tile pyramid, written and built once for the cases that use it."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp, self.folder, self.write_s, self.build_s = tmp, None, 0.0, 0.0
+
+    def get(self) -> tuple[Path, Path]:
+        from gisslip.scene import Scene
+        from gisslip.viewer import Viewer
+        from gisslip.viewer._synthetic import fit_model
+
+        if self.folder is None and (self.tmp / "scene_10k" / "scene.toml").exists():  # $BENCH_VIEWER_KEEP
+            self.folder = self.tmp / "scene_10k"
+        if self.folder is None:
+            t0 = time.perf_counter()
+            self.folder = _big_scene(self.tmp)
+            self.write_s = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            Viewer(Scene.open(self.folder), model=fit_model(), tile_cache=self.tmp / "tiles").start().stop()
+            self.build_s = time.perf_counter() - t0
+        return self.folder, self.tmp / "tiles"
+
+
+def bench_lod(big: BigScene) -> dict:
     from gisslip.scene import Scene
     from gisslip.viewer import Viewer
     from gisslip.viewer._synthetic import fit_model
     from gisslip.viewer.app import LIVE_PEXC
 
-    t0 = time.perf_counter()
-    folder = _big_scene(tmp)
-    t_write = time.perf_counter() - t0
-    cache, model = tmp / "tiles", fit_model()
-    t0 = time.perf_counter()
-    Viewer(Scene.open(folder), model=model, tile_cache=cache).start().stop()
-    t_build = time.perf_counter() - t0
+    folder, cache = big.get()
+    t_write, t_build, model = big.write_s, big.build_s, fit_model()
     t0 = time.perf_counter()
     viewer = Viewer(Scene.open(folder), model=model, tile_cache=cache).start()
     try:
@@ -269,41 +304,194 @@ def bench_lod(tmp: Path) -> dict:
         viewer.stop()
 
 
+class RssSampler:
+    """The most resident memory of this process, sampled every ``interval_s`` (a daemon thread)."""
+
+    def __init__(self, interval_s: float = 0.1) -> None:
+        self.interval_s, self.max_mib = interval_s, 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            self.max_mib = max(self.max_mib, _rss_mib()[0])
+
+    def start(self) -> RssSampler:
+        self.max_mib = _rss_mib()[0]
+        self._thread.start()
+        return self
+
+    def stop(self) -> float:
+        self._stop.set()
+        self._thread.join()
+        return self.max_mib
+
+
+def _until(cond, timeout: float, what: str) -> float:
+    t0 = time.perf_counter()
+    while not cond():
+        if time.perf_counter() - t0 > timeout:
+            raise TimeoutError(what)
+        time.sleep(0.05)
+    return time.perf_counter() - t0
+
+
+def _session_recolours(viewer, limits=(10, 20, 30, 40, 50)) -> list[float]:
+    """``set_slip_limit`` in several browsers' sessions, the live P(exceed) drape shown in each."""
+    from gisslip.viewer.app import LIVE_PEXC
+
+    times = []
+    for session in list(viewer.sessions.values())[:: max(1, len(viewer.sessions) // 5)]:
+        with viewer._binding.bound(session):
+            viewer.drape_key = LIVE_PEXC
+            viewer.recolour()
+            times += [viewer.set_slip_limit(float(limit)) for limit in limits]
+    return times
+
+
+def bench_browsers(big: BigScene, pages: int = 20, chromium: str = "/usr/bin/chromium") -> dict:
+    """Twenty headless Chromium pages on the 10^8-cell scene, a panel each (see the module doc)."""
+    from gisslip.scene import Scene
+    from gisslip.viewer import Viewer
+    from gisslip.viewer._synthetic import fit_model
+
+    folder, cache = big.get()
+    viewer = Viewer(Scene.open(folder), model=fit_model(), tile_cache=cache).start()
+    proc = None
+    try:
+        tiles, rss_start = len(viewer.visible_tiles()), _rss_mib()[0]
+        sampler = RssSampler().start()
+        proc = subprocess.Popen([sys.executable, str(Path(__file__).with_name("_browsers.py")), viewer.url,
+                                 str(pages), str(tiles), chromium], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                text=True)
+        first = json.loads(proc.stdout.readline())
+        print(f"bench_viewer: first browser {first}", file=sys.stderr)
+        _until(lambda: len(viewer.sessions) == 1, 60, "the first browser's session")
+        time.sleep(2.0)  # its camera's first moves settled
+        rss_first = _rss_mib()[0]
+        proc.stdin.write("\n")
+        proc.stdin.flush()
+        rest = json.loads(proc.stdout.readline())
+        print(f"bench_viewer: the others {rest}; sessions {len(viewer.sessions)}", file=sys.stderr)
+        with contextlib.suppress(TimeoutError):  # the figures say how many came
+            _until(lambda: len(viewer.sessions) == pages, 60, "every browser's session")
+        sessions = len(viewer.sessions)
+        times = _session_recolours(viewer)
+        rss_all, load = _rss_mib()[0], os.getloadavg()
+        proc.stdin.write("\n")
+        proc.stdin.flush()
+        closed = json.loads(proc.stdout.readline())
+        proc.wait(timeout=120)
+        peak = sampler.stop()
+        leave_s = _until(lambda: not viewer.sessions, 120, "every session dropped")
+        goal_after = rss_first + 150
+        with contextlib.suppress(TimeoutError):  # what is left after 30 s is the figure
+            _until(lambda: _rss_mib()[0] <= goal_after, 30, "memory back")
+        rss_after = _rss_mib()[0]
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        viewer.stop()
+    views = [first["first_view_s"], *rest["first_view_s"]]
+    worst = max((v if v is not None else float("inf")) for v in views)
+    rec_med, rec_max = statistics.median(times), max(times)
+    return {"pages": pages, "sessions_connected": sessions, "tiles_per_view": tiles, "goto_errors": rest["errors"],
+            "first_view_s": [None if v is None else round(v, 3) for v in views],
+            "first_view_worst_s": round(worst, 3), "first_view_median_s": round(statistics.median(
+                [v if v is not None else float("inf") for v in views]), 3),
+            "nineteen_together_s": round(rest["all_s"], 3), "closed": closed["phase"] == "closed",
+            "recolour_s": round(rec_med, 4), "recolour_worst_s": round(rec_max, 4),
+            "recolour_all_s": [round(t, 4) for t in times],
+            "rss_start_mib": round(rss_start), "rss_first_client_mib": round(rss_first),
+            "rss_all_connected_mib": round(rss_all), "server_rss_mib": round(peak),
+            "rss_after_leave_mib": round(rss_after), "sessions_dropped_s": round(leave_s, 2),
+            "load_average_1_5_15_connected": [round(x, 2) for x in load],
+            "ratios": {"first_view_worst": round(worst / 5.0, 3), "recolour_median": round(rec_med / 0.3, 3),
+                       "recolour_worst": round(rec_max / 0.3, 3), "server_rss": round(peak / 4096, 3),
+                       "rss_after_leave": round((rss_after - rss_first) / 150, 3)},
+            "goals": {"first_view_s": 5.0, "recolour_s": 0.3, "server_rss_mib": 4096,
+                      "rss_after_leave_mib": "rss_first_client_mib + 150"},
+            "ok": worst <= 5.0 and rec_max <= 0.3 and peak <= 4096 and rss_after <= goal_after}
+
+
 def _covers(pyramid, tile, lx: float, ly: float) -> bool:
     x0, y0, x1, y1 = pyramid.tile_bounds_local(*tile)
     return x0 <= lx <= x1 and y0 <= ly <= y1
 
 
-def main() -> int:
-    with tempfile.TemporaryDirectory(prefix="bench_viewer_") as tmp:
-        start = bench_start(Path(tmp))
-        print(f"start -> scene received: {start['start_to_scene_s']:.2f} s (goal <= 5 s; {start['scene']}, "
-              f"{start['vertices']:,} vertices, {start['triangles']:,} triangles, {start['bytes_sent'] / 1e6:.1f} MB)")
-        sample = bench_sample_recolour(Path(tmp))
-        print(f"recolour for a new slip limit, {sample['scene']} ({sample['vertices']:,} vertices): "
-              f"{sample['recolour_s'] * 1000:.0f} ms (P(exceed) {sample['p_exceed_s'] * 1000:.0f} ms, "
-              f"with the colours {sample['p_exceed_and_colours_s'] * 1000:.0f} ms; same-run baseline of the "
-              f"colours by colorize {sample['colours_by_colorize_s'] * 1000:.0f} ms)")
-        rec = bench_recolour(Path(tmp))
-        print(f"recolour for a new slip limit, 1M vertices: {rec['recolour_1m_s'] * 1000:.0f} ms (goal <= 200 ms; "
-              f"P(exceed) {rec['p_exceed_s'] * 1000:.0f} ms, with the colours "
-              f"{rec['p_exceed_and_colours_s'] * 1000:.0f} ms, GLB {rec['glb_bytes'] / 1e6:.0f} MB)")
-        lod = bench_lod(Path(tmp))
-        print(f"level of detail, {lod['dtm_shape'][1]:,} x {lod['dtm_shape'][0]:,} DTM at {lod['dtm_cell_m']:g} m: "
-              f"pyramid built in {lod['pyramid_build_s']:.1f} s (once); first view {lod['first_view_s']:.2f} s "
-              f"(goal <= 3 s, {lod['first_view_tiles']} tiles); camera moved: full-resolution tiles in "
-              f"{lod['move_full_res_s']:.2f} s (goal <= 1 s, level under the camera {lod['level_under_camera']}); "
-              f"recolour of {lod['visible_tiles']} visible tiles ({lod['visible_vertices']:,} vertices) "
-              f"{lod['recolour_visible_s'] * 1000:.0f} ms (goal <= 200 ms); peak RSS {lod['peak_rss_mib']} MiB "
+CASES = ("start", "sample_recolour", "recolour", "lod", "browsers")
+
+
+def _print(name: str, r: dict) -> None:
+    if name == "start":
+        print(f"start -> scene received: {r['start_to_scene_s']:.2f} s (goal <= 5 s; {r['scene']}, "
+              f"{r['vertices']:,} vertices, {r['triangles']:,} triangles, {r['bytes_sent'] / 1e6:.1f} MB)")
+    elif name == "sample_recolour":
+        print(f"recolour for a new slip limit, {r['scene']} ({r['vertices']:,} vertices): "
+              f"{r['recolour_s'] * 1000:.0f} ms (P(exceed) {r['p_exceed_s'] * 1000:.0f} ms, "
+              f"with the colours {r['p_exceed_and_colours_s'] * 1000:.0f} ms; same-run baseline of the "
+              f"colours by colorize {r['colours_by_colorize_s'] * 1000:.0f} ms)")
+    elif name == "recolour":
+        print(f"recolour for a new slip limit, 1M vertices: {r['recolour_1m_s'] * 1000:.0f} ms (goal <= 200 ms; "
+              f"P(exceed) {r['p_exceed_s'] * 1000:.0f} ms, with the colours "
+              f"{r['p_exceed_and_colours_s'] * 1000:.0f} ms, GLB {r['glb_bytes'] / 1e6:.0f} MB)")
+    elif name == "lod":
+        print(f"level of detail, {r['dtm_shape'][1]:,} x {r['dtm_shape'][0]:,} DTM at {r['dtm_cell_m']:g} m: "
+              f"pyramid built in {r['pyramid_build_s']:.1f} s (once); first view {r['first_view_s']:.2f} s "
+              f"(goal <= 3 s, {r['first_view_tiles']} tiles); camera moved: full-resolution tiles in "
+              f"{r['move_full_res_s']:.2f} s (goal <= 1 s, level under the camera {r['level_under_camera']}); "
+              f"recolour of {r['visible_tiles']} visible tiles ({r['visible_vertices']:,} vertices) "
+              f"{r['recolour_visible_s'] * 1000:.0f} ms (goal <= 200 ms); peak RSS {r['peak_rss_mib']} MiB "
               f"(goal <= 2048)")
-    g = lod["goals"]
-    result = {"load_average_1_5_15": [round(x, 2) for x in os.getloadavg()], "start": start,
-              "sample_recolour": sample, "recolour": rec, "lod": lod,
-              "ok": start["start_to_scene_s"] <= 5.0 and rec["recolour_1m_s"] <= 0.2 and sample["recolour_s"] <= 0.2
-              and all(lod[k] <= v for k, v in g.items()) and lod["level_under_camera"] == 0}
+    elif name == "browsers":
+        print(f"{r['pages']} browsers, a panel each, 10^8-cell scene: first view worst "
+              f"{r['first_view_worst_s']:.2f} s, median {r['first_view_median_s']:.2f} s (goal <= 5 s); "
+              f"recolour with all connected median {r['recolour_s'] * 1000:.0f} ms, "
+              f"worst {r['recolour_worst_s'] * 1000:.0f} ms (goal <= 300 ms); "
+              f"server RSS {r['server_rss_mib']} MiB (goal <= 4096); "
+              f"after they left {r['rss_after_leave_mib']} MiB "
+              f"(goal <= first client's {r['rss_first_client_mib']} + 150); "
+              f"load average {r['load_average_1_5_15_connected']}")
+
+
+def _ok(name: str, r: dict) -> bool:
+    if name == "start":
+        return r["start_to_scene_s"] <= 5.0
+    if name in ("recolour",):
+        return r["recolour_1m_s"] <= 0.2
+    if name == "sample_recolour":
+        return r["recolour_s"] <= 0.2
+    if name == "lod":
+        return all(r[k] <= v for k, v in r["goals"].items()) and r["level_under_camera"] == 0
+    return bool(r["ok"])
+
+
+def main(argv: list[str]) -> int:
+    cases = argv or list(CASES)
+    unknown = [c for c in cases if c not in CASES]
+    if unknown:
+        print(f"bench_viewer: unknown case(s) {unknown}; expected some of {list(CASES)}", file=sys.stderr)
+        return 2
+    from _common import RESULTS
+
+    previous = RESULTS / "bench_viewer.json"
+    result = json.loads(previous.read_text()) if argv and previous.exists() else {}
+    keep = os.environ.get("BENCH_VIEWER_KEEP")  # a folder keeping the 10^8-cell scene between runs
+    with tempfile.TemporaryDirectory(prefix="bench_viewer_") as tmp:
+        big = BigScene(Path(keep) if keep else Path(tmp))
+        big.tmp.mkdir(parents=True, exist_ok=True)
+        run = {"start": lambda: bench_start(Path(tmp)), "sample_recolour": lambda: bench_sample_recolour(Path(tmp)),
+               "recolour": lambda: bench_recolour(Path(tmp)), "lod": lambda: bench_lod(big),
+               "browsers": lambda: bench_browsers(big)}
+        for name in cases:
+            result[name] = run[name]()
+            _print(name, result[name])
+    result["load_average_1_5_15"] = [round(x, 2) for x in os.getloadavg()]
+    result["ok"] = all(_ok(name, result[name]) for name in CASES if name in result)
     print(f"wrote {write_results('bench_viewer', result).relative_to(ROOT)}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

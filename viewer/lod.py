@@ -11,6 +11,8 @@ and drapes vector layers.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import threading
 import time
 from typing import Any
 
@@ -23,12 +25,14 @@ from .glb import ColouredMesh
 from .terrain import TerrainGrid
 from .tiles import TilePyramid, default_cache_root, select_tiles
 
-__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE"]
+__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE", "TILE_GLB_VARIANTS"]
 
 #: With ``lod=None`` the level of detail is on for DTMs of more cells than this.
 LOD_AUTO_CELLS = 16_000_000
 #: Tiles kept prepared (mesh, drapes, live risk) in memory, most recently used.
 TILE_CACHE_SIZE = 160
+#: GLBs of different colourings kept per prepared tile (shared by the sessions showing them).
+TILE_GLB_VARIANTS = 4
 
 
 @dataclasses.dataclass
@@ -41,6 +45,23 @@ class TileData:
     shade: np.ndarray
     drapes: dict[str, Drape]
     live: Any = None
+    #: colours digest -> GLB: browsers whose tile has the same colours share one GLB (bytes and
+    #: the time to join them), instead of a copy each (``glb``).
+    glbs: dict[bytes, bytearray] = dataclasses.field(default_factory=dict)
+    glb_lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
+
+    def glb(self, colours: np.ndarray) -> bytearray:
+        """This tile's GLB with ``colours``; the same object for the same colours (never
+        modified: viser sends it as it is), the last :data:`TILE_GLB_VARIANTS` kept."""
+        key = hashlib.blake2b(np.ascontiguousarray(colours).data, digest_size=16).digest()
+        with self.glb_lock:
+            glb = self.glbs.pop(key, None)
+            if glb is None:
+                glb = self.mesh.glb(colours)
+            self.glbs[key] = glb  # most recent last
+            while len(self.glbs) > TILE_GLB_VARIANTS:
+                del self.glbs[next(iter(self.glbs))]
+        return glb
 
 
 class DtmSurface:
@@ -119,7 +140,7 @@ class LevelOfDetail(ViewerCore):
     def _tile_glb(self, data: TileData) -> bytearray:
         if data.live is not None and data.live.heading_deg != self.heading_deg:
             data.live.set_heading(self.heading_deg)
-        return data.mesh.glb(self.terrain_colors(data))
+        return data.glb(self.terrain_colors(data))
 
     @property
     def surface(self) -> Any:
