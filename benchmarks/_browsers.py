@@ -4,7 +4,8 @@ so that the server's memory is the benchmark's process alone).
 ``python _browsers.py URL PAGES TILES CHROMIUM``: one Chromium, each page in its own context (its
 own cookies and storage: a browser of its own to the viewer). A page's first view is the time
 from its navigation to the last of its own session's ``TILES`` terrain tiles received on its
-websocket (after viser's end-of-replay marker, which ends the shared scene). Speaks JSON lines:
+websocket (after viser's end-of-replay marker, which ends the shared scene); ``websocket_s``
+is when the page, loaded, opened its websocket (Chromium's own part, on the same cores). Speaks JSON lines:
 prints ``{"phase": "first", ...}`` once the first page has its view and waits for a line on
 stdin; then opens the other pages at once, prints ``{"phase": "all", ...}`` and waits again;
 then closes them all and prints ``{"phase": "closed"}``.
@@ -18,7 +19,8 @@ import sys
 import time
 
 ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-gpu",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
+        "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
+        "--max-active-webgl-contexts=32"]  # Chromium loses the oldest WebGL context beyond 16
 VIEWPORT = {"width": 480, "height": 320}
 
 
@@ -38,7 +40,12 @@ class Page:
         self.bytes = 0
         self.errors: list[str] = []
         self.replay_s: float | None = None
+        self.websocket_s: float | None = None  # the page loaded and opened its websocket
         self.done = asyncio.Event()
+
+    def opened(self, ws) -> None:
+        self.websocket_s = time.perf_counter() - self.t0
+        ws.on("framereceived", self.frame)
 
     def frame(self, payload: bytes | str) -> None:
         if isinstance(payload, str):
@@ -59,7 +66,7 @@ async def _open(browser, url: str, tiles: int, timeout: float) -> tuple[Page, ob
     ctx = await browser.new_context(viewport=VIEWPORT)
     page = await ctx.new_page()
     state = Page(tiles)
-    page.on("websocket", lambda ws: ws.on("framereceived", state.frame))
+    page.on("websocket", state.opened)
     state.t0 = time.perf_counter()
     for _ in range(3):  # bounded: a connection refused under load is tried again, and counted
         try:
@@ -81,19 +88,20 @@ def _line(obj: dict) -> None:
     print(json.dumps(obj), flush=True)
 
 
-async def main(url: str, pages: int, tiles: int, chromium: str, timeout: float = 60.0) -> None:
+async def main(url: str, pages: int, tiles: int, chromium: str, timeout: float = 240.0) -> None:
     from playwright.async_api import async_playwright
 
     async with async_playwright() as p:
         browser = await p.chromium.launch(executable_path=chromium, headless=True, args=ARGS)
         first, ctx = await _open(browser, url, tiles, timeout)
-        _line({"phase": "first", "first_view_s": first.first_view_s, "bytes": first.bytes})
+        _line({"phase": "first", "first_view_s": first.first_view_s, "bytes": first.bytes,
+               "websocket_s": first.websocket_s, "replay_s": first.replay_s})
         await asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline)
         t0 = time.perf_counter()
         others = await asyncio.gather(*(_open(browser, url, tiles, timeout) for _ in range(pages - 1)))
         _line({"phase": "all", "first_view_s": [s.first_view_s for s, _ in others],
                "errors": [e for s, _ in others for e in s.errors], "replay_s": [s.replay_s for s, _ in others],
-               "own_tiles": [s.own_tiles for s, _ in others],
+               "own_tiles": [s.own_tiles for s, _ in others], "websocket_s": [s.websocket_s for s, _ in others],
                "all_s": time.perf_counter() - t0, "bytes": [s.bytes for s, _ in others]})
         await asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline)
         for _, c in [(first, ctx), *others]:

@@ -374,7 +374,7 @@ def bench_browsers(big: BigScene, pages: int = 20, chromium: str = "/usr/bin/chr
         rest = json.loads(proc.stdout.readline())
         print(f"bench_viewer: the others {rest}; sessions {len(viewer.sessions)}", file=sys.stderr)
         with contextlib.suppress(TimeoutError):  # the figures say how many came
-            _until(lambda: len(viewer.sessions) == pages, 60, "every browser's session")
+            _until(lambda: len(viewer.sessions) == pages, 120, "every browser's session")
         sessions = len(viewer.sessions)
         times = _session_recolours(viewer)
         rss_all, load = _rss_mib()[0], os.getloadavg()
@@ -398,6 +398,10 @@ def bench_browsers(big: BigScene, pages: int = 20, chromium: str = "/usr/bin/chr
     rec_med, rec_max = statistics.median(times), max(times)
     return {"pages": pages, "sessions_connected": sessions, "tiles_per_view": tiles, "goto_errors": rest["errors"],
             "first_view_s": [None if v is None else round(v, 3) for v in views],
+            "websocket_opened_s": [None if v is None else round(v, 3) for v in
+                                   [first["websocket_s"], *rest["websocket_s"]]],
+            "server_part_s": [None if v is None or w is None else round(v - w, 3) for v, w in
+                              zip(views, [first["websocket_s"], *rest["websocket_s"]], strict=True)],
             "first_view_worst_s": round(worst, 3), "first_view_median_s": round(statistics.median(
                 [v if v is not None else float("inf") for v in views]), 3),
             "nineteen_together_s": round(rest["all_s"], 3), "closed": closed["phase"] == "closed",

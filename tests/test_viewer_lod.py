@@ -162,3 +162,35 @@ def test_clicks_hit_the_drawn_tiles_and_layers_sit_on_the_full_resolution_dtm(vi
     i = int(np.argmin(np.hypot(pts[0, 0] - px, pts[0, 1] - py)))
     assert abs(pts[0, 2] - (hill_z(data.geometry.x.iloc[i], data.geometry.y.iloc[i]) - viewer.grid.origin[2])) < 1.0
     viewer.update_lod(viewer._view_3d()[0])
+
+
+def test_sessions_with_the_same_colours_share_a_tiles_glb_and_free_it_when_they_leave(viewer):
+    """Twenty browsers on one scene: each tile's GLB once, not once per browser (bench_viewer's
+    twenty-browser case); a GLB no node shows any more is freed."""
+    import gc
+
+    from gisslip.viewer.server import start_server
+    from gisslip.viewer.session import Session
+
+    t = viewer.visible_tiles()[0]
+    data = viewer._tile(t)
+    shown = viewer.nodes["tile:" + ":".join(map(str, t))].glb_data
+    assert viewer._tile_glb(data) is shown  # the same object for the same colours
+    colours = viewer.terrain_colors(data).copy()
+    colours[0, 0] ^= 1  # another colouring: another GLB
+    other = data.glb(colours)
+    assert other is not shown and bytes(other) != bytes(shown) and len(data.glbs) == 2
+    del other
+    gc.collect()
+    assert list(data.glbs.values()) == [shown]  # held by no node: freed
+    # a session drawn from the shared state shows the shared GLB objects, not copies of them
+    second = start_server("127.0.0.1", 0)  # where the session draws (as a browser's own scene)
+    try:
+        session = viewer._new_session(Session(second.scene, None, None), viewer._binding.shared, viewer._INHERITED)
+        with viewer._binding.bound(session):
+            viewer.update_lod(viewer._view_3d()[0])
+            mine = {k: n.glb_data for k, n in viewer.nodes.items() if k.startswith("tile:")}
+    finally:
+        second.stop()
+    shared = {k: n.glb_data for k, n in viewer.nodes.items() if k.startswith("tile:")}
+    assert mine and all(mine[k] is shared[k] for k in mine if k in shared)

@@ -14,6 +14,7 @@ import dataclasses
 import hashlib
 import threading
 import time
+import weakref
 from typing import Any
 
 import numpy as np
@@ -25,14 +26,18 @@ from .glb import ColouredMesh
 from .terrain import TerrainGrid
 from .tiles import TilePyramid, default_cache_root, select_tiles
 
-__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE", "TILE_GLB_VARIANTS"]
+__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE", "SharedGlb", "TileData"]
 
 #: With ``lod=None`` the level of detail is on for DTMs of more cells than this.
 LOD_AUTO_CELLS = 16_000_000
 #: Tiles kept prepared (mesh, drapes, live risk) in memory, most recently used.
 TILE_CACHE_SIZE = 160
-#: GLBs of different colourings kept per prepared tile (shared by the sessions showing them).
-TILE_GLB_VARIANTS = 4
+
+
+class SharedGlb(bytearray):
+    """A tile's GLB that the sessions showing the same colours share (weakly referenced by the tile)."""
+
+    __slots__ = ("__weakref__",)
 
 
 @dataclasses.dataclass
@@ -45,22 +50,21 @@ class TileData:
     shade: np.ndarray
     drapes: dict[str, Drape]
     live: Any = None
-    #: colours digest -> GLB: browsers whose tile has the same colours share one GLB (bytes and
-    #: the time to join them), instead of a copy each (``glb``).
-    glbs: dict[bytes, bytearray] = dataclasses.field(default_factory=dict)
+    #: colours digest -> GLB: browsers whose tile has the same colours share one GLB (its bytes
+    #: and the time to join them) instead of a copy each; held by the scene nodes showing it,
+    #: so it is freed with the last of them (a browser that leaves frees its own).
+    glbs: weakref.WeakValueDictionary[bytes, SharedGlb] = dataclasses.field(
+        default_factory=weakref.WeakValueDictionary)
     glb_lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
 
-    def glb(self, colours: np.ndarray) -> bytearray:
-        """This tile's GLB with ``colours``; the same object for the same colours (never
-        modified: viser sends it as it is), the last :data:`TILE_GLB_VARIANTS` kept."""
+    def glb(self, colours: np.ndarray) -> SharedGlb:
+        """This tile's GLB with ``colours``: while a node shows it, the same object for the
+        same colours (never modified: viser sends it as it is)."""
         key = hashlib.blake2b(np.ascontiguousarray(colours).data, digest_size=16).digest()
         with self.glb_lock:
-            glb = self.glbs.pop(key, None)
+            glb = self.glbs.get(key)
             if glb is None:
-                glb = self.mesh.glb(colours)
-            self.glbs[key] = glb  # most recent last
-            while len(self.glbs) > TILE_GLB_VARIANTS:
-                del self.glbs[next(iter(self.glbs))]
+                glb = self.glbs[key] = SharedGlb(self.mesh.glb(colours))
         return glb
 
 
