@@ -164,10 +164,12 @@ def test_clicks_hit_the_drawn_tiles_and_layers_sit_on_the_full_resolution_dtm(vi
     viewer.update_lod(viewer._view_3d()[0])
 
 
-def test_sessions_with_the_same_colours_share_a_tiles_glb_and_free_it_when_they_leave(viewer):
-    """Twenty browsers on one scene: each tile's GLB once, not once per browser (bench_viewer's
-    twenty-browser case); a GLB no node shows any more is freed."""
-    import gc
+def test_sessions_with_the_same_colours_share_a_tiles_glb(viewer):
+    """Twenty browsers on one scene: each tile's GLB once for the same colours, not once per
+    browser (bench_viewer's twenty-browser case); only the last colouring is kept by the tile."""
+    import viser
+    import zstandard
+    from websockets.sync.client import connect
 
     from gisslip.viewer.server import start_server
     from gisslip.viewer.session import Session
@@ -175,22 +177,27 @@ def test_sessions_with_the_same_colours_share_a_tiles_glb_and_free_it_when_they_
     t = viewer.visible_tiles()[0]
     data = viewer._tile(t)
     shown = viewer.nodes["tile:" + ":".join(map(str, t))].glb_data
-    assert viewer._tile_glb(data) is shown  # the same object for the same colours
+    assert viewer._tile_glb(data) is shown and type(shown) is bytearray  # what viser's encoder takes
     colours = viewer.terrain_colors(data).copy()
-    colours[0, 0] ^= 1  # another colouring: another GLB
+    colours[0, 0] ^= 1  # another colouring: another GLB, and the tile keeps only that one
     other = data.glb(colours)
-    assert other is not shown and bytes(other) != bytes(shown) and len(data.glbs) == 2
-    del other
-    gc.collect()
-    assert list(data.glbs.values()) == [shown]  # held by no node: freed
-    # a session drawn from the shared state shows the shared GLB objects, not copies of them
+    assert other is not shown and bytes(other) != bytes(shown) and data.last_glb[1] is other
+    # a session drawn from the shared state shows the same GLB objects, not copies of them, and
+    # a client of its server receives them (viser encodes them)
     second = start_server("127.0.0.1", 0)  # where the session draws (as a browser's own scene)
     try:
         session = viewer._new_session(Session(second.scene, None, None), viewer._binding.shared, viewer._INHERITED)
         with viewer._binding.bound(session):
             viewer.update_lod(viewer._view_3d()[0])
             mine = {k: n.glb_data for k, n in viewer.nodes.items() if k.startswith("tile:")}
+        first = {k: viewer._tile_glb(viewer._tile(tuple(map(int, k.split(":")[1:])))) for k in mine}
+        assert mine and all(mine[k] is first[k] for k in mine)
+        with connect(f"ws://127.0.0.1:{second.get_port()}", subprotocols=[f"viser-v{viser.__version__}"],
+                     max_size=None, open_timeout=30) as ws:
+            got = 0
+            while got < len(mine):  # bounded by the timeout of each receive
+                msg = ws.recv(timeout=30)
+                n = int.from_bytes(msg[8:16], "little")
+                got += zstandard.ZstdDecompressor().decompress(msg[16:16 + n]).count(b"/terrain_tiles/")
     finally:
         second.stop()
-    shared = {k: n.glb_data for k, n in viewer.nodes.items() if k.startswith("tile:")}
-    assert mine and all(mine[k] is shared[k] for k in mine if k in shared)

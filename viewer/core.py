@@ -186,8 +186,7 @@ class ViewerCore:
         self.port_note: str | None = None
         self.server: Any = None
         self._janitor: Any = None
-        #: The token every request must carry (off loopback, see ``access``), or None.
-        self.token: str | None = None
+        self.token: str | None = None  # what every request must carry (off loopback: ``access``)
         self._gate: Any = None
         self.triangle_budget = int(triangle_budget)
         self.timings: dict[str, float] = {}

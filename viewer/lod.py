@@ -14,7 +14,6 @@ import dataclasses
 import hashlib
 import threading
 import time
-import weakref
 from typing import Any
 
 import numpy as np
@@ -26,18 +25,12 @@ from .glb import ColouredMesh
 from .terrain import TerrainGrid
 from .tiles import TilePyramid, default_cache_root, select_tiles
 
-__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE", "SharedGlb", "TileData"]
+__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE", "TileData"]
 
 #: With ``lod=None`` the level of detail is on for DTMs of more cells than this.
 LOD_AUTO_CELLS = 16_000_000
 #: Tiles kept prepared (mesh, drapes, live risk) in memory, most recently used.
 TILE_CACHE_SIZE = 160
-
-
-class SharedGlb(bytearray):
-    """A tile's GLB that the sessions showing the same colours share (weakly referenced by the tile)."""
-
-    __slots__ = ("__weakref__",)
 
 
 @dataclasses.dataclass
@@ -50,21 +43,22 @@ class TileData:
     shade: np.ndarray
     drapes: dict[str, Drape]
     live: Any = None
-    #: colours digest -> GLB: browsers whose tile has the same colours share one GLB (its bytes
-    #: and the time to join them) instead of a copy each; held by the scene nodes showing it,
-    #: so it is freed with the last of them (a browser that leaves frees its own).
-    glbs: weakref.WeakValueDictionary[bytes, SharedGlb] = dataclasses.field(
-        default_factory=weakref.WeakValueDictionary)
+    #: (colours digest, GLB) of the last colouring: browsers whose tile has the same colours
+    #: share one GLB (its bytes and the time to join them) instead of a copy each. One
+    #: colouring a tile, so what a cache of :data:`TILE_CACHE_SIZE` tiles keeps once every
+    #: browser left is bounded; a GLB of another colouring lives as long as the nodes showing it.
+    last_glb: tuple[bytes, bytearray] | None = None
     glb_lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
 
-    def glb(self, colours: np.ndarray) -> SharedGlb:
-        """This tile's GLB with ``colours``: while a node shows it, the same object for the
-        same colours (never modified: viser sends it as it is)."""
+    def glb(self, colours: np.ndarray) -> bytearray:
+        """This tile's GLB with ``colours``: the same object as the last call's for the same
+        colours (a plain ``bytearray``, as viser encodes it, never modified after)."""
         key = hashlib.blake2b(np.ascontiguousarray(colours).data, digest_size=16).digest()
         with self.glb_lock:
-            glb = self.glbs.get(key)
-            if glb is None:
-                glb = self.glbs[key] = SharedGlb(self.mesh.glb(colours))
+            if self.last_glb is not None and self.last_glb[0] == key:
+                return self.last_glb[1]
+            glb = self.mesh.glb(colours)
+            self.last_glb = (key, glb)
         return glb
 
 
