@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import hashlib
 import os
 import threading
 from collections.abc import Callable
@@ -51,6 +52,23 @@ class TileData:
     shade: np.ndarray
     drapes: dict[str, Drape]
     live: Any = None
+    #: (colours digest, GLB) of the last colouring: browsers whose tile has the same colours
+    #: share one GLB (its bytes and the time to join them) instead of a copy each. One
+    #: colouring a tile, so what a cache of :data:`TILE_CACHE_SIZE` tiles keeps once every
+    #: browser left is bounded; a GLB of another colouring lives as long as the nodes showing it.
+    last_glb: tuple[bytes, bytearray] | None = None
+    glb_lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
+
+    def glb(self, colours: np.ndarray) -> bytearray:
+        """This tile's GLB with ``colours``: the same object as the last call's for the same
+        colours (a plain ``bytearray``, as viser encodes it, never modified after)."""
+        key = hashlib.blake2b(np.ascontiguousarray(colours).data, digest_size=16).digest()
+        with self.glb_lock:
+            if self.last_glb is not None and self.last_glb[0] == key:
+                return self.last_glb[1]
+            glb = self.mesh.glb(colours)
+            self.last_glb = (key, glb)
+        return glb
 
 
 class Latest:
@@ -199,6 +217,8 @@ class ViewerCore:
         self.port_note: str | None = None
         self.server: Any = None
         self._janitor: Any = None
+        self.token: str | None = None  # what every request must carry (off loopback: ``access``)
+        self._gate: Any = None
         self.triangle_budget = int(triangle_budget)
         self.timings: dict[str, float] = {}
         self.notes: list[str] = []

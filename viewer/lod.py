@@ -22,7 +22,7 @@ from .glb import ColouredMesh
 from .terrain import TerrainGrid
 from .tiles import TilePyramid, default_cache_root, select_tiles
 
-__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE"]
+__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE", "TileData"]
 
 #: With ``lod=None`` the level of detail is on for DTMs of more cells than this.
 LOD_AUTO_CELLS = 16_000_000
@@ -106,7 +106,7 @@ class LevelOfDetail(ViewerCore):
     def _tile_glb(self, data: TileData) -> bytearray:
         if data.live is not None and data.live.heading_deg != self.heading_deg:
             data.live.set_heading(self.heading_deg)
-        return data.mesh.glb(self.terrain_colors(data))
+        return data.glb(self.terrain_colors(data))
 
     @property
     def surface(self) -> Any:
