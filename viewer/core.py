@@ -51,6 +51,9 @@ class TileData:
     shade: np.ndarray
     drapes: dict[str, Drape]
     live: Any = None
+    #: Textures of rasters finer than the DTM, by drape key (:mod:`~gisslip.viewer.ortho_tiles`),
+    #: made when shown, dropped when the tile leaves the view.
+    textures: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
 class Latest:

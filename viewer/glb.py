@@ -126,6 +126,55 @@ class ColouredMesh:
         return bytearray().join([self._header(self._opacity if opacity is None else float(opacity)),
                                  self._pos_bytes, self._idx_bytes, col.data.cast("B")])
 
+    def glb_textured(self, colors: np.ndarray, uv: np.ndarray, png: bytes, opacity: float | None = None) -> bytearray:
+        """The GLB with a texture: ``png`` mapped by per-vertex ``uv`` ((N, 2), glTF's origin at
+        the image's top left), multiplied by the vertex ``colors`` (the relief shade); linear
+        filtering, no mipmaps, clamped at the edges."""
+        col = np.ascontiguousarray(colors, dtype=np.uint16)
+        tex = np.ascontiguousarray(uv, dtype=np.float32)
+        if col.shape != (self.n_vertices, 4) or tex.shape != (self.n_vertices, 2):
+            raise ValueError(f"expected colours ({self.n_vertices}, 4) and uv ({self.n_vertices}, 2), "
+                             f"got {col.shape} and {tex.shape}")
+        n, m3 = self.n_vertices, self.n_indices
+        lens = [n * 12, m3 * 4, n * 8, n * 8, len(png)]
+        offsets = np.concatenate([[0], np.cumsum(lens)]).tolist()
+        opacity = self._opacity if opacity is None else float(opacity)
+        material = {
+            "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, opacity], "metallicFactor": 0.0,
+                                     "roughnessFactor": 1.0, "baseColorTexture": {"index": 0}},
+            "doubleSided": self._double_sided, "alphaMode": "BLEND" if opacity < 1.0 else "OPAQUE",
+            "extensions": {"KHR_materials_unlit": {}},
+        }
+        views = [{"buffer": 0, "byteOffset": offsets[i], "byteLength": lens[i]} for i in range(5)]
+        for i, target in ((0, 34962), (1, 34963), (2, 34962), (3, 34962)):
+            views[i]["target"] = target
+        doc = {
+            "asset": {"version": "2.0", "generator": "gisslip.viewer"},
+            "extensionsUsed": ["KHR_materials_unlit"], "scene": 0, "scenes": [{"nodes": [0]}],
+            "nodes": [{"mesh": 0}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "COLOR_0": 2, "TEXCOORD_0": 3}, "indices": 1,
+                                        "material": 0, "mode": self._mode}]}],
+            "materials": [material], "textures": [{"sampler": 0, "source": 0}],
+            "images": [{"bufferView": 4, "mimeType": "image/png"}],
+            "samplers": [{"magFilter": 9729, "minFilter": 9729, "wrapS": 33071, "wrapT": 33071}],
+            "buffers": [{"byteLength": offsets[5] + _pad4(len(png))}], "bufferViews": views,
+            "accessors": [
+                {"bufferView": 0, "componentType": 5126, "count": n, "type": "VEC3", "min": self._min,
+                 "max": self._max},
+                {"bufferView": 1, "componentType": 5125, "count": m3, "type": "SCALAR"},
+                {"bufferView": 2, "componentType": 5123, "normalized": True, "count": n, "type": "VEC4"},
+                {"bufferView": 3, "componentType": 5126, "count": n, "type": "VEC2"},
+            ],
+        }
+        js = json.dumps(doc, separators=(",", ":")).encode()
+        js += b" " * _pad4(len(js))
+        bin_len = offsets[5] + _pad4(len(png))
+        total = 12 + 8 + len(js) + 8 + bin_len
+        head = (struct.pack("<4sII", b"glTF", 2, total) + struct.pack("<I4s", len(js), b"JSON") + js
+                + struct.pack("<I4s", bin_len, b"BIN\x00"))
+        return bytearray().join([head, self._pos_bytes, self._idx_bytes, col.data.cast("B"), tex.data.cast("B"), png,
+                                 b"\x00" * _pad4(len(png))])
+
 
 def rgba8_to_linear16(rgba: np.ndarray) -> np.ndarray:
     """(N, 4) sRGB uint8 RGBA to (N, 4) linear uint16 RGBA (alpha scaled, not linearised)."""

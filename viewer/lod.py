@@ -15,10 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from .colours import relief_shade
+from .colours import relief_shade, shaded_colours
 from .core import TileData, ViewerCore
 from .drape import LIVE_PEXC, LIVE_SLIP, LIVE_STD, Drape, raster_drapes
 from .glb import ColouredMesh
+from .ortho_tiles import TileTexture, is_finer, tile_texture
 from .terrain import TerrainGrid
 from .tiles import TilePyramid, default_cache_root, select_tiles
 
@@ -106,7 +107,31 @@ class LevelOfDetail(ViewerCore):
     def _tile_glb(self, data: TileData) -> bytearray:
         if data.live is not None and data.live.heading_deg != self.heading_deg:
             data.live.set_heading(self.heading_deg)
-        return data.mesh.glb(self.terrain_colors(data))
+        texture = self.tile_texture(data)
+        if texture is None:
+            return data.mesh.glb(self.terrain_colors(data))
+        white = np.full((data.grid.n_vertices, 3), 255, np.uint8)
+        return data.mesh.glb_textured(shaded_colours(white, data.shade if self.shading else None), texture.uv,
+                                      texture.png)
+
+    def tile_texture(self, data: TileData) -> TileTexture | None:
+        """The texture of the shown drape on tile ``data`` when that drape is a raster finer
+        than the DTM shown opaque (:mod:`~gisslip.viewer.ortho_tiles`); None: vertex colours."""
+        drape = self.drapes.get(self.drape_key)
+        if drape is None or drape.layer is None or drape.live or self.drape_opacity < 1.0:
+            return None
+        layer = self.rasters.get(drape.layer)
+        if layer is None or not is_finer(layer, self.dtm):
+            return None
+        texture = data.textures.get(self.drape_key)
+        if texture is None:
+            own = layer.band_style(drape.band or 1)
+            categorical = bool((own or layer.style).categories)
+            texture = tile_texture(layer, drape, data.grid, data.key[0], categorical=categorical)
+            if texture is None:
+                return None
+            data.textures[self.drape_key] = texture
+        return texture
 
     @property
     def surface(self) -> Any:
@@ -151,6 +176,10 @@ class LevelOfDetail(ViewerCore):
             node = self.nodes.pop("tile:" + ":".join(map(str, t)), None)
             if node is not None:
                 node.remove()
+            with self._lock:
+                left = self._tiles.get(t)
+                if left is not None:
+                    left.textures.clear()  # textures are the large part of a tile: made again if it comes back
         dt = time.perf_counter() - t0
         self.timings["last_lod_s"] = dt
         return {"tiles": want, "added": added, "finest_level": finest, "seconds": dt,
