@@ -274,6 +274,160 @@ def _covers(pyramid, tile, lx: float, ly: float) -> bool:
     return x0 <= lx <= x1 and y0 <= ly <= y1
 
 
+_BIG_ORTHO = """
+import os
+import sys
+import numpy as np
+import rasterio
+from rasterio.enums import Resampling
+from rasterio.transform import from_origin
+from gisslip.testing import SCENE_CRS
+path, n, res, levels = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
+half = n * res / 2
+profile = dict(driver="GTiff", width=n, height=n, count=1, dtype="uint8", crs=SCENE_CRS.to_wkt(),
+               transform=from_origin(-half, half, res, res), nodata=0, tiled=True, blockxsize=512, blockysize=512,
+               BIGTIFF="YES")
+rng = np.random.default_rng(23)
+i = np.arange(n)
+a = (60 * np.sin(i * res / 9) + rng.integers(-20, 21, n)).astype(np.int16)
+b = (50 * np.cos(i * res / 13) + rng.integers(-20, 21, n)).astype(np.int16)
+tmp = path + ".part"
+with rasterio.open(tmp, "w", **profile) as ds:
+    ds.scales, ds.offsets = (0.0002,), (0.0,)
+    for r0 in range(0, n, 1024):
+        rows = slice(r0, min(n, r0 + 1024))
+        z = np.clip(128 + a[None, :] + b[rows, None], 1, 255).astype(np.uint8)
+        ds.write(z[None], window=((r0, rows.stop), (0, n)))
+with rasterio.open(tmp, "r+") as ds:
+    ds.build_overviews([2 ** k for k in range(1, levels + 1)], Resampling.average)
+os.replace(tmp, path)
+"""
+
+
+def _cached_ortho(n: int, res: float, levels: int) -> tuple[Path, float]:
+    """The benchmark's orthoimage (``n`` x ``n`` uint8 at ``res`` m, DN scaled to I/F, CORE_NULL 0,
+    tiled 512, overviews 2..2**levels), written once by a child process into the user cache
+    (``~/.cache/gisslip/bench/``) and reused by later runs; (path, seconds spent writing it)."""
+    import subprocess
+
+    from gisslip.viewer.tiles import default_cache_root
+
+    path = default_cache_root().parent / "bench" / f"ortho_{n}_{res:g}m_v1.tif"
+    if path.exists():
+        return path, 0.0
+    path.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", _BIG_ORTHO, str(path), str(n), str(res), str(levels)], check=True)
+    return path, time.perf_counter() - t0
+
+
+def _move(viewer, x: float, y: float, above: float = 60.0) -> tuple[dict, tuple[int, int, int] | None]:
+    z = float(viewer.dtm.sample([[x, y]])[0]) - viewer.grid.origin[2]
+    lx, ly = viewer.grid.to_local(x, y)
+    out = viewer.update_lod((float(lx), float(ly), z + above))
+    under = [t for t in out["tiles"] if _covers(viewer.pyramid, t, float(lx), float(ly))]
+    return out, (under[0] if under else None)
+
+
+def _texture_check(viewer, tile) -> dict:
+    """The texture under the camera against the ortho's own pixels (read with rasterio)."""
+    import numpy as np
+    import rasterio
+    from rasterio.windows import Window
+
+    from gisslip.viewer.ortho_tiles import decode_png
+
+    tex = viewer.tile_texture(viewer._tile(tile))
+    col, row, width, height = tex.window
+    with rasterio.open(viewer.rasters["ortho"].path) as ds:
+        dn = ds.read(1, window=Window(col, row, width, height))
+    grey = viewer.drapes["ortho"].style.colorize(dn.astype(float))[..., 0]
+    grey[dn == 0] = 150
+    return {"texture_shape": list(tex.shape), "texture_pixel_m": tex.pixel_m, "decimation": tex.decimation,
+            "pixels_equal_ortho": bool(np.array_equal(decode_png(tex.png), grey))}
+
+
+def bench_lod_ortho(tmp: Path) -> dict:
+    """The 10^8-cell DTM of :func:`bench_lod` with a 0.25 m orthoimage over it (16 pixels per
+    DTM cell, 40,000 x 40,000 = 1.6e9 pixels, cached between runs), draped as tile textures."""
+    from gisslip.scene import Scene, write_manifest
+    from gisslip.viewer import Viewer
+    from gisslip.viewer._synthetic import fit_model
+
+    t0 = time.perf_counter()
+    (tmp / "ortho").mkdir()
+    folder = _big_scene(tmp / "ortho")
+    t_write = time.perf_counter() - t0
+    ortho, t_ortho = _cached_ortho(40_000, 0.25, 7)
+    (folder / "ortho.tif").symlink_to(ortho)
+    write_manifest(folder, {"dtm": {"plugin": "hirise_dtm", "path": "dtm.tif"},
+                            "ortho": {"plugin": "hirise_ortho", "path": "ortho.tif"},
+                            "themis_ti": {"plugin": "themis_ti", "path": "themis_ti.tif"}},
+                   name="synthetic 10k DTM + 0.25 m ortho")
+    cache, model = tmp / "tiles_ortho", fit_model()
+    t0 = time.perf_counter()
+    Viewer(Scene.open(folder), model=model, tile_cache=cache).start().stop()
+    t_build = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    viewer = Viewer(Scene.open(folder), model=model, tile_cache=cache).start()
+    try:
+        t_start = time.perf_counter() - t0
+        t_recv, nbytes = _receive_scene(viewer.url)
+        first_view = time.perf_counter() - t0
+        first = viewer.visible_tiles()
+        textured = sum(viewer.tile_texture(viewer._tile(t)) is not None for t in first)
+        moves = [_move(viewer, x, y) for x, y in ((1234.0, -2345.0), (-3100.0, 2700.0), (2900.0, 3300.0))]
+        check = _texture_check(viewer, moves[-1][1])
+        # same-run baseline: a move with a vertex-colour drape (the coarse TI raster)
+        viewer.drape_key = "themis_ti"
+        base, _ = _move(viewer, -1500.0, -3900.0)
+        viewer.drape_key = "ortho"
+        with viewer._lock:
+            tex_bytes = sum(len(tx.png) for d in viewer._tiles.values() for tx in d.textures.values())
+        rss, peak = _rss_mib()
+        full = [m["finest_seconds"] for m, _ in moves]
+        o = viewer.rasters["ortho"]
+        out = {"dtm_shape": list(viewer.dtm.shape), "dtm_cell_m": float(viewer.dtm.res[0]),
+               "ortho_shape": list(o.shape), "ortho_pixel_m": float(o.res[0]),
+               "ortho_pixels": int(o.shape[0]) * int(o.shape[1]), "ortho_file_bytes": ortho.stat().st_size,
+               "ortho_pixels_per_dtm_cell": round((viewer.dtm.res[0] / o.res[0]) ** 2, 3),
+               "write_dtm_s": round(t_write, 2), "write_ortho_s": round(t_ortho, 2), "ortho_cached": t_ortho == 0.0,
+               "pyramid_build_s": round(t_build, 2), "start_s": round(t_start, 3), "client_replay_s": round(t_recv, 3),
+               "first_view_s": round(first_view, 3), "bytes_sent": nbytes, "first_view_tiles": len(first),
+               "first_view_textured_tiles": textured,
+               "move_full_res_s": round(max(full), 3), "move_full_res_all_s": [round(f, 3) for f in full],
+               "move_all_tiles_s": [round(m["seconds"], 3) for m, _ in moves],
+               "move_tiles_added": [len(m["added"]) for m, _ in moves],
+               "level_under_camera": [u[0] if u else None for _, u in moves], "under_camera": check,
+               "baseline_vertex_colour_move_full_res_s": round(base["finest_seconds"], 3),
+               "texture_bytes_cached": tex_bytes, "tiles_cached": len(viewer._tiles),
+               "rss_mib": round(rss), "peak_rss_mib": round(peak),
+               "timings": {k: round(v, 3) for k, v in viewer.timings.items() if k.endswith("_s")},
+               "goals": {"first_view_s": 3.0, "move_full_res_s": 1.0, "peak_rss_mib": 2048},
+               "load_average_1_5_15": [round(x, 2) for x in os.getloadavg()]}
+        out["ratios_to_goal"] = {k: round(out[k] / v, 3) for k, v in out["goals"].items()}
+        out["ratio_move_textured_to_vertex_colour"] = round(max(full) / max(base["finest_seconds"], 1e-9), 2)
+        out["ok"] = (all(r <= 1.0 for r in out["ratios_to_goal"].values()) and check["pixels_equal_ortho"]
+                     and check["decimation"] == 1 and all(u == 0 for u in out["level_under_camera"]))
+        return out
+    finally:
+        viewer.stop()
+
+
+def main_ortho() -> int:
+    """``bench_viewer.py --ortho``: only :func:`bench_lod_ortho` (its own process, so its peak RSS
+    is its own), written to ``benchmarks/results/bench_viewer_ortho.json``."""
+    with tempfile.TemporaryDirectory(prefix="bench_viewer_ortho_") as tmp:
+        r = bench_lod_ortho(Path(tmp))
+    print(f"ortho drape, {r['ortho_shape'][1]:,} x {r['ortho_shape'][0]:,} ortho at {r['ortho_pixel_m']:g} m over a "
+          f"{r['dtm_shape'][1]:,} x {r['dtm_shape'][0]:,} DTM: first view {r['first_view_s']:.2f} s (goal <= 3 s, "
+          f"{r['first_view_textured_tiles']}/{r['first_view_tiles']} tiles textured); full-resolution drape under the "
+          f"camera after a move {r['move_full_res_s']:.2f} s (goal <= 1 s; {r['under_camera']}); peak RSS "
+          f"{r['peak_rss_mib']} MiB (goal <= 2048)")
+    print(f"wrote {write_results('bench_viewer_ortho', r).relative_to(ROOT)}")
+    return 0
+
+
 def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench_viewer_") as tmp:
         start = bench_start(Path(tmp))
@@ -306,4 +460,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main_ortho() if "--ortho" in sys.argv[1:] else main())

@@ -192,3 +192,15 @@ def test_png_round_trip_colour():
     import io
 
     np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(encode_png(rgb)))), rgb)
+
+
+def test_the_open_dataset_path_equals_the_layer_read_path(viewer):
+    from gisslip.viewer.ortho_tiles import tile_texture
+
+    layer, drape = viewer.rasters["ortho"], viewer.drapes["ortho"]
+    for t in viewer.visible_tiles()[:3] + [(0, 0, 0)]:
+        grid = viewer._tile(t).grid
+        fast = tile_texture(layer, drape, grid, t[0], reader=viewer._texture_reader)
+        slow = tile_texture(layer, drape, grid, t[0])
+        assert fast.window == slow.window
+        np.testing.assert_array_equal(decode_png(fast.png), decode_png(slow.png))

@@ -27,6 +27,7 @@ from gisslip.net import parse_port
 from .colours import TerrainPalette
 from .drape import NO_DATA_RGB, Drape
 from .glb import ColouredMesh
+from .ortho_tiles import TextureReader
 from .session import PerSession, Session, SessionBinding
 from .terrain import TerrainGrid
 
@@ -243,6 +244,7 @@ class ViewerCore:
         self.lod_tiles = int(lod_tiles)
         self._pyramid: TilePyramid | None = None
         self._tiles: collections.OrderedDict[tuple[int, int, int], TileData] = collections.OrderedDict()
+        self._texture_reader = TextureReader()
         # the shared session's view state (a browser's session starts from these)
         self.gui = Gui()
         self.nodes = {}

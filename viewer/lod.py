@@ -127,7 +127,8 @@ class LevelOfDetail(ViewerCore):
         if texture is None:
             own = layer.band_style(drape.band or 1)
             categorical = bool((own or layer.style).categories)
-            texture = tile_texture(layer, drape, data.grid, data.key[0], categorical=categorical)
+            texture = tile_texture(layer, drape, data.grid, data.key[0], categorical=categorical,
+                                   reader=self._texture_reader)
             if texture is None:
                 return None
             data.textures[self.drape_key] = texture

@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import struct
+import threading
 import zlib
 from typing import Any
 
@@ -32,7 +33,7 @@ import numpy as np
 from .drape import NO_DATA_RGB, Drape
 from .terrain import TerrainGrid
 
-__all__ = ["TileTexture", "TEXTURE_MAX", "is_finer", "tile_texture", "encode_png", "decode_png"]
+__all__ = ["TileTexture", "TextureReader", "TEXTURE_MAX", "is_finer", "tile_texture", "encode_png", "decode_png"]
 
 #: Largest texture side, pixels (coarser tiles are decimated further to stay within it).
 TEXTURE_MAX = 2048
@@ -96,18 +97,61 @@ def _colours(values: np.ndarray, drape: Drape, dtype: Any) -> np.ndarray:
         rgb[~ok] = nodata
         return np.ascontiguousarray(rgb)
     if np.dtype(dtype) == np.uint8:
-        table = drape.style.colorize(np.arange(256.0), valid_range=drape.valid_range)
-        lut = np.vstack([np.where(table[:, 3:] > 0, table[:, :3], nodata), nodata[None]])
         index = np.where(np.isfinite(values), np.clip(np.rint(np.nan_to_num(values)), 0, 255), 256).astype(np.intp)
-        return lut[index]
+        return _lut(drape)[index]
     rgba = drape.style.colorize(values, valid_range=drape.valid_range)
     return np.where(rgba[..., 3:] > 0, rgba[..., :3], nodata).astype(np.uint8)
 
 
-def tile_texture(layer: Any, drape: Drape, grid: TerrainGrid, level: int, *,
-                 categorical: bool = False) -> TileTexture | None:
+class TextureReader:
+    """The textured rasters' files kept open, one dataset a thread (tile after tile, a file is
+    not re-opened for each window)."""
+
+    def __init__(self) -> None:
+        self._local = threading.local()
+
+    def dataset(self, layer: Any) -> Any:
+        """``layer``'s open rasterio dataset for this thread."""
+        held = self._local.__dict__.setdefault("open", {})
+        ds = held.get(str(layer.path))
+        if ds is None or ds.closed:
+            ds = held[str(layer.path)] = layer.dataset()
+        return ds
+
+
+def _read_8bit(ds: Any, band: int, window: Any, out_shape: tuple[int, int] | None,
+               resampling: str) -> np.ndarray | None:
+    """8-bit values as stored with 256 where there is no data (nodata value, or outside the
+    file's valid mask when it has none), or None when the band's mask is another kind (then
+    :meth:`RasterLayer.read` decides)."""
+    from rasterio.enums import MaskFlags, Resampling
+
+    flags = ds.mask_flag_enums[band - 1]
+    if MaskFlags.all_valid not in flags and MaskFlags.nodata not in flags:
+        return None
+    kw: dict[str, Any] = {"window": window}
+    if out_shape is not None:
+        kw.update(out_shape=out_shape, resampling=Resampling[resampling])
+    dn = ds.read(band, **kw).astype(np.intp)
+    if MaskFlags.nodata in flags and ds.nodatavals[band - 1] is not None:
+        dn[dn == int(ds.nodatavals[band - 1])] = 256
+    return dn
+
+
+def _lut(drape: Drape) -> np.ndarray:
+    """(257, 3) sRGB of DN 0..255 through the drape's style, then the no-data grey."""
+    assert drape.style is not None
+    nodata = np.array(NO_DATA_RGB, np.uint8)
+    table = drape.style.colorize(np.arange(256.0), valid_range=drape.valid_range)
+    return np.vstack([np.where(table[:, 3:] > 0, table[:, :3], nodata), nodata[None]])
+
+
+def tile_texture(layer: Any, drape: Drape, grid: TerrainGrid, level: int, *, categorical: bool = False,
+                 reader: TextureReader | None = None) -> TileTexture | None:
     """The texture of ``drape`` (a band of ``layer``, or its RGB) on a level-``level`` tile ``grid``
-    (scene coordinates; see the module doc), or None where the raster misses the tile."""
+    (scene coordinates; see the module doc), or None where the raster misses the tile. With a
+    ``reader``, an 8-bit band is read through its open dataset as stored (the values
+    :meth:`RasterLayer.read` gives, without their conversion to float)."""
     from rasterio.windows import Window
 
     win = _window(layer, grid)
@@ -126,11 +170,17 @@ def tile_texture(layer: Any, drape: Drape, grid: TerrainGrid, level: int, *,
     shape = (max(1, math.ceil(height / factor)), max(1, math.ceil(width / factor)))
     band = None if drape.style is None else (drape.band or 1)
     window = Window(col, row, width, height)
-    if factor > 1:
-        values = layer.read(window, band=band, out_shape=shape, resampling="nearest" if categorical else "average")
+    how = "nearest" if categorical else "average"
+    dn = _read_8bit(reader.dataset(layer), band, window, shape if factor > 1 else None, how) \
+        if reader is not None and band is not None and np.dtype(layer.dtype) == np.uint8 else None
+    if dn is not None:
+        lut = _lut(drape)
+        grey = bool(np.all(lut == lut[:, :1]))
+        rgb = lut[:, 0][dn] if grey else lut[dn]  # grey: one byte a pixel
     else:
-        values = layer.read(window, band=band)
-    rgb = _colours(np.asarray(values, np.float64), drape, layer.dtype)
+        values = layer.read(window, band=band, out_shape=shape, resampling=how) if factor > 1 \
+            else layer.read(window, band=band)
+        rgb = _colours(np.asarray(values, np.float64), drape, layer.dtype)
     t = layer.transform
     x0, x1 = t.c + col * t.a, t.c + (col + width) * t.a
     y0, y1 = t.f + row * t.e, t.f + (row + height) * t.e  # top, bottom
@@ -145,7 +195,8 @@ def _chunk(kind: bytes, data: bytes) -> bytes:
 
 
 def encode_png(rgb: np.ndarray, level: int = 1) -> bytes:
-    """An 8-bit PNG of (rows, cols, 3) sRGB ``rgb`` (grey when the three channels are equal).
+    """An 8-bit PNG of (rows, cols, 3) sRGB ``rgb`` (grey when the three channels are equal), or
+    of (rows, cols) grey levels.
 
     >>> img = np.zeros((2, 3, 3), np.uint8); img[1, 2] = 200
     >>> bool(np.array_equal(decode_png(encode_png(img)), img[..., 0]))
@@ -153,8 +204,8 @@ def encode_png(rgb: np.ndarray, level: int = 1) -> bytes:
     """
     rgb = np.ascontiguousarray(rgb, np.uint8)
     h, w = rgb.shape[:2]
-    grey = bool(np.array_equal(rgb[..., 0], rgb[..., 1]) and np.array_equal(rgb[..., 0], rgb[..., 2]))
-    pixels = rgb[..., 0] if grey else rgb.reshape(h, w * 3)
+    grey = rgb.ndim == 2 or bool(np.array_equal(rgb[..., 0], rgb[..., 1]) and np.array_equal(rgb[..., 0], rgb[..., 2]))
+    pixels = rgb if rgb.ndim == 2 else rgb[..., 0] if grey else rgb.reshape(h, w * 3)
     rows = np.empty((h, pixels.shape[1] + 1), np.uint8)
     rows[:, 0] = 0  # filter: none
     rows[:, 1:] = pixels
