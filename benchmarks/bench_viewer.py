@@ -368,10 +368,10 @@ def bench_lod_ortho(tmp: Path) -> dict:
     t0 = time.perf_counter()
     Viewer(Scene.open(folder), model=model, tile_cache=cache).start().stop()
     t_build = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     viewer = Viewer(Scene.open(folder), model=model, tile_cache=cache).start()
     try:
-        t_start = time.perf_counter() - t0
+        t_start, cpu_start = time.perf_counter() - t0, time.thread_time() - c0
         t_recv, nbytes = _receive_scene(viewer.url)
         first_view = time.perf_counter() - t0
         first = viewer.visible_tiles()
@@ -395,7 +395,11 @@ def bench_lod_ortho(tmp: Path) -> dict:
                "pyramid_build_s": round(t_build, 2), "start_s": round(t_start, 3), "client_replay_s": round(t_recv, 3),
                "first_view_s": round(first_view, 3), "bytes_sent": nbytes, "first_view_tiles": len(first),
                "first_view_textured_tiles": textured,
+               "start_cpu_s": round(cpu_start, 3),
                "move_full_res_s": round(max(full), 3), "move_full_res_all_s": [round(f, 3) for f in full],
+               "move_full_res_cpu_s": [round(m["finest_cpu_seconds"], 3) for m, _ in moves],
+               "move_all_tiles_cpu_s": [round(m["cpu_seconds"], 3) for m, _ in moves],
+               "baseline_vertex_colour_move_full_res_cpu_s": round(base["finest_cpu_seconds"], 3),
                "move_all_tiles_s": [round(m["seconds"], 3) for m, _ in moves],
                "move_tiles_added": [len(m["added"]) for m, _ in moves],
                "level_under_camera": [u[0] if u else None for _, u in moves], "under_camera": check,

@@ -188,8 +188,9 @@ def test_a_raster_at_the_dtm_resolution_stays_vertex_colours(viewer):
 def test_png_round_trip_colour():
     rgb = np.random.default_rng(1).integers(0, 256, (5, 7, 3)).astype(np.uint8)
     np.testing.assert_array_equal(decode_png(encode_png(rgb)), rgb)
-    from PIL import Image  # an independent decoder (pillow comes with matplotlib)
     import io
+
+    from PIL import Image  # an independent decoder (pillow comes with matplotlib)
 
     np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(encode_png(rgb)))), rgb)
 

@@ -158,16 +158,16 @@ class LevelOfDetail(ViewerCore):
 
     def update_lod(self, camera_position: Any) -> dict[str, Any]:
         """Show the tiles for a camera at ``camera_position`` (local frame); returns what changed."""
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         want = select_tiles(self.pyramid, camera_position, exaggeration=self.exaggeration,
                             z_local=float(np.mean(self.grid.z_range)), max_tiles=self.lod_tiles)
         have = set(self.visible_tiles())
         added = sorted((t for t in want if t not in have), key=lambda t: t[0])  # finest (closest) first
         finest = min(t[0] for t in want)
-        finest_s = 0.0
+        finest_s = finest_cpu = 0.0
         for t in added:
             if t[0] > finest and not finest_s:
-                finest_s = time.perf_counter() - t0
+                finest_s, finest_cpu = time.perf_counter() - t0, time.thread_time() - c0
             name = "tile:" + ":".join(map(str, t))
             glb = self._tile_glb(self._tile(t))
             self.nodes[name] = self._scene_api.add_glb(f"/terrain_tiles/{name[5:].replace(':', '_')}", glb,
@@ -183,8 +183,9 @@ class LevelOfDetail(ViewerCore):
                     left.textures.clear()  # textures are the large part of a tile: made again if it comes back
         dt = time.perf_counter() - t0
         self.timings["last_lod_s"] = dt
+        cpu = time.thread_time() - c0
         return {"tiles": want, "added": added, "finest_level": finest, "seconds": dt,
-                "finest_seconds": finest_s or dt}
+                "finest_seconds": finest_s or dt, "cpu_seconds": cpu, "finest_cpu_seconds": finest_cpu or cpu}
 
     def _recolour_tiles(self) -> float:
         t0 = time.perf_counter()

@@ -15,7 +15,8 @@ them (an 8-bit orthoimage's DN, not its I/F; I/F is linear in DN, so the image i
 up to the style's stretch), through the drape's :class:`~gisslip.layer.Style`. For 8-bit
 rasters the style is evaluated once per DN value (a 256-entry table, the same colours as
 :meth:`Style.colorize` of each pixel); nodata is :data:`~gisslip.viewer.drape.NO_DATA_RGB`.
-The texture travels inside the tile's GLB as a PNG (8-bit grey when the colours are grey),
+The texture travels inside the tile's GLB as a PNG (8-bit grey when the colours are grey;
+stored, not deflated: :data:`PNG_LEVEL`),
 its relief shading as the vertex colours the texture is multiplied by.
 """
 
@@ -33,10 +34,16 @@ import numpy as np
 from .drape import NO_DATA_RGB, Drape
 from .terrain import TerrainGrid
 
-__all__ = ["TileTexture", "TextureReader", "TEXTURE_MAX", "is_finer", "tile_texture", "encode_png", "decode_png"]
+__all__ = ["TileTexture", "TextureReader", "TEXTURE_MAX", "PNG_LEVEL", "is_finer", "tile_texture", "encode_png",
+           "decode_png"]
 
 #: Largest texture side, pixels (coarser tiles are decimated further to stay within it).
 TEXTURE_MAX = 2048
+#: zlib level of the tile PNGs: 0, stored. Deflating was the largest cost of a texture (about
+#: 40 % of a full-resolution tile's time at level 1, in ``bench_viewer.py --ortho``), for less
+#: than half the bytes on the benchmark's synthetic ortho (an image's noise compresses less);
+#: the GLB goes over the viewer's websocket (loopback by default) as it is.
+PNG_LEVEL = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,10 +112,20 @@ def _colours(values: np.ndarray, drape: Drape, dtype: Any) -> np.ndarray:
 
 class TextureReader:
     """The textured rasters' files kept open, one dataset a thread (tile after tile, a file is
-    not re-opened for each window)."""
+    not re-opened for each window), and the DN tables of the styles used."""
 
     def __init__(self) -> None:
         self._local = threading.local()
+
+    def lut(self, drape: Drape) -> np.ndarray:
+        """:func:`_lut` of ``drape``, kept for the style it was made for (this thread's)."""
+        key = repr((drape.style, drape.valid_range))
+        tables = self._local.__dict__.setdefault("luts", {})
+        if key not in tables:
+            if len(tables) > 32:
+                tables.clear()
+            tables[key] = _lut(drape)
+        return tables[key]
 
     def dataset(self, layer: Any) -> Any:
         """``layer``'s open rasterio dataset for this thread."""
@@ -173,8 +190,8 @@ def tile_texture(layer: Any, drape: Drape, grid: TerrainGrid, level: int, *, cat
     how = "nearest" if categorical else "average"
     dn = _read_8bit(reader.dataset(layer), band, window, shape if factor > 1 else None, how) \
         if reader is not None and band is not None and np.dtype(layer.dtype) == np.uint8 else None
-    if dn is not None:
-        lut = _lut(drape)
+    if dn is not None and reader is not None:
+        lut = reader.lut(drape)
         grey = bool(np.all(lut == lut[:, :1]))
         rgb = lut[:, 0][dn] if grey else lut[dn]  # grey: one byte a pixel
     else:
@@ -186,7 +203,7 @@ def tile_texture(layer: Any, drape: Drape, grid: TerrainGrid, level: int, *, cat
     y0, y1 = t.f + row * t.e, t.f + (row + height) * t.e  # top, bottom
     gx, gy = np.meshgrid(np.asarray(grid.x, float), np.asarray(grid.y, float))
     uv = np.column_stack([((gx - x0) / (x1 - x0)).ravel(), ((gy - y0) / (y1 - y0)).ravel()]).astype(np.float32)
-    return TileTexture(png=encode_png(rgb), uv=uv, shape=(rgb.shape[0], rgb.shape[1]), window=win,
+    return TileTexture(png=encode_png(rgb, PNG_LEVEL), uv=uv, shape=(rgb.shape[0], rgb.shape[1]), window=win,
                        pixel_m=float(abs(t.a)) * width / rgb.shape[1], decimation=factor)
 
 
