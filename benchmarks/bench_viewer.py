@@ -25,6 +25,16 @@
    ``move_all_tiles_s`` until every re-selected tile is;
    ``recolour_visible_s``: the live P(exceed) drape on the visible tiles for a new slip limit,
    median of 5 (goal <= 200 ms); ``peak_rss_mib`` of the process serving it (goal <= 2048).
+4. ``--ortho`` (its own run, so its peak RSS is its own; ``benchmarks/results/bench_viewer_ortho.json``):
+   the DTM of 3 with a 0.25 m orthoimage over it, 16 pixels per DTM cell (40,000 x 40,000 uint8,
+   1.6e9 pixels, a tiled GeoTIFF with overviews 2-128 written in strips by a child process and
+   cached in ``~/.cache/gisslip/bench/``), the default drape, so every tile is textured with it
+   (``gisslip.viewer.ortho_tiles``): ``first_view_s`` (goal <= 3 s), ``move_full_res_s`` the worst of
+   three camera moves to 60 m above a point until the full-resolution tiles under it, textures
+   included, are built and queued (goal <= 1 s), ``under_camera`` the texture there against the
+   ortho's own pixels, ``peak_rss_mib`` (goal <= 2048), each with its ratio to its goal; CPU
+   seconds of the serving thread beside the wall times (the machine is shared), and a same-run
+   baseline: a move with a vertex-colour drape.
 
 Prints a summary and writes ``benchmarks/results/bench_viewer.json``.
 """
@@ -368,6 +378,16 @@ def bench_lod_ortho(tmp: Path) -> dict:
     t0 = time.perf_counter()
     Viewer(Scene.open(folder), model=model, tile_cache=cache).start().stop()
     t_build = time.perf_counter() - t0
+    # same-run baseline: the first view of the scene without the ortho (vertex colours, the TI drape)
+    scene = Scene.open(folder)
+    plain = Scene.from_layers({k: v for k, v in scene.layers.items() if k != "ortho"}, scene.crs, name="no ortho")
+    t0 = time.perf_counter()
+    base_viewer = Viewer(plain, model=model, tile_cache=cache).start()
+    try:
+        _receive_scene(base_viewer.url)
+        base_first_view = time.perf_counter() - t0
+    finally:
+        base_viewer.stop()
     t0, c0 = time.perf_counter(), time.thread_time()
     viewer = Viewer(Scene.open(folder), model=model, tile_cache=cache).start()
     try:
@@ -394,7 +414,7 @@ def bench_lod_ortho(tmp: Path) -> dict:
                "write_dtm_s": round(t_write, 2), "write_ortho_s": round(t_ortho, 2), "ortho_cached": t_ortho == 0.0,
                "pyramid_build_s": round(t_build, 2), "start_s": round(t_start, 3), "client_replay_s": round(t_recv, 3),
                "first_view_s": round(first_view, 3), "bytes_sent": nbytes, "first_view_tiles": len(first),
-               "first_view_textured_tiles": textured,
+               "first_view_textured_tiles": textured, "baseline_vertex_colour_first_view_s": round(base_first_view, 3),
                "start_cpu_s": round(cpu_start, 3),
                "move_full_res_s": round(max(full), 3), "move_full_res_all_s": [round(f, 3) for f in full],
                "move_full_res_cpu_s": [round(m["finest_cpu_seconds"], 3) for m, _ in moves],
@@ -411,6 +431,7 @@ def bench_lod_ortho(tmp: Path) -> dict:
                "load_average_1_5_15": [round(x, 2) for x in os.getloadavg()]}
         out["ratios_to_goal"] = {k: round(out[k] / v, 3) for k, v in out["goals"].items()}
         out["ratio_move_textured_to_vertex_colour"] = round(max(full) / max(base["finest_seconds"], 1e-9), 2)
+        out["ratio_first_view_textured_to_vertex_colour"] = round(first_view / base_first_view, 2)
         out["ok"] = (all(r <= 1.0 for r in out["ratios_to_goal"].values()) and check["pixels_equal_ortho"]
                      and check["decimation"] == 1 and all(u == 0 for u in out["level_under_camera"]))
         return out
