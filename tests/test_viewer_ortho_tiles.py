@@ -205,3 +205,38 @@ def test_the_open_dataset_path_equals_the_layer_read_path(viewer):
         slow = tile_texture(layer, drape, grid, t[0])
         assert fast.window == slow.window
         np.testing.assert_array_equal(decode_png(fast.png), decode_png(slow.png))
+
+
+def test_a_published_jp2_ortho_with_its_detached_label_textures_its_dn(tmp_path, monkeypatch):
+    """The HiRISE RED orthoimage as published (JPEG 2000, detached PDS3 label, here the real label
+    with its sizes edited to a 400 x 300 body): full-resolution and decimated textures, through
+    the open dataset and through RasterLayer.read alike, DN (not I/F), CORE_NULL grey."""
+    from test_hirise_products import RED, ortho_label
+
+    from gisslip import open_layer
+    from gisslip.viewer.drape import raster_drapes
+    from gisslip.viewer.ortho_tiles import TextureReader, tile_texture
+    from gisslip.viewer.terrain import TerrainGrid
+
+    monkeypatch.setenv("GISSLIP_CACHE", str(tmp_path / "cache"))
+    label, dn = ortho_label(tmp_path, RED, 400, 300)
+    layer = open_layer(label)
+    assert layer.scaled_units == "I/F" and layer.source_path is not None  # read through its view of the label
+    (drape,) = raster_drapes("ortho", layer, np.zeros((1, 2)), 1.0)
+    t = layer.transform
+    cols, rows = 2 + 4 * np.arange(70), 2 + 4 * np.arange(95)  # vertices of a DTM at 4 ortho pixels a cell
+    grid = TerrainGrid(x=t.c + (cols + 0.5) * t.a, y=t.f + (rows + 0.5) * t.e, z=np.zeros((95, 70)),
+                       origin=(0.0, 0.0, 0.0), step=1, source_shape=(95, 70))
+    reader = TextureReader()
+    full = tile_texture(layer, drape, grid, 0, reader=reader)
+    # vertices on pixel centres 2.5 ... 278.5: the pixels holding them, 2 to 278
+    assert full.decimation == 1 and full.window == (2, 2, 277, 377) and full.shape == (377, 277)
+    want = dn[0][2:379, 2:279]
+    grey = drape.style.colorize(want.astype(float))[..., 0]
+    img = decode_png(full.png)
+    assert (want == 0).any() and np.all(img[want == 0] == NO_DATA_RGB[0])
+    np.testing.assert_array_equal(img[want > 0], grey[want > 0])
+    for level in (0, 2):
+        fast, slow = tile_texture(layer, drape, grid, level, reader=reader), tile_texture(layer, drape, grid, level)
+        assert fast.decimation == 2 ** level and fast.window == slow.window
+        np.testing.assert_array_equal(decode_png(fast.png), decode_png(slow.png))
