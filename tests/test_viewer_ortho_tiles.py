@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import struct
+import time
 
 import numpy as np
 import pytest
@@ -240,3 +241,52 @@ def test_a_published_jp2_ortho_with_its_detached_label_textures_its_dn(tmp_path,
         fast, slow = tile_texture(layer, drape, grid, level, reader=reader), tile_texture(layer, drape, grid, level)
         assert fast.decimation == 2 ** level and fast.window == slow.window
         np.testing.assert_array_equal(decode_png(fast.png), decode_png(slow.png))
+
+
+@pytest.mark.browser
+def test_chromium_draws_the_texture_where_vertex_colours_cannot(tmp_path):
+    """In real headless Chromium: a checker of 0.5 m squares (2 ortho pixels) over a 1 m DTM is
+    drawn by the textured tiles; the same drape as vertex colours (semi-transparent: no
+    texture) samples one colour of it at every vertex and shows no checker."""
+    from test_viewer_browser import CHROMIUM, CHROMIUM_ARGS, VIEWPORT, _need_browser, _wait_for_terrain
+
+    _need_browser()
+    import io
+
+    from PIL import Image
+    from playwright.sync_api import sync_playwright
+
+    folder = make_scene(tmp_path / "scene", size=512, res=1.0, n_footprints=3)
+    i = np.arange(2048)
+    dn = np.where((i[:, None] // 2 + i[None, :] // 2) % 2 == 0, 40, 220).astype(np.uint8)
+    (folder / "ortho.tif").unlink()
+    write_raster(folder / "ortho.tif", dn, transform=from_origin(-256, 256, 0.25, 0.25), crs=SCENE_CRS, nodata=0,
+                 plugin="hirise_ortho")
+    v = Viewer(Scene.open(folder), lod=True, tile_cache=tmp_path / "tiles", lod_tiles=16, per_browser=False).start()
+
+    def edges(page) -> float:
+        box = page.locator("canvas").first.bounding_box()
+        png = page.screenshot(clip={"x": box["x"], "y": box["y"] + box["height"] * 0.4, "width": box["width"] * 0.6,
+                                    "height": box["height"] * 0.6})
+        img = np.asarray(Image.open(io.BytesIO(png)).convert("L")).astype(int)
+        return float((np.abs(np.diff(img, axis=1)) > 40).mean())
+
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport=VIEWPORT)
+            page.goto(v.url)
+            _wait_for_terrain(page)
+            client = next(iter(v.server.get_clients().values()))
+            lx, ly, z = _close_camera(v, 10.0, 10.0, above=0.0)
+            client.camera.look_at = (lx, ly, z)
+            client.camera.position = (lx, ly - 6.0, z + 14.0)
+            time.sleep(8.0)
+            textured = edges(page)
+            v.gui.drape_opacity.value = 0.99  # vertex colours
+            time.sleep(5.0)
+            vertex = edges(page)
+            browser.close()
+    finally:
+        v.stop()
+    assert textured > 0.03 and vertex < textured / 5, (textured, vertex)
