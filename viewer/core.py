@@ -28,6 +28,7 @@ from gisslip.net import parse_port
 from .colours import TerrainPalette
 from .drape import NO_DATA_RGB, Drape
 from .glb import ColouredMesh
+from .ortho_tiles import TextureReader
 from .session import PerSession, Session, SessionBinding
 from .terrain import TerrainGrid
 
@@ -52,6 +53,9 @@ class TileData:
     shade: np.ndarray
     drapes: dict[str, Drape]
     live: Any = None
+    #: Textures of rasters finer than the DTM, by drape key (:mod:`~gisslip.viewer.ortho_tiles`),
+    #: made when shown, dropped when the tile leaves the view.
+    textures: dict[str, Any] = dataclasses.field(default_factory=dict)
     #: (colours digest, GLB) of the last colouring: browsers whose tile has the same colours
     #: share one GLB (its bytes and the time to join them) instead of a copy each. One
     #: colouring a tile, so what a cache of :data:`TILE_CACHE_SIZE` tiles keeps once every
@@ -260,6 +264,7 @@ class ViewerCore:
         self.lod_tiles = int(lod_tiles)
         self._pyramid: TilePyramid | None = None
         self._tiles: collections.OrderedDict[tuple[int, int, int], TileData] = collections.OrderedDict()
+        self._texture_reader = TextureReader()
         # the shared session's view state (a browser's session starts from these)
         self.gui = Gui()
         self.nodes = {}

@@ -15,10 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from .colours import relief_shade
+from .colours import relief_shade, shaded_colours
 from .core import TileData, ViewerCore
 from .drape import LIVE_PEXC, LIVE_SLIP, LIVE_STD, Drape, raster_drapes
 from .glb import ColouredMesh
+from .ortho_tiles import TileTexture, is_finer, tile_texture
 from .terrain import TerrainGrid
 from .tiles import TilePyramid, default_cache_root, select_tiles
 
@@ -106,7 +107,32 @@ class LevelOfDetail(ViewerCore):
     def _tile_glb(self, data: TileData) -> bytearray:
         if data.live is not None and data.live.heading_deg != self.heading_deg:
             data.live.set_heading(self.heading_deg)
-        return data.glb(self.terrain_colors(data))
+        texture = self.tile_texture(data)
+        if texture is None:
+            return data.glb(self.terrain_colors(data))
+        white = np.full((data.grid.n_vertices, 3), 255, np.uint8)
+        return data.mesh.glb_textured(shaded_colours(white, data.shade if self.shading else None), texture.uv,
+                                      texture.png)
+
+    def tile_texture(self, data: TileData) -> TileTexture | None:
+        """The texture of the shown drape on tile ``data`` when that drape is a raster finer
+        than the DTM shown opaque (:mod:`~gisslip.viewer.ortho_tiles`); None: vertex colours."""
+        drape = self.drapes.get(self.drape_key)
+        if drape is None or drape.layer is None or drape.live or self.drape_opacity < 1.0:
+            return None
+        layer = self.rasters.get(drape.layer)
+        if layer is None or not is_finer(layer, self.dtm):
+            return None
+        texture = data.textures.get(self.drape_key)
+        if texture is None:
+            own = layer.band_style(drape.band or 1)
+            categorical = bool((own or layer.style).categories)
+            texture = tile_texture(layer, drape, data.grid, data.key[0], categorical=categorical,
+                                   reader=self._texture_reader)
+            if texture is None:
+                return None
+            data.textures[self.drape_key] = texture
+        return texture
 
     @property
     def surface(self) -> Any:
@@ -132,16 +158,16 @@ class LevelOfDetail(ViewerCore):
 
     def update_lod(self, camera_position: Any) -> dict[str, Any]:
         """Show the tiles for a camera at ``camera_position`` (local frame); returns what changed."""
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         want = select_tiles(self.pyramid, camera_position, exaggeration=self.exaggeration,
                             z_local=float(np.mean(self.grid.z_range)), max_tiles=self.lod_tiles)
         have = set(self.visible_tiles())
         added = sorted((t for t in want if t not in have), key=lambda t: t[0])  # finest (closest) first
         finest = min(t[0] for t in want)
-        finest_s = 0.0
+        finest_s = finest_cpu = 0.0
         for t in added:
             if t[0] > finest and not finest_s:
-                finest_s = time.perf_counter() - t0
+                finest_s, finest_cpu = time.perf_counter() - t0, time.thread_time() - c0
             name = "tile:" + ":".join(map(str, t))
             glb = self._tile_glb(self._tile(t))
             self.nodes[name] = self._scene_api.add_glb(f"/terrain_tiles/{name[5:].replace(':', '_')}", glb,
@@ -151,10 +177,15 @@ class LevelOfDetail(ViewerCore):
             node = self.nodes.pop("tile:" + ":".join(map(str, t)), None)
             if node is not None:
                 node.remove()
+            with self._lock:
+                left = self._tiles.get(t)
+                if left is not None:
+                    left.textures.clear()  # textures are the large part of a tile: made again if it comes back
         dt = time.perf_counter() - t0
         self.timings["last_lod_s"] = dt
+        cpu = time.thread_time() - c0
         return {"tiles": want, "added": added, "finest_level": finest, "seconds": dt,
-                "finest_seconds": finest_s or dt}
+                "finest_seconds": finest_s or dt, "cpu_seconds": cpu, "finest_cpu_seconds": finest_cpu or cpu}
 
     def _recolour_tiles(self) -> float:
         t0 = time.perf_counter()
