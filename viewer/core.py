@@ -260,11 +260,7 @@ class ViewerCore:
         # level of detail
         self._lod_asked = lod
         self.lod = False
-        self._tile_cache = Path(tile_cache) if tile_cache is not None else None
-        self.lod_tiles = int(lod_tiles)
-        self._pyramid: TilePyramid | None = None
-        self._tiles: collections.OrderedDict[tuple[int, int, int], TileData] = collections.OrderedDict()
-        self._texture_reader = TextureReader()
+        self._init_tiles(tile_cache, lod_tiles)
         # the shared session's view state (a browser's session starts from these)
         self.gui = Gui()
         self.nodes = {}
@@ -288,6 +284,15 @@ class ViewerCore:
         self._vector_meshes = {}
         self._label_xyz = {}  # label node -> its position without exaggeration
         self._terrain_colors = None
+
+    def _init_tiles(self, tile_cache: Any, lod_tiles: int) -> None:
+        """The level of detail's state: the pyramid's cache folder, the tile budget and cache, the
+        texture reader (the pyramid itself is opened at start)."""
+        self._tile_cache = Path(tile_cache) if tile_cache is not None else None
+        self.lod_tiles = int(lod_tiles)
+        self._pyramid: TilePyramid | None = None
+        self._tiles: collections.OrderedDict[tuple[int, int, int], TileData] = collections.OrderedDict()
+        self._texture_reader = TextureReader()
 
     # ------------------------------------------------------------------ started state
     @property
