@@ -33,9 +33,11 @@ from gisslip.export.tables import GDAL_CACHE_BYTES, TILE_SIZE
 from gisslip.export.tile_codec import Stats, encoded_tiles
 from gisslip.layer_raster import RasterLayer
 
-#: Threads that read and encode strips while the main thread stores them (one: a second
-#: gained nothing on the demo on 2 cores, the tile encoding holding the GIL; tested with three).
-WORKERS = 1
+#: Threads that read and encode strips while the main thread stores them and builds the
+#: overview tiles. Two: Pillow lets go of the GIL while it LZW-compresses a tile, and with
+#: the predictor's tiles two threads export a 0.25 m risk map 1.23x as fast as one (91 s
+#: against 74 s for two maps, quiet machine).
+WORKERS = 2
 #: Strips read and encoded ahead of the one being stored (bounds the memory held).
 LOOKAHEAD = 3
 #: GDAL threads decoding a source's compressed tiles (a strip spans several; 1.6x faster).
