@@ -13,19 +13,26 @@ from gisslip.export.tables import PNG_ZLEVEL, TILE_SIZE
 #: TIFF tag of the predictor; 3 is the floating-point predictor (TIFF Technical Note 3).
 TIFF_PREDICTOR_TAG = 317
 FLOAT_PREDICTOR = 3
+#: Without ``compact``: the fraction of cells equal to their left neighbour above which a
+#: Float32 tile is LZW-compressed.
+LZW_MIN_RUNS = 0.5
 
 #: (min, max, mean, std) of a tile's valid cells; all None for a tile of none.
 Stats = tuple[float, float, float, float] | tuple[None, None, None, None]
 
 
-def tile_blob(block: np.ndarray, dtype: str, nodata: float | None) -> bytes:
+def tile_blob(block: np.ndarray, dtype: str, nodata: float | None, *, compact: bool = True) -> bytes:
     """A full 256 x 256 tile (an edge tile padded with nodata) as 16-bit grey PNG (``dtype``
     "uint16") or Float32 TIFF.
 
-    A Float32 tile is LZW-compressed with the floating-point predictor (the coverage
-    extension's one compression, and the predictor GDAL's TIFF reader applies), unless that
-    comes out larger than the plain tile: on a risk map's expected slip it saves a fifth,
-    on a DTM four fifths, where LZW alone made varied floats larger than they were.
+    With ``compact`` (the rasters large enough for overviews), a Float32 tile is
+    LZW-compressed with the floating-point predictor (the coverage extension's one
+    compression, and the predictor GDAL's TIFF reader applies), unless that comes out
+    larger than the plain tile: on a 0.25 m risk map's expected slip it saves a fifth, on a
+    DTM four fifths, where LZW alone made varied floats larger than they were. It costs
+    about 1 ms a tile, which on small rasters (the demo's) outweighs the bytes saved: there
+    a tile is LZW-compressed only where at least half its cells repeat their left neighbour
+    (nodata, plateaus), else stored plain.
     """
     from PIL import Image
 
@@ -39,7 +46,12 @@ def tile_blob(block: np.ndarray, dtype: str, nodata: float | None) -> bytes:
         Image.fromarray(np.ascontiguousarray(block, dtype=np.uint16)).save(buf, format="PNG",
                                                                            compress_level=PNG_ZLEVEL)
         return buf.getvalue()
-    image = Image.fromarray(np.ascontiguousarray(block, dtype=np.float32), mode="F")
+    block = np.ascontiguousarray(block, dtype=np.float32)
+    image = Image.fromarray(block, mode="F")
+    if not compact:
+        bits = block.view(np.uint32)  # NaN runs compare equal as bits
+        runs = np.count_nonzero(bits[:, 1:] == bits[:, :-1]) / bits[:, 1:].size
+        return _tiff(image, compression="tiff_lzw") if runs >= LZW_MIN_RUNS else _tiff(image)
     packed = _tiff(image, compression="tiff_lzw", tiffinfo={TIFF_PREDICTOR_TAG: FLOAT_PREDICTOR})
     return packed if len(packed) < block.size * 4 else _tiff(image)
 
@@ -57,8 +69,8 @@ def tile_stats(values: np.ndarray) -> Stats:
             float(values.std(dtype=np.float64)))
 
 
-def encoded_tiles(out: np.ndarray, missing: np.ndarray, dtype: str,
-                  nodata: float | None) -> Iterator[tuple[int, int, bytes, Stats]]:
+def encoded_tiles(out: np.ndarray, missing: np.ndarray, dtype: str, nodata: float | None, *,
+                  compact: bool = True) -> Iterator[tuple[int, int, bytes, Stats]]:
     """``(row, column, blob, stats)`` of the 256 x 256 tiles of an array in the coverage's
     dtype, offsets in cells from its corner.
 
@@ -72,6 +84,6 @@ def encoded_tiles(out: np.ndarray, missing: np.ndarray, dtype: str,
             ok = ~missing[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
             block = out[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
             if ok.any():
-                yield tr, tc, tile_blob(block, dtype, nodata), tile_stats(block[ok])
+                yield tr, tc, tile_blob(block, dtype, nodata, compact=compact), tile_stats(block[ok])
             elif keep_empty:
-                yield tr, tc, tile_blob(block, dtype, nodata), (None, None, None, None)
+                yield tr, tc, tile_blob(block, dtype, nodata, compact=compact), (None, None, None, None)

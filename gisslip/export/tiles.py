@@ -29,7 +29,7 @@ from gisslip.errors import GisslipError, InputError
 from gisslip.export.coverages import Coverage, strips, tile_grid
 from gisslip.export.files import sqlite
 from gisslip.export.pyramid import Piece, Pyramid, reduce_strip
-from gisslip.export.tables import GDAL_CACHE_BYTES, TILE_SIZE
+from gisslip.export.tables import GDAL_CACHE_BYTES, OVERVIEW_MIN_SIZE, TILE_SIZE
 from gisslip.export.tile_codec import Stats, encoded_tiles
 from gisslip.layer_raster import RasterLayer
 
@@ -154,7 +154,8 @@ def prepare_strip(values: np.ndarray, missing: np.ndarray, cov: Coverage, win: A
     # a copy: a view would keep the whole strip of valid cells alive until the export ends
     strip = Strip([], valid[::cov.sample_step].copy(), counts, math.inf, -math.inf, int(valid.size))
     r0, c0 = int(win.row_off), int(win.col_off)
-    for tr, tc, block, stats in encoded_tiles(out, missing, cov.dtype, cov.nodata):
+    compact = max(cov.layer.shape) > OVERVIEW_MIN_SIZE  # see tile_blob
+    for tr, tc, block, stats in encoded_tiles(out, missing, cov.dtype, cov.nodata, compact=compact):
         if stats[0] is not None:
             strip.vmin, strip.vmax = min(strip.vmin, stats[0]), max(strip.vmax, stats[1])
         strip.tiles.append(((r0 + tr) // TILE_SIZE, (c0 + tc) // TILE_SIZE, block, stats))
