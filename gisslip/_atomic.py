@@ -24,7 +24,7 @@ from pathlib import Path
 from gisslip.errors import DiskFullError
 
 __all__ = ["atomic_path", "write_text_atomic", "temporary_stem", "clean_stale_temporaries", "STALE_AGE_S",
-           "is_disk_full", "reporting_disk_full"]
+           "is_disk_full", "reporting_disk_full", "process_started"]
 
 #: A temporary whose process still runs is left alone unless it is older than this, seconds.
 STALE_AGE_S = 24 * 3600.0
@@ -92,7 +92,7 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _started(pid: int) -> float | None:
+def process_started(pid: int) -> float | None:
     """When process ``pid`` started (epoch seconds; Linux ``/proc``), None where unknown."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
@@ -112,7 +112,7 @@ def _writer_alive(pid: int, mtime: float) -> bool:
     """
     if pid != os.getpid() and not _alive(pid):
         return False
-    started = _started(pid)
+    started = process_started(pid)
     return started is None or started <= mtime + 1.0
 
 

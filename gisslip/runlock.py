@@ -24,6 +24,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+from gisslip._atomic import process_started
 from gisslip.errors import GisslipError
 
 __all__ = ["LOCK_NAME", "RunFolderBusy", "writer_lock", "reader_lock", "holder"]
@@ -40,11 +41,7 @@ class RunFolderBusy(GisslipError):
 
 def _identity() -> str:
     """This process as the lock file names it: pid and start time (a pid alone is reused)."""
-    try:
-        start = Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19]
-    except (OSError, IndexError):
-        start = "?"
-    return f"{os.getpid()}:{start}"
+    return f"{os.getpid()}:{process_started(os.getpid())}"
 
 
 def holder(run_dir: str | os.PathLike[str]) -> dict[str, str] | None:
