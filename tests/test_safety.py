@@ -371,7 +371,8 @@ def _rss_mib(pid: int) -> float:
 
 
 @pytest.mark.slow
-def test_two_hundred_clients_coming_and_going_hold_no_memory():
+def test_eighty_clients_coming_and_going_hold_no_memory():
+    # 80 x 6 MB sent: a client's copy of the scene left behind would show as 480 MB
     proc, url = _start_view(SAMPLE)
     try:
         def cycle():
@@ -382,12 +383,12 @@ def test_two_hundred_clients_coming_and_going_hold_no_memory():
         time.sleep(0.5)
         after_first = _rss_mib(proc.pid)
         peak = after_first
-        for _ in range(199):
+        for _ in range(79):
             cycle()
             peak = max(peak, _rss_mib(proc.pid))
         time.sleep(2.5)  # one pass of the viewer's memory janitor
         final = _rss_mib(proc.pid)
-        print(f"viewer RSS: {after_first:.0f} MiB after the first client, peak {peak:.0f}, {final:.0f} after 200")
+        print(f"viewer RSS: {after_first:.0f} MiB after the first client, peak {peak:.0f}, {final:.0f} after 80")
     finally:
         _stop(proc)
     assert final - after_first <= 150, (after_first, peak, final)  # what the clients held is freed

@@ -28,6 +28,9 @@ from gisslip.slip.report import parse_model, table2, table2_report
 sys.path.insert(0, str(Path(__file__).parent))  # the shared generator, whether or not tests/ is a package
 from test_slip_synthetic import THRESHOLD, make_table  # noqa: E402
 
+# its module fixtures are costly: one worker makes them once
+pytestmark = pytest.mark.xdist_group("slip_report")
+
 MODELS = ("single", "two_expert_themis", "two_expert_gts")
 
 

@@ -16,6 +16,9 @@ from gisslip.thermal.frost import FrostConfig
 from gisslip.thermal.model import SIGMA, ThermalConfig, solve_diurnal
 from gisslip.thermal.validation import krc_set_comparison, load_krc_set, write_krc_report
 
+# its module fixtures are costly: one worker makes them once
+pytestmark = pytest.mark.xdist_group("krc_frost_slopes")
+
 SET = Path(__file__).parent / "data" / "krc" / "frost_slopes"
 RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 KRC_SOL = replace(ThermalConfig(), period_s=88_776.0)

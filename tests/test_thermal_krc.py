@@ -27,6 +27,9 @@ from gisslip.thermal.validation import (
     write_krc_report,
 )
 
+# its module fixtures are costly: one worker makes them once
+pytestmark = pytest.mark.xdist_group("krc_gale")
+
 DATA = Path(__file__).resolve().parent / "data"
 KRC = DATA / "krc"
 FROST = KRC / "frost"

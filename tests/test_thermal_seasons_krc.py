@@ -13,6 +13,9 @@ import pytest
 from gisslip.thermal.model import ThermalConfig
 from gisslip.thermal.validation import krc_set_comparison, load_krc_set, write_krc_report
 
+# its module fixtures are costly: one worker makes them once
+pytestmark = pytest.mark.xdist_group("krc_seasons")
+
 SET = Path(__file__).parent / "data" / "krc" / "seasons"
 RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 SEASONAL = replace(ThermalConfig(), period_s=88_776.0, spinup="seasonal")

@@ -21,6 +21,9 @@ from gisslip.thermal.ti_coverage import GTSNoise, GTSSampling, gts_like_series, 
 sys.path.insert(0, str(Path(__file__).parent))  # the fit tests' site, grid and hours
 from test_thermal_fit import GALE, HOURS, SMALL  # noqa: E402
 
+# its module fixtures are costly: one worker makes them once
+pytestmark = pytest.mark.xdist_group("krc_ti_interval")
+
 TIV = Path(__file__).resolve().parent / "data" / "krc" / "tiv"
 
 

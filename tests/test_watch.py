@@ -27,6 +27,9 @@ from gisslip.watch import Watcher, WatchSettings, not_ready, snapshot, watched_r
 sys.path.insert(0, str(Path(__file__).parent))
 from process_signals import as_from_a_terminal  # noqa: E402
 
+# its module fixtures are costly: one worker makes them once
+pytestmark = pytest.mark.xdist_group("watch")
+
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "sample_data"
 REMS = SAMPLE / "rems"
