@@ -198,19 +198,72 @@ def test_closed_form_carries_covariances_of_the_right_shape(two):
     assert math.isfinite(float(np.sum(cf.to_dict()["coef_cov"])))
 
 
-def test_single_expert_covariance_is_the_least_squares_one():
-    # The one-expert fit is a single conditional step, not a joint stationary point: its
-    # covariance must still be the ridge least-squares one, not an inverse of an indefinite
-    # information (which once gave an intercept variance of 7e5 where this is ~1).
+def _single_expert_data():
+    rng = np.random.default_rng(0)
+    x = np.linspace(0.0, 10.0, 50)
+    return x, 2.0 * x + rng.normal(0.0, 2.8, x.size)
+
+
+def test_single_expert_fit_is_a_stationary_point_of_its_objective():
+    # Its coefficients are fitted at its own sigma (not at the start's, s_y): the penalised
+    # objective's gradient in beta and in log sigma is zero at the fit. One conditional step
+    # (the fit before) left the slope coefficient at 24 where the optimum is 38.6.
+    from gisslip.slip.model import MixtureOfExperts
+
+    x, y = _single_expert_data()
+    m = MixtureOfExperts(n_experts=1, degree=1).fit(slope_deg=x, slip_pct=y)
+    phi = np.stack([np.ones_like(x), x / m.slope_scale_deg_], axis=1)
+    beta, sigma2 = m.coefficients_[0], float(m.sigmas_[0]) ** 2
+    r = y - phi @ beta
+    d = np.array([1.0 if m.penalize_intercept else 0.0, 1.0])
+    g_beta = phi.T @ r / sigma2 - m.ridge * d * beta / m.slip_var_
+    g_logs = float(np.sum(r * r) / sigma2 - r.size)
+    scale = np.abs(phi).T @ np.abs(y) / sigma2
+    assert np.all(np.abs(g_beta) <= 1e-9 * scale), g_beta
+    assert abs(g_logs) <= 1e-9 * r.size
+    assert m.converged_ and 2 < m.n_iter_ < 30 and np.all(np.diff(m.history_) >= -1e-9 * np.abs(m.history_[1:]))
+    assert beta[1] == pytest.approx(38.62, abs=0.01)
+
+
+def test_single_expert_covariance_is_the_inverse_of_its_joint_information():
+    # At the stationary point the information in (beta, log sigma) is positive definite and
+    # its inverse is the covariance (the ridge couples beta and sigma: b = 2 phi' r / sigma^2
+    # = 2 ridge D beta / s_y^2, which moves the slope's variance by ~10 % from the
+    # conditional, sigma-fixed one). It was once 7e5 for an intercept variance of ~0.5.
+    from gisslip.slip.model import MixtureOfExperts
+
+    x, y = _single_expert_data()
+    m = MixtureOfExperts(n_experts=1, degree=1).fit(slope_deg=x, slip_pct=y)
+    phi = np.stack([np.ones_like(x), x / m.slope_scale_deg_], axis=1)
+    sigma2 = float(m.sigmas_[0]) ** 2
+    r = y - phi @ m.coefficients_[0]
+    d = np.array([1.0 if m.penalize_intercept else 0.0, 1.0])
+    info = np.zeros((3, 3))
+    info[:2, :2] = phi.T @ phi / sigma2 + np.diag(m.ridge * d / m.slip_var_)
+    info[:2, 2] = info[2, :2] = 2.0 * phi.T @ r / sigma2
+    info[2, 2] = 2.0 * r.size
+    joint = np.linalg.inv(info)[:2, :2]
+    np.testing.assert_allclose(m.closed_form().coef_cov[0], joint, rtol=1e-5)
+    conditional = np.linalg.inv(info[:2, :2])
+    assert m.coef_cov_[0, 1, 1] > 1.05 * conditional[1, 1]
+
+
+def test_a_fit_against_its_monotone_constraint_gets_the_conditional_covariance():
+    # Slip falling with slope: the monotone fit is held flat by its constraint, not at a
+    # maximum of the unconstrained objective, and the joint information is indefinite there;
+    # the covariance is then the conditional (sigma-fixed) ridge least-squares one, finite.
     from gisslip.slip.model import MixtureOfExperts
 
     rng = np.random.default_rng(0)
-    x = np.linspace(0.0, 10.0, 50)
-    y = 2.0 * x + rng.normal(0.0, 2.8, x.size)
-    m = MixtureOfExperts(n_experts=1, degree=1).fit(slope_deg=x, slip_pct=y)
-    s = x / m.slope_scale_deg_
-    phi = np.stack([np.ones_like(s), s], axis=1)
+    x = np.linspace(0.0, 15.0, 60)
+    y = 40.0 - 2.0 * x + rng.normal(0.0, 2.0, x.size)
+    m = MixtureOfExperts(n_experts=1, degree=3).fit(slope_deg=x, slip_pct=y)
+    phi = (x / m.slope_scale_deg_)[:, None] ** np.arange(4)
+    d = np.ones(4)
+    d[0] = 1.0 if m.penalize_intercept else 0.0
+    r = y - phi @ m.coefficients_[0]
     sigma2 = float(m.sigmas_[0]) ** 2
-    penalised = np.array([1.0 if m.penalize_intercept else 0.0, 1.0])
-    info = phi.T @ phi / sigma2 + np.diag(m.ridge * penalised / m.slip_var_)
-    np.testing.assert_allclose(m.closed_form().coef_cov[0], np.linalg.inv(info), rtol=1e-3)
+    a = phi.T @ phi / sigma2 + np.diag(m.ridge * d / m.slip_var_)
+    b = 2.0 * phi.T @ r / sigma2
+    assert b @ np.linalg.solve(a, b) > 2.0 * x.size  # the joint information is indefinite
+    np.testing.assert_allclose(m.coef_cov_[0], np.linalg.inv(a), rtol=1e-5)

@@ -38,6 +38,7 @@ from gisslip.slip.values import ArrayValue
 __all__ = ["MixtureOfExperts", "FORMAT_NAME", "FORMAT_VERSION"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
+_SIGMA_RTOL = 1e-12  # a single expert's fit stops when sigma^2 moves by less (relative)
 
 
 def _as_1d(name: str, value: Any) -> np.ndarray:
@@ -213,7 +214,8 @@ class MixtureOfExperts:
     (a monotone ridge QP by OSQP), then sigma given beta (weighted residual variance,
     floored at ``sigma_min``); each step increases F, so ``history_`` never decreases.
     Experts are ordered by their gate weight on TI, ascending: expert 0 takes the lowest TI
-    (loose sand, in the paper's data). See ``docs/slip.md``.
+    (loose sand, in the paper's data). A single expert alternates the beta and sigma steps
+    to their joint stationary point. See ``docs/slip.md``.
 
     Examples
     --------
@@ -381,7 +383,7 @@ class MixtureOfExperts:
     # ------------------------------------------------------------------ fitting
     def fit(self, X=None, y=None, ti=None, sample_weight=None, *, slope_deg=None,
             slip_pct=None) -> MixtureOfExperts:
-        """Fit by EM (single expert: one QP).
+        """Fit by EM (single expert: alternating QP and sigma steps to the joint optimum).
 
         Parameters
         ----------
@@ -476,10 +478,26 @@ class MixtureOfExperts:
         return _Run(np.zeros((k, m + 1)), np.full(k, p.sigma0), np.zeros((k, 2)), [])
 
     def _fit_single(self, p: _Problem) -> tuple[list[_Run], _Run]:
+        """One expert: beta given sigma and sigma given beta, alternated to the joint stationary point.
+
+        The ridge's least-squares weight is ``ridge * sigma^2 / s_y^2``, so the coefficients
+        fitted at the start's sigma (``s_y``) are not the optimum at the residuals' sigma.
+        At a fixed point the beta-gradient ``ridge D beta / s_y^2 * (sigma_prev^2 / sigma^2 - 1)``
+        is zero and the log-sigma gradient is zero by construction (sigma is the weighted
+        residual sd); iterating stops when sigma^2 changes by less than ``_SIGMA_RTOL``
+        (a few steps: the map's rate is the light ridge's pull on the residuals). With
+        ``ridge=0`` the first step is already the least-squares fit.
+        """
         run = self._new_run(p)
-        self._m_experts(run, p.phi, p.y, p.w, np.ones((p.y.size, 1)), p.qps)
+        h = np.ones((p.y.size, 1))
         run.history = [self._objective(run, p.phi, p.y, p.w, None)[0]]
-        run.converged = True
+        for _ in range(int(self.max_iter)):
+            before = float(run.sigma[0])
+            self._m_experts(run, p.phi, p.y, p.w, h, p.qps)
+            run.history.append(self._objective(run, p.phi, p.y, p.w, None)[0])
+            if abs(float(run.sigma[0]) ** 2 / before ** 2 - 1.0) <= _SIGMA_RTOL:
+                run.converged = True
+                break
         return [run], run
 
     def _fit_mixture(self, p: _Problem) -> tuple[list[_Run], _Run]:

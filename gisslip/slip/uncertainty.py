@@ -92,13 +92,17 @@ def _gradient(theta: np.ndarray, phi: np.ndarray, y: np.ndarray, z: np.ndarray |
 def _inverse_information(info: np.ndarray, k: int, nc: int) -> np.ndarray:
     """Inverse of the information matrix, or of its block diagonal where it is not positive definite.
 
-    The single expert's fit is one conditional step (its coefficients at the start's sigma), so
-    it is not a stationary point of the joint objective and its full information can be
-    indefinite there; inverting that (or clipping its eigenvalues) gave intercept variances a
-    million times the least-squares one. The blocks (each expert's coefficients, the log
-    sigmas, the gate) are each positive definite: their inverses are the conditional
-    covariances, which at a stationary point differ from the joint ones only by the small
-    coupling through the penalty.
+    At an unconstrained optimum of the penalised objective (every fit's, the single expert's
+    included: its fit alternates the coefficient and sigma steps to a joint stationary point)
+    the information is positive definite and its inverse is the Laplace covariance. Where a
+    monotone constraint binds hard (data that fall with slope), the fit is a constrained
+    optimum, not a maximum of the unconstrained objective: moving the coefficients past the
+    constraint and shrinking sigma together raises it, and the full information is indefinite
+    (``b' A^-1 b > d`` for the coefficients' block ``A``, the log sigma's ``d`` and their
+    coupling ``b``, which grows with the constraint's pull on the residuals). Inverting it, or
+    clipping its eigenvalues, gives variances without meaning; the blocks (each expert's
+    coefficients, the log sigmas, the gate) are each positive definite and their inverses are
+    the conditional covariances (for an expert, the ridge least-squares one at its sigma).
     """
     vals, vecs = np.linalg.eigh(info)
     if vals.min() <= 1e-9 * max(float(vals.max()), 1e-300):
