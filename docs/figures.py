@@ -53,6 +53,23 @@ def calibration_markdown(run: Path) -> str:
     return "\n" + "\n".join(rows) + "\n"
 
 
+def calibration_floor_markdown(run: Path) -> str:
+    """The CV's ECE with its site-bootstrap interval beside the ECE of calibrated forecasts."""
+    t2 = _table2(run)
+    rows = ["| model | mode | ECE | 95 % interval | calibrated, independent: mean | 95 % | p | rho "
+            "| calibrated, site-correlated: mean | 95 % | p |",
+            "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for model, label in _LABELS.items():
+        for mode in ("no_resampling", "resampling"):
+            cal = t2["calibration"][model][mode]
+            ind, cor = cal["calibrated_independent"], cal["calibrated_site_correlated"]
+            lo, hi = cal["ece_interval_95"]
+            rows.append(f"| {label} | {mode.replace('_', ' ')} | {cal['ece']:.3f} | [{lo:.3f}, {hi:.3f}] "
+                        f"| {ind['mean']:.3f} | {ind['q95']:.3f} | {ind['p_value']:.2f} | {cor['rho']:.2f} "
+                        f"| {cor['mean']:.3f} | {cor['q95']:.3f} | {cor['p_value']:.2f} |")
+    return "\n" + "\n".join(rows) + "\n"
+
+
 def threshold(model: str) -> Callable[[Path], str]:
     def value(run: Path) -> str:
         t = _table2(run)["thresholds"][model]["resampling"]
@@ -83,6 +100,7 @@ def footprint_area(run: Path) -> str:
 FIGURES: dict[str, Callable[[Path], str]] = {
     "table2": table2_markdown,
     "calibration": calibration_markdown,
+    "calibration_floor": calibration_floor_markdown,
     "threshold_gts": threshold("two_expert_gts"),
     "threshold_themis": threshold("two_expert_themis"),
     "n_drives": n_drives,

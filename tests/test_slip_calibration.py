@@ -8,12 +8,24 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from scipy.stats import norm
 
 from gisslip.slip import MixtureOfExperts
 from gisslip.slip.bootstrap import site_bootstrap
-from gisslip.slip.calibration import loso_predictive, loso_site_variance, reliability, scores, with_site_variance
+from gisslip.slip.calibration import (
+    batch_ece,
+    calibrated_eces,
+    intra_site_correlation,
+    loso_predictive,
+    loso_site_variance,
+    reliability,
+    scores,
+    site_bootstrap_ece,
+    site_variance,
+    with_site_variance,
+)
 from gisslip.slip.data import read_training_table, resample_weights, site_labels, with_constraint_points
-from gisslip.slip.predictive import predictive
+from gisslip.slip.predictive import Predictive, predictive
 from gisslip.slip.report import table2
 from gisslip.slip.simulate import simulate_training_table
 
@@ -130,6 +142,83 @@ def test_ece_of_a_perfect_forecast_is_small_and_of_a_wrong_one_large():
     assert r.weight.sum() == 3
 
 
+def test_batch_ece_is_the_reliability_diagrams_ece_row_by_row():
+    rng = np.random.default_rng(1)
+    p = rng.random(300)
+    hits = rng.random((4, 300)) < p
+    w = rng.uniform(0.5, 3.0, (4, 300))
+    for got, o, ww in ((batch_ece(p, hits, w), hits, w), (batch_ece(p, hits, w[0]), hits, [w[0]] * 4),
+                       (batch_ece(p, hits[0], w), [hits[0]] * 4, w)):
+        np.testing.assert_allclose(got, [reliability(p, o[i], ww[i]).ece for i in range(4)], rtol=1e-12)
+
+
+def _gaussian_rows(n_sites, per_site, rho, seed=0):
+    """N(0, 1) forecasts of slips that share a site term (intra-site correlation rho)."""
+    rng = np.random.default_rng(seed)
+    site = np.repeat(np.arange(n_sites), per_site)
+    y = np.sqrt(rho) * rng.standard_normal(n_sites)[site] + np.sqrt(1 - rho) * rng.standard_normal(site.size)
+    one = np.ones((1, site.size))
+    pred = Predictive(one, 0 * one, one, np.zeros(site.size), np.ones(site.size), np.zeros((4, site.size)),
+                      (-100.0, 100.0))
+    return pred, y, site
+
+
+def test_intra_site_correlation_recovers_the_shared_part_of_the_errors():
+    for rho in (0.0, 0.5, 0.9):
+        pred, y, site = _gaussian_rows(200, 10, rho)
+        assert intra_site_correlation(pred, y, site) == pytest.approx(rho, abs=0.06)
+
+
+def test_calibrated_draws_are_calibrated_and_noisier_when_sites_share_their_error():
+    pred, _, site = _gaussian_rows(9, 15, 0.0)
+    pred = Predictive(pred.weights, pred.means + np.linspace(-2, 2, site.size), pred.variances, pred.mean,
+                      pred.std, pred.contributions, pred.slip_bounds_pct)
+    lims = (-1.0, 0.0, 1.0)
+    ind = calibrated_eces(pred, lims, n_draws=400)
+    cor = calibrated_eces(pred, lims, site=site, rho=0.9, n_draws=400)
+    assert 0.02 < ind.mean() < 0.08 and cor.mean() > 1.5 * ind.mean()
+    # the draws are calibrated: with many rows their ECE vanishes, correlated or not
+    big, _, big_site = _gaussian_rows(400, 10, 0.0)
+    assert calibrated_eces(big, (0.0, 1.0), n_draws=20).mean() < 0.015
+    assert calibrated_eces(big, (0.0, 1.0), site=big_site, rho=0.5, n_draws=20).mean() < 0.03
+
+
+def test_site_bootstrap_ece_reweights_the_drawn_sites():
+    pred, y, site = _gaussian_rows(5, 6, 0.3)
+    lims = (-0.5, 0.5)
+    got = site_bootstrap_ece(pred, y, lims, site, n_boot=3, random_state=7)
+    draws = np.random.default_rng(7).integers(0, 5, (3, 5))
+    probs = np.concatenate([pred.p_exceed(v) for v in lims])
+    hits = np.concatenate([y > v for v in lims])
+    for i in range(3):
+        w = np.tile(np.bincount(draws[i], minlength=5)[site].astype(float), 2)
+        assert got[i] == pytest.approx(reliability(probs, hits, w).ece, rel=1e-12)
+
+
+def test_site_variance_by_log_score_sees_the_mixtures_shape_the_moment_does_not():
+    # Two equally likely experts at -10 and +10 %, sd 2 each, and slips that fall between them
+    # (N(0, 1)): their squared residuals (~1) are far below the mixture's variance (104), so the
+    # moment estimate is 0, yet the forecast puts no mass where the slips are. The held-out
+    # likelihood widens each expert until it does (4 + tau^2 ~ E (y - 10)^2 = 101).
+    rng = np.random.default_rng(0)
+    n = 400
+    y = rng.normal(0.0, 1.0, n)
+    means = np.stack([np.full(n, -10.0), np.full(n, 10.0)])
+    pred = Predictive(np.full((2, n), 0.5), means, np.full((2, n), 4.0), np.zeros(n), np.full(n, np.sqrt(104.0)),
+                      np.zeros((4, n)), (-100.0, 100.0))
+    t = np.linspace(85.0, 115.0, 3001)[:, None]
+    loglik = np.log(0.5 * norm.pdf(y, -10.0, np.sqrt(4.0 + t)) + 0.5 * norm.pdf(y, 10.0, np.sqrt(4.0 + t))).sum(1)
+    assert site_variance(pred, y) == pytest.approx(float(t[np.argmax(loglik), 0]), abs=0.02)
+    assert site_variance(pred, y, method="moment") == 0.0
+    # and where the mixture is a single Gaussian both estimate the same excess variance
+    one = Predictive(np.ones((1, n)), np.zeros((1, n)), np.ones((1, n)), np.zeros(n), np.ones(n), np.zeros((4, n)),
+                     (-100.0, 100.0))
+    wide = 3.0 * y
+    assert site_variance(one, wide) == pytest.approx(site_variance(one, wide, method="moment"), rel=1e-4)
+    with pytest.raises(Exception, match="log_score"):
+        site_variance(pred, y, method="ml")
+
+
 def test_generator_loso_is_calibrated_and_two_experts_beat_one_in_crps():
     # Known truth, known noise (slope 0.5 deg, TI 10 %, slip 6 % / 3 %), 4 x Table I's drives.
     t = simulate_training_table(seed=0, scale_counts=4)
@@ -157,12 +246,23 @@ def test_on_the_sample_the_uncertainty_aware_two_expert_model_beats_slope_only_i
     for mode in ("no_resampling", "resampling"):
         assert result.crps["two_expert_gts"][mode]["cv"] < 0.85 * result.crps["single"][mode]["cv"]
     # the figures docs/slip.md quotes
-    assert result.crps["single"]["no_resampling"]["cv"] == pytest.approx(18.98, abs=0.01)
-    assert result.crps["two_expert_gts"]["no_resampling"]["cv"] == pytest.approx(15.23, abs=0.01)
-    assert result.crps["two_expert_gts"]["resampling"]["cv"] == pytest.approx(12.66, abs=0.01)
+    assert result.crps["single"]["no_resampling"]["cv"] == pytest.approx(18.56, abs=0.01)
+    assert result.crps["two_expert_gts"]["no_resampling"]["cv"] == pytest.approx(14.95, abs=0.01)
+    assert result.crps["two_expert_gts"]["resampling"]["cv"] == pytest.approx(12.27, abs=0.01)
     doc = json.loads(json.dumps(result.to_json_dict()))
-    assert set(doc["calibration"]["two_expert_gts"]["resampling"]) == {"ece", "coverage_90", "site_sd_pct",
-                                                                      "limits_pct"}
+    cal = doc["calibration"]["two_expert_gts"]["resampling"]
+    assert set(cal) == {"ece", "ece_interval_95", "calibrated_independent", "calibrated_site_correlated",
+                        "coverage_90", "site_sd_pct", "limits_pct"}
+    # The ECE beside its noise floor: calibrated independent drives of this layout score ~0.06
+    # (95 % at ~0.09), above the goal's 0.05; the resampled two-expert model is within it.
+    ind, cor = cal["calibrated_independent"], cal["calibrated_site_correlated"]
+    assert cal["ece"] == pytest.approx(0.062, abs=0.001)
+    assert 0.05 < ind["mean"] < ind["q95"] < 0.1 and ind["p_value"] > 0.1
+    assert 0.8 < cor["rho"] < 0.95 and cor["mean"] > ind["mean"] and cor["p_value"] > ind["p_value"]
+    lo, hi = cal["ece_interval_95"]
+    assert lo < hi and lo < 0.1 < hi
+    # without resampling Hidden Valley's 50 drives carry the ECE: not calibrated for independent drives
+    assert doc["calibration"]["two_expert_gts"]["no_resampling"]["calibrated_independent"]["p_value"] < 0.01
 
 
 def test_the_sample_table_joins_the_footprints_ti_sd(sample_table2):

@@ -38,7 +38,6 @@ from gisslip.slip.values import ArrayValue
 __all__ = ["MixtureOfExperts", "FORMAT_NAME", "FORMAT_VERSION"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
-_SIGMA_RTOL = 1e-12  # a single expert's fit stops when sigma^2 moves by less (relative)
 
 
 def _as_1d(name: str, value: Any) -> np.ndarray:
@@ -484,18 +483,17 @@ class MixtureOfExperts:
         fitted at the start's sigma (``s_y``) are not the optimum at the residuals' sigma.
         At a fixed point the beta-gradient ``ridge D beta / s_y^2 * (sigma_prev^2 / sigma^2 - 1)``
         is zero and the log-sigma gradient is zero by construction (sigma is the weighted
-        residual sd); iterating stops when sigma^2 changes by less than ``_SIGMA_RTOL``
+        residual sd); iterating stops when sigma^2 changes by less than 1e-12 (relative)
         (a few steps: the map's rate is the light ridge's pull on the residuals). With
         ``ridge=0`` the first step is already the least-squares fit.
         """
         run = self._new_run(p)
-        h = np.ones((p.y.size, 1))
         run.history = [self._objective(run, p.phi, p.y, p.w, None)[0]]
         for _ in range(int(self.max_iter)):
             before = float(run.sigma[0])
-            self._m_experts(run, p.phi, p.y, p.w, h, p.qps)
+            self._m_experts(run, p.phi, p.y, p.w, np.ones((p.y.size, 1)), p.qps)
             run.history.append(self._objective(run, p.phi, p.y, p.w, None)[0])
-            if abs(float(run.sigma[0]) ** 2 / before ** 2 - 1.0) <= _SIGMA_RTOL:
+            if abs(float(run.sigma[0]) ** 2 / before ** 2 - 1.0) <= 1e-12:
                 run.converged = True
                 break
         return [run], run

@@ -42,6 +42,7 @@ from gisslip.progress import bar
 from gisslip.slip.calibration import (
     Reliability,
     default_limits,
+    ece_summary,
     loso_predictive,
     loso_site_variance,
     pooled_reliability,
@@ -125,7 +126,9 @@ class Table2(ArrayValue):
     crps : dict
         ``crps[model][mode] = {"best_fit": x, "cv": x}``, percent (mean CRPS, weighted as the RMSE).
     calibration : dict
-        ``calibration[model][mode]``: the CV's ECE, 90 % coverage, between-site sd, limits.
+        ``calibration[model][mode]``: the CV's ECE with its site-bootstrap interval and the ECE
+        of calibrated forecasts (:func:`~gisslip.slip.calibration.ece_summary`), 90 % coverage,
+        between-site sd, limits.
     reliability : dict
         ``reliability[(model, mode)]``: the CV's pooled :class:`~gisslip.slip.calibration.Reliability`.
     """
@@ -181,7 +184,9 @@ class Table2(ArrayValue):
                                  f"| {cal['ece']:.3f} | {cal['coverage_90']:.3f} | {f(cal['site_sd_pct'])} |")
             lims = next(iter(next(iter(self.calibration.values())).values()))["limits_pct"]
             lines += ["", f"Limits pooled in the ECE: {', '.join(f'{v:g}' for v in lims)} % (the observed "
-                      "slip's 25, 50, 75 and 90 % quantiles); ten equal-width probability bins."]
+                      "slip's 25, 50, 75 and 90 % quantiles); ten equal-width probability bins. "
+                      "Between-site variance: the log-score maximum on the other sites' CV rows."]
+            lines += self._ece_floor_lines()
         lines += ["", "## Learned TI thresholds (J m^-2 K^-1 s^-1/2)", "",
                   "| Model | No resampling | Resampling |", "| --- | ---: | ---: |"]
         for spec in self.specs:
@@ -214,6 +219,28 @@ class Table2(ArrayValue):
                   f"{i['ridge']:g} (intercept {'penalised' if i['penalize_intercept'] else 'not penalised'}), "
                   f"{'monotone' if i['monotone'] else 'unconstrained'}.", ""]
         return "\n".join(lines)
+
+
+    def _ece_floor_lines(self) -> list[str]:
+        """The observed ECE beside the ECE of forecasts calibrated by construction (its noise floor)."""
+        lines = ["", "## What an ECE of this size means", "",
+                 "ECE of the CV with its 95 % interval over sites drawn with replacement, beside the ECE of "
+                 "outcomes drawn from the same predictive distributions (calibrated by construction; "
+                 "2000 draws): independent drives, and drives sharing their site's error with the "
+                 "intra-site correlation rho of the CV's own normal scores. p: the fraction of calibrated "
+                 "draws with an ECE at least the observed one.", "",
+                 "| Model | Mode | ECE | 95 % interval | calibrated, independent: mean | 95 % | p "
+                 "| rho | calibrated, site-correlated: mean | 95 % | p |",
+                 "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        for spec in self.specs:
+            for mode in MODES:
+                cal = self.calibration[spec.name][mode]
+                ind, cor = cal["calibrated_independent"], cal["calibrated_site_correlated"]
+                lo, hi = cal["ece_interval_95"]
+                lines.append(f"| {spec.label} | {mode.replace('_', ' ')} | {cal['ece']:.3f} | [{lo:.3f}, {hi:.3f}] "
+                             f"| {ind['mean']:.3f} | {ind['q95']:.3f} | {ind['p_value']:.3f} | {cor['rho']:.2f} "
+                             f"| {cor['mean']:.3f} | {cor['q95']:.3f} | {cor['p_value']:.3f} |")
+        return lines
 
 
 def _ti(table: pd.DataFrame, spec: ModelSpec) -> np.ndarray | None:
@@ -380,8 +407,9 @@ def _probabilistic_scores(rows: _Rows, specs: tuple[ModelSpec, ...], results: _R
             fit.model.set_site_variance(tau2)
             own = predict_rows(fit.model, rows.x, rows.ti(col), rows.sd("slope_sd"), sd_ti)
             crps[spec.name][mode] = {"best_fit": scores(own, rows.y, w, limits)["crps"], "cv": cv["crps"]}
-            calibration[spec.name][mode] = {"ece": cv["ece"], "coverage_90": cv["coverage_90"],
-                                            "site_sd_pct": math.sqrt(tau2), "limits_pct": cv["limits_pct"]}
+            calibration[spec.name][mode] = {**ece_summary(cv_dist, rows.y, limits, rows.site, w),
+                                            "coverage_90": cv["coverage_90"], "site_sd_pct": math.sqrt(tau2),
+                                            "limits_pct": cv["limits_pct"]}
             reliab[(spec.name, mode)] = pooled_reliability(cv_dist, rows.y, limits, w)
     return crps, calibration, reliab
 
