@@ -11,6 +11,13 @@ observed frequency::
 
 with ten equal-width bins of probability. :func:`scores` gathers CRPS (the closed-form CRPS of
 the Gaussian mixture, weighted as the RMSE), ECE and the coverage of the 90 % interval.
+
+:func:`site_variance` estimates a new site's variance ``tau^2`` from leave-one-site-out rows
+(by default the maximum of their log predictive density). What an observed ECE means is
+measured against forecasts calibrated by construction: :func:`calibrated_eces` draws outcomes
+from the rows' own predictive distributions (independent drives, or drives sharing their
+site's error, :func:`intra_site_correlation`), :func:`site_bootstrap_ece` gives the observed
+ECE's spread over the sites seen, and :func:`ece_summary` puts the three side by side.
 """
 
 from __future__ import annotations
@@ -307,7 +314,7 @@ def intra_site_correlation(pred: Predictive, slip_pct: Any, site: Any) -> float:
 
 
 def calibrated_eces(pred: Predictive, limits: tuple[float, ...], weight: Any = None, site: Any = None,
-                    rho: float = 0.0, n_draws: int = 2000, random_state: int = 0) -> np.ndarray:
+                    rho: float = 0.0, n_draws: int = 1000, random_state: int = 0) -> np.ndarray:
     """ECEs of outcomes drawn from the rows' own predictive distributions (calibrated by construction).
 
     Each draw gives every row a uniform ``u = Phi(sqrt(rho) a_site + sqrt(1 - rho) e_row)``
@@ -337,7 +344,7 @@ def ece_floor(observed: float, eces: np.ndarray, rho: float = 0.0) -> ECEFloor:
 
 
 def site_bootstrap_ece(pred: Predictive, slip_pct: Any, limits: tuple[float, ...], site: Any, weight: Any = None,
-                       n_boot: int = 2000, random_state: int = 0) -> np.ndarray:
+                       n_boot: int = 1000, random_state: int = 0) -> np.ndarray:
     """ECEs of the rows of sites drawn with replacement (as many as there are), for an interval.
 
     A site drawn twice counts twice (its rows' weights doubled); probabilities and outcomes
@@ -357,7 +364,7 @@ def site_bootstrap_ece(pred: Predictive, slip_pct: Any, limits: tuple[float, ...
 
 
 def ece_summary(pred: Predictive, slip_pct: Any, limits: tuple[float, ...], site: Any, weight: Any = None,
-                n_draws: int = 2000, random_state: int = 0) -> dict:
+                n_draws: int = 1000, random_state: int = 0) -> dict:
     """The observed ECE, its site-bootstrap 95 % interval and the ECE of calibrated forecasts, as JSON.
 
     ``{"ece", "ece_interval_95": [lo, hi], "calibrated_independent": {"mean", "q95", "p_value"},

@@ -226,7 +226,7 @@ class Table2(ArrayValue):
         lines = ["", "## What an ECE of this size means", "",
                  "ECE of the CV with its 95 % interval over sites drawn with replacement, beside the ECE of "
                  "outcomes drawn from the same predictive distributions (calibrated by construction; "
-                 "2000 draws): independent drives, and drives sharing their site's error with the "
+                 "1000 draws): independent drives, and drives sharing their site's error with the "
                  "intra-site correlation rho of the CV's own normal scores. p: the fraction of calibrated "
                  "draws with an ECE at least the observed one.", "",
                  "| Model | Mode | ECE | 95 % interval | calibrated, independent: mean | 95 % | p "
