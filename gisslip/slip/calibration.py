@@ -195,24 +195,27 @@ def _neg_log_score(pred: Predictive, y: np.ndarray, w: np.ndarray, tau: np.ndarr
 
 
 def _log_score_tau2(pred: Predictive, y: np.ndarray, w: np.ndarray) -> float:
-    """The log-score ``tau^2``: a grid over ``tau`` in [0, 3 rms], refined between the best's neighbours.
+    """The log-score ``tau^2``: a grid over ``tau`` in [0, 3 rms], a finer one around its best, then a parabola.
 
     ``rms`` is the root mean square distance of the slips from the experts' means (weighted
-    by the gate), the largest width the likelihood can ask for.
+    by the gate), the largest width the likelihood can ask for. Three vectorised passes, no
+    iteration: the refined ``tau`` is within ~1e-5 rms of the maximum.
     """
-    from scipy.optimize import minimize_scalar
-
     rms = math.sqrt(float(np.sum(w * np.sum(pred.weights * (y - pred.means) ** 2, axis=0)) / np.sum(w)))
-    grid = np.linspace(0.0, 3.0 * rms + 1e-6, 121)
+    grid = np.linspace(0.0, 3.0 * rms + 1e-6, 61)
+    for _ in range(2):
+        f = _neg_log_score(pred, y, w, grid)
+        i = int(np.argmin(f))
+        lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+        grid = np.linspace(lo, hi, 41)
     f = _neg_log_score(pred, y, w, grid)
-    i = int(np.argmin(f))
-    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
-    res = minimize_scalar(lambda t: float(_neg_log_score(pred, y, w, np.array([t]))[0]), bounds=(lo, hi),
-                          method="bounded", options={"xatol": 1e-6 * (rms + 1.0)})
-    best = float(res.x) if float(res.fun) < f[i] else float(grid[i])
-    if f[0] <= min(float(res.fun), f[i]):
-        best = 0.0
-    return best * best
+    i = int(np.clip(np.argmin(f), 1, grid.size - 2))
+    best = float(grid[int(np.argmin(f))])
+    curv = f[i - 1] - 2.0 * f[i] + f[i + 1]
+    if curv > 0:  # the parabola through the best point and its neighbours
+        step = grid[1] - grid[0]
+        best = float(np.clip(grid[i] + 0.5 * step * (f[i - 1] - f[i + 1]) / curv, grid[i - 1], grid[i + 1]))
+    return best * best if best > 0 else 0.0
 
 
 def with_site_variance(pred: Predictive, tau2: Any) -> Predictive:
@@ -323,7 +326,7 @@ def calibrated_eces(pred: Predictive, limits: tuple[float, ...], weight: Any = N
     mixture exceeds ``L``, nested over the limits as real outcomes are. The probabilities,
     limits, bins and weights are the ones the observed ECE was computed with.
     """
-    from scipy.special import ndtr
+    from scipy.special import ndtri
 
     n = pred.mean.size
     w = np.ones(n) if weight is None else np.asarray(weight, dtype=float).reshape(-1)
@@ -333,8 +336,8 @@ def calibrated_eces(pred: Predictive, limits: tuple[float, ...], weight: Any = N
     if rho > 0:
         _, g = np.unique(np.asarray(site).reshape(-1), return_inverse=True)
         z = math.sqrt(1.0 - rho) * z + math.sqrt(rho) * rng.standard_normal((int(n_draws), int(g.max()) + 1))[:, g]
-    u = ndtr(z)
-    hits = np.concatenate([u > 1.0 - prob[i * n:(i + 1) * n] for i in range(len(limits))], axis=1)
+    edge = ndtri(1.0 - prob)  # u > 1 - p  <=>  z > Phi^-1(1 - p)
+    hits = np.concatenate([z > edge[i * n:(i + 1) * n] for i in range(len(limits))], axis=1)
     return batch_ece(prob, hits, wt)
 
 
