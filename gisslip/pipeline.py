@@ -685,10 +685,11 @@ def _export_step(chain: _Chain) -> dict:
     gpkg = out / "gisslip_run.gpkg"
 
     def run() -> dict:
-        from gisslip.export import export_run
+        from gisslip.export.update import update_run_export
 
-        export_run(out, gpkg)
-        return {"path": str(gpkg), "bytes": gpkg.stat().st_size}
+        done = update_run_export(out, gpkg)  # only the tables whose inputs changed, in place
+        return {"path": str(gpkg), "bytes": gpkg.stat().st_size, "mode": done.mode, "tables_replaced": len(done.replaced),
+                "tables_kept": len(done.kept)}
 
     key = file_digest([p for p in out.glob("*") if p.suffix in (".gpkg", ".tif", ".csv", ".json") and
                        p.name not in (gpkg.name, RUN_INDEX)])

@@ -125,27 +125,17 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
 def _export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None, *,
                 geotiff_dir: str | os.PathLike[str] | None, geojson_dir: str | os.PathLike[str] | None,
                 cog: bool, overviews: bool, record: bool, overview_min_size: int) -> ExportResult:
-    from gisslip.run import Run
     from gisslip.run import record as record_run
-    from gisslip.scene import Scene
 
     t0 = time.perf_counter()
-    run = Run.open(run_dir)
-    out_path = Path(out_path) if out_path is not None else run.root / DEFAULT_GPKG_NAME
-    base = Scene.open(run.scene_path) if run.scene_path else None
-    run_layers = run.run_layers()
-    layers = _completed_layers(dict(base.layers) if base else {}, run_layers)
-    scene = Scene.from_layers(layers, base.crs if base else None, name=base.name if base else run.root.name)
-    layers = scene.layers
-    tables = _extra_tables(run, layers)
-    inputs = _run_inputs(run, base, layers, run_layers, out_path)
-    # every target checked before anything is written (the side outputs too)
-    refuse_overwrite([out_path], inputs)
+    prepared = prepare_run_export(run_dir, out_path)
+    run, out_path, scene, layers = prepared.run, prepared.out_path, prepared.scene, prepared.scene.layers
+    tables, inputs = prepared.tables, prepared.inputs
     if geotiff_dir is not None:
         refuse_side_outputs(layers, raster_targets(layers, Path(geotiff_dir)))
     if geojson_dir is not None:
         refuse_side_outputs(layers, geojson_targets(layers, Path(geojson_dir)))
-    result = export_scene(scene, out_path, metadata=_run_metadata(run), tables=tables, inputs=inputs,
+    result = export_scene(scene, out_path, metadata=prepared.metadata, tables=tables, inputs=inputs,
                           overviews=overviews, overview_min_size=overview_min_size)
     side: list[Path] = []
     if geotiff_dir is not None:
@@ -159,6 +149,36 @@ def _export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str
             record_run(run.root, files={"geopackage": str(rel)},
                        timings_s={"export": round(time.perf_counter() - t0, 3)})
     return dataclasses.replace(result, files=tuple(side), seconds=time.perf_counter() - t0)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunExport:
+    """What the GeoPackage of a run is made of (:func:`prepare_run_export`), before anything is written."""
+
+    run: Any
+    out_path: Path
+    scene: Any
+    tables: dict[str, Any]
+    inputs: dict[str, Any]
+    metadata: dict[str, Any]
+
+
+def prepare_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None = None) -> RunExport:
+    """The scene (the input scene completed with the run's layers), extra tables, hashed inputs
+    and run metadata of a run folder's GeoPackage; every target is checked against the inputs."""
+    from gisslip.run import Run
+    from gisslip.scene import Scene
+
+    run = Run.open(run_dir)
+    out = Path(out_path) if out_path is not None else run.root / DEFAULT_GPKG_NAME
+    base = Scene.open(run.scene_path) if run.scene_path else None
+    run_layers = run.run_layers()
+    layers = _completed_layers(dict(base.layers) if base else {}, run_layers)
+    scene = Scene.from_layers(layers, base.crs if base else None, name=base.name if base else run.root.name)
+    inputs = _run_inputs(run, base, scene.layers, run_layers, out)
+    # every target checked before anything is written (the side outputs too)
+    refuse_overwrite([out], inputs)
+    return RunExport(run, out, scene, _extra_tables(run, scene.layers), inputs, _run_metadata(run))
 
 
 def _extra_tables(run: Any, layers: Mapping[str, Layer]) -> dict[str, Any]:
