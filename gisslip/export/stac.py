@@ -21,6 +21,7 @@ Each item carries:
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import os
@@ -34,7 +35,7 @@ from gisslip._atomic import write_text_atomic
 from gisslip.errors import InputError
 from gisslip.export.metadata import sha256_file
 
-__all__ = ["write_stac", "STAC_VERSION", "STAC_EXTENSIONS", "STAC_DIR", "product_files"]
+__all__ = ["write_stac", "STAC_VERSION", "STAC_EXTENSIONS", "STAC_DIR", "product_files", "item_id_of"]
 
 STAC_VERSION = "1.0.0"
 #: Schema URIs of the extensions an item declares.
@@ -155,22 +156,47 @@ def _asset(path: Path, href: str, title: str) -> dict[str, Any]:
             "file:checksum": "1220" + sha256_file(path)}
 
 
-def _item(path: Path, run_dir: Path, stac_dir: Path, scene_crs: Any, scene_bounds: Sequence[float],
-          when: dict[str, Any], created: str) -> tuple[str, dict[str, Any]]:
+def item_id_of(path: Path, run_dir: Path) -> str:
+    """The STAC id of a product (its path in the run folder, ``/`` as ``-``, the suffix as ``_tif``)."""
     rel = path.relative_to(run_dir)
-    item_id = str(rel.with_suffix("")).replace(os.sep, "-") + rel.suffix.replace(".", "_")
+    return str(rel.with_suffix("")).replace(os.sep, "-") + rel.suffix.replace(".", "_")
+
+
+def _earlier(item_path: Path) -> dict[str, Any] | None:
+    """The item a product had in the catalog (None: none, or not readable)."""
+    try:
+        item = json.loads(item_path.read_text())
+        return item if isinstance(item, dict) and isinstance(item.get("assets", {}).get("data"), dict) else None
+    except (OSError, ValueError):
+        return None
+
+
+def _item(path: Path, run_dir: Path, stac_dir: Path, scene_crs: Any, scene_bounds: Sequence[float],
+          when: dict[str, Any], created: str, earlier: dict[str, Any] | None = None) -> tuple[str, dict[str, Any]]:
+    rel = path.relative_to(run_dir)
+    item_id = item_id_of(path, run_dir)
     href = os.path.relpath(path, stac_dir / item_id).replace(os.sep, "/")
     asset = _asset(path, href, str(rel))
+    old_asset = (earlier or {}).get("assets", {}).get("data", {})
+    same = bool(old_asset) and all(old_asset.get(k) == asset[k] for k in ("file:checksum", "file:size", "href"))
+    if same:  # the product's bytes are those of the item: its time stamp and what GDAL read stay
+        created = str((earlier or {}).get("properties", {}).get("created", created))
     extensions = ["proj", "file", "ssys"]
+    earlier_props = (earlier or {}).get("properties", {})
     if path.suffix.lower() == ".tif":
-        props, fields, crs = _raster_fields(path)
-        asset.update(fields)
-        bounds = props["proj:bbox"]
+        if same and "raster:bands" in old_asset and "bbox" in (earlier or {}):
+            props = {k: earlier_props[k] for k in ("proj:epsg", "proj:wkt2", "proj:shape", "proj:transform",
+                                                    "proj:bbox") if k in earlier_props}
+            asset.update({"raster:bands": old_asset["raster:bands"], "type": old_asset["type"]})
+            box = list((earlier or {})["bbox"])
+        else:
+            props, fields, crs = _raster_fields(path)
+            asset.update(fields)
+            box = _lonlat_box(props["proj:bbox"], crs)
         extensions.insert(1, "raster")
     else:
-        crs, bounds = scene_crs, scene_bounds
-        props = {"proj:epsg": None, "proj:wkt2": crs.to_wkt(), "proj:bbox": [float(v) for v in bounds]}
-    box = _lonlat_box(bounds, crs)
+        props = {"proj:epsg": None, "proj:wkt2": scene_crs.to_wkt(), "proj:bbox": [float(v) for v in scene_bounds]}
+        box = _lonlat_box(scene_bounds, scene_crs)
     properties = {**when, **props, "created": created, "ssys:targets": ["Mars"], "title": str(rel)}
     # relative links only (a self-contained catalog: STAC's "self" would have to be absolute)
     links = [{"rel": rel, "href": "../catalog.json", "type": "application/json"} for rel in ("root", "parent")]
@@ -193,8 +219,12 @@ def _scene_extent(scene) -> tuple[Any, list[float]]:
 def write_stac(run_dir: str | os.PathLike[str], *, files: Iterable[Path] | None = None) -> Path:
     """Write ``RUN_DIR/stac/catalog.json`` and an item per product; return the catalog's path.
 
-    Each file is replaced atomically; items of products no longer in the run are removed
-    from the catalog's links (their files are left).
+    Each file is replaced atomically, and only when its content changes: an item whose
+    product has the bytes (SHA-256) the item records keeps its ``created`` time and the
+    band statistics GDAL read (the product is not read again), and is not rewritten when
+    its dates are unchanged too (a sol added to the run moves every item's
+    ``start_datetime``/``end_datetime``). Items of products no longer in the run are
+    removed from the catalog's links (their files are left).
     """
     from gisslip.run import Run
 
@@ -209,14 +239,22 @@ def write_stac(run_dir: str | os.PathLike[str], *, files: Iterable[Path] | None 
     scene_crs, scene_bounds = _scene_extent(scene)
     links = [{"rel": "root", "href": "./catalog.json", "type": "application/json"}]
     for path in (list(files) if files is not None else product_files(run_dir)):
-        item_id, item = _item(path, run_dir, stac_dir, scene_crs, scene_bounds, when, created)
-        (stac_dir / item_id).mkdir(exist_ok=True)
-        write_text_atomic(stac_dir / item_id / f"{item_id}.json", json.dumps(item, indent=1) + "\n")
+        item_path = stac_dir / item_id_of(path, run_dir) / f"{item_id_of(path, run_dir)}.json"
+        earlier = _earlier(item_path)
+        item_id, item = _item(path, run_dir, stac_dir, scene_crs, scene_bounds, when, created, earlier)
+        text = json.dumps(item, indent=1) + "\n"
+        if earlier is None or item != earlier:  # an item whose product and dates are unchanged is not rewritten
+            item_path.parent.mkdir(exist_ok=True)
+            write_text_atomic(item_path, text)
         links.append({"rel": "item", "href": f"./{item_id}/{item_id}.json", "type": "application/json",
                       "title": item["properties"]["title"]})
     catalog = {"type": "Catalog", "stac_version": STAC_VERSION, "stac_extensions": [], "id": f"gisslip-{run_dir.name}",
                "title": f"gisslip run {run_dir.name}",
                "description": f"Products of a gisslip run on Mars (scene: {scene.name})", "links": links}
     out = stac_dir / "catalog.json"
-    write_text_atomic(out, json.dumps(catalog, indent=1) + "\n")
+    text = json.dumps(catalog, indent=1) + "\n"
+    with contextlib.suppress(OSError):
+        if out.read_text() == text:
+            return out
+    write_text_atomic(out, text)
     return out

@@ -24,13 +24,15 @@ MODE is ``no_resampling`` or ``resampling``; MODEL is a name like ``single``,
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -316,26 +318,66 @@ def _jobs(specs: tuple[ModelSpec, ...], max_experts: int | None) -> list[tuple[i
 
 def _fit_all(rows: _Rows, jobs: list[tuple[int, str | None]], base: MixtureOfExperts, constraint_points: bool,
              source: object) -> _Results:
-    """Best fit and leave-one-site-out predictions of every job in both modes."""
+    """Best fit and leave-one-site-out predictions of every job in both modes.
+
+    The (job, mode) fits are independent: with two or more CPUs they run in forked worker
+    processes (:func:`_fit_pool`), the heaviest (most experts) first; each is the same
+    computation as in this process, so the results are the same to the bit.
+    """
+    tasks = sorted(((k, col, mode) for k, col in jobs for mode in MODES), key=lambda t: -t[0])
     results: _Results = {}
-    with bar(desc="Table II fits", total=len(jobs) * len(MODES) * (rows.n_sites + 1), unit="fit") as pbar:
-        for k, col in jobs:
-            t = rows.ti(col)
-            model = clone(base).set_params(n_experts=k)
-            for mode in MODES:
-                w = rows.weights[mode]
-                try:
-                    fit = best_fit(model, rows.x, rows.y, t, w, constraint_points=constraint_points)
-                    pbar.update(1)
-                    pred, dist = loso_predictive(model, rows.x, rows.y, t, rows.site, w, slope_sd=rows.sd("slope_sd"),
-                                                 ti_sd=rows.sd(None if col is None else f"{col}_sd"),
-                                                 constraint_points=constraint_points)
-                except InputError as exc:  # name the table and column, not the fit's own argument
-                    raise InputError(f"{exc.reason} (fitting {k} expert(s), {mode.replace('_', ' ')})",
-                                     source=source, field=col if exc.source == "ti" else exc.source) from None
-                pbar.update(rows.n_sites)
-                results[(k, col, mode)] = (fit, weighted_rmse(rows.y, pred, w), pred, dist)
-    return results
+    with bar(desc="Table II fits", total=len(tasks) * (rows.n_sites + 1), unit="fit") as pbar, \
+            _fit_pool(len(tasks)) as pool:
+        if pool is None:
+            done = (_fit_one(rows, task, base, constraint_points, source) for task in tasks)
+        else:
+            done = pool.map(_fit_one, *zip(*((rows, task, base, constraint_points, source) for task in tasks),
+                                           strict=True))
+        for task, result in zip(tasks, done, strict=True):
+            results[task] = result
+            pbar.update(rows.n_sites + 1)
+    return {(k, col, mode): results[(k, col, mode)] for k, col in jobs for mode in MODES}
+
+
+#: Worker processes of Table II's fits (at most; never more than the CPUs this process may use).
+FIT_WORKERS = 2
+
+
+@contextlib.contextmanager
+def _fit_pool(n_tasks: int) -> Iterator[Any]:
+    """A pool of forked workers for the fits, or None (one CPU, one task, or no ``fork`` here)."""
+    import multiprocessing
+
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    workers = min(FIT_WORKERS, cpus, n_tasks)
+    if workers < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        yield None
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork")) as pool:
+        yield pool
+
+
+def _fit_one(rows: _Rows, task: tuple[int, str | None, str], base: MixtureOfExperts, constraint_points: bool,
+             source: object) -> tuple[BestFit, float, np.ndarray, Predictive]:
+    """One job in one mode: the best fit, the CV RMSE, the CV predictions and predictive distributions."""
+    k, col, mode = task
+    t = rows.ti(col)
+    model = clone(base).set_params(n_experts=k)
+    w = rows.weights[mode]
+    try:
+        fit = best_fit(model, rows.x, rows.y, t, w, constraint_points=constraint_points)
+        pred, dist = loso_predictive(model, rows.x, rows.y, t, rows.site, w, slope_sd=rows.sd("slope_sd"),
+                                     ti_sd=rows.sd(None if col is None else f"{col}_sd"),
+                                     constraint_points=constraint_points)
+    except InputError as exc:  # name the table and column, not the fit's own argument
+        raise InputError(f"{exc.reason} (fitting {k} expert(s), {mode.replace('_', ' ')})",
+                         source=source, field=col if exc.source == "ti" else exc.source) from None
+    return fit, weighted_rmse(rows.y, pred, w), pred, dist
 
 
 def _table_rows(specs: tuple[ModelSpec, ...], results: _Results) -> tuple[dict, dict, dict, dict]:
