@@ -47,10 +47,11 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, cast
 
-from gisslip._atomic import reporting_disk_full, temporary_stem, write_text_atomic
+from gisslip._atomic import clean_stale_temporaries, reporting_disk_full, temporary_stem, write_text_atomic
+from gisslip.errors import DiskFullError
 from gisslip.export.coverages import new_coverage
 from gisslip.export.geopackage import export_layers
-from gisslip.export.metadata import inputs_record, register_attributes, software, utc_now, write_metadata
+from gisslip.export.metadata import inputs_record, layer_record, register_attributes, software, utc_now, write_metadata
 from gisslip.export.project import raster_project_layer, vector_project_layer
 from gisslip.export.project import write_project as store_project
 from gisslip.export.runs import RunExport, prepare_run_export
@@ -60,7 +61,7 @@ from gisslip.layer import Layer, LayerKind
 from gisslip.layer_raster import RasterLayer
 from gisslip.layer_vector import VectorLayer
 
-__all__ = ["UpdateResult", "update_run_export", "KEYS_FILE"]
+__all__ = ["UpdateResult", "update_run_export", "settle_journal", "KEYS_FILE"]
 
 #: The keys of the tables of a run's GeoPackage as last written, relative to the run folder.
 KEYS_FILE = "cache/export.json"
@@ -119,8 +120,9 @@ def _layer_keys(prepared: RunExport, plan: Sequence[Planned], hashes: Mapping[st
         entry.append([p.name, p.band, rasters.index(p.name) if p.name in rasters else None,
                       p.style.to_dict() if p.style is not None else None])
         if isinstance(p.layer, Layer):
-            files = {k: v for k, v in hashes.items() if k in (f"layer/{p.layer_name}", f"layer/{p.layer_name}/scene")}
-            entry.append([files, str(p.layer.path), p.layer.description, getattr(p.layer, "units", None),
+            files = {k: {f: x for f, x in v.items() if f != "path"} for k, v in hashes.items()
+                     if k in (f"layer/{p.layer_name}", f"layer/{p.layer_name}/scene")}
+            entry.append([files, p.layer.description, getattr(p.layer, "units", None),
                           list(getattr(p.layer, "valid_range", None) or [])])
         else:
             entry.append(_frame_digest(p.layer))
@@ -172,6 +174,8 @@ def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews
     keys = _layer_keys(prepared, plan, hashes)
     names = [p.name for p in _fresh_order(plan)]
     before = _load_keys(keys_path, target)
+    clean_stale_temporaries(target)  # a killed update's scratch file
+    settle_journal(target)
     keys_path.unlink(missing_ok=True)  # none while the file changes: a kill here exports it whole next time
     if not before or before.get("tables") != names:
         export_run(run_dir, target, overviews=overviews, overview_min_size=overview_min_size, record=False)
@@ -179,10 +183,34 @@ def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews
         return UpdateResult(target, "full", tuple(names), (), time.perf_counter() - t0)
     changed = [n for n, k in keys.items() if before.get("items", {}).get(n) != k]
     replaced = [p.name for p in plan if p.layer_name in changed]
-    _replace_tables(prepared, plan, changed, hashes, overviews=overviews, overview_min_size=overview_min_size)
+    try:
+        _replace_tables(prepared, plan, changed, hashes, overviews=overviews, overview_min_size=overview_min_size)
+    except BaseException:  # rolled back: the file is as the earlier keys say (if they can be written)
+        with contextlib.suppress(Exception):
+            if _identity(target) == before.get("file"):
+                _save_keys(keys_path, target, before["tables"], before.get("items", {}))
+        raise
     _save_keys(keys_path, target, names, keys)
     kept = tuple(n for n in names if n not in replaced)
     return UpdateResult(target, "updated", tuple(replaced), kept, time.perf_counter() - t0)
+
+
+def settle_journal(target: Path) -> None:
+    """Roll back what a killed writer left in the file's rollback journal, and remove a journal
+    that holds nothing to roll back: the file may be replaced whole next, and a journal left
+    beside a new file would be played into it. Nobody else may be writing (the lock is taken)."""
+    journal = target.with_name(target.name + "-journal")
+    if not (target.exists() and journal.exists()):
+        return
+    con = sqlite3.connect(target, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+    try:
+        con.execute("BEGIN IMMEDIATE")  # a hot journal is played back first; then no writer is live
+        try:
+            journal.unlink(missing_ok=True)
+        finally:
+            con.execute("ROLLBACK")
+    finally:
+        con.close()
 
 
 def _save_keys(keys_path: Path, target: Path, names: list[str], keys: dict[str, str]) -> None:
@@ -194,7 +222,8 @@ def _save_keys(keys_path: Path, target: Path, names: list[str], keys: dict[str, 
 @contextlib.contextmanager
 def _scratch(target: Path) -> Iterator[Path]:
     """A hidden scratch GeoPackage beside the target (a killed update's is removed by the next write)."""
-    path = temporary_stem(target).with_suffix(temporary_stem(target).suffix + ".scratch.gpkg")
+    stem = temporary_stem(target)
+    path = stem.with_name(stem.name + ".scratch.gpkg")
     try:
         yield path
     finally:
@@ -211,8 +240,11 @@ def _replace_tables(prepared: RunExport, plan: Sequence[Planned], changed: Seque
     with _scratch(target) as scratch, reporting_disk_full(target):
         scratch_plan: list[Planned] = []
         if layers or tables:
-            export_layers(layers, scratch, tables=tables, inputs={}, overviews=overviews,
-                          overview_min_size=overview_min_size)
+            try:
+                export_layers(layers, scratch, tables=tables, inputs={}, overviews=overviews,
+                              overview_min_size=overview_min_size)
+            except DiskFullError:
+                raise DiskFullError(target) from None
             scratch_plan = plan_tables(layers, tables, {})
         record = {"gisslip_version": software()["gisslip"], "created_utc": utc_now(), "software": software(),
                   "scene": prepared.scene.info(), "crs_wkt": prepared.scene.crs.to_wkt(), **prepared.metadata}
@@ -266,13 +298,25 @@ def _apply(con: sqlite3.Connection, plan: Sequence[Planned], scratch_plan: Seque
     styles = {r["f_table_name"]: r for r in old_styles if r["f_table_name"] not in new}
     styles.update({r["f_table_name"]: r for r in new_styles})
     _write_styles(con, [styles[n] for n in order if n in styles])
-    records = {n: (new_records if n in new else old_records).get(n) for n in order}
+    planned = {p.name: p for p in plan}
+    records = {n: new_records.get(n) if n in new else _refreshed(old_records.get(n), planned[n]) for n in order}
     con.execute("DELETE FROM gpkg_metadata_reference")
     con.execute("DELETE FROM gpkg_metadata")
     tables = [r["table"] for r in records.values() if r is not None and "table" in r]
     write_metadata(con, {**run_record, "tables": tables, "inputs": dict(hashes)},
                    {n: r for n, r in records.items() if r is not None})
     _project(con, plan, {n: r.get("styleQML") for n, r in styles.items()}, gpkg_name)
+
+
+def _refreshed(record: dict[str, Any] | None, p: Planned) -> dict[str, Any] | None:
+    """A kept table's metadata record with its layer's description as it is now (a moved file's
+    path, say), its style and statistics as written, in the order a fresh export writes them."""
+    if record is None or not isinstance(p.layer, Layer):
+        return record
+    out = layer_record(p.layer, None)
+    out["style"] = record.get("style", out["style"])
+    out.update({k: v for k, v in record.items() if k not in out})
+    return out
 
 
 def _is_raster(p: Planned) -> bool:

@@ -1,0 +1,167 @@
+"""A run's GeoPackage updated table by table (issue 27): only the changed tables replaced, in
+one SQLite transaction; the result equal to a fresh export table by table; a killed or
+failed update (a full disk) leaves the earlier content."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import geopandas as gpd
+import numpy as np
+import pytest
+import rasterio
+from test_disk_full import fill, small_fs
+from test_export import make_run
+
+from gisslip.errors import DiskFullError
+from gisslip.export import export_run
+from gisslip.export.update import KEYS_FILE, update_run_export
+from gisslip.vector_io import write_vector
+
+pytestmark = pytest.mark.xdist_group("export_update")
+#: Columns that differ between two fresh exports too (surrogate ids, time stamps).
+VOLATILE = {"gpkg_2d_gridded_tile_ancillary": {"id"}, "gpkg_2d_gridded_coverage_ancillary": {"id"},
+            "gpkg_contents": {"last_change"}, "layer_styles": {"update_time"},
+            "gpkg_metadata_reference": {"timestamp"}, "qgis_projects": {"metadata", "content"}}
+
+
+def table_rows(path: Path) -> dict[str, list[str]]:
+    """Every table's rows (sorted, volatile columns left out; the run record without its time
+    stamp and the file's own entry among the inputs)."""
+    out = {}
+    with sqlite3.connect(path) as con:
+        names = [r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table' "
+                                           "AND name NOT LIKE 'sqlite_%'")]
+        for name in names:
+            cols = [r[1] for r in con.execute(f'PRAGMA table_info("{name}")') if r[1] not in VOLATILE.get(name, ())]
+            rows = con.execute(f'SELECT {", ".join(chr(34) + c + chr(34) for c in cols)} FROM "{name}"').fetchall()
+            if name == "gpkg_metadata":
+                rows = [(*r[:-1], _record(r[-1])) for r in rows]
+            out[name] = sorted(map(repr, rows))
+    return out
+
+
+def _record(text: str) -> str:
+    record = json.loads(text)
+    record.pop("created_utc", None)
+    record.get("inputs", {}).pop("file/geopackage", None)
+    return json.dumps(record, sort_keys=True)
+
+
+@pytest.fixture(scope="module")
+def exported_run(tmp_path_factory) -> Path:
+    """A small run (tests/test_export.py's), exported once by the update (whole, keys recorded)."""
+    run = make_run(tmp_path_factory.mktemp("export_update"), size=200, n_footprints=10)
+    assert update_run_export(run).mode == "full"
+    return run
+
+
+def _changed_run(exported_run: Path, root: Path) -> Path:
+    """A copy of the exported run (file times kept: its keys hold) with two of its layers
+    changed: the footprints' TI and the risk map's first band."""
+    scene = root / "scene"
+    shutil.copytree(exported_run.parent / "scene", scene)
+    run = root / "run"
+    shutil.copytree(exported_run, run)
+    index = json.loads((run / "run.json").read_text())
+    index["scene"] = str(scene.resolve())
+    (run / "run.json").write_text(json.dumps(index))
+    fp = gpd.read_file(run / "footprints.gpkg")
+    write_vector(fp.assign(ti=fp["ti"] * 1.5), run / "footprints.gpkg", layer="gts_footprints")
+    with rasterio.open(run / "riskmap_worst.tif", "r+") as ds:
+        ds.write((ds.read(1) * 0.5).astype(ds.dtypes[0]), 1)
+    return run
+
+
+def test_update_replaces_only_the_changed_tables_and_equals_a_fresh_export(exported_run, tmp_path):
+    run = _changed_run(exported_run, tmp_path)
+    gpkg = run / "gisslip_run.gpkg"
+    with sqlite3.connect(gpkg) as con:
+        dtm_root = con.execute("SELECT rootpage FROM sqlite_master WHERE name = 'dtm'").fetchone()
+    done = update_run_export(run)
+    assert done.mode == "updated"
+    assert set(done.replaced) == {"gts_footprints"} | {t for t in done.replaced if t.startswith("riskmap_")}
+    assert len([t for t in done.replaced if t.startswith("riskmap_")]) == 5
+    assert {"dtm", "themis_ti", "drives", "traverse"} <= set(done.kept)
+    with sqlite3.connect(gpkg) as con:  # a kept table stays where it was in the file
+        assert con.execute("SELECT rootpage FROM sqlite_master WHERE name = 'dtm'").fetchone() == dtm_root
+        assert con.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
+        assert con.execute("PRAGMA foreign_key_check").fetchall() == []
+    export_run(run, tmp_path / "fresh.gpkg", record=False)
+    assert table_rows(gpkg) == table_rows(tmp_path / "fresh.gpkg")
+    fp = gpd.read_file(gpkg, layer="gts_footprints")  # GDAL reads the replaced tables
+    np.testing.assert_allclose(fp["ti"], gpd.read_file(run / "footprints.gpkg")["ti"])
+    with rasterio.open(f"GPKG:{gpkg}:riskmap_expected_slip_pct") as a, \
+            rasterio.open(f"GPKG:{tmp_path / 'fresh.gpkg'}:riskmap_expected_slip_pct") as b:
+        np.testing.assert_array_equal(a.read(), b.read())
+    again = update_run_export(run)  # nothing changed: no table replaced
+    assert again.mode == "updated" and again.replaced == ()
+
+
+def test_a_file_changed_by_another_program_is_exported_whole(exported_run, tmp_path):
+    run = _changed_run(exported_run, tmp_path)
+    gpkg = run / "gisslip_run.gpkg"
+    with sqlite3.connect(gpkg) as con:  # QGIS saved a style, say
+        con.execute("UPDATE layer_styles SET description = 'edited' WHERE id = 1")
+    assert update_run_export(run).mode == "full"
+    with sqlite3.connect(gpkg) as con:
+        assert con.execute("SELECT count(*) FROM layer_styles WHERE description = 'edited'").fetchone() == (0,)
+
+
+_UPDATE = "import sys; from gisslip.export.update import update_run_export; update_run_export(sys.argv[1])"
+
+
+def test_a_killed_update_leaves_the_earlier_content_and_readers_see_it_whole(exported_run, tmp_path):
+    """A reader holds the file while an update runs: the update writes its journal and waits
+    to commit; the reader sees the earlier tables throughout; the update is killed there; the
+    file has its earlier content, and the next update (its keys gone) exports it whole."""
+    run = _changed_run(exported_run, tmp_path)
+    gpkg = run / "gisslip_run.gpkg"
+    before = table_rows(gpkg)
+    reader = sqlite3.connect(gpkg, isolation_level=None)
+    reader.execute("BEGIN")
+    seen = reader.execute("SELECT ti FROM gts_footprints ORDER BY fid").fetchall()  # a shared lock, as QGIS holds
+    proc = subprocess.Popen([sys.executable, "-c", _UPDATE, str(run)], stderr=subprocess.PIPE)
+    journal = gpkg.with_name(gpkg.name + "-journal")
+    deadline = time.monotonic() + 120
+    while not journal.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.005)
+    assert journal.exists(), proc.stderr.read() if proc.stderr else ""
+    time.sleep(0.2)
+    assert proc.poll() is None  # waiting for the reader to let go
+    assert reader.execute("SELECT ti FROM gts_footprints ORDER BY fid").fetchall() == seen
+    assert [tuple(r) for r in reader.execute("SELECT count(*) FROM riskmap_expected_slip_pct")] == \
+        [(len(before["riskmap_expected_slip_pct"]),)]
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    reader.execute("COMMIT")
+    reader.close()
+    assert table_rows(gpkg) == before  # what the killed update began is not in the file
+    assert not (run / KEYS_FILE).exists()
+    assert update_run_export(run).mode == "full"
+    assert not journal.exists()
+    assert not list(run.glob(".gisslip_run.gpkg.*"))  # the killed update's scratch file removed
+
+
+def test_an_update_on_a_full_disk_fails_cleanly(exported_run, tmp_path):
+    with small_fs(tmp_path / "fs", 40) as fs:
+        run = _changed_run(exported_run, fs / "r")
+        gpkg = run / "gisslip_run.gpkg"
+        before, raw = table_rows(gpkg), gpkg.read_bytes()
+        fill(fs, 16 * 1024)
+        with pytest.raises(DiskFullError, match="disk full") as err:
+            update_run_export(run)
+        assert str(gpkg) in str(err.value)
+        assert gpkg.read_bytes() == raw and table_rows(gpkg) == before
+        assert not list(run.glob(".gisslip_run.gpkg.*")) and not gpkg.with_name(gpkg.name + "-journal").exists()
+        (fs / "filler").unlink()
+        assert update_run_export(run).mode in ("updated", "full")  # "full" when the keys could not be kept
+        shutil.rmtree(run.parent)
