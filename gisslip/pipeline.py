@@ -19,6 +19,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 import time
 import warnings
 from collections.abc import Callable, Collection, Mapping, Sequence
@@ -288,19 +289,27 @@ class _Steps:
             self.outcomes[name] = "reused"
             return done.get("summary", {})
         reset_peak_rss()
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), _cpu_seconds()
         summary = func() or {}
         seconds = round(time.perf_counter() - started, 2)
+        cpu_s = round(_cpu_seconds() - cpu, 2)
         self.timings[name] = seconds
         kept = summary.get("kept", 0) or (summary.get("seconds") or {}).get("reused_blocks", 0)
         self.outcomes[name] = "updated" if kept else "rerun"
         steps = self.index.setdefault("steps", {})
         # the process's own peak while the step ran (dask workers' memory is theirs)
-        steps[name] = {"key": key, "seconds": seconds, "peak_rss_mib": round(peak_rss_mib(), 1), "summary": summary}
+        steps[name] = {"key": key, "seconds": seconds, "cpu_s": cpu_s, "peak_rss_mib": round(peak_rss_mib(), 1),
+                       "summary": summary}
         record(self.out, steps=steps, timings_s={name: seconds})
         self.index = read_index(self.out)
         self.log(f"  {name:<12} {seconds:7.2f} s  -> " + ", ".join(str(p) for p in outputs))
         return summary
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process and of its finished children (Table II's workers), user + system, s."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 #: Files the chain writes at the top of its run folder (the risk maps and the export check their own).
@@ -688,8 +697,8 @@ def _export_step(chain: _Chain) -> dict:
         from gisslip.export.update import update_run_export
 
         done = update_run_export(out, gpkg)  # only the tables whose inputs changed, in place
-        return {"path": str(gpkg), "bytes": gpkg.stat().st_size, "mode": done.mode, "tables_replaced": len(done.replaced),
-                "tables_kept": len(done.kept)}
+        return {"path": str(gpkg), "bytes": gpkg.stat().st_size, "mode": done.mode,
+                "replaced": len(done.replaced), "kept": len(done.kept)}
 
     key = file_digest([p for p in out.glob("*") if p.suffix in (".gpkg", ".tif", ".csv", ".json") and
                        p.name not in (gpkg.name, RUN_INDEX)])
