@@ -6,12 +6,16 @@ their poses, footprints and GTS series, as the REMS products come before the dri
 run; the sols then arrive
 in the cut's tables and ``gisslip run`` updates the same run folder; a fresh run of the
 whole scene, in another folder, is the baseline, and its outputs must equal the update's
-(fits, training table, Table II, models, every map's pixels). Each ``gisslip run`` is a fresh
+(fits, training table, Table II, models, every map's pixels, the GeoPackage table by table but
+its metadata records, whose run index differs). Each ``gisslip run`` is a fresh
 process, as a planner's command is; the thermal lookup tables' cache is warm for all three
 (the first run fills it).
 
 ``--scale`` runs the same on the 1.24e8-cell scene of ``bench_run_scale.py`` (the sample
 with a 0.25 m DTM): minutes and several GB; check ``free -g`` and ``pgrep -af bench_`` first.
+
+Each step of the update is reported with its wall and CPU time (``run.json``'s ``seconds`` and
+``cpu_s``), and each run's CPU time: on a loaded machine the CPU time is the steadier figure.
 
 Goals: the sample's update <= 8 s; at scale the default map (``riskmap_gts_worst.tif``, the
 viewer's first) in place <= 30 s after the update starts and the whole update <= 3 minutes.
@@ -43,6 +47,7 @@ def _run(scene: Path, out: Path, env: dict, watch: Path | None = None) -> dict:
     """``gisslip run SCENE -o OUT`` in a fresh process: wall time, and when ``watch`` was last replaced."""
     before = watch.stat().st_mtime_ns if watch is not None and watch.exists() else None
     seen: dict[str, float] = {}
+    cpu0 = _children_cpu()
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-m", "gisslip.cli", "run", str(scene), "-o", str(out)], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -66,8 +71,16 @@ def _run(scene: Path, out: Path, env: dict, watch: Path | None = None) -> dict:
     outcomes = (index.get("last_update") or {}).get("steps") or {}
     steps = {n: 0.0 if outcomes.get(n) == "reused" else st.get("seconds")  # a reused step keeps its old record
              for n, st in index.get("steps", {}).items()}
-    return {"wall_s": wall, "default_map_s": seen.get("map"), "steps_s": steps, "outcomes": outcomes,
+    cpu = {n: 0.0 if outcomes.get(n) == "reused" else st.get("cpu_s") for n, st in index.get("steps", {}).items()}
+    return {"wall_s": wall, "default_map_s": seen.get("map"), "steps_s": steps, "steps_cpu_s": cpu,
+            "cpu_s": _children_cpu() - cpu0, "outcomes": outcomes,
             "summary": (index.get("last_update") or {}).get("summary"), "generation": index.get("generation")}
+
+
+def _children_cpu() -> float:
+    """CPU seconds (user + system) of this benchmark's finished child processes (the ``gisslip run``s)."""
+    t = os.times()
+    return t.children_user + t.children_system
 
 
 def compare(a: Path, b: Path) -> list[str]:
@@ -95,6 +108,13 @@ def compare(a: Path, b: Path) -> list[str]:
         d["info"].pop("seconds", None), d["info"].pop("plot_seconds", None)
     if t2[0] != t2[1]:
         bad.append("table2.json")
+    if (b / "gisslip_run.gpkg").exists():  # the GeoPackage, table by table (each folder's paths as one)
+        from gisslip.testing import geopackage_rows
+
+        rows = [geopackage_rows(d / "gisslip_run.gpkg", {str(d.resolve()): "RUN", str(d.parent.resolve()): "ROOT"})
+                for d in (a, b)]
+        bad += [f"gisslip_run.gpkg:{t}" for t in sorted(set(rows[0]) | set(rows[1]))
+                if rows[0].get(t) != rows[1].get(t) and t != "gpkg_metadata"]
     for path in sorted(b.glob("riskmap*.tif")):
         with rasterio.open(a / path.name) as x, rasterio.open(path) as y:
             for _, win in y.block_windows(1):
@@ -177,7 +197,9 @@ def main() -> dict:
           f"fresh run {fresh['wall_s']:.1f} s "
           f"(update/fresh {result['update_to_fresh']:.2f})")
     print(f"  update: {update['summary']}; steps {update['outcomes']}")
-    print(f"  update's steps (s): {update['steps_s']}")
+    print(f"  update's steps, wall (s): {update['steps_s']}")
+    print(f"  update's steps, CPU (s): {update['steps_cpu_s']}; the update's process {update['cpu_s']:.1f} s CPU, "
+          f"the fresh run's {fresh['cpu_s']:.1f} s")
     print(f"  identical to the fresh run: {not differ} {differ or ''}; load average {load}")
     if args.keep is None:
         shutil.rmtree(root, ignore_errors=True)

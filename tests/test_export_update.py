@@ -24,36 +24,10 @@ from test_export import make_run
 from gisslip.errors import DiskFullError
 from gisslip.export import export_run
 from gisslip.export.update import KEYS_FILE, update_run_export
+from gisslip.testing import geopackage_rows
 from gisslip.vector_io import write_vector
 
 pytestmark = pytest.mark.xdist_group("export_update")
-#: Columns that differ between two fresh exports too (surrogate ids, time stamps).
-VOLATILE = {"gpkg_2d_gridded_tile_ancillary": {"id"}, "gpkg_2d_gridded_coverage_ancillary": {"id"},
-            "gpkg_contents": {"last_change"}, "layer_styles": {"update_time"},
-            "gpkg_metadata_reference": {"timestamp"}, "qgis_projects": {"metadata", "content"}}
-
-
-def table_rows(path: Path) -> dict[str, list[str]]:
-    """Every table's rows (sorted, volatile columns left out; the run record without its time
-    stamp and the file's own entry among the inputs)."""
-    out = {}
-    with sqlite3.connect(path) as con:
-        names = [r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table' "
-                                           "AND name NOT LIKE 'sqlite_%'")]
-        for name in names:
-            cols = [r[1] for r in con.execute(f'PRAGMA table_info("{name}")') if r[1] not in VOLATILE.get(name, ())]
-            rows = con.execute(f'SELECT {", ".join(chr(34) + c + chr(34) for c in cols)} FROM "{name}"').fetchall()
-            if name == "gpkg_metadata":
-                rows = [(*r[:-1], _record(r[-1])) for r in rows]
-            out[name] = sorted(map(repr, rows))
-    return out
-
-
-def _record(text: str) -> str:
-    record = json.loads(text)
-    record.pop("created_utc", None)
-    record.get("inputs", {}).pop("file/geopackage", None)
-    return json.dumps(record, sort_keys=True)
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +70,7 @@ def test_update_replaces_only_the_changed_tables_and_equals_a_fresh_export(expor
         assert con.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
         assert con.execute("PRAGMA foreign_key_check").fetchall() == []
     export_run(run, tmp_path / "fresh.gpkg", record=False)
-    assert table_rows(gpkg) == table_rows(tmp_path / "fresh.gpkg")
+    assert geopackage_rows(gpkg) == geopackage_rows(tmp_path / "fresh.gpkg")
     fp = gpd.read_file(gpkg, layer="gts_footprints")  # GDAL reads the replaced tables
     np.testing.assert_allclose(fp["ti"], gpd.read_file(run / "footprints.gpkg")["ti"])
     with rasterio.open(f"GPKG:{gpkg}:riskmap_expected_slip_pct") as a, \
@@ -125,7 +99,7 @@ def test_a_killed_update_leaves_the_earlier_content_and_readers_see_it_whole(exp
     file has its earlier content, and the next update (its keys gone) exports it whole."""
     run = _changed_run(exported_run, tmp_path)
     gpkg = run / "gisslip_run.gpkg"
-    before = table_rows(gpkg)
+    before = geopackage_rows(gpkg)
     reader = sqlite3.connect(gpkg, isolation_level=None)
     reader.execute("BEGIN")
     seen = reader.execute("SELECT ti FROM gts_footprints ORDER BY fid").fetchall()  # a shared lock, as QGIS holds
@@ -144,7 +118,7 @@ def test_a_killed_update_leaves_the_earlier_content_and_readers_see_it_whole(exp
     proc.wait()
     reader.execute("COMMIT")
     reader.close()
-    assert table_rows(gpkg) == before  # what the killed update began is not in the file
+    assert geopackage_rows(gpkg) == before  # what the killed update began is not in the file
     assert not (run / KEYS_FILE).exists()
     assert update_run_export(run).mode == "full"
     assert not journal.exists()
@@ -155,12 +129,12 @@ def test_an_update_on_a_full_disk_fails_cleanly(exported_run, tmp_path):
     with small_fs(tmp_path / "fs", 40) as fs:
         run = _changed_run(exported_run, fs / "r")
         gpkg = run / "gisslip_run.gpkg"
-        before, raw = table_rows(gpkg), gpkg.read_bytes()
+        before, raw = geopackage_rows(gpkg), gpkg.read_bytes()
         fill(fs, 16 * 1024)
         with pytest.raises(DiskFullError, match="disk full") as err:
             update_run_export(run)
         assert str(gpkg) in str(err.value)
-        assert gpkg.read_bytes() == raw and table_rows(gpkg) == before
+        assert gpkg.read_bytes() == raw and geopackage_rows(gpkg) == before
         assert not list(run.glob(".gisslip_run.gpkg.*")) and not gpkg.with_name(gpkg.name + "-journal").exists()
         (fs / "filler").unlink()
         assert update_run_export(run).mode in ("updated", "full")  # "full" when the keys could not be kept
