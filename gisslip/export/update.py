@@ -405,9 +405,9 @@ def _copy(con: sqlite3.Connection, name: str, srs: Mapping[int, int], delta: int
         else:
             con.execute(f'INSERT INTO main."{obj}" SELECT * FROM s."{obj}"')
     for kind in ("index", "trigger"):
-        for k, _, sql in objects:
-            if k == kind and sql:
-                con.execute(sql)
+        for k, _, ddl in objects:
+            if k == kind and ddl:
+                con.execute(ddl)
     for table, column in _PER_TABLE_ROWS:
         if not (_has(con, "s", table) and _has(con, "main", table)):
             continue
@@ -415,8 +415,9 @@ def _copy(con: sqlite3.Connection, name: str, srs: Mapping[int, int], delta: int
             row.pop("id", None)  # a surrogate key (the coverage ancillary's): numbered anew
             if "srs_id" in row and row["srs_id"] is not None:
                 row["srs_id"] = srs.get(row["srs_id"], row["srs_id"])
-            cols = ", ".join(f'"{c}"' for c in row)
-            con.execute(f'INSERT INTO main."{table}" ({cols}) VALUES ({", ".join("?" * len(row))})', list(row.values()))
+            names = ", ".join(f'"{c}"' for c in row)
+            con.execute(f'INSERT INTO main."{table}" ({names}) VALUES ({", ".join("?" * len(row))})',
+                        list(row.values()))
     if _has(con, "s", _TILE_STATS):
         con.execute(f"INSERT INTO main.{_TILE_STATS} (tpudt_name, tpudt_id, scale, offset, min, max, mean, std_dev) "
                     f"SELECT tpudt_name, tpudt_id + {delta}, scale, offset, min, max, mean, std_dev "
