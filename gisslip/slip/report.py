@@ -29,7 +29,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
@@ -594,13 +594,18 @@ def table2_report(table: pd.DataFrame, out_dir: str | os.PathLike[str], *, model
         files[f"model:{name}:{mode}"] = path
     if plots:
         started = time.perf_counter()
-        files["fig7"] = plot_fig7(table, result, out / "fig7_slip_vs_slope.png")
-        fig8 = plot_fig8(table, result, out / "fig8_experts.png")
-        if fig8 is not None:
-            files["fig8"] = fig8
-        reliability_png = plot_reliability(result, out / "fig_reliability.png")
-        if reliability_png is not None:
-            files["fig_reliability"] = reliability_png
+        # the three figures side by side in forked workers where there are two CPUs (the same bytes)
+        with _fit_pool(3) as pool:
+            jobs: list[tuple[str, Callable[..., Path | None], tuple]] = [
+                ("fig7", plot_fig7, (table, result, out / "fig7_slip_vs_slope.png")),
+                ("fig8", plot_fig8, (table, result, out / "fig8_experts.png")),
+                ("fig_reliability", plot_reliability, (result, out / "fig_reliability.png"))]
+            made: list[tuple[str, Any]] = [(role, pool.submit(plot, *args) if pool is not None else plot(*args))
+                                           for role, plot, args in jobs]
+            for role, done in made:
+                path = done.result() if pool is not None else done
+                if path is not None:
+                    files[role] = path
         result.info["plot_seconds"] = round(time.perf_counter() - started, 3)
     files["table2.md"] = write_text_atomic(out / "table2.md", result.markdown())
     files["table2.json"] = write_text_atomic(out / "table2.json",
