@@ -23,7 +23,7 @@ from test_export import make_run
 
 from gisslip.errors import DiskFullError
 from gisslip.export import export_run
-from gisslip.export.update import KEYS_FILE, update_run_export
+from gisslip.export.update import update_run_export
 from gisslip.testing import geopackage_rows
 from gisslip.vector_io import write_vector
 
@@ -96,7 +96,7 @@ _UPDATE = "import sys; from gisslip.export.update import update_run_export; upda
 def test_a_killed_update_leaves_the_earlier_content_and_readers_see_it_whole(exported_run, tmp_path):
     """A reader holds the file while an update runs: the update writes its journal and waits
     to commit; the reader sees the earlier tables throughout; the update is killed there; the
-    file has its earlier content, and the next update (its keys gone) exports it whole."""
+    file has its earlier content, and the next update makes it equal to a fresh export."""
     run = _changed_run(exported_run, tmp_path)
     gpkg = run / "gisslip_run.gpkg"
     before = geopackage_rows(gpkg)
@@ -119,9 +119,11 @@ def test_a_killed_update_leaves_the_earlier_content_and_readers_see_it_whole(exp
     reader.execute("COMMIT")
     reader.close()
     assert geopackage_rows(gpkg) == before  # what the killed update began is not in the file
-    assert not (run / KEYS_FILE).exists()
-    assert update_run_export(run).mode == "full"
+    again = update_run_export(run)  # the file is as its keys say: the changed tables replaced now
+    assert again.mode == "updated" and "gts_footprints" in again.replaced and "dtm" in again.kept
     assert not journal.exists()
+    export_run(run, tmp_path / "fresh.gpkg", record=False)
+    assert geopackage_rows(gpkg) == geopackage_rows(tmp_path / "fresh.gpkg")
     assert not list(run.glob(".gisslip_run.gpkg.*"))  # the killed update's scratch file removed
 
 
@@ -137,5 +139,5 @@ def test_an_update_on_a_full_disk_fails_cleanly(exported_run, tmp_path):
         assert gpkg.read_bytes() == raw and geopackage_rows(gpkg) == before
         assert not list(run.glob(".gisslip_run.gpkg.*")) and not gpkg.with_name(gpkg.name + "-journal").exists()
         (fs / "filler").unlink()
-        assert update_run_export(run).mode in ("updated", "full")  # "full" when the keys could not be kept
+        assert update_run_export(run).mode == "updated"  # the keys still describe the file
         shutil.rmtree(run.parent)

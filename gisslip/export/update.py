@@ -17,13 +17,13 @@ another program changed is exported whole), and an update:
    from the scratch file (tile ids moved to the coverage's id block of the whole file), and
    rewrites the file-wide rows: ``layer_styles``, ``gpkg_metadata`` and its references,
    and the QGIS projects;
-3. commits, then records the new keys.
+3. commits, then records the new keys (the earlier ones name the file's size and time, which
+   the commit changes: a kill before they are written exports the file whole next time).
 
 A reader (QGIS, GDAL, a second process) sees the file before or after the transaction,
 never in between: SQLite's locks keep readers out while the pages are written. A kill or a
 full disk before the commit leaves SQLite's journal beside the file; the next connection
-rolls it back, so the earlier content is intact (``tests/test_export_update.py``). A failed
-update removes the keys first, so the next update exports the file whole.
+rolls it back, so the earlier content is intact (``tests/test_export_update.py``).
 
 The result equals a fresh export table by table (every feature, attribute and tile table's
 rows, every ``gpkg_*`` row but surrogate ids and time stamps). What differs in the bytes:
@@ -176,20 +176,15 @@ def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews
     before = _load_keys(keys_path, target)
     clean_stale_temporaries(target)  # a killed update's scratch file
     settle_journal(target)
-    keys_path.unlink(missing_ok=True)  # none while the file changes: a kill here exports it whole next time
     if not before or before.get("tables") != names:
         export_run(run_dir, target, overviews=overviews, overview_min_size=overview_min_size, record=False)
         _save_keys(keys_path, target, names, keys)
         return UpdateResult(target, "full", tuple(names), (), time.perf_counter() - t0)
     changed = [n for n, k in keys.items() if before.get("items", {}).get(n) != k]
     replaced = [p.name for p in plan if p.layer_name in changed]
-    try:
-        _replace_tables(prepared, plan, changed, hashes, overviews=overviews, overview_min_size=overview_min_size)
-    except BaseException:  # rolled back: the file is as the earlier keys say (if they can be written)
-        with contextlib.suppress(Exception):
-            if _identity(target) == before.get("file"):
-                _save_keys(keys_path, target, before["tables"], before.get("items", {}))
-        raise
+    # the keys stay while the file changes: a commit (or a rolled-back one) changes its size or time, so keys
+    # that no longer describe it are not taken (and a failure leaves nothing to put back on a full disk)
+    _replace_tables(prepared, plan, changed, hashes, overviews=overviews, overview_min_size=overview_min_size)
     _save_keys(keys_path, target, names, keys)
     kept = tuple(n for n in names if n not in replaced)
     return UpdateResult(target, "updated", tuple(replaced), kept, time.perf_counter() - t0)
