@@ -60,7 +60,7 @@ def test_update_replaces_only_the_changed_tables_and_equals_a_fresh_export(expor
     gpkg = run / "gisslip_run.gpkg"
     with sqlite3.connect(gpkg) as con:
         dtm_root = con.execute("SELECT rootpage FROM sqlite_master WHERE name = 'dtm'").fetchone()
-    done = update_run_export(run)
+    done = update_run_export(run, whole_above=1.0)  # the risk map is 54 % of the cells: by default a whole export
     assert done.mode == "updated"
     assert set(done.replaced) == {"gts_footprints"} | {t for t in done.replaced if t.startswith("riskmap_")}
     assert len([t for t in done.replaced if t.startswith("riskmap_")]) == 5
@@ -80,6 +80,13 @@ def test_update_replaces_only_the_changed_tables_and_equals_a_fresh_export(expor
     assert again.mode == "updated" and again.replaced == ()
 
 
+def test_a_change_of_most_cells_is_exported_whole(exported_run, tmp_path):
+    run = _changed_run(exported_run, tmp_path)
+    done = update_run_export(run)
+    assert done.mode == "full" and done.kept == ()
+    assert update_run_export(run).replaced == ()
+
+
 def test_a_file_changed_by_another_program_is_exported_whole(exported_run, tmp_path):
     run = _changed_run(exported_run, tmp_path)
     gpkg = run / "gisslip_run.gpkg"
@@ -90,7 +97,8 @@ def test_a_file_changed_by_another_program_is_exported_whole(exported_run, tmp_p
         assert con.execute("SELECT count(*) FROM layer_styles WHERE description = 'edited'").fetchone() == (0,)
 
 
-_UPDATE = "import sys; from gisslip.export.update import update_run_export; update_run_export(sys.argv[1])"
+_UPDATE = ("import sys; from gisslip.export.update import update_run_export; "
+           "update_run_export(sys.argv[1], whole_above=1.0)")
 
 
 def test_a_killed_update_leaves_the_earlier_content_and_readers_see_it_whole(exported_run, tmp_path):
@@ -119,7 +127,7 @@ def test_a_killed_update_leaves_the_earlier_content_and_readers_see_it_whole(exp
     reader.execute("COMMIT")
     reader.close()
     assert geopackage_rows(gpkg) == before  # what the killed update began is not in the file
-    again = update_run_export(run)  # the file is as its keys say: the changed tables replaced now
+    again = update_run_export(run, whole_above=1.0)  # the file is as its keys say: the changed tables replaced
     assert again.mode == "updated" and "gts_footprints" in again.replaced and "dtm" in again.kept
     assert not journal.exists()
     export_run(run, tmp_path / "fresh.gpkg", record=False)
@@ -134,10 +142,10 @@ def test_an_update_on_a_full_disk_fails_cleanly(exported_run, tmp_path):
         before, raw = geopackage_rows(gpkg), gpkg.read_bytes()
         fill(fs, 16 * 1024)
         with pytest.raises(DiskFullError, match="disk full") as err:
-            update_run_export(run)
+            update_run_export(run, whole_above=1.0)
         assert str(gpkg) in str(err.value)
         assert gpkg.read_bytes() == raw and geopackage_rows(gpkg) == before
         assert not list(run.glob(".gisslip_run.gpkg.*")) and not gpkg.with_name(gpkg.name + "-journal").exists()
         (fs / "filler").unlink()
-        assert update_run_export(run).mode == "updated"  # the keys still describe the file
+        assert update_run_export(run, whole_above=1.0).mode == "updated"  # the keys still describe the file
         shutil.rmtree(run.parent)

@@ -20,6 +20,9 @@ another program changed is exported whole), and an update:
 3. commits, then records the new keys (the earlier ones name the file's size and time, which
    the commit changes: a kill before they are written exports the file whole next time).
 
+When more than half of the coverages' cells changed (a refitted model re-renders every map),
+the file is exported whole instead, atomically (a rename), which is then cheaper.
+
 A reader (QGIS, GDAL, a second process) sees the file before or after the transaction,
 never in between: SQLite's locks keep readers out while the pages are written. A kill or a
 full disk before the commit leaves SQLite's journal beside the file; the next connection
@@ -43,9 +46,11 @@ import json
 import os
 import sqlite3
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, cast
+
+import numpy as np
 
 from gisslip._atomic import clean_stale_temporaries, reporting_disk_full, temporary_stem, write_text_atomic
 from gisslip.errors import DiskFullError
@@ -65,6 +70,11 @@ __all__ = ["UpdateResult", "update_run_export", "settle_journal", "KEYS_FILE"]
 
 #: The keys of the tables of a run's GeoPackage as last written, relative to the run folder.
 KEYS_FILE = "cache/export.json"
+#: Share of the coverages' cells above which the file is exported whole (atomically, by a
+#: rename) rather than updated: writing the scratch file and copying it costs more than a
+#: fresh export once most of the cells changed (a refitted model's maps: 5.4 s of CPU
+#: against 5.0 s for the whole file on the sample).
+WHOLE_ABOVE = 0.5
 #: How long the update waits for readers to let go of the file before it gives up, s.
 BUSY_TIMEOUT_S = 60.0
 #: ``gpkg_*`` tables with one row per table (or coverage): (table, column naming the table).
@@ -149,21 +159,24 @@ def _load_keys(keys_path: Path, target: Path) -> dict[str, Any]:
 
 
 def update_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None = None, *,
-                      overviews: bool = True, overview_min_size: int = OVERVIEW_MIN_SIZE) -> UpdateResult:
+                      overviews: bool = True, overview_min_size: int = OVERVIEW_MIN_SIZE,
+                      whole_above: float = WHOLE_ABOVE) -> UpdateResult:
     """Bring a run's GeoPackage up to date with the run folder, replacing only the tables whose inputs changed.
 
     The first call (or one after a change of the set of tables, or of the file by another
     program) exports the file whole, atomically (:func:`gisslip.export.export_run`); later
-    ones update it in place (see the module doc). The run folder's writer lock is held.
+    ones update it in place (see the module doc), unless more than ``whole_above`` of the
+    coverages' cells changed. The run folder's writer lock is held.
     """
     from gisslip.runlock import writer_lock
 
     with writer_lock(run_dir):
-        return _update(Path(run_dir), out_path, overviews=overviews, overview_min_size=overview_min_size)
+        return _update(Path(run_dir), out_path, overviews=overviews, overview_min_size=overview_min_size,
+                       whole_above=whole_above)
 
 
 def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews: bool,
-            overview_min_size: int) -> UpdateResult:
+            overview_min_size: int, whole_above: float) -> UpdateResult:
     from gisslip.export.runs import export_run
 
     t0 = time.perf_counter()
@@ -182,6 +195,10 @@ def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews
         return UpdateResult(target, "full", tuple(names), (), time.perf_counter() - t0)
     changed = [n for n, k in keys.items() if before.get("items", {}).get(n) != k]
     replaced = [p.name for p in plan if p.layer_name in changed]
+    if _cells(plan, changed) > whole_above * _cells(plan, keys):  # a refitted model: (nearly) every map
+        export_run(run_dir, target, overviews=overviews, overview_min_size=overview_min_size, record=False)
+        _save_keys(keys_path, target, names, keys)
+        return UpdateResult(target, "full", tuple(names), (), time.perf_counter() - t0)
     # the keys stay while the file changes: a commit (or a rolled-back one) changes its size or time, so keys
     # that no longer describe it are not taken (and a failure leaves nothing to put back on a full disk)
     _replace_tables(prepared, plan, changed, hashes, overviews=overviews, overview_min_size=overview_min_size)
@@ -206,6 +223,11 @@ def settle_journal(target: Path) -> None:
             con.execute("ROLLBACK")
     finally:
         con.close()
+
+
+def _cells(plan: Sequence[Planned], layers: Collection[str]) -> int:
+    """Raster cells of the coverages of ``layers`` (a band's cells each)."""
+    return sum(int(np.prod(cast(RasterLayer, p.layer).shape)) for p in plan if _is_raster(p) and p.layer_name in layers)
 
 
 def _save_keys(keys_path: Path, target: Path, names: list[str], keys: dict[str, str]) -> None:
