@@ -21,7 +21,7 @@ import rasterio
 from test_disk_full import fill, small_fs
 from test_export import make_run
 
-from gisslip.errors import DiskFullError
+from gisslip.errors import DiskFullError, GisslipError
 from gisslip.export import export_run
 from gisslip.export.update import update_run_export
 from gisslip.testing import geopackage_rows
@@ -149,3 +149,22 @@ def test_an_update_on_a_full_disk_fails_cleanly(exported_run, tmp_path):
         (fs / "filler").unlink()
         assert update_run_export(run, whole_above=1.0).mode == "updated"  # the keys still describe the file
         shutil.rmtree(run.parent)
+
+
+def test_a_writer_holding_the_file_is_named_not_waited_on_forever(exported_run, tmp_path, monkeypatch):
+    import gisslip.export.update as update
+
+    run = _changed_run(exported_run, tmp_path)
+    gpkg = run / "gisslip_run.gpkg"
+    before = geopackage_rows(gpkg)
+    holder = sqlite3.connect(gpkg, isolation_level=None)  # QGIS in an edit session, say
+    holder.execute("BEGIN IMMEDIATE")
+    monkeypatch.setattr(update, "BUSY_TIMEOUT_S", 0.5)
+    try:
+        with pytest.raises(GisslipError, match="another program kept the GeoPackage locked") as err:
+            update.update_run_export(run, whole_above=1.0)
+        assert str(gpkg) in str(err.value)
+    finally:
+        holder.execute("ROLLBACK")
+        holder.close()
+    assert geopackage_rows(gpkg) == before

@@ -53,14 +53,21 @@ from typing import Any, cast
 import numpy as np
 
 from gisslip._atomic import clean_stale_temporaries, reporting_disk_full, temporary_stem, write_text_atomic
-from gisslip.errors import DiskFullError
+from gisslip.errors import DiskFullError, GisslipError
 from gisslip.export.coverages import new_coverage
 from gisslip.export.geopackage import export_layers
 from gisslip.export.metadata import inputs_record, layer_record, register_attributes, software, utc_now, write_metadata
 from gisslip.export.project import raster_project_layer, vector_project_layer
 from gisslip.export.project import write_project as store_project
 from gisslip.export.runs import RunExport, prepare_run_export
-from gisslip.export.tables import LAYER_STYLES_TABLE, OVERVIEW_MIN_SIZE, TILE_ID_BLOCK, Planned, plan_tables
+from gisslip.export.tables import (
+    DEFAULT_GPKG_NAME,
+    LAYER_STYLES_TABLE,
+    OVERVIEW_MIN_SIZE,
+    TILE_ID_BLOCK,
+    Planned,
+    plan_tables,
+)
 from gisslip.export.vectors import has_geometry, storable, with_lengths
 from gisslip.layer import Layer, LayerKind
 from gisslip.layer_raster import RasterLayer
@@ -171,8 +178,15 @@ def update_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathLi
     from gisslip.runlock import writer_lock
 
     with writer_lock(run_dir):
-        return _update(Path(run_dir), out_path, overviews=overviews, overview_min_size=overview_min_size,
-                       whole_above=whole_above)
+        try:
+            return _update(Path(run_dir), out_path, overviews=overviews, overview_min_size=overview_min_size,
+                           whole_above=whole_above)
+        except sqlite3.OperationalError as exc:
+            if "locked" not in str(exc) and "busy" not in str(exc):
+                raise
+            target = Path(out_path) if out_path is not None else Path(run_dir) / DEFAULT_GPKG_NAME
+            raise GisslipError(f"{target}: another program kept the GeoPackage locked for {BUSY_TIMEOUT_S:g} s "
+                               f"({exc}); close it (or end its edit session) and run again") from None
 
 
 def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews: bool,
