@@ -19,7 +19,9 @@ from typing import Any
 import numpy as np
 
 #: Square sides tried, in cells, coarse to fine; what they leave undecided is queried per cell.
-SQUARE_SIDES = (32, 8)
+#: Down to 2 x 2: the cells near two footprints' zones or the distance's edge, a few percent,
+#: took four fifths of the time queried one by one after squares of 8 (1.7x as fast).
+SQUARE_SIDES = (32, 8, 4, 2)
 
 
 def _squares(r0: np.ndarray, c0: np.ndarray, side: int, step: int, height: int,
@@ -45,6 +47,22 @@ def _cells(r0: np.ndarray, r1: np.ndarray, c0: np.ndarray, c1: np.ndarray, side:
     return rr[keep], cc[keep], sq[keep]
 
 
+def _occupied(cand: np.ndarray) -> dict[int, np.ndarray]:
+    """For each side of :data:`SQUARE_SIDES` (powers of two): whether each square of that
+    side (on its grid from the block's corner) holds a candidate cell."""
+    height, width = cand.shape
+    top = SQUARE_SIDES[0]
+    padded = np.zeros((-(-height // top) * top, -(-width // top) * top), bool)
+    padded[:height, :width] = cand
+    out, level, size = {}, padded, 1
+    for side in reversed(SQUARE_SIDES):
+        while size < side:  # four strided views: several times faster than a reshaped any()
+            level = level[0::2, 0::2] | level[1::2, 0::2] | level[0::2, 1::2] | level[1::2, 1::2]
+            size *= 2
+        out[side] = level
+    return out
+
+
 def nearest_within(tree: Any, xs: np.ndarray, ys: np.ndarray, cand: np.ndarray,
                    d: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(rows, cols, tree index)`` of the candidate cells (``cand``, a block mask) that have
@@ -53,8 +71,7 @@ def nearest_within(tree: Any, xs: np.ndarray, ys: np.ndarray, cand: np.ndarray,
     import shapely
 
     height, width = cand.shape
-    counts = np.zeros((height + 1, width + 1), np.int64)  # summed-area table of the candidates
-    counts[1:, 1:] = cand.cumsum(0).cumsum(1)
+    occupied = _occupied(cand)
     out_r, out_c, out_j = [], [], []
     side = SQUARE_SIDES[0]
     r0, c0 = (a.ravel() for a in np.meshgrid(np.arange(0, height, side), np.arange(0, width, side), indexing="ij"))
@@ -62,7 +79,7 @@ def nearest_within(tree: Any, xs: np.ndarray, ys: np.ndarray, cand: np.ndarray,
     dy = abs(ys[1] - ys[0]) if ys.size > 1 else 0.0
     for k, side in enumerate(SQUARE_SIDES):
         r1, c1 = np.minimum(r0 + side, height), np.minimum(c0 + side, width)
-        has = (counts[r1, c1] - counts[r0, c1] - counts[r1, c0] + counts[r0, c0]) > 0
+        has = occupied[side][r0 // side, c0 // side]
         r0, c0, r1, c1 = r0[has], c0[has], r1[has], c1[has]
         if r0.size == 0:
             break
