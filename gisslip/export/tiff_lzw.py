@@ -185,7 +185,8 @@ def _header(width: int, height: int, dtype: str, compression: int, predictor: bo
     return bytes(ifd), counts_at
 
 
-def tiff_tile(stream: bytes, width: int, height: int, dtype: str, compression: int, *, predictor: bool = False) -> bytes:
+def tiff_tile(stream: bytes, width: int, height: int, dtype: str, compression: int, *,
+              predictor: bool = False) -> bytes:
     """One TIFF of a single strip holding ``stream`` (the tile's bytes, LZW-compressed or not)."""
     head, at = _header(width, height, dtype, compression, predictor)
     return b"".join((head[:at], struct.pack("<I", len(stream)), head[at + 4:], stream))

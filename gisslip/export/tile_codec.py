@@ -78,8 +78,8 @@ def _blobs(blocks: np.ndarray, dtype: str, *, compact: bool) -> list[bytes]:
     bits = blocks.view(np.uint32)  # NaN runs compare equal as bits
     runs = np.count_nonzero(bits[:, :, 1:] == bits[:, :, :-1], axis=(1, 2)) / bits[0, :, 1:].size
     repeat = np.flatnonzero(runs >= LZW_MIN_RUNS)
-    packed = dict(zip(repeat.tolist(), lzw_streams(blocks[repeat], predictor=False), strict=True))
-    return [tiff_tile(packed[k], TILE_SIZE, TILE_SIZE, dtype, LZW) if k in packed else _plain(b)
+    streams = dict(zip(repeat.tolist(), lzw_streams(blocks[repeat], predictor=False), strict=True))
+    return [tiff_tile(streams[k], TILE_SIZE, TILE_SIZE, dtype, LZW) if k in streams else _plain(b)
             for k, b in enumerate(blocks)]
 
 
