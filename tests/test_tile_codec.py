@@ -10,8 +10,8 @@ import rasterio
 from PIL import Image
 from rasterio.io import MemoryFile
 
-from gisslip.export.tile_codec import encoded_tiles, tile_stats
 from gisslip.export.tiff_lzw import LZW, lzw_streams, tiff_tile
+from gisslip.export.tile_codec import encoded_tiles, tile_stats
 
 
 def _tiles() -> np.ndarray:
