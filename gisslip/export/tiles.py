@@ -1,8 +1,10 @@
 """The tiles of the coverages: read in strips, encoded, summarised and stored through one connection.
 
 GDAL would build each tile through a GTiff or PNG dataset in memory, at about 2 ms a tile,
-most of the export's time; here the full-resolution tiles are encoded with Pillow (Float32
-TIFF or 16-bit PNG) and inserted in SQL, with their statistics from the valid cells.
+most of the export's time; here the full-resolution tiles are encoded by
+:mod:`gisslip.export.tile_codec` (Float32 TIFF, LZW-compressed by a compiled LZW a strip at
+a time without the GIL, or 16-bit PNG) and inserted in SQL, with their statistics from the
+valid cells.
 
 Every strip of every coverage goes through one stream: worker threads read a strip of a
 raster (all its bands in one read, so a pixel-interleaved source is decoded once, not once
@@ -34,9 +36,9 @@ from gisslip.export.tile_codec import Stats, encoded_tiles
 from gisslip.layer_raster import RasterLayer
 
 #: Threads that read and encode strips while the main thread stores them and builds the
-#: overview tiles. Two: Pillow lets go of the GIL while it LZW-compresses a tile, and with
-#: the predictor's tiles two threads export a 0.25 m risk map 1.23x as fast as one (91 s
-#: against 74 s for two maps, quiet machine).
+#: overview tiles. Two: the LZW (numba) lets go of the GIL while it compresses a strip's
+#: tiles, and with the predictor's tiles two threads export a 0.25 m risk map 1.23x as fast
+#: as one (91 s against 74 s for two maps, quiet machine, with Pillow's LZW then).
 WORKERS = 2
 #: Strips read and encoded ahead of the one being stored (bounds the memory held).
 LOOKAHEAD = 3
