@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
-import numba
 import numpy as np
 
 from gisslip.export.tables import TILE_SIZE
@@ -70,21 +69,6 @@ def _sum_pairs(a: np.ndarray, row: int, col: int) -> tuple[np.ndarray, int, int]
     return a[0::2, 0::2] + a[1::2, 0::2] + a[0::2, 1::2] + a[1::2, 1::2], row // 2, col // 2
 
 
-@numba.njit(cache=True, nogil=True)
-def _first_sums(values, missing):  # pragma: no cover - compiled
-    """Sums (float64) and counts of the valid cells of each 2 x 2 block of an array whose
-    first cell has even indices (a last odd row or column pairs alone)."""
-    h, w = values.shape
-    sums = np.zeros(((h + 1) // 2, (w + 1) // 2))
-    counts = np.zeros(sums.shape, np.int32)
-    for i in range(h):
-        for j in range(w):
-            if not missing[i, j]:
-                sums[i // 2, j // 2] += values[i, j]
-                counts[i // 2, j // 2] += 1
-    return sums, counts
-
-
 def reduce_strip(values: np.ndarray, missing: np.ndarray, row: int, col: int, shape: tuple[int, int],
                  factors: Sequence[int], average: bool) -> list[Piece]:
     """The pieces of every overview level under one strip (``values`` in the coverage's
@@ -100,7 +84,9 @@ def reduce_strip(values: np.ndarray, missing: np.ndarray, row: int, col: int, sh
             raise ValueError(f"expected overview factors 2, 4, 8, ..., got {list(factors)}")
         r, c = row, col
         if factors and row % 2 == 0 and col % 2 == 0:  # the first level in one compiled pass
-            sums, counts = _first_sums(values, missing)
+            from gisslip.export.tiff_lzw import first_sums
+
+            sums, counts = first_sums(values, missing)
             r, c = row // 2, col // 2
             pieces.append(Piece(0, r, c, sums, counts))
         else:

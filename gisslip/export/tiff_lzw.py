@@ -1,5 +1,9 @@
 """Single-strip TIFF tiles of a GeoPackage coverage, LZW-compressed here (numba, without the GIL).
 
+With the other compiled kernels of a large raster's strips: the tiles' statistics
+(:func:`tiles_stats`) and the first overview level's sums (:func:`first_sums`). Imported
+only for rasters large enough for overviews (a small export does not load numba).
+
 Pillow compressed each Float32 tile through libtiff, about 3 ms of held-up thread a tile:
 most of a HiRISE-sized export's time. Here the tiles of a strip are compressed in one
 compiled call that lets go of the GIL, so the export's two worker threads compress side by
@@ -159,6 +163,49 @@ def lzw_streams(blocks: np.ndarray, *, predictor: bool) -> list[bytes]:
     out, ends = _lzw_tiles(blocks.view(np.uint8).reshape(n, rows, cols * blocks.itemsize), predictor)
     starts = np.concatenate([[0], ends[:-1]])
     return [out[a:b].tobytes() for a, b in zip(starts.tolist(), ends.tolist(), strict=True)]
+
+
+@numba.njit(cache=True, nogil=True)
+def tiles_stats(blocks, missing):  # pragma: no cover - compiled
+    """(valid cells, min, max, mean, std) of each tile's valid cells (two passes, float64)."""
+    n = blocks.shape[0]
+    stats = np.full((n, 5), np.nan)
+    for t in range(n):
+        b, m = blocks[t].ravel(), missing[t].ravel()
+        count, lo, hi, total = 0, np.inf, -np.inf, 0.0
+        for i in range(b.size):
+            if not m[i]:
+                v = np.float64(b[i])
+                count += 1
+                total += v
+                lo = min(lo, v)
+                hi = max(hi, v)
+        stats[t, 0] = count
+        if count == 0:
+            continue
+        mean = total / count
+        dev = 0.0
+        for i in range(b.size):
+            if not m[i]:
+                d = np.float64(b[i]) - mean
+                dev += d * d
+        stats[t, 1], stats[t, 2], stats[t, 3], stats[t, 4] = lo, hi, mean, np.sqrt(dev / count)
+    return stats
+
+
+@numba.njit(cache=True, nogil=True)
+def first_sums(values, missing):  # pragma: no cover - compiled
+    """Sums (float64) and counts of the valid cells of each 2 x 2 block of an array whose
+    first cell has even indices (a last odd row or column pairs alone)."""
+    h, w = values.shape
+    sums = np.zeros(((h + 1) // 2, (w + 1) // 2))
+    counts = np.zeros(sums.shape, np.int32)
+    for i in range(h):
+        for j in range(w):
+            if not missing[i, j]:
+                sums[i // 2, j // 2] += values[i, j]
+                counts[i // 2, j // 2] += 1
+    return sums, counts
 
 
 def _header(width: int, height: int, dtype: str, compression: int, predictor: bool) -> tuple[bytes, int]:

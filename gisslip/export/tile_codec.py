@@ -1,21 +1,21 @@
 """One coverage tile as the GeoPackage stores it: Float32 TIFF or 16-bit PNG, and its statistics.
 
-The tiles of a strip are cut, summarised and compressed together: their statistics in one
-compiled pass (:func:`_tiles_stats`) and their Float32 TIFFs in one compiled LZW call
-(:mod:`gisslip.export.tiff_lzw`), both without the GIL, so the export's worker threads
-run side by side.
+With ``compact`` (rasters large enough for overviews), the tiles of a strip are cut,
+summarised and compressed together: their statistics in one compiled pass and their
+Float32 TIFFs in one compiled LZW call (:mod:`gisslip.export.tiff_lzw`, imported only
+then: loading its compiled code costs a small export a second), both without the GIL, so
+the export's worker threads run side by side. Small rasters keep Pillow, a tile at a time.
 """
 
 from __future__ import annotations
 
 import io
 from collections.abc import Iterator
+from typing import Any
 
-import numba
 import numpy as np
 
 from gisslip.export.tables import PNG_ZLEVEL, TILE_SIZE
-from gisslip.export.tiff_lzw import LZW, NONE, lzw_streams, tiff_tile
 
 #: TIFF tag of the predictor; 3 is the floating-point predictor (TIFF Technical Note 3).
 TIFF_PREDICTOR_TAG = 317
@@ -46,7 +46,9 @@ def tile_blob(block: np.ndarray, dtype: str, nodata: float | None, *, compact: b
     neighbour (nodata, plateaus), else stored plain.
     """
     block = _pad(block, dtype, nodata)
-    return _blobs(block[None], dtype, compact=compact)[0]
+    if compact:
+        return _blobs(block[None], dtype)[0]
+    return _small_blob(block, dtype)
 
 
 def _pad(block: np.ndarray, dtype: str, nodata: float | None) -> np.ndarray:
@@ -57,34 +59,42 @@ def _pad(block: np.ndarray, dtype: str, nodata: float | None) -> np.ndarray:
     return full
 
 
-def _blobs(blocks: np.ndarray, dtype: str, *, compact: bool) -> list[bytes]:
-    """The blobs of full tiles ``blocks`` (n x 256 x 256)."""
+def _png(block: np.ndarray) -> bytes:
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(block, dtype=np.uint16)).save(buf, format="PNG", compress_level=PNG_ZLEVEL)
+    return buf.getvalue()
+
+
+def _small_blob(block: np.ndarray, dtype: str) -> bytes:
+    """A full tile of a small raster: PNG, or a Float32 TIFF by Pillow, LZW (no predictor)
+    where at least half its cells repeat their left neighbour."""
     from PIL import Image
 
     if dtype == "uint16":
-        out = []
-        for block in blocks:
-            buf = io.BytesIO()
-            Image.fromarray(np.ascontiguousarray(block, dtype=np.uint16)).save(buf, format="PNG",
-                                                                               compress_level=PNG_ZLEVEL)
-            out.append(buf.getvalue())
-        return out
+        return _png(block)
+    block = np.ascontiguousarray(block, dtype=np.float32)
+    bits = block.view(np.uint32)  # NaN runs compare equal as bits
+    runs = np.count_nonzero(bits[:, 1:] == bits[:, :-1]) / bits[:, 1:].size
+    buf = io.BytesIO()
+    Image.fromarray(block, mode="F").save(buf, format="TIFF", **({"compression": "tiff_lzw"}
+                                                                 if runs >= LZW_MIN_RUNS else {}))
+    return buf.getvalue()
+
+
+def _blobs(blocks: np.ndarray, dtype: str) -> list[bytes]:
+    """The blobs of full tiles ``blocks`` (n x 256 x 256) of a raster with overviews: PNG, or
+    Float32 TIFF LZW-compressed with the predictor where that is smaller than plain."""
+    from gisslip.export.tiff_lzw import LZW, NONE, lzw_streams, tiff_tile
+
+    if dtype == "uint16":
+        return [_png(block) for block in blocks]
     blocks = np.ascontiguousarray(blocks, dtype=np.float32)
     raw = TILE_SIZE * TILE_SIZE * 4
-    if compact:
-        packed = lzw_streams(blocks, predictor=True)
-        return [tiff_tile(s, TILE_SIZE, TILE_SIZE, dtype, LZW, predictor=True) if len(s) < raw
-                else _plain(b) for s, b in zip(packed, blocks, strict=True)]
-    bits = blocks.view(np.uint32)  # NaN runs compare equal as bits
-    runs = np.count_nonzero(bits[:, :, 1:] == bits[:, :, :-1], axis=(1, 2)) / bits[0, :, 1:].size
-    repeat = np.flatnonzero(runs >= LZW_MIN_RUNS)
-    streams = dict(zip(repeat.tolist(), lzw_streams(blocks[repeat], predictor=False), strict=True))
-    return [tiff_tile(streams[k], TILE_SIZE, TILE_SIZE, dtype, LZW) if k in streams else _plain(b)
-            for k, b in enumerate(blocks)]
-
-
-def _plain(block: np.ndarray) -> bytes:
-    return tiff_tile(np.ascontiguousarray(block, dtype="<f4").tobytes(), TILE_SIZE, TILE_SIZE, "float32", NONE)
+    return [tiff_tile(s, TILE_SIZE, TILE_SIZE, dtype, LZW, predictor=True) if len(s) < raw else
+            tiff_tile(b.astype("<f4").tobytes(), TILE_SIZE, TILE_SIZE, dtype, NONE)
+            for s, b in zip(lzw_streams(blocks, predictor=True), blocks, strict=True)]
 
 
 def tile_stats(values: np.ndarray) -> Stats:
@@ -92,34 +102,6 @@ def tile_stats(values: np.ndarray) -> Stats:
     ancillary table records them."""
     return (float(values.min()), float(values.max()), float(values.mean(dtype=np.float64)),
             float(values.std(dtype=np.float64)))
-
-
-@numba.njit(cache=True, nogil=True)
-def _tiles_stats(blocks, missing):  # pragma: no cover - compiled
-    """(valid cells, min, max, mean, std) of each tile's valid cells (two passes, float64)."""
-    n = blocks.shape[0]
-    stats = np.full((n, 5), np.nan)
-    for t in range(n):
-        b, m = blocks[t].ravel(), missing[t].ravel()
-        count, lo, hi, total = 0, np.inf, -np.inf, 0.0
-        for i in range(b.size):
-            if not m[i]:
-                v = np.float64(b[i])
-                count += 1
-                total += v
-                lo = min(lo, v)
-                hi = max(hi, v)
-        stats[t, 0] = count
-        if count == 0:
-            continue
-        mean = total / count
-        dev = 0.0
-        for i in range(b.size):
-            if not m[i]:
-                d = np.float64(b[i]) - mean
-                dev += d * d
-        stats[t, 1], stats[t, 2], stats[t, 3], stats[t, 4] = lo, hi, mean, np.sqrt(dev / count)
-    return stats
 
 
 def _as_tiles(a: np.ndarray, fill: float | bool) -> np.ndarray:
@@ -147,12 +129,28 @@ def encoded_tiles(out: np.ndarray, missing: np.ndarray, dtype: str, nodata: floa
     >>> [(r, c, s) for r, c, _, s in encoded_tiles(a, a > 2559, "float32", -1.0)]
     [(0, 0, (0.0, 2559.0, 1279.5, 739.0082881808567))]
     """
+    keep_empty = nodata is None and dtype == "float32"
+    if not compact:
+        for tr in range(0, out.shape[0], TILE_SIZE):
+            for tc in range(0, out.shape[1], TILE_SIZE):
+                ok = ~missing[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
+                block = out[tr:tr + TILE_SIZE, tc:tc + TILE_SIZE]
+                if ok.any() or keep_empty:
+                    stats: Stats = tile_stats(block[ok]) if ok.any() else (None, None, None, None)
+                    yield tr, tc, _small_blob(_pad(block, dtype, nodata), dtype), stats
+        return
+    yield from _strip_tiles(out, missing, dtype, nodata, keep_empty)
+
+
+def _strip_tiles(out: np.ndarray, missing: np.ndarray, dtype: str, nodata: float | None,
+                 keep_empty: bool) -> Iterator[tuple[int, int, bytes, Stats]]:
+    from gisslip.export.tiff_lzw import tiles_stats
+
     cols = -(-out.shape[1] // TILE_SIZE)
     blocks, gone = _as_tiles(out, _fill(dtype, nodata)), _as_tiles(missing, True)
-    stats = _tiles_stats(blocks, gone)
-    keep = np.flatnonzero((stats[:, 0] > 0) | (nodata is None and dtype == "float32"))
-    blobs = _blobs(blocks[keep], dtype, compact=compact)
-    for k, blob in zip(keep.tolist(), blobs, strict=True):
+    stats: Any = tiles_stats(blocks, gone)
+    keep = np.flatnonzero((stats[:, 0] > 0) | keep_empty)
+    for k, blob in zip(keep.tolist(), _blobs(blocks[keep], dtype), strict=True):
         s = stats[k]
         tile_stat: Stats = (float(s[1]), float(s[2]), float(s[3]), float(s[4])) if s[0] > 0 else (None,) * 4
         yield (k // cols) * TILE_SIZE, (k % cols) * TILE_SIZE, blob, tile_stat
