@@ -82,10 +82,17 @@ def reduce_strip(values: np.ndarray, missing: np.ndarray, row: int, col: int, sh
     if average:
         if list(factors) != [2 ** (k + 1) for k in range(len(factors))]:
             raise ValueError(f"expected overview factors 2, 4, 8, ..., got {list(factors)}")
-        sums = np.where(missing, 0.0, values.astype(np.float64))
-        counts = (~missing).astype(np.int32)
         r, c = row, col
-        for k in range(len(factors)):  # each level from the one before
+        if factors and row % 2 == 0 and col % 2 == 0:  # the first level in one compiled pass
+            from gisslip.export.tiff_lzw import first_sums
+
+            sums, counts = first_sums(values, missing)
+            r, c = row // 2, col // 2
+            pieces.append(Piece(0, r, c, sums, counts))
+        else:
+            sums = np.where(missing, 0.0, values.astype(np.float64))
+            counts = (~missing).astype(np.int32)
+        for k in range(len(pieces), len(factors)):  # each level from the one before
             sums, _, _ = _sum_pairs(sums, r, c)
             counts, r, c = _sum_pairs(counts, r, c)
             pieces.append(Piece(k, r, c, sums, counts))
