@@ -753,7 +753,9 @@ def _riskmaps(chain: _Chain) -> dict:
         model_path = out / "models" / f"{model_name}.json"
         expected = riskmap.output_paths(output, hs)
         class_files = [classes.path, other] if classes is not None and other_classes else []
-        key = file_digest([model_path, dtm.path, *class_files],
+        # the GTS map's footprints are keyed apart (below: the key's prefix says when a partial update will do)
+        ti_key = [] if step_name == "riskmap_gts" else [ti_source]
+        key = file_digest([model_path, dtm.path, *class_files, *ti_key],
                           [hs, config.slip_limit_pct, [b[0] for b in riskmap.BANDS]])
         update, footprints = None, None
         if step_name == "riskmap_gts":

@@ -145,3 +145,25 @@ def test_a_run_with_nothing_new_is_no_update(runs):
     again = read_index(run)
     assert summary["update"] == {} and again["generation"] == index["generation"] == 2
     assert len(again["history"]) == 2 and again["last_update"] == index["last_update"]
+
+
+def test_a_new_themis_raster_rerenders_the_themis_maps(runs, tmp_path):
+    """The THEMIS-gated maps' cache key holds the THEMIS raster (it once held only the model, the
+    DTM and the classes, so a new THEMIS mosaic kept the old maps)."""
+    _, fresh, _, _ = runs
+    scene, run = tmp_path / "scene", tmp_path / "run"
+    shutil.copytree(read_index(fresh)["scene"], scene, symlinks=True)
+    shutil.copytree(fresh, run, symlinks=True)
+    themis = scene / "themis_ti.tif"
+    with rasterio.open(themis) as src:  # a copy, never the input: the scene's file may be a link
+        profile, ti = src.profile, src.read()
+    themis.unlink()
+    with rasterio.open(themis, "w", **profile) as dst:
+        dst.write(np.where(np.isfinite(ti), ti * 1.05, ti).astype(ti.dtype))
+    with rasterio.open(run / "riskmap_worst.tif") as src:
+        before = src.read(1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        run_chain(scene, run, only=["riskmaps"], log=_quiet)
+    with rasterio.open(run / "riskmap_worst.tif") as src:
+        assert not np.array_equal(src.read(1), before, equal_nan=True)
