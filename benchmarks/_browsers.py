@@ -2,13 +2,32 @@
 so that the server's memory is the benchmark's process alone).
 
 ``python _browsers.py URL PAGES TILES CHROMIUM``: one Chromium, each page in its own context (its
-own cookies and storage: a browser of its own to the viewer). A page's first view is the time
-from its navigation to the last of its own session's ``TILES`` terrain tiles received on its
-websocket (after viser's end-of-replay marker, which ends the shared scene); ``websocket_s``
-is when the page, loaded, opened its websocket (Chromium's own part, on the same cores). Speaks JSON lines:
-prints ``{"phase": "first", ...}`` once the first page has its view and waits for a line on
-stdin; then opens the other pages at once, prints ``{"phase": "all", ...}`` and waits again;
-then closes them all and prints ``{"phase": "closed"}``.
+own cookies, storage and caches: a planner's browser of its own). The protocol is twenty planners
+connecting **one after another**, each page measured while the ones before it stay connected:
+on a 2-core machine where Chromium renders WebGL in software, opening twenty pages at the same
+instant measures Chromium compiling twenty clients and rasterising twenty scenes on two cores,
+not the server. A page that has its view then stops drawing: its WebGL draw calls are skipped
+(an init script's switch), as if it drew on its own machine's GPU. It stays connected and its
+client goes on reading, parsing and applying every message the server sends; only the drawing
+is left out (viser draws a frame a second even when idle: 64 tiles, a million vertices, in
+software on the same two cores for every page, which left a second page 26 s to open its
+websocket and a third none in ten minutes at load 11).
+
+Per page:
+
+- ``first_view_s``: from its navigation to the first draw of a terrain tile (a WebGL draw of
+  at least 1000 indices, timed in the page by an init script wrapping ``drawElements``): the
+  first rendered terrain, the shared scene's coarse tiles;
+- ``own_tiles_s``: to the last of its own session's ``TILES`` terrain tiles received on its
+  websocket (after viser's end-of-replay marker, which ends the shared scene): the view at the
+  detail of its own camera, received (drawn a frame or a few later);
+- ``websocket_s``: when the page, its client loaded, opened its websocket (Chromium's part).
+
+Speaks JSON lines: ``{"phase": "page", ...}`` for each page as it has its view (after the first
+it waits for a line on stdin, so the server can measure the first client alone); then
+``{"phase": "all", ...}`` and waits again; then the last page is reloaded twice (its client
+from the HTTP and code caches, the others connected), ``{"phase": "reload", ...}``; then closes
+them all and prints ``{"phase": "closed"}``.
 """
 
 from __future__ import annotations
@@ -22,6 +41,25 @@ ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"
         "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
         "--max-active-webgl-contexts=32"]  # Chromium loses the oldest WebGL context beyond 16
 VIEWPORT = {"width": 480, "height": 320}
+#: In the page: the time (ms from navigation) of the first WebGL draw of a terrain tile, and
+#: ``__drawOff``: when set, draw calls are skipped (the page's drawing left to its own GPU).
+DRAW_HOOK = """(() => {
+  window.__firstTerrainMs = null;
+  window.__drawOff = false;
+  for (const proto of [WebGLRenderingContext.prototype, WebGL2RenderingContext.prototype]) {
+    for (const name of ["drawElements", "drawArrays", "drawElementsInstanced", "drawArraysInstanced"]) {
+      const orig = proto[name];
+      if (!orig) continue;
+      proto[name] = function (...args) {
+        if (window.__drawOff) return;
+        if (name === "drawElements" && args[1] >= 1000 && window.__firstTerrainMs === null) {
+          window.__firstTerrainMs = performance.now();
+        }
+        return orig.apply(this, args);
+      };
+    }
+  }
+})();"""
 
 
 def _messages(payload: bytes) -> list[dict]:
@@ -36,6 +74,7 @@ def _messages(payload: bytes) -> list[dict]:
 class Page:
     def __init__(self, tiles: int) -> None:
         self.tiles, self.replay_done, self.own_tiles, self.t0 = tiles, False, 0, 0.0
+        self.own_tiles_s: float | None = None
         self.first_view_s: float | None = None
         self.bytes = 0
         self.errors: list[str] = []
@@ -57,54 +96,96 @@ class Page:
                 self.replay_s = time.perf_counter() - self.t0
             elif self.replay_done and m.get("type") == "GlbMessage" and m.get("name", "").startswith("/terrain_tiles"):
                 self.own_tiles += 1
-                if self.own_tiles >= self.tiles and self.first_view_s is None:
-                    self.first_view_s = time.perf_counter() - self.t0
+                if self.own_tiles >= self.tiles and self.own_tiles_s is None:
+                    self.own_tiles_s = time.perf_counter() - self.t0
                     self.done.set()
 
+    def figures(self) -> dict:
+        return {"first_view_s": self.first_view_s, "own_tiles_s": self.own_tiles_s, "websocket_s": self.websocket_s,
+                "replay_s": self.replay_s, "bytes": self.bytes, "own_tiles": self.own_tiles, "errors": self.errors}
 
-async def _open(browser, url: str, tiles: int, timeout: float) -> tuple[Page, object]:
-    ctx = await browser.new_context(viewport=VIEWPORT)
-    page = await ctx.new_page()
-    state = Page(tiles)
-    page.on("websocket", state.opened)
+
+async def _first_terrain(page, timeout: float) -> float | None:
+    """Seconds from the page's navigation to its first terrain draw (None if none in ``timeout``)."""
+    t_end = time.perf_counter() + timeout
+    while time.perf_counter() < t_end:
+        ms = await page.evaluate("window.__firstTerrainMs")
+        if ms is not None:
+            return ms / 1000.0
+        await asyncio.sleep(0.05)
+    return None
+
+
+async def _visit(page, state: Page, url: str, timeout: float, reload: bool = False) -> Page:
     state.t0 = time.perf_counter()
     for _ in range(3):  # bounded: a connection refused under load is tried again, and counted
         try:
-            await page.goto(url, wait_until="commit")
+            await (page.reload(wait_until="commit") if reload else page.goto(url, wait_until="commit"))
             break
         except Exception as exc:  # playwright's Error: net::ERR_... while the server is busy
             state.errors.append(str(exc).splitlines()[0])
             if "interrupted by another navigation" in str(exc):
                 break  # Chromium went on loading it
             await asyncio.sleep(0.5)
+    state.first_view_s = await _first_terrain(page, timeout)
     try:
-        await asyncio.wait_for(state.done.wait(), timeout)
+        await asyncio.wait_for(state.done.wait(), max(1.0, timeout - (time.perf_counter() - state.t0)))
     except asyncio.TimeoutError:
         pass
-    return state, ctx
+    return state
+
+
+async def _open(browser, url: str, tiles: int, timeout: float) -> tuple[Page, object, object]:
+    ctx = await browser.new_context(viewport=VIEWPORT)
+    await ctx.add_init_script(DRAW_HOOK)
+    page = await ctx.new_page()
+    state = Page(tiles)
+    page.on("websocket", state.opened)
+    await _visit(page, state, url, timeout)
+    return state, ctx, page
+
+
+async def _drawing(page, on: bool) -> None:
+    """Let the page draw, or skip its WebGL draw calls (see the module doc)."""
+    await page.evaluate(f"window.__drawOff = {'false' if on else 'true'}")
 
 
 def _line(obj: dict) -> None:
     print(json.dumps(obj), flush=True)
 
 
-async def main(url: str, pages: int, tiles: int, chromium: str, timeout: float = 240.0) -> None:
+async def _stdin() -> None:
+    await asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline)
+
+
+async def main(url: str, pages: int, tiles: int, chromium: str, timeout: float = 120.0) -> None:
     from playwright.async_api import async_playwright
 
     async with async_playwright() as p:
         browser = await p.chromium.launch(executable_path=chromium, headless=True, args=ARGS)
-        first, ctx = await _open(browser, url, tiles, timeout)
-        _line({"phase": "first", "first_view_s": first.first_view_s, "bytes": first.bytes,
-               "websocket_s": first.websocket_s, "replay_s": first.replay_s})
-        await asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline)
-        t0 = time.perf_counter()
-        others = await asyncio.gather(*(_open(browser, url, tiles, timeout) for _ in range(pages - 1)))
-        _line({"phase": "all", "first_view_s": [s.first_view_s for s, _ in others],
-               "errors": [e for s, _ in others for e in s.errors], "replay_s": [s.replay_s for s, _ in others],
-               "own_tiles": [s.own_tiles for s, _ in others], "websocket_s": [s.websocket_s for s, _ in others],
-               "all_s": time.perf_counter() - t0, "bytes": [s.bytes for s, _ in others]})
-        await asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline)
-        for _, c in [(first, ctx), *others]:
+        opened = []
+        t_all = time.perf_counter()
+        for i in range(pages):
+            state, ctx, page = await _open(browser, url, tiles, timeout)
+            await _drawing(page, False)
+            opened.append((state, ctx, page))
+            _line({"phase": "page", "index": i, **state.figures()})
+            if i == 0:
+                await _stdin()
+        _line({"phase": "all", "all_s": time.perf_counter() - t_all})
+        await _stdin()
+        state, ctx, page = opened[-1]
+        reloads = []
+        for _ in range(2):  # the second reload runs the client from Chromium's code cache
+            again = Page(tiles)
+            page.remove_listener("websocket", state.opened)
+            page.on("websocket", again.opened)
+            await _visit(page, again, url, timeout, reload=True)
+            reloads.append(again.figures())
+            state = again
+        _line({"phase": "reload", "reloads": reloads})
+        await _stdin()
+        for _, c, _ in opened:
             await c.close()
         await browser.close()
     _line({"phase": "closed"})

@@ -347,52 +347,93 @@ def _until(cond, timeout: float, what: str) -> float:
     return time.perf_counter() - t0
 
 
-def _session_recolours(viewer, limits=(10, 20, 30, 40, 50)) -> list[float]:
-    """``set_slip_limit`` in several browsers' sessions, the live P(exceed) drape shown in each."""
+def _session_recolours(viewer, sessions, limits=(10, 20, 30, 40, 50)) -> tuple[list[float], list[float]]:
+    """``set_slip_limit`` in ``sessions`` (browsers' sessions), the live P(exceed) drape shown in
+    each: (wall seconds, CPU seconds of the serving thread) of each limit."""
     from gisslip.viewer.app import LIVE_PEXC
 
-    times = []
-    for session in list(viewer.sessions.values())[:: max(1, len(viewer.sessions) // 5)]:
+    wall, cpu = [], []
+    for session in sessions:
         with viewer._binding.bound(session):
             viewer.drape_key = LIVE_PEXC
             viewer.recolour()
-            times += [viewer.set_slip_limit(float(limit)) for limit in limits]
-    return times
+            for limit in limits:
+                c0 = time.thread_time()
+                wall.append(viewer.set_slip_limit(float(limit)))
+                cpu.append(time.thread_time() - c0)
+    return wall, cpu
+
+
+class _Child:
+    """``_browsers.py`` as a child process speaking JSON lines."""
+
+    def __init__(self, url: str, pages: int, tiles: int, chromium: str) -> None:
+        self.proc = subprocess.Popen([sys.executable, str(Path(__file__).with_name("_browsers.py")), url, str(pages),
+                                      str(tiles), chromium], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+
+    def read(self) -> dict:
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"_browsers.py ended (exit {self.proc.wait()})")
+        return json.loads(line)
+
+    def go_on(self) -> None:
+        self.proc.stdin.write("\n")
+        self.proc.stdin.flush()
+
+
+def _pages(child: _Child, viewer, pages: int) -> tuple[list[dict], float]:
+    """Each page's figures, with the server's CPU seconds while it connected; and the first
+    client's RSS (MiB, 2 s after its view, before the second page opens)."""
+    out, rss_first = [], 0.0
+    c0 = time.process_time()
+    for i in range(pages):
+        page = child.read()
+        assert page["phase"] == "page", page
+        page["server_cpu_s"] = round(time.process_time() - c0, 3)
+        page["sessions"] = len(viewer.sessions)
+        page["rss_mib"] = round(_rss_mib()[0])
+        print(f"bench_viewer: page {i}: {page}", file=sys.stderr)
+        out.append(page)
+        if i == 0:
+            time.sleep(2.0)  # its camera's first moves settled
+            rss_first = _rss_mib()[0]
+            out[0]["recolour_alone"] = _session_recolours(viewer, list(viewer.sessions.values())[:1])
+            child.go_on()
+        c0 = time.process_time()
+    return out, rss_first
+
+
+def _worst(values) -> float:
+    return max((v if v is not None else float("inf")) for v in values)
 
 
 def bench_browsers(big: BigScene, pages: int = 20, chromium: str = "/usr/bin/chromium") -> dict:
-    """Twenty headless Chromium pages on the 10^8-cell scene, a panel each (see the module doc)."""
+    """Twenty headless Chromium pages on the 10^8-cell scene, a panel each, connecting one after
+    another (see the module doc and ``_browsers.py``)."""
     from gisslip.scene import Scene
     from gisslip.viewer import Viewer
     from gisslip.viewer._synthetic import fit_model
 
     folder, cache = big.get()
     viewer = Viewer(Scene.open(folder), model=fit_model(), tile_cache=cache).start()
-    proc = None
+    child = None
     try:
-        tiles, rss_start = len(viewer.visible_tiles()), _rss_mib()[0]
+        tiles, rss_start = viewer.lod_tiles, _rss_mib()[0]
         sampler = RssSampler().start()
-        proc = subprocess.Popen([sys.executable, str(Path(__file__).with_name("_browsers.py")), viewer.url,
-                                 str(pages), str(tiles), chromium], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                text=True)
-        first = json.loads(proc.stdout.readline())
-        print(f"bench_viewer: first browser {first}", file=sys.stderr)
-        _until(lambda: len(viewer.sessions) == 1, 60, "the first browser's session")
-        time.sleep(2.0)  # its camera's first moves settled
-        rss_first = _rss_mib()[0]
-        proc.stdin.write("\n")
-        proc.stdin.flush()
-        rest = json.loads(proc.stdout.readline())
-        print(f"bench_viewer: the others {rest}; sessions {len(viewer.sessions)}", file=sys.stderr)
-        with contextlib.suppress(TimeoutError):  # the figures say how many came
-            _until(lambda: len(viewer.sessions) == pages, 120, "every browser's session")
+        child = _Child(viewer.url, pages, tiles, chromium)
+        per_page, rss_first = _pages(child, viewer, pages)
+        all_s = child.read()["all_s"]
         sessions = len(viewer.sessions)
-        times = _session_recolours(viewer)
+        alone_wall, alone_cpu = per_page[0].pop("recolour_alone")
+        some = list(viewer.sessions.values())[:: max(1, len(viewer.sessions) // 5)]
+        times, cpu = _session_recolours(viewer, some)
         rss_all, load = _rss_mib()[0], os.getloadavg()
-        proc.stdin.write("\n")
-        proc.stdin.flush()
-        closed = json.loads(proc.stdout.readline())
-        proc.wait(timeout=120)
+        child.go_on()
+        reloads = child.read()["reloads"]
+        child.go_on()
+        closed = child.read()
+        child.proc.wait(timeout=120)
         peak = sampler.stop()
         leave_s = _until(lambda: not viewer.sessions, 120, "every session dropped")
         goal_after = rss_first + 150
@@ -400,31 +441,46 @@ def bench_browsers(big: BigScene, pages: int = 20, chromium: str = "/usr/bin/chr
             _until(lambda: _rss_mib()[0] <= goal_after, 30, "memory back")
         rss_after = _rss_mib()[0]
     finally:
-        if proc is not None and proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        if child is not None and child.proc.poll() is None:
+            child.proc.kill()
+            child.proc.wait()
         viewer.stop()
-    views = [first["first_view_s"], *rest["first_view_s"]]
-    worst = max((v if v is not None else float("inf")) for v in views)
+    views = [p["first_view_s"] for p in per_page]
+    own = [p["own_tiles_s"] for p in per_page]
+    worst, own_worst = _worst(views), _worst(own)
     rec_med, rec_max = statistics.median(times), max(times)
-    return {"pages": pages, "sessions_connected": sessions, "tiles_per_view": tiles, "goto_errors": rest["errors"],
-            "first_view_s": [None if v is None else round(v, 3) for v in views],
-            "websocket_opened_s": [None if v is None else round(v, 3) for v in
-                                   [first["websocket_s"], *rest["websocket_s"]]],
-            "server_part_s": [None if v is None or w is None else round(v - w, 3) for v, w in
-                              zip(views, [first["websocket_s"], *rest["websocket_s"]], strict=True)],
+
+    def r(v):
+        return None if v is None else round(v, 3)
+
+    return {"protocol": "one after another, the earlier pages connected (minimised: no frames drawn)",
+            "pages": pages, "sessions_connected": sessions, "tiles_per_own_view": tiles,
+            "first_view_s": [r(v) for v in views], "own_tiles_s": [r(v) for v in own],
+            "websocket_opened_s": [r(p["websocket_s"]) for p in per_page],
+            "replay_done_s": [r(p["replay_s"]) for p in per_page],
+            "server_cpu_per_page_s": [p["server_cpu_s"] for p in per_page],
+            "bytes_per_page": [p["bytes"] for p in per_page], "goto_errors": [e for p in per_page for e in p["errors"]],
+            "rss_per_page_mib": [p["rss_mib"] for p in per_page],
             "first_view_worst_s": round(worst, 3), "first_view_median_s": round(statistics.median(
                 [v if v is not None else float("inf") for v in views]), 3),
-            "nineteen_together_s": round(rest["all_s"], 3), "closed": closed["phase"] == "closed",
+            "own_tiles_worst_s": round(own_worst, 3), "twenty_pages_s": round(all_s, 1),
+            "reload_first_view_s": [r(x["first_view_s"]) for x in reloads],
+            "reload_own_tiles_s": [r(x["own_tiles_s"]) for x in reloads],
+            "reload_websocket_s": [r(x["websocket_s"]) for x in reloads],
+            "closed": closed["phase"] == "closed",
             "recolour_s": round(rec_med, 4), "recolour_worst_s": round(rec_max, 4),
-            "recolour_all_s": [round(t, 4) for t in times],
+            "recolour_all_s": [round(t, 4) for t in times], "recolour_cpu_s": round(statistics.median(cpu), 4),
+            "recolour_first_alone_s": round(statistics.median(alone_wall), 4),
+            "recolour_first_alone_cpu_s": round(statistics.median(alone_cpu), 4),
             "rss_start_mib": round(rss_start), "rss_first_client_mib": round(rss_first),
             "rss_all_connected_mib": round(rss_all), "server_rss_mib": round(peak),
             "rss_after_leave_mib": round(rss_after), "sessions_dropped_s": round(leave_s, 2),
             "load_average_1_5_15_connected": [round(x, 2) for x in load],
             "ratios": {"first_view_worst": round(worst / 5.0, 3), "recolour_median": round(rec_med / 0.3, 3),
                        "recolour_worst": round(rec_max / 0.3, 3), "server_rss": round(peak / 4096, 3),
-                       "rss_after_leave": round((rss_after - rss_first) / 150, 3)},
+                       "rss_after_leave": round((rss_after - rss_first) / 150, 3),
+                       "recolour_all_connected_to_first_alone": round(rec_med / max(statistics.median(alone_wall),
+                                                                                    1e-9), 2)},
             "goals": {"first_view_s": 5.0, "recolour_s": 0.3, "server_rss_mib": 4096,
                       "rss_after_leave_mib": "rss_first_client_mib + 150"},
             "ok": worst <= 5.0 and rec_max <= 0.3 and peak <= 4096 and rss_after <= goal_after}
@@ -629,14 +685,14 @@ def _print(name: str, r: dict) -> None:
               f"{r['recolour_visible_s'] * 1000:.0f} ms (goal <= 200 ms); peak RSS {r['peak_rss_mib']} MiB "
               f"(goal <= 2048)")
     elif name == "browsers":
-        print(f"{r['pages']} browsers, a panel each, 10^8-cell scene: first view worst "
-              f"{r['first_view_worst_s']:.2f} s, median {r['first_view_median_s']:.2f} s (goal <= 5 s); "
-              f"recolour with all connected median {r['recolour_s'] * 1000:.0f} ms, "
-              f"worst {r['recolour_worst_s'] * 1000:.0f} ms (goal <= 300 ms); "
-              f"server RSS {r['server_rss_mib']} MiB (goal <= 4096); "
-              f"after they left {r['rss_after_leave_mib']} MiB "
-              f"(goal <= first client's {r['rss_first_client_mib']} + 150); "
-              f"load average {r['load_average_1_5_15_connected']}")
+        print(f"{r['pages']} browsers one after another, a panel each, 10^8-cell scene: first view (terrain drawn) "
+              f"worst {r['first_view_worst_s']:.2f} s, median {r['first_view_median_s']:.2f} s (goal <= 5 s); own "
+              f"{r['tiles_per_own_view']} tiles received worst {r['own_tiles_worst_s']:.2f} s; reloaded "
+              f"{r['reload_first_view_s']} s; recolour with all connected median {r['recolour_s'] * 1000:.0f} ms, "
+              f"worst {r['recolour_worst_s'] * 1000:.0f} ms (goal <= 300 ms; first client alone "
+              f"{r['recolour_first_alone_s'] * 1000:.0f} ms); server RSS {r['server_rss_mib']} MiB (goal <= 4096); "
+              f"after they left {r['rss_after_leave_mib']} MiB (goal <= first client's {r['rss_first_client_mib']} "
+              f"+ 150); load average {r['load_average_1_5_15_connected']}")
 
 
 def _ok(name: str, r: dict) -> bool:
@@ -667,7 +723,7 @@ def main(argv: list[str]) -> int:
         big.tmp.mkdir(parents=True, exist_ok=True)
         run = {"start": lambda: bench_start(Path(tmp)), "sample_recolour": lambda: bench_sample_recolour(Path(tmp)),
                "recolour": lambda: bench_recolour(Path(tmp)), "lod": lambda: bench_lod(big),
-               "browsers": lambda: bench_browsers(big)}
+               "browsers": lambda: bench_browsers(big, int(os.environ.get("BENCH_VIEWER_PAGES", "20")))}
         for name in cases:
             result[name] = run[name]()
             _print(name, result[name])

@@ -29,7 +29,7 @@ from .clicks import ClicksQueries
 from .core import NOT_STARTED, Gui
 from .follow import FollowRun
 from .layers_view import LayersLegends
-from .lod import LevelOfDetail
+from .lod import FIRST_VIEW_TILES, LevelOfDetail
 from .panel import Panel
 from .planner import PlannerTools
 from .session import Session, session_attributes
@@ -153,6 +153,7 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
     def start(self) -> Viewer:
         """Prepare the scene, start the server, build the GUI and send every node; returns self."""
         from .access import TokenGate
+        from .client_page import ClientPage
         from .server import MemoryJanitor, check_listening_port, start_server
 
         t0 = time.perf_counter()
@@ -161,7 +162,8 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
         if gate is not None:
             gate.install()  # the token out of websockets' log records
         try:
-            server = start_server(self.host, self._port, gate)
+            page = ClientPage.from_viser() if self.cacheable_client else None
+            server = start_server(self.host, self._port, gate, page)
         except BaseException:
             if gate is not None:
                 gate.uninstall()
@@ -199,8 +201,9 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
         scene = self._scene_api
         self.server.scene.world_axes.visible = False
         self.recolour()
-        if self.lod:
-            self.update_lod(self._view_3d()[0])
+        if self.lod:  # the shared scene of a panel per browser: a coarse first view (FIRST_VIEW_TILES)
+            coarse = self.per_browser and self._binding.current() is self._binding.shared
+            self.update_lod(self._view_3d()[0], FIRST_VIEW_TILES if coarse else None)
         for name, layer in self.vectors.items():
             self._layer_visible.setdefault(name, True)
             self.nodes[f"layer:{name}"] = scene.add_frame(f"/layers/{name}", show_axes=False,

@@ -23,12 +23,16 @@ from .ortho_tiles import TileTexture, is_finer, tile_texture
 from .terrain import TerrainGrid
 from .tiles import TilePyramid, default_cache_root, select_tiles
 
-__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE", "TileData"]
+__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE", "FIRST_VIEW_TILES", "TileData"]
 
 #: With ``lod=None`` the level of detail is on for DTMs of more cells than this.
 LOD_AUTO_CELLS = 16_000_000
 #: Tiles kept prepared (mesh, drapes, live risk) in memory, most recently used.
 TILE_CACHE_SIZE = 160
+#: Tiles of the shared scene's first view with a panel per browser: what a browser shows from
+#: viser's replay, before its own session's tiles (``lod_tiles``) take their place; coarse, so
+#: the replay is small (4 of the coarsest tiles of a 10^8-cell DTM: 0.5 MB, not 64 tiles' 8.8 MB).
+FIRST_VIEW_TILES = 4
 
 
 class DtmSurface:
@@ -156,19 +160,23 @@ class LevelOfDetail(ViewerCore):
         """The tiles the current session shows (level, row, column)."""
         return sorted(_tile_of(k) for k in self.nodes if k.startswith("tile:"))
 
-    def update_lod(self, camera_position: Any) -> dict[str, Any]:
-        """Show the tiles for a camera at ``camera_position`` (local frame); returns what changed."""
+    def update_lod(self, camera_position: Any, max_tiles: int | None = None) -> dict[str, Any]:
+        """Show the tiles for a camera at ``camera_position`` (local frame), at most ``max_tiles``
+        (default ``lod_tiles``); returns what changed."""
         t0, c0 = time.perf_counter(), time.thread_time()
         want = select_tiles(self.pyramid, camera_position, exaggeration=self.exaggeration,
-                            z_local=float(np.mean(self.grid.z_range)), max_tiles=self.lod_tiles)
+                            z_local=float(np.mean(self.grid.z_range)), max_tiles=max_tiles or self.lod_tiles)
         have = set(self.visible_tiles())
         added = sorted((t for t in want if t not in have), key=lambda t: t[0])  # finest (closest) first
         finest = min(t[0] for t in want)
         finest_s = finest_cpu = 0.0
+        if not have:
+            self._cover_shared_tiles(want)
         for t in added:
             if t[0] > finest and not finest_s:
                 finest_s, finest_cpu = time.perf_counter() - t0, time.thread_time() - c0
             name = "tile:" + ":".join(map(str, t))
+            self.nodes.pop("cover:" + name[5:], None)  # replaced in the browser by this tile (same name)
             glb = self._tile_glb(self._tile(t))
             self.nodes[name] = self._scene_api.add_glb(f"/terrain_tiles/{name[5:].replace(':', '_')}", glb,
                                                        scale=(1.0, 1.0, self.exaggeration), cast_shadow=False,
@@ -186,6 +194,18 @@ class LevelOfDetail(ViewerCore):
         cpu = time.thread_time() - c0
         return {"tiles": want, "added": added, "finest_level": finest, "seconds": dt,
                 "finest_seconds": finest_s or dt, "cpu_seconds": cpu, "finest_cpu_seconds": finest_cpu or cpu}
+
+    def _cover_shared_tiles(self, want: list[tuple[int, int, int]]) -> None:
+        """A browser's first tiles: hide there the shared scene's (coarse) tiles that are not
+        among them, by nodes of the same names, hidden, in its own scene (viser has no way to
+        remove a shared node from one client); a tile of that name drawn later replaces it."""
+        if self._binding.current().client is None:
+            return
+        own = {":".join(map(str, t)) for t in want}
+        for key in self._binding.shared.nodes:
+            if key.startswith("tile:") and key[5:] not in own:
+                self.nodes["cover:" + key[5:]] = self._scene_api.add_frame(
+                    f"/terrain_tiles/{key[5:].replace(':', '_')}", show_axes=False, visible=False)
 
     def _recolour_tiles(self) -> float:
         t0 = time.perf_counter()

@@ -39,6 +39,7 @@ from urllib.parse import urlsplit
 from gisslip.net import loopback_names, parse_port, resolve_host
 
 from .access import TokenGate
+from .client_page import ClientPage
 
 __all__ = ["start_server", "origin_allowed", "release_freed_memory", "check_listening_port", "MemoryJanitor",
            "resident_bytes"]
@@ -78,7 +79,8 @@ def origin_allowed(origin: str | None, host_header: str | None, server_host: str
     return False
 
 
-def _gate(server_host: str, inner: Callable[..., Any] | None, token: TokenGate | None) -> Callable[..., Any]:
+def _gate(server_host: str, inner: Callable[..., Any] | None, token: TokenGate | None,
+          page: ClientPage | None = None) -> Callable[..., Any]:
     def process_request(connection: Any, request: Any) -> Any:
         websocket = request.headers.get("Upgrade", "").lower() == "websocket"
         if websocket and not origin_allowed(request.headers.get("Origin"), request.headers.get("Host"), server_host):
@@ -87,7 +89,9 @@ def _gate(server_host: str, inner: Callable[..., Any] | None, token: TokenGate |
         where = token.presented(request.path, request.headers, port) if token is not None else None
         if token is not None and where is None:
             return token.refusal(connection, websocket)
-        response = inner(connection, request) if inner is not None else None
+        response = page.respond(request) if page is not None and not websocket else None
+        if response is None and inner is not None:
+            response = inner(connection, request)
         if token is not None and where == "query" and response is not None:
             response.headers["Set-Cookie"] = token.set_cookie(port)  # the page's own requests carry it
         return response
@@ -95,13 +99,14 @@ def _gate(server_host: str, inner: Callable[..., Any] | None, token: TokenGate |
 
 
 @contextlib.contextmanager
-def _origin_checked_serve(server_host: str, token: TokenGate | None) -> Iterator[None]:
+def _origin_checked_serve(server_host: str, token: TokenGate | None, page: ClientPage | None) -> Iterator[None]:
     import websockets.asyncio.server as ws_server
 
     original = ws_server.serve
 
     def serve(handler: Any, *args: Any, process_request: Any = None, **kwargs: Any) -> Any:
-        return original(handler, *args, process_request=_gate(server_host, process_request, token), **kwargs)
+        return original(handler, *args, process_request=_gate(server_host, process_request, token, page),
+                        **kwargs)
 
     ws_server.serve = serve  # type: ignore[misc, assignment]
     try:
@@ -110,10 +115,11 @@ def _origin_checked_serve(server_host: str, token: TokenGate | None) -> Iterator
         ws_server.serve = original  # type: ignore[misc]
 
 
-def start_server(host: str, port: int, token: TokenGate | None = None) -> Any:
+def start_server(host: str, port: int, token: TokenGate | None = None, page: ClientPage | None = None) -> Any:
     """Start a ``viser.ViserServer`` on ``host``/``port`` that refuses foreign websocket origins,
     and with ``token`` every request (HTTP and websocket) that does not carry it
-    (:mod:`gisslip.viewer.access`).
+    (:mod:`gisslip.viewer.access`); with ``page``, viser's client is served as cacheable
+    files (:mod:`gisslip.viewer.client_page`) once those checks passed.
 
     ``port`` 0 picks a free port; a busy port makes viser take the next free one (read
     ``get_port()``). Raises :class:`~gisslip.errors.InputError` for a port outside 0-65535
@@ -123,7 +129,7 @@ def start_server(host: str, port: int, token: TokenGate | None = None) -> Any:
 
     port = parse_port(port)
     resolve_host(host)
-    with _START_LOCK, _origin_checked_serve(host, token), contextlib.redirect_stdout(io.StringIO()):
+    with _START_LOCK, _origin_checked_serve(host, token, page), contextlib.redirect_stdout(io.StringIO()):
         server = viser.ViserServer(host=host, port=port, verbose=False)  # viser prints a banner otherwise
     _large_buffers_from_mmap()
     return server
