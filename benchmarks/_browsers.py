@@ -1,8 +1,10 @@
 """Headless Chromium pages on a viewer, for ``bench_viewer.py``'s twenty-browser case (a child process,
 so that the server's memory is the benchmark's process alone).
 
-``python _browsers.py URL PAGES TILES CHROMIUM``: one Chromium, each page in its own context (its
-own cookies, storage and caches: a planner's browser of its own). The protocol is twenty planners
+``python _browsers.py URL PAGES TILES CHROMIUM``: one Chromium, one context, so the pages share
+its HTTP and code caches: planners' browsers that have opened the viewer before (a warm-up
+page loads it three times first, cold, from the HTTP cache, then from the code cache too, and
+closes; its figures are the cold-cache ones). The protocol is twenty planners
 connecting **one after another**, each page measured while the ones before it stay connected:
 on a 2-core machine where Chromium renders WebGL in software, opening twenty pages at the same
 instant measures Chromium compiling twenty clients and rasterising twenty scenes on two cores,
@@ -23,11 +25,10 @@ Per page:
   detail of its own camera, received (drawn a frame or a few later);
 - ``websocket_s``: when the page, its client loaded, opened its websocket (Chromium's part).
 
-Speaks JSON lines: ``{"phase": "page", ...}`` for each page as it has its view (after the first
-it waits for a line on stdin, so the server can measure the first client alone); then
-``{"phase": "all", ...}`` and waits again; then the last page is reloaded twice (its client
-from the HTTP and code caches, the others connected), ``{"phase": "reload", ...}``; then closes
-them all and prints ``{"phase": "closed"}``.
+Speaks JSON lines: ``{"phase": "warm", ...}`` and waits for a line on stdin; then
+``{"phase": "page", ...}`` for each page as it has its view (after the first it waits again, so
+the server can measure the first client alone); then ``{"phase": "all", ...}`` and waits again;
+then closes them all and prints ``{"phase": "closed"}``.
 """
 
 from __future__ import annotations
@@ -135,14 +136,12 @@ async def _visit(page, state: Page, url: str, timeout: float, reload: bool = Fal
     return state
 
 
-async def _open(browser, url: str, tiles: int, timeout: float) -> tuple[Page, object, object]:
-    ctx = await browser.new_context(viewport=VIEWPORT)
-    await ctx.add_init_script(DRAW_HOOK)
+async def _open(ctx, url: str, tiles: int, timeout: float) -> tuple[Page, object]:
     page = await ctx.new_page()
     state = Page(tiles)
     page.on("websocket", state.opened)
     await _visit(page, state, url, timeout)
-    return state, ctx, page
+    return state, page
 
 
 async def _drawing(page, on: bool) -> None:
@@ -163,30 +162,31 @@ async def main(url: str, pages: int, tiles: int, chromium: str, timeout: float =
 
     async with async_playwright() as p:
         browser = await p.chromium.launch(executable_path=chromium, headless=True, args=ARGS)
+        ctx = await browser.new_context(viewport=VIEWPORT)
+        await ctx.add_init_script(DRAW_HOOK)
+        warm = []
+        state, page = await _open(ctx, url, tiles, timeout)  # a browser that opens the viewer for the first time
+        warm.append(state.figures())
+        for _ in range(2):  # ... and again: from the HTTP cache, then from the code cache too
+            state = Page(tiles)
+            page.on("websocket", state.opened)
+            await _visit(page, state, url, timeout, reload=True)
+            warm.append(state.figures())
+        await page.close()
+        _line({"phase": "warm", "loads": warm})
+        await _stdin()
         opened = []
         t_all = time.perf_counter()
         for i in range(pages):
-            state, ctx, page = await _open(browser, url, tiles, timeout)
+            state, page = await _open(ctx, url, tiles, timeout)
             await _drawing(page, False)
-            opened.append((state, ctx, page))
+            opened.append(page)
             _line({"phase": "page", "index": i, **state.figures()})
             if i == 0:
                 await _stdin()
         _line({"phase": "all", "all_s": time.perf_counter() - t_all})
         await _stdin()
-        state, ctx, page = opened[-1]
-        reloads = []
-        for _ in range(2):  # the second reload runs the client from Chromium's code cache
-            again = Page(tiles)
-            page.remove_listener("websocket", state.opened)
-            page.on("websocket", again.opened)
-            await _visit(page, again, url, timeout, reload=True)
-            reloads.append(again.figures())
-            state = again
-        _line({"phase": "reload", "reloads": reloads})
-        await _stdin()
-        for _, c, _ in opened:
-            await c.close()
+        await ctx.close()
         await browser.close()
     _line({"phase": "closed"})
 

@@ -422,6 +422,11 @@ def bench_browsers(big: BigScene, pages: int = 20, chromium: str = "/usr/bin/chr
         tiles, rss_start = viewer.lod_tiles, _rss_mib()[0]
         sampler = RssSampler().start()
         child = _Child(viewer.url, pages, tiles, chromium)
+        warm = child.read()["loads"]
+        print(f"bench_viewer: warm-up loads {warm}", file=sys.stderr)
+        _until(lambda: not viewer.sessions, 60, "the warm-up page's session dropped")
+        time.sleep(1.0)
+        child.go_on()
         per_page, rss_first = _pages(child, viewer, pages)
         all_s = child.read()["all_s"]
         sessions = len(viewer.sessions)
@@ -429,8 +434,6 @@ def bench_browsers(big: BigScene, pages: int = 20, chromium: str = "/usr/bin/chr
         some = list(viewer.sessions.values())[:: max(1, len(viewer.sessions) // 5)]
         times, cpu = _session_recolours(viewer, some)
         rss_all, load = _rss_mib()[0], os.getloadavg()
-        child.go_on()
-        reloads = child.read()["reloads"]
         child.go_on()
         closed = child.read()
         child.proc.wait(timeout=120)
@@ -453,7 +456,8 @@ def bench_browsers(big: BigScene, pages: int = 20, chromium: str = "/usr/bin/chr
     def r(v):
         return None if v is None else round(v, 3)
 
-    return {"protocol": "one after another, the earlier pages connected (minimised: no frames drawn)",
+    return {"protocol": "one browser context (client cached: a warm-up page loaded it cold, then twice more, "
+                        "and left); pages one after another, the earlier ones connected, drawing no frames",
             "pages": pages, "sessions_connected": sessions, "tiles_per_own_view": tiles,
             "first_view_s": [r(v) for v in views], "own_tiles_s": [r(v) for v in own],
             "websocket_opened_s": [r(p["websocket_s"]) for p in per_page],
@@ -464,9 +468,9 @@ def bench_browsers(big: BigScene, pages: int = 20, chromium: str = "/usr/bin/chr
             "first_view_worst_s": round(worst, 3), "first_view_median_s": round(statistics.median(
                 [v if v is not None else float("inf") for v in views]), 3),
             "own_tiles_worst_s": round(own_worst, 3), "twenty_pages_s": round(all_s, 1),
-            "reload_first_view_s": [r(x["first_view_s"]) for x in reloads],
-            "reload_own_tiles_s": [r(x["own_tiles_s"]) for x in reloads],
-            "reload_websocket_s": [r(x["websocket_s"]) for x in reloads],
+            "warm_up_first_view_s": [r(x["first_view_s"]) for x in warm],
+            "warm_up_own_tiles_s": [r(x["own_tiles_s"]) for x in warm],
+            "warm_up_websocket_s": [r(x["websocket_s"]) for x in warm],
             "closed": closed["phase"] == "closed",
             "recolour_s": round(rec_med, 4), "recolour_worst_s": round(rec_max, 4),
             "recolour_all_s": [round(t, 4) for t in times], "recolour_cpu_s": round(statistics.median(cpu), 4),
@@ -687,8 +691,9 @@ def _print(name: str, r: dict) -> None:
     elif name == "browsers":
         print(f"{r['pages']} browsers one after another, a panel each, 10^8-cell scene: first view (terrain drawn) "
               f"worst {r['first_view_worst_s']:.2f} s, median {r['first_view_median_s']:.2f} s (goal <= 5 s); own "
-              f"{r['tiles_per_own_view']} tiles received worst {r['own_tiles_worst_s']:.2f} s; reloaded "
-              f"{r['reload_first_view_s']} s; recolour with all connected median {r['recolour_s'] * 1000:.0f} ms, "
+              f"{r['tiles_per_own_view']} tiles received worst {r['own_tiles_worst_s']:.2f} s; warm-up page (cold, "
+              f"HTTP cache, code cache) {r['warm_up_first_view_s']} s; recolour with all connected median "
+              f"{r['recolour_s'] * 1000:.0f} ms (CPU {r['recolour_cpu_s'] * 1000:.0f} ms), "
               f"worst {r['recolour_worst_s'] * 1000:.0f} ms (goal <= 300 ms; first client alone "
               f"{r['recolour_first_alone_s'] * 1000:.0f} ms); server RSS {r['server_rss_mib']} MiB (goal <= 4096); "
               f"after they left {r['rss_after_leave_mib']} MiB (goal <= first client's {r['rss_first_client_mib']} "

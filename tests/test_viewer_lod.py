@@ -201,3 +201,19 @@ def test_sessions_with_the_same_colours_share_a_tiles_glb(viewer):
                 got += zstandard.ZstdDecompressor().decompress(msg[16:16 + n]).count(b"/terrain_tiles/")
     finally:
         second.stop()
+
+
+def test_tiles_no_session_shows_are_dropped_but_the_most_recent_when_a_browser_leaves(viewer):
+    for x, y in ((-100.0, 80.0), (100.0, -80.0), (120.0, 120.0), (-120.0, -120.0)):
+        lx, ly = viewer.grid.to_local(x, y)
+        viewer.update_lod((float(lx), float(ly), 30.0))
+    recent = [t for t in viewer._tiles if t not in set(viewer.visible_tiles())]
+    viewer.update_lod(viewer._view_3d()[0])
+    shown = set(viewer.visible_tiles())
+    spare = [t for t in viewer._tiles if t not in shown]
+    assert len(spare) > viewer.lod_tiles  # more prepared than shown, from the camera's moves
+    viewer._trim_tiles()
+    kept = list(viewer._tiles)
+    assert shown <= set(kept) and len(kept) == len(shown) + viewer.lod_tiles
+    assert [t for t in kept if t not in shown] == spare[-viewer.lod_tiles:]  # the most recently used
+    assert recent

@@ -254,10 +254,16 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
         return session
 
     def _client_disconnected(self, client: Any) -> None:
-        """A browser left: drop its session (its handles, nodes, results) and its job counters."""
+        """A browser left: drop its session (its handles, nodes, results) and its job counters,
+        the prepared tiles no session shows beyond the most recent ``lod_tiles``, and have the
+        janitor give the memory back."""
         session = self.sessions.pop(client.client_id, None)
         if session is not None:
             self._latest.forget(f"{id(session)}:")
+        if self.lod:
+            self._trim_tiles()
+        if self._janitor is not None:
+            self._janitor.client_left()
 
     def session_of(self, client: Any) -> Session:
         """The session of a connected browser (a viser client or its id), ``per_browser`` only."""

@@ -95,6 +95,17 @@ class LevelOfDetail(ViewerCore):
                 self._tiles.popitem(last=False)
         return data
 
+    def _trim_tiles(self) -> None:
+        """Drop the prepared tiles that no session shows, but the ``lod_tiles`` most recently
+        used (a browser that left no longer holds up to :data:`TILE_CACHE_SIZE` tiles, 2 MB each
+        with their live risk: memory comes back when browsers leave, a warm set stays)."""
+        sessions = [self._binding.shared, *self.sessions.values()]
+        shown = {_tile_of(k) for s in sessions for k in list(getattr(s, "nodes", None) or ()) if k.startswith("tile:")}
+        with self._lock:
+            spare = [t for t in self._tiles if t not in shown]  # oldest first
+            for t in spare[:max(0, len(spare) - self.lod_tiles)]:
+                del self._tiles[t]
+
     def _tile_live(self, data: TileData, gradient: tuple[np.ndarray, np.ndarray]) -> None:
         from .risk import LiveRisk
 

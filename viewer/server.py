@@ -141,7 +141,7 @@ def _libc() -> Any:
     return ctypes.CDLL(name) if name else None
 
 
-def _large_buffers_from_mmap(threshold: int = 1 << 20) -> None:
+def _large_buffers_from_mmap(threshold: int = 1 << 17) -> None:
     """Serve allocations of ``threshold`` bytes and more from their own memory maps (glibc).
 
     Every client is sent the whole scene in buffers of megabytes. glibc's default threshold
@@ -163,7 +163,8 @@ class MemoryJanitor:
     and program clients that never send a camera message do not fire viser's disconnect
     callbacks. A full collection of the viewer's heap costs 0.1-0.6 s of CPU (and holds the
     interpreter meanwhile), so the janitor collects only when the process has grown by
-    ``grow_mib`` since its last collection: a reading of ``/proc/self/statm`` when idle.
+    ``grow_mib`` since its last collection (a reading of ``/proc/self/statm`` when idle), and
+    once after clients left (:meth:`client_left`).
     """
 
     def __init__(self, interval_s: float = 0.5, grow_mib: float = 24.0) -> None:
@@ -171,15 +172,23 @@ class MemoryJanitor:
         self.grow_bytes = int(grow_mib * 2**20)
         self.collections = 0
         self._stop = threading.Event()
+        self._left = threading.Event()
         self._thread = threading.Thread(target=self._run, name="gisslip-viewer-janitor", daemon=True)
 
     def _run(self) -> None:
         floor = resident_bytes()
         while not self._stop.wait(self.interval_s):
-            if resident_bytes() - floor > self.grow_bytes:
+            left = self._left.is_set()
+            if left or resident_bytes() - floor > self.grow_bytes:
+                self._left.clear()
                 release_freed_memory()
                 self.collections += 1
                 floor = resident_bytes()
+
+    def client_left(self) -> None:
+        """A client left: collect and trim at the next look (clients leaving together, once).
+        Without it nothing is given back once they left, since the process no longer grows."""
+        self._left.set()
 
     def start(self) -> MemoryJanitor:
         self._thread.start()
