@@ -216,17 +216,7 @@ class ViewerCore:
         #: client id -> that browser's :class:`~gisslip.viewer.session.Session` (``per_browser``).
         self.sessions: dict[int, Session] = {}
         self.scene = scene
-        self.host = host
-        self._port = parse_port(port, source="port")
-        #: Set by :meth:`start` when the server listens on another port than the one asked for.
-        self.port_note: str | None = None
-        self.server: Any = None
-        self._janitor: Any = None
-        self.token: str | None = None  # what every request must carry (off loopback: ``access``)
-        self._gate: Any = None
-        #: Serve viser's client as cacheable files (:mod:`~gisslip.viewer.client_page`); False:
-        #: as viser serves it (one page, compiled again at every load), set before :meth:`start`.
-        self.cacheable_client = True
+        self._init_server(host, port)
         self.triangle_budget = int(triangle_budget)
         self.timings: dict[str, float] = {}
         self.notes: list[str] = []
@@ -291,6 +281,20 @@ class ViewerCore:
         self._vector_meshes = {}
         self._label_xyz = {}  # label node -> its position without exaggeration
         self._terrain_colors = None
+
+    def _init_server(self, host: str, port: int) -> None:
+        """The server's state (started by the viewer's ``start``)."""
+        self.host = host
+        self._port = parse_port(port, source="port")
+        #: Set by :meth:`start` when the server listens on another port than the one asked for.
+        self.port_note: str | None = None
+        self.server: Any = None
+        self._janitor: Any = None
+        self.token: str | None = None  # what every request must carry (off loopback: ``access``)
+        self._gate: Any = None
+        #: Serve viser's client as cacheable files (:mod:`~gisslip.viewer.client_page`); False:
+        #: as viser serves it (one page, compiled again at every load), set before :meth:`start`.
+        self.cacheable_client = True
 
     def _init_tiles(self, tile_cache: Any, lod_tiles: int) -> None:
         """The level of detail's state: the pyramid's cache folder, the tile budget and cache, the

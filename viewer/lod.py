@@ -213,7 +213,7 @@ class LevelOfDetail(ViewerCore):
         if self._binding.current().client is None:
             return
         own = {":".join(map(str, t)) for t in want}
-        for key in self._binding.shared.nodes:
+        for key in list(getattr(self._binding.shared, "nodes", None) or ()):
             if key.startswith("tile:") and key[5:] not in own:
                 self.nodes["cover:" + key[5:]] = self._scene_api.add_frame(
                     f"/terrain_tiles/{key[5:].replace(':', '_')}", show_axes=False, visible=False)
