@@ -26,14 +26,20 @@
    ``recolour_visible_s``: the live P(exceed) drape on the visible tiles for a new slip limit,
    median of 5 (goal <= 200 ms); ``peak_rss_mib`` of the process serving it (goal <= 2048).
 4. ``browsers``: the same 10^8-cell scene with a panel per browser (the default), twenty headless
-   Chromium pages (``_browsers.py``, a child process; each page its own context) connected at
-   once: the first page alone, then the other nineteen together. ``first_view_s`` of each page,
-   from its navigation to the last of its own session's terrain tiles received on its websocket
-   (goal <= 5 s each); ``recolour_s``: the live P(exceed) drape of one session recoloured for a new
-   slip limit with all twenty connected, for several sessions (median and worst; goal <= 300 ms);
-   ``server_rss_mib``: the most resident memory of the serving process while they are connected,
-   sampled every 0.1 s (goal <= 4096), and ``rss_after_leave_mib`` once they all left against
-   ``rss_first_client_mib`` + 150 (the first client's alone). Figures also as ratios to the goals.
+   Chromium pages (``_browsers.py``, a child process; one context, so the pages share its HTTP and
+   code caches, after a warm-up page that loads the viewer cold, from the HTTP cache and from the
+   code cache, and leaves) connecting **one after another**, each measured while the earlier ones
+   stay connected (a page that has its view stops drawing, as if on its own GPU, and keeps reading
+   every message; twenty at the same instant on 2 cores measure Chromium, not the server).
+   ``first_view_s`` of each page, from its navigation to its first terrain drawn (timed in the
+   page; goal <= 5 s each), with ``websocket_opened_s`` (Chromium's part), ``own_tiles_s`` (its
+   own session's 64 tiles received) and ``server_cpu_per_page_s``; ``recolour_s``: the live
+   P(exceed) drape of one session recoloured for a new slip limit with all twenty connected, for
+   several sessions (median and worst, wall and CPU; goal <= 300 ms), against the first client
+   alone in the same run; ``server_rss_mib``: the most resident memory of the serving process
+   while they are connected, sampled every 0.1 s (goal <= 4096), and ``rss_after_leave_mib`` once
+   they all left against ``rss_first_client_mib`` + 150 (the first client's alone). Figures also
+   as ratios to the goals. ``BENCH_VIEWER_PAGES`` sets another number of pages.
 
 ``python bench_viewer.py [CASE ...]`` runs only the named cases (start, sample_recolour, recolour,
 lod, browsers) and keeps the other cases' figures of the JSON already written;

@@ -52,12 +52,12 @@ _TYPES = {".js": "application/javascript", ".css": "text/css; charset=utf-8", ".
 
 def decode_base88(text: str) -> bytes:
     """Bytes of viser's base-88 text (4 bytes in 5 characters, big-endian; a final group of
-    ``r`` characters holds ``r - 1`` bytes).
+    ``r`` characters holds ``r - 1`` bytes), as the loader in viser's page decodes it.
 
     >>> decode_base88("!!!!!")
     b'\\x00\\x00\\x00\\x00'
-    >>> decode_base88("~~")  # 87 = 0x57
-    b'W'
+    >>> decode_base88("!$")  # digits 0, 2: one byte, 0 * 88 + 2
+    b'\\x02'
     """
     lut = np.zeros(128, np.uint64)
     lut[np.frombuffer(_ALPHABET.encode(), np.uint8)] = np.arange(88, dtype=np.uint64)
@@ -71,7 +71,7 @@ def decode_base88(text: str) -> bytes:
         tail = 0
         for d in digits[5 * n:]:
             tail = tail * 88 + int(d)
-        out += tail.to_bytes(r - 1, "big")
+        out += (tail % 256 ** (r - 1)).to_bytes(r - 1, "big")  # its low bytes, as viser's loader takes them
     return out
 
 

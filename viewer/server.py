@@ -144,10 +144,12 @@ def _libc() -> Any:
 def _large_buffers_from_mmap(threshold: int = 1 << 17) -> None:
     """Serve allocations of ``threshold`` bytes and more from their own memory maps (glibc).
 
-    Every client is sent the whole scene in buffers of megabytes. glibc's default threshold
-    grows after the first large free, so later buffers come from the heap, and the heap keeps
-    what they occupied: about 10 MB more per client that came and went, never given back.
-    Mapped buffers go back to the system as soon as they are freed. A no-op off glibc.
+    Every client is sent the whole scene in buffers of megabytes, and with the level of detail
+    tiles' GLBs and messages of 0.1-0.5 MB each. glibc's default threshold (128 KiB) grows after
+    the first large free, so later buffers come from the heap, and the heap keeps what they
+    occupied: about 10 MB more per client that came and went, never given back. Mapped buffers
+    go back to the system as soon as they are freed (fixed at 128 KiB, twenty program clients
+    of the 10^8-cell scene peaked at 764 MiB against 817 MiB at 1 MiB). A no-op off glibc.
     """
     libc = _libc()
     with contextlib.suppress(OSError, AttributeError):
