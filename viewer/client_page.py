@@ -28,6 +28,7 @@ returns None). The token and Origin checks of :mod:`gisslip.viewer.server` run b
 
 from __future__ import annotations
 
+import functools
 import gzip
 import hashlib
 import http
@@ -48,6 +49,30 @@ _PAYLOAD = re.compile(r'<script data-p="([^"]*)" data-ss="(\d+)" data-cs="(\d+)"
 _WASM = re.compile(r'const gzWasm="((?:[^"\\]|\\.)*)"')
 _TYPES = {".js": "application/javascript", ".css": "text/css; charset=utf-8", ".wasm": "application/wasm",
           ".html": "text/html; charset=utf-8"}
+
+
+@functools.lru_cache(maxsize=2)
+def _taken_apart(path: str, mtime_ns: int, size: int) -> ClientPage | None:
+    """:meth:`ClientPage.from_viser` of the file at ``path`` as it is at ``mtime_ns``/``size``."""
+    del mtime_ns, size  # the cache's key: a rebuilt client is taken apart again
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return None
+    found, wasm = _PAYLOAD.search(text), _WASM.search(text)
+    if found is None or wasm is None:
+        return None
+    try:
+        import zstandard
+
+        css_n, js_n = int(found.group(2)), int(found.group(3))
+        body = zstandard.ZstdDecompressor().decompress(decode_base88(found.group(1)), max_output_size=css_n + js_n)
+        wasm_bytes = gzip.decompress(decode_base88(wasm.group(1).encode().decode("unicode_escape")))
+    except (ValueError, OSError, EOFError, UnicodeError):  # zstandard.ZstdError is a ValueError
+        return None
+    if len(body) != css_n + js_n or not wasm_bytes.startswith(b"\0asm"):
+        return None
+    return ClientPage(text[:found.start()], body[:css_n], body[css_n:], wasm_bytes)
 
 
 def decode_base88(text: str) -> bytes:
@@ -115,31 +140,17 @@ class ClientPage:
     @classmethod
     def from_viser(cls, index_html: Path | None = None) -> ClientPage | None:
         """Taken apart from viser's ``client/build/index.html`` (or ``index_html``); None when
-        that file is missing or not of the layout this module knows (viser then serves its own)."""
+        that file is missing or not of the layout this module knows (viser then serves its own).
+        Taken apart once per process and file version (0.2-0.5 s), then shared by every viewer."""
         if index_html is None:
             import viser
 
             index_html = Path(viser.__file__).parent / "client" / "build" / "index.html"
         try:
-            text = index_html.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError):
+            st = index_html.stat()
+        except OSError:
             return None
-        found, wasm = _PAYLOAD.search(text), _WASM.search(text)
-        if found is None or wasm is None:
-            return None
-        try:
-            import zstandard
-
-            css_n, js_n = int(found.group(2)), int(found.group(3))
-            body = zstandard.ZstdDecompressor().decompress(decode_base88(found.group(1)),
-                                                           max_output_size=css_n + js_n)
-            wasm_bytes = gzip.decompress(decode_base88(wasm.group(1).encode().decode("unicode_escape")))
-        except (ValueError, OSError, EOFError, UnicodeError) as exc:  # zstandard.ZstdError is a ValueError
-            del exc
-            return None
-        if len(body) != css_n + js_n or not wasm_bytes.startswith(b"\0asm"):
-            return None
-        return cls(text[:found.start()], body[:css_n], body[css_n:], wasm_bytes)
+        return _taken_apart(str(index_html), st.st_mtime_ns, st.st_size)
 
     def respond(self, request: Any) -> Any:
         """The response to an HTTP ``request`` for one of these files, else None (viser's)."""
