@@ -98,7 +98,7 @@ def test_an_unknown_viser_build_is_served_as_viser_serves_it(tmp_path):
 
 
 def test_the_janitor_collects_once_after_clients_left_though_the_process_did_not_grow():
-    janitor = MemoryJanitor(interval_s=0.02, grow_mib=1e6).start()
+    janitor = MemoryJanitor(interval_s=0.02, grow_mib=1e6, quiet_s=0.1).start()
     try:
         time.sleep(0.1)
         assert janitor.collections == 0  # it has not grown: nothing to do

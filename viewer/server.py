@@ -32,6 +32,7 @@ import io
 import ipaddress
 import os
 import threading
+import time
 from collections.abc import Callable, Iterator
 from typing import Any
 from urllib.parse import urlsplit
@@ -166,30 +167,33 @@ class MemoryJanitor:
     callbacks. A full collection of the viewer's heap costs 0.1-0.6 s of CPU (and holds the
     interpreter meanwhile), so the janitor collects only when the process has grown by
     ``grow_mib`` since its last collection (a reading of ``/proc/self/statm`` when idle), and
-    once after clients left (:meth:`client_left`).
+    once after clients left, when none has left for ``quiet_s`` (:meth:`client_left`).
     """
 
-    def __init__(self, interval_s: float = 0.5, grow_mib: float = 24.0) -> None:
-        self.interval_s = interval_s
+    def __init__(self, interval_s: float = 0.5, grow_mib: float = 24.0, quiet_s: float = 1.0) -> None:
+        self.interval_s, self.quiet_s = interval_s, quiet_s
         self.grow_bytes = int(grow_mib * 2**20)
         self.collections = 0
         self._stop = threading.Event()
         self._left = threading.Event()
+        self._left_at = 0.0
         self._thread = threading.Thread(target=self._run, name="gisslip-viewer-janitor", daemon=True)
 
     def _run(self) -> None:
         floor = resident_bytes()
         while not self._stop.wait(self.interval_s):
-            left = self._left.is_set()
-            if left or resident_bytes() - floor > self.grow_bytes:
+            quiet = self._left.is_set() and time.monotonic() - self._left_at >= self.quiet_s
+            if quiet or resident_bytes() - floor > self.grow_bytes:
                 self._left.clear()
                 release_freed_memory()
                 self.collections += 1
                 floor = resident_bytes()
 
     def client_left(self) -> None:
-        """A client left: collect and trim at the next look (clients leaving together, once).
-        Without it nothing is given back once they left, since the process no longer grows."""
+        """A client left: collect and trim once no other has left for ``quiet_s`` (clients
+        leaving together or churning, once). Without it nothing is given back once they left,
+        since the process no longer grows."""
+        self._left_at = time.monotonic()
         self._left.set()
 
     def start(self) -> MemoryJanitor:
