@@ -31,7 +31,7 @@ LOD_AUTO_CELLS = 16_000_000
 TILE_CACHE_SIZE = 160
 #: Tiles of the shared scene's first view with a panel per browser: what a browser shows from
 #: viser's replay, before its own session's tiles (``lod_tiles``) take their place; coarse, so
-#: the replay is small (4 of the coarsest tiles of a 10^8-cell DTM: 0.5 MB, not 64 tiles' 8.8 MB).
+#: the replay is small (4 of the coarsest tiles of a 10^8-cell DTM: 0.24 MB, not 64 tiles' 8.8 MB).
 FIRST_VIEW_TILES = 4
 
 
