@@ -216,14 +216,7 @@ class ViewerCore:
         #: client id -> that browser's :class:`~gisslip.viewer.session.Session` (``per_browser``).
         self.sessions: dict[int, Session] = {}
         self.scene = scene
-        self.host = host
-        self._port = parse_port(port, source="port")
-        #: Set by :meth:`start` when the server listens on another port than the one asked for.
-        self.port_note: str | None = None
-        self.server: Any = None
-        self._janitor: Any = None
-        self.token: str | None = None  # what every request must carry (off loopback: ``access``)
-        self._gate: Any = None
+        self._init_server(host, port)
         self.triangle_budget = int(triangle_budget)
         self.timings: dict[str, float] = {}
         self.notes: list[str] = []
@@ -288,6 +281,20 @@ class ViewerCore:
         self._vector_meshes = {}
         self._label_xyz = {}  # label node -> its position without exaggeration
         self._terrain_colors = None
+
+    def _init_server(self, host: str, port: int) -> None:
+        """The server's state (started by the viewer's ``start``)."""
+        self.host = host
+        self._port = parse_port(port, source="port")
+        #: Set by :meth:`start` when the server listens on another port than the one asked for.
+        self.port_note: str | None = None
+        self.server: Any = None
+        self._janitor: Any = None
+        self.token: str | None = None  # what every request must carry (off loopback: ``access``)
+        self._gate: Any = None
+        #: Serve viser's client as cacheable files (:mod:`~gisslip.viewer.client_page`); False:
+        #: as viser serves it (one page, compiled again at every load), set before :meth:`start`.
+        self.cacheable_client = True
 
     def _init_tiles(self, tile_cache: Any, lod_tiles: int) -> None:
         """The level of detail's state: the pyramid's cache folder, the tile budget and cache, the
@@ -364,9 +371,10 @@ class ViewerCore:
         def _classes_layer(self) -> Any: ...
         def route_summary(self) -> dict[str, Any] | None: ...
         def refine_hit(self, origin: Any, direction: Any, hit: np.ndarray) -> np.ndarray: ...
-        def update_lod(self, camera_position: Any) -> dict[str, Any]: ...
+        def update_lod(self, camera_position: Any, max_tiles: int | None = None) -> dict[str, Any]: ...
         def _open_pyramid(self) -> TerrainGrid: ...
         def _recolour_tiles(self) -> float: ...
+        def _trim_tiles(self) -> None: ...
         def _watch_camera(self, client: Any) -> None: ...
         def _view_3d(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]: ...
         def set_view(self, view: str, client: Any = None) -> None: ...

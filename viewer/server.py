@@ -32,6 +32,7 @@ import io
 import ipaddress
 import os
 import threading
+import time
 from collections.abc import Callable, Iterator
 from typing import Any
 from urllib.parse import urlsplit
@@ -39,6 +40,7 @@ from urllib.parse import urlsplit
 from gisslip.net import loopback_names, parse_port, resolve_host
 
 from .access import TokenGate
+from .client_page import ClientPage
 
 __all__ = ["start_server", "origin_allowed", "release_freed_memory", "check_listening_port", "MemoryJanitor",
            "resident_bytes"]
@@ -78,7 +80,8 @@ def origin_allowed(origin: str | None, host_header: str | None, server_host: str
     return False
 
 
-def _gate(server_host: str, inner: Callable[..., Any] | None, token: TokenGate | None) -> Callable[..., Any]:
+def _gate(server_host: str, inner: Callable[..., Any] | None, token: TokenGate | None,
+          page: ClientPage | None = None) -> Callable[..., Any]:
     def process_request(connection: Any, request: Any) -> Any:
         websocket = request.headers.get("Upgrade", "").lower() == "websocket"
         if websocket and not origin_allowed(request.headers.get("Origin"), request.headers.get("Host"), server_host):
@@ -87,7 +90,9 @@ def _gate(server_host: str, inner: Callable[..., Any] | None, token: TokenGate |
         where = token.presented(request.path, request.headers, port) if token is not None else None
         if token is not None and where is None:
             return token.refusal(connection, websocket)
-        response = inner(connection, request) if inner is not None else None
+        response = page.respond(request) if page is not None and not websocket else None
+        if response is None and inner is not None:
+            response = inner(connection, request)
         if token is not None and where == "query" and response is not None:
             response.headers["Set-Cookie"] = token.set_cookie(port)  # the page's own requests carry it
         return response
@@ -95,13 +100,14 @@ def _gate(server_host: str, inner: Callable[..., Any] | None, token: TokenGate |
 
 
 @contextlib.contextmanager
-def _origin_checked_serve(server_host: str, token: TokenGate | None) -> Iterator[None]:
+def _origin_checked_serve(server_host: str, token: TokenGate | None, page: ClientPage | None) -> Iterator[None]:
     import websockets.asyncio.server as ws_server
 
     original = ws_server.serve
 
     def serve(handler: Any, *args: Any, process_request: Any = None, **kwargs: Any) -> Any:
-        return original(handler, *args, process_request=_gate(server_host, process_request, token), **kwargs)
+        return original(handler, *args, process_request=_gate(server_host, process_request, token, page),
+                        **kwargs)
 
     ws_server.serve = serve  # type: ignore[misc, assignment]
     try:
@@ -110,10 +116,11 @@ def _origin_checked_serve(server_host: str, token: TokenGate | None) -> Iterator
         ws_server.serve = original  # type: ignore[misc]
 
 
-def start_server(host: str, port: int, token: TokenGate | None = None) -> Any:
+def start_server(host: str, port: int, token: TokenGate | None = None, page: ClientPage | None = None) -> Any:
     """Start a ``viser.ViserServer`` on ``host``/``port`` that refuses foreign websocket origins,
     and with ``token`` every request (HTTP and websocket) that does not carry it
-    (:mod:`gisslip.viewer.access`).
+    (:mod:`gisslip.viewer.access`); with ``page``, viser's client is served as cacheable
+    files (:mod:`gisslip.viewer.client_page`) once those checks passed.
 
     ``port`` 0 picks a free port; a busy port makes viser take the next free one (read
     ``get_port()``). Raises :class:`~gisslip.errors.InputError` for a port outside 0-65535
@@ -123,7 +130,7 @@ def start_server(host: str, port: int, token: TokenGate | None = None) -> Any:
 
     port = parse_port(port)
     resolve_host(host)
-    with _START_LOCK, _origin_checked_serve(host, token), contextlib.redirect_stdout(io.StringIO()):
+    with _START_LOCK, _origin_checked_serve(host, token, page), contextlib.redirect_stdout(io.StringIO()):
         server = viser.ViserServer(host=host, port=port, verbose=False)  # viser prints a banner otherwise
     _large_buffers_from_mmap()
     return server
@@ -135,13 +142,15 @@ def _libc() -> Any:
     return ctypes.CDLL(name) if name else None
 
 
-def _large_buffers_from_mmap(threshold: int = 1 << 20) -> None:
+def _large_buffers_from_mmap(threshold: int = 1 << 17) -> None:
     """Serve allocations of ``threshold`` bytes and more from their own memory maps (glibc).
 
-    Every client is sent the whole scene in buffers of megabytes. glibc's default threshold
-    grows after the first large free, so later buffers come from the heap, and the heap keeps
-    what they occupied: about 10 MB more per client that came and went, never given back.
-    Mapped buffers go back to the system as soon as they are freed. A no-op off glibc.
+    Every client is sent the whole scene in buffers of megabytes, and with the level of detail
+    tiles' GLBs and messages of 0.1-0.5 MB each. glibc's default threshold (128 KiB) grows after
+    the first large free, so later buffers come from the heap, and the heap keeps what they
+    occupied: about 10 MB more per client that came and went, never given back. Mapped buffers
+    go back to the system as soon as they are freed (fixed at 128 KiB, twenty program clients
+    of the 10^8-cell scene peaked at 764 MiB against 817 MiB at 1 MiB). A no-op off glibc.
     """
     libc = _libc()
     with contextlib.suppress(OSError, AttributeError):
@@ -157,23 +166,35 @@ class MemoryJanitor:
     and program clients that never send a camera message do not fire viser's disconnect
     callbacks. A full collection of the viewer's heap costs 0.1-0.6 s of CPU (and holds the
     interpreter meanwhile), so the janitor collects only when the process has grown by
-    ``grow_mib`` since its last collection: a reading of ``/proc/self/statm`` when idle.
+    ``grow_mib`` since its last collection (a reading of ``/proc/self/statm`` when idle), and
+    once after clients left, when none has left for ``quiet_s`` (:meth:`client_left`).
     """
 
-    def __init__(self, interval_s: float = 0.5, grow_mib: float = 24.0) -> None:
-        self.interval_s = interval_s
+    def __init__(self, interval_s: float = 0.5, grow_mib: float = 24.0, quiet_s: float = 1.0) -> None:
+        self.interval_s, self.quiet_s = interval_s, quiet_s
         self.grow_bytes = int(grow_mib * 2**20)
         self.collections = 0
         self._stop = threading.Event()
+        self._left = threading.Event()
+        self._left_at = 0.0
         self._thread = threading.Thread(target=self._run, name="gisslip-viewer-janitor", daemon=True)
 
     def _run(self) -> None:
         floor = resident_bytes()
         while not self._stop.wait(self.interval_s):
-            if resident_bytes() - floor > self.grow_bytes:
+            quiet = self._left.is_set() and time.monotonic() - self._left_at >= self.quiet_s
+            if quiet or resident_bytes() - floor > self.grow_bytes:
+                self._left.clear()
                 release_freed_memory()
                 self.collections += 1
                 floor = resident_bytes()
+
+    def client_left(self) -> None:
+        """A client left: collect and trim once no other has left for ``quiet_s`` (clients
+        leaving together or churning, once). Without it nothing is given back once they left,
+        since the process no longer grows."""
+        self._left_at = time.monotonic()
+        self._left.set()
 
     def start(self) -> MemoryJanitor:
         self._thread.start()
