@@ -103,3 +103,26 @@ def test_named_azimuths_follow_the_hemisphere():
                                                   "slopes": [[0, "pole"], [15, "pole"]]})
     assert [(c.slope_deg, c.slope_az_deg, c.ti) for c in cases] == [(0, 0, 100), (0, 0, 400),
                                                                     (15, 180, 100), (15, 180, 400)]
+
+
+def test_print_reader_takes_each_cases_last_printed_sol(tmp_path):
+    # KRC's print of the frost_slopes s45 deck (../SOURCE.md): case 167 has four printed
+    # sols here (two in its first season, as KRC printed it, its second and its last season's), case 166
+    # one; the reader reads each case to its 'CaseNNN  DTIME:' line and keeps the last sol.
+    from tools.krc.t52 import read_prt_frost
+
+    prt = tmp_path / "s45.prt"
+    prt.write_bytes(lzma.decompress((KRC / "recipe" / "s45_cases166-167.prt.xz").read_bytes()))
+    frost = read_prt_frost(prt, 2)
+    assert frost.shape == (2, 96)
+    # the last season's printed frost (kg m^-2), as KRC printed it (F8.3)
+    assert frost[1, :3].tolist() == [0.895, 0.924, 0.953] and frost[1, -1] == 0.866
+    assert frost[0, 0] == 0.899 and frost[0, -1] == 0.87
+    text = prt.read_text()
+    assert text.count("\n      1   ") == 5  # case 166: 1; case 167: 2 (season 1) + 1 (season 2) + 1 (season 80)
+    with pytest.raises(T52Error, match="2 cases ended.*expected 3"):
+        read_prt_frost(prt, 3)
+    (tmp_path / "none.prt").write_text(text.split("RUN-CASE     1   167")[0].split("     ALBEDO")[0]
+                                       + " Case167  DTIME: total\n")
+    with pytest.raises(T52Error, match="case 167 has no printed sol"):
+        read_prt_frost(tmp_path / "none.prt", 1)

@@ -107,31 +107,43 @@ def at_csv_hours(x: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 _PRT_RECORD = re.compile(r"^(?P<ip>[ \d]{6}\d)(?P<frost>[ -]*\d+\.\d{3})(?=\s|$)")
+#: The line KRC prints at the end of every case (``krc8.f``: ``Case  N  DTIME: ...``, I3: ``Case100`` from case 100).
+_PRT_CASE_END = re.compile(r"^\s*Case\s*(?P<case>\d+)\s+DTIME:")
 
 
-def read_prt_frost(path: str | Path, n_case: int, n_seasons: int = 80, n24: int = 96) -> NDArray[np.float64]:
-    """The frost amount (kg m^-2) at the ``n24`` print times of the last sol of the last
-    season of every case, (n_case, n24), from KRC's print file of a deck run with LP3 and
-    NMHA = n24 (``write_deck(..., print_frost=True)``). KRC prints (``tday8.f`` 858, FORMAT
+def read_prt_frost(path: str | Path, n_case: int, n24: int = 96) -> NDArray[np.float64]:
+    """The frost amount (kg m^-2) at the ``n24`` print times of the last printed sol of every
+    case, (n_case, n24), from KRC's print file of a deck run with LP3 and NMHA = n24
+    (``write_deck(..., print_frost=True)``). KRC prints (``tday8.f`` 858, FORMAT
     ``I7, F8.3, 12F8.1``) the print index, the frost and the layer temperatures at those
     times on the last sol of each season; the frost set's amounts were read so
-    (``tests/data/krc/frost/README.md`` section 5). In KRC's time order (end of step)."""
-    runs: list[list[float]] = []
-    expect = 1
+    (``tests/data/krc/frost/README.md`` section 5). A case ends at KRC's ``Case N DTIME:``
+    line; the sol read is the case's last complete printed one (KRC printed a season's last
+    sol twice in one case of the ``frost_slopes`` set: 81 printed sols for 80 seasons). In
+    KRC's time order (end of step)."""
+    out: list[list[float]] = []
+    last: list[float] | None = None
+    run: list[float] = []
     for line in Path(path).read_text(errors="replace").splitlines():
+        end = _PRT_CASE_END.match(line)
+        if end is not None:
+            if last is None:
+                raise T52Error(f"{path}: case {end['case']} has no printed sol of {n24} times "
+                               "(was the deck run with print_frost?)")
+            out.append(last)
+            last, run = None, []
+            continue
         m = _PRT_RECORD.match(line)
         if m is None:
             continue
         ip = int(m["ip"])
         if ip == 1:
-            runs.append([])
-            expect = 1
-        if ip != expect or not runs:
+            run = []
+        if ip != len(run) + 1:
             continue
-        runs[-1].append(float(m["frost"]))
-        expect += 1
-    full = [r for r in runs if len(r) == n24]
-    if len(full) != n_case * n_seasons:
-        raise T52Error(f"{path}: {len(full)} printed sols of {n24} times, expected {n_case} cases x "
-                       f"{n_seasons} seasons (was the deck run with print_frost?)")
-    return np.array(full[n_seasons - 1::n_seasons], dtype=np.float64)
+        run.append(float(m["frost"]))
+        if len(run) == n24:
+            last = run
+    if len(out) != n_case:
+        raise T52Error(f"{path}: {len(out)} cases ended (KRC's 'Case N DTIME:' lines), expected {n_case}")
+    return np.array(out, dtype=np.float64)
