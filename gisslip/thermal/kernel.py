@@ -26,8 +26,11 @@ __all__ = ["march", "MODE_EQUILIBRIUM", "MODE_FROST_POINT", "MODE_SEASON"]
 
 #: Spin-up modes of :func:`march`: start at the radiative equilibrium with the sol-mean reset
 #: (the default); start at the frost point (frost sols marched plainly); continue plainly
-#: from ``state`` for exactly ``max_sols`` sols, storing the state at every midnight in
-#: ``mid_out`` (one season of KRC's fixed-Ls spin-up, ``FrostConfig(start="krc")``).
+#: from ``state``, storing the state at every midnight in ``mid_out`` (one season of KRC's
+#: spin-up, ``FrostConfig(start="krc")``), for ``max_sols`` sols or fewer: from the third sol
+#: on it stops where KRC's season test would (``tday8.f`` 908-917: the day after the RMS
+#: midnight change of Ts and the layers falls to ``KRC_DTMAX_K`` or stops falling, and that
+#: day's change is no larger), so with ``max_sols`` <= 3 exactly ``max_sols`` sols.
 MODE_EQUILIBRIUM = 0
 MODE_FROST_POINT = 1
 MODE_SEASON = 2
@@ -35,6 +38,9 @@ MODE_SEASON = 2
 _SIGMA = 5.670367e-8
 # Frost-mass periodicity tolerance, kg m^-2 (0.001 is the precision KRC prints).
 _MASS_TOL = 1e-3
+#: KRC's season test (DTMAX, K; DDT, the relative change of DTM that counts as stopped).
+KRC_DTMAX_K = 0.1
+KRC_DDT = 0.002
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
@@ -153,10 +159,13 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
             _store_state(mid_out, ic, 0, T, ts, ta, mass)
         converged = False
         n_done = 0
+        last_day = False
+        dtm_prev = -1.0
         for sol in range(max_sols):
             for i in range(n_lay):
                 T_start[i] = T[i]
                 m[i] = 0.0
+            ts_start = ts
             ta_start = ta
             mass_start = mass
             ms = 0.0
@@ -244,6 +253,15 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
             n_done = sol + 1
             if mode == MODE_SEASON:
                 _store_state(mid_out, ic, n_done, T, ts, ta, mass)
+                dtm = (ts - ts_start) ** 2
+                for i in range(n_lay):
+                    dtm += (T[i] - T_start[i]) ** 2
+                dtm = np.sqrt(dtm / (n_lay + 1))
+                if last_day and (dtm <= dtm_prev or dtm <= KRC_DTMAX_K):
+                    break
+                last_day = ((abs(1.0 - dtm / max(dtm_prev, 1e-6)) <= KRC_DDT or dtm <= KRC_DTMAX_K)
+                            and n_done >= 2)
+                dtm_prev = dtm
             ms /= n_step
             ts3 /= n_step
             ta3 /= n_step

@@ -195,9 +195,6 @@ class ThermalConfig:
         if not self.layer_growth >= 1.0:
             raise InputError(f"expected >= 1, found {self.layer_growth!r}", source="ThermalConfig",
                              field="layer_growth")
-        if self.spinup == "seasonal" and self.frost.start == "krc":
-            raise InputError("FrostConfig(start='krc') is KRC's fixed-Ls spin-up; it does not combine "
-                             "with spinup='seasonal'", source="ThermalConfig", field="spinup")
         if int(self.steps_per_sol) < 24 or int(self.max_sols) < 2:
             raise InputError("expected steps_per_sol >= 24 and max_sols >= 2",
                              source="ThermalConfig", field="steps_per_sol")
@@ -532,22 +529,23 @@ def _conduction(grid: LayerGrid, dt: float, period: float, theta: float) -> _Con
 
 
 def _bottom_heat_flow(cases: _Cases, cfg: ThermalConfig, sky: NDArray,
-                      t_frost: NDArray) -> tuple[NDArray, NDArray]:
+                      t_frost: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """Heat flow into the bottom of each diurnal column, W m^-2: the geothermal flux, plus in
-    seasonal mode the heat flow the seasons leave (:mod:`gisslip.thermal.seasons`); and the
-    seasonal CO2 frost on the ground at the target date (kg m^-2, 0 in fixed-Ls mode)."""
+    seasonal mode the heat flow the seasons leave (:mod:`gisslip.thermal.seasons`); the
+    seasonal CO2 frost on the ground at the target date and the most frost the sol-mean
+    seasons had (kg m^-2, 0 in fixed-Ls mode)."""
     q_up = np.full(cases.ti.shape, cfg.geothermal_flux_wm2)
     if cfg.spinup != "seasonal":
-        return q_up, np.zeros(cases.ti.shape)
+        return q_up, np.zeros(cases.ti.shape), np.zeros(cases.ti.shape)
     fr = cfg.frost
-    heat, cap = seasonal_heat_flow(
+    heat, cap, seen = seasonal_heat_flow(
         ti=cases.ti, albedo=cases.albedo, emissivity=cases.emissivity, lat_deg=cases.lat,
         ls_deg=cases.ls, tau=cases.tau, pressure_pa=cases.pressure, slope_deg=cases.slope,
         slope_azimuth_deg=cases.azimuth, sky=sky, t_frost=t_frost, frost_on=fr.enabled,
         latent=fr.latent_heat_j_kg, atm=cfg.atmosphere, period_s=float(cfg.period_s),
         grid=layer_grid(dataclasses.replace(cfg, bottom_skin=cfg.seasonal_bottom_skin)),
         insolation=insolation)
-    return q_up + heat, cap
+    return q_up + heat, cap, seen
 
 
 def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mode: int | None = None,
@@ -572,7 +570,10 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mod
     cond = _conduction(layer_grid(cfg), dt, period, cfg.theta)
     scale = np.sqrt(np.pi / period)
     t_frost = fr.point_k(p)
-    q_up, cap = bottom if bottom is not None else _bottom_heat_flow(cases, cfg, sky, t_frost)
+    if bottom is None:
+        q_up, cap, seen = _bottom_heat_flow(cases, cfg, sky, t_frost)
+    else:
+        (q_up, cap), seen = bottom, np.zeros(cases.ti.shape)
     q_geo_nd = q_up * scale / cases.ti
     n = cases.ti.size
     eps = cases.emissivity
@@ -599,7 +600,7 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mod
           mid)
     out["t_frost"] = t_frost
     out["state"] = state
-    out["q_up"], out["seasonal_frost"] = q_up, cap
+    out["q_up"], out["seasonal_frost"], out["seasonal_seen"] = q_up, cap, seen
     return out
 
 
@@ -636,6 +637,30 @@ def _seasonal_cap(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray],
     return out
 
 
+def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str, NDArray]) -> dict[str, NDArray]:
+    """Seasonal mode: the cases whose seasons meet CO2 frost (frost in the output sol, a
+    seasonal cap, or frost in any sol of the sol-mean seasons) are run through KRC's own
+    season loop with the diurnal kernel (:func:`_krc_spinup` with the Sun moving), since the
+    sol-mean seasons cannot hold frost that forms by night and goes by day: its latent heat
+    and the surface held at the frost point each night set the seasonal memory there (docs/
+    thermal.md, *Seasons*). Frost-free seasons keep the sol-mean path (bit for bit)."""
+    hit = (out["frost"] > 0.0).any(axis=1) | (out["seasonal_frost"] > 0.0) | (out["seasonal_seen"] > 0.0)
+    hit |= (out["ts"] <= out["t_frost"][:, None]).any(axis=1)
+    idx = np.flatnonzero(hit)
+    if idx.size == 0:
+        return out
+    sub = _Cases(shape=(idx.size,), ti=cases.ti[idx], albedo=cases.albedo[idx],
+                 emissivity=cases.emissivity[idx], lat=cases.lat[idx], ls=cases.ls[idx], tau=cases.tau[idx],
+                 pressure=cases.pressure[idx], slope=cases.slope[idx], azimuth=cases.azimuth[idx],
+                 sun_dist=None if cases.sun_dist is None else cases.sun_dist[idx],
+                 subsolar_lat=None if cases.subsolar_lat is None else cases.subsolar_lat[idx])
+    _, again = _krc_spinup(sub, cfg, n_step)
+    for key in ("ts", "ta", "down_ir", "frost", "net", "n_sols"):
+        out[key][idx] = again[key]
+    out["converged"][idx] = True  # KRC's own stopping rule (its season test) has run
+    return out
+
+
 #: KRC's fixed-Ls spin-up (``frost/`` README section 2): N5 seasons of DELJUL days; after
 #: the first (up to N3 sols) each season runs 3 sols and extrapolates to its end.
 KRC_SEASONS = 80
@@ -645,7 +670,7 @@ KRC_SEASON_SOLS = 3
 _YEAR_DAYS = 686.9957
 
 
-def krc_extrapolate(y: NDArray, x: float) -> NDArray:
+def krc_extrapolate(y: NDArray, x: float | NDArray) -> NDArray:
     """KRC's EPRED8 on the last three of ``y[..., k, :]`` (axis -2 the sols): the asymptotic
     exponential ``y3 + d2 / (1/r - 1) (1 - r^x)`` with ``r = d2 / d1`` in (0, 1), else linear.
 
@@ -682,32 +707,48 @@ def krc_season_pressure(ls_deg: ArrayLike, pressure_pa: ArrayLike) -> NDArray:
 
 
 def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[str, NDArray], dict[str, NDArray]]:
-    """KRC's fixed-Ls season loop (``FrostConfig(start="krc")``, KRC tseas8.f/tlats8.f).
+    """KRC's season loop (``FrostConfig(start="krc")``, KRC tseas8.f/tlats8.f).
 
-    The Sun stays at the target while the date, and with it the Viking-Lander pressure (the
-    atmosphere's mass, opacity and saturation point), runs through the 80 seasons of 17.17
-    days that end at the target date. The first season starts as the default spin-up (up to
-    15 sols); every later one marches 3 sols plainly from the state extrapolated from the
-    season before (KRC's EPRED8 on the layers, Ts, Ta and frost, to the season's end, layers
-    no colder than the frost point, Ta no colder than 20 K under saturation), and the last
-    season's third sol is the output, as KRC's. Returns the sunlight and kernel output."""
+    The date, and with it the Viking-Lander pressure (the atmosphere's mass, opacity and
+    saturation point), runs through the 80 seasons of 17.17 days that end at the target date;
+    in fixed-Ls mode the Sun stays at the target (KRC's LPORB = F), in seasonal mode it
+    follows the date (LPORB = T: each season's Ls, declination and distance) and the column
+    is KRC's whole one (``seasonal_bottom_skin``, insulated). The first season starts as the
+    default spin-up (up to 15 sols); every later one marches 3 sols plainly from the state
+    extrapolated from the season before (KRC's EPRED8 on the layers, Ts, Ta and frost, to the
+    season's end, layers no colder than the frost point, Ta no colder than 20 K under
+    saturation), and the last season's third sol is the output, as KRC's. Returns the
+    sunlight and kernel output."""
     hours = 24.0 * (np.arange(n_step) + 0.5) / n_step
     sols = KRC_SEASON_DAYS * 86400.0 / float(cfg.period_s)
     pressure = krc_season_pressure(cases.ls, cases.pressure)
+    moving = cfg.spinup == "seasonal"
+    run = cfg
+    if moving:
+        years = -(KRC_SEASONS - 1 - np.arange(KRC_SEASONS)) * KRC_SEASON_DAYS / _YEAR_DAYS
+        season_ls = np.mod(_orbit.ls_from_year_fraction(years, cases.ls[:, None]), 360.0)
+        run = dataclasses.replace(cfg, spinup="fixed-ls", bottom_skin=max(cfg.bottom_skin, cfg.seasonal_bottom_skin))
 
     def season(j: int) -> tuple[_Cases, dict[str, NDArray]]:
         c = dataclasses.replace(cases, pressure=np.ascontiguousarray(pressure[:, j]))
-        return c, _sunlight(c, hours, cfg)
+        if moving and j < KRC_SEASONS - 1:
+            c = dataclasses.replace(c, ls=np.ascontiguousarray(season_ls[:, j]), sun_dist=None, subsolar_lat=None)
+        return c, _sunlight(c, hours, run)
 
     c, sun = season(0)
-    out = _march_cases(c, dataclasses.replace(cfg, max_sols=KRC_FIRST_SEASON_SOLS), sun, MODE_EQUILIBRIUM)
+    out = _march_cases(c, dataclasses.replace(run, max_sols=KRC_FIRST_SEASON_SOLS), sun, MODE_EQUILIBRIUM)
     state = out["state"]
     n_lay = state.shape[1] - 3
+    # Fixed-Ls: 3 sols a season (KRC's test stops there when nothing moves); seasonal: KRC's
+    # test, 3 to 15 sols (the forcing jumps with every season's date).
+    n_max = KRC_FIRST_SEASON_SOLS if moving else KRC_SEASON_SOLS
     for j in range(1, KRC_SEASONS):
         c, sun = season(j)
-        mid = np.zeros((cases.ti.size, KRC_SEASON_SOLS + 1, state.shape[1]))
-        out = _march_cases(c, dataclasses.replace(cfg, max_sols=KRC_SEASON_SOLS), sun, MODE_SEASON, state, mid)
-        state = krc_extrapolate(mid, sols - KRC_SEASON_SOLS)
+        mid = np.zeros((cases.ti.size, n_max + 1, state.shape[1]))
+        out = _march_cases(c, dataclasses.replace(run, max_sols=n_max), sun, MODE_SEASON, state, mid)
+        done = out["n_sols"]
+        last3 = np.take_along_axis(mid, (done[:, None] + np.arange(-2, 1))[:, :, None], axis=1)
+        state = krc_extrapolate(last3, (sols - done)[:, None])
         if cfg.frost.enabled:
             tf = cfg.frost.point_k(c.pressure)[:, None]
             state[:, :n_lay + 1] = np.maximum(state[:, :n_lay + 1], tf)
@@ -740,6 +781,7 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
         out = _march_cases(cases, cfg, sun)
         if cfg.spinup == "seasonal" and cfg.frost.enabled:
             out = _seasonal_cap(cases, cfg, sun, out)
+            out = _frost_seasons(cases, cfg, n_step, out)
     curve = cases.shape + (n_step,)
     return DiurnalSolution(
         hours=24.0 * (np.arange(n_step) + 1.0) / n_step,

@@ -142,10 +142,11 @@ def _sol_step(T, ts, mass, s, b, kk_fac, h, d, c, tf, frost_on, latent_dt, e, f)
 
 
 @numba.njit(cache=True, fastmath=False, parallel=True)
-def _march_krc_seasons(src, loss, surf_k, h, d, t_frost, frost_on, latent, sol_s, heat_out, frost_out):
+def _march_krc_seasons(src, loss, surf_k, h, d, t_frost, frost_on, latent, sol_s, heat_out, frost_out, seen_out):
     """KRC's season loop on the sol-mean column: season j holds the forcing of its date, runs
     sols of one implicit step until KRC's convergence test passes (3 to 15 sols), then every
-    layer (and the frost) is extrapolated to the season's end from its last three midnights."""
+    layer (and the frost) is extrapolated to the season's end from its last three midnights.
+    ``seen_out``: the most frost any sol of the run ended with (kg m^-2)."""
     n_case, n_d = src.shape
     n_lay = h.shape[0]
     fp_total = KRC_DELJUL_DAYS * 86400.0 / sol_s  # sols in a season
@@ -161,6 +162,7 @@ def _march_krc_seasons(src, loss, surf_k, h, d, t_frost, frost_on, latent, sol_s
         T = np.full(n_lay, max(t0, 50.0))
         ts = T[0]
         mass = 0.0
+        seen = 0.0
         e = np.empty(n_lay)
         f = np.empty(n_lay)
         mids = np.empty((KRC_MAX_SOLS + 1, n_lay))
@@ -178,6 +180,7 @@ def _march_krc_seasons(src, loss, surf_k, h, d, t_frost, frost_on, latent, sol_s
                 ts, mass = _sol_step(T, ts, mass, s, b, kk_fac, h, d, c, tf, frost_on, latent_dt, e, f)
                 mids[jj, :] = T
                 frost_mid[jj] = mass
+                seen = max(seen, mass)
                 n_sol = jj
                 dtm = 0.0
                 for i in range(n_lay):
@@ -202,13 +205,16 @@ def _march_krc_seasons(src, loss, surf_k, h, d, t_frost, frost_on, latent, sol_s
                 mass = _epred(frost_mid[n_sol - 2], frost_mid[n_sol - 1], frost_mid[n_sol], fp, 0.0, 9999.0)
         heat_out[ic] = kk_fac * (T[0] - ts)  # the last sol's heat flow up into the surface, W m^-2
         frost_out[ic] = mass
+        seen_out[ic] = seen
 
 
 def seasonal_heat_flow(*, ti, albedo, emissivity, lat_deg, ls_deg, tau, pressure_pa, slope_deg,
                        slope_azimuth_deg, sky, t_frost, frost_on, latent, atm, period_s, grid,
-                       insolation) -> tuple[NDArray, NDArray]:
-    """Heat flow from below into the surface at the target date (W m^-2, > 0 upward) and the
-    seasonal frost on the ground then (kg m^-2), for flat arrays of cases.
+                       insolation) -> tuple[NDArray, NDArray, NDArray]:
+    """Heat flow from below into the surface at the target date (W m^-2, > 0 upward), the
+    seasonal frost on the ground then (kg m^-2), and the most frost any sol of the seasons
+    ended with (kg m^-2: > 0 where the sol-mean seasons reach the frost point), for flat
+    arrays of cases.
 
     ``grid`` is KRC's seasonal layer grid in diurnal skin depths; ``insolation`` is
     :func:`gisslip.thermal.model.insolation` (passed in to keep the modules one-way).
@@ -229,6 +235,7 @@ def seasonal_heat_flow(*, ti, albedo, emissivity, lat_deg, ls_deg, tau, pressure
     d[1:] = np.diff(grid.centre)
     heat = np.empty(ti.size)
     frost = np.empty(ti.size)
+    seen = np.empty(ti.size)
     _march_krc_seasons(np.ascontiguousarray(src), np.ascontiguousarray(loss), surf_k, grid.thickness, d,
-                       t_frost, bool(frost_on), float(latent), float(period_s), heat, frost)
-    return heat, frost
+                       t_frost, bool(frost_on), float(latent), float(period_s), heat, frost, seen)
+    return heat, frost, seen
