@@ -532,11 +532,11 @@ def _bottom_heat_flow(cases: _Cases, cfg: ThermalConfig, sky: NDArray,
                       t_frost: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """Heat flow into the bottom of each diurnal column, W m^-2: the geothermal flux, plus in
     seasonal mode the heat flow the seasons leave (:mod:`gisslip.thermal.seasons`); the
-    seasonal CO2 frost on the ground at the target date and the most frost the sol-mean
-    seasons had (kg m^-2, 0 in fixed-Ls mode)."""
+    seasonal CO2 frost on the ground at the target date (kg m^-2, 0 in fixed-Ls mode) and the
+    sol-mean seasons' closest approach to the frost point (K, infinite in fixed-Ls mode)."""
     q_up = np.full(cases.ti.shape, cfg.geothermal_flux_wm2)
     if cfg.spinup != "seasonal":
-        return q_up, np.zeros(cases.ti.shape), np.zeros(cases.ti.shape)
+        return q_up, np.zeros(cases.ti.shape), np.full(cases.ti.shape, np.inf)
     fr = cfg.frost
     heat, cap, seen = seasonal_heat_flow(
         ti=cases.ti, albedo=cases.albedo, emissivity=cases.emissivity, lat_deg=cases.lat,
@@ -573,7 +573,7 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mod
     if bottom is None:
         q_up, cap, seen = _bottom_heat_flow(cases, cfg, sky, t_frost)
     else:
-        (q_up, cap), seen = bottom, np.zeros(cases.ti.shape)
+        (q_up, cap), seen = bottom, np.full(cases.ti.shape, np.inf)
     q_geo_nd = q_up * scale / cases.ti
     n = cases.ti.size
     eps = cases.emissivity
@@ -644,7 +644,7 @@ def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str
     sol-mean seasons cannot hold frost that forms by night and goes by day: its latent heat
     and the surface held at the frost point each night set the seasonal memory there (docs/
     thermal.md, *Seasons*). Frost-free seasons keep the sol-mean path (bit for bit)."""
-    hit = (out["frost"] > 0.0).any(axis=1) | (out["seasonal_frost"] > 0.0) | (out["seasonal_seen"] > 0.0)
+    hit = (out["frost"] > 0.0).any(axis=1) | (out["seasonal_frost"] > 0.0) | (out["seasonal_seen"] < FROST_SEASON_MARGIN_K)
     hit |= (out["ts"] <= out["t_frost"][:, None]).any(axis=1)
     idx = np.flatnonzero(hit)
     if idx.size == 0:
@@ -667,6 +667,11 @@ KRC_SEASONS = 80
 KRC_SEASON_DAYS = 17.174822
 KRC_FIRST_SEASON_SOLS = 15
 KRC_SEASON_SOLS = 3
+#: Seasonal mode's KRC loop steps the seasons before the last with 1/KRC_COARSE of the steps.
+KRC_COARSE = 4
+#: Seasonal mode takes KRC's diurnal season loop where the sol-mean seasons come this close
+#: to the frost point (K) in the last Mars year.
+FROST_SEASON_MARGIN_K = 20.0
 _YEAR_DAYS = 686.9957
 
 
@@ -719,33 +724,37 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[st
     season's end, layers no colder than the frost point, Ta no colder than 20 K under
     saturation), and the last season's third sol is the output, as KRC's. Returns the
     sunlight and kernel output."""
-    hours = 24.0 * (np.arange(n_step) + 0.5) / n_step
     sols = KRC_SEASON_DAYS * 86400.0 / float(cfg.period_s)
     pressure = krc_season_pressure(cases.ls, cases.pressure)
     moving = cfg.spinup == "seasonal"
     run = cfg
+    coarse = cfg
     if moving:
         years = -(KRC_SEASONS - 1 - np.arange(KRC_SEASONS)) * KRC_SEASON_DAYS / _YEAR_DAYS
         season_ls = np.mod(_orbit.ls_from_year_fraction(years, cases.ls[:, None]), 360.0)
         run = dataclasses.replace(cfg, spinup="fixed-ls", bottom_skin=max(cfg.bottom_skin, cfg.seasonal_bottom_skin))
+        # the seasons before the last carry only the memory: a quarter of the steps
+        coarse = dataclasses.replace(run, steps_per_sol=max(n_step // KRC_COARSE, 24))
 
-    def season(j: int) -> tuple[_Cases, dict[str, NDArray]]:
+    def season(j: int) -> tuple[_Cases, dict[str, NDArray], ThermalConfig]:
         c = dataclasses.replace(cases, pressure=np.ascontiguousarray(pressure[:, j]))
+        cj = run if j == KRC_SEASONS - 1 else coarse
         if moving and j < KRC_SEASONS - 1:
             c = dataclasses.replace(c, ls=np.ascontiguousarray(season_ls[:, j]), sun_dist=None, subsolar_lat=None)
-        return c, _sunlight(c, hours, run)
+        k = int(cj.steps_per_sol)
+        return c, _sunlight(c, 24.0 * (np.arange(k) + 0.5) / k, cj), cj
 
-    c, sun = season(0)
-    out = _march_cases(c, dataclasses.replace(run, max_sols=KRC_FIRST_SEASON_SOLS), sun, MODE_EQUILIBRIUM)
+    c, sun, cj = season(0)
+    out = _march_cases(c, dataclasses.replace(cj, max_sols=KRC_FIRST_SEASON_SOLS), sun, MODE_EQUILIBRIUM)
     state = out["state"]
     n_lay = state.shape[1] - 3
     # Fixed-Ls: 3 sols a season (KRC's test stops there when nothing moves); seasonal: KRC's
     # test, 3 to 15 sols (the forcing jumps with every season's date).
     n_max = KRC_FIRST_SEASON_SOLS if moving else KRC_SEASON_SOLS
     for j in range(1, KRC_SEASONS):
-        c, sun = season(j)
+        c, sun, cj = season(j)
         mid = np.zeros((cases.ti.size, n_max + 1, state.shape[1]))
-        out = _march_cases(c, dataclasses.replace(run, max_sols=n_max), sun, MODE_SEASON, state, mid)
+        out = _march_cases(c, dataclasses.replace(cj, max_sols=n_max), sun, MODE_SEASON, state, mid)
         done = out["n_sols"]
         last3 = np.take_along_axis(mid, (done[:, None] + np.arange(-2, 1))[:, :, None], axis=1)
         state = krc_extrapolate(last3, (sols - done)[:, None])

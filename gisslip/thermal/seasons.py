@@ -146,7 +146,8 @@ def _march_krc_seasons(src, loss, surf_k, h, d, t_frost, frost_on, latent, sol_s
     """KRC's season loop on the sol-mean column: season j holds the forcing of its date, runs
     sols of one implicit step until KRC's convergence test passes (3 to 15 sols), then every
     layer (and the frost) is extrapolated to the season's end from its last three midnights.
-    ``seen_out``: the most frost any sol of the run ended with (kg m^-2)."""
+    ``seen_out``: the sol-mean surface's closest approach to the frost point over the last
+    Mars year of the run (K; 0 where frost formed in any sol of the run)."""
     n_case, n_d = src.shape
     n_lay = h.shape[0]
     fp_total = KRC_DELJUL_DAYS * 86400.0 / sol_s  # sols in a season
@@ -163,6 +164,7 @@ def _march_krc_seasons(src, loss, surf_k, h, d, t_frost, frost_on, latent, sol_s
         ts = T[0]
         mass = 0.0
         seen = 0.0
+        close = 1e9
         e = np.empty(n_lay)
         f = np.empty(n_lay)
         mids = np.empty((KRC_MAX_SOLS + 1, n_lay))
@@ -181,6 +183,8 @@ def _march_krc_seasons(src, loss, surf_k, h, d, t_frost, frost_on, latent, sol_s
                 mids[jj, :] = T
                 frost_mid[jj] = mass
                 seen = max(seen, mass)
+                if j > KRC_SEASONS - n_d:
+                    close = min(close, ts - tf)
                 n_sol = jj
                 dtm = 0.0
                 for i in range(n_lay):
@@ -205,16 +209,16 @@ def _march_krc_seasons(src, loss, surf_k, h, d, t_frost, frost_on, latent, sol_s
                 mass = _epred(frost_mid[n_sol - 2], frost_mid[n_sol - 1], frost_mid[n_sol], fp, 0.0, 9999.0)
         heat_out[ic] = kk_fac * (T[0] - ts)  # the last sol's heat flow up into the surface, W m^-2
         frost_out[ic] = mass
-        seen_out[ic] = seen
+        seen_out[ic] = 0.0 if seen > 0.0 else close
 
 
 def seasonal_heat_flow(*, ti, albedo, emissivity, lat_deg, ls_deg, tau, pressure_pa, slope_deg,
                        slope_azimuth_deg, sky, t_frost, frost_on, latent, atm, period_s, grid,
                        insolation) -> tuple[NDArray, NDArray, NDArray]:
     """Heat flow from below into the surface at the target date (W m^-2, > 0 upward), the
-    seasonal frost on the ground then (kg m^-2), and the most frost any sol of the seasons
-    ended with (kg m^-2: > 0 where the sol-mean seasons reach the frost point), for flat
-    arrays of cases.
+    seasonal frost on the ground then (kg m^-2), and the sol-mean surface's closest approach
+    to the frost point over the last Mars year (K, 0 where the sol-mean seasons reach it),
+    for flat arrays of cases.
 
     ``grid`` is KRC's seasonal layer grid in diurnal skin depths; ``insolation`` is
     :func:`gisslip.thermal.model.insolation` (passed in to keep the modules one-way).
