@@ -237,9 +237,19 @@ def test_frost_s45_case_flips_only_below_the_lowest_pressure_of_krcs_last_year()
     assert 0.110 < at_1130[1] < 0.115 and at_1130[2] < at_1130[1]
 
 
-def test_krc_spinup_is_fixed_ls_only():
-    with pytest.raises(InputError, match="krc"):
-        ThermalConfig(spinup="seasonal", frost=FrostConfig(start="krc"))
+def test_krc_season_loop_in_seasonal_mode_moves_the_sun():
+    # FrostConfig(start="krc") in seasonal mode: KRC's loop with the Sun moving through the
+    # 80 seasons (what cases whose seasons meet frost take, model._frost_seasons). At Gale
+    # (no frost) it agrees with the sol-mean seasons to 0.1 K, and both carry the memory a
+    # fixed-Sun run does not (autumn, TI 1000: the ground gives up summer's heat).
+    kw = dict(lat_deg=-4.6, ls_deg=30.0, hours=np.arange(0.0, 24.0, 1.0), tau=0.5, pressure_pa=750.0)
+    ti = np.array([100.0, 1000.0])
+    sol_mean = diurnal_temperature(ti, 0.25, config=SEASONAL, **kw)
+    loop = diurnal_temperature(ti, 0.25, config=replace(SEASONAL, frost=FrostConfig(start="krc")), **kw)
+    fixed_sun = diurnal_temperature(ti, 0.25, config=replace(KRC_SOL, frost=FrostConfig(start="krc")), **kw)
+    rms = lambda a, b: np.sqrt(np.mean((a - b) ** 2, axis=-1))  # noqa: E731
+    assert rms(loop, sol_mean).max() < 0.1  # measured 0.012 and 0.040 K
+    assert rms(loop, fixed_sun)[1] > 1.0
 
 
 def test_frost_config_rejects_an_unknown_start():

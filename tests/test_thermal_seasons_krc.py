@@ -45,17 +45,32 @@ def test_seasonal_mode_matches_krc_on_every_frost_free_case_to_45_degrees(season
 
 
 def test_a_seasonal_cap_is_carried_into_the_output_sol(seasons):
-    # KRC carries its CO2 cap from season to season: under it Ts is 146 K all sol. The
-    # seasonal frost budget hands its cap to the output sol (model._seasonal_cap); before,
-    # the periodic diurnal solve lost it (up to 69 K RMS: ss60, Ls 200, TI 30-400, flat).
+    # KRC carries its CO2 cap from season to season: under it Ts is 146 K all sol. Cases whose
+    # seasons meet frost run KRC's own season loop on the diurnal kernel (model._frost_seasons);
+    # before, the periodic diurnal solve lost the cap (up to 69 K RMS: ss60, Ls 200, TI 30-400,
+    # flat), and the sol-mean seasons' cap ended too early (21 caps over 0.5 K, up to 60 K).
     c = seasons.cases
     cases = load_krc_set(SET, "seasons")[0]
     capped = (cases.ts_max <= 146.0 + 1e-6).to_numpy()
     assert capped.sum() == 230
-    assert (c.rms_k[capped] <= 0.5).sum() >= 209
-    assert c.rms_k[capped].median() < 0.01
-    flat = capped & (cases.case_id.str.startswith("ss60_ls200") & (cases.slope_deg == 0) & (cases.ti <= 200)).to_numpy()
-    assert flat.sum() == 4 and c.rms_k[flat].max() < 0.01
+    assert c.rms_k[capped].max() < 0.01
+    flat = capped & (cases.case_id.str.startswith("ss60_ls200") & (cases.slope_deg == 0) & (cases.ti <= 400)).to_numpy()
+    assert flat.sum() == 5 and c.rms_k[flat].max() < 0.01
+
+
+def test_seasons_that_meet_frost_follow_krcs_season_loop(seasons):
+    # Frost that forms by night and goes by day (its latent heat, the surface held at the
+    # frost point each night) sets the seasonal memory where the seasons meet frost; the
+    # sol-mean seasons cannot hold it. With KRC's loop on the diurnal kernel: frost-free +-60
+    # 33 -> 4 cases over 0.5 K (worst 6.0 -> 0.91 K), frost within the sol 148 -> 24.
+    c = seasons.cases
+    cases = load_krc_set(SET, "seasons")[0]
+    capped = (cases.ts_max <= 146.0 + 1e-6).to_numpy()
+    free60 = ((c.frost_flag == 0) & (c.lat_deg.abs() == 60)).to_numpy()
+    assert free60.sum() == 261 and (c.rms_k[free60] > 0.5).sum() <= 4 and c.rms_k[free60].max() < 1.0
+    part = (c.frost_flag != 0).to_numpy() & ~capped
+    assert part.sum() == 195 and (c.rms_k[part] > 0.5).sum() <= 24 and c.rms_k[part].median() < 0.15
+    assert (c.rms_k > 0.5).sum() <= 28 and c.rms_k.max() < 3.5
 
 
 @pytest.mark.slow

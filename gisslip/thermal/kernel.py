@@ -160,6 +160,7 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
         converged = False
         n_done = 0
         last_day = False
+        krc_done = False
         dtm_prev = -1.0
         for sol in range(max_sols):
             for i in range(n_lay):
@@ -257,8 +258,7 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
                 for i in range(n_lay):
                     dtm += (T[i] - T_start[i]) ** 2
                 dtm = np.sqrt(dtm / (n_lay + 1))
-                if last_day and (dtm <= dtm_prev or dtm <= KRC_DTMAX_K):
-                    break
+                krc_done = last_day and (dtm <= dtm_prev or dtm <= KRC_DTMAX_K)
                 last_day = ((abs(1.0 - dtm / max(dtm_prev, 1e-6)) <= KRC_DDT or dtm <= KRC_DTMAX_K)
                             and n_done >= 2)
                 dtm_prev = dtm
@@ -290,6 +290,8 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
             converged = dmax < tol and corr < tol and mass_ok  # of the sol just computed
             if converged and mode != MODE_SEASON:
                 break
+            if krc_done:
+                break  # KRC's season test (MODE_SEASON)
             if sol == max_sols - 1:
                 break
             if plain or (cold_start and (frost_steps > 0 or snow)):

@@ -34,9 +34,10 @@ take hundreds of sols to settle (the column mean and the atmosphere):
 A case is **converged** when, over the sol just computed, every layer changed by less than
 ``tol_k`` from midnight to midnight, and both corrections above are below ``tol_k``; that sol
 is the output. Cases are independent and run in parallel (numba ``prange``); each stops as
-soon as it converges. (``FrostConfig(start="krc")`` instead follows KRC's own fixed-Ls
-season loop, :func:`krc_season_pressure`; it exists to compare with KRC where frost makes
-the periodic state ambiguous.)
+soon as it converges. (``FrostConfig(start="krc")`` instead follows KRC's own season loop,
+:func:`krc_season_pressure`; in fixed-Ls mode it exists to compare with KRC where frost
+makes the periodic state ambiguous. In seasonal mode the cases whose seasons meet frost
+always take it, with the Sun moving: ``_frost_seasons``.)
 
 Examples
 --------
@@ -639,12 +640,14 @@ def _seasonal_cap(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray],
 
 def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str, NDArray]) -> dict[str, NDArray]:
     """Seasonal mode: the cases whose seasons meet CO2 frost (frost in the output sol, a
-    seasonal cap, or frost in any sol of the sol-mean seasons) are run through KRC's own
+    seasonal cap, or sol-mean seasons within ``FROST_SEASON_MARGIN_K`` of the frost point
+    in the last Mars year, where a night reaches it) are run through KRC's own
     season loop with the diurnal kernel (:func:`_krc_spinup` with the Sun moving), since the
     sol-mean seasons cannot hold frost that forms by night and goes by day: its latent heat
     and the surface held at the frost point each night set the seasonal memory there (docs/
     thermal.md, *Seasons*). Frost-free seasons keep the sol-mean path (bit for bit)."""
-    hit = (out["frost"] > 0.0).any(axis=1) | (out["seasonal_frost"] > 0.0) | (out["seasonal_seen"] < FROST_SEASON_MARGIN_K)
+    hit = (out["frost"] > 0.0).any(axis=1) | (out["seasonal_frost"] > 0.0)
+    hit |= out["seasonal_seen"] < FROST_SEASON_MARGIN_K
     hit |= (out["ts"] <= out["t_frost"][:, None]).any(axis=1)
     idx = np.flatnonzero(hit)
     if idx.size == 0:
@@ -655,9 +658,8 @@ def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str
                  sun_dist=None if cases.sun_dist is None else cases.sun_dist[idx],
                  subsolar_lat=None if cases.subsolar_lat is None else cases.subsolar_lat[idx])
     _, again = _krc_spinup(sub, cfg, n_step)
-    for key in ("ts", "ta", "down_ir", "frost", "net", "n_sols"):
+    for key in ("ts", "ta", "down_ir", "frost", "net", "n_sols", "converged"):
         out[key][idx] = again[key]
-    out["converged"][idx] = True  # KRC's own stopping rule (its season test) has run
     return out
 
 
@@ -763,6 +765,8 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[st
             state[:, :n_lay + 1] = np.maximum(state[:, :n_lay + 1], tf)
             state[:, n_lay + 1] = np.maximum(state[:, n_lay + 1], atmosphere_saturation_k(c.pressure) - 20.0)
         state[:, n_lay + 2] = np.clip(state[:, n_lay + 2], 0.0, 9999.0)
+    if moving:
+        out["converged"][:] = True  # KRC's season test has run: a season's sol is not a periodic state
     return sun, out
 
 
