@@ -246,7 +246,8 @@ def test_krc_season_loop_in_seasonal_mode_moves_the_sun():
     ti = np.array([100.0, 1000.0])
     sol_mean = diurnal_temperature(ti, 0.25, config=SEASONAL, **kw)
     loop = diurnal_temperature(ti, 0.25, config=replace(SEASONAL, frost=FrostConfig(start="krc")), **kw)
-    fixed_sun = diurnal_temperature(ti, 0.25, config=replace(KRC_SOL, frost=FrostConfig(start="krc")), **kw)
+    with pytest.warns(FitWarning, match="periodic state"):  # a fixed-Ls KRC season's sol is not periodic
+        fixed_sun = diurnal_temperature(ti, 0.25, config=replace(KRC_SOL, frost=FrostConfig(start="krc")), **kw)
     rms = lambda a, b: np.sqrt(np.mean((a - b) ** 2, axis=-1))  # noqa: E731
     assert rms(loop, sol_mean).max() < 0.1  # measured 0.012 and 0.040 K
     assert rms(loop, fixed_sun)[1] > 1.0
