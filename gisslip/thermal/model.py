@@ -34,9 +34,10 @@ take hundreds of sols to settle (the column mean and the atmosphere):
 A case is **converged** when, over the sol just computed, every layer changed by less than
 ``tol_k`` from midnight to midnight, and both corrections above are below ``tol_k``; that sol
 is the output. Cases are independent and run in parallel (numba ``prange``); each stops as
-soon as it converges. (``FrostConfig(start="krc")`` instead follows KRC's own fixed-Ls
-season loop, :func:`krc_season_pressure`; it exists to compare with KRC where frost makes
-the periodic state ambiguous.)
+soon as it converges. (``FrostConfig(start="krc")`` instead follows KRC's own season loop,
+:func:`krc_season_pressure`; in fixed-Ls mode it exists to compare with KRC where frost
+makes the periodic state ambiguous. In seasonal mode the cases whose seasons meet frost
+always take it, with the Sun moving: ``_frost_seasons``.)
 
 Examples
 --------
@@ -195,9 +196,6 @@ class ThermalConfig:
         if not self.layer_growth >= 1.0:
             raise InputError(f"expected >= 1, found {self.layer_growth!r}", source="ThermalConfig",
                              field="layer_growth")
-        if self.spinup == "seasonal" and self.frost.start == "krc":
-            raise InputError("FrostConfig(start='krc') is KRC's fixed-Ls spin-up; it does not combine "
-                             "with spinup='seasonal'", source="ThermalConfig", field="spinup")
         if int(self.steps_per_sol) < 24 or int(self.max_sols) < 2:
             raise InputError("expected steps_per_sol >= 24 and max_sols >= 2",
                              source="ThermalConfig", field="steps_per_sol")
@@ -532,22 +530,23 @@ def _conduction(grid: LayerGrid, dt: float, period: float, theta: float) -> _Con
 
 
 def _bottom_heat_flow(cases: _Cases, cfg: ThermalConfig, sky: NDArray,
-                      t_frost: NDArray) -> tuple[NDArray, NDArray]:
+                      t_frost: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """Heat flow into the bottom of each diurnal column, W m^-2: the geothermal flux, plus in
-    seasonal mode the heat flow the seasons leave (:mod:`gisslip.thermal.seasons`); and the
-    seasonal CO2 frost on the ground at the target date (kg m^-2, 0 in fixed-Ls mode)."""
+    seasonal mode the heat flow the seasons leave (:mod:`gisslip.thermal.seasons`); the
+    seasonal CO2 frost on the ground at the target date (kg m^-2, 0 in fixed-Ls mode) and the
+    sol-mean seasons' closest approach to the frost point (K, infinite in fixed-Ls mode)."""
     q_up = np.full(cases.ti.shape, cfg.geothermal_flux_wm2)
     if cfg.spinup != "seasonal":
-        return q_up, np.zeros(cases.ti.shape)
+        return q_up, np.zeros(cases.ti.shape), np.full(cases.ti.shape, np.inf)
     fr = cfg.frost
-    heat, cap = seasonal_heat_flow(
+    heat, cap, seen = seasonal_heat_flow(
         ti=cases.ti, albedo=cases.albedo, emissivity=cases.emissivity, lat_deg=cases.lat,
         ls_deg=cases.ls, tau=cases.tau, pressure_pa=cases.pressure, slope_deg=cases.slope,
         slope_azimuth_deg=cases.azimuth, sky=sky, t_frost=t_frost, frost_on=fr.enabled,
         latent=fr.latent_heat_j_kg, atm=cfg.atmosphere, period_s=float(cfg.period_s),
         grid=layer_grid(dataclasses.replace(cfg, bottom_skin=cfg.seasonal_bottom_skin)),
         insolation=insolation)
-    return q_up + heat, cap
+    return q_up + heat, cap, seen
 
 
 def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mode: int | None = None,
@@ -572,7 +571,10 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mod
     cond = _conduction(layer_grid(cfg), dt, period, cfg.theta)
     scale = np.sqrt(np.pi / period)
     t_frost = fr.point_k(p)
-    q_up, cap = bottom if bottom is not None else _bottom_heat_flow(cases, cfg, sky, t_frost)
+    if bottom is None:
+        q_up, cap, seen = _bottom_heat_flow(cases, cfg, sky, t_frost)
+    else:
+        (q_up, cap), seen = bottom, np.full(cases.ti.shape, np.inf)
     q_geo_nd = q_up * scale / cases.ti
     n = cases.ti.size
     eps = cases.emissivity
@@ -599,7 +601,7 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mod
           mid)
     out["t_frost"] = t_frost
     out["state"] = state
-    out["q_up"], out["seasonal_frost"] = q_up, cap
+    out["q_up"], out["seasonal_frost"], out["seasonal_seen"] = q_up, cap, seen
     return out
 
 
@@ -636,16 +638,46 @@ def _seasonal_cap(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray],
     return out
 
 
+def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str, NDArray]) -> dict[str, NDArray]:
+    """Seasonal mode: the cases whose seasons meet CO2 frost (frost in the output sol, a
+    seasonal cap, or sol-mean seasons within ``FROST_SEASON_MARGIN_K`` of the frost point
+    in the last Mars year, where a night reaches it) are run through KRC's own
+    season loop with the diurnal kernel (:func:`_krc_spinup` with the Sun moving), since the
+    sol-mean seasons cannot hold frost that forms by night and goes by day: its latent heat
+    and the surface held at the frost point each night set the seasonal memory there (docs/
+    thermal.md, *Seasons*). Frost-free seasons keep the sol-mean path (bit for bit)."""
+    hit = (out["frost"] > 0.0).any(axis=1) | (out["seasonal_frost"] > 0.0)
+    hit |= out["seasonal_seen"] < FROST_SEASON_MARGIN_K
+    hit |= (out["ts"] <= out["t_frost"][:, None]).any(axis=1)
+    idx = np.flatnonzero(hit)
+    if idx.size == 0:
+        return out
+    sub = _Cases(shape=(idx.size,), ti=cases.ti[idx], albedo=cases.albedo[idx],
+                 emissivity=cases.emissivity[idx], lat=cases.lat[idx], ls=cases.ls[idx], tau=cases.tau[idx],
+                 pressure=cases.pressure[idx], slope=cases.slope[idx], azimuth=cases.azimuth[idx],
+                 sun_dist=None if cases.sun_dist is None else cases.sun_dist[idx],
+                 subsolar_lat=None if cases.subsolar_lat is None else cases.subsolar_lat[idx])
+    _, again = _krc_spinup(sub, cfg, n_step)
+    for key in ("ts", "ta", "down_ir", "frost", "net", "n_sols", "converged"):
+        out[key][idx] = again[key]
+    return out
+
+
 #: KRC's fixed-Ls spin-up (``frost/`` README section 2): N5 seasons of DELJUL days; after
 #: the first (up to N3 sols) each season runs 3 sols and extrapolates to its end.
 KRC_SEASONS = 80
 KRC_SEASON_DAYS = 17.174822
 KRC_FIRST_SEASON_SOLS = 15
 KRC_SEASON_SOLS = 3
+#: Seasonal mode's KRC loop steps the seasons before the last with 1/KRC_COARSE of the steps.
+KRC_COARSE = 4
+#: Seasonal mode takes KRC's diurnal season loop where the sol-mean seasons come this close
+#: to the frost point (K) in the last Mars year.
+FROST_SEASON_MARGIN_K = 20.0
 _YEAR_DAYS = 686.9957
 
 
-def krc_extrapolate(y: NDArray, x: float) -> NDArray:
+def krc_extrapolate(y: NDArray, x: float | NDArray) -> NDArray:
     """KRC's EPRED8 on the last three of ``y[..., k, :]`` (axis -2 the sols): the asymptotic
     exponential ``y3 + d2 / (1/r - 1) (1 - r^x)`` with ``r = d2 / d1`` in (0, 1), else linear.
 
@@ -682,37 +714,59 @@ def krc_season_pressure(ls_deg: ArrayLike, pressure_pa: ArrayLike) -> NDArray:
 
 
 def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[str, NDArray], dict[str, NDArray]]:
-    """KRC's fixed-Ls season loop (``FrostConfig(start="krc")``, KRC tseas8.f/tlats8.f).
+    """KRC's season loop (``FrostConfig(start="krc")``, KRC tseas8.f/tlats8.f).
 
-    The Sun stays at the target while the date, and with it the Viking-Lander pressure (the
-    atmosphere's mass, opacity and saturation point), runs through the 80 seasons of 17.17
-    days that end at the target date. The first season starts as the default spin-up (up to
-    15 sols); every later one marches 3 sols plainly from the state extrapolated from the
-    season before (KRC's EPRED8 on the layers, Ts, Ta and frost, to the season's end, layers
-    no colder than the frost point, Ta no colder than 20 K under saturation), and the last
-    season's third sol is the output, as KRC's. Returns the sunlight and kernel output."""
-    hours = 24.0 * (np.arange(n_step) + 0.5) / n_step
+    The date, and with it the Viking-Lander pressure (the atmosphere's mass, opacity and
+    saturation point), runs through the 80 seasons of 17.17 days that end at the target date;
+    in fixed-Ls mode the Sun stays at the target (KRC's LPORB = F), in seasonal mode it
+    follows the date (LPORB = T: each season's Ls, declination and distance) and the column
+    is KRC's whole one (``seasonal_bottom_skin``, insulated). The first season starts as the
+    default spin-up (up to 15 sols); every later one marches 3 sols plainly from the state
+    extrapolated from the season before (KRC's EPRED8 on the layers, Ts, Ta and frost, to the
+    season's end, layers no colder than the frost point, Ta no colder than 20 K under
+    saturation), and the last season's third sol is the output, as KRC's. Returns the
+    sunlight and kernel output."""
     sols = KRC_SEASON_DAYS * 86400.0 / float(cfg.period_s)
     pressure = krc_season_pressure(cases.ls, cases.pressure)
+    moving = cfg.spinup == "seasonal"
+    run = cfg
+    coarse = cfg
+    if moving:
+        years = -(KRC_SEASONS - 1 - np.arange(KRC_SEASONS)) * KRC_SEASON_DAYS / _YEAR_DAYS
+        season_ls = np.mod(_orbit.ls_from_year_fraction(years, cases.ls[:, None]), 360.0)
+        run = dataclasses.replace(cfg, spinup="fixed-ls", bottom_skin=max(cfg.bottom_skin, cfg.seasonal_bottom_skin))
+        # the seasons before the last carry only the memory: a quarter of the steps
+        coarse = dataclasses.replace(run, steps_per_sol=max(n_step // KRC_COARSE, 24))
 
-    def season(j: int) -> tuple[_Cases, dict[str, NDArray]]:
+    def season(j: int) -> tuple[_Cases, dict[str, NDArray], ThermalConfig]:
         c = dataclasses.replace(cases, pressure=np.ascontiguousarray(pressure[:, j]))
-        return c, _sunlight(c, hours, cfg)
+        cj = run if j == KRC_SEASONS - 1 else coarse
+        if moving and j < KRC_SEASONS - 1:
+            c = dataclasses.replace(c, ls=np.ascontiguousarray(season_ls[:, j]), sun_dist=None, subsolar_lat=None)
+        k = int(cj.steps_per_sol)
+        return c, _sunlight(c, 24.0 * (np.arange(k) + 0.5) / k, cj), cj
 
-    c, sun = season(0)
-    out = _march_cases(c, dataclasses.replace(cfg, max_sols=KRC_FIRST_SEASON_SOLS), sun, MODE_EQUILIBRIUM)
+    c, sun, cj = season(0)
+    out = _march_cases(c, dataclasses.replace(cj, max_sols=KRC_FIRST_SEASON_SOLS), sun, MODE_EQUILIBRIUM)
     state = out["state"]
     n_lay = state.shape[1] - 3
+    # Fixed-Ls: 3 sols a season (KRC's test stops there when nothing moves); seasonal: KRC's
+    # test, 3 to 15 sols (the forcing jumps with every season's date).
+    n_max = KRC_FIRST_SEASON_SOLS if moving else KRC_SEASON_SOLS
     for j in range(1, KRC_SEASONS):
-        c, sun = season(j)
-        mid = np.zeros((cases.ti.size, KRC_SEASON_SOLS + 1, state.shape[1]))
-        out = _march_cases(c, dataclasses.replace(cfg, max_sols=KRC_SEASON_SOLS), sun, MODE_SEASON, state, mid)
-        state = krc_extrapolate(mid, sols - KRC_SEASON_SOLS)
+        c, sun, cj = season(j)
+        mid = np.zeros((cases.ti.size, n_max + 1, state.shape[1]))
+        out = _march_cases(c, dataclasses.replace(cj, max_sols=n_max), sun, MODE_SEASON, state, mid)
+        done = out["n_sols"]
+        last3 = np.take_along_axis(mid, (done[:, None] + np.arange(-2, 1))[:, :, None], axis=1)
+        state = krc_extrapolate(last3, (sols - done)[:, None])
         if cfg.frost.enabled:
             tf = cfg.frost.point_k(c.pressure)[:, None]
             state[:, :n_lay + 1] = np.maximum(state[:, :n_lay + 1], tf)
             state[:, n_lay + 1] = np.maximum(state[:, n_lay + 1], atmosphere_saturation_k(c.pressure) - 20.0)
         state[:, n_lay + 2] = np.clip(state[:, n_lay + 2], 0.0, 9999.0)
+    if moving:
+        out["converged"][:] = True  # KRC's season test has run: a season's sol is not a periodic state
     return sun, out
 
 
@@ -740,6 +794,7 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
         out = _march_cases(cases, cfg, sun)
         if cfg.spinup == "seasonal" and cfg.frost.enabled:
             out = _seasonal_cap(cases, cfg, sun, out)
+            out = _frost_seasons(cases, cfg, n_step, out)
     curve = cases.shape + (n_step,)
     return DiurnalSolution(
         hours=24.0 * (np.arange(n_step) + 1.0) / n_step,
