@@ -76,15 +76,12 @@ def test_seasons_that_meet_frost_follow_krcs_season_loop(seasons):
     assert (c.rms_k > 0.5).sum() <= 28 and c.rms_k.max() < 3.5
 
 
-@pytest.mark.slow
-@pytest.mark.timeout(1800)
-def test_ti_recovered_from_krc_seasonal_curves_at_every_latitude(tmp_path):
-    # Issue 25 item 3: TI 30-2500 from KRC's own curves (all 96 samples, TI and albedo free,
-    # the default table grid; the pipeline's 32 x 12 is 10 % off at TI 30 at +-45), flat
-    # frost-free cases at the solstices of every latitude of the set. Slow: a seasonal table
-    # at a frosty site runs KRC's season loop on most of its 1,920 curves. The profile estimate (fit._profile_estimate)
-    # follows the misfit valley that the joint 3x3 quadratic fell off (it returned a grid
-    # node, up to 26 % off at TI 30-100 in polar summer and 10 % at TI 2500).
+def _ti_errors(tmp_path, keep=lambda lat, ls: True):
+    """|fitted / KRC TI - 1| and the latitude of each flat frost-free solstice case of the set
+    whose (latitude, Ls) ``keep`` takes: TI 30-2500 from KRC's own curves (all 96 samples, TI and
+    albedo free, the default table grid; the pipeline's 32 x 12 is 10 % off at TI 30 at +-45).
+    The profile estimate (fit._profile_estimate) follows the misfit valley that the joint 3x3
+    quadratic fell off (it returned a grid node, up to 26 % off at TI 30-100 in polar summer)."""
     from gisslip.thermal.fit import fit_table
     from gisslip.thermal.table import SiteConditions, build_table
     from gisslip.thermal.validation import krc_frost_config
@@ -95,7 +92,9 @@ def test_ti_recovered_from_krc_seasonal_curves_at_every_latitude(tmp_path):
     cfg = krc_frost_config("soil", SEASONAL)
     sel = ((cases.slope_deg == 0) & (cases.frost_flag == 0) & cases.ls_deg.isin([90, 270])).to_numpy()
     errs, lats = [], []
-    for (lat, _), idx in cases[sel].groupby(["lat_deg", "ls_deg"]).groups.items():
+    for (lat, ls), idx in cases[sel].groupby(["lat_deg", "ls_deg"]).groups.items():
+        if not keep(lat, ls):
+            continue
         c = cases.loc[idx[0]]
         site = SiteConditions(lat_deg=c.lat_deg, ls_deg=c.ls_deg, tau=c.tau, pressure_pa=c.p_surf_pa,
                               emissivity=c.emissivity, sun_dist_au=c.sun_dist_au,
@@ -104,7 +103,25 @@ def test_ti_recovered_from_krc_seasonal_curves_at_every_latitude(tmp_path):
         fit = fit_table(table, hours, ts[np.asarray(idx)], warn=False)
         errs.append(fit.ti / cases.ti[idx].to_numpy() - 1.0)
         lats.append(np.full(len(idx), lat))
-    err, lat = np.abs(np.concatenate(errs)), np.concatenate(lats)
+    return np.abs(np.concatenate(errs)), np.concatenate(lats)
+
+
+@pytest.mark.slow
+def test_ti_recovered_from_krc_seasonal_curves_at_low_latitudes(tmp_path):
+    # Issue 25 item 3 in the suite: the tables of |lat| <= 30 (1-8 s each; a table of a frosty
+    # site runs KRC's season loop on most of its 1,920 curves, 20-60 s each: every latitude is
+    # the krc_full test below)
+    err, lat = _ti_errors(tmp_path, keep=lambda lat, ls: abs(lat) <= 30)
+    assert err.size >= 50 and set(lat) == {-30, -15, 0, 15, 30}
+    assert err.max() < 0.05
+
+
+@pytest.mark.krc_full
+@pytest.mark.timeout(1800)
+def test_ti_recovered_from_krc_seasonal_curves_at_every_latitude(tmp_path):
+    # Issue 25 item 3 whole: ``pytest -m krc_full tests/test_thermal_seasons_krc.py`` (about
+    # 5 minutes of CPU; not in ``make test``, whose budget it would take a third of)
+    err, lat = _ti_errors(tmp_path)
     assert err.size >= 90 and set(lat) == {-60, -45, -30, -15, 0, 15, 30, 45, 60}
     assert err[np.abs(lat) <= 45].max() < 0.05
     # at +-60 in polar summer the TI 30 curves are within 0.04 K of KRC's, yet TI is 6.6 % off:
