@@ -18,7 +18,9 @@ from gisslip.viewer import Viewer
 from gisslip.viewer._synthetic import fit_model, hill_z, make_scene
 from gisslip.viewer.app import LIVE_PEXC
 
-pytestmark = [pytest.mark.browser, pytest.mark.xdist_group("viewer")]
+# the browser tests share one worker (two software-rendering Chromiums at once starve each other);
+# the viewer's other tests are group "viewer", so the two run side by side
+pytestmark = [pytest.mark.browser, pytest.mark.xdist_group("viewer_browser")]
 
 CHROMIUM = os.environ.get("GISSLIP_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-gpu",

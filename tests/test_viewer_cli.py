@@ -67,7 +67,11 @@ def test_cli_prints_one_url_line_serves_and_stops_on_interrupt(scene_dir):
             proc.kill()
             proc.wait()
     with socket.socket() as s:
-        s.bind(("127.0.0.1", port))  # the port is free again
+        # the port is free again for a viewer started anew (asyncio's servers set SO_REUSEADDR,
+        # as this does: a connection the server closed first may sit in TIME_WAIT on the port)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(("127.0.0.1", port))
+        s.listen()
 
 
 def _blocked_from_a_terminal() -> None:

@@ -27,7 +27,7 @@ from gisslip.scene import Scene
 from gisslip.viewer import Viewer
 from gisslip.viewer.slip_change import change_key
 
-pytestmark = [pytest.mark.browser, pytest.mark.xdist_group("viewer")]
+pytestmark = [pytest.mark.browser, pytest.mark.xdist_group("viewer_browser")]
 
 SLIP = "slip_risk_worst: Expected slip"
 

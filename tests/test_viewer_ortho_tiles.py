@@ -24,7 +24,7 @@ from gisslip.viewer._synthetic import hill_z, make_scene
 from gisslip.viewer.drape import NO_DATA_RGB
 from gisslip.viewer.ortho_tiles import decode_png, encode_png
 
-pytestmark = pytest.mark.xdist_group("viewer")
+pytestmark = pytest.mark.xdist_group("viewer_browser")
 
 SIZE, RES, ORTHO_RES = 1024, 1.0, 0.25  # 16 ortho pixels per DTM cell, as a 0.25 m HiRISE ortho over its 1 m DTM
 SCALE = 0.0002  # I/F = DN * SCALE (the label's SCALING_FACTOR, as the band's GDAL scale)
