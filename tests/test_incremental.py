@@ -149,7 +149,10 @@ def test_a_run_with_nothing_new_is_no_update(runs):
 
 def test_a_new_themis_raster_rerenders_the_themis_maps(runs, tmp_path):
     """The THEMIS-gated maps' cache key holds the THEMIS raster (it once held only the model, the
-    DTM and the classes, so a new THEMIS mosaic kept the old maps)."""
+    DTM and the classes): a new mosaic that differs only away from the drives leaves the model
+    as it was, and the maps must still be rendered from the new TI."""
+    from rasterio.features import geometry_mask
+
     _, fresh, _, _ = runs
     scene, run = tmp_path / "scene", tmp_path / "run"
     shutil.copytree(read_index(fresh)["scene"], scene, symlinks=True)
@@ -157,13 +160,19 @@ def test_a_new_themis_raster_rerenders_the_themis_maps(runs, tmp_path):
     themis = scene / "themis_ti.tif"
     with rasterio.open(themis) as src:  # a copy, never the input: the scene's file may be a link
         profile, ti = src.profile, src.read()
+        near = gpd.read_file(scene / "drives.gpkg").to_crs(src.crs).buffer(500.0)
+        far = geometry_mask(near, out_shape=ti.shape[1:], transform=src.transform)
+    assert 0.2 < far.mean() < 0.95
     themis.unlink()
     with rasterio.open(themis, "w", **profile) as dst:
-        dst.write(np.where(np.isfinite(ti), ti * 1.05, ti).astype(ti.dtype))
+        dst.write(np.where(far & np.isfinite(ti) & (ti > 0), ti * 1.05, ti).astype(ti.dtype))
+    model = (run / "models").glob("*themis*.json")
+    models_before = {p.name: p.read_bytes() for p in model}
     with rasterio.open(run / "riskmap_worst.tif") as src:
         before = src.read(1)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        run_chain(scene, run, only=["riskmaps"], log=_quiet)
+        run_chain(scene, run, log=_quiet)  # the whole chain: --only would force the step
+    assert {p.name: p.read_bytes() for p in (run / "models").glob("*themis*.json")} == models_before
     with rasterio.open(run / "riskmap_worst.tif") as src:
         assert not np.array_equal(src.read(1), before, equal_nan=True)
