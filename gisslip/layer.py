@@ -9,8 +9,8 @@ third-party package adds one the same way, in its ``pyproject.toml`` (``docs/plu
     my_kind = "my_package.layers:MyLayer"
 
 The viewer and the GeoPackage export use only this interface (``kind``, ``style``,
-``units``, ``valid_range``, ``read``/``data``, ``sample``, ``zonal``) and never special-case
-a layer kind.
+``units``, ``band_units``, ``band_style``, ``valid_range``, ``read``/``data``, ``sample``,
+``zonal``) and never special-case a layer kind.
 
 This module is the protocol alone and imports neither rasterio nor geopandas. The concrete
 kinds a plugin derives from live in :mod:`gisslip.layer_raster` (``RasterLayer``) and
@@ -269,6 +269,17 @@ class Layer(abc.ABC):
     @abc.abstractmethod
     def zonal(self, polygons: Any, stats: Sequence[str] = ("mean", "std", "min", "max", "count")) -> Any:
         """Statistics of the layer over each polygon, as a DataFrame with one row per polygon."""
+
+    def band_units(self, band: int = 1) -> str:
+        """Units of one band's values: :attr:`units` (a raster's file may name its own per band)."""
+        return self.units
+
+    def band_style(self, band: int = 1) -> Style | None:
+        """The style of one band, when the plugin knows it (None: derive one from the data).
+
+        Band 1 is :attr:`style`; multi-band plugins override this.
+        """
+        return self.style if band == 1 else None
 
     def _resolve_crs(self, declared: Any) -> CRS:
         """The declared CRS, else the override, else the plugin's implied CRS, checked for Mars."""

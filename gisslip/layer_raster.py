@@ -218,17 +218,10 @@ class RasterLayer(Layer):
         """A short identifier of one band (its ``NAME`` tag), when the file has one."""
         return self._band_names[band - 1] if band - 1 < len(self._band_names) else None
 
-    def band_units(self, band: int) -> str:
+    def band_units(self, band: int = 1) -> str:
         """Units of one band: the file's own band unit, else the layer's :attr:`units`."""
         own = self._band_units[band - 1] if band - 1 < len(self._band_units) else None
         return own or self.units
-
-    def band_style(self, band: int) -> Style | None:
-        """The style of one band, when the plugin knows it (None: derive one from the data).
-
-        Band 1 of a single-band layer is :attr:`style`; multi-band plugins override this.
-        """
-        return self.style if band == 1 else None
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:

@@ -11,7 +11,7 @@ import gzip
 import json
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import shapely
@@ -25,6 +25,8 @@ from gisslip.limits import read_csv_capped
 from gisslip.table_checks import numeric_column
 
 __all__ = ["VectorLayer", "TableLayer", "data_suffix"]
+
+_V = TypeVar("_V", bound="VectorLayer")
 
 
 class VectorLayer(Layer):
@@ -67,7 +69,7 @@ class VectorLayer(Layer):
         self._data = frame
 
     @classmethod
-    def from_frame(cls, frame, *, name: str = "layer", style: Style | None = None) -> VectorLayer:
+    def from_frame(cls: type[_V], frame: Any, *, name: str = "layer", style: Style | None = None) -> _V:
         """A layer of this kind around an in-memory GeoDataFrame (validated like a file)."""
         layer = cls(Path(f"<memory:{name}>"), name=name, style=style)
         frame = frame.set_crs(ensure_mars(frame.crs, source=name), allow_override=True)
@@ -114,10 +116,23 @@ class VectorLayer(Layer):
 
     def to_crs(self, crs: Any) -> VectorLayer:
         """A copy of this layer with its features in another Mars CRS."""
-        crs = ensure_mars(crs, source=self.name)
+        return self.with_frame(self._data.to_crs(ensure_mars(crs, source=self.name)))
+
+    def with_frame(self: _V, frame: Any) -> _V:
+        """A copy of this layer (its path, name, style and options) holding ``frame`` instead of
+        its features: a frame derived from :attr:`data` (reprojected, columns added), not checked again.
+
+        >>> import geopandas as gpd, shapely
+        >>> from gisslip.crs import DEFAULT_PROJECTED
+        >>> frame = gpd.GeoDataFrame({"n": [1]}, geometry=[shapely.Point(0, 0)], crs=DEFAULT_PROJECTED)
+        >>> layer = VectorLayer.from_frame(frame, name="p")
+        >>> moved = layer.with_frame(frame.assign(n=[2]))
+        >>> moved.name, int(moved.data["n"][0]), int(layer.data["n"][0])
+        ('p', 2, 1)
+        """
         clone = object.__new__(type(self))
         clone.__dict__.update(self.__dict__)
-        clone._data = self._data.to_crs(crs)
+        clone._data = frame
         return clone
 
     def sample(self, points: Any):

@@ -69,7 +69,7 @@ def _thumbnail_png(layer: Any, band: int) -> bytes:
     scale = min(1.0, THUMBNAIL_PX / max(rows, cols))
     shape = (max(1, round(rows * scale)), max(1, round(cols * scale)))
     values = layer.read(band=band, out_shape=shape)
-    style = layer.band_style(band) if hasattr(layer, "band_style") else None
+    style = layer.band_style(band)
     style = style or layer.style
     x0, y0, x1, y1 = layer.bounds
     fig, ax = plt.subplots(figsize=(4.2, 4.2 * shape[0] / shape[1] + 0.3), dpi=80)

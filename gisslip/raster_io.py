@@ -22,11 +22,14 @@ def unreadable_raster_errors() -> tuple[type[BaseException], ...]:
     """What rasterio raises for a file it cannot read: I/O and GDAL errors, a malformed CRS, non-UTF-8 metadata.
 
     Catch these (and only these) to turn a damaged raster into an :class:`~gisslip.errors.InputError`.
+    Only rasterio's public exceptions: its dataset calls (``open``, ``read``, a warp) turn GDAL's own
+    errors (the ``CPLE_*`` classes of the private ``rasterio._err``) into
+    :class:`rasterio.errors.RasterioIOError` and its kin, which the fuzzed damaged GeoTIFFs of
+    ``tests/test_fuzz_readers.py`` confirm.
     """
     import rasterio
-    from rasterio._err import CPLE_BaseError
 
-    return (rasterio.errors.RasterioError, rasterio.errors.CRSError, CPLE_BaseError, UnicodeDecodeError)
+    return (rasterio.errors.RasterioError, rasterio.errors.CRSError, UnicodeDecodeError)
 
 
 def write_raster(path: str | os.PathLike[str], data: np.ndarray, *, transform: Any, crs: Any,

@@ -104,7 +104,7 @@ class SlipRisk(RasterLayer):
         "heading": Style(label="Heading (deg from north)", colormap="twilight", vmin=0.0, vmax=360.0),
     }
 
-    def band_style(self, band: int) -> Style | None:
+    def band_style(self, band: int = 1) -> Style | None:
         """The style of one band (the colour range and units that band's values need).
 
         P(slip > limit) names the file's own limit (its ``GISSLIP_SETTINGS`` ``limit_pct``).

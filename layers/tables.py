@@ -120,11 +120,9 @@ class Poses(VectorLayer):
         return frame
 
     def to_crs(self, crs):
-        clone = super().to_crs(crs)
-        data = clone._data.copy()
+        data = super().to_crs(crs).data.copy()
         data["x"], data["y"] = shapely.get_x(data.geometry.values), shapely.get_y(data.geometry.values)
-        clone._data = data
-        return clone
+        return self.with_frame(data)
 
     def _check_values(self, frame) -> None:
         check_finite(frame, ["x", "y", "z", "yaw_deg", "pitch_deg", "roll_deg"], self.path)

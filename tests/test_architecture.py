@@ -1,5 +1,6 @@
 """The house rules of docs/architecture.md, checked on the source: which part may import which,
-no import of another module's private name, and room sizes (modules and functions)."""
+no import of another module's private name, no attribute reach-in to one (``obj._x``), no
+third-party private import, and room sizes (modules and functions)."""
 
 from __future__ import annotations
 
@@ -234,6 +235,133 @@ def test_no_private_name_of_another_module(module):
 def _same_package(module: str, target: str) -> bool:
     """A package's own private modules (``gisslip.cli._options``) are for the package's modules."""
     return module.startswith(target.rpartition(".")[0] + ".")
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def private_names_defined(tree: ast.Module) -> set[str]:
+    """The private names a module binds: its functions, classes and assigned names (module, class or
+    local), the attributes it assigns on ``self``/``cls``, keyword arguments (``set_defaults(_run=...)``)
+    and import aliases."""
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            names.add(node.name)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            names.add(node.id)
+        elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store) and _is_self(node.value):
+            names.add(node.attr)
+        elif isinstance(node, ast.keyword) and node.arg:
+            names.add(node.arg)
+        elif isinstance(node, ast.alias):
+            names.add(node.asname or node.name)
+    return {n for n in names if _private(n)}
+
+
+def _is_self(node: ast.expr) -> bool:
+    """``self``, ``cls`` or ``super()``: an object reaching its own (inherited) attributes."""
+    return (isinstance(node, ast.Name) and node.id in ("self", "cls")) or (
+        isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "super")
+
+
+def private_reach_ins(tree: ast.Module, elsewhere: dict[str, set[str]]) -> list[str]:
+    """``obj._x`` (read, written or through ``getattr``/``setattr``/``hasattr``/``delattr`` with a
+    literal name) where ``obj`` is not ``self``/``cls``/``super()``, ``_x`` is not bound in this
+    module and another module binds it (``elsewhere``: module -> its private names). Private names
+    no module of gisslip binds (a namedtuple's ``_asdict``) are another library's API."""
+    own = private_names_defined(tree)
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and _private(node.attr) and not _is_self(node.value):
+            obj, name = ast.unparse(node.value), node.attr
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) \
+                and node.func.id in ("getattr", "setattr", "hasattr", "delattr") and len(node.args) > 1 \
+                and isinstance(node.args[1], ast.Constant) and isinstance(node.args[1].value, str) \
+                and _private(node.args[1].value) and not _is_self(node.args[0]):
+            obj, name = ast.unparse(node.args[0]), node.args[1].value
+        else:
+            continue
+        owners = sorted(m for m, names in elsewhere.items() if name in names)
+        if name not in own and owners:
+            found.append(f"line {node.lineno}: {obj}.{name} ({name} is {owners[0]}'s)")
+    return found
+
+
+def test_private_reach_ins_are_found():
+    other = {"gisslip.a": {"_data", "_hook"}, "gisslip.b": {"_kept"}}
+    tree = ast.parse("class C(Base):\n    def f(self, clone, args):\n        self._hook()\n"
+                     "        super()._hook()\n        clone._data = 1\n        args._mine(getattr(clone, '_data'))\n"
+                     "        self._kept = clone._kept\n        return clone._asdict()\n"
+                     "def g(p):\n    p.set_defaults(_mine=1)\n")
+    assert private_reach_ins(tree, other) == ["line 5: clone._data (_data is gisslip.a's)",
+                                              "line 6: clone._data (_data is gisslip.a's)"]
+
+
+#: Reach-ins still to mend, by module: only the viewer's (issue 29's viewer rooms), each as ``obj._name``.
+#: A listed one no longer found fails too, so that the list only shrinks.
+ALLOWED_REACH_INS: dict[str, frozenset[str]] = {}
+
+
+def test_allowed_reach_ins_are_the_viewers():
+    assert all(m.startswith("gisslip.viewer") for m in ALLOWED_REACH_INS), sorted(ALLOWED_REACH_INS)
+
+
+@pytest.fixture(scope="module")
+def private_names() -> dict[str, set[str]]:
+    return {m: private_names_defined(ast.parse(p.read_text())) for m, p in MODULES.items()}
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_no_private_attribute_of_another_module(module, private_names):
+    """No ``obj._x`` across modules: what another module needs of an object is public."""
+    elsewhere = {m: names for m, names in private_names.items() if m != module}
+    found = private_reach_ins(ast.parse(MODULES[module].read_text()), elsewhere)
+    allowed = ALLOWED_REACH_INS.get(module, frozenset())
+    shown = {f.split(": ", 1)[1].split(" (")[0] for f in found}
+    wrong = [f for f in found if f.split(": ", 1)[1].split(" (")[0] not in allowed]
+    assert not wrong, f"{module} reaches into another module's private names: " + "; ".join(wrong)
+    assert allowed <= shown, f"{module}: mended, drop from ALLOWED_REACH_INS: {sorted(allowed - shown)}"
+
+
+def private_third_party_imports(tree: ast.Module) -> list[str]:
+    """Imports of a third-party package's private modules or names (``rasterio._err``,
+    ``from numpy import _x``), and private attributes of a module imported whole (``np._core``)."""
+    found, modules = [], {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.startswith("gisslip"):
+                    continue
+                modules[alias.asname or alias.name.partition(".")[0]] = alias.name
+                if any(_private(part) for part in alias.name.split(".")):
+                    found.append(f"line {node.lineno}: import {alias.name}")
+        elif isinstance(node, ast.ImportFrom) and not node.level and not (node.module or "").startswith("gisslip"):
+            names = [a.name for a in node.names if _private(a.name)]
+            if any(_private(part) for part in (node.module or "").split(".")) or names:
+                found.append(f"line {node.lineno}: from {node.module} import {', '.join(names) or '...'}")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and _private(node.attr) and isinstance(node.value, ast.Name) \
+                and node.value.id in modules:
+            found.append(f"line {node.lineno}: {node.value.id}.{node.attr}")
+    return found
+
+
+def test_private_third_party_imports_are_found():
+    tree = ast.parse("import numpy as np\nimport rasterio._err\nfrom rasterio._err import CPLE_BaseError\n"
+                     "from os import _exit\nfrom rasterio.errors import RasterioIOError\nx = np._core\n"
+                     "from gisslip._atomic import atomic_path\n")
+    assert private_third_party_imports(tree) == [
+        "line 2: import rasterio._err", "line 3: from rasterio._err import ...", "line 4: from os import _exit",
+        "line 6: np._core"]
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_no_private_name_of_a_third_party_package(module):
+    """Another package's private modules and names change without notice: use what it documents."""
+    found = private_third_party_imports(ast.parse(MODULES[module].read_text()))
+    assert not found, f"{module} imports third-party private names: " + "; ".join(found)
 
 
 def code_lines(source: str) -> int:

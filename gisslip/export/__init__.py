@@ -29,9 +29,9 @@ Table names are the layer names (as in ``scene.toml`` and ``run.json``) made SQL
 (lower case, ``[a-z0-9_]``); a raster of several bands gives ``<layer>_<band description>``
 tables. See ``docs/export.md``.
 
-Only the layer protocol is used (``kind``, ``style``, ``units``, ``valid_range``, ``crs``,
-``read``/``data``, ``sample``, ``transform``, ``nodata``, ``descriptions``, and where a
-plugin has them ``band_style``, ``band_units``, ``id_column``): no layer kind is
+Only the layer protocol is used (``kind``, ``style``, ``units``, ``band_style``,
+``band_units``, ``valid_range``, ``crs``, ``read``/``data``, ``sample``, ``transform``,
+``nodata``, ``descriptions``, and where a plugin has it ``id_column``): no layer kind is
 special-cased. The file is a GeoPackage 1.3, which GDAL 3.6 and QGIS 3.22 read without a
 warning.
 

@@ -26,7 +26,7 @@ def coverage_style(cov: Coverage) -> tuple[Style, tuple[float, float] | None]:
 
 def _derive_band_style(cov: Coverage) -> tuple[Style, tuple[float, float] | None]:
     layer = cov.layer
-    own = layer.band_style(cov.band) if hasattr(layer, "band_style") else None
+    own = layer.band_style(cov.band)
     label = band_label(layer, cov.band)
     style = own if own is not None else (layer.style if cov.band == 1 else layer.style.replace(label=label))
     if cov.dtype == "uint16":

@@ -44,12 +44,13 @@ def integer_band(layer: RasterLayer, band: int) -> bool:
     dtype = np.dtype(layer.dtype)
     if dtype.kind in "ub" and dtype.itemsize <= 2:
         return True
-    style = layer.band_style(band) if hasattr(layer, "band_style") else None
+    style = layer.band_style(band)
     return band_units(layer, band) in INTEGER_UNITS or bool(style is not None and style.categories)
 
 
 def band_units(layer: RasterLayer, band: int) -> str:
-    return layer.band_units(band) if hasattr(layer, "band_units") else (layer.units or "")
+    """One band's units, ``""`` for none (:meth:`gisslip.layer.Layer.band_units`)."""
+    return layer.band_units(band) or ""
 
 
 def coverage_encoding(layer: RasterLayer, band: int = 1) -> tuple[str, str, float | None]:

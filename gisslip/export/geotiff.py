@@ -105,7 +105,7 @@ def raster_targets(layers: Mapping[str, Layer], out_dir: Path) -> list[Path]:
 def _sidecar_style(layer: RasterLayer) -> tuple[Style, tuple[float, float] | None, tuple[float, float] | None]:
     """Band 1's style for a GeoTIFF's QML, stretched like the coverages' (2nd-98th percentiles),
     from a decimated read (the COG's overviews): (style, colour range, data range)."""
-    style = (layer.band_style(1) if hasattr(layer, "band_style") else None) or layer.style
+    style = layer.band_style(1) or layer.style
     if style.categories or style.colormap is None:
         return style, layer.valid_range, None
     h, w = layer.shape
