@@ -84,6 +84,10 @@ class ChainConfig:
         must carry ``ls_deg``).
     thermal_spinup : {"fixed-ls", "seasonal"}
         Spin-up of the thermal model behind the fits (``ThermalConfig.spinup``).
+    footprint_max_distance_m : float
+        The GTS risk map: a cell takes the TI of the nearest same-class footprint within this
+        distance, m (farther cells have no GTS TI); an update re-renders this far around a
+        footprint that changed.
 
     The ``[chain]`` table of a ``scene.toml`` sets any of these by name
     (:meth:`from_mapping`); latitude always comes from the data (each footprint's centre).
@@ -104,6 +108,7 @@ class ChainConfig:
     pressure_pa: float | None = None
     mission: str = "msl"
     thermal_spinup: Literal["fixed-ls", "seasonal"] = "fixed-ls"
+    footprint_max_distance_m: float = 50.0
 
     @classmethod
     def from_mapping(cls, settings: Mapping[str, Any], *, source: object = "scene.toml") -> ChainConfig:
@@ -140,6 +145,7 @@ _SETTING_RULES: dict[str, tuple[str, float, float, str]] = {
     "pressure_pa": ("number", 0.0, 1e5, "a surface pressure in pascals > 0"),
     "mission": ("choice", 0, 0, "'msl' or 'none'"),
     "thermal_spinup": ("choice", 0, 0, "'fixed-ls' or 'seasonal'"),
+    "footprint_max_distance_m": ("number", 0.0, 1e4, "a distance in metres > 0"),
 }
 _CHOICES = {"mission": ("msl", "none"), "thermal_spinup": ("fixed-ls", "seasonal")}
 
@@ -593,7 +599,7 @@ def _fits_step(chain: _Chain) -> dict:
                 "n_flagged": int((fitted["fit_flags"].fillna("") != "").sum()), "truth": truth,
                 "dropped_samples": dropped, **counts}
 
-    key = file_digest([fp_path, series_layer.path], settings)
+    key = file_digest([fp_path, series_layer.path], [*settings, config.fig2_examples])  # the figures too
     summary = chain.steps.run("ti_fits", key, [fits_gpkg, fits_csv], run)
     record(chain.out, layers={"gts_footprints": {"plugin": "gts_footprints", "path": fits_gpkg.name}},
            files={"gts_fits": fits_csv.name})
@@ -691,7 +697,9 @@ def _other_terrain_step(chain: _Chain) -> None:
 def _export_step(chain: _Chain) -> dict:
     """6. The GeoPackage of the whole run."""
     out = chain.out
-    gpkg = out / "gisslip_run.gpkg"
+    from gisslip.export.tables import DEFAULT_GPKG_NAME
+
+    gpkg = out / DEFAULT_GPKG_NAME
 
     def run() -> dict:
         from gisslip.export.update import update_run_export
@@ -755,15 +763,17 @@ def _riskmaps(chain: _Chain) -> dict:
         class_files = [classes.path, other] if classes is not None and other_classes else []
         # the GTS map's footprints are keyed apart (below: the key's prefix says when a partial update will do)
         ti_key = [] if step_name == "riskmap_gts" else [ti_source]
+        reach = [config.footprint_max_distance_m] if step_name == "riskmap_gts" else []  # a raster's TI: no reach
         key = file_digest([model_path, dtm.path, *class_files, *ti_key],
-                          [hs, config.slip_limit_pct, [b[0] for b in riskmap.BANDS]])
+                          [hs, config.slip_limit_pct, [b[0] for b in riskmap.BANDS], *reach])
         update, footprints = None, None
         if step_name == "riskmap_gts":
             footprints, items = footprint_state(ti_source), ItemKeys(out, step_name)
             done = steps.index.get("steps", {}).get(step_name, {})
             before = items.load()  # none: the map's footprints are not known (a kill mid-render), render all
             if before and str(done.get("key", "")).startswith(key + "-") and all(p.exists() for p in expected):
-                update = riskmap.Update(tuple(expected), changed_bounds(before, footprints, 50.0 + max(dtm.res)))
+                update = riskmap.Update(tuple(expected), changed_bounds(before, footprints,
+                                                                       config.footprint_max_distance_m + max(dtm.res)))
             key += "-" + file_digest([ti_source])
 
         def step(model_path=model_path, ti_source=ti_source, hs=hs, output=output, update=update,
@@ -773,7 +783,8 @@ def _riskmaps(chain: _Chain) -> dict:
             with kept_old(expected) as old:
                 result = riskmap.render(model_path, dtm.path, ti_source, output=output,
                                     classes=classes.path if classes else None, heading=hs if len(hs) > 1 else hs[0],
-                                    limit_pct=config.slip_limit_pct, footprint_max_distance_m=50.0,
+                                    limit_pct=config.slip_limit_pct,
+                                    footprint_max_distance_m=config.footprint_max_distance_m,
                                     class_models=other_classes, update=update)
                 for path, was in zip(expected, old, strict=True):
                     chain.map_changes[path.stem.replace("riskmap", "slip_risk")] = map_change(was, path)

@@ -256,6 +256,54 @@ def test_json_round_trip_gives_identical_predictions(two, tmp_path):
     assert back.get_params() == two.get_params()
 
 
+def _fitted_state(model: MixtureOfExperts) -> dict:
+    """Everything a model holds but its hyper-parameters and the closed form's cache (rebuilt on use)."""
+    return {k: v for k, v in vars(model).items() if k not in model.get_params() and k != "_closed_form"}
+
+
+@pytest.mark.parametrize("form", ["arrays", "frame"])
+def test_reloaded_model_equals_the_fitted_one_in_every_attribute(table, form, tmp_path):
+    """No fit-time state outside the ``*_`` attributes, and each of them survives save and load."""
+    import pandas as pd
+
+    from gisslip.slip.values import values_equal
+
+    a = with_constraint_points(table["slope_deg"], table["slip_pct"], table["ti_gts"])
+    frame = pd.DataFrame({"slope_deg": a.slope_deg, "ti": a.ti})
+    model = MixtureOfExperts(n_experts=2)
+    if form == "arrays":
+        model.fit(a.slope_deg, a.slip_pct, a.ti, a.sample_weight)
+    else:
+        model.fit(frame, a.slip_pct, sample_weight=a.sample_weight)
+    state = _fitted_state(model)
+    assert all(k.endswith("_") and not k.startswith("_") for k in state), sorted(state)
+    assert ("feature_names_in_" in state) == (form == "frame")
+    model.save(tmp_path / "m.json")
+    back = MixtureOfExperts.load(tmp_path / "m.json")
+    restored = _fitted_state(back)
+    assert sorted(restored) == sorted(state)
+    differ = [k for k in state if not (values_equal(state[k], restored[k]) and type(state[k]) is type(restored[k]))]
+    assert not differ, differ
+    assert back.closed_form() == model.closed_form()
+    x, t = table["slope_deg"].to_numpy(), table["ti_gts"].to_numpy()
+    if form == "frame":
+        np.testing.assert_array_equal(back.predict(frame), model.predict(frame))
+    np.testing.assert_array_equal(back.predict_dist(x, t), model.predict_dist(x, t))
+    np.testing.assert_array_equal(back.responsibilities(x, table["slip_pct"], t),
+                                  model.responsibilities(x, table["slip_pct"], t))
+    assert back.log_likelihood(x, table["slip_pct"], t) == model.log_likelihood(x, table["slip_pct"], t)
+
+
+def test_responsibilities_and_log_likelihood_check_their_rows(two):
+    x = np.array([1.0, 2.0, 3.0])
+    with pytest.raises(InputError, match="expected 3 values like slope_deg, got 2"):
+        two.responsibilities(x, [1.0, 2.0], [50.0, 60.0, 70.0])
+    with pytest.raises(InputError, match="expected 3 values like slope_deg, got 1"):
+        two.log_likelihood(x, [1.0, 2.0, 3.0], [50.0, 60.0, 70.0], sample_weight=[1.0])
+    h = two.responsibilities(x, [1.0, 2.0, 3.0], [50.0, 60.0, 70.0])
+    assert h.shape == (3, 2) and np.allclose(h.sum(axis=1), 1.0)
+
+
 def test_load_rejects_another_format_version(two, tmp_path):
     doc = two.to_dict()
     doc["format_version"] = 99

@@ -458,7 +458,6 @@ class MixtureOfExperts:
     def _problem(self, x: np.ndarray, y: np.ndarray, t: np.ndarray | None, w: np.ndarray) -> _Problem:
         """Basis, standardised TI, penalty and QPs of one fit; sets ``slip_var_``."""
         k, m = int(self.n_experts), int(self.degree)
-        self._pen_diag = self._penalty_diag()
         ymean = float(np.average(y, weights=w))
         self.slip_var_ = max(float(np.average((y - ymean) ** 2, weights=w)), float(self.sigma_min) ** 2)
         tmean, tscale = 0.0, 1.0
@@ -836,28 +835,30 @@ class MixtureOfExperts:
 
     def responsibilities(self, slope_deg, slip_pct, ti=None) -> np.ndarray:
         """Posterior expert probabilities given the measured slip (eq. 9), shape (n, K)."""
-        self._check_fitted()
-        x = _as_1d("slope_deg", slope_deg)
-        y = _as_1d("slip_pct", slip_pct)
-        z = None
-        if int(self.n_experts) > 1:
-            z = (_as_1d("ti", self._ti_arg(ti)) - self.ti_mean_) / self.ti_scale_
-        run = _Run(self.coefficients_, self.sigmas_, self.gate_weights_, [])
-        return self._objective(run, slope_basis(x / self.slope_scale_deg_, int(self.degree)), y,
-                               np.ones(x.size), z, prior=False)[2]
+        return self._fitted_mixture_on(slope_deg, slip_pct, ti, None)[1]
 
     def log_likelihood(self, slope_deg, slip_pct, ti=None, sample_weight=None) -> float:
         """Weighted log-likelihood of rows under the fitted mixture (no penalty), nats."""
+        return self._fitted_mixture_on(slope_deg, slip_pct, ti, sample_weight)[0]
+
+    def _fitted_mixture_on(self, slope_deg, slip_pct, ti, sample_weight) -> tuple[float, np.ndarray]:
+        """(weighted log-likelihood, responsibilities) of rows under the fitted mixture, no penalty: the
+        rows checked (one value each), TI standardised as in the fit, the slope basis on its scale."""
         self._check_fitted()
         x = _as_1d("slope_deg", slope_deg)
+        n = x.size
         y = _as_1d("slip_pct", slip_pct)
-        w = np.ones(x.size) if sample_weight is None else _as_1d("sample_weight", sample_weight)
+        w = np.ones(n) if sample_weight is None else _as_1d("sample_weight", sample_weight)
         z = None
         if int(self.n_experts) > 1:
             z = (_as_1d("ti", self._ti_arg(ti)) - self.ti_mean_) / self.ti_scale_
+        for name, arr in (("slip_pct", y), ("sample_weight", w), ("ti", z)):
+            if arr is not None and arr.size != n:
+                raise InputError(f"expected {n} values like slope_deg, got {arr.size}", source=name)
         run = _Run(self.coefficients_, self.sigmas_, self.gate_weights_, [])
-        return self._objective(run, slope_basis(x / self.slope_scale_deg_, int(self.degree)), y, w, z,
-                               prior=False)[1]
+        _, ll, h = self._objective(run, slope_basis(x / self.slope_scale_deg_, int(self.degree)), y, w, z,
+                                   prior=False)
+        return ll, h
 
     def bic(self, slope_deg, slip_pct, ti=None, sample_weight=None) -> float:
         """Bayesian information criterion ``-2 logL + p ln n`` on the given rows.
@@ -873,7 +874,10 @@ class MixtureOfExperts:
         ll = self.log_likelihood(slope_deg, slip_pct, ti, w)
         return float(-2.0 * ll + self.n_parameters * math.log(x.size))
 
-    def _penalty_diag(self) -> np.ndarray:
+    @property
+    def _pen_diag(self) -> np.ndarray:
+        """The ridge's diagonal (no penalty on the intercept unless ``penalize_intercept``): of the
+        hyper-parameters alone, so no fit-time state."""
         d = np.ones(int(self.degree) + 1)
         if not self.penalize_intercept:
             d[0] = 0.0

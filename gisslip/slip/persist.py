@@ -55,6 +55,10 @@ def fitted_document(model: Any) -> dict[str, Any]:
         "gate_cov": model.gate_cov_.tolist(),
         "parameter_uncertainty": model.parameter_uncertainty_,
         "site_var": model.site_var_,
+        # scikit-learn's record of a fit on a matrix or DataFrame (absent after one on separate arrays)
+        "n_features_in": getattr(model, "n_features_in_", None),
+        "feature_names_in": None if getattr(model, "feature_names_in_", None) is None
+        else [str(n) for n in model.feature_names_in_],
     }
 
 
@@ -80,7 +84,7 @@ def document_params(doc: object, param_names: list[str], source: object) -> dict
 
 
 def _read_fitted(f: Mapping[str, Any]) -> dict[str, Any]:
-    return {
+    return {**_input_form(f), 
         "coefficients_": np.asarray(f["coefficients"], dtype=float),
         "sigmas_": np.asarray(f["sigmas"], dtype=float),
         "gate_weights_": np.asarray(f["gate_weights"], dtype=float),
@@ -120,6 +124,17 @@ def fitted_attributes(fitted: Mapping[str, Any], n_experts: int, degree: int, so
     _check_shapes(attrs, n_experts, degree, source)
     _check_values(attrs, source)
     return attrs
+
+
+def _input_form(f: Mapping[str, Any]) -> dict[str, Any]:
+    """``n_features_in_`` and ``feature_names_in_`` when the model was fitted on a matrix (documents
+    written before issue 29 have neither)."""
+    form: dict[str, Any] = {}
+    if f.get("n_features_in") is not None:
+        form["n_features_in_"] = int(f["n_features_in"])
+    if f.get("feature_names_in") is not None:
+        form["feature_names_in_"] = np.asarray([str(n) for n in f["feature_names_in"]], dtype=object)
+    return form
 
 
 def _check_shapes(attrs: dict[str, Any], k: int, m: int, source: object) -> None:
