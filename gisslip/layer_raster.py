@@ -18,7 +18,7 @@ from pyproj import CRS
 
 from gisslip.errors import InputError, SchemaError
 from gisslip.geoinput import geometries_in, points_xy
-from gisslip.layer import LAYER_TAG, Layer, LayerKind, Style, caller_index
+from gisslip.layer import LAYER_TAG, Layer, LayerKind, caller_index
 from gisslip.windows import window_for_bounds
 
 __all__ = ["RasterLayer", "cells_in_polygons"]

@@ -127,6 +127,31 @@ class ChainConfig:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
 
 
+#: The settings each step's cache key holds, by the step's run.json name: a step whose settings
+#: changed runs again (``tests/test_chain_settings.py`` changes each and sees its step rerun).
+STEP_SETTINGS: dict[str, tuple[str, ...]] = {
+    "footprints": ("tau", "tau_table", "pressure_pa", "mission"),
+    "ti_fits": ("fit_grid", "fit_ls_rounding_deg", "thermal_spinup", "fig2_examples"),
+    "match": ("match_distance_m",),
+    "slip_report": ("models",),
+    "riskmap_gts": ("default_model", "slip_limit_pct", "footprint_max_distance_m"),
+    "riskmaps_themis": ("models", "headings_deg", "slip_limit_pct"),
+}
+#: Settings that choose whether a step runs at all, in no key.
+STEP_SWITCHES = ("riskmaps", "export")
+
+
+def step_settings(config: ChainConfig, step: str) -> list[Any]:
+    """The values of the settings a step's cache key holds (:data:`STEP_SETTINGS`).
+
+    >>> step_settings(ChainConfig(), "match")
+    [['match_distance_m', 100.0]]
+    """
+    values = [[name, getattr(config, name)] for name in STEP_SETTINGS[step]]
+    # a dust table by its name: its bytes are a key file, and the key stays the same wherever the scene is
+    return [[n, Path(v).name if n == "tau_table" and v is not None else v] for n, v in values]
+
+
 #: Each setting's check: (kind, lower bound, upper bound, what a user reads in the error).
 _SETTING_RULES: dict[str, tuple[str, float, float, str]] = {
     "match_distance_m": ("number", 0.0, math.inf, "a distance in metres > 0"),
@@ -488,7 +513,7 @@ def _start_chain(scene_path: Path, out: Path, config: ChainConfig | None, select
     key_files = [key_file(scene[n]) for n in layer_files]  # a clipped view, not the whole tile under it
     views = [lyr.path for lyr in scene.layers.values() if getattr(lyr, "source_path", None) is not None]
     scene_key = file_digest([*key_files, *views, *tau_files],
-                            [config.tau, config.pressure_pa, config.mission,
+                            [step_settings(config, "footprints"),
                              sorted((n, w["resampling"]) for n, w in warped.items())])
     steps = _Steps(out, log, force=force, keep=keep)
     return _Chain(scene, out, config, steps, scene_key, before=json.loads(json.dumps(steps.index)))
@@ -599,7 +624,7 @@ def _fits_step(chain: _Chain) -> dict:
                 "n_flagged": int((fitted["fit_flags"].fillna("") != "").sum()), "truth": truth,
                 "dropped_samples": dropped, **counts}
 
-    key = file_digest([fp_path, series_layer.path], [*settings, config.fig2_examples])  # the figures too
+    key = file_digest([fp_path, series_layer.path], step_settings(config, "ti_fits"))  # the figures' too
     summary = chain.steps.run("ti_fits", key, [fits_gpkg, fits_csv], run)
     record(chain.out, layers={"gts_footprints": {"plugin": "gts_footprints", "path": fits_gpkg.name}},
            files={"gts_fits": fits_csv.name})
@@ -652,7 +677,7 @@ def _match_step(chain: _Chain) -> dict:
         return {"n_rows": len(result.table), "n_sites": int(result.table["site"].nunique()),
                 "excluded_sites": result.excluded_sites.to_dict("records"), "filtered": result.filtered}
 
-    key = file_digest([fits_gpkg, chain.layer("drives").path], chain.config.match_distance_m)
+    key = file_digest([fits_gpkg, chain.layer("drives").path], step_settings(chain.config, "match"))
     summary = chain.steps.run("match", key, [table_path, drives_path], run)
     record(chain.out, layers={"drives": {"plugin": "drives", "path": drives_path.name}},
            files={"training_table": table_path.name})
@@ -670,7 +695,7 @@ def _report_step(chain: _Chain) -> dict:
                                show_progress=True)
         return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(str(p) for p in result.files)}
 
-    key = file_digest([table_path], list(chain.config.models))
+    key = file_digest([table_path], step_settings(chain.config, "slip_report"))
     return chain.steps.run("slip_report", key, [out / "table2.json", out / "table2.md"], run)
 
 
@@ -763,9 +788,8 @@ def _riskmaps(chain: _Chain) -> dict:
         class_files = [classes.path, other] if classes is not None and other_classes else []
         # the GTS map's footprints are keyed apart (below: the key's prefix says when a partial update will do)
         ti_key = [] if step_name == "riskmap_gts" else [ti_source]
-        reach = [config.footprint_max_distance_m] if step_name == "riskmap_gts" else []  # a raster's TI: no reach
         key = file_digest([model_path, dtm.path, *class_files, *ti_key],
-                          [hs, config.slip_limit_pct, [b[0] for b in riskmap.BANDS], *reach])
+                          [hs, [b[0] for b in riskmap.BANDS], step_settings(config, step_name)])
         update, footprints = None, None
         if step_name == "riskmap_gts":
             footprints, items = footprint_state(ti_source), ItemKeys(out, step_name)
