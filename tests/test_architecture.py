@@ -5,6 +5,7 @@ third-party private import, and room sizes (modules and functions)."""
 from __future__ import annotations
 
 import ast
+import functools
 import io
 import itertools
 import re
@@ -62,6 +63,12 @@ def _modules() -> dict[str, Path]:
 
 
 MODULES = _modules()
+
+
+@functools.cache
+def _tree(module: str) -> ast.Module:
+    """A module's syntax tree, parsed once for the tests that read it."""
+    return ast.parse(MODULES[module].read_text())
 
 
 def part_of(module: str) -> str:
@@ -310,14 +317,14 @@ def test_allowed_reach_ins_are_the_viewers():
 
 @pytest.fixture(scope="module")
 def private_names() -> dict[str, set[str]]:
-    return {m: private_names_defined(ast.parse(p.read_text())) for m, p in MODULES.items()}
+    return {m: private_names_defined(_tree(m)) for m in MODULES}
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_no_private_attribute_of_another_module(module, private_names):
     """No ``obj._x`` across modules: what another module needs of an object is public."""
     elsewhere = {m: names for m, names in private_names.items() if m != module}
-    found = private_reach_ins(ast.parse(MODULES[module].read_text()), elsewhere)
+    found = private_reach_ins(_tree(module), elsewhere)
     allowed = ALLOWED_REACH_INS.get(module, frozenset())
     shown = {f.split(": ", 1)[1].split(" (")[0] for f in found}
     wrong = [f for f in found if f.split(": ", 1)[1].split(" (")[0] not in allowed]
@@ -360,7 +367,7 @@ def test_private_third_party_imports_are_found():
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_no_private_name_of_a_third_party_package(module):
     """Another package's private modules and names change without notice: use what it documents."""
-    found = private_third_party_imports(ast.parse(MODULES[module].read_text()))
+    found = private_third_party_imports(_tree(module))
     assert not found, f"{module} imports third-party private names: " + "; ".join(found)
 
 

@@ -64,7 +64,7 @@ def test_a_dust_table_enters_the_key_by_name_not_by_where_the_scene_is():
     assert step_settings(a, "footprints") == step_settings(b, "footprints")
 
 
-def small_scene(folder: Path, before_sol: int = 600, margin_m: float = 60.0) -> Path:
+def small_scene(folder: Path, before_sol: int = 700, margin_m: float = 60.0) -> Path:
     """The sample's sols before ``before_sol``, its rasters cropped to their footprints and drives."""
     import geopandas as gpd
     import numpy as np
@@ -100,7 +100,7 @@ def test_each_setting_reruns_the_step_that_uses_it(tmp_path):
     """Each setting changed alone, from the last run's settings: the steps keyed on it run again,
     those before the first of them are reused."""
     scene, out = small_scene(tmp_path / "scene"), tmp_path / "run"
-    config = ChainConfig(export=False, fig2_examples=1)
+    config = ChainConfig(export=False, fig2_examples=2)
     outcomes: dict[str, dict[str, str]] = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
