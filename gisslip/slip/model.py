@@ -456,7 +456,7 @@ class MixtureOfExperts:
                           "not apply", FitWarning, stacklevel=3)
 
     def _problem(self, x: np.ndarray, y: np.ndarray, t: np.ndarray | None, w: np.ndarray) -> _Problem:
-        """Basis, standardised TI, penalty and QPs of one fit; sets ``slip_var_``."""
+        """Basis, standardised TI and QPs of one fit; sets ``slip_var_`` (a fitted attribute, saved)."""
         k, m = int(self.n_experts), int(self.degree)
         ymean = float(np.average(y, weights=w))
         self.slip_var_ = max(float(np.average((y - ymean) ** 2, weights=w)), float(self.sigma_min) ** 2)
