@@ -72,6 +72,7 @@ def test_a_failed_init_keeps_the_manifest_that_was_there(user_scene, tmp_path):
     ("fit_grid", "[100000, 12]", "two whole numbers"),
     ("mission", '"mer"', "'msl' or 'none'"),
     ("models", '["single", "two_expert_lidar"]', "Table II models"),
+    ("footprint_max_distance_m", "-5.0", "a distance in metres > 0"),
 ])
 def test_settings_outside_their_rules_are_refused(key, value, words):
     import tomllib
