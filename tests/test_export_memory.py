@@ -6,9 +6,9 @@ overview level and a bounded sample of each coverage's valid cells (copies: a vi
 array would keep every valid cell alive until the export ends, 381 MiB here). The child process
 (``tests/export_memory_child.py``) measures each stage's peak ``VmHWM`` from its start.
 
-Measured (07:45 UTC, load average 14 on 2 cores): render 18.7 s, growth 305 MiB; export 19.0 s,
-growth 300 MiB; the child 50 s of wall time in all (a quiet machine: about a third). With the
-samples kept as views the export's growth was over 600 MiB.
+Measured (load average 13-14 on 2 cores, a 10^8-cell benchmark beside it once): render 18.7 s,
+growth 305 MiB; export 19.0 s, growth 300 MiB; the child 40-50 s of wall time in all, its own
+xdist group. With the samples kept as views the export's growth was 611 MiB: the test fails.
 """
 
 from __future__ import annotations
