@@ -28,21 +28,71 @@ LIMIT_K = 1.5
 
 
 @pytest.fixture(scope="module")
+def krc_set():
+    return load_krc_set(SET, "frost_slopes")
+
+
+class Some:
+    """A comparison of the cases ``rows`` (positions in the set) only: the set's rows of those
+    cases written as a set of their own and run by :func:`krc_set_comparison`, as the whole set is
+    (a case's run does not depend on the others')."""
+
+    def __init__(self, krc_set, rows: np.ndarray, config: ThermalConfig, folder: Path) -> None:
+        cases, cur = krc_set
+        self.rows = np.unique(rows)
+        keep = np.zeros(len(cases), dtype=bool)
+        keep[self.rows] = True
+        self.rms_k = np.empty(0)
+        if not keep.any():
+            return
+        folder.mkdir(parents=True)
+        cases[keep].to_csv(folder / "krc_frost_slopes_cases.csv", index=False)
+        cur[np.repeat(keep, 96)].to_csv(folder / "krc_frost_slopes_curves.csv", index=False)
+        comp = krc_set_comparison(folder, "frost_slopes", config=config)
+        assert (comp.cases.case_id.to_numpy() == cases.case_id.to_numpy()[self.rows]).all()
+        self.rms_k = comp.cases.rms_k.to_numpy()
+
+    def rms(self, mask: np.ndarray) -> np.ndarray:
+        """RMS (K) of the set's cases where ``mask`` holds (each must be among ``rows``)."""
+        wanted = np.flatnonzero(mask)
+        assert np.isin(wanted, self.rows).all(), "a case asked for was not run"
+        return self.rms_k[np.searchsorted(self.rows, wanted)]
+
+
+def _issue_cases(cases) -> np.ndarray:
+    return cases.case_id.str.startswith(("s35_", "n65_")).to_numpy()
+
+
+def _over(krc_run) -> np.ndarray:
+    return (krc_run.cases.rms_k > LIMIT_K).to_numpy()
+
+
+def _began_frosted(cases) -> np.ndarray:
+    # KRC's last sol ends frosted, so in a fixed-Ls run its season began so, and bare by day
+    return ((cases.frost_kg_m2_end_sol > 0) & (cases.ts_max > 146.0 + 1e-6)).to_numpy()
+
+
+@pytest.fixture(scope="module")
 def krc_run():
+    """The whole set on KRC's own path (KRC's fixed-Ls start, its season albedo)."""
     return krc_set_comparison(SET, "frost_slopes", config=KRC_RUN)
 
 
 @pytest.fixture(scope="module")
-def periodic():
-    """The default (equilibrium) start with KRC's season albedo."""
-    return krc_set_comparison(SET, "frost_slopes", config=replace(KRC_SOL, frost=FrostConfig(bare_albedo="krc")))
+def periodic(krc_set, krc_run, tmp_path_factory):
+    """The default (equilibrium) start with KRC's season albedo, on the cases the tests read:
+    the issue's, those of KRC's path over the limit, and those that began their season frosted."""
+    cases, _ = krc_set
+    rows = np.flatnonzero(_issue_cases(cases) | _over(krc_run) | _began_frosted(cases))
+    cfg = replace(KRC_SOL, frost=FrostConfig(bare_albedo="krc"))
+    return Some(krc_set, rows, cfg, tmp_path_factory.mktemp("krc_periodic") / "set")
 
 
 @pytest.fixture(scope="module")
-def cold():
-    """Started at the frost point, KRC's season albedo."""
+def cold(krc_set, krc_run, tmp_path_factory):
+    """Started at the frost point, KRC's season albedo, on the cases of KRC's path over the limit."""
     cfg = replace(KRC_SOL, max_sols=300, frost=FrostConfig(start="frost-point", bare_albedo="krc"))
-    return krc_set_comparison(SET, "frost_slopes", config=cfg)
+    return Some(krc_set, np.flatnonzero(_over(krc_run)), cfg, tmp_path_factory.mktemp("krc_cold") / "set")
 
 
 def test_the_set_is_what_its_readme_says():
@@ -64,12 +114,12 @@ def test_the_issues_slope_and_flat_cases_are_within_the_limit(krc_run, periodic)
     # and goes within the sol) was 2.2-4.65 K RMS from KRC whichever start; flat +65 at Ls 350,
     # TI 50 was 2.23 K with the default start. The cause was the frost's emission on the slope
     # (KRC: over the whole hemisphere, tday8.f FEMIT) and KRC's season-long frost albedo.
-    for comp in (krc_run, periodic):
-        c = comp.cases
-        s35 = c.case_id.str.startswith("s35_").to_numpy()
-        n65 = c.case_id.str.startswith("n65_").to_numpy()
-        assert s35.sum() == 36 and n65.sum() == 16
-        assert c.rms_k[s35 | n65].max() <= LIMIT_K
+    c = krc_run.cases
+    s35 = c.case_id.str.startswith("s35_").to_numpy()
+    n65 = c.case_id.str.startswith("n65_").to_numpy()
+    assert s35.sum() == 36 and n65.sum() == 16
+    assert c.rms_k[s35 | n65].max() <= LIMIT_K
+    assert periodic.rms(s35 | n65).max() <= LIMIT_K
 
 
 def test_krcs_own_path_matches_krc_on_the_set(krc_run):
@@ -88,15 +138,15 @@ def test_every_case_over_the_limit_is_a_choice_of_periodic_state_or_a_frost_out_
     # the soil's): then one of the other starts reaches KRC's state. Otherwise the two codes
     # agree but for the 15-minute sample at which the morning's frost runs out (the last step
     # of frost stays at the frost point, KRC's rule): the rest of the sol is within 1 K.
-    over = np.flatnonzero((krc_run.cases.rms_k > LIMIT_K).to_numpy())
-    for i in over:
-        best = min(periodic.cases.rms_k.iloc[i], cold.cases.rms_k.iloc[i])
+    over = _over(krc_run)
+    others = np.minimum(periodic.rms(over), cold.rms(over))
+    for i, best in zip(np.flatnonzero(over), others, strict=True):
         d = np.sort(np.abs(krc_run.diff[i]))
         assert best <= LIMIT_K or np.sqrt(np.mean(d[:-2] ** 2)) <= 1.0, krc_run.cases.case_id.iloc[i]
 
 
-def test_frost_free_cases_match_krc(krc_run):
-    cases, _ = load_krc_set(SET, "frost_slopes")
+def test_frost_free_cases_match_krc(krc_set, krc_run):
+    cases, _ = krc_set
     free = (cases.frost_flag == 0).to_numpy()
     assert free.sum() >= 200
     assert krc_run.cases.rms_k[free].max() < 0.5
@@ -135,22 +185,25 @@ def test_the_atmosphere_takes_the_soils_emissivity_under_frost():
     assert not np.array_equal(a.frost_kg_m2, b.frost_kg_m2)
 
 
-def test_krcs_season_albedo_is_a_rule_of_the_sols_that_begin_frosted(periodic):
+def test_krcs_season_albedo_is_a_rule_of_the_sols_that_begin_frosted(krc_set, periodic, tmp_path):
     # KRC gives bare ground the frost albedo all season when the season begins frosted
     # (tlats8.f 403-406); bare_albedo="krc" does so for a sol that begins frosted. Where KRC
     # began its last season frosted and the frost sublimates by day (default variant), the
     # soil albedo leaves gisslip far warmer by day; the rule brings it to KRC's curve.
     # (KRC's last sol ends frosted, so in a fixed-Ls run its season began so, and bare by day)
-    cases, _ = load_krc_set(SET, "frost_slopes")
-    began_frosted = (cases.frost_kg_m2_end_sol > 0) & (cases.ts_max > 146.0 + 1e-6)
-    sel = ((cases.frost_variant == "def") & began_frosted).to_numpy()
+    cases, _ = krc_set
+    began_frosted = _began_frosted(cases)
+    sel = (cases.frost_variant == "def").to_numpy() & began_frosted
     assert sel.sum() >= 200
-    soil_rule = krc_set_comparison(SET, "frost_slopes", config=KRC_SOL)
-    assert np.median(soil_rule.cases.rms_k[sel]) > 5.0
-    assert np.median(periodic.cases.rms_k[sel]) < 0.2
-    # the rule changes nothing where no sol begins frosted, nor in the soil variant
-    same = (cases.frost_variant == "soil").to_numpy()
-    assert np.abs(soil_rule.cases.rms_k[same] - periodic.cases.rms_k[same]).max() < 1e-9
+    # the rule changes nothing in the soil variant (whose frost has the soil's albedo), checked
+    # on its cases where the rule would act, those that began frosted (a sol that does not
+    # begin frosted is not the rule's, in either variant)
+    same = (cases.frost_variant == "soil").to_numpy() & began_frosted
+    assert same.sum() >= 150
+    soil_rule = Some(krc_set, np.flatnonzero(sel | same), KRC_SOL, tmp_path / "set")
+    assert np.median(soil_rule.rms(sel)) > 5.0
+    assert np.median(periodic.rms(sel)) < 0.2
+    assert np.abs(soil_rule.rms(same) - periodic.rms(same)).max() < 1e-9
 
 
 def test_bare_albedo_is_checked():
