@@ -130,22 +130,30 @@ def valid(tmp_path_factory) -> dict:
     return {"dir": d, "files": files}
 
 
+# Each entry of READERS makes its reader once per test. A layer's plugin class is looked up by
+# its name there, not for each mutated file: the lookup reads the installed packages' entry points
+# (tens of ms, uncached by design: gisslip.layer.plugins) and nothing of the file.
 def _layer(plugin):
-    def read(path):
+    def reader():
         from gisslip.layer import get_plugin
 
-        layer = get_plugin(plugin).open(path)
-        if plugin == "gts_series":
-            from gisslip.thermal.gts import validate_series
+        cls = get_plugin(plugin)
 
-            validate_series(layer.data, source=str(path))
-    return read
+        def read(path):
+            layer = cls.open(path)
+            if plugin == "gts_series":
+                from gisslip.thermal.gts import validate_series
+
+                validate_series(layer.data, source=str(path))
+        return read
+    return reader
 
 
-def _raster(path):
+def _raster():
     from gisslip.layer import get_plugin
 
-    get_plugin("hirise_dtm").open(path).read()
+    cls = get_plugin("hirise_dtm")
+    return lambda path: cls.open(path).read()
 
 
 def _rems(path):
@@ -180,12 +188,12 @@ READERS = {
     "MSL_waypoints.json": _layer("poses"),
     "drives.csv": _layer("drives"),
     "gts_series.csv": _layer("gts_series"),
-    "rems.csv": _rems,
+    "rems.csv": lambda: _rems,
     "traverse.geojson": _layer("traverse"),
-    "model.json": MixtureOfExperts.load,
-    "training.csv": _training,
-    "scene.toml": _scene,
-    "run.json": _run,
+    "model.json": lambda: MixtureOfExperts.load,
+    "training.csv": lambda: _training,
+    "scene.toml": lambda: _scene,
+    "run.json": lambda: _run,
     "dtm.tif": _raster,
 }
 
@@ -199,7 +207,7 @@ def test_mutated_files_read_or_raise_a_gisslip_error(name, valid):
         if not (work / helper).exists() and helper != name:
             shutil.copy(d / helper, work / helper)
     target = work / name
-    read = READERS[name]
+    read = READERS[name]()
     _check(read, target, valid["files"][name])  # the valid file itself reads
     seen = []
 
