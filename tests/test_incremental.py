@@ -32,17 +32,29 @@ def _quiet(_line: str) -> None:
     pass
 
 
+def _cut(scene: Path, before_sol: int) -> None:
+    """The sample cut before ``before_sol``, its chain without the run's GeoPackage and Fig. 2
+    plots (outputs no test here reads; the GeoPackage's update is tests/test_export_update.py's)."""
+    cut_scene(SAMPLE, scene, before_sol)
+    manifest = scene / "scene.toml"
+    text = manifest.read_text()
+    if "[chain]" not in text:  # a cut into an existing cut keeps its manifest
+        manifest.unlink()  # a file of the cut's own, never the sample's through a link
+        manifest.write_text(text + "\n[chain]\nexport = false\nfig2_examples = 0\n")
+    assert "[chain]" not in (SAMPLE / "scene.toml").read_text()
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """(updated run, fresh run, the first run's index, the update's index)."""
     root = tmp_path_factory.mktemp("incremental")
     scene, fresh_scene = root / "scene", root / "fresh_scene"
-    cut_scene(SAMPLE, scene, 983)
+    _cut(scene, 983)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         run_chain(scene, root / "run", log=_quiet)
         first = read_index(root / "run")
-        cut_scene(SAMPLE, scene, 10**6)  # the sols from 983 on arrive
+        _cut(scene, 10**6)  # the sols from 983 on arrive
         run_chain(scene, root / "run", log=_quiet)
         shutil.copytree(scene, fresh_scene, symlinks=True)
         run_chain(fresh_scene, root / "fresh", log=_quiet)
