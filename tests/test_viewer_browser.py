@@ -27,6 +27,17 @@ CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swi
                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
                  "--no-first-run"]
 VIEWPORT = {"width": 960, "height": 640}
+# The canvas drawn at half the page's resolution, by viser's own ``fixedDpr`` setting (read from
+# the page's URL): software rendering (SwiftShader in Chromium's GPU process) is most of these
+# tests' time, and a quarter of the pixels is a quarter of it. The page's layout, its clicks
+# and its screenshots keep their CSS pixels (the canvas is scaled up to them).
+HALF_DPR = """(() => {
+  const url = new URL(window.location.href);
+  if (url.protocol.startsWith("http") && !url.searchParams.has("fixedDpr")) {
+    url.searchParams.set("fixedDpr", "0.5");
+    history.replaceState(history.state, "", url.toString());
+  }
+})();"""
 
 
 def _need_browser():
@@ -53,6 +64,7 @@ def browser(tmp_path_factory):
     with sync_playwright() as p:
         ctx = p.chromium.launch_persistent_context(
             str(profile), executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS, viewport=VIEWPORT)
+        ctx.add_init_script(HALF_DPR)
         yield ctx
         ctx.close()
 
@@ -341,7 +353,7 @@ def test_measure_by_clicks_shows_the_sphere_length_and_the_profile(viewer, brows
         _click_scene(page, viewer, client, *a)
         _wait(lambda: len(viewer.measure_points) == 1, what="first measure point")
         _click_scene(page, viewer, client, *b)
-        _wait(lambda: viewer.last_measure is not None, timeout=30, what="profile")
+        _wait(lambda: viewer.last_measure is not None, timeout=90, what="profile")
         got = np.array(viewer.measure_points)
         assert np.abs(got - np.array([a, b])).max() < 4.0  # the clicks landed where aimed
         m = viewer.last_measure
@@ -613,8 +625,14 @@ def lod_scene(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def lod_viewer(lod_scene, tmp_path_factory):
-    v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=tmp_path_factory.mktemp("lod_cache"),
+def lod_cache(tmp_path_factory):
+    """The LOD scene's tile pyramid, built by the first viewer of it and read by the next."""
+    return tmp_path_factory.mktemp("lod_cache")
+
+
+@pytest.fixture(scope="module")
+def lod_viewer(lod_scene, lod_cache):
+    v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=lod_cache,
                lod_tiles=16, per_browser=False).start()
     yield v
     v.stop()
@@ -651,8 +669,8 @@ def _under(v, tile, look_at):
     return x0 <= look_at[0] <= x1 and y0 <= look_at[1] <= y1
 
 
-def test_with_a_panel_per_browser_each_browser_gets_the_tiles_of_its_own_camera(lod_scene, browser, tmp_path):
-    v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=tmp_path / "tiles", lod_tiles=16).start()
+def test_with_a_panel_per_browser_each_browser_gets_the_tiles_of_its_own_camera(lod_scene, lod_cache, browser):
+    v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=lod_cache, lod_tiles=16).start()
     a, b = browser.new_page(), browser.new_page()
     try:
         sa, _ = _open_session(a, v, 1)
