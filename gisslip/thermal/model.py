@@ -453,7 +453,9 @@ def _check_cases(ti: ArrayLike, albedo: ArrayLike, emissivity: ArrayLike, lat_de
         shapes = ", ".join(f"{k} {np.shape(v)}" for k, v in named.items() if np.ndim(v))
         raise InputError(f"expected case arguments that broadcast together, found shapes {shapes}",
                          source="solve_diurnal") from exc
-    flat = {k: a.ravel() for k, a in zip(named, arrays, strict=True)}
+    # owned, writable copies: numba compiles the kernels again for each read-only pattern of
+    # their arguments (a pandas column's to_numpy() is read-only), each compile a minute cold
+    flat = {k: np.array(a, dtype=float).ravel() for k, a in zip(named, arrays, strict=True)}
     return _Cases(shape=arrays[0].shape, sun_dist=flat.pop("sun_dist", None),
                   subsolar_lat=flat.pop("subsolar_lat", None), **flat)
 
