@@ -260,6 +260,29 @@ def test_stop_frees_the_port(scene_dir):
         s.bind(("127.0.0.1", port))
 
 
+def test_viewer_refuses_to_start_when_its_handshake_check_was_not_installed(scene_dir, monkeypatch):
+    """A viser that starts its websocket server another way (so the Origin check's wrap of
+    ``websockets.asyncio.server.serve`` is never called) must not serve every web page."""
+    import contextlib
+
+    from gisslip.errors import GisslipError
+    from gisslip.viewer.server import HandshakeCheck, HandshakeCheckMissing
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(HandshakeCheck, "installed_around", lambda self: contextlib.nullcontext())
+    v = Viewer(Scene.open(scene_dir), triangle_budget=20_000, port=port, follow=False)
+    with pytest.raises(HandshakeCheckMissing) as caught:
+        v.start()
+    assert isinstance(caught.value, GisslipError)  # the command line prints it on one line, exit 1
+    message = str(caught.value)
+    assert "\n" not in message and "Origin check" in message and "does not serve" in message
+    assert v.server is None
+    with socket.socket() as s:  # the server viser started was stopped: its port is free
+        s.bind(("127.0.0.1", port))
+
+
 def test_is_loopback():
     assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.4")

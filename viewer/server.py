@@ -14,10 +14,15 @@ a program, not a page (browsers always send it), and is accepted.
 The same hook refuses, when the viewer has a token (off loopback), every HTTP request and
 websocket handshake that does not carry it (see :mod:`gisslip.viewer.access`).
 
-viser offers no hook into its websocket handshake, so :func:`start_server` wraps
-``websockets.asyncio.server.serve`` for the moment viser's server thread calls it (viser
-waits until its socket is bound before returning, so the wrap is undone before any other
-code could use it); a lock keeps two viewers of one process from starting at once.
+viser offers no hook into its websocket handshake (viser 1.1; websockets has one,
+``process_request``, which viser passes its own HTTP handler through), so a
+:class:`HandshakeCheck` wraps ``websockets.asyncio.server.serve`` for the moment viser's
+server thread calls it (viser waits until its socket is bound before returning, so the wrap is
+undone before any other code could use it); a lock keeps two viewers of one process from
+starting at once. The check **fails closed**: should a viser release start its server another
+way, the wrap is never called, and :func:`start_server` stops the server it got and raises
+:class:`HandshakeCheckMissing` (one line) instead of serving every web page.
+``pyproject.toml`` pins viser and websockets to the releases the tests ran on.
 """
 
 from __future__ import annotations
@@ -37,12 +42,13 @@ from collections.abc import Callable, Iterator
 from typing import Any
 from urllib.parse import urlsplit
 
+from gisslip.errors import GisslipError
 from gisslip.net import loopback_names, parse_port, resolve_host
 
 from .access import TokenGate
 from .client_page import ClientPage
 
-__all__ = ["start_server", "origin_allowed", "release_freed_memory", "check_listening_port", "MemoryJanitor",
+__all__ = ["start_server", "HandshakeCheck", "HandshakeCheckMissing", "origin_allowed", "release_freed_memory", "check_listening_port", "MemoryJanitor",
            "resident_bytes"]
 
 _START_LOCK = threading.Lock()  # one viser start at a time (see the module doc)
@@ -80,40 +86,62 @@ def origin_allowed(origin: str | None, host_header: str | None, server_host: str
     return False
 
 
-def _gate(server_host: str, inner: Callable[..., Any] | None, token: TokenGate | None,
-          page: ClientPage | None = None) -> Callable[..., Any]:
-    def process_request(connection: Any, request: Any) -> Any:
-        websocket = request.headers.get("Upgrade", "").lower() == "websocket"
-        if websocket and not origin_allowed(request.headers.get("Origin"), request.headers.get("Host"), server_host):
-            return connection.respond(http.HTTPStatus.FORBIDDEN, "gisslip viewer: websocket Origin not allowed\n")
-        port = connection.local_address[1]
-        where = token.presented(request.path, request.headers, port) if token is not None else None
-        if token is not None and where is None:
-            return token.refusal(connection, websocket)
-        response = page.respond(request) if page is not None and not websocket else None
-        if response is None and inner is not None:
-            response = inner(connection, request)
-        if token is not None and where == "query" and response is not None:
-            response.headers["Set-Cookie"] = token.set_cookie(port)  # the page's own requests carry it
-        return response
-    return process_request
+class HandshakeCheckMissing(GisslipError, RuntimeError):
+    """viser started its websocket server without the viewer's handshake check (the Origin
+    check and the token): the viewer refuses to serve rather than serve every web page."""
 
 
-@contextlib.contextmanager
-def _origin_checked_serve(server_host: str, token: TokenGate | None, page: ClientPage | None) -> Iterator[None]:
-    import websockets.asyncio.server as ws_server
+class HandshakeCheck:
+    """The viewer's check of every HTTP request and websocket handshake (Origin, token, the
+    cacheable client), and its installation into the websockets server viser starts.
 
-    original = ws_server.serve
+    :attr:`installed` is True once viser's call of ``websockets.asyncio.server.serve`` went
+    through :meth:`installed_around` with this check as its ``process_request``.
+    """
 
-    def serve(handler: Any, *args: Any, process_request: Any = None, **kwargs: Any) -> Any:
-        return original(handler, *args, process_request=_gate(server_host, process_request, token, page),
-                        **kwargs)
+    def __init__(self, server_host: str, token: TokenGate | None = None, page: ClientPage | None = None) -> None:
+        self.server_host, self.token, self.page = server_host, token, page
+        self.installed = False
 
-    ws_server.serve = serve  # type: ignore[misc, assignment]
-    try:
-        yield
-    finally:
-        ws_server.serve = original  # type: ignore[misc]
+    def process_request(self, inner: Callable[..., Any] | None) -> Callable[..., Any]:
+        """websockets' ``process_request`` hook: this check, then ``inner`` (viser's own)."""
+        server_host, token, page = self.server_host, self.token, self.page
+
+        def process_request(connection: Any, request: Any) -> Any:
+            websocket = request.headers.get("Upgrade", "").lower() == "websocket"
+            if websocket and not origin_allowed(request.headers.get("Origin"), request.headers.get("Host"),
+                                                server_host):
+                return connection.respond(http.HTTPStatus.FORBIDDEN, "gisslip viewer: websocket Origin not allowed\n")
+            port = connection.local_address[1]
+            where = token.presented(request.path, request.headers, port) if token is not None else None
+            if token is not None and where is None:
+                return token.refusal(connection, websocket)
+            response = page.respond(request) if page is not None and not websocket else None
+            if response is None and inner is not None:
+                response = inner(connection, request)
+            if token is not None and where == "query" and response is not None:
+                response.headers["Set-Cookie"] = token.set_cookie(port)  # the page's own requests carry it
+            return response
+        return process_request
+
+    @contextlib.contextmanager
+    def installed_around(self) -> Iterator[None]:
+        """While inside: ``websockets.asyncio.server.serve`` passes this check as its
+        ``process_request`` (around the caller's), and marks it :attr:`installed`."""
+        import websockets.asyncio.server as ws_server
+
+        original = ws_server.serve
+
+        def serve(handler: Any, *args: Any, process_request: Any = None, **kwargs: Any) -> Any:
+            served = original(handler, *args, process_request=self.process_request(process_request), **kwargs)
+            self.installed = True
+            return served
+
+        ws_server.serve = serve  # type: ignore[misc, assignment]
+        try:
+            yield
+        finally:
+            ws_server.serve = original  # type: ignore[misc]
 
 
 def start_server(host: str, port: int, token: TokenGate | None = None, page: ClientPage | None = None) -> Any:
@@ -124,14 +152,22 @@ def start_server(host: str, port: int, token: TokenGate | None = None, page: Cli
 
     ``port`` 0 picks a free port; a busy port makes viser take the next free one (read
     ``get_port()``). Raises :class:`~gisslip.errors.InputError` for a port outside 0-65535
-    or a host that does not resolve, before anything starts.
+    or a host that does not resolve, before anything starts, and :class:`HandshakeCheckMissing`
+    (the server stopped, its port free) when viser started without the check.
     """
     import viser
 
     port = parse_port(port)
     resolve_host(host)
-    with _START_LOCK, _origin_checked_serve(host, token, page), contextlib.redirect_stdout(io.StringIO()):
+    check = HandshakeCheck(host, token, page)
+    with _START_LOCK, check.installed_around(), contextlib.redirect_stdout(io.StringIO()):
         server = viser.ViserServer(host=host, port=port, verbose=False)  # viser prints a banner otherwise
+    if not check.installed:
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.stop()
+        raise HandshakeCheckMissing(
+            f"gisslip viewer: viser {getattr(viser, '__version__', '?')} started its websocket server without "
+            f"the viewer's Origin check, so the viewer does not serve (install the viser pyproject.toml names)")
     _large_buffers_from_mmap()
     return server
 
