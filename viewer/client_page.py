@@ -28,7 +28,6 @@ returns None). The token and Origin checks of :mod:`gisslip.viewer.server` run b
 
 from __future__ import annotations
 
-import functools
 import gzip
 import hashlib
 import http
@@ -51,12 +50,10 @@ _TYPES = {".js": "application/javascript", ".css": "text/css; charset=utf-8", ".
           ".html": "text/html; charset=utf-8"}
 
 
-@functools.lru_cache(maxsize=2)
-def _taken_apart(path: str, mtime_ns: int, size: int) -> ClientPage | None:
-    """:meth:`ClientPage.from_viser` of the file at ``path`` as it is at ``mtime_ns``/``size``."""
-    del mtime_ns, size  # the cache's key: a rebuilt client is taken apart again
+def _taken_apart(path: Path) -> ClientPage | None:
+    """:meth:`ClientPage.from_viser` of the file at ``path``."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError):
         return None
     found, wasm = _PAYLOAD.search(text), _WASM.search(text)
@@ -141,16 +138,13 @@ class ClientPage:
     def from_viser(cls, index_html: Path | None = None) -> ClientPage | None:
         """Taken apart from viser's ``client/build/index.html`` (or ``index_html``); None when
         that file is missing or not of the layout this module knows (viser then serves its own).
-        Taken apart once per process and file version (0.2-0.5 s), then shared by every viewer."""
+        Taken apart at every call (about 0.05 s), so no state outlives its owner: the viewer
+        takes it apart when it starts and its server serves it until it stops."""
         if index_html is None:
             import viser
 
             index_html = Path(viser.__file__).parent / "client" / "build" / "index.html"
-        try:
-            st = index_html.stat()
-        except OSError:
-            return None
-        return _taken_apart(str(index_html), st.st_mtime_ns, st.st_size)
+        return _taken_apart(index_html)
 
     def respond(self, request: Any) -> Any:
         """The response to an HTTP ``request`` for one of these files, else None (viser's)."""
