@@ -657,7 +657,7 @@ def test_with_a_panel_per_browser_each_browser_gets_the_tiles_of_its_own_camera(
     try:
         sa, _ = _open_session(a, v, 1)
         sb, _ = _open_session(b, v, 2)
-        tiles = lambda s: sorted(k for k in s.nodes if k.startswith("tile:"))  # noqa: E731
+        tiles = lambda s: sorted(s.tile_nodes)  # noqa: E731
         _wait(lambda: tiles(sa) and tiles(sb), what="tiles in both")
         first_b = tiles(sb)
         _map_client(a, v, sa.client)

@@ -78,12 +78,12 @@ def _covers(p, t, lx, ly):
 
 def test_camera_move_sends_new_tiles_and_removes_old_ones(viewer):
     first = set(viewer.visible_tiles())
-    assert first and all(f"tile:{k}:{i}:{j}" in viewer.nodes for k, i, j in first)
+    assert first and all(t in viewer.tile_nodes for t in first)
     lx, ly = viewer.grid.to_local(-100.0, 80.0)
     out = viewer.update_lod((float(lx), float(ly), 30.0))
     now = set(viewer.visible_tiles())
     assert now == set(out["tiles"]) and now != first and out["finest_level"] == 0
-    assert not any(f"tile:{k}:{i}:{j}" in viewer.nodes for k, i, j in first - now)
+    assert not any(t in viewer.tile_nodes for t in first - now)
     viewer.update_lod(viewer._view_3d()[0])
     assert set(viewer.visible_tiles()) == first
 
@@ -91,9 +91,9 @@ def test_camera_move_sends_new_tiles_and_removes_old_ones(viewer):
 def test_live_risk_recolours_every_visible_tile(viewer):
     viewer.gui.drape.value = LIVE_PEXC
     try:
-        before = {t: viewer.nodes["tile:" + ":".join(map(str, t))].glb_data for t in viewer.visible_tiles()}
+        before = {t: viewer.tile_nodes[t].glb_data for t in viewer.visible_tiles()}
         viewer.gui.slip_limit.value = 5.0
-        after = {t: viewer.nodes["tile:" + ":".join(map(str, t))].glb_data for t in viewer.visible_tiles()}
+        after = {t: viewer.tile_nodes[t].glb_data for t in viewer.visible_tiles()}
         assert before.keys() == after.keys() and all(before[t] != after[t] for t in before)
         # the tile's own live risk matches the model at its vertices
         t = viewer.visible_tiles()[0]
@@ -176,7 +176,7 @@ def test_sessions_with_the_same_colours_share_a_tiles_glb(viewer):
 
     t = viewer.visible_tiles()[0]
     data = viewer._tile(t)
-    shown = viewer.nodes["tile:" + ":".join(map(str, t))].glb_data
+    shown = viewer.tile_nodes[t].glb_data
     assert viewer._tile_glb(data) is shown and type(shown) is bytearray  # what viser's encoder takes
     colours = viewer.terrain_colors(data).copy()
     colours[0, 0] ^= 1  # another colouring: another GLB, and the tile keeps only that one
@@ -189,8 +189,8 @@ def test_sessions_with_the_same_colours_share_a_tiles_glb(viewer):
         session = viewer._new_session(Session(second.scene, None, None), viewer._binding.shared, viewer._INHERITED)
         with viewer._binding.bound(session):
             viewer.update_lod(viewer._view_3d()[0])
-            mine = {k: n.glb_data for k, n in viewer.nodes.items() if k.startswith("tile:")}
-        first = {k: viewer._tile_glb(viewer._tile(tuple(map(int, k.split(":")[1:])))) for k in mine}
+            mine = {t: n.glb_data for t, n in viewer.tile_nodes.items()}
+        first = {t: viewer._tile_glb(viewer._tile(t)) for t in mine}
         assert mine and all(mine[k] is first[k] for k in mine)
         with connect(f"ws://127.0.0.1:{second.get_port()}", subprotocols=[f"viser-v{viser.__version__}"],
                      max_size=None, open_timeout=30) as ws:

@@ -153,7 +153,7 @@ def test_nodata_is_grey_and_the_tile_glb_carries_the_texture(viewer, scene_dir):
     dn = _dn(scene_dir)[row:row + height, col:col + width]
     assert (dn == 0).any() and np.all(img[dn == 0] == NO_DATA_RGB[0])
     np.testing.assert_array_equal(img[dn > 0], _grey(viewer, dn)[dn > 0])
-    glb = bytes(viewer.nodes["tile:" + ":".join(map(str, t))].glb_data)
+    glb = bytes(viewer.tile_nodes[t].glb_data)
     (n_json,) = struct.unpack("<I", glb[12:16])
     doc = json.loads(glb[20:20 + n_json])
     prim = doc["meshes"][0]["primitives"][0]
@@ -179,7 +179,7 @@ def test_a_raster_at_the_dtm_resolution_stays_vertex_colours(viewer):
         t = viewer.visible_tiles()[0]
         assert viewer.tile_texture(viewer._tile(t)) is None
         viewer.recolour()
-        glb = bytes(viewer.nodes["tile:" + ":".join(map(str, t))].glb_data)
+        glb = bytes(viewer.tile_nodes[t].glb_data)
         assert b"TEXCOORD_0" not in glb
     finally:
         viewer.drape_key = "ortho"

@@ -238,13 +238,14 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
         self.timings["last_session_s"] = time.perf_counter() - t0
 
     #: Session attributes that are always a session's own (its panel and what it drew).
-    _OWN = ("gui", "nodes", "_vector_meshes", "_label_xyz", "_terrain_colors")
+    _OWN = ("gui", "nodes", "tile_nodes", "cover_nodes", "_vector_meshes", "_label_xyz", "_terrain_colors")
 
     def _new_session(self, session: Session, start_from: Session, names: tuple[str, ...]) -> Session:
         """``session`` with ``start_from``'s values of ``names``, the rest fresh (empty or None)."""
         session.copy_state(start_from, names)
-        fresh: tuple[tuple[str, Any], ...] = (("gui", Gui()), ("nodes", {}), ("_vector_meshes", {}), ("_label_xyz", {}),
-                                              ("waypoints", []), ("measure_points", []), ("plan_ends", {}))
+        fresh: tuple[tuple[str, Any], ...] = (("gui", Gui()), ("nodes", {}), ("tile_nodes", {}), ("cover_nodes", {}),
+                                              ("_vector_meshes", {}), ("_label_xyz", {}), ("waypoints", []),
+                                              ("measure_points", []), ("plan_ends", {}))
         for name, value in fresh:
             if name in self._OWN or name not in names:
                 setattr(session, name, value)

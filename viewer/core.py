@@ -158,6 +158,8 @@ class ViewerCore:
     if TYPE_CHECKING:  # plain attributes to the type checker; at run time each is a PerSession
         gui: Gui
         nodes: dict[str, Any]
+        tile_nodes: dict[tuple[int, int, int], Any]
+        cover_nodes: dict[tuple[int, int, int], Any]
         drape_key: str
         base_key: str
         drape_opacity: float
@@ -184,6 +186,8 @@ class ViewerCore:
     else:
         gui = PerSession()
         nodes = PerSession()
+        tile_nodes = PerSession()  # terrain tiles shown (level of detail), by tile
+        cover_nodes = PerSession()  # the shared scene's tiles hidden in a browser's own, by tile
         drape_key = PerSession()
         base_key = PerSession()
         drape_opacity = PerSession()
@@ -261,6 +265,8 @@ class ViewerCore:
         # the shared session's view state (a browser's session starts from these)
         self.gui = Gui()
         self.nodes = {}
+        self.tile_nodes = {}
+        self.cover_nodes = {}
         self.slip_limit_pct = float(slip_limit_pct)
         self.exaggeration = 1.0
         self.shading = True

@@ -110,12 +110,14 @@ class LayersLegends(ViewerCore):
     def _apply_exaggeration(self) -> None:
         e = float(self.exaggeration)
         for key, node in list(self.nodes.items()):
-            if key == "terrain" or key.endswith((":points", ":lines", ":fill")) or key.startswith(("path:", "tile:")) \
+            if key == "terrain" or key.endswith((":points", ":lines", ":fill")) or key.startswith("path:") \
                     or key == "click:marker":
                 node.scale = (1.0, 1.0, e)
             elif ":label" in key:
                 lx, ly, z = self._label_xyz[key]
                 node.position = (lx, ly, z * e)
+        for node in list(self.tile_nodes.values()):
+            node.scale = (1.0, 1.0, e)
         if "overlay" in self.nodes:
             self.nodes["overlay"].position = (0.0, 0.0, self._overlay_z * e)
 

@@ -23,7 +23,11 @@ from .ortho_tiles import TileTexture, is_finer, tile_texture
 from .terrain import TerrainGrid
 from .tiles import TilePyramid, default_cache_root, select_tiles
 
-__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE", "FIRST_VIEW_TILES", "TileData"]
+__all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE", "FIRST_VIEW_TILES", "TileData",
+           "TileKey", "tile_node_name"]
+
+#: A tile of the pyramid: (level, row, column), level 0 the full resolution.
+TileKey = tuple[int, int, int]
 
 #: With ``lod=None`` the level of detail is on for DTMs of more cells than this.
 LOD_AUTO_CELLS = 16_000_000
@@ -33,6 +37,15 @@ TILE_CACHE_SIZE = 160
 #: viser's replay, before its own session's tiles (``lod_tiles``) take their place; coarse, so
 #: the replay is small (4 of the coarsest tiles of a 10^8-cell DTM: 0.24 MB, not 64 tiles' 8.8 MB).
 FIRST_VIEW_TILES = 4
+
+
+def tile_node_name(key: TileKey) -> str:
+    """The scene node name of tile ``key`` (one name a tile, in the shared scene and a browser's own).
+
+    >>> tile_node_name((2, 0, 13))
+    '/terrain_tiles/2_0_13'
+    """
+    return "/terrain_tiles/{}_{}_{}".format(*key)
 
 
 class DtmSurface:
@@ -100,7 +113,7 @@ class LevelOfDetail(ViewerCore):
         used (a browser that left no longer holds up to :data:`TILE_CACHE_SIZE` tiles, 2 MB each
         with their live risk: memory comes back when browsers leave, a warm set stays)."""
         sessions = [self._binding.shared, *self.sessions.values()]
-        shown = {_tile_of(k) for s in sessions for k in list(getattr(s, "nodes", None) or ()) if k.startswith("tile:")}
+        shown = {t for s in sessions for t in list(getattr(s, "tile_nodes", None) or ())}
         with self._lock:
             spare = [t for t in self._tiles if t not in shown]  # oldest first
             for t in spare[:max(0, len(spare) - self.lod_tiles)]:
@@ -167,9 +180,9 @@ class LevelOfDetail(ViewerCore):
         return finer if finer is not None else hit
 
     # ------------------------------------------------------------------ selection
-    def visible_tiles(self) -> list[tuple[int, int, int]]:
+    def visible_tiles(self) -> list[TileKey]:
         """The tiles the current session shows (level, row, column)."""
-        return sorted(_tile_of(k) for k in self.nodes if k.startswith("tile:"))
+        return sorted(self.tile_nodes)
 
     def update_lod(self, camera_position: Any, max_tiles: int | None = None) -> dict[str, Any]:
         """Show the tiles for a camera at ``camera_position`` (local frame), at most ``max_tiles``
@@ -186,14 +199,12 @@ class LevelOfDetail(ViewerCore):
         for t in added:
             if t[0] > finest and not finest_s:
                 finest_s, finest_cpu = time.perf_counter() - t0, time.thread_time() - c0
-            name = "tile:" + ":".join(map(str, t))
-            self.nodes.pop("cover:" + name[5:], None)  # replaced in the browser by this tile (same name)
+            self.cover_nodes.pop(t, None)  # replaced in the browser by this tile (same name)
             glb = self._tile_glb(self._tile(t))
-            self.nodes[name] = self._scene_api.add_glb(f"/terrain_tiles/{name[5:].replace(':', '_')}", glb,
-                                                       scale=(1.0, 1.0, self.exaggeration), cast_shadow=False,
-                                                       receive_shadow=False)
+            self.tile_nodes[t] = self._scene_api.add_glb(tile_node_name(t), glb, scale=(1.0, 1.0, self.exaggeration),
+                                                         cast_shadow=False, receive_shadow=False)
         for t in have - set(want):
-            node = self.nodes.pop("tile:" + ":".join(map(str, t)), None)
+            node = self.tile_nodes.pop(t, None)
             if node is not None:
                 node.remove()
             with self._lock:
@@ -206,23 +217,22 @@ class LevelOfDetail(ViewerCore):
         return {"tiles": want, "added": added, "finest_level": finest, "seconds": dt,
                 "finest_seconds": finest_s or dt, "cpu_seconds": cpu, "finest_cpu_seconds": finest_cpu or cpu}
 
-    def _cover_shared_tiles(self, want: list[tuple[int, int, int]]) -> None:
+    def _cover_shared_tiles(self, want: list[TileKey]) -> None:
         """A browser's first tiles: hide there the shared scene's (coarse) tiles that are not
         among them, by nodes of the same names, hidden, in its own scene (viser has no way to
         remove a shared node from one client); a tile of that name drawn later replaces it."""
         if self._binding.current().client is None:
             return
-        own = {":".join(map(str, t)) for t in want}
-        for key in list(getattr(self._binding.shared, "nodes", None) or ()):
-            if key.startswith("tile:") and key[5:] not in own:
-                self.nodes["cover:" + key[5:]] = self._scene_api.add_frame(
-                    f"/terrain_tiles/{key[5:].replace(':', '_')}", show_axes=False, visible=False)
+        own = set(want)
+        for t in list(getattr(self._binding.shared, "tile_nodes", None) or ()):
+            if t not in own:
+                self.cover_nodes[t] = self._scene_api.add_frame(tile_node_name(t), show_axes=False, visible=False)
 
     def _recolour_tiles(self) -> float:
         t0 = time.perf_counter()
         with self._lock:
             for t in self.visible_tiles():
-                self.nodes["tile:" + ":".join(map(str, t))].glb_data = self._tile_glb(self._tile(t))
+                self.tile_nodes[t].glb_data = self._tile_glb(self._tile(t))
             self._update_legend()
         dt = time.perf_counter() - t0
         self.timings["last_recolour_s"] = dt
@@ -238,12 +248,6 @@ class LevelOfDetail(ViewerCore):
                 self._latest(self._job_key + "lod", lambda: self.update_lod(pos))
 
         client.camera.on_update(moved)
-
-
-def _tile_of(node_key: str) -> tuple[int, int, int]:
-    """(level, row, column) of a ``tile:k:i:j`` node key."""
-    _, k, i, j = node_key.split(":")
-    return int(k), int(i), int(j)
 
 
 def _contains(bounds: tuple[float, float, float, float], p: np.ndarray) -> bool:
