@@ -97,7 +97,7 @@ def test_live_risk_recolours_every_visible_tile(viewer):
         assert before.keys() == after.keys() and all(before[t] != after[t] for t in before)
         # the tile's own live risk matches the model at its vertices
         t = viewer.visible_tiles()[0]
-        data = viewer._tile(t)
+        data = viewer.tiles.get(t)
         p = data.drapes[LIVE_PEXC].values()
         ok = np.isfinite(p)
         ti = data.drapes[viewer.ti_name].values()
@@ -175,7 +175,7 @@ def test_sessions_with_the_same_colours_share_a_tiles_glb(viewer):
     from gisslip.viewer.session import Session
 
     t = viewer.visible_tiles()[0]
-    data = viewer._tile(t)
+    data = viewer.tiles.get(t)
     shown = viewer.tile_nodes[t].glb_data
     assert viewer._tile_glb(data) is shown and type(shown) is bytearray  # what viser's encoder takes
     colours = viewer.terrain_colors(data).copy()
@@ -190,7 +190,7 @@ def test_sessions_with_the_same_colours_share_a_tiles_glb(viewer):
         with viewer._binding.bound(session):
             viewer.update_lod(viewer._view_3d()[0])
             mine = {t: n.glb_data for t, n in viewer.tile_nodes.items()}
-        first = {t: viewer._tile_glb(viewer._tile(t)) for t in mine}
+        first = {t: viewer._tile_glb(viewer.tiles.get(t)) for t in mine}
         assert mine and all(mine[k] is first[k] for k in mine)
         with connect(f"ws://127.0.0.1:{second.get_port()}", subprotocols=[f"viser-v{viser.__version__}"],
                      max_size=None, open_timeout=30) as ws:
@@ -207,13 +207,13 @@ def test_tiles_no_session_shows_are_dropped_but_the_most_recent_when_a_browser_l
     for x, y in ((-100.0, 80.0), (100.0, -80.0), (120.0, 120.0), (-120.0, -120.0)):
         lx, ly = viewer.grid.to_local(x, y)
         viewer.update_lod((float(lx), float(ly), 30.0))
-    recent = [t for t in viewer._tiles if t not in set(viewer.visible_tiles())]
+    recent = [t for t in viewer.tiles.prepared if t not in set(viewer.visible_tiles())]
     viewer.update_lod(viewer._view_3d()[0])
     shown = set(viewer.visible_tiles())
-    spare = [t for t in viewer._tiles if t not in shown]
+    spare = [t for t in viewer.tiles.prepared if t not in shown]
     assert len(spare) > viewer.lod_tiles  # more prepared than shown, from the camera's moves
     viewer._trim_tiles()
-    kept = list(viewer._tiles)
+    kept = list(viewer.tiles.prepared)
     assert shown <= set(kept) and len(kept) == len(shown) + viewer.lod_tiles
     assert [t for t in kept if t not in shown] == spare[-viewer.lod_tiles:]  # the most recently used
     assert recent

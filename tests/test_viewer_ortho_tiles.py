@@ -97,7 +97,7 @@ def test_the_drape_under_the_camera_is_the_ortho_at_full_resolution(viewer, scen
     out = viewer.update_lod(_close_camera(viewer, x, y))
     (t,) = _under(viewer, out["tiles"], x, y)
     assert t[0] == 0
-    tex = viewer.tile_texture(viewer._tile(t))
+    tex = viewer.tile_texture(viewer.tiles.get(t))
     assert tex is not None and tex.decimation == 1 and tex.pixel_m == pytest.approx(ORTHO_RES)
     # an inner tile: 128 cells of 1 m between its first and last vertex, 512 ortho pixels
     x0, y0, x1, y1 = viewer.pyramid.tile_bounds_local(*t)
@@ -111,7 +111,7 @@ def test_the_drape_under_the_camera_is_the_ortho_at_full_resolution(viewer, scen
     np.testing.assert_array_equal(img, _grey(viewer, dn))
     assert np.abs(img.astype(int) - dn).max() <= 1
     # each vertex's texture coordinate falls in the ortho pixel under the vertex
-    grid = viewer._tile(t).grid
+    grid = viewer.tiles.get(t).grid
     gx, gy = np.meshgrid(grid.x, grid.y)
     inv = ~viewer.rasters["ortho"].transform
     pc, pr = inv @ (gx.ravel(), gy.ravel())
@@ -125,7 +125,7 @@ def test_far_tiles_are_coarser_decimations_of_the_ortho(viewer, scene_dir):
     dn = _dn(scene_dir).astype(float)
     levels, checked = set(), False
     for t in out["tiles"]:
-        tex = viewer.tile_texture(viewer._tile(t))
+        tex = viewer.tile_texture(viewer.tiles.get(t))
         assert tex is not None
         k = t[0]
         levels.add(k)
@@ -147,7 +147,7 @@ def test_nodata_is_grey_and_the_tile_glb_carries_the_texture(viewer, scene_dir):
     x, y = -half + 20.0, half - 4.0  # over the CORE_NULL block in the north-west corner
     out = viewer.update_lod(_close_camera(viewer, x, y))
     (t,) = _under(viewer, out["tiles"], x, y)
-    tex = viewer.tile_texture(viewer._tile(t))
+    tex = viewer.tile_texture(viewer.tiles.get(t))
     img = decode_png(tex.png)
     col, row, width, height = tex.window
     dn = _dn(scene_dir)[row:row + height, col:col + width]
@@ -168,16 +168,16 @@ def test_textures_are_dropped_when_their_tile_leaves_the_view(viewer):
     x, y = -315.0, 317.0
     out = viewer.update_lod(_close_camera(viewer, x, y))
     (t,) = _under(viewer, out["tiles"], x, y)
-    assert viewer._tile(t).textures
+    assert viewer.tiles.get(t).textures
     viewer.update_lod(viewer._view_3d()[0])
-    assert t not in viewer.visible_tiles() and not viewer._tile(t).textures
+    assert t not in viewer.visible_tiles() and not viewer.tiles.get(t).textures
 
 
 def test_a_raster_at_the_dtm_resolution_stays_vertex_colours(viewer):
     viewer.drape_key = "classes"
     try:
         t = viewer.visible_tiles()[0]
-        assert viewer.tile_texture(viewer._tile(t)) is None
+        assert viewer.tile_texture(viewer.tiles.get(t)) is None
         viewer.recolour()
         glb = bytes(viewer.tile_nodes[t].glb_data)
         assert b"TEXCOORD_0" not in glb
@@ -201,8 +201,8 @@ def test_the_open_dataset_path_equals_the_layer_read_path(viewer):
 
     layer, drape = viewer.rasters["ortho"], viewer.drapes["ortho"]
     for t in viewer.visible_tiles()[:3] + [(0, 0, 0)]:
-        grid = viewer._tile(t).grid
-        fast = tile_texture(layer, drape, grid, t[0], reader=viewer._texture_reader)
+        grid = viewer.tiles.get(t).grid
+        fast = tile_texture(layer, drape, grid, t[0], reader=viewer.tiles.texture_reader)
         slow = tile_texture(layer, drape, grid, t[0])
         assert fast.window == slow.window
         np.testing.assert_array_equal(decode_png(fast.png), decode_png(slow.png))

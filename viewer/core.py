@@ -10,9 +10,6 @@ live in the current session: the browser a callback runs for, else the shared on
 
 from __future__ import annotations
 
-import collections
-import dataclasses
-import hashlib
 import os
 import threading
 from collections.abc import Callable
@@ -28,51 +25,19 @@ from gisslip.net import parse_port
 from .colours import TerrainPalette
 from .drape import NO_DATA_RGB, Drape
 from .glb import ColouredMesh
-from .ortho_tiles import TextureReader
 from .session import PerSession, Session, SessionBinding
 from .terrain import TerrainGrid
 
 if TYPE_CHECKING:
     from .risk import LiveRisk
+    from .tile_cache import TileCache
     from .tiles import TilePyramid
 
-__all__ = ["ViewerCore", "TileData", "Gui", "Latest", "NONE_DRAPE", "GREY_BASE", "NOT_STARTED"]
+__all__ = ["ViewerCore", "Gui", "Latest", "NONE_DRAPE", "GREY_BASE", "NOT_STARTED"]
 
 NONE_DRAPE = "none (relief only)"
 GREY_BASE = "grey relief"
 NOT_STARTED = "the viewer is not started; call start() first"
-
-
-@dataclasses.dataclass
-class TileData:
-    """One prepared tile: its grid, mesh, relief shade and drapes (live ones on its own risk)."""
-
-    key: tuple[int, int, int]
-    grid: TerrainGrid
-    mesh: ColouredMesh
-    shade: np.ndarray
-    drapes: dict[str, Drape]
-    live: Any = None
-    #: Textures of rasters finer than the DTM, by drape key (:mod:`~gisslip.viewer.ortho_tiles`),
-    #: made when shown, dropped when the tile leaves the view.
-    textures: dict[str, Any] = dataclasses.field(default_factory=dict)
-    #: (colours digest, GLB) of the last colouring: browsers whose tile has the same colours
-    #: share one GLB (its bytes and the time to join them) instead of a copy each. One
-    #: colouring a tile, so what a cache of :data:`TILE_CACHE_SIZE` tiles keeps once every
-    #: browser left is bounded; a GLB of another colouring lives as long as the nodes showing it.
-    last_glb: tuple[bytes, bytearray] | None = None
-    glb_lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
-
-    def glb(self, colours: np.ndarray) -> bytearray:
-        """This tile's GLB with ``colours``: the same object as the last call's for the same
-        colours (a plain ``bytearray``, as viser encodes it, never modified after)."""
-        key = hashlib.blake2b(np.ascontiguousarray(colours).data, digest_size=16).digest()
-        with self.glb_lock:
-            if self.last_glb is not None and self.last_glb[0] == key:
-                return self.last_glb[1]
-            glb = self.mesh.glb(colours)
-            self.last_glb = (key, glb)
-        return glb
 
 
 class Latest:
@@ -303,13 +268,12 @@ class ViewerCore:
         self.cacheable_client = True
 
     def _init_tiles(self, tile_cache: Any, lod_tiles: int) -> None:
-        """The level of detail's state: the pyramid's cache folder, the tile budget and cache, the
-        texture reader (the pyramid itself is opened at start)."""
-        self._tile_cache = Path(tile_cache) if tile_cache is not None else None
+        """The level of detail's state: the pyramid's cache folder and the tile budget (the
+        pyramid and its :class:`~gisslip.viewer.tile_cache.TileCache` are opened at start)."""
+        self.tile_folder = Path(tile_cache) if tile_cache is not None else None
         self.lod_tiles = int(lod_tiles)
-        self._pyramid: TilePyramid | None = None
-        self._tiles: collections.OrderedDict[tuple[int, int, int], TileData] = collections.OrderedDict()
-        self._texture_reader = TextureReader()
+        #: The prepared tiles of the pyramid (``lod`` only, once started).
+        self.prepared_tiles: TileCache | None = None
 
     # ------------------------------------------------------------------ started state
     @property
@@ -336,9 +300,10 @@ class ViewerCore:
     @property
     def pyramid(self) -> TilePyramid:
         """The DTM's tile pyramid (level of detail only)."""
-        if self._pyramid is None:
+        if self.prepared_tiles is None:
             raise RuntimeError("no tile pyramid: the level of detail is off" if self.server else NOT_STARTED)
-        return self._pyramid
+        pyramid: TilePyramid = self.prepared_tiles.pyramid
+        return pyramid
 
     # ------------------------------------------------------------------ sessions
     @property

@@ -391,8 +391,8 @@ class FollowRun(ViewerCore):
             self.rasters, self.vectors, self.tables = state.rasters, state.vectors, state.tables
             self.ti_names = [n for n, lyr in self.rasters.items() if lyr.units == TI_UNITS and lyr.count == 1]
             self.drapes = dict(state.drapes)
-            if self.lod:
-                self._tiles.clear()  # their drapes are the old layers'
+            if self.prepared_tiles is not None:
+                self.prepared_tiles.clear()  # their drapes are the old layers'
             if self.model_name is not None and self.model_name in self.models and not ti_changed \
                     and f"model:{self.model_name}" not in state.changed:
                 self.drapes.update(live)

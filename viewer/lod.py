@@ -15,24 +15,19 @@ from typing import Any
 
 import numpy as np
 
-from .colours import relief_shade, shaded_colours
-from .core import TileData, ViewerCore
-from .drape import LIVE_PEXC, LIVE_SLIP, LIVE_STD, Drape, raster_drapes
-from .glb import ColouredMesh
+from .colours import shaded_colours
+from .core import NOT_STARTED, ViewerCore
+from .drape import LIVE_PEXC, LIVE_SLIP, LIVE_STD, Drape
 from .ortho_tiles import TileTexture, is_finer, tile_texture
 from .terrain import TerrainGrid
+from .tile_cache import TILE_CACHE_SIZE, TileCache, TileData, TileKey
 from .tiles import TilePyramid, default_cache_root, select_tiles
 
 __all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE", "FIRST_VIEW_TILES", "TileData",
            "TileKey", "tile_node_name"]
 
-#: A tile of the pyramid: (level, row, column), level 0 the full resolution.
-TileKey = tuple[int, int, int]
-
 #: With ``lod=None`` the level of detail is on for DTMs of more cells than this.
 LOD_AUTO_CELLS = 16_000_000
-#: Tiles kept prepared (mesh, drapes, live risk) in memory, most recently used.
-TILE_CACHE_SIZE = 160
 #: Tiles of the shared scene's first view with a panel per browser: what a browser shows from
 #: viser's replay, before its own session's tiles (``lod_tiles``) take their place; coarse, so
 #: the replay is small (4 of the coarsest tiles of a 10^8-cell DTM: 0.24 MB, not 64 tiles' 8.8 MB).
@@ -74,39 +69,28 @@ class LevelOfDetail(ViewerCore):
     """Tile pyramid, tile selection by camera and tile colouring (a Viewer mixin)."""
 
     def _open_pyramid(self) -> TerrainGrid:
-        """Open (or build) the DTM's pyramid; return the overview grid read from it."""
-        root = self._tile_cache or (self.run.root / "viewer_tiles" if self.run is not None else default_cache_root())
+        """Open (or build) the DTM's pyramid and its tile cache; return the overview grid read from it."""
+        root = self.tile_folder or (self.run.root / "viewer_tiles" if self.run is not None else default_cache_root())
         t0 = time.perf_counter()
-        self._pyramid = TilePyramid.open(self.dtm, root)
+        pyramid = TilePyramid.open(self.dtm, root)
         self.timings["pyramid_s"] = time.perf_counter() - t0
-        self._tiles.clear()
-        return self.pyramid.overview(self.triangle_budget)
+        self.prepared_tiles = TileCache(pyramid, lambda: self.rasters, self._tile_live, TILE_CACHE_SIZE)
+        return pyramid.overview(self.triangle_budget)
 
-    def _tile(self, key: tuple[int, int, int]) -> TileData:
-        """The prepared tile ``key`` (built on first use, kept in a small LRU cache)."""
-        with self._lock:
-            data = self._tiles.get(key)
-            if data is not None:
-                self._tiles.move_to_end(key)
-                return data
-        grid = self.pyramid.grid(*key)
-        faces = grid.strip()
-        mesh = ColouredMesh(grid.vertices(), faces, strip=True) if faces is not None \
-            else ColouredMesh(grid.vertices(), grid.faces())
-        gx, gy = grid.gradient()
-        shade = relief_shade(gx, gy)
-        xy = grid.vertex_xy()
-        drapes: dict[str, Drape] = {}
-        for name, layer in self.rasters.items():
-            for d in raster_drapes(name, layer, xy, min(grid.cell)):
-                drapes[d.key] = d
-        data = TileData(key, grid, mesh, shade, drapes)
-        self._tile_live(data, (gx, gy))
-        with self._lock:
-            self._tiles[key] = data
-            while len(self._tiles) > TILE_CACHE_SIZE:
-                self._tiles.popitem(last=False)
-        return data
+    @property
+    def tiles(self) -> TileCache:
+        """The prepared tiles (level of detail only)."""
+        if self.prepared_tiles is None:
+            raise RuntimeError("no tile pyramid: the level of detail is off" if self.server else NOT_STARTED)
+        return self.prepared_tiles
+
+    # what bench_viewer.py reads (kept while it does): a tile, and the prepared ones
+    def _tile(self, key: TileKey) -> TileData:
+        return self.tiles.get(key)
+
+    @property
+    def _tiles(self) -> dict[TileKey, TileData]:
+        return self.tiles.prepared
 
     def _trim_tiles(self) -> None:
         """Drop the prepared tiles that no session shows, but the ``lod_tiles`` most recently
@@ -114,10 +98,7 @@ class LevelOfDetail(ViewerCore):
         with their live risk: memory comes back when browsers leave, a warm set stays)."""
         sessions = [self._binding.shared, *self.sessions.values()]
         shown = {t for s in sessions for t in list(getattr(s, "tile_nodes", None) or ())}
-        with self._lock:
-            spare = [t for t in self._tiles if t not in shown]  # oldest first
-            for t in spare[:max(0, len(spare) - self.lod_tiles)]:
-                del self._tiles[t]
+        self.tiles.trim(shown, self.lod_tiles)
 
     def _tile_live(self, data: TileData, gradient: tuple[np.ndarray, np.ndarray]) -> None:
         from .risk import LiveRisk
@@ -156,7 +137,7 @@ class LevelOfDetail(ViewerCore):
             own = layer.band_style(drape.band or 1)
             categorical = bool((own or layer.style).categories)
             texture = tile_texture(layer, drape, data.grid, data.key[0], categorical=categorical,
-                                   reader=self._texture_reader)
+                                   reader=self.tiles.texture_reader)
             if texture is None:
                 return None
             data.textures[self.drape_key] = texture
@@ -176,7 +157,7 @@ class LevelOfDetail(ViewerCore):
         under = [t for t in self.visible_tiles() if _contains(self.pyramid.tile_bounds_local(*t), hit)]
         if not under:
             return hit
-        finer = self._tile(min(under)).grid.intersect(origin, direction, self.exaggeration)
+        finer = self.tiles.get(min(under)).grid.intersect(origin, direction, self.exaggeration)
         return finer if finer is not None else hit
 
     # ------------------------------------------------------------------ selection
@@ -200,17 +181,14 @@ class LevelOfDetail(ViewerCore):
             if t[0] > finest and not finest_s:
                 finest_s, finest_cpu = time.perf_counter() - t0, time.thread_time() - c0
             self.cover_nodes.pop(t, None)  # replaced in the browser by this tile (same name)
-            glb = self._tile_glb(self._tile(t))
+            glb = self._tile_glb(self.tiles.get(t))
             self.tile_nodes[t] = self._scene_api.add_glb(tile_node_name(t), glb, scale=(1.0, 1.0, self.exaggeration),
                                                          cast_shadow=False, receive_shadow=False)
         for t in have - set(want):
             node = self.tile_nodes.pop(t, None)
             if node is not None:
                 node.remove()
-            with self._lock:
-                left = self._tiles.get(t)
-                if left is not None:
-                    left.textures.clear()  # textures are the large part of a tile: made again if it comes back
+            self.tiles.drop_textures(t)
         dt = time.perf_counter() - t0
         self.timings["last_lod_s"] = dt
         cpu = time.thread_time() - c0
@@ -232,7 +210,7 @@ class LevelOfDetail(ViewerCore):
         t0 = time.perf_counter()
         with self._lock:
             for t in self.visible_tiles():
-                self.tile_nodes[t].glb_data = self._tile_glb(self._tile(t))
+                self.tile_nodes[t].glb_data = self._tile_glb(self.tiles.get(t))
             self._update_legend()
         dt = time.perf_counter() - t0
         self.timings["last_recolour_s"] = dt

@@ -48,8 +48,8 @@ from gisslip.net import loopback_names, parse_port, resolve_host
 from .access import TokenGate
 from .client_page import ClientPage
 
-__all__ = ["start_server", "HandshakeCheck", "HandshakeCheckMissing", "origin_allowed", "release_freed_memory", "check_listening_port", "MemoryJanitor",
-           "resident_bytes"]
+__all__ = ["start_server", "HandshakeCheck", "HandshakeCheckMissing", "origin_allowed", "release_freed_memory",
+           "check_listening_port", "MemoryJanitor", "resident_bytes"]
 
 _START_LOCK = threading.Lock()  # one viser start at a time (see the module doc)
 _M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter number

@@ -147,8 +147,8 @@ class TerrainDrapes(ViewerCore):
         model = self.models[name]
         self.model, self.model_name, self.ti_name = model, name, ti_name
         self.live = None
-        if self.lod:
-            self._tiles.clear()  # their live risk is the old model's
+        if self.prepared_tiles is not None:
+            self.prepared_tiles.clear()  # their live risk is the old model's
         try:
             ti = None
             if model.closed_form().n_experts > 1:
