@@ -19,6 +19,7 @@ from gisslip.slope import gradient_at
 from .core import ViewerCore
 from .drape import describe_value
 from .terrain import directional_slope_deg
+from .timeline import feature_times
 
 __all__ = ["ClicksQueries", "short_text"]
 
@@ -136,7 +137,7 @@ class ClicksQueries(ViewerCore):
             if rows:
                 feats[name] = rows
         q["features"] = feats
-        q["times"] = self.feature_times(feats)
+        q["times"] = feature_times(feats)
         self.last_query = q
         return q
 

@@ -15,6 +15,7 @@ from .core import ViewerCore
 from .drape import legend_html, units_of
 from .glb import ColouredMesh, rgba8_to_linear16
 from .terrain_view import LIVE_PEXC, pexc_style
+from .timeline import in_sol_range
 from .vectors import VectorGeometry, label_points, vector_geometry
 
 __all__ = ["LayersLegends"]
@@ -24,7 +25,7 @@ class LayersLegends(ViewerCore):
     """Vector layers, labels, overlay, exaggeration and legends (a Viewer part)."""
 
     def _layer_frame(self, name: str) -> Any:
-        return self._time_filter(self.vectors[name].data)
+        return in_sol_range(self.vectors[name].data, self.sol_from, self.sol)
 
     def _draw_vector(self, name: str) -> None:
         layer = self.vectors[name]

@@ -10,7 +10,7 @@ import numpy as np
 
 from .core import ViewerCore
 
-__all__ = ["TimeRange", "TIME_COLUMN", "sol_and_ls"]
+__all__ = ["TimeRange", "TIME_COLUMN", "sol_and_ls", "in_sol_range", "feature_times"]
 
 #: The time column of a layer: features are shown when their sol is inside the sol range.
 TIME_COLUMN = "sol"
@@ -22,6 +22,37 @@ def sol_and_ls(sol: Any) -> tuple[float, float]:
 
     s = float(sol)
     return s, float(ls_from_msl_sol(s)) if np.isfinite(s) else float("nan")
+
+
+def in_sol_range(frame: Any, lo: int | None, hi: int | None) -> Any:
+    """The rows of ``frame`` whose sol (:data:`TIME_COLUMN`) is within [lo, hi] (None: open);
+    a frame without a sol column whole.
+
+    >>> import pandas as pd
+    >>> in_sol_range(pd.DataFrame({"sol": [10, 20, 30]}), 15, None)["sol"].tolist()
+    [20, 30]
+    """
+    if TIME_COLUMN not in frame.columns:
+        return frame
+    sol = np.asarray(frame[TIME_COLUMN], float)
+    drop = np.zeros(len(frame), bool)
+    if hi is not None:
+        drop |= sol > hi
+    if lo is not None:
+        drop |= sol < lo
+    return frame[~drop]
+
+
+def feature_times(features: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Sol and Ls of every queried feature with a sol (Ls from the sol, Curiosity's calendar)."""
+    out = []
+    for layer, rows in features.items():
+        for row in rows:
+            if TIME_COLUMN in row:
+                sol, ls = sol_and_ls(row[TIME_COLUMN])
+                ident = next((row[k] for k in row if k.endswith("_id")), None)
+                out.append({"layer": layer, "id": ident, "sol": sol, "ls_deg": ls})
+    return out
 
 
 class TimeRange(ViewerCore):
@@ -44,27 +75,3 @@ class TimeRange(ViewerCore):
                     self._draw_vector(name)
 
         self._latest("sol", job)
-
-    def _time_filter(self, frame: Any) -> Any:
-        if TIME_COLUMN not in frame.columns:
-            return frame
-        sol = np.asarray(frame[TIME_COLUMN], float)
-        drop = np.zeros(len(frame), bool)
-        if self.sol is not None:
-            drop |= sol > self.sol
-        if self.sol_from is not None:
-            drop |= sol < self.sol_from
-        return frame[~drop]
-
-    @staticmethod
-    def feature_times(features: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
-        """Sol and Ls of every queried feature with a sol (Ls from the sol, Curiosity's calendar)."""
-        out = []
-        for layer, rows in features.items():
-            for row in rows:
-                if TIME_COLUMN in row:
-                    sol, ls = sol_and_ls(row[TIME_COLUMN])
-                    ident = next((row[k] for k in row if k.endswith("_id")), None)
-                    out.append({"layer": layer, "id": ident, "sol": sol, "ls_deg": ls})
-        return out
-
