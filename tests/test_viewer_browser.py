@@ -585,12 +585,12 @@ def test_a_browser_that_leaves_frees_its_session(per_browser_viewer, browser):
     _select(page, "Active raster", "classes")
     _wait(lambda: v.sessions[sid].drape_key == "classes", what="the browser's drape")
     ref, jobs = weakref.ref(session), f"{id(session)}:"
-    assert any(k.startswith(jobs) for k in v._latest.keys())
+    assert any(k.startswith(jobs) for k in v.latest.keys())
     del session
     page.close()
     _wait(lambda: not v.sessions, what="the session dropped when the tab closes")
     _wait(lambda: gc.collect() >= 0 and ref() is None, what="the session's panel, nodes and results freed")
-    assert not any(k.startswith(jobs) for k in v._latest.keys())
+    assert not any(k.startswith(jobs) for k in v.latest.keys())
     assert v.drape_key != "classes"  # the shared scene kept its own state
 
 

@@ -133,7 +133,7 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
                 try:
                     self.models[name] = run.model(name)
                 except (GisslipError, OSError, ValueError) as exc:  # a run without a usable model shows its layers
-                    self._note(f"run model {name!r} not loaded: {exc}")
+                    self.note(f"run model {name!r} not loaded: {exc}")
         self._default_model = (next(iter(self.models), None) if run is None or model is not None
                                else run.index.get("default_model"))
         self._follow_s = float(follow_s) if follow else None
@@ -198,7 +198,7 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
     def _send_scene(self, *, clicks: bool = True) -> None:
         """Draw the current session's scene: terrain (or its tiles), layers, overlay; and with
         ``clicks``, route its scene clicks to :meth:`_on_scene_click`."""
-        scene = self._scene_api
+        scene = self.scene_api
         self.server.scene.world_axes.visible = False
         self.recolour()
         if self.lod:  # the shared scene of a panel per browser: a coarse first view (FIRST_VIEW_TILES)
@@ -260,7 +260,7 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
         janitor give the memory back."""
         session = self.sessions.pop(client.client_id, None)
         if session is not None:
-            self._latest.forget(f"{id(session)}:")
+            self.latest.forget(f"{id(session)}:")
         if self.lod:
             self._trim_tiles()
         if self._janitor is not None:

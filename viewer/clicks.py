@@ -58,7 +58,7 @@ class ClicksQueries(ViewerCore):
         old = self.nodes.pop("click:marker", None)
         if old is not None:
             old.remove()
-        self.nodes["click:marker"] = self._scene_api.add_point_cloud(
+        self.nodes["click:marker"] = self.scene_api.add_point_cloud(
             "/click/marker", np.array([[lx, ly, z]], np.float32), np.array([[255, 0, 255]], np.uint8),
             point_size=size, point_shape="diamond", precision="float32", scale=(1.0, 1.0, self.exaggeration))
 

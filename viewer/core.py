@@ -189,7 +189,7 @@ class ViewerCore:
         self.triangle_budget = int(triangle_budget)
         self.timings: dict[str, float] = {}
         self.notes: list[str] = []
-        self._latest = Latest()
+        self.latest = Latest()
         self._lock = threading.RLock()
         self._stopped = threading.Event()
         # the run and the models (set by the viewer from its arguments)
@@ -307,25 +307,29 @@ class ViewerCore:
 
     # ------------------------------------------------------------------ sessions
     @property
-    def _scene_api(self) -> Any:
+    def scene_api(self) -> Any:
         """Where the current session draws: its client's scene, or the shared one."""
         session = self._binding.current()
         return session.scene if session.scene is not None else self.server.scene
 
     @property
-    def _job_key(self) -> str:
+    def job_key(self) -> str:
         """Prefix of the current session's latest-only job keys (one browser's slider drags
         never cancel another's)."""
         return f"{id(self._binding.current())}:"
 
-    def _set(self, attr: str, value: Any, then: Callable[[], Any]) -> None:
+    def set_and_run(self, attr: str, value: Any, then: Callable[[], Any]) -> None:
+        """Set ``attr`` (in the current session), then run ``then`` if no newer request of this
+        session for ``attr`` came meanwhile (:class:`Latest`)."""
         setattr(self, attr, value)
-        self._latest(self._job_key + attr, then)
+        self.latest(self.job_key + attr, then)
 
-    def _note(self, text: str) -> None:
+    def note(self, text: str) -> None:
+        """Add a line to :attr:`notes` (what the viewer says about the scene, shown in the panel)."""
         self.notes.append(text)
 
-    def _remove_node(self, key: str) -> None:
+    def remove_node(self, key: str) -> None:
+        """Remove the current session's scene node ``key`` (if drawn)."""
         old = self.nodes.pop(key, None)
         if old is not None:
             old.remove()

@@ -370,7 +370,7 @@ class FollowRun(ViewerCore):
             self._refresh_notices()
             return False
         box: list[bool] = []
-        self._latest("run-update", lambda: box.append(self._show_run_state(state)))
+        self.latest("run-update", lambda: box.append(self._show_run_state(state)))
         if box:
             from .server import release_freed_memory
 
@@ -459,12 +459,12 @@ class FollowRun(ViewerCore):
         drop those gone; returns the names drawn."""
         from .timeline import TIME_COLUMN
 
-        scene = self._scene_api
+        scene = self.scene_api
         drawn: set[str] = set()
         for key in [k for k in self.nodes if k.startswith("layer:") and k[6:] not in self.vectors]:
             name = key[6:]
             for part in [k for k in self.nodes if k == key or k.startswith(f"{name}:")]:
-                self._remove_node(part)
+                self.remove_node(part)
         for name, layer in self.vectors.items():
             new = f"layer:{name}" not in self.nodes
             if new:

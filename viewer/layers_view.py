@@ -29,7 +29,7 @@ class LayersLegends(ViewerCore):
 
     def _draw_vector(self, name: str) -> None:
         layer = self.vectors[name]
-        scene = self._scene_api
+        scene = self.scene_api
         frame = self._layer_frame(name)
         geom: VectorGeometry = vector_geometry(frame, layer.style, self.surface, layer.valid_range)
         e = (1.0, 1.0, self.exaggeration)
@@ -63,14 +63,14 @@ class LayersLegends(ViewerCore):
         for i, (text, x, y) in enumerate(label_points(frame)):
             lx, ly = self.grid.to_local(x, y)
             z = float(self.surface.drape_z(np.array([x]), np.array([y]), 3.0)[0]) * self.exaggeration
-            self.nodes[f"{name}:label{i}"] = self._scene_api.add_label(
+            self.nodes[f"{name}:label{i}"] = self.scene_api.add_label(
                 f"/layers/{name}/label{i}", text, position=(float(lx), float(ly), z), font_screen_scale=0.9,
                 anchor="bottom-center")
             self._label_xyz[f"{name}:label{i}"] = (float(lx), float(ly), z / self.exaggeration)
 
     def _draw_overlay(self) -> None:
         """North arrow and scale bar at the south-west corner, above the terrain."""
-        scene = self._scene_api
+        scene = self.scene_api
         xmin, ymin, xmax, ymax = self.grid.extent
         width = xmax - xmin
         target = width / 5

@@ -182,7 +182,7 @@ class LevelOfDetail(ViewerCore):
                 finest_s, finest_cpu = time.perf_counter() - t0, time.thread_time() - c0
             self.cover_nodes.pop(t, None)  # replaced in the browser by this tile (same name)
             glb = self._tile_glb(self.tiles.get(t))
-            self.tile_nodes[t] = self._scene_api.add_glb(tile_node_name(t), glb, scale=(1.0, 1.0, self.exaggeration),
+            self.tile_nodes[t] = self.scene_api.add_glb(tile_node_name(t), glb, scale=(1.0, 1.0, self.exaggeration),
                                                          cast_shadow=False, receive_shadow=False)
         for t in have - set(want):
             node = self.tile_nodes.pop(t, None)
@@ -204,7 +204,7 @@ class LevelOfDetail(ViewerCore):
         own = set(want)
         for t in list(getattr(self._binding.shared, "tile_nodes", None) or ()):
             if t not in own:
-                self.cover_nodes[t] = self._scene_api.add_frame(tile_node_name(t), show_axes=False, visible=False)
+                self.cover_nodes[t] = self.scene_api.add_frame(tile_node_name(t), show_axes=False, visible=False)
 
     def _recolour_tiles(self) -> float:
         t0 = time.perf_counter()
@@ -223,7 +223,7 @@ class LevelOfDetail(ViewerCore):
         def moved(camera: Any) -> None:
             with self._binding.bound(session):
                 pos = np.asarray(camera.position, float)
-                self._latest(self._job_key + "lod", lambda: self.update_lod(pos))
+                self.latest(self.job_key + "lod", lambda: self.update_lod(pos))
 
         client.camera.on_update(moved)
 

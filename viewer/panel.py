@@ -29,22 +29,22 @@ class Panel(ViewerCore):
             g.view = gui.add_button_group("Camera", ("3D view", "Map view"))
             g.view.on_click(lambda ev: self.set_view("map" if ev.target.value == "Map view" else "3d", ev.client))
             g.exaggeration = gui.add_slider("Vertical exaggeration", 1.0, 10.0, 0.5, 1.0)
-            g.exaggeration.on_update(lambda _: self._set("exaggeration", float(g.exaggeration.value),
+            g.exaggeration.on_update(lambda _: self.set_and_run("exaggeration", float(g.exaggeration.value),
                                                          self._apply_exaggeration))
             g.shading = gui.add_checkbox("Relief shading", True)
-            g.shading.on_update(lambda _: self._set("shading", bool(g.shading.value), self.recolour))
+            g.shading.on_update(lambda _: self.set_and_run("shading", bool(g.shading.value), self.recolour))
             g.mesh_info = gui.add_markdown(self._mesh_info())
         with gui.add_folder("Terrain drape"):
             options = [NONE_DRAPE, *self.drapes]
             g.drape = gui.add_dropdown("Active raster", options, initial_value=self.drape_key)
-            g.drape.on_update(lambda _: self._set("drape_key", g.drape.value, self.recolour))
+            g.drape.on_update(lambda _: self.set_and_run("drape_key", g.drape.value, self.recolour))
             g.drape_opacity = gui.add_slider("Drape opacity", 0.0, 1.0, 0.05, 1.0)
-            g.drape_opacity.on_update(lambda _: self._set("drape_opacity", float(g.drape_opacity.value),
+            g.drape_opacity.on_update(lambda _: self.set_and_run("drape_opacity", float(g.drape_opacity.value),
                                                           self.recolour))
             g.base = gui.add_dropdown("Under the drape", [GREY_BASE, *[k for k, d in self.drapes.items()
                                                                       if not d.live]],
                                       initial_value=GREY_BASE)
-            g.base.on_update(lambda _: self._set("base_key", g.base.value, self.recolour))
+            g.base.on_update(lambda _: self.set_and_run("base_key", g.base.value, self.recolour))
             g.legend = gui.add_html(self._legend())
         with gui.add_folder("Layers"):
             g.layer_visible = {}

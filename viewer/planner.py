@@ -43,7 +43,7 @@ class PlannerTools(ViewerCore):
         lx, ly = self.grid.to_local(c[:, 0], c[:, 1])
         z = self.surface.drape_z(c[:, 0], c[:, 1], lift)
         p = np.column_stack([lx, ly, z]).astype(np.float32)
-        self.nodes[key] = self._scene_api.add_line_segments(
+        self.nodes[key] = self.scene_api.add_line_segments(
             f"/planner/{key.replace(':', '_')}", np.stack([p[:-1], p[1:]], axis=1), np.array(colour, np.uint8),
             thickness=3.0, thickness_units="screen", scale=(1.0, 1.0, self.exaggeration))
 
@@ -56,7 +56,7 @@ class PlannerTools(ViewerCore):
         xy = np.asarray(xy, float).reshape(-1, 2)
         lx, ly = self.grid.to_local(xy[:, 0], xy[:, 1])
         z = self.surface.drape_z(xy[:, 0], xy[:, 1], 0.7)
-        self.nodes[key] = self._scene_api.add_point_cloud(
+        self.nodes[key] = self.scene_api.add_point_cloud(
             f"/planner/{key.replace(':', '_')}", np.column_stack([lx, ly, z]).astype(np.float32),
             np.array(colour, np.uint8), point_size=max(1.0, 2.5 * min(self.grid.cell)), point_shape="circle",
             precision="float32", scale=(1.0, 1.0, self.exaggeration))
@@ -267,7 +267,7 @@ class PlannerTools(ViewerCore):
         z = self.surface.drape_z(xy[:, 0], xy[:, 1], 0.6)
         pts = np.column_stack([lx, ly, z]).astype(np.float32)
         e = (1.0, 1.0, self.exaggeration)
-        self.nodes["path:points"] = self._scene_api.add_point_cloud(
+        self.nodes["path:points"] = self.scene_api.add_point_cloud(
             "/path/points", pts, np.array([255, 255, 0], np.uint8), point_size=max(1.0, 2 * min(self.grid.cell)),
             point_shape="circle", precision="float32", scale=e)
         if len(xy) >= 2:
@@ -277,7 +277,7 @@ class PlannerTools(ViewerCore):
             cz = self.surface.drape_z(c[:, 0], c[:, 1], 0.5)
             p = np.column_stack([clx, cly, cz]).astype(np.float32)
             seg = np.stack([p[:-1], p[1:]], axis=1)
-            self.nodes["path:line"] = self._scene_api.add_line_segments(
+            self.nodes["path:line"] = self.scene_api.add_line_segments(
                 "/path/line", seg, np.array([255, 255, 0], np.uint8), thickness=3.0, thickness_units="screen", scale=e)
 
     def route_summary(self) -> dict[str, Any] | None:

@@ -91,7 +91,7 @@ class TerrainDrapes(ViewerCore):
         if self.models:
             self._use_model(*self._pair_model_and_ti())
         else:
-            self._note("no slip model: open a run (--run) or pass model= for live risk and predictions")
+            self.note("no slip model: open a run (--run) or pass model= for live risk and predictions")
         # default drape: the first raster layer that is not the terrain itself
         others = [d.key for d in self.drapes.values() if d.layer not in (None, self.dtm_name)]
         self.drape_key = others[0] if others else self.dtm_name
@@ -159,7 +159,7 @@ class TerrainDrapes(ViewerCore):
             live = LiveRisk(model, self._gradient, ti)
             live.set_heading(self.heading_deg)
         except (GisslipError, ValueError) as exc:  # a model the viewer cannot drape still answers clicks
-            self._note(f"live risk unavailable: {exc}")
+            self.note(f"live risk unavailable: {exc}")
             for key in LIVE_DRAPES:
                 self.drapes.pop(key, None)
             return
@@ -178,7 +178,7 @@ class TerrainDrapes(ViewerCore):
         if hasattr(self.gui, "model_info"):
             self.gui.model_info.content = self._model_info()
         if any(k in LIVE_DRAPES for k in (self.drape_key, self.base_key)):
-            self._latest(self._job_key + "model", self.recolour)
+            self.latest(self.job_key + "model", self.recolour)
 
     # ------------------------------------------------------------------ colours
     def _drape_entry(self, key: str, drapes: dict[str, Drape] | None) -> Drape | None:
@@ -235,7 +235,7 @@ class TerrainDrapes(ViewerCore):
         if handle is not None:
             handle.glb_data = glb
         else:
-            self.nodes["terrain"] = self._scene_api.add_glb(
+            self.nodes["terrain"] = self.scene_api.add_glb(
                 "/terrain", glb, scale=(1.0, 1.0, self.exaggeration), cast_shadow=False, receive_shadow=False)
 
     # ------------------------------------------------------------------ camera
@@ -335,7 +335,7 @@ class TerrainDrapes(ViewerCore):
             self.drapes[LIVE_PEXC].style = pexc_style(self.slip_limit_pct)
         if LIVE_PEXC in (self.drape_key, self.base_key):
             box: list[float] = []
-            self._latest(self._job_key + "slip_limit", lambda: box.append(self.recolour()))
+            self.latest(self.job_key + "slip_limit", lambda: box.append(self.recolour()))
             return box[0] if box else 0.0
         self._update_legend()
         return 0.0
@@ -355,7 +355,7 @@ class TerrainDrapes(ViewerCore):
                 if self.drapes[self.drape_key].live if self.drape_key in self.drapes else False:
                     self.recolour()
 
-        self._latest(self._job_key + "heading", job)
+        self.latest(self.job_key + "heading", job)
 
 
 def _over(rgb: np.ndarray, drape: np.ndarray, opacity: float) -> np.ndarray:

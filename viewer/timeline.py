@@ -74,4 +74,4 @@ class TimeRange(ViewerCore):
                 if TIME_COLUMN in layer.data.columns:
                     self._draw_vector(name)
 
-        self._latest("sol", job)
+        self.latest("sol", job)
