@@ -92,7 +92,7 @@ def test_an_update_brings_the_new_footprints_drape_and_model_and_keeps_the_rest(
         assert len(v._layer_frame("drives")) == len(v.vectors["drives"].data) == 28  # the sol range followed
         assert v.sol == v.sol_range[1] == 109  # the poses reach sol 109
         layer = v.rasters["slip_risk_worst"]
-        expected = grid_values(layer, v._xy, min(v.grid.cell), band=1)
+        expected = grid_values(layer, v.vertex_xy, min(v.grid.cell), band=1)
         np.testing.assert_array_equal(v.drapes[SLIP].values(), expected)
         assert bytes(v.nodes["terrain"].glb_data) != terrain_glb
         assert not np.allclose(v.drapes[LIVE_SLIP].values(), live_mean)
@@ -115,7 +115,7 @@ def test_the_change_drape_is_the_expected_slip_now_minus_the_kept_one(scene_dir,
         run.update()
         _wait(lambda: v.run_generation == 3, what="generation 3 shown")
         cell = min(v.grid.cell)
-        now = grid_values(v.rasters["slip_risk_worst"], v._xy, cell, band=1)
+        now = grid_values(v.rasters["slip_risk_worst"], v.vertex_xy, cell, band=1)
         for n in (1, 2):
             kept = _kept_at_vertices(kept_band(run.run_dir, n, "slip_risk_worst"), v)
             drape = v.drapes[change_key(n)]
@@ -140,7 +140,7 @@ def _kept_at_vertices(path, v):
     with rasterio.open(path) as ds:
         assert ds.dtypes[0] == "int16" and ds.scales[0] == 0.01
         band = ds.read(1, masked=True).astype(float).filled(np.nan) * ds.scales[0]
-        rows, cols = rasterio.transform.rowcol(ds.transform, v._xy[:, 0], v._xy[:, 1])
+        rows, cols = rasterio.transform.rowcol(ds.transform, v.vertex_xy[:, 0], v.vertex_xy[:, 1])
     return band[np.asarray(rows), np.asarray(cols)]
 
 

@@ -205,10 +205,10 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
             coarse = self.per_browser and self._binding.current() is self._binding.shared
             self.update_lod(self._view_3d()[0], FIRST_VIEW_TILES if coarse else None)
         for name, layer in self.vectors.items():
-            self._layer_visible.setdefault(name, True)
+            self.layer_visibility.setdefault(name, True)
             self.nodes[f"layer:{name}"] = scene.add_frame(f"/layers/{name}", show_axes=False,
-                                                          visible=self._layer_visible[name])
-            self._layer_opacity.setdefault(name, float(layer.style.opacity))
+                                                          visible=self.layer_visibility[name])
+            self.layer_opacities.setdefault(name, float(layer.style.opacity))
             self._draw_vector(name)
         self._draw_overlay()
         if not clicks:
@@ -222,7 +222,7 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
     #: Session attributes a new browser starts from the shared session's values (view state;
     #: GUI handles, nodes and results are its own from the start).
     _INHERITED = ("drape_key", "base_key", "drape_opacity", "exaggeration", "shading", "sol", "sol_from",
-                  "click_mode", "slip_limit_pct", "_layer_opacity", "_layer_visible")
+                  "click_mode", "slip_limit_pct", "layer_opacities", "layer_visibility")
 
     def _client_connected(self, client: Any) -> None:
         """A new browser (``per_browser``): its own session, panel and scene nodes. Its nodes

@@ -117,7 +117,7 @@ class ClicksQueries(ViewerCore):
         feats: dict[str, list[dict[str, Any]]] = {}
         near = max(2.0, 3 * min(self.grid.cell))
         for name in self.vectors:
-            if not self._layer_visible.get(name, True):
+            if not self.layer_visibility.get(name, True):
                 continue
             frame = self._layer_frame(name)
             if len(frame) == 0:

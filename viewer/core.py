@@ -143,8 +143,8 @@ class ViewerCore:
         last_plan: dict[str, Any] | None
         path_error: str | None
         slip_limit_pct: float
-        _layer_opacity: dict[str, float]
-        _layer_visible: dict[str, bool]
+        layer_opacities: dict[str, float]
+        layer_visibility: dict[str, bool]
         _vector_meshes: dict[str, tuple[ColouredMesh, np.ndarray]]
         _label_xyz: dict[str, tuple[float, float, float]]
         _terrain_colors: np.ndarray | None
@@ -171,8 +171,8 @@ class ViewerCore:
         last_plan = PerSession()
         path_error = PerSession()
         slip_limit_pct = PerSession()
-        _layer_opacity = PerSession()
-        _layer_visible = PerSession()
+        layer_opacities = PerSession()
+        layer_visibility = PerSession()
         _vector_meshes = PerSession()
         _label_xyz = PerSession()
         _terrain_colors = PerSession()
@@ -216,7 +216,7 @@ class ViewerCore:
         # terrain (built when the viewer starts)
         self._grid: TerrainGrid | None = None
         self._mesh: ColouredMesh | None = None
-        self._xy = np.zeros((0, 2))
+        self.vertex_xy = np.zeros((0, 2))
         self._faces = np.zeros((0, 3), np.uint32)
         self._gradient: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
         self._shade = np.zeros(0, np.uint32)
@@ -247,8 +247,8 @@ class ViewerCore:
         self.last_query = self.last_route = self.last_measure = self.last_plan = None
         self.last_segments = None
         self.path_error = None
-        self._layer_opacity = {}
-        self._layer_visible = {}
+        self.layer_opacities = {}
+        self.layer_visibility = {}
         self._vector_meshes = {}
         self._label_xyz = {}  # label node -> its position without exaggeration
         self._terrain_colors = None

@@ -362,7 +362,7 @@ class FollowRun(ViewerCore):
             index = index if index is not None else read_index(shown.run_dir)
             generation = generation if generation is not None else read_generation(index)
             state = load_run_state(shown, generation, index, layers=dict(self.scene.layers),
-                                         drapes=self.drapes, models=self.models, xy=self._xy,
+                                         drapes=self.drapes, models=self.models, xy=self.vertex_xy,
                                          cell=min(self.grid.cell), dtm_name=self.dtm_name)
         except Exception as exc:  # noqa: BLE001 - whatever the new generation's fault, the old one stays served
             self._follow_failed(f"run update {generation} not loaded, still showing update {shown.generation}: "
@@ -468,10 +468,10 @@ class FollowRun(ViewerCore):
         for name, layer in self.vectors.items():
             new = f"layer:{name}" not in self.nodes
             if new:
-                self._layer_visible.setdefault(name, True)
-                self._layer_opacity.setdefault(name, float(layer.style.opacity))
+                self.layer_visibility.setdefault(name, True)
+                self.layer_opacities.setdefault(name, float(layer.style.opacity))
                 self.nodes[f"layer:{name}"] = scene.add_frame(f"/layers/{name}", show_axes=False,
-                                                              visible=self._layer_visible[name])
+                                                              visible=self.layer_visibility[name])
             if new or name in state.changed or name in also or (sols_moved and TIME_COLUMN in layer.data.columns):
                 self._draw_vector(name)
                 drawn.add(name)

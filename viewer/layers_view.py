@@ -43,7 +43,7 @@ class LayersLegends(ViewerCore):
             mesh = ColouredMesh(geom.tri_vertices, np.arange(n, dtype=np.uint32).reshape(-1, 3))
             col = rgba8_to_linear16(geom.tri_colors)
             self._vector_meshes[name] = (mesh, col)
-            self.nodes[f"{name}:fill"] = scene.add_glb(f"{prefix}/fill", mesh.glb(col, self._layer_opacity[name]),
+            self.nodes[f"{name}:fill"] = scene.add_glb(f"{prefix}/fill", mesh.glb(col, self.layer_opacities[name]),
                                                        scale=e, cast_shadow=False, receive_shadow=False)
         if len(geom.segments):
             self.nodes[f"{name}:lines"] = scene.add_line_segments(
@@ -156,13 +156,13 @@ class LayersLegends(ViewerCore):
 
 
     def set_layer_visible(self, name: str, visible: bool) -> None:
-        self._layer_visible[name] = visible
+        self.layer_visibility[name] = visible
         node = self.nodes.get(f"layer:{name}")
         if node is not None:
             node.visible = visible
 
     def set_layer_opacity(self, name: str, opacity: float) -> None:
-        self._layer_opacity[name] = opacity
+        self.layer_opacities[name] = opacity
         entry = self._vector_meshes.get(name)
         node = self.nodes.get(f"{name}:fill")
         if entry is not None and node is not None:
@@ -174,7 +174,7 @@ class LayersLegends(ViewerCore):
         """The legend and the layer list as a fixed HTML panel (the standalone file has no GUI)."""
         rows = []
         for name, layer in self.vectors.items():
-            shown = self._layer_visible.get(name, True)
+            shown = self.layer_visibility.get(name, True)
             n = len(self._layer_frame(name))
             rows.append(f"<li style='{'' if shown else 'color:#999;text-decoration:line-through'}'>"
                         f"{html.escape(name)}: {html.escape(layer.style.label)} ({n} features"

@@ -76,7 +76,7 @@ class TerrainDrapes(ViewerCore):
         self.lod = bool(self._lod_asked) if self._lod_asked is not None else h * w > LOD_AUTO_CELLS
         grid = self._open_pyramid() if self.lod else TerrainGrid.from_layer(self.dtm, self.triangle_budget)
         self._grid = grid
-        self._xy = grid.vertex_xy()
+        self.vertex_xy = grid.vertex_xy()
         self._faces = grid.faces()
         strip = grid.strip()
         self._mesh = (ColouredMesh(grid.vertices(), strip, strip=True) if strip is not None
@@ -86,7 +86,7 @@ class TerrainDrapes(ViewerCore):
         self.timings["terrain_s"] = time.perf_counter() - t0
         cell = min(grid.cell)
         for name, layer in self.rasters.items():
-            for d in raster_drapes(name, layer, self._xy, cell):
+            for d in raster_drapes(name, layer, self.vertex_xy, cell):
                 self.drapes[d.key] = d
         if self.models:
             self._use_model(*self._pair_model_and_ti())
