@@ -133,7 +133,7 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
                 try:
                     self.models[name] = run.model(name)
                 except (GisslipError, OSError, ValueError) as exc:  # a run without a usable model shows its layers
-                    self._note(f"run model {name!r} not loaded: {exc}")
+                    self.note(f"run model {name!r} not loaded: {exc}")
         self._default_model = (next(iter(self.models), None) if run is None or model is not None
                                else run.index.get("default_model"))
         self._follow_s = float(follow_s) if follow else None
@@ -198,17 +198,17 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
     def _send_scene(self, *, clicks: bool = True) -> None:
         """Draw the current session's scene: terrain (or its tiles), layers, overlay; and with
         ``clicks``, route its scene clicks to :meth:`_on_scene_click`."""
-        scene = self._scene_api
+        scene = self.scene_api
         self.server.scene.world_axes.visible = False
         self.recolour()
         if self.lod:  # the shared scene of a panel per browser: a coarse first view (FIRST_VIEW_TILES)
             coarse = self.per_browser and self._binding.current() is self._binding.shared
             self.update_lod(self._view_3d()[0], FIRST_VIEW_TILES if coarse else None)
         for name, layer in self.vectors.items():
-            self._layer_visible.setdefault(name, True)
+            self.layer_visibility.setdefault(name, True)
             self.nodes[f"layer:{name}"] = scene.add_frame(f"/layers/{name}", show_axes=False,
-                                                          visible=self._layer_visible[name])
-            self._layer_opacity.setdefault(name, float(layer.style.opacity))
+                                                          visible=self.layer_visibility[name])
+            self.layer_opacities.setdefault(name, float(layer.style.opacity))
             self._draw_vector(name)
         self._draw_overlay()
         if not clicks:
@@ -222,7 +222,7 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
     #: Session attributes a new browser starts from the shared session's values (view state;
     #: GUI handles, nodes and results are its own from the start).
     _INHERITED = ("drape_key", "base_key", "drape_opacity", "exaggeration", "shading", "sol", "sol_from",
-                  "click_mode", "slip_limit_pct", "_layer_opacity", "_layer_visible")
+                  "click_mode", "slip_limit_pct", "layer_opacities", "layer_visibility")
 
     def _client_connected(self, client: Any) -> None:
         """A new browser (``per_browser``): its own session, panel and scene nodes. Its nodes
@@ -238,13 +238,14 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
         self.timings["last_session_s"] = time.perf_counter() - t0
 
     #: Session attributes that are always a session's own (its panel and what it drew).
-    _OWN = ("gui", "nodes", "_vector_meshes", "_label_xyz", "_terrain_colors")
+    _OWN = ("gui", "nodes", "tile_nodes", "cover_nodes", "_vector_meshes", "_label_xyz", "_terrain_colors")
 
     def _new_session(self, session: Session, start_from: Session, names: tuple[str, ...]) -> Session:
         """``session`` with ``start_from``'s values of ``names``, the rest fresh (empty or None)."""
         session.copy_state(start_from, names)
-        fresh: tuple[tuple[str, Any], ...] = (("gui", Gui()), ("nodes", {}), ("_vector_meshes", {}), ("_label_xyz", {}),
-                                              ("waypoints", []), ("measure_points", []), ("plan_ends", {}))
+        fresh: tuple[tuple[str, Any], ...] = (("gui", Gui()), ("nodes", {}), ("tile_nodes", {}), ("cover_nodes", {}),
+                                              ("_vector_meshes", {}), ("_label_xyz", {}), ("waypoints", []),
+                                              ("measure_points", []), ("plan_ends", {}))
         for name, value in fresh:
             if name in self._OWN or name not in names:
                 setattr(session, name, value)
@@ -259,7 +260,7 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
         janitor give the memory back."""
         session = self.sessions.pop(client.client_id, None)
         if session is not None:
-            self._latest.forget(f"{id(session)}:")
+            self.latest.forget(f"{id(session)}:")
         if self.lod:
             self._trim_tiles()
         if self._janitor is not None:

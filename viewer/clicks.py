@@ -19,6 +19,7 @@ from gisslip.slope import gradient_at
 from .core import ViewerCore
 from .drape import describe_value
 from .terrain import directional_slope_deg
+from .timeline import feature_times
 
 __all__ = ["ClicksQueries", "short_text"]
 
@@ -57,7 +58,7 @@ class ClicksQueries(ViewerCore):
         old = self.nodes.pop("click:marker", None)
         if old is not None:
             old.remove()
-        self.nodes["click:marker"] = self._scene_api.add_point_cloud(
+        self.nodes["click:marker"] = self.scene_api.add_point_cloud(
             "/click/marker", np.array([[lx, ly, z]], np.float32), np.array([[255, 0, 255]], np.uint8),
             point_size=size, point_shape="diamond", precision="float32", scale=(1.0, 1.0, self.exaggeration))
 
@@ -116,7 +117,7 @@ class ClicksQueries(ViewerCore):
         feats: dict[str, list[dict[str, Any]]] = {}
         near = max(2.0, 3 * min(self.grid.cell))
         for name in self.vectors:
-            if not self._layer_visible.get(name, True):
+            if not self.layer_visibility.get(name, True):
                 continue
             frame = self._layer_frame(name)
             if len(frame) == 0:
@@ -136,7 +137,7 @@ class ClicksQueries(ViewerCore):
             if rows:
                 feats[name] = rows
         q["features"] = feats
-        q["times"] = self.feature_times(feats)
+        q["times"] = feature_times(feats)
         self.last_query = q
         return q
 

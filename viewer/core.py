@@ -10,9 +10,6 @@ live in the current session: the browser a callback runs for, else the shared on
 
 from __future__ import annotations
 
-import collections
-import dataclasses
-import hashlib
 import os
 import threading
 from collections.abc import Callable
@@ -28,51 +25,19 @@ from gisslip.net import parse_port
 from .colours import TerrainPalette
 from .drape import NO_DATA_RGB, Drape
 from .glb import ColouredMesh
-from .ortho_tiles import TextureReader
 from .session import PerSession, Session, SessionBinding
 from .terrain import TerrainGrid
 
 if TYPE_CHECKING:
     from .risk import LiveRisk
+    from .tile_cache import TileCache
     from .tiles import TilePyramid
 
-__all__ = ["ViewerCore", "TileData", "Gui", "Latest", "NONE_DRAPE", "GREY_BASE", "NOT_STARTED"]
+__all__ = ["ViewerCore", "Gui", "Latest", "NONE_DRAPE", "GREY_BASE", "NOT_STARTED"]
 
 NONE_DRAPE = "none (relief only)"
 GREY_BASE = "grey relief"
 NOT_STARTED = "the viewer is not started; call start() first"
-
-
-@dataclasses.dataclass
-class TileData:
-    """One prepared tile: its grid, mesh, relief shade and drapes (live ones on its own risk)."""
-
-    key: tuple[int, int, int]
-    grid: TerrainGrid
-    mesh: ColouredMesh
-    shade: np.ndarray
-    drapes: dict[str, Drape]
-    live: Any = None
-    #: Textures of rasters finer than the DTM, by drape key (:mod:`~gisslip.viewer.ortho_tiles`),
-    #: made when shown, dropped when the tile leaves the view.
-    textures: dict[str, Any] = dataclasses.field(default_factory=dict)
-    #: (colours digest, GLB) of the last colouring: browsers whose tile has the same colours
-    #: share one GLB (its bytes and the time to join them) instead of a copy each. One
-    #: colouring a tile, so what a cache of :data:`TILE_CACHE_SIZE` tiles keeps once every
-    #: browser left is bounded; a GLB of another colouring lives as long as the nodes showing it.
-    last_glb: tuple[bytes, bytearray] | None = None
-    glb_lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
-
-    def glb(self, colours: np.ndarray) -> bytearray:
-        """This tile's GLB with ``colours``: the same object as the last call's for the same
-        colours (a plain ``bytearray``, as viser encodes it, never modified after)."""
-        key = hashlib.blake2b(np.ascontiguousarray(colours).data, digest_size=16).digest()
-        with self.glb_lock:
-            if self.last_glb is not None and self.last_glb[0] == key:
-                return self.last_glb[1]
-            glb = self.mesh.glb(colours)
-            self.last_glb = (key, glb)
-        return glb
 
 
 class Latest:
@@ -158,6 +123,8 @@ class ViewerCore:
     if TYPE_CHECKING:  # plain attributes to the type checker; at run time each is a PerSession
         gui: Gui
         nodes: dict[str, Any]
+        tile_nodes: dict[tuple[int, int, int], Any]
+        cover_nodes: dict[tuple[int, int, int], Any]
         drape_key: str
         base_key: str
         drape_opacity: float
@@ -176,14 +143,16 @@ class ViewerCore:
         last_plan: dict[str, Any] | None
         path_error: str | None
         slip_limit_pct: float
-        _layer_opacity: dict[str, float]
-        _layer_visible: dict[str, bool]
+        layer_opacities: dict[str, float]
+        layer_visibility: dict[str, bool]
         _vector_meshes: dict[str, tuple[ColouredMesh, np.ndarray]]
         _label_xyz: dict[str, tuple[float, float, float]]
         _terrain_colors: np.ndarray | None
     else:
         gui = PerSession()
         nodes = PerSession()
+        tile_nodes = PerSession()  # terrain tiles shown (level of detail), by tile
+        cover_nodes = PerSession()  # the shared scene's tiles hidden in a browser's own, by tile
         drape_key = PerSession()
         base_key = PerSession()
         drape_opacity = PerSession()
@@ -202,8 +171,8 @@ class ViewerCore:
         last_plan = PerSession()
         path_error = PerSession()
         slip_limit_pct = PerSession()
-        _layer_opacity = PerSession()
-        _layer_visible = PerSession()
+        layer_opacities = PerSession()
+        layer_visibility = PerSession()
         _vector_meshes = PerSession()
         _label_xyz = PerSession()
         _terrain_colors = PerSession()
@@ -220,7 +189,7 @@ class ViewerCore:
         self.triangle_budget = int(triangle_budget)
         self.timings: dict[str, float] = {}
         self.notes: list[str] = []
-        self._latest = Latest()
+        self.latest = Latest()
         self._lock = threading.RLock()
         self._stopped = threading.Event()
         # the run and the models (set by the viewer from its arguments)
@@ -247,7 +216,7 @@ class ViewerCore:
         # terrain (built when the viewer starts)
         self._grid: TerrainGrid | None = None
         self._mesh: ColouredMesh | None = None
-        self._xy = np.zeros((0, 2))
+        self.vertex_xy = np.zeros((0, 2))
         self._faces = np.zeros((0, 3), np.uint32)
         self._gradient: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
         self._shade = np.zeros(0, np.uint32)
@@ -261,6 +230,8 @@ class ViewerCore:
         # the shared session's view state (a browser's session starts from these)
         self.gui = Gui()
         self.nodes = {}
+        self.tile_nodes = {}
+        self.cover_nodes = {}
         self.slip_limit_pct = float(slip_limit_pct)
         self.exaggeration = 1.0
         self.shading = True
@@ -276,8 +247,8 @@ class ViewerCore:
         self.last_query = self.last_route = self.last_measure = self.last_plan = None
         self.last_segments = None
         self.path_error = None
-        self._layer_opacity = {}
-        self._layer_visible = {}
+        self.layer_opacities = {}
+        self.layer_visibility = {}
         self._vector_meshes = {}
         self._label_xyz = {}  # label node -> its position without exaggeration
         self._terrain_colors = None
@@ -297,13 +268,12 @@ class ViewerCore:
         self.cacheable_client = True
 
     def _init_tiles(self, tile_cache: Any, lod_tiles: int) -> None:
-        """The level of detail's state: the pyramid's cache folder, the tile budget and cache, the
-        texture reader (the pyramid itself is opened at start)."""
-        self._tile_cache = Path(tile_cache) if tile_cache is not None else None
+        """The level of detail's state: the pyramid's cache folder and the tile budget (the
+        pyramid and its :class:`~gisslip.viewer.tile_cache.TileCache` are opened at start)."""
+        self.tile_folder = Path(tile_cache) if tile_cache is not None else None
         self.lod_tiles = int(lod_tiles)
-        self._pyramid: TilePyramid | None = None
-        self._tiles: collections.OrderedDict[tuple[int, int, int], TileData] = collections.OrderedDict()
-        self._texture_reader = TextureReader()
+        #: The prepared tiles of the pyramid (``lod`` only, once started).
+        self.prepared_tiles: TileCache | None = None
 
     # ------------------------------------------------------------------ started state
     @property
@@ -330,31 +300,36 @@ class ViewerCore:
     @property
     def pyramid(self) -> TilePyramid:
         """The DTM's tile pyramid (level of detail only)."""
-        if self._pyramid is None:
+        if self.prepared_tiles is None:
             raise RuntimeError("no tile pyramid: the level of detail is off" if self.server else NOT_STARTED)
-        return self._pyramid
+        pyramid: TilePyramid = self.prepared_tiles.pyramid
+        return pyramid
 
     # ------------------------------------------------------------------ sessions
     @property
-    def _scene_api(self) -> Any:
+    def scene_api(self) -> Any:
         """Where the current session draws: its client's scene, or the shared one."""
         session = self._binding.current()
         return session.scene if session.scene is not None else self.server.scene
 
     @property
-    def _job_key(self) -> str:
+    def job_key(self) -> str:
         """Prefix of the current session's latest-only job keys (one browser's slider drags
         never cancel another's)."""
         return f"{id(self._binding.current())}:"
 
-    def _set(self, attr: str, value: Any, then: Callable[[], Any]) -> None:
+    def set_and_run(self, attr: str, value: Any, then: Callable[[], Any]) -> None:
+        """Set ``attr`` (in the current session), then run ``then`` if no newer request of this
+        session for ``attr`` came meanwhile (:class:`Latest`)."""
         setattr(self, attr, value)
-        self._latest(self._job_key + attr, then)
+        self.latest(self.job_key + attr, then)
 
-    def _note(self, text: str) -> None:
+    def note(self, text: str) -> None:
+        """Add a line to :attr:`notes` (what the viewer says about the scene, shown in the panel)."""
         self.notes.append(text)
 
-    def _remove_node(self, key: str) -> None:
+    def remove_node(self, key: str) -> None:
+        """Remove the current session's scene node ``key`` (if drawn)."""
         old = self.nodes.pop(key, None)
         if old is not None:
             old.remove()
@@ -367,7 +342,6 @@ class ViewerCore:
         def _draw_vector(self, name: str) -> None: ...
         def _draw_path(self) -> None: ...
         def _layer_frame(self, name: str) -> Any: ...
-        def _time_filter(self, frame: Any) -> Any: ...
         def _classes_layer(self) -> Any: ...
         def route_summary(self) -> dict[str, Any] | None: ...
         def refine_hit(self, origin: Any, direction: Any, hit: np.ndarray) -> np.ndarray: ...
@@ -403,8 +377,6 @@ class ViewerCore:
         def move_nearest_waypoint(self, x: float, y: float) -> None: ...
         def delete_nearest_waypoint(self, x: float, y: float) -> None: ...
         def pick_end(self, which: str, x: float, y: float) -> None: ...
-        @staticmethod
-        def feature_times(features: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]: ...
         def clear_path(self) -> None: ...
         def download_path(self, client: Any, fmt: str = "GeoJSON") -> tuple[str, bytes] | None: ...
         def least_risk(self) -> dict[str, Any] | None: ...

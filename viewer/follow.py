@@ -362,7 +362,7 @@ class FollowRun(ViewerCore):
             index = index if index is not None else read_index(shown.run_dir)
             generation = generation if generation is not None else read_generation(index)
             state = load_run_state(shown, generation, index, layers=dict(self.scene.layers),
-                                         drapes=self.drapes, models=self.models, xy=self._xy,
+                                         drapes=self.drapes, models=self.models, xy=self.vertex_xy,
                                          cell=min(self.grid.cell), dtm_name=self.dtm_name)
         except Exception as exc:  # noqa: BLE001 - whatever the new generation's fault, the old one stays served
             self._follow_failed(f"run update {generation} not loaded, still showing update {shown.generation}: "
@@ -370,7 +370,7 @@ class FollowRun(ViewerCore):
             self._refresh_notices()
             return False
         box: list[bool] = []
-        self._latest("run-update", lambda: box.append(self._show_run_state(state)))
+        self.latest("run-update", lambda: box.append(self._show_run_state(state)))
         if box:
             from .server import release_freed_memory
 
@@ -391,8 +391,8 @@ class FollowRun(ViewerCore):
             self.rasters, self.vectors, self.tables = state.rasters, state.vectors, state.tables
             self.ti_names = [n for n, lyr in self.rasters.items() if lyr.units == TI_UNITS and lyr.count == 1]
             self.drapes = dict(state.drapes)
-            if self.lod:
-                self._tiles.clear()  # their drapes are the old layers'
+            if self.prepared_tiles is not None:
+                self.prepared_tiles.clear()  # their drapes are the old layers'
             if self.model_name is not None and self.model_name in self.models and not ti_changed \
                     and f"model:{self.model_name}" not in state.changed:
                 self.drapes.update(live)
@@ -459,19 +459,19 @@ class FollowRun(ViewerCore):
         drop those gone; returns the names drawn."""
         from .timeline import TIME_COLUMN
 
-        scene = self._scene_api
+        scene = self.scene_api
         drawn: set[str] = set()
         for key in [k for k in self.nodes if k.startswith("layer:") and k[6:] not in self.vectors]:
             name = key[6:]
             for part in [k for k in self.nodes if k == key or k.startswith(f"{name}:")]:
-                self._remove_node(part)
+                self.remove_node(part)
         for name, layer in self.vectors.items():
             new = f"layer:{name}" not in self.nodes
             if new:
-                self._layer_visible.setdefault(name, True)
-                self._layer_opacity.setdefault(name, float(layer.style.opacity))
+                self.layer_visibility.setdefault(name, True)
+                self.layer_opacities.setdefault(name, float(layer.style.opacity))
                 self.nodes[f"layer:{name}"] = scene.add_frame(f"/layers/{name}", show_axes=False,
-                                                              visible=self._layer_visible[name])
+                                                              visible=self.layer_visibility[name])
             if new or name in state.changed or name in also or (sols_moved and TIME_COLUMN in layer.data.columns):
                 self._draw_vector(name)
                 drawn.add(name)

@@ -15,6 +15,7 @@ from .core import ViewerCore
 from .drape import legend_html, units_of
 from .glb import ColouredMesh, rgba8_to_linear16
 from .terrain_view import LIVE_PEXC, pexc_style
+from .timeline import in_sol_range
 from .vectors import VectorGeometry, label_points, vector_geometry
 
 __all__ = ["LayersLegends"]
@@ -24,11 +25,11 @@ class LayersLegends(ViewerCore):
     """Vector layers, labels, overlay, exaggeration and legends (a Viewer part)."""
 
     def _layer_frame(self, name: str) -> Any:
-        return self._time_filter(self.vectors[name].data)
+        return in_sol_range(self.vectors[name].data, self.sol_from, self.sol)
 
     def _draw_vector(self, name: str) -> None:
         layer = self.vectors[name]
-        scene = self._scene_api
+        scene = self.scene_api
         frame = self._layer_frame(name)
         geom: VectorGeometry = vector_geometry(frame, layer.style, self.surface, layer.valid_range)
         e = (1.0, 1.0, self.exaggeration)
@@ -42,7 +43,7 @@ class LayersLegends(ViewerCore):
             mesh = ColouredMesh(geom.tri_vertices, np.arange(n, dtype=np.uint32).reshape(-1, 3))
             col = rgba8_to_linear16(geom.tri_colors)
             self._vector_meshes[name] = (mesh, col)
-            self.nodes[f"{name}:fill"] = scene.add_glb(f"{prefix}/fill", mesh.glb(col, self._layer_opacity[name]),
+            self.nodes[f"{name}:fill"] = scene.add_glb(f"{prefix}/fill", mesh.glb(col, self.layer_opacities[name]),
                                                        scale=e, cast_shadow=False, receive_shadow=False)
         if len(geom.segments):
             self.nodes[f"{name}:lines"] = scene.add_line_segments(
@@ -62,14 +63,14 @@ class LayersLegends(ViewerCore):
         for i, (text, x, y) in enumerate(label_points(frame)):
             lx, ly = self.grid.to_local(x, y)
             z = float(self.surface.drape_z(np.array([x]), np.array([y]), 3.0)[0]) * self.exaggeration
-            self.nodes[f"{name}:label{i}"] = self._scene_api.add_label(
+            self.nodes[f"{name}:label{i}"] = self.scene_api.add_label(
                 f"/layers/{name}/label{i}", text, position=(float(lx), float(ly), z), font_screen_scale=0.9,
                 anchor="bottom-center")
             self._label_xyz[f"{name}:label{i}"] = (float(lx), float(ly), z / self.exaggeration)
 
     def _draw_overlay(self) -> None:
         """North arrow and scale bar at the south-west corner, above the terrain."""
-        scene = self._scene_api
+        scene = self.scene_api
         xmin, ymin, xmax, ymax = self.grid.extent
         width = xmax - xmin
         target = width / 5
@@ -110,12 +111,14 @@ class LayersLegends(ViewerCore):
     def _apply_exaggeration(self) -> None:
         e = float(self.exaggeration)
         for key, node in list(self.nodes.items()):
-            if key == "terrain" or key.endswith((":points", ":lines", ":fill")) or key.startswith(("path:", "tile:")) \
+            if key == "terrain" or key.endswith((":points", ":lines", ":fill")) or key.startswith("path:") \
                     or key == "click:marker":
                 node.scale = (1.0, 1.0, e)
             elif ":label" in key:
                 lx, ly, z = self._label_xyz[key]
                 node.position = (lx, ly, z * e)
+        for node in list(self.tile_nodes.values()):
+            node.scale = (1.0, 1.0, e)
         if "overlay" in self.nodes:
             self.nodes["overlay"].position = (0.0, 0.0, self._overlay_z * e)
 
@@ -153,13 +156,13 @@ class LayersLegends(ViewerCore):
 
 
     def set_layer_visible(self, name: str, visible: bool) -> None:
-        self._layer_visible[name] = visible
+        self.layer_visibility[name] = visible
         node = self.nodes.get(f"layer:{name}")
         if node is not None:
             node.visible = visible
 
     def set_layer_opacity(self, name: str, opacity: float) -> None:
-        self._layer_opacity[name] = opacity
+        self.layer_opacities[name] = opacity
         entry = self._vector_meshes.get(name)
         node = self.nodes.get(f"{name}:fill")
         if entry is not None and node is not None:
@@ -171,7 +174,7 @@ class LayersLegends(ViewerCore):
         """The legend and the layer list as a fixed HTML panel (the standalone file has no GUI)."""
         rows = []
         for name, layer in self.vectors.items():
-            shown = self._layer_visible.get(name, True)
+            shown = self.layer_visibility.get(name, True)
             n = len(self._layer_frame(name))
             rows.append(f"<li style='{'' if shown else 'color:#999;text-decoration:line-through'}'>"
                         f"{html.escape(name)}: {html.escape(layer.style.label)} ({n} features"
