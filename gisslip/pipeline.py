@@ -29,6 +29,7 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
+from gisslip.digest import FileDigests
 from gisslip.errors import FitWarning, FootprintClippedWarning, InputError, SchemaError
 from gisslip.layer_raster import RasterLayer
 from gisslip.memory import peak_rss_mib, reset_peak_rss
@@ -210,17 +211,17 @@ def _check_model_name(name: str, bad: Callable[[], SchemaError]) -> None:
     raise bad()
 
 
-def file_digest(paths: Any, extra: Any = None) -> str:
-    """SHA-256 over the bytes of files (sorted), a JSON-able ``extra`` and gisslip's version
-    (a step done by another release is done again, not taken from the run folder)."""
+def file_digest(paths: Any, extra: Any = None, *, digests: FileDigests | None = None) -> str:
+    """SHA-256 over the names and SHA-256s of files (sorted), a JSON-able ``extra`` and gisslip's
+    version (a step done by another release is done again, not taken from the run folder).
+    ``digests`` remembers the files' SHA-256s: a chain's steps hash each file once."""
     from gisslip import __version__
 
+    digests = digests if digests is not None else FileDigests()
     h = hashlib.sha256(__version__.encode())
     for p in sorted(Path(p) for p in paths):
         h.update(str(p.name).encode())
-        with open(p, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(chunk)
+        h.update(bytes.fromhex(digests.hexdigest(p)))
     h.update(json.dumps(extra, sort_keys=True, default=str).encode())
     return h.hexdigest()[:32]
 
@@ -404,6 +405,8 @@ class _Chain:
     config: ChainConfig
     steps: _Steps
     scene_key: str
+    #: The SHA-256s of the files the steps read and write, each file hashed once (kept in the run's cache/).
+    digests: FileDigests = dataclasses.field(default_factory=FileDigests)
     #: The run index as the run found it (the last update's), and the maps' changes of this one.
     before: dict[str, Any] = dataclasses.field(default_factory=dict)
     map_changes: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
@@ -415,6 +418,16 @@ class _Chain:
 def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfig | None,
                only: Sequence[str], from_step: str | None, log: Callable[[str], None]) -> dict[str, Any]:
     chain = _start_chain(Path(scene_path).resolve(), Path(out_dir), config, _selection(only, from_step), log)
+    try:
+        summary = _run_steps(chain)
+    except _ChainDone:
+        chain.digests.save()  # the steps asked for are done (a failed one saves none: its files stay as they were)
+        raise
+    chain.digests.save()
+    return summary
+
+
+def _run_steps(chain: _Chain) -> dict[str, Any]:
     summary: dict[str, Any] = {"footprints": _footprints_step(chain), "ti_fits": _fits_step(chain),
                                "match": _match_step(chain), "table2": _report_step(chain).get("table2", {})}
     _other_terrain_step(chain)
@@ -481,11 +494,12 @@ def _start_chain(scene_path: Path, out: Path, config: ChainConfig | None, select
     tau_files = [config.tau_table] if config.tau_table and Path(config.tau_table).is_file() else []
     key_files = [key_file(scene[n]) for n in layer_files]  # a clipped view, not the whole tile under it
     views = [lyr.path for lyr in scene.layers.values() if getattr(lyr, "source_path", None) is not None]
+    digests = FileDigests.of_run(out)
     scene_key = file_digest([*key_files, *views, *tau_files],
                             [config.tau, config.pressure_pa, config.mission,
-                             sorted((n, w["resampling"]) for n, w in warped.items())])
+                             sorted((n, w["resampling"]) for n, w in warped.items())], digests=digests)
     steps = _Steps(out, log, force=force, keep=keep)
-    return _Chain(scene, out, config, steps, scene_key, before=json.loads(json.dumps(steps.index)))
+    return _Chain(scene, out, config, steps, scene_key, digests, before=json.loads(json.dumps(steps.index)))
 
 
 def _footprints_step(chain: _Chain) -> dict:
@@ -520,7 +534,7 @@ def _footprints_step(chain: _Chain) -> dict:
 
         c = chain.config
         shared = file_digest([key_file(dtm), *([c.tau_table] if c.tau_table and Path(c.tau_table).is_file() else [])],
-                             [c.tau, c.pressure_pa, c.mission])
+                             [c.tau, c.pressure_pa, c.mission], digests=chain.digests)
         inputs = observed.merge(poses.drop(columns="geometry", errors="ignore"), on="pose_id", how="left",
                                 suffixes=("", "_pose"))
         keys, items = row_keys(inputs, shared), ItemKeys(chain.out, "footprints")
@@ -593,7 +607,7 @@ def _fits_step(chain: _Chain) -> dict:
                 "n_flagged": int((fitted["fit_flags"].fillna("") != "").sum()), "truth": truth,
                 "dropped_samples": dropped, **counts}
 
-    key = file_digest([fp_path, series_layer.path], settings)
+    key = file_digest([fp_path, series_layer.path], settings, digests=chain.digests)
     summary = chain.steps.run("ti_fits", key, [fits_gpkg, fits_csv], run)
     record(chain.out, layers={"gts_footprints": {"plugin": "gts_footprints", "path": fits_gpkg.name}},
            files={"gts_fits": fits_csv.name})
@@ -646,7 +660,7 @@ def _match_step(chain: _Chain) -> dict:
         return {"n_rows": len(result.table), "n_sites": int(result.table["site"].nunique()),
                 "excluded_sites": result.excluded_sites.to_dict("records"), "filtered": result.filtered}
 
-    key = file_digest([fits_gpkg, chain.layer("drives").path], chain.config.match_distance_m)
+    key = file_digest([fits_gpkg, chain.layer("drives").path], chain.config.match_distance_m, digests=chain.digests)
     summary = chain.steps.run("match", key, [table_path, drives_path], run)
     record(chain.out, layers={"drives": {"plugin": "drives", "path": drives_path.name}},
            files={"training_table": table_path.name})
@@ -664,7 +678,7 @@ def _report_step(chain: _Chain) -> dict:
                                show_progress=True)
         return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(str(p) for p in result.files)}
 
-    key = file_digest([table_path], list(chain.config.models))
+    key = file_digest([table_path], list(chain.config.models), digests=chain.digests)
     return chain.steps.run("slip_report", key, [out / "table2.json", out / "table2.md"], run)
 
 
@@ -683,7 +697,7 @@ def _other_terrain_step(chain: _Chain) -> None:
         model.save(other_model)
         return {"n_drives": len(other), "sigma_pct": float(model.sigmas_[0])}
 
-    chain.steps.run("other_terrain", file_digest([drives_layer.path]), [other_model], run)
+    chain.steps.run("other_terrain", file_digest([drives_layer.path], digests=chain.digests), [other_model], run)
     models = {p.stem: f"models/{p.name}" for p in sorted((chain.out / "models").glob("*.json"))}
     record(chain.out, models=models, files={"table2_md": "table2.md", "table2_json": "table2.json"})
 
@@ -696,17 +710,17 @@ def _export_step(chain: _Chain) -> dict:
     def run() -> dict:
         from gisslip.export.update import update_run_export
 
-        done = update_run_export(out, gpkg)  # only the tables whose inputs changed, in place
+        done = update_run_export(out, gpkg, digests=chain.digests)  # only the tables whose inputs changed, in place
         return {"path": str(gpkg), "bytes": gpkg.stat().st_size, "mode": done.mode,
                 "replaced": len(done.replaced), "kept": len(done.kept)}
 
     key = file_digest([p for p in out.glob("*") if p.suffix in (".gpkg", ".tif", ".csv", ".json") and
-                       p.name not in (gpkg.name, RUN_INDEX)])
+                       p.name not in (gpkg.name, RUN_INDEX)], digests=chain.digests)
     summary = chain.steps.run("export", key, [gpkg], run)
     record(out, files={"geopackage": gpkg.name})
     from gisslip.export.stac import STAC_DIR, write_stac
 
-    write_stac(out)  # the run's STAC catalog, of every product (not cached: it lists what the folder holds)
+    write_stac(out, digests=chain.digests)  # the run's STAC catalog, of every product (not cached: it lists what the folder holds)
     record(out, files={"stac_catalog": f"{STAC_DIR}/catalog.json"})
     return summary
 
@@ -756,7 +770,7 @@ def _riskmaps(chain: _Chain) -> dict:
         # the GTS map's footprints are keyed apart (below: the key's prefix says when a partial update will do)
         ti_key = [] if step_name == "riskmap_gts" else [ti_source]
         key = file_digest([model_path, dtm.path, *class_files, *ti_key],
-                          [hs, config.slip_limit_pct, [b[0] for b in riskmap.BANDS]])
+                          [hs, config.slip_limit_pct, [b[0] for b in riskmap.BANDS]], digests=chain.digests)
         update, footprints = None, None
         if step_name == "riskmap_gts":
             footprints, items = footprint_state(ti_source), ItemKeys(out, step_name)
@@ -764,7 +778,7 @@ def _riskmaps(chain: _Chain) -> dict:
             before = items.load()  # none: the map's footprints are not known (a kill mid-render), render all
             if before and str(done.get("key", "")).startswith(key + "-") and all(p.exists() for p in expected):
                 update = riskmap.Update(tuple(expected), changed_bounds(before, footprints, 50.0 + max(dtm.res)))
-            key += "-" + file_digest([ti_source])
+            key += "-" + file_digest([ti_source], digests=chain.digests)
 
         def step(model_path=model_path, ti_source=ti_source, hs=hs, output=output, update=update,
                  footprints=footprints, expected=expected):

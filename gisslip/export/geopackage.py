@@ -11,6 +11,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from gisslip.digest import FileDigests
 from gisslip.errors import InputError
 from gisslip.export.band_styles import coverage_style
 from gisslip.export.coverages import Coverage, band_label, create_table, fix_coverages, new_coverage
@@ -59,7 +60,8 @@ def _is_raster(p: Planned) -> bool:
 def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str | os.PathLike[str], *,
                   metadata: Mapping[str, Any] | None = None, tables: Mapping[str, Any] | None = None,
                   table_names: Mapping[str, str] | None = None, inputs: Mapping[str, Any] | None = None,
-                  overviews: bool = True, overview_min_size: int = OVERVIEW_MIN_SIZE) -> ExportResult:
+                  overviews: bool = True, overview_min_size: int = OVERVIEW_MIN_SIZE,
+                  digests: FileDigests | None = None) -> ExportResult:
     """Write layers (and extra tables) into one GeoPackage, atomically.
 
     Parameters
@@ -85,6 +87,8 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
         would cost a third of the export.
     overview_min_size : int
         See ``overviews`` (0: every raster of more than one tile).
+    digests : FileDigests, optional
+        The inputs' SHA-256s already known (a run's: :meth:`gisslip.digest.FileDigests.of_run`).
 
     Returns
     -------
@@ -104,7 +108,7 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
     refuse_overwrite([out_path], guarded)
     if inputs is None:
         inputs = {name: layer.path for name, layer in layers.items() if getattr(layer, "path", None) is not None}
-    hashes = inputs_record(inputs)
+    hashes = inputs_record(inputs, digests=digests)
     contents = _Contents()
     vectors = [p for p in plan if not _is_raster(p)]
     rasters = [p for p in plan if _is_raster(p)]

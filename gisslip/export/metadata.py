@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import hashlib
 import json
 import math
 import os
@@ -15,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from gisslip.digest import FileDigests
 from gisslip.errors import GisslipError
 from gisslip.export.tables import LAYER_STYLES_TABLE, RUN_METADATA_URI, TABLE_METADATA_URI
 from gisslip.layer import Layer, Style
@@ -22,22 +22,20 @@ from gisslip.layer import Layer, Style
 
 def sha256_file(path: str | os.PathLike[str], *, chunk: int = 1 << 20) -> str:
     """Hex SHA-256 of a file, read in chunks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(chunk), b""):
-            h.update(block)
-    return h.hexdigest()
+    return FileDigests().hexdigest(path, chunk=chunk)
 
 
-def inputs_record(inputs: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+def inputs_record(inputs: Mapping[str, Any], *, digests: FileDigests | None = None) -> dict[str, dict[str, Any]]:
+    """Path, size and SHA-256 of each input file (of each file of an input folder)."""
+    sha256 = (digests if digests is not None else FileDigests()).hexdigest
     out: dict[str, dict[str, Any]] = {}
     for key, path in inputs.items():
         p = Path(path)
         if p.is_file():
-            out[key] = {"path": str(p.resolve()), "bytes": p.stat().st_size, "sha256": sha256_file(p)}
+            out[key] = {"path": str(p.resolve()), "bytes": p.stat().st_size, "sha256": sha256(p)}
         elif p.is_dir():  # a multi-file source (a shapefile folder, say): hash each file
             files = sorted(f for f in p.rglob("*") if f.is_file())
-            out[key] = {"path": str(p.resolve()), "files": {str(f.relative_to(p)): sha256_file(f) for f in files}}
+            out[key] = {"path": str(p.resolve()), "files": {str(f.relative_to(p)): sha256(f) for f in files}}
     return out
 
 

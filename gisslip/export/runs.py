@@ -13,6 +13,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from gisslip.digest import FileDigests
 from gisslip.errors import InputError
 from gisslip.export.files import refuse_side_outputs
 from gisslip.export.geojson import export_geojson, geojson_targets
@@ -80,7 +81,7 @@ def _layer_paths(name: str, layer: Layer, base, run_layers: Mapping[str, Layer])
 def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None = None, *,
                geotiff_dir: str | os.PathLike[str] | None = None, geojson_dir: str | os.PathLike[str] | None = None,
                cog: bool = True, overviews: bool = True, record: bool = True,
-               overview_min_size: int = OVERVIEW_MIN_SIZE) -> ExportResult:
+               overview_min_size: int = OVERVIEW_MIN_SIZE, digests: FileDigests | None = None) -> ExportResult:
     """Export a run folder (as ``gisslip demo --out DIR`` writes it) into one GeoPackage.
 
     Parameters
@@ -99,6 +100,9 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
         cells on a side; see :func:`export_layers`).
     record : bool
         Record the GeoPackage in ``run.json`` (``files.geopackage``) when it is inside the run folder.
+    digests : FileDigests, optional
+        The SHA-256s of the inputs already known; by default the run folder's
+        (:meth:`gisslip.digest.FileDigests.of_run`), kept there for the next export.
 
     Returns
     -------
@@ -118,13 +122,20 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
     from gisslip.runlock import writer_lock
 
     with writer_lock(run_dir):  # a no-op inside the chain, which holds it
-        return _export_run(run_dir, out_path, geotiff_dir=geotiff_dir, geojson_dir=geojson_dir, cog=cog,
-                           overviews=overviews, record=record, overview_min_size=overview_min_size)
+        own = digests is None
+        digests = FileDigests.of_run(run_dir) if digests is None else digests
+        result = _export_run(run_dir, out_path, geotiff_dir=geotiff_dir, geojson_dir=geojson_dir, cog=cog,
+                             overviews=overviews, record=record, overview_min_size=overview_min_size,
+                             digests=digests)
+        if own:  # a caller's digests are the caller's to keep
+            digests.save()
+        return result
 
 
 def _export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None, *,
                 geotiff_dir: str | os.PathLike[str] | None, geojson_dir: str | os.PathLike[str] | None,
-                cog: bool, overviews: bool, record: bool, overview_min_size: int) -> ExportResult:
+                cog: bool, overviews: bool, record: bool, overview_min_size: int,
+                digests: FileDigests) -> ExportResult:
     from gisslip.run import record as record_run
 
     t0 = time.perf_counter()
@@ -136,7 +147,7 @@ def _export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str
     if geojson_dir is not None:
         refuse_side_outputs(layers, geojson_targets(layers, Path(geojson_dir)))
     result = export_scene(scene, out_path, metadata=prepared.metadata, tables=tables, inputs=inputs,
-                          overviews=overviews, overview_min_size=overview_min_size)
+                          overviews=overviews, overview_min_size=overview_min_size, digests=digests)
     side: list[Path] = []
     if geotiff_dir is not None:
         side += export_rasters(layers, geotiff_dir, cog=cog)

@@ -33,7 +33,7 @@ import numpy as np
 
 from gisslip._atomic import write_text_atomic
 from gisslip.errors import InputError
-from gisslip.export.metadata import sha256_file
+from gisslip.digest import FileDigests
 
 __all__ = ["write_stac", "STAC_VERSION", "STAC_EXTENSIONS", "STAC_DIR", "product_files", "item_id_of"]
 
@@ -149,11 +149,11 @@ def _raster_fields(path: Path) -> tuple[dict[str, Any], dict[str, Any], Any]:
     return props, {"raster:bands": bands, "type": media}, crs
 
 
-def _asset(path: Path, href: str, title: str) -> dict[str, Any]:
+def _asset(path: Path, href: str, title: str, digests: FileDigests) -> dict[str, Any]:
     suffix = path.suffix.lower()
     return {"href": href, "type": _MEDIA.get(suffix, "application/octet-stream"), "title": title,
             "roles": _ROLES.get(suffix, ["data"]), "file:size": path.stat().st_size,
-            "file:checksum": "1220" + sha256_file(path)}
+            "file:checksum": "1220" + digests.hexdigest(path)}
 
 
 def item_id_of(path: Path, run_dir: Path) -> str:
@@ -172,11 +172,12 @@ def _earlier(item_path: Path) -> dict[str, Any] | None:
 
 
 def _item(path: Path, run_dir: Path, stac_dir: Path, scene_crs: Any, scene_bounds: Sequence[float],
-          when: dict[str, Any], created: str, earlier: dict[str, Any] | None = None) -> tuple[str, dict[str, Any]]:
+          when: dict[str, Any], created: str, earlier: dict[str, Any] | None,
+          digests: FileDigests) -> tuple[str, dict[str, Any]]:
     rel = path.relative_to(run_dir)
     item_id = item_id_of(path, run_dir)
     href = os.path.relpath(path, stac_dir / item_id).replace(os.sep, "/")
-    asset = _asset(path, href, str(rel))
+    asset = _asset(path, href, str(rel), digests)
     old_asset = (earlier or {}).get("assets", {}).get("data", {})
     same = bool(old_asset) and all(old_asset.get(k) == asset[k] for k in ("file:checksum", "file:size", "href"))
     if same:  # the product's bytes are those of the item: its time stamp and what GDAL read stay
@@ -216,7 +217,8 @@ def _scene_extent(scene) -> tuple[Any, list[float]]:
     return crs, [float(boxes[:, 0].min()), float(boxes[:, 1].min()), float(boxes[:, 2].max()), float(boxes[:, 3].max())]
 
 
-def write_stac(run_dir: str | os.PathLike[str], *, files: Iterable[Path] | None = None) -> Path:
+def write_stac(run_dir: str | os.PathLike[str], *, files: Iterable[Path] | None = None,
+               digests: FileDigests | None = None) -> Path:
     """Write ``RUN_DIR/stac/catalog.json`` and an item per product; return the catalog's path.
 
     Each file is replaced atomically, and only when its content changes: an item whose
@@ -224,7 +226,8 @@ def write_stac(run_dir: str | os.PathLike[str], *, files: Iterable[Path] | None 
     band statistics GDAL read (the product is not read again), and is not rewritten when
     its dates are unchanged too (a sol added to the run moves every item's
     ``start_datetime``/``end_datetime``). Items of products no longer in the run are
-    removed from the catalog's links (their files are left).
+    removed from the catalog's links (their files are left). ``digests``: the products'
+    SHA-256s already known (by default the run folder's, kept there for the next catalog).
     """
     from gisslip.run import Run
 
@@ -237,17 +240,21 @@ def write_stac(run_dir: str | os.PathLike[str], *, files: Iterable[Path] | None 
     created = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     when = _datetimes(_sol_range(scene), created)
     scene_crs, scene_bounds = _scene_extent(scene)
+    own = digests is None
+    digests = FileDigests.of_run(run_dir) if digests is None else digests
     links = [{"rel": "root", "href": "./catalog.json", "type": "application/json"}]
     for path in (list(files) if files is not None else product_files(run_dir)):
         item_path = stac_dir / item_id_of(path, run_dir) / f"{item_id_of(path, run_dir)}.json"
         earlier = _earlier(item_path)
-        item_id, item = _item(path, run_dir, stac_dir, scene_crs, scene_bounds, when, created, earlier)
+        item_id, item = _item(path, run_dir, stac_dir, scene_crs, scene_bounds, when, created, earlier, digests)
         text = json.dumps(item, indent=1) + "\n"
         if earlier is None or item != earlier:  # an item whose product and dates are unchanged is not rewritten
             item_path.parent.mkdir(exist_ok=True)
             write_text_atomic(item_path, text)
         links.append({"rel": "item", "href": f"./{item_id}/{item_id}.json", "type": "application/json",
                       "title": item["properties"]["title"]})
+    if own:  # a caller's digests are the caller's to keep
+        digests.save()
     catalog = {"type": "Catalog", "stac_version": STAC_VERSION, "stac_extensions": [], "id": f"gisslip-{run_dir.name}",
                "title": f"gisslip run {run_dir.name}",
                "description": f"Products of a gisslip run on Mars (scene: {scene.name})", "links": links}

@@ -53,6 +53,7 @@ from typing import Any, cast
 import numpy as np
 
 from gisslip._atomic import clean_stale_temporaries, reporting_disk_full, temporary_stem, write_text_atomic
+from gisslip.digest import FileDigests
 from gisslip.errors import DiskFullError, GisslipError
 from gisslip.export.coverages import new_coverage
 from gisslip.export.geopackage import export_layers
@@ -167,20 +168,26 @@ def _load_keys(keys_path: Path, target: Path) -> dict[str, Any]:
 
 def update_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None = None, *,
                       overviews: bool = True, overview_min_size: int = OVERVIEW_MIN_SIZE,
-                      whole_above: float = WHOLE_ABOVE) -> UpdateResult:
+                      whole_above: float = WHOLE_ABOVE, digests: FileDigests | None = None) -> UpdateResult:
     """Bring a run's GeoPackage up to date with the run folder, replacing only the tables whose inputs changed.
 
     The first call (or one after a change of the set of tables, or of the file by another
     program) exports the file whole, atomically (:func:`gisslip.export.export_run`); later
     ones update it in place (see the module doc), unless more than ``whole_above`` of the
-    coverages' cells changed. The run folder's writer lock is held.
+    coverages' cells changed. The run folder's writer lock is held. ``digests``: the inputs'
+    SHA-256s already known (by default the run folder's, kept there for the next update).
     """
     from gisslip.runlock import writer_lock
 
     with writer_lock(run_dir):
+        own = digests is None
+        digests = FileDigests.of_run(run_dir) if digests is None else digests
         try:
-            return _update(Path(run_dir), out_path, overviews=overviews, overview_min_size=overview_min_size,
-                           whole_above=whole_above)
+            result = _update(Path(run_dir), out_path, overviews=overviews, overview_min_size=overview_min_size,
+                             whole_above=whole_above, digests=digests)
+            if own:  # a caller's digests are the caller's to keep
+                digests.save()
+            return result
         except sqlite3.OperationalError as exc:
             if "locked" not in str(exc) and "busy" not in str(exc):
                 raise
@@ -190,27 +197,29 @@ def update_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathLi
 
 
 def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews: bool,
-            overview_min_size: int, whole_above: float) -> UpdateResult:
+            overview_min_size: int, whole_above: float, digests: FileDigests) -> UpdateResult:
     from gisslip.export.runs import export_run
 
     t0 = time.perf_counter()
     prepared = prepare_run_export(run_dir, out_path)
     target, keys_path = prepared.out_path, prepared.run.root / KEYS_FILE
     plan = plan_tables(prepared.scene.layers, prepared.tables, {})
-    hashes = inputs_record(prepared.inputs)
+    hashes = inputs_record(prepared.inputs, digests=digests)
     keys = _layer_keys(prepared, plan, hashes)
     names = [p.name for p in _fresh_order(plan)]
     before = _load_keys(keys_path, target)
     clean_stale_temporaries(target)  # a killed update's scratch file
     settle_journal(target)
     if not before or before.get("tables") != names:
-        export_run(run_dir, target, overviews=overviews, overview_min_size=overview_min_size, record=False)
+        export_run(run_dir, target, overviews=overviews, overview_min_size=overview_min_size, record=False,
+                   digests=digests)
         _save_keys(keys_path, target, names, keys)
         return UpdateResult(target, "full", tuple(names), (), time.perf_counter() - t0)
     changed = [n for n, k in keys.items() if before.get("items", {}).get(n) != k]
     replaced = [p.name for p in plan if p.layer_name in changed]
     if _cells(plan, changed) > whole_above * _cells(plan, keys):  # a refitted model: (nearly) every map
-        export_run(run_dir, target, overviews=overviews, overview_min_size=overview_min_size, record=False)
+        export_run(run_dir, target, overviews=overviews, overview_min_size=overview_min_size, record=False,
+                   digests=digests)
         _save_keys(keys_path, target, names, keys)
         return UpdateResult(target, "full", tuple(names), (), time.perf_counter() - t0)
     # the keys stay while the file changes: a commit (or a rolled-back one) changes its size or time, so keys
