@@ -91,6 +91,21 @@ def test_items_say_what_the_files_hold(demo_stac):
     assert 137.2 < x0 < x1 < 137.6 and -4.8 < y0 < y1 < -4.5
 
 
+def test_the_run_keeps_each_products_digest_for_the_next_one(demo_stac):
+    """The chain's step keys, the export's provenance and the catalog share one digest per file:
+    a later process reads none of the run's maps again, and the digests are the catalog's."""
+    from gisslip.digest import FileDigests
+
+    out, catalog = demo_stac
+    items = _items(catalog)
+    digests = FileDigests.of_run(out)
+    maps = sorted(out.glob("riskmap_*.tif"))
+    assert len(maps) >= 6
+    for path in maps:
+        assert "1220" + digests.hexdigest(path) == items[path.name]["assets"]["data"]["file:checksum"]
+    assert digests.bytes_read == 0
+
+
 def test_datetimes_are_those_of_the_sols(demo_stac, sample_run):
     import geopandas as gpd
 
