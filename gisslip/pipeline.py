@@ -720,7 +720,8 @@ def _export_step(chain: _Chain) -> dict:
     record(out, files={"geopackage": gpkg.name})
     from gisslip.export.stac import STAC_DIR, write_stac
 
-    write_stac(out, digests=chain.digests)  # the run's STAC catalog, of every product (not cached: it lists what the folder holds)
+    # the run's STAC catalog, of every product (not cached: it lists what the folder holds)
+    write_stac(out, digests=chain.digests)
     record(out, files={"stac_catalog": f"{STAC_DIR}/catalog.json"})
     return summary
 

@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 
 from gisslip._atomic import write_text_atomic
-from gisslip.errors import InputError
 from gisslip.digest import FileDigests
+from gisslip.errors import InputError
 
 __all__ = ["write_stac", "STAC_VERSION", "STAC_EXTENSIONS", "STAC_DIR", "product_files", "item_id_of"]
 
