@@ -85,6 +85,10 @@ class ChainConfig:
         must carry ``ls_deg``).
     thermal_spinup : {"fixed-ls", "seasonal"}
         Spin-up of the thermal model behind the fits (``ThermalConfig.spinup``).
+    footprint_max_distance_m : float
+        The GTS risk map: a cell takes the TI of the nearest same-class footprint within this
+        distance, m (farther cells have no GTS TI); an update re-renders this far around a
+        footprint that changed.
 
     The ``[chain]`` table of a ``scene.toml`` sets any of these by name
     (:meth:`from_mapping`); latitude always comes from the data (each footprint's centre).
@@ -105,6 +109,7 @@ class ChainConfig:
     pressure_pa: float | None = None
     mission: str = "msl"
     thermal_spinup: Literal["fixed-ls", "seasonal"] = "fixed-ls"
+    footprint_max_distance_m: float = 50.0
 
     @classmethod
     def from_mapping(cls, settings: Mapping[str, Any], *, source: object = "scene.toml") -> ChainConfig:
@@ -121,6 +126,31 @@ class ChainConfig:
     def to_mapping(self) -> dict[str, Any]:
         """The settings as a ``[chain]`` table (``write_manifest(..., chain=...)``)."""
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
+
+
+#: The settings each step's cache key holds, by the step's run.json name: a step whose settings
+#: changed runs again (``tests/test_chain_settings.py`` changes each and sees its step rerun).
+STEP_SETTINGS: dict[str, tuple[str, ...]] = {
+    "footprints": ("tau", "tau_table", "pressure_pa", "mission"),
+    "ti_fits": ("fit_grid", "fit_ls_rounding_deg", "thermal_spinup", "fig2_examples"),
+    "match": ("match_distance_m",),
+    "slip_report": ("models",),
+    "riskmap_gts": ("default_model", "slip_limit_pct", "footprint_max_distance_m"),
+    "riskmaps_themis": ("models", "headings_deg", "slip_limit_pct"),
+}
+#: Settings that choose whether a step runs at all, in no key.
+STEP_SWITCHES = ("riskmaps", "export")
+
+
+def step_settings(config: ChainConfig, step: str) -> list[Any]:
+    """The values of the settings a step's cache key holds (:data:`STEP_SETTINGS`).
+
+    >>> step_settings(ChainConfig(), "match")
+    [['match_distance_m', 100.0]]
+    """
+    values = [[name, getattr(config, name)] for name in STEP_SETTINGS[step]]
+    # a dust table by its name: its bytes are a key file, and the key stays the same wherever the scene is
+    return [[n, Path(v).name if n == "tau_table" and v is not None else v] for n, v in values]
 
 
 #: Each setting's check: (kind, lower bound, upper bound, what a user reads in the error).
@@ -141,6 +171,7 @@ _SETTING_RULES: dict[str, tuple[str, float, float, str]] = {
     "pressure_pa": ("number", 0.0, 1e5, "a surface pressure in pascals > 0"),
     "mission": ("choice", 0, 0, "'msl' or 'none'"),
     "thermal_spinup": ("choice", 0, 0, "'fixed-ls' or 'seasonal'"),
+    "footprint_max_distance_m": ("number", 0.0, 1e4, "a distance in metres > 0"),
 }
 _CHOICES = {"mission": ("msl", "none"), "thermal_spinup": ("fixed-ls", "seasonal")}
 
@@ -496,7 +527,7 @@ def _start_chain(scene_path: Path, out: Path, config: ChainConfig | None, select
     views = [lyr.path for lyr in scene.layers.values() if getattr(lyr, "source_path", None) is not None]
     digests = FileDigests.of_run(out)
     scene_key = file_digest([*key_files, *views, *tau_files],
-                            [config.tau, config.pressure_pa, config.mission,
+                            [step_settings(config, "footprints"),
                              sorted((n, w["resampling"]) for n, w in warped.items())], digests=digests)
     steps = _Steps(out, log, force=force, keep=keep)
     return _Chain(scene, out, config, steps, scene_key, digests, before=json.loads(json.dumps(steps.index)))
@@ -607,7 +638,8 @@ def _fits_step(chain: _Chain) -> dict:
                 "n_flagged": int((fitted["fit_flags"].fillna("") != "").sum()), "truth": truth,
                 "dropped_samples": dropped, **counts}
 
-    key = file_digest([fp_path, series_layer.path], settings, digests=chain.digests)
+    key = file_digest([fp_path, series_layer.path], step_settings(config, "ti_fits"),  # the figures' too
+                      digests=chain.digests)
     summary = chain.steps.run("ti_fits", key, [fits_gpkg, fits_csv], run)
     record(chain.out, layers={"gts_footprints": {"plugin": "gts_footprints", "path": fits_gpkg.name}},
            files={"gts_fits": fits_csv.name})
@@ -660,7 +692,8 @@ def _match_step(chain: _Chain) -> dict:
         return {"n_rows": len(result.table), "n_sites": int(result.table["site"].nunique()),
                 "excluded_sites": result.excluded_sites.to_dict("records"), "filtered": result.filtered}
 
-    key = file_digest([fits_gpkg, chain.layer("drives").path], chain.config.match_distance_m, digests=chain.digests)
+    key = file_digest([fits_gpkg, chain.layer("drives").path], step_settings(chain.config, "match"),
+                      digests=chain.digests)
     summary = chain.steps.run("match", key, [table_path, drives_path], run)
     record(chain.out, layers={"drives": {"plugin": "drives", "path": drives_path.name}},
            files={"training_table": table_path.name})
@@ -678,7 +711,7 @@ def _report_step(chain: _Chain) -> dict:
                                show_progress=True)
         return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(str(p) for p in result.files)}
 
-    key = file_digest([table_path], list(chain.config.models), digests=chain.digests)
+    key = file_digest([table_path], step_settings(chain.config, "slip_report"), digests=chain.digests)
     return chain.steps.run("slip_report", key, [out / "table2.json", out / "table2.md"], run)
 
 
@@ -705,7 +738,9 @@ def _other_terrain_step(chain: _Chain) -> None:
 def _export_step(chain: _Chain) -> dict:
     """6. The GeoPackage of the whole run."""
     out = chain.out
-    gpkg = out / "gisslip_run.gpkg"
+    from gisslip.export.tables import DEFAULT_GPKG_NAME
+
+    gpkg = out / DEFAULT_GPKG_NAME
 
     def run() -> dict:
         from gisslip.export.update import update_run_export
@@ -771,14 +806,15 @@ def _riskmaps(chain: _Chain) -> dict:
         # the GTS map's footprints are keyed apart (below: the key's prefix says when a partial update will do)
         ti_key = [] if step_name == "riskmap_gts" else [ti_source]
         key = file_digest([model_path, dtm.path, *class_files, *ti_key],
-                          [hs, config.slip_limit_pct, [b[0] for b in riskmap.BANDS]], digests=chain.digests)
+                          [hs, [b[0] for b in riskmap.BANDS], step_settings(config, step_name)], digests=chain.digests)
         update, footprints = None, None
         if step_name == "riskmap_gts":
             footprints, items = footprint_state(ti_source), ItemKeys(out, step_name)
             done = steps.index.get("steps", {}).get(step_name, {})
             before = items.load()  # none: the map's footprints are not known (a kill mid-render), render all
             if before and str(done.get("key", "")).startswith(key + "-") and all(p.exists() for p in expected):
-                update = riskmap.Update(tuple(expected), changed_bounds(before, footprints, 50.0 + max(dtm.res)))
+                update = riskmap.Update(tuple(expected), changed_bounds(before, footprints,
+                                                                       config.footprint_max_distance_m + max(dtm.res)))
             key += "-" + file_digest([ti_source], digests=chain.digests)
 
         def step(model_path=model_path, ti_source=ti_source, hs=hs, output=output, update=update,
@@ -788,7 +824,8 @@ def _riskmaps(chain: _Chain) -> dict:
             with kept_old(expected) as old:
                 result = riskmap.render(model_path, dtm.path, ti_source, output=output,
                                     classes=classes.path if classes else None, heading=hs if len(hs) > 1 else hs[0],
-                                    limit_pct=config.slip_limit_pct, footprint_max_distance_m=50.0,
+                                    limit_pct=config.slip_limit_pct,
+                                    footprint_max_distance_m=config.footprint_max_distance_m,
                                     class_models=other_classes, update=update)
                 for path, was in zip(expected, old, strict=True):
                     chain.map_changes[path.stem.replace("riskmap", "slip_risk")] = map_change(was, path)
