@@ -253,8 +253,10 @@ def test_footprint_ti_takes_the_nearest_same_class_footprint(model, tmp_path):
     assert b[4, 99, 50] == 0 and b[4, 99, 50 + 60] == riskmap.FLAG_TI_NODATA
 
 
-def test_footprint_lookup_of_a_block_equals_a_query_of_every_cell():
-    """Only cells near a footprint are queried: the result must be a query of every cell."""
+def test_footprint_lookup_of_a_block_equals_a_measure_of_every_cell_to_every_footprint():
+    """Only cells near a footprint are measured, square by square: the result must be every
+    cell's nearest same-class footprint within the distance, by GEOS's distances, the first of
+    equidistant ones (a cell in the overlap of two footprints, at 0 from both, takes the first)."""
     import geopandas as gpd
     import shapely
 
@@ -266,25 +268,47 @@ def test_footprint_lookup_of_a_block_equals_a_query_of_every_cell():
     n = 40
     centres = rng.uniform(-90, 90, (n, 2))
     geoms = [shapely.Point(x, y).buffer(r) for (x, y), r in zip(centres, rng.uniform(0.5, 4, n), strict=True)]
+    # overlaps, a footprint with a hole (its hole is not inside), two parts, a point and a line
+    x, y = centres[3]
+    geoms[4] = shapely.Point(x + 1.5, y).buffer(3.0)
+    geoms[5] = shapely.Point(x - 1.0, y + 1.0).buffer(2.5)
+    geoms[6] = shapely.Point(-20, -20).buffer(14).difference(shapely.Point(-20, -20).buffer(10))
+    geoms[7] = shapely.MultiPolygon([shapely.box(-60, -60, -55, -50), shapely.box(-45, -60, -40, -50)])
+    geoms[8] = shapely.Point(-30, 30)
+    geoms[9] = shapely.LineString([(-70, 20), (-50, 35)])
     fp = gpd.GeoDataFrame({"ti": rng.uniform(30, 140, n), "terrain_class": rng.integers(1, 3, n).astype(float)},
                           geometry=geoms, crs=SCENE_CRS)
+    fp.loc[[3, 4, 5, 6, 7, 8, 9], "terrain_class"] = 1.0
     tf = from_origin(-100, 100, 0.5, 0.5)
     grid = Grid("dtm.tif", 1, 400, 400, tf, rasterio.crs.CRS.from_user_input(SCENE_CRS).to_wkt())
     src = footprint_source(fp, grid, 6.0)
     cls = rng.integers(1, 3, (150, 170)).astype(np.uint8)
     col, row = 37, 101  # a block off the grid's origin, across footprints and empty land
     got = footprint_ti(src, grid, cls, col, row, 170, 150, BlockState())
-    xs = tf.c + (col + np.arange(170) + 0.5) * tf.a
-    ys = tf.f + (row + np.arange(150) + 0.5) * tf.e
-    want = np.full((150, 170), np.nan)
-    for value in (1, 2):
-        idx = np.flatnonzero(fp["terrain_class"] == value)
-        tree = shapely.STRtree(fp.geometry.values[idx])
-        rr, cc = np.nonzero(cls == value)
-        hit, j = tree.query_nearest(shapely.points(xs[cc], ys[rr]), max_distance=6.0, all_matches=False)
-        want[rr[hit], cc[hit]] = fp["ti"].to_numpy()[idx[j]]
+    # the same block around the special footprints
+    got2 = footprint_ti(src, grid, np.ones((200, 200), np.uint8), 0, 200, 200, 200, BlockState())
+
+    def every_cell(cls, col, row, width, height):
+        xs = tf.c + (col + np.arange(width) + 0.5) * tf.a
+        ys = tf.f + (row + np.arange(height) + 0.5) * tf.e
+        want = np.full((height, width), np.nan)
+        for value in (1, 2):
+            idx = np.flatnonzero(fp["terrain_class"] == value)
+            rr, cc = np.nonzero(cls == value)
+            cells = shapely.points(xs[cc], ys[rr])
+            dist = shapely.distance(cells[:, None], np.asarray(fp.geometry.values)[idx][None, :])
+            j = np.argmin(dist, axis=1)  # the first of the nearest
+            hit = dist[np.arange(rr.size), j] <= 6.0
+            want[rr[hit], cc[hit]] = fp["ti"].to_numpy()[idx[j[hit]]]
+        return want
+
+    want = every_cell(cls, col, row, 170, 150)
     assert 0.05 < np.isfinite(want).mean() < 0.9  # the block has cells near footprints and cells far from all
     np.testing.assert_array_equal(got, want)
+    want2 = every_cell(np.ones((200, 200), np.uint8), 0, 200, 200, 200)
+    np.testing.assert_array_equal(got2, want2)
+    hole = (round((100 - (-20)) / 0.5) - 200, round((-20 - (-100)) / 0.5))  # the hole's centre: 10 m from the ring
+    assert np.isnan(got2[hole]) and np.isfinite(got2[hole[0], hole[1] + 12])
 
 
 def test_bad_inputs_raise_clear_errors(model, scene, tmp_path):

@@ -1,22 +1,23 @@
 """The nearest footprint within a distance of every cell of a block, decided square by square.
 
-A query per cell (an STRtree nearest-neighbour search, about 1 us) made the GTS-gated map
-of a HiRISE-sized grid ten times slower than a THEMIS-gated one, and footprints within
+A query per cell (a nearest-footprint search, :func:`gisslip.riskmap.outlines.nearest_outline`)
+made the GTS-gated map of a HiRISE-sized grid ten times slower than a THEMIS-gated one, and footprints within
 50 m cover most of a traverse's scene. Most cells lie well inside one footprint's zone, so
 the block is cut into squares, coarse first: a square whose centre ``c`` has its nearest
 footprint ``F`` at ``d1``, and no other within ``d1 + 2r`` (``r``: from ``c`` to the
 square's farthest cell centre), has ``F`` nearest for every cell (any cell ``p``:
 ``|pF| <= d1 + r < |pG|``), and within the distance ``d`` when ``d1 + r <= d``; a square
 with no footprint within ``d + r`` has none within ``d``. Such squares are filled at
-once; the others are split, down to a query per cell. With no tie inside a decided
-square, the result is the per-cell query's, cell for cell (tested against it).
+once; the others are split, down to a query per cell. A decided square has no tie in it
+(``|pG| > |pF|`` strictly), so the result is the per-cell query's, cell for cell (tested
+against a measure of every cell to every footprint).
 """
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
+
+from gisslip.riskmap.outlines import Outlines, nearest_outline
 
 #: Square sides tried, in cells, coarse to fine; what they leave undecided is queried per cell.
 #: Down to 2 x 2: the cells near two footprints' zones or the distance's edge, a few percent,
@@ -63,15 +64,14 @@ def _occupied(cand: np.ndarray) -> dict[int, np.ndarray]:
     return out
 
 
-def nearest_within(tree: Any, xs: np.ndarray, ys: np.ndarray, cand: np.ndarray,
+def nearest_within(outlines: Outlines, near: np.ndarray, xs: np.ndarray, ys: np.ndarray, cand: np.ndarray,
                    d: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(rows, cols, tree index)`` of the candidate cells (``cand``, a block mask) that have
-    a footprint of ``tree`` within ``d`` of their centre (``xs`` by column, ``ys`` by row),
-    with that nearest footprint."""
-    import shapely
-
+    """``(rows, cols, footprint)`` of the candidate cells (``cand``, a block mask) that have a
+    footprint of ``near`` (indices into ``outlines``) within ``d`` of their centre (``xs`` by
+    column, ``ys`` by row), with that nearest footprint (of equidistant ones, the first)."""
     height, width = cand.shape
     occupied = _occupied(cand)
+    near = np.ascontiguousarray(np.sort(near), dtype=np.int64)
     out_r, out_c, out_j = [], [], []
     side = SQUARE_SIDES[0]
     r0, c0 = (a.ravel() for a in np.meshgrid(np.arange(0, height, side), np.arange(0, width, side), indexing="ij"))
@@ -84,18 +84,11 @@ def nearest_within(tree: Any, xs: np.ndarray, ys: np.ndarray, cand: np.ndarray,
         if r0.size == 0:
             break
         reach = np.hypot((c1 - c0 - 1) * dx / 2, (r1 - r0 - 1) * dy / 2)
-        centres = shapely.points(0.5 * (xs[c0] + xs[c1 - 1]), 0.5 * (ys[r0] + ys[r1 - 1]))
-        (qi, j), dist = tree.query_nearest(centres, max_distance=d + float(reach.max()), return_distance=True,
-                                           all_matches=False)
-        d1, nearest = np.full(r0.size, np.inf), np.full(r0.size, -1)
-        d1[qi], nearest[qi] = dist, j
-        empty = d1 - reach > d  # no footprint within d of any of its cells (or none found at all)
-        # footprints within d1 + 2r of each centre: the nearest alone decides the square
-        found = np.flatnonzero(np.isfinite(d1))
-        pairs = tree.query(centres[found], predicate="dwithin", distance=d1[found] + 2 * reach[found])
-        alone = np.zeros(r0.size, bool)
-        alone[found] = np.bincount(pairs[0], minlength=found.size) == 1
-        decided = alone & (d1 + reach <= d)
+        # the nearest footprint of each centre, and how many lie within d1 + 2r of it
+        nearest, d1, n_close = _nearest(outlines, near, 0.5 * (xs[c0] + xs[c1 - 1]), 0.5 * (ys[r0] + ys[r1 - 1]),
+                                        d + reach, 2 * reach)
+        empty = nearest < 0  # no footprint within d + r of the centre: none within d of any cell
+        decided = (n_close == 1) & (d1 + reach <= d)  # the nearest alone decides the square
         rr, cc, sq = _cells(r0[decided], r1[decided], c0[decided], c1[decided], side, cand)
         out_r.append(rr)
         out_c.append(cc)
@@ -107,11 +100,24 @@ def nearest_within(tree: Any, xs: np.ndarray, ys: np.ndarray, cand: np.ndarray,
         # what the squares left: a query per candidate cell
         rr, cc, _ = _cells(r0[open_], r1[open_], c0[open_], c1[open_], side, cand)
         if rr.size:
-            hit, jj = tree.query_nearest(shapely.points(xs[cc], ys[rr]), max_distance=d, all_matches=False)
+            jj, _, _ = _nearest(outlines, near, xs[cc], ys[rr], np.full(rr.size, d), np.zeros(rr.size))
+            hit = jj >= 0
             out_r.append(rr[hit])
             out_c.append(cc[hit])
-            out_j.append(jj)
+            out_j.append(jj[hit])
     if not out_r:
         none = np.zeros(0, np.intp)
         return none, none, none
     return np.concatenate(out_r), np.concatenate(out_c), np.concatenate(out_j)
+
+
+def _nearest(outlines: Outlines, near: np.ndarray, px: np.ndarray, py: np.ndarray, max_d: np.ndarray,
+             extra: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(nearest footprint within ``max_d`` or -1, its distance, footprints within it + ``extra``) per point."""
+    n = px.size
+    nearest, dist, count = np.empty(n, np.int64), np.empty(n), np.empty(n, np.int64)
+    o = outlines
+    nearest_outline(np.ascontiguousarray(px, dtype=float), np.ascontiguousarray(py, dtype=float),
+                    np.ascontiguousarray(max_d, dtype=float), np.ascontiguousarray(extra, dtype=float), near,
+                    o.starts, o.ax, o.ay, o.bx, o.by, o.closed, o.boxes, nearest, dist, count)
+    return nearest, dist, count

@@ -15,6 +15,7 @@ from gisslip.raster_io import unreadable_raster_errors
 from gisslip.riskmap.grid import Grid, path_of, read_padded
 from gisslip.riskmap.models import ModelTable
 from gisslip.riskmap.nearest import nearest_within
+from gisslip.riskmap.outlines import outlines_of
 from gisslip.riskmap.state import BlockState
 from gisslip.windows import window_for_bounds
 
@@ -181,8 +182,8 @@ def resample(src: RasterSource, grid: Grid, col: int, row: int, width: int, heig
 
 
 def footprint_trees(src: FootprintSource) -> dict:
-    """STRtrees of the footprints per terrain class (None: all), with the footprint indices and
-    the bounds of each."""
+    """STRtrees of the footprints per terrain class (None: all), with the footprint indices (in
+    the table's order), the bounds and the outlines (:func:`outlines_of`) of each."""
     import shapely
 
     geoms = shapely.from_wkb(np.array(src.wkb, dtype=object))
@@ -190,7 +191,7 @@ def footprint_trees(src: FootprintSource) -> dict:
     groups = [None] if src.terrain_class is None else np.unique(src.terrain_class[np.isfinite(src.terrain_class)])
     for value in groups:
         idx = np.arange(len(geoms)) if value is None else np.flatnonzero(src.terrain_class == value)
-        trees[value] = (shapely.STRtree(geoms[idx]), idx, shapely.bounds(geoms[idx]))
+        trees[value] = (shapely.STRtree(geoms[idx]), idx, shapely.bounds(geoms[idx]), outlines_of(geoms[idx]))
     return trees
 
 
@@ -229,14 +230,15 @@ def footprint_ti(src: FootprintSource, grid: Grid, cls: np.ndarray | None, col: 
     ys = t.f + (row + np.arange(height) + 0.5) * t.e
     d = src.max_distance_m
     block = shapely.box(xs.min() - d, ys.min() - d, xs.max() + d, ys.max() + d)
-    for value, (tree, idx, bounds) in state.cached("footprints:" + src.token, lambda: footprint_trees(src)).items():
+    for value, (tree, idx, bounds, outlines) in state.cached("footprints:" + src.token,
+                                                            lambda: footprint_trees(src)).items():
         near = tree.query(block)  # footprints whose envelope reaches the block
         if near.size == 0:
             continue
         cand = near_footprints_mask(bounds[near], xs, ys, d)
         if value is not None and cls is not None:
             cand &= cls == int(value)
-        rr, cc, tree_i = nearest_within(tree, xs, ys, cand, d)
+        rr, cc, tree_i = nearest_within(outlines, near, xs, ys, cand, d)
         out[rr, cc] = src.ti[idx[tree_i]]
     return out
 
