@@ -15,12 +15,14 @@ process, as a planner's command is; the thermal lookup tables' cache is warm for
 with a 0.25 m DTM): minutes and several GB; check ``free -g`` and ``pgrep -af bench_`` first.
 
 Each step of the update is reported with its wall and CPU time (``run.json``'s ``seconds`` and
-``cpu_s``), and each run's CPU time: on a loaded machine the CPU time is the steadier figure.
+``cpu_s``), and each run's CPU time: on a loaded machine the CPU time is the steadier figure;
+``outside_steps_s`` is what no step holds (start-up: imports, the scene opened and hashed; the
+update's record; the STAC catalog). ``--profile PROF`` runs the update under cProfile.
 
 Goals: the sample's update <= 8 s; at scale the default map (``riskmap_gts_worst.tif``, the
 viewer's first) in place <= 30 s after the update starts and the whole update <= 3 minutes.
 
-Run: ``.venv/bin/python benchmarks/bench_daily.py [--cut SOL] [--scale] [--keep DIR]``
+Run: ``.venv/bin/python benchmarks/bench_daily.py [--cut SOL] [--scale] [--keep DIR] [--profile PROF]``
 (writes benchmarks/results/bench_daily[_scale].json).
 """
 
@@ -43,14 +45,16 @@ REPO = Path(__file__).resolve().parents[1]
 GOAL_SAMPLE_S, GOAL_SCALE_DEFAULT_MAP_S, GOAL_SCALE_S = 8.0, 30.0, 180.0
 
 
-def _run(scene: Path, out: Path, env: dict, watch: Path | None = None) -> dict:
-    """``gisslip run SCENE -o OUT`` in a fresh process: wall time, and when ``watch`` was last replaced."""
+def _run(scene: Path, out: Path, env: dict, watch: Path | None = None, profile: Path | None = None) -> dict:
+    """``gisslip run SCENE -o OUT`` in a fresh process: wall time, and when ``watch`` was last replaced
+    (``profile``: under cProfile, its statistics written there)."""
     before = watch.stat().st_mtime_ns if watch is not None and watch.exists() else None
     seen: dict[str, float] = {}
     cpu0 = _children_cpu()
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "gisslip.cli", "run", str(scene), "-o", str(out)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    profiler = ["-m", "cProfile", "-o", str(profile)] if profile is not None else []
+    proc = subprocess.Popen([sys.executable, *profiler, "-m", "gisslip.cli", "run", str(scene), "-o", str(out)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     stop = threading.Event()
 
     def poll() -> None:  # when the default map is replaced, as a viewer polling the folder sees it
@@ -72,8 +76,11 @@ def _run(scene: Path, out: Path, env: dict, watch: Path | None = None) -> dict:
     steps = {n: 0.0 if outcomes.get(n) == "reused" else st.get("seconds")  # a reused step keeps its old record
              for n, st in index.get("steps", {}).items()}
     cpu = {n: 0.0 if outcomes.get(n) == "reused" else st.get("cpu_s") for n, st in index.get("steps", {}).items()}
+    # what no step holds: start-up (imports, the scene opened and hashed), the update's record, the STAC catalog
+    outside = wall - sum(v or 0.0 for v in steps.values())
     return {"wall_s": wall, "default_map_s": seen.get("map"), "steps_s": steps, "steps_cpu_s": cpu,
-            "cpu_s": _children_cpu() - cpu0, "outcomes": outcomes,
+            "outside_steps_s": outside, "cpu_s": _children_cpu() - cpu0,
+            "outside_steps_cpu_s": _children_cpu() - cpu0 - sum(v or 0.0 for v in cpu.values()), "outcomes": outcomes,
             "summary": (index.get("last_update") or {}).get("summary"), "generation": index.get("generation")}
 
 
@@ -160,6 +167,9 @@ def main() -> dict:
     parser.add_argument("--no-export", action="store_true",
                         help="leave the GeoPackage out (chain.export = false): at scale it is 5 GB a run")
     parser.add_argument("--keep", type=Path, help="build the scenes and runs in this folder (kept)")
+    parser.add_argument("--profile", type=Path, metavar="PROF",
+                        help="run the update under cProfile and write its statistics here (its times are then "
+                             "the profiler's; the 20 costliest gisslip functions are printed)")
     args = parser.parse_args()
     root = args.keep or Path(tempfile.mkdtemp(prefix="gisslip_daily_"))
     root.mkdir(parents=True, exist_ok=True)
@@ -174,7 +184,7 @@ def main() -> dict:
     arriving = ("poses", "gts_footprints", "gts_series") if args.products_only else SOL_TABLES
     cut_scene(full, scene, 10**6, tables=arriving)
     load.append(os.getloadavg()[0])
-    update = _run(scene, root / "run", env, watch=default_map)
+    update = _run(scene, root / "run", env, watch=default_map, profile=args.profile)
     shutil.copytree(scene, root / "fresh_scene", symlinks=True)
     load.append(os.getloadavg()[0])
     fresh = _run(root / "fresh_scene", root / "fresh", env, watch=root / "fresh" / "riskmap_gts_worst.tif")
@@ -186,7 +196,8 @@ def main() -> dict:
               "first_run": first, "update": update, "fresh": fresh,
               "update_to_fresh": update["wall_s"] / fresh["wall_s"],
               "update_to_goal": update["wall_s"] / goal, "goal_update_s": goal, "identical_to_fresh": not differ,
-              "differ": differ, "load_average_at_each_run": load, "cpu_count": os.cpu_count()}
+              "differ": differ, "load_average_at_each_run": load, "cpu_count": os.cpu_count(),
+              "profiled": args.profile is not None}
     if args.scale:
         result["goal_default_map_s"] = GOAL_SCALE_DEFAULT_MAP_S
     name = "bench_daily" + ("_scale" if args.scale else "") + ("_products" if args.products_only else "")
@@ -200,7 +211,13 @@ def main() -> dict:
     print(f"  update's steps, wall (s): {update['steps_s']}")
     print(f"  update's steps, CPU (s): {update['steps_cpu_s']}; the update's process {update['cpu_s']:.1f} s CPU, "
           f"the fresh run's {fresh['cpu_s']:.1f} s")
+    print(f"  outside the steps: {update['outside_steps_s']:.1f} s wall, {update['outside_steps_cpu_s']:.1f} s CPU "
+          "(start-up, the update's record, the STAC catalog)")
     print(f"  identical to the fresh run: {not differ} {differ or ''}; load average {load}")
+    if args.profile is not None:
+        import pstats
+
+        pstats.Stats(str(args.profile)).sort_stats("cumulative").print_stats("gisslip", 20)
     if args.keep is None:
         shutil.rmtree(root, ignore_errors=True)
     return result

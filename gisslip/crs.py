@@ -29,6 +29,7 @@ __all__ = [
     "local_equirectangular",
     "is_mars",
     "ensure_mars",
+    "without_epsg_search",
     "same_crs",
     "require_same_crs",
     "transformer",
@@ -120,6 +121,28 @@ def ensure_mars(crs: Any, *, source: object = "input", field: str = "crs") -> CR
             source=source, field=field,
         )
     return parsed
+
+
+class _NoEpsgSearch(CRS):
+    """A CRS that does not look itself up in the EPSG registry (see :func:`without_epsg_search`)."""
+
+    def to_epsg(self, min_confidence: int = 70) -> int | None:
+        return None
+
+
+def without_epsg_search(crs: Any) -> CRS:
+    """``crs`` (a Mars CRS) as a CRS whose ``to_epsg()`` is None at once.
+
+    pyogrio asks a frame's CRS for an EPSG code before it writes the layer; for a Mars CRS,
+    which has none, PROJ first searches its whole database (0.2-0.4 s a layer). The answer
+    is None either way, so the file written is the same.
+
+    >>> without_epsg_search(DEFAULT_PROJECTED).to_epsg() is None
+    True
+    >>> same_crs(without_epsg_search(DEFAULT_PROJECTED), DEFAULT_PROJECTED)
+    True
+    """
+    return _NoEpsgSearch.from_user_input(ensure_mars(crs).to_wkt())
 
 
 def same_crs(a: Any, b: Any) -> bool:

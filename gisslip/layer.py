@@ -25,7 +25,7 @@ import abc
 import dataclasses
 import enum
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
@@ -317,9 +317,10 @@ def plugins() -> dict[str, type[Layer]]:
     return found
 
 
-def get_plugin(name: str) -> type[Layer]:
-    """The plugin class registered as ``name``."""
-    registry = plugins()
+def get_plugin(name: str, registry: Mapping[str, type[Layer]] | None = None) -> type[Layer]:
+    """The plugin class registered as ``name`` (in ``registry``, one :func:`plugins` read that a
+    caller opening many layers shares; by default read now)."""
+    registry = plugins() if registry is None else registry
     if name not in registry:
         raise PluginError(f"unknown layer plugin {name!r}; known plugins: {', '.join(sorted(registry))}")
     return registry[name]

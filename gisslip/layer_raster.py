@@ -66,22 +66,14 @@ class RasterLayer(Layer):
 
         from gisslip.raster_io import unreadable_raster_errors
 
-        self._view_pds3()
         try:
-            with rasterio.open(self.path) as ds:
-                self._profile = dict(ds.profile)
-                self._crs = self._resolve_crs(ds.crs)
-                self._transform = ds.transform
-                self._shape = (ds.height, ds.width)
-                self._nodata = ds.nodata
-                self._count = ds.count
-                self._dtype = np.dtype(ds.dtypes[0])
-                self._tags = ds.tags()
-                self._descriptions = ds.descriptions
-                self._band_units = ds.units
-                self._scales, self._offsets = tuple(ds.scales), tuple(ds.offsets)
-                # a short band name (GDAL keeps only descriptions): the NAME tag gisslip writes
-                self._band_names = tuple(ds.tags(i + 1).get("NAME") for i in range(ds.count))
+            with rasterio.open(self.path) as ds:  # opened once (15-30 ms for a Mars CRS), unless a PDS3 label
+                viewed = self._view_pds3(ds)
+                if not viewed:
+                    self._read_header(ds)
+            if viewed:  # the label's checked view
+                with rasterio.open(self.path) as ds:
+                    self._read_header(ds)
         except unreadable_raster_errors() as exc:
             raise InputError(f"cannot read as a raster ({exc})", source=self.user_path) from None
         self._adapt_to_file()
@@ -98,21 +90,32 @@ class RasterLayer(Layer):
         if not self._view and self._shape[0] * self._shape[1] <= self.check_max_cells:
             self.check_values()
 
-    def _view_pds3(self) -> None:
-        """Read a PDS3 label through its checked view (:func:`gisslip.pds3.pds3_view`): the label's grid,
-        nodata, scaling and band names, whatever GDAL's configuration; :attr:`source_path` keeps the label."""
-        import rasterio
+    def _read_header(self, ds: Any) -> None:
+        """The grid, CRS, nodata, bands and tags of an open dataset."""
+        self._profile = dict(ds.profile)
+        self._crs = self._resolve_crs(ds.crs)
+        self._transform = ds.transform
+        self._shape = (ds.height, ds.width)
+        self._nodata = ds.nodata
+        self._count = ds.count
+        self._dtype = np.dtype(ds.dtypes[0])
+        self._tags = ds.tags()
+        self._descriptions = ds.descriptions
+        self._band_units = ds.units
+        self._scales, self._offsets = tuple(ds.scales), tuple(ds.offsets)
+        # a short band name (GDAL keeps only descriptions): the NAME tag gisslip writes
+        self._band_names = tuple(ds.tags(i + 1).get("NAME") for i in range(ds.count))
 
+    def _view_pds3(self, ds: Any) -> bool:
+        """Read a PDS3 label (``ds``, open) through its checked view (:func:`gisslip.pds3.pds3_view`): the
+        label's grid, nodata, scaling and band names, whatever GDAL's configuration; :attr:`source_path`
+        keeps the label. True when the layer now reads the view."""
         from gisslip.pds3 import is_pds3, pds3_view
-        from gisslip.raster_io import unreadable_raster_errors
 
-        try:
-            with rasterio.open(self.path) as ds:
-                pds3 = is_pds3(ds)
-        except unreadable_raster_errors():
-            return  # validate reports it
-        if pds3:
-            self.source_path, self.path = self.path, pds3_view(self.path)
+        if not is_pds3(ds):
+            return False
+        self.source_path, self.path = self.path, pds3_view(self.path)
+        return True
 
     def _adapt_to_file(self) -> None:
         """Hook for a plugin whose units or style follow the file (an ortho scaled to I/F); called

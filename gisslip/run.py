@@ -31,7 +31,7 @@ from typing import Any
 
 from gisslip._atomic import write_text_atomic
 from gisslip.errors import InputError, SchemaError
-from gisslip.layer import Layer
+from gisslip.layer import Layer, plugins
 from gisslip.limits import RUN_INDEX_MAX, read_text_capped
 from gisslip.scene import Scene, check_layer_entry, plugin_for
 
@@ -118,9 +118,10 @@ class Run:
     def run_layers(self) -> dict[str, Layer]:
         """The layers the run wrote (footprints with fits, matched drives, risk maps, ...)."""
         out: dict[str, Layer] = {}
+        registry = plugins()  # read once for every layer
         for name, entry in self.index.get("layers", {}).items():
             options = {k: v for k, v in entry.items() if k not in ("plugin", "path")}
-            out[name] = plugin_for(entry, self.root / RUN_INDEX, f"layers.{name}").open(
+            out[name] = plugin_for(entry, self.root / RUN_INDEX, f"layers.{name}", registry).open(
                 self.root / entry["path"], name=name, **options)
         return out
 

@@ -33,7 +33,7 @@ from pyproj import CRS
 from gisslip.crs import ensure_mars, same_crs
 from gisslip.errors import CRSError, InputError, PluginError, SchemaError
 from gisslip.geoinput import points_xy
-from gisslip.layer import Layer, LayerKind, caller_index, get_plugin
+from gisslip.layer import Layer, LayerKind, caller_index, get_plugin, plugins
 from gisslip.layer_raster import RasterLayer
 from gisslip.layer_vector import VectorLayer
 from gisslip.limits import SCENE_MANIFEST_MAX, read_text_capped
@@ -122,10 +122,11 @@ class Scene:
             raise SchemaError("expected a [layers.NAME] table for each layer", source=manifest, field="layers")
         root = manifest.parent
         layers: dict[str, Layer] = {}
+        registry = plugins()  # the installed packages' metadata read once for every layer
         for layer_name, entry in entries.items():
             check_layer_entry(entry, manifest, f"layers.{layer_name}")
             options = {k: v for k, v in entry.items() if k not in ("plugin", "path")}
-            layers[layer_name] = plugin_for(entry, manifest, f"layers.{layer_name}").open(
+            layers[layer_name] = plugin_for(entry, manifest, f"layers.{layer_name}", registry).open(
                 root / entry["path"], name=layer_name, **options)
         meta = doc.get("scene", {})
         if not isinstance(meta, dict):
@@ -384,10 +385,12 @@ def check_layer_entry(entry: Any, source: Path, field: str) -> None:
             raise SchemaError(f"expected text, found {entry[key]!r}", source=source, field=f"{field}.{key}")
 
 
-def plugin_for(entry: Mapping[str, Any], source: Path, field: str) -> type[Layer]:
-    """The plugin class a ``scene.toml`` or ``run.json`` layer entry names, or an error naming the file."""
+def plugin_for(entry: Mapping[str, Any], source: Path, field: str,
+               registry: Mapping[str, type[Layer]] | None = None) -> type[Layer]:
+    """The plugin class a ``scene.toml`` or ``run.json`` layer entry names, or an error naming the file
+    (``registry``: one :func:`gisslip.layer.plugins` read shared by the entries of one file)."""
     try:
-        return get_plugin(entry["plugin"])
+        return get_plugin(entry["plugin"], registry)
     except PluginError as exc:
         raise PluginError(f"{source}: field '{field}.plugin': {exc}") from None
 

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from gisslip._atomic import atomic_path
-from gisslip.crs import ensure_mars
+from gisslip.crs import ensure_mars, without_epsg_search
 from gisslip.errors import InputError
 
 __all__ = ["write_vector", "write_csv", "DRIVERS"]
@@ -31,6 +31,8 @@ def write_vector(
     if driver is None:
         raise InputError(f"unknown vector format; expected one of {sorted(DRIVERS)}", source=path)
     ensure_mars(frame.crs, source=layer or path.stem)
+    # pyogrio asks the CRS for an EPSG code a Mars CRS has not: skip PROJ's search of its database
+    frame = frame.set_crs(without_epsg_search(frame.crs), allow_override=True)
     with atomic_path(path) as tmp:
         options: dict[str, Any] = {}
         if append_to_existing and path.exists() and driver == "GPKG":

@@ -191,8 +191,6 @@ def update_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathLi
 
 def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews: bool,
             overview_min_size: int, whole_above: float) -> UpdateResult:
-    from gisslip.export.runs import export_run
-
     t0 = time.perf_counter()
     prepared = prepare_run_export(run_dir, out_path)
     target, keys_path = prepared.out_path, prepared.run.root / KEYS_FILE
@@ -204,13 +202,13 @@ def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews
     clean_stale_temporaries(target)  # a killed update's scratch file
     settle_journal(target)
     if not before or before.get("tables") != names:
-        export_run(run_dir, target, overviews=overviews, overview_min_size=overview_min_size, record=False)
+        _export_whole(prepared, overviews=overviews, overview_min_size=overview_min_size)
         _save_keys(keys_path, target, names, keys)
         return UpdateResult(target, "full", tuple(names), (), time.perf_counter() - t0)
     changed = [n for n, k in keys.items() if before.get("items", {}).get(n) != k]
     replaced = [p.name for p in plan if p.layer_name in changed]
     if _cells(plan, changed) > whole_above * _cells(plan, keys):  # a refitted model: (nearly) every map
-        export_run(run_dir, target, overviews=overviews, overview_min_size=overview_min_size, record=False)
+        _export_whole(prepared, overviews=overviews, overview_min_size=overview_min_size)
         _save_keys(keys_path, target, names, keys)
         return UpdateResult(target, "full", tuple(names), (), time.perf_counter() - t0)
     # the keys stay while the file changes: a commit (or a rolled-back one) changes its size or time, so keys
@@ -219,6 +217,15 @@ def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews
     _save_keys(keys_path, target, names, keys)
     kept = tuple(n for n in names if n not in replaced)
     return UpdateResult(target, "updated", tuple(replaced), kept, time.perf_counter() - t0)
+
+
+def _export_whole(prepared: RunExport, *, overviews: bool, overview_min_size: int) -> None:
+    """The file exported whole, atomically: :func:`gisslip.export.export_run` (no side outputs,
+    not recorded) from the run as ``prepared`` already read it, not opened a second time."""
+    from gisslip.export.geopackage import export_scene
+
+    export_scene(prepared.scene, prepared.out_path, metadata=prepared.metadata, tables=prepared.tables,
+                 inputs=prepared.inputs, overviews=overviews, overview_min_size=overview_min_size)
 
 
 def settle_journal(target: Path) -> None:

@@ -6,9 +6,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pyproj import CRS
 
-from gisslip.crs import ensure_mars
+from gisslip.crs import ensure_mars, without_epsg_search
 from gisslip.errors import InputError
 from gisslip.export.tables import GEOMETRY_COLUMN, GPKG_VERSION
 from gisslip.layer_vector import VectorLayer
@@ -75,17 +74,6 @@ def with_lengths(layer: VectorLayer):
                         total_length_m=float(total))
 
 
-class _NoEpsgSearch(CRS):
-    """A CRS that does not look itself up in the EPSG registry.
-
-    pyogrio asks every layer's CRS for an EPSG code; for a Mars CRS, which has none, PROJ
-    searches its whole database first (0.2 s a layer, a fifth of a small export).
-    """
-
-    def to_epsg(self, min_confidence: int = 70) -> int | None:
-        return None
-
-
 def write_table(tmp: Path, frame, name: str, *, description: str, first: bool) -> str:
     import pyogrio
 
@@ -104,7 +92,7 @@ def write_table(tmp: Path, frame, name: str, *, description: str, first: bool) -
 
         frame = pd.DataFrame(frame)
     if spatial and frame.crs is not None:
-        frame = frame.set_crs(_NoEpsgSearch.from_user_input(frame.crs.to_wkt()), allow_override=True)
+        frame = frame.set_crs(without_epsg_search(frame.crs), allow_override=True)
     try:
         pyogrio.write_dataframe(frame, tmp, **kwargs)
     except (RuntimeError, ValueError) as exc:  # pyogrio's error family are RuntimeErrors; bad values ValueErrors
