@@ -43,7 +43,11 @@ from gisslip.riskmap.filespace import fs_block, insert_front, squeeze
 from gisslip.riskmap.grid import Grid
 from gisslip.riskmap.tiff import CLASSIC_LIMIT, Image, Tags, directories, encode_tiles, framed, read_tags
 
-__all__ = ["BlockWriter", "COMPRESS", "output_paths", "overview_factors", "prepend"]
+__all__ = ["BlockWriter", "COMPRESS", "output_paths", "overview_factors", "prepend", "INSERT_RANGE_MIN_BYTES"]
+
+#: Maps of fewer bytes have their header put in front by a copy, not by the file system's
+#: insert range (which first writes the file's dirty pages to disk); the file is the same.
+INSERT_RANGE_MIN_BYTES = 256 << 20
 
 
 def output_paths(output: Path, headings: Sequence[Heading]) -> list[Path]:
@@ -266,7 +270,10 @@ class BlockWriter:
                     header, overview_files, main_start = self._header(t, template)
                     part = renames.enter_context(atomic_path(t.target))
                     os.replace(t.data_path, part)
-                    prepend(part, header, overview_files, main_start)
+                    # shifting a file's extents makes ext4 write its dirty pages out first (0.3 s a
+                    # 15 MB map on a busy disk): a small file's bytes are copied in memory instead
+                    prepend(part, header, overview_files, main_start,
+                            insert=os.path.getsize(part) >= INSERT_RANGE_MIN_BYTES)
         except BaseException as exc:
             self.abort(exc)
             raise
