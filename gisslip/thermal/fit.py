@@ -40,8 +40,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import chi2 as _chi2
-from scipy.stats import norm as _norm
+from scipy.special import gammaincinv, ndtri  # the chi2 and normal quantiles scipy.stats takes them from
 
 from gisslip.errors import FitError, FitWarning, FrostWarning, InputError
 from gisslip.thermal.fit_kernel import shared_correction
@@ -568,7 +567,7 @@ def fit_table(  # its docstring (every parameter) is half its length
     n_f = bins.temps.shape[0]
     out = {k: np.full(n_f, np.nan) for k in ("ti", "albedo", "ti_low", "ti_high", "rms_k", "chi2")}
     flags: list[list[str]] = [[] for _ in range(n_f)]
-    delta = float(_chi2.ppf(ci_level, 1))
+    delta = float(2.0 * gammaincinv(0.5, ci_level))  # scipy.stats.chi2.ppf(ci_level, 1), without importing it
     fit_ok = bins.n_used >= 3
     for f in np.flatnonzero(~fit_ok).tolist():
         flags[f].append("too_few_bins")
@@ -744,7 +743,7 @@ def ti_sigma(ti_low: ArrayLike, ti_high: ArrayLike, level: float = CI_LEVEL) -> 
     if np.any(hi < lo):
         raise InputError("expected ti_high >= ti_low, found an interval whose high end is below its low end",
                          source="ti_high")
-    sd = (hi - lo) / (2.0 * float(_norm.ppf(0.5 * (1.0 + level))))
+    sd = (hi - lo) / (2.0 * float(ndtri(0.5 * (1.0 + level))))  # scipy.stats.norm.ppf
     return float(sd) if sd.ndim == 0 else sd
 
 
