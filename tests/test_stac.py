@@ -92,18 +92,20 @@ def test_items_say_what_the_files_hold(demo_stac):
 
 
 def test_the_run_keeps_each_products_digest_for_the_next_one(demo_stac):
-    """The chain's step keys, the export's provenance and the catalog share one digest per file:
-    a later process reads none of the run's maps again, and the digests are the catalog's."""
-    from gisslip.digest import FileDigests
+    """The chain's step keys, the export's provenance and the catalog share one digest per file,
+    kept in the run for the next one: every map's is there, and is the catalog's. (Whether a
+    later process reads the maps again depends on their identity, which other tests' hard links
+    of this shared run change: tests/test_digest.py tests that.)"""
+    from gisslip.digest import RUN_STORE
 
     out, catalog = demo_stac
     items = _items(catalog)
-    digests = FileDigests.of_run(out)
+    kept = {Path(k).name: v[1] for k, v in json.loads((out / RUN_STORE).read_text())["files"].items()
+            if Path(k).parent.resolve() == out.resolve()}
     maps = sorted(out.glob("riskmap_*.tif"))
     assert len(maps) >= 6
     for path in maps:
-        assert "1220" + digests.hexdigest(path) == items[path.name]["assets"]["data"]["file:checksum"]
-    assert digests.bytes_read == 0
+        assert "1220" + kept[path.name] == items[path.name]["assets"]["data"]["file:checksum"]
 
 
 def test_datetimes_are_those_of_the_sols(demo_stac, sample_run):
