@@ -140,14 +140,12 @@ def _export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str
 
     t0 = time.perf_counter()
     prepared = prepare_run_export(run_dir, out_path)
-    run, out_path, scene, layers = prepared.run, prepared.out_path, prepared.scene, prepared.scene.layers
-    tables, inputs = prepared.tables, prepared.inputs
+    run, out_path, layers = prepared.run, prepared.out_path, prepared.scene.layers
     if geotiff_dir is not None:
         refuse_side_outputs(layers, raster_targets(layers, Path(geotiff_dir)))
     if geojson_dir is not None:
         refuse_side_outputs(layers, geojson_targets(layers, Path(geojson_dir)))
-    result = export_scene(scene, out_path, metadata=prepared.metadata, tables=tables, inputs=inputs,
-                          overviews=overviews, overview_min_size=overview_min_size, digests=digests)
+    result = export_prepared(prepared, overviews=overviews, overview_min_size=overview_min_size, digests=digests)
     side: list[Path] = []
     if geotiff_dir is not None:
         side += export_rasters(layers, geotiff_dir, cog=cog)
@@ -190,6 +188,15 @@ def prepare_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathL
     # every target checked before anything is written (the side outputs too)
     refuse_overwrite([out], inputs)
     return RunExport(run, out, scene, _extra_tables(run, scene.layers), inputs, _run_metadata(run))
+
+
+def export_prepared(prepared: RunExport, *, overviews: bool = True, overview_min_size: int = OVERVIEW_MIN_SIZE,
+                    digests: FileDigests | None = None) -> ExportResult:
+    """The GeoPackage of a run as :func:`prepare_run_export` read it, written whole and atomically
+    (no side outputs, nothing recorded in ``run.json``)."""
+    return export_scene(prepared.scene, prepared.out_path, metadata=prepared.metadata, tables=prepared.tables,
+                        inputs=prepared.inputs, overviews=overviews, overview_min_size=overview_min_size,
+                        digests=digests)
 
 
 def _extra_tables(run: Any, layers: Mapping[str, Layer]) -> dict[str, Any]:

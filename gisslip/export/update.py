@@ -60,7 +60,7 @@ from gisslip.export.geopackage import export_layers
 from gisslip.export.metadata import inputs_record, layer_record, register_attributes, software, utc_now, write_metadata
 from gisslip.export.project import raster_project_layer, vector_project_layer
 from gisslip.export.project import write_project as store_project
-from gisslip.export.runs import RunExport, prepare_run_export
+from gisslip.export.runs import RunExport, export_prepared, prepare_run_export
 from gisslip.export.tables import (
     DEFAULT_GPKG_NAME,
     LAYER_STYLES_TABLE,
@@ -209,13 +209,13 @@ def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews
     clean_stale_temporaries(target)  # a killed update's scratch file
     settle_journal(target)
     if not before or before.get("tables") != names:
-        _export_whole(prepared, overviews=overviews, overview_min_size=overview_min_size, digests=digests)
+        export_prepared(prepared, overviews=overviews, overview_min_size=overview_min_size, digests=digests)
         _save_keys(keys_path, target, names, keys)
         return UpdateResult(target, "full", tuple(names), (), time.perf_counter() - t0)
     changed = [n for n, k in keys.items() if before.get("items", {}).get(n) != k]
     replaced = [p.name for p in plan if p.layer_name in changed]
     if _cells(plan, changed) > whole_above * _cells(plan, keys):  # a refitted model: (nearly) every map
-        _export_whole(prepared, overviews=overviews, overview_min_size=overview_min_size, digests=digests)
+        export_prepared(prepared, overviews=overviews, overview_min_size=overview_min_size, digests=digests)
         _save_keys(keys_path, target, names, keys)
         return UpdateResult(target, "full", tuple(names), (), time.perf_counter() - t0)
     # the keys stay while the file changes: a commit (or a rolled-back one) changes its size or time, so keys
@@ -224,15 +224,6 @@ def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews
     _save_keys(keys_path, target, names, keys)
     kept = tuple(n for n in names if n not in replaced)
     return UpdateResult(target, "updated", tuple(replaced), kept, time.perf_counter() - t0)
-
-
-def _export_whole(prepared: RunExport, *, overviews: bool, overview_min_size: int, digests: FileDigests) -> None:
-    """The file exported whole, atomically: :func:`gisslip.export.export_run` (no side outputs,
-    not recorded) from the run as ``prepared`` already read it, not opened a second time."""
-    from gisslip.export.geopackage import export_scene
-
-    export_scene(prepared.scene, prepared.out_path, metadata=prepared.metadata, tables=prepared.tables,
-                 inputs=prepared.inputs, overviews=overviews, overview_min_size=overview_min_size, digests=digests)
 
 
 def settle_journal(target: Path) -> None:
