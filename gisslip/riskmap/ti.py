@@ -183,7 +183,7 @@ def resample(src: RasterSource, grid: Grid, col: int, row: int, width: int, heig
 
 def footprint_trees(src: FootprintSource) -> dict:
     """STRtrees of the footprints per terrain class (None: all), with the footprint indices (in
-    the table's order), the bounds and the outlines (:func:`outlines_of`) of each."""
+    the table's order) and the outlines (:func:`outlines_of`, with each footprint's bounds)."""
     import shapely
 
     geoms = shapely.from_wkb(np.array(src.wkb, dtype=object))
@@ -191,7 +191,7 @@ def footprint_trees(src: FootprintSource) -> dict:
     groups = [None] if src.terrain_class is None else np.unique(src.terrain_class[np.isfinite(src.terrain_class)])
     for value in groups:
         idx = np.arange(len(geoms)) if value is None else np.flatnonzero(src.terrain_class == value)
-        trees[value] = (shapely.STRtree(geoms[idx]), idx, shapely.bounds(geoms[idx]), outlines_of(geoms[idx]))
+        trees[value] = (shapely.STRtree(geoms[idx]), idx, outlines_of(geoms[idx]))
     return trees
 
 
@@ -230,12 +230,11 @@ def footprint_ti(src: FootprintSource, grid: Grid, cls: np.ndarray | None, col: 
     ys = t.f + (row + np.arange(height) + 0.5) * t.e
     d = src.max_distance_m
     block = shapely.box(xs.min() - d, ys.min() - d, xs.max() + d, ys.max() + d)
-    for value, (tree, idx, bounds, outlines) in state.cached("footprints:" + src.token,
-                                                            lambda: footprint_trees(src)).items():
+    for value, (tree, idx, outlines) in state.cached("footprints:" + src.token, lambda: footprint_trees(src)).items():
         near = tree.query(block)  # footprints whose envelope reaches the block
         if near.size == 0:
             continue
-        cand = near_footprints_mask(bounds[near], xs, ys, d)
+        cand = near_footprints_mask(outlines.boxes[near], xs, ys, d)
         if value is not None and cls is not None:
             cand &= cls == int(value)
         rr, cc, tree_i = nearest_within(outlines, near, xs, ys, cand, d)
