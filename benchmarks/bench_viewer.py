@@ -301,7 +301,7 @@ def bench_lod(big: BigScene) -> dict:
         viewer.drape_key = LIVE_PEXC
         viewer.recolour()
         times = [viewer.set_slip_limit(float(limit)) for limit in (10, 20, 30, 40, 50)]
-        vertices = sum(viewer._tile(t).grid.n_vertices for t in viewer.visible_tiles())
+        vertices = sum(viewer.tiles.get(t).grid.n_vertices for t in viewer.visible_tiles())
         rss, peak = _rss_mib()
         return {"dtm_shape": list(viewer.dtm.shape), "dtm_cell_m": float(viewer.dtm.res[0]),
                 "write_dtm_s": round(t_write, 2), "pyramid_build_s": round(t_build, 2),
@@ -564,7 +564,7 @@ def _texture_check(viewer, tile) -> dict:
 
     from gisslip.viewer.ortho_tiles import decode_png
 
-    tex = viewer.tile_texture(viewer._tile(tile))
+    tex = viewer.tile_texture(viewer.tiles.get(tile))
     col, row, width, height = tex.window
     with rasterio.open(viewer.rasters["ortho"].path) as ds:
         dn = ds.read(1, window=Window(col, row, width, height))
@@ -612,7 +612,7 @@ def bench_lod_ortho(tmp: Path) -> dict:
         t_recv, nbytes = _receive_scene(viewer.url)
         first_view = time.perf_counter() - t0
         first = viewer.visible_tiles()
-        textured = sum(viewer.tile_texture(viewer._tile(t)) is not None for t in first)
+        textured = sum(viewer.tile_texture(viewer.tiles.get(t)) is not None for t in first)
         moves = [_move(viewer, x, y) for x, y in ((1234.0, -2345.0), (-3100.0, 2700.0), (2900.0, 3300.0))]
         check = _texture_check(viewer, moves[-1][1])
         # same-run baseline: a move with a vertex-colour drape (the coarse TI raster)
@@ -620,7 +620,7 @@ def bench_lod_ortho(tmp: Path) -> dict:
         base, _ = _move(viewer, -1500.0, -3900.0)
         viewer.drape_key = "ortho"
         with viewer._lock:
-            tex_bytes = sum(len(tx.png) for d in viewer._tiles.values() for tx in d.textures.values())
+            tex_bytes = sum(len(tx.png) for d in viewer.tiles.prepared.values() for tx in d.textures.values())
         rss, peak = _rss_mib()
         full = [m["finest_seconds"] for m, _ in moves]
         o = viewer.rasters["ortho"]
@@ -641,7 +641,7 @@ def bench_lod_ortho(tmp: Path) -> dict:
                "move_tiles_added": [len(m["added"]) for m, _ in moves],
                "level_under_camera": [u[0] if u else None for _, u in moves], "under_camera": check,
                "baseline_vertex_colour_move_full_res_s": round(base["finest_seconds"], 3),
-               "texture_bytes_cached": tex_bytes, "tiles_cached": len(viewer._tiles),
+               "texture_bytes_cached": tex_bytes, "tiles_cached": len(viewer.tiles.prepared),
                "rss_mib": round(rss), "peak_rss_mib": round(peak),
                "timings": {k: round(v, 3) for k, v in viewer.timings.items() if k.endswith("_s")},
                "goals": {"first_view_s": 3.0, "move_full_res_s": 1.0, "peak_rss_mib": 2048},

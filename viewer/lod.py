@@ -84,14 +84,6 @@ class LevelOfDetail(ViewerCore):
             raise RuntimeError("no tile pyramid: the level of detail is off" if self.server else NOT_STARTED)
         return self.prepared_tiles
 
-    # what bench_viewer.py reads (kept while it does): a tile, and the prepared ones
-    def _tile(self, key: TileKey) -> TileData:
-        return self.tiles.get(key)
-
-    @property
-    def _tiles(self) -> dict[TileKey, TileData]:
-        return self.tiles.prepared
-
     def _trim_tiles(self) -> None:
         """Drop the prepared tiles that no session shows, but the ``lod_tiles`` most recently
         used (a browser that left no longer holds up to :data:`TILE_CACHE_SIZE` tiles, 2 MB each
