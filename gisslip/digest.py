@@ -17,6 +17,7 @@ import hashlib
 import json
 import os
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from gisslip._atomic import write_text_atomic
@@ -67,6 +68,18 @@ class FileDigests:
     def of_run(cls, run_dir: str | os.PathLike[str]) -> FileDigests:
         """The digests a run folder keeps (:data:`RUN_STORE`)."""
         return cls(Path(run_dir) / RUN_STORE)
+
+    @classmethod
+    @contextlib.contextmanager
+    def kept(cls, run_dir: str | os.PathLike[str], given: FileDigests | None = None) -> Iterator[FileDigests]:
+        """``given`` (a caller's digests, the caller's to keep), or else the run folder's
+        (:meth:`of_run`), saved when the block ends without an error."""
+        if given is not None:
+            yield given
+            return
+        digests = cls.of_run(run_dir)
+        yield digests
+        digests.save()
 
     def hexdigest(self, path: str | os.PathLike[str], *, chunk: int = 1 << 20) -> str:
         """The hex SHA-256 of a file's bytes, read only when the file is not known unchanged."""

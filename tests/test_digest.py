@@ -82,3 +82,25 @@ def test_a_damaged_store_is_ignored_and_an_unwritable_one_is_no_error(tmp_path):
     blocked.hexdigest(path)
     blocked.save()
     assert path.read_bytes() == b"mars" and not list(tmp_path.glob(".*"))  # nothing written, no temporary
+
+
+def test_kept_saves_the_runs_digests_only_after_a_block_that_ended_well(tmp_path):
+    path = tmp_path / "riskmap.tif"
+    _settled(path, b"r" * 100)
+    failed = tmp_path / "failed"
+    failed.mkdir()
+    try:
+        with FileDigests.kept(failed) as digests:
+            digests.hexdigest(path)
+            raise OSError("disk full")
+    except OSError:
+        pass
+    assert not (failed / RUN_STORE).exists()
+    given = FileDigests()
+    with FileDigests.kept(tmp_path, given) as digests:
+        assert digests is given
+        digests.hexdigest(path)
+    assert not (tmp_path / RUN_STORE).exists()  # a caller's digests are the caller's to save
+    with FileDigests.kept(tmp_path) as digests:
+        digests.hexdigest(path)
+    assert str(path) in json.loads((tmp_path / RUN_STORE).read_text())["files"]

@@ -122,14 +122,10 @@ def export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
     from gisslip.runlock import writer_lock
 
     with writer_lock(run_dir):  # a no-op inside the chain, which holds it
-        own = digests is None
-        digests = FileDigests.of_run(run_dir) if digests is None else digests
-        result = _export_run(run_dir, out_path, geotiff_dir=geotiff_dir, geojson_dir=geojson_dir, cog=cog,
-                             overviews=overviews, record=record, overview_min_size=overview_min_size,
-                             digests=digests)
-        if own:  # a caller's digests are the caller's to keep
-            digests.save()
-        return result
+        with FileDigests.kept(run_dir, digests) as known:
+            return _export_run(run_dir, out_path, geotiff_dir=geotiff_dir, geojson_dir=geojson_dir, cog=cog,
+                               overviews=overviews, record=record, overview_min_size=overview_min_size,
+                               digests=known)
 
 
 def _export_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None, *,

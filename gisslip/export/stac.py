@@ -240,21 +240,18 @@ def write_stac(run_dir: str | os.PathLike[str], *, files: Iterable[Path] | None 
     created = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     when = _datetimes(_sol_range(scene), created)
     scene_crs, scene_bounds = _scene_extent(scene)
-    own = digests is None
-    digests = FileDigests.of_run(run_dir) if digests is None else digests
     links = [{"rel": "root", "href": "./catalog.json", "type": "application/json"}]
-    for path in (list(files) if files is not None else product_files(run_dir)):
-        item_path = stac_dir / item_id_of(path, run_dir) / f"{item_id_of(path, run_dir)}.json"
-        earlier = _earlier(item_path)
-        item_id, item = _item(path, run_dir, stac_dir, scene_crs, scene_bounds, when, created, earlier, digests)
-        text = json.dumps(item, indent=1) + "\n"
-        if earlier is None or item != earlier:  # an item whose product and dates are unchanged is not rewritten
-            item_path.parent.mkdir(exist_ok=True)
-            write_text_atomic(item_path, text)
-        links.append({"rel": "item", "href": f"./{item_id}/{item_id}.json", "type": "application/json",
-                      "title": item["properties"]["title"]})
-    if own:  # a caller's digests are the caller's to keep
-        digests.save()
+    with FileDigests.kept(run_dir, digests) as known:
+        for path in (list(files) if files is not None else product_files(run_dir)):
+            item_path = stac_dir / item_id_of(path, run_dir) / f"{item_id_of(path, run_dir)}.json"
+            earlier = _earlier(item_path)
+            item_id, item = _item(path, run_dir, stac_dir, scene_crs, scene_bounds, when, created, earlier, known)
+            text = json.dumps(item, indent=1) + "\n"
+            if earlier is None or item != earlier:  # an item whose product and dates are unchanged is not rewritten
+                item_path.parent.mkdir(exist_ok=True)
+                write_text_atomic(item_path, text)
+            links.append({"rel": "item", "href": f"./{item_id}/{item_id}.json", "type": "application/json",
+                          "title": item["properties"]["title"]})
     catalog = {"type": "Catalog", "stac_version": STAC_VERSION, "stac_extensions": [], "id": f"gisslip-{run_dir.name}",
                "title": f"gisslip run {run_dir.name}",
                "description": f"Products of a gisslip run on Mars (scene: {scene.name})", "links": links}

@@ -180,14 +180,10 @@ def update_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathLi
     from gisslip.runlock import writer_lock
 
     with writer_lock(run_dir):
-        own = digests is None
-        digests = FileDigests.of_run(run_dir) if digests is None else digests
         try:
-            result = _update(Path(run_dir), out_path, overviews=overviews, overview_min_size=overview_min_size,
-                             whole_above=whole_above, digests=digests)
-            if own:  # a caller's digests are the caller's to keep
-                digests.save()
-            return result
+            with FileDigests.kept(run_dir, digests) as known:
+                return _update(Path(run_dir), out_path, overviews=overviews, overview_min_size=overview_min_size,
+                               whole_above=whole_above, digests=known)
         except sqlite3.OperationalError as exc:
             if "locked" not in str(exc) and "busy" not in str(exc):
                 raise
