@@ -263,6 +263,9 @@ class Watcher:
 class _Stop:
     requested: bool = False
     aborted: bool = False
+    # counted inside the signal-guarded block: a Ctrl-C just after an update's line would
+    # otherwise land before the count and report one update fewer than were made
+    updates: int = 0
 
 
 @contextlib.contextmanager
@@ -311,13 +314,12 @@ def watch_run(scene_dir: str | os.PathLike[str], run_dir: str | os.PathLike[str]
     stop = _Stop()
     roots = watched_roots(scene_dir)
     watcher = Watcher(roots, skip=[run_dir], settings=settings)
-    done = 0
     try:
-        done += _one_update(update, log, stop, lambda: [])[0]
+        _one_update(update, log, stop, lambda: [])
         log(f"watch: waiting for new products in {', '.join(str(r) for r in roots)} (every {settings.poll_s:g} s, "
             f"settled after {settings.settle_s:g} s); Ctrl-C stops")
         reported: dict[Path, str] = {}
-        while not stop.requested and (max_updates is None or done < max_updates):
+        while not stop.requested and (max_updates is None or stop.updates < max_updates):
             time.sleep(settings.poll_s)
             changes = watcher.poll()
             for p, why in watcher.waiting.items():
@@ -326,21 +328,20 @@ def watch_run(scene_dir: str | os.PathLike[str], run_dir: str | os.PathLike[str]
             reported = dict(watcher.waiting)
             if changes is None:
                 continue
-            made, written = _one_update(update, log, stop, functools.partial(_refresh_products, scene_dir, changes))
-            done += made
+            written = _one_update(update, log, stop, functools.partial(_refresh_products, scene_dir, changes))
             watcher.accept(changes, written)
     except KeyboardInterrupt:
         if stop.aborted:
             log("watch: update aborted; the run keeps its last complete update")
             return 130
-    log(f"watch: stopped after {done} update{'s' if done != 1 else ''}")
+    log(f"watch: stopped after {stop.updates} update{'s' if stop.updates != 1 else ''}")
     return 0
 
 
 def _one_update(update: Callable[[], str | None], log: Callable[[str], None], stop: _Stop,
-                refresh: Callable[[], list[Path]]) -> tuple[int, list[Path]]:
-    """One update (the products' layers made first): logs its line or its error; returns 1 if
-    it made an update (else 0) and the files the refresh wrote."""
+                refresh: Callable[[], list[Path]]) -> list[Path]:
+    """One update (the products' layers made first): logs its line or its error, counts it in
+    ``stop.updates``, and returns the files the refresh wrote."""
     started = time.perf_counter()
     written: list[Path] = []
     with _finish_first(stop, log):
@@ -349,11 +350,11 @@ def _one_update(update: Callable[[], str | None], log: Callable[[str], None], st
             line = update()
         except GisslipError as exc:
             log(f"watch: update failed: {exc}; waiting for the next change")
-            return 0, written
-    if line is None:
-        return 0, written
-    log(f"{line} ({time.perf_counter() - started:.1f} s)")
-    return 1, written
+            return written
+        if line is not None:
+            stop.updates += 1
+            log(f"{line} ({time.perf_counter() - started:.1f} s)")
+    return written
 
 
 def chain_update(scene_dir: str | os.PathLike[str], run_dir: str | os.PathLike[str], **chain_options: Any

@@ -195,14 +195,19 @@ def test_map_view_button_and_a_real_click_fill_the_panel(viewer, browser):
 def test_second_client_sees_the_same_scene_and_survives_the_first_closing(viewer, browser):
     first, second = browser.new_page(), browser.new_page()
     try:
-        n0 = len(viewer.server.get_clients())
+        # counted by id: an earlier test's page may still be leaving while these two arrive
+        earlier = set(viewer.server.get_clients())
+
+        def these_pages() -> int:
+            return len(set(viewer.server.get_clients()) - earlier)
+
         first.goto(viewer.url)
         second.goto(viewer.url)
         _wait_for_terrain(first)
         _wait_for_terrain(second)
-        _wait(lambda: len(viewer.server.get_clients()) >= n0 + 2, what="two clients")
+        _wait(lambda: these_pages() == 2, what="two clients")
         first.close()
-        _wait(lambda: len(viewer.server.get_clients()) == n0 + 1, what="first client gone")
+        _wait(lambda: these_pages() == 1, what="first client gone")
         viewer.gui.layer_visible["drives"].value = False
         viewer.gui.drape.value = "classes"
         _wait(lambda: viewer.drape_key == "classes", what="drape")

@@ -268,3 +268,23 @@ def test_watched_roots_are_the_scene_its_layer_folders_and_products(tmp_path):
                    scene={"rems_products": str(tmp_path / "products")})
     assert watched_roots(scene) == [scene.resolve(), elsewhere.resolve(), (tmp_path / "products").resolve()]
     assert set(snapshot([scene], skip=[scene / "run"])) == {scene / "scene.toml"}
+
+
+def test_a_signal_just_after_an_update_line_still_counts_that_update(tmp_path):
+    """Ctrl-C as soon as an update's line is out (as a user or a script reading the output
+    would send it): the update is counted, and the watch stops with exit 0."""
+    from gisslip.watch import watch_run
+
+    assert threading.current_thread() is threading.main_thread()  # signals reach only the main thread
+    lines: list[str] = []
+
+    def log(line: str) -> None:
+        lines.append(line)
+        if line.startswith("update 1: "):
+            os.kill(os.getpid(), signal.SIGINT)
+
+    code = watch_run(tmp_path, tmp_path / "run", lambda: "update 1: first run", log=log,
+                     settings=WatchSettings(poll_s=0.05, settle_s=0.1))
+    assert code == 0
+    assert lines[-1] == "watch: stopped after 1 update", lines
+    assert any(ln.startswith("watch: SIGINT: stopping when this update is complete") for ln in lines), lines
