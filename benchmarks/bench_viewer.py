@@ -39,7 +39,9 @@
    alone in the same run; ``server_rss_mib``: the most resident memory of the serving process
    while they are connected, sampled every 0.1 s (goal <= 4096), and ``rss_after_leave_mib`` once
    they all left against ``rss_first_client_mib`` + 150 (the first client's alone). Figures also
-   as ratios to the goals. ``BENCH_VIEWER_PAGES`` sets another number of pages.
+   as ratios to the goals. ``BENCH_VIEWER_PAGES`` sets another number of pages;
+   ``BENCH_VIEWER_BROWSER_NICE=N`` runs the browsers at nice N (19: the server's threads are
+   served first, as when each planner's browser runs on a machine of its own).
 
 ``python bench_viewer.py [CASE ...]`` runs only the named cases (start, sample_recolour, recolour,
 lod, browsers) and keeps the other cases' figures of the JSON already written;
@@ -373,9 +375,11 @@ def _session_recolours(viewer, sessions, limits=(10, 20, 30, 40, 50)) -> tuple[l
 class _Child:
     """``_browsers.py`` as a child process speaking JSON lines."""
 
-    def __init__(self, url: str, pages: int, tiles: int, chromium: str) -> None:
+    def __init__(self, url: str, pages: int, tiles: int, chromium: str, nice: int = 0) -> None:
+        # Chromium's processes inherit the niceness of the child that starts them
         self.proc = subprocess.Popen([sys.executable, str(Path(__file__).with_name("_browsers.py")), url, str(pages),
-                                      str(tiles), chromium], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                                      str(tiles), chromium], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                     preexec_fn=(lambda: os.nice(nice)) if nice else None)
 
     def read(self) -> dict:
         line = self.proc.stdout.readline()
@@ -427,7 +431,8 @@ def bench_browsers(big: BigScene, pages: int = 20, chromium: str = "/usr/bin/chr
     try:
         tiles, rss_start = viewer.lod_tiles, _rss_mib()[0]
         sampler = RssSampler().start()
-        child = _Child(viewer.url, pages, tiles, chromium)
+        nice = int(os.environ.get("BENCH_VIEWER_BROWSER_NICE", "0"))
+        child = _Child(viewer.url, pages, tiles, chromium, nice)
         warm = child.read()["loads"]
         print(f"bench_viewer: warm-up loads {warm}", file=sys.stderr)
         _until(lambda: not viewer.sessions, 60, "the warm-up page's session dropped")
@@ -464,7 +469,7 @@ def bench_browsers(big: BigScene, pages: int = 20, chromium: str = "/usr/bin/chr
 
     return {"protocol": "one browser context (client cached: a warm-up page loaded it cold, then twice more, "
                         "and left); pages one after another, the earlier ones connected, drawing no frames",
-            "pages": pages, "sessions_connected": sessions, "tiles_per_own_view": tiles,
+            "pages": pages, "browser_nice": nice, "sessions_connected": sessions, "tiles_per_own_view": tiles,
             "first_view_s": [r(v) for v in views], "own_tiles_s": [r(v) for v in own],
             "websocket_opened_s": [r(p["websocket_s"]) for p in per_page],
             "replay_done_s": [r(p["replay_s"]) for p in per_page],
