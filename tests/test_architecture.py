@@ -10,6 +10,7 @@ import io
 import itertools
 import re
 import tokenize
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -50,7 +51,12 @@ MAY_IMPORT = {
 }
 
 MAX_MODULE_CODE_LINES = 600
-MAX_FUNCTION_LINES = 80
+#: Span lines (``def`` to last line) a function may have; past it only a compiled kernel with a reason.
+MAX_FUNCTION_LINES = 70
+#: numba's compiling decorators: a kernel is one loop nest, a call per step would cost its speed.
+KERNEL_DECORATORS = frozenset({"njit", "jit", "vectorize", "guvectorize"})
+#: The reason a kernel is long, on its ``def`` line: ``# long: <at least three words>``.
+LONG_REASON = re.compile(r"#\s*long:\s*(?P<reason>.*)$")
 
 
 def _modules() -> dict[str, Path]:
@@ -395,16 +401,127 @@ def test_code_lines_counts_only_code():
     assert code_lines(source) == 4
 
 
+def _numba_names(tree: ast.Module) -> tuple[set[str], dict[str, str]]:
+    """The names numba is bound to (``import numba as nb``) and the numba names imported
+    bare (``from numba import njit as nj``: alias -> name)."""
+    modules, names = set(), {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            modules |= {a.asname or a.name for a in node.names if a.name == "numba"}
+        elif isinstance(node, ast.ImportFrom) and node.module == "numba" and not node.level:
+            names |= {a.asname or a.name: a.name for a in node.names}
+    return modules, names
+
+
+def _is_kernel(node: ast.FunctionDef | ast.AsyncFunctionDef, numba_names: tuple[set[str], dict[str, str]]) -> bool:
+    """Decorated with numba's ``njit``/``jit``/``vectorize``/``guvectorize``, bare or called
+    (``@numba.njit(cache=True)``); ``numpy.vectorize`` compiles nothing."""
+    modules, names = numba_names
+    for decorator in node.decorator_list:
+        func = decorator.func if isinstance(decorator, ast.Call) else decorator
+        if isinstance(func, ast.Attribute) and isinstance(func.value, ast.Name) and func.value.id in modules \
+                and func.attr in KERNEL_DECORATORS:
+            return True
+        if isinstance(func, ast.Name) and names.get(func.id) in KERNEL_DECORATORS:
+            return True
+    return False
+
+
+def _long_reason(comment: str | None) -> str | None:
+    """The reason a ``# long: ...`` comment gives, if it says something (three words at least)."""
+    match = LONG_REASON.match(comment or "")
+    return match["reason"].strip() if match and len(match["reason"].split()) >= 3 else None
+
+
+def _functions(tree: ast.Module) -> Iterator[tuple[str, ast.FunctionDef | ast.AsyncFunctionDef]]:
+    """Every function with its qualified name (``Class.method``, ``outer.inner``)."""
+    stack: list[tuple[ast.AST, str]] = [(tree, "")]
+    while stack:
+        node, prefix = stack.pop()
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                if not isinstance(child, ast.ClassDef):
+                    yield prefix + child.name, child
+                stack.append((child, f"{prefix}{child.name}."))
+            else:
+                stack.append((child, prefix))
+
+
+def long_functions(source: str) -> dict[str, str]:
+    """Functions over ``MAX_FUNCTION_LINES`` span lines that the rule refuses, by qualified name
+    -> why. Only a numba kernel whose ``def`` line says ``# long: <reason>`` may be longer."""
+    tree = ast.parse(source)
+    numba_names = _numba_names(tree)
+    # comments by line, from the tokens: a "#" in a string is no comment
+    comments = {t.start[0]: t.string for t in tokenize.generate_tokens(io.StringIO(source).readline)
+                if t.type == tokenize.COMMENT}
+    found = {}
+    for name, node in _functions(tree):
+        length = node.end_lineno - node.lineno + 1
+        if length <= MAX_FUNCTION_LINES:
+            continue
+        if not _is_kernel(node, numba_names):
+            found[name] = f"{length} lines, line {node.lineno}: not a numba kernel"
+        elif not _long_reason(comments.get(node.lineno)):
+            found[name] = f"{length} lines, line {node.lineno}: a kernel without '# long: <reason>' on its def line"
+    return found
+
+
+def _module_with(header: str, def_line: str, body_lines: int = MAX_FUNCTION_LINES) -> str:
+    """A module of ``header`` lines (imports, decorators) and one function, ``def_line`` and
+    ``body_lines`` more: one line over the limit by default."""
+    indent = " " * (len(def_line) - len(def_line.lstrip()) + 4)
+    return "".join(f"{line}\n" for line in [*header.splitlines(), def_line, *(f"{indent}x{i} = {i}"
+                                                                                for i in range(body_lines))])
+
+
+def test_long_functions_are_only_reasoned_kernels():
+    why = "# long: one loop nest, its state in locals"
+    cases = {
+        "kernel": ("import numba\n@numba.njit(cache=True)", f"def k(a):  {why}"),
+        "kernel_by_bare_name": ("from numba import njit as nj\n@nj", f"def k(a):  {why}"),
+        "guvectorized": ("import numba as nb\n@nb.guvectorize(['f8[:]'], '(n)')", f"def k(a):  {why}"),
+        "multiline_signature": ("import numba\n@numba.njit", f"def k(  {why}\n        a, b):"),
+        "not_a_kernel": ("", f"def f(a):  {why}"),
+        "numpy_vectorize": ("import numpy as np\n@np.vectorize", f"def f(a):  {why}"),
+        "method": ("class C:", f"    def m(self):  {why}"),
+        "kernel_without_reason": ("import numba\n@numba.njit", "def k(a):  # numba kernel, one loop nest"),
+        "trivial_reason": ("import numba\n@numba.njit", "def k(a):  # long: kernel"),
+        "reason_on_the_line_above": (f"import numba\n@numba.njit\n{why}", "def k(a):"),
+        "reason_in_a_string": ("import numba\n@numba.njit", f"def k(a='{why}'):"),
+    }
+    found = {case: long_functions(_module_with(*parts)) for case, parts in cases.items()}
+    assert [case for case, refused in found.items() if not refused] == [
+        "kernel", "kernel_by_bare_name", "guvectorized", "multiline_signature"]
+    assert found["not_a_kernel"] == {"f": f"{MAX_FUNCTION_LINES + 1} lines, line 1: not a numba kernel"}
+    assert found["kernel_without_reason"] == {
+        "k": f"{MAX_FUNCTION_LINES + 1} lines, line 3: a kernel without '# long: <reason>' on its def line"}
+    assert list(found["method"]) == ["C.m"]
+    # at the limit, any function passes
+    assert long_functions(_module_with("", "def f(a):", MAX_FUNCTION_LINES - 1)) == {}
+
+
+#: Functions over the limit in viewer/, AWAITING THE VIEWER RESTRUCTURE (issue 29 item 1), which
+#: splits them by the same rule: the merger deletes this list. A listed one no longer long fails too.
+AWAITING_VIEWER_RESTRUCTURE: dict[str, frozenset[str]] = {
+    "gisslip.viewer.clicks": frozenset({"ClicksQueries.query"}),
+    "gisslip.viewer.core": frozenset({"ViewerCore.__init__"}),
+    "gisslip.viewer.panel": frozenset({"Panel._build_gui"}),
+}
+
+
+def test_awaiting_viewer_restructure_is_the_viewers():
+    assert all(m.startswith("gisslip.viewer.") for m in AWAITING_VIEWER_RESTRUCTURE), \
+        sorted(AWAITING_VIEWER_RESTRUCTURE)
+
+
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_module_and_function_sizes(module):
     source = MODULES[module].read_text()
     assert code_lines(source) <= MAX_MODULE_CODE_LINES, f"{module}: {code_lines(source)} code lines"
-    lines = source.splitlines()
-    long = []
-    for node in ast.walk(ast.parse(source)):
-        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            length = node.end_lineno - node.lineno + 1
-            header = lines[node.lineno - 1] + (lines[node.lineno - 2] if node.lineno > 1 else "")
-            if length > MAX_FUNCTION_LINES and "#" not in header:  # the reason is a comment beside the def
-                long.append(f"{node.name} ({length} lines, line {node.lineno})")
-    assert not long, f"{module}: over {MAX_FUNCTION_LINES} lines without a comment beside the def saying why: {long}"
+    found = long_functions(source)
+    awaiting = AWAITING_VIEWER_RESTRUCTURE.get(module, frozenset())
+    wrong = [f"{name} ({why})" for name, why in found.items() if name not in awaiting]
+    assert not wrong, f"{module}: over {MAX_FUNCTION_LINES} lines, split it into named steps: {wrong}"
+    done = sorted(awaiting - set(found))
+    assert not done, f"{module}: split, drop from AWAITING_VIEWER_RESTRUCTURE: {done}"

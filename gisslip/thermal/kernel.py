@@ -109,7 +109,7 @@ def _store_state(out, ic, k, T, ts, ta, mass):
 
 
 @numba.njit(cache=True, fastmath=False, parallel=True)
-def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-step state kept in locals
+def march(  # long: each case's whole spin-up is one compiled loop nest, its per-step state kept in locals
         surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, xc, f_elim, inv_den, c_theta,
         c_expl, dt, period, tol, max_sols, albedo, t_frost, t_sat, frost_on, frost_albedo, frost_emis,
         frost_scale, latent, season_albedo, q_inc_f, q_atm_f, mode, state, ts_out, ta_out, dir_out, net_out,
