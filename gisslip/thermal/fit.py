@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -376,18 +377,50 @@ def _profile_estimate(chi: NDArray, jr: NDArray, prof: NDArray, i_grid: NDArray,
     return ti, alb, fi, fj
 
 
-def _fit_chunk(table: LookupTable, model: NDArray, node_min: NDArray, rhs_t: NDArray,
-               win_mats: list[tuple[NDArray, NDArray]], offset_var: NDArray, bins: _Bins, sl: slice,
-               delta: float) -> dict[str, NDArray]:
+class _TableTerms(NamedTuple):
+    """A lookup table's curves at the fit's bins, in the forms every chunk's fit uses."""
+
+    model: NDArray  # (I, J, B): each node's curve at the bins
+    node_min: NDArray  # (I, J): a node's coldest step
+    rhs_t: NDArray  # (2B, I*J): -2 M and M^2, the misfit as one product
+    win_mats: list[tuple[NDArray, NDArray]]  # per window, its bins' curves factorised (_low_rank)
+    offset_var: NDArray  # (I,): variance of the model's error shared by the whole sol, K^2
+
+
+def _offset_variance(table: LookupTable, model_offset_k: float | None) -> NDArray:
+    """Variance of the model's error shared by every bin of the sol at each table TI, K^2:
+    ``model_offset_k`` squared, or :func:`model_offset_sd`'s when None."""
+    if model_offset_k is None:
+        return model_offset_sd(table.ti, table.config.spinup, table.site.lat_deg) ** 2
+    if np.isfinite(model_offset_k) and model_offset_k >= 0:
+        return np.full(table.ti.size, float(model_offset_k) ** 2)
+    raise InputError(f"expected a model error >= 0 K, found {model_offset_k!r}", source="model_offset_k")
+
+
+def _table_terms(table: LookupTable, bins: _Bins, offset_var: NDArray) -> _TableTerms:
+    """The table sampled at the bins' hours, with the products the misfit of every chunk reuses."""
+    model = table.sample(bins.hours)  # (I, J, B)
+    m2 = model.reshape(model.shape[0] * model.shape[1], -1)
+    rhs_t = np.ascontiguousarray(np.concatenate([-2.0 * m2, m2 * m2], axis=1).T)  # (2B, I*J)
+    # Per window, its bins' model curves (B_k, I*J) factorised for the shared-error term.
+    live = bool(np.any(bins.shared_cov) or np.any(offset_var))
+    win_mats = [_low_rank(m2[:, bins.window == k].T if live else np.zeros((0, m2.shape[0])))
+                for k in range(bins.shared_cov.shape[1])]
+    return _TableTerms(model=model, node_min=table.curves.min(axis=-1), rhs_t=rhs_t, win_mats=win_mats,
+                       offset_var=offset_var)
+
+
+def _fit_chunk(table: LookupTable, terms: _TableTerms, bins: _Bins, sl: slice, delta: float) -> dict[str, NDArray]:
     """Fit the footprints ``sl`` of ``bins``: best fit, RMS, frost, TI interval and edge flags."""
-    n_i, n_j, _ = model.shape
+    n_i, n_j, _ = terms.model.shape
     wc = bins.weight[sl]
     tc = np.where(bins.use[sl], bins.temps[sl], 0.0)
     # chi2 = sum w T^2 - 2 (w T) M^T + w (M^2)^T as one product; einsum's own loop, not BLAS,
     # whose summation order depends on how many footprints share the product (an update
     # fits a few footprints, and must give each the fit a fresh run gives it)
-    chi = np.einsum("fk,kn->fn", np.concatenate([wc * tc, wc], axis=1), rhs_t, optimize=False).reshape(-1, n_i, n_j)
-    _marginalise_shared(chi, win_mats, bins, sl, wc, tc, offset_var)
+    chi = np.einsum("fk,kn->fn", np.concatenate([wc * tc, wc], axis=1), terms.rhs_t,
+                    optimize=False).reshape(-1, n_i, n_j)
+    _marginalise_shared(chi, terms.win_mats, bins, sl, wc, tc, terms.offset_var)
     # The constant sum w T^2 per footprint changes no argmin: it is added only to the
     # few values read below, not to the whole grid.
     s0 = np.sum(wc * tc * tc, axis=1)
@@ -398,7 +431,7 @@ def _fit_chunk(table: LookupTable, model: NDArray, node_min: NDArray, rhs_t: NDA
     prof = _ti_profile(chi, s0, jr, c_min)
     ti_c, alb_c, fi, fj = _profile_estimate(chi, jr, prof, m.i0, table)
     at_fit = replace(m, ic=np.zeros_like(m.ic), u=fi, jc=np.zeros_like(m.jc), v=fj)
-    rms, frosty = _fit_rms_and_frost(table, model, node_min, at_fit, bins.temps[sl], bins.use[sl],
+    rms, frosty = _fit_rms_and_frost(table, terms.model, terms.node_min, at_fit, bins.temps[sl], bins.use[sl],
                                      bins.n_used[sl])
     lo, hi, open_lo, open_hi = _ti_interval(table, prof, m, bins.n_used[sl], delta)
     return {"ti": ti_c, "albedo": alb_c, "ti_low": np.minimum(lo, ti_c), "ti_high": np.maximum(hi, ti_c),
@@ -476,6 +509,8 @@ def _low_rank(m_k: NDArray, tol_k: float = 1e-5) -> tuple[NDArray, NDArray]:
     return np.eye(n_b), np.ascontiguousarray(m_k)
 
 
+#: Bins a fit needs at least: two unknowns (TI, albedo) and a misfit.
+_MIN_BINS = 3
 _CHUNK_FLAGS = ("frost", "ti_at_edge", "albedo_at_edge", "ci_open_low", "ci_open_high")
 
 
@@ -497,7 +532,56 @@ def _warn_flags(flags: list[list[str]], t_frost: float) -> None:
                       "with care (TIFit.flags)", FitWarning, stacklevel=3)
 
 
-def fit_table(  # its docstring (every parameter) is half its length
+def _fit_footprints(table: LookupTable, terms: _TableTerms, bins: _Bins, delta: float,
+                    chunk: int) -> tuple[dict[str, NDArray], list[list[str]]]:
+    """Fit every footprint of ``_MIN_BINS`` bins or more, ``chunk`` footprints a product: the
+    fit's arrays (NaN where none) and each footprint's flags."""
+    n_f = bins.temps.shape[0]
+    out = {k: np.full(n_f, np.nan) for k in ("ti", "albedo", "ti_low", "ti_high", "rms_k", "chi2")}
+    flags: list[list[str]] = [[] for _ in range(n_f)]
+    fit_ok = bins.n_used >= _MIN_BINS
+    for f in np.flatnonzero(~fit_ok).tolist():
+        flags[f].append("too_few_bins")
+    for s in range(0, n_f, chunk):
+        sl = slice(s, min(n_f, s + chunk))
+        okc = fit_ok[sl]
+        if not okc.any():
+            continue
+        res = _fit_chunk(table, terms, bins, sl, delta)
+        for k, f in enumerate(range(sl.start, sl.stop)):
+            if not okc[k]:
+                continue
+            for name in out:
+                out[name][f] = res[name][k]
+            flags[f] += [name for name in _CHUNK_FLAGS if res[name][k]]
+    return out, flags
+
+
+def _flag_bins(flags: list[list[str]], bins: _Bins, windows, min_bins: int) -> None:
+    """Put first the flags of a fitted footprint's bins: fewer than ``min_bins``, all in one of
+    several windows."""
+    for f in np.flatnonzero(bins.n_used >= _MIN_BINS).tolist():
+        if bins.n_used[f] < min_bins:
+            flags[f].insert(0, "few_bins")
+        if windows is not None and len(windows) > 1 and bins.n_windows[f] < 2:
+            flags[f].insert(0, "one_window")
+
+
+def _as_fit(out: dict[str, NDArray], flags: list[list[str]], bins: _Bins, windows, ci_level: float) -> TIFit:
+    """The fit's arrays as a TIFit: scalars when the bins were one footprint's (1-D)."""
+    flag_arr = np.array([",".join(x) for x in flags], dtype=object)
+    win = tuple(windows) if windows is not None else ()
+    if bins.single:
+        return TIFit(ti=float(out["ti"][0]), albedo=float(out["albedo"][0]), ti_low=float(out["ti_low"][0]),
+                     ti_high=float(out["ti_high"][0]), rms_k=float(out["rms_k"][0]), n_bins=int(bins.n_used[0]),
+                     n_windows=int(bins.n_windows[0]), chi2=float(out["chi2"][0]), flags=str(flag_arr[0]),
+                     windows=win, ci_level=ci_level)
+    return TIFit(ti=out["ti"], albedo=out["albedo"], ti_low=out["ti_low"], ti_high=out["ti_high"],
+                 rms_k=out["rms_k"], n_bins=bins.n_used, n_windows=bins.n_windows, chi2=out["chi2"],
+                 flags=flag_arr, windows=win, ci_level=ci_level)
+
+
+def fit_table(
         table: LookupTable, hours: ArrayLike, temps_k: ArrayLike, sigma_k: ArrayLike | None = None,
         *, systematic_k: ArrayLike | None = None, model_error_k: float = MODEL_ERROR_K,
         model_offset_k: float | None = None, windows=DEFAULT_WINDOWS, min_bins: int = 4,
@@ -550,59 +634,16 @@ def fit_table(  # its docstring (every parameter) is half its length
     if not 0.0 < ci_level < 1.0:
         raise InputError(f"expected a confidence level in (0, 1), found {ci_level!r}", source="ci_level")
     bins = _fit_bins(hours, temps_k, sigma_k, windows, systematic_k, model_error_k)
-    if model_offset_k is None:
-        offset_var = model_offset_sd(table.ti, table.config.spinup, table.site.lat_deg) ** 2
-    elif np.isfinite(model_offset_k) and model_offset_k >= 0:
-        offset_var = np.full(table.ti.size, float(model_offset_k) ** 2)
-    else:
-        raise InputError(f"expected a model error >= 0 K, found {model_offset_k!r}", source="model_offset_k")
-    model = table.sample(bins.hours)  # (I, J, B)
-    node_min = table.curves.min(axis=-1)  # (I, J): a node's coldest step
-    m2 = model.reshape(model.shape[0] * model.shape[1], -1)
-    rhs_t = np.ascontiguousarray(np.concatenate([-2.0 * m2, m2 * m2], axis=1).T)  # (2B, I*J)
-    # Per window, its bins' model curves (B_k, I*J) factorised for the shared-error term.
-    live = bool(np.any(bins.shared_cov) or np.any(offset_var))
-    win_mats = [_low_rank(m2[:, bins.window == k].T if live else np.zeros((0, m2.shape[0])))
-                for k in range(bins.shared_cov.shape[1])]
-    n_f = bins.temps.shape[0]
-    out = {k: np.full(n_f, np.nan) for k in ("ti", "albedo", "ti_low", "ti_high", "rms_k", "chi2")}
-    flags: list[list[str]] = [[] for _ in range(n_f)]
+    terms = _table_terms(table, bins, _offset_variance(table, model_offset_k))
     delta = float(2.0 * gammaincinv(0.5, ci_level))  # scipy.stats.chi2.ppf(ci_level, 1), without importing it
-    fit_ok = bins.n_used >= 3
-    for f in np.flatnonzero(~fit_ok).tolist():
-        flags[f].append("too_few_bins")
-    for s in range(0, n_f, chunk):
-        sl = slice(s, min(n_f, s + chunk))
-        okc = fit_ok[sl]
-        if not okc.any():
-            continue
-        res = _fit_chunk(table, model, node_min, rhs_t, win_mats, offset_var, bins, sl, delta)
-        for k, f in enumerate(range(sl.start, sl.stop)):
-            if not okc[k]:
-                continue
-            for name in out:
-                out[name][f] = res[name][k]
-            flags[f] += [name for name in _CHUNK_FLAGS if res[name][k]]
-    for f in range(n_f):
-        if fit_ok[f] and bins.n_used[f] < min_bins:
-            flags[f].insert(0, "few_bins")
-        if fit_ok[f] and windows is not None and len(windows) > 1 and bins.n_windows[f] < 2:
-            flags[f].insert(0, "one_window")
-    flag_arr = np.array([",".join(x) for x in flags], dtype=object)
-    if warn and n_f:
+    out, flags = _fit_footprints(table, terms, bins, delta, chunk)
+    _flag_bins(flags, bins, windows, min_bins)
+    if warn and flags:
         _warn_flags(flags, table.frost_point_k)
-    win = tuple(windows) if windows is not None else ()
-    if bins.single:
-        return TIFit(ti=float(out["ti"][0]), albedo=float(out["albedo"][0]), ti_low=float(out["ti_low"][0]),
-                     ti_high=float(out["ti_high"][0]), rms_k=float(out["rms_k"][0]), n_bins=int(bins.n_used[0]),
-                     n_windows=int(bins.n_windows[0]), chi2=float(out["chi2"][0]), flags=str(flag_arr[0]),
-                     windows=win, ci_level=ci_level)
-    return TIFit(ti=out["ti"], albedo=out["albedo"], ti_low=out["ti_low"], ti_high=out["ti_high"],
-                 rms_k=out["rms_k"], n_bins=bins.n_used, n_windows=bins.n_windows, chi2=out["chi2"],
-                 flags=flag_arr, windows=win, ci_level=ci_level)
+    return _as_fit(out, flags, bins, windows, ci_level)
 
 
-def fit_ti(  # its docstring (every parameter) is most of its length
+def fit_ti(
         hours: ArrayLike, temps_k: ArrayLike, *, lat_deg: float, ls_deg: float, tau: float = 0.5,
         pressure_pa: float | None = None, elevation_m: float | None = None,
         emissivity: float = 1.0, slope_deg: float = 0.0, slope_azimuth_deg: float = 0.0,
@@ -625,24 +666,15 @@ def fit_ti(  # its docstring (every parameter) is most of its length
         input must be finite; 2-D input may hold NaN for empty bins.
     lat_deg, ls_deg, tau, pressure_pa, elevation_m, emissivity, slope_deg, slope_azimuth_deg
         Site conditions, as for :func:`~gisslip.thermal.model.diurnal_temperature`.
-    sigma_k, systematic_k, model_error_k, model_offset_k : optional
-        Independent bin errors, systematic errors and the model's error, K (see
-        :func:`fit_table`).
-    windows : sequence of (start, end) LTST hours, or None
-        Bins used; default pre-dawn 04:00-06:00 and mid-day 11:00-14:00.
-    min_bins : int, default 4
-        Fewer bins gives a warning; fewer than 3 is a :class:`~gisslip.errors.FitError`.
-    ci_level : float, default ``CI_LEVEL`` (0.90)
-        Confidence level of the TI interval.
     sun_dist_au, subsolar_lat_deg : float, optional
         Sun overrides (see ``diurnal_temperature``).
+    sigma_k, systematic_k, model_error_k, model_offset_k, windows, min_bins, ci_level : optional
+        As for :func:`fit_table`: bin errors and the model's error (K), the LTST windows of the bins used (default
+        pre-dawn 04:00-06:00 and mid-day 11:00-14:00), the bins below which a fit warns, the interval's level.
     table : LookupTable, optional
         A prebuilt table (then the site arguments are not used to build one).
-    grid : TableGrid, optional
-        Grid of the table to build.
-    config : ThermalConfig, optional
-    cache_dir : path, False or None
-        Table cache (see :mod:`gisslip.thermal.table`).
+    grid, config, cache_dir : TableGrid, ThermalConfig, path/False/None, optional
+        Grid, thermal configuration and cache of the table to build (:mod:`gisslip.thermal.table`).
 
     Returns
     -------
@@ -673,20 +705,24 @@ def fit_ti(  # its docstring (every parameter) is most of its length
                               subsolar_lat_deg=subsolar_lat_deg)
         table = build_table(site, grid=grid, config=config, cache_dir=cache_dir)
     if t.ndim == 1:
-        if t.shape != h.shape:
-            raise InputError(f"expected temps_k with the shape of hours {h.shape}, found {t.shape}",
-                             source="temps_k")
-        n_in = int(np.sum(_window_index(h, windows) >= 0))
-        if n_in < 3:
-            raise FitError(f"fit_ti: {n_in} bin(s) inside the windows {windows}; at least 3 are "
-                           "needed to fit TI and albedo")
+        _check_one_footprint(h, t, windows)
     res = fit_table(table, h, t, sigma_k, systematic_k=systematic_k, model_error_k=model_error_k,
-                    model_offset_k=model_offset_k,
-                    windows=windows, min_bins=min_bins, ci_level=ci_level,
+                    model_offset_k=model_offset_k, windows=windows, min_bins=min_bins, ci_level=ci_level,
                     warn=t.ndim > 1)
     if t.ndim == 1 and res.flags:
         _warn_single(res, table, min_bins)
     return res
+
+
+def _check_one_footprint(hours: NDArray, temps: NDArray, windows) -> None:
+    """One footprint's bins: a temperature an hour, and enough of them inside the windows."""
+    if temps.shape != hours.shape:
+        raise InputError(f"expected temps_k with the shape of hours {hours.shape}, found {temps.shape}",
+                         source="temps_k")
+    n_in = int(np.sum(_window_index(hours, windows) >= 0))
+    if n_in < _MIN_BINS:
+        raise FitError(f"fit_ti: {n_in} bin(s) inside the windows {windows}; at least {_MIN_BINS} are "
+                       "needed to fit TI and albedo")
 
 
 def _warn_single(res: TIFit, table: LookupTable, min_bins: int) -> None:
