@@ -20,6 +20,8 @@ Examples
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -180,25 +182,56 @@ def delta_eddington(mu0: ArrayLike, tau_vis: ArrayLike, surface_albedo: ArrayLik
     ``F_up = A (F_down + mu0 direct)`` at the ground. ``mu0`` exactly at the resonance
     ``1/lambda`` is nudged by 1e-6 to avoid 0/0.
     """
-    mu0 = np.asarray(mu0, dtype=float)
-    tau = np.asarray(tau_vis, dtype=float)
-    alb = np.asarray(surface_albedo, dtype=float)
-    mu0, tau, alb = np.broadcast_arrays(mu0, tau, alb)
+    mu0, tau, alb = np.broadcast_arrays(np.asarray(mu0, dtype=float), np.asarray(tau_vis, dtype=float),
+                                        np.asarray(surface_albedo, dtype=float))
     up = mu0 > 0.0
-    mu = np.where(up, mu0, 1.0)
+    tau_p, w, g = _delta_scaled(tau, ssa, asymmetry)
+    gammas = _eddington_coefficients(w, g, np.where(up, mu0, 1.0))
+    mu = gammas.mu
+    ex, f_dn_bot, f_up_top = _layer_fluxes(tau_p, w, alb, gammas)
+    direct = ex
+    absorbed = mu - f_up_top - (1.0 - alb) * (f_dn_bot + mu * ex)
+    zero = np.zeros_like(mu)
+    return (np.where(up, direct, zero), np.where(up, np.maximum(f_dn_bot, 0.0), zero),
+            np.where(up, np.maximum(absorbed, 0.0), zero))
 
+
+def _delta_scaled(tau: NDArray, ssa: float, asymmetry: float) -> tuple[NDArray, float, float]:
+    """The layer with its forward-scattering peak taken as unscattered (delta scaling,
+    ``f = g^2``): its opacity, single-scattering albedo and asymmetry."""
     f = asymmetry**2
-    tau_p = (1.0 - ssa * f) * tau
-    w = (1.0 - f) * ssa / (1.0 - ssa * f)
-    g = (asymmetry - f) / (1.0 - f)
+    return (1.0 - ssa * f) * tau, (1.0 - f) * ssa / (1.0 - ssa * f), (asymmetry - f) / (1.0 - f)
+
+
+class _Eddington(NamedTuple):
+    """Meador & Weaver's (1980) Eddington coefficients, the homogeneous solutions' eigenvalue
+    and the cosine of the solar zenith angle they were taken at."""
+
+    g1: float
+    g2: float
+    g3: NDArray
+    g4: NDArray
+    lam: float
+    mu: NDArray
+
+
+def _eddington_coefficients(w: float, g: float, mu: NDArray) -> _Eddington:
+    """The Eddington two-stream coefficients gamma_1..4 of a layer of single-scattering
+    albedo ``w`` and asymmetry ``g`` at ``mu``, nudged by 1e-6 off the resonance ``1/lambda``
+    (where the particular solution is 0/0)."""
     g1 = (7.0 - w * (4.0 + 3.0 * g)) / 4.0
     g2 = -(1.0 - w * (4.0 - 3.0 * g)) / 4.0
-    g3 = (2.0 - 3.0 * g * mu) / 4.0
-    g4 = 1.0 - g3
     lam = np.sqrt(g1 * g1 - g2 * g2)
     mu = np.where(np.abs(mu * lam - 1.0) < 1e-6, mu + 1e-6, mu)
     g3 = (2.0 - 3.0 * g * mu) / 4.0
-    g4 = 1.0 - g3
+    return _Eddington(g1=g1, g2=g2, g3=g3, g4=1.0 - g3, lam=lam, mu=mu)
+
+
+def _layer_fluxes(tau_p: NDArray, w: float, alb: NDArray, e: _Eddington) -> tuple[NDArray, NDArray, NDArray]:
+    """The two-stream equations solved in closed form with no diffuse flux down at the top and
+    a Lambert ground at the bottom, per unit normal flux: the direct beam's transmission
+    ``exp(-tau'/mu0)``, the diffuse flux down at the ground and the flux up at the top."""
+    g1, g2, g3, g4, lam, mu = e
     # Particular solution F_up,down = Z_up,down exp(-t / mu0) for unit normal flux.
     det = 1.0 / mu**2 - lam**2
     z_up = w * (g3 * (1.0 / mu - g1) - g2 * g4) / det
@@ -222,8 +255,4 @@ def delta_eddington(mu0: ArrayLike, tau_vis: ArrayLike, surface_albedo: ArrayLik
     c2 = (a11 * b2 - a21 * b1) / den
     f_dn_bot = c1 * (g1 - lam) + c2 * (g1 + lam) * e_tau + z_dn * ex
     f_up_top = c1 * g2 * e_tau + c2 * g2 + z_up
-    direct = ex
-    absorbed = mu - f_up_top - (1.0 - alb) * (f_dn_bot + mu * ex)
-    zero = np.zeros_like(mu)
-    return (np.where(up, direct, zero), np.where(up, np.maximum(f_dn_bot, 0.0), zero),
-            np.where(up, np.maximum(absorbed, 0.0), zero))
+    return ex, f_dn_bot, f_up_top
