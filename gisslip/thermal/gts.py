@@ -52,8 +52,9 @@ default; :func:`~gisslip.thermal.fit.ti_sigma` turns it into an sd).
 
 from __future__ import annotations
 
+import functools
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -65,7 +66,7 @@ from gisslip.solar_time import parse_ltst
 from gisslip.table_checks import float_values, numeric_column
 from gisslip.thermal.fit import CI_LEVEL, DEFAULT_WINDOWS, MODEL_ERROR_K, TIFit, fit_table
 from gisslip.thermal.model import ThermalConfig, diurnal_temperature
-from gisslip.thermal.table import SiteConditions, TableGrid, build_table
+from gisslip.thermal.table import LookupTable, SiteConditions, TableGrid, build_table
 
 __all__ = [
     "SERIES_COLUMNS",
@@ -338,37 +339,46 @@ def fit_footprints(footprints: pd.DataFrame, series: pd.DataFrame, *, windows=DE
     sites = _footprint_sites(footprints, "footprints")
     bins = prepare_bins(series, lowpass_s=lowpass_s, bin_minutes=bin_minutes) if binned is None else binned
     hours, temps, sig, syst = _bin_matrix(sites, bins, windows, bin_minutes)
-    keys, groups = _site_groups(sites, site_rounding)
-    res = {k: np.full(len(sites), np.nan) for k in ("ti", "albedo", "ti_low", "ti_high", "rms_k")}
-    n_used = np.zeros(len(sites), dtype=np.int64)
-    n_win = np.zeros(len(sites), dtype=np.int64)
-    flags = np.array(["no_data"] * len(sites), dtype=object)
+    tables = functools.partial(build_table, grid=grid, config=config, cache_dir=cache_dir)
+    fits = functools.partial(fit_table, model_error_k=model_error_k, model_offset_k=model_offset_k,
+                             windows=windows, min_bins=min_bins, ci_level=ci_level, warn=False)
+    columns = _fit_sites(sites, hours, temps, sig, syst if absolute else None, _site_groups(sites, site_rounding),
+                         tables, fits)
+    out = footprints.copy()
+    for name, vals in columns.items():
+        out[name] = vals
+    out["ti_ci_level"] = ci_level
+    _warn_footprint_flags(columns["fit_flags"])
+    return out
+
+
+def _fit_sites(sites: pd.DataFrame, hours: np.ndarray, temps: np.ndarray, sig: np.ndarray, syst: np.ndarray | None,
+               site_groups: tuple[pd.DataFrame, dict], tables: Callable[[SiteConditions], LookupTable],
+               fits: Callable[..., TIFit]) -> dict[str, np.ndarray]:
+    """Fit the footprints with data, one lookup table per group of a site (``tables`` builds it,
+    ``fits`` fits its footprints' bin matrices, ``syst`` None leaves the long-term uncertainty
+    out): the fit's columns, NaN and the flag ``no_data`` where a footprint has no bin."""
+    keys, groups = site_groups
+    n = len(sites)
+    res = {k: np.full(n, np.nan) for k in ("ti", "albedo", "ti_low", "ti_high", "rms_k")}
+    n_used = np.zeros(n, dtype=np.int64)
+    n_win = np.zeros(n, dtype=np.int64)
+    flags = np.array(["no_data"] * n, dtype=object)
     has_data = np.isfinite(temps).any(axis=1)
     for _, idx in progress(groups.items(), desc="TI fits", total=len(groups), unit="site"):
         idx = np.asarray(idx)
         idx = idx[has_data[idx]]
         if idx.size == 0:
             continue
-        table = build_table(_site_of(keys.iloc[idx[0]]), grid=grid, config=config, cache_dir=cache_dir)
-        fit: TIFit = fit_table(table, hours, temps[idx], np.where(np.isfinite(sig[idx]), sig[idx], 1.5),
-                               systematic_k=np.where(np.isfinite(syst[idx]), syst[idx], 0.0) if absolute else None,
-                               model_error_k=model_error_k, model_offset_k=model_offset_k,
-                               windows=windows, min_bins=min_bins,
-                               ci_level=ci_level, warn=False)
+        fit = fits(tables(_site_of(keys.iloc[idx[0]])), hours, temps[idx],
+                   np.where(np.isfinite(sig[idx]), sig[idx], 1.5),
+                   systematic_k=None if syst is None else np.where(np.isfinite(syst[idx]), syst[idx], 0.0))
         for name in res:
             res[name][idx] = getattr(fit, name)
         n_used[idx] = fit.n_bins
         n_win[idx] = fit.n_windows
         flags[idx] = fit.flags
-    out = footprints.copy()
-    for name, vals in res.items():
-        out[name] = vals
-    out["n_bins"] = n_used
-    out["n_windows"] = n_win
-    out["fit_flags"] = flags
-    out["ti_ci_level"] = ci_level
-    _warn_footprint_flags(flags)
-    return out
+    return {**res, "n_bins": n_used, "n_windows": n_win, "fit_flags": flags}
 
 
 def _bin_matrix(sites: pd.DataFrame, bins: pd.DataFrame, windows,

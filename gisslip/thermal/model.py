@@ -55,13 +55,14 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import warnings
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gisslip.errors import InputError
+from gisslip.errors import FitWarning, InputError
 from gisslip.thermal import atmosphere as _atm
 from gisslip.thermal import orbit as _orbit
 from gisslip.thermal.frost import FrostConfig, atmosphere_saturation_k
@@ -893,11 +894,13 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
                         elevation_m=elevation_m, emissivity=emissivity, slope_deg=slope_deg,
                         slope_azimuth_deg=slope_azimuth_deg, sun_dist_au=sun_dist_au,
                         subsolar_lat_deg=subsolar_lat_deg, config=config, seasonal=seasonal)
-    if not np.all(sol.converged):
-        import warnings
-
-        from gisslip.errors import FitWarning
-        warnings.warn(f"{int(np.sum(~sol.converged))} of {sol.converged.size} cases did not reach "
-                      f"the periodic state within {(config or ThermalConfig()).max_sols} sols",
-                      FitWarning, stacklevel=2)
+    _warn_unconverged(sol, config or ThermalConfig())
     return sample_curves(sol.ts_k, h)
+
+
+def _warn_unconverged(sol: DiurnalSolution, config: ThermalConfig) -> None:
+    """A FitWarning, for the caller of :func:`diurnal_temperature`, when some cases did not
+    reach the periodic state."""
+    if not np.all(sol.converged):
+        warnings.warn(f"{int(np.sum(~sol.converged))} of {sol.converged.size} cases did not reach "
+                      f"the periodic state within {config.max_sols} sols", FitWarning, stacklevel=3)

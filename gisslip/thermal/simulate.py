@@ -108,7 +108,14 @@ def simulate_gts_series(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
     temp, shadowed, outcal, power = _with_artefacts(truth, starts, n_per, rng, noise_k=noise_k,
                                                     shadow_prob=shadow_prob, power_anomaly_prob=power_anomaly_prob,
                                                     out_of_calibration_prob=out_of_calibration_prob)
-    n_s = hours.size
+    return _series_table(ids, sol, hours, truth, temp, shadowed, outcal, power, uncertainty_k)
+
+
+def _series_table(ids: np.ndarray, sol: ArrayLike, hours: np.ndarray, truth: np.ndarray, temp: np.ndarray,
+                  shadowed: np.ndarray, outcal: np.ndarray, power: np.ndarray, uncertainty_k: float) -> pd.DataFrame:
+    """The samples (footprint, sample) as one table in the GTS series schema, footprint by
+    footprint; the stated uncertainty grows by up to 1.5x toward cold night temperatures."""
+    n_fp, n_s = truth.shape
     return pd.DataFrame({
         "footprint_id": np.repeat(ids, n_s),
         "sol": np.repeat(np.broadcast_to(np.asarray(sol), (n_fp,)), n_s),
