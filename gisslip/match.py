@@ -19,6 +19,7 @@ The result is the training table of :mod:`gisslip.slip`.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any, cast
 
 import numpy as np
@@ -172,22 +173,35 @@ def match_drives(scene: Scene, footprints, *, drives=None, themis: str | RasterL
     if ti_column not in footprints.columns:
         raise SchemaError(f"footprints have no fitted TI column {ti_column!r}; run the TI fit first",
                           source="footprints", field=ti_column)
-    drives = drives.copy()
-    mids = drive_midpoints(drives)
-    if "terrain_class" not in drives.columns:
-        if classes_layer is None:
-            raise InputError("drives have no terrain_class and the scene has no terrain_classes layer", source="drives")
-        drives["terrain_class"] = np.nan_to_num(classes_layer.sample(mids), nan=0).astype(int)
-    fps = footprints.copy()
-    if "terrain_class" not in fps.columns:
-        if classes_layer is None:
-            raise InputError("footprints have no terrain_class and the scene has no terrain_classes layer",
-                             source="footprints")
-        fps["terrain_class"] = footprint_classes(fps, classes_layer)
+    drives = _with_terrain_class(drives, classes_layer, "drives", _midpoint_classes)
+    fps = _with_terrain_class(footprints, classes_layer, "footprints", footprint_classes)
     fps = fps[np.isfinite(fps[ti_column].to_numpy(float))]
-
     kept, filtered = sand_drives(drives, min_wheels_on_sand=min_wheels_on_sand, min_length_m=min_length_m)
-    kept_mids = drive_midpoints(kept)
+    kept = _with_nearest_footprint(scene, kept, fps, ti_column, max_distance_m)
+    _add_themis_ti(kept, themis_layer)
+    return MatchResult(drives=kept, table=_training_table(kept), excluded_sites=_excluded_sites(kept, max_distance_m),
+                       filtered=filtered)
+
+
+def _with_terrain_class(frame: pd.DataFrame, classes: RasterLayer | None, what: str,
+                        classify: Callable[[Any, RasterLayer], np.ndarray]) -> Any:
+    """A copy of ``frame`` with its ``terrain_class``: its own, or ``classify(frame, classes)``."""
+    frame = frame.copy()
+    if "terrain_class" not in frame.columns:
+        if classes is None:
+            raise InputError(f"{what} have no terrain_class and the scene has no terrain_classes layer", source=what)
+        frame["terrain_class"] = classify(frame, classes)
+    return frame
+
+
+def _midpoint_classes(drives: Any, classes: RasterLayer) -> np.ndarray:
+    """The terrain class under each drive's midpoint (0 where none)."""
+    return np.nan_to_num(classes.sample(drive_midpoints(drives)), nan=0).astype(int)
+
+
+def _with_nearest_footprint(scene: Scene, kept: Any, fps: Any, ti_column: str, max_distance_m: float) -> Any:
+    """The drives (index reset) with the TI of the nearest footprint of their class within
+    ``max_distance_m`` (``ti_gts``, NaN where none), its id, its distance and its TI's sd."""
     fp_layer = cast(type[VectorLayer], get_plugin("gts_footprints")).from_frame(fps, name="footprints")
     near = scene.nearest(kept, fp_layer, same="terrain_class", max_distance=max_distance_m,
                          target_columns=[ti_column, *(c for c in ("ti_low", "ti_high", "ti_level") if c in fps)])
@@ -196,19 +210,33 @@ def match_drives(scene: Scene, footprints, *, drives=None, themis: str | RasterL
     kept["gts_footprint_id"] = near["nearest_footprint_id"].array  # nullable Int64: ids stay integers
     kept["gts_distance_m"] = near["nearest_distance_m"].to_numpy(float)
     _add_ti_sd(kept, near)
-    kept["ti_themis"] = themis_layer.sample(kept_mids)
+    return kept
+
+
+def _add_themis_ti(kept: Any, themis: RasterLayer) -> None:
+    """The orbital TI of each drive: the pixel under its midpoint (``ti_themis``) and the mean
+    over the rover's rectangle along its heading (``ti_themis_rover``)."""
+    mids = drive_midpoints(kept)
+    kept["ti_themis"] = themis.sample(mids)
     heading = kept["heading_deg"].to_numpy(float) if "heading_deg" in kept.columns else np.zeros(len(kept))
-    rectangles = rover_rectangles(kept_mids, heading)
-    kept["ti_themis_rover"] = themis_layer.zonal(rectangles, stats=("mean",))["mean"].to_numpy()
+    rectangles = rover_rectangles(mids, heading)
+    kept["ti_themis_rover"] = themis.zonal(rectangles, stats=("mean",))["mean"].to_numpy()
     # a rover footprint smaller than a THEMIS pixel may hold no pixel centre: fall back to the pixel under it
     kept["ti_themis_rover"] = kept["ti_themis_rover"].fillna(kept["ti_themis"])
 
+
+def _excluded_sites(kept: pd.DataFrame, max_distance_m: float) -> pd.DataFrame:
+    """The sites where no drive found a footprint (the paper's Moonlight Valley), with their drives."""
     by_site = kept.groupby("site", sort=False)["ti_gts"].agg(lambda v: int(np.isfinite(v).sum()))
     sizes = kept.groupby("site", sort=False).size()
-    excluded = pd.DataFrame({"site": by_site.index[by_site == 0], "n_drives": sizes[by_site == 0].to_numpy(),
-                             "reason": f"no {'same-class '}GTS footprint within {max_distance_m:g} m"})
+    return pd.DataFrame({"site": by_site.index[by_site == 0], "n_drives": sizes[by_site == 0].to_numpy(),
+                         "reason": f"no {'same-class '}GTS footprint within {max_distance_m:g} m"})
+
+
+def _training_table(kept: pd.DataFrame) -> pd.DataFrame:
+    """The drives with both a ground and an orbital TI, as the slip model's training table."""
     matched = kept[np.isfinite(kept["ti_gts"].to_numpy()) & np.isfinite(kept["ti_themis"].to_numpy())]
-    table = pd.DataFrame({
+    return pd.DataFrame({
         "site": matched["site"].astype(str).to_numpy(), "sol": matched["sol"].astype(int).to_numpy(),
         "slope_deg": matched["slope_deg"].to_numpy(float), "slip_pct": matched["slip_pct"].to_numpy(float),
         "ti_gts": matched["ti_gts"].to_numpy(float), "ti_themis": matched["ti_themis"].to_numpy(float),
@@ -217,4 +245,3 @@ def match_drives(scene: Scene, footprints, *, drives=None, themis: str | RasterL
         "ti_themis_rover": matched["ti_themis_rover"].to_numpy(float),
         **({"ti_gts_sd": matched["ti_gts_sd"].to_numpy(float)} if "ti_gts_sd" in matched.columns else {}),
     })
-    return MatchResult(drives=kept, table=table, excluded_sites=excluded, filtered=filtered)
