@@ -481,8 +481,6 @@ def gts_series(rmd: RemsRMD, adr: RemsADR | None, crs: Any, *, max_gap_s: float 
     poses : geopandas.GeoDataFrame
         :func:`adr_poses` with ``moved_during_gts`` and ``n_gts``.
     """
-    import pandas as pd
-
     if adr is None:
         raise InputError("the RMD has no ADR product (rover position and attitude): expected "
                          f"{product_key(rmd.product_id)[0].replace('*', 'ADR')} beside it", source=rmd.source,
@@ -491,21 +489,38 @@ def gts_series(rmd: RemsRMD, adr: RemsADR | None, crs: Any, *, max_gap_s: float 
     idx = _pair_rows(rmd, adr)
     poses, row_pose = adr_poses(adr, crs, pos_tol_m=pos_tol_m, att_tol_deg=att_tol_deg)
     flags = gts_flags(t)
-    temp = t["BRIGHTNESS_TEMP"]
-    on = np.isfinite(temp)
     pose_of = row_pose[idx]
     moving = (pose_of < 0) | (flags["rover_still"] == 0)
-    ts = t["TIMESTAMP"]
-    gts_rows = np.flatnonzero(on)
+    gts_rows = np.flatnonzero(np.isfinite(t["BRIGHTNESS_TEMP"]))
+    in_moved = _in_moved_blocks(t["TIMESTAMP"], gts_rows, moving, max_gap_s, on_motion, adr.source)
+    poses["moved_during_gts"] = np.isin(np.arange(len(poses)), pose_of[gts_rows][in_moved & ~moving[gts_rows]])
+    keep = gts_rows[~moving[gts_rows]]
+    series = _series_table(t, flags, poses["pose_id"].to_numpy(), pose_of, keep, unknown)
+    series.attrs["dropped_moving"] = int(moving[gts_rows].sum())
+    poses["n_gts"] = np.bincount(pose_of[keep], minlength=len(poses)) if keep.size else 0
+    return series, poses
+
+
+def _in_moved_blocks(ts: np.ndarray, gts_rows: np.ndarray, moving: np.ndarray, max_gap_s: float,
+                     on_motion: Literal["flag", "error"], source: str) -> np.ndarray:
+    """Whether each GTS sample (rows ``gts_rows``) is in a block (samples at most ``max_gap_s``
+    apart) during which the rover moves; with ``on_motion="error"`` such a block is an error."""
     block = np.cumsum(np.r_[True, np.diff(ts[gts_rows]) > max_gap_s]) - 1 if gts_rows.size else gts_rows
     moved_blocks = np.unique(block[moving[gts_rows]])
     if moved_blocks.size and on_motion == "error":
         row = int(gts_rows[np.flatnonzero(moving[gts_rows])[0]])
         raise InputError(f"the rover moves during a GTS block (row {row + 1}, TIMESTAMP {ts[row]:.0f}): its "
-                         "samples have no single footprint", source=adr.source, field="ROVER_VELOCITY")
-    in_moved = np.isin(block, moved_blocks)
-    poses["moved_during_gts"] = np.isin(np.arange(len(poses)), pose_of[gts_rows][in_moved & ~moving[gts_rows]])
-    keep = gts_rows[~moving[gts_rows]]
+                         "samples have no single footprint", source=source, field="ROVER_VELOCITY")
+    return np.isin(block, moved_blocks)
+
+
+def _series_table(t: Table, flags: Mapping[str, np.ndarray], pose_ids: np.ndarray, pose_of: np.ndarray,
+                  keep: np.ndarray, unknown: Literal["bad", "good"]) -> Any:
+    """The RMD rows ``keep`` as a GTS series (:func:`gts_series`' schema), each sample's
+    footprint the pose it was taken at; an unknown flag fails the filter when ``unknown`` is "bad"."""
+    import pandas as pd
+
+    ts, temp = t["TIMESTAMP"], t["BRIGHTNESS_TEMP"]
     sol, ltst_s = _times(t, "LTST", LTST_LAYOUT)
     _, lmst_s = _times(t, "LMST", LMST_LAYOUT)
     bad_if = 1 if unknown == "bad" else 0
@@ -514,8 +529,8 @@ def gts_series(rmd: RemsRMD, adr: RemsADR | None, crs: Any, *, max_gap_s: float 
         v = flags[name][keep]
         return (v == 0) | ((v < 0) & bool(bad_if))
 
-    series = pd.DataFrame({
-        "footprint_id": poses["pose_id"].to_numpy()[pose_of[keep]] if keep.size else np.array([], object),
+    return pd.DataFrame({
+        "footprint_id": pose_ids[pose_of[keep]] if keep.size else np.array([], object),
         "sol": sol[keep], "ltst_h": ltst_s[keep] / 3600.0, "ltst_sol": sol[keep], "lmst_s": lmst_s[keep],
         "timestamp": ts[keep], "brightness_temp_k": temp[keep],
         "uncertainty_k": np.hypot(t["BRIGHTNESS_TEMP_LONG_TERM_UNCERTAINTY"][keep],
@@ -525,9 +540,6 @@ def gts_series(rmd: RemsRMD, adr: RemsADR | None, crs: Any, *, max_gap_s: float 
         **{name: flags[name][keep] for name in GTS_FLAGS},
         "power_anomaly": failed("asic_power_in_range"), "out_of_calibration": failed("recalibration_high_quality"),
         "shadowed": failed("no_shadow")})
-    series.attrs["dropped_moving"] = int(moving[gts_rows].sum())
-    poses["n_gts"] = np.bincount(pose_of[keep], minlength=len(poses)) if keep.size else 0
-    return series, poses
 
 
 def find_products(folder: str | os.PathLike[str]) -> list[tuple[Path, Path | None]]:
