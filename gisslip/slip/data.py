@@ -96,6 +96,17 @@ def validate_training_table(table: pd.DataFrame, *, source: object = "training t
     if len(table) == 0:
         raise InputError("the table has no rows", source=source)
     out = table.copy()
+    _as_finite_floats(out, source)
+    _check_ranges(out, source)
+    _check_sites(out, source, sites)
+    return out
+
+
+def _as_finite_floats(out: pd.DataFrame, source: object) -> None:
+    """The numeric columns (and the standard deviations present) as floats, in place; each
+    value a finite number."""
+    import pandas as pd
+
     for col in NUMERIC_COLUMNS + tuple(c for c in SD_COLUMNS if c in out.columns):
         try:
             out[col] = pd.to_numeric(out[col], errors="raise").astype(float)
@@ -107,6 +118,10 @@ def validate_training_table(table: pd.DataFrame, *, source: object = "training t
         inf = ~np.isfinite(out[col].to_numpy())
         if inf.any():
             raise InputError(f"expected a finite number in {_rows(inf, out.index)}", source=source, field=col)
+
+
+def _check_ranges(out: pd.DataFrame, source: object) -> None:
+    """Slip in [-100, 100] percent; thermal inertias and standard deviations >= 0."""
     slip = out["slip_pct"].to_numpy()
     bad = (slip < -100) | (slip > 100)
     if bad.any():
@@ -117,6 +132,13 @@ def validate_training_table(table: pd.DataFrame, *, source: object = "training t
         if neg.any():
             what = "a standard deviation >= 0" if col in SD_COLUMNS else "thermal inertia >= 0 J m^-2 K^-1 s^-1/2"
             raise InputError(f"expected {what} in {_rows(neg, out.index)}", source=source, field=col)
+
+
+def _check_sites(out: pd.DataFrame, source: object, sites: list | None) -> None:
+    """Every row has a site label (``site_id`` if present, else ``site``), and every site
+    wanted (``sites``, a categorical column's categories) has rows."""
+    import pandas as pd
+
     key = "site_id" if "site_id" in out.columns else "site"
     labels = out[key]
     empty = (labels.isna() | (labels.astype(str).str.strip() == "")).to_numpy()
@@ -132,7 +154,6 @@ def validate_training_table(table: pd.DataFrame, *, source: object = "training t
     if absent:
         more = f" (and {len(absent) - 1} more)" if len(absent) > 1 else ""
         raise InputError(f"site {absent[0]!r} has no rows{more}", source=source, field=key)
-    return out
 
 
 def read_training_table(path: str | os.PathLike[str], *, sites: list | None = None) -> pd.DataFrame:
