@@ -102,13 +102,7 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
     out_path = Path(out_path)
     if out_path.suffix.lower() != ".gpkg":
         raise InputError("expected a .gpkg file name for the GeoPackage", source=out_path)
-    guarded: dict[str, Any] = {f"layer {name}": input_file(layer) for name, layer in layers.items()
-                               if getattr(layer, "path", None) is not None}
-    guarded.update(inputs or {})
-    refuse_overwrite([out_path], guarded)
-    if inputs is None:
-        inputs = {name: layer.path for name, layer in layers.items() if getattr(layer, "path", None) is not None}
-    hashes = inputs_record(inputs, digests=digests)
+    hashes = inputs_record(_inputs(layers, inputs, out_path), digests=digests)
     contents = _Contents()
     vectors = [p for p in plan if not _is_raster(p)]
     rasters = [p for p in plan if _is_raster(p)]
@@ -120,14 +114,33 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
                          progress=pbar.update)
         record = {"gisslip_version": software()["gisslip"], "created_utc": utc_now(), "software": software(),
                   **dict(metadata or {}), "tables": [t.to_dict() for t in contents.exported], "inputs": hashes}
-        with sqlite(tmp) as con:
-            if contents.styles:
-                write_styles(con, contents.styles)
-            write_metadata(con, record, contents.records)
-            if contents.project:
-                write_project(con, contents.project, out_path.name, plan)
+        _write_records(tmp, contents, record, out_path.name, plan)
         check_integrity(tmp)
     return ExportResult(out_path, tuple(contents.exported), time.perf_counter() - t0)
+
+
+def _inputs(layers: Mapping[str, Layer], inputs: Mapping[str, Any] | None, out_path: Path) -> Mapping[str, Any]:
+    """The files to hash into the metadata (``inputs``, or each layer's file), refusing an
+    ``out_path`` that is one of them or of the layers' files."""
+    guarded: dict[str, Any] = {f"layer {name}": input_file(layer) for name, layer in layers.items()
+                               if getattr(layer, "path", None) is not None}
+    guarded.update(inputs or {})
+    refuse_overwrite([out_path], guarded)
+    if inputs is None:
+        inputs = {name: layer.path for name, layer in layers.items() if getattr(layer, "path", None) is not None}
+    return inputs
+
+
+def _write_records(tmp: Path, contents: _Contents, record: dict[str, Any], file_name: str,
+                   plan: Sequence[Planned]) -> None:
+    """What the tables add to the file, once they are written: their styles, the metadata and
+    the QGIS project."""
+    with sqlite(tmp) as con:
+        if contents.styles:
+            write_styles(con, contents.styles)
+        write_metadata(con, record, contents.records)
+        if contents.project:
+            write_project(con, contents.project, file_name, plan)
 
 
 def _write_vector(tmp: Path, p: Planned, contents: _Contents, *, first: bool) -> None:
