@@ -137,7 +137,7 @@ def bench_start(tmp: Path) -> dict:
         g = viewer.grid
         return {"scene": label, "start_s": round(t_start, 3), "client_replay_s": round(t_recv, 3),
                 "start_to_scene_s": round(total, 3), "bytes_sent": nbytes, "vertices": g.n_vertices,
-                "triangles": int(len(viewer._faces)), "dtm_shape": list(g.source_shape), "decimation_step": g.step,
+                "triangles": int(len(viewer.faces)), "dtm_shape": list(g.source_shape), "decimation_step": g.step,
                 "timings": {k: round(v, 3) for k, v in viewer.timings.items() if k.endswith("_s")},
                 "goal_s": 5.0}
     finally:
@@ -162,7 +162,7 @@ def _recolour_times(viewer, limits=(10, 15, 20, 25, 30, 35, 40)) -> dict:
         viewer.terrain_colors()
         t2 = time.perf_counter()
         # same-run baseline: the colours as before the table (colorize, then linearise and shade)
-        shaded_colours(drape.style.colorize(values)[:, :3], viewer._shade)
+        shaded_colours(drape.style.colorize(values)[:, :3], viewer.shade)
         p_exceed.append(t1 - t0)
         colours.append(t2 - t1)
         before.append(time.perf_counter() - t2)
@@ -184,7 +184,7 @@ def bench_recolour(tmp: Path) -> dict:
     try:
         assert viewer.grid.n_vertices == 1_000_000, viewer.grid.n_vertices
         out = _recolour_times(viewer)
-        return {"vertices": viewer.grid.n_vertices, "triangles": int(len(viewer._faces)),
+        return {"vertices": viewer.grid.n_vertices, "triangles": int(len(viewer.faces)),
                 "recolour_1m_s": out.pop("recolour_s"), **out, "goal_s": 0.2}
     finally:
         viewer.stop()
@@ -360,7 +360,7 @@ def _session_recolours(viewer, sessions, limits=(10, 20, 30, 40, 50)) -> tuple[l
 
     wall, cpu = [], []
     for session in sessions:
-        with viewer._binding.bound(session):
+        with viewer.binding.bound(session):
             viewer.drape_key = LIVE_PEXC
             viewer.recolour()
             for limit in limits:
@@ -619,7 +619,7 @@ def bench_lod_ortho(tmp: Path) -> dict:
         viewer.drape_key = "themis_ti"
         base, _ = _move(viewer, -1500.0, -3900.0)
         viewer.drape_key = "ortho"
-        with viewer._lock:
+        with viewer.lock:
             tex_bytes = sum(len(tx.png) for d in viewer.tiles.prepared.values() for tx in d.textures.values())
         rss, peak = _rss_mib()
         full = [m["finest_seconds"] for m, _ in moves]

@@ -119,10 +119,10 @@ def test_start_sends_terrain_layers_and_hides_the_share_button(viewer):
 
 def test_slip_limit_recolours_the_pexceed_drape(viewer):
     viewer.gui.drape.value = LIVE_PEXC
-    before_rgba = viewer._terrain_colors.copy()
+    before_rgba = viewer.last_colours.copy()
     before_glb = viewer.nodes["terrain"].glb_data
     viewer.gui.slip_limit.value = 5.0
-    after = viewer._terrain_colors.copy()
+    after = viewer.last_colours.copy()
     assert viewer.nodes["terrain"].glb_data != before_glb
     assert (np.abs(after.astype(int) - before_rgba.astype(int)).sum(axis=1) > 0).mean() > 0.2
     assert "P(slip &gt; 5 %)" in viewer.gui.legend.content or "P(slip > 5 %)" in viewer.gui.legend.content
@@ -312,7 +312,7 @@ def test_sample_scene_is_drawn_within_the_triangle_budget():
     if not (sample / "scene.toml").exists():
         pytest.skip("sample_data/ is not in this checkout")
     with Viewer(Scene.open(sample), model=fit_model()) as v:
-        assert len(v._faces) <= v.triangle_budget and v.grid.n_vertices > 100_000
+        assert len(v.faces) <= v.triangle_budget and v.grid.n_vertices > 100_000
         assert {"traverse", "poses", "drives", "gts_footprints"} <= set(v.vectors)
         c = v.vectors["gts_footprints"].data.geometry.iloc[0].centroid
         q = v.query(float(c.x), float(c.y))

@@ -89,7 +89,7 @@ def test_an_update_brings_the_new_footprints_drape_and_model_and_keeps_the_rest(
         # the new footprints drawn, the new risk map on the terrain, the new model's live drapes
         assert len(v.vectors["gts_footprints"].data) == 17
         assert v.nodes["gts_footprints:fill"] is not fill
-        assert len(v._layer_frame("drives")) == len(v.vectors["drives"].data) == 28  # the sol range followed
+        assert len(v.layers_view.frame("drives")) == len(v.vectors["drives"].data) == 28  # the sol range followed
         assert v.sol == v.sol_range[1] == 109  # the poses reach sol 109
         layer = v.rasters["slip_risk_worst"]
         expected = grid_values(layer, v.vertex_xy, min(v.grid.cell), band=1)

@@ -52,8 +52,8 @@ def _settle(client, timeout=60.0, still_s=3.0):
 
 
 def _shown_footprints(v, session):
-    with v._binding.bound(session):
-        return len(v._layer_frame("gts_footprints"))
+    with v.binding.bound(session):
+        return len(v.layers_view.frame("gts_footprints"))
 
 
 def test_two_browsers_follow_the_run_keeping_camera_panel_and_path(browser, tmp_path):  # noqa: F811

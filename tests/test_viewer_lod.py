@@ -51,7 +51,7 @@ def test_pyramid_levels_are_block_means_of_the_dtm_and_cached_once(viewer, scene
 
 def test_tiles_cover_the_dtm_once_full_resolution_under_a_close_camera(viewer):
     p = viewer.pyramid
-    far = select_tiles(p, viewer._view_3d()[0], max_tiles=16)
+    far = select_tiles(p, viewer.camera.view_3d()[0], max_tiles=16)
     lx, ly = viewer.grid.to_local(40.0, 30.0)
     z = float(hill_z(40.0, 30.0)) - viewer.grid.origin[2]
     near = select_tiles(p, (float(lx), float(ly), z + 20.0), max_tiles=16)
@@ -84,7 +84,7 @@ def test_camera_move_sends_new_tiles_and_removes_old_ones(viewer):
     now = set(viewer.visible_tiles())
     assert now == set(out["tiles"]) and now != first and out["finest_level"] == 0
     assert not any(t in viewer.tile_nodes for t in first - now)
-    viewer.update_lod(viewer._view_3d()[0])
+    viewer.update_lod(viewer.camera.view_3d()[0])
     assert set(viewer.visible_tiles()) == first
 
 
@@ -161,7 +161,7 @@ def test_clicks_hit_the_drawn_tiles_and_layers_sit_on_the_full_resolution_dtm(vi
     px, py = viewer.grid.to_local(data.geometry.x.to_numpy(), data.geometry.y.to_numpy())
     i = int(np.argmin(np.hypot(pts[0, 0] - px, pts[0, 1] - py)))
     assert abs(pts[0, 2] - (hill_z(data.geometry.x.iloc[i], data.geometry.y.iloc[i]) - viewer.grid.origin[2])) < 1.0
-    viewer.update_lod(viewer._view_3d()[0])
+    viewer.update_lod(viewer.camera.view_3d()[0])
 
 
 def test_sessions_with_the_same_colours_share_a_tiles_glb(viewer):
@@ -177,7 +177,7 @@ def test_sessions_with_the_same_colours_share_a_tiles_glb(viewer):
     t = viewer.visible_tiles()[0]
     data = viewer.tiles.get(t)
     shown = viewer.tile_nodes[t].glb_data
-    assert viewer._tile_glb(data) is shown and type(shown) is bytearray  # what viser's encoder takes
+    assert viewer.levels.tile_glb(data) is shown and type(shown) is bytearray  # what viser's encoder takes
     colours = viewer.terrain_colors(data).copy()
     colours[0, 0] ^= 1  # another colouring: another GLB, and the tile keeps only that one
     other = data.glb(colours)
@@ -186,11 +186,11 @@ def test_sessions_with_the_same_colours_share_a_tiles_glb(viewer):
     # a client of its server receives them (viser encodes them)
     second = start_server("127.0.0.1", 0)  # where the session draws (as a browser's own scene)
     try:
-        session = viewer._new_session(Session(second.scene, None, None), viewer._binding.shared, viewer._INHERITED)
-        with viewer._binding.bound(session):
-            viewer.update_lod(viewer._view_3d()[0])
+        session = viewer.new_session(Session(second.scene, None, None), viewer.binding.shared, viewer.INHERITED)
+        with viewer.binding.bound(session):
+            viewer.update_lod(viewer.camera.view_3d()[0])
             mine = {t: n.glb_data for t, n in viewer.tile_nodes.items()}
-        first = {t: viewer._tile_glb(viewer.tiles.get(t)) for t in mine}
+        first = {t: viewer.levels.tile_glb(viewer.tiles.get(t)) for t in mine}
         assert mine and all(mine[k] is first[k] for k in mine)
         with connect(f"ws://127.0.0.1:{second.get_port()}", subprotocols=[f"viser-v{viser.__version__}"],
                      max_size=None, open_timeout=30) as ws:
@@ -208,11 +208,11 @@ def test_tiles_no_session_shows_are_dropped_but_the_most_recent_when_a_browser_l
         lx, ly = viewer.grid.to_local(x, y)
         viewer.update_lod((float(lx), float(ly), 30.0))
     recent = [t for t in viewer.tiles.prepared if t not in set(viewer.visible_tiles())]
-    viewer.update_lod(viewer._view_3d()[0])
+    viewer.update_lod(viewer.camera.view_3d()[0])
     shown = set(viewer.visible_tiles())
     spare = [t for t in viewer.tiles.prepared if t not in shown]
     assert len(spare) > viewer.lod_tiles  # more prepared than shown, from the camera's moves
-    viewer._trim_tiles()
+    viewer.levels.trim_tiles()
     kept = list(viewer.tiles.prepared)
     assert shown <= set(kept) and len(kept) == len(shown) + viewer.lod_tiles
     assert [t for t in kept if t not in shown] == spare[-viewer.lod_tiles:]  # the most recently used

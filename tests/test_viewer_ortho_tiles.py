@@ -169,7 +169,7 @@ def test_textures_are_dropped_when_their_tile_leaves_the_view(viewer):
     out = viewer.update_lod(_close_camera(viewer, x, y))
     (t,) = _under(viewer, out["tiles"], x, y)
     assert viewer.tiles.get(t).textures
-    viewer.update_lod(viewer._view_3d()[0])
+    viewer.update_lod(viewer.camera.view_3d()[0])
     assert t not in viewer.visible_tiles() and not viewer.tiles.get(t).textures
 
 

@@ -25,17 +25,21 @@ import numpy as np
 from gisslip.errors import GisslipError
 from gisslip.net import is_loopback
 
+from .camera import Camera
 from .clicks import ClicksQueries
-from .core import NOT_STARTED, Gui
+from .colouring import TerrainColouring
+from .core import NOT_STARTED, Gui, ViewerState
 from .follow import FollowRun
-from .layers_view import LayersLegends
+from .layers_view import LayersView
+from .legends import Legends
 from .lod import FIRST_VIEW_TILES, LevelOfDetail
+from .ortho_tiles import TileTexture
 from .panel import Panel
 from .planner import PlannerTools
 from .session import Session, session_attributes
 from .terrain import DEFAULT_TRIANGLE_BUDGET
-from .terrain_view import ELEVATION_UNITS, LIVE_PEXC, LIVE_SLIP, LIVE_STD, TerrainDrapes
-from .timeline import TimeRange
+from .terrain_view import ELEVATION_UNITS, LIVE_PEXC, LIVE_SLIP, LIVE_STD, TerrainView
+from .tile_cache import TileData, TileKey
 
 __all__ = ["Viewer", "is_loopback", "ELEVATION_UNITS", "LIVE_PEXC", "LIVE_SLIP", "LIVE_STD", "HTML_DOWNLOAD_NAME"]
 
@@ -43,7 +47,7 @@ __all__ = ["Viewer", "is_loopback", "ELEVATION_UNITS", "LIVE_PEXC", "LIVE_SLIP",
 HTML_DOWNLOAD_NAME = "gisslip_scene.html"
 
 
-class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLegends, LevelOfDetail, TerrainDrapes):
+class Viewer(ViewerState):
     """A browser viewer of a scene (and a run's outputs), served by viser.
 
     Parameters
@@ -134,11 +138,150 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
                     self.models[name] = run.model(name)
                 except (GisslipError, OSError, ValueError) as exc:  # a run without a usable model shows its layers
                     self.note(f"run model {name!r} not loaded: {exc}")
-        self._default_model = (next(iter(self.models), None) if run is None or model is not None
-                               else run.index.get("default_model"))
+        self.default_model = (next(iter(self.models), None) if run is None or model is not None
+                              else run.index.get("default_model"))
         self._follow_s = float(follow_s) if follow else None
-        if follow:
-            self._init_follow(scene_root, set(run_layers))
+        self._join_parts(scene_root, set(run_layers) if follow else None)
+
+    def _join_parts(self, scene_root: Path | None, run_layer_names: set[str] | None) -> None:
+        """The viewer's parts, each given the state (this viewer, as a :class:`ViewerState`) and the
+        parts it asks something of; ``run_layer_names`` None: the run is not followed."""
+        #: What the panel says about the terrain, the layers and the model.
+        self.legends = Legends(self)
+        #: The camera's 3D and map views.
+        self.camera = Camera(self)
+        #: The terrain's vertex colours in the current session's drape.
+        self.colouring = TerrainColouring(self)
+        #: The terrain by level of detail: the pyramid, the tiles shown, their colours.
+        self.levels = LevelOfDetail(self, self.colouring, self.legends)
+        #: The layers found, the terrain built, the model's live drapes, the colours sent.
+        self.terrain_view = TerrainView(self, self.levels, self.colouring, self.legends)
+        #: The vector layers in the sol range, labels, overlay and exaggeration.
+        self.layers_view = LayersView(self, self.legends)
+        #: Measure, drawn path, route risk and least-risk paths.
+        self.planner = PlannerTools(self)
+        #: Scene clicks and the query at a point.
+        self.clicks = ClicksQueries(self, self.levels, self.layers_view, self.planner.click_actions())
+        #: The run followed (its poller runs while the viewer serves).
+        self.follow_run = FollowRun(self, terrain=self.terrain_view, layers=self.layers_view, legends=self.legends,
+                                    planner=self.planner, scene_root=scene_root,
+                                    run_layer_names=run_layer_names)
+        #: The panel's folders, each control wired to the part that acts on it.
+        self.panel = Panel(self, camera=self.camera, terrain=self.terrain_view, layers=self.layers_view,
+                           legends=self.legends, planner=self.planner, follow=self.follow_run,
+                           download_html=self._download_html)
+
+    # ------------------------------------------------------------------ what the parts do, for Python
+    # (each a one-line hand-over: the part named does it, in the current session)
+    def recolour(self) -> float:
+        """Recompute the terrain colours and send them; returns the seconds it took."""
+        return self.terrain_view.recolour()
+
+    def terrain_colors(self, tile: TileData | None = None) -> np.ndarray:
+        """(N, 4) uint16 linear RGBA vertex colours of the terrain (or of ``tile``)."""
+        return self.colouring.terrain_colors(tile)
+
+    def set_slip_limit(self, limit_pct: float) -> float:
+        """Set the slip limit; recolours when a P(exceed) drape is shown. Returns seconds."""
+        return self.terrain_view.set_slip_limit(limit_pct)
+
+    def set_model(self, name: str | None = None, ti_name: str | None = None) -> None:
+        """Switch the slip model and/or the TI raster feeding its gate."""
+        self.terrain_view.set_model(name, ti_name)
+
+    def set_heading(self, heading_deg: float | None) -> None:
+        """Heading for the heading-aware slope (degrees clockwise from north; None: worst heading)."""
+        self.terrain_view.set_heading(heading_deg)
+
+    def set_view(self, view: str, client: Any = None) -> None:
+        """Point a client's camera (all clients when None) at the 3D view or the map view."""
+        self.camera.set_view(view, client)
+
+    def update_lod(self, camera_position: Any, max_tiles: int | None = None) -> dict[str, Any]:
+        """Show the tiles for a camera at ``camera_position`` (local frame); returns what changed."""
+        return self.levels.update_lod(camera_position, max_tiles)
+
+    def visible_tiles(self) -> list[TileKey]:
+        """The tiles the current session shows (level, row, column)."""
+        return self.levels.visible_tiles()
+
+    def tile_texture(self, data: TileData) -> TileTexture | None:
+        """The texture of the shown drape on tile ``data`` (None: vertex colours)."""
+        return self.levels.tile_texture(data)
+
+    def handle_click(self, x: float, y: float) -> dict[str, Any] | None:
+        """What a click at scene-CRS (x, y) does in the current click mode."""
+        return self.clicks.handle_click(x, y)
+
+    def query(self, x: float, y: float) -> dict[str, Any]:
+        """Everything the viewer knows at a scene-CRS point (:meth:`ClicksQueries.query`)."""
+        return self.clicks.query(x, y)
+
+    def set_sol(self, sol: int) -> None:
+        """Show the features of layers with a ``sol`` column up to ``sol``."""
+        self.layers_view.set_sol(sol)
+
+    def set_sol_range(self, lo: int | None, hi: int | None) -> None:
+        """Show features of layers with a sol column whose sol is within [lo, hi]."""
+        self.layers_view.set_sol_range(lo, hi)
+
+    def set_layer_visible(self, name: str, visible: bool) -> None:
+        self.layers_view.set_layer_visible(name, visible)
+
+    def set_layer_opacity(self, name: str, opacity: float) -> None:
+        self.layers_view.set_layer_opacity(name, opacity)
+
+    def static_panel_html(self) -> str:
+        """The legend and the layer list as a fixed HTML panel (the standalone file has no GUI)."""
+        return self.layers_view.static_panel_html()
+
+    def add_measure_point(self, x: float, y: float) -> dict[str, Any] | None:
+        return self.planner.add_measure_point(x, y)
+
+    def measure(self) -> dict[str, Any]:
+        return self.planner.measure()
+
+    def clear_measure(self) -> None:
+        self.planner.clear_measure()
+
+    def add_waypoint(self, x: float, y: float) -> None:
+        self.planner.add_waypoint(x, y)
+
+    def move_nearest_waypoint(self, x: float, y: float) -> None:
+        self.planner.move_nearest_waypoint(x, y)
+
+    def delete_nearest_waypoint(self, x: float, y: float) -> None:
+        self.planner.delete_nearest_waypoint(x, y)
+
+    def clear_path(self) -> None:
+        self.planner.clear_path()
+
+    def load_path(self, name: str, content: bytes) -> bool:
+        return self.planner.load_path(name, content)
+
+    def download_path(self, client: Any, fmt: str = "GeoJSON") -> tuple[str, bytes] | None:
+        return self.planner.download_path(client, fmt)
+
+    def route_summary(self) -> dict[str, Any] | None:
+        return self.planner.route_summary()
+
+    def pick_end(self, which: str, x: float, y: float) -> None:
+        self.planner.pick_end(which, x, y)
+
+    def least_risk(self) -> dict[str, Any] | None:
+        return self.planner.least_risk()
+
+    def use_least_risk(self) -> None:
+        self.planner.use_least_risk()
+
+    @property
+    def run_generation(self) -> int | None:
+        """The run generation every session shows (None: the viewer follows no run)."""
+        return self.follow_run.run_generation
+
+    def update_from_run(self, generation: int | None = None, index: dict[str, Any] | None = None) -> bool:
+        """Load the run's current generation and show it in every session; returns whether it was shown."""
+        return self.follow_run.update_from_run(generation, index)
 
     # ------------------------------------------------------------------ server
     @property
@@ -157,7 +300,7 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
         from .server import MemoryJanitor, check_listening_port, start_server
 
         t0 = time.perf_counter()
-        self._prepare()
+        self.terrain_view.prepare()
         gate = TokenGate(self.token) if self.token else None
         if gate is not None:
             gate.install()  # the token out of websockets' log records
@@ -176,19 +319,19 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
                                    titlebar_content=None)
         server.scene.set_up_direction("+z")
         try:
-            self._setup_camera()
+            self.camera.setup()
             if self.per_browser:
                 self._send_scene(clicks=False)  # what a browser shows until its own scene is drawn
                 server.on_client_connect(self._client_connected)
                 server.on_client_disconnect(self._client_disconnected)
             else:
-                self._build_gui()
+                self.panel.build()
                 self._send_scene()
                 if self.lod:
-                    server.on_client_connect(self._watch_camera)
+                    server.on_client_connect(self.levels.watch_camera)
             server.flush()
             if self._follow_s is not None:
-                self._start_following(self._follow_s)
+                self.follow_run.start(self._follow_s)
         except BaseException:
             self.stop()
             raise
@@ -197,54 +340,48 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
 
     def _send_scene(self, *, clicks: bool = True) -> None:
         """Draw the current session's scene: terrain (or its tiles), layers, overlay; and with
-        ``clicks``, route its scene clicks to :meth:`_on_scene_click`."""
-        scene = self.scene_api
+        ``clicks``, route its scene clicks to the clicks part."""
         self.server.scene.world_axes.visible = False
-        self.recolour()
+        self.terrain_view.recolour()
         if self.lod:  # the shared scene of a panel per browser: a coarse first view (FIRST_VIEW_TILES)
-            coarse = self.per_browser and self._binding.current() is self._binding.shared
-            self.update_lod(self._view_3d()[0], FIRST_VIEW_TILES if coarse else None)
-        for name, layer in self.vectors.items():
-            self.layer_visibility.setdefault(name, True)
-            self.nodes[f"layer:{name}"] = scene.add_frame(f"/layers/{name}", show_axes=False,
-                                                          visible=self.layer_visibility[name])
-            self.layer_opacities.setdefault(name, float(layer.style.opacity))
-            self._draw_vector(name)
-        self._draw_overlay()
+            coarse = self.per_browser and self.binding.current() is self.binding.shared
+            self.levels.update_lod(self.camera.view_3d()[0], FIRST_VIEW_TILES if coarse else None)
+        self.layers_view.add_layers()
+        self.layers_view.draw_overlay()
         if not clicks:
             return
-        session = self._binding.current()
+        session = self.binding.current()
         if session.client is not None:
-            self._binding.on_scene_click(session, self._on_scene_click)
+            self.binding.on_scene_click(session, self.clicks.on_scene_click)
         else:
-            scene.on_click()(self._on_scene_click)
+            self.scene_api.on_click()(self.clicks.on_scene_click)
 
     #: Session attributes a new browser starts from the shared session's values (view state;
     #: GUI handles, nodes and results are its own from the start).
-    _INHERITED = ("drape_key", "base_key", "drape_opacity", "exaggeration", "shading", "sol", "sol_from",
-                  "click_mode", "slip_limit_pct", "layer_opacities", "layer_visibility")
+    INHERITED = ("drape_key", "base_key", "drape_opacity", "exaggeration", "shading", "sol", "sol_from",
+                 "click_mode", "slip_limit_pct", "layer_opacities", "layer_visibility")
 
     def _client_connected(self, client: Any) -> None:
         """A new browser (``per_browser``): its own session, panel and scene nodes. Its nodes
         have the shared scene's names, so in that browser they take the shared ones' place."""
         t0 = time.perf_counter()
-        session = self._new_session(Session(client.scene, client.gui, client), self._binding.shared, self._INHERITED)
+        session = self.new_session(Session(client.scene, client.gui, client), self.binding.shared, self.INHERITED)
         self.sessions[client.client_id] = session
-        with self._binding.bound(session):
-            self._build_gui()
+        with self.binding.bound(session):
+            self.panel.build()
             self._send_scene()
             if self.lod:
-                self._watch_camera(client)
+                self.levels.watch_camera(client)
         self.timings["last_session_s"] = time.perf_counter() - t0
 
     #: Session attributes that are always a session's own (its panel and what it drew).
-    _OWN = ("gui", "nodes", "tile_nodes", "cover_nodes", "_vector_meshes", "_label_xyz", "_terrain_colors")
+    _OWN = ("gui", "nodes", "tile_nodes", "cover_nodes", "vector_meshes", "label_xyz", "last_colours")
 
-    def _new_session(self, session: Session, start_from: Session, names: tuple[str, ...]) -> Session:
+    def new_session(self, session: Session, start_from: Session, names: tuple[str, ...]) -> Session:
         """``session`` with ``start_from``'s values of ``names``, the rest fresh (empty or None)."""
         session.copy_state(start_from, names)
         fresh: tuple[tuple[str, Any], ...] = (("gui", Gui()), ("nodes", {}), ("tile_nodes", {}), ("cover_nodes", {}),
-                                              ("_vector_meshes", {}), ("_label_xyz", {}), ("waypoints", []),
+                                              ("vector_meshes", {}), ("label_xyz", {}), ("waypoints", []),
                                               ("measure_points", []), ("plan_ends", {}))
         for name, value in fresh:
             if name in self._OWN or name not in names:
@@ -262,7 +399,7 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
         if session is not None:
             self.latest.forget(f"{id(session)}:")
         if self.lod:
-            self._trim_tiles()
+            self.levels.trim_tiles()
         if self._janitor is not None:
             self._janitor.client_left()
 
@@ -274,7 +411,7 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
         """Stop the server (idempotent); the port is free when this returns."""
         server, self.server = self.server, None
         self._stopped.set()
-        self._stop_following()
+        self.follow_run.stop()
         if self._janitor is not None:
             self._janitor.stop()
         if server is not None:
@@ -323,12 +460,12 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
         shared scene, or with ``client`` (``per_browser``) that browser's own."""
         if self.server is None:
             raise RuntimeError(NOT_STARTED)
-        session = self._binding.current()
+        session = self.binding.current()
         if client is not None and self.per_browser:
             session = self.session_of(client)
-        with self._lock, self._binding.bound(session):
+        with self.lock, self.binding.bound(session):
             page = self._browser_scene_html(session) if session.client is not None else self.server.scene.as_html()
-            return _with_panel(page, self.static_panel_html())
+            return _with_panel(page, self.layers_view.static_panel_html())
 
     def _browser_scene_html(self, source: Session) -> str:
         """One browser's scene as HTML. viser serialises only the shared scene (``as_html`` is
@@ -346,14 +483,14 @@ class Viewer(FollowRun, Panel, PlannerTools, ClicksQueries, TimeRange, LayersLeg
             start.fov, start.near, start.far = camera.fov, camera.near, camera.far
             start.position, start.look_at, start.up = camera.position, camera.look_at, camera.up_direction
             state = tuple(n for n in session_attributes(type(self)) if n not in self._OWN)
-            copy = self._new_session(Session(server.scene, None, None), source, state)
-            with self._binding.bound(copy):
+            copy = self.new_session(Session(server.scene, None, None), source, state)
+            with self.binding.bound(copy):
                 self._send_scene(clicks=False)
                 if self.lod:
                     self.update_lod(np.asarray(camera.position, float))
-                self._draw_planner_nodes()
+                self.planner.draw_nodes()
                 if self.last_query is not None:
-                    self._mark(self.last_query["x"], self.last_query["y"])
+                    self.clicks.mark(self.last_query["x"], self.last_query["y"])
             return str(server.scene.as_html())
         finally:
             with contextlib.redirect_stdout(io.StringIO()):

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import html
 import math
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import shapely
@@ -16,51 +17,62 @@ import shapely
 from gisslip.errors import GisslipError
 from gisslip.slope import gradient_at
 
-from .core import ViewerCore
 from .drape import describe_value
 from .terrain import directional_slope_deg
 from .timeline import feature_times
 
+if TYPE_CHECKING:
+    from .core import ViewerState
+    from .layers_view import LayersView
+    from .lod import LevelOfDetail
+
 __all__ = ["ClicksQueries", "short_text"]
 
 
-class ClicksQueries(ViewerCore):
-    """Scene clicks, the query at a point and its panel (a Viewer part)."""
+class ClicksQueries:
+    """Scene clicks, the query at a point and its panel (a part of the viewer).
 
-    def _on_scene_click(self, event: Any) -> None:
-        hit = self.grid.intersect(event.ray_origin, event.ray_direction, self.exaggeration)
+    Given the viewer's state, the level of detail (a click's hit refined onto the finest tile
+    shown), the layers part (the features shown in the sol range) and what the other click
+    modes do (``actions``: the planner's, by mode).
+    """
+
+    def __init__(self, state: ViewerState, lod: LevelOfDetail, layers: LayersView,
+                 actions: Mapping[str, Callable[[float, float], Any]]) -> None:
+        self.state, self.lod, self.layers, self.actions = state, lod, layers, actions
+
+    def on_scene_click(self, event: Any) -> None:
+        """A click on the current session's scene: its ray's hit on the terrain, handled."""
+        st = self.state
+        hit = st.grid.intersect(event.ray_origin, event.ray_direction, st.exaggeration)
         if hit is None:
-            self.gui.info.content = "No terrain under the click."
+            st.gui.info.content = "No terrain under the click."
             return
-        hit = self.refine_hit(event.ray_origin, event.ray_direction, hit)
-        x, y = self.grid.to_scene(hit[0], hit[1])
+        hit = self.lod.refine_hit(event.ray_origin, event.ray_direction, hit)
+        x, y = st.grid.to_scene(hit[0], hit[1])
         self.handle_click(float(x), float(y))
 
     def handle_click(self, x: float, y: float) -> dict[str, Any] | None:
         """What a click at scene-CRS (x, y) does in the current click mode."""
-        actions = {"Add waypoint": self.add_waypoint, "Measure": self.add_measure_point,
-                   "Move nearest waypoint": self.move_nearest_waypoint,
-                   "Delete nearest waypoint": self.delete_nearest_waypoint,
-                   "Pick start": lambda a, b: self.pick_end("start", a, b),
-                   "Pick goal": lambda a, b: self.pick_end("goal", a, b)}
-        if self.click_mode in actions:
-            return actions[self.click_mode](x, y)
+        action = self.actions.get(self.state.click_mode)
+        if action is not None:
+            return action(x, y)
         q = self.query(x, y)
-        self.gui.info.content = self._query_markdown(q)
-        self._mark(x, y)
+        self.state.gui.info.content = self._query_markdown(q)
+        self.mark(x, y)
         self._footprint_plot(q)
         return q
 
-    def _mark(self, x: float, y: float) -> None:
-        lx, ly = self.grid.to_local(x, y)
-        z = float(self.surface.drape_z(np.array([x]), np.array([y]), 0.5)[0])
-        size = max(1.0, 2.0 * min(self.grid.cell))
-        old = self.nodes.pop("click:marker", None)
-        if old is not None:
-            old.remove()
-        self.nodes["click:marker"] = self.scene_api.add_point_cloud(
+    def mark(self, x: float, y: float) -> None:
+        """The click marker at scene-CRS (x, y) in the current session's scene."""
+        st = self.state
+        lx, ly = st.grid.to_local(x, y)
+        z = float(st.surface.drape_z(np.array([x]), np.array([y]), 0.5)[0])
+        size = max(1.0, 2.0 * min(st.grid.cell))
+        st.remove_node("click:marker")
+        st.nodes["click:marker"] = st.scene_api.add_point_cloud(
             "/click/marker", np.array([[lx, ly, z]], np.float32), np.array([[255, 0, 255]], np.uint8),
-            point_size=size, point_shape="diamond", precision="float32", scale=(1.0, 1.0, self.exaggeration))
+            point_size=size, point_shape="diamond", precision="float32", scale=(1.0, 1.0, st.exaggeration))
 
     def query(self, x: float, y: float) -> dict[str, Any]:
         """Everything the viewer knows at a scene-CRS point (what the click panel shows).
@@ -75,23 +87,41 @@ class ClicksQueries(ViewerCore):
             text), and with a model ``slip_mean_pct``, ``slip_std_pct``, ``p_exceed``,
             ``gates``; ``features`` (layer -> list of attribute dicts) under or near the point.
         """
+        st = self.state
+        q = self._terrain_at(x, y)
+        q["rasters"] = self._raster_values(np.array([[x, y]]))
+        ti_name = st.ti_name
+        q["ti"] = q["rasters"].get(ti_name, (float("nan"), ""))[0] if ti_name else float("nan")
+        if st.model is not None:
+            q.update(self._prediction(q["slope_along_deg"], q["ti"]))
+        q["features"] = self._features_at(x, y)
+        q["times"] = feature_times(q["features"])
+        st.last_query = q
+        return q
+
+    def _terrain_at(self, x: float, y: float) -> dict[str, Any]:
+        """Position, elevation, slope and aspect at (x, y), and the slope along the heading."""
         from gisslip.crs import to_lonlat
 
+        st = self.state
         q: dict[str, Any] = {"x": x, "y": y}
-        lon, lat = to_lonlat(np.array([x]), np.array([y]), self.scene.crs)
+        lon, lat = to_lonlat(np.array([x]), np.array([y]), st.scene.crs)
         q["lon"], q["lat"] = float(lon[0]), float(lat[0])
-        pt = np.array([[x, y]])
-        q["elevation_m"] = float(self.dtm.sample(pt)[0])
-        gx, gy = gradient_at(self.dtm, x, y)  # the risk map's own rover-scale plane fit
+        q["elevation_m"] = float(st.dtm.sample(np.array([[x, y]]))[0])
+        gx, gy = gradient_at(st.dtm, x, y)  # the risk map's own rover-scale plane fit
         q["slope_deg"] = float(np.degrees(np.arctan(math.hypot(gx, gy)))) if np.isfinite(gx) else float("nan")
         q["aspect_deg"] = float(np.degrees(np.arctan2(-gx, -gy)) % 360) if np.isfinite(gx) else float("nan")
-        q["heading_deg"] = self.heading_deg
-        q["slope_along_deg"] = float(directional_slope_deg(np.array(gx), np.array(gy), self.heading_deg))
+        q["heading_deg"] = st.heading_deg
+        q["slope_along_deg"] = float(directional_slope_deg(np.array(gx), np.array(gy), st.heading_deg))
+        return q
+
+    def _raster_values(self, pt: np.ndarray) -> dict[str, tuple[float, str]]:
+        """(value, text) of every raster drape at the point ``pt`` (an RGB drape: its bands as text)."""
         rasters: dict[str, tuple[float, str]] = {}
-        for key, d in self.drapes.items():
+        for key, d in self.state.drapes.items():
             if d.live or d.layer is None:
                 continue
-            layer = self.rasters[d.layer]
+            layer = self.state.rasters[d.layer]
             if d.band is None:  # RGB
                 vals = [float(layer.sample(pt, band=b)[0]) for b in range(1, layer.count + 1)]
                 rasters[key] = (float("nan"), "RGB " + ", ".join("-" if not np.isfinite(v) else f"{v:.0f}"
@@ -99,35 +129,39 @@ class ClicksQueries(ViewerCore):
                 continue
             v = float(layer.sample(pt, band=d.band)[0])
             rasters[key] = (v, describe_value(d.style, v, layer.units if layer.units not in ("class",) else ""))
-        q["rasters"] = rasters
-        ti = rasters.get(self.ti_name, (float("nan"), ""))[0] if self.ti_name else float("nan")
-        q["ti"] = ti
-        if self.model is not None:
-            try:
-                n_exp = int(getattr(self.model, "n_experts", 1))
-                ti_arg = np.array([ti]) if n_exp > 1 else None
-                mean, std = self.model.predict_dist(np.array([q["slope_along_deg"]]), ti_arg)
-                q["slip_mean_pct"], q["slip_std_pct"] = float(mean[0]), float(std[0])
-                q["p_exceed"] = float(self.model.prob_exceeds(self.slip_limit_pct, np.array([q["slope_along_deg"]]),
-                                                              ti_arg)[0])
-                q["gates"] = [float(g) for g in self.model.gate_probabilities(np.array([ti]) if n_exp > 1
-                                                                              else np.array([0.0]))[0]]
-            except (GisslipError, ValueError) as exc:  # a prediction the model refuses is shown as such
-                q["model_error"] = str(exc)
+        return rasters
+
+    def _prediction(self, slope_deg: float, ti: float) -> dict[str, Any]:
+        """The model's slip prediction, P(exceed) and gate probabilities at ``slope_deg`` and ``ti``."""
+        model = self.state.model
+        try:
+            n_exp = int(getattr(model, "n_experts", 1))
+            ti_arg = np.array([ti]) if n_exp > 1 else None
+            slope = np.array([slope_deg])
+            mean, std = model.predict_dist(slope, ti_arg)
+            return {"slip_mean_pct": float(mean[0]), "slip_std_pct": float(std[0]),
+                    "p_exceed": float(model.prob_exceeds(self.state.slip_limit_pct, slope, ti_arg)[0]),
+                    "gates": [float(g) for g in model.gate_probabilities(np.array([ti]) if n_exp > 1
+                                                                         else np.array([0.0]))[0]]}
+        except (GisslipError, ValueError) as exc:  # a prediction the model refuses is shown as such
+            return {"model_error": str(exc)}
+
+    def _features_at(self, x: float, y: float) -> dict[str, list[dict[str, Any]]]:
+        """The features of the shown vector layers under (x, y), else the nearest one within a few cells."""
+        st = self.state
         feats: dict[str, list[dict[str, Any]]] = {}
-        near = max(2.0, 3 * min(self.grid.cell))
-        for name in self.vectors:
-            if not self.layer_visibility.get(name, True):
+        near = max(2.0, 3 * min(st.grid.cell))
+        for name in st.vectors:
+            if not st.layer_visibility.get(name, True):
                 continue
-            frame = self._layer_frame(name)
+            frame = self.layers.frame(name)
             if len(frame) == 0:
                 continue
             geoms = np.asarray(frame.geometry.values, dtype=object)
-            p = shapely.Point(x, y)
             is_poly = np.isin(shapely.get_type_id(geoms), (3, 6))
             hit = np.flatnonzero(is_poly & shapely.contains_xy(geoms, x, y))
             if hit.size == 0:
-                d = shapely.distance(geoms, p)
+                d = shapely.distance(geoms, shapely.Point(x, y))
                 order = np.argsort(d)
                 hit = order[:1][d[order[:1]] <= near] if len(order) else order
             rows = []
@@ -136,10 +170,7 @@ class ClicksQueries(ViewerCore):
                 rows.append({k: row[k] for k in frame.columns if k != "geometry"})
             if rows:
                 feats[name] = rows
-        q["features"] = feats
-        q["times"] = feature_times(feats)
-        self.last_query = q
-        return q
+        return feats
 
     def _query_markdown(self, q: dict[str, Any]) -> str:
         def f(v: Any, fmt: str = ".2f") -> str:
@@ -152,12 +183,12 @@ class ClicksQueries(ViewerCore):
                  f"**slope** {f(q['slope_deg'], '.1f')} deg, facing {f(q['aspect_deg'], '.0f')} deg; "
                  f"along heading ({heading}) {f(q['slope_along_deg'], '.1f')} deg  "]
         for key, (_, text) in q["rasters"].items():
-            if key == self.dtm_name:
+            if key == self.state.dtm_name:
                 continue
             lines.append(f"**{html.escape(key)}** {html.escape(text)}  ")
         if "slip_mean_pct" in q:
             lines.append(f"**predicted slip** {q['slip_mean_pct']:.1f} +/- {q['slip_std_pct']:.1f} %  ")
-            lines.append(f"**P(slip > {self.slip_limit_pct:g} %)** {q['p_exceed']:.2f}  ")
+            lines.append(f"**P(slip > {self.state.slip_limit_pct:g} %)** {q['p_exceed']:.2f}  ")
             lines.append("**gate probabilities** " + ", ".join(f"expert {k}: {g:.2f}" for k, g in enumerate(q["gates"]))
                          + "  ")
         elif "model_error" in q:
@@ -175,15 +206,16 @@ class ClicksQueries(ViewerCore):
 
     def _footprint_plot(self, q: dict[str, Any]) -> None:
         """Show the TI fit plot of a clicked polygon feature that has a series in a table layer."""
+        st = self.state
         for name, rows in q["features"].items():
-            layer = self.vectors[name]
+            layer = st.vectors[name]
             idc = layer.id_column
             if not idc or not rows or idc not in rows[0]:
                 continue
             types = set(layer.data.geometry.geom_type.dropna().unique())
             if not types & {"Polygon", "MultiPolygon"}:
                 continue
-            for tname, table in self.tables.items():
+            for tname, table in st.tables.items():
                 if idc not in table.data.columns:
                     continue
                 fid = rows[0][idc]
@@ -192,15 +224,14 @@ class ClicksQueries(ViewerCore):
                     continue
                 from .plots import footprint_fit_image
 
-                self.gui.plot.visible = True
+                st.gui.plot.visible = True
                 img, kind = footprint_fit_image(rows[0], series, lat_deg=q["lat"], elevation_m=q["elevation_m"])
-                self.gui.plot.image = img
-                self.gui.plot.label = f"{name} {fid}: TI fit ({kind})"
+                st.gui.plot.image = img
+                st.gui.plot.label = f"{name} {fid}: TI fit ({kind})"
                 q["plot"] = {"layer": name, "id": fid, "table": tname, "kind": kind, "shape": img.shape}
                 return
-        self.gui.plot.visible = False
+        st.gui.plot.visible = False
 
-    # ------------------------------------------------------------------ path and route risk
 
 def short_text(v: Any) -> str:
     """A value as at most 24 characters of panel text."""

@@ -1,6 +1,6 @@
 """What every part of the viewer shares: its state, set in one place, and the session it works for.
 
-:class:`ViewerCore` is the base of the viewer's parts (``terrain_view``, ``layers_view``,
+:class:`ViewerState` is the base of the viewer's parts (``terrain_view``, ``layers_view``,
 ``clicks``, ``planner``, ``timeline``, ``lod``, ``panel``), which :class:`gisslip.viewer.Viewer`
 joins. Its ``__init__`` sets every attribute any part uses; what exists only once the
 viewer has started (the DTM, the terrain grid, its mesh) is reached through properties that
@@ -26,6 +26,7 @@ from .colours import TerrainPalette
 from .drape import NO_DATA_RGB, Drape
 from .glb import ColouredMesh
 from .session import PerSession, Session, SessionBinding
+from .surface import DtmSurface
 from .terrain import TerrainGrid
 
 if TYPE_CHECKING:
@@ -33,7 +34,7 @@ if TYPE_CHECKING:
     from .tile_cache import TileCache
     from .tiles import TilePyramid
 
-__all__ = ["ViewerCore", "Gui", "Latest", "NONE_DRAPE", "GREY_BASE", "NOT_STARTED"]
+__all__ = ["ViewerState", "Gui", "Latest", "NONE_DRAPE", "GREY_BASE", "NOT_STARTED"]
 
 NONE_DRAPE = "none (relief only)"
 GREY_BASE = "grey relief"
@@ -116,7 +117,7 @@ class Gui:
     run_notice: Any
 
 
-class ViewerCore:
+class ViewerState:
     """The viewer's state (see the module doc); parts add behaviour, never new attributes."""
 
     # ---- per session (a browser's own; the shared session for the API and a shared GUI)
@@ -145,9 +146,9 @@ class ViewerCore:
         slip_limit_pct: float
         layer_opacities: dict[str, float]
         layer_visibility: dict[str, bool]
-        _vector_meshes: dict[str, tuple[ColouredMesh, np.ndarray]]
-        _label_xyz: dict[str, tuple[float, float, float]]
-        _terrain_colors: np.ndarray | None
+        vector_meshes: dict[str, tuple[ColouredMesh, np.ndarray]]
+        label_xyz: dict[str, tuple[float, float, float]]
+        last_colours: np.ndarray | None
     else:
         gui = PerSession()
         nodes = PerSession()
@@ -173,14 +174,15 @@ class ViewerCore:
         slip_limit_pct = PerSession()
         layer_opacities = PerSession()
         layer_visibility = PerSession()
-        _vector_meshes = PerSession()
-        _label_xyz = PerSession()
-        _terrain_colors = PerSession()
+        vector_meshes = PerSession()
+        label_xyz = PerSession()
+        last_colours = PerSession()
 
     def __init__(self, scene: Any, *, host: str, port: int, triangle_budget: int, slip_limit_pct: float,
                  per_browser: bool, lod: bool | None, tile_cache: str | os.PathLike[str] | None,
                  lod_tiles: int) -> None:
-        self._binding = SessionBinding(Session())
+        #: Which session the running thread works for (:class:`~gisslip.viewer.session.SessionBinding`).
+        self.binding = SessionBinding(Session())
         self.per_browser = bool(per_browser)
         #: client id -> that browser's :class:`~gisslip.viewer.session.Session` (``per_browser``).
         self.sessions: dict[int, Session] = {}
@@ -190,20 +192,31 @@ class ViewerCore:
         self.timings: dict[str, float] = {}
         self.notes: list[str] = []
         self.latest = Latest()
-        self._lock = threading.RLock()
+        #: Held while the terrain's colours, the drapes or the layers change (re-entrant).
+        self.lock = threading.RLock()
         self._stopped = threading.Event()
-        # the run and the models (set by the viewer from its arguments)
+        self._init_models()
+        self._init_layers()
+        self._init_terrain()
+        # level of detail
+        self.lod_asked = lod
+        self.lod = False
+        self._init_tiles(tile_cache, lod_tiles)
+        self._init_shared_session(slip_limit_pct)
+
+    def _init_models(self) -> None:
+        """The run and the models (set by the viewer from its arguments) and the live risk."""
         self.run: Any = None
         self.models: dict[str, Any] = {}
         self.model: Any = None
         self.model_name: str | None = None
-        self._default_model: str | None = None
-        # the run followed (``follow``): what is shown of it, and the poller of its run.json
-        self._follow: Any = None
-        self._follower: Any = None
+        #: The model the run names as its default (it wins ties when a model is paired with a TI raster).
+        self.default_model: str | None = None
         self.live: LiveRisk | None = None
         self.heading_deg: float | None = None
-        # layers (found by the terrain part when the viewer starts)
+
+    def _init_layers(self) -> None:
+        """The layers (found by the terrain part when the viewer starts) and their drapes."""
         self.dtm_name = ""
         self._dtm: RasterLayer | None = None
         self.rasters: dict[str, RasterLayer] = {}
@@ -213,21 +226,23 @@ class ViewerCore:
         self.ti_names: list[str] = []
         self.drapes: dict[str, Drape] = {}
         self.sol_range: tuple[int, int] | None = None
-        # terrain (built when the viewer starts)
+
+    def _init_terrain(self) -> None:
+        """The terrain (built when the viewer starts: :meth:`use_terrain`)."""
         self._grid: TerrainGrid | None = None
         self._mesh: ColouredMesh | None = None
         self.vertex_xy = np.zeros((0, 2))
-        self._faces = np.zeros((0, 3), np.uint32)
-        self._gradient: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
-        self._shade = np.zeros(0, np.uint32)
-        self._palette = TerrainPalette(NO_DATA_RGB)
+        #: The single mesh's triangles (vertex indices) and the relief shade and gradient at its vertices.
+        self.faces = np.zeros((0, 3), np.uint32)
+        self.gradient: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
+        self.shade = np.zeros(0, np.uint32)
+        self.palette = TerrainPalette(NO_DATA_RGB)
         self.scale_bar_m = 0.0
-        self._overlay_z = 0.0
-        # level of detail
-        self._lod_asked = lod
-        self.lod = False
-        self._init_tiles(tile_cache, lod_tiles)
-        # the shared session's view state (a browser's session starts from these)
+        #: Height of the north arrow and scale bar above the local origin (before exaggeration).
+        self.overlay_z = 0.0
+
+    def _init_shared_session(self, slip_limit_pct: float) -> None:
+        """The shared session's view state (a browser's session starts from these)."""
         self.gui = Gui()
         self.nodes = {}
         self.tile_nodes = {}
@@ -249,9 +264,9 @@ class ViewerCore:
         self.path_error = None
         self.layer_opacities = {}
         self.layer_visibility = {}
-        self._vector_meshes = {}
-        self._label_xyz = {}  # label node -> its position without exaggeration
-        self._terrain_colors = None
+        self.vector_meshes = {}
+        self.label_xyz = {}  # label node -> its position without exaggeration
+        self.last_colours = None
 
     def _init_server(self, host: str, port: int) -> None:
         """The server's state (started by the viewer's ``start``)."""
@@ -297,26 +312,52 @@ class ViewerCore:
             raise RuntimeError(NOT_STARTED)
         return self._mesh
 
+    def use_layers(self, dtm_name: str, rasters: dict[str, RasterLayer], vectors: dict[str, VectorLayer],
+                   tables: dict[str, Any], ti_names: list[str]) -> None:
+        """The scene's layers by kind, ``dtm_name`` the raster the terrain is built from."""
+        self.dtm_name, self._dtm = dtm_name, rasters[dtm_name]
+        self.rasters, self.vectors, self.tables = rasters, vectors, tables
+        self.ti_names = ti_names
+        self.ti_name = ti_names[0] if ti_names else None
+
+    def use_terrain(self, grid: TerrainGrid, mesh: ColouredMesh, faces: np.ndarray,
+                    gradient: tuple[np.ndarray, np.ndarray], shade: np.ndarray) -> None:
+        """The terrain built from the DTM: its grid, single mesh, triangles, gradient and relief shade."""
+        self._grid, self._mesh = grid, mesh
+        self.vertex_xy = grid.vertex_xy()
+        self.faces, self.gradient, self.shade = faces, gradient, shade
+
+    @property
+    def tiles(self) -> TileCache:
+        """The prepared tiles (level of detail only)."""
+        if self.prepared_tiles is None:
+            raise RuntimeError("no tile pyramid: the level of detail is off" if self.server else NOT_STARTED)
+        return self.prepared_tiles
+
     @property
     def pyramid(self) -> TilePyramid:
         """The DTM's tile pyramid (level of detail only)."""
-        if self.prepared_tiles is None:
-            raise RuntimeError("no tile pyramid: the level of detail is off" if self.server else NOT_STARTED)
-        pyramid: TilePyramid = self.prepared_tiles.pyramid
+        pyramid: TilePyramid = self.tiles.pyramid
         return pyramid
+
+    @property
+    def surface(self) -> TerrainGrid | DtmSurface:
+        """What layers and paths are draped on: the overview grid, or with ``lod`` the
+        full-resolution heights (:class:`~gisslip.viewer.surface.DtmSurface`)."""
+        return DtmSurface(self.grid, self.dtm) if self.lod else self.grid
 
     # ------------------------------------------------------------------ sessions
     @property
     def scene_api(self) -> Any:
         """Where the current session draws: its client's scene, or the shared one."""
-        session = self._binding.current()
+        session = self.binding.current()
         return session.scene if session.scene is not None else self.server.scene
 
     @property
     def job_key(self) -> str:
         """Prefix of the current session's latest-only job keys (one browser's slider drags
         never cancel another's)."""
-        return f"{id(self._binding.current())}:"
+        return f"{id(self.binding.current())}:"
 
     def set_and_run(self, attr: str, value: Any, then: Callable[[], Any]) -> None:
         """Set ``attr`` (in the current session), then run ``then`` if no newer request of this
@@ -333,53 +374,3 @@ class ViewerCore:
         old = self.nodes.pop(key, None)
         if old is not None:
             old.remove()
-
-    # ------------------------------------------------------------------ what one part asks of another
-    if TYPE_CHECKING:
-        def recolour(self) -> float: ...
-        def terrain_colors(self, tile: Any = None) -> np.ndarray: ...
-        def _update_legend(self) -> None: ...
-        def _draw_vector(self, name: str) -> None: ...
-        def _draw_path(self) -> None: ...
-        def _layer_frame(self, name: str) -> Any: ...
-        def _classes_layer(self) -> Any: ...
-        def route_summary(self) -> dict[str, Any] | None: ...
-        def refine_hit(self, origin: Any, direction: Any, hit: np.ndarray) -> np.ndarray: ...
-        def update_lod(self, camera_position: Any, max_tiles: int | None = None) -> dict[str, Any]: ...
-        def _open_pyramid(self) -> TerrainGrid: ...
-        def _recolour_tiles(self) -> float: ...
-        def _trim_tiles(self) -> None: ...
-        def _watch_camera(self, client: Any) -> None: ...
-        def _view_3d(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]: ...
-        def set_view(self, view: str, client: Any = None) -> None: ...
-        def set_model(self, name: str | None = None, ti_name: str | None = None) -> None: ...
-        def set_slip_limit(self, limit_pct: float) -> float: ...
-        def set_sol(self, sol: int) -> None: ...
-        def set_sol_range(self, lo: int | None, hi: int | None) -> None: ...
-        def set_layer_visible(self, name: str, visible: bool) -> None: ...
-        def set_layer_opacity(self, name: str, opacity: float) -> None: ...
-        def _heading_changed(self) -> None: ...
-        def _apply_exaggeration(self) -> None: ...
-        def _legend(self) -> str: ...
-        def _vector_legends(self) -> str: ...
-        def _mesh_info(self) -> str: ...
-        def _model_info(self) -> str: ...
-        def _download_html(self, client: Any) -> None: ...
-        def _build_run_gui(self, gui: Any) -> None: ...
-        def _pair_model_and_ti(self) -> tuple[str, str | None]: ...
-        def _use_model(self, name: str, ti_name: str | None) -> None: ...
-        def _sol_range(self) -> tuple[int, int] | None: ...
-        def _on_scene_click(self, event: Any) -> None: ...
-        def _on_upload(self, event: Any) -> None: ...
-        def clear_measure(self) -> None: ...
-        def add_waypoint(self, x: float, y: float) -> None: ...
-        def add_measure_point(self, x: float, y: float) -> dict[str, Any] | None: ...
-        def move_nearest_waypoint(self, x: float, y: float) -> None: ...
-        def delete_nearest_waypoint(self, x: float, y: float) -> None: ...
-        def pick_end(self, which: str, x: float, y: float) -> None: ...
-        def clear_path(self) -> None: ...
-        def download_path(self, client: Any, fmt: str = "GeoJSON") -> tuple[str, bytes] | None: ...
-        def least_risk(self) -> dict[str, Any] | None: ...
-        def use_least_risk(self) -> None: ...
-        @property
-        def surface(self) -> Any: ...

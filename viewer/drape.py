@@ -21,7 +21,7 @@ from gisslip.layer import Category, Style
 from gisslip.layer_raster import RasterLayer
 
 __all__ = ["Drape", "raster_drapes", "grid_values", "legend_html", "band_style", "TI_UNITS", "LIVE_SLIP", "LIVE_STD",
-           "LIVE_PEXC", "LIVE_DRAPES"]
+           "LIVE_PEXC", "LIVE_DRAPES", "SLIP_STYLE", "STD_STYLE", "pexc_style"]
 
 #: Units of thermal inertia in gisslip (DESIGN.md conventions); a raster in these units is a TI source.
 TI_UNITS = "J m-2 K-1 s-1/2"
@@ -30,10 +30,22 @@ LIVE_SLIP = "model: expected slip (live)"
 LIVE_STD = "model: slip std (live)"
 LIVE_PEXC = "model: P(slip > limit) (live)"
 LIVE_DRAPES = (LIVE_PEXC, LIVE_SLIP, LIVE_STD)
+#: Styles of the live expected slip and its standard deviation.
+SLIP_STYLE = Style(label="Expected slip (%)", colormap="inferno", vmin=0.0, vmax=100.0)
+STD_STYLE = Style(label="Slip std (%)", colormap="viridis", vmin=0.0, vmax=40.0)
 #: Colour of terrain with no drape value (nodata, or outside the draped raster), sRGB.
 NO_DATA_RGB = (150, 150, 150)
 _AUTO_CATEGORY_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
                           "#7f7f7f", "#bcbd22", "#17becf", "#aec7e8", "#ffbb78")
+
+
+def pexc_style(limit: float) -> Style:
+    """The style of the live P(slip > limit) drape.
+
+    >>> pexc_style(25).label
+    'P(slip > 25 %)'
+    """
+    return Style(label=f"P(slip > {limit:g} %)", colormap="RdYlGn_r", vmin=0.0, vmax=1.0)
 
 
 @dataclasses.dataclass

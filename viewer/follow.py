@@ -27,7 +27,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -36,9 +36,17 @@ from gisslip.layer import LayerKind
 from gisslip.layer_raster import RasterLayer
 from gisslip.layer_vector import VectorLayer
 
-from .core import GREY_BASE, NONE_DRAPE, ViewerCore
+from .core import GREY_BASE, NONE_DRAPE
 from .drape import TI_UNITS, Drape, raster_drapes
 from .slip_change import slip_change_drapes
+from .timeline import TIME_COLUMN, sol_range
+
+if TYPE_CHECKING:
+    from .core import ViewerState
+    from .layers_view import LayersView
+    from .legends import Legends
+    from .planner import PlannerTools
+    from .terrain_view import TerrainView
 
 __all__ = ["FollowRun", "RunPoller", "RunState", "load_run_state", "latest_summary", "read_generation",
            "POLL_S", "LOGGER"]
@@ -296,54 +304,71 @@ def load_run_state(shown: ShownRun, generation: int, index: dict[str, Any], *, l
         kept_slip=kept, seconds=time.perf_counter() - t0)
 
 
-class FollowRun(ViewerCore):
-    """The run followed: polled, loaded off the lock, swapped in, each session refreshed (a Viewer part)."""
+class FollowRun:
+    """The run followed: polled, loaded off the lock, swapped in, each session refreshed (a part
+    of the viewer).
 
-    def _start_following(self, interval_s: float = POLL_S) -> None:
+    Given the viewer's state and the parts a new generation refreshes: the terrain (models and
+    colours), the layers, the legends and the planner (the drawn path's risk). ``scene_root``
+    is the scene's folder, ``run_layer_names`` the layers the run added to it (None: the run,
+    if any, is not followed).
+    """
+
+    def __init__(self, state: ViewerState, *, terrain: TerrainView, layers: LayersView, legends: Legends,
+                 planner: PlannerTools, scene_root: Path | None, run_layer_names: set[str] | None) -> None:
+        self.state, self.terrain, self.layers, self.legends, self.planner = state, terrain, layers, legends, planner
+        #: What the viewer shows of its run (None: it follows none).
+        self.shown: ShownRun | None = None
+        #: The poller of the run's ``run.json`` (while the viewer serves).
+        self.poller: RunPoller | None = None
+        if state.run is not None and run_layer_names is not None:
+            self.shown = self._shown_at_start(state.run, scene_root, run_layer_names)
+
+    def start(self, interval_s: float = POLL_S) -> None:
         """Start polling the run folder (a viewer with a run; called by ``start``)."""
-        if self.run is None or self._follow is None:
+        if self.shown is None:
             return
-        self._follower = RunPoller(self._follow.run_dir, self._follow.generation, self._on_generation,
-                                   on_error=self._follow_failed, interval_s=interval_s).start()
+        self.poller = RunPoller(self.shown.run_dir, self.shown.generation, self._on_generation,
+                                on_error=self._follow_failed, interval_s=interval_s).start()
 
-    def _stop_following(self) -> None:
-        if self._follower is not None:
-            self._follower.stop()
-            self._follower = None
+    def stop(self) -> None:
+        """Stop polling (idempotent)."""
+        if self.poller is not None:
+            self.poller.stop()
+            self.poller = None
 
-    def _init_follow(self, scene_root: Path | None, run_layer_names: set[str]) -> None:
+    def _shown_at_start(self, run: Any, scene_root: Path | None, run_layer_names: set[str]) -> ShownRun:
         """What the viewer shows of its run at start (generation, summary, scene layers)."""
-        if self.run is None:
-            return
         from gisslip.run import read_index
 
-        index = self.run.index
+        scene = self.state.scene
+        index = run.index
         try:
-            index = read_index(self.run.root)
+            index = read_index(run.root)
         except GisslipError:  # the index read by Run.open stands
             pass
-        self._follow = ShownRun(run_dir=Path(self.run.root), scene_root=scene_root,
-                                scene_layers=tuple(n for n in self.scene.layers if n not in run_layer_names),
-                                crs=self.scene.crs, name=self.scene.name, generation=read_generation(index),
-                                complete=read_generation(index),
-                                summary=latest_summary(Path(self.run.root), index))
-        self._follow.model_signatures = {n: _file_signature(p) for n, p in self.run.models.items()}
-        run_dir = self._follow.run_dir
-        for name, layer in self.scene.layers.items():
+        shown = ShownRun(run_dir=Path(run.root), scene_root=scene_root,
+                         scene_layers=tuple(n for n in scene.layers if n not in run_layer_names),
+                         crs=scene.crs, name=scene.name, generation=read_generation(index),
+                         complete=read_generation(index), summary=latest_summary(Path(run.root), index))
+        shown.model_signatures = {n: _file_signature(p) for n, p in run.models.items()}
+        run_dir = shown.run_dir
+        for name, layer in scene.layers.items():
             entry = index.get("layers", {}).get(name) if name in run_layer_names else None
-            self._follow.signatures[name] = ((entry["plugin"], str(run_dir / entry["path"]),
-                                              _file_signature(run_dir / entry["path"]))
-                                             if isinstance(entry, dict) and "path" in entry and "plugin" in entry
-                                             else layer_signature(layer))
+            shown.signatures[name] = ((entry["plugin"], str(run_dir / entry["path"]),
+                                       _file_signature(run_dir / entry["path"]))
+                                      if isinstance(entry, dict) and "path" in entry and "plugin" in entry
+                                      else layer_signature(layer))
+        return shown
 
     @property
     def run_generation(self) -> int | None:
         """The run generation every session shows (None: the viewer follows no run)."""
-        return self._follow.complete if self._follow is not None else None
+        return self.shown.complete if self.shown is not None else None
 
     def _follow_failed(self, message: str) -> None:
-        if self._follow is not None:
-            self._follow.error = message
+        if self.shown is not None:
+            self.shown.error = message
         logging.getLogger(LOGGER).warning("viewer: %s", message)
 
     def _on_generation(self, generation: int, index: dict[str, Any]) -> None:
@@ -355,22 +380,23 @@ class FollowRun(ViewerCore):
         was shown. On failure the old generation stays (one log line, and the run notice says so)."""
         from gisslip.run import read_index
 
-        shown = self._follow
+        st = self.state
+        shown = self.shown
         if shown is None:
             raise GisslipError("the viewer follows no run (it was started without one)")
         try:
             index = index if index is not None else read_index(shown.run_dir)
             generation = generation if generation is not None else read_generation(index)
-            state = load_run_state(shown, generation, index, layers=dict(self.scene.layers),
-                                         drapes=self.drapes, models=self.models, xy=self.vertex_xy,
-                                         cell=min(self.grid.cell), dtm_name=self.dtm_name)
+            state = load_run_state(shown, generation, index, layers=dict(st.scene.layers),
+                                         drapes=st.drapes, models=st.models, xy=st.vertex_xy,
+                                         cell=min(st.grid.cell), dtm_name=st.dtm_name)
         except Exception as exc:  # noqa: BLE001 - whatever the new generation's fault, the old one stays served
             self._follow_failed(f"run update {generation} not loaded, still showing update {shown.generation}: "
                                 f"{type(exc).__name__}: {exc}")
             self._refresh_notices()
             return False
         box: list[bool] = []
-        self.latest("run-update", lambda: box.append(self._show_run_state(state)))
+        st.latest("run-update", lambda: box.append(self._show_run_state(state)))
         if box:
             from .server import release_freed_memory
 
@@ -381,39 +407,40 @@ class FollowRun(ViewerCore):
 
     def _show_run_state(self, state: RunState) -> bool:
         """Swap ``state`` in, then refresh every session (its camera, panel and paths kept)."""
-        shown = self._follow
+        st = self.state
+        shown = self.shown
         assert shown is not None
-        with self._lock:
-            old_range = self.sol_range
-            live = {k: d for k, d in self.drapes.items() if d.live}
-            ti_changed = self.ti_name is not None and self.ti_name in state.changed
-            self.scene, self.run, self.models = state.scene, state.run, state.models
-            self.rasters, self.vectors, self.tables = state.rasters, state.vectors, state.tables
-            self.ti_names = [n for n, lyr in self.rasters.items() if lyr.units == TI_UNITS and lyr.count == 1]
-            self.drapes = dict(state.drapes)
-            if self.prepared_tiles is not None:
-                self.prepared_tiles.clear()  # their drapes are the old layers'
-            if self.model_name is not None and self.model_name in self.models and not ti_changed \
-                    and f"model:{self.model_name}" not in state.changed:
-                self.drapes.update(live)
-            elif self.models:
-                name = self.model_name if self.model_name in self.models else None
+        with st.lock:
+            old_range = st.sol_range
+            live = {k: d for k, d in st.drapes.items() if d.live}
+            ti_changed = st.ti_name is not None and st.ti_name in state.changed
+            st.scene, st.run, st.models = state.scene, state.run, state.models
+            st.rasters, st.vectors, st.tables = state.rasters, state.vectors, state.tables
+            st.ti_names = [n for n, lyr in st.rasters.items() if lyr.units == TI_UNITS and lyr.count == 1]
+            st.drapes = dict(state.drapes)
+            if st.prepared_tiles is not None:
+                st.prepared_tiles.clear()  # their drapes are the old layers'
+            if st.model_name is not None and st.model_name in st.models and not ti_changed \
+                    and f"model:{st.model_name}" not in state.changed:
+                st.drapes.update(live)
+            elif st.models:
+                name = st.model_name if st.model_name in st.models else None
                 if name is None:
-                    name, ti = self._pair_model_and_ti()
+                    name, ti = self.terrain.pair_model_and_ti()
                 else:
-                    ti = self.ti_name if self.ti_name in self.ti_names else next(iter(self.ti_names), None)
-                self._use_model(name, ti)
-            self.sol_range = self._sol_range()
+                    ti = st.ti_name if st.ti_name in st.ti_names else next(iter(st.ti_names), None)
+                self.terrain.use_model(name, ti)
+            st.sol_range = sol_range(st.vectors)
             shown.generation, shown.summary, shown.error = state.generation, state.summary, ""
             shown.time = datetime.datetime.now(datetime.timezone.utc).strftime("%H:%M:%S UTC")
             shown.signatures, shown.model_signatures = state.signatures, state.model_signatures
             shown.kept_slip = state.kept_slip
         # the shared scene first: viser sends its nodes to every browser, so each browser's own
         # nodes of the same names are drawn again after it (and at least those the shared one drew)
-        with self._binding.bound(self._binding.shared):
+        with st.binding.bound(st.binding.shared):
             drawn = self._refresh_session(state, old_range, set())
-        for session in list(self.sessions.values()):
-            with self._binding.bound(session):
+        for session in list(st.sessions.values()):
+            with st.binding.bound(session):
                 self._refresh_session(state, old_range, drawn)
         shown.complete = state.generation
         return True
@@ -423,91 +450,89 @@ class FollowRun(ViewerCore):
         sol range following the newest sol when it showed the newest, the vector layers that
         changed (and ``also``) drawn again, its panel's menus and ranges updated, its path's
         risk recomputed. Returns the names of the layers drawn."""
-        if self.drape_key != NONE_DRAPE and self.drape_key not in self.drapes:
-            others = [d.key for d in self.drapes.values() if d.layer not in (None, self.dtm_name)]
-            self.drape_key = others[0] if others else self.dtm_name
-        if self.base_key != GREY_BASE and self.base_key not in self.drapes:
-            self.base_key = GREY_BASE
+        st = self.state
+        if st.drape_key != NONE_DRAPE and st.drape_key not in st.drapes:
+            others = [d.key for d in st.drapes.values() if d.layer not in (None, st.dtm_name)]
+            st.drape_key = others[0] if others else st.dtm_name
+        if st.base_key != GREY_BASE and st.base_key not in st.drapes:
+            st.base_key = GREY_BASE
         sols_moved = self._follow_sol_range(old_range)
         drawn: set[str] = set()
-        if self.server is not None:
+        if st.server is not None:
             drawn = self._redraw_layers(state, sols_moved, also)
-            self.recolour()
+            self.terrain.recolour()
         self._refresh_panel()
-        if self.last_route is not None and len(self.waypoints) >= 2 and hasattr(self.gui, "route"):
-            self.route_summary()  # the drawn path's risk with the new model and maps
+        if st.last_route is not None and len(st.waypoints) >= 2 and hasattr(st.gui, "route"):
+            self.planner.route_summary()  # the drawn path's risk with the new model and maps
         self._notify()
         return drawn
 
     def _follow_sol_range(self, old_range: tuple[int, int] | None) -> bool:
         """Move the session's sol range with the run's: an end at the old first or last sol
         follows it; returns whether the range shown changed."""
-        new = self.sol_range
-        before = (self.sol_from, self.sol)
+        st = self.state
+        new = st.sol_range
+        before = (st.sol_from, st.sol)
         if new is None:
-            self.sol_from = self.sol = None
-        elif old_range is None or self.sol is None or self.sol_from is None:
-            self.sol_from, self.sol = new
+            st.sol_from = st.sol = None
+        elif old_range is None or st.sol is None or st.sol_from is None:
+            st.sol_from, st.sol = new
         else:
-            lo = new[0] if self.sol_from == old_range[0] else int(np.clip(self.sol_from, *new))
-            hi = new[1] if self.sol == old_range[1] else int(np.clip(self.sol, *new))
-            self.sol_from, self.sol = lo, max(lo, hi)
-        return (self.sol_from, self.sol) != before
+            lo = new[0] if st.sol_from == old_range[0] else int(np.clip(st.sol_from, *new))
+            hi = new[1] if st.sol == old_range[1] else int(np.clip(st.sol, *new))
+            st.sol_from, st.sol = lo, max(lo, hi)
+        return (st.sol_from, st.sol) != before
 
     def _redraw_layers(self, state: RunState, sols_moved: bool, also: set[str]) -> set[str]:
         """Draw the vector layers that changed (or whose shown sols did, or named in ``also``),
         drop those gone; returns the names drawn."""
-        from .timeline import TIME_COLUMN
-
-        scene = self.scene_api
+        st = self.state
         drawn: set[str] = set()
-        for key in [k for k in self.nodes if k.startswith("layer:") and k[6:] not in self.vectors]:
+        for key in [k for k in st.nodes if k.startswith("layer:") and k[6:] not in st.vectors]:
             name = key[6:]
-            for part in [k for k in self.nodes if k == key or k.startswith(f"{name}:")]:
-                self.remove_node(part)
-        for name, layer in self.vectors.items():
-            new = f"layer:{name}" not in self.nodes
+            for part in [k for k in st.nodes if k == key or k.startswith(f"{name}:")]:
+                st.remove_node(part)
+        for name, layer in st.vectors.items():
+            new = f"layer:{name}" not in st.nodes
             if new:
-                self.layer_visibility.setdefault(name, True)
-                self.layer_opacities.setdefault(name, float(layer.style.opacity))
-                self.nodes[f"layer:{name}"] = scene.add_frame(f"/layers/{name}", show_axes=False,
-                                                              visible=self.layer_visibility[name])
+                self.layers.add_layer_frame(name, layer)
             if new or name in state.changed or name in also or (sols_moved and TIME_COLUMN in layer.data.columns):
-                self._draw_vector(name)
+                self.layers.draw_vector(name)
                 drawn.add(name)
         return drawn
 
     def _refresh_panel(self) -> None:
         """The session's panel with the new menus, ranges, legends and notice (values kept)."""
-        g = self.gui
+        st = self.state
+        g = st.gui
         if not hasattr(g, "drape"):
             return
-        _set_options(g.drape, [NONE_DRAPE, *self.drapes], self.drape_key)
-        _set_options(g.base, [GREY_BASE, *[k for k, d in self.drapes.items() if not d.live]], self.base_key)
-        g.legend.content = self._legend()
-        g.layer_legends.content = self._vector_legends()
-        if hasattr(g, "model") and self.models:
-            _set_options(g.model, list(self.models), self.model_name)
-            if hasattr(g, "ti_source") and self.ti_names:
-                _set_options(g.ti_source, self.ti_names, self.ti_name)
-        if g.sol is not None and self.sol_range is not None:
-            lo, hi = self.sol_range
-            for slider, value in ((g.sol_from, self.sol_from), (g.sol, self.sol)):
+        _set_options(g.drape, [NONE_DRAPE, *st.drapes], st.drape_key)
+        _set_options(g.base, [GREY_BASE, *[k for k, d in st.drapes.items() if not d.live]], st.base_key)
+        g.legend.content = self.legends.legend()
+        g.layer_legends.content = self.legends.vector_legends()
+        if hasattr(g, "model") and st.models:
+            _set_options(g.model, list(st.models), st.model_name)
+            if hasattr(g, "ti_source") and st.ti_names:
+                _set_options(g.ti_source, st.ti_names, st.ti_name)
+        if g.sol is not None and st.sol_range is not None:
+            lo, hi = st.sol_range
+            for slider, value in ((g.sol_from, st.sol_from), (g.sol, st.sol)):
                 slider.min, slider.max = lo, max(hi, lo + 1)
                 if slider.value != value:
                     slider.value = value
-        g.model_info.content = self._model_info()
+        g.model_info.content = self.legends.model_info()
         self._refresh_notices()
 
     def _refresh_notices(self) -> None:
-        for session in [self._binding.shared, *self.sessions.values()]:
+        for session in [self.state.binding.shared, *self.state.sessions.values()]:
             gui = getattr(session, "gui", None)
             if gui is not None and hasattr(gui, "run_notice"):
-                gui.run_notice.content = self._run_notice()
+                gui.run_notice.content = self.run_notice()
 
-    def _run_notice(self) -> str:
+    def run_notice(self) -> str:
         """The panel's line on the run: the update shown and what it changed (or why not the newest)."""
-        shown = self._follow
+        shown = self.shown
         if shown is None:
             return ""
         when = f" at {shown.time}" if shown.time else ""
@@ -516,21 +541,22 @@ class FollowRun(ViewerCore):
             text += f"\n\n*Not shown:* {shown.error}"
         return text
 
-    def _build_run_gui(self, gui: Any) -> None:
+    def build_run_gui(self, gui: Any) -> None:
         """The run notice at the top of the panel (a viewer with a run)."""
-        if self._follow is not None:
-            self.gui.run_notice = gui.add_markdown(self._run_notice())
+        if self.shown is not None:
+            self.state.gui.run_notice = gui.add_markdown(self.run_notice())
 
     def _notify(self) -> None:
         """A notification in the current session's browser (or every browser of a shared GUI)."""
-        shown = self._follow
-        session = self._binding.current()
-        if shown is None or self.server is None:
+        st = self.state
+        shown = self.shown
+        session = st.binding.current()
+        if shown is None or st.server is None:
             return
         if session.client is not None:
             clients = [session.client]
-        elif not self.per_browser:
-            clients = list(self.server.get_clients().values())
+        elif not st.per_browser:
+            clients = list(st.server.get_clients().values())
         else:
             return
         for client in clients:

@@ -39,7 +39,7 @@ class Session:
 
 class PerSession(Generic[T]):
     """A viewer attribute stored in the current session (see the module doc); the owner
-    class has a ``_binding`` (:class:`SessionBinding`)."""
+    class has a ``binding`` (:class:`SessionBinding`)."""
 
     def __init__(self) -> None:
         self.name = ""
@@ -56,12 +56,12 @@ class PerSession(Generic[T]):
         if obj is None:
             return self
         try:
-            return getattr(obj._binding.current(), self.name)
+            return getattr(obj.binding.current(), self.name)
         except AttributeError:
             raise AttributeError(self.name) from None
 
     def __set__(self, obj: Any, value: Any) -> None:  # Any: mypy narrows a generic descriptor's T oddly
-        setattr(obj._binding.current(), self.name, value)
+        setattr(obj.binding.current(), self.name, value)
 
 
 def session_attributes(cls: type) -> tuple[str, ...]:

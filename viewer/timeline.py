@@ -1,16 +1,16 @@
-"""Time in the viewer (a part of :class:`gisslip.viewer.Viewer`): the sol range of every layer
-with a time column, and each queried feature's sol and Ls.
+"""Time in the viewer, as functions of the layers they are given: the sol range of every layer
+with a time column, a layer's features within a range, and each queried feature's sol and Ls.
+The session's range is set by the layers part (:meth:`~gisslip.viewer.layers_view.LayersView.set_sol_range`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from .core import ViewerCore
-
-__all__ = ["TimeRange", "TIME_COLUMN", "sol_and_ls", "in_sol_range", "feature_times"]
+__all__ = ["TIME_COLUMN", "sol_and_ls", "in_sol_range", "feature_times", "sol_range"]
 
 #: The time column of a layer: features are shown when their sol is inside the sol range.
 TIME_COLUMN = "sol"
@@ -55,23 +55,20 @@ def feature_times(features: dict[str, list[dict[str, Any]]]) -> list[dict[str, A
     return out
 
 
-class TimeRange(ViewerCore):
-    """The sol range and features' sol and Ls (a Viewer part)."""
+def sol_range(vectors: Mapping[str, Any]) -> tuple[int, int] | None:
+    """(first, last) sol of the features of every vector layer with a sol column (None: no sols).
 
-    def set_sol(self, sol: int) -> None:
-        """Show the features of layers with a ``sol`` column up to ``sol`` (from the range's start)."""
-        self.set_sol_range(None, sol)
-
-    def set_sol_range(self, lo: int | None, hi: int | None) -> None:
-        """Show features of layers with a sol column whose sol is within [lo, hi]."""
-        if lo is not None:
-            self.sol_from = int(lo)
-        if hi is not None:
-            self.sol = int(hi)
-
-        def job() -> None:
-            for name, layer in self.vectors.items():
-                if TIME_COLUMN in layer.data.columns:
-                    self._draw_vector(name)
-
-        self.latest("sol", job)
+    >>> import pandas as pd
+    >>> class Layer:
+    ...     data = pd.DataFrame({"sol": [12.0, float("nan"), 30.0]})
+    >>> sol_range({"drives": Layer()})
+    (12, 30)
+    """
+    sols: list[float] = []
+    for layer in vectors.values():
+        if TIME_COLUMN in layer.data.columns and len(layer.data):
+            s = np.asarray(layer.data[TIME_COLUMN], float)
+            s = s[np.isfinite(s)]
+            if s.size:
+                sols += [float(s.min()), float(s.max())]
+    return (int(min(sols)), int(max(sols))) if sols else None
