@@ -5,10 +5,12 @@ session (``gisslip.viewer.session``): its own panel and scene nodes, so its came
 slip limit, sol range, click mode and drawn path are its own; the shared scene, drawn once
 on the server, is what a browser shows until its own is drawn (and what a program reading
 the websocket gets). With ``per_browser=False`` one GUI and one scene are shared by every
-browser. :class:`Viewer` joins the parts, each one concern: the terrain and drapes
-(``terrain_view``), layers and legends (``layers_view``), clicks and queries (``clicks``),
-routes and the other planner tools (``planner``), time (``timeline``), the terrain by level
-of detail (``lod``) and the panel (``panel``); their shared state is ``core``.
+browser. :class:`Viewer` is the shared state (``core``) joined with the parts, each one concern,
+an object given the state and the parts it asks something of (``docs/architecture.md`` draws
+them): the terrain, its model and colours (``terrain_view``, ``colouring``), the legends
+(``legends``), the vector layers in the sol range (``layers_view``), the camera (``camera``),
+clicks and queries (``clicks``), routes and the other planner tools (``planner``), the terrain
+by level of detail (``lod``), the run followed (``follow``) and the panel (``panel``).
 """
 
 from __future__ import annotations

@@ -1,11 +1,13 @@
 """What every part of the viewer shares: its state, set in one place, and the session it works for.
 
-:class:`ViewerState` is the base of the viewer's parts (``terrain_view``, ``layers_view``,
-``clicks``, ``planner``, ``timeline``, ``lod``, ``panel``), which :class:`gisslip.viewer.Viewer`
-joins. Its ``__init__`` sets every attribute any part uses; what exists only once the
-viewer has started (the DTM, the terrain grid, its mesh) is reached through properties that
-say so when it is not there yet. Attributes declared as :class:`~gisslip.viewer.session.PerSession`
-live in the current session: the browser a callback runs for, else the shared one.
+:class:`ViewerState` is what each of the viewer's parts (``terrain_view``, ``layers_view``,
+``clicks``, ``planner``, ``lod``, ``panel``, ...) is given as its ``state``; it has no part's
+methods, so a part asks another part only through the collaborators it was given
+(:class:`gisslip.viewer.Viewer` is this state joined with its parts). Its ``__init__`` sets every
+attribute any part uses; what exists only once the viewer has started (the DTM, the terrain
+grid, its mesh, the tiles) is reached through properties that say so when it is not there yet.
+Attributes declared as :class:`~gisslip.viewer.session.PerSession` live in the current session:
+the browser a callback runs for, else the shared one.
 """
 
 from __future__ import annotations
@@ -118,7 +120,7 @@ class Gui:
 
 
 class ViewerState:
-    """The viewer's state (see the module doc); parts add behaviour, never new attributes."""
+    """The viewer's state (see the module doc); the parts act on it, never add attributes to it."""
 
     # ---- per session (a browser's own; the shared session for the API and a shared GUI)
     if TYPE_CHECKING:  # plain attributes to the type checker; at run time each is a PerSession
