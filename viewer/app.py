@@ -35,6 +35,7 @@ from .follow import FollowRun
 from .layers_view import LayersView
 from .legends import Legends
 from .lod import FIRST_VIEW_TILES, LevelOfDetail
+from .model_view import ModelView
 from .ortho_tiles import TileTexture
 from .panel import Panel
 from .planner import PlannerTools
@@ -42,6 +43,7 @@ from .session import Session, session_attributes
 from .terrain import DEFAULT_TRIANGLE_BUDGET
 from .terrain_view import ELEVATION_UNITS, LIVE_PEXC, LIVE_SLIP, LIVE_STD, TerrainView
 from .tile_cache import TileData, TileKey
+from .timeline import sol_range
 
 __all__ = ["Viewer", "is_loopback", "ELEVATION_UNITS", "LIVE_PEXC", "LIVE_SLIP", "LIVE_STD", "HTML_DOWNLOAD_NAME"]
 
@@ -158,6 +160,8 @@ class Viewer(ViewerState):
         self.levels = LevelOfDetail(self, self.colouring, self.legends)
         #: The layers found, the terrain built, the model's live drapes, the colours sent.
         self.terrain_view = TerrainView(self, self.levels, self.colouring, self.legends)
+        #: The slip model of the live drapes and predictions, its slip limit and heading.
+        self.model_view = ModelView(self, self.terrain_view, self.legends)
         #: The vector layers in the sol range, labels, overlay and exaggeration.
         self.layers_view = LayersView(self, self.legends)
         #: Measure, drawn path, route risk and least-risk paths.
@@ -165,11 +169,12 @@ class Viewer(ViewerState):
         #: Scene clicks and the query at a point.
         self.clicks = ClicksQueries(self, self.levels, self.layers_view, self.planner.click_actions())
         #: The run followed (its poller runs while the viewer serves).
-        self.follow_run = FollowRun(self, terrain=self.terrain_view, layers=self.layers_view, legends=self.legends,
-                                    planner=self.planner, scene_root=scene_root,
-                                    run_layer_names=run_layer_names)
+        self.follow_run = FollowRun(self, terrain=self.terrain_view, models=self.model_view, layers=self.layers_view,
+                                    legends=self.legends, planner=self.planner, scene_root=scene_root,
+                                    run_layer_names=run_layer_names, release_memory=_release_memory)
         #: The panel's folders, each control wired to the part that acts on it.
-        self.panel = Panel(self, camera=self.camera, terrain=self.terrain_view, layers=self.layers_view,
+        self.panel = Panel(self, camera=self.camera, terrain=self.terrain_view, models=self.model_view,
+                           layers=self.layers_view,
                            legends=self.legends, planner=self.planner, follow=self.follow_run,
                            download_html=self._download_html)
 
@@ -185,15 +190,15 @@ class Viewer(ViewerState):
 
     def set_slip_limit(self, limit_pct: float) -> float:
         """Set the slip limit; recolours when a P(exceed) drape is shown. Returns seconds."""
-        return self.terrain_view.set_slip_limit(limit_pct)
+        return self.model_view.set_slip_limit(limit_pct)
 
     def set_model(self, name: str | None = None, ti_name: str | None = None) -> None:
         """Switch the slip model and/or the TI raster feeding its gate."""
-        self.terrain_view.set_model(name, ti_name)
+        self.model_view.set_model(name, ti_name)
 
     def set_heading(self, heading_deg: float | None) -> None:
         """Heading for the heading-aware slope (degrees clockwise from north; None: worst heading)."""
-        self.terrain_view.set_heading(heading_deg)
+        self.model_view.set_heading(heading_deg)
 
     def set_view(self, view: str, client: Any = None) -> None:
         """Point a client's camera (all clients when None) at the 3D view or the map view."""
@@ -228,9 +233,11 @@ class Viewer(ViewerState):
         self.layers_view.set_sol_range(lo, hi)
 
     def set_layer_visible(self, name: str, visible: bool) -> None:
+        """Show or hide vector layer ``name`` in the current session."""
         self.layers_view.set_layer_visible(name, visible)
 
     def set_layer_opacity(self, name: str, opacity: float) -> None:
+        """The opacity of vector layer ``name``'s polygons in the current session."""
         self.layers_view.set_layer_opacity(name, opacity)
 
     def static_panel_html(self) -> str:
@@ -238,42 +245,55 @@ class Viewer(ViewerState):
         return self.layers_view.static_panel_html()
 
     def add_measure_point(self, x: float, y: float) -> dict[str, Any] | None:
+        """Add a measure point; from two points on, the lengths and the profile."""
         return self.planner.add_measure_point(x, y)
 
     def measure(self) -> dict[str, Any]:
+        """Lengths and the profile (elevation, slope, predicted slip) of the measure points."""
         return self.planner.measure()
 
     def clear_measure(self) -> None:
+        """Forget the measure points and their profile."""
         self.planner.clear_measure()
 
     def add_waypoint(self, x: float, y: float) -> None:
+        """Add a waypoint at the end of the drawn path."""
         self.planner.add_waypoint(x, y)
 
     def move_nearest_waypoint(self, x: float, y: float) -> None:
+        """Move the waypoint nearest (x, y) there."""
         self.planner.move_nearest_waypoint(x, y)
 
     def delete_nearest_waypoint(self, x: float, y: float) -> None:
+        """Delete the waypoint nearest (x, y)."""
         self.planner.delete_nearest_waypoint(x, y)
 
     def clear_path(self) -> None:
+        """Forget the drawn path and its route risk."""
         self.planner.clear_path()
 
     def load_path(self, name: str, content: bytes) -> bool:
+        """Make a path file's content the drawn path (any Mars CRS); returns success."""
         return self.planner.load_path(name, content)
 
     def download_path(self, client: Any, fmt: str = "GeoJSON") -> tuple[str, bytes] | None:
+        """Send the drawn path with its per-segment risk to ``client`` as a file download."""
         return self.planner.download_path(client, fmt)
 
     def route_summary(self) -> dict[str, Any] | None:
+        """Route risk of the drawn path (:meth:`gisslip.Scene.route_risk`), shown in the panel."""
         return self.planner.route_summary()
 
     def pick_end(self, which: str, x: float, y: float) -> None:
+        """Set the least-risk path's ``"start"`` or ``"goal"`` at (x, y)."""
         self.planner.pick_end(which, x, y)
 
     def least_risk(self) -> dict[str, Any] | None:
+        """The least-risk path between the picked ends (:func:`~gisslip.route.least_risk_path`)."""
         return self.planner.least_risk()
 
     def use_least_risk(self) -> None:
+        """Make the least-risk path the drawn path."""
         self.planner.use_least_risk()
 
     @property
@@ -302,7 +322,7 @@ class Viewer(ViewerState):
         from .server import MemoryJanitor, check_listening_port, start_server
 
         t0 = time.perf_counter()
-        self.terrain_view.prepare()
+        self._prepare()
         gate = TokenGate(self.token) if self.token else None
         if gate is not None:
             gate.install()  # the token out of websockets' log records
@@ -339,6 +359,23 @@ class Viewer(ViewerState):
             raise
         self.timings["start_s"] = time.perf_counter() - t0
         return self
+
+    def _prepare(self) -> None:
+        """Everything the viewer shows, made before it serves: layers, terrain, drapes, model, sols."""
+        t0 = time.perf_counter()
+        self.terrain_view.find_layers()
+        self.terrain_view.build_terrain()
+        self.timings["terrain_s"] = time.perf_counter() - t0
+        self.terrain_view.add_drapes()
+        if self.models:
+            self.model_view.use_model(*self.model_view.pair_model_and_ti())
+        else:
+            self.note("no slip model: open a run (--run) or pass model= for live risk and predictions")
+        self.timings["drapes_s"] = time.perf_counter() - t0
+        self.sol_range = sol_range(self.vectors)
+        self.sol = self.sol_range[1] if self.sol_range else None
+        self.sol_from = self.sol_range[0] if self.sol_range else None
+        self.timings["prepare_s"] = time.perf_counter() - t0
 
     def _send_scene(self, *, clicks: bool = True) -> None:
         """Draw the current session's scene: terrain (or its tiles), layers, overlay; and with
@@ -497,6 +534,13 @@ class Viewer(ViewerState):
         finally:
             with contextlib.redirect_stdout(io.StringIO()):
                 server.stop()
+
+
+def _release_memory() -> None:
+    """Give the memory freed back to the system (the server room's, imported when first needed)."""
+    from .server import release_freed_memory
+
+    release_freed_memory()
 
 
 def _with_panel(page: str, panel: str) -> str:

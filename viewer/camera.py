@@ -7,14 +7,24 @@ Given the viewer's state only (the terrain grid, the server's initial camera and
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 if TYPE_CHECKING:
-    from .core import ViewerState
+    from .terrain import TerrainGrid
 
 __all__ = ["Camera"]
+
+
+class CameraState(Protocol):
+    """What the camera reads of the viewer's state."""
+
+    exaggeration: float
+    server: Any
+
+    @property
+    def grid(self) -> TerrainGrid: ...
 
 
 class Camera:
@@ -25,9 +35,8 @@ class Camera:
     MAP_FOV_DEG = 12.0
     FOV_3D_DEG = 60.0
 
-    def __init__(self, state: ViewerState) -> None:
+    def __init__(self, state: CameraState) -> None:
         self.state = state
-
 
     def _size(self) -> float:
         xmin, ymin, xmax, ymax = self.state.grid.extent

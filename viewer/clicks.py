@@ -9,7 +9,7 @@ from __future__ import annotations
 import html
 import math
 from collections.abc import Callable, Mapping
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import shapely
@@ -22,11 +22,52 @@ from .terrain import directional_slope_deg
 from .timeline import feature_times
 
 if TYPE_CHECKING:
-    from .core import ViewerState
+    from gisslip.layer_raster import RasterLayer
+    from gisslip.layer_vector import VectorLayer
+
+    from .drape import Drape
     from .layers_view import LayersView
     from .lod import LevelOfDetail
+    from .session import Gui
+    from .surface import DtmSurface
+    from .terrain import TerrainGrid
 
 __all__ = ["ClicksQueries", "short_text"]
+
+
+class ClicksState(Protocol):
+    """What the clicks part reads of the viewer's state (it sets ``last_query``)."""
+
+    click_mode: str
+    drapes: dict[str, Drape]
+    dtm_name: str
+    exaggeration: float
+    gui: Gui
+    heading_deg: float | None
+    last_query: dict[str, Any] | None
+    layer_visibility: dict[str, bool]
+    model: Any
+    nodes: dict[str, Any]
+    rasters: dict[str, RasterLayer]
+    scene: Any
+    slip_limit_pct: float
+    tables: dict[str, Any]
+    ti_name: str | None
+    vectors: dict[str, VectorLayer]
+
+    @property
+    def dtm(self) -> RasterLayer: ...
+
+    @property
+    def grid(self) -> TerrainGrid: ...
+
+    @property
+    def scene_api(self) -> Any: ...
+
+    @property
+    def surface(self) -> TerrainGrid | DtmSurface: ...
+
+    def remove_node(self, key: str) -> None: ...
 
 
 class ClicksQueries:
@@ -37,7 +78,7 @@ class ClicksQueries:
     modes do (``actions``: the planner's, by mode).
     """
 
-    def __init__(self, state: ViewerState, lod: LevelOfDetail, layers: LayersView,
+    def __init__(self, state: ClicksState, lod: LevelOfDetail, layers: LayersView,
                  actions: Mapping[str, Callable[[float, float], Any]]) -> None:
         self.state, self.lod, self.layers, self.actions = state, lod, layers, actions
 

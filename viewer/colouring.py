@@ -8,25 +8,40 @@ Given the viewer's state only; it draws nothing.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from .colours import is_ramp, shaded_colours
-from .core import GREY_BASE, NONE_DRAPE
-from .drape import NO_DATA_RGB, Drape
+from .drape import GREY_BASE, NO_DATA_RGB, NONE_DRAPE, Drape
 
 if TYPE_CHECKING:
-    from .core import ViewerState
+    from .colours import TerrainPalette
+    from .terrain import TerrainGrid
     from .tile_cache import TileData
 
 __all__ = ["TerrainColouring"]
 
 
+class ColouringState(Protocol):
+    """What the colouring reads of the viewer's state."""
+
+    base_key: str
+    drape_key: str
+    drape_opacity: float
+    drapes: dict[str, Drape]
+    palette: TerrainPalette
+    shade: np.ndarray
+    shading: bool
+
+    @property
+    def grid(self) -> TerrainGrid: ...
+
+
 class TerrainColouring:
     """(N, 4) linear RGBA colours of the terrain's vertices in the current session's drape."""
 
-    def __init__(self, state: ViewerState) -> None:
+    def __init__(self, state: ColouringState) -> None:
         self.state = state
 
     def terrain_colors(self, tile: TileData | None = None) -> np.ndarray:

@@ -25,9 +25,9 @@ from gisslip.layer_vector import VectorLayer
 from gisslip.net import parse_port
 
 from .colours import TerrainPalette
-from .drape import NO_DATA_RGB, Drape
+from .drape import GREY_BASE, NO_DATA_RGB, NONE_DRAPE, Drape
 from .glb import ColouredMesh
-from .session import PerSession, Session, SessionBinding
+from .session import Gui, Latest, PerSession, Session, SessionBinding
 from .surface import DtmSurface
 from .terrain import TerrainGrid
 
@@ -38,85 +38,7 @@ if TYPE_CHECKING:
 
 __all__ = ["ViewerState", "Gui", "Latest", "NONE_DRAPE", "GREY_BASE", "NOT_STARTED"]
 
-NONE_DRAPE = "none (relief only)"
-GREY_BASE = "grey relief"
 NOT_STARTED = "the viewer is not started; call start() first"
-
-
-class Latest:
-    """Run a job only for the newest request of its kind (slider drags queue many updates)."""
-
-    def __init__(self) -> None:
-        self._gen: dict[str, int] = {}
-        self._gen_lock = threading.Lock()
-        self._work_lock = threading.RLock()
-
-    def __call__(self, key: str, job: Callable[[], Any]) -> None:
-        with self._gen_lock:
-            gen = self._gen[key] = self._gen.get(key, 0) + 1
-        with self._work_lock:
-            with self._gen_lock:
-                if self._gen.get(key) != gen:  # a newer request, or its browser left (forget)
-                    return
-            job()
-
-    def keys(self) -> list[str]:
-        """The job kinds seen so far."""
-        with self._gen_lock:
-            return list(self._gen)
-
-    def forget(self, prefix: str) -> None:
-        """Drop the counters of keys starting with ``prefix`` (a browser that left)."""
-        with self._gen_lock:
-            for key in [k for k in self._gen if k.startswith(prefix)]:
-                del self._gen[key]
-
-
-class Gui:
-    """One session's GUI handles (viser handles; set while the panel is built, see ``panel``).
-
-    Declared here so a misspelt handle is a type error; ``hasattr`` tells whether a panel
-    (and which of its optional parts) was built.
-    """
-
-    view: Any
-    exaggeration: Any
-    shading: Any
-    mesh_info: Any
-    drape: Any
-    drape_opacity: Any
-    base: Any
-    legend: Any
-    layer_visible: dict[str, Any]
-    layer_opacity: dict[str, Any]
-    layer_legends: Any
-    model: Any
-    ti_source: Any
-    slip_limit: Any
-    worst_heading: Any
-    heading: Any
-    sol_from: Any
-    sol: Any
-    model_info: Any
-    click_mode: Any
-    info: Any
-    plot: Any
-    measure: Any
-    profile: Any
-    clear_measure: Any
-    upload: Any
-    route_button: Any
-    clear_path: Any
-    path_format: Any
-    download_path: Any
-    route: Any
-    plan_button: Any
-    use_plan: Any
-    plan: Any
-    save: Any
-    save_info: Any
-    notes: Any
-    run_notice: Any
 
 
 class ViewerState:

@@ -21,7 +21,8 @@ from gisslip.layer import Category, Style
 from gisslip.layer_raster import RasterLayer
 
 __all__ = ["Drape", "raster_drapes", "grid_values", "legend_html", "band_style", "TI_UNITS", "LIVE_SLIP", "LIVE_STD",
-           "LIVE_PEXC", "LIVE_DRAPES", "SLIP_STYLE", "STD_STYLE", "pexc_style"]
+           "LIVE_PEXC", "LIVE_DRAPES", "SLIP_STYLE", "STD_STYLE", "pexc_style",
+           "NONE_DRAPE", "GREY_BASE"]
 
 #: Units of thermal inertia in gisslip (DESIGN.md conventions); a raster in these units is a TI source.
 TI_UNITS = "J m-2 K-1 s-1/2"
@@ -33,6 +34,9 @@ LIVE_DRAPES = (LIVE_PEXC, LIVE_SLIP, LIVE_STD)
 #: Styles of the live expected slip and its standard deviation.
 SLIP_STYLE = Style(label="Expected slip (%)", colormap="inferno", vmin=0.0, vmax=100.0)
 STD_STYLE = Style(label="Slip std (%)", colormap="viridis", vmin=0.0, vmax=40.0)
+#: The drape menu's entry of no drape, and the base menu's entry of plain grey relief.
+NONE_DRAPE = "none (relief only)"
+GREY_BASE = "grey relief"
 #: Colour of terrain with no drape value (nodata, or outside the draped raster), sRGB.
 NO_DATA_RGB = (150, 150, 150)
 _AUTO_CATEGORY_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",

@@ -27,7 +27,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -36,17 +36,19 @@ from gisslip.layer import LayerKind
 from gisslip.layer_raster import RasterLayer
 from gisslip.layer_vector import VectorLayer
 
-from .core import GREY_BASE, NONE_DRAPE
-from .drape import TI_UNITS, Drape, raster_drapes
+from .drape import GREY_BASE, NONE_DRAPE, TI_UNITS, Drape, raster_drapes
 from .slip_change import slip_change_drapes
 from .timeline import TIME_COLUMN, sol_range
 
 if TYPE_CHECKING:
-    from .core import ViewerState
     from .layers_view import LayersView
     from .legends import Legends
+    from .model_view import ModelView
     from .planner import PlannerTools
+    from .session import Gui, Latest, Session, SessionBinding
+    from .terrain import TerrainGrid
     from .terrain_view import TerrainView
+    from .tile_cache import TileCache
 
 __all__ = ["FollowRun", "RunPoller", "RunState", "load_run_state", "latest_summary", "read_generation",
            "POLL_S", "LOGGER"]
@@ -304,19 +306,63 @@ def load_run_state(shown: ShownRun, generation: int, index: dict[str, Any], *, l
         kept_slip=kept, seconds=time.perf_counter() - t0)
 
 
+class FollowState(Protocol):
+    """What the run followed reads of the viewer's state (it sets ``base_key``, ``drape_key``,
+    ``drapes``, ``models``, ``rasters``, ``run``, ``scene``, ``sol``, ``sol_from``,
+    ``sol_range``, ``tables``, ``ti_names``, ``vectors``)."""
+
+    base_key: str
+    binding: SessionBinding
+    drape_key: str
+    drapes: dict[str, Drape]
+    dtm_name: str
+    gui: Gui
+    last_route: dict[str, Any] | None
+    latest: Latest
+    lock: threading.RLock
+    model_name: str | None
+    models: dict[str, Any]
+    nodes: dict[str, Any]
+    per_browser: bool
+    prepared_tiles: TileCache | None
+    rasters: dict[str, RasterLayer]
+    run: Any
+    scene: Any
+    server: Any
+    sessions: dict[int, Session]
+    sol: int | None
+    sol_from: int | None
+    sol_range: tuple[int, int] | None
+    tables: dict[str, Any]
+    ti_name: str | None
+    ti_names: list[str]
+    vectors: dict[str, VectorLayer]
+    vertex_xy: np.ndarray
+    waypoints: list[tuple[float, float]]
+
+    @property
+    def grid(self) -> TerrainGrid: ...
+
+    def remove_node(self, key: str) -> None: ...
+
+
 class FollowRun:
     """The run followed: polled, loaded off the lock, swapped in, each session refreshed (a part
     of the viewer).
 
-    Given the viewer's state and the parts a new generation refreshes: the terrain (models and
-    colours), the layers, the legends and the planner (the drawn path's risk). ``scene_root``
+    Given the viewer's state and the parts a new generation refreshes: the terrain (its colours),
+    the model part, the layers, the legends and the planner (the drawn path's risk). ``scene_root``
     is the scene's folder, ``run_layer_names`` the layers the run added to it (None: the run,
-    if any, is not followed).
+    if any, is not followed), ``release_memory`` what gives freed memory back after an update.
     """
 
-    def __init__(self, state: ViewerState, *, terrain: TerrainView, layers: LayersView, legends: Legends,
-                 planner: PlannerTools, scene_root: Path | None, run_layer_names: set[str] | None) -> None:
-        self.state, self.terrain, self.layers, self.legends, self.planner = state, terrain, layers, legends, planner
+    def __init__(self, state: FollowState, *, terrain: TerrainView, models: ModelView, layers: LayersView,
+                 legends: Legends, planner: PlannerTools, scene_root: Path | None,
+                 run_layer_names: set[str] | None, release_memory: Callable[[], None]) -> None:
+        self.state, self.terrain, self.models, self.layers = state, terrain, models, layers
+        self.legends, self.planner = legends, planner
+        #: Gives the memory freed back to the system (the server room's; called after an update shown).
+        self.release_memory = release_memory
         #: What the viewer shows of its run (None: it follows none).
         self.shown: ShownRun | None = None
         #: The poller of the run's ``run.json`` (while the viewer serves).
@@ -398,9 +444,7 @@ class FollowRun:
         box: list[bool] = []
         st.latest("run-update", lambda: box.append(self._show_run_state(state)))
         if box:
-            from .server import release_freed_memory
-
-            release_freed_memory()  # the old generation's arrays and GLBs
+            self.release_memory()  # the old generation's arrays and GLBs
             logging.getLogger(LOGGER).info("viewer: run update %d shown (%.2f s): %s", state.generation,
                                            state.seconds, state.summary or "no summary")
         return bool(box)
@@ -426,10 +470,10 @@ class FollowRun:
             elif st.models:
                 name = st.model_name if st.model_name in st.models else None
                 if name is None:
-                    name, ti = self.terrain.pair_model_and_ti()
+                    name, ti = self.models.pair_model_and_ti()
                 else:
                     ti = st.ti_name if st.ti_name in st.ti_names else next(iter(st.ti_names), None)
-                self.terrain.use_model(name, ti)
+                self.models.use_model(name, ti)
             st.sol_range = sol_range(st.vectors)
             shown.generation, shown.summary, shown.error = state.generation, state.summary, ""
             shown.time = datetime.datetime.now(datetime.timezone.utc).strftime("%H:%M:%S UTC")

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import html
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -16,10 +16,47 @@ from .timeline import TIME_COLUMN, in_sol_range
 from .vectors import VectorGeometry, label_points, vector_geometry
 
 if TYPE_CHECKING:
-    from .core import ViewerState
+    from gisslip.layer_vector import VectorLayer
+
     from .legends import Legends
+    from .session import Latest
+    from .surface import DtmSurface
+    from .terrain import TerrainGrid
+    from .tile_cache import TileKey
 
 __all__ = ["LayersView"]
+
+
+class LayersViewState(Protocol):
+    """What the layers part reads of the viewer's state (it sets ``overlay_z``, ``scale_bar_m``, ``sol``,
+    ``sol_from``)."""
+
+    dtm_name: str
+    exaggeration: float
+    label_xyz: dict[str, tuple[float, float, float]]
+    latest: Latest
+    layer_opacities: dict[str, float]
+    layer_visibility: dict[str, bool]
+    nodes: dict[str, Any]
+    overlay_z: float
+    scale_bar_m: float
+    scene: Any
+    sol: int | None
+    sol_from: int | None
+    sol_range: tuple[int, int] | None
+    tile_nodes: dict[TileKey, Any]
+    timings: dict[str, float]
+    vector_meshes: dict[str, tuple[ColouredMesh, np.ndarray]]
+    vectors: dict[str, VectorLayer]
+
+    @property
+    def grid(self) -> TerrainGrid: ...
+
+    @property
+    def scene_api(self) -> Any: ...
+
+    @property
+    def surface(self) -> TerrainGrid | DtmSurface: ...
 
 
 class LayersView:
@@ -29,7 +66,7 @@ class LayersView:
     for the standalone page's fixed panel); draws in the current session's scene.
     """
 
-    def __init__(self, state: ViewerState, legends: Legends) -> None:
+    def __init__(self, state: LayersViewState, legends: Legends) -> None:
         self.state, self.legends = state, legends
 
     def frame(self, name: str) -> Any:
@@ -181,7 +218,6 @@ class LayersView:
         if entry is not None and node is not None:
             mesh, col = entry
             node.glb_data = mesh.glb(col, opacity)
-
 
     def static_panel_html(self) -> str:
         """The legend and the layer list as a fixed HTML panel (the standalone file has no GUI)."""

@@ -7,22 +7,54 @@ Given the viewer's state only; every part that changes what is shown asks it for
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from .drape import LIVE_PEXC, TI_UNITS, legend_html, pexc_style, units_of
 
 if TYPE_CHECKING:
-    from .core import ViewerState
+    from gisslip.layer_raster import RasterLayer
+    from gisslip.layer_vector import VectorLayer
+
+    from .drape import Drape
+    from .risk import LiveRisk
+    from .session import Gui
+    from .terrain import TerrainGrid
+    from .tiles import TilePyramid
 
 __all__ = ["Legends"]
+
+
+class LegendsState(Protocol):
+    """What the legends reads of the viewer's state."""
+
+    base_key: str
+    drape_key: str
+    drapes: dict[str, Drape]
+    faces: np.ndarray
+    gui: Gui
+    live: LiveRisk | None
+    lod: bool
+    model: Any
+    model_name: str | None
+    rasters: dict[str, RasterLayer]
+    slip_limit_pct: float
+    ti_name: str | None
+    triangle_budget: int
+    vectors: dict[str, VectorLayer]
+
+    @property
+    def grid(self) -> TerrainGrid: ...
+
+    @property
+    def pyramid(self) -> TilePyramid: ...
 
 
 class Legends:
     """The legends and the info lines of the panel (and of the standalone page's fixed panel)."""
 
-    def __init__(self, state: ViewerState) -> None:
+    def __init__(self, state: LegendsState) -> None:
         self.state = state
 
     def legend(self) -> str:

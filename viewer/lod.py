@@ -11,7 +11,7 @@ and drapes vector layers.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -24,9 +24,15 @@ from .tile_cache import TILE_CACHE_SIZE, TileCache, TileData, TileKey
 from .tiles import TilePyramid, default_cache_root, select_tiles
 
 if TYPE_CHECKING:
+    import threading
+    from pathlib import Path
+
+    from gisslip.layer_raster import RasterLayer
+
     from .colouring import TerrainColouring
-    from .core import ViewerState
     from .legends import Legends
+    from .risk import LiveRisk
+    from .session import Latest, Session, SessionBinding
 
 __all__ = ["LevelOfDetail", "DtmSurface", "LOD_AUTO_CELLS", "TILE_CACHE_SIZE", "FIRST_VIEW_TILES", "TileData",
            "TileKey", "tile_node_name"]
@@ -48,6 +54,53 @@ def tile_node_name(key: TileKey) -> str:
     return "/terrain_tiles/{}_{}_{}".format(*key)
 
 
+class LevelOfDetailState(Protocol):
+    """What the level of detail reads of the viewer's state (it sets ``prepared_tiles``)."""
+
+    binding: SessionBinding
+    cover_nodes: dict[TileKey, Any]
+    drape_key: str
+    drape_opacity: float
+    drapes: dict[str, Drape]
+    exaggeration: float
+    heading_deg: float | None
+    latest: Latest
+    live: LiveRisk | None
+    lock: threading.RLock
+    lod: bool
+    lod_tiles: int
+    model: Any
+    prepared_tiles: TileCache | None
+    rasters: dict[str, RasterLayer]
+    run: Any
+    sessions: dict[int, Session]
+    shading: bool
+    slip_limit_pct: float
+    ti_name: str | None
+    tile_folder: Path | None
+    tile_nodes: dict[TileKey, Any]
+    timings: dict[str, float]
+    triangle_budget: int
+
+    @property
+    def dtm(self) -> RasterLayer: ...
+
+    @property
+    def grid(self) -> TerrainGrid: ...
+
+    @property
+    def job_key(self) -> str: ...
+
+    @property
+    def pyramid(self) -> TilePyramid: ...
+
+    @property
+    def scene_api(self) -> Any: ...
+
+    @property
+    def tiles(self) -> TileCache: ...
+
+
 class LevelOfDetail:
     """Tile pyramid, tile selection by camera and tile colouring (a part of the viewer).
 
@@ -55,7 +108,7 @@ class LevelOfDetail:
     legends (updated after a recolour); draws the tiles in the current session's scene.
     """
 
-    def __init__(self, state: ViewerState, colouring: TerrainColouring, legends: Legends) -> None:
+    def __init__(self, state: LevelOfDetailState, colouring: TerrainColouring, legends: Legends) -> None:
         self.state, self.colouring, self.legends = state, colouring, legends
 
     def open_pyramid(self) -> TerrainGrid:

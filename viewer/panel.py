@@ -7,24 +7,49 @@ from __future__ import annotations
 
 import html
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from .core import GREY_BASE, NONE_DRAPE
+from .drape import GREY_BASE, NONE_DRAPE
 from .paths import PATH_FORMATS
 from .planner import CLICK_MODES, PATH_DOWNLOAD_FORMATS
 
 if TYPE_CHECKING:
+    from gisslip.layer_vector import VectorLayer
+
     from .camera import Camera
-    from .core import ViewerState
+    from .drape import Drape
     from .follow import FollowRun
     from .layers_view import LayersView
     from .legends import Legends
+    from .model_view import ModelView
     from .planner import PlannerTools
+    from .session import Gui, SessionBinding
     from .terrain_view import TerrainView
 
 __all__ = ["Panel"]
+
+
+class PanelState(Protocol):
+    """What the panel reads of the viewer's state (it sets ``click_mode``)."""
+
+    binding: SessionBinding
+    click_mode: str
+    drape_key: str
+    drapes: dict[str, Drape]
+    gui: Gui
+    model_name: str | None
+    models: dict[str, Any]
+    notes: list[str]
+    server: Any
+    slip_limit_pct: float
+    sol_range: tuple[int, int] | None
+    ti_name: str | None
+    ti_names: list[str]
+    vectors: dict[str, VectorLayer]
+
+    def set_and_run(self, attr: str, value: Any, then: Callable[[], Any]) -> None: ...
 
 
 class Panel:
@@ -34,10 +59,11 @@ class Panel:
     the standalone page to the browser that asked (the viewer's, as it needs the server).
     """
 
-    def __init__(self, state: ViewerState, *, camera: Camera, terrain: TerrainView, layers: LayersView,
+    def __init__(self, state: PanelState, *, camera: Camera, terrain: TerrainView, models: ModelView,
+                 layers: LayersView,
                  legends: Legends, planner: PlannerTools, follow: FollowRun,
                  download_html: Callable[[Any], None]) -> None:
-        self.state, self.camera, self.terrain, self.layers = state, camera, terrain, layers
+        self.state, self.camera, self.terrain, self.models, self.layers = state, camera, terrain, models, layers
         self.legends, self.planner, self.follow, self.download_html = legends, planner, follow, download_html
 
     def build(self) -> None:
@@ -100,21 +126,21 @@ class Panel:
             g.layer_legends = gui.add_html(self.legends.vector_legends())
 
     def _model_folder(self, gui: Any) -> None:
-        st, g, terrain = self.state, self.state.gui, self.terrain
+        st, g, models = self.state, self.state.gui, self.models
         with gui.add_folder("Model"):
             if st.models:
                 g.model = gui.add_dropdown("Slip model", list(st.models), initial_value=st.model_name)
-                g.model.on_update(lambda _: terrain.set_model(g.model.value))
+                g.model.on_update(lambda _: models.set_model(g.model.value))
                 if st.ti_names:
                     g.ti_source = gui.add_dropdown("TI for the gate", st.ti_names,
                                                    initial_value=st.ti_name or st.ti_names[0])
-                    g.ti_source.on_update(lambda _: terrain.set_model(ti_name=g.ti_source.value))
+                    g.ti_source.on_update(lambda _: models.set_model(ti_name=g.ti_source.value))
             g.slip_limit = gui.add_slider("Slip limit (%)", 0.0, 100.0, 1.0, float(st.slip_limit_pct))
-            g.slip_limit.on_update(lambda _: terrain.set_slip_limit(float(g.slip_limit.value)))
+            g.slip_limit.on_update(lambda _: models.set_slip_limit(float(g.slip_limit.value)))
             g.worst_heading = gui.add_checkbox("Worst heading", True, hint="slope straight up the gradient")
             g.heading = gui.add_slider("Heading (deg from N)", 0, 359, 1, 0, disabled=True)
-            g.worst_heading.on_update(lambda _: terrain.heading_changed())
-            g.heading.on_update(lambda _: terrain.heading_changed())
+            g.worst_heading.on_update(lambda _: models.heading_changed())
+            g.heading.on_update(lambda _: models.heading_changed())
             self._sol_sliders(gui)
             g.model_info = gui.add_markdown(self.legends.model_info())
 

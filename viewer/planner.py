@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 import html
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import shapely
@@ -19,7 +19,11 @@ from .measure import profile_along, profile_image
 from .paths import path_file_bytes, read_path_bytes
 
 if TYPE_CHECKING:
-    from .core import ViewerState
+    from gisslip.layer_raster import RasterLayer
+
+    from .session import Gui
+    from .surface import DtmSurface
+    from .terrain import TerrainGrid
 
 __all__ = ["PlannerTools", "CLICK_MODES", "PATH_DOWNLOAD_FORMATS"]
 
@@ -32,6 +36,40 @@ UNKNOWN_TIME_FACTOR = 3.0
 _COLOURS = {"measure": (0, 255, 255), "straight": (255, 160, 0), "least": (0, 200, 255), "ends": (255, 255, 255)}
 
 
+class PlannerState(Protocol):
+    """What the planner reads of the viewer's state (it sets ``last_measure``, ``last_plan``,
+    ``last_route``, ``last_segments``, ``path_error``)."""
+
+    exaggeration: float
+    gui: Gui
+    last_measure: dict[str, Any] | None
+    last_plan: dict[str, Any] | None
+    last_route: dict[str, Any] | None
+    last_segments: Any
+    measure_points: list[tuple[float, float]]
+    model: Any
+    nodes: dict[str, Any]
+    path_error: str | None
+    plan_ends: dict[str, tuple[float, float]]
+    rasters: dict[str, RasterLayer]
+    scene: Any
+    slip_limit_pct: float
+    ti_name: str | None
+    waypoints: list[tuple[float, float]]
+
+    @property
+    def dtm(self) -> RasterLayer: ...
+
+    @property
+    def grid(self) -> TerrainGrid: ...
+
+    @property
+    def scene_api(self) -> Any: ...
+
+    @property
+    def surface(self) -> TerrainGrid | DtmSurface: ...
+
+
 class PlannerTools:
     """Measure, path editing and I/O, least-risk planning (a part of the viewer).
 
@@ -39,7 +77,7 @@ class PlannerTools:
     panel's planner folders, its measure points, waypoints, plan ends and results.
     """
 
-    def __init__(self, state: ViewerState) -> None:
+    def __init__(self, state: PlannerState) -> None:
         self.state = state
 
     def click_actions(self) -> dict[str, Callable[[float, float], Any]]:

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TerrainGrid", "DEFAULT_TRIANGLE_BUDGET", "decimation_factor", "hillshade", "directional_slope_deg"]
+__all__ = ["TerrainGrid", "DEFAULT_TRIANGLE_BUDGET", "decimation_factor", "hillshade", "directional_slope_deg",
+           "ray_box_span"]
 
 #: Triangles of the terrain mesh at most (two per grid quad); ~1M triangles is ~500k vertices.
 DEFAULT_TRIANGLE_BUDGET = 1_000_000
@@ -247,18 +248,10 @@ class TerrainGrid:
         d /= norm
         xmin, ymin, xmax, ymax = self.extent
         zmin, zmax = self.z_range
-        lo = np.array([xmin, ymin, zmin - 1e-6])
-        hi = np.array([xmax, ymax, zmax + 1e-6])
-        t0, t1 = 0.0, np.inf
-        for k in range(3):
-            if abs(d[k]) < 1e-15:
-                if o[k] < lo[k] or o[k] > hi[k]:
-                    return None
-                continue
-            ta, tb = (lo[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]
-            t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
-        if not t0 <= t1:
+        span = ray_box_span(o, d, np.array([xmin, ymin, zmin - 1e-6]), np.array([xmax, ymax, zmax + 1e-6]))
+        if span is None:
             return None
+        t0, t1 = span
         cell = min(self.cell)
         horizontal = (t1 - t0) * math.hypot(d[0], d[1])
         n = int(min(400_000, max(8, math.ceil(horizontal / (0.5 * cell)) + 2)))
@@ -286,6 +279,25 @@ class TerrainGrid:
         p = o + 0.5 * (a + b) * d
         p[2] = float(self.height_local(np.array([p[0]]), np.array([p[1]]))[0])
         return p
+
+
+def ray_box_span(o: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[float, float] | None:
+    """(t0, t1): the stretch of the ray ``o + t d`` (t >= 0) inside the box [lo, hi]; None: it misses.
+
+    >>> ray_box_span(np.array([0.0, 0, 5]), np.array([0.0, 0, -1]), np.zeros(3) - 1, np.ones(3))
+    (4.0, 6.0)
+    >>> ray_box_span(np.array([3.0, 0, 5]), np.array([0.0, 0, -1]), np.zeros(3) - 1, np.ones(3)) is None
+    True
+    """
+    t0, t1 = 0.0, np.inf
+    for k in range(3):
+        if abs(d[k]) < 1e-15:
+            if o[k] < lo[k] or o[k] > hi[k]:
+                return None
+            continue
+        ta, tb = (lo[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]
+        t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
+    return (float(t0), float(t1)) if t0 <= t1 else None
 
 
 def hillshade(gx: np.ndarray, gy: np.ndarray, azimuth_deg: float = 315.0, altitude_deg: float = 45.0) -> np.ndarray:
