@@ -745,4 +745,7 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
+    if {"-h", "--help"} & set(sys.argv[1:]):
+        print(__doc__)
+        sys.exit(0)
     sys.exit(main_ortho() if "--ortho" in sys.argv[1:] else main(sys.argv[1:]))

@@ -98,6 +98,15 @@ class Viewer(ViewerState):
         its camera, panel and paths, with a notice of what changed. Polled every ``follow_s``
         seconds.
 
+    Notes
+    -----
+    The viewer is its state (:class:`~gisslip.viewer.core.ViewerState`: ``drapes``, ``nodes``,
+    ``gui``, ``waypoints``, ...) joined with its parts, each an attribute: ``terrain_view``,
+    ``model_view``, ``colouring``, ``legends``, ``levels`` (the level of detail), ``layers_view``,
+    ``camera``, ``clicks``, ``planner``, ``follow_run`` and ``panel``. Its public methods (``recolour``,
+    ``set_slip_limit``, ``query``, ``add_waypoint``, ...) hand over to a part; ``docs/architecture.md``
+    draws what each part may touch.
+
     Examples
     --------
     Serve a scene until Ctrl-C (``gisslip view SCENE`` does the same)::
@@ -158,7 +167,7 @@ class Viewer(ViewerState):
         self.colouring = TerrainColouring(self)
         #: The terrain by level of detail: the pyramid, the tiles shown, their colours.
         self.levels = LevelOfDetail(self, self.colouring, self.legends)
-        #: The layers found, the terrain built, the model's live drapes, the colours sent.
+        #: The layers found, the terrain built, the rasters' drapes, the colours sent.
         self.terrain_view = TerrainView(self, self.levels, self.colouring, self.legends)
         #: The slip model of the live drapes and predictions, its slip limit and heading.
         self.model_view = ModelView(self, self.terrain_view, self.legends)
@@ -174,9 +183,8 @@ class Viewer(ViewerState):
                                     run_layer_names=run_layer_names, release_memory=_release_memory)
         #: The panel's folders, each control wired to the part that acts on it.
         self.panel = Panel(self, camera=self.camera, terrain=self.terrain_view, models=self.model_view,
-                           layers=self.layers_view,
-                           legends=self.legends, planner=self.planner, follow=self.follow_run,
-                           download_html=self._download_html)
+                           layers=self.layers_view, legends=self.legends, planner=self.planner,
+                           follow=self.follow_run, download_html=self._download_html)
 
     # ------------------------------------------------------------------ what the parts do, for Python
     # (each a one-line hand-over: the part named does it, in the current session)

@@ -433,7 +433,7 @@ class FollowRun:
         try:
             index = index if index is not None else read_index(shown.run_dir)
             generation = generation if generation is not None else read_generation(index)
-            state = load_run_state(shown, generation, index, layers=dict(st.scene.layers),
+            new = load_run_state(shown, generation, index, layers=dict(st.scene.layers),
                                          drapes=st.drapes, models=st.models, xy=st.vertex_xy,
                                          cell=min(st.grid.cell), dtm_name=st.dtm_name)
         except Exception as exc:  # noqa: BLE001 - whatever the new generation's fault, the old one stays served
@@ -442,30 +442,30 @@ class FollowRun:
             self._refresh_notices()
             return False
         box: list[bool] = []
-        st.latest("run-update", lambda: box.append(self._show_run_state(state)))
+        st.latest("run-update", lambda: box.append(self._show_run_state(new)))
         if box:
             self.release_memory()  # the old generation's arrays and GLBs
-            logging.getLogger(LOGGER).info("viewer: run update %d shown (%.2f s): %s", state.generation,
-                                           state.seconds, state.summary or "no summary")
+            logging.getLogger(LOGGER).info("viewer: run update %d shown (%.2f s): %s", new.generation,
+                                           new.seconds, new.summary or "no summary")
         return bool(box)
 
-    def _show_run_state(self, state: RunState) -> bool:
-        """Swap ``state`` in, then refresh every session (its camera, panel and paths kept)."""
+    def _show_run_state(self, new: RunState) -> bool:
+        """Swap ``new`` in, then refresh every session (its camera, panel and paths kept)."""
         st = self.state
         shown = self.shown
         assert shown is not None
         with st.lock:
             old_range = st.sol_range
             live = {k: d for k, d in st.drapes.items() if d.live}
-            ti_changed = st.ti_name is not None and st.ti_name in state.changed
-            st.scene, st.run, st.models = state.scene, state.run, state.models
-            st.rasters, st.vectors, st.tables = state.rasters, state.vectors, state.tables
+            ti_changed = st.ti_name is not None and st.ti_name in new.changed
+            st.scene, st.run, st.models = new.scene, new.run, new.models
+            st.rasters, st.vectors, st.tables = new.rasters, new.vectors, new.tables
             st.ti_names = [n for n, lyr in st.rasters.items() if lyr.units == TI_UNITS and lyr.count == 1]
-            st.drapes = dict(state.drapes)
+            st.drapes = dict(new.drapes)
             if st.prepared_tiles is not None:
                 st.prepared_tiles.clear()  # their drapes are the old layers'
             if st.model_name is not None and st.model_name in st.models and not ti_changed \
-                    and f"model:{st.model_name}" not in state.changed:
+                    and f"model:{st.model_name}" not in new.changed:
                 st.drapes.update(live)
             elif st.models:
                 name = st.model_name if st.model_name in st.models else None
@@ -475,21 +475,21 @@ class FollowRun:
                     ti = st.ti_name if st.ti_name in st.ti_names else next(iter(st.ti_names), None)
                 self.models.use_model(name, ti)
             st.sol_range = sol_range(st.vectors)
-            shown.generation, shown.summary, shown.error = state.generation, state.summary, ""
+            shown.generation, shown.summary, shown.error = new.generation, new.summary, ""
             shown.time = datetime.datetime.now(datetime.timezone.utc).strftime("%H:%M:%S UTC")
-            shown.signatures, shown.model_signatures = state.signatures, state.model_signatures
-            shown.kept_slip = state.kept_slip
+            shown.signatures, shown.model_signatures = new.signatures, new.model_signatures
+            shown.kept_slip = new.kept_slip
         # the shared scene first: viser sends its nodes to every browser, so each browser's own
         # nodes of the same names are drawn again after it (and at least those the shared one drew)
         with st.binding.bound(st.binding.shared):
-            drawn = self._refresh_session(state, old_range, set())
+            drawn = self._refresh_session(new, old_range, set())
         for session in list(st.sessions.values()):
             with st.binding.bound(session):
-                self._refresh_session(state, old_range, drawn)
-        shown.complete = state.generation
+                self._refresh_session(new, old_range, drawn)
+        shown.complete = new.generation
         return True
 
-    def _refresh_session(self, state: RunState, old_range: tuple[int, int] | None, also: set[str]) -> set[str]:
+    def _refresh_session(self, new: RunState, old_range: tuple[int, int] | None, also: set[str]) -> set[str]:
         """The current session shows the new state: its drape kept when it still exists, its
         sol range following the newest sol when it showed the newest, the vector layers that
         changed (and ``also``) drawn again, its panel's menus and ranges updated, its path's
@@ -503,7 +503,7 @@ class FollowRun:
         sols_moved = self._follow_sol_range(old_range)
         drawn: set[str] = set()
         if st.server is not None:
-            drawn = self._redraw_layers(state, sols_moved, also)
+            drawn = self._redraw_layers(new, sols_moved, also)
             self.terrain.recolour()
         self._refresh_panel()
         if st.last_route is not None and len(st.waypoints) >= 2 and hasattr(st.gui, "route"):
@@ -527,7 +527,7 @@ class FollowRun:
             st.sol_from, st.sol = lo, max(lo, hi)
         return (st.sol_from, st.sol) != before
 
-    def _redraw_layers(self, state: RunState, sols_moved: bool, also: set[str]) -> set[str]:
+    def _redraw_layers(self, new: RunState, sols_moved: bool, also: set[str]) -> set[str]:
         """Draw the vector layers that changed (or whose shown sols did, or named in ``also``),
         drop those gone; returns the names drawn."""
         st = self.state
@@ -537,10 +537,10 @@ class FollowRun:
             for part in [k for k in st.nodes if k == key or k.startswith(f"{name}:")]:
                 st.remove_node(part)
         for name, layer in st.vectors.items():
-            new = f"layer:{name}" not in st.nodes
-            if new:
+            first = f"layer:{name}" not in st.nodes
+            if first:
                 self.layers.add_layer_frame(name, layer)
-            if new or name in state.changed or name in also or (sols_moved and TIME_COLUMN in layer.data.columns):
+            if first or name in new.changed or name in also or (sols_moved and TIME_COLUMN in layer.data.columns):
                 self.layers.draw_vector(name)
                 drawn.add(name)
         return drawn
