@@ -43,6 +43,7 @@ class Camera:
         return max(xmax - xmin, ymax - ymin, 1.0)
 
     def setup(self) -> None:
+        """The server's initial camera: the 3D view, its clipping planes fitted to the terrain."""
         cam = self.state.server.initial_camera
         size = self._size()
         cam.fov = math.radians(self.FOV_3D_DEG)
@@ -58,6 +59,7 @@ class Camera:
         return 0.12 * (xmax - xmin)
 
     def view_3d(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """(camera position, look-at) of the 3D view: from the south, above, at the current exaggeration."""
         size = self._size()
         zc = float(np.mean(self.state.grid.z_range)) * self.state.exaggeration
         dx = self._panel_offset()

@@ -190,6 +190,7 @@ class LayersView:
             anchor="bottom-center")
 
     def apply_exaggeration(self) -> None:
+        """The current session's nodes scaled (or labels and overlay lifted) to its exaggeration."""
         st = self.state
         e = float(st.exaggeration)
         for key, node in list(st.nodes.items()):
@@ -205,12 +206,14 @@ class LayersView:
             st.nodes["overlay"].position = (0.0, 0.0, st.overlay_z * e)
 
     def set_layer_visible(self, name: str, visible: bool) -> None:
+        """Show or hide vector layer ``name`` in the current session."""
         self.state.layer_visibility[name] = visible
         node = self.state.nodes.get(f"layer:{name}")
         if node is not None:
             node.visible = visible
 
     def set_layer_opacity(self, name: str, opacity: float) -> None:
+        """The opacity of vector layer ``name``'s polygons in the current session."""
         st = self.state
         st.layer_opacities[name] = opacity
         entry = st.vector_meshes.get(name)

@@ -239,6 +239,7 @@ class LevelOfDetail:
                 st.cover_nodes[t] = st.scene_api.add_frame(tile_node_name(t), show_axes=False, visible=False)
 
     def recolour_tiles(self) -> float:
+        """Every tile the current session shows coloured again (its legend too); returns seconds."""
         st = self.state
         t0 = time.perf_counter()
         with st.lock:
