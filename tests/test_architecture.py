@@ -501,27 +501,9 @@ def test_long_functions_are_only_reasoned_kernels():
     assert long_functions(_module_with("", "def f(a):", MAX_FUNCTION_LINES - 1)) == {}
 
 
-#: Functions over the limit in viewer/, AWAITING THE VIEWER RESTRUCTURE (issue 29 item 1), which
-#: splits them by the same rule: the merger deletes this list. A listed one no longer long fails too.
-AWAITING_VIEWER_RESTRUCTURE: dict[str, frozenset[str]] = {
-    "gisslip.viewer.clicks": frozenset({"ClicksQueries.query"}),
-    "gisslip.viewer.core": frozenset({"ViewerCore.__init__"}),
-    "gisslip.viewer.panel": frozenset({"Panel._build_gui"}),
-}
-
-
-def test_awaiting_viewer_restructure_is_the_viewers():
-    assert all(m.startswith("gisslip.viewer.") for m in AWAITING_VIEWER_RESTRUCTURE), \
-        sorted(AWAITING_VIEWER_RESTRUCTURE)
-
-
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_module_and_function_sizes(module):
     source = MODULES[module].read_text()
     assert code_lines(source) <= MAX_MODULE_CODE_LINES, f"{module}: {code_lines(source)} code lines"
-    found = long_functions(source)
-    awaiting = AWAITING_VIEWER_RESTRUCTURE.get(module, frozenset())
-    wrong = [f"{name} ({why})" for name, why in found.items() if name not in awaiting]
+    wrong = [f"{name} ({why})" for name, why in long_functions(source).items()]
     assert not wrong, f"{module}: over {MAX_FUNCTION_LINES} lines, split it into named steps: {wrong}"
-    done = sorted(awaiting - set(found))
-    assert not done, f"{module}: split, drop from AWAITING_VIEWER_RESTRUCTURE: {done}"
