@@ -22,7 +22,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["march", "MODE_EQUILIBRIUM", "MODE_FROST_POINT", "MODE_SEASON"]
+__all__ = ["march", "MODE_EQUILIBRIUM", "MODE_FROST_POINT", "MODE_SEASON", "MODE_KRC_FIRST"]
 
 #: Spin-up modes of :func:`march`: start at the radiative equilibrium with the sol-mean reset
 #: (the default); start at the frost point (frost sols marched plainly); continue plainly
@@ -30,10 +30,17 @@ __all__ = ["march", "MODE_EQUILIBRIUM", "MODE_FROST_POINT", "MODE_SEASON"]
 #: spin-up, ``FrostConfig(start="krc")``), for ``max_sols`` sols or fewer: from the third sol
 #: on it stops where KRC's season test would (``tday8.f`` 908-917: the day after the RMS
 #: midnight change of Ts and the layers falls to ``KRC_DTMAX_K`` or stops falling, and that
-#: day's change is no larger), so with ``max_sols`` <= 3 exactly ``max_sols`` sols.
+#: day's change is no larger; at sol ``max_sols`` - 1 at the latest, KRC's N3 - 1), so with
+#: ``max_sols`` <= 3 exactly ``max_sols`` sols; or KRC's first season (``tlats8.f`` 669-689,
+#: ``tday8.f`` 640-938): isothermal at KRC's TEQUIL (the sol-mean radiative equilibrium
+#: without the sky fraction, at least the frost point; Ta at the atmosphere's equilibrium,
+#: no frost), the first sol from three quarters of the sol on, KRC's season test, and from
+#: the end of sol ``KRC_NRSET`` + 1 on (not on a sol that begins the last day) every layer's
+#: sol-mean set to the sol-mean Ts, with no energy step; midnights stored before the reset.
 MODE_EQUILIBRIUM = 0
 MODE_FROST_POINT = 1
 MODE_SEASON = 2
+MODE_KRC_FIRST = 3
 
 _SIGMA = 5.670367e-8
 # Frost-mass periodicity tolerance, kg m^-2 (0.001 is the precision KRC prints).
@@ -41,6 +48,8 @@ _MASS_TOL = 1e-3
 #: KRC's season test (DTMAX, K; DDT, the relative change of DTM that counts as stopped).
 KRC_DTMAX_K = 0.1
 KRC_DDT = 0.002
+#: KRC's NRSET: the first season resets the layer means from the end of the sol after this.
+KRC_NRSET = 3
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
@@ -84,6 +93,31 @@ def _start_state(q_sol, q_atm, E, eps, bt, tf, frost_on, cold_start):
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
+def _krc_start(q_sol, q_atm, eps, bt, tf, frost_on):
+    """KRC's first-season start (tlats8.f 623-647, 689): TEQUIL from the sol-mean absorbed
+    sunlight and the atmosphere's solar heating, with no sky fraction, at least the frost
+    point; Ta the atmosphere's radiative equilibrium (not raised with TEQUIL)."""
+    n_step = q_sol.shape[0]
+    avei = 0.0
+    aveh = 0.0
+    for n in range(n_step):
+        avei += q_sol[n]
+        aveh += q_atm[n]
+    avei /= n_step
+    aveh /= n_step
+    if bt > 1e-9:
+        taeq4 = (aveh / bt + avei) / (_SIGMA * (2.0 - eps * bt))
+    else:
+        taeq4 = 0.0
+    tseq4 = bt * taeq4 + avei / (_SIGMA * eps)
+    t0 = max(tseq4, 1.0e4) ** 0.25
+    if frost_on and t0 < tf:
+        t0 = tf
+    ta = taeq4 ** 0.25 if bt > 1e-9 else t0 * (eps / 2.0) ** 0.25
+    return t0, ta
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
 def _energy_newton(fg, fa, E, eps, bt, ts3, ta3):
     """Shifts (dTs, dTa) that cancel the column's heat gain ``fg`` and the atmosphere's ``fa``
     over a sol (W m^-2), against their radiative derivatives (sol means of Ts^3, Ta^3)."""
@@ -112,7 +146,7 @@ def _store_state(out, ic, k, T, ts, ta, mass):
 def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-step state kept in locals
         surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, xc, f_elim, inv_den, c_theta,
         c_expl, dt, period, tol, max_sols, albedo, t_frost, t_sat, frost_on, frost_albedo, frost_emis,
-        frost_scale, latent, season_albedo, q_inc_f, q_atm_f, mode, state, ts_out, ta_out, dir_out, net_out,
+        frost_scale, latent, season_albedo, q_inc_f, q_atm_f, krc_n2, mode, state, ts_out, ta_out, dir_out, net_out,
         nsol_out, conv_out, frost_out, mid_out):
     n_case = surf_k.shape[0]
     n_step = q_sol.shape[1]
@@ -133,13 +167,22 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
         bare_abs = 1.0 - alb
         grad = qg * period / np.pi  # periodic mean dT/dx, K per skin depth
         cold_start = mode == MODE_FROST_POINT
-        plain = mode == MODE_SEASON  # from ``state``, no mean reset
-        t0, ta = _start_state(q_sol[ic], q_atm[ic], E, eps, bt, tf, frost_on, cold_start)
+        krc_first = mode == MODE_KRC_FIRST
+        krc = krc_n2 > 0  # KRC's heat losses at its frost steps, for its step of P / krc_n2
+        c_krc = np.pi / krc_n2 if krc else 0.0
+        pending = 0.0  # the heat KRC's next step draws after an end-of-sol snowfall
+        season = mode == MODE_SEASON or krc_first  # KRC's season test, midnights stored
+        plain = season  # no periodic mean reset or energy step (KRC's first-season reset below)
+        if krc_first:
+            t0, ta = _krc_start(q_sol[ic], q_atm[ic], eps, bt, tf, frost_on)
+        else:
+            t0, ta = _start_state(q_sol[ic], q_atm[ic], E, eps, bt, tf, frost_on, cold_start)
         c_lower = np.empty(n_lay)  # c_theta / d_{i+1}: the coupling to the layer below
         for i in range(n_lay - 1):
             c_lower[i] = c_theta / d[i + 1]
         T = np.empty(n_lay)
         T_start = np.empty(n_lay)
+        T_mid = np.empty(n_lay)  # the last midnight before any reset (KRC's TT1)
         m = np.empty(n_lay)
         e = np.empty(n_lay)
         r = np.empty(n_lay)
@@ -147,7 +190,7 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
             T[i] = t0
         ts = t0
         mass = 0.0
-        if plain:
+        if mode == MODE_SEASON:
             for i in range(n_lay):
                 T[i] = state[ic, i]
             ts = state[ic, n_lay]
@@ -155,18 +198,25 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
             mass = state[ic, n_lay + 2]
             if frost_on and mass > 0.0:
                 ts = tf
-        if mode == MODE_SEASON:
+        if season:
             _store_state(mid_out, ic, 0, T, ts, ta, mass)
+        for i in range(n_lay):
+            T_mid[i] = T[i]
+        ts_mid = ts
         converged = False
         n_done = 0
         last_day = False
         krc_done = False
+        lreset = False  # KRC's LRESET: this sol's layer means reset the column at its end
         dtm_prev = -1.0
+        # KRC's first season starts its first day at three quarters of the sol (JJO)
+        n_first = (3 * n_step) // 4 if krc_first and max_sols > 3 else 0
         for sol in range(max_sols):
+            if last_day:
+                lreset = False
             for i in range(n_lay):
                 T_start[i] = T[i]
                 m[i] = 0.0
-            ts_start = ts
             ta_start = ta
             mass_start = mass
             ms = 0.0
@@ -185,17 +235,27 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
                 qs_row = q_sol[ic]
                 qa_row = q_atm[ic]
                 bare_scale = 1.0  # exact: frost-free cases are bit-for-bit as before
-            for n in range(n_step):
+            n0 = n_first if sol == 0 else 0
+            for n in range(n0, n_step):
                 q_bare = bare_scale * qs_row[n]
                 q_a = qa_row[n]
                 # Right-hand side: explicit part of the theta scheme. Each interface's
                 # gradient is computed once and used by the layers on both sides.
                 q_up = (ts - T[0]) / d[0]
+                q_top = q_up
                 for i in range(n_lay - 1):
                     q_dn = (T[i] - T[i + 1]) / d[i + 1]
                     r[i] = h[i] * T[i] + c_expl * (q_up - q_dn)
                     q_up = q_dn
                 r[n_lay - 1] = h[n_lay - 1] * T[n_lay - 1] + c_expl * q_up + qg * dt
+                if krc:
+                    if n == n0 and sol == 0 and mode == MODE_SEASON:
+                        # KRC's first step of a season takes the whole of the first layer's
+                        # flux to the season's start surface with its own step (a frosted
+                        # start: Ts at the frost point); the theta scheme takes its share.
+                        r[0] += (c_krc - c_expl) * q_top
+                    r[0] -= pending
+                    pending = 0.0
                 # Bottom-up elimination with the shared coefficients: T_i = e_i + f_i T_{i-1}.
                 e[n_lay - 1] = r[n_lay - 1] * inv_den[n_lay - 1]
                 for i in range(n_lay - 2, -1, -1):
@@ -203,6 +263,7 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
                 kk = K * (1.0 - f_elim[0])
                 ta4 = ta ** 4
                 frosted = False
+                extra = 0.0
                 if frost_on and mass > 0.0:
                     frosted = True
                 else:
@@ -220,7 +281,14 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
                     down = E_f * bt * ta4
                     out = out_f
                     q_net = q_s + down + K * e[0] - kk * tf - out
-                    mass = max(mass - q_net * dt / latent, 0.0)
+                    left = mass - q_net * dt / latent
+                    if krc and left < 0.0:
+                        # The energy beyond the frost: KRC's step of P / krc_n2 loses it
+                        # (tday8.f 775); of a longer step's, only that share is lost, the rest
+                        # is the first layer's (so the loss does not grow with the step).
+                        back = -left * latent * (1.0 - n_step / krc_n2)  # J m^-2
+                        extra = back * np.pi / (K * d[0] * h[0] * period)  # K: over its heat capacity
+                    mass = max(left, 0.0)
                     ts_new = tf
                     frost_steps += 1
                     net += q_s + down - out
@@ -231,6 +299,7 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
                 for i in range(1, n_lay):
                     T[i] = e[i] + f_elim[i] * T[i - 1]
                     m[i] += T[i]  # sol means of the layers
+                T[0] += extra
                 # Atmosphere: explicit Euler with the new surface and the old Ta.
                 if bt > 1e-9:
                     ta_new = ta + dt / cap * (q_a + bt * _SIGMA
@@ -249,27 +318,36 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
             snow = frost_on and ta < t_sat[ic]
             if snow:
                 # End-of-sol snowfall: the supersaturated atmosphere condenses onto the ground.
+                if krc and mass <= 0.0:
+                    # KRC sets bare ground to the frost point after the sol's last step, and
+                    # its next explicit step draws the first layer's heat across that jump,
+                    # heat no surface balance receives (tday8.f 668, 711, 764, 879): copied
+                    # into the next step (the surface itself follows the frosted branch).
+                    pending = c_krc * max(ts - tf, 0.0) / d[0]
                 mass += (t_sat[ic] - ta) * cap / latent
                 ta = t_sat[ic]
             n_done = sol + 1
-            if mode == MODE_SEASON:
+            if season:
                 _store_state(mid_out, ic, n_done, T, ts, ta, mass)
-                dtm = (ts - ts_start) ** 2
+                dtm = (ts - ts_mid) ** 2
                 for i in range(n_lay):
-                    dtm += (T[i] - T_start[i]) ** 2
+                    dtm += (T[i] - T_mid[i]) ** 2
+                    T_mid[i] = T[i]
+                ts_mid = ts
                 dtm = np.sqrt(dtm / (n_lay + 1))
-                krc_done = last_day and (dtm <= dtm_prev or dtm <= KRC_DTMAX_K)
-                last_day = ((abs(1.0 - dtm / max(dtm_prev, 1e-6)) <= KRC_DDT or dtm <= KRC_DTMAX_K)
-                            and n_done >= 2)
+                krc_done = last_day and (dtm <= dtm_prev or dtm <= KRC_DTMAX_K or n_done >= max_sols - 1)
+                last_day = (((abs(1.0 - dtm / max(dtm_prev, 1e-6)) <= KRC_DDT or dtm <= KRC_DTMAX_K)
+                             and n_done >= 2) or n_done == max_sols - 1)
                 dtm_prev = dtm
-            ms /= n_step
-            ts3 /= n_step
-            ta3 /= n_step
+            n_run = n_step - n0
+            ms /= n_run
+            ts3 /= n_run
+            ta3 /= n_run
             # Periodicity residuals of the sol just computed.
             dmax = abs(ta - ta_start)
             gain = 0.0
             for i in range(n_lay):
-                m[i] /= n_step
+                m[i] /= n_run
                 dmax = max(dmax, abs(T[i] - T_start[i]))
                 gain += h[i] * (T[i] - T_start[i])
             dts = 0.0
@@ -286,14 +364,22 @@ def march(  # numba kernel: each case's whole spin-up in one loop nest, its per-
                 # Periodic means: Ts mean at the surface plus the geothermal gradient.
                 target = ms + dts + grad * xc[i]
                 corr = max(corr, abs(target - m[i]))
-            net_out[ic] = net / n_step
+            net_out[ic] = net / n_run
             converged = dmax < tol and corr < tol and mass_ok  # of the sol just computed
-            if converged and mode != MODE_SEASON:
+            if converged and not season:
                 break
             if krc_done:
-                break  # KRC's season test (MODE_SEASON)
+                break  # KRC's season test (MODE_SEASON, MODE_KRC_FIRST)
             if sol == max_sols - 1:
                 break
+            if krc_first and not last_day:
+                # KRC's first-season reset (tday8.f 921-937, DRSET = 0): each layer's sol-mean
+                # to the sol's mean Ts, from the end of the sol after NRSET on.
+                if lreset:
+                    for i in range(n_lay):
+                        T[i] += ms - m[i]
+                if n_done >= KRC_NRSET:
+                    lreset = True
             if plain or (cold_start and (frost_steps > 0 or snow)):
                 continue  # a plain march (from the frost point or a given state): no mean reset
             for i in range(n_lay):

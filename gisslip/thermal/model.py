@@ -65,7 +65,7 @@ from gisslip.errors import InputError
 from gisslip.thermal import atmosphere as _atm
 from gisslip.thermal import orbit as _orbit
 from gisslip.thermal.frost import FrostConfig, atmosphere_saturation_k
-from gisslip.thermal.kernel import MODE_EQUILIBRIUM, MODE_FROST_POINT, MODE_SEASON, march
+from gisslip.thermal.kernel import MODE_EQUILIBRIUM, MODE_FROST_POINT, MODE_KRC_FIRST, MODE_SEASON, march
 from gisslip.thermal.seasons import seasonal_heat_flow
 
 __all__ = [
@@ -553,7 +553,7 @@ def _bottom_heat_flow(cases: _Cases, cfg: ThermalConfig, sky: NDArray,
 
 def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mode: int | None = None,
                  state: NDArray | None = None, mid: NDArray | None = None,
-                 bottom: tuple[NDArray, NDArray] | None = None) -> dict[str, NDArray]:
+                 bottom: tuple[NDArray, NDArray] | None = None, krc_n2: int = 0) -> dict[str, NDArray]:
     """Run the compiled kernel on every case; the final sol's arrays (flat, one row per case).
 
     ``mode`` is a :mod:`gisslip.thermal.kernel` spin-up mode (default: the config's start);
@@ -598,7 +598,8 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mod
           atmosphere_saturation_k(p), bool(fr.enabled),
           cases.albedo if fr.albedo is None else np.full(n, float(fr.albedo)),
           eps if fr.emissivity is None else np.full(n, float(fr.emissivity)),
-          float(fr.albedo_scale_kg_m2), float(fr.latent_heat_j_kg), season_albedo, q_inc_f, q_atm_f, int(mode), state,
+          float(fr.albedo_scale_kg_m2), float(fr.latent_heat_j_kg), season_albedo, q_inc_f, q_atm_f,
+          int(krc_n2), int(mode), state,
           out["ts"], out["ta"], out["down_ir"], out["net"], out["n_sols"], out["converged"], out["frost"],
           mid)
     out["t_frost"] = t_frost
@@ -673,6 +674,8 @@ KRC_FIRST_SEASON_SOLS = 15
 KRC_SEASON_SOLS = 3
 #: Seasonal mode's KRC loop steps the seasons before the last with 1/KRC_COARSE of the steps.
 KRC_COARSE = 4
+#: Seasonal mode's KRC loop copies the ground heat KRC's explicit frost steps lose (docs/thermal.md).
+KRC_FROST_STEP_LOSSES = True
 #: Seasonal mode takes KRC's diurnal season loop where the sol-mean seasons come this close
 #: to the frost point (K) in the last Mars year.
 FROST_SEASON_MARGIN_K = 20.0
@@ -687,9 +690,12 @@ def krc_extrapolate(y: NDArray, x: float | NDArray) -> NDArray:
     0.0
     >>> float(krc_extrapolate(np.array([[1.0], [2.0], [4.0]]), 3.0)[0])  # growing: linear
     10.0
+    >>> float(krc_extrapolate(np.array([[4.0], [2.0], [1.0]]), -2.0)[0])  # no step back: the last
+    1.0
     """
     y1, y2, y3 = y[..., -3, :], y[..., -2, :], y[..., -1, :]
     d1, d2 = y2 - y1, y3 - y2
+    x = np.maximum(x, 0.0)  # EPRED8 returns the last value for X <= 0
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.where(d1 != 0.0, d2 / np.where(d1 != 0.0, d1, 1.0), 1.0)
         asym = (r > 0.0) & (r < 1.0)
@@ -737,8 +743,9 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[st
         years = -(KRC_SEASONS - 1 - np.arange(KRC_SEASONS)) * KRC_SEASON_DAYS / _YEAR_DAYS
         season_ls = np.mod(_orbit.ls_from_year_fraction(years, cases.ls[:, None]), 360.0)
         run = dataclasses.replace(cfg, spinup="fixed-ls", bottom_skin=max(cfg.bottom_skin, cfg.seasonal_bottom_skin))
-        # the seasons before the last carry only the memory: a quarter of the steps
-        coarse = dataclasses.replace(run, steps_per_sol=max(n_step // KRC_COARSE, 24))
+        # the seasons before the last carry only the memory: a quarter of the steps, implicit
+        # (Crank-Nicolson rings at steps this long across a frost jump, docs/thermal.md)
+        coarse = dataclasses.replace(run, steps_per_sol=max(n_step // KRC_COARSE, 24), scheme="implicit")
 
     def season(j: int) -> tuple[_Cases, dict[str, NDArray], ThermalConfig]:
         c = dataclasses.replace(cases, pressure=np.ascontiguousarray(pressure[:, j]))
@@ -748,17 +755,25 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[st
         k = int(cj.steps_per_sol)
         return c, _sunlight(c, 24.0 * (np.arange(k) + 0.5) / k, cj), cj
 
-    c, sun, cj = season(0)
-    out = _march_cases(c, dataclasses.replace(cj, max_sols=KRC_FIRST_SEASON_SOLS), sun, MODE_EQUILIBRIUM)
-    state = out["state"]
-    n_lay = state.shape[1] - 3
+    # KRC's N3: no season runs past its own end (tday8.f 120)
+    n3 = min(KRC_FIRST_SEASON_SOLS, int(sols))
+    n_lay = layer_grid(run).n_layers
+    state = np.zeros((cases.ti.size, n_lay + 3))
+    # KRC's heat losses at its frost steps, as its own steps (N2 = the run's) make them
+    n2 = int(run.steps_per_sol) if moving and KRC_FROST_STEP_LOSSES else 0
     # Fixed-Ls: 3 sols a season (KRC's test stops there when nothing moves); seasonal: KRC's
-    # test, 3 to 15 sols (the forcing jumps with every season's date).
-    n_max = KRC_FIRST_SEASON_SOLS if moving else KRC_SEASON_SOLS
-    for j in range(1, KRC_SEASONS):
+    # test, 3 to 15 sols (the forcing jumps with every season's date), the first season as
+    # KRC's own (MODE_KRC_FIRST), extrapolated like the others.
+    n_max = n3 if moving else KRC_SEASON_SOLS
+    for j in range(KRC_SEASONS):
         c, sun, cj = season(j)
+        if j == 0 and not moving:
+            out = _march_cases(c, dataclasses.replace(cj, max_sols=n3), sun, MODE_EQUILIBRIUM)
+            state = out["state"]
+            continue
         mid = np.zeros((cases.ti.size, n_max + 1, state.shape[1]))
-        out = _march_cases(c, dataclasses.replace(cj, max_sols=n_max), sun, MODE_SEASON, state, mid)
+        mode = MODE_KRC_FIRST if j == 0 else MODE_SEASON
+        out = _march_cases(c, dataclasses.replace(cj, max_sols=n_max), sun, mode, state, mid, krc_n2=n2)
         done = out["n_sols"]
         last3 = np.take_along_axis(mid, (done[:, None] + np.arange(-2, 1))[:, :, None], axis=1)
         state = krc_extrapolate(last3, (sols - done)[:, None])
