@@ -65,15 +65,18 @@ def test_seasons_that_meet_frost_follow_krcs_season_loop(seasons):
     # Frost that forms by night and goes by day (its latent heat, the surface held at the
     # frost point each night) sets the seasonal memory where the seasons meet frost; the
     # sol-mean seasons cannot hold it. With KRC's loop on the diurnal kernel: frost-free +-60
-    # 33 -> 4 cases over 0.5 K (worst 6.0 -> 0.91 K), frost within the sol 148 -> 24.
+    # 33 -> 4 cases over 0.5 K (worst 6.0 -> 0.91 K), frost within the sol 148 -> 24; with KRC's
+    # own first season and its frost-step heat losses (issue 25): 3 (0.81 K) and 16.
     c = seasons.cases
     cases = load_krc_set(SET, "seasons")[0]
     capped = (cases.ts_max <= 146.0 + 1e-6).to_numpy()
     free60 = ((c.frost_flag == 0) & (c.lat_deg.abs() == 60)).to_numpy()
-    assert free60.sum() == 261 and (c.rms_k[free60] > 0.5).sum() <= 4 and c.rms_k[free60].max() < 1.0
+    assert free60.sum() == 261 and (c.rms_k[free60] > 0.5).sum() <= 3 and c.rms_k[free60].max() < 0.85
     part = (c.frost_flag != 0).to_numpy() & ~capped
-    assert part.sum() == 195 and (c.rms_k[part] > 0.5).sum() <= 24 and c.rms_k[part].median() < 0.15
-    assert (c.rms_k > 0.5).sum() <= 28 and c.rms_k.max() < 3.5
+    assert part.sum() == 195 and (c.rms_k[part] > 0.5).sum() <= 16 and c.rms_k[part].median() < 0.15
+    ti2500 = part & (c.ti == 2500).to_numpy()
+    assert (c.rms_k[ti2500] > 0.5).sum() <= 2 and c.rms_k[ti2500].max() < 0.65  # was 11, 2.40 K
+    assert (c.rms_k > 0.5).sum() <= 19 and c.rms_k.max() < 3.5
 
 
 def _ti_errors(tmp_path, keep=lambda lat, ls: True):
@@ -127,3 +130,56 @@ def test_ti_recovered_from_krc_seasonal_curves_at_every_latitude(tmp_path):
     # at +-60 in polar summer the TI 30 curves are within 0.04 K of KRC's, yet TI is 6.6 % off:
     # the diurnal curve there hardly depends on TI
     assert err.max() < 0.07
+
+
+def _frost_winters(sel=lambda c: c.ti == 2500):
+    """KRC's TI-2500 frost winters at +-60 (+60 Ls 270 and 330, -60 Ls 90-200: snow at the end
+    of every sol) against gisslip's seasonal mode; the per-case table."""
+    from gisslip.thermal.validation import _compare, krc_frost_config
+
+    cases, cur = load_krc_set(SET, "seasons")
+    keep = (sel(cases) & (cases.lat_deg.abs() == 60) & (cases.frost_flag != 0)).to_numpy()
+    c = cases[keep].reset_index(drop=True)
+    return _compare(c, cur[np.repeat(keep, 96)].reset_index(drop=True), krc_frost_config("soil", SEASONAL)).cases
+
+
+def test_frost_winters_at_ti_2500_follow_krcs_frost_step_losses(monkeypatch):
+    # KRC's explicit step loses ground heat at a frost jump: snow at the end of a sol sets bare
+    # ground to the frost point and the next step draws the first layer's heat across the
+    # jump, heat no surface balance receives (at TI 2500 and a 12 K jump 0.46 MJ m^-2 a sol),
+    # and the energy beyond the frost at frost-out is dropped (tday8.f 668-711, 775, 879).
+    # gisslip's seasonal KRC loop copies both for KRC's step (docs/thermal.md, *Seasons*).
+    from gisslip.thermal import model
+
+    t = _frost_winters()
+    assert len(t) == 16
+    assert t.rms_k.max() < 0.65 and t.rms_k.median() < 0.2  # measured 0.61, 0.14 K; was 2.40 K
+    monkeypatch.setattr(model, "KRC_FROST_STEP_LOSSES", False)
+    assert _frost_winters().mean_k.max() > 2.0  # gisslip conserves energy: warm by up to 3.3 K
+
+
+def test_the_krc_loop_does_not_depend_on_the_steps_of_its_memory_seasons(monkeypatch):
+    # The seasons before the output carry only the memory, at 1/KRC_COARSE of the steps. Before
+    # issue 25's fix these cases ran 2.5 K (COARSE 2) to -1.4 K (COARSE 8) from KRC: the energy
+    # beyond the frost at frost-out grew with the step, and Crank-Nicolson rang at long steps.
+    from gisslip.thermal import model
+
+    sel = lambda c: (c.ti == 2500) & (c.ls_deg == 270) & (c.lat_deg == 60)  # noqa: E731
+    means = []
+    for coarse in (2, 8):
+        monkeypatch.setattr(model, "KRC_COARSE", coarse)
+        means.append(_frost_winters(sel).mean_k.to_numpy())
+    assert len(means[0]) == 6 and np.abs(means[0] - means[1]).max() < 0.2  # measured 0.09 K
+
+
+def test_a_first_season_longer_than_a_season_is_capped_at_its_sols(monkeypatch):
+    # KRC's N3 is at most the sols of a season (tday8.f 120): 16 of 16.7. Asking for 40 once
+    # extrapolated each season by a negative count of sols (EPRED8 then 1/r^24) to NaN.
+    from gisslip.thermal import model
+
+    sel = lambda c: (c.ti == 2500) & (c.ls_deg == 270) & (c.lat_deg == 60) & (c.slope_deg == 0)  # noqa: E731
+    monkeypatch.setattr(model, "KRC_FIRST_SEASON_SOLS", 40)
+    long = _frost_winters(sel)
+    monkeypatch.setattr(model, "KRC_FIRST_SEASON_SOLS", 16)
+    assert np.isfinite(long.model_max_k).all()
+    assert np.allclose(long.mean_k, _frost_winters(sel).mean_k, atol=1e-9)

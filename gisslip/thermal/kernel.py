@@ -15,6 +15,13 @@ FAC6F); the atmosphere takes the soil's emission, frosted or not (tday8.f HEATA)
 end of every sol an atmosphere colder than its saturation point ``t_sat`` snows the deficit
 onto the ground (KRC's rule). None of this touches a case that never reaches the frost point,
 so frost-free results are bit-for-bit those of the frost-free kernel.
+
+With ``krc_n2`` > 0 (seasonal mode's KRC loop) the kernel also loses the ground heat KRC's
+explicit step of ``period / krc_n2`` loses at a frost jump (docs/thermal.md, *Seasons*):
+after an end-of-sol snowfall on bare ground, the first layer's flux across the jump to the
+frost point; at a season's start, the whole of the first step's flux to the start surface;
+at frost-out, the energy beyond the frost of one KRC step (of a longer step's, only that
+share: the rest stays in the first layer). ``krc_n2`` = 0 leaves the kernel as it was.
 """
 
 from __future__ import annotations

@@ -728,11 +728,15 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[st
     saturation point), runs through the 80 seasons of 17.17 days that end at the target date;
     in fixed-Ls mode the Sun stays at the target (KRC's LPORB = F), in seasonal mode it
     follows the date (LPORB = T: each season's Ls, declination and distance) and the column
-    is KRC's whole one (``seasonal_bottom_skin``, insulated). The first season starts as the
-    default spin-up (up to 15 sols); every later one marches 3 sols plainly from the state
-    extrapolated from the season before (KRC's EPRED8 on the layers, Ts, Ta and frost, to the
-    season's end, layers no colder than the frost point, Ta no colder than 20 K under
-    saturation), and the last season's third sol is the output, as KRC's. Returns the
+    is KRC's whole one (``seasonal_bottom_skin``, insulated). In fixed-Ls mode the first
+    season starts as the default spin-up (up to 15 sols) and every later one marches 3 sols
+    plainly; in seasonal mode every season is KRC's (its first season, MODE_KRC_FIRST, then
+    KRC's season test, up to N3 = 15 sols, never more than the season's 16), with the ground
+    heat KRC's explicit frost steps lose (``krc_n2``, docs/thermal.md *Seasons*) and the
+    seasons before the last at 1/KRC_COARSE of the steps, implicit. After each season every
+    layer, Ts, Ta and the frost are extrapolated to the season's end from the last three
+    midnights (KRC's EPRED8; layers no colder than the frost point, Ta no colder than 20 K
+    under saturation), and the last season's last sol is the output, as KRC's. Returns the
     sunlight and kernel output."""
     sols = KRC_SEASON_DAYS * 86400.0 / float(cfg.period_s)
     pressure = krc_season_pressure(cases.ls, cases.pressure)
