@@ -103,25 +103,30 @@ def coverages(gpkg: Path) -> dict[str, dict]:
     return out
 
 
-def main() -> dict:
+def _arguments() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--keep", type=Path, help="build the scenes and runs in this folder (kept)")
     parser.add_argument("--cache", type=Path, default=RESULTS / "cache", help="where the tile is built and kept")
     parser.add_argument("--repeats", type=int, default=2, help="runs of each scene, alternating (the best counts)")
     parser.add_argument("--cube", action="store_true", help="also init and run with the tile as an ISIS3 cube")
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def _sources(args: argparse.Namespace, result: dict) -> dict[str, Path]:
+    """The TI rasters the scenes are made with: the sample's, the tile, and the tile as a cube."""
     t0 = time.perf_counter()
     tile = cached_tile(args.cache)
-    t_tile = time.perf_counter() - t0
-    root = args.keep or Path(tempfile.mkdtemp(prefix="gisslip_themis_"))
-    env = {**os.environ, "GISSLIP_PROGRESS": "lines", "GISSLIP_CACHE": str(root / "cache")}
-    result: dict = {"tile": str(tile), "tile_bytes": tile.stat().st_size, "tile_ready_s": round(t_tile, 1)}
+    result.update(tile=str(tile), tile_bytes=tile.stat().st_size, tile_ready_s=round(time.perf_counter() - t0, 1))
     sources = {"sample": SAMPLE / "themis_ti.tif", "tile": tile}
     if args.cube:
         t0 = time.perf_counter()
         sources["cube"] = cached_cube(args.cache, tile)
         result.update(cube=str(sources["cube"]), cube_bytes=sources["cube"].stat().st_size,
                       cube_ready_s=round(time.perf_counter() - t0, 1))
+    return sources
+
+
+def _inits(root: Path, sources: dict[str, Path], env: dict, result: dict) -> None:
     for label, ti in sources.items():
         scene = root / f"scene_{label}"
         shutil.rmtree(scene, ignore_errors=True)
@@ -129,12 +134,15 @@ def main() -> dict:
         s, mib, _, read = child(init_args(scene, ti), env)
         result[f"init_{label}_s"], result[f"init_{label}_rss_mib"] = round(s, 2), round(mib, 1)
         result[f"init_{label}_read_mib"] = round(read / 2**20, 1)
+
+
+def _runs(root: Path, sources: dict[str, Path], env: dict, repeats: int, result: dict) -> None:
     # a first run, not counted, builds what every later run reuses (the thermal lookup tables
     # in the cache, the compiled kernels); then runs alternate (sample, tile, [cube,] sample,
     # ...): the best time of each, the highest peak
     s, _, _, _ = child(["run", str(root / "scene_sample"), "-o", str(root / "run_warmup")], env)
     result["run_warmup_s"] = round(s, 2)
-    for repeat in range(args.repeats):
+    for repeat in range(repeats):
         for label in sources:
             run = root / f"run_{label}"
             shutil.rmtree(run, ignore_errors=True)
@@ -144,6 +152,10 @@ def main() -> dict:
             result[f"run_{label}_rss_mib"] = max(round(mib, 1), result.get(f"run_{label}_rss_mib", 0.0))
             result[f"run_{label}_read_mib"] = round(read / 2**20, 1)
             result.setdefault(f"run_{label}_all_s", []).append(round(s, 2))
+
+
+def _run_products(root: Path, sources: dict[str, Path], result: dict) -> None:
+    """What each run made: its GeoPackage's coverages, the mean THEMIS TI of its drives, Table II."""
     for label in sources:
         run = root / f"run_{label}"
         gpkg = run / "gisslip_run.gpkg"
@@ -159,6 +171,10 @@ def main() -> dict:
         table2 = run / "table2.json"
         if table2.exists():
             result[f"run_{label}_table2_rmse"] = json.loads(table2.read_text())["rmse"]
+
+
+def _ratios(sources: dict[str, Path], result: dict) -> None:
+    """Whether each export is clipped to the scene, and the figures against their goals."""
     with __import__("rasterio").open(SAMPLE / "dtm.tif") as ds:
         scene_bounds = list(ds.bounds)
     result.update({
@@ -174,8 +190,10 @@ def main() -> dict:
         "goals": {"init_s": GOAL_INIT_S, "init_rss_mib": GOAL_INIT_MIB, "run_ratio": GOAL_RUN_RATIO,
                   "run_rss_mib": GOAL_RUN_MIB},
         "cpu_count": os.cpu_count()})
-    write_results("bench_themis_tile", result)
-    print(f"tile: {tile} ({result['tile_bytes'] / 2**30:.2f} GiB, ready in {t_tile:.0f} s)")
+
+
+def _print_summary(sources: dict[str, Path], result: dict) -> None:
+    print(f"tile: {result['tile']} ({result['tile_bytes'] / 2**30:.2f} GiB, ready in {result['tile_ready_s']:.0f} s)")
     for label in sources:
         print(f"{label:>6}: init {result[f'init_{label}_s']:.2f} s {result[f'init_{label}_rss_mib']:.0f} MiB "
               f"(read {result[f'init_{label}_read_mib']:.0f} MiB); run {result[f'run_{label}_s']:.1f} s "
@@ -183,6 +201,20 @@ def main() -> dict:
               f"export {result.get(f'export_{label}_bytes', 0) / 2**20:.1f} MiB in {result.get(f'export_{label}_s')} s")
     print(f"run with the tile / with the sample's raster: {result['run_ratio_tile_to_sample']:.2f} (goal <= 1.25); "
           f"export clipped to the scene: {result['export_clipped_to_scene']}")
+
+
+def main() -> dict:
+    args = _arguments()
+    root = args.keep or Path(tempfile.mkdtemp(prefix="gisslip_themis_"))
+    env = {**os.environ, "GISSLIP_PROGRESS": "lines", "GISSLIP_CACHE": str(root / "cache")}
+    result: dict = {}
+    sources = _sources(args, result)
+    _inits(root, sources, env, result)
+    _runs(root, sources, env, args.repeats, result)
+    _run_products(root, sources, result)
+    _ratios(sources, result)
+    write_results("bench_themis_tile", result)
+    _print_summary(sources, result)
     if args.keep is None:
         shutil.rmtree(root, ignore_errors=True)
     return result

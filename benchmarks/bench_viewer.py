@@ -426,50 +426,64 @@ def bench_browsers(big: BigScene, pages: int = 20, chromium: str = "/usr/bin/chr
     from gisslip.viewer._synthetic import fit_model
 
     folder, cache = big.get()
+    nice = int(os.environ.get("BENCH_VIEWER_BROWSER_NICE", "0"))
     viewer = Viewer(Scene.open(folder), model=fit_model(), tile_cache=cache).start()
-    child = None
     try:
-        tiles, rss_start = viewer.lod_tiles, _rss_mib()[0]
-        sampler = RssSampler().start()
-        nice = int(os.environ.get("BENCH_VIEWER_BROWSER_NICE", "0"))
-        child = _Child(viewer.url, pages, tiles, chromium, nice)
-        warm = child.read()["loads"]
-        print(f"bench_viewer: warm-up loads {warm}", file=sys.stderr)
+        m = _measure_browsers(viewer, pages, chromium, nice)
+    finally:
+        viewer.stop()
+    return _browser_figures(m, pages, nice)
+
+
+def _measure_browsers(viewer, pages: int, chromium: str, nice: int) -> dict:
+    """The pages connecting one after another, the recolours with all connected, the memory
+    before, with and after them: the raw measurements of :func:`bench_browsers`."""
+    m: dict = {"tiles": viewer.lod_tiles, "rss_start": _rss_mib()[0]}
+    sampler = RssSampler().start()
+    child = _Child(viewer.url, pages, m["tiles"], chromium, nice)
+    try:
+        m["warm"] = child.read()["loads"]
+        print(f"bench_viewer: warm-up loads {m['warm']}", file=sys.stderr)
         _until(lambda: not viewer.sessions, 60, "the warm-up page's session dropped")
         time.sleep(1.0)
         child.go_on()
-        per_page, rss_first = _pages(child, viewer, pages)
-        all_s = child.read()["all_s"]
-        sessions = len(viewer.sessions)
-        alone_wall, alone_cpu = per_page[0].pop("recolour_alone")
+        m["per_page"], m["rss_first"] = _pages(child, viewer, pages)
+        m["all_s"], m["sessions"] = child.read()["all_s"], len(viewer.sessions)
+        m["alone_wall"], m["alone_cpu"] = m["per_page"][0].pop("recolour_alone")
         some = list(viewer.sessions.values())[:: max(1, len(viewer.sessions) // 5)]
-        times, cpu = _session_recolours(viewer, some)
-        rss_all, load = _rss_mib()[0], os.getloadavg()
+        m["times"], m["cpu"] = _session_recolours(viewer, some)
+        m["rss_all"], m["load"] = _rss_mib()[0], os.getloadavg()
         child.go_on()
-        closed = child.read()
+        m["closed"] = child.read()["phase"] == "closed"
         child.proc.wait(timeout=120)
-        peak = sampler.stop()
-        leave_s = _until(lambda: not viewer.sessions, 120, "every session dropped")
-        goal_after = rss_first + 150
-        with contextlib.suppress(TimeoutError):  # what is left after 30 s is the figure
-            _until(lambda: _rss_mib()[0] <= goal_after, 30, "memory back")
-        rss_after = _rss_mib()[0]
     finally:
-        if child is not None and child.proc.poll() is None:
+        if child.proc.poll() is None:
             child.proc.kill()
             child.proc.wait()
-        viewer.stop()
+    m["peak"] = sampler.stop()
+    m["leave_s"] = _until(lambda: not viewer.sessions, 120, "every session dropped")
+    with contextlib.suppress(TimeoutError):  # what is left after 30 s is the figure
+        _until(lambda: _rss_mib()[0] <= m["rss_first"] + 150, 30, "memory back")
+    m["rss_after"] = _rss_mib()[0]
+    return m
+
+
+def _browser_figures(m: dict, pages: int, nice: int) -> dict:
+    """:func:`bench_browsers`' JSON from the raw measurements, with the ratios to the goals."""
+    per_page, times = m["per_page"], m["times"]
     views = [p["first_view_s"] for p in per_page]
     own = [p["own_tiles_s"] for p in per_page]
     worst, own_worst = _worst(views), _worst(own)
     rec_med, rec_max = statistics.median(times), max(times)
+    peak, rss_first, rss_after = m["peak"], m["rss_first"], m["rss_after"]
 
     def r(v):
         return None if v is None else round(v, 3)
 
     return {"protocol": "one browser context (client cached: a warm-up page loaded it cold, then twice more, "
                         "and left); pages one after another, the earlier ones connected, drawing no frames",
-            "pages": pages, "browser_nice": nice, "sessions_connected": sessions, "tiles_per_own_view": tiles,
+            "pages": pages, "browser_nice": nice, "sessions_connected": m["sessions"],
+            "tiles_per_own_view": m["tiles"],
             "first_view_s": [r(v) for v in views], "own_tiles_s": [r(v) for v in own],
             "websocket_opened_s": [r(p["websocket_s"]) for p in per_page],
             "replay_done_s": [r(p["replay_s"]) for p in per_page],
@@ -478,27 +492,27 @@ def bench_browsers(big: BigScene, pages: int = 20, chromium: str = "/usr/bin/chr
             "rss_per_page_mib": [p["rss_mib"] for p in per_page],
             "first_view_worst_s": round(worst, 3), "first_view_median_s": round(statistics.median(
                 [v if v is not None else float("inf") for v in views]), 3),
-            "own_tiles_worst_s": round(own_worst, 3), "twenty_pages_s": round(all_s, 1),
-            "warm_up_first_view_s": [r(x["first_view_s"]) for x in warm],
-            "warm_up_own_tiles_s": [r(x["own_tiles_s"]) for x in warm],
-            "warm_up_websocket_s": [r(x["websocket_s"]) for x in warm],
-            "closed": closed["phase"] == "closed",
+            "own_tiles_worst_s": round(own_worst, 3), "twenty_pages_s": round(m["all_s"], 1),
+            "warm_up_first_view_s": [r(x["first_view_s"]) for x in m["warm"]],
+            "warm_up_own_tiles_s": [r(x["own_tiles_s"]) for x in m["warm"]],
+            "warm_up_websocket_s": [r(x["websocket_s"]) for x in m["warm"]],
+            "closed": m["closed"],
             "recolour_s": round(rec_med, 4), "recolour_worst_s": round(rec_max, 4),
-            "recolour_all_s": [round(t, 4) for t in times], "recolour_cpu_s": round(statistics.median(cpu), 4),
-            "recolour_first_alone_s": round(statistics.median(alone_wall), 4),
-            "recolour_first_alone_cpu_s": round(statistics.median(alone_cpu), 4),
-            "rss_start_mib": round(rss_start), "rss_first_client_mib": round(rss_first),
-            "rss_all_connected_mib": round(rss_all), "server_rss_mib": round(peak),
-            "rss_after_leave_mib": round(rss_after), "sessions_dropped_s": round(leave_s, 2),
-            "load_average_1_5_15_connected": [round(x, 2) for x in load],
+            "recolour_all_s": [round(t, 4) for t in times], "recolour_cpu_s": round(statistics.median(m["cpu"]), 4),
+            "recolour_first_alone_s": round(statistics.median(m["alone_wall"]), 4),
+            "recolour_first_alone_cpu_s": round(statistics.median(m["alone_cpu"]), 4),
+            "rss_start_mib": round(m["rss_start"]), "rss_first_client_mib": round(rss_first),
+            "rss_all_connected_mib": round(m["rss_all"]), "server_rss_mib": round(peak),
+            "rss_after_leave_mib": round(rss_after), "sessions_dropped_s": round(m["leave_s"], 2),
+            "load_average_1_5_15_connected": [round(x, 2) for x in m["load"]],
             "ratios": {"first_view_worst": round(worst / 5.0, 3), "recolour_median": round(rec_med / 0.3, 3),
                        "recolour_worst": round(rec_max / 0.3, 3), "server_rss": round(peak / 4096, 3),
                        "rss_after_leave": round((rss_after - rss_first) / 150, 3),
-                       "recolour_all_connected_to_first_alone": round(rec_med / max(statistics.median(alone_wall),
-                                                                                    1e-9), 2)},
+                       "recolour_all_connected_to_first_alone": round(
+                           rec_med / max(statistics.median(m["alone_wall"]), 1e-9), 2)},
             "goals": {"first_view_s": 5.0, "recolour_s": 0.3, "server_rss_mib": 4096,
                       "rss_after_leave_mib": "rss_first_client_mib + 150"},
-            "ok": worst <= 5.0 and rec_max <= 0.3 and peak <= 4096 and rss_after <= goal_after}
+            "ok": worst <= 5.0 and rec_max <= 0.3 and peak <= 4096 and rss_after <= rss_first + 150}
 
 
 def _covers(pyramid, tile, lx: float, ly: float) -> bool:
@@ -579,12 +593,10 @@ def _texture_check(viewer, tile) -> dict:
             "pixels_equal_ortho": bool(np.array_equal(decode_png(tex.png), grey))}
 
 
-def bench_lod_ortho(tmp: Path) -> dict:
-    """The 10^8-cell DTM of :func:`bench_lod` with a 0.25 m orthoimage over it (16 pixels per
-    DTM cell, 40,000 x 40,000 = 1.6e9 pixels, cached between runs), draped as tile textures."""
-    from gisslip.scene import Scene, write_manifest
-    from gisslip.viewer import Viewer
-    from gisslip.viewer._synthetic import fit_model
+def _ortho_scene(tmp: Path) -> tuple[Path, Path, float, float]:
+    """The 10^8-cell scene with the cached 0.25 m orthoimage: (folder, ortho, seconds writing
+    the DTM, seconds writing the ortho (0 when cached))."""
+    from gisslip.scene import write_manifest
 
     t0 = time.perf_counter()
     (tmp / "ortho").mkdir()
@@ -596,20 +608,38 @@ def bench_lod_ortho(tmp: Path) -> dict:
                             "ortho": {"plugin": "hirise_ortho", "path": "ortho.tif"},
                             "themis_ti": {"plugin": "themis_ti", "path": "themis_ti.tif"}},
                    name="synthetic 10k DTM + 0.25 m ortho")
-    cache, model = tmp / "tiles_ortho", fit_model()
-    t0 = time.perf_counter()
-    Viewer(Scene.open(folder), model=model, tile_cache=cache).start().stop()
-    t_build = time.perf_counter() - t0
-    # same-run baseline: the first view of the scene without the ortho (vertex colours, the TI drape)
+    return folder, ortho, t_write, t_ortho
+
+
+def _first_view_without_ortho(folder: Path, model, cache: Path) -> float:
+    """Same-run baseline: the first view of the scene without the ortho (vertex colours, the TI drape)."""
+    from gisslip.scene import Scene
+    from gisslip.viewer import Viewer
+
     scene = Scene.open(folder)
     plain = Scene.from_layers({k: v for k, v in scene.layers.items() if k != "ortho"}, scene.crs, name="no ortho")
     t0 = time.perf_counter()
     base_viewer = Viewer(plain, model=model, tile_cache=cache).start()
     try:
         _receive_scene(base_viewer.url)
-        base_first_view = time.perf_counter() - t0
+        return time.perf_counter() - t0
     finally:
         base_viewer.stop()
+
+
+def bench_lod_ortho(tmp: Path) -> dict:
+    """The 10^8-cell DTM of :func:`bench_lod` with a 0.25 m orthoimage over it (16 pixels per
+    DTM cell, 40,000 x 40,000 = 1.6e9 pixels, cached between runs), draped as tile textures."""
+    from gisslip.scene import Scene
+    from gisslip.viewer import Viewer
+    from gisslip.viewer._synthetic import fit_model
+
+    folder, ortho, t_write, t_ortho = _ortho_scene(tmp)
+    cache, model = tmp / "tiles_ortho", fit_model()
+    t0 = time.perf_counter()
+    Viewer(Scene.open(folder), model=model, tile_cache=cache).start().stop()
+    t_build = time.perf_counter() - t0
+    base_first_view = _first_view_without_ortho(folder, model, cache)
     t0, c0 = time.perf_counter(), time.thread_time()
     viewer = Viewer(Scene.open(folder), model=model, tile_cache=cache).start()
     try:
