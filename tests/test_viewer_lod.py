@@ -217,3 +217,26 @@ def test_tiles_no_session_shows_are_dropped_but_the_most_recent_when_a_browser_l
     assert shown <= set(kept) and len(kept) == len(shown) + viewer.lod_tiles
     assert [t for t in kept if t not in shown] == spare[-viewer.lod_tiles:]  # the most recently used
     assert recent
+
+
+def test_a_recolour_colours_each_tile_as_the_recolouring_session_shows_it(viewer):
+    """A recolour colours the shown tiles on several threads, each bound to the session that
+    recolours: every tile as a plain call in that session colours it, not as the shared one."""
+    from gisslip.viewer.server import start_server
+    from gisslip.viewer.session import Session
+
+    second = start_server("127.0.0.1", 0)  # where the session draws (as a browser's own scene)
+    try:
+        session = viewer.new_session(Session(second.scene, None, None), viewer.binding.shared, viewer.INHERITED)
+        with viewer.binding.bound(session):
+            viewer.update_lod(viewer.camera.view_3d()[0])
+            viewer.drape_key = LIVE_PEXC  # this session's drape only
+            viewer.levels.recolour_tiles()
+            shown = {t: n.glb_data for t, n in viewer.tile_nodes.items()}
+            plain = {t: viewer.levels.tile_glb(viewer.tiles.get(t)) for t in shown}
+        assert len(shown) >= 2 and all(shown[t] is plain[t] for t in shown)
+        assert viewer.drape_key != LIVE_PEXC
+        shared = {t: viewer.levels.tile_glb(viewer.tiles.get(t)) for t in shown}
+        assert all(bytes(shared[t]) != bytes(shown[t]) for t in shown)
+    finally:
+        second.stop()

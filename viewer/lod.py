@@ -11,6 +11,7 @@ and drapes vector layers.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -22,6 +23,9 @@ from .surface import DtmSurface
 from .terrain import TerrainGrid
 from .tile_cache import TILE_CACHE_SIZE, TileCache, TileData, TileKey
 from .tiles import TilePyramid, default_cache_root, select_tiles
+
+#: Threads a recolour of the shown tiles colours them on (each tile on one).
+COLOUR_THREADS = 2
 
 if TYPE_CHECKING:
     import threading
@@ -157,6 +161,18 @@ class LevelOfDetail:
         return data.mesh.glb_textured(shaded_colours(white, data.shade if st.shading else None), texture.uv,
                                       texture.png)
 
+    def tile_glbs(self, tiles: list[TileData]) -> list[bytearray]:
+        """:meth:`tile_glb` of each of ``tiles``, on up to :data:`COLOUR_THREADS` threads: the
+        P(exceed) pass, the colour look-up and the hash run without the GIL, so a recolour
+        uses the cores it finds free. Textures are made first, here: they read a shared raster."""
+        for data in tiles:
+            self.tile_texture(data)
+        if len(tiles) < 2:
+            return [self.tile_glb(data) for data in tiles]
+        colour = self.state.binding.wrap(self.state.binding.current(), self.tile_glb)
+        with ThreadPoolExecutor(max_workers=min(COLOUR_THREADS, len(tiles)), thread_name_prefix="recolour") as pool:
+            return list(pool.map(colour, tiles))
+
     def tile_texture(self, data: TileData) -> TileTexture | None:
         """The texture of the shown drape on tile ``data`` when that drape is a raster finer
         than the DTM shown opaque (:mod:`~gisslip.viewer.ortho_tiles`); None: vertex colours."""
@@ -243,8 +259,9 @@ class LevelOfDetail:
         st = self.state
         t0 = time.perf_counter()
         with st.lock:
-            for t in self.visible_tiles():
-                st.tile_nodes[t].glb_data = self.tile_glb(st.tiles.get(t))
+            shown = self.visible_tiles()
+            for t, glb in zip(shown, self.tile_glbs([st.tiles.get(t) for t in shown]), strict=True):
+                st.tile_nodes[t].glb_data = glb
             self.legends.update()
         dt = time.perf_counter() - t0
         st.timings["last_recolour_s"] = dt
