@@ -97,6 +97,36 @@ def test_an_unknown_viser_build_is_served_as_viser_serves_it(tmp_path):
     assert ClientPage.from_viser(tmp_path / "missing.html") is None
 
 
+def test_the_janitor_waits_for_the_viewers_work_to_pause():
+    """A collection holds the interpreter for its length (0.1-0.6 s at scale): never during a
+    job (a recolour of twenty browsers' tiles), only once the jobs paused for quiet_s."""
+    import threading
+
+    from gisslip.viewer.session import Latest
+
+    latest = Latest()
+    janitor = MemoryJanitor(interval_s=0.02, grow_mib=1e6, quiet_s=0.2, idle_s=latest.idle_s).start()
+    release, during = threading.Event(), []
+
+    def job():
+        janitor.client_left()
+        time.sleep(0.5)  # a job four times quiet_s: a collection would fall in it
+        during.append(janitor.collections)
+        release.set()
+
+    try:
+        worker = threading.Thread(target=latest, args=("recolour", job))
+        worker.start()
+        assert release.wait(5) and during == [0]
+        worker.join()
+        deadline = time.monotonic() + 5
+        while janitor.collections == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert janitor.collections == 1 and latest.idle_s() >= 0.2
+    finally:
+        janitor.stop()
+
+
 def test_the_janitor_collects_once_after_clients_left_though_the_process_did_not_grow():
     janitor = MemoryJanitor(interval_s=0.02, grow_mib=1e6, quiet_s=0.1).start()
     try:

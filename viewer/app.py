@@ -344,7 +344,7 @@ class Viewer(ViewerState):
         self._gate = gate
         self.server = server
         self.port_note = check_listening_port(self._port, server.get_port())
-        self._janitor = MemoryJanitor().start()
+        self._janitor = MemoryJanitor(idle_s=self.latest.idle_s).start()
         server.gui.configure_theme(show_share_button=False, control_width="medium",
                                    titlebar_content=None)
         server.scene.set_up_direction("+z")

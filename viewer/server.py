@@ -203,11 +203,15 @@ class MemoryJanitor:
     callbacks. A full collection of the viewer's heap costs 0.1-0.6 s of CPU (and holds the
     interpreter meanwhile), so the janitor collects only when the process has grown by
     ``grow_mib`` since its last collection (a reading of ``/proc/self/statm`` when idle), and
-    once after clients left, when none has left for ``quiet_s`` (:meth:`client_left`).
+    once after clients left, when none has left for ``quiet_s`` (:meth:`client_left`); and
+    only once the viewer's work has been idle for ``quiet_s`` (``idle_s``, seconds since its
+    last job ended): a collection in the middle of a recolour held it up by its length.
     """
 
-    def __init__(self, interval_s: float = 0.5, grow_mib: float = 24.0, quiet_s: float = 1.0) -> None:
+    def __init__(self, interval_s: float = 0.5, grow_mib: float = 24.0, quiet_s: float = 1.0,
+                 idle_s: Callable[[], float] | None = None) -> None:
         self.interval_s, self.quiet_s = interval_s, quiet_s
+        self._idle_s = idle_s or (lambda: float("inf"))
         self.grow_bytes = int(grow_mib * 2**20)
         self.collections = 0
         self._stop = threading.Event()
@@ -219,6 +223,8 @@ class MemoryJanitor:
         floor = resident_bytes()
         while not self._stop.wait(self.interval_s):
             quiet = self._left.is_set() and time.monotonic() - self._left_at >= self.quiet_s
+            if self._idle_s() < self.quiet_s:
+                continue  # the viewer is working: collect between its jobs, not during them
             if quiet or resident_bytes() - floor > self.grow_bytes:
                 self._left.clear()
                 release_freed_memory()

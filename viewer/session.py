@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import threading
+import time
 from collections.abc import Callable, Iterator
 from typing import Any, Generic, TypeVar, overload
 
@@ -145,6 +146,8 @@ class Latest:
         self._gen: dict[str, int] = {}
         self._gen_lock = threading.Lock()
         self._work_lock = threading.RLock()
+        self._running = 0  # jobs running (nested ones counted), changed under the work lock
+        self._last_end = time.monotonic()
 
     def __call__(self, key: str, job: Callable[[], Any]) -> None:
         with self._gen_lock:
@@ -153,7 +156,16 @@ class Latest:
             with self._gen_lock:
                 if self._gen.get(key) != gen:  # a newer request, or its browser left (forget)
                     return
-            job()
+            self._running += 1
+            try:
+                job()
+            finally:
+                self._running -= 1
+                self._last_end = time.monotonic()
+
+    def idle_s(self) -> float:
+        """Seconds since the last job ended; 0 while one runs."""
+        return 0.0 if self._running else time.monotonic() - self._last_end
 
     def keys(self) -> list[str]:
         """The job kinds seen so far."""
