@@ -42,6 +42,13 @@ SLOPE_BANDS = (
     ("slope", "Signed slope along heading, uphill positive", "deg"),
     ("heading", "Heading, clockwise from grid north", "deg"),
 )
+#: Bands 6-8 of a map rendered with ``uncertainty=True`` (slope, TI and parameter uncertainty,
+#: :mod:`gisslip.riskmap.uncertain`); the slope bands, when asked for, follow them.
+UNCERTAINTY_BANDS = (
+    ("slip_q05", "5 % slip quantile (rounded to 0.1 %)", "%"),
+    ("slip_q95", "95 % slip quantile (rounded to 0.1 %)", "%"),
+    ("spread_source", "Dominant source of the spread (0 intrinsic, 1 TI, 2 slope, 3 parameters)", "index"),
+)
 #: Default slip limit of P(slip > limit), percent.
 DEFAULT_LIMIT_PCT = 30.0
 #: Output tile size, cells; blocks are whole multiples of it so that no tile is written twice.

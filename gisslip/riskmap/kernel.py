@@ -244,6 +244,13 @@ def risk_from_dtm(z, h, res_x, res_y, heading_deg, worst, tilt, ti, cls, has_ti,
             _risk_row(x, ti_row, cls_row, has_ti, has_cls, lut, P, limit, strict, out[k], r, mu_buf, pi_buf)
 
 
+# the cell functions gisslip.riskmap.uncertain inlines too (one place for the closed form's
+# Phi, Horner and slope along a heading)
+ndtr_cell = _ndtr
+horner_cell = _horner
+slope_row = _slope_row
+
+
 @numba.njit(cache=True, nogil=True)
 def count_flags(flags, counts):  # pragma: no cover - compiled
     """Add the cells of each flag value (0-63) of a flags band to ``counts``."""

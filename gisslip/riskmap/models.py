@@ -19,7 +19,9 @@ class ModelTable:
     Model ``m`` has ``n_experts[m]`` experts with ``n_coef[m]`` coefficients each, padded
     to the largest. ``lut[c]`` is the model of terrain class ``c`` (0-255), -1 for none.
     ``ti_lo``/``ti_hi`` are -inf/inf for a slope-only model (TI is then neither needed nor
-    checked).
+    checked). ``coef_cov`` (models, experts, coefficients, coefficients) and ``gate_cov``
+    (models, experts, 2, 2) are the closed forms' parameter covariances (zeros padded), for
+    the uncertainty kernel (:mod:`gisslip.riskmap.uncertain`).
     """
 
     coef: np.ndarray
@@ -38,6 +40,8 @@ class ModelTable:
     clip_hi: np.ndarray
     lut: np.ndarray
     names: tuple[str, ...] = ()
+    coef_cov: np.ndarray | None = None
+    gate_cov: np.ndarray | None = None
 
     @classmethod
     def from_closed_forms(cls, forms: Sequence[Any], lut: np.ndarray | None = None,
@@ -48,10 +52,14 @@ class ModelTable:
         coef = np.zeros((n, kmax, jmax))
         sigma = np.ones((n, kmax))
         gate = np.zeros((n, kmax, 2))
+        coef_cov = np.zeros((n, kmax, jmax, jmax))
+        gate_cov = np.zeros((n, kmax, 2, 2))
         for m, f in enumerate(forms):
             coef[m, :f.n_experts, :f.degree + 1] = f.coefficients
             sigma[m, :f.n_experts] = f.sigmas
             gate[m, :f.n_experts] = f.gate_weights
+            coef_cov[m, :f.n_experts, :f.degree + 1, :f.degree + 1] = f.coef_cov
+            gate_cov[m, :f.n_experts] = f.gate_cov
         ti_ranges = [f.ti_range if (f.ti_range is not None and f.n_experts > 1) else (-np.inf, np.inf) for f in forms]
         return cls(
             coef=coef,
@@ -68,7 +76,7 @@ class ModelTable:
             clip_lo=np.array([f.slip_bounds_pct[0] for f in forms], float),
             clip_hi=np.array([f.slip_bounds_pct[1] for f in forms], float),
             lut=np.zeros(256, np.int64) if lut is None else np.asarray(lut, np.int64),
-            names=tuple(names),
+            names=tuple(names), coef_cov=coef_cov, gate_cov=gate_cov,
         )
 
     @property
@@ -80,6 +88,14 @@ class ModelTable:
         """The kernel's parameter tuple."""
         return (self.coef, self.n_coef, self.n_experts, self.sigma, self.gate, self.ti_mean, self.ti_scale,
                 self.slope_scale, self.slope_lo, self.slope_hi, self.ti_lo, self.ti_hi, self.clip_lo, self.clip_hi)
+
+    def covariances(self, parameters: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """``(coef_cov, gate_cov)`` for the uncertainty kernel; zeros with ``parameters=False``
+        (or for a table built without them)."""
+        n, kmax, jmax = self.coef.shape
+        if not parameters or self.coef_cov is None or self.gate_cov is None:
+            return np.zeros((n, kmax, jmax, jmax)), np.zeros((n, kmax, 2, 2))
+        return self.coef_cov, self.gate_cov
 
 
 def closed_form_of(model: Any, source: str) -> Any:

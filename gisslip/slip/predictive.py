@@ -182,9 +182,10 @@ class Predictive(ArrayValue):
 def mixture_quantile(weights: np.ndarray, means: np.ndarray, sds: np.ndarray, q: float) -> np.ndarray:
     """Quantile ``q`` of ``sum_k weights_k N(means_k, sds_k**2)`` (expert axis first).
 
-    Safeguarded Newton: a Newton step from the current point when it stays inside the
-    bracket, else bisection; the bracket ``[min mu - 8 sd, max mu + 8 sd]`` shrinks every
-    step; a fixed :data:`QUANTILE_ITERATIONS` steps (accurate to far below 1e-3 % slip).
+    Safeguarded Newton (Numerical Recipes' ``rtsafe``): a Newton step from the current point
+    when it stays inside the bracket and is at most half the step before last, else
+    bisection; the bracket ``[min mu - 8 sd, max mu + 8 sd]`` shrinks every step; a fixed
+    :data:`QUANTILE_ITERATIONS` steps (accurate to far below 1e-3 % slip).
 
     >>> float(np.round(mixture_quantile(np.array([1.0]), np.array([0.0]), np.array([1.0]), 0.95), 6))
     1.644854
@@ -194,6 +195,7 @@ def mixture_quantile(weights: np.ndarray, means: np.ndarray, sds: np.ndarray, q:
     lo = np.min(means - QUANTILE_BRACKET_SD * sds, axis=0)
     hi = np.max(means + QUANTILE_BRACKET_SD * sds, axis=0)
     y = np.clip(np.sum(weights * means, axis=0), lo, hi)
+    step_before = hi - lo
     for _ in range(QUANTILE_ITERATIONS):
         u = (y - means) / sds
         f = np.sum(weights * ndtr(u), axis=0) - q
@@ -201,10 +203,16 @@ def mixture_quantile(weights: np.ndarray, means: np.ndarray, sds: np.ndarray, q:
         below = f < 0
         lo = np.where(below, y, lo)
         hi = np.where(below, hi, y)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            newton = y - f / dens
-        ok = (newton > lo) & (newton < hi)
-        y = np.where(ok, newton, 0.5 * (lo + hi))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            step = f / dens
+        newton = y - step
+        # as Numerical Recipes' rtsafe: Newton only while it stays in the bracket and at least
+        # halves the step before last; else bisection (Newton alone can cycle between two
+        # points on either side of a two-component mixture's quantile, never shrinking the bracket)
+        ok = (newton > lo) & (newton < hi) & (np.abs(step) < 0.5 * step_before)
+        y_new = np.where(ok, newton, 0.5 * (lo + hi))
+        step_before = np.abs(y_new - y)
+        y = y_new
     return y
 
 

@@ -1,0 +1,409 @@
+"""The compiled per-cell kernel with every source of uncertainty (issue 24): slope, TI, parameters.
+
+The formula is :mod:`gisslip.slip.predictive`'s (its numpy reference; the kernel is tested
+against it on random cells): the expert variances carry the slope's variance through the
+expert curve's derivative and the coefficients' covariance; the gate is moderated by the TI's
+variance and the gate's covariance (MacKay's probit approximation on logits relative to
+expert 0). Besides today's five bands it writes the 5 % and 95 % slip quantiles, rounded to
+0.1 % (they compress like the others), and which source dominates the spread (0 intrinsic,
+1 TI, 2 slope, 3 parameters).
+
+A two-expert quantile is read from :mod:`gisslip.riskmap.quantile_table` (trilinear; the table
+is the reference solver's, within its stated tolerance) and solved only on the table's rough
+cells or off its grid; one expert's is exact (``mu + z sd``); more experts' are solved. The
+slope's standard deviation comes from the DTM's vertical precision through the plane fit:
+each gradient component is a weighted sum of the window's elevations, so with independent
+errors of ``sigma_z`` its variance is ``sigma_z^2 / (n sum j^2 res^2)``; the slope along a
+heading, ``atan(g . u)``, has the standard deviation ``sd(g . u) / (1 + (g . u)^2)``
+(radians; the worst heading and the tilt: the gradient's magnitude, along the gradient).
+
+This module is compiled only when a render asks for uncertainty; today's kernels
+(:mod:`gisslip.riskmap.kernel`) are untouched by it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from gisslip.errors import InputError
+from gisslip.riskmap.kernel import horner_cell, ndtr_cell, placeholder_2d, slope_row
+from gisslip.riskmap.models import ModelTable
+from gisslip.riskmap.quantile_table import (
+    DELTA_SCALE,
+    LEVEL,
+    P_NODES,
+    R_MIN,
+    R_NODES,
+    T_MAX,
+    T_NODES,
+    QuantileTable,
+)
+from gisslip.slope import gradient_row, window_scales
+
+#: Bands 6-8 of a map with uncertainty (after :data:`~gisslip.riskmap.BANDS`): indices in ``out``.
+Q05, Q95, SPREAD = 5, 6, 7
+#: Buffer rows of one cell's experts.
+_MU, _VAR, _P, _LOGIT, _SLOPE_VAR, _PARAM_VAR, _GATE_TI, _GATE_PARAM, _SIGMA2 = range(9)
+_ROWS = 9
+_Z95 = 1.6448536269514722  # the standard normal's 95 % quantile
+_INV_SQRT_2PI = 0.3989422804014327
+_SOLVE_STEPS = 40  # as gisslip.slip.predictive.QUANTILE_ITERATIONS
+_BRACKET_SD = 8.0  # as gisslip.slip.predictive.QUANTILE_BRACKET_SD
+
+
+@numba.njit(nogil=True, error_model="numpy", cache=True)
+def _solve(buf, K, q):  # pragma: no cover - compiled
+    """The ``q`` quantile of the cell's mixture (weights, means, variances in ``buf``), as
+    :func:`gisslip.slip.predictive.mixture_quantile` solves it (rtsafe), stopping once converged."""
+    lo = np.inf
+    hi = -np.inf
+    y = 0.0
+    for k in range(K):
+        sd = math.sqrt(buf[_VAR, k])
+        lo = min(lo, buf[_MU, k] - _BRACKET_SD * sd)
+        hi = max(hi, buf[_MU, k] + _BRACKET_SD * sd)
+        y += buf[_P, k] * buf[_MU, k]
+    y = min(max(y, lo), hi)
+    before = hi - lo
+    for _ in range(_SOLVE_STEPS):
+        f = -q
+        dens = 0.0
+        for k in range(K):
+            sd = math.sqrt(buf[_VAR, k])
+            u = (y - buf[_MU, k]) / sd
+            f += buf[_P, k] * ndtr_cell(u)
+            dens += buf[_P, k] * _INV_SQRT_2PI * math.exp(-0.5 * u * u) / sd
+        if f < 0:
+            lo = y
+        else:
+            hi = y
+        step = f / dens if dens > 0 else np.inf
+        newton = y - step
+        y_new = newton if (lo < newton < hi and abs(step) < 0.5 * before) else 0.5 * (lo + hi)
+        before = abs(y_new - y)
+        y = y_new
+        if before <= 1e-12 * (1.0 + abs(y)):
+            break
+    return y
+
+
+@numba.njit(nogil=True, error_model="numpy", cache=True)
+def _tabulated(values, rough, p, t, r):  # pragma: no cover - compiled
+    """Trilinear ``Q(p, t, r)`` of the table; NaN on a rough cell (the caller solves there)."""
+    fp = p * (P_NODES - 1)
+    i = min(int(fp), P_NODES - 2)
+    fp -= i
+    ft = (t + T_MAX) * ((T_NODES - 1) / (2.0 * T_MAX))
+    j = min(int(ft), T_NODES - 2)
+    ft -= j
+    fr = (r - R_MIN) * ((R_NODES - 1) / (1.0 - R_MIN))
+    k = min(max(int(fr), 0), R_NODES - 2)
+    fr -= k
+    if rough[i, j, k]:
+        return np.nan
+    a = values[i, j, k] + fr * (values[i, j, k + 1] - values[i, j, k])
+    b = values[i, j + 1, k] + fr * (values[i, j + 1, k + 1] - values[i, j + 1, k])
+    c = values[i + 1, j, k] + fr * (values[i + 1, j, k + 1] - values[i + 1, j, k])
+    d = values[i + 1, j + 1, k] + fr * (values[i + 1, j + 1, k + 1] - values[i + 1, j + 1, k])
+    a += ft * (b - a)
+    c += ft * (d - c)
+    return a + fp * (c - a)
+
+
+@numba.njit(nogil=True, error_model="numpy", cache=True)
+def _two_quantiles(buf, values, rough):  # pragma: no cover - compiled
+    """The 5 % and 95 % quantiles of a two-expert cell: the table, solved where it is rough or off its grid."""
+    b = 0 if buf[_VAR, 0] >= buf[_VAR, 1] else 1
+    o = 1 - b
+    sd_b = math.sqrt(buf[_VAR, b])
+    r = math.sqrt(buf[_VAR, o]) / sd_b
+    d = (buf[_MU, o] - buf[_MU, b]) / sd_b
+    t = d / (abs(d) + DELTA_SCALE)
+    lo = hi = np.nan
+    if r >= R_MIN and abs(t) <= T_MAX:
+        lo = _tabulated(values, rough, buf[_P, o], t, r)
+        hi = _tabulated(values, rough, buf[_P, o], -t, r)
+    q05 = _solve(buf, 2, LEVEL) if math.isnan(lo) else buf[_MU, b] + sd_b * lo
+    q95 = _solve(buf, 2, 1.0 - LEVEL) if math.isnan(hi) else buf[_MU, b] - sd_b * hi
+    return q05, q95
+
+
+@numba.njit(nogil=True, error_model="numpy", cache=True)
+def _experts(coef, sigma, coef_cov, mi, K, nc, xc, sscale, sx, buf, phi):  # pragma: no cover - compiled
+    """Each expert's mean, slope variance, parameter variance and predictive variance into ``buf``."""
+    u = xc / sscale
+    s = min(max(u, -1.0), 1.0)
+    per_deg = 1.0 / sscale if abs(u) <= 1.0 else 0.0
+    phi[0] = 1.0
+    for j in range(1, nc):
+        phi[j] = phi[j - 1] * s
+    for k in range(K):
+        dmu = 0.0
+        pv = 0.0
+        for i in range(nc):
+            if i > 0:
+                dmu += coef[mi, k, i] * (i * phi[i - 1] * per_deg)
+            row = 0.0
+            for j in range(nc):
+                row += coef_cov[mi, k, i, j] * phi[j]
+            pv += phi[i] * row
+        sg = sigma[mi, k]
+        buf[_MU, k] = horner_cell(coef, mi, k, nc, s)
+        buf[_SLOPE_VAR, k] = dmu * dmu * (sx * sx)
+        buf[_PARAM_VAR, k] = pv
+        buf[_SIGMA2, k] = sg * sg
+        buf[_VAR, k] = sg * sg + buf[_SLOPE_VAR, k] + pv
+
+
+@numba.njit(nogil=True, error_model="numpy", cache=True)
+def _gate(gate, gate_cov, ti_mean, ti_scale, mi, K, t, st, buf):  # pragma: no cover - compiled
+    """Moderated gate probabilities into ``buf[_P]``; returns the most likely expert."""
+    if K == 1:
+        buf[_P, 0] = 1.0
+        buf[_GATE_TI, 0] = 0.0
+        buf[_GATE_PARAM, 0] = 0.0
+        return 0
+    z = (t - ti_mean[mi]) / ti_scale[mi]
+    eta0 = gate[mi, 0, 0] * z + gate[mi, 0, 1]
+    top = -np.inf
+    for k in range(K):
+        eta = gate[mi, k, 0] * z + gate[mi, k, 1]
+        g = gate_cov[mi, k]
+        w = (gate[mi, k, 0] - gate[mi, 0, 0]) * st / ti_scale[mi]
+        buf[_GATE_TI, k] = w * w
+        buf[_GATE_PARAM, k] = z * (g[0, 0] * z + g[0, 1]) + (g[1, 0] * z + g[1, 1])
+        rk = 1.0 / math.sqrt(1.0 + math.pi * (buf[_GATE_TI, k] + buf[_GATE_PARAM, k]) / 8.0)
+        buf[_LOGIT, k] = eta * rk + eta0 * (1.0 - rk)
+        top = max(top, buf[_LOGIT, k])
+    tot = 0.0
+    for k in range(K):
+        buf[_P, k] = math.exp(buf[_LOGIT, k] - top)
+        tot += buf[_P, k]
+    expert = 0
+    for k in range(K):
+        buf[_P, k] = buf[_P, k] / tot
+        if buf[_P, k] > buf[_P, expert]:
+            expert = k
+    return expert
+
+
+@numba.njit(nogil=True, error_model="numpy", cache=True)
+def _mixture(buf, K, limit, out, r, c):  # pragma: no cover - compiled
+    """Mean (unclipped, returned), standard deviation, P(exceed) and the dominant source of the spread."""
+    m = buf[_P, 0] * buf[_MU, 0]
+    for k in range(1, K):
+        m = m + buf[_P, k] * buf[_MU, k]
+    var = 0.0
+    p = 0.0
+    c0 = c1 = c2 = c3 = 0.0
+    for k in range(K):
+        pk = buf[_P, k]
+        d = buf[_MU, k] - m
+        g2 = (pk * d) * (pk * d)
+        var += pk * (buf[_VAR, k] + d * d)
+        p += pk * ndtr_cell((buf[_MU, k] - limit) / math.sqrt(buf[_VAR, k]))
+        c0 += pk * (buf[_SIGMA2, k] + d * d)
+        c1 += g2 * buf[_GATE_TI, k]
+        c2 += pk * buf[_SLOPE_VAR, k]
+        c3 += pk * buf[_PARAM_VAR, k] + g2 * buf[_GATE_PARAM, k]
+    out[1, r, c] = math.sqrt(var)
+    out[2, r, c] = p
+    top = max(max(c0, c1), max(c2, c3))
+    out[SPREAD, r, c] = 0 if c0 == top else (1 if c1 == top else (2 if c2 == top else 3))
+    return m
+
+
+@numba.njit(nogil=True, cache=True)
+def _rounded(q, lo, hi):  # pragma: no cover - compiled
+    """A quantile clipped to the slip bounds and rounded to 0.1 %."""
+    return math.floor(min(max(q, lo), hi) * 10.0 + 0.5) / 10.0
+
+
+@numba.njit(nogil=True, error_model="numpy", cache=True)
+def _cell(P, C, T, mi, xc, sx, t, st, limit, out, r, c, buf, phi):  # pragma: no cover - compiled
+    """Bands 1-4 and 6-8 of one predicted cell."""
+    coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale = P[:8]
+    clo, chi = P[12], P[13]
+    K = n_exp[mi]
+    _experts(coef, sigma, C[0], mi, K, n_coef[mi], xc, sscale[mi], sx, buf, phi)
+    expert = _gate(gate, C[1], ti_mean, ti_scale, mi, K, t, st, buf)
+    m = _mixture(buf, K, limit, out, r, c)
+    out[0, r, c] = min(max(m, clo[mi]), chi[mi])
+    out[3, r, c] = expert
+    if K == 1:
+        sd = math.sqrt(buf[_VAR, 0])
+        q05, q95 = buf[_MU, 0] - _Z95 * sd, buf[_MU, 0] + _Z95 * sd
+    elif K == 2:
+        q05, q95 = _two_quantiles(buf, T[0], T[1])
+    else:
+        q05, q95 = _solve(buf, K, LEVEL), _solve(buf, K, 1.0 - LEVEL)
+    out[Q05, r, c] = _rounded(q05, clo[mi], chi[mi])
+    out[Q95, r, c] = _rounded(q95, clo[mi], chi[mi])
+
+
+@numba.njit(nogil=True, cache=True)
+def _blank(out, r, c):  # pragma: no cover - compiled
+    """Every band but the flags of a cell without a prediction: NaN."""
+    for b in range(out.shape[0]):
+        if b != 4 and b < 8:
+            out[b, r, c] = np.nan
+
+
+@numba.njit(nogil=True, cache=True)
+def _cell_flags(xc, mi, t, K, slo, shi, tlo, thi):  # pragma: no cover - compiled
+    """A cell's flags, as :func:`gisslip.riskmap.kernel` sets them; negative: no prediction."""
+    if math.isnan(xc):
+        return -1
+    if mi < 0:
+        return -8
+    if K > 1 and math.isnan(t):
+        return -16
+    flag = 0
+    if xc < slo or xc > shi:
+        flag |= 2
+    if K > 1 and (t < tlo or t > thi):
+        flag |= 4
+    return flag
+
+
+@numba.njit(nogil=True, error_model="numpy", cache=True)
+def _uncertain_row(x, sx, ti, tsd, cls, has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit, strict, out, r,
+                   buf, phi):  # pragma: no cover - compiled
+    """One row of cells: slope ``x`` and its sd ``sx`` (degrees), TI and its sd (``tsd``, or
+    ``ti_rel`` times the TI without ``has_tsd``), class; every band of ``out[:, r]``."""
+    n_exp, slo, shi, tlo, thi = P[2], P[8], P[9], P[10], P[11]
+    for c in range(x.shape[0]):
+        mi = 0
+        if has_cls:
+            v = cls[c]
+            mi = lut[v] if 0 <= v < lut.shape[0] else -1
+        t = ti[c] if has_ti else np.nan
+        flag = _cell_flags(x[c], mi, t, n_exp[max(mi, 0)], slo[max(mi, 0)], shi[max(mi, 0)], tlo[max(mi, 0)],
+                           thi[max(mi, 0)])
+        out[4, r, c] = abs(flag)
+        if flag < 0 or (flag and strict):
+            _blank(out, r, c)
+            continue
+        st = tsd[c] if has_tsd else ti_rel * abs(t)
+        _cell(P, C, T, mi, x[c], sx[c], t, 0.0 if math.isnan(st) else st, limit, out, r, c, buf, phi)
+
+
+@numba.njit(nogil=True, cache=True)
+def _slope_sd_row(gx, gy, sin_h, cos_h, along_heading, vgx, vgy, sx):  # pragma: no cover - compiled
+    """Standard deviation (degrees) of the slope of one row, from the gradient components' variances."""
+    for c in range(sx.shape[0]):
+        a = gx[c]
+        b = gy[c]
+        if along_heading:
+            g = a * sin_h + b * cos_h
+            var = sin_h * sin_h * vgx + cos_h * cos_h * vgy
+        else:
+            g2 = a * a + b * b
+            var = (a * a * vgx + b * b * vgy) / g2 if g2 > 0.0 else 0.5 * (vgx + vgy)
+            g = math.sqrt(g2)
+        sx[c] = math.degrees(math.sqrt(var) / (1.0 + g * g))
+
+
+@numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+def uncertain_from_dtm(z, h, res_x, res_y, heading_deg, worst, tilt, vg, ti, tsd, cls, has_ti, has_tsd, ti_rel,
+                       has_cls, lut, P, C, T, limit, strict, out):  # pragma: no cover - compiled
+    """Every heading's bands of a block with uncertainty, from its DTM window with an ``h``-cell halo.
+
+    ``out``: (headings, bands, rows, cols), 8 bands (:data:`UNCERTAINTY_BANDS` after the five),
+    or 10 with the slope and the heading. ``vg``: the variances of the gradient's east and
+    north components (DTM precision squared over the plane fit's sums). ``C``: the models'
+    ``(coef_cov, gate_cov)``; ``T``: the quantile table's ``(values, rough)``.
+    """
+    n_head, n_bands, rows, cols = out.shape
+    kmax, jmax = P[0].shape[1], P[0].shape[2]
+    dx, dy = window_scales(h, res_x, res_y)
+    for r in numba.prange(rows):
+        buf = np.empty((_ROWS, kmax))
+        phi = np.empty(jmax)
+        gx = np.empty(cols)
+        gy = np.empty(cols)
+        x = np.empty(cols)
+        sx = np.empty(cols)
+        gradient_row(z, r, h, dx, dy, gx, gy)
+        ti_row, tsd_row, cls_row = ti[r % ti.shape[0]], tsd[r % tsd.shape[0]], cls[r % cls.shape[0]]
+        for k in range(n_head):
+            th = math.radians(heading_deg[k])
+            sin_h = 0.0 if worst[k] else math.sin(th)
+            cos_h = 1.0 if worst[k] else math.cos(th)
+            slope_row(gx, gy, sin_h, cos_h, worst[k], tilt, x)
+            _slope_sd_row(gx, gy, sin_h, cos_h, not (worst[k] or tilt), vg[0], vg[1], sx)
+            if n_bands > 8:
+                for c in range(cols):
+                    out[k, 8, r, c] = x[c]
+                    hd = math.degrees(math.atan2(gx[c], gy[c])) if worst[k] else heading_deg[k] % 360.0
+                    out[k, 9, r, c] = hd + 360.0 if hd < 0.0 else hd
+            _uncertain_row(x, sx, ti_row, tsd_row, cls_row, has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit,
+                           strict, out[k], r, buf, phi)
+
+
+@numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+def uncertain_from_slope(slope, slope_sd, ti, tsd, cls, has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit,
+                         strict, out):  # pragma: no cover - compiled
+    """:func:`uncertain_from_dtm` given each cell's slope and its standard deviation (degrees)."""
+    kmax, jmax = P[0].shape[1], P[0].shape[2]
+    for r in numba.prange(slope.shape[0]):
+        buf = np.empty((_ROWS, kmax))
+        phi = np.empty(jmax)
+        _uncertain_row(slope[r], slope_sd[r % slope_sd.shape[0]], ti[r % ti.shape[0]], tsd[r % tsd.shape[0]],
+                       cls[r % cls.shape[0]], has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit, strict, out, r,
+                       buf, phi)
+
+
+def _grid_or_placeholder(a: np.ndarray | None, dtype: type) -> tuple[np.ndarray, bool]:
+    """A 2-D contiguous array and True, or the kernels' (1, 1) stand-in and False."""
+    if a is None:
+        return placeholder_2d(dtype), False
+    return np.ascontiguousarray(a, dtype=dtype), True
+
+
+def uncertainty_kernel(slope_deg: np.ndarray, ti: np.ndarray | None, table: ModelTable, quantiles: QuantileTable, *,
+                       limit_pct: float, slope_sd: np.ndarray | float = 0.0, ti_sd: np.ndarray | None = None,
+                       ti_rel_error: float = 0.0, classes: np.ndarray | None = None, strict: bool = False,
+                       parameters: bool = True) -> np.ndarray:
+    """The uncertainty kernel on cells given their slope: bands 1-5 and 6-8 (:data:`UNCERTAINTY_BANDS`).
+
+    Parameters
+    ----------
+    slope_deg : ndarray, 2-D
+        Signed slope, degrees (NaN: none).
+    ti : ndarray, 2-D, or None
+        Thermal inertia (NaN: none); None for slope-only models.
+    table : ModelTable
+    quantiles : QuantileTable
+        :func:`gisslip.riskmap.quantile_table.load`.
+    limit_pct : float
+    slope_sd : ndarray or float
+        The slope's standard deviation, degrees (broadcast to ``slope_deg``).
+    ti_sd : ndarray, 2-D, optional
+        The TI's standard deviation per cell; without it ``ti_rel_error`` times the TI.
+    classes : ndarray of int, 2-D, optional
+    strict : bool
+    parameters : bool
+        Include the models' parameter covariances.
+
+    Returns
+    -------
+    ndarray, float32, shape (8, rows, cols)
+    """
+    x = np.ascontiguousarray(slope_deg, dtype=np.float64)
+    if x.ndim != 2:
+        raise InputError(f"expected 2-D slopes, got shape {x.shape}", source="slope_deg")
+    sx = np.ascontiguousarray(np.broadcast_to(np.asarray(slope_sd, np.float64), x.shape))
+    if table.needs_ti and ti is None:
+        ti = np.full(x.shape, np.nan)
+    tia, has_ti = _grid_or_placeholder(ti, np.float64)
+    tsd, has_tsd = _grid_or_placeholder(ti_sd, np.float64)
+    cla, has_cls = _grid_or_placeholder(classes, np.int32)
+    out = np.empty((8, *x.shape), np.float32)
+    uncertain_from_slope(x, sx, tia, tsd, cla, has_ti, has_tsd, float(ti_rel_error), has_cls, table.lut,
+                         table.arrays(), table.covariances(parameters), (quantiles.values, quantiles.rough),
+                         float(limit_pct), bool(strict), out)
+    return out
