@@ -30,9 +30,16 @@ Bands (float32, nodata NaN)
 3   ``p_exceed``       1       P(slip > limit) under the Gaussian mixture
 4   ``expert``         index   most likely expert (largest gate probability)
 5   ``flags``          bits    sum of the flag bits below (never nodata)
-6   ``slope``          deg     signed slope along the heading, uphill positive (``slope_bands=True``)
-7   ``heading``        deg     heading the slope is taken along (worst: the uphill azimuth; ``slope_bands=True``)
+6   ``slip_q05``       %       5 % slip quantile, 0.1 % steps (``uncertainty=True``)
+7   ``slip_q95``       %       95 % slip quantile, 0.1 % steps (``uncertainty=True``)
+8   ``spread_source``  index   what dominates the spread: 0 intrinsic, 1 TI, 2 slope, 3 parameters
+6+  ``slope``          deg     signed slope along the heading, uphill positive (``slope_bands=True``;
+                               band 9 with ``uncertainty=True``)
+7+  ``heading``        deg     heading the slope is taken along (worst: the uphill azimuth; ``slope_bands=True``)
 ==  =================  ======  ===========================================================
+
+With ``uncertainty=True`` bands 1-3 carry the slope's, the TI's and the parameters' uncertainty
+(:mod:`gisslip.riskmap.uncertain`).
 
 Flag bits
 ---------
@@ -90,6 +97,7 @@ from gisslip.riskmap.bands import (
                                    N_FLAG_VALUES,
                                    SLOPE_BANDS,
                                    TILE,
+                                   UNCERTAINTY_BANDS,
                                    Heading,
                                    describe_flags,
 )
@@ -105,10 +113,12 @@ from gisslip.riskmap.reuse import Update
 from gisslip.riskmap.schedule import strips
 from gisslip.riskmap.state import BlockState
 from gisslip.riskmap.ti import bilinear, raster_source, resample
+from gisslip.riskmap.uncertain import uncertainty_kernel
 from gisslip.riskmap.writer import output_paths
 
 __all__ = [
-    "render", "predict_at", "RiskMap", "ModelTable", "model_table", "BANDS", "SLOPE_BANDS", "N_BANDS", "FLAGS",
+    "render", "predict_at", "RiskMap", "ModelTable", "model_table", "BANDS", "SLOPE_BANDS", "UNCERTAINTY_BANDS",
+    "N_BANDS", "FLAGS", "uncertainty_kernel",
     "N_FLAG_VALUES", "FLAG_DTM_NODATA", "FLAG_SLOPE_OUT_OF_RANGE", "FLAG_TI_OUT_OF_RANGE", "FLAG_CLASS_NOT_MODELLED",
     "FLAG_TI_NODATA", "FLAG_EDGE", "DEFAULT_LIMIT_PCT", "TILE", "Heading", "risk_kernel", "describe_flags",
     "RenderOptions", "Prediction", "Layout", "Execution", "RenderKeywords", "Scheduler",

@@ -12,7 +12,8 @@ from gisslip.riskmap.grid import Grid, read_padded
 from gisslip.riskmap.job import Job
 from gisslip.riskmap.kernel import count_flags, placeholder_2d, risk_from_dtm
 from gisslip.riskmap.state import BlockState
-from gisslip.riskmap.ti import FootprintSource, RasterSource, footprint_ti, resample
+from gisslip.riskmap.ti import FootprintSource, RasterSource, footprint_values, resample
+from gisslip.riskmap.uncertain import uncertain_from_dtm
 
 #: A block of the grid: (col_off, row_off, width, height), cells.
 Window = tuple[int, int, int, int]
@@ -28,7 +29,17 @@ def block_inputs(job: Job, state: BlockState, col: int, row: int, width: int,
     ti : ndarray of float64 or None
     cls : ndarray of int32 (-1: none) or None
     """
+    z, ti, _, cls = block_inputs_sd(job, state, (col, row, width, height), with_sd=False)
+    return z, ti, cls
+
+
+def block_inputs_sd(job: Job, state: BlockState, window: Window, *, with_sd: bool = True
+                    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """:func:`block_inputs` and each cell's TI standard deviation where its footprint has an
+    interval (``ti_sd``; None for a TI raster, whose error is relative, or without ``with_sd``)."""
     import rasterio
+
+    col, row, width, height = window
 
     g = job.grid
     with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_BYTES):
@@ -40,12 +51,14 @@ def block_inputs(job: Job, state: BlockState, col: int, row: int, width: int,
         if job.classes is not None:
             raw = resample(job.classes, g, col, row, width, height, state)
             cls = np.where(np.isfinite(raw), raw, -1).astype(np.int32)
-        ti = None
+        ti = ti_sd = None
         if isinstance(job.ti, RasterSource):
             ti = resample(job.ti, g, col, row, width, height, state, scratch="ti")
         elif isinstance(job.ti, FootprintSource):
-            ti = footprint_ti(job.ti, g, cls, col, row, width, height, state)
-    return z, ti, cls
+            sd = job.ti.ti_sd if with_sd else None
+            found = footprint_values(job.ti, (job.ti.ti,) if sd is None else (job.ti.ti, sd), g, cls, window, state)
+            ti, ti_sd = found[0], (found[1] if sd is not None else None)
+    return z, ti, ti_sd, cls
 
 
 def compute_block(job: Job, state: BlockState, window: Window) -> tuple[np.ndarray, np.ndarray]:
@@ -75,7 +88,7 @@ def compute_block(job: Job, state: BlockState, window: Window) -> tuple[np.ndarr
         finally:
             numba.set_num_threads(before)
     col, row, width, height = window
-    z, ti, cls = block_inputs(job, state, col, row, width, height)
+    z, ti, ti_sd, cls = block_inputs_sd(job, state, window, with_sd=job.uncertainty is not None)
     out = state.block_buffer((len(job.headings), len(job.bands), height, width))
     has_ti = ti is not None
     if job.table.needs_ti and not has_ti:
@@ -84,8 +97,16 @@ def compute_block(job: Job, state: BlockState, window: Window) -> tuple[np.ndarr
     cla = cls if cls is not None else placeholder_2d(np.int32)
     worst = np.array([h == "worst" for h in job.headings])
     heading_deg = np.array([0.0 if h == "worst" else float(h) for h in job.headings])
-    risk_from_dtm(z, job.half, *job.grid.res, heading_deg, worst, job.slope_mode == "tilt", tia, cla, has_ti,
-                   cls is not None, job.table.lut, job.table.arrays(), job.limit_pct, job.strict, out)
+    u = job.uncertainty
+    if u is None:
+        risk_from_dtm(z, job.half, *job.grid.res, heading_deg, worst, job.slope_mode == "tilt", tia, cla, has_ti,
+                      cls is not None, job.table.lut, job.table.arrays(), job.limit_pct, job.strict, out)
+    else:
+        tsd = ti_sd if ti_sd is not None else placeholder_2d(np.float64)
+        uncertain_from_dtm(z, job.half, *job.grid.res, heading_deg, worst, job.slope_mode == "tilt",
+                           np.array(u.gradient_var), tia, tsd, cla, has_ti, ti_sd is not None, u.ti_rel_error,
+                           cls is not None, job.table.lut, job.table.arrays(), job.table.covariances(u.parameters),
+                           (u.quantiles.values, u.quantiles.rough), job.limit_pct, job.strict, out)
     flag_edges(out, z, job.half, window, (job.grid.height, job.grid.width))
     counts = np.zeros((len(job.headings), N_FLAG_VALUES), np.int64)
     for k in range(len(job.headings)):

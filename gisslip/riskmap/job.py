@@ -11,10 +11,11 @@ from typing import Any
 import numpy as np
 
 from gisslip.errors import GisslipWarning, InputError
-from gisslip.riskmap.bands import BANDS, SLOPE_BANDS, Heading
+from gisslip.riskmap.bands import BANDS, SLOPE_BANDS, UNCERTAINTY_BANDS, Heading
 from gisslip.riskmap.grid import Grid, open_grid
 from gisslip.riskmap.models import ModelTable, is_monotone, model_table
 from gisslip.riskmap.options import Prediction
+from gisslip.riskmap.quantile_table import QuantileTable
 from gisslip.riskmap.ti import (
     FootprintSource,
     RasterSource,
@@ -24,6 +25,35 @@ from gisslip.riskmap.ti import (
     ti_preview,
 )
 from gisslip.slope import SlopeMode, window_half_cells
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Uncertainty:
+    """What the uncertainty kernel needs besides the models (:mod:`gisslip.riskmap.uncertain`).
+
+    ``gradient_var``: the variances of the plane fit's east and north gradient components
+    (:func:`gradient_variance`); ``ti_rel_error``: a TI raster's relative error;
+    ``parameters``: whether the models' covariances count; ``quantiles``: the two-expert
+    quantile table.
+    """
+
+    ti_rel_error: float
+    gradient_var: tuple[float, float]
+    parameters: bool
+    quantiles: QuantileTable
+
+
+def gradient_variance(sigma_z: float, half: int, res: tuple[float, float]) -> tuple[float, float]:
+    """Variances of the plane fit's gradient components for independent elevation errors of
+    ``sigma_z`` metres: ``gx = sum j z / (n sum j^2 res_x)`` over the ``n x n`` window, so
+    ``var(gx) = sigma_z^2 / (n sum j^2 res_x^2)`` (north alike).
+
+    >>> gradient_variance(0.3, 1, (1.0, 1.0))   # 3 x 3 window, 1 m cells: 0.09 / 6
+    (0.015, 0.015)
+    """
+    n = 2 * half + 1
+    sjj = sum(j * j for j in range(-half, half + 1))
+    return tuple(float(sigma_z) ** 2 / (n * sjj * r * r) for r in res)  # type: ignore[return-value]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,11 +71,12 @@ class Job:
     strict: bool
     slope_bands: bool = False
     kernel_threads: int | None = None
+    uncertainty: Uncertainty | None = None
 
     @property
     def bands(self) -> tuple:
         """(name, description, units) of each output band."""
-        return BANDS + SLOPE_BANDS if self.slope_bands else BANDS
+        return BANDS + (UNCERTAINTY_BANDS if self.uncertainty else ()) + (SLOPE_BANDS if self.slope_bands else ())
 
 
 def parse_headings(heading: Any) -> tuple[Heading, ...]:
@@ -89,7 +120,17 @@ def prepare(model: Any, dtm: Any, ti: Any = None, classes: Any = None, predictio
         ti_src = dataclasses.replace(ti_src, terrain_class=None, token=ti_src.token + "-any")
     half = window_half_cells(min(grid.res), p.rover_length_m)
     return Job(grid, half, ti_src, cls_src, table, headings, p.slope_mode, float(p.limit_pct),
-               p.out_of_domain == "nodata")
+               p.out_of_domain == "nodata", uncertainty=_uncertainty(p, half, grid))
+
+
+def _uncertainty(p: Prediction, half: int, grid: Grid) -> Uncertainty | None:
+    """The uncertainty kernel's inputs, when asked for (the quantile table read once here)."""
+    if not p.uncertainty:
+        return None
+    from gisslip.riskmap import quantile_table
+
+    return Uncertainty(float(p.ti_rel_error), gradient_variance(p.dtm_vertical_precision_m, half, grid.res),
+                       bool(p.parameter_uncertainty), quantile_table.load())
 
 
 def _check_options(p: Prediction) -> None:
@@ -99,6 +140,10 @@ def _check_options(p: Prediction) -> None:
         raise InputError(f"expected 'pitch' or 'tilt', got {p.slope_mode!r}", source="slope_mode")
     if p.out_of_domain not in ("flag", "nodata"):
         raise InputError(f"expected 'flag' or 'nodata', got {p.out_of_domain!r}", source="out_of_domain")
+    for name in ("ti_rel_error", "dtm_vertical_precision_m"):
+        value = getattr(p, name)
+        if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+            raise InputError(f"expected a finite number >= 0, got {value!r}", source=name)
     if p.ti_resampling not in ("bilinear", "nearest", "cubic"):
         raise InputError(f"expected 'bilinear', 'nearest' or 'cubic', got {p.ti_resampling!r}",
                          source="ti_resampling")

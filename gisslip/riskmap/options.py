@@ -54,6 +54,21 @@ class Prediction:
         Out-of-training-range cells: value and flag, or flag only.
     rover_length_m : float
         Side of the slope plane-fit window, metres (Curiosity: 3 m).
+    uncertainty : bool
+        Carry the slope's, the TI's and the model parameters' uncertainty into every cell
+        (:mod:`gisslip.riskmap.uncertain`): mean, std and P(exceed) integrate them, and the
+        map gains :data:`~gisslip.riskmap.UNCERTAINTY_BANDS` (5 % and 95 % quantiles, the
+        dominant source of the spread). Off by default: it costs speed (docs/riskmap.md).
+    ti_rel_error : float
+        Relative standard deviation of a TI raster's values (and of footprints without an
+        interval): 0.20, THEMIS TI's error (Fergason et al. 2006). GTS footprints with
+        ``ti_low``/``ti_high`` use their own interval.
+    dtm_vertical_precision_m : float
+        Standard deviation of the DTM's elevations, metres, taken independent from cell to
+        cell and propagated through the plane fit into the slope (HiRISE DTMs state tenths
+        of a metre; default 0.2, Kirk et al. 2008's expected precision for 1 m posts).
+    parameter_uncertainty : bool
+        Include the models' parameter covariance (``coef_cov``, ``gate_cov``).
     """
 
     heading: Heading | Sequence[Heading] = "worst"
@@ -64,6 +79,10 @@ class Prediction:
     slope_mode: SlopeMode = "pitch"
     out_of_domain: OutOfDomain = "flag"
     rover_length_m: float = ROVER_LENGTH_M
+    uncertainty: bool = False
+    ti_rel_error: float = 0.20
+    dtm_vertical_precision_m: float = 0.2
+    parameter_uncertainty: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,6 +145,10 @@ class RenderKeywords(TypedDict, total=False):
     slope_mode: SlopeMode
     out_of_domain: OutOfDomain
     rover_length_m: float
+    uncertainty: bool
+    ti_rel_error: float
+    dtm_vertical_precision_m: float
+    parameter_uncertainty: bool
     block_size: int
     cog: bool
     compress: Compression

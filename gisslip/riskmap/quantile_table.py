@@ -4,22 +4,25 @@ A two-component mixture ``(1 - p) N(mu_b, s_b^2) + p N(mu_o, s_o^2)``, with ``b`
 of the larger standard deviation, is fixed up to location and scale by three numbers: the
 other's weight ``p``, the ratio ``r = s_o / s_b`` in ``(0, 1]`` and the separation
 ``delta = (mu_o - mu_b) / s_b``. Its quantile is ``mu_b + s_b Q(p, delta, r)``; this module
-holds ``Q`` for the 5 % level on a grid uniform in ``p`` (129 nodes over [0, 1]),
+holds ``Q`` for the 5 % level on a grid uniform in ``p`` (257 nodes over [0, 1]),
 ``t = delta / (|delta| + 2)`` (257 nodes over [-0.9, 0.9]: ``|delta| <= 18``) and ``r``
 (17 nodes over [0.2, 1]), computed by :func:`gisslip.slip.predictive.mixture_quantile`. The
 95 % quantile is the reflection, ``-Q(p, -delta, r)``, of the same table.
 
 The risk map's kernel interpolates it trilinearly. Where the quantile jumps from one
 component to the other (separated components, ``p`` near the level) trilinear interpolation
-is not accurate: a grid cell in which it misses the solved quantile by more than half of
-:data:`TOLERANCE` at any of eight interior points is marked *rough*, and there, and off the
-grid (``|delta| > 18`` or ``r < 0.2``), the kernel solves the quantile (safeguarded Newton, as
-the reference). The bound: off rough cells the table is within :data:`TOLERANCE` standard
-deviations ``s_b`` of the solved quantile (the largest miss on 10^6 random points was 0.0026;
-``tests/test_riskmap_uncertainty.py`` checks 2e5). About 9 % of the grid's cells are rough,
-nearly all at ``|delta| > 3``.
+is not accurate: a grid cell in which, at any of eight interior points, it misses the solved
+quantile by more than half of :data:`TOLERANCE` *and* is the quantile of a level off 5 % by
+more than half of :data:`LEVEL_TOLERANCE` is marked *rough*; there, and off the grid
+(``|delta| > 18`` or ``r < 0.2``), the kernel solves the quantile (safeguarded Newton from the
+table's value, as the reference solves it). The bound, off rough cells: the table's value is
+within :data:`TOLERANCE` (0.005) standard deviations ``s_b`` of the solved quantile, or it is
+the quantile of a level within :data:`LEVEL_TOLERANCE` (0.001) of 5 % (between separated
+components the density is low and a quantile ill-conditioned: a tiny change of level moves
+it far); ``tests/test_riskmap_uncertainty.py`` checks it on 2e5 random points. 5 % of the
+grid's cells are rough, nearly all at ``|delta| > 3``.
 
-``python -m gisslip.riskmap.quantile_table`` rebuilds ``quantile_table.npz`` (~10 s).
+``python -m gisslip.riskmap.quantile_table`` rebuilds ``quantile_table.npz`` (~40 s).
 """
 
 from __future__ import annotations
@@ -36,11 +39,16 @@ LEVEL = 0.05
 """The tabulated level; 0.95 is its reflection."""
 TOLERANCE = 0.005
 """Bound of the table's error off rough cells, in standard deviations of the wider component."""
-P_NODES, T_NODES, R_NODES = 129, 257, 17
+P_NODES, T_NODES, R_NODES = 257, 257, 17
 T_MAX = 0.9
 DELTA_SCALE = 2.0
 R_MIN = 0.2
 FILE = Path(__file__).with_name("quantile_table.npz")
+
+LEVEL_TOLERANCE = 1e-3
+"""...or the table's value is the quantile of a level within this of :data:`LEVEL` (where the
+mixture's density is low, between separated components, a quantile is ill-conditioned: a
+tiny change of level moves it far)."""
 
 #: Interior points (fractions of a grid cell) at which a cell's interpolation is checked.
 _CHECKS = ((.5, .5, .5), (.5, .5, 0.), (.5, 0., .5), (0., .5, .5), (.25, .25, .25), (.75, .75, .75),
@@ -77,6 +85,14 @@ def solved(p: np.ndarray, t: np.ndarray, r: np.ndarray) -> np.ndarray:
         return mixture_quantile(weights, means, sds, LEVEL)
 
 
+def level_of(p: np.ndarray, t: np.ndarray, r: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The mixture's CDF at ``q`` (grid coordinates): the level ``q`` is the quantile of."""
+    from scipy.special import ndtr
+
+    with np.errstate(all="ignore"):
+        return (1.0 - p) * ndtr(q) + p * ndtr((q - separation_of(t)) / r)
+
+
 def interpolate(values: np.ndarray, p: np.ndarray, t: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Trilinear interpolation of the table at grid coordinates (numpy; the kernel's twin)."""
     from scipy.interpolate import RegularGridInterpolator
@@ -92,7 +108,10 @@ def build() -> QuantileTable:
     for fp, ft, fr in _CHECKS:
         grid = np.meshgrid(pg[:-1] + fp * np.diff(pg), tg[:-1] + ft * np.diff(tg), rg[:-1] + fr * np.diff(rg),
                            indexing="ij")
-        rough |= np.abs(solved(*grid) - interpolate(values, *grid)) > TOLERANCE / 2
+        p, t, r = grid
+        approx = interpolate(values, p, t, r)
+        miss = np.abs(solved(p, t, r) - approx) > TOLERANCE / 2
+        rough |= miss & (np.abs(level_of(p, t, r, approx) - LEVEL) > LEVEL_TOLERANCE / 2)
     return QuantileTable(values, rough.astype(np.uint8))
 
 

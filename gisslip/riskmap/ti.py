@@ -33,13 +33,14 @@ class RasterSource:
 
 @dataclasses.dataclass(frozen=True)
 class FootprintSource:
-    """GTS footprint fits: polygons (WKB), TI and terrain class per footprint."""
+    """GTS footprint fits: polygons (WKB), TI, terrain class and (from an interval) TI sd per footprint."""
 
     wkb: tuple[bytes, ...]
     ti: np.ndarray
     terrain_class: np.ndarray | None
     max_distance_m: float
     token: str
+    ti_sd: np.ndarray | None = None
 
 
 
@@ -80,7 +81,24 @@ def footprint_source(frame: Any, grid: Grid, max_distance_m: float) -> Footprint
     digest = hashlib.sha1(b"".join(wkb) + ti.tobytes() + (b"" if cls is None else cls.tobytes())).hexdigest()
     if not (np.isfinite(max_distance_m) and max_distance_m >= 0):
         raise InputError(f"expected a distance >= 0 m, got {max_distance_m!r}", source="footprint_max_distance_m")
-    return FootprintSource(wkb, ti, cls, float(max_distance_m), digest)
+    return FootprintSource(wkb, ti, cls, float(max_distance_m), digest, footprint_ti_sd(data))
+
+
+def footprint_ti_sd(data: Any) -> np.ndarray | None:
+    """Each footprint's TI standard deviation from its fitted interval ``[ti_low, ti_high]`` at
+    ``ti_level`` (the fit's level where the table has none; :func:`gisslip.thermal.fit.ti_sigma`);
+    None without the interval."""
+    if "ti_low" not in data.columns or "ti_high" not in data.columns:
+        return None
+    from gisslip.thermal.fit import CI_LEVEL, ti_sigma
+
+    low, high = np.asarray(data["ti_low"], float), np.asarray(data["ti_high"], float)
+    levels = np.asarray(data["ti_level"], float) if "ti_level" in data.columns else np.full(low.shape, CI_LEVEL)
+    sd = np.full(low.shape, np.nan)
+    for level in np.unique(levels[np.isfinite(levels)]):  # a level or two per table
+        at = levels == level
+        sd[at] = ti_sigma(low[at], high[at], float(level))
+    return sd
 
 
 
@@ -212,8 +230,16 @@ def near_footprints_mask(bounds: np.ndarray, xs: np.ndarray, ys: np.ndarray, d: 
 
 def footprint_ti(src: FootprintSource, grid: Grid, cls: np.ndarray | None, col: int, row: int,
                  width: int, height: int, state: BlockState) -> np.ndarray:
-    """TI of the nearest same-class footprint within the distance, per cell (NaN: none); the
-    trees are built once per source and process (:meth:`BlockState.cached`).
+    """TI of the nearest same-class footprint within the distance, per cell (NaN: none)
+    (:func:`footprint_values` of the footprints' TI)."""
+    return footprint_values(src, (src.ti,), grid, cls, (col, row, width, height), state)[0]
+
+
+def footprint_values(src: FootprintSource, columns: tuple[np.ndarray, ...], grid: Grid, cls: np.ndarray | None,
+                     window: tuple[int, int, int, int], state: BlockState) -> list[np.ndarray]:
+    """Per cell, each of ``columns`` (one value per footprint) of the nearest same-class
+    footprint within the distance (NaN: none); the trees are built once per source and
+    process (:meth:`BlockState.cached`).
 
     Only the cells within the grown bounding boxes of the footprints near the block are
     candidates (:func:`near_footprints_mask`), and those are decided square by square
@@ -222,9 +248,10 @@ def footprint_ti(src: FootprintSource, grid: Grid, cls: np.ndarray | None, col: 
     """
     import shapely
 
-    out = np.full((height, width), np.nan)
+    col, row, width, height = window
+    outs = [np.full((height, width), np.nan) for _ in columns]
     if not src.wkb:
-        return out
+        return outs
     t = grid.transform
     xs = t.c + (col + np.arange(width) + 0.5) * t.a
     ys = t.f + (row + np.arange(height) + 0.5) * t.e
@@ -238,8 +265,9 @@ def footprint_ti(src: FootprintSource, grid: Grid, cls: np.ndarray | None, col: 
         if value is not None and cls is not None:
             cand &= cls == int(value)
         rr, cc, tree_i = nearest_within(outlines, near, xs, ys, cand, d)
-        out[rr, cc] = src.ti[idx[tree_i]]
-    return out
+        for out, values in zip(outs, columns, strict=True):
+            out[rr, cc] = values[idx[tree_i]]
+    return outs
 
 
 

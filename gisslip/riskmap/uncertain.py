@@ -55,9 +55,10 @@ _BRACKET_SD = 8.0  # as gisslip.slip.predictive.QUANTILE_BRACKET_SD
 
 
 @numba.njit(nogil=True, error_model="numpy", cache=True)
-def _solve(buf, K, q):  # pragma: no cover - compiled
+def _solve(buf, K, q, start):  # pragma: no cover - compiled
     """The ``q`` quantile of the cell's mixture (weights, means, variances in ``buf``), as
-    :func:`gisslip.slip.predictive.mixture_quantile` solves it (rtsafe), stopping once converged."""
+    :func:`gisslip.slip.predictive.mixture_quantile` solves it (rtsafe, in the same bracket),
+    from ``start`` (NaN: the mixture's mean), stopping once converged."""
     lo = np.inf
     hi = -np.inf
     y = 0.0
@@ -66,7 +67,7 @@ def _solve(buf, K, q):  # pragma: no cover - compiled
         lo = min(lo, buf[_MU, k] - _BRACKET_SD * sd)
         hi = max(hi, buf[_MU, k] + _BRACKET_SD * sd)
         y += buf[_P, k] * buf[_MU, k]
-    y = min(max(y, lo), hi)
+    y = min(max(y if math.isnan(start) else start, lo), hi)
     before = hi - lo
     for _ in range(_SOLVE_STEPS):
         f = -q
@@ -90,9 +91,9 @@ def _solve(buf, K, q):  # pragma: no cover - compiled
     return y
 
 
-@numba.njit(nogil=True, error_model="numpy", cache=True)
+@numba.njit(inline="always", nogil=True, error_model="numpy")
 def _tabulated(values, rough, p, t, r):  # pragma: no cover - compiled
-    """Trilinear ``Q(p, t, r)`` of the table; NaN on a rough cell (the caller solves there)."""
+    """Trilinear ``Q(p, t, r)`` of the table, and whether its cell is rough (the caller solves there)."""
     fp = p * (P_NODES - 1)
     i = min(int(fp), P_NODES - 2)
     fp -= i
@@ -102,18 +103,16 @@ def _tabulated(values, rough, p, t, r):  # pragma: no cover - compiled
     fr = (r - R_MIN) * ((R_NODES - 1) / (1.0 - R_MIN))
     k = min(max(int(fr), 0), R_NODES - 2)
     fr -= k
-    if rough[i, j, k]:
-        return np.nan
     a = values[i, j, k] + fr * (values[i, j, k + 1] - values[i, j, k])
     b = values[i, j + 1, k] + fr * (values[i, j + 1, k + 1] - values[i, j + 1, k])
     c = values[i + 1, j, k] + fr * (values[i + 1, j, k + 1] - values[i + 1, j, k])
     d = values[i + 1, j + 1, k] + fr * (values[i + 1, j + 1, k + 1] - values[i + 1, j + 1, k])
     a += ft * (b - a)
     c += ft * (d - c)
-    return a + fp * (c - a)
+    return a + fp * (c - a), rough[i, j, k] != 0
 
 
-@numba.njit(nogil=True, error_model="numpy", cache=True)
+@numba.njit(inline="always", nogil=True, error_model="numpy")
 def _two_quantiles(buf, values, rough):  # pragma: no cover - compiled
     """The 5 % and 95 % quantiles of a two-expert cell: the table, solved where it is rough or off its grid."""
     b = 0 if buf[_VAR, 0] >= buf[_VAR, 1] else 1
@@ -122,16 +121,17 @@ def _two_quantiles(buf, values, rough):  # pragma: no cover - compiled
     r = math.sqrt(buf[_VAR, o]) / sd_b
     d = (buf[_MU, o] - buf[_MU, b]) / sd_b
     t = d / (abs(d) + DELTA_SCALE)
-    lo = hi = np.nan
-    if r >= R_MIN and abs(t) <= T_MAX:
-        lo = _tabulated(values, rough, buf[_P, o], t, r)
-        hi = _tabulated(values, rough, buf[_P, o], -t, r)
-    q05 = _solve(buf, 2, LEVEL) if math.isnan(lo) else buf[_MU, b] + sd_b * lo
-    q95 = _solve(buf, 2, 1.0 - LEVEL) if math.isnan(hi) else buf[_MU, b] - sd_b * hi
-    return q05, q95
+    if r < R_MIN or abs(t) > T_MAX:
+        return _solve(buf, 2, LEVEL, np.nan), _solve(buf, 2, 1.0 - LEVEL, np.nan)
+    lo, lo_rough = _tabulated(values, rough, buf[_P, o], t, r)
+    hi, hi_rough = _tabulated(values, rough, buf[_P, o], -t, r)
+    q05 = buf[_MU, b] + sd_b * lo
+    q95 = buf[_MU, b] - sd_b * hi
+    # a rough cell's value is still a good start: a few Newton steps from it
+    return (_solve(buf, 2, LEVEL, q05) if lo_rough else q05), (_solve(buf, 2, 1.0 - LEVEL, q95) if hi_rough else q95)
 
 
-@numba.njit(nogil=True, error_model="numpy", cache=True)
+@numba.njit(inline="always", nogil=True, error_model="numpy")
 def _experts(coef, sigma, coef_cov, mi, K, nc, xc, sscale, sx, buf, phi):  # pragma: no cover - compiled
     """Each expert's mean, slope variance, parameter variance and predictive variance into ``buf``."""
     u = xc / sscale
@@ -158,7 +158,7 @@ def _experts(coef, sigma, coef_cov, mi, K, nc, xc, sscale, sx, buf, phi):  # pra
         buf[_VAR, k] = sg * sg + buf[_SLOPE_VAR, k] + pv
 
 
-@numba.njit(nogil=True, error_model="numpy", cache=True)
+@numba.njit(inline="always", nogil=True, error_model="numpy")
 def _gate(gate, gate_cov, ti_mean, ti_scale, mi, K, t, st, buf):  # pragma: no cover - compiled
     """Moderated gate probabilities into ``buf[_P]``; returns the most likely expert."""
     if K == 1:
@@ -190,7 +190,7 @@ def _gate(gate, gate_cov, ti_mean, ti_scale, mi, K, t, st, buf):  # pragma: no c
     return expert
 
 
-@numba.njit(nogil=True, error_model="numpy", cache=True)
+@numba.njit(inline="always", nogil=True, error_model="numpy")
 def _mixture(buf, K, limit, out, r, c):  # pragma: no cover - compiled
     """Mean (unclipped, returned), standard deviation, P(exceed) and the dominant source of the spread."""
     m = buf[_P, 0] * buf[_MU, 0]
@@ -216,20 +216,20 @@ def _mixture(buf, K, limit, out, r, c):  # pragma: no cover - compiled
     return m
 
 
-@numba.njit(nogil=True, cache=True)
+@numba.njit(inline="always", nogil=True)
 def _rounded(q, lo, hi):  # pragma: no cover - compiled
     """A quantile clipped to the slip bounds and rounded to 0.1 %."""
     return math.floor(min(max(q, lo), hi) * 10.0 + 0.5) / 10.0
 
 
-@numba.njit(nogil=True, error_model="numpy", cache=True)
-def _cell(P, C, T, mi, xc, sx, t, st, limit, out, r, c, buf, phi):  # pragma: no cover - compiled
-    """Bands 1-4 and 6-8 of one predicted cell."""
-    coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale = P[:8]
-    clo, chi = P[12], P[13]
+@numba.njit(inline="always", nogil=True, error_model="numpy")
+def _cell(M, coef_cov, gate_cov, values, rough, mi, xc, sx, t, st, limit, out, r, c, buf,
+          phi):  # pragma: no cover - compiled
+    """Bands 1-4 and 6-8 of one predicted cell (``M``: the model arrays, unpacked per row)."""
+    coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, clo, chi = M
     K = n_exp[mi]
-    _experts(coef, sigma, C[0], mi, K, n_coef[mi], xc, sscale[mi], sx, buf, phi)
-    expert = _gate(gate, C[1], ti_mean, ti_scale, mi, K, t, st, buf)
+    _experts(coef, sigma, coef_cov, mi, K, n_coef[mi], xc, sscale[mi], sx, buf, phi)
+    expert = _gate(gate, gate_cov, ti_mean, ti_scale, mi, K, t, st, buf)
     m = _mixture(buf, K, limit, out, r, c)
     out[0, r, c] = min(max(m, clo[mi]), chi[mi])
     out[3, r, c] = expert
@@ -237,14 +237,14 @@ def _cell(P, C, T, mi, xc, sx, t, st, limit, out, r, c, buf, phi):  # pragma: no
         sd = math.sqrt(buf[_VAR, 0])
         q05, q95 = buf[_MU, 0] - _Z95 * sd, buf[_MU, 0] + _Z95 * sd
     elif K == 2:
-        q05, q95 = _two_quantiles(buf, T[0], T[1])
+        q05, q95 = _two_quantiles(buf, values, rough)
     else:
-        q05, q95 = _solve(buf, K, LEVEL), _solve(buf, K, 1.0 - LEVEL)
+        q05, q95 = _solve(buf, K, LEVEL, np.nan), _solve(buf, K, 1.0 - LEVEL, np.nan)
     out[Q05, r, c] = _rounded(q05, clo[mi], chi[mi])
     out[Q95, r, c] = _rounded(q95, clo[mi], chi[mi])
 
 
-@numba.njit(nogil=True, cache=True)
+@numba.njit(inline="always", nogil=True)
 def _blank(out, r, c):  # pragma: no cover - compiled
     """Every band but the flags of a cell without a prediction: NaN."""
     for b in range(out.shape[0]):
@@ -252,7 +252,7 @@ def _blank(out, r, c):  # pragma: no cover - compiled
             out[b, r, c] = np.nan
 
 
-@numba.njit(nogil=True, cache=True)
+@numba.njit(inline="always", nogil=True)
 def _cell_flags(xc, mi, t, K, slo, shi, tlo, thi):  # pragma: no cover - compiled
     """A cell's flags, as :func:`gisslip.riskmap.kernel` sets them; negative: no prediction."""
     if math.isnan(xc):
@@ -272,26 +272,33 @@ def _cell_flags(xc, mi, t, K, slo, shi, tlo, thi):  # pragma: no cover - compile
 @numba.njit(nogil=True, error_model="numpy", cache=True)
 def _uncertain_row(x, sx, ti, tsd, cls, has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit, strict, out, r,
                    buf, phi):  # pragma: no cover - compiled
-    """One row of cells: slope ``x`` and its sd ``sx`` (degrees), TI and its sd (``tsd``, or
-    ``ti_rel`` times the TI without ``has_tsd``), class; every band of ``out[:, r]``."""
-    n_exp, slo, shi, tlo, thi = P[2], P[8], P[9], P[10], P[11]
+    """One row of cells: slope ``x`` and its sd ``sx`` (degrees), TI and its sd (``tsd``; where
+    it is NaN or absent, ``ti_rel`` times the TI), class; every band of ``out[:, r]``."""
+    # unpacked once per row: per cell, numba counts a reference per array (as in kernel.py)
+    coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, slo, shi, tlo, thi, clo, chi = P
+    M = (coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, clo, chi)
+    coef_cov, gate_cov = C
+    values, rough = T
     for c in range(x.shape[0]):
         mi = 0
         if has_cls:
             v = cls[c]
             mi = lut[v] if 0 <= v < lut.shape[0] else -1
         t = ti[c] if has_ti else np.nan
-        flag = _cell_flags(x[c], mi, t, n_exp[max(mi, 0)], slo[max(mi, 0)], shi[max(mi, 0)], tlo[max(mi, 0)],
-                           thi[max(mi, 0)])
+        j = max(mi, 0)
+        flag = _cell_flags(x[c], mi, t, n_exp[j], slo[j], shi[j], tlo[j], thi[j])
         out[4, r, c] = abs(flag)
         if flag < 0 or (flag and strict):
             _blank(out, r, c)
             continue
-        st = tsd[c] if has_tsd else ti_rel * abs(t)
-        _cell(P, C, T, mi, x[c], sx[c], t, 0.0 if math.isnan(st) else st, limit, out, r, c, buf, phi)
+        st = tsd[c] if has_tsd else np.nan
+        if math.isnan(st):  # no interval of its own: the TI raster's relative error
+            st = ti_rel * abs(t)
+        _cell(M, coef_cov, gate_cov, values, rough, mi, x[c], sx[c], t, 0.0 if math.isnan(st) else st, limit, out,
+              r, c, buf, phi)
 
 
-@numba.njit(nogil=True, cache=True)
+@numba.njit(inline="always", nogil=True)
 def _slope_sd_row(gx, gy, sin_h, cos_h, along_heading, vgx, vgy, sx):  # pragma: no cover - compiled
     """Standard deviation (degrees) of the slope of one row, from the gradient components' variances."""
     for c in range(sx.shape[0]):

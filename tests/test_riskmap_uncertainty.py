@@ -1,0 +1,214 @@
+"""The risk map with every source of uncertainty (issue 24 item 2): the compiled kernel against the
+numpy reference (gisslip.slip.predictive), the quantile table's bound, the slope's sd from the DTM's
+precision, footprint intervals, and the rendered bands."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import rasterio
+from rasterio.transform import from_origin
+from scipy.special import ndtr
+
+from gisslip import riskmap
+from gisslip.errors import InputError
+from gisslip.raster_io import write_raster
+from gisslip.riskmap import quantile_table as qt
+from gisslip.riskmap.job import gradient_variance
+from gisslip.riskmap.models import model_table
+from gisslip.slip import MixtureOfExperts
+from gisslip.slip.closed_form import ClosedForm
+from gisslip.slip.predictive import Predictive, predictive
+from gisslip.slope import plane_gradient, slope_along
+from gisslip.testing import SCENE_CRS, plane_dtm
+
+LIMIT = 30.0
+
+
+@pytest.fixture(scope="module")
+def two() -> MixtureOfExperts:
+    """A two-expert fit with its Laplace covariance (the default)."""
+    rng = np.random.default_rng(0)
+    ti = rng.uniform(20, 150, 300)
+    slope = rng.uniform(-6, 16, 300)
+    slip = np.where(ti < 70, 10 + 4 * slope, 2 + 1 * slope) + rng.normal(0, 3, 300)
+    return MixtureOfExperts(n_experts=2, degree=3).fit(slope, np.clip(slip, -100, 100), ti)
+
+
+@pytest.fixture(scope="module")
+def table() -> qt.QuantileTable:
+    return qt.load()
+
+
+def _three_experts() -> ClosedForm:
+    coef = [[5.0, 10.0, 1.0], [1.0, 4.0, 0.0], [20.0, 30.0, 2.0]]
+    cov = np.stack([np.diag([4.0, 1.0, 0.5])] * 3)
+    gcov = np.array([np.zeros((2, 2)), [[0.2, 0.01], [0.01, 0.1]], [[0.3, 0.0], [0.0, 0.2]]])
+    return ClosedForm(18.0, coef, [2.0, 3.0, 6.0], [[0.0, 0.0], [1.5, 0.2], [-1.0, 0.5]], 80.0, 30.0, (-10.0, 18.0),
+                      (20.0, 150.0), (-18.0, 18.0), coef_cov=cov, gate_cov=gcov)
+
+
+def _cells(n: int, seed: int = 3) -> tuple[np.ndarray, ...]:
+    rng = np.random.default_rng(seed)
+    return (rng.uniform(-12, 22, n), rng.uniform(0, 3, n), rng.uniform(10, 170, n), rng.uniform(0, 40, n))
+
+
+def _cdf(p: Predictive, y: np.ndarray) -> np.ndarray:
+    return np.sum(p.weights * ndtr((y - p.means) / np.sqrt(p.variances)), axis=0)
+
+
+def _assert_quantiles(got: np.ndarray, p: Predictive, level: float) -> None:
+    """Within the table's bound: the value within TOLERANCE of the widest expert's sd (plus the 0.1 %
+    rounding), or (where the quantile is ill-conditioned) the quantile of a level within LEVEL_TOLERANCE."""
+    want = p.quantile(level)
+    sd_b = np.sqrt(p.variances.max(axis=0))
+    close = np.abs(got - want) <= qt.TOLERANCE * sd_b + 0.05 + 1e-4
+    lo, hi = p.slip_bounds_pct
+    level_ok = ((_cdf(p, got - 0.05 - 1e-4) <= level + qt.LEVEL_TOLERANCE)
+                & (_cdf(p, got + 0.05 + 1e-4) >= level - qt.LEVEL_TOLERANCE)) | (got <= lo) | (got >= hi)
+    assert np.all(close | level_ok), np.flatnonzero(~(close | level_ok))[:5]
+
+
+@pytest.mark.parametrize("which", ["two", "one", "three"])
+def test_kernel_equals_the_predictive_reference_on_random_cells(two, table, which):
+    model = {"two": two.closed_form(), "three": _three_experts()}.get(which)
+    if model is None:
+        rng = np.random.default_rng(1)
+        slope = rng.uniform(-6, 16, 200)
+        fit = MixtureOfExperts(n_experts=1, degree=2).fit(slope, 1 + 0.5 * slope + rng.normal(0, 1, 200))
+        model = fit.closed_form()
+    x, sx, t, st = _cells(20_000)
+    out = riskmap.uncertainty_kernel(x[None], t[None], model_table(model), table, limit_pct=LIMIT, slope_sd=sx[None],
+                                     ti_sd=st[None])[:, 0]
+    p = predictive(model, x, sx, t if model.n_experts > 1 else None, st)
+    np.testing.assert_allclose(out[0], p.mean, rtol=2e-6, atol=2e-5)
+    np.testing.assert_allclose(out[1], p.std, rtol=2e-6, atol=2e-5)
+    np.testing.assert_allclose(out[2], p.p_exceed(LIMIT), rtol=2e-6, atol=1e-7)
+    np.testing.assert_array_equal(out[7], p.spread_source)
+    np.testing.assert_array_equal(out[3], np.argmax(p.weights, axis=0))
+    for band, level in ((5, 0.05), (6, 0.95)):
+        _assert_quantiles(out[band].astype(float), p, level)
+        np.testing.assert_array_equal(np.round(out[band] * 10), np.round(out[band] * 10).astype(int))  # 0.1 % steps
+    if which == "two":  # the spread's source is a real choice: TI, slope and parameters each dominate somewhere
+        assert len(np.unique(out[7])) >= 3
+
+
+def test_ti_sd_from_the_relative_error_where_a_cell_has_none(two, table):
+    x, sx, t, _ = _cells(2000, seed=5)
+    st = np.full(x.shape, np.nan)
+    st[::2] = 7.0
+    out = riskmap.uncertainty_kernel(x[None], t[None], model_table(two), table, limit_pct=LIMIT, slope_sd=sx[None],
+                                     ti_sd=st[None], ti_rel_error=0.2)[:, 0]
+    p = predictive(two, x, sx, t, np.where(np.isnan(st), 0.2 * t, st))
+    np.testing.assert_allclose(out[1], p.std, rtol=2e-6, atol=2e-5)
+
+
+def test_without_uncertainty_the_kernel_gives_todays_bands(two, table):
+    x, _, t, _ = _cells(5000, seed=7)
+    tab = model_table(two)
+    today = riskmap.risk_kernel(x[None], t[None], tab, limit_pct=LIMIT)
+    out = riskmap.uncertainty_kernel(x[None], t[None], tab, table, limit_pct=LIMIT, parameters=False)
+    np.testing.assert_array_equal(out[:5], today[:5])
+    spread = out[7]
+    assert np.all(spread[np.isfinite(out[0])] == 0)  # only the intrinsic spread is left
+
+
+def test_stored_table_is_the_reference_solver_at_its_nodes(table):
+    rng = np.random.default_rng(11)
+    i, j, k = (rng.integers(0, n, 3000) for n in (qt.P_NODES, qt.T_NODES, qt.R_NODES))
+    pg, tg, rg = qt.axes()
+    np.testing.assert_allclose(table.values[i, j, k], qt.solved(pg[i], tg[j], rg[k]), atol=1e-5)
+
+
+def test_table_is_within_its_bound_off_rough_cells(table):
+    rng = np.random.default_rng(12)
+    n = 200_000
+    p, t, r = rng.uniform(0, 1, n), rng.uniform(-qt.T_MAX, qt.T_MAX, n), rng.uniform(qt.R_MIN, 1, n)
+    approx = qt.interpolate(table.values, p, t, r)
+    axes = ((p, 0, 1, qt.P_NODES), (t, -qt.T_MAX, qt.T_MAX, qt.T_NODES), (r, qt.R_MIN, 1, qt.R_NODES))
+    cell = [np.clip(((v - lo) / (hi - lo) * (m - 1)).astype(int), 0, m - 2) for v, lo, hi, m in axes]
+    smooth = table.rough[cell[0], cell[1], cell[2]] == 0
+    value_err = np.abs(approx - qt.solved(p, t, r))
+    level_err = np.abs(qt.level_of(p, t, r, approx) - qt.LEVEL)
+    ok = (value_err <= qt.TOLERANCE) | (level_err <= qt.LEVEL_TOLERANCE)
+    assert smooth.mean() > 0.9
+    assert np.all(ok[smooth]), (value_err[smooth & ~ok].max(), np.flatnonzero(smooth & ~ok)[:3])
+
+
+def test_slope_sd_from_the_dtm_precision_matches_noisy_plane_fits():
+    """The formula against the spread of plane fits on a plane with independent elevation noise."""
+    sigma_z, res, half = 0.3, 1.0, 1
+    rng = np.random.default_rng(4)
+    z = 0.05 * np.arange(400)[None, :] + 0.10 * np.arange(400)[:, None] + rng.normal(0, sigma_z, (400, 400))
+    gx, gy = plane_gradient(z, res, res, half)
+    vgx, vgy = gradient_variance(sigma_z, half, (res, res))
+    ok = np.isfinite(gx)
+    assert np.var(gx[ok]) == pytest.approx(vgx, rel=0.05)
+    assert np.var(gy[ok]) == pytest.approx(vgy, rel=0.05)
+    along = slope_along(gx, gy, np.full(gx.shape, 30.0), "pitch")[ok][::7]  # every 7th: windows overlap
+    g = 0.05 * np.sin(np.radians(30)) - 0.10 * np.cos(np.radians(30))
+    want = np.degrees(np.sqrt(np.sin(np.radians(30)) ** 2 * vgx + np.cos(np.radians(30)) ** 2 * vgy) / (1 + g * g))
+    assert np.std(along) == pytest.approx(want, rel=0.05)
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    d = tmp_path_factory.mktemp("unc")
+    plane_dtm(d / "dtm.tif", size=300, z0=0.0, dzdx=0.05, dzdy=0.10)
+    ti = np.tile(30.0 + np.arange(30) * 4.0, (30, 1)).astype(np.float32)
+    write_raster(d / "ti.tif", ti, transform=from_origin(-150, 150, 10, 10), crs=SCENE_CRS, nodata=-1.0,
+                 plugin="themis_ti")
+    return d
+
+
+def _read(path):
+    with rasterio.open(path) as ds:
+        return ds.read(), [ds.tags(b + 1).get("NAME") or ds.descriptions[b] for b in range(ds.count)]
+
+
+def test_render_with_uncertainty_equals_the_kernel_on_the_plane(two, table, scene, tmp_path):
+    out = riskmap.render(two, scene / "dtm.tif", scene / "ti.tif", tmp_path / "u.tif", heading=90.0,
+                         uncertainty=True, dtm_vertical_precision_m=0.5, ti_rel_error=0.2, slope_bands=True)
+    bands, _ = _read(out.paths[90.0])
+    assert bands.shape[0] == 10
+    plain = riskmap.render(two, scene / "dtm.tif", scene / "ti.tif", tmp_path / "t.tif", heading=90.0)
+    today = _read(plain.paths[90.0])[0]
+    assert today.shape[0] == 5
+    rows, cols = np.array([5, 100, 200, 290]), np.array([7, 150, 33, 280])
+    x = bands[8, rows, cols].astype(float)
+    ti = riskmap.predict_at(two, scene / "dtm.tif", scene / "ti.tif", np.c_[-150 + cols + 0.5, 150 - rows - 0.5],
+                            90.0)["ti"].to_numpy()
+    vgx, _ = gradient_variance(0.5, 1, (1.0, 1.0))
+    sx = np.degrees(np.sqrt(vgx) / (1 + 0.05 ** 2))  # heading 90: along = gx
+    want = riskmap.uncertainty_kernel(x[None], ti[None], model_table(two), table, limit_pct=30.0, slope_sd=sx,
+                                      ti_rel_error=0.2)[:, 0]
+    np.testing.assert_allclose(bands[:8, rows, cols], want, rtol=1e-5, atol=1e-5)
+    # the quantiles bracket the mean; the spread is wider than without uncertainty
+    ok = np.isfinite(bands[0])
+    assert np.all(bands[5][ok] <= bands[0][ok] + 0.05) and np.all(bands[6][ok] >= bands[0][ok] - 0.05)
+    assert np.all(bands[1][ok] >= today[1][ok])
+
+
+def test_footprint_intervals_give_each_cell_its_ti_sd(two, table, tmp_path):
+    import geopandas as gpd
+    import shapely
+
+    plane_dtm(tmp_path / "dtm.tif", size=100, z0=0.0, dzdy=0.05)
+    fp = gpd.GeoDataFrame({"ti": [60.0, 90.0], "ti_low": [50.0, 89.0], "ti_high": [70.0, 91.0],
+                           "ti_level": [0.9, 0.9]},
+                          geometry=[shapely.Point(-25, 0).buffer(10), shapely.Point(25, 0).buffer(10)], crs=SCENE_CRS)
+    out = riskmap.render(two, tmp_path / "dtm.tif", fp, tmp_path / "fp.tif", heading=0.0, uncertainty=True,
+                         dtm_vertical_precision_m=0.0, parameter_uncertainty=False, footprint_max_distance_m=2.0)
+    bands, _ = _read(out.paths[0.0])
+    sd = (np.array([20.0, 2.0]) / (2 * 1.6448536269514722))
+    x = np.degrees(np.arctan(0.05))
+    want = predictive(two, np.array([x, x]), 0.0, np.array([60.0, 90.0]), sd, parameters=False)
+    np.testing.assert_allclose(bands[1, 50, [25, 75]], want.std, rtol=1e-5)
+    np.testing.assert_allclose(bands[2, 50, [25, 75]], want.p_exceed(30.0), rtol=1e-5, atol=1e-7)
+    assert np.isnan(bands[0, 50, 50]) and np.isnan(bands[5, 50, 50])  # between the footprints: no TI
+
+
+def test_uncertainty_settings_are_checked(two, scene, tmp_path):
+    with pytest.raises(InputError, match="ti_rel_error"):
+        riskmap.render(two, scene / "dtm.tif", scene / "ti.tif", tmp_path / "bad.tif", uncertainty=True,
+                       ti_rel_error=-0.1)
