@@ -40,13 +40,12 @@ from gisslip.riskmap import (
     Grid,
     Job,
     Prediction,
-    inputs_at,
     open_grid,
     predict_job,
     prepare,
     read_padded,
-    risk_kernel,
 )
+from gisslip.riskmap.points import inputs_sd_at, point_slope_sd, predict_cells
 from gisslip.slope import ROVER_LENGTH_M, heading_of, slope_along
 
 __all__ = ["route_risk", "least_risk_path", "gts_lookahead", "path_segments", "LeastRiskPath", "GTSLookahead",
@@ -135,6 +134,17 @@ def path_segments(path: Any, max_segment_m: float = ROVER_LENGTH_M) -> tuple[np.
     return starts, ends, leg
 
 
+def risk_nats(p_exceed: Any) -> np.ndarray:
+    """``-log(1 - p)``: additive over independent segments, ``1 - exp(-sum)`` is the probability
+    that any exceeds the limit (inf at p = 1).
+
+    >>> float(np.round(1 - np.exp(-risk_nats([0.1, 0.2]).sum()), 6))     # 1 - 0.9 * 0.8
+    0.28
+    """
+    with np.errstate(divide="ignore"):
+        return -np.log1p(-np.asarray(p_exceed, dtype=float))
+
+
 def _summary(seg, limit_pct: float) -> dict:
     ok = np.isfinite(seg["slip_mean_pct"].to_numpy())
     p = seg["p_exceed"].to_numpy()[ok]
@@ -148,6 +158,7 @@ def _summary(seg, limit_pct: float) -> dict:
         "max_p_exceed": float(p.max()) if p.size else float("nan"),
         "p_any_exceed": float(1.0 - np.prod(1.0 - p)) if p.size else float("nan"),
         "p_any_exceed_correlated": float(p.max()) if p.size else float("nan"),
+        "risk_nats": float(np.sum(risk_nats(p))) if p.size else float("nan"),
         "effective_length_m": float(np.sum(length[ok] * tf[ok])),
         "mean_time_factor": float(np.sum(length[ok] * tf[ok]) / length[ok].sum()) if ok.any() else float("nan"),
         "flags": int(np.bitwise_or.reduce(seg["flags"].to_numpy())) if len(seg) else 0,
@@ -166,15 +177,17 @@ def _segments_frame(job, starts: np.ndarray, ends: np.ndarray, leg: np.ndarray):
     frame = pred.drop(columns=["x", "y"]).assign(
         segment=np.arange(len(starts)), leg=leg, length_m=np.hypot(d[:, 0], d[:, 1]),
         time_factor=time_factor(pred["slip_mean_pct"].to_numpy()))
+    extra = [c for c in ("slip_q05_pct", "slip_q95_pct", "spread_source") if c in frame.columns]
     frame = frame[["segment", "leg", "length_m", "heading_deg", "slope_deg", "ti", "terrain_class", "slip_mean_pct",
-                   "slip_std_pct", "p_exceed", "expert", "flags", "time_factor"]]
+                   "slip_std_pct", "p_exceed", "expert", "flags", "time_factor", *extra]]
     lines = shapely.linestrings(np.stack([starts, ends], axis=1))
     return gpd.GeoDataFrame(frame, geometry=lines, crs=job.grid.crs_wkt)
 
 
 def route_risk(model: Any, dtm: Any, ti: Any, path: Any, classes: Any = None, limit_pct: float = DEFAULT_LIMIT_PCT,
                *, max_segment_m: float = ROVER_LENGTH_M, class_models: dict | None = None,
-               footprint_max_distance_m: float = 10.0, slope_mode: Literal["pitch", "tilt"] = "pitch"):
+               footprint_max_distance_m: float = 10.0, slope_mode: Literal["pitch", "tilt"] = "pitch",
+               uncertainty: bool = False):
     """Slip risk along a planned path.
 
     Parameters
@@ -188,6 +201,10 @@ def route_risk(model: Any, dtm: Any, ti: Any, path: Any, classes: Any = None, li
         Slip limit, percent.
     max_segment_m : float
         Longest segment, metres (default the rover's length).
+    uncertainty : bool
+        Each segment's probability integrates the slope's, TI's and parameters' uncertainty
+        (as ``render(uncertainty=True)``, with its default errors); the segments gain
+        ``slip_q05_pct``, ``slip_q95_pct`` and ``spread_source``.
 
     Returns
     -------
@@ -196,13 +213,14 @@ def route_risk(model: Any, dtm: Any, ti: Any, path: Any, classes: Any = None, li
         terrain_class, slip_mean_pct, slip_std_pct, p_exceed, expert, flags, time_factor``.
     summary : dict
         ``length_m, n_segments, n_without_prediction, max_slip_pct, max_slip_segment,
-        max_p_exceed, p_any_exceed`` (independent segments), ``p_any_exceed_correlated``,
-        ``effective_length_m`` (sum of length x time factor), ``mean_time_factor``, ``flags``
-        (union) and the independence note.
+        max_p_exceed, p_any_exceed`` (``1 - prod(1 - p_i)``, independent segments),
+        ``p_any_exceed_correlated``, ``risk_nats`` (``-sum log(1 - p_i)``, what
+        :func:`least_risk_path` adds up), ``effective_length_m`` (sum of length x time
+        factor), ``mean_time_factor``, ``flags`` (union) and the independence note.
     """
     job = prepare(model, dtm, ti, classes, Prediction(limit_pct=limit_pct, class_models=class_models,
                                                       footprint_max_distance_m=footprint_max_distance_m,
-                                                      slope_mode=slope_mode))
+                                                      slope_mode=slope_mode, uncertainty=uncertainty))
     starts, ends, leg = path_segments(_coords(path, job.grid.crs_wkt), max_segment_m)
     seg = _segments_frame(job, starts, ends, leg)
     return seg, _summary(seg, limit_pct)
@@ -240,7 +258,7 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
                     connectivity: Literal[8, 16] = 16, margin_m: float | None = None, max_nodes: int = 250_000,
                     risk_weight: float = 0.0, max_p_exceed: float | None = None,
                     unknown_time_factor: float | None = None, class_models: dict | None = None,
-                    footprint_max_distance_m: float = 10.0) -> LeastRiskPath:
+                    footprint_max_distance_m: float = 10.0, uncertainty: bool = False) -> LeastRiskPath:
     """The least-cost path between two points over a heading-aware slip cost.
 
     Parameters
@@ -258,12 +276,17 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
         The search region is the start-goal box grown by this much; default
         ``max(50 m, half the start-goal distance)``.
     risk_weight : float
-        Extra cost per metre per unit ``P(slip > limit)``: cost ``L (t + risk_weight p)``.
+        Extra cost per metre per nat of risk: cost ``L (t + risk_weight (-log(1 - p)))``, so
+        that over a path the risk term is ``risk_weight`` x rover length x
+        ``-log(1 - P(any segment exceeds))`` (independent segments; ``-log(1 - p) ~ p`` for
+        small ``p``); a node with ``p = 1`` is impassable when ``risk_weight > 0``.
     max_p_exceed : float, optional
         Edges whose end nodes exceed this probability are impassable.
     unknown_time_factor : float, optional
         Time factor of nodes without a prediction (DTM nodata, unmodelled class, no TI);
         None makes them impassable.
+    uncertainty : bool
+        As :func:`route_risk`: the nodes' probabilities integrate the uncertainty.
 
     Returns
     -------
@@ -277,7 +300,8 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
     from scipy.sparse.csgraph import dijkstra
 
     job = prepare(model, dtm, ti, classes, Prediction(limit_pct=limit_pct, class_models=class_models,
-                                                      footprint_max_distance_m=footprint_max_distance_m))
+                                                      footprint_max_distance_m=footprint_max_distance_m,
+                                                      uncertainty=uncertainty))
     _check_path_options(connectivity, max_nodes, max_p_exceed, spacing_m=(spacing_m, 0.0, True),
                         margin_m=(margin_m, 0.0, False), risk_weight=(risk_weight, 0.0, False),
                         unknown_time_factor=(unknown_time_factor, 0.0, True))
@@ -368,20 +392,21 @@ def _edge_graph(job: Job, nodes: _Nodes, connectivity: int, limit_pct: float, *,
     nodes, each predicted with the slope along the edge's direction."""
     from scipy.sparse import csr_matrix
 
-    gx, gy, tiv, clv = inputs_at(job, nodes.xy)
+    gx, gy, tiv, tisd, clv = inputs_sd_at(job, nodes.xy)
     ny, nx, ids = nodes.ny, nodes.nx, nodes.ids
     src_l, dst_l, cost_l = [], [], []
     for di, dj in _OFFSETS[connectivity]:
         theta = float(heading_of(dj, -di))  # row offsets run south
-        out = risk_kernel(slope_along(gx, gy, theta)[None, :], None if tiv is None else tiv[None, :], job.table,
-                          limit_pct=limit_pct, classes=None if clv is None else clv[None, :])[:, 0, :]
+        heads = np.full(len(gx), theta)
+        out = predict_cells(dataclasses.replace(job, limit_pct=float(limit_pct)), slope_along(gx, gy, theta),
+                            point_slope_sd(job, gx, gy, heads, False), tiv, tisd, clv)
         tf = time_factor(out[0].astype(float))
         p = out[2].astype(float)
         unknown = ~np.isfinite(tf) & np.isnan(out[0])
         if unknown_time_factor is not None:
             tf = np.where(unknown, float(unknown_time_factor), tf)
             p = np.where(unknown, 0.0, p)
-        node_cost = tf + risk_weight * p
+        node_cost = tf + (risk_weight * risk_nats(p) if risk_weight else 0.0)
         if max_p_exceed is not None:
             node_cost = np.where(p > max_p_exceed, np.inf, node_cost)
         r0, r1 = max(0, -di), ny - max(0, di)

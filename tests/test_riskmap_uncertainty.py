@@ -212,3 +212,42 @@ def test_uncertainty_settings_are_checked(two, scene, tmp_path):
     with pytest.raises(InputError, match="ti_rel_error"):
         riskmap.render(two, scene / "dtm.tif", scene / "ti.tif", tmp_path / "bad.tif", uncertainty=True,
                        ti_rel_error=-0.1)
+
+
+def test_route_probability_is_one_minus_the_product_over_segments_with_uncertainty(two, scene):
+    from gisslip import route
+
+    path = shapely_line([(-60, -60), (0, 10), (60, 40)])
+    seg, summary = route.route_risk(two, scene / "dtm.tif", scene / "ti.tif", path, limit_pct=20.0, uncertainty=True)
+    plain, plain_summary = route.route_risk(two, scene / "dtm.tif", scene / "ti.tif", path, limit_pct=20.0)
+    p = seg["p_exceed"].to_numpy()
+    assert summary["p_any_exceed"] == pytest.approx(1 - np.prod(1 - p), rel=1e-12)
+    assert summary["risk_nats"] == pytest.approx(-np.sum(np.log(1 - p)), rel=1e-12)
+    assert 1 - np.exp(-summary["risk_nats"]) == pytest.approx(summary["p_any_exceed"], rel=1e-9)
+    # each segment is the point prediction with uncertainty at its midpoint and heading
+    mid = np.array([np.asarray(g.interpolate(0.5, normalized=True).coords[0]) for g in seg.geometry])
+    at = riskmap.predict_at(two, scene / "dtm.tif", scene / "ti.tif", mid, seg["heading_deg"].to_numpy(),
+                            limit_pct=20.0, uncertainty=True)
+    np.testing.assert_allclose(p, at["p_exceed"], rtol=1e-12)
+    np.testing.assert_allclose(seg["slip_q95_pct"], at["slip_q95_pct"])
+    assert np.all(seg["slip_q05_pct"] <= seg["slip_q95_pct"])
+    # the uncertainty moves every segment's probability (the TI's 20 % moves the gate)
+    assert not np.allclose(p, plain["p_exceed"].to_numpy())
+    assert summary["p_any_exceed"] != pytest.approx(plain_summary["p_any_exceed"])
+
+
+def test_least_risk_path_with_a_risk_weight_lowers_the_path_probability(two, scene):
+    from gisslip import route
+
+    args = (two, scene / "dtm.tif", scene / "ti.tif", (-100.0, -100.0), (100.0, 100.0))
+    fast = route.least_risk_path(*args, limit_pct=15.0, uncertainty=True)
+    safe = route.least_risk_path(*args, limit_pct=15.0, uncertainty=True, risk_weight=50.0)
+    assert "slip_q95_pct" in safe.segments.columns
+    assert safe.summary["risk_nats"] <= fast.summary["risk_nats"] + 1e-9
+    assert safe.summary["p_any_exceed"] <= fast.summary["p_any_exceed"] + 1e-12
+
+
+def shapely_line(coords):
+    import shapely
+
+    return shapely.LineString(coords)

@@ -299,19 +299,32 @@ def _uncertain_row(x, sx, ti, tsd, cls, has_ti, has_tsd, ti_rel, has_cls, lut, P
 
 
 @numba.njit(inline="always", nogil=True)
+def _slope_sd(a, b, sin_h, cos_h, along_heading, vgx, vgy):  # pragma: no cover - compiled
+    """Standard deviation (degrees) of a cell's slope from its gradient ``(a, b)`` and the
+    gradient components' variances: along a heading, or (worst heading, tilt) the magnitude."""
+    if along_heading:
+        g = a * sin_h + b * cos_h
+        var = sin_h * sin_h * vgx + cos_h * cos_h * vgy
+    else:
+        g2 = a * a + b * b
+        var = (a * a * vgx + b * b * vgy) / g2 if g2 > 0.0 else 0.5 * (vgx + vgy)
+        g = math.sqrt(g2)
+    return math.degrees(math.sqrt(var) / (1.0 + g * g))
+
+
+@numba.njit(inline="always", nogil=True)
 def _slope_sd_row(gx, gy, sin_h, cos_h, along_heading, vgx, vgy, sx):  # pragma: no cover - compiled
-    """Standard deviation (degrees) of the slope of one row, from the gradient components' variances."""
+    """:func:`_slope_sd` of one row."""
     for c in range(sx.shape[0]):
-        a = gx[c]
-        b = gy[c]
-        if along_heading:
-            g = a * sin_h + b * cos_h
-            var = sin_h * sin_h * vgx + cos_h * cos_h * vgy
-        else:
-            g2 = a * a + b * b
-            var = (a * a * vgx + b * b * vgy) / g2 if g2 > 0.0 else 0.5 * (vgx + vgy)
-            g = math.sqrt(g2)
-        sx[c] = math.degrees(math.sqrt(var) / (1.0 + g * g))
+        sx[c] = _slope_sd(gx[c], gy[c], sin_h, cos_h, along_heading, vgx, vgy)
+
+
+@numba.njit(cache=True, nogil=True)
+def slope_sd_at(gx, gy, heading_deg, worst, tilt, vg, out):  # pragma: no cover - compiled
+    """:func:`_slope_sd` of points, each with its own heading (degrees; ``worst``: uphill)."""
+    for i in range(out.shape[0]):
+        th = math.radians(heading_deg[i])
+        out[i] = _slope_sd(gx[i], gy[i], math.sin(th), math.cos(th), not (worst or tilt), vg[0], vg[1])
 
 
 @numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
