@@ -182,6 +182,8 @@ def child(args) -> None:
 
     model = MixtureOfExperts.load(args.model)
     kw = {"cog": not args.no_cog, "threads": args.threads}
+    if args.uncertainty:  # only then: a --baseline checkout has no such setting
+        kw["uncertainty"] = True
     if args.scheduler in ("dask2", "dask2proc"):
         import distributed
 
@@ -204,6 +206,8 @@ def child(args) -> None:
     else:
         # warm numba (cache load) outside the timing
         _warm_worker(args.model)
+        if args.uncertainty:
+            warm_uncertainty(args.model)
         t = time.perf_counter()
         r = riskmap.render(model, args.dtm, args.ti, args.out, heading="worst", **kw)
         wall = time.perf_counter() - t
@@ -230,11 +234,37 @@ def _warm_worker(model_path: str) -> None:
     bilinear(np.zeros((2, 2)), 0.5, 1.0, 0.5, 1.0, np.empty((2, 2)))
 
 
+def warm_uncertainty(model_path: str) -> None:
+    """Load (or, with a cold cache, compile) the uncertainty kernel (issue 24) before timing."""
+    from gisslip import riskmap
+    from gisslip.riskmap import quantile_table
+    from gisslip.riskmap.uncertain import uncertain_from_dtm
+    from gisslip.slip import MixtureOfExperts
+
+    table = riskmap.model_table(MixtureOfExperts.load(model_path))
+    q = quantile_table.load()
+    out = np.empty((1, 8, 2, 2), np.float32)
+    one = np.zeros((1, 1))
+    uncertain_from_dtm(np.zeros((4, 4), np.float32), 1, 1.0, 1.0, np.zeros(1), np.ones(1, bool), False,
+                       np.array([0.01, 0.01]), np.full((2, 2), 100.0), one, np.zeros((1, 1), np.int32), True, False,
+                       0.2, False, table.lut, table.arrays(), table.covariances(), (q.values, q.rough), 30.0, False,
+                       out)
+
+
+def cold_compile_s(model_path: Path, tmp: Path) -> float:
+    """Seconds to compile the uncertainty kernel with an empty numba cache (as CI's first run)."""
+    code = (f"import sys, time; sys.path.insert(0, {str(HERE)!r}); t = time.perf_counter(); import bench_riskmap as b; "
+            f"b.warm_uncertainty({str(model_path)!r}); print(time.perf_counter() - t)")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp / "numba_cold_cache"))
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    return float(res.stdout.strip().splitlines()[-1])
+
+
 def run_child(model, dtm, ti, out, *, scheduler="process", threads=None, no_cog=False,
-              code: Path | None = None) -> dict:
+              code: Path | None = None, uncertainty: bool = False) -> dict:
     """One render in a fresh process; ``code``: a checkout whose ``gisslip`` it imports instead."""
     cmd = [sys.executable, __file__, "--child", "--model", str(model), "--dtm", str(dtm), "--ti", str(ti),
-           "--out", str(out), "--scheduler", scheduler]
+           "--out", str(out), "--scheduler", scheduler] + (["--uncertainty"] if uncertainty else [])
     if threads:
         cmd += ["--threads", str(threads)]
     if no_cog:
@@ -320,6 +350,10 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=3, help="runs of each dask comparison (best of them)")
     p.add_argument("--threads", type=int)
     p.add_argument("--no-cog", action="store_true")
+    p.add_argument("--uncertainty", action="store_true", help="also render with uncertainty=True (issue 24) after "
+                   "each of today's maps, in the same run, and time the uncertainty kernel's cold compile")
+    p.add_argument("--no-dask", action="store_true", help="skip the dask comparisons")
+    p.add_argument("--sizes", help="comma-separated subset of the sizes (1e6, 1e7, 1e8)")
     p.add_argument("--baseline", metavar="REV", help="also time the code of git revision REV on the largest case "
                    "(e.g. 7e28806, before issue 14), in the same run, as the baseline of the ratios")
     args = p.parse_args()
@@ -334,6 +368,9 @@ def main() -> int:
     sizes = {"1e7": (3200, 3125), "1e8": (10_000, 10_000)}
     if args.quick:
         sizes = {"1e6": (1000, 1000), "1e7": (3200, 3125)}
+    if args.sizes:
+        every = {"1e6": (1000, 1000), "1e7": (3200, 3125), "1e8": (10_000, 10_000)}
+        sizes = {s: every[s] for s in args.sizes.split(",")}
     results["end_to_end"] = {}
     with tempfile.TemporaryDirectory(prefix="bench_riskmap_") as tmp:
         tmp = Path(tmp)
@@ -355,8 +392,15 @@ def main() -> int:
             results["end_to_end"][label] = r
             last = label
             (tmp / f"risk_{label}.tif").unlink()
+            if args.uncertainty:
+                print(f"render {label} with uncertainty ...", flush=True)
+                results.setdefault("uncertainty", {})[label] = _uncertainty_run(model_path, dtm, ti, tmp, label, r)
+        if args.uncertainty:
+            results.setdefault("uncertainty", {})["cold_compile_s"] = cold_compile_s(model_path, tmp)
         label = last
         dtm, ti = tmp / f"dtm_{label}.tif", tmp / f"ti_{label}.tif"
+        if args.no_dask:
+            return _finish(results, k, args)
         base = _baseline_code(args.baseline, tmp) if args.baseline else None
         if base is not None:
             print(f"baseline {args.baseline} on {label} ...", flush=True)
@@ -384,8 +428,31 @@ def main() -> int:
                            "worker_peak_rss_mib": two["worker_peak_rss_mib"],
                            "process_client_peak_rss_mib": procs["peak_rss_mib"],
                            "process_worker_peak_rss_mib": procs["worker_peak_rss_mib"]}
+    return _finish(results, k, args)
+
+
+def _uncertainty_run(model_path: Path, dtm: Path, ti: Path, tmp: Path, label: str, today: dict) -> dict:
+    """The map with uncertainty=True on the same inputs, right after today's, and its ratios to it."""
+    u = run_child(model_path, dtm, ti, tmp / f"risk_u_{label}.tif", uncertainty=True)
+    (tmp / f"risk_u_{label}.tif").unlink()
+    u["blocks_cells_per_s"] = u["cells"] / u["blocks_s"]
+    u["total_cells_per_s"] = u["cells"] / u["wall_s"]
+    u["ratio_total_vs_todays_map"] = u["total_cells_per_s"] / today["total_cells_per_s"]
+    u["ratio_bytes_vs_todays_map"] = u["out_bytes"] / today["out_bytes"]
+    u["goal_total_cells_per_s"] = 5e6
+    return u
+
+
+def _finish(results: dict, k: dict, args) -> int:
+    """Results written, plotted and printed."""
     results["machine"]["load_average_end"] = os.getloadavg()
-    write_results("bench_riskmap", results)
+    name = "bench_riskmap_uncertainty" if args.no_dask else "bench_riskmap"
+    write_results(name, results)
+    if args.no_dask:
+        print(json.dumps(results.get("uncertainty", {}), indent=1))
+        print(json.dumps({k: {m: v[m] for m in ("total_cells_per_s", "peak_rss_mib", "out_bytes")}
+                          for k, v in results["end_to_end"].items()}, indent=1))
+        return 0
     plot(results, RESULTS.with_suffix(".png"))
 
     print()

@@ -89,6 +89,16 @@ class ChainConfig:
         The GTS risk map: a cell takes the TI of the nearest same-class footprint within this
         distance, m (farther cells have no GTS TI); an update re-renders this far around a
         footprint that changed.
+    uncertainty : bool
+        Render the risk maps with every source of uncertainty (``riskmap.render(uncertainty=True)``:
+        the slope's, the TI's and the model's parameters'; bands ``slip_q05``, ``slip_q95``,
+        ``spread_source``). Off by default: it costs speed (docs/riskmap.md).
+    dtm_vertical_precision_m : float
+        The DTM's vertical precision, metres (its label or README states it), propagated
+        through the plane fit into each cell's slope (with ``uncertainty``).
+    themis_ti_error : float
+        Relative error of THEMIS TI (Fergason et al. 2006: 20 %); the GTS map's footprints use
+        their own intervals (with ``uncertainty``).
 
     The ``[chain]`` table of a ``scene.toml`` sets any of these by name
     (:meth:`from_mapping`); latitude always comes from the data (each footprint's centre).
@@ -110,6 +120,9 @@ class ChainConfig:
     mission: str = "msl"
     thermal_spinup: Literal["fixed-ls", "seasonal"] = "fixed-ls"
     footprint_max_distance_m: float = 50.0
+    uncertainty: bool = False
+    dtm_vertical_precision_m: float = 0.2
+    themis_ti_error: float = 0.2
 
     @classmethod
     def from_mapping(cls, settings: Mapping[str, Any], *, source: object = "scene.toml") -> ChainConfig:
@@ -135,8 +148,10 @@ STEP_SETTINGS: dict[str, tuple[str, ...]] = {
     "ti_fits": ("fit_grid", "fit_ls_rounding_deg", "thermal_spinup", "fig2_examples"),
     "match": ("match_distance_m",),
     "slip_report": ("models",),
-    "riskmap_gts": ("default_model", "slip_limit_pct", "footprint_max_distance_m"),
-    "riskmaps_themis": ("models", "headings_deg", "slip_limit_pct"),
+    "riskmap_gts": ("default_model", "slip_limit_pct", "footprint_max_distance_m", "uncertainty",
+                    "dtm_vertical_precision_m", "themis_ti_error"),
+    "riskmaps_themis": ("models", "headings_deg", "slip_limit_pct", "uncertainty", "dtm_vertical_precision_m",
+                        "themis_ti_error"),
 }
 #: Settings that choose whether a step runs at all, in no key.
 STEP_SWITCHES = ("riskmaps", "export")
@@ -172,6 +187,9 @@ _SETTING_RULES: dict[str, tuple[str, float, float, str]] = {
     "mission": ("choice", 0, 0, "'msl' or 'none'"),
     "thermal_spinup": ("choice", 0, 0, "'fixed-ls' or 'seasonal'"),
     "footprint_max_distance_m": ("number", 0.0, 1e4, "a distance in metres > 0"),
+    "uncertainty": ("bool", 0, 0, "true or false"),
+    "dtm_vertical_precision_m": ("number", 0.0, 100.0, "a vertical precision in metres > 0"),
+    "themis_ti_error": ("number", 0.0, 10.0, "a relative error > 0 (0.2: 20 %)"),
 }
 _CHOICES = {"mission": ("msl", "none"), "thermal_spinup": ("fixed-ls", "seasonal")}
 
@@ -826,7 +844,9 @@ def _riskmaps(chain: _Chain) -> dict:
                                     classes=classes.path if classes else None, heading=hs if len(hs) > 1 else hs[0],
                                     limit_pct=config.slip_limit_pct,
                                     footprint_max_distance_m=config.footprint_max_distance_m,
-                                    class_models=other_classes, update=update)
+                                    class_models=other_classes, update=update, uncertainty=config.uncertainty,
+                                    dtm_vertical_precision_m=config.dtm_vertical_precision_m,
+                                    ti_rel_error=config.themis_ti_error)
                 for path, was in zip(expected, old, strict=True):
                     chain.map_changes[path.stem.replace("riskmap", "slip_risk")] = map_change(was, path)
             if footprints is not None:

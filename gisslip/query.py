@@ -80,7 +80,7 @@ def _to_scene(scene: Any, x: float, y: float, crs: Any) -> tuple[float, float]:
 
 def query_point(scene: Any, x: float, y: float, *, crs: Any = None, model: Any = None, ti: Any = None,
                 heading_deg: Any = "worst", limit_pct: float = 30.0,
-                class_models: Mapping[int, Any] | None = None) -> dict[str, Any]:
+                class_models: Mapping[int, Any] | None = None, uncertainty: bool = False) -> dict[str, Any]:
     """Everything a scene (and a model) says at one point.
 
     Parameters
@@ -95,6 +95,10 @@ def query_point(scene: Any, x: float, y: float, *, crs: Any = None, model: Any =
     heading_deg : float or "worst"
     class_models : mapping of int to model, optional
         Models of the classes other than sand, as :func:`gisslip.riskmap.render` takes them.
+    uncertainty : bool
+        The prediction with the slope's, TI's and parameters' uncertainty (as
+        ``render(uncertainty=True)``): also ``slip_q05_pct``, ``slip_q95_pct`` and
+        ``spread_source`` (with its name in ``spread_source_name``).
 
     Returns
     -------
@@ -127,11 +131,33 @@ def query_point(scene: Any, x: float, y: float, *, crs: Any = None, model: Any =
 
         pred = predict_at(model, scene.first("hirise_dtm"), scene[ti] if isinstance(ti, str) else ti,
                           np.array([[sx, sy]]), heading_deg, classes=scene.first("terrain_classes", required=False),
-                          limit_pct=limit_pct, class_models=class_models)
+                          limit_pct=limit_pct, class_models=class_models, uncertainty=uncertainty)
         from gisslip.riskmap import describe_flags
 
         row = {k: (v.item() if hasattr(v, "item") else v) for k, v in pred.iloc[0].to_dict().items()}
         out["prediction"] = {"ti_source": ti, "limit_pct": limit_pct, **{k: v for k, v in row.items()
                                                                          if k not in ("x", "y")},
                              "flag_names": describe_flags(int(row["flags"]))}
+        if "spread_source" in row:
+            out["prediction"]["spread_source_name"] = spread_source_name(row["spread_source"])
     return out
+
+
+def spread_source_name(code: float) -> str:
+    """The name of a ``spread_source`` code (0 intrinsic, 1 TI, 2 slope, 3 parameters; NaN: none).
+
+    >>> spread_source_name(1.0), spread_source_name(float("nan"))
+    ('ti', 'none')
+    """
+    from gisslip.slip.predictive import SPREAD_SOURCES
+
+    return SPREAD_SOURCES[int(code)] if math.isfinite(code) else "none"
+
+
+def slip_interval(pred: dict) -> str:
+    """``12% [5, 24]``: the mean slip and its 5-95 % interval (``gisslip query`` and the viewer's readout).
+
+    >>> slip_interval({"slip_mean_pct": 12.3, "slip_q05_pct": 5.04, "slip_q95_pct": 24.4})
+    '12% [5, 24]'
+    """
+    return f"{pred['slip_mean_pct']:.0f}% [{pred['slip_q05_pct']:.0f}, {pred['slip_q95_pct']:.0f}]"

@@ -38,6 +38,9 @@ CHANGED = {
     "mission": "none",
     "thermal_spinup": "seasonal",
     "footprint_max_distance_m": 40.0,
+    "uncertainty": True,
+    "dtm_vertical_precision_m": 0.3,
+    "themis_ti_error": 0.15,
 }
 #: The chain's steps in order, as run.json names them.
 ORDER = ("footprints", "ti_fits", "match", "slip_report", "other_terrain", "riskmap_gts", "riskmaps_themis", "export")

@@ -251,3 +251,30 @@ def shapely_line(coords):
     import shapely
 
     return shapely.LineString(coords)
+
+
+def test_gisslip_query_prints_the_interval_and_the_spread_source(tmp_path):
+    import subprocess
+    import sys
+
+    from gisslip.query import slip_interval
+    from gisslip.scene import Scene
+    from gisslip.viewer._synthetic import fit_model, make_scene
+
+    scene_dir = make_scene(tmp_path / "scene", size=160, res=2.5)
+    fit_model().save(tmp_path / "model.json")
+    scene = Scene.open(scene_dir)
+    with rasterio.open(scene_dir / "classes.tif") as ds:  # a sand cell inside the scene
+        rows, cols = np.nonzero(ds.read(1)[20:-20, 20:-20] == 1)
+        x, y = ds.xy(rows[len(rows) // 2] + 20, cols[len(cols) // 2] + 20)
+    want = riskmap.predict_at(MixtureOfExperts.load(tmp_path / "model.json"), scene.first("hirise_dtm"),
+                              scene["themis_ti"], np.array([[x, y]]),
+                              classes=scene.first("terrain_classes", required=False), uncertainty=True).iloc[0]
+    res = subprocess.run([sys.executable, "-m", "gisslip.cli", "query", str(scene_dir), f"--at={x},{y}", "--model",
+                          str(tmp_path / "model.json"), "--ti", "themis_ti", "--uncertainty"], capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert np.isfinite(want["slip_mean_pct"]) and want["slip_q05_pct"] < want["slip_q95_pct"]
+    names = ("intrinsic", "ti", "slope", "parameters")
+    assert f"{slip_interval(want.to_dict())} (90 % interval), spread mostly from " \
+           f"{names[int(want['spread_source'])]}" in res.stdout

@@ -22,6 +22,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ti", help="TI layer of the prediction (default: the one that fits the model's TI range)")
     p.add_argument("--heading", type=opt.heading, default="worst", help="degrees from north, or 'worst' (uphill)")
     p.add_argument("--limit", type=opt.slip_limit, default=30.0, help="slip limit of P(exceed), percent (default 30)")
+    p.add_argument("--uncertainty", action="store_true",
+                   help="carry the slope's, TI's and model's uncertainty: the 90 %% interval and what dominates it")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -48,11 +50,11 @@ def _open(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from gisslip.query import query_point
+    from gisslip.query import query_point, slip_interval
 
     scene, model, class_models = _open(args)
     out = query_point(scene, *args.at, crs=args.crs, model=model, ti=args.ti, heading_deg=args.heading,
-                      limit_pct=args.limit, class_models=class_models)
+                      limit_pct=args.limit, class_models=class_models, uncertainty=args.uncertainty)
     if args.json:
         print(json.dumps(out, indent=2, default=str, allow_nan=True))
         return 0
@@ -67,6 +69,9 @@ def run(args: argparse.Namespace) -> int:
         if math.isfinite(pred["slip_mean_pct"]):
             print(f"  predicted slip     {pred['slip_mean_pct']:.1f} % +/- {pred['slip_std_pct']:.1f} (1 sigma), "
                   f"P(slip > {pred['limit_pct']:g} %) {pred['p_exceed']:.3f}, expert {pred['expert']:.0f}")
+            if "slip_q05_pct" in pred:
+                print(f"                     {slip_interval(pred)} (90 % interval), spread mostly from "
+                      f"{pred['spread_source_name']}")
         else:
             print("  predicted slip     none")
         print(f"                     heading {pred['heading_deg']:.1f} deg, slope {pred['slope_deg']:.2f} deg, "
