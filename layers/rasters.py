@@ -84,7 +84,8 @@ class TerrainClasses(RasterLayer):
 class SlipRisk(RasterLayer):
     """A slip-risk map written by :mod:`gisslip.riskmap` (one band per output, described in the file)."""
 
-    description = "Slip risk (expected slip, std, P(exceed), expert, flags)"
+    description = ("Slip risk (expected slip, std, P(exceed), expert, flags; with uncertainty the 5 and 95 % "
+                   "quantiles and the spread source)")
     units = "%"
     valid_range = None
     dtype_kinds = "f"
@@ -100,6 +101,11 @@ class SlipRisk(RasterLayer):
             Category(0, "expert 0 (low TI, loose)", "#d62728"), Category(1, "expert 1 (high TI, compact)", "#1f77b4"),
             Category(2, "expert 2", "#2ca02c"), Category(3, "expert 3", "#9467bd"))),
         "flags": Style(label="Flags (bit mask)", colormap="tab20", vmin=0.0, vmax=63.0),
+        "5 % slip quantile": Style(label="Slip, 5 % quantile (%)", colormap="inferno", vmin=0.0, vmax=100.0),
+        "95 % slip quantile": Style(label="Slip, 95 % quantile (%)", colormap="inferno", vmin=0.0, vmax=100.0),
+        "dominant source of the spread": Style(label="What dominates the spread", categories=(
+            Category(0, "intrinsic (the experts' own spread)", "#7f7f7f"), Category(1, "TI", "#ff7f0e"),
+            Category(2, "slope (DTM precision)", "#2ca02c"), Category(3, "model parameters", "#9467bd"))),
         "signed slope": Style(label="Slope along heading (deg, uphill +)", colormap="coolwarm", vmin=-20.0, vmax=20.0),
         "heading": Style(label="Heading (deg from north)", colormap="twilight", vmin=0.0, vmax=360.0),
     }

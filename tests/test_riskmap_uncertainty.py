@@ -278,3 +278,27 @@ def test_gisslip_query_prints_the_interval_and_the_spread_source(tmp_path):
     names = ("intrinsic", "ti", "slope", "parameters")
     assert f"{slip_interval(want.to_dict())} (90 % interval), spread mostly from " \
            f"{names[int(want['spread_source'])]}" in res.stdout
+
+
+def test_geopackage_styles_the_uncertainty_bands(tmp_path):
+    import sqlite3
+
+    from gisslip.export.geopackage import export_layers
+    from gisslip.layer import get_plugin
+
+    rng = np.random.default_rng(1)
+    slope = rng.uniform(-6, 16, 200)
+    one = MixtureOfExperts(n_experts=1, degree=2).fit(slope, 1 + 0.5 * slope + rng.normal(0, 1, 200))
+    plane_dtm(tmp_path / "dtm.tif", size=100, z0=0.0, dzdy=0.05)
+    risk = riskmap.render(one, tmp_path / "dtm.tif", None, tmp_path / "risk.tif", heading=0.0, uncertainty=True)
+    layer = get_plugin("slip_risk").open(risk.paths[0.0])
+    assert layer.band_style(8).categories[1].label == "TI"
+    export_layers({"riskmap": layer}, tmp_path / "out.gpkg")
+    with sqlite3.connect(tmp_path / "out.gpkg") as con:
+        qml = dict(con.execute("SELECT f_table_name, styleQML FROM layer_styles"))
+    spread = qml["riskmap_spread_source"]
+    # the classes the band holds: on a plane with the default 0.2 m precision the slope's sd dominates everywhere
+    assert 'type="paletted"' in spread
+    assert 'value="2" color="#2ca02c" alpha="255" label="slope (DTM precision)"' in spread
+    for name in ("riskmap_slip_q05", "riskmap_slip_q95"):
+        assert 'type="singlebandpseudocolor"' in qml[name]
