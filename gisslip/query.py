@@ -161,3 +161,29 @@ def slip_interval(pred: dict) -> str:
     '12% [5, 24]'
     """
     return f"{pred['slip_mean_pct']:.0f}% [{pred['slip_q05_pct']:.0f}, {pred['slip_q95_pct']:.0f}]"
+
+
+#: The legend's note on the interval a click shows (:func:`slip_interval`).
+INTERVAL_LEGEND = "click: slip mean [5 %, 95 %], e.g. 12% [5, 24]"
+
+
+def point_interval(model: Any, slope_deg: float, ti: float) -> tuple[float, float]:
+    """The 5 % and 95 % slip quantiles at one point, percent, from the model's predictive
+    distribution (:mod:`gisslip.slip.predictive`): its parameter uncertainty and a TI error of
+    ``Prediction().ti_rel_error`` (THEMIS's 20 %); the slope as given (the viewer knows no DTM
+    precision). NaN where the model gives none (no TI for a TI-gated model).
+
+    >>> from gisslip.slip.closed_form import ClosedForm
+    >>> cf = ClosedForm(18.0, [[5.0, 10.0]], [2.0], [[0.0, 0.0]], 0.0, 1.0, (0.0, 18.0), None, (-18.0, 18.0))
+    >>> [round(v, 3) for v in point_interval(cf, 0.0, float("nan"))]     # 5 +/- 1.645 x 2
+    [1.71, 8.29]
+    """
+    from gisslip.riskmap.options import Prediction
+    from gisslip.slip.predictive import predictive
+
+    k = int(getattr(model, "n_experts", 1))
+    if k > 1 and not math.isfinite(ti):
+        return math.nan, math.nan
+    p = predictive(model, np.array([slope_deg]), 0.0, np.array([ti]) if k > 1 else None,
+                   Prediction().ti_rel_error * abs(ti) if k > 1 else 0.0)
+    return float(p.quantile(0.05)[0]), float(p.quantile(0.95)[0])

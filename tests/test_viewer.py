@@ -186,6 +186,10 @@ def test_click_fills_the_panel_with_the_elevation_under_it(viewer):
     assert f"{q['elevation_m']:.2f}" in md and "lon, lat" in md and "predicted slip" in md
     assert "gate probabilities" in md and "themis_ti" in md and "classes" in md
     assert q["slip_std_pct"] > 0 and sum(q["gates"]) == pytest.approx(1.0)
+    # issue 24: the readout's interval, 12% [5, 24], and the legend's note on it
+    assert q["slip_q05_pct"] < q["slip_mean_pct"] < q["slip_q95_pct"]
+    assert f"{q['slip_mean_pct']:.0f}% [{q['slip_q05_pct']:.0f}, {q['slip_q95_pct']:.0f}] (90 %)" in md
+    assert "12% [5, 24]" in viewer.gui.legend.content
     assert "click:marker" in viewer.nodes
 
 

@@ -14,6 +14,7 @@ import numpy as np
 import shapely
 
 from gisslip.errors import GisslipError
+from gisslip.query import point_interval, slip_interval
 from gisslip.slope import gradient_at
 
 from .core import ViewerCore
@@ -73,7 +74,8 @@ class ClicksQueries(ViewerCore):
             ``heading_deg`` and ``slope_along_deg`` (the slope the model uses: along the
             heading, or the magnitude for the worst heading), ``rasters`` (name -> value,
             text), and with a model ``slip_mean_pct``, ``slip_std_pct``, ``p_exceed``,
-            ``gates``; ``features`` (layer -> list of attribute dicts) under or near the point.
+            ``gates``, ``slip_q05_pct``, ``slip_q95_pct`` (:func:`gisslip.query.point_interval`);
+            ``features`` (layer -> list of attribute dicts) under or near the point.
         """
         from gisslip.crs import to_lonlat
 
@@ -112,6 +114,7 @@ class ClicksQueries(ViewerCore):
                                                               ti_arg)[0])
                 q["gates"] = [float(g) for g in self.model.gate_probabilities(np.array([ti]) if n_exp > 1
                                                                               else np.array([0.0]))[0]]
+                q["slip_q05_pct"], q["slip_q95_pct"] = point_interval(self.model, q["slope_along_deg"], ti)
             except (GisslipError, ValueError) as exc:  # a prediction the model refuses is shown as such
                 q["model_error"] = str(exc)
         feats: dict[str, list[dict[str, Any]]] = {}
@@ -156,7 +159,7 @@ class ClicksQueries(ViewerCore):
                 continue
             lines.append(f"**{html.escape(key)}** {html.escape(text)}  ")
         if "slip_mean_pct" in q:
-            lines.append(f"**predicted slip** {q['slip_mean_pct']:.1f} +/- {q['slip_std_pct']:.1f} %  ")
+            lines.append(f"**predicted slip** {slip_interval(q)} (90 %), +/- {q['slip_std_pct']:.1f} %  ")
             lines.append(f"**P(slip > {self.slip_limit_pct:g} %)** {q['p_exceed']:.2f}  ")
             lines.append("**gate probabilities** " + ", ".join(f"expert {k}: {g:.2f}" for k, g in enumerate(q["gates"]))
                          + "  ")

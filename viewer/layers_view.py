@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from gisslip.query import INTERVAL_LEGEND
+
 from .core import ViewerCore
 from .drape import legend_html, units_of
 from .glb import ColouredMesh, rgba8_to_linear16
@@ -137,6 +139,8 @@ class LayersLegends(ViewerCore):
             parts.append(legend_html(style, d.valid_range, title=f"{style.label if style else key}", units=units))
         if not parts:
             parts.append("<div style='font-size:0.8em'>relief shading only</div>")
+        if self.model is not None:  # what a click's readout shows, 12% [5, 24]
+            parts.append(f"<div style='font-size:0.8em'>{INTERVAL_LEGEND}</div>")
         return "<hr style='margin:2px 0'>".join(parts)
 
     def _vector_legends(self) -> str:
