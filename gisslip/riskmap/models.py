@@ -89,13 +89,21 @@ class ModelTable:
         return (self.coef, self.n_coef, self.n_experts, self.sigma, self.gate, self.ti_mean, self.ti_scale,
                 self.slope_scale, self.slope_lo, self.slope_hi, self.ti_lo, self.ti_hi, self.clip_lo, self.clip_hi)
 
-    def covariances(self, parameters: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """``(coef_cov, gate_cov)`` for the uncertainty kernel; zeros with ``parameters=False``
-        (or for a table built without them)."""
+    def covariances(self, parameters: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The uncertainty kernel's arrays: each expert's derivative coefficients (``d mu / d s``
+        in ascending powers, (models, experts, coefficients - 1)), its parameter variance
+        ``phi' C phi`` as a polynomial in ``s`` ((models, experts, 2 coefficients - 1): the
+        sums of the covariance's anti-diagonals, so a cell evaluates it by Horner's rule) and
+        ``gate_cov``; the covariances are zeros with ``parameters=False`` (or for a table
+        built without them)."""
         n, kmax, jmax = self.coef.shape
-        if not parameters or self.coef_cov is None or self.gate_cov is None:
-            return np.zeros((n, kmax, jmax, jmax)), np.zeros((n, kmax, 2, 2))
-        return self.coef_cov, self.gate_cov
+        dcoef = self.coef[:, :, 1:] * np.arange(1, jmax)
+        cov = self.coef_cov if parameters and self.coef_cov is not None else np.zeros((n, kmax, jmax, jmax))
+        quad = np.zeros((n, kmax, 2 * jmax - 1))
+        for i in range(jmax):
+            quad[:, :, i:i + jmax] += cov[:, :, i, :]
+        gate_cov = self.gate_cov if parameters and self.gate_cov is not None else np.zeros((n, kmax, 2, 2))
+        return np.ascontiguousarray(dcoef), quad, np.ascontiguousarray(gate_cov)
 
 
 def closed_form_of(model: Any, source: str) -> Any:

@@ -57,7 +57,7 @@ _CHECKS = ((.5, .5, .5), (.5, .5, 0.), (.5, 0., .5), (0., .5, .5), (.25, .25, .2
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class QuantileTable:
-    """``values`` (P_NODES, T_NODES, R_NODES) float64 and ``rough`` (one less each way) uint8."""
+    """``values`` (P_NODES, T_NODES, R_NODES) float32 (as stored) and ``rough`` (one less each way) uint8."""
 
     values: np.ndarray
     rough: np.ndarray
@@ -116,9 +116,10 @@ def build() -> QuantileTable:
 
 
 def load(path: Path = FILE) -> QuantileTable:
-    """The table shipped with gisslip (float64 values, for the kernel)."""
+    """The table shipped with gisslip (float32 values: half the cache a float64 table takes)."""
     with np.load(path) as data:
-        return QuantileTable(data["values"].astype(np.float64), np.ascontiguousarray(data["rough"], np.uint8))
+        values, rough = data["values"], data["rough"]
+        return QuantileTable(np.ascontiguousarray(values, np.float32), np.ascontiguousarray(rough, np.uint8))
 
 
 def save(table: QuantileTable, path: Path = FILE) -> None:

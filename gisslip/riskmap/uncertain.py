@@ -132,24 +132,16 @@ def _two_quantiles(buf, values, rough):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always", nogil=True, error_model="numpy")
-def _experts(coef, sigma, coef_cov, mi, K, nc, xc, sscale, sx, buf, phi):  # pragma: no cover - compiled
-    """Each expert's mean, slope variance, parameter variance and predictive variance into ``buf``."""
+def _experts(coef, sigma, dcoef, quad, mi, K, nc, xc, sscale, sx, buf):  # pragma: no cover - compiled
+    """Each expert's mean, slope variance, parameter variance and predictive variance into
+    ``buf``: ``d mu / dx`` and ``phi' C phi`` are polynomials in ``s`` too (``dcoef``, ``quad``:
+    :meth:`~gisslip.riskmap.models.ModelTable.covariances`), each by Horner's rule."""
     u = xc / sscale
     s = min(max(u, -1.0), 1.0)
     per_deg = 1.0 / sscale if abs(u) <= 1.0 else 0.0
-    phi[0] = 1.0
-    for j in range(1, nc):
-        phi[j] = phi[j - 1] * s
     for k in range(K):
-        dmu = 0.0
-        pv = 0.0
-        for i in range(nc):
-            if i > 0:
-                dmu += coef[mi, k, i] * (i * phi[i - 1] * per_deg)
-            row = 0.0
-            for j in range(nc):
-                row += coef_cov[mi, k, i, j] * phi[j]
-            pv += phi[i] * row
+        dmu = horner_cell(dcoef, mi, k, nc - 1, s) * per_deg if nc > 1 else 0.0
+        pv = max(horner_cell(quad, mi, k, 2 * nc - 1, s), 0.0)
         sg = sigma[mi, k]
         buf[_MU, k] = horner_cell(coef, mi, k, nc, s)
         buf[_SLOPE_VAR, k] = dmu * dmu * (sx * sx)
@@ -223,12 +215,12 @@ def _rounded(q, lo, hi):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always", nogil=True, error_model="numpy")
-def _cell(M, coef_cov, gate_cov, values, rough, mi, xc, sx, t, st, limit, out, r, c, buf,
-          phi):  # pragma: no cover - compiled
+def _cell(M, dcoef, quad, gate_cov, values, rough, mi, xc, sx, t, st, limit, out, r, c,
+          buf):  # pragma: no cover - compiled
     """Bands 1-4 and 6-8 of one predicted cell (``M``: the model arrays, unpacked per row)."""
     coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, clo, chi = M
     K = n_exp[mi]
-    _experts(coef, sigma, coef_cov, mi, K, n_coef[mi], xc, sscale[mi], sx, buf, phi)
+    _experts(coef, sigma, dcoef, quad, mi, K, n_coef[mi], xc, sscale[mi], sx, buf)
     expert = _gate(gate, gate_cov, ti_mean, ti_scale, mi, K, t, st, buf)
     m = _mixture(buf, K, limit, out, r, c)
     out[0, r, c] = min(max(m, clo[mi]), chi[mi])
@@ -271,13 +263,13 @@ def _cell_flags(xc, mi, t, K, slo, shi, tlo, thi):  # pragma: no cover - compile
 
 @numba.njit(nogil=True, error_model="numpy", cache=True)
 def _uncertain_row(x, sx, ti, tsd, cls, has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit, strict, out, r,
-                   buf, phi):  # pragma: no cover - compiled
+                   buf):  # pragma: no cover - compiled
     """One row of cells: slope ``x`` and its sd ``sx`` (degrees), TI and its sd (``tsd``; where
     it is NaN or absent, ``ti_rel`` times the TI), class; every band of ``out[:, r]``."""
     # unpacked once per row: per cell, numba counts a reference per array (as in kernel.py)
     coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, slo, shi, tlo, thi, clo, chi = P
     M = (coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, clo, chi)
-    coef_cov, gate_cov = C
+    dcoef, quad, gate_cov = C
     values, rough = T
     for c in range(x.shape[0]):
         mi = 0
@@ -294,8 +286,8 @@ def _uncertain_row(x, sx, ti, tsd, cls, has_ti, has_tsd, ti_rel, has_cls, lut, P
         st = tsd[c] if has_tsd else np.nan
         if math.isnan(st):  # no interval of its own: the TI raster's relative error
             st = ti_rel * abs(t)
-        _cell(M, coef_cov, gate_cov, values, rough, mi, x[c], sx[c], t, 0.0 if math.isnan(st) else st, limit, out,
-              r, c, buf, phi)
+        _cell(M, dcoef, quad, gate_cov, values, rough, mi, x[c], sx[c], t, 0.0 if math.isnan(st) else st, limit,
+              out, r, c, buf)
 
 
 @numba.njit(inline="always", nogil=True)
@@ -335,14 +327,13 @@ def uncertain_from_dtm(z, h, res_x, res_y, heading_deg, worst, tilt, vg, ti, tsd
     ``out``: (headings, bands, rows, cols), 8 bands (:data:`UNCERTAINTY_BANDS` after the five),
     or 10 with the slope and the heading. ``vg``: the variances of the gradient's east and
     north components (DTM precision squared over the plane fit's sums). ``C``: the models'
-    ``(coef_cov, gate_cov)``; ``T``: the quantile table's ``(values, rough)``.
+    :meth:`~gisslip.riskmap.models.ModelTable.covariances`; ``T``: the quantile table's ``(values, rough)``.
     """
     n_head, n_bands, rows, cols = out.shape
-    kmax, jmax = P[0].shape[1], P[0].shape[2]
+    kmax = P[0].shape[1]
     dx, dy = window_scales(h, res_x, res_y)
     for r in numba.prange(rows):
         buf = np.empty((_ROWS, kmax))
-        phi = np.empty(jmax)
         gx = np.empty(cols)
         gy = np.empty(cols)
         x = np.empty(cols)
@@ -361,20 +352,19 @@ def uncertain_from_dtm(z, h, res_x, res_y, heading_deg, worst, tilt, vg, ti, tsd
                     hd = math.degrees(math.atan2(gx[c], gy[c])) if worst[k] else heading_deg[k] % 360.0
                     out[k, 9, r, c] = hd + 360.0 if hd < 0.0 else hd
             _uncertain_row(x, sx, ti_row, tsd_row, cls_row, has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit,
-                           strict, out[k], r, buf, phi)
+                           strict, out[k], r, buf)
 
 
 @numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 def uncertain_from_slope(slope, slope_sd, ti, tsd, cls, has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit,
                          strict, out):  # pragma: no cover - compiled
     """:func:`uncertain_from_dtm` given each cell's slope and its standard deviation (degrees)."""
-    kmax, jmax = P[0].shape[1], P[0].shape[2]
+    kmax = P[0].shape[1]
     for r in numba.prange(slope.shape[0]):
         buf = np.empty((_ROWS, kmax))
-        phi = np.empty(jmax)
         _uncertain_row(slope[r], slope_sd[r % slope_sd.shape[0]], ti[r % ti.shape[0]], tsd[r % tsd.shape[0]],
                        cls[r % cls.shape[0]], has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit, strict, out, r,
-                       buf, phi)
+                       buf)
 
 
 def _grid_or_placeholder(a: np.ndarray | None, dtype: type) -> tuple[np.ndarray, bool]:
