@@ -302,3 +302,20 @@ def test_geopackage_styles_the_uncertainty_bands(tmp_path):
     assert 'value="2" color="#2ca02c" alpha="255" label="slope (DTM precision)"' in spread
     for name in ("riskmap_slip_q05", "riskmap_slip_q95"):
         assert 'type="singlebandpseudocolor"' in qml[name]
+
+
+def test_cli_riskmap_uncertainty_writes_the_three_bands(two, scene, tmp_path):
+    import subprocess
+    import sys
+
+    two.save(tmp_path / "m.json")
+    res = subprocess.run([sys.executable, "-m", "gisslip.cli", "riskmap", "--model", str(tmp_path / "m.json"),
+                          "--dtm", str(scene / "dtm.tif"), "--ti", str(scene / "ti.tif"), "--heading", "45",
+                          "--uncertainty", "--dtm-precision", "0.4", "-o", str(tmp_path / "u.tif")],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    got, names = _read(tmp_path / "u.tif")
+    want, _ = _read(riskmap.render(two, scene / "dtm.tif", scene / "ti.tif", tmp_path / "api.tif", heading=45.0,
+                                   uncertainty=True, dtm_vertical_precision_m=0.4).paths[45.0])
+    assert names[5:] == ["slip_q05", "slip_q95", "spread_source"]
+    np.testing.assert_array_equal(got, want)

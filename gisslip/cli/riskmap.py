@@ -42,6 +42,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--block-size", type=opt.at_least_one, default=1024, help="block side, cells (multiple of 512)")
     p.add_argument("--slope-bands", action="store_true",
                    help="also write the signed slope and heading of each cell (bands 6 and 7)")
+    p.add_argument("--uncertainty", action="store_true",
+                   help="carry the slope's, TI's and model's uncertainty into every cell; adds the 5 and 95 %% "
+                        "slip quantiles and the spread source (bands 6-8; slower, docs/riskmap.md)")
+    p.add_argument("--dtm-precision", type=opt.finite_nonnegative, default=0.2, metavar="M",
+                   help="with --uncertainty: the DTM's vertical precision, m (default 0.2)")
+    p.add_argument("--ti-error", type=opt.finite_nonnegative, default=0.2, metavar="FRACTION",
+                   help="with --uncertainty: a TI raster's relative error (default 0.2, THEMIS)")
     p.add_argument("--no-cog", action="store_true", help="keep the tiled GeoTIFF (no COG conversion)")
     p.add_argument("-o", "--output", required=True, help="output GeoTIFF (COG)")
     p.set_defaults(_riskmap_parser=p)
@@ -112,7 +119,8 @@ def _render(args: argparse.Namespace) -> int:
                     class_models=_class_models(args.class_model), footprint_max_distance_m=args.footprint_distance,
                     slope_mode=args.slope_mode, out_of_domain=args.out_of_domain, scheduler=args.scheduler,
                     n_workers=args.workers, block_size=args.block_size, cog=not args.no_cog,
-                    slope_bands=args.slope_bands)
+                    slope_bands=args.slope_bands, uncertainty=args.uncertainty,
+                    dtm_vertical_precision_m=args.dtm_precision, ti_rel_error=args.ti_error)
     for heading, path in result.paths.items():
         counts = result.flag_counts[heading]
         print(f"riskmap: heading {heading}: {path} ({result.n_cells:,d} cells, {counts['predicted']:,d} predicted; "

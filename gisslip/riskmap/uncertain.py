@@ -46,12 +46,15 @@ from gisslip.slope import gradient_row, window_scales
 #: Bands 6-8 of a map with uncertainty (after :data:`~gisslip.riskmap.BANDS`): indices in ``out``.
 Q05, Q95, SPREAD = 5, 6, 7
 #: Buffer rows of one cell's experts.
-_MU, _VAR, _P, _LOGIT, _SLOPE_VAR, _PARAM_VAR, _GATE_TI, _GATE_PARAM, _SIGMA2 = range(9)
-_ROWS = 9
+_MU, _VAR, _P, _LOGIT, _SLOPE_VAR, _PARAM_VAR, _GATE_TI, _GATE_PARAM, _SIGMA2, _SD = range(10)
+_ROWS = 10
 _Z95 = 1.6448536269514722  # the standard normal's 95 % quantile
 _INV_SQRT_2PI = 0.3989422804014327
 _SOLVE_STEPS = 40  # as gisslip.slip.predictive.QUANTILE_ITERATIONS
 _BRACKET_SD = 8.0  # as gisslip.slip.predictive.QUANTILE_BRACKET_SD
+#: An expert's weight below which a two-expert cell's quantiles are the other's alone (its
+#: effect on a 5 % level is below 1e-12 of probability, far below the table's bound).
+_NEGLIGIBLE = 1e-12
 
 
 @numba.njit(nogil=True, error_model="numpy", cache=True)
@@ -63,7 +66,7 @@ def _solve(buf, K, q, start):  # pragma: no cover - compiled
     hi = -np.inf
     y = 0.0
     for k in range(K):
-        sd = math.sqrt(buf[_VAR, k])
+        sd = buf[_SD, k]
         lo = min(lo, buf[_MU, k] - _BRACKET_SD * sd)
         hi = max(hi, buf[_MU, k] + _BRACKET_SD * sd)
         y += buf[_P, k] * buf[_MU, k]
@@ -73,7 +76,7 @@ def _solve(buf, K, q, start):  # pragma: no cover - compiled
         f = -q
         dens = 0.0
         for k in range(K):
-            sd = math.sqrt(buf[_VAR, k])
+            sd = buf[_SD, k]
             u = (y - buf[_MU, k]) / sd
             f += buf[_P, k] * ndtr_cell(u)
             dens += buf[_P, k] * _INV_SQRT_2PI * math.exp(-0.5 * u * u) / sd
@@ -117,8 +120,12 @@ def _two_quantiles(buf, values, rough):  # pragma: no cover - compiled
     """The 5 % and 95 % quantiles of a two-expert cell: the table, solved where it is rough or off its grid."""
     b = 0 if buf[_VAR, 0] >= buf[_VAR, 1] else 1
     o = 1 - b
-    sd_b = math.sqrt(buf[_VAR, b])
-    r = math.sqrt(buf[_VAR, o]) / sd_b
+    sd_b = buf[_SD, b]
+    if buf[_P, o] < _NEGLIGIBLE:  # the gate has settled on one expert: its own quantiles
+        return buf[_MU, b] - _Z95 * sd_b, buf[_MU, b] + _Z95 * sd_b
+    if buf[_P, b] < _NEGLIGIBLE:
+        return buf[_MU, o] - _Z95 * buf[_SD, o], buf[_MU, o] + _Z95 * buf[_SD, o]
+    r = buf[_SD, o] / sd_b
     d = (buf[_MU, o] - buf[_MU, b]) / sd_b
     t = d / (abs(d) + DELTA_SCALE)
     if r < R_MIN or abs(t) > T_MAX:
@@ -148,6 +155,7 @@ def _experts(coef, sigma, dcoef, quad, mi, K, nc, xc, sscale, sx, buf):  # pragm
         buf[_PARAM_VAR, k] = pv
         buf[_SIGMA2, k] = sg * sg
         buf[_VAR, k] = sg * sg + buf[_SLOPE_VAR, k] + pv
+        buf[_SD, k] = math.sqrt(buf[_VAR, k])
 
 
 @numba.njit(inline="always", nogil=True, error_model="numpy")
@@ -167,8 +175,11 @@ def _gate(gate, gate_cov, ti_mean, ti_scale, mi, K, t, st, buf):  # pragma: no c
         w = (gate[mi, k, 0] - gate[mi, 0, 0]) * st / ti_scale[mi]
         buf[_GATE_TI, k] = w * w
         buf[_GATE_PARAM, k] = z * (g[0, 0] * z + g[0, 1]) + (g[1, 0] * z + g[1, 1])
-        rk = 1.0 / math.sqrt(1.0 + math.pi * (buf[_GATE_TI, k] + buf[_GATE_PARAM, k]) / 8.0)
-        buf[_LOGIT, k] = eta * rk + eta0 * (1.0 - rk)
+        if k == 0:  # no variance relative to itself: r_0 = 1
+            buf[_LOGIT, k] = eta
+        else:
+            rk = 1.0 / math.sqrt(1.0 + math.pi * (buf[_GATE_TI, k] + buf[_GATE_PARAM, k]) / 8.0)
+            buf[_LOGIT, k] = eta * rk + eta0 * (1.0 - rk)
         top = max(top, buf[_LOGIT, k])
     tot = 0.0
     for k in range(K):
@@ -196,7 +207,7 @@ def _mixture(buf, K, limit, out, r, c):  # pragma: no cover - compiled
         d = buf[_MU, k] - m
         g2 = (pk * d) * (pk * d)
         var += pk * (buf[_VAR, k] + d * d)
-        p += pk * ndtr_cell((buf[_MU, k] - limit) / math.sqrt(buf[_VAR, k]))
+        p += pk * ndtr_cell((buf[_MU, k] - limit) / buf[_SD, k])
         c0 += pk * (buf[_SIGMA2, k] + d * d)
         c1 += g2 * buf[_GATE_TI, k]
         c2 += pk * buf[_SLOPE_VAR, k]
@@ -226,7 +237,7 @@ def _cell(M, dcoef, quad, gate_cov, values, rough, mi, xc, sx, t, st, limit, out
     out[0, r, c] = min(max(m, clo[mi]), chi[mi])
     out[3, r, c] = expert
     if K == 1:
-        sd = math.sqrt(buf[_VAR, 0])
+        sd = buf[_SD, 0]
         q05, q95 = buf[_MU, 0] - _Z95 * sd, buf[_MU, 0] + _Z95 * sd
     elif K == 2:
         q05, q95 = _two_quantiles(buf, values, rough)
