@@ -319,3 +319,25 @@ def test_cli_riskmap_uncertainty_writes_the_three_bands(two, scene, tmp_path):
                                    uncertainty=True, dtm_vertical_precision_m=0.4).paths[45.0])
     assert names[5:] == ["slip_q05", "slip_q95", "spread_source"]
     np.testing.assert_array_equal(got, want)
+
+
+def test_cli_route_uncertainty_writes_the_quantiles_of_each_segment(two, scene, tmp_path):
+    import subprocess
+    import sys
+
+    import geopandas as gpd
+
+    from gisslip import route
+
+    two.save(tmp_path / "m.json")
+    line = shapely_line([(-60, -60), (0, 10)])
+    gpd.GeoDataFrame(geometry=[line], crs=SCENE_CRS).to_file(tmp_path / "path.gpkg")
+    res = subprocess.run([sys.executable, "-m", "gisslip.cli", "route", "--model", str(tmp_path / "m.json"), "--dtm",
+                          str(scene / "dtm.tif"), "--ti", str(scene / "ti.tif"), "--path", str(tmp_path / "path.gpkg"),
+                          "--uncertainty", "-o", str(tmp_path / "route.gpkg")], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    got = gpd.read_file(tmp_path / "route.gpkg", layer="route_segments")
+    want, _ = route.route_risk(two, scene / "dtm.tif", scene / "ti.tif", line, uncertainty=True)
+    np.testing.assert_allclose(got["slip_q95_pct"], want["slip_q95_pct"])
+    np.testing.assert_allclose(got["p_exceed"], want["p_exceed"])

@@ -27,7 +27,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--spacing", type=opt.finite_positive,
                    help="least-risk grid spacing, m (default max(DTM cell, 3 m))")
     p.add_argument("--risk-weight", type=opt.finite_nonnegative, default=0.0,
-                   help="extra cost per metre per unit P(exceed)")
+                   help="extra cost per metre per nat of risk, -log(1 - P(exceed)) (~ P(exceed) when small)")
+    p.add_argument("--uncertainty", action="store_true",
+                   help="probabilities with the slope's, TI's and model's uncertainty; segments gain the 5 and 95 %% "
+                        "slip quantiles")
     p.add_argument("--lookahead", action="store_true", help="also compute the GTS footprints along the path")
     p.add_argument("-o", "--output", required=True, help="output GeoPackage (layers route_segments, route_path, "
                                                           "gts_lookahead)")
@@ -92,13 +95,13 @@ def run(args: argparse.Namespace) -> int:
     if args.path:
         path = _read_path(args.path)
         segments, summary = route.route_risk(args.model, args.dtm, args.ti, path, classes=args.classes,
-                                             limit_pct=args.limit)
+                                             limit_pct=args.limit, uncertainty=args.uncertainty)
         line = None
     else:
         best = route.least_risk_path(args.model, args.dtm, args.ti, _point(args.start, "--start"),
                                      _point(args.goal, "--goal"), classes=args.classes, limit_pct=args.limit,
                                      connectivity=args.connectivity, spacing_m=args.spacing,
-                                     risk_weight=args.risk_weight)
+                                     risk_weight=args.risk_weight, uncertainty=args.uncertainty)
         segments, summary, line = best.segments, best.summary, best.path
     write_vector(segments, args.output, layer="route_segments")
     if line is not None:
