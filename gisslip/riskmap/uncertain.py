@@ -363,7 +363,7 @@ def uncertain_from_dtm(z, h, res_x, res_y, heading_deg, worst, tilt, vg, ti, tsd
                     hd = math.degrees(math.atan2(gx[c], gy[c])) if worst[k] else heading_deg[k] % 360.0
                     out[k, 9, r, c] = hd + 360.0 if hd < 0.0 else hd
             _uncertain_row(x, sx, ti_row, tsd_row, cls_row, has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit,
-                           strict, out[k], r, buf)
+                           strict, out[k], np.int64(r), buf)  # one row signature for both kernels
 
 
 @numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
@@ -374,8 +374,8 @@ def uncertain_from_slope(slope, slope_sd, ti, tsd, cls, has_ti, has_tsd, ti_rel,
     for r in numba.prange(slope.shape[0]):
         buf = np.empty((_ROWS, kmax))
         _uncertain_row(slope[r], slope_sd[r % slope_sd.shape[0]], ti[r % ti.shape[0]], tsd[r % tsd.shape[0]],
-                       cls[r % cls.shape[0]], has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit, strict, out, r,
-                       buf)
+                       cls[r % cls.shape[0]], has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit, strict, out,
+                       np.int64(r), buf)
 
 
 def _grid_or_placeholder(a: np.ndarray | None, dtype: type) -> tuple[np.ndarray, bool]:
