@@ -102,7 +102,8 @@ def render(model: ModelLike, dtm: RasterLike, ti: Any = None, output: str | os.P
     options : RenderOptions, optional
         Every setting at once (:class:`~gisslip.riskmap.options.Prediction`: ``heading``,
         ``limit_pct``, ``class_models``, ``footprint_max_distance_m``, ``ti_resampling``,
-        ``slope_mode``, ``out_of_domain``, ``rover_length_m``;
+        ``slope_mode``, ``out_of_domain``, ``rover_length_m``, ``uncertainty``, ``ti_rel_error``,
+        ``dtm_vertical_precision_m``, ``parameter_uncertainty``;
         :class:`~gisslip.riskmap.options.Layout`: ``block_size``, ``cog``, ``compress``,
         ``slope_bands``; :class:`~gisslip.riskmap.options.Execution`: ``scheduler``,
         ``n_workers``, ``threads``; each documented there).
