@@ -126,12 +126,13 @@ def merge_items(ids: pd.Series, keys: list[str], previous: dict[str, str], earli
 
 def footprint_state(path: Path) -> dict[str, str]:
     """Each footprint of a fitted footprint file as a map sees it: ``"<hash>|xmin,ymin,xmax,ymax"``
-    (a hash of its polygon, TI and terrain class, and its bounds)."""
+    (a hash of its polygon, TI, TI interval (a map with uncertainty reads it) and terrain class,
+    and its bounds)."""
     import geopandas as gpd
     import shapely
 
     frame = gpd.read_file(path)
-    cols = [c for c in ("ti", "terrain_class", "geometry") if c in frame.columns]
+    cols = [c for c in ("ti", "ti_low", "ti_high", "ti_level", "terrain_class", "geometry") if c in frame.columns]
     hashes = _frame_hashes(frame[cols])
     bounds = shapely.bounds(np.asarray(frame.geometry))
     return {str(i): f"{h:016x}|" + ",".join(repr(float(v)) for v in b)

@@ -341,3 +341,32 @@ def test_cli_route_uncertainty_writes_the_quantiles_of_each_segment(two, scene, 
     want, _ = route.route_risk(two, scene / "dtm.tif", scene / "ti.tif", line, uncertainty=True)
     np.testing.assert_allclose(got["slip_q95_pct"], want["slip_q95_pct"])
     np.testing.assert_allclose(got["p_exceed"], want["p_exceed"])
+
+
+def test_an_update_after_one_footprints_interval_changed_equals_a_fresh_render(two, tmp_path):
+    """A map with uncertainty reads the footprints' intervals: the footprint's state holds them, so
+    an update re-renders the blocks near a footprint whose interval alone changed."""
+    import geopandas as gpd
+    import shapely
+
+    from gisslip.incremental import changed_bounds, footprint_state
+
+    plane_dtm(tmp_path / "dtm.tif", size=1536, z0=0.0, dzdy=0.05)
+    xs = np.linspace(-700, 700, 8)
+    fp = gpd.GeoDataFrame({"footprint_id": np.arange(8), "sol": np.arange(8) + 100, "ti": np.linspace(40, 120, 8),
+                           "ti_low": np.linspace(35, 110, 8), "ti_high": np.linspace(45, 130, 8),
+                           "ti_level": np.full(8, 0.9)},
+                          geometry=[shapely.Point(x, 0).buffer(20) for x in xs], crs=SCENE_CRS)
+    fp.to_file(tmp_path / "before.gpkg", layer="gts_footprints")
+    fp.loc[2, "ti_high"] = 90.0  # the interval alone: the TI stays
+    fp.to_file(tmp_path / "after.gpkg", layer="gts_footprints")
+    common = dict(heading=0.0, footprint_max_distance_m=30.0, block_size=512, threads=1, uncertainty=True)
+    riskmap.render(two, tmp_path / "dtm.tif", tmp_path / "before.gpkg", tmp_path / "map.tif", **common)
+    riskmap.render(two, tmp_path / "dtm.tif", tmp_path / "after.gpkg", tmp_path / "fresh.tif", **common)
+    changed = changed_bounds(footprint_state(tmp_path / "before.gpkg"), footprint_state(tmp_path / "after.gpkg"),
+                             32.0)
+    assert len(changed) == 2  # the footprint as it was and as it is
+    new = riskmap.render(two, tmp_path / "dtm.tif", tmp_path / "after.gpkg", tmp_path / "map.tif",
+                         update=riskmap.Update((tmp_path / "map.tif",), changed), **common)
+    assert 0 < new.seconds["reused_blocks"] < 9
+    assert (tmp_path / "map.tif").read_bytes() == (tmp_path / "fresh.tif").read_bytes()
