@@ -21,6 +21,10 @@ Run ``python benchmarks/bench_riskmap.py [--quick]``; results go to
    renders of the 1e8 case (``cog=False``), alternated ``--repeats`` times (default 3), the best
    of each; worker peak RSS from each worker's ``VmHWM``. Note the machine: 2 cores shared with
    other jobs, so parallel figures move with their load (the JSON records the load average).
+4. ``--uncertainty`` (issue 24): after each of today's maps the same inputs rendered with
+   ``uncertainty=True`` in a fresh process, the ratios of its speed and bytes to today's map of
+   the same run, and the uncertainty kernel's compile time with an empty numba cache.
+   ``--no-dask --sizes 1e7`` runs only that (results in ``bench_riskmap_uncertainty.json``).
 """
 
 from __future__ import annotations
