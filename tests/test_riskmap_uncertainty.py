@@ -370,3 +370,16 @@ def test_an_update_after_one_footprints_interval_changed_equals_a_fresh_render(t
                          update=riskmap.Update((tmp_path / "map.tif",), changed), **common)
     assert 0 < new.seconds["reused_blocks"] < 9
     assert (tmp_path / "map.tif").read_bytes() == (tmp_path / "fresh.tif").read_bytes()
+
+
+def test_reference_quantile_does_not_cycle_on_a_two_component_mixture():
+    """Plain safeguarded Newton cycled between two points on either side of this mixture's 5 %
+    quantile and returned -1.49 (the bracket never shrank); rtsafe's test finds -4.1643."""
+    from scipy.optimize import brentq
+
+    from gisslip.slip.predictive import mixture_quantile
+
+    p, d, r = 0.49431611, -2.993314, 0.91833656
+    got = mixture_quantile(np.array([[1 - p], [p]]), np.array([[0.0], [d]]), np.array([[1.0], [r]]), 0.05)[0]
+    want = brentq(lambda q: (1 - p) * ndtr(q) + p * ndtr((q - d) / r) - 0.05, -20, 20, xtol=1e-12)
+    assert got == pytest.approx(want, abs=1e-9) and want == pytest.approx(-4.1643, abs=1e-4)
