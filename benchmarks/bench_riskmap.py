@@ -251,7 +251,7 @@ def warm_uncertainty(model_path: str) -> None:
     one = np.zeros((1, 1))
     uncertain_from_dtm(np.zeros((4, 4), np.float32), 1, 1.0, 1.0, np.zeros(1), np.ones(1, bool), False,
                        np.array([0.01, 0.01]), np.full((2, 2), 100.0), one, np.zeros((1, 1), np.int32), True, False,
-                       0.2, False, table.lut, table.arrays(), table.covariances(), (q.values, q.rough), 30.0, False,
+                       0.2, False, table.lut, table.arrays(), table.covariances(), q.kernel_arrays(), 30.0, False,
                        out)
 
 

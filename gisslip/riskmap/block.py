@@ -106,7 +106,7 @@ def compute_block(job: Job, state: BlockState, window: Window) -> tuple[np.ndarr
         uncertain_from_dtm(z, job.half, *job.grid.res, heading_deg, worst, job.slope_mode == "tilt",
                            np.array(u.gradient_var), tia, tsd, cla, has_ti, ti_sd is not None, u.ti_rel_error,
                            cls is not None, job.table.lut, job.table.arrays(), job.table.covariances(u.parameters),
-                           (u.quantiles.values, u.quantiles.rough), job.limit_pct, job.strict, out)
+                           u.quantile_arrays, job.limit_pct, job.strict, out)
     flag_edges(out, z, job.half, window, (job.grid.height, job.grid.width))
     counts = np.zeros((len(job.headings), N_FLAG_VALUES), np.int64)
     for k in range(len(job.headings)):

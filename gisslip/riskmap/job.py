@@ -34,13 +34,19 @@ class Uncertainty:
     ``gradient_var``: the variances of the plane fit's east and north gradient components
     (:func:`gradient_variance`); ``ti_rel_error``: a TI raster's relative error;
     ``parameters``: whether the models' covariances count; ``quantiles``: the two-expert
-    quantile table.
+    quantile table, and ``quantile_arrays`` the same as the kernel reads it
+    (:meth:`~gisslip.riskmap.quantile_table.QuantileTable.kernel_arrays`).
     """
 
     ti_rel_error: float
     gradient_var: tuple[float, float]
     parameters: bool
     quantiles: QuantileTable
+    quantile_arrays: tuple[np.ndarray, np.ndarray] = ()  # type: ignore[assignment]  # set by prepare
+
+    def __post_init__(self) -> None:
+        if not self.quantile_arrays:  # the table as the kernel reads it, made once per render
+            object.__setattr__(self, "quantile_arrays", self.quantiles.kernel_arrays())
 
 
 def gradient_variance(sigma_z: float, half: int, res: tuple[float, float]) -> tuple[float, float]:

@@ -62,6 +62,14 @@ class QuantileTable:
     values: np.ndarray
     rough: np.ndarray
 
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(pairs, rough)`` for the kernel: at each node the 5 % value and the 95 % one,
+        ``-Q(p, -t, r)`` (the ``t`` axis reversed), side by side, and each cell's two rough
+        flags alike, so that a cell's two quantiles read the same cache lines."""
+        pairs = np.stack([self.values, -self.values[:, ::-1, :]], axis=-1).astype(np.float32)
+        rough = np.stack([self.rough, self.rough[:, ::-1, :]], axis=-1).astype(np.uint8)
+        return np.ascontiguousarray(pairs), np.ascontiguousarray(rough)
+
 
 def separation_of(t: np.ndarray) -> np.ndarray:
     """``delta`` of a grid coordinate ``t`` (the inverse of ``t = delta / (|delta| + 2)``)."""

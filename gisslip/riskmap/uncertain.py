@@ -95,8 +95,22 @@ def _solve(buf, K, q, start):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always", nogil=True, error_model="numpy")
-def _tabulated(values, rough, p, t, r):  # pragma: no cover - compiled
-    """Trilinear ``Q(p, t, r)`` of the table, and whether its cell is rough (the caller solves there)."""
+def _lerp3(v, i, j, k, q, fp, ft, fr):  # pragma: no cover - compiled
+    """Trilinear interpolation of ``v[..., q]`` in the grid cell ``(i, j, k)``."""
+    a = v[i, j, k, q] + fr * (v[i, j, k + 1, q] - v[i, j, k, q])
+    b = v[i, j + 1, k, q] + fr * (v[i, j + 1, k + 1, q] - v[i, j + 1, k, q])
+    c = v[i + 1, j, k, q] + fr * (v[i + 1, j, k + 1, q] - v[i + 1, j, k, q])
+    d = v[i + 1, j + 1, k, q] + fr * (v[i + 1, j + 1, k + 1, q] - v[i + 1, j + 1, k, q])
+    a += ft * (b - a)
+    c += ft * (d - c)
+    return a + fp * (c - a)
+
+
+@numba.njit(inline="always", nogil=True, error_model="numpy")
+def _tabulated(pairs, rough, p, t, r):  # pragma: no cover - compiled
+    """Trilinear ``Q05(p, t, r)`` and ``Q95(p, t, r)`` of the table
+    (:meth:`~gisslip.riskmap.quantile_table.QuantileTable.kernel_arrays`), and whether each
+    one's cell is rough (the caller solves there)."""
     fp = p * (P_NODES - 1)
     i = min(int(fp), P_NODES - 2)
     fp -= i
@@ -106,13 +120,8 @@ def _tabulated(values, rough, p, t, r):  # pragma: no cover - compiled
     fr = (r - R_MIN) * ((R_NODES - 1) / (1.0 - R_MIN))
     k = min(max(int(fr), 0), R_NODES - 2)
     fr -= k
-    a = values[i, j, k] + fr * (values[i, j, k + 1] - values[i, j, k])
-    b = values[i, j + 1, k] + fr * (values[i, j + 1, k + 1] - values[i, j + 1, k])
-    c = values[i + 1, j, k] + fr * (values[i + 1, j, k + 1] - values[i + 1, j, k])
-    d = values[i + 1, j + 1, k] + fr * (values[i + 1, j + 1, k + 1] - values[i + 1, j + 1, k])
-    a += ft * (b - a)
-    c += ft * (d - c)
-    return a + fp * (c - a), rough[i, j, k] != 0
+    return (_lerp3(pairs, i, j, k, 0, fp, ft, fr), _lerp3(pairs, i, j, k, 1, fp, ft, fr), rough[i, j, k, 0] != 0,
+            rough[i, j, k, 1] != 0)
 
 
 @numba.njit(inline="always", nogil=True, error_model="numpy")
@@ -130,10 +139,9 @@ def _two_quantiles(buf, values, rough):  # pragma: no cover - compiled
     t = d / (abs(d) + DELTA_SCALE)
     if r < R_MIN or abs(t) > T_MAX:
         return _solve(buf, 2, LEVEL, np.nan), _solve(buf, 2, 1.0 - LEVEL, np.nan)
-    lo, lo_rough = _tabulated(values, rough, buf[_P, o], t, r)
-    hi, hi_rough = _tabulated(values, rough, buf[_P, o], -t, r)
+    lo, hi, lo_rough, hi_rough = _tabulated(values, rough, buf[_P, o], t, r)
     q05 = buf[_MU, b] + sd_b * lo
-    q95 = buf[_MU, b] - sd_b * hi
+    q95 = buf[_MU, b] + sd_b * hi
     # a rough cell's value is still a good start: a few Newton steps from it
     return (_solve(buf, 2, LEVEL, q05) if lo_rough else q05), (_solve(buf, 2, 1.0 - LEVEL, q95) if hi_rough else q95)
 
@@ -425,6 +433,6 @@ def uncertainty_kernel(slope_deg: np.ndarray, ti: np.ndarray | None, table: Mode
     cla, has_cls = _grid_or_placeholder(classes, np.int32)
     out = np.empty((8, *x.shape), np.float32)
     uncertain_from_slope(x, sx, tia, tsd, cla, has_ti, has_tsd, float(ti_rel_error), has_cls, table.lut,
-                         table.arrays(), table.covariances(parameters), (quantiles.values, quantiles.rough),
+                         table.arrays(), table.covariances(parameters), quantiles.kernel_arrays(),
                          float(limit_pct), bool(strict), out)
     return out
