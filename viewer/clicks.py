@@ -15,6 +15,7 @@ import numpy as np
 import shapely
 
 from gisslip.errors import GisslipError
+from gisslip.query import point_interval, slip_interval
 from gisslip.slope import gradient_at
 
 from .drape import describe_value
@@ -126,7 +127,8 @@ class ClicksQueries:
             ``heading_deg`` and ``slope_along_deg`` (the slope the model uses: along the
             heading, or the magnitude for the worst heading), ``rasters`` (name -> value,
             text), and with a model ``slip_mean_pct``, ``slip_std_pct``, ``p_exceed``,
-            ``gates``; ``features`` (layer -> list of attribute dicts) under or near the point.
+            ``gates``, ``slip_q05_pct``, ``slip_q95_pct`` (:func:`gisslip.query.point_interval`);
+            ``features`` (layer -> list of attribute dicts) under or near the point.
         """
         st = self.state
         q = self._terrain_at(x, y)
@@ -180,10 +182,12 @@ class ClicksQueries:
             ti_arg = np.array([ti]) if n_exp > 1 else None
             slope = np.array([slope_deg])
             mean, std = model.predict_dist(slope, ti_arg)
+            q05, q95 = point_interval(model, slope_deg, ti)
             return {"slip_mean_pct": float(mean[0]), "slip_std_pct": float(std[0]),
                     "p_exceed": float(model.prob_exceeds(self.state.slip_limit_pct, slope, ti_arg)[0]),
                     "gates": [float(g) for g in model.gate_probabilities(np.array([ti]) if n_exp > 1
-                                                                         else np.array([0.0]))[0]]}
+                                                                         else np.array([0.0]))[0]],
+                    "slip_q05_pct": q05, "slip_q95_pct": q95}
         except (GisslipError, ValueError) as exc:  # a prediction the model refuses is shown as such
             return {"model_error": str(exc)}
 
@@ -228,7 +232,7 @@ class ClicksQueries:
                 continue
             lines.append(f"**{html.escape(key)}** {html.escape(text)}  ")
         if "slip_mean_pct" in q:
-            lines.append(f"**predicted slip** {q['slip_mean_pct']:.1f} +/- {q['slip_std_pct']:.1f} %  ")
+            lines.append(f"**predicted slip** {slip_interval(q)} (90 %), +/- {q['slip_std_pct']:.1f} %  ")
             lines.append(f"**P(slip > {self.state.slip_limit_pct:g} %)** {q['p_exceed']:.2f}  ")
             lines.append("**gate probabilities** " + ", ".join(f"expert {k}: {g:.2f}" for k, g in enumerate(q["gates"]))
                          + "  ")

@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from gisslip.query import INTERVAL_LEGEND
+
 from .drape import LIVE_PEXC, TI_UNITS, legend_html, pexc_style, units_of
 
 if TYPE_CHECKING:
@@ -72,6 +74,8 @@ class Legends:
             parts.append(legend_html(style, d.valid_range, title=f"{style.label if style else key}", units=units))
         if not parts:
             parts.append("<div style='font-size:0.8em'>relief shading only</div>")
+        if st.model is not None:  # what a click's readout shows, 12% [5, 24]
+            parts.append(f"<div style='font-size:0.8em'>{INTERVAL_LEGEND}</div>")
         return "<hr style='margin:2px 0'>".join(parts)
 
     def vector_legends(self) -> str:
