@@ -297,8 +297,6 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
     InputError
         End points off the DTM, or no passable path between them.
     """
-    from scipy.sparse.csgraph import dijkstra
-
     job = prepare(model, dtm, ti, classes, Prediction(limit_pct=limit_pct, class_models=class_models,
                                                       footprint_max_distance_m=footprint_max_distance_m,
                                                       uncertainty=uncertainty))
@@ -309,6 +307,20 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
     nodes = _search_grid(job.grid, a, b, spacing_m, margin_m, max_nodes)
     graph = _edge_graph(job, nodes, connectivity, limit_pct, risk_weight=risk_weight, max_p_exceed=max_p_exceed,
                         unknown_time_factor=unknown_time_factor)
+    line, cost_m = _cheapest_line(graph, nodes, a, b)
+    seg = _segments_frame(job, *path_segments(line, ROVER_LENGTH_M))
+    summary = _summary(seg, limit_pct)
+    summary.update({"grid_spacing_m": nodes.spacing, "grid_nodes": int(nodes.nx * nodes.ny),
+                    "connectivity": int(connectivity), "grid_cost_m": cost_m,
+                    "straight_line_m": float(np.hypot(*(b - a)))})
+    return LeastRiskPath(line, seg, summary)
+
+
+def _cheapest_line(graph: Any, nodes: Any, a: np.ndarray, b: np.ndarray) -> tuple[shapely.LineString, float]:
+    """The cheapest path on ``graph`` from the node nearest ``a`` to the one nearest ``b`` (Dijkstra),
+    as a line from ``a`` through the nodes to ``b``, and its cost."""
+    from scipy.sparse.csgraph import dijkstra
+
     s_id, g_id = nodes.nearest(a), nodes.nearest(b)
     costs, pred = dijkstra(graph, directed=True, indices=s_id, return_predecessors=True)
     if not np.isfinite(costs[g_id]):
@@ -319,13 +331,7 @@ def least_risk_path(model: Any, dtm: Any, ti: Any, start: Any, goal: Any, classe
         chain.append(int(pred[chain[-1]]))
     pts = np.vstack([a, nodes.xy[chain[::-1]], b])
     keep = np.r_[True, np.any(np.diff(pts, axis=0) != 0, axis=1)]
-    line = shapely.LineString(pts[keep])
-    seg = _segments_frame(job, *path_segments(line, ROVER_LENGTH_M))
-    summary = _summary(seg, limit_pct)
-    summary.update({"grid_spacing_m": nodes.spacing, "grid_nodes": int(nodes.nx * nodes.ny),
-                    "connectivity": int(connectivity), "grid_cost_m": float(costs[g_id]),
-                    "straight_line_m": float(np.hypot(*(b - a)))})
-    return LeastRiskPath(line, seg, summary)
+    return shapely.LineString(pts[keep]), float(costs[g_id])
 
 
 def _check_path_options(connectivity: int, max_nodes: int, max_p_exceed: float | None, **bounded: tuple) -> None:
