@@ -345,7 +345,7 @@ def _baseline_runs(model_path: Path, dtm: Path, ti: Path, tmp: Path, code: Path,
             "ratio_peak_rss_ours_vs_baseline": ours["peak_rss_mib"] / e2e["peak_rss_mib"]}
 
 
-def main() -> int:
+def _arguments() -> argparse.Namespace:
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true", help="1e6 and 1e7 cells only")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
@@ -356,82 +356,95 @@ def main() -> int:
     p.add_argument("--no-cog", action="store_true")
     p.add_argument("--uncertainty", action="store_true", help="also render with uncertainty=True (issue 24) after "
                    "each of today's maps, in the same run, and time the uncertainty kernel's cold compile")
-    p.add_argument("--no-dask", action="store_true", help="skip the dask comparisons")
+    p.add_argument("--no-dask", action="store_true", help="skip the dask comparisons (not the baseline's)")
     p.add_argument("--sizes", help="comma-separated subset of the sizes (1e6, 1e7, 1e8)")
     p.add_argument("--baseline", metavar="REV", help="also time the code of git revision REV on the largest case "
                    "(e.g. 7e28806, before issue 14), in the same run, as the baseline of the ratios")
-    args = p.parse_args()
+    return p.parse_args()
+
+
+def _sizes(args: argparse.Namespace) -> dict[str, tuple[int, int]]:
+    every = {"1e6": (1000, 1000), "1e7": (3200, 3125), "1e8": (10_000, 10_000)}
+    if args.sizes:
+        return {s: every[s] for s in args.sizes.split(",")}
+    return {s: every[s] for s in (("1e6", "1e7") if args.quick else ("1e7", "1e8"))}
+
+
+def _end_to_end(model_path: Path, tmp: Path, label: str, w: int, h: int) -> dict:
+    """Today's map rendered end to end on a generated ``w`` x ``h`` DTM and TI, with its ratios."""
+    dtm, ti = tmp / f"dtm_{label}.tif", tmp / f"ti_{label}.tif"
+    print(f"generate {label} DTM ...", flush=True)
+    gen = make_dtm(dtm, w, h)
+    make_ti(ti, w, h)
+    print(f"render {label} ...", flush=True)
+    r = run_child(model_path, dtm, ti, tmp / f"risk_{label}.tif")
+    r["generate_dtm_s"] = gen
+    r["blocks_cells_per_s"] = r["cells"] / r["blocks_s"]
+    r["total_cells_per_s"] = r["cells"] / r["wall_s"]
+    r["ratio_total_vs_goal"] = r["total_cells_per_s"] / GOAL_TOTAL_CELLS_PER_S
+    r["ratio_cog_step_vs_block_pass"] = r["cog_s"] / r["blocks_s"]
+    r["ratio_peak_rss_vs_1gib"] = r["peak_rss_mib"] / 1024
+    (tmp / f"risk_{label}.tif").unlink()
+    return r
+
+
+def _dask_comparison(model_path: Path, dtm: Path, ti: Path, tmp: Path, repeats: int) -> dict:
+    """One core against dask's 2 worker threads and 2 worker processes, whole renders."""
+    # alternated and repeated, the best of each: the host's load moves single runs by 20 %
+    runs: dict[str, list[dict]] = {"one": [], "dask2": [], "dask2proc": []}
+    for _ in range(repeats):
+        runs["one"].append(run_child(model_path, dtm, ti, tmp / "one.tif", threads=1, no_cog=True))
+        runs["dask2"].append(run_child(model_path, dtm, ti, tmp / "dask.tif", scheduler="dask2", no_cog=True))
+        runs["dask2proc"].append(run_child(model_path, dtm, ti, tmp / "daskp.tif", scheduler="dask2proc",
+                                           no_cog=True))
+    # whole renders (block pass and the final file): the workers store their blocks, the client appends them
+    one, two, procs = (min(runs[k], key=lambda r: r["wall_s"]) for k in ("one", "dask2", "dask2proc"))
+    return {"cells": one["cells"], "repeats": repeats,
+            "one_process_one_core_s": one["wall_s"],
+            "dask_2_workers_s": two["wall_s"], "speedup": one["wall_s"] / two["wall_s"],
+            "dask_2_worker_processes_s": procs["wall_s"],
+            "speedup_worker_processes": one["wall_s"] / procs["wall_s"],
+            "goal_speedup_worker_processes": GOAL_DASK_SPEEDUP,
+            "all_runs_s": {k: [r["wall_s"] for r in v] for k, v in runs.items()},
+            "one_process_peak_rss_mib": one["peak_rss_mib"],
+            "client_peak_rss_mib": two["peak_rss_mib"],
+            "worker_peak_rss_mib": two["worker_peak_rss_mib"],
+            "process_client_peak_rss_mib": procs["peak_rss_mib"],
+            "process_worker_peak_rss_mib": procs["worker_peak_rss_mib"]}
+
+
+def main() -> int:
+    args = _arguments()
     if args.child:
         child(args)
         return 0
-
     results: dict = {"machine": {"cpus": os.cpu_count(), "numba_threads": numba.get_num_threads(),
                                  "load_average_start": os.getloadavg()}}
     print("kernel ...", flush=True)
     results["kernel"] = k = bench_kernel(10_000_000)
-    sizes = {"1e7": (3200, 3125), "1e8": (10_000, 10_000)}
-    if args.quick:
-        sizes = {"1e6": (1000, 1000), "1e7": (3200, 3125)}
-    if args.sizes:
-        every = {"1e6": (1000, 1000), "1e7": (3200, 3125), "1e8": (10_000, 10_000)}
-        sizes = {s: every[s] for s in args.sizes.split(",")}
     results["end_to_end"] = {}
     with tempfile.TemporaryDirectory(prefix="bench_riskmap_") as tmp:
         tmp = Path(tmp)
         model_path = tmp / "model.json"
         fit_model().save(model_path)
-        for label, (w, h) in sizes.items():
-            dtm, ti = tmp / f"dtm_{label}.tif", tmp / f"ti_{label}.tif"
-            print(f"generate {label} DTM ...", flush=True)
-            gen = make_dtm(dtm, w, h)
-            make_ti(ti, w, h)
-            print(f"render {label} ...", flush=True)
-            r = run_child(model_path, dtm, ti, tmp / f"risk_{label}.tif")
-            r["generate_dtm_s"] = gen
-            r["blocks_cells_per_s"] = r["cells"] / r["blocks_s"]
-            r["total_cells_per_s"] = r["cells"] / r["wall_s"]
-            r["ratio_total_vs_goal"] = r["total_cells_per_s"] / GOAL_TOTAL_CELLS_PER_S
-            r["ratio_cog_step_vs_block_pass"] = r["cog_s"] / r["blocks_s"]
-            r["ratio_peak_rss_vs_1gib"] = r["peak_rss_mib"] / 1024
-            results["end_to_end"][label] = r
-            last = label
-            (tmp / f"risk_{label}.tif").unlink()
+        for label, (w, h) in _sizes(args).items():
+            results["end_to_end"][label] = r = _end_to_end(model_path, tmp, label, w, h)
             if args.uncertainty:
                 print(f"render {label} with uncertainty ...", flush=True)
-                results.setdefault("uncertainty", {})[label] = _uncertainty_run(model_path, dtm, ti, tmp, label, r)
+                results.setdefault("uncertainty", {})[label] = _uncertainty_run(
+                    model_path, tmp / f"dtm_{label}.tif", tmp / f"ti_{label}.tif", tmp, label, r)
         if args.uncertainty:
             results.setdefault("uncertainty", {})["cold_compile_s"] = cold_compile_s(model_path, tmp)
-        label = last
-        dtm, ti = tmp / f"dtm_{label}.tif", tmp / f"ti_{label}.tif"
-        if args.no_dask:
-            return _finish(results, k, args)
+        dtm, ti = tmp / f"dtm_{label}.tif", tmp / f"ti_{label}.tif"  # the largest size's
         base = _baseline_code(args.baseline, tmp) if args.baseline else None
         if base is not None:
             print(f"baseline {args.baseline} on {label} ...", flush=True)
             results["baseline"] = _baseline_runs(model_path, dtm, ti, tmp, base, results["end_to_end"][label],
                                                  args.baseline)
+        if args.no_dask:
+            return _finish(results, k, args)
         print(f"one core vs dask 2 workers on {label} ...", flush=True)
-        # alternated and repeated, the best of each: the host's load moves single runs by 20 %
-        runs: dict[str, list[dict]] = {"one": [], "dask2": [], "dask2proc": []}
-        for _ in range(args.repeats):
-            runs["one"].append(run_child(model_path, dtm, ti, tmp / "one.tif", threads=1, no_cog=True))
-            runs["dask2"].append(run_child(model_path, dtm, ti, tmp / "dask.tif", scheduler="dask2", no_cog=True))
-            runs["dask2proc"].append(run_child(model_path, dtm, ti, tmp / "daskp.tif", scheduler="dask2proc",
-                                               no_cog=True))
-        # whole renders (block pass and the final file): the workers store their blocks, the client appends them
-        one, two, procs = (min(runs[k], key=lambda r: r["wall_s"]) for k in ("one", "dask2", "dask2proc"))
-        results["dask"] = {"cells": one["cells"], "repeats": args.repeats,
-                           "one_process_one_core_s": one["wall_s"],
-                           "dask_2_workers_s": two["wall_s"], "speedup": one["wall_s"] / two["wall_s"],
-                           "dask_2_worker_processes_s": procs["wall_s"],
-                           "speedup_worker_processes": one["wall_s"] / procs["wall_s"],
-                           "goal_speedup_worker_processes": GOAL_DASK_SPEEDUP,
-                           "all_runs_s": {k: [r["wall_s"] for r in v] for k, v in runs.items()},
-                           "one_process_peak_rss_mib": one["peak_rss_mib"],
-                           "client_peak_rss_mib": two["peak_rss_mib"],
-                           "worker_peak_rss_mib": two["worker_peak_rss_mib"],
-                           "process_client_peak_rss_mib": procs["peak_rss_mib"],
-                           "process_worker_peak_rss_mib": procs["worker_peak_rss_mib"]}
+        results["dask"] = _dask_comparison(model_path, dtm, ti, tmp, args.repeats)
     return _finish(results, k, args)
 
 

@@ -507,3 +507,16 @@ def test_module_and_function_sizes(module):
     assert code_lines(source) <= MAX_MODULE_CODE_LINES, f"{module}: {code_lines(source)} code lines"
     wrong = [f"{name} ({why})" for name, why in long_functions(source).items()]
     assert not wrong, f"{module}: over {MAX_FUNCTION_LINES} lines, split it into named steps: {wrong}"
+
+
+#: Folders of scripts beside the package (benchmarks, the KRC recipe, the QGIS plugin): no
+#: part of the architecture, but the same rule for the length of their functions.
+SCRIPT_ROOTS = ("benchmarks", "tools", "qgis_plugin")
+
+
+@pytest.mark.parametrize("root", SCRIPT_ROOTS)
+def test_function_sizes_of_the_scripts(root):
+    paths = sorted((REPO / root).rglob("*.py"))
+    assert paths, root
+    wrong = {str(p.relative_to(REPO)): found for p in paths if (found := long_functions(p.read_text()))}
+    assert not wrong, f"over {MAX_FUNCTION_LINES} lines, split them into named steps: {wrong}"
