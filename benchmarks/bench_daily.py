@@ -115,13 +115,13 @@ def compare(a: Path, b: Path) -> list[str]:
         d["info"].pop("seconds", None), d["info"].pop("plot_seconds", None)
     if t2[0] != t2[1]:
         bad.append("table2.json")
-    if (b / "gisslip_run.gpkg").exists():  # the GeoPackage, table by table (each folder's paths as one)
-        from gisslip.testing import geopackage_rows
+    if (b / "gisslip_run.gpkg").exists():  # the GeoPackage, table by table (each folder's paths as one), streamed
+        from gisslip.testing import geopackage_differences
 
-        rows = [geopackage_rows(d / "gisslip_run.gpkg", {str(d.resolve()): "RUN", str(d.parent.resolve()): "ROOT"})
-                for d in (a, b)]
-        bad += [f"gisslip_run.gpkg:{t}" for t in sorted(set(rows[0]) | set(rows[1]))
-                if rows[0].get(t) != rows[1].get(t) and t != "gpkg_metadata"]
+        paths = tuple({str(d.resolve()): "RUN", str(d.parent.resolve()): "ROOT"} for d in (a, b))
+        bad += [f"gisslip_run.gpkg:{t}" for t in geopackage_differences(a / "gisslip_run.gpkg", b / "gisslip_run.gpkg",
+                                                                         (paths[0], paths[1]),
+                                                                         ignore=("gpkg_metadata",))]
     for path in sorted(b.glob("riskmap*.tif")):
         with rasterio.open(a / path.name) as x, rasterio.open(path) as y:
             for _, win in y.block_windows(1):

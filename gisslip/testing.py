@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -10,7 +13,8 @@ import numpy as np
 
 from gisslip.crs import local_equirectangular, same_crs
 
-__all__ = ["assert_raster_equal", "plane_dtm", "SCENE_CRS", "geopackage_rows", "GEOPACKAGE_VOLATILE"]
+__all__ = ["assert_raster_equal", "plane_dtm", "SCENE_CRS", "geopackage_rows", "geopackage_digests",
+           "geopackage_differences", "GEOPACKAGE_VOLATILE"]
 
 #: A local Mars equirectangular CRS near Gale crater, for tests.
 SCENE_CRS = local_equirectangular(137.4, -4.7)
@@ -59,15 +63,10 @@ GEOPACKAGE_VOLATILE = {"gpkg_2d_gridded_tile_ancillary": ("id",), "gpkg_2d_gridd
                        "gpkg_metadata_reference": ("timestamp",), "qgis_projects": ("metadata", "content")}
 
 
-def geopackage_rows(path: str | os.PathLike[str], replace: dict[str, str] | None = None) -> dict[str, list[str]]:
-    """Every table of a GeoPackage as its sorted rows (``repr``), to compare two files table by table.
-
-    Left out: :data:`GEOPACKAGE_VOLATILE`, the run record's ``created_utc`` and the file's own
-    entry among its inputs (``file/geopackage``). ``replace``: text replaced in the metadata
-    records (the run folders' paths of two runs compared).
-    """
+def _table_rows(con: Any, name: str, replace: dict[str, str] | None, batch: int) -> Iterator[tuple]:
+    """The rows of one table as compared (volatile columns left out, the run record normalised),
+    ``batch`` rows fetched at a time."""
     import json
-    import sqlite3
 
     def record(text: str) -> str:
         rec = json.loads(text)
@@ -78,18 +77,75 @@ def geopackage_rows(path: str | os.PathLike[str], replace: dict[str, str] | None
             out = out.replace(old, new)
         return out
 
-    tables: dict[str, list[str]] = {}
+    cols = [r[1] for r in con.execute(f'PRAGMA table_info("{name}")') if r[1] not in GEOPACKAGE_VOLATILE.get(name, ())]
+    cursor = con.execute(f'SELECT {", ".join(chr(34) + c + chr(34) for c in cols)} FROM "{name}"')
+    while rows := cursor.fetchmany(batch):
+        for r in rows:
+            yield (*r[:-1], record(r[-1])) if name == "gpkg_metadata" else r
+
+
+@contextlib.contextmanager
+def _tables(path: str | os.PathLike[str]) -> Iterator[tuple[Any, list[str]]]:
+    """A connection to a GeoPackage and its tables' names."""
+    import sqlite3
+
     con = sqlite3.connect(os.fspath(path))  # read-write: a journal a killed writer left is rolled back first
     try:
-        names = [r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table' "
-                                           "AND name NOT LIKE 'sqlite_%'")]
-        for name in names:
-            cols = [r[1] for r in con.execute(f'PRAGMA table_info("{name}")')
-                    if r[1] not in GEOPACKAGE_VOLATILE.get(name, ())]
-            rows = con.execute(f'SELECT {", ".join(chr(34) + c + chr(34) for c in cols)} FROM "{name}"').fetchall()
-            if name == "gpkg_metadata":
-                rows = [(*r[:-1], record(r[-1])) for r in rows]
-            tables[name] = sorted(map(repr, rows))
+        yield con, [r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table' "
+                                              "AND name NOT LIKE 'sqlite_%'")]
     finally:
         con.close()
-    return tables
+
+
+def geopackage_rows(path: str | os.PathLike[str], replace: dict[str, str] | None = None) -> dict[str, list[str]]:
+    """Every table of a GeoPackage as its sorted rows (``repr``), to compare two files table by table.
+
+    Left out: :data:`GEOPACKAGE_VOLATILE`, the run record's ``created_utc`` and the file's own
+    entry among its inputs (``file/geopackage``). ``replace``: text replaced in the metadata
+    records (the run folders' paths of two runs compared). Holds every row in memory: for a
+    large file, :func:`geopackage_digests`.
+    """
+    with _tables(path) as (con, names):
+        return {name: sorted(map(repr, _table_rows(con, name, replace, 256))) for name in names}
+
+
+def _row_digest(row: tuple) -> int:
+    """128 bits of a row's values (a blob by its bytes, anything else by its ``repr``)."""
+    h = hashlib.blake2b(digest_size=16)
+    for v in row:
+        if isinstance(v, bytes | bytearray | memoryview):
+            h.update(b"B%d:" % len(v))
+            h.update(v)
+        else:
+            text = repr(v).encode()
+            h.update(b"V%d:" % len(text))
+            h.update(text)
+    return int.from_bytes(h.digest(), "little")
+
+
+def geopackage_digests(path: str | os.PathLike[str], replace: dict[str, str] | None = None, *,
+                       batch: int = 64) -> dict[str, tuple[int, str]]:
+    """Every table of a GeoPackage as (its number of rows, a digest of its rows in any order),
+    the rows read ``batch`` at a time: two files compared table by table in bounded memory
+    (a 5 GB GeoPackage of tiles), what :func:`geopackage_rows` compares.
+
+    A table's digest is the sum modulo 2**128 of its rows' 128-bit BLAKE2b digests, so it does
+    not depend on the order SQLite returns the rows in, and a row repeated counts each time.
+    """
+    out: dict[str, tuple[int, str]] = {}
+    with _tables(path) as (con, names):
+        for name in names:
+            n, total = 0, 0
+            for row in _table_rows(con, name, replace, batch):
+                n, total = n + 1, (total + _row_digest(row)) % (1 << 128)
+            out[name] = (n, f"{total:032x}")
+    return out
+
+
+def geopackage_differences(a: str | os.PathLike[str], b: str | os.PathLike[str],
+                           replace: tuple[dict[str, str] | None, dict[str, str] | None] = (None, None), *,
+                           ignore: tuple[str, ...] = (), batch: int = 64) -> list[str]:
+    """The tables (sorted) whose rows differ between two GeoPackages, or that only one holds;
+    compared by :func:`geopackage_digests` (bounded memory). ``replace``: each file's."""
+    da, db = geopackage_digests(a, replace[0], batch=batch), geopackage_digests(b, replace[1], batch=batch)
+    return [t for t in sorted(set(da) | set(db)) if t not in ignore and da.get(t) != db.get(t)]

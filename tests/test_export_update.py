@@ -24,7 +24,7 @@ from test_export import make_run
 from gisslip.errors import DiskFullError, GisslipError
 from gisslip.export import export_run
 from gisslip.export.update import update_run_export
-from gisslip.testing import geopackage_rows
+from gisslip.testing import geopackage_differences, geopackage_digests, geopackage_rows
 from gisslip.vector_io import write_vector
 
 pytestmark = pytest.mark.xdist_group("export_update")
@@ -71,6 +71,7 @@ def test_update_replaces_only_the_changed_tables_and_equals_a_fresh_export(expor
         assert con.execute("PRAGMA foreign_key_check").fetchall() == []
     export_run(run, tmp_path / "fresh.gpkg", record=False)
     assert geopackage_rows(gpkg) == geopackage_rows(tmp_path / "fresh.gpkg")
+    assert geopackage_differences(gpkg, tmp_path / "fresh.gpkg") == []  # the streamed comparison agrees
     fp = gpd.read_file(gpkg, layer="gts_footprints")  # GDAL reads the replaced tables
     np.testing.assert_allclose(fp["ti"], gpd.read_file(run / "footprints.gpkg")["ti"])
     with rasterio.open(f"GPKG:{gpkg}:riskmap_expected_slip_pct") as a, \
@@ -95,6 +96,59 @@ def test_a_file_changed_by_another_program_is_exported_whole(exported_run, tmp_p
     assert update_run_export(run).mode == "full"
     with sqlite3.connect(gpkg) as con:
         assert con.execute("SELECT count(*) FROM layer_styles WHERE description = 'edited'").fetchone() == (0,)
+
+
+def test_the_streamed_comparison_finds_a_changed_tile_or_row_whatever_the_row_order(exported_run, tmp_path):
+    a, b = tmp_path / "a.gpkg", tmp_path / "b.gpkg"
+    shutil.copy(exported_run / "gisslip_run.gpkg", a)
+    with sqlite3.connect(a) as con:  # b: the tables' rows written in the reverse order, time stamps moved on
+        # (not the tables GDAL's R-tree triggers guard: they call GDAL's functions)
+        tables = [r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table' AND "
+                                            "name NOT LIKE 'sqlite_%' AND name NOT LIKE 'rtree_%' AND sql NOT LIKE "
+                                            "'CREATE VIRTUAL%' AND name NOT IN (SELECT tbl_name FROM sqlite_master "
+                                            "WHERE type = 'trigger' AND instr(sql, 'ST_'))")]
+    assert {"dtm", "gpkg_contents", "layer_styles"} <= set(tables)
+    shutil.copy(a, b)
+    with sqlite3.connect(b) as con:
+        for t in tables:
+            con.execute(f'CREATE TEMP TABLE x AS SELECT * FROM "{t}" ORDER BY rowid DESC')
+            con.execute(f'DELETE FROM "{t}"')
+            con.execute(f'INSERT INTO "{t}" SELECT * FROM x')
+            con.execute("DROP TABLE x")
+        con.execute("UPDATE gpkg_contents SET last_change = '2030-01-01T00:00:00.000Z'")
+        assert con.execute('SELECT count(*) FROM "dtm"').fetchone()[0] > 1
+    assert geopackage_differences(a, b) == [] and geopackage_rows(a) == geopackage_rows(b)
+    with sqlite3.connect(b) as con:  # one byte of one tile, one slip of the training table
+        tile_id, blob = con.execute("SELECT id, tile_data FROM dtm ORDER BY id DESC LIMIT 1").fetchone()
+        con.execute("UPDATE dtm SET tile_data = ? WHERE id = ?", (blob[:-1] + bytes([blob[-1] ^ 1]), tile_id))
+        con.execute("UPDATE training_table SET slip_pct = slip_pct + 1e-9 WHERE rowid = 3")
+    assert geopackage_differences(a, b) == ["dtm", "training_table"]
+    with sqlite3.connect(b) as con:  # a table only one file holds
+        con.execute("CREATE TABLE extra (v BLOB)")
+    assert geopackage_differences(a, b, ignore=("dtm",)) == ["extra", "training_table"]
+    assert geopackage_digests(a)["dtm"][0] == geopackage_digests(b)["dtm"][0]  # as many tiles, one changed
+
+
+def test_the_streamed_comparison_holds_a_batch_of_rows_not_a_table(exported_run, tmp_path):
+    import tracemalloc
+
+    a = tmp_path / "big.gpkg"
+    shutil.copy(exported_run / "gisslip_run.gpkg", a)
+    rng = np.random.default_rng(0)
+    with sqlite3.connect(a) as con:  # 24 MB of tiles
+        con.execute("CREATE TABLE big (id INTEGER PRIMARY KEY, tile_data BLOB)")
+        con.executemany("INSERT INTO big (tile_data) VALUES (?)", ((rng.bytes(1 << 16),) for _ in range(384)))
+    tracemalloc.start()
+    try:
+        digests = geopackage_digests(a, batch=8)
+        streamed = tracemalloc.get_traced_memory()[1]
+        tracemalloc.reset_peak()
+        whole = geopackage_rows(a)
+        held = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert digests["big"][0] == len(whole["big"]) == 384
+    assert streamed < 4 << 20 < 24 << 20 < held, (streamed, held)
 
 
 _UPDATE = ("import sys; from gisslip.export.update import update_run_export; "
