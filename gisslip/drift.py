@@ -108,9 +108,11 @@ def binomial_sf(k: Any, n: Any, p: float) -> np.ndarray:
     >>> round(float(binomial_sf(2, 10, 0.05)), 4)
     0.0861
     """
-    from scipy.stats import binom
+    from scipy.special import bdtrc  # binom.sf's own function, without scipy.stats' 0.6 s import
 
-    return np.asarray(binom.sf(np.asarray(k) - 1, n, p), dtype=float)
+    k, n = np.asarray(k), np.asarray(n)
+    with np.errstate(invalid="ignore"):
+        return np.where(k > n, 0.0, np.asarray(bdtrc(k - 1, n, p), dtype=float))
 
 
 def drift_test(slip_pct: Any, upper_pct: Any, *, quantile: float = QUANTILE, level: float = LEVEL

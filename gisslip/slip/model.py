@@ -591,48 +591,13 @@ class MixtureOfExperts:
 
         Maximises ``sum_t w_t sum_k h_tk log pi_k(z_t) - gate_l2/2 ||V||^2``, a strictly
         concave problem; each accepted step increases it, which is all EM's monotonicity needs.
+        Compiled (:func:`gisslip.slip.gate_kernel.gate_newton`): EM's most frequent step.
         """
-        k = int(self.n_experts)
-        lam = float(self.gate_l2)
-        xz = np.stack([z, np.ones_like(z)], axis=1)           # (n, 2)
-        wh = w[:, None] * h                                    # (n, K)
-        xx = (xz[:, :, None] * xz[:, None, :]).reshape(-1, 4)  # (n, 4): products x_a x_b
-        gtol = 1e-9 * float(w.sum())
-        eye = np.eye(k)
-        diag = np.arange(2 * k)
+        from gisslip.slip.gate_kernel import gate_newton  # numba, loaded by the first fit of a mixture
 
-        def value(v: np.ndarray):
-            eta = xz @ v.T
-            top = eta.max(axis=1, keepdims=True)
-            lse = top[:, 0] + np.log(np.exp(eta - top).sum(axis=1))
-            f = float(np.sum(wh * eta) - w @ lse) - 0.5 * lam * float(np.sum(v * v))
-            return f, np.exp(eta - lse[:, None])
-
-        v = run.gate.copy()
-        f, pi = value(v)
-        for _ in range(50):
-            grad = (wh - w[:, None] * pi).T @ xz - lam * v     # (K, 2), ascent direction
-            if float(np.max(np.abs(grad))) <= gtol:
-                break
-            wpi = w[:, None] * pi
-            cov = (wpi[:, :, None] * eye - wpi[:, :, None] * pi[:, None, :]).reshape(-1, k * k)
-            # Negative Hessian: sum_t cov_t[k, l] x_t[a] x_t[b], laid out as (k, a, l, b).
-            hess = (cov.T @ xx).reshape(k, k, 2, 2).transpose(0, 2, 1, 3).reshape(2 * k, 2 * k)
-            hess[diag, diag] += lam
-            step = np.linalg.solve(hess, grad.reshape(-1)).reshape(k, 2)
-            t = 1.0
-            while True:
-                f_new, pi_new = value(v + t * step)
-                if f_new >= f or t < 1e-10:
-                    break
-                t *= 0.5
-            if f_new < f:
-                break
-            done = f_new - f <= 1e-15 * max(1.0, abs(f))
-            v, f, pi = v + t * step, f_new, pi_new
-            if done:
-                break
-        run.gate = v
+        run.gate = gate_newton(np.ascontiguousarray(run.gate, dtype=np.float64), np.ascontiguousarray(z, np.float64),
+                               np.ascontiguousarray(w, np.float64), np.ascontiguousarray(h, np.float64),
+                               float(self.gate_l2), 1e-9 * float(w.sum()), 50)
 
     def _m_step(self, run: _Run, phi, y, z, w, h, qps) -> None:
         self._m_gate(run, z, w, h)

@@ -352,6 +352,10 @@ def _fit_all(rows: _Rows, jobs: list[tuple[int, str | None]], base: MixtureOfExp
     computation as in this process, so the results are the same to the bit.
     """
     tasks = sorted(((k, col, mode) for k, col in jobs for mode in MODES), key=lambda t: -t[0])
+    if tasks and tasks[0][0] > 1:  # the mixture's compiled gate step, loaded before the workers fork
+        from gisslip.slip.gate_kernel import load
+
+        load()
     results: _Results = {}
     with bar(desc="Table II fits", total=len(tasks) * (rows.n_sites + 1), unit="fit") as pbar, \
             _fit_pool(len(tasks)) as pool:
