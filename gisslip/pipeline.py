@@ -745,7 +745,8 @@ def _export_step(chain: _Chain) -> dict:
     def run() -> dict:
         from gisslip.export.update import update_run_export
 
-        done = update_run_export(out, gpkg, digests=chain.digests)  # only the tables whose inputs changed, in place
+        # only the tables whose inputs changed, in place; the scene as the chain opened it (not opened again)
+        done = update_run_export(out, gpkg, digests=chain.digests, input_scene=chain.scene)
         return {"path": str(gpkg), "bytes": gpkg.stat().st_size, "mode": done.mode,
                 "replaced": len(done.replaced), "kept": len(done.kept)}
 
@@ -756,7 +757,7 @@ def _export_step(chain: _Chain) -> dict:
     from gisslip.export.stac import STAC_DIR, write_stac
 
     # the run's STAC catalog, of every product (not cached: it lists what the folder holds)
-    write_stac(out, digests=chain.digests)
+    write_stac(out, digests=chain.digests, input_scene=chain.scene)
     record(out, files={"stac_catalog": f"{STAC_DIR}/catalog.json"})
     return summary
 

@@ -115,6 +115,12 @@ class Run:
         scene = self.index.get("scene")
         return Path(scene) if scene else None
 
+    def input_scene(self, opened: Scene | None = None) -> Scene | None:
+        """The input scene (None without one): ``opened`` when given, else opened from :attr:`scene_path`."""
+        if opened is not None:
+            return opened
+        return Scene.open(self.scene_path) if self.scene_path else None
+
     def run_layers(self) -> dict[str, Layer]:
         """The layers the run wrote (footprints with fits, matched drives, risk maps, ...)."""
         out: dict[str, Layer] = {}
@@ -125,9 +131,13 @@ class Run:
                 self.root / entry["path"], name=name, **options)
         return out
 
-    def scene(self) -> Scene:
-        """The run's scene: the input scene's layers, with run layers added (same name: the run's wins)."""
-        base = Scene.open(self.scene_path) if self.scene_path else None
+    def scene(self, input_scene: Scene | None = None) -> Scene:
+        """The run's scene: the input scene's layers, with run layers added (same name: the run's wins).
+
+        ``input_scene``: the run's input scene (at :attr:`scene_path`) when the caller has it
+        open (the chain, which opens it once a run rather than once a product).
+        """
+        base = self.input_scene(input_scene)
         layers = dict(base.layers) if base else {}
         layers.update(self.run_layers())
         crs = base.crs if base else None

@@ -168,15 +168,17 @@ class RunExport:
     metadata: dict[str, Any]
 
 
-def prepare_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None = None) -> RunExport:
+def prepare_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None = None, *,
+                       input_scene: Any = None) -> RunExport:
     """The scene (the input scene completed with the run's layers), extra tables, hashed inputs
-    and run metadata of a run folder's GeoPackage; every target is checked against the inputs."""
+    and run metadata of a run folder's GeoPackage; every target is checked against the inputs.
+    ``input_scene``: the run's input scene, when the caller has it open."""
     from gisslip.run import Run
     from gisslip.scene import Scene
 
     run = Run.open(run_dir)
     out = Path(out_path) if out_path is not None else run.root / DEFAULT_GPKG_NAME
-    base = Scene.open(run.scene_path) if run.scene_path else None
+    base = run.input_scene(input_scene)
     run_layers = run.run_layers()
     layers = _completed_layers(dict(base.layers) if base else {}, run_layers)
     scene = Scene.from_layers(layers, base.crs if base else None, name=base.name if base else run.root.name)

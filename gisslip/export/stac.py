@@ -218,7 +218,7 @@ def _scene_extent(scene) -> tuple[Any, list[float]]:
 
 
 def write_stac(run_dir: str | os.PathLike[str], *, files: Iterable[Path] | None = None,
-               digests: FileDigests | None = None) -> Path:
+               digests: FileDigests | None = None, input_scene: Any = None) -> Path:
     """Write ``RUN_DIR/stac/catalog.json`` and an item per product; return the catalog's path.
 
     Each file is replaced atomically, and only when its content changes: an item whose
@@ -227,14 +227,15 @@ def write_stac(run_dir: str | os.PathLike[str], *, files: Iterable[Path] | None 
     its dates are unchanged too (a sol added to the run moves every item's
     ``start_datetime``/``end_datetime``). Items of products no longer in the run are
     removed from the catalog's links (their files are left). ``digests``: the products'
-    SHA-256s already known (by default the run folder's, kept there for the next catalog).
+    SHA-256s already known (by default the run folder's, kept there for the next catalog);
+    ``input_scene``: the run's input scene, when the caller has it open.
     """
     from gisslip.run import Run
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError("expected a run folder", source=run_dir)
-    scene = Run.open(run_dir).scene()
+    scene = Run.open(run_dir).scene(input_scene)
     stac_dir = run_dir / STAC_DIR
     stac_dir.mkdir(exist_ok=True)
     created = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")

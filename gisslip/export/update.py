@@ -168,14 +168,16 @@ def _load_keys(keys_path: Path, target: Path) -> dict[str, Any]:
 
 def update_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None = None, *,
                       overviews: bool = True, overview_min_size: int = OVERVIEW_MIN_SIZE,
-                      whole_above: float = WHOLE_ABOVE, digests: FileDigests | None = None) -> UpdateResult:
+                      whole_above: float = WHOLE_ABOVE, digests: FileDigests | None = None,
+                      input_scene: Any = None) -> UpdateResult:
     """Bring a run's GeoPackage up to date with the run folder, replacing only the tables whose inputs changed.
 
     The first call (or one after a change of the set of tables, or of the file by another
     program) exports the file whole, atomically (:func:`gisslip.export.export_run`); later
     ones update it in place (see the module doc), unless more than ``whole_above`` of the
     coverages' cells changed. The run folder's writer lock is held. ``digests``: the inputs'
-    SHA-256s already known (by default the run folder's, kept there for the next update).
+    SHA-256s already known (by default the run folder's, kept there for the next update);
+    ``input_scene``: the run's input scene, when the caller has it open.
     """
     from gisslip.runlock import writer_lock
 
@@ -183,7 +185,7 @@ def update_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathLi
         try:
             with FileDigests.kept(run_dir, digests) as known:
                 return _update(Path(run_dir), out_path, overviews=overviews, overview_min_size=overview_min_size,
-                               whole_above=whole_above, digests=known)
+                               whole_above=whole_above, digests=known, input_scene=input_scene)
         except sqlite3.OperationalError as exc:
             if "locked" not in str(exc) and "busy" not in str(exc):
                 raise
@@ -193,9 +195,9 @@ def update_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathLi
 
 
 def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews: bool,
-            overview_min_size: int, whole_above: float, digests: FileDigests) -> UpdateResult:
+            overview_min_size: int, whole_above: float, digests: FileDigests, input_scene: Any) -> UpdateResult:
     t0 = time.perf_counter()
-    prepared = prepare_run_export(run_dir, out_path)
+    prepared = prepare_run_export(run_dir, out_path, input_scene=input_scene)
     target, keys_path = prepared.out_path, prepared.run.root / KEYS_FILE
     plan = plan_tables(prepared.scene.layers, prepared.tables, {})
     hashes = inputs_record(prepared.inputs, digests=digests)
