@@ -441,6 +441,8 @@ class _Chain:
     #: The run index as the run found it (the last update's), and the maps' changes of this one.
     before: dict[str, Any] = dataclasses.field(default_factory=dict)
     map_changes: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+    #: The report's figures while worker processes draw them (the maps render meanwhile).
+    figures: Any = None
 
     def layer(self, kind: str) -> Any:
         return self.scene.first(kind)
@@ -454,6 +456,8 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
     except _ChainDone:
         chain.digests.save()  # the steps asked for are done (a failed one saves none: its files stay as they were)
         raise
+    finally:  # a step failed (or --only ended the chain) while the figures were drawn: their workers end
+        _figures_drawn(chain, wait=False)
     chain.digests.save()
     return summary
 
@@ -464,6 +468,7 @@ def _run_steps(chain: _Chain) -> dict[str, Any]:
     _other_terrain_step(chain)
     if chain.config.riskmaps and _has_module("gisslip.riskmap"):
         summary["riskmaps"] = _riskmaps(chain)
+    _figures_drawn(chain)  # drawn while the maps rendered; in place before the export and the catalog list them
     if chain.config.export and _has_module("gisslip.export"):
         summary["export"] = _export_step(chain)
     record(chain.out, summary=summary)
@@ -704,15 +709,28 @@ def _report_step(chain: _Chain) -> dict:
     """4. The slip models and the paper's Table II."""
     out, table_path = chain.out, chain.out / "training_table.csv"
 
+    from gisslip.slip.report import Figures
+
     def run() -> dict:
         from gisslip.slip.report import parse_model, table2_report
 
-        result = table2_report(pd.read_csv(table_path), out, models=[parse_model(m) for m in chain.config.models],
+        table = pd.read_csv(table_path)
+        result = table2_report(table, out, models=[parse_model(m) for m in chain.config.models], plots=False,
                                show_progress=True)
-        return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(str(p) for p in result.files)}
+        chain.figures = Figures.start(table, result, out)  # drawn while the maps render; in place before the catalog
+        return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(result.files)}
 
     key = file_digest([table_path], step_settings(chain.config, "slip_report"), digests=chain.digests)
-    return chain.steps.run("slip_report", key, [out / "table2.json", out / "table2.md"], run)
+    return chain.steps.run("slip_report", key, [out / "table2.json", out / "table2.md", *Figures.drawn_always(out)],
+                           run)
+
+
+def _figures_drawn(chain: _Chain, wait: bool = True) -> None:
+    """Wait for the report's figures (drawn while the maps rendered): a figure's error is the chain's;
+    with ``wait`` False (a step failed) only for their workers to end."""
+    figures, chain.figures = chain.figures, None
+    if figures is not None:
+        figures.wait() if wait else figures.close()
 
 
 def _other_terrain_step(chain: _Chain) -> None:

@@ -30,6 +30,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
@@ -59,7 +60,7 @@ from gisslip.slip.model import MixtureOfExperts
 from gisslip.slip.predictive import Predictive
 from gisslip.slip.values import ArrayValue
 
-__all__ = ["ModelSpec", "parse_model", "DEFAULT_MODELS", "MODES", "Table2", "table2", "table2_report"]
+__all__ = ["ModelSpec", "parse_model", "DEFAULT_MODELS", "MODES", "Table2", "table2", "table2_report", "Figures"]
 
 Mode = Literal["no_resampling", "resampling"]
 MODES: tuple[Mode, Mode] = ("no_resampling", "resampling")
@@ -597,6 +598,70 @@ def plot_reliability(result: Table2, path: Path) -> Path | None:
     return _save(fig, path)
 
 
+class Figures:
+    """The report's three figures, drawn side by side in forked workers where there are two
+    CPUs (the same bytes as drawn here), while the caller goes on: :meth:`wait` gives their
+    paths by role (a figure with nothing to show is left out). Leaving the block waits too."""
+
+    #: The figures (role, file name): each is replaced as a whole, when it is drawn.
+    FILES = (("fig7", "fig7_slip_vs_slope.png"), ("fig8", "fig8_experts.png"),
+             ("fig_reliability", "fig_reliability.png"))
+
+    def __init__(self, made: list[tuple[str, Future]], stack: contextlib.ExitStack) -> None:
+        self._made, self._stack = made, stack
+
+    @classmethod
+    def start(cls, table: pd.DataFrame, result: Table2, out_dir: str | os.PathLike[str]) -> Figures:
+        """Begin drawing the figures of ``result`` (of the training table ``table``) into ``out_dir``.
+
+        The figures there go first: a process killed while they are drawn leaves none, never
+        an earlier fit's beside the new models.
+        """
+        out = Path(out_dir)
+        table = validate_training_table(table)
+        for _, name in cls.FILES:
+            (out / name).unlink(missing_ok=True)
+        stack = contextlib.ExitStack()
+        pool = stack.enter_context(_fit_pool(3))
+        plots: dict[str, tuple[Callable[..., Path | None], tuple]] = {
+            "fig7": (plot_fig7, (table,)), "fig8": (plot_fig8, (table,)), "fig_reliability": (plot_reliability, ())}
+        made = []
+        for role, name in cls.FILES:
+            plot, first = plots[role]
+            args = (*first, result, out / name)
+            made.append((role, pool.submit(plot, *args) if pool is not None else _done(plot(*args))))
+        return cls(made, stack)
+
+    @classmethod
+    def drawn_always(cls, out_dir: str | os.PathLike[str]) -> list[Path]:
+        """The figures every report has (``fig8`` needs a mixture)."""
+        return [Path(out_dir) / name for role, name in cls.FILES if role != "fig8"]
+
+    def wait(self) -> dict[str, Path]:
+        """The figures' paths by role, once drawn (a figure's error is raised here)."""
+        try:
+            done = {role: made.result() for role, made in self._made}
+        finally:
+            self._stack.close()
+        return {role: path for role, path in done.items() if path is not None}
+
+    def __enter__(self) -> Figures:
+        return self
+
+    def close(self) -> None:
+        """Wait for the workers to end, without the figures' results (after a failure elsewhere)."""
+        self._stack.close()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _done(value: Any) -> Future:
+    future: Future = Future()
+    future.set_result(value)
+    return future
+
+
 #: Files :func:`table2_report` writes in its folder, besides ``models/*.json``.
 REPORT_FILES = ("table2.md", "table2.json", "fig7_slip_vs_slope.png", "fig8_experts.png", "fig_reliability.png")
 
@@ -626,18 +691,8 @@ def table2_report(table: pd.DataFrame, out_dir: str | os.PathLike[str], *, model
         files[f"model:{name}:{mode}"] = path
     if plots:
         started = time.perf_counter()
-        # the three figures side by side in forked workers where there are two CPUs (the same bytes)
-        with _fit_pool(3) as pool:
-            jobs: list[tuple[str, Callable[..., Path | None], tuple]] = [
-                ("fig7", plot_fig7, (table, result, out / "fig7_slip_vs_slope.png")),
-                ("fig8", plot_fig8, (table, result, out / "fig8_experts.png")),
-                ("fig_reliability", plot_reliability, (result, out / "fig_reliability.png"))]
-            made: list[tuple[str, Any]] = [(role, pool.submit(plot, *args) if pool is not None else plot(*args))
-                                           for role, plot, args in jobs]
-            for role, done in made:
-                path = done.result() if pool is not None else done
-                if path is not None:
-                    files[role] = path
+        with Figures.start(table, result, out) as figures:
+            files.update(figures.wait())
         result.info["plot_seconds"] = round(time.perf_counter() - started, 3)
     files["table2.md"] = write_text_atomic(out / "table2.md", result.markdown())
     files["table2.json"] = write_text_atomic(out / "table2.json",
