@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +76,19 @@ def with_lengths(layer: VectorLayer):
                         total_length_m=float(total))
 
 
+@contextlib.contextmanager
+def _unsynced(pyogrio: Any) -> Iterator[None]:
+    """pyogrio's GDAL (its own library, not rasterio's) without an fsync at each of its commits
+    while it writes a table into the export's temporary, which is fsynced whole before its
+    rename (as :data:`gisslip.export.coverages.GDAL_WRITE_OPTIONS` for rasterio's GDAL)."""
+    before = pyogrio.get_gdal_config_option("OGR_SQLITE_SYNCHRONOUS")
+    pyogrio.set_gdal_config_options({"OGR_SQLITE_SYNCHRONOUS": "OFF"})
+    try:
+        yield
+    finally:
+        pyogrio.set_gdal_config_options({"OGR_SQLITE_SYNCHRONOUS": before})
+
+
 def write_table(tmp: Path, frame, name: str, *, description: str, first: bool) -> str:
     import pyogrio
 
@@ -94,7 +109,8 @@ def write_table(tmp: Path, frame, name: str, *, description: str, first: bool) -
     if spatial and frame.crs is not None:
         frame = frame.set_crs(without_epsg_search(frame.crs), allow_override=True)
     try:
-        pyogrio.write_dataframe(frame, tmp, **kwargs)
+        with _unsynced(pyogrio):
+            pyogrio.write_dataframe(frame, tmp, **kwargs)
     except (RuntimeError, ValueError) as exc:  # pyogrio's error family are RuntimeErrors; bad values ValueErrors
         raise InputError(f"cannot write as a GeoPackage table ({exc})", source=name) from None
     return "features" if spatial else "attributes"
