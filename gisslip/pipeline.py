@@ -717,7 +717,7 @@ def _report_step(chain: _Chain) -> dict:
         table = pd.read_csv(table_path)
         result = table2_report(table, out, models=[parse_model(m) for m in chain.config.models], plots=False,
                                show_progress=True)
-        chain.figures = Figures.start(table, result, out)  # drawn while the maps render; in place before the catalog
+        chain.figures = Figures.start(table, result, out, workers=1)  # drawn while the maps render, on the other CPU
         return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(result.files)}
 
     key = file_digest([table_path], step_settings(chain.config, "slip_report"), digests=chain.digests)

@@ -376,16 +376,17 @@ FIT_WORKERS = 2
 
 
 @contextlib.contextmanager
-def _fit_pool(n_tasks: int) -> Iterator[Any]:
-    """A pool of forked workers for the fits, or None (one CPU, one task, or no ``fork`` here)."""
+def _fit_pool(n_tasks: int, at_most: int = FIT_WORKERS) -> Iterator[Any]:
+    """A pool of forked workers for the fits, or None (one CPU, one task, or no ``fork`` here).
+    ``at_most`` 1: one worker, on a second CPU (the caller goes on meanwhile)."""
     import multiprocessing
 
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         cpus = os.cpu_count() or 1
-    workers = min(FIT_WORKERS, cpus, n_tasks)
-    if workers < 2 or "fork" not in multiprocessing.get_all_start_methods():
+    workers = min(at_most, cpus, n_tasks)
+    if cpus < 2 or min(FIT_WORKERS, n_tasks) < 2 or "fork" not in multiprocessing.get_all_start_methods():
         yield None
         return
     from concurrent.futures import ProcessPoolExecutor
@@ -611,8 +612,11 @@ class Figures:
         self._made, self._stack = made, stack
 
     @classmethod
-    def start(cls, table: pd.DataFrame, result: Table2, out_dir: str | os.PathLike[str]) -> Figures:
-        """Begin drawing the figures of ``result`` (of the training table ``table``) into ``out_dir``.
+    def start(cls, table: pd.DataFrame, result: Table2, out_dir: str | os.PathLike[str], *,
+              workers: int = FIT_WORKERS) -> Figures:
+        """Begin drawing the figures of ``result`` (of the training table ``table``) into ``out_dir``,
+        in up to ``workers`` processes (1: one after another in one, while this process works on
+        the other CPU: the worker imports matplotlib once, not once each).
 
         The figures there go first: a process killed while they are drawn leaves none, never
         an earlier fit's beside the new models.
@@ -622,7 +626,7 @@ class Figures:
         for _, name in cls.FILES:
             (out / name).unlink(missing_ok=True)
         stack = contextlib.ExitStack()
-        pool = stack.enter_context(_fit_pool(3))
+        pool = stack.enter_context(_fit_pool(3, workers))
         plots: dict[str, tuple[Callable[..., Path | None], tuple]] = {
             "fig7": (plot_fig7, (table,)), "fig8": (plot_fig8, (table,)), "fig_reliability": (plot_reliability, ())}
         made = []
