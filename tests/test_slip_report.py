@@ -23,7 +23,7 @@ from gisslip.slip.data import (
     validate_training_table,
     with_constraint_points,
 )
-from gisslip.slip.report import parse_model, table2, table2_report
+from gisslip.slip.report import Figures, parse_model, table2, table2_report
 
 sys.path.insert(0, str(Path(__file__).parent))  # the shared generator, whether or not tests/ is a package
 from test_slip_synthetic import THRESHOLD, make_table  # noqa: E402
@@ -200,6 +200,18 @@ def test_report_writes_markdown_models_and_figures(report, table):
     assert "| No resampling: CRPS CV |" in md and "| ECE |" in md
     for fig in ("fig7_slip_vs_slope.png", "fig8_experts.png", "fig_reliability.png"):
         assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_figures_drawn_in_one_worker_replace_the_earlier_ones_with_the_same_bytes(report, table, tmp_path):
+    result, out = report
+    for _, name in Figures.FILES:  # an earlier fit's figures
+        (tmp_path / name).write_bytes(b"earlier")
+    with Figures.start(table, result, tmp_path, workers=1) as figures:
+        paths = figures.wait()
+    assert set(paths) == {"fig7", "fig8", "fig_reliability"}
+    for _, name in Figures.FILES:
+        assert (tmp_path / name).read_bytes() == (out / name).read_bytes()  # drawn by table2_report's two workers
+    assert Figures.drawn_always(tmp_path) == [tmp_path / "fig7_slip_vs_slope.png", tmp_path / "fig_reliability.png"]
 
 
 def test_any_number_of_experts_is_a_model_name(table):
