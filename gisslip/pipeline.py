@@ -468,9 +468,9 @@ def _run_steps(chain: _Chain) -> dict[str, Any]:
     _other_terrain_step(chain)
     if chain.config.riskmaps and _has_module("gisslip.riskmap"):
         summary["riskmaps"] = _riskmaps(chain)
-    _figures_drawn(chain)  # drawn while the maps rendered; in place before the export and the catalog list them
     if chain.config.export and _has_module("gisslip.export"):
         summary["export"] = _export_step(chain)
+    _figures_drawn(chain)  # drawn while the maps rendered and the export ran (no export: joined here)
     record(chain.out, summary=summary)
     summary["update"] = _finish_update(chain)
     summary["timings_s"] = chain.steps.timings
@@ -721,8 +721,7 @@ def _report_step(chain: _Chain) -> dict:
         return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(result.files)}
 
     key = file_digest([table_path], step_settings(chain.config, "slip_report"), digests=chain.digests)
-    return chain.steps.run("slip_report", key, [out / "table2.json", out / "table2.md", *Figures.drawn_always(out)],
-                           run)
+    return chain.steps.run("slip_report", key, [out / "table2.json", out / "table2.md", *Figures.always(out)], run)
 
 
 def _figures_drawn(chain: _Chain, wait: bool = True) -> None:
@@ -774,7 +773,8 @@ def _export_step(chain: _Chain) -> dict:
     record(out, files={"geopackage": gpkg.name})
     from gisslip.export.stac import STAC_DIR, write_stac
 
-    # the run's STAC catalog, of every product (not cached: it lists what the folder holds)
+    # the run's STAC catalog, of every product (not cached: it lists what the folder holds), the figures drawn
+    _figures_drawn(chain)
     write_stac(out, digests=chain.digests, input_scene=chain.scene)
     record(out, files={"stac_catalog": f"{STAC_DIR}/catalog.json"})
     return summary

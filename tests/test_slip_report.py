@@ -211,7 +211,7 @@ def test_figures_drawn_in_one_worker_replace_the_earlier_ones_with_the_same_byte
     assert set(paths) == {"fig7", "fig8", "fig_reliability"}
     for _, name in Figures.FILES:
         assert (tmp_path / name).read_bytes() == (out / name).read_bytes()  # drawn by table2_report's two workers
-    assert Figures.drawn_always(tmp_path) == [tmp_path / "fig7_slip_vs_slope.png", tmp_path / "fig_reliability.png"]
+    assert Figures.always(tmp_path) == [tmp_path / "fig7_slip_vs_slope.png", tmp_path / "fig_reliability.png"]
 
 
 def test_any_number_of_experts_is_a_model_name(table):

@@ -637,7 +637,7 @@ class Figures:
         return cls(made, stack)
 
     @classmethod
-    def drawn_always(cls, out_dir: str | os.PathLike[str]) -> list[Path]:
+    def always(cls, out_dir: str | os.PathLike[str]) -> list[Path]:
         """The figures every report has (``fig8`` needs a mixture)."""
         return [Path(out_dir) / name for role, name in cls.FILES if role != "fig8"]
 
