@@ -7,7 +7,9 @@ run; the sols then arrive
 in the cut's tables and ``gisslip run`` updates the same run folder; a fresh run of the
 whole scene, in another folder, is the baseline, and its outputs must equal the update's
 (fits, training table, Table II, models, every map's pixels, the GeoPackage table by table but
-its metadata records, whose run index differs). Each ``gisslip run`` is a fresh
+its metadata records, whose run index differs; the GeoPackages streamed a batch of rows at a
+time, :func:`gisslip.testing.geopackage_differences`, as two 4.75 GB files at scale do not fit
+in memory side by side). Each ``gisslip run`` is a fresh
 process, as a planner's command is; the thermal lookup tables' cache is warm for all three
 (the first run fills it).
 
