@@ -77,3 +77,18 @@ def test_failed_write_leaves_the_earlier_output_intact(tmp_path):
 
 def test_usage_error_exits_2():
     assert gisslip("footprints").returncode == 2
+
+
+def test_the_process_command_line_keeps_its_objects_from_the_collector_at_exit_but_a_call_does_not(tmp_path):
+    import gc
+
+    probe = ("import atexit, gc, sys; atexit.register(lambda: print('frozen', gc.get_freeze_count() > 0)); "
+             "sys.argv = ['gisslip', 'run', sys.argv[1], '-o', sys.argv[2]]; from gisslip.cli import main; "
+             "sys.exit(main())")
+    proc = subprocess.run([sys.executable, "-c", probe, str(tmp_path / "no_scene"), str(tmp_path / "run")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1 and "error" in proc.stderr  # a failed command too
+    assert proc.stdout.strip().endswith("frozen True")
+    before = gc.get_freeze_count()
+    assert main(["run", str(tmp_path / "no_scene"), "-o", str(tmp_path / "run")]) == 1
+    assert gc.get_freeze_count() == before

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import importlib
 import os
 import pkgutil
@@ -62,7 +63,20 @@ def _show_unraisable(unraisable) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the gisslip command line and return its exit code."""
+    """Run the gisslip command line and return its exit code.
+
+    ``argv`` None (the process's own command line, which ends next): the objects left are
+    kept from the garbage collector's passes at exit, which took 0.5 s of a `gisslip run`
+    over the modules a run loads (every output is closed by then; atexit handlers still run).
+    """
+    try:
+        return _command(argv)
+    finally:
+        if argv is None:
+            gc.freeze()
+
+
+def _command(argv: Sequence[str] | None) -> int:
     from gisslip.errors import GisslipError
 
     args = build_parser().parse_args(argv)
