@@ -111,6 +111,8 @@ def geopackage_rows(path: str | os.PathLike[str], replace: dict[str, str] | None
 
 def _row_digest(row: tuple) -> int:
     """128 bits of a row's values (a blob by its bytes, anything else by its ``repr``)."""
+    if bytes not in map(type, row):  # no blob (SQLite gives bytes): the row's repr at once
+        return int.from_bytes(hashlib.blake2b(repr(row).encode(), digest_size=16).digest(), "little")
     h = hashlib.blake2b(digest_size=16)
     for v in row:
         if isinstance(v, bytes | bytearray | memoryview):
