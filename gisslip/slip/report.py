@@ -283,9 +283,10 @@ def table2(table: pd.DataFrame, *, models=DEFAULT_MODELS, estimator: MixtureOfEx
         raise InputError("expected at least one model", source="models")
     base = estimator if estimator is not None else MixtureOfExperts()
     rows = _Rows.of(table, source)
-    results = _fit_all(rows, _jobs(specs, max_experts), base, constraint_points, source)
+    scored = {(s.n_experts, None if s.n_experts == 1 else s.ti_column) for s in specs}
+    results, row_scores = _fit_all(rows, _jobs(specs, max_experts), base, constraint_points, source, scored)
     rmse, thresholds, fitted, cvpred = _table_rows(specs, results)
-    crps, calibration, reliab = _probabilistic_scores(rows, specs, results)
+    crps, calibration, reliab = _probabilistic_scores(specs, row_scores)
     selection = _model_selection(rows, results, int(max_experts)) if max_experts else None
     info = {
         "n_rows": int(rows.x.size), "n_sites": rows.n_sites,
@@ -333,6 +334,8 @@ class _Rows(NamedTuple):
 
 # (n_experts, TI column or None, mode) -> (best fit, CV RMSE, CV predictions, CV predictive)
 _Results = dict[tuple[int, str | None, str], tuple[BestFit, float, np.ndarray, Predictive]]
+# (n_experts, TI column or None, mode) of a row of the table -> (CRPS, calibration, reliability)
+_Scores = dict[tuple[int, str | None, str], tuple[dict, dict, Reliability]]
 
 
 def _jobs(specs: tuple[ModelSpec, ...], max_experts: int | None) -> list[tuple[int, str | None]]:
@@ -345,12 +348,13 @@ def _jobs(specs: tuple[ModelSpec, ...], max_experts: int | None) -> list[tuple[i
 
 
 def _fit_all(rows: _Rows, jobs: list[tuple[int, str | None]], base: MixtureOfExperts, constraint_points: bool,
-             source: object) -> _Results:
-    """Best fit and leave-one-site-out predictions of every job in both modes.
+             source: object, scored: set[tuple[int, str | None]]) -> tuple[_Results, _Scores]:
+    """Best fit and leave-one-site-out predictions of every job in both modes, and the
+    probabilistic scores of the jobs ``scored`` (the table's rows; :func:`_row_scores`).
 
     The (job, mode) fits are independent: with two or more CPUs they run in forked worker
-    processes (:func:`_fit_pool`), the heaviest (most experts) first; each is the same
-    computation as in this process, so the results are the same to the bit.
+    processes (:func:`_fit_pool`), the heaviest (most experts) first, each with its scores;
+    each is the same computation as in this process, so the results are the same to the bit.
     """
     tasks = sorted(((k, col, mode) for k, col in jobs for mode in MODES), key=lambda t: -t[0])
     if tasks and tasks[0][0] > 1:  # the mixture's compiled gate step, loaded before the workers fork
@@ -358,17 +362,18 @@ def _fit_all(rows: _Rows, jobs: list[tuple[int, str | None]], base: MixtureOfExp
 
         load()
     results: _Results = {}
+    row_scores: _Scores = {}
+    limits = default_limits(rows.y)
+    args = [(rows, task, base, constraint_points, source, limits if task[:2] in scored else None) for task in tasks]
     with bar(desc="Table II fits", total=len(tasks) * (rows.n_sites + 1), unit="fit") as pbar, \
             _fit_pool(len(tasks)) as pool:
-        if pool is None:
-            done = (_fit_one(rows, task, base, constraint_points, source) for task in tasks)
-        else:
-            done = pool.map(_fit_one, *zip(*((rows, task, base, constraint_points, source) for task in tasks),
-                                           strict=True))
-        for task, result in zip(tasks, done, strict=True):
+        done = (_fit_one(*a) for a in args) if pool is None else pool.map(_fit_one, *zip(*args, strict=True))
+        for task, (result, row) in zip(tasks, done, strict=True):
             results[task] = result
+            if row is not None:
+                row_scores[task] = row
             pbar.update(rows.n_sites + 1)
-    return {(k, col, mode): results[(k, col, mode)] for k, col in jobs for mode in MODES}
+    return {(k, col, mode): results[(k, col, mode)] for k, col in jobs for mode in MODES}, row_scores
 
 
 #: Worker processes of Table II's fits (at most; never more than the CPUs this process may use).
@@ -396,8 +401,10 @@ def _fit_pool(n_tasks: int, at_most: int = FIT_WORKERS) -> Iterator[Any]:
 
 
 def _fit_one(rows: _Rows, task: tuple[int, str | None, str], base: MixtureOfExperts, constraint_points: bool,
-             source: object) -> tuple[BestFit, float, np.ndarray, Predictive]:
-    """One job in one mode: the best fit, the CV RMSE, the CV predictions and predictive distributions."""
+             source: object, limits: tuple[float, ...] | None
+             ) -> tuple[tuple[BestFit, float, np.ndarray, Predictive], tuple[dict, dict, Reliability] | None]:
+    """One job in one mode: the best fit, the CV RMSE, the CV predictions and predictive
+    distributions; with ``limits`` (a row of the table) its scores too (:func:`_row_scores`)."""
     k, col, mode = task
     t = rows.ti(col)
     model = clone(base).set_params(n_experts=k)
@@ -410,7 +417,8 @@ def _fit_one(rows: _Rows, task: tuple[int, str | None, str], base: MixtureOfExpe
     except InputError as exc:  # name the table and column, not the fit's own argument
         raise InputError(f"{exc.reason} (fitting {k} expert(s), {mode.replace('_', ' ')})",
                          source=source, field=col if exc.source == "ti" else exc.source) from None
-    return fit, weighted_rmse(rows.y, pred, w), pred, dist
+    row = None if limits is None else _row_scores(rows, task, fit, dist, limits)
+    return (fit, weighted_rmse(rows.y, pred, w), pred, dist), row
 
 
 def _table_rows(specs: tuple[ModelSpec, ...], results: _Results) -> tuple[dict, dict, dict, dict]:
@@ -432,33 +440,39 @@ def _table_rows(specs: tuple[ModelSpec, ...], results: _Results) -> tuple[dict, 
     return rmse, thresholds, fitted, cvpred
 
 
-def _probabilistic_scores(rows: _Rows, specs: tuple[ModelSpec, ...], results: _Results) -> tuple[dict, dict, dict]:
-    """CRPS (best fit, CV), the CV's calibration and reliability diagram of every row of the table.
+def _row_scores(rows: _Rows, task: tuple[int, str | None, str], fit: BestFit, dist: Predictive,
+                limits: tuple[float, ...]) -> tuple[dict, dict, Reliability]:
+    """CRPS (best fit, CV), the CV's calibration and reliability diagram of one row of the table
+    in one mode.
 
-    Each CV row's between-site variance comes from the other sites' CV residuals; the best
-    fit gets the one of all the CV residuals (``site_var_``, saved with the model).
+    The CV's between-site variance comes from the other sites' CV residuals; the best fit
+    gets the one of all the CV residuals (``site_var_``, set here and saved with the model).
     """
-    limits = default_limits(rows.y)
+    _, col, mode = task
+    w = rows.weights[mode]
+    cv_dist = with_site_variance(dist, loso_site_variance(dist, rows.y, rows.site, w))
+    cv = scores(cv_dist, rows.y, w, limits)
+    tau2 = site_variance(dist, rows.y, w)
+    fit.model.set_site_variance(tau2)
+    sd_ti = rows.sd(None if col is None else f"{col}_sd")
+    own = predict_rows(fit.model, rows.x, rows.ti(col), rows.sd("slope_sd"), sd_ti)
+    crps = {"best_fit": scores(own, rows.y, w, limits)["crps"], "cv": cv["crps"]}
+    calibration = {**ece_summary(cv_dist, rows.y, limits, rows.site, w), "coverage_90": cv["coverage_90"],
+                   "site_sd_pct": math.sqrt(tau2), "limits_pct": cv["limits_pct"]}
+    return crps, calibration, pooled_reliability(cv_dist, rows.y, limits, w)
+
+
+def _probabilistic_scores(specs: tuple[ModelSpec, ...], row_scores: _Scores) -> tuple[dict, dict, dict]:
+    """CRPS, calibration and reliability of every row of the table (:func:`_row_scores`), by model and mode."""
     crps: dict = {}
     calibration: dict = {}
     reliab: dict = {}
     for spec in specs:
         col = None if spec.n_experts == 1 else spec.ti_column
         crps[spec.name], calibration[spec.name] = {}, {}
-        sd_ti = rows.sd(None if col is None else f"{col}_sd")
         for mode in MODES:
-            fit, _, _, dist = results[(spec.n_experts, col, mode)]
-            w = rows.weights[mode]
-            cv_dist = with_site_variance(dist, loso_site_variance(dist, rows.y, rows.site, w))
-            cv = scores(cv_dist, rows.y, w, limits)
-            tau2 = site_variance(dist, rows.y, w)
-            fit.model.set_site_variance(tau2)
-            own = predict_rows(fit.model, rows.x, rows.ti(col), rows.sd("slope_sd"), sd_ti)
-            crps[spec.name][mode] = {"best_fit": scores(own, rows.y, w, limits)["crps"], "cv": cv["crps"]}
-            calibration[spec.name][mode] = {**ece_summary(cv_dist, rows.y, limits, rows.site, w),
-                                            "coverage_90": cv["coverage_90"], "site_sd_pct": math.sqrt(tau2),
-                                            "limits_pct": cv["limits_pct"]}
-            reliab[(spec.name, mode)] = pooled_reliability(cv_dist, rows.y, limits, w)
+            crps[spec.name][mode], calibration[spec.name][mode], reliab[(spec.name, mode)] = \
+                row_scores[(spec.n_experts, col, mode)]
     return crps, calibration, reliab
 
 
