@@ -65,9 +65,10 @@ def _show_unraisable(unraisable) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the gisslip command line and return its exit code.
 
-    ``argv`` None (the process's own command line, which ends next): the objects left are
-    kept from the garbage collector's passes at exit, which took 0.5 s of a `gisslip run`
-    over the modules a run loads (every output is closed by then; atexit handlers still run).
+    ``argv`` None (the process's own command line): the objects of the modules loaded to
+    parse it, and at the end every object left, are kept from the garbage collector's passes
+    (its full passes walk every object; at exit they took 0.5 s of a `gisslip run`; every
+    output is closed by then and atexit handlers still run).
     """
     try:
         return _command(argv)
@@ -80,6 +81,8 @@ def _command(argv: Sequence[str] | None) -> int:
     from gisslip.errors import GisslipError
 
     args = build_parser().parse_args(argv)
+    if argv is None:
+        gc.freeze()
     warnings.showwarning = _show_warning
     sys.unraisablehook = _show_unraisable
     with _sigterm_unwinds():
