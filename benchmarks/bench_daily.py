@@ -7,7 +7,9 @@ run; the sols then arrive
 in the cut's tables and ``gisslip run`` updates the same run folder; a fresh run of the
 whole scene, in another folder, is the baseline, and its outputs must equal the update's
 (fits, training table, Table II, models, every map's pixels, the GeoPackage table by table but
-its metadata records, whose run index differs). Each ``gisslip run`` is a fresh
+its metadata records, whose run index differs; the GeoPackages streamed a batch of rows at a
+time, :func:`gisslip.testing.geopackage_differences`, as two 4.75 GB files at scale do not fit
+in memory side by side). Each ``gisslip run`` is a fresh
 process, as a planner's command is; the thermal lookup tables' cache is warm for all three
 (the first run fills it).
 
@@ -115,13 +117,13 @@ def compare(a: Path, b: Path) -> list[str]:
         d["info"].pop("seconds", None), d["info"].pop("plot_seconds", None)
     if t2[0] != t2[1]:
         bad.append("table2.json")
-    if (b / "gisslip_run.gpkg").exists():  # the GeoPackage, table by table (each folder's paths as one)
-        from gisslip.testing import geopackage_rows
+    if (b / "gisslip_run.gpkg").exists():  # the GeoPackage, table by table (each folder's paths as one), streamed
+        from gisslip.testing import geopackage_differences
 
-        rows = [geopackage_rows(d / "gisslip_run.gpkg", {str(d.resolve()): "RUN", str(d.parent.resolve()): "ROOT"})
-                for d in (a, b)]
-        bad += [f"gisslip_run.gpkg:{t}" for t in sorted(set(rows[0]) | set(rows[1]))
-                if rows[0].get(t) != rows[1].get(t) and t != "gpkg_metadata"]
+        paths = tuple({str(d.resolve()): "RUN", str(d.parent.resolve()): "ROOT"} for d in (a, b))
+        bad += [f"gisslip_run.gpkg:{t}" for t in geopackage_differences(a / "gisslip_run.gpkg", b / "gisslip_run.gpkg",
+                                                                         (paths[0], paths[1]),
+                                                                         ignore=("gpkg_metadata",))]
     for path in sorted(b.glob("riskmap*.tif")):
         with rasterio.open(a / path.name) as x, rasterio.open(path) as y:
             for _, win in y.block_windows(1):

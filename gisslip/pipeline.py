@@ -459,6 +459,8 @@ class _Chain:
     #: The run index as the run found it (the last update's), and the maps' changes of this one.
     before: dict[str, Any] = dataclasses.field(default_factory=dict)
     map_changes: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+    #: The report's figures while worker processes draw them (the maps render meanwhile).
+    figures: Any = None
 
     def layer(self, kind: str) -> Any:
         return self.scene.first(kind)
@@ -472,6 +474,8 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
     except _ChainDone:
         chain.digests.save()  # the steps asked for are done (a failed one saves none: its files stay as they were)
         raise
+    finally:  # a step failed (or --only ended the chain) while the figures were drawn: their workers end
+        _figures_drawn(chain, wait=False)
     chain.digests.save()
     return summary
 
@@ -484,6 +488,7 @@ def _run_steps(chain: _Chain) -> dict[str, Any]:
         summary["riskmaps"] = _riskmaps(chain)
     if chain.config.export and _has_module("gisslip.export"):
         summary["export"] = _export_step(chain)
+    _figures_drawn(chain)  # drawn while the maps rendered and the export ran (no export: joined here)
     record(chain.out, summary=summary)
     summary["update"] = _finish_update(chain)
     summary["timings_s"] = chain.steps.timings
@@ -722,15 +727,27 @@ def _report_step(chain: _Chain) -> dict:
     """4. The slip models and the paper's Table II."""
     out, table_path = chain.out, chain.out / "training_table.csv"
 
+    from gisslip.slip.report import Figures
+
     def run() -> dict:
         from gisslip.slip.report import parse_model, table2_report
 
-        result = table2_report(pd.read_csv(table_path), out, models=[parse_model(m) for m in chain.config.models],
+        table = pd.read_csv(table_path)
+        result = table2_report(table, out, models=[parse_model(m) for m in chain.config.models], plots=False,
                                show_progress=True)
-        return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(str(p) for p in result.files)}
+        chain.figures = Figures.start(table, result, out, workers=1)  # drawn while the maps render, on the other CPU
+        return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(result.files)}
 
     key = file_digest([table_path], step_settings(chain.config, "slip_report"), digests=chain.digests)
-    return chain.steps.run("slip_report", key, [out / "table2.json", out / "table2.md"], run)
+    return chain.steps.run("slip_report", key, [out / "table2.json", out / "table2.md", *Figures.always(out)], run)
+
+
+def _figures_drawn(chain: _Chain, wait: bool = True) -> None:
+    """Wait for the report's figures (drawn while the maps rendered): a figure's error is the chain's;
+    with ``wait`` False (a step failed) only for their workers to end."""
+    figures, chain.figures = chain.figures, None
+    if figures is not None:
+        figures.wait() if wait else figures.close()
 
 
 def _other_terrain_step(chain: _Chain) -> None:
@@ -763,7 +780,8 @@ def _export_step(chain: _Chain) -> dict:
     def run() -> dict:
         from gisslip.export.update import update_run_export
 
-        done = update_run_export(out, gpkg, digests=chain.digests)  # only the tables whose inputs changed, in place
+        # only the tables whose inputs changed, in place; the scene as the chain opened it (not opened again)
+        done = update_run_export(out, gpkg, digests=chain.digests, input_scene=chain.scene)
         return {"path": str(gpkg), "bytes": gpkg.stat().st_size, "mode": done.mode,
                 "replaced": len(done.replaced), "kept": len(done.kept)}
 
@@ -773,8 +791,9 @@ def _export_step(chain: _Chain) -> dict:
     record(out, files={"geopackage": gpkg.name})
     from gisslip.export.stac import STAC_DIR, write_stac
 
-    # the run's STAC catalog, of every product (not cached: it lists what the folder holds)
-    write_stac(out, digests=chain.digests)
+    # the run's STAC catalog, of every product (not cached: it lists what the folder holds), the figures drawn
+    _figures_drawn(chain)
+    write_stac(out, digests=chain.digests, input_scene=chain.scene)
     record(out, files={"stac_catalog": f"{STAC_DIR}/catalog.json"})
     return summary
 

@@ -30,6 +30,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
@@ -59,7 +60,7 @@ from gisslip.slip.model import MixtureOfExperts
 from gisslip.slip.predictive import Predictive
 from gisslip.slip.values import ArrayValue
 
-__all__ = ["ModelSpec", "parse_model", "DEFAULT_MODELS", "MODES", "Table2", "table2", "table2_report"]
+__all__ = ["ModelSpec", "parse_model", "DEFAULT_MODELS", "MODES", "Table2", "table2", "table2_report", "Figures"]
 
 Mode = Literal["no_resampling", "resampling"]
 MODES: tuple[Mode, Mode] = ("no_resampling", "resampling")
@@ -282,9 +283,10 @@ def table2(table: pd.DataFrame, *, models=DEFAULT_MODELS, estimator: MixtureOfEx
         raise InputError("expected at least one model", source="models")
     base = estimator if estimator is not None else MixtureOfExperts()
     rows = _Rows.of(table, source)
-    results = _fit_all(rows, _jobs(specs, max_experts), base, constraint_points, source)
+    scored = {(s.n_experts, None if s.n_experts == 1 else s.ti_column) for s in specs}
+    results, row_scores = _fit_all(rows, _jobs(specs, max_experts), base, constraint_points, source, scored)
     rmse, thresholds, fitted, cvpred = _table_rows(specs, results)
-    crps, calibration, reliab = _probabilistic_scores(rows, specs, results)
+    crps, calibration, reliab = _probabilistic_scores(specs, row_scores)
     selection = _model_selection(rows, results, int(max_experts)) if max_experts else None
     info = {
         "n_rows": int(rows.x.size), "n_sites": rows.n_sites,
@@ -332,6 +334,8 @@ class _Rows(NamedTuple):
 
 # (n_experts, TI column or None, mode) -> (best fit, CV RMSE, CV predictions, CV predictive)
 _Results = dict[tuple[int, str | None, str], tuple[BestFit, float, np.ndarray, Predictive]]
+# (n_experts, TI column or None, mode) of a row of the table -> (CRPS, calibration, reliability)
+_Scores = dict[tuple[int, str | None, str], tuple[dict, dict, Reliability]]
 
 
 def _jobs(specs: tuple[ModelSpec, ...], max_experts: int | None) -> list[tuple[int, str | None]]:
@@ -344,26 +348,32 @@ def _jobs(specs: tuple[ModelSpec, ...], max_experts: int | None) -> list[tuple[i
 
 
 def _fit_all(rows: _Rows, jobs: list[tuple[int, str | None]], base: MixtureOfExperts, constraint_points: bool,
-             source: object) -> _Results:
-    """Best fit and leave-one-site-out predictions of every job in both modes.
+             source: object, scored: set[tuple[int, str | None]]) -> tuple[_Results, _Scores]:
+    """Best fit and leave-one-site-out predictions of every job in both modes, and the
+    probabilistic scores of the jobs ``scored`` (the table's rows; :func:`_row_scores`).
 
     The (job, mode) fits are independent: with two or more CPUs they run in forked worker
-    processes (:func:`_fit_pool`), the heaviest (most experts) first; each is the same
-    computation as in this process, so the results are the same to the bit.
+    processes (:func:`_fit_pool`), the heaviest (most experts) first, each with its scores;
+    each is the same computation as in this process, so the results are the same to the bit.
     """
     tasks = sorted(((k, col, mode) for k, col in jobs for mode in MODES), key=lambda t: -t[0])
+    if tasks and tasks[0][0] > 1:  # the mixture's compiled gate step, loaded before the workers fork
+        from gisslip.slip.gate_kernel import load
+
+        load()
     results: _Results = {}
+    row_scores: _Scores = {}
+    limits = default_limits(rows.y)
+    args = [(rows, task, base, constraint_points, source, limits if task[:2] in scored else None) for task in tasks]
     with bar(desc="Table II fits", total=len(tasks) * (rows.n_sites + 1), unit="fit") as pbar, \
             _fit_pool(len(tasks)) as pool:
-        if pool is None:
-            done = (_fit_one(rows, task, base, constraint_points, source) for task in tasks)
-        else:
-            done = pool.map(_fit_one, *zip(*((rows, task, base, constraint_points, source) for task in tasks),
-                                           strict=True))
-        for task, result in zip(tasks, done, strict=True):
+        done = (_fit_one(*a) for a in args) if pool is None else pool.map(_fit_one, *zip(*args, strict=True))
+        for task, (result, row) in zip(tasks, done, strict=True):
             results[task] = result
+            if row is not None:
+                row_scores[task] = row
             pbar.update(rows.n_sites + 1)
-    return {(k, col, mode): results[(k, col, mode)] for k, col in jobs for mode in MODES}
+    return {(k, col, mode): results[(k, col, mode)] for k, col in jobs for mode in MODES}, row_scores
 
 
 #: Worker processes of Table II's fits (at most; never more than the CPUs this process may use).
@@ -371,16 +381,17 @@ FIT_WORKERS = 2
 
 
 @contextlib.contextmanager
-def _fit_pool(n_tasks: int) -> Iterator[Any]:
-    """A pool of forked workers for the fits, or None (one CPU, one task, or no ``fork`` here)."""
+def _fit_pool(n_tasks: int, at_most: int = FIT_WORKERS) -> Iterator[Any]:
+    """A pool of forked workers for the fits, or None (one CPU, one task, or no ``fork`` here).
+    ``at_most`` 1: one worker, on a second CPU (the caller goes on meanwhile)."""
     import multiprocessing
 
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         cpus = os.cpu_count() or 1
-    workers = min(FIT_WORKERS, cpus, n_tasks)
-    if workers < 2 or "fork" not in multiprocessing.get_all_start_methods():
+    workers = min(at_most, cpus, n_tasks)
+    if cpus < 2 or min(FIT_WORKERS, n_tasks) < 2 or "fork" not in multiprocessing.get_all_start_methods():
         yield None
         return
     from concurrent.futures import ProcessPoolExecutor
@@ -390,8 +401,10 @@ def _fit_pool(n_tasks: int) -> Iterator[Any]:
 
 
 def _fit_one(rows: _Rows, task: tuple[int, str | None, str], base: MixtureOfExperts, constraint_points: bool,
-             source: object) -> tuple[BestFit, float, np.ndarray, Predictive]:
-    """One job in one mode: the best fit, the CV RMSE, the CV predictions and predictive distributions."""
+             source: object, limits: tuple[float, ...] | None
+             ) -> tuple[tuple[BestFit, float, np.ndarray, Predictive], tuple[dict, dict, Reliability] | None]:
+    """One job in one mode: the best fit, the CV RMSE, the CV predictions and predictive
+    distributions; with ``limits`` (a row of the table) its scores too (:func:`_row_scores`)."""
     k, col, mode = task
     t = rows.ti(col)
     model = clone(base).set_params(n_experts=k)
@@ -404,7 +417,8 @@ def _fit_one(rows: _Rows, task: tuple[int, str | None, str], base: MixtureOfExpe
     except InputError as exc:  # name the table and column, not the fit's own argument
         raise InputError(f"{exc.reason} (fitting {k} expert(s), {mode.replace('_', ' ')})",
                          source=source, field=col if exc.source == "ti" else exc.source) from None
-    return fit, weighted_rmse(rows.y, pred, w), pred, dist
+    row = None if limits is None else _row_scores(rows, task, fit, dist, limits)
+    return (fit, weighted_rmse(rows.y, pred, w), pred, dist), row
 
 
 def _table_rows(specs: tuple[ModelSpec, ...], results: _Results) -> tuple[dict, dict, dict, dict]:
@@ -426,33 +440,39 @@ def _table_rows(specs: tuple[ModelSpec, ...], results: _Results) -> tuple[dict, 
     return rmse, thresholds, fitted, cvpred
 
 
-def _probabilistic_scores(rows: _Rows, specs: tuple[ModelSpec, ...], results: _Results) -> tuple[dict, dict, dict]:
-    """CRPS (best fit, CV), the CV's calibration and reliability diagram of every row of the table.
+def _row_scores(rows: _Rows, task: tuple[int, str | None, str], fit: BestFit, dist: Predictive,
+                limits: tuple[float, ...]) -> tuple[dict, dict, Reliability]:
+    """CRPS (best fit, CV), the CV's calibration and reliability diagram of one row of the table
+    in one mode.
 
-    Each CV row's between-site variance comes from the other sites' CV residuals; the best
-    fit gets the one of all the CV residuals (``site_var_``, saved with the model).
+    The CV's between-site variance comes from the other sites' CV residuals; the best fit
+    gets the one of all the CV residuals (``site_var_``, set here and saved with the model).
     """
-    limits = default_limits(rows.y)
+    _, col, mode = task
+    w = rows.weights[mode]
+    cv_dist = with_site_variance(dist, loso_site_variance(dist, rows.y, rows.site, w))
+    cv = scores(cv_dist, rows.y, w, limits)
+    tau2 = site_variance(dist, rows.y, w)
+    fit.model.set_site_variance(tau2)
+    sd_ti = rows.sd(None if col is None else f"{col}_sd")
+    own = predict_rows(fit.model, rows.x, rows.ti(col), rows.sd("slope_sd"), sd_ti)
+    crps = {"best_fit": scores(own, rows.y, w, limits)["crps"], "cv": cv["crps"]}
+    calibration = {**ece_summary(cv_dist, rows.y, limits, rows.site, w), "coverage_90": cv["coverage_90"],
+                   "site_sd_pct": math.sqrt(tau2), "limits_pct": cv["limits_pct"]}
+    return crps, calibration, pooled_reliability(cv_dist, rows.y, limits, w)
+
+
+def _probabilistic_scores(specs: tuple[ModelSpec, ...], row_scores: _Scores) -> tuple[dict, dict, dict]:
+    """CRPS, calibration and reliability of every row of the table (:func:`_row_scores`), by model and mode."""
     crps: dict = {}
     calibration: dict = {}
     reliab: dict = {}
     for spec in specs:
         col = None if spec.n_experts == 1 else spec.ti_column
         crps[spec.name], calibration[spec.name] = {}, {}
-        sd_ti = rows.sd(None if col is None else f"{col}_sd")
         for mode in MODES:
-            fit, _, _, dist = results[(spec.n_experts, col, mode)]
-            w = rows.weights[mode]
-            cv_dist = with_site_variance(dist, loso_site_variance(dist, rows.y, rows.site, w))
-            cv = scores(cv_dist, rows.y, w, limits)
-            tau2 = site_variance(dist, rows.y, w)
-            fit.model.set_site_variance(tau2)
-            own = predict_rows(fit.model, rows.x, rows.ti(col), rows.sd("slope_sd"), sd_ti)
-            crps[spec.name][mode] = {"best_fit": scores(own, rows.y, w, limits)["crps"], "cv": cv["crps"]}
-            calibration[spec.name][mode] = {**ece_summary(cv_dist, rows.y, limits, rows.site, w),
-                                            "coverage_90": cv["coverage_90"], "site_sd_pct": math.sqrt(tau2),
-                                            "limits_pct": cv["limits_pct"]}
-            reliab[(spec.name, mode)] = pooled_reliability(cv_dist, rows.y, limits, w)
+            crps[spec.name][mode], calibration[spec.name][mode], reliab[(spec.name, mode)] = \
+                row_scores[(spec.n_experts, col, mode)]
     return crps, calibration, reliab
 
 
@@ -593,6 +613,73 @@ def plot_reliability(result: Table2, path: Path) -> Path | None:
     return _save(fig, path)
 
 
+class Figures:
+    """The report's three figures, drawn side by side in forked workers where there are two
+    CPUs (the same bytes as drawn here), while the caller goes on: :meth:`wait` gives their
+    paths by role (a figure with nothing to show is left out). Leaving the block waits too."""
+
+    #: The figures (role, file name): each is replaced as a whole, when it is drawn.
+    FILES = (("fig7", "fig7_slip_vs_slope.png"), ("fig8", "fig8_experts.png"),
+             ("fig_reliability", "fig_reliability.png"))
+
+    def __init__(self, made: list[tuple[str, Future]], stack: contextlib.ExitStack) -> None:
+        self._made, self._stack = made, stack
+
+    @classmethod
+    def start(cls, table: pd.DataFrame, result: Table2, out_dir: str | os.PathLike[str], *,
+              workers: int = FIT_WORKERS) -> Figures:
+        """Begin drawing the figures of ``result`` (of the training table ``table``) into ``out_dir``,
+        in up to ``workers`` processes (1: one after another in one, while this process works on
+        the other CPU: the worker imports matplotlib once, not once each).
+
+        The figures there go first: a process killed while they are drawn leaves none, never
+        an earlier fit's beside the new models.
+        """
+        out = Path(out_dir)
+        table = validate_training_table(table)
+        for _, name in cls.FILES:
+            (out / name).unlink(missing_ok=True)
+        stack = contextlib.ExitStack()
+        pool = stack.enter_context(_fit_pool(3, workers))
+        plots: dict[str, tuple[Callable[..., Path | None], tuple]] = {
+            "fig7": (plot_fig7, (table,)), "fig8": (plot_fig8, (table,)), "fig_reliability": (plot_reliability, ())}
+        made = []
+        for role, name in cls.FILES:
+            plot, first = plots[role]
+            args = (*first, result, out / name)
+            made.append((role, pool.submit(plot, *args) if pool is not None else _done(plot(*args))))
+        return cls(made, stack)
+
+    @classmethod
+    def always(cls, out_dir: str | os.PathLike[str]) -> list[Path]:
+        """The figures every report has (``fig8`` needs a mixture)."""
+        return [Path(out_dir) / name for role, name in cls.FILES if role != "fig8"]
+
+    def wait(self) -> dict[str, Path]:
+        """The figures' paths by role, once drawn (a figure's error is raised here)."""
+        try:
+            done = {role: made.result() for role, made in self._made}
+        finally:
+            self._stack.close()
+        return {role: path for role, path in done.items() if path is not None}
+
+    def __enter__(self) -> Figures:
+        return self
+
+    def close(self) -> None:
+        """Wait for the workers to end, without the figures' results (after a failure elsewhere)."""
+        self._stack.close()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _done(value: Any) -> Future:
+    future: Future = Future()
+    future.set_result(value)
+    return future
+
+
 #: Files :func:`table2_report` writes in its folder, besides ``models/*.json``.
 REPORT_FILES = ("table2.md", "table2.json", "fig7_slip_vs_slope.png", "fig8_experts.png", "fig_reliability.png")
 
@@ -622,18 +709,8 @@ def table2_report(table: pd.DataFrame, out_dir: str | os.PathLike[str], *, model
         files[f"model:{name}:{mode}"] = path
     if plots:
         started = time.perf_counter()
-        # the three figures side by side in forked workers where there are two CPUs (the same bytes)
-        with _fit_pool(3) as pool:
-            jobs: list[tuple[str, Callable[..., Path | None], tuple]] = [
-                ("fig7", plot_fig7, (table, result, out / "fig7_slip_vs_slope.png")),
-                ("fig8", plot_fig8, (table, result, out / "fig8_experts.png")),
-                ("fig_reliability", plot_reliability, (result, out / "fig_reliability.png"))]
-            made: list[tuple[str, Any]] = [(role, pool.submit(plot, *args) if pool is not None else plot(*args))
-                                           for role, plot, args in jobs]
-            for role, done in made:
-                path = done.result() if pool is not None else done
-                if path is not None:
-                    files[role] = path
+        with Figures.start(table, result, out) as figures:
+            files.update(figures.wait())
         result.info["plot_seconds"] = round(time.perf_counter() - started, 3)
     files["table2.md"] = write_text_atomic(out / "table2.md", result.markdown())
     files["table2.json"] = write_text_atomic(out / "table2.json",
