@@ -36,6 +36,7 @@ from gisslip.memory import peak_rss_mib, reset_peak_rss
 from gisslip.overwrite import input_file, key_file, refuse_overwrite
 from gisslip.run import RUN_INDEX, read_index, record
 from gisslip.scene import MANIFEST_NAME, Scene
+from gisslip.site_conditions import site_conditions
 
 __all__ = ["ChainConfig", "run_chain", "file_digest", "other_class_models", "site_conditions", "STEPS",
            "OTHER_TERRAIN_MODEL"]
@@ -365,64 +366,6 @@ def _cpu_seconds() -> float:
 #: Files the chain writes at the top of its run folder (the risk maps and the export check their own).
 CHAIN_FILES = ("run.json", "footprints.gpkg", "gts_fits.csv", "footprints_ti.gpkg", "training_table.csv",
                "drives_matched.gpkg", "table2.json", "table2.md", "fig7_slip_vs_slope.png", "fig8_experts.png")
-
-
-def site_conditions(footprints: Any, dtm: Any, config: ChainConfig, *, source: object = "footprints") -> Any:
-    """Fill the thermal site columns a footprint's TI fit needs, from the data where the
-    observation table does not carry them.
-
-    ``lat_deg`` from each footprint's centre; ``ls_deg`` from its ``sol`` (the mission's
-    calendar, :attr:`ChainConfig.mission`); ``tau`` and ``pressure_pa`` from the settings;
-    ``elevation_m`` from the DTM under the centre (the fit turns it into a pressure).
-    """
-    from gisslip.crs import to_lonlat
-
-    out = footprints.copy()
-    centres = out.geometry.centroid
-    if "lat_deg" not in out.columns:
-        out["lat_deg"] = to_lonlat(centres.x.to_numpy(), centres.y.to_numpy(), out.crs)[1]
-    if "ls_deg" not in out.columns:
-        if config.mission != "msl" or "sol" not in out.columns:
-            raise SchemaError("expected an 'ls_deg' column (or 'sol' with chain.mission = 'msl')", source=source,
-                              field="ls_deg")
-        from gisslip.thermal.orbit import ls_from_msl_sol
-
-        out["ls_deg"] = ls_from_msl_sol(out["sol"].to_numpy(float))
-    if "tau" not in out.columns:
-        out["tau"] = _tau_at(out, config)
-    if "pressure_pa" not in out.columns and config.pressure_pa is not None:
-        out["pressure_pa"] = config.pressure_pa
-    if "elevation_m" not in out.columns and "pressure_pa" not in out.columns:
-        out["elevation_m"] = dtm.sample(np.column_stack([centres.x, centres.y]))
-    return out
-
-
-def _tau_at(footprints: Any, config: ChainConfig) -> Any:
-    """Dust opacity per footprint: from ``config.tau_table`` at its sol, else the constant."""
-    if config.tau_table is None:
-        return config.tau
-    from gisslip.limits import read_csv_capped
-    from gisslip.table_checks import check_finite, numeric_column
-
-    path = Path(config.tau_table)
-    if not path.is_file():
-        raise InputError("no such file", source=path, field="chain.tau_table")
-    table = read_csv_capped(path, "dust opacity table")
-    for column in ("sol", "tau"):
-        if column not in table.columns:
-            raise SchemaError("missing column; expected columns sol and tau", source=path, field=column)
-        table[column] = numeric_column(table, column, path)
-    check_finite(table, ["sol", "tau"], path)
-    if table.empty:
-        raise SchemaError("expected at least one row (sol, tau), found none", source=path, field="sol")
-    if (table["tau"] <= 0).any():
-        row = int(np.flatnonzero(table["tau"].to_numpy() <= 0)[0])
-        raise SchemaError(f"expected a dust opacity > 0, found {table['tau'].iloc[row]} in row {row + 1}",
-                          source=path, field="tau")
-    if "sol" not in footprints.columns:
-        raise SchemaError("expected a 'sol' column to look up chain.tau_table", source="footprints", field="sol")
-    table = table.sort_values("sol")
-    return np.interp(footprints["sol"].to_numpy(float), table["sol"].to_numpy(float), table["tau"].to_numpy(float))
 
 
 def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfig | None = None,
