@@ -1,11 +1,16 @@
-"""The package root loads lazily: thermal, slip and crs can be used alone."""
+"""The package root loads lazily: thermal, slip and crs can be used alone; a wheel carries its data files."""
 
 from __future__ import annotations
 
+import fnmatch
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+import tomllib
+
+REPO = Path(__file__).resolve().parents[1]
 
 HEAVY = ("rasterio", "geopandas", "gisslip.scene")
 
@@ -28,3 +33,19 @@ def test_the_root_still_exports_its_names_and_one_version():
         assert getattr(gisslip, name) is not None
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         gisslip.nope  # noqa: B018
+
+
+def test_every_data_file_of_a_package_is_in_its_package_data():
+    """A wheel (a non-editable install) carries a package's files other than modules only
+    through ``package-data``: the quantile table, the viewer's page."""
+    tool = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
+    dirs, data = tool["package-dir"], tool["package-data"]
+    missing = []
+    for package in tool["packages"]:
+        base = max((p for p in dirs if package == p or package.startswith(p + ".")), key=len)
+        folder = REPO / dirs[base] / Path(*package.split(".")[len(base.split(".")):])
+        for f in folder.iterdir():
+            if f.is_file() and f.suffix not in (".py", ".pyc"):
+                if not any(fnmatch.fnmatch(f.name, g) for g in data.get(package, [])):
+                    missing.append(str(f.relative_to(REPO)))
+    assert not missing, f"not in pyproject.toml's package-data: {missing}"
