@@ -19,7 +19,8 @@ _SQRT1_2 = 0.7071067811865476
 
 
 @numba.njit(inline="always", nogil=True, error_model="numpy")
-def _ndtr(a):  # pragma: no cover - compiled
+def ndtr_cell(a):  # pragma: no cover - compiled
+    """Phi(a), one cell (inlined here and by :mod:`gisslip.riskmap.uncertain`)."""
     # the branch structure of scipy.special.ndtr (cephes), so tails keep their precision
     x = a * _SQRT1_2
     z = abs(x)
@@ -30,7 +31,8 @@ def _ndtr(a):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always", nogil=True, error_model="numpy")
-def _horner(coef, m, k, nc, s):  # pragma: no cover - compiled
+def horner_cell(coef, m, k, nc, s):  # pragma: no cover - compiled
+    """Expert ``k`` of model ``m``'s polynomial (``nc`` coefficients) at slope ``s``, one cell."""
     acc = coef[m, k, nc - 1]
     for j in range(nc - 2, -1, -1):
         acc *= s
@@ -51,8 +53,8 @@ def _two_experts(coef, sigma, gate, ti_mean, ti_scale, clo, chi, mi, nc, s, t, l
     operations in the same order (so the same bits), in registers. Both exponentials rather
     than a branch on the larger: exp(0) is exactly 1, and a branch the data decides at random
     costs more than the call."""
-    mu0 = _horner(coef, mi, 0, nc, s)
-    mu1 = _horner(coef, mi, 1, nc, s)
+    mu0 = horner_cell(coef, mi, 0, nc, s)
+    mu1 = horner_cell(coef, mi, 1, nc, s)
     z = (t - ti_mean[mi]) / ti_scale[mi]
     e0 = gate[mi, 0, 0] * z + gate[mi, 0, 1]
     e1 = gate[mi, 1, 0] * z + gate[mi, 1, 1]
@@ -69,7 +71,7 @@ def _two_experts(coef, sigma, gate, ti_mean, ti_scale, clo, chi, mi, nc, s, t, l
     d1 = mu1 - mean
     out[0, r, c] = min(max(mean, clo[mi]), chi[mi])
     out[1, r, c] = math.sqrt(p0 * (s0 * s0 + d0 * d0) + p1 * (s1 * s1 + d1 * d1))
-    out[2, r, c] = p0 * _ndtr((mu0 - limit) / s0) + p1 * _ndtr((mu1 - limit) / s1)
+    out[2, r, c] = p0 * ndtr_cell((mu0 - limit) / s0) + p1 * ndtr_cell((mu1 - limit) / s1)
     out[3, r, c] = 1 if p1 > p0 else 0
 
 
@@ -102,7 +104,7 @@ def _any_experts(coef, sigma, gate, ti_mean, ti_scale, clo, chi, mi, K, nc, s, t
                  mu_buf, pi_buf):  # pragma: no cover - compiled
     """Bands 1-4 of a cell of a model of ``K`` experts (``mu_buf``, ``pi_buf``: one slot per expert)."""
     for k in range(K):
-        mu_buf[k] = _horner(coef, mi, k, nc, s)
+        mu_buf[k] = horner_cell(coef, mi, k, nc, s)
     expert = 0
     if K == 1:
         pi_buf[0] = 1.0
@@ -117,7 +119,7 @@ def _any_experts(coef, sigma, gate, ti_mean, ti_scale, clo, chi, mi, K, nc, s, t
         sg = sigma[mi, k]
         d = mu_buf[k] - mean
         var += pi_buf[k] * (sg * sg + d * d)
-        p = p + pi_buf[k] * _ndtr((mu_buf[k] - limit) / sg)
+        p = p + pi_buf[k] * ndtr_cell((mu_buf[k] - limit) / sg)
     out[0, r, c] = min(max(mean, clo[mi]), chi[mi])
     out[1, r, c] = math.sqrt(var)
     out[2, r, c] = p
@@ -186,7 +188,7 @@ def risk_from_slope(slope, ti, cls, has_ti, has_cls, lut, P, limit, strict, out)
 
 
 @numba.njit(inline="always", nogil=True)
-def _slope_row(gx, gy, sin_h, cos_h, worst, tilt, x):  # pragma: no cover - compiled
+def slope_row(gx, gy, sin_h, cos_h, worst, tilt, x):  # pragma: no cover - compiled
     """Signed slope (degrees) of one row along a heading, as :func:`gisslip.slope.slope_along`
     and :func:`~gisslip.slope.worst_heading` compute it."""
     for c in range(x.shape[0]):
@@ -232,7 +234,7 @@ def risk_from_dtm(z, h, res_x, res_y, heading_deg, worst, tilt, ti, cls, has_ti,
             th = math.radians(heading_deg[k])
             sin_h = 0.0 if worst[k] else math.sin(th)
             cos_h = 1.0 if worst[k] else math.cos(th)
-            _slope_row(gx, gy, sin_h, cos_h, worst[k], tilt, x)
+            slope_row(gx, gy, sin_h, cos_h, worst[k], tilt, x)
             if n_bands > 5:
                 for c in range(cols):
                     out[k, 5, r, c] = x[c]
@@ -242,13 +244,6 @@ def risk_from_dtm(z, h, res_x, res_y, heading_deg, worst, tilt, ti, cls, has_ti,
                     else:
                         out[k, 6, r, c] = heading_deg[k] % 360.0
             _risk_row(x, ti_row, cls_row, has_ti, has_cls, lut, P, limit, strict, out[k], r, mu_buf, pi_buf)
-
-
-# the cell functions gisslip.riskmap.uncertain inlines too (one place for the closed form's
-# Phi, Horner and slope along a heading)
-ndtr_cell = _ndtr
-horner_cell = _horner
-slope_row = _slope_row
 
 
 @numba.njit(cache=True, nogil=True)
