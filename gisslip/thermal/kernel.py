@@ -73,17 +73,22 @@ def _surface_newton(rhs, kk, E, x):
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
-def _start_state(q_sol, q_atm, E, eps, bt, tf, frost_on, cold_start):
-    """Start temperatures (surface and column, atmosphere): the radiative equilibrium of the
-    sol-mean fluxes, or the frost point (``cold_start``, or no sunlight all sol)."""
+def _sol_means(q_sol, q_atm):
+    """Sol means of the surface's absorbed sunlight and the atmosphere's solar heating."""
     n_step = q_sol.shape[0]
     qs_mean = 0.0
     qa_mean = 0.0
     for n in range(n_step):
         qs_mean += q_sol[n]
         qa_mean += q_atm[n]
-    qs_mean /= n_step
-    qa_mean /= n_step
+    return qs_mean / n_step, qa_mean / n_step
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _start_state(q_sol, q_atm, E, eps, bt, tf, frost_on, cold_start):
+    """Start temperatures (surface and column, atmosphere): the radiative equilibrium of the
+    sol-mean fluxes, or the frost point (``cold_start``, or no sunlight all sol)."""
+    qs_mean, qa_mean = _sol_means(q_sol, q_atm)
     t4 = (qs_mean + E * qa_mean / (2.0 * _SIGMA)) / (E * (1.0 - 0.5 * bt * eps))
     t0 = t4 ** 0.25
     # No sunlight all sol (polar night) has a 0 K equilibrium: start at the frost point
@@ -104,14 +109,7 @@ def _krc_start(q_sol, q_atm, eps, bt, tf, frost_on):
     """KRC's first-season start (tlats8.f 623-647, 689): TEQUIL from the sol-mean absorbed
     sunlight and the atmosphere's solar heating, with no sky fraction, at least the frost
     point; Ta the atmosphere's radiative equilibrium (not raised with TEQUIL)."""
-    n_step = q_sol.shape[0]
-    avei = 0.0
-    aveh = 0.0
-    for n in range(n_step):
-        avei += q_sol[n]
-        aveh += q_atm[n]
-    avei /= n_step
-    aveh /= n_step
+    avei, aveh = _sol_means(q_sol, q_atm)
     if bt > 1e-9:
         taeq4 = (aveh / bt + avei) / (_SIGMA * (2.0 - eps * bt))
     else:
