@@ -14,10 +14,23 @@ import numpy as np
 from gisslip.crs import local_equirectangular, same_crs
 
 __all__ = ["assert_raster_equal", "plane_dtm", "SCENE_CRS", "geopackage_rows", "geopackage_digests",
-           "geopackage_differences", "GEOPACKAGE_VOLATILE"]
+           "geopackage_differences", "GEOPACKAGE_VOLATILE", "two_expert_model"]
 
 #: A local Mars equirectangular CRS near Gale crater, for tests.
 SCENE_CRS = local_equirectangular(137.4, -4.7)
+
+
+def two_expert_model(n: int = 300, seed: int = 0) -> Any:
+    """A two-expert, degree-3 :class:`~gisslip.slip.MixtureOfExperts` fitted on ``n`` synthetic
+    drives: TI 20-150, slopes -6 to 16 degrees, loose sand (TI < 70) slipping 10 + 4 slope %,
+    compact sand 2 + slope %, 3 % noise."""
+    from gisslip.slip import MixtureOfExperts
+
+    rng = np.random.default_rng(seed)
+    ti = rng.uniform(20, 150, n)
+    slope = rng.uniform(-6, 16, n)
+    slip = np.where(ti < 70, 10 + 4 * slope, 2 + 1 * slope) + rng.normal(0, 3, n)
+    return MixtureOfExperts(n_experts=2, degree=3).fit(slope, np.clip(slip, -100, 100), ti)
 
 
 def assert_raster_equal(

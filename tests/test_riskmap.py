@@ -13,7 +13,7 @@ from gisslip import riskmap
 from gisslip.errors import CRSError, InputError
 from gisslip.raster_io import write_raster
 from gisslip.slip import MixtureOfExperts
-from gisslip.testing import SCENE_CRS, assert_raster_equal, plane_dtm
+from gisslip.testing import SCENE_CRS, assert_raster_equal, plane_dtm, two_expert_model
 
 DZDX, DZDY = 0.05, 0.10  # m/m: the plane rises east and (twice as fast) north
 SIZE = 600  # cells of 1 m
@@ -27,11 +27,7 @@ def _ti_field(x):
 
 @pytest.fixture(scope="module")
 def model() -> MixtureOfExperts:
-    rng = np.random.default_rng(0)
-    ti = rng.uniform(20, 150, 300)
-    slope = rng.uniform(-6, 16, 300)
-    slip = np.where(ti < 70, 10 + 4 * slope, 2 + 1 * slope) + rng.normal(0, 3, 300)
-    return MixtureOfExperts(n_experts=2, degree=3).fit(slope, np.clip(slip, -100, 100), ti)
+    return two_expert_model()
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,7 @@ from gisslip.slip import MixtureOfExperts
 from gisslip.slip.closed_form import ClosedForm
 from gisslip.slip.predictive import Predictive, predictive
 from gisslip.slope import plane_gradient, slope_along
-from gisslip.testing import SCENE_CRS, plane_dtm
+from gisslip.testing import SCENE_CRS, plane_dtm, two_expert_model
 
 LIMIT = 30.0
 
@@ -28,11 +28,7 @@ LIMIT = 30.0
 @pytest.fixture(scope="module")
 def two() -> MixtureOfExperts:
     """A two-expert fit with its Laplace covariance (the default)."""
-    rng = np.random.default_rng(0)
-    ti = rng.uniform(20, 150, 300)
-    slope = rng.uniform(-6, 16, 300)
-    slip = np.where(ti < 70, 10 + 4 * slope, 2 + 1 * slope) + rng.normal(0, 3, 300)
-    return MixtureOfExperts(n_experts=2, degree=3).fit(slope, np.clip(slip, -100, 100), ti)
+    return two_expert_model()
 
 
 @pytest.fixture(scope="module")

@@ -24,7 +24,7 @@ from gisslip.errors import InputError
 from gisslip.overwrite import OverwriteError
 from gisslip.raster_io import write_raster
 from gisslip.slip import MixtureOfExperts
-from gisslip.testing import SCENE_CRS, plane_dtm
+from gisslip.testing import SCENE_CRS, plane_dtm, two_expert_model
 
 SAMPLE = REPO / "sample_data"
 
@@ -56,11 +56,7 @@ def _assert_refused(proc, out, inp, digests):
 # Inputs of a risk map
 # ----------------------------------------------------------------------------------------
 def _model() -> MixtureOfExperts:
-    rng = np.random.default_rng(0)
-    ti = rng.uniform(20, 150, 200)
-    slope = rng.uniform(-6, 16, 200)
-    slip = np.where(ti < 70, 10 + 4 * slope, 2 + 1 * slope) + rng.normal(0, 3, 200)
-    return MixtureOfExperts(n_experts=2, degree=3).fit(slope, np.clip(slip, -100, 100), ti)
+    return two_expert_model(200)
 
 
 def _ti_raster(path: Path, size_m: float) -> Path:

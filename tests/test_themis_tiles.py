@@ -33,7 +33,7 @@ from gisslip.layer import get_plugin
 from gisslip.raster_io import write_raster
 from gisslip.scene import Scene
 from gisslip.slip import MixtureOfExperts
-from gisslip.testing import SCENE_CRS, plane_dtm
+from gisslip.testing import SCENE_CRS, plane_dtm, two_expert_model
 from gisslip.windows import window_for_bounds
 
 DATA = Path(__file__).parent / "data" / "pds" / "isis"
@@ -100,10 +100,7 @@ def corrupt_away_from(tile: Path, keep: Window) -> int:
 
 @pytest.fixture(scope="module")
 def model() -> MixtureOfExperts:
-    rng = np.random.default_rng(0)
-    ti, slope = rng.uniform(20, 150, 300), rng.uniform(-6, 16, 300)
-    slip = np.where(ti < 70, 10 + 4 * slope, 2 + 1 * slope) + rng.normal(0, 3, 300)
-    return MixtureOfExperts(n_experts=2, degree=3).fit(slope, np.clip(slip, -100, 100), ti)
+    return two_expert_model()
 
 
 @pytest.fixture()
