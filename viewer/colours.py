@@ -19,6 +19,7 @@ from gisslip.layer import Style
 
 from .glb import srgb8_to_linear16
 from .terrain import hillshade
+from .vertex_kernels import ramp_lookup_vertices
 
 __all__ = ["relief_shade", "shaded_colours", "TerrainPalette", "is_ramp", "SHADES"]
 
@@ -106,14 +107,7 @@ def _ramp_lookup(values: np.ndarray, lo: float, hi: float, n: int, shade: np.nda
     """``table[bin(values) * SHADES + shade]`` as (N, 4) uint16, the bin as matplotlib's (``t * n``
     floored, ``t = 1`` in the last bin), the no-data row for non-finite values."""
     span = hi - lo if hi > lo else 1.0
-    t = np.subtract(values, lo)
-    t /= span
-    np.clip(t, 0.0, 1.0, out=t)
-    t *= n
-    bad = ~np.isfinite(values)
-    t[bad] = n  # the no-data row
-    index = t.astype(np.intp)
-    np.minimum(index, n - 1, out=index, where=~bad)
-    index *= SHADES
-    index += shade if shade is not None else SHADES - 1
-    return table.take(index).view(np.uint16).reshape(-1, 4)
+    out = np.empty(values.size, np.uint64)
+    shades = np.empty(0, np.uint32) if shade is None else np.ascontiguousarray(shade, np.uint32)
+    ramp_lookup_vertices(values, lo, span, n, shades, SHADES, table, out)  # no GIL: tiles colour in parallel
+    return out.view(np.uint16).reshape(-1, 4)

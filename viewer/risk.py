@@ -1,7 +1,8 @@
 """Live model outputs on the terrain vertices, from the fitted model's closed form.
 
 For a heading, the per-vertex expert means ``mu_k`` and the gate probabilities ``pi_k`` (they
-depend on TI only) are computed once; a new slip limit ``L`` is then one vectorised pass,
+depend on TI only) are computed once; a new slip limit ``L`` is then one compiled pass
+(:mod:`~gisslip.viewer.vertex_kernels`),
 ``P(slip > L) = sum_k pi_k Phi((mu_k - L) / sigma_k)``, the formula of
 :mod:`gisslip.slip.closed_form`, evaluated with its own helpers.
 """
@@ -11,11 +12,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.special import ndtr
 
 from gisslip.slip.closed_form import evaluate, expert_means, gate_probabilities
 
 from .terrain import directional_slope_deg
+from .vertex_kernels import p_exceed_vertices
 
 __all__ = ["LiveRisk"]
 
@@ -42,16 +43,17 @@ class LiveRisk:
             if ti is None:
                 raise ValueError("a model with several experts needs TI at the vertices")
             self.ti: np.ndarray | None = np.asarray(ti, float).ravel()
-            self.pis = gate_probabilities(self.cf, self.ti, (n,))
+            pis = gate_probabilities(self.cf, self.ti, (n,))
         else:
             self.ti = None
-            self.pis = gate_probabilities(self.cf, None, (n,))
+            pis = gate_probabilities(self.cf, None, (n,))
+        self.pis = np.stack(pis)  # (experts, vertices), as the compiled pass reads them
         self.heading_deg: float | None = None
         self._set = False
         # per heading (set by set_heading): slope along it, expert means, mu/sigma, mean, std, validity
         self.slope_deg = np.zeros(n)
         self.mus: list[np.ndarray] = []
-        self._scaled: list[np.ndarray] = []
+        self._scaled = np.zeros((self.cf.n_experts, n))
         self.mean = self.std = np.zeros(n)
         self._valid = np.zeros(n, bool)
         self.set_heading(None)
@@ -63,8 +65,8 @@ class LiveRisk:
         self.heading_deg = heading_deg
         self.slope_deg = directional_slope_deg(self.gx, self.gy, heading_deg)
         self.mus = expert_means(self.cf, self.slope_deg)
-        # mu_k / sigma_k, so a limit costs one subtraction and one ndtr per expert
-        self._scaled = [mu / sg for mu, sg in zip(self.mus, self.cf.sigmas, strict=True)]
+        # mu_k / sigma_k, so a limit costs one subtraction and one Phi per expert
+        self._scaled = np.stack([mu / sg for mu, sg in zip(self.mus, self.cf.sigmas, strict=True)])
         pred = evaluate(self.cf, self.slope_deg, self.ti)
         valid = np.isfinite(self.slope_deg) & (np.isfinite(self.ti) if self.ti is not None else True)
         self.mean = np.where(valid, pred.mean, np.nan)
@@ -75,12 +77,7 @@ class LiveRisk:
     def p_exceed(self, limit_pct: float) -> np.ndarray:
         """P(slip > ``limit_pct``) at every vertex (NaN where TI or slope is missing)."""
         lim = float(limit_pct)
-        p = np.zeros(self.gx.size)
-        tmp = np.empty(self.gx.size)
-        for pi, a, sg in zip(self.pis, self._scaled, self.cf.sigmas, strict=True):
-            np.subtract(a, lim / sg, out=tmp)
-            ndtr(tmp, out=tmp)
-            tmp *= pi
-            p += tmp
-        p[~self._valid] = np.nan
+        offsets = np.array([lim / sg for sg in self.cf.sigmas], float)
+        p = np.empty(self.gx.size)
+        p_exceed_vertices(self.pis, self._scaled, offsets, self._valid, p)  # no GIL: tiles colour in parallel
         return p
