@@ -140,6 +140,20 @@ def test_pexceed_matches_the_model_closed_form(viewer, model):
     np.testing.assert_allclose(live.p_exceed(25.0)[i], expected, rtol=1e-10, atol=1e-12)
 
 
+def test_pexceed_is_nan_exactly_where_ti_or_slope_is_missing(viewer, model):
+    from gisslip.viewer.risk import LiveRisk
+
+    ti, gx = viewer.live.ti.copy(), viewer.live.gx.copy()
+    ti[::7] = np.nan  # no TI there
+    gx[3::11] = np.nan  # no slope there
+    live = LiveRisk(model, (gx, viewer.live.gy), ti)
+    missing = ~(np.isfinite(ti) & np.isfinite(gx))
+    p = live.p_exceed(25.0)
+    np.testing.assert_array_equal(np.isnan(p), missing)
+    i = np.flatnonzero(~missing)[::997]
+    np.testing.assert_allclose(p[i], model.prob_exceeds(25.0, live.slope_deg[i], ti[i]), rtol=1e-10, atol=1e-12)
+
+
 def test_heading_changes_the_live_slope(viewer):
     viewer.gui.drape.value = LIVE_SLIP
     viewer.gui.worst_heading.value = False
