@@ -105,13 +105,17 @@ def _start_state(q_sol, q_atm, E, eps, bt, tf, frost_on, cold_start):
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
-def _krc_start(q_sol, q_atm, eps, bt, tf, frost_on):
+def _krc_start(q_sol, q_atm, eps, bt, tf, frost_on, qs_krc):
     """KRC's first-season start (tlats8.f 623-647, 689): TEQUIL from the sol-mean absorbed
     sunlight and the atmosphere's solar heating, with no sky fraction, at least the frost
-    point; Ta the atmosphere's radiative equilibrium (not raised with TEQUIL)."""
+    point; Ta the atmosphere's radiative equilibrium (not raised with TEQUIL). The
+    atmosphere's solar term is the sol-mean heating over beta, or ``qs_krc`` where that is
+    >= 0: KRC's small-opacity limit TAUD S / pi, which its test ``TAUD.LT .01D0`` (fixed
+    form: TAUD .LT. 01D0, i.e. 1.0) takes for every TAUD below 1 (tlats8.f 638-642)."""
     avei, aveh = _sol_means(q_sol, q_atm)
     if bt > 1e-9:
-        taeq4 = (aveh / bt + avei) / (_SIGMA * (2.0 - eps * bt))
+        qs = qs_krc if qs_krc >= 0.0 else aveh / bt
+        taeq4 = (qs + avei) / (_SIGMA * (2.0 - eps * bt))
     else:
         taeq4 = 0.0
     tseq4 = bt * taeq4 + avei / (_SIGMA * eps)
@@ -151,8 +155,8 @@ def _store_state(out, ic, k, T, ts, ta, mass):
 def march(  # long: each case's whole spin-up is one compiled loop nest, its per-step state kept in locals
         surf_k, emis_sky, emis, beta, atm_cap, q_geo_nd, q_sol, q_atm, h, d, xc, f_elim, inv_den, c_theta,
         c_expl, dt, period, tol, max_sols, albedo, t_frost, t_sat, frost_on, frost_albedo, frost_emis,
-        frost_scale, latent, season_albedo, q_inc_f, q_atm_f, krc_n2, mode, state, ts_out, ta_out, dir_out, net_out,
-        nsol_out, conv_out, frost_out, mid_out):
+        frost_scale, latent, season_albedo, q_inc_f, q_atm_f, krc_n2, krc_qs, mode, state, ts_out, ta_out, dir_out,
+        net_out, nsol_out, conv_out, frost_out, mid_out):
     n_case = surf_k.shape[0]
     n_step = q_sol.shape[1]
     n_lay = h.shape[0]
@@ -179,7 +183,7 @@ def march(  # long: each case's whole spin-up is one compiled loop nest, its per
         season = mode == MODE_SEASON or krc_first  # KRC's season test, midnights stored
         plain = season  # no periodic mean reset or energy step (KRC's first-season reset below)
         if krc_first:
-            t0, ta = _krc_start(q_sol[ic], q_atm[ic], eps, bt, tf, frost_on)
+            t0, ta = _krc_start(q_sol[ic], q_atm[ic], eps, bt, tf, frost_on, krc_qs[ic])
         else:
             t0, ta = _start_state(q_sol[ic], q_atm[ic], E, eps, bt, tf, frost_on, cold_start)
         c_lower = np.empty(n_lay)  # c_theta / d_{i+1}: the coupling to the layer below
@@ -333,12 +337,16 @@ def march(  # long: each case's whole spin-up is one compiled loop nest, its per
                 ta = t_sat[ic]
             n_done = sol + 1
             if season:
-                _store_state(mid_out, ic, n_done, T, ts, ta, mass)
-                dtm = (ts - ts_mid) ** 2
+                # KRC's midnight surface is the frost point under frost, also when the sol's
+                # snow has just fallen on bare ground (tday8.f 879-882, TSUR = TFNOW, then
+                # TTJ(1) = TSUR, 886): its season test and stored midnights take that value.
+                ts_m = tf if frost_on and mass > 0.0 else ts
+                _store_state(mid_out, ic, n_done, T, ts_m, ta, mass)
+                dtm = (ts_m - ts_mid) ** 2
                 for i in range(n_lay):
                     dtm += (T[i] - T_mid[i]) ** 2
                     T_mid[i] = T[i]
-                ts_mid = ts
+                ts_mid = ts_m
                 dtm = np.sqrt(dtm / (n_lay + 1))
                 krc_done = last_day and (dtm <= dtm_prev or dtm <= KRC_DTMAX_K or n_done >= max_sols - 1)
                 last_day = (((abs(1.0 - dtm / max(dtm_prev, 1e-6)) <= KRC_DDT or dtm <= KRC_DTMAX_K)

@@ -554,13 +554,15 @@ def _bottom_heat_flow(cases: _Cases, cfg: ThermalConfig, sky: NDArray,
 
 def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mode: int | None = None,
                  state: NDArray | None = None, mid: NDArray | None = None,
-                 bottom: tuple[NDArray, NDArray] | None = None, krc_n2: int = 0) -> dict[str, NDArray]:
+                 bottom: tuple[NDArray, NDArray] | None = None, krc_n2: int = 0,
+                 krc_qs: NDArray | None = None) -> dict[str, NDArray]:
     """Run the compiled kernel on every case; the final sol's arrays (flat, one row per case).
 
     ``mode`` is a :mod:`gisslip.thermal.kernel` spin-up mode (default: the config's start);
     ``state`` (n_cases, n_layers + 3: layers, Ts, Ta, frost) is the start for the continuing
     modes and holds the end state afterwards (``out["state"]``); ``mid`` receives the
-    midnight states of :data:`~gisslip.thermal.kernel.MODE_SEASON`.
+    midnight states of :data:`~gisslip.thermal.kernel.MODE_SEASON`; ``krc_qs`` (W m^-2, < 0:
+    none) the atmosphere's solar term of KRC's first-season start (:func:`_krc_first_qs`).
     """
     atm, fr = cfg.atmosphere, cfg.frost
     n_step = int(cfg.steps_per_sol)
@@ -600,7 +602,7 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mod
           cases.albedo if fr.albedo is None else np.full(n, float(fr.albedo)),
           eps if fr.emissivity is None else np.full(n, float(fr.emissivity)),
           float(fr.albedo_scale_kg_m2), float(fr.latent_heat_j_kg), season_albedo, q_inc_f, q_atm_f,
-          int(krc_n2), int(mode), state,
+          int(krc_n2), np.full(n, -1.0) if krc_qs is None else krc_qs, int(mode), state,
           out["ts"], out["ta"], out["down_ir"], out["net"], out["n_sols"], out["converged"], out["frost"],
           mid)
     out["t_frost"] = t_frost
@@ -661,7 +663,9 @@ def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str
                  pressure=cases.pressure[idx], slope=cases.slope[idx], azimuth=cases.azimuth[idx],
                  sun_dist=None if cases.sun_dist is None else cases.sun_dist[idx],
                  subsolar_lat=None if cases.subsolar_lat is None else cases.subsolar_lat[idx])
-    _, again = _krc_spinup(sub, cfg, n_step)
+    # KRC's scale height follows the previous season's Ta; the final one's (season 79's) is
+    # about the output sol's, which the periodic solve has already given
+    _, again = _krc_spinup(sub, cfg, n_step, ta_ref=out["ta"][idx].mean(axis=1))
     for key in ("ts", "ta", "down_ir", "frost", "net", "n_sols", "converged"):
         out[key][idx] = again[key]
     return out
@@ -677,6 +681,8 @@ KRC_SEASON_SOLS = 3
 KRC_COARSE = 4
 #: Seasonal mode's KRC loop copies the ground heat KRC's explicit frost steps lose (docs/thermal.md).
 KRC_FROST_STEP_LOSSES = True
+#: KRC's Ta for the first season's scale height (the decks' TATM, tlats8.f 371).
+KRC_FIRST_TATM_K = 200.0
 #: Seasonal mode takes KRC's diurnal season loop where the sol-mean seasons come this close
 #: to the frost point (K) in the last Mars year.
 FROST_SEASON_MARGIN_K = 20.0
@@ -722,7 +728,55 @@ def krc_season_pressure(ls_deg: ArrayLike, pressure_pa: ArrayLike) -> NDArray:
     return np.asarray(pressure_pa, dtype=float)[..., None] * factor / _atm.viking_pressure_factor(ls)
 
 
-def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[str, NDArray], dict[str, NDArray]]:
+def _krc_first_qs(cases: _Cases, cfg: ThermalConfig) -> NDArray:
+    """The atmosphere's solar term of KRC's first-season TEQUIL and Ta, W m^-2 (-1: the
+    sol-mean solar heating over beta, the kernel's default). KRC's small-opacity limit
+    ``QS = TAUD SOLR / pi`` is meant for TAUD < 0.01, but its test ``TAUD.LT .01D0`` reads,
+    in fixed form where blanks do not count, as ``TAUD .LT. 01D0`` (1.0): every case with
+    TAUD < 1 starts from it (tlats8.f 638-642; KRC's own TEQUIL, printed from the code that
+    ran, matches it to 0.01 K). SOLR is the first season's 1368 W m^-2 / r^2."""
+    dist = _orbit.sun_distance_au(cases.ls) if cases.sun_dist is None else cases.sun_dist
+    solar = cfg.atmosphere.solar_constant_wm2 / dist**2
+    return np.ascontiguousarray(np.where(cases.tau < 1.0, cases.tau * solar / np.pi, -1.0))
+
+
+def krc_scale_height_factor(ls_deg: NDArray, pressure_pa: NDArray, ta_ref: NDArray, ta_prev: NDArray,
+                            atm: AtmosphereConfig) -> NDArray:
+    """Factor on a season's pressure (:func:`krc_season_pressure`) for KRC's scale height of
+    that season: KRC's local pressure is ``PZREF exp(-z / H)`` with H from the previous
+    season's mean Ta (``TATMAVE``; the deck's TATM, 200 K, before the first season:
+    tlats8.f 371-381), so away from datum it moves with the atmosphere's temperature. The
+    elevation is that of ``pressure_pa`` at the target date with the scale height of Ta
+    ``ta_ref`` (season 79's, about the output sol's); H is proportional to Ta.
+
+    >>> # +60 deg, -4 km, Ls 270 (1065.5 Pa, season 79's Ta 142.8 K): KRC's first season 898.8 Pa
+    >>> f = krc_scale_height_factor(np.array([270.0]), np.array([1065.54]), np.array([142.81]),
+    ...                             np.array([200.0]), AtmosphereConfig())
+    >>> round(float(krc_season_pressure(270.0, 1065.54)[0] * f[0]), 1)
+    898.8
+    """
+    # ln(p / PZREF) = -z / H_ref at the target date
+    a = np.log(pressure_pa / (atm.reference_pressure_pa * _atm.viking_pressure_factor(ls_deg)))
+    return np.exp(a * (ta_ref / ta_prev - 1.0))
+
+
+def _season_end_state(mid: NDArray, done: NDArray, sols: float, pressure: NDArray, cfg: ThermalConfig) -> NDArray:
+    """The state KRC predicts for a season's end (layers, Ts, Ta, frost) from its last three
+    midnights ``mid`` after ``done`` of its ``sols`` sols: EPRED8, the layers and Ts no colder
+    than the frost point, Ta no colder than 20 K under saturation, frost in [0, 9999]."""
+    n_lay = mid.shape[2] - 3
+    last3 = np.take_along_axis(mid, (done[:, None] + np.arange(-2, 1))[:, :, None], axis=1)
+    state = krc_extrapolate(last3, (sols - done)[:, None])
+    if cfg.frost.enabled:
+        tf = cfg.frost.point_k(pressure)[:, None]
+        state[:, :n_lay + 1] = np.maximum(state[:, :n_lay + 1], tf)
+        state[:, n_lay + 1] = np.maximum(state[:, n_lay + 1], atmosphere_saturation_k(pressure) - 20.0)
+    state[:, n_lay + 2] = np.clip(state[:, n_lay + 2], 0.0, 9999.0)
+    return state
+
+
+def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
+                ta_ref: NDArray | None = None) -> tuple[dict[str, NDArray], dict[str, NDArray]]:
     """KRC's season loop (``FrostConfig(start="krc")``, KRC tseas8.f/tlats8.f).
 
     The date, and with it the Viking-Lander pressure (the atmosphere's mass, opacity and
@@ -737,7 +791,9 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[st
     seasons before the last at 1/KRC_COARSE of the steps, implicit. After each season every
     layer, Ts, Ta and the frost are extrapolated to the season's end from the last three
     midnights (KRC's EPRED8; layers no colder than the frost point, Ta no colder than 20 K
-    under saturation), and the last season's last sol is the output, as KRC's. Returns the
+    under saturation), and the last season's last sol is the output, as KRC's. With
+    ``ta_ref`` (seasonal mode) every season before the last has KRC's scale height of the
+    previous season's Ta (:func:`krc_scale_height_factor`), the first 200 K. Returns the
     sunlight and kernel output."""
     sols = KRC_SEASON_DAYS * 86400.0 / float(cfg.period_s)
     pressure = krc_season_pressure(cases.ls, cases.pressure)
@@ -753,7 +809,10 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[st
         coarse = dataclasses.replace(run, steps_per_sol=max(n_step // KRC_COARSE, 24), scheme="implicit")
 
     def season(j: int) -> tuple[_Cases, dict[str, NDArray], ThermalConfig]:
-        c = dataclasses.replace(cases, pressure=np.ascontiguousarray(pressure[:, j]))
+        p = pressure[:, j]
+        if ta_ref is not None and j < KRC_SEASONS - 1:
+            p = p * krc_scale_height_factor(cases.ls, cases.pressure, ta_ref, ta_prev, cfg.atmosphere)
+        c = dataclasses.replace(cases, pressure=np.ascontiguousarray(p))
         cj = run if j == KRC_SEASONS - 1 else coarse
         if moving and j < KRC_SEASONS - 1:
             c = dataclasses.replace(c, ls=np.ascontiguousarray(season_ls[:, j]), sun_dist=None, subsolar_lat=None)
@@ -770,6 +829,7 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[st
     # test, 3 to 15 sols (the forcing jumps with every season's date), the first season as
     # KRC's own (MODE_KRC_FIRST), extrapolated like the others.
     n_max = n3 if moving else KRC_SEASON_SOLS
+    ta_prev = np.full(cases.ti.size, KRC_FIRST_TATM_K)
     for j in range(KRC_SEASONS):
         c, sun, cj = season(j)
         if j == 0 and not moving:
@@ -778,15 +838,10 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int) -> tuple[dict[st
             continue
         mid = np.zeros((cases.ti.size, n_max + 1, state.shape[1]))
         mode = MODE_KRC_FIRST if j == 0 else MODE_SEASON
-        out = _march_cases(c, dataclasses.replace(cj, max_sols=n_max), sun, mode, state, mid, krc_n2=n2)
-        done = out["n_sols"]
-        last3 = np.take_along_axis(mid, (done[:, None] + np.arange(-2, 1))[:, :, None], axis=1)
-        state = krc_extrapolate(last3, (sols - done)[:, None])
-        if cfg.frost.enabled:
-            tf = cfg.frost.point_k(c.pressure)[:, None]
-            state[:, :n_lay + 1] = np.maximum(state[:, :n_lay + 1], tf)
-            state[:, n_lay + 1] = np.maximum(state[:, n_lay + 1], atmosphere_saturation_k(c.pressure) - 20.0)
-        state[:, n_lay + 2] = np.clip(state[:, n_lay + 2], 0.0, 9999.0)
+        qs = _krc_first_qs(c, cfg) if j == 0 else None
+        out = _march_cases(c, dataclasses.replace(cj, max_sols=n_max), sun, mode, state, mid, krc_n2=n2, krc_qs=qs)
+        ta_prev = out["ta"].mean(axis=1)
+        state = _season_end_state(mid, out["n_sols"], sols, c.pressure, cfg)
     if moving:
         out["converged"][:] = True  # KRC's season test has run: a season's sol is not a periodic state
     return sun, out
