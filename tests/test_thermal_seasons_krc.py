@@ -67,19 +67,20 @@ def test_seasons_that_meet_frost_follow_krcs_season_loop(seasons):
     # sol-mean seasons cannot hold it. With KRC's loop on the diurnal kernel: frost-free +-60
     # 33 -> 4 cases over 0.5 K (worst 6.0 -> 0.91 K), frost within the sol 148 -> 24; with KRC's
     # own first season and its frost-step heat losses (issue 25): 3 (0.81 K) and 16; with KRC's
-    # first-season QS, its frosted midnight surface and its scale height: 1 (0.52 K) and 13.
+    # first-season QS, its frosted midnight surface, its scale height and its CO2 partial
+    # pressure: 1 (0.52 K) and 12.
     c = seasons.cases
     cases = load_krc_set(SET, "seasons")[0]
     capped = (cases.ts_max <= 146.0 + 1e-6).to_numpy()
     free60 = ((c.frost_flag == 0) & (c.lat_deg.abs() == 60)).to_numpy()
     assert free60.sum() == 261 and (c.rms_k[free60] > 0.5).sum() <= 1 and c.rms_k[free60].max() < 0.55
     part = (c.frost_flag != 0).to_numpy() & ~capped
-    assert part.sum() == 195 and (c.rms_k[part] > 0.5).sum() <= 13 and c.rms_k[part].median() < 0.11
+    assert part.sum() == 195 and (c.rms_k[part] > 0.5).sum() <= 12 and c.rms_k[part].median() < 0.11
     ti2500 = part & (c.ti == 2500).to_numpy()
-    # was 11, 2.40 K; the worst (+60 Ls 270, 30 deg pole-facing, 1.46 K) stops its last season
-    # after 4 sols where KRC's season test ran 15 (docs/thermal.md: the season test's margin)
-    assert (c.rms_k[ti2500] > 0.5).sum() <= 3 and c.rms_k[ti2500].max() < 1.5
-    assert (c.rms_k > 0.5).sum() <= 14 and c.rms_k.max() < 3.5
+    # was 11, 2.40 K; now 3, 0.52-0.71 K (docs/thermal.md: a snowfall a sol later than KRC's, a
+    # season test that stops at another sol)
+    assert (c.rms_k[ti2500] > 0.5).sum() <= 3 and c.rms_k[ti2500].max() < 0.75
+    assert (c.rms_k > 0.5).sum() <= 13 and c.rms_k.max() < 3.5
 
 
 def _ti_errors(tmp_path, keep=lambda lat, ls: True):
@@ -156,10 +157,10 @@ def test_frost_winters_at_ti_2500_follow_krcs_frost_step_losses(monkeypatch):
 
     t = _frost_winters()
     assert len(t) == 16
-    # measured 15 of 16 <= 0.60 K, median 0.15 K; was 2.40 K. The one over (+60 Ls 270, 30 deg
-    # pole-facing, 1.46 K) ends its last season after 4 sols where KRC ran 15: KRC's season
+    # measured 15 of 16 <= 0.58 K, median 0.15 K; was 2.40 K. The one over (+60 Ls 270, 30 deg
+    # pole-facing, 0.71 K) ends its last season after other sols than KRC's 15: KRC's season
     # test stops on a 0.2 % change of the midnight RMS change, which the two codes cross apart
-    assert (t.rms_k < 0.65).sum() >= 15 and t.rms_k.max() < 1.5 and t.rms_k.median() < 0.2
+    assert (t.rms_k < 0.65).sum() >= 15 and t.rms_k.max() < 0.75 and t.rms_k.median() < 0.2
     monkeypatch.setattr(model, "KRC_FROST_STEP_LOSSES", False)
     assert _frost_winters().mean_k.max() > 2.0  # gisslip conserves energy: warm by up to 3.3 K
 
@@ -178,8 +179,9 @@ def test_the_krc_loop_does_not_depend_on_the_steps_of_its_memory_seasons(monkeyp
     # where the last season runs as many sols (KRC's season test, a threshold) at both steps
     same = runs[0].n_sols.to_numpy() == runs[1].n_sols.to_numpy()
     diff = np.abs(runs[0].mean_k.to_numpy() - runs[1].mean_k.to_numpy())
-    # measured: 5 of 6 run 15 sols at both, within 0.20 K (0.09 K before KRC's scale height);
-    # the sixth (30 deg pole-facing) stops after 5 sols at 8 and is 1.2 K apart
+    # measured: all six run as many sols at both and move by at most 0.20 K (0.09 K before KRC's
+    # scale height and CO2 partial pressure); a case whose last season stops at another sol
+    # (KRC's season test, a threshold) can be 1 K apart, as the 30 deg pole-facing one once was
     assert len(diff) == 6 and same.sum() >= 5 and diff[same].max() < 0.25
 
 

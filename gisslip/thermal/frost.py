@@ -127,7 +127,21 @@ def frost_point_k(pressure_pa: ArrayLike) -> NDArray:
     return _co2_saturation_k((1.0 - NONCONDENSING_FRACTION) * np.asarray(pressure_pa, dtype=float))
 
 
-def atmosphere_saturation_k(pressure_pa: ArrayLike) -> NDArray:
-    """Saturation temperature of KRC's one-layer atmosphere over surface pressure ``pressure_pa``, K."""
-    return _co2_saturation_k((1.0 - NONCONDENSING_FRACTION) * np.asarray(pressure_pa, dtype=float)
-                             / np.e)
+def atmosphere_saturation_k(pressure_pa: ArrayLike, datum_factor: ArrayLike | None = None) -> NDArray:
+    """Saturation temperature of KRC's one-layer atmosphere over surface pressure ``pressure_pa``, K.
+
+    With ``datum_factor`` (the date's datum pressure over the annual mean, KRC's PZREF /
+    PTOTAL) the CO2 partial pressure is KRC's seasonal one: KRC (KPREF = 1) counts every
+    seasonal change of pressure as CO2, so the non-condensing gas is FANON of the annual
+    mean, P (1 - FANON / f), not FANON of P (tlats8.f 235, 243, 401: PGASG = PGASM + PZREF -
+    PTOTAL, TATMIN from PFACTOR PGASG / e).
+
+    >>> round(float(atmosphere_saturation_k(1051.7, 617.12 / 546.0)), 3)  # KRC's TATMIN: 144.354
+    144.354
+    """
+    p = np.asarray(pressure_pa, dtype=float)
+    if datum_factor is None:
+        co2 = (1.0 - NONCONDENSING_FRACTION) * p
+    else:
+        co2 = p * (1.0 - NONCONDENSING_FRACTION / np.asarray(datum_factor, dtype=float))
+    return _co2_saturation_k(co2 / np.e)

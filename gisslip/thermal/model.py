@@ -555,14 +555,16 @@ def _bottom_heat_flow(cases: _Cases, cfg: ThermalConfig, sky: NDArray,
 def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mode: int | None = None,
                  state: NDArray | None = None, mid: NDArray | None = None,
                  bottom: tuple[NDArray, NDArray] | None = None, krc_n2: int = 0,
-                 krc_qs: NDArray | None = None) -> dict[str, NDArray]:
+                 krc_qs: NDArray | None = None, datum: NDArray | None = None) -> dict[str, NDArray]:
     """Run the compiled kernel on every case; the final sol's arrays (flat, one row per case).
 
     ``mode`` is a :mod:`gisslip.thermal.kernel` spin-up mode (default: the config's start);
     ``state`` (n_cases, n_layers + 3: layers, Ts, Ta, frost) is the start for the continuing
     modes and holds the end state afterwards (``out["state"]``); ``mid`` receives the
     midnight states of :data:`~gisslip.thermal.kernel.MODE_SEASON`; ``krc_qs`` (W m^-2, < 0:
-    none) the atmosphere's solar term of KRC's first-season start (:func:`_krc_first_qs`).
+    none) the atmosphere's solar term of KRC's first-season start (:func:`_krc_first_qs`);
+    ``datum`` the date's datum-pressure factor for KRC's CO2 partial pressure of the
+    atmosphere's saturation point (:func:`~gisslip.thermal.frost.atmosphere_saturation_k`).
     """
     atm, fr = cfg.atmosphere, cfg.frost
     n_step = int(cfg.steps_per_sol)
@@ -598,7 +600,7 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mod
     march(cases.ti * scale / cond.d[0], eps * sky * SIGMA, eps, beta, atm.atm_cp * p / atm.gravity, q_geo_nd,
           sun["absorbed"], sun["atmosphere"], cond.h, cond.d, cond.centre, cond.f_elim, cond.inv_den,
           cond.c_theta, cond.c_expl, dt, period, float(cfg.tol_k), int(cfg.max_sols), cases.albedo, t_frost,
-          atmosphere_saturation_k(p), bool(fr.enabled),
+          atmosphere_saturation_k(p, datum), bool(fr.enabled),
           cases.albedo if fr.albedo is None else np.full(n, float(fr.albedo)),
           eps if fr.emissivity is None else np.full(n, float(fr.emissivity)),
           float(fr.albedo_scale_kg_m2), float(fr.latent_heat_j_kg), season_albedo, q_inc_f, q_atm_f,
@@ -760,7 +762,8 @@ def krc_scale_height_factor(ls_deg: NDArray, pressure_pa: NDArray, ta_ref: NDArr
     return np.exp(a * (ta_ref / ta_prev - 1.0))
 
 
-def _season_end_state(mid: NDArray, done: NDArray, sols: float, pressure: NDArray, cfg: ThermalConfig) -> NDArray:
+def _season_end_state(mid: NDArray, done: NDArray, sols: float, pressure: NDArray, cfg: ThermalConfig,
+                      datum: NDArray | None) -> NDArray:
     """The state KRC predicts for a season's end (layers, Ts, Ta, frost) from its last three
     midnights ``mid`` after ``done`` of its ``sols`` sols: EPRED8, the layers and Ts no colder
     than the frost point, Ta no colder than 20 K under saturation, frost in [0, 9999]."""
@@ -770,9 +773,23 @@ def _season_end_state(mid: NDArray, done: NDArray, sols: float, pressure: NDArra
     if cfg.frost.enabled:
         tf = cfg.frost.point_k(pressure)[:, None]
         state[:, :n_lay + 1] = np.maximum(state[:, :n_lay + 1], tf)
-        state[:, n_lay + 1] = np.maximum(state[:, n_lay + 1], atmosphere_saturation_k(pressure) - 20.0)
+        state[:, n_lay + 1] = np.maximum(state[:, n_lay + 1], atmosphere_saturation_k(pressure, datum) - 20.0)
     state[:, n_lay + 2] = np.clip(state[:, n_lay + 2], 0.0, 9999.0)
     return state
+
+
+def _krc_season_setup(cases: _Cases, cfg: ThermalConfig,
+                      n_step: int) -> tuple[NDArray, ThermalConfig, ThermalConfig]:
+    """Each season's Ls (seasonal mode: the Sun follows the date; fixed-Ls: the target) and
+    the configs of the last season and of the ones before it."""
+    if cfg.spinup != "seasonal":
+        return np.repeat(cases.ls[:, None], KRC_SEASONS, axis=1), cfg, cfg
+    years = -(KRC_SEASONS - 1 - np.arange(KRC_SEASONS)) * KRC_SEASON_DAYS / _YEAR_DAYS
+    season_ls = np.mod(_orbit.ls_from_year_fraction(years, cases.ls[:, None]), 360.0)
+    run = dataclasses.replace(cfg, spinup="fixed-ls", bottom_skin=max(cfg.bottom_skin, cfg.seasonal_bottom_skin))
+    # the seasons before the last carry only the memory: a quarter of the steps, implicit
+    # (Crank-Nicolson rings at steps this long across a frost jump, docs/thermal.md)
+    return season_ls, run, dataclasses.replace(run, steps_per_sol=max(n_step // KRC_COARSE, 24), scheme="implicit")
 
 
 def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
@@ -798,15 +815,7 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     sols = KRC_SEASON_DAYS * 86400.0 / float(cfg.period_s)
     pressure = krc_season_pressure(cases.ls, cases.pressure)
     moving = cfg.spinup == "seasonal"
-    run = cfg
-    coarse = cfg
-    if moving:
-        years = -(KRC_SEASONS - 1 - np.arange(KRC_SEASONS)) * KRC_SEASON_DAYS / _YEAR_DAYS
-        season_ls = np.mod(_orbit.ls_from_year_fraction(years, cases.ls[:, None]), 360.0)
-        run = dataclasses.replace(cfg, spinup="fixed-ls", bottom_skin=max(cfg.bottom_skin, cfg.seasonal_bottom_skin))
-        # the seasons before the last carry only the memory: a quarter of the steps, implicit
-        # (Crank-Nicolson rings at steps this long across a frost jump, docs/thermal.md)
-        coarse = dataclasses.replace(run, steps_per_sol=max(n_step // KRC_COARSE, 24), scheme="implicit")
+    season_ls, run, coarse = _krc_season_setup(cases, cfg, n_step)
 
     def season(j: int) -> tuple[_Cases, dict[str, NDArray], ThermalConfig]:
         p = pressure[:, j]
@@ -839,9 +848,12 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
         mid = np.zeros((cases.ti.size, n_max + 1, state.shape[1]))
         mode = MODE_KRC_FIRST if j == 0 else MODE_SEASON
         qs = _krc_first_qs(c, cfg) if j == 0 else None
-        out = _march_cases(c, dataclasses.replace(cj, max_sols=n_max), sun, mode, state, mid, krc_n2=n2, krc_qs=qs)
+        # seasonal mode: the date's datum pressure for KRC's CO2 partial pressure
+        datum = _atm.viking_pressure_factor(c.ls) if moving else None
+        out = _march_cases(c, dataclasses.replace(cj, max_sols=n_max), sun, mode, state, mid, krc_n2=n2, krc_qs=qs,
+                           datum=datum)
         ta_prev = out["ta"].mean(axis=1)
-        state = _season_end_state(mid, out["n_sols"], sols, c.pressure, cfg)
+        state = _season_end_state(mid, out["n_sols"], sols, c.pressure, cfg, datum)
     if moving:
         out["converged"][:] = True  # KRC's season test has run: a season's sol is not a periodic state
     return sun, out
