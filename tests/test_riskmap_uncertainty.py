@@ -109,6 +109,27 @@ def test_without_uncertainty_the_kernel_gives_todays_bands(two, table):
     assert np.all(spread[np.isfinite(out[0])] == 0)  # only the intrinsic spread is left
 
 
+@pytest.mark.parametrize("strict", [False, True])
+def test_two_expert_row_path_gives_the_per_cell_paths_bits(two, table, strict):
+    """A row without classes takes the chunked two-expert path; with a class raster (every cell
+    sand, the same model) each cell takes the per-cell path: the same bits, on cells that reach
+    the table, its rough cells, the solver off the grid, a settled gate, no slope and no TI."""
+    from gisslip.layers.rasters import SAND
+
+    rng = np.random.default_rng(21)
+    n = 20_000
+    x, sx = rng.uniform(-25, 30, n), rng.uniform(0, 4, n)
+    t, st = rng.uniform(0, 800, n), rng.uniform(0, 200, n)
+    x[::97], t[::89], st[::5] = np.nan, np.nan, np.nan
+    kw = dict(limit_pct=LIMIT, slope_sd=sx[None], ti_sd=st[None], ti_rel_error=0.2, strict=strict)
+    rows = riskmap.uncertainty_kernel(x[None], t[None], model_table(two), table, **kw)
+    cells = riskmap.uncertainty_kernel(x[None], t[None], model_table(two, classes=True), table,
+                                       classes=np.full((1, n), SAND), **kw)
+    np.testing.assert_array_equal(rows.view(np.uint32), cells.view(np.uint32))
+    predicted = np.isfinite(rows[5]).sum()
+    assert predicted < n // 10 if strict else predicted > n // 2  # strict: most random cells are out of range
+
+
 def test_stored_table_is_the_reference_solver_at_its_nodes(table):
     rng = np.random.default_rng(11)
     i, j, k = (rng.integers(0, n, 3000) for n in (qt.P_NODES, qt.T_NODES, qt.R_NODES))

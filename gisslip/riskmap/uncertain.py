@@ -17,6 +17,11 @@ errors of ``sigma_z`` its variance is ``sigma_z^2 / (n sum j^2 res^2)``; the slo
 heading, ``atan(g . u)``, has the standard deviation ``sd(g . u) / (1 + (g . u)^2)``
 (radians; the worst heading and the tilt: the gradient's magnitude, along the gradient).
 
+A row without classes whose model has two experts (the paper's model) runs chunk by chunk,
+pass by pass (:func:`_two_row`): the same operations per cell as the per-cell path, so the
+same bits (tested), but the arithmetic vectorizes and the calls (exp, Phi) run in loops of
+their own; it halved the kernel's time. Rows with classes take the per-cell path.
+
 This module is compiled only when a render asks for uncertainty; today's kernels
 (:mod:`gisslip.riskmap.kernel`) are untouched by it.
 """
@@ -125,25 +130,38 @@ def _tabulated(pairs, rough, p, t, r):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always", nogil=True, error_model="numpy")
-def _two_quantiles(buf, values, rough):  # pragma: no cover - compiled
-    """The 5 % and 95 % quantiles of a two-expert cell: the table, solved where it is rough or off its grid."""
-    b = 0 if buf[_VAR, 0] >= buf[_VAR, 1] else 1
-    o = 1 - b
-    sd_b = buf[_SD, b]
-    if buf[_P, o] < _NEGLIGIBLE:  # the gate has settled on one expert: its own quantiles
-        return buf[_MU, b] - _Z95 * sd_b, buf[_MU, b] + _Z95 * sd_b
-    if buf[_P, b] < _NEGLIGIBLE:
-        return buf[_MU, o] - _Z95 * buf[_SD, o], buf[_MU, o] + _Z95 * buf[_SD, o]
-    r = buf[_SD, o] / sd_b
-    d = (buf[_MU, o] - buf[_MU, b]) / sd_b
+def _two_quantiles(mu0, mu1, var0, var1, sd0, sd1, p0, p1, values, rough, buf):  # pragma: no cover - compiled
+    """The 5 % and 95 % quantiles of a two-expert cell: the table, solved where it is rough or
+    off its grid (only then are the experts written to ``buf``, which the solver reads)."""
+    wide0 = var0 >= var1
+    mu_b, sd_b, p_b = (mu0, sd0, p0) if wide0 else (mu1, sd1, p1)
+    mu_o, sd_o, p_o = (mu1, sd1, p1) if wide0 else (mu0, sd0, p0)
+    if p_o < _NEGLIGIBLE:  # the gate has settled on one expert: its own quantiles
+        return mu_b - _Z95 * sd_b, mu_b + _Z95 * sd_b
+    if p_b < _NEGLIGIBLE:
+        return mu_o - _Z95 * sd_o, mu_o + _Z95 * sd_o
+    r = sd_o / sd_b
+    d = (mu_o - mu_b) / sd_b
     t = d / (abs(d) + DELTA_SCALE)
     if r < R_MIN or abs(t) > T_MAX:
+        _two_into(buf, mu0, mu1, sd0, sd1, p0, p1)
         return _solve(buf, 2, LEVEL, np.nan), _solve(buf, 2, 1.0 - LEVEL, np.nan)
-    lo, hi, lo_rough, hi_rough = _tabulated(values, rough, buf[_P, o], t, r)
-    q05 = buf[_MU, b] + sd_b * lo
-    q95 = buf[_MU, b] + sd_b * hi
-    # a rough cell's value is still a good start: a few Newton steps from it
-    return (_solve(buf, 2, LEVEL, q05) if lo_rough else q05), (_solve(buf, 2, 1.0 - LEVEL, q95) if hi_rough else q95)
+    lo, hi, lo_rough, hi_rough = _tabulated(values, rough, p_o, t, r)
+    q05 = mu_b + sd_b * lo
+    q95 = mu_b + sd_b * hi
+    if lo_rough or hi_rough:  # a rough cell's value is still a good start: a few Newton steps from it
+        _two_into(buf, mu0, mu1, sd0, sd1, p0, p1)
+        q05 = _solve(buf, 2, LEVEL, q05) if lo_rough else q05
+        q95 = _solve(buf, 2, 1.0 - LEVEL, q95) if hi_rough else q95
+    return q05, q95
+
+
+@numba.njit(inline="always", nogil=True)
+def _two_into(buf, mu0, mu1, sd0, sd1, p0, p1):  # pragma: no cover - compiled
+    """A two-expert cell's means, sds and weights into the rows of ``buf`` the solver reads."""
+    buf[_MU, 0], buf[_MU, 1] = mu0, mu1
+    buf[_SD, 0], buf[_SD, 1] = sd0, sd1
+    buf[_P, 0], buf[_P, 1] = p0, p1
 
 
 @numba.njit(inline="always", nogil=True, error_model="numpy")
@@ -248,7 +266,8 @@ def _cell(M, dcoef, quad, gate_cov, values, rough, mi, xc, sx, t, st, limit, out
         sd = buf[_SD, 0]
         q05, q95 = buf[_MU, 0] - _Z95 * sd, buf[_MU, 0] + _Z95 * sd
     elif K == 2:
-        q05, q95 = _two_quantiles(buf, values, rough)
+        q05, q95 = _two_quantiles(buf[_MU, 0], buf[_MU, 1], buf[_VAR, 0], buf[_VAR, 1], buf[_SD, 0], buf[_SD, 1],
+                                  buf[_P, 0], buf[_P, 1], values, rough, buf)
     else:
         q05, q95 = _solve(buf, K, LEVEL, np.nan), _solve(buf, K, 1.0 - LEVEL, np.nan)
     out[Q05, r, c] = _rounded(q05, clo[mi], chi[mi])
@@ -280,6 +299,187 @@ def _cell_flags(xc, mi, t, K, slo, shi, tlo, thi):  # pragma: no cover - compile
     return flag
 
 
+#: Cells of a row the two-expert row path takes at a time (its scratch rows stay in L1).
+_CHUNK = 256
+#: Scratch rows of the row path: the scaled slope and d s / d slope, each expert's mean, slope
+#: derivative, parameter variance, variance and sd, logit and gate variances, weight, P argument.
+(_S, _PER_DEG, _MU0, _MU1, _DM0, _DM1, _PV0, _PV1, _VAR0, _VAR1, _SD0, _SD1, _E0, _E1, _GT0, _GT1, _GP0, _GP1,
+ _P0, _P1, _A0, _A1, _SV0, _SV1, _FIX) = range(25)
+
+
+@numba.njit(inline="always", nogil=True, error_model="numpy")
+def _poly_rows(a, mi, n, s, acc0, acc1, m):  # pragma: no cover - compiled
+    """Experts 0 and 1 of ``a[mi]`` (``n`` coefficients) at ``s[:m]``: Horner's rule a
+    coefficient at a time over the chunk (:func:`~gisslip.riskmap.kernel.horner_cell`'s
+    operations per cell, so its bits; the loop over cells vectorizes)."""
+    c0 = a[mi, 0, n - 1]
+    c1 = a[mi, 1, n - 1]
+    for i in range(m):
+        acc0[i] = c0
+        acc1[i] = c1
+    for j in range(n - 2, -1, -1):
+        c0 = a[mi, 0, j]
+        c1 = a[mi, 1, j]
+        for i in range(m):
+            acc0[i] = acc0[i] * s[i] + c0
+            acc1[i] = acc1[i] * s[i] + c1
+
+
+@numba.njit(inline="always", nogil=True, error_model="numpy")
+def _experts_rows(M, dcoef, quad, sx, w, m):  # pragma: no cover - compiled
+    """:func:`_experts` of model 0 (two experts) on a chunk of ``m`` cells (slopes in ``w[_S]``)."""
+    coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, clo, chi = M
+    nc = n_coef[0]
+    _poly_rows(coef, 0, nc, w[_S], w[_MU0], w[_MU1], m)
+    if nc > 1:
+        _poly_rows(dcoef, 0, nc - 1, w[_S], w[_DM0], w[_DM1], m)
+    else:
+        w[_DM0, :m] = 0.0
+        w[_DM1, :m] = 0.0
+    _poly_rows(quad, 0, 2 * nc - 1, w[_S], w[_PV0], w[_PV1], m)
+    s0, s1 = sigma[0, 0], sigma[0, 1]
+    for i in range(m):
+        sxx = sx[i] * sx[i]
+        d0 = w[_DM0, i] * w[_PER_DEG, i]
+        d1 = w[_DM1, i] * w[_PER_DEG, i]
+        w[_SV0, i] = d0 * d0 * sxx
+        w[_SV1, i] = d1 * d1 * sxx
+        w[_PV0, i] = max(w[_PV0, i], 0.0)
+        w[_PV1, i] = max(w[_PV1, i], 0.0)
+        w[_VAR0, i] = s0 * s0 + w[_SV0, i] + w[_PV0, i]
+        w[_VAR1, i] = s1 * s1 + w[_SV1, i] + w[_PV1, i]
+        w[_SD0, i] = math.sqrt(w[_VAR0, i])
+        w[_SD1, i] = math.sqrt(w[_VAR1, i])
+
+
+@numba.njit(inline="always", nogil=True, error_model="numpy")
+def _gate_rows(gate, gate_cov, ti_mean, ti_scale, t, st, w, m):  # pragma: no cover - compiled
+    """:func:`_gate` of model 0 (two experts) on a chunk: the weights into ``w[_P0]``, ``w[_P1]``."""
+    g0, g1 = gate_cov[0, 0], gate_cov[0, 1]
+    ts, tm = ti_scale[0], ti_mean[0]
+    a0, b0, a1, b1 = gate[0, 0, 0], gate[0, 0, 1], gate[0, 1, 0], gate[0, 1, 1]
+    for i in range(m):
+        z = (t[i] - tm) / ts
+        l0 = a0 * z + b0
+        w0 = (a0 - a0) * st[i] / ts
+        w1 = (a1 - a0) * st[i] / ts
+        w[_GT0, i] = w0 * w0
+        w[_GT1, i] = w1 * w1
+        w[_GP0, i] = z * (g0[0, 0] * z + g0[0, 1]) + (g0[1, 0] * z + g0[1, 1])
+        w[_GP1, i] = z * (g1[0, 0] * z + g1[0, 1]) + (g1[1, 0] * z + g1[1, 1])
+        rk = 1.0 / math.sqrt(1.0 + math.pi * (w[_GT1, i] + w[_GP1, i]) / 8.0)
+        l1 = (a1 * z + b1) * rk + l0 * (1.0 - rk)
+        top = max(l0, l1)
+        w[_E0, i] = l0 - top
+        w[_E1, i] = l1 - top
+    for i in range(m):  # the exponentials (calls) in a loop of their own
+        p0 = math.exp(w[_E0, i])
+        p1 = math.exp(w[_E1, i])
+        tot = p0 + p1
+        w[_P0, i] = p0 / tot
+        w[_P1, i] = p1 / tot
+
+
+@numba.njit(inline="always", nogil=True, error_model="numpy")
+def _mixture_rows(M, limit, w, m, out, r, c0):  # pragma: no cover - compiled
+    """:func:`_mixture` on a chunk: bands 1-4 and the spread's source of ``out[:, r, c0:c0 + m]``."""
+    coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, clo, chi = M
+    s0, s1 = sigma[0, 0], sigma[0, 1]
+    lo, hi = clo[0], chi[0]
+    for i in range(m):
+        p0, p1 = w[_P0, i], w[_P1, i]
+        mu0, mu1 = w[_MU0, i], w[_MU1, i]
+        mean = p0 * mu0
+        mean = mean + p1 * mu1
+        d0, d1 = mu0 - mean, mu1 - mean
+        h0, h1 = (p0 * d0) * (p0 * d0), (p1 * d1) * (p1 * d1)
+        var = p0 * (w[_VAR0, i] + d0 * d0) + p1 * (w[_VAR1, i] + d1 * d1)
+        out[1, r, c0 + i] = math.sqrt(var)
+        w[_A0, i] = (mu0 - limit) / w[_SD0, i]
+        w[_A1, i] = (mu1 - limit) / w[_SD1, i]
+        k0 = p0 * (s0 * s0 + d0 * d0) + p1 * (s1 * s1 + d1 * d1)
+        k1 = h0 * w[_GT0, i] + h1 * w[_GT1, i]
+        k2 = p0 * w[_SV0, i] + p1 * w[_SV1, i]
+        k3 = (p0 * w[_PV0, i] + h0 * w[_GP0, i]) + (p1 * w[_PV1, i] + h1 * w[_GP1, i])
+        most = max(max(k0, k1), max(k2, k3))
+        out[SPREAD, r, c0 + i] = 0 if k0 == most else (1 if k1 == most else (2 if k2 == most else 3))
+        out[0, r, c0 + i] = min(max(mean, lo), hi)
+        out[3, r, c0 + i] = 1 if p1 > p0 else 0
+    for i in range(m):  # Phi (calls, branches) in a loop of its own
+        out[2, r, c0 + i] = w[_P0, i] * ndtr_cell(w[_A0, i]) + w[_P1, i] * ndtr_cell(w[_A1, i])
+
+
+@numba.njit(inline="always", nogil=True, error_model="numpy")
+def _quantile_rows(values, rough, lo, hi, w, m, out, r, c0):  # pragma: no cover - compiled
+    """:func:`_two_quantiles` on a chunk where the table answers (``w[_FIX]`` 1 where it does
+    not: a rough or off-grid cell, which the caller solves)."""
+    for i in range(m):
+        wide0 = w[_VAR0, i] >= w[_VAR1, i]
+        mu_b = w[_MU0, i] if wide0 else w[_MU1, i]
+        sd_b = w[_SD0, i] if wide0 else w[_SD1, i]
+        p_b = w[_P0, i] if wide0 else w[_P1, i]
+        mu_o = w[_MU1, i] if wide0 else w[_MU0, i]
+        sd_o = w[_SD1, i] if wide0 else w[_SD0, i]
+        p_o = w[_P1, i] if wide0 else w[_P0, i]
+        rr = sd_o / sd_b
+        d = (mu_o - mu_b) / sd_b
+        tt = d / (abs(d) + DELTA_SCALE)
+        on_grid = rr >= R_MIN and abs(tt) <= T_MAX and p_o >= 0.0
+        # off the grid (and NaN: no slope, no TI) a harmless node is read, and the cell marked for the solver
+        q05, q95, lo_rough, hi_rough = _tabulated(values, rough, p_o if on_grid else 0.0, tt if on_grid else 0.0,
+                                                  rr if on_grid else 1.0)
+        q05 = mu_b + sd_b * q05
+        q95 = mu_b + sd_b * q95
+        fix = not on_grid or lo_rough or hi_rough
+        if p_b < _NEGLIGIBLE:
+            q05, q95, fix = mu_o - _Z95 * sd_o, mu_o + _Z95 * sd_o, False
+        if p_o < _NEGLIGIBLE:
+            q05, q95, fix = mu_b - _Z95 * sd_b, mu_b + _Z95 * sd_b, False
+        w[_FIX, i] = 1.0 if fix else 0.0
+        out[Q05, r, c0 + i] = _rounded(q05, lo, hi)
+        out[Q95, r, c0 + i] = _rounded(q95, lo, hi)
+
+
+@numba.njit(nogil=True, error_model="numpy", cache=True)
+def _two_row(x, sx, ti, tsd, has_tsd, ti_rel, P, C, T, limit, strict, out, r, buf):  # pragma: no cover - compiled
+    """:func:`_uncertain_row` of a row without classes whose model has two experts: the same
+    operations (so the same bits), a chunk of cells at a time, pass by pass, so that the
+    arithmetic vectorizes and the calls (exp, Phi) run in loops of their own."""
+    coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, slo, shi, tlo, thi, clo, chi = P
+    M = (coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, clo, chi)
+    dcoef, quad, gate_cov = C
+    values, rough = T
+    w = np.empty((_FIX + 1, _CHUNK))
+    st = np.empty(_CHUNK)
+    ss = sscale[0]
+    per_deg = 1.0 / ss
+    for c0 in range(0, x.shape[0], _CHUNK):
+        m = min(_CHUNK, x.shape[0] - c0)
+        xs, sxs, ts = x[c0:c0 + m], sx[c0:c0 + m], ti[c0:c0 + m]
+        for i in range(m):
+            u = xs[i] / ss
+            w[_S, i] = min(max(u, -1.0), 1.0)
+            w[_PER_DEG, i] = per_deg if abs(u) <= 1.0 else 0.0
+            v = tsd[c0 + i] if has_tsd else np.nan
+            v = ti_rel * abs(ts[i]) if math.isnan(v) else v  # no interval of its own: the raster's relative error
+            st[i] = 0.0 if math.isnan(v) else v
+        _experts_rows(M, dcoef, quad, sxs, w, m)
+        _gate_rows(gate, gate_cov, ti_mean, ti_scale, ts, st, w, m)
+        _mixture_rows(M, limit, w, m, out, r, c0)
+        _quantile_rows(values, rough, clo[0], chi[0], w, m, out, r, c0)
+        for i in range(m):  # flags, blanks, and the quantiles the table does not give
+            c = c0 + i
+            flag = _cell_flags(xs[i], 0, ts[i], 2, slo[0], shi[0], tlo[0], thi[0])
+            out[4, r, c] = abs(flag)
+            if flag < 0 or (flag and strict):
+                _blank(out, r, c)
+            elif w[_FIX, i] != 0.0:
+                q05, q95 = _two_quantiles(w[_MU0, i], w[_MU1, i], w[_VAR0, i], w[_VAR1, i], w[_SD0, i], w[_SD1, i],
+                                          w[_P0, i], w[_P1, i], values, rough, buf)
+                out[Q05, r, c] = _rounded(q05, clo[0], chi[0])
+                out[Q95, r, c] = _rounded(q95, clo[0], chi[0])
+
+
 @numba.njit(nogil=True, error_model="numpy", cache=True)
 def _uncertain_row(x, sx, ti, tsd, cls, has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit, strict, out, r,
                    buf):  # pragma: no cover - compiled
@@ -288,6 +488,9 @@ def _uncertain_row(x, sx, ti, tsd, cls, has_ti, has_tsd, ti_rel, has_cls, lut, P
     # unpacked once per row: per cell, numba counts a reference per array (as in kernel.py)
     coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, slo, shi, tlo, thi, clo, chi = P
     M = (coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, clo, chi)
+    if not has_cls and has_ti and n_exp[0] == 2:  # one two-expert model for the whole row
+        _two_row(x, sx, ti, tsd, has_tsd, ti_rel, P, C, T, limit, strict, out, r, buf)
+        return
     dcoef, quad, gate_cov = C
     values, rough = T
     for c in range(x.shape[0]):
