@@ -299,12 +299,12 @@ def _cell_flags(xc, mi, t, K, slo, shi, tlo, thi):  # pragma: no cover - compile
     return flag
 
 
-#: Cells of a row the two-expert row path takes at a time (its scratch rows stay in L1).
-_CHUNK = 256
+#: Cells of a row the two-expert row path takes at a time (its scratch rows, 32 KB, stay in L1: 128 beat 256 by 8 %).
+_CHUNK = 128
 #: Scratch rows of the row path: the scaled slope and d s / d slope, each expert's mean, slope
 #: derivative, parameter variance, variance and sd, logit and gate variances, weight, P argument.
 (_S, _PER_DEG, _MU0, _MU1, _DM0, _DM1, _PV0, _PV1, _VAR0, _VAR1, _SD0, _SD1, _E0, _E1, _GT0, _GT1, _GP0, _GP1,
- _P0, _P1, _A0, _A1, _SV0, _SV1, _FIX) = range(25)
+ _P0, _P1, _A0, _A1, _SV0, _SV1, _MUB, _SDB, _PO, _TT, _RR, _Q05, _Q95, _FIX) = range(32)
 
 
 @numba.njit(inline="always", nogil=True, error_model="numpy")
@@ -412,12 +412,12 @@ def _mixture_rows(M, limit, w, m, out, r, c0):  # pragma: no cover - compiled
 @numba.njit(inline="always", nogil=True, error_model="numpy")
 def _quantile_rows(values, rough, lo, hi, w, m, out, r, c0):  # pragma: no cover - compiled
     """:func:`_two_quantiles` on a chunk where the table answers (``w[_FIX]`` 1 where it does
-    not: a rough or off-grid cell, which the caller solves)."""
+    not: a rough or off-grid cell, which the caller solves): the standardized mixture of each
+    cell (vectorizes), the table's lookups (gathers), then the settled gates and the rounding."""
     for i in range(m):
         wide0 = w[_VAR0, i] >= w[_VAR1, i]
         mu_b = w[_MU0, i] if wide0 else w[_MU1, i]
         sd_b = w[_SD0, i] if wide0 else w[_SD1, i]
-        p_b = w[_P0, i] if wide0 else w[_P1, i]
         mu_o = w[_MU1, i] if wide0 else w[_MU0, i]
         sd_o = w[_SD1, i] if wide0 else w[_SD0, i]
         p_o = w[_P1, i] if wide0 else w[_P0, i]
@@ -426,16 +426,31 @@ def _quantile_rows(values, rough, lo, hi, w, m, out, r, c0):  # pragma: no cover
         tt = d / (abs(d) + DELTA_SCALE)
         on_grid = rr >= R_MIN and abs(tt) <= T_MAX and p_o >= 0.0
         # off the grid (and NaN: no slope, no TI) a harmless node is read, and the cell marked for the solver
-        q05, q95, lo_rough, hi_rough = _tabulated(values, rough, p_o if on_grid else 0.0, tt if on_grid else 0.0,
-                                                  rr if on_grid else 1.0)
-        q05 = mu_b + sd_b * q05
-        q95 = mu_b + sd_b * q95
-        fix = not on_grid or lo_rough or hi_rough
+        w[_MUB, i], w[_SDB, i] = mu_b, sd_b
+        w[_PO, i] = p_o if on_grid else 0.0
+        w[_TT, i] = tt if on_grid else 0.0
+        w[_RR, i] = rr if on_grid else 1.0
+        w[_FIX, i] = 0.0 if on_grid else 1.0
+    for i in range(m):
+        q05, q95, lo_rough, hi_rough = _tabulated(values, rough, w[_PO, i], w[_TT, i], w[_RR, i])
+        w[_Q05, i], w[_Q95, i] = q05, q95
+        if lo_rough or hi_rough:
+            w[_FIX, i] = 1.0
+    for i in range(m):
+        wide0 = w[_VAR0, i] >= w[_VAR1, i]
+        p_b = w[_P0, i] if wide0 else w[_P1, i]
+        p_o = w[_P1, i] if wide0 else w[_P0, i]
+        mu_o = w[_MU1, i] if wide0 else w[_MU0, i]
+        sd_o = w[_SD1, i] if wide0 else w[_SD0, i]
+        mu_b, sd_b = w[_MUB, i], w[_SDB, i]
+        q05 = mu_b + sd_b * w[_Q05, i]
+        q95 = mu_b + sd_b * w[_Q95, i]
         if p_b < _NEGLIGIBLE:
-            q05, q95, fix = mu_o - _Z95 * sd_o, mu_o + _Z95 * sd_o, False
+            q05, q95 = mu_o - _Z95 * sd_o, mu_o + _Z95 * sd_o
+            w[_FIX, i] = 0.0
         if p_o < _NEGLIGIBLE:
-            q05, q95, fix = mu_b - _Z95 * sd_b, mu_b + _Z95 * sd_b, False
-        w[_FIX, i] = 1.0 if fix else 0.0
+            q05, q95 = mu_b - _Z95 * sd_b, mu_b + _Z95 * sd_b
+            w[_FIX, i] = 0.0
         out[Q05, r, c0 + i] = _rounded(q05, lo, hi)
         out[Q95, r, c0 + i] = _rounded(q95, lo, hi)
 
