@@ -302,7 +302,9 @@ def _cell_flags(xc, mi, t, K, slo, shi, tlo, thi):  # pragma: no cover - compile
 #: Cells of a row the two-expert row path takes at a time (its scratch rows, 32 KB, stay in L1: 128 beat 256 by 8 %).
 _CHUNK = 128
 #: Scratch rows of the row path: the scaled slope and d s / d slope, each expert's mean, slope
-#: derivative, parameter variance, variance and sd, logit and gate variances, weight, P argument.
+#: derivative, parameter variance, variance and sd, logit and gate variances, weight, P argument,
+#: slope variance; the standardized mixture (wide expert's mean and sd, the other's weight,
+#: separation and sd ratio), the table's values, and whether the solver must answer.
 (_S, _PER_DEG, _MU0, _MU1, _DM0, _DM1, _PV0, _PV1, _VAR0, _VAR1, _SD0, _SD1, _E0, _E1, _GT0, _GT1, _GP0, _GP1,
  _P0, _P1, _A0, _A1, _SV0, _SV1, _MUB, _SDB, _PO, _TT, _RR, _Q05, _Q95, _FIX) = range(32)
 
