@@ -345,11 +345,9 @@ def _run_steps(chain: _Chain) -> dict[str, Any]:
         summary["riskmaps"] = _riskmaps(chain, after_default=report)
     summary["table2"] = report().get("table2", {})
     _record_models(chain)
-    # the figures (drawn while the THEMIS maps rendered) done first: beside a third busy process the
-    # export's threads, which pass the GIL to each other at every tile, took twice as long
-    _figures_drawn(chain)
     if chain.config.export and _has_module("gisslip.export"):
         summary["export"] = _export_step(chain)
+    _figures_drawn(chain)  # drawn while the maps rendered and the export ran (no export: joined here)
     record(chain.out, summary=summary)
     summary["update"] = _finish_update(chain)
     summary["timings_s"] = chain.steps.timings
@@ -677,6 +675,7 @@ def _export_step(chain: _Chain) -> dict:
     from gisslip.export.stac import STAC_DIR, write_stac
 
     # the run's STAC catalog, of every product (not cached: it lists what the folder holds), the figures drawn
+    _figures_drawn(chain)
     write_stac(out, digests=chain.digests, input_scene=chain.scene)
     record(out, files={"stac_catalog": f"{STAC_DIR}/catalog.json"})
     return summary
