@@ -342,7 +342,7 @@ def _run_steps(chain: _Chain) -> dict[str, Any]:
     report = _report_step(chain)  # the maps' models written; the rest of Table II goes on while they render
     _other_terrain_step(chain)
     if chain.config.riskmaps and _has_module("gisslip.riskmap"):
-        summary["riskmaps"] = _riskmaps(chain, after_default=report)
+        summary["riskmaps"] = _riskmaps(chain)
     summary["table2"] = report().get("table2", {})
     _record_models(chain)
     if chain.config.export and _has_module("gisslip.export"):
@@ -584,8 +584,8 @@ def _match_step(chain: _Chain) -> dict:
 
 def _report_step(chain: _Chain) -> Callable[[], dict]:
     """4. The slip models and the paper's Table II, begun: the risk maps' models are written
-    once fitted, the other fits go on in the workers while the default map renders; joined
-    (the table written, the figures begun in one of those workers) once that map is in place."""
+    once fitted, the other fits go on in the workers while the maps render; joined (the
+    table written, the figures begun in one of those workers) before the export."""
     out, table_path = chain.out, chain.out / "training_table.csv"
 
     from gisslip.slip.report import Figures, model_path, parse_model, start_table2, write_table2
@@ -600,7 +600,7 @@ def _report_step(chain: _Chain) -> Callable[[], dict]:
         def finish() -> dict:
             result = write_table2(fits.result(), table, out, plots=False, written=first)
             _record_models(chain)
-            chain.figures, chain.table2 = fits.figures(out), None  # drawn while the THEMIS maps render
+            chain.figures, chain.table2 = fits.figures(out), None  # drawn while the export runs, on the other CPU
             return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(result.files)}
 
         return finish
@@ -619,7 +619,7 @@ def _map_models(config: ChainConfig) -> list[tuple[str, str]]:
 
 
 def _figures_drawn(chain: _Chain, wait: bool = True) -> None:
-    """Wait for the report's figures (drawn while the maps rendered): a figure's error is the chain's;
+    """Wait for the report's figures (drawn while the export ran): a figure's error is the chain's;
     with ``wait`` False (a step failed) only for their workers (and Table II's) to end."""
     figures, chain.figures = chain.figures, None
     if figures is not None:
@@ -697,12 +697,11 @@ def other_class_models(classes: Any, model: Any) -> dict[int, Any] | None:
     return {c.value: model for c in classes.style.categories if c.value != SAND_CLASS}
 
 
-def _riskmaps(chain: _Chain, after_default: Callable[[], Any] = lambda: None) -> dict:
+def _riskmaps(chain: _Chain) -> dict:
     """Risk maps: the THEMIS-gated model over the whole DTM (worst heading and each heading,
     in one pass over the DTM), and the GTS-gated model near the GTS footprints (worst
     heading). The two TI scales differ (orbital TI reads 400-480 where the GTS reads
-    20-150), so each model takes its own TI. ``after_default`` is called once the default
-    map is in place (Table II joined: its figures are drawn while the THEMIS maps render)."""
+    20-150), so each model takes its own TI."""
     from gisslip import riskmap
     from gisslip.incremental import ItemKeys, changed_bounds, footprint_state, kept_old, map_change
 
@@ -758,8 +757,6 @@ def _riskmaps(chain: _Chain, after_default: Callable[[], Any] = lambda: None) ->
                     "flag_counts": {str(k): v for k, v in result.flag_counts.items()}}
 
         steps.run(step_name, key, expected, step)
-        if step_name == "riskmap_gts":
-            after_default()
         for path in expected:
             written[path.stem.replace("riskmap", "slip_risk")] = {"plugin": "slip_risk", "path": path.name}
     record(out, layers=written)
