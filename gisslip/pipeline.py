@@ -19,6 +19,8 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
+import time
 import warnings
 from collections.abc import Callable, Collection, Mapping, Sequence
 from pathlib import Path
@@ -27,10 +29,10 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
-from gisslip.chain_steps import STEPS, ChainDone, Steps, selection
 from gisslip.digest import FileDigests
 from gisslip.errors import FitWarning, FootprintClippedWarning, InputError, SchemaError
 from gisslip.layer_raster import RasterLayer
+from gisslip.memory import peak_rss_mib, reset_peak_rss
 from gisslip.overwrite import input_file, key_file, refuse_overwrite
 from gisslip.run import RUN_INDEX, read_index, record
 from gisslip.scene import MANIFEST_NAME, Scene
@@ -274,6 +276,93 @@ def file_digest(paths: Any, extra: Any = None, *, digests: FileDigests | None = 
     return h.hexdigest()[:32]
 
 
+#: The steps of the chain, in order, as ``gisslip run --only/--from`` names them.
+STEPS = ("footprints", "ti_fits", "match", "slip_report", "riskmaps", "export")
+#: Internal steps (run.json keys) of each named step.
+_SUBSTEPS = {"slip_report": ("slip_report", "other_terrain"), "riskmaps": ("riskmaps_themis", "riskmap_gts")}
+_ORDER = [sub for n in STEPS for sub in _SUBSTEPS.get(n, (n,))]
+
+
+class _ChainDone(Exception):
+    """Raised by the first step after the last one ``--only`` selected: the chain stops there."""
+
+    def __init__(self, timings: dict[str, float]):
+        super().__init__("chain done")
+        self.timings = timings
+
+
+def _selection(only: Sequence[str], from_step: str | None) -> tuple[set[str], set[str]]:
+    """(steps to force, steps to leave as they are) of internal names, from --only / --from."""
+    for name in [*only, *([from_step] if from_step else [])]:
+        if name not in STEPS:
+            raise InputError(f"unknown step {name!r}; the steps are {', '.join(STEPS)}", source="--only/--from")
+    if only and from_step:
+        raise InputError("give --only or --from, not both", source="--from")
+    named = set(only) if only else set(STEPS[STEPS.index(from_step):]) if from_step else set()
+    chosen = {sub for n in named for sub in _SUBSTEPS.get(n, (n,))}
+    if not only:
+        return chosen, set()
+    every = {sub for n in STEPS for sub in _SUBSTEPS.get(n, (n,))}
+    return chosen, every - chosen
+
+
+class _Steps:
+    """Runs steps with timing, progress lines and reuse of unchanged work.
+
+    ``force``: steps run even when their inputs are unchanged; ``keep``: steps not run at all
+    (their earlier outputs must exist).
+    """
+
+    def __init__(self, out: Path, log: Callable[[str], None], *, force: Collection[str] = frozenset(),
+                 keep: Collection[str] = frozenset()):
+        self.out, self.log = out, log
+        self.force, self.keep = set(force), set(keep)
+        self.index = read_index(out)
+        self.timings: dict[str, float] = {}
+        #: What each step did: "reused" (inputs unchanged), "updated" (some of its items or
+        #: blocks kept) or "rerun".
+        self.outcomes: dict[str, str] = {}
+
+    def run(self, name: str, key: str, outputs: list[Path], func: Callable[[], dict]) -> dict:
+        done = self.index.get("steps", {}).get(name, {})
+        if self.keep and self.force and _ORDER.index(name) > max(_ORDER.index(s) for s in self.force):
+            raise _ChainDone(self.timings)
+        if name in self.keep:
+            missing = [p for p in outputs if not p.exists()]
+            if missing:
+                raise InputError(f"step {name!r} is left out by --only but has not run in this run folder "
+                                 f"({missing[0].name} is missing); run it too", source=self.out)
+            self.log(f"  {name:<12} kept (not selected)")
+            return done.get("summary", {})
+        if name not in self.force and done.get("key") == key and all(p.exists() for p in outputs):
+            self.log(f"  {name:<12} reused (inputs unchanged)")
+            self.timings[name] = 0.0
+            self.outcomes[name] = "reused"
+            return done.get("summary", {})
+        reset_peak_rss()
+        started, cpu = time.perf_counter(), _cpu_seconds()
+        summary = func() or {}
+        seconds = round(time.perf_counter() - started, 2)
+        cpu_s = round(_cpu_seconds() - cpu, 2)
+        self.timings[name] = seconds
+        kept = summary.get("kept", 0) or (summary.get("seconds") or {}).get("reused_blocks", 0)
+        self.outcomes[name] = "updated" if kept else "rerun"
+        steps = self.index.setdefault("steps", {})
+        # the process's own peak while the step ran (dask workers' memory is theirs)
+        steps[name] = {"key": key, "seconds": seconds, "cpu_s": cpu_s, "peak_rss_mib": round(peak_rss_mib(), 1),
+                       "summary": summary}
+        record(self.out, steps=steps, timings_s={name: seconds})
+        self.index = read_index(self.out)
+        self.log(f"  {name:<12} {seconds:7.2f} s  -> " + ", ".join(str(p) for p in outputs))
+        return summary
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process and of its finished children (Table II's workers), user + system, s."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 #: Files the chain writes at the top of its run folder (the risk maps and the export check their own).
 CHAIN_FILES = ("run.json", "footprints.gpkg", "gts_fits.csv", "footprints_ti.gpkg", "training_table.csv",
                "drives_matched.gpkg", "table2.json", "table2.md", "fig7_slip_vs_slope.png", "fig8_experts.png")
@@ -295,7 +384,7 @@ def run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfi
     with writer_lock(out_dir):  # one writer per run folder; a second refuses, naming this one
         try:
             return _run_chain(scene_path, out_dir, config=config, only=only, from_step=from_step, log=log)
-        except ChainDone as done:
+        except _ChainDone as done:
             return {"timings_s": done.timings, "partial": True}
 
 
@@ -306,16 +395,14 @@ class _Chain:
     scene: Scene
     out: Path
     config: ChainConfig
-    steps: Steps
+    steps: _Steps
     scene_key: str
     #: The SHA-256s of the files the steps read and write, each file hashed once (kept in the run's cache/).
     digests: FileDigests = dataclasses.field(default_factory=FileDigests)
     #: The run index as the run found it (the last update's), and the maps' changes of this one.
     before: dict[str, Any] = dataclasses.field(default_factory=dict)
     map_changes: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
-    #: Table II's fits while worker processes compute them (the maps render meanwhile), then
-    #: the report's figures while one of those workers draws them (the export runs meanwhile).
-    table2: Any = None
+    #: The report's figures while worker processes draw them (the maps render meanwhile).
     figures: Any = None
 
     def layer(self, kind: str) -> Any:
@@ -324,10 +411,10 @@ class _Chain:
 
 def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConfig | None,
                only: Sequence[str], from_step: str | None, log: Callable[[str], None]) -> dict[str, Any]:
-    chain = _start_chain(Path(scene_path).resolve(), Path(out_dir), config, selection(only, from_step), log)
+    chain = _start_chain(Path(scene_path).resolve(), Path(out_dir), config, _selection(only, from_step), log)
     try:
         summary = _run_steps(chain)
-    except ChainDone:
+    except _ChainDone:
         chain.digests.save()  # the steps asked for are done (a failed one saves none: its files stay as they were)
         raise
     finally:  # a step failed (or --only ended the chain) while the figures were drawn: their workers end
@@ -338,13 +425,10 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
 
 def _run_steps(chain: _Chain) -> dict[str, Any]:
     summary: dict[str, Any] = {"footprints": _footprints_step(chain), "ti_fits": _fits_step(chain),
-                               "match": _match_step(chain)}
-    report = _report_step(chain)  # the maps' models written; the rest of Table II goes on while they render
+                               "match": _match_step(chain), "table2": _report_step(chain).get("table2", {})}
     _other_terrain_step(chain)
     if chain.config.riskmaps and _has_module("gisslip.riskmap"):
         summary["riskmaps"] = _riskmaps(chain)
-    summary["table2"] = report().get("table2", {})
-    _record_models(chain)
     if chain.config.export and _has_module("gisslip.export"):
         summary["export"] = _export_step(chain)
     _figures_drawn(chain)  # drawn while the maps rendered and the export ran (no export: joined here)
@@ -411,7 +495,7 @@ def _start_chain(scene_path: Path, out: Path, config: ChainConfig | None, select
     scene_key = file_digest([*key_files, *views, *tau_files],
                             [step_settings(config, "footprints"),
                              sorted((n, w["resampling"]) for n, w in warped.items())], digests=digests)
-    steps = Steps(out, log, force=force, keep=keep)
+    steps = _Steps(out, log, force=force, keep=keep)
     return _Chain(scene, out, config, steps, scene_key, digests, before=json.loads(json.dumps(steps.index)))
 
 
@@ -582,51 +666,31 @@ def _match_step(chain: _Chain) -> dict:
     return summary
 
 
-def _report_step(chain: _Chain) -> Callable[[], dict]:
-    """4. The slip models and the paper's Table II, begun: the risk maps' models are written
-    once fitted, the other fits go on in the workers while the maps render; joined (the
-    table written, the figures begun in one of those workers) before the export."""
+def _report_step(chain: _Chain) -> dict:
+    """4. The slip models and the paper's Table II."""
     out, table_path = chain.out, chain.out / "training_table.csv"
 
-    from gisslip.slip.report import Figures, model_path, parse_model, start_table2, write_table2
+    from gisslip.slip.report import Figures
 
-    def start() -> Callable[[], dict]:
+    def run() -> dict:
+        from gisslip.slip.report import parse_model, table2_report
+
         table = pd.read_csv(table_path)
-        first = _map_models(chain.config)
-        fits = chain.table2 = start_table2(table, models=[parse_model(m) for m in chain.config.models], first=first)
-        for (name, mode), model in fits.models(first).items():
-            model.save(model_path(out, name, mode))
+        result = table2_report(table, out, models=[parse_model(m) for m in chain.config.models], plots=False,
+                               show_progress=True)
+        chain.figures = Figures.start(table, result, out, workers=1)  # drawn while the maps render, on the other CPU
+        return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(result.files)}
 
-        def finish() -> dict:
-            result = write_table2(fits.result(), table, out, plots=False, written=first)
-            _record_models(chain)
-            chain.figures, chain.table2 = fits.figures(out), None  # drawn while the export runs, on the other CPU
-            return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(result.files)}
-
-        return finish
-
-    return chain.steps.begin("slip_report", key=file_digest([table_path], step_settings(chain.config, "slip_report"),
-                                                             digests=chain.digests),
-                             outputs=[out / "table2.json", out / "table2.md", *Figures.always(out)], start=start)
-
-
-def _map_models(config: ChainConfig) -> list[tuple[str, str]]:
-    """The (model, mode) rows of Table II the risk maps read: the default model, the first THEMIS-gated one."""
-    base = config.default_model.removesuffix("_no_resampling").removesuffix("_resampling")
-    rows = [(base, config.default_model[len(base) + 1:])]
-    rows += [(m, "resampling") for m in config.models if m.endswith("_themis")][:1]
-    return list(dict.fromkeys(rows)) if config.riskmaps else []
+    key = file_digest([table_path], step_settings(chain.config, "slip_report"), digests=chain.digests)
+    return chain.steps.run("slip_report", key, [out / "table2.json", out / "table2.md", *Figures.always(out)], run)
 
 
 def _figures_drawn(chain: _Chain, wait: bool = True) -> None:
-    """Wait for the report's figures (drawn while the export ran): a figure's error is the chain's;
-    with ``wait`` False (a step failed) only for their workers (and Table II's) to end."""
+    """Wait for the report's figures (drawn while the maps rendered): a figure's error is the chain's;
+    with ``wait`` False (a step failed) only for their workers to end."""
     figures, chain.figures = chain.figures, None
     if figures is not None:
         figures.wait() if wait else figures.close()
-    fits, chain.table2 = chain.table2, None
-    if fits is not None:
-        fits.close()
 
 
 def _other_terrain_step(chain: _Chain) -> None:
@@ -645,10 +709,6 @@ def _other_terrain_step(chain: _Chain) -> None:
         return {"n_drives": len(other), "sigma_pct": float(model.sigmas_[0])}
 
     chain.steps.run("other_terrain", file_digest([drives_layer.path], digests=chain.digests), [other_model], run)
-
-
-def _record_models(chain: _Chain) -> None:
-    """The run's models and report files in run.json, once Table II is joined (every model written)."""
     models = {p.stem: f"models/{p.name}" for p in sorted((chain.out / "models").glob("*.json"))}
     record(chain.out, models=models, files={"table2_md": "table2.md", "table2_json": "table2.json"})
 

@@ -32,7 +32,7 @@ PARTS = [
     ("geometry", r"gisslip\.(footprint|slope|rems_products)"),
     ("pipeline", r"gisslip\.(scene|match|riskmap|route|export|query|pipeline|samplegen|samplegen_files|run|testing"
                  r"|qgis_project|samplegen_rems|samplegen_products|scene_rems|notebook|history|drift|watch|incremental"
-                 r"|scene_sols|site_conditions|chain_steps)(\..*)?"),
+                 r"|scene_sols|site_conditions)(\..*)?"),
     ("root", r"gisslip"),
 ]
 

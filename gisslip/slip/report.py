@@ -29,7 +29,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,8 +60,7 @@ from gisslip.slip.model import MixtureOfExperts
 from gisslip.slip.predictive import Predictive
 from gisslip.slip.values import ArrayValue
 
-__all__ = ["ModelSpec", "parse_model", "DEFAULT_MODELS", "MODES", "Table2", "table2", "start_table2", "Table2Fits",
-           "table2_report", "write_table2", "model_path", "Figures"]
+__all__ = ["ModelSpec", "parse_model", "DEFAULT_MODELS", "MODES", "Table2", "table2", "table2_report", "Figures"]
 
 Mode = Literal["no_resampling", "resampling"]
 MODES: tuple[Mode, Mode] = ("no_resampling", "resampling")
@@ -277,22 +276,6 @@ def table2(table: pd.DataFrame, *, models=DEFAULT_MODELS, estimator: MixtureOfEx
     -------
     Table2
     """
-    with start_table2(table, models=models, estimator=estimator, max_experts=max_experts,
-                      constraint_points=constraint_points, show_progress=show_progress, source=source) as fits:
-        return fits.result()
-
-
-def start_table2(table: pd.DataFrame, *, models=DEFAULT_MODELS, estimator: MixtureOfExperts | None = None,
-                 max_experts: int | None = 3, constraint_points: bool = True, show_progress: bool = True,
-                 source: object = "training table", first: Iterable[tuple[str, str]] = ()) -> Table2Fits:
-    """Begin Table II's fits (the arguments of :func:`table2`) and return them under way.
-
-    With two or more CPUs the fits run in forked worker processes, the rows ``first``
-    (``(model, mode)`` pairs) before the others: :meth:`Table2Fits.models` gives those
-    models as soon as they are fitted, while the others go on, and :meth:`Table2Fits.result`
-    the whole table, the same to the bit as :func:`table2`'s. Use it as a context manager
-    (leaving the block ends the workers).
-    """
     started = time.perf_counter()
     table = validate_training_table(table, source=source)
     specs = tuple(s if isinstance(s, ModelSpec) else parse_model(s) for s in models)
@@ -301,118 +284,22 @@ def start_table2(table: pd.DataFrame, *, models=DEFAULT_MODELS, estimator: Mixtu
     base = estimator if estimator is not None else MixtureOfExperts()
     rows = _Rows.of(table, source)
     scored = {(s.n_experts, None if s.n_experts == 1 else s.ti_column) for s in specs}
-    jobs = _jobs(specs, max_experts)
-    by_name = {s.name: s for s in specs}
-    early = [_task_of(by_name[name], mode) for name, mode in first if name in by_name]
-    # the rows asked for first, then the heaviest (most experts) first
-    tasks = list(dict.fromkeys([*early, *sorted(((k, col, mode) for k, col in jobs for mode in MODES),
-                                                key=lambda t: -t[0])]))
-    if tasks and max(t[0] for t in tasks) > 1:  # the mixture's compiled gate step, loaded before the workers fork
-        from gisslip.slip.gate_kernel import load
-
-        load()
-    limits = default_limits(rows.y)
-    args = {task: (rows, task, base, constraint_points, source, limits if task[:2] in scored else None)
-            for task in tasks}
-    setup = _Setup(rows, specs, jobs, base, max_experts, constraint_points, started)
-    return Table2Fits(setup, args, tasks)
-
-
-def _task_of(spec: ModelSpec, mode: str) -> tuple[int, str | None, str]:
-    """The fit (n_experts, TI column, mode) of a row of the table."""
-    return (spec.n_experts, None if spec.n_experts == 1 else spec.ti_column, mode)
-
-
-class _Setup(NamedTuple):
-    rows: _Rows
-    specs: tuple[ModelSpec, ...]
-    jobs: list[tuple[int, str | None]]
-    base: MixtureOfExperts
-    max_experts: int | None
-    constraint_points: bool
-    started: float
-
-
-class Table2Fits:
-    """Table II's fits under way (:func:`start_table2`): some rows' models early, the table at the end.
-
-    Each (job, mode) fit is independent: with two or more CPUs they run in forked worker
-    processes (:func:`_fit_pool`), each with its scores; each is the same computation as in
-    this process, so the results are the same to the bit. Without workers a fit is done
-    when its result is first asked for.
-    """
-
-    def __init__(self, setup: _Setup, args: dict[tuple, tuple], tasks: list[tuple[int, str | None, str]]) -> None:
-        self._setup, self._args, self._tasks = setup, args, tasks
-        self._stack = contextlib.ExitStack()
-        self._bar = self._stack.enter_context(bar(desc="Table II fits", total=len(tasks) * (setup.rows.n_sites + 1),
-                                                  unit="fit"))
-        self._pool = self._stack.enter_context(_fit_pool(len(tasks)))
-        self._futures = {t: self._pool.submit(_fit_one, *args[t]) for t in tasks} if self._pool is not None else {}
-        self._done: dict[tuple, tuple] = {}
-        self._result: Table2 | None = None
-
-    def _get(self, task: tuple[int, str | None, str]) -> tuple:
-        if task not in self._done:
-            self._done[task] = self._futures[task].result() if self._pool is not None else _fit_one(*self._args[task])
-            self._bar.update(self._setup.rows.n_sites + 1)
-        return self._done[task]
-
-    def models(self, wanted: Iterable[tuple[str, str]]) -> dict[tuple[str, str], MixtureOfExperts]:
-        """The best-fit models of the rows ``wanted`` (``(model, mode)``), once those are fitted."""
-        by_name = {s.name: s for s in self._setup.specs}
-        return {(name, mode): self._get(_task_of(by_name[name], mode))[0][0].model for name, mode in wanted}
-
-    def result(self) -> Table2:
-        """The whole table, once every fit is done."""
-        if self._result is None:
-            s = self._setup
-            for task in self._tasks:
-                self._get(task)
-            self._bar.close()
-            results: _Results = {(k, col, str(mode)): self._done[(k, col, mode)][0] for k, col in s.jobs
-                                 for mode in MODES}
-            row_scores = {t: row for t, (_, row) in self._done.items() if row is not None}
-            self._result = _assemble(s, results, row_scores)
-        return self._result
-
-    def figures(self, out_dir: str | os.PathLike[str]) -> Figures:
-        """:meth:`Figures.start` of the result, drawn by one of these workers (the workers end once they are)."""
-        figures = Figures.start(self._setup.rows.table, self.result(), out_dir, workers=1, pool=self._pool)
-        figures._stack.push(self._stack.pop_all())
-        return figures
-
-    def close(self) -> None:
-        """End the workers (fits not started are dropped)."""
-        for fut in self._futures.values():
-            fut.cancel()
-        self._stack.close()
-
-    def __enter__(self) -> Table2Fits:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-def _assemble(s: _Setup, results: _Results, row_scores: _Scores) -> Table2:
-    """Table II from the fits of every job."""
-    rows, base, max_experts = s.rows, s.base, s.max_experts
-    rmse, thresholds, fitted, cvpred = _table_rows(s.specs, results)
-    crps, calibration, reliab = _probabilistic_scores(s.specs, row_scores)
+    results, row_scores = _fit_all(rows, _jobs(specs, max_experts), base, constraint_points, source, scored)
+    rmse, thresholds, fitted, cvpred = _table_rows(specs, results)
+    crps, calibration, reliab = _probabilistic_scores(specs, row_scores)
     selection = _model_selection(rows, results, int(max_experts)) if max_experts else None
     info = {
         "n_rows": int(rows.x.size), "n_sites": rows.n_sites,
         "sites": {str(s): int(c) for s, c in zip(*np.unique(rows.site, return_counts=True), strict=True)},
         "slope_max_deg": float(base.slope_max_deg), "degree": int(base.degree), "ridge": float(base.ridge),
         "monotone": bool(base.monotone), "penalize_intercept": bool(base.penalize_intercept),
-        "constraint_points": bool(s.constraint_points),
+        "constraint_points": bool(constraint_points),
         "rmse_convention": "sqrt(sum w r^2 / sum w) over real rows; w = 1 (no_resampling) or n_max/n_site "
                            "(resampling); CV pools the left-out sites' predictions",
         "units": {"rmse": "percent points", "thresholds": "J m^-2 K^-1 s^-1/2"},
-        "seconds": round(time.perf_counter() - s.started, 3),
+        "seconds": round(time.perf_counter() - started, 3),
     }
-    return Table2(rmse, thresholds, fitted, selection, s.specs, info, cvpred, crps=crps, calibration=calibration,
+    return Table2(rmse, thresholds, fitted, selection, specs, info, cvpred, crps=crps, calibration=calibration,
                   reliability=reliab)
 
 
@@ -458,6 +345,35 @@ def _jobs(specs: tuple[ModelSpec, ...], max_experts: int | None) -> list[tuple[i
         jobs += [(k, col) for col in ("ti_gts", "ti_themis") for k in range(1, int(max_experts) + 1)]
     # A single expert ignores TI: one job whatever the column.
     return list(dict.fromkeys((k, None if k == 1 else col) for k, col in jobs))
+
+
+def _fit_all(rows: _Rows, jobs: list[tuple[int, str | None]], base: MixtureOfExperts, constraint_points: bool,
+             source: object, scored: set[tuple[int, str | None]]) -> tuple[_Results, _Scores]:
+    """Best fit and leave-one-site-out predictions of every job in both modes, and the
+    probabilistic scores of the jobs ``scored`` (the table's rows; :func:`_row_scores`).
+
+    The (job, mode) fits are independent: with two or more CPUs they run in forked worker
+    processes (:func:`_fit_pool`), the heaviest (most experts) first, each with its scores;
+    each is the same computation as in this process, so the results are the same to the bit.
+    """
+    tasks = sorted(((k, col, mode) for k, col in jobs for mode in MODES), key=lambda t: -t[0])
+    if tasks and tasks[0][0] > 1:  # the mixture's compiled gate step, loaded before the workers fork
+        from gisslip.slip.gate_kernel import load
+
+        load()
+    results: _Results = {}
+    row_scores: _Scores = {}
+    limits = default_limits(rows.y)
+    args = [(rows, task, base, constraint_points, source, limits if task[:2] in scored else None) for task in tasks]
+    with bar(desc="Table II fits", total=len(tasks) * (rows.n_sites + 1), unit="fit") as pbar, \
+            _fit_pool(len(tasks)) as pool:
+        done = (_fit_one(*a) for a in args) if pool is None else pool.map(_fit_one, *zip(*args, strict=True))
+        for task, (result, row) in zip(tasks, done, strict=True):
+            results[task] = result
+            if row is not None:
+                row_scores[task] = row
+            pbar.update(rows.n_sites + 1)
+    return {(k, col, mode): results[(k, col, mode)] for k, col in jobs for mode in MODES}, row_scores
 
 
 #: Worker processes of Table II's fits (at most; never more than the CPUs this process may use).
@@ -706,16 +622,15 @@ class Figures:
     FILES = (("fig7", "fig7_slip_vs_slope.png"), ("fig8", "fig8_experts.png"),
              ("fig_reliability", "fig_reliability.png"))
 
-    def __init__(self, made: list[tuple[str, Future]], stack: contextlib.ExitStack, *, one_task: bool = False) -> None:
-        self._made, self._stack, self._one_task = made, stack, one_task
+    def __init__(self, made: list[tuple[str, Future]], stack: contextlib.ExitStack) -> None:
+        self._made, self._stack = made, stack
 
     @classmethod
     def start(cls, table: pd.DataFrame, result: Table2, out_dir: str | os.PathLike[str], *,
-              workers: int = FIT_WORKERS, pool: Any = None) -> Figures:
+              workers: int = FIT_WORKERS) -> Figures:
         """Begin drawing the figures of ``result`` (of the training table ``table``) into ``out_dir``,
         in up to ``workers`` processes (1: one after another in one, while this process works on
-        the other CPU: the worker imports matplotlib once, not once each). ``pool``: a process
-        pool of the caller's (who keeps it open until :meth:`wait`) to draw them in.
+        the other CPU: the worker imports matplotlib once, not once each).
 
         The figures there go first: a process killed while they are drawn leaves none, never
         an earlier fit's beside the new models.
@@ -725,19 +640,15 @@ class Figures:
         for _, name in cls.FILES:
             (out / name).unlink(missing_ok=True)
         stack = contextlib.ExitStack()
-        if pool is None:
-            pool = stack.enter_context(_fit_pool(3, workers))
+        pool = stack.enter_context(_fit_pool(3, workers))
         plots: dict[str, tuple[Callable[..., Path | None], tuple]] = {
             "fig7": (plot_fig7, (table,)), "fig8": (plot_fig8, (table,)), "fig_reliability": (plot_reliability, ())}
-        calls = [(plots[role][0], (*plots[role][1], result, out / name)) for role, name in cls.FILES]
-        if pool is None:
-            return cls([(role, _done(plot(*args))) for (role, _), (plot, args) in zip(cls.FILES, calls, strict=True)],
-                       stack)
-        if workers == 1:  # one task: a pool of two draws them in one worker all the same
-            every = pool.submit(_draw_each, calls)
-            return cls([(role, every) for role, _ in cls.FILES], stack, one_task=True)
-        return cls([(role, pool.submit(plot, *args)) for (role, _), (plot, args) in zip(cls.FILES, calls, strict=True)],
-                   stack)
+        made = []
+        for role, name in cls.FILES:
+            plot, first = plots[role]
+            args = (*first, result, out / name)
+            made.append((role, pool.submit(plot, *args) if pool is not None else _done(plot(*args))))
+        return cls(made, stack)
 
     @classmethod
     def always(cls, out_dir: str | os.PathLike[str]) -> list[Path]:
@@ -747,8 +658,7 @@ class Figures:
     def wait(self) -> dict[str, Path]:
         """The figures' paths by role, once drawn (a figure's error is raised here)."""
         try:
-            done = {role: made.result()[k] if self._one_task else made.result()
-                    for k, (role, made) in enumerate(self._made)}
+            done = {role: made.result() for role, made in self._made}
         finally:
             self._stack.close()
         return {role: path for role, path in done.items() if path is not None}
@@ -762,10 +672,6 @@ class Figures:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def _draw_each(calls: list[tuple[Callable[..., Path | None], tuple]]) -> list[Path | None]:
-    return [plot(*args) for plot, args in calls]
 
 
 def _done(value: Any) -> Future:
@@ -794,28 +700,12 @@ def table2_report(table: pd.DataFrame, out_dir: str | os.PathLike[str], *, model
     refuse_overwrite([out / name for name in REPORT_FILES], source_file)
     result = table2(table, models=models, estimator=estimator, max_experts=max_experts,
                     constraint_points=constraint_points, show_progress=show_progress, source=source)
-    return write_table2(result, table, out, plots=plots, source=source)
-
-
-def model_path(out_dir: str | os.PathLike[str], name: str, mode: str) -> Path:
-    """Where a report keeps a row's best-fit model: ``models/<model>_<mode>.json``."""
-    return Path(out_dir) / "models" / f"{name}_{mode}.json"
-
-
-def write_table2(result: Table2, table: pd.DataFrame, out_dir: str | os.PathLike[str], *, plots: bool = True,
-                 source: object = "training table", written: Iterable[tuple[str, str]] = ()) -> Table2:
-    """Write Table II into ``out_dir`` as :func:`table2_report` does; ``written``: the rows
-    whose models the caller has saved already (the same bytes: not written again)."""
-    out = Path(out_dir)
-    source_file = {"training table": source} if isinstance(source, (str, os.PathLike)) else {}
     table = validate_training_table(table, source=source)
     files: dict = {}
-    refuse_overwrite([model_path(out, name, mode) for name, mode in result.models], source_file)
-    saved = set(written)
+    refuse_overwrite([out / "models" / f"{name}_{mode}.json" for name, mode in result.models], source_file)
     for (name, mode), model in result.models.items():
-        path = model_path(out, name, mode)
-        if (name, mode) not in saved:
-            model.save(path)
+        path = out / "models" / f"{name}_{mode}.json"
+        model.save(path)
         files[f"model:{name}:{mode}"] = path
     if plots:
         started = time.perf_counter()
