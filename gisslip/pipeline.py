@@ -402,9 +402,7 @@ class _Chain:
     #: The run index as the run found it (the last update's), and the maps' changes of this one.
     before: dict[str, Any] = dataclasses.field(default_factory=dict)
     map_changes: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
-    #: The training table and Table II of the report's figures, until they are begun, then the
-    #: figures while a worker process draws them (the update is recorded meanwhile).
-    report: Any = None
+    #: The report's figures while worker processes draw them (the maps render meanwhile).
     figures: Any = None
 
     def layer(self, kind: str) -> Any:
@@ -417,8 +415,6 @@ def _run_chain(scene_path: str | Path, out_dir: str | Path, *, config: ChainConf
     try:
         summary = _run_steps(chain)
     except _ChainDone:
-        _start_figures(chain)  # --only slip_report draws them too
-        _figures_drawn(chain)
         chain.digests.save()  # the steps asked for are done (a failed one saves none: its files stay as they were)
         raise
     finally:  # a step failed (or --only ended the chain) while the figures were drawn: their workers end
@@ -435,25 +431,21 @@ def _run_steps(chain: _Chain) -> dict[str, Any]:
         summary["riskmaps"] = _riskmaps(chain)
     if chain.config.export and _has_module("gisslip.export"):
         summary["export"] = _export_step(chain)
-    # the figures drawn on the other CPU while the update is recorded (single-threaded); beside the maps'
-    # compiled kernels or the export's threads a busy third process slowed them by more than its own time
-    _start_figures(chain)
+    _figures_drawn(chain)  # drawn while the maps rendered and the export ran (no export: joined here)
     record(chain.out, summary=summary)
-    summary["update"] = _finish_update(chain, published=lambda: _catalog(chain))
+    summary["update"] = _finish_update(chain)
     summary["timings_s"] = chain.steps.timings
     return summary
 
 
-def _finish_update(chain: _Chain, published: Callable[[], None]) -> dict[str, Any]:
+def _finish_update(chain: _Chain) -> dict[str, Any]:
     """The update's record (kept by :func:`gisslip.history.record_update`, which adds the drift
-    test, and as run.json's ``last_update``), then ``published()`` (the figures and the STAC
-    catalog), then run.json's ``generation``, written last: a reader that sees it sees every
-    output of the update. A run that reused every step is no update: nothing is recorded.
-    (A partial run, ``--only``, records none either.)"""
+    test, and as run.json's ``last_update``), then run.json's ``generation``, written last: a
+    reader that sees it sees every output of the update. A run that reused every step is no
+    update: nothing is recorded. (A partial run, ``--only``, records none either.)"""
     from gisslip.incremental import sols_of, update_entry
 
     if chain.before.get("generation") and all(v == "reused" for v in chain.steps.outcomes.values()):
-        published()
         chain.steps.log("  nothing changed: the run stays at generation " + str(chain.before["generation"]))
         return {}
     layers = (chain.scene.first(k, required=False) for k in ("poses", "gts_footprints", "drives"))
@@ -465,7 +457,6 @@ def _finish_update(chain: _Chain, published: Callable[[], None]) -> dict[str, An
     record_update(chain.out, UpdateRecord(**entry))  # adds the drift test of the new drives
     entry = load_history(chain.out)[-1].to_json_dict()
     record(chain.out, sols=sols, last_update=entry)
-    published()
     record(chain.out, generation=entry["update"])
     chain.steps.log(f"  update {entry['update']}: {entry['summary']}")
     return entry
@@ -687,27 +678,15 @@ def _report_step(chain: _Chain) -> dict:
         table = pd.read_csv(table_path)
         result = table2_report(table, out, models=[parse_model(m) for m in chain.config.models], plots=False,
                                show_progress=True)
-        for _, name in Figures.FILES:  # the earlier fit's go now: a kill before the new are drawn leaves none
-            (out / name).unlink(missing_ok=True)
-        chain.report = (table, result)  # drawn once the export is written (_start_figures)
+        chain.figures = Figures.start(table, result, out, workers=1)  # drawn while the maps render, on the other CPU
         return {"table2": json.loads((out / "table2.json").read_text()), "files": sorted(result.files)}
 
     key = file_digest([table_path], step_settings(chain.config, "slip_report"), digests=chain.digests)
     return chain.steps.run("slip_report", key, [out / "table2.json", out / "table2.md", *Figures.always(out)], run)
 
 
-def _start_figures(chain: _Chain) -> None:
-    """Begin drawing the report's figures, when Table II was made, in one worker process."""
-    from gisslip.slip.report import Figures
-
-    report, chain.report = chain.report, None
-    if report is not None:
-        table, result = report
-        chain.figures = Figures.start(table, result, chain.out, workers=1)
-
-
 def _figures_drawn(chain: _Chain, wait: bool = True) -> None:
-    """Wait for the report's figures: a figure's error is the chain's;
+    """Wait for the report's figures (drawn while the maps rendered): a figure's error is the chain's;
     with ``wait`` False (a step failed) only for their workers to end."""
     figures, chain.figures = chain.figures, None
     if figures is not None:
@@ -753,23 +732,13 @@ def _export_step(chain: _Chain) -> dict:
                        p.name not in (gpkg.name, RUN_INDEX)], digests=chain.digests)
     summary = chain.steps.run("export", key, [gpkg], run)
     record(out, files={"geopackage": gpkg.name})
-    return summary
+    from gisslip.export.stac import STAC_DIR, write_stac
 
-
-def _catalog(chain: _Chain) -> None:
-    """With the export, the run's STAC catalog of every product (not cached: it lists what the
-    folder holds): the items of all but the figures while those are drawn, then every item
-    (the others are not read again) once they are."""
-    stac = chain.config.export and _has_module("gisslip.export")
-    if stac:
-        from gisslip.export.stac import STAC_DIR, product_files, write_stac
-
-        write_stac(chain.out, files=[p for p in product_files(chain.out) if p.suffix != ".png"],
-                   digests=chain.digests, input_scene=chain.scene)
+    # the run's STAC catalog, of every product (not cached: it lists what the folder holds), the figures drawn
     _figures_drawn(chain)
-    if stac:
-        write_stac(chain.out, digests=chain.digests, input_scene=chain.scene)
-        record(chain.out, files={"stac_catalog": f"{STAC_DIR}/catalog.json"})
+    write_stac(out, digests=chain.digests, input_scene=chain.scene)
+    record(out, files={"stac_catalog": f"{STAC_DIR}/catalog.json"})
+    return summary
 
 
 #: The run's slope-only model of the terrain other than sand (beyond the paper).
