@@ -555,7 +555,8 @@ def _bottom_heat_flow(cases: _Cases, cfg: ThermalConfig, sky: NDArray,
 def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mode: int | None = None,
                  state: NDArray | None = None, mid: NDArray | None = None,
                  bottom: tuple[NDArray, NDArray] | None = None, krc_n2: int = 0,
-                 krc_qs: NDArray | None = None, datum: NDArray | None = None) -> dict[str, NDArray]:
+                 krc_qs: NDArray | None = None, datum: NDArray | None = None,
+                 krc_season: bool = False) -> dict[str, NDArray]:
     """Run the compiled kernel on every case; the final sol's arrays (flat, one row per case).
 
     ``mode`` is a :mod:`gisslip.thermal.kernel` spin-up mode (default: the config's start);
@@ -564,7 +565,9 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mod
     midnight states of :data:`~gisslip.thermal.kernel.MODE_SEASON`; ``krc_qs`` (W m^-2, < 0:
     none) the atmosphere's solar term of KRC's first-season start (:func:`_krc_first_qs`);
     ``datum`` the date's datum-pressure factor for KRC's CO2 partial pressure of the
-    atmosphere's saturation point (:func:`~gisslip.thermal.frost.atmosphere_saturation_k`).
+    atmosphere's saturation point (:func:`~gisslip.thermal.frost.atmosphere_saturation_k`);
+    ``krc_season``: the march is one of KRC's seasons, whose frost albedo
+    (``bare_albedo="krc"``) is decided once from the frost it begins with.
     """
     atm, fr = cfg.atmosphere, cfg.frost
     n_step = int(cfg.steps_per_sol)
@@ -591,9 +594,10 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mod
         state = np.zeros((n, cond.h.size + 3))
     if mid is None:
         mid = np.zeros((1, 1, 1))
-    season_albedo = "frost_incident" in sun  # FrostConfig(bare_albedo="krc")
-    q_inc_f = sun["frost_incident"] if season_albedo else sun["absorbed"]
-    q_atm_f = sun["frost_atmosphere"] if season_albedo else sun["atmosphere"]
+    # FrostConfig(bare_albedo="krc") (+1), a march that is one of KRC's seasons (+2): see the kernel
+    season_albedo = ("frost_incident" in sun) + (2 if krc_season else 0)
+    q_inc_f = sun["frost_incident"] if season_albedo % 2 else sun["absorbed"]
+    q_atm_f = sun["frost_atmosphere"] if season_albedo % 2 else sun["atmosphere"]
     out = {"ts": np.empty((n, n_step)), "ta": np.empty((n, n_step)), "down_ir": np.empty((n, n_step)),
            "net": np.empty(n), "n_sols": np.empty(n, dtype=np.int64), "converged": np.empty(n, dtype=np.bool_),
            "frost": np.empty((n, n_step))}
@@ -842,7 +846,7 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     for j in range(KRC_SEASONS):
         c, sun, cj = season(j)
         if j == 0 and not moving:
-            out = _march_cases(c, dataclasses.replace(cj, max_sols=n3), sun, MODE_EQUILIBRIUM)
+            out = _march_cases(c, dataclasses.replace(cj, max_sols=n3), sun, MODE_EQUILIBRIUM, krc_season=True)
             state = out["state"]
             continue
         mid = np.zeros((cases.ti.size, n_max + 1, state.shape[1]))
@@ -851,7 +855,7 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
         # seasonal mode: the date's datum pressure for KRC's CO2 partial pressure
         datum = _atm.viking_pressure_factor(c.ls) if moving else None
         out = _march_cases(c, dataclasses.replace(cj, max_sols=n_max), sun, mode, state, mid, krc_n2=n2, krc_qs=qs,
-                           datum=datum)
+                           datum=datum, krc_season=True)
         ta_prev = out["ta"].mean(axis=1)
         state = _season_end_state(mid, out["n_sols"], sols, c.pressure, cfg, datum)
     if moving:
