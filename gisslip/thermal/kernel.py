@@ -11,12 +11,10 @@ at ``latent`` J/kg. Frost-covered ground absorbs sunlight with the albedo
 absorbs the sky's share of the sky IR with ``femis`` (KRC's slope rule, tday8.f FEMIT and
 FAC6F); the atmosphere takes the soil's emission, frosted or not (tday8.f HEATA). With
 ``season_albedo`` 1 a sol that begins frosted has the frost albedo all sol (``q_inc_f``,
-``q_atm_f``: its sunlight on the slope and in the atmosphere; KRC's season rule). 2 and 3
-mark a march that is one of KRC's seasons (``FrostConfig(start="krc")``): the step at which
-frost sets in only sets Ts to the frost point, and the frost starts at the next step (KRC's
-LFROST, tday8.f 805-810); with 3 every sol of a march that begins frosted has the frost
-albedo, none of one that begins bare (KRC decides it once a season, tlats8.f 373-376,
-401-404). At the
+``q_atm_f``: its sunlight on the slope and in the atmosphere; KRC's season rule); with 2
+(a march that is one of KRC's seasons, ``FrostConfig(start="krc")``) every sol of a march
+that begins frosted has it, none of one that begins bare (KRC decides it once a season,
+tlats8.f 373-376, 401-404). At the
 end of every sol an atmosphere colder than its saturation point ``t_sat`` snows the deficit
 onto the ground (KRC's rule). None of this touches a case that never reaches the frost point,
 so frost-free results are bit-for-bit those of the frost-free kernel.
@@ -214,9 +212,7 @@ def march(  # long: each case's whole spin-up is one compiled loop nest, its per
                 ts = tf
         # season_albedo 2: KRC's own season loop decides the albedo once, from the frost the
         # season begins with (tlats8.f 373-376, 401-404: EFROST = FROST4), for all its sols
-        krc_loop = season_albedo >= 2
-        fa_season = season_albedo == 3 and frost_on and mass > 0.0
-        lfrost = False  # KRC's LFROST: frost on (maybe none yet) since an onset step (krc_loop)
+        fa_season = season_albedo == 2 and frost_on and mass > 0.0
         if season:
             _store_state(mid_out, ic, 0, T, ts, ta, mass)
         for i in range(n_lay):
@@ -246,7 +242,7 @@ def march(  # long: each case's whole spin-up is one compiled loop nest, its per
             # KRC's season albedo (FrostConfig(bare_albedo="krc")): a sol that begins frosted
             # has the frost albedo for its bare ground and sunlight all sol (1); in KRC's
             # season loop (2), every sol of a season that began frosted.
-            if krc_loop:
+            if season_albedo == 2:
                 fa_sol = fa_season
             else:
                 fa_sol = season_albedo == 1 and frost_on and mass > 0.0
@@ -286,23 +282,15 @@ def march(  # long: each case's whole spin-up is one compiled loop nest, its per
                 kk = K * (1.0 - f_elim[0])
                 ta4 = ta ** 4
                 frosted = False
-                onset = False
                 extra = 0.0
-                if frost_on and (mass > 0.0 or lfrost):
+                if frost_on and mass > 0.0:
                     frosted = True
                 else:
                     # Surface balance at the end of the step, Newton on the scalar Ts.
                     down = E * bt * ta4
                     ts_new = _surface_newton(q_bare + down + K * e[0], kk, E, ts)
                     frosted = frost_on and ts_new < tf
-                    # KRC's onset step: Ts to the frost point, the frost flag on, no frost
-                    # made until the next step (tday8.f 805-810)
-                    onset = frosted and krc_loop
-                if onset:
-                    lfrost = True
-                    ts_new = tf
-                    net += q_bare + down - E * tf ** 4
-                elif frosted:
+                if frosted:
                     # Held at the frost point; the energy left over condenses or sublimates.
                     a_eff = af + (alb - af) * np.exp(-mass / frost_scale)
                     if fa_sol:
@@ -320,7 +308,6 @@ def march(  # long: each case's whole spin-up is one compiled loop nest, its per
                         back = -left * latent * (1.0 - n_step / krc_n2)  # J m^-2
                         extra = back * np.pi / (K * d[0] * h[0] * period)  # K: over its heat capacity
                     mass = max(left, 0.0)
-                    lfrost = left > 0.0  # KRC: EFROST <= 0 resets to bare ground (tday8.f 775-779)
                     ts_new = tf
                     frost_steps += 1
                     net += q_s + down - out

@@ -594,10 +594,10 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mod
         state = np.zeros((n, cond.h.size + 3))
     if mid is None:
         mid = np.zeros((1, 1, 1))
-    # FrostConfig(bare_albedo="krc") (+1), a march that is one of KRC's seasons (+2): see the kernel
-    season_albedo = ("frost_incident" in sun) + (2 if krc_season else 0)
-    q_inc_f = sun["frost_incident"] if season_albedo % 2 else sun["absorbed"]
-    q_atm_f = sun["frost_atmosphere"] if season_albedo % 2 else sun["atmosphere"]
+    # FrostConfig(bare_albedo="krc"): decided each sol (1), or once for the march (2, a KRC season)
+    season_albedo = ("frost_incident" in sun) * (2 if krc_season else 1)
+    q_inc_f = sun["frost_incident"] if season_albedo else sun["absorbed"]
+    q_atm_f = sun["frost_atmosphere"] if season_albedo else sun["atmosphere"]
     out = {"ts": np.empty((n, n_step)), "ta": np.empty((n, n_step)), "down_ir": np.empty((n, n_step)),
            "net": np.empty(n), "n_sols": np.empty(n, dtype=np.int64), "converged": np.empty(n, dtype=np.bool_),
            "frost": np.empty((n, n_step))}
@@ -678,11 +678,11 @@ def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str
 
 
 #: KRC's fixed-Ls spin-up (``frost/`` README section 2): N5 seasons of DELJUL days; after
-#: the first (up to N3 sols) each season runs 3 sols and extrapolates to its end.
+#: the first (up to N3 sols) each season runs KRC's test (3 sols when nothing moves, up to N3) and
+#: extrapolates to its end.
 KRC_SEASONS = 80
 KRC_SEASON_DAYS = 17.174822
 KRC_FIRST_SEASON_SOLS = 15
-KRC_SEASON_SOLS = 3
 #: Seasonal mode's KRC loop steps the seasons before the last with 1/KRC_COARSE of the steps.
 KRC_COARSE = 4
 #: Seasonal mode's KRC loop copies the ground heat KRC's explicit frost steps lose (docs/thermal.md).
@@ -805,14 +805,16 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     in fixed-Ls mode the Sun stays at the target (KRC's LPORB = F), in seasonal mode it
     follows the date (LPORB = T: each season's Ls, declination and distance) and the column
     is KRC's whole one (``seasonal_bottom_skin``, insulated). In fixed-Ls mode the first
-    season starts as the default spin-up (up to 15 sols) and every later one marches 3 sols
-    plainly; in seasonal mode every season is KRC's (its first season, MODE_KRC_FIRST, then
-    KRC's season test, up to N3 = 15 sols, never more than the season's 16), with the ground
+    season is KRC's (MODE_KRC_FIRST) and every later one runs KRC's season test (3 sols when
+    nothing moves, up to N3 = 15); in seasonal mode every season is KRC's too (never more
+    than the season's 16 sols), with the ground
     heat KRC's explicit frost steps lose (``krc_n2``, docs/thermal.md *Seasons*) and the
     seasons before the last at 1/KRC_COARSE of the steps, implicit. After each season every
     layer, Ts, Ta and the frost are extrapolated to the season's end from the last three
     midnights (KRC's EPRED8; layers no colder than the frost point, Ta no colder than 20 K
     under saturation), and the last season's last sol is the output, as KRC's. With
+    ``bare_albedo="krc"`` a season's frost albedo is decided once, from the frost it begins
+    with (tlats8.f 373-376, 401-404; the first season bare, 372-373). With
     ``ta_ref`` (seasonal mode) every season before the last has KRC's scale height of the
     previous season's Ta (:func:`krc_scale_height_factor`), the first 200 K. Returns the
     sunlight and kernel output."""
@@ -838,17 +840,13 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     state = np.zeros((cases.ti.size, n_lay + 3))
     # KRC's heat losses at its frost steps, as its own steps (N2 = the run's) make them
     n2 = int(run.steps_per_sol) if moving and KRC_FROST_STEP_LOSSES else 0
-    # Fixed-Ls: 3 sols a season (KRC's test stops there when nothing moves); seasonal: KRC's
-    # test, 3 to 15 sols (the forcing jumps with every season's date), the first season as
-    # KRC's own (MODE_KRC_FIRST), extrapolated like the others.
-    n_max = n3 if moving else KRC_SEASON_SOLS
+    # Both modes as KRC: the first season its own (MODE_KRC_FIRST, TEQUIL start, up to N3 sols),
+    # every season KRC's test (3 to 15 sols: fixed-Ls seasons whose frost still moves run on,
+    # tday8.f 908-917), each extrapolated to its end.
+    n_max = n3
     ta_prev = np.full(cases.ti.size, KRC_FIRST_TATM_K)
     for j in range(KRC_SEASONS):
         c, sun, cj = season(j)
-        if j == 0 and not moving:
-            out = _march_cases(c, dataclasses.replace(cj, max_sols=n3), sun, MODE_EQUILIBRIUM, krc_season=True)
-            state = out["state"]
-            continue
         mid = np.zeros((cases.ti.size, n_max + 1, state.shape[1]))
         mode = MODE_KRC_FIRST if j == 0 else MODE_SEASON
         qs = _krc_first_qs(c, cfg) if j == 0 else None
