@@ -722,7 +722,8 @@ def krc_season_pressure(ls_deg: ArrayLike, pressure_pa: ArrayLike) -> NDArray:
     KRC holds the Sun at ``ls_deg`` but its date still advances 17.17 days a season (ending
     at the target date), and with KPREF = 1 the pressure follows the Viking-Lander curve of
     that date (tlats8.f, VLPRES); the last season has ``pressure_pa``. (At another elevation
-    KRC's scale height also follows the previous season's atmosphere; not copied.)
+    KRC's scale height also follows the previous season's atmosphere: the factor of
+    :func:`krc_scale_height_factor`, which :func:`_krc_spinup` applies.)
 
     >>> p = krc_season_pressure(60.0, 569.396)  # frost set, -45 deg, 0 km, Ls 60
     >>> round(float(p[-1]), 1), round(float(p[-20:].min()), 1), round(float(p.min()), 1)
@@ -861,6 +862,18 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     return sun, out
 
 
+def _krc_reference_ta(cases: _Cases, cfg: ThermalConfig, n_step: int) -> NDArray | None:
+    """Fixed-Ls KRC path: the sol-mean Ta of the default spin-up, which stands for KRC's
+    season-79 Ta in the elevation behind the given pressure, so that every season's pressure
+    takes KRC's scale height of the previous season's Ta (:func:`krc_scale_height_factor`;
+    KRC does so in fixed-Ls runs too, tlats8.f 371-381: the first season's from 200 K).
+    None in seasonal mode (its callers pass their own)."""
+    if cfg.spinup == "seasonal":
+        return None
+    sun = _sunlight(cases, 24.0 * (np.arange(n_step) + 0.5) / n_step, cfg)
+    return _march_cases(cases, cfg, sun, MODE_EQUILIBRIUM)["ta"].mean(axis=1)
+
+
 def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike,
                   tau: ArrayLike = 0.5, pressure_pa: ArrayLike | None = None,
                   elevation_m: ArrayLike | None = None, emissivity: ArrayLike = 1.0,
@@ -879,7 +892,7 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
                          slope_azimuth_deg, sun_dist_au, subsolar_lat_deg)
     n_step = int(cfg.steps_per_sol)
     if cfg.frost.start == "krc":
-        sun, out = _krc_spinup(cases, cfg, n_step)
+        sun, out = _krc_spinup(cases, cfg, n_step, ta_ref=_krc_reference_ta(cases, cfg, n_step))
     else:
         sun = _sunlight(cases, 24.0 * (np.arange(n_step) + 0.5) / n_step, cfg)
         out = _march_cases(cases, cfg, sun)
