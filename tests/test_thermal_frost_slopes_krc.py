@@ -138,6 +138,14 @@ def test_every_case_over_the_limit_is_a_choice_of_periodic_state_or_a_frost_out_
     # the soil's): then one of the other starts reaches KRC's state. Otherwise the two codes
     # agree but for the 15-minute sample at which the morning's frost runs out (the last step
     # of frost stays at the frost point, KRC's rule): the rest of the sol is within 1 K.
+    # Compared season by season with KRC's own run of each (docs/thermal.md, *Sloped frost
+    # set*): s30 Ls 130 TI 50 0.25 30 E default parts in the first season (KRC's midnight
+    # 0.1-0.3 K colder, its first season ends with 0.0013 kg m-2 of frost and every later one
+    # begins frosted; gisslip's ends bare at 146.11 K); n30 Ls 310 TI 50 0.25 15 N default in
+    # season 24 (gisslip's midnight 0.2-0.35 K warmer all along; KRC's reaches the frost point
+    # at the year's lowest pressure, ~595 Pa, gisslip's stops at 146.17 K); the four soil
+    # cases (s45 Ls 160 15 and 30 S, n60 Ls 230 and 310 TI 250 30 S) stay on KRC's side and
+    # differ at the frost-out step only.
     over = _over(krc_run)
     others = np.minimum(periodic.rms(over), cold.rms(over))
     for i, best in zip(np.flatnonzero(over), others, strict=True):

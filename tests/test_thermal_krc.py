@@ -191,9 +191,10 @@ def frost_krc_path():
 def test_frost_krc_spinup_follows_krcs_season_loop(frost, frost_krc_path):
     # FrostConfig(start="krc") runs KRC's own fixed-Ls path (tseas8.f, tlats8.f, epred8.f):
     # 80 seasons of 17.17 days whose pressure follows the Viking-Lander curve of each
-    # season's date, 3 sols a season extrapolated to the season's end, the last season's third
-    # sol the output. It fits the frost set better than the default start, except for the one
-    # soil case, which it also leaves in the warm-side state (next test).
+    # season's date, each to KRC's season test (3 sols when nothing moves) and extrapolated to
+    # the season's end, the last season's last sol the output. It fits the frost set better
+    # than the default start, except for the one soil case, which it also leaves in the
+    # warm-side state (next test).
     write_krc_report(frost_krc_path, RESULTS, name="krc_frost_comparison_krc_spinup",
                      what="frost cases, KRC's fixed-Ls path")
     c, k = frost.cases, frost_krc_path.cases

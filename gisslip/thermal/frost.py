@@ -62,8 +62,9 @@ class FrostConfig:
         ``"frost-point"``: isothermal at the frost point, and sols with frost march plainly
         (no mean reset), so the periodic state is approached from the frosted side.
         ``"krc"``: KRC's own fixed-Ls path (80 seasons of 17.17 days whose pressure follows
-        the Viking-Lander curve of each season's date, 3 sols a season extrapolated to its
-        end; the output is the last season's third sol, so near but not at the periodic
+        the Viking-Lander curve of each season's date, each run to KRC's season test, 3 sols
+        when nothing moves, and extrapolated to its end; the output is the last season's
+        last sol, so near but not at the periodic
         state; fixed-Ls only). They differ only where the periodic state is not unique: KRC's
         rule that the step in which the last frost sublimates stays at the frost point (its
         leftover energy lost, KRC tday8.f) can leave two periodic states whose frost lasts
