@@ -127,7 +127,7 @@ def test_krcs_own_path_matches_krc_on_the_set(krc_run):
     write_krc_report(krc_run, RESULTS, name="krc_frost_slopes_comparison",
                      what="sloped frost cases, KRC's fixed-Ls path and season albedo")
     over = (c.rms_k > LIMIT_K).to_numpy()
-    assert over.sum() <= 7, c[over][["case_id", "rms_k"]]
+    assert over.sum() <= 6, c[over][["case_id", "rms_k"]]
     assert c.rms_k.median() < 0.05
     assert krc_run.model.min() >= 146.0 - 1e-9
 
