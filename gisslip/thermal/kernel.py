@@ -10,8 +10,11 @@ at ``latent`` J/kg. Frost-covered ground absorbs sunlight with the albedo
 ``a_f + (A - a_f) exp(-M / scale)``, emits with ``femis`` over the whole hemisphere and
 absorbs the sky's share of the sky IR with ``femis`` (KRC's slope rule, tday8.f FEMIT and
 FAC6F); the atmosphere takes the soil's emission, frosted or not (tday8.f HEATA). With
-``season_albedo`` a sol that begins frosted has the frost albedo all sol (``q_inc_f``,
-``q_atm_f``: its sunlight on the slope and in the atmosphere; KRC's season rule). At the
+``season_albedo`` 1 a sol that begins frosted has the frost albedo all sol (``q_inc_f``,
+``q_atm_f``: its sunlight on the slope and in the atmosphere; KRC's season rule); with 2
+(a march that is one of KRC's seasons, ``FrostConfig(start="krc")``) every sol of a march
+that begins frosted has it, none of one that begins bare (KRC decides it once a season,
+tlats8.f 373-376, 401-404). At the
 end of every sol an atmosphere colder than its saturation point ``t_sat`` snows the deficit
 onto the ground (KRC's rule). None of this touches a case that never reaches the frost point,
 so frost-free results are bit-for-bit those of the frost-free kernel.
@@ -207,6 +210,9 @@ def march(  # long: each case's whole spin-up is one compiled loop nest, its per
             mass = state[ic, n_lay + 2]
             if frost_on and mass > 0.0:
                 ts = tf
+        # season_albedo 2: KRC's own season loop decides the albedo once, from the frost the
+        # season begins with (tlats8.f 373-376, 401-404: EFROST = FROST4), for all its sols
+        fa_season = season_albedo == 2 and frost_on and mass > 0.0
         if season:
             _store_state(mid_out, ic, 0, T, ts, ta, mass)
         for i in range(n_lay):
@@ -234,8 +240,12 @@ def march(  # long: each case's whole spin-up is one compiled loop nest, its per
             net = 0.0
             frost_steps = 0
             # KRC's season albedo (FrostConfig(bare_albedo="krc")): a sol that begins frosted
-            # has the frost albedo for its bare ground and sunlight all sol.
-            fa_sol = season_albedo and frost_on and mass > 0.0
+            # has the frost albedo for its bare ground and sunlight all sol (1); in KRC's
+            # season loop (2), every sol of a season that began frosted.
+            if season_albedo == 2:
+                fa_sol = fa_season
+            else:
+                fa_sol = season_albedo == 1 and frost_on and mass > 0.0
             if fa_sol:
                 qs_row = q_inc_f[ic]
                 qa_row = q_atm_f[ic]

@@ -555,7 +555,8 @@ def _bottom_heat_flow(cases: _Cases, cfg: ThermalConfig, sky: NDArray,
 def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mode: int | None = None,
                  state: NDArray | None = None, mid: NDArray | None = None,
                  bottom: tuple[NDArray, NDArray] | None = None, krc_n2: int = 0,
-                 krc_qs: NDArray | None = None, datum: NDArray | None = None) -> dict[str, NDArray]:
+                 krc_qs: NDArray | None = None, datum: NDArray | None = None,
+                 krc_season: bool = False) -> dict[str, NDArray]:
     """Run the compiled kernel on every case; the final sol's arrays (flat, one row per case).
 
     ``mode`` is a :mod:`gisslip.thermal.kernel` spin-up mode (default: the config's start);
@@ -564,7 +565,9 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mod
     midnight states of :data:`~gisslip.thermal.kernel.MODE_SEASON`; ``krc_qs`` (W m^-2, < 0:
     none) the atmosphere's solar term of KRC's first-season start (:func:`_krc_first_qs`);
     ``datum`` the date's datum-pressure factor for KRC's CO2 partial pressure of the
-    atmosphere's saturation point (:func:`~gisslip.thermal.frost.atmosphere_saturation_k`).
+    atmosphere's saturation point (:func:`~gisslip.thermal.frost.atmosphere_saturation_k`);
+    ``krc_season``: the march is one of KRC's seasons, whose frost albedo
+    (``bare_albedo="krc"``) is decided once from the frost it begins with.
     """
     atm, fr = cfg.atmosphere, cfg.frost
     n_step = int(cfg.steps_per_sol)
@@ -591,7 +594,8 @@ def _march_cases(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray], mod
         state = np.zeros((n, cond.h.size + 3))
     if mid is None:
         mid = np.zeros((1, 1, 1))
-    season_albedo = "frost_incident" in sun  # FrostConfig(bare_albedo="krc")
+    # FrostConfig(bare_albedo="krc"): decided each sol (1), or once for the march (2, a KRC season)
+    season_albedo = ("frost_incident" in sun) * (2 if krc_season else 1)
     q_inc_f = sun["frost_incident"] if season_albedo else sun["absorbed"]
     q_atm_f = sun["frost_atmosphere"] if season_albedo else sun["atmosphere"]
     out = {"ts": np.empty((n, n_step)), "ta": np.empty((n, n_step)), "down_ir": np.empty((n, n_step)),
@@ -674,11 +678,11 @@ def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str
 
 
 #: KRC's fixed-Ls spin-up (``frost/`` README section 2): N5 seasons of DELJUL days; after
-#: the first (up to N3 sols) each season runs 3 sols and extrapolates to its end.
+#: the first (up to N3 sols) each season runs KRC's test (3 sols when nothing moves, up to N3) and
+#: extrapolates to its end.
 KRC_SEASONS = 80
 KRC_SEASON_DAYS = 17.174822
 KRC_FIRST_SEASON_SOLS = 15
-KRC_SEASON_SOLS = 3
 #: Seasonal mode's KRC loop steps the seasons before the last with 1/KRC_COARSE of the steps.
 KRC_COARSE = 4
 #: Seasonal mode's KRC loop copies the ground heat KRC's explicit frost steps lose (docs/thermal.md).
@@ -718,7 +722,8 @@ def krc_season_pressure(ls_deg: ArrayLike, pressure_pa: ArrayLike) -> NDArray:
     KRC holds the Sun at ``ls_deg`` but its date still advances 17.17 days a season (ending
     at the target date), and with KPREF = 1 the pressure follows the Viking-Lander curve of
     that date (tlats8.f, VLPRES); the last season has ``pressure_pa``. (At another elevation
-    KRC's scale height also follows the previous season's atmosphere; not copied.)
+    KRC's scale height also follows the previous season's atmosphere: the factor of
+    :func:`krc_scale_height_factor`, which :func:`_krc_spinup` applies.)
 
     >>> p = krc_season_pressure(60.0, 569.396)  # frost set, -45 deg, 0 km, Ls 60
     >>> round(float(p[-1]), 1), round(float(p[-20:].min()), 1), round(float(p.min()), 1)
@@ -801,14 +806,16 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     in fixed-Ls mode the Sun stays at the target (KRC's LPORB = F), in seasonal mode it
     follows the date (LPORB = T: each season's Ls, declination and distance) and the column
     is KRC's whole one (``seasonal_bottom_skin``, insulated). In fixed-Ls mode the first
-    season starts as the default spin-up (up to 15 sols) and every later one marches 3 sols
-    plainly; in seasonal mode every season is KRC's (its first season, MODE_KRC_FIRST, then
-    KRC's season test, up to N3 = 15 sols, never more than the season's 16), with the ground
+    season is KRC's (MODE_KRC_FIRST) and every later one runs KRC's season test (3 sols when
+    nothing moves, up to N3 = 15); in seasonal mode every season is KRC's too (never more
+    than the season's 16 sols), with the ground
     heat KRC's explicit frost steps lose (``krc_n2``, docs/thermal.md *Seasons*) and the
     seasons before the last at 1/KRC_COARSE of the steps, implicit. After each season every
     layer, Ts, Ta and the frost are extrapolated to the season's end from the last three
     midnights (KRC's EPRED8; layers no colder than the frost point, Ta no colder than 20 K
     under saturation), and the last season's last sol is the output, as KRC's. With
+    ``bare_albedo="krc"`` a season's frost albedo is decided once, from the frost it begins
+    with (tlats8.f 373-376, 401-404; the first season bare, 372-373). With
     ``ta_ref`` (seasonal mode) every season before the last has KRC's scale height of the
     previous season's Ta (:func:`krc_scale_height_factor`), the first 200 K. Returns the
     sunlight and kernel output."""
@@ -834,29 +841,37 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     state = np.zeros((cases.ti.size, n_lay + 3))
     # KRC's heat losses at its frost steps, as its own steps (N2 = the run's) make them
     n2 = int(run.steps_per_sol) if moving and KRC_FROST_STEP_LOSSES else 0
-    # Fixed-Ls: 3 sols a season (KRC's test stops there when nothing moves); seasonal: KRC's
-    # test, 3 to 15 sols (the forcing jumps with every season's date), the first season as
-    # KRC's own (MODE_KRC_FIRST), extrapolated like the others.
-    n_max = n3 if moving else KRC_SEASON_SOLS
+    # Both modes as KRC: the first season its own (MODE_KRC_FIRST, TEQUIL start, up to N3 sols),
+    # every season KRC's test (3 to 15 sols: fixed-Ls seasons whose frost still moves run on,
+    # tday8.f 908-917), each extrapolated to its end.
+    n_max = n3
     ta_prev = np.full(cases.ti.size, KRC_FIRST_TATM_K)
     for j in range(KRC_SEASONS):
         c, sun, cj = season(j)
-        if j == 0 and not moving:
-            out = _march_cases(c, dataclasses.replace(cj, max_sols=n3), sun, MODE_EQUILIBRIUM)
-            state = out["state"]
-            continue
         mid = np.zeros((cases.ti.size, n_max + 1, state.shape[1]))
         mode = MODE_KRC_FIRST if j == 0 else MODE_SEASON
         qs = _krc_first_qs(c, cfg) if j == 0 else None
         # seasonal mode: the date's datum pressure for KRC's CO2 partial pressure
         datum = _atm.viking_pressure_factor(c.ls) if moving else None
         out = _march_cases(c, dataclasses.replace(cj, max_sols=n_max), sun, mode, state, mid, krc_n2=n2, krc_qs=qs,
-                           datum=datum)
+                           datum=datum, krc_season=True)
         ta_prev = out["ta"].mean(axis=1)
         state = _season_end_state(mid, out["n_sols"], sols, c.pressure, cfg, datum)
     if moving:
         out["converged"][:] = True  # KRC's season test has run: a season's sol is not a periodic state
     return sun, out
+
+
+def _krc_reference_ta(cases: _Cases, cfg: ThermalConfig, n_step: int) -> NDArray | None:
+    """Fixed-Ls KRC path: the sol-mean Ta of the default spin-up, which stands for KRC's
+    season-79 Ta in the elevation behind the given pressure, so that every season's pressure
+    takes KRC's scale height of the previous season's Ta (:func:`krc_scale_height_factor`;
+    KRC does so in fixed-Ls runs too, tlats8.f 371-381: the first season's from 200 K).
+    None in seasonal mode (its callers pass their own)."""
+    if cfg.spinup == "seasonal":
+        return None
+    sun = _sunlight(cases, 24.0 * (np.arange(n_step) + 0.5) / n_step, cfg)
+    return _march_cases(cases, cfg, sun, MODE_EQUILIBRIUM)["ta"].mean(axis=1)
 
 
 def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike,
@@ -877,7 +892,7 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
                          slope_azimuth_deg, sun_dist_au, subsolar_lat_deg)
     n_step = int(cfg.steps_per_sol)
     if cfg.frost.start == "krc":
-        sun, out = _krc_spinup(cases, cfg, n_step)
+        sun, out = _krc_spinup(cases, cfg, n_step, ta_ref=_krc_reference_ta(cases, cfg, n_step))
     else:
         sun = _sunlight(cases, 24.0 * (np.arange(n_step) + 0.5) / n_step, cfg)
         out = _march_cases(cases, cfg, sun)
