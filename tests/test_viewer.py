@@ -358,3 +358,13 @@ def test_ramp_colours_by_table_equal_the_style_colours_shaded(style, valid_range
     palette = TerrainPalette(NO_DATA_RGB)
     for s in (shade, None):
         np.testing.assert_array_equal(palette.ramp(v, style, valid_range, s), shaded_colours(rgb, s))
+
+
+def test_ramp_refuses_a_shade_of_another_length():
+    """The compiled look-up reads ``shade[i]`` unchecked: a shorter shade must not read past its end."""
+    from gisslip.viewer.colours import TerrainPalette
+    from gisslip.viewer.drape import NO_DATA_RGB
+
+    style = Style(label="P", colormap="RdYlGn_r", vmin=0.0, vmax=1.0)
+    with pytest.raises(ValueError, match="one shade factor per value"):
+        TerrainPalette(NO_DATA_RGB).ramp(np.linspace(0.0, 1.0, 100), style, None, np.full(10, 256, np.uint32))

@@ -106,6 +106,8 @@ def _ramp_lookup(values: np.ndarray, lo: float, hi: float, n: int, shade: np.nda
                  table: np.ndarray) -> np.ndarray:
     """``table[bin(values) * SHADES + shade]`` as (N, 4) uint16, the bin as matplotlib's (``t * n``
     floored, ``t = 1`` in the last bin), the no-data row for non-finite values."""
+    if shade is not None and shade.size != values.size:  # the compiled loop reads shade[i] unchecked
+        raise ValueError(f"expected one shade factor per value ({values.size}), got {shade.size}")
     span = hi - lo if hi > lo else 1.0
     out = np.empty(values.size, np.uint64)
     shades = np.empty(0, np.uint32) if shade is None else np.ascontiguousarray(shade, np.uint32)
