@@ -4,9 +4,11 @@ ramp's table look-up.
 A new slip limit recolours every shown vertex (about 10^6 on a HiRISE scene's 64 tiles), for
 each connected browser that moves its slider. As numpy passes these were five temporaries and
 a scipy call per expert; here each is one loop that holds no GIL, so two tiles colour on two
-cores. Both give the numpy passes' values: the same operations in the same order (no
-fastmath), and ``Phi`` by :func:`gisslip.riskmap.kernel.ndtr_cell` (cephes' branches, as
-``scipy.special.ndtr``).
+cores. The look-up gives the numpy pass's colours exactly (the same operations in the same
+order, no fastmath). P(exceed) is the numpy pass's to a few ulp, not its bits: ``Phi`` is
+:func:`gisslip.riskmap.kernel.ndtr_cell`, ``scipy.special.ndtr``'s branches (cephes) on
+libm's ``erf`` / ``erfc``, where scipy has its own (1e6 vertices at four limits: 44 % of the
+values differ, by at most 66 ulp; their colours, 1/256-wide bins, did not differ).
 """
 
 from __future__ import annotations
