@@ -79,6 +79,7 @@ __all__ = [
     "solve_diurnal",
     "diurnal_temperature",
     "krc_season_pressure",
+    "krc_scale_height_factor",
     "krc_extrapolate",
 ]
 
@@ -817,7 +818,7 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     moving = cfg.spinup == "seasonal"
     season_ls, run, coarse = _krc_season_setup(cases, cfg, n_step)
 
-    def season(j: int) -> tuple[_Cases, dict[str, NDArray], ThermalConfig]:
+    def season(j: int, ta_prev: NDArray) -> tuple[_Cases, dict[str, NDArray], ThermalConfig]:
         p = pressure[:, j]
         if ta_ref is not None and j < KRC_SEASONS - 1:
             p = p * krc_scale_height_factor(cases.ls, cases.pressure, ta_ref, ta_prev, cfg.atmosphere)
@@ -840,7 +841,7 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     n_max = n3 if moving else KRC_SEASON_SOLS
     ta_prev = np.full(cases.ti.size, KRC_FIRST_TATM_K)
     for j in range(KRC_SEASONS):
-        c, sun, cj = season(j)
+        c, sun, cj = season(j, ta_prev)
         if j == 0 and not moving:
             out = _march_cases(c, dataclasses.replace(cj, max_sols=n3), sun, MODE_EQUILIBRIUM)
             state = out["state"]
