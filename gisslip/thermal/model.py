@@ -737,7 +737,8 @@ def _krc_first_qs(cases: _Cases, cfg: ThermalConfig) -> NDArray:
     ``QS = TAUD SOLR / pi`` is meant for TAUD < 0.01, but its test ``TAUD.LT .01D0`` reads,
     in fixed form where blanks do not count, as ``TAUD .LT. 01D0`` (1.0): every case with
     TAUD < 1 starts from it (tlats8.f 638-642; KRC's own TEQUIL, printed from the code that
-    ran, matches it to 0.01 K). SOLR is the first season's 1368 W m^-2 / r^2."""
+    ran, matches it: docs/thermal.md, *KRC's TEQUIL*). SOLR is the solar constant (KRC's
+    1368 W m^-2) over the first season's r^2."""
     dist = _orbit.sun_distance_au(cases.ls) if cases.sun_dist is None else cases.sun_dist
     solar = cfg.atmosphere.solar_constant_wm2 / dist**2
     return np.ascontiguousarray(np.where(cases.tau < 1.0, cases.tau * solar / np.pi, -1.0))
