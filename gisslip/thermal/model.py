@@ -79,6 +79,7 @@ __all__ = [
     "solve_diurnal",
     "diurnal_temperature",
     "krc_season_pressure",
+    "krc_scale_height_factor",
     "krc_extrapolate",
 ]
 
@@ -741,7 +742,8 @@ def _krc_first_qs(cases: _Cases, cfg: ThermalConfig) -> NDArray:
     ``QS = TAUD SOLR / pi`` is meant for TAUD < 0.01, but its test ``TAUD.LT .01D0`` reads,
     in fixed form where blanks do not count, as ``TAUD .LT. 01D0`` (1.0): every case with
     TAUD < 1 starts from it (tlats8.f 638-642; KRC's own TEQUIL, printed from the code that
-    ran, matches it to 0.01 K). SOLR is the first season's 1368 W m^-2 / r^2."""
+    ran, matches it: docs/thermal.md, *KRC's TEQUIL*). SOLR is the solar constant (KRC's
+    1368 W m^-2) over the first season's r^2."""
     dist = _orbit.sun_distance_au(cases.ls) if cases.sun_dist is None else cases.sun_dist
     solar = cfg.atmosphere.solar_constant_wm2 / dist**2
     return np.ascontiguousarray(np.where(cases.tau < 1.0, cases.tau * solar / np.pi, -1.0))
@@ -824,7 +826,7 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     moving = cfg.spinup == "seasonal"
     season_ls, run, coarse = _krc_season_setup(cases, cfg, n_step)
 
-    def season(j: int) -> tuple[_Cases, dict[str, NDArray], ThermalConfig]:
+    def season(j: int, ta_prev: NDArray) -> tuple[_Cases, dict[str, NDArray], ThermalConfig]:
         p = pressure[:, j]
         if ta_ref is not None and j < KRC_SEASONS - 1:
             p = p * krc_scale_height_factor(cases.ls, cases.pressure, ta_ref, ta_prev, cfg.atmosphere)
@@ -847,7 +849,7 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     n_max = n3
     ta_prev = np.full(cases.ti.size, KRC_FIRST_TATM_K)
     for j in range(KRC_SEASONS):
-        c, sun, cj = season(j)
+        c, sun, cj = season(j, ta_prev)
         mid = np.zeros((cases.ti.size, n_max + 1, state.shape[1]))
         mode = MODE_KRC_FIRST if j == 0 else MODE_SEASON
         qs = _krc_first_qs(c, cfg) if j == 0 else None
