@@ -11,8 +11,10 @@ its children), the GeoPackage no larger than the run's COGs, the GTS-gated map >
 Each step's time and peak RSS come from the run's ``run.json`` (the run resets the peak before
 each step).
 
-Run: ``.venv/bin/python benchmarks/bench_run_scale.py [--keep DIR]``
-(writes benchmarks/results/bench_run_scale.json).
+Run: ``.venv/bin/python benchmarks/bench_run_scale.py [--keep DIR] [--uncertainty]``
+(writes benchmarks/results/bench_run_scale.json). ``--uncertainty``: the scene's manifest with
+``[chain] uncertainty = true``, every risk map with its uncertainty bands (issue 24), for the
+same figures (results in ``bench_run_scale_uncertainty.json``).
 """
 
 from __future__ import annotations
@@ -35,16 +37,19 @@ FINE_RES_M = 0.25
 GOAL_S, GOAL_RSS_MIB, GOAL_GTS_CELLS_PER_S = 300.0, 2048.0, 5e6
 
 
-def build_scene(folder: Path) -> int:
-    """The sample scene with a 0.25 m DTM; returns its cell count."""
+def build_scene(folder: Path, uncertainty: bool = False) -> int:
+    """The sample scene with a 0.25 m DTM (its risk maps with uncertainty when asked); returns
+    its cell count."""
     import rasterio
     from rasterio.enums import Resampling
     from rasterio.shutil import copy as rio_copy
     from rasterio.vrt import WarpedVRT
 
     for p in (REPO / "sample_data").iterdir():
-        if p.is_file() and p.name != "dtm.tif":
+        if p.is_file() and p.name not in ("dtm.tif", "scene.toml"):
             os.symlink(p, folder / p.name)
+    manifest = (REPO / "sample_data" / "scene.toml").read_text()
+    (folder / "scene.toml").write_text(manifest + ("\n[chain]\nuncertainty = true\n" if uncertainty else ""))
     with rasterio.open(REPO / "sample_data" / "dtm.tif") as ds:
         scale = ds.res[0] / FINE_RES_M
         width, height = int(ds.width * scale), int(ds.height * scale)
@@ -61,6 +66,7 @@ def build_scene(folder: Path) -> int:
 def main() -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--keep", type=Path, help="build the scene and the run in this folder (kept)")
+    parser.add_argument("--uncertainty", action="store_true", help="the risk maps with their uncertainty (issue 24)")
     args = parser.parse_args()
     root = args.keep or Path(tempfile.mkdtemp(prefix="gisslip_scale_"))
     scene, out = root / "scene", root / "run"
@@ -68,7 +74,7 @@ def main() -> dict:
     shutil.rmtree(out, ignore_errors=True)
     scene.mkdir(parents=True)
     t0 = time.perf_counter()
-    cells = build_scene(scene)
+    cells = build_scene(scene, args.uncertainty)
     t_build = time.perf_counter() - t0
     env = {**os.environ, "GISSLIP_PROGRESS": "lines", "GISSLIP_CACHE": str(root / "cache")}
     t0 = time.perf_counter()
@@ -91,8 +97,8 @@ def main() -> dict:
               "rss_ratio_to_goal": rss_mib / GOAL_RSS_MIB, "goal_run_s": GOAL_S, "goal_rss_mib": GOAL_RSS_MIB,
               "gpkg_bytes": gpkg_bytes, "cog_bytes": cog_bytes, "gpkg_to_cog_ratio": gpkg_bytes / cog_bytes,
               "gts_map_cells_per_s": cells / gts_s, "gts_map_ratio_to_goal": cells / gts_s / GOAL_GTS_CELLS_PER_S,
-              "load_average": os.getloadavg(), "cpu_count": os.cpu_count()}
-    write_results("bench_run_scale", result)
+              "uncertainty": args.uncertainty, "load_average": os.getloadavg(), "cpu_count": os.cpu_count()}
+    write_results("bench_run_scale_uncertainty" if args.uncertainty else "bench_run_scale", result)
     print(f"scene: {cells:,d} DTM cells at {FINE_RES_M} m, built in {t_build:.0f} s")
     print(f"gisslip run: {t_run:.0f} s ({t_run / GOAL_S:.0%} of the 5-minute goal), peak RSS {rss_mib:.0f} MiB "
           f"({rss_mib / GOAL_RSS_MIB:.0%} of 2 GiB); GeoPackage {gpkg_bytes / 1e9:.2f} GB, "
