@@ -8,7 +8,9 @@ and scene clicks through the registered ``scene.on_click`` callback with a
 
 from __future__ import annotations
 
+import json
 import socket
+import struct
 
 import numpy as np
 import pytest
@@ -100,6 +102,38 @@ def test_glb_is_valid_gltf_with_vertex_colours():
     loaded = trimesh.load(io.BytesIO(glb), file_type="glb", force="mesh")
     np.testing.assert_allclose(loaded.vertices, v)
     assert len(loaded.faces) == 1
+
+
+def _glb_json(glb: bytes) -> dict:
+    (n_json,) = struct.unpack("<I", glb[12:16])
+    return json.loads(glb[20:20 + n_json])
+
+
+def test_a_quantized_glb_keeps_positions_within_its_bound_and_is_smaller():
+    import io
+
+    import trimesh
+
+    rng = np.random.default_rng(5)
+    v = rng.uniform([-300, -250, -40], [212, 262, 160], (20_000, 3)).astype(np.float32)
+    faces = rng.integers(0, len(v), (9_000, 3))
+    colours = rgba8_to_linear16(rng.integers(0, 256, (len(v), 4), dtype=np.uint8))
+    plain, quantized = ColouredMesh(v, faces).glb(colours), ColouredMesh(v, faces, quantize=True).glb(colours)
+    doc = _glb_json(bytes(quantized))
+    assert doc["extensionsRequired"] == ["KHR_mesh_quantization"]
+    assert [a["componentType"] for a in doc["accessors"][:2]] == [5123, 5123]  # 16-bit positions and indices
+    assert doc["bufferViews"][0]["byteLength"] == 8 * len(v) and len(quantized) < len(plain) - 3.9 * len(v)
+    loaded = trimesh.load(io.BytesIO(bytes(quantized)), file_type="glb", force="mesh", process=False)
+    bound = np.ptp(v, axis=0) / 131_070
+    err = np.abs(loaded.vertices - v).max(axis=0)
+    assert np.all(err <= bound * 1.001) and np.all(err > bound / 4)  # quantized, to half a step
+    np.testing.assert_array_equal(loaded.faces, faces)
+    # a vertex count over 16 bits keeps 32-bit indices; a non-finite position keeps floats
+    big = ColouredMesh(np.zeros((70_000, 3)), np.array([[0, 1, 69_999]]), quantize=True)
+    assert _glb_json(bytes(big.glb(np.zeros((70_000, 4), np.uint16))))["accessors"][1]["componentType"] == 5125
+    holed = v.copy()
+    holed[3] = np.nan
+    assert not ColouredMesh(holed, faces, quantize=True).quantized
 
 
 # --- server, GUI events, clicks ---------------------------------------------------------

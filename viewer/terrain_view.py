@@ -133,8 +133,8 @@ class TerrainView:
         grid = self.lod.open_pyramid() if st.lod else TerrainGrid.from_layer(st.dtm, st.triangle_budget)
         faces = grid.faces()
         strip = grid.strip()
-        mesh = (ColouredMesh(grid.vertices(), strip, strip=True) if strip is not None
-                else ColouredMesh(grid.vertices(), faces))
+        mesh = (ColouredMesh(grid.vertices(), strip, strip=True, quantize=True) if strip is not None
+                else ColouredMesh(grid.vertices(), faces, quantize=True))
         gradient = grid.gradient()
         st.use_terrain(grid, mesh, faces, gradient, relief_shade(*gradient))
 

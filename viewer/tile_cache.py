@@ -109,8 +109,8 @@ class TileCache:
         drapes and live risk."""
         grid = self.pyramid.grid(*key)
         faces = grid.strip()
-        mesh = ColouredMesh(grid.vertices(), faces, strip=True) if faces is not None \
-            else ColouredMesh(grid.vertices(), grid.faces())
+        mesh = ColouredMesh(grid.vertices(), faces, strip=True, quantize=True) if faces is not None \
+            else ColouredMesh(grid.vertices(), grid.faces(), quantize=True)
         gx, gy = grid.gradient()
         xy = grid.vertex_xy()
         drapes: dict[str, Drape] = {}
