@@ -1,6 +1,7 @@
 """A run's GeoPackage updated table by table (issue 27): only the changed tables replaced, in
-one SQLite transaction; the result equal to a fresh export table by table; a killed or
-failed update (a full disk) leaves the earlier content."""
+one SQLite transaction, or (most cells changed) the file rebuilt with the kept tables copied;
+the result equal to a fresh export table by table; a killed or failed update (a full disk)
+leaves the earlier content."""
 
 from __future__ import annotations
 
@@ -81,11 +82,81 @@ def test_update_replaces_only_the_changed_tables_and_equals_a_fresh_export(expor
     assert again.mode == "updated" and again.replaced == ()
 
 
-def test_a_change_of_most_cells_is_exported_whole(exported_run, tmp_path):
+def _raw_rows(gpkg: Path, table: str) -> list[tuple]:
+    with sqlite3.connect(gpkg) as con:
+        return con.execute(f'SELECT * FROM "{table}" ORDER BY 1').fetchall()
+
+
+def test_a_change_of_most_cells_rebuilds_the_file_with_the_kept_tables_copied(exported_run, tmp_path):
+    """A change of most cells (a refitted model's maps): the file is written anew and renamed,
+    the changed tables by the fresh export's writers, the kept ones copied as they were stored."""
     run = _changed_run(exported_run, tmp_path)
+    gpkg = run / "gisslip_run.gpkg"
+    earlier = tmp_path / "earlier.gpkg"
+    shutil.copy2(gpkg, earlier)
+    inode = gpkg.stat().st_ino
     done = update_run_export(run)
-    assert done.mode == "full" and done.kept == ()
-    assert update_run_export(run).replaced == ()
+    assert done.mode == "rebuilt"
+    assert set(done.replaced) == {"gts_footprints"} | {t for t in done.replaced if t.startswith("riskmap_")}
+    assert len([t for t in done.replaced if t.startswith("riskmap_")]) == 5
+    assert {"dtm", "themis_ti", "drives", "traverse"} <= set(done.kept)
+    assert gpkg.stat().st_ino != inode  # renamed onto the target: a reader holding the earlier file keeps it whole
+    assert not list(run.glob(".gisslip_run.gpkg.*"))
+    with sqlite3.connect(gpkg) as con:
+        assert con.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
+        assert con.execute("PRAGMA foreign_key_check").fetchall() == []
+    export_run(run, tmp_path / "fresh.gpkg", record=False)
+    assert geopackage_rows(gpkg) == geopackage_rows(tmp_path / "fresh.gpkg")
+    assert geopackage_differences(gpkg, tmp_path / "fresh.gpkg") == []
+    # the kept tables byte for byte the earlier file's and a fresh one's
+    for kept in ("dtm", "themis_ti", "drives", "rtree_drives_geom_node"):
+        assert _raw_rows(gpkg, kept) == _raw_rows(earlier, kept) == _raw_rows(tmp_path / "fresh.gpkg", kept), kept
+    changed = "riskmap_expected_slip_pct"  # a changed input's table is written again, not copied
+    assert _raw_rows(gpkg, changed) == _raw_rows(tmp_path / "fresh.gpkg", changed) != _raw_rows(earlier, changed)
+    fp = gpd.read_file(gpkg, layer="gts_footprints")  # GDAL reads the written and the copied tables
+    np.testing.assert_allclose(fp["ti"], gpd.read_file(run / "footprints.gpkg")["ti"])
+    assert len(gpd.read_file(gpkg, layer="drives")) == len(gpd.read_file(earlier, layer="drives"))
+    with rasterio.open(f"GPKG:{gpkg}:dtm") as a, rasterio.open(f"GPKG:{earlier}:dtm") as b:
+        np.testing.assert_array_equal(a.read(), b.read())
+    again = update_run_export(run)  # the keys describe the rebuilt file: nothing replaced
+    assert again.mode == "updated" and again.replaced == ()
+
+
+_REBUILD = "import sys; from gisslip.export.update import update_run_export; update_run_export(sys.argv[1])"
+
+
+def test_a_killed_rebuild_leaves_the_earlier_file_and_its_temporary_is_removed(exported_run, tmp_path):
+    run = _changed_run(exported_run, tmp_path)
+    gpkg = run / "gisslip_run.gpkg"
+    before, raw = geopackage_rows(gpkg), gpkg.read_bytes()
+    proc = subprocess.Popen([sys.executable, "-c", _REBUILD, str(run)], stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not list(run.glob(".gisslip_run.gpkg.*")) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.005)
+    assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""  # killed while it writes the new file
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert gpkg.read_bytes() == raw and geopackage_rows(gpkg) == before
+    assert update_run_export(run).mode == "rebuilt"
+    assert not list(run.glob(".gisslip_run.gpkg.*"))  # the killed rebuild's temporary removed
+    export_run(run, tmp_path / "fresh.gpkg", record=False)
+    assert geopackage_rows(gpkg) == geopackage_rows(tmp_path / "fresh.gpkg")
+
+
+def test_a_rebuild_on_a_full_disk_fails_cleanly(exported_run, tmp_path):
+    with small_fs(tmp_path / "fs", 40) as fs:
+        run = _changed_run(exported_run, fs / "r")
+        gpkg = run / "gisslip_run.gpkg"
+        before, raw = geopackage_rows(gpkg), gpkg.read_bytes()
+        fill(fs, 16 * 1024)
+        with pytest.raises(DiskFullError, match="disk full") as err:
+            update_run_export(run)
+        assert str(gpkg) in str(err.value)
+        assert gpkg.read_bytes() == raw and geopackage_rows(gpkg) == before
+        assert not list(run.glob(".gisslip_run.gpkg.*"))
+        (fs / "filler").unlink()
+        assert update_run_export(run).mode == "rebuilt"  # the keys still describe the earlier file
+        shutil.rmtree(run.parent)
 
 
 def test_a_file_changed_by_another_program_is_exported_whole(exported_run, tmp_path):

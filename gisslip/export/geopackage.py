@@ -40,8 +40,9 @@ from gisslip.qgis_project import ProjectLayer
 
 
 @dataclasses.dataclass
-class _Contents:
-    """What the tables written so far add to the file's styles, metadata and project."""
+class Contents:
+    """What the tables written so far add to the file's styles, metadata and project (a
+    :func:`write_tables` caller writes them itself)."""
 
     exported: list[ExportedTable] = dataclasses.field(default_factory=list)
     styles: list[dict[str, Any]] = dataclasses.field(default_factory=list)
@@ -103,7 +104,7 @@ def export_layers(layers: Mapping[str, Layer] | Iterable[Layer], out_path: str |
     if out_path.suffix.lower() != ".gpkg":
         raise InputError("expected a .gpkg file name for the GeoPackage", source=out_path)
     hashes = inputs_record(_inputs(layers, inputs, out_path), digests=digests)
-    contents = _Contents()
+    contents = Contents()
     vectors = [p for p in plan if not _is_raster(p)]
     rasters = [p for p in plan if _is_raster(p)]
     total_cells = sum(int(np.prod(cast(RasterLayer, p.layer).shape)) for p in rasters)
@@ -131,7 +132,7 @@ def _inputs(layers: Mapping[str, Layer], inputs: Mapping[str, Any] | None, out_p
     return inputs
 
 
-def _write_records(tmp: Path, contents: _Contents, record: dict[str, Any], file_name: str,
+def _write_records(tmp: Path, contents: Contents, record: dict[str, Any], file_name: str,
                    plan: Sequence[Planned]) -> None:
     """What the tables add to the file, once they are written: their styles, the metadata and
     the QGIS project."""
@@ -143,7 +144,7 @@ def _write_records(tmp: Path, contents: _Contents, record: dict[str, Any], file_
             write_project(con, contents.project, file_name, plan)
 
 
-def _write_vector(tmp: Path, p: Planned, contents: _Contents, *, first: bool) -> None:
+def _write_vector(tmp: Path, p: Planned, contents: Contents, *, first: bool) -> None:
     """One feature or attribute table, its style, project layer and metadata record."""
     layer = cast(VectorLayer, p.layer) if isinstance(p.layer, Layer) else None
     frame = with_lengths(layer) if layer is not None else p.layer
@@ -167,14 +168,37 @@ def _write_vector(tmp: Path, p: Planned, contents: _Contents, *, first: bool) ->
     contents.records[p.name] = record
 
 
-def _write_coverages(tmp: Path, rasters: Sequence[Planned], contents: _Contents, *, first: bool,
-                     min_size: int | None, progress: Callable[[int], Any]) -> None:
+def write_tables(tmp: Path, plan: Sequence[Planned], indices: Mapping[str, int], *, new_file: bool,
+                 min_size: int | None = None, progress: Callable[[int], Any] = lambda n: None) -> Contents:
+    """Write the tables of ``plan`` into a GeoPackage (``new_file``: the first table creates it),
+    as a fresh export writes them.
+
+    The feature and attribute tables first, then the coverages, each numbered by ``indices``
+    (table -> its place among the whole file's coverages, so that its tile ids are a fresh
+    export's). The file-wide rows (styles, metadata, the QGIS projects) are left to the
+    caller: what the tables add to them is returned. ``min_size``: see :func:`_write_coverages`.
+    """
+    contents = Contents()
+    vectors = [p for p in plan if not _is_raster(p)]
+    for k, p in enumerate(vectors):
+        _write_vector(tmp, p, contents, first=new_file and k == 0)
+    rasters = [p for p in plan if _is_raster(p)]
+    _write_coverages(tmp, rasters, contents, first=new_file and not vectors, min_size=min_size, progress=progress,
+                     indices=[indices[p.name] for p in rasters])
+    return contents
+
+
+def _write_coverages(tmp: Path, rasters: Sequence[Planned], contents: Contents, *, first: bool,
+                     min_size: int | None, progress: Callable[[int], Any],
+                     indices: Sequence[int] | None = None) -> None:
     """Every raster band as a coverage: all tables first, then the tiles of all of them in one
     stream with their overviews (rasters larger than ``min_size`` on a side; None: none),
-    then units and nodata checked, and each coverage's style, project layer and metadata record."""
+    then units and nodata checked, and each coverage's style, project layer and metadata record.
+    ``indices``: each coverage's place among the file's coverages (default: its place in ``rasters``)."""
+    places = list(indices) if indices is not None else list(range(len(rasters)))
     covs = [new_coverage(p.name, cast(RasterLayer, p.layer), int(p.band or 1), k,
                          overviews=min_size is not None and max(cast(RasterLayer, p.layer).shape) > min_size)
-            for k, p in enumerate(rasters)]
+            for k, p in zip(places, rasters, strict=True)]
     if not covs:
         return
     for k, cov in enumerate(covs):
@@ -191,7 +215,7 @@ def _write_coverages(tmp: Path, rasters: Sequence[Planned], contents: _Contents,
         _describe_coverage(cov, tables[cov.table], contents)
 
 
-def _describe_coverage(cov: Coverage, table: ExportedTable, contents: _Contents) -> None:
+def _describe_coverage(cov: Coverage, table: ExportedTable, contents: Contents) -> None:
     """A written coverage's style, project layer and metadata record."""
     style, vr = coverage_style(cov)
     qml = raster_qml(style, valid_range=vr, data_range=cov.value_range)

@@ -56,8 +56,17 @@ from gisslip._atomic import clean_stale_temporaries, reporting_disk_full, tempor
 from gisslip.digest import FileDigests
 from gisslip.errors import DiskFullError, GisslipError
 from gisslip.export.coverages import new_coverage
-from gisslip.export.geopackage import export_layers
-from gisslip.export.metadata import inputs_record, layer_record, register_attributes, software, utc_now, write_metadata
+from gisslip.export.files import atomic, check_integrity
+from gisslip.export.geopackage import export_layers, write_tables
+from gisslip.export.metadata import (
+    inputs_record,
+    layer_record,
+    register_attributes,
+    software,
+    utc_now,
+    write_metadata,
+    write_styles,
+)
 from gisslip.export.project import raster_project_layer, vector_project_layer
 from gisslip.export.project import write_project as store_project
 from gisslip.export.runs import RunExport, export_prepared, prepare_run_export
@@ -213,9 +222,10 @@ def _update(run_dir: Path, out_path: str | os.PathLike[str] | None, *, overviews
     changed = [n for n, k in keys.items() if before.get("items", {}).get(n) != k]
     replaced = [p.name for p in plan if p.layer_name in changed]
     if _cells(plan, changed) > whole_above * _cells(plan, keys):  # a refitted model: (nearly) every map
-        export_prepared(prepared, overviews=overviews, overview_min_size=overview_min_size, digests=digests)
+        _rebuild(prepared, plan, changed, hashes, min_size=overview_min_size if overviews else None)
         _save_keys(keys_path, target, names, keys)
-        return UpdateResult(target, "full", tuple(names), (), time.perf_counter() - t0)
+        return UpdateResult(target, "rebuilt", tuple(replaced), tuple(n for n in names if n not in replaced),
+                            time.perf_counter() - t0)
     # the keys stay while the file changes: a commit (or a rolled-back one) changes its size or time, so keys
     # that no longer describe it are not taken (and a failure leaves nothing to put back on a full disk)
     _replace_tables(prepared, plan, changed, hashes, overviews=overviews, overview_min_size=overview_min_size)
@@ -280,9 +290,64 @@ def _replace_tables(prepared: RunExport, plan: Sequence[Planned], changed: Seque
             except DiskFullError:
                 raise DiskFullError(target) from None
             scratch_plan = plan_tables(layers, tables, {})
-        record = {"gisslip_version": software()["gisslip"], "created_utc": utc_now(), "software": software(),
-                  "scene": prepared.scene.info(), "crs_wkt": prepared.scene.crs.to_wkt(), **prepared.metadata}
-        _swap(target, scratch if scratch_plan else None, plan, scratch_plan, record, hashes)
+        _swap(target, scratch if scratch_plan else None, plan, scratch_plan, _run_record(prepared), hashes)
+
+
+def _rebuild(prepared: RunExport, plan: Sequence[Planned], changed: Sequence[str], hashes: Mapping[str, Any],
+             *, min_size: int | None) -> None:
+    """The file written anew beside the target and renamed onto it: the changed layers' tables
+    by the fresh export's writers (numbered as a fresh export numbers them), the others copied
+    from the target as they are stored (rows, tiles, R-trees and ``gpkg_*`` rows: nothing
+    encoded again), then the file-wide rows."""
+    target = prepared.out_path
+    order = _fresh_order(plan)
+    fresh = [p for p in order if p.layer_name in changed]
+    rasters = [p.name for p in order if _is_raster(p)]
+    with atomic(target) as tmp, reporting_disk_full(target):
+        contents = write_tables(tmp, fresh, {n: k for k, n in enumerate(rasters)}, new_file=True, min_size=min_size)
+        con = sqlite3.connect(tmp, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+        try:
+            con.execute("PRAGMA synchronous = OFF")  # the temporary is fsynced whole before its rename
+            con.execute("PRAGMA journal_mode = MEMORY")
+            con.execute("ATTACH DATABASE ? AS s", (str(target),))
+            con.execute("BEGIN")  # the target read under one shared lock: no other writer commits meanwhile
+            _copy_kept(con, [p for p in order if p.layer_name not in changed])
+            styles = {r["f_table_name"]: r for r in _rows(con, f'SELECT * FROM s."{LAYER_STYLES_TABLE}"')
+                      if r["f_table_name"] not in contents.records} if _has(con, "s", LAYER_STYLES_TABLE) else {}
+            old_records = _table_records(con, "s")
+            con.execute("COMMIT")
+            con.execute("DETACH DATABASE s")  # the file-wide rows' SQL names no schema: only the new file is open
+            con.execute("BEGIN")
+            write_styles(con, contents.styles)
+            styles.update({r["f_table_name"]: r for r in _rows(con, f'SELECT * FROM "{LAYER_STYLES_TABLE}"')})
+            records = {p.name: contents.records.get(p.name) if p.layer_name in changed
+                       else _refreshed(old_records.get(p.name), p) for p in order}
+            _file_rows(con, plan, styles, records, _run_record(prepared), hashes, target.name)
+            con.execute("COMMIT")
+        finally:
+            con.close()
+        check_integrity(tmp)
+
+
+def _copy_kept(con: sqlite3.Connection, kept: Sequence[Planned]) -> None:
+    """The kept tables from ``s`` (the target) into the new file, with the ``gpkg_*`` tables they
+    need that the new file's own tables did not make (an attribute table's, say)."""
+    for table, _ in (*_PER_TABLE_ROWS, (_TILE_STATS, None)):
+        if _has(con, "s", table) and not _has(con, "main", table):
+            con.execute(con.execute("SELECT sql FROM s.sqlite_master WHERE type = 'table' AND name = ?",
+                                    (table,)).fetchone()[0])
+            if _has(con, "s", "gpkg_extensions"):
+                con.execute("INSERT INTO main.gpkg_extensions SELECT * FROM s.gpkg_extensions WHERE table_name = ?",
+                            (table,))
+    srs = _srs_map(con)
+    for p in kept:
+        _copy(con, p.name, srs, 0)
+
+
+def _run_record(prepared: RunExport) -> dict[str, Any]:
+    """The ``geopackage``-scope metadata record but its tables and inputs, as a fresh export writes it."""
+    return {"gisslip_version": software()["gisslip"], "created_utc": utc_now(), "software": software(),
+            "scene": prepared.scene.info(), "crs_wkt": prepared.scene.crs.to_wkt(), **prepared.metadata}
 
 
 def _connect(target: Path) -> sqlite3.Connection:
@@ -331,11 +396,21 @@ def _apply(con: sqlite3.Connection, plan: Sequence[Planned], scratch_plan: Seque
         _copy(con, name, srs, delta)
     styles = {r["f_table_name"]: r for r in old_styles if r["f_table_name"] not in new}
     styles.update({r["f_table_name"]: r for r in new_styles})
-    _write_styles(con, [styles[n] for n in order if n in styles])
     planned = {p.name: p for p in plan}
     records = {n: new_records.get(n) if n in new else _refreshed(old_records.get(n), planned[n]) for n in order}
-    con.execute("DELETE FROM gpkg_metadata_reference")
-    con.execute("DELETE FROM gpkg_metadata")
+    _file_rows(con, plan, styles, records, run_record, hashes, gpkg_name)
+
+
+def _file_rows(con: sqlite3.Connection, plan: Sequence[Planned], styles: Mapping[str, dict[str, Any]],
+               records: Mapping[str, dict[str, Any] | None], run_record: dict[str, Any], hashes: Mapping[str, Any],
+               gpkg_name: str) -> None:
+    """The file-wide rows of the tables as they now are: ``layer_styles`` (``styles``: table ->
+    its row), the metadata (``records``: table -> its record, in the file's order) and the QGIS projects."""
+    order = [p.name for p in _fresh_order(plan)]
+    _write_styles(con, [styles[n] for n in order if n in styles])
+    for table in ("gpkg_metadata_reference", "gpkg_metadata"):  # a new file has none yet
+        if _has(con, "main", table):
+            con.execute(f"DELETE FROM main.{table}")
     tables = [r["table"] for r in records.values() if r is not None and "table" in r]
     write_metadata(con, {**run_record, "tables": tables, "inputs": dict(hashes)},
                    {n: r for n, r in records.items() if r is not None})
