@@ -21,12 +21,17 @@ another program changed is exported whole), and an update:
    the commit changes: a kill before they are written exports the file whole next time).
 
 When more than half of the coverages' cells changed (a refitted model re-renders every map),
-the file is exported whole instead, atomically (a rename), which is then cheaper.
+the file is rebuilt instead, beside the target, and renamed onto it: the changed layers' tables
+written by the fresh export's writers straight into the new file (no scratch file, no copy of
+the changed rows), the kept ones (the DTM, the orthoimage, the classes, the THEMIS raster, the
+old sols' traverse) copied from the target as they are stored, their tiles not encoded again.
 
 A reader (QGIS, GDAL, a second process) sees the file before or after the transaction,
 never in between: SQLite's locks keep readers out while the pages are written. A kill or a
 full disk before the commit leaves SQLite's journal beside the file; the next connection
-rolls it back, so the earlier content is intact (``tests/test_export_update.py``).
+rolls it back, so the earlier content is intact (``tests/test_export_update.py``). A rebuilt
+file replaces the target by a rename: a reader has the earlier file or the new one; a kill or
+a full disk leaves the target as it was and a temporary that the next write removes.
 
 The result equals a fresh export table by table (every feature, attribute and tile table's
 rows, every ``gpkg_*`` row but surrogate ids and time stamps). What differs in the bytes:
@@ -87,10 +92,11 @@ __all__ = ["UpdateResult", "update_run_export", "settle_journal", "KEYS_FILE"]
 
 #: The keys of the tables of a run's GeoPackage as last written, relative to the run folder.
 KEYS_FILE = "cache/export.json"
-#: Share of the coverages' cells above which the file is exported whole (atomically, by a
-#: rename) rather than updated: writing the scratch file and copying it costs more than a
-#: fresh export once most of the cells changed (a refitted model's maps: 5.4 s of CPU
-#: against 5.0 s for the whole file on the sample).
+#: Share of the coverages' cells above which the file is rebuilt (a new file, renamed onto
+#: the target) rather than updated in place: copying the changed tables from a scratch file
+#: into the target, through its journal, costs more than writing them into a new file once
+#: most of the cells changed (a refitted model's maps on the sample: 5.2-5.4 s of CPU in
+#: place, 4.4-5.3 s for a whole export, 3.3-3.6 s rebuilt with the kept tables copied).
 WHOLE_ABOVE = 0.5
 #: How long the update waits for readers to let go of the file before it gives up, s.
 BUSY_TIMEOUT_S = 60.0
@@ -105,8 +111,9 @@ _TILE_STATS = "gpkg_2d_gridded_tile_ancillary"
 
 @dataclasses.dataclass(frozen=True)
 class UpdateResult:
-    """What an update did: ``mode`` ``"updated"`` (tables replaced in place) or ``"full"``
-    (the file exported whole: no earlier file, unknown keys, another set of tables)."""
+    """What an update did: ``mode`` ``"updated"`` (tables replaced in place), ``"rebuilt"``
+    (most cells changed: a new file with the kept tables copied, renamed onto the target) or
+    ``"full"`` (the file exported whole: no earlier file, unknown keys, another set of tables)."""
 
     path: Path
     mode: str
@@ -183,8 +190,8 @@ def update_run_export(run_dir: str | os.PathLike[str], out_path: str | os.PathLi
 
     The first call (or one after a change of the set of tables, or of the file by another
     program) exports the file whole, atomically (:func:`gisslip.export.export_run`); later
-    ones update it in place (see the module doc), unless more than ``whole_above`` of the
-    coverages' cells changed. The run folder's writer lock is held. ``digests``: the inputs'
+    ones update it in place (see the module doc), or rebuild it when more than ``whole_above``
+    of the coverages' cells changed. The run folder's writer lock is held. ``digests``: the inputs'
     SHA-256s already known (by default the run folder's, kept there for the next update);
     ``input_scene``: the run's input scene, when the caller has it open.
     """
