@@ -39,9 +39,9 @@ def exported_run(tmp_path_factory) -> Path:
     return run
 
 
-def _changed_run(exported_run: Path, root: Path) -> Path:
+def _changed_run(exported_run: Path, root: Path, *, footprints: bool = True) -> Path:
     """A copy of the exported run (file times kept: its keys hold) with two of its layers
-    changed: the footprints' TI and the risk map's first band."""
+    changed: the footprints' TI (unless ``footprints`` is False) and the risk map's first band."""
     scene = root / "scene"
     shutil.copytree(exported_run.parent / "scene", scene)
     run = root / "run"
@@ -49,8 +49,9 @@ def _changed_run(exported_run: Path, root: Path) -> Path:
     index = json.loads((run / "run.json").read_text())
     index["scene"] = str(scene.resolve())
     (run / "run.json").write_text(json.dumps(index))
-    fp = gpd.read_file(run / "footprints.gpkg")
-    write_vector(fp.assign(ti=fp["ti"] * 1.5), run / "footprints.gpkg", layer="gts_footprints")
+    if footprints:
+        fp = gpd.read_file(run / "footprints.gpkg")
+        write_vector(fp.assign(ti=fp["ti"] * 1.5), run / "footprints.gpkg", layer="gts_footprints")
     with rasterio.open(run / "riskmap_worst.tif", "r+") as ds:
         ds.write((ds.read(1) * 0.5).astype(ds.dtypes[0]), 1)
     return run
@@ -120,6 +121,23 @@ def test_a_change_of_most_cells_rebuilds_the_file_with_the_kept_tables_copied(ex
         np.testing.assert_array_equal(a.read(), b.read())
     again = update_run_export(run)  # the keys describe the rebuilt file: nothing replaced
     assert again.mode == "updated" and again.replaced == ()
+
+
+def test_a_rebuild_that_keeps_every_vector_table_copies_the_gpkg_tables_they_need(exported_run, tmp_path):
+    """Only the risk map changed (a model refitted on the same drives): the new file's own
+    tables are coverages, and the feature tables come from the earlier file with their
+    R-trees, triggers and ``gpkg_*`` rows (feature counts, extensions)."""
+    run = _changed_run(exported_run, tmp_path, footprints=False)
+    gpkg = run / "gisslip_run.gpkg"
+    done = update_run_export(run)
+    assert done.mode == "rebuilt" and all(t.startswith("riskmap_") for t in done.replaced), done.replaced
+    assert {"gts_footprints", "drives", "traverse", "dtm"} <= set(done.kept)
+    export_run(run, tmp_path / "fresh.gpkg", record=False)
+    assert geopackage_rows(gpkg) == geopackage_rows(tmp_path / "fresh.gpkg")
+    with sqlite3.connect(gpkg) as con:
+        count = con.execute("SELECT feature_count FROM gpkg_ogr_contents WHERE table_name = 'drives'").fetchone()
+        assert count == (len(gpd.read_file(gpkg, layer="drives")),) and count[0] > 0
+        assert con.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
 
 
 _REBUILD = "import sys; from gisslip.export.update import update_run_export; update_run_export(sys.argv[1])"

@@ -337,15 +337,9 @@ def _rebuild(prepared: RunExport, plan: Sequence[Planned], changed: Sequence[str
 
 
 def _copy_kept(con: sqlite3.Connection, kept: Sequence[Planned]) -> None:
-    """The kept tables from ``s`` (the target) into the new file, with the ``gpkg_*`` tables they
-    need that the new file's own tables did not make (an attribute table's, say)."""
-    for table, _ in (*_PER_TABLE_ROWS, (_TILE_STATS, None)):
-        if _has(con, "s", table) and not _has(con, "main", table):
-            con.execute(con.execute("SELECT sql FROM s.sqlite_master WHERE type = 'table' AND name = ?",
-                                    (table,)).fetchone()[0])
-            if _has(con, "s", "gpkg_extensions"):
-                con.execute("INSERT INTO main.gpkg_extensions SELECT * FROM s.gpkg_extensions WHERE table_name = ?",
-                            (table,))
+    """The kept tables from ``s`` (the target) into the new file. GDAL makes every ``gpkg_*``
+    table their rows go to in a new file, coverages or not (``tests/test_export_update.py``
+    rebuilds one whose own tables are all coverages)."""
     srs = _srs_map(con)
     for p in kept:
         _copy(con, p.name, srs, 0)
