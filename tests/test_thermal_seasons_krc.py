@@ -36,6 +36,29 @@ def test_the_set_is_what_its_readme_says():
     assert (cases.frost_variant == "soil").all() and (cases.t_frost == 146).all()
 
 
+def test_krcs_first_season_starts_at_krcs_own_tequil():
+    # KRC's first season starts isothermal at TEQUIL (tlats8.f 623-647). Its test for the
+    # small-opacity limit, TAUD.LT .01D0, reads in fixed form as TAUD < 1.0, so every case of the
+    # set (TAUD 0.3-0.9) takes QS = TAUD SOLR / pi (641); with AVEH / BETA instead the start
+    # was 2.8 K (median) to 35 K under KRC's. KRC reports TEQUIL for the case's own date.
+    from gisslip.thermal.model import krc_first_season_start
+    from gisslip.thermal.validation import krc_frost_config
+
+    cases = load_krc_set(SET, "seasons")[0]
+    one = cases.drop_duplicates(["lat_deg", "ls_deg", "slope_deg", "slope_az_deg"])
+    col = {k: one[k].to_numpy() for k in ("albedo", "lat_deg", "ls_deg", "tau", "p_surf_pa", "emissivity",
+                                          "slope_deg", "slope_az_deg", "sun_dist_au", "subsolar_lat_deg")}
+    t, ta = krc_first_season_start(col["albedo"], lat_deg=col["lat_deg"], ls_deg=col["ls_deg"], tau=col["tau"],
+                                   pressure_pa=col["p_surf_pa"], emissivity=col["emissivity"],
+                                   slope_deg=col["slope_deg"], slope_azimuth_deg=col["slope_az_deg"],
+                                   sun_dist_au=col["sun_dist_au"], subsolar_lat_deg=col["subsolar_lat_deg"],
+                                   config=krc_frost_config("soil", SEASONAL))
+    diff = t - one.t_equil_start.to_numpy()
+    assert len(diff) == 324 and np.abs(diff).max() < 0.002  # KRC's print has 3 decimals
+    # at least the frost point (polar night: 10 of these) and most far above it
+    assert (t >= 146.0).all() and (t > 146.5).sum() > 300 and np.isfinite(ta).all()
+
+
 def test_seasonal_mode_matches_krc_on_every_frost_free_case_to_45_degrees(seasons):
     c = seasons.cases
     write_krc_report(seasons, RESULTS, name="krc_seasons_comparison", what="cases, -60..+60, seasonal mode")

@@ -81,6 +81,7 @@ __all__ = [
     "krc_season_pressure",
     "krc_scale_height_factor",
     "krc_extrapolate",
+    "krc_first_season_start",
 ]
 
 #: Stefan-Boltzmann constant, W m^-2 K^-4 (the value KRC uses).
@@ -747,6 +748,35 @@ def _krc_first_qs(cases: _Cases, cfg: ThermalConfig) -> NDArray:
     dist = _orbit.sun_distance_au(cases.ls) if cases.sun_dist is None else cases.sun_dist
     solar = cfg.atmosphere.solar_constant_wm2 / dist**2
     return np.ascontiguousarray(np.where(cases.tau < 1.0, cases.tau * solar / np.pi, -1.0))
+
+
+def krc_first_season_start(albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike, tau: ArrayLike = 0.5,
+                           pressure_pa: ArrayLike | None = None, elevation_m: ArrayLike | None = None,
+                           emissivity: ArrayLike = 1.0, slope_deg: ArrayLike = 0.0,
+                           slope_azimuth_deg: ArrayLike = 0.0, sun_dist_au: ArrayLike | None = None,
+                           subsolar_lat_deg: ArrayLike | None = None,
+                           config: ThermalConfig | None = None) -> tuple[NDArray, NDArray]:
+    """KRC's first-season start at these sites (K): TEQUIL (the column and surface) and Ta,
+    as the kernel takes them (``MODE_KRC_FIRST``, with :func:`_krc_first_qs`) for the first
+    of KRC's seasons; KRC reports that TEQUIL for the case's own date (its ``t_equil_start``).
+
+    >>> t, ta = krc_first_season_start(0.25, lat_deg=-30.0, ls_deg=97.62, tau=0.3, pressure_pa=540.0,
+    ...                                sun_dist_au=1.64812, subsolar_lat_deg=24.96)
+    >>> bool(146.0 < float(t) < 200.0 and float(ta) < float(t))
+    True
+    """
+    cfg = config or ThermalConfig()
+    cases = _check_cases(1.0, albedo, emissivity, lat_deg, ls_deg, tau, pressure_pa, elevation_m, slope_deg,
+                         slope_azimuth_deg, sun_dist_au, subsolar_lat_deg)
+    n_step = int(cfg.steps_per_sol)
+    sun = _sunlight(cases, 24.0 * (np.arange(n_step) + 0.5) / n_step, cfg)
+    n_lay = layer_grid(cfg).n_layers
+    state = np.zeros((cases.ti.size, n_lay + 3))
+    mid = np.zeros((cases.ti.size, 3, n_lay + 3))  # the start and the midnights of max_sols = 2
+    # one sol (the start is stored before it: the first midnight of the season)
+    _march_cases(cases, dataclasses.replace(cfg, max_sols=2), sun, MODE_KRC_FIRST, state, mid,
+                 krc_qs=_krc_first_qs(cases, cfg))
+    return mid[:, 0, n_lay].reshape(cases.shape), mid[:, 0, n_lay + 1].reshape(cases.shape)
 
 
 def krc_scale_height_factor(ls_deg: NDArray, pressure_pa: NDArray, ta_ref: NDArray, ta_prev: NDArray,
