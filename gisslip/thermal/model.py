@@ -652,7 +652,8 @@ def _seasonal_cap(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray],
     return out
 
 
-def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str, NDArray]) -> dict[str, NDArray]:
+def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str, NDArray],
+                   elevation: NDArray | None = None) -> dict[str, NDArray]:
     """Seasonal mode: the cases whose seasons meet CO2 frost (frost in the output sol, a
     seasonal cap, or sol-mean seasons within ``FROST_SEASON_MARGIN_K`` of the frost point
     in the last Mars year, where a night reaches it) are run through KRC's own
@@ -673,7 +674,8 @@ def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str
                  subsolar_lat=None if cases.subsolar_lat is None else cases.subsolar_lat[idx])
     # KRC's scale height follows the previous season's Ta; the final one's (season 79's) is
     # about the output sol's, which the periodic solve has already given
-    _, again = _krc_spinup(sub, cfg, n_step, ta_ref=out["ta"][idx].mean(axis=1))
+    _, again = _krc_spinup(sub, cfg, n_step, ta_ref=out["ta"][idx].mean(axis=1),
+                           elevation=None if elevation is None else elevation[idx])
     for key in ("ts", "ta", "down_ir", "frost", "net", "n_sols", "converged"):
         out[key][idx] = again[key]
     return out
@@ -779,24 +781,34 @@ def krc_first_season_start(albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: Arr
     return mid[:, 0, n_lay].reshape(cases.shape), mid[:, 0, n_lay + 1].reshape(cases.shape)
 
 
-def krc_scale_height_factor(ls_deg: NDArray, pressure_pa: NDArray, ta_ref: NDArray, ta_prev: NDArray,
-                            atm: AtmosphereConfig) -> NDArray:
+def krc_scale_height_factor(ls_deg: NDArray, pressure_pa: NDArray, ta_ref: NDArray | None, ta_prev: NDArray,
+                            atm: AtmosphereConfig, elevation_m: NDArray | None = None) -> NDArray:
     """Factor on a season's pressure (:func:`krc_season_pressure`) for KRC's scale height of
     that season: KRC's local pressure is ``PZREF exp(-z / H)`` with H from the previous
     season's mean Ta (``TATMAVE``; the deck's TATM, 200 K, before the first season:
     tlats8.f 371-381), so away from datum it moves with the atmosphere's temperature. The
-    elevation is that of ``pressure_pa`` at the target date with the scale height of Ta
-    ``ta_ref`` (season 79's, about the output sol's); H is proportional to Ta.
+    elevation is ``elevation_m`` (KRC's input) or else that of ``pressure_pa`` at the target
+    date with the scale height of Ta ``ta_ref`` (season 79's, about the output sol's); H is
+    proportional to Ta.
 
     >>> # +60 deg, -4 km, Ls 270 (1065.5 Pa, season 79's Ta 142.8 K): KRC's first season 898.8 Pa
     >>> f = krc_scale_height_factor(np.array([270.0]), np.array([1065.54]), np.array([142.81]),
     ...                             np.array([200.0]), AtmosphereConfig())
     >>> round(float(krc_season_pressure(270.0, 1065.54)[0] * f[0]), 1)
     898.8
+    >>> f = krc_scale_height_factor(np.array([270.0]), np.array([1065.54]), None, np.array([200.0]),
+    ...                             AtmosphereConfig(), elevation_m=np.array([-4000.0]))
+    >>> round(float(krc_season_pressure(270.0, 1065.54)[0] * f[0]), 1)
+    898.9
     """
-    # ln(p / PZREF) = -z / H_ref at the target date
+    # ln(p / PZREF) at the target date; -z / H at KRC's first-season TATM (200 K), from the
+    # elevation or from that log with the scale height of ta_ref
     a = np.log(pressure_pa / (atm.reference_pressure_pa * _atm.viking_pressure_factor(ls_deg)))
-    return np.exp(a * (ta_ref / ta_prev - 1.0))
+    if elevation_m is None:
+        b = a * np.asarray(ta_ref) / KRC_FIRST_TATM_K
+    else:
+        b = -elevation_m / _atm.DEFAULT_SCALE_HEIGHT_M
+    return np.exp(b * KRC_FIRST_TATM_K / ta_prev - a)
 
 
 def _season_end_state(mid: NDArray, done: NDArray, sols: float, pressure: NDArray, cfg: ThermalConfig,
@@ -829,8 +841,8 @@ def _krc_season_setup(cases: _Cases, cfg: ThermalConfig,
     return season_ls, run, dataclasses.replace(run, steps_per_sol=max(n_step // KRC_COARSE, 24), scheme="implicit")
 
 
-def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
-                ta_ref: NDArray | None = None) -> tuple[dict[str, NDArray], dict[str, NDArray]]:
+def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int, ta_ref: NDArray | None = None,
+                elevation: NDArray | None = None) -> tuple[dict[str, NDArray], dict[str, NDArray]]:
     """KRC's season loop (``FrostConfig(start="krc")``, KRC tseas8.f/tlats8.f).
 
     The date, and with it the Viking-Lander pressure (the atmosphere's mass, opacity and
@@ -848,7 +860,7 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     under saturation), and the last season's last sol is the output, as KRC's. With
     ``bare_albedo="krc"`` a season's frost albedo is decided once, from the frost it begins
     with (tlats8.f 373-376, 401-404; the first season bare, 372-373). With
-    ``ta_ref`` (seasonal mode) every season before the last has KRC's scale height of the
+    ``ta_ref`` or ``elevation`` (m) every season before the last has KRC's scale height of the
     previous season's Ta (:func:`krc_scale_height_factor`), the first 200 K. Returns the
     sunlight and kernel output."""
     sols = KRC_SEASON_DAYS * 86400.0 / float(cfg.period_s)
@@ -858,8 +870,8 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
 
     def season(j: int, ta_prev: NDArray) -> tuple[_Cases, dict[str, NDArray], ThermalConfig]:
         p = pressure[:, j]
-        if ta_ref is not None and j < KRC_SEASONS - 1:
-            p = p * krc_scale_height_factor(cases.ls, cases.pressure, ta_ref, ta_prev, cfg.atmosphere)
+        if (ta_ref is not None or elevation is not None) and j < KRC_SEASONS - 1:
+            p = p * krc_scale_height_factor(cases.ls, cases.pressure, ta_ref, ta_prev, cfg.atmosphere, elevation)
         c = dataclasses.replace(cases, pressure=np.ascontiguousarray(p))
         cj = run if j == KRC_SEASONS - 1 else coarse
         if moving and j < KRC_SEASONS - 1:
@@ -894,6 +906,16 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     return sun, out
 
 
+def _krc_elevation(elevation_m: ArrayLike, shape: tuple[int, ...]) -> NDArray:
+    """The elevation (m) of every case, for KRC's path when the pressure is given too."""
+    z = _checked("elevation_m", elevation_m, -12_000.0, 30_000.0, "m")
+    try:
+        return np.array(np.broadcast_to(z, shape), dtype=float).ravel()
+    except ValueError as exc:
+        raise InputError(f"expected elevation_m that broadcasts to the cases' shape {shape}, found "
+                         f"{np.shape(z)}", source="solve_diurnal") from exc
+
+
 def _krc_reference_ta(cases: _Cases, cfg: ThermalConfig, n_step: int) -> NDArray | None:
     """Fixed-Ls KRC path: the sol-mean Ta of the default spin-up, which stands for KRC's
     season-79 Ta in the elevation behind the given pressure, so that every season's pressure
@@ -920,17 +942,21 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
     cfg = config or ThermalConfig()
     if seasonal is not None:
         cfg = dataclasses.replace(cfg, spinup="seasonal" if seasonal else "fixed-ls")
-    cases = _check_cases(ti, albedo, emissivity, lat_deg, ls_deg, tau, pressure_pa, elevation_m, slope_deg,
-                         slope_azimuth_deg, sun_dist_au, subsolar_lat_deg)
+    krc_path = cfg.frost.start == "krc" or cfg.spinup == "seasonal"
+    both = krc_path and pressure_pa is not None and elevation_m is not None
+    cases = _check_cases(ti, albedo, emissivity, lat_deg, ls_deg, tau, pressure_pa, None if both else elevation_m,
+                         slope_deg, slope_azimuth_deg, sun_dist_au, subsolar_lat_deg)
+    z = _krc_elevation(elevation_m, cases.shape) if both else None
     n_step = int(cfg.steps_per_sol)
     if cfg.frost.start == "krc":
-        sun, out = _krc_spinup(cases, cfg, n_step, ta_ref=_krc_reference_ta(cases, cfg, n_step))
+        ta_ref = _krc_reference_ta(cases, cfg, n_step) if z is None else None
+        sun, out = _krc_spinup(cases, cfg, n_step, ta_ref=ta_ref, elevation=z)
     else:
         sun = _sunlight(cases, 24.0 * (np.arange(n_step) + 0.5) / n_step, cfg)
         out = _march_cases(cases, cfg, sun)
         if cfg.spinup == "seasonal" and cfg.frost.enabled:
             out = _seasonal_cap(cases, cfg, sun, out)
-            out = _frost_seasons(cases, cfg, n_step, out)
+            out = _frost_seasons(cases, cfg, n_step, out, z)
     curve = cases.shape + (n_step,)
     return DiurnalSolution(
         hours=24.0 * (np.arange(n_step) + 1.0) / n_step,

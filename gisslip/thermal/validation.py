@@ -71,9 +71,13 @@ def _compare(cases: pd.DataFrame, cur: pd.DataFrame, cfg: ThermalConfig) -> KRCC
     """Run ``cases`` with KRC's per-case pressure and Sun and compare with ``cur``'s Ts."""
     if cfg.steps_per_sol % 96:
         raise InputError("expected steps_per_sol a multiple of 96", source="config", field="steps_per_sol")
+    # KRC's path takes its seasons' pressures from the deck's elevation, as KRC's run did
+    krc_path = cfg.frost.start == "krc" or cfg.spinup == "seasonal"
+    elevation = cases.elev_m.to_numpy() if krc_path and "elev_m" in cases else None
     sol = solve_diurnal(cases.ti.to_numpy(), cases.albedo.to_numpy(), lat_deg=cases.lat_deg.to_numpy(),
                         ls_deg=cases.ls_deg.to_numpy(), tau=cases.tau.to_numpy(),
-                        pressure_pa=cases.p_surf_pa.to_numpy(), emissivity=cases.emissivity.to_numpy(),
+                        pressure_pa=cases.p_surf_pa.to_numpy(), elevation_m=elevation,
+                        emissivity=cases.emissivity.to_numpy(),
                         slope_deg=cases.slope_deg.to_numpy(), slope_azimuth_deg=cases.slope_az_deg.to_numpy(),
                         sun_dist_au=cases.sun_dist_au.to_numpy(),
                         subsolar_lat_deg=cases.subsolar_lat_deg.to_numpy(), config=cfg)
