@@ -127,7 +127,7 @@ def test_krcs_own_path_matches_krc_on_the_set(krc_run):
     write_krc_report(krc_run, RESULTS, name="krc_frost_slopes_comparison",
                      what="sloped frost cases, KRC's fixed-Ls path and season albedo")
     over = (c.rms_k > LIMIT_K).to_numpy()
-    assert over.sum() <= 6, c[over][["case_id", "rms_k"]]
+    assert over.sum() <= 4, c[over][["case_id", "rms_k"]]
     assert c.rms_k.median() < 0.05
     assert krc_run.model.min() >= 146.0 - 1e-9
 
@@ -139,18 +139,43 @@ def test_every_case_over_the_limit_is_a_choice_of_periodic_state_or_a_frost_out_
     # agree but for the 15-minute sample at which the morning's frost runs out (the last step
     # of frost stays at the frost point, KRC's rule): the rest of the sol is within 1 K.
     # Compared season by season with KRC's own run of each (docs/thermal.md, *Sloped frost
-    # set*): s30 Ls 130 TI 50 0.25 30 E default parts in the first season (KRC's midnight
-    # 0.1-0.3 K colder, its first season ends with 0.0013 kg m-2 of frost and every later one
-    # begins frosted; gisslip's ends bare at 146.11 K); n30 Ls 310 TI 50 0.25 15 N default in
-    # season 24 (gisslip's midnight 0.2-0.35 K warmer all along; KRC's reaches the frost point
-    # at the year's lowest pressure, ~595 Pa, gisslip's stops at 146.17 K); the four soil
-    # cases (s45 Ls 160 15 and 30 S, n60 Ls 230 and 310 TI 250 30 S) stay on KRC's side and
-    # differ at the frost-out step only.
+    # set*): the four soil cases left (s45 Ls 160 15 and 30 S, n60 Ls 230 and 310 TI 250 30 S)
+    # stay on KRC's side and differ at the frost-out step only. (The two default-variant cases
+    # that were over, s30 Ls 130 and n30 Ls 310, took their seasons' pressures from the wrong
+    # elevation: the next test.)
     over = _over(krc_run)
     others = np.minimum(periodic.rms(over), cold.rms(over))
     for i, best in zip(np.flatnonzero(over), others, strict=True):
         d = np.sort(np.abs(krc_run.diff[i]))
         assert best <= LIMIT_K or np.sqrt(np.mean(d[:-2] ** 2)) <= 1.0, krc_run.cases.case_id.iloc[i]
+
+
+def test_krcs_path_takes_its_seasons_pressures_from_the_decks_elevation(krc_set):
+    # KRC's pressure in a season is PZREF exp(-z / H), H from the previous season's Ta
+    # (tlats8.f 371-381). Given only the output sol's pressure, gisslip inferred z with the Ta
+    # of its own default spin-up, 10 K warmer than KRC's season-79 Ta where KRC's path ends
+    # frosted: every season's pressure came out 1.2 % high (692 against KRC's printed 684 Pa in
+    # season 1 of n30 Ls 310), its nights 0.3 K warm, and the path stayed bare where KRC's
+    # frosts. With the deck's elevation as well (validation passes the set's elev_m) the
+    # seasons' pressures are KRC's to 0.01 % and both cases come to KRC's state.
+    cases, cur = krc_set
+    ids = ["s30_ls130_ti0050_a0.25_tau0.30_s30az090_e1.00_afdef", "n30_ls310_ti0050_a0.25_tau0.30_s15az000_e1.00_afdef"]
+    sel = cases.case_id.isin(ids).to_numpy()
+    c = cases[sel]
+    ref = cur.ts_k.to_numpy().reshape(-1, 96)[sel]
+    from gisslip.thermal.validation import krc_frost_config
+
+    def rms(**where: np.ndarray) -> np.ndarray:
+        sol = solve_diurnal(c.ti.to_numpy(), c.albedo.to_numpy(), lat_deg=c.lat_deg.to_numpy(),
+                            ls_deg=c.ls_deg.to_numpy(), tau=c.tau.to_numpy(), pressure_pa=c.p_surf_pa.to_numpy(),
+                            slope_deg=c.slope_deg.to_numpy(), slope_azimuth_deg=c.slope_az_deg.to_numpy(),
+                            sun_dist_au=c.sun_dist_au.to_numpy(), subsolar_lat_deg=c.subsolar_lat_deg.to_numpy(),
+                            config=krc_frost_config("def", KRC_RUN), **where)
+        at_krc = np.roll(sol.ts_k[:, 3::4], 1, axis=1)  # KRC's 0.00 h is the end of the sol
+        return np.sqrt(np.mean((at_krc - ref) ** 2, axis=1))
+
+    assert (rms() > 20.0).all()  # the pressure alone: bare all sol where KRC is frosted
+    assert (rms(elevation_m=c.elev_m.to_numpy()) < 0.1).all()
 
 
 def test_frost_free_cases_match_krc(krc_set, krc_run):

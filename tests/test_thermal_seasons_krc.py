@@ -91,19 +91,19 @@ def test_seasons_that_meet_frost_follow_krcs_season_loop(seasons):
     # 33 -> 4 cases over 0.5 K (worst 6.0 -> 0.91 K), frost within the sol 148 -> 24; with KRC's
     # own first season and its frost-step heat losses (issue 25): 3 (0.81 K) and 16; with KRC's
     # first-season QS, its frosted midnight surface, its scale height and its CO2 partial
-    # pressure: 1 (0.52 K) and 12.
+    # pressure: 1 (0.52 K) and 12; with the deck's elevation behind the seasons' pressures and
+    # the 22 K margin: 0 (0.22 K) and 11.
     c = seasons.cases
     cases = load_krc_set(SET, "seasons")[0]
     capped = (cases.ts_max <= 146.0 + 1e-6).to_numpy()
     free60 = ((c.frost_flag == 0) & (c.lat_deg.abs() == 60)).to_numpy()
-    assert free60.sum() == 261 and (c.rms_k[free60] > 0.5).sum() <= 1 and c.rms_k[free60].max() < 0.55
+    assert free60.sum() == 261 and c.rms_k[free60].max() < 0.3
     part = (c.frost_flag != 0).to_numpy() & ~capped
-    assert part.sum() == 195 and (c.rms_k[part] > 0.5).sum() <= 12 and c.rms_k[part].median() < 0.11
+    assert part.sum() == 195 and (c.rms_k[part] > 0.5).sum() <= 11 and c.rms_k[part].median() < 0.11
     ti2500 = part & (c.ti == 2500).to_numpy()
-    # was 11, 2.40 K; now 3, 0.52-0.71 K (docs/thermal.md: a snowfall a sol later than KRC's, a
-    # season test that stops at another sol)
-    assert (c.rms_k[ti2500] > 0.5).sum() <= 3 and c.rms_k[ti2500].max() < 0.75
-    assert (c.rms_k > 0.5).sum() <= 13 and c.rms_k.max() < 3.5
+    # was 11, 2.40 K; now 2, 0.60-0.72 K (docs/thermal.md: a season test that stops at another sol)
+    assert (c.rms_k[ti2500] > 0.5).sum() <= 2 and c.rms_k[ti2500].max() < 0.75
+    assert (c.rms_k > 0.5).sum() <= 11 and c.rms_k.max() < 3.5
 
 
 def _ti_errors(tmp_path, keep=lambda lat, ls: True):

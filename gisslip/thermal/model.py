@@ -695,7 +695,7 @@ KRC_FROST_STEP_LOSSES = True
 KRC_FIRST_TATM_K = 200.0
 #: Seasonal mode takes KRC's diurnal season loop where the sol-mean seasons come this close
 #: to the frost point (K) in the last Mars year.
-FROST_SEASON_MARGIN_K = 20.0
+FROST_SEASON_MARGIN_K = 22.0
 _YEAR_DAYS = 686.9957
 
 
@@ -946,7 +946,7 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
     both = krc_path and pressure_pa is not None and elevation_m is not None
     cases = _check_cases(ti, albedo, emissivity, lat_deg, ls_deg, tau, pressure_pa, None if both else elevation_m,
                          slope_deg, slope_azimuth_deg, sun_dist_au, subsolar_lat_deg)
-    z = _krc_elevation(elevation_m, cases.shape) if both else None
+    z = _krc_elevation(elevation_m, cases.shape) if both and elevation_m is not None else None
     n_step = int(cfg.steps_per_sol)
     if cfg.frost.start == "krc":
         ta_ref = _krc_reference_ta(cases, cfg, n_step) if z is None else None
@@ -1016,7 +1016,11 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
     pressure_pa, elevation_m : array_like, optional
         Local surface pressure (Pa), or the elevation (m) from which the seasonal pressure is
         estimated with :func:`gisslip.thermal.atmosphere.seasonal_pressure` (KRC's
-        Viking-Lander curve at ``ls_deg``, scaled by elevation). Exactly one is needed.
+        Viking-Lander curve at ``ls_deg``, scaled by elevation). Exactly one is needed, but
+        for KRC's season loop (``FrostConfig(start="krc")``, or seasonal mode, whose frosty
+        cases take it) both may be given: the pressure is the output sol's, and the elevation
+        (KRC's own input) sets every earlier season's pressure with KRC's scale height of the
+        previous season's Ta; without it that elevation is inferred from the pressure.
     emissivity : array_like, default 1.0
         Surface IR emissivity in (0, 1].
     slope_deg, slope_azimuth_deg : array_like, default 0
