@@ -82,6 +82,7 @@ __all__ = [
     "krc_scale_height_factor",
     "krc_extrapolate",
     "krc_first_season_start",
+    "krc_season_datum",
 ]
 
 #: Stefan-Boltzmann constant, W m^-2 K^-4 (the value KRC uses).
@@ -734,9 +735,16 @@ def krc_season_pressure(ls_deg: ArrayLike, pressure_pa: ArrayLike) -> NDArray:
     (569.4, 553.8, 468.2)
     """
     ls = np.asarray(ls_deg, dtype=float)[..., None]
+    return np.asarray(pressure_pa, dtype=float)[..., None] * krc_season_datum(ls_deg) / _atm.viking_pressure_factor(ls)
+
+
+def krc_season_datum(ls_deg: ArrayLike) -> NDArray:
+    """The Viking-Lander factor of each season's date in KRC's spin-up to ``ls_deg`` (KRC's
+    PZREF / PTOTAL, KPREF = 1), shape (..., 80): the seasons' datum pressure over the annual
+    mean, whatever the Sun does (fixed-Ls runs advance the date too)."""
+    ls = np.asarray(ls_deg, dtype=float)[..., None]
     years = -(KRC_SEASONS - 1 - np.arange(KRC_SEASONS)) * KRC_SEASON_DAYS / _YEAR_DAYS
-    factor = _atm.viking_pressure_factor(_orbit.ls_from_year_fraction(years, ls))
-    return np.asarray(pressure_pa, dtype=float)[..., None] * factor / _atm.viking_pressure_factor(ls)
+    return _atm.viking_pressure_factor(_orbit.ls_from_year_fraction(years, ls))
 
 
 def _krc_first_qs(cases: _Cases, cfg: ThermalConfig) -> NDArray:
@@ -865,6 +873,7 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int, ta_ref: NDArray 
     sunlight and kernel output."""
     sols = KRC_SEASON_DAYS * 86400.0 / float(cfg.period_s)
     pressure = krc_season_pressure(cases.ls, cases.pressure)
+    dates = krc_season_datum(cases.ls)
     moving = cfg.spinup == "seasonal"
     season_ls, run, coarse = _krc_season_setup(cases, cfg, n_step)
 
@@ -895,8 +904,9 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int, ta_ref: NDArray 
         mid = np.zeros((cases.ti.size, n_max + 1, state.shape[1]))
         mode = MODE_KRC_FIRST if j == 0 else MODE_SEASON
         qs = _krc_first_qs(c, cfg) if j == 0 else None
-        # seasonal mode: the date's datum pressure for KRC's CO2 partial pressure
-        datum = _atm.viking_pressure_factor(c.ls) if moving else None
+        # the date's datum pressure for KRC's CO2 partial pressure (tlats8.f 243, 401), in
+        # fixed-Ls runs too: their date advances
+        datum = _atm.viking_pressure_factor(c.ls) if moving else np.ascontiguousarray(dates[:, j])
         out = _march_cases(c, dataclasses.replace(cj, max_sols=n_max), sun, mode, state, mid, krc_n2=n2, krc_qs=qs,
                            datum=datum, krc_season=True)
         ta_prev = out["ta"].mean(axis=1)
@@ -1016,11 +1026,10 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
     pressure_pa, elevation_m : array_like, optional
         Local surface pressure (Pa), or the elevation (m) from which the seasonal pressure is
         estimated with :func:`gisslip.thermal.atmosphere.seasonal_pressure` (KRC's
-        Viking-Lander curve at ``ls_deg``, scaled by elevation). Exactly one is needed, but
-        for KRC's season loop (``FrostConfig(start="krc")``, or seasonal mode, whose frosty
-        cases take it) both may be given: the pressure is the output sol's, and the elevation
-        (KRC's own input) sets every earlier season's pressure with KRC's scale height of the
-        previous season's Ta; without it that elevation is inferred from the pressure.
+        Viking-Lander curve at ``ls_deg``, scaled by elevation). Exactly one is needed; for
+        KRC's season loop (``start="krc"``, seasonal mode) both may be: the pressure is the
+        output sol's, the elevation (KRC's input) sets the earlier seasons' pressures with
+        KRC's scale height of the previous season's Ta (else inferred from the pressure).
     emissivity : array_like, default 1.0
         Surface IR emissivity in (0, 1].
     slope_deg, slope_azimuth_deg : array_like, default 0
