@@ -249,10 +249,11 @@ def test_bare_albedo_is_checked():
 def test_krcs_run_on_the_frost_set():
     # The repository's frost set (-45, -60, +50; flat and 20 degree pole-facing) with KRC's run
     # too: the default variant's season-begun-frosted cases (17.8 K with the soil albedo for
-    # bare ground) come within 1.54 K; the soil variant keeps its one two-state case (1.97 K).
+    # bare ground) come within 0.13 K (1.54 K before KRC's deck elevation and CO2 partial
+    # pressure in the fixed-Ls path); the soil variant keeps its one two-state case (1.97 K).
     from gisslip.thermal.validation import krc_frost_comparison
 
     c = krc_frost_comparison(SET.parent / "frost", config=KRC_RUN).cases
-    for variant in ("def", "soil"):
-        rms = c.rms_k[c.frost_variant == variant]
-        assert (rms <= LIMIT_K).sum() == 143 and rms.max() < 2.0
+    rms = {variant: c.rms_k[c.frost_variant == variant] for variant in ("def", "soil")}
+    assert (rms["def"] <= LIMIT_K).sum() == 144 and rms["def"].max() < 0.2
+    assert (rms["soil"] <= LIMIT_K).sum() == 143 and rms["soil"].max() < 2.0
