@@ -956,7 +956,8 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
     both = krc_path and pressure_pa is not None and elevation_m is not None
     cases = _check_cases(ti, albedo, emissivity, lat_deg, ls_deg, tau, pressure_pa, None if both else elevation_m,
                          slope_deg, slope_azimuth_deg, sun_dist_au, subsolar_lat_deg)
-    z = _krc_elevation(elevation_m, cases.shape) if both and elevation_m is not None else None
+    # KRC's loop takes the elevation when it is given (with the pressure or alone)
+    z = _krc_elevation(elevation_m, cases.shape) if krc_path and elevation_m is not None else None
     n_step = int(cfg.steps_per_sol)
     if cfg.frost.start == "krc":
         ta_ref = _krc_reference_ta(cases, cfg, n_step) if z is None else None
@@ -1028,8 +1029,8 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
         estimated with :func:`gisslip.thermal.atmosphere.seasonal_pressure` (KRC's
         Viking-Lander curve at ``ls_deg``, scaled by elevation). Exactly one is needed; for
         KRC's season loop (``start="krc"``, seasonal mode) both may be: the pressure is the
-        output sol's, the elevation (KRC's input) sets the earlier seasons' pressures with
-        KRC's scale height of the previous season's Ta (else inferred from the pressure).
+        output sol's, the elevation (KRC's input; also alone) sets the earlier seasons'
+        pressures with KRC's scale height of the previous season's Ta (else inferred).
     emissivity : array_like, default 1.0
         Surface IR emissivity in (0, 1].
     slope_deg, slope_azimuth_deg : array_like, default 0
