@@ -36,6 +36,29 @@ def test_the_set_is_what_its_readme_says():
     assert (cases.frost_variant == "soil").all() and (cases.t_frost == 146).all()
 
 
+def test_krcs_first_season_starts_at_krcs_own_tequil():
+    # KRC's first season starts isothermal at TEQUIL (tlats8.f 623-647). Its test for the
+    # small-opacity limit, TAUD.LT .01D0, reads in fixed form as TAUD < 1.0, so every case of the
+    # set (TAUD 0.3-0.9) takes QS = TAUD SOLR / pi (641); with AVEH / BETA instead the start
+    # was 2.8 K (median) to 35 K under KRC's. KRC reports TEQUIL for the case's own date.
+    from gisslip.thermal.model import krc_first_season_start
+    from gisslip.thermal.validation import krc_frost_config
+
+    cases = load_krc_set(SET, "seasons")[0]
+    one = cases.drop_duplicates(["lat_deg", "ls_deg", "slope_deg", "slope_az_deg"])
+    col = {k: one[k].to_numpy() for k in ("albedo", "lat_deg", "ls_deg", "tau", "p_surf_pa", "emissivity",
+                                          "slope_deg", "slope_az_deg", "sun_dist_au", "subsolar_lat_deg")}
+    t, ta = krc_first_season_start(col["albedo"], lat_deg=col["lat_deg"], ls_deg=col["ls_deg"], tau=col["tau"],
+                                   pressure_pa=col["p_surf_pa"], emissivity=col["emissivity"],
+                                   slope_deg=col["slope_deg"], slope_azimuth_deg=col["slope_az_deg"],
+                                   sun_dist_au=col["sun_dist_au"], subsolar_lat_deg=col["subsolar_lat_deg"],
+                                   config=krc_frost_config("soil", SEASONAL))
+    diff = t - one.t_equil_start.to_numpy()
+    assert len(diff) == 324 and np.abs(diff).max() < 0.002  # KRC's print has 3 decimals
+    # at least the frost point (polar night: 10 of these) and most far above it
+    assert (t >= 146.0).all() and (t > 146.5).sum() > 300 and np.isfinite(ta).all()
+
+
 def test_seasonal_mode_matches_krc_on_every_frost_free_case_to_45_degrees(seasons):
     c = seasons.cases
     write_krc_report(seasons, RESULTS, name="krc_seasons_comparison", what="cases, -60..+60, seasonal mode")
@@ -68,19 +91,19 @@ def test_seasons_that_meet_frost_follow_krcs_season_loop(seasons):
     # 33 -> 4 cases over 0.5 K (worst 6.0 -> 0.91 K), frost within the sol 148 -> 24; with KRC's
     # own first season and its frost-step heat losses (issue 25): 3 (0.81 K) and 16; with KRC's
     # first-season QS, its frosted midnight surface, its scale height and its CO2 partial
-    # pressure: 1 (0.52 K) and 12.
+    # pressure: 1 (0.52 K) and 12; with the deck's elevation behind the seasons' pressures and
+    # the 22 K margin: 0 (0.22 K) and 11.
     c = seasons.cases
     cases = load_krc_set(SET, "seasons")[0]
     capped = (cases.ts_max <= 146.0 + 1e-6).to_numpy()
     free60 = ((c.frost_flag == 0) & (c.lat_deg.abs() == 60)).to_numpy()
-    assert free60.sum() == 261 and (c.rms_k[free60] > 0.5).sum() <= 1 and c.rms_k[free60].max() < 0.55
+    assert free60.sum() == 261 and c.rms_k[free60].max() < 0.3
     part = (c.frost_flag != 0).to_numpy() & ~capped
-    assert part.sum() == 195 and (c.rms_k[part] > 0.5).sum() <= 12 and c.rms_k[part].median() < 0.11
+    assert part.sum() == 195 and (c.rms_k[part] > 0.5).sum() <= 11 and c.rms_k[part].median() < 0.11
     ti2500 = part & (c.ti == 2500).to_numpy()
-    # was 11, 2.40 K; now 3, 0.52-0.71 K (docs/thermal.md: a snowfall a sol later than KRC's, a
-    # season test that stops at another sol)
-    assert (c.rms_k[ti2500] > 0.5).sum() <= 3 and c.rms_k[ti2500].max() < 0.75
-    assert (c.rms_k > 0.5).sum() <= 13 and c.rms_k.max() < 3.5
+    # was 11, 2.40 K; now 2, 0.60-0.72 K (docs/thermal.md: a season test that stops at another sol)
+    assert (c.rms_k[ti2500] > 0.5).sum() <= 2 and c.rms_k[ti2500].max() < 0.75
+    assert (c.rms_k > 0.5).sum() <= 11 and c.rms_k.max() < 3.5
 
 
 def _ti_errors(tmp_path, keep=lambda lat, ls: True):

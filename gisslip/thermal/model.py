@@ -81,6 +81,8 @@ __all__ = [
     "krc_season_pressure",
     "krc_scale_height_factor",
     "krc_extrapolate",
+    "krc_first_season_start",
+    "krc_season_datum",
 ]
 
 #: Stefan-Boltzmann constant, W m^-2 K^-4 (the value KRC uses).
@@ -651,7 +653,8 @@ def _seasonal_cap(cases: _Cases, cfg: ThermalConfig, sun: dict[str, NDArray],
     return out
 
 
-def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str, NDArray]) -> dict[str, NDArray]:
+def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str, NDArray],
+                   elevation: NDArray | None = None) -> dict[str, NDArray]:
     """Seasonal mode: the cases whose seasons meet CO2 frost (frost in the output sol, a
     seasonal cap, or sol-mean seasons within ``FROST_SEASON_MARGIN_K`` of the frost point
     in the last Mars year, where a night reaches it) are run through KRC's own
@@ -672,7 +675,8 @@ def _frost_seasons(cases: _Cases, cfg: ThermalConfig, n_step: int, out: dict[str
                  subsolar_lat=None if cases.subsolar_lat is None else cases.subsolar_lat[idx])
     # KRC's scale height follows the previous season's Ta; the final one's (season 79's) is
     # about the output sol's, which the periodic solve has already given
-    _, again = _krc_spinup(sub, cfg, n_step, ta_ref=out["ta"][idx].mean(axis=1))
+    _, again = _krc_spinup(sub, cfg, n_step, ta_ref=out["ta"][idx].mean(axis=1),
+                           elevation=None if elevation is None else elevation[idx])
     for key in ("ts", "ta", "down_ir", "frost", "net", "n_sols", "converged"):
         out[key][idx] = again[key]
     return out
@@ -692,7 +696,7 @@ KRC_FROST_STEP_LOSSES = True
 KRC_FIRST_TATM_K = 200.0
 #: Seasonal mode takes KRC's diurnal season loop where the sol-mean seasons come this close
 #: to the frost point (K) in the last Mars year.
-FROST_SEASON_MARGIN_K = 20.0
+FROST_SEASON_MARGIN_K = 22.0
 _YEAR_DAYS = 686.9957
 
 
@@ -731,9 +735,16 @@ def krc_season_pressure(ls_deg: ArrayLike, pressure_pa: ArrayLike) -> NDArray:
     (569.4, 553.8, 468.2)
     """
     ls = np.asarray(ls_deg, dtype=float)[..., None]
+    return np.asarray(pressure_pa, dtype=float)[..., None] * krc_season_datum(ls_deg) / _atm.viking_pressure_factor(ls)
+
+
+def krc_season_datum(ls_deg: ArrayLike) -> NDArray:
+    """The Viking-Lander factor of each season's date in KRC's spin-up to ``ls_deg`` (KRC's
+    PZREF / PTOTAL, KPREF = 1), shape (..., 80): the seasons' datum pressure over the annual
+    mean, whatever the Sun does (fixed-Ls runs advance the date too)."""
+    ls = np.asarray(ls_deg, dtype=float)[..., None]
     years = -(KRC_SEASONS - 1 - np.arange(KRC_SEASONS)) * KRC_SEASON_DAYS / _YEAR_DAYS
-    factor = _atm.viking_pressure_factor(_orbit.ls_from_year_fraction(years, ls))
-    return np.asarray(pressure_pa, dtype=float)[..., None] * factor / _atm.viking_pressure_factor(ls)
+    return _atm.viking_pressure_factor(_orbit.ls_from_year_fraction(years, ls))
 
 
 def _krc_first_qs(cases: _Cases, cfg: ThermalConfig) -> NDArray:
@@ -749,24 +760,63 @@ def _krc_first_qs(cases: _Cases, cfg: ThermalConfig) -> NDArray:
     return np.ascontiguousarray(np.where(cases.tau < 1.0, cases.tau * solar / np.pi, -1.0))
 
 
-def krc_scale_height_factor(ls_deg: NDArray, pressure_pa: NDArray, ta_ref: NDArray, ta_prev: NDArray,
-                            atm: AtmosphereConfig) -> NDArray:
+def krc_first_season_start(albedo: ArrayLike, *, lat_deg: ArrayLike, ls_deg: ArrayLike, tau: ArrayLike = 0.5,
+                           pressure_pa: ArrayLike | None = None, elevation_m: ArrayLike | None = None,
+                           emissivity: ArrayLike = 1.0, slope_deg: ArrayLike = 0.0,
+                           slope_azimuth_deg: ArrayLike = 0.0, sun_dist_au: ArrayLike | None = None,
+                           subsolar_lat_deg: ArrayLike | None = None,
+                           config: ThermalConfig | None = None) -> tuple[NDArray, NDArray]:
+    """KRC's first-season start at these sites (K): TEQUIL (the column and surface) and Ta,
+    as the kernel takes them (``MODE_KRC_FIRST``, with :func:`_krc_first_qs`) for the first
+    of KRC's seasons; KRC reports that TEQUIL for the case's own date (its ``t_equil_start``).
+
+    >>> t, ta = krc_first_season_start(0.25, lat_deg=-30.0, ls_deg=97.62, tau=0.3, pressure_pa=540.0,
+    ...                                sun_dist_au=1.64812, subsolar_lat_deg=24.96)
+    >>> bool(146.0 < float(t) < 200.0 and float(ta) < float(t))
+    True
+    """
+    cfg = config or ThermalConfig()
+    cases = _check_cases(1.0, albedo, emissivity, lat_deg, ls_deg, tau, pressure_pa, elevation_m, slope_deg,
+                         slope_azimuth_deg, sun_dist_au, subsolar_lat_deg)
+    n_step = int(cfg.steps_per_sol)
+    sun = _sunlight(cases, 24.0 * (np.arange(n_step) + 0.5) / n_step, cfg)
+    n_lay = layer_grid(cfg).n_layers
+    state = np.zeros((cases.ti.size, n_lay + 3))
+    mid = np.zeros((cases.ti.size, 3, n_lay + 3))  # the start and the midnights of max_sols = 2
+    # one sol (the start is stored before it: the first midnight of the season)
+    _march_cases(cases, dataclasses.replace(cfg, max_sols=2), sun, MODE_KRC_FIRST, state, mid,
+                 krc_qs=_krc_first_qs(cases, cfg))
+    return mid[:, 0, n_lay].reshape(cases.shape), mid[:, 0, n_lay + 1].reshape(cases.shape)
+
+
+def krc_scale_height_factor(ls_deg: NDArray, pressure_pa: NDArray, ta_ref: NDArray | None, ta_prev: NDArray,
+                            atm: AtmosphereConfig, elevation_m: NDArray | None = None) -> NDArray:
     """Factor on a season's pressure (:func:`krc_season_pressure`) for KRC's scale height of
     that season: KRC's local pressure is ``PZREF exp(-z / H)`` with H from the previous
     season's mean Ta (``TATMAVE``; the deck's TATM, 200 K, before the first season:
     tlats8.f 371-381), so away from datum it moves with the atmosphere's temperature. The
-    elevation is that of ``pressure_pa`` at the target date with the scale height of Ta
-    ``ta_ref`` (season 79's, about the output sol's); H is proportional to Ta.
+    elevation is ``elevation_m`` (KRC's input) or else that of ``pressure_pa`` at the target
+    date with the scale height of Ta ``ta_ref`` (season 79's, about the output sol's); H is
+    proportional to Ta.
 
     >>> # +60 deg, -4 km, Ls 270 (1065.5 Pa, season 79's Ta 142.8 K): KRC's first season 898.8 Pa
     >>> f = krc_scale_height_factor(np.array([270.0]), np.array([1065.54]), np.array([142.81]),
     ...                             np.array([200.0]), AtmosphereConfig())
     >>> round(float(krc_season_pressure(270.0, 1065.54)[0] * f[0]), 1)
     898.8
+    >>> f = krc_scale_height_factor(np.array([270.0]), np.array([1065.54]), None, np.array([200.0]),
+    ...                             AtmosphereConfig(), elevation_m=np.array([-4000.0]))
+    >>> round(float(krc_season_pressure(270.0, 1065.54)[0] * f[0]), 1)
+    898.9
     """
-    # ln(p / PZREF) = -z / H_ref at the target date
+    # ln(p / PZREF) at the target date; -z / H at KRC's first-season TATM (200 K), from the
+    # elevation or from that log with the scale height of ta_ref
     a = np.log(pressure_pa / (atm.reference_pressure_pa * _atm.viking_pressure_factor(ls_deg)))
-    return np.exp(a * (ta_ref / ta_prev - 1.0))
+    if elevation_m is None:
+        b = a * np.asarray(ta_ref) / KRC_FIRST_TATM_K
+    else:
+        b = -elevation_m / _atm.DEFAULT_SCALE_HEIGHT_M
+    return np.exp(b * KRC_FIRST_TATM_K / ta_prev - a)
 
 
 def _season_end_state(mid: NDArray, done: NDArray, sols: float, pressure: NDArray, cfg: ThermalConfig,
@@ -799,8 +849,8 @@ def _krc_season_setup(cases: _Cases, cfg: ThermalConfig,
     return season_ls, run, dataclasses.replace(run, steps_per_sol=max(n_step // KRC_COARSE, 24), scheme="implicit")
 
 
-def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
-                ta_ref: NDArray | None = None) -> tuple[dict[str, NDArray], dict[str, NDArray]]:
+def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int, ta_ref: NDArray | None = None,
+                elevation: NDArray | None = None) -> tuple[dict[str, NDArray], dict[str, NDArray]]:
     """KRC's season loop (``FrostConfig(start="krc")``, KRC tseas8.f/tlats8.f).
 
     The date, and with it the Viking-Lander pressure (the atmosphere's mass, opacity and
@@ -818,18 +868,19 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     under saturation), and the last season's last sol is the output, as KRC's. With
     ``bare_albedo="krc"`` a season's frost albedo is decided once, from the frost it begins
     with (tlats8.f 373-376, 401-404; the first season bare, 372-373). With
-    ``ta_ref`` (seasonal mode) every season before the last has KRC's scale height of the
+    ``ta_ref`` or ``elevation`` (m) every season before the last has KRC's scale height of the
     previous season's Ta (:func:`krc_scale_height_factor`), the first 200 K. Returns the
     sunlight and kernel output."""
     sols = KRC_SEASON_DAYS * 86400.0 / float(cfg.period_s)
     pressure = krc_season_pressure(cases.ls, cases.pressure)
+    dates = krc_season_datum(cases.ls)
     moving = cfg.spinup == "seasonal"
     season_ls, run, coarse = _krc_season_setup(cases, cfg, n_step)
 
     def season(j: int, ta_prev: NDArray) -> tuple[_Cases, dict[str, NDArray], ThermalConfig]:
         p = pressure[:, j]
-        if ta_ref is not None and j < KRC_SEASONS - 1:
-            p = p * krc_scale_height_factor(cases.ls, cases.pressure, ta_ref, ta_prev, cfg.atmosphere)
+        if (ta_ref is not None or elevation is not None) and j < KRC_SEASONS - 1:
+            p = p * krc_scale_height_factor(cases.ls, cases.pressure, ta_ref, ta_prev, cfg.atmosphere, elevation)
         c = dataclasses.replace(cases, pressure=np.ascontiguousarray(p))
         cj = run if j == KRC_SEASONS - 1 else coarse
         if moving and j < KRC_SEASONS - 1:
@@ -853,8 +904,9 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
         mid = np.zeros((cases.ti.size, n_max + 1, state.shape[1]))
         mode = MODE_KRC_FIRST if j == 0 else MODE_SEASON
         qs = _krc_first_qs(c, cfg) if j == 0 else None
-        # seasonal mode: the date's datum pressure for KRC's CO2 partial pressure
-        datum = _atm.viking_pressure_factor(c.ls) if moving else None
+        # the date's datum pressure for KRC's CO2 partial pressure (tlats8.f 243, 401), in
+        # fixed-Ls runs too: their date advances
+        datum = _atm.viking_pressure_factor(c.ls) if moving else np.ascontiguousarray(dates[:, j])
         out = _march_cases(c, dataclasses.replace(cj, max_sols=n_max), sun, mode, state, mid, krc_n2=n2, krc_qs=qs,
                            datum=datum, krc_season=True)
         ta_prev = out["ta"].mean(axis=1)
@@ -862,6 +914,16 @@ def _krc_spinup(cases: _Cases, cfg: ThermalConfig, n_step: int,
     if moving:
         out["converged"][:] = True  # KRC's season test has run: a season's sol is not a periodic state
     return sun, out
+
+
+def _krc_elevation(elevation_m: ArrayLike, shape: tuple[int, ...]) -> NDArray:
+    """The elevation (m) of every case, for KRC's path when the pressure is given too."""
+    z = _checked("elevation_m", elevation_m, -12_000.0, 30_000.0, "m")
+    try:
+        return np.array(np.broadcast_to(z, shape), dtype=float).ravel()
+    except ValueError as exc:
+        raise InputError(f"expected elevation_m that broadcasts to the cases' shape {shape}, found "
+                         f"{np.shape(z)}", source="solve_diurnal") from exc
 
 
 def _krc_reference_ta(cases: _Cases, cfg: ThermalConfig, n_step: int) -> NDArray | None:
@@ -890,17 +952,22 @@ def solve_diurnal(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike, ls_de
     cfg = config or ThermalConfig()
     if seasonal is not None:
         cfg = dataclasses.replace(cfg, spinup="seasonal" if seasonal else "fixed-ls")
-    cases = _check_cases(ti, albedo, emissivity, lat_deg, ls_deg, tau, pressure_pa, elevation_m, slope_deg,
-                         slope_azimuth_deg, sun_dist_au, subsolar_lat_deg)
+    krc_path = cfg.frost.start == "krc" or cfg.spinup == "seasonal"
+    both = krc_path and pressure_pa is not None and elevation_m is not None
+    cases = _check_cases(ti, albedo, emissivity, lat_deg, ls_deg, tau, pressure_pa, None if both else elevation_m,
+                         slope_deg, slope_azimuth_deg, sun_dist_au, subsolar_lat_deg)
+    # KRC's loop takes the elevation when it is given (with the pressure or alone)
+    z = _krc_elevation(elevation_m, cases.shape) if krc_path and elevation_m is not None else None
     n_step = int(cfg.steps_per_sol)
     if cfg.frost.start == "krc":
-        sun, out = _krc_spinup(cases, cfg, n_step, ta_ref=_krc_reference_ta(cases, cfg, n_step))
+        ta_ref = _krc_reference_ta(cases, cfg, n_step) if z is None else None
+        sun, out = _krc_spinup(cases, cfg, n_step, ta_ref=ta_ref, elevation=z)
     else:
         sun = _sunlight(cases, 24.0 * (np.arange(n_step) + 0.5) / n_step, cfg)
         out = _march_cases(cases, cfg, sun)
         if cfg.spinup == "seasonal" and cfg.frost.enabled:
             out = _seasonal_cap(cases, cfg, sun, out)
-            out = _frost_seasons(cases, cfg, n_step, out)
+            out = _frost_seasons(cases, cfg, n_step, out, z)
     curve = cases.shape + (n_step,)
     return DiurnalSolution(
         hours=24.0 * (np.arange(n_step) + 1.0) / n_step,
@@ -960,7 +1027,10 @@ def diurnal_temperature(ti: ArrayLike, albedo: ArrayLike, *, lat_deg: ArrayLike,
     pressure_pa, elevation_m : array_like, optional
         Local surface pressure (Pa), or the elevation (m) from which the seasonal pressure is
         estimated with :func:`gisslip.thermal.atmosphere.seasonal_pressure` (KRC's
-        Viking-Lander curve at ``ls_deg``, scaled by elevation). Exactly one is needed.
+        Viking-Lander curve at ``ls_deg``, scaled by elevation). Exactly one is needed; for
+        KRC's season loop (``start="krc"``, seasonal mode) both may be: the pressure is the
+        output sol's, the elevation (KRC's input; also alone) sets the earlier seasons'
+        pressures with KRC's scale height of the previous season's Ta (else inferred).
     emissivity : array_like, default 1.0
         Surface IR emissivity in (0, 1].
     slope_deg, slope_azimuth_deg : array_like, default 0
