@@ -111,11 +111,13 @@ def test_without_uncertainty_the_kernel_gives_todays_bands(two, table):
 
 @pytest.mark.parametrize("strict", [False, True])
 def test_two_expert_row_path_gives_the_per_cell_paths_bits(two, table, strict):
-    """A row without classes takes the chunked two-expert path; with a class raster (every cell
-    sand, the same model) each cell takes the per-cell path: the same bits, on cells that reach
+    """A row without classes takes the chunked two-expert path; so do the sand cells of a row
+    with classes (gathered); the cells of another class whose model is the same two-expert fit
+    (model 1, not the sand model) take the per-cell path: the same bits, on cells that reach
     the table, its rough cells, the solver off the grid, a settled gate, no slope and no TI."""
     from gisslip.layers.rasters import SAND
 
+    other = SAND + 1
     rng = np.random.default_rng(21)
     n = 20_000
     x, sx = rng.uniform(-25, 30, n), rng.uniform(0, 4, n)
@@ -123,9 +125,12 @@ def test_two_expert_row_path_gives_the_per_cell_paths_bits(two, table, strict):
     x[::97], t[::89], st[::5] = np.nan, np.nan, np.nan
     kw = dict(limit_pct=LIMIT, slope_sd=sx[None], ti_sd=st[None], ti_rel_error=0.2, strict=strict)
     rows = riskmap.uncertainty_kernel(x[None], t[None], model_table(two), table, **kw)
-    cells = riskmap.uncertainty_kernel(x[None], t[None], model_table(two, classes=True), table,
-                                       classes=np.full((1, n), SAND), **kw)
+    per_cell = model_table(two, {other: two}, classes=True)
+    cells = riskmap.uncertainty_kernel(x[None], t[None], per_cell, table, classes=np.full((1, n), other), **kw)
     np.testing.assert_array_equal(rows.view(np.uint32), cells.view(np.uint32))
+    mixed = np.where(rng.random(n) < 0.7, SAND, other)[None]  # runs of sand between cells of the other class
+    gathered = riskmap.uncertainty_kernel(x[None], t[None], per_cell, table, classes=mixed, **kw)
+    np.testing.assert_array_equal(rows.view(np.uint32), gathered.view(np.uint32))
     predicted = np.isfinite(rows[5]).sum()
     assert predicted < n // 10 if strict else predicted > n // 2  # strict: most random cells are out of range
 

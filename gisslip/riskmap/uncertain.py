@@ -498,6 +498,33 @@ def _two_row(x, sx, ti, tsd, has_tsd, ti_rel, P, C, T, limit, strict, out, r, bu
 
 
 @numba.njit(nogil=True, error_model="numpy", cache=True)
+def _sand_cells(x, sx, ti, tsd, has_tsd, ti_rel, models, P, C, T, limit, strict, out, r,
+                buf):  # pragma: no cover - compiled
+    """:func:`_two_row` on the cells of a row whose model is 0 (the sand model, two experts),
+    gathered into a row of their own and written back: a class raster's row is mostly sand, and
+    the row path computes each cell as the per-cell path does (the same bits, tested)."""
+    n = 0
+    for c in range(x.shape[0]):
+        n += models[c] == 0
+    if n == 0:
+        return
+    at = np.empty(n, np.int64)
+    k = 0
+    for c in range(x.shape[0]):
+        if models[c] == 0:
+            at[k] = c
+            k += 1
+    xs, sxs, ts = x[at], sx[at], ti[at]
+    tss = tsd[at] if has_tsd else tsd[:1]
+    bands = min(out.shape[0], 8)  # the slope bands (9, 10) are the caller's
+    row = np.empty((bands, 1, n), out.dtype)
+    _two_row(xs, sxs, ts, tss, has_tsd, ti_rel, P, C, T, limit, strict, row, np.int64(0), buf)
+    for b in range(bands):
+        for i in range(n):
+            out[b, r, at[i]] = row[b, 0, i]
+
+
+@numba.njit(nogil=True, error_model="numpy", cache=True)
 def _uncertain_row(x, sx, ti, tsd, cls, has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit, strict, out, r,
                    buf):  # pragma: no cover - compiled
     """One row of cells: slope ``x`` and its sd ``sx`` (degrees), TI and its sd (``tsd``; where
@@ -505,16 +532,22 @@ def _uncertain_row(x, sx, ti, tsd, cls, has_ti, has_tsd, ti_rel, has_cls, lut, P
     # unpacked once per row: per cell, numba counts a reference per array (as in kernel.py)
     coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, slo, shi, tlo, thi, clo, chi = P
     M = (coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, clo, chi)
-    if not has_cls and has_ti and n_exp[0] == 2:  # one two-expert model for the whole row
+    two = has_ti and n_exp[0] == 2
+    if two and not has_cls:  # one two-expert model for the whole row
         _two_row(x, sx, ti, tsd, has_tsd, ti_rel, P, C, T, limit, strict, out, r, buf)
         return
+    models = np.empty(x.shape[0], np.int64)
+    for c in range(x.shape[0]):
+        v = cls[c] if has_cls else 0
+        models[c] = (lut[v] if 0 <= v < lut.shape[0] else -1) if has_cls else 0
+    if two:  # the cells of the sand model (model 0) take the row path, gathered; the others follow
+        _sand_cells(x, sx, ti, tsd, has_tsd, ti_rel, models, P, C, T, limit, strict, out, r, buf)
     dcoef, quad, gate_cov = C
     values, rough = T
     for c in range(x.shape[0]):
-        mi = 0
-        if has_cls:
-            v = cls[c]
-            mi = lut[v] if 0 <= v < lut.shape[0] else -1
+        mi = models[c]
+        if two and mi == 0:
+            continue
         t = ti[c] if has_ti else np.nan
         j = max(mi, 0)
         flag = _cell_flags(x[c], mi, t, n_exp[j], slo[j], shi[j], tlo[j], thi[j])
