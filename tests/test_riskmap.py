@@ -505,6 +505,18 @@ def test_kernel_equals_the_closed_form_for_one_two_and_three_experts(n_experts):
     assert (out[4] > 0).any()  # the inputs do reach outside the training ranges
 
 
+def test_blocks_of_many_bands_are_narrower_so_that_a_block_stays_within_its_bytes():
+    from gisslip.riskmap.block import BLOCK_BYTES
+
+    grid = type("G", (), {"width": 10_000, "height": 1200})()
+    today = riskmap.block_windows(grid, 1024, planes=5 * 5)  # five headings of the five bands
+    uncertain = riskmap.block_windows(grid, 1024, planes=5 * 8)  # ... of the uncertainty map's eight
+    assert max(w[2] for w in today) == 2048 and max(w[2] for w in uncertain) == 1024
+    assert max(w[2] * w[3] for w in uncertain) * 5 * 8 * 4 <= BLOCK_BYTES
+    assert riskmap.block_windows(grid, 1024, planes=8) == riskmap.block_windows(grid, 1024)  # one heading: as before
+    assert {w[2] for w in riskmap.block_windows(grid, 1024, planes=10_000)} <= {512, 10_000 % 512}  # one tile at least
+
+
 def test_dask_strips_split_the_blocks_by_column_and_keep_every_block_once():
     grid = type("G", (), {"width": 5000, "height": 3000})()
     windows = riskmap.block_windows(grid, 1024)

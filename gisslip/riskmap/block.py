@@ -17,6 +17,11 @@ from gisslip.riskmap.uncertain import uncertain_from_dtm
 
 #: A block of the grid: (col_off, row_off, width, height), cells.
 Window = tuple[int, int, int, int]
+#: The most a block's bands may hold (headings x bands x cells x 4 bytes): today's five bands of
+#: five headings in 1024 x 1024-cell blocks fill it; more bands (the uncertainty map's eight) get
+#: narrower blocks, so the few blocks a render holds at once stay within it (issue 24: the five
+#: THEMIS maps' step reached 2.2 GiB with eight bands in blocks of that size).
+BLOCK_BYTES = 100 * 2**20
 
 def block_inputs(job: Job, state: BlockState, col: int, row: int, width: int,
                  height: int) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
@@ -155,13 +160,16 @@ def _flag_strip(out: np.ndarray, z: np.ndarray, h: int, origin: tuple[int, int],
         flags[hit] = np.where(nodata[hit], FLAG_DTM_NODATA | FLAG_EDGE, FLAG_EDGE)
 
 
-def block_windows(grid: Grid, block: int, *, balance: int = 1) -> list[Window]:
+def block_windows(grid: Grid, block: int, *, balance: int = 1, planes: int = 1) -> list[Window]:
     """The blocks of the grid in file order: rows of one tile row (512 cells) each, about
-    ``block`` x ``block`` cells per block, so that every block's tiles follow the previous
-    block's in the file. With ``balance`` > 1 the blocks of a row are a multiple of it where
-    a block width near the target allows (so that as many workers take equal strips)."""
+    ``block`` x ``block`` cells per block (fewer where ``planes``, the float32 bands a block
+    computes for all its headings, would fill more than :data:`BLOCK_BYTES`), so that every
+    block's tiles follow the previous block's in the file. With ``balance`` > 1 the blocks of a
+    row are a multiple of it where a block width near the target allows (so that as many
+    workers take equal strips)."""
     tiles_x = -(-grid.width // TILE)
     target = max(1, round(max(block, TILE) ** 2 / TILE / TILE))
+    target = max(1, min(target, BLOCK_BYTES // (planes * TILE * TILE * 4)))
     per_block = min(target, tiles_x)
     if balance > 1:
         # the block width nearest the target whose count of blocks per row is a multiple of `balance`

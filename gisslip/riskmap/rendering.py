@@ -161,7 +161,8 @@ def _block_pass(job: Job, writer: BlockWriter, opts: RenderOptions, update: Upda
             client, kthreads = (None, None) if run.scheduler is None else stack.enter_context(
                 dask_client(run.scheduler, run.n_workers))
             # as many blocks per row as workers (or a multiple) where a block width allows
-            windows = block_windows(grid, opts.layout.block_size, balance=1 if client is None else worker_count(client))
+            windows = block_windows(grid, opts.layout.block_size, balance=1 if client is None else worker_count(client),
+                                    planes=len(job.headings) * len(job.bands))
             writer.open(windows, placed=client is not None)  # workers write their own tiles
             with bar(desc="slip risk", total=grid.width * grid.height, unit="cell") as pbar:
                 if client is None:
