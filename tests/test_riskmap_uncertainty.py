@@ -14,6 +14,7 @@ from gisslip import riskmap
 from gisslip.errors import InputError
 from gisslip.raster_io import write_raster
 from gisslip.riskmap import quantile_table as qt
+from gisslip.riskmap.bands import UNCERTAIN_MANTISSA_BITS
 from gisslip.riskmap.job import gradient_variance
 from gisslip.riskmap.models import model_table
 from gisslip.slip import MixtureOfExperts
@@ -204,11 +205,43 @@ def test_render_with_uncertainty_equals_the_kernel_on_the_plane(two, table, scen
     sx = np.degrees(np.sqrt(vgx) / (1 + 0.05 ** 2))  # heading 90: along = gx
     want = riskmap.uncertainty_kernel(x[None], ti[None], model_table(two), table, limit_pct=30.0, slope_sd=sx,
                                       ti_rel_error=0.2)[:, 0]
-    np.testing.assert_allclose(bands[:8, rows, cols], want, rtol=1e-5, atol=1e-5)
+    # the mean, sd and P(exceed) stored to UNCERTAIN_MANTISSA_BITS (their last bits zero), the rest as computed
+    np.testing.assert_allclose(bands[:3, rows, cols], want[:3], rtol=2.0 ** -UNCERTAIN_MANTISSA_BITS, atol=1e-5)
+    np.testing.assert_allclose(bands[3:8, rows, cols], want[3:], rtol=1e-5, atol=1e-5)
+    drop = 23 - UNCERTAIN_MANTISSA_BITS
+    assert not np.any(bands[:3].view(np.uint32) & np.uint32((1 << drop) - 1))
+    assert np.any(today[:3].view(np.uint32) & np.uint32((1 << drop) - 1))  # today's map: every bit
     # the quantiles bracket the mean; the spread is wider than without uncertainty
     ok = np.isfinite(bands[0])
     assert np.all(bands[5][ok] <= bands[0][ok] + 0.05) and np.all(bands[6][ok] >= bands[0][ok] - 0.05)
     assert np.all(bands[1][ok] >= today[1][ok])
+
+
+def test_the_uncertainty_cog_is_read_back_by_gdal_with_its_predictor_and_overviews(two, tmp_path):
+    """The map with uncertainty is stored with TIFF's floating-point predictor: GDAL reads its
+    full resolution and its overviews (the cells under each overview cell's centre) back, the
+    three float bands to their stated bits, the quantiles in their 0.1 % steps."""
+    from gisslip.riskmap.encode import overview_index
+
+    size = 1100
+    plane_dtm(tmp_path / "dtm.tif", size=size, z0=0.0, dzdy=0.05)
+    with rasterio.open(tmp_path / "dtm.tif", "r+") as ds:  # a rough surface: every cell its own slope
+        z = ds.read(1)
+        ds.write(z + np.random.default_rng(5).normal(0, 0.05, z.shape).astype(z.dtype), 1)
+    ti = tmp_path / "ti.tif"
+    write_raster(ti, np.linspace(20, 300, size * size, dtype=np.float32).reshape(size, size), crs=SCENE_CRS,
+                 transform=from_origin(-size / 2, size / 2, 1.0, 1.0))
+    out = riskmap.render(two, tmp_path / "dtm.tif", ti, tmp_path / "u.tif", heading=0.0, uncertainty=True)
+    with rasterio.open(out.paths[0.0]) as ds:
+        assert ds.tags(ns="IMAGE_STRUCTURE")["PREDICTOR"] == "3" and ds.overviews(1) == [2, 4]
+        full = ds.read()
+        half = ds.read(out_shape=(ds.count, -(-size // 2), -(-size // 2)))
+    assert np.isfinite(full[0]).mean() > 0.9
+    near = full[:, overview_index(size, 2)][:, :, overview_index(size, 2)]
+    np.testing.assert_array_equal(half, near)
+    drop = 23 - UNCERTAIN_MANTISSA_BITS
+    assert not np.any(full[:3].view(np.uint32) & np.uint32((1 << drop) - 1))
+    assert np.all(np.abs(full[5:7] * 10 - np.round(full[5:7] * 10))[np.isfinite(full[5:7])] < 1e-3)  # 0.1 % steps
 
 
 def test_footprint_intervals_give_each_cell_its_ti_sd(two, table, tmp_path):
@@ -225,8 +258,9 @@ def test_footprint_intervals_give_each_cell_its_ti_sd(two, table, tmp_path):
     sd = (np.array([20.0, 2.0]) / (2 * 1.6448536269514722))
     x = np.degrees(np.arctan(0.05))
     want = predictive(two, np.array([x, x]), 0.0, np.array([60.0, 90.0]), sd, parameters=False)
-    np.testing.assert_allclose(bands[1, 50, [25, 75]], want.std, rtol=1e-5)
-    np.testing.assert_allclose(bands[2, 50, [25, 75]], want.p_exceed(30.0), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(bands[1, 50, [25, 75]], want.std, rtol=2.0 ** -UNCERTAIN_MANTISSA_BITS)
+    np.testing.assert_allclose(bands[2, 50, [25, 75]], want.p_exceed(30.0), rtol=2.0 ** -UNCERTAIN_MANTISSA_BITS,
+                               atol=1e-7)
     assert np.isnan(bands[0, 50, 50]) and np.isnan(bands[5, 50, 50])  # between the footprints: no TI
 
 

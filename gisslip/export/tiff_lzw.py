@@ -105,7 +105,7 @@ def _lzw(data, out, table):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _float_predictor(tile, out):  # pragma: no cover - compiled
+def float_predictor(tile, out):  # pragma: no cover - compiled
     """TIFF TN3 on each row of a tile's bytes (``tile``: rows x width*4, little-endian
     float32) into ``out`` (the same shape)."""
     width = out.shape[1] // 4
@@ -134,7 +134,7 @@ def _lzw_tiles(tiles, predictor):  # pragma: no cover - compiled
     pos = 0
     for t in range(n):
         if predictor:
-            _float_predictor(tiles[t], work)
+            float_predictor(tiles[t], work)
             data = work.ravel()
         else:
             data = tiles[t].ravel()

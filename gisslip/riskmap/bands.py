@@ -49,6 +49,13 @@ UNCERTAINTY_BANDS = (
     ("slip_q95", "95 % slip quantile (rounded to 0.1 %)", "%"),
     ("spread_source", "Dominant source of the spread (0 intrinsic, 1 TI, 2 slope, 3 parameters)", "index"),
 )
+#: Mantissa bits (of float32's 23) that a map with uncertainty keeps of ``slip_mean``,
+#: ``slip_std`` and ``p_exceed``: a relative rounding of at most 2**-13 (1.2e-4: 30 % slip to
+#: 0.004 %), far inside what the delta method and the table's quantiles know, while float32's
+#: last bits are noise that no codec can shrink (with uncertainty each cell's slope and TI
+#: variances move them: the bands took 2.2x today's bytes). Stored with TIFF's floating-point
+#: predictor, the zeroed bits cost the codec nothing.
+UNCERTAIN_MANTISSA_BITS = 12
 #: Default slip limit of P(slip > limit), percent.
 DEFAULT_LIMIT_PCT = 30.0
 #: Output tile size, cells; blocks are whole multiples of it so that no tile is written twice.

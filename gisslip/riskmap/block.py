@@ -7,7 +7,14 @@ import dataclasses
 import numba
 import numpy as np
 
-from gisslip.riskmap.bands import FLAG_DTM_NODATA, FLAG_EDGE, GDAL_CACHE_BYTES, N_FLAG_VALUES, TILE
+from gisslip.riskmap.bands import (
+    FLAG_DTM_NODATA,
+    FLAG_EDGE,
+    GDAL_CACHE_BYTES,
+    N_FLAG_VALUES,
+    TILE,
+    UNCERTAIN_MANTISSA_BITS,
+)
 from gisslip.riskmap.grid import Grid, read_padded
 from gisslip.riskmap.job import Job
 from gisslip.riskmap.kernel import count_flags, placeholder_2d, risk_from_dtm
@@ -112,11 +119,27 @@ def compute_block(job: Job, state: BlockState, window: Window) -> tuple[np.ndarr
                            np.array(u.gradient_var), tia, tsd, cla, has_ti, ti_sd is not None, u.ti_rel_error,
                            cls is not None, job.table.lut, job.table.arrays(), job.table.covariances(u.parameters),
                            u.quantile_arrays, job.limit_pct, job.strict, out)
+        keep_mantissa_bits(out[:, :3], UNCERTAIN_MANTISSA_BITS)
     flag_edges(out, z, job.half, window, (job.grid.height, job.grid.width))
     counts = np.zeros((len(job.headings), N_FLAG_VALUES), np.int64)
     for k in range(len(job.headings)):
         count_flags(out[k, 4], counts[k])
     return out, counts
+
+
+def keep_mantissa_bits(a: np.ndarray, bits: int) -> None:
+    """Round float32 ``a`` in place to ``bits`` mantissa bits (of 23; to nearest, ties away from
+    zero; NaN stays NaN).
+
+    >>> a = np.array([1.0 + 2.0**-20, 30.0001, -0.1, 1.99999, np.nan], np.float32)
+    >>> keep_mantissa_bits(a, 12)
+    >>> a.tolist()[:4], bool(np.isnan(a[4]))
+    ([1.0, 30.0, -0.100006103515625, 2.0], True)
+    """
+    drop = 23 - bits
+    u = a.view(np.uint32)
+    u += np.uint32(1 << (drop - 1))  # a carry into the exponent is the rounding up (1.9999 -> 2)
+    u &= np.uint32(~((1 << drop) - 1) & 0xFFFFFFFF)
 
 
 def flag_edges(out: np.ndarray, z: np.ndarray, h: int, window: Window, shape: tuple[int, int]) -> None:

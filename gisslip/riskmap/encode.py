@@ -16,7 +16,7 @@ import numpy as np
 
 from gisslip.riskmap.bands import TILE
 from gisslip.riskmap.block import Window
-from gisslip.riskmap.tiff import encode_tiles, framed_run
+from gisslip.riskmap.tiff import FLOAT_PREDICTOR, encode_tiles, framed_run
 
 #: GDAL creation options of each tile compression.
 COMPRESS: dict[str, dict[str, Any]] = {"zstd": {"compress": "zstd", "zstd_level": 1},
@@ -31,6 +31,14 @@ class TileLayout:
     height: int
     factors: tuple[int, ...]
     compress: str
+    #: TIFF's floating-point predictor before the codec (a map with uncertainty, whose float
+    #: bands keep :data:`~gisslip.riskmap.bands.UNCERTAIN_MANTISSA_BITS` bits: its byte planes of
+    #: zeros then cost the codec nothing).
+    predictor: bool = False
+
+    def creation(self) -> Mapping[str, Any]:
+        """GDAL creation options of the tiles."""
+        return creation_options(self.compress, predictor=self.predictor)
 
     def overview_shape(self, f: int) -> tuple[int, int]:
         """(rows, cols) of the overview by ``f``."""
@@ -160,7 +168,7 @@ def decimate(bands: np.ndarray, window: Window, f: int, layout: TileLayout) -> P
 
 def encode_block(block: np.ndarray, flag_counts: np.ndarray, window: Window, layout: TileLayout) -> EncodedBlock:
     """Compress a computed block (``(headings, bands, rows <= 512, cols)``) and cut its overview pieces."""
-    creation = COMPRESS[layout.compress]
+    creation = layout.creation()
     tiles: list[bytes | memoryview] = []
     sizes, pieces = [], []
     for k in range(block.shape[0]):
@@ -184,6 +192,6 @@ def check_layout(windows: Sequence[Window], layout: TileLayout) -> None:
             raise ValueError(f"block {(col, row, width, height)} is not one row of whole {TILE}-cell tiles")
 
 
-def creation_options(compress: str) -> Mapping[str, Any]:
-    """GDAL creation options of a compression name."""
-    return COMPRESS[compress]
+def creation_options(compress: str, *, predictor: bool = False) -> Mapping[str, Any]:
+    """GDAL creation options of a compression name (and TIFF's floating-point predictor, 3)."""
+    return {**COMPRESS[compress], "predictor": FLOAT_PREDICTOR} if predictor else COMPRESS[compress]

@@ -141,7 +141,8 @@ def render(model: ModelLike, dtm: RasterLike, ti: Any = None, output: str | os.P
     t0 = time.perf_counter()
     named = str(targets[0]) + (f" (and {len(targets) - 1} more maps)" if len(targets) > 1 else "")
     with reporting_disk_full(named):  # a full disk said in one line, naming the map
-        writer = BlockWriter(targets, job.grid, tags, bands=job.bands, compress=layout.compress, cog=layout.cog)
+        writer = BlockWriter(targets, job.grid, tags, bands=job.bands, compress=layout.compress, cog=layout.cog,
+                             predictor=job.uncertainty is not None)
         counts = _block_pass(job, writer, opts, update)
         t1 = time.perf_counter()
         writer.finish()

@@ -38,7 +38,7 @@ class Update:
 
 
 def compatible(update: Update, grid: Grid, bands: Sequence[tuple[str, str, str]], layout: TileLayout) -> bool:
-    """Whether every old map has the render's grid, bands, tiles and compression (else nothing is reused)."""
+    """Whether every old map has the render's grid, bands, tiles, compression and predictor (else nothing is reused)."""
     import rasterio
 
     for path in update.previous:
@@ -50,12 +50,18 @@ def compatible(update: Update, grid: Grid, bands: Sequence[tuple[str, str, str]]
                 ok = (ds.width == grid.width and ds.height == grid.height and ds.transform.almost_equals(grid.transform)
                       and names == [b[0] for b in bands] and ds.block_shapes[0] == (TILE, TILE)
                       and str(ds.compression.value if ds.compression else "").lower() == layout.compress
+                      and _predictor(ds) == int(layout.creation().get("predictor", 1))
                       and len(ds.overviews(1)) == len(layout.factors))
         except rasterio.errors.RasterioError:
             return False
         if not ok:
             return False
     return True
+
+
+def _predictor(ds) -> int:
+    """A GeoTIFF's TIFF predictor (1: none), as GDAL reports it."""
+    return int(ds.tags(ns="IMAGE_STRUCTURE").get("PREDICTOR", 1))
 
 
 def reused_windows(windows: Sequence[Window], grid: Grid, changed: np.ndarray) -> set[Window]:

@@ -42,6 +42,8 @@ GHOST = ("LAYOUT=IFDS_BEFORE_DATA\nBLOCK_ORDER=ROW_MAJOR\nBLOCK_LEADER=SIZE_AS_U
 CLASSIC_LIMIT = 2**32 - 1
 
 Tags = dict[int, tuple[int, int, bytes]]  # tag -> (field type, count, little-endian value bytes)
+#: GDAL's ``PREDICTOR`` of TIFF's floating-point predictor (Technical Note 3).
+FLOAT_PREDICTOR = 3
 
 
 def read_tags(data: bytes | memoryview) -> Tags:
@@ -78,6 +80,7 @@ def encode_tiles(bands: np.ndarray, creation: Mapping[str, Any]) -> list[list[by
     if compress is None:
         return _gdal_tiles(bands, creation)
     tile = np.zeros((TILE, TILE), np.float32)  # whole tiles, little-endian as the TIFF header says
+    predict = _predictor(creation)
     out = []
     for b in range(n_bands):
         row = []
@@ -86,9 +89,25 @@ def encode_tiles(bands: np.ndarray, creation: Mapping[str, Any]) -> list[list[by
             if n < TILE or rows < TILE:
                 tile[:] = 0.0
             tile[:rows, :n] = bands[b, :, c:c + n]
-            row.append(compress(tile.data))
+            row.append(compress(predict(tile)))
         out.append(row)
     return out
+
+
+def _predictor(creation: Mapping[str, Any]) -> Any:
+    """A tile's bytes as the codec takes them: after TIFF's floating-point predictor where the
+    creation options ask for it (GDAL's ``PREDICTOR=3``), else as they are."""
+    if int(creation.get("predictor", 1)) != FLOAT_PREDICTOR:
+        return lambda tile: tile.data
+    from gisslip.export.tiff_lzw import float_predictor  # the GeoPackage's coverage tiles use it too
+
+    work = np.empty((TILE, TILE * 4), np.uint8)
+
+    def predicted(tile: np.ndarray) -> memoryview:
+        float_predictor(tile.view(np.uint8).reshape(TILE, TILE * 4), work)
+        return work.data
+
+    return predicted
 
 
 def _tile_codec(creation: Mapping[str, Any]) -> Any:

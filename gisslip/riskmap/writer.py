@@ -35,7 +35,6 @@ from gisslip.riskmap.encode import (
     Placement,
     TileLayout,
     check_layout,
-    creation_options,
     overview_index,
     tiles_across,
 )
@@ -177,11 +176,11 @@ class BlockWriter:
     """
 
     def __init__(self, targets: Sequence[Path], grid: Grid, tags: Sequence[Mapping[str, str]], *,
-                 bands: Sequence[tuple[str, str, str]], compress: str, cog: bool):
+                 bands: Sequence[tuple[str, str, str]], compress: str, cog: bool, predictor: bool = False):
         self.paths = [Path(t) for t in targets]
         self.grid, self.tags, self.bands = grid, list(tags), tuple(bands)
         factors = tuple(overview_factors(grid.width, grid.height)) if cog else ()
-        self.layout = TileLayout(grid.width, grid.height, factors, compress)
+        self.layout = TileLayout(grid.width, grid.height, factors, compress, predictor)
         self.stack = contextlib.ExitStack()
         self.flag_counts = np.zeros((len(self.paths), N_FLAG_VALUES), np.int64)
         self.targets: list[_Target] = []
@@ -248,7 +247,7 @@ class BlockWriter:
             t.append(enc.window, enc.tiles[k], enc.sizes[k], enc.pieces[k], region)
             if col + width == self.grid.width:  # the last block of its row
                 for level in t.levels:
-                    level.flush_done(row + height, creation_options(self.layout.compress))
+                    level.flush_done(row + height, self.layout.creation())
         self.flag_counts += enc.flag_counts
 
     def close_blocks(self) -> None:
@@ -290,7 +289,7 @@ class BlockWriter:
                 with mem.open(driver="GTiff", width=g.width, height=g.height, count=len(self.bands),
                               dtype="float32", crs=g.crs_wkt, transform=g.transform, nodata=np.nan, tiled=True,
                               blockxsize=TILE, blockysize=TILE, interleave="band", sparse_ok=True, bigtiff="no",
-                              **creation_options(self.layout.compress)) as ds:
+                              **self.layout.creation()) as ds:
                     for i, (name, desc, unit) in enumerate(self.bands):
                         ds.set_band_description(i + 1, desc)
                         ds.set_band_unit(i + 1, unit)
