@@ -14,7 +14,7 @@ from gisslip import riskmap
 from gisslip.errors import InputError
 from gisslip.raster_io import write_raster
 from gisslip.riskmap import quantile_table as qt
-from gisslip.riskmap.bands import UNCERTAIN_MANTISSA_BITS
+from gisslip.riskmap.bands import QUANTILE_STEPS_PER_PCT, UNCERTAIN_MANTISSA_BITS
 from gisslip.riskmap.job import gradient_variance
 from gisslip.riskmap.models import model_table
 from gisslip.slip import MixtureOfExperts
@@ -55,14 +55,16 @@ def _cdf(p: Predictive, y: np.ndarray) -> np.ndarray:
 
 
 def _assert_quantiles(got: np.ndarray, p: Predictive, level: float) -> None:
-    """Within the table's bound: the value within TOLERANCE of the widest expert's sd (plus the 0.1 %
-    rounding), or (where the quantile is ill-conditioned) the quantile of a level within LEVEL_TOLERANCE."""
+    """Within the table's bound: the value within TOLERANCE of the widest expert's sd (plus the
+    rounding to 1/QUANTILE_STEPS_PER_PCT %), or (where the quantile is ill-conditioned) the
+    quantile of a level within LEVEL_TOLERANCE."""
     want = p.quantile(level)
     sd_b = np.sqrt(p.variances.max(axis=0))
-    close = np.abs(got - want) <= qt.TOLERANCE * sd_b + 0.05 + 1e-4
+    half = 0.5 / QUANTILE_STEPS_PER_PCT + 1e-4
+    close = np.abs(got - want) <= qt.TOLERANCE * sd_b + half
     lo, hi = p.slip_bounds_pct
-    level_ok = ((_cdf(p, got - 0.05 - 1e-4) <= level + qt.LEVEL_TOLERANCE)
-                & (_cdf(p, got + 0.05 + 1e-4) >= level - qt.LEVEL_TOLERANCE)) | (got <= lo) | (got >= hi)
+    level_ok = ((_cdf(p, got - half) <= level + qt.LEVEL_TOLERANCE)
+                & (_cdf(p, got + half) >= level - qt.LEVEL_TOLERANCE)) | (got <= lo) | (got >= hi)
     assert np.all(close | level_ok), np.flatnonzero(~(close | level_ok))[:5]
 
 
@@ -85,7 +87,8 @@ def test_kernel_equals_the_predictive_reference_on_random_cells(two, table, whic
     np.testing.assert_array_equal(out[3], np.argmax(p.weights, axis=0))
     for band, level in ((5, 0.05), (6, 0.95)):
         _assert_quantiles(out[band].astype(float), p, level)
-        np.testing.assert_array_equal(np.round(out[band] * 10), np.round(out[band] * 10).astype(int))  # 0.1 % steps
+        steps = out[band] * QUANTILE_STEPS_PER_PCT
+        np.testing.assert_array_equal(steps[np.isfinite(steps)], np.round(steps[np.isfinite(steps)]))  # 1/16 % steps
     if which == "two":  # the spread's source is a real choice: TI, slope and parameters each dominate somewhere
         assert len(np.unique(out[7])) >= 3
 
@@ -220,7 +223,7 @@ def test_render_with_uncertainty_equals_the_kernel_on_the_plane(two, table, scen
 def test_the_uncertainty_cog_is_read_back_by_gdal_with_its_predictor_and_overviews(two, tmp_path):
     """The map with uncertainty is stored with TIFF's floating-point predictor: GDAL reads its
     full resolution and its overviews (the cells under each overview cell's centre) back, the
-    three float bands to their stated bits, the quantiles in their 0.1 % steps."""
+    three float bands to their stated bits, the quantiles in their 1/16 % steps."""
     from gisslip.riskmap.encode import overview_index
 
     size = 1100
@@ -241,7 +244,8 @@ def test_the_uncertainty_cog_is_read_back_by_gdal_with_its_predictor_and_overvie
     np.testing.assert_array_equal(half, near)
     drop = 23 - UNCERTAIN_MANTISSA_BITS
     assert not np.any(full[:3].view(np.uint32) & np.uint32((1 << drop) - 1))
-    assert np.all(np.abs(full[5:7] * 10 - np.round(full[5:7] * 10))[np.isfinite(full[5:7])] < 1e-3)  # 0.1 % steps
+    q = full[5:7][np.isfinite(full[5:7])] * QUANTILE_STEPS_PER_PCT
+    np.testing.assert_array_equal(q, np.round(q))  # 1/16 % steps, stored exactly
 
 
 def test_footprint_intervals_give_each_cell_its_ti_sd(two, table, tmp_path):

@@ -30,8 +30,8 @@ Bands (float32, nodata NaN)
 3   ``p_exceed``       1       P(slip > limit) under the Gaussian mixture
 4   ``expert``         index   most likely expert (largest gate probability)
 5   ``flags``          bits    sum of the flag bits below (never nodata)
-6   ``slip_q05``       %       5 % slip quantile, 0.1 % steps (``uncertainty=True``)
-7   ``slip_q95``       %       95 % slip quantile, 0.1 % steps (``uncertainty=True``)
+6   ``slip_q05``       %       5 % slip quantile, 1/16 % steps (``uncertainty=True``)
+7   ``slip_q95``       %       95 % slip quantile, 1/16 % steps (``uncertainty=True``)
 8   ``spread_source``  index   what dominates the spread: 0 intrinsic, 1 TI, 2 slope, 3 parameters
 6+  ``slope``          deg     signed slope along the heading, uphill positive (``slope_bands=True``;
                                band 9 with ``uncertainty=True``)

@@ -45,10 +45,14 @@ SLOPE_BANDS = (
 #: Bands 6-8 of a map rendered with ``uncertainty=True`` (slope, TI and parameter uncertainty,
 #: :mod:`gisslip.riskmap.uncertain`); the slope bands, when asked for, follow them.
 UNCERTAINTY_BANDS = (
-    ("slip_q05", "5 % slip quantile (rounded to 0.1 %)", "%"),
-    ("slip_q95", "95 % slip quantile (rounded to 0.1 %)", "%"),
+    ("slip_q05", "5 % slip quantile (in 1/16 % steps)", "%"),
+    ("slip_q95", "95 % slip quantile (in 1/16 % steps)", "%"),
     ("spread_source", "Dominant source of the spread (0 intrinsic, 1 TI, 2 slope, 3 parameters)", "index"),
 )
+#: Steps of the quantile bands per percent: 1/16 % (0.0625 %), exact in binary, so that the
+#: quantiles' last mantissa bits are zero and compress to nothing under the predictor (0.1 %
+#: steps are not: each stored value's mantissa runs to its last bit).
+QUANTILE_STEPS_PER_PCT = 16
 #: Mantissa bits (of float32's 23) that a map with uncertainty keeps of ``slip_mean``,
 #: ``slip_std`` and ``p_exceed``: a relative rounding of at most 2**-13 (1.2e-4: 30 % slip to
 #: 0.004 %), far inside what the delta method and the table's quantiles know, while float32's

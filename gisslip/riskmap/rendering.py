@@ -30,7 +30,7 @@ from gisslip.riskmap.bands import (
 from gisslip.riskmap.block import Window, block_windows
 from gisslip.riskmap.encode import EncodedBlock
 from gisslip.riskmap.job import Job, prepare
-from gisslip.riskmap.options import ModelLike, RasterLike, RenderKeywords, RenderOptions
+from gisslip.riskmap.options import Layout, ModelLike, RasterLike, RenderKeywords, RenderOptions
 from gisslip.riskmap.reuse import Update, compatible, reuse_block, reused_windows
 from gisslip.riskmap.schedule import dask_client, run_dask, run_local, worker_count
 from gisslip.riskmap.state import BlockState
@@ -126,11 +126,7 @@ def render(model: ModelLike, dtm: RasterLike, ti: Any = None, output: str | os.P
         Missing files, non-Mars or geographic DTM CRS, bad options.
     """
     opts = RenderOptions.of(options, **keywords)
-    layout = opts.layout
-    if layout.compress not in COMPRESS:
-        raise InputError(f"expected one of {sorted(COMPRESS)}, got {layout.compress!r}", source="compress")
-    if not (isinstance(layout.block_size, int) and layout.block_size > 0):
-        raise InputError(f"expected a positive block size in cells, got {layout.block_size!r}", source="block_size")
+    layout = _checked_layout(opts)
     job = dataclasses.replace(prepare(model, dtm, ti, classes, opts.prediction), slope_bands=bool(layout.slope_bands))
     targets = output_paths(Path(output), job.headings)
     refuse_overwrite(targets, _input_paths(model, dtm, ti, classes, opts.prediction.class_models))
@@ -150,6 +146,16 @@ def render(model: ModelLike, dtm: RasterLike, ti: Any = None, output: str | os.P
     return RiskMap(dict(zip(job.headings, targets, strict=True)), job.grid.width * job.grid.height,
                    {"blocks": t1 - t0, "cog": t2 - t1, "total": t2 - t0, "reused_blocks": writer.reused}, counts,
                    settings)
+
+
+def _checked_layout(opts: RenderOptions) -> Layout:
+    """The options' file layout, its compression and block size checked."""
+    layout = opts.layout
+    if layout.compress not in COMPRESS:
+        raise InputError(f"expected one of {sorted(COMPRESS)}, got {layout.compress!r}", source="compress")
+    if not (isinstance(layout.block_size, int) and layout.block_size > 0):
+        raise InputError(f"expected a positive block size in cells, got {layout.block_size!r}", source="block_size")
+    return layout
 
 
 def _block_pass(job: Job, writer: BlockWriter, opts: RenderOptions, update: Update | None) -> dict:

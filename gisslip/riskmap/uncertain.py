@@ -5,8 +5,8 @@ against it on random cells): the expert variances carry the slope's variance thr
 expert curve's derivative and the coefficients' covariance; the gate is moderated by the TI's
 variance and the gate's covariance (MacKay's probit approximation on logits relative to
 expert 0). Besides today's five bands it writes the 5 % and 95 % slip quantiles, rounded to
-0.1 % (they compress like the others), and which source dominates the spread (0 intrinsic,
-1 TI, 2 slope, 3 parameters).
+1/16 % (exact in binary, so that they compress to little under the file's predictor), and
+which source dominates the spread (0 intrinsic, 1 TI, 2 slope, 3 parameters).
 
 A two-expert quantile is read from :mod:`gisslip.riskmap.quantile_table` (trilinear; the table
 is the reference solver's, within its stated tolerance) and solved only on the table's rough
@@ -20,7 +20,8 @@ heading, ``atan(g . u)``, has the standard deviation ``sd(g . u) / (1 + (g . u)^
 A row without classes whose model has two experts (the paper's model) runs chunk by chunk,
 pass by pass (:func:`_two_row`): the same operations per cell as the per-cell path, so the
 same bits (tested), but the arithmetic vectorizes and the calls (exp, Phi) run in loops of
-their own; it halved the kernel's time. Rows with classes take the per-cell path.
+their own; it halved the kernel's time. In a row with classes the sand model's cells are
+gathered into a row of their own for it (:func:`_sand_cells`); the others take the per-cell path.
 
 This module is compiled only when a render asks for uncertainty; today's kernels
 (:mod:`gisslip.riskmap.kernel`) are untouched by it.
@@ -34,6 +35,7 @@ import numba
 import numpy as np
 
 from gisslip.errors import InputError
+from gisslip.riskmap.bands import QUANTILE_STEPS_PER_PCT
 from gisslip.riskmap.kernel import horner_cell, ndtr_cell, placeholder_2d, slope_row
 from gisslip.riskmap.models import ModelTable
 from gisslip.riskmap.quantile_table import (
@@ -48,6 +50,7 @@ from gisslip.riskmap.quantile_table import (
 )
 from gisslip.slope import gradient_row, window_scales
 
+_STEPS = float(QUANTILE_STEPS_PER_PCT)
 #: Bands 6-8 of a map with uncertainty (after :data:`~gisslip.riskmap.BANDS`): indices in ``out``.
 Q05, Q95, SPREAD = 5, 6, 7
 #: Buffer rows of one cell's experts.
@@ -247,8 +250,8 @@ def _mixture(buf, K, limit, out, r, c):  # pragma: no cover - compiled
 
 @numba.njit(inline="always", nogil=True)
 def _rounded(q, lo, hi):  # pragma: no cover - compiled
-    """A quantile clipped to the slip bounds and rounded to 0.1 %."""
-    return math.floor(min(max(q, lo), hi) * 10.0 + 0.5) / 10.0
+    """A quantile clipped to the slip bounds and rounded to :data:`QUANTILE_STEPS_PER_PCT` steps a percent."""
+    return math.floor(min(max(q, lo), hi) * _STEPS + 0.5) / _STEPS
 
 
 @numba.njit(inline="always", nogil=True, error_model="numpy")
