@@ -27,7 +27,7 @@ PARTS = [
     ("thermal", r"gisslip\.thermal(\..*)?"),
     ("slip", r"gisslip\.slip(\..*)?"),
     ("base", r"gisslip\.(errors|crs|pose|_atomic|overwrite|limits|net|progress|memory|runlock|windows|cache|geoinput"
-             r"|digest|solar_time|layer|table_checks|pds_table)"),
+             r"|digest|solar_time|layer|table_checks|pds_table|floatbits)"),
     ("io", r"gisslip\.(raster_io|raster_warp|vector_io|dtmcast|pds3|layer_raster|layer_vector)"),
     ("geometry", r"gisslip\.(footprint|slope|rems_products)"),
     ("pipeline", r"gisslip\.(scene|match|riskmap|route|export|query|pipeline|samplegen|samplegen_files|run|testing"

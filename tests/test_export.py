@@ -392,6 +392,32 @@ def test_overviews_written_with_the_tiles_are_block_means_and_centre_cells(tmp_p
         assert n_tiles == n_stats > 6 * 18
 
 
+def test_overview_averages_keep_the_mantissa_bits_their_cells_use(tmp_path):
+    """A float band stored to 12 mantissa bits (a risk map with uncertainty) has averages of 12
+    bits too (their last bits were noise that LZW could not shrink), within that rounding of
+    the block means; a band of every bit (the DTM of the test above) keeps every bit."""
+    from gisslip.floatbits import keep_mantissa_bits, mantissa_bits_used
+    from gisslip.layer import open_layer
+
+    rng = np.random.default_rng(4)
+    h, w = 1100, 1300
+    slip = rng.uniform(0.0, 60.0, (h, w)).astype(np.float32)
+    keep_mantissa_bits(slip, 12)
+    slip[:40, :50] = np.nan
+    write_raster(tmp_path / "slip.tif", slip, transform=from_origin(-2000.0, 1000.0, 1.0, 1.0), crs=SCENE_CRS,
+                 nodata=np.nan)
+    out = tmp_path / "slip.gpkg"
+    export_layers({"slip": open_layer(tmp_path / "slip.tif", plugin="hirise_dtm")}, out, overview_min_size=0)
+    for level, f in enumerate((2, 4)):
+        with rasterio.open(f"GPKG:{out}:slip", overview_level=level) as ds:
+            got = ds.read(1, masked=True).filled(np.nan)
+        want = _block_means(slip.astype(np.float64), f)[:got.shape[0], :got.shape[1]]
+        np.testing.assert_allclose(got, want, rtol=2.0 ** -12, atol=1e-3)
+        assert mantissa_bits_used(got) <= 12 < mantissa_bits_used(want.astype(np.float32))
+    with rasterio.open(f"GPKG:{out}:slip") as ds:  # the full resolution as it was
+        np.testing.assert_array_equal(ds.read(1, masked=True).filled(np.nan), slip)
+
+
 def test_crs_stored_as_wkt2_with_extension(exported):
     with sqlite3.connect(exported.path) as con:
         ext = con.execute("SELECT column_name FROM gpkg_extensions WHERE table_name = 'gpkg_spatial_ref_sys' "

@@ -8,7 +8,11 @@ until every strip under it has passed (:class:`Pyramid`, in the storing thread):
 memory held is a tile row per level, whatever the raster's size.
 
 Continuous bands average their valid cells, as GDAL's ``average``; integer and categorical
-bands take the cell under each overview cell's centre, as GDAL's ``nearest``.
+bands take the cell under each overview cell's centre, as GDAL's ``nearest``. An average is
+stored with no more mantissa bits than the cells it averages use (:data:`MIN_AVERAGE_BITS` at
+least): the float bands of a risk map with uncertainty keep 12 of float32's 23, and their
+averages' last bits would be noise that LZW cannot shrink (they took as many bytes as the
+full resolution's); a DTM's cells use every bit, and so do its averages.
 """
 
 from __future__ import annotations
@@ -20,7 +24,10 @@ import numpy as np
 
 from gisslip.export.tables import TILE_SIZE
 from gisslip.export.tile_codec import Stats, encoded_tiles
+from gisslip.floatbits import FLOAT32_MANTISSA_BITS, keep_mantissa_bits
 
+#: The fewest mantissa bits an average keeps (relative 1.2e-4), however few its cells use.
+MIN_AVERAGE_BITS = 12
 #: An overview tile: (level index, tile row, tile column, blob, statistics).
 OverviewTile = tuple[int, int, int, bytes, Stats]
 
@@ -167,12 +174,14 @@ class Pyramid:
 
     def __init__(self, shape: tuple[int, int], factors: Sequence[int], *, average: bool, dtype: str,
                  nodata: float | None) -> None:
-        self.dtype, self.nodata = dtype, nodata
+        self.dtype, self.nodata, self.average = dtype, nodata, average
         self.levels = [_Level(f, shape, average, dtype) for f in factors]
+        self.bits = 0  # the most mantissa bits a strip's cells used so far
 
-    def add(self, pieces: Sequence[Piece], done_rows: int) -> list[OverviewTile]:
-        """Place a strip's pieces; return the tiles of every tile row whose full-resolution
-        rows are all among the first ``done_rows``."""
+    def add(self, pieces: Sequence[Piece], done_rows: int, bits: int = FLOAT32_MANTISSA_BITS) -> list[OverviewTile]:
+        """Place a strip's pieces (its cells using ``bits`` mantissa bits); return the tiles of
+        every tile row whose full-resolution rows are all among the first ``done_rows``."""
+        self.bits = max(self.bits, bits)
         for piece in pieces:
             self.levels[piece.level].place(piece)
         tiles: list[OverviewTile] = []
@@ -185,5 +194,8 @@ class Pyramid:
     def _encode_row(self, values: np.ndarray, missing: np.ndarray):
         fill = self.nodata if self.nodata is not None else (np.nan if self.dtype == "float32" else 0)
         out = np.where(missing, fill, values).astype(self.dtype)
+        if self.average and self.dtype == "float32" and self.bits < FLOAT32_MANTISSA_BITS:
+            keep_mantissa_bits(out, max(self.bits, MIN_AVERAGE_BITS))
+            out[missing] = fill
         for _, tc, blob, stats in encoded_tiles(out, missing, self.dtype, self.nodata):
             yield tc // TILE_SIZE, blob, stats

@@ -33,6 +33,7 @@ from gisslip.export.files import sqlite
 from gisslip.export.pyramid import Piece, Pyramid, reduce_strip
 from gisslip.export.tables import GDAL_CACHE_BYTES, OVERVIEW_MIN_SIZE, TILE_SIZE
 from gisslip.export.tile_codec import Stats, encoded_tiles
+from gisslip.floatbits import FLOAT32_MANTISSA_BITS, mantissa_bits_used
 from gisslip.layer_raster import RasterLayer
 
 #: Threads that read and encode strips while the main thread stores them and builds the
@@ -62,6 +63,7 @@ class Strip:
     vmax: float
     valid: int
     pieces: list[Piece] = dataclasses.field(default_factory=list)
+    mantissa_bits: int = FLOAT32_MANTISSA_BITS  # the most its valid float32 cells use (the averages keep no more)
 
 
 class Sources:
@@ -164,6 +166,8 @@ def prepare_strip(values: np.ndarray, missing: np.ndarray, cov: Coverage, win: A
     if cov.overview_factors:
         strip.pieces = reduce_strip(out, missing, r0, c0, cov.layer.shape, cov.overview_factors,
                                     average=not cov.categorical)
+        if not cov.categorical and out.dtype == np.float32:
+            strip.mantissa_bits = mantissa_bits_used(valid)
     return strip
 
 
@@ -278,7 +282,8 @@ def write_tiles(tmp: Path, covs: Sequence[Coverage], *, progress: Callable[[int]
                 if cov.overview_factors:
                     pyramid = pyramids.get(cov.table) or pyramids.setdefault(cov.table, _pyramid(cov))
                     rows += [(zoom - 1 - k, tc, tr, blob, stats)
-                             for k, tr, tc, blob, stats in pyramid.add(strip.pieces, _done_rows(job))]
+                             for k, tr, tc, blob, stats in pyramid.add(strip.pieces, _done_rows(job),
+                                                                       strip.mantissa_bits)]
                     if job.last:  # every level flushed: let go of its buffers
                         del pyramids[cov.table]
                 first = next_id[cov.table]

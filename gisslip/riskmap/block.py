@@ -7,6 +7,7 @@ import dataclasses
 import numba
 import numpy as np
 
+from gisslip.floatbits import keep_mantissa_bits
 from gisslip.riskmap.bands import (
     FLAG_DTM_NODATA,
     FLAG_EDGE,
@@ -125,21 +126,6 @@ def compute_block(job: Job, state: BlockState, window: Window) -> tuple[np.ndarr
     for k in range(len(job.headings)):
         count_flags(out[k, 4], counts[k])
     return out, counts
-
-
-def keep_mantissa_bits(a: np.ndarray, bits: int) -> None:
-    """Round float32 ``a`` in place to ``bits`` mantissa bits (of 23; to nearest, ties away from
-    zero; NaN stays NaN).
-
-    >>> a = np.array([1.0 + 2.0**-20, 30.0001, -0.1, 1.99999, np.nan], np.float32)
-    >>> keep_mantissa_bits(a, 12)
-    >>> a.tolist()[:4], bool(np.isnan(a[4]))
-    ([1.0, 30.0, -0.100006103515625, 2.0], True)
-    """
-    drop = 23 - bits
-    u = a.view(np.uint32)
-    u += np.uint32(1 << (drop - 1))  # a carry into the exponent is the rounding up (1.9999 -> 2)
-    u &= np.uint32(~((1 << drop) - 1) & 0xFFFFFFFF)
 
 
 def flag_edges(out: np.ndarray, z: np.ndarray, h: int, window: Window, shape: tuple[int, int]) -> None:
