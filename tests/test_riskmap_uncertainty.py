@@ -220,6 +220,17 @@ def test_render_with_uncertainty_equals_the_kernel_on_the_plane(two, table, scen
     assert np.all(bands[1][ok] >= today[1][ok])
 
 
+def _rough_scene(folder, size: int):
+    """A rough plane (every cell its own slope) and a TI ramp over it, both ``size`` cells square."""
+    plane_dtm(folder / "dtm.tif", size=size, z0=0.0, dzdy=0.05)
+    with rasterio.open(folder / "dtm.tif", "r+") as ds:
+        z = ds.read(1)
+        ds.write(z + np.random.default_rng(5).normal(0, 0.05, z.shape).astype(z.dtype), 1)
+    write_raster(folder / "ti.tif", np.linspace(20, 300, size * size, dtype=np.float32).reshape(size, size),
+                 crs=SCENE_CRS, transform=from_origin(-size / 2, size / 2, 1.0, 1.0))
+    return folder / "dtm.tif", folder / "ti.tif"
+
+
 def test_the_uncertainty_cog_is_read_back_by_gdal_with_its_predictor_and_overviews(two, tmp_path):
     """The map with uncertainty is stored with TIFF's floating-point predictor: GDAL reads its
     full resolution and its overviews (the cells under each overview cell's centre) back, the
@@ -227,14 +238,8 @@ def test_the_uncertainty_cog_is_read_back_by_gdal_with_its_predictor_and_overvie
     from gisslip.riskmap.encode import overview_index
 
     size = 1100
-    plane_dtm(tmp_path / "dtm.tif", size=size, z0=0.0, dzdy=0.05)
-    with rasterio.open(tmp_path / "dtm.tif", "r+") as ds:  # a rough surface: every cell its own slope
-        z = ds.read(1)
-        ds.write(z + np.random.default_rng(5).normal(0, 0.05, z.shape).astype(z.dtype), 1)
-    ti = tmp_path / "ti.tif"
-    write_raster(ti, np.linspace(20, 300, size * size, dtype=np.float32).reshape(size, size), crs=SCENE_CRS,
-                 transform=from_origin(-size / 2, size / 2, 1.0, 1.0))
-    out = riskmap.render(two, tmp_path / "dtm.tif", ti, tmp_path / "u.tif", heading=0.0, uncertainty=True)
+    dtm, ti = _rough_scene(tmp_path, size)
+    out = riskmap.render(two, dtm, ti, tmp_path / "u.tif", heading=0.0, uncertainty=True)
     with rasterio.open(out.paths[0.0]) as ds:
         assert ds.tags(ns="IMAGE_STRUCTURE")["PREDICTOR"] == "3" and ds.overviews(1) == [2, 4]
         full = ds.read()
@@ -246,6 +251,41 @@ def test_the_uncertainty_cog_is_read_back_by_gdal_with_its_predictor_and_overvie
     assert not np.any(full[:3].view(np.uint32) & np.uint32((1 << drop) - 1))
     q = full[5:7][np.isfinite(full[5:7])] * QUANTILE_STEPS_PER_PCT
     np.testing.assert_array_equal(q, np.round(q))  # 1/16 % steps, stored exactly
+
+
+_SYSTEM_GDAL_READ = """
+import json, sys
+import numpy as np
+from osgeo import gdal
+ds = gdal.Open(sys.argv[1])
+bands = [ds.GetRasterBand(b + 1).ReadAsArray() for b in range(ds.RasterCount)]
+over = ds.GetRasterBand(1).GetOverview(0).ReadAsArray()
+print(json.dumps({"predictor": ds.GetMetadata("IMAGE_STRUCTURE").get("PREDICTOR"),
+                  "sums": [float(np.nansum(b)) for b in bands], "overview_sum": float(np.nansum(over))}))
+"""
+
+
+def test_the_uncertainty_cog_reads_the_same_in_the_systems_gdal_as_qgis_reads_it(two, tmp_path):
+    """QGIS reads through the system's GDAL (Debian's 3.6, not rasterio's wheel): the predictor's
+    tiles decode there to the same cells and overviews."""
+    import json
+    import subprocess
+    from pathlib import Path
+
+    python = "/usr/bin/python3"
+    if not Path(python).exists() or subprocess.run([python, "-c", "import osgeo.gdal"],
+                                                   capture_output=True).returncode:
+        pytest.skip("the system python3 has no GDAL bindings (Debian's python3-gdal)")
+    dtm, ti = _rough_scene(tmp_path, 1100)
+    path = riskmap.render(two, dtm, ti, tmp_path / "u.tif", heading=90.0, uncertainty=True).paths[90.0]
+    with rasterio.open(path) as ds:
+        mine = ds.read()
+        over = ds.read(1, out_shape=(ds.height // 2 + ds.height % 2, ds.width // 2 + ds.width % 2))
+    got = json.loads(subprocess.run([python, "-c", _SYSTEM_GDAL_READ, str(path)], capture_output=True, text=True,
+                                    check=True).stdout)
+    assert got["predictor"] == "3"
+    np.testing.assert_allclose(got["sums"], np.nansum(mine.astype(np.float64), axis=(1, 2)), rtol=1e-6)
+    np.testing.assert_allclose(got["overview_sum"], np.nansum(over.astype(np.float64)), rtol=1e-6)
 
 
 def test_footprint_intervals_give_each_cell_its_ti_sd(two, table, tmp_path):
