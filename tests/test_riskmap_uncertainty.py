@@ -14,6 +14,7 @@ from gisslip import riskmap
 from gisslip.errors import InputError
 from gisslip.raster_io import write_raster
 from gisslip.riskmap import quantile_table as qt
+from gisslip.riskmap.bands import QUANTILE_STEPS_PER_PCT, UNCERTAIN_MANTISSA_BITS
 from gisslip.riskmap.job import gradient_variance
 from gisslip.riskmap.models import model_table
 from gisslip.slip import MixtureOfExperts
@@ -54,14 +55,16 @@ def _cdf(p: Predictive, y: np.ndarray) -> np.ndarray:
 
 
 def _assert_quantiles(got: np.ndarray, p: Predictive, level: float) -> None:
-    """Within the table's bound: the value within TOLERANCE of the widest expert's sd (plus the 0.1 %
-    rounding), or (where the quantile is ill-conditioned) the quantile of a level within LEVEL_TOLERANCE."""
+    """Within the table's bound: the value within TOLERANCE of the widest expert's sd (plus the
+    rounding to 1/QUANTILE_STEPS_PER_PCT %), or (where the quantile is ill-conditioned) the
+    quantile of a level within LEVEL_TOLERANCE."""
     want = p.quantile(level)
     sd_b = np.sqrt(p.variances.max(axis=0))
-    close = np.abs(got - want) <= qt.TOLERANCE * sd_b + 0.05 + 1e-4
+    half = 0.5 / QUANTILE_STEPS_PER_PCT + 1e-4
+    close = np.abs(got - want) <= qt.TOLERANCE * sd_b + half
     lo, hi = p.slip_bounds_pct
-    level_ok = ((_cdf(p, got - 0.05 - 1e-4) <= level + qt.LEVEL_TOLERANCE)
-                & (_cdf(p, got + 0.05 + 1e-4) >= level - qt.LEVEL_TOLERANCE)) | (got <= lo) | (got >= hi)
+    level_ok = ((_cdf(p, got - half) <= level + qt.LEVEL_TOLERANCE)
+                & (_cdf(p, got + half) >= level - qt.LEVEL_TOLERANCE)) | (got <= lo) | (got >= hi)
     assert np.all(close | level_ok), np.flatnonzero(~(close | level_ok))[:5]
 
 
@@ -84,7 +87,8 @@ def test_kernel_equals_the_predictive_reference_on_random_cells(two, table, whic
     np.testing.assert_array_equal(out[3], np.argmax(p.weights, axis=0))
     for band, level in ((5, 0.05), (6, 0.95)):
         _assert_quantiles(out[band].astype(float), p, level)
-        np.testing.assert_array_equal(np.round(out[band] * 10), np.round(out[band] * 10).astype(int))  # 0.1 % steps
+        steps = out[band] * QUANTILE_STEPS_PER_PCT
+        np.testing.assert_array_equal(steps[np.isfinite(steps)], np.round(steps[np.isfinite(steps)]))  # 1/16 % steps
     if which == "two":  # the spread's source is a real choice: TI, slope and parameters each dominate somewhere
         assert len(np.unique(out[7])) >= 3
 
@@ -111,11 +115,13 @@ def test_without_uncertainty_the_kernel_gives_todays_bands(two, table):
 
 @pytest.mark.parametrize("strict", [False, True])
 def test_two_expert_row_path_gives_the_per_cell_paths_bits(two, table, strict):
-    """A row without classes takes the chunked two-expert path; with a class raster (every cell
-    sand, the same model) each cell takes the per-cell path: the same bits, on cells that reach
+    """A row without classes takes the chunked two-expert path; so do the sand cells of a row
+    with classes (gathered); the cells of another class whose model is the same two-expert fit
+    (model 1, not the sand model) take the per-cell path: the same bits, on cells that reach
     the table, its rough cells, the solver off the grid, a settled gate, no slope and no TI."""
     from gisslip.layers.rasters import SAND
 
+    other = SAND + 1
     rng = np.random.default_rng(21)
     n = 20_000
     x, sx = rng.uniform(-25, 30, n), rng.uniform(0, 4, n)
@@ -123,9 +129,12 @@ def test_two_expert_row_path_gives_the_per_cell_paths_bits(two, table, strict):
     x[::97], t[::89], st[::5] = np.nan, np.nan, np.nan
     kw = dict(limit_pct=LIMIT, slope_sd=sx[None], ti_sd=st[None], ti_rel_error=0.2, strict=strict)
     rows = riskmap.uncertainty_kernel(x[None], t[None], model_table(two), table, **kw)
-    cells = riskmap.uncertainty_kernel(x[None], t[None], model_table(two, classes=True), table,
-                                       classes=np.full((1, n), SAND), **kw)
+    per_cell = model_table(two, {other: two}, classes=True)
+    cells = riskmap.uncertainty_kernel(x[None], t[None], per_cell, table, classes=np.full((1, n), other), **kw)
     np.testing.assert_array_equal(rows.view(np.uint32), cells.view(np.uint32))
+    mixed = np.where(rng.random(n) < 0.7, SAND, other)[None]  # runs of sand between cells of the other class
+    gathered = riskmap.uncertainty_kernel(x[None], t[None], per_cell, table, classes=mixed, **kw)
+    np.testing.assert_array_equal(rows.view(np.uint32), gathered.view(np.uint32))
     predicted = np.isfinite(rows[5]).sum()
     assert predicted < n // 10 if strict else predicted > n // 2  # strict: most random cells are out of range
 
@@ -199,11 +208,84 @@ def test_render_with_uncertainty_equals_the_kernel_on_the_plane(two, table, scen
     sx = np.degrees(np.sqrt(vgx) / (1 + 0.05 ** 2))  # heading 90: along = gx
     want = riskmap.uncertainty_kernel(x[None], ti[None], model_table(two), table, limit_pct=30.0, slope_sd=sx,
                                       ti_rel_error=0.2)[:, 0]
-    np.testing.assert_allclose(bands[:8, rows, cols], want, rtol=1e-5, atol=1e-5)
+    # the mean, sd and P(exceed) stored to UNCERTAIN_MANTISSA_BITS (their last bits zero), the rest as computed
+    np.testing.assert_allclose(bands[:3, rows, cols], want[:3], rtol=2.0 ** -UNCERTAIN_MANTISSA_BITS, atol=1e-5)
+    np.testing.assert_allclose(bands[3:8, rows, cols], want[3:], rtol=1e-5, atol=1e-5)
+    drop = 23 - UNCERTAIN_MANTISSA_BITS
+    assert not np.any(bands[:3].view(np.uint32) & np.uint32((1 << drop) - 1))
+    assert np.any(today[:3].view(np.uint32) & np.uint32((1 << drop) - 1))  # today's map: every bit
     # the quantiles bracket the mean; the spread is wider than without uncertainty
     ok = np.isfinite(bands[0])
     assert np.all(bands[5][ok] <= bands[0][ok] + 0.05) and np.all(bands[6][ok] >= bands[0][ok] - 0.05)
     assert np.all(bands[1][ok] >= today[1][ok])
+
+
+def _rough_scene(folder, size: int):
+    """A rough plane (every cell its own slope) and a TI ramp over it, both ``size`` cells square."""
+    plane_dtm(folder / "dtm.tif", size=size, z0=0.0, dzdy=0.05)
+    with rasterio.open(folder / "dtm.tif", "r+") as ds:
+        z = ds.read(1)
+        ds.write(z + np.random.default_rng(5).normal(0, 0.05, z.shape).astype(z.dtype), 1)
+    write_raster(folder / "ti.tif", np.linspace(20, 300, size * size, dtype=np.float32).reshape(size, size),
+                 crs=SCENE_CRS, transform=from_origin(-size / 2, size / 2, 1.0, 1.0))
+    return folder / "dtm.tif", folder / "ti.tif"
+
+
+def test_the_uncertainty_cog_is_read_back_by_gdal_with_its_predictor_and_overviews(two, tmp_path):
+    """The map with uncertainty is stored with TIFF's floating-point predictor: GDAL reads its
+    full resolution and its overviews (the cells under each overview cell's centre) back, the
+    three float bands to their stated bits, the quantiles in their 1/16 % steps."""
+    from gisslip.riskmap.encode import overview_index
+
+    size = 1100
+    dtm, ti = _rough_scene(tmp_path, size)
+    out = riskmap.render(two, dtm, ti, tmp_path / "u.tif", heading=0.0, uncertainty=True)
+    with rasterio.open(out.paths[0.0]) as ds:
+        assert ds.tags(ns="IMAGE_STRUCTURE")["PREDICTOR"] == "3" and ds.overviews(1) == [2, 4]
+        full = ds.read()
+        half = ds.read(out_shape=(ds.count, -(-size // 2), -(-size // 2)))
+    assert np.isfinite(full[0]).mean() > 0.9
+    near = full[:, overview_index(size, 2)][:, :, overview_index(size, 2)]
+    np.testing.assert_array_equal(half, near)
+    drop = 23 - UNCERTAIN_MANTISSA_BITS
+    assert not np.any(full[:3].view(np.uint32) & np.uint32((1 << drop) - 1))
+    q = full[5:7][np.isfinite(full[5:7])] * QUANTILE_STEPS_PER_PCT
+    np.testing.assert_array_equal(q, np.round(q))  # 1/16 % steps, stored exactly
+
+
+_SYSTEM_GDAL_READ = """
+import json, sys
+import numpy as np
+from osgeo import gdal
+ds = gdal.Open(sys.argv[1])
+bands = [ds.GetRasterBand(b + 1).ReadAsArray() for b in range(ds.RasterCount)]
+over = ds.GetRasterBand(1).GetOverview(0).ReadAsArray()
+print(json.dumps({"predictor": ds.GetMetadata("IMAGE_STRUCTURE").get("PREDICTOR"),
+                  "sums": [float(np.nansum(b)) for b in bands], "overview_sum": float(np.nansum(over))}))
+"""
+
+
+def test_the_uncertainty_cog_reads_the_same_in_the_systems_gdal_as_qgis_reads_it(two, tmp_path):
+    """QGIS reads through the system's GDAL (Debian's 3.6, not rasterio's wheel): the predictor's
+    tiles decode there to the same cells and overviews."""
+    import json
+    import subprocess
+    from pathlib import Path
+
+    python = "/usr/bin/python3"
+    if not Path(python).exists() or subprocess.run([python, "-c", "import osgeo.gdal"],
+                                                   capture_output=True).returncode:
+        pytest.skip("the system python3 has no GDAL bindings (Debian's python3-gdal)")
+    dtm, ti = _rough_scene(tmp_path, 1100)
+    path = riskmap.render(two, dtm, ti, tmp_path / "u.tif", heading=90.0, uncertainty=True).paths[90.0]
+    with rasterio.open(path) as ds:
+        mine = ds.read()
+        over = ds.read(1, out_shape=(ds.height // 2 + ds.height % 2, ds.width // 2 + ds.width % 2))
+    got = json.loads(subprocess.run([python, "-c", _SYSTEM_GDAL_READ, str(path)], capture_output=True, text=True,
+                                    check=True).stdout)
+    assert got["predictor"] == "3"
+    np.testing.assert_allclose(got["sums"], np.nansum(mine.astype(np.float64), axis=(1, 2)), rtol=1e-6)
+    np.testing.assert_allclose(got["overview_sum"], np.nansum(over.astype(np.float64)), rtol=1e-6)
 
 
 def test_footprint_intervals_give_each_cell_its_ti_sd(two, table, tmp_path):
@@ -220,8 +302,9 @@ def test_footprint_intervals_give_each_cell_its_ti_sd(two, table, tmp_path):
     sd = (np.array([20.0, 2.0]) / (2 * 1.6448536269514722))
     x = np.degrees(np.arctan(0.05))
     want = predictive(two, np.array([x, x]), 0.0, np.array([60.0, 90.0]), sd, parameters=False)
-    np.testing.assert_allclose(bands[1, 50, [25, 75]], want.std, rtol=1e-5)
-    np.testing.assert_allclose(bands[2, 50, [25, 75]], want.p_exceed(30.0), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(bands[1, 50, [25, 75]], want.std, rtol=2.0 ** -UNCERTAIN_MANTISSA_BITS)
+    np.testing.assert_allclose(bands[2, 50, [25, 75]], want.p_exceed(30.0), rtol=2.0 ** -UNCERTAIN_MANTISSA_BITS,
+                               atol=1e-7)
     assert np.isnan(bands[0, 50, 50]) and np.isnan(bands[5, 50, 50])  # between the footprints: no TI
 
 

@@ -5,8 +5,8 @@ against it on random cells): the expert variances carry the slope's variance thr
 expert curve's derivative and the coefficients' covariance; the gate is moderated by the TI's
 variance and the gate's covariance (MacKay's probit approximation on logits relative to
 expert 0). Besides today's five bands it writes the 5 % and 95 % slip quantiles, rounded to
-0.1 % (they compress like the others), and which source dominates the spread (0 intrinsic,
-1 TI, 2 slope, 3 parameters).
+1/16 % (exact in binary, so that they compress to little under the file's predictor), and
+which source dominates the spread (0 intrinsic, 1 TI, 2 slope, 3 parameters).
 
 A two-expert quantile is read from :mod:`gisslip.riskmap.quantile_table` (trilinear; the table
 is the reference solver's, within its stated tolerance) and solved only on the table's rough
@@ -20,7 +20,8 @@ heading, ``atan(g . u)``, has the standard deviation ``sd(g . u) / (1 + (g . u)^
 A row without classes whose model has two experts (the paper's model) runs chunk by chunk,
 pass by pass (:func:`_two_row`): the same operations per cell as the per-cell path, so the
 same bits (tested), but the arithmetic vectorizes and the calls (exp, Phi) run in loops of
-their own; it halved the kernel's time. Rows with classes take the per-cell path.
+their own; it halved the kernel's time. In a row with classes the sand model's cells are
+gathered into a row of their own for it (:func:`_sand_cells`); the others take the per-cell path.
 
 This module is compiled only when a render asks for uncertainty; today's kernels
 (:mod:`gisslip.riskmap.kernel`) are untouched by it.
@@ -34,6 +35,7 @@ import numba
 import numpy as np
 
 from gisslip.errors import InputError
+from gisslip.riskmap.bands import QUANTILE_STEPS_PER_PCT
 from gisslip.riskmap.kernel import horner_cell, ndtr_cell, placeholder_2d, slope_row
 from gisslip.riskmap.models import ModelTable
 from gisslip.riskmap.quantile_table import (
@@ -48,6 +50,7 @@ from gisslip.riskmap.quantile_table import (
 )
 from gisslip.slope import gradient_row, window_scales
 
+_STEPS = float(QUANTILE_STEPS_PER_PCT)
 #: Bands 6-8 of a map with uncertainty (after :data:`~gisslip.riskmap.BANDS`): indices in ``out``.
 Q05, Q95, SPREAD = 5, 6, 7
 #: Buffer rows of one cell's experts.
@@ -247,8 +250,8 @@ def _mixture(buf, K, limit, out, r, c):  # pragma: no cover - compiled
 
 @numba.njit(inline="always", nogil=True)
 def _rounded(q, lo, hi):  # pragma: no cover - compiled
-    """A quantile clipped to the slip bounds and rounded to 0.1 %."""
-    return math.floor(min(max(q, lo), hi) * 10.0 + 0.5) / 10.0
+    """A quantile clipped to the slip bounds and rounded to :data:`QUANTILE_STEPS_PER_PCT` steps a percent."""
+    return math.floor(min(max(q, lo), hi) * _STEPS + 0.5) / _STEPS
 
 
 @numba.njit(inline="always", nogil=True, error_model="numpy")
@@ -498,6 +501,33 @@ def _two_row(x, sx, ti, tsd, has_tsd, ti_rel, P, C, T, limit, strict, out, r, bu
 
 
 @numba.njit(nogil=True, error_model="numpy", cache=True)
+def _sand_cells(x, sx, ti, tsd, has_tsd, ti_rel, models, P, C, T, limit, strict, out, r,
+                buf):  # pragma: no cover - compiled
+    """:func:`_two_row` on the cells of a row whose model is 0 (the sand model, two experts),
+    gathered into a row of their own and written back: a class raster's row is mostly sand, and
+    the row path computes each cell as the per-cell path does (the same bits, tested)."""
+    n = 0
+    for c in range(x.shape[0]):
+        n += models[c] == 0
+    if n == 0:
+        return
+    at = np.empty(n, np.int64)
+    k = 0
+    for c in range(x.shape[0]):
+        if models[c] == 0:
+            at[k] = c
+            k += 1
+    xs, sxs, ts = x[at], sx[at], ti[at]
+    tss = tsd[at] if has_tsd else tsd[:1]
+    bands = min(out.shape[0], 8)  # the slope bands (9, 10) are the caller's
+    row = np.empty((bands, 1, n), out.dtype)
+    _two_row(xs, sxs, ts, tss, has_tsd, ti_rel, P, C, T, limit, strict, row, np.int64(0), buf)
+    for b in range(bands):
+        for i in range(n):
+            out[b, r, at[i]] = row[b, 0, i]
+
+
+@numba.njit(nogil=True, error_model="numpy", cache=True)
 def _uncertain_row(x, sx, ti, tsd, cls, has_ti, has_tsd, ti_rel, has_cls, lut, P, C, T, limit, strict, out, r,
                    buf):  # pragma: no cover - compiled
     """One row of cells: slope ``x`` and its sd ``sx`` (degrees), TI and its sd (``tsd``; where
@@ -505,16 +535,22 @@ def _uncertain_row(x, sx, ti, tsd, cls, has_ti, has_tsd, ti_rel, has_cls, lut, P
     # unpacked once per row: per cell, numba counts a reference per array (as in kernel.py)
     coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, slo, shi, tlo, thi, clo, chi = P
     M = (coef, n_coef, n_exp, sigma, gate, ti_mean, ti_scale, sscale, clo, chi)
-    if not has_cls and has_ti and n_exp[0] == 2:  # one two-expert model for the whole row
+    two = has_ti and n_exp[0] == 2
+    if two and not has_cls:  # one two-expert model for the whole row
         _two_row(x, sx, ti, tsd, has_tsd, ti_rel, P, C, T, limit, strict, out, r, buf)
         return
+    models = np.empty(x.shape[0], np.int64)
+    for c in range(x.shape[0]):
+        v = cls[c] if has_cls else 0
+        models[c] = (lut[v] if 0 <= v < lut.shape[0] else -1) if has_cls else 0
+    if two:  # the cells of the sand model (model 0) take the row path, gathered; the others follow
+        _sand_cells(x, sx, ti, tsd, has_tsd, ti_rel, models, P, C, T, limit, strict, out, r, buf)
     dcoef, quad, gate_cov = C
     values, rough = T
     for c in range(x.shape[0]):
-        mi = 0
-        if has_cls:
-            v = cls[c]
-            mi = lut[v] if 0 <= v < lut.shape[0] else -1
+        mi = models[c]
+        if two and mi == 0:
+            continue
         t = ti[c] if has_ti else np.nan
         j = max(mi, 0)
         flag = _cell_flags(x[c], mi, t, n_exp[j], slo[j], shi[j], tlo[j], thi[j])
