@@ -804,10 +804,11 @@ def krc_scale_height_factor(ls_deg: NDArray, pressure_pa: NDArray, ta_ref: NDArr
     ...                             np.array([200.0]), AtmosphereConfig())
     >>> round(float(krc_season_pressure(270.0, 1065.54)[0] * f[0]), 1)
     898.8
+    >>> # the same from the deck's elevation, -4 km exactly
     >>> f = krc_scale_height_factor(np.array([270.0]), np.array([1065.54]), None, np.array([200.0]),
     ...                             AtmosphereConfig(), elevation_m=np.array([-4000.0]))
     >>> round(float(krc_season_pressure(270.0, 1065.54)[0] * f[0]), 1)
-    898.9
+    898.7
     """
     # ln(p / PZREF) at the target date; -z / H at KRC's first-season TATM (200 K), from the
     # elevation or from that log with the scale height of ta_ref
