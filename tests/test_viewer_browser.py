@@ -510,13 +510,32 @@ def _open_session(page, v, n: int):
     return v.session_of(max(v.sessions)), png
 
 
+def _two_sessions(browser, v):
+    """Pages A and B, each with its session, B's page made once A has its view: A's first view
+    does not come from a page behind B (the tests bring A to the front before its clicks)."""
+    a = browser.new_page()
+    try:
+        _open_session(a, v, 1)
+        b = browser.new_page()
+    except BaseException:
+        a.close()
+        raise
+    try:
+        _open_session(b, v, 2)
+    except BaseException:
+        a.close()
+        b.close()
+        raise
+    return a, b
+
+
 def test_each_browser_has_its_own_drape_sol_range_path_and_camera(per_browser_viewer, browser, tmp_path):
     v = per_browser_viewer
-    a, b = browser.new_page(), browser.new_page()
+    a, b = _two_sessions(browser, v)
     try:
-        sa, _ = _open_session(a, v, 1)
-        sb, before_b = _open_session(b, v, 2)
+        sa, sb = v.session_of(min(v.sessions)), v.session_of(max(v.sessions))
         default = sb.drape_key
+        a.bring_to_front()
         # browser A: another drape, a narrower sol range, the map view and a clicked path
         _select(a, "Active raster", "classes")
         _wait(lambda: sa.drape_key == "classes", what="A's drape")
@@ -676,13 +695,13 @@ def _under(v, tile, look_at):
 
 def test_with_a_panel_per_browser_each_browser_gets_the_tiles_of_its_own_camera(lod_scene, lod_cache, browser):
     v = Viewer(Scene.open(lod_scene), model=fit_model(), lod=True, tile_cache=lod_cache, lod_tiles=16).start()
-    a, b = browser.new_page(), browser.new_page()
+    a, b = _two_sessions(browser, v)
     try:
-        sa, _ = _open_session(a, v, 1)
-        sb, _ = _open_session(b, v, 2)
+        sa, sb = v.session_of(min(v.sessions)), v.session_of(max(v.sessions))
         tiles = lambda s: sorted(s.tile_nodes)  # noqa: E731
         _wait(lambda: tiles(sa) and tiles(sb), what="tiles in both")
         first_b = tiles(sb)
+        a.bring_to_front()
         _map_client(a, v, sa.client)
         _wait(lambda: tiles(sa) != first_b, what="A's tiles for its map view")
         time.sleep(1.0)
