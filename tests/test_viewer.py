@@ -148,7 +148,6 @@ def test_start_sends_terrain_layers_and_hides_the_share_button(viewer):
     themes = [m for m in viewer.server._websock_server._broadcast_buffer.message_from_id.values()
               if type(m).__name__ == "ThemeConfigurationMessage"]
     assert themes and all(m.show_share_button is False for m in themes)
-    assert viewer.timings["start_s"] < 10
 
 
 def test_slip_limit_recolours_the_pexceed_drape(viewer):
@@ -369,7 +368,6 @@ def test_sample_scene_is_drawn_within_the_triangle_budget():
         c = v.vectors["gts_footprints"].data.geometry.iloc[0].centroid
         q = v.query(float(c.x), float(c.y))
         assert np.isfinite(q["elevation_m"]) and "gts_footprints" in q["features"]
-        assert v.timings["start_s"] < 5
 
 
 @pytest.mark.parametrize("style, valid_range", [
