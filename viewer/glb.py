@@ -125,9 +125,10 @@ class ColouredMesh:
         self._header_cache: dict[float, bytes] = {}
 
     def _document(self, opacity: float, extra: list[tuple[str, int, dict[str, Any]]],
-                  texture: dict[str, Any] | None = None) -> tuple[dict[str, Any], int]:
+                  png_len: int | None = None) -> tuple[dict[str, Any], int]:
         """The glTF JSON of the mesh with ``extra`` vertex attributes after the geometry:
-        (attribute, byte length, accessor fields) each; returns it and the BIN chunk's length."""
+        (attribute, byte length, accessor fields) each, then a PNG texture of ``png_len`` bytes
+        if given; returns it and the BIN chunk's length."""
         pos_len, idx_len = self._geometry_lens
         views: list[dict[str, Any]] = []
         offset = 0
@@ -151,9 +152,6 @@ class ColouredMesh:
                       "count": self.n_indices, "type": "SCALAR"}]
         attributes = {"POSITION": 0}
         for name, length, fields in extra:
-            if name == "image":
-                fields["bufferView"] = view(length, None)
-                continue
             attributes[name] = len(accessors)
             accessors.append({"bufferView": view(length, _ARRAY), "count": self.n_vertices, **fields})
         pbr: dict[str, Any] = {"baseColorFactor": [1.0, 1.0, 1.0, opacity], "metallicFactor": 0.0,
@@ -171,9 +169,12 @@ class ColouredMesh:
         }
         if self.quantized:
             doc["extensionsRequired"] = ["KHR_mesh_quantization"]
-        if texture is not None:
+        if png_len is not None:
             pbr["baseColorTexture"] = {"index": 0}
-            doc.update(texture)
+            doc.update({"textures": [{"sampler": 0, "source": 0}],
+                        "images": [{"bufferView": view(png_len, None), "mimeType": "image/png"}],
+                        "samplers": [{"magFilter": 9729, "minFilter": 9729, "wrapS": 33071, "wrapT": 33071}]})
+            doc["buffers"][0]["byteLength"] = offset
         return doc, offset
 
     @staticmethod
@@ -218,12 +219,8 @@ class ColouredMesh:
         if tex.shape != (self.n_vertices, 2):
             raise ValueError(f"expected uv of shape ({self.n_vertices}, 2), got {tex.shape}")
         n = self.n_vertices
-        image: dict[str, Any] = {"mimeType": "image/png"}
         extra = [("COLOR_0", n * 8, {"componentType": _USHORT, "normalized": True, "type": "VEC4"}),
-                 ("TEXCOORD_0", n * 8, {"componentType": _FLOAT, "type": "VEC2"}),
-                 ("image", len(png), image)]
-        texture = {"textures": [{"sampler": 0, "source": 0}], "images": [image],
-                   "samplers": [{"magFilter": 9729, "minFilter": 9729, "wrapS": 33071, "wrapT": 33071}]}
-        doc, bin_len = self._document(self._opacity if opacity is None else float(opacity), extra, texture)
+                 ("TEXCOORD_0", n * 8, {"componentType": _FLOAT, "type": "VEC2"})]
+        doc, bin_len = self._document(self._opacity if opacity is None else float(opacity), extra, len(png))
         return bytearray().join([self._glb_header(doc, bin_len), self._geometry, col.data.cast("B"),
                                  tex.data.cast("B"), png, b"\x00" * _pad4(len(png))])
