@@ -130,8 +130,8 @@ def test_two_browsers_follow_the_run_keeping_camera_panel_and_path(browser, tmp_
         _select(a, "Active raster", change_key(1))
         _wait(lambda: sa.drape_key == change_key(1), what="A's change drape")
         assert sb.drape_key == SLIP
-        legend = sa.gui.legend.content
-        assert "Change of expected slip since update 1" in legend
+        # the drape is chosen first, the legend written once the recolour has sent the tiles
+        _wait(lambda: "Change of expected slip since update 1" in sa.gui.legend.content, what="A's change legend")
         _, stats = _wait_for_terrain(a, min_colours=50, min_fraction=0.25)
         assert stats[1] > 0.25
     finally:
