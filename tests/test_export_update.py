@@ -161,22 +161,6 @@ def test_a_killed_rebuild_leaves_the_earlier_file_and_its_temporary_is_removed(e
     assert geopackage_rows(gpkg) == geopackage_rows(tmp_path / "fresh.gpkg")
 
 
-def test_a_rebuild_on_a_full_disk_fails_cleanly(exported_run, tmp_path):
-    with small_fs(tmp_path / "fs", 40) as fs:
-        run = _changed_run(exported_run, fs / "r")
-        gpkg = run / "gisslip_run.gpkg"
-        before, raw = geopackage_rows(gpkg), gpkg.read_bytes()
-        fill(fs, 16 * 1024)
-        with pytest.raises(DiskFullError, match="disk full") as err:
-            update_run_export(run)
-        assert str(gpkg) in str(err.value)
-        assert gpkg.read_bytes() == raw and geopackage_rows(gpkg) == before
-        assert not list(run.glob(".gisslip_run.gpkg.*"))
-        (fs / "filler").unlink()
-        assert update_run_export(run).mode == "rebuilt"  # the keys still describe the earlier file
-        shutil.rmtree(run.parent)
-
-
 def test_a_file_changed_by_another_program_is_exported_whole(exported_run, tmp_path):
     run = _changed_run(exported_run, tmp_path)
     gpkg = run / "gisslip_run.gpkg"
@@ -278,19 +262,21 @@ def test_a_killed_update_leaves_the_earlier_content_and_readers_see_it_whole(exp
     assert not list(run.glob(".gisslip_run.gpkg.*"))  # the killed update's scratch file removed
 
 
-def test_an_update_on_a_full_disk_fails_cleanly(exported_run, tmp_path):
+@pytest.mark.parametrize("whole_above, mode", [(None, "rebuilt"), (1.0, "updated")], ids=["rebuilt", "in_place"])
+def test_an_update_on_a_full_disk_fails_cleanly(exported_run, tmp_path, whole_above, mode):
+    kwargs = {} if whole_above is None else {"whole_above": whole_above}
     with small_fs(tmp_path / "fs", 40) as fs:
         run = _changed_run(exported_run, fs / "r")
         gpkg = run / "gisslip_run.gpkg"
         before, raw = geopackage_rows(gpkg), gpkg.read_bytes()
         fill(fs, 16 * 1024)
         with pytest.raises(DiskFullError, match="disk full") as err:
-            update_run_export(run, whole_above=1.0)
+            update_run_export(run, **kwargs)
         assert str(gpkg) in str(err.value)
         assert gpkg.read_bytes() == raw and geopackage_rows(gpkg) == before
         assert not list(run.glob(".gisslip_run.gpkg.*")) and not gpkg.with_name(gpkg.name + "-journal").exists()
         (fs / "filler").unlink()
-        assert update_run_export(run, whole_above=1.0).mode == "updated"  # the keys still describe the file
+        assert update_run_export(run, **kwargs).mode == mode  # the keys still describe the earlier file
         shutil.rmtree(run.parent)
 
 
